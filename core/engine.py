@@ -1,0 +1,355 @@
+"""The estimation engine: target IMM-EKFs and per-sensor bias EKFs over all modes at once.
+
+Modes are a leading array axis ("lanes") next to the Monte-Carlo runs and the targets, so
+one loop over the dwells processes every mode, run and target together (paper Fig. 3):
+
+    for each dwell k of sensor s:
+        IMM mix + time update of every road-constrained mover track (static tracks stay put)
+        OU time update of sensor s's bias estimate
+        predicted measurements and gradients with the predicted bias   (measurement prediction)
+        association of the dwell's reports to tracks                    (tracker: oracle here)
+        EKF update of every model, IMM probabilities, new tracks started
+        compound bias update of sensor s from the fiducial tracks       (bias filter)
+
+Modes
+-----
+``no_bias``       the same scenario measured without biases, nothing estimated
+``ignore``        biased measurements, nothing done
+``bias_comp``     no estimation; R inflated by the bias variances mapped to range / azimuth
+``surveyed``      bias EKF on the static movers at their surveyed locations
+``non_surveyed``  bias EKF on the same static movers located online by their tracks
+``tracks``        bias EKF on the moving-target tracks
+``a+b``           any union of the three fiducial sources, e.g. ``non_surveyed+tracks``
+                  (a static mover both surveyed and tracked is used at its survey location)
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kalman
+from .association import associate_oracle
+from .bias_dynamics import N_BIAS
+from .bias_filter import bias_predict, compound_update
+from .measurement import (
+    ground_from_measurement,
+    horizontal_covariance_from_measurement,
+    measure,
+    target_jacobian,
+    wrap_innovation,
+)
+from .simulation import Measurements, World, bias_sigmas
+from .roads import RoadTable, tabulate_roads
+from .target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix
+
+FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
+REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
+PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
+
+
+@dataclass(frozen=True)
+class Mode:
+    """How one lane treats the biases."""
+
+    name: str
+    unbiased: bool = False
+    inflate_R: bool = False
+    fiducials: frozenset = frozenset()
+
+    @property
+    def estimates_bias(self) -> bool:
+        return bool(self.fiducials)
+
+
+def parse_mode(name: str) -> Mode:
+    """Mode from its name; raises ValueError naming the allowed names."""
+    name = name.strip()
+    if name == "no_bias":
+        return Mode(name, unbiased=True)
+    if name == "ignore":
+        return Mode(name)
+    if name == "bias_comp":
+        return Mode(name, inflate_R=True)
+    parts = name.split("+")
+    bad = [p for p in parts if p not in FIDUCIAL_SOURCES]
+    if bad or len(set(parts)) != len(parts):
+        allowed = ", ".join(REFERENCE_MODES + FIDUCIAL_SOURCES)
+        raise ValueError(f"mode {name!r}: unknown; allowed: {allowed}, or a '+' union of "
+                         f"{', '.join(FIDUCIAL_SOURCES)}")
+    canon = "+".join(p for p in FIDUCIAL_SOURCES if p in parts)
+    return Mode(canon, fiducials=frozenset(parts))
+
+
+@dataclass(frozen=True)
+class EstimationResult:
+    """Arrays from one engine run. K dwells, L modes, R runs, T targets, S sensors.
+
+    Attributes
+    ----------
+    modes : tuple of L Mode
+    track_en : (K, L, R, T, 2) track position estimate (region frame, m) after each dwell
+    track_ven : (K, L, R, T, 2) velocity estimate (m/s; zero for static tracks)
+    track_P_en : (K, L, Rc, T, 2, 2) horizontal covariance for the first Rc runs
+    track_valid : (K, L, R, T) bool: the track exists (started from a report)
+    manoeuvre_prob : (K, L, Rc, T) IMM probability of the manoeuvre model (NaN for static)
+    bias_est : (K, L, R, S, 5) latest bias estimate of every sensor
+    bias_sigma : (K, L, R, S, 5) its standard deviations
+    bias_P : (K, L, Rc, S, 5, 5) full covariance for the first Rc runs
+    bias_nees : (K, L, R) NEES of the dwell sensor's posterior (NaN: no estimation / no fiducial)
+    n_fiducials : (K, L, R) fiducials used in the dwell's bias update
+    seconds : dict of timings
+    """
+
+    modes: tuple
+    track_en: np.ndarray
+    track_ven: np.ndarray
+    track_P_en: np.ndarray
+    track_valid: np.ndarray
+    manoeuvre_prob: np.ndarray
+    bias_est: np.ndarray
+    bias_sigma: np.ndarray
+    bias_P: np.ndarray
+    bias_nees: np.ndarray
+    n_fiducials: np.ndarray
+    seconds: dict
+
+
+def _fiducial_masks(modes, world: World, static_used: int):
+    """Per lane and target: use as fiducial, and at its surveyed location. (L, T) bool each."""
+    T = world.n_targets
+    is_used_static = np.zeros(T, bool)
+    is_used_static[world.static_index[:static_used]] = True
+    mover = ~world.is_static
+    fid = np.zeros((len(modes), T), bool)
+    surveyed = np.zeros((len(modes), T), bool)
+    for i, m in enumerate(modes):  # a few modes, set up once
+        if "surveyed" in m.fiducials:
+            fid[i] |= is_used_static
+            surveyed[i] |= is_used_static
+        if "non_surveyed" in m.fiducials:
+            fid[i] |= is_used_static
+        if "tracks" in m.fiducials:
+            fid[i] |= mover
+    return fid, surveyed
+
+
+def road_table(world: World) -> RoadTable:
+    """The road table of a world's moving targets (cached on the world object)."""
+    tab = world.__dict__.get("_road_table")
+    if tab is None:
+        tab = tabulate_roads(world.paths, world.frame)
+        object.__setattr__(world, "_road_table", tab)
+    return tab
+
+
+def _predict_road(table, road, x, Xs, Rs, Vs, bias):
+    """Predicted measurement and gradient of road tracks.
+
+    x : (..., 2) [s, s_dot]; road : int array broadcasting to x[..., 0]; bias (..., 5).
+    Returns z (..., 3), H (..., 3, 2), dz_db (..., 3, 5), en (..., 2), tangent (..., 2), dX (..., 3).
+    """
+    X, dX, d2X, en, tan = table.evaluate(road, x[..., 0])
+    V = dX * x[..., 1, None]
+    z, dd, dv, db = measure(X, V, Xs, Rs, Vs, bias, jacobian=True)
+    RdX = np.einsum("ij,...j->...i", Rs, dX)
+    Rd2X = np.einsum("ij,...j->...i", Rs, d2X)
+    h_s = np.einsum("...ij,...j->...i", dd, RdX) + np.einsum("...ij,...j->...i", dv, Rd2X) * x[..., 1, None]
+    h_v = np.einsum("...ij,...j->...i", dv, RdX)
+    return z, np.stack([h_s, h_v], axis=-1), db, en, tan, RdX
+
+
+def _predict_static(frame, en, Xs, Rs, Vs, bias):
+    """Predicted measurement and gradient of static tracks at en (..., 2): z, H (..., 3, 2), dz_db."""
+    X, _, J = frame.ground(en, jacobian=True)
+    z, dd, _, db = measure(X, np.zeros_like(X), Xs, Rs, Vs, bias, jacobian=True)
+    return z, dd @ (Rs @ J), db
+
+
+def _inflate(Rk, dz_db, sigma_b, lanes):
+    """bias_comp: R + diag(H_b Sigma_b H_b') on range and azimuth, Sigma_b stationary."""
+    extra = np.einsum("...ij,j->...i", dz_db[..., :2, :] ** 2, sigma_b**2)
+    extra = np.where(lanes.reshape(-1, *([1] * (extra.ndim - 1))), extra, 0.0)
+    Rk = Rk.copy()
+    Rk[..., 0, 0] += extra[..., 0]
+    Rk[..., 1, 1] += extra[..., 1]
+    return Rk
+
+
+def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: int = 1,
+               progress=None, association: str = "oracle") -> EstimationResult:
+    """Run every mode over every Monte-Carlo run; see the module docstring.
+
+    progress : callable(done_dwells, total_dwells) or None, called every 25 dwells.
+    """
+    if association != "oracle":
+        raise ValueError(f"association {association!r}: only 'oracle' is available")
+    t_start = time.perf_counter()
+    modes = tuple(modes)
+    K, R, T, S = world.dwell_t_s.size, meas.n_runs, world.n_targets, world.n_sensors
+    L, Mo = len(modes), 2
+    Rc = min(covariance_runs, R)
+    frame = world.frame
+    table = road_table(world)
+    si, mi = world.static_index, world.mover_index
+    Ts, Tm = si.size, mi.size
+    road = np.arange(Tm)[:, None]  # (Tm, 1): road of each mover track, broadcast over models
+    trk = scn.tracker
+    Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
+    q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
+    sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
+    R_meas = np.diag(sig_noise**2)
+    R2 = R_meas[:2, :2]
+    sigma_b, tau_b = bias_sigmas(scn.bias)
+    tau_b = np.maximum(tau_b, 1e-9)
+
+    unbiased = np.array([m.unbiased for m in modes])
+    inflate = np.array([m.inflate_R for m in modes])
+    est_lane = np.array([m.estimates_bias for m in modes])
+    est_idx = np.flatnonzero(est_lane)
+    Le = est_idx.size
+    fid, surveyed = _fiducial_masks(modes, world, scn.fiducials.static_movers_used)
+    fid_e = fid[est_idx][:, None, :]                   # (Le, 1, T)
+    surv_s = surveyed[est_idx][:, None, :][..., si]    # (Le, 1, Ts)
+    P_survey = np.eye(2) * scn.fiducials.survey_sigma_m**2
+    Xsv, _, Jsv = frame.ground(meas.survey_en_m[:, si], jacobian=True)  # (R, Ts, ...) fixed points
+
+    # track states
+    xs = np.zeros((L, R, Ts, 2)); Ps = np.tile(np.eye(2), (L, R, Ts, 1, 1))
+    xr = np.zeros((L, R, Tm, Mo, 2)); Pr = np.tile(np.eye(2), (L, R, Tm, Mo, 1, 1))
+    mu = np.broadcast_to(np.array([0.5, 0.5]), (L, R, Tm, Mo)).copy()
+    valid = np.zeros((L, R, T), bool)
+    xb = np.zeros((L, R, S, N_BIAS))
+    Pb = np.broadcast_to(np.diag(sigma_b**2), (L, R, S, N_BIAS, N_BIAS)).copy()
+    tb_last = np.full(S, world.dwell_t_s[0])
+    report_target = np.arange(T)
+
+    out_en = np.empty((K, L, R, T, 2)); out_ven = np.zeros((K, L, R, T, 2))
+    out_Pen = np.empty((K, L, Rc, T, 2, 2)); out_valid = np.empty((K, L, R, T), bool)
+    out_mu = np.full((K, L, Rc, T), np.nan)
+    out_b = np.empty((K, L, R, S, N_BIAS)); out_bs = np.empty((K, L, R, S, N_BIAS))
+    out_bP = np.empty((K, L, Rc, S, N_BIAS, N_BIAS))
+    out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int)
+
+    t_prev = world.dwell_t_s[0]
+    for k in range(K):  # the hot loop: over dwells only
+        s = int(world.dwell_sensor[k])
+        t = float(world.dwell_t_s[k])
+        Xs, Vs, Rs = world.sensor_ecef[k], world.sensor_vel_ecef[k], world.sensor_R_enu_ecef[k]
+
+        # -- time update: road tracks (IMM interaction + nearly-constant speed); static stay
+        x0, P0, c = imm_mix(xr, Pr, mu, Pi)
+        xr, Pr = cv_predict(x0, P0, t - t_prev, q)
+        t_prev = t
+        # -- bias time update of this sensor (OU, exact)
+        xb_s, Pb_s = bias_predict(xb[:, :, s], Pb[:, :, s], t - tb_last[s], sigma_b, tau_b)
+        tb_last[s] = t
+        b_use = np.where(est_lane[:, None, None], xb_s, 0.0)  # (L, R, 5)
+
+        # -- measurement prediction with the predicted bias
+        zr, Hr, dbr, _, _, _ = _predict_road(table, road, xr, Xs, Rs, Vs, b_use[:, :, None, None, :])
+        zs, Hs, dbs = _predict_static(frame, xs, Xs, Rs, Vs, b_use[:, :, None, :])
+        Rr = np.broadcast_to(R_meas, zr.shape[:-1] + (3, 3))
+        Rs_ = np.broadcast_to(R_meas, zs.shape[:-1] + (3, 3))
+        if inflate.any():
+            Rr = _inflate(Rr, dbr, sigma_b, inflate)
+            Rs_ = _inflate(Rs_, dbs, sigma_b, inflate)
+
+        # -- association of the dwell's reports to tracks (oracle: by truth label)
+        z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
+        det = meas.detected[k]
+        assign = associate_oracle(np.broadcast_to(report_target, (L, R, T)), np.broadcast_to(det, (L, R, T)), T)
+        has = assign >= 0
+        z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
+        upd = has & valid
+
+        # -- EKF updates (Joseph form); IMM model probabilities of the road tracks
+        ys = wrap_innovation(z_trk[:, :, si], zs)
+        xs, Ps, _, _ = kalman.update(xs, Ps, ys, Hs, Rs_, mask=upd[..., si])
+        u_m = upd[..., mi]
+        yr = wrap_innovation(np.broadcast_to(z_trk[:, :, mi, None, :], zr.shape), zr)
+        xr, Pr, Sr, Sr_inv = kalman.update(xr, Pr, yr, Hr, Rr, mask=np.broadcast_to(u_m[..., None], mu.shape))
+        mu = imm_probabilities(c, kalman.gaussian_log_likelihood(yr, Sr, Sr_inv), u_m)
+
+        # -- start tracks from their first report: invert it, on the road for movers
+        new = has & ~valid
+        if new.any():
+            li, ri, ti = np.nonzero(new)
+            zn = z_trk[li, ri, ti]
+            en0 = ground_from_measurement(zn, b_use[li, ri], Xs, Rs, frame)
+            Pen0 = horizontal_covariance_from_measurement(zn, R_meas, Xs, Rs, frame)
+            st = world.is_static[ti]
+            if st.any():
+                j = np.searchsorted(si, ti[st])
+                xs[li[st], ri[st], j] = en0[st]
+                Ps[li[st], ri[st], j] = Pen0[st]
+            if (~st).any():
+                mv = ~st
+                j = np.searchsorted(mi, ti[mv])
+                s0 = table.project(j, en0[mv])
+                _, _, _, _, tan0 = table.evaluate(j, s0)
+                var_s = np.einsum("ni,nij,nj->n", tan0, Pen0[mv], tan0)
+                xi = np.stack([s0, np.zeros_like(s0)], axis=-1)
+                Pi0 = np.zeros((j.size, 2, 2))
+                Pi0[:, 0, 0] = var_s
+                Pi0[:, 1, 1] = trk.initial_speed_sigma_mps**2
+                xr[li[mv], ri[mv], j] = xi[:, None]
+                Pr[li[mv], ri[mv], j] = Pi0[:, None]
+                mu[li[mv], ri[mv], j] = 0.5
+            valid = valid | new
+
+        # -- combined estimates of the road tracks, mapped to the ground plane
+        xc, Pc = imm_combine(xr, Pr, mu)  # (L, R, Tm, 2), (L, R, Tm, 2, 2)
+        Xm, dXm, _, en_m, tan_m = table.evaluate(np.arange(Tm), xc[..., 0])
+        Pen_m = Pc[..., 0, 0, None, None] * tan_m[..., :, None] * tan_m[..., None, :]
+
+        # -- compound bias update of this sensor from the fiducial tracks
+        if Le:
+            use = fid_e & upd[est_idx]  # (Le, R, T): fiducial, reported and tracked
+            xb_p, Pb_p = xb_s[est_idx], Pb_s[est_idx]
+            bias_e = xb_p[:, :, None, :]
+            # static movers: surveyed location or their track
+            Xg, _, Jg = frame.ground(xs[est_idx], jacobian=True)
+            Xg = np.where(surv_s[..., None], Xsv[None], Xg)
+            Jg = np.where(surv_s[..., None, None], Jsv[None], Jg)
+            Pg = np.where(surv_s[..., None, None], P_survey, Ps[est_idx])
+            zg, dd_g, _, db_g = measure(Xg, np.zeros_like(Xg), Xs, Rs, Vs, bias_e, jacobian=True)
+            Hg = (dd_g @ (Rs @ Jg))[..., :2, :]
+            Sg = Hg @ Pg @ np.swapaxes(Hg, -1, -2) + R2
+            # movers: their road tracks, one-dimensional along the road
+            zm, dd_m, _, db_m = measure(Xm[est_idx], np.zeros_like(Xm[est_idx]), Xs, Rs, Vs, bias_e, jacobian=True)
+            hm = np.einsum("...ij,j...->...i", dd_m[..., :2, :], np.einsum("ij,...j->i...", Rs, dXm[est_idx]))
+            Sm = Pc[est_idx][..., 0, 0, None, None] * hm[..., :, None] * hm[..., None, :] + R2
+            zf = np.concatenate([zg, zm], axis=2)[..., :2]
+            dbf = np.concatenate([db_g, db_m], axis=2)[..., :2, :]
+            Sf = np.concatenate([Sg, Sm], axis=2)
+            order = np.concatenate([si, mi])
+            yf = wrap_innovation(z_trk[est_idx][:, :, order, :2], zf)
+            xb_n, Pb_n, _, nused = compound_update(xb_p, Pb_p, yf, dbf, Sf, use[..., order])
+            xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
+            xb_s[est_idx], Pb_s[est_idx] = xb_n, Pb_n
+            e = meas.bias_true[k, :, s][None] - xb_n
+            out_nees[k, est_idx] = np.where(nused > 0, kalman.nees(np.zeros_like(e), e, Pb_n), np.nan)
+            out_nf[k, est_idx] = nused
+        xb[:, :, s], Pb[:, :, s] = xb_s, Pb_s
+
+        out_en[k][:, :, si] = xs
+        out_en[k][:, :, mi] = en_m
+        out_ven[k][:, :, mi] = tan_m * xc[..., 1, None]
+        out_Pen[k][:, :, si] = Ps[:, :Rc]
+        out_Pen[k][:, :, mi] = Pen_m[:, :Rc]
+        out_valid[k] = valid
+        out_mu[k][:, :, mi] = mu[:, :Rc, :, 1]
+        out_b[k] = xb
+        out_bs[k] = np.sqrt(np.diagonal(Pb, axis1=-2, axis2=-1))
+        out_bP[k] = Pb[:, :Rc]
+        if progress is not None and (k % 25 == 24 or k == K - 1):
+            progress(k + 1, K)
+
+    return EstimationResult(
+        modes=modes, track_en=out_en, track_ven=out_ven, track_P_en=out_Pen, track_valid=out_valid,
+        manoeuvre_prob=out_mu, bias_est=out_b, bias_sigma=out_bs, bias_P=out_bP,
+        bias_nees=out_nees, n_fiducials=out_nf,
+        seconds={"engine": time.perf_counter() - t_start},
+    )

@@ -1,0 +1,208 @@
+"""GMTI measurement model with sensor biases (paper Sec. 2, Eq. 4-7) and its Jacobians.
+
+Frames
+------
+* Ground positions are tracked in the *region frame*: the ENU tangent plane at the
+  surveillance-region centre, horizontal coordinates ``(e, n)`` in metres. A ground point
+  ``(e, n)`` stands for the geodetic point below the tangent-plane point, lifted to the
+  terrain height (DTED referenced to the geoid, paper Sec. 2); see :class:`GroundFrame`.
+* Each sensor measures in its own ENU frame at its *reported* location. The true platform is
+  offset from the reported one by the platform bias ``(x_b, y_b, z_b)`` in that frame.
+
+Measurement (paper Eq. 6-7, azimuth counter-clockwise from east as Eq. 5 and 7)::
+
+    d      = R_enu_ecef(sensor) (X_t - X_s_reported)         target in sensor ENU
+    rel    = d - (x_b, y_b, z_b)                              from the true platform
+    r      = |rel| + r_b (+ dr)
+    theta  = atan2(rel_y, rel_x) + theta_b (+ dtheta)
+    rdot   = rel . (V_t - V_s) / |rel|      (+ drdot; unbiased, paper Sec. 2)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import geodesy
+from .terrain import ElevationGrid
+
+
+@dataclass(frozen=True)
+class GroundFrame:
+    """Maps region-frame horizontal coordinates to points on the terrain.
+
+    Attributes
+    ----------
+    origin_lla : ndarray (3,)
+        Region centre [lat_rad, lon_rad, 0] (tangent plane at the ellipsoid).
+    terrain : ElevationGrid
+        Heights of the ground (ellipsoid height = orthometric + geoid undulation).
+    """
+
+    origin_lla: np.ndarray
+    terrain: ElevationGrid
+
+    @property
+    def origin_ecef(self) -> np.ndarray:
+        return geodesy.lla2ecef(self.origin_lla)
+
+    @property
+    def R_enu_ecef(self) -> np.ndarray:
+        return geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1])
+
+    def ground_lla(self, en):
+        """en (..., 2) -> lla (..., 3) of the terrain point (alt = ellipsoid height)."""
+        return self.ground(en)[1]
+
+    def ground(self, en, jacobian=False):
+        """Ground point of region-frame horizontal coordinates.
+
+        Parameters
+        ----------
+        en : (..., 2) east, north (m) in the region frame.
+        jacobian : bool
+            Also return ``J = dX/d(e, n)``, (..., 3, 2), in ECEF.
+
+        Returns
+        -------
+        X : (..., 3) ECEF (m); lla : (..., 3); [J : (..., 3, 2)]
+
+        Notes
+        -----
+        With p the tangent-plane point, (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon),
+        X = lla2ecef(lat, lon, h). The exact derivative uses
+        d lat = n_hat . dp / (M + h0), d lon = e_hat . dp / ((N + h0) cos lat),
+        dX/d lat = (M + h) n_hat + dh/dlat u_hat, dX/d lon = (N + h) cos(lat) e_hat + dh/dlon u_hat.
+        """
+        en = np.asarray(en, dtype=float)
+        R0 = self.R_enu_ecef  # rows E, N, U of the region frame
+        p = self.origin_ecef + en[..., 0, None] * R0[0] + en[..., 1, None] * R0[1]
+        lla_p = geodesy.ecef2lla(p)
+        lat, lon, h0 = lla_p[..., 0], lla_p[..., 1], lla_p[..., 2]
+        h, dh_dlat, dh_dlon = self.terrain.height_and_gradient(lat, lon)
+        lla = np.stack([lat, lon, h], axis=-1)
+        X = geodesy.lla2ecef(lla)
+        if not jacobian:
+            return X, lla
+        Rl = geodesy.R_enu_ecef(lat, lon)  # (..., 3, 3) rows e_hat, n_hat, u_hat
+        e_hat, n_hat, u_hat = Rl[..., 0, :], Rl[..., 1, :], Rl[..., 2, :]
+        M = geodesy.meridian_radius_m(lat)
+        N = geodesy.prime_vertical_radius_m(lat)
+        coslat = np.cos(lat)
+        # d(lat, lon)/d(e, n): project the region axes E0, N0 on the local axes.
+        dlat_den = (n_hat @ R0[:2].T) / (M + h0)[..., None]  # (..., 2)
+        dlon_den = (e_hat @ R0[:2].T) / ((N + h0) * coslat)[..., None]
+        dX_dlat = (M + h)[..., None] * n_hat + dh_dlat[..., None] * u_hat
+        dX_dlon = ((N + h) * coslat)[..., None] * e_hat + dh_dlon[..., None] * u_hat
+        J = dX_dlat[..., :, None] * dlat_den[..., None, :] + dX_dlon[..., :, None] * dlon_den[..., None, :]
+        return X, lla, J
+
+
+def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
+    """Predicted (or simulated, without noise) range, azimuth and range-rate.
+
+    Parameters
+    ----------
+    X_t, V_t : (..., 3) target position and velocity, ECEF (m, m/s).
+    X_s, V_s : (..., 3) sensor reported position and its velocity, ECEF.
+    R_s : (..., 3, 3) R_enu_ecef at the sensor's reported location.
+    bias : (..., 5) (x_b, y_b, z_b) in sensor ENU (m), r_b (m), theta_b (rad).
+    jacobian : bool
+        Also return derivatives with respect to the target position and velocity in the
+        sensor ENU frame and with respect to the bias.
+
+    Returns
+    -------
+    z : (..., 3) [range_m, azimuth_rad (wrapped to [-pi, pi)), range_rate_mps]
+    If jacobian: (z, dz_dd (..., 3, 3), dz_dv (..., 3, 3), dz_db (..., 3, 5)) where d is the
+    target position and v the target velocity, both in sensor ENU.
+    """
+    d = np.einsum("...ij,...j->...i", R_s, X_t - X_s)
+    w = np.einsum("...ij,...j->...i", R_s, V_t - V_s)
+    rel = d - bias[..., :3]
+    rho2_h = rel[..., 0] ** 2 + rel[..., 1] ** 2
+    rho = np.sqrt(rho2_h + rel[..., 2] ** 2)
+    u = rel / rho[..., None]
+    rng_m = rho + bias[..., 3]
+    az = np.arctan2(rel[..., 1], rel[..., 0]) + bias[..., 4]
+    az = (az + np.pi) % (2.0 * np.pi) - np.pi
+    rdot = np.einsum("...i,...i->...", u, w)
+    z = np.stack([rng_m, az, rdot], axis=-1)
+    if not jacobian:
+        return z
+    zeros = np.zeros_like(rho)
+    dr_dd = u
+    daz_dd = np.stack([-rel[..., 1] / rho2_h, rel[..., 0] / rho2_h, zeros], axis=-1)
+    drdot_dd = (w - rdot[..., None] * u) / rho[..., None]
+    dz_dd = np.stack([dr_dd, daz_dd, drdot_dd], axis=-2)
+    dz_dv = np.stack([np.zeros_like(u), np.zeros_like(u), u], axis=-2)
+    ones = np.ones_like(rho)
+    dz_db = np.stack(
+        [
+            np.concatenate([-dr_dd, ones[..., None], zeros[..., None]], axis=-1),
+            np.concatenate([-daz_dd, zeros[..., None], ones[..., None]], axis=-1),
+            np.concatenate([-drdot_dd, zeros[..., None], zeros[..., None]], axis=-1),
+        ],
+        axis=-2,
+    )
+    return z, dz_dd, dz_dv, dz_db
+
+
+def wrap_innovation(z, z_pred):
+    """Innovation z - z_pred with the azimuth (component 1) wrapped to [-pi, pi)."""
+    y = z - z_pred
+    y[..., 1] = (y[..., 1] + np.pi) % (2.0 * np.pi) - np.pi
+    return y
+
+
+def target_jacobian(dz_dd, dz_dv, R_s, J):
+    """Chain rule to the target state (e, n, v_e, v_n) in the region frame.
+
+    dz_dd, dz_dv : (..., m, 3) derivatives w.r.t. position / velocity in sensor ENU.
+    R_s : (..., 3, 3) sensor R_enu_ecef; J : (..., 3, 2) dX/d(e, n) in ECEF.
+    Returns H : (..., m, 4). The velocity map V = J v_en is used for both rows; the term
+    (dJ/d(e,n)) v_en in the range-rate row is of order |v|/R_earth and is left out.
+    """
+    RJ = R_s @ J  # (..., 3, 2)
+    return np.concatenate([dz_dd @ RJ, dz_dv @ RJ], axis=-1)
+
+
+def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: int = 4):
+    """Invert range and azimuth to a ground point (region-frame e, n), bias-corrected.
+
+    Used to start a track from its first report. The slant geometry is solved with the
+    terrain height: starting from the sensor's horizontal plane, each iteration lifts the
+    point to the ground and recomputes the depression angle.
+
+    z : (..., >=2) [range_m, azimuth_rad, ...]; bias : (..., 5); X_s : (..., 3); R_s : (..., 3, 3).
+    Returns en : (..., 2).
+    """
+    rho = z[..., 0] - bias[..., 3]
+    th = z[..., 1] - bias[..., 4]
+    R0 = frame.R_enu_ecef
+    X0 = frame.origin_ecef
+    dz = np.zeros_like(rho)
+    for _ in range(iterations):  # fixed-point iteration on the height; converges in ~3
+        rh = np.sqrt(np.maximum(rho**2 - dz**2, 0.0))
+        d = np.stack([rh * np.cos(th), rh * np.sin(th), dz], axis=-1) + bias[..., :3]
+        X = X_s + np.einsum("...ji,...j->...i", R_s, d)
+        en = np.einsum("ij,...j->...i", R0[:2], X - X0)
+        Xg, _ = frame.ground(en)
+        dz = np.einsum("...ij,...j->...i", R_s, Xg - X_s)[..., 2] - bias[..., 2]
+    return en
+
+
+def horizontal_covariance_from_measurement(z, R_meas, X_s, R_s, frame: GroundFrame):
+    """Region-frame horizontal covariance (..., 2, 2) of a point located by one report.
+
+    First-order map of range and azimuth errors: range along the line of sight, azimuth
+    across it scaled by the horizontal range.
+    """
+    th = z[..., 1]
+    r = z[..., 0]
+    A = np.einsum("ij,...kj->...ik", frame.R_enu_ecef[:2], R_s)  # sensor ENU -> region (2,3)
+    los = np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+    crs = np.stack([-np.sin(th), np.cos(th), np.zeros_like(th)], axis=-1)
+    G = np.stack([np.einsum("...ij,...j->...i", A, los),
+                  np.einsum("...ij,...j->...i", A, crs) * r[..., None]], axis=-1)  # (..., 2, 2)
+    return G @ R_meas[..., :2, :2] @ np.swapaxes(G, -1, -2)

@@ -1,0 +1,99 @@
+"""Road network known to the tracker, tabulated for road-constrained tracking.
+
+A road-constrained track has the state ``(s, s_dot)``: arc length along its road (m) and speed
+along it (m/s). The road geometry gives the ground point ``X(s)`` (ECEF, terrain included) and
+its derivatives, so a track follows bends exactly and only speed changes are manoeuvres.
+
+Each road is tabulated once every ``ds_m`` metres (default 2 m) with ``X``, ``dX/ds`` and
+``d2X/ds2`` in ECEF and ``(e, n)`` and the unit tangent in the region frame; between samples
+the table is interpolated linearly. With bends of radius >= 50 m and 90 m terrain posts the
+interpolation error is below 1 cm (chord error ds^2 / (8 radius)); see tests/test_roads.py.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .measurement import GroundFrame
+from .targets import RoadPath
+
+
+@dataclass(frozen=True)
+class RoadTable:
+    """Tabulated roads, concatenated. N samples in all, W roads.
+
+    Attributes
+    ----------
+    ds_m : sample spacing
+    offset : (W,) index of each road's first sample; count : (W,) samples per road
+    length_m : (W,)
+    X : (N, 3) ECEF ground point; dX : (N, 3) dX/ds; d2X : (N, 3) d2X/ds2
+    en : (N, 2) region-frame point; tangent_en : (N, 2) unit tangent in the region frame
+    """
+
+    ds_m: float
+    offset: np.ndarray
+    count: np.ndarray
+    length_m: np.ndarray
+    X: np.ndarray
+    dX: np.ndarray
+    d2X: np.ndarray
+    en: np.ndarray
+    tangent_en: np.ndarray
+
+    def _index(self, road, s):
+        s = np.clip(s, 0.0, self.length_m[road])
+        u = s / self.ds_m
+        i = np.minimum(np.floor(u).astype(np.int64), self.count[road] - 2)
+        f = u - i
+        return self.offset[road] + i, f[..., None]
+
+    def evaluate(self, road, s):
+        """Ground point and derivatives at arc lengths s (clipped to the road).
+
+        road : (...) int road index; s : (...) arc length (m), broadcast together.
+        Returns X (..., 3), dX (..., 3), d2X (..., 3), en (..., 2), tangent_en (..., 2).
+        """
+        g, f = self._index(road, s)
+        lerp = lambda a: a[g] + f * (a[g + 1] - a[g])  # noqa: E731
+        return lerp(self.X), lerp(self.dX), lerp(self.d2X), lerp(self.en), lerp(self.tangent_en)
+
+    def en_at(self, road, s):
+        g, f = self._index(road, s)
+        return self.en[g] + f * (self.en[g + 1] - self.en[g])
+
+    def project(self, road, en):
+        """Arc length of the road sample nearest to each point. road (M,), en (M, 2) -> (M,)."""
+        out = np.empty(road.shape[0])
+        for w in np.unique(road):  # loop over the few distinct roads of the new tracks
+            sel = road == w
+            pts = self.en[self.offset[w]:self.offset[w] + self.count[w]]
+            d2 = ((en[sel, None, :] - pts[None]) ** 2).sum(-1)
+            out[sel] = np.argmin(d2, axis=1) * self.ds_m
+        return out
+
+
+def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float = 2.0) -> RoadTable:
+    """Tabulate road paths on the terrain of a ground frame."""
+    counts, offsets, lengths, s_all, road_all = [], [], [], [], []
+    off = 0
+    for w, p in enumerate(paths):  # a handful of roads, once per scenario
+        n = int(np.ceil(p.length_m / ds_m)) + 2
+        s = np.arange(n) * ds_m
+        counts.append(n); offsets.append(off); lengths.append(p.length_m)
+        s_all.append(s); road_all.append(np.full(n, w))
+        off += n
+    s_all = np.concatenate(s_all) if s_all else np.zeros(0)
+    en = np.zeros((s_all.size, 2))
+    tangent = np.zeros((s_all.size, 2))
+    for w, p in enumerate(paths):
+        sl = slice(offsets[w], offsets[w] + counts[w])
+        en[sl], tangent[sl] = p.geometry(np.minimum(s_all[sl], p.length_m), extend=s_all[sl] - p.length_m)
+    X, _, J = frame.ground(en, jacobian=True)
+    dX = np.einsum("nij,nj->ni", J, tangent)
+    d2X = np.zeros_like(dX)
+    for w in range(len(paths)):
+        sl = slice(offsets[w], offsets[w] + counts[w])
+        d2X[sl] = np.gradient(dX[sl], ds_m, axis=0)
+    return RoadTable(ds_m, np.array(offsets), np.array(counts), np.array(lengths, float), X, dX, d2X, en, tangent)

@@ -1,0 +1,213 @@
+"""Simulation: the world built from a scenario, and Monte-Carlo GMTI measurements.
+
+The world (terrain, orbits, roads, dwell schedule, truth at each dwell) is the same in every
+Monte-Carlo run, as EDS1's recorded vehicle tracks and sensor trajectories were; the biases,
+random errors, detections and survey errors differ per run. Runs are a leading array axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import geodesy
+from .bias_dynamics import N_BIAS, sample_ou_paths
+from .measurement import GroundFrame, measure
+from .platforms import Racetrack, dwell_schedule, sample_platform
+from .targets import RoadPath, build_road_path
+from .terrain import ElevationGrid, load_elevation_file, synthetic_terrain
+
+
+def bias_sigmas(bias) -> tuple[np.ndarray, np.ndarray]:
+    """Per-component (sigma, tau) arrays (5,) for (x_b, y_b, z_b, r_b, theta_b)."""
+    sigma = np.array([bias.platform_sigma_m] * 3 + [bias.range_sigma_m, bias.azimuth_sigma_rad])
+    tau = np.array([bias.platform_tau_s] * 3 + [bias.range_tau_s, bias.azimuth_tau_s])
+    return sigma, tau
+
+
+def build_terrain(scn) -> ElevationGrid:
+    """The scenario's elevation grid: synthetic and seeded, or read from a file."""
+    t, reg = scn.terrain, scn.region
+    if t.source == "file":
+        half_lat = t.extent_m / 2 / geodesy.meridian_radius_m(reg.center_lat_rad)
+        half_lon = t.extent_m / 2 / (geodesy.prime_vertical_radius_m(reg.center_lat_rad) * np.cos(reg.center_lat_rad))
+        bounds = (reg.center_lat_rad - half_lat, reg.center_lat_rad + half_lat,
+                  reg.center_lon_rad - half_lon, reg.center_lon_rad + half_lon)
+        return load_elevation_file(t.path, geoid_undulation_m=reg.geoid_undulation_m, bounds_rad=bounds)
+    return synthetic_terrain(
+        reg.center_lat_rad, reg.center_lon_rad, t.extent_m, t.relief_m, t.base_height_m, t.hills,
+        np.random.default_rng(t.seed), post_spacing_arcsec=np.degrees(t.post_spacing_rad) * 3600.0,
+        geoid_undulation_m=reg.geoid_undulation_m,
+    )
+
+
+@dataclass(frozen=True)
+class World:
+    """Everything deterministic about a scenario, sampled at the dwells.
+
+    K dwells, T targets (static movers first, then moving targets), S sensors.
+
+    Attributes
+    ----------
+    frame : GroundFrame
+    target_names : tuple of T str; is_static : (T,) bool
+    sensor_names : tuple of S str; orbits : tuple of S Racetrack
+    paths : tuple of RoadPath (one per moving target)
+    dwell_t_s : (K,); dwell_sensor : (K,) int
+    sensor_ecef, sensor_vel_ecef : (K, 3) reported platform position / velocity at each dwell
+    sensor_lla : (K, 3); sensor_R_enu_ecef : (K, 3, 3)
+    truth_en_m, truth_ven_mps : (K, T, 2) region-frame truth position / velocity
+    truth_ecef, truth_vel_ecef : (K, T, 3); truth_lla : (K, T, 3)
+    """
+
+    frame: GroundFrame
+    target_names: tuple
+    is_static: np.ndarray
+    sensor_names: tuple
+    orbits: tuple
+    paths: tuple
+    dwell_t_s: np.ndarray
+    dwell_sensor: np.ndarray
+    sensor_ecef: np.ndarray
+    sensor_vel_ecef: np.ndarray
+    sensor_lla: np.ndarray
+    sensor_R_enu_ecef: np.ndarray
+    truth_en_m: np.ndarray
+    truth_ven_mps: np.ndarray
+    truth_ecef: np.ndarray
+    truth_vel_ecef: np.ndarray
+    truth_lla: np.ndarray
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.target_names)
+
+    @property
+    def n_sensors(self) -> int:
+        return len(self.sensor_names)
+
+    @property
+    def mover_index(self) -> np.ndarray:
+        return np.flatnonzero(~self.is_static)
+
+    @property
+    def static_index(self) -> np.ndarray:
+        return np.flatnonzero(self.is_static)
+
+
+def orbit_of(sensor) -> Racetrack:
+    return Racetrack(
+        bearing_rad=sensor.bearing_rad, standoff_m=sensor.standoff_m, altitude_m=sensor.altitude_m,
+        speed_mps=sensor.speed_mps, leg_length_m=sensor.leg_length_m,
+        turn_radius_m=sensor.turn_radius_m, clockwise=sensor.direction == "clockwise",
+        mid_leg_time_s=sensor.mid_leg_time_s,
+    )
+
+
+def path_of(target) -> RoadPath:
+    legs = [(leg.length_m, leg.speed_mps, leg.turn_rad) for leg in target.legs]
+    return build_road_path((target.start_east_m, target.start_north_m), target.heading_rad, legs,
+                           target.turn_radius_m, target.accel_mps2, t0_s=0.0)
+
+
+def build_world(scn, terrain: ElevationGrid | None = None) -> World:
+    """Lay out the scenario: terrain, orbits, roads, dwells, truth at every dwell."""
+    origin = np.array([scn.region.center_lat_rad, scn.region.center_lon_rad, 0.0])
+    frame = GroundFrame(origin, terrain if terrain is not None else build_terrain(scn))
+    orbits = tuple(orbit_of(s) for s in scn.sensors)
+    t0, t1 = scn.time.track_start_s, scn.time.end_s
+    times, sensors = [], []
+    for i, (s, orb) in enumerate(zip(scn.sensors, orbits)):  # loop over a few sensors
+        t = dwell_schedule(s.first_dwell_s, s.revisit_s, t0, t1, lambda tt, o=orb: o.horizontal(tt)[1])
+        times.append(t)
+        sensors.append(np.full(t.size, i))
+    times = np.concatenate(times)
+    sensors = np.concatenate(sensors)
+    order = np.lexsort((sensors, times))
+    dwell_t, dwell_s = times[order], sensors[order]
+    K = dwell_t.size
+    if K == 0:
+        raise ValueError("the scenario has no dwells: every sensor is in a turn or the time window is empty")
+    X_s = np.empty((K, 3)); V_s = np.empty((K, 3)); lla_s = np.empty((K, 3)); R_s = np.empty((K, 3, 3))
+    for i, orb in enumerate(orbits):
+        sel = dwell_s == i
+        pt = sample_platform(orb, origin, dwell_t[sel])
+        X_s[sel], V_s[sel], lla_s[sel], R_s[sel] = pt.ecef, pt.vel_ecef, pt.lla, pt.R_enu_ecef
+
+    paths = tuple(path_of(t) for t in scn.targets)
+    n_static, n_mov = len(scn.static_movers), len(scn.targets)
+    en = np.zeros((K, n_static + n_mov, 2))
+    ven = np.zeros_like(en)
+    en[:, :n_static] = np.array([[m.east_m, m.north_m] for m in scn.static_movers]).reshape(-1, 2)
+    for j, p in enumerate(paths):  # loop over the scenario's road definitions, once
+        en[:, n_static + j], ven[:, n_static + j] = p.sample(dwell_t)
+    X_t, lla_t, J = frame.ground(en, jacobian=True)
+    V_t = np.einsum("...ij,...j->...i", J, ven)
+    inside = frame.terrain.contains(lla_t[..., 0], lla_t[..., 1])
+    names = tuple(m.name for m in scn.static_movers) + tuple(t.name for t in scn.targets)
+    if not inside.all():
+        j = int(np.argwhere(~inside)[0][1])
+        raise ValueError(f"{names[j]} leaves the terrain grid (terrain.extent_km) during the run; "
+                         "enlarge terrain.extent_km or move the target")
+    return World(
+        frame=frame, target_names=names,
+        is_static=np.array([True] * n_static + [False] * n_mov),
+        sensor_names=tuple(s.name for s in scn.sensors), orbits=orbits, paths=paths,
+        dwell_t_s=dwell_t, dwell_sensor=dwell_s, sensor_ecef=X_s, sensor_vel_ecef=V_s,
+        sensor_lla=lla_s, sensor_R_enu_ecef=R_s, truth_en_m=en, truth_ven_mps=ven,
+        truth_ecef=X_t, truth_vel_ecef=V_t, truth_lla=lla_t,
+    )
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Monte-Carlo measurements at every dwell (R runs).
+
+    Attributes
+    ----------
+    z_biased, z_unbiased : (K, R, T, 3) [range_m, azimuth_rad, range_rate_mps]; the same
+        random errors in both, so ``no_bias`` is "the same scenario measured without biases".
+    detected : (K, R, T) bool: Pd draw and, for movers, radial speed above the MDV.
+    bias_true : (K, R, S, 5) true bias of every sensor at every dwell time.
+    survey_en_m : (R, T, 2) surveyed locations (truth + survey error; movers' rows unused).
+    """
+
+    z_biased: np.ndarray
+    z_unbiased: np.ndarray
+    detected: np.ndarray
+    bias_true: np.ndarray
+    survey_en_m: np.ndarray
+
+    @property
+    def n_runs(self) -> int:
+        return self.z_biased.shape[1]
+
+
+def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurements:
+    """Draw biases, random errors, detections and survey errors for ``runs`` runs."""
+    K, T, S = world.dwell_t_s.size, world.n_targets, world.n_sensors
+    sigma_b, tau_b = bias_sigmas(scn.bias)
+    b_all = sample_ou_paths(world.dwell_t_s, np.maximum(tau_b, 1e-9), sigma_b, rng, (runs, S))
+    b_dwell = b_all[np.arange(K), :, world.dwell_sensor]  # (K, R, 5) bias of the dwell's sensor
+    sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
+    noise = rng.standard_normal((K, runs, T, 3)) * sig
+    Xs = world.sensor_ecef[:, None, None]
+    Vs = world.sensor_vel_ecef[:, None, None]
+    Rs = world.sensor_R_enu_ecef[:, None, None]
+    Xt = world.truth_ecef[:, None]
+    Vt = world.truth_vel_ecef[:, None]
+    z_b = measure(Xt, Vt, Xs, Rs, Vs, b_dwell[:, :, None, :])
+    zero = np.zeros((1, 1, 1, N_BIAS))
+    z_0 = measure(Xt, Vt, Xs, Rs, Vs, zero)
+    z_b = z_b + noise
+    z_0 = z_0 + noise
+    for z in (z_b, z_0):
+        z[..., 1] = (z[..., 1] + np.pi) % (2 * np.pi) - np.pi
+    # GMTI sees a mover only when its radial ground speed exceeds the MDV.
+    los = world.truth_ecef - world.sensor_ecef[:, None]
+    los /= np.linalg.norm(los, axis=-1, keepdims=True)
+    radial = np.abs(np.einsum("kti,kti->kt", los, world.truth_vel_ecef))
+    visible = world.is_static[None, :] | (radial > scn.detection.mdv_mps)
+    detected = visible[:, None, :] & (rng.random((K, runs, T)) < scn.detection.probability)
+    survey = world.truth_en_m[0][None] + rng.standard_normal((runs, T, 2)) * scn.fiducials.survey_sigma_m
+    return Measurements(z_b, z_0, detected, b_all, survey)

@@ -1,0 +1,74 @@
+"""Target filters: IMM-EKF banks, vectorised over leading axes (mode, run, target, model).
+
+Two kinds of track (our choice, documented in the scenario file):
+
+* **road-constrained movers** (paper Sec. 4 names road-constrained tracks among the
+  well-located ones): state ``x = (s, s_dot)``, arc length along the track's known road and
+  speed along it (m, m/s); the road table (``core.roads``) gives the ground point, so bends
+  are followed exactly and the terrain height comes with it (paper Sec. 2, Fig. 3).
+  Motion: an interacting multiple model (IMM, Blom & Bar-Shalom 1988) of two nearly-constant-
+  speed models sharing the state, white-noise along-road acceleration with PSD ``q_quiet``
+  (cruising) and ``q_manoeuvre`` (speed changes), Markov switching matrix ``Pi`` applied once
+  per update.
+* **static movers**: state ``(e, n)`` in the region frame, static model (no process noise).
+
+The IMM functions below work for any state size.
+
+One IMM cycle (per dwell, for every filter at once)::
+
+    c_j      = sum_i Pi_ij mu_i                          predicted model probability
+    mu_i|j   = Pi_ij mu_i / c_j                          mixing weights
+    x0_j     = sum_i mu_i|j x_i ;  P0_j = sum_i mu_i|j (P_i + (x_i - x0_j)(x_i - x0_j)')
+    x_j, P_j = CV predict of (x0_j, P0_j) with q_j
+    EKF update of each model with its own predicted measurement (Joseph form)
+    mu_j     ∝ c_j N(y_j; 0, S_j)
+    x, P     = moment-matched combination (reported estimate)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kalman
+
+
+def imm_mix(x, P, mu, Pi):
+    """IMM interaction step.
+
+    x : (..., M, 4); P : (..., M, 4, 4); mu : (..., M); Pi : (M, M) rows sum to 1.
+    Returns x0 (..., M, 4), P0 (..., M, 4, 4), c (..., M).
+    """
+    c = mu @ Pi  # (..., M)
+    w = mu[..., :, None] * Pi / np.maximum(c[..., None, :], 1e-300)  # (..., i, j)
+    x0 = np.einsum("...ij,...ia->...ja", w, x)
+    dx = x[..., None, :, :] - x0[..., :, None, :]  # (..., j, i, 4)
+    spread = np.einsum("...ij,...jia,...jib->...jab", w, dx, dx)
+    P0 = np.einsum("...ij,...iab->...jab", w, P) + spread
+    return x0, P0, c
+
+
+def imm_combine(x, P, mu):
+    """Moment-matched mixture: x (..., M, n), P (..., M, n, n), mu (..., M) -> (..., n), (..., n, n)."""
+    xc = np.einsum("...m,...ma->...a", mu, x)
+    dx = x - xc[..., None, :]
+    Pc = np.einsum("...m,...mab->...ab", mu, P + dx[..., :, None] * dx[..., None, :])
+    return xc, Pc
+
+
+def imm_probabilities(c, loglik, mask):
+    """Posterior model probabilities mu_j ∝ c_j exp(loglik_j); unchanged (= c) where mask is False."""
+    ll = loglik - loglik.max(axis=-1, keepdims=True)
+    mu = c * np.exp(ll)
+    mu = mu / mu.sum(axis=-1, keepdims=True)
+    return np.where(mask[..., None], mu, c)
+
+
+def switching_matrix(p_quiet_to_manoeuvre, p_manoeuvre_to_quiet):
+    """2x2 Markov matrix Pi[i, j] = P(model j at k | model i at k-1); model 0 quiet, 1 manoeuvre."""
+    a, b = p_quiet_to_manoeuvre, p_manoeuvre_to_quiet
+    return np.array([[1 - a, a], [b, 1 - b]])
+
+
+def cv_predict(x, P, dt_s, q):
+    """CV predict of every model: x (..., 2a), P (..., 2a, 2a), q broadcastable to x[..., 0]."""
+    F, Q = kalman.cv_transition(dt_s, q, axes=x.shape[-1] // 2)
+    return kalman.predict(x, P, F, Q)

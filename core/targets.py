@@ -1,0 +1,121 @@
+"""Ground truth: static movers and moving targets on road-like paths.
+
+A path starts at a point with a heading (clockwise from north) and is a list of legs: drive
+``length_m`` straight at ``speed_mps``, then bend by ``turn_rad`` (positive = right) on an arc
+of ``turn_radius_m``. Speed changes between legs at a constant ``accel_mps2``, starting where
+the previous leg's straight part ends. At the end of its path a target stops (and GMTI, which
+needs motion, stops seeing it).
+
+Sampling is analytic and vectorised over time: arc length s(t) from the piecewise-constant
+acceleration profile, then position and heading from the piecewise straight/arc geometry.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RoadPath:
+    """Piecewise straight/arc path with a piecewise constant-acceleration speed profile.
+
+    Geometry pieces (P of them): ``geo_s0`` (P,) start arc length, ``geo_p0`` (P, 2) start
+    point, ``geo_psi0`` (P,) start heading (rad, counter-clockwise from east), ``geo_kappa`` (P,)
+    curvature (1/m, + = left). Speed pieces (Q): ``spd_t0`` (Q,), ``spd_s0``, ``spd_v0``,
+    ``spd_a`` (Q,): s(t) = s0 + v0 (t - t0) + a (t - t0)^2 / 2 on [t0, next t0).
+    """
+
+    geo_s0: np.ndarray
+    geo_p0: np.ndarray
+    geo_psi0: np.ndarray
+    geo_kappa: np.ndarray
+    length_m: float
+    spd_t0: np.ndarray
+    spd_s0: np.ndarray
+    spd_v0: np.ndarray
+    spd_a: np.ndarray
+
+    def geometry(self, s, extend=None):
+        """Point (..., 2) and unit tangent (..., 2) at arc lengths s in [0, length_m].
+
+        extend : optional (...) distance beyond the end to continue straight (for tables).
+        """
+        s = np.asarray(s, dtype=float)
+        g = np.clip(np.searchsorted(self.geo_s0, s, side="right") - 1, 0, self.geo_s0.size - 1)
+        ds = s - self.geo_s0[g]
+        k = self.geo_kappa[g]
+        psi0 = self.geo_psi0[g]
+        psi = psi0 + k * ds
+        straight = np.abs(k) < 1e-15
+        k_safe = np.where(straight, 1.0, k)
+        dx = np.where(straight, ds * np.cos(psi0), (np.sin(psi) - np.sin(psi0)) / k_safe)
+        dy = np.where(straight, ds * np.sin(psi0), -(np.cos(psi) - np.cos(psi0)) / k_safe)
+        tangent = np.stack([np.cos(psi), np.sin(psi)], axis=-1)
+        pos = self.geo_p0[g] + np.stack([dx, dy], axis=-1)
+        if extend is not None:
+            pos = pos + np.maximum(np.asarray(extend), 0.0)[..., None] * tangent
+        return pos, tangent
+
+    def sample(self, t_s):
+        """Position (..., 2) and velocity (..., 2) in the region frame at times t_s (s)."""
+        t = np.asarray(t_s, dtype=float)
+        q = np.clip(np.searchsorted(self.spd_t0, t, side="right") - 1, 0, self.spd_t0.size - 1)
+        tau = np.maximum(t - self.spd_t0[q], 0.0)
+        s = self.spd_s0[q] + self.spd_v0[q] * tau + 0.5 * self.spd_a[q] * tau**2
+        v = self.spd_v0[q] + self.spd_a[q] * tau
+        moving = s < self.length_m
+        s = np.minimum(s, self.length_m)
+        v = np.where(moving, np.maximum(v, 0.0), 0.0)
+        pos, tangent = self.geometry(s)
+        vel = v[..., None] * tangent
+        return pos, vel
+
+
+def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=0.0) -> RoadPath:
+    """Build a :class:`RoadPath`.
+
+    Parameters
+    ----------
+    start_m : (2,) start point (east, north) in the region frame.
+    heading_rad : start heading, clockwise from north.
+    legs : sequence of (length_m, speed_mps, turn_rad) with turn_rad positive to the right.
+    turn_radius_m, accel_mps2 : road bend radius and speed-change acceleration.
+    t0_s : time at which the target is at the start point, moving at the first leg's speed.
+    """
+    psi = np.pi / 2 - heading_rad  # counter-clockwise from east
+    p = np.asarray(start_m, dtype=float)
+    s = 0.0
+    g_s0, g_p0, g_psi0, g_k = [], [], [], []
+    leg_start_s = []  # arc length where each leg's straight part starts
+    straight_end_s = []
+    for length_m, _, turn_rad in legs:  # loop over a handful of legs, not targets
+        leg_start_s.append(s)
+        g_s0.append(s); g_p0.append(p.copy()); g_psi0.append(psi); g_k.append(0.0)
+        p = p + length_m * np.array([np.cos(psi), np.sin(psi)])
+        s += length_m
+        straight_end_s.append(s)
+        if abs(turn_rad) > 0:
+            kappa = -np.sign(turn_rad) / turn_radius_m  # right turn = clockwise = negative
+            arc = turn_radius_m * abs(turn_rad)
+            g_s0.append(s); g_p0.append(p.copy()); g_psi0.append(psi); g_k.append(kappa)
+            psi_end = psi + kappa * arc
+            p = p + np.array([np.sin(psi_end) - np.sin(psi), -(np.cos(psi_end) - np.cos(psi))]) / kappa
+            psi = psi_end
+            s += arc
+    # speed profile: constant on each leg, ramps at accel starting where a straight ends
+    t_knots, s_knots, v_knots, a_knots = [t0_s], [0.0], [float(legs[0][1])], [0.0]
+    for i in range(1, len(legs)):
+        v_prev, v_new = float(legs[i - 1][1]), float(legs[i][1])
+        s_ramp = straight_end_s[i - 1]
+        t_ramp = t_knots[-1] + (s_ramp - s_knots[-1]) / max(v_knots[-1], 1e-9)
+        if v_new != v_prev:
+            a = np.sign(v_new - v_prev) * accel_mps2
+            dt = abs(v_new - v_prev) / accel_mps2
+            t_knots.append(t_ramp); s_knots.append(s_ramp); v_knots.append(v_prev); a_knots.append(a)
+            t_knots.append(t_ramp + dt); s_knots.append(s_ramp + (v_prev + v_new) / 2 * dt)
+            v_knots.append(v_new); a_knots.append(0.0)
+    return RoadPath(
+        np.array(g_s0), np.array(g_p0), np.array(g_psi0), np.array(g_k), s,
+        np.array(t_knots), np.array(s_knots), np.array(v_knots), np.array(a_knots),
+    )

@@ -49,6 +49,7 @@ REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
 PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
 
 
+
 @dataclass(frozen=True)
 class Mode:
     """How one lane treats the biases."""
@@ -249,7 +250,13 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- measurement prediction with the predicted bias
         zr, Hr, dbr, _, _, _ = _predict_road(table, road, xr, Xs, Rs, Vs, b_use[:, :, None, None, :])
-        zs, Hs, dbs = _predict_static(frame, xs, Xs, Rs, Vs, b_use[:, :, None, :])
+        # Static-mover tracks predict without the bias estimate: they are the non-surveyed
+        # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
+        # it along the unobservable directions (measured: 10 m movers' HTLE instead of ~6 m on
+        # paper_eds1, see the README). Kept free of that feedback they average the biased
+        # reports over the whole run, and the bias filter estimates the bias relative to that
+        # average: the paper's "averaging effect of the dynamic bias models" (Sec. 6).
+        zs, Hs, dbs = _predict_static(frame, xs, Xs, Rs, Vs, np.zeros_like(b_use)[:, :, None, :])
         Rr = np.broadcast_to(R_meas, zr.shape[:-1] + (3, 3))
         Rs_ = np.broadcast_to(R_meas, zs.shape[:-1] + (3, 3))
         if inflate.any():

@@ -52,23 +52,38 @@ def compound_update(xb, Pb, y, Hb, Sf, mask):
     xb, Pb, nis (...), n_used (...): posterior, normalised innovation squared and number of
     fiducials. Where no fiducial is used the prior is returned.
 
-    Masked fiducials get zero rows in H_b, zero innovation and an identity block in S, so the
-    stacked system keeps a fixed size and they contribute nothing.
+    Notes
+    -----
+    The stacked system ``z = h_b(X_b)`` has ``S = H_b P_b H_b' + B`` with ``B`` block-diagonal
+    (the fiducial terms plus R). The update is computed in its exactly equivalent information
+    form, which needs only the 2x2 blocks of ``B`` and one 5x5 inverse instead of a 2F x 2F
+    one (tests/test_bias_filter.py checks it against the stacked Joseph-form update):
+
+    .. math::
+
+        P^+ = (P^{-1} + H_b' B^{-1} H_b)^{-1}, \quad
+        x^+ = x + P^+ H_b' B^{-1} y, \quad
+        y' S^{-1} y = y' B^{-1} y - i' P^+ i,\; i = H_b' B^{-1} y .
+
+    Masked fiducials contribute nothing.
     """
-    F = y.shape[-2]
     m = mask[..., None]
-    y = np.where(m, y, 0.0).reshape(*y.shape[:-2], 2 * F)
-    Hb = np.where(m[..., None], Hb, 0.0).reshape(*Hb.shape[:-3], 2 * F, N_BIAS)
-    Sf = np.where(m[..., None], Sf, np.eye(2))
-    blk = np.zeros((*Sf.shape[:-3], 2 * F, 2 * F))
-    for f in range(F):  # fill the block diagonal: F small blocks (a few fiducials)
-        blk[..., 2 * f:2 * f + 2, 2 * f:2 * f + 2] = Sf[..., f, :, :]
-    # Rows of the innovations carry metres and radians; scale to unit-ish before solving.
-    xb_post, Pb_post, S, S_inv = kalman.update(xb, Pb, y, Hb, blk)
-    # The Joseph update with R = blk is exact for the stacked model: K = Pb Hb' S^-1.
-    nis = np.einsum("...i,...ij,...j->...", y, S_inv, y)
+    y = np.where(m, y, 0.0)
+    # closed-form inverse of each 2x2 block of B
+    a, b, c, d = Sf[..., 0, 0], Sf[..., 0, 1], Sf[..., 1, 0], Sf[..., 1, 1]
+    det = a * d - b * c
+    Binv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
+    Binv = np.where(m[..., None], Binv, 0.0)
+    HtBinv = np.swapaxes(Hb, -1, -2) @ Binv                        # (..., F, 5, 2)
+    Y = (HtBinv @ Hb).sum(axis=-3)                                 # (..., 5, 5)
+    info = (HtBinv @ y[..., None])[..., 0].sum(axis=-2)            # (..., 5)
+    P_post = kalman.sym(np.linalg.inv(np.linalg.inv(Pb) + Y))
+    Pi_info = (P_post @ info[..., None])[..., 0]
+    xb_post = xb + Pi_info
+    yBy = (y[..., None, :] @ Binv @ y[..., :, None])[..., 0, 0].sum(axis=-1)
+    nis = yBy - (info * Pi_info).sum(axis=-1)
     n_used = mask.sum(axis=-1)
     any_used = n_used > 0
     xb_post = np.where(any_used[..., None], xb_post, xb)
-    Pb_post = np.where(any_used[..., None, None], kalman.sym(Pb_post), Pb)
-    return xb_post, Pb_post, np.where(any_used, nis, np.nan), n_used
+    P_post = np.where(any_used[..., None, None], P_post, Pb)
+    return xb_post, P_post, np.where(any_used, nis, np.nan), n_used

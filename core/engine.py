@@ -154,10 +154,10 @@ def _predict_road(table, road, x, Xs, Rs, Vs, bias):
     X, dX, d2X, en, tan = table.evaluate(road, x[..., 0])
     V = dX * x[..., 1, None]
     z, dd, dv, db = measure(X, V, Xs, Rs, Vs, bias, jacobian=True)
-    RdX = np.einsum("ij,...j->...i", Rs, dX)
-    Rd2X = np.einsum("ij,...j->...i", Rs, d2X)
-    h_s = np.einsum("...ij,...j->...i", dd, RdX) + np.einsum("...ij,...j->...i", dv, Rd2X) * x[..., 1, None]
-    h_v = np.einsum("...ij,...j->...i", dv, RdX)
+    RdX = dX @ Rs.T
+    Rd2X = d2X @ Rs.T
+    h_s = (dd @ RdX[..., None])[..., 0] + (dv @ Rd2X[..., None])[..., 0] * x[..., 1, None]
+    h_v = (dv @ RdX[..., None])[..., 0]
     return z, np.stack([h_s, h_v], axis=-1), db, en, tan, RdX
 
 
@@ -273,11 +273,11 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- EKF updates (Joseph form); IMM model probabilities of the road tracks
         ys = wrap_innovation(z_trk[:, :, si], zs)
-        xs, Ps, _, _ = kalman.update(xs, Ps, ys, Hs, Rs_, mask=upd[..., si])
+        xs, Ps, _, _ = kalman.update(xs, Ps, ys, Hs, Rs_, upd[..., si])
         u_m = upd[..., mi]
         yr = wrap_innovation(np.broadcast_to(z_trk[:, :, mi, None, :], zr.shape), zr)
-        xr, Pr, Sr, Sr_inv = kalman.update(xr, Pr, yr, Hr, Rr, mask=np.broadcast_to(u_m[..., None], mu.shape))
-        mu = imm_probabilities(c, kalman.gaussian_log_likelihood(yr, Sr, Sr_inv), u_m)
+        xr, Pr, ll, _ = kalman.update(xr, Pr, yr, Hr, Rr, np.broadcast_to(u_m[..., None], mu.shape))
+        mu = imm_probabilities(c, ll, u_m)
 
         # -- start tracks from their first report: invert it, on the road for movers
         new = has & ~valid
@@ -326,7 +326,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
             Sg = Hg @ Pg @ np.swapaxes(Hg, -1, -2) + R2
             # movers: their road tracks, one-dimensional along the road
             zm, dd_m, _, db_m = measure(Xm[est_idx], np.zeros_like(Xm[est_idx]), Xs, Rs, Vs, bias_e, jacobian=True)
-            hm = np.einsum("...ij,j...->...i", dd_m[..., :2, :], np.einsum("ij,...j->i...", Rs, dXm[est_idx]))
+            hm = (dd_m[..., :2, :] @ (dXm[est_idx] @ Rs.T)[..., None])[..., 0]
             Sm = Pc[est_idx][..., 0, 0, None, None] * hm[..., :, None] * hm[..., None, :] + R2
             zf = np.concatenate([zg, zm], axis=2)[..., :2]
             dbf = np.concatenate([db_g, db_m], axis=2)[..., :2, :]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 
 def wrap_angle(a):
     """Wrap angles (rad) to [-pi, pi)."""
@@ -44,28 +46,22 @@ def update(x, P, y, H, R, mask=None):
 
     Returns
     -------
-    x_post : (..., n), P_post : (..., n, n), S : (..., m, m), S_inv : (..., m, m)
+    x_post : (..., n), P_post : (..., n, n),
+    loglik : (...) log N(y; 0, S) with S = H P H' + R (0 where masked),
+    nis : (...) y' S^-1 y (0 where masked)
 
     Notes
     -----
-    The Joseph form ``P = (I - K H) P (I - K H)' + K R K'`` keeps P symmetric and positive
-    definite under round-off and holds for any gain, which matters here because the bias
-    filters use the predicted bias as a known parameter and the gains are not exactly optimal.
+    ``K = P H' S^-1`` with S inverted through its Cholesky factor, and the Joseph form
+    ``P = (I - K H) P (I - K H)' + K R K'``, which keeps P symmetric and positive definite
+    under round-off and holds for any gain. That matters here: the filters use the predicted
+    bias as a known parameter, so their gains are not exactly optimal. Compiled
+    (``core.kernels.ekf_update``); tests/test_kalman.py checks it against filterpy's
+    ExtendedKalmanFilter step by step.
     """
-    Ht = np.swapaxes(H, -1, -2)
-    PHt = P @ Ht
-    S = H @ PHt + R
-    S_inv = np.linalg.inv(S)
-    K = PHt @ S_inv
-    x_post = x + np.einsum("...ij,...j->...i", K, y)
-    n = x.shape[-1]
-    I_KH = np.eye(n) - K @ H
-    P_post = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
-    if mask is not None:
-        m = np.asarray(mask)
-        x_post = np.where(m[..., None], x_post, x)
-        P_post = np.where(m[..., None, None], P_post, P)
-    return x_post, P_post, S, S_inv
+    if mask is None:
+        mask = np.ones(np.shape(x)[:-1], dtype=bool)
+    return kernels.ekf_update(x, P, y, H, R, np.asarray(mask, dtype=bool))
 
 
 def gaussian_log_likelihood(y, S, S_inv=None):

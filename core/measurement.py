@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geodesy
+from . import geodesy, kernels
 from .terrain import ElevationGrid
 
 
@@ -69,33 +69,21 @@ class GroundFrame:
 
         Notes
         -----
-        With p the tangent-plane point, (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon),
+        Compiled (``core.kernels.ground_point``). With p the tangent-plane point, (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon),
         X = lla2ecef(lat, lon, h). The exact derivative uses
         d lat = n_hat . dp / (M + h0), d lon = e_hat . dp / ((N + h0) cos lat),
         dX/d lat = (M + h) n_hat + dh/dlat u_hat, dX/d lon = (N + h) cos(lat) e_hat + dh/dlon u_hat.
         """
-        en = np.asarray(en, dtype=float)
-        R0 = self.R_enu_ecef  # rows E, N, U of the region frame
-        p = self.origin_ecef + en[..., 0, None] * R0[0] + en[..., 1, None] * R0[1]
-        lla_p = geodesy.ecef2lla(p)
-        lat, lon, h0 = lla_p[..., 0], lla_p[..., 1], lla_p[..., 2]
-        h, dh_dlat, dh_dlon = self.terrain.height_and_gradient(lat, lon)
-        lla = np.stack([lat, lon, h], axis=-1)
-        X = geodesy.lla2ecef(lla)
+        X, lla, J = kernels.ground_point(np.asarray(en, dtype=float), self.origin_ecef, self.R_enu_ecef,
+                                         self._grid_params, self.terrain.heights_m)
         if not jacobian:
             return X, lla
-        Rl = geodesy.R_enu_ecef(lat, lon)  # (..., 3, 3) rows e_hat, n_hat, u_hat
-        e_hat, n_hat, u_hat = Rl[..., 0, :], Rl[..., 1, :], Rl[..., 2, :]
-        M = geodesy.meridian_radius_m(lat)
-        N = geodesy.prime_vertical_radius_m(lat)
-        coslat = np.cos(lat)
-        # d(lat, lon)/d(e, n): project the region axes E0, N0 on the local axes.
-        dlat_den = (n_hat @ R0[:2].T) / (M + h0)[..., None]  # (..., 2)
-        dlon_den = (e_hat @ R0[:2].T) / ((N + h0) * coslat)[..., None]
-        dX_dlat = (M + h)[..., None] * n_hat + dh_dlat[..., None] * u_hat
-        dX_dlon = ((N + h) * coslat)[..., None] * e_hat + dh_dlon[..., None] * u_hat
-        J = dX_dlat[..., :, None] * dlat_den[..., None, :] + dX_dlon[..., :, None] * dlon_den[..., None, :]
         return X, lla, J
+
+    @property
+    def _grid_params(self) -> np.ndarray:
+        t = self.terrain
+        return np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m])
 
 
 def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
@@ -116,35 +104,13 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
     z : (..., 3) [range_m, azimuth_rad (wrapped to [-pi, pi)), range_rate_mps]
     If jacobian: (z, dz_dd (..., 3, 3), dz_dv (..., 3, 3), dz_db (..., 3, 5)) where d is the
     target position and v the target velocity, both in sensor ENU.
+
+    Compiled (``core.kernels.measure``); its Jacobians are checked against numerical ones in
+    tests/test_measurement.py.
     """
-    d = np.einsum("...ij,...j->...i", R_s, X_t - X_s)
-    w = np.einsum("...ij,...j->...i", R_s, V_t - V_s)
-    rel = d - bias[..., :3]
-    rho2_h = rel[..., 0] ** 2 + rel[..., 1] ** 2
-    rho = np.sqrt(rho2_h + rel[..., 2] ** 2)
-    u = rel / rho[..., None]
-    rng_m = rho + bias[..., 3]
-    az = np.arctan2(rel[..., 1], rel[..., 0]) + bias[..., 4]
-    az = (az + np.pi) % (2.0 * np.pi) - np.pi
-    rdot = np.einsum("...i,...i->...", u, w)
-    z = np.stack([rng_m, az, rdot], axis=-1)
+    z, dz_dd, dz_dv, dz_db = kernels.measure(X_t, V_t, X_s, R_s, V_s, bias)
     if not jacobian:
         return z
-    zeros = np.zeros_like(rho)
-    dr_dd = u
-    daz_dd = np.stack([-rel[..., 1] / rho2_h, rel[..., 0] / rho2_h, zeros], axis=-1)
-    drdot_dd = (w - rdot[..., None] * u) / rho[..., None]
-    dz_dd = np.stack([dr_dd, daz_dd, drdot_dd], axis=-2)
-    dz_dv = np.stack([np.zeros_like(u), np.zeros_like(u), u], axis=-2)
-    ones = np.ones_like(rho)
-    dz_db = np.stack(
-        [
-            np.concatenate([-dr_dd, ones[..., None], zeros[..., None]], axis=-1),
-            np.concatenate([-daz_dd, zeros[..., None], ones[..., None]], axis=-1),
-            np.concatenate([-drdot_dd, zeros[..., None], zeros[..., None]], axis=-1),
-        ],
-        axis=-2,
-    )
     return z, dz_dd, dz_dv, dz_db
 
 

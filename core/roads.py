@@ -56,8 +56,18 @@ class RoadTable:
         Returns X (..., 3), dX (..., 3), d2X (..., 3), en (..., 2), tangent_en (..., 2).
         """
         g, f = self._index(road, s)
-        lerp = lambda a: a[g] + f * (a[g + 1] - a[g])  # noqa: E731
-        return lerp(self.X), lerp(self.dX), lerp(self.d2X), lerp(self.en), lerp(self.tangent_en)
+        a = self._stacked[g]
+        v = a + f * (self._stacked[g + 1] - a)
+        return v[..., 0:3], v[..., 3:6], v[..., 6:9], v[..., 9:11], v[..., 11:13]
+
+    @property
+    def _stacked(self) -> np.ndarray:
+        """(N, 13) columns X, dX, d2X, en, tangent_en: one gather serves them all."""
+        st = self.__dict__.get("_st")
+        if st is None:
+            st = np.concatenate([self.X, self.dX, self.d2X, self.en, self.tangent_en], axis=1)
+            object.__setattr__(self, "_st", st)
+        return st
 
     def en_at(self, road, s):
         g, f = self._index(road, s)

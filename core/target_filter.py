@@ -39,18 +39,20 @@ def imm_mix(x, P, mu, Pi):
     """
     c = mu @ Pi  # (..., M)
     w = mu[..., :, None] * Pi / np.maximum(c[..., None, :], 1e-300)  # (..., i, j)
-    x0 = np.einsum("...ij,...ia->...ja", w, x)
-    dx = x[..., None, :, :] - x0[..., :, None, :]  # (..., j, i, 4)
-    spread = np.einsum("...ij,...jia,...jib->...jab", w, dx, dx)
-    P0 = np.einsum("...ij,...iab->...jab", w, P) + spread
+    wt = np.swapaxes(w, -1, -2)  # (..., j, i)
+    x0 = wt @ x  # (..., j, n)
+    dx = x[..., None, :, :] - x0[..., :, None, :]  # (..., j, i, n)
+    M, n = x.shape[-2], x.shape[-1]
+    P0 = (wt @ P.reshape(*P.shape[:-2], n * n)).reshape(*P.shape)
+    P0 = P0 + ((wt[..., None] * dx)[..., :, None] * dx[..., None, :]).sum(axis=-3)
     return x0, P0, c
 
 
 def imm_combine(x, P, mu):
     """Moment-matched mixture: x (..., M, n), P (..., M, n, n), mu (..., M) -> (..., n), (..., n, n)."""
-    xc = np.einsum("...m,...ma->...a", mu, x)
+    xc = (mu[..., None, :] @ x)[..., 0, :]
     dx = x - xc[..., None, :]
-    Pc = np.einsum("...m,...mab->...ab", mu, P + dx[..., :, None] * dx[..., None, :])
+    Pc = (mu[..., None, None] * (P + dx[..., :, None] * dx[..., None, :])).sum(axis=-3)
     return xc, Pc
 
 

@@ -1,0 +1,144 @@
+"""``gmti-bias bench``: the speed and memory figures quoted in the README.
+
+Prints, on the paper scenario:
+
+1. the time per target measurement update at 50 runs: the engine's batched EKF update
+   (``kalman.update``) on the whole bank of a dwell (5 modes x 50 runs x 8 targets, the movers'
+   two IMM models included), divided by the number of target updates;
+2. the wall time to recompute all five paper modes at 20 runs (simulation + estimation; what
+   the dashboard does after a slider moves);
+3. a straightforward per-target loop over filterpy's ExtendedKalmanFilter on the same
+   measurements (no_bias, one run, the same road-constrained and static models and the same
+   measurement function), per update, and its ratio to the engine's per-target cost;
+4. the peak resident memory of the process.
+"""
+from __future__ import annotations
+
+import resource
+import time
+
+import numpy as np
+
+from . import api, kalman
+from .engine import road_table
+from .measurement import measure, wrap_innovation
+
+
+def _best_of(fn, repeat=5, number=20):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / number)
+    return best
+
+
+def target_update_us(res: api.Results) -> tuple[float, int]:
+    """Time of the batched target update of one dwell, per target update (us)."""
+    L, R, T = len(res.mode_names), res.runs, res.world.n_targets
+    Tm, Ts = res.world.mover_index.size, res.world.static_index.size
+    rng = np.random.default_rng(0)
+
+    def spd(shape, n):
+        A = rng.standard_normal(shape + (n, n))
+        return A @ np.swapaxes(A, -1, -2) + n * np.eye(n)
+
+    road = (rng.standard_normal((L, R, Tm, 2, 2)), spd((L, R, Tm, 2), 2), rng.standard_normal((L, R, Tm, 2, 3)),
+            rng.standard_normal((L, R, Tm, 2, 3, 2)), spd((L, R, Tm, 2), 3), np.ones((L, R, Tm, 2), bool))
+    stat = (rng.standard_normal((L, R, Ts, 2)), spd((L, R, Ts), 2), rng.standard_normal((L, R, Ts, 3)),
+            rng.standard_normal((L, R, Ts, 3, 2)), spd((L, R, Ts), 3), np.ones((L, R, Ts), bool))
+    t = _best_of(lambda: (kalman.update(*road), kalman.update(*stat)))
+    n = L * R * T
+    return t / n * 1e6, n
+
+
+def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
+    """Per-update time of a per-target loop over filterpy EKFs on the same measurements."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    w, m, scn = res.world, res.meas, res.scenario
+    table = road_table(w)
+    sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
+    Rm = np.diag(sig**2)
+    zero_b = np.zeros(5)
+    filters = []
+    for j in range(w.n_targets):  # the per-target loop being measured
+        f = ExtendedKalmanFilter(dim_x=2, dim_z=3)
+        if w.is_static[j]:
+            f.x = w.truth_en_m[0, j].copy()
+        else:
+            f.x = np.array([0.0, 0.0])
+        f.P = np.eye(2) * 100.0
+        f.R = Rm
+        filters.append(f)
+    mover_of = {int(t): i for i, t in enumerate(w.mover_index)}
+    n_upd = 0
+    t0 = time.perf_counter()
+    t_prev = w.dwell_t_s[0]
+    for k in range(min(max_dwells, w.dwell_t_s.size)):
+        Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
+        dt = w.dwell_t_s[k] - t_prev
+        t_prev = w.dwell_t_s[k]
+        for j, f in enumerate(filters):
+            static = bool(w.is_static[j])
+            if not static:
+                f.F = np.array([[1.0, dt], [0.0, 1.0]])
+                f.Q = scn.tracker.quiet_q_m2ps3 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+                f.predict()
+
+            def hx(x, static=static, j=j):
+                if static:
+                    X, _ = w.frame.ground(x)
+                    return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
+                X, dX, _, _, _ = table.evaluate(mover_of[j], x[0])
+                return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
+
+            def hjac(x, static=static, j=j):
+                if static:
+                    X, _, J = w.frame.ground(x, jacobian=True)
+                    _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
+                    return dd @ (Rs @ J)
+                X, dX, d2X, _, _ = table.evaluate(mover_of[j], x[0])
+                _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
+                RdX, Rd2X = Rs @ dX, Rs @ d2X
+                return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
+
+            f.update(m.z_unbiased[k, 0, j], hjac, hx,
+                     residual=lambda a, b: wrap_innovation(np.asarray(a, float)[None], np.asarray(b, float)[None])[0])
+            n_upd += 1
+    return (time.perf_counter() - t0) / n_upd * 1e6
+
+
+def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
+    scn = api.load_scenario(scenario_path)
+    api.run(scn, api.PAPER_MODES, runs=2, seed=1)  # compile the kernels, build the world
+    print(f"scenario: {scn.info.name}; {api.prepare(scn).dwell_t_s.size} dwells, "
+          f"{api.prepare(scn).n_targets} targets, 2 sensors")
+    out = {}
+    res50 = api.run(scn, api.PAPER_MODES, runs=50, seed=1)
+    us, n = target_update_us(res50)
+    out["target_update_us"] = us
+    print(f"target measurement update, 50 runs x 5 modes x 8 targets = {n} per dwell: {us:.3f} us per target update "
+          "(goal <= 2 us)")
+    times = []
+    for seed in (1, 2, 3):
+        t0 = time.perf_counter()
+        api.run(scn, api.PAPER_MODES, runs=20, seed=seed)
+        times.append(time.perf_counter() - t0)
+    out["five_modes_20_runs_s"] = min(times)
+    print(f"all five modes at 20 runs, recomputed: {min(times):.2f} s (best of 3; goal <= 1 s)")
+    res20 = api.run(scn, api.PAPER_MODES, runs=20, seed=1)
+    K, L, R, T = res20.world.dwell_t_s.size, 5, 20, res20.world.n_targets
+    engine_us = res20.seconds["estimate"] / (K * L * R * T) * 1e6
+    fp_us = filterpy_loop_us(res20)
+    out["engine_per_target_dwell_us"] = engine_us
+    out["filterpy_per_update_us"] = fp_us
+    print(f"engine, everything per target and dwell (predict, measurement prediction, association, update, "
+          f"bias filter): {engine_us:.2f} us")
+    print(f"per-target loop over filterpy ExtendedKalmanFilter on the same measurements: {fp_us:.1f} us per update "
+          f"-> {fp_us / engine_us:.0f}x the engine's per-target cost (goal >= 20x)")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["peak_rss_mb"] = peak_mb
+    print(f"peak resident memory: {peak_mb:.0f} MB")
+    return out

@@ -1,0 +1,7 @@
+"""Put the repository root on sys.path so that ``import core`` works from any directory."""
+import sys
+from pathlib import Path
+
+_ROOT = str(Path(__file__).resolve().parents[1])
+if _ROOT not in sys.path:
+    sys.path.insert(0, _ROOT)

@@ -37,7 +37,7 @@ def bias_predict(xb, Pb, dt_s, sigma, tau_s):
 
 
 def compound_update(xb, Pb, y, Hb, Sf, mask):
-    """Compound EKF update over F fiducials.
+    r"""Compound EKF update over F fiducials.
 
     Parameters
     ----------

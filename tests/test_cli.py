@@ -1,0 +1,48 @@
+"""Command line: errors are one line with exit status 2; run writes its files."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from core import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "--runs", "0", "--out", "x"], "--runs: 0: must be an integer in [1, 10000]"),
+    (["run", "--runs", "many", "--out", "x"], "--runs: 'many': must be an integer"),
+    (["run", "--modes", "surveyd", "--out", "x"], "mode 'surveyd': unknown; allowed: no_bias"),
+    (["run", "--scenario", "no/such.toml", "--out", "x"], "no/such.toml"),
+    (["run"], "--out"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+])
+def test_bad_arguments_give_one_line_and_status_2(argv, needle, capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("gmti-bias: error:") and needle in err
+
+
+def test_bad_scenario_file_names_the_key(tmp_path, capsys):
+    text = (ROOT / "scenarios" / "paper_eds1.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("range_tau_s = 500.0", "range_tau_s = -5.0"))
+    assert cli.main(["run", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "bias.range_tau_s = -5.0" in err and "must be > 0" in err
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_run_writes_the_files(tmp_path):
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "core", "run", "--modes", "no_bias,surveyed", "--runs", "2",
+                        "--seed", "3", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    for name in ("summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv", "htle.png"):
+        assert (out / name).exists(), name
+    s = pd.read_csv(out / "summary.csv")
+    assert set(s["mode"]) == {"no_bias", "surveyed"} and (s["runs"] == 2).all()

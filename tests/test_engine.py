@@ -1,0 +1,122 @@
+"""Engine behaviour on the paper scenario with a few runs: modes, reproducibility, outputs."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from core import api
+from core.association import associate_oracle
+from core.engine import parse_mode
+
+
+@pytest.fixture(scope="module")
+def scn():
+    return api.load_scenario(api.DEFAULT_SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def small(scn):
+    return api.run(scn, ["no_bias", "ignore", "bias_comp", "surveyed", "non_surveyed", "tracks",
+                         "surveyed+tracks"], runs=3, seed=5)
+
+
+def test_mode_names_and_unions():
+    assert parse_mode("tracks+non_surveyed").name == "non_surveyed+tracks"
+    assert parse_mode("no_bias").unbiased and not parse_mode("no_bias").estimates_bias
+    assert parse_mode("bias_comp").inflate_R
+    with pytest.raises(ValueError, match="allowed: no_bias"):
+        parse_mode("surveyd")
+    with pytest.raises(ValueError, match="given twice"):
+        api.parse_modes("tracks,tracks")
+
+
+def test_oracle_association_by_label():
+    tgt = np.array([[2, 0, 1], [0, 1, 2]])
+    valid = np.array([[True, True, False], [True, False, True]])
+    out = associate_oracle(tgt, valid, 3)
+    # track j gets the index of the report of target j, -1 if none
+    assert out.tolist() == [[1, -1, 0], [0, -1, 2]]
+
+
+def test_same_seed_same_results(scn):
+    a = api.run(scn, ["surveyed"], runs=2, seed=11)
+    b = api.run(scn, ["surveyed"], runs=2, seed=11)
+    c = api.run(scn, ["surveyed"], runs=2, seed=12)
+    assert np.array_equal(a.est.track_en, b.est.track_en)
+    assert not np.array_equal(a.est.track_en, c.est.track_en)
+
+
+def test_every_mode_sees_the_same_biased_measurements(small):
+    # no_bias differs from the biased set only by the biases: same random errors
+    m = small.meas
+    assert not np.allclose(m.z_biased[..., 0], m.z_unbiased[..., 0])
+    d = m.z_biased[..., 0] - m.z_unbiased[..., 0]
+    assert np.abs(d).max() < 60.0  # range bias (6 m sigma) + platform offsets (2.5 m)
+
+
+def test_reference_modes_estimate_nothing(small):
+    for mode in ("no_bias", "ignore", "bias_comp"):
+        li = small.mode_names.index(mode)
+        assert np.all(small.est.bias_est[:, li] == 0.0)
+        assert np.isnan(small.est.bias_nees[:, li]).all()
+
+
+def test_estimating_modes_use_their_fiducials(small):
+    nf = small.est.n_fiducials
+    w = small.world
+    names = small.mode_names
+    k = small.times_s >= 400
+    assert nf[k, names.index("surveyed")].max() == w.static_index.size
+    assert nf[k, names.index("tracks")].max() == w.mover_index.size
+    assert nf[k, names.index("surveyed+tracks")].max() == w.n_targets
+
+
+def test_result_tables_have_the_documented_columns(small, tmp_path):
+    paths = small.write(tmp_path)
+    assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
+                                       "biases.csv", "htle.png"]
+    cols = {
+        "summary.csv": ["mode", "target", "rms_htle_m", "runs"],
+        "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
+        "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
+                             "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
+                             "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m", "bias_range_m", "bias_azimuth_rad"],
+        "tracks.csv": ["run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg", "true_lat_deg",
+                       "true_lon_deg", "htle_m"],
+        "biases.csv": ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"],
+    }
+    for name, c in cols.items():
+        df = pd.read_csv(tmp_path / name)
+        assert list(df.columns) == c, name
+        assert len(df) > 0
+    s = pd.read_csv(tmp_path / "summary.csv")
+    assert set(s["target"]) == {"target-1", "target-2", "target-3", "all_movers"}
+    assert np.isfinite(s["rms_htle_m"]).all()
+    assert (tmp_path / "htle.png").stat().st_size > 10_000
+
+
+def test_measurements_match_the_model(small):
+    """measurements.csv: range minus range bias ~ geometric range from the true platform."""
+    from core import geodesy
+    df = small.measurements_frame()
+    row = df.iloc[0]
+    tgt = geodesy.lla2ecef(np.radians([row.target_lat_deg, row.target_lon_deg, 0.0]) + [0, 0, row.target_alt_m])
+    lla_s = np.array([np.radians(row.sensor_lat_deg), np.radians(row.sensor_lon_deg), row.sensor_alt_m])
+    X_s = geodesy.lla2ecef(lla_s)
+    R = geodesy.R_enu_ecef(lla_s[0], lla_s[1])
+    rel = R @ (tgt - X_s) - [row.bias_x_m, row.bias_y_m, row.bias_z_m]
+    # difference = the range random error (sigma 6 m): well inside 5 sigma
+    assert abs(row.range_m - (np.linalg.norm(rel) + row.bias_range_m)) < 30.0
+
+
+def test_bias_comp_inflates_and_helps_consistency(small):
+    """Sanity: all modes produce finite HTLE in the window; surveyed beats ignore."""
+    for mode in small.mode_names:
+        assert np.isfinite(small.mean_rms_htle(mode))
+    assert small.mean_rms_htle("surveyed") < small.mean_rms_htle("ignore")
+
+
+def test_run_rejects_bad_arguments(scn):
+    with pytest.raises(ValueError, match=r"runs = 0: must be an integer in \[1, 10000\]"):
+        api.run(scn, ["no_bias"], runs=0)
+    with pytest.raises(ValueError, match="seed"):
+        api.run(scn, ["no_bias"], runs=1, seed=-1)

@@ -7,8 +7,8 @@
 """
 from __future__ import annotations
 
-import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -204,6 +204,23 @@ class Results:
         n = self.est.bias_nees[m, li]
         return np.nanmean(n, axis=1), np.array(nees_band(5, self.runs))
 
+    def nees_frame(self) -> pd.DataFrame:
+        """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs: the bias filter's NEES of the
+        dwell sensor's posterior, averaged over the runs, with its two-sided 95% chi-square band."""
+        lo, hi = nees_band(5, self.runs)
+        frames = []
+        for li, mode in enumerate(self.est.modes):
+            if not mode.estimates_bias:
+                continue
+            with warnings.catch_warnings():  # dwells with no fiducial are all-NaN: NaN mean
+                warnings.simplefilter("ignore", RuntimeWarning)
+                n = np.nanmean(self.est.bias_nees[:, li], axis=1)
+            frames.append(pd.DataFrame({"time_s": self.times_s, "mode": mode.name,
+                                        "sensor": np.array(self.world.sensor_names)[self.world.dwell_sensor],
+                                        "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": self.runs}))
+        cols = ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs"]
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)
+
     def plot_htle(self, path, target: str = "target-3"):
         """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG)."""
         import matplotlib
@@ -235,7 +252,7 @@ class Results:
         paths = []
         for name, df in (("summary.csv", self.summary()), ("htle.csv", self.htle_frame()),
                          ("measurements.csv", self.measurements_frame()), ("tracks.csv", self.tracks_frame()),
-                         ("biases.csv", self.biases_frame())):
+                         ("biases.csv", self.biases_frame()), ("bias_nees.csv", self.nees_frame())):
             p = out / name
             df.to_csv(p, index=False)
             paths.append(p)

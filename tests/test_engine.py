@@ -73,7 +73,7 @@ def test_estimating_modes_use_their_fiducials(small):
 def test_result_tables_have_the_documented_columns(small, tmp_path):
     paths = small.write(tmp_path)
     assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
-                                       "biases.csv", "htle.png"]
+                                       "biases.csv", "bias_nees.csv", "htle.png"]
     cols = {
         "summary.csv": ["mode", "target", "rms_htle_m", "runs"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
@@ -83,6 +83,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
         "tracks.csv": ["run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg", "true_lat_deg",
                        "true_lon_deg", "htle_m"],
         "biases.csv": ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"],
+        "bias_nees.csv": ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs"],
     }
     for name, c in cols.items():
         df = pd.read_csv(tmp_path / name)

@@ -71,15 +71,15 @@ def test_shipped_scenario_loads_in_si_units(scn: Scenario) -> None:
     assert scn.detection.probability == 1.0 and scn.detection.mdv_mps == 2.0
     assert scn.fiducials.survey_sigma_m == 0.5 and scn.fiducials.static_movers_used == 5
     assert scn.tracker.association == "oracle"
-    assert scn.tracker.quiet_q_m2ps3 == 1.0e-6
+    assert scn.tracker.quiet_q_m2ps3 == 1.0e-4
 
     assert len(scn.sensors) == 2
     s1, s2 = scn.sensors
-    assert math.isclose(s1.bearing_rad, math.radians(188.0), rel_tol=1e-15)
-    assert math.isclose(s2.bearing_rad, math.radians(172.0), rel_tol=1e-15)
+    assert math.isclose(s1.bearing_rad, math.radians(153.0), rel_tol=1e-15)
+    assert math.isclose(s2.bearing_rad, math.radians(200.0), rel_tol=1e-15)
     assert s1.standoff_m == 100_000.0 and s1.leg_length_m == 200_000.0
-    assert s2.leg_length_m == 120_000.0
-    assert math.isclose(s1.turn_radius_m, 3820.0, rel_tol=1e-15)
+    assert s2.leg_length_m == 100_000.0
+    assert math.isclose(s1.turn_radius_m, 3180.0, rel_tol=1e-15)
     assert s1.direction == "clockwise"
     assert (s1.first_dwell_s, s2.first_dwell_s) == (0.0, 1.5)
 
@@ -91,9 +91,9 @@ def test_shipped_scenario_loads_in_si_units(scn: Scenario) -> None:
     assert math.isclose(t1.heading_rad, math.radians(20.0), rel_tol=1e-15)
     assert t1.turn_radius_m == 60.0
     assert len(t1.legs) == 3
-    assert t1.legs[0].length_m == 4000.0 and t1.legs[0].speed_mps == 10.0
+    assert t1.legs[0].length_m == 5000.0 and t1.legs[0].speed_mps == 10.0
     assert math.isclose(t1.legs[0].turn_rad, math.radians(-40.0), rel_tol=1e-15)
-    assert math.isclose(scn.targets[2].legs[1].turn_rad, math.radians(-150.0), rel_tol=1e-15)
+    assert math.isclose(scn.targets[2].legs[1].turn_rad, math.radians(-40.0), rel_tol=1e-15)
 
     assert scn.source_path == str(SHIPPED)
     assert isinstance(scn.sensors, tuple) and isinstance(t1.legs, tuple)
@@ -117,10 +117,10 @@ def test_round_trip_through_toml(scn: Scenario, tmp_path: pathlib.Path) -> None:
     assert back == scn
     # Writing again gives the same text: the writer is a fixed point after one pass.
     assert scenario_to_toml(back).splitlines()[1:] == text.splitlines()[1:]
-    # The file-unit numbers come back as written in the shipped file (188 deg, not
-    # 188.00000000000003), because the writer picks the shortest exact number.
+    # The file-unit numbers come back as written in the shipped file (153 deg, not
+    # a float-repr artefact), because the writer picks the shortest exact number.
     written = tomllib.loads(text)
-    assert written["sensors"][0]["bearing_deg"] == 188.0
+    assert written["sensors"][0]["bearing_deg"] == 153.0
     assert written["terrain"]["post_spacing_arcsec"] == 3.0
     assert written["noise"]["azimuth_sigma_mrad"] == 2.0
 
@@ -284,7 +284,7 @@ TEXT_CASES = {
         "noise.range_sigma: unknown key (did you mean 'range_sigma_m'?)",
     ),
     "unknown-in-array": (
-        _sub("bearing_deg = 172.0", "bearing = 172.0"),
+        _sub("bearing_deg = 200.0", "bearing = 200.0"),
         "sensors[1].bearing: unknown key (did you mean 'bearing_deg'?)",
     ),
     "unknown-si-name": (
@@ -300,11 +300,11 @@ TEXT_CASES = {
         "sensors[0].altitude_m = inf: must be finite",
     ),
     "minus-inf-leg": (
-        _sub("turn_deg = -150.0", "turn_deg = -inf"),
-        "targets[2].legs[1].turn_deg = -inf: must be finite",
+        _sub("turn_deg = -40.0", "turn_deg = -inf"),
+        "targets[0].legs[0].turn_deg = -inf: must be finite",
     ),
     "wrong-type-string": (
-        _sub("{ length_km = 5.0, speed_mps = 9.0,", '{ length_km = 5.0, speed_mps = "fast",'),
+        _sub("{ length_km = 6.0, speed_mps = 10.0,", '{ length_km = 6.0, speed_mps = "fast",'),
         "targets[2].legs[0].speed_mps = 'fast': must be a number",
     ),
     "bool-not-number": (
@@ -344,15 +344,15 @@ TEXT_CASES = {
         "detection.probability = 1.5: must be > 0 and <= 1",
     ),
     "transition-probability": (
-        _sub("quiet_to_manoeuvre_prob = 0.01", "quiet_to_manoeuvre_prob = 1.0"),
+        _sub("quiet_to_manoeuvre_prob = 0.001", "quiet_to_manoeuvre_prob = 1.0"),
         "tracker.quiet_to_manoeuvre_prob = 1.0: must be > 0 and < 1",
     ),
     "q-zero": (
-        _sub("quiet_q_m2ps3 = 1.0e-6", "quiet_q_m2ps3 = 0.0"),
+        _sub("quiet_q_m2ps3 = 1.0e-4", "quiet_q_m2ps3 = 0.0"),
         "tracker.quiet_q_m2ps3 = 0.0: must be > 0 and <= 1000 (m^2/s^3)",
     ),
     "sensor-speed": (
-        _sub("speed_mps = 120.0", "speed_mps = 10.0"),
+        _sub("speed_mps = 100.0", "speed_mps = 10.0"),
         "sensors[0].speed_mps = 10.0: must be >= 20 and <= 400 (m/s)",
     ),
     "standoff": (

@@ -71,6 +71,20 @@ def switching_matrix(p_quiet_to_manoeuvre, p_manoeuvre_to_quiet):
 
 
 def cv_predict(x, P, dt_s, q):
-    """CV predict of every model: x (..., 2a), P (..., 2a, 2a), q broadcastable to x[..., 0]."""
-    F, Q = kalman.cv_transition(dt_s, q, axes=x.shape[-1] // 2)
-    return kalman.predict(x, P, F, Q)
+    """CV predict of every model: x (..., 2a), P (..., 2a, 2a), q broadcastable to x[..., 0].
+
+    Same as ``kalman.predict(x, P, *kalman.cv_transition(dt_s, q, a))`` (tested), written with
+    the blocks of F = [[I, dt I], [0, I]] so that no stack of matrix products is formed:
+    F P F' = [[Ppp + dt (Ppv + Pvp) + dt^2 Pvv, Ppv + dt Pvv], [Pvp + dt Pvv, Pvv]].
+    """
+    a = x.shape[-1] // 2
+    x_new = x.copy()
+    x_new[..., :a] += dt_s * x[..., a:]
+    Pvv = P[..., a:, a:]
+    P_new = P.copy()
+    P_new[..., :a, a:] += dt_s * Pvv
+    P_new[..., a:, :a] += dt_s * Pvv
+    P_new[..., :a, :a] += dt_s * (P[..., :a, a:] + P[..., a:, :a]) + dt_s**2 * Pvv
+    _, Q = kalman.cv_transition(dt_s, 1.0, axes=a)
+    P_new += np.asarray(q, dtype=float)[..., None, None] * Q
+    return x_new, P_new

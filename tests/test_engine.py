@@ -121,3 +121,20 @@ def test_run_rejects_bad_arguments(scn):
         api.run(scn, ["no_bias"], runs=0)
     with pytest.raises(ValueError, match="seed"):
         api.run(scn, ["no_bias"], runs=1, seed=-1)
+
+
+@pytest.mark.parametrize("axes", [1, 2])
+def test_cv_predict_equals_the_matrix_form(axes):
+    """target_filter.cv_predict (block form) == kalman.predict with cv_transition's F, Q."""
+    from core import kalman
+    from core.target_filter import cv_predict
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal((3, 4, 2 * axes))
+    A = rng.standard_normal((3, 4, 2 * axes, 2 * axes))
+    P = A @ np.swapaxes(A, -1, -2)
+    q = rng.random((3, 4))
+    x1, P1 = cv_predict(x, P, 2.5, q)
+    x2, P2 = kalman.predict(x, P, *kalman.cv_transition(2.5, q, axes=axes))
+    assert np.isfinite(P1).all()
+    np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P1, P2, rtol=1e-12, atol=1e-12)

@@ -29,20 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kalman
+from . import kernels
 from .association import associate_oracle
 from .bias_dynamics import N_BIAS
-from .bias_filter import bias_predict, compound_update
-from .measurement import (
-    ground_from_measurement,
-    horizontal_covariance_from_measurement,
-    measure,
-    target_jacobian,
-    wrap_innovation,
-)
+from .bias_filter import bias_predict
+from .measurement import ground_from_measurement, horizontal_covariance_from_measurement
 from .simulation import Measurements, World, bias_sigmas
 from .roads import RoadTable, tabulate_roads
-from .target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix
+from .target_filter import switching_matrix
 
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
 REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
@@ -145,39 +139,6 @@ def road_table(world: World) -> RoadTable:
     return tab
 
 
-def _predict_road(table, road, x, Xs, Rs, Vs, bias):
-    """Predicted measurement and gradient of road tracks.
-
-    x : (..., 2) [s, s_dot]; road : int array broadcasting to x[..., 0]; bias (..., 5).
-    Returns z (..., 3), H (..., 3, 2), dz_db (..., 3, 5), en (..., 2), tangent (..., 2), dX (..., 3).
-    """
-    X, dX, d2X, en, tan = table.evaluate(road, x[..., 0])
-    V = dX * x[..., 1, None]
-    z, dd, dv, db = measure(X, V, Xs, Rs, Vs, bias, jacobian=True)
-    RdX = dX @ Rs.T
-    Rd2X = d2X @ Rs.T
-    h_s = (dd @ RdX[..., None])[..., 0] + (dv @ Rd2X[..., None])[..., 0] * x[..., 1, None]
-    h_v = (dv @ RdX[..., None])[..., 0]
-    return z, np.stack([h_s, h_v], axis=-1), db, en, tan, RdX
-
-
-def _predict_static(frame, en, Xs, Rs, Vs, bias):
-    """Predicted measurement and gradient of static tracks at en (..., 2): z, H (..., 3, 2), dz_db."""
-    X, _, J = frame.ground(en, jacobian=True)
-    z, dd, _, db = measure(X, np.zeros_like(X), Xs, Rs, Vs, bias, jacobian=True)
-    return z, dd @ (Rs @ J), db
-
-
-def _inflate(Rk, dz_db, sigma_b, lanes):
-    """bias_comp: R + diag(H_b Sigma_b H_b') on range and azimuth, Sigma_b stationary."""
-    extra = np.einsum("...ij,j->...i", dz_db[..., :2, :] ** 2, sigma_b**2)
-    extra = np.where(lanes.reshape(-1, *([1] * (extra.ndim - 1))), extra, 0.0)
-    Rk = Rk.copy()
-    Rk[..., 0, 0] += extra[..., 0]
-    Rk[..., 1, 1] += extra[..., 1]
-    return Rk
-
-
 def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: int = 1,
                progress=None, association: str = "oracle") -> EstimationResult:
     """Run every mode over every Monte-Carlo run; see the module docstring.
@@ -195,7 +156,6 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     table = road_table(world)
     si, mi = world.static_index, world.mover_index
     Ts, Tm = si.size, mi.size
-    road = np.arange(Tm)[:, None]  # (Tm, 1): road of each mover track, broadcast over models
     trk = scn.tracker
     Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
     q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
@@ -204,6 +164,9 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     R2 = R_meas[:2, :2]
     sigma_b, tau_b = bias_sigmas(scn.bias)
     tau_b = np.maximum(tau_b, 1e-9)
+    # A bias switched off (sigma 0) keeps a tiny prior (1 um, 1 nrad) so that the bias
+    # covariance stays invertible for the information-form update.
+    sigma_b = np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9]))
 
     unbiased = np.array([m.unbiased for m in modes])
     inflate = np.array([m.inflate_R for m in modes])
@@ -233,35 +196,35 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     out_bP = np.empty((K, L, Rc, S, N_BIAS, N_BIAS))
     out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int)
 
+    # flat, contiguous views for the compiled per-dwell steps (they update in place)
+    Nm, Ns, Ne = L * R * Tm, L * R * Ts, Le * R
+    xr_f, Pr_f, mu_f = xr.reshape(Nm, Mo, 2), Pr.reshape(Nm, Mo, 2, 2), mu.reshape(Nm, Mo)
+    xs_f, Ps_f = xs.reshape(Ns, 2), Ps.reshape(Ns, 2, 2)
+    road_f = np.broadcast_to(np.arange(Tm), (L, R, Tm)).reshape(-1).copy()
+    infl_m = np.broadcast_to(inflate[:, None, None], (L, R, Tm)).reshape(-1).copy()
+    infl_s = np.broadcast_to(inflate[:, None, None], (L, R, Ts)).reshape(-1).copy()
+    xc = np.zeros((L, R, Tm, 2)); Pc = np.zeros((L, R, Tm, 2, 2)); row_c = np.zeros((L, R, Tm, 13))
+    tab = table._stacked
+    sig_b2 = sigma_b**2
+    origin, R0, grid, heights = frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m
+    surv_e = np.broadcast_to(surv_s, (Le, R, Ts)).reshape(Ne, Ts).copy()
+    Xsv_e = np.broadcast_to(Xsv, (Le, R, Ts, 3)).reshape(Ne, Ts, 3).copy()
+    Jsv_e = np.broadcast_to(Jsv, (Le, R, Ts, 3, 2)).reshape(Ne, Ts, 3, 2).copy()
+    order = np.concatenate([si, mi])
+    nis_e, nused_e, nees_e = np.empty(Ne), np.empty(Ne, np.int64), np.empty(Ne)
+
     t_prev = world.dwell_t_s[0]
     for k in range(K):  # the hot loop: over dwells only
         s = int(world.dwell_sensor[k])
         t = float(world.dwell_t_s[k])
         Xs, Vs, Rs = world.sensor_ecef[k], world.sensor_vel_ecef[k], world.sensor_R_enu_ecef[k]
-
-        # -- time update: road tracks (IMM interaction + nearly-constant speed); static stay
-        x0, P0, c = imm_mix(xr, Pr, mu, Pi)
-        xr, Pr = cv_predict(x0, P0, t - t_prev, q)
+        dt = t - t_prev
         t_prev = t
+
         # -- bias time update of this sensor (OU, exact)
         xb_s, Pb_s = bias_predict(xb[:, :, s], Pb[:, :, s], t - tb_last[s], sigma_b, tau_b)
         tb_last[s] = t
         b_use = np.where(est_lane[:, None, None], xb_s, 0.0)  # (L, R, 5)
-
-        # -- measurement prediction with the predicted bias
-        zr, Hr, dbr, _, _, _ = _predict_road(table, road, xr, Xs, Rs, Vs, b_use[:, :, None, None, :])
-        # Static-mover tracks predict without the bias estimate: they are the non-surveyed
-        # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
-        # it along the unobservable directions (measured: 10 m movers' HTLE instead of ~6 m on
-        # paper_eds1, see the README). Kept free of that feedback they average the biased
-        # reports over the whole run, and the bias filter estimates the bias relative to that
-        # average: the paper's "averaging effect of the dynamic bias models" (Sec. 6).
-        zs, Hs, dbs = _predict_static(frame, xs, Xs, Rs, Vs, np.zeros_like(b_use)[:, :, None, :])
-        Rr = np.broadcast_to(R_meas, zr.shape[:-1] + (3, 3))
-        Rs_ = np.broadcast_to(R_meas, zs.shape[:-1] + (3, 3))
-        if inflate.any():
-            Rr = _inflate(Rr, dbr, sigma_b, inflate)
-            Rs_ = _inflate(Rs_, dbs, sigma_b, inflate)
 
         # -- association of the dwell's reports to tracks (oracle: by truth label)
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
@@ -271,13 +234,21 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
         upd = has & valid
 
-        # -- EKF updates (Joseph form); IMM model probabilities of the road tracks
-        ys = wrap_innovation(z_trk[:, :, si], zs)
-        xs, Ps, _, _ = kalman.update(xs, Ps, ys, Hs, Rs_, upd[..., si])
-        u_m = upd[..., mi]
-        yr = wrap_innovation(np.broadcast_to(z_trk[:, :, mi, None, :], zr.shape), zr)
-        xr, Pr, ll, _ = kalman.update(xr, Pr, yr, Hr, Rr, np.broadcast_to(u_m[..., None], mu.shape))
-        mu = imm_probabilities(c, ll, u_m)
+        # -- road tracks: IMM interaction, nearly-constant-speed predict, measurement prediction
+        #    with the predicted bias, Joseph-form EKF updates, model probabilities, combination
+        b_m = np.broadcast_to(b_use[:, :, None, :], (L, R, Tm, N_BIAS)).reshape(Nm, N_BIAS).copy()
+        kernels.road_step(xr_f, Pr_f, mu_f, Pi, dt, q, road_f, tab, table.offset, table.count, table.length_m,
+                          table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas,
+                          z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy(),
+                          xc.reshape(Nm, 2), Pc.reshape(Nm, 2, 2), row_c.reshape(Nm, 13))
+        # -- static-mover tracks. They predict without the bias estimate: they are the
+        #    non-surveyed fiducials, and a fiducial that is itself corrected by the bias it
+        #    anchors drifts with it along the unobservable directions (measured: 10 m movers'
+        #    HTLE instead of ~6 m on paper_eds1, see the README). Kept free of that feedback
+        #    they average the biased reports over the whole run, and the bias filter estimates
+        #    the bias relative to that average: the paper's "averaging effect" (Sec. 6).
+        kernels.static_step(xs_f, Ps_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas,
+                            z_trk[:, :, si].reshape(Ns, 3), upd[..., si].reshape(-1).copy())
 
         # -- start tracks from their first report: invert it, on the road for movers
         new = has & ~valid
@@ -295,7 +266,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
                 mv = ~st
                 j = np.searchsorted(mi, ti[mv])
                 s0 = table.project(j, en0[mv])
-                _, _, _, _, tan0 = table.evaluate(j, s0)
+                X0, dX0, d2X0, e0, tan0 = table.evaluate(j, s0)
                 var_s = np.einsum("ni,nij,nj->n", tan0, Pen0[mv], tan0)
                 xi = np.stack([s0, np.zeros_like(s0)], axis=-1)
                 Pi0 = np.zeros((j.size, 2, 2))
@@ -304,48 +275,35 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
                 xr[li[mv], ri[mv], j] = xi[:, None]
                 Pr[li[mv], ri[mv], j] = Pi0[:, None]
                 mu[li[mv], ri[mv], j] = 0.5
+                xc[li[mv], ri[mv], j] = xi
+                Pc[li[mv], ri[mv], j] = Pi0
+                row_c[li[mv], ri[mv], j] = np.concatenate([X0, dX0, d2X0, e0, tan0], axis=-1)
             valid = valid | new
-
-        # -- combined estimates of the road tracks, mapped to the ground plane
-        xc, Pc = imm_combine(xr, Pr, mu)  # (L, R, Tm, 2), (L, R, Tm, 2, 2)
-        Xm, dXm, _, en_m, tan_m = table.evaluate(np.arange(Tm), xc[..., 0])
-        Pen_m = Pc[..., 0, 0, None, None] * tan_m[..., :, None] * tan_m[..., None, :]
 
         # -- compound bias update of this sensor from the fiducial tracks
         if Le:
-            use = fid_e & upd[est_idx]  # (Le, R, T): fiducial, reported and tracked
-            xb_p, Pb_p = xb_s[est_idx], Pb_s[est_idx]
-            bias_e = xb_p[:, :, None, :]
-            # static movers: surveyed location or their track
-            Xg, _, Jg = frame.ground(xs[est_idx], jacobian=True)
-            Xg = np.where(surv_s[..., None], Xsv[None], Xg)
-            Jg = np.where(surv_s[..., None, None], Jsv[None], Jg)
-            Pg = np.where(surv_s[..., None, None], P_survey, Ps[est_idx])
-            zg, dd_g, _, db_g = measure(Xg, np.zeros_like(Xg), Xs, Rs, Vs, bias_e, jacobian=True)
-            Hg = (dd_g @ (Rs @ Jg))[..., :2, :]
-            Sg = Hg @ Pg @ np.swapaxes(Hg, -1, -2) + R2
-            # movers: their road tracks, one-dimensional along the road
-            zm, dd_m, _, db_m = measure(Xm[est_idx], np.zeros_like(Xm[est_idx]), Xs, Rs, Vs, bias_e, jacobian=True)
-            hm = (dd_m[..., :2, :] @ (dXm[est_idx] @ Rs.T)[..., None])[..., 0]
-            Sm = Pc[est_idx][..., 0, 0, None, None] * hm[..., :, None] * hm[..., None, :] + R2
-            zf = np.concatenate([zg, zm], axis=2)[..., :2]
-            dbf = np.concatenate([db_g, db_m], axis=2)[..., :2, :]
-            Sf = np.concatenate([Sg, Sm], axis=2)
-            order = np.concatenate([si, mi])
-            yf = wrap_innovation(z_trk[est_idx][:, :, order, :2], zf)
-            xb_n, Pb_n, _, nused = compound_update(xb_p, Pb_p, yf, dbf, Sf, use[..., order])
+            use = (fid_e & upd[est_idx])[..., order].reshape(Ne, T)  # fiducial, reported and tracked
+            xb_e = xb_s[est_idx].reshape(Ne, N_BIAS).copy()
+            Pb_e = Pb_s[est_idx].reshape(Ne, N_BIAS, N_BIAS).copy()
+            kernels.bias_step(xb_e, Pb_e, xs[est_idx].reshape(Ne, Ts, 2), Ps[est_idx].reshape(Ne, Ts, 2, 2),
+                              surv_e, Xsv_e, Jsv_e, P_survey, row_c[est_idx].reshape(Ne, Tm, 13),
+                              Pc[est_idx][..., 0, 0].reshape(Ne, Tm), z_trk[est_idx][:, :, order].reshape(Ne, T, 3),
+                              use, origin, R0, grid, heights, Xs, Rs, Vs, R2,
+                              np.broadcast_to(meas.bias_true[k, :, s], (Le, R, N_BIAS)).reshape(Ne, N_BIAS).copy(),
+                              nis_e, nused_e, nees_e)
             xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
-            xb_s[est_idx], Pb_s[est_idx] = xb_n, Pb_n
-            e = meas.bias_true[k, :, s][None] - xb_n
-            out_nees[k, est_idx] = np.where(nused > 0, kalman.nees(np.zeros_like(e), e, Pb_n), np.nan)
-            out_nf[k, est_idx] = nused
+            xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)
+            Pb_s[est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)
+            out_nees[k, est_idx] = nees_e.reshape(Le, R)
+            out_nf[k, est_idx] = nused_e.reshape(Le, R)
         xb[:, :, s], Pb[:, :, s] = xb_s, Pb_s
 
+        tan_m = row_c[..., 11:13]
         out_en[k][:, :, si] = xs
-        out_en[k][:, :, mi] = en_m
+        out_en[k][:, :, mi] = row_c[..., 9:11]
         out_ven[k][:, :, mi] = tan_m * xc[..., 1, None]
         out_Pen[k][:, :, si] = Ps[:, :Rc]
-        out_Pen[k][:, :, mi] = Pen_m[:, :Rc]
+        out_Pen[k][:, :, mi] = Pc[:, :Rc, :, 0, 0, None, None] * tan_m[:, :Rc, :, :, None] * tan_m[:, :Rc, :, None, :]
         out_valid[k] = valid
         out_mu[k][:, :, mi] = mu[:, :Rc, :, 1]
         out_b[k] = xb

@@ -1,10 +1,19 @@
-"""Compiled kernels for the hot loop (numba generalized ufuncs).
+"""Compiled kernels for the hot loop (numba).
 
-Each kernel is a NumPy generalized ufunc: it broadcasts over any leading axes (mode, run,
-target, model) exactly like the NumPy code it replaces, and loops over them in compiled code.
-They are the single implementation the engine uses; tests check them against filterpy
-(`ekf_update`), against the NumPy geodesy and terrain modules (`ground_point`) and against
-numerical derivatives (`measure`).
+Three layers:
+
+* device functions (``_measure1``, ``_ground1``, ``_ekf1``, ``_spd_inverse``): one measurement
+  prediction, one terrain point, one Joseph-form EKF update, for a single filter;
+* NumPy-style wrappers over any leading axes (``measure``, ``ground_point``, ``ekf_update``),
+  which the library's public functions call (``measurement.measure``,
+  ``measurement.GroundFrame.ground``, ``kalman.update``);
+* fused per-dwell steps for the engine (``road_step``, ``static_step``, ``bias_step``): one
+  compiled loop over every (mode, run, target) filter of a dwell, built from the same device
+  functions, so a dwell costs a few calls instead of ~100 NumPy operations.
+
+Tests check the wrappers against filterpy (``ekf_update``), the NumPy geodesy and terrain
+modules (``ground_point``) and numerical derivatives (``measure``), and the fused steps against
+the compositions of the public NumPy functions they replace (tests/test_kernels.py).
 """
 from __future__ import annotations
 
@@ -17,132 +26,18 @@ from .geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
-
-def ekf_update(x, P, y, H, R, mask):
-    """EKF measurement update from an innovation y, Joseph form; see kalman.update.
-
-    Broadcasts the leading axes of all arguments, then runs the compiled loop over them.
-    Returns x_post (..., n), P_post (..., n, n), loglik (...), nis (...).
-    """
-    n, m = x.shape[-1], y.shape[-1]
-    lead = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], y.shape[:-1], H.shape[:-2], R.shape[:-2], np.shape(mask))
-    flat = lambda a, core: np.ascontiguousarray(np.broadcast_to(a, lead + core)).reshape((-1,) + core)  # noqa: E731
-    xf, Pf, yf = flat(x, (n,)), flat(P, (n, n)), flat(y, (m,))
-    Hf, Rf, mf = flat(H, (m, n)), flat(R, (m, m)), flat(mask, ())
-    x_out, P_out, ll, nis = _ekf_update_flat(xf, Pf, yf, Hf, Rf, mf)
-    return x_out.reshape(lead + (n,)), P_out.reshape(lead + (n, n)), ll.reshape(lead), nis.reshape(lead)
+# ----------------------------------------------------------------------------- devices
 
 
-@njit(cache=True)
-def _ekf_update_flat(x, P, y, H, R, mask):  # pragma: no cover - compiled
-    N, n = x.shape
-    m = y.shape[1]
-    x_out = x.copy()
-    P_out = P.copy()
-    loglik = np.zeros(N)
-    nis = np.zeros(N)
-    PHt = np.empty((n, m)); S = np.empty((m, m)); Lc = np.zeros((m, m)); Sinv = np.empty((m, m))
-    col = np.empty(m); K = np.empty((n, m)); A = np.empty((n, n)); AP = np.empty((n, n))
-    KR = np.empty((n, m))
-    for q in range(N):
-        if not mask[q]:
-            continue
-        for i in range(n):
-            for k in range(m):
-                acc = 0.0
-                for j in range(n):
-                    acc += P[q, i, j] * H[q, k, j]
-                PHt[i, k] = acc
-        for a in range(m):
-            for b in range(m):
-                acc = R[q, a, b]
-                for j in range(n):
-                    acc += H[q, a, j] * PHt[j, b]
-                S[a, b] = acc
-        # Cholesky S = L L' (S symmetric positive definite)
-        logdet = 0.0
-        for a in range(m):
-            for b in range(a + 1):
-                acc = 0.5 * (S[a, b] + S[b, a])
-                for c in range(b):
-                    acc -= Lc[a, c] * Lc[b, c]
-                if a == b:
-                    d = math.sqrt(acc) if acc > 0.0 else 1e-300
-                    Lc[a, a] = d
-                    logdet += 2.0 * math.log(d)
-                else:
-                    Lc[a, b] = acc / Lc[b, b]
-        # S^-1 from the factor: solve L L' X = I column by column
-        for c in range(m):
-            for a in range(m):
-                acc = 1.0 if a == c else 0.0
-                for b in range(a):
-                    acc -= Lc[a, b] * col[b]
-                col[a] = acc / Lc[a, a]
-            for a in range(m - 1, -1, -1):
-                acc = col[a]
-                for b in range(a + 1, m):
-                    acc -= Lc[b, a] * col[b]
-                col[a] = acc / Lc[a, a]
-            for a in range(m):
-                Sinv[a, c] = col[a]
-        for i in range(n):
-            for b in range(m):
-                acc = 0.0
-                for a in range(m):
-                    acc += PHt[i, a] * Sinv[a, b]
-                K[i, b] = acc
-        for i in range(n):
-            acc = x[q, i]
-            for a in range(m):
-                acc += K[i, a] * y[q, a]
-            x_out[q, i] = acc
-        # Joseph form: P = (I - K H) P (I - K H)' + K R K'
-        for i in range(n):
-            for j in range(n):
-                acc = 1.0 if i == j else 0.0
-                for a in range(m):
-                    acc -= K[i, a] * H[q, a, j]
-                A[i, j] = acc
-        for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for c in range(n):
-                    acc += A[i, c] * P[q, c, j]
-                AP[i, j] = acc
-        for i in range(n):
-            for b in range(m):
-                acc = 0.0
-                for a in range(m):
-                    acc += K[i, a] * R[q, a, b]
-                KR[i, b] = acc
-        for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for c in range(n):
-                    acc += AP[i, c] * A[j, c]
-                for a in range(m):
-                    acc += KR[i, a] * K[j, a]
-                P_out[q, i, j] = acc
-        maha = 0.0
-        for a in range(m):
-            for b in range(m):
-                maha += y[q, a] * Sinv[a, b] * y[q, b]
-        nis[q] = maha
-        loglik[q] = -0.5 * (maha + logdet + m * _LOG_2PI)
-    return x_out, P_out, loglik, nis
+@njit(cache=True, error_model="numpy")
+def _wrap(a):  # pragma: no cover - compiled
+    """Angle wrapped to [-pi, pi)."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@guvectorize(
-    ["void(f8[:], f8[:], f8[:], f8[:,:], f8[:], f8[:], f8[:], f8[:,:], f8[:,:], f8[:,:])"],
-    "(k),(k),(k),(k,k),(k),(b)->(k),(k,k),(k,k),(k,b)",
-    nopython=True, cache=True,
-)
-def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
-    """Range, azimuth, range-rate and their Jacobians; see measurement.measure.
-
-    The 3 measurement components share the core dimension k = 3 with the 3-D vectors.
-    """
+@njit(cache=True, error_model="numpy")
+def _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
+    """One range, azimuth, range-rate prediction and its Jacobians (paper Eq. 6-7)."""
     d0 = X_t[0] - X_s[0]
     d1 = X_t[1] - X_s[1]
     d2 = X_t[2] - X_s[2]
@@ -158,8 +53,7 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: n
     rho2_h = r0 * r0 + r1 * r1
     rho = math.sqrt(rho2_h + r2 * r2)
     rdot = (r0 * q0 + r1 * q1 + r2 * q2) / rho
-    az = math.atan2(r1, r0) + bias[4]
-    az = (az + math.pi) % (2.0 * math.pi) - math.pi
+    az = _wrap(math.atan2(r1, r0) + bias[4])
     z[0] = rho + bias[3]
     z[1] = az
     z[2] = rdot
@@ -182,21 +76,18 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: n
         dz_db[r, 4] = 1.0 if r == 1 else 0.0
 
 
-@guvectorize(
-    ["void(f8[:], f8[:], f8[:,:], f8[:], f8[:,:], f8[:], f8[:], f8[:,:])"],
-    "(t),(c),(c,c),(g),(a,b)->(c),(c),(c,t)",
-    nopython=True, cache=True,
-)
-def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
-    """Terrain point of region-frame (e, n) and dX/d(e, n); see measurement.GroundFrame.ground.
+
+@njit(cache=True, error_model="numpy")
+def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
+    """Terrain point of region-frame (e, n) and dX/d(e, n).
 
     grid = [lat0_rad, lon0_rad, dlat_rad, dlon_rad, geoid_undulation_m]; heights (n_lat, n_lon)
     orthometric, row 0 south. Mirrors geodesy.ecef2lla (Bowring, one update), the bilinear
     interpolation of terrain.ElevationGrid (clamped at the edges) and geodesy.lla2ecef.
     """
-    p0 = origin_ecef[0] + en[0] * R0[0, 0] + en[1] * R0[1, 0]
-    p1 = origin_ecef[1] + en[0] * R0[0, 1] + en[1] * R0[1, 1]
-    p2 = origin_ecef[2] + en[0] * R0[0, 2] + en[1] * R0[1, 2]
+    p0 = origin_ecef[0] + e * R0[0, 0] + n * R0[1, 0]
+    p1 = origin_ecef[1] + e * R0[0, 1] + n * R0[1, 1]
+    p2 = origin_ecef[2] + e * R0[0, 2] + n * R0[1, 2]
     # --- ecef2lla (Bowring 1976, one update; as geodesy.ecef2lla)
     p = math.sqrt(p0 * p0 + p1 * p1)
     za = abs(p2)
@@ -226,7 +117,7 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
     n_lon = heights.shape[1]
     half_width = 0.5 * (n_lon - 1) * grid[3]
     d_lon = lon - grid[1]
-    d_lon -= 2.0 * math.pi * np.rint((d_lon - half_width) * (0.5 / math.pi))
+    d_lon -= 2.0 * math.pi * math.floor((d_lon - half_width) * (0.5 / math.pi) + 0.5)
     u = (lat - grid[0]) / grid[2]
     v = d_lon / grid[3]
     uc = min(max(u, 0.0), n_lat - 1.0)
@@ -245,9 +136,13 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
     h = h00 + ss * d_lon0 + tt * g_lat + grid[4]
     dh_dlat = g_lat / grid[2] if u == uc else 0.0
     dh_dlon = (d_lon0 + tt * ((h11 - h10) - d_lon0)) / grid[3] if v == vc else 0.0
-    # --- lla2ecef
-    sl = math.sin(lon)
-    cl = math.cos(lon)
+    # --- lla2ecef (cos / sin of the longitude straight from the point: lon = atan2(p1, p0))
+    if p > 0.0:
+        cl = p0 / p
+        sl = p1 / p
+    else:
+        cl = math.cos(lon)
+        sl = math.sin(lon)
     X[0] = (Nr + h) * cos_lat * cl
     X[1] = (Nr + h) * cos_lat * sl
     X[2] = ((1.0 - WGS84_E2) * Nr + h) * sin_lat
@@ -267,3 +162,451 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
         J[0, c] = a_lat * n_hat0 + a_lon * e_hat0 + a_up * u_hat0
         J[1, c] = a_lat * n_hat1 + a_lon * e_hat1 + a_up * u_hat1
         J[2, c] = a_lat * n_hat2 + a_lon * e_hat2 + a_up * u_hat2
+
+
+@njit(cache=True, error_model="numpy")
+def _spd_inverse(S, Lc, col, Sinv):  # pragma: no cover - compiled
+    """Inverse of a symmetric positive-definite S through its Cholesky factor; returns log det S."""
+    m = S.shape[0]
+    logdet = 0.0
+    for a in range(m):
+        for b in range(a + 1):
+            acc = 0.5 * (S[a, b] + S[b, a])
+            for c in range(b):
+                acc -= Lc[a, c] * Lc[b, c]
+            if a == b:
+                d = math.sqrt(acc) if acc > 0.0 else 1e-300
+                Lc[a, a] = d
+                logdet += 2.0 * math.log(d)
+            else:
+                Lc[a, b] = acc / Lc[b, b]
+    for c in range(m):  # solve L L' X = I column by column
+        for a in range(m):
+            acc = 1.0 if a == c else 0.0
+            for b in range(a):
+                acc -= Lc[a, b] * col[b]
+            col[a] = acc / Lc[a, a]
+        for a in range(m - 1, -1, -1):
+            acc = col[a]
+            for b in range(a + 1, m):
+                acc -= Lc[b, a] * col[b]
+            col[a] = acc / Lc[a, a]
+        for a in range(m):
+            Sinv[a, c] = col[a]
+    return logdet
+
+
+_ekf_scratch = njit(cache=True, error_model="numpy")(lambda n, m: (
+    np.empty((n, m)), np.empty((m, m)), np.zeros((m, m)), np.empty((m, m)), np.empty(m),
+    np.empty((n, m)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m))))
+
+
+@njit(cache=True, error_model="numpy")
+def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
+    """One EKF update, Joseph form: x_out, P_out; returns (log N(y; 0, S), y' S^-1 y).
+
+    K = P H' S^-1 with S = H P H' + R inverted through its Cholesky factor, and
+    P = (I - K H) P (I - K H)' + K R K'. x_out / P_out may not alias x / P.
+    """
+    PHt, S, Lc, Sinv, col, K, A, AP, KR = w
+    n = x.shape[0]
+    m = y.shape[0]
+    for i in range(n):
+        for k in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += P[i, j] * H[k, j]
+            PHt[i, k] = acc
+    for a in range(m):
+        for b in range(m):
+            acc = R[a, b]
+            for j in range(n):
+                acc += H[a, j] * PHt[j, b]
+            S[a, b] = acc
+    logdet = _spd_inverse(S, Lc, col, Sinv)
+    for i in range(n):
+        for b in range(m):
+            acc = 0.0
+            for a in range(m):
+                acc += PHt[i, a] * Sinv[a, b]
+            K[i, b] = acc
+    for i in range(n):
+        acc = x[i]
+        for a in range(m):
+            acc += K[i, a] * y[a]
+        x_out[i] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = 1.0 if i == j else 0.0
+            for a in range(m):
+                acc -= K[i, a] * H[a, j]
+            A[i, j] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for c in range(n):
+                acc += A[i, c] * P[c, j]
+            AP[i, j] = acc
+    for i in range(n):
+        for b in range(m):
+            acc = 0.0
+            for a in range(m):
+                acc += K[i, a] * R[a, b]
+            KR[i, b] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for c in range(n):
+                acc += AP[i, c] * A[j, c]
+            for a in range(m):
+                acc += KR[i, a] * K[j, a]
+            P_out[i, j] = acc
+    maha = 0.0
+    for a in range(m):
+        for b in range(m):
+            maha += y[a] * Sinv[a, b] * y[b]
+    return -0.5 * (maha + logdet + m * _LOG_2PI), maha
+
+
+@njit(cache=True, error_model="numpy")
+def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - compiled
+    """Road table row (X, dX, d2X, en, tangent: 13 values) at arc length s, clipped to the road."""
+    sc = min(max(s, 0.0), length[road])
+    u = sc / ds
+    i = min(int(math.floor(u)), cnt[road] - 2)
+    f = u - i
+    g = off[road] + i
+    for c in range(13):
+        out[c] = tab[g, c] + f * (tab[g + 1, c] - tab[g, c])
+
+
+# ----------------------------------------------------------------------------- wrappers
+
+
+def ekf_update(x, P, y, H, R, mask):
+    """EKF measurement update from an innovation y, Joseph form; see kalman.update.
+
+    Broadcasts the leading axes of all arguments, then runs the compiled loop over them.
+    Returns x_post (..., n), P_post (..., n, n), loglik (...), nis (...).
+    """
+    n, m = x.shape[-1], y.shape[-1]
+    lead = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], y.shape[:-1], H.shape[:-2], R.shape[:-2], np.shape(mask))
+    flat = lambda a, core: np.ascontiguousarray(np.broadcast_to(a, lead + core), dtype=float).reshape((-1,) + core)  # noqa: E731
+    xf, Pf, yf = flat(x, (n,)), flat(P, (n, n)), flat(y, (m,))
+    Hf, Rf = flat(H, (m, n)), flat(R, (m, m))
+    mf = np.ascontiguousarray(np.broadcast_to(mask, lead)).reshape(-1)
+    x_out, P_out, ll, nis = _ekf_update_flat(xf, Pf, yf, Hf, Rf, mf)
+    return x_out.reshape(lead + (n,)), P_out.reshape(lead + (n, n)), ll.reshape(lead), nis.reshape(lead)
+
+
+@njit(cache=True, error_model="numpy")
+def _ekf_update_flat(x, P, y, H, R, mask):  # pragma: no cover - compiled
+    N, n = x.shape
+    m = y.shape[1]
+    x_out = x.copy()
+    P_out = P.copy()
+    loglik = np.zeros(N)
+    nis = np.zeros(N)
+    w = _ekf_scratch(n, m)
+    for q in range(N):
+        if mask[q]:
+            loglik[q], nis[q] = _ekf1(x[q], P[q], y[q], H[q], R[q], x_out[q], P_out[q], w)
+    return x_out, P_out, loglik, nis
+
+
+@guvectorize(
+    ["void(f8[:], f8[:], f8[:], f8[:,:], f8[:], f8[:], f8[:], f8[:,:], f8[:,:], f8[:,:])"],
+    "(k),(k),(k),(k,k),(k),(b)->(k),(k,k),(k,k),(k,b)",
+    nopython=True, cache=True,
+)
+def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
+    """Range, azimuth, range-rate and their Jacobians; see measurement.measure.
+
+    The 3 measurement components share the core dimension k = 3 with the 3-D vectors.
+    """
+    _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db)
+
+
+@guvectorize(
+    ["void(f8[:], f8[:], f8[:,:], f8[:], f8[:,:], f8[:], f8[:], f8[:,:])"],
+    "(t),(c),(c,c),(g),(a,b)->(c),(c),(c,t)",
+    nopython=True, cache=True,
+)
+def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
+    """Terrain point of region-frame (e, n) and dX/d(e, n); see measurement.GroundFrame.ground."""
+    _ground1(en[0], en[1], origin_ecef, R0, grid, heights, X, lla, J)
+
+
+# ----------------------------------------------------------------------------- fused steps
+
+
+@njit(cache=True, error_model="numpy")
+def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
+    """bias_comp: R + diag(H_b Sigma_b H_b') on range and azimuth."""
+    for a in range(3):
+        for b in range(3):
+            Rk[a, b] = R_meas[a, b]
+    for r in range(2):
+        acc = 0.0
+        for c in range(5):
+            acc += db[r, c] * db[r, c] * sig_b2[c]
+        Rk[r, r] += acc
+
+
+@njit(cache=True, error_model="numpy")
+def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, V_s, bias, inflate,
+              sig_b2, R_meas, z, upd, xc, Pc, row_c):  # pragma: no cover - compiled
+    """One dwell of every road-constrained IMM track, in place.
+
+    xr (N, M, 2) [s, s_dot], Pr (N, M, 2, 2), mu (N, M); Pi (M, M); q (M,) PSDs; road (N,);
+    tab/off/cnt/length/ds: the road table (``roads.RoadTable``); bias (N, 5) predicted bias
+    used in the measurement prediction; inflate (N,) bool (bias_comp); z (N, 3) assigned
+    report; upd (N,) bool: the track has a report. Outputs: xc (N, 2), Pc (N, 2, 2) the
+    combined estimate, row_c (N, 13) the road table row at the combined arc length.
+
+    Equals, per filter: target_filter.imm_mix, target_filter.cv_predict, the road measurement
+    prediction (engine), kalman.update, target_filter.imm_probabilities, imm_combine.
+    """
+    N, M = mu.shape
+    w = _ekf_scratch(2, 3)
+    x0 = np.empty((M, 2)); P0 = np.empty((M, 2, 2)); c = np.empty(M); ll = np.empty(M)
+    row = np.empty(13); zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
+    H = np.empty((3, 2)); Rk = np.empty((3, 3)); y = np.empty(3); Vt = np.empty(3)
+    xo = np.empty(2); Po = np.empty((2, 2))
+    dt2, dt3 = dt * dt / 2.0, dt * dt * dt / 3.0
+    for i in range(N):
+        # IMM interaction
+        for j in range(M):
+            acc = 0.0
+            for k in range(M):
+                acc += Pi[k, j] * mu[i, k]
+            c[j] = acc
+        for j in range(M):
+            cj = max(c[j], 1e-300)
+            for a in range(2):
+                acc = 0.0
+                for k in range(M):
+                    acc += Pi[k, j] * mu[i, k] / cj * xr[i, k, a]
+                x0[j, a] = acc
+            for a in range(2):
+                for b in range(2):
+                    acc = 0.0
+                    for k in range(M):
+                        wk = Pi[k, j] * mu[i, k] / cj
+                        acc += wk * (Pr[i, k, a, b] + (xr[i, k, a] - x0[j, a]) * (xr[i, k, b] - x0[j, b]))
+                    P0[j, a, b] = acc
+        # nearly-constant-speed predict: F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
+        for j in range(M):
+            xr[i, j, 0] = x0[j, 0] + dt * x0[j, 1]
+            xr[i, j, 1] = x0[j, 1]
+            p00, p01, p10, p11 = P0[j, 0, 0], P0[j, 0, 1], P0[j, 1, 0], P0[j, 1, 1]
+            Pr[i, j, 0, 0] = p00 + dt * (p01 + p10) + dt * dt * p11 + q[j] * dt3
+            Pr[i, j, 0, 1] = p01 + dt * p11 + q[j] * dt2
+            Pr[i, j, 1, 0] = p10 + dt * p11 + q[j] * dt2
+            Pr[i, j, 1, 1] = p11 + q[j] * dt
+        if upd[i]:
+            lmax = -1e300
+            for j in range(M):
+                _road_lerp(tab, off, cnt, length, ds, road[i], xr[i, j, 0], row)
+                for a in range(3):
+                    Vt[a] = row[3 + a] * xr[i, j, 1]
+                _measure1(row[0:3], Vt, X_s, R_s, V_s, bias[i], zp, dd, dv, db)
+                for r in range(3):
+                    hs = 0.0
+                    hv = 0.0
+                    for a in range(3):
+                        rdx = R_s[a, 0] * row[3] + R_s[a, 1] * row[4] + R_s[a, 2] * row[5]
+                        rd2x = R_s[a, 0] * row[6] + R_s[a, 1] * row[7] + R_s[a, 2] * row[8]
+                        hs += dd[r, a] * rdx + dv[r, a] * rd2x * xr[i, j, 1]
+                        hv += dv[r, a] * rdx
+                    H[r, 0] = hs
+                    H[r, 1] = hv
+                if inflate[i]:
+                    _inflate_R(R_meas, db, sig_b2, Rk)
+                else:
+                    for a in range(3):
+                        for b in range(3):
+                            Rk[a, b] = R_meas[a, b]
+                for a in range(3):
+                    y[a] = z[i, a] - zp[a]
+                y[1] = _wrap(y[1])
+                ll[j], _ = _ekf1(xr[i, j], Pr[i, j], y, H, Rk, xo, Po, w)
+                for a in range(2):
+                    xr[i, j, a] = xo[a]
+                    for b in range(2):
+                        Pr[i, j, a, b] = Po[a, b]
+                lmax = max(lmax, ll[j])
+            tot = 0.0
+            for j in range(M):
+                mu[i, j] = c[j] * math.exp(ll[j] - lmax)
+                tot += mu[i, j]
+            for j in range(M):
+                mu[i, j] /= tot
+        else:
+            for j in range(M):
+                mu[i, j] = c[j]
+        # moment-matched combination
+        for a in range(2):
+            acc = 0.0
+            for j in range(M):
+                acc += mu[i, j] * xr[i, j, a]
+            xc[i, a] = acc
+        for a in range(2):
+            for b in range(2):
+                acc = 0.0
+                for j in range(M):
+                    acc += mu[i, j] * (Pr[i, j, a, b] + (xr[i, j, a] - xc[i, a]) * (xr[i, j, b] - xc[i, b]))
+                Pc[i, a, b] = acc
+        _road_lerp(tab, off, cnt, length, ds, road[i], xc[i, 0], row_c[i])
+
+
+@njit(cache=True, error_model="numpy")
+def static_step(xs, Ps, origin, R0, grid, heights, X_s, R_s, V_s, inflate, sig_b2, R_meas, z, upd):  # pragma: no cover
+    """One dwell of every static-mover track (static model), in place.
+
+    xs (N, 2) (e, n), Ps (N, 2, 2); predicted without a bias estimate (see engine);
+    inflate (N,) bool; z (N, 3); upd (N,) bool. Equals GroundFrame.ground + measurement.measure
+    + kalman.update per filter.
+    """
+    N = xs.shape[0]
+    w = _ekf_scratch(2, 3)
+    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3); zero5 = np.zeros(5)
+    zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
+    H = np.empty((3, 2)); Rk = np.empty((3, 3)); y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    for i in range(N):
+        if not upd[i]:
+            continue
+        _ground1(xs[i, 0], xs[i, 1], origin, R0, grid, heights, X, lla, J)
+        _measure1(X, zero3, X_s, R_s, V_s, zero5, zp, dd, dv, db)
+        for r in range(3):
+            for col in range(2):
+                acc = 0.0
+                for a in range(3):
+                    rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
+                    acc += dd[r, a] * rj
+                H[r, col] = acc
+        if inflate[i]:
+            _inflate_R(R_meas, db, sig_b2, Rk)
+        else:
+            for a in range(3):
+                for b in range(3):
+                    Rk[a, b] = R_meas[a, b]
+        for a in range(3):
+            y[a] = z[i, a] - zp[a]
+        y[1] = _wrap(y[1])
+        _ekf1(xs[i], Ps[i], y, H, Rk, xo, Po, w)
+        for a in range(2):
+            xs[i, a] = xo[a]
+            for b in range(2):
+                Ps[i, a, b] = Po[a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use, origin, R0, grid,
+              heights, X_s, R_s, V_s, R2, b_true, nis, nused, nees):  # pragma: no cover - compiled
+    """Compound bias update of one sensor for every estimating (mode, run), in place.
+
+    xb (N, 5), Pb (N, 5, 5) predicted bias; static fiducials: xs (N, Ts, 2), Ps (N, Ts, 2, 2),
+    surveyed (N, Ts) bool with X_sv (N, Ts, 3), J_sv (N, Ts, 3, 2) of the surveyed points and
+    P_survey (2, 2); mover fiducials: row_m (N, Tm, 13) road table rows at the tracks' arc
+    lengths, Pss_m (N, Tm) their arc-length variance; z (N, Ts + Tm, 3) the reports in that
+    order; use (N, Ts + Tm) bool; R2 (2, 2) range/azimuth noise; b_true (N, 5) for the NEES.
+    Outputs nis, nused, nees (N,) (NaN where no fiducial). Information form of
+    bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
+    """
+    N, Ts = surveyed.shape
+    Tm = row_m.shape[1]
+    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3)
+    zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
+    Hf = np.empty((2, 2)); Sf = np.empty((2, 2)); Pf = np.empty((2, 2)); y = np.empty(2)
+    HtB = np.empty((5, 2)); Y = np.empty((5, 5)); info = np.empty(5)
+    Lc = np.zeros((5, 5)); col = np.empty(5); Pinv = np.empty((5, 5)); Ppost = np.empty((5, 5)); Lc2 = np.zeros((5, 5))
+    for n in range(N):
+        Y[:, :] = 0.0
+        info[:] = 0.0
+        yBy = 0.0
+        cnt = 0
+        for f in range(Ts + Tm):
+            if not use[n, f]:
+                continue
+            cnt += 1
+            if f < Ts:
+                if surveyed[n, f]:
+                    for a in range(3):
+                        X[a] = X_sv[n, f, a]
+                        for b in range(2):
+                            J[a, b] = J_sv[n, f, a, b]
+                    for a in range(2):
+                        for b in range(2):
+                            Pf[a, b] = P_survey[a, b]
+                else:
+                    _ground1(xs[n, f, 0], xs[n, f, 1], origin, R0, grid, heights, X, lla, J)
+                    for a in range(2):
+                        for b in range(2):
+                            Pf[a, b] = Ps[n, f, a, b]
+                _measure1(X, zero3, X_s, R_s, V_s, xb[n], zp, dd, dv, db)
+                for r in range(2):
+                    for cc in range(2):
+                        acc = 0.0
+                        for a in range(3):
+                            acc += dd[r, a] * (R_s[a, 0] * J[0, cc] + R_s[a, 1] * J[1, cc] + R_s[a, 2] * J[2, cc])
+                        Hf[r, cc] = acc
+                for a in range(2):
+                    for b in range(2):
+                        acc = R2[a, b]
+                        for c1 in range(2):
+                            for c2 in range(2):
+                                acc += Hf[a, c1] * Pf[c1, c2] * Hf[b, c2]
+                        Sf[a, b] = acc
+            else:
+                m = f - Ts
+                _measure1(row_m[n, m, 0:3], zero3, X_s, R_s, V_s, xb[n], zp, dd, dv, db)
+                h0 = 0.0
+                h1 = 0.0
+                for a in range(3):
+                    rdx = R_s[a, 0] * row_m[n, m, 3] + R_s[a, 1] * row_m[n, m, 4] + R_s[a, 2] * row_m[n, m, 5]
+                    h0 += dd[0, a] * rdx
+                    h1 += dd[1, a] * rdx
+                v = Pss_m[n, m]
+                Sf[0, 0] = R2[0, 0] + v * h0 * h0
+                Sf[0, 1] = R2[0, 1] + v * h0 * h1
+                Sf[1, 0] = R2[1, 0] + v * h1 * h0
+                Sf[1, 1] = R2[1, 1] + v * h1 * h1
+            y[0] = z[n, f, 0] - zp[0]
+            y[1] = _wrap(z[n, f, 1] - zp[1])
+            det = Sf[0, 0] * Sf[1, 1] - Sf[0, 1] * Sf[1, 0]
+            b00, b01, b10, b11 = Sf[1, 1] / det, -Sf[0, 1] / det, -Sf[1, 0] / det, Sf[0, 0] / det
+            yBy += y[0] * (b00 * y[0] + b01 * y[1]) + y[1] * (b10 * y[0] + b11 * y[1])
+            for c in range(5):
+                HtB[c, 0] = db[0, c] * b00 + db[1, c] * b10
+                HtB[c, 1] = db[0, c] * b01 + db[1, c] * b11
+            for a in range(5):
+                info[a] += HtB[a, 0] * y[0] + HtB[a, 1] * y[1]
+                for b in range(5):
+                    Y[a, b] += HtB[a, 0] * db[0, b] + HtB[a, 1] * db[1, b]
+        nused[n] = cnt
+        if cnt == 0:
+            nis[n] = np.nan
+            nees[n] = np.nan
+            continue
+        _spd_inverse(Pb[n], Lc, col, Pinv)
+        for a in range(5):
+            for b in range(5):
+                Pinv[a, b] += Y[a, b]
+        _spd_inverse(Pinv, Lc2, col, Ppost)
+        corr = 0.0
+        for a in range(5):
+            acc = 0.0
+            for b in range(5):
+                acc += Ppost[a, b] * info[b]
+            xb[n, a] += acc
+            corr += info[a] * acc
+        for a in range(5):
+            for b in range(5):
+                Pb[n, a, b] = 0.5 * (Ppost[a, b] + Ppost[b, a])
+        nis[n] = yBy - corr
+        e = 0.0
+        for a in range(5):
+            for b in range(5):
+                e += (b_true[n, a] - xb[n, a]) * Pinv[a, b] * (b_true[n, b] - xb[n, b])
+        nees[n] = e

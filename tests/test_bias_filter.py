@@ -125,6 +125,25 @@ def test_masked_fiducials_change_nothing(shape):
         assert_close_scaled(ref[2][idx], nise, RTOL)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "core/bias_filter.py compound_update: masked fiducials are zeroed in y and B^-1 but "
+    "Hb is used as given, so a NaN in a masked fiducial's Hb gives NaN * 0 = NaN in "
+    "Hb' B^-1 Hb and the whole posterior (xb, Pb, nis) is NaN, although the docstring says "
+    "masked fiducials contribute nothing"))
+def test_masked_fiducial_with_nan_jacobian_changes_nothing():
+    """A masked slot with Hb = NaN (e.g. a fiducial with no track yet) gives the same result
+    as removing it (1e-12 relative)."""
+    rng = np.random.default_rng(9)
+    xb, Pb, y, Hb, Sf = random_problem(rng, (3,), 3)
+    mask = np.array([True, False, True])
+    ref = compound_update(xb, Pb, y[:, [0, 2]], Hb[:, [0, 2]], Sf[:, [0, 2]], np.ones((3, 2), bool))
+    Hb_n = Hb.copy()
+    Hb_n[:, 1] = np.nan
+    got = compound_update(xb, Pb, y, Hb_n, Sf, np.broadcast_to(mask, (3, 3)))
+    for a, b in zip(got[:3], ref[:3]):
+        assert_close_scaled(a, b, 1e-12)
+
+
 @pytest.mark.parametrize("shape", BATCH_SHAPES)
 def test_all_masked_returns_prior_and_nan_nis(shape):
     """No fiducial used: x, P returned unchanged (exactly), nis NaN, n_used 0; in a batch

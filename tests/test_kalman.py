@@ -137,6 +137,8 @@ def test_update_matches_filterpy_ekf_step_by_step():
         ekf.update(z, h_jacobian, hx, residual=residual)
 
         x, P = kalman.predict(x, P, F, Q)
+        assert_close_scaled(x, ekf.x_prior, 1e-9)
+        assert_close_scaled(P, ekf.P_prior, 1e-9)
         y = residual(z, hx(x))
         x, P, ll, nis = kalman.update(x, P, y, h_jacobian(x), R)
 

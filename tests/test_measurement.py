@@ -192,6 +192,7 @@ def test_azimuth_convention_counter_clockwise_from_east():
         rel = d - b[:3]
         assert abs(zb[0] - (np.linalg.norm(rel) + b[3])) <= 1e-8
         assert abs(wrap(zb[1] - (np.arctan2(rel[1], rel[0]) + b[4]))) <= 1e-9
+        assert -np.pi <= zb[1] < np.pi  # west + theta_b > 0 crosses pi: wrapped to -pi + ...
 
 
 @pytest.mark.parametrize("shape", BATCH_SHAPES)
@@ -264,10 +265,12 @@ def test_ground_jacobian_against_finite_differences(shape):
     """J = dX/d(e, n) against central differences of the NumPy reference composition, step
     5 mm, points >= 2 % of a cell (~1.5 m) from cell edges so the steps stay inside one
     bilinear cell. Rounding: 1e-9 m ECEF rounding / 1 cm ~ 1e-7; truncation negligible (the
-    map is smooth inside a cell). Tolerance 1e-6 relative to max |J| (~1)."""
+    map is smooth inside a cell). Tolerance 1e-6 relative to max |J| (~1). Points up to
+    11 km out, beyond the 9 km half-width of the grid: there the height is clamped and its
+    derivative across the edge is 0, which the finite differences see too."""
     rng = np.random.default_rng(13)
     for frame in (FRAME, FLAT_FRAME):
-        en = random_inside_cells(rng, frame, shape)
+        en = random_inside_cells(rng, frame, shape, half_m=11e3)
         _, _, J = frame.ground(en, jacobian=True)
         h = 5e-3
         num = np.stack([(reference_ground(frame, en + h * np.eye(2)[k])[0]

@@ -17,7 +17,7 @@ def associate_oracle(report_target, report_valid, n_tracks):
 
     Parameters
     ----------
-    report_target : (..., N) int, true target index of each report
+    report_target : (N,) int, true target index of each report (distinct labels)
     report_valid : (..., N) bool, report present in this dwell
     n_tracks : int
 
@@ -25,11 +25,7 @@ def associate_oracle(report_target, report_valid, n_tracks):
     -------
     (..., n_tracks) int: report index for each track, -1 where the target was not reported.
     """
-    out = np.full((*report_target.shape[:-1], n_tracks), -1, dtype=int)
-    idx = np.broadcast_to(np.arange(report_target.shape[-1]), report_target.shape)
-    lead = np.indices(report_target.shape[:-1])
-    tgt = np.where(report_valid, report_target, n_tracks)  # invalid -> dummy column
-    buf = np.full((*report_target.shape[:-1], n_tracks + 1), -1, dtype=int)
-    buf[(*[l[..., None] for l in lead], tgt)] = idx
-    out[...] = buf[..., :n_tracks]
+    report_target = np.asarray(report_target)
+    out = np.full((*report_valid.shape[:-1], n_tracks), -1, dtype=np.int64)
+    out[..., report_target] = np.where(report_valid, np.arange(report_target.size), -1)
     return out

@@ -229,8 +229,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         # -- association of the dwell's reports to tracks (oracle: by truth label)
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
         det = meas.detected[k]
-        assign = associate_oracle(np.broadcast_to(report_target, (L, R, T)), np.broadcast_to(det, (L, R, T)), T)
-        has = assign >= 0
+        assign = associate_oracle(report_target, det, T)[None]  # (1, R, T): every mode sees the same reports
+        has = np.broadcast_to(assign >= 0, (L, R, T))
         z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
         upd = has & valid
 

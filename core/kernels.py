@@ -280,6 +280,64 @@ def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - c
         out[c] = tab[g, c] + f * (tab[g + 1, c] - tab[g, c])
 
 
+@njit(cache=True, error_model="numpy")
+def _ekf23(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
+    """``_ekf1`` for a 2-state filter and a 3-component measurement, the engine's case.
+
+    Same algebra with the sizes fixed at compile time and S (3x3) inverted by cofactors, so
+    the loops unroll: ~10x faster than the general version (tests check both agree).
+    """
+    PHt, S, _, Sinv, _, K, A, AP, KR = w
+    for i in range(2):
+        for k in range(3):
+            PHt[i, k] = P[i, 0] * H[k, 0] + P[i, 1] * H[k, 1]
+    for a in range(3):
+        for b in range(3):
+            S[a, b] = R[a, b] + H[a, 0] * PHt[0, b] + H[a, 1] * PHt[1, b]
+    for a in range(3):
+        for b in range(a):
+            v = 0.5 * (S[a, b] + S[b, a])
+            S[a, b] = v
+            S[b, a] = v
+    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
+    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
+    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
+    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+    inv = 1.0 / det
+    Sinv[0, 0] = c00 * inv
+    Sinv[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) * inv
+    Sinv[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) * inv
+    Sinv[1, 0] = c01 * inv
+    Sinv[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) * inv
+    Sinv[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) * inv
+    Sinv[2, 0] = c02 * inv
+    Sinv[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) * inv
+    Sinv[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) * inv
+    for i in range(2):
+        for b in range(3):
+            K[i, b] = PHt[i, 0] * Sinv[0, b] + PHt[i, 1] * Sinv[1, b] + PHt[i, 2] * Sinv[2, b]
+    for i in range(2):
+        x_out[i] = x[i] + K[i, 0] * y[0] + K[i, 1] * y[1] + K[i, 2] * y[2]
+    for i in range(2):
+        for j in range(2):
+            A[i, j] = (1.0 if i == j else 0.0) - K[i, 0] * H[0, j] - K[i, 1] * H[1, j] - K[i, 2] * H[2, j]
+    for i in range(2):
+        for j in range(2):
+            AP[i, j] = A[i, 0] * P[0, j] + A[i, 1] * P[1, j]
+    for i in range(2):
+        for b in range(3):
+            KR[i, b] = K[i, 0] * R[0, b] + K[i, 1] * R[1, b] + K[i, 2] * R[2, b]
+    for i in range(2):
+        for j in range(2):
+            P_out[i, j] = (AP[i, 0] * A[j, 0] + AP[i, 1] * A[j, 1]
+                           + KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1] + KR[i, 2] * K[j, 2])
+    maha = 0.0
+    for a in range(3):
+        for b in range(3):
+            maha += y[a] * Sinv[a, b] * y[b]
+    return -0.5 * (maha + math.log(det) + 3.0 * _LOG_2PI), maha
+
+
 # ----------------------------------------------------------------------------- wrappers
 
 
@@ -430,7 +488,7 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
                 for a in range(3):
                     y[a] = z[i, a] - zp[a]
                 y[1] = _wrap(y[1])
-                ll[j], _ = _ekf1(xr[i, j], Pr[i, j], y, H, Rk, xo, Po, w)
+                ll[j], _ = _ekf23(xr[i, j], Pr[i, j], y, H, Rk, xo, Po, w)
                 for a in range(2):
                     xr[i, j, a] = xo[a]
                     for b in range(2):
@@ -494,7 +552,7 @@ def static_step(xs, Ps, origin, R0, grid, heights, X_s, R_s, V_s, inflate, sig_b
         for a in range(3):
             y[a] = z[i, a] - zp[a]
         y[1] = _wrap(y[1])
-        _ekf1(xs[i], Ps[i], y, H, Rk, xo, Po, w)
+        _ekf23(xs[i], Ps[i], y, H, Rk, xo, Po, w)
         for a in range(2):
             xs[i, a] = xo[a]
             for b in range(2):

@@ -78,10 +78,18 @@ class RoadTable:
         out = np.empty(road.shape[0])
         for w in np.unique(road):  # loop over the few distinct roads of the new tracks
             sel = road == w
-            pts = self.en[self.offset[w]:self.offset[w] + self.count[w]]
-            d2 = ((en[sel, None, :] - pts[None]) ** 2).sum(-1)
-            out[sel] = np.argmin(d2, axis=1) * self.ds_m
+            _, i = self._tree(int(w)).query(en[sel])
+            out[sel] = i * self.ds_m
         return out
+
+    def _tree(self, w):
+        """k-d tree of road w's samples (built once)."""
+        from scipy.spatial import cKDTree
+
+        trees = self.__dict__.setdefault("_trees", {})
+        if w not in trees:
+            trees[w] = cKDTree(self.en[self.offset[w]:self.offset[w] + self.count[w]])
+        return trees[w]
 
 
 def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float = 2.0) -> RoadTable:

@@ -30,11 +30,11 @@ def test_mode_names_and_unions():
 
 
 def test_oracle_association_by_label():
-    tgt = np.array([[2, 0, 1], [0, 1, 2]])
+    tgt = np.array([2, 0, 1])  # report 0 is of target 2, report 1 of target 0, report 2 of target 1
     valid = np.array([[True, True, False], [True, False, True]])
     out = associate_oracle(tgt, valid, 3)
     # track j gets the index of the report of target j, -1 if none
-    assert out.tolist() == [[1, -1, 0], [0, -1, 2]]
+    assert out.tolist() == [[1, -1, 0], [-1, 2, 0]]
 
 
 def test_same_seed_same_results(scn):

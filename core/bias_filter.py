@@ -69,6 +69,7 @@ def compound_update(xb, Pb, y, Hb, Sf, mask):
     """
     m = mask[..., None]
     y = np.where(m, y, 0.0)
+    Hb = np.where(m[..., None], Hb, 0.0)  # a masked slot may hold anything, NaN included
     # closed-form inverse of each 2x2 block of B
     a, b, c, d = Sf[..., 0, 0], Sf[..., 0, 1], Sf[..., 1, 0], Sf[..., 1, 1]
     det = a * d - b * c

@@ -50,6 +50,20 @@ class GroundFrame:
     def R_enu_ecef(self) -> np.ndarray:
         return geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1])
 
+    def horizontal(self, X):
+        """Region-frame (e, n) of the ground point below or above ECEF points X (..., 3).
+
+        The inverse of :meth:`ground` in the horizontal: the point of the tangent plane on the
+        ellipsoid normal through X (ground lifts tangent-plane points along that normal).
+        """
+        lla = geodesy.ecef2lla(X)
+        lla[..., 2] = 0.0
+        Xe = geodesy.lla2ecef(lla)
+        u_hat = geodesy.R_enu_ecef(lla[..., 0], lla[..., 1])[..., 2, :]
+        R0 = self.R_enu_ecef
+        t = -((Xe - self.origin_ecef) @ R0[2]) / (u_hat @ R0[2])
+        return (Xe + t[..., None] * u_hat - self.origin_ecef) @ R0[:2].T
+
     def ground_lla(self, en):
         """en (..., 2) -> lla (..., 3) of the terrain point (alt = ellipsoid height)."""
         return self.ground(en)[1]
@@ -127,7 +141,9 @@ def target_jacobian(dz_dd, dz_dv, R_s, J):
     dz_dd, dz_dv : (..., m, 3) derivatives w.r.t. position / velocity in sensor ENU.
     R_s : (..., 3, 3) sensor R_enu_ecef; J : (..., 3, 2) dX/d(e, n) in ECEF.
     Returns H : (..., m, 4). The velocity map V = J v_en is used for both rows; the term
-    (dJ/d(e,n)) v_en in the range-rate row is of order |v|/R_earth and is left out.
+    (dJ/d(e,n)) v_en in the range-rate row is left out: it is of order |v| times the ground's
+    curvature, 1/R_earth plus the terrain's (up to ~12 |v|/R_earth on 100 m hills,
+    tests/test_measurement.py), far below the range-rate noise.
     """
     RJ = R_s @ J  # (..., 3, 2)
     return np.concatenate([dz_dd @ RJ, dz_dv @ RJ], axis=-1)
@@ -152,7 +168,7 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
         rh = np.sqrt(np.maximum(rho**2 - dz**2, 0.0))
         d = np.stack([rh * np.cos(th), rh * np.sin(th), dz], axis=-1) + bias[..., :3]
         X = X_s + np.einsum("...ji,...j->...i", R_s, d)
-        en = np.einsum("ij,...j->...i", R0[:2], X - X0)
+        en = frame.horizontal(X)
         Xg, _ = frame.ground(en)
         dz = np.einsum("...ij,...j->...i", R_s, Xg - X_s)[..., 2] - bias[..., 2]
     return en

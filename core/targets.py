@@ -3,7 +3,8 @@
 A path starts at a point with a heading (clockwise from north) and is a list of legs: drive
 ``length_m`` straight at ``speed_mps``, then bend by ``turn_rad`` (positive = right) on an arc
 of ``turn_radius_m``. Speed changes between legs at a constant ``accel_mps2``, starting where
-the previous leg's straight part ends. At the end of its path a target stops (and GMTI, which
+the previous leg's straight part ends (or, when the previous change is not over by then, right
+after it). At the end of its path a target stops (and GMTI, which
 needs motion, stops seeing it).
 
 Sampling is analytic and vectorised over time: arc length s(t) from the piecewise-constant
@@ -107,7 +108,9 @@ def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=
     t_knots, s_knots, v_knots, a_knots = [t0_s], [0.0], [float(legs[0][1])], [0.0]
     for i in range(1, len(legs)):
         v_prev, v_new = float(legs[i - 1][1]), float(legs[i][1])
-        s_ramp = straight_end_s[i - 1]
+        # a speed change starts where the previous straight ends, or, if the previous speed
+        # change is still going on there, as soon as it is over (they follow one another)
+        s_ramp = max(straight_end_s[i - 1], s_knots[-1])
         t_ramp = t_knots[-1] + (s_ramp - s_knots[-1]) / max(v_knots[-1], 1e-9)
         if v_new != v_prev:
             a = np.sign(v_new - v_prev) * accel_mps2

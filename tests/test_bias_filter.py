@@ -125,11 +125,6 @@ def test_masked_fiducials_change_nothing(shape):
         assert_close_scaled(ref[2][idx], nise, RTOL)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core/bias_filter.py compound_update: masked fiducials are zeroed in y and B^-1 but "
-    "Hb is used as given, so a NaN in a masked fiducial's Hb gives NaN * 0 = NaN in "
-    "Hb' B^-1 Hb and the whole posterior (xb, Pb, nis) is NaN, although the docstring says "
-    "masked fiducials contribute nothing"))
 def test_masked_fiducial_with_nan_jacobian_changes_nothing():
     """A masked slot with Hb = NaN (e.g. a fiducial with no track yet) gives the same result
     as removing it (1e-12 relative)."""

@@ -302,12 +302,6 @@ def test_ground_from_measurement_at_region_centre():
         assert_close(en_hat, en, atol=1e-2)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core/measurement.py ground_from_measurement: en = R0[:2] (X - X0) is the orthogonal "
-    "projection of the ground point on the region tangent plane, not the inverse of "
-    "GroundFrame.ground (which lifts the tangent-plane point along the local ellipsoid "
-    "normal); off by ~(h - h0) |en| / R_earth, 0.4-1 m at 3-8 km from the centre on 700 m "
-    "terrain"))
 @pytest.mark.parametrize("shape", BATCH_SHAPES)
 def test_ground_from_measurement_inverts_measure(shape):
     """Ground point -> z with a known bias -> inverted with the same bias: en back to < 1 cm.

@@ -140,12 +140,6 @@ def test_speed_ramps_at_accel_after_the_straight():
     assert_close(np.diff(np.linalg.norm(path.sample(t)[1], axis=-1)) / np.diff(t), -a, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core/targets.py build_road_path: when a speed ramp does not finish before the next "
-    "leg's straight part ends, the next ramp's start time is computed from the last knot "
-    "with a negative distance, so spd_t0 goes backwards ([0, 10, 50, 25, 75] for legs "
-    "(100 m, 10), (50 m, 30), (2000 m, 5) at 0.5 m/s^2) and RoadPath.sample jumps back "
-    "from s = 225 m at t = 20 s to s = 150 m at t = 25 s"))
 def test_motion_continuous_when_a_ramp_overlaps_the_next_leg():
     """Whatever the legs, the target moves continuously forward: s(t) non-decreasing and
     |dpos| <= v_max dt + accel dt^2 / 2 on a 0.5 s grid, |dv| <= accel dt (1e-9 slack)."""
@@ -153,7 +147,9 @@ def test_motion_continuous_when_a_ramp_overlaps_the_next_leg():
     path = build_road_path((0.0, 0.0), 0.0, [(100.0, 10.0, 0.0), (50.0, 30.0, 0.0), (2000.0, 5.0, 0.0)],
                            50.0, a)
     dt = 0.5
-    t = np.arange(0.0, 200.0, dt)
+    # up to just before the end of the road (2150 m, reached at t = 175 s), where the target
+    # stops at once by design
+    t = np.arange(0.0, 170.0, dt)
     pos, vel = path.sample(t)
     assert not np.any(np.isnan(pos))
     north = pos[:, 1]  # heading north on straight legs: the northing is the arc length

@@ -2,9 +2,9 @@
 
 Prints, on the paper scenario:
 
-1. the time per target measurement update at 50 runs: the engine's batched EKF update
-   (``kalman.update``) on the whole bank of a dwell (5 modes x 50 runs x 8 targets, the movers'
-   two IMM models included), divided by the number of target updates;
+1. the time per target measurement update at 50 runs: the engine's compiled target-filter
+   steps over a whole run (5 modes x 50 runs x 8 targets per dwell, the movers' two IMM models
+   included), divided by the number of target updates;
 2. the wall time to recompute all five paper modes at 20 runs (simulation + estimation; what
    the dashboard does after a slider moves);
 3. a straightforward per-target loop over filterpy's ExtendedKalmanFilter on the same
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from . import api, kalman
+from . import api
 from .engine import road_table
 from .measurement import measure, wrap_innovation
 
@@ -35,22 +35,15 @@ def _best_of(fn, repeat=5, number=20):
 
 
 def target_update_us(res: api.Results) -> tuple[float, int]:
-    """Time of the batched target update of one dwell, per target update (us)."""
+    """Time in the target-filter steps of a run, per target update (us), and updates per dwell.
+
+    The steps (``kernels.road_step``, ``kernels.static_step``) do, for every track: IMM
+    interaction and time update, the bias-aware measurement prediction and its gradient, and
+    the Joseph-form update; timed inside the engine around those calls.
+    """
     L, R, T = len(res.mode_names), res.runs, res.world.n_targets
-    Tm, Ts = res.world.mover_index.size, res.world.static_index.size
-    rng = np.random.default_rng(0)
-
-    def spd(shape, n):
-        A = rng.standard_normal(shape + (n, n))
-        return A @ np.swapaxes(A, -1, -2) + n * np.eye(n)
-
-    road = (rng.standard_normal((L, R, Tm, 2, 2)), spd((L, R, Tm, 2), 2), rng.standard_normal((L, R, Tm, 2, 3)),
-            rng.standard_normal((L, R, Tm, 2, 3, 2)), spd((L, R, Tm, 2), 3), np.ones((L, R, Tm, 2), bool))
-    stat = (rng.standard_normal((L, R, Ts, 2)), spd((L, R, Ts), 2), rng.standard_normal((L, R, Ts, 3)),
-            rng.standard_normal((L, R, Ts, 3, 2)), spd((L, R, Ts), 3), np.ones((L, R, Ts), bool))
-    t = _best_of(lambda: (kalman.update(*road), kalman.update(*stat)))
-    n = L * R * T
-    return t / n * 1e6, n
+    K = res.world.dwell_t_s.size
+    return res.est.seconds["target_steps"] / (K * L * R * T) * 1e6, L * R * T
 
 
 def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
@@ -119,8 +112,8 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     res50 = api.run(scn, api.PAPER_MODES, runs=50, seed=1)
     us, n = target_update_us(res50)
     out["target_update_us"] = us
-    print(f"target measurement update, 50 runs x 5 modes x 8 targets = {n} per dwell: {us:.3f} us per target update "
-          "(goal <= 2 us)")
+    print(f"target measurement update (IMM predict, bias-aware measurement prediction, Joseph update), "
+          f"50 runs x 5 modes x 8 targets = {n} per dwell: {us:.3f} us per target update (goal <= 2 us)")
     times = []
     for seed in (1, 2, 3):
         t0 = time.perf_counter()

@@ -214,6 +214,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     nis_e, nused_e, nees_e = np.empty(Ne), np.empty(Ne, np.int64), np.empty(Ne)
 
     t_prev = world.dwell_t_s[0]
+    t_target = 0.0  # time in the target-filter steps, for the benchmark
     for k in range(K):  # the hot loop: over dwells only
         s = int(world.dwell_sensor[k])
         t = float(world.dwell_t_s[k])
@@ -237,9 +238,11 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         # -- road tracks: IMM interaction, nearly-constant-speed predict, measurement prediction
         #    with the predicted bias, Joseph-form EKF updates, model probabilities, combination
         b_m = np.broadcast_to(b_use[:, :, None, :], (L, R, Tm, N_BIAS)).reshape(Nm, N_BIAS).copy()
+        z_m, u_m = z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy()
+        z_s, u_s = z_trk[:, :, si].reshape(Ns, 3), upd[..., si].reshape(-1).copy()
+        t_k = time.perf_counter()
         kernels.road_step(xr_f, Pr_f, mu_f, Pi, dt, q, road_f, tab, table.offset, table.count, table.length_m,
-                          table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas,
-                          z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy(),
+                          table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas, z_m, u_m,
                           xc.reshape(Nm, 2), Pc.reshape(Nm, 2, 2), row_c.reshape(Nm, 13))
         # -- static-mover tracks. They predict without the bias estimate: they are the
         #    non-surveyed fiducials, and a fiducial that is itself corrected by the bias it
@@ -247,8 +250,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         #    HTLE instead of ~6 m on paper_eds1, see the README). Kept free of that feedback
         #    they average the biased reports over the whole run, and the bias filter estimates
         #    the bias relative to that average: the paper's "averaging effect" (Sec. 6).
-        kernels.static_step(xs_f, Ps_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas,
-                            z_trk[:, :, si].reshape(Ns, 3), upd[..., si].reshape(-1).copy())
+        kernels.static_step(xs_f, Ps_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas, z_s, u_s)
+        t_target += time.perf_counter() - t_k
 
         # -- start tracks from their first report: invert it, on the road for movers
         new = has & ~valid
@@ -316,5 +319,5 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         modes=modes, track_en=out_en, track_ven=out_ven, track_P_en=out_Pen, track_valid=out_valid,
         manoeuvre_prob=out_mu, bias_est=out_b, bias_sigma=out_bs, bias_P=out_bP,
         bias_nees=out_nees, n_fiducials=out_nf,
-        seconds={"engine": time.perf_counter() - t_start},
+        seconds={"engine": time.perf_counter() - t_start, "target_steps": t_target},
     )

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .association import associate_oracle
+from .association import ASSOCIATORS, TrackPredictions, associate
 from .bias_dynamics import N_BIAS
 from .bias_filter import bias_predict
 from .measurement import ground_from_measurement, horizontal_covariance_from_measurement
@@ -145,8 +145,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
     progress : callable(done_dwells, total_dwells) or None, called every 25 dwells.
     """
-    if association != "oracle":
-        raise ValueError(f"association {association!r}: only 'oracle' is available")
+    if association not in ASSOCIATORS:
+        raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATORS)}")
     t_start = time.perf_counter()
     modes = tuple(modes)
     K, R, T, S = world.dwell_t_s.size, meas.n_runs, world.n_targets, world.n_sensors
@@ -204,6 +204,9 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     infl_m = np.broadcast_to(inflate[:, None, None], (L, R, Tm)).reshape(-1).copy()
     infl_s = np.broadcast_to(inflate[:, None, None], (L, R, Ts)).reshape(-1).copy()
     xc = np.zeros((L, R, Tm, 2)); Pc = np.zeros((L, R, Tm, 2, 2)); row_c = np.zeros((L, R, Tm, 13))
+    c_r = np.zeros((L, R, Tm, Mo)); zp_r = np.zeros((L, R, Tm, Mo, 3))
+    H_r = np.zeros((L, R, Tm, Mo, 3, 2)); Rm_r = np.zeros((L, R, Tm, Mo, 3, 3))
+    zp_s = np.zeros((L, R, Ts, 3)); H_s = np.zeros((L, R, Ts, 3, 2)); Rm_s = np.zeros((L, R, Ts, 3, 3))
     tab = table._stacked
     sig_b2 = sigma_b**2
     origin, R0, grid, heights = frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m
@@ -227,30 +230,40 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         tb_last[s] = t
         b_use = np.where(est_lane[:, None, None], xb_s, 0.0)  # (L, R, 5)
 
-        # -- association of the dwell's reports to tracks (oracle: by truth label)
+        # -- time update and bias-aware measurement prediction of every track (paper Fig. 3)
+        b_m = np.broadcast_to(b_use[:, :, None, :], (L, R, Tm, N_BIAS)).reshape(Nm, N_BIAS).copy()
+        t_k = time.perf_counter()
+        kernels.road_predict(xr_f, Pr_f, mu_f, Pi, dt, q, road_f, tab, table.offset, table.count, table.length_m,
+                             table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas,
+                             c_r.reshape(Nm, Mo), zp_r.reshape(Nm, Mo, 3), H_r.reshape(Nm, Mo, 3, 2),
+                             Rm_r.reshape(Nm, Mo, 3, 3))
+        # Static-mover tracks predict without the bias estimate: they are the non-surveyed
+        # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
+        # it along the unobservable directions (measured: 10 m movers' HTLE instead of ~6 m on
+        # paper_eds1, see the README). Kept free of that feedback they average the biased
+        # reports over the whole run, and the bias filter estimates the bias relative to that
+        # average: the paper's "averaging effect of the dynamic bias models" (Sec. 6).
+        kernels.static_predict(xs_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas,
+                               zp_s.reshape(Ns, 3), H_s.reshape(Ns, 3, 2), Rm_s.reshape(Ns, 3, 3))
+        t_target += time.perf_counter() - t_k
+
+        # -- association of the dwell's reports to tracks, given the predictions
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
-        det = meas.detected[k]
-        assign = associate_oracle(report_target, det, T)[None]  # (1, R, T): every mode sees the same reports
+        pred = TrackPredictions(xs, Ps, zp_s, H_s, Rm_s, xr, Pr, zp_r, H_r, Rm_r, c_r, si, mi, valid)
+        assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
         has = np.broadcast_to(assign >= 0, (L, R, T))
         z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
         upd = has & valid
 
-        # -- road tracks: IMM interaction, nearly-constant-speed predict, measurement prediction
-        #    with the predicted bias, Joseph-form EKF updates, model probabilities, combination
-        b_m = np.broadcast_to(b_use[:, :, None, :], (L, R, Tm, N_BIAS)).reshape(Nm, N_BIAS).copy()
+        # -- EKF updates (Joseph form), IMM model probabilities and combination
         z_m, u_m = z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy()
         z_s, u_s = z_trk[:, :, si].reshape(Ns, 3), upd[..., si].reshape(-1).copy()
         t_k = time.perf_counter()
-        kernels.road_step(xr_f, Pr_f, mu_f, Pi, dt, q, road_f, tab, table.offset, table.count, table.length_m,
-                          table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas, z_m, u_m,
-                          xc.reshape(Nm, 2), Pc.reshape(Nm, 2, 2), row_c.reshape(Nm, 13))
-        # -- static-mover tracks. They predict without the bias estimate: they are the
-        #    non-surveyed fiducials, and a fiducial that is itself corrected by the bias it
-        #    anchors drifts with it along the unobservable directions (measured: 10 m movers'
-        #    HTLE instead of ~6 m on paper_eds1, see the README). Kept free of that feedback
-        #    they average the biased reports over the whole run, and the bias filter estimates
-        #    the bias relative to that average: the paper's "averaging effect" (Sec. 6).
-        kernels.static_step(xs_f, Ps_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas, z_s, u_s)
+        kernels.road_update(xr_f, Pr_f, mu_f, c_r.reshape(Nm, Mo), zp_r.reshape(Nm, Mo, 3), H_r.reshape(Nm, Mo, 3, 2),
+                            Rm_r.reshape(Nm, Mo, 3, 3), z_m, u_m, road_f, tab, table.offset, table.count,
+                            table.length_m, table.ds_m, xc.reshape(Nm, 2), Pc.reshape(Nm, 2, 2),
+                            row_c.reshape(Nm, 13))
+        kernels.static_update(xs_f, Ps_f, zp_s.reshape(Ns, 3), H_s.reshape(Ns, 3, 2), Rm_s.reshape(Ns, 3, 3), z_s, u_s)
         t_target += time.perf_counter() - t_k
 
         # -- start tracks from their first report: invert it, on the road for movers

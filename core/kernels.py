@@ -7,9 +7,12 @@ Three layers:
 * NumPy-style wrappers over any leading axes (``measure``, ``ground_point``, ``ekf_update``),
   which the library's public functions call (``measurement.measure``,
   ``measurement.GroundFrame.ground``, ``kalman.update``);
-* fused per-dwell steps for the engine (``road_step``, ``static_step``, ``bias_step``): one
-  compiled loop over every (mode, run, target) filter of a dwell, built from the same device
-  functions, so a dwell costs a few calls instead of ~100 NumPy operations.
+* fused per-dwell steps for the engine: ``road_predict`` / ``road_update`` (road-constrained IMM
+  tracks), ``static_predict`` / ``static_update`` (static-mover tracks) and ``bias_step`` (the
+  compound bias update): one compiled loop over every (mode, run, target) filter of a dwell,
+  built from the same device functions, so a dwell costs a few calls instead of ~100 NumPy
+  operations. Prediction and update are separate so that the tracker (association) sits
+  between them and sees the predicted measurements and gradients (paper Fig. 3).
 
 Tests check the wrappers against filterpy (``ekf_update``), the NumPy geodesy and terrain
 modules (``ground_point``) and numerical derivatives (``measure``), and the fused steps against
@@ -412,25 +415,23 @@ def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, V_s, bias, inflate,
-              sig_b2, R_meas, z, upd, xc, Pc, row_c):  # pragma: no cover - compiled
-    """One dwell of every road-constrained IMM track, in place.
+def road_predict(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, V_s, bias, inflate,
+                 sig_b2, R_meas, c, zp, H, Rk):  # pragma: no cover - compiled
+    """Time update and measurement prediction of every road-constrained IMM track.
 
-    xr (N, M, 2) [s, s_dot], Pr (N, M, 2, 2), mu (N, M); Pi (M, M); q (M,) PSDs; road (N,);
-    tab/off/cnt/length/ds: the road table (``roads.RoadTable``); bias (N, 5) predicted bias
-    used in the measurement prediction; inflate (N,) bool (bias_comp); z (N, 3) assigned
-    report; upd (N,) bool: the track has a report. Outputs: xc (N, 2), Pc (N, 2, 2) the
-    combined estimate, row_c (N, 13) the road table row at the combined arc length.
+    xr (N, M, 2) [s, s_dot] and Pr (N, M, 2, 2) are replaced by each model's prediction from its
+    mixed prior; mu (N, M) model probabilities; Pi (M, M); q (M,) PSDs; road (N,);
+    tab/off/cnt/length/ds the road table (``roads.RoadTable``); bias (N, 5) the sensor's
+    predicted bias; inflate (N,) bool (bias_comp). Outputs: c (N, M) predicted model
+    probabilities, zp (N, M, 3) predicted measurements, H (N, M, 3, 2) their gradients with
+    respect to (s, s_dot), Rk (N, M, 3, 3) the measurement covariance each model uses.
 
-    Equals, per filter: target_filter.imm_mix, target_filter.cv_predict, the road measurement
-    prediction (engine), kalman.update, target_filter.imm_probabilities, imm_combine.
+    Equals, per filter: target_filter.imm_mix, target_filter.cv_predict and the road
+    measurement prediction (tests/test_kernels.py).
     """
     N, M = mu.shape
-    w = _ekf_scratch(2, 3)
-    x0 = np.empty((M, 2)); P0 = np.empty((M, 2, 2)); c = np.empty(M); ll = np.empty(M)
-    row = np.empty(13); zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
-    H = np.empty((3, 2)); Rk = np.empty((3, 3)); y = np.empty(3); Vt = np.empty(3)
-    xo = np.empty(2); Po = np.empty((2, 2))
+    x0 = np.empty((M, 2)); P0 = np.empty((M, 2, 2))
+    row = np.empty(13); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5)); Vt = np.empty(3)
     dt2, dt3 = dt * dt / 2.0, dt * dt * dt / 3.0
     for i in range(N):
         # IMM interaction
@@ -438,9 +439,9 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
             acc = 0.0
             for k in range(M):
                 acc += Pi[k, j] * mu[i, k]
-            c[j] = acc
+            c[i, j] = acc
         for j in range(M):
-            cj = max(c[j], 1e-300)
+            cj = max(c[i, j], 1e-300)
             for a in range(2):
                 acc = 0.0
                 for k in range(M):
@@ -453,8 +454,8 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
                         wk = Pi[k, j] * mu[i, k] / cj
                         acc += wk * (Pr[i, k, a, b] + (xr[i, k, a] - x0[j, a]) * (xr[i, k, b] - x0[j, b]))
                     P0[j, a, b] = acc
-        # nearly-constant-speed predict: F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
         for j in range(M):
+            # nearly-constant-speed predict: F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
             xr[i, j, 0] = x0[j, 0] + dt * x0[j, 1]
             xr[i, j, 1] = x0[j, 1]
             p00, p01, p10, p11 = P0[j, 0, 0], P0[j, 0, 1], P0[j, 1, 0], P0[j, 1, 1]
@@ -462,33 +463,51 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
             Pr[i, j, 0, 1] = p01 + dt * p11 + q[j] * dt2
             Pr[i, j, 1, 0] = p10 + dt * p11 + q[j] * dt2
             Pr[i, j, 1, 1] = p11 + q[j] * dt
+            # measurement prediction with the predicted bias (paper Fig. 3)
+            _road_lerp(tab, off, cnt, length, ds, road[i], xr[i, j, 0], row)
+            for a in range(3):
+                Vt[a] = row[3 + a] * xr[i, j, 1]
+            _measure1(row[0:3], Vt, X_s, R_s, V_s, bias[i], zp[i, j], dd, dv, db)
+            for r in range(3):
+                hs = 0.0
+                hv = 0.0
+                for a in range(3):
+                    rdx = R_s[a, 0] * row[3] + R_s[a, 1] * row[4] + R_s[a, 2] * row[5]
+                    rd2x = R_s[a, 0] * row[6] + R_s[a, 1] * row[7] + R_s[a, 2] * row[8]
+                    hs += dd[r, a] * rdx + dv[r, a] * rd2x * xr[i, j, 1]
+                    hv += dv[r, a] * rdx
+                H[i, j, r, 0] = hs
+                H[i, j, r, 1] = hv
+            if inflate[i]:
+                _inflate_R(R_meas, db, sig_b2, Rk[i, j])
+            else:
+                for a in range(3):
+                    for b in range(3):
+                        Rk[i, j, a, b] = R_meas[a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, ds, xc, Pc, row_c):  # pragma: no cover
+    """Measurement update of every road-constrained IMM track from its assigned report.
+
+    Inputs as produced by :func:`road_predict`; z (N, 3) the report assigned to each track,
+    upd (N,) bool whether it has one. Each model takes the Joseph-form update (``_ekf23``),
+    mu becomes c N(y; 0, S) normalised (c where there is no report), and the tracks'
+    moment-matched combination goes to xc (N, 2), Pc (N, 2, 2), with the road table row at
+    its arc length in row_c (N, 13). Equals kalman.update, target_filter.imm_probabilities
+    and imm_combine per filter.
+    """
+    N, M = mu.shape
+    w = _ekf_scratch(2, 3)
+    ll = np.empty(M); y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    for i in range(N):
         if upd[i]:
             lmax = -1e300
             for j in range(M):
-                _road_lerp(tab, off, cnt, length, ds, road[i], xr[i, j, 0], row)
                 for a in range(3):
-                    Vt[a] = row[3 + a] * xr[i, j, 1]
-                _measure1(row[0:3], Vt, X_s, R_s, V_s, bias[i], zp, dd, dv, db)
-                for r in range(3):
-                    hs = 0.0
-                    hv = 0.0
-                    for a in range(3):
-                        rdx = R_s[a, 0] * row[3] + R_s[a, 1] * row[4] + R_s[a, 2] * row[5]
-                        rd2x = R_s[a, 0] * row[6] + R_s[a, 1] * row[7] + R_s[a, 2] * row[8]
-                        hs += dd[r, a] * rdx + dv[r, a] * rd2x * xr[i, j, 1]
-                        hv += dv[r, a] * rdx
-                    H[r, 0] = hs
-                    H[r, 1] = hv
-                if inflate[i]:
-                    _inflate_R(R_meas, db, sig_b2, Rk)
-                else:
-                    for a in range(3):
-                        for b in range(3):
-                            Rk[a, b] = R_meas[a, b]
-                for a in range(3):
-                    y[a] = z[i, a] - zp[a]
+                    y[a] = z[i, a] - zp[i, j, a]
                 y[1] = _wrap(y[1])
-                ll[j], _ = _ekf23(xr[i, j], Pr[i, j], y, H, Rk, xo, Po, w)
+                ll[j], _ = _ekf23(xr[i, j], Pr[i, j], y, H[i, j], Rk[i, j], xo, Po, w)
                 for a in range(2):
                     xr[i, j, a] = xo[a]
                     for b in range(2):
@@ -496,14 +515,13 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
                 lmax = max(lmax, ll[j])
             tot = 0.0
             for j in range(M):
-                mu[i, j] = c[j] * math.exp(ll[j] - lmax)
+                mu[i, j] = c[i, j] * math.exp(ll[j] - lmax)
                 tot += mu[i, j]
             for j in range(M):
                 mu[i, j] /= tot
         else:
             for j in range(M):
-                mu[i, j] = c[j]
-        # moment-matched combination
+                mu[i, j] = c[i, j]
         for a in range(2):
             acc = 0.0
             for j in range(M):
@@ -519,40 +537,47 @@ def road_step(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, 
 
 
 @njit(cache=True, error_model="numpy")
-def static_step(xs, Ps, origin, R0, grid, heights, X_s, R_s, V_s, inflate, sig_b2, R_meas, z, upd):  # pragma: no cover
-    """One dwell of every static-mover track (static model), in place.
+def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, inflate, sig_b2, R_meas, zp, H, Rk):  # pragma: no cover
+    """Measurement prediction of every static-mover track (static model: no time update).
 
-    xs (N, 2) (e, n), Ps (N, 2, 2); predicted without a bias estimate (see engine);
-    inflate (N,) bool; z (N, 3); upd (N,) bool. Equals GroundFrame.ground + measurement.measure
-    + kalman.update per filter.
+    xs (N, 2) (e, n); predicted without a bias estimate (see engine); inflate (N,) bool.
+    Outputs zp (N, 3), H (N, 3, 2) w.r.t. (e, n), Rk (N, 3, 3). Equals GroundFrame.ground and
+    measurement.measure per filter.
     """
     N = xs.shape[0]
-    w = _ekf_scratch(2, 3)
     X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3); zero5 = np.zeros(5)
-    zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
-    H = np.empty((3, 2)); Rk = np.empty((3, 3)); y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
     for i in range(N):
-        if not upd[i]:
-            continue
         _ground1(xs[i, 0], xs[i, 1], origin, R0, grid, heights, X, lla, J)
-        _measure1(X, zero3, X_s, R_s, V_s, zero5, zp, dd, dv, db)
+        _measure1(X, zero3, X_s, R_s, V_s, zero5, zp[i], dd, dv, db)
         for r in range(3):
             for col in range(2):
                 acc = 0.0
                 for a in range(3):
                     rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
                     acc += dd[r, a] * rj
-                H[r, col] = acc
+                H[i, r, col] = acc
         if inflate[i]:
-            _inflate_R(R_meas, db, sig_b2, Rk)
+            _inflate_R(R_meas, db, sig_b2, Rk[i])
         else:
             for a in range(3):
                 for b in range(3):
-                    Rk[a, b] = R_meas[a, b]
+                    Rk[i, a, b] = R_meas[a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def static_update(xs, Ps, zp, H, Rk, z, upd):  # pragma: no cover - compiled
+    """Joseph-form update of every static-mover track that has a report (in place)."""
+    N = xs.shape[0]
+    w = _ekf_scratch(2, 3)
+    y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    for i in range(N):
+        if not upd[i]:
+            continue
         for a in range(3):
-            y[a] = z[i, a] - zp[a]
+            y[a] = z[i, a] - zp[i, a]
         y[1] = _wrap(y[1])
-        _ekf23(xs[i], Ps[i], y, H, Rk, xo, Po, w)
+        _ekf23(xs[i], Ps[i], y, H[i], Rk[i], xo, Po, w)
         for a in range(2):
             xs[i, a] = xo[a]
             for b in range(2):

@@ -37,7 +37,7 @@ def sensor(world, k=40):
     return world.sensor_ecef[k], world.sensor_vel_ecef[k], world.sensor_R_enu_ecef[k]
 
 
-def test_road_step_equals_the_numpy_imm_cycle(world):
+def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     rng = np.random.default_rng(1)
     table = road_table(world)
     N, M = 40, 2
@@ -76,8 +76,18 @@ def test_road_step_equals_the_numpy_imm_cycle(world):
 
     xr, Pr, mur = x.copy(), P.copy(), mu.copy()
     xc, Pc, row = np.empty((N, 2)), np.empty((N, 2, 2)), np.empty((N, 13))
-    kernels.road_step(xr, Pr, mur, Pi, dt, q, road, table._stacked, table.offset, table.count, table.length_m,
-                      table.ds_m, Xs, Rs, Vs, bias, inflate, SIG_B**2, R_MEAS, z, upd, xc, Pc, row)
+    ck, zk, Hk, Rkk = np.empty((N, M)), np.empty((N, M, 3)), np.empty((N, M, 3, 2)), np.empty((N, M, 3, 3))
+    tab = (table._stacked, table.offset, table.count, table.length_m, table.ds_m)
+    kernels.road_predict(xr, Pr, mur, Pi, dt, q, road, *tab, Xs, Rs, Vs, bias, inflate, SIG_B**2, R_MEAS,
+                         ck, zk, Hk, Rkk)
+    # the predictions the tracker sees
+    close(xr, xp)
+    close(Pr, Pp)
+    close(ck, c)
+    close(zk, zp)
+    close(Hk, H)
+    close(Rkk, Rk)
+    kernels.road_update(xr, Pr, mur, ck, zk, Hk, Rkk, z, upd, road, *tab, xc, Pc, row)
     close(xr, xu)
     close(Pr, Pu)
     close(mur, mu_ref)
@@ -86,7 +96,7 @@ def test_road_step_equals_the_numpy_imm_cycle(world):
     close(row, row_ref, rtol=1e-12, atol=1e-9)
 
 
-def test_static_step_equals_ground_measure_update(world):
+def test_static_predict_and_update_equal_ground_measure_update(world):
     rng = np.random.default_rng(2)
     frame = world.frame
     N = 30
@@ -108,8 +118,13 @@ def test_static_step_equals_ground_measure_update(world):
     x_ref, P_ref, _, _ = kalman.update(xs, Ps, wrap_innovation(z, zp), H, Rk, upd)
 
     xk, Pk = xs.copy(), Ps.copy()
-    kernels.static_step(xk, Pk, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m,
-                        Xs, Rs, Vs, inflate, SIG_B**2, R_MEAS, z, upd)
+    zk, Hk, Rkk = np.empty((N, 3)), np.empty((N, 3, 2)), np.empty((N, 3, 3))
+    kernels.static_predict(xk, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m,
+                           Xs, Rs, Vs, inflate, SIG_B**2, R_MEAS, zk, Hk, Rkk)
+    close(zk, zp, rtol=1e-12)
+    close(Hk, H)
+    close(Rkk, Rk)
+    kernels.static_update(xk, Pk, zk, Hk, Rkk, z, upd)
     close(xk, x_ref)
     close(Pk, P_ref)
 

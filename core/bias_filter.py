@@ -32,7 +32,8 @@ def bias_predict(xb, Pb, dt_s, sigma, tau_s):
     """OU time update. xb (..., 5), Pb (..., 5, 5), dt_s scalar, sigma/tau (5,)."""
     F, Q = ou_transition(dt_s, tau_s, sigma)
     xb = F * xb
-    Pb = F[..., :, None] * Pb * F[..., None, :] + np.diag(Q)
+    Pb = Pb * np.outer(F, F) if np.ndim(F) == 1 else F[..., :, None] * Pb * F[..., None, :]
+    Pb = Pb + np.diag(Q) if np.ndim(Q) == 1 else Pb + Q[..., :, None] * np.eye(Q.shape[-1])
     return xb, Pb
 
 

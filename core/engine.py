@@ -188,6 +188,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     Pb = np.broadcast_to(np.diag(sigma_b**2), (L, R, S, N_BIAS, N_BIAS)).copy()
     tb_last = np.full(S, world.dwell_t_s[0])
     report_target = np.arange(T)
+    run_idx = np.arange(R)[:, None]
 
     out_en = np.empty((K, L, R, T, 2)); out_ven = np.zeros((K, L, R, T, 2))
     out_Pen = np.empty((K, L, Rc, T, 2, 2)); out_valid = np.empty((K, L, R, T), bool)
@@ -252,7 +253,10 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         pred = TrackPredictions(xs, Ps, zp_s, H_s, Rm_s, xr, Pr, zp_r, H_r, Rm_r, c_r, si, mi, valid)
         assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
         has = np.broadcast_to(assign >= 0, (L, R, T))
-        z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
+        if assign.shape[0] == 1:  # every mode got the same assignment: one gather for all
+            z_trk = z_rep[:, run_idx, np.maximum(assign[0], 0)]
+        else:
+            z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
         upd = has & valid
 
         # -- EKF updates (Joseph form), IMM model probabilities and combination

@@ -180,7 +180,15 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     Xsv, _, Jsv = frame.ground(meas.survey_en_m[:, si], jacobian=True)  # (R, Ts, ...) fixed points
 
     # track states
-    xs = np.zeros((L, R, Ts, 2)); Ps = np.tile(np.eye(2), (L, R, Ts, 1, 1))
+    # Static-mover tracks depend on a mode only through its measurements (biased or not) and
+    # its R (inflated or not), not on the bias estimate (see below): modes that agree on both
+    # share one bank of static tracks ("static groups").
+    group_key = [(m.unbiased, m.inflate_R) for m in modes]
+    keys = list(dict.fromkeys(group_key))
+    lane_group = np.array([keys.index(g) for g in group_key])
+    group_rep = np.array([group_key.index(g) for g in keys])  # a mode of each group
+    G = len(keys)
+    xs_g = np.zeros((G, R, Ts, 2)); Ps_g = np.tile(np.eye(2), (G, R, Ts, 1, 1))
     xr = np.zeros((L, R, Tm, Mo, 2)); Pr = np.tile(np.eye(2), (L, R, Tm, Mo, 1, 1))
     mu = np.broadcast_to(np.array([0.5, 0.5]), (L, R, Tm, Mo)).copy()
     valid = np.zeros((L, R, T), bool)
@@ -198,16 +206,16 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int)
 
     # flat, contiguous views for the compiled per-dwell steps (they update in place)
-    Nm, Ns, Ne = L * R * Tm, L * R * Ts, Le * R
+    Nm, Ns, Ne = L * R * Tm, G * R * Ts, Le * R
     xr_f, Pr_f, mu_f = xr.reshape(Nm, Mo, 2), Pr.reshape(Nm, Mo, 2, 2), mu.reshape(Nm, Mo)
-    xs_f, Ps_f = xs.reshape(Ns, 2), Ps.reshape(Ns, 2, 2)
+    xs_f, Ps_f = xs_g.reshape(Ns, 2), Ps_g.reshape(Ns, 2, 2)
     road_f = np.broadcast_to(np.arange(Tm), (L, R, Tm)).reshape(-1).copy()
     infl_m = np.broadcast_to(inflate[:, None, None], (L, R, Tm)).reshape(-1).copy()
-    infl_s = np.broadcast_to(inflate[:, None, None], (L, R, Ts)).reshape(-1).copy()
+    infl_s = np.broadcast_to(inflate[group_rep][:, None, None], (G, R, Ts)).reshape(-1).copy()
     xc = np.zeros((L, R, Tm, 2)); Pc = np.zeros((L, R, Tm, 2, 2)); row_c = np.zeros((L, R, Tm, 13))
     c_r = np.zeros((L, R, Tm, Mo)); zp_r = np.zeros((L, R, Tm, Mo, 3))
     H_r = np.zeros((L, R, Tm, Mo, 3, 2)); Rm_r = np.zeros((L, R, Tm, Mo, 3, 3))
-    zp_s = np.zeros((L, R, Ts, 3)); H_s = np.zeros((L, R, Ts, 3, 2)); Rm_s = np.zeros((L, R, Ts, 3, 3))
+    zp_s = np.zeros((G, R, Ts, 3)); H_s = np.zeros((G, R, Ts, 3, 2)); Rm_s = np.zeros((G, R, Ts, 3, 3))
     tab = table._stacked
     sig_b2 = sigma_b**2
     origin, R0, grid, heights = frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m
@@ -250,7 +258,9 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- association of the dwell's reports to tracks, given the predictions
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
-        pred = TrackPredictions(xs, Ps, zp_s, H_s, Rm_s, xr, Pr, zp_r, H_r, Rm_r, c_r, si, mi, valid)
+        lg = lane_group
+        pred = TrackPredictions(xs_g[lg], Ps_g[lg], zp_s[lg], H_s[lg], Rm_s[lg], xr, Pr, zp_r, H_r, Rm_r, c_r,
+                                si, mi, valid)
         assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
         has = np.broadcast_to(assign >= 0, (L, R, T))
         if assign.shape[0] == 1:  # every mode got the same assignment: one gather for all
@@ -261,7 +271,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- EKF updates (Joseph form), IMM model probabilities and combination
         z_m, u_m = z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy()
-        z_s, u_s = z_trk[:, :, si].reshape(Ns, 3), upd[..., si].reshape(-1).copy()
+        z_s, u_s = z_trk[group_rep][:, :, si].reshape(Ns, 3), upd[group_rep][..., si].reshape(-1).copy()
         t_k = time.perf_counter()
         kernels.road_update(xr_f, Pr_f, mu_f, c_r.reshape(Nm, Mo), zp_r.reshape(Nm, Mo, 3), H_r.reshape(Nm, Mo, 3, 2),
                             Rm_r.reshape(Nm, Mo, 3, 3), z_m, u_m, road_f, tab, table.offset, table.count,
@@ -275,13 +285,14 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         if new.any():
             li, ri, ti = np.nonzero(new)
             zn = z_trk[li, ri, ti]
-            en0 = ground_from_measurement(zn, b_use[li, ri], Xs, Rs, frame)
-            Pen0 = horizontal_covariance_from_measurement(zn, R_meas, Xs, Rs, frame)
             st = world.is_static[ti]
-            if st.any():
+            # static tracks start without the bias estimate, movers with it
+            en0 = ground_from_measurement(zn, np.where(st[:, None], 0.0, b_use[li, ri]), Xs, Rs, frame)
+            Pen0 = horizontal_covariance_from_measurement(zn, R_meas, Xs, Rs, frame)
+            if st.any():  # lanes of a static group start the same track: the last write wins
                 j = np.searchsorted(si, ti[st])
-                xs[li[st], ri[st], j] = en0[st]
-                Ps[li[st], ri[st], j] = Pen0[st]
+                xs_g[lane_group[li[st]], ri[st], j] = en0[st]
+                Ps_g[lane_group[li[st]], ri[st], j] = Pen0[st]
             if (~st).any():
                 mv = ~st
                 j = np.searchsorted(mi, ti[mv])
@@ -305,7 +316,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
             use = (fid_e & upd[est_idx])[..., order].reshape(Ne, T)  # fiducial, reported and tracked
             xb_e = xb_s[est_idx].reshape(Ne, N_BIAS).copy()
             Pb_e = Pb_s[est_idx].reshape(Ne, N_BIAS, N_BIAS).copy()
-            kernels.bias_step(xb_e, Pb_e, xs[est_idx].reshape(Ne, Ts, 2), Ps[est_idx].reshape(Ne, Ts, 2, 2),
+            ge = lane_group[est_idx]
+            kernels.bias_step(xb_e, Pb_e, xs_g[ge].reshape(Ne, Ts, 2), Ps_g[ge].reshape(Ne, Ts, 2, 2),
                               surv_e, Xsv_e, Jsv_e, P_survey, row_c[est_idx].reshape(Ne, Tm, 13),
                               Pc[est_idx][..., 0, 0].reshape(Ne, Tm), z_trk[est_idx][:, :, order].reshape(Ne, T, 3),
                               use, origin, R0, grid, heights, Xs, Rs, Vs, R2,
@@ -319,10 +331,10 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         xb[:, :, s], Pb[:, :, s] = xb_s, Pb_s
 
         tan_m = row_c[..., 11:13]
-        out_en[k][:, :, si] = xs
+        out_en[k][:, :, si] = xs_g[lane_group]
         out_en[k][:, :, mi] = row_c[..., 9:11]
         out_ven[k][:, :, mi] = tan_m * xc[..., 1, None]
-        out_Pen[k][:, :, si] = Ps[:, :Rc]
+        out_Pen[k][:, :, si] = Ps_g[lane_group, :Rc]
         out_Pen[k][:, :, mi] = Pc[:, :Rc, :, 0, 0, None, None] * tan_m[:, :Rc, :, :, None] * tan_m[:, :Rc, :, None, :]
         out_valid[k] = valid
         out_mu[k][:, :, mi] = mu[:, :Rc, :, 1]

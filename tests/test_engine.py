@@ -138,3 +138,30 @@ def test_cv_predict_equals_the_matrix_form(axes):
     assert np.isfinite(P1).all()
     np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-12)
     np.testing.assert_allclose(P1, P2, rtol=1e-12, atol=1e-12)
+
+
+def test_scenario_on_a_real_elevation_file(scn, tmp_path):
+    """terrain.source = "file": a GeoTIFF written with rasterio (EPSG:4326, 3 arc-second posts,
+    a tilted plane h = 700 + 2000 * (lat - lat0) m/deg) runs end to end, and the targets sit
+    on it: the truth heights equal the plane plus the geoid undulation (bilinear is exact on
+    a plane)."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import Affine
+    from core.scenario import with_overrides
+
+    lat0, lon0 = np.degrees(scn.region.center_lat_rad), np.degrees(scn.region.center_lon_rad)
+    step = 3.0 / 3600.0
+    n = int(0.25 / step)
+    lat_n, lon_w = lat0 + n / 2 * step, lon0 - n / 2 * step
+    lats = lat_n - step * np.arange(n)  # row 0 = north
+    heights = np.broadcast_to((700.0 + 2000.0 * (lats - lat0))[:, None], (n, n)).astype("float32")
+    path = tmp_path / "plane.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32", crs="EPSG:4326",
+                       transform=Affine(step, 0.0, lon_w - step / 2, 0.0, -step, lat_n + step / 2)) as ds:
+        ds.write(heights, 1)
+    scn_f = with_overrides(scn, **{"terrain.source": "file", "terrain.path": str(path)})
+    res = api.run(scn_f, ["no_bias", "surveyed"], runs=1, seed=2)
+    lat = np.degrees(res.world.truth_lla[..., 0])
+    expect = 700.0 + 2000.0 * (lat - lat0) + scn.region.geoid_undulation_m
+    np.testing.assert_allclose(res.world.truth_lla[..., 2], expect, atol=0.05)
+    assert np.isfinite(res.mean_rms_htle("no_bias"))

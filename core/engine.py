@@ -183,7 +183,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     # Static-mover tracks depend on a mode only through its measurements (biased or not) and
     # its R (inflated or not), not on the bias estimate (see below): modes that agree on both
     # share one bank of static tracks ("static groups").
-    group_key = [(m.unbiased, m.inflate_R) for m in modes]
+    feedback = scn.tracker.static_fiducial_tracks == "bias_corrected"
+    group_key = [(m.unbiased, m.inflate_R, i if feedback and m.estimates_bias else -1) for i, m in enumerate(modes)]
     keys = list(dict.fromkeys(group_key))
     lane_group = np.array([keys.index(g) for g in group_key])
     group_rep = np.array([group_key.index(g) for g in keys])  # a mode of each group
@@ -246,13 +247,15 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
                              table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas,
                              c_r.reshape(Nm, Mo), zp_r.reshape(Nm, Mo, 3), H_r.reshape(Nm, Mo, 3, 2),
                              Rm_r.reshape(Nm, Mo, 3, 3))
-        # Static-mover tracks predict without the bias estimate: they are the non-surveyed
+        # Static-mover tracks predict without the bias estimate by default
+        # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
         # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
-        # it along the unobservable directions (measured: 10 m movers' HTLE instead of ~6 m on
-        # paper_eds1, see the README). Kept free of that feedback they average the biased
-        # reports over the whole run, and the bias filter estimates the bias relative to that
-        # average: the paper's "averaging effect of the dynamic bias models" (Sec. 6).
-        kernels.static_predict(xs_f, origin, R0, grid, heights, Xs, Rs, Vs, infl_s, sig_b2, R_meas,
+        # it along the unobservable directions ("bias_corrected", the paper's Fig. 3 taken
+        # literally; see the README for the figures). Kept free of that feedback they average
+        # the biased reports over the whole run, and the bias filter estimates the bias
+        # relative to that average: the paper's "averaging effect of the dynamic bias models".
+        b_s = np.broadcast_to(b_use[group_rep][:, :, None, :] * feedback, (G, R, Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
+        kernels.static_predict(xs_f, origin, R0, grid, heights, Xs, Rs, Vs, b_s, infl_s, sig_b2, R_meas,
                                zp_s.reshape(Ns, 3), H_s.reshape(Ns, 3, 2), Rm_s.reshape(Ns, 3, 3))
         t_target += time.perf_counter() - t_k
 
@@ -287,7 +290,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
             zn = z_trk[li, ri, ti]
             st = world.is_static[ti]
             # static tracks start without the bias estimate, movers with it
-            en0 = ground_from_measurement(zn, np.where(st[:, None], 0.0, b_use[li, ri]), Xs, Rs, frame)
+            en0 = ground_from_measurement(zn, np.where(st[:, None] & (not feedback), 0.0, b_use[li, ri]), Xs, Rs,
+                                          frame)
             Pen0 = horizontal_covariance_from_measurement(zn, R_meas, Xs, Rs, frame)
             if st.any():  # lanes of a static group start the same track: the last write wins
                 j = np.searchsorted(si, ti[st])

@@ -537,19 +537,20 @@ def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, d
 
 
 @njit(cache=True, error_model="numpy")
-def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, inflate, sig_b2, R_meas, zp, H, Rk):  # pragma: no cover
+def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, sig_b2, R_meas, zp, H, Rk):  # pragma: no cover
     """Measurement prediction of every static-mover track (static model: no time update).
 
-    xs (N, 2) (e, n); predicted without a bias estimate (see engine); inflate (N,) bool.
+    xs (N, 2) (e, n); bias (N, 5) the bias used in the prediction (zero by default, see the
+    engine); inflate (N,) bool.
     Outputs zp (N, 3), H (N, 3, 2) w.r.t. (e, n), Rk (N, 3, 3). Equals GroundFrame.ground and
     measurement.measure per filter.
     """
     N = xs.shape[0]
-    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3); zero5 = np.zeros(5)
+    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3)
     dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
     for i in range(N):
         _ground1(xs[i, 0], xs[i, 1], origin, R0, grid, heights, X, lla, J)
-        _measure1(X, zero3, X_s, R_s, V_s, zero5, zp[i], dd, dv, db)
+        _measure1(X, zero3, X_s, R_s, V_s, bias[i], zp[i], dd, dv, db)
         for r in range(3):
             for col in range(2):
                 acc = 0.0

@@ -69,6 +69,9 @@ __all__ = [
     "with_overrides",
 ]
 
+#: How static-mover tracks (the non-surveyed fiducials) are predicted: see core/engine.py.
+STATIC_FIDUCIAL_TRACKS = ("uncorrected", "bias_corrected")
+
 #: Data-association methods the tracker knows. A later tracker adds "gnn", "mht" here.
 ASSOCIATIONS: tuple[str, ...] = ("oracle",)
 #: Where the terrain comes from: seeded synthetic hills, or a DTED/GeoTIFF/SRTM file.
@@ -518,10 +521,16 @@ class FiducialSpec(_Spec):
 
 @_spec
 class TrackerSpec(_Spec):
-    """``[tracker]``: association and the two-model IMM of nearly-constant-velocity filters."""
+    """``[tracker]``: association, static-mover tracks and the two-model IMM of the road tracks."""
 
     association: str = _str(
         "association", "Data-association method", choices=ASSOCIATIONS, default="oracle"
+    )
+    static_fiducial_tracks: str = _str(
+        "static_fiducial_tracks",
+        "Static-mover tracks predict 'uncorrected' (without the bias estimate; default) or "
+        "'bias_corrected' (with it, as every track in the paper's Fig. 3)",
+        choices=STATIC_FIDUCIAL_TRACKS, default="uncorrected",
     )
     quiet_q_m2ps3: float = _float(
         "quiet_q_m2ps3", "m^2/s^3", "(0, 1000]",

@@ -87,3 +87,16 @@ def test_no_nan_anywhere_in_the_window(fig4):
         assert np.isfinite(a).all(), name
     assert est.track_valid[m].all()
     assert np.isfinite(fig4.htle[m]).all()
+
+
+def test_bias_corrected_static_tracks_drift_with_the_bias(fig4):
+    """The design choice the README explains: static-mover tracks corrected by the bias they
+    anchor (tracker.static_fiducial_tracks = "bias_corrected", the paper's Fig. 3 literally)
+    drift with it, and non-surveyed bias estimation then does worse than no estimation at all
+    (measured 10.3 m against bias_comp's 6.0 m, 30 runs); uncorrected they give 5.1 m."""
+    from core.scenario import with_overrides
+
+    scn = with_overrides(fig4.scenario, **{"tracker.static_fiducial_tracks": "bias_corrected"})
+    fb = api.run(scn, ["non_surveyed"], runs=RUNS, seed=1)
+    assert fb.mean_rms_htle("non_surveyed") > htle(fig4, "bias_comp", "all_movers")
+    assert fb.mean_rms_htle("non_surveyed") > 1.5 * htle(fig4, "non_surveyed", "all_movers")

@@ -120,7 +120,7 @@ def test_static_predict_and_update_equal_ground_measure_update(world):
     xk, Pk = xs.copy(), Ps.copy()
     zk, Hk, Rkk = np.empty((N, 3)), np.empty((N, 3, 2)), np.empty((N, 3, 3))
     kernels.static_predict(xk, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m,
-                           Xs, Rs, Vs, inflate, SIG_B**2, R_MEAS, zk, Hk, Rkk)
+                           Xs, Rs, Vs, np.zeros((N, 5)), inflate, SIG_B**2, R_MEAS, zk, Hk, Rkk)
     close(zk, zp, rtol=1e-12)
     close(Hk, H)
     close(Rkk, Rk)

@@ -262,6 +262,18 @@ class Results:
         return paths
 
 
+MAX_BYTES = 8 * 2**30
+"""Largest working set a run may need (the machines here have 24 GiB)."""
+
+
+def estimated_bytes(world: World, n_modes: int, runs: int) -> int:
+    """Memory of a run's arrays: measurements (K x R x T) and per-dwell results (K x L x R x ...)."""
+    K, T, S = world.dwell_t_s.size, world.n_targets, world.n_sensors
+    meas = K * runs * (T * (3 * 2 + 1) + S * 5) * 8
+    est = K * n_modes * runs * (T * (2 + 2) * 8 + T + S * 5 * 2 * 8 + 16)
+    return int(1.5 * (meas + est))  # temporaries of the result tables included
+
+
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,
         covariance_runs: int = 1) -> Results:
     """Simulate ``runs`` Monte-Carlo runs of the scenario and estimate in every mode.
@@ -277,6 +289,11 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
         raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
     t0 = time.perf_counter()
     world = prepare(scn)
+    need = estimated_bytes(world, len(modes), runs)
+    if need > MAX_BYTES:
+        per_run = estimated_bytes(world, len(modes), 1)
+        raise ValueError(f"runs = {runs}: needs about {need / 2**30:.1f} GiB for {len(modes)} modes of this scenario; "
+                         f"at most {int(MAX_BYTES // per_run)} runs fit in {MAX_BYTES / 2**30:.0f} GiB")
     t1 = time.perf_counter()
     meas = simulate(world, scn, runs, np.random.default_rng(seed))
     t2 = time.perf_counter()

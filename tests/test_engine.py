@@ -121,6 +121,9 @@ def test_run_rejects_bad_arguments(scn):
         api.run(scn, ["no_bias"], runs=0)
     with pytest.raises(ValueError, match="seed"):
         api.run(scn, ["no_bias"], runs=1, seed=-1)
+    # a run that cannot fit in memory is refused before anything is allocated
+    with pytest.raises(ValueError, match=r"runs = 9000: needs about .* GiB .* at most \d+ runs fit"):
+        api.run(scn, api.PAPER_MODES, runs=9000)
 
 
 @pytest.mark.parametrize("axes", [1, 2])

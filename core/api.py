@@ -128,16 +128,17 @@ class Results:
         return pd.DataFrame(rows)
 
     def htle_frame(self) -> pd.DataFrame:
-        """time_s, mode, target, htle_rms_m (RMS over runs at every dwell), movers and all_movers."""
-        K, L = self.htle_rms.shape[:2]
+        """time_s, mode, target, htle_rms_m: RMS over runs at every dwell of the window
+        (time.start_s .. time.end_s), per moving target and for all_movers."""
+        m = window_mask(self.times_s, *self.window())
+        t = self.times_s[m]
         frames = []
         for li, mode in enumerate(self.mode_names):
             for j in self.world.mover_index:
-                frames.append(pd.DataFrame({"time_s": self.times_s, "mode": mode,
-                                            "target": self.world.target_names[j],
-                                            "htle_rms_m": self.htle_rms[:, li, j]}))
-            frames.append(pd.DataFrame({"time_s": self.times_s, "mode": mode, "target": "all_movers",
-                                        "htle_rms_m": self.htle_rms_movers[:, li]}))
+                frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": self.world.target_names[j],
+                                            "htle_rms_m": self.htle_rms[m, li, j]}))
+            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": "all_movers",
+                                        "htle_rms_m": self.htle_rms_movers[m, li]}))
         return pd.concat(frames, ignore_index=True)
 
     def measurements_frame(self, run: int = 0) -> pd.DataFrame:

@@ -98,10 +98,18 @@ class Results:
         """(K, L, T) RMS over the runs."""
         return rms(self.htle, axis=2)
 
+    @property
+    def reported_targets(self) -> tuple[np.ndarray, str]:
+        """Targets the figures are about and the name of their aggregate: the moving targets
+        and 'all_movers'; in a scenario without movers, the static movers and 'all_static'."""
+        if self.world.mover_index.size:
+            return self.world.mover_index, "all_movers"
+        return self.world.static_index, "all_static"
+
     @cached_property
     def htle_rms_movers(self) -> np.ndarray:
-        """(K, L) RMS over runs and moving targets."""
-        h = self.htle[..., self.world.mover_index]
+        """(K, L) RMS over runs and the reported targets (the moving targets if any)."""
+        h = self.htle[..., self.reported_targets[0]]
         K, L = h.shape[:2]
         return rms(np.moveaxis(h, 2, -1).reshape(K, L, -1), axis=-1)
 
@@ -109,9 +117,9 @@ class Results:
         return self.scenario.time.start_s, self.scenario.time.end_s
 
     def mean_rms_htle(self, mode: str, target: str = "all_movers") -> float:
-        """Time-averaged RMS HTLE (m) of a mode for a target or 'all_movers'."""
+        """Time-averaged RMS HTLE (m) of a mode for a target or the aggregate ('all_movers')."""
         li = self.mode_names.index(mode)
-        if target == "all_movers":
+        if target in ("all_movers", "all_static"):
             curve = self.htle_rms_movers[:, li]
         else:
             curve = self.htle_rms[:, li, self.world.target_names.index(target)]
@@ -120,7 +128,8 @@ class Results:
     def summary(self) -> pd.DataFrame:
         """mode, target, rms_htle_m, runs: one row per mode and moving target, plus all_movers."""
         rows = []
-        names = [self.world.target_names[j] for j in self.world.mover_index] + ["all_movers"]
+        idx, agg = self.reported_targets
+        names = [self.world.target_names[j] for j in idx] + [agg]
         for mode in self.mode_names:
             for tgt in names:
                 rows.append({"mode": mode, "target": tgt, "rms_htle_m": self.mean_rms_htle(mode, tgt),
@@ -133,11 +142,12 @@ class Results:
         m = window_mask(self.times_s, *self.window())
         t = self.times_s[m]
         frames = []
+        idx, agg = self.reported_targets
         for li, mode in enumerate(self.mode_names):
-            for j in self.world.mover_index:
+            for j in idx:
                 frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": self.world.target_names[j],
                                             "htle_rms_m": self.htle_rms[m, li, j]}))
-            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": "all_movers",
+            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": agg,
                                         "htle_rms_m": self.htle_rms_movers[m, li]}))
         return pd.concat(frames, ignore_index=True)
 
@@ -258,7 +268,7 @@ class Results:
             df.to_csv(p, index=False)
             paths.append(p)
         p = out / "htle.png"
-        self.plot_htle(p, "target-3" if "target-3" in self.world.target_names else "all_movers")
+        self.plot_htle(p, "target-3" if "target-3" in self.world.target_names else self.reported_targets[1])
         paths.append(p)
         return paths
 

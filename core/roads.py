@@ -115,4 +115,5 @@ def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float 
     for w in range(len(paths)):
         sl = slice(offsets[w], offsets[w] + counts[w])
         d2X[sl] = np.gradient(dX[sl], ds_m, axis=0)
-    return RoadTable(ds_m, np.array(offsets), np.array(counts), np.array(lengths, float), X, dX, d2X, en, tangent)
+    return RoadTable(ds_m, np.array(offsets, dtype=np.int64), np.array(counts, dtype=np.int64),
+                     np.array(lengths, float), X, dX, d2X, en, tangent)

@@ -168,3 +168,49 @@ def test_scenario_on_a_real_elevation_file(scn, tmp_path):
     expect = 700.0 + 2000.0 * (lat - lat0) + scn.region.geoid_undulation_m
     np.testing.assert_allclose(res.world.truth_lla[..., 2], expect, atol=0.05)
     assert np.isfinite(res.mean_rms_htle("no_bias"))
+
+
+def _variant(scn, edit):
+    from core.scenario import parse_scenario, scenario_to_dict
+    d = scenario_to_dict(scn)
+    edit(d)
+    return parse_scenario(d, "variant")
+
+
+MODES6 = ["no_bias", "bias_comp", "ignore", "surveyed", "non_surveyed", "tracks"]
+
+
+def test_no_fiducial_means_no_estimation(scn):
+    """static_movers_used = 0: surveyed and non_surveyed have no fiducial, so they equal ignore."""
+    s = _variant(scn, lambda d: d["fiducials"].__setitem__("static_movers_used", 0))
+    res = api.run(s, MODES6, runs=2, seed=3)
+    li = res.mode_names.index
+    assert (res.est.n_fiducials[:, li("surveyed")] == 0).all()
+    for m in ("surveyed", "non_surveyed"):
+        np.testing.assert_array_equal(res.est.track_en[:, li(m)], res.est.track_en[:, li("ignore")])
+
+
+def test_without_biases_every_mode_agrees(scn):
+    """All bias sigmas 0: the biased and unbiased reports coincide, so every mode tracks alike
+    (to 1 mm; the bias filters still run with a 1 um / 1 nrad prior)."""
+    s = _variant(scn, lambda d: d["bias"].update(range_sigma_m=0.0, azimuth_sigma_mrad=0.0, platform_sigma_m=0.0))
+    res = api.run(s, MODES6, runs=2, seed=3)
+    assert np.array_equal(res.meas.z_biased, res.meas.z_unbiased)
+    ref = res.est.track_en[:, 0]
+    for li in range(1, len(MODES6)):
+        np.testing.assert_allclose(res.est.track_en[:, li], ref, atol=1e-3)
+
+
+@pytest.mark.parametrize("edit, aggregate", [
+    (lambda d: (d.__setitem__("static_movers", []), d["fiducials"].__setitem__("static_movers_used", 0)), "all_movers"),
+    (lambda d: d.__setitem__("targets", []), "all_static"),
+    (lambda d: d.__setitem__("sensors", d["sensors"][:1]), "all_movers"),
+    (lambda d: d["detection"].__setitem__("probability", 0.7), "all_movers"),
+])
+def test_unusual_scenarios_run_to_finite_figures(scn, edit, aggregate):
+    """No static movers, no movers, one sensor, Pd 0.7: every mode gives finite figures; with no
+    movers the figures are about the static movers ('all_static')."""
+    res = api.run(_variant(scn, edit), MODES6, runs=2, seed=3)
+    summ = res.summary()
+    assert aggregate in set(summ["target"])
+    assert np.isfinite(summ["rms_htle_m"]).all()

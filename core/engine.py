@@ -4,12 +4,15 @@ Modes are a leading array axis ("lanes") next to the Monte-Carlo runs and the ta
 one loop over the dwells processes every mode, run and target together (paper Fig. 3):
 
     for each dwell k of sensor s:
-        IMM mix + time update of every road-constrained mover track (static tracks stay put)
-        OU time update of sensor s's bias estimate
+        OU time update of sensor s's bias estimate                      (bias time update)
+        IMM mix + time update of every road-constrained mover track (static tracks stay put),
         predicted measurements and gradients with the predicted bias   (measurement prediction)
         association of the dwell's reports to tracks                    (tracker: oracle here)
         EKF update of every model, IMM probabilities, new tracks started
         compound bias update of sensor s from the fiducial tracks       (bias filter)
+
+The per-dwell filter work runs in compiled steps (``core.kernels``) on flat views of the
+state arrays; the NumPy functions they replace are their tested references.
 
 Modes
 -----
@@ -41,7 +44,6 @@ from .target_filter import switching_matrix
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
 REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
 PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
-
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ A sensor in a turn reports nothing (the paper's drop-out at 900-1000 s).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,8 +96,18 @@ class PlatformTrack:
 
 
 def platform_ecef(orbit: Racetrack, origin_lla, t_s):
-    """ECEF position (..., 3) of the platform at times t_s, plus lla and the turn flag."""
-    en, in_turn = orbit.horizontal(t_s)
+    """ECEF position (..., 3) of the platform at times t_s, plus lla and the turn flag.
+
+    The racetrack is laid out on the ground and flown at ``altitude_m``: its ground track is
+    traced at speed_mps * Rg / (Rg + altitude) (Rg the Gaussian radius of curvature at the
+    region), so that the aircraft itself flies at speed_mps.
+    """
+    lat0 = origin_lla[0]
+    Rg = np.sqrt(geodesy.meridian_radius_m(lat0) * geodesy.prime_vertical_radius_m(lat0))
+    scale = Rg / (Rg + orbit.altitude_m)
+    ground = dataclasses.replace(orbit, speed_mps=orbit.speed_mps * scale,
+                                 leg_length_m=orbit.leg_length_m, turn_radius_m=orbit.turn_radius_m)
+    en, in_turn = ground.horizontal(t_s)
     R0 = geodesy.R_enu_ecef(origin_lla[0], origin_lla[1])
     p = geodesy.lla2ecef(origin_lla) + en[..., 0, None] * R0[0] + en[..., 1, None] * R0[1]
     lla = geodesy.ecef2lla(p)

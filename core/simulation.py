@@ -13,7 +13,7 @@ import numpy as np
 from . import geodesy
 from .bias_dynamics import N_BIAS, sample_ou_paths
 from .measurement import GroundFrame, measure
-from .platforms import Racetrack, dwell_schedule, sample_platform
+from .platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
 from .targets import RoadPath, build_road_path
 from .terrain import ElevationGrid, load_elevation_file, synthetic_terrain
 
@@ -118,7 +118,8 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     t0, t1 = scn.time.track_start_s, scn.time.end_s
     times, sensors = [], []
     for i, (s, orb) in enumerate(zip(scn.sensors, orbits)):  # loop over a few sensors
-        t = dwell_schedule(s.first_dwell_s, s.revisit_s, t0, t1, lambda tt, o=orb: o.horizontal(tt)[1])
+        t = dwell_schedule(s.first_dwell_s, s.revisit_s, t0, t1,
+                           lambda tt, o=orb: platform_ecef(o, origin, tt)[2])
         times.append(t)
         sensors.append(np.full(t.size, i))
     times = np.concatenate(times)

@@ -50,7 +50,7 @@ def test_non_surveyed_band(fig4, target):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 2.42-2.43 with 30 runs (band 2.5-6): road-constrained tracks keep movers on their "
+    "measured 2.40-2.46 with 30 runs (band 2.5-6): road-constrained tracks keep movers on their "
     "roads, which removes the cross-road part of the bias effect; see README 'Figure 4'"))
 def test_bias_comp_band(fig4, target):
     r = htle(fig4, "bias_comp", target) / htle(fig4, "no_bias", target)
@@ -58,7 +58,7 @@ def test_bias_comp_band(fig4, target):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 0.83-0.85 (band >= 0.85): the cross-road residuals of road-constrained mover "
+    "measured 0.82 for target-3 and all movers (band >= 0.85): the cross-road residuals of road-constrained mover "
     "tracks carry bias information, so 3 movers already help a little; see README 'Figure 4'"))
 def test_tracks_no_real_gain(fig4):
     for target in ("target-3", "all_movers"):
@@ -93,7 +93,7 @@ def test_bias_corrected_static_tracks_drift_with_the_bias(fig4):
     """The design choice the README explains: static-mover tracks corrected by the bias they
     anchor (tracker.static_fiducial_tracks = "bias_corrected", the paper's Fig. 3 literally)
     drift with it, and non-surveyed bias estimation then does worse than no estimation at all
-    (measured 10.3 m against bias_comp's 6.0 m, 30 runs); uncorrected they give 5.1 m."""
+    (measured 10.6 m against bias_comp's 6.0 m, 30 runs); uncorrected they give 5.1 m."""
     from core.scenario import with_overrides
 
     scn = with_overrides(fig4.scenario, **{"tracker.static_fiducial_tracks": "bias_corrected"})

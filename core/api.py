@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import geodesy
 from .bias_dynamics import BIAS_COMPONENTS
 from .engine import PAPER_MODES, EstimationResult, Mode, parse_mode, run_engine
 from .metrics import htle_m, nees_band, rms, time_average, window_mask
@@ -154,7 +153,6 @@ class Results:
     def measurements_frame(self, run: int = 0) -> pd.DataFrame:
         """The biased measurement set of one run, with sensor, truth and true bias columns."""
         w, m = self.world, self.meas
-        K, T = w.dwell_t_s.size, w.n_targets
         det = m.detected[:, run]
         kk, tt = np.nonzero(det)
         z = m.z_biased[kk, run, tt]
@@ -193,7 +191,7 @@ class Results:
     def biases_frame(self, run: int = 0) -> pd.DataFrame:
         """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
         w, est = self.world, self.est
-        K, S = w.dwell_t_s.size, w.n_sensors
+        S = w.n_sensors
         frames = []
         for li, mode in enumerate(est.modes):
             if not mode.estimates_bias:

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kalman
-from .bias_dynamics import N_BIAS, ou_transition
+from .bias_dynamics import ou_transition
 
 
 def bias_predict(xb, Pb, dt_s, sigma, tau_s):

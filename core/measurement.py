@@ -161,8 +161,6 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
     """
     rho = z[..., 0] - bias[..., 3]
     th = z[..., 1] - bias[..., 4]
-    R0 = frame.R_enu_ecef
-    X0 = frame.origin_ecef
     dz = np.zeros_like(rho)
     for _ in range(iterations):  # fixed-point iteration on the height; converges in ~3
         rh = np.sqrt(np.maximum(rho**2 - dz**2, 0.0))

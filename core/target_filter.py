@@ -42,7 +42,7 @@ def imm_mix(x, P, mu, Pi):
     wt = np.swapaxes(w, -1, -2)  # (..., j, i)
     x0 = wt @ x  # (..., j, n)
     dx = x[..., None, :, :] - x0[..., :, None, :]  # (..., j, i, n)
-    M, n = x.shape[-2], x.shape[-1]
+    n = x.shape[-1]
     P0 = (wt @ P.reshape(*P.shape[:-2], n * n)).reshape(*P.shape)
     P0 = P0 + ((wt[..., None] * dx)[..., :, None] * dx[..., None, :]).sum(axis=-3)
     return x0, P0, c

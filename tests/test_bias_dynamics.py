@@ -18,17 +18,12 @@ import pytest
 from filterpy.common import van_loan_discretization
 
 from core.bias_dynamics import BIAS_COMPONENTS, N_BIAS, ou_transition, sample_ou_paths
+from checks import assert_close
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 # paper EDS1-like parameters: platform 2.5 m / 120 s, range 6 m / 500 s, azimuth 2 mrad / 300 s
 TAU = np.array([120.0, 120.0, 120.0, 500.0, 300.0])
 SIGMA = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
-
-
-def assert_close(actual, expected, rtol=0.0, atol=0.0):
-    actual = np.asarray(actual)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol)
 
 
 def test_component_names():

@@ -19,19 +19,12 @@ import pytest
 
 from core.bias_dynamics import ou_transition
 from core.bias_filter import bias_predict, compound_update
+from checks import assert_close_scaled
 
 BATCH_SHAPES = [(), (3,), (2, 4)]
 TAU = np.array([120.0, 120.0, 120.0, 500.0, 300.0])
 SIGMA = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
 RTOL = 1e-9
-
-
-def assert_close_scaled(actual, expected, rel):
-    actual = np.asarray(actual)
-    expected = np.asarray(expected)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    scale = max(np.max(np.abs(expected)), 1e-300)
-    np.testing.assert_allclose(actual, expected, rtol=0.0, atol=rel * scale)
 
 
 def random_spd(rng, shape, n, scales):

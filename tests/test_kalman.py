@@ -25,24 +25,10 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import multivariate_normal
 
 from core import kalman
+from checks import assert_close, assert_close_scaled
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 RTOL_STEP = 1e-10  # single update against NumPy, relative to the largest entry
-
-
-def assert_close(actual, expected, rtol=0.0, atol=0.0):
-    actual = np.asarray(actual)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol)
-
-
-def assert_close_scaled(actual, expected, rel):
-    """|actual - expected| <= rel * max|expected| (entrywise, scale of the whole array)."""
-    actual = np.asarray(actual)
-    expected = np.asarray(expected)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    scale = max(np.max(np.abs(expected)), 1e-300)
-    np.testing.assert_allclose(actual, expected, rtol=0.0, atol=rel * scale)
 
 
 def random_spd(rng, shape, n, cond_floor=0.1):

@@ -24,20 +24,11 @@ import pytest
 
 from core import geodesy, measurement
 from core.terrain import synthetic_terrain
+from checks import assert_close, wrap
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)
 R_EARTH_M = 6.371e6
-
-
-def assert_close(actual, expected, rtol=0.0, atol=0.0):
-    actual = np.asarray(actual)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol)
-
-
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def make_frame(relief_m=100.0):

@@ -29,20 +29,11 @@ from core.measurement import GroundFrame
 from core.roads import tabulate_roads
 from core.targets import build_road_path
 from core.terrain import synthetic_terrain
+from checks import assert_close, wrap
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)
 DS_M = 2.0
-
-
-def assert_close(actual, expected, rtol=0.0, atol=0.0):
-    actual = np.asarray(actual)
-    assert not np.any(np.isnan(actual)), "result contains NaN"
-    np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol)
-
-
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def heading_of(vel):

@@ -64,16 +64,6 @@ def update(x, P, y, H, R, mask=None):
     return kernels.ekf_update(x, P, y, H, R, np.asarray(mask, dtype=bool))
 
 
-def gaussian_log_likelihood(y, S, S_inv=None):
-    """log N(y; 0, S) over leading axes. y : (..., m), S : (..., m, m) -> (...)."""
-    if S_inv is None:
-        S_inv = np.linalg.inv(S)
-    m = y.shape[-1]
-    maha = np.einsum("...i,...ij,...j->...", y, S_inv, y)
-    _, logdet = np.linalg.slogdet(S)
-    return -0.5 * (maha + logdet + m * np.log(2.0 * np.pi))
-
-
 def nees(x_true, x_est, P):
     """Normalised estimation error squared (x - x_hat)' P^-1 (x - x_hat), over leading axes."""
     e = x_true - x_est

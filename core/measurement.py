@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geodesy, kernels
+from .kalman import wrap_angle
 from .terrain import ElevationGrid
 
 
@@ -131,7 +132,7 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
 def wrap_innovation(z, z_pred):
     """Innovation z - z_pred with the azimuth (component 1) wrapped to [-pi, pi)."""
     y = z - z_pred
-    y[..., 1] = (y[..., 1] + np.pi) % (2.0 * np.pi) - np.pi
+    y[..., 1] = wrap_angle(y[..., 1])
     return y
 
 

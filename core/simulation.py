@@ -12,6 +12,7 @@ import numpy as np
 
 from . import geodesy
 from .bias_dynamics import N_BIAS, sample_ou_paths
+from .kalman import wrap_angle
 from .measurement import GroundFrame, measure
 from .platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
 from .targets import RoadPath, build_road_path
@@ -203,7 +204,7 @@ def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurem
     z_b = z_b + noise
     z_0 = z_0 + noise
     for z in (z_b, z_0):
-        z[..., 1] = (z[..., 1] + np.pi) % (2 * np.pi) - np.pi
+        z[..., 1] = wrap_angle(z[..., 1])
     # GMTI sees a mover only when its radial ground speed exceeds the MDV.
     los = world.truth_ecef - world.sensor_ecef[:, None]
     los /= np.linalg.norm(los, axis=-1, keepdims=True)

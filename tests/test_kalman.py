@@ -205,9 +205,6 @@ def test_loglik_and_nis_against_scipy(shape):
         S = H[idx] @ P[idx] @ H[idx].T + R[idx]
         assert_close(ll[idx], multivariate_normal.logpdf(y[idx], cov=S), rtol=1e-11, atol=1e-12)
         assert_close(nis[idx], y[idx] @ np.linalg.solve(S, y[idx]), rtol=1e-11, atol=1e-14)
-    # and the module's own NumPy helper agrees (same closed form)
-    S = H @ P @ np.swapaxes(H, -1, -2) + R
-    assert_close(ll, kalman.gaussian_log_likelihood(y, S), rtol=1e-11, atol=1e-12)
 
 
 @pytest.mark.parametrize("shape", BATCH_SHAPES)

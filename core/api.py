@@ -17,18 +17,53 @@ import numpy as np
 import pandas as pd
 
 from .bias_dynamics import BIAS_COMPONENTS
-from .engine import PAPER_MODES, EstimationResult, Mode, parse_mode, run_engine
+from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
+from .geodesy import lla2ecef
+from .measurement import bias_ground_jacobian
 from .metrics import htle_m, nees_band, rms, time_average, window_mask
-from .scenario import Scenario, ScenarioError, load_scenario, scenario_to_toml, with_overrides
+from .platforms import platform_ecef, sample_platform
+from .scenario import (Scenario, ScenarioError, key_spec, load_scenario, parse_scenario, scenario_to_dict,
+                       scenario_to_toml, with_overrides)
 from .simulation import Measurements, World, build_world, simulate
 
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
-    "DEFAULT_SCENARIO",
+    "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
+    "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
 ]
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_eds1.toml"
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+DEFAULT_SCENARIO = SCENARIO_DIR / "paper_eds1.toml"
+
+
+def list_scenarios(folder=SCENARIO_DIR) -> list[Path]:
+    """The scenario files (``*.toml``) of a folder, sorted by name."""
+    return sorted(Path(folder).glob("*.toml"))
+
+
+def parse_scenario_text(text: str | bytes, source: str = "<upload>", base_dir=SCENARIO_DIR) -> Scenario:
+    """A validated scenario from TOML text (e.g. an uploaded file); ScenarioError says what is wrong.
+
+    Relative terrain paths resolve against ``base_dir``.
+    """
+    import tomllib
+
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{source}: not valid TOML: not UTF-8 ({exc.reason})", source=source) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}", source=source) from None
+    return parse_scenario(data, source, base_dir=base_dir)
+
+
+def scenario_values(scn: Scenario) -> dict:
+    """The scenario in file units as a nested dict (what a TOML file holds)."""
+    return scenario_to_dict(scn)
 
 PAPER_FIGURE4_M = {
     "no_bias": 2.0, "surveyed": 2.0, "non_surveyed": 5.0, "tracks": 8.0, "bias_comp": 8.0,
@@ -55,9 +90,13 @@ def parse_modes(text_or_list) -> tuple[Mode, ...]:
 _WORLD_CACHE: dict = {}
 
 
+_WORLD_INPUTS = ("region", "terrain", "time", "sensors", "targets", "static_movers")
+"""The scenario tables ``simulation.build_world`` reads: the world's cache key."""
+
+
 def prepare(scn: Scenario) -> World:
-    """Build (and cache by scenario value) the deterministic world of a scenario."""
-    key = repr(scn)
+    """Build (and cache by the tables it depends on) the deterministic world of a scenario."""
+    key = repr(tuple(getattr(scn, name) for name in _WORLD_INPUTS))
     w = _WORLD_CACHE.get(key)
     if w is None:
         if len(_WORLD_CACHE) > 8:
@@ -78,6 +117,8 @@ class Results:
     runs: int
     seed: int
     seconds: dict = field(default_factory=dict)
+    recomputed: tuple = ()
+    """Modes the engine computed for this result (the others were reused; see ``run``)."""
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -230,6 +271,48 @@ class Results:
         cols = ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs"]
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)
 
+    # -- for the dashboard: positions, covariances and footprints of one run, at every dwell
+
+    def track_positions(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(K, L, T, 2) region-frame estimates (m) of one run and (K, L, T) track-exists flags."""
+        return self.est.track_en[:, :, run], self.est.track_valid[:, :, run]
+
+    def track_covariances(self, run: int = 0) -> np.ndarray:
+        """(K, L, T, 2, 2) horizontal covariance (m^2) of every track of one run (run < covariance_runs).
+
+        A road-constrained track's is rank one, along its road."""
+        if run >= self.est.track_P_en.shape[2]:
+            raise ValueError(f"run = {run}: covariances are kept for runs 0..{self.est.track_P_en.shape[2] - 1}")
+        return self.est.track_P_en[:, :, run]
+
+    def bias_footprint_cov(self, run: int = 0) -> np.ndarray:
+        """(K, L, S, T + 1, 2, 2): the ground footprint of each sensor's bias uncertainty.
+
+        The bias covariance P_b of sensor s in mode l after dwell k, mapped through that
+        sensor's geometry at time k to horizontal position error (m^2) at every target's
+        true position and, last, at the region centre: J P_b J' with J from
+        ``measurement.bias_ground_jacobian``. Modes that estimate nothing get their prior
+        (the stationary bias covariance), which is what bias_comp inflates R with.
+        """
+        if run >= self.est.bias_P.shape[2]:
+            raise ValueError(f"run = {run}: bias covariances are kept for runs 0..{self.est.bias_P.shape[2] - 1}")
+        J = bias_jacobians(self.world)  # (K, S, T + 1, 2, 5)
+        P = self.est.bias_P[:, :, run].copy()  # (K, L, S, 5, 5)
+        return np.einsum("ksp...ia,klsab,ksp...jb->klspij", J, P, J, optimize=True)
+
+    def bias_ground_offsets(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """How far each sensor's bias moves a report at the region centre (m, region frame).
+
+        Returns (true (K, S, 2), estimated (K, L, S, 2)): -J b for the true bias of one run
+        and for each mode's estimate (zero for modes that estimate nothing). When the
+        estimate is good the two arrows coincide.
+        """
+        J = bias_jacobians(self.world)[:, :, -1]  # (K, S, 2, 5) at the region centre
+        b_true = self.meas.bias_true[:, run]  # (K, S, 5)
+        b_est = np.where(np.array([m.estimates_bias for m in self.est.modes])[None, :, None, None],
+                         self.est.bias_est[:, :, run], 0.0)
+        return -np.einsum("ksia,ksa->ksi", J, b_true), -np.einsum("ksia,klsa->klsi", J, b_est)
+
     def plot_htle(self, path, target: str = "target-3"):
         """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG)."""
         import matplotlib
@@ -271,6 +354,90 @@ class Results:
         return paths
 
 
+def sensor_positions(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Every sensor at every dwell time: (K, S, 3) region-frame east, north of its ground track
+    and altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
+    out = world.__dict__.get("_sensor_positions")
+    if out is None:
+        K, S = world.dwell_t_s.size, world.n_sensors
+        pos = np.empty((K, S, 3)); turn = np.empty((K, S), bool)
+        for s, orb in enumerate(world.orbits):  # a few sensors
+            _, lla, in_turn, en = platform_ecef(orb, world.frame.origin_lla, world.dwell_t_s)
+            pos[:, s, :2], pos[:, s, 2], turn[:, s] = en, lla[:, 2], in_turn
+        out = (pos, turn)
+        object.__setattr__(world, "_sensor_positions", out)
+    return out
+
+
+def bias_jacobians(world: World) -> np.ndarray:
+    """(K, S, T + 1, 2, 5): d(located ground point)/d(bias estimate) for every sensor at every
+    dwell time, at every target's true position and (last) the region centre. Cached on the world."""
+    J = world.__dict__.get("_bias_jacobians")
+    if J is None:
+        frame = world.frame
+        centre = frame.ground(np.zeros(2))[0]
+        pts = np.concatenate([world.truth_ecef, np.broadcast_to(centre, (world.dwell_t_s.size, 1, 3))], axis=1)
+        X_s = np.empty((world.dwell_t_s.size, world.n_sensors, 3))
+        R_s = np.empty(X_s.shape + (3,))
+        for s, orb in enumerate(world.orbits):  # a few sensors
+            pt = sample_platform(orb, frame.origin_lla, world.dwell_t_s)
+            X_s[:, s], R_s[:, s] = pt.ecef, pt.R_enu_ecef
+        J = bias_ground_jacobian(pts[:, None], X_s[:, :, None], R_s[:, :, None], frame)
+        object.__setattr__(world, "_bias_jacobians", J)
+    return J
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """What a map of a scenario draws that does not change with the estimator (region frame, m).
+
+    terrain_en_m : (Ny, Nx, 2) ground positions of a decimated grid of terrain posts
+    terrain_height_m : (Ny, Nx) their heights above mean sea level
+    orbit_en_m : per sensor (N, 2), one lap of its ground track; orbit_in_turn : per sensor (N,) bool
+    orbit_altitude_m : per sensor
+    static_en_m : (Ts, 2) true static-mover positions; static_names
+    mover_path_en_m : per moving target (N, 2), its true path over the run; mover_names
+    """
+
+    terrain_en_m: np.ndarray
+    terrain_height_m: np.ndarray
+    orbit_en_m: tuple
+    orbit_in_turn: tuple
+    orbit_altitude_m: tuple
+    sensor_names: tuple
+    static_en_m: np.ndarray
+    static_names: tuple
+    mover_path_en_m: tuple
+    mover_names: tuple
+
+
+def scene_geometry(scn: Scenario, max_posts: int = 121) -> SceneGeometry:
+    """The fixed geometry of a scenario's map; terrain decimated to at most max_posts a side."""
+    world = prepare(scn)
+    frame, terr = world.frame, world.frame.terrain
+    lat, lon = terr.lat_posts_rad, terr.lon_posts_rad
+    lat = lat[np.unique(np.linspace(0, lat.size - 1, min(max_posts, lat.size)).round().astype(int))]
+    lon = lon[np.unique(np.linspace(0, lon.size - 1, min(max_posts, lon.size)).round().astype(int))]
+    LA, LO = np.meshgrid(lat, lon, indexing="ij")
+    h = terr.height_msl_m(LA, LO)
+    X = lla2ecef(np.stack([LA, LO, terr.height_ellipsoid_m(LA, LO)], axis=-1))
+    en = frame.horizontal(X)
+    orbit_en, orbit_turn, alt = [], [], []
+    for orb in world.orbits:  # a few sensors
+        t = orb.mid_leg_time_s + np.linspace(0.0, orb.period_s, 721)
+        _, lla, in_turn, e = platform_ecef(orb, frame.origin_lla, t)
+        orbit_en.append(e); orbit_turn.append(in_turn); alt.append(orb.altitude_m)
+    t_run = np.linspace(scn.time.track_start_s, scn.time.end_s, 601)
+    paths = tuple(p.sample(t_run)[0] for p in world.paths)
+    si, mi = world.static_index, world.mover_index
+    return SceneGeometry(
+        terrain_en_m=en, terrain_height_m=h, orbit_en_m=tuple(orbit_en), orbit_in_turn=tuple(orbit_turn),
+        orbit_altitude_m=tuple(alt), sensor_names=world.sensor_names,
+        static_en_m=world.truth_en_m[0, si], static_names=tuple(world.target_names[j] for j in si),
+        mover_path_en_m=paths, mover_names=tuple(world.target_names[j] for j in mi),
+    )
+
+
 MAX_BYTES = 8 * 2**30
 """Largest working set a run may need (the machines here have 24 GiB)."""
 
@@ -283,12 +450,50 @@ def estimated_bytes(world: World, n_modes: int, runs: int) -> int:
     return int(1.5 * (meas + est))  # temporaries of the result tables included
 
 
+def _mode_input_key(scn: Scenario, mode: Mode) -> str:
+    """What a mode's results depend on: the scenario without the inputs it ignores."""
+    data = scenario_to_dict(scn)
+    for dotted in ignored_inputs(mode):
+        table, _, key = dotted.partition(".")
+        if key:
+            data.get(table, {}).pop(key, None)
+        else:
+            data.pop(table, None)
+    return repr(data)
+
+
+def _select_lanes(est: EstimationResult, names) -> EstimationResult:
+    """The lanes (modes) of an engine result with the given names, in that order."""
+    idx = [tuple(m.name for m in est.modes).index(n) for n in names]
+    arrays = {f: getattr(est, f)[:, idx] for f in _LANE_FIELDS}
+    return EstimationResult(modes=tuple(est.modes[i] for i in idx), seconds=dict(est.seconds), **arrays)
+
+
+_LANE_FIELDS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est",
+                "bias_sigma", "bias_P", "bias_nees", "n_fiducials")
+
+
+def _merge_lanes(modes, parts: list[EstimationResult]) -> EstimationResult:
+    """One engine result with the modes in ``modes`` order, from results holding them."""
+    where = {m.name: (p, i) for p in parts for i, m in enumerate(p.modes)}
+    arrays = {}
+    for f in _LANE_FIELDS:
+        arrays[f] = np.stack([getattr(where[m.name][0], f)[:, where[m.name][1]] for m in modes], axis=1)
+    seconds = {"engine": sum(p.seconds.get("engine", 0.0) for p in parts)}
+    return EstimationResult(modes=tuple(modes), seconds=seconds, **arrays)
+
+
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,
-        covariance_runs: int = 1) -> Results:
+        covariance_runs: int = 1, reuse: "Results | None" = None) -> Results:
     """Simulate ``runs`` Monte-Carlo runs of the scenario and estimate in every mode.
 
     The measurements depend only on (scenario, runs, seed), so every mode sees the same
     biased measurement set (paper Sec. 5).
+
+    reuse : an earlier Results; the modes whose inputs (``engine.ignored_inputs``) did not
+    change since, with the same runs, seed and covariance_runs, are taken from it instead of
+    being recomputed: a bias slider leaves ``no_bias`` as it was, a survey-accuracy slider
+    touches only the surveyed modes. ``Results.recomputed`` names the modes computed anew.
     """
     if isinstance(modes, str) or (modes and isinstance(next(iter(modes)), str)):
         modes = parse_modes(modes)
@@ -306,10 +511,26 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     t1 = time.perf_counter()
     meas = simulate(world, scn, runs, np.random.default_rng(seed))
     t2 = time.perf_counter()
-    est = run_engine(world, meas, scn, modes, covariance_runs=covariance_runs, progress=progress)
+    kept: list[str] = []
+    if (reuse is not None and reuse.runs == runs and reuse.seed == seed and reuse.world is world
+            and reuse.est.track_P_en.shape[2] == min(covariance_runs, runs)):
+        kept = [m.name for m in modes if m.name in reuse.mode_names
+                and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
+    todo = tuple(m for m in modes if m.name not in kept)
+    parts = [_select_lanes(reuse.est, kept)] if kept else []
+    if todo:
+        parts.append(run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
+    est = parts[0] if len(parts) == 1 and not kept else _merge_lanes(modes, parts)
+    if kept:  # a kept lane that estimates nothing carries the (new) prior as its bias covariance
+        sig = bias_prior(scn.bias)[0]
+        for li, m in enumerate(modes):
+            if m.name in kept and not m.estimates_bias:
+                est.bias_P[:, li] = np.diag(sig**2)
+                est.bias_sigma[:, li] = sig
     t3 = time.perf_counter()
     return Results(scn, world, meas, est, runs, seed,
-                   seconds={"world": t1 - t0, "simulate": t2 - t1, "estimate": t3 - t2})
+                   seconds={"world": t1 - t0, "simulate": t2 - t1, "estimate": t3 - t2},
+                   recomputed=tuple(m.name for m in todo))
 
 
 # Figure 4 bands (issue 2): ratios to the same run's no_bias figure.

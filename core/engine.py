@@ -113,6 +113,39 @@ class EstimationResult:
     seconds: dict
 
 
+def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
+    """The bias filter's prior 1-sigma (5,) and correlation times (5,) from ``[bias]``.
+
+    A bias switched off (sigma 0) keeps a tiny prior (1 um, 1 nrad) so that the bias
+    covariance stays invertible for the information-form update. Lanes that estimate
+    nothing carry this stationary prior as their bias covariance.
+    """
+    sigma_b, tau_b = bias_sigmas(bias)
+    return np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9])), np.maximum(tau_b, 1e-9)
+
+
+def ignored_inputs(mode: Mode) -> tuple[str, ...]:
+    """Scenario tables and keys (dotted file keys) a mode's results do not depend on.
+
+    Given the same scenario otherwise, runs and seed, a mode's lane comes out bit for bit the
+    same whatever these hold, because the simulation draws its random numbers in an order
+    that does not depend on them (``simulation.simulate``: bias paths from unit normals, then
+    noise, detections and survey errors) and the lanes are independent. The dashboard uses it
+    to recompute only the modes a change touches; tests/test_engine.py checks it per mode.
+    """
+    out = ["scenario"]  # name and description
+    if mode.unbiased:
+        out.append("bias")
+    if not mode.fiducials:
+        out.append("fiducials")
+    else:
+        if "surveyed" not in mode.fiducials:
+            out.append("fiducials.survey_sigma_m")
+        if not mode.fiducials & {"surveyed", "non_surveyed"}:
+            out.append("fiducials.static_movers_used")
+    return tuple(out)
+
+
 def _fiducial_masks(modes, world: World, static_used: int):
     """Per lane and target: use as fiducial, and at its surveyed location. (L, T) bool each."""
     T = world.n_targets
@@ -164,11 +197,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
     R_meas = np.diag(sig_noise**2)
     R2 = R_meas[:2, :2]
-    sigma_b, tau_b = bias_sigmas(scn.bias)
-    tau_b = np.maximum(tau_b, 1e-9)
-    # A bias switched off (sigma 0) keeps a tiny prior (1 um, 1 nrad) so that the bias
-    # covariance stays invertible for the information-form update.
-    sigma_b = np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9]))
+    sigma_b, tau_b = bias_prior(scn.bias)
 
     unbiased = np.array([m.unbiased for m in modes])
     inflate = np.array([m.inflate_R for m in modes])

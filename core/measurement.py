@@ -187,3 +187,30 @@ def horizontal_covariance_from_measurement(z, R_meas, X_s, R_s, frame: GroundFra
     G = np.stack([np.einsum("...ij,...j->...i", A, los),
                   np.einsum("...ij,...j->...i", A, crs) * r[..., None]], axis=-1)  # (..., 2, 2)
     return G @ R_meas[..., :2, :2] @ np.swapaxes(G, -1, -2)
+
+
+def bias_ground_jacobian(X_t, X_s, R_s, frame: GroundFrame, steps=(1.0, 1.0, 1.0, 1.0, 1e-5)):
+    """How a bias-estimate error moves the ground point a report is located at: (..., 2, 5).
+
+    A report of the ground point X_t (ECEF, ...x3) from a sensor at X_s (R_s its ENU
+    rotation) is located on the terrain by :func:`ground_from_measurement` with a bias
+    estimate b_hat. With the report fixed, the located point moves by J (b_hat - b) to first
+    order; J is this function, by central differences of the exact inversion over the five
+    bias components (x_b, y_b, z_b, r_b, theta_b) with the given steps (m, m, m, m, rad).
+    So J P_b J' is the horizontal covariance (region frame, m^2) of position error a bias
+    covariance P_b leaves on the ground: the footprint of the bias uncertainty.
+    """
+    X_t = np.asarray(X_t, float)
+    shape = np.broadcast_shapes(X_t.shape[:-1], np.shape(X_s)[:-1], np.shape(R_s)[:-2])
+    X_t = np.broadcast_to(X_t, shape + (3,))
+    X_s = np.broadcast_to(X_s, shape + (3,))
+    R_s = np.broadcast_to(R_s, shape + (3, 3))
+    z = measure(X_t, np.zeros_like(X_t), X_s, R_s, np.zeros_like(X_s), np.zeros(shape + (5,)))
+    J = np.empty(shape + (2, 5))
+    for c, h in enumerate(steps):  # five bias components
+        db = np.zeros(shape + (5,))
+        db[..., c] = h
+        plus = ground_from_measurement(z, db, X_s, R_s, frame, iterations=8)
+        minus = ground_from_measurement(z, -db, X_s, R_s, frame, iterations=8)
+        J[..., c] = (plus - minus) / (2 * h)
+    return J

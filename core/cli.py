@@ -47,7 +47,20 @@ def _progress_bar(desc):
     return update
 
 
-def build_parser() -> argparse.ArgumentParser:
+class Command:
+    """A subcommand added from outside ``core`` (the dashboard's ``serve``): core never imports app."""
+
+    name: str
+    help: str
+
+    def configure(self, parser: argparse.ArgumentParser) -> None:  # add the command's arguments
+        raise NotImplementedError
+
+    def __call__(self, args) -> int:  # run it; return the exit status
+        raise NotImplementedError
+
+
+def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     p = _Parser(prog="gmti-bias", description="GMTI sensor bias estimation (paper: DARPA AMSTE / PFCT bias EKF).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="simulate a scenario and estimate in several modes; write CSV files and htle.png")
@@ -67,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default=None, help="also write the run's files here")
     b = sub.add_parser("bench", help="print the speed and memory figures")
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
+    for cmd in extra_commands:
+        cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
 
 
@@ -106,11 +121,13 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
+def main(argv=None, extra_commands=()) -> int:
+    parser = build_parser(extra_commands)
+    handlers = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench}
+    handlers.update({cmd.name: cmd for cmd in extra_commands})
     try:
         args = parser.parse_args(argv)
-        return {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench}[args.command](args)
+        return handlers[args.command](args)
     except _UsageError as e:
         print(f"gmti-bias: error: {e}", file=sys.stderr)
         return EXIT_USAGE

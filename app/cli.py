@@ -1,0 +1,61 @@
+"""The ``gmti-bias`` command: core's commands (run, reproduce, bench) plus ``serve``, the dashboard."""
+from __future__ import annotations
+
+import sys
+
+from core import api
+from core.cli import Command, main as core_main
+
+
+class Serve(Command):
+    name = "serve"
+    help = "start the browser dashboard (viser) on a scenario"
+
+    def configure(self, parser):
+        parser.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
+        parser.add_argument("--host", default="127.0.0.1",
+                            help="address to bind (default %(default)s: this machine only; 0.0.0.0 for all)")
+        parser.add_argument("--port", type=_port, default=8080, help="port (default %(default)s; if busy, the next free one)")
+        parser.add_argument("--runs", type=_runs, default=20, help="Monte-Carlo runs at start (default 20)")
+        parser.add_argument("--seed", type=int, default=1, help="random seed at start (default 1)")
+
+    def __call__(self, args) -> int:
+        from .dashboard import serve
+
+        serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed)
+        return 0
+
+
+def _port(text):
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [1, 65535]") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{v}: must be an integer in [1, 65535]")
+    return v
+
+
+def _runs(text):
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [1, 100]") from None
+    if not 1 <= v <= 100:
+        raise argparse.ArgumentTypeError(f"{v}: must be an integer in [1, 100]")
+    return v
+
+
+COMMANDS = (Serve(),)
+
+
+def main(argv=None) -> int:
+    return core_main(argv, extra_commands=COMMANDS)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

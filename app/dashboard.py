@@ -1,0 +1,903 @@
+"""The viser dashboard: the bias estimator driven live from a browser.
+
+    gmti-bias serve [--scenario PATH] [--host 127.0.0.1] [--port 8080]
+
+Layout
+------
+Scene (km, region frame: x east, y north, z up; north-up top view): terrain (shaded relief
+or contours), sensor racetracks (legs in the sensor's colour, turns grey, where it reports
+nothing), each aircraft and its line of sight to the region centre, static movers (marked as
+surveyed / non-surveyed fiducials or unused), the movers' true paths, every computed mode's
+tracks (run 0) up to the playback time, 2-sigma ellipses of the tracks and of each sensor's
+bias uncertainty mapped to the ground, and optional bias arrows. Errors of a few metres are
+invisible on a 200 km map, so track errors and ellipses are drawn magnified (sliders, shown
+in the map folder).
+
+GUI: Status, Scenario, Presets, Biases, Fiducials, Modes, Playback, Results (HTLE plot,
+bias plot, table, export), Map, Teaching.
+
+Live behaviour: any estimator input submits a request to a LatestOnlyWorker (app.worker);
+the websocket thread and viser's callback pool never compute. Unchanged modes are reused
+(core.api.run(reuse=...)). Playback reads the arrays of the last result only.
+
+The dashboard calls ``core.api`` and nothing else of ``core``.
+"""
+from __future__ import annotations
+
+import io
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from core import api
+
+from . import drawing
+from .teaching import teaching_html
+from .worker import LatestOnlyWorker
+
+REFERENCE = ("no_bias", "bias_comp", "ignore")
+SOURCES = ("surveyed", "non_surveyed", "tracks")
+ALL_CURVES = ("no_bias", "bias_comp", "ignore", "surveyed", "non_surveyed", "tracks")
+# (core.api.BIAS_COMPONENTS name, label, display unit, factor from SI)
+COMPONENT_LABELS = (("x_m", "platform east bias", "m", 1.0), ("y_m", "platform north bias", "m", 1.0),
+                    ("z_m", "platform up bias", "m", 1.0), ("range_m", "range bias", "m", 1.0),
+                    ("azimuth_rad", "azimuth bias", "mrad", 1000.0))
+assert tuple(c[0] for c in COMPONENT_LABELS) == api.BIAS_COMPONENTS
+
+
+@dataclass(frozen=True)
+class SliderSpec:
+    """A GUI slider bound to a scenario key (file units)."""
+
+    key: str
+    label: str
+    lo: float
+    hi: float
+    step: float
+
+
+BIAS_SLIDERS = (
+    SliderSpec("bias.range_sigma_m", "range σ (m)", 0.0, 30.0, 0.5),
+    SliderSpec("bias.range_tau_s", "range τ (s)", 10.0, 5000.0, 10.0),
+    SliderSpec("bias.azimuth_sigma_mrad", "azimuth σ (mrad)", 0.0, 10.0, 0.1),
+    SliderSpec("bias.azimuth_tau_s", "azimuth τ (s)", 10.0, 5000.0, 10.0),
+    SliderSpec("bias.platform_sigma_m", "platform σ (m)", 0.0, 30.0, 0.5),
+    SliderSpec("bias.platform_tau_s", "platform τ (s)", 10.0, 5000.0, 10.0),
+)
+NOISE_SLIDERS = (
+    SliderSpec("noise.range_sigma_m", "range noise σ (m)", 0.5, 30.0, 0.5),
+    SliderSpec("noise.azimuth_sigma_mrad", "azimuth noise σ (mrad)", 0.1, 10.0, 0.1),
+    SliderSpec("noise.range_rate_sigma_mps", "range-rate noise σ (m/s)", 0.1, 10.0, 0.1),
+)
+SURVEY_SLIDER = SliderSpec("fiducials.survey_sigma_m", "survey accuracy σ (m)", 0.0, 50.0, 0.5)
+
+PRESETS = {
+    # the paper's Figure 4 cases: the curves to compute and the fiducial source of the estimator
+    "No bias vs inflated noise": (("no_bias", "bias_comp"), ()),
+    "Surveyed static movers": (("no_bias", "bias_comp"), ("surveyed",)),
+    "Non-surveyed static movers": (("no_bias", "bias_comp"), ("non_surveyed",)),
+    "Moving targets only": (("no_bias", "bias_comp"), ("tracks",)),
+}
+
+
+@dataclass(frozen=True)
+class Request:
+    """Everything one computation needs: the base scenario, GUI overrides and what to compute."""
+
+    base: object
+    overrides: tuple
+    modes: tuple
+    focus: str | None
+    runs: int
+    seed: int
+
+
+@dataclass
+class View:
+    """A finished result and the arrays playback reads (all run 0, km where named)."""
+
+    request: Request
+    results: object
+    times_s: np.ndarray
+    track_en_m: np.ndarray
+    track_valid: np.ndarray
+    track_cov_m2: np.ndarray
+    footprint_cov_m2: np.ndarray
+    offsets_true_m: np.ndarray
+    offsets_est_m: np.ndarray
+    sensor_pos_m: np.ndarray
+    sensor_in_turn: np.ndarray
+    truth_en_m: np.ndarray
+    geometry: object
+    computed_s: float
+    recomputed: tuple = field(default=())
+
+
+def _first(xs, default=None):
+    return next(iter(xs), default)
+
+
+class Dashboard:
+    """The dashboard on a viser server. ``Dashboard(server, scenario_path)``; ``close()`` stops it."""
+
+    def __init__(self, server, scenario_path=api.DEFAULT_SCENARIO, runs: int = 20, seed: int = 1):
+        self.server = server
+        self._lock = threading.RLock()
+        self._render_lock = threading.Lock()
+        self._suspend = 0
+        self._scenarios = {p.name: p for p in api.list_scenarios()}
+        scenario_path = Path(scenario_path)
+        self.base = api.load_scenario(scenario_path)
+        if scenario_path.name not in self._scenarios or self._scenarios[scenario_path.name].resolve() != scenario_path.resolve():
+            self._scenarios[scenario_path.name] = scenario_path
+        self._scenario_name = scenario_path.name
+        self.view: View | None = None
+        self.last_error: str | None = None
+        self._error_from = None
+        self.frame_index = 0
+        self._playing = False
+        self._follow: dict[int, str | None] = {}
+        self._geometry_key = None
+        self._stop = threading.Event()
+        self.results_shown = 0
+        """How many results reached the GUI (tests wait on it)."""
+
+        server.scene.set_up_direction("+z")
+        server.gui.configure_theme(control_width="large", control_layout="fixed")
+        self._build_gui(runs, seed)
+        self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(lambda client: self._follow.pop(client.client_id, None))
+        self._player = threading.Thread(target=self._play_loop, name="playback", daemon=True)
+        self._player.start()
+        self.submit()
+
+    # ------------------------------------------------------------------ GUI
+
+    def _build_gui(self, runs, seed):
+        gui = self.server.gui
+        scn = self.base
+        self.status = gui.add_markdown("**Starting…**")
+        self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
+        self.error_box = gui.add_markdown("", visible=False)
+
+        with gui.add_folder("Playback"):
+            t0, t1 = scn.time.track_start_s, scn.time.end_s
+            self.time_slider = gui.add_slider("time (s)", t0, t1, 1.5, t1)
+            self.time_slider.on_update(lambda e: self.render_frame())
+            self.play_button = gui.add_button("Play", icon=None)
+            self.play_button.on_click(lambda e: self.toggle_play())
+            self.speed = gui.add_dropdown("speed", ("10x", "30x", "100x"), initial_value="30x")
+
+        with gui.add_folder("Results"):
+            self.htle_target = gui.add_dropdown("HTLE of", ("all movers",))
+            self.htle_target.on_update(lambda e: self._update_plots())
+            self.htle_plot = gui.add_uplot(
+                (np.zeros(2), np.zeros(2)), ({"label": "time (s)"}, {"label": "-", "stroke": "#999"}),
+                title="HTLE (m), RMS over runs", scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}},
+                aspect=1.4)
+            self.bias_sensor = gui.add_dropdown("bias of sensor", tuple(s.name for s in scn.sensors))
+            self.bias_component = gui.add_dropdown("component", tuple(c[1] for c in COMPONENT_LABELS),
+                                                   initial_value="azimuth bias")
+            self.bias_mode = gui.add_dropdown("estimated in mode", ("-",))
+            for h in (self.bias_sensor, self.bias_component, self.bias_mode):
+                h.on_update(lambda e: self._update_bias_plot())
+            self.bias_plot = gui.add_uplot(
+                (np.zeros(2), np.zeros(2)), ({"label": "time (s)"}, {"label": "-", "stroke": "#999"}),
+                title="bias: truth, estimate ± 2σ (run 0)", scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}},
+                aspect=1.4)
+            self.table = gui.add_markdown("")
+            gui.add_button("Download results (CSV)").on_click(self._download_csv)
+            gui.add_button("Download HTLE plot (PNG)").on_click(self._download_png)
+
+        with gui.add_folder("Scenario", expand_by_default=False):
+            self.scenario_dropdown = gui.add_dropdown("scenario", tuple(self._scenarios), initial_value=self._scenario_name)
+            self.scenario_dropdown.on_update(lambda e: self._load_named(self.scenario_dropdown.value))
+            self.upload = gui.add_upload_button("Upload scenario TOML", mime_type=".toml,text/plain,application/toml")
+            self.upload.on_upload(lambda e: self.load_uploaded(self.upload.value.name, self.upload.value.content))
+            gui.add_button("Download settings (TOML)").on_click(self._download_toml)
+            self.seed = gui.add_number("seed", int(seed), min=0, max=2**31 - 1, step=1)
+            self.runs = gui.add_slider("Monte-Carlo runs", 1, 100, 1, int(runs))
+            for h in (self.seed, self.runs):
+                h.on_update(lambda e: self.submit())
+
+        with gui.add_folder("Presets (paper Fig. 4)"):
+            for name, (curves, sources) in PRESETS.items():
+                gui.add_button(name).on_click(lambda e, c=curves, s=sources: self.apply_preset(c, s))
+            gui.add_button("All five Fig. 4 curves").on_click(
+                lambda e: self.apply_preset(("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"), ("surveyed",)))
+
+        self.sliders = {}
+        with gui.add_folder("Biases"):
+            for spec in BIAS_SLIDERS:
+                self.sliders[spec.key] = self._slider(spec, scn)
+            with gui.add_folder("Random errors", expand_by_default=False):
+                for spec in NOISE_SLIDERS:
+                    self.sliders[spec.key] = self._slider(spec, scn)
+
+        with gui.add_folder("Fiducials"):
+            gui.add_markdown("The estimator's fiducials (any union):")
+            self.source_boxes = {s: gui.add_checkbox(s.replace("_", "-"), s == "surveyed") for s in SOURCES}
+            n_static = len(scn.static_movers)
+            self.static_used = gui.add_slider("static movers used", 0, max(n_static, 1), 1,
+                                              min(scn.fiducials.static_movers_used, n_static), disabled=n_static == 0)
+            self.sliders[SURVEY_SLIDER.key] = self._slider(SURVEY_SLIDER, scn)
+            for h in (*self.source_boxes.values(), self.static_used):
+                h.on_update(lambda e: self.submit())
+
+        with gui.add_folder("Modes (curves)"):
+            self.mode_boxes = {m: gui.add_checkbox(m, m in api.PAPER_MODES) for m in ALL_CURVES}
+            for h in self.mode_boxes.values():
+                h.on_update(lambda e: self.submit())
+
+        with gui.add_folder("Map", expand_by_default=False):
+            self.terrain_style = gui.add_dropdown("terrain", ("shaded relief", "contours", "off"),
+                                                  initial_value="shaded relief")
+            self.terrain_style.on_update(lambda e: self._apply_terrain_style())
+            self.magnify_tracks = gui.add_slider("magnify track errors ×", 1, 500, 1, 100)
+            self.magnify_bias = gui.add_slider("magnify bias footprints ×", 1, 100, 1, 10)
+            self.show_arrows = gui.add_checkbox("bias arrows (true / estimated)", True)
+            for h in (self.magnify_tracks, self.magnify_bias, self.show_arrows):
+                h.on_update(lambda e: self.render_frame())
+            self.legend = gui.add_html("")
+            gui.add_button("View: whole theatre").on_click(lambda e: self._set_camera(e.client, "theatre"))
+            gui.add_button("View: surveillance region").on_click(lambda e: self._set_camera(e.client, "region"))
+            self.follow_target = gui.add_dropdown("follow", ("-",))
+            gui.add_button("Follow target").on_click(lambda e: self._follow_client(e.client))
+
+        with gui.add_folder("Teaching", expand_by_default=False):
+            self.teaching = gui.add_html("")
+
+    def _slider(self, spec: SliderSpec, scn):
+        value = self._value_of(scn, spec.key)
+        h = self.server.gui.add_slider(spec.label, min(spec.lo, value), max(spec.hi, value), spec.step, value,
+                                       hint=f"{api.key_spec(spec.key).doc} ({spec.key})")
+        h.on_update(lambda e: self.submit())
+        return h
+
+    @staticmethod
+    def _value_of(scn, dotted):
+        table, key = dotted.split(".")
+        return float(api.scenario_values(scn)[table][key])
+
+    def _set_controls_from(self, scn):
+        """Show a scenario's values in the controls without a recomputation per control."""
+        with self._suspended():
+            for key, h in self.sliders.items():
+                v = self._value_of(scn, key)
+                h.min, h.max = min(h.min, v), max(h.max, v)
+                h.value = v
+            n_static = len(scn.static_movers)
+            self.static_used.max = max(n_static, 1)
+            self.static_used.disabled = n_static == 0
+            self.static_used.value = min(scn.fiducials.static_movers_used, n_static)
+            self.time_slider.min, self.time_slider.max = scn.time.track_start_s, scn.time.end_s
+            self.time_slider.value = scn.time.end_s
+            self.bias_sensor.options = tuple(s.name for s in scn.sensors)
+
+    class _Suspend:
+        def __init__(self, dash):
+            self.dash = dash
+
+        def __enter__(self):
+            with self.dash._lock:
+                self.dash._suspend += 1
+
+        def __exit__(self, *exc):
+            with self.dash._lock:
+                self.dash._suspend -= 1
+
+    def _suspended(self):
+        return Dashboard._Suspend(self)
+
+    # ------------------------------------------------------------------ requests
+
+    def overrides(self) -> dict:
+        out = {key: float(h.value) for key, h in self.sliders.items()}
+        out["fiducials.static_movers_used"] = int(self.static_used.value)
+        return out
+
+    def focus_mode(self) -> str | None:
+        chosen = [s for s in SOURCES if self.source_boxes[s].value]
+        return "+".join(chosen) if chosen else None
+
+    def curve_modes(self) -> tuple[str, ...]:
+        modes = [m for m in ALL_CURVES if self.mode_boxes[m].value and m in REFERENCE]
+        focus = self.focus_mode()
+        if focus:
+            modes.append(focus)
+        modes += [m for m in SOURCES if self.mode_boxes[m].value and m != focus]
+        return tuple(modes)
+
+    def submit(self) -> int | None:
+        """Ask the worker for the results of the current controls (latest request wins)."""
+        with self._lock:
+            if self._suspend:
+                return None
+            modes = self.curve_modes()
+            if not modes:
+                self._show_error("Choose at least one curve (Modes) or fiducial source.", "compute")
+                return None
+            req = Request(self.base, tuple(sorted(self.overrides().items())), modes, self.focus_mode(),
+                          int(self.runs.value), int(self.seed.value))
+            self.status.content = "**Computing…**"
+            self.progress.value = 0.0
+            self.progress.visible = True
+            return self.worker.submit(req)
+
+    def _compute(self, req: Request, check) -> View:
+        t0 = time.perf_counter()
+        scn = api.with_overrides(req.base, **dict(req.overrides))
+        previous = self.view.results if self.view is not None else None
+        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=check, reuse=previous)
+        check(0, 0)
+        track_en, valid = res.track_positions(0)
+        pos, turn = api.sensor_positions(res.world)
+        true_off, est_off = res.bias_ground_offsets(0)
+        return View(
+            request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,
+            track_cov_m2=res.track_covariances(0), footprint_cov_m2=res.bias_footprint_cov(0),
+            offsets_true_m=true_off, offsets_est_m=est_off, sensor_pos_m=pos, sensor_in_turn=turn,
+            truth_en_m=res.world.truth_en_m, geometry=api.scene_geometry(scn),
+            computed_s=time.perf_counter() - t0, recomputed=res.recomputed,
+        )
+
+    def _on_progress(self, serial, fraction):
+        self.progress.value = float(100.0 * fraction)
+
+    def _on_error(self, serial, req, exc, tb):
+        msg = str(exc) if isinstance(exc, (api.ScenarioError, ValueError)) else f"{type(exc).__name__}: {exc}"
+        self._show_error(msg, "compute")
+        self.progress.visible = False
+        self.status.content = "**Not computed** (see the error below); the last results stay shown."
+
+    def _show_error(self, msg: str, source: str = "input"):
+        self.last_error = msg
+        self._error_from = source
+        self.error_box.content = f"<span style='color:#c0392b'>⚠ {msg}</span>"
+        self.error_box.visible = True
+
+    def _clear_error(self):
+        self.last_error = None
+        self.error_box.visible = False
+
+    def _on_result(self, serial, req, view: View):
+        with self._lock:
+            self.view = view
+        with self.server.atomic():
+            self._sync_options(view)
+            self._update_static_layers(view)
+            self._update_plots()
+            self._update_bias_plot()
+            self._update_table()
+            self._update_teaching()
+            self.progress.visible = False
+            reused = len(req.modes) - len(view.recomputed)
+            self.status.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
+                                   f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else ""))
+        self.render_frame()
+        if self._error_from == "compute":  # the inputs are good again
+            self._clear_error()
+        self.results_shown += 1
+
+    # ------------------------------------------------------------------ scenario files
+
+    def _load_named(self, name):
+        if self._suspend or name not in self._scenarios:
+            return
+        try:
+            scn = api.load_scenario(self._scenarios[name])
+        except api.ScenarioError as exc:
+            self._show_error(str(exc))
+            return
+        self._use_base(scn, name)
+
+    def load_uploaded(self, filename: str, content: bytes) -> bool:
+        """Validate an uploaded TOML; on success make it the scenario, else show why and change nothing."""
+        try:
+            scn = api.parse_scenario_text(content, source=filename)
+            api.prepare(scn)  # roads and targets must fit the terrain
+        except (api.ScenarioError, ValueError) as exc:
+            self._show_error(f"Upload refused: {exc}")
+            return False
+        name = f"uploaded: {filename}"
+        self._scenarios[name] = None
+        with self._suspended():
+            self.scenario_dropdown.options = tuple(self._scenarios)
+            self.scenario_dropdown.value = name
+        self._use_base(scn, name)
+        return True
+
+    def _use_base(self, scn, name):
+        with self._lock:
+            self.base = scn
+            self._scenario_name = name
+        self._clear_error()
+        self._set_controls_from(scn)
+        self.submit()
+
+    def current_scenario(self):
+        return api.with_overrides(self.base, **self.overrides())
+
+    def _download_toml(self, event):
+        try:
+            text = api.scenario_to_toml(self.current_scenario())
+        except api.ScenarioError as exc:
+            self._show_error(str(exc))
+            return
+        stem = Path(self._scenario_name.replace("uploaded: ", "")).stem
+        event.client.send_file_download(f"{stem}_settings.toml", text.encode())
+
+    def _download_csv(self, event):
+        view = self.view
+        if view is None:
+            return
+        res = view.results
+        df = res.htle_frame()
+        summary = res.summary().rename(columns={"rms_htle_m": "time_avg_rms_htle_m"})
+        buf = io.StringIO()
+        buf.write(f"# gmti-bias results: scenario {res.scenario.info.name}, {res.runs} runs, seed {res.seed}\n")
+        buf.write("# time-averaged RMS HTLE per mode and target (window %g-%g s)\n" % res.window())
+        summary.to_csv(buf, index=False)
+        buf.write("# HTLE RMS over runs at every dwell\n")
+        df.to_csv(buf, index=False)
+        event.client.send_file_download("gmti_bias_results.csv", buf.getvalue().encode())
+
+    def _download_png(self, event):
+        view = self.view
+        if view is None:
+            return
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / "htle.png"
+            target = self._htle_target_name()
+            view.results.plot_htle(p, "all_movers" if target is None else target)
+            event.client.send_file_download("htle.png", p.read_bytes())
+
+    def apply_preset(self, curves, sources):
+        """Paper Fig. 4 case: the scenario's own bias and noise values, these curves and fiducials."""
+        with self._suspended():
+            for m, h in self.mode_boxes.items():
+                h.value = m in curves
+            for s, h in self.source_boxes.items():
+                h.value = s in sources
+        self._set_controls_from(self.base)
+        self.submit()
+
+    # ------------------------------------------------------------------ results panels
+
+    def _sync_options(self, view: View):
+        names = view.results.mode_names
+        movers = view.geometry.mover_names
+        with self._suspended():
+            opts = ("all movers",) + movers
+            if self.htle_target.options != opts:
+                self.htle_target.options = opts
+            est = tuple(m for m in names if api.parse_modes([m])[0].estimates_bias) or ("-",)
+            if self.bias_mode.options != est:
+                self.bias_mode.options = est
+            if view.request.focus in est:
+                self.bias_mode.value = view.request.focus
+            fopts = ("-",) + movers + view.geometry.static_names
+            if self.follow_target.options != fopts:
+                self.follow_target.options = fopts
+                if movers:
+                    self.follow_target.value = movers[-1]
+
+    def _htle_target_name(self):
+        v = self.htle_target.value
+        return None if v == "all movers" else v
+
+    def htle_curves(self):
+        """(times, {mode: RMS curve}, (p10, p90) of the focus mode over runs) in the averaging window."""
+        view = self.view
+        res = view.results
+        t = res.times_s
+        lo, hi = res.window()
+        m = (t >= lo) & (t <= hi)
+        target = self._htle_target_name()
+        curves = {}
+        for li, mode in enumerate(res.mode_names):
+            if target is None:
+                curves[mode] = res.htle_rms_movers[m, li]
+            else:
+                curves[mode] = res.htle_rms[m, li, res.world.target_names.index(target)]
+        band = None
+        focus = view.request.focus
+        if focus in res.mode_names and res.runs >= 5:
+            li = res.mode_names.index(focus)
+            h = res.htle[m, li]  # (K, R, T)
+            cols = res.reported_targets[0] if target is None else [res.world.target_names.index(target)]
+            with np.errstate(invalid="ignore"):
+                per_run = np.sqrt(np.nanmean(h[..., cols] ** 2, axis=-1))  # (K, R)
+            if np.isfinite(per_run).any():
+                band = (focus, np.nanpercentile(per_run, 10, axis=1), np.nanpercentile(per_run, 90, axis=1))
+        return t[m], curves, band
+
+    def _update_plots(self):
+        if self.view is None:
+            return
+        t, curves, band = self.htle_curves()
+        series = [{"label": "time (s)"}]
+        data = [t]
+        for mode, y in curves.items():
+            series.append({"label": mode, "stroke": drawing.css(drawing.mode_colour(mode)), "width": 2})
+            data.append(y)
+        bands = None
+        if band is not None:
+            name, p10, p90 = band
+            c = drawing.css(drawing.mode_colour(name))
+            series += [{"label": f"{name} p90 of runs", "stroke": c + "55", "width": 1},
+                       {"label": f"{name} p10 of runs", "stroke": c + "55", "width": 1}]
+            data += [p90, p10]
+            bands = ({"series": (len(series) - 2, len(series) - 1), "fill": c + "22"},)
+        ymax = max([np.nanmax(y) for y in data[1:] if np.isfinite(y).any()] or [1.0]) * 1.05
+        now = np.full(t.size, np.nan)
+        series.append({"label": "playback time", "stroke": "#444", "width": 1, "dash": (4, 4)})
+        data.append(now)
+        self._htle_now_index = len(data) - 1
+        self._htle_ymax = float(ymax)
+        self._htle_series = tuple(series)
+        self._htle_data = data
+        with self.server.atomic():
+            self.htle_plot.series = tuple(series)
+            self.htle_plot.bands = bands
+            self.htle_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (0.0, float(ymax))}}
+            self._set_htle_cursor()
+
+    def _set_htle_cursor(self):
+        data = list(self._htle_data)
+        t = data[0]
+        now = np.full(t.size, np.nan)
+        i = int(np.searchsorted(t, self.time_slider.value))
+        if 0 <= i < t.size - 1:  # a near-vertical stroke at the playback time
+            now[i], now[i + 1] = self._htle_ymax, 0.0
+        data[self._htle_now_index] = now
+        self.htle_plot.data = tuple(np.asarray(d, float) for d in data)
+
+    def _update_bias_plot(self):
+        view = self.view
+        if view is None:
+            return
+        res = view.results
+        frame = res.biases_frame(0)
+        mode, sensor = self.bias_mode.value, self.bias_sensor.value
+        comp_i = [c[1] for c in COMPONENT_LABELS].index(self.bias_component.value)
+        comp, label, unit, factor = COMPONENT_LABELS[comp_i]
+        sel = frame[(frame["mode"] == mode) & (frame["sensor"] == sensor) & (frame["component"] == comp)]
+        t = res.times_s
+        if sel.empty:
+            si = list(res.world.sensor_names).index(sensor) if sensor in res.world.sensor_names else 0
+            truth = res.meas.bias_true[:, 0, si, comp_i] * factor
+            data = (t, truth, np.full_like(t, np.nan), np.full_like(t, np.nan), np.full_like(t, np.nan))
+        else:
+            est, sig = sel["estimate"].to_numpy() * factor, sel["sigma"].to_numpy() * factor
+            data = (sel["time_s"].to_numpy(), sel["true"].to_numpy() * factor, est, est + 2 * sig, est - 2 * sig)
+        finite = np.concatenate([d[np.isfinite(d)] for d in data[1:]])
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
+        pad = 0.05 * (hi - lo or 1.0)
+        series = ({"label": "time (s)"}, {"label": f"true {label} ({unit})", "stroke": "#222", "width": 2},
+                  {"label": f"estimate ({mode})", "stroke": drawing.css(drawing.mode_colour(mode)), "width": 2},
+                  {"label": "+2σ", "stroke": "#999", "width": 1, "dash": (5, 3)},
+                  {"label": "-2σ", "stroke": "#999", "width": 1, "dash": (5, 3)})
+        with self.server.atomic():
+            self.bias_plot.series = series
+            self.bias_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (lo - pad, hi + pad)}}
+            self.bias_plot.data = tuple(np.asarray(d, float) for d in data)
+
+    def _update_table(self):
+        res = self.view.results
+        paper = Path(str(res.scenario.source_path)).name == api.DEFAULT_SCENARIO.name
+        agg = res.reported_targets[1]
+        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + (" | paper Fig. 4 (m) |" if paper else " |"),
+                "|---|---|" + ("---|" if paper else "")]
+        for mode in res.mode_names:
+            v = res.mean_rms_htle(mode, agg)
+            cell = f"{v:.2f}"
+            if paper:
+                p = api.PAPER_FIGURE4_M.get(mode)
+                rows.append(f"| {mode} | {cell} | {'≈ %g' % p if p else '–'} |")
+            else:
+                rows.append(f"| {mode} | {cell} |")
+        lo, hi = res.window()
+        note = f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed})."
+        if paper:
+            note += " Paper: its target 3, read off Fig. 4."
+        self.table.content = "\n".join(rows) + note
+
+    def teaching_values(self) -> dict:
+        o = self.overrides()
+        scn = self.base
+        return {
+            "range_sigma_m": o["bias.range_sigma_m"], "range_tau_s": o["bias.range_tau_s"],
+            "azimuth_sigma_mrad": o["bias.azimuth_sigma_mrad"], "azimuth_tau_s": o["bias.azimuth_tau_s"],
+            "platform_sigma_m": o["bias.platform_sigma_m"], "platform_tau_s": o["bias.platform_tau_s"],
+            "noise_range_sigma_m": o["noise.range_sigma_m"], "noise_azimuth_sigma_mrad": o["noise.azimuth_sigma_mrad"],
+            "noise_range_rate_sigma_mps": o["noise.range_rate_sigma_mps"],
+            "survey_sigma_m": o["fiducials.survey_sigma_m"], "static_movers_used": o["fiducials.static_movers_used"],
+            "revisit_s": float(np.mean([s.revisit_s for s in scn.sensors])),
+            "standoff_km": float(np.mean([s.standoff_m for s in scn.sensors])) / 1000.0,
+        }
+
+    def _update_teaching(self):
+        view = self.view
+        mode = view.request.focus or view.request.modes[0]
+        try:
+            self.teaching.content = teaching_html(mode, self.teaching_values())
+        except ValueError as exc:
+            self.teaching.content = f"<p>{exc}</p>"
+
+    # ------------------------------------------------------------------ scene
+
+    def _update_static_layers(self, view: View):
+        g = view.geometry
+        key = (id(g.terrain_en_m), g.orbit_en_m[0].tobytes()[:64] if g.orbit_en_m else b"")
+        sc = self.server.scene
+        if key != self._geometry_key:
+            self._geometry_key = key
+            en = g.terrain_en_m / 1000.0
+            e0, e1 = en[..., 0].min(), en[..., 0].max()
+            n0, n1 = en[..., 1].min(), en[..., 1].max()
+            post_m = 1000.0 * (e1 - e0) / max(en.shape[1] - 1, 1)
+            img = drawing.hillshade_rgb(g.terrain_height_m, post_m)
+            self._relief = sc.add_image("/terrain/relief", img, render_width=e1 - e0, render_height=n1 - n0,
+                                        position=((e0 + e1) / 2, (n0 + n1) / 2, -0.05), cast_shadow=False,
+                                        receive_shadow=False)
+            segs, _ = drawing.contour_segments(en[..., 0], en[..., 1], g.terrain_height_m, 10.0, -0.04)
+            self._contours = sc.add_line_segments("/terrain/contours", segs.astype(np.float32), (120, 100, 70),
+                                                  thickness=1.0, thickness_units="screen")
+            box = np.array([[e0, n0, 0], [e1, n0, 0], [e1, n1, 0], [e0, n1, 0], [e0, n0, 0]])
+            sc.add_line_segments("/terrain/outline", drawing.polyline_segments(box), (90, 90, 90), thickness=1.5,
+                                 thickness_units="screen")
+            legs, legc, turns = [], [], []
+            for s, (oen, turn, alt) in enumerate(zip(g.orbit_en_m, g.orbit_in_turn, g.orbit_altitude_m)):
+                p = np.hstack([oen / 1000.0, np.full((len(oen), 1), alt / 1000.0)])
+                seg_leg = drawing.masked_polyline_segments(p, ~turn)
+                legs.append(seg_leg)
+                legc.append(np.broadcast_to(np.array(drawing.SENSOR_COLOURS[s % 4], np.uint8), seg_leg.shape))
+                turns.append(drawing.masked_polyline_segments(p, turn))
+            sc.add_line_segments("/orbits/legs", np.concatenate(legs), np.concatenate(legc), thickness=3.0,
+                                 thickness_units="screen")
+            sc.add_line_segments("/orbits/turns", np.concatenate(turns), drawing.TURN_COLOUR, thickness=1.5,
+                                 thickness_units="screen")
+            paths = [drawing.polyline_segments(np.hstack([p / 1000.0, np.zeros((len(p), 1))]))
+                     for p in g.mover_path_en_m]
+            if paths:
+                sc.add_line_segments("/truth/paths", np.concatenate(paths), drawing.TRUTH_COLOUR, thickness=1.0,
+                                     thickness_units="screen")
+            for s, name in enumerate(g.sensor_names):
+                sc.add_label(f"/labels/sensor-{s}", name, position=(0, 0, 0), font_screen_scale=0.9)
+            self._apply_terrain_style()
+            for client in self.server.get_clients().values():  # a new map: frame it for everyone
+                self._set_camera(client, "theatre")
+        # static movers: role in the focus mode
+        focus = view.request.focus or ""
+        used = int(dict(view.request.overrides).get("fiducials.static_movers_used", 0))
+        cols = []
+        for j in range(len(g.static_names)):
+            if j < used and "surveyed" in focus.split("+"):
+                cols.append((230, 180, 0))
+            elif j < used and "non_surveyed" in focus:
+                cols.append((0, 170, 200))
+            else:
+                cols.append((130, 130, 130))
+        if len(g.static_names):
+            pts = np.hstack([g.static_en_m / 1000.0, np.full((len(g.static_names), 1), 0.02)])
+            sc.add_point_cloud("/static_movers", pts.astype(np.float32), np.array(cols, np.uint8), point_size=0.25,
+                               point_shape="diamond", precision="float32")
+        self.legend.content = self._legend_html(view)
+
+    def _legend_html(self, view: View) -> str:
+        items = []
+        for mode in view.results.mode_names:
+            items.append(f"<span style='color:{drawing.css(drawing.mode_colour(mode))}'>■</span> {mode}")
+        for s, name in enumerate(view.geometry.sensor_names):
+            items.append(f"<span style='color:{drawing.css(drawing.SENSOR_COLOURS[s % 4])}'>━</span> {name} "
+                         "(grey: in turn, no reports)")
+        items += ["<span style='color:#e6b400'>◆</span> surveyed fiducial",
+                  "<span style='color:#00aac8'>◆</span> non-surveyed fiducial",
+                  "<span style='color:#828282'>◆</span> static mover not used", "━ true paths (black)"]
+        mt, mb = self.magnify_tracks.value, self.magnify_bias.value
+        items.append(f"<i>Track errors and track ellipses (2σ) drawn ×{mt:g}; bias footprints (2σ) and "
+                     f"arrows ×{mb:g}.</i>")
+        return "<div style='font-size:12px;line-height:1.4'>" + "<br>".join(items) + "</div>"
+
+    def _apply_terrain_style(self):
+        style = self.terrain_style.value
+        if getattr(self, "_relief", None) is not None:
+            self._relief.visible = style == "shaded relief"
+            self._contours.visible = style == "contours"
+
+    def frame_at(self, t_s: float) -> int:
+        t = self.view.times_s
+        return int(np.clip(np.searchsorted(t, t_s, side="right") - 1, 0, t.size - 1))
+
+    def render_frame(self):
+        """Draw the dynamic layers at the playback time from the last result's arrays."""
+        view = self.view
+        if view is None:
+            return
+        if not self._render_lock.acquire(blocking=False):
+            return  # a frame is being drawn; the next tick draws the newest time
+        try:
+            self._render(view)
+        finally:
+            self._render_lock.release()
+
+    def _render(self, view: View):
+        sc = self.server.scene
+        k = self.frame_at(self.time_slider.value)
+        self.frame_index = k
+        res = view.results
+        names = res.mode_names
+        mt, mb = float(self.magnify_tracks.value), float(self.magnify_bias.value)
+        t = view.times_s
+        truth = view.truth_en_m  # (K, T, 2)
+        drawn = truth[:, None] + mt * (view.track_en_m - truth[:, None])  # (K, L, T, 2) magnified errors
+        k0 = int(np.searchsorted(t, t[k] - 300.0))
+        segs, cols = [], []
+        mover = np.flatnonzero(~res.world.is_static)
+        for li, mode in enumerate(names):  # a few modes
+            c = np.array(drawing.mode_colour(mode), np.uint8)
+            for j in mover:  # a few movers: trails of the last 300 s
+                ok = view.track_valid[k0:k + 1, li, j]
+                p = np.hstack([drawn[k0:k + 1, li, j] / 1000.0, np.full((k + 1 - k0, 1), 0.03)])
+                s_ = drawing.masked_polyline_segments(p, ok)
+                segs.append(s_)
+                cols.append(np.broadcast_to(c, s_.shape))
+        with self.server.atomic():
+            if segs and sum(len(s) for s in segs):
+                sc.add_line_segments("/tracks/trails", np.concatenate(segs).astype(np.float32),
+                                     np.concatenate(cols), thickness=2.0, thickness_units="screen")
+            valid_now = view.track_valid[k]  # (L, T)
+            li_idx, tj = np.nonzero(valid_now)
+            heads = np.hstack([drawn[k, li_idx, tj] / 1000.0, np.full((li_idx.size, 1), 0.04)])
+            hcol = np.array([drawing.mode_colour(names[i]) for i in li_idx], np.uint8).reshape(-1, 3)
+            sc.add_point_cloud("/tracks/heads", heads.astype(np.float32), hcol, point_size=0.12,
+                               point_shape="circle", precision="float32")
+            truth_now = np.hstack([truth[k, mover] / 1000.0, np.full((mover.size, 1), 0.035)])
+            sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
+                               point_shape="square", precision="float32")
+            ell = drawing.ellipse_segments(drawn[k, li_idx, tj] / 1000.0, view.track_cov_m2[k, li_idx, tj], mt, 0.05)
+            ecol = np.repeat(np.repeat(hcol, 32, axis=0)[:, None], 2, axis=1)
+            sc.add_line_segments("/ellipses/tracks", ell.astype(np.float32), ecol, thickness=1.5,
+                                 thickness_units="screen")
+            # bias footprints of the focus mode (or the first mode) at the targets and the centre
+            focus = view.request.focus if view.request.focus in names else names[0]
+            lf = names.index(focus)
+            S = res.world.n_sensors
+            centres = np.concatenate([truth[k], np.zeros((1, 2))])  # (T + 1, 2)
+            cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
+            fp = view.footprint_cov_m2[k, lf].reshape(-1, 2, 2)
+            fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=48)
+            fcol = np.repeat(np.array([drawing.SENSOR_COLOURS[s % 4] for s in range(S)], np.uint8),
+                             centres.shape[0] * 48, axis=0)[:, None].repeat(2, axis=1)
+            sc.add_line_segments("/ellipses/bias_footprints", fseg.astype(np.float32), fcol, thickness=1.5,
+                                 thickness_units="screen")
+            # aircraft, lines of sight, labels
+            pos = view.sensor_pos_m[k] / 1000.0  # (S, 3)
+            turn = view.sensor_in_turn[k]
+            scol = np.array([drawing.TURN_COLOUR if turn[s] else drawing.SENSOR_COLOURS[s % 4] for s in range(S)],
+                            np.uint8)
+            sc.add_point_cloud("/aircraft", pos.astype(np.float32), scol, point_size=2.5, point_shape="circle",
+                               precision="float32")
+            los = np.stack([pos, np.zeros_like(pos)], axis=1)
+            sc.add_line_segments("/los", los.astype(np.float32), np.repeat(scol[:, None], 2, axis=1), thickness=1.0,
+                                 thickness_units="screen")
+            for s in range(S):
+                sc.add_label(f"/labels/sensor-{s}", res.world.sensor_names[s] + (" (turn)" if turn[s] else ""),
+                             position=tuple(pos[s] + np.array([2.0, 2.0, 0.0])))
+            if self.show_arrows.value:
+                arrows, acol = [], []
+                for s in range(S):  # true (dark) and estimated (light) bias effect at the centre
+                    c = np.array(drawing.SENSOR_COLOURS[s % 4], float)
+                    arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * view.offsets_true_m[k, s] / 1000.0, 0.07))
+                    acol.append(np.broadcast_to((0.6 * c).astype(np.uint8), (3, 2, 3)))
+                    if res.est.modes[lf].estimates_bias:
+                        arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * view.offsets_est_m[k, lf, s] / 1000.0,
+                                                             0.075))
+                        acol.append(np.broadcast_to((0.5 * c + 127).astype(np.uint8), (3, 2, 3)))
+                sc.add_line_segments("/bias_arrows", np.concatenate(arrows).astype(np.float32), np.concatenate(acol),
+                                     thickness=3.0, thickness_units="screen")
+            else:
+                sc.add_line_segments("/bias_arrows", np.zeros((0, 2, 3), np.float32), (0, 0, 0))
+            if hasattr(self, "_htle_data"):
+                self._set_htle_cursor()
+        self._move_followers(drawn[k])
+
+    # ------------------------------------------------------------------ cameras and playback
+
+    def _on_connect(self, client):
+        self._set_camera(client, "theatre")
+
+    def _set_camera(self, client, which):
+        if client is None:
+            return
+        self._follow[client.client_id] = None
+        if which == "region" and self.view is not None:
+            half = float(np.abs(self.view.geometry.terrain_en_m).max()) / 1000.0
+            self._look(client, (0.0, 0.0), 2.2 * half)
+        elif self.view is not None:
+            g = self.view.geometry
+            pts = np.concatenate([np.zeros((1, 2))] + list(g.orbit_en_m)) / 1000.0
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            self._look(client, (lo + hi) / 2, 1.1 * float(np.max(hi - lo)))
+        else:
+            self._look(client, (0.0, -50.0), 300.0)
+
+    @staticmethod
+    def _look(client, centre_km, height_km):
+        with client.atomic():
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+            client.camera.position = (centre_km[0], centre_km[1] - 0.001 * height_km, height_km)
+            client.camera.look_at = (centre_km[0], centre_km[1], 0.0)
+
+    def _follow_client(self, client):
+        if client is None or self.follow_target.value == "-":
+            return
+        self._follow[client.client_id] = self.follow_target.value
+        self.render_frame()
+
+    def _move_followers(self, drawn_now_m):
+        if not self._follow or self.view is None:
+            return
+        names = self.view.results.world.target_names
+        truth = self.view.truth_en_m[self.frame_index]
+        clients = self.server.get_clients()
+        for cid, target in list(self._follow.items()):
+            if target is None or cid not in clients or target not in names:
+                continue
+            j = names.index(target)
+            spread = np.nanmax(np.abs(drawn_now_m[:, j] - truth[j])) if np.isfinite(drawn_now_m[:, j]).any() else 0.0
+            height = max(3.0 * float(spread) / 1000.0, 1.0)
+            self._look(clients[cid], truth[j] / 1000.0, height)
+
+    def toggle_play(self):
+        self._playing = not self._playing
+        self.play_button.label = "Pause" if self._playing else "Play"
+        if self._playing and self.time_slider.value >= self.time_slider.max:
+            self.time_slider.value = self.time_slider.min
+
+    def _play_loop(self):
+        tick = 0.1
+        while not self._stop.wait(tick):
+            if not self._playing or self.view is None:
+                continue
+            speed = float(self.speed.value.rstrip("x"))
+            t = self.time_slider.value + speed * tick
+            if t > self.time_slider.max:
+                t = self.time_slider.min
+            self.time_slider.value = float(t)
+
+    def close(self):
+        self._stop.set()
+        self.worker.stop()
+
+
+def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int = 8080, runs: int = 20,
+          seed: int = 1, block: bool = True):
+    """Start the dashboard; print its address; with block, serve until interrupted."""
+    import viser
+
+    scn_path = Path(scenario_path)
+    api.load_scenario(scn_path)  # a bad file fails here, before a server starts
+    server = viser.ViserServer(host=host, port=port, label="gmti-bias")
+    dash = Dashboard(server, scn_path, runs=runs, seed=seed)
+    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    print(f"gmti-bias dashboard on http://{shown}:{server.get_port()}  (scenario {scn_path}; Ctrl-C stops)",
+          flush=True)
+    if not block:
+        return server, dash
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        dash.close()
+        server.stop()
+    return server, dash

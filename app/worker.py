@@ -1,0 +1,114 @@
+"""A background worker that computes only the latest request.
+
+The dashboard submits a request on every change of an estimator input; a slider drag sends
+many. The worker keeps at most one request waiting: a newer one replaces it, and a job in
+progress is abandoned at its next progress check (``Superseded``) once a newer request is
+waiting, so the result shown is always that of the last input, about one computation after
+it arrived. Work never runs on viser's websocket thread or its callback pool.
+"""
+from __future__ import annotations
+
+import threading
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable
+
+
+class Superseded(Exception):
+    """Raised inside a job when a newer request is waiting: the job's result would be stale."""
+
+
+@dataclass
+class JobState:
+    """What the progress callback of a job sees."""
+
+    serial: int
+
+
+class LatestOnlyWorker:
+    """One thread running ``compute(request, check)`` for the newest submitted request.
+
+    compute : (request, check) -> result. ``check(done, total)`` reports progress and raises
+        Superseded when a newer request is waiting; call it often.
+    on_result : (serial, request, result) -> None, on the worker thread.
+    on_error : (serial, request, exception, traceback text) -> None, on the worker thread.
+    on_progress : (serial, fraction 0..1) -> None, optional.
+    """
+
+    def __init__(self, compute: Callable[[Any, Callable], Any], on_result, on_error, on_progress=None,
+                 name: str = "estimator"):
+        self._compute = compute
+        self._on_result = on_result
+        self._on_error = on_error
+        self._on_progress = on_progress
+        self._cond = threading.Condition()
+        self._pending: tuple[int, Any] | None = None
+        self._serial = 0
+        self._busy = False
+        self._stopped = False
+        self.completed = 0
+        """Jobs run to the end."""
+        self.superseded = 0
+        """Jobs abandoned because a newer request came."""
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, request) -> int:
+        """Queue a request (replacing any waiting one); returns its serial number."""
+        with self._cond:
+            self._serial += 1
+            self._pending = (self._serial, request)
+            self._cond.notify_all()
+            return self._serial
+
+    @property
+    def idle(self) -> bool:
+        with self._cond:
+            return self._pending is None and not self._busy
+
+    def wait_idle(self, timeout_s: float = 60.0) -> bool:
+        """Block until nothing is waiting or running (for tests and the CLI); False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._pending is None and not self._busy, timeout=timeout_s)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        with self._cond:
+            self._stopped = True
+            self._pending = None
+            self._cond.notify_all()
+        self._thread.join(timeout_s)
+
+    def _newer_waiting(self) -> bool:
+        with self._cond:
+            return self._pending is not None or self._stopped
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._stopped)
+                if self._stopped:
+                    return
+                serial, request = self._pending
+                self._pending = None
+                self._busy = True
+
+            def check(done, total, serial=serial):
+                if self._newer_waiting():
+                    raise Superseded
+                if self._on_progress is not None and total:
+                    self._on_progress(serial, done / total)
+
+            try:
+                result = self._compute(request, check)
+                if self._newer_waiting():  # finished, but a newer input is waiting: skip the stale result
+                    raise Superseded
+                self._on_result(serial, request, result)
+                self.completed += 1
+            except Superseded:
+                self.superseded += 1
+            except Exception as exc:  # the job failed: report it, keep serving
+                self._on_error(serial, request, exc, traceback.format_exc())
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()

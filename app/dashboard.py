@@ -146,7 +146,7 @@ class Dashboard:
         """How many results reached the GUI (tests wait on it)."""
 
         server.scene.set_up_direction("+z")
-        server.gui.configure_theme(control_width="large", control_layout="fixed")
+        server.gui.configure_theme(control_width="large")
         self._build_gui(runs, seed)
         self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress)
         server.on_client_connect(self._on_connect)
@@ -220,7 +220,9 @@ class Dashboard:
 
         with gui.add_folder("Fiducials"):
             gui.add_markdown("The estimator's fiducials (any union):")
-            self.source_boxes = {s: gui.add_checkbox(s.replace("_", "-"), s == "surveyed") for s in SOURCES}
+            labels = {"surveyed": "surveyed static movers", "non_surveyed": "non-surveyed static movers",
+                      "tracks": "moving-target tracks"}
+            self.source_boxes = {s: gui.add_checkbox(labels[s], s == "surveyed") for s in SOURCES}
             n_static = len(scn.static_movers)
             self.static_used = gui.add_slider("static movers used", 0, max(n_static, 1), 1,
                                               min(scn.fiducials.static_movers_used, n_static), disabled=n_static == 0)
@@ -321,6 +323,8 @@ class Dashboard:
             if not modes:
                 self._show_error("Choose at least one curve (Modes) or fiducial source.", "compute")
                 return None
+            if self.last_error is not None and self._error_from == "input":
+                self._clear_error()  # a refused upload's message stays until the next change
             req = Request(self.base, tuple(sorted(self.overrides().items())), modes, self.focus_mode(),
                           int(self.runs.value), int(self.seed.value))
             self.status.content = "**Computing…**"

@@ -1,0 +1,139 @@
+"""The dashboard in a real browser: headless Chromium driven by Python playwright.
+
+Skipped with an install hint where Chromium or playwright is missing, except under CI=true,
+where that is a failure. Screenshots go to the test's temporary folder (pytest prints it).
+"""
+import os
+
+import pytest
+
+viser = pytest.importorskip("viser")
+
+from app import browser as br  # noqa: E402
+from app.dashboard import Dashboard  # noqa: E402
+from core import api  # noqa: E402
+
+REASON = br.missing_reason()
+if REASON is not None:
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"browser tests under CI=true: {REASON}", pytrace=False)
+    pytest.skip(f"browser tests skipped: {REASON}", allow_module_level=True)
+
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+RUNS = 5  # the spread band of the focus mode shows from 5 runs
+
+
+@pytest.fixture(scope="module")
+def served():
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    dash = Dashboard(server, runs=RUNS, seed=1)
+    assert dash.worker.wait_idle(180)
+    with sync_playwright() as p:
+        b = br.launch(p)
+        yield dash, f"http://127.0.0.1:{server.get_port()}", b
+        b.close()
+    dash.close()
+    server.stop()
+
+
+@pytest.fixture
+def page(served):
+    dash, url, b = served
+    pg = br.open_dashboard(b, url)
+    yield pg
+    pg.close()
+
+
+def wait_changed(page, handle, before, timeout_ms=60000):
+    page.wait_for_function(f"(b) => {{ const s = {br.plot_signature_js(handle)}; return s !== null && s !== b; }}",
+                           arg=before, timeout=timeout_ms)
+
+
+def test_page_shows_the_scene_and_the_htle_plot(served, page, tmp_path):
+    dash, _, _ = served
+    names = br.scene_node_names(page)
+    for layer in ("/orbits/legs", "/orbits/turns", "/terrain/relief", "/truth/paths", "/static_movers",
+                  "/aircraft", "/los", "/tracks/trails", "/tracks/heads", "/ellipses/tracks",
+                  "/ellipses/bias_footprints"):
+        assert layer in names, layer
+    labels = br.plot_labels(page, dash.htle_plot)
+    for mode in api.PAPER_MODES:
+        assert mode in labels
+    data = br.plot_data(page, dash.htle_plot)
+    res = dash.view.results
+    li = res.mode_names.index("surveyed")
+    col = labels.index("surveyed")
+    # the browser holds the facade's RMS curve (all movers) for the window
+    t0, t1 = res.window()
+    m = (res.times_s >= t0) & (res.times_s <= t1)
+    expected = res.htle_rms_movers[m, li]
+    assert len(data[col]) == expected.size
+    assert abs(sum(v for v in data[col] if v is not None) - float(expected.sum())) < 1e-6 * expected.sum()
+    page.screenshot(path=str(tmp_path / "dashboard.png"))
+    assert (tmp_path / "dashboard.png").stat().st_size > 20000
+
+
+def test_moving_a_bias_slider_in_the_page_changes_the_htle_plot(served, page, tmp_path):
+    dash, _, _ = served
+    h = dash.sliders["bias.azimuth_sigma_mrad"]
+    before = page.evaluate(br.plot_signature_js(dash.htle_plot))
+    box = br.slider_number_box(page, h)
+    box.fill("5")
+    box.press("Enter")
+    wait_changed(page, dash.htle_plot, before)
+    assert h.value == 5.0
+    assert dash.view.results.scenario.bias.azimuth_sigma_rad == pytest.approx(0.005)
+    page.screenshot(path=str(tmp_path / "after_slider.png"))
+    box.fill("2")
+    box.press("Enter")
+    assert dash.worker.wait_idle(120)
+
+
+def test_switching_the_fiducial_mode_from_the_page(served, page, tmp_path):
+    dash, _, _ = served
+    before = br.plot_labels(page, dash.htle_plot)
+    assert "surveyed p90 of runs" in before
+    box = {s: page.locator(f'[id="{br.uuid_of(h)}"]') for s, h in dash.source_boxes.items()}
+    box["non_surveyed"].check()
+    box["surveyed"].uncheck()
+    page.wait_for_function(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series.some(s => s.label === 'non_surveyed p90 of runs')",
+        arg=br.uuid_of(dash.htle_plot), timeout=60000)
+    assert dash.focus_mode() == "non_surveyed"
+    page.screenshot(path=str(tmp_path / "non_surveyed.png"))
+    box["surveyed"].check()
+    box["non_surveyed"].uncheck()
+    assert dash.worker.wait_idle(120)
+
+
+def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
+    dash, _, _ = served
+    base = dash.base
+    text = api.DEFAULT_SCENARIO.read_text().replace("range_tau_s = 500.0", "range_tau_s = -5.0")
+    page.locator(f'[id="file_upload_{br.uuid_of(dash.upload)}"]').set_input_files(
+        files=[{"name": "broken.toml", "mimeType": "text/plain", "buffer": text.encode()}])
+    page.get_by_text("Upload refused").wait_for(timeout=30000)
+    assert page.get_by_text("bias.range_tau_s").count() >= 1
+    assert dash.base is base
+    page.screenshot(path=str(tmp_path / "upload_error.png"))
+
+
+def test_two_browsers_and_one_closing_mid_computation(served, tmp_path):
+    dash, url, b = served
+    p1, p2 = br.open_dashboard(b, url), br.open_dashboard(b, url)
+    h = dash.sliders["bias.range_sigma_m"]
+    before = p2.evaluate(br.plot_signature_js(dash.htle_plot))
+    box = br.slider_number_box(p1, h)
+    box.fill("14")
+    box.press("Enter")
+    p1.close()  # gone while the worker computes
+    wait_changed(p2, dash.htle_plot, before)
+    assert dash.view.results.scenario.bias.range_sigma_m == 14.0
+    assert dash.last_error is None
+    p2.screenshot(path=str(tmp_path / "second_browser.png"))
+    box = br.slider_number_box(p2, h)
+    box.fill("6")
+    box.press("Enter")
+    assert dash.worker.wait_idle(120)
+    p2.close()

@@ -26,6 +26,26 @@ class Serve(Command):
         return 0
 
 
+class BenchDashboard(Command):
+    name = "bench-dashboard"
+    help = "measure slider-release to new HTLE curve in headless Chromium (needs the test extras)"
+
+    def configure(self, parser):
+        parser.add_argument("--runs", type=_runs, default=20, help="Monte-Carlo runs (default 20)")
+        parser.add_argument("--trials", type=int, choices=range(1, 9), default=5, metavar="1..8",
+                            help="slider releases per slider (default 5)")
+
+    def __call__(self, args) -> int:
+        from .latency import measure
+
+        try:
+            measure(runs=args.runs, trials=args.trials)
+        except RuntimeError as exc:
+            print(f"gmti-bias: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
+
+
 def _port(text):
     import argparse
 
@@ -50,7 +70,7 @@ def _runs(text):
     return v
 
 
-COMMANDS = (Serve(),)
+COMMANDS = (Serve(), BenchDashboard())
 
 
 def main(argv=None) -> int:

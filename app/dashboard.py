@@ -116,8 +116,21 @@ class View:
     recomputed: tuple = field(default=())
 
 
-def _first(xs, default=None):
-    return next(iter(xs), default)
+def row_quantile(a: np.ndarray, q: float) -> np.ndarray:
+    """Quantile q of each row of a 2-D array, ignoring NaN (NaN for an all-NaN row).
+
+    Linear interpolation between order statistics, as numpy's default; vectorised, unlike
+    np.nanpercentile, which loops over rows when any NaN is present.
+    """
+    srt = np.sort(a, axis=1)  # NaN sort last
+    n = np.sum(np.isfinite(a), axis=1)
+    pos = np.clip((n - 1) * q, 0, None)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
+    rows = np.arange(a.shape[0])
+    frac = pos - lo
+    out = srt[rows, lo] * (1 - frac) + srt[rows, hi] * frac
+    return np.where(n > 0, out, np.nan)
 
 
 class Dashboard:
@@ -371,17 +384,21 @@ class Dashboard:
     def _on_result(self, serial, req, view: View):
         with self._lock:
             self.view = view
+        # the curves first, in their own batch, so that the browser draws them before it
+        # rebuilds the map's layers
         with self.server.atomic():
             self._sync_options(view)
-            self._update_static_layers(view)
             self._update_plots()
-            self._update_bias_plot()
-            self._update_table()
-            self._update_teaching()
             self.progress.visible = False
             reused = len(req.modes) - len(view.recomputed)
             self.status.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
                                    f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else ""))
+        self.server.flush()
+        with self.server.atomic():
+            self._update_bias_plot()
+            self._update_table()
+            self._update_teaching()
+            self._update_static_layers(view)
         self.render_frame()
         if self._error_from == "compute":  # the inputs are good again
             self._clear_error()
@@ -519,7 +536,7 @@ class Dashboard:
             with np.errstate(invalid="ignore"):
                 per_run = np.sqrt(np.nanmean(h[..., cols] ** 2, axis=-1))  # (K, R)
             if np.isfinite(per_run).any():
-                band = (focus, np.nanpercentile(per_run, 10, axis=1), np.nanpercentile(per_run, 90, axis=1))
+                band = (focus, row_quantile(per_run, 0.1), row_quantile(per_run, 0.9))
         return t[m], curves, band
 
     def _update_plots(self):
@@ -553,11 +570,14 @@ class Dashboard:
             self.htle_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (0.0, float(ymax))}}
             self._set_htle_cursor()
 
-    def _set_htle_cursor(self):
+    def _set_htle_cursor(self, force: bool = True):
         data = list(self._htle_data)
         t = data[0]
         now = np.full(t.size, np.nan)
         i = int(np.searchsorted(t, self.time_slider.value))
+        if not force and i == getattr(self, "_cursor_i", None):
+            return  # the cursor has not moved: do not resend the curves
+        self._cursor_i = i
         if 0 <= i < t.size - 1:  # a near-vertical stroke at the playback time
             now[i], now[i + 1] = self._htle_ymax, 0.0
         data[self._htle_now_index] = now
@@ -568,19 +588,15 @@ class Dashboard:
         if view is None:
             return
         res = view.results
-        frame = res.biases_frame(0)
         mode, sensor = self.bias_mode.value, self.bias_sensor.value
         comp_i = [c[1] for c in COMPONENT_LABELS].index(self.bias_component.value)
         comp, label, unit, factor = COMPONENT_LABELS[comp_i]
-        sel = frame[(frame["mode"] == mode) & (frame["sensor"] == sensor) & (frame["component"] == comp)]
-        t = res.times_s
-        if sel.empty:
-            si = list(res.world.sensor_names).index(sensor) if sensor in res.world.sensor_names else 0
-            truth = res.meas.bias_true[:, 0, si, comp_i] * factor
-            data = (t, truth, np.full_like(t, np.nan), np.full_like(t, np.nan), np.full_like(t, np.nan))
-        else:
-            est, sig = sel["estimate"].to_numpy() * factor, sel["sigma"].to_numpy() * factor
-            data = (sel["time_s"].to_numpy(), sel["true"].to_numpy() * factor, est, est + 2 * sig, est - 2 * sig)
+        if sensor not in res.world.sensor_names:
+            sensor = res.world.sensor_names[0]
+        shown = mode if mode in res.mode_names else res.mode_names[0]
+        t, true, est, sig = res.bias_series(shown, sensor, comp, 0)
+        true, est, sig = true * factor, est * factor, sig * factor
+        data = (t, true, est, est + 2 * sig, est - 2 * sig)
         finite = np.concatenate([d[np.isfinite(d)] for d in data[1:]])
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
         pad = 0.05 * (hi - lo or 1.0)
@@ -647,13 +663,21 @@ class Dashboard:
             e0, e1 = en[..., 0].min(), en[..., 0].max()
             n0, n1 = en[..., 1].min(), en[..., 1].max()
             post_m = 1000.0 * (e1 - e0) / max(en.shape[1] - 1, 1)
-            img = drawing.hillshade_rgb(g.terrain_height_m, post_m)
+            img = drawing.hillshade_rgb(g.terrain_height_m, post_m, exaggeration=15.0)
             self._relief = sc.add_image("/terrain/relief", img, render_width=e1 - e0, render_height=n1 - n0,
                                         position=((e0 + e1) / 2, (n0 + n1) / 2, -0.05), cast_shadow=False,
                                         receive_shadow=False)
             segs, _ = drawing.contour_segments(en[..., 0], en[..., 1], g.terrain_height_m, 10.0, -0.04)
             self._contours = sc.add_line_segments("/terrain/contours", segs.astype(np.float32), (120, 100, 70),
                                                   thickness=1.0, thickness_units="screen")
+            bar_km = float(10 ** np.floor(np.log10(max((e1 - e0) / 3, 1e-3))))
+            bar = np.array([[e0 + 0.5, n0 + 0.5, 0.1], [e0 + 0.5 + bar_km, n0 + 0.5, 0.1]])
+            ticks = np.array([[bar[0], bar[0] + [0, 0.3, 0]], [bar[1], bar[1] + [0, 0.3, 0]]])
+            sc.add_line_segments("/scale_bar", np.concatenate([bar[None], ticks]), (0, 0, 0), thickness=3.0,
+                                 thickness_units="screen")
+            self._scale_label = sc.add_label("/labels/scale_bar", "", position=(e0 + 0.5, n0 + 0.9, 0.1),
+                                             font_screen_scale=0.8)
+            self._bar_km = bar_km
             box = np.array([[e0, n0, 0], [e1, n0, 0], [e1, n1, 0], [e0, n1, 0], [e0, n0, 0]])
             sc.add_line_segments("/terrain/outline", drawing.polyline_segments(box), (90, 90, 90), thickness=1.5,
                                  thickness_units="screen")
@@ -691,9 +715,26 @@ class Dashboard:
                 cols.append((130, 130, 130))
         if len(g.static_names):
             pts = np.hstack([g.static_en_m / 1000.0, np.full((len(g.static_names), 1), 0.02)])
-            sc.add_point_cloud("/static_movers", pts.astype(np.float32), np.array(cols, np.uint8), point_size=0.25,
+            pts[:, 2] = 0.08
+            sc.add_point_cloud("/static_movers", pts.astype(np.float32), np.array(cols, np.uint8), point_size=0.4,
                                point_shape="diamond", precision="float32")
+            for j, name in enumerate(g.static_names):
+                sc.add_label(f"/labels/static/{name}", name, position=tuple(pts[j] + np.array([0.25, 0.25, 0.0])),
+                             font_screen_scale=0.7)
         self.legend.content = self._legend_html(view)
+
+    @staticmethod
+    def _fiducial_targets(view: View) -> np.ndarray:
+        """Target indices the focus mode takes as fiducials (static movers used; movers for tracks)."""
+        world = view.results.world
+        parts = (view.request.focus or "").split("+")
+        used = int(dict(view.request.overrides).get("fiducials.static_movers_used", 0))
+        idx = []
+        if "surveyed" in parts or "non_surveyed" in parts:
+            idx += list(world.static_index[:used])
+        if "tracks" in parts:
+            idx += list(world.mover_index)
+        return np.array(idx, int)
 
     def _legend_html(self, view: View) -> str:
         items = []
@@ -735,6 +776,10 @@ class Dashboard:
     def _render(self, view: View):
         sc = self.server.scene
         k = self.frame_at(self.time_slider.value)
+        if getattr(self, "_scale_label", None) is not None:
+            mt = float(self.magnify_tracks.value)
+            self._scale_label.text = (f"{self._bar_km:g} km  (track errors ×{mt:g}: this bar = "
+                                      f"{1000 * self._bar_km / mt:.3g} m of error)")
         self.frame_index = k
         res = view.results
         names = res.mode_names
@@ -774,9 +819,10 @@ class Dashboard:
             focus = view.request.focus if view.request.focus in names else names[0]
             lf = names.index(focus)
             S = res.world.n_sensors
-            centres = np.concatenate([truth[k], np.zeros((1, 2))])  # (T + 1, 2)
+            at = np.append(self._fiducial_targets(view), res.world.n_targets)  # fiducials, then the centre
+            centres = np.concatenate([truth[k], np.zeros((1, 2))])[at]
             cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
-            fp = view.footprint_cov_m2[k, lf].reshape(-1, 2, 2)
+            fp = view.footprint_cov_m2[k, lf][:, at].reshape(-1, 2, 2)
             fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=48)
             fcol = np.repeat(np.array([drawing.SENSOR_COLOURS[s % 4] for s in range(S)], np.uint8),
                              centres.shape[0] * 48, axis=0)[:, None].repeat(2, axis=1)
@@ -809,8 +855,13 @@ class Dashboard:
                                      thickness=3.0, thickness_units="screen")
             else:
                 sc.add_line_segments("/bias_arrows", np.zeros((0, 2, 3), np.float32), (0, 0, 0))
+            for j in mover:
+                name = res.world.target_names[j]
+                sc.add_label(f"/labels/movers/{name}", name, position=(truth[k, j, 0] / 1000.0 + 0.25,
+                                                                      truth[k, j, 1] / 1000.0 + 0.25, 0.1),
+                             font_screen_scale=0.7)
             if hasattr(self, "_htle_data"):
-                self._set_htle_cursor()
+                self._set_htle_cursor(force=False)
         self._move_followers(drawn[k])
 
     # ------------------------------------------------------------------ cameras and playback

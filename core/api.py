@@ -247,6 +247,19 @@ class Results:
         cols = ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"]
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)
 
+    def bias_series(self, mode: str, sensor: str, component: str, run: int = 0):
+        """(times_s, true, estimate, sigma) of one bias component of one sensor in one run (SI units).
+
+        For a mode that estimates nothing, estimate and sigma are NaN."""
+        s = self.world.sensor_names.index(sensor)
+        c = BIAS_COMPONENTS.index(component)
+        li = self.mode_names.index(mode)
+        true = self.meas.bias_true[:, run, s, c]
+        if not self.est.modes[li].estimates_bias:
+            nan = np.full_like(true, np.nan)
+            return self.times_s, true, nan, nan
+        return self.times_s, true, self.est.bias_est[:, li, run, s, c], self.est.bias_sigma[:, li, run, s, c]
+
     def bias_nees(self, mode: str) -> tuple[np.ndarray, np.ndarray]:
         """Run-averaged NEES of the bias filter at each dwell in the window, and (lo, hi) band."""
         li = self.mode_names.index(mode)

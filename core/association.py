@@ -47,7 +47,8 @@ def associate(method, report_z, report_valid, report_target, predictions: TrackP
 
     report_z : (L, R, N, 3) reports as each mode sees them; report_valid : (R, N) bool;
     report_target : (N,) true labels (used by ``oracle`` only); predictions : the tracks'
-    predicted measurements and gradients. Returns (L or 1, R, n_tracks) report index per track,
+    predicted measurements and gradients (the engine passes None to ``oracle``, which reads
+    labels only). Returns (L or 1, R, n_tracks) report index per track,
     -1 for none.
     """
     if method == "oracle":

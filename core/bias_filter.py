@@ -28,8 +28,20 @@ from . import kalman
 from .bias_dynamics import ou_transition
 
 
-def bias_predict(xb, Pb, dt_s, sigma, tau_s):
-    """OU time update. xb (..., 5), Pb (..., 5, 5), dt_s scalar, sigma/tau (5,)."""
+def bias_predict(xb, Pb, dt_s, sigma, tau_s, cache: dict | None = None):
+    """OU time update. xb (..., 5), Pb (..., 5, 5), dt_s scalar, sigma/tau (5,).
+
+    cache : a dict the caller keeps for one (sigma, tau); the transition of each step length
+    is computed once (a sensor's dwells are mostly one revisit apart).
+    """
+    if cache is not None and np.ndim(dt_s) == 0:
+        key = float(dt_s)
+        hit = cache.get(key)
+        if hit is None:
+            F, Q = ou_transition(dt_s, tau_s, sigma)
+            hit = cache[key] = (F, np.outer(F, F), np.diag(Q))
+        F, FF, Qd = hit
+        return F * xb, Pb * FF + Qd
     F, Q = ou_transition(dt_s, tau_s, sigma)
     xb = F * xb
     Pb = Pb * np.outer(F, F) if np.ndim(F) == 1 else F[..., :, None] * Pb * F[..., None, :]

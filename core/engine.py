@@ -254,9 +254,15 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     surv_e = np.broadcast_to(surv_s, (Le, R, Ts)).reshape(Ne, Ts).copy()
     Xsv_e = np.broadcast_to(Xsv, (Le, R, Ts, 3)).reshape(Ne, Ts, 3).copy()
     Jsv_e = np.broadcast_to(Jsv, (Le, R, Ts, 3, 2)).reshape(Ne, Ts, 3, 2).copy()
-    order = np.concatenate([si, mi])
+    if not (np.array_equal(si, np.arange(Ts)) and np.array_equal(mi, np.arange(Ts, T))):
+        raise ValueError("targets must be ordered static movers first, then movers (simulation.build_world)")
+    # the true bias of the dwell's sensor for every estimating lane, for the NEES: (K, Ne, 5)
+    bias_true_e = np.ascontiguousarray(np.broadcast_to(
+        meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None], (K, Le, R, N_BIAS)).reshape(K, Ne, N_BIAS))
     nis_e, nused_e, nees_e = np.empty(Ne), np.empty(Ne, np.int64), np.empty(Ne)
 
+    ou_cache: dict = {}  # OU transition per step length
+    b_s_zero = np.zeros((Ns, N_BIAS))  # static tracks predict without the bias (default)
     t_prev = world.dwell_t_s[0]
     t_target = 0.0  # time in the target-filter steps, for the benchmark
     for k in range(K):  # the hot loop: over dwells only
@@ -267,7 +273,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         t_prev = t
 
         # -- bias time update of this sensor (OU, exact)
-        xb_s, Pb_s = bias_predict(xb[:, :, s], Pb[:, :, s], t - tb_last[s], sigma_b, tau_b)
+        xb_s, Pb_s = bias_predict(xb[:, :, s], Pb[:, :, s], t - tb_last[s], sigma_b, tau_b, ou_cache)
         tb_last[s] = t
         b_use = np.where(est_lane[:, None, None], xb_s, 0.0)  # (L, R, 5)
 
@@ -285,27 +291,36 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         # literally; see the README for the figures). Kept free of that feedback they average
         # the biased reports over the whole run, and the bias filter estimates the bias
         # relative to that average: the paper's "averaging effect of the dynamic bias models".
-        b_s = np.broadcast_to(b_use[group_rep][:, :, None, :] * feedback, (G, R, Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
+        if feedback:
+            b_s = np.broadcast_to(b_use[group_rep][:, :, None, :], (G, R, Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
+        else:
+            b_s = b_s_zero
         kernels.static_predict(xs_f, origin, R0, grid, heights, Xs, Rs, Vs, b_s, infl_s, sig_b2, R_meas,
                                zp_s.reshape(Ns, 3), H_s.reshape(Ns, 3, 2), Rm_s.reshape(Ns, 3, 3))
         t_target += time.perf_counter() - t_k
 
         # -- association of the dwell's reports to tracks, given the predictions
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
-        lg = lane_group
-        pred = TrackPredictions(xs_g[lg], Ps_g[lg], zp_s[lg], H_s[lg], Rm_s[lg], xr, Pr, zp_r, H_r, Rm_r, c_r,
-                                si, mi, valid)
-        assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
-        has = np.broadcast_to(assign >= 0, (L, R, T))
-        if assign.shape[0] == 1:  # every mode got the same assignment: one gather for all
-            z_trk = z_rep[:, run_idx, np.maximum(assign[0], 0)]
+        if association == "oracle":
+            # associate_oracle with report j of target j: track j takes report j when detected
+            has = np.broadcast_to(meas.detected[k], (L, R, T))
+            z_trk = z_rep
         else:
-            z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
+            lg = lane_group
+            pred = TrackPredictions(xs_g[lg], Ps_g[lg], zp_s[lg], H_s[lg], Rm_s[lg], xr, Pr, zp_r, H_r, Rm_r, c_r,
+                                    si, mi, valid)
+            assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
+            has = np.broadcast_to(assign >= 0, (L, R, T))
+            if assign.shape[0] == 1:  # every mode got the same assignment: one gather for all
+                z_trk = z_rep[:, run_idx, np.maximum(assign[0], 0)]
+            else:
+                z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
         upd = has & valid
 
         # -- EKF updates (Joseph form), IMM model probabilities and combination
-        z_m, u_m = z_trk[:, :, mi].reshape(Nm, 3), upd[..., mi].reshape(-1).copy()
-        z_s, u_s = z_trk[group_rep][:, :, si].reshape(Ns, 3), upd[group_rep][..., si].reshape(-1).copy()
+        # (targets are ordered static movers first, then movers: slices, not index arrays)
+        z_m, u_m = z_trk[:, :, Ts:].reshape(Nm, 3), upd[..., Ts:].reshape(-1).copy()
+        z_s, u_s = z_trk[group_rep][:, :, :Ts].reshape(Ns, 3), upd[group_rep][..., :Ts].reshape(-1).copy()
         t_k = time.perf_counter()
         kernels.road_update(xr_f, Pr_f, mu_f, c_r.reshape(Nm, Mo), zp_r.reshape(Nm, Mo, 3), H_r.reshape(Nm, Mo, 3, 2),
                             Rm_r.reshape(Nm, Mo, 3, 3), z_m, u_m, road_f, tab, table.offset, table.count,
@@ -348,15 +363,15 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- compound bias update of this sensor from the fiducial tracks
         if Le:
-            use = (fid_e & upd[est_idx])[..., order].reshape(Ne, T)  # fiducial, reported and tracked
+            use = (fid_e & upd[est_idx]).reshape(Ne, T)  # fiducial, reported and tracked
             xb_e = xb_s[est_idx].reshape(Ne, N_BIAS).copy()
             Pb_e = Pb_s[est_idx].reshape(Ne, N_BIAS, N_BIAS).copy()
             ge = lane_group[est_idx]
             kernels.bias_step(xb_e, Pb_e, xs_g[ge].reshape(Ne, Ts, 2), Ps_g[ge].reshape(Ne, Ts, 2, 2),
                               surv_e, Xsv_e, Jsv_e, P_survey, row_c[est_idx].reshape(Ne, Tm, 13),
-                              Pc[est_idx][..., 0, 0].reshape(Ne, Tm), z_trk[est_idx][:, :, order].reshape(Ne, T, 3),
+                              Pc[est_idx][..., 0, 0].reshape(Ne, Tm), z_trk[est_idx].reshape(Ne, T, 3),
                               use, origin, R0, grid, heights, Xs, Rs, Vs, R2,
-                              np.broadcast_to(meas.bias_true[k, :, s], (Le, R, N_BIAS)).reshape(Ne, N_BIAS).copy(),
+                              bias_true_e[k],
                               nis_e, nused_e, nees_e)
             xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
             xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)

@@ -193,6 +193,13 @@ def test_bias_predict_against_ou_transition(shape):
         assert_close_scaled(x1[idx] / SIGMA, (Fm @ xb[idx]) / SIGMA, 1e-14)
         assert_close_scaled(P1[idx] / np.outer(SIGMA, SIGMA),
                             (Fm @ Pb[idx] @ Fm.T + np.diag(Qd)) / np.outer(SIGMA, SIGMA), 1e-14)
+    # the cached transition gives the same numbers, on the first call and from the cache
+    cache = {}
+    for _ in range(2):
+        xc, Pc = bias_predict(xb, Pb, dt, SIGMA, TAU, cache)
+        np.testing.assert_array_equal(xc, x1)
+        np.testing.assert_array_equal(Pc, P1)
+    assert list(cache) == [dt]
     x, P = xb, Pb
     for _ in range(100):
         x, P = bias_predict(x, P, 60.0, SIGMA, TAU)  # 6000 s = 12 tau of the slowest component

@@ -264,3 +264,16 @@ def test_serve_binds_to_localhost_by_default():
     args = build_parser(COMMANDS).parse_args(["serve"])
     assert args.host == "127.0.0.1" and args.port == 8080
     assert args.scenario == str(api.DEFAULT_SCENARIO)
+
+
+def test_row_quantile_matches_numpy():
+    from app.dashboard import row_quantile
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(50, 7))
+    a[rng.random(a.shape) < 0.2] = np.nan
+    a[3] = np.nan
+    with np.errstate(invalid="ignore"), pytest.warns(RuntimeWarning):
+        expected = np.nanpercentile(a, [10, 90], axis=1)
+    np.testing.assert_allclose(row_quantile(a, 0.1), expected[0], equal_nan=True)
+    np.testing.assert_allclose(row_quantile(a, 0.9), expected[1], equal_nan=True)

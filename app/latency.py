@@ -1,0 +1,73 @@
+"""Slider-to-curve latency of the dashboard, measured in a real browser.
+
+    gmti-bias bench-dashboard [--runs 20] [--trials 5]
+
+Starts the dashboard on the paper scenario (port chosen free, 127.0.0.1), opens it in headless
+Chromium, and for each trial types a new value into a slider's number box and presses Enter
+(the moment a slider is released), then waits until the browser's HTLE uPlot holds different
+data (polled every animation frame). Prints the time per trial and the median, for a bias
+slider (the no_bias curve is reused, four modes recomputed) and a noise slider (all five).
+The browser renders in software on the same cores, as in the tests.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+from core import api
+
+from . import browser as br
+from .dashboard import Dashboard
+
+CASES = (
+    ("bias.azimuth_sigma_mrad", "azimuth bias σ (mrad)", (3.0, 2.0, 3.5, 2.5, 4.0, 1.5, 3.0, 2.0)),
+    ("noise.range_sigma_m", "range noise σ (m)", (7.0, 6.0, 8.0, 5.0, 7.5, 6.5, 7.0, 6.0)),
+)
+
+
+def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print) -> dict:
+    """Run the latency benchmark; returns {slider key: [seconds per trial]}."""
+    import viser
+    from playwright.sync_api import sync_playwright
+
+    reason = br.missing_reason()
+    if reason:
+        raise RuntimeError(f"bench-dashboard {reason}")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    dash = Dashboard(server, scenario_path, runs=runs, seed=1)
+    results = {}
+    try:
+        if not dash.worker.wait_idle(300):
+            raise RuntimeError("the first computation did not finish in 300 s")
+        with sync_playwright() as p:
+            b = br.launch(p)
+            page = br.open_dashboard(b, f"http://127.0.0.1:{server.get_port()}")
+            sig = br.plot_signature_js(dash.htle_plot)
+            out(f"dashboard latency: paper scenario, {runs} runs, modes {', '.join(dash.curve_modes())}")
+            for key, label, values in CASES:
+                handle = dash.sliders[key]
+                box = br.slider_number_box(page, handle)
+                if not box.is_visible():  # in a collapsed folder ("Random errors")
+                    page.get_by_text("Random errors", exact=True).click()
+                    box.wait_for(state="visible", timeout=10000)
+                times, compute = [], []
+                for v in values[:trials]:
+                    before = page.evaluate(sig)
+                    box.fill(f"{v:g}")
+                    t0 = time.perf_counter()
+                    box.press("Enter")
+                    page.wait_for_function(f"(b) => {{ const s = {sig}; return s !== null && s !== b; }}",
+                                           arg=before, polling="raf", timeout=120000)
+                    times.append(time.perf_counter() - t0)
+                    dash.worker.wait_idle(60)
+                    compute.append(dash.view.computed_s)
+                    out(f"  {label} -> {v:g}: {times[-1]:.2f} s in the browser "
+                        f"(computation {compute[-1]:.2f} s, recomputed {', '.join(dash.view.recomputed)})")
+                out(f"  {label}: median {statistics.median(times):.2f} s, min {min(times):.2f} s, "
+                    f"max {max(times):.2f} s over {len(times)} releases (goal < 1 s)")
+                results[key] = times
+            b.close()
+    finally:
+        dash.close()
+        server.stop()
+    return results

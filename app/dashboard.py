@@ -356,7 +356,8 @@ class Dashboard:
         true_off, est_off = res.bias_ground_offsets(0)
         return View(
             request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,
-            track_cov_m2=res.track_covariances(0), footprint_cov_m2=res.bias_footprint_cov(0),
+            track_cov_m2=res.track_covariances(0),
+            footprint_cov_m2=res.bias_footprint_cov(0, [req.focus if req.focus in res.mode_names else res.mode_names[0]]),
             offsets_true_m=true_off, offsets_est_m=est_off, sensor_pos_m=pos, sensor_in_turn=turn,
             truth_en_m=res.world.truth_en_m, geometry=api.scene_geometry(scn),
             computed_s=time.perf_counter() - t0, recomputed=res.recomputed,
@@ -822,7 +823,7 @@ class Dashboard:
             at = np.append(self._fiducial_targets(view), res.world.n_targets)  # fiducials, then the centre
             centres = np.concatenate([truth[k], np.zeros((1, 2))])[at]
             cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
-            fp = view.footprint_cov_m2[k, lf][:, at].reshape(-1, 2, 2)
+            fp = view.footprint_cov_m2[k, 0][:, at].reshape(-1, 2, 2)  # computed for this mode only
             fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=48)
             fcol = np.repeat(np.array([drawing.SENSOR_COLOURS[s % 4] for s in range(S)], np.uint8),
                              centres.shape[0] * 48, axis=0)[:, None].repeat(2, axis=1)

@@ -298,7 +298,7 @@ class Results:
             raise ValueError(f"run = {run}: covariances are kept for runs 0..{self.est.track_P_en.shape[2] - 1}")
         return self.est.track_P_en[:, :, run]
 
-    def bias_footprint_cov(self, run: int = 0) -> np.ndarray:
+    def bias_footprint_cov(self, run: int = 0, modes=None) -> np.ndarray:
         """(K, L, S, T + 1, 2, 2): the ground footprint of each sensor's bias uncertainty.
 
         The bias covariance P_b of sensor s in mode l after dwell k, mapped through that
@@ -306,11 +306,13 @@ class Results:
         true position and, last, at the region centre: J P_b J' with J from
         ``measurement.bias_ground_jacobian``. Modes that estimate nothing get their prior
         (the stationary bias covariance), which is what bias_comp inflates R with.
+        modes : names of the modes to map (default all); the L axis follows them.
         """
         if run >= self.est.bias_P.shape[2]:
             raise ValueError(f"run = {run}: bias covariances are kept for runs 0..{self.est.bias_P.shape[2] - 1}")
         J = bias_jacobians(self.world)  # (K, S, T + 1, 2, 5)
-        P = self.est.bias_P[:, :, run].copy()  # (K, L, S, 5, 5)
+        idx = [self.mode_names.index(m) for m in (self.mode_names if modes is None else modes)]
+        P = self.est.bias_P[:, idx, run]  # (K, L, S, 5, 5)
         return np.einsum("ksp...ia,klsab,ksp...jb->klspij", J, P, J, optimize=True)
 
     def bias_ground_offsets(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -135,3 +135,10 @@ def test_parse_scenario_text_errors_name_the_problem():
         api.parse_scenario_text(text.replace("range_tau_s = 500.0", "range_tau_s = -5.0"), "neg.toml")
     with pytest.raises(api.ScenarioError, match="UTF-8"):
         api.parse_scenario_text(b"\xff\xfe", "bin.toml")
+
+
+def test_bias_footprint_of_chosen_modes(base):
+    F = base.bias_footprint_cov()
+    sub = base.bias_footprint_cov(0, ["tracks", "no_bias"])
+    np.testing.assert_array_equal(sub[:, 0], F[:, base.mode_names.index("tracks")])
+    np.testing.assert_array_equal(sub[:, 1], F[:, base.mode_names.index("no_bias")])

@@ -74,6 +74,13 @@ NOISE_SLIDERS = (
 )
 SURVEY_SLIDER = SliderSpec("fiducials.survey_sigma_m", "survey accuracy σ (m)", 0.0, 50.0, 0.5)
 
+# Scene budget: software WebGL (no GPU, as on the CI machines) redraws ~3000 thick line
+# segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
+# decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
+TRAIL_S = 200.0
+TRACK_ELLIPSE_SIDES = 20
+FOOTPRINT_SIDES = 32
+
 PRESETS = {
     # the paper's Figure 4 cases: the curves to compute and the fiducial source of the estimator
     "No bias vs inflated noise": (("no_bias", "bias_comp"), ()),
@@ -788,14 +795,16 @@ class Dashboard:
         t = view.times_s
         truth = view.truth_en_m  # (K, T, 2)
         drawn = truth[:, None] + mt * (view.track_en_m - truth[:, None])  # (K, L, T, 2) magnified errors
-        k0 = int(np.searchsorted(t, t[k] - 300.0))
+        # trails: the last TRAIL_S seconds, every other dwell (software WebGL pays per segment)
+        k0 = int(np.searchsorted(t, t[k] - TRAIL_S))
+        steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
         segs, cols = [], []
         mover = np.flatnonzero(~res.world.is_static)
         for li, mode in enumerate(names):  # a few modes
             c = np.array(drawing.mode_colour(mode), np.uint8)
-            for j in mover:  # a few movers: trails of the last 300 s
-                ok = view.track_valid[k0:k + 1, li, j]
-                p = np.hstack([drawn[k0:k + 1, li, j] / 1000.0, np.full((k + 1 - k0, 1), 0.03)])
+            for j in mover:  # a few movers
+                ok = view.track_valid[steps, li, j]
+                p = np.hstack([drawn[steps, li, j] / 1000.0, np.full((steps.size, 1), 0.03)])
                 s_ = drawing.masked_polyline_segments(p, ok)
                 segs.append(s_)
                 cols.append(np.broadcast_to(c, s_.shape))
@@ -812,8 +821,9 @@ class Dashboard:
             truth_now = np.hstack([truth[k, mover] / 1000.0, np.full((mover.size, 1), 0.035)])
             sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
                                point_shape="square", precision="float32")
-            ell = drawing.ellipse_segments(drawn[k, li_idx, tj] / 1000.0, view.track_cov_m2[k, li_idx, tj], mt, 0.05)
-            ecol = np.repeat(np.repeat(hcol, 32, axis=0)[:, None], 2, axis=1)
+            ell = drawing.ellipse_segments(drawn[k, li_idx, tj] / 1000.0, view.track_cov_m2[k, li_idx, tj], mt, 0.05,
+                                           n_sides=TRACK_ELLIPSE_SIDES)
+            ecol = np.repeat(np.repeat(hcol, TRACK_ELLIPSE_SIDES, axis=0)[:, None], 2, axis=1)
             sc.add_line_segments("/ellipses/tracks", ell.astype(np.float32), ecol, thickness=1.5,
                                  thickness_units="screen")
             # bias footprints of the focus mode (or the first mode) at the targets and the centre
@@ -824,9 +834,9 @@ class Dashboard:
             centres = np.concatenate([truth[k], np.zeros((1, 2))])[at]
             cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
             fp = view.footprint_cov_m2[k, 0][:, at].reshape(-1, 2, 2)  # computed for this mode only
-            fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=48)
+            fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=FOOTPRINT_SIDES)
             fcol = np.repeat(np.array([drawing.SENSOR_COLOURS[s % 4] for s in range(S)], np.uint8),
-                             centres.shape[0] * 48, axis=0)[:, None].repeat(2, axis=1)
+                             centres.shape[0] * FOOTPRINT_SIDES, axis=0)[:, None].repeat(2, axis=1)
             sc.add_line_segments("/ellipses/bias_footprints", fseg.astype(np.float32), fcol, thickness=1.5,
                                  thickness_units="screen")
             # aircraft, lines of sight, labels

@@ -3,9 +3,9 @@
     gmti-bias bench-dashboard [--runs 20] [--trials 5]
 
 Starts the dashboard on the paper scenario (port chosen free, 127.0.0.1), opens it in headless
-Chromium, and for each trial types a new value into a slider's number box and presses Enter
-(the moment a slider is released), then waits until the browser's HTLE uPlot holds different
-data (polled every animation frame). Prints the time per trial and the median, for a bias
+Chromium, and for each trial (1.5 s after the previous result, as a user would) types a new
+value into a slider's number box and presses Enter (the moment a slider is released), then
+waits until the browser's HTLE uPlot holds different data (polled every animation frame). Prints the time per trial and the median, for a bias
 slider (the no_bias curve is reused, four modes recomputed) and a noise slider (all five).
 The browser renders in software on the same cores, as in the tests.
 """
@@ -52,9 +52,10 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     box.wait_for(state="visible", timeout=10000)
                 times, compute = [], []
                 for v in values[:trials]:
+                    page.wait_for_timeout(1500)  # a user looks at the result before the next change
                     before = page.evaluate(sig)
+                    t0 = time.perf_counter()  # typing the value and Enter = releasing the slider
                     box.fill(f"{v:g}")
-                    t0 = time.perf_counter()
                     box.press("Enter")
                     page.wait_for_function(f"(b) => {{ const s = {sig}; return s !== null && s !== b; }}",
                                            arg=before, polling="raf", timeout=120000)

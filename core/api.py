@@ -427,8 +427,13 @@ class SceneGeometry:
 
 
 def scene_geometry(scn: Scenario, max_posts: int = 121) -> SceneGeometry:
-    """The fixed geometry of a scenario's map; terrain decimated to at most max_posts a side."""
+    """The fixed geometry of a scenario's map; terrain decimated to at most max_posts a side.
+
+    Cached on the world (it depends on nothing else)."""
     world = prepare(scn)
+    cached = world.__dict__.get("_scene_geometry")
+    if cached is not None and cached[0] == max_posts:
+        return cached[1]
     frame, terr = world.frame, world.frame.terrain
     lat, lon = terr.lat_posts_rad, terr.lon_posts_rad
     lat = lat[np.unique(np.linspace(0, lat.size - 1, min(max_posts, lat.size)).round().astype(int))]
@@ -439,18 +444,20 @@ def scene_geometry(scn: Scenario, max_posts: int = 121) -> SceneGeometry:
     en = frame.horizontal(X)
     orbit_en, orbit_turn, alt = [], [], []
     for orb in world.orbits:  # a few sensors
-        t = orb.mid_leg_time_s + np.linspace(0.0, orb.period_s, 721)
+        t = orb.mid_leg_time_s + np.linspace(0.0, orb.period_s, 241)
         _, lla, in_turn, e = platform_ecef(orb, frame.origin_lla, t)
         orbit_en.append(e); orbit_turn.append(in_turn); alt.append(orb.altitude_m)
-    t_run = np.linspace(scn.time.track_start_s, scn.time.end_s, 601)
+    t_run = np.linspace(scn.time.track_start_s, scn.time.end_s, 201)
     paths = tuple(p.sample(t_run)[0] for p in world.paths)
     si, mi = world.static_index, world.mover_index
-    return SceneGeometry(
+    geometry = SceneGeometry(
         terrain_en_m=en, terrain_height_m=h, orbit_en_m=tuple(orbit_en), orbit_in_turn=tuple(orbit_turn),
         orbit_altitude_m=tuple(alt), sensor_names=world.sensor_names,
         static_en_m=world.truth_en_m[0, si], static_names=tuple(world.target_names[j] for j in si),
         mover_path_en_m=paths, mover_names=tuple(world.target_names[j] for j in mi),
     )
+    object.__setattr__(world, "_scene_geometry", (max_posts, geometry))
+    return geometry
 
 
 MAX_BYTES = 8 * 2**30
@@ -477,20 +484,16 @@ def _mode_input_key(scn: Scenario, mode: Mode) -> str:
     return repr(data)
 
 
-def _select_lanes(est: EstimationResult, names) -> EstimationResult:
-    """The lanes (modes) of an engine result with the given names, in that order."""
-    idx = [tuple(m.name for m in est.modes).index(n) for n in names]
-    arrays = {f: getattr(est, f)[:, idx] for f in _LANE_FIELDS}
-    return EstimationResult(modes=tuple(est.modes[i] for i in idx), seconds=dict(est.seconds), **arrays)
-
-
 _LANE_FIELDS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est",
                 "bias_sigma", "bias_P", "bias_nees", "n_fiducials")
 
 
-def _merge_lanes(modes, parts: list[EstimationResult]) -> EstimationResult:
-    """One engine result with the modes in ``modes`` order, from results holding them."""
-    where = {m.name: (p, i) for p in parts for i, m in enumerate(p.modes)}
+def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationResult:
+    """One engine result with the modes in ``modes`` order, from results holding them.
+
+    keep : names to take from the first part only (an earlier result with more modes)."""
+    where = {m.name: (p, i) for p in parts[1:] for i, m in enumerate(p.modes)}
+    where.update({m.name: (parts[0], i) for i, m in enumerate(parts[0].modes) if keep is None or m.name in keep})
     arrays = {}
     for f in _LANE_FIELDS:
         arrays[f] = np.stack([getattr(where[m.name][0], f)[:, where[m.name][1]] for m in modes], axis=1)
@@ -532,10 +535,13 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
         kept = [m.name for m in modes if m.name in reuse.mode_names
                 and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
     todo = tuple(m for m in modes if m.name not in kept)
-    parts = [_select_lanes(reuse.est, kept)] if kept else []
-    if todo:
-        parts.append(run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
-    est = parts[0] if len(parts) == 1 and not kept else _merge_lanes(modes, parts)
+    if not kept:
+        est = run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress)
+    else:
+        parts = [reuse.est]
+        if todo:
+            parts.append(run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
+        est = _merge_lanes(modes, parts, keep=set(kept))
     if kept:  # a kept lane that estimates nothing carries the (new) prior as its bias covariance
         sig = bias_prior(scn.bias)[0]
         for li, m in enumerate(modes):

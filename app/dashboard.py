@@ -78,6 +78,7 @@ SURVEY_SLIDER = SliderSpec("fiducials.survey_sigma_m", "survey accuracy σ (m)",
 # segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
 # decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
 TRAIL_S = 200.0
+MAP_LABEL_KM = 0.3  # labels inside the region scale with the map: unreadable in the theatre view, clear in the region
 TRACK_ELLIPSE_SIDES = 20
 FOOTPRINT_SIDES = 32
 
@@ -262,7 +263,9 @@ class Dashboard:
             self.magnify_tracks = gui.add_slider("magnify track errors ×", 1, 500, 1, 100)
             self.magnify_bias = gui.add_slider("magnify bias footprints ×", 1, 100, 1, 10)
             self.show_arrows = gui.add_checkbox("bias arrows (true / estimated)", True)
-            for h in (self.magnify_tracks, self.magnify_bias, self.show_arrows):
+            self.trail = gui.add_dropdown("track trails", ("last 200 s", "whole run"), initial_value="last 200 s",
+                                          hint="the whole run draws several thousand segments: slow in software WebGL")
+            for h in (self.magnify_tracks, self.magnify_bias, self.show_arrows, self.trail):
                 h.on_update(lambda e: self.render_frame())
             self.legend = gui.add_html("")
             gui.add_button("View: whole theatre").on_click(lambda e: self._set_camera(e.client, "theatre"))
@@ -684,7 +687,7 @@ class Dashboard:
             sc.add_line_segments("/scale_bar", np.concatenate([bar[None], ticks]), (0, 0, 0), thickness=3.0,
                                  thickness_units="screen")
             self._scale_label = sc.add_label("/labels/scale_bar", "", position=(e0 + 0.5, n0 + 0.9, 0.1),
-                                             font_screen_scale=0.8)
+                                             font_size_mode="scene", font_scene_height=MAP_LABEL_KM)
             self._bar_km = bar_km
             box = np.array([[e0, n0, 0], [e1, n0, 0], [e1, n1, 0], [e0, n1, 0], [e0, n0, 0]])
             sc.add_line_segments("/terrain/outline", drawing.polyline_segments(box), (90, 90, 90), thickness=1.5,
@@ -728,7 +731,7 @@ class Dashboard:
                                point_shape="diamond", precision="float32")
             for j, name in enumerate(g.static_names):
                 sc.add_label(f"/labels/static/{name}", name, position=tuple(pts[j] + np.array([0.25, 0.25, 0.0])),
-                             font_screen_scale=0.7)
+                             font_size_mode="scene", font_scene_height=MAP_LABEL_KM)
         self.legend.content = self._legend_html(view)
 
     @staticmethod
@@ -796,7 +799,7 @@ class Dashboard:
         truth = view.truth_en_m  # (K, T, 2)
         drawn = truth[:, None] + mt * (view.track_en_m - truth[:, None])  # (K, L, T, 2) magnified errors
         # trails: the last TRAIL_S seconds, every other dwell (software WebGL pays per segment)
-        k0 = int(np.searchsorted(t, t[k] - TRAIL_S))
+        k0 = 0 if self.trail.value == "whole run" else int(np.searchsorted(t, t[k] - TRAIL_S))
         steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
         segs, cols = [], []
         mover = np.flatnonzero(~res.world.is_static)
@@ -810,6 +813,7 @@ class Dashboard:
                 cols.append(np.broadcast_to(c, s_.shape))
         with self.server.atomic():
             if segs and sum(len(s) for s in segs):
+                self._last_trail_points = np.concatenate(segs).reshape(-1, 3)  # for the tests
                 sc.add_line_segments("/tracks/trails", np.concatenate(segs).astype(np.float32),
                                      np.concatenate(cols), thickness=2.0, thickness_units="screen")
             valid_now = view.track_valid[k]  # (L, T)
@@ -870,7 +874,7 @@ class Dashboard:
                 name = res.world.target_names[j]
                 sc.add_label(f"/labels/movers/{name}", name, position=(truth[k, j, 0] / 1000.0 + 0.25,
                                                                       truth[k, j, 1] / 1000.0 + 0.25, 0.1),
-                             font_screen_scale=0.7)
+                             font_size_mode="scene", font_scene_height=MAP_LABEL_KM)
             if hasattr(self, "_htle_data"):
                 self._set_htle_cursor(force=False)
         self._move_followers(drawn[k])

@@ -277,3 +277,21 @@ def test_row_quantile_matches_numpy():
         expected = np.nanpercentile(a, [10, 90], axis=1)
     np.testing.assert_allclose(row_quantile(a, 0.1), expected[0], equal_nan=True)
     np.testing.assert_allclose(row_quantile(a, 0.9), expected[1], equal_nan=True)
+
+
+def test_trails_follow_the_playback_time(dash):
+    """The trail layer ends at the playback time: its last points are the drawn track positions
+    of the current dwell, truth + magnification x (estimate - truth)."""
+    res = reset(dash)
+    dash.time_slider.value = 700.0
+    k = dash.frame_index
+    short = len(dash._last_trail_points)
+    dash.trail.value = "whole run"
+    long = len(dash._last_trail_points)
+    assert long > 2 * short
+    li, j = res.mode_names.index("surveyed"), res.world.mover_index[0]
+    truth = res.world.truth_en_m[k, j]
+    drawn = truth + dash.magnify_tracks.value * (res.est.track_en[k, li, 0, j] - truth)
+    assert np.min(np.linalg.norm(dash._last_trail_points[:, :2] * 1000.0 - drawn, axis=1)) < 1e-6  # m, same numbers
+    dash.trail.value = "last 200 s"
+    dash.time_slider.value = dash.time_slider.max

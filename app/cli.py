@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 
 from core import api
-from core.cli import Command, main as core_main
+from core.cli import Command, int_in_range, main as core_main
 
 
 class Serve(Command):
@@ -15,9 +15,9 @@ class Serve(Command):
         parser.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
         parser.add_argument("--host", default="127.0.0.1",
                             help="address to bind (default %(default)s: this machine only; 0.0.0.0 for all)")
-        parser.add_argument("--port", type=_port, default=8080, help="port (default %(default)s; if busy, the next free one)")
-        parser.add_argument("--runs", type=_runs, default=20, help="Monte-Carlo runs at start (default 20)")
-        parser.add_argument("--seed", type=int, default=1, help="random seed at start (default 1)")
+        parser.add_argument("--port", type=int_in_range("--port", 1, 65535), default=8080, help="port (default %(default)s; if busy, the next free one)")
+        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20, help="Monte-Carlo runs at start (default 20)")
+        parser.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=1, help="random seed at start (default 1)")
 
     def __call__(self, args) -> int:
         from .dashboard import serve
@@ -31,7 +31,7 @@ class BenchDashboard(Command):
     help = "measure slider-release to new HTLE curve in headless Chromium (needs the test extras)"
 
     def configure(self, parser):
-        parser.add_argument("--runs", type=_runs, default=20, help="Monte-Carlo runs (default 20)")
+        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20, help="Monte-Carlo runs (default 20)")
         parser.add_argument("--trials", type=int, choices=range(1, 9), default=5, metavar="1..8",
                             help="slider releases per slider (default 5)")
 
@@ -44,30 +44,6 @@ class BenchDashboard(Command):
             print(f"gmti-bias: error: {exc}", file=sys.stderr)
             return 2
         return 0
-
-
-def _port(text):
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [1, 65535]") from None
-    if not 1 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"{v}: must be an integer in [1, 65535]")
-    return v
-
-
-def _runs(text):
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [1, 100]") from None
-    if not 1 <= v <= 100:
-        raise argparse.ArgumentTypeError(f"{v}: must be an integer in [1, 100]")
-    return v
 
 
 COMMANDS = (Serve(), BenchDashboard())

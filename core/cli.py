@@ -21,7 +21,7 @@ class _UsageError(Exception):
     pass
 
 
-def _int_in(name, lo, hi):
+def int_in_range(name, lo, hi):
     def parse(text):
         try:
             v = int(text)
@@ -68,14 +68,14 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     r.add_argument("--modes", default=",".join(api.PAPER_MODES),
                    help="comma-separated: no_bias, bias_comp, ignore, surveyed, non_surveyed, tracks, or unions "
                         "like non_surveyed+tracks (default: %(default)s)")
-    r.add_argument("--runs", type=_int_in("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
-    r.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
+    r.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
+    r.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
     r.add_argument("--out", required=True, help="output folder (created)")
     r.add_argument("--association", default=None, choices=["oracle"],
                    help="report-to-track association (default: the scenario's)")
     q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands")
-    q.add_argument("--runs", type=_int_in("--runs", 1, 10000), default=30, help="Monte-Carlo runs (default 30)")
-    q.add_argument("--seed", type=_int_in("--seed", 0, 2**63 - 1), default=1)
+    q.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=30, help="Monte-Carlo runs (default 30)")
+    q.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)
     q.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     q.add_argument("--out", default=None, help="also write the run's files here")
     b = sub.add_parser("bench", help="print the speed and memory figures")

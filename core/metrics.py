@@ -49,3 +49,62 @@ def nees_band(dof, n_runs, prob=0.95):
     lo = chi2.ppf((1 - prob) / 2, dof * n_runs) / n_runs
     hi = chi2.ppf(1 - (1 - prob) / 2, dof * n_runs) / n_runs
     return lo, hi
+
+
+def _cutoff_assignment(est_en, truth_en, c_m, p):
+    """Optimal assignment of estimates to truths under min(d, c)^p; returns (cost matrix, rows, cols)."""
+    from scipy.optimize import linear_sum_assignment
+
+    d = np.linalg.norm(np.asarray(est_en, float)[:, None, :2] - np.asarray(truth_en, float)[None, :, :2], axis=-1)
+    cost = np.minimum(d, c_m) ** p
+    rows, cols = linear_sum_assignment(cost)
+    return d, cost, rows, cols
+
+
+def gospa(est_en, truth_en, c_m: float, p: float = 2.0) -> dict:
+    """GOSPA with alpha = 2 (Rahmathullah, Garcia-Fernandez, Svensson 2017) of one time step.
+
+    est_en : (N, 2) estimated positions; truth_en : (M, 2) true positions (m); c_m > 0 the
+    cut-off; p >= 1. The metric is
+
+        d = ( min_gamma sum_{(i,j) in gamma} d(x_i, y_j)^p + c^p / 2 (N + M - 2 |gamma|) )^(1/p)
+
+    over assignments gamma of pairs closer than c. Returns a dict: ``gospa_m`` (d),
+    ``localisation_m`` ((sum over assigned pairs of d^p)^(1/p)), ``missed`` (truths left
+    unassigned) and ``false`` (estimates left unassigned); d^p = localisation^p +
+    c^p / 2 (missed + false).
+    """
+    if not c_m > 0 or not p >= 1:
+        raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
+    est_en = np.asarray(est_en, float).reshape(-1, 2)
+    truth_en = np.asarray(truth_en, float).reshape(-1, 2)
+    N, M = est_en.shape[0], truth_en.shape[0]
+    if N == 0 or M == 0:
+        loc, n_pairs = 0.0, 0
+    else:
+        d, _, rows, cols = _cutoff_assignment(est_en, truth_en, c_m, p)
+        close = d[rows, cols] < c_m  # a pair at or beyond the cut-off is a miss plus a false track
+        loc = float(np.sum(d[rows, cols][close] ** p))
+        n_pairs = int(close.sum())
+    missed, false = M - n_pairs, N - n_pairs
+    total = loc + c_m**p / 2.0 * (missed + false)
+    return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false}
+
+
+def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
+    """OSPA (Schuhmacher, Vo, Vo 2008) of one time step, in metres.
+
+    For |X| = m <= n = |Y|: ( (min_pi sum_i min(d(x_i, y_pi(i)), c)^p + c^p (n - m)) / n )^(1/p);
+    0 when both sets are empty, c when one is.
+    """
+    if not c_m > 0 or not p >= 1:
+        raise ValueError(f"ospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
+    est_en = np.asarray(est_en, float).reshape(-1, 2)
+    truth_en = np.asarray(truth_en, float).reshape(-1, 2)
+    m, n = sorted((est_en.shape[0], truth_en.shape[0]))
+    if n == 0:
+        return 0.0
+    if m == 0:
+        return float(c_m)
+    _, cost, rows, cols = _cutoff_assignment(est_en, truth_en, c_m, p)
+    return float(((cost[rows, cols].sum() + c_m**p * (n - m)) / n) ** (1.0 / p))

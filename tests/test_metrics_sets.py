@@ -1,0 +1,56 @@
+"""GOSPA and OSPA against values worked out by hand from their definitions (docstrings of
+core.metrics.gospa / ospa; c the cut-off, p = 2)."""
+import numpy as np
+import pytest
+
+from core.metrics import gospa, ospa
+
+
+def test_gospa_one_pair_is_its_distance():
+    # a 3-4-5 triangle, well inside the cut-off: d = (5^2)^(1/2) = 5
+    g = gospa([[0, 0]], [[3, 4]], c_m=10.0)
+    assert g == {"gospa_m": pytest.approx(5.0), "localisation_m": pytest.approx(5.0), "missed": 0, "false": 0}
+
+
+def test_gospa_false_track_costs_c_squared_over_two():
+    # pair at 1 m, plus a false estimate: d^2 = 1 + 10^2 / 2 = 51
+    g = gospa([[0, 0], [100, 0]], [[0, 1]], c_m=10.0)
+    assert g["gospa_m"] == pytest.approx(np.sqrt(51.0))
+    assert (g["missed"], g["false"]) == (0, 1)
+
+
+def test_gospa_pair_beyond_the_cutoff_is_a_miss_and_a_false_track():
+    # 20 m apart with c = 10: d^2 = 10^2 / 2 + 10^2 / 2 = 100
+    g = gospa([[0, 0]], [[20, 0]], c_m=10.0)
+    assert g["gospa_m"] == pytest.approx(10.0)
+    assert (g["missed"], g["false"], g["localisation_m"]) == (1, 1, 0.0)
+
+
+def test_gospa_empty_sets():
+    assert gospa(np.zeros((0, 2)), np.zeros((0, 2)), c_m=10.0)["gospa_m"] == 0.0
+    # three missed truths: d^2 = 3 * 100 / 2 = 150
+    g = gospa(np.zeros((0, 2)), [[0, 0], [1, 1], [2, 2]], c_m=10.0)
+    assert g["gospa_m"] == pytest.approx(np.sqrt(150.0)) and g["missed"] == 3
+
+
+def test_gospa_picks_the_best_assignment():
+    # crossing labels: estimates (0,0),(10,0) and truths (9,0),(1,0): the best pairs are
+    # (0,0)-(1,0) and (10,0)-(9,0), 1 m each: d^2 = 2; a greedy row-order pairing would give 9^2 * 2
+    g = gospa([[0, 0], [10, 0]], [[9, 0], [1, 0]], c_m=50.0)
+    assert g["gospa_m"] == pytest.approx(np.sqrt(2.0))
+
+
+def test_ospa_values():
+    # m = 1, n = 2: ((3-4-5 pair: 25) + 10^2 * (2 - 1)) / 2 = 62.5
+    assert ospa([[0, 0]], [[3, 4], [50, 0]], c_m=10.0) == pytest.approx(np.sqrt(62.5))
+    assert ospa(np.zeros((0, 2)), np.zeros((0, 2)), c_m=10.0) == 0.0
+    assert ospa(np.zeros((0, 2)), [[1, 1]], c_m=10.0) == 10.0
+    # a pair beyond the cut-off counts c: ((10^2) / 1)^(1/2) = 10
+    assert ospa([[0, 0]], [[30, 0]], c_m=10.0) == pytest.approx(10.0)
+
+
+def test_bad_parameters_are_named():
+    with pytest.raises(ValueError, match="c_m"):
+        gospa([[0, 0]], [[0, 0]], c_m=0.0)
+    with pytest.raises(ValueError, match="p = 0.5"):
+        ospa([[0, 0]], [[0, 0]], c_m=1.0, p=0.5)

@@ -73,6 +73,12 @@ NOISE_SLIDERS = (
     SliderSpec("noise.range_rate_sigma_mps", "range-rate noise σ (m/s)", 0.1, 10.0, 0.1),
 )
 SURVEY_SLIDER = SliderSpec("fiducials.survey_sigma_m", "survey accuracy σ (m)", 0.0, 50.0, 0.5)
+DETECTION_SLIDERS = (
+    SliderSpec("detection.probability", "Pd, moving targets", 0.05, 1.0, 0.05),
+    SliderSpec("detection.static_probability", "Pd, static movers", 0.05, 1.0, 0.05),
+    SliderSpec("detection.mdv_mps", "MDV (m/s)", 0.0, 10.0, 0.5),
+    SliderSpec("detection.false_alarm_density_per_km2", "false alarms per km² and dwell", 0.0, 0.05, 0.005),
+)
 
 # Scene budget: software WebGL (no GPU, as on the CI machines) redraws ~3000 thick line
 # segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
@@ -119,6 +125,8 @@ class View:
     sensor_pos_m: np.ndarray
     sensor_in_turn: np.ndarray
     truth_en_m: np.ndarray
+    false_en_m: np.ndarray
+    false_valid: np.ndarray
     geometry: object
     computed_s: float
     recomputed: tuple = field(default=())
@@ -238,6 +246,12 @@ class Dashboard:
             with gui.add_folder("Random errors", expand_by_default=False):
                 for spec in NOISE_SLIDERS:
                     self.sliders[spec.key] = self._slider(spec, scn)
+
+        with gui.add_folder("Detection", expand_by_default=False):
+            for spec in DETECTION_SLIDERS:
+                self.sliders[spec.key] = self._slider(spec, scn)
+            gui.add_markdown("Association: `oracle` (truth labels; false reports are left out). "
+                             "The measurement-driven tracker is the next issue.")
 
         with gui.add_folder("Fiducials"):
             gui.add_markdown("The estimator's fiducials (any union):")
@@ -369,7 +383,8 @@ class Dashboard:
             track_cov_m2=res.track_covariances(0),
             footprint_cov_m2=res.bias_footprint_cov(0, [req.focus if req.focus in res.mode_names else res.mode_names[0]]),
             offsets_true_m=true_off, offsets_est_m=est_off, sensor_pos_m=pos, sensor_in_turn=turn,
-            truth_en_m=res.world.truth_en_m, geometry=api.scene_geometry(scn),
+            truth_en_m=res.world.truth_en_m, false_en_m=res.meas.false_en_m[:, 0],
+            false_valid=res.meas.false_valid[:, 0], geometry=api.scene_geometry(scn),
             computed_s=time.perf_counter() - t0, recomputed=res.recomputed,
         )
 
@@ -756,7 +771,8 @@ class Dashboard:
                          "(grey: in turn, no reports)")
         items += ["<span style='color:#e6b400'>◆</span> surveyed fiducial",
                   "<span style='color:#00aac8'>◆</span> non-surveyed fiducial",
-                  "<span style='color:#828282'>◆</span> static mover not used", "━ true paths (black)"]
+                  "<span style='color:#828282'>◆</span> static mover not used", "━ true paths (black)",
+                  "<span style='color:#5a5a5a'>✦</span> false reports of the dwell (run 0)"]
         mt, mb = self.magnify_tracks.value, self.magnify_bias.value
         items.append(f"<i>Track errors and track ellipses (2σ) drawn ×{mt:g}; bias footprints (2σ) and "
                      f"arrows ×{mb:g}.</i>")
@@ -822,6 +838,10 @@ class Dashboard:
             hcol = np.array([drawing.mode_colour(names[i]) for i in li_idx], np.uint8).reshape(-1, 3)
             sc.add_point_cloud("/tracks/heads", heads.astype(np.float32), hcol, point_size=0.12,
                                point_shape="circle", precision="float32")
+            fv = view.false_valid[k]
+            false_now = np.hstack([view.false_en_m[k][fv] / 1000.0, np.full((int(fv.sum()), 1), 0.045)])
+            sc.add_point_cloud("/false_reports", false_now.astype(np.float32).reshape(-1, 3), (90, 90, 90),
+                               point_size=0.18, point_shape="sparkle", precision="float32")
             truth_now = np.hstack([truth[k, mover] / 1000.0, np.full((mover.size, 1), 0.035)])
             sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
                                point_shape="square", precision="float32")

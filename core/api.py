@@ -192,14 +192,16 @@ class Results:
         return pd.concat(frames, ignore_index=True)
 
     def measurements_frame(self, run: int = 0) -> pd.DataFrame:
-        """The biased measurement set of one run, with sensor, truth and true bias columns."""
+        """The biased measurement set of one run, with sensor, truth and true bias columns.
+
+        False reports (clutter) have an empty target and no truth (NaN)."""
         w, m = self.world, self.meas
         det = m.detected[:, run]
         kk, tt = np.nonzero(det)
         z = m.z_biased[kk, run, tt]
         s = w.dwell_sensor[kk]
         b = m.bias_true[kk, run, s]
-        return pd.DataFrame({
+        frame = pd.DataFrame({
             "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names)[s],
             "target": np.array(w.target_names)[tt],
             "range_m": z[:, 0], "azimuth_rad": z[:, 1], "range_rate_mps": z[:, 2],
@@ -210,6 +212,22 @@ class Results:
             "bias_x_m": b[:, 0], "bias_y_m": b[:, 1], "bias_z_m": b[:, 2],
             "bias_range_m": b[:, 3], "bias_azimuth_rad": b[:, 4],
         })
+        kf, jf = np.nonzero(m.false_valid[:, run])
+        if kf.size == 0:
+            return frame
+        zf = m.false_z[kf, run, jf]
+        sf = w.dwell_sensor[kf]
+        bf = m.bias_true[kf, run, sf]
+        false = pd.DataFrame({  # false reports: no target, no truth
+            "run": run, "time_s": w.dwell_t_s[kf], "sensor": np.array(w.sensor_names)[sf], "target": "",
+            "range_m": zf[:, 0], "azimuth_rad": zf[:, 1], "range_rate_mps": zf[:, 2],
+            "sensor_lat_deg": np.degrees(w.sensor_lla[kf, 0]), "sensor_lon_deg": np.degrees(w.sensor_lla[kf, 1]),
+            "sensor_alt_m": w.sensor_lla[kf, 2], "target_lat_deg": np.nan, "target_lon_deg": np.nan,
+            "target_alt_m": np.nan, "bias_x_m": bf[:, 0], "bias_y_m": bf[:, 1], "bias_z_m": bf[:, 2],
+            "bias_range_m": bf[:, 3], "bias_azimuth_rad": bf[:, 4],
+        })
+        # each dwell's false reports after its target reports
+        return pd.concat([frame, false], ignore_index=True).sort_values("time_s", kind="stable", ignore_index=True)
 
     def tracks_frame(self, run: int = 0) -> pd.DataFrame:
         """Estimated and true positions of every track of one run, every mode and dwell."""

@@ -494,13 +494,20 @@ class BiasSpec(_Spec):
 
 @_spec
 class DetectionSpec(_Spec):
-    """``[detection]``: which movers a sensor reports."""
+    """``[detection]``: what a sensor reports in a dwell: targets and false alarms."""
 
     probability: float = _float(
-        "probability", "", "(0, 1]", "Probability of detection per dwell", default=1.0
+        "probability", "", "(0, 1]", "Probability of detection per dwell of a moving target", default=1.0
     )
     mdv_mps: float = _float(
         "mdv_mps", "m/s", "[0, 20]", "Minimum detectable |radial velocity|"
+    )
+    static_probability: float = _float(
+        "static_probability", "", "(0, 1]", "Probability of detection per dwell of a static mover", default=1.0
+    )
+    false_alarm_density_per_km2: float = _float(
+        "false_alarm_density_per_km2", "", "[0, 1]",
+        "Mean number of false reports per dwell and km^2 of the terrain square (Poisson)", default=0.0,
     )
 
 

@@ -169,9 +169,12 @@ class Measurements:
     ----------
     z_biased, z_unbiased : (K, R, T, 3) [range_m, azimuth_rad, range_rate_mps]; the same
         random errors in both, so ``no_bias`` is "the same scenario measured without biases".
-    detected : (K, R, T) bool: Pd draw and, for movers, radial speed above the MDV.
+    detected : (K, R, T) bool: Pd draw (per class) and, for movers, radial speed above the MDV.
     bias_true : (K, R, S, 5) true bias of every sensor at every dwell time.
     survey_en_m : (R, T, 2) surveyed locations (truth + survey error; movers' rows unused).
+    false_z : (K, R, F, 3) false reports of each dwell (F the most in any dwell; 0 without
+        clutter), the same in the biased and unbiased sets; false_valid : (K, R, F) bool.
+    false_en_m : (K, R, F, 2) where each false report lies on the ground (region frame).
     """
 
     z_biased: np.ndarray
@@ -179,10 +182,29 @@ class Measurements:
     detected: np.ndarray
     bias_true: np.ndarray
     survey_en_m: np.ndarray
+    false_z: np.ndarray
+    false_valid: np.ndarray
+    false_en_m: np.ndarray
 
     @property
     def n_runs(self) -> int:
         return self.z_biased.shape[1]
+
+    def dwell_reports(self, k: int, biased: bool = True):
+        """The reports of dwell k as a tracker sees them, with the truth kept apart.
+
+        Returns z (R, T + F, 3) [range_m, azimuth_rad, range_rate_mps], valid (R, T + F) bool
+        (a report exists) and label (R, T + F) int: the target it came from, -1 for a false
+        report (for scoring only: an association must not read it). Target reports come
+        first, then false ones; a report's position in the list says nothing else.
+        """
+        zt = (self.z_biased if biased else self.z_unbiased)[k]
+        R, T = zt.shape[:2]
+        F = self.false_z.shape[2]
+        z = np.concatenate([zt, self.false_z[k]], axis=1)
+        valid = np.concatenate([self.detected[k], self.false_valid[k]], axis=1)
+        label = np.concatenate([np.broadcast_to(np.arange(T), (R, T)), np.full((R, F), -1)], axis=1)
+        return z, valid, np.where(valid, label, -1)
 
 
 def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurements:
@@ -210,6 +232,44 @@ def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurem
     los /= np.linalg.norm(los, axis=-1, keepdims=True)
     radial = np.abs(np.einsum("kti,kti->kt", los, world.truth_vel_ecef))
     visible = world.is_static[None, :] | (radial > scn.detection.mdv_mps)
-    detected = visible[:, None, :] & (rng.random((K, runs, T)) < scn.detection.probability)
+    pd = np.where(world.is_static, scn.detection.static_probability, scn.detection.probability)
+    detected = visible[:, None, :] & (rng.random((K, runs, T)) < pd)
     survey = world.truth_en_m[0][None] + rng.standard_normal((runs, T, 2)) * scn.fiducials.survey_sigma_m
-    return Measurements(z_b, z_0, detected, b_all, survey)
+    # drawn last, and only with clutter, so that a clean scenario's draws stay as they were
+    fz, fvalid, fen = false_alarms(world, scn, runs, rng)
+    return Measurements(z_b, z_0, detected, b_all, survey, fz, fvalid, fen)
+
+
+FALSE_ALARM_MAX_RANGE_RATE_MPS = 30.0
+"""False reports' range-rates are uniform over MDV < |range-rate| < this (a clutter residue
+that passed the MDV notch)."""
+
+
+def false_alarms(world: World, scn, runs: int, rng: np.random.Generator):
+    """False reports: a Poisson number per dwell and run (mean density x the terrain square's
+    area), placed uniformly over that square on the terrain, measured in range and azimuth
+    from the dwell's sensor with the measurement noise, and given a range-rate uniform in
+    MDV < |range-rate| < FALSE_ALARM_MAX_RANGE_RATE_MPS with a random sign.
+
+    Returns false_z (K, R, F, 3), false_valid (K, R, F), false_en_m (K, R, F, 2).
+    """
+    K = world.dwell_t_s.size
+    density = scn.detection.false_alarm_density_per_km2
+    if density <= 0:
+        return np.zeros((K, runs, 0, 3)), np.zeros((K, runs, 0), bool), np.zeros((K, runs, 0, 2))
+    side_m = scn.terrain.extent_m
+    counts = rng.poisson(density * (side_m / 1000.0) ** 2, size=(K, runs))
+    F = int(counts.max(initial=0))
+    valid = np.arange(F)[None, None, :] < counts[..., None]
+    en = rng.uniform(-side_m / 2, side_m / 2, size=(K, runs, F, 2)) * 0.999  # inside the grid
+    X, _ = world.frame.ground(en)
+    Xs = world.sensor_ecef[:, None, None]
+    Rs = world.sensor_R_enu_ecef[:, None, None]
+    z = measure(X, np.zeros_like(X), Xs, Rs, np.zeros_like(Xs), np.zeros((1, 1, 1, N_BIAS)))
+    sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad])
+    z[..., :2] += rng.standard_normal((K, runs, F, 2)) * sig
+    z[..., 1] = wrap_angle(z[..., 1])
+    lo = scn.detection.mdv_mps
+    speed = rng.uniform(lo, max(FALSE_ALARM_MAX_RANGE_RATE_MPS, lo), size=(K, runs, F))
+    z[..., 2] = np.where(rng.random((K, runs, F)) < 0.5, -speed, speed)
+    return np.where(valid[..., None], z, np.nan), valid, np.where(valid[..., None], en, np.nan)

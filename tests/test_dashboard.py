@@ -295,3 +295,20 @@ def test_trails_follow_the_playback_time(dash):
     assert np.min(np.linalg.norm(dash._last_trail_points[:, :2] * 1000.0 - drawn, axis=1)) < 1e-6  # m, same numbers
     dash.trail.value = "last 200 s"
     dash.time_slider.value = dash.time_slider.max
+
+
+def test_clutter_scenario_from_the_dropdown(dash):
+    """Switching files: the sliders show the file's detection values, and the map's false
+    reports layer holds the dwell's false reports of run 0."""
+    dash.scenario_dropdown.value = "paper_eds1_clutter.toml"
+    res = settle(dash)
+    assert res.scenario.info.name == "paper_eds1_clutter"
+    assert dash.sliders["detection.probability"].value == 0.9
+    assert dash.sliders["detection.false_alarm_density_per_km2"].value == 0.01
+    dash.time_slider.value = 800.0
+    k = dash.frame_index
+    assert dash.view.false_valid[k].sum() == res.meas.false_valid[k, 0].sum()
+    dash.scenario_dropdown.value = "paper_eds1.toml"
+    res = settle(dash)
+    assert res.meas.false_valid.sum() == 0
+    dash.time_slider.value = dash.time_slider.max

@@ -207,7 +207,8 @@ def test_every_field_has_metadata_and_unit_in_its_name(cls: type) -> None:
                 assert f.name.endswith(_SI_SUFFIX[spec.si_unit]), f.name
                 assert spec.key.endswith(_FILE_SUFFIX[spec.unit]), spec.key
             else:
-                assert spec.key in ("probability",) or spec.key.endswith("_prob"), spec.key
+                # dimensionless: a probability, or a density with its unit in the key
+                assert spec.key.endswith(("probability", "_prob", "_per_km2")), spec.key
             assert spec.lo is not None and spec.hi is not None, f.name  # every float bounded
 
 

@@ -278,7 +278,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         b_use = np.where(est_lane[:, None, None], xb_s, 0.0)  # (L, R, 5)
 
         # -- time update and bias-aware measurement prediction of every track (paper Fig. 3)
-        b_m = np.broadcast_to(b_use[:, :, None, :], (L, R, Tm, N_BIAS)).reshape(Nm, N_BIAS).copy()
+        b_m = np.repeat(b_use.reshape(L * R, N_BIAS), Tm, axis=0)  # (Nm, 5): every mover track's lane and run
         t_k = time.perf_counter()
         kernels.road_predict(xr_f, Pr_f, mu_f, Pi, dt, q, road_f, tab, table.offset, table.count, table.length_m,
                              table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas,
@@ -303,7 +303,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
         if association == "oracle":
             # associate_oracle with report j of target j: track j takes report j when detected
-            has = np.broadcast_to(meas.detected[k], (L, R, T))
+            has = meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays below
             z_trk = z_rep
         else:
             lg = lane_group
@@ -389,11 +389,12 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
         out_valid[k] = valid
         out_mu[k][:, :, mi] = mu[:, :Rc, :, 1]
         out_b[k] = xb
-        out_bs[k] = np.sqrt(np.diagonal(Pb, axis1=-2, axis2=-1))
+        out_bs[k] = np.diagonal(Pb, axis1=-2, axis2=-1)  # variances; square-rooted after the loop
         out_bP[k] = Pb[:, :Rc]
         if progress is not None and (k % 25 == 24 or k == K - 1):
             progress(k + 1, K)
 
+    np.sqrt(out_bs, out=out_bs)
     return EstimationResult(
         modes=modes, track_en=out_en, track_ven=out_ven, track_P_en=out_Pen, track_valid=out_valid,
         manoeuvre_prob=out_mu, bias_est=out_b, bias_sigma=out_bs, bias_P=out_bP,

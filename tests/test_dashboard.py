@@ -312,3 +312,31 @@ def test_clutter_scenario_from_the_dropdown(dash):
     res = settle(dash)
     assert res.meas.false_valid.sum() == 0
     dash.time_slider.value = dash.time_slider.max
+
+
+def _variant_toml(edit) -> bytes:
+    from core.scenario import parse_scenario, scenario_to_dict
+
+    d = scenario_to_dict(api.load_scenario(api.DEFAULT_SCENARIO))
+    edit(d)
+    return api.scenario_to_toml(parse_scenario(d, "variant")).encode()
+
+
+@pytest.mark.parametrize("edit", [
+    lambda d: (d.__setitem__("static_movers", []), d["fiducials"].__setitem__("static_movers_used", 0)),
+    lambda d: d.__setitem__("targets", []),
+    lambda d: d.__setitem__("sensors", d["sensors"][:1]),
+], ids=["no static movers", "no movers", "one sensor"])
+def test_unusual_uploads_are_drawn_without_error(dash, edit):
+    """The same unusual scenarios the engine tests run: the dashboard computes, fills its
+    panels and draws a frame at mid-run without an error."""
+    assert dash.load_uploaded("variant.toml", _variant_toml(edit))
+    res = settle(dash)
+    assert dash.last_error is None, dash.last_error
+    assert "Ready" in dash.status.content
+    dash.time_slider.value = 800.0
+    assert dash.last_error is None
+    assert res.reported_targets[1].replace("_", " ") in dash.table.content
+    dash.scenario_dropdown.value = "paper_eds1.toml"
+    settle(dash)
+    dash.time_slider.value = dash.time_slider.max

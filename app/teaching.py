@@ -257,7 +257,7 @@ def _section_dynamics(mode: str, sources: tuple[str, ...], v: Mapping[str, float
                "not: a slowly varying error is treated as if it were fresh at each revisit."
     else:
         here = "The bias EKF applies this step at each dwell of the sensor: x̂<sub>b</sub> ← " \
-               "F x̂<sub>b</sub>, P<sub>b</sub> ← F P<sub>b</sub> F + Var w."
+               "F x̂<sub>b</sub>, P<sub>b</sub> ← F P<sub>b</sub> F<sup>T</sup> + Var w."
     return "".join([
         _h4(SECTION_TITLES[1]),
         _p("Each bias component b is a first-order Gauss-Markov process (paper Eq. 8-10), "

@@ -28,6 +28,7 @@ import io
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -118,10 +119,6 @@ class View:
     times_s: np.ndarray
     track_en_m: np.ndarray
     track_valid: np.ndarray
-    track_cov_m2: np.ndarray
-    footprint_cov_m2: np.ndarray
-    offsets_true_m: np.ndarray
-    offsets_est_m: np.ndarray
     sensor_pos_m: np.ndarray
     sensor_in_turn: np.ndarray
     truth_en_m: np.ndarray
@@ -130,6 +127,33 @@ class View:
     geometry: object
     computed_s: float
     recomputed: tuple = field(default=())
+
+    # the map's arrays, computed when the map first needs them (after the plots are sent)
+    @cached_property
+    def track_cov_m2(self) -> np.ndarray:
+        return self.results.track_covariances(0)
+
+    @cached_property
+    def footprint_mode(self) -> str:
+        names = self.results.mode_names
+        return self.request.focus if self.request.focus in names else names[0]
+
+    @cached_property
+    def footprint_cov_m2(self) -> np.ndarray:
+        """(K, 1, S, T + 1, 2, 2) for footprint_mode."""
+        return self.results.bias_footprint_cov(0, [self.footprint_mode])
+
+    @cached_property
+    def _offsets(self):
+        return self.results.bias_ground_offsets(0)
+
+    @property
+    def offsets_true_m(self) -> np.ndarray:
+        return self._offsets[0]
+
+    @property
+    def offsets_est_m(self) -> np.ndarray:
+        return self._offsets[1]
 
 
 def row_quantile(a: np.ndarray, q: float) -> np.ndarray:
@@ -377,12 +401,9 @@ class Dashboard:
         check(0, 0)
         track_en, valid = res.track_positions(0)
         pos, turn = api.sensor_positions(res.world)
-        true_off, est_off = res.bias_ground_offsets(0)
         return View(
             request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,
-            track_cov_m2=res.track_covariances(0),
-            footprint_cov_m2=res.bias_footprint_cov(0, [req.focus if req.focus in res.mode_names else res.mode_names[0]]),
-            offsets_true_m=true_off, offsets_est_m=est_off, sensor_pos_m=pos, sensor_in_turn=turn,
+            sensor_pos_m=pos, sensor_in_turn=turn,
             truth_en_m=res.world.truth_en_m, false_en_m=res.meas.false_en_m[:, 0],
             false_valid=res.meas.false_valid[:, 0], geometry=api.scene_geometry(scn),
             computed_s=time.perf_counter() - t0, recomputed=res.recomputed,

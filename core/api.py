@@ -20,7 +20,7 @@ from .bias_dynamics import BIAS_COMPONENTS
 from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
 from .geodesy import lla2ecef
 from .measurement import bias_ground_jacobian
-from .metrics import htle_m, nees_band, rms, time_average, window_mask
+from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nees_band, rms, time_average, window_mask
 from .platforms import platform_ecef, sample_platform
 from .scenario import (Scenario, ScenarioError, key_spec, load_scenario, parse_scenario, scenario_to_dict,
                        scenario_to_toml, with_overrides)
@@ -165,15 +165,38 @@ class Results:
             curve = self.htle_rms[:, li, self.world.target_names.index(target)]
         return float(time_average(curve, self.times_s, *self.window()))
 
+    @cached_property
+    def gospa(self) -> dict:
+        """GOSPA (c = metrics.GOSPA_CUTOFF_M, p = 2) of every mode's tracks of the reported
+        targets (the movers, as the all_movers figures; see ``reported_targets``) against
+        their truth at every dwell: dict of (K, L, R) arrays gospa_m, localisation_m, missed,
+        false (metrics.gospa_batch)."""
+        idx = self.reported_targets[0]
+        K, L, R, _ = self.est.track_valid.shape
+        T = idx.size
+        est = self.est.track_en[:, :, :, idx].reshape(K * L * R, T, 2)
+        ok = self.est.track_valid[:, :, :, idx].reshape(K * L * R, T)
+        truth = np.repeat(self.world.truth_en_m[:, idx], L * R, axis=0)
+        g = gospa_batch(est, ok, truth, np.ones((K * L * R, T), bool), GOSPA_CUTOFF_M)
+        return {k: v.reshape(K, L, R) for k, v in g.items()}
+
+    def mean_gospa(self, mode: str) -> float:
+        """Time-averaged (start_s..end_s) GOSPA of a mode, mean over the runs (m)."""
+        li = self.mode_names.index(mode)
+        return float(time_average(self.gospa["gospa_m"][:, li].mean(axis=1), self.times_s, *self.window()))
+
     def summary(self) -> pd.DataFrame:
-        """mode, target, rms_htle_m, runs: one row per mode and moving target, plus all_movers."""
+        """mode, target, rms_htle_m, runs, association, gospa_m: one row per mode and moving target,
+        plus all_movers; gospa_m (time-averaged, mean over runs) on the aggregate rows only."""
         rows = []
         idx, agg = self.reported_targets
         names = [self.world.target_names[j] for j in idx] + [agg]
         for mode in self.mode_names:
+            g = self.mean_gospa(mode)
             for tgt in names:
                 rows.append({"mode": mode, "target": tgt, "rms_htle_m": self.mean_rms_htle(mode, tgt),
-                             "runs": self.runs})
+                             "runs": self.runs, "association": self.scenario.tracker.association,
+                             "gospa_m": g if tgt == agg else np.nan})
         return pd.DataFrame(rows)
 
     def htle_frame(self) -> pd.DataFrame:

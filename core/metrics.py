@@ -108,3 +108,36 @@ def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
         return float(c_m)
     _, cost, rows, cols = _cutoff_assignment(est_en, truth_en, c_m, p)
     return float(((cost[rows, cols].sum() + c_m**p * (n - m)) / n) ** (1.0 / p))
+
+
+GOSPA_CUTOFF_M = 50.0
+"""GOSPA cut-off c used in the results tables (m): ten times the RMS error of a good track
+here, small against the targets' separation."""
+
+
+def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0) -> dict:
+    """:func:`gospa` for a batch of time steps / runs at once (compiled assignment).
+
+    est_en : (B, N, 2), est_ok : (B, N) bool; truth_en : (B, M, 2), truth_ok : (B, M) bool.
+    Returns a dict of (B,) arrays: gospa_m, localisation_m, missed, false.
+    """
+    from .assignment import assign_batch
+
+    if not c_m > 0 or not p >= 1:
+        raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
+    est_en = np.asarray(est_en, float)
+    truth_en = np.asarray(truth_en, float)
+    d = np.linalg.norm(est_en[:, :, None, :2] - truth_en[:, None, :, :2], axis=-1)  # (B, N, M)
+    d = np.where(est_ok[:, :, None] & truth_ok[:, None, :], d, c_m)  # masked pairs are never used
+    cost = np.minimum(d, c_m) ** p
+    col = assign_batch(cost, est_ok, truth_ok)
+    b, i = np.nonzero(col >= 0)
+    dp = d[b, i, col[b, i]]
+    close = dp < c_m
+    loc = np.zeros(est_en.shape[0])
+    np.add.at(loc, b[close], dp[close] ** p)
+    n_close = np.bincount(b[close], minlength=est_en.shape[0])
+    missed = truth_ok.sum(axis=1) - n_close
+    false = est_ok.sum(axis=1) - n_close
+    total = loc + c_m**p / 2.0 * (missed + false)
+    return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false}

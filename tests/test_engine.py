@@ -75,7 +75,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
                                        "biases.csv", "bias_nees.csv", "htle.png"]
     cols = {
-        "summary.csv": ["mode", "target", "rms_htle_m", "runs"],
+        "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "gospa_m"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
@@ -92,7 +92,25 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     s = pd.read_csv(tmp_path / "summary.csv")
     assert set(s["target"]) == {"target-1", "target-2", "target-3", "all_movers"}
     assert np.isfinite(s["rms_htle_m"]).all()
+    assert (s["association"] == "oracle").all()
+    agg = s["target"] == "all_movers"
+    assert np.isfinite(s["gospa_m"][agg]).all() and s["gospa_m"][~agg].isna().all()
     assert (tmp_path / "htle.png").stat().st_size > 10_000
+
+
+def test_gospa_of_oracle_tracks(small):
+    """Once every mover has a track, an oracle track set misses nothing and has no false
+    track, so GOSPA is its localisation error, below the cut-off; with every track far closer
+    to its own target than to any other, the optimal pairs are the labels' and
+    localisation^2 = the sum of the movers' squared HTLE (p = 2)."""
+    from core.metrics import GOSPA_CUTOFF_M
+
+    g = small.gospa
+    late = small.times_s > 400
+    assert (g["missed"][late] == 0).all() and (g["false"][late] == 0).all()
+    assert (g["gospa_m"][late] < GOSPA_CUTOFF_M).all()
+    h2 = np.nansum(small.htle[late][..., small.world.mover_index] ** 2, axis=-1)  # (K, L, R) over the movers
+    np.testing.assert_allclose(g["localisation_m"][late] ** 2, h2, rtol=1e-9)
 
 
 def test_measurements_match_the_model(small):

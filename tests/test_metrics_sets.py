@@ -54,3 +54,19 @@ def test_bad_parameters_are_named():
         gospa([[0, 0]], [[0, 0]], c_m=0.0)
     with pytest.raises(ValueError, match="p = 0.5"):
         ospa([[0, 0]], [[0, 0]], c_m=1.0, p=0.5)
+
+
+def test_gospa_batch_equals_the_one_step_function():
+    from core.metrics import gospa_batch
+
+    rng = np.random.default_rng(5)
+    B, N, M = 300, 6, 5
+    est = rng.uniform(0, 100, size=(B, N, 2))
+    tru = rng.uniform(0, 100, size=(B, M, 2))
+    est_ok = rng.random((B, N)) < 0.7
+    tru_ok = rng.random((B, M)) < 0.8
+    got = gospa_batch(est, est_ok, tru, tru_ok, c_m=30.0)
+    for b in range(B):
+        ref = gospa(est[b][est_ok[b]], tru[b][tru_ok[b]], c_m=30.0)
+        assert got["gospa_m"][b] == pytest.approx(ref["gospa_m"], rel=1e-12)
+        assert got["missed"][b] == ref["missed"] and got["false"][b] == ref["false"]

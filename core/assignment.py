@@ -1,0 +1,152 @@
+"""Linear assignment for many small problems at once (compiled).
+
+One dwell of a tracker, or one time step of a set metric, poses an assignment problem per
+(mode, run); there are thousands per dwell and each is small. ``assign_batch`` solves them
+all in one compiled loop with the shortest-augmenting-path Hungarian method (Kuhn-Munkres
+with potentials, O(n^2 m) for n <= m), so no Python loop runs over modes or runs. scipy's
+``linear_sum_assignment`` solves the same problem one at a time; the tests check that the
+two agree on the total cost.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _hungarian(a, n, m, row_to_col):  # pragma: no cover - compiled
+    """Minimum-cost assignment of the n rows of a (n <= m) to distinct columns; fills row_to_col."""
+    INF = np.inf
+    u = np.zeros(n + 1)
+    v = np.zeros(m + 1)
+    p = np.zeros(m + 1, np.int64)  # p[j]: row (1-based) assigned to column j; 0 = none
+    way = np.zeros(m + 1, np.int64)
+    minv = np.empty(m + 1)
+    used = np.empty(m + 1, np.bool_)
+    for i in range(1, n + 1):
+        p[0] = i
+        j0 = 0
+        minv[:] = INF
+        used[:] = False
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            delta = INF
+            j1 = 0
+            for j in range(1, m + 1):
+                if not used[j]:
+                    cur = a[i0 - 1, j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j] = cur
+                        way[j] = j0
+                    if minv[j] < delta:
+                        delta = minv[j]
+                        j1 = j
+            for j in range(m + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    for j in range(1, m + 1):
+        if p[j] != 0:
+            row_to_col[p[j] - 1] = j - 1
+
+
+@njit(cache=True, error_model="numpy")
+def _assign_batch(cost, row_ok, col_ok, unassigned_cost, out):  # pragma: no cover - compiled
+    B, N, M = cost.shape
+    rows = np.empty(N, np.int64)
+    cols = np.empty(M, np.int64)
+    for b in range(B):
+        out[b, :] = -1
+        nr = 0
+        for i in range(N):
+            if row_ok[b, i]:
+                rows[nr] = i
+                nr += 1
+        nc = 0
+        for j in range(M):
+            if col_ok[b, j]:
+                cols[nc] = j
+                nc += 1
+        if nr == 0 or nc == 0:
+            continue
+        dummy = unassigned_cost[b] < np.inf
+        # with an unassigned cost every row may also take a private dummy column at that cost
+        mc = nc + (nr if dummy else 0)
+        transpose = nr > mc
+        n, m = (mc, nr) if transpose else (nr, mc)
+        a = np.empty((n, m))
+        for r in range(nr):
+            for c in range(mc):
+                if c < nc:
+                    x = cost[b, rows[r], cols[c]]
+                else:
+                    x = unassigned_cost[b] if c - nc == r else np.inf
+                if transpose:
+                    a[c, r] = x
+                else:
+                    a[r, c] = x
+        # forbidden pairs (inf) cost more than any feasible set of pairs
+        big = 1.0
+        for r in range(n):
+            for c in range(m):
+                if a[r, c] < np.inf:
+                    big += abs(a[r, c])
+        for r in range(n):
+            for c in range(m):
+                if not a[r, c] < np.inf:
+                    a[r, c] = big * (n + 1)
+        r2c = np.full(n, -1, np.int64)
+        _hungarian(a, n, m, r2c)
+        for r in range(n):
+            c = r2c[r]
+            if c < 0 or a[r, c] >= big * (n + 1):
+                continue
+            ri, ci = (c, r) if transpose else (r, c)
+            if ci < nc:
+                out[b, rows[ri]] = cols[ci]
+
+
+def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.ndarray:
+    """Minimum-cost assignment of rows to columns for a batch of problems.
+
+    cost : (B, N, M) pair costs; +inf forbids a pair (outside a gate).
+    row_ok, col_ok : (B, N), (B, M) bool, which rows / columns take part (default all).
+    unassigned_cost : None, or (B,) / scalar: the cost of leaving a row unassigned; a pair is
+        then taken only where it is cheaper than leaving its row out (the usual GNN rule:
+        the gate's cost of a missed track). Without it, as many pairs as possible are made.
+    Returns (B, N) int: the column of each row, -1 where none.
+    """
+    cost = np.ascontiguousarray(cost, dtype=float)
+    if cost.ndim != 3:
+        raise ValueError(f"cost: shape {cost.shape}; must be (B, N, M)")
+    B, N, M = cost.shape
+    if np.isnan(cost).any():
+        raise ValueError("cost: contains NaN; use +inf for forbidden pairs")
+    row_ok = np.ones((B, N), bool) if row_ok is None else np.ascontiguousarray(np.broadcast_to(row_ok, (B, N)))
+    col_ok = np.ones((B, M), bool) if col_ok is None else np.ascontiguousarray(np.broadcast_to(col_ok, (B, M)))
+    u = np.full(B, np.inf) if unassigned_cost is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(unassigned_cost, float), (B,)))
+    out = np.empty((B, N), np.int64)
+    _assign_batch(cost, row_ok, col_ok, u, out)
+    return out
+
+
+def assignment_cost(cost, assign) -> np.ndarray:
+    """(B,) total cost of the pairs of an assignment from assign_batch."""
+    B, N, _ = cost.shape
+    b, i = np.nonzero(assign >= 0)
+    total = np.zeros(B)
+    np.add.at(total, b, cost[b, i, assign[b, i]])
+    return total

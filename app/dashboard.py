@@ -660,18 +660,19 @@ class Dashboard:
         res = self.view.results
         paper = Path(str(res.scenario.source_path)).name == api.DEFAULT_SCENARIO.name
         agg = res.reported_targets[1]
-        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + (" | paper Fig. 4 (m) |" if paper else " |"),
-                "|---|---|" + ("---|" if paper else "")]
+        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + " | GOSPA (m)"
+                + (" | paper Fig. 4 (m) |" if paper else " |"),
+                "|---|---|---|" + ("---|" if paper else "")]
         for mode in res.mode_names:
-            v = res.mean_rms_htle(mode, agg)
-            cell = f"{v:.2f}"
+            cells = f"{res.mean_rms_htle(mode, agg):.2f} | {res.mean_gospa(mode):.2f}"
             if paper:
                 p = api.PAPER_FIGURE4_M.get(mode)
-                rows.append(f"| {mode} | {cell} | {'≈ %g' % p if p else '–'} |")
+                rows.append(f"| {mode} | {cells} | {'≈ %g' % p if p else '–'} |")
             else:
-                rows.append(f"| {mode} | {cell} |")
+                rows.append(f"| {mode} | {cells} |")
         lo, hi = res.window()
-        note = f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed})."
+        note = (f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed}); GOSPA of the mover "
+                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {res.scenario.tracker.association}.")
         if paper:
             note += " Paper: its target 3, read off Fig. 4."
         self.table.content = "\n".join(rows) + note

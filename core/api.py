@@ -30,7 +30,7 @@ __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
-    "BIAS_COMPONENTS", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
+    "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"

@@ -58,7 +58,8 @@ def test_first_result_is_the_default_scenario(dash):
     assert "Ready" in dash.status.content
     # the table holds the same figures the facade gives
     for mode in res.mode_names:
-        assert f"| {mode} | {res.mean_rms_htle(mode, 'all_movers'):.2f} |" in dash.table.content
+        assert (f"| {mode} | {res.mean_rms_htle(mode, 'all_movers'):.2f} | {res.mean_gospa(mode):.2f} |"
+                in dash.table.content)
 
 
 def test_more_survey_error_raises_the_surveyed_htle(dash):

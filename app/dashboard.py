@@ -245,6 +245,7 @@ class Dashboard:
             self.table = gui.add_markdown("")
             gui.add_button("Download results (CSV)").on_click(self._download_csv)
             gui.add_button("Download HTLE plot (PNG)").on_click(self._download_png)
+            gui.add_button("Download all result files (zip)").on_click(self._download_zip)
 
         with gui.add_folder("Scenario", expand_by_default=False):
             self.scenario_dropdown = gui.add_dropdown("scenario", tuple(self._scenarios), initial_value=self._scenario_name)
@@ -525,6 +526,25 @@ class Dashboard:
             target = self._htle_target_name()
             view.results.plot_htle(p, "all_movers" if target is None else target)
             event.client.send_file_download("htle.png", p.read_bytes())
+
+    def _download_zip(self, event):
+        """The files `gmti-bias run` writes (summary, htle, measurements, tracks, biases, NEES,
+        htle.png) and the settings as TOML, in one zip."""
+        view = self.view
+        if view is None:
+            return
+        import tempfile
+        import zipfile
+
+        res = view.results
+        buf = io.BytesIO()
+        with tempfile.TemporaryDirectory() as d:
+            paths = res.write(d)
+            with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+                for p in paths:
+                    zf.write(p, arcname=p.name)
+                zf.writestr("settings.toml", api.scenario_to_toml(res.scenario))
+        event.client.send_file_download("gmti_bias_results.zip", buf.getvalue())
 
     def apply_preset(self, curves, sources):
         """Paper Fig. 4 case: the scenario's own bias and noise values, these curves and fiducials."""

@@ -309,8 +309,13 @@ class Results:
         return np.nanmean(n, axis=1), np.array(nees_band(5, self.runs))
 
     def nees_frame(self) -> pd.DataFrame:
-        """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs: the bias filter's NEES of the
-        dwell sensor's posterior, averaged over the runs, with its two-sided 95% chi-square band."""
+        """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs, nis_mean, nis_dof, nis_band_lo,
+        nis_band_hi: the bias filter's NEES of the dwell sensor's posterior, averaged over the
+        runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
+        averaged over the runs that had fiducials, its mean degrees of freedom (2 per fiducial)
+        and its 95% band (the sum over those runs is chi-square with the summed dof)."""
+        from scipy.stats import chi2
+
         lo, hi = nees_band(5, self.runs)
         frames = []
         for li, mode in enumerate(self.est.modes):
@@ -319,10 +324,21 @@ class Results:
             with warnings.catch_warnings():  # dwells with no fiducial are all-NaN: NaN mean
                 warnings.simplefilter("ignore", RuntimeWarning)
                 n = np.nanmean(self.est.bias_nees[:, li], axis=1)
+                nis = self.est.bias_nis[:, li]
+                has = np.isfinite(nis)
+                runs_with = has.sum(axis=1)
+                dof = np.where(has, 2 * self.est.n_fiducials[:, li], 0).sum(axis=1)
+                nis_mean = np.nanmean(nis, axis=1)
+                n_lo = np.where(runs_with > 0, chi2.ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+                n_hi = np.where(runs_with > 0, chi2.ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+                dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
             frames.append(pd.DataFrame({"time_s": self.times_s, "mode": mode.name,
                                         "sensor": np.array(self.world.sensor_names)[self.world.dwell_sensor],
-                                        "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": self.runs}))
-        cols = ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs"]
+                                        "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": self.runs,
+                                        "nis_mean": nis_mean, "nis_dof": dof_mean, "nis_band_lo": n_lo,
+                                        "nis_band_hi": n_hi}))
+        cols = ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean", "nis_dof",
+                "nis_band_lo", "nis_band_hi"]
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)
 
     # -- for the dashboard: positions, covariances and footprints of one run, at every dwell
@@ -526,7 +542,7 @@ def _mode_input_key(scn: Scenario, mode: Mode) -> str:
 
 
 _LANE_FIELDS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est",
-                "bias_sigma", "bias_P", "bias_nees", "n_fiducials")
+                "bias_sigma", "bias_P", "bias_nees", "bias_nis", "n_fiducials")
 
 
 def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationResult:

@@ -95,6 +95,8 @@ class EstimationResult:
     bias_sigma : (K, L, R, S, 5) its standard deviations
     bias_P : (K, L, Rc, S, 5, 5) full covariance for the first Rc runs
     bias_nees : (K, L, R) NEES of the dwell sensor's posterior (NaN: no estimation / no fiducial)
+    bias_nis : (K, L, R) NIS of the dwell's compound bias update, 2 n_fiducials degrees of
+        freedom (NaN: no estimation / no fiducial)
     n_fiducials : (K, L, R) fiducials used in the dwell's bias update
     seconds : dict of timings
     """
@@ -109,6 +111,7 @@ class EstimationResult:
     bias_sigma: np.ndarray
     bias_P: np.ndarray
     bias_nees: np.ndarray
+    bias_nis: np.ndarray
     n_fiducials: np.ndarray
     seconds: dict
 
@@ -236,6 +239,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     out_b = np.empty((K, L, R, S, N_BIAS)); out_bs = np.empty((K, L, R, S, N_BIAS))
     out_bP = np.empty((K, L, Rc, S, N_BIAS, N_BIAS))
     out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int)
+    out_nis = np.full((K, L, R), np.nan)
 
     # flat, contiguous views for the compiled per-dwell steps (they update in place)
     Nm, Ns, Ne = L * R * Tm, G * R * Ts, Le * R
@@ -377,6 +381,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
             xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)
             Pb_s[est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)
             out_nees[k, est_idx] = nees_e.reshape(Le, R)
+            out_nis[k, est_idx] = nis_e.reshape(Le, R)
             out_nf[k, est_idx] = nused_e.reshape(Le, R)
         xb[:, :, s], Pb[:, :, s] = xb_s, Pb_s
 
@@ -398,6 +403,6 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     return EstimationResult(
         modes=modes, track_en=out_en, track_ven=out_ven, track_P_en=out_Pen, track_valid=out_valid,
         manoeuvre_prob=out_mu, bias_est=out_b, bias_sigma=out_bs, bias_P=out_bP,
-        bias_nees=out_nees, n_fiducials=out_nf,
+        bias_nees=out_nees, bias_nis=out_nis, n_fiducials=out_nf,
         seconds={"engine": time.perf_counter() - t_start, "target_steps": t_target},
     )

@@ -1,4 +1,6 @@
 """Engine behaviour on the paper scenario with a few runs: modes, reproducibility, outputs."""
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -83,7 +85,8 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
         "tracks.csv": ["run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg", "true_lat_deg",
                        "true_lon_deg", "htle_m"],
         "biases.csv": ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"],
-        "bias_nees.csv": ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs"],
+        "bias_nees.csv": ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean",
+                          "nis_dof", "nis_band_lo", "nis_band_hi"],
     }
     for name, c in cols.items():
         df = pd.read_csv(tmp_path / name)
@@ -232,3 +235,19 @@ def test_unusual_scenarios_run_to_finite_figures(scn, edit, aggregate):
     summ = res.summary()
     assert aggregate in set(summ["target"])
     assert np.isfinite(summ["rms_htle_m"]).all()
+
+
+def test_bias_nis_averages_to_its_degrees_of_freedom(small):
+    """A consistent filter's NIS has mean equal to its degrees of freedom (2 per fiducial:
+    range and azimuth); in the surveyed mode, over the window and the runs, within 10 %."""
+    f = small.nees_frame()
+    g = f[(f["mode"] == "surveyed") & (f["time_s"] >= 400) & f["nis_mean"].notna()]
+    assert len(g) > 300
+    assert abs(g["nis_mean"].mean() / g["nis_dof"].mean() - 1) < 0.1
+    assert (g["nis_band_lo"] < g["nis_dof"]).all() and (g["nis_dof"] < g["nis_band_hi"]).all()
+    ref = f[f["mode"] == "surveyed"]
+    li = small.mode_names.index("surveyed")
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # dwells without a fiducial: all NaN
+        expected = np.nanmean(small.est.bias_nis[:, li], axis=1)
+    np.testing.assert_allclose(ref["nis_mean"].to_numpy(), expected, equal_nan=True)

@@ -1,0 +1,104 @@
+"""Track management for a measurement-driven tracker: confirmation, deletion, ambiguity,
+static-mover recognition. Arrays over any leading axes (mode, run, track slot); no loops.
+
+These are the rules the tracker of issue 4 applies after each dwell's association:
+
+* **M-of-N confirmation.** A tentative track is confirmed once at least ``m`` of its last ``n``
+  dwells of the sensors that could see it had a report assigned (a hit). It is dropped once it
+  can no longer reach ``m`` hits within its first ``n`` chances.
+* **Deletion.** A confirmed track is deleted after ``max_misses`` consecutive misses.
+* **Ambiguity.** A track's report is ambiguous when the report also lies in another track's
+  gate, or the track's gate holds more than one report: such a track is not a fiducial for
+  that dwell (paper Sec. 4: only high-confidence tracks feed the bias filter).
+* **Static-mover recognition.** A confirmed track is a static mover when its speed estimate
+  is consistent with zero (within ``k_sigma`` of its standard deviation, and under
+  ``max_speed_mps``) at every one of its last ``window`` updates.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+FREE, TENTATIVE, CONFIRMED = 0, 1, 2
+"""Track slot states."""
+
+
+def _popcount(x: np.ndarray) -> np.ndarray:
+    x = x.astype(np.uint64)
+    count = np.zeros(x.shape, np.int64)
+    while np.any(x):
+        count += (x & np.uint64(1)).astype(np.int64)
+        x = x >> np.uint64(1)
+    return count
+
+
+def update_status(status, history, chances, misses, hit, observable, m: int = 3, n: int = 4,
+                  max_misses: int = 3):
+    """One dwell of M-of-N confirmation and deletion for every track slot.
+
+    status : (...) int, FREE / TENTATIVE / CONFIRMED; history : (...) uint64, bit i set when the
+    track had a hit i chances ago; chances : (...) int, chances since the track started;
+    misses : (...) int, consecutive misses; hit : (...) bool, a report was assigned this dwell;
+    observable : (...) bool, this dwell was a chance for the track (its sensor looked at it).
+    Returns new (status, history, chances, misses). Slots that are FREE stay FREE (a new track
+    is started by the caller with status TENTATIVE, history 1, chances 1, misses 0).
+    """
+    if not 1 <= m <= n <= 63:
+        raise ValueError(f"M-of-N: m = {m}, n = {n}: need 1 <= m <= n <= 63")
+    if max_misses < 1:
+        raise ValueError(f"max_misses = {max_misses}: must be >= 1")
+    status = np.asarray(status).copy()
+    hit = np.asarray(hit, bool) & observable
+    active = (status != FREE) & observable
+    mask = np.uint64((1 << n) - 1)
+    history = np.where(active, ((history.astype(np.uint64) << np.uint64(1)) | hit.astype(np.uint64)) & mask,
+                       history.astype(np.uint64))
+    chances = np.where(active, chances + 1, chances)
+    misses = np.where(active, np.where(hit, 0, misses + 1), misses)
+    hits = _popcount(history)
+    tent = active & (status == TENTATIVE)
+    confirm = tent & (hits >= m)
+    # hits still possible within the first n chances: those already had plus those left
+    hopeless = tent & ~confirm & (hits + np.maximum(n - chances, 0) < m)
+    status[confirm] = CONFIRMED
+    status[hopeless] = FREE
+    status[active & (status == CONFIRMED) & (misses >= max_misses)] = FREE
+    return status, history, chances, misses
+
+
+def ambiguous_tracks(in_gate, assign) -> np.ndarray:
+    """Which tracks' assigned reports are ambiguous.
+
+    in_gate : (..., T, N) bool, report j lies in track i's gate; assign : (..., T) int, the
+    report assigned to each track (-1: none). A track with a report is ambiguous when that
+    report is in another track's gate or its own gate holds more than one report; a track
+    without a report is not ambiguous (it is simply not a fiducial this dwell).
+    Returns (..., T) bool.
+    """
+    in_gate = np.asarray(in_gate, bool)
+    assign = np.asarray(assign)
+    has = assign >= 0
+    j = np.maximum(assign, 0)
+    tracks_per_report = in_gate.sum(axis=-2)  # (..., N)
+    shared_report = np.take_along_axis(tracks_per_report, j, axis=-1) > 1
+    crowded_gate = in_gate.sum(axis=-1) > 1
+    return has & (shared_report | crowded_gate)
+
+
+def recognised_static(speed_mps, speed_sigma_mps, updated, window: int = 10, k_sigma: float = 3.0,
+                      max_speed_mps: float = 1.0) -> np.ndarray:
+    """Static-mover recognition from a track's recent speed estimates.
+
+    speed_mps, speed_sigma_mps : (W, ...) the track's speed estimate and its standard deviation
+    after each of its last W updates (newest last); updated : (W, ...) bool, which of those
+    entries are real updates. A track is recognised static when its last ``window`` updates
+    all exist and each has |speed| <= min(k_sigma * sigma, max_speed_mps).
+    Returns (...) bool.
+    """
+    speed = np.asarray(speed_mps, float)
+    sig = np.asarray(speed_sigma_mps, float)
+    upd = np.asarray(updated, bool)
+    if speed.shape[0] < window:
+        raise ValueError(f"window = {window}: needs at least that many entries, got {speed.shape[0]}")
+    s, g, u = speed[-window:], sig[-window:], upd[-window:]
+    still = np.abs(s) <= np.minimum(k_sigma * g, max_speed_mps)
+    return np.all(u & still, axis=0)

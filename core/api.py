@@ -199,6 +199,26 @@ class Results:
                              "gospa_m": g if tgt == agg else np.nan})
         return pd.DataFrame(rows)
 
+    def track_quality_frame(self, lost_m: float = 50.0) -> pd.DataFrame:
+        """mode, run, target, rms_htle_m, max_htle_m, lost: every reported track of every run over
+        the window (start_s..end_s); lost when its HTLE exceeds lost_m there at some dwell (a
+        track that left its target: with many movers, RMS figures over all tracks are ruled by
+        those, medians and the lost share are not)."""
+        m = window_mask(self.times_s, *self.window())
+        idx = self.reported_targets[0]
+        h = self.htle[m][..., idx]  # (K, L, R, T)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            rms_ = np.sqrt(np.nanmean(h**2, axis=0))  # (L, R, T)
+            mx = np.nanmax(h, axis=0)
+        L, R, T = rms_.shape
+        li, ri, ti = np.meshgrid(np.arange(L), np.arange(R), np.arange(T), indexing="ij")
+        return pd.DataFrame({
+            "mode": np.array(self.mode_names)[li.ravel()], "run": ri.ravel(),
+            "target": np.array(self.world.target_names)[idx][ti.ravel()],
+            "rms_htle_m": rms_.ravel(), "max_htle_m": mx.ravel(), "lost": (mx > lost_m).ravel(),
+        })
+
     def htle_frame(self) -> pd.DataFrame:
         """time_s, mode, target, htle_rms_m: RMS over runs at every dwell of the window
         (time.start_s .. time.end_s), per moving target and for all_movers."""
@@ -416,7 +436,8 @@ class Results:
         paths = []
         for name, df in (("summary.csv", self.summary()), ("htle.csv", self.htle_frame()),
                          ("measurements.csv", self.measurements_frame()), ("tracks.csv", self.tracks_frame()),
-                         ("biases.csv", self.biases_frame()), ("bias_nees.csv", self.nees_frame())):
+                         ("biases.csv", self.biases_frame()), ("bias_nees.csv", self.nees_frame()),
+                         ("track_quality.csv", self.track_quality_frame())):
             p = out / name
             df.to_csv(p, index=False)
             paths.append(p)

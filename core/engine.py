@@ -266,6 +266,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     nis_e, nused_e, nees_e = np.empty(Ne), np.empty(Ne, np.int64), np.empty(Ne)
 
     ou_cache: dict = {}  # OU transition per step length
+    p_gate = scn.tracker.fiducial_gate_probability
+    fiducial_gate = np.inf if p_gate >= 1.0 else float(-2.0 * np.log1p(-p_gate))  # chi-square, 2 dof
     b_s_zero = np.zeros((Ns, N_BIAS))  # static tracks predict without the bias (default)
     t_prev = world.dwell_t_s[0]
     t_target = 0.0  # time in the target-filter steps, for the benchmark
@@ -376,7 +378,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
                               Pc[est_idx][..., 0, 0].reshape(Ne, Tm), z_trk[est_idx].reshape(Ne, T, 3),
                               use, origin, R0, grid, heights, Xs, Rs, Vs, R2,
                               bias_true_e[k],
-                              nis_e, nused_e, nees_e)
+                              nis_e, nused_e, nees_e, fiducial_gate)
             xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
             xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)
             Pb_s[est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)

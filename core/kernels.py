@@ -587,7 +587,7 @@ def static_update(xs, Ps, zp, H, Rk, z, upd):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use, origin, R0, grid,
-              heights, X_s, R_s, V_s, R2, b_true, nis, nused, nees):  # pragma: no cover - compiled
+              heights, X_s, R_s, V_s, R2, b_true, nis, nused, nees, gate=np.inf):  # pragma: no cover - compiled
     """Compound bias update of one sensor for every estimating (mode, run), in place.
 
     xb (N, 5), Pb (N, 5, 5) predicted bias; static fiducials: xs (N, Ts, 2), Ps (N, Ts, 2, 2),
@@ -597,6 +597,8 @@ def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, u
     order; use (N, Ts + Tm) bool; R2 (2, 2) range/azimuth noise; b_true (N, 5) for the NEES.
     Outputs nis, nused, nees (N,) (NaN where no fiducial). Information form of
     bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
+    gate : a fiducial whose innovation has y' (B_f + Hb P Hb')^-1 y > gate is left out of the
+    update (inf: every fiducial is used; see ``tracker.fiducial_gate_prob``).
     """
     N, Ts = surveyed.shape
     Tm = row_m.shape[1]
@@ -613,7 +615,6 @@ def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, u
         for f in range(Ts + Tm):
             if not use[n, f]:
                 continue
-            cnt += 1
             if f < Ts:
                 if surveyed[n, f]:
                     for a in range(3):
@@ -658,6 +659,18 @@ def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, u
                 Sf[1, 1] = R2[1, 1] + v * h1 * h1
             y[0] = z[n, f, 0] - zp[0]
             y[1] = _wrap(z[n, f, 1] - zp[1])
+            if gate < np.inf:  # the fiducial's own innovation test, with the bias uncertainty
+                g00, g01, g11 = Sf[0, 0], Sf[0, 1], Sf[1, 1]
+                for a in range(5):
+                    for b in range(5):
+                        g00 += db[0, a] * Pb[n, a, b] * db[0, b]
+                        g01 += db[0, a] * Pb[n, a, b] * db[1, b]
+                        g11 += db[1, a] * Pb[n, a, b] * db[1, b]
+                gdet = g00 * g11 - g01 * g01
+                d2 = (g11 * y[0] * y[0] - 2.0 * g01 * y[0] * y[1] + g00 * y[1] * y[1]) / gdet
+                if d2 > gate:
+                    continue
+            cnt += 1
             det = Sf[0, 0] * Sf[1, 1] - Sf[0, 1] * Sf[1, 0]
             b00, b01, b10, b11 = Sf[1, 1] / det, -Sf[0, 1] / det, -Sf[1, 0] / det, Sf[0, 0] / det
             yBy += y[0] * (b00 * y[0] + b01 * y[1]) + y[1] * (b10 * y[0] + b11 * y[1])

@@ -539,6 +539,11 @@ class TrackerSpec(_Spec):
         "'bias_corrected' (with it, as every track in the paper's Fig. 3)",
         choices=STATIC_FIDUCIAL_TRACKS, default="uncorrected",
     )
+    fiducial_gate_probability: float = _float(
+        "fiducial_gate_probability", "", "(0, 1]",
+        "Chi-square gate (2 dof) on each fiducial's innovation in the bias update; 1 = no gate",
+        default=1.0,
+    )
     quiet_q_m2ps3: float = _float(
         "quiet_q_m2ps3", "m^2/s^3", "(0, 1000]",
         "White-acceleration power spectral density of the quiet model",

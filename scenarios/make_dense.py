@@ -30,6 +30,7 @@ HALF_GRID_KM = 10.0
 TURN_RADIUS_M = 40.0
 SPEED_MPS = (5.0, 15.0)
 TERRAIN_EXTENT_KM = 30.0
+FIDUCIAL_GATE_PROBABILITY = 0.999
 ROTATION_DEG = 40.0
 """The grid is turned 40 deg clockwise, so that both road directions lie 20-70 deg off the
 paper sensors' lines of sight (bearings 153 and 200 deg): on a north-south / east-west grid
@@ -107,6 +108,9 @@ def dense_scenario(movers: int = 100, seed: int = 7):
                                        "biases and noise as paper_eds1 (written by scenarios/make_dense.py, "
                                        f"seed {seed})."}
     data["terrain"]["extent_km"] = TERRAIN_EXTENT_KM
+    # with 100 movers some tracks are lost (MDV gaps through bends and speed changes); a lost
+    # track used as a fiducial drags the bias estimate, and every track with it, away
+    data["tracker"]["fiducial_gate_probability"] = FIDUCIAL_GATE_PROBABILITY
     targets = []
     for i in range(movers):  # a script run once, not a hot loop
         t = mover_path(rng, run_length_m)

@@ -352,6 +352,6 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
     dash._download_zip(ev)
     zf = zipfile.ZipFile(io.BytesIO(ev.client.files["gmti_bias_results.zip"]))
     assert set(zf.namelist()) == {"summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv",
-                                  "bias_nees.csv", "htle.png", "settings.toml"}
+                                  "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == "mode,target,rms_htle_m,runs,association,gospa_m"

@@ -75,7 +75,7 @@ def test_estimating_modes_use_their_fiducials(small):
 def test_result_tables_have_the_documented_columns(small, tmp_path):
     paths = small.write(tmp_path)
     assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
-                                       "biases.csv", "bias_nees.csv", "htle.png"]
+                                       "biases.csv", "bias_nees.csv", "track_quality.csv", "htle.png"]
     cols = {
         "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "gospa_m"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
@@ -87,6 +87,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
         "biases.csv": ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"],
         "bias_nees.csv": ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean",
                           "nis_dof", "nis_band_lo", "nis_band_hi"],
+        "track_quality.csv": ["mode", "run", "target", "rms_htle_m", "max_htle_m", "lost"],
     }
     for name, c in cols.items():
         df = pd.read_csv(tmp_path / name)
@@ -251,3 +252,14 @@ def test_bias_nis_averages_to_its_degrees_of_freedom(small):
         warnings.simplefilter("ignore", RuntimeWarning)  # dwells without a fiducial: all NaN
         expected = np.nanmean(small.est.bias_nis[:, li], axis=1)
     np.testing.assert_allclose(ref["nis_mean"].to_numpy(), expected, equal_nan=True)
+
+
+def test_track_quality_is_the_per_track_htle(small):
+    q = small.track_quality_frame()
+    assert len(q) == len(small.mode_names) * small.runs * small.world.mover_index.size
+    row = q[(q["mode"] == "surveyed") & (q["run"] == 1) & (q["target"] == "target-2")].iloc[0]
+    li, j = small.mode_names.index("surveyed"), small.world.target_names.index("target-2")
+    m = (small.times_s >= 400) & (small.times_s <= 1400)
+    h = small.htle[m, li, 1, j]
+    assert row["rms_htle_m"] == pytest.approx(np.sqrt(np.mean(h**2)))
+    assert row["max_htle_m"] == pytest.approx(h.max()) and row["lost"] == (h.max() > 50.0)

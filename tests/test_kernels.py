@@ -129,7 +129,11 @@ def test_static_predict_and_update_equal_ground_measure_update(world):
     close(Pk, P_ref)
 
 
-def test_bias_step_equals_compound_update(world):
+@pytest.mark.parametrize("outlier", [False, True], ids=["all fiducials", "gated outlier"])
+def test_bias_step_equals_compound_update(world, outlier):
+    """The compiled compound update == bias_filter.compound_update. With a fiducial gate, a
+    report 500 m (80 sigma) off in range is left out, and the result is the reference without
+    that fiducial; the gate (chi-square 2 dof at 1 - 1e-9, 41.4) lets every other report by."""
     rng = np.random.default_rng(3)
     frame, table = world.frame, road_table(world)
     N, Ts, Tm = 12, 5, 3
@@ -152,6 +156,11 @@ def test_bias_step_equals_compound_update(world):
     Xf = np.concatenate([np.where(surveyed[..., None], X_sv, Xf_s), row_m[..., 0:3]], axis=1)
     z = measure(Xf, np.zeros_like(Xf), Xs, Rs, Vs, np.zeros(5)) + rng.standard_normal((N, T, 3)) * [6.0, 2e-3, 2.0]
     b_true = rng.standard_normal((N, 5)) * SIG_B
+    gate = np.inf
+    if outlier:
+        n_out, f_out = 3, int(np.flatnonzero(use[3])[0])
+        z[n_out, f_out, 0] += 500.0
+        gate = -2.0 * np.log(1e-9)
 
     # reference: per-fiducial terms, then bias_filter.compound_update
     zp, dd, _, db = measure(Xf, np.zeros_like(Xf), Xs, Rs, Vs, xb[:, None, :], jacobian=True)
@@ -162,13 +171,17 @@ def test_bias_step_equals_compound_update(world):
     hm = (dd[:, Ts:, :2, :] @ (row_m[..., 3:6] @ Rs.T)[..., None])[..., 0]
     Sm = Pss[..., None, None] * hm[..., :, None] * hm[..., None, :] + R_MEAS[:2, :2]
     y = wrap_innovation(z[..., :2].copy(), zp[..., :2])
-    xb_ref, Pb_ref, nis_ref, n_ref = compound_update(xb, Pb, y, db[..., :2, :], np.concatenate([Sg, Sm], 1), use)
+    use_ref = use.copy()
+    if outlier:
+        use_ref[n_out, f_out] = False
+    xb_ref, Pb_ref, nis_ref, n_ref = compound_update(xb, Pb, y, db[..., :2, :], np.concatenate([Sg, Sm], 1),
+                                                     use_ref)
 
     xk, Pk = xb.copy(), Pb.copy()
     nis, nused, nees = np.empty(N), np.empty(N, np.int64), np.empty(N)
     kernels.bias_step(xk, Pk, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss, z, use, frame.origin_ecef,
                       frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m, Xs, Rs, Vs, R_MEAS[:2, :2],
-                      b_true, nis, nused, nees)
+                      b_true, nis, nused, nees, gate)
     assert np.array_equal(nused, n_ref)
     ok = n_ref > 0
     assert np.isnan(nis[~ok]).all() and np.isnan(nees[~ok]).all()

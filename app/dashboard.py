@@ -85,6 +85,7 @@ DETECTION_SLIDERS = (
 # segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
 # decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
 TRAIL_S = 200.0
+CROWDED_MOVERS = 20  # above this many movers the map draws the estimator's mode only, unlabelled
 MAP_LABEL_KM = 0.3  # labels inside the region scale with the map: unreadable in the theatre view, clear in the region
 TRACK_ELLIPSE_SIDES = 20
 FOOTPRINT_SIDES = 32
@@ -138,22 +139,14 @@ class View:
         names = self.results.mode_names
         return self.request.focus if self.request.focus in names else names[0]
 
-    @cached_property
-    def footprint_cov_m2(self) -> np.ndarray:
-        """(K, 1, S, T + 1, 2, 2) for footprint_mode."""
-        return self.results.bias_footprint_cov(0, [self.footprint_mode])
+    def footprint_at(self, k: int) -> np.ndarray:
+        """(S, T + 1, 2, 2) bias footprints of footprint_mode after dwell k (computed per frame)."""
+        return self.results.bias_footprint_cov(0, [self.footprint_mode], [k])[0, 0]
 
-    @cached_property
-    def _offsets(self):
-        return self.results.bias_ground_offsets(0)
-
-    @property
-    def offsets_true_m(self) -> np.ndarray:
-        return self._offsets[0]
-
-    @property
-    def offsets_est_m(self) -> np.ndarray:
-        return self._offsets[1]
+    def offsets_at(self, k: int):
+        """(true (S, 2), estimated (L, S, 2)) bias offsets at the region centre after dwell k."""
+        true, est = self.results.bias_ground_offsets(0, [k])
+        return true[0], est[0]
 
 
 def row_quantile(a: np.ndarray, q: float) -> np.ndarray:
@@ -861,7 +854,13 @@ class Dashboard:
         steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
         segs, cols = [], []
         mover = np.flatnonzero(~res.world.is_static)
+        # with many movers only the estimator's mode is drawn (software WebGL pays per segment)
+        crowded = mover.size > CROWDED_MOVERS
+        lf_draw = names.index(view.footprint_mode)
+        drawn_lanes = [lf_draw] if crowded else list(range(len(names)))
         for li, mode in enumerate(names):  # a few modes
+            if li not in drawn_lanes:
+                continue
             c = np.array(drawing.mode_colour(mode), np.uint8)
             for j in mover:  # a few movers
                 ok = view.track_valid[steps, li, j]
@@ -874,7 +873,8 @@ class Dashboard:
                 self._last_trail_points = np.concatenate(segs).reshape(-1, 3)  # for the tests
                 sc.add_line_segments("/tracks/trails", np.concatenate(segs).astype(np.float32),
                                      np.concatenate(cols), thickness=2.0, thickness_units="screen")
-            valid_now = view.track_valid[k]  # (L, T)
+            valid_now = view.track_valid[k].copy()  # (L, T)
+            valid_now[[li for li in range(len(names)) if li not in drawn_lanes]] = False
             li_idx, tj = np.nonzero(valid_now)
             heads = np.hstack([drawn[k, li_idx, tj] / 1000.0, np.full((li_idx.size, 1), 0.04)])
             hcol = np.array([drawing.mode_colour(names[i]) for i in li_idx], np.uint8).reshape(-1, 3)
@@ -899,7 +899,7 @@ class Dashboard:
             at = np.append(self._fiducial_targets(view), res.world.n_targets)  # fiducials, then the centre
             centres = np.concatenate([truth[k], np.zeros((1, 2))])[at]
             cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
-            fp = view.footprint_cov_m2[k, 0][:, at].reshape(-1, 2, 2)  # computed for this mode only
+            fp = view.footprint_at(k)[:, at].reshape(-1, 2, 2)
             fseg = drawing.ellipse_segments(cen, fp, mb, 0.06, n_sides=FOOTPRINT_SIDES)
             fcol = np.repeat(np.array([drawing.SENSOR_COLOURS[s % 4] for s in range(S)], np.uint8),
                              centres.shape[0] * FOOTPRINT_SIDES, axis=0)[:, None].repeat(2, axis=1)
@@ -919,20 +919,21 @@ class Dashboard:
                 sc.add_label(f"/labels/sensor-{s}", res.world.sensor_names[s] + (" (turn)" if turn[s] else ""),
                              position=tuple(pos[s] + np.array([2.0, 2.0, 0.0])))
             if self.show_arrows.value:
+                off_true, off_est = view.offsets_at(k)
                 arrows, acol = [], []
                 for s in range(S):  # true (dark) and estimated (light) bias effect at the centre
                     c = np.array(drawing.SENSOR_COLOURS[s % 4], float)
-                    arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * view.offsets_true_m[k, s] / 1000.0, 0.07))
+                    arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * off_true[s] / 1000.0, 0.07))
                     acol.append(np.broadcast_to((0.6 * c).astype(np.uint8), (3, 2, 3)))
                     if res.est.modes[lf].estimates_bias:
-                        arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * view.offsets_est_m[k, lf, s] / 1000.0,
+                        arrows.append(drawing.arrow_segments(np.zeros((1, 2)), mb * off_est[lf, s] / 1000.0,
                                                              0.075))
                         acol.append(np.broadcast_to((0.5 * c + 127).astype(np.uint8), (3, 2, 3)))
                 sc.add_line_segments("/bias_arrows", np.concatenate(arrows).astype(np.float32), np.concatenate(acol),
                                      thickness=3.0, thickness_units="screen")
             else:
                 sc.add_line_segments("/bias_arrows", np.zeros((0, 2, 3), np.float32), (0, 0, 0))
-            for j in mover:
+            for j in ([] if crowded else mover):  # one label node each: not for a crowd
                 name = res.world.target_names[j]
                 sc.add_label(f"/labels/movers/{name}", name, position=(truth[k, j, 0] / 1000.0 + 0.25,
                                                                       truth[k, j, 1] / 1000.0 + 0.25, 0.1),

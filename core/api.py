@@ -169,21 +169,35 @@ class Results:
     def gospa(self) -> dict:
         """GOSPA (c = metrics.GOSPA_CUTOFF_M, p = 2) of every mode's tracks of the reported
         targets (the movers, as the all_movers figures; see ``reported_targets``) against
-        their truth at every dwell: dict of (K, L, R) arrays gospa_m, localisation_m, missed,
-        false (metrics.gospa_batch)."""
+        their truth at the dwells ``gospa_dwells``: dict of (K', L, R) arrays gospa_m,
+        localisation_m, missed, false (metrics.gospa_batch)."""
         idx = self.reported_targets[0]
-        K, L, R, _ = self.est.track_valid.shape
-        T = idx.size
-        est = self.est.track_en[:, :, :, idx].reshape(K * L * R, T, 2)
-        ok = self.est.track_valid[:, :, :, idx].reshape(K * L * R, T)
-        truth = np.repeat(self.world.truth_en_m[:, idx], L * R, axis=0)
+        ks = self.gospa_dwells
+        K, L, R, T = ks.size, len(self.mode_names), self.runs, idx.size
+        est = self.est.track_en[ks][:, :, :, idx].reshape(K * L * R, T, 2)
+        ok = self.est.track_valid[ks][:, :, :, idx].reshape(K * L * R, T)
+        truth = np.repeat(self.world.truth_en_m[ks][:, idx], L * R, axis=0)
         g = gospa_batch(est, ok, truth, np.ones((K * L * R, T), bool), GOSPA_CUTOFF_M)
         return {k: v.reshape(K, L, R) for k, v in g.items()}
 
+    GOSPA_MAX_DISTANCES = 20_000_000
+    """Largest number of track-truth distances the GOSPA of one result forms."""
+
+    @cached_property
+    def gospa_dwells(self) -> np.ndarray:
+        """The dwells ``gospa`` is evaluated at: all of them, or for a large scenario every n-th
+        (n the smallest that keeps the distances under GOSPA_MAX_DISTANCES; 1 for the paper
+        scenario; 21 for the dense one at 10 runs of five modes), so its time average is over those."""
+        K = self.times_s.size
+        per_dwell = len(self.mode_names) * self.runs * self.reported_targets[0].size ** 2
+        stride = max(1, int(np.ceil(K * per_dwell / self.GOSPA_MAX_DISTANCES)))
+        return np.arange(0, K, stride)
+
     def mean_gospa(self, mode: str) -> float:
-        """Time-averaged (start_s..end_s) GOSPA of a mode, mean over the runs (m)."""
+        """Time-averaged (start_s..end_s, over ``gospa_dwells``) GOSPA of a mode, mean over the runs (m)."""
         li = self.mode_names.index(mode)
-        return float(time_average(self.gospa["gospa_m"][:, li].mean(axis=1), self.times_s, *self.window()))
+        return float(time_average(self.gospa["gospa_m"][:, li].mean(axis=1), self.times_s[self.gospa_dwells],
+                                  *self.window()))
 
     def summary(self) -> pd.DataFrame:
         """mode, target, rms_htle_m, runs, association, gospa_m: one row per mode and moving target,
@@ -375,7 +389,7 @@ class Results:
             raise ValueError(f"run = {run}: covariances are kept for runs 0..{self.est.track_P_en.shape[2] - 1}")
         return self.est.track_P_en[:, :, run]
 
-    def bias_footprint_cov(self, run: int = 0, modes=None) -> np.ndarray:
+    def bias_footprint_cov(self, run: int = 0, modes=None, dwells=None) -> np.ndarray:
         """(K, L, S, T + 1, 2, 2): the ground footprint of each sensor's bias uncertainty.
 
         The bias covariance P_b of sensor s in mode l after dwell k, mapped through that
@@ -384,25 +398,28 @@ class Results:
         ``measurement.bias_ground_jacobian``. Modes that estimate nothing get their prior
         (the stationary bias covariance), which is what bias_comp inflates R with.
         modes : names of the modes to map (default all); the L axis follows them.
+        dwells : indices of the dwells to map (default all K); the K axis follows them.
         """
         if run >= self.est.bias_P.shape[2]:
             raise ValueError(f"run = {run}: bias covariances are kept for runs 0..{self.est.bias_P.shape[2] - 1}")
-        J = bias_jacobians(self.world)  # (K, S, T + 1, 2, 5)
+        ks = np.arange(self.times_s.size) if dwells is None else np.atleast_1d(np.asarray(dwells, int))
+        J = bias_jacobians(self.world, ks)  # (K', S, T + 1, 2, 5)
         idx = [self.mode_names.index(m) for m in (self.mode_names if modes is None else modes)]
-        P = self.est.bias_P[:, idx, run]  # (K, L, S, 5, 5)
+        P = self.est.bias_P[ks][:, idx, run]  # (K', L, S, 5, 5)
         return np.einsum("ksp...ia,klsab,ksp...jb->klspij", J, P, J, optimize=True)
 
-    def bias_ground_offsets(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def bias_ground_offsets(self, run: int = 0, dwells=None) -> tuple[np.ndarray, np.ndarray]:
         """How far each sensor's bias moves a report at the region centre (m, region frame).
 
         Returns (true (K, S, 2), estimated (K, L, S, 2)): -J b for the true bias of one run
         and for each mode's estimate (zero for modes that estimate nothing). When the
-        estimate is good the two arrows coincide.
+        estimate is good the two arrows coincide. dwells: indices (default all K).
         """
-        J = bias_jacobians(self.world)[:, :, -1]  # (K, S, 2, 5) at the region centre
-        b_true = self.meas.bias_true[:, run]  # (K, S, 5)
+        ks = np.arange(self.times_s.size) if dwells is None else np.atleast_1d(np.asarray(dwells, int))
+        J = bias_jacobians(self.world, ks)[:, :, -1]  # (K', S, 2, 5) at the region centre
+        b_true = self.meas.bias_true[ks, run]  # (K', S, 5)
         b_est = np.where(np.array([m.estimates_bias for m in self.est.modes])[None, :, None, None],
-                         self.est.bias_est[:, :, run], 0.0)
+                         self.est.bias_est[ks][:, :, run], 0.0)
         return -np.einsum("ksia,ksa->ksi", J, b_true), -np.einsum("ksia,klsa->klsi", J, b_est)
 
     def plot_htle(self, path, target: str = "target-3"):
@@ -462,22 +479,28 @@ def sensor_positions(world: World) -> tuple[np.ndarray, np.ndarray]:
     return out
 
 
-def bias_jacobians(world: World) -> np.ndarray:
-    """(K, S, T + 1, 2, 5): d(located ground point)/d(bias estimate) for every sensor at every
-    dwell time, at every target's true position and (last) the region centre. Cached on the world."""
-    J = world.__dict__.get("_bias_jacobians")
-    if J is None:
+def bias_jacobians(world: World, dwells=None) -> np.ndarray:
+    """(K', S, T + 1, 2, 5): d(located ground point)/d(bias estimate) for every sensor at the
+    given dwells (indices; default all K), at every target's true position and (last) the
+    region centre. Cached on the world, per dwell."""
+    cache = world.__dict__.get("_bias_jacobians")
+    if cache is None:
+        cache = {}
+        object.__setattr__(world, "_bias_jacobians", cache)
+    ks = np.arange(world.dwell_t_s.size) if dwells is None else np.atleast_1d(np.asarray(dwells, int))
+    todo = np.array([k for k in dict.fromkeys(ks.tolist()) if k not in cache], int)
+    if todo.size:
         frame = world.frame
         centre = frame.ground(np.zeros(2))[0]
-        pts = np.concatenate([world.truth_ecef, np.broadcast_to(centre, (world.dwell_t_s.size, 1, 3))], axis=1)
-        X_s = np.empty((world.dwell_t_s.size, world.n_sensors, 3))
+        pts = np.concatenate([world.truth_ecef[todo], np.broadcast_to(centre, (todo.size, 1, 3))], axis=1)
+        X_s = np.empty((todo.size, world.n_sensors, 3))
         R_s = np.empty(X_s.shape + (3,))
         for s, orb in enumerate(world.orbits):  # a few sensors
-            pt = sample_platform(orb, frame.origin_lla, world.dwell_t_s)
+            pt = sample_platform(orb, frame.origin_lla, world.dwell_t_s[todo])
             X_s[:, s], R_s[:, s] = pt.ecef, pt.R_enu_ecef
         J = bias_ground_jacobian(pts[:, None], X_s[:, :, None], R_s[:, :, None], frame)
-        object.__setattr__(world, "_bias_jacobians", J)
-    return J
+        cache.update(zip(todo.tolist(), J))
+    return np.stack([cache[k] for k in ks.tolist()])
 
 
 @dataclass(frozen=True)

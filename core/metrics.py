@@ -115,11 +115,18 @@ GOSPA_CUTOFF_M = 50.0
 here, small against the targets' separation."""
 
 
-def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0) -> dict:
+def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0,
+                chunk: int = 512) -> dict:
     """:func:`gospa` for a batch of time steps / runs at once (compiled assignment).
 
     est_en : (B, N, 2), est_ok : (B, N) bool; truth_en : (B, M, 2), truth_ok : (B, M) bool.
     Returns a dict of (B,) arrays: gospa_m, localisation_m, missed, false.
+
+    Only pairs closer than c can lower the metric (a pair at or beyond c costs c^p, as a miss
+    plus a false track), so where those pairs form a matching (no estimate near two truths,
+    no truth near two estimates: the usual case) taking all of them is optimal and the
+    assignment is skipped; the other problems go to ``assignment.assign_batch``. Problems are
+    taken ``chunk`` at a time, to bound the memory of the distance matrices.
     """
     from .assignment import assign_batch
 
@@ -127,16 +134,29 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
         raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
     est_en = np.asarray(est_en, float)
     truth_en = np.asarray(truth_en, float)
-    d = np.linalg.norm(est_en[:, :, None, :2] - truth_en[:, None, :, :2], axis=-1)  # (B, N, M)
-    d = np.where(est_ok[:, :, None] & truth_ok[:, None, :], d, c_m)  # masked pairs are never used
-    cost = np.minimum(d, c_m) ** p
-    col = assign_batch(cost, est_ok, truth_ok)
-    b, i = np.nonzero(col >= 0)
-    dp = d[b, i, col[b, i]]
-    close = dp < c_m
-    loc = np.zeros(est_en.shape[0])
-    np.add.at(loc, b[close], dp[close] ** p)
-    n_close = np.bincount(b[close], minlength=est_en.shape[0])
+    B = est_en.shape[0]
+    loc = np.zeros(B)
+    n_close = np.zeros(B, np.int64)
+    for b0 in range(0, B, chunk):  # chunks of problems, for memory
+        sl = slice(b0, min(b0 + chunk, B))
+        eo, to = est_ok[sl], truth_ok[sl]
+        d = np.linalg.norm(est_en[sl, :, None, :2] - truth_en[sl, None, :, :2], axis=-1)  # (b, N, M)
+        near = eo[:, :, None] & to[:, None, :] & (d < c_m)
+        matching = (near.sum(axis=2) <= 1).all(axis=1) & (near.sum(axis=1) <= 1).all(axis=1)
+        # matchings: every near pair is taken
+        bb, ii, jj = np.nonzero(near & matching[:, None, None])
+        nb = sl.stop - sl.start
+        loc[sl] += np.bincount(bb, weights=d[bb, ii, jj] ** p, minlength=nb)
+        n_close[sl] += np.bincount(bb, minlength=nb)
+        hard = np.flatnonzero(~matching)
+        if hard.size:
+            dh = np.where(eo[hard][:, :, None] & to[hard][:, None, :], d[hard], c_m)
+            col = assign_batch(np.minimum(dh, c_m) ** p, eo[hard], to[hard])
+            hb, hi = np.nonzero(col >= 0)
+            dp = dh[hb, hi, col[hb, hi]]
+            close = dp < c_m
+            np.add.at(loc, b0 + hard[hb[close]], dp[close] ** p)
+            np.add.at(n_close, b0 + hard[hb[close]], 1)
     missed = truth_ok.sum(axis=1) - n_close
     false = est_ok.sum(axis=1) - n_close
     total = loc + c_m**p / 2.0 * (missed + false)

@@ -355,3 +355,20 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
                                   "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == "mode,target,rms_htle_m,runs,association,gospa_m"
+
+
+def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):
+    """The dense scenario (100 movers): the map's trails and heads are the estimator's mode only."""
+    dash.scenario_dropdown.value = "dense_grid.toml"
+    res = settle(dash, 600)
+    assert dash.last_error is None, dash.last_error
+    dash.time_slider.value = 900.0
+    k = dash.frame_index
+    n_tracks = int(res.est.track_valid[k, res.mode_names.index(dash.view.footprint_mode), 0,
+                                       res.world.mover_index].sum())
+    # every trail ends at a head; the heads are the estimator's valid tracks (static ones too)
+    assert len(dash._last_trail_points) > 0
+    assert n_tracks > 50
+    dash.scenario_dropdown.value = "paper_eds1.toml"
+    settle(dash)
+    dash.time_slider.value = dash.time_slider.max

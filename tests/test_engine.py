@@ -110,6 +110,7 @@ def test_gospa_of_oracle_tracks(small):
     from core.metrics import GOSPA_CUTOFF_M
 
     g = small.gospa
+    assert small.gospa_dwells.size == small.times_s.size  # the paper scenario: every dwell
     late = small.times_s > 400
     assert (g["missed"][late] == 0).all() and (g["false"][late] == 0).all()
     assert (g["gospa_m"][late] < GOSPA_CUTOFF_M).all()

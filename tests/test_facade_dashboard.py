@@ -142,3 +142,14 @@ def test_bias_footprint_of_chosen_modes(base):
     sub = base.bias_footprint_cov(0, ["tracks", "no_bias"])
     np.testing.assert_array_equal(sub[:, 0], F[:, base.mode_names.index("tracks")])
     np.testing.assert_array_equal(sub[:, 1], F[:, base.mode_names.index("no_bias")])
+
+
+def test_footprints_and_offsets_of_chosen_dwells(base):
+    ks = [5, 400, 5]
+    F = base.bias_footprint_cov(0, ["surveyed"], ks)
+    full = base.bias_footprint_cov(0, ["surveyed"])
+    np.testing.assert_allclose(F, full[ks], rtol=1e-12)
+    t, e = base.bias_ground_offsets(0, ks)
+    T, E = base.bias_ground_offsets(0)
+    np.testing.assert_allclose(t, T[ks], rtol=1e-12)
+    np.testing.assert_allclose(e, E[ks], rtol=1e-12)

@@ -161,3 +161,73 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     false = est_ok.sum(axis=1) - n_close
     total = loc + c_m**p / 2.0 * (missed + false)
     return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false}
+
+
+def track_purity(report_label, track_id, n_tracks: int | None = None) -> dict:
+    """Track purity from the reports each track was updated with.
+
+    report_label : (K, ..., N) int, the true target of each track's report at each dwell
+    (-1 for a false report); track_id : same shape, the track it was assigned to (-1: none).
+    Leading axes other than the first (dwells) are batches (mode, run) scored separately.
+    Purity of a track = share of its reports that come from its most frequent target (false
+    reports count against it). Returns a dict: ``purity`` (..., n_tracks) per track (NaN for a
+    track without reports) and ``overall`` (...), the reports from each track's majority
+    target over all its reports.
+    """
+    report_label = np.asarray(report_label)
+    track_id = np.asarray(track_id)
+    if report_label.shape != track_id.shape:
+        raise ValueError(f"report_label {report_label.shape} and track_id {track_id.shape} must have one shape")
+    n_tracks = int(track_id.max(initial=-1)) + 1 if n_tracks is None else n_tracks
+    n_labels = int(report_label.max(initial=-1)) + 2  # slot 0: false reports
+    batch = report_label.shape[1:-1]
+    lab = np.moveaxis(report_label, 0, -2).reshape(-1, report_label.shape[0] * report_label.shape[-1])
+    trk = np.moveaxis(track_id, 0, -2).reshape(lab.shape)
+    B = lab.shape[0]
+    counts = np.zeros((B, max(n_tracks, 1), n_labels), np.int64)
+    b, i = np.nonzero(trk >= 0)
+    np.add.at(counts, (b, trk[b, i], lab[b, i] + 1), 1)
+    total = counts.sum(axis=-1)
+    majority = counts[..., 1:].max(axis=-1) if n_labels > 1 else np.zeros_like(total)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        purity = np.where(total > 0, majority / np.maximum(total, 1), np.nan)
+        overall = majority.sum(axis=-1) / np.maximum(total.sum(axis=-1), 1)
+    return {"purity": purity[:, :n_tracks].reshape(batch + (n_tracks,)), "overall": overall.reshape(batch)}
+
+
+def identity_switches(assigned_track) -> np.ndarray:
+    """Identity switches per truth: how often the track assigned to a target changes.
+
+    assigned_track : (K, ..., T) int, the track assigned to each target at each dwell (by a
+    track-to-truth assignment such as GOSPA's; -1 for none). A switch is a dwell where a
+    target's track differs from the last track it had (gaps without a track do not count).
+    Returns (..., T) int.
+    """
+    a = np.asarray(assigned_track)
+    K = a.shape[0]
+    last = np.full(a.shape[1:], -1)
+    switches = np.zeros(a.shape[1:], np.int64)
+    for k in range(K):  # over dwells only
+        cur = a[k]
+        switches += (cur >= 0) & (last >= 0) & (cur != last)
+        last = np.where(cur >= 0, cur, last)
+    return switches
+
+
+def assign_tracks_to_truth(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0):
+    """Track-to-truth assignment of a batch of time steps (GOSPA's: min sum of min(d, c)^p).
+
+    est_en (B, N, 2), est_ok (B, N); truth_en (B, M, 2), truth_ok (B, M). Returns (B, M) int:
+    the track assigned to each truth, -1 where none is within c_m; the HTLE of a truth is then
+    the distance to that track (for a tracker whose track numbers carry no truth label).
+    """
+    from .assignment import assign_batch
+
+    est_en = np.asarray(est_en, float)
+    truth_en = np.asarray(truth_en, float)
+    d = np.linalg.norm(truth_en[:, :, None, :2] - est_en[:, None, :, :2], axis=-1)  # (B, M, N)
+    col = assign_batch(np.minimum(d, c_m) ** p, truth_ok, est_ok)
+    b, i = np.nonzero(col >= 0)
+    far = d[b, i, col[b, i]] >= c_m
+    col[b[far], i[far]] = -1
+    return col

@@ -73,3 +73,40 @@ def test_gospa_batch_equals_the_one_step_function():
         ref = gospa(est[b][est_ok[b]], tru[b][tru_ok[b]], c_m=30.0)
         assert got["gospa_m"][b] == pytest.approx(ref["gospa_m"], rel=1e-12)
         assert got["missed"][b] == ref["missed"] and got["false"][b] == ref["false"]
+
+
+def test_track_purity_hand_worked():
+    from core.metrics import track_purity
+
+    # 4 dwells, 3 report slots. Track 0 gets target 2, 2, 2 and a false report: purity 3/4.
+    # Track 1 gets target 0, 1, 0: purity 2/3. Overall (3 + 2) / (4 + 3) = 5/7.
+    label = np.array([[2, 0, -1], [2, 1, -1], [2, 0, -1], [-1, -1, 5]])
+    track = np.array([[0, 1, -1], [0, 1, -1], [0, 1, -1], [0, -1, -1]])
+    out = track_purity(label, track)
+    np.testing.assert_allclose(out["purity"], [0.75, 2 / 3])
+    assert out["overall"] == pytest.approx(5 / 7)
+    # batched (two runs), and a track without reports is NaN
+    b = track_purity(np.stack([label, label], axis=1), np.stack([track, np.where(track == 1, -1, track)], axis=1),
+                     n_tracks=2)
+    assert b["purity"].shape == (2, 2) and np.isnan(b["purity"][1, 1])
+    assert b["overall"][1] == pytest.approx(3 / 4)
+
+
+def test_identity_switches_hand_worked():
+    from core.metrics import identity_switches
+
+    # target 0: tracks 4, 4, -, 7, 7, 4 -> switches at dwell 3 (4 -> 7) and 5 (7 -> 4): 2
+    # target 1: tracks -, 2, 2, 2, -, 2 -> none
+    a = np.array([[4, -1], [4, 2], [-1, 2], [7, 2], [7, -1], [4, 2]])
+    assert identity_switches(a).tolist() == [2, 0]
+
+
+def test_track_to_truth_assignment():
+    from core.metrics import assign_tracks_to_truth
+
+    # truths at (0,0) and (100,0); tracks at (98,1), (2,0), (500,500): truth 0 -> track 1,
+    # truth 1 -> track 0, the far track to nobody; a truth with no track within c -> -1
+    est = np.array([[[98, 1], [2, 0], [500, 500]]], float)
+    tru = np.array([[[0, 0], [100, 0], [-300, 0]]], float)
+    out = assign_tracks_to_truth(est, np.ones((1, 3), bool), tru, np.ones((1, 3), bool), c_m=50.0)
+    assert out.tolist() == [[1, 0, -1]]

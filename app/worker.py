@@ -10,19 +10,11 @@ from __future__ import annotations
 
 import threading
 import traceback
-from dataclasses import dataclass
 from typing import Any, Callable
 
 
 class Superseded(Exception):
     """Raised inside a job when a newer request is waiting: the job's result would be stale."""
-
-
-@dataclass
-class JobState:
-    """What the progress callback of a job sees."""
-
-    serial: int
 
 
 class LatestOnlyWorker:

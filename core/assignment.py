@@ -150,3 +150,66 @@ def assignment_cost(cost, assign) -> np.ndarray:
     total = np.zeros(B)
     np.add.at(total, b, cost[b, i, assign[b, i]])
     return total
+
+
+def k_best_assignments(cost, unassigned_cost, k: int):
+    """The k lowest-cost assignments of one problem (Murty 1968), best first.
+
+    cost : (N, M) pair costs (+inf forbids a pair); unassigned_cost : scalar or (N,), the
+    cost of leaving a row without a column. An assignment gives each row a distinct column
+    or none. Returns a list of up to k (total_cost, assign (N,) int with -1 for none).
+
+    Murty's partitioning: after the best assignment (r_i -> c_i, i = 1..N, "none" included as
+    a private dummy column per row), the rest of its subproblem splits into N parts, the i-th
+    keeping the choices of rows 1..i-1 and forbidding row i's choice; each part's best is
+    solved (all parts of a step in one ``assign_batch`` call) and queued. The k-best global
+    hypotheses of a track-oriented MHT are drawn this way.
+    """
+    import heapq
+
+    cost = np.asarray(cost, float)
+    N, M = cost.shape
+    if k < 1:
+        raise ValueError(f"k = {k}: must be >= 1")
+    u = np.broadcast_to(np.asarray(unassigned_cost, float), (N,))
+    if N == 0:
+        return [(0.0, np.zeros(0, np.int64))]
+    aug = np.full((N, M + N), np.inf)  # private dummy column M + i for "row i unassigned"
+    aug[:, :M] = cost
+    aug[np.arange(N), M + np.arange(N)] = u
+
+    def solve(problems):
+        """Best assignment of each augmented problem; None where infeasible."""
+        out = assign_batch(np.stack(problems))
+        res = []
+        for a, cols in zip(problems, out):  # the parts of one step, a few
+            if np.any(cols < 0):
+                res.append(None)
+                continue
+            res.append((float(a[np.arange(N), cols].sum()), cols))
+        return res
+
+    first = solve([aug])[0]
+    if first is None:
+        return []
+    heap = [(first[0], 0, aug, first[1])]
+    serial = 1
+    found = []
+    while heap and len(found) < k:
+        total, _, prob, cols = heapq.heappop(heap)
+        found.append((total, np.where(cols < M, cols, -1)))
+        parts = []
+        fixed = prob.copy()
+        for i in range(N):  # part i: rows < i keep their choice, row i's choice is forbidden
+            part = fixed.copy()
+            part[i, cols[i]] = np.inf
+            parts.append(part)
+            keep = fixed[i, cols[i]]
+            fixed[i, :] = np.inf
+            fixed[:, cols[i]] = np.inf
+            fixed[i, cols[i]] = keep
+        for part, sol in zip(parts, solve(parts)):
+            if sol is not None:
+                heapq.heappush(heap, (sol[0], serial, part, sol[1]))
+                serial += 1
+    return found

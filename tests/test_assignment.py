@@ -91,3 +91,55 @@ def test_leaving_rows_out_matches_scipy_on_the_augmented_problem():
         got = cost[b][np.flatnonzero(paired), out[b][paired]].sum() + u[b] * (~paired).sum()
         assert got == pytest.approx(ref, rel=1e-12)
         assert np.isfinite(cost[b][np.flatnonzero(paired), out[b][paired]]).all()
+
+
+def brute_force(cost, u):
+    """Every assignment (each row a distinct column or none), as sorted costs."""
+    import itertools
+
+    N, M = cost.shape
+    totals = []
+    for choice in itertools.product(range(-1, M), repeat=N):
+        cols = [c for c in choice if c >= 0]
+        if len(cols) != len(set(cols)):
+            continue
+        t = sum(u[i] if c < 0 else cost[i, c] for i, c in enumerate(choice))
+        if np.isfinite(t):
+            totals.append(t)
+    return sorted(totals)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_k_best_assignments_match_brute_force(seed):
+    from core.assignment import k_best_assignments
+
+    rng = np.random.default_rng(seed)
+    N, M = int(rng.integers(1, 4)), int(rng.integers(1, 4))
+    cost = rng.exponential(size=(N, M)) * 3
+    cost[rng.random(cost.shape) < 0.25] = np.inf
+    u = rng.uniform(0.5, 3.0, size=N)
+    ref = brute_force(cost, u)
+    got = k_best_assignments(cost, u, k=12)
+    assert len(got) == min(12, len(ref))
+    np.testing.assert_allclose([g[0] for g in got], ref[:len(got)], rtol=1e-12)
+    # each is a valid assignment with the cost stated, and they are distinct
+    seen = set()
+    for total, a in got:
+        cols = a[a >= 0]
+        assert len(set(cols.tolist())) == cols.size
+        t = sum(u[i] if c < 0 else cost[i, c] for i, c in enumerate(a))
+        assert t == pytest.approx(total, rel=1e-12)
+        seen.add(tuple(a.tolist()))
+    assert len(seen) == len(got)
+
+
+def test_k_best_edge_cases():
+    from core.assignment import k_best_assignments
+
+    empty = k_best_assignments(np.zeros((0, 3)), 1.0, 3)  # no rows: one (empty) assignment
+    assert len(empty) == 1 and empty[0][0] == 0.0 and empty[0][1].size == 0
+    # one row, one column: take it (1) or leave it (2)
+    got = k_best_assignments(np.array([[1.0]]), 2.0, 5)
+    assert [(c, a.tolist()) for c, a in got] == [(1.0, [0]), (2.0, [-1])]
+    with pytest.raises(ValueError, match="k = 0"):
+        k_best_assignments(np.ones((1, 1)), 1.0, 0)

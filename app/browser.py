@@ -84,6 +84,17 @@ def plot_signature_js(handle) -> str:
             " if (Number.isFinite(v)) s += v * (1 + i) * (1 + (j % 7)); })); return s; })()")
 
 
+def plot_signature(page, handle):
+    """The current value of plot_signature_js in the page."""
+    return page.evaluate(plot_signature_js(handle))
+
+
+def wait_plot_changed(page, handle, before, timeout_ms: int = 60000) -> None:
+    """Wait, checking every animation frame, until the plot's data differ from signature before."""
+    page.wait_for_function(f"(b) => {{ const s = {plot_signature_js(handle)}; return s !== null && s !== b; }}",
+                           arg=before, polling="raf", timeout=timeout_ms)
+
+
 def slider_number_box(page, handle):
     """The number box beside a slider: fill it and press Enter to set the slider from the page."""
     return page.locator(f'[id="{uuid_of(handle)}"]').locator("xpath=..").locator("input.mantine-NumberInput-input")

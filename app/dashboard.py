@@ -27,6 +27,7 @@ from __future__ import annotations
 import io
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -335,20 +336,16 @@ class Dashboard:
             self.time_slider.value = scn.time.end_s
             self.bias_sensor.options = tuple(s.name for s in scn.sensors)
 
-    class _Suspend:
-        def __init__(self, dash):
-            self.dash = dash
-
-        def __enter__(self):
-            with self.dash._lock:
-                self.dash._suspend += 1
-
-        def __exit__(self, *exc):
-            with self.dash._lock:
-                self.dash._suspend -= 1
-
+    @contextmanager
     def _suspended(self):
-        return Dashboard._Suspend(self)
+        """Set controls from code without a recomputation per control."""
+        with self._lock:
+            self._suspend += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._suspend -= 1
 
     # ------------------------------------------------------------------ requests
 
@@ -512,13 +509,10 @@ class Dashboard:
         view = self.view
         if view is None:
             return
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as d:
-            p = Path(d) / "htle.png"
-            target = self._htle_target_name()
-            view.results.plot_htle(p, "all_movers" if target is None else target)
-            event.client.send_file_download("htle.png", p.read_bytes())
+        buf = io.BytesIO()  # matplotlib writes the PNG straight into memory
+        target = self._htle_target_name()
+        view.results.plot_htle(buf, "all_movers" if target is None else target)
+        event.client.send_file_download("htle.png", buf.getvalue())
 
     def _download_zip(self, event):
         """The files `gmti-bias run` writes (summary, htle, measurements, tracks, biases, NEES,
@@ -848,10 +842,12 @@ class Dashboard:
         mt, mb = float(self.magnify_tracks.value), float(self.magnify_bias.value)
         t = view.times_s
         truth = view.truth_en_m  # (K, T, 2)
-        drawn = truth[:, None] + mt * (view.track_en_m - truth[:, None])  # (K, L, T, 2) magnified errors
         # trails: the last TRAIL_S seconds, every other dwell (software WebGL pays per segment)
         k0 = 0 if self.trail.value == "whole run" else int(np.searchsorted(t, t[k] - TRAIL_S))
         steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
+        # magnified errors, at the trail's dwells only (steps ends with k): (len(steps), L, T, 2)
+        drawn_trail = truth[steps, None] + mt * (view.track_en_m[steps] - truth[steps, None])
+        drawn_now = drawn_trail[-1]  # (L, T, 2) at dwell k
         segs, cols = [], []
         mover = np.flatnonzero(~res.world.is_static)
         # with many movers only the estimator's mode is drawn (software WebGL pays per segment)
@@ -864,7 +860,7 @@ class Dashboard:
             c = np.array(drawing.mode_colour(mode), np.uint8)
             for j in mover:  # a few movers
                 ok = view.track_valid[steps, li, j]
-                p = np.hstack([drawn[steps, li, j] / 1000.0, np.full((steps.size, 1), 0.03)])
+                p = np.hstack([drawn_trail[:, li, j] / 1000.0, np.full((steps.size, 1), 0.03)])
                 s_ = drawing.masked_polyline_segments(p, ok)
                 segs.append(s_)
                 cols.append(np.broadcast_to(c, s_.shape))
@@ -876,7 +872,7 @@ class Dashboard:
             valid_now = view.track_valid[k].copy()  # (L, T)
             valid_now[[li for li in range(len(names)) if li not in drawn_lanes]] = False
             li_idx, tj = np.nonzero(valid_now)
-            heads = np.hstack([drawn[k, li_idx, tj] / 1000.0, np.full((li_idx.size, 1), 0.04)])
+            heads = np.hstack([drawn_now[li_idx, tj] / 1000.0, np.full((li_idx.size, 1), 0.04)])
             hcol = np.array([drawing.mode_colour(names[i]) for i in li_idx], np.uint8).reshape(-1, 3)
             sc.add_point_cloud("/tracks/heads", heads.astype(np.float32), hcol, point_size=0.12,
                                point_shape="circle", precision="float32")
@@ -887,7 +883,7 @@ class Dashboard:
             truth_now = np.hstack([truth[k, mover] / 1000.0, np.full((mover.size, 1), 0.035)])
             sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
                                point_shape="square", precision="float32")
-            ell = drawing.ellipse_segments(drawn[k, li_idx, tj] / 1000.0, view.track_cov_m2[k, li_idx, tj], mt, 0.05,
+            ell = drawing.ellipse_segments(drawn_now[li_idx, tj] / 1000.0, view.track_cov_m2[k, li_idx, tj], mt, 0.05,
                                            n_sides=TRACK_ELLIPSE_SIDES)
             ecol = np.repeat(np.repeat(hcol, TRACK_ELLIPSE_SIDES, axis=0)[:, None], 2, axis=1)
             sc.add_line_segments("/ellipses/tracks", ell.astype(np.float32), ecol, thickness=1.5,
@@ -940,7 +936,7 @@ class Dashboard:
                              font_size_mode="scene", font_scene_height=MAP_LABEL_KM)
             if hasattr(self, "_htle_data"):
                 self._set_htle_cursor(force=False)
-        self._move_followers(drawn[k])
+        self._move_followers(drawn_now)
 
     # ------------------------------------------------------------------ cameras and playback
 

@@ -42,7 +42,6 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
         with sync_playwright() as p:
             b = br.launch(p)
             page = br.open_dashboard(b, f"http://127.0.0.1:{server.get_port()}")
-            sig = br.plot_signature_js(dash.htle_plot)
             out(f"dashboard latency: paper scenario, {runs} runs, modes {', '.join(dash.curve_modes())}")
             for key, label, values in CASES:
                 handle = dash.sliders[key]
@@ -53,12 +52,11 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                 times, compute = [], []
                 for v in values[:trials]:
                     page.wait_for_timeout(1500)  # a user looks at the result before the next change
-                    before = page.evaluate(sig)
+                    before = br.plot_signature(page, dash.htle_plot)
                     t0 = time.perf_counter()  # typing the value and Enter = releasing the slider
                     box.fill(f"{v:g}")
                     box.press("Enter")
-                    page.wait_for_function(f"(b) => {{ const s = {sig}; return s !== null && s !== b; }}",
-                                           arg=before, polling="raf", timeout=120000)
+                    br.wait_plot_changed(page, dash.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
                     dash.worker.wait_idle(60)
                     compute.append(dash.view.computed_s)

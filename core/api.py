@@ -253,38 +253,26 @@ class Results:
 
         False reports (clutter) have an empty target and no truth (NaN)."""
         w, m = self.world, self.meas
-        det = m.detected[:, run]
-        kk, tt = np.nonzero(det)
-        z = m.z_biased[kk, run, tt]
+        kt, tt = np.nonzero(m.detected[:, run])  # target reports
+        kf, jf = np.nonzero(m.false_valid[:, run])  # false reports: no target, no truth
+        kk = np.concatenate([kt, kf])
+        z = np.concatenate([m.z_biased[kt, run, tt], m.false_z[kf, run, jf]])
+        truth = np.concatenate([w.truth_lla[kt, tt], np.full((kf.size, 3), np.nan)])
+        target = np.concatenate([np.array(w.target_names)[tt], np.full(kf.size, "")])
         s = w.dwell_sensor[kk]
         b = m.bias_true[kk, run, s]
         frame = pd.DataFrame({
-            "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names)[s],
-            "target": np.array(w.target_names)[tt],
+            "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names)[s], "target": target,
             "range_m": z[:, 0], "azimuth_rad": z[:, 1], "range_rate_mps": z[:, 2],
             "sensor_lat_deg": np.degrees(w.sensor_lla[kk, 0]), "sensor_lon_deg": np.degrees(w.sensor_lla[kk, 1]),
             "sensor_alt_m": w.sensor_lla[kk, 2],
-            "target_lat_deg": np.degrees(w.truth_lla[kk, tt, 0]), "target_lon_deg": np.degrees(w.truth_lla[kk, tt, 1]),
-            "target_alt_m": w.truth_lla[kk, tt, 2],
+            "target_lat_deg": np.degrees(truth[:, 0]), "target_lon_deg": np.degrees(truth[:, 1]),
+            "target_alt_m": truth[:, 2],
             "bias_x_m": b[:, 0], "bias_y_m": b[:, 1], "bias_z_m": b[:, 2],
             "bias_range_m": b[:, 3], "bias_azimuth_rad": b[:, 4],
         })
-        kf, jf = np.nonzero(m.false_valid[:, run])
-        if kf.size == 0:
-            return frame
-        zf = m.false_z[kf, run, jf]
-        sf = w.dwell_sensor[kf]
-        bf = m.bias_true[kf, run, sf]
-        false = pd.DataFrame({  # false reports: no target, no truth
-            "run": run, "time_s": w.dwell_t_s[kf], "sensor": np.array(w.sensor_names)[sf], "target": "",
-            "range_m": zf[:, 0], "azimuth_rad": zf[:, 1], "range_rate_mps": zf[:, 2],
-            "sensor_lat_deg": np.degrees(w.sensor_lla[kf, 0]), "sensor_lon_deg": np.degrees(w.sensor_lla[kf, 1]),
-            "sensor_alt_m": w.sensor_lla[kf, 2], "target_lat_deg": np.nan, "target_lon_deg": np.nan,
-            "target_alt_m": np.nan, "bias_x_m": bf[:, 0], "bias_y_m": bf[:, 1], "bias_z_m": bf[:, 2],
-            "bias_range_m": bf[:, 3], "bias_azimuth_rad": bf[:, 4],
-        })
         # each dwell's false reports after its target reports
-        return pd.concat([frame, false], ignore_index=True).sort_values("time_s", kind="stable", ignore_index=True)
+        return frame.sort_values("time_s", kind="stable", ignore_index=True)
 
     def tracks_frame(self, run: int = 0) -> pd.DataFrame:
         """Estimated and true positions of every track of one run, every mode and dwell."""
@@ -423,7 +411,7 @@ class Results:
         return -np.einsum("ksia,ksa->ksi", J, b_true), -np.einsum("ksia,klsa->klsi", J, b_est)
 
     def plot_htle(self, path, target: str = "target-3"):
-        """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG)."""
+        """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG, to a path or file object)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -467,26 +455,21 @@ class Results:
 def sensor_positions(world: World) -> tuple[np.ndarray, np.ndarray]:
     """Every sensor at every dwell time: (K, S, 3) region-frame east, north of its ground track
     and altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
-    out = world.__dict__.get("_sensor_positions")
-    if out is None:
+    def build():
         K, S = world.dwell_t_s.size, world.n_sensors
         pos = np.empty((K, S, 3)); turn = np.empty((K, S), bool)
         for s, orb in enumerate(world.orbits):  # a few sensors
             _, lla, in_turn, en = platform_ecef(orb, world.frame.origin_lla, world.dwell_t_s)
             pos[:, s, :2], pos[:, s, 2], turn[:, s] = en, lla[:, 2], in_turn
-        out = (pos, turn)
-        object.__setattr__(world, "_sensor_positions", out)
-    return out
+        return pos, turn
+    return world.derived("sensor_positions", build)
 
 
 def bias_jacobians(world: World, dwells=None) -> np.ndarray:
     """(K', S, T + 1, 2, 5): d(located ground point)/d(bias estimate) for every sensor at the
     given dwells (indices; default all K), at every target's true position and (last) the
     region centre. Cached on the world, per dwell."""
-    cache = world.__dict__.get("_bias_jacobians")
-    if cache is None:
-        cache = {}
-        object.__setattr__(world, "_bias_jacobians", cache)
+    cache = world.derived("bias_jacobians", dict)  # dwell index -> (S, T + 1, 2, 5)
     ks = np.arange(world.dwell_t_s.size) if dwells is None else np.atleast_1d(np.asarray(dwells, int))
     todo = np.array([k for k in dict.fromkeys(ks.tolist()) if k not in cache], int)
     if todo.size:
@@ -530,11 +513,12 @@ class SceneGeometry:
 def scene_geometry(scn: Scenario, max_posts: int = 121) -> SceneGeometry:
     """The fixed geometry of a scenario's map; terrain decimated to at most max_posts a side.
 
-    Cached on the world (it depends on nothing else)."""
+    Built once per world and max_posts (it depends on nothing else)."""
     world = prepare(scn)
-    cached = world.__dict__.get("_scene_geometry")
-    if cached is not None and cached[0] == max_posts:
-        return cached[1]
+    return world.derived(("scene_geometry", max_posts), lambda: _scene_geometry(world, scn, max_posts))
+
+
+def _scene_geometry(world: World, scn: Scenario, max_posts: int) -> SceneGeometry:
     frame, terr = world.frame, world.frame.terrain
     lat, lon = terr.lat_posts_rad, terr.lon_posts_rad
     lat = lat[np.unique(np.linspace(0, lat.size - 1, min(max_posts, lat.size)).round().astype(int))]
@@ -557,7 +541,6 @@ def scene_geometry(scn: Scenario, max_posts: int = 121) -> SceneGeometry:
         static_en_m=world.truth_en_m[0, si], static_names=tuple(world.target_names[j] for j in si),
         mover_path_en_m=paths, mover_names=tuple(world.target_names[j] for j in mi),
     )
-    object.__setattr__(world, "_scene_geometry", (max_posts, geometry))
     return geometry
 
 

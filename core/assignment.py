@@ -81,7 +81,10 @@ def _assign_batch(cost, row_ok, col_ok, unassigned_cost, out):  # pragma: no cov
                 nc += 1
         if nr == 0 or nc == 0:
             continue
-        dummy = unassigned_cost[b] < np.inf
+        dummy = False
+        for r in range(nr):
+            if unassigned_cost[b, rows[r]] < np.inf:
+                dummy = True
         # with an unassigned cost every row may also take a private dummy column at that cost
         mc = nc + (nr if dummy else 0)
         transpose = nr > mc
@@ -92,7 +95,7 @@ def _assign_batch(cost, row_ok, col_ok, unassigned_cost, out):  # pragma: no cov
                 if c < nc:
                     x = cost[b, rows[r], cols[c]]
                 else:
-                    x = unassigned_cost[b] if c - nc == r else np.inf
+                    x = unassigned_cost[b, rows[r]] if c - nc == r else np.inf
                 if transpose:
                     a[c, r] = x
                 else:
@@ -123,9 +126,9 @@ def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.nda
 
     cost : (B, N, M) pair costs; +inf forbids a pair (outside a gate).
     row_ok, col_ok : (B, N), (B, M) bool, which rows / columns take part (default all).
-    unassigned_cost : None, or (B,) / scalar: the cost of leaving a row unassigned; a pair is
-        then taken only where it is cheaper than leaving its row out (the usual GNN rule:
-        the gate's cost of a missed track). Without it, as many pairs as possible are made.
+    unassigned_cost : None, or a scalar, (B,) or (B, N): the cost of leaving a row unassigned;
+        a pair is then taken only where it is cheaper than leaving its row out (the usual GNN
+        rule: the gate's cost of a missed track). Without it, as many pairs as possible are made.
     Returns (B, N) int: the column of each row, -1 where none.
     """
     cost = np.ascontiguousarray(cost, dtype=float)
@@ -136,8 +139,11 @@ def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.nda
         raise ValueError("cost: contains NaN; use +inf for forbidden pairs")
     row_ok = np.ones((B, N), bool) if row_ok is None else np.ascontiguousarray(np.broadcast_to(row_ok, (B, N)))
     col_ok = np.ones((B, M), bool) if col_ok is None else np.ascontiguousarray(np.broadcast_to(col_ok, (B, M)))
-    u = np.full(B, np.inf) if unassigned_cost is None else np.ascontiguousarray(
-        np.broadcast_to(np.asarray(unassigned_cost, float), (B,)))
+    if unassigned_cost is None:
+        u = np.full((B, N), np.inf)
+    else:
+        u = np.asarray(unassigned_cost, float)
+        u = np.ascontiguousarray(np.broadcast_to(u[:, None] if u.ndim == 1 else u, (B, N)))
     out = np.empty((B, N), np.int64)
     _assign_batch(cost, row_ok, col_ok, u, out)
     return out

@@ -120,11 +120,4 @@ def associate_gnn(z_pred, S, track_ok, z, report_ok, gate_prob: float = 0.99):
     from .assignment import assign_batch
 
     cost, in_gate, unassigned = gnn_costs(z_pred, S, track_ok, z, report_ok, gate_prob)
-    # the cost of leaving a track out differs per track: shift each row by it, so that a
-    # pair is taken only where it is cheaper than leaving its track out (cost < 0 here)
-    shifted = cost - unassigned[:, :, None]
-    B, T, N = cost.shape
-    assign = np.full((B, T), -1, np.int64)
-    if T and N:
-        assign = assign_batch(shifted, track_ok, report_ok, unassigned_cost=np.zeros(B))
-    return assign, in_gate
+    return assign_batch(cost, track_ok, report_ok, unassigned_cost=unassigned), in_gate

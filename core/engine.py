@@ -169,12 +169,8 @@ def _fiducial_masks(modes, world: World, static_used: int):
 
 
 def road_table(world: World) -> RoadTable:
-    """The road table of a world's moving targets (cached on the world object)."""
-    tab = world.__dict__.get("_road_table")
-    if tab is None:
-        tab = tabulate_roads(world.paths, world.frame)
-        object.__setattr__(world, "_road_table", tab)
-    return tab
+    """The road table of a world's moving targets (built once per world)."""
+    return world.derived("road_table", lambda: tabulate_roads(world.paths, world.frame))
 
 
 def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: int = 1,

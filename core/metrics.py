@@ -51,16 +51,6 @@ def nees_band(dof, n_runs, prob=0.95):
     return lo, hi
 
 
-def _cutoff_assignment(est_en, truth_en, c_m, p):
-    """Optimal assignment of estimates to truths under min(d, c)^p; returns (cost matrix, rows, cols)."""
-    from scipy.optimize import linear_sum_assignment
-
-    d = np.linalg.norm(np.asarray(est_en, float)[:, None, :2] - np.asarray(truth_en, float)[None, :, :2], axis=-1)
-    cost = np.minimum(d, c_m) ** p
-    rows, cols = linear_sum_assignment(cost)
-    return d, cost, rows, cols
-
-
 def gospa(est_en, truth_en, c_m: float, p: float = 2.0) -> dict:
     """GOSPA with alpha = 2 (Rahmathullah, Garcia-Fernandez, Svensson 2017) of one time step.
 
@@ -74,21 +64,11 @@ def gospa(est_en, truth_en, c_m: float, p: float = 2.0) -> dict:
     unassigned) and ``false`` (estimates left unassigned); d^p = localisation^p +
     c^p / 2 (missed + false).
     """
-    if not c_m > 0 or not p >= 1:
-        raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
-    est_en = np.asarray(est_en, float).reshape(-1, 2)
-    truth_en = np.asarray(truth_en, float).reshape(-1, 2)
-    N, M = est_en.shape[0], truth_en.shape[0]
-    if N == 0 or M == 0:
-        loc, n_pairs = 0.0, 0
-    else:
-        d, _, rows, cols = _cutoff_assignment(est_en, truth_en, c_m, p)
-        close = d[rows, cols] < c_m  # a pair at or beyond the cut-off is a miss plus a false track
-        loc = float(np.sum(d[rows, cols][close] ** p))
-        n_pairs = int(close.sum())
-    missed, false = M - n_pairs, N - n_pairs
-    total = loc + c_m**p / 2.0 * (missed + false)
-    return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false}
+    est_en = np.asarray(est_en, float).reshape(1, -1, 2)
+    truth_en = np.asarray(truth_en, float).reshape(1, -1, 2)
+    g = gospa_batch(est_en, np.ones(est_en.shape[:2], bool), truth_en, np.ones(truth_en.shape[:2], bool), c_m, p)
+    return {"gospa_m": float(g["gospa_m"][0]), "localisation_m": float(g["localisation_m"][0]),
+            "missed": int(g["missed"][0]), "false": int(g["false"][0])}
 
 
 def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
@@ -106,8 +86,12 @@ def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
         return 0.0
     if m == 0:
         return float(c_m)
-    _, cost, rows, cols = _cutoff_assignment(est_en, truth_en, c_m, p)
-    return float(((cost[rows, cols].sum() + c_m**p * (n - m)) / n) ** (1.0 / p))
+    from .assignment import assign_batch
+
+    cost = np.minimum(np.linalg.norm(est_en[:, None] - truth_en[None], axis=-1), c_m) ** p
+    col = assign_batch(cost[None])[0]
+    paired = col >= 0
+    return float(((cost[np.flatnonzero(paired), col[paired]].sum() + c_m**p * (n - m)) / n) ** (1.0 / p))
 
 
 GOSPA_CUTOFF_M = 50.0

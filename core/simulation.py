@@ -83,6 +83,14 @@ class World:
     def n_targets(self) -> int:
         return len(self.target_names)
 
+    def derived(self, name: str, build):
+        """A table derived from the world, built once by ``build()`` and kept beside it (the
+        world is frozen, so derived tables live in its instance dict, not in fields)."""
+        store = self.__dict__.setdefault("_derived", {})
+        if name not in store:
+            store[name] = build()
+        return store[name]
+
     @property
     def n_sensors(self) -> int:
         return len(self.sensor_names)

@@ -143,3 +143,13 @@ def test_k_best_edge_cases():
     assert [(c, a.tolist()) for c, a in got] == [(1.0, [0]), (2.0, [-1])]
     with pytest.raises(ValueError, match="k = 0"):
         k_best_assignments(np.ones((1, 1)), 1.0, 0)
+
+
+def test_a_cost_of_leaving_out_per_row():
+    """Rows 0 and 1 both want column 0 (costs 1 and 2). Leaving row 0 out costs 10, row 1 only
+    1.5: the best is row 0 -> 0 and row 1 out (1 + 1.5 = 2.5 < 2 + 10)."""
+    cost = np.array([[[1.0, np.inf], [2.0, np.inf]]])
+    assert assign_batch(cost, unassigned_cost=np.array([[10.0, 1.5]])).tolist() == [[0, -1]]
+    # a scalar or one cost per problem apply to every row alike
+    assert assign_batch(cost, unassigned_cost=1.5).tolist() == [[0, -1]]
+    assert assign_batch(cost, unassigned_cost=np.array([0.5])).tolist() == [[-1, -1]]

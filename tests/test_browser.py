@@ -45,11 +45,6 @@ def page(served):
     pg.close()
 
 
-def wait_changed(page, handle, before, timeout_ms=60000):
-    page.wait_for_function(f"(b) => {{ const s = {br.plot_signature_js(handle)}; return s !== null && s !== b; }}",
-                           arg=before, timeout=timeout_ms)
-
-
 def test_page_shows_the_scene_and_the_htle_plot(served, page, tmp_path):
     dash, _, _ = served
     names = br.scene_node_names(page)
@@ -77,11 +72,11 @@ def test_page_shows_the_scene_and_the_htle_plot(served, page, tmp_path):
 def test_moving_a_bias_slider_in_the_page_changes_the_htle_plot(served, page, tmp_path):
     dash, _, _ = served
     h = dash.sliders["bias.azimuth_sigma_mrad"]
-    before = page.evaluate(br.plot_signature_js(dash.htle_plot))
+    before = br.plot_signature(page, dash.htle_plot)
     box = br.slider_number_box(page, h)
     box.fill("5")
     box.press("Enter")
-    wait_changed(page, dash.htle_plot, before)
+    br.wait_plot_changed(page, dash.htle_plot, before)
     assert h.value == 5.0
     assert dash.view.results.scenario.bias.azimuth_sigma_rad == pytest.approx(0.005)
     page.screenshot(path=str(tmp_path / "after_slider.png"))
@@ -123,12 +118,12 @@ def test_two_browsers_and_one_closing_mid_computation(served, tmp_path):
     dash, url, b = served
     p1, p2 = br.open_dashboard(b, url), br.open_dashboard(b, url)
     h = dash.sliders["bias.range_sigma_m"]
-    before = p2.evaluate(br.plot_signature_js(dash.htle_plot))
+    before = br.plot_signature(p2, dash.htle_plot)
     box = br.slider_number_box(p1, h)
     box.fill("14")
     box.press("Enter")
     p1.close()  # gone while the worker computes
-    wait_changed(p2, dash.htle_plot, before)
+    br.wait_plot_changed(p2, dash.htle_plot, before)
     assert dash.view.results.scenario.bias.range_sigma_m == 14.0
     assert dash.last_error is None
     p2.screenshot(path=str(tmp_path / "second_browser.png"))

@@ -358,7 +358,8 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
 
 
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):
-    """The dense scenario (100 movers): the map's trails and heads are the estimator's mode only."""
+    """The dense scenario (100 movers) computes and draws; the map's trails are the
+    estimator's mode only: as many segments as that mode's trails alone give."""
     dash.scenario_dropdown.value = "dense_grid.toml"
     res = settle(dash, 600)
     assert dash.last_error is None, dash.last_error
@@ -366,9 +367,12 @@ def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):
     k = dash.frame_index
     n_tracks = int(res.est.track_valid[k, res.mode_names.index(dash.view.footprint_mode), 0,
                                        res.world.mover_index].sum())
-    # every trail ends at a head; the heads are the estimator's valid tracks (static ones too)
-    assert len(dash._last_trail_points) > 0
     assert n_tracks > 50
+    t = res.times_s
+    k0 = int(np.searchsorted(t, t[k] - 200.0))  # TRAIL_S, every other dwell (app.dashboard)
+    steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
+    ok = res.est.track_valid[steps, res.mode_names.index(dash.view.footprint_mode), 0][:, res.world.mover_index]
+    assert len(dash._last_trail_points) == 2 * int((ok[:-1] & ok[1:]).sum())
     dash.scenario_dropdown.value = "paper_eds1.toml"
     settle(dash)
     dash.time_slider.value = dash.time_slider.max

@@ -1,62 +1,11 @@
 """Report-to-track association.
 
-The tracker receives the dwell's reports and, for every track, the predicted measurement and
-gradient from the bias-aware measurement-prediction step; it returns, for every track, the
-index of the report assigned to it (-1 for none). The filters then update with that report.
-A multiple-hypothesis tracker plugs in here with the same signature.
+Truth-label association (the oracle engine's) and global-nearest-neighbour costs; the
+measurement-driven GNN and MHT that use them are in ``core.tracker``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-
-
-@dataclass(frozen=True)
-class TrackPredictions:
-    """What the tracker sees of every track at a dwell, from the bias-aware measurement
-    prediction step (paper Fig. 3). L modes, R runs, Ts static and Tm road tracks, Mo models.
-
-    static_x (L, R, Ts, 2), static_P (L, R, Ts, 2, 2): static tracks' states;
-    static_z (L, R, Ts, 3), static_H (L, R, Ts, 3, 2), static_R (L, R, Ts, 3, 3): their predicted
-    measurement, its gradient and the measurement covariance (S = H P H' + R);
-    road_x (L, R, Tm, Mo, 2), road_P, road_z (L, R, Tm, Mo, 3), road_H (L, R, Tm, Mo, 3, 2),
-    road_R (L, R, Tm, Mo, 3, 3), road_c (L, R, Tm, Mo): the same per IMM model, with the
-    predicted model probabilities;
-    static_index (Ts,), mover_index (Tm,): the targets' track slots; valid (L, R, T) bool.
-    """
-
-    static_x: np.ndarray
-    static_P: np.ndarray
-    static_z: np.ndarray
-    static_H: np.ndarray
-    static_R: np.ndarray
-    road_x: np.ndarray
-    road_P: np.ndarray
-    road_z: np.ndarray
-    road_H: np.ndarray
-    road_R: np.ndarray
-    road_c: np.ndarray
-    static_index: np.ndarray
-    mover_index: np.ndarray
-    valid: np.ndarray
-
-
-def associate(method, report_z, report_valid, report_target, predictions: TrackPredictions, n_tracks):
-    """Assign the dwell's reports to tracks.
-
-    report_z : (L, R, N, 3) reports as each mode sees them; report_valid : (R, N) bool;
-    report_target : (N,) true labels (used by ``oracle`` only); predictions : the tracks'
-    predicted measurements and gradients (the engine passes None to ``oracle``, which reads
-    labels only). Returns (L or 1, R, n_tracks) report index per track,
-    -1 for none.
-    """
-    if method == "oracle":
-        return associate_oracle(report_target, report_valid, n_tracks)[None]
-    raise ValueError(f"association {method!r}: unknown; allowed: {', '.join(ASSOCIATORS)}")
-
-
-ASSOCIATORS = ("oracle",)
 
 
 def associate_oracle(report_target, report_valid, n_tracks):

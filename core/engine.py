@@ -7,7 +7,7 @@ one loop over the dwells processes every mode, run and target together (paper Fi
         OU time update of sensor s's bias estimate                      (bias time update)
         IMM mix + time update of every road-constrained mover track (static tracks stay put),
         predicted measurements and gradients with the predicted bias   (measurement prediction)
-        association of the dwell's reports to tracks                    (tracker: oracle here)
+        association of the dwell's reports to tracks                    (oracle here; core.tracker)
         EKF update of every model, IMM probabilities, new tracks started
         compound bias update of sensor s from the fiducial tracks       (bias filter)
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .association import ASSOCIATORS, TrackPredictions, associate
+from .scenario import ASSOCIATIONS
 from .bias_dynamics import N_BIAS
 from .bias_filter import bias_predict
 from .measurement import ground_from_measurement, horizontal_covariance_from_measurement
@@ -99,6 +99,10 @@ class EstimationResult:
         freedom (NaN: no estimation / no fiducial)
     n_fiducials : (K, L, R) fiducials used in the dwell's bias update
     seconds : dict of timings
+    tracker : None for the oracle; for gnn / mht the tracker's own results (track numbers of
+        the reports, purity, identity switches, GOSPA, fiducial provenance: see
+        ``core.tracker``). The per-target arrays above then come from a track-to-truth
+        assignment at each dwell.
     """
 
     modes: tuple
@@ -114,6 +118,7 @@ class EstimationResult:
     bias_nis: np.ndarray
     n_fiducials: np.ndarray
     seconds: dict
+    tracker: dict | None = None
 
 
 def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
@@ -168,19 +173,33 @@ def _fiducial_masks(modes, world: World, static_used: int):
     return fid, surveyed
 
 
+def _mode_lanes(modes) -> dict:
+    """Per lane (L,) bool arrays: ``unbiased``, ``inflate`` (bias_comp R), ``estimates``."""
+    return {"unbiased": np.array([m.unbiased for m in modes], bool),
+            "inflate": np.array([m.inflate_R for m in modes], bool),
+            "estimates": np.array([m.estimates_bias for m in modes], bool)}
+
+
 def road_table(world: World) -> RoadTable:
     """The road table of a world's moving targets (built once per world)."""
     return world.derived("road_table", lambda: tabulate_roads(world.paths, world.frame))
 
 
 def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: int = 1,
-               progress=None, association: str = "oracle") -> EstimationResult:
+               progress=None, association: str | None = None) -> EstimationResult:
     """Run every mode over every Monte-Carlo run; see the module docstring.
 
     progress : callable(done_dwells, total_dwells) or None, called every 25 dwells.
+    association : "oracle" (this engine), "gnn" or "mht" (``core.tracker.run_tracker``);
+    None: the scenario's ``tracker.association``.
     """
-    if association not in ASSOCIATORS:
-        raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATORS)}")
+    association = scn.tracker.association if association is None else association
+    if association not in ASSOCIATIONS:
+        raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
+    if association != "oracle":
+        from .tracker import run_tracker
+
+        return run_tracker(world, meas, scn, modes, association, covariance_runs=covariance_runs, progress=progress)
     t_start = time.perf_counter()
     modes = tuple(modes)
     K, R, T, S = world.dwell_t_s.size, meas.n_runs, world.n_targets, world.n_sensors
@@ -226,8 +245,6 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     xb = np.zeros((L, R, S, N_BIAS))
     Pb = np.broadcast_to(np.diag(sigma_b**2), (L, R, S, N_BIAS, N_BIAS)).copy()
     tb_last = np.full(S, world.dwell_t_s[0])
-    report_target = np.arange(T)
-    run_idx = np.arange(R)[:, None]
 
     out_en = np.empty((K, L, R, T, 2)); out_ven = np.zeros((K, L, R, T, 2))
     out_Pen = np.empty((K, L, Rc, T, 2, 2)); out_valid = np.empty((K, L, R, T), bool)
@@ -303,20 +320,10 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- association of the dwell's reports to tracks, given the predictions
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
-        if association == "oracle":
-            # associate_oracle with report j of target j: track j takes report j when detected
-            has = meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays below
-            z_trk = z_rep
-        else:
-            lg = lane_group
-            pred = TrackPredictions(xs_g[lg], Ps_g[lg], zp_s[lg], H_s[lg], Rm_s[lg], xr, Pr, zp_r, H_r, Rm_r, c_r,
-                                    si, mi, valid)
-            assign = associate(association, z_rep, meas.detected[k], report_target, pred, T)
-            has = np.broadcast_to(assign >= 0, (L, R, T))
-            if assign.shape[0] == 1:  # every mode got the same assignment: one gather for all
-                z_trk = z_rep[:, run_idx, np.maximum(assign[0], 0)]
-            else:
-                z_trk = np.take_along_axis(z_rep, np.maximum(assign, 0)[..., None], axis=2)
+        # oracle: association.associate_oracle with report j of target j (track j takes report j
+        # when detected); gnn and mht run in core.tracker
+        has = meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays below
+        z_trk = z_rep
         upd = has & valid
 
         # -- EKF updates (Joseph form), IMM model probabilities and combination

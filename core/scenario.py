@@ -72,8 +72,9 @@ __all__ = [
 #: How static-mover tracks (the non-surveyed fiducials) are predicted: see core/engine.py.
 STATIC_FIDUCIAL_TRACKS = ("uncorrected", "bias_corrected")
 
-#: Data-association methods the tracker knows. A later tracker adds "gnn", "mht" here.
-ASSOCIATIONS: tuple[str, ...] = ("oracle",)
+#: Data-association methods: truth labels ("oracle"), global nearest neighbour ("gnn") and the
+#: track-oriented multiple-hypothesis tracker ("mht"); see core/tracker.py.
+ASSOCIATIONS: tuple[str, ...] = ("oracle", "gnn", "mht")
 #: Where the terrain comes from: seeded synthetic hills, or a DTED/GeoTIFF/SRTM file.
 TERRAIN_SOURCES: tuple[str, ...] = ("synthetic", "file")
 #: Sense in which a sensor platform flies its racetrack, seen from above.
@@ -544,6 +545,56 @@ class TrackerSpec(_Spec):
         "Chi-square gate (2 dof) on each fiducial's innovation in the bias update; 1 = no gate",
         default=1.0,
     )
+    gate_probability: float = _float(
+        "gate_probability", "", "(0, 1)",
+        "gnn / mht: chi-square gate (3 dof) of a report on a track's bias-aware innovation covariance",
+        default=0.999,
+    )
+    confirm_m: int = _int("confirm_m", "[1, 63]", "gnn / mht: a new track is confirmed after M hits within its first N dwells (M of N)", default=3)
+    confirm_n: int = _int("confirm_n", "[1, 63]", "gnn / mht: the N of the M-of-N confirmation", default=4)
+    delete_misses: int = _int(
+        "delete_misses", "[1, 1000]", "gnn / mht: a confirmed track is deleted after this many misses in a row",
+        default=8,
+    )
+    new_target_density_per_km2: float = _float(
+        "new_target_density_per_km2", "", "(0, 1]",
+        "gnn / mht: expected new targets per dwell and km^2, for the score of a new track", default=0.001,
+    )
+    max_tracks: int = _int(
+        "max_tracks", "[1, 4096]", "gnn / mht: track capacity per mode and run (confirmed and tentative)",
+        default=40,
+    )
+    init_road_candidates: int = _int(
+        "init_road_candidates", "[1, 16]",
+        "mht: roads a new track is started on (the nearest within the gate); gnn takes the nearest",
+        default=3,
+    )
+    mht_hypotheses: int = _int(
+        "mht_hypotheses", "[1, 100]", "mht: global hypotheses kept per cluster (k-best assignment)", default=5,
+    )
+    mht_max_leaves: int = _int(
+        "mht_max_leaves", "[1, 16]", "mht: most branches (hypotheses) kept per track tree", default=3,
+    )
+    mht_n_scan: int = _int(
+        "mht_n_scan", "[1, 20]", "mht: N-scan pruning depth (dwells a report decision may stay open)",
+        default=4,
+    )
+    mht_prune_log_ratio: float = _float(
+        "mht_prune_log_ratio", "", "(0, 100]",
+        "mht: a branch is pruned unless it is in a global hypothesis within this log-likelihood of the best",
+        default=9.2,
+    )
+    mht_ambiguity_log_ratio: float = _float(
+        "mht_ambiguity_log_ratio", "", "(0, 100]",
+        "mht: a track is ambiguous (not a fiducial) when a hypothesis within this log-likelihood of the "
+        "best gives it another report",
+        default=4.6,
+    )
+    static_window: int = _int(
+        "static_window", "[2, 63]",
+        "gnn / mht: updates over which a static-mover track's range-rate residual must be consistent with zero",
+        default=10,
+    )
     quiet_q_m2ps3: float = _float(
         "quiet_q_m2ps3", "m^2/s^3", "(0, 1000]",
         "White-acceleration power spectral density of the quiet model",
@@ -700,6 +751,10 @@ def _cross_check(scn: Scenario) -> None:
 
     if scn.terrain.source == "file" and not scn.terrain.path:
         fail("terrain.path", scn.terrain.path, "must not be empty when terrain.source = 'file'")
+
+    tr = scn.tracker
+    if tr.confirm_m > tr.confirm_n:
+        fail("tracker.confirm_m", tr.confirm_m, f"must be <= tracker.confirm_n = {tr.confirm_n} (M of N)")
 
     n_static = len(scn.static_movers)
     if scn.fiducials.static_movers_used > n_static:

@@ -249,15 +249,17 @@ def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurem
 
 
 FALSE_ALARM_MAX_RANGE_RATE_MPS = 30.0
-"""False reports' range-rates are uniform over MDV < |range-rate| < this (a clutter residue
-that passed the MDV notch)."""
+"""False reports' radial speeds over the ground are uniform over MDV < |speed| < this (a
+clutter residue that passed the MDV notch)."""
 
 
 def false_alarms(world: World, scn, runs: int, rng: np.random.Generator):
     """False reports: a Poisson number per dwell and run (mean density x the terrain square's
     area), placed uniformly over that square on the terrain, measured in range and azimuth
-    from the dwell's sensor with the measurement noise, and given a range-rate uniform in
-    MDV < |range-rate| < FALSE_ALARM_MAX_RANGE_RATE_MPS with a random sign.
+    from the dwell's sensor with the measurement noise, and given the range-rate of the ground
+    there (the platform's motion) plus a radial speed uniform in
+    MDV < |speed| < FALSE_ALARM_MAX_RANGE_RATE_MPS with a random sign: clutter residue that
+    passed the MDV notch.
 
     Returns false_z (K, R, F, 3), false_valid (K, R, F), false_en_m (K, R, F, 2).
     """
@@ -273,11 +275,13 @@ def false_alarms(world: World, scn, runs: int, rng: np.random.Generator):
     X, _ = world.frame.ground(en)
     Xs = world.sensor_ecef[:, None, None]
     Rs = world.sensor_R_enu_ecef[:, None, None]
-    z = measure(X, np.zeros_like(X), Xs, Rs, np.zeros_like(Xs), np.zeros((1, 1, 1, N_BIAS)))
+    Vs = world.sensor_vel_ecef[:, None, None]
+    # range-rate of the ground there (the platform's motion), to which the residue's own adds
+    z = measure(X, np.zeros_like(X), Xs, Rs, Vs, np.zeros((1, 1, 1, N_BIAS)))
     sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad])
     z[..., :2] += rng.standard_normal((K, runs, F, 2)) * sig
     z[..., 1] = wrap_angle(z[..., 1])
     lo = scn.detection.mdv_mps
     speed = rng.uniform(lo, max(FALSE_ALARM_MAX_RANGE_RATE_MPS, lo), size=(K, runs, F))
-    z[..., 2] = np.where(rng.random((K, runs, F)) < 0.5, -speed, speed)
+    z[..., 2] += np.where(rng.random((K, runs, F)) < 0.5, -speed, speed)
     return np.where(valid[..., None], z, np.nan), valid, np.where(valid[..., None], en, np.nan)

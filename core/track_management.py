@@ -10,9 +10,9 @@ These are the rules the tracker of issue 4 applies after each dwell's associatio
 * **Ambiguity.** A track's report is ambiguous when the report also lies in another track's
   gate, or the track's gate holds more than one report: such a track is not a fiducial for
   that dwell (paper Sec. 4: only high-confidence tracks feed the bias filter).
-* **Static-mover recognition.** A confirmed track is a static mover when its speed estimate
-  is consistent with zero (within ``k_sigma`` of its standard deviation, and under
-  ``max_speed_mps``) at every one of its last ``window`` updates.
+* **Static-mover recognition.** A confirmed track is a static mover when the mean of the
+  speeds it measured over its last ``window`` updates is consistent with zero (within
+  ``k_sigma`` standard errors, and under ``max_speed_mps``).
 """
 from __future__ import annotations
 
@@ -86,12 +86,16 @@ def ambiguous_tracks(in_gate, assign) -> np.ndarray:
 
 def recognised_static(speed_mps, speed_sigma_mps, updated, window: int = 10, k_sigma: float = 3.0,
                       max_speed_mps: float = 1.0) -> np.ndarray:
-    """Static-mover recognition from a track's recent speed estimates.
+    """Static-mover recognition from a track's recent speed measurements.
 
-    speed_mps, speed_sigma_mps : (W, ...) the track's speed estimate and its standard deviation
-    after each of its last W updates (newest last); updated : (W, ...) bool, which of those
-    entries are real updates. A track is recognised static when its last ``window`` updates
-    all exist and each has |speed| <= min(k_sigma * sigma, max_speed_mps).
+    speed_mps, speed_sigma_mps : (W, ...) a speed the track measured at each of its last W
+    updates and its standard deviation (the tracker passes the range-rate residual of a static
+    track: the target's radial speed over the ground, zero for a static mover); updated :
+    (W, ...) bool, which entries are real updates (newest last). A track is recognised static
+    when its last ``window`` entries all exist and their mean is consistent with zero:
+    |mean| <= min(k_sigma * sqrt(sum sigma^2) / window, max_speed_mps). The mean over the
+    window separates what single entries cannot: a reported mover's radial speed exceeds the
+    MDV (2 m/s), the range-rate noise is 2 m/s, and the mean of 10 has 0.63 m/s.
     Returns (...) bool.
     """
     speed = np.asarray(speed_mps, float)
@@ -100,5 +104,6 @@ def recognised_static(speed_mps, speed_sigma_mps, updated, window: int = 10, k_s
     if speed.shape[0] < window:
         raise ValueError(f"window = {window}: needs at least that many entries, got {speed.shape[0]}")
     s, g, u = speed[-window:], sig[-window:], upd[-window:]
-    still = np.abs(s) <= np.minimum(k_sigma * g, max_speed_mps)
-    return np.all(u & still, axis=0)
+    mean = s.mean(axis=0)
+    sem = np.sqrt((g**2).sum(axis=0)) / window
+    return np.all(u, axis=0) & (np.abs(mean) <= np.minimum(k_sigma * sem, max_speed_mps))

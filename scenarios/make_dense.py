@@ -111,6 +111,8 @@ def dense_scenario(movers: int = 100, seed: int = 7):
     # with 100 movers some tracks are lost (MDV gaps through bends and speed changes); a lost
     # track used as a fiducial drags the bias estimate, and every track with it, away
     data["tracker"]["fiducial_gate_probability"] = FIDUCIAL_GATE_PROBABILITY
+    # room for every target's track and the tentative ones (gnn / mht)
+    data["tracker"]["max_tracks"] = int(1.3 * (movers + len(base.static_movers))) + 20
     targets = []
     for i in range(movers):  # a script run once, not a hot loop
         t = mover_path(rng, run_length_m)

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from core import api
+from core.measurement import measure
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, simulate
 
 CLUTTER = api.SCENARIO_DIR / "paper_eds1_clutter.toml"
@@ -53,8 +54,16 @@ def test_false_reports_lie_in_the_region_and_pass_the_notch(clutter):
     v = m.false_valid
     half = clutter.terrain.extent_m / 2
     assert np.all(np.abs(m.false_en_m[v]) <= half)
-    rr = np.abs(m.false_z[..., 2][v])
+    # the radial speed over the ground: the range-rate less that of the ground point (the
+    # platform's motion), from the measurement model
+    world = api.prepare(clutter)
+    K, R, F = v.shape
+    X, _ = world.frame.ground(m.false_en_m)
+    ground_rr = measure(X, np.zeros_like(X), world.sensor_ecef[:, None, None], world.sensor_R_enu_ecef[:, None, None],
+                        world.sensor_vel_ecef[:, None, None], np.zeros(5))[..., 2]
+    rr = np.abs(m.false_z[..., 2] - ground_rr)[v]
     assert np.all((rr >= clutter.detection.mdv_mps) & (rr <= FALSE_ALARM_MAX_RANGE_RATE_MPS))
+    assert np.abs(ground_rr[v]).max() > 10.0  # the platform's motion is in it
     assert np.isnan(m.false_z[~v]).all()
     # the range of a false report is the distance from the sensor to its ground point, ~100 km
     assert 8e4 < np.median(m.false_z[..., 0][v]) < 1.5e5

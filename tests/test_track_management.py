@@ -78,13 +78,20 @@ def test_ambiguity_rule():
 
 
 def test_static_recognition():
+    """The window mean against its standard error sqrt(sum sigma^2) / W, worked by hand:
+    W = 10, sigma = 2 m/s each -> standard error 0.632 m/s, 3 of them 1.90 m/s, capped at 1 m/s."""
     W = 12
-    sig = np.full((W, 3), 0.2)
-    speed = np.zeros((W, 3))
-    speed[:, 1] = 6.0  # a mover
-    speed[-3, 2] = 0.8  # one estimate 4 sigma off zero
-    upd = np.ones((W, 3), bool)
-    assert recognised_static(speed, sig, upd, window=10).tolist() == [True, False, False]
+    sig = np.full((W, 4), 2.0)
+    speed = np.zeros((W, 4))
+    speed[:, 0] = np.array([1.0, -1.0] * 6)  # noisy but zero on average: static
+    speed[:, 1] = 2.5  # a mover just over the MDV: every single entry is within 3 sigma of zero
+    speed[-10:, 2] = 0.9  # mean 0.9 m/s: within 3 standard errors and under 1 m/s
+    speed[-10:, 3] = 1.1  # mean 1.1 m/s: within 3 standard errors but over 1 m/s
+    upd = np.ones((W, 4), bool)
+    assert np.all(np.abs(speed[:, 1]) <= 3 * sig[:, 1])
+    assert recognised_static(speed, sig, upd, window=10).tolist() == [True, False, True, False]
+    # the same with a larger cap: the 1.1 m/s track passes, the 2.5 m/s one does not (> 1.90)
+    assert recognised_static(speed, sig, upd, window=10, max_speed_mps=5.0).tolist() == [True, False, True, True]
     # a gap in the updates: not enough evidence yet
     upd[-1, 0] = False
     assert not recognised_static(speed, sig, upd, window=10)[0]

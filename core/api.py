@@ -171,6 +171,8 @@ class Results:
         targets (the movers, as the all_movers figures; see ``reported_targets``) against
         their truth at the dwells ``gospa_dwells``: dict of (K', L, R) arrays gospa_m,
         localisation_m, missed, false (metrics.gospa_batch)."""
+        if self.est.tracker is not None:  # the tracker's confirmed road tracks at every dwell
+            return self.est.tracker["gospa"]
         idx = self.reported_targets[0]
         ks = self.gospa_dwells
         K, L, R, T = ks.size, len(self.mode_names), self.runs, idx.size
@@ -187,8 +189,11 @@ class Results:
     def gospa_dwells(self) -> np.ndarray:
         """The dwells ``gospa`` is evaluated at: all of them, or for a large scenario every n-th
         (n the smallest that keeps the distances under GOSPA_MAX_DISTANCES; 1 for the paper
-        scenario; 21 for the dense one at 10 runs of five modes), so its time average is over those."""
+        scenario; 21 for the dense one at 10 runs of five modes), so its time average is over those.
+        With gnn / mht the tracker evaluates it at every dwell."""
         K = self.times_s.size
+        if self.est.tracker is not None:
+            return np.arange(K)
         per_dwell = len(self.mode_names) * self.runs * self.reported_targets[0].size ** 2
         stride = max(1, int(np.ceil(K * per_dwell / self.GOSPA_MAX_DISTANCES)))
         return np.arange(0, K, stride)
@@ -199,18 +204,58 @@ class Results:
         return float(time_average(self.gospa["gospa_m"][:, li].mean(axis=1), self.times_s[self.gospa_dwells],
                                   *self.window()))
 
+    def track_metrics(self, mode: str) -> dict:
+        """The association's figures for a mode, over the window (start_s..end_s), mean over runs:
+
+        ``track_purity``: share of the mover tracks' reports that came from their most frequent
+        target (1 for the oracle, whose track j takes only target j's reports);
+        ``identity_switches``: changes of a mover's track per run; ``false_tracks``: confirmed
+        tracks on no target (time average); ``missed_share``: share of mover-dwells without a
+        track; ``fiducial_updates``, ``fiducials_from_false_reports``,
+        ``fiducials_from_false_tracks``: fiducial uses in the bias filter (all runs), and of
+        those, on a false report or on a track whose most frequent source is clutter.
+        """
+        li = self.mode_names.index(mode)
+        m = window_mask(self.times_s, *self.window())
+        idx = self.reported_targets[0]
+        missed = float(1.0 - self.est.track_valid[m][:, li][..., idx].mean())
+        tr = self.est.tracker
+        if tr is None:
+            return {"track_purity": 1.0, "identity_switches": 0.0, "false_tracks": 0.0, "missed_share": missed,
+                    "fiducial_updates": int(self.est.n_fiducials[:, li].sum()), "fiducials_from_false_reports": 0,
+                    "fiducials_from_false_tracks": 0}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            purity = float(np.nanmean(tr["purity"][li]))
+        return {"track_purity": purity,
+                "identity_switches": float(tr["identity_switches"][li][:, idx].sum(axis=1).mean()),
+                "false_tracks": float(time_average(tr["false_tracks"][:, li].mean(axis=1), self.times_s,
+                                                   *self.window())),
+                "missed_share": missed,
+                "fiducial_updates": int(tr["fiducial_updates"][li]),
+                "fiducials_from_false_reports": int(tr["fiducials_from_false_reports"][li]),
+                "fiducials_from_false_tracks": int(tr["fiducials_from_false_tracks"][li])}
+
     def summary(self) -> pd.DataFrame:
-        """mode, target, rms_htle_m, runs, association, gospa_m: one row per mode and moving target,
-        plus all_movers; gospa_m (time-averaged, mean over runs) on the aggregate rows only."""
+        """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, identity_switches,
+        false_tracks, missed_share, fiducials_from_false_tracks: one row per mode and moving
+        target, plus all_movers; the association's figures (``track_metrics``; gospa_m
+        time-averaged, mean over runs) on the aggregate rows only."""
         rows = []
         idx, agg = self.reported_targets
         names = [self.world.target_names[j] for j in idx] + [agg]
         for mode in self.mode_names:
             g = self.mean_gospa(mode)
+            tm = self.track_metrics(mode)
             for tgt in names:
-                rows.append({"mode": mode, "target": tgt, "rms_htle_m": self.mean_rms_htle(mode, tgt),
-                             "runs": self.runs, "association": self.scenario.tracker.association,
-                             "gospa_m": g if tgt == agg else np.nan})
+                row = {"mode": mode, "target": tgt, "rms_htle_m": self.mean_rms_htle(mode, tgt),
+                       "runs": self.runs, "association": self.scenario.tracker.association}
+                agg_row = tgt == agg
+                row["track_purity"] = tm["track_purity"] if agg_row else np.nan
+                row["gospa_m"] = g if agg_row else np.nan
+                for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
+                    row[key] = tm[key] if agg_row else np.nan
+                rows.append(row)
         return pd.DataFrame(rows)
 
     def track_quality_frame(self, lost_m: float = 50.0) -> pd.DataFrame:
@@ -251,11 +296,14 @@ class Results:
     def measurements_frame(self, run: int = 0) -> pd.DataFrame:
         """The biased measurement set of one run, with sensor, truth and true bias columns.
 
-        False reports (clutter) have an empty target and no truth (NaN)."""
+        False reports (clutter) have an empty target and no truth (NaN). ``track_<mode>``: the
+        track each mode's association updated with the report (-1: none). With gnn / mht the
+        numbers are the tracker's own per mode and run; the oracle's track j is target j."""
         w, m = self.world, self.meas
         kt, tt = np.nonzero(m.detected[:, run])  # target reports
         kf, jf = np.nonzero(m.false_valid[:, run])  # false reports: no target, no truth
         kk = np.concatenate([kt, kf])
+        jj = np.concatenate([tt, w.n_targets + jf])  # the report's index in Measurements.dwell_reports
         z = np.concatenate([m.z_biased[kt, run, tt], m.false_z[kf, run, jf]])
         truth = np.concatenate([w.truth_lla[kt, tt], np.full((kf.size, 3), np.nan)])
         target = np.concatenate([np.array(w.target_names)[tt], np.full(kf.size, "")])
@@ -271,6 +319,13 @@ class Results:
             "bias_x_m": b[:, 0], "bias_y_m": b[:, 1], "bias_z_m": b[:, 2],
             "bias_range_m": b[:, 3], "bias_azimuth_rad": b[:, 4],
         })
+        # the track each mode's association gave the report (-1: none; the oracle's track j is target j)
+        tr = self.est.tracker
+        for li, mode in enumerate(self.mode_names):
+            if tr is None:
+                frame[f"track_{mode}"] = np.where(jj < w.n_targets, jj, -1)
+            else:
+                frame[f"track_{mode}"] = tr["report_track"][kk, li, run, jj]
         # each dwell's false reports after its target reports
         return frame.sort_values("time_s", kind="stable", ignore_index=True)
 
@@ -614,7 +669,9 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     meas = simulate(world, scn, runs, np.random.default_rng(seed))
     t2 = time.perf_counter()
     kept: list[str] = []
+    # lanes are reused with the oracle only (the tracker's own results are not merged by lane)
     if (reuse is not None and reuse.runs == runs and reuse.seed == seed and reuse.world is world
+            and scn.tracker.association == "oracle" and reuse.est.tracker is None
             and reuse.est.track_P_en.shape[2] == min(covariance_runs, runs)):
         kept = [m.name for m in modes if m.name in reuse.mode_names
                 and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from . import api
+from .scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
 
@@ -71,8 +72,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     r.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
     r.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
     r.add_argument("--out", required=True, help="output folder (created)")
-    r.add_argument("--association", default=None, choices=["oracle"],
-                   help="report-to-track association (default: the scenario's)")
+    r.add_argument("--association", default=None, choices=list(ASSOCIATIONS),
+                   help="report-to-track association: oracle (truth labels), gnn (global nearest neighbour) or "
+                        "mht (track-oriented multiple hypotheses); default: the scenario's tracker.association")
     q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands")
     q.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=30, help="Monte-Carlo runs (default 30)")
     q.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)

@@ -71,8 +71,9 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
 9. **Compound bias update** of sensor s from the fiducials (``kernels.bias_step``).
 
 Results are mapped back to targets for the HTLE tables: at every dwell the confirmed tracks
-are assigned to the true targets (``metrics.assign_tracks_to_truth``, cut-off
-``TRUTH_GATE_M``); a target without a track within it has no estimate at that dwell. The
+are assigned to the true targets (GOSPA's assignment as ``metrics.assign_tracks_to_truth``,
+cut-off ``TRUTH_GATE_M``, with a target's track of the last dwell at ``TRACK_CONTINUITY`` of
+its distance); a target without a track within the cut-off has no estimate at that dwell. The
 tracker's own figures (purity, identity switches, false and missed tracks, GOSPA, the
 fiducials' provenance, every report's track) are in ``EstimationResult.tracker``.
 """
@@ -103,6 +104,7 @@ from .track_management import (
     FREE,
     TENTATIVE,
     ambiguous_tracks,
+    recognised_static,
     update_status,
 )
 
@@ -112,6 +114,10 @@ whose tracks sit a bias footprint (up to a few hundred m) off their targets."""
 
 MIN_FALSE_ALARM_DENSITY_PER_KM2 = 1e-4
 """The clutter density a tracker assumes at least (its scores need a finite beta_FA)."""
+
+TRACK_CONTINUITY = 0.5
+"""In the track-to-truth assignment a target's track of the previous dwell counts at this
+fraction of its distance (hysteresis; see ``run_tracker``)."""
 
 STATIC_MAX_SPEED_MPS = 1.0
 """Largest mean radial speed of a track recognised as a static mover."""
@@ -597,9 +603,7 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                             f_best[b, rows[i]] = p
                         elif ot[h] <= ot[0] + amb_gap:
                             p0 = f_best[b, rows[i]]
-                            if (p < 0) != (p0 < 0):
-                                f_amb[b, rows[i]] = True
-                            elif p >= 0 and (report[b, p] != report[b, p0] or road_key[b, p] != road_key[b, p0]):
+                            if (p < 0) != (p0 < 0) or p >= 0 and (report[b, p] != report[b, p0] or road_key[b, p] != road_key[b, p0]):
                                 f_amb[b, rows[i]] = True
                 for i in range(n):
                     exact_done[rows[i]] = True
@@ -890,7 +894,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     tgt_track = np.full((K, B, T), -1, np.int32)        # track assigned to each target
     n_confirmed = np.zeros((K, B), np.int32)
     n_false_conf = np.zeros((K, B), np.int32)            # confirmed tracks assigned to no target
-    gospa_k = np.full((K, B), np.nan)
+    gospa_k = {name_: np.full((K, B), np.nan) for name_ in ("gospa_m", "localisation_m", "missed", "false")}
     fid_log = []                                          # (k, problem, uid, report label, kind)
     view_en = np.full((K, L, F, 2), np.nan, np.float32)  # run 0: every track's position, for the map
     view_status = np.zeros((K, L, F), np.int8)
@@ -901,6 +905,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
     b_s_zero = np.zeros((B * Ps, N_BIAS))
     mover_truth = world.truth_en_m[:, mi]
+    prev_col = np.full((B, T), -1, np.int64); prev_uid = np.full((B, T), -1, np.int64)
     for k in range(K):  # the hot loop: over dwells only
         s = int(world.dwell_sensor[k])
         t = float(world.dwell_t_s[k])
@@ -1202,7 +1207,13 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         confirmed = shown & (f_status == CONFIRMED)
         truth = np.broadcast_to(world.truth_en_m[k], (B, T, 2))
         d = np.linalg.norm(truth[:, :, None, :] - en_f[:, None, :, :], axis=-1)  # (B, T, F)
-        col = assign_batch(np.minimum(d, TRUTH_GATE_M) ** 2, np.ones((B, T), bool), confirmed)
+        # continuity: a target's track of the last dwell counts at half its distance, so that
+        # two tracks passing close by do not trade targets on noise (a metric artefact)
+        bp, tp = np.nonzero(prev_col >= 0)
+        still = f_uid[bp, prev_col[bp, tp]] == prev_uid[bp, tp]
+        d_eff = d.copy()
+        d_eff[bp[still], tp[still], prev_col[bp[still], tp[still]]] *= TRACK_CONTINUITY
+        col = assign_batch(np.minimum(d_eff, TRUTH_GATE_M) ** 2, np.ones((B, T), bool), confirmed)
         bt, tt = np.nonzero(col >= 0)
         far = d[bt, tt, col[bt, tt]] >= TRUTH_GATE_M
         col[bt[far], tt[far]] = -1
@@ -1213,6 +1224,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         out_ven[k, lt, rt, tt] = ven_f[bt, fc]
         out_valid[k, lt, rt, tt] = True
         tgt_track[k, bt, tt] = f_uid[bt, fc]
+        prev_col = col
+        prev_uid = np.where(col >= 0, f_uid[np.arange(B)[:, None], np.maximum(col, 0)], -1)
         cov = rt < Rc
         if cov.any():
             bcv, fcv = bt[cov], fc[cov]
@@ -1229,8 +1242,9 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         assigned[bt, fc] = True
         n_false_conf[k] = (confirmed & ~assigned).sum(axis=1)
         road_conf = confirmed & ~is_st_d
-        gospa_k[k] = gospa_batch(en_f, road_conf, mover_truth[k][None].repeat(B, 0), np.ones((B, mi.size), bool),
-                                 GOSPA_CUTOFF_M)["gospa_m"]
+        g = gospa_batch(en_f, road_conf, mover_truth[k][None].repeat(B, 0), np.ones((B, mi.size), bool), GOSPA_CUTOFF_M)
+        for name_, arr_ in gospa_k.items():
+            arr_[k] = g[name_]
         r0 = run_of == 0
         view_en[k] = np.where(shown[r0][..., None], en_f[r0], np.nan)
         view_status[k] = np.where(shown[r0], f_status[r0], FREE)
@@ -1332,7 +1346,8 @@ def _tracker_extras(association, modes, R, T, world, rep_track, report_label, tg
     -2 no report); ``target_track`` (K, L, R, T) the track assigned to each target;
     ``purity`` (L, R) share of the reports of mover tracks (tracks whose most frequent source is a
     mover) from that mover; ``tracks_confirmed``, ``false_tracks`` (K, L, R); ``identity_switches``
-    (L, R, T); ``gospa_m`` (K, L, R) over the confirmed road tracks and the movers;
+    (L, R, T); ``gospa`` dict of (K, L, R) gospa_m, localisation_m, missed, false
+    (metrics.gospa_batch) of the confirmed road tracks against the movers;
     ``fiducial_updates`` (L,) fiducial uses, ``fiducials_from_false_reports`` (L,) of them on a
     false report, ``fiducials_from_false_tracks`` (L,) on a track whose most frequent source is
     clutter; ``view_*`` run 0's tracks for the map; ``dropped`` branches or tracks without a slot.
@@ -1381,7 +1396,7 @@ def _tracker_extras(association, modes, R, T, world, rep_track, report_label, tg
         "tracks_confirmed": n_confirmed.reshape(K, L, R),
         "false_tracks": n_false_conf.reshape(K, L, R),
         "identity_switches": sw,
-        "gospa_m": gospa_k.reshape(K, L, R),
+        "gospa": {name_: v.reshape(K, L, R) for name_, v in gospa_k.items()},
         "fiducial_updates": fid_updates,
         "fiducials_from_false_reports": fid_false_rep,
         "fiducials_from_false_tracks": fid_false_trk,

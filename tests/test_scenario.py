@@ -207,8 +207,8 @@ def test_every_field_has_metadata_and_unit_in_its_name(cls: type) -> None:
                 assert f.name.endswith(_SI_SUFFIX[spec.si_unit]), f.name
                 assert spec.key.endswith(_FILE_SUFFIX[spec.unit]), spec.key
             else:
-                # dimensionless: a probability, or a density with its unit in the key
-                assert spec.key.endswith(("probability", "_prob", "_per_km2")), spec.key
+                # dimensionless: a probability, a log-likelihood ratio, or a density with its unit in the key
+                assert spec.key.endswith(("probability", "_prob", "_per_km2", "_log_ratio")), spec.key
             assert spec.lo is not None and spec.hi is not None, f.name  # every float bounded
 
 
@@ -398,8 +398,8 @@ TEXT_CASES = {
         "sensors[1].direction = 'widdershins': must be one of 'clockwise', 'counterclockwise'",
     ),
     "bad-association": (
-        _sub('association = "oracle"', 'association = "gnn"'),
-        "tracker.association = 'gnn': must be one of 'oracle'",
+        _sub('association = "oracle"', 'association = "jpda"'),
+        "tracker.association = 'jpda': must be one of 'oracle', 'gnn', 'mht'",
     ),
     "file-terrain-without-path": (
         _sub('source = "synthetic"', 'source = "file"'),
@@ -621,8 +621,8 @@ OVERRIDE_CASES = {
     ),
     "bool": ({"noise.range_sigma_m": True}, "noise.range_sigma_m = true: must be a number"),
     "bad-choice": (
-        {"tracker.association": "mht"},
-        "tracker.association = 'mht': must be one of 'oracle'",
+        {"tracker.association": "jpda"},
+        "tracker.association = 'jpda': must be one of 'oracle', 'gnn', 'mht'",
     ),
     "unknown-key": (
         {"bias.range_sigma": 1.0},

@@ -1,0 +1,179 @@
+"""The measurement-driven tracker (core/tracker.py): initiation, confirmation and deletion on
+scripted reports, the MHT's hypothesis search against brute force, a crossing where GNN swaps
+and the MHT does not, and the paper clutter scenario against the oracle."""
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from core import api
+from core.assignment import k_best_assignments
+from core.engine import parse_mode, run_engine
+from core.scenario import parse_scenario, scenario_to_dict
+from core.simulation import simulate
+from core.tracker import BIG, _enumerate_best, _murty
+
+PAPER = api.load_scenario(api.DEFAULT_SCENARIO)
+
+
+def _scenario(targets, static=True, **tracker):
+    d = scenario_to_dict(PAPER)
+    d["targets"] = targets
+    if not static:
+        d["static_movers"] = []
+        d["fiducials"]["static_movers_used"] = 0
+    d["time"].update(track_start_s=100.0, start_s=100.0, end_s=400.0)
+    d["terrain"]["extent_km"] = 30.0
+    d["tracker"].update(tracker)
+    return parse_scenario(d, "test", base_dir=api.DEFAULT_SCENARIO.parent)
+
+
+def _straight(name, heading_deg, passes_origin_s, speed_mps=10.0):
+    """A mover on a straight road through the region centre, there at ``passes_origin_s``."""
+    h = np.radians(heading_deg)
+    back_km = speed_mps * passes_origin_s / 1000.0
+    return {"name": name, "start_east_km": -back_km * np.sin(h), "start_north_km": -back_km * np.cos(h),
+            "heading_deg": heading_deg, "turn_radius_m": 50.0, "accel_mps2": 0.5,
+            "legs": [{"length_km": 30.0, "speed_mps": speed_mps, "turn_deg": 0.0}]}
+
+
+@pytest.mark.parametrize("association", ["gnn", "mht"])
+def test_initiation_confirmation_and_deletion_on_scripted_reports(association):
+    """One mover, reported only at dwells k0..k1 (Pd = 1, no clutter). Expected from the M-of-N
+    rule (confirm_m = 3 of confirm_n = 4, delete_misses = 8; track_management.update_status):
+    no track before k0; tentative at k0 and k0 + 1, confirmed at k0 + 2 (its third hit);
+    confirmed through k1 + 7 (seven misses) and deleted at k1 + 8."""
+    scn = _scenario([_straight("mover", 170.0, 250.0)], static=False)
+    world = api.prepare(scn)
+    meas = simulate(world, scn, 1, np.random.default_rng(3))
+    k0, k1 = 20, 60
+    det = np.zeros_like(meas.detected)
+    det[k0:k1 + 1] = True
+    meas = dataclasses.replace(meas, detected=det)
+    est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
+    conf = est.tracker["tracks_confirmed"][:, 0, 0]
+    assert conf[:k0 + 2].tolist() == [0] * (k0 + 2)
+    assert conf[k0 + 2:k1 + 8].tolist() == [1] * (k1 + 6 - k0)
+    assert conf[k1 + 8:].max() == 0
+    # the one track took every report, and is the one assigned to the mover while confirmed
+    rt = est.tracker["report_track"][:, 0, 0, 0]
+    assert set(rt[k0:k1 + 1].tolist()) == {0}
+    tt = est.tracker["target_track"][:, 0, 0, 0]
+    assert set(tt[k0 + 2:k1 + 8].tolist()) == {0} and tt[k1 + 8:].max() == -1
+    assert est.tracker["purity"][0, 0] == 1.0
+
+
+def test_no_track_from_isolated_false_reports():
+    """Clutter alone (no target reported): false reports never make 3 hits in 4 dwells inside
+    one gate (a density of 0.01 per km^2 puts about 1e-4 false reports in a gate), so no track
+    is confirmed."""
+    scn = api.with_overrides(_scenario([_straight("mover", 170.0, 250.0)], static=False),
+                             **{"detection.false_alarm_density_per_km2": 0.01})
+    world = api.prepare(scn)
+    meas = simulate(world, scn, 2, np.random.default_rng(5))
+    meas = dataclasses.replace(meas, detected=np.zeros_like(meas.detected))
+    assert meas.false_valid.sum() > 500
+    for association in ("gnn", "mht"):
+        est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
+        assert est.tracker["tracks_confirmed"].max() == 0
+
+
+def test_enumerated_hypotheses_match_brute_force():
+    """The k best joint choices of a cluster (each row one option or none, no report id twice)
+    equal those of an exhaustive enumeration."""
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        n = int(rng.integers(1, 5))
+        nopt = rng.integers(0, 4, n)
+        maxo = max(int(nopt.max()), 1)
+        osc = rng.normal(0, 5, (n, maxo))
+        N = 3
+        ids = rng.integers(0, 6, (n, maxo, N))  # report ids in a window of 2 dwells x 3 reports
+        nid = rng.integers(1, N + 1, (n, maxo))
+        for i in range(n):  # a leaf's ids are distinct (one report per dwell)
+            for o in range(maxo):
+                ids[i, o, :nid[i, o]] = rng.choice(6, nid[i, o], replace=False)
+        opts = np.arange(n * maxo).reshape(n, maxo)
+        totals = []
+        for combo in itertools.product(*[range(int(nopt[i]) + 1) for i in range(n)]):
+            used, ok, tot = [], True, 0.0
+            for i, o in enumerate(combo):
+                if o < nopt[i]:
+                    r = ids[i, o, :nid[i, o]].tolist()
+                    if set(r) & set(used):
+                        ok = False
+                        break
+                    used += r
+                    tot += osc[i, o]
+            if ok:
+                totals.append(-tot)
+        k = 4
+        oc = np.empty((k, n), np.int64); ot = np.empty(k)
+        found = _enumerate_best(opts, nopt.astype(np.int64), osc, ids, nid.astype(np.int64), k, 5, 3,
+                                np.zeros((2, 3), np.int64), oc, ot)
+        expected = sorted(totals)[:k]
+        assert found == len(expected)
+        assert np.allclose(ot[:found], expected)
+
+
+def test_compiled_murty_matches_the_reference():
+    """The compiled Murty (large-cluster fallback) gives the same k best totals as
+    assignment.k_best_assignments (itself checked against brute force)."""
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        n, m = int(rng.integers(1, 5)), int(rng.integers(1, 5))
+        cost = rng.normal(0, 3, (n, m))
+        cost[rng.random((n, m)) < 0.3] = np.inf
+        miss = rng.normal(2, 1, n)
+        ref = k_best_assignments(cost, miss, 5)
+        a = np.full((n, m + n), BIG)
+        a[:, :m] = np.where(np.isfinite(cost), cost, BIG)
+        a[np.arange(n), m + np.arange(n)] = miss
+        oc = np.empty((5, n), np.int64); ot = np.empty(5)
+        found = _murty(a, 5, oc, ot)
+        assert found == len(ref)
+        assert np.allclose(ot[:found], [c for c, _ in ref])
+
+
+def test_crossing_gnn_swaps_and_mht_does_not():
+    """Two movers on roads crossing at 30 deg pass the crossing 3 s apart just as tracking
+    starts. GNN starts each track on the nearest road, which near the crossing is often the
+    other target's: that track then follows the other target (an identity switch). The MHT
+    starts a branch on each road within the gate and keeps the one the later reports confirm.
+    Measured (seed 1, 10 runs): GNN switched in 6 runs (11 switches), the MHT in 3 (6); in runs
+    0, 1, 5 and 6 GNN switched and the MHT did not."""
+    scn = _scenario([_straight("A", 165.0, 101.0), _straight("B", 195.0, 104.0)])
+    sw, purity = {}, {}
+    for association in ("gnn", "mht"):
+        res = api.run(api.with_overrides(scn, **{"tracker.association": association}), ["no_bias"], runs=10, seed=1)
+        tr = res.est.tracker
+        sw[association] = tr["identity_switches"][0][:, res.world.mover_index].sum(axis=1)
+        purity[association] = tr["purity"][0]
+    assert sw["mht"].sum() < sw["gnn"].sum()
+    swapped_by_gnn_only = (sw["gnn"] > 0) & (sw["mht"] == 0)
+    assert swapped_by_gnn_only.sum() >= 2
+    assert np.all(purity["mht"][swapped_by_gnn_only] > purity["gnn"][swapped_by_gnn_only])
+
+
+@pytest.mark.slow
+def test_clutter_scenario_mht_against_the_oracle():
+    """Issue 4's must-come-out on scenarios/paper_eds1_clutter.toml (Pd 0.9, ~3 false reports
+    per dwell), 8 runs, seed 1: the MHT's time-averaged RMS HTLE per mode within 15 % of the
+    oracle's on the same runs, mover-track purity >= 0.97, no fiducial from a false track."""
+    scn = api.load_scenario(api.DEFAULT_SCENARIO.parent / "paper_eds1_clutter.toml")
+    oracle = api.run(scn, api.PAPER_MODES, runs=8, seed=1)
+    mht = api.run(api.with_overrides(scn, **{"tracker.association": "mht"}), api.PAPER_MODES, runs=8, seed=1)
+    for mode in api.PAPER_MODES:
+        o, m = oracle.mean_rms_htle(mode), mht.mean_rms_htle(mode)
+        assert abs(m / o - 1) <= 0.15, (mode, o, m)
+        tm = mht.track_metrics(mode)
+        assert tm["track_purity"] >= 0.97, (mode, tm)
+        assert tm["fiducials_from_false_tracks"] == 0, (mode, tm)
+    # the surveyed mode's static fiducials are static movers' reports at their survey points
+    tr = mht.est.tracker
+    li = mht.mode_names.index("surveyed")
+    log = tr["fiducial_log"]
+    static_uses = log[(log[:, 1] // mht.runs == li) & (log[:, 4] == 1)]
+    assert static_uses.shape[0] > 1000
+    assert np.isin(static_uses[:, 3], mht.world.static_index).mean() > 0.999

@@ -10,7 +10,9 @@ Prints, on the paper scenario:
 3. a straightforward per-target loop over filterpy's ExtendedKalmanFilter on the same
    measurements (no_bias, one run, the same road-constrained and static models and the same
    measurement function), per update, and its ratio to the engine's per-target cost;
-4. the peak resident memory of the process.
+4. the MHT's time per dwell on the dense road-grid scenario with 50, 100 and 200 movers,
+   and its growth with the number of targets;
+5. the peak resident memory of the process.
 """
 from __future__ import annotations
 
@@ -103,6 +105,39 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     return (time.perf_counter() - t0) / n_upd * 1e6
 
 
+MHT_DENSE_MOVERS = (50, 100, 200)
+
+
+def dense_scenario(movers: int):
+    """The dense road-grid scenario with ``movers`` movers (scenarios/make_dense.py, seed 7)."""
+    import importlib.util
+
+    path = api.DEFAULT_SCENARIO.parent / "make_dense.py"
+    spec = importlib.util.spec_from_file_location("make_dense", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.dense_scenario(movers)
+
+
+def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0) -> dict:
+    """The MHT's wall time per dwell on the dense scenario (one mode, ``tracks``, one run, dwells
+    100 s to end_s), for each number of movers; prints it and the growth against the first."""
+    out = {}
+    for n in movers:  # three scenario sizes
+        scn = api.with_overrides(dense_scenario(n), **{"tracker.association": "mht", "time.start_s": min(400.0, end_s - 50),
+                                                       "time.end_s": end_s})
+        api.run(scn, ["tracks"], runs=1, seed=1) if not out else None  # compile once
+        res = api.run(scn, ["tracks"], runs=1, seed=1)
+        K = res.world.dwell_t_s.size
+        ms = res.est.seconds["engine"] / K * 1e3
+        out[n] = ms
+        first = next(iter(out))
+        print(f"MHT on the dense grid, {n} movers + {len(scn.static_movers)} static (mode tracks, 1 run, {K} dwells): "
+              f"{ms:.1f} ms per dwell ({ms / out[first]:.2f}x the {first}-mover figure; "
+              f"{res.track_metrics('tracks')['track_purity']:.3f} mover-track purity)")
+    return out
+
+
 def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     scn = api.load_scenario(scenario_path)
     api.run(scn, api.PAPER_MODES, runs=2, seed=1)  # compile the kernels, build the world
@@ -131,6 +166,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"bias filter): {engine_us:.2f} us")
     print(f"per-target loop over filterpy ExtendedKalmanFilter on the same measurements: {fp_us:.1f} us per update "
           f"-> {fp_us / engine_us:.0f}x the engine's per-target cost (goal >= 20x)")
+    out["mht_dense"] = mht_dense_per_dwell()
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")

@@ -905,6 +905,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
     b_s_zero = np.zeros((B * Ps, N_BIAS))
     mover_truth = world.truth_en_m[:, mi]
+    box_lo = np.array([table.en[o:o + c].min(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
+    box_hi = np.array([table.en[o:o + c].max(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
     prev_col = np.full((B, T), -1, np.int64); prev_uid = np.full((B, T), -1, np.int64)
     for k in range(K):  # the hot loop: over dwells only
         s = int(world.dwell_sensor[k])
@@ -1053,12 +1055,11 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             # road candidates: the nearest points of every road, within the gate across it
             cand_d2 = np.full((nb_.size, W), np.inf); cand_s = np.zeros((nb_.size, W))
             reach = np.sqrt(gate1 * np.linalg.eigvalsh(Pgate)[:, -1])
-            for w in range(W):  # over the road network's roads (vectorised over reports and runs)
-                lo, hi = table.offset[w], table.offset[w] + table.count[w]
-                box_lo, box_hi = table.en[lo:hi].min(axis=0), table.en[lo:hi].max(axis=0)
-                near = np.all((en_m > box_lo - reach[:, None]) & (en_m < box_hi + reach[:, None]), axis=1)
-                if not near.any():
-                    continue
+            near_all = np.all((en_m[:, None] > box_lo - reach[:, None, None])
+                              & (en_m[:, None] < box_hi + reach[:, None, None]), axis=2)  # (n, W)
+            for w in np.flatnonzero(near_all.any(axis=0)):  # the roads near a new report (vectorised over reports)
+                lo = table.offset[w]
+                near = near_all[:, w]
                 idx = np.flatnonzero(near)
                 d, i = table._tree(w).query(en_m[idx])
                 tan = table.tangent_en[lo + i]

@@ -81,6 +81,8 @@ def _walk(rng, run_length_m: float):
         turn, nd = options[rng.integers(len(options))]
         cut_out = r_km if turn else 0.0
         length = seg_km - cut_in - cut_out
+        if length <= 0.0:  # a start closer to its first bend than the bend radius: draw again
+            return None
         speed = float(rng.uniform(*SPEED_MPS))
         legs.append({"length_km": round(length, 6), "speed_mps": round(speed, 3), "turn_deg": float(turn)})
         covered += 1000.0 * (length + (np.pi / 2 * r_km if turn else 0.0))

@@ -85,7 +85,8 @@ DETECTION_SLIDERS = (
 # Scene budget: software WebGL (no GPU, as on the CI machines) redraws ~3000 thick line
 # segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
 # decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
-TRAIL_S = 200.0
+TRAIL_S = 200
+TENTATIVE_COLOUR = (255, 159, 0)
 CROWDED_MOVERS = 20  # above this many movers the map draws the estimator's mode only, unlabelled
 MAP_LABEL_KM = 0.3  # labels inside the region scale with the map: unreadable in the theatre view, clear in the region
 TRACK_ELLIPSE_SIDES = 20
@@ -269,8 +270,13 @@ class Dashboard:
         with gui.add_folder("Detection", expand_by_default=False):
             for spec in DETECTION_SLIDERS:
                 self.sliders[spec.key] = self._slider(spec, scn)
-            gui.add_markdown("Association: `oracle` (truth labels; false reports are left out). "
-                             "The measurement-driven tracker is the next issue.")
+            self.association = gui.add_dropdown(
+                "association", api.ASSOCIATIONS, initial_value=scn.tracker.association,
+                hint="oracle: truth labels, false reports left out; gnn: global nearest neighbour; "
+                     "mht: track-oriented multiple hypotheses (both pick their own fiducials)")
+            self.association.on_update(lambda e: self.submit())
+            gui.add_markdown("`gnn` and `mht` track from the unlabelled reports: a result takes several "
+                             "seconds (about 1.5 s per run of five modes on the paper scenario), not under one.")
 
         with gui.add_folder("Fiducials"):
             gui.add_markdown("The estimator's fiducials (any union):")
@@ -332,6 +338,7 @@ class Dashboard:
             self.static_used.max = max(n_static, 1)
             self.static_used.disabled = n_static == 0
             self.static_used.value = min(scn.fiducials.static_movers_used, n_static)
+            self.association.value = scn.tracker.association
             self.time_slider.min, self.time_slider.max = scn.time.track_start_s, scn.time.end_s
             self.time_slider.value = scn.time.end_s
             self.bias_sensor.options = tuple(s.name for s in scn.sensors)
@@ -352,6 +359,7 @@ class Dashboard:
     def overrides(self) -> dict:
         out = {key: float(h.value) for key, h in self.sliders.items()}
         out["fiducials.static_movers_used"] = int(self.static_used.value)
+        out["tracker.association"] = str(self.association.value)
         return out
 
     def focus_mode(self) -> str | None:
@@ -667,11 +675,13 @@ class Dashboard:
         res = self.view.results
         paper = Path(str(res.scenario.source_path)).name == api.DEFAULT_SCENARIO.name
         agg = res.reported_targets[1]
-        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + " | GOSPA (m)"
+        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + " | GOSPA (m) | purity | ID switches"
                 + (" | paper Fig. 4 (m) |" if paper else " |"),
-                "|---|---|---|" + ("---|" if paper else "")]
+                "|---|---|---|---|---|" + ("---|" if paper else "")]
         for mode in res.mode_names:
-            cells = f"{res.mean_rms_htle(mode, agg):.2f} | {res.mean_gospa(mode):.2f}"
+            tm = res.track_metrics(mode)
+            cells = (f"{res.mean_rms_htle(mode, agg):.2f} | {res.mean_gospa(mode):.2f} | {tm['track_purity']:.3f} | "
+                     f"{tm['identity_switches']:.1f}")
             if paper:
                 p = api.PAPER_FIGURE4_M.get(mode)
                 rows.append(f"| {mode} | {cells} | {'≈ %g' % p if p else '–'} |")
@@ -679,7 +689,8 @@ class Dashboard:
                 rows.append(f"| {mode} | {cells} |")
         lo, hi = res.window()
         note = (f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed}); GOSPA of the mover "
-                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {res.scenario.tracker.association}.")
+                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {res.scenario.tracker.association}; "
+                "purity: share of the mover tracks' reports from their target; ID switches per run.")
         if paper:
             note += " Paper: its target 3, read off Fig. 4."
         self.table.content = "\n".join(rows) + note
@@ -802,10 +813,25 @@ class Dashboard:
                   "<span style='color:#00aac8'>◆</span> non-surveyed fiducial",
                   "<span style='color:#828282'>◆</span> static mover not used", "━ true paths (black)",
                   "<span style='color:#5a5a5a'>✦</span> false reports of the dwell (run 0)"]
+        if view.results.est.tracker is not None:
+            items.append("<span style='color:#ff9f00'>◆</span> tentative (unconfirmed) tracks of the estimator's "
+                         "mode (run 0, true places)")
         mt, mb = self.magnify_tracks.value, self.magnify_bias.value
         items.append(f"<i>Track errors and track ellipses (2σ) drawn ×{mt:g}; bias footprints (2σ) and "
                      f"arrows ×{mb:g}.</i>")
         return "<div style='font-size:12px;line-height:1.4'>" + "<br>".join(items) + "</div>"
+
+    @staticmethod
+    def _tentative_tracks(view: View, k: int) -> np.ndarray:
+        """(n, 3) km: the tentative tracks of the estimator's mode (or the first) at dwell k, run 0
+        (gnn / mht; none for the oracle). Drawn where they are, not magnified: they have no truth."""
+        tr = view.results.est.tracker
+        if tr is None:
+            return np.zeros((0, 3))
+        names = view.results.mode_names
+        li = names.index(view.request.focus) if view.request.focus in names else 0
+        pts = tr["view_en"][k, li][tr["view_status"][k, li] == api.TENTATIVE]
+        return np.hstack([pts / 1000.0, np.full((pts.shape[0], 1), 0.045)])
 
     def _apply_terrain_style(self):
         style = self.terrain_style.value
@@ -880,6 +906,9 @@ class Dashboard:
             false_now = np.hstack([view.false_en_m[k][fv] / 1000.0, np.full((int(fv.sum()), 1), 0.045)])
             sc.add_point_cloud("/false_reports", false_now.astype(np.float32).reshape(-1, 3), (90, 90, 90),
                                point_size=0.18, point_shape="sparkle", precision="float32")
+            tent_now = self._tentative_tracks(view, k)
+            sc.add_point_cloud("/tracks/tentative", tent_now.astype(np.float32).reshape(-1, 3), TENTATIVE_COLOUR,
+                               point_size=0.16, point_shape="diamond", precision="float32")
             truth_now = np.hstack([truth[k, mover] / 1000.0, np.full((mover.size, 1), 0.035)])
             sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
                                point_shape="square", precision="float32")

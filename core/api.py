@@ -22,15 +22,17 @@ from .geodesy import lla2ecef
 from .measurement import bias_ground_jacobian
 from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nees_band, rms, time_average, window_mask
 from .platforms import platform_ecef, sample_platform
-from .scenario import (Scenario, ScenarioError, key_spec, load_scenario, parse_scenario, scenario_to_dict,
-                       scenario_to_toml, with_overrides)
+from .scenario import (ASSOCIATIONS, Scenario, ScenarioError, key_spec, load_scenario, parse_scenario,
+                       scenario_to_dict, scenario_to_toml, with_overrides)
 from .simulation import Measurements, World, build_world, simulate
+from .track_management import CONFIRMED, TENTATIVE
 
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
+    "ASSOCIATIONS", "CONFIRMED", "TENTATIVE",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"

@@ -33,16 +33,19 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
      leaf branches into "missed" and one child per report in its gate; children of one
      family that reach the same hypothesis (same road, same reports over the N-scan window)
      are merged to the best-scoring.
-     Families that share a report form a cluster; the ``mht_hypotheses`` best global
-     hypotheses of each cluster (each family one leaf or none, no report twice) come from
-     Murty's k-best assignment (rows = families, columns = the cluster's reports plus one
-     "no report" column per family, costs = minus the best leaf score). Leaves not in a
+     Families that share a report anywhere in the N-scan window form a cluster. A global
+     hypothesis of a cluster gives each family one leaf or none, no report used twice in the
+     window; its score is the sum of its leaves' scores (none scores 0: the track is false).
+     The ``mht_hypotheses`` best global hypotheses of a cluster come from an exact branch and
+     bound over the joint choices when there are at most ``MAX_ENUMERATED`` of them, else from
+     Murty's k-best assignment on this dwell's reports (rows = families, columns = the
+     cluster's reports plus one "no report" column per family, costs = minus the best leaf
+     score), whose best hypothesis then has its conflicts on earlier reports repaired in score
+     order (the lower-scoring family takes its best compatible leaf, or none). Leaves not in a
      global hypothesis within ``mht_prune_log_ratio`` of the best are pruned, except each
      family's best leaf; at most ``mht_max_leaves`` leaves per family are kept. N-scan
      pruning: a family's leaves must agree with its leaf in the best global hypothesis on the
-     report of ``mht_n_scan - 1`` dwells ago. Conflicts on earlier reports of the window
-     (two families' chosen leaves both holding one report) are repaired in score order: the
-     lower-scoring family takes its best compatible leaf, or none.
+     report of ``mht_n_scan - 1`` dwells ago.
 5. **Filter update** of every slot with its report (Joseph form; IMM probabilities).
 6. **Track management** (``core.track_management``): a family is confirmed after
    ``confirm_m`` hits in its first ``confirm_n`` dwells and deleted after ``delete_misses``

@@ -315,6 +315,35 @@ def test_clutter_scenario_from_the_dropdown(dash):
     dash.time_slider.value = dash.time_slider.max
 
 
+def test_association_control_drives_the_tracker(dash):
+    """The association dropdown: mht on the clutter file gives the tracker's results (the same
+    figures as the facade on the same settings), its purity in the table, and the map's
+    tentative-track layer holds the estimator mode's tentative tracks of run 0 at the dwell."""
+    dash.scenario_dropdown.value = "paper_eds1_clutter.toml"
+    settle(dash)
+    dash.association.value = "mht"
+    res = settle(dash)
+    assert res.scenario.tracker.association == "mht" and res.est.tracker is not None
+    ref = api.run(dash.current_scenario(), res.mode_names, runs=RUNS, seed=2)
+    for mode in res.mode_names:
+        assert res.mean_rms_htle(mode) == ref.mean_rms_htle(mode)
+        tm = res.track_metrics(mode)
+        assert f"| {tm['track_purity']:.3f} | {tm['identity_switches']:.1f} |" in dash.table.content
+    tr = res.est.tracker
+    li = res.mode_names.index("surveyed")
+    ks = np.flatnonzero((tr["view_status"][:, li] == api.TENTATIVE).any(axis=1))
+    assert ks.size > 10  # false reports start tentative tracks that die
+    dash.time_slider.value = float(res.times_s[ks[len(ks) // 2]])
+    k = dash.frame_index
+    drawn = dash._tentative_tracks(dash.view, k)
+    assert drawn.shape[0] == (tr["view_status"][k, li] == api.TENTATIVE).sum() > 0
+    assert "tentative" in dash.legend.content
+    dash.association.value = "oracle"
+    dash.scenario_dropdown.value = "paper_eds1.toml"
+    settle(dash)
+    dash.time_slider.value = dash.time_slider.max
+
+
 def _variant_toml(edit) -> bytes:
     from core.scenario import parse_scenario, scenario_to_dict
 
@@ -354,7 +383,9 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
     assert set(zf.namelist()) == {"summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv",
                                   "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
-    assert zf.read("summary.csv").decode().splitlines()[0] == "mode,target,rms_htle_m,runs,association,gospa_m"
+    assert zf.read("summary.csv").decode().splitlines()[0] == (
+        "mode,target,rms_htle_m,runs,association,track_purity,gospa_m,identity_switches,false_tracks,missed_share,"
+        "fiducials_from_false_tracks")
 
 
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):

@@ -77,11 +77,13 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
                                        "biases.csv", "bias_nees.csv", "track_quality.csv", "htle.png"]
     cols = {
-        "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "gospa_m"],
+        "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "track_purity", "gospa_m",
+                        "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
-                             "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m", "bias_range_m", "bias_azimuth_rad"],
+                             "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m", "bias_range_m", "bias_azimuth_rad"]
+        + [f"track_{m}" for m in small.mode_names],
         "tracks.csv": ["run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg", "true_lat_deg",
                        "true_lon_deg", "htle_m"],
         "biases.csv": ["run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma"],

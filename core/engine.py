@@ -173,6 +173,16 @@ def _fiducial_masks(modes, world: World, static_used: int):
     return fid, surveyed
 
 
+def filter_parameters(scn) -> tuple:
+    """(Pi, q, R_meas, sigma_b, tau_b) of a scenario: the IMM switching matrix (2, 2), the two
+    models' PSDs (2,), the measurement covariance (3, 3) and the bias prior (``bias_prior``)."""
+    trk = scn.tracker
+    Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
+    q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
+    sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
+    return (Pi, q, np.diag(sig_noise**2)) + bias_prior(scn.bias)
+
+
 def _mode_lanes(modes) -> dict:
     """Per lane (L,) bool arrays: ``unbiased``, ``inflate`` (bias_comp R), ``estimates``."""
     return {"unbiased": np.array([m.unbiased for m in modes], bool),
@@ -210,16 +220,11 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     si, mi = world.static_index, world.mover_index
     Ts, Tm = si.size, mi.size
     trk = scn.tracker
-    Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
-    q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
-    sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
-    R_meas = np.diag(sig_noise**2)
+    Pi, q, R_meas, sigma_b, tau_b = filter_parameters(scn)
     R2 = R_meas[:2, :2]
-    sigma_b, tau_b = bias_prior(scn.bias)
 
-    unbiased = np.array([m.unbiased for m in modes])
-    inflate = np.array([m.inflate_R for m in modes])
-    est_lane = np.array([m.estimates_bias for m in modes])
+    lanes = _mode_lanes(modes)
+    unbiased, inflate, est_lane = lanes["unbiased"], lanes["inflate"], lanes["estimates"]
     est_idx = np.flatnonzero(est_lane)
     Le = est_idx.size
     fid, surveyed = _fiducial_masks(modes, world, scn.fiducials.static_movers_used)

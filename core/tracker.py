@@ -101,7 +101,6 @@ from .measurement import (
 )
 from .metrics import GOSPA_CUTOFF_M, gospa_batch
 from .simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, Measurements, World
-from .target_filter import switching_matrix
 from .track_management import (
     CONFIRMED,
     FREE,
@@ -785,7 +784,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     Returns an ``engine.EstimationResult`` whose per-target arrays come from the track-to-truth
     assignment, with ``tracker`` holding the tracker's own results (see :func:`_tracker_extras`).
     """
-    from .engine import EstimationResult, _mode_lanes, bias_prior, road_table
+    from .engine import EstimationResult, _mode_lanes, filter_parameters, road_table
 
     if association not in ("gnn", "mht"):
         raise ValueError(f"association {association!r}: the tracker runs 'gnn' or 'mht'")
@@ -806,12 +805,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     Ps, Pm = F * leaves, F * leaves
     P = Ps + Pm
     N = trk.mht_n_scan if mht else 1
-    Pi_sw = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
-    q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
-    sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
-    R_meas = np.diag(sig_noise**2)
+    Pi_sw, q, R_meas, sigma_b, tau_b = filter_parameters(scn)
     R2 = R_meas[:2, :2]
-    sigma_b, tau_b = bias_prior(scn.bias)
     sig_b2 = sigma_b**2
     # a conservative R for gating a new track's road: the noise plus the prior bias
     R_gate = R_meas.copy()

@@ -117,3 +117,75 @@ def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float 
         d2X[sl] = np.gradient(dX[sl], ds_m, axis=0)
     return RoadTable(ds_m, np.array(offsets, dtype=np.int64), np.array(counts, dtype=np.int64),
                      np.array(lengths, float), X, dX, d2X, en, tangent)
+
+
+@dataclass(frozen=True)
+class RoadSplits:
+    """Where two roads that ran together part (a junction, seen from the roads).
+
+    For road w, events ``offset[w]:offset[w + 1]`` sorted by ``s_m``: at arc length ``s_m[e]``
+    of road w the road ``other[e]`` (at its arc length ``other_s_m[e]``), which coincided
+    with w just before, leaves it. A road-constrained track on w that passes ``s_m[e]`` may
+    belong to a target that takes ``other[e]`` there: the MHT branches onto it.
+    """
+
+    offset: np.ndarray
+    s_m: np.ndarray
+    other: np.ndarray
+    other_s_m: np.ndarray
+
+    def crossed(self, road, s0, s1):
+        """Events of each road passed between arc lengths s0 < s <= s1: (item, event) index
+        arrays, item indexing road / s0 / s1 (M,)."""
+        lo = self.offset[road]
+        hi = self.offset[road + 1]
+        a = np.empty(road.size, np.int64)
+        b = np.empty(road.size, np.int64)
+        for w in np.unique(road):  # the few roads with tracks near an event
+            sel = np.flatnonzero(road == w)
+            seg = self.s_m[lo[sel[0]]:hi[sel[0]]]
+            a[sel] = lo[sel] + np.searchsorted(seg, s0[sel], side="right")
+            b[sel] = lo[sel] + np.searchsorted(seg, s1[sel], side="right")
+        n = np.maximum(b - a, 0)
+        item = np.repeat(np.arange(road.size), n)
+        event = a[item] + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+        return item, event
+
+
+def road_splits(table: RoadTable, tol_m: float = 3.0, step: int = 5) -> RoadSplits:
+    """Find where roads that ran together (within tol_m, same direction) part.
+
+    Roads are compared at every ``step``-th sample (every 10 m with the 2 m table); a stretch
+    where road w' lies within tol_m of road w, in the same direction, ends where the next
+    common sample is missing; the end is an event of w unless road w ends there too.
+    """
+    from scipy.spatial import cKDTree
+
+    W = table.count.size
+    idx = np.concatenate([table.offset[w] + np.arange(0, table.count[w], step) for w in range(W)])
+    road = np.repeat(np.arange(W), [len(range(0, c, step)) for c in table.count])
+    s = (idx - table.offset[road]) * table.ds_m
+    en, tan = table.en[idx], table.tangent_en[idx]
+    pairs = cKDTree(en).query_pairs(tol_m, output_type="ndarray")
+    if pairs.size:
+        pairs = np.concatenate([pairs, pairs[:, ::-1]])
+        i, j = pairs[:, 0], pairs[:, 1]
+        keep = (road[i] != road[j]) & (np.einsum("ni,ni->n", tan[i], tan[j]) > 0.95)
+        i, j = i[keep], j[keep]
+    else:
+        i = j = np.zeros(0, np.int64)
+    if not i.size:
+        return RoadSplits(np.zeros(W + 1, np.int64), np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
+    # per (w, w'), the common samples of w in order; a stretch ends where the next is not common
+    order = np.lexsort((s[i], road[j], road[i]))
+    i, j = i[order], j[order]
+    gap = step * table.ds_m * 1.5
+    same = (road[i][1:] == road[i][:-1]) & (road[j][1:] == road[j][:-1]) & (s[i][1:] - s[i][:-1] <= gap)
+    last = np.append(~same, True)  # the last common sample of each stretch
+    w, w2, sw, sw2 = road[i][last], road[j][last], s[i][last], s[j][last]
+    inside = (sw < table.length_m[w] - gap) & (sw2 < table.length_m[w2] - gap)  # not where a road ends
+    w, w2, sw, sw2 = w[inside], w2[inside], sw[inside], sw2[inside]
+    o = np.lexsort((sw, w))
+    w, w2, sw, sw2 = w[o], w2[o], sw[o], sw2[o]
+    offset = np.searchsorted(w, np.arange(W + 1))
+    return RoadSplits(offset.astype(np.int64), sw, w2.astype(np.int64), sw2)

@@ -56,7 +56,9 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
    range-rate matches the ground's there (within 2 sigma for gnn, 3 for mht); it is a road
    candidate on each road whose nearest point lies within the gate across the road. gnn starts
    one leaf (static when a candidate, else the nearest road); mht starts a leaf for the static
-   candidate and for up to ``init_road_candidates`` roads, nearest first. A road leaf's initial
+   candidate and for up to ``init_road_candidates`` roads, nearest first. At a junction (a
+   point where a road that ran with a leaf's road parts from it, ``roads.road_splits``) an
+   mht leaf that passes it gets a sibling on the parting road. A road leaf's initial
    speed is the range-rate excess over the ground's divided by the line of sight's share of the
    road direction.
 8. **Fiducials** (paper Sec. 4: only high-confidence tracks feed the bias filter). A track is a
@@ -100,6 +102,7 @@ from .measurement import (
     measure,
 )
 from .metrics import GOSPA_CUTOFF_M, gospa_batch
+from .roads import road_splits
 from .simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, Measurements, World
 from .track_management import (
     CONFIRMED,
@@ -903,6 +906,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
     b_s_zero = np.zeros((B * Ps, N_BIAS))
     mover_truth = world.truth_en_m[:, mi]
+    splits = road_splits(table) if mht else None
     box_lo = np.array([table.en[o:o + c].min(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
     box_hi = np.array([table.en[o:o + c].max(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
     prev_col = np.full((B, T), -1, np.int64); prev_uid = np.full((B, T), -1, np.int64)
@@ -917,6 +921,9 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         tb_last[s] = t
         b_use = np.where(est_lane[:, None, None], xb_s, 0.0).reshape(B, N_BIAS)
         Pb_use = np.where(est_lane[:, None, None, None], Pb_s, 0.0).reshape(B, N_BIAS, N_BIAS)
+        if mht and splits.s_m.size:  # junctions: a branch onto each road that parts from a leaf's
+            dropped += _branch_at_junctions(splits, dt, active, family, score, report, hist, road_key, Ps,
+                                            xr, Pr, mu, xc, Pc, row_c)
         b_m = np.repeat(b_use, Pm, axis=0)
         road_f = np.maximum(road_key[:, Ps:], 0).reshape(-1)
         kernels.road_predict(xr, Pr, mu, Pi_sw, dt, q, road_f, table._stacked, table.offset, table.count,
@@ -1068,7 +1075,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
                 ok = d2 <= gate1
                 cand_d2[idx[ok], w] = d2[ok]
                 cand_s[idx[ok], w] = i[ok] * table.ds_m
-            order = np.argsort(cand_d2, axis=1)[:, :n_roads_init]
+            order = np.argsort(cand_d2, axis=1, kind="stable")[:, :n_roads_init]  # ties: the lower road index
             ok_road = np.take_along_axis(cand_d2, order, axis=1) < np.inf
             if not mht:  # gnn: one leaf: static when a candidate, else the nearest road
                 ok_road &= ~is_st[:, None]
@@ -1270,6 +1277,42 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         manoeuvre_prob=out_mu, bias_est=out_b, bias_sigma=out_bs, bias_P=out_bP,
         bias_nees=out_nees, bias_nis=out_nis, n_fiducials=out_nf, seconds=seconds, tracker=extras,
     )
+
+
+def _branch_at_junctions(splits, dt, active, family, score, report, hist, road_key, Ps, xr, Pr, mu, xc, Pc, row_c):
+    """MHT road branches: a road leaf whose track passes, in this time step, a point where
+    another road that ran with its own parts from it (``roads.road_splits``) gets a sibling on
+    that road, at the same distance from the split, with the same speed, covariance, score and
+    report history (a junction, where the target may take either road). In place; returns
+    the branches dropped for want of a free slot."""
+    Pm = active.shape[1] - Ps
+    bb, pp = np.nonzero(active[:, Ps:])
+    if not bb.size:
+        return 0
+    fl = bb * Pm + pp
+    s0, v = xc[fl, 0], xc[fl, 1]
+    w = road_key[bb, Ps + pp]
+    item, ev = splits.crossed(w, s0, s0 + np.maximum(v, 0.0) * dt)
+    if not item.size:
+        return 0
+    bi = bb[item]
+    free = ~active[:, Ps:]
+    slot = allocate(free, bi, np.ones(item.size, bool))
+    ok = slot >= 0
+    item, ev, bi, slot = item[ok], ev[ok], bi[ok], slot[ok]
+    src, dst = fl[item], bi * Pm + slot
+    shift = splits.other_s_m[ev] - splits.s_m[ev]  # arc length on the other road minus on this one
+    xr[dst], Pr[dst], mu[dst], xc[dst], Pc[dst], row_c[dst] = xr[src], Pr[src], mu[src], xc[src], Pc[src], row_c[src]
+    xr[dst, :, 0] += shift[:, None]
+    xc[dst, 0] += shift
+    ps, pd_ = Ps + pp[item], Ps + slot
+    active[bi, pd_] = True
+    family[bi, pd_] = family[bi, ps]
+    score[bi, pd_] = score[bi, ps]
+    report[bi, pd_] = report[bi, ps]
+    hist[bi, pd_] = hist[bi, ps]
+    road_key[bi, pd_] = splits.other[ev]
+    return int((~ok).sum())
 
 
 def Pb_gate(Pb_use, zn):

@@ -116,9 +116,9 @@ def dense_scenario(movers: int = 100, seed: int = 7):
     # room for every target's track and the tentative ones (gnn / mht)
     data["tracker"]["max_tracks"] = int(1.3 * (movers + len(base.static_movers))) + 20
     # movers share grid roads, so a new track's road is ambiguous among the paths through it
-    # until they part: the MHT starts a branch on up to 8 and keeps up to 8 per track (with
-    # 3 and 3 on 100 movers, 1 run: all-movers RMS HTLE 27 m and 231 identity switches in
-    # tracks mode, against 17 m and 174 with 8 and 8)
+    # until they part: the MHT starts a branch on up to 8 and keeps up to 8 per track (100
+    # movers, 1 run, tracks mode, before junction branches: all-movers RMS HTLE 27 m and 231
+    # identity switches with 3 and 3, 17 m and 174 with 8 and 8)
     data["tracker"]["init_road_candidates"] = 8
     data["tracker"]["mht_max_leaves"] = 8
     targets = []

@@ -24,7 +24,7 @@ Interpolation-error bounds (ds the table spacing, r the bend radius):
 import numpy as np
 import pytest
 
-from core import geodesy
+from core import api, geodesy
 from core.measurement import GroundFrame
 from core.roads import tabulate_roads
 from core.targets import build_road_path
@@ -313,3 +313,37 @@ def test_project_recovers_arc_length(shape):
     s_hat = table.project(road, en)
     assert not np.any(np.isnan(s_hat))
     assert np.all(np.abs(s_hat - s) <= DS_M / 2 + 1e-6), np.max(np.abs(s_hat - s))
+
+
+def _two_roads_parting(turn_deg=30.0):
+    """Two paths on one road for 3 km; then one bends right by turn_deg, the other goes on. The
+    one going on drives at 1.5 m/s (under the MDV: never reported), the turner at 10 m/s."""
+    from core.scenario import parse_scenario, scenario_to_dict
+
+    d = scenario_to_dict(api.load_scenario(api.DEFAULT_SCENARIO))
+    common = {"start_east_km": 0.5, "start_north_km": 5.0, "heading_deg": 170.0, "turn_radius_m": 50.0,
+              "accel_mps2": 0.5}
+    d["targets"] = [
+        dict(common, name="straight", legs=[{"length_km": 9.0, "speed_mps": 1.5, "turn_deg": 0.0}]),
+        dict(common, name="turner", legs=[{"length_km": 3.0, "speed_mps": 10.0, "turn_deg": turn_deg},
+                                          {"length_km": 6.0, "speed_mps": 10.0, "turn_deg": 0.0}]),
+    ]
+    return parse_scenario(d, "parting", base_dir=api.DEFAULT_SCENARIO.parent)
+
+
+def test_road_splits_find_where_two_roads_part():
+    """Expected by hand: the bend (radius 50 m) starts at 3000 m on both; it leaves the
+    straight road by r (1 - cos(s / r)) = 3 m at s = r acos(1 - 3 / r) = 17 m into the bend,
+    so the last common sample (every 10 m) is at 3010 m on both roads."""
+    from core.engine import road_table
+    from core.roads import road_splits
+
+    world = api.prepare(_two_roads_parting())
+    sp = road_splits(road_table(world))
+    assert sp.offset.tolist() == [0, 1, 2]
+    assert sp.other.tolist() == [1, 0]
+    assert np.allclose(sp.s_m, 3010.0) and np.allclose(sp.other_s_m, 3010.0)
+    item, ev = sp.crossed(np.array([0, 0, 1]), np.array([2990.0, 3020.0, 3000.0]), np.array([3005.0, 3040.0, 3015.0]))
+    assert item.tolist() == [2] and ev.tolist() == [1]
+    # roads that never run together have no splits
+    assert road_splits(road_table(api.prepare(api.load_scenario(api.DEFAULT_SCENARIO)))).s_m.size == 0

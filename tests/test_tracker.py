@@ -177,3 +177,40 @@ def test_clutter_scenario_mht_against_the_oracle():
     static_uses = log[(log[:, 1] // mht.runs == li) & (log[:, 4] == 1)]
     assert static_uses.shape[0] > 1000
     assert np.isin(static_uses[:, 3], mht.world.static_index).mean() > 0.999
+
+
+def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch):
+    """Two paths share a road for 3 km, then one bends 30 deg right. Only the turner is
+    reported, and new tracks start on one road (init_road_candidates = 1): the two roads are
+    the same there, so the track may start on either; the straight one is road 0, taken on a
+    tie. With junction branches (roads.road_splits) the MHT track takes the turner's road at
+    the split and keeps the target: no identity switch, its HTLE after the junction under
+    25 m in every run. Without them (splits removed) the track goes straight on and the target
+    is lost until its track is dropped and a new one starts: an identity switch in every run."""
+    from test_roads import _two_roads_parting
+
+    import core.tracker as tracker_mod
+    from core.roads import RoadSplits
+
+    scn = api.with_overrides(_two_roads_parting(), **{"tracker.association": "mht", "tracker.init_road_candidates": 1,
+                                                      "time.end_s": 700.0, "time.start_s": 400.0})
+    world = api.prepare(scn)
+    meas = simulate(world, scn, 4, np.random.default_rng(8))
+    det = meas.detected.copy()
+    det[:, :, world.target_names.index("straight")] = False
+    meas = dataclasses.replace(meas, detected=det)
+    turner = world.target_names.index("turner")
+    k_after = np.searchsorted(world.dwell_t_s, 100.0 + 3000.0 / 10.0 + 20.0)  # 20 s past the bend
+
+    def result():
+        est = run_engine(world, meas, scn, [parse_mode("no_bias")], association="mht")
+        err = np.linalg.norm(est.track_en[k_after:, 0, :, turner] - world.truth_en_m[k_after:, None, turner], axis=-1)
+        return est.tracker["identity_switches"][0, :, turner], np.where(est.track_valid[k_after:, 0, :, turner], err, np.inf)
+
+    switches, err = result()
+    assert switches.tolist() == [0] * 4
+    assert np.all(err.max(axis=0) < 25.0)
+    monkeypatch.setattr(tracker_mod, "road_splits", lambda table: RoadSplits(
+        np.zeros(table.count.size + 1, np.int64), np.zeros(0), np.zeros(0, np.int64), np.zeros(0)))
+    switches, err = result()
+    assert np.all(switches >= 1)

@@ -904,7 +904,6 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
 
     t_prev = world.dwell_t_s[0]
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
-    b_s_zero = np.zeros((B * Ps, N_BIAS))
     mover_truth = world.truth_en_m[:, mi]
     splits = road_splits(table) if mht else None
     box_lo = np.array([table.en[o:o + c].min(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
@@ -924,13 +923,23 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         if mht and splits.s_m.size:  # junctions: a branch onto each road that parts from a leaf's
             dropped += _branch_at_junctions(splits, dt, active, family, score, report, hist, road_key, Ps,
                                             xr, Pr, mu, xc, Pc, row_c)
-        b_m = np.repeat(b_use, Pm, axis=0)
+        # the compiled steps on the occupied slots only (gathered, then written back)
+        ar = np.flatnonzero(active[:, Ps:])  # flat road slots
         road_f = np.maximum(road_key[:, Ps:], 0).reshape(-1)
-        kernels.road_predict(xr, Pr, mu, Pi_sw, dt, q, road_f, table._stacked, table.offset, table.count,
-                             table.length_m, table.ds_m, Xs, Rs, Vs, b_m, infl_m, sig_b2, R_meas, c_r, zp_r, H_r, Rm_r)
-        b_s = np.repeat(b_use, Ps, axis=0) if feedback else b_s_zero
-        kernels.static_predict(xs, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m,
-                               Xs, Rs, Vs, b_s, infl_s, sig_b2, R_meas, zp_s, H_s, Rm_s)
+        if ar.size:
+            xr_a, Pr_a, mu_a = xr[ar], Pr[ar], mu[ar]
+            c_a, zp_a, H_a, Rm_a = c_r[ar], zp_r[ar], H_r[ar], Rm_r[ar]
+            kernels.road_predict(xr_a, Pr_a, mu_a, Pi_sw, dt, q, road_f[ar], table._stacked, table.offset,
+                                 table.count, table.length_m, table.ds_m, Xs, Rs, Vs, b_use[ar // Pm], infl_m[ar],
+                                 sig_b2, R_meas, c_a, zp_a, H_a, Rm_a)
+            xr[ar], Pr[ar], mu[ar], c_r[ar], zp_r[ar], H_r[ar], Rm_r[ar] = xr_a, Pr_a, mu_a, c_a, zp_a, H_a, Rm_a
+        a_s = np.flatnonzero(active[:, :Ps])
+        if a_s.size:
+            zp_a, H_a, Rm_a = zp_s[a_s], H_s[a_s], Rm_s[a_s]
+            b_s = b_use[a_s // Ps] if feedback else np.zeros((a_s.size, N_BIAS))
+            kernels.static_predict(xs[a_s], frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                                   frame.terrain.heights_m, Xs, Rs, Vs, b_s, infl_s[a_s], sig_b2, R_meas, zp_a, H_a, Rm_a)
+            zp_s[a_s], H_s[a_s], Rm_s[a_s] = zp_a, H_a, Rm_a
         t1 = time.perf_counter()
 
         # -- the dwell's reports, as each lane sees them
@@ -988,8 +997,13 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         zs = np.take_along_axis(z, np.maximum(report, 0)[..., None], axis=1)  # (B, P, 3)
         u_s = upd[:, :Ps].reshape(-1).copy(); u_m = upd[:, Ps:].reshape(-1).copy()
         road_f = np.maximum(road_key[:, Ps:], 0).reshape(-1)
-        kernels.road_update(xr, Pr, mu, c_r, zp_r, H_r, Rm_r, zs[:, Ps:].reshape(-1, 3), u_m, road_f, table._stacked,
-                            table.offset, table.count, table.length_m, table.ds_m, xc, Pc, row_c)
+        ar = np.flatnonzero(active[:, Ps:])
+        if ar.size:
+            xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a = xr[ar], Pr[ar], mu[ar], xc[ar], Pc[ar], row_c[ar]
+            kernels.road_update(xr_a, Pr_a, mu_a, c_r[ar], zp_r[ar], H_r[ar], Rm_r[ar], zs[:, Ps:].reshape(-1, 3)[ar],
+                                u_m[ar], road_f[ar], table._stacked, table.offset, table.count, table.length_m,
+                                table.ds_m, xc_a, Pc_a, row_a)
+            xr[ar], Pr[ar], mu[ar], xc[ar], Pc[ar], row_c[ar] = xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a
         kernels.static_update(xs, Pcs, zp_s, H_s, Rm_s, zs[:, :Ps].reshape(-1, 3), u_s)
         t4 = time.perf_counter()
 
@@ -1049,7 +1063,11 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             zn = z[nb_, nj_]
             bias_n = b_use[nb_]
             en_m = ground_from_measurement(zn, bias_n, Xs, Rs, frame)
-            en_s = en_m if feedback else ground_from_measurement(zn, np.zeros_like(bias_n), Xs, Rs, frame)
+            en_s = en_m  # static candidates: located without the bias estimate unless they feed back
+            corr = est_lane[lane_of[nb_]] & (not feedback)
+            if corr.any():
+                en_s = en_m.copy()
+                en_s[corr] = ground_from_measurement(zn[corr], np.zeros((int(corr.sum()), N_BIAS)), Xs, Rs, frame)
             R_eff = np.where(inflate[lane_of[nb_]][:, None, None], R_gate, R_meas)
             Pen0 = horizontal_covariance_from_measurement(zn, R_eff, Xs, Rs, frame)
             Pgate = horizontal_covariance_from_measurement(zn, R_gate, Xs, Rs, frame) + Pb_gate(Pb_use[nb_], zn)

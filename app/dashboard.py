@@ -276,7 +276,7 @@ class Dashboard:
                      "mht: track-oriented multiple hypotheses (both pick their own fiducials)")
             self.association.on_update(lambda e: self.submit())
             gui.add_markdown("`gnn` and `mht` track from the unlabelled reports: a result takes several "
-                             "seconds (about 1.5 s per run of five modes on the paper scenario), not under one.")
+                             "seconds (about 1.1 s per run of five modes on the paper scenario), not under one.")
 
         with gui.add_folder("Fiducials"):
             gui.add_markdown("The estimator's fiducials (any union):")

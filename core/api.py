@@ -605,12 +605,20 @@ MAX_BYTES = 8 * 2**30
 """Largest working set a run may need (the machines here have 24 GiB)."""
 
 
-def estimated_bytes(world: World, n_modes: int, runs: int) -> int:
-    """Memory of a run's arrays: measurements (K x R x T) and per-dwell results (K x L x R x ...)."""
+def estimated_bytes(world: World, n_modes: int, runs: int, scn: Scenario | None = None) -> int:
+    """Memory of a run's arrays: measurements (K x R x T) and per-dwell results (K x L x R x ...);
+    with a gnn / mht scenario also the tracker's per-dwell gating arrays (L x R x slots x reports,
+    a few of them) and its per-report track numbers (K x L x R x reports)."""
     K, T, S = world.dwell_t_s.size, world.n_targets, world.n_sensors
     meas = K * runs * (T * (3 * 2 + 1) + S * 5) * 8
     est = K * n_modes * runs * (T * (2 + 2) * 8 + T + S * 5 * 2 * 8 + 16)
-    return int(1.5 * (meas + est))  # temporaries of the result tables included
+    tracker = 0
+    if scn is not None and scn.tracker.association != "oracle":
+        trk = scn.tracker
+        slots = 2 * trk.max_tracks * (trk.mht_max_leaves if trk.association == "mht" else 1)
+        J = T + 2 * scn.detection.false_alarm_density_per_km2 * (scn.terrain.extent_m / 1000.0) ** 2 + 10
+        tracker = n_modes * runs * (slots * J * 8 * 4 + K * J * 4)
+    return int(1.5 * (meas + est) + tracker)  # temporaries of the result tables included
 
 
 def _mode_input_key(scn: Scenario, mode: Mode) -> str:
@@ -662,9 +670,9 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
         raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
     t0 = time.perf_counter()
     world = prepare(scn)
-    need = estimated_bytes(world, len(modes), runs)
+    need = estimated_bytes(world, len(modes), runs, scn)
     if need > MAX_BYTES:
-        per_run = estimated_bytes(world, len(modes), 1)
+        per_run = estimated_bytes(world, len(modes), 1, scn)
         raise ValueError(f"runs = {runs}: needs about {need / 2**30:.1f} GiB for {len(modes)} modes of this scenario; "
                          f"at most {int(MAX_BYTES // per_run)} runs fit in {MAX_BYTES / 2**30:.0f} GiB")
     t1 = time.perf_counter()

@@ -197,6 +197,7 @@ def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var,
             if p < Ps:
                 i = b * Ps + p
                 _slot_S(H_s[i], P_s[i], R_s[i], add_var[b], S)
+                srr[b, p] = S[2, 2]
                 lds[0] = _inv3(S, Si[0])
                 for a in range(3):
                     zpm[0, a] = zp_s[i, a]
@@ -206,12 +207,13 @@ def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var,
                 i = b * Pm + (p - Ps)
                 for m in range(Mo):
                     _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], add_var[b], S)
+                    if m == 0:
+                        srr[b, p] = S[2, 2]
                     lds[m] = _inv3(S, Si[m])
                     for a in range(3):
                         zpm[m, a] = zp_r[i, m, a]
                     cm[m] = max(c_r[i, m], 1e-300)
                 nm = Mo
-            srr[b, p] = 1.0 / Si[0, 2, 2] if Si[0, 2, 2] > 0 else np.nan
             srange = math.sqrt(gate / Si[0, 0, 0]) if Si[0, 0, 0] > 0 else np.inf  # loose range bound
             for j in range(J):
                 if not z_ok[b, j]:

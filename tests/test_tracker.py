@@ -214,3 +214,39 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
         np.zeros(table.count.size + 1, np.int64), np.zeros(0), np.zeros(0, np.int64), np.zeros(0)))
     switches, err = result()
     assert np.all(switches >= 1)
+
+
+def test_compiled_gate_matches_the_numpy_reference():
+    """gate_reports on static slots against association.gnn_costs (the NumPy reference):
+    log-likelihood = -cost / 2 = -(d^2 + ln det 2 pi S) / 2 inside the chi-square gate, -inf
+    outside; S = H P H' + R + the bias share (added to the diagonal)."""
+    from scipy.stats import chi2
+
+    from core.association import gnn_costs
+    from core.tracker import gate_reports
+
+    rng = np.random.default_rng(4)
+    B, Ps, J = 3, 4, 6
+    zp = np.column_stack([rng.uniform(9e4, 1.1e5, B * Ps), rng.uniform(-3, 3, B * Ps), rng.normal(0, 5, B * Ps)])
+    H = rng.normal(0, 1, (B * Ps, 3, 2)) * np.array([1.0, 1e-5, 0.01])[None, :, None]
+    A = rng.normal(0, 3, (B * Ps, 2, 2))
+    P = A @ np.swapaxes(A, 1, 2) + np.eye(2)
+    Rk = np.broadcast_to(np.diag([36.0, 4e-6, 4.0]), (B * Ps, 3, 3)).copy()
+    add = np.abs(rng.normal(0, 1, (B, 3))) * np.array([10.0, 1e-6, 0.0])
+    S = np.einsum("nij,njk,nlk->nil", H, P, H) + Rk + np.repeat(add, Ps, axis=0)[:, None, :] * np.eye(3)
+    # reports: some near a slot's prediction, some far
+    src = rng.integers(0, Ps, (B, J))
+    z = zp.reshape(B, Ps, 3)[np.arange(B)[:, None], src] + rng.normal(0, 1, (B, J, 3)) * np.array([10.0, 3e-3, 3.0])
+    z_ok = rng.random((B, J)) < 0.9
+    active = np.ones((B, Ps), bool)
+    active[0, 1] = False
+    empty3 = np.zeros((0, 2, 3)); empty = np.zeros((0, 2))
+    ll = np.empty((B, Ps, J)); srr = np.empty((B, Ps))
+    gate = float(chi2.ppf(0.999, 3))
+    gate_reports(zp, H, P, Rk, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 2, 2)), np.zeros((0, 2, 3, 3)),
+                 empty, active, add, z, z_ok, gate, ll, srr)
+    cost, in_gate, _ = gnn_costs(zp.reshape(B, Ps, 3), S.reshape(B, Ps, 3, 3), active, z, z_ok, 0.999)
+    assert in_gate.any() and (~in_gate).any()
+    assert np.array_equal(np.isfinite(ll), in_gate)
+    assert np.allclose(ll[in_gate], -0.5 * cost[in_gate], rtol=1e-9, atol=1e-9)
+    assert np.allclose(srr[active], S.reshape(B, Ps, 3, 3)[active][:, 2, 2])

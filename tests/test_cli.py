@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
     (["run", "--scenario", "no/such.toml", "--out", "x"], "no/such.toml"),
     (["run"], "--out"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["run", "--association", "jpda", "--out", "x"], "invalid choice: 'jpda' (choose from 'oracle', 'gnn', 'mht')"),
 ])
 def test_bad_arguments_give_one_line_and_status_2(argv, needle, capsys):
     assert cli.main(argv) == 2
@@ -46,3 +47,27 @@ def test_run_writes_the_files(tmp_path):
         assert (out / name).exists(), name
     s = pd.read_csv(out / "summary.csv")
     assert set(s["mode"]) == {"no_bias", "surveyed"} and (s["runs"] == 2).all()
+
+
+def test_run_with_the_mht_marks_every_report_with_its_track(tmp_path):
+    """--association mht on the clutter file: summary.csv says mht and gives the purity;
+    measurements.csv has each mode's track per report, false reports included (-1 where no
+    track took one)."""
+    out = tmp_path / "out"
+    assert cli.main(["run", "--scenario", str(ROOT / "scenarios" / "paper_eds1_clutter.toml"), "--modes", "surveyed",
+                     "--runs", "1", "--seed", "3", "--association", "mht", "--out", str(out)]) == 0
+    s = pd.read_csv(out / "summary.csv")
+    assert (s["association"] == "mht").all()
+    agg = s[s["target"] == "all_movers"].iloc[0]
+    assert 0.97 <= agg["track_purity"] <= 1.0 and agg["fiducials_from_false_tracks"] == 0
+    m = pd.read_csv(out / "measurements.csv", keep_default_na=False)
+    false = m["target"] == ""
+    assert false.sum() > 100
+    # a false report either updates no track or starts one of its own, which clutter alone
+    # then feeds: the tracks false reports touched took (almost) no target report
+    touched = set(m.loc[false & (m["track_surveyed"] >= 0), "track_surveyed"])
+    assert touched
+    on_touched = m[m["track_surveyed"].isin(touched)]
+    assert (on_touched["target"] == "").mean() > 0.99
+    movers = m["target"].str.startswith("target-")
+    assert (m.loc[movers, "track_surveyed"] >= 0).mean() > 0.95

@@ -250,3 +250,37 @@ def test_compiled_gate_matches_the_numpy_reference():
     assert np.array_equal(np.isfinite(ll), in_gate)
     assert np.allclose(ll[in_gate], -0.5 * cost[in_gate], rtol=1e-9, atol=1e-9)
     assert np.allclose(srr[active], S.reshape(B, Ps, 3, 3)[active][:, 2, 2])
+
+
+def _select(scores_reports, amb_gap=4.6, k=5):
+    """mht_select on one problem: scores_reports = [(family, score, report or -1), ...]."""
+    from core.tracker import MAX_ENUMERATED, mht_select
+
+    P, F = len(scores_reports), 1 + max(f for f, _, _ in scores_reports)
+    active = np.ones((1, P), bool)
+    family = np.array([[f for f, _, _ in scores_reports]])
+    score = np.array([[s for _, s, _ in scores_reports]], float)
+    report = np.array([[j for _, _, j in scores_reports]])
+    # a window of two dwells (N-scan 2) of two reports each: this dwell's ids are 2 + j; no
+    # leaf had a report at the dwell before, so the N-scan rule prunes nothing here
+    hist = np.stack([np.where(report >= 0, 2 + report, -1), np.full((1, P), -1)], axis=-1)
+    road_key = np.zeros((1, P), np.int64)
+    f_best = np.empty((1, F), np.int64); f_amb = np.empty((1, F), bool)
+    mht_select(active, family, score, report, hist, road_key, np.ones((1, F), bool), k, 9.2, amb_gap, 3,
+               2, 0, 2, MAX_ENUMERATED, f_best, f_amb)
+    return f_best[0].tolist(), f_amb[0].tolist(), active[0].tolist()
+
+
+def test_mht_ambiguity_rule_on_competing_hypotheses():
+    """Two tracks want report 0. Leaf scores: A takes it 10 or misses 5; B takes it 9.5 or
+    misses 9. Global hypotheses by hand: {A 0, B miss} = 19, {A miss, B 0} = 14.5,
+    {A miss, B miss} = 14, ... The second is within 4.6 (exp(-4.6) = 1 %) of the best and gives
+    both tracks another choice: both are ambiguous (not fiducials); A keeps the report. With
+    B's fit far worse (2): {A 0, B miss} = 19, {A miss, B miss} = 14, {A miss, B 0} = 7: no
+    other hypothesis within 4.6, neither is ambiguous, and B's leaf with the report, only in
+    a hypothesis 12 below the best, is pruned (prune gap 9.2)."""
+    best, amb, active = _select([(0, 10.0, 0), (0, 5.0, -1), (1, 9.5, 0), (1, 9.0, -1)])
+    assert best == [0, 3] and amb == [True, True] and all(active)
+    best, amb, active = _select([(0, 10.0, 0), (0, 5.0, -1), (1, 2.0, 0), (1, 9.0, -1)])
+    assert best == [0, 3] and amb == [False, False]
+    assert active == [True, True, False, True]

@@ -172,7 +172,7 @@ class Results:
         """GOSPA (c = metrics.GOSPA_CUTOFF_M, p = 2) of every mode's tracks of the reported
         targets (the movers, as the all_movers figures; see ``reported_targets``) against
         their truth at the dwells ``gospa_dwells``: dict of (K', L, R) arrays gospa_m,
-        localisation_m, missed, false (metrics.gospa_batch)."""
+        localisation_m, missed, false, ospa_m (metrics.gospa_batch)."""
         if self.est.tracker is not None:  # the tracker's confirmed road tracks at every dwell
             return self.est.tracker["gospa"]
         idx = self.reported_targets[0]
@@ -200,10 +200,11 @@ class Results:
         stride = max(1, int(np.ceil(K * per_dwell / self.GOSPA_MAX_DISTANCES)))
         return np.arange(0, K, stride)
 
-    def mean_gospa(self, mode: str) -> float:
-        """Time-averaged (start_s..end_s, over ``gospa_dwells``) GOSPA of a mode, mean over the runs (m)."""
+    def mean_gospa(self, mode: str, metric: str = "gospa_m") -> float:
+        """Time-averaged (start_s..end_s, over ``gospa_dwells``) GOSPA of a mode, mean over the
+        runs (m); ``metric="ospa_m"`` gives the OSPA (same c and p) instead."""
         li = self.mode_names.index(mode)
-        return float(time_average(self.gospa["gospa_m"][:, li].mean(axis=1), self.times_s[self.gospa_dwells],
+        return float(time_average(self.gospa[metric][:, li].mean(axis=1), self.times_s[self.gospa_dwells],
                                   *self.window()))
 
     def track_metrics(self, mode: str) -> dict:
@@ -239,15 +240,16 @@ class Results:
                 "fiducials_from_false_tracks": int(tr["fiducials_from_false_tracks"][li])}
 
     def summary(self) -> pd.DataFrame:
-        """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, identity_switches,
-        false_tracks, missed_share, fiducials_from_false_tracks: one row per mode and moving
-        target, plus all_movers; the association's figures (``track_metrics``; gospa_m
-        time-averaged, mean over runs) on the aggregate rows only."""
+        """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, ospa_m,
+        identity_switches, false_tracks, missed_share, fiducials_from_false_tracks: one row per
+        mode and moving target, plus all_movers; the association's figures (``track_metrics``;
+        gospa_m and ospa_m time-averaged, mean over runs) on the aggregate rows only."""
         rows = []
         idx, agg = self.reported_targets
         names = [self.world.target_names[j] for j in idx] + [agg]
         for mode in self.mode_names:
             g = self.mean_gospa(mode)
+            o = self.mean_gospa(mode, "ospa_m")
             tm = self.track_metrics(mode)
             for tgt in names:
                 row = {"mode": mode, "target": tgt, "rms_htle_m": self.mean_rms_htle(mode, tgt),
@@ -255,6 +257,7 @@ class Results:
                 agg_row = tgt == agg
                 row["track_purity"] = tm["track_purity"] if agg_row else np.nan
                 row["gospa_m"] = g if agg_row else np.nan
+                row["ospa_m"] = o if agg_row else np.nan
                 for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
                     row[key] = tm[key] if agg_row else np.nan
                 rows.append(row)

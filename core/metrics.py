@@ -104,7 +104,12 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     """:func:`gospa` for a batch of time steps / runs at once (compiled assignment).
 
     est_en : (B, N, 2), est_ok : (B, N) bool; truth_en : (B, M, 2), truth_ok : (B, M) bool.
-    Returns a dict of (B,) arrays: gospa_m, localisation_m, missed, false.
+    Returns a dict of (B,) arrays: gospa_m, localisation_m, missed, false, and ospa_m.
+
+    OSPA (Schuhmacher, Vo, Vo 2008; :func:`ospa`) comes from the same assignment: with
+    N estimates and M truths, n = max(N, M), the optimal OSPA assignment pairs what GOSPA
+    pairs (closer than c) and pads with pairs that cost c^p each, so
+    n OSPA^p = GOSPA^p + c^p / 2 |N - M| (0 when both sets are empty).
 
     Only pairs closer than c can lower the metric (a pair at or beyond c costs c^p, as a miss
     plus a false track), so where those pairs form a matching (no estimate near two truths,
@@ -144,7 +149,11 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     missed = truth_ok.sum(axis=1) - n_close
     false = est_ok.sum(axis=1) - n_close
     total = loc + c_m**p / 2.0 * (missed + false)
-    return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false}
+    n_est, n_truth = est_ok.sum(axis=1), truth_ok.sum(axis=1)
+    n_max = np.maximum(n_est, n_truth)
+    ospa_p = (total + c_m**p / 2.0 * np.abs(n_est - n_truth)) / np.maximum(n_max, 1)
+    return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false,
+            "ospa_m": np.where(n_max > 0, ospa_p, 0.0) ** (1.0 / p)}
 
 
 def track_purity(report_label, track_id, n_tracks: int | None = None) -> dict:

@@ -897,7 +897,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     tgt_track = np.full((K, B, T), -1, np.int32)        # track assigned to each target
     n_confirmed = np.zeros((K, B), np.int32)
     n_false_conf = np.zeros((K, B), np.int32)            # confirmed tracks assigned to no target
-    gospa_k = {name_: np.full((K, B), np.nan) for name_ in ("gospa_m", "localisation_m", "missed", "false")}
+    gospa_k = {name_: np.full((K, B), np.nan) for name_ in ("gospa_m", "localisation_m", "missed", "false", "ospa_m")}
     fid_log = []                                          # (k, problem, uid, report label, kind)
     view_en = np.full((K, L, F, 2), np.nan, np.float32)  # run 0: every track's position, for the map
     view_status = np.zeros((K, L, F), np.int8)
@@ -1408,7 +1408,7 @@ def _tracker_extras(association, modes, R, T, world, rep_track, report_label, tg
     -2 no report); ``target_track`` (K, L, R, T) the track assigned to each target;
     ``purity`` (L, R) share of the reports of mover tracks (tracks whose most frequent source is a
     mover) from that mover; ``tracks_confirmed``, ``false_tracks`` (K, L, R); ``identity_switches``
-    (L, R, T); ``gospa`` dict of (K, L, R) gospa_m, localisation_m, missed, false
+    (L, R, T); ``gospa`` dict of (K, L, R) gospa_m, localisation_m, missed, false, ospa_m
     (metrics.gospa_batch) of the confirmed road tracks against the movers;
     ``fiducial_updates`` (L,) fiducial uses, ``fiducials_from_false_reports`` (L,) of them on a
     false report, ``fiducials_from_false_tracks`` (L,) on a track whose most frequent source is

@@ -384,7 +384,7 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
                                   "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == (
-        "mode,target,rms_htle_m,runs,association,track_purity,gospa_m,identity_switches,false_tracks,missed_share,"
+        "mode,target,rms_htle_m,runs,association,track_purity,gospa_m,ospa_m,identity_switches,false_tracks,missed_share,"
         "fiducials_from_false_tracks")
 
 

@@ -78,7 +78,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
                                        "biases.csv", "bias_nees.csv", "track_quality.csv", "htle.png"]
     cols = {
         "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "track_purity", "gospa_m",
-                        "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"],
+                        "ospa_m", "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
@@ -101,6 +101,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     assert (s["association"] == "oracle").all()
     agg = s["target"] == "all_movers"
     assert np.isfinite(s["gospa_m"][agg]).all() and s["gospa_m"][~agg].isna().all()
+    assert np.isfinite(s["ospa_m"][agg]).all() and s["ospa_m"][~agg].isna().all()
     assert (tmp_path / "htle.png").stat().st_size > 10_000
 
 
@@ -108,7 +109,8 @@ def test_gospa_of_oracle_tracks(small):
     """Once every mover has a track, an oracle track set misses nothing and has no false
     track, so GOSPA is its localisation error, below the cut-off; with every track far closer
     to its own target than to any other, the optimal pairs are the labels' and
-    localisation^2 = the sum of the movers' squared HTLE (p = 2)."""
+    localisation^2 = the sum of the movers' squared HTLE (p = 2); with as many tracks as
+    movers (n), OSPA^2 = GOSPA^2 / n."""
     from core.metrics import GOSPA_CUTOFF_M
 
     g = small.gospa
@@ -118,6 +120,8 @@ def test_gospa_of_oracle_tracks(small):
     assert (g["gospa_m"][late] < GOSPA_CUTOFF_M).all()
     h2 = np.nansum(small.htle[late][..., small.world.mover_index] ** 2, axis=-1)  # (K, L, R) over the movers
     np.testing.assert_allclose(g["localisation_m"][late] ** 2, h2, rtol=1e-9)
+    n = small.world.mover_index.size
+    np.testing.assert_allclose(g["ospa_m"][late] ** 2 * n, g["gospa_m"][late] ** 2, rtol=1e-9)
 
 
 def test_measurements_match_the_model(small):

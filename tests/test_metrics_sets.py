@@ -75,6 +75,37 @@ def test_gospa_batch_equals_the_one_step_function():
         assert got["missed"][b] == ref["missed"] and got["false"][b] == ref["false"]
 
 
+def test_ospa_from_the_gospa_batch_equals_its_definition():
+    """The batch's OSPA (derived from GOSPA's assignment and set sizes) against OSPA's own
+    definition: scipy's optimal assignment of the cut-off distances min(d, c)^p, plus c^p per
+    unpaired element of the larger set, over its size (Schuhmacher, Vo, Vo 2008)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from core.metrics import gospa_batch
+
+    rng = np.random.default_rng(11)
+    B, N, M, c = 300, 6, 5, 30.0
+    est = rng.uniform(0, 100, size=(B, N, 2))
+    tru = rng.uniform(0, 100, size=(B, M, 2))
+    est_ok = rng.random((B, N)) < 0.6
+    tru_ok = rng.random((B, M)) < 0.7
+    est_ok[0], tru_ok[0] = False, False  # both empty: 0
+    est_ok[1] = False  # no estimates: c
+    got = gospa_batch(est, est_ok, tru, tru_ok, c_m=c)["ospa_m"]
+    for b in range(B):
+        x, y = est[b][est_ok[b]], tru[b][tru_ok[b]]
+        n = max(len(x), len(y))
+        if n == 0:
+            ref = 0.0
+        else:
+            cost = np.minimum(np.linalg.norm(x[:, None] - y[None], axis=-1), c) ** 2
+            i, j = linear_sum_assignment(cost) if min(len(x), len(y)) else ([], [])
+            ref = np.sqrt((cost[i, j].sum() + c**2 * abs(len(x) - len(y))) / n)
+        assert got[b] == pytest.approx(ref, rel=1e-12, abs=1e-12)
+        assert got[b] == pytest.approx(ospa(x, y, c_m=c), rel=1e-12, abs=1e-12)
+    assert got[0] == 0.0 and got[1] == pytest.approx(c)
+
+
 def test_track_purity_hand_worked():
     from core.metrics import track_purity
 

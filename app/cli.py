@@ -34,12 +34,14 @@ class BenchDashboard(Command):
         parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20, help="Monte-Carlo runs (default 20)")
         parser.add_argument("--trials", type=int, choices=range(1, 9), default=5, metavar="1..8",
                             help="slider releases per slider (default 5)")
+        parser.add_argument("--association", choices=api.ASSOCIATIONS, default="oracle",
+                            help="association in the dashboard (default %(default)s; gnn / mht show a preview first)")
 
     def __call__(self, args) -> int:
         from .latency import measure
 
         try:
-            measure(runs=args.runs, trials=args.trials)
+            measure(runs=args.runs, trials=args.trials, association=args.association)
         except RuntimeError as exc:
             print(f"gmti-bias: error: {exc}", file=sys.stderr)
             return 2

@@ -18,7 +18,9 @@ bias plot, table, export), Map, Teaching.
 
 Live behaviour: any estimator input submits a request to a LatestOnlyWorker (app.worker);
 the websocket thread and viser's callback pool never compute. Unchanged modes are reused
-(core.api.run(reuse=...)). Playback reads the arrays of the last result only.
+(core.api.run(reuse=...)). With a measurement-driven tracker (gnn / mht), whose runs take
+about a second each, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
+Playback reads the arrays of the last result only.
 
 The dashboard calls ``core.api`` and nothing else of ``core``.
 """
@@ -86,6 +88,9 @@ DETECTION_SLIDERS = (
 # segments in ~0.1 s, and a redraw in progress delays the plots; so trails are short and
 # decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
 TRAIL_S = 200
+PREVIEW_RUNS = 1
+"""Runs of the quick first answer with a gnn / mht tracker (one run: about 1.2 s for five modes
+of the paper scenario with mht; `gmti-bias bench-dashboard --association mht` measures it)."""
 TENTATIVE_COLOUR = (255, 159, 0)
 CROWDED_MOVERS = 20  # above this many movers the map draws the estimator's mode only, unlabelled
 MAP_LABEL_KM = 0.3  # labels inside the region scale with the map: unreadable in the theatre view, clear in the region
@@ -130,6 +135,8 @@ class View:
     geometry: object
     computed_s: float
     recomputed: tuple = field(default=())
+    preview: bool = False
+    """A tracker's quick result on PREVIEW_RUNS runs, shown while the full request computes."""
 
     # the map's arrays, computed when the map first needs them (after the plots are sent)
     @cached_property
@@ -191,12 +198,17 @@ class Dashboard:
         self._geometry_key = None
         self._stop = threading.Event()
         self.results_shown = 0
-        """How many results reached the GUI (tests wait on it)."""
+        """How many (full) results reached the GUI (tests wait on it)."""
+        self.previews_shown = 0
+        """How many previews reached the GUI."""
+        self.last_preview: View | None = None
+        """The last preview shown (a tracker's PREVIEW_RUNS-run result)."""
 
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large")
         self._build_gui(runs, seed)
-        self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress)
+        self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress,
+                                       on_interim=self._on_result)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(lambda client: self._follow.pop(client.client_id, None))
         self._player = threading.Thread(target=self._play_loop, name="playback", daemon=True)
@@ -395,17 +407,28 @@ class Dashboard:
     def _compute(self, req: Request, check) -> View:
         t0 = time.perf_counter()
         scn = api.with_overrides(req.base, **dict(req.overrides))
-        previous = self.view.results if self.view is not None else None
-        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=check, reuse=previous)
+        previous = self.view.results if self.view is not None and not self.view.preview else None
+        full = check
+        if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
+            # a tracker takes about a second per run: answer with a preview first
+            share = PREVIEW_RUNS / (PREVIEW_RUNS + req.runs)
+            res = api.run(scn, req.modes, runs=PREVIEW_RUNS, seed=req.seed,
+                          progress=lambda done, total: check(share * done, total))
+            check.interim(self._view(req, res, t0, preview=True))
+            full = lambda done, total: check(share * total + (1 - share) * done, total)  # noqa: E731
+        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=previous)
         check(0, 0)
+        return self._view(req, res, t0)
+
+    def _view(self, req: Request, res, t0: float, preview: bool = False) -> View:
         track_en, valid = res.track_positions(0)
         pos, turn = api.sensor_positions(res.world)
         return View(
             request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,
             sensor_pos_m=pos, sensor_in_turn=turn,
             truth_en_m=res.world.truth_en_m, false_en_m=res.meas.false_en_m[:, 0],
-            false_valid=res.meas.false_valid[:, 0], geometry=api.scene_geometry(scn),
-            computed_s=time.perf_counter() - t0, recomputed=res.recomputed,
+            false_valid=res.meas.false_valid[:, 0], geometry=api.scene_geometry(res.scenario),
+            computed_s=time.perf_counter() - t0, recomputed=res.recomputed, preview=preview,
         )
 
     def _on_progress(self, serial, fraction):
@@ -435,10 +458,15 @@ class Dashboard:
         with self.server.atomic():
             self._sync_options(view)
             self._update_plots()
-            self.progress.visible = False
             reused = len(req.modes) - len(view.recomputed)
-            self.status.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
-                                   f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else ""))
+            if view.preview:
+                self.status.content = (f"**Preview**: {len(req.modes)} modes × {view.results.runs} run "
+                                       f"({view.results.scenario.tracker.association}), seed {req.seed}, in "
+                                       f"{view.computed_s:.2f} s; computing {req.runs} runs…")
+            else:
+                self.progress.visible = False
+                self.status.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
+                                       f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else ""))
         self.server.flush()
         with self.server.atomic():
             self._update_bias_plot()
@@ -448,7 +476,11 @@ class Dashboard:
         self.render_frame()
         if self._error_from == "compute":  # the inputs are good again
             self._clear_error()
-        self.results_shown += 1
+        if view.preview:
+            self.last_preview = view
+            self.previews_shown += 1
+        else:
+            self.results_shown += 1
 
     # ------------------------------------------------------------------ scenario files
 

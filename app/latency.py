@@ -1,12 +1,14 @@
 """Slider-to-curve latency of the dashboard, measured in a real browser.
 
-    gmti-bias bench-dashboard [--runs 20] [--trials 5]
+    gmti-bias bench-dashboard [--runs 20] [--trials 5] [--association oracle|gnn|mht]
 
 Starts the dashboard on the paper scenario (port chosen free, 127.0.0.1), opens it in headless
 Chromium, and for each trial (1.5 s after the previous result, as a user would) types a new
 value into a slider's number box and presses Enter (the moment a slider is released), then
 waits until the browser's HTLE uPlot holds different data (polled every animation frame). Prints the time per trial and the median, for a bias
 slider (the no_bias curve is reused, four modes recomputed) and a noise slider (all five).
+With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
+(app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
 The browser renders in software on the same cores, as in the tests.
 """
 from __future__ import annotations
@@ -17,7 +19,7 @@ import time
 from core import api
 
 from . import browser as br
-from .dashboard import Dashboard
+from .dashboard import PREVIEW_RUNS, Dashboard
 
 CASES = (
     ("bias.azimuth_sigma_mrad", "azimuth bias σ (mrad)", (3.0, 2.0, 3.5, 2.5, 4.0, 1.5, 3.0, 2.0)),
@@ -25,8 +27,9 @@ CASES = (
 )
 
 
-def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print) -> dict:
-    """Run the latency benchmark; returns {slider key: [seconds per trial]}."""
+def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
+            association: str = "oracle") -> dict:
+    """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve]}."""
     import viser
     from playwright.sync_api import sync_playwright
 
@@ -37,19 +40,23 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
     dash = Dashboard(server, scenario_path, runs=runs, seed=1)
     results = {}
     try:
+        if association != dash.association.value:
+            dash.worker.wait_idle(300)
+            dash.association.value = association  # submits
         if not dash.worker.wait_idle(300):
             raise RuntimeError("the first computation did not finish in 300 s")
         with sync_playwright() as p:
             b = br.launch(p)
             page = br.open_dashboard(b, f"http://127.0.0.1:{server.get_port()}")
-            out(f"dashboard latency: paper scenario, {runs} runs, modes {', '.join(dash.curve_modes())}")
+            out(f"dashboard latency: paper scenario, {runs} runs, association {association}, "
+                f"modes {', '.join(dash.curve_modes())}")
             for key, label, values in CASES:
                 handle = dash.sliders[key]
                 box = br.slider_number_box(page, handle)
                 if not box.is_visible():  # in a collapsed folder ("Random errors")
                     page.get_by_text("Random errors", exact=True).click()
                     box.wait_for(state="visible", timeout=10000)
-                times, compute = [], []
+                times, compute, full = [], [], []
                 for v in values[:trials]:
                     page.wait_for_timeout(1500)  # a user looks at the result before the next change
                     before = br.plot_signature(page, dash.htle_plot)
@@ -58,12 +65,17 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     box.press("Enter")
                     br.wait_plot_changed(page, dash.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
-                    dash.worker.wait_idle(60)
+                    preview = dash.view.preview
+                    dash.worker.wait_idle(300)
+                    full.append(time.perf_counter() - t0)
                     compute.append(dash.view.computed_s)
-                    out(f"  {label} -> {v:g}: {times[-1]:.2f} s in the browser "
-                        f"(computation {compute[-1]:.2f} s, recomputed {', '.join(dash.view.recomputed)})")
+                    out(f"  {label} -> {v:g}: {times[-1]:.2f} s in the browser"
+                        + (f" (the tracker's {PREVIEW_RUNS}-run preview; {runs} runs after {full[-1]:.2f} s)"
+                           if preview else "")
+                        + f" (computation {compute[-1]:.2f} s, recomputed {', '.join(dash.view.recomputed)})")
                 out(f"  {label}: median {statistics.median(times):.2f} s, min {min(times):.2f} s, "
-                    f"max {max(times):.2f} s over {len(times)} releases (goal < 1 s)")
+                    f"max {max(times):.2f} s over {len(times)} releases to the first new curve (goal < 1 s)"
+                    + (f"; full result median {statistics.median(full):.2f} s" if association != "oracle" else ""))
                 results[key] = times
             b.close()
     finally:

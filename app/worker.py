@@ -17,22 +17,48 @@ class Superseded(Exception):
     """Raised inside a job when a newer request is waiting: the job's result would be stale."""
 
 
+class _Check:
+    """The ``check`` a job gets: ``check(done, total)`` reports progress, ``check.interim(result)``
+    shows a partial result (a preview) before the job ends; both raise Superseded once a newer
+    request is waiting."""
+
+    def __init__(self, worker: "LatestOnlyWorker", serial: int, request):
+        self._worker, self._serial, self._request = worker, serial, request
+
+    def __call__(self, done, total):
+        w = self._worker
+        if w._newer_waiting():
+            raise Superseded
+        if w._on_progress is not None and total:
+            w._on_progress(self._serial, done / total)
+
+    def interim(self, result):
+        w = self._worker
+        if w._newer_waiting():
+            raise Superseded
+        (w._on_interim or w._on_result)(self._serial, self._request, result)
+        w.interims += 1
+
+
 class LatestOnlyWorker:
     """One thread running ``compute(request, check)`` for the newest submitted request.
 
     compute : (request, check) -> result. ``check(done, total)`` reports progress and raises
-        Superseded when a newer request is waiting; call it often.
+        Superseded when a newer request is waiting; call it often. ``check.interim(result)``
+        hands a partial result to ``on_interim`` while the job goes on.
     on_result : (serial, request, result) -> None, on the worker thread.
     on_error : (serial, request, exception, traceback text) -> None, on the worker thread.
     on_progress : (serial, fraction 0..1) -> None, optional.
+    on_interim : (serial, request, partial result) -> None, optional (default: on_result).
     """
 
     def __init__(self, compute: Callable[[Any, Callable], Any], on_result, on_error, on_progress=None,
-                 name: str = "estimator"):
+                 name: str = "estimator", on_interim=None):
         self._compute = compute
         self._on_result = on_result
         self._on_error = on_error
         self._on_progress = on_progress
+        self._on_interim = on_interim
         self._cond = threading.Condition()
         self._pending: tuple[int, Any] | None = None
         self._serial = 0
@@ -42,6 +68,8 @@ class LatestOnlyWorker:
         """Jobs run to the end."""
         self.superseded = 0
         """Jobs abandoned because a newer request came."""
+        self.interims = 0
+        """Partial results handed on."""
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
@@ -84,12 +112,7 @@ class LatestOnlyWorker:
                 self._pending = None
                 self._busy = True
 
-            def check(done, total, serial=serial):
-                if self._newer_waiting():
-                    raise Superseded
-                if self._on_progress is not None and total:
-                    self._on_progress(serial, done / total)
-
+            check = _Check(self, serial, request)
             try:
                 result = self._compute(request, check)
                 if self._newer_waiting():  # finished, but a newer input is waiting: skip the stale result

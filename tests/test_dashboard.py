@@ -8,7 +8,7 @@ import pytest
 viser = pytest.importorskip("viser")
 
 from app.cli import main as cli_main  # noqa: E402
-from app.dashboard import Dashboard  # noqa: E402
+from app.dashboard import PREVIEW_RUNS, Dashboard  # noqa: E402
 from app.worker import LatestOnlyWorker  # noqa: E402
 from core import api  # noqa: E402
 
@@ -213,6 +213,34 @@ def test_worker_keeps_only_the_latest_request():
     w.stop()
 
 
+def test_worker_hands_on_interim_results_until_a_newer_request_waits():
+    """check.interim delivers a partial result on the worker thread before the job's result;
+    once a newer request waits it raises Superseded, so a stale preview is never shown."""
+    got, release = [], threading.Event()
+
+    def compute(req, check):
+        check.interim(("preview", req))
+        if req == "slow":
+            release.wait(5)
+            check.interim(("late preview", req))  # the newer request is waiting by now
+        return ("full", req)
+
+    w = LatestOnlyWorker(compute, lambda s, r, out: got.append(out), lambda *a: got.append(a),
+                         on_interim=lambda s, r, out: got.append(("interim",) + out))
+    w.submit("fast")
+    assert w.wait_idle(5)
+    assert got == [("interim", "preview", "fast"), ("full", "fast")]
+    got.clear()
+    w.submit("slow")
+    time.sleep(0.05)
+    w.submit("next")
+    release.set()
+    assert w.wait_idle(5)
+    assert got == [("interim", "preview", "slow"), ("interim", "preview", "next"), ("full", "next")]
+    assert w.interims == 3 and w.superseded == 1
+    w.stop()
+
+
 def test_worker_reports_a_failure_and_keeps_serving():
     errors, done = [], []
 
@@ -321,9 +349,15 @@ def test_association_control_drives_the_tracker(dash):
     tentative-track layer holds the estimator mode's tentative tracks of run 0 at the dwell."""
     dash.scenario_dropdown.value = "paper_eds1_clutter.toml"
     settle(dash)
+    previews = dash.previews_shown
     dash.association.value = "mht"
     res = settle(dash)
     assert res.scenario.tracker.association == "mht" and res.est.tracker is not None
+    # a tracker answers first with a one-run preview of the same settings, then the full result
+    assert dash.previews_shown == previews + 1 and not dash.view.preview and res.runs == RUNS
+    pre = dash.last_preview.results
+    assert pre.runs == PREVIEW_RUNS < RUNS and pre.scenario == res.scenario and pre.est.tracker is not None
+    assert "Ready" in dash.status.content
     ref = api.run(dash.current_scenario(), res.mode_names, runs=RUNS, seed=2)
     for mode in res.mode_names:
         assert res.mean_rms_htle(mode) == ref.mean_rms_htle(mode)

@@ -398,6 +398,85 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
     _ground1(en[0], en[1], origin_ecef, R0, grid, heights, X, lla, J)
 
 
+@njit(cache=True, error_model="numpy")
+def _horizontal1(X0, X1, X2, origin_ecef, R0, out):  # pragma: no cover - compiled
+    """Region-frame (e, n) of the tangent-plane point on the ellipsoid normal through X.
+
+    Mirrors measurement.GroundFrame.horizontal: geodesy.ecef2lla (Bowring, one update) to the
+    foot point on the ellipsoid (h = 0), then along its normal to the tangent plane.
+    """
+    p = math.sqrt(X0 * X0 + X1 * X1)
+    za = abs(X2)
+    cb = (1.0 - WGS84_F) * p
+    sb = za
+    num = 0.0
+    den = 1.0
+    for _ in range(2):
+        ir = 1.0 / math.sqrt(max(cb * cb + sb * sb, 1e-300))
+        cb *= ir
+        sb *= ir
+        num = za + WGS84_EP2 * WGS84_B_M * sb * sb * sb
+        den = max(p - WGS84_E2 * WGS84_A_M * cb * cb * cb, 1e-300)
+        cb = den
+        sb = (1.0 - WGS84_F) * num
+    ir = 1.0 / math.sqrt(max(num * num + den * den, 1e-300))
+    sin_lat = num * ir
+    cos_lat = den * ir
+    if X2 < 0.0:
+        sin_lat = -sin_lat
+    lon = math.atan2(X1, X0)
+    cl = math.cos(lon)
+    sl = math.sin(lon)
+    Nr = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+    e0 = Nr * cos_lat * cl  # the foot point, h = 0
+    e1 = Nr * cos_lat * sl
+    e2 = (1.0 - WGS84_E2) * Nr * sin_lat
+    u0 = cos_lat * cl  # its normal
+    u1 = cos_lat * sl
+    u2 = sin_lat
+    d0 = e0 - origin_ecef[0]
+    d1 = e1 - origin_ecef[1]
+    d2 = e2 - origin_ecef[2]
+    t = -(d0 * R0[2, 0] + d1 * R0[2, 1] + d2 * R0[2, 2]) / (u0 * R0[2, 0] + u1 * R0[2, 1] + u2 * R0[2, 2])
+    d0 += t * u0
+    d1 += t * u1
+    d2 += t * u2
+    out[0] = d0 * R0[0, 0] + d1 * R0[0, 1] + d2 * R0[0, 2]
+    out[1] = d0 * R0[1, 0] + d1 * R0[1, 1] + d2 * R0[1, 2]
+
+
+@njit(cache=True, error_model="numpy")
+def ground_from_measurement(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, iterations, en):  # pragma: no cover
+    """Ground points (region e, n) of reports' range and azimuth, bias-corrected, on the
+    terrain; see measurement.ground_from_measurement (the fixed-point iteration on the height).
+
+    z (n, >=2), bias (n, 5), X_s (n, 3), R_s (n, 3, 3) -> en (n, 2), written in place.
+    """
+    X = np.empty(3)
+    lla = np.empty(3)
+    J = np.empty((3, 2))
+    for k in range(z.shape[0]):
+        b = bias[k]
+        Xs = X_s[k]
+        Rs = R_s[k]
+        rho = z[k, 0] - b[3]
+        th = z[k, 1] - b[4]
+        c_th = math.cos(th)
+        s_th = math.sin(th)
+        dz = 0.0
+        for _ in range(iterations):
+            rh = math.sqrt(max(rho * rho - dz * dz, 0.0))
+            d0 = rh * c_th + b[0]
+            d1 = rh * s_th + b[1]
+            d2 = dz + b[2]
+            x0 = Xs[0] + Rs[0, 0] * d0 + Rs[1, 0] * d1 + Rs[2, 0] * d2  # X_s + R_s' d
+            x1 = Xs[1] + Rs[0, 1] * d0 + Rs[1, 1] * d1 + Rs[2, 1] * d2
+            x2 = Xs[2] + Rs[0, 2] * d0 + Rs[1, 2] * d1 + Rs[2, 2] * d2
+            _horizontal1(x0, x1, x2, origin_ecef, R0, en[k])
+            _ground1(en[k, 0], en[k, 1], origin_ecef, R0, grid, heights, X, lla, J)
+            dz = (Rs[2, 0] * (X[0] - Xs[0]) + Rs[2, 1] * (X[1] - Xs[1]) + Rs[2, 2] * (X[2] - Xs[2])) - b[2]
+
+
 # ----------------------------------------------------------------------------- fused steps
 
 

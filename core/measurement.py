@@ -20,6 +20,7 @@ Measurement (paper Eq. 6-7, azimuth counter-clockwise from east as Eq. 5 and 7):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,13 +44,14 @@ class GroundFrame:
     origin_lla: np.ndarray
     terrain: ElevationGrid
 
-    @property
+    # the frame is immutable: its derived arrays are computed once (callers must not write to them)
+    @cached_property
     def origin_ecef(self) -> np.ndarray:
-        return geodesy.lla2ecef(self.origin_lla)
+        return _frame_array(geodesy.lla2ecef(self.origin_lla))
 
-    @property
+    @cached_property
     def R_enu_ecef(self) -> np.ndarray:
-        return geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1])
+        return _frame_array(geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1]))
 
     def horizontal(self, X):
         """Region-frame (e, n) of the ground point below or above ECEF points X (..., 3).
@@ -95,10 +97,16 @@ class GroundFrame:
             return X, lla
         return X, lla, J
 
-    @property
+    @cached_property
     def _grid_params(self) -> np.ndarray:
         t = self.terrain
-        return np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m])
+        return _frame_array(np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m]))
+
+
+def _frame_array(a: np.ndarray) -> np.ndarray:
+    """A float copy, for the cached arrays (kept writeable: numba compiles read-only arrays as
+    another type)."""
+    return np.array(a, dtype=float)
 
 
 def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
@@ -159,18 +167,26 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
 
     z : (..., >=2) [range_m, azimuth_rad, ...]; bias : (..., 5); X_s : (..., 3); R_s : (..., 3, 3).
     Returns en : (..., 2).
+
+    With d = (r_h cos theta, r_h sin theta, dz) + (x_b, y_b, z_b), theta and rho bias-corrected
+    and r_h = sqrt(rho^2 - dz^2): X = X_s + R_s' d, en = frame.horizontal(X), and dz is the
+    up-component (sensor frame) of the terrain point at en, less z_b. Compiled
+    (``core.kernels.ground_from_measurement``); tests/test_measurement.py checks it against
+    this iteration written with the NumPy geodesy functions.
     """
-    rho = z[..., 0] - bias[..., 3]
-    th = z[..., 1] - bias[..., 4]
-    dz = np.zeros_like(rho)
-    for _ in range(iterations):  # fixed-point iteration on the height; converges in ~3
-        rh = np.sqrt(np.maximum(rho**2 - dz**2, 0.0))
-        d = np.stack([rh * np.cos(th), rh * np.sin(th), dz], axis=-1) + bias[..., :3]
-        X = X_s + np.einsum("...ji,...j->...i", R_s, d)
-        en = frame.horizontal(X)
-        Xg, _ = frame.ground(en)
-        dz = np.einsum("...ij,...j->...i", R_s, Xg - X_s)[..., 2] - bias[..., 2]
-    return en
+    z, bias = np.asarray(z, float), np.asarray(bias, float)
+    X_s, R_s = np.asarray(X_s, float), np.asarray(R_s, float)
+    shape = np.broadcast_shapes(z.shape[:-1], bias.shape[:-1], X_s.shape[:-1], R_s.shape[:-2])
+    n = int(np.prod(shape))
+
+    def flat(a, tail):
+        return np.ascontiguousarray(np.broadcast_to(a, shape + tail).reshape((n,) + tail))
+
+    en = np.empty((n, 2))
+    kernels.ground_from_measurement(flat(z[..., :2], (2,)), flat(bias, (5,)), flat(X_s, (3,)), flat(R_s, (3, 3)),
+                                    frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                                    frame.terrain.heights_m, int(iterations), en)
+    return en.reshape(shape + (2,))
 
 
 def horizontal_covariance_from_measurement(z, R_meas, X_s, R_s, frame: GroundFrame):

@@ -1064,12 +1064,17 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         if nb_.size:
             zn = z[nb_, nj_]
             bias_n = b_use[nb_]
-            en_m = ground_from_measurement(zn, bias_n, Xs, Rs, frame)
-            en_s = en_m  # static candidates: located without the bias estimate unless they feed back
+            # static candidates are located without the bias estimate unless they feed back:
+            # those reports are located twice, in one call
             corr = est_lane[lane_of[nb_]] & (not feedback)
-            if corr.any():
+            n_corr = int(corr.sum())
+            en_both = ground_from_measurement(np.concatenate([zn, zn[corr]]),
+                                              np.concatenate([bias_n, np.zeros((n_corr, N_BIAS))]), Xs, Rs, frame)
+            en_m = en_both[:nb_.size]
+            en_s = en_m
+            if n_corr:
                 en_s = en_m.copy()
-                en_s[corr] = ground_from_measurement(zn[corr], np.zeros((int(corr.sum()), N_BIAS)), Xs, Rs, frame)
+                en_s[corr] = en_both[nb_.size:]
             R_eff = np.where(inflate[lane_of[nb_]][:, None, None], R_gate, R_meas)
             Pen0 = horizontal_covariance_from_measurement(zn, R_eff, Xs, Rs, frame)
             Pgate = horizontal_covariance_from_measurement(zn, R_gate, Xs, Rs, frame) + Pb_gate(Pb_use[nb_], zn)

@@ -304,6 +304,42 @@ def test_ground_from_measurement_inverts_measure(shape):
     assert_close(en_hat, en, atol=1e-2)
 
 
+def _ground_from_measurement_numpy(z, bias, X_s, R_s, frame, iterations=4):
+    """The inversion as the NumPy composition of the frame's functions (the reference for the
+    compiled kernel): GroundFrame.horizontal (geodesy.ecef2lla / lla2ecef / R_enu_ecef) and
+    GroundFrame.ground, in the fixed-point iteration on the height."""
+    rho = z[..., 0] - bias[..., 3]
+    th = z[..., 1] - bias[..., 4]
+    dz = np.zeros_like(rho)
+    for _ in range(iterations):
+        rh = np.sqrt(np.maximum(rho**2 - dz**2, 0.0))
+        d = np.stack([rh * np.cos(th), rh * np.sin(th), dz], axis=-1) + bias[..., :3]
+        X = X_s + np.einsum("...ji,...j->...i", R_s, d)
+        en = frame.horizontal(X)
+        Xg, _ = frame.ground(en)
+        dz = np.einsum("...ij,...j->...i", R_s, Xg - X_s)[..., 2] - bias[..., 2]
+    return en
+
+
+@pytest.mark.parametrize("shape", BATCH_SHAPES)
+@pytest.mark.parametrize("iterations", [1, 4, 8])
+def test_compiled_ground_from_measurement_equals_the_numpy_iteration(shape, iterations):
+    """The compiled inversion follows the NumPy composition step by step: the same point to
+    1e-6 m (float64 rounding of ~1e5 m coordinates is ~1e-11 m), with one sensor for all
+    reports broadcast as the tracker calls it, and per report."""
+    rng = np.random.default_rng(40 + len(shape))
+    en = rng.uniform(-8e3, 8e3, shape + (2,))
+    z, bias, X_s, R_s = _measure_ground_points(rng, en)
+    got = measurement.ground_from_measurement(z, bias, X_s, R_s, FRAME, iterations=iterations)
+    ref = _ground_from_measurement_numpy(z, bias, X_s, R_s, FRAME, iterations=iterations)
+    assert got.shape == shape + (2,)
+    assert_close(got, ref, atol=1e-6)
+    if shape:
+        X1, R1 = X_s.reshape(-1, 3)[0], R_s.reshape(-1, 3, 3)[0]
+        got1 = measurement.ground_from_measurement(z, bias, X1, R1, FRAME, iterations=iterations)
+        assert_close(got1, _ground_from_measurement_numpy(z, bias, X1, R1, FRAME, iterations=iterations), atol=1e-6)
+
+
 # --------------------------------------------------------------------------- chain rule
 def _full_map(frame, x, X_s, R_s, V_s, bias):
     """(e, n, ve, vn) -> z through the terrain: X = ground(e, n), V = J(e, n) (ve, vn)."""

@@ -22,7 +22,7 @@ class _Check:
     shows a partial result (a preview) before the job ends; both raise Superseded once a newer
     request is waiting."""
 
-    def __init__(self, worker: "LatestOnlyWorker", serial: int, request):
+    def __init__(self, worker: LatestOnlyWorker, serial: int, request):
         self._worker, self._serial, self._request = worker, serial, request
 
     def __call__(self, done, total):

@@ -81,21 +81,15 @@ def _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma:
 
 
 @njit(cache=True, error_model="numpy")
-def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
-    """Terrain point of region-frame (e, n) and dX/d(e, n).
-
-    grid = [lat0_rad, lon0_rad, dlat_rad, dlon_rad, geoid_undulation_m]; heights (n_lat, n_lon)
-    orthometric, row 0 south. Mirrors geodesy.ecef2lla (Bowring, one update), the bilinear
-    interpolation of terrain.ElevationGrid (clamped at the edges) and geodesy.lla2ecef.
-    """
-    p0 = origin_ecef[0] + e * R0[0, 0] + n * R0[1, 0]
-    p1 = origin_ecef[1] + e * R0[0, 1] + n * R0[1, 1]
-    p2 = origin_ecef[2] + e * R0[0, 2] + n * R0[1, 2]
-    # --- ecef2lla (Bowring 1976, one update; as geodesy.ecef2lla)
-    p = math.sqrt(p0 * p0 + p1 * p1)
-    za = abs(p2)
+def _geodetic_latitude(x, y, z):  # pragma: no cover - compiled
+    """(sin lat, cos lat, p = sqrt(x^2 + y^2), |z|) of an ECEF point: geodesy.ecef2lla's
+    Bowring (1976) iteration, one update, solved in the northern hemisphere."""
+    p = math.sqrt(x * x + y * y)
+    za = abs(z)
     cb = (1.0 - WGS84_F) * p
     sb = za
+    num = 0.0
+    den = 1.0
     for _ in range(2):
         ir = 1.0 / math.sqrt(max(cb * cb + sb * sb, 1e-300))
         cb *= ir
@@ -107,8 +101,24 @@ def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cov
     ir = 1.0 / math.sqrt(max(num * num + den * den, 1e-300))
     sin_lat = num * ir
     cos_lat = den * ir
-    if p2 < 0.0:
+    if z < 0.0:
         sin_lat = -sin_lat
+    return sin_lat, cos_lat, p, za
+
+
+@njit(cache=True, error_model="numpy")
+def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
+    """Terrain point of region-frame (e, n) and dX/d(e, n).
+
+    grid = [lat0_rad, lon0_rad, dlat_rad, dlon_rad, geoid_undulation_m]; heights (n_lat, n_lon)
+    orthometric, row 0 south. Mirrors geodesy.ecef2lla (Bowring, one update), the bilinear
+    interpolation of terrain.ElevationGrid (clamped at the edges) and geodesy.lla2ecef.
+    """
+    p0 = origin_ecef[0] + e * R0[0, 0] + n * R0[1, 0]
+    p1 = origin_ecef[1] + e * R0[0, 1] + n * R0[1, 1]
+    p2 = origin_ecef[2] + e * R0[0, 2] + n * R0[1, 2]
+    # --- ecef2lla (Bowring 1976, one update; as geodesy.ecef2lla)
+    sin_lat, cos_lat, p, za = _geodetic_latitude(p0, p1, p2)
     lat = math.atan2(sin_lat, cos_lat)
     lon = math.atan2(p1, p0)
     w2 = 1.0 - WGS84_E2 * sin_lat * sin_lat
@@ -405,25 +415,7 @@ def _horizontal1(X0, X1, X2, origin_ecef, R0, out):  # pragma: no cover - compil
     Mirrors measurement.GroundFrame.horizontal: geodesy.ecef2lla (Bowring, one update) to the
     foot point on the ellipsoid (h = 0), then along its normal to the tangent plane.
     """
-    p = math.sqrt(X0 * X0 + X1 * X1)
-    za = abs(X2)
-    cb = (1.0 - WGS84_F) * p
-    sb = za
-    num = 0.0
-    den = 1.0
-    for _ in range(2):
-        ir = 1.0 / math.sqrt(max(cb * cb + sb * sb, 1e-300))
-        cb *= ir
-        sb *= ir
-        num = za + WGS84_EP2 * WGS84_B_M * sb * sb * sb
-        den = max(p - WGS84_E2 * WGS84_A_M * cb * cb * cb, 1e-300)
-        cb = den
-        sb = (1.0 - WGS84_F) * num
-    ir = 1.0 / math.sqrt(max(num * num + den * den, 1e-300))
-    sin_lat = num * ir
-    cos_lat = den * ir
-    if X2 < 0.0:
-        sin_lat = -sin_lat
+    sin_lat, cos_lat, _, _ = _geodetic_latitude(X0, X1, X2)
     lon = math.atan2(X1, X0)
     cl = math.cos(lon)
     sl = math.sin(lon)

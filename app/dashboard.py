@@ -89,7 +89,7 @@ DETECTION_SLIDERS = (
 # decimated, ellipses coarse, paths and orbits sampled at a few hundred points.
 TRAIL_S = 200
 PREVIEW_RUNS = 1
-"""Runs of the quick first answer with a gnn / mht tracker (one run: about 1.2 s for five modes
+"""Runs of the quick first answer with a gnn / mht tracker (one run: about 1.05 s for five modes
 of the paper scenario with mht; `gmti-bias bench-dashboard --association mht` measures it)."""
 TENTATIVE_COLOUR = (255, 159, 0)
 CROWDED_MOVERS = 20  # above this many movers the map draws the estimator's mode only, unlabelled

@@ -47,11 +47,11 @@ class GroundFrame:
     # the frame is immutable: its derived arrays are computed once (callers must not write to them)
     @cached_property
     def origin_ecef(self) -> np.ndarray:
-        return _frame_array(geodesy.lla2ecef(self.origin_lla))
+        return geodesy.lla2ecef(self.origin_lla)
 
     @cached_property
     def R_enu_ecef(self) -> np.ndarray:
-        return _frame_array(geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1]))
+        return geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1])
 
     def horizontal(self, X):
         """Region-frame (e, n) of the ground point below or above ECEF points X (..., 3).
@@ -100,13 +100,7 @@ class GroundFrame:
     @cached_property
     def _grid_params(self) -> np.ndarray:
         t = self.terrain
-        return _frame_array(np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m]))
-
-
-def _frame_array(a: np.ndarray) -> np.ndarray:
-    """A float copy, for the cached arrays (kept writeable: numba compiles read-only arrays as
-    another type)."""
-    return np.array(a, dtype=float)
+        return np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m])
 
 
 def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):

@@ -146,10 +146,10 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
             close = dp < c_m
             np.add.at(loc, b0 + hard[hb[close]], dp[close] ** p)
             np.add.at(n_close, b0 + hard[hb[close]], 1)
-    missed = truth_ok.sum(axis=1) - n_close
-    false = est_ok.sum(axis=1) - n_close
-    total = loc + c_m**p / 2.0 * (missed + false)
     n_est, n_truth = est_ok.sum(axis=1), truth_ok.sum(axis=1)
+    missed = n_truth - n_close
+    false = n_est - n_close
+    total = loc + c_m**p / 2.0 * (missed + false)
     n_max = np.maximum(n_est, n_truth)
     ospa_p = (total + c_m**p / 2.0 * np.abs(n_est - n_truth)) / np.maximum(n_max, 1)
     return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false,

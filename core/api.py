@@ -17,13 +17,14 @@ import numpy as np
 import pandas as pd
 
 from .bias_dynamics import BIAS_COMPONENTS
+from .budget import check_run, check_scenario, run_bytes
 from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
 from .geodesy import lla2ecef
 from .measurement import bias_ground_jacobian
 from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nees_band, rms, time_average, window_mask
 from .platforms import platform_ecef, sample_platform
-from .scenario import (ASSOCIATIONS, Scenario, ScenarioError, key_spec, load_scenario, parse_scenario,
-                       scenario_to_dict, scenario_to_toml, with_overrides)
+from .scenario import (ASSOCIATIONS, MAX_SCENARIO_BYTES, Scenario, ScenarioError, key_spec, load_scenario,
+                       loads_scenario, scenario_to_dict, scenario_to_toml, with_overrides)
 from .simulation import Measurements, World, build_world, simulate
 from .track_management import CONFIRMED, TENTATIVE
 
@@ -32,7 +33,7 @@ __all__ = [
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
-    "ASSOCIATIONS", "CONFIRMED", "TENTATIVE",
+    "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -47,20 +48,10 @@ def list_scenarios(folder=SCENARIO_DIR) -> list[Path]:
 def parse_scenario_text(text: str | bytes, source: str = "<upload>", base_dir=SCENARIO_DIR) -> Scenario:
     """A validated scenario from TOML text (e.g. an uploaded file); ScenarioError says what is wrong.
 
-    Relative terrain paths resolve against ``base_dir``.
+    Relative terrain paths resolve against ``base_dir``. The loader's limits apply: at most
+    ``MAX_SCENARIO_BYTES``, nesting, string lengths, and the resource budget (``core.budget``).
     """
-    import tomllib
-
-    if isinstance(text, bytes):
-        try:
-            text = text.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(f"{source}: not valid TOML: not UTF-8 ({exc.reason})", source=source) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}", source=source) from None
-    return parse_scenario(data, source, base_dir=base_dir)
+    return loads_scenario(text, source, base_dir=base_dir)
 
 
 def scenario_values(scn: Scenario) -> dict:
@@ -101,6 +92,7 @@ def prepare(scn: Scenario) -> World:
     key = repr(tuple(getattr(scn, name) for name in _WORLD_INPUTS))
     w = _WORLD_CACHE.get(key)
     if w is None:
+        check_scenario(scn)  # the world's size is counted before it is built
         if len(_WORLD_CACHE) > 8:
             _WORLD_CACHE.clear()
         w = build_world(scn)
@@ -604,24 +596,10 @@ def _scene_geometry(world: World, scn: Scenario, max_posts: int) -> SceneGeometr
     return geometry
 
 
-MAX_BYTES = 8 * 2**30
-"""Largest working set a run may need (the machines here have 24 GiB)."""
-
-
-def estimated_bytes(world: World, n_modes: int, runs: int, scn: Scenario | None = None) -> int:
-    """Memory of a run's arrays: measurements (K x R x T) and per-dwell results (K x L x R x ...);
-    with a gnn / mht scenario also the tracker's per-dwell gating arrays (L x R x slots x reports,
-    a few of them) and its per-report track numbers (K x L x R x reports)."""
-    K, T, S = world.dwell_t_s.size, world.n_targets, world.n_sensors
-    meas = K * runs * (T * (3 * 2 + 1) + S * 5) * 8
-    est = K * n_modes * runs * (T * (2 + 2) * 8 + T + S * 5 * 2 * 8 + 16)
-    tracker = 0
-    if scn is not None and scn.tracker.association != "oracle":
-        trk = scn.tracker
-        slots = 2 * trk.max_tracks * (trk.mht_max_leaves if trk.association == "mht" else 1)
-        J = T + 2 * scn.detection.false_alarm_density_per_km2 * (scn.terrain.extent_m / 1000.0) ** 2 + 10
-        tracker = n_modes * runs * (slots * J * 8 * 4 + K * J * 4)
-    return int(1.5 * (meas + est) + tracker)  # temporaries of the result tables included
+def estimated_bytes(scn: Scenario, n_modes: int, runs: int) -> int:
+    """Memory of ``runs`` runs of ``n_modes`` modes of a scenario, counted from its values
+    before anything is allocated (``core.budget``)."""
+    return run_bytes(check_scenario(scn), n_modes, runs)
 
 
 def _mode_input_key(scn: Scenario, mode: Mode) -> str:
@@ -672,12 +650,8 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
     t0 = time.perf_counter()
+    check_run(scn, len(modes), runs)  # memory and time, refused before anything is allocated
     world = prepare(scn)
-    need = estimated_bytes(world, len(modes), runs, scn)
-    if need > MAX_BYTES:
-        per_run = estimated_bytes(world, len(modes), 1, scn)
-        raise ValueError(f"runs = {runs}: needs about {need / 2**30:.1f} GiB for {len(modes)} modes of this scenario; "
-                         f"at most {int(MAX_BYTES // per_run)} runs fit in {MAX_BYTES / 2**30:.0f} GiB")
     t1 = time.perf_counter()
     meas = simulate(world, scn, runs, np.random.default_rng(seed))
     t2 = time.perf_counter()
@@ -745,9 +719,20 @@ def figure4_table(res: Results, target: str) -> pd.DataFrame:
     return df
 
 
+def figure4_target(res: Results) -> str:
+    """The single target of the Figure 4 table: the paper's target-3 where the scenario has a
+    moving target of that name, else its first moving target (or the static aggregate)."""
+    movers = [res.world.target_names[j] for j in res.world.mover_index]
+    if "target-3" in movers:
+        return "target-3"
+    return movers[0] if movers else res.reported_targets[1]
+
+
 def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None):
-    """Run the paper scenario's five curves; return (Results, table for target-3 and all movers)."""
+    """Run a scenario's five paper curves (by default the paper scenario); return (Results,
+    table for its Figure 4 target -- ``figure4_target`` -- and the aggregate of all movers)."""
     scn = load_scenario(scenario_path)
     res = run(scn, PAPER_MODES, runs=runs, seed=seed, progress=progress)
-    table = pd.concat([figure4_table(res, "target-3"), figure4_table(res, "all_movers")], ignore_index=True)
+    targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))
+    table = pd.concat([figure4_table(res, t) for t in targets], ignore_index=True)
     return res, table

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -32,6 +33,30 @@ def int_in_range(name, lo, hi):
             raise argparse.ArgumentTypeError(f"{v}: must be an integer in [{lo}, {hi}]")
         return v
     return parse
+
+
+def out_dir(text: str) -> Path:
+    """The ``--out`` folder, checked before any computation and without creating anything:
+    not empty, not an existing file, and writable -- the folder itself if it exists, else the
+    nearest folder above it that does (a probe file is created there and removed at once)."""
+    if not text or not text.strip():
+        raise ValueError("--out '': give a folder to write into (it is created if missing)")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {text}: exists and is not a folder")
+    probe_dir = path.absolute()
+    while not probe_dir.exists():
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise ValueError(f"--out {text}: {probe_dir} is not a folder, so it cannot be created")
+    probe = probe_dir / f".gmti-bias-write-test-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        where = "" if probe_dir == path.absolute() else f" (in {probe_dir})"
+        raise ValueError(f"--out {text}: cannot write there{where}: {exc.strerror or exc}") from None
+    return path
 
 
 def _progress_bar(desc):
@@ -88,31 +113,42 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 
 def _cmd_run(args) -> int:
+    out = out_dir(args.out)
     scn = api.load_scenario(args.scenario)
     if args.association and args.association != scn.tracker.association:
         scn = api.with_overrides(scn, **{"tracker.association": args.association})
     modes = api.parse_modes(args.modes)
     res = api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
-    paths = res.write(args.out)
+    paths = res.write(out)
     print(res.summary().to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    print(f"wrote {len(paths)} files to {Path(args.out)}: " + ", ".join(p.name for p in paths))
+    for note in _notes(res):
+        print(f"note: {note}")
+    print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))
     return 0
 
 
+def _notes(res) -> list[str]:
+    notes = getattr(res, "notes", None)
+    return list(notes()) if callable(notes) else []
+
+
 def _cmd_reproduce(args) -> int:
+    out = out_dir(args.out) if args.out is not None else None
     res, table = api.reproduce(runs=args.runs, seed=args.seed, scenario_path=args.scenario,
                                progress=_progress_bar("estimating"))
     fmt = table.copy()
     fmt["in_band"] = fmt["in_band"].map({True: "yes", False: "NO"})
     print(f"Figure 4, {args.runs} runs, seed {args.seed}: time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s")
     print(fmt.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    for tgt in ("target-3", "all_movers"):
+    for tgt in table["target"].unique():
         o = {m: res.mean_rms_htle(m, tgt) for m in res.mode_names}
         ok = o["surveyed"] < o["non_surveyed"] < o["bias_comp"]
         print(f"{tgt}: surveyed < non_surveyed < bias_comp: {'yes' if ok else 'NO'}")
-    if args.out:
-        res.write(args.out)
-        print(f"wrote the run's files to {args.out}")
+    for note in _notes(res):
+        print(f"note: {note}")
+    if out is not None:
+        res.write(out)
+        print(f"wrote the run's files to {out}")
     return 0
 
 
@@ -123,10 +159,30 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _one_line(exc: BaseException, limit: int = 600) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def describe_failure(exc: BaseException, scenario: str | None = None) -> str:
+    """One line for a failure no check caught: what it was, and the scenario it came from."""
+    where = f"{scenario}: " if scenario else ""
+    if isinstance(exc, MemoryError):
+        return (f"{where}out of memory ({_one_line(exc) or 'MemoryError'}); use fewer --runs or modes, "
+                "or a smaller scenario (terrain, dwells, targets)")
+    if isinstance(exc, RecursionError):
+        return f"{where}input nested too deeply to process"
+    if isinstance(exc, OSError):
+        name = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        return f"{where}cannot read or write{name} ({exc.strerror or _one_line(exc)})"
+    return f"{where}{type(exc).__name__}: {_one_line(exc)}"
+
+
 def main(argv=None, extra_commands=()) -> int:
     parser = build_parser(extra_commands)
     handlers = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
+    args = None
     try:
         args = parser.parse_args(argv)
         return handlers[args.command](args)
@@ -134,7 +190,14 @@ def main(argv=None, extra_commands=()) -> int:
         print(f"gmti-bias: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except (api.ScenarioError, ValueError, FileNotFoundError) as e:
-        print(f"gmti-bias: error: {e}", file=sys.stderr)
+        print(f"gmti-bias: error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("gmti-bias: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 -- every other failure: one line, never a traceback
+        print(f"gmti-bias: error: {describe_failure(e, getattr(args, 'scenario', None))}",
+              file=sys.stderr)
         return EXIT_USAGE
 
 

@@ -63,7 +63,9 @@ __all__ = [
     "TrackerSpec",
     "key_spec",
     "load_scenario",
+    "loads_scenario",
     "parse_scenario",
+    "read_toml",
     "scenario_to_dict",
     "scenario_to_toml",
     "with_overrides",
@@ -82,6 +84,15 @@ DIRECTIONS: tuple[str, ...] = ("clockwise", "counterclockwise")
 
 #: Longest run, from time.track_start_s to time.end_s (s): 10 h.
 MAX_RUN_S = 36000.0
+
+#: Largest scenario file (bytes): the largest shipped one, scenarios/dense_grid.toml, is 100 KB.
+MAX_SCENARIO_BYTES = 4 * 2**20
+#: Deepest nesting of tables and arrays in a file (a target's legs are 4 deep).
+MAX_NESTING_DEPTH = 8
+#: Most characters of a string value (names, choices) unless its key says otherwise.
+MAX_STRING_CHARS = 200
+#: Most characters of a key name.
+MAX_KEY_CHARS = 100
 
 # File unit -> (internal unit, factor such that value_si = value_file * factor).
 _UNIT_TO_SI: dict[str, tuple[str, float]] = {
@@ -142,6 +153,8 @@ class KeySpec:
     """Dataclass of a table, or of each element of an array."""
     min_len: int = 0
     """Fewest elements of an array."""
+    max_len: int = 0
+    """Most characters of a string (0: ``MAX_STRING_CHARS``)."""
 
     def range_text(self) -> str:
         """What is allowed, e.g. ``"must be > 0 and <= 1000000 (s)"``."""
@@ -167,6 +180,8 @@ class KeySpec:
             if self.kind == "float":
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     return "must be a number"
+                if isinstance(value, int) and abs(value) > 2**1023:
+                    return "must be finite (this integer is beyond the float range)"
                 if not math.isfinite(value):
                     return "must be finite"
             elif isinstance(value, bool) or not isinstance(value, int):
@@ -181,6 +196,9 @@ class KeySpec:
         if self.kind in ("str", "path"):
             if not isinstance(value, str):
                 return "must be a string"
+            limit = self.max_len or MAX_STRING_CHARS
+            if len(value) > limit:
+                return f"{len(value)} characters: must be at most {limit} characters"
             if self.choices and value not in self.choices:
                 return "must be one of " + ", ".join(repr(c) for c in self.choices)
             if self.nonempty and not value:
@@ -207,8 +225,29 @@ def _fmt_bound(x: float) -> str:
 
 
 def _show(value: Any) -> str:
-    """repr of a value for a one-line message, cut when long; bools as TOML writes them."""
-    text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+    """repr of a value for a one-line message, cut when long; bools as TOML writes them.
+
+    Never expensive: a long string or a large container is cut before it is printed, and a
+    huge integer is shown by its number of digits."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int) and abs(value) > 10**60:
+        return f"<an integer of about {int(abs(value).bit_length() * 0.30103) + 1} digits>"
+    if isinstance(value, str) and len(value) > 60:
+        value = value[:60]
+    elif isinstance(value, (dict, list)):
+        return f"<{'a table' if isinstance(value, dict) else 'an array'} of {len(value)} entries>" \
+            if len(value) > 8 or not _shallow(value) else _cut(repr(value))
+    return _cut(repr(value))
+
+
+def _shallow(value: Any) -> bool:
+    items = value.values() if isinstance(value, dict) else value
+    return all(not isinstance(v, (dict, list)) and not (isinstance(v, str) and len(v) > 60) for v in items)
+
+
+def _cut(text: str) -> str:
+    text = " ".join(text.split())
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -249,14 +288,15 @@ def _str(
     choices: tuple[str, ...] = (),
     nonempty: bool = False,
     default: Any = MISSING,
+    max_len: int = 0,
 ) -> Any:
     """A string, optionally one of ``choices``."""
-    return _field(KeySpec(key, "str", doc, choices=choices, nonempty=nonempty), default)
+    return _field(KeySpec(key, "str", doc, choices=choices, nonempty=nonempty, max_len=max_len), default)
 
 
 def _path(key: str, doc: str, default: Any = MISSING) -> Any:
     """A file path, relative to the scenario file's folder; stored absolute."""
-    return _field(KeySpec(key, "path", doc), default)
+    return _field(KeySpec(key, "path", doc, max_len=4096), default)
 
 
 def _table(key: str, cls: type, doc: str) -> Any:
@@ -404,7 +444,7 @@ class ScenarioInfo(_Spec):
     """``[scenario]``: what the scenario is called and what it is."""
 
     name: str = _str("name", "Short name of the scenario", nonempty=True)
-    description: str = _str("description", "One or two sentences about it", default="")
+    description: str = _str("description", "One or two sentences about it", default="", max_len=4000)
 
 
 @_spec
@@ -751,6 +791,9 @@ def _cross_check(scn: Scenario) -> None:
 
     if scn.terrain.source == "file" and not scn.terrain.path:
         fail("terrain.path", scn.terrain.path, "must not be empty when terrain.source = 'file'")
+    if scn.terrain.source == "synthetic" and scn.terrain.relief_m > 0 and scn.terrain.hills == 0:
+        fail("terrain.hills", 0, f"must be >= 1 for a non-zero terrain.relief_m = {scn.terrain.relief_m!r} (m) "
+             "(or relief_m = 0 for flat terrain)")
 
     tr = scn.tracker
     if tr.confirm_m > tr.confirm_n:
@@ -797,6 +840,10 @@ def _parse_table(cls: type, data: Any, where: str, src: str, base_dir: str, **ex
     specs = {spec.key: (f, spec) for f, spec in _specs(cls)}
     for key in data:
         if key not in specs:
+            if len(str(key)) > MAX_KEY_CHARS:
+                path = _join(where, _show(str(key)))
+                raise ScenarioError(f"{src}: {path}: unknown key of {len(str(key))} characters (allowed: "
+                                    + ", ".join(specs) + ")", source=src, key=path)
             path = _join(where, str(key))
             close = difflib.get_close_matches(str(key), list(specs), n=1, cutoff=0.6)
             hint = (
@@ -869,25 +916,92 @@ def parse_scenario(
     return _parse_table(Scenario, data, "", source, base, source_path=source)
 
 
+def _nesting_problem(data: Any) -> str | None:
+    """The key path of the first value nested deeper than MAX_NESTING_DEPTH, or None
+    (walked with an explicit stack: no recursion on hostile input)."""
+    stack = [(data, "", 0)]
+    while stack:
+        node, where, depth = stack.pop()
+        if depth > MAX_NESTING_DEPTH:
+            return where or "<top>"
+        if isinstance(node, dict):
+            stack.extend((v, _join(where, _show(str(k)) if len(str(k)) > 60 else str(k)), depth + 1)
+                         for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(node))
+    return None
+
+
+def _big_integer_line(text: str) -> int | None:
+    m = re.search(r"\d{4000,}", text)
+    return None if m is None else text.count("\n", 0, m.start()) + 1
+
+
+def read_toml(content: str | bytes, source: str) -> dict:
+    """The mapping of a scenario file's text, with the loader's limits on size and nesting;
+    every failure is a one-line ScenarioError naming ``source`` (and the key or line)."""
+    if len(content) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{source}: {len(content)} bytes: a scenario file may have at most "
+                            f"{MAX_SCENARIO_BYTES} bytes ({MAX_SCENARIO_BYTES // 2**20} MiB)", source=source)
+    if isinstance(content, bytes):
+        try:
+            content = content.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{source}: not valid TOML: not UTF-8 ({exc.reason} at byte {exc.start})",
+                                source=source) from None
+    try:
+        data = tomllib.loads(content)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}", source=source) from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML here: tables or arrays nested too deeply "
+                            f"(a scenario file nests at most {MAX_NESTING_DEPTH} deep)", source=source) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        line = _big_integer_line(content)
+        where = f" (line {line}: an integer of more than 4000 digits)" if line else ""
+        raise ScenarioError(f"{source}: not valid TOML{where}: {' '.join(str(exc).split())[:200]}",
+                            source=source) from None
+    deep = _nesting_problem(data)
+    if deep is not None:
+        raise ScenarioError(f"{source}: {deep}: nested deeper than {MAX_NESTING_DEPTH} tables or arrays "
+                            "(a scenario file has at most 4)", source=source, key=deep)
+    return data
+
+
+def loads_scenario(content: str | bytes, source: str = "<text>", *, base_dir: str | os.PathLike | None = None
+                   ) -> Scenario:
+    """A validated scenario from a file's text (e.g. an upload); relative paths resolve
+    against ``base_dir`` (default the current folder)."""
+    source = _cut(source) if len(source) > 200 else source
+    return _checked(parse_scenario(read_toml(content, source), source, base_dir=base_dir))
+
+
+def _checked(scn: Scenario) -> Scenario:
+    """The scenario, once its resource budget (``core.budget.check_scenario``: terrain posts,
+    dwells, targets, roads, false reports, one run's memory) fits."""
+    from .budget import check_scenario
+
+    check_scenario(scn)
+    return scn
+
+
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario TOML file; see the module docstring."""
     src = os.fspath(path)
     try:
+        size = os.path.getsize(src)
+        if size > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{src}: {size} bytes: a scenario file may have at most {MAX_SCENARIO_BYTES} "
+                                f"bytes ({MAX_SCENARIO_BYTES // 2**20} MiB)", source=src)
         with open(src, "rb") as fh:
-            data = tomllib.load(fh)
+            content = fh.read(MAX_SCENARIO_BYTES + 1)
     except FileNotFoundError:
         raise ScenarioError(f"{src}: no such scenario file", source=src) from None
     except IsADirectoryError:
         raise ScenarioError(f"{src}: is a directory, not a scenario file", source=src) from None
     except OSError as exc:
-        raise ScenarioError(f"{src}: cannot read ({exc.strerror})", source=src) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{src}: not valid TOML: {exc}", source=src) from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(
-            f"{src}: not valid TOML: not UTF-8 ({exc.reason})", source=src
-        ) from None
-    return parse_scenario(data, src, base_dir=os.path.dirname(os.path.abspath(src)))
+        raise ScenarioError(f"{src}: cannot read ({exc.strerror or exc})", source=src) from None
+    return _checked(parse_scenario(read_toml(content, src), src, base_dir=os.path.dirname(os.path.abspath(src))))
 
 
 # --------------------------------------------------------------------------------------

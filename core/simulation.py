@@ -34,7 +34,14 @@ def build_terrain(scn) -> ElevationGrid:
         half_lon = t.extent_m / 2 / (geodesy.prime_vertical_radius_m(reg.center_lat_rad) * np.cos(reg.center_lat_rad))
         bounds = (reg.center_lat_rad - half_lat, reg.center_lat_rad + half_lat,
                   reg.center_lon_rad - half_lon, reg.center_lon_rad + half_lon)
-        return load_elevation_file(t.path, geoid_undulation_m=reg.geoid_undulation_m, bounds_rad=bounds)
+        try:
+            return load_elevation_file(t.path, geoid_undulation_m=reg.geoid_undulation_m, bounds_rad=bounds)
+        except (OSError, ValueError, ImportError) as exc:
+            from .scenario import ScenarioError
+
+            src = scn.source_path or "<Scenario>"
+            what = exc.strerror if isinstance(exc, OSError) and exc.strerror else " ".join(str(exc).split())
+            raise ScenarioError(f"{src}: terrain.path = {t.path!r}: {what}", source=src, key="terrain.path") from None
     return synthetic_terrain(
         reg.center_lat_rad, reg.center_lon_rad, t.extent_m, t.relief_m, t.base_height_m, t.hills,
         np.random.default_rng(t.seed), post_spacing_arcsec=np.degrees(t.post_spacing_rad) * 3600.0,
@@ -137,7 +144,8 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     dwell_t, dwell_s = times[order], sensors[order]
     K = dwell_t.size
     if K == 0:
-        raise ValueError("the scenario has no dwells: every sensor is in a turn or the time window is empty")
+        raise ValueError("the scenario has no dwells: every sensor is in a turn or the time window is empty "
+                         "(see time.track_start_s, time.end_s, sensors[].first_dwell_s, sensors[].mid_leg_time_s)")
     X_s = np.empty((K, 3)); V_s = np.empty((K, 3)); lla_s = np.empty((K, 3)); R_s = np.empty((K, 3, 3))
     for i, orb in enumerate(orbits):
         sel = dwell_s == i

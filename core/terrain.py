@@ -407,6 +407,10 @@ def _crop_slice(lo, hi, origin, step, n, name):
     return slice(i_lo, i_hi + 1)
 
 
+MAX_FILE_POSTS = 50_000_000
+"""Most posts an elevation file may have (400 MB as float64): a 1 x 1 deg DTED level-2 tile has 13 M."""
+
+
 def load_elevation_file(path, geoid_undulation_m: float = 0.0, bounds_rad=None) -> ElevationGrid:
     """Read a DTED (.dt0/.dt1/.dt2), GeoTIFF (.tif/.tiff) or SRTM (.hgt) file into a grid.
 
@@ -463,11 +467,24 @@ def load_elevation_file(path, geoid_undulation_m: float = 0.0, bounds_rad=None) 
             raise ValueError(f"bounds_rad needs lat_min <= lat_max, lon_min <= lon_max: {bounds_rad!r}")
     try:
         import rasterio
+        import rasterio.errors
         from rasterio.crs import CRS
     except ImportError as exc:
         raise ImportError("reading elevation files needs rasterio: pip install -e '.[terrain]'") from exc
 
+    try:
+        return _read_raster(path, rasterio, CRS, geoid_undulation_m, bounds_rad)
+    except rasterio.errors.RasterioError as exc:
+        raise ValueError(f"{path}: not a readable elevation file ({' '.join(str(exc).split())[:200]})") from None
+
+
+def _read_raster(path, rasterio, CRS, geoid_undulation_m, bounds_rad) -> ElevationGrid:
     with rasterio.open(path) as src:
+        if src.width * src.height > MAX_FILE_POSTS:
+            raise ValueError(f"{path}: {src.height} x {src.width} posts; at most {MAX_FILE_POSTS:.3g} posts "
+                             "can be read (crop the file, e.g. with gdal_translate -projwin)")
+        if src.count < 1:
+            raise ValueError(f"{path}: the raster has no band")
         crs = src.crs
         if crs is None:
             raise ValueError(f"{path}: the raster has no CRS; expected EPSG:4326")

@@ -81,7 +81,12 @@ _B_TABLE_ROW = 8 * 24        # a row of run 0's measurements / tracks tables (pa
 # seconds per unit of work (measured, rounded up: README *Speed and memory*)
 _S_DWELL = 150e-6            # the per-dwell Python and kernel-call overhead
 _S_TARGET_UPDATE = 1.0e-6    # oracle: one target update of one mode and run (measured 0.3-0.6 us)
-_S_TRACKER_UPDATE = 30e-6    # gnn / mht: per mode, run and report (measured 14-18 us)
+_S_TRACKER_LANE = 20e-6      # gnn / mht: per mode, run and dwell, before its reports
+_S_TRACKER_J15 = {"gnn": 3.6e-6, "mht": 5.5e-6}
+"""gnn / mht: per mode, run and dwell, times J^1.5 for J reports and tracks (the cost grows
+about as n^1.6 with the movers, README: 'MHT on the dense grid'). Fitted to the measured wall
+times: clutter file (J ~ 11), 20 runs: gnn 9.3 s, mht 12.1 s; dense grid (J ~ 105), 2 runs:
+gnn 34 s, mht 50 s."""
 _S_SIMULATE = 0.3e-6         # the simulation, per dwell, run and report
 
 
@@ -246,9 +251,13 @@ def run_bytes(cost: Cost, n_modes: int, runs: int) -> int:
 def run_seconds(scn, cost: Cost, n_modes: int, runs: int) -> float:
     """Estimated computation time of ``runs`` runs of ``n_modes`` modes (s)."""
     K, T, F = cost.dwells, cost.targets, cost.false_per_dwell
-    per_update = _S_TARGET_UPDATE if scn.tracker.association == "oracle" else _S_TRACKER_UPDATE
-    reports = T + (F if scn.tracker.association != "oracle" else 0.0)
-    return K * (_S_DWELL + n_modes * runs * reports * per_update + runs * (T + F) * _S_SIMULATE)
+    assoc = scn.tracker.association
+    if assoc == "oracle":
+        per_lane_run = T * _S_TARGET_UPDATE
+    else:
+        lam = scn.detection.false_alarm_density_per_km2 * (scn.terrain.extent_m / 1000.0) ** 2
+        per_lane_run = _S_TRACKER_LANE + _S_TRACKER_J15[assoc] * (T + lam) ** 1.5
+    return K * (_S_DWELL + n_modes * runs * per_lane_run + runs * (T + F) * _S_SIMULATE)
 
 
 def max_runs(scn, cost: Cost, n_modes: int) -> int:

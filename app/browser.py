@@ -44,9 +44,18 @@ def uuid_of(handle) -> str:
     return handle._impl.uuid
 
 
+VIEWPORT = {"width": 1500, "height": 950}
+
+
 def open_dashboard(browser, url: str, timeout_ms: int = 60000):
-    """A page on the dashboard, once its GUI and first HTLE curves are there."""
-    page = browser.new_page(viewport={"width": 1500, "height": 950})
+    """A page on the dashboard, once its GUI and first HTLE curves are there.
+
+    browser: a playwright Browser, or a BrowserContext (``browser.new_context(viewport=VIEWPORT)``:
+    a separate browser profile, as a second user would have)."""
+    if hasattr(browser, "new_context"):
+        page = browser.new_page(viewport=VIEWPORT)
+    else:
+        page = browser.new_page()
     page.goto(url)
     page.get_by_text("HTLE of").first.wait_for(timeout=timeout_ms)
     page.wait_for_function("""() => {
@@ -59,7 +68,7 @@ def open_dashboard(browser, url: str, timeout_ms: int = 60000):
             break
         try:
             close.click(timeout=2000)
-        except Exception:  # gone by itself meanwhile
+        except Exception:  # noqa: BLE001 - gone by itself meanwhile
             break
     return page
 

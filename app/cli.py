@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 
 from core import api
-from core.cli import Command, int_in_range, main as core_main
+from core.cli import Command, int_in_range
+from core.cli import main as core_main
 
 
 class Serve(Command):
@@ -20,9 +21,13 @@ class Serve(Command):
         parser.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=1, help="random seed at start (default 1)")
 
     def __call__(self, args) -> int:
-        from .dashboard import serve
+        from .dashboard import HostError, serve
 
-        serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed)
+        try:
+            serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed)
+        except HostError as exc:  # an address no server can listen on: say so at once
+            print(f"gmti-bias: error: --host {exc}", file=sys.stderr)
+            return 2
         return 0
 
 

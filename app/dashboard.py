@@ -22,13 +22,25 @@ the websocket thread and viser's callback pool never compute. Unchanged modes ar
 about a second each, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
 Playback reads the arrays of the last result only.
 
+Untrusted text: scenario keys, values, file names and the names inside a scenario come from
+whoever uploads a file and are shown in every connected page. They reach the page only through
+``md_text`` (markdown: viser's markdown renders raw HTML), ``html_text`` (``add_html``) or as
+plain text (dropdown options, notifications, scene labels: React / canvas text, never HTML).
+Uploads over MAX_UPLOAD_BYTES are refused at their first (metadata) message, before viser
+buffers any of the file (``Dashboard._guard_uploads``).
+
 The dashboard calls ``core.api`` and nothing else of ``core``.
 """
 from __future__ import annotations
 
+import html
 import io
+import re
+import socket
+import sys
 import threading
 import time
+import unicodedata
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -104,6 +116,91 @@ PRESETS = {
     "Non-surveyed static movers": (("no_bias", "bias_comp"), ("non_surveyed",)),
     "Moving targets only": (("no_bias", "bias_comp"), ("tracks",)),
 }
+
+
+MAX_UPLOAD_BYTES = 4 * 2**20
+"""Largest scenario upload accepted (4 MiB; the largest shipped scenario, dense_grid.toml, is 100 KB)."""
+MAX_SHOWN_CHARS = 400
+"""A message shown in the page is cut to this many characters (one line)."""
+MAX_NAME_CHARS = 80
+"""An uploaded file's name is cut to this many characters where it is shown."""
+
+# ------------------------------------------------------------------ untrusted text
+
+_BIDI_CONTROLS = dict.fromkeys([*range(0x202A, 0x202F), *range(0x2066, 0x206A)], " ")
+_MD_ALWAYS = frozenset("\\`*[]|~")  # code, emphasis, links / images, table cells, strike-through
+_MD_LINE_START = re.compile(r"(\d{1,9})([.)])|[#>+=-]")  # a list, heading, quote or rule starts a line
+
+
+def one_line(text, limit: int | None = MAX_SHOWN_CHARS) -> str:
+    """str(text) on one line: control, line-separator and bidi-override characters become
+    spaces, runs of white space one space; cut to ``limit`` characters (with "…")."""
+    s = str(text).translate(_BIDI_CONTROLS)
+    s = "".join(" " if unicodedata.category(c) in ("Cc", "Zl", "Zp") else c for c in s)
+    s = " ".join(s.split())
+    if limit is not None and len(s) > limit:
+        s = s[:max(limit - 1, 0)].rstrip() + "…"
+    return s
+
+
+def html_text(text, limit: int | None = None) -> str:
+    """Untrusted text for an HTML context (``add_html``): one line, shown literally."""
+    return html.escape(one_line(text, limit), quote=True)
+
+
+def md_text(text, limit: int | None = None) -> str:
+    """Untrusted text for markdown text (``add_markdown``, also inside its inline HTML and in
+    table cells; not in an attribute): one line, shown literally.
+
+    viser's markdown renders raw HTML, so "<" and "&" become entities (no tag, comment or
+    entity survives); markdown's inline syntax is backslash-escaped (code, emphasis, links and
+    images, table cells, strike-through; "_" unless inside a word, where it is inert, so that
+    ``bias.range_tau_s`` stays as it is), and so is block syntax at the start.
+    """
+    s = one_line(text, limit)
+    out = []
+    for i, c in enumerate(s):
+        if c == "&":
+            out.append("&amp;")
+        elif c == "<":
+            out.append("&lt;")
+        elif c in _MD_ALWAYS or (c == "_" and not (0 < i < len(s) - 1 and s[i - 1].isalnum()
+                                                   and s[i + 1].isalnum())):
+            out.append("\\" + c)
+        else:
+            out.append(c)
+    md = "".join(out)
+    m = _MD_LINE_START.match(md)
+    if m is not None:
+        cut = m.start(2) if m.group(2) else 0
+        md = md[:cut] + "\\" + md[cut:]
+    return md
+
+
+def size_text(n_bytes: int) -> str:
+    """A byte count for people: 512 B, 100.0 KiB, 60.0 MiB."""
+    if n_bytes < 1024:
+        return f"{n_bytes} B"
+    for unit in ("KiB", "MiB", "GiB", "TiB"):
+        n_bytes /= 1024.0
+        if n_bytes < 1024 or unit == "TiB":
+            return f"{n_bytes:.1f} {unit}"
+
+
+def _too_big(filename, size: int) -> str:
+    return (f"Upload refused: {one_line(filename, MAX_NAME_CHARS)}: {size_text(size)} is over the "
+            f"{size_text(MAX_UPLOAD_BYTES)} limit of a scenario file")
+
+
+def _describe(exc: BaseException) -> str:
+    """An exception in one line, without a traceback: its message (a ScenarioError / ValueError
+    says what is wrong), else its type and message."""
+    text = str(exc)
+    if isinstance(exc, (api.ScenarioError, ValueError)) and not isinstance(exc, UnicodeError) and text:
+        return one_line(text)
+    if isinstance(exc, RecursionError):
+        return "RecursionError: nested too deeply"
+    return one_line(f"{type(exc).__name__}: {text}" if text else type(exc).__name__)
 
 
 @dataclass(frozen=True)
@@ -203,10 +300,16 @@ class Dashboard:
         """How many previews reached the GUI."""
         self.last_preview: View | None = None
         """The last preview shown (a tracker's PREVIEW_RUNS-run result)."""
+        self._upload_lock = threading.Lock()
+        self._uploaded: dict[str, object] = {}  # "uploaded: name" -> its scenario
+        self.uploads_refused_early = 0
+        """Uploads refused at their first message (over MAX_UPLOAD_BYTES; tests read it)."""
 
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large")
         self._build_gui(runs, seed)
+        self.upload_guarded = self._guard_uploads()
+        """True when oversized uploads are refused before viser buffers them (else after)."""
         self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress,
                                        on_interim=self._on_result)
         server.on_client_connect(self._on_connect)
@@ -257,8 +360,10 @@ class Dashboard:
         with gui.add_folder("Scenario", expand_by_default=False):
             self.scenario_dropdown = gui.add_dropdown("scenario", tuple(self._scenarios), initial_value=self._scenario_name)
             self.scenario_dropdown.on_update(lambda e: self._load_named(self.scenario_dropdown.value))
-            self.upload = gui.add_upload_button("Upload scenario TOML", mime_type=".toml,text/plain,application/toml")
-            self.upload.on_upload(lambda e: self.load_uploaded(self.upload.value.name, self.upload.value.content))
+            self.upload = gui.add_upload_button(
+                "Upload scenario TOML", mime_type=".toml,text/plain,application/toml",
+                hint=f"at most {size_text(MAX_UPLOAD_BYTES)}")
+            self.upload.on_upload(self._on_upload)
             gui.add_button("Download settings (TOML)").on_click(self._download_toml)
             self.seed = gui.add_number("seed", int(seed), min=0, max=2**31 - 1, step=1)
             self.runs = gui.add_slider("Monte-Carlo runs", 1, 100, 1, int(runs))
@@ -415,7 +520,7 @@ class Dashboard:
             res = api.run(scn, req.modes, runs=PREVIEW_RUNS, seed=req.seed,
                           progress=lambda done, total: check(share * done, total))
             check.interim(self._view(req, res, t0, preview=True))
-            full = lambda done, total: check(share * total + (1 - share) * done, total)  # noqa: E731
+            full = lambda done, total: check(share * total + (1 - share) * done, total)
         res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=previous)
         check(0, 0)
         return self._view(req, res, t0)
@@ -435,15 +540,16 @@ class Dashboard:
         self.progress.value = float(100.0 * fraction)
 
     def _on_error(self, serial, req, exc, tb):
-        msg = str(exc) if isinstance(exc, (api.ScenarioError, ValueError)) else f"{type(exc).__name__}: {exc}"
-        self._show_error(msg, "compute")
+        self._show_error(_describe(exc), "compute")
         self.progress.visible = False
         self.status.content = "**Not computed** (see the error below); the last results stay shown."
 
     def _show_error(self, msg: str, source: str = "input"):
+        """Show a message (plain, untrusted text: escaped here) in the red box of every page."""
+        msg = one_line(msg)
         self.last_error = msg
         self._error_from = source
-        self.error_box.content = f"<span style='color:#c0392b'>⚠ {msg}</span>"
+        self.error_box.content = f"<span style='color:#c0392b'>⚠ {md_text(msg)}</span>"
         self.error_box.visible = True
 
     def _clear_error(self):
@@ -461,7 +567,7 @@ class Dashboard:
             reused = len(req.modes) - len(view.recomputed)
             if view.preview:
                 self.status.content = (f"**Preview**: {len(req.modes)} modes × {view.results.runs} run "
-                                       f"({view.results.scenario.tracker.association}), seed {req.seed}, in "
+                                       f"({md_text(view.results.scenario.tracker.association)}), seed {req.seed}, in "
                                        f"{view.computed_s:.2f} s; computing {req.runs} runs…")
             else:
                 self.progress.visible = False
@@ -488,27 +594,149 @@ class Dashboard:
         if self._suspend or name not in self._scenarios:
             return
         try:
-            scn = api.load_scenario(self._scenarios[name])
-        except api.ScenarioError as exc:
-            self._show_error(str(exc))
+            path = self._scenarios[name]
+            # an uploaded scenario (no file) is kept as parsed
+            scn = self._uploaded[name] if path is None else api.load_scenario(path)
+        except Exception as exc:  # noqa: BLE001 - any failure is shown, never a traceback
+            self._show_error(_describe(exc))
             return
         self._use_base(scn, name)
 
-    def load_uploaded(self, filename: str, content: bytes) -> bool:
-        """Validate an uploaded TOML; on success make it the scenario, else show why and change nothing."""
+    def _on_upload(self, event):
+        """viser's upload callback (its thread pool): nothing may escape to the pool. A refused
+        file's "File uploaded successfully" notice in the uploading page becomes the refusal."""
         try:
-            scn = api.parse_scenario_text(content, source=filename)
-            api.prepare(scn)  # roads and targets must fit the terrain
-        except (api.ScenarioError, ValueError) as exc:
-            self._show_error(f"Upload refused: {exc}")
+            value = event.target.value
+            ok = self.load_uploaded(value.name, value.content)
+        except Exception as exc:  # noqa: BLE001
+            self._show_error(f"Upload refused: {_describe(exc)}")
+            ok = False
+        transfer = self._transfers.pop(event.client_id, None)
+        if not ok and transfer is not None:
+            self._replace_upload_notice(event.client_id, transfer, self.last_error or "Upload refused")
+
+    def load_uploaded(self, filename: str, content: bytes) -> bool:
+        """Validate an uploaded TOML; on success make it the scenario, else show why (one line,
+        naming the file) and change nothing. Never raises."""
+        filename = one_line(filename, MAX_NAME_CHARS) or "(unnamed file)"
+        if len(content) > MAX_UPLOAD_BYTES:
+            self._show_error(_too_big(filename, len(content)))
             return False
-        name = f"uploaded: {filename}"
-        self._scenarios[name] = None
-        with self._suspended():
-            self.scenario_dropdown.options = tuple(self._scenarios)
-            self.scenario_dropdown.value = name
-        self._use_base(scn, name)
+        with self._upload_lock:  # two uploads at once: one after the other
+            try:
+                scn = api.parse_scenario_text(content, source=filename, terrain_dir=api.SCENARIO_DIR)
+                api.prepare(scn)  # roads and targets must fit the terrain
+            except Exception as exc:  # noqa: BLE001 - RecursionError, MemoryError, OSError (rasterio), ...
+                msg = _describe(exc)
+                if not msg.startswith(filename):
+                    msg = f"{filename}: {msg}"
+                self._show_error(f"Upload refused: {msg}")
+                return False
+            name = f"uploaded: {filename}"
+            try:
+                self._scenarios[name] = None
+                self._uploaded[name] = scn
+                with self._suspended():
+                    self.scenario_dropdown.options = tuple(self._scenarios)
+                    self.scenario_dropdown.value = name
+                self._use_base(scn, name)
+            except Exception as exc:  # noqa: BLE001
+                self._show_error(f"Upload refused: {filename}: {_describe(exc)}")
+                return False
         return True
+
+    # ------------------------------------------------------------------ upload size limit
+
+    def _guard_uploads(self) -> bool:
+        """Refuse an upload over MAX_UPLOAD_BYTES at its first message.
+
+        viser's upload button sends a FileTransferStartUpload message (name, declared size,
+        part count), then 512 KiB parts; viser buffers every part and calls on_upload with the
+        whole file. viser has no size option, so its two handlers on the websocket are wrapped
+        (private API of viser 1.1.1): a start message over the limit never opens a transfer, so
+        its parts are dropped one by one as they arrive (nothing is held); a transfer whose parts
+        outgrow the limit (a client that understates the size) is dropped at that part.
+        Returns False if viser's internals differ: then the size is checked in load_uploaded,
+        after viser has received the whole file.
+        """
+        self._transfers: dict[int, str] = {}  # client id -> its last upload's transfer id
+        try:
+            from viser import _messages
+
+            gui = self.server.gui
+            handlers = self.server._websock_server._incoming_handlers
+            starts = handlers[_messages.FileTransferStartUpload]
+            parts = handlers[_messages.FileTransferPart]
+            orig_start, orig_part = gui._handle_file_transfer_start, gui._handle_file_transfer_part
+            i_start, i_part = starts.index(orig_start), parts.index(orig_part)
+            states = gui._current_file_upload_states
+            self._viser_messages = _messages
+        except (ImportError, AttributeError, KeyError, ValueError):
+            return False
+        uuid = self.upload._impl.uuid
+
+        def refuse(client_id, transfer_uuid, filename, size):
+            self.uploads_refused_early += 1
+            threading.Thread(target=self._refuse_upload, args=(client_id, transfer_uuid, filename, size),
+                             name="upload-refused", daemon=True).start()
+
+        def on_start(client_id, message):
+            if message.source_component_uuid != uuid:
+                return orig_start(client_id, message)
+            if message.size_bytes > MAX_UPLOAD_BYTES or message.size_bytes < 0 or message.part_count < 0:
+                return refuse(client_id, message.transfer_uuid, message.filename, message.size_bytes)
+            self._transfers[client_id] = message.transfer_uuid
+            return orig_start(client_id, message)
+
+        def on_part(client_id, message):
+            state = states.get(message.transfer_uuid)
+            if (state is not None and message.source_component_uuid == uuid
+                    and state["transferred_bytes"] + len(message.content) > MAX_UPLOAD_BYTES):
+                states.pop(message.transfer_uuid, None)
+                return refuse(client_id, message.transfer_uuid, state["filename"],
+                              max(state["total_bytes"], state["transferred_bytes"] + len(message.content)))
+            return orig_part(client_id, message)
+
+        starts[i_start], parts[i_part] = on_start, on_part
+        return True
+
+    def _refuse_upload(self, client_id, transfer_uuid, filename, size):
+        """An upload over the limit (a thread of its own, not viser's event loop): the message in
+        every page's error box; the uploading page's upload state ended (its button enabled
+        again) and its upload notice replaced by the refusal."""
+        msg = _too_big(filename, size)
+        self._show_error(msg)
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        try:
+            client._websock_connection.queue_message(self._viser_messages.FileTransferPartAck(
+                source_component_uuid=self.upload._impl.uuid, transfer_uuid=transfer_uuid,
+                transferred_bytes=size, total_bytes=size))
+            client.flush()
+        except Exception as exc:  # noqa: BLE001 - the error box has the message
+            print(f"[gmti-bias] upload state not ended: {_describe(exc)}", file=sys.stderr)
+            return
+        self._replace_upload_notice(client_id, transfer_uuid, msg)
+
+    def _replace_upload_notice(self, client_id, transfer_uuid, msg, wait_s: float = 0.3):
+        """Replace viser's "File uploaded successfully" notice of an upload, in the page that
+        sent it, by a red refusal. The page shows its notice (id "upload-<transfer id>") once it
+        has the last acknowledgement, so the replacement is sent wait_s later (it would be
+        overwritten if it came first)."""
+        messages = getattr(self, "_viser_messages", None)
+        client = self.server.get_clients().get(client_id)
+        if messages is None or client is None:
+            return
+        try:
+            time.sleep(wait_s)
+            client._websock_connection.queue_message(messages.NotificationUpdateMessage(
+                f"upload-{transfer_uuid}", messages.NotificationProps(
+                    title="Upload refused", body=one_line(msg), loading=False, with_close_button=True,
+                    auto_close_seconds=15.0, color="red")))
+            client.flush()
+        except Exception as exc:  # noqa: BLE001 - a notice is a nicety; the error box has the message
+            print(f"[gmti-bias] upload notice not replaced: {_describe(exc)}", file=sys.stderr)
 
     def _use_base(self, scn, name):
         with self._lock:
@@ -524,8 +752,8 @@ class Dashboard:
     def _download_toml(self, event):
         try:
             text = api.scenario_to_toml(self.current_scenario())
-        except api.ScenarioError as exc:
-            self._show_error(str(exc))
+        except Exception as exc:  # noqa: BLE001
+            self._show_error(_describe(exc))
             return
         stem = Path(self._scenario_name.replace("uploaded: ", "")).stem
         event.client.send_file_download(f"{stem}_settings.toml", text.encode())
@@ -539,7 +767,7 @@ class Dashboard:
         summary = res.summary().rename(columns={"rms_htle_m": "time_avg_rms_htle_m"})
         buf = io.StringIO()
         buf.write(f"# gmti-bias results: scenario {res.scenario.info.name}, {res.runs} runs, seed {res.seed}\n")
-        buf.write("# time-averaged RMS HTLE per mode and target (window %g-%g s)\n" % res.window())
+        buf.write("# time-averaged RMS HTLE per mode and target (window {:g}-{:g} s)\n".format(*res.window()))
         summary.to_csv(buf, index=False)
         buf.write("# HTLE RMS over runs at every dwell\n")
         df.to_csv(buf, index=False)
@@ -707,21 +935,21 @@ class Dashboard:
         res = self.view.results
         paper = Path(str(res.scenario.source_path)).name == api.DEFAULT_SCENARIO.name
         agg = res.reported_targets[1]
-        rows = ["| mode | RMS HTLE (m), " + agg.replace("_", " ") + " | GOSPA (m) | purity | ID switches"
+        rows = ["| mode | RMS HTLE (m), " + md_text(agg.replace("_", " ")) + " | GOSPA (m) | purity | ID switches"
                 + (" | paper Fig. 4 (m) |" if paper else " |"),
                 "|---|---|---|---|---|" + ("---|" if paper else "")]
-        for mode in res.mode_names:
+        for mode in res.mode_names:  # core's mode names (api.parse_modes): escaped as HTML only
             tm = res.track_metrics(mode)
             cells = (f"{res.mean_rms_htle(mode, agg):.2f} | {res.mean_gospa(mode):.2f} | {tm['track_purity']:.3f} | "
                      f"{tm['identity_switches']:.1f}")
             if paper:
                 p = api.PAPER_FIGURE4_M.get(mode)
-                rows.append(f"| {mode} | {cells} | {'≈ %g' % p if p else '–'} |")
+                rows.append(f"| {html_text(mode)} | {cells} | {f'≈ {p:g}' if p else '–'} |")
             else:
-                rows.append(f"| {mode} | {cells} |")
+                rows.append(f"| {html_text(mode)} | {cells} |")
         lo, hi = res.window()
         note = (f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed}); GOSPA of the mover "
-                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {res.scenario.tracker.association}; "
+                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {md_text(res.scenario.tracker.association)}; "
                 "purity: share of the mover tracks' reports from their target; ID switches per run.")
         if paper:
             note += " Paper: its target 3, read off Fig. 4."
@@ -747,7 +975,7 @@ class Dashboard:
         try:
             self.teaching.content = teaching_html(mode, self.teaching_values())
         except ValueError as exc:
-            self.teaching.content = f"<p>{exc}</p>"
+            self.teaching.content = f"<p>{html_text(exc, MAX_SHOWN_CHARS)}</p>"
 
     # ------------------------------------------------------------------ scene
 
@@ -837,9 +1065,10 @@ class Dashboard:
     def _legend_html(self, view: View) -> str:
         items = []
         for mode in view.results.mode_names:
-            items.append(f"<span style='color:{drawing.css(drawing.mode_colour(mode))}'>■</span> {mode}")
-        for s, name in enumerate(view.geometry.sensor_names):
-            items.append(f"<span style='color:{drawing.css(drawing.SENSOR_COLOURS[s % 4])}'>━</span> {name} "
+            items.append(f"<span style='color:{drawing.css(drawing.mode_colour(mode))}'>■</span> {html_text(mode)}")
+        for s, name in enumerate(view.geometry.sensor_names):  # names from the scenario file
+            items.append(f"<span style='color:{drawing.css(drawing.SENSOR_COLOURS[s % 4])}'>━</span> "
+                         f"{html_text(name, MAX_NAME_CHARS)} "
                          "(grey: in turn, no reports)")
         items += ["<span style='color:#e6b400'>◆</span> surveyed fiducial",
                   "<span style='color:#00aac8'>◆</span> non-surveyed fiducial",
@@ -1068,16 +1297,65 @@ class Dashboard:
         self.worker.stop()
 
 
+class HostError(ValueError):
+    """The address to serve on cannot be resolved or bound (str: ``HOST: cannot bind (why)``)."""
+
+
+def check_host(host: str, timeout_s: float = 10.0) -> None:
+    """Raise HostError at once if no server could listen on ``host``.
+
+    viser tries port after port on *any* OSError and, when none works, waits forever without a
+    word: an address that does not resolve (999.1.1.1) or is not this machine's (192.0.2.1)
+    would hang ``serve``. So resolve it as asyncio will (every address it gives) and bind a
+    socket to each on an ephemeral port: a busy *port* stays viser's business (it takes the
+    next free one), a bad *address* fails here. The name look-up gets ``timeout_s`` seconds.
+    """
+    found: dict = {}
+
+    def resolve():
+        try:
+            found["infos"] = socket.getaddrinfo(host or None, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+        except (OSError, UnicodeError) as exc:
+            found["error"] = exc
+
+    looker = threading.Thread(target=resolve, name="resolve-host", daemon=True)
+    looker.start()
+    looker.join(timeout_s)
+    if looker.is_alive():
+        raise HostError(f"{host}: cannot bind (no answer from the name look-up in {timeout_s:g} s)")
+    if "error" in found:
+        raise HostError(f"{host}: cannot bind ({_os_reason(found['error'])})")
+    for family, type_, proto, _, addr in dict.fromkeys(found["infos"]):
+        try:
+            with socket.socket(family, type_, proto) as sock:
+                if family == socket.AF_INET6 and hasattr(socket, "IPPROTO_IPV6"):
+                    sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)  # as asyncio binds
+                sock.bind((addr[0], 0) + tuple(addr[2:]))
+        except OSError as exc:
+            raise HostError(f"{host}: cannot bind ({_os_reason(exc)})") from None
+
+
+def _os_reason(exc: BaseException) -> str:
+    return one_line(getattr(exc, "strerror", None) or exc or type(exc).__name__, 200)
+
+
 def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int = 8080, runs: int = 20,
           seed: int = 1, block: bool = True):
-    """Start the dashboard; print its address; with block, serve until interrupted."""
+    """Start the dashboard; print its address; with block, serve until interrupted.
+
+    Raises HostError (a ValueError) at once for an address that cannot be served on, and
+    ScenarioError for a bad scenario file, both before a server starts.
+    """
     import viser
 
+    check_host(host)
     scn_path = Path(scenario_path)
     api.load_scenario(scn_path)  # a bad file fails here, before a server starts
     server = viser.ViserServer(host=host, port=port, label="gmti-bias")
     dash = Dashboard(server, scn_path, runs=runs, seed=seed)
-    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+    if ":" in shown:
+        shown = f"[{shown}]"  # an IPv6 address in a URL
     print(f"gmti-bias dashboard on http://{shown}:{server.get_port()}  (scenario {scn_path}; Ctrl-C stops)",
           flush=True)
     if not block:

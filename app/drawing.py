@@ -27,7 +27,7 @@ def mode_colour(name: str) -> tuple[int, int, int]:
 
 
 def css(rgb) -> str:
-    return "#%02x%02x%02x" % tuple(int(c) for c in rgb)
+    return "#{:02x}{:02x}{:02x}".format(*(int(c) for c in rgb))
 
 
 def polyline_segments(points: np.ndarray) -> np.ndarray:

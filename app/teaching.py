@@ -87,7 +87,7 @@ def fiducial_sources(mode: str) -> tuple[str, ...]:
 def _checked_values(values: Mapping[str, object]) -> dict[str, float]:
     """The VALUE_KEYS of values as floats; ValueError naming a missing or bad key."""
     if not isinstance(values, Mapping):
-        raise ValueError(f"values must be a dict with keys {', '.join(VALUE_KEYS)}")
+        raise ValueError(f"values must be a dict with keys {', '.join(VALUE_KEYS)}")  # noqa: TRY004
     missing = [k for k in VALUE_KEYS if k not in values]
     if missing:
         raise ValueError(f"values: missing key {missing[0]!r}"

@@ -8,9 +8,11 @@ it arrived. Work never runs on viser's websocket thread or its callback pool.
 """
 from __future__ import annotations
 
+import sys
 import threading
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 class Superseded(Exception):
@@ -102,6 +104,15 @@ class LatestOnlyWorker:
         with self._cond:
             return self._pending is not None or self._stopped
 
+    def _report(self, serial, request, exc) -> None:
+        """Hand a failure to on_error; one that fails itself (or a MemoryError while formatting
+        the traceback) must not end the thread, so it goes to stderr in one line."""
+        try:
+            self._on_error(serial, request, exc, traceback.format_exc())
+        except Exception as again:  # noqa: BLE001
+            print(f"[{self._thread.name}] on_error failed: {type(again).__name__}: {again}; "
+                  f"job error: {type(exc).__name__}: {exc}".replace("\n", " "), file=sys.stderr)
+
     def _loop(self) -> None:
         while True:
             with self._cond:
@@ -121,8 +132,8 @@ class LatestOnlyWorker:
                 self.completed += 1
             except Superseded:
                 self.superseded += 1
-            except Exception as exc:  # the job failed: report it, keep serving
-                self._on_error(serial, request, exc, traceback.format_exc())
+            except Exception as exc:  # noqa: BLE001 - the job failed: report it, keep serving
+                self._report(serial, request, exc)
             finally:
                 with self._cond:
                     self._busy = False

@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -21,7 +20,8 @@ from .budget import check_run, check_scenario, run_bytes
 from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
 from .geodesy import lla2ecef
 from .measurement import bias_ground_jacobian
-from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nees_band, rms, time_average, window_mask
+from .metrics import (GOSPA_CUTOFF_M, gospa_batch, htle_m, nanmax, nanmean, nees_band, rms, time_average,
+                      window_mask)
 from .platforms import platform_ecef, sample_platform
 from .scenario import (ASSOCIATIONS, MAX_SCENARIO_BYTES, Scenario, ScenarioError, key_spec, load_scenario,
                        loads_scenario, scenario_to_dict, scenario_to_toml, with_overrides)
@@ -45,13 +45,26 @@ def list_scenarios(folder=SCENARIO_DIR) -> list[Path]:
     return sorted(Path(folder).glob("*.toml"))
 
 
-def parse_scenario_text(text: str | bytes, source: str = "<upload>", base_dir=SCENARIO_DIR) -> Scenario:
+def parse_scenario_text(text: str | bytes, source: str = "<upload>", base_dir=SCENARIO_DIR,
+                        terrain_dir=None) -> Scenario:
     """A validated scenario from TOML text (e.g. an uploaded file); ScenarioError says what is wrong.
 
     Relative terrain paths resolve against ``base_dir``. The loader's limits apply: at most
     ``MAX_SCENARIO_BYTES``, nesting, string lengths, and the resource budget (``core.budget``).
+
+    terrain_dir : where a ``terrain.source = "file"`` may point, for text from an untrusted
+    source (the dashboard's upload passes ``SCENARIO_DIR``): a path outside it is refused before
+    the file is touched, so an upload cannot probe the server's files.
     """
-    return loads_scenario(text, source, base_dir=base_dir)
+    scn = loads_scenario(text, source, base_dir=base_dir)
+    if terrain_dir is not None and scn.terrain.source == "file":
+        root = Path(terrain_dir).resolve()
+        path = Path(scn.terrain.path).resolve()
+        if root != path and root not in path.parents:
+            raise ScenarioError(f"{scn.source_path}: terrain.path: must name a file inside the scenarios folder "
+                                f"of the server ({root.name}/) for an uploaded scenario", source=source,
+                                key="terrain.path")
+    return scn
 
 
 def scenario_values(scn: Scenario) -> dict:
@@ -151,13 +164,58 @@ class Results:
         return self.scenario.time.start_s, self.scenario.time.end_s
 
     def mean_rms_htle(self, mode: str, target: str = "all_movers") -> float:
-        """Time-averaged RMS HTLE (m) of a mode for a target or the aggregate ('all_movers')."""
+        """Time-averaged RMS HTLE (m) of a mode for a target or the aggregate ('all_movers'),
+        over the window's dwells at which some run had a track; NaN (no warning) for a target
+        that never had one there (``tracked_share`` 0, see ``untracked``)."""
         li = self.mode_names.index(mode)
         if target in ("all_movers", "all_static"):
             curve = self.htle_rms_movers[:, li]
         else:
             curve = self.htle_rms[:, li, self.world.target_names.index(target)]
         return float(time_average(curve, self.times_s, *self.window()))
+
+    def tracked_share(self, mode: str, target: str = "all_movers") -> float:
+        """Share of the window's (start_s..end_s) dwells at which a target had a track, over
+        all runs: 1 when tracked throughout, 0 when never (its RMS HTLE is then NaN). For the
+        aggregate ('all_movers') over its targets too: 1 - ``track_metrics``' missed_share.
+        With gnn / mht "had a track" is a confirmed track assigned to it (``gospa``'s
+        assignment). NaN when the window holds no dwell or the aggregate no target."""
+        li = self.mode_names.index(mode)
+        m = window_mask(self.times_s, *self.window())
+        if target in ("all_movers", "all_static"):
+            cols = self.reported_targets[0]
+        else:
+            cols = [self.world.target_names.index(target)]
+        return float(nanmean(self.est.track_valid[m][:, li][..., cols]))
+
+    def untracked(self) -> list[tuple[str, str]]:
+        """(mode, target) of every reported target (not the aggregate) that had no track at
+        any dwell of the window in any run of that mode: ``tracked_share`` 0, its
+        ``rms_htle_m`` in the summary empty (NaN)."""
+        idx = self.reported_targets[0]
+        m = window_mask(self.times_s, *self.window())
+        if not m.any():
+            return []
+        ever = self.est.track_valid[m].any(axis=(0, 2))  # (L, T)
+        return [(mode, self.world.target_names[j]) for li, mode in enumerate(self.mode_names)
+                for j in idx if not ever[li, j]]
+
+    def notes(self) -> list[str]:
+        """One-line notes on the summary for the command line to print (empty when there is
+        nothing to say): a window holding no dwell, targets that never had a track in it."""
+        start, end = self.window()
+        if not window_mask(self.times_s, start, end).any():
+            return [f"the window {start:g}-{end:g} s holds no dwell: the summary's time averages are empty"]
+        modes_of: dict[str, list[str]] = {}
+        for mode, target in self.untracked():
+            modes_of.setdefault(target, []).append(mode)
+        lines = []
+        for target, modes in modes_of.items():
+            which = ("any mode" if len(modes) == len(self.mode_names) else
+                     ("mode " if len(modes) == 1 else "modes ") + ", ".join(modes))
+            lines.append(f"{target}: never tracked in the window {start:g}-{end:g} s ({self.runs} run"
+                         f"{'' if self.runs == 1 else 's'}, {which}): tracked_share 0, rms_htle_m left empty")
+        return lines
 
     @cached_property
     def gospa(self) -> dict:
@@ -213,15 +271,13 @@ class Results:
         li = self.mode_names.index(mode)
         m = window_mask(self.times_s, *self.window())
         idx = self.reported_targets[0]
-        missed = float(1.0 - self.est.track_valid[m][:, li][..., idx].mean())
+        missed = float(1.0 - nanmean(self.est.track_valid[m][:, li][..., idx]))  # NaN: no dwell or no target
         tr = self.est.tracker
         if tr is None:
             return {"track_purity": 1.0, "identity_switches": 0.0, "false_tracks": 0.0, "missed_share": missed,
                     "fiducial_updates": int(self.est.n_fiducials[:, li].sum()), "fiducials_from_false_reports": 0,
                     "fiducials_from_false_tracks": 0}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            purity = float(np.nanmean(tr["purity"][li]))
+        purity = float(nanmean(tr["purity"][li]))  # NaN: no track took a report
         return {"track_purity": purity,
                 "identity_switches": float(tr["identity_switches"][li][:, idx].sum(axis=1).mean()),
                 "false_tracks": float(time_average(tr["false_tracks"][:, li].mean(axis=1), self.times_s,
@@ -233,9 +289,12 @@ class Results:
 
     def summary(self) -> pd.DataFrame:
         """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, ospa_m,
-        identity_switches, false_tracks, missed_share, fiducials_from_false_tracks: one row per
-        mode and moving target, plus all_movers; the association's figures (``track_metrics``;
-        gospa_m and ospa_m time-averaged, mean over runs) on the aggregate rows only."""
+        identity_switches, false_tracks, missed_share, fiducials_from_false_tracks,
+        tracked_share: one row per mode and moving target, plus all_movers; the association's
+        figures (``track_metrics``; gospa_m and ospa_m time-averaged, mean over runs) on the
+        aggregate rows only; ``tracked_share`` on every row. rms_htle_m is NaN for a target
+        never tracked in the window (``untracked``, ``notes``), track_purity where no track
+        took a report."""
         rows = []
         idx, agg = self.reported_targets
         names = [self.world.target_names[j] for j in idx] + [agg]
@@ -252,6 +311,7 @@ class Results:
                 row["ospa_m"] = o if agg_row else np.nan
                 for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
                     row[key] = tm[key] if agg_row else np.nan
+                row["tracked_share"] = self.tracked_share(mode, tgt)
                 rows.append(row)
         return pd.DataFrame(rows)
 
@@ -259,14 +319,13 @@ class Results:
         """mode, run, target, rms_htle_m, max_htle_m, lost: every reported track of every run over
         the window (start_s..end_s); lost when its HTLE exceeds lost_m there at some dwell (a
         track that left its target: with many movers, RMS figures over all tracks are ruled by
-        those, medians and the lost share are not)."""
+        those, medians and the lost share are not). rms_htle_m and max_htle_m are NaN (lost
+        False) for a track that never existed in the window."""
         m = window_mask(self.times_s, *self.window())
         idx = self.reported_targets[0]
         h = self.htle[m][..., idx]  # (K, L, R, T)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            rms_ = np.sqrt(np.nanmean(h**2, axis=0))  # (L, R, T)
-            mx = np.nanmax(h, axis=0)
+        rms_ = np.sqrt(nanmean(h**2, axis=0))  # (L, R, T)
+        mx = nanmax(h, axis=0)
         L, R, T = rms_.shape
         li, ri, ti = np.meshgrid(np.arange(L), np.arange(R), np.arange(T), indexing="ij")
         return pd.DataFrame({
@@ -380,7 +439,7 @@ class Results:
         li = self.mode_names.index(mode)
         m = window_mask(self.times_s, *self.window())
         n = self.est.bias_nees[m, li]
-        return np.nanmean(n, axis=1), np.array(nees_band(5, self.runs))
+        return nanmean(n, axis=1), np.array(nees_band(5, self.runs))  # NaN: no run had a fiducial
 
     def nees_frame(self) -> pd.DataFrame:
         """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs, nis_mean, nis_dof, nis_band_lo,
@@ -395,17 +454,16 @@ class Results:
         for li, mode in enumerate(self.est.modes):
             if not mode.estimates_bias:
                 continue
-            with warnings.catch_warnings():  # dwells with no fiducial are all-NaN: NaN mean
-                warnings.simplefilter("ignore", RuntimeWarning)
-                n = np.nanmean(self.est.bias_nees[:, li], axis=1)
-                nis = self.est.bias_nis[:, li]
-                has = np.isfinite(nis)
-                runs_with = has.sum(axis=1)
-                dof = np.where(has, 2 * self.est.n_fiducials[:, li], 0).sum(axis=1)
-                nis_mean = np.nanmean(nis, axis=1)
-                n_lo = np.where(runs_with > 0, chi2.ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
-                n_hi = np.where(runs_with > 0, chi2.ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
-                dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
+            # dwells with no fiducial in any run are all-NaN: NaN (empty) means and bands
+            n = nanmean(self.est.bias_nees[:, li], axis=1)
+            nis = self.est.bias_nis[:, li]
+            has = np.isfinite(nis)
+            runs_with = has.sum(axis=1)
+            dof = np.where(has, 2 * self.est.n_fiducials[:, li], 0).sum(axis=1)
+            nis_mean = nanmean(nis, axis=1)
+            n_lo = np.where(runs_with > 0, chi2.ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+            n_hi = np.where(runs_with > 0, chi2.ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+            dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
             frames.append(pd.DataFrame({"time_s": self.times_s, "mode": mode.name,
                                         "sensor": np.array(self.world.sensor_names)[self.world.dwell_sensor],
                                         "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": self.runs,
@@ -475,8 +533,9 @@ class Results:
         m = window_mask(self.times_s, *self.window())
         for li, mode in enumerate(self.mode_names):
             curve = self.htle_rms[:, li, j] if j is not None else self.htle_rms_movers[:, li]
+            mean = nanmean(curve[m])
             ax.plot(self.times_s[m], curve[m], styles.get(mode, "-"), lw=1.3,
-                    label=f"{mode} ({np.nanmean(curve[m]):.1f} m)")
+                    label=f"{mode} ({mean:.1f} m)" if np.isfinite(mean) else f"{mode} (no track)")
         ax.set_xlabel("Time (s)")
         ax.set_ylabel("Horizontal TLE (m)")
         ax.set_title(f"HTLE -- {target if j is not None else 'all movers'}  (RMS over {self.runs} runs)")

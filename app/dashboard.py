@@ -85,7 +85,7 @@ BIAS_SLIDERS = (
 )
 NOISE_SLIDERS = (
     SliderSpec("noise.range_sigma_m", "range noise σ (m)", 0.5, 30.0, 0.5),
-    SliderSpec("noise.azimuth_sigma_mrad", "azimuth noise σ (mrad)", 0.1, 10.0, 0.1),
+    SliderSpec("noise.azimuth_sigma_mrad", "azimuth noise σ (mrad)", 0.3, 10.0, 0.1),
     SliderSpec("noise.range_rate_sigma_mps", "range-rate noise σ (m/s)", 0.1, 10.0, 0.1),
 )
 SURVEY_SLIDER = SliderSpec("fiducials.survey_sigma_m", "survey accuracy σ (m)", 0.0, 50.0, 0.5)

@@ -133,8 +133,9 @@ def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cov
     d_lon -= 2.0 * math.pi * math.floor((d_lon - half_width) * (0.5 / math.pi) + 0.5)
     u = (lat - grid[0]) / grid[2]
     v = d_lon / grid[3]
-    uc = min(max(u, 0.0), n_lat - 1.0)
-    vc = min(max(v, 0.0), n_lon - 1.0)
+    # a NaN point: post 0 (int(NaN) would index anywhere); X stays NaN through p0..p2
+    uc = 0.0 if math.isnan(u) else min(max(u, 0.0), n_lat - 1.0)
+    vc = 0.0 if math.isnan(v) else min(max(v, 0.0), n_lon - 1.0)
     i = int(min(uc, n_lat - 2.0))
     j = int(min(vc, n_lon - 2.0))
     tt = uc - i
@@ -284,6 +285,10 @@ def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy")
 def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - compiled
     """Road table row (X, dX, d2X, en, tangent: 13 values) at arc length s, clipped to the road."""
+    if math.isnan(s):  # a NaN state: a NaN row (int(NaN) would index anywhere)
+        for c in range(13):
+            out[c] = math.nan
+        return
     sc = min(max(s, 0.0), length[road])
     u = sc / ds
     i = min(int(math.floor(u)), cnt[road] - 2)

@@ -36,10 +36,35 @@ def window_mask(times_s, start_s, end_s):
     return (t >= start_s) & (t <= end_s)
 
 
+def nanmean(a, axis=None):
+    """Mean ignoring NaN, NaN where there is nothing to average (all NaN, or an empty axis).
+
+    The same numbers as ``np.nanmean`` (it also sums with the NaN set to 0 and divides by
+    the count) without its "Mean of empty slice" RuntimeWarning: a target that never had a
+    track has an all-NaN HTLE curve, and its average is then simply empty.
+    """
+    a = np.asarray(a, dtype=float)
+    ok = ~np.isnan(a)
+    n = np.sum(ok, axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.sum(np.where(ok, a, 0.0), axis=axis)
+        return np.where(n > 0, s / np.maximum(n, 1), np.nan)[()]
+
+
+def nanmax(a, axis=None):
+    """Maximum ignoring NaN, NaN where there is nothing to compare (no RuntimeWarning)."""
+    a = np.asarray(a, dtype=float)
+    ok = ~np.isnan(a)
+    if a.size == 0:  # np.max of an empty axis raises; nothing to compare: NaN
+        return np.full(np.sum(ok, axis=axis).shape, np.nan)[()]
+    return np.where(np.any(ok, axis=axis), np.max(np.where(ok, a, -np.inf), axis=axis), np.nan)[()]
+
+
 def time_average(curve, times_s, start_s, end_s, axis=0):
-    """Mean of a curve over the dwells in [start_s, end_s] (the 'average value' of Fig. 4)."""
+    """Mean of a curve over the dwells in [start_s, end_s] (the 'average value' of Fig. 4),
+    ignoring NaN (dwells without a track); NaN, without a warning, where nothing is left."""
     m = window_mask(times_s, start_s, end_s)
-    return np.nanmean(np.compress(m, curve, axis=axis), axis=axis)
+    return nanmean(np.compress(m, curve, axis=axis), axis=axis)
 
 
 def nees_band(dof, n_runs, prob=0.95):

@@ -498,14 +498,38 @@ class TimeSpec(_Spec):
 
 @_spec
 class NoiseSpec(_Spec):
-    """``[noise]``: 1-sigma white measurement errors of every sensor."""
+    """``[noise]``: 1-sigma white measurement errors of every sensor.
 
-    range_sigma_m: float = _float("range_sigma_m", "m", "(0, 1000]", "Range error")
+    Each sigma has a floor (measured: ``python -m tests.test_numerical_safety`` scans them on
+    scenarios/paper_eds1.toml, oracle, the other sigmas at the paper's 6 m, 2 mrad, 2 m/s).
+    Below ~0.06 m range or ~0.15 mrad azimuth the estimating modes diverge while every number
+    stays finite: the target filters take the predicted bias as exact, so a small R against
+    the bias's OU drift over one revisit (~0.7 m range, ~0.3 mrad azimuth per 3 s there)
+    makes their gains far too large; and the non-surveyed fiducial tracks, whose covariance
+    shrinks with R while they carry the bias they absorbed, weigh far too much in the bias
+    update (20 runs: range 0.05 m, non_surveyed 21 m RMS HTLE; 0.02 m, tracks 1.3 km;
+    azimuth 0.1 mrad, non_surveyed 17 m; 0.07 mrad, surveyed 6.5 m, above bias_comp's 6.2;
+    1e-4 mrad, surveyed 5.5 km). Far lower the determinants of the small innovation
+    covariances (the targets' 3x3 S = H P H' + R, by cofactors, and the bias update's 2x2
+    fiducial blocks; H P H' of lower rank plus a tiny R) cancel in float64, and tracks and
+    bias estimates turn NaN (range 1e-6 m; all three 1e-6). The floors stay a factor 2-4
+    above the divergence, below real radars' errors (metres; a fraction of a mrad to a few
+    mrad; 0.1 to a few m/s). The range-rate alone stays finite and sane down to 1e-12 m/s
+    with the oracle; its floor keeps the gnn / mht gates wider than the movers' speed wander
+    (confirmed false tracks: ~0.3 per dwell at 0.01 m/s on paper_eds1_clutter.toml, ~1 at
+    0.001). How low the noise may go depends on [bias] too (the drift per revisit grows as
+    the correlation times shrink), so the floors are a guard, not a guarantee.
+    """
+
+    range_sigma_m: float = _float(
+        "range_sigma_m", "m", "[0.2, 1000]", "Range error (the estimators diverge below ~0.06 m)"
+    )
     azimuth_sigma_rad: float = _float(
-        "azimuth_sigma_mrad", "mrad", "(0, 100]", "Azimuth error"
+        "azimuth_sigma_mrad", "mrad", "[0.3, 100]", "Azimuth error (the estimators diverge below ~0.15 mrad)"
     )
     range_rate_sigma_mps: float = _float(
-        "range_rate_sigma_mps", "m/s", "(0, 50]", "Range-rate error"
+        "range_rate_sigma_mps", "m/s", "[0.01, 50]",
+        "Range-rate error (the trackers' gates get too narrow below ~0.01 m/s)",
     )
 
 

@@ -326,7 +326,7 @@ TEXT_CASES = {
     ),
     "zero-noise-sigma": (
         _sub("azimuth_sigma_mrad = 2.0", "azimuth_sigma_mrad = 0.0"),
-        "noise.azimuth_sigma_mrad = 0.0: must be > 0 and <= 100 (mrad)",
+        "noise.azimuth_sigma_mrad = 0.0: must be >= 0.3 and <= 100 (mrad)",
     ),
     "bias-sigma-negative": (
         _sub("platform_sigma_m = 2.5", "platform_sigma_m = -0.1"),

@@ -75,6 +75,8 @@ _B_MEAS_KRT = 8 * 7 * 2      # z_biased, z_unbiased (3+3), detected, noise and m
 _B_FALSE_KRF = 8 * 40        # en, ground point, X, zeros, z, noise, speeds, the masked copies
 _B_EST_KLRT = 8 * 4 + 1      # track_en (2), track_valid, manoeuvre probability, ... per mode
 _B_TRACKER_SLOT_REPORT = 8 * 4
+_B_TRACKER_FIXED = 64 * 2**20  # gnn / mht: the tracker's compiled steps and per-dwell work arrays
+                               # (measured: 77 MiB peak growth for 1 run on the clutter file)
 _B_TABLE_ROW = 8 * 24        # a row of run 0's measurements / tracks tables (pandas, before the
                              # names' own characters, 4 B each as numpy unicode)
 
@@ -128,9 +130,12 @@ def _dwells(scn) -> int:
     t0, t1 = scn.time.track_start_s, scn.time.end_s
     total = 0.0
     for s in scn.sensors:
-        k0 = math.ceil((t0 - s.first_dwell_s) / s.revisit_s - 1e-9)
-        k1 = math.floor((t1 - s.first_dwell_s) / s.revisit_s + 1e-9)
-        total += max(0.0, k1 - k0 + 1.0)
+        a = (t0 - s.first_dwell_s) / s.revisit_s - 1e-9
+        b = (t1 - s.first_dwell_s) / s.revisit_s + 1e-9
+        if not (abs(a) < 1e15 and abs(b) < 1e15):  # a revisit so short the count is beyond any budget
+            total += max(0.0, b - a) if math.isfinite(b - a) else math.inf
+            continue
+        total += max(0.0, math.floor(b) - math.ceil(a) + 1.0)
     return int(min(total, 2**62))
 
 
@@ -158,6 +163,7 @@ def scenario_cost(scn) -> Cost:
         slots = 2 * tr.max_tracks * (tr.mht_max_leaves if tr.association == "mht" else 1)
         J = T + 2 * lam + 10
         lane += slots * J * _B_TRACKER_SLOT_REPORT + K * J * 4
+        world += _B_TRACKER_FIXED
     meas = K * (T * _B_MEAS_KRT + S * 5 * 8) + K * F * _B_FALSE_KRF
     return Cost(terrain_posts=int(min(posts, 2**62)), dwells=K, sensors=S, targets=T, road_samples=samples,
                 false_per_dwell=F, world_bytes=int(min(world, 2**62)), run_bytes_per_lane_run=int(lane),

@@ -186,6 +186,8 @@ class KeySpec:
                     return "must be finite"
             elif isinstance(value, bool) or not isinstance(value, int):
                 return "must be an integer"
+            elif abs(value) >= 2**63:
+                return "must be an integer of magnitude below 2**63"
             too_low = self.lo is not None and (
                 value <= self.lo if self.lo_open else value < self.lo
             )
@@ -910,7 +912,11 @@ def _parse_value(spec: KeySpec, value: Any, path: str, src: str, base_dir: str) 
     if problem:
         raise ScenarioError(f"{src}: {path} = {_show(value)}: {problem}", source=src, key=path)
     if spec.kind == "float":
-        return _to_si(value, spec)
+        si = _to_si(value, spec)
+        if si == 0.0 and value != 0 and spec.lo is not None and spec.lo_open and spec.lo >= 0:
+            raise ScenarioError(f"{src}: {path} = {_show(value)}: too small: it is 0 in {spec.si_unit} "
+                                f"({spec.range_text()})", source=src, key=path)
+        return si
     if spec.kind == "path" and value:
         return os.path.normpath(os.path.join(base_dir, os.path.expanduser(value)))
     return value

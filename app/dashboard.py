@@ -719,22 +719,26 @@ class Dashboard:
             return
         self._replace_upload_notice(client_id, transfer_uuid, msg)
 
-    def _replace_upload_notice(self, client_id, transfer_uuid, msg, wait_s: float = 0.3):
+    def _replace_upload_notice(self, client_id, transfer_uuid, msg, waits_s=(0.3, 1.0, 2.5)):
         """Replace viser's "File uploaded successfully" notice of an upload, in the page that
         sent it, by a red refusal. The page shows its notice (id "upload-<transfer id>") once it
-        has the last acknowledgement, so the replacement is sent wait_s later (it would be
-        overwritten if it came first)."""
+        has the last acknowledgement, so the replacement is sent after each of ``waits_s``
+        (one that came first would be overwritten; on a loaded machine the acknowledgement may
+        take a second; the same update again changes nothing)."""
         messages = getattr(self, "_viser_messages", None)
         client = self.server.get_clients().get(client_id)
         if messages is None or client is None:
             return
         try:
-            time.sleep(wait_s)
-            client._websock_connection.queue_message(messages.NotificationUpdateMessage(
-                f"upload-{transfer_uuid}", messages.NotificationProps(
-                    title="Upload refused", body=one_line(msg), loading=False, with_close_button=True,
-                    auto_close_seconds=15.0, color="red")))
-            client.flush()
+            slept = 0.0
+            for wait in waits_s:
+                time.sleep(max(0.0, wait - slept))
+                slept = wait
+                client._websock_connection.queue_message(messages.NotificationUpdateMessage(
+                    f"upload-{transfer_uuid}", messages.NotificationProps(
+                        title="Upload refused", body=one_line(msg), loading=False, with_close_button=True,
+                        auto_close_seconds=15.0, color="red")))
+                client.flush()
         except Exception as exc:  # noqa: BLE001 - a notice is a nicety; the error box has the message
             print(f"[gmti-bias] upload notice not replaced: {_describe(exc)}", file=sys.stderr)
 

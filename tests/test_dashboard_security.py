@@ -362,6 +362,10 @@ def test_a_60_mb_upload_is_refused_at_once_and_the_dashboard_goes_on(dash, pages
     assert took < 5.0, took
     assert dash.uploads_refused_early == refused + 1  # at the first message, not after 60 MB
     p1.locator(".mantine-Notification-root", has_text="Upload refused").first.wait_for(timeout=5000)
+    # viser's own success notice is replaced (the app sends the replacement up to 2.5 s late)
+    deadline = time.perf_counter() + 5.0
+    while p1.get_by_text("File uploaded successfully").count() and time.perf_counter() < deadline:
+        time.sleep(0.1)
     assert p1.get_by_text("File uploaded successfully").count() == 0
     assert p1.locator(f'[id="{br.uuid_of(dash.upload)}"]').is_enabled()
     # the dashboard still answers a slider

@@ -45,9 +45,12 @@ MAX_TERRAIN_POSTS = 25_000_000
 """Most terrain posts (a 5000 x 5000 grid: 200 MB of heights, about 1 GB with the synthetic
 generator's temporaries)."""
 
-MAX_DWELLS = 200_000
-"""Most dwells of all sensors together in a run (the paper scenario has 833; 10 h at a 0.5 s
-revisit from one sensor is 72 000)."""
+MAX_DWELLS = 50_000
+"""Most dwells of all sensors together in a run (the paper scenario has 833; the longest run,
+10 h, at the paper's 3 s revisit from two sensors has 24 000). Measured at 186 000 dwells
+(revisit 0.014 s on the paper file), one run of the five modes took 2 min 28 s and 3.8 GB, and
+wrote 1.1 GB of CSV files, mostly biases.csv; at 49 000 dwells (revisit 0.053 s) 39 s, 1.2 GB and
+515 MB of files (``/usr/bin/time -v gmti-bias run --runs 1``)."""
 
 MAX_SENSORS = 64
 MAX_TARGETS = 20_000

@@ -540,6 +540,9 @@ class Dashboard:
         self.progress.value = float(100.0 * fraction)
 
     def _on_error(self, serial, req, exc, tb):
+        # the page shows one line; the server log keeps the traceback for whoever runs it
+        if not isinstance(exc, (api.ScenarioError, ValueError)) and tb:
+            print(f"[gmti-bias] computation failed:\n{tb}", file=sys.stderr, flush=True)
         self._show_error(_describe(exc), "compute")
         self.progress.visible = False
         self.status.content = "**Not computed** (see the error below); the last results stay shown."
@@ -571,8 +574,10 @@ class Dashboard:
                                        f"{view.computed_s:.2f} s; computing {req.runs} runs…")
             else:
                 self.progress.visible = False
+                notes = view.results.notes()
                 self.status.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
-                                       f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else ""))
+                                       f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else "")
+                                       + "".join(f"  \n*Note*: {md_text(one_line(n))}" for n in notes))
         self.server.flush()
         with self.server.atomic():
             self._update_bias_plot()

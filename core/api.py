@@ -7,7 +7,9 @@
 """
 from __future__ import annotations
 
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -93,7 +95,39 @@ def parse_modes(text_or_list) -> tuple[Mode, ...]:
     return modes
 
 
-_WORLD_CACHE: dict = {}
+class _WorldCache:
+    """The worlds of the last few scenarios (least recently used first out), safe to share
+    between threads (the dashboard's worker and its upload callback both prepare worlds).
+
+    Keyed by the world's input tables themselves (frozen dataclasses, hashed and compared by
+    value). A world is built outside the lock; when two threads build the same one at once,
+    the first stored is the one both get, so ``Results.world is world`` holds."""
+
+    def __init__(self, size: int = 8):
+        self.size = size
+        self._worlds: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get_or_build(self, key, build):
+        with self._lock:
+            w = self._worlds.get(key)
+            if w is not None:
+                self._worlds.move_to_end(key)
+                return w
+        w = build()
+        with self._lock:
+            w = self._worlds.setdefault(key, w)
+            self._worlds.move_to_end(key)
+            while len(self._worlds) > self.size:
+                self._worlds.popitem(last=False)
+            return w
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._worlds)
+
+
+_WORLDS = _WorldCache()
 
 
 _WORLD_INPUTS = ("region", "terrain", "time", "sensors", "targets", "static_movers")
@@ -102,15 +136,10 @@ _WORLD_INPUTS = ("region", "terrain", "time", "sensors", "targets", "static_move
 
 def prepare(scn: Scenario) -> World:
     """Build (and cache by the tables it depends on) the deterministic world of a scenario."""
-    key = repr(tuple(getattr(scn, name) for name in _WORLD_INPUTS))
-    w = _WORLD_CACHE.get(key)
-    if w is None:
+    def build():
         check_scenario(scn)  # the world's size is counted before it is built
-        if len(_WORLD_CACHE) > 8:
-            _WORLD_CACHE.clear()
-        w = build_world(scn)
-        _WORLD_CACHE[key] = w
-    return w
+        return build_world(scn)
+    return _WORLDS.get_or_build(tuple(getattr(scn, name) for name in _WORLD_INPUTS), build)
 
 
 @dataclass
@@ -201,15 +230,21 @@ class Results:
                 for j in idx if not ever[li, j]]
 
     def notes(self) -> list[str]:
-        """One-line notes on the summary for the command line to print (empty when there is
-        nothing to say): a window holding no dwell, targets that never had a track in it."""
+        """One-line notes on the summary for the command line and the page (empty when there
+        is nothing to say): a window holding no dwell, the tracker's branches or new tracks
+        that found no free slot, targets that never had a track in the window."""
         start, end = self.window()
         if not window_mask(self.times_s, start, end).any():
             return [f"the window {start:g}-{end:g} s holds no dwell: the summary's time averages are empty"]
+        lines = []
+        dropped = int(self.est.tracker.get("dropped", 0)) if self.est.tracker is not None else 0
+        if dropped:
+            lines.append(f"{dropped} track branches or new tracks found no free slot and were dropped (all modes and "
+                         f"runs; tracker.max_tracks = {self.scenario.tracker.max_tracks} per mode and run): "
+                         "raise tracker.max_tracks")
         modes_of: dict[str, list[str]] = {}
         for mode, target in self.untracked():
             modes_of.setdefault(target, []).append(mode)
-        lines = []
         for target, modes in modes_of.items():
             which = ("any mode" if len(modes) == len(self.mode_names) else
                      ("mode " if len(modes) == 1 else "modes ") + ", ".join(modes))

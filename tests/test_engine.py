@@ -139,11 +139,50 @@ def test_measurements_match_the_model(small):
     assert abs(row.range_m - (np.linalg.norm(rel) + row.bias_range_m)) < 30.0
 
 
-def test_bias_comp_inflates_and_helps_consistency(small):
+def test_every_mode_has_finite_htle_and_surveyed_beats_ignore(small):
     """Sanity: all modes produce finite HTLE in the window; surveyed beats ignore."""
     for mode in small.mode_names:
         assert np.isfinite(small.mean_rms_htle(mode))
     assert small.mean_rms_htle("surveyed") < small.mean_rms_htle("ignore")
+
+
+def test_bias_comp_inflates_and_helps_consistency(scn):
+    """bias_comp against ignore on the same 20 runs (seed 1), over the window's dwells.
+
+    Inflates: the R inflation itself, R + diag(H_b Sigma_b H_b') on range and azimuth, is checked
+    exactly in tests/test_kernels.py; here its effect, the track covariance: larger than
+    ignore's for every static track at every dwell (their filter has no process noise, so P
+    only depends on R and the geometry) and in trace for most road tracks (the IMM's mixing
+    depends on the reports). Helps consistency: track NEES e' P^+ e (pseudo-inverse: a road
+    track's covariance is rank one, ideal mean 1; a static track's ideal is 2) closer to ideal
+    than ignore's. Measured: movers ignore 5.32, bias_comp 3.10; static tracks ignore 307,
+    bias_comp 141 (still far from consistent: the bias is not white); no_bias, the control of
+    the NEES computation, 0.87 and 2.06.
+    """
+    res = api.run(scn, ["no_bias", "ignore", "bias_comp"], runs=20, seed=1, covariance_runs=20)
+    w = res.world
+    t0, t1 = res.window()
+    win = (res.times_s >= t0) & (res.times_s <= t1)
+    ig, bc = res.mode_names.index("ignore"), res.mode_names.index("bias_comp")
+    valid = res.est.track_valid[win]  # (K, L, R, T)
+    assert np.array_equal(valid[:, ig], valid[:, bc])
+    P = res.est.track_P_en[win]
+    for idx, dof in ((w.mover_index, 1), (w.static_index, 2)):
+        ok = valid[:, ig][:, :, idx]
+        P_ig, P_bc = P[:, ig][:, :, idx][ok], P[:, bc][:, :, idx][ok]
+        grows = np.trace(P_bc, axis1=-2, axis2=-1) > np.trace(P_ig, axis1=-2, axis2=-1)
+        if dof == 2:
+            assert np.linalg.eigvalsh(P_bc - P_ig)[:, 0].min() > 0.0
+        else:
+            assert grows.mean() > 0.95
+        nees = {}
+        for li, mode in enumerate(res.mode_names):
+            ok = valid[:, li][:, :, idx]
+            e = (res.est.track_en[win, li] - w.truth_en_m[win][:, None])[:, :, idx][ok]
+            Pi = np.linalg.pinv(P[:, li][:, :, idx][ok], rcond=1e-9, hermitian=True)
+            nees[mode] = np.einsum("ni,nij,nj->n", e, Pi, e).mean()
+        assert 0.7 * dof < nees["no_bias"] < 1.3 * dof, nees
+        assert abs(nees["bias_comp"] - dof) < abs(nees["ignore"] - dof), nees
 
 
 def test_run_rejects_bad_arguments(scn):
@@ -180,6 +219,7 @@ def test_scenario_on_a_real_elevation_file(scn, tmp_path):
     a plane)."""
     rasterio = pytest.importorskip("rasterio")
     from rasterio.transform import Affine
+
     from core.scenario import with_overrides
 
     lat0, lon0 = np.degrees(scn.region.center_lat_rad), np.degrees(scn.region.center_lon_rad)

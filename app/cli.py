@@ -13,12 +13,16 @@ class Serve(Command):
     help = "start the browser dashboard (viser) on a scenario"
 
     def configure(self, parser):
-        parser.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
+        parser.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO),
+                            help="scenario TOML (default: %(default)s)")
         parser.add_argument("--host", default="127.0.0.1",
                             help="address to bind (default %(default)s: this machine only; 0.0.0.0 for all)")
-        parser.add_argument("--port", type=int_in_range("--port", 1, 65535), default=8080, help="port (default %(default)s; if busy, the next free one)")
-        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20, help="Monte-Carlo runs at start (default 20)")
-        parser.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=1, help="random seed at start (default 1)")
+        parser.add_argument("--port", type=int_in_range("--port", 1, 65535), default=8080,
+                            help="port (default %(default)s; if busy, the next free one)")
+        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20,
+                            help="Monte-Carlo runs at start (default 20)")
+        parser.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=1,
+                            help="random seed at start (default 1)")
 
     def __call__(self, args) -> int:
         from .dashboard import HostError, serve
@@ -36,7 +40,8 @@ class BenchDashboard(Command):
     help = "measure slider-release to new HTLE curve in headless Chromium (needs the test extras)"
 
     def configure(self, parser):
-        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20, help="Monte-Carlo runs (default 20)")
+        parser.add_argument("--runs", type=int_in_range("--runs", 1, 100), default=20,
+                            help="Monte-Carlo runs (default 20)")
         parser.add_argument("--trials", type=int, choices=range(1, 9), default=5, metavar="1..8",
                             help="slider releases per slider (default 5)")
         parser.add_argument("--association", choices=api.ASSOCIATIONS, default="oracle",

@@ -283,7 +283,8 @@ class Dashboard:
         self._scenarios = {p.name: p for p in api.list_scenarios()}
         scenario_path = Path(scenario_path)
         self.base = api.load_scenario(scenario_path)
-        if scenario_path.name not in self._scenarios or self._scenarios[scenario_path.name].resolve() != scenario_path.resolve():
+        if (scenario_path.name not in self._scenarios
+                or self._scenarios[scenario_path.name].resolve() != scenario_path.resolve()):
             self._scenarios[scenario_path.name] = scenario_path
         self._scenario_name = scenario_path.name
         self.view: View | None = None
@@ -350,15 +351,16 @@ class Dashboard:
                 h.on_update(lambda e: self._update_bias_plot())
             self.bias_plot = gui.add_uplot(
                 (np.zeros(2), np.zeros(2)), ({"label": "time (s)"}, {"label": "-", "stroke": "#999"}),
-                title="bias: truth, estimate ± 2σ (run 0)", scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}},
-                aspect=1.4)
+                title="bias: truth, estimate ± 2σ (run 0)",
+                scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}}, aspect=1.4)
             self.table = gui.add_markdown("")
             gui.add_button("Download results (CSV)").on_click(self._download_csv)
             gui.add_button("Download HTLE plot (PNG)").on_click(self._download_png)
             gui.add_button("Download all result files (zip)").on_click(self._download_zip)
 
         with gui.add_folder("Scenario", expand_by_default=False):
-            self.scenario_dropdown = gui.add_dropdown("scenario", tuple(self._scenarios), initial_value=self._scenario_name)
+            self.scenario_dropdown = gui.add_dropdown("scenario", tuple(self._scenarios),
+                                                      initial_value=self._scenario_name)
             self.scenario_dropdown.on_update(lambda e: self._load_named(self.scenario_dropdown.value))
             self.upload = gui.add_upload_button(
                 "Upload scenario TOML", mime_type=".toml,text/plain,application/toml",
@@ -374,7 +376,8 @@ class Dashboard:
             for name, (curves, sources) in PRESETS.items():
                 gui.add_button(name).on_click(lambda e, c=curves, s=sources: self.apply_preset(c, s))
             gui.add_button("All five Fig. 4 curves").on_click(
-                lambda e: self.apply_preset(("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"), ("surveyed",)))
+                lambda e: self.apply_preset(("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
+                                            ("surveyed",)))
 
         self.sliders = {}
         with gui.add_folder("Biases"):
@@ -520,7 +523,10 @@ class Dashboard:
             res = api.run(scn, req.modes, runs=PREVIEW_RUNS, seed=req.seed,
                           progress=lambda done, total: check(share * done, total))
             check.interim(self._view(req, res, t0, preview=True))
-            full = lambda done, total: check(share * total + (1 - share) * done, total)
+
+            def full(done, total):
+                return check(share * total + (1 - share) * done, total)
+
         res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=previous)
         check(0, 0)
         return self._view(req, res, t0)
@@ -958,7 +964,8 @@ class Dashboard:
                 rows.append(f"| {html_text(mode)} | {cells} |")
         lo, hi = res.window()
         note = (f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed}); GOSPA of the mover "
-                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, association {md_text(res.scenario.tracker.association)}; "
+                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, "
+                f"association {md_text(res.scenario.tracker.association)}; "
                 "purity: share of the mover tracks' reports from their target; ID switches per run.")
         if paper:
             note += " Paper: its target 3, read off Fig. 4."
@@ -1017,7 +1024,7 @@ class Dashboard:
             sc.add_line_segments("/terrain/outline", drawing.polyline_segments(box), (90, 90, 90), thickness=1.5,
                                  thickness_units="screen")
             legs, legc, turns = [], [], []
-            for s, (oen, turn, alt) in enumerate(zip(g.orbit_en_m, g.orbit_in_turn, g.orbit_altitude_m)):
+            for s, (oen, turn, alt) in enumerate(zip(g.orbit_en_m, g.orbit_in_turn, g.orbit_altitude_m, strict=True)):
                 p = np.hstack([oen / 1000.0, np.full((len(oen), 1), alt / 1000.0)])
                 seg_leg = drawing.masked_polyline_segments(p, ~turn)
                 legs.append(seg_leg)

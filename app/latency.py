@@ -5,8 +5,9 @@
 Starts the dashboard on the paper scenario (port chosen free, 127.0.0.1), opens it in headless
 Chromium, and for each trial (1.5 s after the previous result, as a user would) types a new
 value into a slider's number box and presses Enter (the moment a slider is released), then
-waits until the browser's HTLE uPlot holds different data (polled every animation frame). Prints the time per trial and the median, for a bias
-slider (the no_bias curve is reused, four modes recomputed) and a noise slider (all five).
+waits until the browser's HTLE uPlot holds different data (polled every animation frame).
+Prints the time per trial and the median, for a bias slider (the no_bias curve is reused,
+four modes recomputed) and a noise slider (all five).
 With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
 (app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
 The browser renders in software on the same cores, as in the tests.

@@ -18,15 +18,24 @@ import numpy as np
 import pandas as pd
 
 from .bias_dynamics import BIAS_COMPONENTS
-from .budget import check_run, check_scenario, run_bytes
+from .budget import check_run, check_scenario
 from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
 from .geodesy import lla2ecef
 from .measurement import bias_ground_jacobian
-from .metrics import (GOSPA_CUTOFF_M, gospa_batch, htle_m, nanmax, nanmean, nees_band, rms, time_average,
-                      window_mask)
+from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nanmax, nanmean, nees_band, rms, time_average, window_mask
 from .platforms import platform_ecef, sample_platform
-from .scenario import (ASSOCIATIONS, MAX_SCENARIO_BYTES, Scenario, ScenarioError, key_spec, load_scenario,
-                       loads_scenario, scenario_to_dict, scenario_to_toml, with_overrides)
+from .scenario import (
+    ASSOCIATIONS,
+    MAX_SCENARIO_BYTES,
+    Scenario,
+    ScenarioError,
+    key_spec,
+    load_scenario,
+    loads_scenario,
+    scenario_to_dict,
+    scenario_to_toml,
+    with_overrides,
+)
 from .simulation import Measurements, World, build_world, simulate
 from .track_management import CONFIRMED, TENTATIVE
 
@@ -34,7 +43,8 @@ __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
-    "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions", "bias_jacobians",
+    "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
+    "bias_jacobians",
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target",
 ]
 
@@ -564,7 +574,8 @@ class Results:
 
         fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
         j = self.world.target_names.index(target) if target in self.world.target_names else None
-        styles = {"no_bias": "-", "surveyed": "--", "non_surveyed": "-.", "tracks": "-", "bias_comp": ":", "ignore": ":"}
+        styles = {"no_bias": "-", "surveyed": "--", "non_surveyed": "-.", "tracks": "-", "bias_comp": ":",
+                  "ignore": ":"}
         m = window_mask(self.times_s, *self.window())
         for li, mode in enumerate(self.mode_names):
             curve = self.htle_rms[:, li, j] if j is not None else self.htle_rms_movers[:, li]
@@ -603,7 +614,8 @@ def sensor_positions(world: World) -> tuple[np.ndarray, np.ndarray]:
     and altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
     def build():
         K, S = world.dwell_t_s.size, world.n_sensors
-        pos = np.empty((K, S, 3)); turn = np.empty((K, S), bool)
+        pos = np.empty((K, S, 3))
+        turn = np.empty((K, S), bool)
         for s, orb in enumerate(world.orbits):  # a few sensors
             _, lla, in_turn, en = platform_ecef(orb, world.frame.origin_lla, world.dwell_t_s)
             pos[:, s, :2], pos[:, s, 2], turn[:, s] = en, lla[:, 2], in_turn
@@ -628,7 +640,7 @@ def bias_jacobians(world: World, dwells=None) -> np.ndarray:
             pt = sample_platform(orb, frame.origin_lla, world.dwell_t_s[todo])
             X_s[:, s], R_s[:, s] = pt.ecef, pt.R_enu_ecef
         J = bias_ground_jacobian(pts[:, None], X_s[:, :, None], R_s[:, :, None], frame)
-        cache.update(zip(todo.tolist(), J))
+        cache.update(zip(todo.tolist(), J, strict=True))
     return np.stack([cache[k] for k in ks.tolist()])
 
 
@@ -677,7 +689,9 @@ def _scene_geometry(world: World, scn: Scenario, max_posts: int) -> SceneGeometr
     for orb in world.orbits:  # a few sensors
         t = orb.mid_leg_time_s + np.linspace(0.0, orb.period_s, 241)
         _, lla, in_turn, e = platform_ecef(orb, frame.origin_lla, t)
-        orbit_en.append(e); orbit_turn.append(in_turn); alt.append(orb.altitude_m)
+        orbit_en.append(e)
+        orbit_turn.append(in_turn)
+        alt.append(orb.altitude_m)
     t_run = np.linspace(scn.time.track_start_s, scn.time.end_s, 201)
     paths = tuple(p.sample(t_run)[0] for p in world.paths)
     si, mi = world.static_index, world.mover_index
@@ -688,12 +702,6 @@ def _scene_geometry(world: World, scn: Scenario, max_posts: int) -> SceneGeometr
         mover_path_en_m=paths, mover_names=tuple(world.target_names[j] for j in mi),
     )
     return geometry
-
-
-def estimated_bytes(scn: Scenario, n_modes: int, runs: int) -> int:
-    """Memory of ``runs`` runs of ``n_modes`` modes of a scenario, counted from its values
-    before anything is allocated (``core.budget``)."""
-    return run_bytes(check_scenario(scn), n_modes, runs)
 
 
 def _mode_input_key(scn: Scenario, mode: Mode) -> str:
@@ -726,7 +734,7 @@ def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationR
 
 
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,
-        covariance_runs: int = 1, reuse: "Results | None" = None) -> Results:
+        covariance_runs: int = 1, reuse: Results | None = None) -> Results:
     """Simulate ``runs`` Monte-Carlo runs of the scenario and estimate in every mode.
 
     The measurements depend only on (scenario, runs, seed), so every mode sees the same

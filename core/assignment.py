@@ -188,7 +188,7 @@ def k_best_assignments(cost, unassigned_cost, k: int):
         """Best assignment of each augmented problem; None where infeasible."""
         out = assign_batch(np.stack(problems))
         res = []
-        for a, cols in zip(problems, out):  # the parts of one step, a few
+        for a, cols in zip(problems, out, strict=True):  # the parts of one step, a few
             if np.any(cols < 0):
                 res.append(None)
                 continue
@@ -214,7 +214,7 @@ def k_best_assignments(cost, unassigned_cost, k: int):
             fixed[i, :] = np.inf
             fixed[:, cols[i]] = np.inf
             fixed[i, cols[i]] = keep
-        for part, sol in zip(parts, solve(parts)):
+        for part, sol in zip(parts, solve(parts), strict=True):
             if sol is not None:
                 heapq.heappush(heap, (sol[0], serial, part, sol[1]))
                 serial += 1

@@ -26,22 +26,13 @@ from .engine import road_table
 from .measurement import measure, wrap_innovation
 
 
-def _best_of(fn, repeat=5, number=20):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
-
-
 def target_update_us(res: api.Results) -> tuple[float, int]:
     """Time in the target-filter steps of a run, per target update (us), and updates per dwell.
 
-    The steps (``kernels.road_step``, ``kernels.static_step``) do, for every track: IMM
-    interaction and time update, the bias-aware measurement prediction and its gradient, and
-    the Joseph-form update; timed inside the engine around those calls.
+    The steps (``kernels.road_predict``/``kernels.road_update``, ``kernels.static_predict``/
+    ``kernels.static_update``) do, for every track: IMM interaction and time update, the
+    bias-aware measurement prediction and its gradient, and the Joseph-form update; timed inside
+    the engine around those calls.
     """
     L, R, T = len(res.mode_names), res.runs, res.world.n_targets
     K = res.world.dwell_t_s.size
@@ -82,14 +73,14 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
                 f.Q = scn.tracker.quiet_q_m2ps3 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
                 f.predict()
 
-            def hx(x, static=static, j=j):
+            def hx(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
                 if static:
                     X, _ = w.frame.ground(x)
                     return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
                 X, dX, _, _, _ = table.evaluate(mover_of[j], x[0])
                 return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
 
-            def hjac(x, static=static, j=j):
+            def hjac(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
                 if static:
                     X, _, J = w.frame.ground(x, jacobian=True)
                     _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
@@ -124,8 +115,8 @@ def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0) -> dict:
     100 s to end_s), for each number of movers; prints it and the growth against the first."""
     out = {}
     for n in movers:  # three scenario sizes
-        scn = api.with_overrides(dense_scenario(n), **{"tracker.association": "mht", "time.start_s": min(400.0, end_s - 50),
-                                                       "time.end_s": end_s})
+        scn = api.with_overrides(dense_scenario(n), **{"tracker.association": "mht",
+                                                       "time.start_s": min(400.0, end_s - 50), "time.end_s": end_s})
         api.run(scn, ["tracks"], runs=1, seed=1) if not out else None  # compile once
         res = api.run(scn, ["tracks"], runs=1, seed=1)
         K = res.world.dwell_t_s.size

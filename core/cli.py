@@ -138,7 +138,8 @@ def _cmd_reproduce(args) -> int:
                                progress=_progress_bar("estimating"))
     fmt = table.copy()
     fmt["in_band"] = fmt["in_band"].map({True: "yes", False: "NO"})
-    print(f"Figure 4, {args.runs} runs, seed {args.seed}: time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s")
+    print(f"Figure 4, {args.runs} runs, seed {args.seed}: "
+          f"time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s")
     print(fmt.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     for tgt in table["target"].unique():
         o = {m: res.mean_rms_htle(m, tgt) for m in res.mode_names}

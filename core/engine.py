@@ -33,12 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .scenario import ASSOCIATIONS
 from .bias_dynamics import N_BIAS
 from .bias_filter import bias_predict
 from .measurement import ground_from_measurement, horizontal_covariance_from_measurement
-from .simulation import Measurements, World, bias_sigmas
 from .roads import RoadTable, tabulate_roads
+from .scenario import ASSOCIATIONS
+from .simulation import Measurements, World, bias_sigmas
 from .target_filter import switching_matrix
 
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
@@ -243,20 +243,26 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     lane_group = np.array([keys.index(g) for g in group_key])
     group_rep = np.array([group_key.index(g) for g in keys])  # a mode of each group
     G = len(keys)
-    xs_g = np.zeros((G, R, Ts, 2)); Ps_g = np.tile(np.eye(2), (G, R, Ts, 1, 1))
-    xr = np.zeros((L, R, Tm, Mo, 2)); Pr = np.tile(np.eye(2), (L, R, Tm, Mo, 1, 1))
+    xs_g = np.zeros((G, R, Ts, 2))
+    Ps_g = np.tile(np.eye(2), (G, R, Ts, 1, 1))
+    xr = np.zeros((L, R, Tm, Mo, 2))
+    Pr = np.tile(np.eye(2), (L, R, Tm, Mo, 1, 1))
     mu = np.broadcast_to(np.array([0.5, 0.5]), (L, R, Tm, Mo)).copy()
     valid = np.zeros((L, R, T), bool)
     xb = np.zeros((L, R, S, N_BIAS))
     Pb = np.broadcast_to(np.diag(sigma_b**2), (L, R, S, N_BIAS, N_BIAS)).copy()
     tb_last = np.full(S, world.dwell_t_s[0])
 
-    out_en = np.empty((K, L, R, T, 2)); out_ven = np.zeros((K, L, R, T, 2))
-    out_Pen = np.empty((K, L, Rc, T, 2, 2)); out_valid = np.empty((K, L, R, T), bool)
+    out_en = np.empty((K, L, R, T, 2))
+    out_ven = np.zeros((K, L, R, T, 2))
+    out_Pen = np.empty((K, L, Rc, T, 2, 2))
+    out_valid = np.empty((K, L, R, T), bool)
     out_mu = np.full((K, L, Rc, T), np.nan)
-    out_b = np.empty((K, L, R, S, N_BIAS)); out_bs = np.empty((K, L, R, S, N_BIAS))
+    out_b = np.empty((K, L, R, S, N_BIAS))
+    out_bs = np.empty((K, L, R, S, N_BIAS))
     out_bP = np.empty((K, L, Rc, S, N_BIAS, N_BIAS))
-    out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int)
+    out_nees = np.full((K, L, R), np.nan)
+    out_nf = np.zeros((K, L, R), int)
     out_nis = np.full((K, L, R), np.nan)
 
     # flat, contiguous views for the compiled per-dwell steps (they update in place)
@@ -266,10 +272,16 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     road_f = np.broadcast_to(np.arange(Tm), (L, R, Tm)).reshape(-1).copy()
     infl_m = np.broadcast_to(inflate[:, None, None], (L, R, Tm)).reshape(-1).copy()
     infl_s = np.broadcast_to(inflate[group_rep][:, None, None], (G, R, Ts)).reshape(-1).copy()
-    xc = np.zeros((L, R, Tm, 2)); Pc = np.zeros((L, R, Tm, 2, 2)); row_c = np.zeros((L, R, Tm, 13))
-    c_r = np.zeros((L, R, Tm, Mo)); zp_r = np.zeros((L, R, Tm, Mo, 3))
-    H_r = np.zeros((L, R, Tm, Mo, 3, 2)); Rm_r = np.zeros((L, R, Tm, Mo, 3, 3))
-    zp_s = np.zeros((G, R, Ts, 3)); H_s = np.zeros((G, R, Ts, 3, 2)); Rm_s = np.zeros((G, R, Ts, 3, 3))
+    xc = np.zeros((L, R, Tm, 2))
+    Pc = np.zeros((L, R, Tm, 2, 2))
+    row_c = np.zeros((L, R, Tm, 13))
+    c_r = np.zeros((L, R, Tm, Mo))
+    zp_r = np.zeros((L, R, Tm, Mo, 3))
+    H_r = np.zeros((L, R, Tm, Mo, 3, 2))
+    Rm_r = np.zeros((L, R, Tm, Mo, 3, 3))
+    zp_s = np.zeros((G, R, Ts, 3))
+    H_s = np.zeros((G, R, Ts, 3, 2))
+    Rm_s = np.zeros((G, R, Ts, 3, 3))
     tab = table._stacked
     sig_b2 = sigma_b**2
     origin, R0, grid, heights = frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m
@@ -325,8 +337,9 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
 
         # -- association of the dwell's reports to tracks, given the predictions
         z_rep = np.where(unbiased[:, None, None, None], meas.z_unbiased[k], meas.z_biased[k])  # (L, R, T, 3)
-        # oracle: association.associate_oracle with report j of target j (track j takes report j
-        # when detected); gnn and mht run in core.tracker
+        # oracle: track j takes report j, the report of target j, when detected (the truth-label
+        # association of association.associate_oracle, without an index array); gnn and mht run
+        # in core.tracker
         has = meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays below
         z_trk = z_rep
         upd = has & valid
@@ -387,7 +400,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
                               use, origin, R0, grid, heights, Xs, Rs, Vs, R2,
                               bias_true_e[k],
                               nis_e, nused_e, nees_e, fiducial_gate)
-            xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
+            xb_s = xb_s.copy()
+            Pb_s = Pb_s.copy()
             xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)
             Pb_s[est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)
             out_nees[k, est_idx] = nees_e.reshape(Le, R)

@@ -83,7 +83,7 @@ def cv_transition(dt_s, q, axes=2):
 
     dt_s : scalar; q : (...) -> F (2a, 2a), Q (..., 2a, 2a) with a = axes.
     """
-    I = np.eye(axes)
+    I = np.eye(axes)  # noqa: E741 - the identity I of F and Q above
     F = np.block([[I, dt_s * I], [np.zeros((axes, axes)), I]])
     base = np.block([[dt_s**3 / 3.0 * I, dt_s**2 / 2.0 * I], [dt_s**2 / 2.0 * I, dt_s * I]])
     q = np.asarray(q, dtype=float)[..., None, None]

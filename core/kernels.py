@@ -367,7 +367,10 @@ def ekf_update(x, P, y, H, R, mask):
     """
     n, m = x.shape[-1], y.shape[-1]
     lead = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], y.shape[:-1], H.shape[:-2], R.shape[:-2], np.shape(mask))
-    flat = lambda a, core: np.ascontiguousarray(np.broadcast_to(a, lead + core), dtype=float).reshape((-1,) + core)  # noqa: E731
+
+    def flat(a, core):
+        return np.ascontiguousarray(np.broadcast_to(a, lead + core), dtype=float).reshape((-1,) + core)
+
     xf, Pf, yf = flat(x, (n,)), flat(P, (n, n)), flat(y, (m,))
     Hf, Rf = flat(H, (m, n)), flat(R, (m, m))
     mf = np.ascontiguousarray(np.broadcast_to(mask, lead)).reshape(-1)
@@ -506,8 +509,13 @@ def road_predict(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_
     measurement prediction (tests/test_kernels.py).
     """
     N, M = mu.shape
-    x0 = np.empty((M, 2)); P0 = np.empty((M, 2, 2))
-    row = np.empty(13); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5)); Vt = np.empty(3)
+    x0 = np.empty((M, 2))
+    P0 = np.empty((M, 2, 2))
+    row = np.empty(13)
+    dd = np.empty((3, 3))
+    dv = np.empty((3, 3))
+    db = np.empty((3, 5))
+    Vt = np.empty(3)
     dt2, dt3 = dt * dt / 2.0, dt * dt * dt / 3.0
     for i in range(N):
         # IMM interaction
@@ -575,7 +583,10 @@ def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, d
     """
     N, M = mu.shape
     w = _ekf_scratch(2, 3)
-    ll = np.empty(M); y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    ll = np.empty(M)
+    y = np.empty(3)
+    xo = np.empty(2)
+    Po = np.empty((2, 2))
     for i in range(N):
         if upd[i]:
             lmax = -1e300
@@ -613,7 +624,8 @@ def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, d
 
 
 @njit(cache=True, error_model="numpy")
-def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, sig_b2, R_meas, zp, H, Rk):  # pragma: no cover
+def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, sig_b2, R_meas,
+                   zp, H, Rk):  # pragma: no cover
     """Measurement prediction of every static-mover track (static model: no time update).
 
     xs (N, 2) (e, n); bias (N, 5) the bias used in the prediction (zero by default, see the
@@ -622,8 +634,13 @@ def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, 
     measurement.measure per filter.
     """
     N = xs.shape[0]
-    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3)
-    dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
+    X = np.empty(3)
+    lla = np.empty(3)
+    J = np.empty((3, 2))
+    zero3 = np.zeros(3)
+    dd = np.empty((3, 3))
+    dv = np.empty((3, 3))
+    db = np.empty((3, 5))
     for i in range(N):
         _ground1(xs[i, 0], xs[i, 1], origin, R0, grid, heights, X, lla, J)
         _measure1(X, zero3, X_s, R_s, V_s, bias[i], zp[i], dd, dv, db)
@@ -647,7 +664,9 @@ def static_update(xs, Ps, zp, H, Rk, z, upd):  # pragma: no cover - compiled
     """Joseph-form update of every static-mover track that has a report (in place)."""
     N = xs.shape[0]
     w = _ekf_scratch(2, 3)
-    y = np.empty(3); xo = np.empty(2); Po = np.empty((2, 2))
+    y = np.empty(3)
+    xo = np.empty(2)
+    Po = np.empty((2, 2))
     for i in range(N):
         if not upd[i]:
             continue
@@ -674,15 +693,30 @@ def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, u
     Outputs nis, nused, nees (N,) (NaN where no fiducial). Information form of
     bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
     gate : a fiducial whose innovation has y' (B_f + Hb P Hb')^-1 y > gate is left out of the
-    update (inf: every fiducial is used; see ``tracker.fiducial_gate_prob``).
+    update (inf: every fiducial is used; see ``tracker.fiducial_gate_probability``).
     """
     N, Ts = surveyed.shape
     Tm = row_m.shape[1]
-    X = np.empty(3); lla = np.empty(3); J = np.empty((3, 2)); zero3 = np.zeros(3)
-    zp = np.empty(3); dd = np.empty((3, 3)); dv = np.empty((3, 3)); db = np.empty((3, 5))
-    Hf = np.empty((2, 2)); Sf = np.empty((2, 2)); Pf = np.empty((2, 2)); y = np.empty(2)
-    HtB = np.empty((5, 2)); Y = np.empty((5, 5)); info = np.empty(5)
-    Lc = np.zeros((5, 5)); col = np.empty(5); Pinv = np.empty((5, 5)); Ppost = np.empty((5, 5)); Lc2 = np.zeros((5, 5))
+    X = np.empty(3)
+    lla = np.empty(3)
+    J = np.empty((3, 2))
+    zero3 = np.zeros(3)
+    zp = np.empty(3)
+    dd = np.empty((3, 3))
+    dv = np.empty((3, 3))
+    db = np.empty((3, 5))
+    Hf = np.empty((2, 2))
+    Sf = np.empty((2, 2))
+    Pf = np.empty((2, 2))
+    y = np.empty(2)
+    HtB = np.empty((5, 2))
+    Y = np.empty((5, 5))
+    info = np.empty(5)
+    Lc = np.zeros((5, 5))
+    col = np.empty(5)
+    Pinv = np.empty((5, 5))
+    Ppost = np.empty((5, 5))
+    Lc2 = np.zeros((5, 5))
     for n in range(N):
         Y[:, :] = 0.0
         info[:] = 0.0

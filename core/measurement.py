@@ -86,9 +86,9 @@ class GroundFrame:
 
         Notes
         -----
-        Compiled (``core.kernels.ground_point``). With p the tangent-plane point, (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon),
-        X = lla2ecef(lat, lon, h). The exact derivative uses
-        d lat = n_hat . dp / (M + h0), d lon = e_hat . dp / ((N + h0) cos lat),
+        Compiled (``core.kernels.ground_point``). With p the tangent-plane point,
+        (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon), X = lla2ecef(lat, lon, h).
+        The exact derivative uses d lat = n_hat . dp / (M + h0), d lon = e_hat . dp / ((N + h0) cos lat),
         dX/d lat = (M + h) n_hat + dh/dlat u_hat, dX/d lon = (N + h) cos(lat) e_hat + dh/dlon u_hat.
         """
         X, lla, J = kernels.ground_point(np.asarray(en, dtype=float), self.origin_ecef, self.R_enu_ecef,

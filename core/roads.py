@@ -100,8 +100,11 @@ def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float 
     for w, p in enumerate(paths):  # a handful of roads, once per scenario
         n = int(np.ceil(p.length_m / ds_m)) + 2
         s = np.arange(n) * ds_m
-        counts.append(n); offsets.append(off); lengths.append(p.length_m)
-        s_all.append(s); road_all.append(np.full(n, w))
+        counts.append(n)
+        offsets.append(off)
+        lengths.append(p.length_m)
+        s_all.append(s)
+        road_all.append(np.full(n, w))
         off += n
     s_all = np.concatenate(s_all) if s_all else np.zeros(0)
     en = np.zeros((s_all.size, 2))

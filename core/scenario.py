@@ -38,8 +38,9 @@ import math
 import os
 import re
 import tomllib
+from collections.abc import Iterator
 from dataclasses import MISSING, dataclass, fields
-from typing import Any, Iterator
+from typing import Any
 
 __all__ = [
     "ASSOCIATIONS",
@@ -616,7 +617,9 @@ class TrackerSpec(_Spec):
         "gnn / mht: chi-square gate (3 dof) of a report on a track's bias-aware innovation covariance",
         default=0.999,
     )
-    confirm_m: int = _int("confirm_m", "[1, 63]", "gnn / mht: a new track is confirmed after M hits within its first N dwells (M of N)", default=3)
+    confirm_m: int = _int("confirm_m", "[1, 63]",
+                          "gnn / mht: a new track is confirmed after M hits within its first N dwells (M of N)",
+                          default=3)
     confirm_n: int = _int("confirm_n", "[1, 63]", "gnn / mht: the N of the M-of-N confirmation", default=4)
     delete_misses: int = _int(
         "delete_misses", "[1, 1000]", "gnn / mht: a confirmed track is deleted after this many misses in a row",

@@ -133,7 +133,7 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     orbits = tuple(orbit_of(s) for s in scn.sensors)
     t0, t1 = scn.time.track_start_s, scn.time.end_s
     times, sensors = [], []
-    for i, (s, orb) in enumerate(zip(scn.sensors, orbits)):  # loop over a few sensors
+    for i, (s, orb) in enumerate(zip(scn.sensors, orbits, strict=True)):  # loop over a few sensors
         t = dwell_schedule(s.first_dwell_s, s.revisit_s, t0, t1,
                            lambda tt, o=orb: platform_ecef(o, origin, tt)[2])
         times.append(t)
@@ -146,7 +146,10 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     if K == 0:
         raise ValueError("the scenario has no dwells: every sensor is in a turn or the time window is empty "
                          "(see time.track_start_s, time.end_s, sensors[].first_dwell_s, sensors[].mid_leg_time_s)")
-    X_s = np.empty((K, 3)); V_s = np.empty((K, 3)); lla_s = np.empty((K, 3)); R_s = np.empty((K, 3, 3))
+    X_s = np.empty((K, 3))
+    V_s = np.empty((K, 3))
+    lla_s = np.empty((K, 3))
+    R_s = np.empty((K, 3, 3))
     for i, orb in enumerate(orbits):
         sel = dwell_s == i
         pt = sample_platform(orb, origin, dwell_t[sel])

@@ -92,14 +92,20 @@ def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=
     straight_end_s = []
     for length_m, _, turn_rad in legs:  # loop over a handful of legs, not targets
         leg_start_s.append(s)
-        g_s0.append(s); g_p0.append(p.copy()); g_psi0.append(psi); g_k.append(0.0)
+        g_s0.append(s)
+        g_p0.append(p.copy())
+        g_psi0.append(psi)
+        g_k.append(0.0)
         p = p + length_m * np.array([np.cos(psi), np.sin(psi)])
         s += length_m
         straight_end_s.append(s)
         if abs(turn_rad) > 0:
             kappa = -np.sign(turn_rad) / turn_radius_m  # right turn = clockwise = negative
             arc = turn_radius_m * abs(turn_rad)
-            g_s0.append(s); g_p0.append(p.copy()); g_psi0.append(psi); g_k.append(kappa)
+            g_s0.append(s)
+            g_p0.append(p.copy())
+            g_psi0.append(psi)
+            g_k.append(kappa)
             psi_end = psi + kappa * arc
             p = p + np.array([np.sin(psi_end) - np.sin(psi), -(np.cos(psi_end) - np.cos(psi))]) / kappa
             psi = psi_end
@@ -115,9 +121,14 @@ def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=
         if v_new != v_prev:
             a = np.sign(v_new - v_prev) * accel_mps2
             dt = abs(v_new - v_prev) / accel_mps2
-            t_knots.append(t_ramp); s_knots.append(s_ramp); v_knots.append(v_prev); a_knots.append(a)
-            t_knots.append(t_ramp + dt); s_knots.append(s_ramp + (v_prev + v_new) / 2 * dt)
-            v_knots.append(v_new); a_knots.append(0.0)
+            t_knots.append(t_ramp)
+            s_knots.append(s_ramp)
+            v_knots.append(v_prev)
+            a_knots.append(a)
+            t_knots.append(t_ramp + dt)
+            s_knots.append(s_ramp + (v_prev + v_new) / 2 * dt)
+            v_knots.append(v_new)
+            a_knots.append(0.0)
     return RoadPath(
         np.array(g_s0), np.array(g_p0), np.array(g_psi0), np.array(g_k), s,
         np.array(t_knots), np.array(s_knots), np.array(v_knots), np.array(a_knots),

@@ -50,17 +50,17 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
 6. **Track management** (``core.track_management``): a family is confirmed after
    ``confirm_m`` hits in its first ``confirm_n`` dwells and deleted after ``delete_misses``
    misses in a row; a hit is a report on its leaf in the best global hypothesis.
-7. **Initiation.** A report that no kept branch took starts a tentative family (a report
-   some branch holds would start a duplicate of that track). It is located on the ground (bias-corrected with the lane's estimate,
-   ``measurement.ground_from_measurement``). It is a static-mover candidate when its
-   range-rate matches the ground's there (within 2 sigma for gnn, 3 for mht); it is a road
-   candidate on each road whose nearest point lies within the gate across the road. gnn starts
-   one leaf (static when a candidate, else the nearest road); mht starts a leaf for the static
-   candidate and for up to ``init_road_candidates`` roads, nearest first. At a junction (a
-   point where a road that ran with a leaf's road parts from it, ``roads.road_splits``) an
-   mht leaf that passes it gets a sibling on the parting road. A road leaf's initial
-   speed is the range-rate excess over the ground's divided by the line of sight's share of the
-   road direction.
+7. **Initiation.** A report that no kept branch took starts a tentative family (a report some
+   branch holds would start a duplicate of that track). It is located on the ground
+   (bias-corrected with the lane's estimate, ``measurement.ground_from_measurement``). It is a
+   static-mover candidate when its range-rate matches the ground's there (within 2 sigma for
+   gnn, 3 for mht); it is a road candidate on each road whose nearest point lies within the
+   gate across the road. gnn starts one leaf (static when a candidate, else the nearest road);
+   mht starts a leaf for the static candidate and for up to ``init_road_candidates`` roads,
+   nearest first. At a junction (a point where a road that ran with a leaf's road parts from
+   it, ``roads.road_splits``) an mht leaf that passes it gets a sibling on the parting road. A
+   road leaf's initial speed is the range-rate excess over the ground's divided by the line of
+   sight's share of the road direction.
 8. **Fiducials** (paper Sec. 4: only high-confidence tracks feed the bias filter). A track is a
    fiducial at this dwell when it is confirmed, its leaf in the best global hypothesis has a
    report, and it is not ambiguous: ambiguous when its report is in another track's gate or
@@ -127,9 +127,9 @@ fraction of its distance (hysteresis; see ``run_tracker``)."""
 STATIC_MAX_SPEED_MPS = 1.0
 """Largest mean radial speed of a track recognised as a static mover."""
 
-BIG = 1e12
+BIG = 1e12  # "forbidden" in the finite-cost assignment problems
 MAX_ENUMERATED = 20000.0
-"""A cluster with at most this many joint choices is solved exactly (else Murty on the dwell)."""  # "forbidden" in the finite-cost assignment problems
+"""A cluster with at most this many joint choices is solved exactly (else Murty on the dwell)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,8 +184,12 @@ def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var,
     Ps = zp_s.shape[0] // B
     Pm = P - Ps
     Mo = c_r.shape[1]
-    S = np.empty((3, 3)); Si = np.empty((Mo, 3, 3)); lds = np.empty(Mo); y = np.empty(3)
-    zpm = np.empty((Mo, 3)); cm = np.empty(Mo)
+    S = np.empty((3, 3))
+    Si = np.empty((Mo, 3, 3))
+    lds = np.empty(Mo)
+    y = np.empty(3)
+    zpm = np.empty((Mo, 3))
+    cm = np.empty(Mo)
     log2pi3 = 3.0 * math.log(2.0 * math.pi)
     for b in range(B):
         for p in range(P):
@@ -269,7 +273,8 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     B, P, J = ll.shape
     N = hist.shape[2]
     dropped = 0
-    opt_s = np.empty(J + 1); opt_j = np.empty(J + 1, np.int64)
+    opt_s = np.empty(J + 1)
+    opt_j = np.empty(J + 1, np.int64)
     parents = np.empty(P, np.int64)
     is_parent = np.zeros(P, np.bool_)
     newh = np.empty(N, np.int64)
@@ -363,7 +368,9 @@ def _murty(a, k, out_cols, out_tot):  # pragma: no cover - compiled
     """
     n, m = a.shape
     maxq = k * n + 2
-    Q = np.empty((maxq, n, m)); Qt = np.empty(maxq); Qc = np.empty((maxq, n), np.int64)
+    Q = np.empty((maxq, n, m))
+    Qt = np.empty(maxq)
+    Qc = np.empty((maxq, n), np.int64)
     cols = np.empty(n, np.int64)
     _hungarian(a, n, m, cols)
     tot = 0.0
@@ -371,7 +378,9 @@ def _murty(a, k, out_cols, out_tot):  # pragma: no cover - compiled
         tot += a[i, cols[i]]
     if tot >= BIG / 2:
         return 0
-    Q[0] = a; Qt[0] = tot; Qc[0] = cols
+    Q[0] = a
+    Qt[0] = tot
+    Qc[0] = cols
     nq = 1
     found = 0
     while nq > 0 and found < k:
@@ -379,10 +388,14 @@ def _murty(a, k, out_cols, out_tot):  # pragma: no cover - compiled
         for q in range(1, nq):
             if Qt[q] < Qt[ib]:
                 ib = q
-        prob = Q[ib].copy(); t = Qt[ib]; c = Qc[ib].copy()
+        prob = Q[ib].copy()
+        t = Qt[ib]
+        c = Qc[ib].copy()
         nq -= 1
         if ib != nq:
-            Q[ib] = Q[nq]; Qt[ib] = Qt[nq]; Qc[ib] = Qc[nq]
+            Q[ib] = Q[nq]
+            Qt[ib] = Qt[nq]
+            Qc[ib] = Qc[nq]
         out_cols[found] = c
         out_tot[found] = t
         found += 1
@@ -397,7 +410,9 @@ def _murty(a, k, out_cols, out_tot):  # pragma: no cover - compiled
             for r in range(n):
                 tot += part[r, cols[r]]
             if tot < BIG / 2 and nq < maxq:
-                Q[nq] = part; Qt[nq] = tot; Qc[nq] = cols
+                Q[nq] = part
+                Qt[nq] = tot
+                Qc[nq] = cols
                 nq += 1
             keep = fixed[i, c[i]]
             for q in range(m):
@@ -610,7 +625,8 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                             f_best[b, rows[i]] = p
                         elif ot[h] <= ot[0] + amb_gap:
                             p0 = f_best[b, rows[i]]
-                            if (p < 0) != (p0 < 0) or p >= 0 and (report[b, p] != report[b, p0] or road_key[b, p] != road_key[b, p0]):
+                            if (p < 0) != (p0 < 0) or p >= 0 and (report[b, p] != report[b, p0]
+                                                                 or road_key[b, p] != road_key[b, p0]):
                                 f_amb[b, rows[i]] = True
                 for i in range(n):
                     exact_done[rows[i]] = True
@@ -844,13 +860,21 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     run_of = np.tile(np.arange(R), L)
 
     # --- slot pools: static slots [0, Ps), road slots [Ps, P)
-    xs = np.zeros((B * Ps, 2)); Pcs = np.tile(np.eye(2), (B * Ps, 1, 1))
-    xr = np.zeros((B * Pm, Mo, 2)); Pr = np.tile(np.eye(2), (B * Pm, Mo, 1, 1))
+    xs = np.zeros((B * Ps, 2))
+    Pcs = np.tile(np.eye(2), (B * Ps, 1, 1))
+    xr = np.zeros((B * Pm, Mo, 2))
+    Pr = np.tile(np.eye(2), (B * Pm, Mo, 1, 1))
     mu = np.full((B * Pm, Mo), 0.5)
-    xc = np.zeros((B * Pm, 2)); Pc = np.tile(np.eye(2), (B * Pm, 1, 1)); row_c = np.zeros((B * Pm, 13))
-    c_r = np.zeros((B * Pm, Mo)); zp_r = np.zeros((B * Pm, Mo, 3)); H_r = np.zeros((B * Pm, Mo, 3, 2))
+    xc = np.zeros((B * Pm, 2))
+    Pc = np.tile(np.eye(2), (B * Pm, 1, 1))
+    row_c = np.zeros((B * Pm, 13))
+    c_r = np.zeros((B * Pm, Mo))
+    zp_r = np.zeros((B * Pm, Mo, 3))
+    H_r = np.zeros((B * Pm, Mo, 3, 2))
     Rm_r = np.zeros((B * Pm, Mo, 3, 3))
-    zp_s = np.zeros((B * Ps, 3)); H_s = np.zeros((B * Ps, 3, 2)); Rm_s = np.zeros((B * Ps, 3, 3))
+    zp_s = np.zeros((B * Ps, 3))
+    H_s = np.zeros((B * Ps, 3, 2))
+    Rm_s = np.zeros((B * Ps, 3, 3))
     infl_m = np.repeat(inflate[lane_of], Pm)
     infl_s = np.repeat(inflate[lane_of], Ps)
     active = np.zeros((B, P), bool)
@@ -870,7 +894,9 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     f_amb = np.zeros((B, F), bool)
     f_sv = np.full((B, F), -1, np.int64)  # surveyed location taken (-1: none)
     Wst = trk.static_window
-    f_rv = np.zeros((B, F, Wst)); f_rvar = np.ones((B, F, Wst)); f_rn = np.zeros((B, F), np.int64)
+    f_rv = np.zeros((B, F, Wst))
+    f_rvar = np.ones((B, F, Wst))
+    f_rn = np.zeros((B, F), np.int64)
     f_born = np.zeros((B, F), np.int64)
     next_uid = np.zeros(B, np.int64)
 
@@ -884,12 +910,17 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     bias_true_e = np.ascontiguousarray(np.broadcast_to(
         meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None], (K, Le, R, N_BIAS)).reshape(K, Ne, N_BIAS))
 
-    out_en = np.full((K, L, R, T, 2), np.nan); out_ven = np.zeros((K, L, R, T, 2))
-    out_Pen = np.full((K, L, Rc, T, 2, 2), np.nan); out_valid = np.zeros((K, L, R, T), bool)
+    out_en = np.full((K, L, R, T, 2), np.nan)
+    out_ven = np.zeros((K, L, R, T, 2))
+    out_Pen = np.full((K, L, Rc, T, 2, 2), np.nan)
+    out_valid = np.zeros((K, L, R, T), bool)
     out_mu = np.full((K, L, Rc, T), np.nan)
-    out_b = np.empty((K, L, R, S, N_BIAS)); out_bs = np.empty((K, L, R, S, N_BIAS))
+    out_b = np.empty((K, L, R, S, N_BIAS))
+    out_bs = np.empty((K, L, R, S, N_BIAS))
     out_bP = np.empty((K, L, Rc, S, N_BIAS, N_BIAS))
-    out_nees = np.full((K, L, R), np.nan); out_nf = np.zeros((K, L, R), int); out_nis = np.full((K, L, R), np.nan)
+    out_nees = np.full((K, L, R), np.nan)
+    out_nf = np.zeros((K, L, R), int)
+    out_nis = np.full((K, L, R), np.nan)
     # tracker figures
     F_fa = meas.false_z.shape[2]
     J = T + F_fa
@@ -908,9 +939,12 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
     mover_truth = world.truth_en_m[:, mi]
     splits = road_splits(table) if mht else None
-    box_lo = np.array([table.en[o:o + c].min(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
-    box_hi = np.array([table.en[o:o + c].max(axis=0) for o, c in zip(table.offset, table.count)]).reshape(W, 2)
-    prev_col = np.full((B, T), -1, np.int64); prev_uid = np.full((B, T), -1, np.int64)
+    box_lo = np.array([table.en[o:o + c].min(axis=0)
+                       for o, c in zip(table.offset, table.count, strict=True)]).reshape(W, 2)
+    box_hi = np.array([table.en[o:o + c].max(axis=0)
+                       for o, c in zip(table.offset, table.count, strict=True)]).reshape(W, 2)
+    prev_col = np.full((B, T), -1, np.int64)
+    prev_uid = np.full((B, T), -1, np.int64)
     for k in range(K):  # the hot loop: over dwells only
         s = int(world.dwell_sensor[k])
         t = float(world.dwell_t_s[k])
@@ -940,7 +974,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             zp_a, H_a, Rm_a = zp_s[a_s], H_s[a_s], Rm_s[a_s]
             b_s = b_use[a_s // Ps] if feedback else np.zeros((a_s.size, N_BIAS))
             kernels.static_predict(xs[a_s], frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
-                                   frame.terrain.heights_m, Xs, Rs, Vs, b_s, infl_s[a_s], sig_b2, R_meas, zp_a, H_a, Rm_a)
+                                   frame.terrain.heights_m, Xs, Rs, Vs, b_s, infl_s[a_s], sig_b2, R_meas,
+                                   zp_a, H_a, Rm_a)
             zp_s[a_s], H_s[a_s], Rm_s[a_s] = zp_a, H_a, Rm_a
         t1 = time.perf_counter()
 
@@ -957,14 +992,16 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         add_var = np.zeros((B, 3))
         add_var[:, 0] = Pb_use[:, 3, 3] + np.trace(Pb_use[:, :3, :3], axis1=1, axis2=2) / 3.0
         add_var[:, 1] = Pb_use[:, 4, 4] + (Pb_use[:, 0, 0] + Pb_use[:, 1, 1]) / (2.0 * r_h**2)
-        ll = np.empty((B, P, J)); srr = np.empty((B, P))
+        ll = np.empty((B, P, J))
+        srr = np.empty((B, P))
         gate_reports(zp_s, H_s, Pcs, Rm_s, zp_r, H_r, Pr, Rm_r, c_r, active, add_var, z, z_ok, gate, ll, srr)
         t2 = time.perf_counter()
 
         # -- association
         rid = k * J
         if mht:
-            src = np.empty((B, P), np.int64); dst = np.empty((B, P), np.int64)
+            src = np.empty((B, P), np.int64)
+            dst = np.empty((B, P), np.int64)
             dropped += mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss,
                                   ln_beta, rid, Ps, trk.mht_max_leaves + 1, src, dst)
             bq, pq = np.nonzero(src >= 0)
@@ -997,7 +1034,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         # -- filter updates with the assigned reports
         upd = active & (report >= 0)
         zs = np.take_along_axis(z, np.maximum(report, 0)[..., None], axis=1)  # (B, P, 3)
-        u_s = upd[:, :Ps].reshape(-1).copy(); u_m = upd[:, Ps:].reshape(-1).copy()
+        u_s = upd[:, :Ps].reshape(-1).copy()
+        u_m = upd[:, Ps:].reshape(-1).copy()
         road_f = np.maximum(road_key[:, Ps:], 0).reshape(-1)
         ar = np.flatnonzero(active[:, Ps:])
         if ar.size:
@@ -1083,7 +1121,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             rr0 = measure(X0, np.zeros_like(X0), Xs, Rs, Vs, np.zeros((1, N_BIAS)))[..., 2]
             is_st = np.abs(zn[:, 2] - rr0) <= init_static_k * scn.noise.range_rate_sigma_mps
             # road candidates: the nearest points of every road, within the gate across it
-            cand_d2 = np.full((nb_.size, W), np.inf); cand_s = np.zeros((nb_.size, W))
+            cand_d2 = np.full((nb_.size, W), np.inf)
+            cand_s = np.zeros((nb_.size, W))
             reach = np.sqrt(gate1 * np.linalg.eigvalsh(Pgate)[:, -1])
             near_all = np.all((en_m[:, None] > box_lo - reach[:, None, None])
                               & (en_m[:, None] < box_hi + reach[:, None, None]), axis=2)  # (n, W)
@@ -1133,7 +1172,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
                 gs = np.flatnonzero(sl >= 0)
                 if gs.size:
                     b2, p2, n2 = bf[gs], sl[gs], g[gs]
-                    _start_leaf(active, family, score, report, hist, road_key, b2, p2, ff[gs], s0, nj_[n2] + rid, nj_[n2], -1)
+                    _start_leaf(active, family, score, report, hist, road_key, b2, p2, ff[gs], s0,
+                                nj_[n2] + rid, nj_[n2], -1)
                     fl = b2 * Ps + p2
                     xs[fl] = en_s[n2]
                     Pcs[fl] = Pen0[n2]
@@ -1149,7 +1189,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
                         continue
                     b2, p2, n2 = bf[gr], sl[gr] + Ps, g[gr]
                     w2 = order[n2, c]
-                    _start_leaf(active, family, score, report, hist, road_key, b2, p2, ff[gr], s0, nj_[n2] + rid, nj_[n2], w2)
+                    _start_leaf(active, family, score, report, hist, road_key, b2, p2, ff[gr], s0,
+                                nj_[n2] + rid, nj_[n2], w2)
                     fl = b2 * Pm + p2 - Ps
                     s_0 = cand_s[n2, w2]
                     Xr, dXr, d2Xr, e0, tan0 = table.evaluate(w2, s_0)
@@ -1190,13 +1231,15 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             eb_i = np.flatnonzero(eb)
             use_f = conf[eb_i] & (
                 (static_track[eb_i] & ((fid_surv[lane_of[eb_i]][:, None] & (f_sv[eb_i] >= 0))
-                                       | (fid_nonsurv[lane_of[eb_i]][:, None] & _oldest(static_track[eb_i], f_uid[eb_i], n_used))))
+                                       | (fid_nonsurv[lane_of[eb_i]][:, None]
+                                          & _oldest(static_track[eb_i], f_uid[eb_i], n_used))))
                 | (~is_static_leaf[eb_i] & fid_tracks[lane_of[eb_i]][:, None]))
             use = np.zeros((Ne, P), bool)
             bb, ff = np.nonzero(use_f)
             use[bb, f_best[eb_i][bb, ff]] = True
             surveyed_slot = np.zeros((Ne, Ps), bool)
-            Xsv = np.zeros((Ne, Ps, 3)); Jsv = np.zeros((Ne, Ps, 3, 2))
+            Xsv = np.zeros((Ne, Ps, 3))
+            Jsv = np.zeros((Ne, Ps, 3, 2))
             sv_ok = use_f & is_static_leaf[eb_i] & (f_sv[eb_i] >= 0) & fid_surv[lane_of[eb_i]][:, None]
             bb2, ff2 = np.nonzero(sv_ok)
             if bb2.size:
@@ -1208,11 +1251,13 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             xb_e = xb_s[est_idx].reshape(Ne, N_BIAS).copy()
             Pb_e = Pb_s[est_idx].reshape(Ne, N_BIAS, N_BIAS).copy()
             kernels.bias_step(xb_e, Pb_e, xs.reshape(B, Ps, 2)[eb_i], Pcs.reshape(B, Ps, 2, 2)[eb_i], surveyed_slot,
-                              Xsv, Jsv, P_survey, row_c.reshape(B, Pm, 13)[eb_i], Pc.reshape(B, Pm, 2, 2)[eb_i][..., 0, 0],
-                              zs[eb_i], use, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                              Xsv, Jsv, P_survey, row_c.reshape(B, Pm, 13)[eb_i],
+                              Pc.reshape(B, Pm, 2, 2)[eb_i][..., 0, 0], zs[eb_i], use, frame.origin_ecef,
+                              frame.R_enu_ecef, frame._grid_params,
                               frame.terrain.heights_m, Xs, Rs, Vs, R2, bias_true_e[k], nis_e, nused_e, nees_e,
                               fiducial_gate)
-            xb_s = xb_s.copy(); Pb_s = Pb_s.copy()
+            xb_s = xb_s.copy()
+            Pb_s = Pb_s.copy()
             xb_s[est_idx] = xb_e.reshape(Le, R, N_BIAS)
             Pb_s[est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)
             out_nees[k, est_idx] = nees_e.reshape(Le, R)
@@ -1284,7 +1329,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         out_bs[k] = np.diagonal(Pb, axis1=-2, axis2=-1)
         out_bP[k] = Pb[:, :Rc]
         t8 = time.perf_counter()
-        for name, dt_ in zip(t_step, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t4, t7 - t6, t8 - t7)):
+        for name, dt_ in zip(t_step, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t4, t7 - t6, t8 - t7), strict=True):
             t_step[name] += dt_
         if progress is not None and (k % 25 == 24 or k == K - 1):
             progress(k + 1, K)

@@ -348,7 +348,10 @@ def _text_edit(raw: bytes, old: bytes, new: bytes) -> bytes:
 def special_recipes(base: str, raw: bytes, doc: dict, rng: random.Random) -> list[Recipe]:
     """File-level, structural, string and duplicate cases (always included)."""
     r: list[Recipe] = []
-    add = lambda label, fn: r.append((f"{base}/{label}", fn))
+
+    def add(label, fn):
+        r.append((f"{base}/{label}", fn))
+
     add("file/empty", lambda: b"")
     add("file/whitespace", lambda: b" \n\t\r\n  \n")
     add("file/comments_only", lambda: b"# nothing here\n# [scenario]\n")
@@ -366,7 +369,7 @@ def special_recipes(base: str, raw: bytes, doc: dict, rng: random.Random) -> lis
     multibyte = _text_edit(raw, b'name = "sensor-1"', "name = \"s\u00e9\u00e9\"".encode())
     cut = multibyte.index("\u00e9".encode()) + 1
     add("file/truncated_mid_utf8", lambda: multibyte[:cut])
-    for k in range(6):
+    for _ in range(6):
         at = rng.randrange(1, len(raw))
         add(f"file/truncated@{at}", lambda a=at: raw[:a])
     add("file/truncated@last_byte", lambda: raw[:-1])
@@ -376,7 +379,8 @@ def special_recipes(base: str, raw: bytes, doc: dict, rng: random.Random) -> lis
         size = (64, 4096, 65536)[k]
         add(f"file/garbage{size}", lambda s=seed, n=size: random.Random(s).randbytes(n))
     seed = rng.randrange(2**32)
-    add("file/ascii_garbage", lambda s=seed: bytes(random.Random(s).choice(b"[]{}=\"'.,#\n abc123") for _ in range(4096)))
+    add("file/ascii_garbage",
+        lambda s=seed: bytes(random.Random(s).choice(b"[]{}=\"'.,#\n abc123") for _ in range(4096)))
     flips = [rng.randrange(len(raw)) for _ in range(8)]
     add("file/bitflips", lambda f=tuple(flips): bytes(b ^ (0x55 if i in f else 0) for i, b in enumerate(raw)))
     add("file/dup_table_header", lambda: raw + b"\n[bias]\nrange_sigma_m = 1.0\n")
@@ -384,21 +388,27 @@ def special_recipes(base: str, raw: bytes, doc: dict, rng: random.Random) -> lis
     add("file/huge_12MB_comment", lambda: raw + (b"# " + b"x" * 1022 + b"\n") * (12 * 1024))
     add("file/huge_long_float_1MB", lambda: _text_edit(raw, b"range_tau_s = 500.0", b"range_tau_s = 5." + b"0" * MB))
     add("file/huge_5000digit_int", lambda: _text_edit(raw, b"hills = 12", b"hills = " + b"1" * 5000))
-    add("file/huge_5000digit_float_key", lambda: _text_edit(raw, b"range_tau_s = 500.0", b"range_tau_s = " + b"1" * 5000))
+    add("file/huge_5000digit_float_key",
+        lambda: _text_edit(raw, b"range_tau_s = 500.0", b"range_tau_s = " + b"1" * 5000))
     add("file/huge_hex_seed", lambda: _text_edit(raw, b"seed = 7", b"seed = 0x" + b"f" * 5000))
     add("file/huge_hex_4000digit_dec_seed", lambda: _text_edit(raw, b"seed = 7", b"seed = " + b"7" * 4000))
     add("file/huge_400digit_float_key", lambda: _text_edit(raw, b"range_tau_s = 500.0", b"range_tau_s = " + b"9" * 400))
-    add("file/huge_400digit_static_movers_used", lambda: _text_edit(raw, b"static_movers_used = 5", b"static_movers_used = " + b"9" * 400))
+    add("file/huge_400digit_static_movers_used",
+        lambda: _text_edit(raw, b"static_movers_used = 5", b"static_movers_used = " + b"9" * 400))
 
     # structure
     for depth in (300, 500, 2000):
-        add(f"struct/nested_inline_{depth}_value", lambda d=depth: _with(doc, [(["bias", "range_sigma_m"], nested_inline(d))]))
-        add(f"struct/nested_array_{depth}_value", lambda d=depth: _with(doc, [(["bias", "range_sigma_m"], nested_array(d))]))
+        add(f"struct/nested_inline_{depth}_value",
+            lambda d=depth: _with(doc, [(["bias", "range_sigma_m"], nested_inline(d))]))
+        add(f"struct/nested_array_{depth}_value",
+            lambda d=depth: _with(doc, [(["bias", "range_sigma_m"], nested_array(d))]))
     add("struct/nested_inline_500_unknown", lambda: _with(doc, [(["bias", "deep"], nested_inline(500))]))
     add("struct/nested_inline_200_unknown", lambda: _with(doc, [(["bias", "deep"], nested_inline(200))]))
     add("struct/nested_inline_300_as_table", lambda: _with(doc, [(["noise"], nested_inline(300))]))
-    add("struct/nested_inline_500_leg", lambda: _with(doc, [(["targets", 0, "legs"], Raw("[" + nested_inline(500) + "]"))]))
-    add("struct/dotted_key_500", lambda: raw.replace(b"[tracker]\n", b"[tracker]\n" + b".".join([b"a"] * 500) + b" = 1\n", 1))
+    add("struct/nested_inline_500_leg",
+        lambda: _with(doc, [(["targets", 0, "legs"], Raw("[" + nested_inline(500) + "]"))]))
+    add("struct/dotted_key_500",
+        lambda: raw.replace(b"[tracker]\n", b"[tracker]\n" + b".".join([b"a"] * 500) + b" = 1\n", 1))
     add("struct/table_header_500", lambda: raw + b"\n[" + b".".join([b"a"] * 500) + b"]\nb = 1\n")
     add("struct/aot_header_500", lambda: raw + b"\n[[" + b".".join([b"a"] * 500) + b"]]\nb = 1\n")
     add("struct/legs_empty", lambda: _with(doc, [(["targets", 0, "legs"], [])]))
@@ -437,13 +447,18 @@ def special_recipes(base: str, raw: bytes, doc: dict, rng: random.Random) -> lis
     add("string/terrain.path:file_missing", lambda: _with(doc, [(["terrain", "source"], "file"),
                                                                   (["terrain", "path"], "/nonexistent/x.dt1")]))
     add("string/terrain.path:file_is_text", lambda: _with(doc, [(["terrain", "source"], "file"),
-                                                                  (["terrain", "path"], str(SCENARIO_DIR / BASES["eds1"]))]))
-    add("string/terrain.path:file_is_dir", lambda: _with(doc, [(["terrain", "source"], "file"), (["terrain", "path"], "/")]))
+                                                                  (["terrain", "path"],
+                                                                   str(SCENARIO_DIR / BASES["eds1"]))]))
+    add("string/terrain.path:file_is_dir", lambda: _with(doc, [(["terrain", "source"], "file"),
+                                                                 (["terrain", "path"], "/")]))
     add("string/terrain.path:file_dev_null", lambda: _with(doc, [(["terrain", "source"], "file"),
                                                                    (["terrain", "path"], "/dev/null")]))
-    add("string/terrain.path:file_nul", lambda: _with(doc, [(["terrain", "source"], "file"), (["terrain", "path"], "a\u0000b")]))
-    add("string/terrain.path:file_1MB", lambda: _with(doc, [(["terrain", "source"], "file"), (["terrain", "path"], "p" * MB)]))
-    add("string/terrain.path:file_empty", lambda: _with(doc, [(["terrain", "source"], "file"), (["terrain", "path"], "")]))
+    add("string/terrain.path:file_nul", lambda: _with(doc, [(["terrain", "source"], "file"),
+                                                              (["terrain", "path"], "a\u0000b")]))
+    add("string/terrain.path:file_1MB", lambda: _with(doc, [(["terrain", "source"], "file"),
+                                                              (["terrain", "path"], "p" * MB)]))
+    add("string/terrain.path:file_empty", lambda: _with(doc, [(["terrain", "source"], "file"),
+                                                                (["terrain", "path"], "")]))
 
     # duplicate names
     add("dup/sensors", lambda: _with(doc, [(["sensors", 1, "name"], doc["sensors"][0]["name"])]))
@@ -466,9 +481,11 @@ def extreme_cases(base: str, doc: dict) -> list[Recipe]:
     add("post_spacing_arcsec=0.01", [(["terrain", "post_spacing_arcsec"], 0.01)])
     add("post_spacing_arcsec=1e-6", [(["terrain", "post_spacing_arcsec"], 1e-6)])
     add("post_spacing_arcsec=3600", [(["terrain", "post_spacing_arcsec"], 3600.0)])
-    add("extent_km=1000,post_spacing=0.3", [(["terrain", "extent_km"], 1000.0), (["terrain", "post_spacing_arcsec"], 0.3)])
+    add("extent_km=1000,post_spacing=0.3", [(["terrain", "extent_km"], 1000.0),
+                                            (["terrain", "post_spacing_arcsec"], 0.3)])
     add("false_alarm_density=1,extent_km=1000", [(["detection", "false_alarm_density_per_km2"], 1.0),
-                                                 (["terrain", "extent_km"], 1000.0), (["terrain", "post_spacing_arcsec"], 60.0)])
+                                                 (["terrain", "extent_km"], 1000.0),
+                                                 (["terrain", "post_spacing_arcsec"], 60.0)])
     add("false_alarm_density=1", [(["detection", "false_alarm_density_per_km2"], 1.0)])
     add("false_alarm_density=1,gnn", [(["detection", "false_alarm_density_per_km2"], 1.0),
                                       (["tracker", "association"], "gnn")])
@@ -508,8 +525,10 @@ def extreme_cases(base: str, doc: dict) -> list[Recipe]:
                                           (["terrain", "base_height_m"], -500.0)])
     add("extent_km=tiny", [(["terrain", "extent_km"], 1e-6)])
     add("extent_km=0.5", [(["terrain", "extent_km"], 0.5)])
-    add("noise=5e-324", [(["noise", k], 5e-324) for k in ("range_sigma_m", "azimuth_sigma_mrad", "range_rate_sigma_mps")])
-    add("noise=1e-300", [(["noise", k], 1e-300) for k in ("range_sigma_m", "azimuth_sigma_mrad", "range_rate_sigma_mps")])
+    add("noise=5e-324", [(["noise", k], 5e-324)
+                         for k in ("range_sigma_m", "azimuth_sigma_mrad", "range_rate_sigma_mps")])
+    add("noise=1e-300", [(["noise", k], 1e-300)
+                         for k in ("range_sigma_m", "azimuth_sigma_mrad", "range_rate_sigma_mps")])
     add("noise=max", [(["noise", "range_sigma_m"], 1000.0), (["noise", "azimuth_sigma_mrad"], 100.0),
                       (["noise", "range_rate_sigma_mps"], 50.0)])
     add("bias=0", [(["bias", k], 0.0) for k in ("range_sigma_m", "azimuth_sigma_mrad", "platform_sigma_m")])
@@ -520,10 +539,12 @@ def extreme_cases(base: str, doc: dict) -> list[Recipe]:
     add("survey_sigma=0", [(["fiducials", "survey_sigma_m"], 0.0)])
     add("probability=5e-324", [(["detection", "probability"], 5e-324), (["detection", "static_probability"], 5e-324)])
     add("mdv=20", [(["detection", "mdv_mps"], 20.0)])
-    add("speeds=0", [(["targets", j, "legs", k, "speed_mps"], 0.0) for j in T for k in range(len(doc["targets"][j]["legs"]))])
+    add("speeds=0", [(["targets", j, "legs", k, "speed_mps"], 0.0)
+                     for j in T for k in range(len(doc["targets"][j]["legs"]))])
     add("accel=5e-324", [(["targets", j, "accel_mps2"], 5e-324) for j in T])
     add("turn_radius_m=10000", [(["targets", j, "turn_radius_m"], 10000.0) for j in T])
-    add("turn_deg=360", [(["targets", j, "legs", k, "turn_deg"], 360.0) for j in T for k in range(len(doc["targets"][j]["legs"]))])
+    add("turn_deg=360", [(["targets", j, "legs", k, "turn_deg"], 360.0)
+                         for j in T for k in range(len(doc["targets"][j]["legs"]))])
     add("target_outside_terrain", [(["targets", 0, "start_east_km"], 500.0)])
     add("static_outside_terrain", [(["static_movers", 0, "east_km"], -500.0)])
     add("legs=1000km@60", [(["targets", 0, "legs"], [{"length_km": 1000.0, "speed_mps": 60.0, "turn_deg": 0.0}])])
@@ -546,7 +567,8 @@ def extreme_cases(base: str, doc: dict) -> list[Recipe]:
                     (["tracker", "init_road_candidates"], 16)])
     add("gnn,confirm=63of63,window=63", [(["tracker", "association"], "gnn"), (["tracker", "confirm_m"], 63),
                                           (["tracker", "confirm_n"], 63), (["tracker", "static_window"], 63)])
-    add("gnn,gate=1-ulp", [(["tracker", "association"], "gnn"), (["tracker", "gate_probability"], math.nextafter(1.0, 0.0))])
+    add("gnn,gate=1-ulp", [(["tracker", "association"], "gnn"),
+                           (["tracker", "gate_probability"], math.nextafter(1.0, 0.0))])
     add("gnn,gate=5e-324", [(["tracker", "association"], "gnn"), (["tracker", "gate_probability"], 5e-324)])
     add("fiducial_gate=5e-324", [(["tracker", "fiducial_gate_probability"], 5e-324)])
     add("imm=extreme", [(["tracker", "quiet_q_m2ps3"], 5e-324), (["tracker", "manoeuvre_q_m2ps3"], 1000.0),
@@ -691,7 +713,9 @@ def _frames(tb) -> tuple[str, str]:
     core_dir = str(ROOT / "core") + os.sep
     top = core = ""
     for fr in frames:
-        here = f"{os.path.relpath(fr.filename, ROOT) if fr.filename.startswith(str(ROOT)) else os.path.basename(fr.filename)}:{fr.lineno} {fr.name}"
+        inside = fr.filename.startswith(str(ROOT))
+        where = os.path.relpath(fr.filename, ROOT) if inside else os.path.basename(fr.filename)
+        here = f"{where}:{fr.lineno} {fr.name}"
         top = here
         if fr.filename.startswith(core_dir):
             core = here

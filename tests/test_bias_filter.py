@@ -17,9 +17,9 @@ the 2F x 2F solve agree to ~2e-13 over 300 random cases, so 1e-9 leaves ample ma
 import numpy as np
 import pytest
 
+from checks import assert_close_scaled
 from core.bias_dynamics import ou_transition
 from core.bias_filter import bias_predict, compound_update
-from checks import assert_close_scaled
 
 BATCH_SHAPES = [(), (3,), (2, 4)]
 TAU = np.array([120.0, 120.0, 120.0, 500.0, 300.0])
@@ -109,7 +109,7 @@ def test_masked_fiducials_change_nothing(shape):
     with np.errstate(invalid="ignore", divide="ignore"):
         for args in [(y_g, Hb_g, Sf_g), (y_n, Hb, Sf_n)]:
             got = compound_update(xb, Pb, args[0], args[1], args[2], mask)
-            for a, b in zip(got[:3], ref[:3]):
+            for a, b in zip(got[:3], ref[:3], strict=True):
                 assert_close_scaled(a, b, 1e-12)
             np.testing.assert_array_equal(got[3], 3)
     for idx in np.ndindex(*shape):
@@ -128,7 +128,7 @@ def test_masked_fiducial_with_nan_jacobian_changes_nothing():
     Hb_n = Hb.copy()
     Hb_n[:, 1] = np.nan
     got = compound_update(xb, Pb, y, Hb_n, Sf, np.broadcast_to(mask, (3, 3)))
-    for a, b in zip(got[:3], ref[:3]):
+    for a, b in zip(got[:3], ref[:3], strict=True):
         assert_close_scaled(a, b, 1e-12)
 
 

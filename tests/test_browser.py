@@ -9,9 +9,9 @@ import pytest
 
 viser = pytest.importorskip("viser")
 
-from app import browser as br  # noqa: E402
-from app.dashboard import Dashboard  # noqa: E402
-from core import api  # noqa: E402
+from app import browser as br
+from app.dashboard import Dashboard
+from core import api
 
 REASON = br.missing_reason()
 if REASON is not None:
@@ -19,7 +19,7 @@ if REASON is not None:
         pytest.fail(f"browser tests under CI=true: {REASON}", pytrace=False)
     pytest.skip(f"browser tests skipped: {REASON}", allow_module_level=True)
 
-from playwright.sync_api import sync_playwright  # noqa: E402
+from playwright.sync_api import sync_playwright
 
 RUNS = 5  # the spread band of the focus mode shows from 5 runs
 

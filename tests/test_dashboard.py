@@ -7,10 +7,10 @@ import pytest
 
 viser = pytest.importorskip("viser")
 
-from app.cli import main as cli_main  # noqa: E402
-from app.dashboard import PREVIEW_RUNS, Dashboard  # noqa: E402
-from app.worker import LatestOnlyWorker  # noqa: E402
-from core import api  # noqa: E402
+from app.cli import main as cli_main
+from app.dashboard import PREVIEW_RUNS, Dashboard
+from app.worker import LatestOnlyWorker
+from core import api
 
 RUNS = 4
 
@@ -125,7 +125,8 @@ def test_broken_upload_is_refused_and_changes_nothing(dash):
 
 
 def test_good_upload_becomes_the_scenario(dash):
-    text = api.DEFAULT_SCENARIO.read_text().replace("range_sigma_m = 6.0\nrange_tau_s", "range_sigma_m = 12.0\nrange_tau_s")
+    text = api.DEFAULT_SCENARIO.read_text().replace("range_sigma_m = 6.0\nrange_tau_s",
+                                                    "range_sigma_m = 12.0\nrange_tau_s")
     assert "range_sigma_m = 12.0" in text
     assert dash.load_uploaded("mine.toml", text.encode())
     res = settle(dash)
@@ -287,8 +288,8 @@ def test_serve_rejects_a_bad_scenario_with_one_line(capsys, tmp_path):
 
 
 def test_serve_binds_to_localhost_by_default():
-    from core.cli import build_parser
     from app.cli import COMMANDS
+    from core.cli import build_parser
 
     args = build_parser(COMMANDS).parse_args(["serve"])
     assert args.host == "127.0.0.1" and args.port == 8080

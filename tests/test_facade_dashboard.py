@@ -117,7 +117,7 @@ def test_scene_geometry_of_the_paper_scenario(scn):
     assert g.terrain_en_m.shape[:2] == g.terrain_height_m.shape
     half = scn.terrain.extent_m / 2
     assert abs(np.abs(g.terrain_en_m).max() - half) < 0.02 * half
-    for en, turn, sensor in zip(g.orbit_en_m, g.orbit_in_turn, scn.sensors):
+    for en, turn, sensor in zip(g.orbit_en_m, g.orbit_in_turn, scn.sensors, strict=True):
         assert np.abs(np.linalg.norm(en, axis=1).min() - sensor.standoff_m) < 0.05 * sensor.standoff_m
         # turn share of a lap = 2 pi r / (2 L + 2 pi r)
         share = 2 * np.pi * sensor.turn_radius_m / (2 * sensor.leg_length_m + 2 * np.pi * sensor.turn_radius_m)

@@ -30,10 +30,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import fuzz_scenarios as fz
 import numpy as np
 import pandas as pd
 import pytest
+
+import fuzz_scenarios as fz
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = int(os.environ.get("FUZZ_SEED", "20240613"))
@@ -195,18 +196,18 @@ def report(records: list[dict], title: str) -> list[str]:
 
 def test_generator_is_seeded_and_covers_every_category(cases):
     again = fz.mutated_scenarios(random.Random(SEED), N_CASES)
-    assert [l for l, _ in again] == [l for l, _ in cases]
-    assert all(a == b for (_, a), (_, b) in zip(again, cases))
-    assert len({l for l, _ in cases}) == len(cases) == N_CASES
-    cats = collections.Counter(l.split("/")[1] for l, _ in cases)
+    assert [label for label, _ in again] == [label for label, _ in cases]
+    assert all(a == b for (_, a), (_, b) in zip(again, cases, strict=True))
+    assert len({label for label, _ in cases}) == len(cases) == N_CASES
+    cats = collections.Counter(label.split("/")[1] for label, _ in cases)
     for c in ("file", "struct", "delete", "unknown", "type", "range", "nonfinite", "huge", "string", "dup",
               "extreme"):
         assert cats[c] > 0, c
     other = fz.mutated_scenarios(random.Random(SEED + 1), N_CASES)
-    assert [l for l, _ in other] != [l for l, _ in cases]
+    assert [label for label, _ in other] != [label for label, _ in cases]
     # the shipped files come back through the writer unchanged
     import tomllib
-    for raw, doc in fz.load_bases().values():
+    for _raw, doc in fz.load_bases().values():
         assert tomllib.loads(fz.toml_dumps(doc)) == doc
 
 
@@ -217,8 +218,8 @@ def test_generator_is_seeded_and_covers_every_category(cases):
 
 def _run_sample(cases, k: int) -> set[str]:
     """Labels to run when accepted: a seeded sample of the cases likely to be valid."""
-    likely = [l for l, _ in cases if any(f"/{c}/" in l for c in ("range", "string", "dup", "type", "huge"))
-              or l.endswith(("file/crlf", "file/huge_12MB_comment", "file/huge_long_float_1MB"))]
+    likely = [label for label, _ in cases if any(f"/{c}/" in label for c in ("range", "string", "dup", "type", "huge"))
+              or label.endswith(("file/crlf", "file/huge_12MB_comment", "file/huge_long_float_1MB"))]
     rng = random.Random(SEED + 7)
     return set(rng.sample(likely, min(k, len(likely))))
 
@@ -236,7 +237,7 @@ def test_extreme_but_valid_scenarios_are_refused_or_run(cases, tmp_path):
     """Every extreme case (tiny post spacing, dense clutter, 200 000 static movers, poles, ...)
     of both shipped scenarios: refused with one line, or run with a finite summary."""
     sel = [c for c in cases if "/extreme/" in c[0]]
-    records = run_cases(sel, {l for l, _ in sel}, tmp_path)
+    records = run_cases(sel, {label for label, _ in sel}, tmp_path)
     lines = report(records, "extreme scenarios")
     assert not lines, f"{len(lines)} kinds of failure:\n" + "\n".join(lines)
 
@@ -331,8 +332,9 @@ def test_cli_on_fuzzed_scenarios(cases, tmp_path):
     """``run --runs 1 --modes no_bias,surveyed`` on ~16 cases, two at a time."""
     by_label = dict(cases)
     rng = random.Random(SEED + 11)
-    rest = [l for l, _ in cases if l not in _CLI_FIXED and "/extreme/" not in l and len(by_label[l]) < 100_000]
-    labels = [l for l in _CLI_FIXED if l in by_label] + rng.sample(rest, 4)
+    rest = [label for label, _ in cases
+            if label not in _CLI_FIXED and "/extreme/" not in label and len(by_label[label]) < 100_000]
+    labels = [label for label in _CLI_FIXED if label in by_label] + rng.sample(rest, 4)
 
     def one(k_label):
         k, label = k_label

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from core.geodesy import (
-    R_enu_ecef,
     WGS84_A_M,
     WGS84_B_M,
     WGS84_E2,
     WGS84_F,
+    R_enu_ecef,
     ecef2enu,
     ecef2enuv,
     ecef2lla,
@@ -287,8 +287,8 @@ def test_R_enu_ecef_orthonormal_rows_E_N_U(shape):
     lat, lon = lla[..., 0], lla[..., 1]
     R = R_enu_ecef(lat, lon)
     assert R.shape == shape + (3, 3)
-    I = np.broadcast_to(np.eye(3), R.shape)
-    assert_close(R @ np.swapaxes(R, -1, -2), I, atol=1e-15)
+    identity = np.broadcast_to(np.eye(3), R.shape)
+    assert_close(R @ np.swapaxes(R, -1, -2), identity, atol=1e-15)
     assert_close(np.linalg.det(R), 1.0, atol=1e-15)
 
     E, N, U = R[..., 0, :], R[..., 1, :], R[..., 2, :]
@@ -351,7 +351,8 @@ def test_point_above_the_poles():
 
 
 @pytest.mark.parametrize(
-    "ecef_shape, lla0_shape", [((3,), (3,)), ((5, 3), (3,)), ((4, 7, 3), (3,)), ((4, 7, 3), (4, 1, 3)), ((4, 7, 3), (4, 7, 3))]
+    "ecef_shape, lla0_shape",
+    [((3,), (3,)), ((5, 3), (3,)), ((4, 7, 3), (3,)), ((4, 7, 3), (4, 1, 3)), ((4, 7, 3), (4, 7, 3))],
 )
 def test_ecef2enu_enu2ecef_inverse_broadcasting(ecef_shape, lla0_shape):
     rng = np.random.default_rng(17)

@@ -24,8 +24,8 @@ from filterpy.common import Q_continuous_white_noise, van_loan_discretization
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import multivariate_normal
 
-from core import kalman
 from checks import assert_close, assert_close_scaled
+from core import kalman
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 RTOL_STEP = 1e-10  # single update against NumPy, relative to the largest entry
@@ -113,7 +113,7 @@ def test_update_matches_filterpy_ekf_step_by_step():
     x, P = x0.copy(), P0.copy()
     crossed = False
     L = np.linalg.cholesky(Q)
-    for k in range(200):
+    for _ in range(200):
         x_true = F @ x_true + L @ rng.standard_normal(4)
         z = hx(x_true) + np.sqrt(np.diag(R)) * rng.standard_normal(3)
         z[1] = kalman.wrap_angle(z[1])

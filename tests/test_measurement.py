@@ -19,12 +19,14 @@ Geometry: region centre 35.6 N, 117.6 W (the paper_eds1 scenario), seeded synthe
 altitude, targets within 8 km of the centre.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
+from checks import assert_close, wrap
 from core import geodesy, measurement
 from core.terrain import synthetic_terrain
-from checks import assert_close, wrap
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)
@@ -99,7 +101,8 @@ def central_diff(f, args, which, deltas):
     """Columns of df/dargs[which] along each delta (..., k) -> (..., m, n_deltas)."""
     cols = []
     for d in deltas:
-        ap = list(args); am = list(args)
+        ap = list(args)
+        am = list(args)
         ap[which] = args[which] + d
         am[which] = args[which] - d
         diff = f(*ap) - f(*am)
@@ -379,7 +382,7 @@ def test_target_jacobian_against_finite_differences(shape):
         assert not np.any(np.isnan(H))
 
         steps = np.array([1e-2, 1e-2, 1e-2, 1e-2])
-        num = central_diff(lambda xx: _full_map(frame, xx, X_s, R_s, V_s, bias), [x], 0,
+        num = central_diff(functools.partial(_full_map, frame, X_s=X_s, R_s=R_s, V_s=V_s, bias=bias), [x], 0,
                            [np.broadcast_to(np.eye(4)[k] * steps[k], x.shape) for k in range(4)]) / (2 * steps)
         err = np.abs(H - num)
         pos_scale = np.abs(num[..., :, :2]).max(-1)  # (..., 3)

@@ -131,7 +131,8 @@ def test_a_sigma_just_below_its_floor_is_refused_in_one_line_naming_the_key(pape
         dataclasses.replace(paper.noise, **{field: below * spec.factor})
 
 
-@pytest.mark.parametrize("over", [{k: v} for k, v in FLOORS.items()] + [FLOORS], ids=["range", "azimuth", "rate", "all"])
+@pytest.mark.parametrize("over", [{k: v} for k, v in FLOORS.items()] + [FLOORS],
+                         ids=["range", "azimuth", "rate", "all"])
 def test_sigmas_at_their_floors_give_finite_and_sane_results(paper, over):
     """At the floors (one at a time, and all three) everything is finite, no RuntimeWarning,
     and surveyed stays below bias_comp (measured, module docstring: surveyed 1.19 / 2.79 /
@@ -241,7 +242,7 @@ def test_targets_never_tracked_have_tracked_share_0_an_empty_rms_and_no_warning(
         assert (s["tracked_share"] == 0.0).all() and s["rms_htle_m"].isna().all()
         movers = ["target-1", "target-2", "target-3"]
         assert res.untracked() == [(m, t) for m in ("no_bias", "surveyed") for t in movers]
-        notes = res.notes()
+        notes = [n for n in res.notes() if "never tracked" in n]  # max_tracks = 1 also drops tracks: a note
         assert [n.split(":")[0] for n in notes] == movers
         assert all(len(n.splitlines()) == 1 and "never tracked" in n and "any mode" in n for n in notes)
         for mode in res.mode_names:

@@ -139,7 +139,9 @@ def test_the_memory_estimate_covers_what_a_run_allocates():
     api.run(scn, runs=1)  # compile / cache outside the measurement
     tracemalloc.start()
     res = api.run(scn, runs=runs)
-    res.summary(); res.measurements_frame(); res.tracks_frame()
+    res.summary()
+    res.measurements_frame()
+    res.tracks_frame()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert peak <= est <= 3 * peak, (peak / 2**20, est / 2**20)

@@ -24,12 +24,12 @@ Interpolation-error bounds (ds the table spacing, r the bend radius):
 import numpy as np
 import pytest
 
+from checks import assert_close, wrap
 from core import api, geodesy
 from core.measurement import GroundFrame
 from core.roads import tabulate_roads
 from core.targets import build_road_path
 from core.terrain import synthetic_terrain
-from checks import assert_close, wrap
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)
@@ -216,7 +216,7 @@ def test_table_interpolated_point_within_chord_error(terrain):
     frame = FRAMES[terrain]
     table = tabulate_roads(PATHS, frame, ds_m=DS_M)
     jump, h_en = terrain_bounds(frame) if terrain == "hilly" else (0.0, 0.0)
-    for w, (path, road) in enumerate(zip(PATHS, ROADS)):
+    for w, (path, road) in enumerate(zip(PATHS, ROADS, strict=True)):
         r = road[3]
         tol = DS_M**2 / (8 * r) * (1 + 2e-4) + 2 * DS_M * jump / 4 + h_en * DS_M**2 / 8
         for shape in BATCH_SHAPES:
@@ -234,7 +234,7 @@ def test_table_interpolated_point_within_chord_error(terrain):
     for w, path in enumerate(PATHS):
         a = table.evaluate(np.array([w, w]), np.array([-30.0, path.length_m + 30.0]))
         b = table.evaluate(np.array([w, w]), np.array([0.0, path.length_m]))
-        for u, v in zip(a, b):
+        for u, v in zip(a, b, strict=True):
             np.testing.assert_array_equal(u, v)
 
 
@@ -255,7 +255,7 @@ def test_table_derivative_against_finite_differences(terrain):
         return (frame.ground(path.geometry(s + h)[0])[0] - frame.ground(path.geometry(s - h)[0])[0]) / (2 * h)
 
     t = frame.terrain
-    for w, (path, road) in enumerate(zip(PATHS, ROADS)):
+    for w, (path, road) in enumerate(zip(PATHS, ROADS, strict=True)):
         r = road[3]
         # at the samples
         s = np.arange(1, int(path.length_m / DS_M) - 1) * DS_M

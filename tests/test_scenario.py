@@ -134,7 +134,7 @@ def test_round_trip_through_dict(scn: Scenario) -> None:
 
 def _float_leaves(d: dict, spec_cls: type, prefix: str = ""):
     """(container, key, KeySpec) of every float leaf in a file-unit dict."""
-    for f, spec in sc._specs(spec_cls):
+    for _field, spec in sc._specs(spec_cls):
         if spec.key not in d:
             continue
         if spec.kind == "table":

@@ -20,8 +20,8 @@ import sys
 import numpy as np
 import pytest
 
-from core.terrain import ARCSEC_RAD, ElevationGrid, load_elevation_file, synthetic_terrain
 from core.geodesy import meridian_radius_m, prime_vertical_radius_m
+from core.terrain import ARCSEC_RAD, ElevationGrid, load_elevation_file, synthetic_terrain
 
 ATOL_H = 1e-8  # m, interpolated heights (see the module docstring)
 BATCH_SHAPES = [(), (5,), (4, 7)]
@@ -330,8 +330,10 @@ def test_synthetic_flat_and_errors():
 
 # ------------------------------------------------------------------ file loading
 rasterio = pytest.importorskip("rasterio")
-from rasterio.crs import CRS  # noqa: E402
-from rasterio.transform import Affine  # noqa: E402
+from rasterio.crs import CRS
+from rasterio.transform import Affine
+
+WGS84 = CRS.from_epsg(4326)
 
 
 def plane_deg(lat_deg, lon_deg):
@@ -340,7 +342,7 @@ def plane_deg(lat_deg, lon_deg):
 
 
 def write_geotiff(path, heights_rows, lon_first_post_deg, lat_first_row_deg, d_lon_deg, d_lat_deg,
-                  crs=CRS.from_epsg(4326), nodata=None, point=False, dtype="float32"):
+                  crs=WGS84, nodata=None, point=False, dtype="float32"):
     """Write one band; post (row, col) at (lat_first_row + row d_lat, lon_first_post + col d_lon).
 
     The transform is GDAL's area-style one: origin half a post before the first post.

@@ -11,7 +11,7 @@ def run_script(hits, observable=None, m=3, n=4, max_misses=3):
     status, history, chances, misses = np.array(TENTATIVE), np.uint64(1), np.array(1), np.array(0)
     observable = [True] * len(hits) if observable is None else observable
     out = []
-    for h, o in zip(hits, observable):
+    for h, o in zip(hits, observable, strict=True):
         status, history, chances, misses = update_status(status, history, chances, misses, np.array(h),
                                                          np.array(o), m, n, max_misses)
         out.append(int(status))

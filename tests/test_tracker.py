@@ -109,7 +109,8 @@ def test_enumerated_hypotheses_match_brute_force():
             if ok:
                 totals.append(-tot)
         k = 4
-        oc = np.empty((k, n), np.int64); ot = np.empty(k)
+        oc = np.empty((k, n), np.int64)
+        ot = np.empty(k)
         found = _enumerate_best(opts, nopt.astype(np.int64), osc, ids, nid.astype(np.int64), k, 5, 3,
                                 np.zeros((2, 3), np.int64), oc, ot)
         expected = sorted(totals)[:k]
@@ -130,7 +131,8 @@ def test_compiled_murty_matches_the_reference():
         a = np.full((n, m + n), BIG)
         a[:, :m] = np.where(np.isfinite(cost), cost, BIG)
         a[np.arange(n), m + np.arange(n)] = miss
-        oc = np.empty((5, n), np.int64); ot = np.empty(5)
+        oc = np.empty((5, n), np.int64)
+        ot = np.empty(5)
         found = _murty(a, 5, oc, ot)
         assert found == len(ref)
         assert np.allclose(ot[:found], [c for c, _ in ref])
@@ -187,10 +189,9 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
     the split and keeps the target: no identity switch, its HTLE after the junction under
     25 m in every run. Without them (splits removed) the track goes straight on and the target
     is lost until its track is dropped and a new one starts: an identity switch in every run."""
-    from test_roads import _two_roads_parting
-
     import core.tracker as tracker_mod
     from core.roads import RoadSplits
+    from test_roads import _two_roads_parting
 
     scn = api.with_overrides(_two_roads_parting(), **{"tracker.association": "mht", "tracker.init_road_candidates": 1,
                                                       "time.end_s": 700.0, "time.start_s": 400.0})
@@ -205,7 +206,8 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
     def result():
         est = run_engine(world, meas, scn, [parse_mode("no_bias")], association="mht")
         err = np.linalg.norm(est.track_en[k_after:, 0, :, turner] - world.truth_en_m[k_after:, None, turner], axis=-1)
-        return est.tracker["identity_switches"][0, :, turner], np.where(est.track_valid[k_after:, 0, :, turner], err, np.inf)
+        valid = est.track_valid[k_after:, 0, :, turner]
+        return est.tracker["identity_switches"][0, :, turner], np.where(valid, err, np.inf)
 
     switches, err = result()
     assert switches.tolist() == [0] * 4
@@ -240,8 +242,10 @@ def test_compiled_gate_matches_the_numpy_reference():
     z_ok = rng.random((B, J)) < 0.9
     active = np.ones((B, Ps), bool)
     active[0, 1] = False
-    empty3 = np.zeros((0, 2, 3)); empty = np.zeros((0, 2))
-    ll = np.empty((B, Ps, J)); srr = np.empty((B, Ps))
+    empty3 = np.zeros((0, 2, 3))
+    empty = np.zeros((0, 2))
+    ll = np.empty((B, Ps, J))
+    srr = np.empty((B, Ps))
     gate = float(chi2.ppf(0.999, 3))
     gate_reports(zp, H, P, Rk, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 2, 2)), np.zeros((0, 2, 3, 3)),
                  empty, active, add, z, z_ok, gate, ll, srr)
@@ -265,7 +269,8 @@ def _select(scores_reports, amb_gap=4.6, k=5):
     # leaf had a report at the dwell before, so the N-scan rule prunes nothing here
     hist = np.stack([np.where(report >= 0, 2 + report, -1), np.full((1, P), -1)], axis=-1)
     road_key = np.zeros((1, P), np.int64)
-    f_best = np.empty((1, F), np.int64); f_amb = np.empty((1, F), bool)
+    f_best = np.empty((1, F), np.int64)
+    f_amb = np.empty((1, F), bool)
     mht_select(active, family, score, report, hist, road_key, np.ones((1, F), bool), k, 9.2, amb_gap, 3,
                2, 0, 2, MAX_ENUMERATED, f_best, f_amb)
     return f_best[0].tolist(), f_amb[0].tolist(), active[0].tolist()

@@ -305,6 +305,19 @@ class Dashboard:
         self._uploaded: dict[str, object] = {}  # "uploaded: name" -> its scenario
         self.uploads_refused_early = 0
         """Uploads refused at their first message (over MAX_UPLOAD_BYTES; tests read it)."""
+        # state filled in later by the GUI and the scene (every attribute is created here)
+        self._transfers: dict[int, str] = {}  # client id -> its last upload's transfer id
+        self._viser_messages = None  # viser's message module, once the upload guard is in
+        self._htle_data: tuple | None = None  # the HTLE plot's data (time, curves, cursor)
+        self._htle_series: tuple = ()
+        self._htle_ymax = 1.0
+        self._htle_now_index = 0
+        self._cursor_i: int | None = None  # the dwell the playback cursor of the plot is at
+        self._relief = None  # terrain scene nodes and the scale bar, once the map is drawn
+        self._contours = None
+        self._scale_label = None
+        self._bar_km = 1.0
+        self._last_trail_points = np.zeros((0, 3))  # the trails' points last drawn (km)
 
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large")
@@ -670,7 +683,6 @@ class Dashboard:
         Returns False if viser's internals differ: then the size is checked in load_uploaded,
         after viser has received the whole file.
         """
-        self._transfers: dict[int, str] = {}  # client id -> its last upload's transfer id
         try:
             from viser import _messages
 
@@ -736,7 +748,7 @@ class Dashboard:
         has the last acknowledgement, so the replacement is sent after each of ``waits_s``
         (one that came first would be overwritten; on a loaded machine the acknowledgement may
         take a second; the same update again changes nothing)."""
-        messages = getattr(self, "_viser_messages", None)
+        messages = self._viser_messages
         client = self.server.get_clients().get(client_id)
         if messages is None or client is None:
             return
@@ -912,7 +924,7 @@ class Dashboard:
         t = data[0]
         now = np.full(t.size, np.nan)
         i = int(np.searchsorted(t, self.time_slider.value))
-        if not force and i == getattr(self, "_cursor_i", None):
+        if not force and i == self._cursor_i:
             return  # the cursor has not moved: do not resend the curves
         self._cursor_i = i
         if 0 <= i < t.size - 1:  # a near-vertical stroke at the playback time
@@ -1112,7 +1124,7 @@ class Dashboard:
 
     def _apply_terrain_style(self):
         style = self.terrain_style.value
-        if getattr(self, "_relief", None) is not None:
+        if self._relief is not None:
             self._relief.visible = style == "shaded relief"
             self._contours.visible = style == "contours"
 
@@ -1135,7 +1147,7 @@ class Dashboard:
     def _render(self, view: View):
         sc = self.server.scene
         k = self.frame_at(self.time_slider.value)
-        if getattr(self, "_scale_label", None) is not None:
+        if self._scale_label is not None:
             mt = float(self.magnify_tracks.value)
             self._scale_label.text = (f"{self._bar_km:g} km  (track errors ×{mt:g}: this bar = "
                                       f"{1000 * self._bar_km / mt:.3g} m of error)")
@@ -1240,7 +1252,7 @@ class Dashboard:
                 sc.add_label(f"/labels/movers/{name}", name, position=(truth[k, j, 0] / 1000.0 + 0.25,
                                                                       truth[k, j, 1] / 1000.0 + 0.25, 0.1),
                              font_size_mode="scene", font_scene_height=MAP_LABEL_KM)
-            if hasattr(self, "_htle_data"):
+            if self._htle_data is not None:
                 self._set_htle_cursor(force=False)
         self._move_followers(drawn_now)
 

@@ -17,14 +17,32 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .bias_dynamics import BIAS_COMPONENTS
-from .budget import check_run, check_scenario
-from .engine import PAPER_MODES, EstimationResult, Mode, bias_prior, ignored_inputs, parse_mode, run_engine
-from .geodesy import lla2ecef
-from .measurement import bias_ground_jacobian
-from .metrics import GOSPA_CUTOFF_M, gospa_batch, htle_m, nanmax, nanmean, nees_band, rms, time_average, window_mask
-from .platforms import platform_ecef, sample_platform
-from .scenario import (
+from core.budget import check_run, check_scenario
+from core.estimation.engine import (
+    PAPER_MODES,
+    EstimationResult,
+    Mode,
+    bias_prior,
+    ignored_inputs,
+    parse_mode,
+    run_engine,
+)
+from core.evaluation.metrics import (
+    GOSPA_CUTOFF_M,
+    gospa_batch,
+    htle_m,
+    nanmax,
+    nanmean,
+    nees_band,
+    rms,
+    time_average,
+    window_mask,
+)
+from core.geometry.geodesy import lla2ecef
+from core.geometry.platforms import platform_ecef, sample_platform
+from core.models.bias_dynamics import BIAS_COMPONENTS
+from core.models.measurement import bias_ground_jacobian
+from core.scenario import (
     ASSOCIATIONS,
     MAX_SCENARIO_BYTES,
     Scenario,
@@ -36,8 +54,8 @@ from .scenario import (
     scenario_to_toml,
     with_overrides,
 )
-from .simulation import Measurements, World, build_world, simulate
-from .track_management import CONFIRMED, TENTATIVE
+from core.simulation import Measurements, World, build_world, simulate
+from core.tracking.track_management import CONFIRMED, TENTATIVE
 
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",

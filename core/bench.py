@@ -21,9 +21,9 @@ import time
 
 import numpy as np
 
-from . import api
-from .engine import road_table
-from .measurement import measure, wrap_innovation
+from core import api
+from core.estimation.engine import road_table
+from core.models.measurement import measure, wrap_innovation
 
 
 def target_update_us(res: api.Results) -> tuple[float, int]:

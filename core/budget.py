@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .geodesy import meridian_radius_m, prime_vertical_radius_m
+from core.geometry.geodesy import meridian_radius_m, prime_vertical_radius_m
 
 __all__ = ["MAX_BYTES", "MAX_RUN_S", "Cost", "check_run", "check_scenario", "max_runs", "run_bytes",
            "run_seconds", "scenario_cost"]
@@ -178,7 +178,7 @@ def _gib(n: float) -> str:
 
 
 def _fail(scn, key: str, value, problem: str):
-    from .scenario import ScenarioError, _show
+    from core.scenario import ScenarioError, _show
 
     src = scn.source_path or "<Scenario>"
     raise ScenarioError(f"{src}: {key} = {_show(value)}: {problem}", source=src, key=key)

@@ -6,8 +6,8 @@ import os
 import sys
 from pathlib import Path
 
-from . import api
-from .scenario import ASSOCIATIONS
+from core import api
+from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
 
@@ -154,7 +154,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import run_bench
+    from core.bench import run_bench
 
     run_bench(args.scenario)
     return 0

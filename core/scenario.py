@@ -72,11 +72,11 @@ __all__ = [
     "with_overrides",
 ]
 
-#: How static-mover tracks (the non-surveyed fiducials) are predicted: see core/engine.py.
+#: How static-mover tracks (the non-surveyed fiducials) are predicted: see core/estimation/engine.py.
 STATIC_FIDUCIAL_TRACKS = ("uncorrected", "bias_corrected")
 
 #: Data-association methods: truth labels ("oracle"), global nearest neighbour ("gnn") and the
-#: track-oriented multiple-hypothesis tracker ("mht"); see core/tracker.py.
+#: track-oriented multiple-hypothesis tracker ("mht"); see core/tracking/tracker.py.
 ASSOCIATIONS: tuple[str, ...] = ("oracle", "gnn", "mht")
 #: Where the terrain comes from: seeded synthetic hills, or a DTED/GeoTIFF/SRTM file.
 TERRAIN_SOURCES: tuple[str, ...] = ("synthetic", "file")
@@ -1012,7 +1012,7 @@ def loads_scenario(content: str | bytes, source: str = "<text>", *, base_dir: st
 def _checked(scn: Scenario) -> Scenario:
     """The scenario, once its resource budget (``core.budget.check_scenario``: terrain posts,
     dwells, targets, roads, false reports, one run's memory) fits."""
-    from .budget import check_scenario
+    from core.budget import check_scenario
 
     check_scenario(scn)
     return scn

@@ -10,13 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geodesy
-from .bias_dynamics import N_BIAS, sample_ou_paths
-from .kalman import wrap_angle
-from .measurement import GroundFrame, measure
-from .platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
-from .targets import RoadPath, build_road_path
-from .terrain import ElevationGrid, load_elevation_file, synthetic_terrain
+from core.filters.kalman import wrap_angle
+from core.geometry import geodesy
+from core.geometry.platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
+from core.geometry.targets import RoadPath, build_road_path
+from core.geometry.terrain import ElevationGrid, load_elevation_file, synthetic_terrain
+from core.models.bias_dynamics import N_BIAS, sample_ou_paths
+from core.models.measurement import GroundFrame, measure
 
 
 def bias_sigmas(bias) -> tuple[np.ndarray, np.ndarray]:
@@ -37,7 +37,7 @@ def build_terrain(scn) -> ElevationGrid:
         try:
             return load_elevation_file(t.path, geoid_undulation_m=reg.geoid_undulation_m, bounds_rad=bounds)
         except (OSError, ValueError, ImportError) as exc:
-            from .scenario import ScenarioError
+            from core.scenario import ScenarioError
 
             src = scn.source_path or "<Scenario>"
             what = exc.strerror if isinstance(exc, OSError) and exc.strerror else " ".join(str(exc).split())

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from core.assignment import assign_batch, assignment_cost
+from core.tracking.assignment import assign_batch, assignment_cost
 
 
 def scipy_cost(c):
@@ -111,7 +111,7 @@ def brute_force(cost, u):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_k_best_assignments_match_brute_force(seed):
-    from core.assignment import k_best_assignments
+    from core.tracking.assignment import k_best_assignments
 
     rng = np.random.default_rng(seed)
     N, M = int(rng.integers(1, 4)), int(rng.integers(1, 4))
@@ -134,7 +134,7 @@ def test_k_best_assignments_match_brute_force(seed):
 
 
 def test_k_best_edge_cases():
-    from core.assignment import k_best_assignments
+    from core.tracking.assignment import k_best_assignments
 
     empty = k_best_assignments(np.zeros((0, 3)), 1.0, 3)  # no rows: one (empty) assignment
     assert len(empty) == 1 and empty[0][0] == 0.0 and empty[0][1].size == 0

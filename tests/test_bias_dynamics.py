@@ -18,7 +18,7 @@ import pytest
 from filterpy.common import van_loan_discretization
 
 from checks import assert_close
-from core.bias_dynamics import BIAS_COMPONENTS, N_BIAS, ou_transition, sample_ou_paths
+from core.models.bias_dynamics import BIAS_COMPONENTS, N_BIAS, ou_transition, sample_ou_paths
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 # paper EDS1-like parameters: platform 2.5 m / 120 s, range 6 m / 500 s, azimuth 2 mrad / 300 s

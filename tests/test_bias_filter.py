@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from checks import assert_close_scaled
-from core.bias_dynamics import ou_transition
-from core.bias_filter import bias_predict, compound_update
+from core.filters.bias_filter import bias_predict, compound_update
+from core.models.bias_dynamics import ou_transition
 
 BATCH_SHAPES = [(), (3,), (2, 4)]
 TAU = np.array([120.0, 120.0, 120.0, 500.0, 300.0])

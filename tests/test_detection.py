@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.measurement import measure
+from core.models.measurement import measure
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, simulate
 
 CLUTTER = api.SCENARIO_DIR / "paper_eds1_clutter.toml"

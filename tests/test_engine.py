@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.association import associate_oracle
-from core.engine import parse_mode
+from core.estimation.engine import parse_mode
+from core.tracking.association import associate_oracle
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def test_gospa_of_oracle_tracks(small):
     to its own target than to any other, the optimal pairs are the labels' and
     localisation^2 = the sum of the movers' squared HTLE (p = 2); with as many tracks as
     movers (n), OSPA^2 = GOSPA^2 / n."""
-    from core.metrics import GOSPA_CUTOFF_M
+    from core.evaluation.metrics import GOSPA_CUTOFF_M
 
     g = small.gospa
     assert small.gospa_dwells.size == small.times_s.size  # the paper scenario: every dwell
@@ -127,7 +127,7 @@ def test_gospa_of_oracle_tracks(small):
 
 def test_measurements_match_the_model(small):
     """measurements.csv: range minus range bias ~ geometric range from the true platform."""
-    from core import geodesy
+    from core.geometry import geodesy
     df = small.measurements_frame()
     row = df.iloc[0]
     tgt = geodesy.lla2ecef(np.radians([row.target_lat_deg, row.target_lon_deg, 0.0]) + [0, 0, row.target_alt_m])
@@ -198,8 +198,8 @@ def test_run_rejects_bad_arguments(scn):
 @pytest.mark.parametrize("axes", [1, 2])
 def test_cv_predict_equals_the_matrix_form(axes):
     """target_filter.cv_predict (block form) == kalman.predict with cv_transition's F, Q."""
-    from core import kalman
-    from core.target_filter import cv_predict
+    from core.filters import kalman
+    from core.filters.target_filter import cv_predict
     rng = np.random.default_rng(4)
     x = rng.standard_normal((3, 4, 2 * axes))
     A = rng.standard_normal((3, 4, 2 * axes, 2 * axes))

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from core import api
-from core.engine import ignored_inputs, parse_mode
-from core.measurement import bias_ground_jacobian
-from core.platforms import sample_platform
+from core.estimation.engine import ignored_inputs, parse_mode
+from core.geometry.platforms import sample_platform
+from core.models.measurement import bias_ground_jacobian
 
 
 @pytest.fixture(scope="module")

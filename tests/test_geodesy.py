@@ -20,7 +20,7 @@ from decimal import Decimal, getcontext
 import numpy as np
 import pytest
 
-from core.geodesy import (
+from core.geometry.geodesy import (
     WGS84_A_M,
     WGS84_B_M,
     WGS84_E2,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from core.association import associate_gnn, gnn_costs
+from core.tracking.association import associate_gnn, gnn_costs
 
 SIG = np.array([6.0, 2e-3, 2.0])  # range (m), azimuth (rad), range-rate (m/s)
 S1 = np.diag(SIG**2)

@@ -25,7 +25,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import multivariate_normal
 
 from checks import assert_close, assert_close_scaled
-from core import kalman
+from core.filters import kalman
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 RTOL_STEP = 1e-10  # single update against NumPy, relative to the largest entry

@@ -8,11 +8,13 @@ arithmetic in another order.
 import numpy as np
 import pytest
 
-from core import api, kalman, kernels
-from core.bias_filter import compound_update
-from core.engine import road_table
-from core.measurement import measure, wrap_innovation
-from core.target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix
+from core import api
+from core.estimation.engine import road_table
+from core.filters import kalman
+from core.filters.bias_filter import compound_update
+from core.filters.target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix
+from core.kernels import steps as kernels
+from core.models.measurement import measure, wrap_innovation
 
 R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
 SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])

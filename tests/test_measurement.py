@@ -25,8 +25,9 @@ import numpy as np
 import pytest
 
 from checks import assert_close, wrap
-from core import geodesy, measurement
-from core.terrain import synthetic_terrain
+from core.geometry import geodesy
+from core.geometry.terrain import synthetic_terrain
+from core.models import measurement
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)

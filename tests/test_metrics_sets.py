@@ -3,7 +3,7 @@ core.metrics.gospa / ospa; c the cut-off, p = 2)."""
 import numpy as np
 import pytest
 
-from core.metrics import gospa, ospa
+from core.evaluation.metrics import gospa, ospa
 
 
 def test_gospa_one_pair_is_its_distance():
@@ -57,7 +57,7 @@ def test_bad_parameters_are_named():
 
 
 def test_gospa_batch_equals_the_one_step_function():
-    from core.metrics import gospa_batch
+    from core.evaluation.metrics import gospa_batch
 
     rng = np.random.default_rng(5)
     B, N, M = 300, 6, 5
@@ -81,7 +81,7 @@ def test_ospa_from_the_gospa_batch_equals_its_definition():
     unpaired element of the larger set, over its size (Schuhmacher, Vo, Vo 2008)."""
     from scipy.optimize import linear_sum_assignment
 
-    from core.metrics import gospa_batch
+    from core.evaluation.metrics import gospa_batch
 
     rng = np.random.default_rng(11)
     B, N, M, c = 300, 6, 5, 30.0
@@ -107,7 +107,7 @@ def test_ospa_from_the_gospa_batch_equals_its_definition():
 
 
 def test_track_purity_hand_worked():
-    from core.metrics import track_purity
+    from core.evaluation.metrics import track_purity
 
     # 4 dwells, 3 report slots. Track 0 gets target 2, 2, 2 and a false report: purity 3/4.
     # Track 1 gets target 0, 1, 0: purity 2/3. Overall (3 + 2) / (4 + 3) = 5/7.
@@ -124,7 +124,7 @@ def test_track_purity_hand_worked():
 
 
 def test_identity_switches_hand_worked():
-    from core.metrics import identity_switches
+    from core.evaluation.metrics import identity_switches
 
     # target 0: tracks 4, 4, -, 7, 7, 4 -> switches at dwell 3 (4 -> 7) and 5 (7 -> 4): 2
     # target 1: tracks -, 2, 2, 2, -, 2 -> none
@@ -133,7 +133,7 @@ def test_identity_switches_hand_worked():
 
 
 def test_track_to_truth_assignment():
-    from core.metrics import assign_tracks_to_truth
+    from core.evaluation.metrics import assign_tracks_to_truth
 
     # truths at (0,0) and (100,0); tracks at (98,1), (2,0), (500,500): truth 0 -> track 1,
     # truth 1 -> track 0, the far track to nobody; a truth with no track within c -> -1

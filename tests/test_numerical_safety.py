@@ -54,7 +54,7 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.metrics import nanmax, nanmean
+from core.evaluation.metrics import nanmax, nanmean
 from core.scenario import NoiseSpec, ScenarioError, key_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,8 +180,8 @@ def test_a_nan_position_gives_nan_not_a_wild_read(paper):
     """Below the floors a NaN state reached the compiled terrain and road look-ups, where
     int(NaN) is INT64_MIN: an out-of-bounds read, and the scan segfaulted once at range
     1e-6 m. Now a NaN point gives a NaN terrain point and a NaN road row."""
-    from core import kernels
-    from core.engine import road_table
+    from core.estimation.engine import road_table
+    from core.kernels import steps as kernels
 
     world = api.prepare(paper)
     f = world.frame

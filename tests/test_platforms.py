@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.platforms import Racetrack, dwell_schedule, sample_platform
+from core.geometry.platforms import Racetrack, dwell_schedule, sample_platform
 
 
 def orbit(clockwise=True):

@@ -231,11 +231,11 @@ def test_budget_counts_match_the_built_world():
     assert cost.targets == w.n_targets
     assert cost.dwells >= w.dwell_t_s.size  # an upper bound: dwells in turns are dropped later
     # the platforms' schedule with no dwell dropped for a turn
-    from core.platforms import dwell_schedule
+    from core.geometry.platforms import dwell_schedule
     t0, t1 = scn.time.track_start_s, scn.time.end_s
     assert cost.dwells == sum(dwell_schedule(s.first_dwell_s, s.revisit_s, t0, t1, lambda t: t < -1e300).size
                               for s in scn.sensors)
-    from core.roads import tabulate_roads
+    from core.geometry.roads import tabulate_roads
     table = tabulate_roads(w.paths, w.frame)
     assert abs(cost.road_samples - table.en.shape[0]) <= 2 * len(w.paths)
     assert np.isfinite(cost.world_bytes)

@@ -25,11 +25,12 @@ import numpy as np
 import pytest
 
 from checks import assert_close, wrap
-from core import api, geodesy
-from core.measurement import GroundFrame
-from core.roads import tabulate_roads
-from core.targets import build_road_path
-from core.terrain import synthetic_terrain
+from core import api
+from core.geometry import geodesy
+from core.geometry.roads import tabulate_roads
+from core.geometry.targets import build_road_path
+from core.geometry.terrain import synthetic_terrain
+from core.models.measurement import GroundFrame
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)
@@ -335,8 +336,8 @@ def test_road_splits_find_where_two_roads_part():
     """Expected by hand: the bend (radius 50 m) starts at 3000 m on both; it leaves the
     straight road by r (1 - cos(s / r)) = 3 m at s = r acos(1 - 3 / r) = 17 m into the bend,
     so the last common sample (every 10 m) is at 3010 m on both roads."""
-    from core.engine import road_table
-    from core.roads import road_splits
+    from core.estimation.engine import road_table
+    from core.geometry.roads import road_splits
 
     world = api.prepare(_two_roads_parting())
     sp = road_splits(road_table(world))

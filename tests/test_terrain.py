@@ -20,8 +20,8 @@ import sys
 import numpy as np
 import pytest
 
-from core.geodesy import meridian_radius_m, prime_vertical_radius_m
-from core.terrain import ARCSEC_RAD, ElevationGrid, load_elevation_file, synthetic_terrain
+from core.geometry.geodesy import meridian_radius_m, prime_vertical_radius_m
+from core.geometry.terrain import ARCSEC_RAD, ElevationGrid, load_elevation_file, synthetic_terrain
 
 ATOL_H = 1e-8  # m, interpolated heights (see the module docstring)
 BATCH_SHAPES = [(), (5,), (4, 7)]

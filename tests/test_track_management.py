@@ -3,7 +3,14 @@ expected states are worked out by hand from the rules in core.track_management's
 import numpy as np
 import pytest
 
-from core.track_management import CONFIRMED, FREE, TENTATIVE, ambiguous_tracks, recognised_static, update_status
+from core.tracking.track_management import (
+    CONFIRMED,
+    FREE,
+    TENTATIVE,
+    ambiguous_tracks,
+    recognised_static,
+    update_status,
+)
 
 
 def run_script(hits, observable=None, m=3, n=4, max_misses=3):

@@ -1,4 +1,4 @@
-"""The measurement-driven tracker (core/tracker.py): initiation, confirmation and deletion on
+"""The measurement-driven tracker (core/tracking/tracker.py): initiation, confirmation and deletion on
 scripted reports, the MHT's hypothesis search against brute force, a crossing where GNN swaps
 and the MHT does not, and the paper clutter scenario against the oracle."""
 import dataclasses
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from core import api
-from core.assignment import k_best_assignments
-from core.engine import parse_mode, run_engine
+from core.estimation.engine import parse_mode, run_engine
 from core.scenario import parse_scenario, scenario_to_dict
 from core.simulation import simulate
-from core.tracker import BIG, _enumerate_best, _murty
+from core.tracking.assignment import k_best_assignments
+from core.tracking.tracker import BIG, _enumerate_best, _murty
 
 PAPER = api.load_scenario(api.DEFAULT_SCENARIO)
 
@@ -189,8 +189,8 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
     the split and keeps the target: no identity switch, its HTLE after the junction under
     25 m in every run. Without them (splits removed) the track goes straight on and the target
     is lost until its track is dropped and a new one starts: an identity switch in every run."""
-    import core.tracker as tracker_mod
-    from core.roads import RoadSplits
+    import core.tracking.tracker as tracker_mod
+    from core.geometry.roads import RoadSplits
     from test_roads import _two_roads_parting
 
     scn = api.with_overrides(_two_roads_parting(), **{"tracker.association": "mht", "tracker.init_road_candidates": 1,
@@ -224,8 +224,8 @@ def test_compiled_gate_matches_the_numpy_reference():
     outside; S = H P H' + R + the bias share (added to the diagonal)."""
     from scipy.stats import chi2
 
-    from core.association import gnn_costs
-    from core.tracker import gate_reports
+    from core.tracking.association import gnn_costs
+    from core.tracking.tracker import gate_reports
 
     rng = np.random.default_rng(4)
     B, Ps, J = 3, 4, 6
@@ -258,7 +258,7 @@ def test_compiled_gate_matches_the_numpy_reference():
 
 def _select(scores_reports, amb_gap=4.6, k=5):
     """mht_select on one problem: scores_reports = [(family, score, report or -1), ...]."""
-    from core.tracker import MAX_ENUMERATED, mht_select
+    from core.tracking.tracker import MAX_ENUMERATED, mht_select
 
     P, F = len(scores_reports), 1 + max(f for f, _, _ in scores_reports)
     active = np.ones((1, P), bool)

@@ -1,4 +1,4 @@
-"""The MHT's two hypothesis rules in core/tracker.py, each against a reference built in the test.
+"""The MHT's two hypothesis rules in core/tracking/tracker.py, each against a reference built in the test.
 
 * ``mht_select``: global hypotheses of random small clusters, from the exact branch and bound
   (``max_enum`` = ``MAX_ENUMERATED``) and from the Murty fallback with its conflict repair
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from core.tracker import MAX_ENUMERATED, mht_branch, mht_select
+from core.tracking.tracker import MAX_ENUMERATED, mht_branch, mht_select
 
 # ---------------------------------------------------------------------------------------------
 # mht_select against brute force

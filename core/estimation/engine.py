@@ -32,14 +32,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
-from .bias_dynamics import N_BIAS
-from .bias_filter import bias_predict
-from .measurement import ground_from_measurement, horizontal_covariance_from_measurement
-from .roads import RoadTable, tabulate_roads
-from .scenario import ASSOCIATIONS
-from .simulation import Measurements, World, bias_sigmas
-from .target_filter import switching_matrix
+from core.filters.bias_filter import bias_predict
+from core.filters.target_filter import switching_matrix
+from core.geometry.roads import RoadTable, tabulate_roads
+from core.kernels import steps as kernels
+from core.models.bias_dynamics import N_BIAS
+from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
+from core.scenario import ASSOCIATIONS
+from core.simulation import Measurements, World, bias_sigmas
 
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
 REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
@@ -207,7 +207,7 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     if association not in ASSOCIATIONS:
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
     if association != "oracle":
-        from .tracker import run_tracker
+        from core.tracking.tracker import run_tracker
 
         return run_tracker(world, meas, scn, modes, association, covariance_runs=covariance_runs, progress=progress)
     t_start = time.perf_counter()

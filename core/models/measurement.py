@@ -24,9 +24,10 @@ from functools import cached_property
 
 import numpy as np
 
-from . import geodesy, kernels
-from .kalman import wrap_angle
-from .terrain import ElevationGrid
+from core.filters.kalman import wrap_angle
+from core.geometry import geodesy
+from core.geometry.terrain import ElevationGrid
+from core.kernels import steps as kernels
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .geodesy import meridian_radius_m, prime_vertical_radius_m
+from core.geometry.geodesy import meridian_radius_m, prime_vertical_radius_m
 
 __all__ = [
     "ElevationGrid",

@@ -111,7 +111,7 @@ def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
         return 0.0
     if m == 0:
         return float(c_m)
-    from .assignment import assign_batch
+    from core.tracking.assignment import assign_batch
 
     cost = np.minimum(np.linalg.norm(est_en[:, None] - truth_en[None], axis=-1), c_m) ** p
     col = assign_batch(cost[None])[0]
@@ -142,7 +142,7 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     assignment is skipped; the other problems go to ``assignment.assign_batch``. Problems are
     taken ``chunk`` at a time, to bound the memory of the distance matrices.
     """
-    from .assignment import assign_batch
+    from core.tracking.assignment import assign_batch
 
     if not c_m > 0 or not p >= 1:
         raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
@@ -239,7 +239,7 @@ def assign_tracks_to_truth(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSP
     the track assigned to each truth, -1 where none is within c_m; the HTLE of a truth is then
     the distance to that track (for a tracker whose track numbers carry no truth label).
     """
-    from .assignment import assign_batch
+    from core.tracking.assignment import assign_batch
 
     est_en = np.asarray(est_en, float)
     truth_en = np.asarray(truth_en, float)

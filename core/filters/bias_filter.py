@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kalman
-from .bias_dynamics import ou_transition
+from core.filters import kalman
+from core.models.bias_dynamics import ou_transition
 
 
 def bias_predict(xb, Pb, dt_s, sigma, tau_s, cache: dict | None = None):

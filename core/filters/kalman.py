@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
+from core.kernels import steps as kernels
 
 
 def wrap_angle(a):

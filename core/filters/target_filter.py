@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kalman
+from core.filters import kalman
 
 
 def imm_mix(x, P, mu, Pi):

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import guvectorize, njit
 
-from .geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
+from core.geometry.geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
 
 _LOG_2PI = math.log(2.0 * math.pi)
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .measurement import GroundFrame
-from .targets import RoadPath
+from core.geometry.targets import RoadPath
+from core.models.measurement import GroundFrame
 
 
 @dataclass(frozen=True)

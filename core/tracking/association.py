@@ -42,7 +42,7 @@ def gnn_costs(z_pred, S, track_ok, z, report_ok, gate_prob: float = 0.99):
     """
     from scipy.stats import chi2
 
-    from .kalman import wrap_angle
+    from core.filters.kalman import wrap_angle
 
     if not 0 < gate_prob < 1:
         raise ValueError(f"gate_prob = {gate_prob!r}: must be in (0, 1)")
@@ -66,7 +66,7 @@ def associate_gnn(z_pred, S, track_ok, z, report_ok, gate_prob: float = 0.99):
     compiled call (``assignment.assign_batch``). Returns (assign (B, T) report index per
     track, -1 for none; in_gate (B, T, N) for the ambiguity rule).
     """
-    from .assignment import assign_batch
+    from core.tracking.assignment import assign_batch
 
     cost, in_gate, unassigned = gnn_costs(z_pred, S, track_ok, z, report_ok, gate_prob)
     return assign_batch(cost, track_ok, report_ok, unassigned_cost=unassigned), in_gate

@@ -91,20 +91,20 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
-from . import kernels
-from .assignment import _hungarian, assign_batch
-from .bias_dynamics import N_BIAS
-from .bias_filter import bias_predict
-from .measurement import (
+from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch
+from core.filters.bias_filter import bias_predict
+from core.geometry.roads import road_splits
+from core.kernels import steps as kernels
+from core.models.bias_dynamics import N_BIAS
+from core.models.measurement import (
     bias_ground_jacobian,
     ground_from_measurement,
     horizontal_covariance_from_measurement,
     measure,
 )
-from .metrics import GOSPA_CUTOFF_M, gospa_batch
-from .roads import road_splits
-from .simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, Measurements, World
-from .track_management import (
+from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS, Measurements, World
+from core.tracking.assignment import _hungarian, assign_batch
+from core.tracking.track_management import (
     CONFIRMED,
     FREE,
     TENTATIVE,
@@ -805,7 +805,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     Returns an ``engine.EstimationResult`` whose per-target arrays come from the track-to-truth
     assignment, with ``tracker`` holding the tracker's own results (see :func:`_tracker_extras`).
     """
-    from .engine import EstimationResult, _mode_lanes, filter_parameters, road_table
+    from core.estimation.engine import EstimationResult, _mode_lanes, filter_parameters, road_table
 
     if association not in ("gnn", "mht"):
         raise ValueError(f"association {association!r}: the tracker runs 'gnn' or 'mht'")
@@ -1464,7 +1464,7 @@ def _tracker_extras(association, modes, R, T, world, rep_track, report_label, tg
     false report, ``fiducials_from_false_tracks`` (L,) on a track whose most frequent source is
     clutter; ``view_*`` run 0's tracks for the map; ``dropped`` branches or tracks without a slot.
     """
-    from .metrics import identity_switches
+    from core.evaluation.metrics import identity_switches
 
     K, B, J = rep_track.shape
     L = len(modes)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geodesy
+from core.geometry import geodesy
 
 
 @dataclass(frozen=True)

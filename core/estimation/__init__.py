@@ -1,0 +1,1 @@
+"""Estimation: the modes and the dwell loop (paper Fig. 3)."""

@@ -1,0 +1,1 @@
+"""Evaluation: HTLE, RMS, NEES bands, GOSPA / OSPA and the track metrics."""

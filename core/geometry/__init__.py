@@ -1,0 +1,1 @@
+"""Geometry: WGS-84 geodesy, terrain, roads, sensor platforms, target paths."""

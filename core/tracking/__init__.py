@@ -1,0 +1,1 @@
+"""Tracking: assignment, association, track management and the measurement-driven GNN / MHT."""

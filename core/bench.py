@@ -162,3 +162,56 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")
     return out
+
+
+BUDGET_CASES = (("paper_eds1.toml", 300, "oracle"), ("dense_grid.toml", 20, "oracle"),
+                ("paper_eds1_clutter.toml", 8, "gnn"), ("paper_eds1_clutter.toml", 8, "mht"))
+"""(scenario, runs, association) of ``gmti-bias bench --budget``: five modes each."""
+
+
+def budget_case(scenario: str, runs: int, association: str) -> dict:
+    """One budget case in this process: the budget's estimates, then the peak resident memory
+    growth (``ru_maxrss``, after the imports and a one-run warm-up that loads the compiled
+    kernels) and the wall time of ``api.run`` with the summary and run 0's tables."""
+    from core import budget
+
+    scn = api.load_scenario(api.SCENARIO_DIR / scenario)
+    scn = api.with_overrides(scn, **{"tracker.association": association})
+    cost = budget.check_scenario(scn)
+    api.run(scn, api.PAPER_MODES, runs=1, seed=1)
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    t0 = time.perf_counter()
+    res = api.run(scn, api.PAPER_MODES, runs=runs, seed=1)
+    res.summary()
+    res.measurements_frame()
+    res.tracks_frame()
+    took = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return {"est_bytes": budget.run_bytes(cost, 5, runs), "peak_growth_bytes": peak - base,
+            "est_s": budget.run_seconds(scn, cost, 5, runs), "took_s": took}
+
+
+def budget_bench() -> list[dict]:
+    """``gmti-bias bench --budget``: the resource budget's memory and time estimates against
+    what a run takes, each case in a fresh process (so that peaks do not mix)."""
+    import json
+    import subprocess
+    import sys
+
+    rows = []
+    for scenario, runs, association in BUDGET_CASES:
+        out = subprocess.run([sys.executable, "-m", "core.bench", scenario, str(runs), association],
+                             capture_output=True, text=True, check=True)
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append({"scenario": scenario, "runs": runs, "association": association, **r})
+        print(f"{scenario}, {runs} runs, {association}, five modes: memory estimated "
+              f"{r['est_bytes'] / 2**20:.0f} MiB, peak growth {r['peak_growth_bytes'] / 2**20:.0f} MiB; "
+              f"time estimated {r['est_s']:.1f} s, taken {r['took_s']:.1f} s", flush=True)
+    return rows
+
+
+if __name__ == "__main__":  # a budget case in a fresh process (budget_bench)
+    import json
+    import sys
+
+    print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))

@@ -107,6 +107,8 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     q.add_argument("--out", default=None, help="also write the run's files here")
     b = sub.add_parser("bench", help="print the speed and memory figures")
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
+    b.add_argument("--budget", action="store_true",
+                   help="instead: the resource budget's memory and time estimates against measured runs")
     for cmd in extra_commands:
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
@@ -154,9 +156,12 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from core.bench import run_bench
+    from core.bench import budget_bench, run_bench
 
-    run_bench(args.scenario)
+    if args.budget:
+        budget_bench()
+    else:
+        run_bench(args.scenario)
     return 0
 
 

@@ -118,8 +118,8 @@ PRESETS = {
 }
 
 
-MAX_UPLOAD_BYTES = 4 * 2**20
-"""Largest scenario upload accepted (4 MiB; the largest shipped scenario, dense_grid.toml, is 100 KB)."""
+MAX_UPLOAD_BYTES = api.MAX_SCENARIO_BYTES
+"""Largest scenario upload accepted: the loader's own limit on a scenario file (4 MiB)."""
 MAX_SHOWN_CHARS = 400
 """A message shown in the page is cut to this many characters (one line)."""
 MAX_NAME_CHARS = 80

@@ -332,9 +332,8 @@ class Results:
         those, on a false report or on a track whose most frequent source is clutter.
         """
         li = self.mode_names.index(mode)
-        m = window_mask(self.times_s, *self.window())
         idx = self.reported_targets[0]
-        missed = float(1.0 - nanmean(self.est.track_valid[m][:, li][..., idx]))  # NaN: no dwell or no target
+        missed = 1.0 - self.tracked_share(mode)  # NaN: no dwell or no target
         tr = self.est.tracker
         if tr is None:
             return {"track_purity": 1.0, "identity_switches": 0.0, "false_tracks": 0.0, "missed_share": missed,

@@ -123,15 +123,10 @@ def _cmd_run(args) -> int:
     res = api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
     paths = res.write(out)
     print(res.summary().to_string(index=False, float_format=lambda v: f"{v:.2f}"))
-    for note in _notes(res):
+    for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))
     return 0
-
-
-def _notes(res) -> list[str]:
-    notes = getattr(res, "notes", None)
-    return list(notes()) if callable(notes) else []
 
 
 def _cmd_reproduce(args) -> int:
@@ -147,7 +142,7 @@ def _cmd_reproduce(args) -> int:
         o = {m: res.mean_rms_htle(m, tgt) for m in res.mode_names}
         ok = o["surveyed"] < o["non_surveyed"] < o["bias_comp"]
         print(f"{tgt}: surveyed < non_surveyed < bias_comp: {'yes' if ok else 'NO'}")
-    for note in _notes(res):
+    for note in res.notes():
         print(f"note: {note}")
     if out is not None:
         res.write(out)

@@ -181,7 +181,7 @@ class KeySpec:
             if self.kind == "float":
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     return "must be a number"
-                if isinstance(value, int) and abs(value) > 2**1023:
+                if isinstance(value, int) and not _fits_float(value):
                     return "must be finite (this integer is beyond the float range)"
                 if not math.isfinite(value):
                     return "must be finite"
@@ -218,6 +218,14 @@ class KeySpec:
         if self.choices:
             return " (one of " + ", ".join(repr(c) for c in self.choices) + ")"
         return f" ({self.unit})" if self.unit else ""
+
+
+def _fits_float(value: int) -> bool:
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def _fmt_bound(x: float) -> str:

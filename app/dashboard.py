@@ -1119,7 +1119,7 @@ class Dashboard:
             return np.zeros((0, 3))
         names = view.results.mode_names
         li = names.index(view.request.focus) if view.request.focus in names else 0
-        pts = tr["view_en"][k, li][tr["view_status"][k, li] == api.TENTATIVE]
+        pts = tr.view.tentative_en(k, li)
         return np.hstack([pts / 1000.0, np.full((pts.shape[0], 1), 0.045)])
 
     def _apply_terrain_style(self):

@@ -18,15 +18,9 @@ import numpy as np
 import pandas as pd
 
 from core.budget import check_run, check_scenario
-from core.estimation.engine import (
-    PAPER_MODES,
-    EstimationResult,
-    Mode,
-    bias_prior,
-    ignored_inputs,
-    parse_mode,
-    run_engine,
-)
+from core.estimation.engine import bias_prior, run_engine
+from core.estimation.modes import MODE_STYLES, PAPER_MODES, Mode, ModeStyle, ignored_inputs, mode_style, parse_mode
+from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import (
     GOSPA_CUTOFF_M,
     gospa_batch,
@@ -64,6 +58,7 @@ __all__ = [
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
     "bias_jacobians",
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target",
+    "MODE_STYLES", "ModeStyle", "mode_style", "EstimationResult", "TrackerResult", "TrackView", "GospaSeries",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -265,11 +260,12 @@ class Results:
         if not window_mask(self.times_s, start, end).any():
             return [f"the window {start:g}-{end:g} s holds no dwell: the summary's time averages are empty"]
         lines = []
-        dropped = int(self.est.tracker.get("dropped", 0)) if self.est.tracker is not None else 0
-        if dropped:
-            lines.append(f"{dropped} track branches or new tracks found no free slot and were dropped (all modes and "
-                         f"runs; tracker.max_tracks = {self.scenario.tracker.max_tracks} per mode and run): "
-                         "raise tracker.max_tracks")
+        dropped = self.est.dropped_tracks
+        if dropped.any():
+            per_mode = ", ".join(f"{mode} {int(n)}" for mode, n in zip(self.mode_names, dropped, strict=True) if n)
+            lines.append(f"{int(dropped.sum())} track branches or new tracks found no free slot and were dropped "
+                         f"({per_mode}; all runs; tracker.max_tracks = {self.scenario.tracker.max_tracks} per mode "
+                         "and run): raise tracker.max_tracks")
         modes_of: dict[str, list[str]] = {}
         for mode, target in self.untracked():
             modes_of.setdefault(target, []).append(mode)
@@ -287,7 +283,7 @@ class Results:
         their truth at the dwells ``gospa_dwells``: dict of (K', L, R) arrays gospa_m,
         localisation_m, missed, false, ospa_m (metrics.gospa_batch)."""
         if self.est.tracker is not None:  # the tracker's confirmed road tracks at every dwell
-            return self.est.tracker["gospa"]
+            return self.est.tracker.gospa.as_dict()
         idx = self.reported_targets[0]
         ks = self.gospa_dwells
         K, L, R, T = ks.size, len(self.mode_names), self.runs, idx.size
@@ -339,28 +335,30 @@ class Results:
             return {"track_purity": 1.0, "identity_switches": 0.0, "false_tracks": 0.0, "missed_share": missed,
                     "fiducial_updates": int(self.est.n_fiducials[:, li].sum()), "fiducials_from_false_reports": 0,
                     "fiducials_from_false_tracks": 0}
-        purity = float(nanmean(tr["purity"][li]))  # NaN: no track took a report
+        purity = float(nanmean(tr.purity[li]))  # NaN: no track took a report
         return {"track_purity": purity,
-                "identity_switches": float(tr["identity_switches"][li][:, idx].sum(axis=1).mean()),
-                "false_tracks": float(time_average(tr["false_tracks"][:, li].mean(axis=1), self.times_s,
+                "identity_switches": float(tr.identity_switches[li][:, idx].sum(axis=1).mean()),
+                "false_tracks": float(time_average(tr.false_tracks[:, li].mean(axis=1), self.times_s,
                                                    *self.window())),
                 "missed_share": missed,
-                "fiducial_updates": int(tr["fiducial_updates"][li]),
-                "fiducials_from_false_reports": int(tr["fiducials_from_false_reports"][li]),
-                "fiducials_from_false_tracks": int(tr["fiducials_from_false_tracks"][li])}
+                "fiducial_updates": int(tr.fiducial_updates[li]),
+                "fiducials_from_false_reports": int(tr.fiducials_from_false_reports[li]),
+                "fiducials_from_false_tracks": int(tr.fiducials_from_false_tracks[li])}
 
     def summary(self) -> pd.DataFrame:
         """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, ospa_m,
         identity_switches, false_tracks, missed_share, fiducials_from_false_tracks,
-        tracked_share: one row per mode and moving target, plus all_movers; the association's
-        figures (``track_metrics``; gospa_m and ospa_m time-averaged, mean over runs) on the
+        dropped_tracks, tracked_share: one row per mode and moving target, plus all_movers; the
+        association's figures (``track_metrics``; gospa_m and ospa_m time-averaged, mean over
+        runs; dropped_tracks: branches or new tracks that found no free slot, all runs) on the
         aggregate rows only; ``tracked_share`` on every row. rms_htle_m is NaN for a target
         never tracked in the window (``untracked``, ``notes``), track_purity where no track
         took a report."""
         rows = []
         idx, agg = self.reported_targets
         names = [self.world.target_names[j] for j in idx] + [agg]
-        for mode in self.mode_names:
+        dropped = self.est.dropped_tracks
+        for li, mode in enumerate(self.mode_names):
             g = self.mean_gospa(mode)
             o = self.mean_gospa(mode, "ospa_m")
             tm = self.track_metrics(mode)
@@ -373,6 +371,7 @@ class Results:
                 row["ospa_m"] = o if agg_row else np.nan
                 for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
                     row[key] = tm[key] if agg_row else np.nan
+                row["dropped_tracks"] = int(dropped[li]) if agg_row else np.nan
                 row["tracked_share"] = self.tracked_share(mode, tgt)
                 rows.append(row)
         return pd.DataFrame(rows)
@@ -443,7 +442,7 @@ class Results:
             if tr is None:
                 frame[f"track_{mode}"] = np.where(jj < w.n_targets, jj, -1)
             else:
-                frame[f"track_{mode}"] = tr["report_track"][kk, li, run, jj]
+                frame[f"track_{mode}"] = tr.report_track[kk, li, run, jj]
         # each dwell's false reports after its target reports
         return frame.sort_values("time_s", kind="stable", ignore_index=True)
 

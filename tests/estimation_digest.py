@@ -8,6 +8,7 @@ change the numbers, and say so in the commit.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import subprocess
@@ -31,6 +32,8 @@ def digest_value(value):
     if isinstance(value, np.ndarray):
         a = np.ascontiguousarray(value)
         return {"dtype": a.dtype.str, "shape": list(a.shape), "sha256": hashlib.sha256(a.tobytes()).hexdigest()}
+    if dataclasses.is_dataclass(value):
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
     if isinstance(value, dict):
         return {str(k): digest_value(v) for k, v in sorted(value.items()) if k not in SKIP}
     if isinstance(value, (list, tuple)):

@@ -366,12 +366,12 @@ def test_association_control_drives_the_tracker(dash):
         assert f"| {tm['track_purity']:.3f} | {tm['identity_switches']:.1f} |" in dash.table.content
     tr = res.est.tracker
     li = res.mode_names.index("surveyed")
-    ks = np.flatnonzero((tr["view_status"][:, li] == api.TENTATIVE).any(axis=1))
+    ks = tr.view.dwells_with_tentative(li)
     assert ks.size > 10  # false reports start tentative tracks that die
     dash.time_slider.value = float(res.times_s[ks[len(ks) // 2]])
     k = dash.frame_index
     drawn = dash._tentative_tracks(dash.view, k)
-    assert drawn.shape[0] == (tr["view_status"][k, li] == api.TENTATIVE).sum() > 0
+    assert drawn.shape[0] == (tr.view.status[k, li] == api.TENTATIVE).sum() > 0
     assert "tentative" in dash.legend.content
     dash.association.value = "oracle"
     dash.scenario_dropdown.value = "paper_eds1.toml"
@@ -420,7 +420,7 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == (
         "mode,target,rms_htle_m,runs,association,track_purity,gospa_m,ospa_m,identity_switches,false_tracks,missed_share,"
-        "fiducials_from_false_tracks,tracked_share")
+        "fiducials_from_false_tracks,dropped_tracks,tracked_share")
 
 
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.estimation.engine import parse_mode
+from core.estimation.modes import parse_mode
 from core.tracking.association import associate_oracle
 
 
@@ -79,7 +79,7 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     cols = {
         "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "track_purity", "gospa_m",
                         "ospa_m", "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks",
-                        "tracked_share"],
+                        "dropped_tracks", "tracked_share"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.estimation.engine import ignored_inputs, parse_mode
+from core.estimation.modes import ignored_inputs, parse_mode
 from core.geometry.platforms import sample_platform
 from core.models.measurement import bias_ground_jacobian
 

@@ -26,12 +26,13 @@ def test_dropped_tracks_reach_the_notes_and_the_command_line(clutter, tmp_path, 
     tracker must drop new tracks; the note names the count and the key to raise."""
     tight = api.with_overrides(clutter, **{"tracker.association": "gnn", "tracker.max_tracks": 1})
     res = api.run(tight, ("surveyed",), runs=1)
-    dropped = res.est.tracker["dropped"]
+    dropped = int(res.est.tracker.dropped[0])  # per mode
     assert dropped > 0
-    assert any(f"{dropped} track branches or new tracks" in n and "raise tracker.max_tracks" in n
-               for n in res.notes())
+    assert any(f"{dropped} track branches or new tracks" in n and f"surveyed {dropped}" in n
+               and "raise tracker.max_tracks" in n for n in res.notes())
+    assert res.summary().query("target == 'all_movers'")["dropped_tracks"].tolist() == [dropped]
     roomy = api.run(api.with_overrides(clutter, **{"tracker.association": "gnn"}), ("surveyed",), runs=1)
-    assert roomy.est.tracker["dropped"] == 0 and not any("dropped" in n for n in roomy.notes())
+    assert roomy.est.tracker.dropped.tolist() == [0] and not any("dropped" in n for n in roomy.notes())
     f = tmp_path / "tight.toml"
     f.write_text(api.scenario_to_toml(tight))
     assert cli.main(["run", "--scenario", str(f), "--modes", "surveyed", "--runs", "1", "--out",

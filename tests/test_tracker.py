@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from core import api
-from core.estimation.engine import parse_mode, run_engine
+from core.estimation.engine import run_engine
+from core.estimation.modes import parse_mode
 from core.scenario import parse_scenario, scenario_to_dict
 from core.simulation import simulate
 from core.tracking.assignment import k_best_assignments
@@ -52,16 +53,16 @@ def test_initiation_confirmation_and_deletion_on_scripted_reports(association):
     det[k0:k1 + 1] = True
     meas = dataclasses.replace(meas, detected=det)
     est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
-    conf = est.tracker["tracks_confirmed"][:, 0, 0]
+    conf = est.tracker.tracks_confirmed[:, 0, 0]
     assert conf[:k0 + 2].tolist() == [0] * (k0 + 2)
     assert conf[k0 + 2:k1 + 8].tolist() == [1] * (k1 + 6 - k0)
     assert conf[k1 + 8:].max() == 0
     # the one track took every report, and is the one assigned to the mover while confirmed
-    rt = est.tracker["report_track"][:, 0, 0, 0]
+    rt = est.tracker.report_track[:, 0, 0, 0]
     assert set(rt[k0:k1 + 1].tolist()) == {0}
-    tt = est.tracker["target_track"][:, 0, 0, 0]
+    tt = est.tracker.target_track[:, 0, 0, 0]
     assert set(tt[k0 + 2:k1 + 8].tolist()) == {0} and tt[k1 + 8:].max() == -1
-    assert est.tracker["purity"][0, 0] == 1.0
+    assert est.tracker.purity[0, 0] == 1.0
 
 
 def test_no_track_from_isolated_false_reports():
@@ -76,7 +77,7 @@ def test_no_track_from_isolated_false_reports():
     assert meas.false_valid.sum() > 500
     for association in ("gnn", "mht"):
         est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
-        assert est.tracker["tracks_confirmed"].max() == 0
+        assert est.tracker.tracks_confirmed.max() == 0
 
 
 def test_enumerated_hypotheses_match_brute_force():
@@ -150,8 +151,8 @@ def test_crossing_gnn_swaps_and_mht_does_not():
     for association in ("gnn", "mht"):
         res = api.run(api.with_overrides(scn, **{"tracker.association": association}), ["no_bias"], runs=10, seed=1)
         tr = res.est.tracker
-        sw[association] = tr["identity_switches"][0][:, res.world.mover_index].sum(axis=1)
-        purity[association] = tr["purity"][0]
+        sw[association] = tr.identity_switches[0][:, res.world.mover_index].sum(axis=1)
+        purity[association] = tr.purity[0]
     assert sw["mht"].sum() < sw["gnn"].sum()
     swapped_by_gnn_only = (sw["gnn"] > 0) & (sw["mht"] == 0)
     assert swapped_by_gnn_only.sum() >= 2
@@ -175,7 +176,7 @@ def test_clutter_scenario_mht_against_the_oracle():
     # the surveyed mode's static fiducials are static movers' reports at their survey points
     tr = mht.est.tracker
     li = mht.mode_names.index("surveyed")
-    log = tr["fiducial_log"]
+    log = tr.fiducial_log
     static_uses = log[(log[:, 1] // mht.runs == li) & (log[:, 4] == 1)]
     assert static_uses.shape[0] > 1000
     assert np.isin(static_uses[:, 3], mht.world.static_index).mean() > 0.999
@@ -207,7 +208,7 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
         est = run_engine(world, meas, scn, [parse_mode("no_bias")], association="mht")
         err = np.linalg.norm(est.track_en[k_after:, 0, :, turner] - world.truth_en_m[k_after:, None, turner], axis=-1)
         valid = est.track_valid[k_after:, 0, :, turner]
-        return est.tracker["identity_switches"][0, :, turner], np.where(valid, err, np.inf)
+        return est.tracker.identity_switches[0, :, turner], np.where(valid, err, np.inf)
 
     switches, err = result()
     assert switches.tolist() == [0] * 4

@@ -310,10 +310,10 @@ def _branch(hist1=(4, 1), road1=0, family1=0, ll1=-2.0):
     report = np.array([[1, hist1[0] - 3, -1, -1]], np.int64)
     hist = np.array([[[4, 0], list(hist1), [-1, -1], [-1, -1]]], np.int64)
     road = np.array([[0, road1, -1, -1]], np.int64)
-    src, dst = np.empty((1, 4), np.int64), np.empty((1, 4), np.int64)
-    dropped = mht_branch(ll, active, family, score, report, hist, road, np.ones((1, 2), bool), LN_PD, LN_MISS,
-                         np.full((1, 2), LN_BETA), 6, 0, 3, src, dst)
-    assert dropped == 0
+    src, dropped = np.empty((1, 4), np.int64), np.zeros(1, np.int64)
+    mht_branch(ll, active, family, score, report, hist, road, np.ones((1, 2), bool), LN_PD, LN_MISS,
+               np.full((1, 2), LN_BETA), 6, 0, 3, src, dropped)
+    assert dropped.tolist() == [0]
     return active[0].tolist(), score[0], report[0].tolist(), hist[0].tolist(), src[0].tolist()
 
 

@@ -28,10 +28,13 @@ Modes
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
+from core.estimation.modes import (
+    ModeLanes,
+)
+from core.estimation.results import EstimationResult
 from core.filters.bias_filter import bias_predict
 from core.filters.target_filter import switching_matrix
 from core.geometry.roads import RoadTable, tabulate_roads
@@ -40,85 +43,6 @@ from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
 from core.scenario import ASSOCIATIONS
 from core.simulation import Measurements, World, bias_sigmas
-
-FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
-REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
-PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
-
-
-@dataclass(frozen=True)
-class Mode:
-    """How one lane treats the biases."""
-
-    name: str
-    unbiased: bool = False
-    inflate_R: bool = False
-    fiducials: frozenset = frozenset()
-
-    @property
-    def estimates_bias(self) -> bool:
-        return bool(self.fiducials)
-
-
-def parse_mode(name: str) -> Mode:
-    """Mode from its name; raises ValueError naming the allowed names."""
-    name = name.strip()
-    if name == "no_bias":
-        return Mode(name, unbiased=True)
-    if name == "ignore":
-        return Mode(name)
-    if name == "bias_comp":
-        return Mode(name, inflate_R=True)
-    parts = name.split("+")
-    bad = [p for p in parts if p not in FIDUCIAL_SOURCES]
-    if bad or len(set(parts)) != len(parts):
-        allowed = ", ".join(REFERENCE_MODES + FIDUCIAL_SOURCES)
-        raise ValueError(f"mode {name!r}: unknown; allowed: {allowed}, or a '+' union of "
-                         f"{', '.join(FIDUCIAL_SOURCES)}")
-    canon = "+".join(p for p in FIDUCIAL_SOURCES if p in parts)
-    return Mode(canon, fiducials=frozenset(parts))
-
-
-@dataclass(frozen=True)
-class EstimationResult:
-    """Arrays from one engine run. K dwells, L modes, R runs, T targets, S sensors.
-
-    Attributes
-    ----------
-    modes : tuple of L Mode
-    track_en : (K, L, R, T, 2) track position estimate (region frame, m) after each dwell
-    track_ven : (K, L, R, T, 2) velocity estimate (m/s; zero for static tracks)
-    track_P_en : (K, L, Rc, T, 2, 2) horizontal covariance for the first Rc runs
-    track_valid : (K, L, R, T) bool: the track exists (started from a report)
-    manoeuvre_prob : (K, L, Rc, T) IMM probability of the manoeuvre model (NaN for static)
-    bias_est : (K, L, R, S, 5) latest bias estimate of every sensor
-    bias_sigma : (K, L, R, S, 5) its standard deviations
-    bias_P : (K, L, Rc, S, 5, 5) full covariance for the first Rc runs
-    bias_nees : (K, L, R) NEES of the dwell sensor's posterior (NaN: no estimation / no fiducial)
-    bias_nis : (K, L, R) NIS of the dwell's compound bias update, 2 n_fiducials degrees of
-        freedom (NaN: no estimation / no fiducial)
-    n_fiducials : (K, L, R) fiducials used in the dwell's bias update
-    seconds : dict of timings
-    tracker : None for the oracle; for gnn / mht the tracker's own results (track numbers of
-        the reports, purity, identity switches, GOSPA, fiducial provenance: see
-        ``core.tracker``). The per-target arrays above then come from a track-to-truth
-        assignment at each dwell.
-    """
-
-    modes: tuple
-    track_en: np.ndarray
-    track_ven: np.ndarray
-    track_P_en: np.ndarray
-    track_valid: np.ndarray
-    manoeuvre_prob: np.ndarray
-    bias_est: np.ndarray
-    bias_sigma: np.ndarray
-    bias_P: np.ndarray
-    bias_nees: np.ndarray
-    bias_nis: np.ndarray
-    n_fiducials: np.ndarray
-    seconds: dict
-    tracker: dict | None = None
 
 
 def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
@@ -130,28 +54,6 @@ def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
     """
     sigma_b, tau_b = bias_sigmas(bias)
     return np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9])), np.maximum(tau_b, 1e-9)
-
-
-def ignored_inputs(mode: Mode) -> tuple[str, ...]:
-    """Scenario tables and keys (dotted file keys) a mode's results do not depend on.
-
-    Given the same scenario otherwise, runs and seed, a mode's lane comes out bit for bit the
-    same whatever these hold, because the simulation draws its random numbers in an order
-    that does not depend on them (``simulation.simulate``: bias paths from unit normals, then
-    noise, detections and survey errors) and the lanes are independent. The dashboard uses it
-    to recompute only the modes a change touches; tests/test_engine.py checks it per mode.
-    """
-    out = ["scenario"]  # name and description
-    if mode.unbiased:
-        out.append("bias")
-    if not mode.fiducials:
-        out.append("fiducials")
-    else:
-        if "surveyed" not in mode.fiducials:
-            out.append("fiducials.survey_sigma_m")
-        if not mode.fiducials & {"surveyed", "non_surveyed"}:
-            out.append("fiducials.static_movers_used")
-    return tuple(out)
 
 
 def _fiducial_masks(modes, world: World, static_used: int):
@@ -181,13 +83,6 @@ def filter_parameters(scn) -> tuple:
     q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
     sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
     return (Pi, q, np.diag(sig_noise**2)) + bias_prior(scn.bias)
-
-
-def _mode_lanes(modes) -> dict:
-    """Per lane (L,) bool arrays: ``unbiased``, ``inflate`` (bias_comp R), ``estimates``."""
-    return {"unbiased": np.array([m.unbiased for m in modes], bool),
-            "inflate": np.array([m.inflate_R for m in modes], bool),
-            "estimates": np.array([m.estimates_bias for m in modes], bool)}
 
 
 def road_table(world: World) -> RoadTable:
@@ -223,8 +118,8 @@ def run_engine(world: World, meas: Measurements, scn, modes, covariance_runs: in
     Pi, q, R_meas, sigma_b, tau_b = filter_parameters(scn)
     R2 = R_meas[:2, :2]
 
-    lanes = _mode_lanes(modes)
-    unbiased, inflate, est_lane = lanes["unbiased"], lanes["inflate"], lanes["estimates"]
+    lanes = ModeLanes.of(modes)
+    unbiased, inflate, est_lane = lanes.unbiased, lanes.inflate, lanes.estimates
     est_idx = np.flatnonzero(est_lane)
     Le = est_idx.size
     fid, surveyed = _fiducial_masks(modes, world, scn.fiducials.static_movers_used)

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-FREE, TENTATIVE, CONFIRMED = 0, 1, 2
-"""Track slot states."""
+from core.estimation.results import CONFIRMED, FREE, TENTATIVE
+
+__all__ = ["CONFIRMED", "FREE", "TENTATIVE", "update_status", "ambiguous_tracks", "recognised_static"]
 
 
 def _popcount(x: np.ndarray) -> np.ndarray:

@@ -91,6 +91,8 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from core.estimation.modes import ModeLanes
+from core.estimation.results import GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch
 from core.filters.bias_filter import bias_predict
 from core.geometry.roads import road_splits
@@ -258,7 +260,7 @@ def _find_free(active, b, lo, hi, start):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
-               max_children, src_out, dst_out):  # pragma: no cover - compiled
+               max_children, src_out, dropped_out):  # pragma: no cover - compiled
     """Branch every leaf into "missed" and one child per report in its gate (in place).
 
     ll (B, P, J) from :func:`gate_reports`; active, family, score, report (B, P); hist (B, P, N)
@@ -266,13 +268,12 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     else the road; ln_beta (B, J); rid: this dwell's first report id; n_ps: static slots per
     problem. A leaf's children are its best ``max_children`` options; the best takes the
     leaf's own slot, the others free slots of the same pool. Children of one family with the
-    same report and road are merged (the best score stays). Fills src_out, dst_out (B, P) with
-    the slot copies the caller makes in the filter arrays (-1: none). Returns the number of
+    same report and road are merged (the best score stays). Fills src_out (B, P) with the slot
+    copies the caller makes in the filter arrays (-1: none) and adds to dropped_out (B,) the
     children dropped for want of a free slot.
     """
     B, P, J = ll.shape
     N = hist.shape[2]
-    dropped = 0
     opt_s = np.empty(J + 1)
     opt_j = np.empty(J + 1, np.int64)
     parents = np.empty(P, np.int64)
@@ -281,7 +282,6 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     for b in range(B):
         for p in range(P):
             src_out[b, p] = -1
-            dst_out[b, p] = -1
         npar = 0
         for p in range(P):
             is_parent[p] = active[b, p]
@@ -342,7 +342,7 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                         if q >= 0:
                             nxt_r = q + 1
                     if q < 0:
-                        dropped += 1
+                        dropped_out[b] += 1
                         continue
                     active[b, q] = True
                     family[b, q] = family[b, p]
@@ -356,7 +356,6 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
             if not used_self:  # every option merged into a relative: the leaf itself goes
                 active[b, p] = False
             is_parent[p] = False
-    return dropped
 
 
 @njit(cache=True, error_model="numpy")
@@ -805,7 +804,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     Returns an ``engine.EstimationResult`` whose per-target arrays come from the track-to-truth
     assignment, with ``tracker`` holding the tracker's own results (see :func:`_tracker_extras`).
     """
-    from core.estimation.engine import EstimationResult, _mode_lanes, filter_parameters, road_table
+    from core.estimation.engine import EstimationResult, filter_parameters, road_table
 
     if association not in ("gnn", "mht"):
         raise ValueError(f"association {association!r}: the tracker runs 'gnn' or 'mht'")
@@ -843,8 +842,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     n_roads_init = trk.init_road_candidates if mht else 1
     feedback = trk.static_fiducial_tracks == "bias_corrected"
 
-    lanes = _mode_lanes(modes)
-    unbiased, inflate, est_lane = lanes["unbiased"], lanes["inflate"], lanes["estimates"]
+    lanes = ModeLanes.of(modes)
+    unbiased, inflate, est_lane = lanes.unbiased, lanes.inflate, lanes.estimates
     est_idx = np.flatnonzero(est_lane)
     Le = est_idx.size
     Ne = Le * R
@@ -933,7 +932,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
     view_en = np.full((K, L, F, 2), np.nan, np.float32)  # run 0: every track's position, for the map
     view_status = np.zeros((K, L, F), np.int8)
     view_uid = np.full((K, L, F), -1, np.int32)
-    dropped = 0
+    dropped = np.zeros(B, np.int64)  # per problem
 
     t_prev = world.dwell_t_s[0]
     t_step = {"predict": 0.0, "gate": 0.0, "associate": 0.0, "update": 0.0, "manage": 0.0, "bias": 0.0, "output": 0.0}
@@ -1001,9 +1000,8 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
         rid = k * J
         if mht:
             src = np.empty((B, P), np.int64)
-            dst = np.empty((B, P), np.int64)
-            dropped += mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss,
-                                  ln_beta, rid, Ps, trk.mht_max_leaves + 1, src, dst)
+            mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss,
+                       ln_beta, rid, Ps, trk.mht_max_leaves + 1, src, dropped)
             bq, pq = np.nonzero(src >= 0)
             if bq.size:  # children take their parent's predicted state
                 ps_ = src[bq, pq]
@@ -1148,7 +1146,7 @@ def run_tracker(world: World, meas: Measurements, scn, modes, association: str, 
             free_f = ~f_active
             fslot = allocate(free_f, nb_, want)
             got = fslot >= 0
-            dropped += int((want & ~got).sum())
+            dropped += np.bincount(nb_[want & ~got], minlength=B)
             g = np.flatnonzero(got)
             if g.size:
                 bf, ff = nb_[g], fslot[g]
@@ -1354,21 +1352,22 @@ def _branch_at_junctions(splits, dt, active, family, score, report, hist, road_k
     another road that ran with its own parts from it (``roads.road_splits``) gets a sibling on
     that road, at the same distance from the split, with the same speed, covariance, score and
     report history (a junction, where the target may take either road). In place; returns
-    the branches dropped for want of a free slot."""
-    Pm = active.shape[1] - Ps
+    the branches dropped for want of a free slot per problem (B,)."""
+    B, Pm = active.shape[0], active.shape[1] - Ps
     bb, pp = np.nonzero(active[:, Ps:])
     if not bb.size:
-        return 0
+        return np.zeros(B, np.int64)
     fl = bb * Pm + pp
     s0, v = xc[fl, 0], xc[fl, 1]
     w = road_key[bb, Ps + pp]
     item, ev = splits.crossed(w, s0, s0 + np.maximum(v, 0.0) * dt)
     if not item.size:
-        return 0
+        return np.zeros(B, np.int64)
     bi = bb[item]
     free = ~active[:, Ps:]
     slot = allocate(free, bi, np.ones(item.size, bool))
     ok = slot >= 0
+    bi_all = bi
     item, ev, bi, slot = item[ok], ev[ok], bi[ok], slot[ok]
     src, dst = fl[item], bi * Pm + slot
     shift = splits.other_s_m[ev] - splits.s_m[ev]  # arc length on the other road minus on this one
@@ -1382,7 +1381,7 @@ def _branch_at_junctions(splits, dt, active, family, score, report, hist, road_k
     report[bi, pd_] = report[bi, ps]
     hist[bi, pd_] = hist[bi, ps]
     road_key[bi, pd_] = splits.other[ev]
-    return int((~ok).sum())
+    return np.bincount(bi_all[~ok], minlength=B)
 
 
 def Pb_gate(Pb_use, zn):
@@ -1499,21 +1498,21 @@ def _tracker_extras(association, modes, R, T, world, rep_track, report_label, tg
     from_false = np.array([k_ in false_track for k_ in fkey.tolist()], bool) if fkey.size else np.zeros(0, bool)
     fid_false_trk = np.bincount(lane[from_false], minlength=L)
     sw = identity_switches(tgt_track.astype(np.int64)).reshape(L, R, T)
-    return {
-        "association": association,
-        "report_track": rep_track.reshape(K, L, R, J),
-        "report_label": report_label,
-        "target_track": tgt_track.reshape(K, L, R, T),
-        "purity": purity,
-        "tracks_confirmed": n_confirmed.reshape(K, L, R),
-        "false_tracks": n_false_conf.reshape(K, L, R),
-        "identity_switches": sw,
-        "gospa": {name_: v.reshape(K, L, R) for name_, v in gospa_k.items()},
-        "fiducial_updates": fid_updates,
-        "fiducials_from_false_reports": fid_false_rep,
-        "fiducials_from_false_tracks": fid_false_trk,
-        "fiducial_log": fid,
-        "view_en": view_en, "view_status": view_status, "view_uid": view_uid,
-        "dropped": int(dropped),
-        "seconds": dict(t_step),
-    }
+    return TrackerResult(
+        association=association,
+        report_track=rep_track.reshape(K, L, R, J),
+        report_label=report_label,
+        target_track=tgt_track.reshape(K, L, R, T),
+        purity=purity,
+        tracks_confirmed=n_confirmed.reshape(K, L, R),
+        false_tracks=n_false_conf.reshape(K, L, R),
+        identity_switches=sw,
+        gospa=GospaSeries(**{name_: v.reshape(K, L, R) for name_, v in gospa_k.items()}),
+        fiducial_updates=fid_updates,
+        fiducials_from_false_reports=fid_false_rep,
+        fiducials_from_false_tracks=fid_false_trk,
+        fiducial_log=fid,
+        view=TrackView(en=view_en, status=view_status, uid=view_uid),
+        dropped=dropped.reshape(L, R).sum(axis=1),
+        seconds=dict(t_step),
+    )

@@ -58,7 +58,8 @@ __all__ = [
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
     "bias_jacobians",
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target",
-    "MODE_STYLES", "ModeStyle", "mode_style", "EstimationResult", "TrackerResult", "TrackView", "GospaSeries",
+    "estimate", "MODE_STYLES", "ModeStyle", "mode_style", "EstimationResult", "TrackerResult", "TrackView",
+    "GospaSeries",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -186,6 +187,30 @@ class Results:
     @property
     def times_s(self) -> np.ndarray:
         return self.world.dwell_t_s
+
+    # what the dashboard draws, so that it reads this type and not the simulation's
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        return tuple(self.world.target_names)
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        return tuple(self.world.sensor_names)
+
+    @property
+    def is_static(self) -> np.ndarray:
+        """(T,) bool: the target is a static mover."""
+        return self.world.is_static
+
+    @property
+    def truth_en_m(self) -> np.ndarray:
+        """(K, T, 2) true target positions (region frame, m) at every dwell."""
+        return self.world.truth_en_m
+
+    def false_reports_en(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The false reports of a run: (K, F, 2) where they are on the ground (region frame, m)
+        and (K, F) bool whether the slot holds one at that dwell."""
+        return self.meas.false_en_m[:, run], self.meas.false_valid[:, run]
 
     @cached_property
     def htle(self) -> np.ndarray:
@@ -749,6 +774,15 @@ def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationR
     return EstimationResult(modes=tuple(modes), seconds=seconds, **arrays)
 
 
+def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_runs: int = 1, progress=None,
+             association: str | None = None) -> EstimationResult:
+    """Every mode over every Monte-Carlo run of simulated measurements: the facade picks the
+    association (``oracle``, ``gnn`` or ``mht``; None: the scenario's ``tracker.association``)
+    and the bias estimator and hands them to the one dwell loop."""
+    return run_engine(world, meas, scn, modes, covariance_runs=covariance_runs, progress=progress,
+                      association=association)
+
+
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,
         covariance_runs: int = 1, reuse: Results | None = None) -> Results:
     """Simulate ``runs`` Monte-Carlo runs of the scenario and estimate in every mode.
@@ -782,11 +816,11 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
                 and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
     todo = tuple(m for m in modes if m.name not in kept)
     if not kept:
-        est = run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress)
+        est = estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress)
     else:
         parts = [reuse.est]
         if todo:
-            parts.append(run_engine(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
+            parts.append(estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
         est = _merge_lanes(modes, parts, keep=set(kept))
     if kept:  # a kept lane that estimates nothing carries the (new) prior as its bias covariance
         sig = bias_prior(scn.bias)[0]

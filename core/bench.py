@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from core import api
-from core.estimation.engine import road_table
+from core.estimation.parameters import road_table
 from core.models.measurement import measure, wrap_innovation
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from core.errors import ScenarioError, show_value
 from core.geometry.geodesy import meridian_radius_m, prime_vertical_radius_m
 
 __all__ = ["MAX_BYTES", "MAX_RUN_S", "Cost", "check_run", "check_scenario", "max_runs", "run_bytes",
@@ -178,10 +179,8 @@ def _gib(n: float) -> str:
 
 
 def _fail(scn, key: str, value, problem: str):
-    from core.scenario import ScenarioError, _show
-
     src = scn.source_path or "<Scenario>"
-    raise ScenarioError(f"{src}: {key} = {_show(value)}: {problem}", source=src, key=key)
+    raise ScenarioError(f"{src}: {key} = {show_value(value)}: {problem}", source=src, key=key)
 
 
 def check_scenario(scn) -> Cost:

@@ -42,6 +42,9 @@ from collections.abc import Iterator
 from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
+from core.errors import ScenarioError, cut
+from core.errors import show_value as _show
+
 __all__ = [
     "ASSOCIATIONS",
     "DIRECTIONS",
@@ -72,7 +75,8 @@ __all__ = [
     "with_overrides",
 ]
 
-#: How static-mover tracks (the non-surveyed fiducials) are predicted: see core/estimation/engine.py.
+#: How static-mover tracks (the non-surveyed fiducials) are predicted: see
+#: core/tracking/oracle.py (OracleAssociation.predict).
 STATIC_FIDUCIAL_TRACKS = ("uncorrected", "bias_corrected")
 
 #: Data-association methods: truth labels ("oracle"), global nearest neighbour ("gnn") and the
@@ -102,19 +106,6 @@ _UNIT_TO_SI: dict[str, tuple[str, float]] = {
     "arcsec": ("rad", math.pi / (180.0 * 3600.0)),
     "km": ("m", 1e3),
 }
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be read or is not valid.
-
-    The message is one line: ``<source>: <key path> = <value>: <what is allowed>``.
-    ``source`` and ``key`` are also kept as attributes (``key`` may be "").
-    """
-
-    def __init__(self, message: str, *, source: str = "", key: str = "") -> None:
-        super().__init__(" ".join(message.split("\n")))
-        self.source = source
-        self.key = key
 
 
 # --------------------------------------------------------------------------------------
@@ -235,31 +226,6 @@ def _fmt_bound(x: float) -> str:
     return repr(float(x))
 
 
-def _show(value: Any) -> str:
-    """repr of a value for a one-line message, cut when long; bools as TOML writes them.
-
-    Never expensive: a long string or a large container is cut before it is printed, and a
-    huge integer is shown by its number of digits."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int) and abs(value) > 10**60:
-        return f"<an integer of about {int(abs(value).bit_length() * 0.30103) + 1} digits>"
-    if isinstance(value, str) and len(value) > 60:
-        value = value[:60]
-    elif isinstance(value, (dict, list)):
-        return f"<{'a table' if isinstance(value, dict) else 'an array'} of {len(value)} entries>" \
-            if len(value) > 8 or not _shallow(value) else _cut(repr(value))
-    return _cut(repr(value))
-
-
-def _shallow(value: Any) -> bool:
-    items = value.values() if isinstance(value, dict) else value
-    return all(not isinstance(v, (dict, list)) and not (isinstance(v, str) and len(v) > 60) for v in items)
-
-
-def _cut(text: str) -> str:
-    text = " ".join(text.split())
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 _INTERVAL = re.compile(r"^\s*([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])\s*$")
@@ -1013,7 +979,7 @@ def loads_scenario(content: str | bytes, source: str = "<text>", *, base_dir: st
                    ) -> Scenario:
     """A validated scenario from a file's text (e.g. an upload); relative paths resolve
     against ``base_dir`` (default the current folder)."""
-    source = _cut(source) if len(source) > 200 else source
+    source = cut(source) if len(source) > 200 else source
     return _checked(parse_scenario(read_toml(content, source), source, base_dir=base_dir))
 
 

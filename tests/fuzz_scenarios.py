@@ -56,7 +56,7 @@ RUN_MODES = ("no_bias", "surveyed")
 MAX_MESSAGE = 500
 #: Columns of ``Results.summary()`` filled on the ``all_movers`` rows only (NaN elsewhere).
 AGGREGATE_ONLY = ("track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks",
-                  "missed_share", "fiducials_from_false_tracks")
+                  "missed_share", "fiducials_from_false_tracks", "dropped_tracks")
 
 
 # --------------------------------------------------------------------------------------

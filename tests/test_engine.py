@@ -106,6 +106,36 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
     assert (tmp_path / "htle.png").stat().st_size > 10_000
 
 
+def test_htle_png_draws_the_modes_in_the_dashboards_colours(small, tmp_path):
+    """plot_htle takes each mode's colour from the one style table (``mode_style``)."""
+    import matplotlib.image
+
+    from core.estimation.modes import mode_style
+
+    small.plot_htle(tmp_path / "h.png", "all_movers")
+    rgb = np.round(matplotlib.image.imread(tmp_path / "h.png")[..., :3] * 255).astype(int).reshape(-1, 3)
+    for mode in small.mode_names:
+        assert (rgb == mode_style(mode).rgb).all(axis=1).any(), mode
+
+
+def test_evaluation_and_models_import_neither_the_facade_nor_the_lazy_packages():
+    """core.evaluation and core.models stand alone (no cycle through core.api), and matplotlib
+    and scipy.stats load only when a figure or a NEES table is made; the facade re-exports."""
+    import subprocess
+    import sys
+
+    from core.evaluation import results, tables
+    from core.models import measurement
+
+    assert api.Results is results.Results and api.figure4_table is tables.figure4_table
+    assert api.bias_jacobians is measurement.bias_jacobians and api.PAPER_FIGURE4_M is tables.PAPER_FIGURE4_M
+    for module in ("core.evaluation.metrics", "core.evaluation.tables", "core.evaluation.plots",
+                   "core.evaluation.files", "core.evaluation.results", "core.models.measurement"):
+        code = (f"import sys, {module}; loaded = [m for m in ('core.api', 'matplotlib', 'scipy.stats') "
+                "if m in sys.modules]; assert not loaded, loaded")
+        subprocess.run([sys.executable, "-c", code], check=True)
+
+
 def test_gospa_of_oracle_tracks(small):
     """Once every mover has a track, an oracle track set misses nothing and has no false
     track, so GOSPA is its localisation error, below the cut-off; with every track far closer

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.estimation.engine import road_table
+from core.estimation.parameters import road_table
 from core.filters import kalman
 from core.filters.bias_filter import compound_update
 from core.filters.target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix

@@ -66,7 +66,7 @@ FLOORS = {"noise.range_sigma_m": 0.2, "noise.azimuth_sigma_mrad": 0.3, "noise.ra
 # Where README's table of `run` outputs says a value may be empty (NaN in pandas).
 MAY_BE_EMPTY = {
     "summary.csv": {"rms_htle_m", "track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks",
-                    "missed_share", "fiducials_from_false_tracks"},
+                    "missed_share", "fiducials_from_false_tracks", "dropped_tracks"},
     "htle.csv": {"htle_rms_m"},
     "measurements.csv": {"target_lat_deg", "target_lon_deg", "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m",
                          "bias_range_m", "bias_azimuth_rad"},  # false reports: no truth
@@ -180,7 +180,7 @@ def test_a_nan_position_gives_nan_not_a_wild_read(paper):
     """Below the floors a NaN state reached the compiled terrain and road look-ups, where
     int(NaN) is INT64_MIN: an out-of-bounds read, and the scan segfaulted once at range
     1e-6 m. Now a NaN point gives a NaN terrain point and a NaN road row."""
-    from core.estimation.engine import road_table
+    from core.estimation.parameters import road_table
     from core.kernels import steps as kernels
 
     world = api.prepare(paper)

@@ -336,7 +336,7 @@ def test_road_splits_find_where_two_roads_part():
     """Expected by hand: the bend (radius 50 m) starts at 3000 m on both; it leaves the
     straight road by r (1 - cos(s / r)) = 3 m at s = r acos(1 - 3 / r) = 17 m into the bend,
     so the last common sample (every 10 m) is at 3010 m on both roads."""
-    from core.estimation.engine import road_table
+    from core.estimation.parameters import road_table
     from core.geometry.roads import road_splits
 
     world = api.prepare(_two_roads_parting())

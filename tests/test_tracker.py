@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 from core import api
-from core.estimation.engine import run_engine
 from core.estimation.modes import parse_mode
 from core.scenario import parse_scenario, scenario_to_dict
 from core.simulation import simulate
 from core.tracking.assignment import k_best_assignments
-from core.tracking.tracker import BIG, _enumerate_best, _murty
+from core.tracking.hypotheses import BIG, _enumerate_best, _murty
 
 PAPER = api.load_scenario(api.DEFAULT_SCENARIO)
 
@@ -52,7 +51,7 @@ def test_initiation_confirmation_and_deletion_on_scripted_reports(association):
     det = np.zeros_like(meas.detected)
     det[k0:k1 + 1] = True
     meas = dataclasses.replace(meas, detected=det)
-    est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
+    est = api.estimate(world, meas, scn, [parse_mode("no_bias")], association=association)
     conf = est.tracker.tracks_confirmed[:, 0, 0]
     assert conf[:k0 + 2].tolist() == [0] * (k0 + 2)
     assert conf[k0 + 2:k1 + 8].tolist() == [1] * (k1 + 6 - k0)
@@ -76,7 +75,7 @@ def test_no_track_from_isolated_false_reports():
     meas = dataclasses.replace(meas, detected=np.zeros_like(meas.detected))
     assert meas.false_valid.sum() > 500
     for association in ("gnn", "mht"):
-        est = run_engine(world, meas, scn, [parse_mode("no_bias")], association=association)
+        est = api.estimate(world, meas, scn, [parse_mode("no_bias")], association=association)
         assert est.tracker.tracks_confirmed.max() == 0
 
 
@@ -205,7 +204,7 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
     k_after = np.searchsorted(world.dwell_t_s, 100.0 + 3000.0 / 10.0 + 20.0)  # 20 s past the bend
 
     def result():
-        est = run_engine(world, meas, scn, [parse_mode("no_bias")], association="mht")
+        est = api.estimate(world, meas, scn, [parse_mode("no_bias")], association="mht")
         err = np.linalg.norm(est.track_en[k_after:, 0, :, turner] - world.truth_en_m[k_after:, None, turner], axis=-1)
         valid = est.track_valid[k_after:, 0, :, turner]
         return est.tracker.identity_switches[0, :, turner], np.where(valid, err, np.inf)
@@ -226,7 +225,7 @@ def test_compiled_gate_matches_the_numpy_reference():
     from scipy.stats import chi2
 
     from core.tracking.association import gnn_costs
-    from core.tracking.tracker import gate_reports
+    from core.tracking.gating import gate_reports
 
     rng = np.random.default_rng(4)
     B, Ps, J = 3, 4, 6
@@ -259,7 +258,7 @@ def test_compiled_gate_matches_the_numpy_reference():
 
 def _select(scores_reports, amb_gap=4.6, k=5):
     """mht_select on one problem: scores_reports = [(family, score, report or -1), ...]."""
-    from core.tracking.tracker import MAX_ENUMERATED, mht_select
+    from core.tracking.hypotheses import MAX_ENUMERATED, mht_select
 
     P, F = len(scores_reports), 1 + max(f for f, _, _ in scores_reports)
     active = np.ones((1, P), bool)

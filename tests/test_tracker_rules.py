@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from core.tracking.tracker import MAX_ENUMERATED, mht_branch, mht_select
+from core.tracking.hypotheses import MAX_ENUMERATED, mht_branch, mht_select
 
 # ---------------------------------------------------------------------------------------------
 # mht_select against brute force

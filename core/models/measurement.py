@@ -21,13 +21,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from core.filters.kalman import wrap_angle
 from core.geometry import geodesy
+from core.geometry.platforms import sample_platform
 from core.geometry.terrain import ElevationGrid
 from core.kernels import steps as kernels
+
+if TYPE_CHECKING:  # core.simulation imports this module
+    from core.simulation import World
 
 
 @dataclass(frozen=True)
@@ -225,3 +230,25 @@ def bias_ground_jacobian(X_t, X_s, R_s, frame: GroundFrame, steps=(1.0, 1.0, 1.0
         minus = ground_from_measurement(z, -db, X_s, R_s, frame, iterations=8)
         J[..., c] = (plus - minus) / (2 * h)
     return J
+
+
+def bias_jacobians(world: World, dwells=None) -> np.ndarray:
+    """(K', S, T + 1, 2, 5): :func:`bias_ground_jacobian` of every sensor of a world at the
+    given dwells (indices; default all K), at every target's true position and (last) the
+    region centre, each sensor where its platform is at the dwell time. Cached on the world
+    (``World.derived``), per dwell."""
+    cache = world.derived("bias_jacobians", dict)  # dwell index -> (S, T + 1, 2, 5)
+    ks = np.arange(world.dwell_t_s.size) if dwells is None else np.atleast_1d(np.asarray(dwells, int))
+    todo = np.array([k for k in dict.fromkeys(ks.tolist()) if k not in cache], int)
+    if todo.size:
+        frame = world.frame
+        centre = frame.ground(np.zeros(2))[0]
+        pts = np.concatenate([world.truth_ecef[todo], np.broadcast_to(centre, (todo.size, 1, 3))], axis=1)
+        X_s = np.empty((todo.size, world.n_sensors, 3))
+        R_s = np.empty(X_s.shape + (3,))
+        for s, orb in enumerate(world.orbits):  # a few sensors
+            pt = sample_platform(orb, frame.origin_lla, world.dwell_t_s[todo])
+            X_s[:, s], R_s[:, s] = pt.ecef, pt.R_enu_ecef
+        J = bias_ground_jacobian(pts[:, None], X_s[:, :, None], R_s[:, :, None], frame)
+        cache.update(zip(todo.tolist(), J, strict=True))
+    return np.stack([cache[k] for k in ks.tolist()])

@@ -108,3 +108,58 @@ def recognised_static(speed_mps, speed_sigma_mps, updated, window: int = 10, k_s
     mean = s.mean(axis=0)
     sem = np.sqrt((g**2).sum(axis=0)) / window
     return np.all(u, axis=0) & (np.abs(mean) <= np.minimum(k_sigma * sem, max_speed_mps))
+
+
+def manage(pool, cfg, z, ll, srr, rep_track_k):
+    """The track-management phase after the global hypothesis: ambiguity on the best leaves,
+    range-rate residuals of static best leaves, M-of-N confirmation and deletion (a hit is a
+    report on the family's leaf in the best global hypothesis), families without leaves gone.
+    Writes each best leaf's report's track number into rep_track_k (B, J).
+
+    Returns (best_rep (B, F) each family's report in the best hypothesis (-1: none),
+    used_rep (B, J) the reports some kept branch took)."""
+    Ps = pool.Ps
+    B, F = pool.f_active.shape
+    f_best, f_active = pool.f_best, pool.f_active
+    has_best = f_best >= 0
+    best_p = np.maximum(f_best, 0)
+    best_rep = np.where(has_best, np.take_along_axis(pool.report, best_p, axis=1), -1)  # (B, F)
+    # shared-gate ambiguity on the best leaves
+    in_gate = np.take_along_axis(ll, best_p[..., None], axis=1) > -np.inf  # (B, F, J)
+    in_gate &= (f_active & has_best)[..., None]
+    pool.f_amb |= ambiguous_tracks(in_gate, best_rep)
+    # static recognition: range-rate residuals of the static best leaves
+    st_upd = has_best & (best_rep >= 0) & (f_best < Ps) & f_active
+    if st_upd.any():
+        bb, ff = np.nonzero(st_upd)
+        pp = f_best[bb, ff]
+        v = z[bb, best_rep[bb, ff], 2] - pool.zp_s[bb * Ps + pp, 2]
+        slot = pool.f_rn[bb, ff] % cfg.static_window
+        pool.f_rv[bb, ff, slot] = v
+        pool.f_rvar[bb, ff, slot] = srr[bb, pp]
+        pool.f_rn[bb, ff] += 1
+    hit = has_best & (best_rep >= 0)
+    pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses = update_status(
+        pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses, hit, f_active, cfg.confirm_m, cfg.confirm_n,
+        cfg.delete_misses)
+    # a family without leaves is gone too
+    active, family = pool.active, pool.family
+    has_leaf = np.zeros((B, F), bool)
+    bb, pp = np.nonzero(active)
+    has_leaf[bb, family[bb, pp]] = True
+    gone = f_active & ((pool.f_status == FREE) | ~has_leaf)
+    if gone.any():
+        kill = gone[np.arange(B)[:, None], np.maximum(family, 0)] & active
+        active &= ~kill
+        f_active &= ~gone
+        pool.f_status[gone] = FREE
+        f_best[gone] = -1
+        pool.f_sv[gone] = -1
+    # the reports a track took in the best hypothesis
+    bb, ff = np.nonzero(f_active & (f_best >= 0) & (best_rep >= 0))
+    rep_track_k[bb, best_rep[bb, ff]] = pool.f_uid[bb, ff]
+    # a report that some kept branch took does not start a track (it would duplicate that one)
+    used_rep = np.zeros((B, z.shape[1]), bool)
+    bb, pp = np.nonzero(active & (pool.report >= 0))
+    used_rep[bb, pool.report[bb, pp]] = True
+    return best_rep, used_rep

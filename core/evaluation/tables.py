@@ -1,0 +1,251 @@
+"""The tables of a result (pandas frames): what ``gmti-bias run`` writes and the pages show.
+
+Every function takes a :class:`core.evaluation.results.Results` and reads its arrays and
+figures; none runs an estimation. The Figure 4 table and its bands are here too.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+
+from core.evaluation.metrics import nanmax, nanmean, nees_band, window_mask
+from core.models.bias_dynamics import BIAS_COMPONENTS
+
+if TYPE_CHECKING:
+    from core.evaluation.results import Results
+
+
+def summary(res: Results) -> pd.DataFrame:
+    """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, ospa_m,
+    identity_switches, false_tracks, missed_share, fiducials_from_false_tracks,
+    dropped_tracks, tracked_share: one row per mode and moving target, plus all_movers; the
+    association's figures (``Results.track_metrics``; gospa_m and ospa_m time-averaged, mean
+    over runs; dropped_tracks: branches or new tracks that found no free slot, all runs) on
+    the aggregate rows only; ``tracked_share`` on every row. rms_htle_m is NaN for a target
+    never tracked in the window (``Results.untracked``, ``Results.notes``), track_purity where
+    no track took a report."""
+    rows = []
+    idx, agg = res.reported_targets
+    names = [res.world.target_names[j] for j in idx] + [agg]
+    dropped = res.est.dropped_tracks
+    for li, mode in enumerate(res.mode_names):
+        g = res.mean_gospa(mode)
+        o = res.mean_gospa(mode, "ospa_m")
+        tm = res.track_metrics(mode)
+        for tgt in names:
+            row = {"mode": mode, "target": tgt, "rms_htle_m": res.mean_rms_htle(mode, tgt),
+                   "runs": res.runs, "association": res.scenario.tracker.association}
+            agg_row = tgt == agg
+            row["track_purity"] = tm["track_purity"] if agg_row else np.nan
+            row["gospa_m"] = g if agg_row else np.nan
+            row["ospa_m"] = o if agg_row else np.nan
+            for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
+                row[key] = tm[key] if agg_row else np.nan
+            row["dropped_tracks"] = int(dropped[li]) if agg_row else np.nan
+            row["tracked_share"] = res.tracked_share(mode, tgt)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
+    """mode, run, target, rms_htle_m, max_htle_m, lost: every reported track of every run over
+    the window (start_s..end_s); lost when its HTLE exceeds lost_m there at some dwell (a
+    track that left its target: with many movers, RMS figures over all tracks are ruled by
+    those, medians and the lost share are not). rms_htle_m and max_htle_m are NaN (lost
+    False) for a track that never existed in the window."""
+    m = window_mask(res.times_s, *res.window())
+    idx = res.reported_targets[0]
+    h = res.htle[m][..., idx]  # (K, L, R, T)
+    rms_ = np.sqrt(nanmean(h**2, axis=0))  # (L, R, T)
+    mx = nanmax(h, axis=0)
+    L, R, T = rms_.shape
+    li, ri, ti = np.meshgrid(np.arange(L), np.arange(R), np.arange(T), indexing="ij")
+    return pd.DataFrame({
+        "mode": np.array(res.mode_names)[li.ravel()], "run": ri.ravel(),
+        "target": np.array(res.world.target_names)[idx][ti.ravel()],
+        "rms_htle_m": rms_.ravel(), "max_htle_m": mx.ravel(), "lost": (mx > lost_m).ravel(),
+    })
+
+
+def htle_frame(res: Results) -> pd.DataFrame:
+    """time_s, mode, target, htle_rms_m: RMS over runs at every dwell of the window
+    (time.start_s .. time.end_s), per moving target and for all_movers."""
+    m = window_mask(res.times_s, *res.window())
+    t = res.times_s[m]
+    frames = []
+    idx, agg = res.reported_targets
+    for li, mode in enumerate(res.mode_names):
+        for j in idx:
+            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": res.world.target_names[j],
+                                        "htle_rms_m": res.htle_rms[m, li, j]}))
+        frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": agg,
+                                    "htle_rms_m": res.htle_rms_movers[m, li]}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
+    """The biased measurement set of one run, with sensor, truth and true bias columns.
+
+    False reports (clutter) have an empty target and no truth (NaN). ``track_<mode>``: the
+    track each mode's association updated with the report (-1: none). With gnn / mht the
+    numbers are the tracker's own per mode and run; the oracle's track j is target j."""
+    w, m = res.world, res.meas
+    kt, tt = np.nonzero(m.detected[:, run])  # target reports
+    kf, jf = np.nonzero(m.false_valid[:, run])  # false reports: no target, no truth
+    kk = np.concatenate([kt, kf])
+    jj = np.concatenate([tt, w.n_targets + jf])  # the report's index in Measurements.dwell_reports
+    z = np.concatenate([m.z_biased[kt, run, tt], m.false_z[kf, run, jf]])
+    truth = np.concatenate([w.truth_lla[kt, tt], np.full((kf.size, 3), np.nan)])
+    target = np.concatenate([np.array(w.target_names)[tt], np.full(kf.size, "")])
+    s = w.dwell_sensor[kk]
+    b = m.bias_true[kk, run, s]
+    frame = pd.DataFrame({
+        "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names)[s], "target": target,
+        "range_m": z[:, 0], "azimuth_rad": z[:, 1], "range_rate_mps": z[:, 2],
+        "sensor_lat_deg": np.degrees(w.sensor_lla[kk, 0]), "sensor_lon_deg": np.degrees(w.sensor_lla[kk, 1]),
+        "sensor_alt_m": w.sensor_lla[kk, 2],
+        "target_lat_deg": np.degrees(truth[:, 0]), "target_lon_deg": np.degrees(truth[:, 1]),
+        "target_alt_m": truth[:, 2],
+        "bias_x_m": b[:, 0], "bias_y_m": b[:, 1], "bias_z_m": b[:, 2],
+        "bias_range_m": b[:, 3], "bias_azimuth_rad": b[:, 4],
+    })
+    # the track each mode's association gave the report (-1: none; the oracle's track j is target j)
+    tr = res.est.tracker
+    for li, mode in enumerate(res.mode_names):
+        if tr is None:
+            frame[f"track_{mode}"] = np.where(jj < w.n_targets, jj, -1)
+        else:
+            frame[f"track_{mode}"] = tr.report_track[kk, li, run, jj]
+    # each dwell's false reports after its target reports
+    return frame.sort_values("time_s", kind="stable", ignore_index=True)
+
+
+def tracks_frame(res: Results, run: int = 0) -> pd.DataFrame:
+    """Estimated and true positions of every track of one run, every mode and dwell."""
+    w = res.world
+    frames = []
+    true_lla = w.truth_lla
+    for li, mode in enumerate(res.mode_names):
+        valid = res.est.track_valid[:, li, run]
+        kk, tt = np.nonzero(valid)
+        en = res.est.track_en[kk, li, run, tt]
+        lla = w.frame.ground_lla(en)
+        frames.append(pd.DataFrame({
+            "run": run, "time_s": w.dwell_t_s[kk], "mode": mode, "target": np.array(w.target_names)[tt],
+            "est_lat_deg": np.degrees(lla[:, 0]), "est_lon_deg": np.degrees(lla[:, 1]),
+            "true_lat_deg": np.degrees(true_lla[kk, tt, 0]), "true_lon_deg": np.degrees(true_lla[kk, tt, 1]),
+            "htle_m": res.htle[kk, li, run, tt],
+        }))
+    return pd.concat(frames, ignore_index=True)
+
+
+BIASES_COLUMNS = ("run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma")
+
+
+def biases_frame(res: Results, run: int = 0) -> pd.DataFrame:
+    """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
+    w, est = res.world, res.est
+    S = w.n_sensors
+    frames = []
+    for li, mode in enumerate(est.modes):
+        if not mode.estimates_bias:
+            continue
+        for s in range(S):
+            for c, comp in enumerate(BIAS_COMPONENTS):
+                frames.append(pd.DataFrame({
+                    "run": run, "time_s": w.dwell_t_s, "mode": mode.name, "sensor": w.sensor_names[s],
+                    "component": comp, "true": res.meas.bias_true[:, run, s, c],
+                    "estimate": est.bias_est[:, li, run, s, c], "sigma": est.bias_sigma[:, li, run, s, c],
+                }))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(BIASES_COLUMNS))
+
+
+NEES_COLUMNS = ("time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean", "nis_dof",
+                "nis_band_lo", "nis_band_hi")
+
+
+def nees_frame(res: Results) -> pd.DataFrame:
+    """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs, nis_mean, nis_dof, nis_band_lo,
+    nis_band_hi: the bias filter's NEES of the dwell sensor's posterior, averaged over the
+    runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
+    averaged over the runs that had fiducials, its mean degrees of freedom (2 per fiducial)
+    and its 95% band (the sum over those runs is chi-square with the summed dof)."""
+    from scipy.stats import chi2
+
+    lo, hi = nees_band(5, res.runs)
+    frames = []
+    for li, mode in enumerate(res.est.modes):
+        if not mode.estimates_bias:
+            continue
+        # dwells with no fiducial in any run are all-NaN: NaN (empty) means and bands
+        n = nanmean(res.est.bias_nees[:, li], axis=1)
+        nis = res.est.bias_nis[:, li]
+        has = np.isfinite(nis)
+        runs_with = has.sum(axis=1)
+        dof = np.where(has, 2 * res.est.n_fiducials[:, li], 0).sum(axis=1)
+        nis_mean = nanmean(nis, axis=1)
+        n_lo = np.where(runs_with > 0, chi2.ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+        n_hi = np.where(runs_with > 0, chi2.ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+        dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
+        frames.append(pd.DataFrame({"time_s": res.times_s, "mode": mode.name,
+                                    "sensor": np.array(res.world.sensor_names)[res.world.dwell_sensor],
+                                    "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": res.runs,
+                                    "nis_mean": nis_mean, "nis_dof": dof_mean, "nis_band_lo": n_lo,
+                                    "nis_band_hi": n_hi}))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(NEES_COLUMNS))
+
+
+# -- Figure 4 of the paper
+
+PAPER_FIGURE4_M = {
+    "no_bias": 2.0, "surveyed": 2.0, "non_surveyed": 5.0, "tracks": 8.0, "bias_comp": 8.0,
+}
+"""Time-averaged RMS HTLE read off the paper's Figure 4 / Sec. 5 text (m). For ``tracks`` the
+paper says "no statistically significant reduction" against bias comp (about 8 m)."""
+
+# Figure 4 bands (issue 2): ratios to the same run's no_bias figure.
+BANDS = {
+    "no_bias": ("abs", 1.5, 3.5),
+    "bias_comp": ("over_no_bias", 2.5, 6.0),
+    "surveyed": ("over_no_bias", 0.0, 1.25),
+    "non_surveyed": ("over_no_bias", 1.5, 3.5),
+    "tracks": ("over_bias_comp", 0.85, np.inf),
+}
+
+
+def figure4_table(res: Results, target: str) -> pd.DataFrame:
+    """Per mode: paper figure, ours, ours over no_bias, the band and whether we fall in it."""
+    ours = {m: res.mean_rms_htle(m, target) for m in res.mode_names}
+    rows = []
+    for mode in res.mode_names:
+        v = ours[mode]
+        ratio = v / ours["no_bias"] if "no_bias" in ours else np.nan
+        kind, lo, hi = BANDS.get(mode, (None, np.nan, np.nan))
+        if kind == "abs":
+            x, band = v, f"{lo:g}-{hi:g} m"
+        elif kind == "over_no_bias":
+            x, band = ratio, f"{lo:g}-{hi:g} x no_bias"
+        elif kind == "over_bias_comp":
+            x = v / ours["bias_comp"] if "bias_comp" in ours else np.nan
+            band = f">= {lo:g} x bias_comp"
+        else:
+            x, band = np.nan, ""
+        ok = bool(lo <= x <= hi) if kind else None
+        rows.append({"target": target, "mode": mode, "paper_m": PAPER_FIGURE4_M.get(mode, np.nan),
+                     "ours_m": v, "ours_over_no_bias": ratio, "band": band, "in_band": ok})
+    df = pd.DataFrame(rows)
+    if {"surveyed", "non_surveyed", "bias_comp"} <= set(ours):
+        order_ok = ours["surveyed"] < ours["non_surveyed"] < ours["bias_comp"]
+        df.attrs["order_ok"] = order_ok
+    return df
+
+
+def figure4_target(res: Results) -> str:
+    """The single target of the Figure 4 table: the paper's target-3 where the scenario has a
+    moving target of that name, else its first moving target (or the static aggregate)."""
+    movers = [res.world.target_names[j] for j in res.world.mover_index]
+    if "target-3" in movers:
+        return "target-3"
+    return movers[0] if movers else res.reported_targets[1]

@@ -1,0 +1,189 @@
+"""Gating: the dwell's reports as each problem sees them, and every (slot, report) pair's
+log-likelihood inside the bias-aware gate.
+
+S = H P H' + R + S_b, with S_b = diag(Pb_rr + tr(Pb_xyz) / 3, Pb_thth + (Pb_xx + Pb_yy) / (2 r^2))
+the first-order share of the predicted bias covariance in range and azimuth. A pair is in the
+gate when y' S^-1 y <= chi2_3(``gate_probability``) (the smallest over the IMM models); its
+log-likelihood is ln sum_m c_m N(y; 0, S_m).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from core.kernels import steps as kernels
+from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
+
+
+class DwellReports(NamedTuple):
+    """The dwell's reports per problem: z (B, J, 3) (NaN-free), z_ok (B, J) a report is in the
+    slot, label (R, J) its true target (-1 false), ln_beta (B, J) the false-report density, r_slant
+    (B, J) the slant range used for it."""
+
+    z: np.ndarray
+    z_ok: np.ndarray
+    label: np.ndarray
+    ln_beta: np.ndarray
+    r_slant: np.ndarray
+
+
+def beta_density(per_km2: float, range_m, mdv_mps: float):
+    """Reports per m rad (m/s) in measurement space from a density per km^2 of ground, at slant
+    range r: lambda r / (2 (v_max - MDV)) (ground area dA = r dr dtheta; the range-rates of false
+    reports spread over MDV < |v| < v_max, core.simulation.false_alarms)."""
+    width = 2.0 * max(FALSE_ALARM_MAX_RANGE_RATE_MPS - mdv_mps, 1.0)
+    return per_km2 * 1e-6 * np.asarray(range_m) / width
+
+
+def dwell_reports(meas, k: int, unbiased_b, run_of, fa_density: float, mdv_mps: float) -> DwellReports:
+    """The dwell's reports as each problem's lane sees them (biased or not)."""
+    zb, zok_r, label_r = meas.dwell_reports(k, biased=True)
+    zu, _, _ = meas.dwell_reports(k, biased=False)
+    z = np.where(unbiased_b[:, None, None], zu[run_of], zb[run_of])  # (B, J, 3)
+    z = np.nan_to_num(z)
+    r_slant = np.maximum(z[..., 0], 1.0)
+    return DwellReports(z, zok_r[run_of], label_r, np.log(beta_density(fa_density, r_slant, mdv_mps)), r_slant)
+
+
+def Pb_gate(Pb_use, zn):
+    """(n, 2, 2) ground covariance of a new report's location from the bias estimate's
+    uncertainty, first order and isotropic (range and cross-range shares)."""
+    rng = zn[:, 0]
+    var_r = Pb_use[:, 3, 3] + np.trace(Pb_use[:, :3, :3], axis1=1, axis2=2) / 3.0
+    var_c = Pb_use[:, 4, 4] * rng**2 + (Pb_use[:, 0, 0] + Pb_use[:, 1, 1]) / 2.0
+    return np.maximum(var_r, var_c)[:, None, None] * np.eye(2)
+
+
+def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float):
+    """(ll (B, P, J), srr (B, P)) of every slot and report (``gate_reports``), with the bias
+    share of S from Pb_use (B, 5, 5)."""
+    B, P = pool.active.shape
+    J = reports.z.shape[1]
+    r_h = np.maximum(reports.r_slant.mean(axis=1), 1.0)
+    add_var = np.zeros((B, 3))
+    add_var[:, 0] = Pb_use[:, 3, 3] + np.trace(Pb_use[:, :3, :3], axis1=1, axis2=2) / 3.0
+    add_var[:, 1] = Pb_use[:, 4, 4] + (Pb_use[:, 0, 0] + Pb_use[:, 1, 1]) / (2.0 * r_h**2)
+    ll = np.empty((B, P, J))
+    srr = np.empty((B, P))
+    gate_reports(pool.zp_s, pool.H_s, pool.Pcs, pool.Rm_s, pool.zp_r, pool.H_r, pool.Pr, pool.Rm_r, pool.c_r,
+                 pool.active, add_var, reports.z, reports.z_ok, gate_chi2, ll, srr)
+    return ll, srr
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled steps
+
+@njit(cache=True, error_model="numpy")
+def _inv3(S, Si):  # pragma: no cover - compiled
+    """Inverse of a symmetric 3x3 into Si; returns ln det S (-inf if not positive)."""
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 1], S[1, 2], S[2, 2]
+    A = d * f - e * e
+    Bc = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * Bc + c * C
+    if det <= 0.0:
+        return -np.inf
+    Si[0, 0] = A / det
+    Si[0, 1] = Si[1, 0] = Bc / det
+    Si[0, 2] = Si[2, 0] = C / det
+    Si[1, 1] = (a * f - c * c) / det
+    Si[1, 2] = Si[2, 1] = (b * c - a * e) / det
+    Si[2, 2] = (a * d - b * b) / det
+    return math.log(det)
+
+
+@njit(cache=True, error_model="numpy")
+def _slot_S(H, P, Rk, add, S):  # pragma: no cover - compiled
+    for r in range(3):
+        for q in range(3):
+            acc = Rk[r, q]
+            for a in range(2):
+                for c in range(2):
+                    acc += H[r, a] * P[a, c] * H[q, c]
+            S[r, q] = acc
+    for r in range(3):
+        S[r, r] += add[r]
+
+
+@njit(cache=True, error_model="numpy")
+def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var, z, z_ok, gate, ll,
+                 srr):  # pragma: no cover - compiled
+    """Gate and score every (slot, report) pair of every problem.
+
+    Static slots: zp_s (B*Ps, 3), H_s (B*Ps, 3, 2), P_s (B*Ps, 2, 2), R_s (B*Ps, 3, 3); road slots
+    per IMM model: zp_r (B*Pm, Mo, 3), H_r, P_r, R_r, c_r (B*Pm, Mo); active (B, Ps + Pm);
+    add_var (B, 3) the bias share of S; z (B, J, 3), z_ok (B, J); gate: chi-square threshold.
+    Outputs ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf outside the gate;
+    srr (B, Ps + Pm): the range-rate innovation variance (the first model's for road slots).
+    """
+    B, P, J = ll.shape
+    Ps = zp_s.shape[0] // B
+    Pm = P - Ps
+    Mo = c_r.shape[1]
+    S = np.empty((3, 3))
+    Si = np.empty((Mo, 3, 3))
+    lds = np.empty(Mo)
+    y = np.empty(3)
+    zpm = np.empty((Mo, 3))
+    cm = np.empty(Mo)
+    log2pi3 = 3.0 * math.log(2.0 * math.pi)
+    for b in range(B):
+        for p in range(P):
+            for j in range(J):
+                ll[b, p, j] = -np.inf
+            srr[b, p] = np.nan
+            if not active[b, p]:
+                continue
+            if p < Ps:
+                i = b * Ps + p
+                _slot_S(H_s[i], P_s[i], R_s[i], add_var[b], S)
+                srr[b, p] = S[2, 2]
+                lds[0] = _inv3(S, Si[0])
+                for a in range(3):
+                    zpm[0, a] = zp_s[i, a]
+                cm[0] = 1.0
+                nm = 1
+            else:
+                i = b * Pm + (p - Ps)
+                for m in range(Mo):
+                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], add_var[b], S)
+                    if m == 0:
+                        srr[b, p] = S[2, 2]
+                    lds[m] = _inv3(S, Si[m])
+                    for a in range(3):
+                        zpm[m, a] = zp_r[i, m, a]
+                    cm[m] = max(c_r[i, m], 1e-300)
+                nm = Mo
+            srange = math.sqrt(gate / Si[0, 0, 0]) if Si[0, 0, 0] > 0 else np.inf  # loose range bound
+            for j in range(J):
+                if not z_ok[b, j]:
+                    continue
+                if abs(z[b, j, 0] - zpm[0, 0]) > 3.0 * srange + 1.0:
+                    continue
+                best = np.inf
+                lmax = -np.inf
+                tot = 0.0
+                for m in range(nm):
+                    if lds[m] == -np.inf:
+                        continue
+                    for a in range(3):
+                        y[a] = z[b, j, a] - zpm[m, a]
+                    y[1] = kernels._wrap(y[1])
+                    d2 = 0.0
+                    for a in range(3):
+                        for c in range(3):
+                            d2 += y[a] * Si[m, a, c] * y[c]
+                    best = min(best, d2)
+                    lm = math.log(cm[m]) - 0.5 * (d2 + lds[m] + log2pi3)
+                    if lm > lmax:
+                        tot = tot * math.exp(lmax - lm) + 1.0 if lmax > -np.inf else 1.0
+                        lmax = lm
+                    else:
+                        tot += math.exp(lm - lmax)
+                if best <= gate:
+                    ll[b, p, j] = lmax + math.log(tot)
+

@@ -1,0 +1,242 @@
+"""The oracle association: track j takes the report of target j (truth labels).
+
+With truth labels every target has one track from its first report on; a mover's track is an
+IMM of two road-constrained models on its own road, a static mover's a fixed ground point.
+The filter work runs in the compiled steps (``core.kernels``) on flat views of the state
+arrays, every lane, run and target at once.
+
+Static-mover tracks depend on a mode only through its measurements (biased or not) and its R
+(inflated or not), not on the bias estimate (see ``predict``): modes that agree on both share
+one bank of static tracks ("static groups").
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
+from core.estimation.modes import ModeLanes
+from core.estimation.parameters import filter_parameters, road_table
+from core.kernels import steps as kernels
+from core.models.bias_dynamics import N_BIAS
+from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
+
+
+def fiducial_masks(modes, world, static_used: int):
+    """Per lane and target: use as fiducial, and at its surveyed location. (L, T) bool each."""
+    T = world.n_targets
+    is_used_static = np.zeros(T, bool)
+    is_used_static[world.static_index[:static_used]] = True
+    mover = ~world.is_static
+    fid = np.zeros((len(modes), T), bool)
+    surveyed = np.zeros((len(modes), T), bool)
+    for i, m in enumerate(modes):  # a few modes, set up once
+        if "surveyed" in m.fiducials:
+            fid[i] |= is_used_static
+            surveyed[i] |= is_used_static
+        if "non_surveyed" in m.fiducials:
+            fid[i] |= is_used_static
+        if "tracks" in m.fiducials:
+            fid[i] |= mover
+    return fid, surveyed
+
+
+class OracleAssociation:
+    """Truth-label association over every lane, run and target (``interfaces.Association``)."""
+
+    def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
+        si, mi = world.static_index, world.mover_index
+        if not (np.array_equal(si, np.arange(si.size)) and np.array_equal(mi, np.arange(si.size, world.n_targets))):
+            raise ValueError("targets must be ordered static movers first, then movers (simulation.build_world)")
+        self.world, self.meas, self.frame = world, meas, world.frame
+        self.table = road_table(world)
+        self.Pi, self.q, self.R_meas, sigma_b, _ = filter_parameters(scn)
+        self.sig_b2 = sigma_b**2
+        self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
+        self.feedback = scn.tracker.static_fiducial_tracks == "bias_corrected"
+        self.lanes = ModeLanes.of(modes)
+        L, R, T = len(modes), meas.n_runs, world.n_targets
+        self.L, self.R, self.Rc, self.Ts, self.Tm = L, R, min(covariance_runs, R), si.size, mi.size
+        self._static_groups(modes)
+        self._allocate_tracks()
+        self._fiducial_inputs(modes, scn)
+        self.valid = np.zeros((L, R, T), bool)
+        self.t_target = 0.0  # time in the target-filter steps, for the benchmark
+
+    def _static_groups(self, modes):
+        """Lanes that share one bank of static tracks (see the module docstring)."""
+        group_key = [(m.unbiased, m.inflate_R, i if self.feedback and m.estimates_bias else -1)
+                     for i, m in enumerate(modes)]
+        keys = list(dict.fromkeys(group_key))
+        self.lane_group = np.array([keys.index(g) for g in group_key])
+        self.group_rep = np.array([group_key.index(g) for g in keys])  # a mode of each group
+        self.G = len(keys)
+
+    def _allocate_tracks(self):
+        L, R, Ts, Tm, G, Mo = self.L, self.R, self.Ts, self.Tm, self.G, 2
+        self.xs_g = np.zeros((G, R, Ts, 2))
+        self.Ps_g = np.tile(np.eye(2), (G, R, Ts, 1, 1))
+        self.xr = np.zeros((L, R, Tm, Mo, 2))
+        self.Pr = np.tile(np.eye(2), (L, R, Tm, Mo, 1, 1))
+        self.mu = np.broadcast_to(np.array([0.5, 0.5]), (L, R, Tm, Mo)).copy()
+        # flat, contiguous views for the compiled per-dwell steps (they update in place)
+        self.Nm, self.Ns = L * R * Tm, G * R * Ts
+        inflate = self.lanes.inflate
+        self.road_f = np.broadcast_to(np.arange(Tm), (L, R, Tm)).reshape(-1).copy()
+        self.infl_m = np.broadcast_to(inflate[:, None, None], (L, R, Tm)).reshape(-1).copy()
+        self.infl_s = np.broadcast_to(inflate[self.group_rep][:, None, None], (G, R, Ts)).reshape(-1).copy()
+        self.xc = np.zeros((L, R, Tm, 2))
+        self.Pc = np.zeros((L, R, Tm, 2, 2))
+        self.row_c = np.zeros((L, R, Tm, 13))
+        self.c_r = np.zeros((L, R, Tm, Mo))
+        self.zp_r = np.zeros((L, R, Tm, Mo, 3))
+        self.H_r = np.zeros((L, R, Tm, Mo, 3, 2))
+        self.Rm_r = np.zeros((L, R, Tm, Mo, 3, 3))
+        self.zp_s = np.zeros((G, R, Ts, 3))
+        self.H_s = np.zeros((G, R, Ts, 3, 2))
+        self.Rm_s = np.zeros((G, R, Ts, 3, 3))
+        self.b_s_zero = np.zeros((self.Ns, N_BIAS))  # static tracks predict without the bias (default)
+
+    def _fiducial_inputs(self, modes, scn):
+        """The fixed parts of the fiducial batch: which targets are fiducials, the survey."""
+        world, meas, si = self.world, self.meas, self.world.static_index
+        est_idx = self.lanes.estimating
+        Le, R, Ts = est_idx.size, self.R, self.Ts
+        self.Ne = Le * R
+        fid, surveyed = fiducial_masks(modes, world, scn.fiducials.static_movers_used)
+        self.fid_e = fid[est_idx][:, None, :]                   # (Le, 1, T)
+        surv_s = surveyed[est_idx][:, None, :][..., si]         # (Le, 1, Ts)
+        self.P_survey = np.eye(2) * scn.fiducials.survey_sigma_m**2
+        Xsv, _, Jsv = self.frame.ground(meas.survey_en_m[:, si], jacobian=True)  # (R, Ts, ...) fixed points
+        self.surv_e = np.broadcast_to(surv_s, (Le, R, Ts)).reshape(self.Ne, Ts).copy()
+        self.Xsv_e = np.broadcast_to(Xsv, (Le, R, Ts, 3)).reshape(self.Ne, Ts, 3).copy()
+        self.Jsv_e = np.broadcast_to(Jsv, (Le, R, Ts, 3, 2)).reshape(self.Ne, Ts, 3, 2).copy()
+
+    def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        """IMM mix + time update of every road-constrained mover track (static tracks stay
+        put); predicted measurements and gradients with the predicted bias."""
+        L, R, Tm, Nm, Ns, Mo = self.L, self.R, self.Tm, self.Nm, self.Ns, 2
+        table, frame = self.table, self.frame
+        b_m = np.repeat(bias.used.reshape(L * R, N_BIAS), Tm, axis=0)  # (Nm, 5): every mover track's lane and run
+        t_k = time.perf_counter()
+        kernels.road_predict(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2), self.mu.reshape(Nm, Mo),
+                             self.Pi, dwell.dt_s, self.q, self.road_f, table._stacked, table.offset, table.count,
+                             table.length_m, table.ds_m, dwell.X_s, dwell.R_s, dwell.V_s, b_m, self.infl_m,
+                             self.sig_b2, self.R_meas, self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3),
+                             self.H_r.reshape(Nm, Mo, 3, 2), self.Rm_r.reshape(Nm, Mo, 3, 3))
+        # Static-mover tracks predict without the bias estimate by default
+        # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
+        # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
+        # it along the unobservable directions ("bias_corrected", the paper's Fig. 3 taken
+        # literally; see the README for the figures). Kept free of that feedback they average
+        # the biased reports over the whole run, and the bias filter estimates the bias
+        # relative to that average: the paper's "averaging effect of the dynamic bias models".
+        if self.feedback:
+            b_s = np.broadcast_to(bias.used[self.group_rep][:, :, None, :],
+                                  (self.G, R, self.Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
+        else:
+            b_s = self.b_s_zero
+        kernels.static_predict(self.xs_g.reshape(Ns, 2), frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                               frame.terrain.heights_m, dwell.X_s, dwell.R_s, dwell.V_s, b_s, self.infl_s,
+                               self.sig_b2, self.R_meas, self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
+                               self.Rm_s.reshape(Ns, 3, 3))
+        self.t_target += time.perf_counter() - t_k
+
+    def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        """Track j takes report j, the report of target j, when detected (the truth-label
+        association of ``association.associate_oracle``, without an index array)."""
+        k = dwell.k
+        self.z = np.where(self.lanes.unbiased[:, None, None, None], self.meas.z_unbiased[k],
+                          self.meas.z_biased[k])  # (L, R, T, 3)
+        self.has = self.meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays
+        self.upd = self.has & self.valid
+
+    def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        """EKF updates (Joseph form), IMM model probabilities and combination; tracks start
+        from their first report. Targets are ordered static movers first, then movers: slices,
+        not index arrays."""
+        Ts, Nm, Ns, Mo, table = self.Ts, self.Nm, self.Ns, 2, self.table
+        z, upd, rep = self.z, self.upd, self.group_rep
+        z_m, u_m = z[:, :, Ts:].reshape(Nm, 3), upd[..., Ts:].reshape(-1).copy()
+        z_s, u_s = z[rep][:, :, :Ts].reshape(Ns, 3), upd[rep][..., :Ts].reshape(-1).copy()
+        t_k = time.perf_counter()
+        kernels.road_update(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2), self.mu.reshape(Nm, Mo),
+                            self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3), self.H_r.reshape(Nm, Mo, 3, 2),
+                            self.Rm_r.reshape(Nm, Mo, 3, 3), z_m, u_m, self.road_f, table._stacked, table.offset,
+                            table.count, table.length_m, table.ds_m, self.xc.reshape(Nm, 2),
+                            self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13))
+        kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.zp_s.reshape(Ns, 3),
+                              self.H_s.reshape(Ns, 3, 2), self.Rm_s.reshape(Ns, 3, 3), z_s, u_s)
+        self.t_target += time.perf_counter() - t_k
+        new = self.has & ~self.valid
+        if new.any():
+            self._start_tracks(dwell, bias, new)
+            self.valid = self.valid | new
+
+    def _start_tracks(self, dwell: Dwell, bias: BiasPrediction, new):
+        """Start tracks from their first report: invert it, on the road for movers."""
+        world, table, frame = self.world, self.table, self.frame
+        si, mi = world.static_index, world.mover_index
+        li, ri, ti = np.nonzero(new)
+        zn = self.z[li, ri, ti]
+        st = world.is_static[ti]
+        # static tracks start without the bias estimate, movers with it
+        en0 = ground_from_measurement(zn, np.where(st[:, None] & (not self.feedback), 0.0, bias.used[li, ri]),
+                                      dwell.X_s, dwell.R_s, frame)
+        Pen0 = horizontal_covariance_from_measurement(zn, self.R_meas, dwell.X_s, dwell.R_s, frame)
+        if st.any():  # lanes of a static group start the same track: the last write wins
+            j = np.searchsorted(si, ti[st])
+            self.xs_g[self.lane_group[li[st]], ri[st], j] = en0[st]
+            self.Ps_g[self.lane_group[li[st]], ri[st], j] = Pen0[st]
+        if (~st).any():
+            mv = ~st
+            j = np.searchsorted(mi, ti[mv])
+            s0 = table.project(j, en0[mv])
+            X0, dX0, d2X0, e0, tan0 = table.evaluate(j, s0)
+            var_s = np.einsum("ni,nij,nj->n", tan0, Pen0[mv], tan0)
+            xi = np.stack([s0, np.zeros_like(s0)], axis=-1)
+            Pi0 = np.zeros((j.size, 2, 2))
+            Pi0[:, 0, 0] = var_s
+            Pi0[:, 1, 1] = self.initial_speed_sigma_mps**2
+            lm, rm = li[mv], ri[mv]
+            self.xr[lm, rm, j] = xi[:, None]
+            self.Pr[lm, rm, j] = Pi0[:, None]
+            self.mu[lm, rm, j] = 0.5
+            self.xc[lm, rm, j] = xi
+            self.Pc[lm, rm, j] = Pi0
+            self.row_c[lm, rm, j] = np.concatenate([X0, dX0, d2X0, e0, tan0], axis=-1)
+
+    def fiducials(self, dwell: Dwell) -> FiducialBatch | None:
+        """Fiducial targets that were reported and are tracked, in the estimating lanes."""
+        if not self.Ne:
+            return None
+        est_idx, Ne, T = self.lanes.estimating, self.Ne, self.world.n_targets
+        use = (self.fid_e & self.upd[est_idx]).reshape(Ne, T)
+        ge = self.lane_group[est_idx]
+        Ts, Tm = self.Ts, self.Tm
+        return FiducialBatch(
+            static_en=self.xs_g[ge].reshape(Ne, Ts, 2), static_P=self.Ps_g[ge].reshape(Ne, Ts, 2, 2),
+            surveyed=self.surv_e, survey_X=self.Xsv_e, survey_J=self.Jsv_e, survey_P=self.P_survey,
+            road_row=self.row_c[est_idx].reshape(Ne, Tm, 13), road_var=self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm),
+            z=self.z[est_idx].reshape(Ne, T, 3), use=use)
+
+    def record(self, dwell: Dwell, out: Record) -> None:
+        k, Rc, lg = dwell.k, self.Rc, self.lane_group
+        si, mi = self.world.static_index, self.world.mover_index
+        row_c, xc, Pc = self.row_c, self.xc, self.Pc
+        tan_m = row_c[..., 11:13]
+        out.track_en[k][:, :, si] = self.xs_g[lg]
+        out.track_en[k][:, :, mi] = row_c[..., 9:11]
+        out.track_ven[k][:, :, mi] = tan_m * xc[..., 1, None]
+        out.track_P_en[k][:, :, si] = self.Ps_g[lg, :Rc]
+        out.track_P_en[k][:, :, mi] = (Pc[:, :Rc, :, 0, 0, None, None] * tan_m[:, :Rc, :, :, None]
+                                       * tan_m[:, :Rc, :, None, :])
+        out.track_valid[k] = self.valid
+        out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :Rc, :, 1]
+
+    def seconds(self) -> dict:
+        return {"target_steps": self.t_target}
+
+    def result(self):
+        return None

@@ -1,0 +1,229 @@
+"""The tracker's track pool: hypothesis leaves in slots, grouped into families (tracks).
+
+Every (mode, run) problem b of the B = L x R has ``Ps`` static slots [0, Ps) and ``Pm`` road
+slots [Ps, P). A slot holds one hypothesis leaf: its filter state (a ground point, or a
+two-model IMM on its road), its family (the track it belongs to), score, report this dwell,
+report history over the N-scan window and road. A family has a status (tentative, confirmed),
+an M-of-N history, its best leaf and what the fiducial selection needs (survey location
+taken, range-rate residuals). ``predict_slots`` and ``update_slots`` run the compiled filter
+steps on the occupied slots; ``branch_at_junctions`` adds MHT road branches.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from core.kernels import steps as kernels
+from core.models.bias_dynamics import N_BIAS
+
+
+@dataclass
+class TrackPool:
+    """Slot and family arrays of every problem (B leading); updated in place by the phases."""
+
+    Ps: int
+    Pm: int
+    # slots: static filter state and prediction (B * Ps, ...)
+    xs: np.ndarray
+    Pcs: np.ndarray
+    zp_s: np.ndarray
+    H_s: np.ndarray
+    Rm_s: np.ndarray
+    infl_s: np.ndarray
+    # slots: road IMM state, combined state and prediction (B * Pm, ...)
+    xr: np.ndarray
+    Pr: np.ndarray
+    mu: np.ndarray
+    xc: np.ndarray
+    Pc: np.ndarray
+    row_c: np.ndarray
+    c_r: np.ndarray
+    zp_r: np.ndarray
+    H_r: np.ndarray
+    Rm_r: np.ndarray
+    infl_m: np.ndarray
+    # slots: hypothesis bookkeeping (B, P)
+    active: np.ndarray
+    family: np.ndarray
+    score: np.ndarray
+    report: np.ndarray
+    hist: np.ndarray  # (B, P, N) report ids of the last N dwells, newest first
+    road_key: np.ndarray  # -1 static slot, else the road
+    # families (B, F)
+    f_active: np.ndarray
+    f_uid: np.ndarray
+    f_status: np.ndarray
+    f_bits: np.ndarray
+    f_chances: np.ndarray
+    f_misses: np.ndarray
+    f_best: np.ndarray
+    f_amb: np.ndarray
+    f_sv: np.ndarray  # surveyed location taken (-1: none)
+    f_rv: np.ndarray  # (B, F, W) range-rate residuals of the static leaf
+    f_rvar: np.ndarray
+    f_rn: np.ndarray
+    f_born: np.ndarray
+    next_uid: np.ndarray  # (B,)
+    dropped: np.ndarray  # (B,) branches or tracks that found no free slot
+
+    @classmethod
+    def empty(cls, B: int, F: int, leaves: int, n_scan: int, window: int, inflate: np.ndarray) -> TrackPool:
+        """An empty pool: F families of up to ``leaves`` leaves each, static and road;
+        inflate (B,) bool the problem's lane inflates R (bias_comp)."""
+        Ps = Pm = F * leaves
+        P, Mo = Ps + Pm, 2
+        return cls(
+            Ps=Ps, Pm=Pm,
+            xs=np.zeros((B * Ps, 2)), Pcs=np.tile(np.eye(2), (B * Ps, 1, 1)), zp_s=np.zeros((B * Ps, 3)),
+            H_s=np.zeros((B * Ps, 3, 2)), Rm_s=np.zeros((B * Ps, 3, 3)), infl_s=np.repeat(inflate, Ps),
+            xr=np.zeros((B * Pm, Mo, 2)), Pr=np.tile(np.eye(2), (B * Pm, Mo, 1, 1)), mu=np.full((B * Pm, Mo), 0.5),
+            xc=np.zeros((B * Pm, 2)), Pc=np.tile(np.eye(2), (B * Pm, 1, 1)), row_c=np.zeros((B * Pm, 13)),
+            c_r=np.zeros((B * Pm, Mo)), zp_r=np.zeros((B * Pm, Mo, 3)), H_r=np.zeros((B * Pm, Mo, 3, 2)),
+            Rm_r=np.zeros((B * Pm, Mo, 3, 3)), infl_m=np.repeat(inflate, Pm),
+            active=np.zeros((B, P), bool), family=np.full((B, P), -1, np.int64), score=np.zeros((B, P)),
+            report=np.full((B, P), -1, np.int64), hist=np.full((B, P, n_scan), -1, np.int64),
+            road_key=np.full((B, P), -1, np.int64),
+            f_active=np.zeros((B, F), bool), f_uid=np.full((B, F), -1, np.int64), f_status=np.zeros((B, F), np.int64),
+            f_bits=np.zeros((B, F), np.uint64), f_chances=np.zeros((B, F), np.int64),
+            f_misses=np.zeros((B, F), np.int64), f_best=np.full((B, F), -1, np.int64), f_amb=np.zeros((B, F), bool),
+            f_sv=np.full((B, F), -1, np.int64), f_rv=np.zeros((B, F, window)), f_rvar=np.ones((B, F, window)),
+            f_rn=np.zeros((B, F), np.int64), f_born=np.zeros((B, F), np.int64), next_uid=np.zeros(B, np.int64),
+            dropped=np.zeros(B, np.int64))
+
+    @property
+    def n_problems(self) -> int:
+        return self.active.shape[0]
+
+    @property
+    def n_families(self) -> int:
+        return self.f_active.shape[1]
+
+    def start_leaf(self, b, p, f, s0, rid, j, w):
+        """New leaves in slots (b, p) of families f: score s0, report j (id rid), road w."""
+        self.active[b, p] = True
+        self.family[b, p] = f
+        self.score[b, p] = s0
+        self.report[b, p] = j
+        self.hist[b, p] = -1
+        self.hist[b, p, 0] = rid
+        self.road_key[b, p] = w
+
+    def best_leaf(self) -> np.ndarray:
+        """(B, F) each family's highest-scoring leaf (-1 for none)."""
+        out = np.full((self.n_problems, self.n_families), -1, np.int64)
+        bb, pp = np.nonzero(self.active)
+        if not bb.size:
+            return out
+        score, family = self.score, self.family
+        order = np.lexsort((score[bb, pp], family[bb, pp], bb))  # ascending score: the last write wins
+        out[bb[order], family[bb[order], pp[order]]] = pp[order]
+        return out
+
+
+@njit(cache=True, error_model="numpy")
+def allocate(free, owner, want):  # pragma: no cover - compiled
+    """Give each request a free entry of its problem's row: free (B, n) bool (updated), owner (M,)
+    the problem of each request, want (M,) bool; returns (M,) index, -1 where the row is full."""
+    M = owner.size
+    out = np.full(M, -1, np.int64)
+    start = np.zeros(free.shape[0], np.int64)
+    for i in range(M):
+        if not want[i]:
+            continue
+        b = owner[i]
+        for p in range(start[b], free.shape[1]):
+            if free[b, p]:
+                free[b, p] = False
+                out[i] = p
+                start[b] = p + 1
+                break
+        else:
+            start[b] = free.shape[1]
+    return out
+
+
+
+def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
+    """IMM time update of every occupied road slot and the bias-aware predicted measurement,
+    gradient and R of every occupied slot (the compiled steps on the occupied slots only,
+    gathered, then written back). b_use (B, 5) the bias each problem's filters subtract."""
+    Ps, Pm = pool.Ps, pool.Pm
+    Xs, Rs, Vs = dwell.X_s, dwell.R_s, dwell.V_s
+    ar = np.flatnonzero(pool.active[:, Ps:])  # flat road slots
+    road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
+    if ar.size:
+        xr_a, Pr_a, mu_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar]
+        c_a, zp_a, H_a, Rm_a = pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar]
+        kernels.road_predict(xr_a, Pr_a, mu_a, cfg.Pi, dwell.dt_s, cfg.q, road_f[ar], table._stacked, table.offset,
+                             table.count, table.length_m, table.ds_m, Xs, Rs, Vs, b_use[ar // Pm], pool.infl_m[ar],
+                             cfg.sig_b2, cfg.R_meas, c_a, zp_a, H_a, Rm_a)
+        pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.c_r[ar] = xr_a, Pr_a, mu_a, c_a
+        pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar] = zp_a, H_a, Rm_a
+    a_s = np.flatnonzero(pool.active[:, :Ps])
+    if a_s.size:
+        zp_a, H_a, Rm_a = pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s]
+        b_s = b_use[a_s // Ps] if cfg.feedback else np.zeros((a_s.size, N_BIAS))
+        kernels.static_predict(pool.xs[a_s], frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                               frame.terrain.heights_m, Xs, Rs, Vs, b_s, pool.infl_s[a_s], cfg.sig_b2, cfg.R_meas,
+                               zp_a, H_a, Rm_a)
+        pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s] = zp_a, H_a, Rm_a
+
+
+def update_slots(pool: TrackPool, table, z):
+    """EKF update (Joseph form; IMM probabilities for road slots) of every slot with its
+    report. z (B, J, 3). Returns zs (B, P, 3) each slot's report."""
+    Ps = pool.Ps
+    upd = pool.active & (pool.report >= 0)
+    zs = np.take_along_axis(z, np.maximum(pool.report, 0)[..., None], axis=1)  # (B, P, 3)
+    u_s = upd[:, :Ps].reshape(-1).copy()
+    u_m = upd[:, Ps:].reshape(-1).copy()
+    road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
+    ar = np.flatnonzero(pool.active[:, Ps:])
+    if ar.size:
+        xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], \
+            pool.row_c[ar]
+        kernels.road_update(xr_a, Pr_a, mu_a, pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar],
+                            zs[:, Ps:].reshape(-1, 3)[ar], u_m[ar], road_f[ar], table._stacked, table.offset,
+                            table.count, table.length_m, table.ds_m, xc_a, Pc_a, row_a)
+        pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], pool.row_c[ar] = \
+            xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a
+    kernels.static_update(pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, zs[:, :Ps].reshape(-1, 3), u_s)
+    return zs
+
+
+def branch_at_junctions(pool: TrackPool, splits, dt: float):
+    """MHT road branches: a road leaf whose track passes, in this time step, a point where
+    another road that ran with its own parts from it (``roads.road_splits``) gets a sibling on
+    that road, at the same distance from the split, with the same speed, covariance, score and
+    report history (a junction, where the target may take either road). In place; counts the
+    branches dropped for want of a free slot in ``pool.dropped``."""
+    Ps, Pm, active = pool.Ps, pool.Pm, pool.active
+    B = active.shape[0]
+    bb, pp = np.nonzero(active[:, Ps:])
+    if not bb.size:
+        return
+    fl = bb * Pm + pp
+    s0, v = pool.xc[fl, 0], pool.xc[fl, 1]
+    w = pool.road_key[bb, Ps + pp]
+    item, ev = splits.crossed(w, s0, s0 + np.maximum(v, 0.0) * dt)
+    if not item.size:
+        return
+    bi = bb[item]
+    free = ~active[:, Ps:]
+    slot = allocate(free, bi, np.ones(item.size, bool))
+    ok = slot >= 0
+    pool.dropped += np.bincount(bi[~ok], minlength=B)
+    item, ev, bi, slot = item[ok], ev[ok], bi[ok], slot[ok]
+    src, dst = fl[item], bi * Pm + slot
+    shift = splits.other_s_m[ev] - splits.s_m[ev]  # arc length on the other road minus on this one
+    for a in (pool.xr, pool.Pr, pool.mu, pool.xc, pool.Pc, pool.row_c):
+        a[dst] = a[src]
+    pool.xr[dst, :, 0] += shift[:, None]
+    pool.xc[dst, 0] += shift
+    ps, pd_ = Ps + pp[item], Ps + slot
+    active[bi, pd_] = True
+    for a in (pool.family, pool.score, pool.report, pool.hist):
+        a[bi, pd_] = a[bi, ps]
+    pool.road_key[bi, pd_] = splits.other[ev]

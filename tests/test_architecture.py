@@ -1,0 +1,121 @@
+"""House rules of the architecture issue, checked on the source: no import cycle among the
+modules of core/ and app/, core/ never imports app/, core/estimation imports nothing from
+core/tracking (the facade hands the association to the loop), nothing below core/ imports the
+facade, and no function outside the compiled kernels is longer than MAX_FUNCTION_LINES."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("core", "app")
+MAX_FUNCTION_LINES = 150
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+def _imports(path: Path, name: str, modules) -> set[str]:
+    """Project modules a module imports anywhere (top level or inside functions), except the
+    type-checking-only imports (``if TYPE_CHECKING:``), which never run."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            node.body = []
+    is_pkg = path.name == "__init__.py"
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = name.split(".") if is_pkg else name.split(".")[:-1]
+                pkg = pkg[:len(pkg) - node.level + 1]
+                base = ".".join(pkg + ([base] if base else []))
+            targets = [base] + [f"{base}.{a.name}" for a in node.names]
+        else:
+            continue
+        for t in targets:
+            while t and t not in modules:
+                t = t.rpartition(".")[0]
+            if t and t != name:
+                found.add(t)
+    return found
+
+
+def _graph():
+    modules = _modules()
+    return {name: _imports(path, name, modules) for name, path in modules.items()}
+
+
+def _cycle(graph) -> list[str] | None:
+    """A cycle of the import graph (a list of modules), or None. Package __init__ modules that
+    only re-export are part of the graph like any other module."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n):
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if state.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if m not in state:
+                c = visit(m)
+                if c:
+                    return c
+        stack.pop()
+        state[n] = 2
+        return None
+
+    for n in sorted(graph):
+        if n not in state:
+            c = visit(n)
+            if c:
+                return c
+    return None
+
+
+def test_the_cycle_finder_finds_a_planted_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_import_cycle_in_core_or_app():
+    graph = _graph()
+    assert "core.api" in graph and "core.estimation.loop" in graph
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+
+
+def test_layering():
+    graph = _graph()
+    bad = [(a, b) for a, deps in graph.items() for b in deps
+           if (a.startswith("core") and b.startswith("app"))
+           or (a.startswith("core.estimation") and b.startswith("core.tracking"))
+           or (a.startswith("core.") and a.count(".") >= 2 and b == "core.api")]
+    assert not bad, bad
+
+
+def _long_functions():
+    out = []
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                compiled = any("njit" in ast.unparse(d) or "guvectorize" in ast.unparse(d)
+                               for d in node.decorator_list)
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES and not compiled:
+                    out.append(f"{name}.{node.name}: {n} lines")
+    return out
+
+
+def test_no_long_function_outside_the_compiled_kernels():
+    assert not _long_functions(), _long_functions()

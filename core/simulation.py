@@ -12,11 +12,12 @@ import numpy as np
 
 from core.filters.kalman import wrap_angle
 from core.geometry import geodesy
+from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
 from core.geometry.targets import RoadPath, build_road_path
 from core.geometry.terrain import ElevationGrid, load_elevation_file, synthetic_terrain
 from core.models.bias_dynamics import N_BIAS, sample_ou_paths
-from core.models.measurement import GroundFrame, measure
+from core.models.measurement import measure
 
 
 def bias_sigmas(bias) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,17 @@ from core.filters import kalman
 from core.filters.bias_filter import compound_update
 from core.filters.target_filter import cv_predict, imm_combine, imm_mix, imm_probabilities, switching_matrix
 from core.kernels import steps as kernels
+from core.kernels.bundles import (
+    BiasOutputs,
+    FiducialBatch,
+    MotionModel,
+    NoiseModel,
+    RoadCombined,
+    RoadPrediction,
+    RoadTracks,
+    SensorState,
+    StaticPrediction,
+)
 from core.models.measurement import measure, wrap_innovation
 
 R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
@@ -79,9 +90,9 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     xr, Pr, mur = x.copy(), P.copy(), mu.copy()
     xc, Pc, row = np.empty((N, 2)), np.empty((N, 2, 2)), np.empty((N, 13))
     ck, zk, Hk, Rkk = np.empty((N, M)), np.empty((N, M, 3)), np.empty((N, M, 3, 2)), np.empty((N, M, 3, 3))
-    tab = (table._stacked, table.offset, table.count, table.length_m, table.ds_m)
-    kernels.road_predict(xr, Pr, mur, Pi, dt, q, road, *tab, Xs, Rs, Vs, bias, inflate, SIG_B**2, R_MEAS,
-                         ck, zk, Hk, Rkk)
+    tracks, pred = RoadTracks(xr, Pr, mur), RoadPrediction(ck, zk, Hk, Rkk)
+    kernels.road_predict(tracks, MotionModel(Pi, q), dt, road, table.kernel_arrays, SensorState(Xs, Rs, Vs), bias,
+                         inflate, NoiseModel(R_MEAS, SIG_B**2), pred)
     # the predictions the tracker sees
     close(xr, xp)
     close(Pr, Pp)
@@ -89,7 +100,7 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     close(zk, zp)
     close(Hk, H)
     close(Rkk, Rk)
-    kernels.road_update(xr, Pr, mur, ck, zk, Hk, Rkk, z, upd, road, *tab, xc, Pc, row)
+    kernels.road_update(tracks, pred, z, upd, road, table.kernel_arrays, RoadCombined(xc, Pc, row))
     close(xr, xu)
     close(Pr, Pu)
     close(mur, mu_ref)
@@ -121,12 +132,13 @@ def test_static_predict_and_update_equal_ground_measure_update(world):
 
     xk, Pk = xs.copy(), Ps.copy()
     zk, Hk, Rkk = np.empty((N, 3)), np.empty((N, 3, 2)), np.empty((N, 3, 3))
-    kernels.static_predict(xk, frame.origin_ecef, frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m,
-                           Xs, Rs, Vs, np.zeros((N, 5)), inflate, SIG_B**2, R_MEAS, zk, Hk, Rkk)
+    pred = StaticPrediction(zk, Hk, Rkk)
+    kernels.static_predict(xk, frame.kernel_arrays, SensorState(Xs, Rs, Vs), np.zeros((N, 5)), inflate,
+                           NoiseModel(R_MEAS, SIG_B**2), pred)
     close(zk, zp, rtol=1e-12)
     close(Hk, H)
     close(Rkk, Rk)
-    kernels.static_update(xk, Pk, zk, Hk, Rkk, z, upd)
+    kernels.static_update(xk, Pk, pred, z, upd)
     close(xk, x_ref)
     close(Pk, P_ref)
 
@@ -181,9 +193,9 @@ def test_bias_step_equals_compound_update(world, outlier):
 
     xk, Pk = xb.copy(), Pb.copy()
     nis, nused, nees = np.empty(N), np.empty(N, np.int64), np.empty(N)
-    kernels.bias_step(xk, Pk, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss, z, use, frame.origin_ecef,
-                      frame.R_enu_ecef, frame._grid_params, frame.terrain.heights_m, Xs, Rs, Vs, R_MEAS[:2, :2],
-                      b_true, nis, nused, nees, gate)
+    kernels.bias_step(xk, Pk, FiducialBatch(xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss, z, use),
+                      frame.kernel_arrays, SensorState(Xs, Rs, Vs), R_MEAS[:2, :2], b_true,
+                      BiasOutputs(nis, nused, nees), gate)
     assert np.array_equal(nused, n_ref)
     ok = n_ref > 0
     assert np.isnan(nis[~ok]).all() and np.isnan(nees[~ok]).all()

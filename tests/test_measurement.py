@@ -26,6 +26,7 @@ import pytest
 
 from checks import assert_close, wrap
 from core.geometry import geodesy
+from core.geometry.ground_frame import GroundFrame
 from core.geometry.terrain import synthetic_terrain
 from core.models import measurement
 
@@ -37,7 +38,7 @@ R_EARTH_M = 6.371e6
 def make_frame(relief_m=100.0):
     ter = synthetic_terrain(LAT0, LON0, 18e3, relief_m, 700.0, 12, rng=np.random.default_rng(3),
                             geoid_undulation_m=-32.0)
-    return measurement.GroundFrame(np.array([LAT0, LON0, 0.0]), ter)
+    return GroundFrame(np.array([LAT0, LON0, 0.0]), ter)
 
 
 FRAME = make_frame()

@@ -187,17 +187,15 @@ def test_a_nan_position_gives_nan_not_a_wild_read(paper):
     f = world.frame
     X, lla, J = np.empty(3), np.empty(3), np.empty((3, 2))
     with np.errstate(invalid="ignore"):  # NaN in, NaN out: numpy's "invalid value" is expected here
-        kernels.ground_point(np.array([np.nan, 0.0]), f.origin_ecef, f.R_enu_ecef, f._grid_params,
-                             f.terrain.heights_m, X, lla, J)
+        kernels.ground_point(np.array([np.nan, 0.0]), *f.kernel_arrays, X, lla, J)
     assert np.isnan(X).all()
-    kernels.ground_point(np.array([100.0, -50.0]), f.origin_ecef, f.R_enu_ecef, f._grid_params,
-                         f.terrain.heights_m, X, lla, J)
+    kernels.ground_point(np.array([100.0, -50.0]), *f.kernel_arrays, X, lla, J)
     assert np.allclose(X, f.ground(np.array([100.0, -50.0]))[0], rtol=0, atol=1e-6)
     t = road_table(world)
     row = np.zeros(13)
-    kernels._road_lerp(t._stacked, t.offset, t.count, t.length_m, t.ds_m, 0, np.nan, row)
+    kernels._road_lerp(*t.kernel_arrays, 0, np.nan, row)
     assert np.isnan(row).all()
-    kernels._road_lerp(t._stacked, t.offset, t.count, t.length_m, t.ds_m, 0, 10.0, row)
+    kernels._road_lerp(*t.kernel_arrays, 0, 10.0, row)
     assert np.isfinite(row).all()
 
 

@@ -27,10 +27,10 @@ import pytest
 from checks import assert_close, wrap
 from core import api
 from core.geometry import geodesy
+from core.geometry.ground_frame import GroundFrame
 from core.geometry.roads import tabulate_roads
 from core.geometry.targets import build_road_path
 from core.geometry.terrain import synthetic_terrain
-from core.models.measurement import GroundFrame
 
 BATCH_SHAPES = [(), (3,), (2, 5)]
 LAT0, LON0 = np.radians(35.6), np.radians(-117.6)

@@ -14,6 +14,7 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import bias_prior, fiducial_gate, filter_parameters
 from core.filters.bias_filter import bias_predict
 from core.kernels import steps as kernels
+from core.kernels.bundles import BiasOutputs
 from core.models.bias_dynamics import N_BIAS
 
 
@@ -41,7 +42,7 @@ class DecoupledBiasEKF:
         dwell_bias = meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None]
         self.bias_true_e = np.ascontiguousarray(
             np.broadcast_to(dwell_bias, (K, Le, R, N_BIAS)).reshape(K, self.Ne, N_BIAS))
-        self.nis_e, self.nused_e, self.nees_e = np.empty(self.Ne), np.empty(self.Ne, np.int64), np.empty(self.Ne)
+        self.outputs = BiasOutputs(np.empty(self.Ne), np.empty(self.Ne, np.int64), np.empty(self.Ne))
 
     def predict(self, dwell: Dwell) -> BiasPrediction:
         s = dwell.sensor
@@ -56,19 +57,15 @@ class DecoupledBiasEKF:
             Le, R, k = self.est_idx.size, self.R, dwell.k
             xb_e = x[self.est_idx].reshape(self.Ne, N_BIAS).copy()
             Pb_e = P[self.est_idx].reshape(self.Ne, N_BIAS, N_BIAS).copy()
-            g = self.ground
-            kernels.bias_step(xb_e, Pb_e, fiducials.static_en, fiducials.static_P, fiducials.surveyed,
-                              fiducials.survey_X, fiducials.survey_J, fiducials.survey_P, fiducials.road_row,
-                              fiducials.road_var, fiducials.z, fiducials.use, g.origin_ecef, g.R_enu_ecef,
-                              g._grid_params, g.terrain.heights_m, dwell.X_s, dwell.R_s, dwell.V_s, self.R2,
-                              self.bias_true_e[k], self.nis_e, self.nused_e, self.nees_e, self.gate)
+            kernels.bias_step(xb_e, Pb_e, fiducials, self.ground.kernel_arrays, dwell.sensor_state, self.R2,
+                              self.bias_true_e[k], self.outputs, self.gate)
             x = x.copy()
             P = P.copy()
             x[self.est_idx] = xb_e.reshape(Le, R, N_BIAS)
             P[self.est_idx] = Pb_e.reshape(Le, R, N_BIAS, N_BIAS)
-            out.bias_nees[k, self.est_idx] = self.nees_e.reshape(Le, R)
-            out.bias_nis[k, self.est_idx] = self.nis_e.reshape(Le, R)
-            out.n_fiducials[k, self.est_idx] = self.nused_e.reshape(Le, R)
+            out.bias_nees[k, self.est_idx] = self.outputs.nees.reshape(Le, R)
+            out.bias_nis[k, self.est_idx] = self.outputs.nis.reshape(Le, R)
+            out.n_fiducials[k, self.est_idx] = self.outputs.n_used.reshape(Le, R)
         self.xb[:, :, dwell.sensor], self.Pb[:, :, dwell.sensor] = x, P
 
     def record(self, k: int, out: Record) -> None:

@@ -13,7 +13,8 @@ picked by the facade, fill it in:
 They meet in two small types. ``BiasPrediction`` is the bias estimate every target filter
 uses at the dwell (zero in lanes that estimate nothing). ``FiducialBatch`` is everything a
 compound update needs about the dwell's fiducials, per estimating (lane, run) problem: the
-static fiducials (track or survey), the road fiducials, their reports and which are used.
+static fiducials (track or survey), the road fiducials, their reports and which are used
+(defined with the compiled steps' bundles, ``core.kernels.bundles``).
 An estimator that keeps the tracks' cross-covariance with the bias (a coupled or a consider
 filter) reads the same batch; the track and fiducial states are the batch's arrays.
 
@@ -27,7 +28,10 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from core.kernels.bundles import FiducialBatch, SensorState
 from core.models.bias_dynamics import N_BIAS
+
+__all__ = ["Association", "BiasEstimator", "BiasPrediction", "Dwell", "FiducialBatch", "Record"]
 
 
 class Dwell(NamedTuple):
@@ -48,6 +52,11 @@ class Dwell(NamedTuple):
         return cls(k, int(world.dwell_sensor[k]), t, t - t_prev_s, world.sensor_ecef[k], world.sensor_vel_ecef[k],
                    world.sensor_R_enu_ecef[k])
 
+    @property
+    def sensor_state(self) -> SensorState:
+        """The sensor as the compiled steps take it (``kernels.bundles.SensorState``)."""
+        return SensorState(self.X_s, self.R_s, self.V_s)
+
 
 class BiasPrediction(NamedTuple):
     """The dwell sensor's predicted bias in every lane and run.
@@ -65,29 +74,6 @@ class BiasPrediction(NamedTuple):
     def P_used(self) -> np.ndarray:
         """(L, R, 5, 5) the covariance of ``used`` (0 where the lane estimates nothing)."""
         return np.where(self.estimating[:, None, None, None], self.P, 0.0)
-
-
-class FiducialBatch(NamedTuple):
-    """The dwell's fiducials for the compound bias update, per estimating problem (n).
-
-    static_en (n, Ts, 2), static_P (n, Ts, 2, 2): static tracks (region frame, m);
-    surveyed (n, Ts) bool: use the surveyed point instead, at survey_X (n, Ts, 3) ECEF with
-    survey_J (n, Ts, 3, 2) its d(ECEF)/d(east, north), survey_P (2, 2) the survey covariance;
-    road_row (n, Tm, 13) road tracks' combined state row (``kernels.road_update``), road_var
-    (n, Tm) their along-road variance; z (n, Ts + Tm, 3) each slot's report this dwell;
-    use (n, Ts + Tm) bool the slot is a fiducial now.
-    """
-
-    static_en: np.ndarray
-    static_P: np.ndarray
-    surveyed: np.ndarray
-    survey_X: np.ndarray
-    survey_J: np.ndarray
-    survey_P: np.ndarray
-    road_row: np.ndarray
-    road_var: np.ndarray
-    z: np.ndarray
-    use: np.ndarray
 
 
 @dataclass

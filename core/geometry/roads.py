@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.geometry.ground_frame import GroundFrame
 from core.geometry.targets import RoadPath
-from core.models.measurement import GroundFrame
+from core.kernels.bundles import RoadArrays
 
 
 @dataclass(frozen=True)
@@ -57,12 +58,12 @@ class RoadTable:
         Returns X (..., 3), dX (..., 3), d2X (..., 3), en (..., 2), tangent_en (..., 2).
         """
         g, f = self._index(road, s)
-        a = self._stacked[g]
-        v = a + f * (self._stacked[g + 1] - a)
+        a = self.stacked[g]
+        v = a + f * (self.stacked[g + 1] - a)
         return v[..., 0:3], v[..., 3:6], v[..., 6:9], v[..., 9:11], v[..., 11:13]
 
     @property
-    def _stacked(self) -> np.ndarray:
+    def stacked(self) -> np.ndarray:
         """(N, 13) columns X, dX, d2X, en, tangent_en: one gather serves them all."""
         st = self.__dict__.get("_st")
         if st is None:
@@ -79,11 +80,16 @@ class RoadTable:
         out = np.empty(road.shape[0])
         for w in np.unique(road):  # loop over the few distinct roads of the new tracks
             sel = road == w
-            _, i = self._tree(int(w)).query(en[sel])
+            _, i = self.tree(int(w)).query(en[sel])
             out[sel] = i * self.ds_m
         return out
 
-    def _tree(self, w):
+    @property
+    def kernel_arrays(self) -> RoadArrays:
+        """The table as the compiled steps take it (``kernels.bundles.RoadArrays``)."""
+        return RoadArrays(self.stacked, self.offset, self.count, self.length_m, self.ds_m)
+
+    def tree(self, w):
         """k-d tree of road w's samples (built once)."""
         from scipy.spatial import cKDTree
 

@@ -6,13 +6,14 @@ Three layers:
   prediction, one terrain point, one Joseph-form EKF update, for a single filter;
 * NumPy-style wrappers over any leading axes (``measure``, ``ground_point``, ``ekf_update``),
   which the library's public functions call (``measurement.measure``,
-  ``measurement.GroundFrame.ground``, ``kalman.update``);
-* fused per-dwell steps for the engine: ``road_predict`` / ``road_update`` (road-constrained IMM
+  ``geometry.ground_frame.GroundFrame.ground``, ``kalman.update``);
+* fused per-dwell steps for the dwell loop's strategies, their arguments bundled in named
+  tuples (``core.kernels.bundles``): ``road_predict`` / ``road_update`` (road-constrained IMM
   tracks), ``static_predict`` / ``static_update`` (static-mover tracks) and ``bias_step`` (the
   compound bias update): one compiled loop over every (mode, run, target) filter of a dwell,
   built from the same device functions, so a dwell costs a few calls instead of ~100 NumPy
-  operations. Prediction and update are separate so that the tracker (association) sits
-  between them and sees the predicted measurements and gradients (paper Fig. 3).
+  operations. Prediction and update are separate so that the association sits between them
+  and sees the predicted measurements and gradients (paper Fig. 3).
 
 Tests check the wrappers against filterpy (``ekf_update``), the NumPy geodesy and terrain
 modules (``ground_point``) and numerical derivatives (``measure``), and the fused steps against
@@ -412,7 +413,7 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: n
     nopython=True, cache=True,
 )
 def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
-    """Terrain point of region-frame (e, n) and dX/d(e, n); see measurement.GroundFrame.ground."""
+    """Terrain point of region-frame (e, n) and dX/d(e, n); see ground_frame.GroundFrame.ground."""
     _ground1(en[0], en[1], origin_ecef, R0, grid, heights, X, lla, J)
 
 
@@ -420,7 +421,7 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
 def _horizontal1(X0, X1, X2, origin_ecef, R0, out):  # pragma: no cover - compiled
     """Region-frame (e, n) of the tangent-plane point on the ellipsoid normal through X.
 
-    Mirrors measurement.GroundFrame.horizontal: geodesy.ecef2lla (Bowring, one update) to the
+    Mirrors ground_frame.GroundFrame.horizontal: geodesy.ecef2lla (Bowring, one update) to the
     foot point on the ellipsoid (h = 0), then along its normal to the tangent plane.
     """
     sin_lat, cos_lat, _, _ = _geodetic_latitude(X0, X1, X2)
@@ -494,20 +495,25 @@ def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def road_predict(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_s, V_s, bias, inflate,
-                 sig_b2, R_meas, c, zp, H, Rk):  # pragma: no cover - compiled
+def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, pred):  # pragma: no cover
     """Time update and measurement prediction of every road-constrained IMM track.
 
-    xr (N, M, 2) [s, s_dot] and Pr (N, M, 2, 2) are replaced by each model's prediction from its
-    mixed prior; mu (N, M) model probabilities; Pi (M, M); q (M,) PSDs; road (N,);
-    tab/off/cnt/length/ds the road table (``roads.RoadTable``); bias (N, 5) the sensor's
-    predicted bias; inflate (N,) bool (bias_comp). Outputs: c (N, M) predicted model
-    probabilities, zp (N, M, 3) predicted measurements, H (N, M, 3, 2) their gradients with
-    respect to (s, s_dot), Rk (N, M, 3, 3) the measurement covariance each model uses.
+    tracks (``bundles.RoadTracks``): each model's state and covariance are replaced by its
+    prediction from its mixed prior; motion (``MotionModel``); road (N,) each track's road;
+    roads (``RoadArrays``); sensor (``SensorState``); bias (N, 5) the sensor's predicted bias;
+    inflate (N,) bool (bias_comp); noise (``NoiseModel``). Output pred (``RoadPrediction``):
+    predicted model probabilities, measurements, their gradients with respect to (s, s_dot)
+    and the measurement covariance each model uses.
 
     Equals, per filter: target_filter.imm_mix, target_filter.cv_predict and the road
     measurement prediction (tests/test_kernels.py).
     """
+    xr, Pr, mu = tracks
+    Pi, q = motion
+    tab, off, cnt, length, ds = roads
+    X_s, R_s, V_s = sensor
+    R_meas, sig_b2 = noise
+    c, zp, H, Rk = pred
     N, M = mu.shape
     x0 = np.empty((M, 2))
     P0 = np.empty((M, 2, 2))
@@ -571,16 +577,20 @@ def road_predict(xr, Pr, mu, Pi, dt, q, road, tab, off, cnt, length, ds, X_s, R_
 
 
 @njit(cache=True, error_model="numpy")
-def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, ds, xc, Pc, row_c):  # pragma: no cover
+def road_update(tracks, pred, z, upd, road, roads, combined):  # pragma: no cover - compiled
     """Measurement update of every road-constrained IMM track from its assigned report.
 
-    Inputs as produced by :func:`road_predict`; z (N, 3) the report assigned to each track,
-    upd (N,) bool whether it has one. Each model takes the Joseph-form update (``_ekf23``),
-    mu becomes c N(y; 0, S) normalised (c where there is no report), and the tracks'
-    moment-matched combination goes to xc (N, 2), Pc (N, 2, 2), with the road table row at
-    its arc length in row_c (N, 13). Equals kalman.update, target_filter.imm_probabilities
+    tracks and pred as produced by :func:`road_predict`; z (N, 3) the report assigned to each
+    track, upd (N,) bool whether it has one. Each model takes the Joseph-form update
+    (``_ekf23``), mu becomes c N(y; 0, S) normalised (c where there is no report), and the
+    tracks' moment-matched combination goes to combined (``RoadCombined``: x (N, 2), P (N, 2, 2)
+    and the road table row at its arc length (N, 13)). Equals kalman.update, target_filter.imm_probabilities
     and imm_combine per filter.
     """
+    xr, Pr, mu = tracks
+    c, zp, H, Rk = pred
+    tab, off, cnt, length, ds = roads
+    xc, Pc, row_c = combined
     N, M = mu.shape
     w = _ekf_scratch(2, 3)
     ll = np.empty(M)
@@ -624,15 +634,18 @@ def road_update(xr, Pr, mu, c, zp, H, Rk, z, upd, road, tab, off, cnt, length, d
 
 
 @njit(cache=True, error_model="numpy")
-def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, sig_b2, R_meas,
-                   zp, H, Rk):  # pragma: no cover
+def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: no cover - compiled
     """Measurement prediction of every static-mover track (static model: no time update).
 
-    xs (N, 2) (e, n); bias (N, 5) the bias used in the prediction (zero by default, see the
-    engine); inflate (N,) bool.
-    Outputs zp (N, 3), H (N, 3, 2) w.r.t. (e, n), Rk (N, 3, 3). Equals GroundFrame.ground and
-    measurement.measure per filter.
+    xs (N, 2) (e, n); ground (``bundles.GroundArrays``); sensor (``SensorState``); bias (N, 5)
+    the bias used in the prediction (zero by default, see ``tracking.oracle``); inflate (N,)
+    bool; noise (``NoiseModel``). Output pred (``StaticPrediction``): zp (N, 3), H (N, 3, 2)
+    w.r.t. (e, n), R (N, 3, 3). Equals GroundFrame.ground and measurement.measure per filter.
     """
+    origin, R0, grid, heights = ground
+    X_s, R_s, V_s = sensor
+    R_meas, sig_b2 = noise
+    zp, H, Rk = pred
     N = xs.shape[0]
     X = np.empty(3)
     lla = np.empty(3)
@@ -660,8 +673,10 @@ def static_predict(xs, origin, R0, grid, heights, X_s, R_s, V_s, bias, inflate, 
 
 
 @njit(cache=True, error_model="numpy")
-def static_update(xs, Ps, zp, H, Rk, z, upd):  # pragma: no cover - compiled
-    """Joseph-form update of every static-mover track that has a report (in place)."""
+def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
+    """Joseph-form update of every static-mover track that has a report (in place): xs (N, 2),
+    Ps (N, 2, 2), pred (``bundles.StaticPrediction``), z (N, 3), upd (N,) bool."""
+    zp, H, Rk = pred
     N = xs.shape[0]
     w = _ekf_scratch(2, 3)
     y = np.empty(3)
@@ -681,20 +696,23 @@ def static_update(xs, Ps, zp, H, Rk, z, upd):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def bias_step(xb, Pb, xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use, origin, R0, grid,
-              heights, X_s, R_s, V_s, R2, b_true, nis, nused, nees, gate=np.inf):  # pragma: no cover - compiled
+def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate=np.inf):  # pragma: no cover - compiled
     """Compound bias update of one sensor for every estimating (mode, run), in place.
 
-    xb (N, 5), Pb (N, 5, 5) predicted bias; static fiducials: xs (N, Ts, 2), Ps (N, Ts, 2, 2),
-    surveyed (N, Ts) bool with X_sv (N, Ts, 3), J_sv (N, Ts, 3, 2) of the surveyed points and
-    P_survey (2, 2); mover fiducials: row_m (N, Tm, 13) road table rows at the tracks' arc
-    lengths, Pss_m (N, Tm) their arc-length variance; z (N, Ts + Tm, 3) the reports in that
-    order; use (N, Ts + Tm) bool; R2 (2, 2) range/azimuth noise; b_true (N, 5) for the NEES.
-    Outputs nis, nused, nees (N,) (NaN where no fiducial). Information form of
+    xb (N, 5), Pb (N, 5, 5) predicted bias; fiducials (``bundles.FiducialBatch``): static
+    fiducials (tracks, or their surveyed points), mover fiducials (road table rows at the
+    tracks' arc lengths and their arc-length variance), the reports (static first) and which
+    are used; ground (``GroundArrays``); sensor (``SensorState``); R2 (2, 2) range/azimuth noise;
+    b_true (N, 5) for the NEES. Output out (``BiasOutputs``): nis, n_used, nees (N,) (NaN where
+    no fiducial). Information form of
     bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
     gate : a fiducial whose innovation has y' (B_f + Hb P Hb')^-1 y > gate is left out of the
     update (inf: every fiducial is used; see ``tracker.fiducial_gate_probability``).
     """
+    xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use = fiducials
+    origin, R0, grid, heights = ground
+    X_s, R_s, V_s = sensor
+    nis, nused, nees = out
     N, Ts = surveyed.shape
     Tm = row_m.shape[1]
     X = np.empty(3)

@@ -5,7 +5,8 @@ Frames
 * Ground positions are tracked in the *region frame*: the ENU tangent plane at the
   surveillance-region centre, horizontal coordinates ``(e, n)`` in metres. A ground point
   ``(e, n)`` stands for the geodetic point below the tangent-plane point, lifted to the
-  terrain height (DTED referenced to the geoid, paper Sec. 2); see :class:`GroundFrame`.
+  terrain height (DTED referenced to the geoid, paper Sec. 2); see
+  ``core.geometry.ground_frame.GroundFrame``.
 * Each sensor measures in its own ENU frame at its *reported* location. The true platform is
   offset from the reported one by the platform bias ``(x_b, y_b, z_b)`` in that frame.
 
@@ -19,94 +20,17 @@ Measurement (paper Eq. 6-7, azimuth counter-clockwise from east as Eq. 5 and 7):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from core.filters.kalman import wrap_angle
-from core.geometry import geodesy
+from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import sample_platform
-from core.geometry.terrain import ElevationGrid
 from core.kernels import steps as kernels
 
 if TYPE_CHECKING:  # core.simulation imports this module
     from core.simulation import World
-
-
-@dataclass(frozen=True)
-class GroundFrame:
-    """Maps region-frame horizontal coordinates to points on the terrain.
-
-    Attributes
-    ----------
-    origin_lla : ndarray (3,)
-        Region centre [lat_rad, lon_rad, 0] (tangent plane at the ellipsoid).
-    terrain : ElevationGrid
-        Heights of the ground (ellipsoid height = orthometric + geoid undulation).
-    """
-
-    origin_lla: np.ndarray
-    terrain: ElevationGrid
-
-    # the frame is immutable: its derived arrays are computed once (callers must not write to them)
-    @cached_property
-    def origin_ecef(self) -> np.ndarray:
-        return geodesy.lla2ecef(self.origin_lla)
-
-    @cached_property
-    def R_enu_ecef(self) -> np.ndarray:
-        return geodesy.R_enu_ecef(self.origin_lla[0], self.origin_lla[1])
-
-    def horizontal(self, X):
-        """Region-frame (e, n) of the ground point below or above ECEF points X (..., 3).
-
-        The inverse of :meth:`ground` in the horizontal: the point of the tangent plane on the
-        ellipsoid normal through X (ground lifts tangent-plane points along that normal).
-        """
-        lla = geodesy.ecef2lla(X)
-        lla[..., 2] = 0.0
-        Xe = geodesy.lla2ecef(lla)
-        u_hat = geodesy.R_enu_ecef(lla[..., 0], lla[..., 1])[..., 2, :]
-        R0 = self.R_enu_ecef
-        t = -((Xe - self.origin_ecef) @ R0[2]) / (u_hat @ R0[2])
-        return (Xe + t[..., None] * u_hat - self.origin_ecef) @ R0[:2].T
-
-    def ground_lla(self, en):
-        """en (..., 2) -> lla (..., 3) of the terrain point (alt = ellipsoid height)."""
-        return self.ground(en)[1]
-
-    def ground(self, en, jacobian=False):
-        """Ground point of region-frame horizontal coordinates.
-
-        Parameters
-        ----------
-        en : (..., 2) east, north (m) in the region frame.
-        jacobian : bool
-            Also return ``J = dX/d(e, n)``, (..., 3, 2), in ECEF.
-
-        Returns
-        -------
-        X : (..., 3) ECEF (m); lla : (..., 3); [J : (..., 3, 2)]
-
-        Notes
-        -----
-        Compiled (``core.kernels.ground_point``). With p the tangent-plane point,
-        (lat, lon, h0) = ecef2lla(p) and h = terrain(lat, lon), X = lla2ecef(lat, lon, h).
-        The exact derivative uses d lat = n_hat . dp / (M + h0), d lon = e_hat . dp / ((N + h0) cos lat),
-        dX/d lat = (M + h) n_hat + dh/dlat u_hat, dX/d lon = (N + h) cos(lat) e_hat + dh/dlon u_hat.
-        """
-        X, lla, J = kernels.ground_point(np.asarray(en, dtype=float), self.origin_ecef, self.R_enu_ecef,
-                                         self._grid_params, self.terrain.heights_m)
-        if not jacobian:
-            return X, lla
-        return X, lla, J
-
-    @cached_property
-    def _grid_params(self) -> np.ndarray:
-        t = self.terrain
-        return np.array([t.lat0_rad, t.lon0_rad, t.dlat_rad, t.dlon_rad, t.geoid_undulation_m])
 
 
 def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
@@ -184,7 +108,7 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
 
     en = np.empty((n, 2))
     kernels.ground_from_measurement(flat(z[..., :2], (2,)), flat(bias, (5,)), flat(X_s, (3,)), flat(R_s, (3, 3)),
-                                    frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
+                                    frame.origin_ecef, frame.R_enu_ecef, frame.grid_params,
                                     frame.terrain.heights_m, int(iterations), en)
     return en.reshape(shape + (2,))
 

@@ -19,6 +19,7 @@ from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Rec
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import filter_parameters, road_table
 from core.kernels import steps as kernels
+from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
 
@@ -51,8 +52,9 @@ class OracleAssociation:
             raise ValueError("targets must be ordered static movers first, then movers (simulation.build_world)")
         self.world, self.meas, self.frame = world, meas, world.frame
         self.table = road_table(world)
-        self.Pi, self.q, self.R_meas, sigma_b, _ = filter_parameters(scn)
-        self.sig_b2 = sigma_b**2
+        Pi, q, self.R_meas, sigma_b, _ = filter_parameters(scn)
+        self.motion = MotionModel(Pi, q)
+        self.noise = NoiseModel(self.R_meas, sigma_b**2)
         self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
         self.feedback = scn.tracker.static_fiducial_tracks == "bias_corrected"
         self.lanes = ModeLanes.of(modes)
@@ -97,6 +99,14 @@ class OracleAssociation:
         self.H_s = np.zeros((G, R, Ts, 3, 2))
         self.Rm_s = np.zeros((G, R, Ts, 3, 3))
         self.b_s_zero = np.zeros((self.Ns, N_BIAS))  # static tracks predict without the bias (default)
+        # flat views the compiled steps update in place
+        Nm, Ns = self.Nm, self.Ns
+        self.road_tracks = RoadTracks(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2),
+                                      self.mu.reshape(Nm, Mo))
+        self.road_pred = RoadPrediction(self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3),
+                                        self.H_r.reshape(Nm, Mo, 3, 2), self.Rm_r.reshape(Nm, Mo, 3, 3))
+        self.static_pred = StaticPrediction(self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
+                                            self.Rm_s.reshape(Ns, 3, 3))
 
     def _fiducial_inputs(self, modes, scn):
         """The fixed parts of the fiducial batch: which targets are fiducials, the survey."""
@@ -116,15 +126,12 @@ class OracleAssociation:
     def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """IMM mix + time update of every road-constrained mover track (static tracks stay
         put); predicted measurements and gradients with the predicted bias."""
-        L, R, Tm, Nm, Ns, Mo = self.L, self.R, self.Tm, self.Nm, self.Ns, 2
+        L, R, Tm, Ns = self.L, self.R, self.Tm, self.Ns
         table, frame = self.table, self.frame
         b_m = np.repeat(bias.used.reshape(L * R, N_BIAS), Tm, axis=0)  # (Nm, 5): every mover track's lane and run
         t_k = time.perf_counter()
-        kernels.road_predict(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2), self.mu.reshape(Nm, Mo),
-                             self.Pi, dwell.dt_s, self.q, self.road_f, table._stacked, table.offset, table.count,
-                             table.length_m, table.ds_m, dwell.X_s, dwell.R_s, dwell.V_s, b_m, self.infl_m,
-                             self.sig_b2, self.R_meas, self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3),
-                             self.H_r.reshape(Nm, Mo, 3, 2), self.Rm_r.reshape(Nm, Mo, 3, 3))
+        kernels.road_predict(self.road_tracks, self.motion, dwell.dt_s, self.road_f, table.kernel_arrays,
+                             dwell.sensor_state, b_m, self.infl_m, self.noise, self.road_pred)
         # Static-mover tracks predict without the bias estimate by default
         # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
         # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
@@ -137,10 +144,8 @@ class OracleAssociation:
                                   (self.G, R, self.Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
         else:
             b_s = self.b_s_zero
-        kernels.static_predict(self.xs_g.reshape(Ns, 2), frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
-                               frame.terrain.heights_m, dwell.X_s, dwell.R_s, dwell.V_s, b_s, self.infl_s,
-                               self.sig_b2, self.R_meas, self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
-                               self.Rm_s.reshape(Ns, 3, 3))
+        kernels.static_predict(self.xs_g.reshape(Ns, 2), frame.kernel_arrays, dwell.sensor_state, b_s, self.infl_s,
+                               self.noise, self.static_pred)
         self.t_target += time.perf_counter() - t_k
 
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
@@ -156,18 +161,14 @@ class OracleAssociation:
         """EKF updates (Joseph form), IMM model probabilities and combination; tracks start
         from their first report. Targets are ordered static movers first, then movers: slices,
         not index arrays."""
-        Ts, Nm, Ns, Mo, table = self.Ts, self.Nm, self.Ns, 2, self.table
+        Ts, Nm, Ns, table = self.Ts, self.Nm, self.Ns, self.table
         z, upd, rep = self.z, self.upd, self.group_rep
         z_m, u_m = z[:, :, Ts:].reshape(Nm, 3), upd[..., Ts:].reshape(-1).copy()
         z_s, u_s = z[rep][:, :, :Ts].reshape(Ns, 3), upd[rep][..., :Ts].reshape(-1).copy()
         t_k = time.perf_counter()
-        kernels.road_update(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2), self.mu.reshape(Nm, Mo),
-                            self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3), self.H_r.reshape(Nm, Mo, 3, 2),
-                            self.Rm_r.reshape(Nm, Mo, 3, 3), z_m, u_m, self.road_f, table._stacked, table.offset,
-                            table.count, table.length_m, table.ds_m, self.xc.reshape(Nm, 2),
-                            self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13))
-        kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.zp_s.reshape(Ns, 3),
-                              self.H_s.reshape(Ns, 3, 2), self.Rm_s.reshape(Ns, 3, 3), z_s, u_s)
+        kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, table.kernel_arrays,
+                            RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13)))
+        kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.static_pred, z_s, u_s)
         self.t_target += time.perf_counter() - t_k
         new = self.has & ~self.valid
         if new.any():

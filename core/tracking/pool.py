@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from core.kernels import steps as kernels
+from core.kernels.bundles import RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
 
 
@@ -150,24 +151,22 @@ def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     gradient and R of every occupied slot (the compiled steps on the occupied slots only,
     gathered, then written back). b_use (B, 5) the bias each problem's filters subtract."""
     Ps, Pm = pool.Ps, pool.Pm
-    Xs, Rs, Vs = dwell.X_s, dwell.R_s, dwell.V_s
+    sensor = dwell.sensor_state
     ar = np.flatnonzero(pool.active[:, Ps:])  # flat road slots
     road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
     if ar.size:
         xr_a, Pr_a, mu_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar]
         c_a, zp_a, H_a, Rm_a = pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar]
-        kernels.road_predict(xr_a, Pr_a, mu_a, cfg.Pi, dwell.dt_s, cfg.q, road_f[ar], table._stacked, table.offset,
-                             table.count, table.length_m, table.ds_m, Xs, Rs, Vs, b_use[ar // Pm], pool.infl_m[ar],
-                             cfg.sig_b2, cfg.R_meas, c_a, zp_a, H_a, Rm_a)
+        kernels.road_predict(RoadTracks(xr_a, Pr_a, mu_a), cfg.motion, dwell.dt_s, road_f[ar], table.kernel_arrays,
+                             sensor, b_use[ar // Pm], pool.infl_m[ar], cfg.noise, RoadPrediction(c_a, zp_a, H_a, Rm_a))
         pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.c_r[ar] = xr_a, Pr_a, mu_a, c_a
         pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar] = zp_a, H_a, Rm_a
     a_s = np.flatnonzero(pool.active[:, :Ps])
     if a_s.size:
         zp_a, H_a, Rm_a = pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s]
         b_s = b_use[a_s // Ps] if cfg.feedback else np.zeros((a_s.size, N_BIAS))
-        kernels.static_predict(pool.xs[a_s], frame.origin_ecef, frame.R_enu_ecef, frame._grid_params,
-                               frame.terrain.heights_m, Xs, Rs, Vs, b_s, pool.infl_s[a_s], cfg.sig_b2, cfg.R_meas,
-                               zp_a, H_a, Rm_a)
+        kernels.static_predict(pool.xs[a_s], frame.kernel_arrays, sensor, b_s, pool.infl_s[a_s], cfg.noise,
+                               StaticPrediction(zp_a, H_a, Rm_a))
         pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s] = zp_a, H_a, Rm_a
 
 
@@ -184,12 +183,14 @@ def update_slots(pool: TrackPool, table, z):
     if ar.size:
         xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], \
             pool.row_c[ar]
-        kernels.road_update(xr_a, Pr_a, mu_a, pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar],
-                            zs[:, Ps:].reshape(-1, 3)[ar], u_m[ar], road_f[ar], table._stacked, table.offset,
-                            table.count, table.length_m, table.ds_m, xc_a, Pc_a, row_a)
+        kernels.road_update(RoadTracks(xr_a, Pr_a, mu_a),
+                            RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar]),
+                            zs[:, Ps:].reshape(-1, 3)[ar], u_m[ar], road_f[ar], table.kernel_arrays,
+                            RoadCombined(xc_a, Pc_a, row_a))
         pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], pool.row_c[ar] = \
             xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a
-    kernels.static_update(pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, zs[:, :Ps].reshape(-1, 3), u_s)
+    kernels.static_update(pool.xs, pool.Pcs, StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s),
+                          zs[:, :Ps].reshape(-1, 3), u_s)
     return zs
 
 

@@ -103,6 +103,7 @@ from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Rec
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import filter_parameters, road_table
 from core.geometry.roads import road_splits
+from core.kernels.bundles import MotionModel, NoiseModel
 from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
 from core.tracking.gating import dwell_reports, gate
 from core.tracking.hypotheses import assign_gnn, branch_mht, select_global
@@ -123,11 +124,10 @@ class TrackerConfig:
     max_tracks: int
     max_leaves: int  # leaves per family (1 for gnn)
     n_scan: int
-    Pi: np.ndarray
-    q: np.ndarray
+    motion: MotionModel
+    noise: NoiseModel
     R_meas: np.ndarray
     R_gate: np.ndarray  # a conservative R for gating a new track's road: the noise plus the prior bias
-    sig_b2: np.ndarray
     gate: float  # chi-square 3 dof
     gate1: float  # chi-square 1 dof
     snap_gate: float  # chi-square 2 dof at 99.9 %
@@ -167,7 +167,8 @@ class TrackerConfig:
         W = table.count.size
         return cls(
             mht=mht, max_tracks=trk.max_tracks, max_leaves=trk.mht_max_leaves if mht else 1,
-            n_scan=trk.mht_n_scan if mht else 1, Pi=Pi, q=q, R_meas=R_meas, R_gate=R_gate, sig_b2=sig_b2,
+            n_scan=trk.mht_n_scan if mht else 1, motion=MotionModel(Pi, q), noise=NoiseModel(R_meas, sig_b2),
+            R_meas=R_meas, R_gate=R_gate,
             gate=float(chi2.ppf(trk.gate_probability, 3)), gate1=float(chi2.ppf(trk.gate_probability, 1)),
             snap_gate=float(chi2.ppf(0.999, 2)), pd=det.probability, ln_pd=math.log(det.probability),
             ln_miss=math.log(max(1.0 - det.probability, 1e-6)),

@@ -1,0 +1,127 @@
+"""Argument bundles of the compiled steps: named tuples of arrays, unpacked inside the kernels.
+
+Each bundle groups the arrays one concept needs, so a step takes a handful of named
+arguments instead of 20 positional arrays. They are plain ``NamedTuple``s: numba types them
+as tuples, so they cost nothing in the compiled code.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class SensorState(NamedTuple):
+    """The dwell sensor's reported ECEF position X (3,), ENU-to-ECEF rotation R (3, 3) and
+    ECEF velocity V (3,)."""
+
+    X: np.ndarray
+    R: np.ndarray
+    V: np.ndarray
+
+
+class GroundArrays(NamedTuple):
+    """What the kernels need of a ``geometry.ground_frame.GroundFrame``: the region origin
+    (ECEF, (3,)), its ENU-to-ECEF rotation (3, 3), the terrain grid parameters (lat0, lon0,
+    dlat, dlon, geoid undulation) and the heights (n_lat, n_lon)."""
+
+    origin_ecef: np.ndarray
+    R_enu_ecef: np.ndarray
+    grid: np.ndarray
+    heights_m: np.ndarray
+
+
+class RoadArrays(NamedTuple):
+    """What the kernels need of a ``geometry.roads.RoadTable``: the stacked table (N, 13)
+    (X, dX, d2X, en, tangent_en), each road's first sample, sample count and length, and the
+    sample spacing."""
+
+    table: np.ndarray
+    offset: np.ndarray
+    count: np.ndarray
+    length_m: np.ndarray
+    ds_m: float
+
+
+class MotionModel(NamedTuple):
+    """The road IMM's model switching matrix Pi (M, M) and the models' acceleration PSDs q (M,)."""
+
+    Pi: np.ndarray
+    q: np.ndarray
+
+
+class NoiseModel(NamedTuple):
+    """The measurement covariance R_meas (3, 3) and the bias prior variances sig_b2 (5,) that
+    bias_comp maps into R."""
+
+    R_meas: np.ndarray
+    sig_b2: np.ndarray
+
+
+class RoadTracks(NamedTuple):
+    """Road-constrained IMM tracks: per model state x (N, M, 2) [s, s_dot], covariance P
+    (N, M, 2, 2) and model probabilities mu (N, M)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    mu: np.ndarray
+
+
+class RoadPrediction(NamedTuple):
+    """Per track and model: predicted model probability c (N, M), measurement zp (N, M, 3), its
+    gradient H (N, M, 3, 2) with respect to (s, s_dot) and the R it uses (N, M, 3, 3)."""
+
+    c: np.ndarray
+    zp: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+
+
+class RoadCombined(NamedTuple):
+    """The moment-matched combination of a road track's models: x (N, 2), P (N, 2, 2) and the
+    road table row at its arc length (N, 13)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    row: np.ndarray
+
+
+class StaticPrediction(NamedTuple):
+    """Per static track: predicted measurement zp (N, 3), gradient H (N, 3, 2) with respect to
+    (e, n) and R (N, 3, 3)."""
+
+    zp: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+
+
+class FiducialBatch(NamedTuple):
+    """The dwell's fiducials for the compound bias update, per estimating problem (n).
+
+    static_en (n, Ts, 2), static_P (n, Ts, 2, 2): static tracks (region frame, m);
+    surveyed (n, Ts) bool: use the surveyed point instead, at survey_X (n, Ts, 3) ECEF with
+    survey_J (n, Ts, 3, 2) its d(ECEF)/d(east, north), survey_P (2, 2) the survey covariance;
+    road_row (n, Tm, 13) road tracks' combined state row (``RoadCombined.row``), road_var
+    (n, Tm) their along-road variance; z (n, Ts + Tm, 3) each slot's report this dwell;
+    use (n, Ts + Tm) bool the slot is a fiducial now.
+    """
+
+    static_en: np.ndarray
+    static_P: np.ndarray
+    surveyed: np.ndarray
+    survey_X: np.ndarray
+    survey_J: np.ndarray
+    survey_P: np.ndarray
+    road_row: np.ndarray
+    road_var: np.ndarray
+    z: np.ndarray
+    use: np.ndarray
+
+
+class BiasOutputs(NamedTuple):
+    """Per estimating problem (n,): the compound update's NIS, the fiducials it used and the
+    NEES of the posterior against the true bias (NaN where no fiducial)."""
+
+    nis: np.ndarray
+    n_used: np.ndarray
+    nees: np.ndarray

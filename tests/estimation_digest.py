@@ -1,7 +1,7 @@
 """The safety net of the architecture issue: a digest of every array the estimation returns.
 
 ``python tests/estimation_digest.py`` writes ``tests/data/estimation_digest.json`` from the
-code as it is; ``tests/test_estimation_digest.py`` recomputes the digests and compares them,
+code as it is; ``tests/estimation/test_estimation_digest.py`` recomputes the digests and compares them,
 so a refactor that changes one bit of one result (oracle, gnn or mht, on the paper file and
 its clutter file, two runs each) fails. Rewrite the file only for a change that is meant to
 change the numbers, and say so in the commit.

@@ -99,7 +99,7 @@ def ignored_inputs(mode: Mode) -> tuple[str, ...]:
     same whatever these hold, because the simulation draws its random numbers in an order
     that does not depend on them (``simulation.simulate``: bias paths from unit normals, then
     noise, detections and survey errors) and the lanes are independent. The dashboard uses it
-    to recompute only the modes a change touches; tests/test_engine.py checks it per mode.
+    to recompute only the modes a change touches; tests/estimation/test_engine.py checks it per mode.
     """
     out = ["scenario"]  # name and description
     if mode.unbiased:

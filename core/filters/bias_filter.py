@@ -70,7 +70,7 @@ def compound_update(xb, Pb, y, Hb, Sf, mask):
     The stacked system ``z = h_b(X_b)`` has ``S = H_b P_b H_b' + B`` with ``B`` block-diagonal
     (the fiducial terms plus R). The update is computed in its exactly equivalent information
     form, which needs only the 2x2 blocks of ``B`` and one 5x5 inverse instead of a 2F x 2F
-    one (tests/test_bias_filter.py checks it against the stacked Joseph-form update):
+    one (tests/filters/test_bias_filter.py checks it against the stacked Joseph-form update):
 
     .. math::
 

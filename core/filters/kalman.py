@@ -56,7 +56,7 @@ def update(x, P, y, H, R, mask=None):
     ``P = (I - K H) P (I - K H)' + K R K'``, which keeps P symmetric and positive definite
     under round-off and holds for any gain. That matters here: the filters use the predicted
     bias as a known parameter, so their gains are not exactly optimal. Compiled
-    (``core.kernels.ekf_update``); tests/test_kalman.py checks it against filterpy's
+    (``core.kernels.ekf_update``); tests/filters/test_kalman.py checks it against filterpy's
     ExtendedKalmanFilter step by step.
     """
     if mask is None:

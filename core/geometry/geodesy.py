@@ -50,7 +50,7 @@ WGS84_EP2 = WGS84_E2 / (1.0 - WGS84_E2)
 """Second eccentricity squared e'^2 = e^2 / (1 - e^2) = (a^2 - b^2) / b^2."""
 
 # Fixed number of Bowring updates in ecef2lla after the initial guess. Measured on 4e5 random
-# points against the closed-form forward conversion (tests/test_geodesy.py repeats a smaller
+# points against the closed-form forward conversion (tests/geometry/test_geodesy.py repeats a smaller
 # sweep): with 1 update the error is at float64 rounding (3e-16 rad, 2.4e-8 m at 40 000 km)
 # for altitudes -10 km .. 40 000 km, and still 3e-13 rad at -5000 km; with 0 updates
 # (Bowring's single formula) it is 3.5e-6 m near the surface and 0.27 m at 40 000 km.
@@ -150,7 +150,7 @@ def ecef2lla(ecef) -> np.ndarray:
 
     Accuracy: float64 rounding, i.e. better than 1e-7 m in position and 1e-15 rad in
     latitude, for altitudes from -10 km to 40 000 km at every latitude (the sweep in
-    ``tests/test_geodesy.py`` asserts 1e-6 m and 1e-12 rad). The method is
+    ``tests/geometry/test_geodesy.py`` asserts 1e-6 m and 1e-12 rad). The method is
     valid outside the evolute of the ellipsoid, i.e. for any point more than ~43 km from
     the Earth's centre; closer in the geodetic latitude is not unique, and the result is
     finite (no NaN) but arbitrary.

@@ -8,7 +8,7 @@ Each road is tabulated once every ``ds_m`` metres (default 2 m) with ``X``, ``dX
 ``d2X/ds2`` in ECEF and ``(e, n)`` and the unit tangent in the region frame; between samples
 the table is interpolated linearly. With bends of radius >= 50 m and 90 m terrain posts the
 interpolation error is about 1 cm at most (chord error ds^2 / (8 radius), plus the terrain's
-share); see tests/test_roads.py.
+share); see tests/geometry/test_roads.py.
 """
 from __future__ import annotations
 

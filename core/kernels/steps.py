@@ -17,7 +17,7 @@ Three layers:
 
 Tests check the wrappers against filterpy (``ekf_update``), the NumPy geodesy and terrain
 modules (``ground_point``) and numerical derivatives (``measure``), and the fused steps against
-the compositions of the public NumPy functions they replace (tests/test_kernels.py).
+the compositions of the public NumPy functions they replace (tests/kernels/test_kernels.py).
 """
 from __future__ import annotations
 
@@ -506,7 +506,7 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     and the measurement covariance each model uses.
 
     Equals, per filter: target_filter.imm_mix, target_filter.cv_predict and the road
-    measurement prediction (tests/test_kernels.py).
+    measurement prediction (tests/kernels/test_kernels.py).
     """
     xr, Pr, mu = tracks
     Pi, q = motion

@@ -53,7 +53,7 @@ def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):
     target position and v the target velocity, both in sensor ENU.
 
     Compiled (``core.kernels.measure``); its Jacobians are checked against numerical ones in
-    tests/test_measurement.py.
+    tests/models/test_measurement.py.
     """
     z, dz_dd, dz_dv, dz_db = kernels.measure(X_t, V_t, X_s, R_s, V_s, bias)
     if not jacobian:
@@ -76,7 +76,7 @@ def target_jacobian(dz_dd, dz_dv, R_s, J):
     Returns H : (..., m, 4). The velocity map V = J v_en is used for both rows; the term
     (dJ/d(e,n)) v_en in the range-rate row is left out: it is of order |v| times the ground's
     curvature, 1/R_earth plus the terrain's (up to ~12 |v|/R_earth on 100 m hills,
-    tests/test_measurement.py), far below the range-rate noise.
+    tests/models/test_measurement.py), far below the range-rate noise.
     """
     RJ = R_s @ J  # (..., 3, 2)
     return np.concatenate([dz_dd @ RJ, dz_dv @ RJ], axis=-1)
@@ -95,7 +95,7 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
     With d = (r_h cos theta, r_h sin theta, dz) + (x_b, y_b, z_b), theta and rho bias-corrected
     and r_h = sqrt(rho^2 - dz^2): X = X_s + R_s' d, en = frame.horizontal(X), and dz is the
     up-component (sensor frame) of the terrain point at en, less z_b. Compiled
-    (``core.kernels.ground_from_measurement``); tests/test_measurement.py checks it against
+    (``core.kernels.ground_from_measurement``); tests/models/test_measurement.py checks it against
     this iteration written with the NumPy geodesy functions.
     """
     z, bias = np.asarray(z, float), np.asarray(bias, float)

@@ -180,7 +180,7 @@ def test_bias_comp_inflates_and_helps_consistency(scn):
     """bias_comp against ignore on the same 20 runs (seed 1), over the window's dwells.
 
     Inflates: the R inflation itself, R + diag(H_b Sigma_b H_b') on range and azimuth, is checked
-    exactly in tests/test_kernels.py; here its effect, the track covariance: larger than
+    exactly in tests/kernels/test_kernels.py; here its effect, the track covariance: larger than
     ignore's for every static track at every dwell (their filter has no process noise, so P
     only depends on R and the geometry) and in trace for most road tracks (the IMM's mixing
     depends on the reports). Helps consistency: track NEES e' P^+ e (pseudo-inverse: a road

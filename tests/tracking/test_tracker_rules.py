@@ -364,3 +364,15 @@ def test_branches_that_differ_are_not_merged(change):
     np.testing.assert_allclose(score, [10 + LN_PD + 2, 8 + LN_PD + 3, 10 + LN_MISS, 8 + LN_MISS], rtol=0, atol=1e-12)
     assert report == [0, 0, -1, -1]
     assert src == [-1, -1, 0, 1]
+
+
+def test_allocate_gives_each_request_the_next_free_slot_of_its_problem():
+    """By hand: problem 0 has slots 1 and 3 free, problem 1 only slot 0. Requests in order
+    (0, 0, 0, 1, 1), the fourth not wanted: problem 0 gets 1 then 3 then none (-1, its row is
+    full), problem 1 gets 0 for the fifth request; the free rows are updated."""
+    from core.tracking.pool import allocate
+
+    free = np.array([[False, True, False, True], [True, False, False, False]])
+    got = allocate(free, np.array([0, 0, 0, 1, 1]), np.array([True, True, True, False, True]))
+    assert got.tolist() == [1, 3, -1, -1, 0]
+    assert not free.any()

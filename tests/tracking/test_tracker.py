@@ -191,7 +191,7 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
     is lost until its track is dropped and a new one starts: an identity switch in every run."""
     import core.tracking.tracker as tracker_mod
     from core.geometry.roads import RoadSplits
-    from test_roads import _two_roads_parting
+    from geometry.test_roads import _two_roads_parting
 
     scn = api.with_overrides(_two_roads_parting(), **{"tracker.association": "mht", "tracker.init_road_candidates": 1,
                                                       "time.end_s": 700.0, "time.start_s": 400.0})

@@ -7,23 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-# Mode colours (RGB 0-255), shared by the map and the plots.
-MODE_COLOURS = {
-    "no_bias": (46, 160, 67),
-    "ignore": (214, 39, 40),
-    "bias_comp": (255, 127, 14),
-    "surveyed": (31, 119, 180),
-    "non_surveyed": (148, 103, 189),
-    "tracks": (227, 119, 194),
-}
-UNION_COLOUR = (23, 190, 207)
+# Colours (RGB 0-255) of what is not a mode; the modes' are core.api.mode_style(name).rgb.
 SENSOR_COLOURS = ((220, 60, 60), (40, 110, 230), (30, 160, 90), (200, 140, 20))
 TURN_COLOUR = (150, 150, 150)
 TRUTH_COLOUR = (30, 30, 30)
-
-
-def mode_colour(name: str) -> tuple[int, int, int]:
-    return MODE_COLOURS.get(name, UNION_COLOUR)
 
 
 def css(rgb) -> str:

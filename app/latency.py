@@ -41,18 +41,18 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
     dash = Dashboard(server, scenario_path, runs=runs, seed=1)
     results = {}
     try:
-        if association != dash.association.value:
+        if association != dash.controls.association.value:
             dash.worker.wait_idle(300)
-            dash.association.value = association  # submits
+            dash.controls.association.value = association  # submits
         if not dash.worker.wait_idle(300):
             raise RuntimeError("the first computation did not finish in 300 s")
         with sync_playwright() as p:
             b = br.launch(p)
             page = br.open_dashboard(b, f"http://127.0.0.1:{server.get_port()}")
             out(f"dashboard latency: paper scenario, {runs} runs, association {association}, "
-                f"modes {', '.join(dash.curve_modes())}")
+                f"modes {', '.join(dash.controls.curve_modes())}")
             for key, label, values in CASES:
-                handle = dash.sliders[key]
+                handle = dash.controls.sliders[key]
                 box = br.slider_number_box(page, handle)
                 if not box.is_visible():  # in a collapsed folder ("Random errors")
                     page.get_by_text("Random errors", exact=True).click()
@@ -60,11 +60,11 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                 times, compute, full = [], [], []
                 for v in values[:trials]:
                     page.wait_for_timeout(1500)  # a user looks at the result before the next change
-                    before = br.plot_signature(page, dash.htle_plot)
+                    before = br.plot_signature(page, dash.results.htle_plot)
                     t0 = time.perf_counter()  # typing the value and Enter = releasing the slider
                     box.fill(f"{v:g}")
                     box.press("Enter")
-                    br.wait_plot_changed(page, dash.htle_plot, before, timeout_ms=120000)
+                    br.wait_plot_changed(page, dash.results.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
                     preview = dash.view.preview
                     dash.worker.wait_idle(300)

@@ -39,7 +39,6 @@ class _Check:
         if w._newer_waiting():
             raise Superseded
         (w._on_interim or w._on_result)(self._serial, self._request, result)
-        w.interims += 1
 
 
 class LatestOnlyWorker:
@@ -66,12 +65,6 @@ class LatestOnlyWorker:
         self._serial = 0
         self._busy = False
         self._stopped = False
-        self.completed = 0
-        """Jobs run to the end."""
-        self.superseded = 0
-        """Jobs abandoned because a newer request came."""
-        self.interims = 0
-        """Partial results handed on."""
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
@@ -129,9 +122,8 @@ class LatestOnlyWorker:
                 if self._newer_waiting():  # finished, but a newer input is waiting: skip the stale result
                     raise Superseded
                 self._on_result(serial, request, result)
-                self.completed += 1
             except Superseded:
-                self.superseded += 1
+                pass  # a newer request is waiting: it is the next job
             except Exception as exc:  # noqa: BLE001 - the job failed: report it, keep serving
                 self._report(serial, request, exc)
             finally:

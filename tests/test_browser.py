@@ -52,10 +52,10 @@ def test_page_shows_the_scene_and_the_htle_plot(served, page, tmp_path):
                   "/aircraft", "/los", "/tracks/trails", "/tracks/heads", "/ellipses/tracks",
                   "/ellipses/bias_footprints"):
         assert layer in names, layer
-    labels = br.plot_labels(page, dash.htle_plot)
+    labels = br.plot_labels(page, dash.results.htle_plot)
     for mode in api.PAPER_MODES:
         assert mode in labels
-    data = br.plot_data(page, dash.htle_plot)
+    data = br.plot_data(page, dash.results.htle_plot)
     res = dash.view.results
     li = res.mode_names.index("surveyed")
     col = labels.index("surveyed")
@@ -71,12 +71,12 @@ def test_page_shows_the_scene_and_the_htle_plot(served, page, tmp_path):
 
 def test_moving_a_bias_slider_in_the_page_changes_the_htle_plot(served, page, tmp_path):
     dash, _, _ = served
-    h = dash.sliders["bias.azimuth_sigma_mrad"]
-    before = br.plot_signature(page, dash.htle_plot)
+    h = dash.controls.sliders["bias.azimuth_sigma_mrad"]
+    before = br.plot_signature(page, dash.results.htle_plot)
     box = br.slider_number_box(page, h)
     box.fill("5")
     box.press("Enter")
-    br.wait_plot_changed(page, dash.htle_plot, before)
+    br.wait_plot_changed(page, dash.results.htle_plot, before)
     assert h.value == 5.0
     assert dash.view.results.scenario.bias.azimuth_sigma_rad == pytest.approx(0.005)
     page.screenshot(path=str(tmp_path / "after_slider.png"))
@@ -87,15 +87,15 @@ def test_moving_a_bias_slider_in_the_page_changes_the_htle_plot(served, page, tm
 
 def test_switching_the_fiducial_mode_from_the_page(served, page, tmp_path):
     dash, _, _ = served
-    before = br.plot_labels(page, dash.htle_plot)
+    before = br.plot_labels(page, dash.results.htle_plot)
     assert "surveyed p90 of runs" in before
-    box = {s: page.locator(f'[id="{br.uuid_of(h)}"]') for s, h in dash.source_boxes.items()}
+    box = {s: page.locator(f'[id="{br.uuid_of(h)}"]') for s, h in dash.controls.source_boxes.items()}
     box["non_surveyed"].check()
     box["surveyed"].uncheck()
     page.wait_for_function(
         "(id) => window.__viserTestpoints.uplots[id].chart.series.some(s => s.label === 'non_surveyed p90 of runs')",
-        arg=br.uuid_of(dash.htle_plot), timeout=60000)
-    assert dash.focus_mode() == "non_surveyed"
+        arg=br.uuid_of(dash.results.htle_plot), timeout=60000)
+    assert dash.controls.focus_mode() == "non_surveyed"
     page.screenshot(path=str(tmp_path / "non_surveyed.png"))
     box["surveyed"].check()
     box["non_surveyed"].uncheck()
@@ -106,7 +106,7 @@ def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
     dash, _, _ = served
     base = dash.base
     text = api.DEFAULT_SCENARIO.read_text().replace("range_tau_s = 500.0", "range_tau_s = -5.0")
-    page.locator(f'[id="file_upload_{br.uuid_of(dash.upload)}"]').set_input_files(
+    page.locator(f'[id="file_upload_{br.uuid_of(dash.scenario.upload)}"]').set_input_files(
         files=[{"name": "broken.toml", "mimeType": "text/plain", "buffer": text.encode()}])
     page.get_by_text("Upload refused").wait_for(timeout=30000)
     assert page.get_by_text("bias.range_tau_s").count() >= 1
@@ -117,15 +117,15 @@ def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
 def test_two_browsers_and_one_closing_mid_computation(served, tmp_path):
     dash, url, b = served
     p1, p2 = br.open_dashboard(b, url), br.open_dashboard(b, url)
-    h = dash.sliders["bias.range_sigma_m"]
-    before = br.plot_signature(p2, dash.htle_plot)
+    h = dash.controls.sliders["bias.range_sigma_m"]
+    before = br.plot_signature(p2, dash.results.htle_plot)
     box = br.slider_number_box(p1, h)
     box.fill("14")
     box.press("Enter")
     p1.close()  # gone while the worker computes
-    br.wait_plot_changed(p2, dash.htle_plot, before)
+    br.wait_plot_changed(p2, dash.results.htle_plot, before)
     assert dash.view.results.scenario.bias.range_sigma_m == 14.0
-    assert dash.last_error is None
+    assert dash.status.error is None
     p2.screenshot(path=str(tmp_path / "second_browser.png"))
     box = br.slider_number_box(p2, h)
     box.fill("6")

@@ -44,6 +44,28 @@ def settle(d, timeout_s=180):
     return d.view.results
 
 
+def shown_views(d, timeout_s=180) -> list:
+    """The Views the page shows one after the other (``Dashboard.view``, polled every 5 ms)
+    until the worker is idle: the one shown at the call first."""
+    seen, deadline = [], time.time() + timeout_s
+    while time.time() < deadline:
+        idle = d.worker.idle  # before the view: once idle, the view read is the last
+        v = d.view
+        if not seen or v is not seen[-1]:
+            seen.append(v)
+        if idle:
+            return seen
+        time.sleep(0.005)
+    raise AssertionError(f"the worker is still busy after {timeout_s} s")
+
+
+def scene_node(d, name):
+    """A scene node as the server holds it (what every page is sent)."""
+    node = d.server.scene.get_handle_by_name(name)
+    assert node is not None, name
+    return node
+
+
 def reset(d):
     d.apply_preset(("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"), ("surveyed",))
     return settle(d)
@@ -54,19 +76,19 @@ def test_first_result_is_the_default_scenario(dash):
     assert dash.base.source_path == str(api.DEFAULT_SCENARIO)
     assert res.runs == RUNS and res.seed == 2
     assert res.mode_names == ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
-    assert dash.last_error is None
-    assert "Ready" in dash.status.content
+    assert dash.status.error is None
+    assert "Ready" in dash.status.line.content
     # the table holds the same figures the facade gives
     for mode in res.mode_names:
         assert (f"| {mode} | {res.mean_rms_htle(mode, 'all_movers'):.2f} | {res.mean_gospa(mode):.2f} |"
-                in dash.table.content)
+                in dash.results.table.content)
 
 
 def test_more_survey_error_raises_the_surveyed_htle(dash):
     """Core predicts it: surveyed fiducials placed 30 m (1 sigma) off their true spots pull the
     bias estimate, and every track with it, off by about as much."""
     before = reset(dash)
-    dash.sliders["fiducials.survey_sigma_m"].value = 30.0
+    dash.controls.sliders["fiducials.survey_sigma_m"].value = 30.0
     after = settle(dash)
     assert after.scenario.fiducials.survey_sigma_m == 30.0
     assert after.mean_rms_htle("surveyed") > 2 * before.mean_rms_htle("surveyed")
@@ -80,26 +102,26 @@ def test_without_biases_ignore_equals_no_bias(dash):
     """Zero bias sigmas make the biased and unbiased measurement sets equal (simulation.simulate
     adds the same noise to both), so 'ignore' must reproduce 'no_bias' exactly."""
     reset(dash)
-    dash.mode_boxes["ignore"].value = True
+    dash.controls.mode_boxes["ignore"].value = True
     for key in ("bias.range_sigma_m", "bias.azimuth_sigma_mrad", "bias.platform_sigma_m"):
-        dash.sliders[key].value = 0.0
+        dash.controls.sliders[key].value = 0.0
     res = settle(dash)
     assert res.scenario.bias.azimuth_sigma_rad == 0.0
     np.testing.assert_array_equal(res.htle[:, res.mode_names.index("ignore")],
                                   res.htle[:, res.mode_names.index("no_bias")])
-    dash.mode_boxes["ignore"].value = False
+    dash.controls.mode_boxes["ignore"].value = False
     reset(dash)
 
 
 def test_fiducial_union_is_the_estimator_mode(dash):
     reset(dash)
-    dash.source_boxes["tracks"].value = True
+    dash.controls.source_boxes["tracks"].value = True
     res = settle(dash)
-    assert dash.focus_mode() == "surveyed+tracks"
+    assert dash.controls.focus_mode() == "surveyed+tracks"
     assert "surveyed+tracks" in res.mode_names
-    assert dash.bias_mode.value == "surveyed+tracks"
-    assert "surveyed+tracks" in dash.teaching.content
-    dash.source_boxes["tracks"].value = False
+    assert dash.results.bias_mode.value == "surveyed+tracks"
+    assert "surveyed+tracks" in dash.teaching.html.content
+    dash.controls.source_boxes["tracks"].value = False
     reset(dash)
 
 
@@ -107,87 +129,89 @@ def test_presets_choose_the_paper_cases(dash):
     dash.apply_preset(("no_bias", "bias_comp"), ("non_surveyed",))
     res = settle(dash)
     assert res.mode_names == ("no_bias", "bias_comp", "non_surveyed")
-    assert dash.focus_mode() == "non_surveyed"
+    assert dash.controls.focus_mode() == "non_surveyed"
     reset(dash)
 
 
 def test_broken_upload_is_refused_and_changes_nothing(dash):
     res = reset(dash)
-    before = (dash.base, dash.overrides(), dash.scenario_dropdown.options, dash.results_shown)
+    before, shown = (dash.base, dash.controls.overrides(), dash.scenario.dropdown.options), dash.view
     text = api.DEFAULT_SCENARIO.read_text().replace("azimuth_tau_s = 300.0", "azimuth_tau_s = -3.0")
-    assert not dash.load_uploaded("broken.toml", text.encode())
-    assert "bias.azimuth_tau_s" in dash.error_box.content and "> 0" in dash.error_box.content
-    assert not dash.load_uploaded("garbage.toml", b"[bias\nrange = ")
-    assert "not valid TOML" in dash.error_box.content
+    assert not dash.scenario.load_uploaded("broken.toml", text.encode())
+    assert "bias.azimuth_tau_s" in dash.status.error_box.content and "> 0" in dash.status.error_box.content
+    assert not dash.scenario.load_uploaded("garbage.toml", b"[bias\nrange = ")
+    assert "not valid TOML" in dash.status.error_box.content
     assert dash.worker.idle
-    assert (dash.base, dash.overrides(), dash.scenario_dropdown.options, dash.results_shown) == before
-    assert dash.view.results is res
+    assert (dash.base, dash.controls.overrides(), dash.scenario.dropdown.options) == before
+    assert dash.view is shown and dash.view.results is res
 
 
 def test_good_upload_becomes_the_scenario(dash):
     text = api.DEFAULT_SCENARIO.read_text().replace("range_sigma_m = 6.0\nrange_tau_s",
                                                     "range_sigma_m = 12.0\nrange_tau_s")
     assert "range_sigma_m = 12.0" in text
-    assert dash.load_uploaded("mine.toml", text.encode())
+    assert dash.scenario.load_uploaded("mine.toml", text.encode())
     res = settle(dash)
-    assert dash.sliders["bias.range_sigma_m"].value == 12.0
+    assert dash.controls.sliders["bias.range_sigma_m"].value == 12.0
     assert res.scenario.bias.range_sigma_m == 12.0
-    assert dash.scenario_dropdown.value == "uploaded: mine.toml"
-    assert dash.last_error is None
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    assert dash.scenario.dropdown.value == "uploaded: mine.toml"
+    assert dash.status.error is None
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     settle(dash)
-    assert dash.sliders["bias.range_sigma_m"].value == 6.0
+    assert dash.controls.sliders["bias.range_sigma_m"].value == 6.0
 
 
 def test_settings_download_round_trips(dash):
     reset(dash)
-    dash.sliders["bias.azimuth_tau_s"].value = 700.0
+    dash.controls.sliders["bias.azimuth_tau_s"].value = 700.0
     ev = FakeEvent()
-    dash._download_toml(ev)
+    dash.scenario.download_toml(ev)
     (name, content), = ev.client.files.items()
     assert name.endswith(".toml")
     back = api.parse_scenario_text(content, name)
     assert back == dash.current_scenario()
     assert back.bias.azimuth_tau_s == 700.0
-    dash.sliders["bias.azimuth_tau_s"].value = 300.0
+    dash.controls.sliders["bias.azimuth_tau_s"].value = 300.0
     settle(dash)
 
 
 def test_results_download_holds_the_plotted_curves(dash):
     res = reset(dash)
     ev = FakeEvent()
-    dash._download_csv(ev)
+    dash.results.download_csv(ev)
     text = ev.client.files["gmti_bias_results.csv"].decode()
     assert "time_avg_rms_htle_m" in text and "htle_rms_m" in text
     assert f"{res.mean_rms_htle('surveyed'):.4f}"[:5] in text
     ev = FakeEvent()
-    dash._download_png(ev)
+    dash.results.download_png(ev)
     assert ev.client.files["htle.png"][:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_playback_reads_the_arrays_of_the_last_result(dash):
     res = reset(dash)
-    dash.time_slider.value = 950.0  # sensor-2 is in its turn 900-1000 s (scenario file)
-    k = dash.frame_index
+    dash.playback.time_slider.value = 950.0  # sensor-2 is in its turn 900-1000 s (scenario file)
+    k = dash.playback.dwell(dash.view.times_s)
     assert res.times_s[k] <= 950.0 < res.times_s[min(k + 1, res.times_s.size - 1)] or k == res.times_s.size - 1
     assert dash.view.sensor_in_turn[k].tolist() == [False, True]
-    t, curves, band = dash.htle_curves()
-    assert set(curves) == set(res.mode_names)
+    assert [scene_node(dash, f"/labels/sensor-{s}").text.endswith(" (turn)") for s in (0, 1)] == [False, True]
+    plot = dash.results.htle_plot
+    labels = [s["label"] for s in plot.series]
+    assert set(res.mode_names) <= set(labels) and labels[-1] == "playback time"
     # the cursor series marks the playback time
-    cursor = dash.htle_plot.data[-1]
+    t, cursor = plot.data[0], plot.data[-1]
     i = int(np.flatnonzero(np.isfinite(cursor))[0])
     assert abs(t[i] - 950.0) <= 1.5
-    dash.time_slider.value = dash.time_slider.max
+    dash.playback.time_slider.value = dash.playback.time_slider.max
 
 
 def test_bad_values_show_an_error_and_keep_the_results(dash):
     res = reset(dash)
-    for box in (*dash.mode_boxes.values(), *dash.source_boxes.values()):
+    for box in (*dash.controls.mode_boxes.values(), *dash.controls.source_boxes.values()):
         box.value = False
-    assert "at least one" in dash.last_error
+    assert "at least one" in dash.status.error
     assert dash.view.results is res
     reset(dash)
-    assert dash.last_error is None
+    assert dash.status.error is None
 
 
 def test_worker_keeps_only_the_latest_request():
@@ -207,19 +231,21 @@ def test_worker_keeps_only_the_latest_request():
     assert w.wait_idle(10)
     # every job takes 100 ms, longer than the 2 ms between requests: each is abandoned at its
     # next check once a newer request waits, so (on a machine that is not stalled for 100 ms)
-    # only the last request's result is delivered, and no job per step piles up
+    # only the last request's result is delivered, and no job per step piles up: most jobs
+    # started are abandoned
     assert done[-1] == 390
-    assert len(done) <= 3 and w.completed == len(done)
-    assert w.superseded >= 10 and len(seen) <= 40
+    assert len(done) <= 3
+    assert len(seen) - len(done) >= 10 and len(seen) <= 40
     w.stop()
 
 
 def test_worker_hands_on_interim_results_until_a_newer_request_waits():
     """check.interim delivers a partial result on the worker thread before the job's result;
     once a newer request waits it raises Superseded, so a stale preview is never shown."""
-    got, release = [], threading.Event()
+    got, started, release = [], [], threading.Event()
 
     def compute(req, check):
+        started.append(req)
         check.interim(("preview", req))
         if req == "slow":
             release.wait(5)
@@ -238,7 +264,7 @@ def test_worker_hands_on_interim_results_until_a_newer_request_waits():
     release.set()
     assert w.wait_idle(5)
     assert got == [("interim", "preview", "slow"), ("interim", "preview", "next"), ("full", "next")]
-    assert w.interims == 3 and w.superseded == 1
+    assert started == ["fast", "slow", "next"]  # "slow" was abandoned: no result of it
     w.stop()
 
 
@@ -261,7 +287,7 @@ def test_worker_reports_a_failure_and_keeps_serving():
 
 def test_two_threads_of_slider_changes_end_with_the_last_value(dash):
     reset(dash)
-    h = dash.sliders["bias.platform_sigma_m"]
+    h = dash.controls.sliders["bias.platform_sigma_m"]
 
     def drag(values):
         for v in values:
@@ -297,7 +323,7 @@ def test_serve_binds_to_localhost_by_default():
 
 
 def test_row_quantile_matches_numpy():
-    from app.dashboard import row_quantile
+    from app.panels.results import row_quantile
 
     rng = np.random.default_rng(0)
     a = rng.normal(size=(50, 7))
@@ -313,70 +339,78 @@ def test_trails_follow_the_playback_time(dash):
     """The trail layer ends at the playback time: its last points are the drawn track positions
     of the current dwell, truth + magnification x (estimate - truth)."""
     res = reset(dash)
-    dash.time_slider.value = 700.0
-    k = dash.frame_index
-    short = len(dash._last_trail_points)
-    dash.trail.value = "whole run"
-    long = len(dash._last_trail_points)
+    dash.playback.time_slider.value = 700.0
+    k = dash.playback.dwell(dash.view.times_s)
+    assert res.times_s[k] <= 700.0 < res.times_s[k + 1]
+    short = len(scene_node(dash, "/tracks/trails").points)  # segments
+    dash.map.trail.value = "whole run"
+    long = len(scene_node(dash, "/tracks/trails").points)
     assert long > 2 * short
-    li, j = res.mode_names.index("surveyed"), res.world.mover_index[0]
-    truth = res.world.truth_en_m[k, j]
-    drawn = truth + dash.magnify_tracks.value * (res.est.track_en[k, li, 0, j] - truth)
-    assert np.min(np.linalg.norm(dash._last_trail_points[:, :2] * 1000.0 - drawn, axis=1)) < 1e-6  # m, same numbers
-    dash.trail.value = "last 200 s"
-    dash.time_slider.value = dash.time_slider.max
+    li, j = res.mode_names.index("surveyed"), np.flatnonzero(~res.is_static)[0]
+    truth = res.truth_en_m[k, j]
+    drawn = truth + dash.map.magnify_tracks.value * (res.track_positions(0)[0][k, li, j] - truth)
+    ends = scene_node(dash, "/tracks/trails").points.reshape(-1, 3)[:, :2]  # km, float32
+    assert np.all(ends == (drawn / 1000.0).astype(np.float32), axis=1).any()  # the same numbers
+    dash.map.trail.value = "last 200 s"
+    dash.playback.time_slider.value = dash.playback.time_slider.max
 
 
 def test_clutter_scenario_from_the_dropdown(dash):
     """Switching files: the sliders show the file's detection values, and the map's false
     reports layer holds the dwell's false reports of run 0."""
-    dash.scenario_dropdown.value = "paper_eds1_clutter.toml"
+    dash.scenario.dropdown.value = "paper_eds1_clutter.toml"
     res = settle(dash)
     assert res.scenario.info.name == "paper_eds1_clutter"
-    assert dash.sliders["detection.probability"].value == 0.9
-    assert dash.sliders["detection.false_alarm_density_per_km2"].value == 0.01
-    dash.time_slider.value = 800.0
-    k = dash.frame_index
-    assert dash.view.false_valid[k].sum() == res.meas.false_valid[k, 0].sum()
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    assert dash.controls.sliders["detection.probability"].value == 0.9
+    assert dash.controls.sliders["detection.false_alarm_density_per_km2"].value == 0.01
+    dash.playback.time_slider.value = 800.0
+    k = dash.playback.dwell(dash.view.times_s)
+    false_en, false_valid = res.false_reports_en(0)
+    drawn = scene_node(dash, "/false_reports").points  # km, float32
+    assert false_valid[k].sum() > 0
+    np.testing.assert_array_equal(drawn[:, :2], (false_en[k][false_valid[k]] / 1000.0).astype(np.float32))
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     res = settle(dash)
-    assert res.meas.false_valid.sum() == 0
-    dash.time_slider.value = dash.time_slider.max
+    assert res.false_reports_en(0)[1].sum() == 0
+    assert len(scene_node(dash, "/false_reports").points) == 0
+    dash.playback.time_slider.value = dash.playback.time_slider.max
 
 
 def test_association_control_drives_the_tracker(dash):
     """The association dropdown: mht on the clutter file gives the tracker's results (the same
     figures as the facade on the same settings), its purity in the table, and the map's
     tentative-track layer holds the estimator mode's tentative tracks of run 0 at the dwell."""
-    dash.scenario_dropdown.value = "paper_eds1_clutter.toml"
-    settle(dash)
-    previews = dash.previews_shown
-    dash.association.value = "mht"
-    res = settle(dash)
+    dash.scenario.dropdown.value = "paper_eds1_clutter.toml"
+    before = settle(dash)
+    dash.controls.association.value = "mht"
+    views = [v for v in shown_views(dash) if v.results is not before]
+    res = dash.view.results
     assert res.scenario.tracker.association == "mht" and res.est.tracker is not None
     # a tracker answers first with a one-run preview of the same settings, then the full result
-    assert dash.previews_shown == previews + 1 and not dash.view.preview and res.runs == RUNS
-    pre = dash.last_preview.results
+    assert [v.preview for v in views] == [True, False] and views[-1] is dash.view and res.runs == RUNS
+    pre = views[0].results
     assert pre.runs == PREVIEW_RUNS < RUNS and pre.scenario == res.scenario and pre.est.tracker is not None
-    assert "Ready" in dash.status.content
+    assert "Ready" in dash.status.line.content
     ref = api.run(dash.current_scenario(), res.mode_names, runs=RUNS, seed=2)
     for mode in res.mode_names:
         assert res.mean_rms_htle(mode) == ref.mean_rms_htle(mode)
         tm = res.track_metrics(mode)
-        assert f"| {tm['track_purity']:.3f} | {tm['identity_switches']:.1f} |" in dash.table.content
+        assert f"| {tm['track_purity']:.3f} | {tm['identity_switches']:.1f} |" in dash.results.table.content
     tr = res.est.tracker
     li = res.mode_names.index("surveyed")
     ks = tr.view.dwells_with_tentative(li)
     assert ks.size > 10  # false reports start tentative tracks that die
-    dash.time_slider.value = float(res.times_s[ks[len(ks) // 2]])
-    k = dash.frame_index
-    drawn = dash._tentative_tracks(dash.view, k)
+    dash.playback.time_slider.value = float(res.times_s[ks[len(ks) // 2]])
+    k = dash.playback.dwell(dash.view.times_s)
+    assert dash.view.footprint_mode == "surveyed"
+    drawn = scene_node(dash, "/tracks/tentative").points
     assert drawn.shape[0] == (tr.view.status[k, li] == api.TENTATIVE).sum() > 0
-    assert "tentative" in dash.legend.content
-    dash.association.value = "oracle"
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    np.testing.assert_array_equal(drawn[:, :2], (tr.view.tentative_en(k, li) / 1000.0).astype(np.float32))
+    assert "tentative" in dash.map.legend.content
+    dash.controls.association.value = "oracle"
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     settle(dash)
-    dash.time_slider.value = dash.time_slider.max
+    dash.playback.time_slider.value = dash.playback.time_slider.max
 
 
 def _variant_toml(edit) -> bytes:
@@ -395,16 +429,16 @@ def _variant_toml(edit) -> bytes:
 def test_unusual_uploads_are_drawn_without_error(dash, edit):
     """The same unusual scenarios the engine tests run: the dashboard computes, fills its
     panels and draws a frame at mid-run without an error."""
-    assert dash.load_uploaded("variant.toml", _variant_toml(edit))
+    assert dash.scenario.load_uploaded("variant.toml", _variant_toml(edit))
     res = settle(dash)
-    assert dash.last_error is None, dash.last_error
-    assert "Ready" in dash.status.content
-    dash.time_slider.value = 800.0
-    assert dash.last_error is None
-    assert res.reported_targets[1].replace("_", " ") in dash.table.content
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    assert dash.status.error is None, dash.status.error
+    assert "Ready" in dash.status.line.content
+    dash.playback.time_slider.value = 800.0
+    assert dash.status.error is None
+    assert res.reported_targets[1].replace("_", " ") in dash.results.table.content
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     settle(dash)
-    dash.time_slider.value = dash.time_slider.max
+    dash.playback.time_slider.value = dash.playback.time_slider.max
 
 
 def test_zip_download_holds_the_run_files_and_the_settings(dash):
@@ -413,7 +447,7 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
 
     res = reset(dash)
     ev = FakeEvent()
-    dash._download_zip(ev)
+    dash.results.download_zip(ev)
     zf = zipfile.ZipFile(io.BytesIO(ev.client.files["gmti_bias_results.zip"]))
     assert set(zf.namelist()) == {"summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv",
                                   "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
@@ -426,19 +460,18 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):
     """The dense scenario (100 movers) computes and draws; the map's trails are the
     estimator's mode only: as many segments as that mode's trails alone give."""
-    dash.scenario_dropdown.value = "dense_grid.toml"
+    dash.scenario.dropdown.value = "dense_grid.toml"
     res = settle(dash, 600)
-    assert dash.last_error is None, dash.last_error
-    dash.time_slider.value = 900.0
-    k = dash.frame_index
-    n_tracks = int(res.est.track_valid[k, res.mode_names.index(dash.view.footprint_mode), 0,
-                                       res.world.mover_index].sum())
-    assert n_tracks > 50
+    assert dash.status.error is None, dash.status.error
+    dash.playback.time_slider.value = 900.0
+    k = dash.playback.dwell(dash.view.times_s)
+    valid = res.track_positions(0)[1][:, res.mode_names.index(dash.view.footprint_mode)][:, ~res.is_static]
+    assert int(valid[k].sum()) > 50
     t = res.times_s
-    k0 = int(np.searchsorted(t, t[k] - 200.0))  # TRAIL_S, every other dwell (app.dashboard)
+    k0 = int(np.searchsorted(t, t[k] - 200.0))  # TRAIL_S, every other dwell (app.scene)
     steps = np.unique(np.append(np.arange(k, k0 - 1, -2)[::-1], k))
-    ok = res.est.track_valid[steps, res.mode_names.index(dash.view.footprint_mode), 0][:, res.world.mover_index]
-    assert len(dash._last_trail_points) == 2 * int((ok[:-1] & ok[1:]).sum())
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    ok = valid[steps]
+    assert len(scene_node(dash, "/tracks/trails").points) == int((ok[:-1] & ok[1:]).sum())  # segments
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     settle(dash)
-    dash.time_slider.value = dash.time_slider.max
+    dash.playback.time_slider.value = dash.playback.time_slider.max

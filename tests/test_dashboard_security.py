@@ -17,16 +17,8 @@ viser = pytest.importorskip("viser")
 
 from app import browser as br
 from app.cli import main as cli_main
-from app.dashboard import (
-    MAX_UPLOAD_BYTES,
-    Dashboard,
-    HostError,
-    check_host,
-    html_text,
-    md_text,
-    one_line,
-    serve,
-)
+from app.dashboard import MAX_UPLOAD_BYTES, Dashboard, HostError, check_host, serve
+from app.text import html_text, md_text, one_line
 from core import api
 
 RUNS = 2
@@ -76,14 +68,14 @@ def dash():
 
 
 def assert_one_line_error(d, filename=None):
-    content = d.error_box.content
-    assert d.error_box.visible and d.last_error
-    assert "\n" not in content and "\n" not in d.last_error
-    assert "Traceback" not in content and len(d.last_error) <= 400
+    content = d.status.error_box.content
+    assert d.status.error_box.visible and d.status.error
+    assert "\n" not in content and "\n" not in d.status.error
+    assert "Traceback" not in content and len(d.status.error) <= 400
     assert "<img" not in content and "<iframe" not in content and "<script" not in content
     if filename is not None:
         assert md_text(one_line(filename, 80)) in content
-        assert one_line(filename, 80) in d.last_error
+        assert one_line(filename, 80) in d.status.error
 
 
 # ------------------------------------------------------------------ without a browser
@@ -123,15 +115,16 @@ def test_escaping_helpers_leave_only_text(text):
     ("two\nlines.toml", b"[bias\n"),
 ], ids=["nested-500", "binary", "non-utf8", "nul", "60MB", "html-key", "html-value", "long-name", "newline-name"])
 def test_a_bad_upload_is_refused_in_one_line_naming_the_file(dash, name, content):
-    before = (dash.base, dash.overrides(), dash.scenario_dropdown.options, dash.results_shown)
+    before, shown = (dash.base, dash.controls.overrides(), dash.scenario.dropdown.options), dash.view
     t0 = time.perf_counter()
-    assert dash.load_uploaded(name, content) is False
+    assert dash.scenario.load_uploaded(name, content) is False
     assert time.perf_counter() - t0 < 5.0
     assert_one_line_error(dash, name)
-    assert dash.last_error.startswith("Upload refused: ")
+    assert dash.status.error.startswith("Upload refused: ")
     if len(content) > MAX_UPLOAD_BYTES:
-        assert "60.0 MiB" in dash.last_error and "4.0 MiB limit" in dash.last_error
-    assert (dash.base, dash.overrides(), dash.scenario_dropdown.options, dash.results_shown) == before
+        assert "60.0 MiB" in dash.status.error and "4.0 MiB limit" in dash.status.error
+    assert (dash.base, dash.controls.overrides(), dash.scenario.dropdown.options) == before
+    assert dash.view is shown and dash.worker.idle  # no new result, none computing
 
 
 def test_terrain_file_errors_and_any_exception_are_shown(dash, tmp_path, monkeypatch):
@@ -140,45 +133,45 @@ def test_terrain_file_errors_and_any_exception_are_shown(dash, tmp_path, monkeyp
     junk.write_bytes(bytes(range(256)) * 8)
     text = PAPER.replace('source = "synthetic"\npath = ""', f'source = "file"\npath = "{junk}"')
     assert text != PAPER
-    assert dash.load_uploaded("terrain.toml", text.encode()) is False
+    assert dash.scenario.load_uploaded("terrain.toml", text.encode()) is False
     assert_one_line_error(dash, "terrain.toml")
     # an upload may not point at the server's files outside scenarios/: refused before the
     # file is opened, with the same message whether it exists or not (nothing to probe)
-    assert "terrain.path: must name a file inside the scenarios folder" in dash.last_error
-    first = dash.last_error
+    assert "terrain.path: must name a file inside the scenarios folder" in dash.status.error
+    first = dash.status.error
     missing = PAPER.replace('source = "synthetic"\npath = ""', f'source = "file"\npath = "{tmp_path / "none.tif"}"')
-    assert dash.load_uploaded("terrain.toml", missing.encode()) is False
-    assert dash.last_error == first
+    assert dash.scenario.load_uploaded("terrain.toml", missing.encode()) is False
+    assert dash.status.error == first
 
     def boom(*a, **k):
         raise MemoryError
 
     monkeypatch.setattr(api, "parse_scenario_text", boom)
-    assert dash.load_uploaded("memory.toml", b"x = 1") is False
+    assert dash.scenario.load_uploaded("memory.toml", b"x = 1") is False
     assert_one_line_error(dash, "memory.toml")
-    assert "MemoryError" in dash.last_error
+    assert "MemoryError" in dash.status.error
 
 
 def test_a_compute_error_is_one_escaped_line(dash):
     tb = 'Traceback (most recent call last):\n  File "x.py", line 1\nRuntimeError'
     dash._on_error(0, None, RuntimeError(f"first line\n{EVIL_VALUE}\nthird line"), tb)
     assert_one_line_error(dash)
-    assert dash.last_error.startswith("RuntimeError: first line")
+    assert dash.status.error.startswith("RuntimeError: first line")
     dash._on_error(0, None, MemoryError(), tb)
-    assert dash.last_error == "MemoryError"
-    dash._clear_error()
+    assert dash.status.error == "MemoryError"
+    dash.status.clear_error()
 
 
 def test_an_uploaded_scenario_can_be_chosen_again(dash):
     text = PAPER.replace("range_sigma_m = 6.0\nrange_tau_s", "range_sigma_m = 9.0\nrange_tau_s")
-    assert dash.load_uploaded("nine.toml", text.encode())
+    assert dash.scenario.load_uploaded("nine.toml", text.encode())
     assert dash.worker.wait_idle(120)
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     assert dash.worker.wait_idle(120)
-    dash.scenario_dropdown.value = "uploaded: nine.toml"  # no file behind it: kept as parsed
+    dash.scenario.dropdown.value = "uploaded: nine.toml"  # no file behind it: kept as parsed
     assert dash.worker.wait_idle(120)
-    assert dash.last_error is None and dash.view.results.scenario.bias.range_sigma_m == 9.0
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    assert dash.status.error is None and dash.view.results.scenario.bias.range_sigma_m == 9.0
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     assert dash.worker.wait_idle(120)
 
 
@@ -188,35 +181,36 @@ def test_the_websocket_upload_is_refused_at_its_first_message(dash):
     the part that passes the limit."""
     from viser import _messages
 
-    assert dash.upload_guarded
     ws, gui = dash.server._websock_server, dash.server.gui
-    uid = br.uuid_of(dash.upload)
+    uid = br.uuid_of(dash.scenario.upload)
     states = gui._current_file_upload_states
 
     def send(msg):
         for cb in list(ws._incoming_handlers[type(msg)]):
             cb(12345, msg)  # no such client: only the error box answers
 
-    refused = dash.uploads_refused_early
-    dash._clear_error()
+    def refusal_shown():
+        deadline = time.time() + 5
+        while dash.status.error is None and time.time() < deadline:
+            time.sleep(0.02)
+        return dash.status.error
+
+    dash.status.clear_error()
     send(_messages.FileTransferStartUpload(uid, "big", "big.toml", "text/plain", 120, 60 * 2**20))
-    assert "big" not in states
+    assert "big" not in states  # no transfer opened: viser holds nothing of it
     send(_messages.FileTransferPart(uid, "big", 0, b"#" * 2**19))
     assert "big" not in states
-    deadline = time.time() + 5
-    while dash.last_error is None and time.time() < deadline:
-        time.sleep(0.02)
-    assert dash.uploads_refused_early == refused + 1
-    assert "big.toml: 60.0 MiB is over the 4.0 MiB limit" in dash.last_error
+    assert "big.toml: 60.0 MiB is over the 4.0 MiB limit" in refusal_shown()
 
+    dash.status.clear_error()
     send(_messages.FileTransferStartUpload(uid, "liar", "liar.toml", "text/plain", 20, 1000))
     assert "liar" in states
     for i in range(8):  # 8 x 512 KiB = the limit: still buffered
         send(_messages.FileTransferPart(uid, "liar", i, b"#" * 2**19))
-    assert "liar" in states
+    assert "liar" in states and dash.status.error is None
     send(_messages.FileTransferPart(uid, "liar", 8, b"#" * 2**19))
     assert "liar" not in states
-    assert dash.uploads_refused_early == refused + 2
+    assert "liar.toml: 4.5 MiB is over the 4.0 MiB limit" in refusal_shown()
 
 
 def test_serve_fails_at_once_on_an_address_it_cannot_bind(capsys):
@@ -306,7 +300,7 @@ def assert_nothing_ran(page):
 
 
 def upload_in_page(page, dash, name, content: bytes):
-    page.locator(f'[id="file_upload_{br.uuid_of(dash.upload)}"]').set_input_files(
+    page.locator(f'[id="file_upload_{br.uuid_of(dash.scenario.upload)}"]').set_input_files(
         files=[{"name": name, "mimeType": "text/plain", "buffer": content}])
 
 
@@ -328,23 +322,24 @@ def test_html_in_an_upload_stays_text_in_both_browsers(dash, pages, tmp_path):
     p1.screenshot(path=str(tmp_path / "html_upload_refused.png"))
 
     # a valid scenario whose names hold HTML: legend, dropdowns and labels show them as text
-    shown = dash.results_shown
+    shown = dash.view
     upload_in_page(p2, dash, EVIL_FILE, evil_names_toml())
     deadline = time.time() + 60
-    while dash.results_shown == shown and time.time() < deadline:
+    while (dash.view is shown or not dash.worker.idle) and time.time() < deadline:
         time.sleep(0.05)
-    assert dash.results_shown > shown and dash.last_error is None
-    assert dash.scenario_dropdown.value == "uploaded: " + EVIL_FILE
+    assert dash.view is not shown and dash.status.error is None
+    assert dash.view.results.scenario.info.name == EVIL_NAME.format("n", "scenario")
+    assert dash.scenario.dropdown.value == "uploaded: " + EVIL_FILE
     sensor = EVIL_NAME.format("s", "sensor")
-    assert html_text(sensor) in dash.legend.content
+    assert html_text(sensor) in dash.map.legend.content
     for page in pages:
         page.get_by_text(sensor + " (grey: in turn").first.wait_for(timeout=30000)  # the legend
-        page.locator(f'[id="{br.uuid_of(dash.htle_target)}"]').click()
+        page.locator(f'[id="{br.uuid_of(dash.results.htle_target)}"]').click()
         page.get_by_role("option", name=EVIL_NAME.format("t", "mover"), exact=True).wait_for(timeout=10000)
         page.keyboard.press("Escape")
         assert_nothing_ran(page)
     p2.screenshot(path=str(tmp_path / "html_names_accepted.png"))
-    dash.scenario_dropdown.value = "paper_eds1.toml"
+    dash.scenario.dropdown.value = "paper_eds1.toml"
     assert dash.worker.wait_idle(120)
 
 
@@ -353,30 +348,33 @@ def test_a_60_mb_upload_is_refused_at_once_and_the_dashboard_goes_on(dash, pages
     big = tmp_path / "big.toml"
     with open(big, "wb") as f:
         f.truncate(60 * 2**20)  # sparse: 60 MB of NUL bytes
-    refused = dash.uploads_refused_early
     t0 = time.perf_counter()
-    p1.locator(f'[id="file_upload_{br.uuid_of(dash.upload)}"]').set_input_files(str(big))
+    p1.locator(f'[id="file_upload_{br.uuid_of(dash.scenario.upload)}"]').set_input_files(str(big))
     for page in pages:
         page.get_by_text("big.toml: 60.0 MiB is over the 4.0 MiB limit").first.wait_for(timeout=10000)
     took = time.perf_counter() - t0
     assert took < 5.0, took
-    assert dash.uploads_refused_early == refused + 1  # at the first message, not after 60 MB
+    # refused at the first message, not after 60 MB: viser holds no transfer of it, and the
+    # upload button never got the file (its value is the last accepted upload's)
+    states = dash.server.gui._current_file_upload_states.values()
+    assert not [s for s in states if s["filename"] == "big.toml"]
+    assert dash.scenario.upload.value.name != "big.toml"
     p1.locator(".mantine-Notification-root", has_text="Upload refused").first.wait_for(timeout=5000)
     # viser's own success notice is replaced (the app sends the replacement up to 2.5 s late)
     deadline = time.perf_counter() + 5.0
     while p1.get_by_text("File uploaded successfully").count() and time.perf_counter() < deadline:
         time.sleep(0.1)
     assert p1.get_by_text("File uploaded successfully").count() == 0
-    assert p1.locator(f'[id="{br.uuid_of(dash.upload)}"]').is_enabled()
+    assert p1.locator(f'[id="{br.uuid_of(dash.scenario.upload)}"]').is_enabled()
     # the dashboard still answers a slider
-    h = dash.sliders["bias.range_sigma_m"]
-    shown = dash.results_shown
-    before = br.plot_signature(p2, dash.htle_plot)
+    h = dash.controls.sliders["bias.range_sigma_m"]
+    shown = dash.view
+    before = br.plot_signature(p2, dash.results.htle_plot)
     box = br.slider_number_box(p1, h)
     box.fill("11")
     box.press("Enter")
-    br.wait_plot_changed(p2, dash.htle_plot, before)
-    assert dash.results_shown > shown and h.value == 11.0
+    br.wait_plot_changed(p2, dash.results.htle_plot, before)
+    assert dash.view is not shown and h.value == 11.0
     assert dash.view.results.scenario.bias.range_sigma_m == 11.0
     p1.screenshot(path=str(tmp_path / "big_upload_refused.png"))
     dash.apply_preset(("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"), ("surveyed",))

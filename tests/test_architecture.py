@@ -119,3 +119,14 @@ def _long_functions():
 
 def test_no_long_function_outside_the_compiled_kernels():
     assert not _long_functions(), _long_functions()
+
+
+def test_core_reexports_the_facade_lazily():
+    """``core.run`` is ``core.api.run``; importing a library module alone does not load the facade."""
+    import subprocess
+    import sys
+
+    code = ("import sys, core.scenario; assert 'core.api' not in sys.modules; "
+            "import core, core.api; assert core.run is core.api.run and core.Results is core.api.Results; "
+            "assert set(core.api.__all__) <= set(dir(core))")
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)

@@ -216,9 +216,8 @@ class Dashboard:
         # the page shows one line; the server log keeps the traceback for whoever runs it
         if not isinstance(exc, (api.ScenarioError, ValueError)) and tb:
             print(f"[gmti-bias] computation failed:\n{tb}", file=sys.stderr, flush=True)
-        with self._lock:
-            self.status.show_error(describe(exc), "compute")
-            self.status.not_computed()
+        self.status.show_error(describe(exc), "compute")
+        self.status.not_computed()
 
     def _on_result(self, serial, req, view: View):
         """A result (or a tracker's preview) from the worker: show it in every panel."""

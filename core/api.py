@@ -245,7 +245,7 @@ def _mode_input_key(scn: Scenario, mode: Mode) -> str:
 
 
 _LANE_FIELDS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est",
-                "bias_sigma", "bias_P", "bias_nees", "bias_nis", "n_fiducials")
+                "bias_sigma", "bias_P", "bias_nees", "bias_nis", "n_fiducials", "track_nees")
 
 
 def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationResult:

@@ -100,6 +100,17 @@ class World:
         return store[name]
 
     @property
+    def truth_road_state(self) -> np.ndarray:
+        """(K, Tm, 2) every mover's true arc length (m) and speed (m/s) along its road."""
+        def build():
+            out = np.zeros((self.dwell_t_s.size, len(self.paths), 2))
+            for j, p in enumerate(self.paths):  # one per road definition
+                out[:, j, 0], out[:, j, 1] = p.arc_state(self.dwell_t_s)
+            return out
+
+        return self.derived("truth_road_state", build)
+
+    @property
     def n_sensors(self) -> int:
         return len(self.sensor_names)
 

@@ -41,22 +41,26 @@ def test_dropped_tracks_reach_the_notes_and_the_command_line(clutter, tmp_path, 
 
 
 def test_a_dashboard_error_keeps_its_traceback_in_the_log(capsys):
-    pytest.importorskip("viser")
+    viser = pytest.importorskip("viser")
     from app.dashboard import Dashboard
 
-    tb = 'Traceback (most recent call last):\n  File "x.py", line 1, in f\nKeyError: boom'
-    # the handler needs only the error box and the status; no server is started
-    dash = Dashboard.__new__(Dashboard)
-    shown = []
-    dash._show_error = lambda msg, source="input": shown.append(msg)
-    dash.progress = type("P", (), {"visible": True})()
-    dash.status = type("S", (), {"content": ""})()
-    Dashboard._on_error(dash, 1, None, KeyError("boom"), tb)
-    err = capsys.readouterr().err
-    assert 'File "x.py", line 1, in f' in err  # the log has the traceback
-    assert len(shown) == 1 and "\n" not in shown[0] and "boom" in shown[0]  # the page one line
-    Dashboard._on_error(dash, 2, None, ValueError("runs = 0: must be"), tb)
-    assert "Traceback" not in capsys.readouterr().err  # a refusal is no failure: no traceback
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    dash = Dashboard(server, runs=1)
+    try:
+        assert dash.worker.wait_idle(120)
+        capsys.readouterr()
+        tb = 'Traceback (most recent call last):\n  File "x.py", line 1, in f\nKeyError: boom'
+        dash._on_error(1, None, KeyError("boom"), tb)  # the worker's error callback
+        err = capsys.readouterr().err
+        assert 'File "x.py", line 1, in f' in err  # the log has the traceback
+        shown = dash.status.error  # the page: one line in the error box
+        assert "\n" not in shown and "boom" in shown and "boom" in dash.status.error_box.content
+        dash._on_error(2, None, ValueError("runs = 0: must be"), tb)
+        assert "Traceback" not in capsys.readouterr().err  # a refusal is no failure: no traceback
+        assert dash.status.error == "runs = 0: must be"
+    finally:
+        dash.close()
+        server.stop()
 
 
 def test_the_world_cache_is_bounded_and_shared_safely():

@@ -9,6 +9,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
+def nees2(e, P):
+    """(...) NEES e' P^-1 e of 2-vectors e (..., 2) with covariances P (..., 2, 2), by the 2x2
+    inverse in closed form (NaN where P is not positive definite)."""
+    a, b, c, d = P[..., 0, 0], P[..., 0, 1], P[..., 1, 0], P[..., 1, 1]
+    det = a * d - b * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (d * e[..., 0] ** 2 - (b + c) * e[..., 0] * e[..., 1] + a * e[..., 1] ** 2) / det
+    return np.where(det > 0, out, np.nan)
+
+
 FREE, TENTATIVE, CONFIRMED = 0, 1, 2
 """Track slot states (``core.tracking.track_management`` applies them)."""
 
@@ -110,6 +121,9 @@ class EstimationResult:
     bias_nis : (K, L, R) NIS of the dwell's compound bias update, 2 n_fiducials degrees of
         freedom (NaN: no estimation / no fiducial)
     n_fiducials : (K, L, R) fiducials used in the dwell's bias update
+    track_nees : (K, L, R, T) NEES of each target's track against the truth, in the track's own
+        state (2 dof: (s, s_dot) on the road for a mover, (e, n) for a static mover; NaN: no
+        track, or with gnn / mht a mover track on another road than its target's)
     seconds : dict of timings
     tracker : None for the oracle; for gnn / mht the tracker's own results. The per-target
         arrays above then come from a track-to-truth assignment at each dwell.
@@ -127,6 +141,7 @@ class EstimationResult:
     bias_nees: np.ndarray
     bias_nis: np.ndarray
     n_fiducials: np.ndarray
+    track_nees: np.ndarray
     seconds: dict
     tracker: TrackerResult | None = None
 

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from core.estimation.results import EstimationResult
-from core.evaluation import files, plots, tables
+from core.evaluation import files, intervals, plots, tables
 from core.evaluation.metrics import (
     GOSPA_CUTOFF_M,
     gospa_batch,
@@ -117,6 +117,13 @@ class Results:
         else:
             curve = self.htle_rms[:, li, self.world.target_names.index(target)]
         return float(time_average(curve, self.times_s, *self.window()))
+
+    @cached_property
+    def rms_htle_bootstrap(self) -> intervals.RunBootstrap:
+        """Bootstrap over the runs of ``mean_rms_htle`` for every mode and reported target and
+        the aggregate, one set of resamples for all (``intervals.bootstrap_rms_htle``): the
+        summary's intervals, the Figure 4 table's paired ratios, ``intervals.rank_modes``."""
+        return intervals.bootstrap_rms_htle(self)
 
     def tracked_share(self, mode: str, target: str = "all_movers") -> float:
         """Share of the window's (start_s..end_s) dwells at which a target had a track, over

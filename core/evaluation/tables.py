@@ -18,24 +18,28 @@ if TYPE_CHECKING:
 
 
 def summary(res: Results) -> pd.DataFrame:
-    """mode, target, rms_htle_m, runs, association, track_purity, gospa_m, ospa_m,
-    identity_switches, false_tracks, missed_share, fiducials_from_false_tracks,
-    dropped_tracks, tracked_share: one row per mode and moving target, plus all_movers; the
-    association's figures (``Results.track_metrics``; gospa_m and ospa_m time-averaged, mean
-    over runs; dropped_tracks: branches or new tracks that found no free slot, all runs) on
-    the aggregate rows only; ``tracked_share`` on every row. rms_htle_m is NaN for a target
-    never tracked in the window (``Results.untracked``, ``Results.notes``), track_purity where
-    no track took a report."""
+    """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, runs, association,
+    track_purity, gospa_m, ospa_m, identity_switches, false_tracks, missed_share,
+    fiducials_from_false_tracks, dropped_tracks, tracked_share: one row per mode and moving
+    target, plus all_movers; rms_htle_lo_m / _hi_m the 95 % bootstrap interval over the runs
+    (``Results.rms_htle_bootstrap``; NaN with one run); the association's figures
+    (``Results.track_metrics``; gospa_m and ospa_m time-averaged, mean over runs;
+    dropped_tracks: branches or new tracks that found no free slot, all runs) on the
+    aggregate rows only; ``tracked_share`` on every row. rms_htle_m and its interval are NaN
+    for a target never tracked in the window (``Results.untracked``, ``Results.notes``),
+    track_purity where no track took a report."""
     rows = []
     idx, agg = res.reported_targets
     names = [res.world.target_names[j] for j in idx] + [agg]
     dropped = res.est.dropped_tracks
+    lo, hi = res.rms_htle_bootstrap.intervals()  # (L, G), G: names
     for li, mode in enumerate(res.mode_names):
         g = res.mean_gospa(mode)
         o = res.mean_gospa(mode, "ospa_m")
         tm = res.track_metrics(mode)
-        for tgt in names:
+        for gi, tgt in enumerate(names):
             row = {"mode": mode, "target": tgt, "rms_htle_m": res.mean_rms_htle(mode, tgt),
+                   "rms_htle_lo_m": float(lo[li, gi]), "rms_htle_hi_m": float(hi[li, gi]),
                    "runs": res.runs, "association": res.scenario.tracker.association}
             agg_row = tgt == agg
             row["track_purity"] = tm["track_purity"] if agg_row else np.nan

@@ -58,8 +58,8 @@ class RoadPath:
             pos = pos + np.maximum(np.asarray(extend), 0.0)[..., None] * tangent
         return pos, tangent
 
-    def sample(self, t_s):
-        """Position (..., 2) and velocity (..., 2) in the region frame at times t_s (s)."""
+    def arc_state(self, t_s):
+        """Arc length s (m) and speed v (m/s) along the path at times t_s (s), each (...)."""
         t = np.asarray(t_s, dtype=float)
         q = np.clip(np.searchsorted(self.spd_t0, t, side="right") - 1, 0, self.spd_t0.size - 1)
         tau = np.maximum(t - self.spd_t0[q], 0.0)
@@ -68,6 +68,11 @@ class RoadPath:
         moving = s < self.length_m
         s = np.minimum(s, self.length_m)
         v = np.where(moving, np.maximum(v, 0.0), 0.0)
+        return s, v
+
+    def sample(self, t_s):
+        """Position (..., 2) and velocity (..., 2) in the region frame at times t_s (s)."""
+        s, v = self.arc_state(t_s)
         pos, tangent = self.geometry(s)
         vel = v[..., None] * tangent
         return pos, vel

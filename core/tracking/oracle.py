@@ -18,6 +18,7 @@ import numpy as np
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import filter_parameters, road_table
+from core.estimation.results import nees2
 from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
@@ -235,6 +236,11 @@ class OracleAssociation:
                                        * tan_m[:, :Rc, :, None, :])
         out.track_valid[k] = self.valid
         out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :Rc, :, 1]
+        # NEES of each track in its own state: movers (s, s_dot) on their road, static (e, n)
+        nees = out.track_nees[k]
+        nees[:, :, mi] = nees2(xc - self.world.truth_road_state[k], Pc)
+        nees[:, :, si] = nees2(self.xs_g[lg] - self.world.truth_en_m[k, si], self.Ps_g[lg])
+        nees[~self.valid] = np.nan
 
     def seconds(self) -> dict:
         return {"target_steps": self.t_target}

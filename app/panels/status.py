@@ -1,0 +1,69 @@
+"""The top of the page: status line, progress bar and the red error box."""
+from __future__ import annotations
+
+import threading
+
+from ..text import md_text, one_line
+from ..view import View
+
+
+class StatusPanel:
+    """What the dashboard is doing, and the last error.
+
+    The error shown (message and where it came from: "input" for a control or an upload,
+    "compute" for a computation) is written by GUI callbacks, the worker and upload threads:
+    guarded by the dashboard's lock.
+    """
+
+    def __init__(self, gui, lock: threading.RLock):
+        self._lock = lock
+        self._error: tuple[str, str] | None = None
+        self.line = gui.add_markdown("**Starting…**")
+        self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
+        self.error_box = gui.add_markdown("", visible=False)
+
+    @property
+    def error(self) -> str | None:
+        """The message in the error box (None when it is hidden)."""
+        with self._lock:
+            return None if self._error is None else self._error[0]
+
+    def show_error(self, msg: str, source: str = "input"):
+        """Show a message (plain, untrusted text: escaped here) in the red box of every page."""
+        msg = one_line(msg)
+        with self._lock:
+            self._error = (msg, source)
+            self.error_box.content = f"<span style='color:#c0392b'>⚠ {md_text(msg)}</span>"
+            self.error_box.visible = True
+
+    def clear_error(self, source: str | None = None):
+        """Hide the error box (only if its message came from ``source``, when given)."""
+        with self._lock:
+            if self._error is not None and source in (None, self._error[1]):
+                self._error = None
+                self.error_box.visible = False
+
+    def computing(self):
+        self.line.content = "**Computing…**"
+        self.progress.value = 0.0
+        self.progress.visible = True
+
+    def set_progress(self, fraction: float):
+        self.progress.value = float(100.0 * fraction)
+
+    def not_computed(self):
+        self.progress.visible = False
+        self.line.content = "**Not computed** (see the error below); the last results stay shown."
+
+    def show_result(self, view: View):
+        req, res = view.request, view.results
+        if view.preview:
+            self.line.content = (f"**Preview**: {len(req.modes)} modes × {res.runs} run "
+                                 f"({md_text(res.scenario.tracker.association)}), seed {req.seed}, in "
+                                 f"{view.computed_s:.2f} s; computing {req.runs} runs…")
+            return
+        self.progress.visible = False
+        reused = len(req.modes) - len(view.recomputed)
+        self.line.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
+                             f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else "")
+                             + "".join(f"  \n*Note*: {md_text(one_line(n))}" for n in res.notes()))

@@ -76,7 +76,7 @@ class View:
 def make_view(req: Request, res: api.Results, computed_s: float, preview: bool = False) -> View:
     """The View of a result of a request."""
     track_en, valid = res.track_positions(0)
-    pos, turn = api.sensor_positions(res.world)
+    pos, turn = res.sensor_positions()
     false_en, false_valid = res.false_reports_en(0)
     return View(
         request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,

@@ -22,14 +22,24 @@ import pandas as pd
 from core.budget import check_run, check_scenario
 from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
-from core.estimation.modes import MODE_STYLES, PAPER_MODES, Mode, ModeStyle, ignored_inputs, mode_style, parse_mode
+from core.estimation.modes import (
+    ALL_SINGLE_MODES,
+    FIDUCIAL_SOURCES,
+    MODE_STYLES,
+    PAPER_MODES,
+    Mode,
+    ModeStyle,
+    ignored_inputs,
+    mode_style,
+    parse_mode,
+)
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M
 from core.evaluation.results import Results
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
-from core.geometry.platforms import platform_ecef
+from core.geometry.platforms import platform_ecef, sensor_ground_tracks
 from core.models.bias_dynamics import BIAS_COMPONENTS
 from core.models.measurement import bias_jacobians
 from core.scenario import (
@@ -56,8 +66,8 @@ __all__ = [
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
     "bias_jacobians",
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
-    "estimate", "MODE_STYLES", "ModeStyle", "mode_style", "EstimationResult", "TrackerResult", "TrackView",
-    "GospaSeries",
+    "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
+    "EstimationResult", "TrackerResult", "TrackView", "GospaSeries",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -161,15 +171,8 @@ def prepare(scn: Scenario) -> World:
 def sensor_positions(world: World) -> tuple[np.ndarray, np.ndarray]:
     """Every sensor at every dwell time: (K, S, 3) region-frame east, north of its ground track
     and altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
-    def build():
-        K, S = world.dwell_t_s.size, world.n_sensors
-        pos = np.empty((K, S, 3))
-        turn = np.empty((K, S), bool)
-        for s, orb in enumerate(world.orbits):  # a few sensors
-            _, lla, in_turn, en = platform_ecef(orb, world.frame.origin_lla, world.dwell_t_s)
-            pos[:, s, :2], pos[:, s, 2], turn[:, s] = en, lla[:, 2], in_turn
-        return pos, turn
-    return world.derived("sensor_positions", build)
+    return world.derived("sensor_positions",
+                         lambda: sensor_ground_tracks(world.orbits, world.frame.origin_lla, world.dwell_t_s))
 
 
 @dataclass(frozen=True)
@@ -245,7 +248,8 @@ def _mode_input_key(scn: Scenario, mode: Mode) -> str:
 
 
 _LANE_FIELDS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est",
-                "bias_sigma", "bias_P", "bias_nees", "bias_nis", "n_fiducials", "track_nees")
+                "bias_sigma", "bias_P", "bias_nees", "bias_nis", "n_fiducials", "track_nees",
+                "track_nees_position")
 
 
 def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationResult:

@@ -9,14 +9,9 @@ from dataclasses import dataclass
 
 from core import api
 
-
-def _estimates_bias(mode: str) -> bool:
-    return api.parse_modes([mode])[0].estimates_bias
-
-
-# core's single modes (api.MODE_STYLES): the references, the paper's first, then the fiducial sources
-SINGLE_MODES = tuple(sorted(api.MODE_STYLES, key=lambda m: (_estimates_bias(m), m not in api.PAPER_MODES)))
-SOURCES = tuple(m for m in SINGLE_MODES if _estimates_bias(m))
+SINGLE_MODES = api.ALL_SINGLE_MODES
+"""core's single modes: the references, then the fiducial sources."""
+SOURCES = api.FIDUCIAL_SOURCES
 """The fiducial sources; the estimator's mode is the union of the checked ones."""
 
 

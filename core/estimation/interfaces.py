@@ -93,6 +93,7 @@ class Record:
     bias_nis: np.ndarray
     n_fiducials: np.ndarray
     track_nees: np.ndarray
+    track_nees_position: np.ndarray
 
     @classmethod
     def allocate(cls, K: int, L: int, R: int, Rc: int, T: int, S: int) -> Record:
@@ -101,7 +102,8 @@ class Record:
                    manoeuvre_prob=np.full((K, L, Rc, T), np.nan), bias_est=np.empty((K, L, R, S, N_BIAS)),
                    bias_sigma=np.empty((K, L, R, S, N_BIAS)), bias_P=np.empty((K, L, Rc, S, N_BIAS, N_BIAS)),
                    bias_nees=np.full((K, L, R), np.nan), bias_nis=np.full((K, L, R), np.nan),
-                   n_fiducials=np.zeros((K, L, R), int), track_nees=np.full((K, L, R, T), np.nan))
+                   n_fiducials=np.zeros((K, L, R), int), track_nees=np.full((K, L, R, T), np.nan),
+                   track_nees_position=np.full((K, L, R, T), np.nan))
 
 
 class Association(Protocol):

@@ -60,4 +60,5 @@ def run_estimation(world, modes, n_runs: int, association: Association, bias: Bi
         modes=modes, track_en=out.track_en, track_ven=out.track_ven, track_P_en=out.track_P_en,
         track_valid=out.track_valid, manoeuvre_prob=out.manoeuvre_prob, bias_est=out.bias_est,
         bias_sigma=out.bias_sigma, bias_P=out.bias_P, bias_nees=out.bias_nees, bias_nis=out.bias_nis,
-        n_fiducials=out.n_fiducials, track_nees=out.track_nees, seconds=seconds, tracker=association.result())
+        n_fiducials=out.n_fiducials, track_nees=out.track_nees, track_nees_position=out.track_nees_position,
+        seconds=seconds, tracker=association.result())

@@ -124,6 +124,8 @@ class EstimationResult:
     track_nees : (K, L, R, T) NEES of each target's track against the truth, in the track's own
         state (2 dof: (s, s_dot) on the road for a mover, (e, n) for a static mover; NaN: no
         track, or with gnn / mht a mover track on another road than its target's)
+    track_nees_position : (K, L, R, T) the same for the position alone: 1 dof (s) for a mover,
+        2 dof (e, n) for a static mover
     seconds : dict of timings
     tracker : None for the oracle; for gnn / mht the tracker's own results. The per-target
         arrays above then come from a track-to-truth assignment at each dwell.
@@ -142,6 +144,7 @@ class EstimationResult:
     bias_nis: np.ndarray
     n_fiducials: np.ndarray
     track_nees: np.ndarray
+    track_nees_position: np.ndarray
     seconds: dict
     tracker: TrackerResult | None = None
 

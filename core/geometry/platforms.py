@@ -135,3 +135,15 @@ def dwell_schedule(first_dwell_s, revisit_s, t0_s, t1_s, in_turn_fn):
     k1 = np.floor((t1_s - first_dwell_s) / revisit_s + 1e-9)
     t = first_dwell_s + revisit_s * np.arange(k0, k1 + 1)
     return t[~in_turn_fn(t)]
+
+
+def sensor_ground_tracks(orbits, origin_lla, t_s):
+    """Every sensor at times t_s (K,): (K, S, 3) region-frame east, north of its ground track
+    and altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
+    K, S = np.size(t_s), len(orbits)
+    pos = np.empty((K, S, 3))
+    turn = np.empty((K, S), bool)
+    for s, orb in enumerate(orbits):  # a few sensors
+        _, lla, in_turn, en = platform_ecef(orb, origin_lla, t_s)
+        pos[:, s, :2], pos[:, s, 2], turn[:, s] = en, lla[:, 2], in_turn
+    return pos, turn

@@ -237,10 +237,12 @@ class OracleAssociation:
         out.track_valid[k] = self.valid
         out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :Rc, :, 1]
         # NEES of each track in its own state: movers (s, s_dot) on their road, static (e, n)
-        nees = out.track_nees[k]
-        nees[:, :, mi] = nees2(xc - self.world.truth_road_state[k], Pc)
-        nees[:, :, si] = nees2(self.xs_g[lg] - self.world.truth_en_m[k, si], self.Ps_g[lg])
-        nees[~self.valid] = np.nan
+        nees, nees_pos = out.track_nees[k], out.track_nees_position[k]
+        e = xc - self.world.truth_road_state[k]
+        nees[:, :, mi] = nees2(e, Pc)
+        nees_pos[:, :, mi] = e[..., 0] ** 2 / Pc[..., 0, 0]
+        nees[:, :, si] = nees_pos[:, :, si] = nees2(self.xs_g[lg] - self.world.truth_en_m[k, si], self.Ps_g[lg])
+        nees[~self.valid] = nees_pos[~self.valid] = np.nan
 
     def seconds(self) -> dict:
         return {"target_steps": self.t_target}

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
+from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView, nees2
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
 from core.tracking.assignment import assign_batch
 
@@ -73,6 +73,8 @@ class TrackerLog:
         out.track_en[k, lt, rt, tt] = en_f[bt, fc]
         out.track_ven[k, lt, rt, tt] = ven_f[bt, fc]
         out.track_valid[k, lt, rt, tt] = True
+        out.track_nees[k, lt, rt, tt], out.track_nees_position[k, lt, rt, tt] = self._nees(k, pool, bt, tt,
+                                                                                           dp[bt, fc])
         cov = rt < self.Rc
         if cov.any():
             bcv, fcv = bt[cov], fc[cov]
@@ -97,6 +99,28 @@ class TrackerLog:
         self.view_en[k] = np.where(shown[r0][..., None], en_f[r0], np.nan)
         self.view_status[k] = np.where(shown[r0], pool.f_status[r0], FREE)
         self.view_uid[k] = np.where(shown[r0], f_uid[r0], -1)
+
+    def _nees(self, k, pool, bt, tt, leaf):
+        """NEES of the assigned tracks in their own state against their targets' truth: static
+        leaves (e, n), road leaves (s, s_dot) when on their target's road (else NaN); and of the
+        position alone ((e, n); s)."""
+        Ps, Pm = pool.Ps, pool.Pm
+        world = self.world
+        Ts = world.static_index.size
+        out = np.full(bt.size, np.nan)
+        pos = np.full(bt.size, np.nan)
+        st = (leaf < Ps) & world.is_static[tt]
+        if st.any():
+            i = bt[st] * Ps + leaf[st]
+            out[st] = pos[st] = nees2(pool.xs[i] - world.truth_en_m[k, tt[st]], pool.Pcs[i])
+        rd = (leaf >= Ps) & ~world.is_static[tt]
+        rd[rd] = pool.road_key[bt[rd], leaf[rd]] == tt[rd] - Ts  # the roads are the movers' paths, in order
+        if rd.any():
+            i = bt[rd] * Pm + leaf[rd] - Ps
+            e = pool.xc[i] - world.truth_road_state[k, tt[rd] - Ts]
+            out[rd] = nees2(e, pool.Pc[i])
+            pos[rd] = e[:, 0] ** 2 / pool.Pc[i, 0, 0]
+        return out, pos
 
     def _assign_to_truth(self, k, en_f, confirmed, f_uid):
         """(problem, target, family) of the tracks assigned to targets."""

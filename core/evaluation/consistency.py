@@ -1,0 +1,90 @@
+"""Consistency of the covariances a run reports: the tracks' and the bias filters' NEES against
+their 95% chi-square bands, per mode.
+
+A filter is consistent when its NEES, averaged over n independent Monte-Carlo runs (and
+targets), lies in the band chi2_{n dof}(0.025, 0.975) / n at about 95% of the time steps
+(Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and Navigation*,
+Sec. 5.4.2). Above the band the filter claims more than it knows: its ellipses are too small.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from core.evaluation.metrics import nanmean, window_mask
+
+TRACK_NEES_COLUMNS = ("time_s", "mode", "targets", "state", "nees_mean", "dof", "band_lo", "band_hi", "samples")
+
+# (targets, state, which array, dof)
+_TRACK_STATES = (("movers", "s, s_dot", "track_nees", 2), ("movers", "s", "track_nees_position", 1),
+                 ("static_movers", "e, n", "track_nees", 2))
+
+
+def averaged_band(dof: int, n):
+    """The two-sided 95% band of the mean of n independent chi2(dof) values: chi2_{n dof} / n
+    (NaN where n = 0)."""
+    from scipy.stats import chi2
+
+    n = np.asarray(n)
+    safe = np.maximum(n, 1)
+    lo = np.where(n > 0, chi2.ppf(0.025, dof * safe) / safe, np.nan)
+    hi = np.where(n > 0, chi2.ppf(0.975, dof * safe) / safe, np.nan)
+    return lo, hi
+
+
+def _track_series(res, li: int, targets: str, array: str):
+    """(mean NEES (K,), samples (K,)) of a mode's tracks of one target class, over runs and targets."""
+    idx = res.world.mover_index if targets == "movers" else res.world.static_index
+    nees = getattr(res.est, array)[:, li][:, :, idx].reshape(res.times_s.size, -1)  # (K, R * n)
+    n = np.isfinite(nees).sum(axis=1)
+    return nanmean(nees, axis=1), n
+
+
+def track_nees_frame(res) -> pd.DataFrame:
+    """time_s, mode, targets, state, nees_mean, dof, band_lo, band_hi, samples: every mode's track
+    NEES in its own filter state, averaged over the runs and the targets of a class (movers:
+    (s, s_dot) on the road, 2 dof, and the position s alone, 1 dof; static movers: (e, n), 2 dof),
+    with the 95% band of that average (``samples`` values averaged)."""
+    frames = []
+    for li, mode in enumerate(res.mode_names):
+        for targets, state, array, dof in _TRACK_STATES:
+            if not (res.world.mover_index if targets == "movers" else res.world.static_index).size:
+                continue
+            mean, n = _track_series(res, li, targets, array)
+            lo, hi = averaged_band(dof, n)
+            frames.append(pd.DataFrame({"time_s": res.times_s, "mode": mode, "targets": targets, "state": state,
+                                        "nees_mean": mean, "dof": dof, "band_lo": lo, "band_hi": hi, "samples": n}))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(TRACK_NEES_COLUMNS))
+
+
+def share_in_band(mean, lo, hi, mask) -> float:
+    """Share of the masked time steps with a defined mean whose mean lies in [lo, hi] (NaN: none)."""
+    ok = mask & np.isfinite(mean) & np.isfinite(lo)
+    if not ok.any():
+        return float("nan")
+    return float(((mean[ok] >= lo[ok]) & (mean[ok] <= hi[ok])).mean())
+
+
+SHARE_COLUMNS = ("track_nees_in_band", "track_position_nees_in_band", "bias_nees_in_band")
+
+
+def consistency_shares(res) -> dict[str, dict[str, float]]:
+    """Per mode: the share of the window's dwells at which the run-averaged NEES lies in its 95%
+    band: the movers' tracks in their full state (``track_nees_in_band``, (s, s_dot)) and in
+    position alone (``track_position_nees_in_band``, s), and the bias filter of the dwell's
+    sensor (``bias_nees_in_band``); NaN where the mode has no such NEES."""
+    m = window_mask(res.times_s, *res.window())
+    out = {}
+    for li, mode in enumerate(res.est.modes):
+        row = dict.fromkeys(SHARE_COLUMNS, float("nan"))
+        if res.world.mover_index.size:
+            for col, array, dof in (("track_nees_in_band", "track_nees", 2),
+                                    ("track_position_nees_in_band", "track_nees_position", 1)):
+                mean, n = _track_series(res, li, "movers", array)
+                row[col] = share_in_band(mean, *averaged_band(dof, n), m)
+        if mode.estimates_bias:
+            b = res.est.bias_nees[:, li]
+            n = np.isfinite(b).sum(axis=1)
+            row["bias_nees_in_band"] = share_in_band(nanmean(b, axis=1), *averaged_band(5, n), m)
+        out[mode.name] = row
+    return out

@@ -1,0 +1,67 @@
+"""NEES bands and in-band shares (core/evaluation/consistency.py) against scipy's chi-square and
+constructed series; the track NEES the estimation records, on the paper scenario."""
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from core import api
+from core.evaluation.consistency import averaged_band, consistency_shares, share_in_band, track_nees_frame
+
+
+def test_averaged_band_is_the_chi_square_of_the_sum_over_n():
+    lo, hi = averaged_band(2, np.array([1, 20, 0]))
+    assert lo[0] == pytest.approx(chi2.ppf(0.025, 2)) and hi[0] == pytest.approx(chi2.ppf(0.975, 2))
+    assert lo[1] == pytest.approx(chi2.ppf(0.025, 40) / 20) and hi[1] == pytest.approx(chi2.ppf(0.975, 40) / 20)
+    assert np.isnan(lo[2]) and np.isnan(hi[2])
+
+
+def test_share_in_band_counts_only_defined_masked_steps():
+    mean = np.array([1.0, 5.0, np.nan, 2.0, 0.1])
+    lo, hi = np.full(5, 0.5), np.full(5, 2.0)
+    mask = np.array([True, True, True, True, False])
+    assert share_in_band(mean, lo, hi, mask) == pytest.approx(2 / 3)  # 1.0 and 2.0 in, 5.0 out; NaN, masked left out
+    assert np.isnan(share_in_band(mean, lo, hi, np.zeros(5, bool)))
+
+
+def test_a_consistent_estimator_is_in_band_about_95_percent_of_the_time():
+    """NEES drawn from chi2(2), 30 samples per step: the averaged value lies in the band at
+    95% of the steps (binomial: 2000 steps, 3 sigma is +-1.5%)."""
+    rng = np.random.default_rng(3)
+    nees = rng.chisquare(2, (2000, 30))
+    lo, hi = averaged_band(2, np.full(2000, 30))
+    assert share_in_band(nees.mean(axis=1), lo, hi, np.ones(2000, bool)) == pytest.approx(0.95, abs=0.015)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("no_bias", "surveyed", "non_surveyed"), runs=10, seed=1)
+
+
+def test_track_nees_on_the_paper_scenario(paper):
+    """Measured, and the reason each figure is what it is: without biases the road tracks'
+    position NEES (1 dof) is consistent (mean about 0.9); the surveyed bias EKF keeps it so (about
+    1.1); the non-surveyed one is overconfident (about 5: its bias posterior claims the absolute
+    bias the static-mover tracks cannot give, see the README). The speed adds inconsistency in
+    every mode (the IMM's quiet PSD under the paths' accelerations), so the full-state NEES is
+    above its 2 dof even without biases."""
+    f = track_nees_frame(paper)
+    w = f[(f.time_s >= paper.window()[0]) & (f.time_s <= paper.window()[1])]
+    pos = w[(w.targets == "movers") & (w.state == "s")].groupby("mode")["nees_mean"].mean()
+    assert 0.6 < pos["no_bias"] < 1.3 and 0.7 < pos["surveyed"] < 1.5 and pos["non_surveyed"] > 3.0
+    full = w[(w.targets == "movers") & (w.state == "s, s_dot")].groupby("mode")["nees_mean"].mean()
+    assert (full > 2.0).all()
+    shares = consistency_shares(paper)
+    assert shares["no_bias"]["track_position_nees_in_band"] > 0.7
+    assert shares["surveyed"]["bias_nees_in_band"] > 0.8
+    assert shares["non_surveyed"]["bias_nees_in_band"] < 0.2  # the decoupled non-surveyed filter is overconfident
+    assert np.isnan(shares["no_bias"]["bias_nees_in_band"])
+
+
+@pytest.mark.parametrize("association", ["gnn", "mht"])
+def test_the_tracker_records_track_nees_for_its_assigned_tracks(association):
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": association})
+    res = api.run(scn, ("no_bias",), runs=2, seed=1)
+    n = res.est.track_nees
+    assert np.isfinite(n[res.est.track_valid]).mean() > 0.95  # assigned tracks on their target's road
+    assert np.isnan(n[~res.est.track_valid]).all()
+    assert 0.3 < np.nanmean(res.est.track_nees_position[:, 0][:, :, res.world.mover_index]) < 3.0

@@ -27,6 +27,7 @@ from core.evaluation.metrics import (
     time_average,
     window_mask,
 )
+from core.geometry.platforms import sensor_ground_tracks
 from core.models.bias_dynamics import BIAS_COMPONENTS
 from core.models.measurement import bias_jacobians
 from core.scenario import Scenario
@@ -73,6 +74,13 @@ class Results:
     def truth_en_m(self) -> np.ndarray:
         """(K, T, 2) true target positions (region frame, m) at every dwell."""
         return self.world.truth_en_m
+
+    def sensor_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every sensor at every dwell: (K, S, 3) region-frame east, north of its ground track and
+        altitude (m), and (K, S) in-turn flags (a sensor in a turn reports nothing)."""
+        w = self.world
+        return w.derived("sensor_positions",
+                         lambda: sensor_ground_tracks(w.orbits, w.frame.origin_lla, w.dwell_t_s))
 
     def false_reports_en(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The false reports of a run: (K, F, 2) where they are on the ground (region frame, m)

@@ -69,12 +69,14 @@ class RoadTracks(NamedTuple):
 
 class RoadPrediction(NamedTuple):
     """Per track and model: predicted model probability c (N, M), measurement zp (N, M, 3), its
-    gradient H (N, M, 3, 2) with respect to (s, s_dot) and the R it uses (N, M, 3, 3)."""
+    gradient H (N, M, 3, 2) with respect to (s, s_dot), the R it uses (N, M, 3, 3) and its
+    gradient Hb (N, M, 3, 5) with respect to the sensor's bias."""
 
     c: np.ndarray
     zp: np.ndarray
     H: np.ndarray
     R: np.ndarray
+    Hb: np.ndarray
 
 
 class RoadCombined(NamedTuple):
@@ -88,11 +90,12 @@ class RoadCombined(NamedTuple):
 
 class StaticPrediction(NamedTuple):
     """Per static track: predicted measurement zp (N, 3), gradient H (N, 3, 2) with respect to
-    (e, n) and R (N, 3, 3)."""
+    (e, n), R (N, 3, 3) and the gradient Hb (N, 3, 5) with respect to the sensor's bias."""
 
     zp: np.ndarray
     H: np.ndarray
     R: np.ndarray
+    Hb: np.ndarray
 
 
 class FiducialBatch(NamedTuple):

@@ -513,7 +513,7 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     tab, off, cnt, length, ds = roads
     X_s, R_s, V_s = sensor
     R_meas, sig_b2 = noise
-    c, zp, H, Rk = pred
+    c, zp, H, Rk, Hb = pred
     N, M = mu.shape
     x0 = np.empty((M, 2))
     P0 = np.empty((M, 2, 2))
@@ -559,6 +559,9 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
                 Vt[a] = row[3 + a] * xr[i, j, 1]
             _measure1(row[0:3], Vt, X_s, R_s, V_s, bias[i], zp[i, j], dd, dv, db)
             for r in range(3):
+                for a in range(5):
+                    Hb[i, j, r, a] = db[r, a]
+            for r in range(3):
                 hs = 0.0
                 hv = 0.0
                 for a in range(3):
@@ -588,7 +591,7 @@ def road_update(tracks, pred, z, upd, road, roads, combined):  # pragma: no cove
     and imm_combine per filter.
     """
     xr, Pr, mu = tracks
-    c, zp, H, Rk = pred
+    c, zp, H, Rk, _ = pred
     tab, off, cnt, length, ds = roads
     xc, Pc, row_c = combined
     N, M = mu.shape
@@ -645,7 +648,7 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
     origin, R0, grid, heights = ground
     X_s, R_s, V_s = sensor
     R_meas, sig_b2 = noise
-    zp, H, Rk = pred
+    zp, H, Rk, Hb = pred
     N = xs.shape[0]
     X = np.empty(3)
     lla = np.empty(3)
@@ -657,6 +660,9 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
     for i in range(N):
         _ground1(xs[i, 0], xs[i, 1], origin, R0, grid, heights, X, lla, J)
         _measure1(X, zero3, X_s, R_s, V_s, bias[i], zp[i], dd, dv, db)
+        for r in range(3):
+            for a in range(5):
+                Hb[i, r, a] = db[r, a]
         for r in range(3):
             for col in range(2):
                 acc = 0.0
@@ -676,7 +682,7 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
 def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
     """Joseph-form update of every static-mover track that has a report (in place): xs (N, 2),
     Ps (N, 2, 2), pred (``bundles.StaticPrediction``), z (N, 3), upd (N,) bool."""
-    zp, H, Rk = pred
+    zp, H, Rk, _ = pred
     N = xs.shape[0]
     w = _ekf_scratch(2, 3)
     y = np.empty(3)

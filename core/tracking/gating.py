@@ -1,9 +1,11 @@
 """Gating: the dwell's reports as each problem sees them, and every (slot, report) pair's
 log-likelihood inside the bias-aware gate.
 
-S = H P H' + R + S_b, with S_b = diag(Pb_rr + tr(Pb_xyz) / 3, Pb_thth + (Pb_xx + Pb_yy) / (2 r^2))
-the first-order share of the predicted bias covariance in range and azimuth. A pair is in the
-gate when y' S^-1 y <= chi2_3(``gate_probability``) (the smallest over the IMM models); its
+S = H P H' + R + H_b P_b H_b', with H_b = dz/db of the slot's prediction (``road_predict`` /
+``static_predict``) and P_b the predicted bias covariance of the lane (zero in lanes that
+estimate nothing): the exact first-order share of the bias uncertainty, with the correlation
+between range bias and line-of-sight platform offset that the bias filter learns. A pair is in
+the gate when y' S^-1 y <= chi2_3(``gate_probability``) (the smallest over the IMM models); its
 log-likelihood is ln sum_m c_m N(y; 0, S_m).
 """
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from core.kernels import steps as kernels
+from core.kernels.bundles import RoadPrediction, StaticPrediction
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
 
 
@@ -59,17 +62,14 @@ def Pb_gate(Pb_use, zn):
 
 def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float):
     """(ll (B, P, J), srr (B, P)) of every slot and report (``gate_reports``), with the bias
-    share of S from Pb_use (B, 5, 5)."""
+    share of S from each problem's predicted bias covariance Pb_use (B, 5, 5)."""
     B, P = pool.active.shape
     J = reports.z.shape[1]
-    r_h = np.maximum(reports.r_slant.mean(axis=1), 1.0)
-    add_var = np.zeros((B, 3))
-    add_var[:, 0] = Pb_use[:, 3, 3] + np.trace(Pb_use[:, :3, :3], axis1=1, axis2=2) / 3.0
-    add_var[:, 1] = Pb_use[:, 4, 4] + (Pb_use[:, 0, 0] + Pb_use[:, 1, 1]) / (2.0 * r_h**2)
     ll = np.empty((B, P, J))
     srr = np.empty((B, P))
-    gate_reports(pool.zp_s, pool.H_s, pool.Pcs, pool.Rm_s, pool.zp_r, pool.H_r, pool.Pr, pool.Rm_r, pool.c_r,
-                 pool.active, add_var, reports.z, reports.z_ok, gate_chi2, ll, srr)
+    gate_reports(StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.Pcs,
+                 RoadPrediction(pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.Pr, pool.active,
+                 np.ascontiguousarray(Pb_use), reports.z, reports.z_ok, gate_chi2, ll, srr)
     return ll, srr
 
 
@@ -97,29 +97,33 @@ def _inv3(S, Si):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _slot_S(H, P, Rk, add, S):  # pragma: no cover - compiled
+def _slot_S(H, P, Rk, Hb, Pb, S):  # pragma: no cover - compiled
+    """S = H P H' + R + Hb Pb Hb' of one slot (3 x 3)."""
     for r in range(3):
         for q in range(3):
             acc = Rk[r, q]
             for a in range(2):
                 for c in range(2):
                     acc += H[r, a] * P[a, c] * H[q, c]
+            for a in range(5):
+                for c in range(5):
+                    acc += Hb[r, a] * Pb[a, c] * Hb[q, c]
             S[r, q] = acc
-    for r in range(3):
-        S[r, r] += add[r]
 
 
 @njit(cache=True, error_model="numpy")
-def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var, z, z_ok, gate, ll,
-                 srr):  # pragma: no cover - compiled
+def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  # pragma: no cover - compiled
     """Gate and score every (slot, report) pair of every problem.
 
-    Static slots: zp_s (B*Ps, 3), H_s (B*Ps, 3, 2), P_s (B*Ps, 2, 2), R_s (B*Ps, 3, 3); road slots
-    per IMM model: zp_r (B*Pm, Mo, 3), H_r, P_r, R_r, c_r (B*Pm, Mo); active (B, Ps + Pm);
-    add_var (B, 3) the bias share of S; z (B, J, 3), z_ok (B, J); gate: chi-square threshold.
+    Static slots: static (``bundles.StaticPrediction``, (B*Ps, ...)), P_s (B*Ps, 2, 2); road slots
+    per IMM model: road (``RoadPrediction``, (B*Pm, Mo, ...)), P_r (B*Pm, Mo, 2, 2); active
+    (B, Ps + Pm); Pb (B, 5, 5) each problem's predicted bias covariance; z (B, J, 3), z_ok
+    (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model.
     Outputs ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf outside the gate;
     srr (B, Ps + Pm): the range-rate innovation variance (the first model's for road slots).
     """
+    zp_s, H_s, R_s, Hb_s = static
+    c_r, zp_r, H_r, R_r, Hb_r = road
     B, P, J = ll.shape
     Ps = zp_s.shape[0] // B
     Pm = P - Ps
@@ -140,7 +144,7 @@ def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var,
                 continue
             if p < Ps:
                 i = b * Ps + p
-                _slot_S(H_s[i], P_s[i], R_s[i], add_var[b], S)
+                _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S)
                 srr[b, p] = S[2, 2]
                 lds[0] = _inv3(S, Si[0])
                 for a in range(3):
@@ -150,7 +154,7 @@ def gate_reports(zp_s, H_s, P_s, R_s, zp_r, H_r, P_r, R_r, c_r, active, add_var,
             else:
                 i = b * Pm + (p - Ps)
                 for m in range(Mo):
-                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], add_var[b], S)
+                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], S)
                     if m == 0:
                         srr[b, p] = S[2, 2]
                     lds[m] = _inv3(S, Si[m])

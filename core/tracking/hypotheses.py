@@ -48,13 +48,13 @@ def branch_mht(pool, cfg, reports, ll, srr, rid: int):
     st = pq < Ps
     if st.any():
         a_, b_ = bq[st] * Ps + pq[st], bq[st] * Ps + ps_[st]
-        for arr in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s):
+        for arr in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s):
             arr[a_] = arr[b_]
     rd = ~st
     if rd.any():
         a_, b_ = bq[rd] * Pm + pq[rd] - Ps, bq[rd] * Pm + ps_[rd] - Ps
-        for arr in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.xc, pool.Pc,
-                    pool.row_c):
+        for arr in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r, pool.xc,
+                    pool.Pc, pool.row_c):
             arr[a_] = arr[b_]
     ll_src = ll[bq, ps_]
     ll[bq, pq] = ll_src

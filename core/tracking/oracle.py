@@ -99,15 +99,17 @@ class OracleAssociation:
         self.zp_s = np.zeros((G, R, Ts, 3))
         self.H_s = np.zeros((G, R, Ts, 3, 2))
         self.Rm_s = np.zeros((G, R, Ts, 3, 3))
+        Hb_r, Hb_s = np.zeros((L, R, Tm, Mo, 3, 5)), np.zeros((G, R, Ts, 3, 5))  # d(z)/d(bias), unused here
         self.b_s_zero = np.zeros((self.Ns, N_BIAS))  # static tracks predict without the bias (default)
         # flat views the compiled steps update in place
         Nm, Ns = self.Nm, self.Ns
         self.road_tracks = RoadTracks(self.xr.reshape(Nm, Mo, 2), self.Pr.reshape(Nm, Mo, 2, 2),
                                       self.mu.reshape(Nm, Mo))
         self.road_pred = RoadPrediction(self.c_r.reshape(Nm, Mo), self.zp_r.reshape(Nm, Mo, 3),
-                                        self.H_r.reshape(Nm, Mo, 3, 2), self.Rm_r.reshape(Nm, Mo, 3, 3))
+                                        self.H_r.reshape(Nm, Mo, 3, 2), self.Rm_r.reshape(Nm, Mo, 3, 3),
+                                        Hb_r.reshape(Nm, Mo, 3, 5))
         self.static_pred = StaticPrediction(self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
-                                            self.Rm_s.reshape(Ns, 3, 3))
+                                            self.Rm_s.reshape(Ns, 3, 3), Hb_s.reshape(Ns, 3, 5))
 
     def _fiducial_inputs(self, modes, scn):
         """The fixed parts of the fiducial batch: which targets are fiducials, the survey."""

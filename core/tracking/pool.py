@@ -32,6 +32,7 @@ class TrackPool:
     zp_s: np.ndarray
     H_s: np.ndarray
     Rm_s: np.ndarray
+    Hb_s: np.ndarray  # d(z)/d(bias) of the prediction
     infl_s: np.ndarray
     # slots: road IMM state, combined state and prediction (B * Pm, ...)
     xr: np.ndarray
@@ -44,6 +45,7 @@ class TrackPool:
     zp_r: np.ndarray
     H_r: np.ndarray
     Rm_r: np.ndarray
+    Hb_r: np.ndarray
     infl_m: np.ndarray
     # slots: hypothesis bookkeeping (B, P)
     active: np.ndarray
@@ -78,11 +80,12 @@ class TrackPool:
         return cls(
             Ps=Ps, Pm=Pm,
             xs=np.zeros((B * Ps, 2)), Pcs=np.tile(np.eye(2), (B * Ps, 1, 1)), zp_s=np.zeros((B * Ps, 3)),
-            H_s=np.zeros((B * Ps, 3, 2)), Rm_s=np.zeros((B * Ps, 3, 3)), infl_s=np.repeat(inflate, Ps),
+            H_s=np.zeros((B * Ps, 3, 2)), Rm_s=np.zeros((B * Ps, 3, 3)), Hb_s=np.zeros((B * Ps, 3, 5)),
+            infl_s=np.repeat(inflate, Ps),
             xr=np.zeros((B * Pm, Mo, 2)), Pr=np.tile(np.eye(2), (B * Pm, Mo, 1, 1)), mu=np.full((B * Pm, Mo), 0.5),
             xc=np.zeros((B * Pm, 2)), Pc=np.tile(np.eye(2), (B * Pm, 1, 1)), row_c=np.zeros((B * Pm, 13)),
             c_r=np.zeros((B * Pm, Mo)), zp_r=np.zeros((B * Pm, Mo, 3)), H_r=np.zeros((B * Pm, Mo, 3, 2)),
-            Rm_r=np.zeros((B * Pm, Mo, 3, 3)), infl_m=np.repeat(inflate, Pm),
+            Rm_r=np.zeros((B * Pm, Mo, 3, 3)), Hb_r=np.zeros((B * Pm, Mo, 3, 5)), infl_m=np.repeat(inflate, Pm),
             active=np.zeros((B, P), bool), family=np.full((B, P), -1, np.int64), score=np.zeros((B, P)),
             report=np.full((B, P), -1, np.int64), hist=np.full((B, P, n_scan), -1, np.int64),
             road_key=np.full((B, P), -1, np.int64),
@@ -156,18 +159,17 @@ def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
     if ar.size:
         xr_a, Pr_a, mu_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar]
-        c_a, zp_a, H_a, Rm_a = pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar]
+        pred = RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar])
         kernels.road_predict(RoadTracks(xr_a, Pr_a, mu_a), cfg.motion, dwell.dt_s, road_f[ar], table.kernel_arrays,
-                             sensor, b_use[ar // Pm], pool.infl_m[ar], cfg.noise, RoadPrediction(c_a, zp_a, H_a, Rm_a))
-        pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.c_r[ar] = xr_a, Pr_a, mu_a, c_a
-        pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar] = zp_a, H_a, Rm_a
+                             sensor, b_use[ar // Pm], pool.infl_m[ar], cfg.noise, pred)
+        pool.xr[ar], pool.Pr[ar], pool.mu[ar] = xr_a, Pr_a, mu_a
+        pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar] = pred
     a_s = np.flatnonzero(pool.active[:, :Ps])
     if a_s.size:
-        zp_a, H_a, Rm_a = pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s]
+        pred = StaticPrediction(pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s], pool.Hb_s[a_s])
         b_s = b_use[a_s // Ps] if cfg.feedback else np.zeros((a_s.size, N_BIAS))
-        kernels.static_predict(pool.xs[a_s], frame.kernel_arrays, sensor, b_s, pool.infl_s[a_s], cfg.noise,
-                               StaticPrediction(zp_a, H_a, Rm_a))
-        pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s] = zp_a, H_a, Rm_a
+        kernels.static_predict(pool.xs[a_s], frame.kernel_arrays, sensor, b_s, pool.infl_s[a_s], cfg.noise, pred)
+        pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s], pool.Hb_s[a_s] = pred
 
 
 def update_slots(pool: TrackPool, table, z):
@@ -184,12 +186,12 @@ def update_slots(pool: TrackPool, table, z):
         xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], \
             pool.row_c[ar]
         kernels.road_update(RoadTracks(xr_a, Pr_a, mu_a),
-                            RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar]),
+                            RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar]),
                             zs[:, Ps:].reshape(-1, 3)[ar], u_m[ar], road_f[ar], table.kernel_arrays,
                             RoadCombined(xc_a, Pc_a, row_a))
         pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], pool.row_c[ar] = \
             xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a
-    kernels.static_update(pool.xs, pool.Pcs, StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s),
+    kernels.static_update(pool.xs, pool.Pcs, StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s),
                           zs[:, :Ps].reshape(-1, 3), u_s)
     return zs
 

@@ -90,7 +90,8 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     xr, Pr, mur = x.copy(), P.copy(), mu.copy()
     xc, Pc, row = np.empty((N, 2)), np.empty((N, 2, 2)), np.empty((N, 13))
     ck, zk, Hk, Rkk = np.empty((N, M)), np.empty((N, M, 3)), np.empty((N, M, 3, 2)), np.empty((N, M, 3, 3))
-    tracks, pred = RoadTracks(xr, Pr, mur), RoadPrediction(ck, zk, Hk, Rkk)
+    Hbk = np.empty((N, M, 3, 5))
+    tracks, pred = RoadTracks(xr, Pr, mur), RoadPrediction(ck, zk, Hk, Rkk, Hbk)
     kernels.road_predict(tracks, MotionModel(Pi, q), dt, road, table.kernel_arrays, SensorState(Xs, Rs, Vs), bias,
                          inflate, NoiseModel(R_MEAS, SIG_B**2), pred)
     # the predictions the tracker sees
@@ -100,6 +101,7 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     close(zk, zp)
     close(Hk, H)
     close(Rkk, Rk)
+    close(Hbk, db)  # the bias gradient the tracker gates with
     kernels.road_update(tracks, pred, z, upd, road, table.kernel_arrays, RoadCombined(xc, Pc, row))
     close(xr, xu)
     close(Pr, Pu)
@@ -132,12 +134,14 @@ def test_static_predict_and_update_equal_ground_measure_update(world):
 
     xk, Pk = xs.copy(), Ps.copy()
     zk, Hk, Rkk = np.empty((N, 3)), np.empty((N, 3, 2)), np.empty((N, 3, 3))
-    pred = StaticPrediction(zk, Hk, Rkk)
+    Hbk = np.empty((N, 3, 5))
+    pred = StaticPrediction(zk, Hk, Rkk, Hbk)
     kernels.static_predict(xk, frame.kernel_arrays, SensorState(Xs, Rs, Vs), np.zeros((N, 5)), inflate,
                            NoiseModel(R_MEAS, SIG_B**2), pred)
     close(zk, zp, rtol=1e-12)
     close(Hk, H)
     close(Rkk, Rk)
+    close(Hbk, db)
     kernels.static_update(xk, Pk, pred, z, upd)
     close(xk, x_ref)
     close(Pk, P_ref)

@@ -221,9 +221,11 @@ def test_mht_follows_a_target_onto_the_road_that_parts_at_a_junction(monkeypatch
 def test_compiled_gate_matches_the_numpy_reference():
     """gate_reports on static slots against association.gnn_costs (the NumPy reference):
     log-likelihood = -cost / 2 = -(d^2 + ln det 2 pi S) / 2 inside the chi-square gate, -inf
-    outside; S = H P H' + R + the bias share (added to the diagonal)."""
+    outside; S = H P H' + R + Hb Pb Hb', the exact first-order share of the predicted bias
+    covariance Pb (a full 5 x 5, with the range-bias / platform-offset correlation)."""
     from scipy.stats import chi2
 
+    from core.kernels.bundles import RoadPrediction, StaticPrediction
     from core.tracking.association import gnn_costs
     from core.tracking.gating import gate_reports
 
@@ -234,8 +236,11 @@ def test_compiled_gate_matches_the_numpy_reference():
     A = rng.normal(0, 3, (B * Ps, 2, 2))
     P = A @ np.swapaxes(A, 1, 2) + np.eye(2)
     Rk = np.broadcast_to(np.diag([36.0, 4e-6, 4.0]), (B * Ps, 3, 3)).copy()
-    add = np.abs(rng.normal(0, 1, (B, 3))) * np.array([10.0, 1e-6, 0.0])
-    S = np.einsum("nij,njk,nlk->nil", H, P, H) + Rk + np.repeat(add, Ps, axis=0)[:, None, :] * np.eye(3)
+    Hb = rng.normal(0, 1, (B * Ps, 3, 5)) * np.array([1.0, 1e-5, 1e-3])[None, :, None]
+    Ab = rng.normal(0, 1, (B, 5, 5)) * np.array([3.0, 3.0, 3.0, 5.0, 1e-3])[None, :, None]
+    Pb = Ab @ np.swapaxes(Ab, 1, 2)
+    S = (np.einsum("nij,njk,nlk->nil", H, P, H) + Rk
+         + np.einsum("nij,njk,nlk->nil", Hb, np.repeat(Pb, Ps, axis=0), Hb))
     # reports: some near a slot's prediction, some far
     src = rng.integers(0, Ps, (B, J))
     z = zp.reshape(B, Ps, 3)[np.arange(B)[:, None], src] + rng.normal(0, 1, (B, J, 3)) * np.array([10.0, 3e-3, 3.0])
@@ -247,8 +252,9 @@ def test_compiled_gate_matches_the_numpy_reference():
     ll = np.empty((B, Ps, J))
     srr = np.empty((B, Ps))
     gate = float(chi2.ppf(0.999, 3))
-    gate_reports(zp, H, P, Rk, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 2, 2)), np.zeros((0, 2, 3, 3)),
-                 empty, active, add, z, z_ok, gate, ll, srr)
+    road = RoadPrediction(empty, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 3, 3)), np.zeros((0, 2, 3, 5)))
+    gate_reports(StaticPrediction(zp, H, Rk, Hb), P, road, np.zeros((0, 2, 2, 2)), active, Pb, z, z_ok, gate,
+                 ll, srr)
     cost, in_gate, _ = gnn_costs(zp.reshape(B, Ps, 3), S.reshape(B, Ps, 3, 3), active, z, z_ok, 0.999)
     assert in_gate.any() and (~in_gate).any()
     assert np.array_equal(np.isfinite(ll), in_gate)

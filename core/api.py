@@ -55,6 +55,7 @@ from core.scenario import (
     with_overrides,
 )
 from core.simulation import Measurements, World, build_world, simulate
+from core.tracking.consider import ConsiderOracle
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
 from core.tracking.tracker import MeasurementTracker
@@ -274,6 +275,17 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     if association not in ASSOCIATIONS:
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
     modes = tuple(modes)
+    consider = tuple(m for m in modes if m.consider)
+    if consider and association != "oracle":
+        raise ValueError(f"mode consider: runs with tracker.association = oracle only (got {association!r})")
+    if consider:  # its own loop (Schmidt-Kalman tracks), merged by lane
+        others = tuple(m for m in modes if not m.consider)
+        tracks = ConsiderOracle(world, meas, scn, consider, covariance_runs)
+        parts = [run_estimation(world, consider, meas.n_runs, tracks, DecoupledBiasEKF(world, meas, scn, consider),
+                                covariance_runs=covariance_runs, progress=progress if not others else None)]
+        if others:
+            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
+        return _merge_lanes(modes, parts)
     if association == "oracle":
         tracks = OracleAssociation(world, meas, scn, modes, covariance_runs)
     else:

@@ -6,6 +6,9 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 from core import api
 from core.scenario import ASSOCIATIONS
 
@@ -133,21 +136,41 @@ def _cmd_reproduce(args) -> int:
     out = out_dir(args.out) if args.out is not None else None
     res, table = api.reproduce(runs=args.runs, seed=args.seed, scenario_path=args.scenario,
                                progress=_progress_bar("estimating"))
-    fmt = table.copy()
-    fmt["in_band"] = fmt["in_band"].map({True: "yes", False: "NO"})
     print(f"Figure 4, {args.runs} runs, seed {args.seed}: "
-          f"time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s")
-    print(fmt.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+          f"time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s; [95% bootstrap interval over the "
+          "runs; ratios paired]")
+    print(_figure4_text(table))
     for tgt in table["target"].unique():
         o = {m: res.mean_rms_htle(m, tgt) for m in res.mode_names}
         ok = o["surveyed"] < o["non_surveyed"] < o["bias_comp"]
         print(f"{tgt}: surveyed < non_surveyed < bias_comp: {'yes' if ok else 'NO'}")
+        for a, b in (("surveyed", "non_surveyed"), ("non_surveyed", "bias_comp"), ("tracks", "bias_comp")):
+            print(f"  {res.rank_modes(a, b, tgt)}")
     for note in res.notes():
         print(f"note: {note}")
     if out is not None:
         res.write(out)
         print(f"wrote the run's files to {out}")
     return 0
+
+
+def _figure4_text(table) -> str:
+    """The Figure 4 table as text: every figure with its interval in brackets."""
+    def cell(v, lo, hi):
+        if not np.isfinite(v):
+            return "-"
+        return f"{v:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) and np.isfinite(hi) else "")
+
+    fmt = pd.DataFrame({
+        "target": table["target"], "mode": table["mode"], "paper_m": table["paper_m"].map(lambda v: f"{v:g}"),
+        "ours_m": [cell(*r) for r in table[["ours_m", "ours_lo_m", "ours_hi_m"]].to_numpy()],
+        "over_no_bias": [cell(*r) for r in table[["ours_over_no_bias", "ours_over_no_bias_lo",
+                                                   "ours_over_no_bias_hi"]].to_numpy()],
+        "over_bias_comp": [cell(*r) for r in table[["ours_over_bias_comp", "ours_over_bias_comp_lo",
+                                                     "ours_over_bias_comp_hi"]].to_numpy()],
+        "band": table["band"], "in_band": table["in_band"].map({True: "yes", False: "NO"}),
+        "band_check": table["band_check"]})
+    return fmt.to_string(index=False)
 
 
 def _cmd_bench(args) -> int:

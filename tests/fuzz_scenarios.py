@@ -57,6 +57,8 @@ MAX_MESSAGE = 500
 #: Columns of ``Results.summary()`` filled on the ``all_movers`` rows only (NaN elsewhere).
 AGGREGATE_ONLY = ("track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks",
                   "missed_share", "fiducials_from_false_tracks", "dropped_tracks")
+#: The interval of ``rms_htle_m`` over the runs: empty where it is, and with one run.
+INTERVAL_COLUMNS = ("rms_htle_lo_m", "rms_htle_hi_m")
 
 
 # --------------------------------------------------------------------------------------
@@ -662,8 +664,9 @@ def summary_problems(df, empty_window: bool = False) -> list[str]:
     """inf anywhere; NaN where the summary documents none (README, ``summary.csv``): the
     association's columns (``AGGREGATE_ONLY``) are empty off the ``all_movers`` rows, and
     ``track_purity`` also where no track took a report; ``rms_htle_m`` is empty for a target never
-    tracked in the window (``tracked_share`` 0, when the column is there); every time average
-    is empty when the window holds no dwell (``empty_window``)."""
+    tracked in the window (``tracked_share`` 0, when the column is there), its interval
+    (``INTERVAL_COLUMNS``) there too and with one run; every time average is empty when the
+    window holds no dwell (``empty_window``)."""
     import numpy as np
 
     out = []
@@ -687,6 +690,8 @@ def summary_problems(df, empty_window: bool = False) -> list[str]:
             continue
         if col == "rms_htle_m":
             bad = nan & ~never
+        elif col in INTERVAL_COLUMNS:
+            bad = nan & ~never & (df["runs"].to_numpy() > 1)
         elif col in AGGREGATE_ONLY:
             bad = nan & agg
             if col == "track_purity":

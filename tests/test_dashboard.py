@@ -450,11 +450,12 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
     dash.results.download_zip(ev)
     zf = zipfile.ZipFile(io.BytesIO(ev.client.files["gmti_bias_results.zip"]))
     assert set(zf.namelist()) == {"summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv",
-                                  "bias_nees.csv", "track_quality.csv", "htle.png", "settings.toml"}
+                                  "bias_nees.csv", "track_nees.csv", "track_quality.csv", "observability.csv",
+                                  "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == (
-        "mode,target,rms_htle_m,runs,association,track_purity,gospa_m,ospa_m,identity_switches,false_tracks,missed_share,"
-        "fiducials_from_false_tracks,dropped_tracks,tracked_share")
+        "mode,target,rms_htle_m,rms_htle_lo_m,rms_htle_hi_m,runs,association,track_purity,gospa_m,ospa_m,"
+        "identity_switches,false_tracks,missed_share,fiducials_from_false_tracks,dropped_tracks,tracked_share")
 
 
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):

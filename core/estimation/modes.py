@@ -10,6 +10,9 @@ Modes
 ``tracks``        bias EKF on the moving-target tracks
 ``a+b``           any union of the three fiducial sources, e.g. ``non_surveyed+tracks``
                   (a static mover both surveyed and tracked is used at its survey location)
+``consider``      no estimation; the biases are consider states of a Schmidt-Kalman filter:
+                  their covariance and the tracks' cross-covariances with them are carried
+                  (``core.tracking.consider``; oracle association)
 
 ``MODE_STYLES`` is the one table of their labels, colours and line styles: the dashboard's
 map and plots, the PNG that ``gmti-bias run`` writes and the command line all read it.
@@ -21,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
-REFERENCE_MODES = ("no_bias", "bias_comp", "ignore")
+REFERENCE_MODES = ("no_bias", "bias_comp", "ignore", "consider")
 PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
-ALL_SINGLE_MODES = ("no_bias", "bias_comp", "ignore", "surveyed", "non_surveyed", "tracks")
+ALL_SINGLE_MODES = ("no_bias", "bias_comp", "ignore", "consider", "surveyed", "non_surveyed", "tracks")
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class Mode:
     unbiased: bool = False
     inflate_R: bool = False
     fiducials: frozenset = frozenset()
+    consider: bool = False
 
     @property
     def estimates_bias(self) -> bool:
@@ -61,6 +65,7 @@ MODE_STYLES = {
     "no_bias": ModeStyle("no bias (reference)", (46, 160, 67), "-"),
     "ignore": ModeStyle("biases ignored", (214, 39, 40), ":"),
     "bias_comp": ModeStyle("bias compensation (inflated R)", (255, 127, 14), ":"),
+    "consider": ModeStyle("consider filter (Schmidt-Kalman)", (140, 86, 75), "--"),
     "surveyed": ModeStyle("bias EKF, surveyed static movers", (31, 119, 180), "--"),
     "non_surveyed": ModeStyle("bias EKF, non-surveyed static movers", (148, 103, 189), "-."),
     "tracks": ModeStyle("bias EKF, moving-target tracks", (227, 119, 194), "-"),
@@ -82,6 +87,8 @@ def parse_mode(name: str) -> Mode:
         return Mode(name)
     if name == "bias_comp":
         return Mode(name, inflate_R=True)
+    if name == "consider":
+        return Mode(name, consider=True)
     parts = name.split("+")
     bad = [p for p in parts if p not in FIDUCIAL_SOURCES]
     if bad or len(set(parts)) != len(parts):

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from core.evaluation import plots, tables
+from core.evaluation import consistency, observability, plots, tables
 
 if TYPE_CHECKING:
     from core.evaluation.results import Results
@@ -16,7 +16,9 @@ CSV_FILES = (
     ("tracks.csv", tables.tracks_frame),
     ("biases.csv", tables.biases_frame),
     ("bias_nees.csv", tables.nees_frame),
+    ("track_nees.csv", consistency.track_nees_frame),
     ("track_quality.csv", tables.track_quality_frame),
+    ("observability.csv", observability.observability_frame),
 )
 """File name and the table it holds (every table with its defaults: run 0, lost_m 50 m)."""
 

@@ -10,7 +10,12 @@ over the resampled runs (and, for the aggregate, over its targets) of the HTLE,
 
 S_r(k) the sum of the squared HTLE of run r's tracks of the target(s) and N_r(k) their
 number, then the mean of rms_k over the dwells where some resampled run had a track. The
-95 % interval is the 2.5 and 97.5 percentiles of the resampled figures (percentile bootstrap).
+95 % interval is the BCa interval of the resampled figures (``bca_interval``: the percentile
+interval with its levels corrected for the bias and the skew of the figure, the jackknife
+over runs giving the skew). The plain percentile interval sits too low here: the RMS over few
+runs is biased low (the square root of a noisy mean square) and the resamples once more; on
+the paper scenario (600 runs in 20 sets of 30, each set's intervals against the 600 runs'
+figure) the percentile interval held the figure in 89 % of the cases, BCa in 93 %.
 
 Ratios and differences between two modes are *paired*: the modes of one result see the same
 measurements in each run, so numerator and denominator are taken from the same resamples of
@@ -42,8 +47,8 @@ LEVEL = 0.95
 BOOTSTRAP_STREAM = 0xB0075
 """Mixed with the result's seed into the resamples' generator (a stream of its own, apart from
 the simulation's ``default_rng(seed)``)."""
-CHUNK_ELEMENTS = 4_000_000
-"""Largest resample x dwell x column block computed at once (bounds the memory, 32 MB)."""
+CHUNK_ELEMENTS = 1_000_000
+"""Largest resample x dwell x column block computed at once (4-8 MB: the fastest measured here)."""
 
 
 def bootstrap_rng(seed: int) -> np.random.Generator:
@@ -72,59 +77,146 @@ def squared_sums(htle: np.ndarray, groups) -> tuple[np.ndarray, np.ndarray]:
     return S, N
 
 
-def time_averaged_rms(S: np.ndarray, N: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def time_averaged_rms(S: np.ndarray, N: np.ndarray, weights: np.ndarray, dtype=np.float64) -> np.ndarray:
     """The time-averaged RMS of every resample: S, N (K, R, M) as ``squared_sums`` gives them
-    (the window's dwells only), weights (B, R). Returns (B, M): the mean over k of
-    sqrt(sum_r w_r S_r(k) / sum_r w_r N_r(k)) over the dwells where the denominator is > 0
-    (NaN where there is none). With all weights 1 it is ``Results.mean_rms_htle``."""
+    (the window's dwells only), weights (B, R) (a resample: how often it takes each run).
+    Returns (B, M): the mean over k of sqrt(sum_r w_r S_r(k) / sum_r w_r N_r(k)) over the
+    dwells where the denominator is > 0 (NaN where there is none). With all weights 1 it is
+    ``Results.mean_rms_htle``. ``dtype`` is that of the products (float32: twice as fast,
+    1e-7 relative, for the resamples). Computed in blocks of dwells and columns of at most
+    CHUNK_ELEMENTS resample-dwell-columns."""
     K, R, M = S.shape
     B = weights.shape[0]
-    out = np.full((B, M), np.nan)
     if B == 0 or K == 0 or M == 0:
-        return out
-    step = max(1, CHUNK_ELEMENTS // (B * K))
-    for m0 in range(0, M, step):
-        m1 = min(M, m0 + step)
-        s = np.moveaxis(S[:, :, m0:m1], 1, 0).reshape(R, -1)  # (R, K * m)
-        n = np.moveaxis(N[:, :, m0:m1], 1, 0).reshape(R, -1)
-        num = (weights @ s).reshape(B, K, m1 - m0)
-        den = (weights @ n).reshape(B, K, m1 - m0)
-        ok = den > 0
-        np.divide(num, den, out=num, where=ok)
-        np.sqrt(num, out=num)
-        num[~ok] = 0.0
-        count = ok.sum(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out[:, m0:m1] = np.where(count > 0, num.sum(axis=1) / np.maximum(count, 1), np.nan)
-    return out
+        return np.full((B, M), np.nan)
+    total, count = np.zeros((B, M)), np.zeros((B, M))
+    kstep = max(1, min(K, CHUNK_ELEMENTS // B))
+    mstep = max(1, CHUNK_ELEMENTS // (B * kstep))
+    for k0 in range(0, K, kstep):
+        for m0 in range(0, M, mstep):
+            ks, ms = slice(k0, k0 + kstep), slice(m0, m0 + mstep)
+            t, c = _rms_sums(S[ks, :, ms], N[ks, :, ms], weights, dtype)
+            total[:, ms] += t
+            count[:, ms] += c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def percentile_interval(samples, level: float = LEVEL, axis: int = 0):
-    """(lo, hi): the percentile interval of bootstrap samples over an axis, ignoring NaN
+def _rms_sums(S, N, weights, dtype):
+    """(B, M) the sums over the block's dwells of the resamples' RMS, and (B, M) the number of
+    dwells where it is defined."""
+    K, R, M = S.shape
+    B = weights.shape[0]
+    if (N == N[:, :1]).all():
+        # the usual case: every run has as many tracks at a dwell, so the denominator is
+        # W N(k) in every resample (W the sum of its weights); S / N goes into the one product
+        n = N[:, 0]  # (K, M)
+        scale = np.where(n > 0, 1.0 / np.maximum(n, 1), 0.0)
+        s = np.moveaxis(S * scale[:, None], 1, 0).reshape(R, -1).astype(dtype)
+        q = ((weights / weights.sum(axis=1, keepdims=True)).astype(dtype) @ s).reshape(B, K, M)
+        np.sqrt(q, out=q)
+        return q.sum(axis=1, dtype=np.float64), np.broadcast_to((n > 0).sum(axis=0), (B, M))
+    num = (weights @ np.moveaxis(S, 1, 0).reshape(R, -1)).reshape(B, K, M)
+    den = (weights @ np.moveaxis(N, 1, 0).reshape(R, -1)).reshape(B, K, M)
+    ok = den > 0
+    np.divide(num, den, out=num, where=ok)
+    num[~ok] = 0.0
+    np.sqrt(num, out=num)
+    return num.sum(axis=1), ok.sum(axis=1)
+
+
+def jackknife_weights(runs: int) -> np.ndarray:
+    """(R, R) the leave-one-run-out weights (row i: every run but i), for BCa's acceleration
+    (R >= 2)."""
+    return 1.0 - np.eye(runs)
+
+
+def _quantiles(samples: np.ndarray, q) -> np.ndarray:
+    """Quantiles q (in [0, 1], an array broadcasting against samples.shape[1:]) of samples over
+    axis 0, ignoring NaN, linearly interpolated as ``np.percentile``; NaN where none is finite."""
+    srt = np.sort(samples, axis=0)  # NaN last
+    n = np.isfinite(samples).sum(axis=0)
+    pos = np.clip(np.asarray(q, float), 0.0, 1.0) * np.maximum(n - 1, 0)
+    i0 = np.floor(pos).astype(np.int64)
+    i1 = np.minimum(i0 + 1, np.maximum(n - 1, 0))
+    frac = pos - i0
+    take = lambda i: np.take_along_axis(srt, np.broadcast_to(i, srt.shape[1:])[None], axis=0)[0]  # noqa: E731
+    with np.errstate(invalid="ignore"):
+        v = take(i0) * (1.0 - frac) + take(i1) * frac
+    return np.where(n > 0, v, np.nan)
+
+
+def percentile_interval(samples, level: float = LEVEL) -> tuple:
+    """(lo, hi): the percentile interval of bootstrap samples over axis 0, ignoring NaN
     resamples (those that drew no run with a track); NaN where no sample is finite (also for
     no samples at all: one run)."""
     a = np.asarray(samples, dtype=float)
-    q = [50.0 * (1.0 - level), 50.0 * (1.0 + level)]
-    if a.shape[axis] == 0:
-        shape = np.delete(np.array(a.shape), axis)
-        nan = np.full(tuple(shape), np.nan)[()]
+    if a.shape[0] == 0:
+        nan = np.full(a.shape[1:], np.nan)[()]
         return nan, nan
-    ok = np.isfinite(a)
-    if ok.all():
-        lo, hi = np.percentile(a, q, axis=axis)
-    else:
-        a = np.where(ok, a, np.nan)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices: NaN, as documented
-            lo, hi = np.nanpercentile(a, q, axis=axis)
-    return lo[()], hi[()]
+    return _quantiles(a, 0.5 * (1.0 - level))[()], _quantiles(a, 0.5 * (1.0 + level))[()]
 
 
-def paired_ratio_interval(numerator, denominator, level: float = LEVEL) -> tuple[float, float]:
-    """Interval of a ratio of two figures from the same resamples: (B,) bootstrap samples of
-    numerator and denominator, resample b of both from the same runs."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return percentile_interval(np.asarray(numerator, float) / np.asarray(denominator, float), level)
+def bca_interval(point, samples, jackknife, level: float = LEVEL) -> tuple:
+    """(lo, hi): the bias-corrected and accelerated (BCa; Efron 1987) bootstrap interval of a
+    statistic, vectorised over trailing axes: point (...) its value on all runs, samples
+    (B, ...) on the resamples, jackknife (R, ...) on the leave-one-run-out sets.
+
+    The percentile interval's levels alpha/2 and 1 - alpha/2 become
+    Phi(z0 + (z0 + z) / (1 - a (z0 + z))) with z0 = Phi^-1(share of resamples below the point,
+    ties counted half) the bias correction and a = sum d^3 / (6 (sum d^2)^1.5), d the jackknife
+    values' deviations from their mean, the acceleration. The time-averaged RMS over few runs is
+    biased low (the square root of a noisy mean square), and its resamples once more; the
+    percentile interval then sits too low, BCa corrects it (see README, Figure 4). NaN
+    resamples are left out; NaN where none is finite; identical runs give [point, point]."""
+    from scipy.special import ndtr, ndtri
+
+    a_s = np.asarray(samples, dtype=float)
+    point = np.asarray(point, dtype=float)
+    if a_s.shape[0] == 0:
+        nan = np.full(a_s.shape[1:], np.nan)[()]
+        return nan, nan
+    fin = np.isfinite(a_s)
+    B = np.maximum(fin.sum(axis=0), 1)
+    share = (np.sum(fin & (a_s < point), axis=0) + 0.5 * np.sum(fin & (a_s == point), axis=0)) / B
+    z0 = ndtri(np.clip(share, 1.0 / (B + 1), B / (B + 1.0)))
+    jk = np.asarray(jackknife, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN jackknife: acceleration 0
+        d = np.nanmean(jk, axis=0) - jk
+        num, den = np.nansum(d**3, axis=0), 6.0 * np.nansum(d**2, axis=0) ** 1.5
+        acc = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        out = []
+        for z in (ndtri(0.5 * (1.0 - level)), ndtri(0.5 * (1.0 + level))):
+            zz = z0 + z
+            out.append(_quantiles(a_s, np.nan_to_num(ndtr(z0 + zz / (1.0 - acc * zz)), nan=0.5)))
+    ok = np.isfinite(point)
+    return np.where(ok, out[0], np.nan)[()], np.where(ok, out[1], np.nan)[()]
+
+
+@dataclass(frozen=True)
+class Replicates:
+    """A statistic on all runs (``point``), on the bootstrap resamples (``samples``, (B, ...))
+    and on the leave-one-run-out sets (``jackknife``, (R, ...)), one set of runs for all: the
+    ratio or difference of two figures from one result (or two results of the same seed and
+    runs, which share the measurements and the resamples) is again one, paired."""
+
+    point: np.ndarray
+    samples: np.ndarray
+    jackknife: np.ndarray
+
+    def __truediv__(self, other: Replicates) -> Replicates:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return Replicates(self.point / other.point, self.samples / other.samples,
+                              self.jackknife / other.jackknife)
+
+    def __sub__(self, other: Replicates) -> Replicates:
+        return Replicates(self.point - other.point, self.samples - other.samples,
+                          self.jackknife - other.jackknife)
+
+    def interval(self, level: float = LEVEL) -> tuple:
+        """(lo, hi), the BCa interval (``bca_interval``); NaN with one run."""
+        return bca_interval(self.point, self.samples, self.jackknife, level)
 
 
 def band_verdict(lo: float, hi: float, band_lo: float, band_hi: float) -> str:
@@ -166,40 +258,45 @@ class Ranking:
         return "unresolved"
 
     def __str__(self) -> str:
-        pct = f"{100 * self.level:g}%"
+        interval = (f"{100 * self.level:g}% [{self.lo_m:+.2f}, {self.hi_m:+.2f}] m"
+                    if np.isfinite(self.lo_m) and np.isfinite(self.hi_m) else "no interval")
         return (f"{self.target}: {self.a} vs {self.b}: {self.verdict} ({self.a} - {self.b} = "
-                f"{self.difference_m:+.2f} m, {pct} [{self.lo_m:+.2f}, {self.hi_m:+.2f}] m, {self.runs} runs)")
+                f"{self.difference_m:+.2f} m, {interval}, {self.runs} run{'' if self.runs == 1 else 's'})")
 
 
-def rank(a: str, b: str, value_a: float, value_b: float, samples_a, samples_b, target: str = "",
-         runs: int = 0, level: float = LEVEL) -> Ranking:
-    """Rank two figures from their values and paired bootstrap samples (resample i of both from
-    the same runs): the interval of samples_a - samples_b."""
-    lo, hi = percentile_interval(np.asarray(samples_a, float) - np.asarray(samples_b, float), level)
-    return Ranking(a, b, target, float(value_a - value_b), float(lo), float(hi), runs, level)
+def rank(a: str, b: str, rep_a: Replicates, rep_b: Replicates, target: str = "", runs: int = 0,
+         level: float = LEVEL) -> Ranking:
+    """Rank two figures from their paired replicates (resample i of both from the same runs):
+    the BCa interval of a - b."""
+    diff = rep_a - rep_b
+    lo, hi = diff.interval(level)
+    return Ranking(a, b, target, float(diff.point), float(lo), float(hi), runs, level)
 
 
 @dataclass(frozen=True)
 class RunBootstrap:
-    """Bootstrap resamples of a result's time-averaged RMS HTLE: ``samples`` (B, L, G) for the
-    modes and the reported targets followed by their aggregate (B = 0 with one run)."""
+    """The time-averaged RMS HTLE of a result's modes (L) and reported targets followed by their
+    aggregate (G) as ``Replicates``: point (L, G), samples (B, L, G), jackknife (R, L, G);
+    B = 0 with one run."""
 
     modes: tuple
     targets: tuple
-    samples: np.ndarray
+    replicates: Replicates
     runs: int
 
-    def of(self, mode: str, target: str) -> np.ndarray:
-        """(B,) the resampled figures of one mode and target (or the aggregate)."""
-        return self.samples[:, self.modes.index(mode), self.targets.index(target)]
+    def of(self, mode: str, target: str) -> Replicates:
+        """The replicates of one mode and target (or the aggregate)."""
+        li, gi = self.modes.index(mode), self.targets.index(target)
+        r = self.replicates
+        return Replicates(r.point[li, gi], r.samples[:, li, gi], r.jackknife[:, li, gi])
 
     def interval(self, mode: str, target: str, level: float = LEVEL) -> tuple[float, float]:
-        lo, hi = percentile_interval(self.of(mode, target), level)
+        lo, hi = self.of(mode, target).interval(level)
         return float(lo), float(hi)
 
     def intervals(self, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi), each (L, G): every mode's and target's interval at once."""
-        return percentile_interval(self.samples, level)
+        return self.replicates.interval(level)
 
 
 def bootstrap_rms_htle(res: Results, resamples: int = RESAMPLES) -> RunBootstrap:
@@ -207,25 +304,29 @@ def bootstrap_rms_htle(res: Results, resamples: int = RESAMPLES) -> RunBootstrap
     and the aggregate, from one set of resamples (``bootstrap_rng(res.seed)``)."""
     idx, agg = res.reported_targets
     targets = tuple(res.world.target_names[j] for j in idx) + (agg,)
-    L = len(res.mode_names)
-    w = resample_weights(res.runs, resamples, bootstrap_rng(res.seed))
+    L, G, R = len(res.mode_names), len(targets), res.runs
+    w = resample_weights(R, resamples, bootstrap_rng(res.seed))
     m = window_mask(res.times_s, *res.window())
-    if w.shape[0] == 0 or not m.any():
-        return RunBootstrap(res.mode_names, targets, np.full((w.shape[0], L, len(targets)), np.nan), res.runs)
+    if not m.any():
+        nan = np.full((L, G), np.nan)
+        return RunBootstrap(res.mode_names, targets, Replicates(
+            nan, np.full((w.shape[0], L, G), np.nan), np.full((R, L, G), np.nan)), R)
     h = res.htle[m][..., idx]  # (K, L, R, T)
     S, N = squared_sums(h, [[j] for j in range(idx.size)] + [np.arange(idx.size)])  # (K, L, R, G)
-    K, _, R, G = S.shape
+    K = S.shape[0]
     flat = lambda a: np.moveaxis(a, 1, 2).reshape(K, R, L * G)  # noqa: E731
-    samples = time_averaged_rms(flat(S), flat(N), w).reshape(-1, L, G)
-    return RunBootstrap(res.mode_names, targets, samples, res.runs)
+    S, N = flat(S), flat(N)
+    jack = jackknife_weights(R) if R > 1 else np.zeros((0, R))  # one run: nothing to leave out
+    exact = time_averaged_rms(S, N, np.vstack([np.ones((1, R)), jack])).reshape(-1, L, G)
+    samples = time_averaged_rms(S, N, w, np.float32).reshape(-1, L, G)
+    return RunBootstrap(res.mode_names, targets, Replicates(exact[0], samples, exact[1:]), R)
 
 
 def rank_modes(res: Results, a: str, b: str, target: str = "all_movers", level: float = LEVEL) -> Ranking:
     """Rank two modes of a result on the time-averaged RMS HTLE of a target (or the aggregate):
-    the paired difference a - b over the runs with its bootstrap interval
-    (``Results.rms_htle_bootstrap``); "a < b", "a > b" or "unresolved"."""
+    the paired difference a - b over the runs with its BCa bootstrap interval
+    (``Results.rms_htle_bootstrap``); verdict "a < b", "a > b" or "unresolved"."""
     boot = res.rms_htle_bootstrap
-    if target == "all_movers" and target not in boot.targets:
+    if target in ("all_movers", "all_static"):
         target = boot.targets[-1]
-    return rank(a, b, res.mean_rms_htle(a, target), res.mean_rms_htle(b, target), boot.of(a, target),
-                boot.of(b, target), target, res.runs, level)
+    return rank(a, b, boot.of(a, target), boot.of(b, target), target, res.runs, level)

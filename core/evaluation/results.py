@@ -133,6 +133,11 @@ class Results:
         summary's intervals, the Figure 4 table's paired ratios, ``intervals.rank_modes``."""
         return intervals.bootstrap_rms_htle(self)
 
+    def rank_modes(self, a: str, b: str, target: str = "all_movers") -> intervals.Ranking:
+        """Mode a against mode b on the time-averaged RMS HTLE, with the paired 95 % interval of
+        a - b over the runs: "a < b", "a > b" or "unresolved" (``intervals.rank_modes``)."""
+        return intervals.rank_modes(self, a, b, target)
+
     def tracked_share(self, mode: str, target: str = "all_movers") -> float:
         """Share of the window's (start_s..end_s) dwells at which a target had a track, over
         all runs: 1 when tracked throughout, 0 when never (its RMS HTLE is then NaN). For the
@@ -301,6 +306,17 @@ class Results:
     def nees_frame(self) -> pd.DataFrame:
         """The bias filter's NEES and NIS with their bands (``tables.nees_frame``)."""
         return tables.nees_frame(self)
+
+    def track_nees_frame(self) -> pd.DataFrame:
+        """The tracks' NEES per mode, target class and state, with its bands (``consistency``)."""
+        from core.evaluation import consistency
+
+        return consistency.track_nees_frame(self)
+
+    def observability_frame(self) -> pd.DataFrame:
+        """Eigen-directions of each estimating mode's and sensor's bias information (``observability``)."""
+        from core.evaluation.observability import observability_frame
+        return observability_frame(self)
 
     def plot_htle(self, path, target: str = "target-3"):
         """HTLE against time, one curve per mode, as Figure 4 (PNG; ``plots.plot_htle``)."""

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from core.evaluation import intervals
 from core.evaluation.metrics import nanmax, nanmean, nees_band, window_mask
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
@@ -219,27 +220,47 @@ BANDS = {
 }
 
 
+FIGURE4_COLUMNS = ("target", "mode", "paper_m", "ours_m", "ours_lo_m", "ours_hi_m", "ours_over_no_bias",
+                   "ours_over_no_bias_lo", "ours_over_no_bias_hi", "ours_over_bias_comp", "ours_over_bias_comp_lo",
+                   "ours_over_bias_comp_hi", "band", "in_band", "band_check")
+"""The Figure 4 table's columns (``figure4_table``)."""
+
+
 def figure4_table(res: Results, target: str) -> pd.DataFrame:
-    """Per mode: paper figure, ours, ours over no_bias, the band and whether we fall in it."""
+    """Per mode: the paper's figure, ours (time-averaged RMS HTLE) with its 95 % interval over
+    the runs, ours over no_bias and over bias_comp with their paired intervals (numerator and
+    denominator from the same resamples of runs, ``Results.rms_htle_bootstrap``), the band
+    (``BANDS``), whether our figure falls in it (``in_band``) and whether the interval decides
+    that (``band_check``: "resolved in" / "resolved out" when it lies entirely inside / outside
+    the band, "unresolved" when it straddles an edge or is empty, as with one run). ``attrs``
+    ``order_ok``: surveyed < non_surveyed < bias_comp on the figures."""
+    boot = res.rms_htle_bootstrap
+    agg = target in ("all_movers", "all_static")
+    rep = {m: boot.of(m, boot.targets[-1] if agg else target) for m in res.mode_names}
     ours = {m: res.mean_rms_htle(m, target) for m in res.mode_names}
+    nan3 = (np.nan, np.nan, np.nan)
+
+    def over(mode, base):  # (value, lo, hi) of ours[mode] / ours[base]
+        if base not in ours:
+            return nan3
+        return (ours[mode] / ours[base], *map(float, (rep[mode] / rep[base]).interval()))
+
     rows = []
     for mode in res.mode_names:
-        v = ours[mode]
-        ratio = v / ours["no_bias"] if "no_bias" in ours else np.nan
+        v = (ours[mode], *map(float, rep[mode].interval()))
+        nb, bc = over(mode, "no_bias"), over(mode, "bias_comp")
         kind, lo, hi = BANDS.get(mode, (None, np.nan, np.nan))
-        if kind == "abs":
-            x, band = v, f"{lo:g}-{hi:g} m"
-        elif kind == "over_no_bias":
-            x, band = ratio, f"{lo:g}-{hi:g} x no_bias"
-        elif kind == "over_bias_comp":
-            x = v / ours["bias_comp"] if "bias_comp" in ours else np.nan
-            band = f">= {lo:g} x bias_comp"
-        else:
-            x, band = np.nan, ""
-        ok = bool(lo <= x <= hi) if kind else None
+        checked, band = {"abs": (v, f"{lo:g}-{hi:g} m"), "over_no_bias": (nb, f"{lo:g}-{hi:g} x no_bias"),
+                         "over_bias_comp": (bc, f">= {lo:g} x bias_comp")}.get(kind, (nan3, ""))
+        ok = bool(lo <= checked[0] <= hi) if kind else None
+        verdict = intervals.band_verdict(checked[1], checked[2], lo, hi) if kind else ""
         rows.append({"target": target, "mode": mode, "paper_m": PAPER_FIGURE4_M.get(mode, np.nan),
-                     "ours_m": v, "ours_over_no_bias": ratio, "band": band, "in_band": ok})
-    df = pd.DataFrame(rows)
+                     "ours_m": v[0], "ours_lo_m": v[1], "ours_hi_m": v[2],
+                     "ours_over_no_bias": nb[0], "ours_over_no_bias_lo": nb[1], "ours_over_no_bias_hi": nb[2],
+                     "ours_over_bias_comp": bc[0], "ours_over_bias_comp_lo": bc[1],
+                     "ours_over_bias_comp_hi": bc[2], "band": band, "in_band": ok,
+                     "band_check": {"in": "resolved in", "out": "resolved out"}.get(verdict, verdict)})
+    df = pd.DataFrame(rows, columns=list(FIGURE4_COLUMNS))
     if {"surveyed", "non_surveyed", "bias_comp"} <= set(ours):
         order_ok = ours["surveyed"] < ours["non_surveyed"] < ours["bias_comp"]
         df.attrs["order_ok"] = order_ok

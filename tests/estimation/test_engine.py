@@ -75,11 +75,12 @@ def test_estimating_modes_use_their_fiducials(small):
 def test_result_tables_have_the_documented_columns(small, tmp_path):
     paths = small.write(tmp_path)
     assert [p.name for p in paths] == ["summary.csv", "htle.csv", "measurements.csv", "tracks.csv",
-                                       "biases.csv", "bias_nees.csv", "track_quality.csv", "htle.png"]
+                                       "biases.csv", "bias_nees.csv", "track_nees.csv", "track_quality.csv",
+                                       "observability.csv", "htle.png"]
     cols = {
-        "summary.csv": ["mode", "target", "rms_htle_m", "runs", "association", "track_purity", "gospa_m",
-                        "ospa_m", "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks",
-                        "dropped_tracks", "tracked_share"],
+        "summary.csv": ["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "runs", "association",
+                        "track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks", "missed_share",
+                        "fiducials_from_false_tracks", "dropped_tracks", "tracked_share"],
         "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
@@ -91,6 +92,8 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
         "bias_nees.csv": ["time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean",
                           "nis_dof", "nis_band_lo", "nis_band_hi"],
         "track_quality.csv": ["mode", "run", "target", "rms_htle_m", "max_htle_m", "lost"],
+        "track_nees.csv": ["time_s", "mode", "targets", "state", "nees_mean", "dof", "band_lo", "band_hi", "samples"],
+        "observability.csv": ["mode", "sensor", "direction", "sigma_ratio", "description", "error_ratio"],
     }
     for name, c in cols.items():
         df = pd.read_csv(tmp_path / name)

@@ -3,7 +3,9 @@
 Expected values: the paper's Sec. 5 / Figure 4 (no bias ~2 m, bias comp ~8 m = 4x, surveyed
 ~2 m, non-surveyed ~5 m = 2.5x, tracks: no significant gain), as bands on ratios to the same
 run's no_bias figure. 30 runs, seed 1 (deterministic). Two bands are missed by the faithful
-implementation; they are kept as strict xfails so that a change that meets them shows up.
+implementation; they are kept as strict xfails so that a change that meets them shows up. Both
+misses are inside the Monte-Carlo noise (their paired intervals straddle the band's edge), which
+the table's band_check says and a test below pins.
 """
 import numpy as np
 import pytest
@@ -50,16 +52,18 @@ def test_non_surveyed_band(fig4, target):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 2.40-2.46 with 30 runs (band 2.5-6): road-constrained tracks keep movers on their "
-    "roads, which removes the cross-road part of the bias effect; see README 'Figure 4'"))
+    "measured 2.40-2.46 with 30 runs (band 2.5-6; paired 95% intervals 2.21-2.65 and 2.25-2.71: a miss inside the "
+    "noise): road-constrained tracks keep movers on their roads, which removes the cross-road part of the bias "
+    "effect; see README 'Figure 4'"))
 def test_bias_comp_band(fig4, target):
     r = htle(fig4, "bias_comp", target) / htle(fig4, "no_bias", target)
     assert 2.5 <= r <= 6.0
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 0.82 for target-3 and all movers (band >= 0.85): the cross-road residuals of road-constrained mover "
-    "tracks carry bias information, so 3 movers already help a little; see README 'Figure 4'"))
+    "measured 0.82 for target-3 and all movers (band >= 0.85; paired 95% intervals 0.77-0.87 and 0.76-0.87: a miss "
+    "inside the noise): the cross-road residuals of road-constrained mover tracks carry bias information, so 3 "
+    "movers already help a little; see README 'Figure 4'"))
 def test_tracks_no_real_gain(fig4):
     for target in ("target-3", "all_movers"):
         assert htle(fig4, "tracks", target) / htle(fig4, "bias_comp", target) >= 0.85
@@ -100,3 +104,45 @@ def test_bias_corrected_static_tracks_drift_with_the_bias(fig4):
     fb = api.run(scn, ["non_surveyed"], runs=RUNS, seed=1)
     assert fb.mean_rms_htle("non_surveyed") > htle(fig4, "bias_comp", "all_movers")
     assert fb.mean_rms_htle("non_surveyed") > 1.5 * htle(fig4, "non_surveyed", "all_movers")
+
+
+@pytest.fixture(scope="module")
+def fig4_table(fig4):
+    return {t: api.figure4_table(fig4, t).set_index("mode") for t in ("target-3", "all_movers")}
+
+
+def test_figure4_table_carries_paired_intervals_and_band_checks(fig4, fig4_table, target):
+    """Every figure and ratio with its 95 % interval over the runs; a band check the interval
+    decides agrees with the figure's own in_band."""
+    t = fig4_table[target]
+    for mode in api.PAPER_MODES:
+        row = t.loc[mode]
+        assert row["ours_m"] == pytest.approx(htle(fig4, mode, target))
+        assert row["ours_lo_m"] < row["ours_m"] < row["ours_hi_m"]
+        assert row["ours_over_no_bias_lo"] <= row["ours_over_no_bias"] <= row["ours_over_no_bias_hi"]
+        assert row["ours_over_bias_comp_lo"] <= row["ours_over_bias_comp"] <= row["ours_over_bias_comp_hi"]
+        assert row["band_check"] in ("resolved in", "resolved out", "unresolved")
+        if row["band_check"] != "unresolved":
+            assert row["in_band"] == (row["band_check"] == "resolved in")
+    assert t.loc["no_bias", "ours_over_no_bias_lo"] == t.loc["no_bias", "ours_over_no_bias_hi"] == 1.0
+
+
+def test_the_missed_bands_are_inside_the_noise_at_30_runs(fig4_table, target):
+    """README 'Figure 4': the two bands the figures miss (bias_comp 2.5-6 x no_bias, tracks
+    >= 0.85 x bias_comp) are missed inside the noise: their paired intervals straddle the edge;
+    the three bands met are met beyond it."""
+    t = fig4_table[target]
+    assert t.loc["bias_comp", "band_check"] == "unresolved" and not t.loc["bias_comp", "in_band"]
+    assert t.loc["tracks", "band_check"] == "unresolved" and not t.loc["tracks", "in_band"]
+    for mode in ("no_bias", "surveyed", "non_surveyed"):
+        assert t.loc[mode, "band_check"] == "resolved in"
+
+
+def test_the_rankings_the_readme_states(fig4):
+    """README 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed and tracks < bias_comp are
+    resolved for target-3 and all movers; non_surveyed < bias_comp for all movers only."""
+    for target in ("target-3", "all_movers"):
+        assert fig4.rank_modes("surveyed", "non_surveyed", target).verdict == "surveyed < non_surveyed"
+        assert fig4.rank_modes("tracks", "bias_comp", target).verdict == "tracks < bias_comp"
+    assert fig4.rank_modes("non_surveyed", "bias_comp", "all_movers").verdict == "non_surveyed < bias_comp"
+    assert fig4.rank_modes("non_surveyed", "bias_comp", "target-3").verdict == "unresolved"

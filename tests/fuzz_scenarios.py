@@ -59,6 +59,10 @@ AGGREGATE_ONLY = ("track_purity", "gospa_m", "ospa_m", "identity_switches", "fal
                   "missed_share", "fiducials_from_false_tracks", "dropped_tracks")
 #: The interval of ``rms_htle_m`` over the runs: empty where it is, and with one run.
 INTERVAL_COLUMNS = ("rms_htle_lo_m", "rms_htle_hi_m")
+#: Empty where undefined (README): the bound where the information set holds no report of the
+#: target (never detected; static movers in the movers-only set), the NEES shares where the mode
+#: has no such NEES (no movers; a mode that estimates nothing) and off the all_movers rows.
+MAY_BE_UNDEFINED = ("pcrlb_m", "track_nees_in_band", "track_position_nees_in_band", "bias_nees_in_band")
 
 
 # --------------------------------------------------------------------------------------
@@ -686,7 +690,7 @@ def summary_problems(df, empty_window: bool = False) -> list[str]:
         if np.isinf(v).any():
             out.append(f"{col}: inf at {df.loc[np.isinf(v), ['mode', 'target']].values.tolist()[:3]}")
         nan = np.isnan(v)
-        if empty_window and col != "runs":
+        if (empty_window and col != "runs") or col in MAY_BE_UNDEFINED:
             continue
         if col == "rms_htle_m":
             bad = nan & ~never

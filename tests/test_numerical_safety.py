@@ -67,8 +67,10 @@ FLOORS = {"noise.range_sigma_m": 0.2, "noise.azimuth_sigma_mrad": 0.3, "noise.ra
 MAY_BE_EMPTY = {
     "summary.csv": {"rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "track_purity", "gospa_m", "ospa_m",
                     "identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks",
-                    "dropped_tracks"},
-    "htle.csv": {"htle_rms_m"},
+                    "dropped_tracks", "pcrlb_m", "track_nees_in_band", "track_position_nees_in_band",
+                    "bias_nees_in_band"},
+    "htle.csv": {"htle_rms_m", "pcrlb_m"},
+    "track_nees.csv": {"nees_mean", "band_lo", "band_hi"},
     "measurements.csv": {"target_lat_deg", "target_lon_deg", "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m",
                          "bias_range_m", "bias_azimuth_rad"},  # false reports: no truth
     "tracks.csv": set(),
@@ -251,7 +253,8 @@ def test_targets_never_tracked_have_tracked_share_0_an_empty_rms_and_no_warning(
     agg = frames["summary.csv"]["target"] == "all_movers"
     assert (frames["summary.csv"].loc[agg, "missed_share"] == 1.0).all()
     header, first = (tmp_path / "summary.csv").read_text().splitlines()[:2]
-    assert header.endswith(",tracked_share") and first.startswith("no_bias,target-1,,,,2,gnn,")
+    assert header.endswith(",tracked_share") and first.startswith("no_bias,target-1,,,,")  # rms and interval empty
+    assert ",2,gnn," in first
     assert frames["htle.csv"]["htle_rms_m"].isna().all()
     assert frames["track_quality.csv"]["rms_htle_m"].isna().all() and not frames["track_quality.csv"]["lost"].any()
 

@@ -33,6 +33,9 @@ def plot_htle(res: Results, path, target: str = "target-3") -> None:
         style = mode_style(mode)
         ax.plot(res.times_s[m], curve[m], linestyle=style.line, color=style.mpl, lw=1.3,
                 label=f"{mode} ({mean:.1f} m)" if np.isfinite(mean) else f"{mode} (no track)")
+        bound = res.pcrlb_curve(mode, target if j is not None else "all_movers")
+        ax.plot(res.times_s[m], bound[m], linestyle=(0, (2, 2)), color=style.mpl, lw=0.7, alpha=0.8,
+                label="_nolegend_" if li else "thin dashed: its posterior CRLB")
     ax.set_xlabel("Time (s)")
     ax.set_ylabel("Horizontal TLE (m)")
     ax.set_title(f"HTLE -- {target if j is not None else 'all movers'}  (RMS over {res.runs} runs)")

@@ -127,6 +127,25 @@ class Results:
         return float(time_average(curve, self.times_s, *self.window()))
 
     @cached_property
+    def pcrlb(self):
+        """The posterior CRLB of every mode's information set (``evaluation.pcrlb.PCRLB``),
+        computed on first use (about 2 s for the paper's five modes at 20 runs)."""
+        from core.evaluation.pcrlb import pcrlb
+
+        return pcrlb(self.world, self.meas, self.scenario, self.est.modes)
+
+    def pcrlb_curve(self, mode: str, target: str = "all_movers") -> np.ndarray:
+        """(K,) the bound on the RMS HTLE of a target (or of the reported targets) at every dwell."""
+        li = self.mode_names.index(mode)
+        if target in self.world.target_names:
+            return self.pcrlb.htle_m[:, li, self.world.target_names.index(target)]
+        return self.pcrlb.htle_reported_m[:, li]
+
+    def mean_pcrlb(self, mode: str, target: str = "all_movers") -> float:
+        """The bound time-averaged over the window as ``mean_rms_htle`` averages the HTLE (m)."""
+        return float(time_average(self.pcrlb_curve(mode, target), self.times_s, *self.window()))
+
+    @cached_property
     def rms_htle_bootstrap(self) -> intervals.RunBootstrap:
         """Bootstrap over the runs of ``mean_rms_htle`` for every mode and reported target and
         the aggregate, one set of resamples for all (``intervals.bootstrap_rms_htle``): the

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from core.evaluation import intervals
+from core.evaluation import consistency, intervals
 from core.evaluation.metrics import nanmax, nanmean, nees_band, window_mask
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
@@ -19,11 +19,14 @@ if TYPE_CHECKING:
 
 
 def summary(res: Results) -> pd.DataFrame:
-    """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, runs, association,
+    """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, pcrlb_m, runs, association,
     track_purity, gospa_m, ospa_m, identity_switches, false_tracks, missed_share,
-    fiducials_from_false_tracks, dropped_tracks, tracked_share: one row per mode and moving
+    fiducials_from_false_tracks, dropped_tracks, track_nees_in_band,
+    track_position_nees_in_band, bias_nees_in_band, tracked_share: one row per mode and moving
     target, plus all_movers; rms_htle_lo_m / _hi_m the 95 % bootstrap interval over the runs
-    (``Results.rms_htle_bootstrap``; NaN with one run); the association's figures
+    (``Results.rms_htle_bootstrap``; NaN with one run); pcrlb_m the posterior CRLB of the
+    mode's information set, time-averaged like rms_htle_m (``Results.mean_pcrlb``); the
+    consistency shares (``consistency.consistency_shares``) on the aggregate rows; the association's figures
     (``Results.track_metrics``; gospa_m and ospa_m time-averaged, mean over runs;
     dropped_tracks: branches or new tracks that found no free slot, all runs) on the
     aggregate rows only; ``tracked_share`` on every row. rms_htle_m and its interval are NaN
@@ -34,6 +37,7 @@ def summary(res: Results) -> pd.DataFrame:
     names = [res.world.target_names[j] for j in idx] + [agg]
     dropped = res.est.dropped_tracks
     lo, hi = res.rms_htle_bootstrap.intervals()  # (L, G), G: names
+    shares = consistency.consistency_shares(res)
     for li, mode in enumerate(res.mode_names):
         g = res.mean_gospa(mode)
         o = res.mean_gospa(mode, "ospa_m")
@@ -41,7 +45,8 @@ def summary(res: Results) -> pd.DataFrame:
         for gi, tgt in enumerate(names):
             row = {"mode": mode, "target": tgt, "rms_htle_m": res.mean_rms_htle(mode, tgt),
                    "rms_htle_lo_m": float(lo[li, gi]), "rms_htle_hi_m": float(hi[li, gi]),
-                   "runs": res.runs, "association": res.scenario.tracker.association}
+                   "pcrlb_m": res.mean_pcrlb(mode, tgt), "runs": res.runs,
+                   "association": res.scenario.tracker.association}
             agg_row = tgt == agg
             row["track_purity"] = tm["track_purity"] if agg_row else np.nan
             row["gospa_m"] = g if agg_row else np.nan
@@ -49,6 +54,8 @@ def summary(res: Results) -> pd.DataFrame:
             for key in ("identity_switches", "false_tracks", "missed_share", "fiducials_from_false_tracks"):
                 row[key] = tm[key] if agg_row else np.nan
             row["dropped_tracks"] = int(dropped[li]) if agg_row else np.nan
+            for key, value in shares[mode].items():
+                row[key] = value if agg_row else np.nan
             row["tracked_share"] = res.tracked_share(mode, tgt)
             rows.append(row)
     return pd.DataFrame(rows)
@@ -75,18 +82,21 @@ def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
 
 
 def htle_frame(res: Results) -> pd.DataFrame:
-    """time_s, mode, target, htle_rms_m: RMS over runs at every dwell of the window
-    (time.start_s .. time.end_s), per moving target and for all_movers."""
+    """time_s, mode, target, htle_rms_m, pcrlb_m: RMS over runs at every dwell of the window
+    (time.start_s .. time.end_s), per moving target and for all_movers, and its posterior CRLB
+    (``Results.pcrlb``)."""
     m = window_mask(res.times_s, *res.window())
     t = res.times_s[m]
     frames = []
     idx, agg = res.reported_targets
     for li, mode in enumerate(res.mode_names):
         for j in idx:
-            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": res.world.target_names[j],
-                                        "htle_rms_m": res.htle_rms[m, li, j]}))
+            name = res.world.target_names[j]
+            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": name,
+                                        "htle_rms_m": res.htle_rms[m, li, j],
+                                        "pcrlb_m": res.pcrlb_curve(mode, name)[m]}))
         frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": agg,
-                                    "htle_rms_m": res.htle_rms_movers[m, li]}))
+                                    "htle_rms_m": res.htle_rms_movers[m, li], "pcrlb_m": res.pcrlb_curve(mode)[m]}))
     return pd.concat(frames, ignore_index=True)
 
 

@@ -78,10 +78,11 @@ def test_result_tables_have_the_documented_columns(small, tmp_path):
                                        "biases.csv", "bias_nees.csv", "track_nees.csv", "track_quality.csv",
                                        "observability.csv", "htle.png"]
     cols = {
-        "summary.csv": ["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "runs", "association",
-                        "track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks", "missed_share",
-                        "fiducials_from_false_tracks", "dropped_tracks", "tracked_share"],
-        "htle.csv": ["time_s", "mode", "target", "htle_rms_m"],
+        "summary.csv": ["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "pcrlb_m", "runs",
+                        "association", "track_purity", "gospa_m", "ospa_m", "identity_switches", "false_tracks",
+                        "missed_share", "fiducials_from_false_tracks", "dropped_tracks", "track_nees_in_band",
+                        "track_position_nees_in_band", "bias_nees_in_band", "tracked_share"],
+        "htle.csv": ["time_s", "mode", "target", "htle_rms_m", "pcrlb_m"],
         "measurements.csv": ["run", "time_s", "sensor", "target", "range_m", "azimuth_rad", "range_rate_mps",
                              "sensor_lat_deg", "sensor_lon_deg", "sensor_alt_m", "target_lat_deg", "target_lon_deg",
                              "target_alt_m", "bias_x_m", "bias_y_m", "bias_z_m", "bias_range_m", "bias_azimuth_rad"]

@@ -454,8 +454,9 @@ def test_zip_download_holds_the_run_files_and_the_settings(dash):
                                   "htle.png", "settings.toml"}
     assert api.parse_scenario_text(zf.read("settings.toml"), "settings.toml") == res.scenario
     assert zf.read("summary.csv").decode().splitlines()[0] == (
-        "mode,target,rms_htle_m,rms_htle_lo_m,rms_htle_hi_m,runs,association,track_purity,gospa_m,ospa_m,"
-        "identity_switches,false_tracks,missed_share,fiducials_from_false_tracks,dropped_tracks,tracked_share")
+        "mode,target,rms_htle_m,rms_htle_lo_m,rms_htle_hi_m,pcrlb_m,runs,association,track_purity,gospa_m,ospa_m,"
+        "identity_switches,false_tracks,missed_share,fiducials_from_false_tracks,dropped_tracks,track_nees_in_band,"
+        "track_position_nees_in_band,bias_nees_in_band,tracked_share")
 
 
 def test_a_crowded_scenario_draws_only_the_estimators_tracks(dash):

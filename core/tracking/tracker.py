@@ -18,8 +18,8 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
 1. **Prediction.** OU time update of sensor s's bias; IMM time update of every road slot and
    the bias-aware predicted measurement, gradient and R of every slot (kernels).
 2. **Gating.** For every (slot, report) pair, the innovation y and
-   S = H P H' + R + S_b, with S_b = diag(Pb_rr + tr(Pb_xyz) / 3, Pb_thth + (Pb_xx + Pb_yy) / (2 r^2))
-   the first-order share of the predicted bias covariance in range and azimuth (the
+   S = H P H' + R + H_b P_b H_b', H_b = dz/db of the slot's prediction and P_b the lane's
+   predicted bias covariance: the exact first-order share of the bias uncertainty (the
    "bias-aware" innovation covariance). A pair is in the gate when y' S^-1 y <=
    chi2_3(``gate_probability``) (the smallest over the IMM models); its log-likelihood is
    ln sum_m c_m N(y; 0, S_m).

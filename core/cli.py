@@ -38,6 +38,43 @@ def int_in_range(name, lo, hi):
     return parse
 
 
+MAX_SETTINGS = 64
+"""Most ``--set`` options one command takes."""
+MAX_SETTING_CHARS = 4000
+"""Longest ``--set KEY=VALUE`` (characters)."""
+
+
+def setting(text: str) -> tuple[str, object]:
+    """``--set KEY=VALUE``: a dotted scenario key path in file keys and units
+    (``bias.range_sigma_m=9``, ``sensors[1].bearing_deg=170``, ``tracker.association=mht``) and a
+    TOML value (a number, true / false, a quoted string, an array, an inline table); a bare word
+    that is no TOML value is taken as a string. The key and the value are checked by
+    ``scenario.with_overrides`` with the loader's one-line errors."""
+    import tomllib
+
+    if len(text) > MAX_SETTING_CHARS:
+        raise argparse.ArgumentTypeError(f"--set: {len(text)} characters; at most {MAX_SETTING_CHARS}")
+    key, eq, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not eq or not key or not value:
+        raise argparse.ArgumentTypeError(f"--set {text!r}: expected KEY=VALUE, e.g. bias.range_sigma_m=9")
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        if value.replace("_", "").replace("-", "").replace(".", "").isalnum() and not value[0].isdigit():
+            return key, value  # a bare word: a string
+        raise argparse.ArgumentTypeError(f"--set {key}: {value[:60]!r} is not a TOML value "
+                                         "(a number, true / false, \"a string\", [an, array])") from None
+
+
+def with_settings(scn, settings) -> object:
+    """The scenario with the ``--set`` values applied (later ones win), validated."""
+    settings = list(settings or ())
+    if len(settings) > MAX_SETTINGS:
+        raise api.ScenarioError(f"--set: {len(settings)} options; at most {MAX_SETTINGS}", key="--set")
+    return api.with_overrides(scn, **dict(settings)) if settings else scn
+
+
 def out_dir(text: str) -> Path:
     """The ``--out`` folder, checked before any computation and without creating anything:
     not empty, not an existing file, and writable -- the folder itself if it exists, else the
@@ -100,6 +137,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     r.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
     r.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
     r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
+                   help="replace a scenario value, in file keys and units (repeatable), e.g. "
+                        "--set bias.range_sigma_m=9 --set sensors[1].bearing_deg=170")
     r.add_argument("--association", default=None, choices=list(ASSOCIATIONS),
                    help="report-to-track association: oracle (truth labels), gnn (global nearest neighbour) or "
                         "mht (track-oriented multiple hypotheses); default: the scenario's tracker.association")
@@ -119,7 +159,7 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 def _cmd_run(args) -> int:
     out = out_dir(args.out)
-    scn = api.load_scenario(args.scenario)
+    scn = with_settings(api.load_scenario(args.scenario), args.settings)
     if args.association and args.association != scn.tracker.association:
         scn = api.with_overrides(scn, **{"tracker.association": args.association})
     modes = api.parse_modes(args.modes)

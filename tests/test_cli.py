@@ -19,6 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
     (["run"], "--out"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
     (["run", "--association", "jpda", "--out", "x"], "invalid choice: 'jpda' (choose from 'oracle', 'gnn', 'mht')"),
+    (["run", "--set", "bias.range_sigma_m", "--out", "x"], "expected KEY=VALUE"),
+    (["run", "--set", "bias.range_sigma_m=[1,", "--out", "x"], "is not a TOML value"),
+    (["run", "--set", "x=" + "9" * 5000, "--out", "x"], "at most 4000"),
 ])
 def test_bad_arguments_give_one_line_and_status_2(argv, needle, capsys):
     assert cli.main(argv) == 2
@@ -36,6 +39,36 @@ def test_bad_scenario_file_names_the_key(tmp_path, capsys):
     assert len(err.splitlines()) == 1
     assert "bias.range_tau_s = -5.0" in err and "must be > 0" in err
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+@pytest.mark.parametrize("setting, needle", [
+    ("bias.range_sigma_mm=9", "bias.range_sigma_mm: unknown key (did you mean 'range_sigma_m'?)"),
+    ("bias.range_sigma_m=-3", "bias.range_sigma_m = -3"),
+    ("sensors[7].bearing_deg=170", "sensors[7]: no such entry"),
+    ("tracker.association=jpda", "tracker.association"),
+])
+def test_bad_settings_are_one_line_naming_the_key(setting, needle, tmp_path, capsys):
+    assert cli.main(["run", "--set", setting, "--runs", "1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_settings_equal_the_overridden_scenario(tmp_path):
+    """run --set gives the numbers of api.run on with_overrides of the same values (the later
+    --set of one key wins; a bare word is a string)."""
+    from core import api
+
+    assert cli.setting("tracker.association=mht") == ("tracker.association", "mht")
+    assert cli.setting("sensors[1].bearing_deg = 170") == ("sensors[1].bearing_deg", 170)
+    assert cli.main(["run", "--modes", "surveyed", "--runs", "2", "--seed", "4", "--set", "bias.range_sigma_m=3",
+                     "--set", "bias.range_sigma_m=9", "--set", "fiducials.survey_sigma_m=2.5",
+                     "--out", str(tmp_path / "o")]) == 0
+    got = pd.read_csv(tmp_path / "o" / "summary.csv")
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO),
+                             **{"bias.range_sigma_m": 9.0, "fiducials.survey_sigma_m": 2.5})
+    want = api.run(scn, ("surveyed",), runs=2, seed=4).summary()
+    assert got["rms_htle_m"].round(6).tolist() == want["rms_htle_m"].round(6).tolist()
 
 
 def test_run_writes_the_files(tmp_path):

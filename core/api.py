@@ -56,6 +56,7 @@ from core.scenario import (
 )
 from core.simulation import Measurements, World, build_world, simulate
 from core.tracking.consider import ConsiderOracle
+from core.tracking.coupled import CoupledBias, CoupledOracle
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
 from core.tracking.tracker import MeasurementTracker
@@ -278,6 +279,18 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     consider = tuple(m for m in modes if m.consider)
     if consider and association != "oracle":
         raise ValueError(f"mode consider: runs with tracker.association = oracle only (got {association!r})")
+    coupled = tuple(m for m in modes if m.coupled)
+    if coupled and association != "oracle":
+        raise ValueError(f"mode {coupled[0].name}: the coupled estimator runs with tracker.association = oracle "
+                         f"only (got {association!r})")
+    if coupled:  # its own loop (one joint state per lane and run), merged by lane
+        others = tuple(m for m in modes if not m.coupled)
+        joint = CoupledOracle(world, meas, scn, coupled, covariance_runs)
+        parts = [run_estimation(world, coupled, meas.n_runs, joint, CoupledBias(joint),
+                                covariance_runs=covariance_runs, progress=progress if not others else None)]
+        if others:
+            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
+        return _merge_lanes(modes, parts)
     if consider:  # its own loop (Schmidt-Kalman tracks), merged by lane
         others = tuple(m for m in modes if not m.consider)
         tracks = ConsiderOracle(world, meas, scn, consider, covariance_runs)

@@ -10,6 +10,9 @@ Modes
 ``tracks``        bias EKF on the moving-target tracks
 ``a+b``           any union of the three fiducial sources, e.g. ``non_surveyed+tracks``
                   (a static mover both surveyed and tracked is used at its survey location)
+``a@coupled``     the coupled (augmented) estimator with mode a's information set, for any
+                  fiducial mode or union (``surveyed@coupled``, ``non_surveyed+tracks@coupled``):
+                  biases, static movers and movers in one state (``core.tracking.coupled``)
 ``consider``      no estimation; the biases are consider states of a Schmidt-Kalman filter:
                   their covariance and the tracks' cross-covariances with them are carried
                   (``core.tracking.consider``; oracle association)
@@ -38,6 +41,7 @@ class Mode:
     inflate_R: bool = False
     fiducials: frozenset = frozenset()
     consider: bool = False
+    coupled: bool = False
 
     @property
     def estimates_bias(self) -> bool:
@@ -74,13 +78,27 @@ UNION_STYLE = ModeStyle("bias EKF, union of fiducial sources", (23, 190, 207), "
 
 
 def mode_style(name: str) -> ModeStyle:
-    """The style of a mode by name; a union of fiducial sources shares one style."""
+    """The style of a mode by name; a union of fiducial sources shares one style; a coupled
+    mode is its decoupled mode's colour, darker, dashed."""
+    base, _, suffix = name.partition("@")
+    if suffix == "coupled":
+        st = MODE_STYLES.get(base, UNION_STYLE)
+        return ModeStyle(st.label + ", coupled", tuple(int(c * 0.6) for c in st.rgb), "--")
     return MODE_STYLES.get(name, UNION_STYLE)
 
 
 def parse_mode(name: str) -> Mode:
     """Mode from its name; raises ValueError naming the allowed names."""
     name = name.strip()
+    base, at, suffix = name.partition("@")
+    if at:
+        if suffix != "coupled":
+            raise ValueError(f"mode {name!r}: unknown suffix {'@' + suffix!r}; allowed: @coupled")
+        m = parse_mode(base)
+        if not m.fiducials:
+            raise ValueError(f"mode {name!r}: @coupled needs a fiducial mode or union "
+                             f"({', '.join(FIDUCIAL_SOURCES)}), not {base!r}")
+        return Mode(m.name + "@coupled", fiducials=m.fiducials, coupled=True)
     if name == "no_bias":
         return Mode(name, unbiased=True)
     if name == "ignore":

@@ -1,0 +1,394 @@
+"""The coupled (augmented) estimator: the paper's "full coupled filter" (its future work), modes
+``<fiducial mode>@coupled``.
+
+Per lane and run one Gaussian state holds both sensors' five biases, the used static movers'
+ground positions (surveyed modes: from the start, with the survey prior, so a survey error is a
+constant of each static mover; non-surveyed: from their first report; ``tracks@coupled``: not
+used) and every mover's (s, s_dot) on its road, with every cross-covariance kept. Every report
+of a state's target updates the whole state (EKF, sequentially target by target within a dwell;
+for the linearised model that equals one stacked update). The information sets are those of the
+posterior CRLB (``evaluation.pcrlb.information_set``): the movers' reports inform the biases in
+every coupled mode.
+
+Motion models are those of the decoupled modes: the biases OU (exact), static movers fixed,
+movers the two nearly-constant-speed models of the IMM (quiet / manoeuvre PSD, the tracker's
+Markov switching). The model mixing is GPB1 per mover, on the joint state: at each dwell the
+predicted model probabilities are c = Pi' mu; a reported mover's update is done under each model
+j (its own block's process noise Q_j added, the rest of the joint covariance shared), the two
+joint posteriors are weighted by c_j N(y; 0, S_j) and collapsed by moment matching of the whole
+joint mean and covariance (so the cross-covariances are those of the mixture, spread of means
+included); a mover without a report gets the c-weighted process noise. Both models share
+F = [[1, dt], [0, 1]], so the time update of the cross-covariances is exact. (The decoupled
+modes use the IMM's two model-conditioned states instead of GPB1's collapse after each update:
+the one difference in the motion model's treatment.)
+
+A track (a state block) starts from its target's first report: x0 = g(z, b_hat) (the report
+inverted onto the terrain with the current bias estimate, onto the road for movers), with the
+error x0 - x = -G (H_b b_tilde + v), G = (dz/dx)^-1 on range and azimuth, so its covariance is
+G (H_b P_bb H_b' + R) G' and its cross-covariance with every other state -G H_b P_b,. (a
+diffuse prior updated by that first report, to first order). Static movers outside the joint
+state keep the decoupled modes' plain static tracks (no bias correction). Association: oracle.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from core.estimation.interfaces import BiasPrediction, Dwell, Record
+from core.estimation.parameters import bias_prior, filter_parameters, road_table
+from core.estimation.results import nees2
+from core.filters.kalman import wrap_angle
+from core.kernels import steps as kernels
+from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.models.bias_dynamics import N_BIAS, ou_transition
+from core.models.measurement import ground_from_measurement
+
+
+def joint_update(x, P, y, H, R, mask=None):
+    """EKF update of joint states x (N, n), P (N, n, n) with innovations y (N, m), Jacobians H
+    (N, m, n), noise R (m, m); only where mask (N,) (all when None). In place. Returns the
+    log-likelihood ln N(y; 0, S) (N,)."""
+    Ht = np.swapaxes(H, -1, -2)
+    PHt = P @ Ht
+    S = H @ PHt + R
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (N, n, m)
+    A = np.eye(P.shape[-1]) - K @ H
+    P_new = A @ P @ np.swapaxes(A, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)  # Joseph form
+    P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
+    x_new = x + np.einsum("nij,nj->ni", K, y)
+    _, logdet = np.linalg.slogdet(S)
+    ll = -0.5 * (np.einsum("ni,ni->n", y, np.linalg.solve(S, y[..., None])[..., 0]) + logdet
+                 + y.shape[-1] * np.log(2.0 * np.pi))
+    if mask is None:
+        x[...], P[...] = x_new, P_new
+    else:
+        x[...] = np.where(mask[:, None], x_new, x)
+        P[...] = np.where(mask[:, None, None], P_new, P)
+    return ll
+
+
+class CoupledOracle:
+    """The coupled estimator for the ``@coupled`` lanes: both an ``Association`` and a
+    ``BiasEstimator`` of the dwell loop (the biases are part of its joint state)."""
+
+    def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
+        if any(not m.coupled for m in modes):
+            raise ValueError("CoupledOracle runs @coupled modes only")
+        self.world, self.meas, self.frame = world, meas, world.frame
+        self.table = road_table(world)
+        Pi, q, R_meas, _, _ = filter_parameters(scn)
+        self.Pi, self.q, self.R_meas = Pi, q, R_meas
+        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS))
+        self.sigma_b, self.tau_b = bias_prior(scn.bias)
+        self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
+        L, R, S, T = len(modes), meas.n_runs, world.n_sensors, world.n_targets
+        si, mi = world.static_index, world.mover_index
+        U = min(scn.fiducials.static_movers_used, si.size)
+        self.L, self.R, self.S, self.T, self.U, self.Tm = L, R, S, T, U, mi.size
+        self.Rc = min(covariance_runs, R)
+        self.N = L * R
+        self.lane_of = np.repeat(np.arange(L), R)
+        self.run_of = np.tile(np.arange(R), L)
+        self.uses_static = np.array([bool(m.fiducials & {"surveyed", "non_surveyed"}) for m in modes])[self.lane_of]
+        self.surveyed = np.array(["surveyed" in m.fiducials for m in modes])[self.lane_of]
+        # layout of the joint state: biases, static movers (U), movers (Tm)
+        self.nb = N_BIAS * S
+        self.i_static = self.nb + 2 * np.arange(U)
+        self.i_mover = self.nb + 2 * U + 2 * np.arange(self.Tm)
+        n = self.nb + 2 * U + 2 * self.Tm
+        self.x = np.zeros((self.N, n))
+        self.P = np.tile(np.eye(n), (self.N, 1, 1))
+        self.P[:, :self.nb, :self.nb] = np.diag(np.tile(self.sigma_b**2, S))
+        self.started = np.zeros((self.N, T), bool)  # the target's block is in the joint state
+        self.mu = np.full((self.N, self.Tm, 2), 0.5)
+        if U:  # surveyed static movers: in the state from the start, with the survey prior
+            sv = np.flatnonzero(self.surveyed)
+            survey = meas.survey_en_m[:, si[:U]]  # (R, U, 2)
+            for u in range(U):
+                i = self.i_static[u]
+                self.x[sv, i:i + 2] = survey[self.run_of[sv], u]
+                self.P[sv, i:i + 2, i:i + 2] = np.eye(2) * scn.fiducials.survey_sigma_m**2
+            self.started[np.ix_(sv, si[:U])] = True
+        # static movers outside the joint state: plain static tracks (no bias correction)
+        self.xs = np.zeros((self.N, si.size, 2))
+        self.Ps = np.tile(np.eye(2), (self.N, si.size, 1, 1))
+        self.valid = np.zeros((self.N, T), bool)
+        self.t_target = 0.0
+
+    # -- helpers
+    def _in_joint(self, t: int) -> np.ndarray:
+        """(N,) the target is (or will be) a block of the joint state."""
+        if not self.world.is_static[t]:
+            return np.ones(self.N, bool)
+        return self.uses_static & (t in self.world.static_index[:self.U])
+
+    def _block(self, t: int) -> int:
+        if self.world.is_static[t]:
+            return int(self.i_static[int(np.searchsorted(self.world.static_index, t))])
+        return int(self.i_mover[int(np.searchsorted(self.world.mover_index, t))])
+
+    def _bias(self, s: int) -> slice:
+        return slice(s * N_BIAS, (s + 1) * N_BIAS)
+
+    def _predict_static(self, en, bias, dwell):
+        """zp (n, 3), H (n, 3, 2) w.r.t. (e, n) and Hb (n, 3, 5) at ground points en (n, 2)."""
+        n = en.shape[0]
+        pred = StaticPrediction(np.zeros((n, 3)), np.zeros((n, 3, 2)), np.zeros((n, 3, 3)), np.zeros((n, 3, 5)))
+        kernels.static_predict(np.ascontiguousarray(en), self.frame.kernel_arrays, dwell.sensor_state,
+                               np.ascontiguousarray(bias), np.zeros(n, bool), self.noise, pred)
+        return pred.zp, pred.H, pred.Hb
+
+    def _predict_road(self, j, xm, bias, dwell):
+        """zp (n, 3), H (n, 3, 2) w.r.t. (s, s_dot), Hb (n, 3, 5) of mover j's states xm (n, 2)."""
+        n = xm.shape[0]
+        pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
+                              np.zeros((n, 1, 3, 5)))
+        tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
+        kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.full(n, j),
+                             self.table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
+                             np.zeros(n, bool), self.noise, pred)
+        return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0]
+
+    # -- the time update of the whole joint state (called by CoupledBias.predict)
+    def time_update(self, dwell: Dwell) -> BiasPrediction:
+        t0 = time.perf_counter()
+        dt = dwell.dt_s
+        F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
+        F = np.ones(self.x.shape[1])
+        F[:self.nb] = np.tile(F_b, self.S)
+        self.x[:, :self.nb] *= F[:self.nb]
+        P = self.P * F[None, :, None] * F[None, None, :]
+        P[:, np.arange(self.nb), np.arange(self.nb)] += np.tile(Q_b, self.S)
+        # movers: s <- s + dt s_dot (the process noise per model comes with the update)
+        for i in self.i_mover:
+            self.x[:, i] += dt * self.x[:, i + 1]
+            P[:, i, :] += dt * P[:, i + 1, :]
+            P[:, :, i] += dt * P[:, :, i + 1]
+        self.P = P
+        self.dt = dt
+        self.c = np.einsum("ij,...i->...j", self.Pi, self.mu)  # predicted model probabilities
+        self.t_target += time.perf_counter() - t0
+        s = dwell.sensor
+        x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
+        P_s = self.P[:, self._bias(s), self._bias(s)].reshape(self.L, self.R, N_BIAS, N_BIAS)
+        return BiasPrediction(x_s, P_s, x_s, np.ones(self.L, bool))
+
+    def _Q(self, j: int) -> np.ndarray:
+        dt = self.dt
+        return self.q[j] * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+
+    # -- the Association protocol
+    def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        """Nothing left: the joint state's time update is the bias estimator's (``CoupledBias``)."""
+
+    def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        k = dwell.k
+        self.z = self.meas.z_biased[k][self.run_of]  # (N, T, 3)
+        self.has = self.meas.detected[k][self.run_of]  # (N, T)
+
+    def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        t0 = time.perf_counter()
+        s = dwell.sensor
+        self.n_used = np.zeros(self.N, np.int64)
+        for t in range(self.T):  # a few targets: sequential updates of the joint state
+            joint = self._in_joint(t)
+            upd = self.has[:, t] & self.started[:, t] & joint
+            if self.world.is_static[t]:
+                self._update_static(t, s, upd, dwell)
+            else:
+                self._update_mover(t, s, upd, dwell)
+            self.n_used += upd
+            new = self.has[:, t] & ~self.started[:, t] & joint
+            if new.any():
+                self._start(t, s, new, dwell)
+            self._plain_static(t, dwell, ~joint)
+        self.valid |= self.has & (self.started | ~np.array([self._in_joint(t) for t in range(self.T)]).T)
+        self.t_target += time.perf_counter() - t0
+
+    def _plain_static(self, t, dwell, rows):
+        """Static movers outside the joint state: the decoupled modes' uncorrected static track."""
+        if not (self.world.is_static[t] and rows.any()):
+            return
+        j = int(np.searchsorted(self.world.static_index, t))
+        r = np.flatnonzero(rows & self.has[:, t])
+        if not r.size:
+            return
+        first = r[~self.valid[r, t]]
+        if first.size:
+            z = self.z[first, t]
+            self.xs[first, j] = ground_from_measurement(z, np.zeros((first.size, N_BIAS)), dwell.X_s, dwell.R_s,
+                                                        self.frame)
+            zp, H, _ = self._predict_static(self.xs[first, j], np.zeros((first.size, N_BIAS)), dwell)
+            G = np.linalg.inv(H[:, :2, :])
+            self.Ps[first, j] = G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+        again = r[self.valid[r, t]]
+        if again.size:
+            xs, Ps = self.xs[again, j].copy(), self.Ps[again, j].copy()
+            zp, H, _ = self._predict_static(xs, np.zeros((again.size, N_BIAS)), dwell)
+            y = self.z[again, t] - zp
+            y[:, 1] = wrap_angle(y[:, 1])
+            joint_update(xs, Ps, y, H, self.R_meas)
+            self.xs[again, j], self.Ps[again, j] = xs, Ps
+
+    def _H_full(self, t, s, H, Hb, n_rows):
+        Hf = np.zeros((n_rows, 3, self.x.shape[1]))
+        i = self._block(t)
+        Hf[:, :, i:i + 2] = H
+        Hf[:, :, self._bias(s)] = Hb
+        return Hf
+
+    def _update_static(self, t, s, upd, dwell):
+        r = np.flatnonzero(upd)
+        if not r.size:
+            return
+        i = self._block(t)
+        zp, H, Hb = self._predict_static(self.x[r, i:i + 2], self.x[r, self._bias(s)], dwell)
+        y = self.z[r, t] - zp
+        y[:, 1] = wrap_angle(y[:, 1])
+        x, P = self.x[r], self.P[r]
+        joint_update(x, P, y, self._H_full(t, s, H, Hb, r.size), self.R_meas)
+        self.x[r], self.P[r] = x, P
+
+    def _update_mover(self, t, s, upd, dwell):
+        """GPB1 on the joint state for one mover (module docstring)."""
+        m = int(np.searchsorted(self.world.mover_index, t))
+        i = self._block(t)
+        c = self.c[:, m]  # (N, 2)
+        quiet = ~upd
+        if quiet.any():  # no report: the c-weighted process noise, mu = c
+            Qm = c[quiet, 0, None, None] * self._Q(0) + c[quiet, 1, None, None] * self._Q(1)
+            self.P[np.ix_(np.flatnonzero(quiet), [i, i + 1], [i, i + 1])] += Qm
+            self.mu[quiet, m] = c[quiet]
+        r = np.flatnonzero(upd)
+        if not r.size:
+            return
+        zp, H, Hb = self._predict_road(m, self.x[r, i:i + 2], self.x[r, self._bias(s)], dwell)
+        y = self.z[r, t] - zp
+        y[:, 1] = wrap_angle(y[:, 1])
+        Hf = self._H_full(t, s, H, Hb, r.size)
+        xs, Ps, lls = [], [], []
+        for j in range(2):
+            x, P = self.x[r].copy(), self.P[r].copy()
+            P[:, i:i + 2, i:i + 2] += self._Q(j)
+            lls.append(joint_update(x, P, y, Hf, self.R_meas))
+            xs.append(x)
+            Ps.append(P)
+        lw = np.log(np.maximum(c[r], 1e-300)) + np.stack(lls, axis=-1)
+        w = np.exp(lw - lw.max(axis=-1, keepdims=True))
+        w /= w.sum(axis=-1, keepdims=True)
+        x = w[:, 0, None] * xs[0] + w[:, 1, None] * xs[1]
+        P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
+        self.x[r], self.P[r] = x, 0.5 * (P + np.swapaxes(P, -1, -2))
+        self.mu[r, m] = w
+
+    def _start(self, t, s, rows, dwell):
+        """A target's block enters the joint state from its first report (module docstring)."""
+        r = np.flatnonzero(rows)
+        z = self.z[r, t]
+        b_hat = self.x[r, self._bias(s)]
+        en0 = ground_from_measurement(z, b_hat, dwell.X_s, dwell.R_s, self.frame)
+        _, H, Hb = self._predict_static(en0, b_hat, dwell)
+        G = np.linalg.inv(H[:, :2, :])  # (n, 2, 2)
+        GHb = G @ Hb[:, :2, :]  # (n, 2, 5)
+        bs = self._bias(s)
+        P_b_all = self.P[r, bs, :]  # (n, 5, dim) the bias rows of the joint covariance
+        C = -GHb @ P_b_all  # (n, 2, dim) cross-covariance of the new (e, n) error with every state
+        P0 = GHb @ self.P[r, bs, bs] @ np.swapaxes(GHb, -1, -2) + G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+        i = self._block(t)
+        if self.world.is_static[t]:
+            x0, C0, Pblk = en0, C, P0
+        else:
+            m = int(np.searchsorted(self.world.mover_index, t))
+            s0 = self.table.project(np.full(r.size, m), en0)
+            tan = self.table.evaluate(np.full(r.size, m), s0)[4]  # (n, 2)
+            x0 = np.stack([s0, np.zeros_like(s0)], axis=-1)
+            C0 = np.zeros_like(C)
+            C0[:, 0] = np.einsum("na,nad->nd", tan, C)
+            Pblk = np.zeros((r.size, 2, 2))
+            Pblk[:, 0, 0] = np.einsum("na,nab,nb->n", tan, P0, tan)
+            Pblk[:, 1, 1] = self.initial_speed_sigma_mps**2
+            self.mu[r, m] = 0.5
+        P = self.P[r]
+        P[:, i:i + 2, :] = C0
+        P[:, :, i:i + 2] = np.swapaxes(C0, -1, -2)
+        P[:, i:i + 2, i:i + 2] = Pblk
+        self.P[r] = P
+        self.x[r, i:i + 2] = x0
+        self.started[r, t] = True
+
+    def fiducials(self, dwell: Dwell):
+        return None  # the joint update used every report
+
+    def record(self, dwell: Dwell, out: Record) -> None:
+        k, Rc, L, R = dwell.k, self.Rc, self.L, self.R
+        w = self.world
+        si, mi = w.static_index, w.mover_index
+        en = np.full((self.N, self.T, 2), np.nan)
+        Pen = np.full((self.N, self.T, 2, 2), np.nan)
+        nees = np.full((self.N, self.T), np.nan)
+        nees_pos = np.full((self.N, self.T), np.nan)
+        for jj, t in enumerate(si):
+            inj = self._in_joint(t)
+            i = self._block(t) if inj.any() else 0
+            x = np.where(inj[:, None], self.x[:, i:i + 2] if inj.any() else 0.0, self.xs[:, jj])
+            P = np.where(inj[:, None, None], self.P[:, i:i + 2, i:i + 2] if inj.any() else 0.0, self.Ps[:, jj])
+            en[:, t], Pen[:, t] = x, P
+            nees[:, t] = nees_pos[:, t] = nees2(x - w.truth_en_m[k, t], P)
+        if mi.size:
+            xm = self.x[:, self.i_mover[:, None] + np.arange(2)]  # (N, Tm, 2)
+            Pm = self.P[:, self.i_mover[:, None, None] + np.arange(2)[:, None], self.i_mover[:, None, None]
+                        + np.arange(2)[None, :]]  # (N, Tm, 2, 2)
+            row = np.concatenate(self.table.evaluate(np.broadcast_to(np.arange(self.Tm), (self.N, self.Tm)),
+                                                     xm[..., 0]), axis=-1)
+            tan = row[..., 11:13]
+            en[:, mi] = row[..., 9:11]
+            Pen[:, mi] = Pm[..., 0, 0, None, None] * tan[..., :, None] * tan[..., None, :]
+            out.track_ven[k][:, :, mi] = (tan * xm[..., 1, None]).reshape(L, R, self.Tm, 2)
+            out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :, 1].reshape(L, R, self.Tm)[:, :Rc]
+            e = xm - w.truth_road_state[k]
+            nees[:, mi] = nees2(e, Pm)
+            nees_pos[:, mi] = e[..., 0] ** 2 / Pm[..., 0, 0]
+        valid = self.valid
+        nees[~valid] = nees_pos[~valid] = np.nan
+        out.track_en[k] = en.reshape(L, R, self.T, 2)
+        out.track_P_en[k] = Pen.reshape(L, R, self.T, 2, 2)[:, :Rc]
+        out.track_valid[k] = valid.reshape(L, R, self.T)
+        out.track_nees[k] = nees.reshape(L, R, self.T)
+        out.track_nees_position[k] = nees_pos.reshape(L, R, self.T)
+        # the biases, from the joint state
+        b = self.x[:, :self.nb].reshape(L, R, self.S, N_BIAS)
+        Pb = np.stack([self.P[:, self._bias(s), self._bias(s)] for s in range(self.S)], axis=1)  # (N, S, 5, 5)
+        out.bias_est[k] = b
+        out.bias_sigma[k] = np.diagonal(Pb, axis1=-2, axis2=-1).reshape(L, R, self.S, N_BIAS)
+        out.bias_P[k] = Pb.reshape(L, R, self.S, N_BIAS, N_BIAS)[:, :Rc]
+        s = dwell.sensor
+        e = self.meas.bias_true[k][self.run_of, s] - self.x[:, self._bias(s)]
+        Pss = self.P[:, self._bias(s), self._bias(s)]
+        out.bias_nees[k] = np.einsum("ni,ni->n", e, np.linalg.solve(Pss, e[..., None])[..., 0]).reshape(L, R)
+        out.n_fiducials[k] = self.n_used.reshape(L, R)
+
+    def seconds(self) -> dict:
+        return {"target_steps": self.t_target}
+
+    def result(self):
+        return None
+
+
+class CoupledBias:
+    """The loop's ``BiasEstimator`` for the coupled lanes: the time update of the joint state
+    (its bias, static and mover blocks) and the record of the biases are the estimator's; the
+    compound update is the joint update the association already made."""
+
+    def __init__(self, coupled: CoupledOracle):
+        self.coupled = coupled
+
+    def predict(self, dwell: Dwell) -> BiasPrediction:
+        return self.coupled.time_update(dwell)
+
+    def update(self, dwell, prediction, fiducials, out) -> None:
+        return None
+
+    def record(self, k: int, out: Record) -> None:
+        return None  # written with the tracks in CoupledOracle.record

@@ -1,0 +1,92 @@
+"""The coupled estimator (core/tracking/coupled.py): its update against the stacked EKF, its
+reduction to the decoupled filter when there is nothing to couple, and its consistency."""
+import numpy as np
+import pytest
+
+from core import api
+from core.tracking.coupled import joint_update
+
+
+def test_sequential_updates_equal_one_stacked_update():
+    """For linear measurements, updating a joint Gaussian with two reports one after the other
+    equals one update with the stacked measurement (Bar-Shalom, Li and Kirubarajan, Sec. 5.2.5;
+    here the plain dense EKF written out in the test)."""
+    rng = np.random.default_rng(5)
+    n, N = 7, 4
+    A = rng.normal(size=(N, n, n))
+    P = A @ np.swapaxes(A, 1, 2) + np.eye(n)
+    x = rng.normal(size=(N, n))
+    H1, H2 = rng.normal(size=(N, 3, n)), rng.normal(size=(N, 3, n))
+    R = np.diag([4.0, 1e-2, 1.0])
+    y1, y2 = rng.normal(size=(N, 3)), rng.normal(size=(N, 3))
+    xs, Ps = x.copy(), P.copy()
+    joint_update(xs, Ps, y1, H1, R)
+    # the second innovation must be taken at the updated state: y2 = z2 - H2 x_1
+    y2_seq = y2 - np.einsum("nij,nj->ni", H2, xs - x)
+    joint_update(xs, Ps, y2_seq, H2, R)
+    H = np.concatenate([H1, H2], axis=1)
+    Rs = np.kron(np.eye(2), R)
+    S = H @ P @ np.swapaxes(H, 1, 2) + Rs
+    K = P @ np.swapaxes(H, 1, 2) @ np.linalg.inv(S)
+    x_ref = x + np.einsum("nij,nj->ni", K, np.concatenate([y1, y2], axis=1))
+    P_ref = P - K @ S @ np.swapaxes(K, 1, 2)
+    np.testing.assert_allclose(xs, x_ref, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(Ps, P_ref, rtol=1e-8, atol=1e-9)
+
+
+def test_the_update_is_masked_and_returns_the_gaussian_log_likelihood():
+    x, P = np.zeros((2, 2)), np.tile(np.eye(2), (2, 1, 1))
+    H = np.tile(np.eye(2), (2, 1, 1))
+    y = np.array([[1.0, 0.0], [1.0, 0.0]])
+    ll = joint_update(x, P, y, H, np.eye(2), mask=np.array([True, False]))
+    assert np.allclose(x[0], [0.5, 0.0]) and np.allclose(x[1], 0.0) and np.allclose(P[1], np.eye(2))
+    assert ll[0] == pytest.approx(-0.5 * (0.5 + 2 * np.log(2.0) + 2 * np.log(2 * np.pi)))
+
+
+def test_with_nothing_to_couple_it_is_the_decoupled_filter():
+    """Biases switched off and both IMM models the same: the coupled tracks@coupled lane and the
+    no_bias lane are the same filter (the joint state's mover blocks are then independent and
+    GPB1 and the IMM coincide). They differ only in a new track's first covariance (the exact
+    inverse of dz/dx here, the horizontal-range approximation there): measured at most 1.3 cm
+    apart in position, and the same RMS HTLE to 0.1 %."""
+    scn = api.load_scenario(api.DEFAULT_SCENARIO)
+    q = scn.tracker.quiet_q_m2ps3
+    scn = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.azimuth_sigma_mrad": 0.0,
+                                     "bias.platform_sigma_m": 0.0, "tracker.manoeuvre_q_m2ps3": q})
+    res = api.run(scn, ("no_bias", "tracks@coupled"), runs=2, seed=1)
+    m = res.world.mover_index
+    a, b = res.est.track_en[:, 0][:, :, m], res.est.track_en[:, 1][:, :, m]
+    ok = res.est.track_valid[:, 0][:, :, m]
+    assert np.array_equal(ok, res.est.track_valid[:, 1][:, :, m])
+    np.testing.assert_allclose(a[ok], b[ok], rtol=0, atol=0.03)
+    assert res.mean_rms_htle("tracks@coupled") == pytest.approx(res.mean_rms_htle("no_bias"), rel=2e-3)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed", "non_surveyed@coupled"), runs=8, seed=1)
+
+
+def test_coupling_recovers_the_non_surveyed_loss_and_is_consistent(paper):
+    """Measured at 20 runs: non_surveyed@coupled 4.16 m against the decoupled 6.05 m; its bias
+    NEES 5.2 (5 dof) in band at 96 % of the dwells where the decoupled filter's is 27 / 13 and
+    never in band; the static movers' NEES 2.1 (2 dof) against 307."""
+    from core.evaluation.consistency import consistency_shares
+
+    assert paper.mean_rms_htle("non_surveyed@coupled") <= 0.8 * paper.mean_rms_htle("non_surveyed")
+    shares = consistency_shares(paper)
+    assert shares["non_surveyed@coupled"]["bias_nees_in_band"] > 0.8
+    assert shares["non_surveyed"]["bias_nees_in_band"] < 0.2
+    m = (paper.times_s >= paper.window()[0]) & (paper.times_s <= paper.window()[1])
+    st = np.nanmean(paper.est.track_nees[m][:, 1][:, :, paper.world.static_index])
+    assert 1.0 < st < 4.0
+
+
+def test_coupled_modes_parse_and_refuse_what_they_cannot_run():
+    assert api.parse_modes("non_surveyed+tracks@coupled")[0].name == "non_surveyed+tracks@coupled"
+    for bad, needle in (("bias_comp@coupled", "needs a fiducial mode"), ("surveyed@joint", "unknown suffix")):
+        with pytest.raises(ValueError, match=needle):
+            api.parse_modes(bad)
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "mht"})
+    with pytest.raises(ValueError, match="oracle only"):
+        api.run(scn, ("surveyed@coupled",), runs=1)

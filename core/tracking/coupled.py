@@ -11,16 +11,25 @@ posterior CRLB (``evaluation.pcrlb.information_set``): the movers' reports infor
 every coupled mode.
 
 Motion models are those of the decoupled modes: the biases OU (exact), static movers fixed,
-movers the two nearly-constant-speed models of the IMM (quiet / manoeuvre PSD, the tracker's
-Markov switching). The model mixing is GPB1 per mover, on the joint state: at each dwell the
-predicted model probabilities are c = Pi' mu; a reported mover's update is done under each model
-j (its own block's process noise Q_j added, the rest of the joint covariance shared), the two
-joint posteriors are weighted by c_j N(y; 0, S_j) and collapsed by moment matching of the whole
-joint mean and covariance (so the cross-covariances are those of the mixture, spread of means
-included); a mover without a report gets the c-weighted process noise. Both models share
-F = [[1, dt], [0, 1]], so the time update of the cross-covariances is exact. (The decoupled
-modes use the IMM's two model-conditioned states instead of GPB1's collapse after each update:
-the one difference in the motion model's treatment.)
+movers the two-model IMM of nearly-constant-speed filters (quiet / manoeuvre PSD, the tracker's
+Markov switching), with the same interaction and the same model-conditioned (s, s_dot) states
+x_j, P_j as the decoupled road tracks. How the mixing treats the cross-covariances:
+
+* The joint state's mover block is the moment-matched combination of the model-conditioned
+  predictions (sum_j c_j x_j, sum_j c_j (P_j + spread)); its cross-covariances with every other
+  state are carried by the joint time update, exactly, since both models share
+  F = [[1, dt], [0, 1]].
+* The cross-covariance of a mover with the rest is taken the same under both models (the
+  mixture's: the rest's mean does not depend on the mover's model, so the mixing adds no spread
+  term to it).
+* A reported mover's update is done under each model j on the joint state (its block set to
+  x_j, P_j, the cross-covariances shared), giving the model-conditioned posteriors of the whole
+  state and the likelihoods N(y; 0, S_j); mu_j ~ c_j N(y; 0, S_j); the mover keeps its two
+  model-conditioned blocks for the next interaction, and the joint state becomes the
+  moment-matched mixture of the two joint posteriors (mean and full covariance, spread
+  included). A mover without a report keeps its predictions, mu = c.
+
+With no biases and the two models' PSDs equal the coupled lane is the decoupled filter (tested).
 
 A track (a state block) starts from its target's first report: x0 = g(z, b_hat) (the report
 inverted onto the terrain with the current bias estimate, onto the road for movers), with the
@@ -103,6 +112,8 @@ class CoupledOracle:
         self.P[:, :self.nb, :self.nb] = np.diag(np.tile(self.sigma_b**2, S))
         self.started = np.zeros((self.N, T), bool)  # the target's block is in the joint state
         self.mu = np.full((self.N, self.Tm, 2), 0.5)
+        self.xj = np.zeros((self.N, self.Tm, 2, 2))  # each mover's model-conditioned state (s, s_dot)
+        self.Pj = np.tile(np.eye(2), (self.N, self.Tm, 2, 1, 1))
         if U:  # surveyed static movers: in the state from the start, with the survey prior
             sv = np.flatnonzero(self.surveyed)
             survey = meas.survey_en_m[:, si[:U]]  # (R, U, 2)
@@ -168,12 +179,35 @@ class CoupledOracle:
             P[:, :, i] += dt * P[:, :, i + 1]
         self.P = P
         self.dt = dt
-        self.c = np.einsum("ij,...i->...j", self.Pi, self.mu)  # predicted model probabilities
+        self._imm_predict(dt)
         self.t_target += time.perf_counter() - t0
         s = dwell.sensor
         x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
         P_s = self.P[:, self._bias(s), self._bias(s)].reshape(self.L, self.R, N_BIAS, N_BIAS)
         return BiasPrediction(x_s, P_s, x_s, np.ones(self.L, bool))
+
+    def _imm_predict(self, dt: float) -> None:
+        """Each mover's IMM interaction and model-conditioned prediction (local (s, s_dot) blocks);
+        the joint state's mover block becomes their moment-matched combination (module docstring).
+        The cross-covariances were carried by the joint time update (F shared by both models)."""
+        Pi, mu = self.Pi, self.mu
+        c = np.einsum("ij,...i->...j", Pi, mu)  # (N, Tm, 2)
+        self.c = c
+        w = Pi[None, None] * mu[..., :, None] / np.maximum(c, 1e-300)[..., None, :]  # w_ij (N, Tm, 2, 2)
+        x0 = np.einsum("...ij,...ia->...ja", w, self.xj)
+        d = self.xj[..., :, None, :] - x0[..., None, :, :]  # (N, Tm, i, j, 2)
+        P0 = np.einsum("...ij,...iab->...jab", w, self.Pj) + np.einsum("...ij,...ija,...ijb->...jab", w, d, d)
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        self.xj = np.einsum("ab,...b->...a", F, x0)
+        self.Pj = F @ P0 @ F.T + np.stack([self._Q(0), self._Q(1)])
+        xbar = np.einsum("...j,...ja->...a", c, self.xj)
+        dd = self.xj - xbar[..., None, :]
+        Pbar = np.einsum("...j,...jab->...ab", c, self.Pj + dd[..., :, None] * dd[..., None, :])
+        started = self.started[:, self.world.mover_index]  # (N, Tm)
+        for m, i in enumerate(self.i_mover):
+            r = np.flatnonzero(started[:, m])
+            self.x[r, i:i + 2] = xbar[r, m]
+            self.P[r, i:i + 2, i:i + 2] = Pbar[r, m]
 
     def _Q(self, j: int) -> np.ndarray:
         dt = self.dt
@@ -252,27 +286,29 @@ class CoupledOracle:
         self.x[r], self.P[r] = x, P
 
     def _update_mover(self, t, s, upd, dwell):
-        """GPB1 on the joint state for one mover (module docstring)."""
+        """One mover's report under each IMM model on the joint state, then the collapse
+        (module docstring)."""
         m = int(np.searchsorted(self.world.mover_index, t))
         i = self._block(t)
         c = self.c[:, m]  # (N, 2)
         quiet = ~upd
-        if quiet.any():  # no report: the c-weighted process noise, mu = c
-            Qm = c[quiet, 0, None, None] * self._Q(0) + c[quiet, 1, None, None] * self._Q(1)
-            self.P[np.ix_(np.flatnonzero(quiet), [i, i + 1], [i, i + 1])] += Qm
+        if quiet.any():  # no report: the models keep their predictions, mu = c
             self.mu[quiet, m] = c[quiet]
         r = np.flatnonzero(upd)
         if not r.size:
             return
-        zp, H, Hb = self._predict_road(m, self.x[r, i:i + 2], self.x[r, self._bias(s)], dwell)
-        y = self.z[r, t] - zp
-        y[:, 1] = wrap_angle(y[:, 1])
-        Hf = self._H_full(t, s, H, Hb, r.size)
         xs, Ps, lls = [], [], []
         for j in range(2):
             x, P = self.x[r].copy(), self.P[r].copy()
-            P[:, i:i + 2, i:i + 2] += self._Q(j)
-            lls.append(joint_update(x, P, y, Hf, self.R_meas))
+            # the model-conditioned block; its cross-covariances are the joint's, shared by both models
+            P[:, i:i + 2, i:i + 2] = self.Pj[r, m, j]
+            x[:, i:i + 2] = self.xj[r, m, j]
+            zp, H, Hb = self._predict_road(m, x[:, i:i + 2], x[:, self._bias(s)], dwell)
+            y = self.z[r, t] - zp
+            y[:, 1] = wrap_angle(y[:, 1])
+            lls.append(joint_update(x, P, y, self._H_full(t, s, H, Hb, r.size), self.R_meas))
+            self.xj[r, m, j] = x[:, i:i + 2]
+            self.Pj[r, m, j] = P[:, i:i + 2, i:i + 2]
             xs.append(x)
             Ps.append(P)
         lw = np.log(np.maximum(c[r], 1e-300)) + np.stack(lls, axis=-1)
@@ -310,6 +346,8 @@ class CoupledOracle:
             Pblk[:, 0, 0] = np.einsum("na,nab,nb->n", tan, P0, tan)
             Pblk[:, 1, 1] = self.initial_speed_sigma_mps**2
             self.mu[r, m] = 0.5
+            self.xj[r, m] = x0[:, None]
+            self.Pj[r, m] = Pblk[:, None]
         P = self.P[r]
         P[:, i:i + 2, :] = C0
         P[:, :, i:i + 2] = np.swapaxes(C0, -1, -2)

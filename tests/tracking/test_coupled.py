@@ -64,21 +64,24 @@ def test_with_nothing_to_couple_it_is_the_decoupled_filter():
 
 @pytest.fixture(scope="module")
 def paper():
-    return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed", "non_surveyed@coupled"), runs=8, seed=1)
+    return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("no_bias", "non_surveyed", "non_surveyed@coupled"),
+                   runs=8, seed=1)
 
 
 def test_coupling_recovers_the_non_surveyed_loss_and_is_consistent(paper):
-    """Measured at 20 runs: non_surveyed@coupled 4.16 m against the decoupled 6.05 m; its bias
-    NEES 5.2 (5 dof) in band at 96 % of the dwells where the decoupled filter's is 27 / 13 and
-    never in band; the static movers' NEES 2.1 (2 dof) against 307."""
+    """The issue's goals, measured at 20 runs: non_surveyed@coupled 3.23 m against the decoupled
+    6.05 m (<= 0.8 x) and no_bias 2.46 m (<= 1.6 x); its bias NEES 5.2 (5 dof) in band at 97 % of
+    the dwells where the decoupled filter's is 27 / 13 and never in band; the static movers'
+    NEES 2.2 (2 dof) against 307."""
     from core.evaluation.consistency import consistency_shares
 
     assert paper.mean_rms_htle("non_surveyed@coupled") <= 0.8 * paper.mean_rms_htle("non_surveyed")
+    assert paper.mean_rms_htle("non_surveyed@coupled") <= 1.6 * paper.mean_rms_htle("no_bias")
     shares = consistency_shares(paper)
     assert shares["non_surveyed@coupled"]["bias_nees_in_band"] > 0.8
     assert shares["non_surveyed"]["bias_nees_in_band"] < 0.2
     m = (paper.times_s >= paper.window()[0]) & (paper.times_s <= paper.window()[1])
-    st = np.nanmean(paper.est.track_nees[m][:, 1][:, :, paper.world.static_index])
+    st = np.nanmean(paper.est.track_nees[m][:, 2][:, :, paper.world.static_index])
     assert 1.0 < st < 4.0
 
 

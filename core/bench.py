@@ -157,6 +157,19 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"bias filter): {engine_us:.2f} us")
     print(f"per-target loop over filterpy ExtendedKalmanFilter on the same measurements: {fp_us:.1f} us per update "
           f"-> {fp_us / engine_us:.0f}x the engine's per-target cost (goal >= 20x)")
+    coupled = ("surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")
+    api.run(scn, coupled, runs=1, seed=1)  # warm
+    t0 = time.perf_counter()
+    resc = api.run(scn, api.PAPER_MODES + coupled, runs=20, seed=1)
+    out["eight_modes_20_runs_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    api.run(scn, coupled, runs=20, seed=1)
+    tc = time.perf_counter() - t0
+    out["coupled_per_target_update_us"] = tc / (K * len(coupled) * R * T) * 1e6
+    print(f"the five paper modes plus the three @coupled modes at 20 runs, recomputed: "
+          f"{out['eight_modes_20_runs_s']:.2f} s; the coupled estimator alone {tc:.2f} s, "
+          f"{out['coupled_per_target_update_us']:.1f} us per target update (simulation included)")
+    del resc
     out["mht_dense"] = mht_dense_per_dwell()
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb

@@ -74,7 +74,7 @@ ROAD_STEP_M = 2.0
 # bytes per element, counted from the arrays the code builds
 _B_TERRAIN_POST = 8 * 5      # heights, the separable product, its centred copy, scene decimation
 _B_WORLD_KT = 8 * 13 + 64    # truth en, ven (2+2), ecef, vel, lla (3+3+3), ground() temporaries
-_B_ROAD_SAMPLE = 8 * 30      # s, road, en, tangent, X, dX, d2X, J (3x2), gradient temporaries
+_B_ROAD_SAMPLE = 8 * 49      # s, road, en, tangent, X, dX, d2X, dX/dn, J (3x2), the 16-column stack, gradients
 _B_MEAS_KRT = 8 * 7 * 2      # z_biased, z_unbiased (3+3), detected, noise and measure() temporaries
 _B_FALSE_KRF = 8 * 40        # en, ground point, X, zeros, z, noise, speeds, the masked copies
 _B_EST_KLRT = 8 * 4 + 1      # track_en (2), track_valid, manoeuvre probability, ... per mode

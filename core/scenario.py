@@ -716,7 +716,18 @@ class LegSpec(_Spec):
 
 @_spec
 class TargetSpec(_Spec):
-    """``[[targets]]``: a moving ground target following straight legs joined by bends."""
+    """``[[targets]]``: a moving ground target following straight legs joined by bends.
+
+    The legs are the target's road as the tracker's *map* has it (the road table is tabulated
+    from them). With ``map_error_sigma_m > 0`` the road the target really drives lies beside
+    that line: offset along the road normal by a stationary Ornstein-Uhlenbeck process in arc
+    length (1-sigma ``map_error_sigma_m``, correlation length ``map_error_correlation_m``),
+    drawn from ``map_error_seed`` and the target's index; it is part of the world, the same in
+    every Monte-Carlo run (``simulation.map_error_offsets``). The trackers keep the mapped line
+    and take the map error as known uncertainty: a prediction on this road adds
+    sigma^2 (dz/dn)(dz/dn)' to R (n the road normal), and so does the road's fiducial in the
+    bias update. The keys are optional; without them the map is exact.
+    """
 
     name: str = _str("name", "Unique name", nonempty=True)
     start_east_m: float = _float("start_east_km", "km", "[-500, 500]", "Start, east of centre")
@@ -731,6 +742,21 @@ class TargetSpec(_Spec):
     )
     accel_mps2: float = _float(
         "accel_mps2", "m/s^2", "(0, 10]", "Acceleration magnitude of speed changes"
+    )
+    map_error_sigma_m: float = _float(
+        "map_error_sigma_m", "m", "[0, 100]",
+        "1-sigma lateral offset of the true road from the mapped one, the legs (0: the map is exact)",
+        default=0.0,
+    )
+    map_error_correlation_m: float = _float(
+        "map_error_correlation_m", "m", "[100, 1000000]",
+        "Correlation length along the road of the lateral map offset (Ornstein-Uhlenbeck in arc length)",
+        default=500.0,
+    )
+    map_error_seed: int = _int(
+        "map_error_seed", "[0, inf)",
+        "Seed of the map error, with the target's index (part of the world: the same in every run)",
+        default=0,
     )
     legs: tuple[LegSpec, ...] = _array("legs", LegSpec, "The legs, in order", min_len=1)
 

@@ -3,6 +3,12 @@
 The world (terrain, orbits, roads, dwell schedule, truth at each dwell) is the same in every
 Monte-Carlo run, as EDS1's recorded vehicle tracks and sensor trajectories were; the biases,
 random errors, detections and survey errors differ per run. Runs are a leading array axis.
+
+The road-map error (``targets[].map_error_sigma_m``) is part of the world: a mover's true
+path lies beside its mapped road (its legs, which the tracker knows) by an offset drawn from
+its own generator, seeded by its ``map_error_seed`` and its index (``map_error_offsets``); the
+Monte-Carlo generator of ``simulate`` is not touched, and with ``map_error_sigma_m = 0``
+nothing is drawn and the world is as without the keys.
 """
 from __future__ import annotations
 
@@ -14,7 +20,7 @@ from core.filters.kalman import wrap_angle
 from core.geometry import geodesy
 from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
-from core.geometry.targets import RoadPath, build_road_path
+from core.geometry.targets import RoadPath, build_road_path, lateral_map_offsets
 from core.geometry.terrain import ElevationGrid, load_elevation_file, synthetic_terrain
 from core.models.bias_dynamics import N_BIAS, sample_ou_paths
 from core.models.measurement import measure
@@ -67,6 +73,8 @@ class World:
     sensor_lla : (K, 3); sensor_R_enu_ecef : (K, 3, 3)
     truth_en_m, truth_ven_mps : (K, T, 2) region-frame truth position / velocity
     truth_ecef, truth_vel_ecef : (K, T, 3); truth_lla : (K, T, 3)
+    truth_map_offset_m : (K, T) the truth's offset from its mapped road along the road's left
+        normal (``RoadPath.normal``): the road-map error (0 for static movers and an exact map)
     """
 
     frame: GroundFrame
@@ -86,6 +94,7 @@ class World:
     truth_ecef: np.ndarray
     truth_vel_ecef: np.ndarray
     truth_lla: np.ndarray
+    truth_map_offset_m: np.ndarray
 
     @property
     def n_targets(self) -> int:
@@ -138,6 +147,33 @@ def path_of(target) -> RoadPath:
                            target.turn_radius_m, target.accel_mps2, t0_s=0.0)
 
 
+def map_error_offsets(scn, paths: tuple[RoadPath, ...], t_s: np.ndarray) -> np.ndarray:
+    """(K, Tm) each mover's lateral map error at times t_s: its offset from the mapped road
+    along the left road normal (``RoadPath.normal``), at its arc length then
+    (``targets.lateral_map_offsets`` with the target's ``map_error_sigma_m`` and
+    ``map_error_correlation_m``, from its own generator
+    ``SeedSequence(map_error_seed, spawn_key=(target index,))``, so that a mover's error does
+    not depend on the other roads). Zero, with nothing drawn, where ``map_error_sigma_m`` is 0.
+
+    Per world, not per run: the map is wrong by a fixed amount, and the Monte-Carlo runs (like
+    EDS1's repeated passes) all drive the same roads beside the same map.
+    """
+    out = np.zeros((np.size(t_s), len(paths)))
+    for j, (tg, p) in enumerate(zip(scn.targets, paths, strict=True)):  # once per road definition
+        if tg.map_error_sigma_m <= 0:
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence(tg.map_error_seed, spawn_key=(j,)))
+        s_grid, d_grid = lateral_map_offsets(p.length_m, tg.map_error_sigma_m, tg.map_error_correlation_m, rng)
+        out[:, j] = np.interp(p.arc_state(t_s)[0], s_grid, d_grid)
+    return out
+
+
+def map_error_variances(scn) -> np.ndarray:
+    """(Tm,) the lateral variance of each mover's mapped road (m^2): ``map_error_sigma_m``
+    squared, what the trackers take as known map uncertainty (0: an exact map)."""
+    return np.array([t.map_error_sigma_m for t in scn.targets], dtype=float) ** 2
+
+
 def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     """Lay out the scenario: terrain, orbits, roads, dwells, truth at every dwell."""
     origin = np.array([scn.region.center_lat_rad, scn.region.center_lon_rad, 0.0])
@@ -174,6 +210,15 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
     en[:, :n_static] = np.array([[m.east_m, m.north_m] for m in scn.static_movers]).reshape(-1, 2)
     for j, p in enumerate(paths):  # loop over the scenario's road definitions, once
         en[:, n_static + j], ven[:, n_static + j] = p.sample(dwell_t)
+    # the road-map error: the truth beside its mapped road; its velocity stays along the mapped
+    # tangent (an OU offset has no derivative; a smooth offset of sigma over its correlation
+    # length L turns the heading by about sigma / L, 1 % at 5 m / 500 m)
+    offset = np.zeros((K, n_static + n_mov))
+    if any(t.map_error_sigma_m > 0 for t in scn.targets):
+        offset[:, n_static:] = map_error_offsets(scn, paths, dwell_t)
+        for j, (tg, p) in enumerate(zip(scn.targets, paths, strict=True)):
+            if tg.map_error_sigma_m > 0:
+                en[:, n_static + j] += offset[:, n_static + j, None] * p.normal(p.arc_state(dwell_t)[0])
     X_t, lla_t, J = frame.ground(en, jacobian=True)
     V_t = np.einsum("...ij,...j->...i", J, ven)
     inside = frame.terrain.contains(lla_t[..., 0], lla_t[..., 1])
@@ -188,7 +233,7 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
         sensor_names=tuple(s.name for s in scn.sensors), orbits=orbits, paths=paths,
         dwell_t_s=dwell_t, dwell_sensor=dwell_s, sensor_ecef=X_s, sensor_vel_ecef=V_s,
         sensor_lla=lla_s, sensor_R_enu_ecef=R_s, truth_en_m=en, truth_ven_mps=ven,
-        truth_ecef=X_t, truth_vel_ecef=V_t, truth_lla=lla_t,
+        truth_ecef=X_t, truth_vel_ecef=V_t, truth_lla=lla_t, truth_map_offset_m=offset,
     )
 
 

@@ -658,3 +658,62 @@ def test_with_overrides_rejects_bad_values(scn: Scenario, overrides, expected) -
     with pytest.raises(ScenarioError) as info:
         with_overrides(scn, **overrides)
     assert str(info.value) == f"{scn.source_path} + overrides: {expected}"
+
+
+# ---------------------------------------------------------------------------------------
+# The road-map error keys of [[targets]] (optional; core/simulation.map_error_offsets)
+# ---------------------------------------------------------------------------------------
+
+MAP_ERROR_CASES = {
+    "sigma-negative": ({"targets[0].map_error_sigma_m": -1.0},
+                       "targets[0].map_error_sigma_m = -1.0: must be >= 0 and <= 100 (m)"),
+    "sigma-too-big": ({"targets[1].map_error_sigma_m": 100.5},
+                      "targets[1].map_error_sigma_m = 100.5: must be >= 0 and <= 100 (m)"),
+    "sigma-nan": ({"targets[2].map_error_sigma_m": math.nan}, "targets[2].map_error_sigma_m = nan: must be finite"),
+    "sigma-string": ({"targets[0].map_error_sigma_m": "5 m"},
+                     "targets[0].map_error_sigma_m = '5 m': must be a number"),
+    "correlation-too-short": ({"targets[1].map_error_correlation_m": 50.0},
+                              "targets[1].map_error_correlation_m = 50.0: must be >= 100 and <= 1000000 (m)"),
+    "correlation-too-long": ({"targets[1].map_error_correlation_m": 2e6},
+                             "targets[1].map_error_correlation_m = 2000000.0: must be >= 100 and <= 1000000 (m)"),
+    "seed-negative": ({"targets[2].map_error_seed": -1}, "targets[2].map_error_seed = -1: must be >= 0"),
+    "seed-float": ({"targets[2].map_error_seed": 1.5}, "targets[2].map_error_seed = 1.5: must be an integer"),
+}
+
+
+@pytest.mark.parametrize("overrides, expected", MAP_ERROR_CASES.values(), ids=MAP_ERROR_CASES.keys())
+def test_map_error_keys_refuse_bad_values_in_one_line(scn: Scenario, overrides, expected) -> None:
+    with pytest.raises(ScenarioError) as info:
+        with_overrides(scn, **overrides)
+    message = str(info.value)
+    assert message == f"{scn.source_path} + overrides: {expected}"
+    assert "\n" not in message
+
+
+def test_map_error_keys_in_a_file_give_one_line_message(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "x.toml"
+    path.write_text(TEXT.replace("map_error_sigma_m = 0.0", "map_error_sigma_m = -2.0", 1))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == f"{path}: targets[0].map_error_sigma_m = -2.0: must be >= 0 and <= 100 (m)"
+
+
+def test_map_error_keys_are_optional_documented_and_round_trip(scn: Scenario) -> None:
+    d = raw()
+    for tg in d["targets"]:
+        del tg["map_error_sigma_m"], tg["map_error_correlation_m"], tg["map_error_seed"]
+    assert parse_scenario(d) == scn  # the shipped file states the defaults
+    t = scn.targets[0]
+    assert (t.map_error_sigma_m, t.map_error_correlation_m, t.map_error_seed) == (0.0, 500.0, 0)
+    spec = key_spec("targets[0].map_error_sigma_m")
+    assert (spec.lo, spec.hi, spec.unit, spec.lo_open) == (0.0, 100.0, "m", False)
+    assert key_spec("targets.map_error_correlation_m").interval_text() == "[100, 1000000] m"
+    assert key_spec("targets[2].map_error_seed").kind == "int"
+    for name in ("map_error_sigma_m", "map_error_correlation_m", "map_error_seed"):
+        assert name in sc.TargetSpec.__doc__
+    new = with_overrides(scn, **{"targets[1].map_error_sigma_m": 3, "targets[1].map_error_correlation_m": 800.0,
+                                 "targets[1].map_error_seed": 7})
+    assert (new.targets[1].map_error_sigma_m, new.targets[1].map_error_correlation_m,
+            new.targets[1].map_error_seed) == (3.0, 800.0, 7)
+    assert new.targets[0] == scn.targets[0]
+    assert parse_scenario(tomllib.loads(scenario_to_toml(new))) == new

@@ -5,10 +5,11 @@ along it (m/s). The road geometry gives the ground point ``X(s)`` (ECEF, terrain
 its derivatives, so a track follows bends exactly and only speed changes are manoeuvres.
 
 Each road is tabulated once every ``ds_m`` metres (default 2 m) with ``X``, ``dX/ds`` and
-``d2X/ds2`` in ECEF and ``(e, n)`` and the unit tangent in the region frame; between samples
-the table is interpolated linearly. With bends of radius >= 50 m and 90 m terrain posts the
-interpolation error is about 1 cm at most (chord error ds^2 / (8 radius), plus the terrain's
-share); see tests/geometry/test_roads.py.
+``d2X/ds2`` in ECEF, ``(e, n)`` and the unit tangent in the region frame, and ``dX/dn``, the
+ECEF derivative of the ground point across the road (for the road-map error's share of R,
+``kernels.road_predict``); between samples the table is interpolated linearly. With bends
+of radius >= 50 m and 90 m terrain posts the interpolation error is about 1 cm at most (chord
+error ds^2 / (8 radius), plus the terrain's share); see tests/geometry/test_roads.py.
 """
 from __future__ import annotations
 
@@ -32,6 +33,8 @@ class RoadTable:
     length_m : (W,)
     X : (N, 3) ECEF ground point; dX : (N, 3) dX/ds; d2X : (N, 3) d2X/ds2
     en : (N, 2) region-frame point; tangent_en : (N, 2) unit tangent in the region frame
+    dX_dn : (N, 3) dX/dn = J n, the ground point's derivative along the unit left normal
+        n = (-t_n, t_e) of the road (J = d(ECEF)/d(e, n) of the terrain point, slope included)
     """
 
     ds_m: float
@@ -43,6 +46,7 @@ class RoadTable:
     d2X: np.ndarray
     en: np.ndarray
     tangent_en: np.ndarray
+    dX_dn: np.ndarray
 
     def _index(self, road, s):
         s = np.clip(s, 0.0, self.length_m[road])
@@ -62,12 +66,18 @@ class RoadTable:
         v = a + f * (self.stacked[g + 1] - a)
         return v[..., 0:3], v[..., 3:6], v[..., 6:9], v[..., 9:11], v[..., 11:13]
 
+    def lateral(self, road, s):
+        """dX/dn (..., 3) at arc lengths s (clipped to the road), interpolated as ``evaluate``."""
+        g, f = self._index(road, s)
+        return self.dX_dn[g] + f * (self.dX_dn[g + 1] - self.dX_dn[g])
+
     @property
     def stacked(self) -> np.ndarray:
-        """(N, 13) columns X, dX, d2X, en, tangent_en: one gather serves them all."""
+        """(N, 16) columns X, dX, d2X, en, tangent_en, dX_dn: one gather serves them all. The
+        first 13 are a track's row (``bundles.RoadCombined.row``, ``kernels._road_lerp``)."""
         st = self.__dict__.get("_st")
         if st is None:
-            st = np.concatenate([self.X, self.dX, self.d2X, self.en, self.tangent_en], axis=1)
+            st = np.concatenate([self.X, self.dX, self.d2X, self.en, self.tangent_en, self.dX_dn], axis=1)
             object.__setattr__(self, "_st", st)
         return st
 
@@ -120,12 +130,13 @@ def tabulate_roads(paths: tuple[RoadPath, ...], frame: GroundFrame, ds_m: float 
         en[sl], tangent[sl] = p.geometry(np.minimum(s_all[sl], p.length_m), extend=s_all[sl] - p.length_m)
     X, _, J = frame.ground(en, jacobian=True)
     dX = np.einsum("nij,nj->ni", J, tangent)
+    dX_dn = np.einsum("nij,nj->ni", J, np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1))
     d2X = np.zeros_like(dX)
     for w in range(len(paths)):
         sl = slice(offsets[w], offsets[w] + counts[w])
         d2X[sl] = np.gradient(dX[sl], ds_m, axis=0)
     return RoadTable(ds_m, np.array(offsets, dtype=np.int64), np.array(counts, dtype=np.int64),
-                     np.array(lengths, float), X, dX, d2X, en, tangent)
+                     np.array(lengths, float), X, dX, d2X, en, tangent, dX_dn)
 
 
 @dataclass(frozen=True)

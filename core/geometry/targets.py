@@ -9,6 +9,11 @@ needs motion, stops seeing it).
 
 Sampling is analytic and vectorised over time: arc length s(t) from the piecewise-constant
 acceleration profile, then position and heading from the piecewise straight/arc geometry.
+
+A path is also the *mapped* road the tracker knows. With a road-map error (scenario
+``targets[].map_error_sigma_m``) the true path lies beside it: ``lateral_map_offsets`` draws the
+offset along the left road normal (``RoadPath.normal``) as an Ornstein-Uhlenbeck process in arc
+length (``simulation.map_error_offsets`` applies it).
 """
 from __future__ import annotations
 
@@ -57,6 +62,11 @@ class RoadPath:
         if extend is not None:
             pos = pos + np.maximum(np.asarray(extend), 0.0)[..., None] * tangent
         return pos, tangent
+
+    def normal(self, s):
+        """Unit left normal (..., 2) of the path at arc lengths s: the tangent turned by +90 deg."""
+        _, tangent = self.geometry(s)
+        return np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
 
     def arc_state(self, t_s):
         """Arc length s (m) and speed v (m/s) along the path at times t_s (s), each (...)."""
@@ -138,3 +148,29 @@ def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=
         np.array(g_s0), np.array(g_p0), np.array(g_psi0), np.array(g_k), s,
         np.array(t_knots), np.array(s_knots), np.array(v_knots), np.array(a_knots),
     )
+
+
+MAP_ERROR_STEP_M = 1.0
+"""Arc-length step of the map-error process; between its nodes the offset is interpolated
+linearly, which lowers its variance by at most step / (3 correlation length) on average
+(0.33 % at the shortest correlation length allowed, 100 m)."""
+
+
+def lateral_map_offsets(length_m: float, sigma_m: float, correlation_m: float, rng: np.random.Generator,
+                        step_m: float = MAP_ERROR_STEP_M) -> tuple[np.ndarray, np.ndarray]:
+    """A road-map error: the lateral offset of the true road from the mapped one along its arc.
+
+    A stationary Ornstein-Uhlenbeck process in arc length s, Cov(d(s), d(s')) =
+    sigma^2 exp(-|s - s'| / correlation), sampled exactly at nodes ``step_m`` apart on
+    [0, length_m] (the last node at or beyond the end): d_0 ~ N(0, sigma^2),
+    d_(i+1) = a d_i + sigma sqrt(1 - a^2) w_i, a = exp(-step / correlation). Draws
+    ceil(length / step) + 1 standard normals from ``rng``. Returns (s (n,), d (n,)); the offset
+    at any arc length is ``np.interp(s_query, s, d)``.
+    """
+    from scipy.signal import lfilter
+
+    n = int(np.ceil(length_m / step_m)) + 1
+    a = np.exp(-step_m / correlation_m)
+    w = rng.standard_normal(n)
+    w[1:] *= np.sqrt(-np.expm1(-2.0 * step_m / correlation_m))  # sqrt(1 - a^2)
+    return np.arange(n) * step_m, lfilter([sigma_m], [1.0, -a], w)

@@ -32,9 +32,9 @@ class GroundArrays(NamedTuple):
 
 
 class RoadArrays(NamedTuple):
-    """What the kernels need of a ``geometry.roads.RoadTable``: the stacked table (N, 13)
-    (X, dX, d2X, en, tangent_en), each road's first sample, sample count and length, and the
-    sample spacing."""
+    """What the kernels need of a ``geometry.roads.RoadTable``: the stacked table (N, 16)
+    (X, dX, d2X, en, tangent_en, dX_dn), each road's first sample, sample count and length, and
+    the sample spacing."""
 
     table: np.ndarray
     offset: np.ndarray
@@ -50,12 +50,21 @@ class MotionModel(NamedTuple):
     q: np.ndarray
 
 
+NO_MAP_ERROR_1D = np.zeros(0)
+"""The default road-map variances of ``NoiseModel``: none given, every map exact (read only)."""
+NO_MAP_ERROR_2D = np.zeros((0, 0))
+"""The default road-map variances of ``FiducialBatch``: none given (read only)."""
+
+
 class NoiseModel(NamedTuple):
-    """The measurement covariance R_meas (3, 3) and the bias prior variances sig_b2 (5,) that
-    bias_comp maps into R."""
+    """The measurement covariance R_meas (3, 3), the bias prior variances sig_b2 (5,) that
+    bias_comp maps into R, and map_var (W,), each road's map-error lateral variance (m^2,
+    ``targets[].map_error_sigma_m`` squared; empty or 0: an exact map, nothing added) that a
+    prediction on that road adds to R as map_var (dz/dn)(dz/dn)'."""
 
     R_meas: np.ndarray
     sig_b2: np.ndarray
+    map_var: np.ndarray = NO_MAP_ERROR_1D
 
 
 class RoadTracks(NamedTuple):
@@ -106,7 +115,9 @@ class FiducialBatch(NamedTuple):
     survey_J (n, Ts, 3, 2) its d(ECEF)/d(east, north), survey_P (2, 2) the survey covariance;
     road_row (n, Tm, 13) road tracks' combined state row (``RoadCombined.row``), road_var
     (n, Tm) their along-road variance; z (n, Ts + Tm, 3) each slot's report this dwell;
-    use (n, Ts + Tm) bool the slot is a fiducial now.
+    use (n, Ts + Tm) bool the slot is a fiducial now; road_map_var (n, Tm) the map-error
+    lateral variance of each road slot's road (m^2; empty or 0: an exact map): a road
+    fiducial's innovation covariance gains road_map_var (dz/dn)(dz/dn)' on range and azimuth.
     """
 
     static_en: np.ndarray
@@ -119,6 +130,7 @@ class FiducialBatch(NamedTuple):
     road_var: np.ndarray
     z: np.ndarray
     use: np.ndarray
+    road_map_var: np.ndarray = NO_MAP_ERROR_2D
 
 
 class BiasOutputs(NamedTuple):

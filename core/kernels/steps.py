@@ -495,6 +495,43 @@ def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _map_share(tab, off, cnt, length, ds, road, s, R_s, dd, map_var, Rk):  # pragma: no cover - compiled
+    """Road-map error: Rk += map_var h h', h = dz/dn = dz_dd R_s dX/dn, with dX/dn (table
+    columns 13-15, interpolated at arc length s as ``_road_lerp``) the ground point's derivative
+    across the road: the share of a lateral offset of 1-sigma sqrt(map_var) of the true road."""
+    if math.isnan(s):
+        for a in range(3):
+            for b in range(3):
+                Rk[a, b] = math.nan
+        return
+    sc = min(max(s, 0.0), length[road])
+    u = sc / ds
+    i = min(int(math.floor(u)), cnt[road] - 2)
+    f = u - i
+    g = off[road] + i
+    n0 = tab[g, 13] + f * (tab[g + 1, 13] - tab[g, 13])
+    n1 = tab[g, 14] + f * (tab[g + 1, 14] - tab[g, 14])
+    n2 = tab[g, 15] + f * (tab[g + 1, 15] - tab[g, 15])
+    h0 = 0.0
+    h1 = 0.0
+    h2 = 0.0
+    for a in range(3):
+        rn = R_s[a, 0] * n0 + R_s[a, 1] * n1 + R_s[a, 2] * n2
+        h0 += dd[0, a] * rn
+        h1 += dd[1, a] * rn
+        h2 += dd[2, a] * rn
+    Rk[0, 0] += map_var * h0 * h0
+    Rk[0, 1] += map_var * h0 * h1
+    Rk[0, 2] += map_var * h0 * h2
+    Rk[1, 0] += map_var * h1 * h0
+    Rk[1, 1] += map_var * h1 * h1
+    Rk[1, 2] += map_var * h1 * h2
+    Rk[2, 0] += map_var * h2 * h0
+    Rk[2, 1] += map_var * h2 * h1
+    Rk[2, 2] += map_var * h2 * h2
+
+
+@njit(cache=True, error_model="numpy")
 def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, pred):  # pragma: no cover
     """Time update and measurement prediction of every road-constrained IMM track.
 
@@ -503,7 +540,10 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     roads (``RoadArrays``); sensor (``SensorState``); bias (N, 5) the sensor's predicted bias;
     inflate (N,) bool (bias_comp); noise (``NoiseModel``). Output pred (``RoadPrediction``):
     predicted model probabilities, measurements, their gradients with respect to (s, s_dot)
-    and the measurement covariance each model uses.
+    and the measurement covariance each model uses: R_meas, plus the bias share in bias_comp
+    lanes (``_inflate_R``), plus, on a road with a map error (noise.map_var[road] > 0), its
+    lateral share map_var (dz/dn)(dz/dn)' (``_map_share``; skipped where there is none, so an
+    exact map's arithmetic is unchanged).
 
     Equals, per filter: target_filter.imm_mix, target_filter.cv_predict and the road
     measurement prediction (tests/kernels/test_kernels.py).
@@ -512,7 +552,7 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     Pi, q = motion
     tab, off, cnt, length, ds = roads
     X_s, R_s, V_s = sensor
-    R_meas, sig_b2 = noise
+    R_meas, sig_b2, map_var = noise
     c, zp, H, Rk, Hb = pred
     N, M = mu.shape
     x0 = np.empty((M, 2))
@@ -577,6 +617,8 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
                 for a in range(3):
                     for b in range(3):
                         Rk[i, j, a, b] = R_meas[a, b]
+            if map_var.shape[0] > 0 and map_var[road[i]] > 0.0:
+                _map_share(tab, off, cnt, length, ds, road[i], xr[i, j, 0], R_s, dd, map_var[road[i]], Rk[i, j])
 
 
 @njit(cache=True, error_model="numpy")
@@ -647,7 +689,7 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
     """
     origin, R0, grid, heights = ground
     X_s, R_s, V_s = sensor
-    R_meas, sig_b2 = noise
+    R_meas, sig_b2, _ = noise  # no road, no map error
     zp, H, Rk, Hb = pred
     N = xs.shape[0]
     X = np.empty(3)
@@ -714,8 +756,12 @@ def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate=np.inf): 
     bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
     gate : a fiducial whose innovation has y' (B_f + Hb P Hb')^-1 y > gate is left out of the
     update (inf: every fiducial is used; see ``tracker.fiducial_gate_probability``).
+    With a road-map error (fiducials.road_map_var[n, m] > 0) road fiducial m's B_f gains
+    road_map_var h h' on (r, theta), h = dz_dd[:2] R_s J n with J = d(ECEF)/d(e, n) at the
+    fiducial's point and n the unit left normal of its road there (skipped where it is 0 or
+    road_map_var is empty).
     """
-    xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use = fiducials
+    xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use, map_var = fiducials
     origin, R0, grid, heights = ground
     X_s, R_s, V_s = sensor
     nis, nused, nees = out
@@ -791,6 +837,24 @@ def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate=np.inf): 
                 Sf[0, 1] = R2[0, 1] + v * h0 * h1
                 Sf[1, 0] = R2[1, 0] + v * h1 * h0
                 Sf[1, 1] = R2[1, 1] + v * h1 * h1
+                vm = map_var[n, m] if map_var.shape[0] > 0 else 0.0
+                if vm > 0.0:  # the road-map error across the road (``_map_share``)
+                    _ground1(row_m[n, m, 9], row_m[n, m, 10], origin, R0, grid, heights, X, lla, J)
+                    t0 = row_m[n, m, 11]
+                    t1 = row_m[n, m, 12]
+                    tn = math.sqrt(t0 * t0 + t1 * t1)
+                    g0 = 0.0
+                    g1 = 0.0
+                    for a in range(3):
+                        rn = 0.0
+                        for c1 in range(3):
+                            rn += R_s[a, c1] * (J[c1, 1] * t0 - J[c1, 0] * t1) / tn
+                        g0 += dd[0, a] * rn
+                        g1 += dd[1, a] * rn
+                    Sf[0, 0] += vm * g0 * g0
+                    Sf[0, 1] += vm * g0 * g1
+                    Sf[1, 0] += vm * g1 * g0
+                    Sf[1, 1] += vm * g1 * g1
             y[0] = z[n, f, 0] - zp[0]
             y[1] = _wrap(z[n, f, 1] - zp[1])
             if gate < np.inf:  # the fiducial's own innovation test, with the bias uncertainty

@@ -36,6 +36,7 @@ from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
+from core.simulation import map_error_variances
 
 
 def _sym_solve(S, B):
@@ -53,7 +54,9 @@ class ConsiderOracle:
         self.table = road_table(world)
         Pi, q, R_meas, sigma_b, tau_b = filter_parameters(scn)
         self.Pi, self.motion, self.R_meas = Pi, MotionModel(Pi, q), R_meas
-        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS))  # R is not inflated
+        # R is not inflated; the road-map error's lateral share is added to the road tracks' R
+        self.map_var = map_error_variances(scn)
+        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS), self.map_var)
         self.sigma_b, self.tau_b = sigma_b, tau_b
         S = world.n_sensors
         self.Pbb = np.diag(np.tile(sigma_b**2, S))  # (5S, 5S) stationary
@@ -88,9 +91,10 @@ class ConsiderOracle:
         out[..., s * N_BIAS:(s + 1) * N_BIAS] = Hb
         return out
 
-    def _update(self, x, P, C, y, H, Hb, upd):
-        """The Schmidt-Kalman update (module docstring) where upd; returns ln N(y; 0, S)."""
-        R = self.R_meas
+    def _update(self, x, P, C, y, H, Hb, upd, R=None):
+        """The Schmidt-Kalman update (module docstring) where upd; returns ln N(y; 0, S). R: the
+        measurement covariance (..., 3, 3) when it is not R_meas (a road-map error's share)."""
+        R = self.R_meas if R is None else R
         Ht, Hbt = np.swapaxes(H, -1, -2), np.swapaxes(Hb, -1, -2)
         HC = H @ C  # (..., 3, nb)
         cross = HC @ Hbt  # H C Hb'
@@ -157,8 +161,9 @@ class ConsiderOracle:
         y = zm - p.zp.reshape(L, R, Tm, Mo, 3)
         y[..., 1] = wrap_angle(y[..., 1])
         um = np.broadcast_to(self.upd[..., Ts:, None], (L, R, Tm, Mo))
+        Rm = p.R.reshape(L, R, Tm, Mo, 3, 3) if self.map_var.any() else None  # R_meas + the map share
         ll = self._update(self.xr, self.Pr, self.Cr, y, p.H.reshape(L, R, Tm, Mo, 3, 2),
-                          self._Hb_full(p.Hb.reshape(L, R, Tm, Mo, 3, 5), s), um)
+                          self._Hb_full(p.Hb.reshape(L, R, Tm, Mo, 3, 5), s), um, Rm)
         c = p.c.reshape(L, R, Tm, Mo)
         lw = np.log(np.maximum(c, 1e-300)) + ll
         post = np.exp(lw - lw.max(axis=-1, keepdims=True))

@@ -52,6 +52,7 @@ from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
+from core.simulation import map_error_variances
 
 
 def joint_update(x, P, y, H, R, mask=None):
@@ -89,7 +90,7 @@ class CoupledOracle:
         self.table = road_table(world)
         Pi, q, R_meas, _, _ = filter_parameters(scn)
         self.Pi, self.q, self.R_meas = Pi, q, R_meas
-        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS))
+        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS), map_error_variances(scn))  # the map's share of R
         self.sigma_b, self.tau_b = bias_prior(scn.bias)
         self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
         L, R, S, T = len(modes), meas.n_runs, world.n_sensors, world.n_targets

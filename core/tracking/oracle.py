@@ -23,6 +23,7 @@ from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
+from core.simulation import map_error_variances
 
 
 def fiducial_masks(modes, world, static_used: int):
@@ -55,7 +56,9 @@ class OracleAssociation:
         self.table = road_table(world)
         Pi, q, self.R_meas, sigma_b, _ = filter_parameters(scn)
         self.motion = MotionModel(Pi, q)
-        self.noise = NoiseModel(self.R_meas, sigma_b**2)
+        # each road's map-error lateral variance: its predictions and its fiducial add that share
+        self.map_var = map_error_variances(scn)
+        self.noise = NoiseModel(self.R_meas, sigma_b**2, self.map_var)
         self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
         self.feedback = scn.tracker.static_fiducial_tracks == "bias_corrected"
         self.lanes = ModeLanes.of(modes)
@@ -223,7 +226,8 @@ class OracleAssociation:
             static_en=self.xs_g[ge].reshape(Ne, Ts, 2), static_P=self.Ps_g[ge].reshape(Ne, Ts, 2, 2),
             surveyed=self.surv_e, survey_X=self.Xsv_e, survey_J=self.Jsv_e, survey_P=self.P_survey,
             road_row=self.row_c[est_idx].reshape(Ne, Tm, 13), road_var=self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm),
-            z=self.z[est_idx].reshape(Ne, T, 3), use=use)
+            z=self.z[est_idx].reshape(Ne, T, 3), use=use,
+            **({"road_map_var": np.tile(self.map_var, (Ne, 1))} if self.map_var.any() else {}))
 
     def record(self, dwell: Dwell, out: Record) -> None:
         k, Rc, lg = dwell.k, self.Rc, self.lane_group

@@ -104,6 +104,7 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import filter_parameters, road_table
 from core.geometry.roads import road_splits
 from core.kernels.bundles import MotionModel, NoiseModel
+from core.simulation import map_error_variances
 from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
 from core.tracking.gating import dwell_reports, gate
 from core.tracking.hypotheses import assign_gnn, branch_mht, select_global
@@ -167,7 +168,8 @@ class TrackerConfig:
         W = table.count.size
         return cls(
             mht=mht, max_tracks=trk.max_tracks, max_leaves=trk.mht_max_leaves if mht else 1,
-            n_scan=trk.mht_n_scan if mht else 1, motion=MotionModel(Pi, q), noise=NoiseModel(R_meas, sig_b2),
+            n_scan=trk.mht_n_scan if mht else 1, motion=MotionModel(Pi, q),
+            noise=NoiseModel(R_meas, sig_b2, map_error_variances(scn)),
             R_meas=R_meas, R_gate=R_gate,
             gate=float(chi2.ppf(trk.gate_probability, 3)), gate1=float(chi2.ppf(trk.gate_probability, 1)),
             snap_gate=float(chi2.ppf(0.999, 2)), pd=det.probability, ln_pd=math.log(det.probability),
@@ -272,6 +274,10 @@ class MeasurementTracker:
             batch, gb, ff, is_static_leaf = select_fiducials(self.pool, self.cfg, self.survey, self.lanes,
                                                              self.lane_of, self.run_of, self.best_rep,
                                                              static_track, self.zs)
+            map_var = self.cfg.noise.map_var
+            if map_var.any():  # the road-map error's share in the road fiducials, by each slot's road
+                eb = np.flatnonzero(self.lanes.estimates[self.lane_of])  # the batch's problems
+                batch = batch._replace(road_map_var=map_var[np.maximum(self.pool.road_key[eb, self.pool.Ps:], 0)])
             self.log.log_fiducials(dwell.k, gb, ff, self.pool, self.best_rep, is_static_leaf, self.reports.label)
         self._time("fiducials", t0)
         return batch

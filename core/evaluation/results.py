@@ -298,9 +298,14 @@ class Results:
 
     # -- the tables (core.evaluation.tables), the figure (plots) and the files (files)
 
-    def summary(self) -> pd.DataFrame:
-        """One row per mode and reported target, plus the aggregate (``tables.summary``)."""
+    @cached_property
+    def _summary(self) -> pd.DataFrame:
         return tables.summary(self)
+
+    def summary(self) -> pd.DataFrame:
+        """One row per mode and reported target, plus the aggregate (``tables.summary``;
+        computed once per result, a copy each call)."""
+        return self._summary.copy()
 
     def track_quality_frame(self, lost_m: float = 50.0) -> pd.DataFrame:
         """Every reported track of every run over the window (``tables.track_quality_frame``)."""

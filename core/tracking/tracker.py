@@ -97,7 +97,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
@@ -156,6 +155,8 @@ class TrackerConfig:
 
     @classmethod
     def of(cls, scn, association: str, table) -> TrackerConfig:
+        from scipy.stats import chi2  # imported here: the command line's start stays light
+
         mht = association == "mht"
         trk, det = scn.tracker, scn.detection
         Pi, q, R_meas, sigma_b, _ = filter_parameters(scn)

@@ -152,6 +152,14 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     b.add_argument("--budget", action="store_true",
                    help="instead: the resource budget's memory and time estimates against measured runs")
+    w = sub.add_parser("sweep", help="a grid of scenario settings (a sweep file), each point a Monte-Carlo run, "
+                                     "on Dask; write sweep.parquet / .csv / .png")
+    w.add_argument("sweep", help="sweep TOML (see the README: Sweep files)")
+    w.add_argument("--out", required=True, help="output folder (created; a second call resumes)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local cluster)")
+    w.add_argument("--workers", type=int_in_range("--workers", 1, 1024), default=None,
+                   help="local worker processes (default: the number of cores; ignored with --scheduler)")
     for cmd in extra_commands:
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
@@ -213,6 +221,23 @@ def _figure4_text(table) -> str:
     return fmt.to_string(index=False)
 
 
+def _cmd_sweep(args) -> int:
+    from core.sweep import load_sweep, run_sweep
+
+    out = out_dir(args.out)
+    sweep = load_sweep(args.sweep)
+    res = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers,
+                    log=lambda line: print(line, flush=True))
+    where = args.scheduler or f"a local cluster of {res.workers} workers"
+    print(f"{res.points} points: {res.computed} computed, {res.skipped} already done, {len(res.failed)} failed; "
+          f"{res.seconds:.1f} s" + (f" on {where}" if res.computed or res.failed else ""))
+    for settings, error in res.failed:
+        print("failed: " + ", ".join(f"{k}={v!r}" for k, v in settings.items()) + f": {error}", file=sys.stderr)
+    print(f"wrote {out / 'sweep.csv'}" + (f", {out / 'sweep.parquet'}" if (out / 'sweep.parquet').exists() else "")
+          + (f", {out / 'sweep.png'}" if (out / 'sweep.png').exists() else ""))
+    return 1 if res.failed else 0
+
+
 def _cmd_bench(args) -> int:
     from core.bench import budget_bench, run_bench
 
@@ -244,7 +269,7 @@ def describe_failure(exc: BaseException, scenario: str | None = None) -> str:
 
 def main(argv=None, extra_commands=()) -> int:
     parser = build_parser(extra_commands)
-    handlers = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench}
+    handlers = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sweep": _cmd_sweep}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
     args = None
     try:

@@ -1,0 +1,432 @@
+"""Parameter sweeps (``gmti-bias sweep``): a grid of scenario settings, one Monte-Carlo run of
+several modes per point, on Dask (a local cluster of worker processes, or an existing one).
+
+A sweep file (TOML)::
+
+    scenario = "../paper_eds1.toml"     # relative to the sweep file
+    modes = ["bias_comp", "surveyed"]
+    runs = 50
+    seed = 1
+    [[axes]]
+    key = "fiducials.survey_sigma_m"    # any key path ``scenario.with_overrides`` takes
+    values = [0.5, 2.0, 5.0]
+    [[axes]]
+    key = "bias.range_sigma_m"
+    linspace = [0.0, 20.0, 5]           # lo, hi, number of values
+
+Every point runs ``api.run(scenario + the point's settings, modes, runs, seed)`` with the
+sweep's seed, so a point equals ``gmti-bias run --set ... --seed S``, whatever the worker or the
+order. Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
+settings, the scenario, the modes, runs and seed), so a second call skips it; the tables
+``DIR/sweep.parquet`` / ``DIR/sweep.csv`` and the figure ``DIR/sweep.png`` are assembled from
+those files.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from core import api
+from core.budget import MAX_BYTES, check_run, run_bytes
+from core.errors import ScenarioError, cut
+from core.errors import show_value as _show
+from core.scenario import key_spec, read_toml, scenario_to_toml, with_overrides
+
+__all__ = ["MAX_POINTS", "Axis", "Sweep", "SweepOutcome", "grid", "load_sweep", "parse_sweep", "run_sweep",
+           "sweep_table", "write_outputs"]
+
+#: Largest sweep file (bytes).
+MAX_SWEEP_BYTES = 1 * 2**20
+#: Most points of a sweep (the product of the axes' lengths).
+MAX_POINTS = 5000
+#: Most axes of a sweep.
+MAX_AXES = 8
+#: Keys of a sweep file and of one of its ``[[axes]]``.
+SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes")
+AXIS_KEYS = ("key", "values", "linspace")
+MAX_RUNS = 10000
+MAX_SEED = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class Axis:
+    key: str
+    """A scenario key path in file keys and units, e.g. ``bias.range_sigma_m``."""
+    values: tuple
+    """Its values, in file units."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    source: str
+    scenario: object
+    """The base scenario (core.scenario.Scenario)."""
+    modes: tuple[str, ...]
+    runs: int
+    seed: int
+    axes: tuple[Axis, ...]
+
+    def points(self) -> list[dict]:
+        """The grid: one dict of settings (key path -> value) per point, first axis slowest."""
+        return grid(self.axes)
+
+
+def grid(axes) -> list[dict]:
+    """Every combination of the axes' values, as settings dicts, in row-major order."""
+    keys = [a.key for a in axes]
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(a.values for a in axes))]
+
+
+# --------------------------------------------------------------------------------------
+# The sweep file
+# --------------------------------------------------------------------------------------
+
+
+def _fail(src: str, key: str, message: str):
+    raise ScenarioError(f"{src}: {key}: {message}", source=src, key=key)
+
+
+def _check_keys(data, allowed, where: str, src: str) -> None:
+    import difflib
+
+    if not isinstance(data, dict):
+        _fail(src, where or "<top>", f"{_show(data)}: must be a table")
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}?" if close else "allowed: " + ", ".join(allowed)
+            _fail(src, f"{where}.{key}" if where else str(cut(str(key))), f"unknown key ({hint})")
+
+
+def _int(data, key: str, lo: int, hi: int, src: str, where: str | None = None) -> int:
+    value = data.get(key) if isinstance(data, dict) else data
+    where = where or key
+    if value is None:
+        _fail(src, where, f"missing (an integer in [{lo}, {hi}])")
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        _fail(src, where, f"{_show(value)}: must be an integer in [{lo}, {hi}]")
+    return value
+
+
+def load_sweep(path: str | os.PathLike) -> Sweep:
+    """Read and validate a sweep file: its keys, its scenario, its modes, and every axis
+    value applied to the scenario (``with_overrides``); a one-line ScenarioError otherwise."""
+    src = os.fspath(path)
+    try:
+        size = os.path.getsize(src)
+        if size > MAX_SWEEP_BYTES:
+            raise ScenarioError(f"{src}: {size} bytes: a sweep file may have at most {MAX_SWEEP_BYTES} bytes",
+                                source=src)
+        content = Path(src).read_bytes()[: MAX_SWEEP_BYTES + 1]
+    except FileNotFoundError:
+        raise ScenarioError(f"{src}: no such sweep file", source=src) from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{src}: is a directory, not a sweep file", source=src) from None
+    except OSError as exc:
+        raise ScenarioError(f"{src}: cannot read ({exc.strerror or exc})", source=src) from None
+    return parse_sweep(read_toml(content, src), src, base_dir=os.path.dirname(os.path.abspath(src)))
+
+
+def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike | None = None) -> Sweep:
+    """A Sweep from the mapping of a sweep file; ``scenario`` resolves against ``base_dir``."""
+    src = source
+    _check_keys(data, SWEEP_KEYS, "", src)
+    scn_path = data.get("scenario")
+    if not isinstance(scn_path, str) or not scn_path.strip() or len(scn_path) > 4096:
+        _fail(src, "scenario", f"{_show(scn_path)}: must be the path of a scenario file (relative to the sweep file)")
+    scn = api.load_scenario(os.path.join(os.fspath(base_dir or os.getcwd()), os.path.expanduser(scn_path)))
+    modes = data.get("modes")
+    if not isinstance(modes, list) or not modes or not all(isinstance(m, str) for m in modes) or len(modes) > 32:
+        _fail(src, "modes", f"{_show(modes)}: must be a list of 1 to 32 mode names, e.g. [\"bias_comp\", \"surveyed\"]")
+    try:
+        names = tuple(m.name for m in api.parse_modes(modes))
+    except ValueError as exc:
+        _fail(src, "modes", str(exc))
+    runs = _int(data, "runs", 1, MAX_RUNS, src)
+    seed = _int(data, "seed", 0, MAX_SEED, src)
+    axes = data.get("axes")
+    if not isinstance(axes, list) or not axes or len(axes) > MAX_AXES:
+        _fail(src, "axes", f"{_show(axes)}: must be 1 to {MAX_AXES} [[axes]] tables, each with key and values "
+              "or linspace")
+    parsed = tuple(_parse_axis(a, f"axes[{i}]", src) for i, a in enumerate(axes))
+    keys = [a.key for a in parsed]
+    if len(set(keys)) < len(keys):
+        _fail(src, "axes", f"a key appears on two axes: {', '.join(sorted({k for k in keys if keys.count(k) > 1}))}")
+    n = math.prod(len(a.values) for a in parsed)
+    if n > MAX_POINTS:
+        _fail(src, "axes", f"{n} points (" + " x ".join(str(len(a.values)) for a in parsed)
+              + f"): a sweep may have at most {MAX_POINTS}")
+    for i, axis in enumerate(parsed):
+        _check_axis(scn, axis, f"axes[{i}]", src)
+    return Sweep(src, scn, names, runs, seed, parsed)
+
+
+def _parse_axis(data, where: str, src: str) -> Axis:
+    """One ``[[axes]]`` table: its key and its values (a list, or linspace = [lo, hi, n])."""
+    _check_keys(data, AXIS_KEYS, where, src)
+    key = data.get("key")
+    if not isinstance(key, str) or not key or len(key) > 200:
+        _fail(src, f"{where}.key", f"{_show(key)}: must be a scenario key path, e.g. \"bias.range_sigma_m\"")
+    if ("values" in data) == ("linspace" in data):
+        _fail(src, where, f"{key}: give either values = [...] or linspace = [lo, hi, n]")
+    if "values" in data:
+        values = data["values"]
+        if not isinstance(values, list) or not 1 <= len(values) <= MAX_POINTS:
+            _fail(src, f"{where}.values", f"{_show(values)}: must be a list of 1 to {MAX_POINTS} values")
+        return Axis(key, tuple(values))
+    lin = data["linspace"]
+    ok = isinstance(lin, list) and len(lin) == 3 and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in lin[:2])
+    if not ok:
+        _fail(src, f"{where}.linspace", f"{_show(lin)}: must be [lo, hi, n] with finite numbers lo, hi")
+    n = _int(lin[2], "", 1, MAX_POINTS, src, where=f"{where}.linspace[2]")
+    values = [float(v) for v in np.linspace(lin[0], lin[1], n)]
+    try:
+        if key_spec(key).kind == "int" and all(v.is_integer() for v in values):
+            values = [int(v) for v in values]
+    except KeyError:
+        pass  # an unknown key: _check_axis names it
+    return Axis(key, tuple(values))
+
+
+def _check_axis(scn, axis: Axis, where: str, src: str) -> None:
+    """Every value of the axis applied to the scenario alone, with the loader's one-line errors."""
+    for j, value in enumerate(axis.values):
+        try:
+            with_overrides(scn, **{axis.key: value})
+        except ScenarioError as exc:
+            raise ScenarioError(f"{src}: {where} (values[{j}]): {exc}", source=src, key=axis.key) from None
+
+
+# --------------------------------------------------------------------------------------
+# Points and the Dask driver
+# --------------------------------------------------------------------------------------
+
+
+def point_id(sweep: Sweep, settings: dict) -> str:
+    """The name of a point's file: a hash of its settings, the scenario, the modes, runs and seed."""
+    text = json.dumps({"settings": settings, "scenario": scenario_to_toml(sweep.scenario),
+                       "modes": list(sweep.modes), "runs": sweep.runs, "seed": sweep.seed}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def run_point(scn, modes, runs: int, seed: int) -> dict:
+    """A Dask task: one point's summary rows, or its one-line error (never raises)."""
+    try:
+        res = api.run(scn, modes, runs=runs, seed=seed)
+        return {"rows": res.summary().to_dict(orient="records")}
+    except Exception as exc:  # noqa: BLE001 -- a failed point is reported, the others go on
+        return {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
+
+
+def _point_scenarios(sweep: Sweep, points: list[dict]) -> list:
+    """Every point's scenario, validated, and its memory checked against the budget, before anything
+    runs; a ScenarioError / ValueError naming the point otherwise."""
+    scns = []
+    for settings in points:
+        try:
+            scn = with_overrides(sweep.scenario, **settings)
+            check_run(scn, len(sweep.modes), sweep.runs)
+        except ValueError as exc:
+            raise ScenarioError(f"{sweep.source}: point {_fmt(settings)}: {exc}", source=sweep.source) from None
+        scns.append(scn)
+    return scns
+
+
+def _fmt(settings: dict) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in settings.items())
+
+
+def _client(scheduler: str | None, workers: int | None):
+    """A dask.distributed Client: to ``scheduler`` if given, else to a new LocalCluster of worker
+    processes (``workers``, default the number of cores; one thread each)."""
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split())[:200]})") from None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    client = Client(cluster)
+    client._sweep_cluster = cluster  # closed with the client (see _close)
+    return client
+
+
+def _close(client) -> None:
+    cluster = getattr(client, "_sweep_cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _check_worker_memory(client, sweep: Sweep, scns: list) -> None:
+    """Refuse up front when the largest point's estimated memory exceeds a worker's memory limit."""
+    from core.budget import scenario_cost
+
+    need = max(run_bytes(scenario_cost(s), len(sweep.modes), sweep.runs) for s in scns)
+    limits = [w.get("memory_limit") or MAX_BYTES for w in client.scheduler_info()["workers"].values()]
+    if limits and need > min(limits):
+        raise ValueError(f"{sweep.source}: a point needs about {need / 2**30:.2f} GiB; a worker has "
+                         f"{min(limits) / 2**30:.2f} GiB: use fewer runs or modes, or fewer, larger workers")
+
+
+@dataclass
+class SweepOutcome:
+    points: int
+    computed: int
+    skipped: int
+    failed: list
+    """(settings, one-line error) of each failed point."""
+    seconds: float
+    workers: int
+
+
+def run_sweep(sweep: Sweep, out: str | os.PathLike, scheduler: str | None = None, workers: int | None = None,
+              log: Callable[[str], None] = print) -> SweepOutcome:
+    """Run the points not yet in ``out/points/``, one Dask task each; keep each finished point's
+    file; then write the tables and the figure (``write_outputs``)."""
+    t0 = time.perf_counter()
+    points = sweep.points()
+    scns = _point_scenarios(sweep, points)
+    pdir = Path(out) / "points"
+    todo = [(s, scn) for s, scn in zip(points, scns, strict=True)
+            if not (pdir / f"{point_id(sweep, s)}.json").exists()]
+    failed, n_workers = [], 0
+    if todo:
+        client = _client(scheduler, workers)
+        try:
+            n_workers = len(client.scheduler_info()["workers"])
+            _check_worker_memory(client, sweep, [scn for _, scn in todo])
+            failed = _gather(client, sweep, todo, pdir, log, len(points) - len(todo), len(points))
+        finally:
+            _close(client)
+    write_outputs(sweep, out, log)
+    return SweepOutcome(len(points), len(todo) - len(failed), len(points) - len(todo), failed,
+                        time.perf_counter() - t0, n_workers)
+
+
+def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) -> list:
+    """Submit every point, write each one's file as it finishes, log a line per point."""
+    from dask.distributed import as_completed
+
+    pdir.mkdir(parents=True, exist_ok=True)
+    futures = {}
+    for settings, scn in todo:
+        fut = client.submit(run_point, scn, list(sweep.modes), sweep.runs, sweep.seed,
+                            key=f"point-{point_id(sweep, settings)}", pure=False)
+        futures[fut] = settings
+    failed = []
+    for fut in as_completed(futures):
+        settings = futures[fut]
+        try:
+            result = fut.result()
+        except Exception as exc:  # noqa: BLE001 -- a lost worker, a task that could not run
+            result = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
+        done += 1
+        if "error" in result:
+            failed.append((settings, result["error"]))
+            log(f"[{done}/{total}] FAILED {_fmt(settings)}: {result['error']}")
+            continue
+        path = pdir / f"{point_id(sweep, settings)}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"settings": settings, "rows": result["rows"]}))
+        os.replace(tmp, path)
+        log(f"[{done}/{total}] {_fmt(settings)}")
+    return failed
+
+
+# --------------------------------------------------------------------------------------
+# Tables and the figure
+# --------------------------------------------------------------------------------------
+
+
+def sweep_table(sweep: Sweep, out: str | os.PathLike) -> pd.DataFrame:
+    """One row per finished point, mode and target: a column per axis (its key path), then the
+    summary's columns; points in grid order."""
+    pdir = Path(out) / "points"
+    frames = []
+    for settings in sweep.points():
+        path = pdir / f"{point_id(sweep, settings)}.json"
+        if not path.exists():
+            continue
+        rows = pd.DataFrame(json.loads(path.read_text())["rows"])
+        for i, (key, value) in enumerate(settings.items()):
+            rows.insert(i, key, [value] * len(rows))
+        frames.append(rows)
+    if not frames:
+        return pd.DataFrame(columns=[a.key for a in sweep.axes])
+    return pd.concat(frames, ignore_index=True)
+
+
+def write_outputs(sweep: Sweep, out: str | os.PathLike, log: Callable[[str], None] = print) -> list[Path]:
+    """``sweep.csv``, ``sweep.parquet`` (when pyarrow is installed) and ``sweep.png`` in ``out``."""
+    out = Path(out)
+    table = sweep_table(sweep, out)
+    paths = [out / "sweep.csv"]
+    table.to_csv(paths[0], index=False)
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        log("note: pyarrow is not installed: wrote sweep.csv only, no sweep.parquet")
+    else:
+        table.to_parquet(out / "sweep.parquet", index=False)
+        paths.append(out / "sweep.parquet")
+    if len(table):
+        paths.append(plot_sweep(sweep, table, out / "sweep.png"))
+    return paths
+
+
+def plot_sweep(sweep: Sweep, table: pd.DataFrame, path: Path) -> Path:
+    """HTLE (all_movers) against the first axis, a line per mode in its colour with its 95 %
+    interval as a band; one panel per value of the second axis; further axes at their first value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from core.estimation.modes import mode_style
+
+    rows = table[table["target"] == "all_movers"]
+    for axis in sweep.axes[2:]:
+        rows = rows[rows[axis.key] == axis.values[0]]
+    x_key = sweep.axes[0].key
+    panels = list(sweep.axes[1].values) if len(sweep.axes) > 1 else [None]
+    fig, axs = plt.subplots(1, len(panels), figsize=(4.5 * len(panels) + 1, 4), squeeze=False, sharey=True)
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in sweep.axes[0].values)
+    for ax, pv in zip(axs[0], panels, strict=True):
+        sub = rows if pv is None else rows[rows[sweep.axes[1].key] == pv]
+        for mode in sweep.modes:
+            m = sub[sub["mode"] == mode]
+            x = m[x_key].to_numpy() if numeric else [list(sweep.axes[0].values).index(v) for v in m[x_key]]
+            st = mode_style(mode)
+            ax.plot(x, m["rms_htle_m"], marker="o", color=st.mpl, linestyle=st.line, label=mode)
+            ax.fill_between(x, m["rms_htle_lo_m"].astype(float), m["rms_htle_hi_m"].astype(float),
+                            color=st.mpl, alpha=0.2, linewidth=0)
+        if not numeric:
+            ax.set_xticks(range(len(sweep.axes[0].values)), [str(v) for v in sweep.axes[0].values])
+        ax.set_xlabel(x_key)
+        ax.set_title("" if pv is None else f"{sweep.axes[1].key} = {pv}", fontsize=9)
+        ax.grid(alpha=0.3)
+    axs[0][0].set_ylabel("time-averaged RMS HTLE, all movers (m)")
+    axs[0][-1].legend(fontsize=8)
+    extra = "; " + ", ".join(f"{a.key}={a.values[0]}" for a in sweep.axes[2:]) if len(sweep.axes) > 2 else ""
+    fig.suptitle(f"{Path(sweep.source).name}: {sweep.runs} runs, seed {sweep.seed}{extra}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from core import api
+from core.evaluation.files import OUTPUTS, check_outputs
 from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
@@ -65,6 +66,14 @@ def setting(text: str) -> tuple[str, object]:
             return key, value  # a bare word: a string
         raise argparse.ArgumentTypeError(f"--set {key}: {value[:60]!r} is not a TOML value "
                                          "(a number, true / false, \"a string\", [an, array])") from None
+
+
+def outputs_list(text: str) -> tuple[str, ...]:
+    """``--outputs summary,htle,png``: the files ``run`` writes (``evaluation.files.OUTPUTS``)."""
+    try:
+        return check_outputs(text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--outputs: {exc}") from None
 
 
 def with_settings(scn, settings) -> object:
@@ -137,6 +146,8 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     r.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
     r.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
     r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--outputs", type=outputs_list, default=None, metavar="NAME,...",
+                   help="write only these files (default: all): " + ",".join(OUTPUTS))
     r.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
                    help="replace a scenario value, in file keys and units (repeatable), e.g. "
                         "--set bias.range_sigma_m=9 --set sensors[1].bearing_deg=170")
@@ -172,7 +183,7 @@ def _cmd_run(args) -> int:
         scn = api.with_overrides(scn, **{"tracker.association": args.association})
     modes = api.parse_modes(args.modes)
     res = api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
-    paths = res.write(out)
+    paths = res.write(out, args.outputs)
     print(res.summary().to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     for note in res.notes():
         print(f"note: {note}")

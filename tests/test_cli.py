@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
     (["frobnicate"], "invalid choice: 'frobnicate'"),
     (["run", "--association", "jpda", "--out", "x"], "invalid choice: 'jpda' (choose from 'oracle', 'gnn', 'mht')"),
     (["run", "--set", "bias.range_sigma_m", "--out", "x"], "expected KEY=VALUE"),
+    (["run", "--outputs", "summary,bogus", "--out", "x"], "--outputs: outputs bogus: unknown; allowed: summary, htle"),
     (["run", "--set", "bias.range_sigma_m=[1,", "--out", "x"], "is not a TOML value"),
     (["run", "--set", "x=" + "9" * 5000, "--out", "x"], "at most 4000"),
 ])
@@ -69,6 +70,12 @@ def test_settings_equal_the_overridden_scenario(tmp_path):
                              **{"bias.range_sigma_m": 9.0, "fiducials.survey_sigma_m": 2.5})
     want = api.run(scn, ("surveyed",), runs=2, seed=4).summary()
     assert got["rms_htle_m"].round(6).tolist() == want["rms_htle_m"].round(6).tolist()
+
+
+def test_outputs_writes_only_the_files_named(tmp_path):
+    assert cli.main(["run", "--modes", "surveyed", "--runs", "1", "--outputs", "summary,png",
+                     "--out", str(tmp_path / "o")]) == 0
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.png", "summary.csv"]
 
 
 def test_run_writes_the_files(tmp_path):

@@ -346,9 +346,10 @@ class Results:
         """HTLE against time, one curve per mode, as Figure 4 (PNG; ``plots.plot_htle``)."""
         plots.plot_htle(self, path, target)
 
-    def write(self, out_dir) -> list[Path]:
-        """Write the CSV files and htle.png into out_dir (created); returns the paths (``files.write``)."""
-        return files.write(self, out_dir)
+    def write(self, out_dir, outputs=None) -> list[Path]:
+        """Write the CSV files and htle.png into out_dir (created), or only ``outputs``
+        (``files.OUTPUTS``); returns the paths (``files.write``)."""
+        return files.write(self, out_dir, outputs)
 
     # -- for the dashboard: positions, covariances and footprints of one run, at every dwell
 

@@ -11,7 +11,7 @@ current settings (display units):
 
 No KaTeX/MathJax in the GUI: equations are Unicode text in monospace blocks. The panel is
 ~300 px wide, so blocks are short and wrap at spaces. Standard library only (the module
-does not import core/; its mode names follow core.engine.parse_mode, unions in canonical
+does not import core/; its mode names follow core.estimation.modes.parse_mode, unions in canonical
 order only).
 """
 from __future__ import annotations

@@ -5,7 +5,7 @@ offset in the sensor ENU frame at its reported location, range and azimuth offse
 
 After each dwell of sensor s:
 
-1. time update with the exact OU discretisation (``core.bias_dynamics``);
+1. time update with the exact OU discretisation (``core.models.bias_dynamics``);
 2. one *compound* measurement update stacking the dwell's range/azimuth measurements of all F
    fiducial tracks, the tracks' state estimates treated as known parameters (Eq. 12):
 

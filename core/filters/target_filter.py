@@ -4,7 +4,7 @@ Two kinds of track (our choice, documented in the scenario file):
 
 * **road-constrained movers** (paper Sec. 4 names road-constrained tracks among the
   well-located ones): state ``x = (s, s_dot)``, arc length along the track's known road and
-  speed along it (m, m/s); the road table (``core.roads``) gives the ground point, so bends
+  speed along it (m, m/s); the road table (``core.geometry.roads``) gives the ground point, so bends
   are followed exactly and the terrain height comes with it (paper Sec. 2, Fig. 3).
   Motion: an interacting multiple model (IMM, Blom & Bar-Shalom 1988) of two nearly-constant-
   speed models sharing the state, white-noise along-road acceleration with PSD ``q_quiet``

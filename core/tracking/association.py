@@ -1,7 +1,7 @@
 """Report-to-track association.
 
 Truth-label association (the oracle engine's) and global-nearest-neighbour costs; the
-measurement-driven GNN and MHT that use them are in ``core.tracker``.
+measurement-driven GNN and MHT that use them are in ``core.tracking.tracker``.
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """GOSPA and OSPA against values worked out by hand from their definitions (docstrings of
-core.metrics.gospa / ospa; c the cut-off, p = 2)."""
+core.evaluation.metrics.gospa / ospa; c the cut-off, p = 2)."""
 import numpy as np
 import pytest
 

@@ -1,11 +1,11 @@
-"""Tests for core.bias_filter (per-sensor bias EKF, paper Sec. 4, Eq. 11-12).
+"""Tests for core.filters.bias_filter (per-sensor bias EKF, paper Sec. 4, Eq. 11-12).
 
 Where the expected numbers come from:
 - compound_update (information form): the stacked EKF update computed directly with NumPy
   on the 2F-dimensional system, S = Hb Pb Hb' + blockdiag(Sf), K = Pb Hb' S^-1,
   x+ = x + K y, Joseph form P+ = (I - K H) Pb (I - K H)' + K B K', nis = y' S^-1 y; and the
   same update with the masked fiducials removed.
-- bias_predict: core.bias_dynamics.ou_transition (checked against van Loan in
+- bias_predict: core.models.bias_dynamics.ou_transition (checked against van Loan in
   test_bias_dynamics.py) applied by hand: x = F x, P_ij = F_i P_ij F_j + diag(Q).
 
 Tolerances: 1e-9 relative to the largest entry, after scaling each bias component by its

@@ -1,4 +1,4 @@
-"""Tests for core.kalman (compiled EKF update, time update, CV model, NEES).
+"""Tests for core.filters.kalman (compiled EKF update, time update, CV model, NEES).
 
 Where the expected numbers come from:
 - update / predict: filterpy.kalman.ExtendedKalmanFilter run step by step on the same

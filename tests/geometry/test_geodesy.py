@@ -1,4 +1,4 @@
-"""Tests for core.geodesy.
+"""Tests for core.geometry.geodesy.
 
 Where the expected numbers come from:
 - WGS-84 defining constants and derived b, e^2: NIMA TR8350.2 (3rd ed.), Tables 3.1 and 3.3.

@@ -1,4 +1,4 @@
-"""Tests for core.targets (road paths, ground truth) and core.roads (tabulated roads).
+"""Tests for core.geometry.targets (road paths, ground truth) and core.geometry.roads (tabulated roads).
 
 Where the expected numbers come from:
 - build_road_path / RoadPath.sample: closed forms of the geometry (a straight leg moves at

@@ -1,4 +1,4 @@
-"""Tests for core.terrain.
+"""Tests for core.geometry.terrain.
 
 Where the expected numbers come from:
 - Bilinear interpolation: exact on the posts, the mean of the 4 posts at a cell centre, and

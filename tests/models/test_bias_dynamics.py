@@ -1,4 +1,4 @@
-"""Tests for core.bias_dynamics (Ornstein-Uhlenbeck bias model, paper Sec. 3).
+"""Tests for core.models.bias_dynamics (Ornstein-Uhlenbeck bias model, paper Sec. 3).
 
 Where the expected numbers come from:
 - ou_transition: filterpy.common.van_loan_discretization of the scalar Ito equation

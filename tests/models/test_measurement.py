@@ -1,4 +1,4 @@
-"""Tests for core.measurement (GMTI measurement model, paper Sec. 2, Eq. 4-7).
+"""Tests for core.models.measurement (GMTI measurement model, paper Sec. 2, Eq. 4-7).
 
 Where the expected numbers come from:
 - measure: closed forms in the sensor ENU frame (range |rel| + r_b, azimuth counter-clockwise
@@ -6,7 +6,7 @@ Where the expected numbers come from:
   time derivative of the range by central differences in time, and central finite
   differences for every Jacobian (position perturbed in the sensor ENU frame,
   X_t + R_s' delta).
-- GroundFrame.ground (compiled): the NumPy composition of core.geodesy and core.terrain
+- GroundFrame.ground (compiled): the NumPy composition of core.geometry.geodesy and core.geometry.terrain
   (p = X0 + e E0 + n N0, lla = ecef2lla(p), h = terrain height, X = lla2ecef(lat, lon, h)),
   and central finite differences of that composition for J.
 - ground_from_measurement: measure a known ground point with a known bias, invert it with
@@ -228,7 +228,7 @@ def test_range_rate_is_time_derivative_of_range(shape):
 
 # --------------------------------------------------------------------------- GroundFrame
 def reference_ground(frame, en):
-    """NumPy composition of core.geodesy and core.terrain."""
+    """NumPy composition of core.geometry.geodesy and core.geometry.terrain."""
     R0 = geodesy.R_enu_ecef(frame.origin_lla[0], frame.origin_lla[1])
     p = geodesy.lla2ecef(frame.origin_lla) + en[..., 0:1] * R0[0] + en[..., 1:2] * R0[1]
     lla = geodesy.ecef2lla(p)

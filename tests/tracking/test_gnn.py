@@ -1,6 +1,6 @@
 """Global-nearest-neighbour association of one dwell: gates, costs and the assignment,
 on scripted predictions and reports whose answers follow from the definitions in
-core.association.gnn_costs."""
+core.tracking.association.gnn_costs."""
 import numpy as np
 import pytest
 from scipy.stats import chi2

@@ -1,5 +1,5 @@
 """Track management rules on scripted hit/miss sequences, gates and speed histories; the
-expected states are worked out by hand from the rules in core.track_management's docstring."""
+expected states are worked out by hand from the rules in core.tracking.track_management's docstring."""
 import numpy as np
 import pytest
 

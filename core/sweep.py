@@ -14,6 +14,14 @@ A sweep file (TOML)::
     key = "bias.range_sigma_m"
     linspace = [0.0, 20.0, 5]           # lo, hi, number of values
 
+or, instead of a grid, a Latin hypercube of ``samples`` points over ranges (every axis then has
+``range = [lo, hi]``; the points are drawn from the sweep's seed, so they are reproducible)::
+
+    samples = 40
+    [[axes]]
+    key = "fiducials.survey_sigma_m"
+    range = [0.5, 10.0]
+
 Every point runs ``api.run(scenario + the point's settings, modes, runs, seed)`` with the
 sweep's seed, so a point equals ``gmti-bias run --set ... --seed S``, whatever the worker or the
 order. Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
@@ -52,8 +60,8 @@ MAX_POINTS = 5000
 #: Most axes of a sweep.
 MAX_AXES = 8
 #: Keys of a sweep file and of one of its ``[[axes]]``.
-SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes")
-AXIS_KEYS = ("key", "values", "linspace")
+SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes", "samples")
+AXIS_KEYS = ("key", "values", "linspace", "range")
 MAX_RUNS = 10000
 MAX_SEED = 2**63 - 1
 
@@ -75,10 +83,29 @@ class Sweep:
     runs: int
     seed: int
     axes: tuple[Axis, ...]
+    samples: int = 0
+    """0: the grid of the axes; else the number of Latin-hypercube points (each axis's values
+    are then its samples, in point order)."""
 
     def points(self) -> list[dict]:
-        """The grid: one dict of settings (key path -> value) per point, first axis slowest."""
+        """The grid (one dict of settings, key path -> value, per point, first axis slowest), or
+        the Latin-hypercube points."""
+        if self.samples:
+            return [dict(zip([a.key for a in self.axes], vals, strict=True))
+                    for vals in zip(*(a.values for a in self.axes), strict=True)]
         return grid(self.axes)
+
+
+def latin_hypercube(ranges, n: int, seed: int) -> np.ndarray:
+    """(n, d) points of a Latin hypercube over the ranges [(lo, hi), ...]: each axis's range cut
+    into n equal strata, one point in each at a uniform place, the strata paired at random
+    (McKay, Beckman and Conover 1979); from ``np.random.default_rng([seed, 1])``."""
+    rng = np.random.default_rng([seed, 1])
+    d = len(ranges)
+    u = (np.argsort(rng.random((d, n)), axis=1) + rng.random((d, n))) / n  # (d, n) in [0, 1)
+    lo = np.array([r[0] for r in ranges], float)[:, None]
+    hi = np.array([r[1] for r in ranges], float)[:, None]
+    return (lo + u * (hi - lo)).T
 
 
 def grid(axes) -> list[dict]:
@@ -158,17 +185,44 @@ def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike
     if not isinstance(axes, list) or not axes or len(axes) > MAX_AXES:
         _fail(src, "axes", f"{_show(axes)}: must be 1 to {MAX_AXES} [[axes]] tables, each with key and values "
               "or linspace")
-    parsed = tuple(_parse_axis(a, f"axes[{i}]", src) for i, a in enumerate(axes))
+    samples = 0
+    if "samples" in data:
+        samples = _int(data, "samples", 1, MAX_POINTS, src)
+        parsed = _lhs_axes(axes, samples, seed, src)
+    else:
+        parsed = tuple(_parse_axis(a, f"axes[{i}]", src) for i, a in enumerate(axes))
     keys = [a.key for a in parsed]
     if len(set(keys)) < len(keys):
         _fail(src, "axes", f"a key appears on two axes: {', '.join(sorted({k for k in keys if keys.count(k) > 1}))}")
-    n = math.prod(len(a.values) for a in parsed)
+    n = samples or math.prod(len(a.values) for a in parsed)
     if n > MAX_POINTS:
         _fail(src, "axes", f"{n} points (" + " x ".join(str(len(a.values)) for a in parsed)
               + f"): a sweep may have at most {MAX_POINTS}")
     for i, axis in enumerate(parsed):
         _check_axis(scn, axis, f"axes[{i}]", src)
-    return Sweep(src, scn, names, runs, seed, parsed)
+    return Sweep(src, scn, names, runs, seed, parsed, samples)
+
+
+def _lhs_axes(axes, samples: int, seed: int, src: str) -> tuple[Axis, ...]:
+    """The axes of a Latin-hypercube sweep: each with ``key`` and ``range = [lo, hi]``."""
+    keys, ranges = [], []
+    for i, a in enumerate(axes):
+        where = f"axes[{i}]"
+        if isinstance(a, dict) and ("values" in a or "linspace" in a):
+            _fail(src, where, "with samples, every axis needs range = [lo, hi] (not values or linspace: "
+                  "those make a grid)")
+        _check_keys(a, ("key", "range"), where, src)
+        key, rg = a.get("key"), a.get("range")
+        if not isinstance(key, str) or not key or len(key) > 200:
+            _fail(src, f"{where}.key", f"{_show(key)}: must be a scenario key path, e.g. \"bias.range_sigma_m\"")
+        ok = isinstance(rg, list) and len(rg) == 2 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in rg) and rg[0] <= rg[1]
+        if not ok:
+            _fail(src, f"{where}.range", f"{_show(rg)}: with samples, every axis needs range = [lo, hi], lo <= hi")
+        keys.append(key)
+        ranges.append((float(rg[0]), float(rg[1])))
+    pts = latin_hypercube(ranges, samples, seed)
+    return tuple(Axis(k, tuple(float(v) for v in pts[:, j])) for j, k in enumerate(keys))
 
 
 def _parse_axis(data, where: str, src: str) -> Axis:
@@ -178,7 +232,8 @@ def _parse_axis(data, where: str, src: str) -> Axis:
     if not isinstance(key, str) or not key or len(key) > 200:
         _fail(src, f"{where}.key", f"{_show(key)}: must be a scenario key path, e.g. \"bias.range_sigma_m\"")
     if ("values" in data) == ("linspace" in data):
-        _fail(src, where, f"{key}: give either values = [...] or linspace = [lo, hi, n]")
+        _fail(src, where, f"{key}: give either values = [...] or linspace = [lo, hi, n]"
+              + (" (range = [lo, hi] needs samples = N at the top)" if "range" in data else ""))
     if "values" in data:
         values = data["values"]
         if not isinstance(values, list) or not 1 <= len(values) <= MAX_POINTS:

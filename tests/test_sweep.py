@@ -9,7 +9,7 @@ import pytest
 from core import api
 from core.cli import main
 from core.errors import ScenarioError
-from core.sweep import Axis, grid, load_sweep, run_sweep
+from core.sweep import Axis, grid, latin_hypercube, load_sweep, run_sweep
 
 PAPER = api.SCENARIO_DIR / "paper_eds1.toml"
 
@@ -42,6 +42,8 @@ def _write(tmp_path, text, name="s.toml"):
     (lambda t: t.replace("runs = 2", "runs = 0"), "runs: 0: must be an integer in [1, 10000]"),
     (lambda t: t.replace('"surveyed"', '"survey"'), "modes:"),
     (lambda t: t.replace("values = [3.0, 9.0]", "vals = [3.0]"), "did you mean 'values'?"),
+    (lambda t: "samples = 4\n" + t, "with samples, every axis needs range = [lo, hi]"),
+    (lambda t: "samples = 4\n" + t.replace("values = [3.0, 9.0]", "range = [9.0, 3.0]"), "lo <= hi"),
 ])
 def test_bad_sweep_files_are_refused_in_one_line(tmp_path, edit, needle, capsys):
     path = _write(tmp_path, edit(SWEEP))
@@ -52,6 +54,24 @@ def test_bad_sweep_files_are_refused_in_one_line(tmp_path, edit, needle, capsys)
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
     assert not (tmp_path / "out").exists()  # refused before anything ran or was written
+
+
+def test_latin_hypercube_puts_one_point_in_every_stratum_of_every_axis(tmp_path):
+    """McKay, Beckman and Conover's construction: n points, each axis's range cut into n equal
+    strata, exactly one point in each; reproducible from the seed."""
+    pts = latin_hypercube([(0.0, 10.0), (2.0, 4.0)], 25, seed=3)
+    assert pts.shape == (25, 2)
+    for j, (lo, hi) in enumerate([(0.0, 10.0), (2.0, 4.0)]):
+        strata = np.floor((pts[:, j] - lo) / (hi - lo) * 25).astype(int)
+        assert sorted(strata.tolist()) == list(range(25))
+    assert np.array_equal(pts, latin_hypercube([(0.0, 10.0), (2.0, 4.0)], 25, seed=3))
+    assert not np.array_equal(pts, latin_hypercube([(0.0, 10.0), (2.0, 4.0)], 25, seed=4))
+    text = "samples = 6\n" + SWEEP.replace("values = [3.0, 9.0]", "range = [3.0, 9.0]") + \
+        '[[axes]]\nkey = "fiducials.survey_sigma_m"\nrange = [0.5, 5.0]\n'
+    sweep = load_sweep(_write(tmp_path, text))
+    pts = sweep.points()
+    assert len(pts) == 6 and all(3.0 <= p["bias.range_sigma_m"] <= 9.0 and 0.5 <= p["fiducials.survey_sigma_m"] <= 5.0
+                                 for p in pts)
 
 
 def test_the_grid_is_every_combination_first_axis_slowest(tmp_path):

@@ -376,10 +376,12 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, scheduler: str | None = None
 
 
 def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) -> list:
-    """Submit every point, write each one's file as it finishes, log a line per point."""
+    """Submit every point, write each one's file as it finishes, log a line per point with the
+    progress (points done of all, elapsed time and the time left at the pace so far)."""
     from dask.distributed import as_completed
 
     pdir.mkdir(parents=True, exist_ok=True)
+    t0, first = time.perf_counter(), done
     futures = {}
     for settings, scn in todo:
         fut = client.submit(run_point, scn, list(sweep.modes), sweep.runs, sweep.seed,
@@ -393,15 +395,17 @@ def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) 
         except Exception as exc:  # noqa: BLE001 -- a lost worker, a task that could not run
             result = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
         done += 1
+        elapsed = time.perf_counter() - t0
+        pace = f" ({elapsed:.0f} s, about {elapsed / (done - first) * (total - done):.0f} s left)"
         if "error" in result:
             failed.append((settings, result["error"]))
-            log(f"[{done}/{total}] FAILED {_fmt(settings)}: {result['error']}")
+            log(f"[{done}/{total}] FAILED {_fmt(settings)}: {result['error']}{pace}")
             continue
         path = pdir / f"{point_id(sweep, settings)}.json"
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps({"settings": settings, "rows": result["rows"]}))
         os.replace(tmp, path)
-        log(f"[{done}/{total}] {_fmt(settings)}")
+        log(f"[{done}/{total}] {_fmt(settings)}{pace}")
     return failed
 
 

@@ -113,7 +113,9 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
     lines = []
     res = run_sweep(sweep, out, workers=1, log=lines.append)
     assert (res.computed, res.skipped, res.failed) == (1, 2, [])
-    assert [line for line in lines if line.startswith("[")] == ["[3/3] bias.range_sigma_m=12.0"]
+    progress = [line for line in lines if line.startswith("[")]
+    assert len(progress) == 1 and progress[0].startswith("[3/3] bias.range_sigma_m=12.0 (")
+    assert progress[0].endswith(" s left)")  # elapsed and the time left at the pace so far
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir() if p.name in mtimes} == mtimes
     # and a second identical call computes nothing (no cluster is even started)
     again = run_sweep(sweep, out, log=lines.append)

@@ -276,25 +276,18 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     if association not in ASSOCIATIONS:
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
     modes = tuple(modes)
-    consider = tuple(m for m in modes if m.consider)
-    if consider and association != "oracle":
-        raise ValueError(f"mode consider: runs with tracker.association = oracle only (got {association!r})")
-    coupled = tuple(m for m in modes if m.coupled)
-    if coupled and association != "oracle":
-        raise ValueError(f"mode {coupled[0].name}: the coupled estimator runs with tracker.association = oracle "
-                         f"only (got {association!r})")
-    if coupled:  # its own loop (one joint state per lane and run), merged by lane
-        others = tuple(m for m in modes if not m.coupled)
-        joint = CoupledOracle(world, meas, scn, coupled, covariance_runs)
-        parts = [run_estimation(world, coupled, meas.n_runs, joint, CoupledBias(joint),
-                                covariance_runs=covariance_runs, progress=progress if not others else None)]
-        if others:
-            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
-        return _merge_lanes(modes, parts)
-    if consider:  # its own loop (Schmidt-Kalman tracks), merged by lane
-        others = tuple(m for m in modes if not m.consider)
-        tracks = ConsiderOracle(world, meas, scn, consider, covariance_runs)
-        parts = [run_estimation(world, consider, meas.n_runs, tracks, DecoupledBiasEKF(world, meas, scn, consider),
+    # lanes with an estimator of their own run in their own loop, merged by lane: the coupled
+    # estimator (one joint state per lane and run) and the consider filter (Schmidt-Kalman tracks)
+    for kind, label in (("coupled", "the coupled estimator "), ("consider", "")):
+        apart = tuple(m for m in modes if getattr(m, kind))
+        if not apart:
+            continue
+        if association != "oracle":
+            raise ValueError(f"mode {apart[0].name}: {label}runs with tracker.association = oracle only "
+                             f"(got {association!r})")
+        others = tuple(m for m in modes if not getattr(m, kind))
+        parts = [run_estimation(world, apart, meas.n_runs, *_own_strategies(kind, world, meas, scn, apart,
+                                                                              covariance_runs),
                                 covariance_runs=covariance_runs, progress=progress if not others else None)]
         if others:
             parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
@@ -306,6 +299,14 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     bias = DecoupledBiasEKF(world, meas, scn, modes)
     return run_estimation(world, modes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
                           progress=progress)
+
+
+def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int) -> tuple:
+    """(association, bias estimator) of the lanes that run apart: the coupled estimator is both."""
+    if kind == "coupled":
+        joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
+        return joint, CoupledBias(joint)
+    return ConsiderOracle(world, meas, scn, modes, covariance_runs), DecoupledBiasEKF(world, meas, scn, modes)
 
 
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,

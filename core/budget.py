@@ -77,7 +77,7 @@ _B_WORLD_KT = 8 * 13 + 64    # truth en, ven (2+2), ecef, vel, lla (3+3+3), grou
 _B_ROAD_SAMPLE = 8 * 49      # s, road, en, tangent, X, dX, d2X, dX/dn, J (3x2), the 16-column stack, gradients
 _B_MEAS_KRT = 8 * 7 * 2      # z_biased, z_unbiased (3+3), detected, noise and measure() temporaries
 _B_FALSE_KRF = 8 * 40        # en, ground point, X, zeros, z, noise, speeds, the masked copies
-_B_EST_KLRT = 8 * 4 + 1      # track_en (2), track_valid, manoeuvre probability, ... per mode
+_B_EST_KLRT = 8 * 6 + 1      # track_en (2), track_nees (2: full state, position), track_valid, manoeuvre probability
 _B_TRACKER_SLOT_REPORT = 8 * 4
 _B_TRACKER_FIXED = 64 * 2**20  # gnn / mht: the tracker's compiled steps and per-dwell work arrays
                                # (measured: 77 MiB peak growth for 1 run on the clutter file)

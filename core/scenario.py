@@ -1018,22 +1018,29 @@ def _checked(scn: Scenario) -> Scenario:
     return scn
 
 
-def load_scenario(path: str | os.PathLike) -> Scenario:
-    """Read and validate a scenario TOML file; see the module docstring."""
+def read_bounded(path: str | os.PathLike, max_bytes: int, kind: str = "scenario") -> bytes:
+    """The bytes of a ``kind`` file (scenario, sweep) of at most ``max_bytes``, refused before it
+    is read when larger; every failure a one-line ScenarioError naming the file."""
     src = os.fspath(path)
     try:
         size = os.path.getsize(src)
-        if size > MAX_SCENARIO_BYTES:
-            raise ScenarioError(f"{src}: {size} bytes: a scenario file may have at most {MAX_SCENARIO_BYTES} "
-                                f"bytes ({MAX_SCENARIO_BYTES // 2**20} MiB)", source=src)
+        if size > max_bytes:
+            raise ScenarioError(f"{src}: {size} bytes: a {kind} file may have at most {max_bytes} "
+                                f"bytes ({max_bytes // 2**20} MiB)", source=src)
         with open(src, "rb") as fh:
-            content = fh.read(MAX_SCENARIO_BYTES + 1)
+            return fh.read(max_bytes + 1)
     except FileNotFoundError:
-        raise ScenarioError(f"{src}: no such scenario file", source=src) from None
+        raise ScenarioError(f"{src}: no such {kind} file", source=src) from None
     except IsADirectoryError:
-        raise ScenarioError(f"{src}: is a directory, not a scenario file", source=src) from None
+        raise ScenarioError(f"{src}: is a directory, not a {kind} file", source=src) from None
     except OSError as exc:
         raise ScenarioError(f"{src}: cannot read ({exc.strerror or exc})", source=src) from None
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and validate a scenario TOML file; see the module docstring."""
+    src = os.fspath(path)
+    content = read_bounded(src, MAX_SCENARIO_BYTES)
     return _checked(parse_scenario(read_toml(content, src), src, base_dir=os.path.dirname(os.path.abspath(src))))
 
 

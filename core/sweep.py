@@ -48,7 +48,7 @@ from core import api
 from core.budget import MAX_BYTES, check_run, run_bytes
 from core.errors import ScenarioError, cut
 from core.errors import show_value as _show
-from core.scenario import key_spec, read_toml, scenario_to_toml, with_overrides
+from core.scenario import key_spec, read_bounded, read_toml, scenario_to_toml, with_overrides
 
 __all__ = ["MAX_POINTS", "Axis", "Sweep", "SweepOutcome", "grid", "load_sweep", "parse_sweep", "run_sweep",
            "sweep_table", "write_outputs"]
@@ -149,18 +149,7 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     """Read and validate a sweep file: its keys, its scenario, its modes, and every axis
     value applied to the scenario (``with_overrides``); a one-line ScenarioError otherwise."""
     src = os.fspath(path)
-    try:
-        size = os.path.getsize(src)
-        if size > MAX_SWEEP_BYTES:
-            raise ScenarioError(f"{src}: {size} bytes: a sweep file may have at most {MAX_SWEEP_BYTES} bytes",
-                                source=src)
-        content = Path(src).read_bytes()[: MAX_SWEEP_BYTES + 1]
-    except FileNotFoundError:
-        raise ScenarioError(f"{src}: no such sweep file", source=src) from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{src}: is a directory, not a sweep file", source=src) from None
-    except OSError as exc:
-        raise ScenarioError(f"{src}: cannot read ({exc.strerror or exc})", source=src) from None
+    content = read_bounded(src, MAX_SWEEP_BYTES, "sweep")
     return parse_sweep(read_toml(content, src), src, base_dir=os.path.dirname(os.path.abspath(src)))
 
 

@@ -16,6 +16,7 @@ the facade (``core.api.estimate``); this package imports nothing from ``core.tra
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -56,9 +57,5 @@ def run_estimation(world, modes, n_runs: int, association: Association, bias: Bi
 
     np.sqrt(out.bias_sigma, out=out.bias_sigma)
     seconds = {"engine": time.perf_counter() - t_start, "bias_steps": t_bias, **association.seconds()}
-    return EstimationResult(
-        modes=modes, track_en=out.track_en, track_ven=out.track_ven, track_P_en=out.track_P_en,
-        track_valid=out.track_valid, manoeuvre_prob=out.manoeuvre_prob, bias_est=out.bias_est,
-        bias_sigma=out.bias_sigma, bias_P=out.bias_P, bias_nees=out.bias_nees, bias_nis=out.bias_nis,
-        n_fiducials=out.n_fiducials, track_nees=out.track_nees, track_nees_position=out.track_nees_position,
-        seconds=seconds, tracker=association.result())
+    arrays = {f.name: getattr(out, f.name) for f in dataclasses.fields(Record)}  # the result's array fields
+    return EstimationResult(modes=modes, seconds=seconds, tracker=association.result(), **arrays)

@@ -129,14 +129,35 @@ class Results:
     @cached_property
     def pcrlb(self):
         """The posterior CRLB of every mode's information set (``evaluation.pcrlb.PCRLB``),
-        computed on first use (about 2 s for the paper's five modes at 20 runs)."""
+        computed on first use from the first ``PCRLB_MAX_RUNS`` runs (the bound depends on a run
+        only through its detections and true bias; about 1 s for the paper's five modes at 10
+        runs), or None when its joint state would exceed ``PCRLB_MAX_STATES`` (its cost grows
+        as the cube of the states: the dense grid's 100 movers would take minutes)."""
+        import dataclasses
+
         from core.evaluation.pcrlb import pcrlb
 
-        return pcrlb(self.world, self.meas, self.scenario, self.est.modes)
+        w = self.world
+        U = min(self.scenario.fiducials.static_movers_used, w.static_index.size)
+        if 5 * w.n_sensors + 2 * U + 2 * w.mover_index.size > self.PCRLB_MAX_STATES:
+            return None
+        n = min(self.runs, self.PCRLB_MAX_RUNS)
+        m = self.meas
+        if n < m.n_runs:
+            m = dataclasses.replace(m, **{f.name: (getattr(m, f.name)[:n] if f.name == "survey_en_m"
+                                                   else getattr(m, f.name)[:, :n]) for f in dataclasses.fields(m)})
+        return pcrlb(w, m, self.scenario, self.est.modes)
+
+    PCRLB_MAX_RUNS = 10
+    """Runs the bound is computed from (the first ones)."""
+    PCRLB_MAX_STATES = 80
+    """Largest joint state (biases, used static movers, movers) the bound is computed for."""
 
     def pcrlb_curve(self, mode: str, target: str = "all_movers") -> np.ndarray:
         """(K,) the bound on the RMS HTLE of a target (or of the reported targets) at every dwell."""
         li = self.mode_names.index(mode)
+        if self.pcrlb is None:
+            return np.full(self.times_s.size, np.nan)
         if target in self.world.target_names:
             return self.pcrlb.htle_m[:, li, self.world.target_names.index(target)]
         return self.pcrlb.htle_reported_m[:, li]
@@ -191,6 +212,9 @@ class Results:
         if not window_mask(self.times_s, start, end).any():
             return [f"the window {start:g}-{end:g} s holds no dwell: the summary's time averages are empty"]
         lines = []
+        if self.pcrlb is None:
+            lines.append(f"pcrlb_m left empty: the bound's joint state would exceed {self.PCRLB_MAX_STATES} states "
+                         "(its cost grows as their cube)")
         dropped = self.est.dropped_tracks
         if dropped.any():
             per_mode = ", ".join(f"{mode} {int(n)}" for mode, n in zip(self.mode_names, dropped, strict=True) if n)

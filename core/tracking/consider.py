@@ -39,11 +39,6 @@ from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
 
 
-def _sym_solve(S, B):
-    """S^-1 B for symmetric positive definite S (..., m, m), B (..., m, n)."""
-    return np.linalg.solve(S, B)
-
-
 class ConsiderOracle:
     """Schmidt-Kalman tracks with truth-label association (``interfaces.Association``)."""
 
@@ -101,7 +96,7 @@ class ConsiderOracle:
         S = H @ P @ Ht + cross + np.swapaxes(cross, -1, -2) + Hb @ self.Pbb @ Hbt + R
         S = 0.5 * (S + np.swapaxes(S, -1, -2))
         PHt = P @ Ht + C @ Hbt  # (..., 2, 3)
-        K = np.swapaxes(_sym_solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (..., 2, 3)
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (..., 2, 3)
         u = upd[..., None]
         x_new = x + np.einsum("...ij,...j->...i", K, y)
         P_new = P - K @ S @ np.swapaxes(K, -1, -2)
@@ -110,7 +105,7 @@ class ConsiderOracle:
         P[...] = np.where(u[..., None], 0.5 * (P_new + np.swapaxes(P_new, -1, -2)), P)
         C[...] = np.where(u[..., None], C_new, C)
         _, logdet = np.linalg.slogdet(S)
-        maha = np.einsum("...i,...i->...", y, _sym_solve(S, y[..., None])[..., 0])
+        maha = np.einsum("...i,...i->...", y, np.linalg.solve(S, y[..., None])[..., 0])
         return -0.5 * (maha + logdet + 3.0 * np.log(2.0 * np.pi))
 
     # -- the Association protocol

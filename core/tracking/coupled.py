@@ -127,14 +127,14 @@ class CoupledOracle:
         self.xs = np.zeros((self.N, si.size, 2))
         self.Ps = np.tile(np.eye(2), (self.N, si.size, 1, 1))
         self.valid = np.zeros((self.N, T), bool)
+        # (N, T) the target is (or will be) a block of the joint state: every mover; the used
+        # static movers in the modes with static fiducials
+        self.in_joint = np.ones((self.N, T), bool)
+        self.in_joint[:, si] = False
+        self.in_joint[:, si[:U]] = self.uses_static[:, None]
         self.t_target = 0.0
 
     # -- helpers
-    def _in_joint(self, t: int) -> np.ndarray:
-        """(N,) the target is (or will be) a block of the joint state."""
-        if not self.world.is_static[t]:
-            return np.ones(self.N, bool)
-        return self.uses_static & (t in self.world.static_index[:self.U])
 
     def _block(self, t: int) -> int:
         if self.world.is_static[t]:
@@ -228,7 +228,7 @@ class CoupledOracle:
         s = dwell.sensor
         self.n_used = np.zeros(self.N, np.int64)
         for t in range(self.T):  # a few targets: sequential updates of the joint state
-            joint = self._in_joint(t)
+            joint = self.in_joint[:, t]
             upd = self.has[:, t] & self.started[:, t] & joint
             if self.world.is_static[t]:
                 self._update_static(t, s, upd, dwell)
@@ -239,7 +239,7 @@ class CoupledOracle:
             if new.any():
                 self._start(t, s, new, dwell)
             self._plain_static(t, dwell, ~joint)
-        self.valid |= self.has & (self.started | ~np.array([self._in_joint(t) for t in range(self.T)]).T)
+        self.valid |= self.has & (self.started | ~self.in_joint)
         self.t_target += time.perf_counter() - t0
 
     def _plain_static(self, t, dwell, rows):
@@ -368,11 +368,12 @@ class CoupledOracle:
         Pen = np.full((self.N, self.T, 2, 2), np.nan)
         nees = np.full((self.N, self.T), np.nan)
         nees_pos = np.full((self.N, self.T), np.nan)
-        for jj, t in enumerate(si):
-            inj = self._in_joint(t)
-            i = self._block(t) if inj.any() else 0
-            x = np.where(inj[:, None], self.x[:, i:i + 2] if inj.any() else 0.0, self.xs[:, jj])
-            P = np.where(inj[:, None, None], self.P[:, i:i + 2, i:i + 2] if inj.any() else 0.0, self.Ps[:, jj])
+        for jj, t in enumerate(si):  # a few static movers: in the joint state, or plain tracks
+            x, P = self.xs[:, jj], self.Ps[:, jj]
+            if jj < self.U:
+                inj, i = self.in_joint[:, t], self._block(t)
+                x = np.where(inj[:, None], self.x[:, i:i + 2], x)
+                P = np.where(inj[:, None, None], self.P[:, i:i + 2, i:i + 2], P)
             en[:, t], Pen[:, t] = x, P
             nees[:, t] = nees_pos[:, t] = nees2(x - w.truth_en_m[k, t], P)
         if mi.size:

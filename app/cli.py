@@ -23,12 +23,25 @@ class Serve(Command):
                             help="Monte-Carlo runs at start (default 20)")
         parser.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=1,
                             help="random seed at start (default 1)")
+        parser.add_argument("--refine-runs", type=int_in_range("--refine-runs", 0, 1000), default=100,
+                            help="after each answer, recompute with this many runs in the background while "
+                                 "nothing changes (oracle association; 0: off; default %(default)s)")
+        parser.add_argument("--sweeps", default=None, metavar="DIR",
+                            help="a folder of sweep results (gmti-bias sweep --out): its sweep.parquet files "
+                                 "are offered in the Sweeps panel")
 
     def __call__(self, args) -> int:
+        from pathlib import Path
+
         from .dashboard import HostError, serve
 
+        if args.sweeps is not None and not Path(args.sweeps).is_dir():
+            print(f"gmti-bias: error: --sweeps {args.sweeps}: not a folder (give the --out folder of "
+                  "gmti-bias sweep, or a folder holding several)", file=sys.stderr)
+            return 2
         try:
-            serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed)
+            serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed,
+                  refine_runs=args.refine_runs, sweeps_dir=args.sweeps)
         except HostError as exc:  # an address no server can listen on: say so at once
             print(f"gmti-bias: error: --host {exc}", file=sys.stderr)
             return 2
@@ -46,12 +59,15 @@ class BenchDashboard(Command):
                             help="slider releases per slider (default 5)")
         parser.add_argument("--association", choices=api.ASSOCIATIONS, default="oracle",
                             help="association in the dashboard (default %(default)s; gnn / mht show a preview first)")
+        parser.add_argument("--fiducials", default="surveyed",
+                            help="the estimator's mode in the dashboard (default %(default)s; e.g. "
+                                 "non_surveyed@coupled)")
 
     def __call__(self, args) -> int:
         from .latency import measure
 
         try:
-            measure(runs=args.runs, trials=args.trials, association=args.association)
+            measure(runs=args.runs, trials=args.trials, association=args.association, fiducials=args.fiducials)
         except RuntimeError as exc:
             print(f"gmti-bias: error: {exc}", file=sys.stderr)
             return 2

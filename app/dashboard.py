@@ -33,19 +33,26 @@ from core import api
 
 from .host import HostError, check_host
 from .panels import Quiet
+from .panels.consistency import ConsistencyPanel
 from .panels.controls import ControlsPanel
 from .panels.map import MapPanel
 from .panels.playback import PLAY_TICK_S, PlaybackPanel
-from .panels.results import ResultsPanel
+from .panels.results import ALL_MOVERS, ResultsPanel
 from .panels.scenario import ScenarioPanel
 from .panels.status import StatusPanel
+from .panels.story import StoryPanel, StoryStep
+from .panels.sweep import SweepPanel
 from .panels.teaching import TeachingPanel, teaching_values
 from .text import describe
 from .uploads import MAX_UPLOAD_BYTES
 from .view import Request, View, make_view
 from .worker import LatestOnlyWorker
 
-__all__ = ["Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "check_host", "serve"]
+__all__ = ["Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "REFINE_RUNS", "check_host", "serve"]
+
+REFINE_RUNS = 100
+"""Runs the served dashboard refines each oracle answer to while nothing changes (the first
+answer, at the Monte-Carlo runs asked for, is not delayed: a change abandons the refinement)."""
 
 PREVIEW_RUNS = 1
 """Runs of the quick first answer with a gnn / mht tracker (one run: about 1.05 s for five modes
@@ -88,7 +95,8 @@ class Dashboard:
     event loop never takes it (app.uploads).
     """
 
-    def __init__(self, server, scenario_path=api.DEFAULT_SCENARIO, runs: int = 20, seed: int = 1):
+    def __init__(self, server, scenario_path=api.DEFAULT_SCENARIO, runs: int = 20, seed: int = 1,
+                 refine_runs: int = 0, sweeps_dir=None):
         self.server = server
         self._lock = threading.RLock()
         self._quiet = Quiet(self._lock)
@@ -96,6 +104,10 @@ class Dashboard:
         self._base = api.load_scenario(scenario_path)
         self._scenario_name = scenario_path.name
         self._view: View | None = None
+        self.refine_runs = int(refine_runs)
+        """Runs computed in the background after each answer while nothing changes (0: none)."""
+        self._reuse = None  # the worker's last result at the requested runs (its modes are reused)
+        self._computed = 0  # computations finished (the first compiles the filters)
         self._stop = threading.Event()
         self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress,
                                        on_interim=self._on_result)
@@ -104,14 +116,18 @@ class Dashboard:
         server.gui.configure_theme(control_width="large")
         gui, lock, scn = server.gui, self._lock, self._base
         self.status = StatusPanel(gui, lock)
+        self.story = StoryPanel(gui, self.apply_story_step)
         self.playback = PlaybackPanel(gui, lock, scn)
-        self.results = ResultsPanel(gui, server, lock, scn, lambda: self.view, lambda: self.playback.time_s)
+        self.results = ResultsPanel(gui, server, lock, scn, lambda: self.view, lambda: self.playback.time_s,
+                                    report_text=lambda: self.teaching.text())
+        self.consistency = ConsistencyPanel(gui, server, lock, lambda: self.view)
+        self.teaching = TeachingPanel(gui)  # beside the plots it explains
         self.scenario = ScenarioPanel(gui, server, lock, self._quiet, self.status, scenario_path, runs, seed,
                                       on_scenario=self._use_scenario, on_preset=self.apply_preset,
                                       settings=self._settings)
         self.controls = ControlsPanel(gui, scn)
         self.map = MapPanel(gui, server, lock, lambda: self.view, self.playback)
-        self.teaching = TeachingPanel(gui)
+        self.sweeps = SweepPanel(gui, lock, self._quiet, self.status, self.load_point, results_dir=sweeps_dir)
         self._wire()
         self._player = threading.Thread(target=self._play_loop, name="playback", daemon=True)
         self._player.start()
@@ -171,6 +187,10 @@ class Dashboard:
                 self._show_scenario(self._base)
             self.submit()
 
+    def apply_story_step(self, step: StoryStep):
+        """A story step: the scenario's own values, the step's curves and fiducials, one request."""
+        self.apply_preset(step.curves, step.fiducials or ())
+
     # ------------------------------------------------------------------ requests and results
 
     def submit(self) -> int | None:
@@ -180,20 +200,21 @@ class Dashboard:
                 return None
             modes = self.controls.curve_modes()
             if not modes:
-                self.status.show_error("Choose at least one curve (Modes) or fiducial source.", "compute")
+                self.status.show_error("Nothing to compute: choose the estimator's fiducials (Fiducials) or at "
+                                       "least one curve (Modes).", "compute")
                 return None
             self.status.clear_error("input")  # a refused upload's message stays until the next change
             req = Request(self._base, tuple(sorted(self.controls.overrides().items())), modes,
                           self.controls.focus_mode(), int(self.scenario.runs.value), int(self.scenario.seed.value))
-            self.status.computing()
+            self.status.computing(first=self._computed == 0)
             return self.worker.submit(req)
 
     def _compute(self, req: Request, check) -> View:
-        """The worker's job (its thread, no lock held): a tracker's preview first, then the result."""
+        """The worker's job (its thread, no lock held): a tracker's preview first, then the
+        result; with ``refine_runs``, that result is shown and more runs follow while nothing
+        changes (oracle association: a tracker's run takes about a second)."""
         t0 = time.perf_counter()
         scn = api.with_overrides(req.base, **dict(req.overrides))
-        shown = self.view
-        previous = shown.results if shown is not None and not shown.preview else None
         full = check
         if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
             # a tracker takes about a second per run: answer with a preview first
@@ -205,9 +226,18 @@ class Dashboard:
             def full(done, total):
                 return check(share * total + (1 - share) * done, total)
 
-        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=previous)
+        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=self._reuse)
+        self._reuse = res
         check(0, 0)
-        return make_view(req, res, time.perf_counter() - t0)
+        refine = self.refine_runs if scn.tracker.association == "oracle" and self.refine_runs > req.runs else 0
+        view = make_view(req, res, time.perf_counter() - t0, refining=refine)
+        if not refine:
+            return view
+        check.interim(view)  # the first answer; then refine_runs runs drawn from the same seed (a new set)
+        t1 = time.perf_counter()
+        more = api.run(scn, req.modes, runs=refine, seed=req.seed, progress=check)
+        check(0, 0)
+        return make_view(req, more, time.perf_counter() - t1)
 
     def _on_progress(self, serial, fraction):
         self.status.set_progress(fraction)
@@ -223,6 +253,7 @@ class Dashboard:
         """A result (or a tracker's preview) from the worker: show it in every panel."""
         with self._lock:
             self._view = view
+            self._computed += 1
         # the curves first, in their own batch, so that the browser draws them before it
         # rebuilds the map's layers; the panels compute outside the lock and take it to send
         with self.server.atomic():
@@ -234,10 +265,21 @@ class Dashboard:
         with self.server.atomic():
             self.results.show_bias(view)
             self.results.show_table(view)
+            self.consistency.show(view)
             self.teaching.show(view, teaching_values(self.controls.overrides(), self.base))
+            shown_target = self.results.htle_target.value
+            self.story.show(view, None if shown_target == ALL_MOVERS else shown_target)
             self.map.show_static(view)
         self.render_frame()
         self.status.clear_error("compute")  # the inputs are good again
+
+    def load_point(self, settings: dict):
+        """A sweep point's settings (key path -> file value) applied to the scenario edited
+        (``api.with_overrides``; a ScenarioError names a bad one): it becomes the scenario edited,
+        its values shown in the controls, then one request."""
+        with self._lock:
+            base, name = self._base, self._scenario_name
+        self._use_scenario(api.with_overrides(base, **settings), name)
 
     # ------------------------------------------------------------------ playback
 
@@ -257,7 +299,7 @@ class Dashboard:
 
 
 def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int = 8080, runs: int = 20,
-          seed: int = 1, block: bool = True):
+          seed: int = 1, block: bool = True, refine_runs: int = REFINE_RUNS, sweeps_dir=None):
     """Start the dashboard; print its address; with block, serve until interrupted.
 
     Raises HostError (a ValueError) at once for an address that cannot be served on, and
@@ -269,7 +311,7 @@ def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int
     scn_path = Path(scenario_path)
     api.load_scenario(scn_path)  # a bad file fails here, before a server starts
     server = viser.ViserServer(host=host, port=port, label="gmti-bias")
-    dash = Dashboard(server, scn_path, runs=runs, seed=seed)
+    dash = Dashboard(server, scn_path, runs=runs, seed=seed, refine_runs=refine_runs, sweeps_dir=sweeps_dir)
     shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
     if ":" in shown:
         shown = f"[{shown}]"  # an IPv6 address in a URL

@@ -7,10 +7,22 @@ from __future__ import annotations
 
 import numpy as np
 
-# Colours (RGB 0-255) of what is not a mode; the modes' are core.api.mode_style(name).rgb.
-SENSOR_COLOURS = ((220, 60, 60), (40, 110, 230), (30, 160, 90), (200, 140, 20))
+# Colours (RGB 0-255) of what is not a mode; the modes' are core.api.mode_style(name).rgb. The
+# sensors' are dark shades outside the modes' palette (tab10-like: green, red, orange, brown,
+# blue, purple, pink, cyan), so that a sensor's footprint never reads as a mode's ellipse.
+SENSOR_COLOURS = ((30, 45, 125), (120, 105, 0), (0, 105, 95), (115, 30, 95))
 TURN_COLOUR = (150, 150, 150)
 TRUTH_COLOUR = (30, 30, 30)
+"""Truth is black everywhere on the map: paths, positions and the true bias arrows."""
+
+LABEL_CHAR_EM = 0.62
+"""Advance width of one character of a scene label, in em: the system sans-serif font viser's
+labels are drawn with measures 0.5-0.6 em for digits, lower case and "-"; 0.62 bounds them."""
+LABEL_LINE_EM = 1.2
+"""Height of a label's line box (ascent + descent), in em."""
+LABEL_PAD = 0.2
+"""viser's padding around a label's text, each side, as a fraction of the line height
+(client/src/label/labelLayout.ts, BACKGROUND_PADDING_FRACTION)."""
 
 
 def css(rgb) -> str:
@@ -48,6 +60,19 @@ def ellipse_segments(centres_km: np.ndarray, cov_m2: np.ndarray, scale: float, z
     pts3 = np.concatenate([pts, np.full(pts.shape[:2] + (1,), z_km)], axis=-1)
     seg = np.stack([pts3[:, :-1], pts3[:, 1:]], axis=2)  # (N, n, 2, 3)
     return seg.reshape(-1, 2, 3)
+
+
+def dashed(segments: np.ndarray) -> np.ndarray:
+    """Every other segment of a polyline's or ellipse's segments (M, 2, 3): a dashed line."""
+    return segments[::2]
+
+
+def split_segments(segments: np.ndarray, pieces: int) -> np.ndarray:
+    """Each segment (M, 2, 3) cut into ``pieces`` equal ones: (M * pieces, 2, 3)."""
+    seg = np.asarray(segments, float)
+    f = np.linspace(0.0, 1.0, pieces + 1)[None, :, None]
+    pts = seg[:, :1] + f * (seg[:, 1:] - seg[:, :1])  # (M, pieces + 1, 3)
+    return np.stack([pts[:, :-1], pts[:, 1:]], axis=2).reshape(-1, 2, 3)
 
 
 def arrow_segments(tails_km: np.ndarray, vectors_km: np.ndarray, z_km: float, head: float = 0.25) -> np.ndarray:
@@ -108,3 +133,98 @@ def contour_segments(e_km: np.ndarray, n_km: np.ndarray, height_m: np.ndarray, i
     if not segs:
         return np.zeros((0, 2, 3)), np.zeros(0)
     return np.concatenate(segs), np.concatenate(lev)
+
+
+# ------------------------------------------------------------------ labels
+
+def label_box_size(text: str, font_height: float) -> tuple[float, float]:
+    """(width, height) of a one-line scene label's background box, in the units of font_height
+    (its em): the text's advance width plus viser's padding on each side."""
+    line = LABEL_LINE_EM * font_height
+    pad = LABEL_PAD * line
+    return LABEL_CHAR_EM * font_height * len(text) + 2 * pad, line + 2 * pad
+
+
+_SIDES = tuple((sx, sy) for sy in (1, 0, -1) for sx in (1, 0, -1) if (sx, sy) != (0, 0))
+_ANCHOR_Y = {1: "bottom", 0: "center", -1: "top"}  # a box above its point hangs from its bottom edge
+_ANCHOR_X = {1: "left", 0: "center", -1: "right"}
+
+
+def label_box(point: np.ndarray, size, side, gap: float) -> np.ndarray:
+    """(x0, y0, x1, y1) of a label box of size (w, h) on one side (sx, sy in -1, 0, 1) of a point,
+    ``gap`` away from it along each axis the side names."""
+    (w, h), (sx, sy) = size, side
+    x0 = point[0] + (sx * gap if sx else 0.0) - (w if sx < 0 else w / 2 if sx == 0 else 0.0)
+    y0 = point[1] + (sy * gap if sy else 0.0) - (h if sy < 0 else h / 2 if sy == 0 else 0.0)
+    return np.array([x0, y0, x0 + w, y0 + h])
+
+
+def boxes_intersect(a: np.ndarray, b: np.ndarray, margin: float = 0.0) -> bool:
+    """Whether boxes (x0, y0, x1, y1) overlap (or come closer than margin)."""
+    return bool(a[0] < b[2] + margin and b[0] < a[2] + margin and a[1] < b[3] + margin and b[1] < a[3] + margin)
+
+
+def place_labels(points: np.ndarray, sizes: np.ndarray, gap, marker, margin: float = 0.0):
+    """Label sides that keep every label box clear of the others and of the labelled points.
+
+    points : (N, 2) the labelled points, in a plane parallel to the screen; sizes : (N, 2) their
+    boxes' (w, h); gap : a box's distance from its point; marker : half-size of the square kept
+    free around every point (its symbol); gap and marker: one value, or one per point (N,);
+    margin : the least distance between two boxes.
+
+    Deterministic and greedy, in the given order: a label takes the first of the eight sides
+    around its point, tried from the one facing away from the nearest other point, whose box is
+    free; if none is, it moves out from its point in steps of its height, on the same sides.
+    Returns (sides: list of (sx, sy), offsets (N, 2): the anchor point minus the point, boxes
+    (N, 4)); the anchor name of a side is ``label_anchor(side)``.
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    n = pts.shape[0]
+    gap, marker = np.broadcast_to(np.asarray(gap, float), (n,)), np.broadcast_to(np.asarray(marker, float), (n,))
+    keep_out = [np.r_[p - m, p + m] for p, m in zip(pts, marker, strict=True)]
+    placed: list[np.ndarray] = []
+    sides, offsets, boxes = [], np.zeros((n, 2)), np.zeros((n, 4))
+    for i in range(n):
+        order = _sides_away(pts, i)
+        w, h = sizes[i]
+        choice = None
+        for step in range(6):  # a few rings out, then the best side overlapping
+            g = gap[i] + step * h
+            for side in order:
+                box = label_box(pts[i], (w, h), side, g)
+                if not any(boxes_intersect(box, b, margin) for b in placed) and not any(
+                        boxes_intersect(box, k) for j, k in enumerate(keep_out) if j != i):
+                    choice = (side, g, box)
+                    break
+            if choice is not None:
+                break
+        if choice is None:
+            choice = (order[0], gap[i], label_box(pts[i], (w, h), order[0], gap[i]))
+        side, g, box = choice
+        placed.append(box)
+        sides.append(side)
+        offsets[i] = np.array(side, float) * g
+        boxes[i] = box
+    return sides, offsets, boxes
+
+
+def _sides_away(pts: np.ndarray, i: int) -> list:
+    """The eight sides, from the one facing most directly away from the nearest other point
+    (ties in a fixed order; up-right first for a lone point)."""
+    if pts.shape[0] < 2:
+        return list(_SIDES)
+    d = np.linalg.norm(pts - pts[i], axis=1)
+    d[i] = np.inf
+    away = pts[i] - pts[int(np.argmin(d))]
+    norm = float(np.linalg.norm(away))
+    if norm == 0.0:
+        return list(_SIDES)
+    away /= norm
+    score = [-(np.dot(np.array(s, float) / np.hypot(*s), away)) for s in _SIDES]
+    return [_SIDES[j] for j in np.argsort(score, kind="stable")]
+
+
+def label_anchor(side) -> str:
+    """viser's anchor name of a label on side (sx, sy) of its point: the box corner or edge
+    centre that sits at the anchor point, e.g. (1, 1) -> "bottom-left"."""
+    return f"{_ANCHOR_Y[side[1]]}-{_ANCHOR_X[side[0]]}"

@@ -10,6 +10,8 @@ Prints the time per trial and the median, for a bias slider (the no_bias curve i
 four modes recomputed) and a noise slider (all five).
 With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
 (app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
+``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
+the default ``surveyed``.
 The browser renders in software on the same cores, as in the tests.
 """
 from __future__ import annotations
@@ -20,7 +22,8 @@ import time
 from core import api
 
 from . import browser as br
-from .dashboard import PREVIEW_RUNS, Dashboard
+from .dashboard import PREVIEW_RUNS, REFINE_RUNS, Dashboard
+from .panels.controls import FIDUCIAL_LABEL, fiducial_choice
 
 CASES = (
     ("bias.azimuth_sigma_mrad", "azimuth bias σ (mrad)", (3.0, 2.0, 3.5, 2.5, 4.0, 1.5, 3.0, 2.0)),
@@ -29,7 +32,7 @@ CASES = (
 
 
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
-            association: str = "oracle") -> dict:
+            association: str = "oracle", fiducials: str = "surveyed") -> dict:
     """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve]}."""
     import viser
     from playwright.sync_api import sync_playwright
@@ -37,13 +40,18 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
     reason = br.missing_reason()
     if reason:
         raise RuntimeError(f"bench-dashboard {reason}")
+    if fiducials not in FIDUCIAL_LABEL:
+        raise RuntimeError(f"--fiducials {fiducials!r}: one of {', '.join(FIDUCIAL_LABEL)}")
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    dash = Dashboard(server, scenario_path, runs=runs, seed=1)
+    dash = Dashboard(server, scenario_path, runs=runs, seed=1, refine_runs=REFINE_RUNS)  # as served
     results = {}
     try:
         if association != dash.controls.association.value:
             dash.worker.wait_idle(300)
             dash.controls.association.value = association  # submits
+        if fiducials != dash.controls.focus_mode():
+            dash.worker.wait_idle(300)
+            dash.controls.fiducials.value = fiducial_choice(fiducials)  # submits
         if not dash.worker.wait_idle(300):
             raise RuntimeError("the first computation did not finish in 300 s")
         with sync_playwright() as p:
@@ -66,14 +74,14 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     box.press("Enter")
                     br.wait_plot_changed(page, dash.results.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
-                    preview = dash.view.preview
+                    preview, first = dash.view.preview, dash.view
                     dash.worker.wait_idle(300)
                     full.append(time.perf_counter() - t0)
-                    compute.append(dash.view.computed_s)
+                    compute.append(first.computed_s)
                     out(f"  {label} -> {v:g}: {times[-1]:.2f} s in the browser"
                         + (f" (the tracker's {PREVIEW_RUNS}-run preview; {runs} runs after {full[-1]:.2f} s)"
-                           if preview else "")
-                        + f" (computation {compute[-1]:.2f} s, recomputed {', '.join(dash.view.recomputed)})")
+                           if preview else f" ({dash.view.results.runs} runs refined after {full[-1]:.2f} s)")
+                        + f" (computation {compute[-1]:.2f} s, recomputed {', '.join(first.recomputed)})")
                 out(f"  {label}: median {statistics.median(times):.2f} s, min {min(times):.2f} s, "
                     f"max {max(times):.2f} s over {len(times)} releases to the first new curve (goal < 1 s)"
                     + (f"; full result median {statistics.median(full):.2f} s" if association != "oracle" else ""))

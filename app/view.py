@@ -45,6 +45,8 @@ class View:
     recomputed: tuple = field(default=())
     preview: bool = False
     """A tracker's quick result on PREVIEW_RUNS runs, shown while the full request computes."""
+    refining: int = 0
+    """The runs the dashboard is computing in the background to refine this result (0: none)."""
 
     # the map's arrays, computed when the map first needs them (after the plots are sent)
     @cached_property
@@ -73,7 +75,7 @@ class View:
         return true[0], est[0]
 
 
-def make_view(req: Request, res: api.Results, computed_s: float, preview: bool = False) -> View:
+def make_view(req: Request, res: api.Results, computed_s: float, preview: bool = False, refining: int = 0) -> View:
     """The View of a result of a request."""
     track_en, valid = res.track_positions(0)
     pos, turn = res.sensor_positions()
@@ -82,5 +84,5 @@ def make_view(req: Request, res: api.Results, computed_s: float, preview: bool =
         request=req, results=res, times_s=res.times_s, track_en_m=track_en, track_valid=valid,
         sensor_pos_m=pos, sensor_in_turn=turn, truth_en_m=res.truth_en_m, false_en_m=false_en,
         false_valid=false_valid, geometry=api.scene_geometry(res.scenario), computed_s=computed_s,
-        recomputed=res.recomputed, preview=preview,
+        recomputed=res.recomputed, preview=preview, refining=refining,
     )

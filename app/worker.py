@@ -77,6 +77,12 @@ class LatestOnlyWorker:
             return self._serial
 
     @property
+    def submitted(self) -> int:
+        """Requests submitted so far (the serial number of the last)."""
+        with self._cond:
+            return self._serial
+
+    @property
     def idle(self) -> bool:
         with self._cond:
             return self._pending is None and not self._busy

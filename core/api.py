@@ -36,6 +36,7 @@ from core.estimation.modes import (
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M
+from core.evaluation.report import report_html, write_report
 from core.evaluation.results import Results
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
@@ -55,6 +56,7 @@ from core.scenario import (
     with_overrides,
 )
 from core.simulation import Measurements, World, build_world, simulate
+from core.sweep_table import read_sweep_table
 from core.tracking.consider import ConsiderOracle
 from core.tracking.coupled import CoupledBias, CoupledOracle
 from core.tracking.oracle import OracleAssociation
@@ -69,7 +71,8 @@ __all__ = [
     "bias_jacobians",
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
-    "EstimationResult", "TrackerResult", "TrackView", "GospaSeries",
+    "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
+    "read_sweep_table",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"

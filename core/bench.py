@@ -223,6 +223,131 @@ def budget_bench() -> list[dict]:
     return rows
 
 
+SWEEP_TINY_TASKS = 20
+"""Tiny points (bias_comp, 1 run, the paper scenario) per worker count in the overhead figure."""
+SWEEP_SMALL = ("range_bias.toml", 50)
+"""The small sweep of the speed-up figure (scenarios/sweeps/, at this many runs)."""
+SWEEP_LARGEST = "survey.toml"
+"""The largest example sweep (the most compute of scenarios/sweeps/: 7 points of four modes,
+the coupled estimator among them, at 50 runs)."""
+
+
+def _warm_cluster(n: int):
+    """A local cluster of n one-thread worker processes (as ``gmti-bias sweep`` starts), each
+    worker's compiled kernels loaded by a tiny point; (client, seconds to start and warm)."""
+    from core.sweep import _client, run_point
+
+    t0 = time.perf_counter()
+    client = _client(None, n)
+    client.run(run_point, api.load_scenario(api.DEFAULT_SCENARIO), ["bias_comp"], 1, 1)  # on every worker
+    return client, time.perf_counter() - t0
+
+
+def _timed_points(client, scns, modes, runs: int, seed: int) -> float:
+    """Wall time of every point submitted at once and gathered (one task each)."""
+    from core.sweep import run_point
+
+    t0 = time.perf_counter()
+    futures = [client.submit(run_point, scn, list(modes), runs, seed, pure=False) for scn in scns]
+    results = client.gather(futures)
+    took = time.perf_counter() - t0
+    bad = [r["error"] for r in results if "error" in r]
+    if bad:
+        raise RuntimeError(f"a bench point failed: {bad[0]}")
+    return took
+
+
+def sweep_figures(out=print, workers=(1, 2), largest: str = SWEEP_LARGEST) -> dict:
+    """``gmti-bias bench --sweep``: the Dask sweep's figures on this machine.
+
+    1. Per-task overhead: SWEEP_TINY_TASKS tiny points (bias_comp, 1 run) submitted at once to
+       a warm one-worker local cluster, per point, minus the same point's time in this process
+       (best of 5): pickling the scenario, scheduling, the result's trip back.
+    2. Speed-up: the points of SWEEP_SMALL on warm local clusters of ``workers`` workers; the
+       start of a cluster (processes, kernels loaded) is given apart.
+    3. The per-point time of the largest example sweep, each point run once in this process,
+       and what a cluster of W = N machines x c cores (one worker per core) would take for it
+       and for 100 times as many points: ``T = startup + ceil(P / W) x (t_point + overhead)``.
+    """
+    import os
+
+    from core.sweep import load_sweep, run_point
+
+    fig: dict = {}
+    out(f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} (other work on the machine slows the "
+        "workers and flattens the speed-up)")
+    scn = api.load_scenario(api.DEFAULT_SCENARIO)
+    run_point(scn, ["bias_comp"], 1, 1)  # compile here too
+    inproc = min(_timed(lambda: run_point(scn, ["bias_comp"], 1, 1)) for _ in range(5))
+    client, start_s = _warm_cluster(1)
+    try:
+        per = _timed_points(client, [scn] * SWEEP_TINY_TASKS, ["bias_comp"], 1, 1) / SWEEP_TINY_TASKS
+    finally:
+        _close_client(client)
+    fig["tiny_point_in_process_s"], fig["tiny_point_on_cluster_s"] = inproc, per
+    fig["task_overhead_s"] = per - inproc
+    out(f"per-task overhead: a tiny point (paper scenario, bias_comp, 1 run) takes {inproc * 1e3:.0f} ms in "
+        f"process, {per * 1e3:.0f} ms per task on a warm 1-worker local cluster ({SWEEP_TINY_TASKS} tasks at once): "
+        f"{(per - inproc) * 1e3:.0f} ms overhead per task")
+    name, runs = SWEEP_SMALL
+    small = load_sweep(api.SCENARIO_DIR / "sweeps" / name)
+    scns = [small.point_scenario(s) for s in small.points()]
+    walls = {}
+    for n in workers:
+        client, start_s = _warm_cluster(n)
+        try:
+            walls[n] = _timed_points(client, scns, small.modes, runs, small.seed)
+        finally:
+            _close_client(client)
+        out(f"{name} at {runs} runs ({len(scns)} points, {len(small.modes)} modes) on {n} local worker(s): "
+            f"{walls[n]:.1f} s (+ {start_s:.1f} s to start the cluster and load the kernels)")
+    first = workers[0]
+    fig["small_sweep_s"] = walls
+    fig["speedup"] = {n: walls[first] / walls[n] for n in workers}
+    out("speed-up over " + f"{first} worker: " + ", ".join(f"{n} workers x{walls[first] / walls[n]:.2f}"
+                                                         for n in workers[1:]))
+    fig.update(_largest_sweep(largest, fig["task_overhead_s"], start_s, out))
+    out(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    return fig
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _close_client(client) -> None:
+    from core.sweep import _close
+
+    _close(client)
+
+
+def _largest_sweep(name: str, overhead_s: float, start_s: float, out) -> dict:
+    """The largest example sweep's per-point time in this process and the cluster estimates."""
+    import math
+
+    from core.sweep import load_sweep, run_point
+
+    sweep = load_sweep(api.SCENARIO_DIR / "sweeps" / name)
+    times = []
+    for settings in sweep.points():  # each point once, as a worker runs it
+        scn = sweep.point_scenario(settings)
+        times.append(_timed(lambda scn=scn: run_point(scn, list(sweep.modes), sweep.runs, sweep.seed, sweep.target)))
+    P, t = len(times), float(np.mean(times))
+    out(f"largest example sweep, {name} ({P} points, {len(sweep.modes)} modes, {sweep.runs} runs): "
+        f"{t:.1f} s per point in one process (min {min(times):.1f}, max {max(times):.1f}), {sum(times):.0f} s in all")
+    est = {}
+    for machines, cores in ((1, 2), (4, 8), (16, 8), (64, 16)):
+        W = machines * cores
+        for points in (P, 100 * P):
+            est[(machines, cores, points)] = start_s + math.ceil(points / W) * (t + overhead_s)
+        out(f"  a cluster of {machines} machine(s) x {cores} cores (W = {W} workers): {P} points "
+            f"~{est[(machines, cores, P)]:.0f} s, {100 * P} points ~{est[(machines, cores, 100 * P)]:.0f} s")
+    out("  (T = startup + ceil(P / W) x (t_point + overhead); startup measured here for a local cluster)")
+    return {"largest_points": P, "largest_point_s": t, "largest_total_s": sum(times), "cluster_estimates_s": est}
+
+
 if __name__ == "__main__":  # a budget case in a fresh process (budget_bench)
     import json
     import sys

@@ -1,4 +1,4 @@
-"""Command line: ``gmti-bias run | reproduce | bench`` (also ``python -m core``)."""
+"""Command line: ``gmti-bias run | report | reproduce | bench | sweep`` (also ``python -m core``)."""
 from __future__ import annotations
 
 import argparse
@@ -135,25 +135,63 @@ class Command:
         raise NotImplementedError
 
 
-def build_parser(extra_commands=()) -> argparse.ArgumentParser:
-    p = _Parser(prog="gmti-bias", description="GMTI sensor bias estimation (paper: DARPA AMSTE / PFCT bias EKF).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    r = sub.add_parser("run", help="simulate a scenario and estimate in several modes; write CSV files and htle.png")
+def add_run_arguments(r: argparse.ArgumentParser) -> None:
+    """The options of what to compute, shared by ``run`` and ``report``: scenario, modes, runs,
+    seed, ``--set`` and association (``computed``)."""
     r.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
     r.add_argument("--modes", default=",".join(api.PAPER_MODES),
                    help="comma-separated: no_bias, bias_comp, ignore, surveyed, non_surveyed, tracks, or unions "
                         "like non_surveyed+tracks (default: %(default)s)")
     r.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=20, help="Monte-Carlo runs (default 20)")
     r.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1, help="random seed (default 1)")
-    r.add_argument("--out", required=True, help="output folder (created)")
-    r.add_argument("--outputs", type=outputs_list, default=None, metavar="NAME,...",
-                   help="write only these files (default: all): " + ",".join(OUTPUTS))
     r.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
                    help="replace a scenario value, in file keys and units (repeatable), e.g. "
                         "--set bias.range_sigma_m=9 --set sensors[1].bearing_deg=170")
     r.add_argument("--association", default=None, choices=list(ASSOCIATIONS),
                    help="report-to-track association: oracle (truth labels), gnn (global nearest neighbour) or "
                         "mht (track-oriented multiple hypotheses); default: the scenario's tracker.association")
+
+
+def computed(args) -> api.Results:
+    """The result the options of ``add_run_arguments`` ask for (scenario with its ``--set``
+    values and association, then ``api.run`` with a progress bar)."""
+    scn = with_settings(api.load_scenario(args.scenario), args.settings)
+    if args.association and args.association != scn.tracker.association:
+        scn = api.with_overrides(scn, **{"tracker.association": args.association})
+    modes = api.parse_modes(args.modes)
+    return api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
+
+
+def report_file(text: str) -> Path:
+    """The ``report --out`` file, checked before any computation: not empty, not a folder, in
+    a folder that exists (it is not created) and can be written."""
+    if not text or not text.strip():
+        raise ValueError("--out '': give the report's file name, e.g. --out report.html")
+    path = Path(text)
+    if path.is_dir():
+        raise ValueError(f"--out {text}: is a folder; give a file name in it, e.g. {path / 'report.html'}")
+    parent = path.absolute().parent
+    if not parent.exists():
+        raise ValueError(f"--out {text}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise ValueError(f"--out {text}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"--out {text}: cannot write in {parent}")
+    return path
+
+
+def build_parser(extra_commands=()) -> argparse.ArgumentParser:
+    p = _Parser(prog="gmti-bias", description="GMTI sensor bias estimation (paper: DARPA AMSTE / PFCT bias EKF).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="simulate a scenario and estimate in several modes; write CSV files and htle.png")
+    add_run_arguments(r)
+    r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--outputs", type=outputs_list, default=None, metavar="NAME,...",
+                   help="write only these files (default: all): " + ",".join(OUTPUTS))
+    h = sub.add_parser("report", help="run as `run` does, then write one self-contained HTML report (table with "
+                                      "intervals, figures, map, settings) that opens without the server")
+    add_run_arguments(h)
+    h.add_argument("--out", required=True, metavar="FILE.html", help="the report file (its folder must exist)")
     q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands")
     q.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=30, help="Monte-Carlo runs (default 30)")
     q.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)
@@ -163,6 +201,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     b.add_argument("--budget", action="store_true",
                    help="instead: the resource budget's memory and time estimates against measured runs")
+    b.add_argument("--sweep", action="store_true",
+                   help="instead: the Dask sweep's figures (per-task overhead, speed-up from 1 to 2 local workers, "
+                        "the largest example sweep's per-point time and what a cluster would take)")
     w = sub.add_parser("sweep", help="a grid of scenario settings (a sweep file), each point a Monte-Carlo run, "
                                      "on Dask; write sweep.parquet / .csv / .png")
     w.add_argument("sweep", help="sweep TOML (see the README: Sweep files)")
@@ -178,16 +219,24 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 def _cmd_run(args) -> int:
     out = out_dir(args.out)
-    scn = with_settings(api.load_scenario(args.scenario), args.settings)
-    if args.association and args.association != scn.tracker.association:
-        scn = api.with_overrides(scn, **{"tracker.association": args.association})
-    modes = api.parse_modes(args.modes)
-    res = api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
+    res = computed(args)
     paths = res.write(out, args.outputs)
     print(res.summary().to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    out = report_file(args.out)
+    res = computed(args)
+    n_bytes = api.write_report(res, out)
+    print(res.summary()[["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m"]]
+          .to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    for note in res.notes():
+        print(f"note: {note}")
+    print(f"wrote {out} ({n_bytes / 1024:.0f} KiB)")
     return 0
 
 
@@ -252,7 +301,11 @@ def _cmd_sweep(args) -> int:
 def _cmd_bench(args) -> int:
     from core.bench import budget_bench, run_bench
 
-    if args.budget:
+    if args.sweep:
+        from core.bench import sweep_figures
+
+        sweep_figures()
+    elif args.budget:
         budget_bench()
     else:
         run_bench(args.scenario)
@@ -280,7 +333,8 @@ def describe_failure(exc: BaseException, scenario: str | None = None) -> str:
 
 def main(argv=None, extra_commands=()) -> int:
     parser = build_parser(extra_commands)
-    handlers = {"run": _cmd_run, "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sweep": _cmd_sweep}
+    handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
+                "sweep": _cmd_sweep}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
     args = None
     try:

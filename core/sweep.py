@@ -14,6 +14,22 @@ A sweep file (TOML)::
     key = "bias.range_sigma_m"
     linspace = [0.0, 20.0, 5]           # lo, hi, number of values
 
+An axis with ``key = "scenario"`` varies the scenario file itself: its ``values`` are scenario
+files (relative to the sweep file, each loaded and validated like ``scenario``); every other
+axis is then checked against each of them, and the top-level ``scenario`` may be left out (the
+first file is then the base). A point with a scenario file equals ``gmti-bias run FILE --set ...``;
+its column in the tables holds the file as written in the sweep::
+
+    [[axes]]
+    key = "scenario"
+    values = ["variants/dense_003.toml", "variants/dense_010.toml"]
+
+``target = "median_track"`` (default ``"all_movers"``) adds to every point, per mode, a row with
+target ``median_track``: the median over runs and movers of each mover track's RMS HTLE over the
+window (``Results.track_quality_frame``), its 95 % percentile-bootstrap interval over the runs,
+and ``lost_share`` (tracks that left their target by over 50 m); the figure then plots it. With
+many movers the all-movers RMS is ruled by the few lost tracks, the median is not.
+
 or, instead of a grid, a Latin hypercube of ``samples`` points over ranges (every axis then has
 ``range = [lo, hi]``; the points are drawn from the sweep's seed, so they are reproducible)::
 
@@ -27,7 +43,7 @@ sweep's seed, so a point equals ``gmti-bias run --set ... --seed S``, whatever t
 order. Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
 settings, the scenario, the modes, runs and seed), so a second call skips it; the tables
 ``DIR/sweep.parquet`` / ``DIR/sweep.csv`` and the figure ``DIR/sweep.png`` are assembled from
-those files.
+those files. ``read_sweep_table`` (core.sweep_table) reads such a table back, bounded and checked.
 """
 from __future__ import annotations
 
@@ -38,7 +54,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -49,9 +65,11 @@ from core.budget import MAX_BYTES, check_run, run_bytes
 from core.errors import ScenarioError, cut
 from core.errors import show_value as _show
 from core.scenario import key_spec, read_bounded, read_toml, scenario_to_toml, with_overrides
+from core.sweep_table import MAX_TABLE_BYTES, REQUIRED_COLUMNS, axis_columns, read_sweep_table
 
-__all__ = ["MAX_POINTS", "Axis", "Sweep", "SweepOutcome", "grid", "load_sweep", "parse_sweep", "run_sweep",
-           "sweep_table", "write_outputs"]
+__all__ = ["MAX_POINTS", "MAX_TABLE_BYTES", "REQUIRED_COLUMNS", "SCENARIO_AXIS", "Axis", "Sweep", "SweepOutcome",
+           "axis_columns", "grid", "load_sweep", "median_track_rows", "parse_sweep", "point_id", "read_sweep_table",
+           "run_sweep", "sweep_table", "write_outputs"]
 
 #: Largest sweep file (bytes).
 MAX_SWEEP_BYTES = 1 * 2**20
@@ -60,10 +78,15 @@ MAX_POINTS = 5000
 #: Most axes of a sweep.
 MAX_AXES = 8
 #: Keys of a sweep file and of one of its ``[[axes]]``.
-SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes", "samples")
+SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes", "samples", "target")
 AXIS_KEYS = ("key", "values", "linspace", "range")
 MAX_RUNS = 10000
 MAX_SEED = 2**63 - 1
+SCENARIO_AXIS = "scenario"
+"""The key of an axis whose values are scenario files."""
+ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
+TARGETS = (ALL_MOVERS, MEDIAN_TRACK)
+"""What a sweep's figure plots (the sweep file's ``target``)."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +109,18 @@ class Sweep:
     samples: int = 0
     """0: the grid of the axes; else the number of Latin-hypercube points (each axis's values
     are then its samples, in point order)."""
+    target: str = ALL_MOVERS
+    """The target row the figure plots; ``median_track`` also adds those rows to every point."""
+    scenarios: dict = field(default_factory=dict, compare=False)
+    """With a ``scenario`` axis: each of its values (a file as written) -> its Scenario."""
+
+    def base(self, settings: dict):
+        """The scenario a point's other settings apply to: its scenario file's, else the sweep's."""
+        return self.scenarios[settings[SCENARIO_AXIS]] if SCENARIO_AXIS in settings else self.scenario
+
+    def point_scenario(self, settings: dict):
+        """A point's scenario: its base with its other settings (``with_overrides``)."""
+        return with_overrides(self.base(settings), **{k: v for k, v in settings.items() if k != SCENARIO_AXIS})
 
     def points(self) -> list[dict]:
         """The grid (one dict of settings, key path -> value, per point, first axis slowest), or
@@ -157,10 +192,20 @@ def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike
     """A Sweep from the mapping of a sweep file; ``scenario`` resolves against ``base_dir``."""
     src = source
     _check_keys(data, SWEEP_KEYS, "", src)
+    base_dir = os.fspath(base_dir or os.getcwd())
+    axes = data.get("axes")
+    if not isinstance(axes, list) or not axes or len(axes) > MAX_AXES:
+        _fail(src, "axes", f"{_show(axes)}: must be 1 to {MAX_AXES} [[axes]] tables, each with key and values "
+              "or linspace")
+    files = _scenario_axis_files(axes, src, base_dir)
     scn_path = data.get("scenario")
-    if not isinstance(scn_path, str) or not scn_path.strip() or len(scn_path) > 4096:
-        _fail(src, "scenario", f"{_show(scn_path)}: must be the path of a scenario file (relative to the sweep file)")
-    scn = api.load_scenario(os.path.join(os.fspath(base_dir or os.getcwd()), os.path.expanduser(scn_path)))
+    if scn_path is None and files:
+        scn = next(iter(files.values()))
+    else:
+        if not isinstance(scn_path, str) or not scn_path.strip() or len(scn_path) > 4096:
+            _fail(src, "scenario", f"{_show(scn_path)}: must be the path of a scenario file (relative to the "
+                  "sweep file)")
+        scn = api.load_scenario(os.path.join(base_dir, os.path.expanduser(scn_path)))
     modes = data.get("modes")
     if not isinstance(modes, list) or not modes or not all(isinstance(m, str) for m in modes) or len(modes) > 32:
         _fail(src, "modes", f"{_show(modes)}: must be a list of 1 to 32 mode names, e.g. [\"bias_comp\", \"surveyed\"]")
@@ -170,10 +215,6 @@ def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike
         _fail(src, "modes", str(exc))
     runs = _int(data, "runs", 1, MAX_RUNS, src)
     seed = _int(data, "seed", 0, MAX_SEED, src)
-    axes = data.get("axes")
-    if not isinstance(axes, list) or not axes or len(axes) > MAX_AXES:
-        _fail(src, "axes", f"{_show(axes)}: must be 1 to {MAX_AXES} [[axes]] tables, each with key and values "
-              "or linspace")
     samples = 0
     if "samples" in data:
         samples = _int(data, "samples", 1, MAX_POINTS, src)
@@ -188,8 +229,38 @@ def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike
         _fail(src, "axes", f"{n} points (" + " x ".join(str(len(a.values)) for a in parsed)
               + f"): a sweep may have at most {MAX_POINTS}")
     for i, axis in enumerate(parsed):
-        _check_axis(scn, axis, f"axes[{i}]", src)
-    return Sweep(src, scn, names, runs, seed, parsed, samples)
+        if axis.key != SCENARIO_AXIS:
+            for base in (list(files.values()) or [scn]):
+                _check_axis(base, axis, f"axes[{i}]", src)
+    target = data.get("target", ALL_MOVERS)
+    if target not in TARGETS:
+        _fail(src, "target", f"{_show(target)}: must be one of " + ", ".join(f'"{t}"' for t in TARGETS))
+    return Sweep(src, scn, names, runs, seed, parsed, samples, target, files)
+
+
+def _scenario_axis_files(axes: list, src: str, base_dir: str) -> dict:
+    """The scenario files of a ``key = "scenario"`` axis (file as written -> its Scenario), each
+    loaded and validated; {} when there is no such axis."""
+    out = {}
+    for i, a in enumerate(axes):
+        if not (isinstance(a, dict) and a.get("key") == SCENARIO_AXIS):
+            continue
+        where = f"axes[{i}]"
+        _check_keys(a, ("key", "values"), where, src)
+        values = a.get("values")
+        if not isinstance(values, list) or not 1 <= len(values) <= 1000:
+            _fail(src, f"{where}.values", f"{_show(values)}: a scenario axis needs values = [...], 1 to 1000 "
+                  "scenario files (relative to the sweep file)")
+        for j, v in enumerate(values):
+            if not isinstance(v, str) or not v.strip() or len(v) > 4096:
+                _fail(src, f"{where}.values[{j}]", f"{_show(v)}: must be the path of a scenario file")
+            if v in out:
+                _fail(src, f"{where}.values[{j}]", f"{_show(v)}: listed twice")
+            try:
+                out[v] = api.load_scenario(os.path.join(base_dir, os.path.expanduser(v)))
+            except ScenarioError as exc:
+                raise ScenarioError(f"{src}: {where}.values[{j}]: {exc}", source=src, key=SCENARIO_AXIS) from None
+    return out
 
 
 def _lhs_axes(axes, samples: int, seed: int, src: str) -> tuple[Axis, ...]:
@@ -202,6 +273,8 @@ def _lhs_axes(axes, samples: int, seed: int, src: str) -> tuple[Axis, ...]:
                   "those make a grid)")
         _check_keys(a, ("key", "range"), where, src)
         key, rg = a.get("key"), a.get("range")
+        if key == SCENARIO_AXIS:
+            _fail(src, f"{where}.key", "a scenario axis has a list of files: it cannot be sampled (leave out samples)")
         if not isinstance(key, str) or not key or len(key) > 200:
             _fail(src, f"{where}.key", f"{_show(key)}: must be a scenario key path, e.g. \"bias.range_sigma_m\"")
         ok = isinstance(rg, list) and len(rg) == 2 and all(
@@ -228,6 +301,8 @@ def _parse_axis(data, where: str, src: str) -> Axis:
         if not isinstance(values, list) or not 1 <= len(values) <= MAX_POINTS:
             _fail(src, f"{where}.values", f"{_show(values)}: must be a list of 1 to {MAX_POINTS} values")
         return Axis(key, tuple(values))
+    if key == SCENARIO_AXIS:
+        _fail(src, f"{where}.linspace", "a scenario axis needs values = [...] (scenario files)")
     lin = data["linspace"]
     ok = isinstance(lin, list) and len(lin) == 3 and all(
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in lin[:2])
@@ -259,18 +334,51 @@ def _check_axis(scn, axis: Axis, where: str, src: str) -> None:
 
 def point_id(sweep: Sweep, settings: dict) -> str:
     """The name of a point's file: a hash of its settings, the scenario, the modes, runs and seed."""
-    text = json.dumps({"settings": settings, "scenario": scenario_to_toml(sweep.scenario),
-                       "modes": list(sweep.modes), "runs": sweep.runs, "seed": sweep.seed}, sort_keys=True)
+    what = {"settings": settings, "scenario": scenario_to_toml(sweep.base(settings)),
+            "modes": list(sweep.modes), "runs": sweep.runs, "seed": sweep.seed}
+    if sweep.target != ALL_MOVERS:
+        what["target"] = sweep.target
+    text = json.dumps(what, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def run_point(scn, modes, runs: int, seed: int) -> dict:
-    """A Dask task: one point's summary rows, or its one-line error (never raises)."""
+def run_point(scn, modes, runs: int, seed: int, target: str = ALL_MOVERS) -> dict:
+    """A Dask task: one point's summary rows (and its median_track rows when that is the
+    target), or its one-line error (never raises)."""
     try:
         res = api.run(scn, modes, runs=runs, seed=seed)
-        return {"rows": res.summary().to_dict(orient="records")}
+        rows = res.summary().to_dict(orient="records")
+        if target == MEDIAN_TRACK:
+            rows += median_track_rows(res, seed)
+        return {"rows": rows}
     except Exception as exc:  # noqa: BLE001 -- a failed point is reported, the others go on
         return {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
+
+
+def median_track_rows(res, seed: int, resamples: int = 1000) -> list[dict]:
+    """Per mode: the median over runs and movers of each mover track's time-averaged RMS HTLE
+    (``Results.track_quality_frame``: NaN for a track never in the window, left out), its 95 %
+    percentile interval from ``resamples`` bootstrap resamples of the runs (whole runs drawn
+    with replacement from ``default_rng([0xB0075, seed, 2])``; none with one run), the runs and
+    ``lost_share``, the share of (run, mover) tracks whose HTLE exceeded 50 m in the window."""
+    from core.evaluation.intervals import percentile_interval
+
+    q = res.track_quality_frame()
+    R = res.runs
+    rng = np.random.default_rng([0xB0075, int(seed), 2])
+    pick = rng.integers(R, size=(resamples, R)) if R >= 2 else None
+    rows = []
+    for mode in res.mode_names:
+        m = q[q["mode"] == mode].sort_values(["run", "target"])
+        X = m["rms_htle_m"].to_numpy(float).reshape(R, -1)  # (runs, movers)
+        point = float(np.nanmedian(X)) if np.isfinite(X).any() else float("nan")
+        lo = hi = float("nan")
+        if pick is not None and np.isfinite(X).any():
+            samples = np.nanmedian(X[pick].reshape(resamples, -1), axis=1)  # (resamples,)
+            lo, hi = (float(v) for v in percentile_interval(samples))
+        rows.append({"mode": mode, "target": MEDIAN_TRACK, "rms_htle_m": point, "rms_htle_lo_m": lo,
+                     "rms_htle_hi_m": hi, "runs": R, "lost_share": float(m["lost"].mean())})
+    return rows
 
 
 def _point_scenarios(sweep: Sweep, points: list[dict]) -> list:
@@ -279,7 +387,7 @@ def _point_scenarios(sweep: Sweep, points: list[dict]) -> list:
     scns = []
     for settings in points:
         try:
-            scn = with_overrides(sweep.scenario, **settings)
+            scn = sweep.point_scenario(settings)
             check_run(scn, len(sweep.modes), sweep.runs)
         except ValueError as exc:
             raise ScenarioError(f"{sweep.source}: point {_fmt(settings)}: {exc}", source=sweep.source) from None
@@ -373,7 +481,7 @@ def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) 
     t0, first = time.perf_counter(), done
     futures = {}
     for settings, scn in todo:
-        fut = client.submit(run_point, scn, list(sweep.modes), sweep.runs, sweep.seed,
+        fut = client.submit(run_point, scn, list(sweep.modes), sweep.runs, sweep.seed, sweep.target,
                             key=f"point-{point_id(sweep, settings)}", pure=False)
         futures[fut] = settings
     failed = []
@@ -449,7 +557,7 @@ def plot_sweep(sweep: Sweep, table: pd.DataFrame, path: Path) -> Path:
 
     from core.estimation.modes import mode_style
 
-    rows = table[table["target"] == "all_movers"]
+    rows = table[table["target"] == sweep.target]
     for axis in sweep.axes[2:]:
         rows = rows[rows[axis.key] == axis.values[0]]
     x_key = sweep.axes[0].key
@@ -466,11 +574,13 @@ def plot_sweep(sweep: Sweep, table: pd.DataFrame, path: Path) -> Path:
             ax.fill_between(x, m["rms_htle_lo_m"].astype(float), m["rms_htle_hi_m"].astype(float),
                             color=st.mpl, alpha=0.2, linewidth=0)
         if not numeric:
-            ax.set_xticks(range(len(sweep.axes[0].values)), [str(v) for v in sweep.axes[0].values])
+            ax.set_xticks(range(len(sweep.axes[0].values)), [_label(x_key, v) for v in sweep.axes[0].values],
+                          rotation=30 if x_key == SCENARIO_AXIS else 0, fontsize=8)
         ax.set_xlabel(x_key)
-        ax.set_title("" if pv is None else f"{sweep.axes[1].key} = {pv}", fontsize=9)
+        ax.set_title("" if pv is None else f"{sweep.axes[1].key} = {_label(sweep.axes[1].key, pv)}", fontsize=9)
         ax.grid(alpha=0.3)
-    axs[0][0].set_ylabel("time-averaged RMS HTLE, all movers (m)")
+    axs[0][0].set_ylabel("time-averaged RMS HTLE, all movers (m)" if sweep.target == ALL_MOVERS
+                         else "median track RMS HTLE (m)")
     axs[0][-1].legend(fontsize=8)
     extra = "; " + ", ".join(f"{a.key}={a.values[0]}" for a in sweep.axes[2:]) if len(sweep.axes) > 2 else ""
     fig.suptitle(f"{Path(sweep.source).name}: {sweep.runs} runs, seed {sweep.seed}{extra}", fontsize=10)
@@ -478,3 +588,8 @@ def plot_sweep(sweep: Sweep, table: pd.DataFrame, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _label(key: str, value) -> str:
+    """An axis value on the figure: a scenario file by its stem, anything else as it is."""
+    return Path(value).stem if key == SCENARIO_AXIS else str(value)

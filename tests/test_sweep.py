@@ -9,7 +9,18 @@ import pytest
 from core import api
 from core.cli import main
 from core.errors import ScenarioError
-from core.sweep import Axis, grid, latin_hypercube, load_sweep, run_sweep
+from core.sweep import (
+    MAX_TABLE_BYTES,
+    Axis,
+    axis_columns,
+    grid,
+    latin_hypercube,
+    load_sweep,
+    median_track_rows,
+    point_id,
+    read_sweep_table,
+    run_sweep,
+)
 
 PAPER = api.SCENARIO_DIR / "paper_eds1.toml"
 
@@ -126,3 +137,208 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
 def test_a_failed_point_is_its_one_line_error_not_an_exception():
     out = __import__("core.sweep", fromlist=["run_point"]).run_point(api.load_scenario(PAPER), ["bias_comp"], 0, 1)
     assert set(out) == {"error"} and out["error"].startswith("ValueError: runs = 0") and "\n" not in out["error"]
+
+
+# --------------------------------------------------------------------------------------
+# A scenario axis, the median-track target, reading a table back, a separate scheduler
+# --------------------------------------------------------------------------------------
+
+def _variant(tmp_path, name: str, **overrides) -> str:
+    """A scenario file beside the sweep: the paper scenario with these settings."""
+    scn = api.with_overrides(api.load_scenario(PAPER), **overrides)
+    (tmp_path / name).write_text(api.scenario_to_toml(scn))
+    return name
+
+
+SCENARIO_AXIS_SWEEP = """
+modes = ["bias_comp", "surveyed"]
+runs = 2
+seed = 3
+[[axes]]
+key = "scenario"
+values = ["{a}", "{b}"]
+[[axes]]
+key = "fiducials.survey_sigma_m"
+values = [0.5, 4.0]
+"""
+
+
+def test_a_scenario_axis_runs_each_file_with_the_other_settings(tmp_path):
+    """Each point is api.run(file + the point's other settings) at the sweep's seed; the files'
+    contents are in the points' hashes (an edited file is a new point)."""
+    a = _variant(tmp_path, "a.toml", **{"bias.range_sigma_m": 3.0})
+    b = _variant(tmp_path, "b.toml", **{"bias.range_sigma_m": 12.0})
+    path = _write(tmp_path, SCENARIO_AXIS_SWEEP.format(a=a, b=b))
+    sweep = load_sweep(path)
+    assert sweep.axes[0].values == ("a.toml", "b.toml") and sweep.scenario.bias == sweep.scenarios["a.toml"].bias
+    out = tmp_path / "out"
+    res = run_sweep(sweep, out, workers=1, log=lambda line: None)
+    assert (res.computed, res.failed) == (4, [])
+    table = pd.read_parquet(out / "sweep.parquet")
+    assert list(table.columns[:3]) == ["scenario", "fiducials.survey_sigma_m", "mode"]
+    for name in (a, b):
+        for sigma in (0.5, 4.0):
+            scn = api.with_overrides(api.load_scenario(tmp_path / name), **{"fiducials.survey_sigma_m": sigma})
+            want = api.run(scn, ["bias_comp", "surveyed"], runs=2, seed=3).summary()
+            got = table[(table["scenario"] == name) & (table["fiducials.survey_sigma_m"] == sigma)]
+            np.testing.assert_allclose(got["rms_htle_m"].to_numpy(float), want["rms_htle_m"].to_numpy(float),
+                                       rtol=1e-12)
+    # the two files differ only in the range bias, and it shows (a difference the test can see)
+    surveyed = table[(table["mode"] == "surveyed") & (table["target"] == "all_movers")]
+    assert surveyed["rms_htle_m"].nunique() == 4
+    ids = {s["scenario"]: point_id(sweep, s) for s in sweep.points() if s["fiducials.survey_sigma_m"] == 0.5}
+    _variant(tmp_path, "b.toml", **{"bias.range_sigma_m": 13.0})
+    again = load_sweep(path)
+    new = {s["scenario"]: point_id(again, s) for s in again.points() if s["fiducials.survey_sigma_m"] == 0.5}
+    assert new["a.toml"] == ids["a.toml"] and new["b.toml"] != ids["b.toml"]
+
+
+@pytest.mark.parametrize("axis, needle", [
+    ('key = "scenario"\nvalues = ["missing.toml"]', "axes[0].values[0]: "),
+    ('key = "scenario"\nvalues = [3]', "axes[0].values[0]: 3: must be the path of a scenario file"),
+    ('key = "scenario"\nvalues = ["a.toml", "a.toml"]', "listed twice"),
+    ('key = "scenario"\nlinspace = [1, 2, 3]', "axes[0].linspace: unknown key"),
+    ('key = "scenario"\nvalues = ["a.toml"]\n[[axes]]\nkey = "fiducials.static_movers_used"\nvalues = [6]',
+     "axes[1] (values[0]): "),
+])
+def test_a_bad_scenario_axis_is_refused_in_one_line(tmp_path, axis, needle):
+    _variant(tmp_path, "a.toml")
+    path = _write(tmp_path, 'modes = ["surveyed"]\nruns = 2\nseed = 1\n[[axes]]\n' + axis + "\n")
+    with pytest.raises(ScenarioError) as exc:
+        load_sweep(path)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+    if "missing" in axis:
+        assert "missing.toml: no such scenario file" in str(exc.value)
+    if "static_movers_used" in axis:  # checked against the axis's scenario file (5 static movers)
+        assert "static_movers_used" in str(exc.value)
+
+
+def test_median_track_rows_are_the_median_of_the_track_quality_table(tmp_path):
+    """Oracle: Results.track_quality_frame, the per-track table the README's dense-grid medians
+    come from; np.nanmedian of its rms_htle_m per mode is the point, and the percentile interval
+    of medians over whole-run resamples lies around it."""
+    scn = api.load_scenario(PAPER)
+    res = api.run(scn, ["bias_comp", "surveyed"], runs=4, seed=2)
+    rows = median_track_rows(res, seed=2)
+    q = res.track_quality_frame()
+    assert [r["mode"] for r in rows] == ["bias_comp", "surveyed"]
+    for r in rows:
+        m = q[q["mode"] == r["mode"]]
+        assert r["target"] == "median_track" and r["runs"] == 4
+        assert r["rms_htle_m"] == pytest.approx(float(np.nanmedian(m["rms_htle_m"])), rel=1e-12)
+        assert r["lost_share"] == pytest.approx(float(m["lost"].mean()))
+        lo, hi = r["rms_htle_lo_m"], r["rms_htle_hi_m"]
+        assert lo <= r["rms_htle_m"] <= hi and lo < hi
+        # a pooled median of runs with equally many tracks lies between their own medians, so
+        # every resample's median, and the interval, lies between the runs' extreme medians
+        per_run = m.groupby("run")["rms_htle_m"].median()
+        assert lo >= per_run.min() - 1e-9 and hi <= per_run.max() + 1e-9
+    text = SWEEP.replace("seed = 5", 'seed = 5\ntarget = "median_track"').replace("values = [3.0, 9.0]",
+                                                                              "values = [3.0]")
+    sweep = load_sweep(_write(tmp_path, text))
+    assert sweep.target == "median_track"
+    run_sweep(sweep, tmp_path / "out", workers=1, log=lambda line: None)
+    table = pd.read_parquet(tmp_path / "out" / "sweep.parquet")
+    assert set(table["target"]) >= {"all_movers", "median_track"} and "lost_share" in table.columns
+    with pytest.raises(ScenarioError, match="target: 'median': must be one of \"all_movers\", \"median_track\""):
+        load_sweep(_write(tmp_path, SWEEP.replace("seed = 5", 'seed = 5\ntarget = "median"')))
+
+
+def _small_table() -> pd.DataFrame:
+    return pd.DataFrame({"bias.range_sigma_m": [3.0, 3.0, 9.0, 9.0], "mode": ["bias_comp", "surveyed"] * 2,
+                         "target": ["all_movers"] * 4, "rms_htle_m": [10.0, 5.0, 12.0, 6.0],
+                         "rms_htle_lo_m": [9.0, 4.5, 11.0, 5.5], "rms_htle_hi_m": [11.0, 5.5, 13.0, 6.5],
+                         "runs": [2] * 4})
+
+
+def test_read_sweep_table_reads_a_table_back_and_refuses_others_in_one_line(tmp_path):
+    table = _small_table()
+    table.to_parquet(tmp_path / "sweep.parquet", index=False)
+    got = read_sweep_table(tmp_path / "sweep.parquet")
+    pd.testing.assert_frame_equal(got, table)
+    assert axis_columns(got.columns) == ["bias.range_sigma_m"]
+    pd.testing.assert_frame_equal(read_sweep_table((tmp_path / "sweep.parquet").read_bytes(), name="up.parquet"), table)
+    cases = [
+        (table.drop(columns="rms_htle_lo_m"), "missing column(s) rms_htle_lo_m"),
+        (table.drop(columns="bias.range_sigma_m"), "no axis column before 'mode'"),
+        (table.assign(rms_htle_m=["a", "b", "c", "d"]), "column rms_htle_m is not numeric"),
+        (table.assign(mode=[1, 2, 3, 4]), "column mode is not text"),
+    ]
+    for bad, needle in cases:
+        buf = __import__("io").BytesIO()
+        bad.to_parquet(buf, index=False)
+        with pytest.raises(ValueError) as exc:
+            read_sweep_table(buf.getvalue(), name="up.parquet")
+        assert str(exc.value).startswith("up.parquet: ") and needle in str(exc.value) and "\n" not in str(exc.value)
+    for data, needle in [(b"not parquet", "not a readable parquet file"),
+                         (b"\0" * (MAX_TABLE_BYTES + 1), f"a sweep table may have at most {MAX_TABLE_BYTES} bytes")]:
+        with pytest.raises(ValueError, match="^up.parquet: ") as exc:
+            read_sweep_table(data, name="up.parquet")
+        assert needle in str(exc.value)
+    with pytest.raises(ValueError, match="no such file"):
+        read_sweep_table(tmp_path / "none.parquet")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(tmp_path):
+    """`dask scheduler` and two `dask worker` processes on 127.0.0.1 (as a cluster of other
+    machines would run them): the same sweep gives the same table as a local cluster, and each
+    point equals api.run at the same settings and seed."""
+    import subprocess
+    import sys
+    import time
+
+    from dask.distributed import Client
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                           "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
+                                           "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while True:  # the scheduler takes a moment to listen
+            try:
+                with Client(address, timeout="5s") as c:
+                    c.wait_for_workers(2, timeout=60)
+                    assert len(c.scheduler_info()["workers"]) == 2
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        path = _write(tmp_path, SWEEP)
+        sweep = load_sweep(path)
+        remote = run_sweep(sweep, tmp_path / "remote", scheduler=address, log=lambda line: None)
+        assert (remote.computed, remote.failed, remote.workers) == (2, [], 2)
+        local = run_sweep(sweep, tmp_path / "local", workers=2, log=lambda line: None)
+        assert (local.computed, local.failed) == (2, [])
+        got = pd.read_parquet(tmp_path / "remote" / "sweep.parquet")
+        pd.testing.assert_frame_equal(got, pd.read_parquet(tmp_path / "local" / "sweep.parquet"))
+        base = api.load_scenario(PAPER)
+        for value in (3.0, 9.0):
+            want = api.run(api.with_overrides(base, **{"bias.range_sigma_m": value}), ["bias_comp", "surveyed"],
+                           runs=2, seed=5).summary()
+            rows = got[got["bias.range_sigma_m"] == value].reset_index(drop=True)
+            np.testing.assert_allclose(rows["rms_htle_m"].to_numpy(float), want["rms_htle_m"].to_numpy(float),
+                                       rtol=1e-12)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()

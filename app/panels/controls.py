@@ -12,13 +12,44 @@ from core import api
 SINGLE_MODES = api.ALL_SINGLE_MODES
 """core's single modes: the references, then the fiducial sources."""
 SOURCES = api.FIDUCIAL_SOURCES
-"""The fiducial sources; the estimator's mode is the union of the checked ones."""
+"""The fiducial sources; the estimator's mode is one of FIDUCIAL_CHOICES."""
+
+NO_ESTIMATOR = "none (no bias estimation)"
+"""The fiducial control's choice that runs no bias estimator: only the checked curves."""
+
+FIDUCIAL_CHOICES: dict[str, str | None] = {
+    # the fiducial control's label -> the estimator's mode (core.api.parse_modes); one click moves
+    # between the paper's setups (its decoupled filter), their unions and the coupled estimator
+    "surveyed static movers": "surveyed",
+    "non-surveyed static movers": "non_surveyed",
+    "moving-target tracks only": "tracks",
+    "surveyed + tracks": "surveyed+tracks",
+    "non-surveyed + tracks": "non_surveyed+tracks",
+    "surveyed + non-surveyed + tracks": "surveyed+non_surveyed+tracks",
+    "coupled: surveyed": "surveyed@coupled",
+    "coupled: non-surveyed": "non_surveyed@coupled",
+    "coupled: tracks only": "tracks@coupled",
+    "coupled: non-surveyed + tracks": "non_surveyed+tracks@coupled",
+    NO_ESTIMATOR: None,
+}
+FIDUCIAL_LABEL = {mode: label for label, mode in FIDUCIAL_CHOICES.items() if mode}
+"""The fiducial control's label of an estimator mode."""
 
 
 def source_label(source: str) -> str:
-    """A fiducial source's checkbox label: its mode's label in core.api.MODE_STYLES, without
-    what every source shares ("bias EKF, surveyed static movers" -> "surveyed static movers")."""
+    """A fiducial source's label: its mode's label in core.api.MODE_STYLES, without what every
+    source shares ("bias EKF, surveyed static movers" -> "surveyed static movers")."""
     return api.mode_style(source).label.removeprefix("bias EKF, ")
+
+
+def fiducial_choice(sources) -> str:
+    """The fiducial control's label for a set of fiducial sources (() -> no estimator); a
+    mode name (e.g. "non_surveyed@coupled") is taken as it is."""
+    if isinstance(sources, str):
+        return FIDUCIAL_LABEL[sources]
+    if not sources:
+        return NO_ESTIMATOR
+    return FIDUCIAL_LABEL["+".join(s for s in SOURCES if s in sources)]
 
 
 @dataclass(frozen=True)
@@ -87,8 +118,10 @@ class ControlsPanel:
                              "seconds (about 1.1 s per run of five modes on the paper scenario), not under one.")
 
         with gui.add_folder("Fiducials"):
-            gui.add_markdown("The estimator's fiducials (any union):")
-            self.source_boxes = {s: gui.add_checkbox(source_label(s), s == "surveyed") for s in SOURCES}
+            self.fiducials = gui.add_dropdown(
+                "estimator's fiducials", tuple(FIDUCIAL_CHOICES), initial_value=fiducial_choice(("surveyed",)),
+                hint="what the bias filter takes as fiducials: the paper's decoupled filter, or 'coupled:' "
+                     "the coupled track-and-bias estimator (oracle association only, several seconds at 20 runs)")
             n_static = len(scn.static_movers)
             self.static_used = gui.add_slider("static movers used", 0, max(n_static, 1), 1,
                                               min(scn.fiducials.static_movers_used, n_static), disabled=n_static == 0)
@@ -104,7 +137,7 @@ class ControlsPanel:
 
     def inputs(self) -> tuple:
         """The handles whose change asks for a new result."""
-        return (*self.sliders.values(), self.association, *self.source_boxes.values(), self.static_used,
+        return (*self.sliders.values(), self.association, self.fiducials, self.static_used,
                 *self.mode_boxes.values())
 
     def overrides(self) -> dict:
@@ -115,9 +148,8 @@ class ControlsPanel:
         return out
 
     def focus_mode(self) -> str | None:
-        """The estimator's mode: the union of the checked fiducial sources (None if none)."""
-        chosen = [s for s in SOURCES if self.source_boxes[s].value]
-        return "+".join(chosen) if chosen else None
+        """The estimator's mode: the fiducial control's choice (None: no estimator)."""
+        return FIDUCIAL_CHOICES.get(self.fiducials.value)
 
     def curve_modes(self) -> tuple[str, ...]:
         """The modes to compute: the checked references, the estimator's mode, the other checked sources."""
@@ -141,8 +173,8 @@ class ControlsPanel:
         self.association.value = scn.tracker.association
 
     def set_curves(self, curves, sources):
-        """Check exactly these curves and fiducial sources (call it quietly)."""
+        """Check exactly these curves and choose these fiducial sources (a tuple of sources, or
+        an estimator mode name such as "non_surveyed@coupled"); call it quietly."""
         for m, h in self.mode_boxes.items():
             h.value = m in curves
-        for s, h in self.source_boxes.items():
-            h.value = s in sources
+        self.fiducials.value = fiducial_choice(sources)

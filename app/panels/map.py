@@ -1,4 +1,12 @@
-"""The Map folder and the 3-D scene: what is drawn (app/scene.py) and from where it is seen."""
+"""The Map folder, the map's legend and the 3-D scene: what is drawn (app/scene.py) and from
+where it is seen.
+
+The legend sits in a small floating window over the bottom-left corner of the map, open from
+the first load: on the map itself (where a first-time viewer looks), not in the control panel,
+where it would push the status and the plots down or hide in a closed folder; it lists only the
+symbols drawn (``scene.legend_entries``). The same window holds the one-click view choice
+(surveillance region / whole theatre / follow the target chosen in the Map folder).
+"""
 from __future__ import annotations
 
 import threading
@@ -7,12 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core import api
-
 from .. import drawing, scene
-from ..text import MAX_NAME_CHARS, html_text
+from ..text import html_text
 from ..view import View
 from .playback import PlaybackPanel
+
+VIEWS = ("surveillance region", "whole theatre", "follow target")
+LEGEND_WIDTH_PX, LEGEND_MARGIN_PX = 380, 12
 
 
 @dataclass(frozen=True)
@@ -44,8 +53,15 @@ class MapPanel:
         self._map_key = None  # scene.geometry_key of the map drawn
         self._layers: scene.MapLayers | None = None
         self._follow: dict[int, str | None] = {}  # client id -> the target its camera follows
+        self._claims: tuple = (None, {})  # (the Results, scene.covariance_claims of it)
         self._drawing = False
         self._frame_wanted = False
+        self.legend_window = gui.add_panel()
+        with self.legend_window.add_tab("Map legend"):
+            self.view_choice = gui.add_button_group("view", VIEWS)
+            self.view_choice.on_click(lambda e: self._choose_view(e.client, e.target.value))
+            self.legend = gui.add_html("<div style='font-size:12px'>Map legend: waiting for the first result…</div>")
+        self.legend_window.float(x=LEGEND_MARGIN_PX, y=-LEGEND_MARGIN_PX, width=LEGEND_WIDTH_PX)
         with gui.add_folder("Map", expand_by_default=False):
             self.terrain_style = gui.add_dropdown("terrain", ("shaded relief", "contours", "off"),
                                                   initial_value="shaded relief")
@@ -56,12 +72,9 @@ class MapPanel:
             self.trail = gui.add_dropdown("track trails", ("last 200 s", "whole run"), initial_value="last 200 s",
                                           hint="the whole run draws several thousand segments: slow in software WebGL")
             for h in (self.magnify_tracks, self.magnify_bias, self.show_arrows, self.trail):
-                h.on_update(lambda e: self.request_frame())
-            self.legend = gui.add_html("")
-            gui.add_button("View: whole theatre").on_click(lambda e: self.set_camera(e.client, "theatre"))
-            gui.add_button("View: surveillance region").on_click(lambda e: self.set_camera(e.client, "region"))
-            self.follow_target = gui.add_dropdown("follow", ("-",))
-            gui.add_button("Follow target").on_click(lambda e: self._follow_client(e.client))
+                h.on_update(lambda e: self._style_changed())
+            self.follow_target = gui.add_dropdown("follow", ("-",), hint="the target the view \"follow target\" "
+                                                  "(in the map's legend window) follows")
 
     # ------------------------------------------------------------------ a new result
 
@@ -74,19 +87,24 @@ class MapPanel:
                 self.follow_target.value = g.mover_names[-1]
 
     def show_static(self, view: View):
-        """The layers that change with a result only: the map (when it is another), the static
-        movers and the legend."""
+        """The layers that change with a result only: the map (when it is another: framed anew
+        for everyone, and for browsers still to come), the static movers and the legend."""
         sc = self._server.scene
         key = scene.geometry_key(view.geometry)
+        claims = scene.covariance_claims(view.results)  # outside the lock (a few tens of ms)
         with self._lock:
+            self._claims = (view.results, claims)
             if key != self._map_key:
                 self._map_key = key
                 self._layers = scene.draw_map(sc, view.geometry)
                 self._apply_terrain_style()
-                for client in self._server.get_clients().values():  # a new map: frame it for everyone
-                    self.set_camera(client, "theatre")
+                pose = scene.opening_pose(view.geometry)
+                cam = self._server.initial_camera
+                cam.up, cam.position, cam.look_at = (0.0, 0.0, 1.0), pose.position_km, pose.look_at_km
+                for client in self._server.get_clients().values():
+                    self.set_camera(client, "region")
         scene.draw_static_movers(sc, view)
-        self.legend.content = self._legend_html(view)
+        self.show_legend(view)
 
     def _apply_terrain_style(self):
         style = self.terrain_style.value
@@ -95,26 +113,24 @@ class MapPanel:
                 self._layers.relief.visible = style == "shaded relief"
                 self._layers.contours.visible = style == "contours"
 
-    def _legend_html(self, view: View) -> str:
-        items = []
-        for mode in view.results.mode_names:
-            items.append(f"<span style='color:{api.mode_style(mode).css}'>■</span> {html_text(mode)}")
-        for s, name in enumerate(view.geometry.sensor_names):  # names from the scenario file
-            items.append(f"<span style='color:{drawing.css(drawing.SENSOR_COLOURS[s % 4])}'>━</span> "
-                         f"{html_text(name, MAX_NAME_CHARS)} "
-                         "(grey: in turn, no reports)")
-        items += [f"<span style='color:{drawing.css(scene.SURVEYED_COLOUR)}'>◆</span> surveyed fiducial",
-                  f"<span style='color:{drawing.css(scene.NON_SURVEYED_COLOUR)}'>◆</span> non-surveyed fiducial",
-                  f"<span style='color:{drawing.css(scene.UNUSED_COLOUR)}'>◆</span> static mover not used",
-                  "━ true paths (black)",
-                  "<span style='color:#5a5a5a'>✦</span> false reports of the dwell (run 0)"]
-        if view.results.est.tracker is not None:
-            items.append(f"<span style='color:{drawing.css(scene.TENTATIVE_COLOUR)}'>◆</span> tentative "
-                         "(unconfirmed) tracks of the estimator's mode (run 0, true places)")
-        mt, mb = self.magnify_tracks.value, self.magnify_bias.value
-        items.append(f"<i>Track errors and track ellipses (2σ) drawn ×{mt:g}; bias footprints (2σ) and "
-                     f"arrows ×{mb:g}.</i>")
-        return "<div style='font-size:12px;line-height:1.4'>" + "<br>".join(items) + "</div>"
+    def frame_style(self) -> scene.FrameStyle:
+        """The Map folder's settings now."""
+        return scene.FrameStyle(float(self.magnify_tracks.value), float(self.magnify_bias.value),
+                                self.trail.value == "whole run", bool(self.show_arrows.value))
+
+    def show_legend(self, view: View | None = None):
+        """The legend of what the map draws for the shown result and the Map folder's settings."""
+        view = view if view is not None else self._current_view()
+        if view is None:
+            return
+        with self._lock:
+            res, claims = self._claims
+            claims = claims if res is view.results else {}
+        self.legend.content = legend_html(scene.legend_entries(view, self.frame_style(), claims))
+
+    def _style_changed(self):
+        self.show_legend()
+        self.request_frame()
 
     # ------------------------------------------------------------------ frames
 
@@ -141,8 +157,7 @@ class MapPanel:
                 self._frame_wanted = self._drawing = False
                 return None
             self._frame_wanted = False
-            style = scene.FrameStyle(float(self.magnify_tracks.value), float(self.magnify_bias.value),
-                                     self.trail.value == "whole run", bool(self.show_arrows.value))
+            style = self.frame_style()
             return _Frame(view, self._playback.dwell(view.times_s), style, self._layers, dict(self._follow))
 
     def _draw(self, f: _Frame):
@@ -157,35 +172,47 @@ class MapPanel:
     # ------------------------------------------------------------------ cameras
 
     def on_connect(self, client):
-        self.set_camera(client, "theatre")
+        self.set_camera(client, "region")
 
     def on_disconnect(self, client):
         with self._lock:
             self._follow.pop(client.client_id, None)
 
+    def _choose_view(self, client, which: str):
+        if which == "follow target":
+            self._follow_client(client)
+        else:
+            self.set_camera(client, "theatre" if which == "whole theatre" else "region")
+
+    def pose_for(self, client, which: str) -> scene.CameraPose | None:
+        """The camera pose of a view ("region" or "theatre") for a client's picture (None before
+        the first result)."""
+        view = self._current_view()
+        if view is None:
+            return None
+        aspect, fov = _picture(client)
+        if which == "region":
+            return scene.opening_pose(view.geometry, aspect, fov)
+        return scene.theatre_pose(view.geometry, aspect, fov)
+
     def set_camera(self, client, which: str):
-        """Look straight down (north up) on the whole theatre or on the surveillance region."""
+        """Frame the surveillance region from the sensors' side ("region") or look straight down
+        on the whole theatre ("theatre"); stops following."""
         if client is None:
             return
         with self._lock:
             self._follow[client.client_id] = None
-        view = self._current_view()
-        if which == "region" and view is not None:
-            half = float(np.abs(view.geometry.terrain_en_m).max()) / 1000.0
-            self._look(client, (0.0, 0.0), 2.2 * half)
-        elif view is not None:
-            pts = np.concatenate([np.zeros((1, 2))] + list(view.geometry.orbit_en_m)) / 1000.0
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
-            self._look(client, (lo + hi) / 2, 1.1 * float(np.max(hi - lo)))
-        else:
-            self._look(client, (0.0, -50.0), 300.0)
+        pose = self.pose_for(client, which)
+        if pose is None:  # before the first result: a wide view south of the region
+            pose = scene.CameraPose((0.0, -50.3, 300.0), (0.0, -50.0, 0.0))
+        self._look(client, pose)
 
     @staticmethod
-    def _look(client, centre_km, height_km):
+    def _look(client, pose: scene.CameraPose):
         with client.atomic():
             client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.position = (centre_km[0], centre_km[1] - 0.001 * height_km, height_km)
-            client.camera.look_at = (centre_km[0], centre_km[1], 0.0)
+            client.camera.position = pose.position_km
+            client.camera.look_at = pose.look_at_km
 
     def _follow_client(self, client):
         if client is None or self.follow_target.value == "-":
@@ -195,15 +222,45 @@ class MapPanel:
         self.request_frame()
 
     def _move_followers(self, f: _Frame, drawn_now_m):
-        """Centre each following client's camera on its target, low enough to see its tracks' spread."""
+        """Each following client's camera on its target, from the sensors' side, wide enough for
+        its tracks, their magnified ellipses and its neighbours (scene.follow_half_km)."""
         if not f.follow:
             return
         names = f.view.results.target_names
-        truth = f.view.truth_en_m[f.k]
         clients = self._server.get_clients()
         for cid, target in f.follow.items():
             if target is None or cid not in clients or target not in names:
                 continue
             j = names.index(target)
-            spread = np.nanmax(np.abs(drawn_now_m[:, j] - truth[j])) if np.isfinite(drawn_now_m[:, j]).any() else 0.0
-            self._look(clients[cid], truth[j] / 1000.0, max(3.0 * float(spread) / 1000.0, 1.0))
+            half = scene.follow_half_km(f.view, f.k, j, drawn_now_m, f.style.magnify_tracks)
+            aspect, fov = _picture(clients[cid])
+            self._look(clients[cid], scene.follow_pose(f.view.geometry, f.view.truth_en_m[f.k, j] / 1000.0, half,
+                                                       aspect, fov))
+
+
+def _picture(client) -> tuple[float, float]:
+    """(aspect, vertical fov) of a client's picture, as its browser reported them (the defaults
+    before it has)."""
+    cam = getattr(client, "camera", None)
+    try:
+        aspect, fov = float(cam.aspect), float(cam.fov)
+    except (AttributeError, TypeError, ValueError):
+        return scene.OPENING_ASPECT, scene.CAMERA_FOV_RAD
+    ok = np.isfinite(aspect) and aspect > 0.2 and np.isfinite(fov) and 0.05 < fov < 3.0
+    return (aspect, fov) if ok else (scene.OPENING_ASPECT, scene.CAMERA_FOV_RAD)
+
+
+def legend_html(entries) -> str:
+    """The legend as HTML: every text through html_text (names come from scenario files)."""
+    rows = []
+    for e in entries:
+        if e.kind == "heading":
+            rows.append(f"<div style='font-weight:600;margin-top:5px'>{html_text(e.text)}</div>")
+        elif e.kind == "note":
+            rows.append(f"<div style='font-style:italic;color:#444'>{html_text(e.text)}</div>")
+        else:
+            rows.append(f"<div style='padding-left:3.2em;text-indent:-3.2em'><span style='display:inline-block;"
+                        f"width:3.2em;text-indent:0;color:{drawing.css(e.rgb)}'>{html_text(e.symbol)}</span>"
+                        f"{html_text(e.text)}</div>")
+    return ("<div style='font-size:11.5px;line-height:1.3;max-height:46vh;overflow-y:auto'>"
+            + "".join(rows) + "</div>")

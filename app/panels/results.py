@@ -5,12 +5,12 @@ import io
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from core import api
 
+from .. import report
 from ..text import html_text, md_text
 from ..view import View
 
@@ -21,6 +21,28 @@ COMPONENT_LABELS = (("x_m", "platform east bias", "m", 1.0), ("y_m", "platform n
 assert tuple(c[0] for c in COMPONENT_LABELS) == api.BIAS_COMPONENTS
 ALL_MOVERS = "all movers"
 _EMPTY_PLOT = ((np.zeros(2), np.zeros(2)), ({"label": "time (s)"}, {"label": "-", "stroke": "#999"}))
+NO_LEGEND = "gmti-no-legend"
+"""uPlot series class of a series kept out of the legend: a band's second edge (a band needs two
+series; its first edge carries the band's one legend entry). ``PLOT_STYLE`` hides it."""
+TABLE_CLASS = "gmti-table"
+"""Class of the element around the results table (``PLOT_STYLE`` styles its cells)."""
+PLOT_STYLE = (f"<style>.uplot .u-legend .u-series.{NO_LEGEND} {{ display: none; }}"
+              f" .{TABLE_CLASS} {{ overflow-x: auto; }}"
+              f" .{TABLE_CLASS} table {{ font-size: 11px !important; }}"
+              f" .{TABLE_CLASS} td, .{TABLE_CLASS} th {{ padding: 2px 3px !important; white-space: nowrap;"
+              " border-left: 1px solid var(--mantine-color-gray-3); }"
+              f" .{TABLE_CLASS} th {{ white-space: normal; vertical-align: bottom; }}"
+              f" .{TABLE_CLASS} td + td {{ text-align: right; }}</style>")
+"""CSS of the plots' legends and the results table (one add_html; a style element applies to
+the whole page)."""
+PLOT_ASPECT = 1.05
+"""Width over height of the plots: the control panel's full width and nearly as tall."""
+BOUND_DASH = (6, 4)
+
+
+def plot_axes(y_label: str) -> tuple:
+    """uPlot axes with labels and units: time (s) and y_label."""
+    return ({"label": "time (s)"}, {"label": y_label})
 
 
 def row_quantile(a: np.ndarray, q: float) -> np.ndarray:
@@ -63,12 +85,132 @@ def htle_curves(view: View, target: str | None):
     return t[m], curves, band
 
 
+def paper_settings(scn) -> bool:
+    """Whether a scenario has the paper's settings: its values (``api.scenario_values``) are
+    those of the paper scenario file as it is now (a moved control, another file: no)."""
+    return api.scenario_values(scn) == api.scenario_values(api.load_scenario(api.DEFAULT_SCENARIO))
+
+
+def _cell(value: float, fmt: str = ".2f") -> str:
+    return "–" if not np.isfinite(value) else format(value, fmt)
+
+
+def _share(value: float) -> str:
+    return "–" if not np.isfinite(value) else f"{100 * value:.0f} %"
+
+
+def unresolved_pairs(res, target: str, order) -> list:
+    """The ``Ranking`` of each pair of modes adjacent in ``order`` (both with a figure) whose
+    order the paired bootstrap over the runs leaves unresolved (``Results.rank_modes``)."""
+    out = []
+    for a, b in zip(order[:-1], order[1:], strict=True):
+        if np.isfinite(res.mean_rms_htle(a, target)) and np.isfinite(res.mean_rms_htle(b, target)):
+            r = res.rank_modes(a, b, target)
+            if not r.resolved:
+                out.append(r)
+    return out
+
+
+def results_table(res, target: str | None, paper: bool) -> str:
+    """Markdown: per mode (lowest RMS HTLE first) the time-averaged RMS HTLE of a mover (None:
+    the aggregate of the reported targets) with its 95 % interval, its bound, the consistency
+    shares, with a tracker its GOSPA, purity and ID switches, and the paper's Fig. 4 figure
+    where ``paper`` (the paper's settings) and the mover is the paper's (``api.figure4_target``);
+    then a line for each pair of neighbouring modes whose order is not resolved."""
+    agg = res.reported_targets[1]
+    tgt = agg if target is None else target
+    sm = res.summary()
+    row = sm[sm.target == tgt].set_index("mode")
+    per_mode = sm[sm.target == agg].set_index("mode")
+    tracker = res.scenario.tracker.association != "oracle"
+    show_paper = paper and tgt == api.figure4_target(res)
+    order = sorted(res.mode_names, key=lambda m: (not np.isfinite(row.rms_htle_m[m]), row.rms_htle_m[m]))
+    head = ["mode", "RMS HTLE (m)", "95 % interval (m)", "bound (m)", "track NEES in band", "bias NEES in band"]
+    head += ["GOSPA (m)", "purity", "ID switches"] if tracker else []
+    head += ["paper Fig. 4 (m)"] if show_paper else []
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for mode in order:  # core's mode names (api.parse_modes): escaped as HTML only
+        r, a = row.loc[mode], per_mode.loc[mode]
+        cells = [html_text(mode), _cell(r.rms_htle_m), f"{_cell(r.rms_htle_lo_m)}–{_cell(r.rms_htle_hi_m)}",
+                 _cell(r.pcrlb_m), _share(a.track_nees_in_band), _share(a.bias_nees_in_band)]
+        if tracker:
+            cells += [_cell(a.gospa_m), _cell(a.track_purity, ".3f"), _cell(a.identity_switches, ".1f")]
+        if show_paper:
+            p = api.PAPER_FIGURE4_M.get(mode)
+            cells.append(f"≈ {p:g}" if p else "–")
+        lines.append("| " + " | ".join(cells) + " |")
+    # raw HTML around a markdown table: viser's markdown renders both (a blank line each side)
+    caption = f"**RMS HTLE of {md_text(tgt.replace('_', ' '))}**, time-averaged; lowest first."
+    return (f'{caption}\n\n<div class="{TABLE_CLASS}">\n\n' + "\n".join(lines) + "\n\n</div>\n\n"
+            + _table_notes(res, tgt, order, tracker, paper, show_paper))
+
+
+def _table_notes(res, tgt: str, order, tracker: bool, paper: bool, show_paper: bool) -> str:
+    """The lines under the results table: orders not resolved, then what the columns are."""
+    runs = f"{res.runs} run{'' if res.runs == 1 else 's'}"
+    notes = []
+    for r in unresolved_pairs(res, tgt, order):
+        interval = (f"paired 95 % interval [{r.lo_m:+.2f}, {r.hi_m:+.2f}] m" if np.isfinite(r.lo_m)
+                    and np.isfinite(r.hi_m) else "no interval")
+        notes.append(f"**{html_text(r.a)} and {html_text(r.b)}: order not resolved at {runs}** "
+                     f"({html_text(r.a)} − {html_text(r.b)} = {r.difference_m:+.2f} m, {interval}).")
+    lo, hi = res.window()
+    text = (f"Time-averaged {lo:g}–{hi:g} s over {runs} (seed {res.seed}), association "
+            f"{md_text(res.scenario.tracker.association)}. Interval: bootstrap over the runs (BCa). Bound: the "
+            f"posterior CRLB of the mode's information set (from the first {min(res.runs, res.PCRLB_MAX_RUNS)} "
+            "runs). NEES in band: share of the dwells whose NEES, mean over runs (all movers; bias: of the "
+            "dwell's sensor), lies in its 95 % χ² band; about 95 % where the filter's covariance is honest.")
+    if tracker:
+        text += (f" GOSPA of the mover tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2; purity: share of the "
+                 "mover tracks' reports from their target; ID switches per run.")
+    else:
+        text += " Purity and ID switches are 1 and 0 under the oracle association (not shown)."
+    if show_paper:
+        text += " Paper: its target 3, read off Fig. 4."
+    elif paper:
+        text += f" The paper's Fig. 4 figures are of {md_text(api.figure4_target(res))}: choose it in \"HTLE of\"."
+    return "\n\n".join(notes + [text])
+
+
+def htle_series(view: View, target: str | None, bounds: bool):
+    """(series, data, bands, ymax) of the HTLE plot, the cursor excluded: every mode's RMS curve,
+    with bounds each mode's PCRLB as a thin dashed line of its colour, and the focus mode's
+    p10-p90 over runs as a band (one legend entry)."""
+    t, curves, band = htle_curves(view, target)
+    res = view.results
+    series, data = [{"label": "time (s)"}], [t]
+    for mode, y in curves.items():
+        series.append({"label": mode, "stroke": api.mode_style(mode).css, "width": 2})
+        data.append(y)
+    if bounds:
+        lo, hi = res.window()
+        m = (res.times_s >= lo) & (res.times_s <= hi)
+        name = "all_movers" if target is None else target
+        for mode in curves:
+            series.append({"label": f"{mode} bound", "stroke": api.mode_style(mode).css, "width": 1,
+                           "dash": BOUND_DASH})
+            data.append(res.pcrlb_curve(mode, name)[m])
+    bands = None
+    if band is not None:
+        name, p10, p90 = band
+        c = api.mode_style(name).css
+        series += [{"label": f"{name} p10-p90 of runs", "stroke": c + "55", "width": 1},
+                   {"label": f"{name} p10 of runs", "stroke": c + "55", "width": 1, "class": NO_LEGEND}]
+        data += [p90, p10]
+        bands = ({"series": (len(series) - 2, len(series) - 1), "fill": c + "22"},)
+    ymax = max([np.nanmax(y) for y in data[1:] if np.isfinite(y).any()] or [1.0]) * 1.05
+    return series, data, bands, float(ymax)
+
+
 @dataclass(frozen=True)
 class _Curves:
     """The HTLE plot's data as last sent: the cursor is the last series, drawn up to ymax."""
 
     data: tuple
     ymax: float
+    view: View
+    bounds: bool
+    """Whether the bounds are drawn (they are once the result's bound is computed)."""
 
 
 class ResultsPanel:
@@ -82,15 +224,18 @@ class ResultsPanel:
     """
 
     def __init__(self, gui, server, lock: threading.RLock, scn, current_view: Callable[[], View | None],
-                 playback_time: Callable[[], float]):
+                 playback_time: Callable[[], float], report_text: Callable[[], str] = lambda: ""):
         self._server, self._lock = server, lock
         self._current_view, self._playback_time = current_view, playback_time
+        self._report_text = report_text  # the teaching panel's HTML, for the report
         self._curves: _Curves | None = None
         self._cursor_i: int | None = None  # the dwell the cursor was last drawn at
         with gui.add_folder("Results"):
+            gui.add_html(PLOT_STYLE)
             self.htle_target = gui.add_dropdown("HTLE of", (ALL_MOVERS,))
-            self.htle_target.on_update(lambda e: self.show_curves(self._current_view()))
-            self.htle_plot = gui.add_uplot(*_EMPTY_PLOT, title="HTLE (m), RMS over runs", aspect=1.4,
+            self.htle_target.on_update(lambda e: self._on_target())
+            self.htle_plot = gui.add_uplot(*_EMPTY_PLOT, title="HTLE, RMS over runs; dashed: its bound (PCRLB)",
+                                           aspect=PLOT_ASPECT, axes=plot_axes("HTLE (m)"), legend={"live": False},
                                            scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}})
             self.bias_sensor = gui.add_dropdown("bias of sensor", tuple(s.name for s in scn.sensors))
             self.bias_component = gui.add_dropdown("component", tuple(c[1] for c in COMPONENT_LABELS),
@@ -98,12 +243,16 @@ class ResultsPanel:
             self.bias_mode = gui.add_dropdown("estimated in mode", ("-",))
             for h in (self.bias_sensor, self.bias_component, self.bias_mode):
                 h.on_update(lambda e: self.show_bias(self._current_view()))
-            self.bias_plot = gui.add_uplot(*_EMPTY_PLOT, title="bias: truth, estimate ± 2σ (run 0)", aspect=1.4,
+            self.bias_plot = gui.add_uplot(*_EMPTY_PLOT, title="bias (run 0): truth, estimate ± 2σ, bound",
+                                           aspect=PLOT_ASPECT, axes=plot_axes("bias"), legend={"live": False},
                                            scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}})
             self.table = gui.add_markdown("")
             gui.add_button("Download results (CSV)").on_click(self.download_csv)
             gui.add_button("Download HTLE plot (PNG)").on_click(self.download_png)
             gui.add_button("Download all result files (zip)").on_click(self.download_zip)
+            gui.add_button("Download report (HTML)",
+                           hint="one self-contained file: settings, table with intervals, HTLE, bias and NEES "
+                                "plots, map, teaching text; opens without the server").on_click(self.download_report)
 
     def set_scenario(self, scn):
         self.bias_sensor.options = tuple(s.name for s in scn.sensors)
@@ -123,36 +272,32 @@ class ResultsPanel:
         v = self.htle_target.value
         return None if v == ALL_MOVERS else v
 
+    def _on_target(self):
+        """"HTLE of" changed: the plot and the table of that mover."""
+        view = self._current_view()
+        if view is not None:
+            self.show_curves(view)
+            self.show_table(view)
+
     # ------------------------------------------------------------------ HTLE plot
 
     def show_curves(self, view: View | None):
         """The HTLE curves of a result (the chosen mover's, or of all movers), the focus mode's
-        spread over runs (p10-p90) and the playback cursor."""
+        spread over runs (p10-p90), the playback cursor and, once the result's bound is computed
+        (``show_table`` computes it), every mode's bound."""
         if view is None:
             return
-        t, curves, band = htle_curves(view, self._target())
-        series, data = [{"label": "time (s)"}], [t]
-        for mode, y in curves.items():
-            series.append({"label": mode, "stroke": api.mode_style(mode).css, "width": 2})
-            data.append(y)
-        bands = None
-        if band is not None:
-            name, p10, p90 = band
-            c = api.mode_style(name).css
-            series += [{"label": f"{name} p90 of runs", "stroke": c + "55", "width": 1},
-                       {"label": f"{name} p10 of runs", "stroke": c + "55", "width": 1}]
-            data += [p90, p10]
-            bands = ({"series": (len(series) - 2, len(series) - 1), "fill": c + "22"},)
-        ymax = max([np.nanmax(y) for y in data[1:] if np.isfinite(y).any()] or [1.0]) * 1.05
+        bounds = view.results.pcrlb_ready
+        series, data, bands, ymax = htle_series(view, self._target(), bounds)
         series.append({"label": "playback time", "stroke": "#444", "width": 1, "dash": (4, 4)})
-        data.append(np.full(t.size, np.nan))
+        data.append(np.full(data[0].size, np.nan))
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile: its curves are (being) sent
-            self._curves = _Curves(tuple(data), float(ymax))
+            self._curves = _Curves(tuple(data), ymax, view, bounds)
             self.htle_plot.series = tuple(series)
             self.htle_plot.bands = bands
-            self.htle_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (0.0, float(ymax))}}
+            self.htle_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (0.0, ymax)}}
             self.move_cursor(self._playback_time(), force=True)
 
     def move_cursor(self, t_s: float, force: bool = False):
@@ -176,7 +321,9 @@ class ResultsPanel:
     # ------------------------------------------------------------------ bias plot and table
 
     def show_bias(self, view: View | None):
-        """One sensor's bias component: truth, and the chosen mode's estimate ± 2σ (run 0)."""
+        """One sensor's bias component in run 0: truth, the chosen mode's estimate ± 2σ (the
+        filter's claim, shaded) and truth ± 2 × the bound on that component's RMS error (the
+        PCRLB's bias block, dashed: where an efficient estimator's error would lie)."""
         if view is None:
             return
         res = view.results
@@ -187,48 +334,41 @@ class ResultsPanel:
             sensor = res.sensor_names[0]
         shown = mode if mode in res.mode_names else res.mode_names[0]
         t, true, est, sig = res.bias_series(shown, sensor, comp, 0)
+        bound = res.pcrlb_bias(shown, sensor, comp) * factor
         true, est, sig = true * factor, est * factor, sig * factor
-        data = (t, true, est, est + 2 * sig, est - 2 * sig)
+        data = (t, true, est, est + 2 * sig, est - 2 * sig, true + 2 * bound, true - 2 * bound)
         finite = np.concatenate([d[np.isfinite(d)] for d in data[1:]])
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
         pad = 0.05 * (hi - lo or 1.0)
-        series = ({"label": "time (s)"}, {"label": f"true {label} ({unit})", "stroke": "#222", "width": 2},
-                  {"label": f"estimate ({mode})", "stroke": api.mode_style(mode).css, "width": 2},
-                  {"label": "+2σ", "stroke": "#999", "width": 1, "dash": (5, 3)},
-                  {"label": "-2σ", "stroke": "#999", "width": 1, "dash": (5, 3)})
+        c = api.mode_style(shown).css
+        series = ({"label": "time (s)"}, {"label": f"true {label}", "stroke": "#222", "width": 2},
+                  {"label": f"estimate ({shown})", "stroke": c, "width": 2},
+                  {"label": "estimate ± 2σ (the filter's claim)", "stroke": c + "66", "width": 1},
+                  {"label": "estimate - 2σ", "stroke": c + "66", "width": 1, "class": NO_LEGEND},
+                  {"label": "truth ± 2 × bound (PCRLB)", "stroke": "#555", "width": 1, "dash": BOUND_DASH},
+                  {"label": "truth - 2 × bound", "stroke": "#555", "width": 1, "dash": BOUND_DASH,
+                   "class": NO_LEGEND})
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile
             self.bias_plot.series = series
+            self.bias_plot.bands = ({"series": (3, 4), "fill": c + "22"},)
+            self.bias_plot.axes = plot_axes(f"{label} ({unit})")
             self.bias_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (lo - pad, hi + pad)}}
             self.bias_plot.data = tuple(np.asarray(d, float) for d in data)
 
     def show_table(self, view: View):
-        """Per mode: time-averaged RMS HTLE, GOSPA, purity, ID switches (and the paper's Fig. 4
-        figure on the paper scenario)."""
+        """The table of the mover "HTLE of" shows (``results_table``); then, the bound being
+        computed now, the HTLE plot again with the bounds if it was drawn without them."""
         res = view.results
-        paper = Path(str(res.scenario.source_path)).name == api.DEFAULT_SCENARIO.name
-        agg = res.reported_targets[1]
-        rows = ["| mode | RMS HTLE (m), " + md_text(agg.replace("_", " ")) + " | GOSPA (m) | purity | ID switches"
-                + (" | paper Fig. 4 (m) |" if paper else " |"),
-                "|---|---|---|---|---|" + ("---|" if paper else "")]
-        for mode in res.mode_names:  # core's mode names (api.parse_modes): escaped as HTML only
-            tm = res.track_metrics(mode)
-            cells = (f"{res.mean_rms_htle(mode, agg):.2f} | {res.mean_gospa(mode):.2f} | {tm['track_purity']:.3f} | "
-                     f"{tm['identity_switches']:.1f}")
-            if paper:
-                p = api.PAPER_FIGURE4_M.get(mode)
-                rows.append(f"| {html_text(mode)} | {cells} | {f'≈ {p:g}' if p else '–'} |")
-            else:
-                rows.append(f"| {html_text(mode)} | {cells} |")
-        lo, hi = res.window()
-        note = (f"\n\nTime-averaged {lo:g}–{hi:g} s over {res.runs} runs (seed {res.seed}); GOSPA of the mover "
-                f"tracks, c = {api.GOSPA_CUTOFF_M:g} m, p = 2, "
-                f"association {md_text(res.scenario.tracker.association)}; "
-                "purity: share of the mover tracks' reports from their target; ID switches per run.")
-        if paper:
-            note += " Paper: its target 3, read off Fig. 4."
-        self.table.content = "\n".join(rows) + note
+        content = results_table(res, self._target(), paper_settings(res.scenario))
+        with self._lock, self._server.atomic():
+            if view is not self._current_view():
+                return  # a newer result came meanwhile
+            self.table.content = content
+            redraw = self._curves is not None and self._curves.view is view and not self._curves.bounds
+        if redraw:
+            self.show_curves(view)
 
     # ------------------------------------------------------------------ downloads (button callbacks)
 
@@ -254,6 +394,15 @@ class ResultsPanel:
         target = self._target()
         view.results.plot_htle(buf, "all_movers" if target is None else target)
         event.client.send_file_download("htle.png", buf.getvalue())
+
+    def download_report(self, event):
+        """The shown result as one self-contained HTML file (``app.report``), the teaching text
+        included; built outside the lock (a few seconds) from the View shown at the click."""
+        view = self._current_view()
+        if view is None:
+            return
+        data = report.report_html(view, report.teaching_markdown(self._report_text()), htle_target=self._target())
+        event.client.send_file_download(report.report_file_name(view), data)
 
     def download_zip(self, event):
         """The files `gmti-bias run` writes (summary, htle, measurements, tracks, biases, NEES,

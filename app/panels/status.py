@@ -43,8 +43,10 @@ class StatusPanel:
                 self._error = None
                 self.error_box.visible = False
 
-    def computing(self):
-        self.line.content = "**Computing…**"
+    def computing(self, first: bool = False):
+        """A computation started; the first of the process also compiles the filters."""
+        self.line.content = ("**Computing…** first start: compiling the filters (about 20 s, once per "
+                             "installation; later starts load them in a few seconds)" if first else "**Computing…**")
         self.progress.value = 0.0
         self.progress.visible = True
 
@@ -62,8 +64,12 @@ class StatusPanel:
                                  f"({md_text(res.scenario.tracker.association)}), seed {req.seed}, in "
                                  f"{view.computed_s:.2f} s; computing {req.runs} runs…")
             return
-        self.progress.visible = False
+        self.progress.visible = bool(view.refining)
+        self.progress.value = 0.0
         reused = len(req.modes) - len(view.recomputed)
-        self.line.content = (f"**Ready**: {len(req.modes)} modes × {req.runs} runs, seed {req.seed}, "
+        runs = (f"{res.runs} runs" if res.runs == req.runs else
+                f"{res.runs} runs (refined in the background from the {req.runs} asked for)")
+        self.line.content = (f"**Ready**: {len(req.modes)} modes × {runs}, seed {req.seed}, "
                              f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else "")
+                             + (f"; refining to {view.refining} runs in the background…" if view.refining else "")
                              + "".join(f"  \n*Note*: {md_text(one_line(n))}" for n in res.notes()))

@@ -1,9 +1,10 @@
-"""The Teaching folder: app/teaching.py's explanation of the shown mode, at the current settings."""
+"""The Teaching folder: app/teaching.py's sections about the result on screen, each a folder
+of its own (the EKF cycle with numbers and what to look for open, the rest collapsed)."""
 from __future__ import annotations
 
 import numpy as np
 
-from ..teaching import teaching_html
+from ..teaching import NEEDS_RESULT, SECTION_TITLES, mode_summary, teaching_sections
 from ..text import MAX_SHOWN_CHARS, html_text
 from ..view import View
 
@@ -25,15 +26,35 @@ def teaching_values(overrides: dict, scn) -> dict:
 
 
 class TeachingPanel:
-    """One HTML block: the estimator's mode (or the first curve's) explained."""
+    """The mode's one-line summary (``html``), then one folder per section of app.teaching."""
 
     def __init__(self, gui):
         with gui.add_folder("Teaching", expand_by_default=False):
             self.html = gui.add_html("")
+            self.sections = {}
+            for i, title in enumerate(SECTION_TITLES):
+                with gui.add_folder(title, expand_by_default=i in (0, 1)):
+                    self.sections[title] = gui.add_html("")
 
-    def show(self, view: View, values: dict):
+    def text(self) -> str:
+        """The panel's HTML as shown: the summary, then each section under its title."""
+        parts = [self.html.content]
+        for title, h in self.sections.items():
+            if h.content:
+                parts.append(f"<h3>{html_text(title)}</h3>{h.content}")
+        return "\n".join(parts)
+
+    def show(self, view: View, values: dict, time_s: float | None = None):
+        """The sections of the view's estimator mode (or its first curve), the EKF cycle at the
+        dwell nearest time_s (default: the middle of the averaging window)."""
         mode = view.request.focus or view.request.modes[0]
         try:
-            self.html.content = teaching_html(mode, values)
+            head = mode_summary(mode)
+            sections = {s.title: s.html for s in teaching_sections(mode, values, view.results, time_s)}
         except ValueError as exc:
             self.html.content = f"<p>{html_text(exc, MAX_SHOWN_CHARS)}</p>"
+            return
+        self.html.content = head
+        for i, title in enumerate(SECTION_TITLES):
+            self.sections[title].content = sections.get(
+                title, "<p>Needs a result.</p>" if i in NEEDS_RESULT else "")

@@ -162,6 +162,22 @@ class Results:
             return self.pcrlb.htle_m[:, li, self.world.target_names.index(target)]
         return self.pcrlb.htle_reported_m[:, li]
 
+    @property
+    def pcrlb_ready(self) -> bool:
+        """Whether ``pcrlb`` has been computed already (it is computed on first use, about a
+        second): a page can draw the HTLE first and the bound once it is there."""
+        return "pcrlb" in self.__dict__
+
+    def pcrlb_bias(self, mode: str, sensor: str, component: str) -> np.ndarray:
+        """(K,) the bound on the RMS error of one bias component (``BIAS_COMPONENTS``) of one
+        sensor after every dwell (SI units: m, or rad for the azimuth), the bias block of the
+        mode's bound (``PCRLB.bias``): 0 where the biases are known (no_bias), NaN when the
+        bound is not computed (``pcrlb`` None)."""
+        li = self.mode_names.index(mode)
+        if self.pcrlb is None:
+            return np.full(self.times_s.size, np.nan)
+        return self.pcrlb.bias[:, li, self.world.sensor_names.index(sensor), BIAS_COMPONENTS.index(component)]
+
     def mean_pcrlb(self, mode: str, target: str = "all_movers") -> float:
         """The bound time-averaged over the window as ``mean_rms_htle`` averages the HTLE (m)."""
         return float(time_average(self.pcrlb_curve(mode, target), self.times_s, *self.window()))

@@ -21,6 +21,11 @@ from core.geometry.ground_frame import GroundFrame
 from core.geometry.targets import RoadPath
 from core.kernels.bundles import RoadArrays
 
+CHI2_2DOF_999 = 13.815510557964274
+"""The 99.9 % quantile of the chi-square distribution with 2 degrees of freedom, -2 ln(0.001)."""
+MAX_SEARCH_M = 5000.0
+"""The farthest a road sample is searched from a point (``RoadTable.nearest_samples``)."""
+
 
 @dataclass(frozen=True)
 class RoadTable:
@@ -85,13 +90,38 @@ class RoadTable:
         g, f = self._index(road, s)
         return self.en[g] + f * (self.en[g + 1] - self.en[g])
 
-    def project(self, road, en):
-        """Arc length of the road sample nearest to each point. road (M,), en (M, 2) -> (M,)."""
+    def project(self, road, en, P=None):
+        """Arc length of the road sample nearest to each point. road (M,), en (M, 2) -> (M,).
+
+        With P (M, 2, 2), the point's covariance, "nearest" is in its Mahalanobis distance
+        (``nearest_samples``): a report located 400 m off across the line of sight lies nearer,
+        in metres, to the next leg of a road that turns than to its own spot on the road."""
         out = np.empty(road.shape[0])
         for w in np.unique(road):  # loop over the few distinct roads of the new tracks
             sel = road == w
-            _, i = self.tree(int(w)).query(en[sel])
-            out[sel] = i * self.ds_m
+            out[sel] = self.nearest_samples(int(w), en[sel], None if P is None else P[sel]) * self.ds_m
+        return out
+
+    def nearest_samples(self, w: int, en, P=None) -> np.ndarray:
+        """Index (within road w) of the sample nearest to each point en (n, 2): in metres, or
+        with P (n, 2, 2) in the Mahalanobis distance (x - en)' P^-1 (x - en), searched among the
+        samples inside the point's 99.9 % ellipse (at most ``MAX_SEARCH_M`` away; none there:
+        the nearest in metres)."""
+        tree = self.tree(w)
+        _, nearest = tree.query(en)
+        nearest = np.atleast_1d(nearest)
+        if P is None:
+            return nearest
+        lo = self.offset[w]
+        radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
+        Pinv = np.linalg.inv(P)
+        out = nearest.copy()
+        for n, cand in enumerate(tree.query_ball_point(en, radius)):  # the few new tracks of a dwell
+            if not cand:
+                continue
+            cand = np.asarray(cand)
+            d = self.en[lo + cand] - en[n]
+            out[n] = cand[np.argmin(np.einsum("ci,ij,cj->c", d, Pinv[n], d))]
         return out
 
     @property

@@ -196,7 +196,7 @@ class ConsiderOracle:
         mv = ~st
         if mv.any():
             j = ti[mv] - Ts
-            s0 = self.table.project(j, en0[mv])
+            s0 = self.table.project(j, en0[mv], P0[mv])
             tan0 = self.table.evaluate(j, s0)[4]
             xi = np.stack([s0, np.zeros_like(s0)], axis=-1)
             Pi0 = np.zeros((j.size, 2, 2))

@@ -338,7 +338,7 @@ class CoupledOracle:
             x0, C0, Pblk = en0, C, P0
         else:
             m = int(np.searchsorted(self.world.mover_index, t))
-            s0 = self.table.project(np.full(r.size, m), en0)
+            s0 = self.table.project(np.full(r.size, m), en0, P0)
             tan = self.table.evaluate(np.full(r.size, m), s0)[4]  # (n, 2)
             x0 = np.stack([s0, np.zeros_like(s0)], axis=-1)
             C0 = np.zeros_like(C)

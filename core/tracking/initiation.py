@@ -94,7 +94,7 @@ def road_candidates(cfg, table, new: NewReports):
     for w in np.flatnonzero(near_all.any(axis=0)):  # the roads near a new report (vectorised over reports)
         lo = table.offset[w]
         idx = np.flatnonzero(near_all[:, w])
-        d, i = table.tree(w).query(en_m[idx])
+        i = table.nearest_samples(w, en_m[idx], Pgate[idx])  # Mahalanobis-nearest (RoadTable.project)
         tan = table.tangent_en[lo + i]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
         off = np.einsum("ni,ni->n", en_m[idx] - table.en[lo + i], nrm)

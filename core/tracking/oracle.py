@@ -199,7 +199,7 @@ class OracleAssociation:
         if (~st).any():
             mv = ~st
             j = np.searchsorted(mi, ti[mv])
-            s0 = table.project(j, en0[mv])
+            s0 = table.project(j, en0[mv], Pen0[mv])  # Mahalanobis-nearest: not the next leg of a bend
             X0, dX0, d2X0, e0, tan0 = table.evaluate(j, s0)
             var_s = np.einsum("ni,nij,nj->n", tan0, Pen0[mv], tan0)
             xi = np.stack([s0, np.zeros_like(s0)], axis=-1)

@@ -85,21 +85,46 @@ def test_moving_a_bias_slider_in_the_page_changes_the_htle_plot(served, page, tm
     assert dash.worker.wait_idle(120)
 
 
-def test_switching_the_fiducial_mode_from_the_page(served, page, tmp_path):
+def test_one_click_moves_between_the_fiducial_setups(served, page, tmp_path):
+    """The fiducial control is one dropdown: one choice, one request, one computation."""
     dash, _, _ = served
-    before = br.plot_labels(page, dash.results.htle_plot)
-    assert "surveyed p90 of runs" in before
-    box = {s: page.locator(f'[id="{br.uuid_of(h)}"]') for s, h in dash.controls.source_boxes.items()}
-    box["non_surveyed"].check()
-    box["surveyed"].uncheck()
-    page.wait_for_function(
-        "(id) => window.__viserTestpoints.uplots[id].chart.series.some(s => s.label === 'non_surveyed p90 of runs')",
-        arg=br.uuid_of(dash.results.htle_plot), timeout=60000)
-    assert dash.controls.focus_mode() == "non_surveyed"
-    page.screenshot(path=str(tmp_path / "non_surveyed.png"))
-    box["surveyed"].check()
-    box["non_surveyed"].uncheck()
     assert dash.worker.wait_idle(120)
+    before = dash.worker.submitted
+    page.locator(f'[id="{br.uuid_of(dash.controls.fiducials)}"]').click()
+    page.get_by_role("option", name="non-surveyed static movers", exact=True).click()
+    page.wait_for_function(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series"
+        ".some(s => (s.label || '').startsWith('non_surveyed'))",
+        arg=br.uuid_of(dash.results.htle_plot), timeout=60000)
+    assert dash.worker.wait_idle(120)
+    assert dash.worker.submitted == before + 1
+    assert dash.controls.focus_mode() == "non_surveyed"
+    assert dash.view.request.focus == "non_surveyed"
+    page.screenshot(path=str(tmp_path / "non_surveyed.png"))
+    dash.controls.fiducials.value = "surveyed static movers"
+    assert dash.worker.wait_idle(120)
+
+
+def test_the_report_downloads_as_a_file_that_holds_the_table(served, page, tmp_path):
+    dash, _, _ = served
+    assert dash.worker.wait_idle(120)
+    page.get_by_role("button", name="Download report (HTML)", exact=True).click()
+    link = page.locator("a[download$='.html']")  # viser offers a finished download as a link in a notice
+    link.wait_for(timeout=60000)
+    with page.expect_download(timeout=30000) as dl:
+        link.click()
+    path = tmp_path / "report.html"
+    dl.value.save_as(path)
+    html = path.read_text(encoding="utf-8")
+    res = dash.view.results
+    row = res.summary().query("mode == 'surveyed' and target == 'all_movers'").iloc[0]
+    assert "<table" in html and f"{row.rms_htle_m:.2f}" in html
+    _, _, b = served
+    other = b.new_page()  # the file opens without the server
+    other.goto(path.as_uri())
+    assert other.locator("table").count() >= 1
+    other.screenshot(path=str(tmp_path / "report.png"), full_page=False)
+    other.close()
 
 
 def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
@@ -111,6 +136,9 @@ def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
     page.get_by_text("Upload refused").wait_for(timeout=30000)
     assert page.get_by_text("bias.range_tau_s").count() >= 1
     assert dash.base is base
+    page.wait_for_timeout(3000)  # the replacement notices are sent within 2.5 s of the refusal
+    assert page.get_by_text("File uploaded successfully").count() == 0  # only the error, no success notice
+    assert page.get_by_text("Upload refused").count() >= 1
     page.screenshot(path=str(tmp_path / "upload_error.png"))
 
 

@@ -80,8 +80,7 @@ def test_first_result_is_the_default_scenario(dash):
     assert "Ready" in dash.status.line.content
     # the table holds the same figures the facade gives
     for mode in res.mode_names:
-        assert (f"| {mode} | {res.mean_rms_htle(mode, 'all_movers'):.2f} | {res.mean_gospa(mode):.2f} |"
-                in dash.results.table.content)
+        assert f"| {mode} | {res.mean_rms_htle(mode, 'all_movers'):.2f} | " in dash.results.table.content
 
 
 def test_more_survey_error_raises_the_surveyed_htle(dash):
@@ -115,13 +114,13 @@ def test_without_biases_ignore_equals_no_bias(dash):
 
 def test_fiducial_union_is_the_estimator_mode(dash):
     reset(dash)
-    dash.controls.source_boxes["tracks"].value = True
+    dash.controls.fiducials.value = "surveyed + tracks"
     res = settle(dash)
     assert dash.controls.focus_mode() == "surveyed+tracks"
     assert "surveyed+tracks" in res.mode_names
     assert dash.results.bias_mode.value == "surveyed+tracks"
     assert "surveyed+tracks" in dash.teaching.html.content
-    dash.controls.source_boxes["tracks"].value = False
+    dash.controls.fiducials.value = "surveyed static movers"
     reset(dash)
 
 
@@ -206,9 +205,10 @@ def test_playback_reads_the_arrays_of_the_last_result(dash):
 
 def test_bad_values_show_an_error_and_keep_the_results(dash):
     res = reset(dash)
-    for box in (*dash.controls.mode_boxes.values(), *dash.controls.source_boxes.values()):
+    for box in dash.controls.mode_boxes.values():
         box.value = False
-    assert "at least one" in dash.status.error
+    dash.controls.fiducials.value = "none (no bias estimation)"
+    assert "Nothing to compute" in dash.status.error
     assert dash.view.results is res
     reset(dash)
     assert dash.status.error is None

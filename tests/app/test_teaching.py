@@ -1,21 +1,31 @@
-"""Tests for app.teaching (the dashboard's Teaching panel).
+"""Tests for app.teaching (the dashboard's Teaching panel) and its panel.
 
-Where the expected numbers come from (hand calculations, not the module):
-- F = exp(-revisit_s / tau_s): exp(-3/300) = 0.990049... -> "0.9900"; exp(-3/600) = 0.995012...
-  -> "0.9950"; exp(-3/500) = 0.994018 -> "0.9940"; exp(-3/120) = 0.975310 -> "0.9753".
-- OU step sigma = sigma sqrt(1 - exp(-2 dt/tau)): 2 mrad, 3 s, 300 s -> 2 sqrt(1 - exp(-0.02))
-  = 2 * 0.140698 = 0.2814 mrad -> "0.281 mrad".
-- Ground displacement = mrad x km = m: 2 mrad x 100 km = 200 m; 4 mrad x 100 km = 400 m.
-- bias_comp: sigma_r' = sqrt(6^2 + 6^2 + 2.5^2) = sqrt(78.25) = 8.846 -> "8.85 m";
-  sigma_theta' = sqrt(2^2 + 2^2 + (2.5 m / 100 km = 0.025 mrad)^2) = 2.8285 -> "2.83 mrad".
-- Paper Fig. 4: no bias ~2 m, bias comp ~8 m, surveyed ~2 m, non-surveyed ~5 m.
+Where the expected numbers come from:
+- Settings-only text, by hand: F = exp(-revisit_s / tau_s): exp(-3/300) = 0.990049 -> "0.9900",
+  exp(-3/600) -> "0.9950", exp(-3/500) -> "0.9940", exp(-3/120) -> "0.9753"; OU step sigma 2 mrad
+  sqrt(1 - exp(-0.02)) = 0.2814 -> "0.281 mrad"; mrad x km = m (2 x 100 = 200); bias_comp
+  sqrt(6^2 + 6^2 + 2.5^2) = 8.846 -> "8.85 m", sqrt(2^2 + 2^2 + 0.025^2) = 2.8285 -> "2.83 mrad".
+- The EKF cycle: the filter's own stored posterior (core's information-form ``bias_step``)
+  against the stacked Joseph form recomputed here, and the measurement Jacobians against
+  ``core.models.measurement.measure`` (the compiled model, itself checked against finite
+  differences in tests/models).
+- Orderings: ``Results.rank_modes``. Spikes: the scenario's own legs (a leg ends at
+  length / speed after the start) and a counterfactual scenario at constant speed.
+- The azimuth-bias sensitivity: a simulation with only an azimuth bias (ignore minus no_bias).
 """
+import dataclasses
+import html as html_lib
+import math
 import re
 from html.parser import HTMLParser
 
+import numpy as np
 import pytest
 
-from app.teaching import SECTION_TITLES, TEACHING_MODES, VALUE_KEYS, teaching_html
+from app import teaching as T
+from app.panels.teaching import TeachingPanel
+from app.teaching import SECTION_TITLES, VALUE_KEYS, teaching_html, teaching_sections
+from core import api
 
 # the paper's EDS1 settings (Sec. 5), as the dashboard passes them (display units)
 PAPER_VALUES = dict(
@@ -30,6 +40,18 @@ ALL_MODES = ["no_bias", "ignore", "bias_comp", "surveyed", "non_surveyed", "trac
 ESTIMATING = [m for m in ALL_MODES if m not in ("no_bias", "ignore", "bias_comp")]
 CHECKED_TAGS = ("div", "p", "ul", "h4")
 BLOCK_TAGS = ("div", "ul", "h4", "p")  # may not sit inside a <p> (a browser would close it)
+CYCLE_MODES = ["no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks", "surveyed+tracks"]
+RUNS = 5
+
+
+@pytest.fixture(scope="module")
+def scn():
+    return api.load_scenario(api.DEFAULT_SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def res(scn):
+    return api.run(scn, CYCLE_MODES, runs=RUNS, seed=1)
 
 
 class TagBalance(HTMLParser):
@@ -87,6 +109,12 @@ def with_values(**changes) -> dict:
     return {**PAPER_VALUES, **changes}
 
 
+def section(sections, index: int) -> str:
+    """The visible text of the section titled SECTION_TITLES[index]."""
+    (found,) = [s for s in sections if s.title == SECTION_TITLES[index]]
+    return text_of(found.html)
+
+
 def test_tag_checker_catches_unbalanced_and_misnested_tags():
     """The checker used below is not vacuous."""
     assert parse("<div><p>a</p><ul><li>b</li></ul></div>").errors == []
@@ -95,50 +123,35 @@ def test_tag_checker_catches_unbalanced_and_misnested_tags():
     assert parse("<h4>a").stack == ["h4"]
 
 
-def test_mode_list_is_the_six_and_the_canonical_unions():
-    assert sorted(TEACHING_MODES) == sorted(ALL_MODES)
-
+# ----------------------------------------------------------------------------- settings only
 
 @pytest.mark.parametrize("mode", ALL_MODES)
-def test_every_mode_gives_balanced_html_with_all_sections(mode):
+def test_without_a_result_the_settings_sections_are_balanced_html(mode):
+    sections = teaching_sections(mode, PAPER_VALUES)
+    assert [s.title for s in sections] == [SECTION_TITLES[i] for i in (1, 4, 5, 6, 7)]
     fragment = teaching_html(mode, PAPER_VALUES)
     checker = parse(fragment)
     assert checker.errors == [] and checker.stack == [], (checker.errors, checker.stack)
-    assert [h.strip() for h in checker.headings] == list(SECTION_TITLES)
-    assert SECTION_TITLES == ("1. Measurement model with biases",
-                              "2. Bias dynamics (Ornstein-Uhlenbeck)", "3. Bias update",
-                              "4. What to look for in the plot")
     assert not re.search(r"<\s*/?\s*(html|body|head)\b", fragment, re.I)
-    text = text_of(fragment)
-    assert mode in text
-    assert "900-1000 s" in text
-    assert "dashboard's table beside the paper's" in text
+    assert mode in text_of(fragment)
 
 
-@pytest.mark.parametrize("bad", ["", "bias", "No_bias", "tracks+surveyed", "tracks+tracks",
-                                 "surveyed+ignore", "surveyed+", None])
+@pytest.mark.parametrize("bad", ["", "bias", "No_bias", "tracks+surveyed", "surveyed+", None])
 def test_unknown_mode_raises_naming_it_and_the_allowed_names(bad):
     with pytest.raises(ValueError) as info:
-        teaching_html(bad, PAPER_VALUES)
+        teaching_sections(bad, PAPER_VALUES)
     message = str(info.value)
     assert repr(bad) in message
-    for name in ("no_bias", "ignore", "bias_comp", "surveyed", "non_surveyed", "tracks",
-                 "surveyed+tracks"):
+    for name in ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks", "surveyed+tracks"):
         assert name in message
-
-
-def test_non_canonical_union_suggests_the_canonical_spelling():
-    with pytest.raises(ValueError, match=r"did you mean 'surveyed\+tracks'"):
-        teaching_html("tracks+surveyed", PAPER_VALUES)
 
 
 @pytest.mark.parametrize("key", VALUE_KEYS)
 def test_missing_key_raises_naming_it(key):
-    assert len(VALUE_KEYS) == 13
     values = dict(PAPER_VALUES)
     del values[key]
     with pytest.raises(ValueError, match=re.escape(repr(key))):
-        teaching_html("surveyed", values)
+        teaching_sections("surveyed", values)
 
 
 @pytest.mark.parametrize("key, bad", [("azimuth_tau_s", 0.0), ("revisit_s", -3.0),
@@ -146,73 +159,259 @@ def test_missing_key_raises_naming_it(key):
                                       ("static_movers_used", 2.5), ("survey_sigma_m", -0.1)])
 def test_bad_value_raises_naming_the_key(key, bad):
     with pytest.raises(ValueError, match=re.escape(repr(key))):
-        teaching_html("surveyed", with_values(**{key: bad}))
+        teaching_sections("surveyed", with_values(**{key: bad}))
 
 
 def test_transition_follows_tau_and_revisit():
     """exp(-3/300) = 0.99005 -> 0.9900; range 0.9940, platform 0.9753 (module docstring)."""
-    text = text_of(teaching_html("surveyed", PAPER_VALUES))
+    text = section(teaching_sections("surveyed", PAPER_VALUES), 7)
     assert "F = 0.9900" in text and "F = 0.9940" in text and "F = 0.9753" in text
     assert "step σ = 0.281 mrad" in text
-    slower = text_of(teaching_html("surveyed", with_values(azimuth_tau_s=600.0)))
+    slower = section(teaching_sections("surveyed", with_values(azimuth_tau_s=600.0)), 7)
     assert "F = 0.9950" in slower and "F = 0.9900" not in slower
-    # revisit 6 s: exp(-6/300) = 0.980199 -> 0.9802
-    assert "F = 0.9802" in text_of(teaching_html("surveyed", with_values(revisit_s=6.0)))
 
 
 def test_ground_displacement_follows_azimuth_sigma_and_standoff():
-    """2 mrad x 100 km = 200 m, 4 mrad x 100 km = 400 m; 2 mrad x 50 km = 100 m."""
     pattern = r"azimuth bias: ([\d.]+) mrad × ([\d.]+) km ≈ ([\d.]+) m across"
-    found = re.search(pattern, text_of(teaching_html("ignore", PAPER_VALUES)))
-    assert found and found.groups() == ("2.0", "100", "200")
-    found = re.search(pattern, text_of(teaching_html("ignore", with_values(azimuth_sigma_mrad=4.0))))
-    assert found and found.groups() == ("4.0", "100", "400")
-    found = re.search(pattern, text_of(teaching_html("ignore", with_values(standoff_km=50.0))))
-    assert found and found.groups() == ("2.0", "50", "100")
-    # the white error stays at noise_azimuth_sigma_mrad x standoff: 2 x 100 = 200 m
-    assert "2.0 mrad × 100 km ≈ 200 m, fresh" in text_of(
-        teaching_html("ignore", with_values(azimuth_sigma_mrad=4.0)))
+    for changes, expected in (({}, ("2.0", "100", "200")), ({"azimuth_sigma_mrad": 4.0}, ("4.0", "100", "400")),
+                              ({"standoff_km": 50.0}, ("2.0", "50", "100"))):
+        found = re.search(pattern, section(teaching_sections("ignore", with_values(**changes)), 6))
+        assert found and found.groups() == expected
 
 
 def test_bias_comp_shows_the_inflated_sigmas():
-    text = text_of(teaching_html("bias_comp", PAPER_VALUES))
+    text = section(teaching_sections("bias_comp", PAPER_VALUES), 5)
     assert "≈ 8.85 m" in text and "≈ 2.83 mrad" in text
-    assert "blockdiag" not in text
-    # range bias 0: sqrt(36 + 0 + 6.25) = 6.50 m
-    assert "≈ 6.5 m" in text_of(teaching_html("bias_comp", with_values(range_sigma_m=0.0)))
+    assert "≈ 6.5 m" in section(teaching_sections("bias_comp", with_values(range_sigma_m=0.0)), 5)
 
 
 @pytest.mark.parametrize("mode", ESTIMATING)
 def test_estimating_modes_explain_the_compound_update(mode):
-    text = text_of(teaching_html(mode, PAPER_VALUES))
+    text = section(teaching_sections(mode, PAPER_VALUES), 5)
     assert "S = Hb Pb Hbᵀ + blockdiag(Hf Pf Hfᵀ + R)" in text
-    assert "overconfident" in text
     assert ("surveyed locations" in text) == ("surveyed" in mode.split("+"))
     assert ("moving-target tracks (three" in text) == ("tracks" in mode)
-    if "+" in mode:
-        assert "at least as good as its best member" in text
-
-
-@pytest.mark.parametrize("mode", ["no_bias", "ignore", "bias_comp"])
-def test_non_estimating_modes_have_no_compound_update(mode):
-    assert "blockdiag" not in text_of(teaching_html(mode, PAPER_VALUES))
 
 
 def test_fiducial_text_follows_the_settings():
-    text = text_of(teaching_html("surveyed", with_values(static_movers_used=3, survey_sigma_m=1.5)))
+    text = section(teaching_sections("surveyed", with_values(static_movers_used=3, survey_sigma_m=1.5)), 5)
     assert "the first 3 static movers at their surveyed locations" in text
     assert "(1.5 m)² I" in text
-    none = text_of(teaching_html("non_surveyed", with_values(static_movers_used=0)))
-    assert "static_movers_used = 0" in none
 
 
-@pytest.mark.parametrize("mode, expected", [
-    ("no_bias", "≈ 2 m RMS HTLE"), ("bias_comp", "≈ 8 m RMS HTLE"),
-    ("surveyed", "surveyed ≈ 2 m"), ("non_surveyed", "non-surveyed ≈ 5 m"),
-    ("tracks", "no statistically significant gain over bias comp"),
-    ("surveyed+tracks", "best member (surveyed ≈ 2 m)"),
-    ("non_surveyed+tracks", "best member (non-surveyed ≈ 5 m)"),
-])
-def test_plot_section_quotes_the_papers_figure4(mode, expected):
-    plot_section = text_of(teaching_html(mode, PAPER_VALUES)).split(SECTION_TITLES[3])[1]
-    assert expected in plot_section
+# ----------------------------------------------------------------------------- the EKF cycle
+
+def test_report_model_equals_the_core_measurement_model(res):
+    """h and its Jacobians (app) against core.models.measurement.measure at a static mover."""
+    from core.models.measurement import measure
+
+    w, k = res.world, 400
+    X_t, X_s, R_s = w.truth_ecef[k, 0], w.sensor_ecef[k], w.sensor_R_enu_ecef[k]
+    bias = np.array([1.5, -2.0, 0.7, 4.0, 1.2e-3])
+    z, dz_dd, dz_db = T.report_model(X_t, X_s, R_s, bias)
+    z_c, dd_c, _, db_c = measure(X_t, np.zeros(3), X_s, R_s, np.zeros(3), bias, jacobian=True)
+    np.testing.assert_allclose(z, z_c[:2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(dz_dd, dd_c[:2], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(dz_db, db_c[:2], rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", ["surveyed", "non_surveyed", "tracks", "surveyed+tracks"])
+def test_the_stacked_joseph_update_reproduces_the_filters_posterior(res, mode):
+    """Recomputed from the result's stored prior, tracks and reports, the EKF in its textbook
+    form lands on the posterior the filter computed in information form (kernels.bias_step)."""
+    t = res.times_s
+    for time_s in (450.0, 905.0, 1300.0):
+        k = T.cycle_dwell(res, mode, time_s)
+        c = T.bias_cycle(res, mode, k)
+        assert len(c.fiducials) == res.est.n_fiducials[k, res.mode_names.index(mode), 0]
+        assert abs(t[k] - time_s) < 3.1
+        assert c.posterior_mismatch < 1e-6, c.posterior_mismatch
+        sig = np.sqrt(np.diag(c.P_filter))
+        assert np.max(np.abs(c.x_post - c.x_filter) / sig) < 1e-5
+        assert c.nis == pytest.approx(c.nis_filter, rel=1e-6)
+        # and the update did something: the posterior is tighter than the prior in some direction
+        assert np.linalg.eigvalsh(c.P_prior - c.P_post).max() > 0
+
+
+def test_the_cycle_text_quotes_S_K_and_the_update_recomputed_here(res):
+    """The text's numbers against S and K computed in the test from H_b, P-, H_f, P_f and R."""
+    mode = "surveyed"
+    sections = teaching_sections(mode, PAPER_VALUES, res)
+    text = section(sections, 0)
+    c = T.bias_cycle(res, mode, T.cycle_dwell(res, mode))
+    assert f"t = {T.format_number(c.t_s)} s" in text and c.sensor in text
+    f0 = c.fiducials[0]
+    R = np.diag([6.0**2, 2e-3**2])  # the scenario's noise: 6 m, 2 mrad
+    np.testing.assert_allclose(c.R2, R)
+    H = np.vstack([f.H_b for f in c.fiducials])
+    B = np.zeros((H.shape[0],) * 2)
+    for i, f in enumerate(c.fiducials):
+        B[2 * i:2 * i + 2, 2 * i:2 * i + 2] = f.H_f @ f.P_f @ f.H_f.T + R
+    S = H @ c.P_prior @ H.T + B
+    K = c.P_prior @ H.T @ np.linalg.inv(S)
+    sqrt_S_r = T.format_number(math.sqrt(S[0, 0]))
+    assert f"{f0.name}, range: √S = {sqrt_S_r} m" in text
+    assert f"azimuth: √S = {T.format_number(1e3 * math.sqrt(S[1, 1]))} mrad" in text
+    def squeeze(s: str) -> str:
+        return re.sub(r"\s+", " ", s)
+
+    # the gain's r_b row in the first fiducial's columns (r per m, theta per mrad)
+    K_row = "[" + " ".join(T.fixed(v, 4).rjust(8) for v in (K[3, 0], K[3, 1] / 1e3)) + " ]"
+    assert squeeze(K_row) in text
+    x_post = c.x_prior + K @ np.concatenate([f.y for f in c.fiducials])
+    assert squeeze(f"r_b: {T.fixed(c.x_prior[3])} → {T.fixed(x_post[3])}") in text
+    IKH = np.eye(5) - K @ H
+    P_post = IKH @ c.P_prior @ IKH.T + K @ B @ K.T
+    assert f"σ(θ_b): {T.format_number(1e3 * math.sqrt(c.P_prior[4, 4]))} → " \
+           f"{T.format_number(1e3 * math.sqrt(P_post[4, 4]))} mrad" in text
+    assert "Joseph" in text and "information form" in text
+
+
+def test_a_mode_without_a_bias_filter_shows_an_estimating_one(res):
+    text = section(teaching_sections("bias_comp", PAPER_VALUES, res), 0)
+    assert "runs no decoupled bias EKF; shown: surveyed" in text
+
+
+# ----------------------------------------------------------------------------- orderings
+
+def test_the_text_never_claims_an_unresolved_order(res):
+    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 1)
+    target = api.figure4_target(res)
+    claims = re.findall(r"(\w+) ([<>]) (\w+): resolved", text)
+    unresolved = re.findall(r"(\w+) vs (\w+): order not resolved", text)
+    assert claims or unresolved
+    for a, rel, b in claims:
+        r = res.rank_modes(a, b, target)
+        assert r.resolved and (r.hi_m < 0) == (rel == "<"), str(r)
+    for a, b in unresolved:
+        assert not res.rank_modes(a, b, target).resolved
+    # every neighbouring pair of the paper's order on screen is said one way or the other
+    assert len(claims) + len(unresolved) == 4
+    # the paper's numbers only at the paper's settings
+    assert "paper ≈" in text
+    other = api.run(api.with_overrides(res.scenario, **{"bias.range_sigma_m": 3.0}), ["no_bias", "surveyed"],
+                    runs=2, seed=1)
+    assert "paper ≈" not in section(teaching_sections("surveyed", with_values(range_sigma_m=3.0), other), 1)
+
+
+def test_a_resolved_order_against_the_paper_is_reported_as_the_runs_show_it(res):
+    """The paper's own wording ("non-surveyed ... better than bias comp", which the issue saw beside
+    a table showing the opposite) is gone: orders are only the verdicts of rank_modes (above)."""
+    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 1)
+    assert "better than" not in text
+
+
+# ----------------------------------------------------------------------------- spikes
+
+def leg_end_times_s(target) -> list[float]:
+    """When a target finishes each leg but the last, from the scenario (start at 0 s, each leg
+    length / speed; the speed ramps and bends take a few seconds, ignored here)."""
+    t, out = 0.0, []
+    for leg in target.legs[:-1]:
+        t += leg.length_m / leg.speed_mps
+        out.append(t)
+    return out
+
+
+def test_spikes_are_found_at_the_speed_changes_and_named_so(res, scn):
+    spikes = T.detect_spikes(res)
+    t3 = [tg for tg in scn.targets if tg.name == "target-3"][0]
+    ends = leg_end_times_s(t3)  # 600 s and 808.3 s
+    assert ends == pytest.approx([600.0, 600.0 + 2500.0 / 12.0])
+    for end in ends:
+        near = [s for s in spikes if s.target == "target-3" and 0 <= s.t_s - end <= 20]
+        assert len(near) == 1, (end, spikes)
+        sp = near[0]
+        assert sp.cause == "speed change" and sp.peak_m > 2 * sp.median_m
+        assert abs(sp.along_mean_m) > 3 and sp.across_rms_m < 0.1  # along the road only
+        # in every mode, no_bias included: at least half the reference's rise above its median
+        assert min(sp.excess_m.values()) > max(0.5 * sp.excess_m["no_bias"], 2.0), sp.excess_m
+    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 3)
+    assert "target-3 at" in text and "cause: speed change" in text
+
+
+def test_a_target_at_constant_speed_has_no_spike(scn):
+    """The counterfactual: the same roads and bends at 10 m/s throughout give no spike."""
+    targets = tuple(dataclasses.replace(tg, legs=tuple(dataclasses.replace(leg, speed_mps=10.0) for leg in tg.legs))
+                    for tg in scn.targets)
+    flat = api.run(dataclasses.replace(scn, targets=targets), ["no_bias"], runs=RUNS, seed=1)
+    assert T.detect_spikes(flat) == []
+    assert "No spike" in section(teaching_sections("no_bias", PAPER_VALUES, flat), 3)
+
+
+# ----------------------------------------------------------------------------- the azimuth slider
+
+def test_the_azimuth_sensitivity_matches_a_simulation(scn):
+    """Only an azimuth bias (20 mrad), ignore against no_bias: the tracks move by the shift the
+    geometry predicts per mrad of the true azimuth bias (within 30 %: linearised, two sensors)."""
+    only_az = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.platform_sigma_m": 0.0,
+                                        "bias.azimuth_sigma_mrad": 20.0})
+    r = api.run(only_az, ["no_bias", "ignore"], runs=RUNS, seed=1)
+    t, mi = r.times_s, r.world.mover_index
+    win = (t >= r.window()[0]) & (t <= r.window()[1])
+    moved = np.linalg.norm(r.est.track_en[win][:, 1][:, :, mi] - r.est.track_en[win][:, 0][:, :, mi], axis=-1)
+    theta_mrad = 1e3 * np.sqrt(np.mean(r.meas.bias_true[win][..., 4] ** 2))
+    measured = np.sqrt(np.nanmean(moved**2)) / theta_mrad
+    predicted = T.azimuth_effect(r).m_per_mrad
+    assert predicted == pytest.approx(measured, rel=0.3), (predicted, measured)
+    assert predicted < 0.5  # m per mrad, against 100 m per mrad across the line of sight
+
+
+# ----------------------------------------------------------------------------- untrusted names, the panel
+
+def test_untrusted_names_are_escaped(scn):
+    evil = "<img src=x onerror=alert(1)>&"
+    targets = tuple(dataclasses.replace(tg, name=evil + str(i)) for i, tg in enumerate(scn.targets))
+    statics = tuple(dataclasses.replace(sm, name=f"<b>s{i}</b>") for i, sm in enumerate(scn.static_movers))
+    sensors = (dataclasses.replace(scn.sensors[0], name="<script>x</script>"),) + tuple(scn.sensors[1:])
+    bad = dataclasses.replace(scn, targets=targets, static_movers=statics, sensors=sensors)
+    r = api.run(bad, ["no_bias", "surveyed", "non_surveyed"], runs=2, seed=1)
+    fragment = teaching_html("surveyed", PAPER_VALUES, r, time_s=r.times_s[r.world.dwell_sensor == 0][300])
+    assert "<img" not in fragment and "<script" not in fragment and "<b>s0" not in fragment
+    assert html_lib.escape("<script>x</script>") in fragment  # the names are there, shown literally
+    assert "&lt;b&gt;s0&lt;/b&gt;" in fragment and "&lt;img src=x" in fragment
+    assert parse(fragment).errors == []
+
+
+class FakeHandle:
+    def __init__(self):
+        self.content = ""
+
+
+class FakeGui:
+    """add_folder / add_html as viser's, recording the folders' titles and open state."""
+
+    def __init__(self):
+        self.folders, self.htmls = [], []
+
+    def add_folder(self, label, expand_by_default=True):
+        self.folders.append((label, expand_by_default))
+        return self
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def add_html(self, content):
+        h = FakeHandle()
+        self.htmls.append(h)
+        return h
+
+
+def test_the_panel_has_a_folder_per_section_cycle_first_and_open(res):
+    from app.view import Request, make_view
+
+    gui = FakeGui()
+    panel = TeachingPanel(gui)
+    assert gui.folders[0] == ("Teaching", False)
+    assert [f[0] for f in gui.folders[1:]] == list(SECTION_TITLES)
+    assert [f[1] for f in gui.folders[1:3]] == [True, True] and not any(f[1] for f in gui.folders[3:])
+    req = Request(res.scenario, (), tuple(api.parse_modes(CYCLE_MODES)), "surveyed", RUNS, 1)
+    panel.show(make_view(req, res, 0.0), PAPER_VALUES)
+    assert "surveyed" in panel.html.content
+    assert "Joseph" in panel.sections[SECTION_TITLES[0]].content
+    assert "speed change" in panel.sections[SECTION_TITLES[3]].content
+    panel.show(make_view(dataclasses.replace(req, focus="no such mode"), res, 0.0), PAPER_VALUES)
+    assert "no such mode" in panel.html.content

@@ -316,6 +316,28 @@ def test_project_recovers_arc_length(shape):
     assert np.all(np.abs(s_hat - s) <= DS_M / 2 + 1e-6), np.max(np.abs(s_hat - s))
 
 
+def test_project_with_a_covariance_takes_the_mahalanobis_nearest_sample():
+    """A report 400 m off across its line of sight, near a 90-degree bend: in metres the next
+    leg is nearer, in the report's Mahalanobis distance (sigma 400 m across, 10 m along the
+    line of sight) its own spot is. Expected value from the construction: the road runs north
+    1500 m, then east; the point lies 100 m south of the bend and 400 m east of the first leg,
+    the line of sight runs north-south, so the covariance is long east-west."""
+    path = build_road_path((0.0, -3000.0), 0.0, [(1500.0, 10.0, np.pi / 2), (1500.0, 10.0, 0.0)], 1.0, 1.0)
+    table = tabulate_roads((path,), FRAMES["flat"], ds_m=DS_M)
+    bend_en = path.geometry(np.array([1500.0]))[0][0]
+    en = (bend_en + np.array([400.0, -100.0]))[None]
+    P = np.diag([400.0**2, 10.0**2])[None]
+    s_metres = table.project(np.zeros(1, int), en)[0]
+    s_mahal = table.project(np.zeros(1, int), en, P)[0]
+    assert s_metres > 1500.0  # the next leg is nearer in metres (the defect this fixes)
+    assert abs(s_mahal - 1400.0) <= 5.0  # 100 m before the bend, on the first leg, within the bend's cut
+    # with a round covariance the Mahalanobis-nearest sample is the nearest in metres
+    assert table.project(np.zeros(1, int), en, np.eye(2)[None] * 50.0**2)[0] == s_metres
+    # far from every sample (beyond the search radius): the nearest in metres
+    far = bend_en[None] + np.array([[20000.0, 0.0]])
+    assert table.project(np.zeros(1, int), far, np.eye(2)[None])[0] == table.project(np.zeros(1, int), far)[0]
+
+
 def _two_roads_parting(turn_deg=30.0):
     """Two paths on one road for 3 km; then one bends right by turn_deg, the other goes on. The
     one going on drives at 1.5 m/s (under the MDV: never reported), the turner at 10 m/s."""

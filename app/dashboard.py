@@ -1,11 +1,13 @@
 """The viser dashboard: the bias estimator driven live from a browser.
 
-    gmti-bias serve [--scenario PATH] [--host 127.0.0.1] [--port 8080]
+    gmti-bias serve [--scenario PATH] [--host 127.0.0.1] [--port 8080] [--refine-runs 100] [--sweeps DIR]
 
 Layout
 ------
-GUI, top to bottom, one panel each (app/panels/): Status, Playback, Results (HTLE plot, bias
-plot, table, export), Scenario, Presets, Biases, Detection, Fiducials, Modes, Map, Teaching.
+GUI, top to bottom, one panel each (app/panels/): Status, Story, Playback, Results (HTLE plot,
+bias plot, table, downloads, report), Consistency (NEES plot, observability), Teaching,
+Scenario, Presets, Biases, Detection, Fiducials, Modes, Map, Sweeps; over the map a floating
+window with the legend and the view buttons (app/panels/map.py).
 Scene: app/scene.py (terrain, racetracks, aircraft, static movers, true paths, every computed
 mode's tracks of run 0 up to the playback time, magnified 2-sigma ellipses, bias arrows).
 
@@ -116,7 +118,7 @@ class Dashboard:
         server.gui.configure_theme(control_width="large")
         gui, lock, scn = server.gui, self._lock, self._base
         self.status = StatusPanel(gui, lock)
-        self.story = StoryPanel(gui, self.apply_story_step)
+        self.story = StoryPanel(gui, self.apply_story_step, on_camera=self._every_camera)
         self.playback = PlaybackPanel(gui, lock, scn)
         self.results = ResultsPanel(gui, server, lock, scn, lambda: self.view, lambda: self.playback.time_s,
                                     report_text=lambda: self.teaching.text())
@@ -186,6 +188,11 @@ class Dashboard:
                 self.controls.set_curves(curves, sources)
                 self._show_scenario(self._base)
             self.submit()
+
+    def _every_camera(self, which: str):
+        """Every browser's map to a view ("region" or "theatre"), as a story step asks."""
+        for client in self.server.get_clients().values():
+            self.map.set_camera(client, which)
 
     def apply_story_step(self, step: StoryStep):
         """A story step: the scenario's own values, the step's curves and fiducials, one request."""

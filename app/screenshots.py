@@ -2,8 +2,11 @@
 
     python -m app.screenshots --out DIR [--runs 5] [--seed 1]
 
-writes ``DIR/opening_view.png``: the page as a first-time user sees it at 1600 x 1000, once the
-first result and the map's opening view are there. ``served`` starts a dashboard and a browser
+writes, at 1600 x 1000: ``DIR/opening_view.png`` (the page as a first-time user sees it, once
+the first result and the map's opening view are there), ``DIR/story_step.png`` (the Figure 4
+story at its fourth step, surveyed static movers), ``DIR/consistency.png`` (the Consistency
+folder open: NEES with its bands, the observability bars) and ``DIR/report.png`` (the top of the
+downloaded HTML report, opened from the file without the server). ``served`` starts a dashboard and a browser
 once, so that further views can be added as functions of a page (``opening_view(page, path)``).
 Needs Chromium and playwright (app/browser.py says how to install them).
 """
@@ -80,6 +83,50 @@ def opening_view(page, path) -> Path:
     return path
 
 
+def story_step(dash, page, path, steps: int = 4) -> Path:
+    """Open the Story folder and press next ``steps`` times (waiting for each step's result)."""
+    page.get_by_text("Story: the paper's Figure 4", exact=True).click()
+    nxt = page.get_by_role("button", name="next ▶", exact=True)
+    for i in range(steps):
+        nxt.click()
+        deadline = time.time() + 120
+        while time.time() < deadline and (dash.story.index != i or not dash.worker.idle):
+            time.sleep(0.05)
+    page.get_by_text(f"{steps}/", exact=False).first.wait_for(timeout=60000)
+    scene_drawn(page)
+    page.screenshot(path=str(path))
+    return Path(path)
+
+
+def consistency(dash, page, path) -> Path:
+    """The Consistency folder (opened if closed) with its NEES plot scrolled into view."""
+    label = page.get_by_text("NEES of mode", exact=True).first
+    if not label.is_visible():
+        page.get_by_text("Consistency", exact=True).first.click()
+    label.scroll_into_view_if_needed()
+    page.mouse.move(1500, 500)
+    page.mouse.wheel(0, 250)  # the plot and the bars below the dropdown
+    time.sleep(1.5)
+    page.screenshot(path=str(path))
+    return Path(path)
+
+
+def report(browser, page, path) -> Path:
+    """Download the report from the page, open the file (no server) and shoot its top."""
+    page.get_by_role("button", name="Download report (HTML)", exact=True).click()
+    link = page.locator("a[download$='.html']")  # viser offers a finished download in a notice
+    link.wait_for(timeout=120000)
+    with page.expect_download(timeout=60000) as dl:
+        link.click()
+    html = Path(path).with_suffix(".html")
+    dl.value.save_as(html)
+    other = browser.new_page(viewport=WINDOW)
+    other.goto(html.resolve().as_uri())
+    other.screenshot(path=str(path))
+    other.close()
+    return Path(path)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.screenshots", description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="folder for the PNG files (created)")
@@ -88,9 +135,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with served(args.runs, args.seed) as (_, url, b):
+    with served(args.runs, args.seed) as (dash, url, b):
         page = open_page(b, url)
         print(opening_view(page, out / "opening_view.png"))
+        print(story_step(dash, page, out / "story_step.png"))
+        print(consistency(dash, page, out / "consistency.png"))
+        print(report(b, page, out / "report.png"))
         page.close()
     return 0
 

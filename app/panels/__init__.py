@@ -1,12 +1,16 @@
 """The dashboard's panels, one module each, in page order:
 
-    status.py     status line, progress bar, error box (top of the page)
-    playback.py   Playback folder: time slider, play / pause, speed
-    results.py    Results folder: HTLE plot and its cursor, bias plot, table, downloads
-    scenario.py   Scenario folder (file, upload, settings download, seed, runs) and Presets
-    controls.py   Biases, Detection, Fiducials and Modes folders: the estimator's inputs
-    map.py        Map folder and the 3-D scene (layers drawn by app/scene.py), cameras
-    teaching.py   Teaching folder (text from app/teaching.py)
+    status.py       status line, progress bar, error box (top of the page)
+    story.py        Story folder: the paper's Figure 4 in steps (back / next, captions)
+    playback.py     Playback folder: time slider, play / pause, speed
+    results.py      Results folder: HTLE plot and its cursor, bias plot, table, downloads, report
+    consistency.py  Consistency folder: NEES plot with its bands, observability bars
+    teaching.py     Teaching folder (text from app/teaching.py), beside the plots it explains
+    scenario.py     Scenario folder (file, upload, settings download, seed, runs) and Presets
+    controls.py     Biases, Detection, Fiducials and Modes folders: the estimator's inputs
+    map.py          Map folder, the map's floating legend and view buttons, and the 3-D scene
+                    (layers drawn by app/scene.py), cameras
+    sweep.py        Sweeps folder: a sweep.parquet's HTLE against an axis; a point's settings
 
 A panel builds its folder(s) in ``__init__``, handles what happens inside it (a results
 dropdown redraws its plot), and is told the rest by ``app.dashboard.Dashboard``, which wires

@@ -22,7 +22,8 @@ from ..view import View
 @dataclass(frozen=True)
 class StoryStep:
     """One step: its title, what it shows, the curves, the estimator's fiducials (a mode name or
-    None), the mode the caption quotes and the mode it is ranked against (None: no ranking)."""
+    None), the mode the caption quotes, the mode it is ranked against (None: no ranking) and the
+    map's view ("theatre": the sensors and the region; "region": the surveillance region)."""
 
     title: str
     text: str
@@ -30,11 +31,12 @@ class StoryStep:
     fiducials: str | None
     quoted: str
     against: str | None
+    camera: str = "region"
 
 
 STEPS = (
-    StoryStep("No bias", "Perfectly calibrated sensors: the tracks' error is the measurement noise alone.",
-              ("no_bias",), None, "no_bias", None),
+    StoryStep("No bias", "Two airborne radars about 100 km away, perfectly calibrated: the tracks' error is "
+              "the measurement noise alone.", ("no_bias",), None, "no_bias", None, "theatre"),
     StoryStep("Biases ignored", "The same sensors with slowly varying range, azimuth and platform biases, "
               "tracked as if there were none.", ("no_bias", "ignore"), None, "ignore", "no_bias"),
     StoryStep("Inflated noise", "The usual fix without a bias filter: inflate the measurement noise by the "
@@ -91,8 +93,8 @@ class StoryPanel:
     the map's view and submits one request). The step index is touched by button callbacks
     only, under the dashboard's lock (the buttons' callbacks take it through ``apply``)."""
 
-    def __init__(self, gui, apply: Callable[[StoryStep], None]):
-        self._apply = apply
+    def __init__(self, gui, apply: Callable[[StoryStep], None], on_camera: Callable[[str], None] = lambda v: None):
+        self._apply, self._on_camera = apply, on_camera
         self.index = -1  # no step shown yet
         with gui.add_folder("Story: the paper's Figure 4", expand_by_default=False):
             self.caption = gui.add_markdown("Step through the paper's result: **next** sets the controls, "
@@ -113,7 +115,8 @@ class StoryPanel:
         self.next.disabled = self.index == len(STEPS) - 1
         step = STEPS[self.index]
         self.caption.content = self._head(step) + "\n\n(computing…)"
-        self._apply(step)
+        self._apply(step)  # the controls and one request; then every browser's map
+        self._on_camera(step.camera)
 
     def _head(self, step: StoryStep) -> str:
         return f"**{self.index + 1}/{len(STEPS)} {md_text(step.title)}.** {md_text(step.text)}"

@@ -37,6 +37,14 @@ error x0 - x = -G (H_b b_tilde + v), G = (dz/dx)^-1 on range and azimuth, so its
 G (H_b P_bb H_b' + R) G' and its cross-covariance with every other state -G H_b P_b,. (a
 diffuse prior updated by that first report, to first order). Static movers outside the joint
 state keep the decoupled modes' plain static tracks (no bias correction). Association: oracle.
+
+A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its predicted
+measurement restarts the mover's block from that report instead of updating the joint state
+with it: a track that has lost its target (on the dense grid: a start on the wrong leg of a
+bend, a long MDV notch) would otherwise drag every bias and track with it (measured on the
+10-mover dense grid: all-movers RMS HTLE 10.3 m with the restart against hundreds of metres
+without). A consistent filter meets the gate once in 10^6 reports; none on the paper scenario.
+The decoupled oracle tracks have no such restart (their lost tracks stay lost).
 """
 from __future__ import annotations
 
@@ -53,6 +61,11 @@ from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTr
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
+
+
+LOST_GATE = 30.66
+"""chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): a mover's report
+farther than this from its prediction restarts the mover's block (``CoupledOracle._outside_gate``)."""
 
 
 def joint_update(x, P, y, H, R, mask=None):
@@ -133,6 +146,7 @@ class CoupledOracle:
         self.in_joint[:, si] = False
         self.in_joint[:, si[:U]] = self.uses_static[:, None]
         self.t_target = 0.0
+        self.restarts = 0  # mover blocks started again after a report outside LOST_GATE
 
     # -- helpers
 
@@ -298,6 +312,15 @@ class CoupledOracle:
         r = np.flatnonzero(upd)
         if not r.size:
             return
+        lost = r[self._outside_gate(m, i, t, s, r, dwell)]
+        if lost.size:  # the track has lost its target: start it again, the biases untouched
+            rows = np.zeros(self.N, bool)
+            rows[lost] = True
+            self._start(t, s, rows, dwell)
+            self.restarts += lost.size
+            r = np.setdiff1d(r, lost)
+            if not r.size:
+                return
         xs, Ps, lls = [], [], []
         for j in range(2):
             x, P = self.x[r].copy(), self.P[r].copy()
@@ -319,6 +342,22 @@ class CoupledOracle:
         P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
         self.x[r], self.P[r] = x, 0.5 * (P + np.swapaxes(P, -1, -2))
         self.mu[r, m] = w
+
+    def _outside_gate(self, m, i, t, s, r, dwell) -> np.ndarray:
+        """(len(r),) bool: the report of mover m lies outside ``LOST_GATE`` of its predicted
+        measurement (the moment-matched block, S = H P H' + R over the whole joint state).
+
+        A consistent filter puts a report there once in 10^6; a track that has lost its target
+        (on the dense grid: a start on the wrong leg, a long MDV notch) puts every report there,
+        and updating the joint state with them would drag every bias and track with it."""
+        x, P = self.x[r], self.P[r]
+        zp, H, Hb = self._predict_road(m, x[:, i:i + 2], x[:, self._bias(s)], dwell)
+        y = self.z[r, t] - zp
+        y[:, 1] = wrap_angle(y[:, 1])
+        Hf = self._H_full(t, s, H, Hb, r.size)
+        S = Hf @ P @ np.swapaxes(Hf, -1, -2) + self.R_meas
+        d2 = np.einsum("ni,ni->n", y, np.linalg.solve(S, y[..., None])[..., 0])
+        return d2 > LOST_GATE
 
     def _start(self, t, s, rows, dwell):
         """A target's block enters the joint state from its first report (module docstring)."""

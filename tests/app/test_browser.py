@@ -5,6 +5,7 @@ where that is a failure. Screenshots go to the test's temporary folder (pytest p
 """
 import os
 
+import numpy as np
 import pytest
 
 viser = pytest.importorskip("viser")
@@ -125,6 +126,42 @@ def test_the_report_downloads_as_a_file_that_holds_the_table(served, page, tmp_p
     assert other.locator("table").count() >= 1
     other.screenshot(path=str(tmp_path / "report.png"), full_page=False)
     other.close()
+
+
+def test_the_story_steps_set_controls_camera_and_caption_from_the_page(served, page, tmp_path):
+    """next / back in the page: each step sets the fiducials, the curves and the camera, and its
+    caption quotes the summary's figure (core's number, formatted as the caption does)."""
+    import time
+
+    from app.panels.story import STEPS
+
+    dash, _, _ = served
+    assert dash.worker.wait_idle(120)
+    page.get_by_text("Story: the paper's Figure 4", exact=True).click()  # open the folder
+    nxt = page.get_by_role("button", name="next ▶", exact=True)
+    for i in range(4):  # no bias, biases ignored, inflated noise, surveyed
+        nxt.click()
+        deadline = time.time() + 120
+        while time.time() < deadline and (dash.story.index != i or not dash.worker.idle
+                                          or dash.view.request.focus != STEPS[i].fiducials):
+            time.sleep(0.05)
+        assert dash.worker.wait_idle(120)
+        step = STEPS[i]
+        assert dash.controls.focus_mode() == step.fiducials
+        res = dash.view.results
+        row = res.summary().query("mode == @step.quoted and target == 'all_movers'").iloc[0]
+        page.get_by_text(f"{row.rms_htle_m:.2f} m", exact=False).first.wait_for(timeout=30000)
+        client = next(iter(dash.server.get_clients().values()))
+        pose = dash.map.pose_for(client, step.camera)
+        deadline = time.time() + 20
+        while time.time() < deadline and not np.allclose(client.camera.look_at, pose.look_at_km, atol=1e-3):
+            time.sleep(0.05)
+        assert np.allclose(client.camera.look_at, pose.look_at_km, atol=1e-3), (i, step.camera)
+        if i == 0:
+            page.screenshot(path=str(tmp_path / "story_step1.png"))
+    page.screenshot(path=str(tmp_path / "story_step4.png"))
+    dash.apply_preset(api.PAPER_MODES, ("surveyed",))
+    assert dash.worker.wait_idle(120)
 
 
 def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):

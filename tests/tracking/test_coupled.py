@@ -43,12 +43,17 @@ def test_the_update_is_masked_and_returns_the_gaussian_log_likelihood():
     assert ll[0] == pytest.approx(-0.5 * (0.5 + 2 * np.log(2.0) + 2 * np.log(2 * np.pi)))
 
 
-def test_with_nothing_to_couple_it_is_the_decoupled_filter():
+def test_with_nothing_to_couple_it_is_the_decoupled_filter(monkeypatch):
     """Biases switched off and both IMM models the same: the coupled tracks@coupled lane and the
     no_bias lane are the same filter (the joint state's mover blocks are then independent and
     GPB1 and the IMM coincide). They differ only in a new track's first covariance (the exact
     inverse of dz/dx here, the horizontal-range approximation there): measured at most 1.3 cm
-    apart in position, and the same RMS HTLE to 0.1 %."""
+    apart in position, and the same RMS HTLE to 0.1 %. The restart of a lost mover is switched
+    off (the decoupled tracks have none; with both models quiet the speed changes put reports
+    beyond its gate)."""
+    from core.tracking import coupled
+
+    monkeypatch.setattr(coupled, "LOST_GATE", np.inf)
     scn = api.load_scenario(api.DEFAULT_SCENARIO)
     q = scn.tracker.quiet_q_m2ps3
     scn = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.azimuth_sigma_mrad": 0.0,
@@ -93,3 +98,47 @@ def test_coupled_modes_parse_and_refuse_what_they_cannot_run():
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "mht"})
     with pytest.raises(ValueError, match="oracle only"):
         api.run(scn, ("surveyed@coupled",), runs=1)
+
+
+def _capture_coupled(monkeypatch):
+    """The CoupledOracle instances api.run builds (to read their restart count)."""
+    from core.tracking import coupled
+
+    made = []
+    orig = coupled.CoupledOracle.__init__
+
+    def init(self, *a, **k):
+        orig(self, *a, **k)
+        made.append(self)
+
+    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    return made
+
+
+def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
+    """On the dense grid (10 movers) some decoupled oracle tracks lose their target for good
+    (a start on the wrong leg, a long MDV notch: per-track RMS of hundreds of metres); the
+    coupled estimator restarts a mover whose report lies beyond chi2_3(1 - 1e-6) of its
+    prediction instead of updating the joint state with it. Expected from the construction:
+    some restarts, and every mover's per-run RMS HTLE under 150 m where the decoupled lane has
+    one over 1 km (a lost track gives km; mover-003's 90 s in the MDV notch, coasting, gives
+    about 100 m in both lanes)."""
+    made = _capture_coupled(monkeypatch)
+    scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
+    res = api.run(scn, ("tracks", "tracks@coupled"), runs=4, seed=1)
+    assert made and made[0].restarts > 0
+    t = res.times_s
+    lo, hi = res.window()
+    w = (t >= lo) & (t <= hi)
+    per_track = np.sqrt(np.nanmean(res.htle[w] ** 2, axis=0))  # (L, R, T)
+    movers = ~res.is_static
+    assert np.nanmax(per_track[0][:, movers]) > 1000.0  # the decoupled lane has a lost track
+    assert np.nanmax(per_track[1][:, movers]) < 150.0
+
+
+def test_a_consistent_coupled_filter_never_restarts_on_the_paper_scenario(monkeypatch):
+    """At a 1e-6 gate a consistent filter restarts about once per 10^6 reports; the paper
+    scenario's 8 runs hold about 2 x 10^4 mover reports."""
+    made = _capture_coupled(monkeypatch)
+    api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed@coupled",), runs=8, seed=1)
+    assert made and made[0].restarts == 0

@@ -45,8 +45,10 @@ class StatusPanel:
 
     def computing(self, first: bool = False):
         """A computation started; the first of the process also compiles the filters."""
-        self.line.content = ("**Computing…** first start: compiling the filters (about 20 s, once per "
-                             "installation; later starts load them in a few seconds)" if first else "**Computing…**")
+        # measured on a 2-core machine with an empty numba cache: the first result after 11 s
+        # (9 s of it compiling), 3 s once the compiled filters are cached (README, The dashboard)
+        self.line.content = ("**Computing…** first start: compiling the filters (about 10 s, once per "
+                             "installation; later starts load them in about a second)" if first else "**Computing…**")
         self.progress.value = 0.0
         self.progress.visible = True
 

@@ -57,7 +57,7 @@ def open_dashboard(browser, url: str, timeout_ms: int = 60000):
     else:
         page = browser.new_page()
     page.goto(url)
-    page.get_by_text("HTLE of").first.wait_for(timeout=timeout_ms)
+    page.get_by_text("HTLE of", exact=True).first.wait_for(timeout=timeout_ms)
     page.wait_for_function("""() => {
         const u = window.__viserTestpoints && window.__viserTestpoints.uplots;
         return u && Object.values(u).some(p => p.chart.data.length > 3 && p.chart.data[0].length > 10);

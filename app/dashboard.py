@@ -83,6 +83,7 @@ class Dashboard:
     StatusPanel   the error shown and its source                       any thread
     ResultsPanel  the HTLE plot's curves and cursor dwell              the worker; playback moves
     MapPanel      static layers' handles, follow table, frame flags    the worker; callbacks
+    PlotsPane     the newest PlotSpec of each plot, the open flag      the worker, playback, open/close
     PlaybackPanel playing                                              the play button
     ScenarioPanel the dropdown's table of files and uploads            upload callbacks
     ============  ===================================================  ==========================
@@ -123,6 +124,7 @@ class Dashboard:
         self.results = ResultsPanel(gui, server, lock, scn, lambda: self.view, lambda: self.playback.time_s,
                                     report_text=lambda: self.teaching.text())
         self.consistency = ConsistencyPanel(gui, server, lock, lambda: self.view)
+        self.consistency.use_pane(self.results.plots_pane)  # its NEES plot in the expanded plots pane too
         self.teaching = TeachingPanel(gui)  # beside the plots it explains
         self.scenario = ScenarioPanel(gui, server, lock, self._quiet, self.status, scenario_path, runs, seed,
                                       on_scenario=self._use_scenario, on_preset=self.apply_preset,

@@ -57,7 +57,7 @@ def open_page(browser, url: str):
     """A page of WINDOW's size on the dashboard, its first curves and the map's legend shown."""
     page = browser.new_page(viewport=WINDOW)
     page.goto(url)
-    page.get_by_text("HTLE of").first.wait_for(timeout=60000)
+    page.get_by_text("HTLE of", exact=True).first.wait_for(timeout=60000)
     page.get_by_text("Truth (black)").first.wait_for(timeout=60000)
     for _ in range(4):  # the "software WebGL" toast (harmless), out of the picture
         close = page.locator(".mantine-Notification-closeButton").first

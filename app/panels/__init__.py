@@ -5,6 +5,7 @@
     playback.py     Playback folder: time slider, play / pause, speed
     results.py      Results folder: HTLE plot and its cursor, bias plot, table, downloads, report
     consistency.py  Consistency folder: NEES plot with its bands, observability bars
+    plots_pane.py   the expanded plots pane (large HTLE, bias and NEES plots over the map)
     teaching.py     Teaching folder (text from app/teaching.py), beside the plots it explains
     scenario.py     Scenario folder (file, upload, settings download, seed, runs) and Presets
     controls.py     Biases, Detection, Fiducials and Modes folders: the estimator's inputs

@@ -20,8 +20,9 @@ import numpy as np
 from core import api
 
 from ..drawing import SENSOR_COLOURS, css
-from ..text import html_text
+from ..text import html_text, md_text
 from ..view import View
+from .plots_pane import PlotsPane, PlotSpec
 from .results import NO_LEGEND, PLOT_ASPECT, plot_axes
 
 TRACK_STATE = {"movers": "s, s_dot", "static_movers": "e, n"}
@@ -70,6 +71,13 @@ def nees_series(res, mode: str):
         bands.append({"series": (len(series) - 2, len(series) - 1), "fill": BIAS_BAND_COLOUR + "22"})
     data = [np.asarray(d, float) for d in data]
     return series, data, tuple(bands), (0.0, nees_top(data, bands))
+
+
+def nees_spec(res, mode: str) -> PlotSpec:
+    """The NEES plot of a mode (``nees_series``), for the Consistency folder and the plots pane."""
+    series, data, bands, y_range = nees_series(res, mode)
+    return PlotSpec(tuple(series), tuple(data), bands, plot_axes("NEES"), y_range,
+                    f"NEES of mode **{md_text(mode)}**")
 
 
 def nees_top(data, bands) -> float:
@@ -125,12 +133,15 @@ class ConsistencyPanel:
 
     ``current_view()`` gives the View shown (or None). The mode dropdown follows the estimator
     (focus) mode with each new result and redraws from the View shown when changed by hand.
-    Writes of the plot and bars are made under the dashboard's lock, from the View still shown.
+    Writes of the plot and bars are made under the dashboard's lock, from the View still shown;
+    with ``use_pane``, the plot's PlotSpec also goes to the expanded plots pane.
     """
 
     def __init__(self, gui, server, lock: threading.RLock, current_view: Callable[[], View | None]):
         self._server, self._lock, self._current_view = server, lock, current_view
         self._setting = 0  # > 0 while show() sets the dropdown (guarded by the lock)
+        self._pane: PlotsPane | None = None  # guarded by the lock, as is _spec
+        self._spec: PlotSpec | None = None  # the NEES plot as last sent
         with gui.add_folder("Consistency"):
             self.mode = gui.add_dropdown("NEES of mode", ("-",))
             self.mode.on_update(lambda e: self._on_mode())
@@ -139,6 +150,14 @@ class ConsistencyPanel:
                                            scales={"x": {"time": False},
                                                    "y": {"auto": False, "range": (0.0, 10.0)}})
             self.observability = gui.add_html("")
+
+    def use_pane(self, pane: PlotsPane):
+        """Show a large copy of the NEES plot in the expanded plots pane too."""
+        pane.add_plot("nees", NEES_TITLE, plot_axes("NEES"))
+        with self._lock:
+            self._pane = pane
+            if self._spec is not None:
+                pane.send("nees", self._spec)
 
     def _on_mode(self):
         with self._lock:
@@ -172,13 +191,13 @@ class ConsistencyPanel:
         res = view.results
         if mode not in res.mode_names:
             return
-        series, data, bands, (ymin, ymax) = nees_series(res, mode)
+        spec = nees_spec(res, mode)
         bars = observability_html(res, mode)
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile
-            self.nees_plot.series = tuple(series)
-            self.nees_plot.bands = bands
-            self.nees_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (ymin, ymax)}}
-            self.nees_plot.data = tuple(data)
+            self._spec = spec
+            spec.apply(self.nees_plot)
+            if self._pane is not None:
+                self._pane.send("nees", spec)
             self.observability.content = bars

@@ -1,4 +1,6 @@
-"""The Results folder: HTLE plot (with the playback cursor), bias plot, table and downloads."""
+"""The Results folder: HTLE plot (with the playback cursor), bias plot, table and downloads, and the
+button that opens the expanded plots pane (app/panels/plots_pane.py), which shows large copies of
+the same plots drawn from the same PlotSpec."""
 from __future__ import annotations
 
 import io
@@ -13,6 +15,7 @@ from core import api
 from .. import report
 from ..text import html_text, md_text
 from ..view import View
+from .plots_pane import PlotsPane, PlotSpec
 
 # (core.api.BIAS_COMPONENTS name, label, display unit, factor from SI)
 COMPONENT_LABELS = (("x_m", "platform east bias", "m", 1.0), ("y_m", "platform north bias", "m", 1.0),
@@ -202,12 +205,72 @@ def htle_series(view: View, target: str | None, bounds: bool):
     return series, data, bands, float(ymax)
 
 
+HTLE_TITLE = "HTLE, RMS over runs; dashed: its bound (PCRLB)"
+BIAS_TITLE = "bias (run 0): truth, estimate ± 2σ, bound"
+CURSOR_SERIES = {"label": "playback time", "stroke": "#444", "width": 1, "dash": (4, 4)}
+
+
+def htle_spec(view: View, target: str | None, bounds: bool) -> PlotSpec:
+    """The HTLE plot (``htle_series``) with the playback cursor as its last series (not drawn
+    yet: ``with_cursor`` places it)."""
+    series, data, bands, ymax = htle_series(view, target, bounds)
+    series.append(dict(CURSOR_SERIES))
+    data.append(np.full(data[0].size, np.nan))
+    of = ALL_MOVERS if target is None else target
+    return PlotSpec(tuple(series), tuple(np.asarray(d, float) for d in data), bands, plot_axes("HTLE (m)"),
+                    (0.0, ymax), f"HTLE of **{md_text(of)}**")
+
+
+def cursor_dwell(spec: PlotSpec, t_s: float) -> int:
+    """The index of the first time of the HTLE plot at or after t_s (where the cursor goes)."""
+    return int(np.searchsorted(spec.data[0], t_s))
+
+
+def with_cursor(spec: PlotSpec, i: int) -> PlotSpec:
+    """The HTLE plot with its cursor (the last series) at dwell i: a near-vertical stroke from
+    the top of the y axis to 0 between dwells i and i + 1 (nothing outside the plotted times)."""
+    t = spec.data[0]
+    now = np.full(t.size, np.nan)
+    if 0 <= i < t.size - 1:
+        now[i], now[i + 1] = spec.y_range[1], 0.0
+    return spec.with_data(spec.data[:-1] + (now,))
+
+
+def bias_spec(res, mode: str, sensor: str, component: str) -> PlotSpec:
+    """The bias plot: one sensor's bias component (a ``COMPONENT_LABELS`` label) in run 0, its
+    truth, the mode's estimate ± 2σ (the filter's claim, shaded; of the first computed mode
+    where ``mode`` is not among them) and truth ± 2 × the bound on that component's RMS error
+    (the PCRLB's bias block, dashed: where an efficient estimator's error would lie)."""
+    labels = [c[1] for c in COMPONENT_LABELS]
+    comp, label, unit, factor = COMPONENT_LABELS[labels.index(component)]
+    if sensor not in res.sensor_names:
+        sensor = res.sensor_names[0]
+    shown = mode if mode in res.mode_names else res.mode_names[0]
+    t, true, est, sig = res.bias_series(shown, sensor, comp, 0)
+    bound = res.pcrlb_bias(shown, sensor, comp) * factor
+    true, est, sig = true * factor, est * factor, sig * factor
+    data = (t, true, est, est + 2 * sig, est - 2 * sig, true + 2 * bound, true - 2 * bound)
+    finite = np.concatenate([d[np.isfinite(d)] for d in data[1:]])
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
+    pad = 0.05 * (hi - lo or 1.0)
+    c = api.mode_style(shown).css
+    series = ({"label": "time (s)"}, {"label": f"true {label}", "stroke": "#222", "width": 2},
+              {"label": f"estimate ({shown})", "stroke": c, "width": 2},
+              {"label": "estimate ± 2σ (the filter's claim)", "stroke": c + "66", "width": 1},
+              {"label": "estimate - 2σ", "stroke": c + "66", "width": 1, "class": NO_LEGEND},
+              {"label": "truth ± 2 × bound (PCRLB)", "stroke": "#555", "width": 1, "dash": BOUND_DASH},
+              {"label": "truth - 2 × bound", "stroke": "#555", "width": 1, "dash": BOUND_DASH,
+               "class": NO_LEGEND})
+    caption = f"{md_text(label)} of **{md_text(sensor)}**, estimated in **{md_text(shown)}** (run 0)"
+    return PlotSpec(series, tuple(np.asarray(d, float) for d in data), ({"series": (3, 4), "fill": c + "22"},),
+                    plot_axes(f"{label} ({unit})"), (lo - pad, hi + pad), caption)
+
+
 @dataclass(frozen=True)
 class _Curves:
-    """The HTLE plot's data as last sent: the cursor is the last series, drawn up to ymax."""
+    """The HTLE plot as last sent: the cursor is the last series of ``spec``, drawn up to its top."""
 
-    data: tuple
-    ymax: float
+    spec: PlotSpec
     view: View
     bounds: bool
     """Whether the bounds are drawn (they are once the result's bound is computed)."""
@@ -221,6 +284,9 @@ class ResultsPanel:
     worker (a new result) and read when the playback time moves (playback thread, callbacks):
     guarded by the dashboard's lock, as is every write of the plots (a plot is drawn only from
     the View still shown, so a slow callback never overwrites a newer result's curves).
+
+    ``plots_pane`` is the expanded plots pane ("Expand plots"): each plot's PlotSpec, built
+    once, goes to the plot here and to the pane (which draws it while open).
     """
 
     def __init__(self, gui, server, lock: threading.RLock, scn, current_view: Callable[[], View | None],
@@ -230,11 +296,17 @@ class ResultsPanel:
         self._report_text = report_text  # the teaching panel's HTML, for the report
         self._curves: _Curves | None = None
         self._cursor_i: int | None = None  # the dwell the cursor was last drawn at
+        self.plots_pane = PlotsPane(gui, server, lock, style_html=PLOT_STYLE)
+        self.plots_pane.add_plot("htle", HTLE_TITLE, plot_axes("HTLE (m)"))
+        self.plots_pane.add_plot("bias", BIAS_TITLE, plot_axes("bias"))
         with gui.add_folder("Results"):
             gui.add_html(PLOT_STYLE)
+            self.expand_plots = gui.add_button("Expand plots", hint="large copies of the HTLE, bias and NEES plots "
+                                                                    "in a window over the map")
+            self.expand_plots.on_click(lambda e: self.plots_pane.open())
             self.htle_target = gui.add_dropdown("HTLE of", (ALL_MOVERS,))
             self.htle_target.on_update(lambda e: self._on_target())
-            self.htle_plot = gui.add_uplot(*_EMPTY_PLOT, title="HTLE, RMS over runs; dashed: its bound (PCRLB)",
+            self.htle_plot = gui.add_uplot(*_EMPTY_PLOT, title=HTLE_TITLE,
                                            aspect=PLOT_ASPECT, axes=plot_axes("HTLE (m)"), legend={"live": False},
                                            scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}})
             self.bias_sensor = gui.add_dropdown("bias of sensor", tuple(s.name for s in scn.sensors))
@@ -243,7 +315,7 @@ class ResultsPanel:
             self.bias_mode = gui.add_dropdown("estimated in mode", ("-",))
             for h in (self.bias_sensor, self.bias_component, self.bias_mode):
                 h.on_update(lambda e: self.show_bias(self._current_view()))
-            self.bias_plot = gui.add_uplot(*_EMPTY_PLOT, title="bias (run 0): truth, estimate ± 2σ, bound",
+            self.bias_plot = gui.add_uplot(*_EMPTY_PLOT, title=BIAS_TITLE,
                                            aspect=PLOT_ASPECT, axes=plot_axes("bias"), legend={"live": False},
                                            scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}})
             self.table = gui.add_markdown("")
@@ -284,78 +356,48 @@ class ResultsPanel:
     def show_curves(self, view: View | None):
         """The HTLE curves of a result (the chosen mover's, or of all movers), the focus mode's
         spread over runs (p10-p90), the playback cursor and, once the result's bound is computed
-        (``show_table`` computes it), every mode's bound."""
+        (``show_table`` computes it), every mode's bound; here and in the plots pane."""
         if view is None:
             return
         bounds = view.results.pcrlb_ready
-        series, data, bands, ymax = htle_series(view, self._target(), bounds)
-        series.append({"label": "playback time", "stroke": "#444", "width": 1, "dash": (4, 4)})
-        data.append(np.full(data[0].size, np.nan))
+        spec = htle_spec(view, self._target(), bounds)
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile: its curves are (being) sent
-            self._curves = _Curves(tuple(data), ymax, view, bounds)
-            self.htle_plot.series = tuple(series)
-            self.htle_plot.bands = bands
-            self.htle_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (0.0, ymax)}}
-            self.move_cursor(self._playback_time(), force=True)
+            self._curves = _Curves(spec, view, bounds)
+            self._cursor_i = cursor_dwell(spec, self._playback_time())
+            spec = with_cursor(spec, self._cursor_i)
+            spec.apply(self.htle_plot)
+            self.plots_pane.send("htle", spec)
 
     def move_cursor(self, t_s: float, force: bool = False):
         """Draw the cursor of the HTLE plot at time t_s (a near-vertical stroke); the curves are
-        resent only when the cursor moves to another dwell (or with force)."""
+        resent (here and to the open plots pane) only when the cursor moves to another dwell (or
+        with force)."""
         with self._lock:
             if self._curves is None:
                 return
-            data = list(self._curves.data)
-            t = data[0]
-            i = int(np.searchsorted(t, t_s))
+            i = cursor_dwell(self._curves.spec, t_s)
             if not force and i == self._cursor_i:
                 return
             self._cursor_i = i
-            now = np.full(t.size, np.nan)
-            if 0 <= i < t.size - 1:
-                now[i], now[i + 1] = self._curves.ymax, 0.0
-            data[-1] = now
-            self.htle_plot.data = tuple(np.asarray(d, float) for d in data)
+            data = with_cursor(self._curves.spec, i).data
+            self.htle_plot.data = data
+            self.plots_pane.send_data("htle", data)
 
     # ------------------------------------------------------------------ bias plot and table
 
     def show_bias(self, view: View | None):
-        """One sensor's bias component in run 0: truth, the chosen mode's estimate ± 2σ (the
-        filter's claim, shaded) and truth ± 2 × the bound on that component's RMS error (the
-        PCRLB's bias block, dashed: where an efficient estimator's error would lie)."""
+        """The bias plot of the sensor, component and mode chosen (``bias_spec``), here and in
+        the plots pane."""
         if view is None:
             return
-        res = view.results
-        mode, sensor = self.bias_mode.value, self.bias_sensor.value
-        labels = [c[1] for c in COMPONENT_LABELS]
-        comp, label, unit, factor = COMPONENT_LABELS[labels.index(self.bias_component.value)]
-        if sensor not in res.sensor_names:
-            sensor = res.sensor_names[0]
-        shown = mode if mode in res.mode_names else res.mode_names[0]
-        t, true, est, sig = res.bias_series(shown, sensor, comp, 0)
-        bound = res.pcrlb_bias(shown, sensor, comp) * factor
-        true, est, sig = true * factor, est * factor, sig * factor
-        data = (t, true, est, est + 2 * sig, est - 2 * sig, true + 2 * bound, true - 2 * bound)
-        finite = np.concatenate([d[np.isfinite(d)] for d in data[1:]])
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
-        pad = 0.05 * (hi - lo or 1.0)
-        c = api.mode_style(shown).css
-        series = ({"label": "time (s)"}, {"label": f"true {label}", "stroke": "#222", "width": 2},
-                  {"label": f"estimate ({shown})", "stroke": c, "width": 2},
-                  {"label": "estimate ± 2σ (the filter's claim)", "stroke": c + "66", "width": 1},
-                  {"label": "estimate - 2σ", "stroke": c + "66", "width": 1, "class": NO_LEGEND},
-                  {"label": "truth ± 2 × bound (PCRLB)", "stroke": "#555", "width": 1, "dash": BOUND_DASH},
-                  {"label": "truth - 2 × bound", "stroke": "#555", "width": 1, "dash": BOUND_DASH,
-                   "class": NO_LEGEND})
+        spec = bias_spec(view.results, self.bias_mode.value, self.bias_sensor.value, self.bias_component.value)
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile
-            self.bias_plot.series = series
-            self.bias_plot.bands = ({"series": (3, 4), "fill": c + "22"},)
-            self.bias_plot.axes = plot_axes(f"{label} ({unit})")
-            self.bias_plot.scales = {"x": {"time": False}, "y": {"auto": False, "range": (lo - pad, hi + pad)}}
-            self.bias_plot.data = tuple(np.asarray(d, float) for d in data)
+            spec.apply(self.bias_plot)
+            self.plots_pane.send("bias", spec)
 
     def show_table(self, view: View):
         """The table of the mover "HTLE of" shows (``results_table``); then, the bound being

@@ -62,7 +62,6 @@ from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
 
-
 LOST_GATE = 30.66
 """chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): a mover's report
 farther than this from its prediction restarts the mover's block (``CoupledOracle._outside_gate``)."""

@@ -13,6 +13,7 @@ error ds^2 / (8 radius), plus the terrain's share); see tests/geometry/test_road
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,9 @@ CHI2_2DOF_999 = 13.815510557964274
 """The 99.9 % quantile of the chi-square distribution with 2 degrees of freedom, -2 ln(0.001)."""
 MAX_SEARCH_M = 5000.0
 """The farthest a road sample is searched from a point (``RoadTable.nearest_samples``)."""
+COARSE_STRIDE = 8
+"""Every how many road samples the Mahalanobis search first looks (``RoadTable.nearest_samples``):
+16 m at 2 m samples, under the narrow axis of a report's 99.9 % ellipse (3.7 x 6 m range sigma)."""
 
 
 @dataclass(frozen=True)
@@ -104,30 +108,55 @@ class RoadTable:
 
     def nearest_samples(self, w: int, en, P=None) -> np.ndarray:
         """Index (within road w) of the sample nearest to each point en (n, 2): in metres, or
-        with P (n, 2, 2) in the Mahalanobis distance (x - en)' P^-1 (x - en), searched among the
-        samples inside the point's 99.9 % ellipse (at most ``MAX_SEARCH_M`` away; none there:
-        the nearest in metres)."""
+        with P (n, 2, 2) in the Mahalanobis distance (x - en)' P^-1 (x - en).
+
+        With P, vectorised over the points: every ``COARSE_STRIDE``-th sample inside the
+        point's 99.9 % ellipse (at most ``MAX_SEARCH_M`` away) and the nearest in metres are the
+        candidates; the best of them is refined among the samples within one stride of it. The
+        Mahalanobis distance along a road leg is smooth with its minimum at the leg's nearest
+        point to the ellipse's centre line, so the refinement finds the minimum on the leg the
+        coarse search picked."""
         tree = self.tree(w)
         _, nearest = tree.query(en)
         nearest = np.atleast_1d(nearest)
-        if P is None:
+        if P is None or nearest.size == 0:
             return nearest
-        lo = self.offset[w]
+        lo, count = int(self.offset[w]), int(self.count[w])
+        n = nearest.size
         radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
         Pinv = np.linalg.inv(P)
-        out = nearest.copy()
-        for n, cand in enumerate(tree.query_ball_point(en, radius)):  # the few new tracks of a dwell
-            if not cand:
-                continue
-            cand = np.asarray(cand)
-            d = self.en[lo + cand] - en[n]
-            out[n] = cand[np.argmin(np.einsum("ci,ij,cj->c", d, Pinv[n], d))]
-        return out
+        lists = self.coarse_tree(w).query_ball_point(en, radius)
+        sizes = np.fromiter(map(len, lists), np.int64, n)
+        cand = np.concatenate([np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(sizes.sum()))
+                               * COARSE_STRIDE, nearest])
+        owner = np.concatenate([np.repeat(np.arange(n), sizes), np.arange(n)])
+
+        def mahalanobis(idx, who):
+            d = self.en[lo + idx] - en[who]
+            return np.einsum("...i,...ij,...j->...", d, Pinv[who], d)
+
+        order = np.lexsort((mahalanobis(cand, owner), owner))  # by point, then distance
+        first = np.ones(order.size, bool)
+        first[1:] = owner[order][1:] != owner[order][:-1]
+        best = np.empty(n, np.int64)
+        best[owner[order][first]] = cand[order][first]
+        window = np.clip(best[:, None] + np.arange(-COARSE_STRIDE, COARSE_STRIDE + 1), 0, count - 1)
+        d2 = mahalanobis(window, np.broadcast_to(np.arange(n)[:, None], window.shape))
+        return window[np.arange(n), np.argmin(d2, axis=1)]
 
     @property
     def kernel_arrays(self) -> RoadArrays:
         """The table as the compiled steps take it (``kernels.bundles.RoadArrays``)."""
         return RoadArrays(self.stacked, self.offset, self.count, self.length_m, self.ds_m)
+
+    def coarse_tree(self, w):
+        """k-d tree of every ``COARSE_STRIDE``-th sample of road w (built once)."""
+        from scipy.spatial import cKDTree
+
+        trees = self.__dict__.setdefault("_coarse_trees", {})
+        if w not in trees:
+            trees[w] = cKDTree(self.en[self.offset[w]:self.offset[w] + self.count[w]:COARSE_STRIDE])
+        return trees[w]
 
     def tree(self, w):
         """k-d tree of road w's samples (built once)."""

@@ -117,13 +117,22 @@ class RoadTable:
         point to the ellipse's centre line, so the refinement finds the minimum on the leg the
         coarse search picked."""
         tree = self.tree(w)
-        _, nearest = tree.query(en)
-        nearest = np.atleast_1d(nearest)
+        dist, nearest = tree.query(en)
+        nearest, dist = np.atleast_1d(nearest), np.atleast_1d(dist)
         if P is None or nearest.size == 0:
             return nearest
+        radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
+        near = dist <= radius  # elsewhere no sample lies in the ellipse: the nearest in metres stands
+        if not near.any():
+            return nearest
+        out = nearest.copy()
+        out[near] = self._mahalanobis_nearest(w, en[near], P[near], nearest[near], radius[near])
+        return out
+
+    def _mahalanobis_nearest(self, w, en, P, nearest, radius) -> np.ndarray:
+        """``nearest_samples`` with P for points that have road samples inside their ellipse."""
         lo, count = int(self.offset[w]), int(self.count[w])
         n = nearest.size
-        radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
         Pinv = np.linalg.inv(P)
         lists = self.coarse_tree(w).query_ball_point(en, radius)
         sizes = np.fromiter(map(len, lists), np.int64, n)

@@ -56,6 +56,13 @@ REFINE_RUNS = 100
 """Runs the served dashboard refines each oracle answer to while nothing changes (the first
 answer, at the Monte-Carlo runs asked for, is not delayed: a change abandons the refinement)."""
 
+CURVES_FIRST_S = 0.3
+"""Pause between sending a result's curves and computing the rest of the page (the table's
+summary: the bootstrap intervals and the bound, about a second of Python at 20 runs). Without it
+that work holds the interpreter and a core while viser sends the curves and the browser draws
+them: the curve reached the browser 2.0-2.5 s after a slider release (median of 8) instead of
+0.8-0.9 s (`gmti-bias bench-dashboard`, 2026-12-15)."""
+
 PREVIEW_RUNS = 1
 """Runs of the quick first answer with a gnn / mht tracker (one run: about 1.05 s for five modes
 of the paper scenario with mht; `gmti-bias bench-dashboard --association mht` measures it)."""
@@ -269,8 +276,9 @@ class Dashboard:
             self.results.show_options(view)
             self.map.show_follow_options(view)
             self.results.show_curves(view)
-            self.status.show_result(view)
+            self.status.show_result(view, notes=False)  # the notes need the summary: with the table
         self.server.flush()
+        time.sleep(CURVES_FIRST_S)  # let viser send the curves and the browser draw them first
         with self.server.atomic():
             self.results.show_bias(view)
             self.results.show_table(view)
@@ -279,6 +287,7 @@ class Dashboard:
             shown_target = self.results.htle_target.value
             self.story.show(view, None if shown_target == ALL_MOVERS else shown_target)
             self.map.show_static(view)
+            self.status.show_result(view)  # now with its notes
         self.render_frame()
         self.status.clear_error("compute")  # the inputs are good again
 

@@ -59,7 +59,10 @@ class StatusPanel:
         self.progress.visible = False
         self.line.content = "**Not computed** (see the error below); the last results stay shown."
 
-    def show_result(self, view: View):
+    def show_result(self, view: View, notes: bool = True):
+        """The status line of a result; with notes, the result's notes under it (they need the
+        summary, whose bound takes about a second at 20 runs: the dashboard sends the curves
+        first and the notes with the table)."""
         req, res = view.request, view.results
         if view.preview:
             self.line.content = (f"**Preview**: {len(req.modes)} modes × {res.runs} run "
@@ -74,4 +77,4 @@ class StatusPanel:
         self.line.content = (f"**Ready**: {len(req.modes)} modes × {runs}, seed {req.seed}, "
                              f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else "")
                              + (f"; refining to {view.refining} runs in the background…" if view.refining else "")
-                             + "".join(f"  \n*Note*: {md_text(one_line(n))}" for n in res.notes()))
+                             + ("".join(f"  \n*Note*: {md_text(one_line(n))}" for n in res.notes()) if notes else ""))

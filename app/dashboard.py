@@ -278,7 +278,8 @@ class Dashboard:
             self.results.show_curves(view)
             self.status.show_result(view, notes=False)  # the notes need the summary: with the table
         self.server.flush()
-        time.sleep(CURVES_FIRST_S)  # let viser send the curves and the browser draw them first
+        if self.server.get_clients():
+            time.sleep(CURVES_FIRST_S)  # let viser send the curves and the browser draw them first
         with self.server.atomic():
             self.results.show_bias(view)
             self.results.show_table(view)

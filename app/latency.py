@@ -7,7 +7,7 @@ Chromium, and for each trial (1.5 s after the previous result, as a user would) 
 value into a slider's number box and presses Enter (the moment a slider is released), then
 waits until the browser's HTLE uPlot holds different data (polled every animation frame).
 Prints the time per trial and the median, for a bias slider (the no_bias curve is reused,
-four modes recomputed) and a noise slider (all five).
+four modes recomputed), a noise slider (all five) and the paper's preset buttons in turn.
 With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
 (app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
 ``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
@@ -29,6 +29,32 @@ CASES = (
     ("bias.azimuth_sigma_mrad", "azimuth bias σ (mrad)", (3.0, 2.0, 3.5, 2.5, 4.0, 1.5, 3.0, 2.0)),
     ("noise.range_sigma_m", "range noise σ (m)", (7.0, 6.0, 8.0, 5.0, 7.5, 6.5, 7.0, 6.0)),
 )
+
+
+PRESET_CLICKS = ("Surveyed static movers", "Non-surveyed static movers", "Moving targets only",
+                 "All five Fig. 4 curves")
+"""The preset buttons clicked in turn (app/panels/scenario.PRESETS), each a new set of curves."""
+
+
+def _presets(page, dash, trials: int, out) -> list:
+    """Seconds from a preset button's click to the browser's HTLE plot holding new data."""
+    page.get_by_text("Presets (paper Fig. 4)", exact=True).scroll_into_view_if_needed()
+    times = []
+    for i in range(trials):
+        name = PRESET_CLICKS[i % len(PRESET_CLICKS)]
+        page.wait_for_timeout(1500)
+        before = br.plot_signature(page, dash.results.htle_plot)
+        t0 = time.perf_counter()
+        page.get_by_role("button", name=name, exact=True).click()
+        br.wait_plot_changed(page, dash.results.htle_plot, before, timeout_ms=120000)
+        times.append(time.perf_counter() - t0)
+        first = dash.view
+        dash.worker.wait_idle(300)
+        out(f"  preset {name}: {times[-1]:.2f} s in the browser (computation {first.computed_s:.2f} s, "
+            f"recomputed {', '.join(first.recomputed) or 'none'})")
+    out(f"  preset clicks: median {statistics.median(times):.2f} s, min {min(times):.2f} s, max {max(times):.2f} s "
+        f"over {len(times)} clicks to the first new curve (goal < 1 s)")
+    return times
 
 
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
@@ -86,6 +112,7 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     f"max {max(times):.2f} s over {len(times)} releases to the first new curve (goal < 1 s)"
                     + (f"; full result median {statistics.median(full):.2f} s" if association != "oracle" else ""))
                 results[key] = times
+            results["presets"] = _presets(page, dash, trials, out)
             b.close()
     finally:
         dash.close()

@@ -38,8 +38,10 @@ def served():
     server.stop()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def page(served):
+    """One page for the module's tests (opening one takes 5-6 s on 2 cores); each test leaves
+    the controls as it found them."""
     dash, url, b = served
     pg = br.open_dashboard(b, url)
     yield pg

@@ -231,8 +231,9 @@ def browser():
         b.close()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def page(dash, browser):
+    """One page for the module's browser tests (opening one takes 5-6 s on 2 cores)."""
     settle(dash)
     pg = br.open_dashboard(browser, f"http://127.0.0.1:{dash.server.get_port()}")
     yield pg

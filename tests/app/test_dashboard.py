@@ -8,9 +8,10 @@ import pytest
 viser = pytest.importorskip("viser")
 
 from app.cli import main as cli_main
-from app.dashboard import PREVIEW_RUNS, Dashboard
+from app.dashboard import PREVIEW_RUNS
 from app.worker import LatestOnlyWorker
 from core import api
+from dashboards import running_dashboard, settle
 
 RUNS = 4
 
@@ -31,17 +32,10 @@ class FakeEvent:
 
 @pytest.fixture(scope="module")
 def dash():
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    d = Dashboard(server, runs=RUNS, seed=2)
-    assert d.worker.wait_idle(180)
-    yield d
-    d.close()
-    server.stop()
+    with running_dashboard(RUNS, 2) as d:
+        yield d
 
 
-def settle(d, timeout_s=180):
-    assert d.worker.wait_idle(timeout_s)
-    return d.view.results
 
 
 def shown_views(d, timeout_s=180) -> list:

@@ -7,7 +7,6 @@ separate browser contexts on one server) are skipped with an install hint where 
 playwright is missing, except under CI=true, where that is a failure.
 """
 import html
-import os
 import socket
 import time
 
@@ -17,9 +16,10 @@ viser = pytest.importorskip("viser")
 
 from app import browser as br
 from app.cli import main as cli_main
-from app.dashboard import MAX_UPLOAD_BYTES, Dashboard, HostError, check_host, serve
+from app.dashboard import MAX_UPLOAD_BYTES, HostError, check_host, serve
 from app.text import html_text, md_text, one_line
 from core import api
+from dashboards import running_dashboard
 
 RUNS = 2
 PAPER = api.DEFAULT_SCENARIO.read_text()
@@ -59,12 +59,8 @@ def evil_names_toml() -> bytes:
 
 @pytest.fixture(scope="module")
 def dash():
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    d = Dashboard(server, runs=RUNS, seed=1)
-    assert d.worker.wait_idle(180)
-    yield d
-    d.close()
-    server.stop()
+    with running_dashboard(RUNS, 1) as d:
+        yield d
 
 
 def assert_one_line_error(d, filename=None):
@@ -176,7 +172,7 @@ def test_an_uploaded_scenario_can_be_chosen_again(dash):
 
 
 def test_the_websocket_upload_is_refused_at_its_first_message(dash):
-    """Driven with viser's own messages (no browser): an upload declared over the limit opens no
+    """Driven with viser's own messages (no chromium): an upload declared over the limit opens no
     transfer (its parts are dropped as they come); one that understates its size is dropped at
     the part that passes the limit."""
     from viser import _messages
@@ -260,19 +256,6 @@ INSPECT = """() => ({
 })"""
 
 
-@pytest.fixture(scope="module")
-def chromium():
-    reason = br.missing_reason()
-    if reason is not None:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests under CI=true: {reason}", pytrace=False)
-        pytest.skip(f"browser tests skipped: {reason}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = br.launch(p)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ accessors (``htle_rms_movers``, ``bias_series``, ``nees_frame``) for one series 
 the playback cursor's dwell from ``np.searchsorted`` on the plotted times. The browser test
 reads the uPlot the page holds (``window.__viserTestpoints``) and its bounding box.
 """
-import os
 
 import numpy as np
 import pytest
@@ -15,9 +14,9 @@ import pytest
 viser = pytest.importorskip("viser")
 
 from app import browser as br
-from app.dashboard import Dashboard
 from app.panels.plots_pane import PANE_WIDTH_PX
 from app.panels.results import ALL_MOVERS
+from dashboards import running_dashboard, settle
 
 RUNS = 5  # the spread band of the focus mode shows from 5 runs
 RANGE_SIGMA = "bias.range_sigma_m"
@@ -25,17 +24,10 @@ RANGE_SIGMA = "bias.range_sigma_m"
 
 @pytest.fixture(scope="module")
 def dash():
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    d = Dashboard(server, runs=RUNS, seed=1)
-    assert d.worker.wait_idle(180)
-    yield d
-    d.close()
-    server.stop()
+    with running_dashboard(RUNS, 1) as d:
+        yield d
 
 
-def settle(d, timeout_s=180):
-    assert d.worker.wait_idle(timeout_s)
-    return d.view.results
 
 
 def pairs(d):
@@ -173,19 +165,6 @@ def test_a_closed_pane_is_not_sent_to(dash):
 # ---------------------------------------------------------------------------- in the browser
 
 
-@pytest.fixture(scope="module")
-def browser():
-    reason = br.missing_reason()
-    if reason is not None:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests under CI=true: {reason}", pytrace=False)
-        pytest.skip(f"browser tests skipped: {reason}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = br.launch(p)
-        yield b
-        b.close()
 
 
 BOX_JS = """(id) => { const p = window.__viserTestpoints.uplots[id]; if (!p) return null;
@@ -193,11 +172,11 @@ BOX_JS = """(id) => { const p = window.__viserTestpoints.uplots[id]; if (!p) ret
     return {x: r.x, y: r.y, width: r.width, height: r.height, rows: p.chart.data[0].length}; }"""
 
 
-def test_expand_plots_shows_a_large_uplot_holding_the_data(dash, browser, tmp_path):
+def test_expand_plots_shows_a_large_uplot_holding_the_data(dash, chromium, tmp_path):
     res = settle(dash)
     pane = dash.results.plots_pane
     pane.close()
-    page = br.open_dashboard(browser, f"http://127.0.0.1:{dash.server.get_port()}")
+    page = br.open_dashboard(chromium, f"http://127.0.0.1:{dash.server.get_port()}")
     try:
         page.set_viewport_size({"width": 1600, "height": 1000})
         large = pane.plots["htle"]

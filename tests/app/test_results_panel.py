@@ -4,7 +4,6 @@ Every expected figure is read from core's own accessors on the result shown (``s
 ``rank_modes``, ``pcrlb_curve``, ``pcrlb_bias``, ``track_nees_frame``, ``nees_frame``); the
 browser tests check that the page holds them (the uPlot data, the rendered HTML table).
 """
-import os
 import re
 
 import numpy as np
@@ -13,9 +12,9 @@ import pytest
 viser = pytest.importorskip("viser")
 
 from app import browser as br
-from app.dashboard import Dashboard
 from app.panels.results import ALL_MOVERS, BOUND_DASH, NO_LEGEND, results_table
 from core import api
+from dashboards import running_dashboard, settle
 
 RUNS = 5  # the spread band of the focus mode shows from 5 runs
 AZIMUTH = "bias.azimuth_sigma_mrad"
@@ -23,17 +22,10 @@ AZIMUTH = "bias.azimuth_sigma_mrad"
 
 @pytest.fixture(scope="module")
 def dash():
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    d = Dashboard(server, runs=RUNS, seed=1)
-    assert d.worker.wait_idle(180)
-    yield d
-    d.close()
-    server.stop()
+    with running_dashboard(RUNS, 1) as d:
+        yield d
 
 
-def settle(d, timeout_s=180):
-    assert d.worker.wait_idle(timeout_s)
-    return d.view.results
 
 
 def show_target(d, value):
@@ -216,26 +208,13 @@ def test_nees_plot_holds_the_modes_track_and_bias_nees(dash):
 # ---------------------------------------------------------------------------- in the browser
 
 
-@pytest.fixture(scope="module")
-def browser():
-    reason = br.missing_reason()
-    if reason is not None:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests under CI=true: {reason}", pytrace=False)
-        pytest.skip(f"browser tests skipped: {reason}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = br.launch(p)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
-def page(dash, browser):
+def page(dash, chromium):
     """One page for the module's browser tests (opening one takes 5-6 s on 2 cores)."""
     settle(dash)
-    pg = br.open_dashboard(browser, f"http://127.0.0.1:{dash.server.get_port()}")
+    pg = br.open_dashboard(chromium, f"http://127.0.0.1:{dash.server.get_port()}")
     yield pg
     pg.close()
 

@@ -10,18 +10,15 @@ from app.dashboard import Dashboard
 from app.panels.controls import FIDUCIAL_CHOICES, NO_ESTIMATOR, fiducial_choice
 from app.panels.story import STEPS
 from core import api
+from dashboards import running_dashboard
 
 RUNS = 4
 
 
 @pytest.fixture(scope="module")
 def dash():
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    d = Dashboard(server, runs=RUNS, seed=3)
-    assert d.worker.wait_idle(180)
-    yield d
-    d.close()
-    server.stop()
+    with running_dashboard(RUNS, 3) as d:
+        yield d
 
 
 def test_every_fiducial_choice_is_a_mode_core_runs():

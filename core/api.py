@@ -59,6 +59,7 @@ from core.simulation import Measurements, World, build_world, simulate
 from core.sweep_table import read_sweep_table
 from core.tracking.consider import ConsiderOracle
 from core.tracking.coupled import CoupledBias, CoupledOracle
+from core.tracking.coupled_tracker import CoupledTracker
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
 from core.tracking.tracker import MeasurementTracker
@@ -267,7 +268,47 @@ def _merge_lanes(modes, parts: list[EstimationResult], keep=None) -> EstimationR
     for f in _LANE_FIELDS:
         arrays[f] = np.stack([getattr(where[m.name][0], f)[:, where[m.name][1]] for m in modes], axis=1)
     seconds = {"engine": sum(p.seconds.get("engine", 0.0) for p in parts)}
-    return EstimationResult(modes=tuple(modes), seconds=seconds, **arrays)
+    tracker = _merge_trackers(modes, parts, where) if any(p.tracker is not None for p in parts) else None
+    return EstimationResult(modes=tuple(modes), seconds=seconds, tracker=tracker, **arrays)
+
+
+def _merge_trackers(modes, parts, where) -> TrackerResult:
+    """One tracker result (``TrackerResult``) with the modes in ``modes`` order, from parts that
+    all ran the tracker (the coupled lanes and the others run in loops of their own)."""
+    if any(p.tracker is None for p in parts):
+        raise ValueError("cannot merge a tracker result with an oracle one")
+    first = parts[0].tracker
+    R = first.report_label.shape[1]
+
+    def take(get, axis):
+        return np.stack([np.take(get(where[m.name][0].tracker), where[m.name][1], axis=axis) for m in modes],
+                        axis=axis)
+
+    logs = []
+    for new_lane, m in enumerate(modes):  # the fiducial log's problem = lane * R + run, renumbered
+        p, lane = where[m.name]
+        fid = p.tracker.fiducial_log
+        rows = fid[fid[:, 1] // R == lane].copy()
+        rows[:, 1] = new_lane * R + rows[:, 1] % R
+        logs.append(rows)
+    seconds: dict = {}
+    for p in parts:
+        for key, v in p.tracker.seconds.items():
+            seconds[key] = seconds.get(key, 0.0) + v
+    return TrackerResult(
+        association=first.association,
+        report_track=take(lambda t: t.report_track, 1), report_label=first.report_label,
+        target_track=take(lambda t: t.target_track, 1), purity=take(lambda t: t.purity, 0),
+        tracks_confirmed=take(lambda t: t.tracks_confirmed, 1), false_tracks=take(lambda t: t.false_tracks, 1),
+        identity_switches=take(lambda t: t.identity_switches, 0),
+        gospa=GospaSeries(**{f: take(lambda t, f=f: getattr(t.gospa, f), 1) for f in GospaSeries.__dataclass_fields__}),
+        fiducial_updates=take(lambda t: t.fiducial_updates, 0),
+        fiducials_from_false_reports=take(lambda t: t.fiducials_from_false_reports, 0),
+        fiducials_from_false_tracks=take(lambda t: t.fiducials_from_false_tracks, 0),
+        fiducial_log=np.concatenate(logs) if logs else first.fiducial_log[:0],
+        view=TrackView(en=take(lambda t: t.view.en, 1), status=take(lambda t: t.view.status, 1),
+                       uid=take(lambda t: t.view.uid, 1)),
+        dropped=take(lambda t: t.dropped, 0), seconds=seconds)
 
 
 def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_runs: int = 1, progress=None,
@@ -281,16 +322,16 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     modes = tuple(modes)
     # lanes with an estimator of their own run in their own loop, merged by lane: the coupled
     # estimator (one joint state per lane and run) and the consider filter (Schmidt-Kalman tracks)
-    for kind, label in (("coupled", "the coupled estimator "), ("consider", "")):
+    for kind in ("coupled", "consider"):
         apart = tuple(m for m in modes if getattr(m, kind))
         if not apart:
             continue
-        if association != "oracle":
-            raise ValueError(f"mode {apart[0].name}: {label}runs with tracker.association = oracle only "
+        if kind == "consider" and association != "oracle":
+            raise ValueError(f"mode {apart[0].name}: runs with tracker.association = oracle only "
                              f"(got {association!r})")
         others = tuple(m for m in modes if not getattr(m, kind))
         parts = [run_estimation(world, apart, meas.n_runs, *_own_strategies(kind, world, meas, scn, apart,
-                                                                              covariance_runs),
+                                                                              covariance_runs, association),
                                 covariance_runs=covariance_runs, progress=progress if not others else None)]
         if others:
             parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
@@ -304,10 +345,14 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
                           progress=progress)
 
 
-def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int) -> tuple:
-    """(association, bias estimator) of the lanes that run apart: the coupled estimator is both."""
+def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int, association: str) -> tuple:
+    """(association, bias estimator) of the lanes that run apart: the coupled estimator is both
+    (with the truth labels, or with the tracker's associations)."""
     if kind == "coupled":
-        joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
+        if association == "oracle":
+            joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
+        else:
+            joint = CoupledTracker(world, meas, scn, modes, association, covariance_runs)
         return joint, CoupledBias(joint)
     return ConsiderOracle(world, meas, scn, modes, covariance_runs), DecoupledBiasEKF(world, meas, scn, modes)
 

@@ -96,8 +96,8 @@ def test_coupled_modes_parse_and_refuse_what_they_cannot_run():
         with pytest.raises(ValueError, match=needle):
             api.parse_modes(bad)
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "mht"})
-    with pytest.raises(ValueError, match="oracle only"):
-        api.run(scn, ("surveyed@coupled",), runs=1)
+    with pytest.raises(ValueError, match="consider: runs with tracker.association = oracle only"):
+        api.run(scn, ("consider", "surveyed@coupled"), runs=1)
 
 
 def _capture_coupled(monkeypatch):

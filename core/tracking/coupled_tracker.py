@@ -1,0 +1,428 @@
+"""The coupled (augmented) estimator with the measurement-driven tracker: modes
+``<fiducial mode>@coupled`` with ``tracker.association = gnn`` or ``mht``.
+
+The oracle version (``core.tracking.coupled``) gives target j's block the reports of target j.
+Here the tracker (``tracker.MeasurementTracker``, unchanged) decides which report belongs to
+which track, which tracks are confirmed, static movers, ambiguous; the coupled estimator keeps,
+per lane and run, one Gaussian state over
+
+* both sensors' five biases (OU, exact),
+* the surveyed locations (surveyed modes; each from the start with its survey prior, so a
+  survey error is a constant of the location, as in the oracle version),
+* a block per track in the joint state, in fixed slots ("blocks", ``block_capacity``): a
+  road track's (s, s_dot) on its road (the two-model IMM, mixed as in the oracle version), or
+  a recognised static track's (e, n) (non-surveyed modes, at most
+  ``fiducials.static_movers_used``, the oldest first),
+
+with every cross-covariance kept. A track's block is updated with its report when the
+decoupled modes would take it as a fiducial: confirmed, its leaf in the best global
+hypothesis has a report and it is not ambiguous (``fiducials.select_fiducials``); road tracks in
+every coupled mode (the information sets of ``evaluation.pcrlb.information_set``: the movers
+inform the biases in every coupled mode), static tracks by the mode's fiducial rule, a surveyed
+location by the static track that took it (``fiducials.snap_surveyed``). Within a dwell the
+updates are sequential, one track of every problem at a time (relinearised at the current
+joint estimate, as in the oracle version); a road track's update is made under each IMM model
+on the joint state and collapsed (``coupled`` module docstring).
+
+Births and deaths: a track's block starts at its first fiducial-grade report, from that report
+(``coupled.CoupledOracle._start``: position inverted with the current bias estimate, its error
+-G (H_b b_tilde + v), so its cross-covariance with every state is -G H_b P_b.), with the
+tracker's own speed estimate and variance (uncorrelated with the rest; the oracle version
+starts at speed 0 with ``initial_speed_sigma_mps``, the tracker's leaf has already filtered a
+few reports). A block is freed (its rows and columns cleared) when its track is deleted, its
+slot goes to a new track, or, with mht, the track's best leaf moves to another road or from
+road to static (the block then starts again from the next report). A track that finds no free
+block keeps its decoupled tracker state (``blocks_dropped`` counts them).
+
+What the tracker sees: after every update the block's marginal is written back into the
+track's best leaf (the pool's slot: road IMM states, model probabilities, combined state;
+static point), so the tracker's next prediction, gate and scores use the coupled estimate and
+its marginal covariance, with the joint bias prediction and its covariance as the bias share
+(``gating``). The gate leaves out the track-bias cross-covariance of the joint state (the
+gating phase is the decoupled one's, per slot); the update uses it. Leaves other than the
+best (mht) keep their decoupled states.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from core.estimation.interfaces import BiasPrediction, Dwell, Record
+from core.estimation.parameters import bias_prior
+from core.estimation.results import CONFIRMED
+from core.kernels import steps as kernels
+from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.models.bias_dynamics import N_BIAS, ou_transition
+from core.models.measurement import ground_from_measurement
+from core.tracking.fiducials import oldest, recognise_static
+from core.tracking.pool import allocate
+from core.tracking.tracker import MeasurementTracker
+
+EXTRA_BLOCKS = 8
+"""Blocks beyond the number of true targets (tracks on false reports, duplicates, the short
+overlap of a deleted track and its successor): ``block_capacity``."""
+
+
+def block_capacity(max_tracks: int, n_targets: int) -> int:
+    """Track blocks in each joint state: the tracker's capacity, at most the targets plus
+    ``EXTRA_BLOCKS``."""
+    return int(min(max_tracks, n_targets + EXTRA_BLOCKS))
+
+
+def joint_state_bytes(B: int, n_sensors: int, n_survey: int, blocks: int) -> int:
+    """Bytes of the joint covariances and their working copies (about six (B, n, n) arrays at
+    once in a road track's two-model update)."""
+    n = N_BIAS * n_sensors + 2 * n_survey + 2 * blocks
+    return 6 * 8 * B * n * n
+
+
+def lowrank_update(x, P, idx, Hl, y, R):
+    """EKF update of joint states x (M, n), P (M, n, n) (in place) with a measurement of the few
+    states idx (M, k): y (M, 3) innovations, Hl (M, 3, k) the Jacobian on those states, R
+    (M, 3, 3). P - K S K' (symmetrised; the Joseph form equals it for this optimal gain), in
+    O(n^2) per row. Returns ln N(y; 0, S) (M,)."""
+    Pc = np.take_along_axis(P, idx[:, None, :], axis=2)  # (M, n, k)
+    PHt = Pc @ np.swapaxes(Hl, -1, -2)  # (M, n, 3)
+    Pkk = np.take_along_axis(Pc, idx[:, :, None], axis=1)  # (M, k, k)
+    S = Hl @ Pkk @ np.swapaxes(Hl, -1, -2) + R
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (M, n, 3)
+    x += np.einsum("mij,mj->mi", K, y)
+    P -= K @ np.swapaxes(PHt, -1, -2)
+    P[...] = 0.5 * (P + np.swapaxes(P, -1, -2))
+    _, logdet = np.linalg.slogdet(S)
+    return -0.5 * (np.einsum("mi,mi->m", y, np.linalg.solve(S, y[..., None])[..., 0]) + logdet
+                   + 3 * np.log(2.0 * np.pi))
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class CoupledTracker(MeasurementTracker):
+    """GNN or MHT association with the coupled estimator (module docstring): both an
+    ``Association`` and, through ``coupled.CoupledBias``, the lanes' bias estimator."""
+
+    def __init__(self, world, meas, scn, modes, association: str, covariance_runs: int = 1):
+        if any(not m.coupled for m in modes):
+            raise ValueError("CoupledTracker runs @coupled modes only")
+        super().__init__(world, meas, scn, modes, association, covariance_runs)
+        self.sigma_b, self.tau_b = bias_prior(scn.bias)
+        self.S = world.n_sensors
+        self.nb = N_BIAS * self.S
+        B, U = self.B, self.survey.en.shape[1]
+        C = block_capacity(self.cfg.max_tracks, world.n_targets)
+        self.U, self.C = U, C
+        self.i_survey = self.nb + 2 * np.arange(U)
+        self.i_block = self.nb + 2 * U + 2 * np.arange(C)
+        n = self.nb + 2 * U + 2 * C
+        self.x = np.zeros((B, n))
+        self.P = np.tile(np.eye(n), (B, 1, 1))
+        self.P[:, :self.nb, :self.nb] = np.diag(np.tile(self.sigma_b**2, self.S))
+        self.sv_lane = self.lanes.surveyed[self.lane_of]  # (B,)
+        rows = np.flatnonzero(self.sv_lane)
+        for u in range(U):
+            i = self.i_survey[u]
+            self.x[rows, i:i + 2] = self.survey.en[self.run_of[rows], u]
+            self.P[rows, i:i + 2, i:i + 2] = self.survey.P
+        F = self.pool.n_families
+        self.fam_blk = np.full((B, F), -1, np.int64)  # each track's block
+        self.blk_uid = np.full((B, C), -1, np.int64)  # the track (uid) holding each block
+        self.blk_road = np.full((B, C), -2, np.int64)  # its road (-1: a static block, -2: free)
+        self.xj = np.zeros((B, C, 2, 2))  # road blocks: the model-conditioned (s, s_dot)
+        self.Pj = np.tile(np.eye(2), (B, C, 2, 1, 1))
+        self.cj = np.full((B, C, 2), 0.5)  # predicted model probabilities
+        self.mu_j = np.full((B, C, 2), 0.5)
+        self.point = NoiseModel(self.cfg.R_meas, np.zeros(N_BIAS), self.cfg.noise.map_var)
+        self.blocks_dropped = 0
+        self.n_used = np.zeros(B, np.int64)
+        self.t_joint = 0.0
+
+    # -- the joint time update (called by CoupledBias.predict before the tracker's predict)
+    def time_update(self, dwell: Dwell) -> BiasPrediction:
+        t0 = time.perf_counter()
+        dt = dwell.dt_s
+        F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
+        Fb = np.tile(F_b, self.S)
+        nb = self.nb
+        self.x[:, :nb] *= Fb
+        self.P[:, :nb, :] *= Fb[None, :, None]
+        self.P[:, :, :nb] *= Fb[None, None, :]
+        self.P[:, np.arange(nb), np.arange(nb)] += np.tile(Q_b, self.S)
+        # road blocks: s <- s + dt s_dot (rows, then columns); their process noise comes with
+        # the IMM prediction (``predict``)
+        road = self.blk_road >= 0  # (B, C)
+        if road.any():
+            i = self.i_block
+            d = dt * road
+            self.x[:, i] += d * self.x[:, i + 1]
+            self.P[:, i, :] += d[:, :, None] * self.P[:, i + 1, :]
+            self.P[:, :, i] += d[:, None, :] * self.P[:, :, i + 1]
+        self.t_joint += time.perf_counter() - t0
+        return self._bias_prediction(dwell.sensor)
+
+    def _bias_prediction(self, s: int) -> BiasPrediction:
+        L, R = self.L, self.R
+        bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
+        x_s = self.x[:, bs].reshape(L, R, N_BIAS)
+        P_s = self.P[:, bs, bs].reshape(L, R, N_BIAS, N_BIAS)
+        return BiasPrediction(x_s, P_s, x_s, np.ones(L, bool))
+
+    # -- the Association protocol: the tracker's phases, then the joint state
+    def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        super().predict(dwell, bias)
+        t0 = time.perf_counter()
+        bb, cc = np.nonzero(self.blk_road >= 0)
+        if bb.size:  # the IMM prediction of each road block's leaf, moment-matched into the joint state
+            ff = self._family_of(bb, cc)
+            fl = bb * self.pool.Pm + self.pool.f_best[bb, ff] - self.pool.Ps
+            xj, Pj, c = self.pool.xr[fl], self.pool.Pr[fl], self.pool.c_r[fl]
+            self.xj[bb, cc], self.Pj[bb, cc], self.cj[bb, cc] = xj, Pj, c
+            xbar = np.einsum("nj,nja->na", c, xj)
+            d = xj - xbar[:, None]
+            Pbar = np.einsum("nj,njab->nab", c, Pj + d[..., :, None] * d[..., None, :])
+            i = self.i_block[cc]
+            ii = i[:, None] + np.arange(2)
+            self.x[bb[:, None], ii] = xbar
+            self.P[bb[:, None, None], ii[:, :, None], ii[:, None, :]] = Pbar
+        self.t_joint += time.perf_counter() - t0
+
+    def _family_of(self, bb, cc):
+        """The family slot holding each block (b, c) (its track uid is ``blk_uid``)."""
+        return np.argmax(self.pool.f_uid[bb] == self.blk_uid[bb, cc][:, None], axis=1)
+
+    def fiducials(self, dwell: Dwell):
+        t0 = time.perf_counter()
+        pool, cfg, lanes = self.pool, self.cfg, self.lanes
+        static_track = recognise_static(pool, cfg, self.survey, lanes, self.lane_of, self.run_of)
+        self._free_stale()
+        Ps = pool.Ps
+        f_best = pool.f_best
+        conf = (pool.f_active & (pool.f_status == CONFIRMED) & (f_best >= 0) & (self.best_rep >= 0)
+                & ~pool.f_amb)
+        road = conf & (f_best >= Ps)
+        on_survey = conf & (f_best < Ps) & static_track & (pool.f_sv >= 0) & self.sv_lane[:, None]
+        own_static = (conf & (f_best < Ps) & ~on_survey & lanes.non_surveyed[self.lane_of][:, None]
+                      & oldest(static_track, pool.f_uid, cfg.n_used))
+        with_block = road | own_static
+        new = with_block & (self.fam_blk < 0)
+        if new.any():
+            self._start(dwell, new)
+        upd_b = with_block & ~new & (self.fam_blk >= 0)
+        self._updates(dwell, upd_b, on_survey)
+        self._write_back(on_survey)
+        self.n_used = upd_b.sum(axis=1) + on_survey.sum(axis=1)
+        gb, ff = np.nonzero(upd_b | on_survey)
+        self.log.log_fiducials(dwell.k, gb, ff, pool, self.best_rep, f_best < Ps, self.reports.label)
+        self.t_joint += time.perf_counter() - t0
+        self._time("fiducials", t0)
+        return None  # the joint update used the fiducial-grade reports
+
+    def _free_stale(self) -> None:
+        """Free the blocks whose track is gone, or (mht) whose best leaf changed road or kind."""
+        pool = self.pool
+        bb, cc = np.nonzero(self.blk_road > -2)
+        if not bb.size:
+            return
+        ff = self._family_of(bb, cc)
+        alive = pool.f_active[bb, ff] & (pool.f_uid[bb, ff] == self.blk_uid[bb, cc]) & (pool.f_best[bb, ff] >= 0)
+        leaf = np.maximum(pool.f_best[bb, ff], 0)
+        road_now = np.where(leaf >= pool.Ps, pool.road_key[bb, leaf], -1)
+        stale = ~alive | (road_now != self.blk_road[bb, cc])
+        if not stale.any():
+            return
+        bb, cc, ff = bb[stale], cc[stale], ff[stale]
+        ii = self.i_block[cc][:, None] + np.arange(2)  # (n, 2)
+        self.P[bb[:, None], ii, :] = 0.0
+        self.P[bb[:, None], :, ii] = 0.0
+        self.P[bb[:, None], ii, ii] = 1.0
+        self.x[bb[:, None], ii] = 0.0
+        owned = pool.f_uid[bb, ff] == self.blk_uid[bb, cc]
+        self.fam_blk[bb[owned], ff[owned]] = -1
+        self.blk_uid[bb, cc] = -1
+        self.blk_road[bb, cc] = -2
+
+    def _start(self, dwell: Dwell, new) -> None:
+        """Blocks for the tracks in ``new`` (B, F) from their report (module docstring)."""
+        free = self.blk_road == -2
+        bb, ff = np.nonzero(new)
+        blk = allocate(free, bb, np.ones(bb.size, bool))
+        ok = blk >= 0
+        self.blocks_dropped += int((~ok).sum())
+        bb, ff, blk = bb[ok], ff[ok], blk[ok]
+        # one new track of every problem at a time: a later one's cross-covariance with an
+        # earlier one (both errors share the bias error) comes through the earlier one's rows
+        rank = np.arange(bb.size) - np.searchsorted(bb, bb)
+        for q in range(int(rank.max()) + 1 if bb.size else 0):
+            sel = rank == q
+            self._start_blocks(dwell, bb[sel], ff[sel], blk[sel])
+
+    def _start_blocks(self, dwell: Dwell, bb, ff, blk) -> None:
+        """Blocks blk for the tracks (bb, ff), at most one per problem."""
+        pool = self.pool
+        s = dwell.sensor
+        bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
+        leaf = pool.f_best[bb, ff]
+        z = self.reports.z[bb, self.best_rep[bb, ff]]
+        b_hat = self.x[bb, bs]
+        en0 = ground_from_measurement(z, b_hat, dwell.X_s, dwell.R_s, self.frame)
+        _, H, Hb, _ = self._predict_static(en0, b_hat, dwell)
+        G = np.linalg.inv(H[:, :2, :])
+        GHb = G @ Hb[:, :2, :]
+        C = -GHb @ self.P[bb, bs, :]  # (n, 2, dim) the new (e, n) error's cross-covariance
+        P0 = GHb @ self.P[bb, bs, bs] @ np.swapaxes(GHb, -1, -2) + G @ self.cfg.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+        is_road = leaf >= pool.Ps
+        x0, C0, Pblk = en0.copy(), C.copy(), P0.copy()
+        w = np.where(is_road, pool.road_key[bb, np.maximum(leaf, 0)], -1)
+        r = np.flatnonzero(is_road)
+        if r.size:
+            fl = bb[r] * pool.Pm + leaf[r] - pool.Ps
+            s0 = self.table.project(w[r], en0[r], P0[r])
+            tan = self.table.evaluate(w[r], s0)[4]
+            x0[r] = np.stack([s0, pool.xc[fl, 1]], axis=-1)
+            C0[r] = 0.0
+            C0[r, 0] = np.einsum("na,nad->nd", tan, C[r])
+            Pblk[r] = 0.0
+            Pblk[r, 0, 0] = np.einsum("na,nab,nb->n", tan, P0[r], tan)
+            Pblk[r, 1, 1] = pool.Pc[fl, 1, 1]
+            self.xj[bb[r], blk[r]] = x0[r][:, None]
+            self.Pj[bb[r], blk[r]] = Pblk[r][:, None]
+            self.mu_j[bb[r], blk[r]] = pool.mu[fl]
+        ii = self.i_block[blk][:, None] + np.arange(2)
+        self.P[bb[:, None], ii, :] = C0
+        self.P[bb[:, None], :, ii] = C0  # advanced indices apart: the (n, 2) axes come first
+        self.P[bb[:, None, None], ii[:, :, None], ii[:, None, :]] = Pblk
+        self.x[bb[:, None], ii] = x0
+        self.fam_blk[bb, ff] = blk
+        self.blk_uid[bb, blk] = pool.f_uid[bb, ff]
+        self.blk_road[bb, blk] = w
+
+    def _predict_static(self, en, bias, dwell):
+        n = en.shape[0]
+        pred = StaticPrediction(np.zeros((n, 3)), np.zeros((n, 3, 2)), np.zeros((n, 3, 3)), np.zeros((n, 3, 5)))
+        kernels.static_predict(np.ascontiguousarray(en), self.frame.kernel_arrays, dwell.sensor_state,
+                               np.ascontiguousarray(bias), np.zeros(n, bool), self.point, pred)
+        return pred.zp, pred.H, pred.Hb, pred.R
+
+    def _predict_road(self, road, xm, bias, dwell):
+        n = xm.shape[0]
+        pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
+                              np.zeros((n, 1, 3, 5)))
+        tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
+        kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.ascontiguousarray(road),
+                             self.table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
+                             np.zeros(n, bool), self.point, pred)
+        return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0], pred.R[:, 0]
+
+    def _updates(self, dwell: Dwell, upd_b, on_survey) -> None:
+        """Sequential joint updates: round q takes the q-th updated track of every problem."""
+        pool = self.pool
+        bb, ff = np.nonzero(upd_b | on_survey)
+        if not bb.size:
+            return
+        rank = np.arange(bb.size) - np.searchsorted(bb, bb)  # position within its problem (bb sorted)
+        s = dwell.sensor
+        bias_idx = s * N_BIAS + np.arange(N_BIAS)
+        for q in range(int(rank.max()) + 1):
+            sel = rank == q
+            b, f = bb[sel], ff[sel]
+            y_z = self.reports.z[b, self.best_rep[b, f]]
+            surv = on_survey[b, f]
+            if surv.any():
+                i = self.i_survey[pool.f_sv[b[surv], f[surv]]]
+                self._update_point(b[surv], i, y_z[surv], bias_idx, dwell)
+            blk = self.fam_blk[b, f]
+            st = ~surv & (self.blk_road[b, np.maximum(blk, 0)] == -1)
+            if st.any():
+                self._update_point(b[st], self.i_block[blk[st]], y_z[st], bias_idx, dwell)
+            rd = ~surv & ~st
+            if rd.any():
+                self._update_road(b[rd], blk[rd], y_z[rd], bias_idx, dwell)
+
+    def _update_point(self, b, i, z, bias_idx, dwell) -> None:
+        idx = np.concatenate([i[:, None] + np.arange(2), np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
+        x, P = self.x[b], self.P[b]
+        zp, H, Hb, Rm = self._predict_static(x[np.arange(b.size)[:, None], idx[:, :2]], x[:, bias_idx], dwell)
+        y = z - zp
+        y[:, 1] = _wrap(y[:, 1])
+        lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm)
+        self.x[b], self.P[b] = x, P
+
+    def _update_road(self, b, blk, z, bias_idx, dwell) -> None:
+        """One road track's report under each IMM model on the joint state, then the collapse."""
+        i = self.i_block[blk]
+        ii = i[:, None] + np.arange(2)
+        idx = np.concatenate([ii, np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
+        road = self.blk_road[b, blk]
+        c = self.cj[b, blk]
+        ar = np.arange(b.size)
+        xs, Ps, lls = [], [], []
+        for j in range(2):
+            x, P = self.x[b].copy(), self.P[b].copy()
+            x[ar[:, None], ii] = self.xj[b, blk, j]
+            P[ar[:, None, None], ii[:, :, None], ii[:, None, :]] = self.Pj[b, blk, j]
+            zp, H, Hb, Rm = self._predict_road(road, x[ar[:, None], ii], x[:, bias_idx], dwell)
+            y = z - zp
+            y[:, 1] = _wrap(y[:, 1])
+            lls.append(lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm))
+            self.xj[b, blk, j] = x[ar[:, None], ii]
+            self.Pj[b, blk, j] = P[ar[:, None, None], ii[:, :, None], ii[:, None, :]]
+            xs.append(x)
+            Ps.append(P)
+        lw = np.log(np.maximum(c, 1e-300)) + np.stack(lls, axis=-1)
+        w = np.exp(lw - lw.max(axis=-1, keepdims=True))
+        w /= w.sum(axis=-1, keepdims=True)
+        x = w[:, 0, None] * xs[0] + w[:, 1, None] * xs[1]
+        P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
+        self.x[b], self.P[b] = x, 0.5 * (P + np.swapaxes(P, -1, -2))
+        self.mu_j[b, blk] = w
+
+    def _write_back(self, on_survey) -> None:
+        """Every block's marginal into its track's best leaf (the tracker's next prediction and
+        gate use it, and the record reads it)."""
+        pool = self.pool
+        Ps, Pm = pool.Ps, pool.Pm
+        bb, cc = np.nonzero(self.blk_road > -2)
+        if bb.size:
+            ff = self._family_of(bb, cc)
+            leaf = pool.f_best[bb, ff]
+            ii = self.i_block[cc][:, None] + np.arange(2)
+            xb = self.x[bb[:, None], ii]
+            Pb = self.P[bb[:, None, None], ii[:, :, None], ii[:, None, :]]
+            rd = self.blk_road[bb, cc] >= 0
+            if rd.any():
+                fl = bb[rd] * Pm + leaf[rd] - Ps
+                b, c = bb[rd], cc[rd]
+                pool.xr[fl], pool.Pr[fl], pool.mu[fl] = self.xj[b, c], self.Pj[b, c], self.mu_j[b, c]
+                pool.xc[fl], pool.Pc[fl] = xb[rd], Pb[rd]
+                pool.row_c[fl] = np.concatenate(self.table.evaluate(self.blk_road[b, c], xb[rd, 0]), axis=-1)
+            st = ~rd
+            if st.any():
+                fl = bb[st] * Ps + leaf[st]
+                pool.xs[fl], pool.Pcs[fl] = xb[st], Pb[st]
+        bb, ff = np.nonzero(on_survey)
+        if bb.size:
+            ii = self.i_survey[pool.f_sv[bb, ff]][:, None] + np.arange(2)
+            fl = bb * Ps + pool.f_best[bb, ff]
+            pool.xs[fl] = self.x[bb[:, None], ii]
+            pool.Pcs[fl] = self.P[bb[:, None, None], ii[:, :, None], ii[:, None, :]]
+
+    def record(self, dwell: Dwell, out: Record) -> None:
+        super().record(dwell, out)
+        k, L, R, S = dwell.k, self.L, self.R, self.S
+        Pb = np.stack([self.P[:, s * N_BIAS:(s + 1) * N_BIAS, s * N_BIAS:(s + 1) * N_BIAS] for s in range(S)], axis=1)
+        out.bias_est[k] = self.x[:, :self.nb].reshape(L, R, S, N_BIAS)
+        out.bias_sigma[k] = np.diagonal(Pb, axis1=-2, axis2=-1).reshape(L, R, S, N_BIAS)
+        out.bias_P[k] = Pb.reshape(L, R, S, N_BIAS, N_BIAS)[:, :self.log.Rc]
+        s = dwell.sensor
+        bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
+        e = self.meas.bias_true[k][self.run_of, s] - self.x[:, bs]
+        out.bias_nees[k] = np.einsum("ni,ni->n", e, np.linalg.solve(self.P[:, bs, bs], e[..., None])[..., 0]
+                                     ).reshape(L, R)
+        out.n_fiducials[k] = self.n_used.reshape(L, R)
+
+    def seconds(self) -> dict:
+        out = super().seconds()
+        out["coupled_joint"] = self.t_joint
+        return out

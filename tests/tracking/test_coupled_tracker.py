@@ -1,0 +1,84 @@
+"""The coupled estimator with the measurement-driven tracker (core/tracking/coupled_tracker.py):
+its low-rank update against the dense joint EKF, and on the paper scenario with gnn its gain
+over the decoupled scheme, its consistency and that the other lanes stay as they were."""
+import numpy as np
+import pytest
+
+from core import api
+from core.evaluation.consistency import consistency_shares
+from core.tracking.coupled import joint_update
+from core.tracking.coupled_tracker import block_capacity, joint_state_bytes, lowrank_update
+
+
+def test_the_low_rank_update_equals_the_dense_joint_update():
+    """A report measures a track block and the sensor's biases (7 of n states): updating with
+    the 3 x 7 Jacobian on those states equals the dense EKF (``coupled.joint_update``, itself
+    checked against the stacked update) with the Jacobian scattered into n columns."""
+    rng = np.random.default_rng(11)
+    N, n = 5, 24
+    A = rng.normal(size=(N, n, n))
+    P = A @ np.swapaxes(A, 1, 2) + np.eye(n)
+    x = rng.normal(size=(N, n))
+    idx = np.stack([np.concatenate([rng.choice(np.arange(10, n, 2), 1) + np.arange(2), np.arange(5)])
+                    for _ in range(N)])
+    Hl = rng.normal(size=(N, 3, 7))
+    R = np.tile(np.diag([4.0, 1e-2, 1.0]), (N, 1, 1))
+    y = rng.normal(size=(N, 3))
+    H = np.zeros((N, 3, n))
+    for i in range(N):
+        H[i][:, idx[i]] = Hl[i]
+    x_ref, P_ref = x.copy(), P.copy()
+    ll_ref = joint_update(x_ref, P_ref, y, H, R[0])
+    ll = lowrank_update(x, P, idx, Hl, y, R)
+    np.testing.assert_allclose(x, x_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(ll, ll_ref, rtol=1e-12)
+
+
+def test_block_capacity_and_memory():
+    assert block_capacity(40, 8) == 16 and block_capacity(10, 8) == 10
+    n = 10 + 2 * 5 + 2 * 16  # two sensors' biases, five surveyed locations, 16 blocks
+    assert joint_state_bytes(60, 2, 5, 16) == 6 * 8 * 60 * n * n
+
+
+@pytest.fixture(scope="module")
+def gnn_runs():
+    """The paper scenario with gnn, 4 runs: the decoupled and the coupled non-surveyed lanes
+    together, and the decoupled lane alone."""
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "gnn"})
+    both = api.run(scn, ("non_surveyed", "non_surveyed@coupled", "tracks@coupled"), runs=4, seed=3)
+    alone = api.run(scn, ("non_surveyed",), runs=4, seed=3)
+    return both, alone
+
+
+def test_coupled_gnn_beats_the_decoupled_scheme_and_is_consistent(gnn_runs):
+    """The done-when figures of issue 11 with gnn: measured at 5 runs, seed 1 (README), the
+    coupled non-surveyed lane gives 3.05 m against 6.29 m decoupled, its bias NEES in band at 96 %
+    of the window's dwells, its bound 2.68 m; here 4 other runs must keep those orders."""
+    both, _ = gnn_runs
+    rms, bound = both.mean_rms_htle, both.mean_pcrlb
+    assert rms("non_surveyed@coupled") < rms("non_surveyed")
+    assert rms("non_surveyed@coupled") < 1.3 * bound("non_surveyed@coupled")
+    assert 0.85 * bound("tracks@coupled") < rms("tracks@coupled") < 1.3 * bound("tracks@coupled")
+    shares = consistency_shares(both)
+    for mode in ("non_surveyed@coupled", "tracks@coupled"):
+        assert shares[mode]["bias_nees_in_band"] > 0.8, mode
+    assert shares["non_surveyed"]["bias_nees_in_band"] < 0.4
+    # the joint covariances stay positive definite (the blocks started in one dwell are
+    # correlated through the bias error, ``CoupledTracker._start``)
+    Pb = both.est.bias_P[:, 1:, 0]
+    assert np.linalg.eigvalsh(Pb).min() > 0
+
+
+def test_the_decoupled_lanes_are_unchanged_next_to_coupled_ones(gnn_runs):
+    """The coupled lanes run in a loop of their own; merged back, the decoupled lane's tracks,
+    biases and tracker figures are bit for bit those of running it alone."""
+    both, alone = gnn_runs
+    for f in ("track_en", "bias_est", "bias_nees", "track_nees"):
+        np.testing.assert_array_equal(getattr(both.est, f)[:, 0], getattr(alone.est, f)[:, 0])
+    tb, ta = both.est.tracker, alone.est.tracker
+    np.testing.assert_array_equal(tb.report_track[:, 0], ta.report_track[:, 0])
+    np.testing.assert_array_equal(tb.purity[0], ta.purity[0])
+    np.testing.assert_array_equal(tb.gospa.gospa_m[:, 0], ta.gospa.gospa_m[:, 0])
+    assert tb.fiducial_updates[0] == ta.fiducial_updates[0]
+    assert tb.fiducial_updates[1] > 0  # the coupled lane's joint updates are logged too

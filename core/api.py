@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from core.budget import check_run, check_scenario
+from core.budget import check_coupled, check_run, check_scenario
 from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
 from core.estimation.modes import (
@@ -376,6 +376,7 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
     t0 = time.perf_counter()
+    check_coupled(scn, sum(m.coupled for m in modes), runs, scn.tracker.association)
     check_run(scn, len(modes), runs)  # memory and time, refused before anything is allocated
     world = prepare(scn)
     t1 = time.perf_counter()

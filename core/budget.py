@@ -277,6 +277,41 @@ def max_runs(scn, cost: Cost, n_modes: int) -> int:
     return max(0, int(min(by_mem, by_time, 10**9)))
 
 
+EXTRA_BLOCKS = 8
+"""Track blocks of the coupled estimator with a tracker beyond the number of true targets
+(tracks on false reports, duplicates, the short overlap of a deleted track and its successor)."""
+
+
+def block_capacity(max_tracks: int, n_targets: int) -> int:
+    """Track blocks in each joint state of the coupled estimator with a tracker: the tracker's
+    capacity, at most the targets plus ``EXTRA_BLOCKS``."""
+    return int(min(max_tracks, n_targets + EXTRA_BLOCKS))
+
+
+def joint_state_bytes(problems: int, n_sensors: int, n_survey: int, blocks: int) -> int:
+    """Bytes of the coupled estimator's joint covariances and their working copies (about six
+    (problems, n, n) arrays at once in a road track's two-model update), n = 5 per sensor +
+    2 per surveyed location + 2 per track block."""
+    n = 5 * n_sensors + 2 * n_survey + 2 * blocks
+    return 6 * 8 * problems * n * n
+
+
+def check_coupled(scn, n_coupled: int, runs: int, association: str) -> None:
+    """Refuse ``runs`` runs of ``n_coupled`` coupled modes whose joint states would not fit
+    ``MAX_BYTES`` (ValueError naming ``runs`` and what fits)."""
+    if not n_coupled:
+        return
+    n_static = min(scn.fiducials.static_movers_used, len(scn.static_movers))
+    n_targets = len(scn.static_movers) + len(scn.targets)
+    blocks = len(scn.targets) if association == "oracle" else block_capacity(scn.tracker.max_tracks, n_targets)
+    need = joint_state_bytes(n_coupled * runs, len(scn.sensors), n_static, blocks)
+    if need > MAX_BYTES:
+        fit = MAX_BYTES // max(1, joint_state_bytes(n_coupled, len(scn.sensors), n_static, blocks))
+        raise ValueError(f"runs = {runs}: the coupled estimator's joint states ({n_coupled} @coupled modes, "
+                         f"{blocks} track blocks, association {association}) need about {_gib(need)}; at most "
+                         f"{fit} runs fit in {_gib(MAX_BYTES)}")
+
+
 def check_run(scn, n_modes: int, runs: int) -> Cost:
     """Refuse ``runs`` Monte-Carlo runs of ``n_modes`` modes that would not fit the memory or
     time budget (ValueError naming ``runs`` and what fits); return the scenario's cost."""

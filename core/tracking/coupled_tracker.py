@@ -19,7 +19,11 @@ decoupled modes would take it as a fiducial: confirmed, its leaf in the best glo
 hypothesis has a report and it is not ambiguous (``fiducials.select_fiducials``); road tracks in
 every coupled mode (the information sets of ``evaluation.pcrlb.information_set``: the movers
 inform the biases in every coupled mode), static tracks by the mode's fiducial rule, a surveyed
-location by the static track that took it (``fiducials.snap_surveyed``). Within a dwell the
+location by the static track that took it (``fiducials.snap_surveyed``). Any other report the
+tracker gives a track with a block (ambiguous, or a static track no longer among the fiducials)
+updates that block alone, a Schmidt (consider) update: the biases and the other states keep
+their means, the covariance is the Joseph form for that gain (the tracker's own filters take
+such reports too; a wrong one must not drag the biases). Within a dwell the
 updates are sequential, one track of every problem at a time (relinearised at the current
 joint estimate, as in the oracle version); a road track's update is made under each IMM model
 on the joint state and collapsed (``coupled`` module docstring).
@@ -48,6 +52,7 @@ import time
 
 import numpy as np
 
+from core.budget import block_capacity
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
 from core.estimation.parameters import bias_prior
 from core.estimation.results import CONFIRMED
@@ -59,37 +64,37 @@ from core.tracking.fiducials import oldest, recognise_static
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
 
-EXTRA_BLOCKS = 8
-"""Blocks beyond the number of true targets (tracks on false reports, duplicates, the short
-overlap of a deleted track and its successor): ``block_capacity``."""
 
-
-def block_capacity(max_tracks: int, n_targets: int) -> int:
-    """Track blocks in each joint state: the tracker's capacity, at most the targets plus
-    ``EXTRA_BLOCKS``."""
-    return int(min(max_tracks, n_targets + EXTRA_BLOCKS))
-
-
-def joint_state_bytes(B: int, n_sensors: int, n_survey: int, blocks: int) -> int:
-    """Bytes of the joint covariances and their working copies (about six (B, n, n) arrays at
-    once in a road track's two-model update)."""
-    n = N_BIAS * n_sensors + 2 * n_survey + 2 * blocks
-    return 6 * 8 * B * n * n
-
-
-def lowrank_update(x, P, idx, Hl, y, R):
+def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
     """EKF update of joint states x (M, n), P (M, n, n) (in place) with a measurement of the few
     states idx (M, k): y (M, 3) innovations, Hl (M, 3, k) the Jacobian on those states, R
     (M, 3, 3). P - K S K' (symmetrised; the Joseph form equals it for this optimal gain), in
-    O(n^2) per row. Returns ln N(y; 0, S) (M,)."""
+    O(n^2) per row. Returns ln N(y; 0, S) (M,).
+
+    own_only (M,) bool: in those rows a Schmidt (consider) update of the first two states of idx
+    alone: the gain is the optimal one's rows of those states and zero elsewhere (no other state's
+    mean moves), and P the Joseph form for that gain, P - K H P - P H' K' + K S K'."""
     Pc = np.take_along_axis(P, idx[:, None, :], axis=2)  # (M, n, k)
     PHt = Pc @ np.swapaxes(Hl, -1, -2)  # (M, n, 3)
     Pkk = np.take_along_axis(Pc, idx[:, :, None], axis=1)  # (M, k, k)
     S = Hl @ Pkk @ np.swapaxes(Hl, -1, -2) + R
     S = 0.5 * (S + np.swapaxes(S, -1, -2))
     K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (M, n, 3)
-    x += np.einsum("mij,mj->mi", K, y)
-    P -= K @ np.swapaxes(PHt, -1, -2)
+    if own_only is not None and own_only.any():
+        o = np.flatnonzero(own_only)
+        Ko = np.zeros_like(K[o])
+        rows = idx[o, :2]
+        Ko[np.arange(o.size)[:, None], rows] = K[o[:, None], rows]
+        HP = np.swapaxes(PHt[o], -1, -2)  # (m, 3, n)
+        KHP = Ko @ HP
+        P[o] = P[o] - KHP - np.swapaxes(KHP, -1, -2) + Ko @ S[o] @ np.swapaxes(Ko, -1, -2)
+        x[o] += np.einsum("mij,mj->mi", Ko, y[o])
+        full = np.flatnonzero(~own_only)
+        x[full] += np.einsum("mij,mj->mi", K[full], y[full])
+        P[full] -= K[full] @ np.swapaxes(PHt[full], -1, -2)
+    else:
+        x += np.einsum("mij,mj->mi", K, y)
+        P -= K @ np.swapaxes(PHt, -1, -2)
     P[...] = 0.5 * (P + np.swapaxes(P, -1, -2))
     _, logdet = np.linalg.slogdet(S)
     return -0.5 * (np.einsum("mi,mi->m", y, np.linalg.solve(S, y[..., None])[..., 0]) + logdet
@@ -210,7 +215,11 @@ class CoupledTracker(MeasurementTracker):
         if new.any():
             self._start(dwell, new)
         upd_b = with_block & ~new & (self.fam_blk >= 0)
-        self._updates(dwell, upd_b, on_survey)
+        # a track with a block whose report is not fiducial-grade (ambiguous, or a static track
+        # no longer among the fiducials): a consider update of its own block, the biases and the
+        # other tracks untouched (the tracker updates its tracks with such reports too)
+        own = (self.fam_blk >= 0) & ~upd_b & ~new & pool.f_active & (f_best >= 0) & (self.best_rep >= 0)
+        self._updates(dwell, upd_b, on_survey, own)
         self._write_back(on_survey)
         self.n_used = upd_b.sum(axis=1) + on_survey.sum(axis=1)
         gb, ff = np.nonzero(upd_b | on_survey)
@@ -315,10 +324,11 @@ class CoupledTracker(MeasurementTracker):
                              np.zeros(n, bool), self.point, pred)
         return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0], pred.R[:, 0]
 
-    def _updates(self, dwell: Dwell, upd_b, on_survey) -> None:
-        """Sequential joint updates: round q takes the q-th updated track of every problem."""
+    def _updates(self, dwell: Dwell, upd_b, on_survey, own) -> None:
+        """Sequential joint updates: round q takes the q-th updated track of every problem; the
+        tracks in ``own`` (B, F) update their block alone (``lowrank_update``'s own_only)."""
         pool = self.pool
-        bb, ff = np.nonzero(upd_b | on_survey)
+        bb, ff = np.nonzero(upd_b | on_survey | own)
         if not bb.size:
             return
         rank = np.arange(bb.size) - np.searchsorted(bb, bb)  # position within its problem (bb sorted)
@@ -328,28 +338,28 @@ class CoupledTracker(MeasurementTracker):
             sel = rank == q
             b, f = bb[sel], ff[sel]
             y_z = self.reports.z[b, self.best_rep[b, f]]
-            surv = on_survey[b, f]
+            surv, o = on_survey[b, f], own[b, f]
             if surv.any():
                 i = self.i_survey[pool.f_sv[b[surv], f[surv]]]
-                self._update_point(b[surv], i, y_z[surv], bias_idx, dwell)
+                self._update_point(b[surv], i, y_z[surv], bias_idx, dwell, o[surv])
             blk = self.fam_blk[b, f]
             st = ~surv & (self.blk_road[b, np.maximum(blk, 0)] == -1)
             if st.any():
-                self._update_point(b[st], self.i_block[blk[st]], y_z[st], bias_idx, dwell)
+                self._update_point(b[st], self.i_block[blk[st]], y_z[st], bias_idx, dwell, o[st])
             rd = ~surv & ~st
             if rd.any():
-                self._update_road(b[rd], blk[rd], y_z[rd], bias_idx, dwell)
+                self._update_road(b[rd], blk[rd], y_z[rd], bias_idx, dwell, o[rd])
 
-    def _update_point(self, b, i, z, bias_idx, dwell) -> None:
+    def _update_point(self, b, i, z, bias_idx, dwell, own_only) -> None:
         idx = np.concatenate([i[:, None] + np.arange(2), np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
         x, P = self.x[b], self.P[b]
         zp, H, Hb, Rm = self._predict_static(x[np.arange(b.size)[:, None], idx[:, :2]], x[:, bias_idx], dwell)
         y = z - zp
         y[:, 1] = _wrap(y[:, 1])
-        lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm)
+        lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm, own_only)
         self.x[b], self.P[b] = x, P
 
-    def _update_road(self, b, blk, z, bias_idx, dwell) -> None:
+    def _update_road(self, b, blk, z, bias_idx, dwell, own_only) -> None:
         """One road track's report under each IMM model on the joint state, then the collapse."""
         i = self.i_block[blk]
         ii = i[:, None] + np.arange(2)
@@ -365,7 +375,7 @@ class CoupledTracker(MeasurementTracker):
             zp, H, Hb, Rm = self._predict_road(road, x[ar[:, None], ii], x[:, bias_idx], dwell)
             y = z - zp
             y[:, 1] = _wrap(y[:, 1])
-            lls.append(lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm))
+            lls.append(lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm, own_only))
             self.xj[b, blk, j] = x[ar[:, None], ii]
             self.Pj[b, blk, j] = P[ar[:, None, None], ii[:, :, None], ii[:, None, :]]
             xs.append(x)

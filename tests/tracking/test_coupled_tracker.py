@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 from core import api
+from core.budget import block_capacity, joint_state_bytes
 from core.evaluation.consistency import consistency_shares
 from core.tracking.coupled import joint_update
-from core.tracking.coupled_tracker import block_capacity, joint_state_bytes, lowrank_update
+from core.tracking.coupled_tracker import lowrank_update
 
 
 def test_the_low_rank_update_equals_the_dense_joint_update():
@@ -35,10 +36,46 @@ def test_the_low_rank_update_equals_the_dense_joint_update():
     np.testing.assert_allclose(ll, ll_ref, rtol=1e-12)
 
 
+def test_the_own_block_update_is_the_schmidt_update_in_joseph_form():
+    """own_only rows: the gain is the optimal gain's rows of the track's two states, zero
+    elsewhere; the covariance the Joseph form (I - K H) P (I - K H)' + K R K' for that gain
+    (written out densely here), so no other state's mean moves and P stays honest."""
+    rng = np.random.default_rng(12)
+    N, n = 4, 20
+    A = rng.normal(size=(N, n, n))
+    P = A @ np.swapaxes(A, 1, 2) + np.eye(n)
+    x = rng.normal(size=(N, n))
+    idx = np.tile(np.concatenate([[12, 13], np.arange(5)]), (N, 1))
+    Hl = rng.normal(size=(N, 3, 7))
+    R = np.tile(np.diag([4.0, 1e-2, 1.0]), (N, 1, 1))
+    y = rng.normal(size=(N, 3))
+    own = np.array([True, False, True, True])
+    H = np.zeros((N, 3, n))
+    H[:, :, idx[0]] = Hl
+    S = H @ P @ np.swapaxes(H, 1, 2) + R
+    K = P @ np.swapaxes(H, 1, 2) @ np.linalg.inv(S)
+    K[own] = np.where(np.isin(np.arange(n), [12, 13])[None, :, None], K[own], 0.0)
+    IKH = np.eye(n) - K @ H
+    P_ref = IKH @ P @ np.swapaxes(IKH, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
+    x_ref = x + np.einsum("nij,nj->ni", K, y)
+    lowrank_update(x, P, idx, Hl, y, R, own)
+    np.testing.assert_allclose(x, x_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8, atol=1e-8)
+    assert np.all(x[own][:, :5] == x_ref[own][:, :5])
+
+
 def test_block_capacity_and_memory():
     assert block_capacity(40, 8) == 16 and block_capacity(10, 8) == 10
     n = 10 + 2 * 5 + 2 * 16  # two sensors' biases, five surveyed locations, 16 blocks
     assert joint_state_bytes(60, 2, 5, 16) == 6 * 8 * 60 * n * n
+
+
+def test_a_joint_state_that_does_not_fit_is_refused_before_it_is_built():
+    """The dense grid (200 movers, 156 track slots) at 10000 runs of two coupled modes: the
+    joint states alone would need about 6 * 8 * 20000 * (10 + 2 * 5 + 2 * 156)^2 bytes = 99 GiB."""
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "dense_grid.toml"), **{"tracker.association": "gnn"})
+    with pytest.raises(ValueError, match=r"runs = 10000: the coupled estimator's joint states .* at most \d+ runs fit"):
+        api.run(scn, ("surveyed@coupled", "tracks@coupled"), runs=10000)
 
 
 @pytest.fixture(scope="module")

@@ -326,9 +326,6 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
         apart = tuple(m for m in modes if getattr(m, kind))
         if not apart:
             continue
-        if kind == "consider" and association != "oracle":
-            raise ValueError(f"mode {apart[0].name}: runs with tracker.association = oracle only "
-                             f"(got {association!r})")
         others = tuple(m for m in modes if not getattr(m, kind))
         parts = [run_estimation(world, apart, meas.n_runs, *_own_strategies(kind, world, meas, scn, apart,
                                                                               covariance_runs, association),
@@ -353,6 +350,9 @@ def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int, as
             joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
         else:
             joint = CoupledTracker(world, meas, scn, modes, association, covariance_runs)
+        return joint, CoupledBias(joint)
+    if association != "oracle":
+        joint = CoupledTracker(world, meas, scn, modes, association, covariance_runs)
         return joint, CoupledBias(joint)
     return ConsiderOracle(world, meas, scn, modes, covariance_runs), DecoupledBiasEKF(world, meas, scn, modes)
 

@@ -28,6 +28,13 @@ updates are sequential, one track of every problem at a time (relinearised at th
 joint estimate, as in the oracle version); a road track's update is made under each IMM model
 on the joint state and collapsed (``coupled`` module docstring).
 
+The consider filter with the tracker (mode ``consider``, ``CoupledTracker`` with every lane
+``consider``) is the same joint state without surveyed locations, with a block for every
+confirmed track (road or static) and only Schmidt updates: the biases stay consider states
+(mean 0, their covariance the OU prior), each track carries its cross-covariance with them. Unlike
+``tracking.consider`` (oracle), the two IMM models share a road track's cross-covariances here
+(as in the coupled modes).
+
 Births and deaths: a track's block starts at its first fiducial-grade report, from that report
 (``coupled.CoupledOracle._start``: position inverted with the current bias estimate, its error
 -G (H_b b_tilde + v), so its cross-covariance with every state is -G H_b P_b.), with the
@@ -110,13 +117,14 @@ class CoupledTracker(MeasurementTracker):
     ``Association`` and, through ``coupled.CoupledBias``, the lanes' bias estimator."""
 
     def __init__(self, world, meas, scn, modes, association: str, covariance_runs: int = 1):
-        if any(not m.coupled for m in modes):
-            raise ValueError("CoupledTracker runs @coupled modes only")
+        self.consider = all(m.consider for m in modes)
+        if not (self.consider or all(m.coupled for m in modes)):
+            raise ValueError("CoupledTracker runs either @coupled modes or the consider mode")
         super().__init__(world, meas, scn, modes, association, covariance_runs)
         self.sigma_b, self.tau_b = bias_prior(scn.bias)
         self.S = world.n_sensors
         self.nb = N_BIAS * self.S
-        B, U = self.B, self.survey.en.shape[1]
+        B, U = self.B, 0 if self.consider else self.survey.en.shape[1]
         C = block_capacity(self.cfg.max_tracks, world.n_targets)
         self.U, self.C = U, C
         self.i_survey = self.nb + 2 * np.arange(U)
@@ -210,6 +218,9 @@ class CoupledTracker(MeasurementTracker):
         on_survey = conf & (f_best < Ps) & static_track & (pool.f_sv >= 0) & self.sv_lane[:, None]
         own_static = (conf & (f_best < Ps) & ~on_survey & lanes.non_surveyed[self.lane_of][:, None]
                       & oldest(static_track, pool.f_uid, cfg.n_used))
+        if self.consider:  # every confirmed track with a report; the biases are consider states
+            tracked = pool.f_active & (pool.f_status == CONFIRMED) & (f_best >= 0) & (self.best_rep >= 0)
+            road, own_static, on_survey = tracked & (f_best >= Ps), tracked & (f_best < Ps), np.zeros_like(tracked)
         with_block = road | own_static
         new = with_block & (self.fam_blk < 0)
         if new.any():
@@ -219,6 +230,8 @@ class CoupledTracker(MeasurementTracker):
         # no longer among the fiducials): a consider update of its own block, the biases and the
         # other tracks untouched (the tracker updates its tracks with such reports too)
         own = (self.fam_blk >= 0) & ~upd_b & ~new & pool.f_active & (f_best >= 0) & (self.best_rep >= 0)
+        if self.consider:
+            own, upd_b = own | upd_b, np.zeros_like(upd_b)
         self._updates(dwell, upd_b, on_survey, own)
         self._write_back(on_survey)
         self.n_used = upd_b.sum(axis=1) + on_survey.sum(axis=1)
@@ -428,6 +441,8 @@ class CoupledTracker(MeasurementTracker):
         s = dwell.sensor
         bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
         e = self.meas.bias_true[k][self.run_of, s] - self.x[:, bs]
+        if self.consider:  # nothing estimated: the bias "estimate" is the prior (mean 0)
+            return
         out.bias_nees[k] = np.einsum("ni,ni->n", e, np.linalg.solve(self.P[:, bs, bs], e[..., None])[..., 0]
                                      ).reshape(L, R)
         out.n_fiducials[k] = self.n_used.reshape(L, R)

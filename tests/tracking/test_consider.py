@@ -70,8 +70,3 @@ def test_consider_leaves_the_other_lanes_as_they_were(paper):
         assert np.array_equal(alone.est.track_en[:, li_a], paper.est.track_en[:, li], equal_nan=True)
         assert np.array_equal(alone.est.bias_est[:, li_a], paper.est.bias_est[:, li])
 
-
-def test_consider_needs_the_oracle():
-    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "gnn"})
-    with pytest.raises(ValueError, match="consider: runs with tracker.association = oracle only"):
-        api.run(scn, ("consider",), runs=1)

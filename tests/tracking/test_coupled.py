@@ -90,14 +90,11 @@ def test_coupling_recovers_the_non_surveyed_loss_and_is_consistent(paper):
     assert 1.0 < st < 4.0
 
 
-def test_coupled_modes_parse_and_refuse_what_they_cannot_run():
+def test_coupled_modes_parse_and_refuse_malformed_names():
     assert api.parse_modes("non_surveyed+tracks@coupled")[0].name == "non_surveyed+tracks@coupled"
     for bad, needle in (("bias_comp@coupled", "needs a fiducial mode"), ("surveyed@joint", "unknown suffix")):
         with pytest.raises(ValueError, match=needle):
             api.parse_modes(bad)
-    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "mht"})
-    with pytest.raises(ValueError, match="consider: runs with tracker.association = oracle only"):
-        api.run(scn, ("consider", "surveyed@coupled"), runs=1)
 
 
 def _capture_coupled(monkeypatch):

@@ -80,10 +80,10 @@ def test_a_joint_state_that_does_not_fit_is_refused_before_it_is_built():
 
 @pytest.fixture(scope="module")
 def gnn_runs():
-    """The paper scenario with gnn, 4 runs: the decoupled and the coupled non-surveyed lanes
-    together, and the decoupled lane alone."""
+    """The paper scenario with gnn, 4 runs: the decoupled and the coupled non-surveyed lanes and
+    the consider filter together, and the decoupled lane alone."""
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.association": "gnn"})
-    both = api.run(scn, ("non_surveyed", "non_surveyed@coupled", "tracks@coupled"), runs=4, seed=3)
+    both = api.run(scn, ("non_surveyed", "non_surveyed@coupled", "tracks@coupled", "consider"), runs=4, seed=3)
     alone = api.run(scn, ("non_surveyed",), runs=4, seed=3)
     return both, alone
 
@@ -119,3 +119,20 @@ def test_the_decoupled_lanes_are_unchanged_next_to_coupled_ones(gnn_runs):
     np.testing.assert_array_equal(tb.gospa.gospa_m[:, 0], ta.gospa.gospa_m[:, 0])
     assert tb.fiducial_updates[0] == ta.fiducial_updates[0]
     assert tb.fiducial_updates[1] > 0  # the coupled lane's joint updates are logged too
+
+
+def test_the_consider_filter_with_gnn_keeps_honest_track_covariances(gnn_runs):
+    """Measured at 20 runs (README): with gnn the consider filter's mover NEES in s is 0.8-0.9
+    (1 dof) and its static tracks' 2-dof NEES about 2, where the decoupled modes' static tracks
+    reach about 300 (their covariance shrinks as 1/N under a bias that does not). Here, 4 runs:
+    both inside generous bounds, and the biases are not estimated (the prior, mean 0)."""
+    res, _ = gnn_runs
+    lane = res.mode_names.index("consider")
+    m = (res.times_s >= res.window()[0]) & (res.times_s <= res.window()[1])
+    w = res.world
+    mover = np.nanmean(res.est.track_nees_position[m][:, lane][..., w.mover_index])
+    static = np.nanmean(res.est.track_nees[m][:, lane][..., w.static_index])
+    decoupled_static = np.nanmean(res.est.track_nees[m][:, 0][..., w.static_index])
+    assert 0.5 < mover < 1.5
+    assert static < 4.0 < 50.0 < decoupled_static
+    assert np.all(res.est.bias_est[:, lane] == 0.0) and np.all(np.isnan(res.est.bias_nees[:, lane]))

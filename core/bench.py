@@ -12,7 +12,10 @@ Prints, on the paper scenario:
    measurement function), per update, and its ratio to the engine's per-target cost;
 4. the MHT's time per dwell on the dense road-grid scenario with 50, 100 and 200 movers,
    and its growth with the number of targets;
-5. the peak resident memory of the process.
+5. the command line's fixed cost: ``gmti-bias run --runs 1`` of the five paper modes, whole
+   process (start, imports, the cached kernels' loading, estimation, files, exit), with all
+   files and with ``--outputs summary,htle``;
+6. the peak resident memory of the process.
 """
 from __future__ import annotations
 
@@ -129,6 +132,27 @@ def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0) -> dict:
     return out
 
 
+def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, repeats: int = 5) -> float:
+    """Median wall time (s) of the whole process ``python -m core run --runs 1 --out DIR`` (what
+    ``gmti-bias run`` does), five paper modes, after one untimed call that fills the kernel
+    cache; ``outputs``: its ``--outputs``."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats + 1):
+            cmd = [sys.executable, "-m", "core", "run", "--runs", "1", "--scenario", str(scenario_path),
+                   "--out", str(Path(tmp) / f"o{i}")] + (["--outputs", outputs] if outputs else [])
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           cwd=Path(__file__).resolve().parent.parent)
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times[1:]))
+
+
 def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     scn = api.load_scenario(scenario_path)
     api.run(scn, api.PAPER_MODES, runs=2, seed=1)  # compile the kernels, build the world
@@ -171,6 +195,10 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{out['coupled_per_target_update_us']:.1f} us per target update (simulation included)")
     del resc
     out["mht_dense"] = mht_dense_per_dwell()
+    out["cli_run_1_s"] = cli_seconds(scenario_path)
+    out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
+    print(f"command line, 5 paper modes, 1 run: {out['cli_run_1_s']:.2f} s whole process, all files; "
+          f"{out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle (median of 5; goal < 1.5 s)")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")

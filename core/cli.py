@@ -331,7 +331,39 @@ def describe_failure(exc: BaseException, scenario: str | None = None) -> str:
     return f"{where}{type(exc).__name__}: {_one_line(exc)}"
 
 
+FAST_EXIT_COMMANDS = ("run", "report", "reproduce")
+"""Commands that, run as the process's own command line (``argv`` None), end it with
+``exit_now``: their files are closed and their output flushed when they return."""
+
+
+def exit_now(status: int):
+    """End the process at once with ``status``: flush the standard streams and run the atexit
+    functions, then ``os._exit``, skipping the interpreter's teardown of the numba, pandas and
+    matplotlib modules (about 0.25 s of ``gmti-bias run``, freeing memory the system takes
+    back anyway). Status 120, as Python's own exit gives, when the output cannot be flushed."""
+    import atexit
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            status = status or 120
+    atexit._run_exitfuncs()
+    os._exit(status)
+
+
 def main(argv=None, extra_commands=()) -> int:
+    """The command line: parse ``argv`` (default ``sys.argv[1:]``), run the command and
+    return its exit status. Called without ``argv`` (as ``gmti-bias`` and ``python -m core``
+    do), a command of ``FAST_EXIT_COMMANDS`` ends the process itself (``exit_now``)."""
+    status, command = _main(argv, extra_commands)
+    if argv is None and command in FAST_EXIT_COMMANDS:
+        exit_now(status)
+    return status
+
+
+def _main(argv, extra_commands) -> tuple[int, str | None]:
+    """(exit status, the command's name or None where the arguments did not parse)."""
     parser = build_parser(extra_commands)
     handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
                 "sweep": _cmd_sweep}
@@ -339,20 +371,21 @@ def main(argv=None, extra_commands=()) -> int:
     args = None
     try:
         args = parser.parse_args(argv)
-        return handlers[args.command](args)
+        return handlers[args.command](args), args.command
     except _UsageError as e:
         print(f"gmti-bias: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
     except (api.ScenarioError, ValueError, FileNotFoundError) as e:
         print(f"gmti-bias: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
     except KeyboardInterrupt:
         print("gmti-bias: interrupted", file=sys.stderr)
-        return 130
+        status = 130
     except Exception as e:  # noqa: BLE001 -- every other failure: one line, never a traceback
         print(f"gmti-bias: error: {describe_failure(e, getattr(args, 'scenario', None))}",
               file=sys.stderr)
-        return EXIT_USAGE
+        status = EXIT_USAGE
+    return status, getattr(args, "command", None)
 
 
 if __name__ == "__main__":

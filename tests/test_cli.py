@@ -111,3 +111,17 @@ def test_run_with_the_mht_marks_every_report_with_its_track(tmp_path):
     assert (on_touched["target"] == "").mean() > 0.99
     movers = m["target"].str.startswith("target-")
     assert (m.loc[movers, "track_surveyed"] >= 0).mean() > 0.95
+
+
+def test_the_command_keeps_its_exit_status_when_it_ends_the_process_itself(tmp_path):
+    """``python -m core run`` ends with ``cli.exit_now`` (no interpreter teardown): a failure
+    still gives status 2 and its one line, and a run its files and summary (stdout flushed)."""
+    r = subprocess.run([sys.executable, "-m", "core", "run", "--modes", "surveyd", "--out", str(tmp_path / "x")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and r.stderr.strip().startswith("gmti-bias: error: mode 'surveyd'"), r.stderr
+    r = subprocess.run([sys.executable, "-m", "core", "run", "--modes", "surveyed", "--runs", "1",
+                        "--outputs", "summary,png", "--out", str(tmp_path / "o")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "all_movers" in r.stdout and r.stdout.rstrip().endswith("htle.png")
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.png", "summary.csv"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from core.evaluation.metrics import nanmean, window_mask
+from core.evaluation.metrics import chi2_ppf, nanmean, window_mask
 
 TRACK_NEES_COLUMNS = ("time_s", "mode", "targets", "state", "nees_mean", "dof", "band_lo", "band_hi", "samples")
 
@@ -23,12 +23,10 @@ _TRACK_STATES = (("movers", "s, s_dot", "track_nees", 2), ("movers", "s", "track
 def averaged_band(dof: int, n):
     """The two-sided 95% band of the mean of n independent chi2(dof) values: chi2_{n dof} / n
     (NaN where n = 0)."""
-    from scipy.stats import chi2
-
     n = np.asarray(n)
     safe = np.maximum(n, 1)
-    lo = np.where(n > 0, chi2.ppf(0.025, dof * safe) / safe, np.nan)
-    hi = np.where(n > 0, chi2.ppf(0.975, dof * safe) / safe, np.nan)
+    lo = np.where(n > 0, chi2_ppf(0.025, dof * safe) / safe, np.nan)
+    hi = np.where(n > 0, chi2_ppf(0.975, dof * safe) / safe, np.nan)
     return lo, hi
 
 

@@ -1,8 +1,11 @@
 """The files ``gmti-bias run`` writes: the tables as CSV and the HTLE figure as PNG."""
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from core.evaluation import consistency, observability, plots, tables
 
@@ -54,10 +57,69 @@ def write(res: Results, out_dir, outputs=None) -> list[Path]:
         if name.removesuffix(".csv") not in want:
             continue
         p = out / name
-        table(res).to_csv(p, index=False)
+        write_csv(table(res), p)
         paths.append(p)
     if "png" in want:
         p = out / PNG_FILE
         plots.plot_htle(res, p, "target-3" if "target-3" in res.world.target_names else res.reported_targets[1])
         paths.append(p)
     return paths
+
+
+def _float_text(v: np.ndarray) -> list[str]:
+    """The CSV text of a float64 column as pandas writes it: the shortest round-trip repr, ''
+    for NaN. Each distinct value (by its bits, so -0.0 stays '-0.0') is formatted once: the
+    tables repeat times, truths and bands across modes, and formatting is the writer's cost."""
+    bits = np.ascontiguousarray(v).view(np.int64)
+    uniq, inverse = np.unique(bits, return_inverse=True)
+    if uniq.size > 0.8 * v.size:  # mostly distinct: the sort would cost more than it saves
+        text = list(map(repr, v.tolist()))
+    else:
+        words = np.array(list(map(repr, uniq.view(np.float64).tolist())), dtype=object)
+        text = words[inverse.reshape(-1)].tolist()
+    for i in np.flatnonzero(np.isnan(v)).tolist():
+        text[i] = ""
+    return text
+
+
+def _column_text(col) -> list[str] | None:
+    """A column's cells as ``DataFrame.to_csv`` writes them (floats in shortest repr and NaN as
+    '', integers and booleans as ``str`` gives them, strings as they are, missing ones ''); None
+    for a column of another kind."""
+    kind = col.dtype.kind
+    if isinstance(col.dtype, np.dtype) and kind == "f" and col.dtype.itemsize == 8:
+        return _float_text(col.to_numpy())
+    if isinstance(col.dtype, np.dtype) and kind in "iub":
+        return list(map(str, col.to_numpy().tolist()))
+    if col.dtype == object or str(col.dtype) == "str":
+        cells = col.to_numpy(dtype=object, na_value="").tolist()
+        return cells if all(type(c) is str for c in cells) else None
+    return None
+
+
+_QUOTED = frozenset(',"\r\n')
+"""Characters that make the csv module quote a cell (pandas' dialect: minimal quoting)."""
+
+
+def write_csv(frame, path) -> None:
+    """``frame.to_csv(path, index=False)``, the same bytes, in about a third of the time: the
+    columns are formatted as whole lists (``_column_text``) and joined; where a cell needs
+    quoting (or the frame has one column, whose empty cells the csv module quotes) the
+    standard csv module writes them with pandas' dialect; a frame with a column of another
+    kind (dates, categories, nullable types, mixed objects) goes to pandas."""
+    header = list(frame.columns)
+    cells = [_column_text(frame.iloc[:, i]) for i in range(frame.shape[1])]
+    if any(c is None for c in cells) or not all(type(h) is str for h in header):
+        frame.to_csv(path, index=False)
+        return
+    numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in frame.dtypes]  # cells never quoted
+    words = set(header).union(*(col for col, num in zip(cells, numeric, strict=True) if not num))
+    plain = len(header) > 1 and all(_QUOTED.isdisjoint(w) for w in words)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        if plain:
+            f.write(",".join(header) + "\n")
+            f.writelines(",".join(row) + "\n" for row in zip(*cells, strict=True))
+        else:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(header)
+            w.writerows(zip(*cells, strict=True))

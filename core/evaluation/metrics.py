@@ -67,12 +67,25 @@ def time_average(curve, times_s, start_s, end_s, axis=0):
     return nanmean(np.compress(m, curve, axis=axis), axis=axis)
 
 
+def chi2_ppf(q, dof):
+    """The chi-square quantile: ``scipy.stats.chi2.ppf(q, dof)`` to the bit, without importing
+    ``scipy.stats`` (about 0.4 s, most of ``gmti-bias run``'s fixed cost once): the same
+    ``2 * gammaincinv(dof / 2, q)`` that ``chi2._ppf`` evaluates, with ``ppf``'s edges (0 at
+    q = 0, inf at q = 1, NaN for q outside [0, 1] or dof <= 0)."""
+    from scipy.special import gammaincinv
+
+    q, dof = np.asarray(q, dtype=float), np.asarray(dof)
+    ok = (dof > 0) & (q >= 0) & (q <= 1)
+    with np.errstate(invalid="ignore"):
+        x = 2 * gammaincinv(np.where(ok, dof, 1) / 2, np.where(ok, q, 0.5))
+    x = np.where(q == 0, 0.0, np.where(q == 1, np.inf, x))
+    return np.where(ok, x, np.nan)[()]
+
+
 def nees_band(dof, n_runs, prob=0.95):
     """Two-sided chi-square band for the run-averaged NEES: chi2(dof * n) / n."""
-    from scipy.stats import chi2
-
-    lo = chi2.ppf((1 - prob) / 2, dof * n_runs) / n_runs
-    hi = chi2.ppf(1 - (1 - prob) / 2, dof * n_runs) / n_runs
+    lo = chi2_ppf((1 - prob) / 2, dof * n_runs) / n_runs
+    hi = chi2_ppf(1 - (1 - prob) / 2, dof * n_runs) / n_runs
     return lo, hi
 
 

@@ -19,12 +19,8 @@ if TYPE_CHECKING:
 def plot_htle(res: Results, path, target: str = "target-3") -> None:
     """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG, to a path or file
     object); the aggregate of the reported targets for a name that is not a target."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    fig, axes = _figure(1, 1, (8, 5), 110)
+    ax = axes[0, 0]
     j = res.world.target_names.index(target) if target in res.world.target_names else None
     m = window_mask(res.times_s, *res.window())
     for li, mode in enumerate(res.mode_names):
@@ -43,7 +39,6 @@ def plot_htle(res: Results, path, target: str = "target-3") -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 # -- the report's figures (``core.evaluation.report``): bias, NEES and a plan-view map

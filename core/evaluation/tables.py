@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from core.evaluation import consistency, intervals
-from core.evaluation.metrics import nanmax, nanmean, nees_band, window_mask
+from core.evaluation.metrics import chi2_ppf, nanmax, nanmean, nees_band, window_mask
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
 if TYPE_CHECKING:
@@ -187,8 +187,6 @@ def nees_frame(res: Results) -> pd.DataFrame:
     runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
     averaged over the runs that had fiducials, its mean degrees of freedom (2 per fiducial)
     and its 95% band (the sum over those runs is chi-square with the summed dof)."""
-    from scipy.stats import chi2
-
     lo, hi = nees_band(5, res.runs)
     frames = []
     for li, mode in enumerate(res.est.modes):
@@ -201,8 +199,8 @@ def nees_frame(res: Results) -> pd.DataFrame:
         runs_with = has.sum(axis=1)
         dof = np.where(has, 2 * res.est.n_fiducials[:, li], 0).sum(axis=1)
         nis_mean = nanmean(nis, axis=1)
-        n_lo = np.where(runs_with > 0, chi2.ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
-        n_hi = np.where(runs_with > 0, chi2.ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+        n_lo = np.where(runs_with > 0, chi2_ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
+        n_hi = np.where(runs_with > 0, chi2_ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
         dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
         frames.append(pd.DataFrame({"time_s": res.times_s, "mode": mode.name,
                                     "sensor": np.array(res.world.sensor_names)[res.world.dwell_sensor],

@@ -13,10 +13,10 @@ error ds^2 / (8 radius), plus the terrain's share); see tests/geometry/test_road
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from core.geometry.ground_frame import GroundFrame
 from core.geometry.targets import RoadPath
@@ -116,9 +116,10 @@ class RoadTable:
         Mahalanobis distance along a road leg is smooth with its minimum at the leg's nearest
         point to the ellipse's centre line, so the refinement finds the minimum on the leg the
         coarse search picked."""
-        tree = self.tree(w)
-        dist, nearest = tree.query(en)
-        nearest, dist = np.atleast_1d(nearest), np.atleast_1d(dist)
+        lo, count = int(self.offset[w]), int(self.count[w])
+        centre, reach = self._blocks(w)
+        nearest, dist = nearest_sample(self.en[lo:lo + count], centre, reach, COARSE_STRIDE,
+                                       np.ascontiguousarray(np.reshape(en, (-1, 2)), dtype=float))
         if P is None or nearest.size == 0:
             return nearest
         radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
@@ -130,45 +131,32 @@ class RoadTable:
         return out
 
     def _mahalanobis_nearest(self, w, en, P, nearest, radius) -> np.ndarray:
-        """``nearest_samples`` with P for points that have road samples inside their ellipse."""
+        """``nearest_samples`` with P for points that have road samples inside their ellipse
+        (compiled: ``mahalanobis_nearest``)."""
         lo, count = int(self.offset[w]), int(self.count[w])
-        n = nearest.size
-        Pinv = np.linalg.inv(P)
-        lists = self.coarse_tree(w).query_ball_point(en, radius)
-        sizes = np.fromiter(map(len, lists), np.int64, n)
-        cand = np.concatenate([np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(sizes.sum()))
-                               * COARSE_STRIDE, nearest])
-        owner = np.concatenate([np.repeat(np.arange(n), sizes), np.arange(n)])
-
-        def mahalanobis(idx, who):
-            d = self.en[lo + idx] - en[who]
-            return np.einsum("...i,...ij,...j->...", d, Pinv[who], d)
-
-        order = np.lexsort((mahalanobis(cand, owner), owner))  # by point, then distance
-        first = np.ones(order.size, bool)
-        first[1:] = owner[order][1:] != owner[order][:-1]
-        best = np.empty(n, np.int64)
-        best[owner[order][first]] = cand[order][first]
-        window = np.clip(best[:, None] + np.arange(-COARSE_STRIDE, COARSE_STRIDE + 1), 0, count - 1)
-        d2 = mahalanobis(window, np.broadcast_to(np.arange(n)[:, None], window.shape))
-        return window[np.arange(n), np.argmin(d2, axis=1)]
+        return mahalanobis_nearest(self.en[lo:lo + count], np.ascontiguousarray(en), np.linalg.inv(P),
+                                   nearest.astype(np.int64), radius, COARSE_STRIDE)
 
     @property
     def kernel_arrays(self) -> RoadArrays:
         """The table as the compiled steps take it (``kernels.bundles.RoadArrays``)."""
         return RoadArrays(self.stacked, self.offset, self.count, self.length_m, self.ds_m)
 
-    def coarse_tree(self, w):
-        """k-d tree of every ``COARSE_STRIDE``-th sample of road w (built once)."""
-        from scipy.spatial import cKDTree
-
-        trees = self.__dict__.setdefault("_coarse_trees", {})
-        if w not in trees:
-            trees[w] = cKDTree(self.en[self.offset[w]:self.offset[w] + self.count[w]:COARSE_STRIDE])
-        return trees[w]
+    def _blocks(self, w):
+        """Road w's samples in blocks of ``COARSE_STRIDE``: each block's middle sample (nb,) and
+        the farthest any of its samples lies from that one (nb,) m (built once; ``nearest_sample``)."""
+        blocks = self.__dict__.setdefault("_blocks_of", {})
+        if w not in blocks:
+            lo, count = int(self.offset[w]), int(self.count[w])
+            start = np.arange(0, count, COARSE_STRIDE)
+            centre = np.minimum(start + COARSE_STRIDE // 2, count - 1)
+            idx = np.minimum(start[:, None] + np.arange(COARSE_STRIDE), count - 1)
+            reach = np.linalg.norm(self.en[lo + idx] - self.en[lo + centre][:, None], axis=-1).max(axis=1)
+            blocks[w] = (centre.astype(np.int64), reach)
+        return blocks[w]
 
     def tree(self, w):
-        """k-d tree of road w's samples (built once)."""
+        """k-d tree of road w's samples (built once; the tests' reference for ``nearest_sample``)."""
         from scipy.spatial import cKDTree
 
         trees = self.__dict__.setdefault("_trees", {})
@@ -277,3 +265,70 @@ def road_splits(table: RoadTable, tol_m: float = 3.0, step: int = 5) -> RoadSpli
     w, w2, sw, sw2 = w[o], w2[o], sw[o], sw2[o]
     offset = np.searchsorted(w, np.arange(W + 1))
     return RoadSplits(offset.astype(np.int64), sw, w2.astype(np.int64), sw2)
+
+
+@njit(cache=True)
+def mahalanobis_nearest(road_en, en, Pinv, nearest, radius, stride):  # pragma: no cover - compiled
+    """For each point en[i] (n, 2) with inverse covariance Pinv[i]: among every ``stride``-th
+    sample of road_en (count, 2) within ``radius[i]`` (m) of it and its nearest sample in metres
+    ``nearest[i]``, the one nearest in the Mahalanobis distance; then the nearest among the
+    samples within one stride of that one (``RoadTable.nearest_samples``; ties go to the first
+    coarse candidate, then the nearest in metres, then the lowest index of the window).
+    Tested against the plain NumPy search (``nearest_samples_reference``)."""
+    n, count = en.shape[0], road_en.shape[0]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        e0, e1 = en[i, 0], en[i, 1]
+        a, b, c, d = Pinv[i, 0, 0], Pinv[i, 0, 1], Pinv[i, 1, 0], Pinv[i, 1, 1]
+        r2 = radius[i] * radius[i]
+        best, best_q = -1, np.inf
+        for j in range(0, count, stride):
+            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+            if x * x + y * y <= r2:
+                q = x * (a * x + b * y) + y * (c * x + d * y)
+                if q < best_q:
+                    best, best_q = j, q
+        j = nearest[i]
+        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+        q = x * (a * x + b * y) + y * (c * x + d * y)
+        if q < best_q:
+            best, best_q = j, q
+        pick, pick_q = -1, np.inf
+        for j in range(max(best - stride, 0), min(best + stride, count - 1) + 1):
+            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+            q = x * (a * x + b * y) + y * (c * x + d * y)
+            if q < pick_q:
+                pick, pick_q = j, q
+        out[i] = pick
+    return out
+
+
+@njit(cache=True)
+def nearest_sample(road_en, centre, reach, stride, en):  # pragma: no cover - compiled
+    """The sample of road_en (count, 2) nearest in metres to each point en (n, 2), and its
+    distance: ((n,) index, (n,) m). Exact: the blocks of ``stride`` samples whose middle sample
+    ``centre`` lies within the best middle-sample distance plus the block's ``reach`` are
+    searched sample by sample (ties: the lowest index). Tested against scipy's k-d tree."""
+    n, nb = en.shape[0], centre.shape[0]
+    out = np.empty(n, np.int64)
+    dist = np.empty(n)
+    dc = np.empty(nb)
+    for i in range(n):
+        e0, e1 = en[i, 0], en[i, 1]
+        upper = np.inf
+        for b in range(nb):
+            x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
+            dc[b] = np.sqrt(x * x + y * y)
+            upper = min(upper, dc[b])
+        best, best_d2 = -1, np.inf
+        for b in range(nb):
+            if dc[b] - reach[b] > upper:
+                continue
+            for j in range(b * stride, min((b + 1) * stride, road_en.shape[0])):
+                x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+                d2 = x * x + y * y
+                if d2 < best_d2:
+                    best, best_d2 = j, d2
+        out[i] = best
+        dist[i] = np.sqrt(best_d2)
+    return out, dist

@@ -40,8 +40,7 @@ def gnn_costs(z_pred, S, track_ok, z, report_ok, gate_prob: float = 0.99):
     pair is taken only when it beats the gate.
     Returns (cost (B, T, N), in_gate (B, T, N) bool, unassigned (B, T)).
     """
-    from scipy.stats import chi2
-
+    from core.evaluation.metrics import chi2_ppf
     from core.filters.kalman import wrap_angle
 
     if not 0 < gate_prob < 1:
@@ -51,7 +50,7 @@ def gnn_costs(z_pred, S, track_ok, z, report_ok, gate_prob: float = 0.99):
     Sinv = np.linalg.inv(S)
     d2 = np.einsum("btni,btij,btnj->btn", y, Sinv, y)
     m = z.shape[-1]
-    gate = chi2.ppf(gate_prob, m)
+    gate = chi2_ppf(gate_prob, m)
     logdet = np.linalg.slogdet(2 * np.pi * S)[1]  # (B, T)
     ok = track_ok[:, :, None] & report_ok[:, None, :]
     in_gate = ok & (d2 <= gate)

@@ -155,7 +155,7 @@ class TrackerConfig:
 
     @classmethod
     def of(cls, scn, association: str, table) -> TrackerConfig:
-        from scipy.stats import chi2  # imported here: the command line's start stays light
+        from core.evaluation.metrics import chi2_ppf as ppf  # scipy.stats.chi2.ppf to the bit, lighter
 
         mht = association == "mht"
         trk, det = scn.tracker, scn.detection
@@ -172,8 +172,8 @@ class TrackerConfig:
             n_scan=trk.mht_n_scan if mht else 1, motion=MotionModel(Pi, q),
             noise=NoiseModel(R_meas, sig_b2, map_error_variances(scn)),
             R_meas=R_meas, R_gate=R_gate,
-            gate=float(chi2.ppf(trk.gate_probability, 3)), gate1=float(chi2.ppf(trk.gate_probability, 1)),
-            snap_gate=float(chi2.ppf(0.999, 2)), pd=det.probability, ln_pd=math.log(det.probability),
+            gate=float(ppf(trk.gate_probability, 3)), gate1=float(ppf(trk.gate_probability, 1)),
+            snap_gate=float(ppf(0.999, 2)), pd=det.probability, ln_pd=math.log(det.probability),
             ln_miss=math.log(max(1.0 - det.probability, 1e-6)),
             fa_density=max(det.false_alarm_density_per_km2, MIN_FALSE_ALARM_DENSITY_PER_KM2),
             new_target_density_per_km2=trk.new_target_density_per_km2, mdv_mps=det.mdv_mps,

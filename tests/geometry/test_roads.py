@@ -338,6 +338,71 @@ def test_project_with_a_covariance_takes_the_mahalanobis_nearest_sample():
     assert table.project(np.zeros(1, int), far, np.eye(2)[None])[0] == table.project(np.zeros(1, int), far)[0]
 
 
+def test_the_compiled_nearest_sample_equals_the_k_d_tree():
+    """``roads.nearest_sample`` (numba, block-pruned brute force) against scipy's cKDTree on
+    the paper scenario's roads: points on the roads, near them and up to 20 km away (clutter)."""
+    from core.estimation.parameters import road_table
+
+    table = road_table(api.prepare(api.load_scenario(api.DEFAULT_SCENARIO)))
+    rng = np.random.default_rng(22)
+    for w in range(table.count.size):
+        lo, count = int(table.offset[w]), int(table.count[w])
+        base = table.en[lo + rng.integers(0, count, 600)]
+        en = base + rng.normal(size=(600, 2)) * np.repeat([0.0, 30.0, 2000.0, 20000.0], 150)[:, None]
+        got, dist = table.nearest_samples(w, en), None
+        ref_d, ref = table.tree(w).query(en)
+        np.testing.assert_array_equal(got, ref)
+        del dist, ref_d
+
+
+def nearest_samples_reference(table, w, en, P, nearest, radius):
+    """The Mahalanobis search of ``RoadTable.nearest_samples`` in plain NumPy and scipy (the
+    implementation it replaced): the coarse samples within the radius from a k-d tree ball
+    query and the nearest in metres as candidates, the best refined within one stride."""
+    from scipy.spatial import cKDTree
+
+    from core.geometry.roads import COARSE_STRIDE
+
+    lo, count = int(table.offset[w]), int(table.count[w])
+    road = table.en[lo:lo + count]
+    lists = cKDTree(road[::COARSE_STRIDE]).query_ball_point(en, radius)
+    Pinv = np.linalg.inv(P)
+    out = np.empty(en.shape[0], np.int64)
+    for i, li in enumerate(lists):
+        cand = np.concatenate([np.array(sorted(li), np.int64) * COARSE_STRIDE, [nearest[i]]])
+        d = road[cand] - en[i]
+        best = cand[np.argmin(np.einsum("ni,ij,nj->n", d, Pinv[i], d))]
+        win = np.arange(max(best - COARSE_STRIDE, 0), min(best + COARSE_STRIDE, count - 1) + 1)
+        d = road[win] - en[i]
+        out[i] = win[np.argmin(np.einsum("ni,ij,nj->n", d, Pinv[i], d))]
+    return out
+
+
+def test_the_compiled_mahalanobis_search_equals_the_numpy_one():
+    """``roads.mahalanobis_nearest`` (numba) against ``nearest_samples_reference``: 400 points
+    scattered up to 600 m about the paper scenario's roads, with long thin covariances of every
+    orientation (sigma 5-300 m), the same sample for every point."""
+    from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, mahalanobis_nearest
+
+    scn = api.load_scenario(api.DEFAULT_SCENARIO)
+    from core.estimation.parameters import road_table
+
+    table = road_table(api.prepare(scn))
+    rng = np.random.default_rng(21)
+    for w in range(table.count.size):
+        lo, count = int(table.offset[w]), int(table.count[w])
+        en = table.en[lo + rng.integers(0, count, 400)] + rng.normal(scale=300.0, size=(400, 2))
+        ang = rng.uniform(0, np.pi, 400)
+        rot = np.stack([np.stack([np.cos(ang), -np.sin(ang)], -1), np.stack([np.sin(ang), np.cos(ang)], -1)], -2)
+        sig = rng.uniform(5.0, 300.0, (400, 2))
+        P = rot @ (sig[:, :, None] ** 2 * np.eye(2)) @ np.swapaxes(rot, 1, 2)
+        nearest = np.atleast_1d(table.tree(w).query(en)[1])
+        radius = np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1])
+        got = mahalanobis_nearest(table.en[lo:lo + count], en, np.linalg.inv(P), nearest.astype(np.int64), radius,
+                                  COARSE_STRIDE)
+        np.testing.assert_array_equal(got, nearest_samples_reference(table, w, en, P, nearest, radius))
+
+
 def _two_roads_parting(turn_deg=30.0):
     """Two paths on one road for 3 km; then one bends right by turn_deg, the other goes on. The
     one going on drives at 1.5 m/s (under the MDV: never reported), the turner at 10 m/s."""

@@ -1,0 +1,85 @@
+"""The files ``gmti-bias run`` writes: the fast CSV writer gives pandas' bytes, and writing the
+tables imports neither scipy.stats nor matplotlib."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from core import api
+from core.evaluation import files
+from core.evaluation.metrics import chi2_ppf
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_chi2_ppf_is_scipy_stats_to_the_bit():
+    """The expected values are scipy.stats.chi2.ppf's own, edges included (q = 0, 1, outside
+    [0, 1], NaN; dof <= 0, fractional, large)."""
+    from scipy.stats import chi2
+
+    rng = np.random.default_rng(0)
+    q = np.concatenate([[0.0, 1.0, 0.025, 0.975, 0.5, 1e-300, 1 - 1e-16, -0.1, 1.1, np.nan], rng.random(300)])
+    dof = np.concatenate([[0, -1, 1, 2, 5, 100, 10000, 2 * 10**6], rng.integers(1, 100000, 40)])
+    assert np.array_equal(chi2_ppf(q[:, None], dof[None]), chi2.ppf(q[:, None], dof[None]), equal_nan=True)
+    assert np.array_equal(chi2_ppf(q[:, None], dof[None] + 0.5), chi2.ppf(q[:, None], dof[None] + 0.5),
+                          equal_nan=True)
+    assert chi2_ppf(0.975, 100) == chi2.ppf(0.975, 100) and np.ndim(chi2_ppf(0.975, 100)) == 0
+
+
+FRAMES = {
+    "empty": pd.DataFrame(columns=["a", "b"]),
+    "no_columns": pd.DataFrame(),
+    "one_column_empty_cells": pd.DataFrame({"a": ["", "x", ""]}),
+    "one_float_column": pd.DataFrame({"a": [np.nan, 1.0, -0.0]}),
+    "cells_to_quote": pd.DataFrame({"a": ['he said "hi"', "a,b", "line\nbreak", "cr\rx", " sp "],
+                                    "b": [1.5, np.nan, 2, 3, 4]}),
+    "float_edges": pd.DataFrame({"x": [-0.0, 0.0, np.inf, -np.inf, np.nan, 1e-300, 5e-324, 1.7976931348623157e308,
+                                       1e16, 1e-5, 0.1, 123456789012345678.0, 1 / 3] * 3, "i": np.arange(39)}),
+    "repeated_floats": pd.DataFrame({"t": np.repeat(np.random.default_rng(1).random(50), 20),
+                                     "v": np.random.default_rng(2).random(1000)}),
+    "bools_and_unicode": pd.DataFrame({"b": [True, False], "c": ["é", "ü"]}),
+    "missing_strings": pd.DataFrame({"s": pd.array(["a", None, "c"], dtype="str"), "o": ["x", None, np.nan]}),
+    "mixed_objects": pd.DataFrame({"o": np.array([1, "a", None], dtype=object), "t": [1, 2, 3]}),
+    "float32_and_nullable": pd.DataFrame({"f": np.array([0.1, 0.2], dtype=np.float32),
+                                          "i": pd.array([1, None], dtype="Int64")}),
+    "uint8": pd.DataFrame({"u": np.array([1, 255], dtype=np.uint8), "t": [1.0, 2.0]}),
+    "integer_column_names": pd.DataFrame({0: [1.0], 1: [2.0]}),
+    "header_to_quote": pd.DataFrame({"a,b": [1.0], "c": [2.0]}),
+}
+
+
+@pytest.mark.parametrize("name", list(FRAMES))
+def test_write_csv_gives_the_bytes_of_to_csv(name, tmp_path):
+    frame = FRAMES[name]
+    frame.to_csv(tmp_path / "pandas.csv", index=False)
+    files.write_csv(frame, tmp_path / "fast.csv")
+    assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def res():
+    return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("bias_comp", "surveyed"), runs=2, seed=5)
+
+
+def test_the_run_tables_are_written_as_pandas_writes_them(res, tmp_path):
+    for name, table in files.CSV_FILES:
+        frame = table(res)
+        frame.to_csv(tmp_path / f"pandas_{name}", index=False)
+        files.write_csv(frame, tmp_path / name)
+        assert (tmp_path / name).read_bytes() == (tmp_path / f"pandas_{name}").read_bytes(), name
+
+
+def test_the_tables_need_neither_scipy_stats_nor_matplotlib(tmp_path):
+    """The chi-square bands come from scipy.special, the figure alone imports matplotlib (and
+    not pyplot): ``--outputs summary,htle`` pays for neither."""
+    code = ("import sys\nfrom core import api\nfrom core.evaluation.files import OUTPUTS\n"
+            "res = api.run(api.load_scenario(api.DEFAULT_SCENARIO), api.PAPER_MODES, runs=1, seed=1)\n"
+            f"res.write({str(tmp_path / 'a')!r}, [o for o in OUTPUTS if o != 'png'])\n"
+            "assert 'scipy.stats' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n"
+            f"res.write({str(tmp_path / 'b')!r}, ['png'])\n"
+            "assert 'matplotlib.pyplot' not in sys.modules and 'scipy.stats' not in sys.modules, 'pyplot'\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -11,7 +11,9 @@ Prints, on the paper scenario:
    measurements (no_bias, one run, the same road-constrained and static models and the same
    measurement function), per update, and its ratio to the engine's per-target cost;
 4. the MHT's time per dwell on the dense road-grid scenario with 50, 100 and 200 movers,
-   and its growth with the number of targets;
+   without and with clutter, its growth with the number of targets and how much faster than
+   real time it runs; the measurement-driven tracker (gnn, mht; the coupled estimator with gnn)
+   per target update on the clutter file, five modes at 20 runs, simulation included;
 5. the command line's fixed cost: ``gmti-bias run --runs 1`` of the five paper modes, whole
    process (start, imports, the cached kernels' loading, estimation, files, exit), with all
    files and with ``--outputs summary,htle``;
@@ -113,22 +115,57 @@ def dense_scenario(movers: int):
     return mod.dense_scenario(movers)
 
 
-def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0) -> dict:
+DENSE_CLUTTER_PER_KM2 = 0.01
+"""The clutter of the dense-grid figures with clutter: the clutter file's density
+(scenarios/paper_eds1_clutter.toml)."""
+
+
+def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0, clutter_per_km2: float = 0.0) -> dict:
     """The MHT's wall time per dwell on the dense scenario (one mode, ``tracks``, one run, dwells
-    100 s to end_s), for each number of movers; prints it and the growth against the first."""
+    100 s to end_s), for each number of movers, and how much faster than real time it runs (the
+    run's span over the estimation's wall time); prints it and the growth against the first."""
     out = {}
     for n in movers:  # three scenario sizes
         scn = api.with_overrides(dense_scenario(n), **{"tracker.association": "mht",
+                                                       "detection.false_alarm_density_per_km2": clutter_per_km2,
                                                        "time.start_s": min(400.0, end_s - 50), "time.end_s": end_s})
         api.run(scn, ["tracks"], runs=1, seed=1) if not out else None  # compile once
         res = api.run(scn, ["tracks"], runs=1, seed=1)
         K = res.world.dwell_t_s.size
         ms = res.est.seconds["engine"] / K * 1e3
+        span_s = float(res.world.dwell_t_s[-1] - res.world.dwell_t_s[0])
         out[n] = ms
+        out[f"{n}_realtime_x"] = span_s / res.est.seconds["engine"]
         first = next(iter(out))
-        print(f"MHT on the dense grid, {n} movers + {len(scn.static_movers)} static (mode tracks, 1 run, {K} dwells): "
-              f"{ms:.1f} ms per dwell ({ms / out[first]:.2f}x the {first}-mover figure; "
+        print(f"MHT on the dense grid, {n} movers + {len(scn.static_movers)} static, clutter {clutter_per_km2:g} "
+              f"per km^2 (mode tracks, 1 run, {K} dwells): {ms:.1f} ms per dwell ({ms / out[first]:.2f}x the "
+              f"{first}-mover figure; {out[f'{n}_realtime_x']:.0f}x faster than real time; "
               f"{res.track_metrics('tracks')['track_purity']:.3f} mover-track purity)")
+    return out
+
+
+TRACKER_SCENARIO = "paper_eds1_clutter.toml"
+
+
+def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20) -> dict:
+    """The measurement-driven tracker on the clutter file: the five paper modes at ``runs``
+    runs, simulation and estimation (every phase) per target update (us), per association; and
+    the three @coupled modes with gnn."""
+    scn0 = api.load_scenario(api.SCENARIO_DIR / TRACKER_SCENARIO)
+    out = {}
+    cases = [(a, api.PAPER_MODES) for a in associations]
+    cases.append(("gnn", ("surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")))
+    for assoc, modes in cases:  # a few cases
+        scn = api.with_overrides(scn0, **{"tracker.association": assoc})
+        api.run(scn, modes, runs=1, seed=1)  # compile, build the world
+        res = api.run(scn, modes, runs=runs, seed=1)
+        K, T = res.world.dwell_t_s.size, res.world.n_targets
+        secs = res.seconds["simulate"] + res.seconds["estimate"]
+        us = secs / (K * len(modes) * runs * T) * 1e6
+        name = f"{assoc}_{'coupled' if modes[0].endswith('@coupled') else 'paper'}_us"
+        out[name] = us
+        print(f"{assoc} on {TRACKER_SCENARIO}, {len(modes)} modes ({', '.join(modes)}), {runs} runs: {secs:.2f} s, "
+              f"{us:.1f} us per target update, simulation included")
     return out
 
 
@@ -195,6 +232,8 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{out['coupled_per_target_update_us']:.1f} us per target update (simulation included)")
     del resc
     out["mht_dense"] = mht_dense_per_dwell()
+    out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
+    out["tracker"] = tracker_per_target_update()
     out["cli_run_1_s"] = cli_seconds(scenario_path)
     out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
     print(f"command line, 5 paper modes, 1 run: {out['cli_run_1_s']:.2f} s whole process, all files; "

@@ -312,17 +312,20 @@ def nearest_sample(road_en, centre, reach, stride, en):  # pragma: no cover - co
     n, nb = en.shape[0], centre.shape[0]
     out = np.empty(n, np.int64)
     dist = np.empty(n)
-    dc = np.empty(nb)
+    dc2 = np.empty(nb)
+    cx, cy = road_en[centre, 0], road_en[centre, 1]
     for i in range(n):
         e0, e1 = en[i, 0], en[i, 1]
-        upper = np.inf
+        upper2 = np.inf
         for b in range(nb):
-            x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
-            dc[b] = np.sqrt(x * x + y * y)
-            upper = min(upper, dc[b])
+            x, y = cx[b] - e0, cy[b] - e1
+            dc2[b] = x * x + y * y
+            upper2 = min(upper2, dc2[b])
+        upper = np.sqrt(upper2)
         best, best_d2 = -1, np.inf
         for b in range(nb):
-            if dc[b] - reach[b] > upper:
+            lim = (upper + reach[b]) * (1.0 + 1e-12) + 1e-9  # a margin over the square root's rounding
+            if dc2[b] > lim * lim:  # every sample of the block lies farther than the best centre
                 continue
             for j in range(b * stride, min((b + 1) * stride, road_en.shape[0])):
                 x, y = road_en[j, 0] - e0, road_en[j, 1] - e1

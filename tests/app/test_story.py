@@ -44,15 +44,18 @@ def test_one_choice_is_one_request(dash):
     assert dash.worker.wait_idle(120)
 
 
-def test_a_coupled_choice_with_a_tracker_is_refused_with_the_reason(dash):
+def test_a_coupled_choice_runs_with_a_tracker(dash):
+    """The coupled estimator runs with gnn too (``tracking.coupled_tracker``): the page shows
+    its lane next to the curves, with the tracker's own figures, and no error."""
     dash.controls.fiducials.value = "coupled: surveyed"
     assert dash.worker.wait_idle(120)
-    shown = dash.view
     dash.controls.association.value = "gnn"
-    assert dash.worker.wait_idle(180)
-    assert dash.status.error is not None and "oracle" in dash.status.error
-    assert dash.view.results is not None and dash.view.request.focus == "surveyed@coupled"
-    assert dash.view is shown  # the last good result stays shown
+    assert dash.worker.wait_idle(240)
+    assert dash.status.error is None
+    res = dash.view.results
+    assert dash.view.request.focus == "surveyed@coupled" and "surveyed@coupled" in res.mode_names
+    assert res.est.tracker is not None and res.runs == RUNS
+    assert np.isfinite(res.mean_rms_htle("surveyed@coupled"))
     dash.controls.association.value = "oracle"
     dash.controls.fiducials.value = "surveyed static movers"
     assert dash.worker.wait_idle(120)

@@ -10,6 +10,9 @@ scale of (M + h) / (M + h0) over a ~10 km region), i.e. well under a millimetre 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+from core.tracking.assignment import assign_batch, assign_one
 
 
 def htle_m(track_x, track_valid, truth_en_m):
@@ -124,8 +127,6 @@ def ospa(est_en, truth_en, c_m: float, p: float = 2.0) -> float:
         return 0.0
     if m == 0:
         return float(c_m)
-    from core.tracking.assignment import assign_batch
-
     cost = np.minimum(np.linalg.norm(est_en[:, None] - truth_en[None], axis=-1), c_m) ** p
     col = assign_batch(cost[None])[0]
     paired = col >= 0
@@ -137,9 +138,8 @@ GOSPA_CUTOFF_M = 50.0
 here, small against the targets' separation."""
 
 
-def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0,
-                chunk: int = 512) -> dict:
-    """:func:`gospa` for a batch of time steps / runs at once (compiled assignment).
+def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M, p: float = 2.0) -> dict:
+    """:func:`gospa` for a batch of time steps / runs at once (compiled).
 
     est_en : (B, N, 2), est_ok : (B, N) bool; truth_en : (B, M, 2), truth_ok : (B, M) bool.
     Returns a dict of (B,) arrays: gospa_m, localisation_m, missed, false, and ospa_m.
@@ -152,39 +152,24 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     Only pairs closer than c can lower the metric (a pair at or beyond c costs c^p, as a miss
     plus a false track), so where those pairs form a matching (no estimate near two truths,
     no truth near two estimates: the usual case) taking all of them is optimal and the
-    assignment is skipped; the other problems go to ``assignment.assign_batch``. Problems are
-    taken ``chunk`` at a time, to bound the memory of the distance matrices.
+    assignment is skipped; the other problems are solved as ``assignment.assign_batch``
+    solves them (``gospa_pairs``, one compiled loop over the problems).
     """
-    from core.tracking.assignment import assign_batch
-
     if not c_m > 0 or not p >= 1:
         raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
     est_en = np.asarray(est_en, float)
     truth_en = np.asarray(truth_en, float)
+    est_ok, truth_ok = np.asarray(est_ok, bool), np.asarray(truth_ok, bool)
     B = est_en.shape[0]
     loc = np.zeros(B)
     n_close = np.zeros(B, np.int64)
-    for b0 in range(0, B, chunk):  # chunks of problems, for memory
-        sl = slice(b0, min(b0 + chunk, B))
-        eo, to = est_ok[sl], truth_ok[sl]
-        d = np.linalg.norm(est_en[sl, :, None, :2] - truth_en[sl, None, :, :2], axis=-1)  # (b, N, M)
-        near = eo[:, :, None] & to[:, None, :] & (d < c_m)
-        matching = (near.sum(axis=2) <= 1).all(axis=1) & (near.sum(axis=1) <= 1).all(axis=1)
-        # matchings: every near pair is taken
-        bb, ii, jj = np.nonzero(near & matching[:, None, None])
-        nb = sl.stop - sl.start
-        loc[sl] += np.bincount(bb, weights=d[bb, ii, jj] ** p, minlength=nb)
-        n_close[sl] += np.bincount(bb, minlength=nb)
-        hard = np.flatnonzero(~matching)
-        if hard.size:
-            dh = np.where(eo[hard][:, :, None] & to[hard][:, None, :], d[hard], c_m)
-            col = assign_batch(np.minimum(dh, c_m) ** p, eo[hard], to[hard])
-            hb, hi = np.nonzero(col >= 0)
-            dp = dh[hb, hi, col[hb, hi]]
-            close = dp < c_m
-            np.add.at(loc, b0 + hard[hb[close]], dp[close] ** p)
-            np.add.at(n_close, b0 + hard[hb[close]], 1)
-    n_est, n_truth = est_ok.sum(axis=1), truth_ok.sum(axis=1)
+    gospa_pairs(est_en, est_ok, truth_en, truth_ok, float(c_m), float(p), loc, n_close)
+    return gospa_finish(loc, n_close, est_ok.sum(axis=1), truth_ok.sum(axis=1), c_m, p)
+
+
+def gospa_finish(loc, n_close, n_est, n_truth, c_m: float, p: float) -> dict:
+    """:func:`gospa_batch`'s dict from each problem's sum of the close pairs' d^p (loc), their
+    number, and the numbers of estimates and truths."""
     missed = n_truth - n_close
     false = n_est - n_close
     total = loc + c_m**p / 2.0 * (missed + false)
@@ -192,6 +177,61 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     ospa_p = (total + c_m**p / 2.0 * np.abs(n_est - n_truth)) / np.maximum(n_max, 1)
     return {"gospa_m": total ** (1.0 / p), "localisation_m": loc ** (1.0 / p), "missed": missed, "false": false,
             "ospa_m": np.where(n_max > 0, ospa_p, 0.0) ** (1.0 / p)}
+
+
+@njit(cache=True, error_model="numpy")
+def _pow(x, p):  # pragma: no cover - compiled
+    """x^p with NumPy's bits for p = 1 and 2 (its ``**`` fast paths: x itself, x * x); other p by
+    libm's pow, which may differ from NumPy's own pow in the last bit."""
+    if p == 2.0:
+        return x * x
+    return x if p == 1.0 else x**p
+
+
+@njit(cache=True, error_model="numpy")
+def gospa_pairs(est_en, est_ok, truth_en, truth_ok, c_m, p, loc, n_close):  # pragma: no cover - compiled
+    """For each problem b, the sum of d^p over GOSPA's pairs closer than c (added to loc[b], in
+    the order of the estimates) and their number (added to n_close[b]); shapes as
+    :func:`gospa_batch`'s. Raises ValueError on a NaN distance that needs the assignment."""
+    B, N, M = est_en.shape[0], est_en.shape[1], truth_en.shape[1]
+    d = np.empty((N, M))
+    cost = np.empty((N, M))
+    col = np.empty(N, np.int64)
+    rows = np.empty(N, np.int64)
+    cols = np.empty(M, np.int64)
+    u = np.full(N, np.inf)
+    n_row, n_col = np.empty(N, np.int64), np.empty(M, np.int64)
+    for b in range(B):
+        n_row[:] = 0
+        n_col[:] = 0
+        matching = True
+        for i in range(N):
+            for j in range(M):
+                dx, dy = est_en[b, i, 0] - truth_en[b, j, 0], est_en[b, i, 1] - truth_en[b, j, 1]
+                d[i, j] = np.sqrt(dx * dx + dy * dy)
+                if est_ok[b, i] and truth_ok[b, j] and d[i, j] < c_m:
+                    n_row[i] += 1
+                    n_col[j] += 1
+                    matching &= n_row[i] <= 1 and n_col[j] <= 1
+        if matching:  # every near pair is taken
+            for i in range(N):
+                for j in range(M):
+                    if est_ok[b, i] and truth_ok[b, j] and d[i, j] < c_m:
+                        loc[b] += _pow(d[i, j], p)
+                        n_close[b] += 1
+            continue
+        for i in range(N):
+            for j in range(M):
+                x = d[i, j] if est_ok[b, i] and truth_ok[b, j] else c_m
+                if np.isnan(x):
+                    raise ValueError("gospa: NaN distance")
+                cost[i, j] = _pow(min(x, c_m), p)
+                d[i, j] = x
+        assign_one(cost, est_ok[b], truth_ok[b], u, col, rows, cols)
+        for i in range(N):
+            if col[i] >= 0 and d[i, col[i]] < c_m:
+                loc[b] += _pow(d[i, col[i]], p)
+                n_close[b] += 1
 
 
 def track_purity(report_label, track_id, n_tracks: int | None = None) -> dict:
@@ -252,8 +292,6 @@ def assign_tracks_to_truth(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSP
     the track assigned to each truth, -1 where none is within c_m; the HTLE of a truth is then
     the distance to that track (for a tracker whose track numbers carry no truth label).
     """
-    from core.tracking.assignment import assign_batch
-
     est_en = np.asarray(est_en, float)
     truth_en = np.asarray(truth_en, float)
     d = np.linalg.norm(truth_en[:, :, None, :2] - est_en[:, None, :, :2], axis=-1)  # (B, M, N)

@@ -68,57 +68,66 @@ def _assign_batch(cost, row_ok, col_ok, unassigned_cost, out):  # pragma: no cov
     rows = np.empty(N, np.int64)
     cols = np.empty(M, np.int64)
     for b in range(B):
-        out[b, :] = -1
-        nr = 0
-        for i in range(N):
-            if row_ok[b, i]:
-                rows[nr] = i
-                nr += 1
-        nc = 0
-        for j in range(M):
-            if col_ok[b, j]:
-                cols[nc] = j
-                nc += 1
-        if nr == 0 or nc == 0:
+        assign_one(cost[b], row_ok[b], col_ok[b], unassigned_cost[b], out[b], rows, cols)
+
+
+@njit(cache=True, error_model="numpy")
+def assign_one(cost, row_ok, col_ok, unassigned_cost, out, rows, cols):  # pragma: no cover - compiled
+    """One problem of ``assign_batch``, for compiled callers: cost (N, M), row_ok (N,), col_ok (M,),
+    unassigned_cost (N,) (+inf: none); fills out (N,) with each row's column (-1: none); rows (N,)
+    and cols (M,) int64 are scratch."""
+    N, M = cost.shape
+    out[:] = -1
+    nr = 0
+    for i in range(N):
+        if row_ok[i]:
+            rows[nr] = i
+            nr += 1
+    nc = 0
+    for j in range(M):
+        if col_ok[j]:
+            cols[nc] = j
+            nc += 1
+    if nr == 0 or nc == 0:
+        return
+    dummy = False
+    for r in range(nr):
+        if unassigned_cost[rows[r]] < np.inf:
+            dummy = True
+    # with an unassigned cost every row may also take a private dummy column at that cost
+    mc = nc + (nr if dummy else 0)
+    transpose = nr > mc
+    n, m = (mc, nr) if transpose else (nr, mc)
+    a = np.empty((n, m))
+    for r in range(nr):
+        for c in range(mc):
+            if c < nc:
+                x = cost[rows[r], cols[c]]
+            else:
+                x = unassigned_cost[rows[r]] if c - nc == r else np.inf
+            if transpose:
+                a[c, r] = x
+            else:
+                a[r, c] = x
+    # forbidden pairs (inf) cost more than any feasible set of pairs
+    big = 1.0
+    for r in range(n):
+        for c in range(m):
+            if a[r, c] < np.inf:
+                big += abs(a[r, c])
+    for r in range(n):
+        for c in range(m):
+            if not a[r, c] < np.inf:
+                a[r, c] = big * (n + 1)
+    r2c = np.full(n, -1, np.int64)
+    _hungarian(a, n, m, r2c)
+    for r in range(n):
+        c = r2c[r]
+        if c < 0 or a[r, c] >= big * (n + 1):
             continue
-        dummy = False
-        for r in range(nr):
-            if unassigned_cost[b, rows[r]] < np.inf:
-                dummy = True
-        # with an unassigned cost every row may also take a private dummy column at that cost
-        mc = nc + (nr if dummy else 0)
-        transpose = nr > mc
-        n, m = (mc, nr) if transpose else (nr, mc)
-        a = np.empty((n, m))
-        for r in range(nr):
-            for c in range(mc):
-                if c < nc:
-                    x = cost[b, rows[r], cols[c]]
-                else:
-                    x = unassigned_cost[b, rows[r]] if c - nc == r else np.inf
-                if transpose:
-                    a[c, r] = x
-                else:
-                    a[r, c] = x
-        # forbidden pairs (inf) cost more than any feasible set of pairs
-        big = 1.0
-        for r in range(n):
-            for c in range(m):
-                if a[r, c] < np.inf:
-                    big += abs(a[r, c])
-        for r in range(n):
-            for c in range(m):
-                if not a[r, c] < np.inf:
-                    a[r, c] = big * (n + 1)
-        r2c = np.full(n, -1, np.int64)
-        _hungarian(a, n, m, r2c)
-        for r in range(n):
-            c = r2c[r]
-            if c < 0 or a[r, c] >= big * (n + 1):
-                continue
-            ri, ci = (c, r) if transpose else (r, c)
-            if ci < nc:
-                out[b, rows[ri]] = cols[ci]
+        ri, ci = (c, r) if transpose else (r, c)
+        if ci < nc:
+            out[rows[ri]] = cols[ci]
 
 
 def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.ndarray:

@@ -10,10 +10,11 @@ has no estimate at that dwell.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView, nees2
+from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
-from core.tracking.assignment import assign_batch
+from core.tracking.assignment import assign_one
 
 TRUTH_GATE_M = 500.0
 """Track-to-truth cut-off (m) for the HTLE tables: wide enough for the bias-blind modes,
@@ -55,94 +56,24 @@ class TrackerLog:
                                           is_static_leaf[gb, ff].astype(np.int64)], axis=1))
 
     def record(self, k: int, pool, out) -> None:
-        """Every confirmed track, assigned to the true targets, into the loop's record."""
-        Ps, Pm = pool.Ps, pool.Pm
+        """Every confirmed track, assigned to the true targets, into the loop's record: one
+        compiled pass over the problems (``_record_dwell``), then GOSPA's (``gospa_batch``)."""
         B, F = pool.f_active.shape
-        f_uid, f_best = pool.f_uid, pool.f_best
-        disp = np.where(f_best >= 0, f_best, pool.best_leaf())
-        dp = np.maximum(disp, 0)
-        is_st_d = dp < Ps
-        fl_s = np.arange(B)[:, None] * Ps + np.minimum(dp, Ps - 1)
-        fl_r = np.arange(B)[:, None] * Pm + np.clip(dp - Ps, 0, Pm - 1)
-        en_f = np.where(is_st_d[..., None], pool.xs[fl_s], pool.row_c[fl_r, 9:11])
-        ven_f = np.where(is_st_d[..., None], 0.0, pool.row_c[fl_r, 11:13] * pool.xc[fl_r, 1, None])
-        shown = pool.f_active & (disp >= 0)
-        confirmed = shown & (pool.f_status == CONFIRMED)
-        bt, tt, fc = self._assign_to_truth(k, en_f, confirmed, f_uid)
-        lt, rt = self.lane_of[bt], self.run_of[bt]
-        out.track_en[k, lt, rt, tt] = en_f[bt, fc]
-        out.track_ven[k, lt, rt, tt] = ven_f[bt, fc]
-        out.track_valid[k, lt, rt, tt] = True
-        out.track_nees[k, lt, rt, tt], out.track_nees_position[k, lt, rt, tt] = self._nees(k, pool, bt, tt,
-                                                                                           dp[bt, fc])
-        cov = rt < self.Rc
-        if cov.any():
-            bcv, fcv = bt[cov], fc[cov]
-            pcv = dp[bcv, fcv]
-            st_c = pcv < Ps
-            Pst = pool.Pcs[bcv * Ps + np.minimum(pcv, Ps - 1)]
-            ir = bcv * Pm + np.clip(pcv - Ps, 0, Pm - 1)
-            tanr = pool.row_c[ir, 11:13]
-            Prd = pool.Pc[ir, 0, 0, None, None] * tanr[:, :, None] * tanr[:, None, :]
-            out.track_P_en[k, lt[cov], rt[cov], tt[cov]] = np.where(st_c[:, None, None], Pst, Prd)
-            out.manoeuvre_prob[k, lt[cov], rt[cov], tt[cov]] = np.where(st_c, np.nan, pool.mu[ir, 1])
-        self.n_confirmed[k] = confirmed.sum(axis=1)
-        assigned = np.zeros((B, F), bool)
-        assigned[bt, fc] = True
-        self.n_false_conf[k] = (confirmed & ~assigned).sum(axis=1)
-        road_conf = confirmed & ~is_st_d
+        en_f = np.empty((B, F, 2))
+        road_conf = np.empty((B, F), bool)
+        world = self.world
+        _record_dwell(k, pool.Ps, pool.Pm, pool.f_active, pool.f_uid, pool.f_best, pool.f_status, pool.active,
+                      pool.score, pool.family, pool.xs, pool.Pcs, pool.row_c, pool.xc, pool.Pc, pool.mu,
+                      pool.road_key, world.truth_en_m[k], world.truth_road_state[k], world.is_static,
+                      world.static_index.size, self.Rc, self.lane_of, self.run_of, self.prev_col, self.prev_uid,
+                      self.tgt_track[k], self.n_confirmed[k], self.n_false_conf[k], en_f, road_conf,
+                      out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
+                      out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k],
+                      self.view_en[k], self.view_status[k], self.view_uid[k])
         g = gospa_batch(en_f, road_conf, self.mover_truth[k][None].repeat(B, 0),
                         np.ones((B, self.mover_truth.shape[1]), bool), GOSPA_CUTOFF_M)
         for name, arr in self.gospa.items():
             arr[k] = g[name]
-        r0 = self.run_of == 0
-        self.view_en[k] = np.where(shown[r0][..., None], en_f[r0], np.nan)
-        self.view_status[k] = np.where(shown[r0], pool.f_status[r0], FREE)
-        self.view_uid[k] = np.where(shown[r0], f_uid[r0], -1)
-
-    def _nees(self, k, pool, bt, tt, leaf):
-        """NEES of the assigned tracks in their own state against their targets' truth: static
-        leaves (e, n), road leaves (s, s_dot) when on their target's road (else NaN); and of the
-        position alone ((e, n); s)."""
-        Ps, Pm = pool.Ps, pool.Pm
-        world = self.world
-        Ts = world.static_index.size
-        out = np.full(bt.size, np.nan)
-        pos = np.full(bt.size, np.nan)
-        st = (leaf < Ps) & world.is_static[tt]
-        if st.any():
-            i = bt[st] * Ps + leaf[st]
-            out[st] = pos[st] = nees2(pool.xs[i] - world.truth_en_m[k, tt[st]], pool.Pcs[i])
-        rd = (leaf >= Ps) & ~world.is_static[tt]
-        rd[rd] = pool.road_key[bt[rd], leaf[rd]] == tt[rd] - Ts  # the roads are the movers' paths, in order
-        if rd.any():
-            i = bt[rd] * Pm + leaf[rd] - Ps
-            e = pool.xc[i] - world.truth_road_state[k, tt[rd] - Ts]
-            out[rd] = nees2(e, pool.Pc[i])
-            pos[rd] = e[:, 0] ** 2 / pool.Pc[i, 0, 0]
-        return out, pos
-
-    def _assign_to_truth(self, k, en_f, confirmed, f_uid):
-        """(problem, target, family) of the tracks assigned to targets."""
-        B, T = self.prev_col.shape
-        truth = np.broadcast_to(self.world.truth_en_m[k], (B, T, 2))
-        d = np.linalg.norm(truth[:, :, None, :] - en_f[:, None, :, :], axis=-1)  # (B, T, F)
-        # continuity: a target's track of the last dwell counts at TRACK_CONTINUITY of its distance
-        prev_col, prev_uid = self.prev_col, self.prev_uid
-        bp, tp = np.nonzero(prev_col >= 0)
-        still = f_uid[bp, prev_col[bp, tp]] == prev_uid[bp, tp]
-        d_eff = d.copy()
-        d_eff[bp[still], tp[still], prev_col[bp[still], tp[still]]] *= TRACK_CONTINUITY
-        col = assign_batch(np.minimum(d_eff, TRUTH_GATE_M) ** 2, np.ones((B, T), bool), confirmed)
-        bt, tt = np.nonzero(col >= 0)
-        far = d[bt, tt, col[bt, tt]] >= TRUTH_GATE_M
-        col[bt[far], tt[far]] = -1
-        bt, tt = np.nonzero(col >= 0)
-        fc = col[bt, tt]
-        self.tgt_track[k, bt, tt] = f_uid[bt, fc]
-        self.prev_col = col
-        self.prev_uid = np.where(col >= 0, f_uid[np.arange(B)[:, None], np.maximum(col, 0)], -1)
-        return bt, tt, fc
 
     def result(self, association: str, meas, dropped, seconds: dict) -> TrackerResult:
         """The tracker's own results (``TrackerResult``); dropped (B,) per problem."""
@@ -203,3 +134,151 @@ class TrackerLog:
         with np.errstate(invalid="ignore"):
             purity = (num / den).reshape(L, R)
         return purity, set((tk[maj_lab < 0]).tolist()), U
+
+
+@njit(cache=True, error_model="numpy")
+def _record_dwell(k, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs, row_c, xc, Pc, mu,
+                  road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of, run_of, prev_col, prev_uid,
+                  tgt_track, n_confirmed, n_false, en_f, road_conf, o_en, o_ven, o_valid, o_nees, o_nees_pos,
+                  o_P, o_mu, v_en, v_status, v_uid):  # pragma: no cover - compiled
+    """``TrackerLog.record`` of one dwell for every problem b: each family's displayed leaf (its
+    best hypothesis's, else its highest-scoring one) and position (en_f (B, F, 2), and
+    road_conf (B, F): its confirmed road tracks, for GOSPA), the confirmed tracks' assignment to
+    the targets (``_assign_to_truth``; prev_col / prev_uid (B, T) carried over), and the
+    assigned tracks' states, NEES and run 0's view into the o_* (the record's arrays of dwell k,
+    (L, R, T, ...)) and v_* (L, F, ...) arrays."""
+    B, F = f_active.shape
+    leaf = np.empty((B, F), np.int64)
+    confirmed = np.empty((B, F), np.bool_)
+    _families(Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f, road_conf)
+    for b in range(B):
+        n_confirmed[b] = confirmed[b].sum()
+        if run_of[b] == 0:
+            ln = lane_of[b]
+            for f in range(F):
+                shown = f_active[b, f] and leaf[b, f] >= 0
+                v_en[ln, f, 0] = en_f[b, f, 0] if shown else np.nan
+                v_en[ln, f, 1] = en_f[b, f, 1] if shown else np.nan
+                v_status[ln, f] = f_status[b, f] if shown else FREE
+                v_uid[ln, f] = f_uid[b, f] if shown else -1
+    col = _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid)
+    _write_tracks(col, leaf, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key, truth_en,
+                  road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu)
+    for b in range(B):
+        n_false[b] = n_confirmed[b]
+        for t in range(col.shape[1]):
+            if col[b, t] >= 0:
+                n_false[b] -= 1
+                tgt_track[b, t] = f_uid[b, col[b, t]]
+
+
+@njit(cache=True, error_model="numpy")
+def _families(Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
+              road_conf):  # pragma: no cover - compiled
+    """Each problem's displayed leaf of each family (leaf (B, F), -1 for none: its best
+    hypothesis's, else ``pool.best_leaf``'s highest-scoring one, the last of equal scores, NaN
+    highest), its position (en_f), whether it is a confirmed track (confirmed) and a road one
+    (road_conf)."""
+    B, F = f_active.shape
+    leaf[:] = -1
+    for b in range(B):
+        for p in range(active.shape[1]):
+            if active[b, p]:
+                f = family[b, p]
+                q = leaf[b, f]
+                if q < 0 or np.isnan(score[b, p]) or (not np.isnan(score[b, q]) and score[b, p] >= score[b, q]):
+                    leaf[b, f] = p
+        for f in range(F):
+            if f_best[b, f] >= 0:
+                leaf[b, f] = f_best[b, f]
+            dp = max(leaf[b, f], 0)
+            if dp < Ps:
+                i = b * Ps + dp
+                en_f[b, f, 0], en_f[b, f, 1] = xs[i, 0], xs[i, 1]
+            else:
+                i = b * Pm + min(dp - Ps, Pm - 1)
+                en_f[b, f, 0], en_f[b, f, 1] = row_c[i, 9], row_c[i, 10]
+            confirmed[b, f] = f_active[b, f] and leaf[b, f] >= 0 and f_status[b, f] == CONFIRMED
+            road_conf[b, f] = confirmed[b, f] and dp >= Ps
+
+
+@njit(cache=True, error_model="numpy")
+def _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid):  # pragma: no cover - compiled
+    """Each problem's confirmed tracks assigned to the targets ((B, T): the family of each
+    target's track, -1 for none): min sum of min(d, TRUTH_GATE_M)^2 (``assignment.assign_one``),
+    a target's track of the last dwell (prev_col, prev_uid (B, T), updated) at TRACK_CONTINUITY
+    of its distance, then no pair at TRUTH_GATE_M or beyond."""
+    B, F = f_uid.shape
+    T = truth_en.shape[0]
+    col = np.empty((B, T), np.int64)
+    d, cost = np.empty((T, F)), np.empty((T, F))
+    rows_ok, u, rows, cols = np.ones(T, np.bool_), np.full(T, np.inf), np.empty(T, np.int64), np.empty(F, np.int64)
+    for b in range(B):
+        for t in range(T):
+            for f in range(F):
+                dx, dy = truth_en[t, 0] - en_f[b, f, 0], truth_en[t, 1] - en_f[b, f, 1]
+                d[t, f] = np.sqrt(dx * dx + dy * dy)
+                cost[t, f] = d[t, f]
+            pc = prev_col[b, t]
+            if pc >= 0 and f_uid[b, pc] == prev_uid[b, t]:
+                cost[t, pc] *= TRACK_CONTINUITY
+            for f in range(F):
+                if np.isnan(cost[t, f]):
+                    raise ValueError("track-to-truth: NaN distance")
+                x = min(cost[t, f], TRUTH_GATE_M)
+                cost[t, f] = x * x
+        assign_one(cost, rows_ok, confirmed[b], u, col[b], rows, cols)
+        for t in range(T):
+            if col[b, t] >= 0 and d[t, col[b, t]] >= TRUTH_GATE_M:
+                col[b, t] = -1
+            prev_col[b, t] = col[b, t]
+            prev_uid[b, t] = f_uid[b, col[b, t]] if col[b, t] >= 0 else -1
+    return col
+
+
+@njit(cache=True, error_model="numpy")
+def _nees2(e0, e1, P):  # pragma: no cover - compiled
+    """``results.nees2`` of one 2-vector (the same operations in the same order)."""
+    a, b, c, d = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+    det = a * d - b * c
+    return (d * (e0 * e0) - (b + c) * e0 * e1 + a * (e1 * e1)) / det if det > 0 else np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _write_tracks(col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key, truth_en,
+                  road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
+                  o_mu):  # pragma: no cover - compiled
+    """Each target's track (col (B, T), the families' displayed leaves leaf_f (B, F)) into the
+    record at (lane, run): position, velocity, NEES in its own state against the truth (static
+    leaves (e, n), road leaves (s, s_dot) on their target's road, else NaN) and of the position
+    alone, and for runs < Rc its (e, n) covariance and manoeuvre probability."""
+    B, T = col.shape
+    for b in range(B):
+        ln, r = lane_of[b], run_of[b]
+        for t in range(T):
+            fc = col[b, t]
+            if fc < 0:
+                continue
+            leaf = max(leaf_f[b, fc], 0)
+            st = leaf < Ps
+            i_s = b * Ps + min(leaf, Ps - 1)
+            i_r = b * Pm + min(max(leaf - Ps, 0), Pm - 1)
+            o_en[ln, r, t, 0], o_en[ln, r, t, 1] = en_f[b, fc, 0], en_f[b, fc, 1]
+            for j in range(2):
+                o_ven[ln, r, t, j] = 0.0 if st else row_c[i_r, 11 + j] * xc[i_r, 1]
+            o_valid[ln, r, t] = True
+            nees = pos = np.nan
+            if st and is_static[t]:
+                e0, e1 = xs[i_s, 0] - truth_en[t, 0], xs[i_s, 1] - truth_en[t, 1]
+                nees = pos = _nees2(e0, e1, Pcs[i_s])
+            elif not st and not is_static[t] and road_key[b, leaf] == t - Ts:  # the roads: the movers' paths, in order
+                e0, e1 = xc[i_r, 0] - road_truth[t - Ts, 0], xc[i_r, 1] - road_truth[t - Ts, 1]
+                nees = _nees2(e0, e1, Pc[i_r])
+                pos = e0 * e0 / Pc[i_r, 0, 0]
+            o_nees[ln, r, t], o_nees_pos[ln, r, t] = nees, pos
+            if r < Rc:
+                for i in range(2):
+                    for j in range(2):
+                        o_P[ln, r, t, i, j] = (Pcs[i_s, i, j] if st
+                                               else Pc[i_r, 0, 0] * row_c[i_r, 11 + i] * row_c[i_r, 11 + j])
+                o_mu[ln, r, t] = np.nan if st else mu[i_r, 1]

@@ -65,7 +65,7 @@ def test_gospa_batch_equals_the_one_step_function():
     tru = rng.uniform(0, 100, size=(B, M, 2))
     est_ok = rng.random((B, N)) < 0.7
     tru_ok = rng.random((B, M)) < 0.8
-    got = gospa_batch(est, est_ok, tru, tru_ok, c_m=30.0, chunk=64)  # both paths: matchings and assignments
+    got = gospa_batch(est, est_ok, tru, tru_ok, c_m=30.0)  # both paths: matchings and assignments
     near = (np.linalg.norm(est[:, :, None] - tru[:, None], axis=-1) < 30.0) & est_ok[:, :, None] & tru_ok[:, None]
     matching = (near.sum(2) <= 1).all(1) & (near.sum(1) <= 1).all(1)
     assert 0 < matching.sum() < B

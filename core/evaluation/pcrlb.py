@@ -10,7 +10,7 @@ measurement Jacobian, evaluated at the truth (the usual PCRLB of a given traject
 expectation of H' R^-1 H over the state is replaced by its value on the true path, which the
 measurement's curvature, metres against 100 km, changes by ~1e-4). It is carried in
 covariance form, P = J^-1, with a Joseph-form update on whitened measurements
-(``time_update``, ``measurement_update``), so that known states (P = 0: biases in
+(``_time_update1``, ``_update_block1``), so that known states (P = 0: biases in
 ``no_bias``, a survey of sigma 0) and diffuse priors need no inverse of P.
 
 State of one run: both sensors' biases (x_b, y_b, z_b, r_b, theta_b) each, the ground
@@ -68,18 +68,26 @@ The sets are nested (no_bias > surveyed > non_surveyed > tracks in information),
 bounds order the other way at every dwell; ``no_bias`` differs also by its linearisation
 point (zero bias), by ~1e-4 relative.
 
-Cost: the Python loop runs over the dwells only; each dwell is a few batched matrix products
-over (information set, run). Paper scenario, 20 runs, the five paper modes (four sets, 833
-dwells, 26 states, 24 measurements a dwell): 2.0-2.2 s on a 2-core machine (2026-12-15),
-about 40 % of it LAPACK's batched solve with the 24 x 24 innovation covariances; it grows
-linearly with the runs and the number of distinct sets.
+Cost: compiled (numba). A dwell of one (set, run) is the sparse time update and, for each
+detected target in turn, a 3-row Joseph update in the 7 columns its Jacobian touches (the
+sensor's biases, the target's two states): O(n^2) a target, against O(n^3) for the batched
+24-row update it replaces, to which it is equal up to round-off (the whitened reports are
+independent; tests/evaluation/test_pcrlb.py keeps that NumPy recursion as the reference and
+checks the two agree to 1e-10). Python loops over blocks of ``BLOCK_DWELLS`` dwells, whose
+Jacobians it computes in one vectorised call. Paper scenario, the five paper modes (four
+sets, 833 dwells, 26 states, 8 targets): 1 run 0.04 s (the NumPy recursion 0.32 s), 20 runs
+0.65 s (2.0 s) on a 2-core machine (2026-12-15); linear in the runs and the number of sets.
+Serial on purpose: the dashboard calls it from worker threads, and numba's workqueue
+threading layer (the one that needs neither TBB nor OpenMP) does not allow concurrent calls.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from core.estimation.modes import Mode, parse_mode
 from core.estimation.parameters import road_table
@@ -153,28 +161,6 @@ def pcrlb(world: World, meas: Measurements, scn, modes: Sequence[Mode | str]) ->
 # ----------------------------------------------------------------------------- the recursion
 
 
-def time_update(P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """P <- F P F' + Q over any leading axes (the information filter's prediction,
-    (F J^-1 F' + Q)^-1, in covariance form)."""
-    return F @ P @ np.swapaxes(F, -1, -2) + Q
-
-
-def measurement_update(P: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """Joseph-form update with whitened measurements (noise covariance I): P <- (P^-1 + H'H)^-1.
-
-    P (..., n, n); H (..., m, n) the Jacobian divided row-wise by the noise sigmas; a zero
-    row is no measurement. Needs no inverse of P (P may be singular: known states).
-    """
-    PHt = P @ np.swapaxes(H, -1, -2)
-    S = H @ PHt
-    S += np.eye(H.shape[-2])
-    Kt = np.linalg.solve(S, np.swapaxes(PHt, -1, -2))  # (..., m, n) = K'
-    K = np.swapaxes(Kt, -1, -2)
-    A = np.eye(P.shape[-1]) - K @ H
-    P = A @ P @ np.swapaxes(A, -1, -2) + K @ Kt
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
-
-
 @dataclass(frozen=True)
 class _Layout:
     """Where each part of the state sits: biases 5 per sensor, then per used target (static
@@ -218,62 +204,212 @@ def _truth(world: World, lay: _Layout):
     return Xst, Jst, X, dX, d2X, v_true
 
 
-def _dwell_jacobian(lay, k, world, truth, bias, sig):
-    """Whitened Jacobian (R', Tu, 3, n) of dwell k's reports of every used target w.r.t. the
-    state, at bias (R', 5)."""
+# ----------------------------------------------------------------------------- compiled kernels
+#
+# One covariance P (n, n) per (set, run). The transition is sparse (F is the identity but for
+# the biases' OU diagonal and the movers' s += dt s_dot) and so is each target's whitened
+# Jacobian (its 3 rows are nonzero only in the dwell sensor's 5 bias columns and the target's 2
+# columns), so a dwell is the sparse time update and one 3-row Joseph update per detected
+# target in turn: the same posterior as one update with all rows at once (the whitened
+# measurements are independent), in O(n^2) a target instead of O(n^3) a dwell.
+
+
+@njit(cache=True, error_model="numpy")
+def _time_update1(P, fd, qd, cv0, dt, q):  # pragma: no cover - compiled
+    """P (n, n) <- F P F' + Q in place (the information filter's prediction,
+    (F J^-1 F' + Q)^-1, in covariance form), for the state layout of the bound: the first nd
+    states with diagonal F and Q, fd and qd (nd,) (the biases' OU); then fixed states
+    (F = 1, Q = 0) up to cv0 (the static movers); from cv0 on (s, s_dot) pairs (the movers) with
+    F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]."""
+    n, nd = P.shape[0], fd.size
+    for i in range(nd):  # F P
+        fi = fd[i]
+        for j in range(n):
+            P[i, j] *= fi
+    for c in range(cv0, n - 1, 2):
+        for j in range(n):
+            P[c, j] += dt * P[c + 1, j]
+    for i in range(n):  # (F P) F'
+        for j in range(nd):
+            P[i, j] *= fd[j]
+        for c in range(cv0, n - 1, 2):
+            P[i, c] += dt * P[i, c + 1]
+    for i in range(nd):
+        P[i, i] += qd[i]
+    q3, q2, q1 = q * dt**3 / 3, q * dt**2 / 2, q * dt
+    for c in range(cv0, n - 1, 2):
+        P[c, c] += q3
+        P[c, c + 1] += q2
+        P[c + 1, c] += q2
+        P[c + 1, c + 1] += q1
+
+
+@njit(cache=True, error_model="numpy")
+def _update_block1(P, cols, H, HP, Kt, W, L):  # pragma: no cover - compiled
+    """Joseph-form update of P (n, n) in place with 3 whitened measurements (noise I) whose
+    Jacobian is nonzero only in the columns ``cols`` (a,): H (3, a), the full Jacobian's
+    columns there (a zero row is no measurement). P <- A P A' + K K', A = I - K H,
+    K = P H' S^-1, S = H P H' + I; needs no inverse of P (P may be singular: known states).
+    Work arrays: HP, Kt (3, n), W (n, 3), L (3, 3)."""
+    n, a = P.shape[0], cols.size
+    for r in range(3):  # HP = H P (3, n): P's rows in cols
+        for j in range(n):
+            HP[r, j] = 0.0
+        for b in range(a):
+            h = H[r, b]
+            cb = cols[b]
+            for j in range(n):
+                HP[r, j] += h * P[cb, j]
+    for r in range(3):  # S = HP H' + I, and its Cholesky factor L (lower)
+        for c in range(r + 1):
+            s = 1.0 if r == c else 0.0
+            for b in range(a):
+                s += HP[r, cols[b]] * H[c, b]
+            for e in range(c):
+                s -= L[r, e] * L[c, e]
+            L[r, c] = math.sqrt(s) if r == c else s / L[c, c]
+    for r in range(3):  # K' = S^-1 HP: L y = HP, then L' K' = y
+        for j in range(n):
+            x = HP[r, j]
+            for e in range(r):
+                x -= L[r, e] * Kt[e, j]
+            Kt[r, j] = x / L[r, r]
+    for r in range(2, -1, -1):
+        for j in range(n):
+            x = Kt[r, j]
+            for e in range(r + 1, 3):
+                x -= L[e, r] * Kt[e, j]
+            Kt[r, j] = x / L[r, r]
+    # P <- A P A' + K K' as A P = P - K HP, then A P + W K' with W = K - (A P) H': the rounding
+    # of each row of A P is carried through A', which shrinks it in a diffuse direction. The
+    # expanded form, P - K HP - HP' K' + K S K', loses a diffuse prior's 1e12 (the bound then
+    # moves by ~2e-6 relative from the batched reference on the paper scenario).
+    for i in range(n):  # A P = P - K HP
+        k0, k1, k2 = Kt[0, i], Kt[1, i], Kt[2, i]
+        if k0 != 0.0 or k1 != 0.0 or k2 != 0.0:
+            for j in range(n):
+                P[i, j] -= k0 * HP[0, j] + k1 * HP[1, j] + k2 * HP[2, j]
+    for i in range(n):  # W = K - (A P) H'
+        for r in range(3):
+            s = 0.0
+            for b in range(a):
+                s += P[i, cols[b]] * H[r, b]
+            W[i, r] = Kt[r, i] - s
+    for i in range(n):  # P <- (A P) A' + K K' = A P + (K - A P H') K', then symmetric
+        w0, w1, w2 = W[i, 0], W[i, 1], W[i, 2]
+        if w0 != 0.0 or w1 != 0.0 or w2 != 0.0:
+            for j in range(n):
+                P[i, j] += w0 * Kt[0, j] + w1 * Kt[1, j] + w2 * Kt[2, j]
+    for i in range(n):
+        for j in range(i):
+            p = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = p
+            P[j, i] = p
+
+
+@njit(cache=True, error_model="numpy")
+def _advance(P, seen, dt, fb, qb, sensor, H, hsel, det, known, static_rep, nb, Tsu, mover_prior, q,
+             diag):  # pragma: no cover - compiled
+    """Run the bound through a block of dwells, in place.
+
+    P (G, R, n, n) covariances per set and run; seen (R, Tu) targets detected so far;
+    per dwell k (Kc,): dt, fb and qb (Kc, 5) the OU diagonals, the sensor; H (Kc, 2 or 1, R,
+    Tu, 3, 7) whitened Jacobians at the true bias / at zero (hsel (G,) picks), columns the
+    sensor's 5 biases then the target's 2; det (Kc, R, Tu); known, static_rep (G,) whether the
+    set knows the biases / holds the static movers' reports. diag (Kc, G, R, n) <- P's diagonal
+    after each dwell. One (set, run) at a time through the block, so that its P stays in cache.
+    """
+    G, R, n = P.shape[0], P.shape[1], P.shape[2]
+    Tu = det.shape[2]
+    cv0 = nb + 2 * Tsu
+    fd = np.empty(nb)
+    qd = np.empty(nb)
+    HP = np.empty((3, n))
+    Kt = np.empty((3, n))
+    W = np.empty((n, 3))
+    L = np.empty((3, 3))
+    cols = np.empty(N_BIAS + 2, np.int64)
+    seen_r = np.empty(Tu, np.bool_)
+    for g in range(G):
+        for r in range(R):
+            Pgr = P[g, r]
+            seen_r[:] = seen[r]
+            for k in range(dt.size):
+                for i in range(nb):
+                    fd[i] = fb[k, i % N_BIAS]
+                    qd[i] = 0.0 if known[g] else qb[k, i % N_BIAS]
+                _time_update1(Pgr, fd, qd, cv0, dt[k], q)
+                for u in range(Tsu, Tu):  # movers not yet detected: the prior, uncorrelated
+                    if not seen_r[u]:
+                        c = nb + 2 * u
+                        for j in range(n):
+                            Pgr[c, j] = Pgr[c + 1, j] = Pgr[j, c] = Pgr[j, c + 1] = 0.0
+                        Pgr[c, c] = mover_prior[0]
+                        Pgr[c + 1, c + 1] = mover_prior[1]
+                for i in range(N_BIAS):
+                    cols[i] = N_BIAS * sensor[k] + i
+                for u in range(Tu):
+                    if det[k, r, u] and (u >= Tsu or static_rep[g]):
+                        cols[N_BIAS] = nb + 2 * u
+                        cols[N_BIAS + 1] = nb + 2 * u + 1
+                        _update_block1(Pgr, cols, H[k, hsel[g], r, u], HP, Kt, W, L)
+                    seen_r[u] |= det[k, r, u]
+                for j in range(n):
+                    diag[k, g, r, j] = Pgr[j, j]
+    for r in range(R):
+        for u in range(Tu):
+            for k in range(dt.size):
+                seen[r, u] |= det[k, r, u]
+
+
+def _dwell_jacobians(lay, ks, world, truth, bias, sig):
+    """Whitened Jacobians (Kc, R', Tu, 3, 7) of dwells ks' (Kc,) reports of every used target,
+    at bias (Kc, R', 5), in the columns where they are nonzero: the dwell sensor's 5 biases,
+    then the target's 2 state columns ((e, n) or (s, s_dot))."""
     Xst, Jst, X, dX, d2X, v = truth
-    s = int(world.dwell_sensor[k])
-    Xs, Vs, Rs = world.sensor_ecef[k], world.sensor_vel_ecef[k], world.sensor_R_enu_ecef[k]
-    Xt = np.concatenate([Xst, X[k]])  # (Tu, 3)
-    Vt = np.concatenate([np.zeros_like(Xst), dX[k] * v[k][:, None]])
-    _, dd, dv, db = measure(Xt[None], Vt[None], Xs, Rs, Vs, bias[:, None], jacobian=True)
-    Tsu = lay.static_used.size
-    Ht = np.empty(dd.shape[:-1] + (2,))  # (R', Tu, 3, 2)
-    Ht[:, :Tsu] = dd[:, :Tsu] @ (Rs @ Jst)
-    RdX, Rd2X = dX[k] @ Rs.T, d2X[k] @ Rs.T  # (Tm, 3) in sensor ENU
-    Ht[:, Tsu:, :, 0] = (np.einsum("rtij,tj->rti", dd[:, Tsu:], RdX)
-                         + np.einsum("rtij,tj->rti", dv[:, Tsu:], Rd2X) * v[k][None, :, None])
-    Ht[:, Tsu:, :, 1] = np.einsum("rtij,tj->rti", dv[:, Tsu:], RdX)
-    H = np.zeros(Ht.shape[:-1] + (lay.n,))
-    H[..., N_BIAS * s:N_BIAS * (s + 1)] = db
-    Tu = Xt.shape[0]
-    c = lay.col(np.arange(Tu))
-    u = np.arange(Tu)
-    H[:, u, :, c] = np.moveaxis(Ht[..., 0], 1, 0)
-    H[:, u, :, c + 1] = np.moveaxis(Ht[..., 1], 1, 0)
+    Xs, Vs, Rs = world.sensor_ecef[ks], world.sensor_vel_ecef[ks], world.sensor_R_enu_ecef[ks]
+    Kc, Tsu = ks.size, lay.static_used.size
+    Xt = np.concatenate([np.broadcast_to(Xst, (Kc,) + Xst.shape), X[ks]], axis=1)  # (Kc, Tu, 3)
+    Vt = np.concatenate([np.zeros((Kc,) + Xst.shape), dX[ks] * v[ks][..., None]], axis=1)
+    _, dd, dv, db = measure(Xt[:, None], Vt[:, None], Xs[:, None, None], Rs[:, None, None],
+                            Vs[:, None, None], bias[:, :, None], jacobian=True)  # (Kc, R', Tu, 3, .)
+    H = np.empty(db.shape[:-1] + (N_BIAS + 2,))
+    H[..., :N_BIAS] = db
+    H[:, :, :Tsu, :, N_BIAS:] = dd[:, :, :Tsu] @ (Rs[:, None] @ Jst)[:, None]
+    RdX, Rd2X = dX[ks] @ np.swapaxes(Rs, -1, -2), d2X[ks] @ np.swapaxes(Rs, -1, -2)  # (Kc, Tm, 3) sensor ENU
+    H[:, :, Tsu:, :, N_BIAS] = (np.einsum("krtij,ktj->krti", dd[:, :, Tsu:], RdX)
+                                + np.einsum("krtij,ktj->krti", dv[:, :, Tsu:], Rd2X) * v[ks][:, None, :, None])
+    H[:, :, Tsu:, :, N_BIAS + 1] = np.einsum("krtij,ktj->krti", dv[:, :, Tsu:], RdX)
     return H / sig[:, None]
 
 
-def _set_jacobians(lay, k, world, meas, truth, known, sig):
-    """Dwell k's whitened Jacobians per set: at each run's true bias, or at zero bias in the
-    known-bias set (``no_bias`` is measured without biases). (G or 1, R, Tu, 3, n)."""
-    b_true = meas.bias_true[k, :, int(world.dwell_sensor[k])]  # (R, 5)
-    if known.all():
-        return _dwell_jacobian(lay, k, world, truth, np.zeros_like(b_true), sig)[None]
-    if not known.any():
-        return _dwell_jacobian(lay, k, world, truth, b_true, sig)[None]
-    R = b_true.shape[0]
-    H = _dwell_jacobian(lay, k, world, truth, np.concatenate([b_true, np.zeros_like(b_true)]), sig)
-    return np.where(known[:, None, None, None, None], H[None, R:], H[None, :R])
+def _block_jacobians(lay, ks, world, meas, truth, known, sig):
+    """Dwells ks' whitened Jacobians (Kc, 2 or 1, R, Tu, 3, 7) at each run's true bias and at
+    zero bias (``no_bias`` is measured without biases), and which of the two each set uses (G,)."""
+    R = meas.n_runs
+    b_true = meas.bias_true[ks[:, None], np.arange(R), world.dwell_sensor[ks][:, None]]  # (Kc, R, 5)
+    if known.all() or not known.any():
+        b = np.zeros_like(b_true) if known.all() else b_true
+        return _dwell_jacobians(lay, ks, world, truth, b, sig)[:, None], np.zeros(known.size, np.int64)
+    H = _dwell_jacobians(lay, ks, world, truth, np.concatenate([b_true, np.zeros_like(b_true)], axis=1), sig)
+    return H.reshape(ks.size, 2, R, *H.shape[2:]), known.astype(np.int64)
 
 
-def _transition(lay, dt, sigma_b, tau_b, q, known):
-    """F (n, n) and Q (G, n, n) of a step dt; the known-bias sets' bias Q is 0."""
-    n, nb = lay.n, lay.nb
-    fb, qb = ou_transition(dt, tau_b, sigma_b)
-    F = np.eye(n)
-    Q = np.zeros((n, n))
-    ib = np.arange(nb)
-    F[ib, ib] = np.tile(fb, lay.S)
-    Q[ib, ib] = np.tile(qb, lay.S)
-    cm = lay.col(np.arange(lay.static_used.size, lay.targets.size))
-    F[cm, cm + 1] = dt
-    Q[cm, cm] = q * dt**3 / 3
-    Q[cm, cm + 1] = Q[cm + 1, cm] = q * dt**2 / 2
-    Q[cm + 1, cm + 1] = q * dt
-    Qg = np.broadcast_to(Q, (known.size, n, n)).copy()
-    Qg[known, :nb, :nb] = 0.0
-    return F, Qg
+def _prior(lay, scn, sets, sigma_b, mover_prior) -> np.ndarray:
+    """The diagonal (G, n) of the prior at the first dwell, per set."""
+    d0 = np.zeros((len(sets), lay.n))
+    known = np.array([g == "no_bias" for g in sets])
+    d0[:, :lay.nb] = np.where(known[:, None], 0.0, np.tile(sigma_b**2, lay.S)[None])
+    Tsu = lay.static_used.size
+    for g, name in enumerate(sets):  # the few sets
+        sv = scn.fiducials.survey_sigma_m if name == "surveyed" else DIFFUSE_SIGMA_M
+        d0[g, lay.nb:lay.nb + 2 * Tsu] = sv**2
+        d0[g, lay.nb + 2 * Tsu:] = np.tile(mover_prior, lay.movers.size)
+    return d0
+
+
+BLOCK_DWELLS = 64
+"""Dwells per call of the compiled recursion (their Jacobians are computed together)."""
 
 
 def _recursion(world: World, meas: Measurements, scn, sets: tuple[str, ...]) -> dict:
@@ -287,52 +423,34 @@ def _recursion(world: World, meas: Measurements, scn, sets: tuple[str, ...]) -> 
     known = np.array([g == "no_bias" for g in sets])
     static_rep = np.array([g != "tracks" for g in sets])
     sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
-    q = scn.tracker.quiet_q_m2ps3
     mover_prior = np.array([DIFFUSE_SIGMA_M**2, scn.tracker.initial_speed_sigma_mps**2])
-    # prior at the first dwell
     P = np.zeros((G, R, n, n))
-    d0 = np.zeros((G, n))
-    d0[:, :lay.nb] = np.where(known[:, None], 0.0, np.tile(sigma_b**2, lay.S)[None])
-    for g, name in enumerate(sets):  # the few sets
-        sv = scn.fiducials.survey_sigma_m if name == "surveyed" else DIFFUSE_SIGMA_M
-        d0[g, lay.nb:lay.nb + 2 * Tsu] = sv**2
-        d0[g, lay.nb + 2 * Tsu:] = np.tile(mover_prior, lay.movers.size)
-    P[..., np.arange(n), np.arange(n)] = d0[:, None]
-    # which report rows each set holds, per used target (G, Tu)
-    use_rows = np.ones((G, Tu), bool)
+    P[..., np.arange(n), np.arange(n)] = _prior(lay, scn, sets, sigma_b, mover_prior)[:, None]
+    use_rows = np.ones((G, Tu), bool)  # which report rows each set holds, per used target
     use_rows[:, :Tsu] = static_rep[:, None]
     truth = _truth(world, lay)
-    mcols = lay.col(np.arange(Tsu, Tu))
-    mcols2 = np.stack([mcols, mcols + 1], axis=-1).reshape(-1)
-    seen = np.zeros((R, Tu), bool)
-    det = meas.detected[:, :, lay.targets]  # (K, R, Tu)
+    det = np.ascontiguousarray(meas.detected[:, :, lay.targets])  # (K, R, Tu)
+    seen_after = np.logical_or.accumulate(det, axis=0)  # (K, R, Tu) detected by dwell k
+    dt = np.diff(world.dwell_t_s, prepend=world.dwell_t_s[:1]).astype(float)
+    fb, qb = ou_transition(dt, tau_b, sigma_b)  # (K, 5)
+    sensor = world.dwell_sensor.astype(np.int64)
     htle = np.full((K, G, T), np.nan)
     reported = np.full((K, G), np.nan)
     bias = np.zeros((K, G, lay.S, N_BIAS))
     rep_u = np.flatnonzero(np.isin(lay.targets, world.mover_index if world.mover_index.size
                                    else world.static_index))
-    for k in range(K):  # the dwells
-        dt = float(world.dwell_t_s[k] - world.dwell_t_s[k - 1]) if k else 0.0
-        F, Q = _transition(lay, dt, sigma_b, tau_b, q, known)
-        P = time_update(P, F, Q[:, None])
-        fresh = ~seen[:, Tsu:]  # movers not yet detected: the prior, uncorrelated
-        if fresh.any():
-            fc = np.repeat(fresh, 2, axis=1)  # (R, 2 Tm) over mcols2
-            keep = np.ones((R, n))
-            keep[:, mcols2] = ~fc
-            P *= keep[:, :, None] * keep[:, None, :]
-            P[..., mcols2, mcols2] += fc * np.tile(mover_prior, lay.movers.size)
-        if Tu:
-            H = _set_jacobians(lay, k, world, meas, truth, known, sig)  # (G or 1, R, Tu, 3, n)
-            mask = det[k][None] & use_rows[:, None]  # (G, R, Tu)
-            P = measurement_update(P, (H * mask[..., None, None]).reshape(G, R, 3 * Tu, n))
-        seen |= det[k]
-        diag = np.diagonal(P, axis1=-2, axis2=-1)  # (G, R, n)
-        tr = diag[..., lay.col(np.arange(Tu))]
+    seen = np.zeros((R, Tu), bool)
+    for k0 in range(0, K, BLOCK_DWELLS):  # blocks of dwells
+        ks = np.arange(k0, min(k0 + BLOCK_DWELLS, K))
+        H, hsel = _block_jacobians(lay, ks, world, meas, truth, known, sig)
+        diag = np.empty((ks.size, G, R, n))
+        _advance(P, seen, dt[ks], fb[ks], qb[ks], sensor[ks], np.ascontiguousarray(H), hsel, det[ks], known,
+                 static_rep, lay.nb, Tsu, mover_prior, float(scn.tracker.quiet_q_m2ps3), diag)
+        tr = diag[..., lay.col(np.arange(Tu))]  # (Kc, G, R, Tu)
         tr[..., :Tsu] += diag[..., lay.col(np.arange(Tsu)) + 1]
-        tr = np.where(seen[None] & use_rows[:, None], np.maximum(tr, 0.0), np.nan)
-        htle[k][:, lay.targets] = np.sqrt(nanmean(tr, axis=1))
+        tr = np.where(seen_after[ks][:, None] & use_rows[None, :, None], np.maximum(tr, 0.0), np.nan)
+        htle[ks[:, None], :, lay.targets[None]] = np.moveaxis(np.sqrt(nanmean(tr, axis=2)), 1, 2)
         if rep_u.size:
-            reported[k] = np.sqrt(nanmean(tr[..., rep_u].reshape(G, -1), axis=1))
-        bias[k] = np.sqrt(np.maximum(diag[..., :lay.nb], 0.0).mean(axis=1)).reshape(G, lay.S, N_BIAS)
+            reported[ks] = np.sqrt(nanmean(tr[..., rep_u].reshape(ks.size, G, -1), axis=2))
+        bias[ks] = np.sqrt(np.maximum(diag[..., :lay.nb], 0.0).mean(axis=2)).reshape(ks.size, G, lay.S, N_BIAS)
     return {"htle": htle, "reported": reported, "bias": bias}

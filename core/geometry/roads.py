@@ -117,8 +117,7 @@ class RoadTable:
         point to the ellipse's centre line, so the refinement finds the minimum on the leg the
         coarse search picked."""
         lo, count = int(self.offset[w]), int(self.count[w])
-        centre, reach = self._blocks(w)
-        nearest, dist = nearest_sample(self.en[lo:lo + count], centre, reach, COARSE_STRIDE,
+        nearest, dist = nearest_sample(self.en[lo:lo + count], *self._blocks(w), COARSE_STRIDE,
                                        np.ascontiguousarray(np.reshape(en, (-1, 2)), dtype=float))
         if P is None or nearest.size == 0:
             return nearest
@@ -143,16 +142,21 @@ class RoadTable:
         return RoadArrays(self.stacked, self.offset, self.count, self.length_m, self.ds_m)
 
     def _blocks(self, w):
-        """Road w's samples in blocks of ``COARSE_STRIDE``: each block's middle sample (nb,) and
-        the farthest any of its samples lies from that one (nb,) m (built once; ``nearest_sample``)."""
+        """Road w's samples in blocks of ``COARSE_STRIDE`` and superblocks of ``COARSE_STRIDE``
+        blocks: each one's middle sample and the farthest any of its samples lies from that one (m)
+        (built once; ``nearest_sample``). Returns (centre (nb,), reach (nb,), super_centre (ns,),
+        super_reach (ns,))."""
         blocks = self.__dict__.setdefault("_blocks_of", {})
         if w not in blocks:
             lo, count = int(self.offset[w]), int(self.count[w])
-            start = np.arange(0, count, COARSE_STRIDE)
-            centre = np.minimum(start + COARSE_STRIDE // 2, count - 1)
-            idx = np.minimum(start[:, None] + np.arange(COARSE_STRIDE), count - 1)
-            reach = np.linalg.norm(self.en[lo + idx] - self.en[lo + centre][:, None], axis=-1).max(axis=1)
-            blocks[w] = (centre.astype(np.int64), reach)
+            en = self.en[lo:lo + count]
+            out = []
+            for size in (COARSE_STRIDE, COARSE_STRIDE * COARSE_STRIDE):  # blocks, superblocks
+                start = np.arange(0, count, size)
+                centre = np.minimum(start + size // 2, count - 1)
+                idx = np.minimum(start[:, None] + np.arange(size), count - 1)
+                out += [centre.astype(np.int64), np.linalg.norm(en[idx] - en[centre][:, None], axis=-1).max(axis=1)]
+            blocks[w] = tuple(out)
         return blocks[w]
 
     def tree(self, w):
@@ -304,26 +308,43 @@ def mahalanobis_nearest(road_en, en, Pinv, nearest, radius, stride):  # pragma: 
 
 
 @njit(cache=True)
-def nearest_sample(road_en, centre, reach, stride, en):  # pragma: no cover - compiled
+def nearest_sample(road_en, centre, reach, s_centre, s_reach, stride, en):  # pragma: no cover - compiled
     """The sample of road_en (count, 2) nearest in metres to each point en (n, 2), and its
-    distance: ((n,) index, (n,) m). Exact: the blocks of ``stride`` samples whose middle sample
-    ``centre`` lies within the best middle-sample distance plus the block's ``reach`` are
-    searched sample by sample (ties: the lowest index). Tested against scipy's k-d tree."""
-    n, nb = en.shape[0], centre.shape[0]
+    distance: ((n,) index, (n,) m). Exact, by pruning: the superblocks of stride x stride samples
+    (middle samples s_centre, reach s_reach) whose middle sample lies within the best middle
+    sample's distance plus their reach are searched by block (centre, reach), the blocks that
+    pass the same test sample by sample (ties: the lowest index). The tests (with a margin over
+    the square root's rounding) only skip what cannot hold the nearest. Tested against scipy's
+    k-d tree."""
+    n, nb, ns = en.shape[0], centre.shape[0], s_centre.shape[0]
     out = np.empty(n, np.int64)
     dist = np.empty(n)
+    dsc2 = np.empty(ns)
     dc2 = np.empty(nb)
-    cx, cy = road_en[centre, 0], road_en[centre, 1]
+    cand = np.empty(nb, np.int64)
     for i in range(n):
         e0, e1 = en[i, 0], en[i, 1]
         upper2 = np.inf
-        for b in range(nb):
-            x, y = cx[b] - e0, cy[b] - e1
-            dc2[b] = x * x + y * y
-            upper2 = min(upper2, dc2[b])
+        for b in range(ns):
+            x, y = road_en[s_centre[b], 0] - e0, road_en[s_centre[b], 1] - e1
+            dsc2[b] = x * x + y * y
+            upper2 = min(upper2, dsc2[b])
+        upper = np.sqrt(upper2)
+        nc = 0
+        for sb in range(ns):  # the blocks of the superblocks that may hold the nearest
+            lim = (upper + s_reach[sb]) * (1.0 + 1e-12) + 1e-9
+            if dsc2[sb] > lim * lim:
+                continue
+            for b in range(sb * stride, min((sb + 1) * stride, nb)):
+                x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
+                dc2[b] = x * x + y * y
+                upper2 = min(upper2, dc2[b])
+                cand[nc] = b
+                nc += 1
         upper = np.sqrt(upper2)
         best, best_d2 = -1, np.inf
-        for b in range(nb):
+        for c in range(nc):
+            b = cand[c]
             lim = (upper + reach[b]) * (1.0 + 1e-12) + 1e-9  # a margin over the square root's rounding
             if dc2[b] > lim * lim:  # every sample of the block lies farther than the best centre
                 continue

@@ -260,10 +260,17 @@ class CoupledTracker(MeasurementTracker):
         self.P[bb[:, None], :, ii] = 0.0
         self.P[bb[:, None], ii, ii] = 1.0
         self.x[bb[:, None], ii] = 0.0
-        owned = pool.f_uid[bb, ff] == self.blk_uid[bb, cc]
-        self.fam_blk[bb[owned], ff[owned]] = -1
         self.blk_uid[bb, cc] = -1
         self.blk_road[bb, cc] = -2
+        self._unlink()
+
+    def _unlink(self) -> None:
+        """A track's link to a block holds only while the block holds that track: a deleted
+        track's family slot may already hold a new track (initiation reuses slots in the same
+        dwell), which must not inherit the old block."""
+        fb, ff = np.nonzero(self.fam_blk >= 0)
+        stale = self.blk_uid[fb, self.fam_blk[fb, ff]] != self.pool.f_uid[fb, ff]
+        self.fam_blk[fb[stale], ff[stale]] = -1
 
     def _start(self, dwell: Dwell, new) -> None:
         """Blocks for the tracks in ``new`` (B, F) from their report (module docstring)."""

@@ -136,3 +136,19 @@ def test_the_consider_filter_with_gnn_keeps_honest_track_covariances(gnn_runs):
     assert 0.5 < mover < 1.5
     assert static < 4.0 < 50.0 < decoupled_static
     assert np.all(res.est.bias_est[:, lane] == 0.0) and np.all(np.isnan(res.est.bias_nees[:, lane]))
+
+
+def test_a_reused_family_slot_does_not_inherit_the_old_tracks_block():
+    """Initiation may give a deleted track's family slot to a new track in the same dwell; the
+    link from that slot to the old track's block must go (it did not once: on the clutter file
+    with gnn three runs of non_surveyed@coupled then updated a freed block with a report 5-9 km
+    from it and the biases ran off by kilometres). Slot 0 of problem 0 holds track 7 in block
+    2; the slot now holds track 9; slot 1 still holds track 4 in block 0."""
+    from types import SimpleNamespace
+
+    from core.tracking.coupled_tracker import CoupledTracker
+
+    stub = SimpleNamespace(fam_blk=np.array([[2, 0]]), blk_uid=np.array([[4, -1, 7]]),
+                           pool=SimpleNamespace(f_uid=np.array([[9, 4]])))
+    CoupledTracker._unlink(stub)
+    assert stub.fam_blk.tolist() == [[-1, 0]]

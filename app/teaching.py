@@ -710,7 +710,9 @@ def _explain(res, j, k, ref, median, speed, dspeed, dheading, tangent, in_turn) 
     tan = tangent[k, j]
     along = err @ tan
     across = err @ np.array([-tan[1], tan[0]])
-    mu = np.nanmean(res.est.manoeuvre_prob[:, li, :, j], axis=1)
+    mp = res.est.manoeuvre_prob[:, li, :, j]  # NaN where no track (a tracker may lose it for a while)
+    seen = np.isfinite(mp).sum(axis=1)
+    mu = np.where(seen > 0, np.nansum(mp, axis=1) / np.maximum(seen, 1), np.nan)
     near = back
     missed = 1.0 - float(res.meas.detected[near][:, :, j].mean())
     turning = tuple(res.sensor_names[s] for s in range(in_turn.shape[1]) if in_turn[near, s].any())

@@ -58,6 +58,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from numba import njit
 
 from core.budget import block_capacity
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
@@ -106,6 +107,94 @@ def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
     _, logdet = np.linalg.slogdet(S)
     return -0.5 * (np.einsum("mi,mi->m", y, np.linalg.solve(S, y[..., None])[..., 0]) + logdet
                    + 3 * np.log(2.0 * np.pi))
+
+
+@njit(cache=True)
+def _lowrank_row(x, P, idx, Hl, y, R, own):  # pragma: no cover - compiled
+    """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S)."""
+    n, k = x.size, idx.size
+    Pc = np.empty((n, k))
+    for a in range(n):
+        for q in range(k):
+            Pc[a, q] = P[a, idx[q]]
+    PHt = Pc @ Hl.T  # (n, 3)
+    Pkk = np.empty((k, k))
+    for q in range(k):
+        Pkk[q] = Pc[idx[q]]
+    S = Hl @ Pkk @ Hl.T + R
+    S = 0.5 * (S + S.T)
+    K = np.linalg.solve(S, np.ascontiguousarray(PHt.T)).T.copy()  # (n, 3)
+    if own:  # the Schmidt update of the first two states of idx alone (Joseph form)
+        Ko = np.zeros((n, 3))
+        Ko[idx[0]] = K[idx[0]]
+        Ko[idx[1]] = K[idx[1]]
+        KHP = Ko @ PHt.T
+        KSK = Ko @ S @ Ko.T
+        for a in range(n):
+            for b in range(n):
+                P[a, b] += KSK[a, b] - KHP[a, b] - KHP[b, a]
+        x += Ko @ y
+    else:
+        KPH = K @ PHt.T
+        for a in range(n):
+            for b in range(n):
+                P[a, b] -= KPH[a, b]
+        x += K @ y
+    for a in range(n):
+        for b in range(a + 1, n):
+            v = 0.5 * (P[a, b] + P[b, a])
+            P[a, b] = v
+            P[b, a] = v
+    logdet = np.linalg.slogdet(S)[1]
+    return -0.5 * (y @ np.linalg.solve(S, y) + logdet + 3 * np.log(2.0 * np.pi))
+
+
+@njit(cache=True)
+def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compiled
+    """``lowrank_update`` of the joint states X[rows[m]], P[rows[m]] in place (rows distinct)."""
+    for m in range(rows.size):
+        _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m])
+
+
+@njit(cache=True)
+def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out):  # pragma: no cover
+    """A road track's report under each IMM model on the joint state X[r], P[r] (r = rows[m],
+    distinct), then the moment-matched collapse, in place: model j's state sets the block
+    (idx[m, :2]) to xb[m, j], Pb[m, j] (the cross-covariances shared) and takes the update with
+    Hl[m, j] (3, 7), y[m, j], R[m, j]; the model posteriors' blocks go to xb_out, Pb_out, the
+    weights (c_j N(y_j; 0, S_j), normalised) to w_out. ``CoupledTracker._update_road``; tested
+    against the NumPy composition of ``lowrank_update``."""
+    n = X.shape[1]
+    xs = np.empty((2, n))
+    Ps = np.empty((2, n, n))
+    lw = np.empty(2)
+    for m in range(rows.size):
+        r, i0 = rows[m], idx[m, 0]
+        for j in range(2):
+            xs[j] = X[r]
+            Ps[j] = P[r]
+            xs[j, i0:i0 + 2] = xb[m, j]
+            Ps[j, i0:i0 + 2, i0:i0 + 2] = Pb[m, j]
+            ll = _lowrank_row(xs[j], Ps[j], idx[m], Hl[m, j], y[m, j], R[m, j], own[m])
+            xb_out[m, j] = xs[j, i0:i0 + 2]
+            Pb_out[m, j] = Ps[j, i0:i0 + 2, i0:i0 + 2]
+            lw[j] = np.log(max(c[m, j], 1e-300)) + ll
+        top = max(lw[0], lw[1])
+        w0, w1 = np.exp(lw[0] - top), np.exp(lw[1] - top)
+        tot = w0 + w1
+        w0, w1 = w0 / tot, w1 / tot
+        xm = w0 * xs[0] + w1 * xs[1]
+        d0, d1 = xs[0] - xm, xs[1] - xm
+        for a in range(n):
+            for b in range(n):
+                P[r, a, b] = w0 * (Ps[0, a, b] + d0[a] * d0[b]) + w1 * (Ps[1, a, b] + d1[a] * d1[b])
+        for a in range(n):
+            for b in range(a + 1, n):
+                v = 0.5 * (P[r, a, b] + P[r, b, a])
+                P[r, a, b] = v
+                P[r, b, a] = v
+        X[r] = xm
+        w_out[m, 0], w_out[m, 1] = w0, w1
 
 
 def _wrap(a):
@@ -372,41 +461,34 @@ class CoupledTracker(MeasurementTracker):
 
     def _update_point(self, b, i, z, bias_idx, dwell, own_only) -> None:
         idx = np.concatenate([i[:, None] + np.arange(2), np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
-        x, P = self.x[b], self.P[b]
+        x = self.x[b]
         zp, H, Hb, Rm = self._predict_static(x[np.arange(b.size)[:, None], idx[:, :2]], x[:, bias_idx], dwell)
         y = z - zp
         y[:, 1] = _wrap(y[:, 1])
-        lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm, own_only)
-        self.x[b], self.P[b] = x, P
+        point_updates(self.x, self.P, b.astype(np.int64), idx.astype(np.int64),
+                      np.ascontiguousarray(np.concatenate([H, Hb], axis=-1)), y, Rm, np.asarray(own_only, bool))
 
     def _update_road(self, b, blk, z, bias_idx, dwell, own_only) -> None:
-        """One road track's report under each IMM model on the joint state, then the collapse."""
-        i = self.i_block[blk]
-        ii = i[:, None] + np.arange(2)
-        idx = np.concatenate([ii, np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
+        """One road track's report under each IMM model on the joint state, then the collapse
+        (``road_pair_updates``): the two models' predictions first, at their blocks and the
+        current biases, then one compiled call."""
+        ii = self.i_block[blk][:, None] + np.arange(2)
+        idx = np.concatenate([ii, np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1).astype(np.int64)
         road = self.blk_road[b, blk]
-        c = self.cj[b, blk]
-        ar = np.arange(b.size)
-        xs, Ps, lls = [], [], []
+        bias = self.x[b][:, bias_idx]
+        xb, Pb = self.xj[b, blk], self.Pj[b, blk]  # (M, 2, 2), (M, 2, 2, 2)
+        Hl = np.empty((b.size, 2, 3, 7))
+        y = np.empty((b.size, 2, 3))
+        R = np.empty((b.size, 2, 3, 3))
         for j in range(2):
-            x, P = self.x[b].copy(), self.P[b].copy()
-            x[ar[:, None], ii] = self.xj[b, blk, j]
-            P[ar[:, None, None], ii[:, :, None], ii[:, None, :]] = self.Pj[b, blk, j]
-            zp, H, Hb, Rm = self._predict_road(road, x[ar[:, None], ii], x[:, bias_idx], dwell)
-            y = z - zp
-            y[:, 1] = _wrap(y[:, 1])
-            lls.append(lowrank_update(x, P, idx, np.concatenate([H, Hb], axis=-1), y, Rm, own_only))
-            self.xj[b, blk, j] = x[ar[:, None], ii]
-            self.Pj[b, blk, j] = P[ar[:, None, None], ii[:, :, None], ii[:, None, :]]
-            xs.append(x)
-            Ps.append(P)
-        lw = np.log(np.maximum(c, 1e-300)) + np.stack(lls, axis=-1)
-        w = np.exp(lw - lw.max(axis=-1, keepdims=True))
-        w /= w.sum(axis=-1, keepdims=True)
-        x = w[:, 0, None] * xs[0] + w[:, 1, None] * xs[1]
-        P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
-        self.x[b], self.P[b] = x, 0.5 * (P + np.swapaxes(P, -1, -2))
-        self.mu_j[b, blk] = w
+            zp, H, Hb, R[:, j] = self._predict_road(road, xb[:, j], bias, dwell)
+            y[:, j] = z - zp
+            y[:, j, 1] = _wrap(y[:, j, 1])
+            Hl[:, j] = np.concatenate([H, Hb], axis=-1)
+        xo, Po, w = np.empty_like(xb), np.empty_like(Pb), np.empty((b.size, 2))
+        road_pair_updates(self.x, self.P, b.astype(np.int64), idx, np.ascontiguousarray(xb), np.ascontiguousarray(Pb),
+                          Hl, y, R, np.asarray(own_only, bool), np.ascontiguousarray(self.cj[b, blk]), xo, Po, w)
+        self.xj[b, blk], self.Pj[b, blk], self.mu_j[b, blk] = xo, Po, w
 
     def _write_back(self, on_survey) -> None:
         """Every block's marginal into its track's best leaf (the tracker's next prediction and

@@ -8,7 +8,7 @@ from core import api
 from core.budget import block_capacity, joint_state_bytes
 from core.evaluation.consistency import consistency_shares
 from core.tracking.coupled import joint_update
-from core.tracking.coupled_tracker import lowrank_update
+from core.tracking.coupled_tracker import lowrank_update, point_updates, road_pair_updates
 
 
 def test_the_low_rank_update_equals_the_dense_joint_update():
@@ -152,3 +152,73 @@ def test_a_reused_family_slot_does_not_inherit_the_old_tracks_block():
                            pool=SimpleNamespace(f_uid=np.array([[9, 4]])))
     CoupledTracker._unlink(stub)
     assert stub.fam_blk.tolist() == [[-1, 0]]
+
+
+def _random_joint(rng, N, n):
+    A = rng.normal(size=(N, n, n))
+    return rng.normal(size=(N, n)), A @ np.swapaxes(A, 1, 2) + np.eye(n)
+
+
+def test_the_compiled_point_updates_equal_the_numpy_update():
+    """``point_updates`` (numba, in place on the chosen rows) against ``lowrank_update``, optimal
+    and Schmidt rows mixed; the other rows untouched."""
+    rng = np.random.default_rng(31)
+    N, n = 6, 22
+    x, P = _random_joint(rng, N, n)
+    rows = np.array([4, 0, 2])
+    idx = np.stack([np.concatenate([[10 + 2 * i, 11 + 2 * i], np.arange(5)]) for i in range(3)])
+    Hl = rng.normal(size=(3, 3, 7))
+    R = np.tile(np.diag([4.0, 1e-2, 1.0]), (3, 1, 1))
+    y = rng.normal(size=(3, 3))
+    own = np.array([False, True, False])
+    xr, Pr = x[rows].copy(), P[rows].copy()
+    lowrank_update(xr, Pr, idx, Hl, y, R, own)
+    xc, Pc = x.copy(), P.copy()
+    point_updates(xc, Pc, rows, idx, Hl, y, R, own)
+    np.testing.assert_allclose(xc[rows], xr, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(Pc[rows], Pr, rtol=1e-9, atol=1e-9)
+    untouched = np.setdiff1d(np.arange(N), rows)
+    assert np.array_equal(xc[untouched], x[untouched]) and np.array_equal(Pc[untouched], P[untouched])
+
+
+def test_the_compiled_road_pair_update_equals_the_numpy_composition():
+    """``road_pair_updates`` against the same steps in NumPy: each IMM model's block set into
+    the joint state (cross-covariances shared), ``lowrank_update``, weights c_j N(y_j; 0, S_j)
+    normalised, and the moment-matched mixture (spread included)."""
+    rng = np.random.default_rng(32)
+    N, n, M = 5, 24, 4
+    x, P = _random_joint(rng, N, n)
+    rows = np.array([3, 1, 0, 4])
+    blk = 10 + 2 * np.array([0, 3, 5, 1])
+    idx = np.concatenate([blk[:, None] + np.arange(2), np.tile(np.arange(5), (M, 1))], axis=1)
+    xb = rng.normal(size=(M, 2, 2))
+    B = rng.normal(size=(M, 2, 2, 2))
+    Pb = B @ np.swapaxes(B, -1, -2) + np.eye(2)
+    Hl = rng.normal(size=(M, 2, 3, 7))
+    y = rng.normal(size=(M, 2, 3))
+    R = np.tile(np.diag([4.0, 1e-2, 1.0]), (M, 2, 1, 1))
+    own = np.array([False, False, True, False])
+    c = np.array([[0.9, 0.1], [0.5, 0.5], [0.2, 0.8], [0.99, 0.01]])
+    xs, Ps, lls = [], [], []
+    for j in range(2):
+        xj, Pj = x[rows].copy(), P[rows].copy()
+        for m in range(M):
+            xj[m, blk[m]:blk[m] + 2] = xb[m, j]
+            Pj[m, blk[m]:blk[m] + 2, blk[m]:blk[m] + 2] = Pb[m, j]
+        lls.append(lowrank_update(xj, Pj, idx, Hl[:, j], y[:, j], R[:, j], own))
+        xs.append(xj)
+        Ps.append(Pj)
+    lw = np.log(c) + np.stack(lls, axis=-1)
+    w = np.exp(lw - lw.max(axis=-1, keepdims=True))
+    w /= w.sum(axis=-1, keepdims=True)
+    x_ref = w[:, :1] * xs[0] + w[:, 1:] * xs[1]
+    P_ref = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x_ref)[:, :, None] * (xs[j] - x_ref)[:, None, :])
+                for j in range(2))
+    xo, Po, wo = np.empty_like(xb), np.empty_like(Pb), np.empty((M, 2))
+    xc, Pc = x.copy(), P.copy()
+    road_pair_updates(xc, Pc, rows, idx, xb, Pb, Hl, y, R, own, c, xo, Po, wo)
+    np.testing.assert_allclose(wo, w, rtol=1e-10)
+    np.testing.assert_allclose(xc[rows], x_ref, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(Pc[rows], P_ref, rtol=1e-8, atol=1e-8)
+    for j in range(2):
+        np.testing.assert_allclose(xo[:, j], [xs[j][m, blk[m]:blk[m] + 2] for m in range(M)], rtol=1e-9, atol=1e-9)

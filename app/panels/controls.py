@@ -121,7 +121,7 @@ class ControlsPanel:
             self.fiducials = gui.add_dropdown(
                 "estimator's fiducials", tuple(FIDUCIAL_CHOICES), initial_value=fiducial_choice(("surveyed",)),
                 hint="what the bias filter takes as fiducials: the paper's decoupled filter, or 'coupled:' "
-                     "the coupled track-and-bias estimator (several seconds at 20 runs; about 20 s with gnn / mht)")
+                     "the coupled track-and-bias estimator (several seconds at 20 runs; about 11 s with gnn / mht)")
             n_static = len(scn.static_movers)
             self.static_used = gui.add_slider("static movers used", 0, max(n_static, 1), 1,
                                               min(scn.fiducials.static_movers_used, n_static), disabled=n_static == 0)

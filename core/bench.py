@@ -101,6 +101,87 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     return (time.perf_counter() - t0) / n_upd * 1e6
 
 
+def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
+    """Per-update time of a per-target loop over Stone Soup's extended Kalman predictor and
+    updater on the same measurements and models as ``filterpy_loop_us`` (static movers (e, n),
+    movers (s, s_dot) on their roads with the quiet nearly-constant-speed model; the measurement
+    model a Stone Soup ``NonLinearGaussianMeasurement`` with the same function and analytic
+    Jacobian). Needs ``pip install -e '.[bench]'`` (stonesoup)."""
+    import datetime
+
+    from stonesoup.base import Property
+    from stonesoup.models.measurement.nonlinear import NonLinearGaussianMeasurement
+    from stonesoup.models.transition.linear import ConstantVelocity
+    from stonesoup.predictor.kalman import ExtendedKalmanPredictor
+    from stonesoup.types.array import CovarianceMatrix, StateVector
+    from stonesoup.types.detection import Detection
+    from stonesoup.types.hypothesis import SingleHypothesis
+    from stonesoup.types.state import GaussianState
+    from stonesoup.updater.kalman import ExtendedKalmanUpdater
+
+    class GMTIMeasurement(NonLinearGaussianMeasurement):
+        """Range, azimuth, range-rate of a ground state through given h and dh/dx."""
+
+        hx: object = Property(doc="h(x) -> (3,)")
+        hjac: object = Property(doc="dh/dx (3, 2)")
+
+        @property
+        def ndim_meas(self) -> int:
+            return 3
+
+        def function(self, state, noise=False, **kwargs):
+            return StateVector(self.hx(np.asarray(state.state_vector, float).ravel()))
+
+        def jacobian(self, state, **kwargs):
+            return np.asarray(self.hjac(np.asarray(state.state_vector, float).ravel()))
+
+    w, m, scn = res.world, res.meas, res.scenario
+    table = road_table(w)
+    sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
+    Rm = CovarianceMatrix(np.diag(sig**2))
+    zero_b = np.zeros(5)
+    t0_s = datetime.datetime(2026, 1, 1)
+    predictor = ExtendedKalmanPredictor(ConstantVelocity(scn.tracker.quiet_q_m2ps3))
+    states = [GaussianState(StateVector(w.truth_en_m[0, j] if w.is_static[j] else [0.0, 0.0]),
+                            CovarianceMatrix(np.eye(2) * 100.0), timestamp=t0_s) for j in range(w.n_targets)]
+    mover_of = {int(t): i for i, t in enumerate(w.mover_index)}
+    n_upd = 0
+    t0 = time.perf_counter()
+    for k in range(min(max_dwells, w.dwell_t_s.size)):
+        Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
+        when = t0_s + datetime.timedelta(seconds=float(w.dwell_t_s[k] - w.dwell_t_s[0]))
+        for j in range(w.n_targets):  # the per-target loop being measured
+            static = bool(w.is_static[j])
+
+            def hx(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
+                if static:
+                    X, _ = w.frame.ground(x)
+                    return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
+                X, dX, _, _, _ = table.evaluate(mover_of[j], x[0])
+                return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
+
+            def hjac(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
+                if static:
+                    X, _, J = w.frame.ground(x, jacobian=True)
+                    _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
+                    return dd @ (Rs @ J)
+                X, dX, d2X, _, _ = table.evaluate(mover_of[j], x[0])
+                _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
+                RdX, Rd2X = Rs @ dX, Rs @ d2X
+                return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
+
+            model = GMTIMeasurement(ndim_state=2, mapping=(0, 1), noise_covar=Rm, hx=hx, hjac=hjac)
+            prior = states[j]
+            if static:
+                prior = GaussianState(prior.state_vector, prior.covar, timestamp=when)
+            else:
+                prior = predictor.predict(prior, timestamp=when)
+            detection = Detection(StateVector(m.z_unbiased[k, 0, j]), timestamp=when, measurement_model=model)
+            states[j] = ExtendedKalmanUpdater(model).update(SingleHypothesis(prior, detection))
+            n_upd += 1
+    return (time.perf_counter() - t0) / n_upd * 1e6
+
+
 MHT_DENSE_MOVERS = (50, 100, 200)
 
 
@@ -169,8 +250,9 @@ def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20) -> di
     return out
 
 
-def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, repeats: int = 5) -> float:
-    """Median wall time (s) of the whole process ``python -m core run --runs 1 --out DIR`` (what
+def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, repeats: int = 5,
+                runs: int = 1) -> float:
+    """Median wall time (s) of the whole process ``python -m core run --runs RUNS --out DIR`` (what
     ``gmti-bias run`` does), five paper modes, after one untimed call that fills the kernel
     cache; ``outputs``: its ``--outputs``."""
     import subprocess
@@ -181,7 +263,7 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
     times = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats + 1):
-            cmd = [sys.executable, "-m", "core", "run", "--runs", "1", "--scenario", str(scenario_path),
+            cmd = [sys.executable, "-m", "core", "run", "--runs", str(runs), "--scenario", str(scenario_path),
                    "--out", str(Path(tmp) / f"o{i}")] + (["--outputs", outputs] if outputs else [])
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -238,10 +320,30 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
     print(f"command line, 5 paper modes, 1 run: {out['cli_run_1_s']:.2f} s whole process, all files; "
           f"{out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle (median of 5; goal < 1.5 s)")
+    out.update(stonesoup_side_by_side(scenario_path, res20))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")
     return out
+
+
+def stonesoup_side_by_side(scenario_path, res: api.Results, runs: int = 50) -> dict:
+    """Stone Soup's EKF per update (``stonesoup_loop_us``) against the whole process of
+    ``gmti-bias run --runs 50`` (five paper modes, every file) per target update; skipped with a
+    line when stonesoup is not installed."""
+    try:
+        import stonesoup  # noqa: F401
+    except ImportError:
+        print("Stone Soup side by side: skipped (pip install -e '.[bench]' installs stonesoup)")
+        return {}
+    ss_us = stonesoup_loop_us(res)
+    secs = cli_seconds(scenario_path, repeats=3, runs=runs)
+    K, T = res.world.dwell_t_s.size, res.world.n_targets
+    cli_us = secs / (K * len(api.PAPER_MODES) * runs * T) * 1e6
+    print(f"Stone Soup ExtendedKalmanPredictor/Updater loop on the same measurements: {ss_us:.0f} us per update; "
+          f"gmti-bias run --runs {runs} (five modes, whole process, every file): {secs:.2f} s, {cli_us:.2f} us per "
+          f"target update -> {ss_us / cli_us:.0f}x (goal >= 500x)")
+    return {"stonesoup_per_update_us": ss_us, "cli_run_50_s": secs, "cli_per_target_update_us": cli_us}
 
 
 BUDGET_CASES = (("paper_eds1.toml", 300, "oracle"), ("dense_grid.toml", 20, "oracle"),

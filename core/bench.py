@@ -17,7 +17,10 @@ Prints, on the paper scenario:
 5. the command line's fixed cost: ``gmti-bias run --runs 1`` of the five paper modes, whole
    process (start, imports, the cached kernels' loading, estimation, files, exit), with all
    files and with ``--outputs summary,htle``;
-6. the peak resident memory of the process.
+6. Stone Soup's extended Kalman predictor and updater in a per-target loop on the same
+   measurements, against ``gmti-bias run --runs 50`` per target update, whole process (when
+   stonesoup is installed: ``pip install -e '.[bench]'``);
+7. the peak resident memory of the process.
 """
 from __future__ import annotations
 

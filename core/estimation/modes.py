@@ -12,10 +12,11 @@ Modes
                   (a static mover both surveyed and tracked is used at its survey location)
 ``a@coupled``     the coupled (augmented) estimator with mode a's information set, for any
                   fiducial mode or union (``surveyed@coupled``, ``non_surveyed+tracks@coupled``):
-                  biases, static movers and movers in one state (``core.tracking.coupled``)
+                  biases, static movers and movers in one state (``core.tracking.coupled``;
+                  with gnn / mht ``core.tracking.coupled_tracker``)
 ``consider``      no estimation; the biases are consider states of a Schmidt-Kalman filter:
                   their covariance and the tracks' cross-covariances with them are carried
-                  (``core.tracking.consider``; oracle association)
+                  (``core.tracking.consider``; with gnn / mht ``core.tracking.coupled_tracker``)
 
 ``MODE_STYLES`` is the one table of their labels, colours and line styles: the dashboard's
 map and plots, the PNG that ``gmti-bias run`` writes and the command line all read it.

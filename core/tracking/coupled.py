@@ -36,7 +36,8 @@ inverted onto the terrain with the current bias estimate, onto the road for move
 error x0 - x = -G (H_b b_tilde + v), G = (dz/dx)^-1 on range and azimuth, so its covariance is
 G (H_b P_bb H_b' + R) G' and its cross-covariance with every other state -G H_b P_b,. (a
 diffuse prior updated by that first report, to first order). Static movers outside the joint
-state keep the decoupled modes' plain static tracks (no bias correction). Association: oracle.
+state keep the decoupled modes' plain static tracks (no bias correction). Association: oracle
+(with gnn / mht: ``core.tracking.coupled_tracker``).
 
 A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its predicted
 measurement restarts the mover's block from that report instead of updating the joint state

@@ -47,6 +47,35 @@ def target_update_us(res: api.Results) -> tuple[float, int]:
     return res.est.seconds["target_steps"] / (K * L * R * T) * 1e6, L * R * T
 
 
+def _target_measurement(w, table, mover_of, j: int, k: int):
+    """(h, dh/dx) of target j at dwell k for the per-target comparison loops: a static mover's
+    (e, n) or a mover's (s, s_dot) on its road to (range, azimuth, range-rate), no bias."""
+    Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
+    zero_b = np.zeros(5)
+    if w.is_static[j]:
+        def hx(x):
+            X, _ = w.frame.ground(x)
+            return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
+
+        def hjac(x):
+            X, _, J = w.frame.ground(x, jacobian=True)
+            _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
+            return dd @ (Rs @ J)
+        return hx, hjac
+    road = mover_of[j]
+
+    def hx(x):
+        X, dX, _, _, _ = table.evaluate(road, x[0])
+        return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
+
+    def hjac(x):
+        X, dX, d2X, _, _ = table.evaluate(road, x[0])
+        _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
+        RdX, Rd2X = Rs @ dX, Rs @ d2X
+        return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
+    return hx, hjac
+
+
 def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     """Per-update time of a per-target loop over filterpy EKFs on the same measurements."""
     from filterpy.kalman import ExtendedKalmanFilter
@@ -55,7 +84,6 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     table = road_table(w)
     sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
     Rm = np.diag(sig**2)
-    zero_b = np.zeros(5)
     filters = []
     for j in range(w.n_targets):  # the per-target loop being measured
         f = ExtendedKalmanFilter(dim_x=2, dim_z=3)
@@ -71,7 +99,6 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     t0 = time.perf_counter()
     t_prev = w.dwell_t_s[0]
     for k in range(min(max_dwells, w.dwell_t_s.size)):
-        Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
         dt = w.dwell_t_s[k] - t_prev
         t_prev = w.dwell_t_s[k]
         for j, f in enumerate(filters):
@@ -81,22 +108,7 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
                 f.Q = scn.tracker.quiet_q_m2ps3 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
                 f.predict()
 
-            def hx(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
-                if static:
-                    X, _ = w.frame.ground(x)
-                    return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
-                X, dX, _, _, _ = table.evaluate(mover_of[j], x[0])
-                return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
-
-            def hjac(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
-                if static:
-                    X, _, J = w.frame.ground(x, jacobian=True)
-                    _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
-                    return dd @ (Rs @ J)
-                X, dX, d2X, _, _ = table.evaluate(mover_of[j], x[0])
-                _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
-                RdX, Rd2X = Rs @ dX, Rs @ d2X
-                return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
+            hx, hjac = _target_measurement(w, table, mover_of, j, k)
 
             f.update(m.z_unbiased[k, 0, j], hjac, hx,
                      residual=lambda a, b: wrap_innovation(np.asarray(a, float)[None], np.asarray(b, float)[None])[0])
@@ -142,7 +154,6 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     table = road_table(w)
     sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
     Rm = CovarianceMatrix(np.diag(sig**2))
-    zero_b = np.zeros(5)
     t0_s = datetime.datetime(2026, 1, 1)
     predictor = ExtendedKalmanPredictor(ConstantVelocity(scn.tracker.quiet_q_m2ps3))
     states = [GaussianState(StateVector(w.truth_en_m[0, j] if w.is_static[j] else [0.0, 0.0]),
@@ -151,27 +162,11 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     n_upd = 0
     t0 = time.perf_counter()
     for k in range(min(max_dwells, w.dwell_t_s.size)):
-        Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
         when = t0_s + datetime.timedelta(seconds=float(w.dwell_t_s[k] - w.dwell_t_s[0]))
         for j in range(w.n_targets):  # the per-target loop being measured
             static = bool(w.is_static[j])
 
-            def hx(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
-                if static:
-                    X, _ = w.frame.ground(x)
-                    return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
-                X, dX, _, _, _ = table.evaluate(mover_of[j], x[0])
-                return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
-
-            def hjac(x, static=static, j=j, Xs=Xs, Rs=Rs, Vs=Vs):
-                if static:
-                    X, _, J = w.frame.ground(x, jacobian=True)
-                    _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
-                    return dd @ (Rs @ J)
-                X, dX, d2X, _, _ = table.evaluate(mover_of[j], x[0])
-                _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
-                RdX, Rd2X = Rs @ dX, Rs @ d2X
-                return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
+            hx, hjac = _target_measurement(w, table, mover_of, j, k)
 
             model = GMTIMeasurement(ndim_state=2, mapping=(0, 1), noise_covar=Rm, hx=hx, hjac=hjac)
             prior = states[j]

@@ -68,6 +68,52 @@ LOST_GATE = 30.66
 farther than this from its prediction restarts the mover's block (``CoupledOracle._outside_gate``)."""
 
 
+def predict_static(frame, noise, en, bias, dwell):
+    """zp (n, 3), H (n, 3, 2) w.r.t. (e, n), Hb (n, 3, 5) and R (n, 3, 3) at ground points en
+    (n, 2) with the biases ``bias`` (n, 5) (``kernels.static_predict``)."""
+    n = en.shape[0]
+    pred = StaticPrediction(np.zeros((n, 3)), np.zeros((n, 3, 2)), np.zeros((n, 3, 3)), np.zeros((n, 3, 5)))
+    kernels.static_predict(np.ascontiguousarray(en), frame.kernel_arrays, dwell.sensor_state,
+                           np.ascontiguousarray(bias), np.zeros(n, bool), noise, pred)
+    return pred.zp, pred.H, pred.Hb, pred.R
+
+
+def predict_road(table, noise, road, xm, bias, dwell):
+    """zp (n, 3), H (n, 3, 2) w.r.t. (s, s_dot), Hb (n, 3, 5) and R (n, 3, 3) of states xm (n, 2)
+    on roads ``road`` (n,) (``kernels.road_predict``, no time step)."""
+    n = xm.shape[0]
+    pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
+                          np.zeros((n, 1, 3, 5)))
+    tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
+    kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.ascontiguousarray(road),
+                         table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
+                         np.zeros(n, bool), noise, pred)
+    return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0], pred.R[:, 0]
+
+
+def first_report_prior(frame, noise, R_meas, z, b_hat, P_b_rows, P_bb, dwell):
+    """A new block from its first reports z (n, 3) (module docstring): the ground point en0
+    (n, 2) inverted with the bias estimate b_hat (n, 5), C (n, 2, dim) = -G H_b P_b. its
+    cross-covariance with every state (P_b_rows (n, 5, dim) the bias rows of the joint
+    covariance) and its covariance P0 = G (H_b P_bb H_b' + R) G' (n, 2, 2)."""
+    en0 = ground_from_measurement(z, b_hat, dwell.X_s, dwell.R_s, frame)
+    _, H, Hb, _ = predict_static(frame, noise, en0, b_hat, dwell)
+    G = np.linalg.inv(H[:, :2, :])  # (n, 2, 2)
+    GHb = G @ Hb[:, :2, :]  # (n, 2, 5)
+    C = -GHb @ P_b_rows
+    P0 = GHb @ P_bb @ np.swapaxes(GHb, -1, -2) + G @ R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+    return en0, C, P0
+
+
+def onto_road(table, road, en0, C, P0):
+    """A first report's prior (``first_report_prior``) moved onto roads ``road`` (n,): the arc
+    length s0 (n,) of the Mahalanobis-nearest sample, the cross-covariance of s (n, dim) and its
+    variance (n,), along the road's tangent there."""
+    s0 = table.project(road, en0, P0)
+    tan = table.evaluate(road, s0)[4]  # (n, 2)
+    return s0, np.einsum("na,nad->nd", tan, C), np.einsum("na,nab,nb->n", tan, P0, tan)
+
+
 def joint_update(x, P, y, H, R, mask=None):
     """EKF update of joint states x (N, n), P (N, n, n) with innovations y (N, m), Jacobians H
     (N, m, n), noise R (m, m); only where mask (N,) (all when None). In place. Returns the
@@ -157,25 +203,6 @@ class CoupledOracle:
 
     def _bias(self, s: int) -> slice:
         return slice(s * N_BIAS, (s + 1) * N_BIAS)
-
-    def _predict_static(self, en, bias, dwell):
-        """zp (n, 3), H (n, 3, 2) w.r.t. (e, n) and Hb (n, 3, 5) at ground points en (n, 2)."""
-        n = en.shape[0]
-        pred = StaticPrediction(np.zeros((n, 3)), np.zeros((n, 3, 2)), np.zeros((n, 3, 3)), np.zeros((n, 3, 5)))
-        kernels.static_predict(np.ascontiguousarray(en), self.frame.kernel_arrays, dwell.sensor_state,
-                               np.ascontiguousarray(bias), np.zeros(n, bool), self.noise, pred)
-        return pred.zp, pred.H, pred.Hb
-
-    def _predict_road(self, j, xm, bias, dwell):
-        """zp (n, 3), H (n, 3, 2) w.r.t. (s, s_dot), Hb (n, 3, 5) of mover j's states xm (n, 2)."""
-        n = xm.shape[0]
-        pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
-                              np.zeros((n, 1, 3, 5)))
-        tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
-        kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.full(n, j),
-                             self.table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
-                             np.zeros(n, bool), self.noise, pred)
-        return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0]
 
     # -- the time update of the whole joint state (called by CoupledBias.predict)
     def time_update(self, dwell: Dwell) -> BiasPrediction:
@@ -269,13 +296,14 @@ class CoupledOracle:
             z = self.z[first, t]
             self.xs[first, j] = ground_from_measurement(z, np.zeros((first.size, N_BIAS)), dwell.X_s, dwell.R_s,
                                                         self.frame)
-            zp, H, _ = self._predict_static(self.xs[first, j], np.zeros((first.size, N_BIAS)), dwell)
+            zp, H, _, _ = predict_static(self.frame, self.noise, self.xs[first, j], np.zeros((first.size, N_BIAS)),
+                                         dwell)
             G = np.linalg.inv(H[:, :2, :])
             self.Ps[first, j] = G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
         again = r[self.valid[r, t]]
         if again.size:
             xs, Ps = self.xs[again, j].copy(), self.Ps[again, j].copy()
-            zp, H, _ = self._predict_static(xs, np.zeros((again.size, N_BIAS)), dwell)
+            zp, H, _, _ = predict_static(self.frame, self.noise, xs, np.zeros((again.size, N_BIAS)), dwell)
             y = self.z[again, t] - zp
             y[:, 1] = wrap_angle(y[:, 1])
             joint_update(xs, Ps, y, H, self.R_meas)
@@ -293,7 +321,7 @@ class CoupledOracle:
         if not r.size:
             return
         i = self._block(t)
-        zp, H, Hb = self._predict_static(self.x[r, i:i + 2], self.x[r, self._bias(s)], dwell)
+        zp, H, Hb, _ = predict_static(self.frame, self.noise, self.x[r, i:i + 2], self.x[r, self._bias(s)], dwell)
         y = self.z[r, t] - zp
         y[:, 1] = wrap_angle(y[:, 1])
         x, P = self.x[r], self.P[r]
@@ -327,7 +355,8 @@ class CoupledOracle:
             # the model-conditioned block; its cross-covariances are the joint's, shared by both models
             P[:, i:i + 2, i:i + 2] = self.Pj[r, m, j]
             x[:, i:i + 2] = self.xj[r, m, j]
-            zp, H, Hb = self._predict_road(m, x[:, i:i + 2], x[:, self._bias(s)], dwell)
+            zp, H, Hb, _ = predict_road(self.table, self.noise, np.full(r.size, m), x[:, i:i + 2], x[:, self._bias(s)],
+                                        dwell)
             y = self.z[r, t] - zp
             y[:, 1] = wrap_angle(y[:, 1])
             lls.append(joint_update(x, P, y, self._H_full(t, s, H, Hb, r.size), self.R_meas))
@@ -351,7 +380,8 @@ class CoupledOracle:
         (on the dense grid: a start on the wrong leg, a long MDV notch) puts every report there,
         and updating the joint state with them would drag every bias and track with it."""
         x, P = self.x[r], self.P[r]
-        zp, H, Hb = self._predict_road(m, x[:, i:i + 2], x[:, self._bias(s)], dwell)
+        zp, H, Hb, _ = predict_road(self.table, self.noise, np.full(r.size, m), x[:, i:i + 2], x[:, self._bias(s)],
+                                    dwell)
         y = self.z[r, t] - zp
         y[:, 1] = wrap_angle(y[:, 1])
         Hf = self._H_full(t, s, H, Hb, r.size)
@@ -362,28 +392,20 @@ class CoupledOracle:
     def _start(self, t, s, rows, dwell):
         """A target's block enters the joint state from its first report (module docstring)."""
         r = np.flatnonzero(rows)
-        z = self.z[r, t]
-        b_hat = self.x[r, self._bias(s)]
-        en0 = ground_from_measurement(z, b_hat, dwell.X_s, dwell.R_s, self.frame)
-        _, H, Hb = self._predict_static(en0, b_hat, dwell)
-        G = np.linalg.inv(H[:, :2, :])  # (n, 2, 2)
-        GHb = G @ Hb[:, :2, :]  # (n, 2, 5)
         bs = self._bias(s)
-        P_b_all = self.P[r, bs, :]  # (n, 5, dim) the bias rows of the joint covariance
-        C = -GHb @ P_b_all  # (n, 2, dim) cross-covariance of the new (e, n) error with every state
-        P0 = GHb @ self.P[r, bs, bs] @ np.swapaxes(GHb, -1, -2) + G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+        en0, C, P0 = first_report_prior(self.frame, self.noise, self.R_meas, self.z[r, t], self.x[r, bs],
+                                        self.P[r, bs, :], self.P[r, bs, bs], dwell)
         i = self._block(t)
         if self.world.is_static[t]:
             x0, C0, Pblk = en0, C, P0
         else:
             m = int(np.searchsorted(self.world.mover_index, t))
-            s0 = self.table.project(np.full(r.size, m), en0, P0)
-            tan = self.table.evaluate(np.full(r.size, m), s0)[4]  # (n, 2)
+            s0, c_s, var_s = onto_road(self.table, np.full(r.size, m), en0, C, P0)
             x0 = np.stack([s0, np.zeros_like(s0)], axis=-1)
             C0 = np.zeros_like(C)
-            C0[:, 0] = np.einsum("na,nad->nd", tan, C)
+            C0[:, 0] = c_s
             Pblk = np.zeros((r.size, 2, 2))
-            Pblk[:, 0, 0] = np.einsum("na,nab,nb->n", tan, P0, tan)
+            Pblk[:, 0, 0] = var_s
             Pblk[:, 1, 1] = self.initial_speed_sigma_mps**2
             self.mu[r, m] = 0.5
             self.xj[r, m] = x0[:, None]

@@ -64,10 +64,10 @@ from core.budget import block_capacity
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
 from core.estimation.parameters import bias_prior
 from core.estimation.results import CONFIRMED
-from core.kernels import steps as kernels
-from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.filters.kalman import wrap_angle
+from core.kernels.bundles import NoiseModel
 from core.models.bias_dynamics import N_BIAS, ou_transition
-from core.models.measurement import ground_from_measurement
+from core.tracking.coupled import first_report_prior, onto_road, predict_road, predict_static
 from core.tracking.fiducials import oldest, recognise_static
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
@@ -195,10 +195,6 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
                 P[r, b, a] = v
         X[r] = xm
         w_out[m, 0], w_out[m, 1] = w0, w1
-
-
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 class CoupledTracker(MeasurementTracker):
@@ -383,26 +379,20 @@ class CoupledTracker(MeasurementTracker):
         bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
         leaf = pool.f_best[bb, ff]
         z = self.reports.z[bb, self.best_rep[bb, ff]]
-        b_hat = self.x[bb, bs]
-        en0 = ground_from_measurement(z, b_hat, dwell.X_s, dwell.R_s, self.frame)
-        _, H, Hb, _ = self._predict_static(en0, b_hat, dwell)
-        G = np.linalg.inv(H[:, :2, :])
-        GHb = G @ Hb[:, :2, :]
-        C = -GHb @ self.P[bb, bs, :]  # (n, 2, dim) the new (e, n) error's cross-covariance
-        P0 = GHb @ self.P[bb, bs, bs] @ np.swapaxes(GHb, -1, -2) + G @ self.cfg.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+        en0, C, P0 = first_report_prior(self.frame, self.point, self.cfg.R_meas, z, self.x[bb, bs], self.P[bb, bs, :],
+                                        self.P[bb, bs, bs], dwell)
         is_road = leaf >= pool.Ps
         x0, C0, Pblk = en0.copy(), C.copy(), P0.copy()
         w = np.where(is_road, pool.road_key[bb, np.maximum(leaf, 0)], -1)
         r = np.flatnonzero(is_road)
         if r.size:
             fl = bb[r] * pool.Pm + leaf[r] - pool.Ps
-            s0 = self.table.project(w[r], en0[r], P0[r])
-            tan = self.table.evaluate(w[r], s0)[4]
+            s0, c_s, var_s = onto_road(self.table, w[r], en0[r], C[r], P0[r])
             x0[r] = np.stack([s0, pool.xc[fl, 1]], axis=-1)
             C0[r] = 0.0
-            C0[r, 0] = np.einsum("na,nad->nd", tan, C[r])
+            C0[r, 0] = c_s
             Pblk[r] = 0.0
-            Pblk[r, 0, 0] = np.einsum("na,nab,nb->n", tan, P0[r], tan)
+            Pblk[r, 0, 0] = var_s
             Pblk[r, 1, 1] = pool.Pc[fl, 1, 1]
             self.xj[bb[r], blk[r]] = x0[r][:, None]
             self.Pj[bb[r], blk[r]] = Pblk[r][:, None]
@@ -415,23 +405,6 @@ class CoupledTracker(MeasurementTracker):
         self.fam_blk[bb, ff] = blk
         self.blk_uid[bb, blk] = pool.f_uid[bb, ff]
         self.blk_road[bb, blk] = w
-
-    def _predict_static(self, en, bias, dwell):
-        n = en.shape[0]
-        pred = StaticPrediction(np.zeros((n, 3)), np.zeros((n, 3, 2)), np.zeros((n, 3, 3)), np.zeros((n, 3, 5)))
-        kernels.static_predict(np.ascontiguousarray(en), self.frame.kernel_arrays, dwell.sensor_state,
-                               np.ascontiguousarray(bias), np.zeros(n, bool), self.point, pred)
-        return pred.zp, pred.H, pred.Hb, pred.R
-
-    def _predict_road(self, road, xm, bias, dwell):
-        n = xm.shape[0]
-        pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
-                              np.zeros((n, 1, 3, 5)))
-        tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
-        kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.ascontiguousarray(road),
-                             self.table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
-                             np.zeros(n, bool), self.point, pred)
-        return pred.zp[:, 0], pred.H[:, 0], pred.Hb[:, 0], pred.R[:, 0]
 
     def _updates(self, dwell: Dwell, upd_b, on_survey, own) -> None:
         """Sequential joint updates: round q takes the q-th updated track of every problem; the
@@ -462,9 +435,10 @@ class CoupledTracker(MeasurementTracker):
     def _update_point(self, b, i, z, bias_idx, dwell, own_only) -> None:
         idx = np.concatenate([i[:, None] + np.arange(2), np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
         x = self.x[b]
-        zp, H, Hb, Rm = self._predict_static(x[np.arange(b.size)[:, None], idx[:, :2]], x[:, bias_idx], dwell)
+        en = x[np.arange(b.size)[:, None], idx[:, :2]]
+        zp, H, Hb, Rm = predict_static(self.frame, self.point, en, x[:, bias_idx], dwell)
         y = z - zp
-        y[:, 1] = _wrap(y[:, 1])
+        y[:, 1] = wrap_angle(y[:, 1])
         point_updates(self.x, self.P, b.astype(np.int64), idx.astype(np.int64),
                       np.ascontiguousarray(np.concatenate([H, Hb], axis=-1)), y, Rm, np.asarray(own_only, bool))
 
@@ -481,9 +455,9 @@ class CoupledTracker(MeasurementTracker):
         y = np.empty((b.size, 2, 3))
         R = np.empty((b.size, 2, 3, 3))
         for j in range(2):
-            zp, H, Hb, R[:, j] = self._predict_road(road, xb[:, j], bias, dwell)
+            zp, H, Hb, R[:, j] = predict_road(self.table, self.point, road, xb[:, j], bias, dwell)
             y[:, j] = z - zp
-            y[:, j, 1] = _wrap(y[:, j, 1])
+            y[:, j, 1] = wrap_angle(y[:, j, 1])
             Hl[:, j] = np.concatenate([H, Hb], axis=-1)
         xo, Po, w = np.empty_like(xb), np.empty_like(Pb), np.empty((b.size, 2))
         road_pair_updates(self.x, self.P, b.astype(np.int64), idx, np.ascontiguousarray(xb), np.ascontiguousarray(Pb),

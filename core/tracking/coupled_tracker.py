@@ -77,7 +77,8 @@ def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
     """EKF update of joint states x (M, n), P (M, n, n) (in place) with a measurement of the few
     states idx (M, k): y (M, 3) innovations, Hl (M, 3, k) the Jacobian on those states, R
     (M, 3, 3). P - K S K' (symmetrised; the Joseph form equals it for this optimal gain), in
-    O(n^2) per row. Returns ln N(y; 0, S) (M,).
+    O(n^2) per row. Returns ln N(y; 0, S) (M,). The NumPy reference of the compiled
+    ``point_updates`` / ``road_pair_updates`` the tracker runs (tested against both).
 
     own_only (M,) bool: in those rows a Schmidt (consider) update of the first two states of idx
     alone: the gain is the optimal one's rows of those states and zero elsewhere (no other state's

@@ -6,6 +6,8 @@ compiled steps below them do the work per problem.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -37,28 +39,22 @@ def branch_mht(pool, cfg, reports, ll, srr, rid: int):
     (``mht_branch``); children take their parent's predicted state and gate rows (in place on
     the pool, ll and srr)."""
     B, P = pool.active.shape
-    Ps, Pm = pool.Ps, pool.Pm
+    Ps = pool.Ps
     src = np.empty((B, P), np.int64)
     mht_branch(ll, pool.active, pool.family, pool.score, pool.report, pool.hist, pool.road_key, reports.z_ok,
                cfg.ln_pd, cfg.ln_miss, reports.ln_beta, rid, Ps, cfg.max_leaves + 1, src, pool.dropped)
-    bq, pq = np.nonzero(src >= 0)
-    if not bq.size:
-        return
-    ps_ = src[bq, pq]
-    st = pq < Ps
-    if st.any():
-        a_, b_ = bq[st] * Ps + pq[st], bq[st] * Ps + ps_[st]
-        for arr in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s):
-            arr[a_] = arr[b_]
-    rd = ~st
-    if rd.any():
-        a_, b_ = bq[rd] * Pm + pq[rd] - Ps, bq[rd] * Pm + ps_[rd] - Ps
-        for arr in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r, pool.xc,
-                    pool.Pc, pool.row_c):
-            arr[a_] = arr[b_]
-    ll_src = ll[bq, ps_]
-    ll[bq, pq] = ll_src
-    srr[bq, pq] = srr[bq, ps_]
+    copy_branches(src, Ps, tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
+                  tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r,
+                                           pool.Hb_r, pool.xc, pool.Pc, pool.row_c)),
+                  _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)))
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """a as a 2-D view (rows, the rest flattened); raises where that would need a copy (the
+    kernels write through it)."""
+    v = a.view()
+    v.shape = (a.shape[0], -1)
+    return v
 
 
 def select_global(pool, cfg, k: int, rid: int, J: int):
@@ -87,6 +83,29 @@ def _find_free(active, b, lo, hi, start):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _order_desc(s, n, key, out):  # pragma: no cover - compiled
+    """out[:n] = np.argsort(-s[:n]) as numba computes it (its quicksort: a stable insertion sort
+    for n <= 15, NaN last), without allocating for the short rows a leaf or family has."""
+    if n > 15:
+        out[:n] = np.argsort(-s[:n])
+        return
+    for i in range(n):
+        key[i] = -s[i]
+        out[i] = i
+    for i in range(1, n):
+        k = out[i]
+        v = key[k]
+        j = i
+        while j > 0:
+            w = key[out[j - 1]]
+            if not (v < w or (math.isnan(w) and not math.isnan(v))):
+                break
+            out[j] = out[j - 1]
+            j -= 1
+        out[j] = k
+
+
+@njit(cache=True, error_model="numpy")
 def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
                max_children, src_out, dropped_out):  # pragma: no cover - compiled
     """Branch every leaf into "missed" and one child per report in its gate (in place).
@@ -99,26 +118,39 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     same report and road are merged (the best score stays). Fills src_out (B, P) with the slot
     copies the caller makes in the filter arrays (-1: none) and adds to dropped_out (B,) the
     children dropped for want of a free slot.
+
+    A family's children so far are kept in a list (``kids``), so the merge test looks at
+    them only; no two of them share a hypothesis (each was tested before it was written), so
+    the first match is the only one.
     """
     B, P, J = ll.shape
     N = hist.shape[2]
+    F = 0
+    for b in range(B):
+        for p in range(P):
+            if active[b, p]:
+                F = max(F, family[b, p] + 1)
     opt_s = np.empty(J + 1)
     opt_j = np.empty(J + 1, np.int64)
+    key = np.empty(J + 1)
+    order = np.empty(J + 1, np.int64)
     parents = np.empty(P, np.int64)
-    is_parent = np.zeros(P, np.bool_)
+    kids = np.empty((max(F, 1), P), np.int64)
+    n_kids = np.zeros(max(F, 1), np.int64)
     newh = np.empty(N, np.int64)
     for b in range(B):
         for p in range(P):
             src_out[b, p] = -1
         npar = 0
         for p in range(P):
-            is_parent[p] = active[b, p]
             if active[b, p]:
                 parents[npar] = p
                 npar += 1
+                n_kids[family[b, p]] = 0
         nxt_s, nxt_r = 0, n_ps  # search starts for free slots in each pool
         for ip in range(npar):
             p = parents[ip]
+            f = family[b, p]
             no = 0
             opt_s[no] = score[b, p] + ln_miss
             opt_j[no] = -1
@@ -128,7 +160,7 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                     opt_s[no] = score[b, p] + ln_pd + ll[b, p, j] - ln_beta[b, j]
                     opt_j[no] = j
                     no += 1
-            order = np.argsort(-opt_s[:no])
+            _order_desc(opt_s, no, key, order)
             nkeep = min(no, max_children)
             used_self = False
             for a in range(N - 1, 0, -1):
@@ -140,9 +172,9 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                 # report history over the window (the same hypothesis reached twice)
                 newh[0] = rid + j if j >= 0 else -1
                 merged = False
-                for q in range(P):
-                    if q != p and active[b, q] and not is_parent[q] and family[b, q] == family[b, p] \
-                            and report[b, q] == j and road_key[b, q] == road_key[b, p]:
+                for t in range(n_kids[f]):
+                    q = kids[f, t]
+                    if report[b, q] == j and road_key[b, q] == road_key[b, p]:
                         same = True
                         for a in range(N):
                             if hist[b, q, a] != newh[a]:
@@ -173,17 +205,78 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                         dropped_out[b] += 1
                         continue
                     active[b, q] = True
-                    family[b, q] = family[b, p]
+                    family[b, q] = f
                     road_key[b, q] = road_key[b, p]
                     src_out[b, q] = p
-                newh[0] = rid + j if j >= 0 else -1
+                    kids[f, n_kids[f]] = q
+                    n_kids[f] += 1
                 for a in range(N):
                     hist[b, q, a] = newh[a]
                 score[b, q] = opt_s[o]
                 report[b, q] = j
             if not used_self:  # every option merged into a relative: the leaf itself goes
                 active[b, p] = False
-            is_parent[p] = False
+            else:
+                kids[f, n_kids[f]] = p
+                n_kids[f] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _copy_rows(arrays, dst, src, n):  # pragma: no cover - compiled
+    """arrays[i][dst[:n]] = arrays[i][src[:n]] for each array (rows gathered first, as NumPy does)."""
+    for a in arrays:
+        w = a.shape[1]
+        tmp = np.empty((n, w))
+        for t in range(n):
+            for c in range(w):
+                tmp[t, c] = a[src[t], c]
+        for t in range(n):
+            for c in range(w):
+                a[dst[t], c] = tmp[t, c]
+
+
+@njit(cache=True, error_model="numpy")
+def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows):  # pragma: no cover - compiled
+    """The children :func:`mht_branch` made take their parents' predicted state and gate rows.
+
+    src_out (B, P): each slot's parent (-1: none); n_ps static slots per problem; static_rows
+    (B*Ps, .) and road_rows (B*Pm, .): the pool's static and road filter arrays as rows (a
+    tuple each); ll_rows (B*P, J), srr_rows (B*P, 1) the gate's. Every row is copied from the
+    parent's values before any is written (a parent may also be a merge target)."""
+    B, P = src_out.shape
+    n_pm = P - n_ps
+    n_all = 0
+    for b in range(B):
+        for p in range(P):
+            if src_out[b, p] >= 0:
+                n_all += 1
+    d_s = np.empty(n_all, np.int64)
+    s_s = np.empty(n_all, np.int64)
+    d_r = np.empty(n_all, np.int64)
+    s_r = np.empty(n_all, np.int64)
+    d_a = np.empty(n_all, np.int64)
+    s_a = np.empty(n_all, np.int64)
+    ns = nr = 0
+    na = 0
+    for b in range(B):
+        for p in range(P):
+            q = src_out[b, p]
+            if q < 0:
+                continue
+            if p < n_ps:
+                d_s[ns] = b * n_ps + p
+                s_s[ns] = b * n_ps + q
+                ns += 1
+            else:
+                d_r[nr] = b * n_pm + p - n_ps
+                s_r[nr] = b * n_pm + q - n_ps
+                nr += 1
+            d_a[na] = b * P + p
+            s_a[na] = b * P + q
+            na += 1
+    _copy_rows(static_rows, d_s, s_s, ns)
+    _copy_rows(road_rows, d_r, s_r, nr)
+    _copy_rows((ll_rows, srr_rows), d_a, s_a, na)
 
 
 @njit(cache=True, error_model="numpy")
@@ -257,22 +350,26 @@ def _window_slot(r, rid, stride):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _enumerate_best(opts, nopt, osc, ids, nid, k, rid, stride, usedc, out_choice, out_cost):  # pragma: no cover
+def _enumerate_best(nopt, osc, ids, nid, k, rid, stride, usedc, out_choice, out_cost, suffix, choice,
+                    applied):  # pragma: no cover - compiled
     """The k best joint choices of a cluster by depth-first branch and bound.
 
-    Row i (a family) picks option o < nopt[i] (leaf opts[i, o], score osc[i, o], report ids
+    Row i < n = nopt.size (a family) picks option o < nopt[i] (score osc[i, o], report ids
     ids[i, o, :nid[i, o]]) or "none" (o = nopt[i], score 0); no report id may be used twice.
-    Fills out_choice (k, n), out_cost (k,) = minus the total score, best first; returns the count.
+    Fills out_choice (k, >= n), out_cost (k,) = minus the total score, best first; returns the
+    count. usedc (window, stride) zero on entry; suffix (>= n + 1), choice (>= n), applied
+    (>= n): scratch.
     """
     n = nopt.size
-    suffix = np.zeros(n + 1)
+    suffix[n] = 0.0
     for i in range(n - 1, -1, -1):
         m = 0.0
         for o in range(nopt[i]):
             m = max(m, osc[i, o])
         suffix[i] = suffix[i + 1] + m
-    choice = np.full(n, -1, np.int64)
-    applied = np.zeros(n, np.bool_)
+    for i in range(n):
+        choice[i] = -1
+        applied[i] = False
     found = 0
     cur = 0.0
     d = 0
@@ -315,10 +412,12 @@ def _enumerate_best(opts, nopt, osc, ids, nid, k, rid, stride, usedc, out_choice
                 while pos > 0 and out_cost[pos - 1] > c:
                     if pos < k:
                         out_cost[pos] = out_cost[pos - 1]
-                        out_choice[pos] = out_choice[pos - 1]
+                        for i in range(n):
+                            out_choice[pos, i] = out_choice[pos - 1, i]
                     pos -= 1
                 out_cost[pos] = c
-                out_choice[pos] = choice
+                for i in range(n):
+                    out_choice[pos, i] = choice[i]
                 found = min(found + 1, k)
         else:
             d += 1
@@ -343,6 +442,9 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     in the window are repaired in score order. Outputs f_best (B, F): each family's leaf in
     the best global hypothesis (-1: none); f_amb (B, F): a hypothesis within amb_gap gives it
     another report or road (or none). See the module docstring, step 4.
+
+    Each family's leaves are listed once per problem (``leaves``, in slot order) and every
+    cluster works in scratch arrays allocated once per call.
     """
     B, P = active.shape
     F = f_active.shape[1]
@@ -352,10 +454,32 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     rows = np.empty(F, np.int64)
     best_any = np.empty(F, np.int64)
     nl = np.zeros(F, np.int64)
+    leaves = np.empty((F, P), np.int64)  # each family's active slots, ascending
+    members = np.empty((F, F), np.int64)  # each cluster root's families, ascending
+    n_members = np.zeros(F, np.int64)
     keep = np.zeros(P, np.bool_)
+    exact_done = np.zeros(F, np.bool_)
     first = np.full((nwin, stride), -1, np.int64)
     usedc = np.zeros((nwin, stride), np.int64)
     used = np.zeros((nwin, stride), np.bool_)
+    # the exact clusters' scratch (rows x options), the per-row sort and the hypotheses
+    opts = np.empty((F, P), np.int64)
+    osc = np.empty((F, P))
+    ids = np.empty((F, P, N), np.int64)
+    nid = np.empty((F, P), np.int64)
+    nopt = np.empty(F, np.int64)
+    key = np.empty(P)
+    order = np.empty(P, np.int64)
+    t_opts = np.empty(P, np.int64)
+    t_osc = np.empty(P)
+    t_ids = np.empty((P, N), np.int64)
+    t_nid = np.empty(P, np.int64)
+    oc = np.empty((k_best, F), np.int64)
+    ot = np.empty(k_best)
+    suffix = np.empty(F + 1)
+    choice = np.empty(F, np.int64)
+    applied = np.empty(F, np.bool_)
+    fs = np.empty(F)
     for b in range(B):
         first[:, :] = -1
         for f in range(F):
@@ -364,11 +488,14 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
             f_amb[b, f] = False
             best_any[f] = -1
             nl[f] = 0
+            n_members[f] = 0
+            exact_done[f] = False
         for p in range(P):
             keep[p] = False
             if not active[b, p]:
                 continue
             f = family[b, p]
+            leaves[f, nl[f]] = p
             nl[f] += 1
             if best_any[f] < 0 or score[b, p] > score[b, best_any[f]]:
                 best_any[f] = p
@@ -394,52 +521,50 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
             while uf[r1] != r1:
                 r1 = uf[r1]
             uf[f] = r1
-        exact_done = np.zeros(F, np.bool_)
+            if best_any[f] >= 0:
+                members[r1, n_members[r1]] = f
+                n_members[r1] += 1
         for root in range(F):
             if best_any[root] < 0 or uf[root] != root:
                 continue
-            n = 0
+            n = n_members[root]
             combos = 1.0
-            for f in range(root, F):
-                if uf[f] == root and best_any[f] >= 0:
-                    rows[n] = f
-                    n += 1
-                    combos *= nl[f] + 1
+            for i in range(n):
+                rows[i] = members[root, i]
+                combos *= nl[rows[i]] + 1
             if combos <= max_enum:
                 # exact: enumerate the cluster's joint choices
-                maxo = 0
                 for i in range(n):
-                    maxo = max(maxo, nl[rows[i]])
-                opts = np.full((n, maxo), -1, np.int64)
-                osc = np.zeros((n, maxo))
-                ids = np.zeros((n, maxo, N), np.int64)
-                nid = np.zeros((n, maxo), np.int64)
-                nopt = np.zeros(n, np.int64)
-                for p in range(P):
-                    if not active[b, p] or uf[family[b, p]] != root:
-                        continue
-                    i = 0
-                    while rows[i] != family[b, p]:
-                        i += 1
-                    o = nopt[i]
-                    opts[i, o] = p
-                    osc[i, o] = score[b, p]
-                    for a in range(N):
-                        r = hist[b, p, a]
-                        if r >= rid_lo:
-                            ids[i, o, nid[i, o]] = r
-                            nid[i, o] += 1
-                    nopt[i] += 1
-                for i in range(n):  # best options first, for the bound
-                    order = np.argsort(-osc[i, :nopt[i]])
-                    opts[i, :nopt[i]] = opts[i, order].copy()
-                    osc[i, :nopt[i]] = osc[i, order].copy()
-                    ids[i, :nopt[i]] = ids[i, order].copy()
-                    nid[i, :nopt[i]] = nid[i, order].copy()
-                oc = np.empty((k_best, n), np.int64)
-                ot = np.empty(k_best)
+                    f = rows[i]
+                    nopt[i] = nl[f]
+                    for o in range(nl[f]):
+                        p = leaves[f, o]
+                        opts[i, o] = p
+                        osc[i, o] = score[b, p]
+                        c = 0
+                        for a in range(N):
+                            r = hist[b, p, a]
+                            if r >= rid_lo:
+                                ids[i, o, c] = r
+                                c += 1
+                        nid[i, o] = c
+                    m = nopt[i]  # best options first, for the bound
+                    _order_desc(osc[i], m, key, order)
+                    for o in range(m):
+                        t_opts[o] = opts[i, order[o]]
+                        t_osc[o] = osc[i, order[o]]
+                        t_nid[o] = nid[i, order[o]]
+                        for a in range(N):
+                            t_ids[o, a] = ids[i, order[o], a]
+                    for o in range(m):
+                        opts[i, o] = t_opts[o]
+                        osc[i, o] = t_osc[o]
+                        nid[i, o] = t_nid[o]
+                        for a in range(N):
+                            ids[i, o, a] = t_ids[o, a]
                 usedc[:, :] = 0
-                nh = _enumerate_best(opts, nopt, osc, ids, nid, k_best, rid, stride, usedc, oc, ot)
+                nh = _enumerate_best(nopt[:n], osc, ids, nid, k_best, rid, stride, usedc, oc, ot, suffix, choice,
+                                     applied)
                 for h in range(nh):
                     if ot[h] > ot[0] + prune_gap:
                         break
@@ -496,19 +621,19 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                     a_[i, col] = -score[b, p]
                     leaf[i, col] = p
             kk = k_best if n <= 40 else 1
-            oc = np.empty((kk, n), np.int64)
-            ot = np.empty(kk)
-            nh = _murty(a_, kk, oc, ot)
+            mc = np.empty((kk, n), np.int64)
+            mt = np.empty(kk)
+            nh = _murty(a_, kk, mc, mt)
             for h in range(nh):
-                if ot[h] > ot[0] + prune_gap:
+                if mt[h] > mt[0] + prune_gap:
                     break
                 for i in range(n):
-                    p = leaf[i, oc[h, i]]
+                    p = leaf[i, mc[h, i]]
                     if p >= 0:
                         keep[p] = True
                     if h == 0:
                         f_best[b, rows[i]] = p
-                    elif ot[h] <= ot[0] + amb_gap and oc[h, i] != oc[0, i]:
+                    elif mt[h] <= mt[0] + amb_gap and mc[h, i] != mc[0, i]:
                         f_amb[b, rows[i]] = True
         # each family's best leaf stays; cap the leaves per family; N-scan
         for f in range(F):
@@ -518,26 +643,27 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
             ref = f_best[b, f] if f_best[b, f] >= 0 else best_any[f]
             refh = hist[b, ref, N - 1]
             nk = 0
-            for p in range(P):
-                if active[b, p] and family[b, p] == f and keep[p]:
+            for t in range(nl[f]):
+                p = leaves[f, t]
+                if keep[p]:
                     if hist[b, p, N - 1] != refh and p != ref:
                         keep[p] = False
                     else:
                         nk += 1
             while nk > max_leaves:  # drop the worst, never the reference
                 worst = -1
-                for p in range(P):
-                    if keep[p] and family[b, p] == f and p != ref and (worst < 0 or score[b, p] < score[b, worst]):
+                for t in range(nl[f]):
+                    p = leaves[f, t]
+                    if keep[p] and p != ref and (worst < 0 or score[b, p] < score[b, worst]):
                         worst = p
                 keep[worst] = False
                 nk -= 1
         # Murty's clusters: conflicts on the window's earlier reports, repaired in score order
         used[:, :] = False
-        fs = np.empty(F)
         for f in range(F):
             fs[f] = -score[b, f_best[b, f]] if f_best[b, f] >= 0 else np.inf
-        order = np.argsort(fs)
-        for f in order:
+        forder = np.argsort(fs)
+        for f in forder:
             p = f_best[b, f]
             if p < 0:
                 continue
@@ -556,8 +682,9 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                         break
                     f_amb[b, f] = True
                     nb = -1  # the family's next-best kept leaf
-                    for q in range(P):
-                        if keep[q] and family[b, q] == f and q != cand and score[b, q] < score[b, cand] \
+                    for t in range(nl[f]):
+                        q = leaves[f, t]
+                        if keep[q] and q != cand and score[b, q] < score[b, cand] \
                                 and (nb < 0 or score[b, q] > score[b, nb]):
                             nb = q
                     cand = nb
@@ -573,4 +700,3 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                         used[dk, j] = True
         for p in range(P):
             active[b, p] = active[b, p] and keep[p]
-

@@ -94,7 +94,6 @@ def test_enumerated_hypotheses_match_brute_force():
         for i in range(n):  # a leaf's ids are distinct (one report per dwell)
             for o in range(maxo):
                 ids[i, o, :nid[i, o]] = rng.choice(6, nid[i, o], replace=False)
-        opts = np.arange(n * maxo).reshape(n, maxo)
         totals = []
         for combo in itertools.product(*[range(int(nopt[i]) + 1) for i in range(n)]):
             used, ok, tot = [], True, 0.0
@@ -109,10 +108,11 @@ def test_enumerated_hypotheses_match_brute_force():
             if ok:
                 totals.append(-tot)
         k = 4
-        oc = np.empty((k, n), np.int64)
+        oc = np.empty((k, n + 2), np.int64)  # mht_select passes rows wider than the cluster
         ot = np.empty(k)
-        found = _enumerate_best(opts, nopt.astype(np.int64), osc, ids, nid.astype(np.int64), k, 5, 3,
-                                np.zeros((2, 3), np.int64), oc, ot)
+        found = _enumerate_best(nopt.astype(np.int64), osc, ids, nid.astype(np.int64), k, 5, 3,
+                                np.zeros((2, 3), np.int64), oc, ot, np.empty(n + 1), np.empty(n, np.int64),
+                                np.empty(n, bool))
         expected = sorted(totals)[:k]
         assert found == len(expected)
         assert np.allclose(ot[:found], expected)

@@ -1,0 +1,98 @@
+"""The MHT's compiled branching and global-hypothesis kernels against their earlier versions.
+
+``core.tracking.hypotheses.mht_branch`` and ``mht_select`` were rewritten for speed (a family's
+leaves listed once, scratch arrays allocated once per call, no per-cluster allocation). The
+expected values come from the kernels as they were (``reference_hypotheses``, a verbatim copy of
+commit 84b00ca), run on the same inputs: every real dwell of a short clutter-file MHT run (five
+modes, two runs), where clusters, merges, N-scan and the slot pools all occur, must give the
+same outputs bit for bit.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core import api
+from core.tracking import hypotheses
+from tests.tracking import reference_hypotheses as ref
+
+
+def _copies(args):
+    return [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+
+
+def _same(new, old, what):
+    for i, (a, b) in enumerate(zip(new, old, strict=True)):
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b, equal_nan=True), f"{what}: argument {i} differs from the reference"
+
+
+@pytest.fixture(scope="module")
+def checked_calls():
+    """Run the tracker with both kernels compared at every call; returns the calls made."""
+    calls = {"branch": 0, "select": 0, "clusters": 0}
+    branch, select = hypotheses.mht_branch, hypotheses.mht_select
+
+    def mht_branch(*args):
+        old = _copies(args)
+        ref.mht_branch(*old)
+        branch(*args)
+        _same(args, old, "mht_branch")
+        calls["branch"] += 1
+
+    def mht_select(*args):
+        old = _copies(args)
+        ref.mht_select(*old)
+        select(*args)
+        _same(args, old, "mht_select")
+        calls["select"] += 1
+        calls["clusters"] += int((args[-2] >= 0).sum())
+
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
+                             **{"tracker.association": "mht", "time.end_s": 700.0})
+    hypotheses.mht_branch, hypotheses.mht_select = mht_branch, mht_select
+    try:
+        api.run(scn, api.PAPER_MODES, runs=2, seed=4)
+    finally:
+        hypotheses.mht_branch, hypotheses.mht_select = branch, select
+    return calls
+
+
+def test_branching_and_global_hypotheses_match_the_reference_on_a_clutter_run(checked_calls):
+    """Every dwell's call agreed (the wrappers assert); and the run did exercise them."""
+    assert checked_calls["branch"] > 100
+    assert checked_calls["select"] == checked_calls["branch"]
+    assert checked_calls["clusters"] > 1000  # families with a best leaf, summed over the calls
+
+
+def test_kernels_match_the_reference_on_random_pools():
+    """Random pools (families of several leaves sharing reports in the window, big enough for
+    Murty's fallback in some problems) give the same outputs."""
+    rng = np.random.default_rng(5)
+    B, F, Ps, Pm, N, J = 6, 12, 30, 30, 3, 7
+    P = Ps + Pm
+    for trial in range(20):
+        active = rng.random((B, P)) < 0.5
+        family = np.where(active, rng.integers(0, F, (B, P)), -1)
+        score = rng.normal(0.0, 3.0, (B, P))
+        report = np.where(active, rng.integers(-1, J, (B, P)), -1)
+        rid = 10 * J
+        hist = np.where(rng.random((B, P, N)) < 0.7, rid - J * np.arange(N) + rng.integers(0, J, (B, P, N)), -1)
+        hist[..., 0] = np.where(report >= 0, rid + report, -1)
+        road = np.where(np.arange(P) < Ps, -1, rng.integers(0, 3, (B, P)))
+        f_active = np.ones((B, F), bool)
+        max_enum = 50.0 if trial % 2 else hypotheses.MAX_ENUMERATED  # odd trials: Murty on the larger clusters
+        args = (active, family, score, report, hist, road, f_active, 4, 9.2, 2.0, 3, rid, rid - (N - 1) * J, J,
+                max_enum, np.empty((B, F), np.int64), np.empty((B, F), bool))
+        old = _copies(args)
+        ref.mht_select(*old)
+        hypotheses.mht_select(*args)
+        _same(args, old, "mht_select")
+        ll = np.where(rng.random((B, P, J)) < 0.3, rng.normal(-5.0, 2.0, (B, P, J)), -np.inf)
+        bargs = (ll, active, family, score, report, hist, road, rng.random((B, J)) < 0.9, np.log(0.9),
+                 np.log(0.1), rng.normal(-8.0, 1.0, (B, J)), rid + J, Ps, 4, np.empty((B, P), np.int64),
+                 np.zeros(B, np.int64))
+        old = _copies(bargs)
+        ref.mht_branch(*old)
+        hypotheses.mht_branch(*bargs)
+        _same(bargs, old, "mht_branch")

@@ -5,12 +5,20 @@ code as it is; ``tests/estimation/test_estimation_digest.py`` recomputes the dig
 so a refactor that changes one bit of one result (oracle, gnn or mht, on the paper file and
 its clutter file, two runs each) fails. Rewrite the file only for a change that is meant to
 change the numbers, and say so in the commit.
+
+The digests hold to the bit only in the environment they were made in: another NumPy, SciPy,
+numba or llvmlite build may round a sine or a sum differently in the last bit (seen: every float
+array changed, no count or label did, between the packages of 2026-12-15 and 2026-12-22). The
+file records that environment (``environment()``) and the test skips, naming both, where it
+differs; to carry the net into a new environment, write the file again from the unchanged
+commit it names.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +33,15 @@ RUNS, SEED = 2, 1
 ARRAYS = ("track_en", "track_ven", "track_P_en", "track_valid", "manoeuvre_prob", "bias_est", "bias_sigma",
           "bias_P", "bias_nees", "bias_nis", "n_fiducials")
 SKIP = {"seconds"}  # wall times
+
+
+def environment() -> dict:
+    """The builds the digests depend on: Python, the machine and the numeric packages."""
+    from importlib.metadata import version
+
+    out = {"python": platform.python_version(), "machine": platform.machine()}
+    out.update({name: version(name) for name in ("numpy", "scipy", "numba", "llvmlite")})
+    return out
 
 
 def digest_value(value):
@@ -62,7 +79,7 @@ def all_digests() -> dict:
 if __name__ == "__main__":
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     data = {"made_from_commit": commit, "runs": RUNS, "seed": SEED, "modes": "PAPER_MODES",
-            "cases": all_digests()}
+            "environment": environment(), "cases": all_digests()}
     DIGEST_FILE.parent.mkdir(parents=True, exist_ok=True)
     DIGEST_FILE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {DIGEST_FILE} ({len(data['cases'])} cases) from {commit}", file=sys.stderr)

@@ -9,7 +9,12 @@ import estimation_digest as ed
 
 @pytest.fixture(scope="module")
 def stored():
-    return json.loads(ed.DIGEST_FILE.read_text())
+    data = json.loads(ed.DIGEST_FILE.read_text())
+    here = ed.environment()
+    if data.get("environment") != here:  # the last bit of a float is the builds' (estimation_digest.py)
+        pytest.skip(f"the digest was made with {data.get('environment')}, this is {here}: regenerate it from "
+                    f"commit {data['made_from_commit']} (python tests/estimation_digest.py) to compare")
+    return data
 
 
 @pytest.mark.parametrize("scenario", ed.SCENARIOS)

@@ -60,13 +60,14 @@ def Pb_gate(Pb_use, zn):
     return np.maximum(var_r, var_c)[:, None, None] * np.eye(2)
 
 
-def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float):
+def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float, out=None):
     """(ll (B, P, J), srr (B, P)) of every slot and report (``gate_reports``), with the bias
-    share of S from each problem's predicted bias covariance Pb_use (B, 5, 5)."""
+    share of S from each problem's predicted bias covariance Pb_use (B, 5, 5). out: the (ll,
+    srr) of the previous dwell to rewrite in place (only the rows of slots active now or
+    written since are touched), else new arrays."""
     B, P = pool.active.shape
     J = reports.z.shape[1]
-    ll = np.empty((B, P, J))
-    srr = np.empty((B, P))
+    ll, srr = out if out is not None else (np.full((B, P, J), -np.inf), np.full((B, P), np.nan))
     gate_reports(StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.Pcs,
                  RoadPrediction(pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.Pr, pool.active,
                  np.ascontiguousarray(Pb_use), reports.z, reports.z_ok, gate_chi2, ll, srr)
@@ -121,6 +122,9 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
     (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model.
     Outputs ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf outside the gate;
     srr (B, Ps + Pm): the range-rate innovation variance (the first model's for road slots).
+    Rewritten in place: on entry every row with a finite ll has srr set (a row is written with
+    its srr, and copied with it), so an inactive slot's row is reset to -inf / NaN only where
+    its srr is set; rows already clear are not touched.
     """
     zp_s, H_s, R_s, Hb_s = static
     c_r, zp_r, H_r, R_r, Hb_r = road
@@ -137,11 +141,14 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
     log2pi3 = 3.0 * math.log(2.0 * math.pi)
     for b in range(B):
         for p in range(P):
+            if not active[b, p]:
+                if not math.isnan(srr[b, p]):
+                    for j in range(J):
+                        ll[b, p, j] = -np.inf
+                    srr[b, p] = np.nan
+                continue
             for j in range(J):
                 ll[b, p, j] = -np.inf
-            srr[b, p] = np.nan
-            if not active[b, p]:
-                continue
             if p < Ps:
                 i = b * Ps + p
                 _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S)

@@ -244,7 +244,8 @@ class MeasurementTracker:
         t0 = self._time("predict", t0)
         self.reports = dwell_reports(self.meas, dwell.k, self.lanes.unbiased[self.lane_of], self.run_of,
                                      self.cfg.fa_density, self.cfg.mdv_mps)
-        self.ll, self.srr = gate(self.pool, self.reports, self.Pb_use, self.cfg.gate)
+        self.ll, self.srr = gate(self.pool, self.reports, self.Pb_use, self.cfg.gate,
+                                 None if self.ll is None else (self.ll, self.srr))
         self._time("gate", t0)
 
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:

@@ -249,8 +249,9 @@ def test_compiled_gate_matches_the_numpy_reference():
     active[0, 1] = False
     empty3 = np.zeros((0, 2, 3))
     empty = np.zeros((0, 2))
-    ll = np.empty((B, Ps, J))
-    srr = np.empty((B, Ps))
+    ll = np.full((B, Ps, J), -np.inf)  # clear on entry, as gating.gate makes them
+    srr = np.full((B, Ps), np.nan)
+    ll[0, 1], srr[0, 1] = 5.0, 1.0  # an inactive slot's row written at an earlier dwell: reset
     gate = float(chi2.ppf(0.999, 3))
     road = RoadPrediction(empty, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 3, 3)), np.zeros((0, 2, 3, 5)))
     gate_reports(StaticPrediction(zp, H, Rk, Hb), P, road, np.zeros((0, 2, 2, 2)), active, Pb, z, z_ok, gate,
@@ -260,6 +261,7 @@ def test_compiled_gate_matches_the_numpy_reference():
     assert np.array_equal(np.isfinite(ll), in_gate)
     assert np.allclose(ll[in_gate], -0.5 * cost[in_gate], rtol=1e-9, atol=1e-9)
     assert np.allclose(srr[active], S.reshape(B, Ps, 3, 3)[active][:, 2, 2])
+    assert np.isnan(srr[~active]).all()
 
 
 def _select(scores_reports, amb_gap=4.6, k=5):

@@ -84,7 +84,9 @@ def predict_road(table, noise, road, xm, bias, dwell):
     n = xm.shape[0]
     pred = RoadPrediction(np.zeros((n, 1)), np.zeros((n, 1, 3)), np.zeros((n, 1, 3, 2)), np.zeros((n, 1, 3, 3)),
                           np.zeros((n, 1, 3, 5)))
-    tracks = RoadTracks(xm[:, None].copy(), np.tile(np.eye(2), (n, 1, 1, 1)), np.ones((n, 1)))
+    P1 = np.zeros((n, 1, 2, 2))  # the identity (unused with no time step)
+    P1[:, :, 0, 0] = P1[:, :, 1, 1] = 1.0
+    tracks = RoadTracks(xm[:, None].copy(), P1, np.ones((n, 1)))
     kernels.road_predict(tracks, MotionModel(np.ones((1, 1)), np.zeros(1)), 0.0, np.ascontiguousarray(road),
                          table.kernel_arrays, dwell.sensor_state, np.ascontiguousarray(bias),
                          np.zeros(n, bool), noise, pred)

@@ -55,6 +55,7 @@ best (mht) keep their decoupled states.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -69,6 +70,7 @@ from core.kernels.bundles import NoiseModel
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.tracking.coupled import first_report_prior, onto_road, predict_road, predict_static
 from core.tracking.fiducials import oldest, recognise_static
+from core.tracking.gating import _inv3
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
 
@@ -110,54 +112,85 @@ def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
                    + 3 * np.log(2.0 * np.pi))
 
 
-@njit(cache=True)
-def _lowrank_row(x, P, idx, Hl, y, R, own):  # pragma: no cover - compiled
-    """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S)."""
+@njit(cache=True, error_model="numpy")
+def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cover - compiled
+    """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S).
+
+    Loops over the n states (no temporaries): PHt = P[:, idx] Hl', S = Hl PHt[idx] + R
+    (symmetrised), its closed-form inverse, K = PHt S^-1; the full update P -= K PHt', or the
+    Schmidt update, which changes only the rows and columns of the block's two states.
+    Scratch: PHt, K (n, 3), S, Si (3, 3), u (2, n)."""
     n, k = x.size, idx.size
-    Pc = np.empty((n, k))
     for a in range(n):
-        for q in range(k):
-            Pc[a, q] = P[a, idx[q]]
-    PHt = Pc @ Hl.T  # (n, 3)
-    Pkk = np.empty((k, k))
-    for q in range(k):
-        Pkk[q] = Pc[idx[q]]
-    S = Hl @ Pkk @ Hl.T + R
-    S = 0.5 * (S + S.T)
-    K = np.linalg.solve(S, np.ascontiguousarray(PHt.T)).T.copy()  # (n, 3)
+        for r in range(3):
+            acc = 0.0
+            for q in range(k):
+                acc += P[a, idx[q]] * Hl[r, q]
+            PHt[a, r] = acc
+    for r in range(3):
+        for c in range(3):
+            acc = R[r, c]
+            for q in range(k):
+                acc += Hl[r, q] * PHt[idx[q], c]
+            S[r, c] = acc
+    for r in range(3):
+        for c in range(r + 1, 3):
+            v = 0.5 * (S[r, c] + S[c, r])
+            S[r, c] = v
+            S[c, r] = v
+    logdet = _inv3(S, Si)
+    if logdet == -np.inf:  # not positive definite: no update
+        return -np.inf
+    for a in range(n):
+        for r in range(3):
+            K[a, r] = PHt[a, 0] * Si[0, r] + PHt[a, 1] * Si[1, r] + PHt[a, 2] * Si[2, r]
     if own:  # the Schmidt update of the first two states of idx alone (Joseph form)
-        Ko = np.zeros((n, 3))
-        Ko[idx[0]] = K[idx[0]]
-        Ko[idx[1]] = K[idx[1]]
-        KHP = Ko @ PHt.T
-        KSK = Ko @ S @ Ko.T
-        for a in range(n):
+        for t in range(2):  # u[t] = K[i_t] PHt': the block rows of K H P
+            it = idx[t]
             for b in range(n):
-                P[a, b] += KSK[a, b] - KHP[a, b] - KHP[b, a]
-        x += Ko @ y
+                u[t, b] = K[it, 0] * PHt[b, 0] + K[it, 1] * PHt[b, 1] + K[it, 2] * PHt[b, 2]
+        for t in range(2):
+            it = idx[t]
+            for b in range(n):
+                P[it, b] -= u[t, b]
+                P[b, it] -= u[t, b]
+        for t in range(2):  # + K S K' on the block
+            for t2 in range(2):
+                acc = 0.0
+                for r in range(3):
+                    for c in range(3):
+                        acc += K[idx[t], r] * S[r, c] * K[idx[t2], c]
+                P[idx[t], idx[t2]] += acc
+        for t in range(2):
+            it = idx[t]
+            x[it] += K[it, 0] * y[0] + K[it, 1] * y[1] + K[it, 2] * y[2]
     else:
-        KPH = K @ PHt.T
         for a in range(n):
             for b in range(n):
-                P[a, b] -= KPH[a, b]
-        x += K @ y
+                P[a, b] -= K[a, 0] * PHt[b, 0] + K[a, 1] * PHt[b, 1] + K[a, 2] * PHt[b, 2]
+            x[a] += K[a, 0] * y[0] + K[a, 1] * y[1] + K[a, 2] * y[2]
     for a in range(n):
         for b in range(a + 1, n):
             v = 0.5 * (P[a, b] + P[b, a])
             P[a, b] = v
             P[b, a] = v
-    logdet = np.linalg.slogdet(S)[1]
-    return -0.5 * (y @ np.linalg.solve(S, y) + logdet + 3 * np.log(2.0 * np.pi))
+    d2 = 0.0
+    for r in range(3):
+        for c in range(3):
+            d2 += y[r] * Si[r, c] * y[c]
+    return -0.5 * (d2 + logdet + 3 * math.log(2.0 * math.pi))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compiled
     """``lowrank_update`` of the joint states X[rows[m]], P[rows[m]] in place (rows distinct)."""
+    n = X.shape[1]
+    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
     for m in range(rows.size):
-        _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m])
+        _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m], PHt, K, S, Si, u)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out):  # pragma: no cover
     """A road track's report under each IMM model on the joint state X[r], P[r] (r = rows[m],
     distinct), then the moment-matched collapse, in place: model j's state sets the block
@@ -169,6 +202,8 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
     xs = np.empty((2, n))
     Ps = np.empty((2, n, n))
     lw = np.empty(2)
+    xm = np.empty(n)
+    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
     for m in range(rows.size):
         r, i0 = rows[m], idx[m, 0]
         for j in range(2):
@@ -176,19 +211,21 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
             Ps[j] = P[r]
             xs[j, i0:i0 + 2] = xb[m, j]
             Ps[j, i0:i0 + 2, i0:i0 + 2] = Pb[m, j]
-            ll = _lowrank_row(xs[j], Ps[j], idx[m], Hl[m, j], y[m, j], R[m, j], own[m])
+            ll = _lowrank_row(xs[j], Ps[j], idx[m], Hl[m, j], y[m, j], R[m, j], own[m], PHt, K, S, Si, u)
             xb_out[m, j] = xs[j, i0:i0 + 2]
             Pb_out[m, j] = Ps[j, i0:i0 + 2, i0:i0 + 2]
-            lw[j] = np.log(max(c[m, j], 1e-300)) + ll
+            lw[j] = math.log(max(c[m, j], 1e-300)) + ll
         top = max(lw[0], lw[1])
-        w0, w1 = np.exp(lw[0] - top), np.exp(lw[1] - top)
+        w0, w1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
         tot = w0 + w1
         w0, w1 = w0 / tot, w1 / tot
-        xm = w0 * xs[0] + w1 * xs[1]
-        d0, d1 = xs[0] - xm, xs[1] - xm
         for a in range(n):
+            xm[a] = w0 * xs[0, a] + w1 * xs[1, a]
+        for a in range(n):
+            d0a, d1a = xs[0, a] - xm[a], xs[1, a] - xm[a]
             for b in range(n):
-                P[r, a, b] = w0 * (Ps[0, a, b] + d0[a] * d0[b]) + w1 * (Ps[1, a, b] + d1[a] * d1[b])
+                P[r, a, b] = (w0 * (Ps[0, a, b] + d0a * (xs[0, b] - xm[b]))
+                              + w1 * (Ps[1, a, b] + d1a * (xs[1, b] - xm[b])))
         for a in range(n):
             for b in range(a + 1, n):
                 v = 0.5 * (P[r, a, b] + P[r, b, a])
@@ -196,6 +233,39 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
                 P[r, b, a] = v
         X[r] = xm
         w_out[m, 0], w_out[m, 1] = w0, w1
+
+
+@njit(cache=True, error_model="numpy")
+def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - compiled
+    """The joint states' time update, in place: x (B, n), P (B, n, n); the nb = Fb.size bias
+    states decay (x_b <- F x_b, P <- F P F' on their rows and columns, + diag Qb: exact OU);
+    each road block (i_block[c], road (B, C) True) moves s <- s + dt s_dot (rows of every block
+    first, then columns, as the NumPy form ``P[:, i, :] += d P[:, i + 1, :]`` ... does). Its
+    process noise comes with the IMM prediction (``CoupledTracker.predict``)."""
+    B, n = x.shape
+    nb = Fb.size
+    C = i_block.size
+    for b in range(B):
+        for a in range(nb):
+            x[b, a] *= Fb[a]
+            for c in range(n):
+                P[b, a, c] *= Fb[a]
+        for a in range(n):
+            for c in range(nb):
+                P[b, a, c] *= Fb[c]
+        for a in range(nb):
+            P[b, a, a] += Qb[a]
+        for k in range(C):
+            if road[b, k]:
+                i = i_block[k]
+                x[b, i] += dt * x[b, i + 1]
+                for c in range(n):
+                    P[b, i, c] += dt * P[b, i + 1, c]
+        for k in range(C):
+            if road[b, k]:
+                i = i_block[k]
+                for a in range(n):
+                    P[b, a, i] += dt * P[b, a, i + 1]
 
 
 class CoupledTracker(MeasurementTracker):
@@ -243,21 +313,8 @@ class CoupledTracker(MeasurementTracker):
         t0 = time.perf_counter()
         dt = dwell.dt_s
         F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
-        Fb = np.tile(F_b, self.S)
-        nb = self.nb
-        self.x[:, :nb] *= Fb
-        self.P[:, :nb, :] *= Fb[None, :, None]
-        self.P[:, :, :nb] *= Fb[None, None, :]
-        self.P[:, np.arange(nb), np.arange(nb)] += np.tile(Q_b, self.S)
-        # road blocks: s <- s + dt s_dot (rows, then columns); their process noise comes with
-        # the IMM prediction (``predict``)
-        road = self.blk_road >= 0  # (B, C)
-        if road.any():
-            i = self.i_block
-            d = dt * road
-            self.x[:, i] += d * self.x[:, i + 1]
-            self.P[:, i, :] += d[:, :, None] * self.P[:, i + 1, :]
-            self.P[:, :, i] += d[:, None, :] * self.P[:, :, i + 1]
+        joint_time_update(self.x, self.P, np.tile(F_b, self.S), np.tile(Q_b, self.S), self.i_block,
+                          self.blk_road >= 0, dt)
         self.t_joint += time.perf_counter() - t0
         return self._bias_prediction(dwell.sensor)
 

@@ -8,7 +8,33 @@ from core import api
 from core.budget import block_capacity, joint_state_bytes
 from core.evaluation.consistency import consistency_shares
 from core.tracking.coupled import joint_update
-from core.tracking.coupled_tracker import lowrank_update, point_updates, road_pair_updates
+from core.tracking.coupled_tracker import joint_time_update, lowrank_update, point_updates, road_pair_updates
+
+
+def test_the_compiled_joint_time_update_equals_its_numpy_form():
+    """``joint_time_update`` against the NumPy form it replaced (CoupledTracker.time_update as of
+    commit 84b00ca): the biases' OU decay on rows then columns plus Q, then every road block's
+    s <- s + dt s_dot on rows, then columns; the same values (exact equality)."""
+    rng = np.random.default_rng(3)
+    B, nb, C, dt = 4, 10, 5, 2.5
+    n = nb + 4 + 2 * C
+    A = rng.normal(size=(B, n, n))
+    P = A @ np.swapaxes(A, 1, 2)
+    x = rng.normal(size=(B, n))
+    Fb, Qb = rng.uniform(0.9, 1.0, nb), rng.uniform(0.0, 1.0, nb)
+    i_block = nb + 4 + 2 * np.arange(C)
+    road = rng.random((B, C)) < 0.5
+    x_ref, P_ref = x.copy(), P.copy()
+    x_ref[:, :nb] *= Fb
+    P_ref[:, :nb, :] *= Fb[None, :, None]
+    P_ref[:, :, :nb] *= Fb[None, None, :]
+    P_ref[:, np.arange(nb), np.arange(nb)] += Qb
+    d = dt * road
+    x_ref[:, i_block] += d * x_ref[:, i_block + 1]
+    P_ref[:, i_block, :] += d[:, :, None] * P_ref[:, i_block + 1, :]
+    P_ref[:, :, i_block] += d[:, None, :] * P_ref[:, :, i_block + 1]
+    joint_time_update(x, P, Fb, Qb, i_block, road, dt)
+    assert np.array_equal(x, x_ref) and np.array_equal(P, P_ref)
 
 
 def test_the_low_rank_update_equals_the_dense_joint_update():

@@ -117,8 +117,9 @@ def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cove
     """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S).
 
     Loops over the n states (no temporaries): PHt = P[:, idx] Hl', S = Hl PHt[idx] + R
-    (symmetrised), its closed-form inverse, K = PHt S^-1; the full update P -= K PHt', or the
-    Schmidt update, which changes only the rows and columns of the block's two states.
+    (symmetrised), its closed-form inverse, K = PHt S^-1; the full update P -= K PHt' on the
+    upper triangle, mirrored (P stays exactly symmetric), or the Schmidt update, which changes
+    only the rows and columns of the block's two states.
     Scratch: PHt, K (n, 3), S, Si (3, 3), u (2, n)."""
     n, k = x.size, idx.size
     for a in range(n):
@@ -164,16 +165,19 @@ def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cove
         for t in range(2):
             it = idx[t]
             x[it] += K[it, 0] * y[0] + K[it, 1] * y[1] + K[it, 2] * y[2]
-    else:
+            for b in range(n):  # only the block's rows and columns changed: symmetrise those
+                v = 0.5 * (P[it, b] + P[b, it])
+                P[it, b] = v
+                P[b, it] = v
+    else:  # P - K PHt' on the upper triangle (K PHt' = PHt S^-1 PHt' is symmetric), mirrored
         for a in range(n):
-            for b in range(n):
-                P[a, b] -= K[a, 0] * PHt[b, 0] + K[a, 1] * PHt[b, 1] + K[a, 2] * PHt[b, 2]
-            x[a] += K[a, 0] * y[0] + K[a, 1] * y[1] + K[a, 2] * y[2]
-    for a in range(n):
-        for b in range(a + 1, n):
-            v = 0.5 * (P[a, b] + P[b, a])
-            P[a, b] = v
-            P[b, a] = v
+            k0, k1, k2 = K[a, 0], K[a, 1], K[a, 2]
+            for b in range(a, n):
+                P[a, b] -= k0 * PHt[b, 0] + k1 * PHt[b, 1] + k2 * PHt[b, 2]
+            x[a] += k0 * y[0] + k1 * y[1] + k2 * y[2]
+        for a in range(n):
+            for b in range(a + 1, n):
+                P[b, a] = P[a, b]
     d2 = 0.0
     for r in range(3):
         for c in range(3):
@@ -197,42 +201,137 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
     (idx[m, :2]) to xb[m, j], Pb[m, j] (the cross-covariances shared) and takes the update with
     Hl[m, j] (3, 7), y[m, j], R[m, j]; the model posteriors' blocks go to xb_out, Pb_out, the
     weights (c_j N(y_j; 0, S_j), normalised) to w_out. ``CoupledTracker._update_road``; tested
-    against the NumPy composition of ``lowrank_update``."""
+    against the NumPy composition of ``lowrank_update``.
+
+    Neither model's posterior is formed: outside the block both priors are P[r], so the
+    collapse sum_j w_j (P_j - dP_j + d_j d_j') is (w_0 + w_1) P[r] plus a low-rank sum (dP_j =
+    K_j H_j P_j; for own the Schmidt form, K_j zero outside the block, K_j H P + P H' K_j'),
+    added on the upper triangle and mirrored (each term is symmetric: the symmetrisation); the
+    block's 2 x 2 entries are then set from the models' own priors."""
     n = X.shape[1]
+    k = idx.shape[1]
+    PHt = np.empty((2, n, 3))
+    K = np.empty((2, n, 3))
     xs = np.empty((2, n))
-    Ps = np.empty((2, n, n))
+    S, Si = np.empty((3, 3)), np.empty((3, 3))
+    KSK = np.zeros((2, 2, 2))
     lw = np.empty(2)
+    w = np.empty(2)
     xm = np.empty(n)
-    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
+    Lf = np.empty((14, n))  # the collapse's low-rank terms: P_new = s P + Lf' Rf (2 x (3 + 3 + 1))
+    Rf = np.empty((14, n))
     for m in range(rows.size):
         r, i0 = rows[m], idx[m, 0]
+        o = own[m]
+        ok = True
         for j in range(2):
-            xs[j] = X[r]
-            Ps[j] = P[r]
-            xs[j, i0:i0 + 2] = xb[m, j]
-            Ps[j, i0:i0 + 2, i0:i0 + 2] = Pb[m, j]
-            ll = _lowrank_row(xs[j], Ps[j], idx[m], Hl[m, j], y[m, j], R[m, j], own[m], PHt, K, S, Si, u)
-            xb_out[m, j] = xs[j, i0:i0 + 2]
-            Pb_out[m, j] = Ps[j, i0:i0 + 2, i0:i0 + 2]
-            lw[j] = math.log(max(c[m, j], 1e-300)) + ll
+            for a in range(n):  # P_j H_j' : P[r] on the columns idx, the block's rows from Pb
+                inb = i0 <= a < i0 + 2
+                for q in range(3):
+                    acc = 0.0
+                    for t in range(k):
+                        if inb and t < 2:
+                            acc += Pb[m, j, a - i0, t] * Hl[m, j, q, t]
+                        else:
+                            acc += P[r, a, idx[m, t]] * Hl[m, j, q, t]
+                    PHt[j, a, q] = acc
+            for q in range(3):
+                for q2 in range(3):
+                    acc = R[m, j, q, q2]
+                    for t in range(k):
+                        acc += Hl[m, j, q, t] * PHt[j, idx[m, t], q2]
+                    S[q, q2] = acc
+            for q in range(3):
+                for q2 in range(q + 1, 3):
+                    v = 0.5 * (S[q, q2] + S[q2, q])
+                    S[q, q2] = v
+                    S[q2, q] = v
+            logdet = _inv3(S, Si)
+            if logdet == -np.inf:  # not positive definite: no update of this track
+                ok = False
+                break
+            for a in range(n):
+                if o and not i0 <= a < i0 + 2:  # Schmidt: the gain's block rows only
+                    K[j, a, 0] = K[j, a, 1] = K[j, a, 2] = 0.0
+                    continue
+                for q in range(3):
+                    K[j, a, q] = PHt[j, a, 0] * Si[0, q] + PHt[j, a, 1] * Si[1, q] + PHt[j, a, 2] * Si[2, q]
+            if o:
+                for t in range(2):
+                    for t2 in range(2):
+                        acc = 0.0
+                        for q in range(3):
+                            for q2 in range(3):
+                                acc += K[j, i0 + t, q] * S[q, q2] * K[j, i0 + t2, q2]
+                        KSK[j, t, t2] = acc
+            for a in range(n):
+                xs[j, a] = X[r, a] + K[j, a, 0] * y[m, j, 0] + K[j, a, 1] * y[m, j, 1] + K[j, a, 2] * y[m, j, 2]
+            for t in range(2):
+                xs[j, i0 + t] = xb[m, j, t] + K[j, i0 + t, 0] * y[m, j, 0] + K[j, i0 + t, 1] * y[m, j, 1] \
+                    + K[j, i0 + t, 2] * y[m, j, 2]
+            d2 = 0.0
+            for q in range(3):
+                for q2 in range(3):
+                    d2 += y[m, j, q] * Si[q, q2] * y[m, j, q2]
+            lw[j] = math.log(max(c[m, j], 1e-300)) - 0.5 * (d2 + logdet + 3 * math.log(2.0 * math.pi))
+        if not ok:
+            continue
         top = max(lw[0], lw[1])
         w0, w1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
         tot = w0 + w1
-        w0, w1 = w0 / tot, w1 / tot
+        w[0], w[1] = w0 / tot, w1 / tot
         for a in range(n):
-            xm[a] = w0 * xs[0, a] + w1 * xs[1, a]
-        for a in range(n):
-            d0a, d1a = xs[0, a] - xm[a], xs[1, a] - xm[a]
-            for b in range(n):
-                P[r, a, b] = (w0 * (Ps[0, a, b] + d0a * (xs[0, b] - xm[b]))
-                              + w1 * (Ps[1, a, b] + d1a * (xs[1, b] - xm[b])))
+            xm[a] = w[0] * xs[0, a] + w[1] * xs[1, a]
+        nt = 0  # low-rank terms: -w_j K_j PHt_j' (and -w_j PHt_j K_j' for own), + w_j d_j d_j'
+        for j in range(2):
+            for q in range(3):
+                for a in range(n):
+                    Lf[nt, a] = -w[j] * K[j, a, q]
+                    Rf[nt, a] = PHt[j, a, q]
+                nt += 1
+                if o:
+                    for a in range(n):
+                        Lf[nt, a] = -w[j] * PHt[j, a, q]
+                        Rf[nt, a] = K[j, a, q]
+                    nt += 1
+            for a in range(n):
+                d = xs[j, a] - xm[a]
+                Lf[nt, a] = w[j] * d
+                Rf[nt, a] = d
+            nt += 1
+        s_w = w[0] + w[1]
+        for a in range(n):  # the upper triangle (every term is symmetric), then mirrored
+            for b in range(a, n):
+                P[r, a, b] *= s_w
+            for t in range(nt):
+                la = Lf[t, a]
+                if la != 0.0:
+                    for b in range(a, n):
+                        P[r, a, b] += la * Rf[t, b]
         for a in range(n):
             for b in range(a + 1, n):
-                v = 0.5 * (P[r, a, b] + P[r, b, a])
-                P[r, a, b] = v
-                P[r, b, a] = v
+                P[r, b, a] = P[r, a, b]
+        for t in range(2):  # the block: each model's own prior there (+ K S K' for own)
+            for t2 in range(2):
+                a, b = i0 + t, i0 + t2
+                acc = 0.0
+                for j in range(2):
+                    v = Pb[m, j, t, t2] - (K[j, a, 0] * PHt[j, b, 0] + K[j, a, 1] * PHt[j, b, 1]
+                                           + K[j, a, 2] * PHt[j, b, 2])
+                    if o:
+                        v += KSK[j, t, t2] - (K[j, b, 0] * PHt[j, a, 0] + K[j, b, 1] * PHt[j, a, 1]
+                                              + K[j, b, 2] * PHt[j, a, 2])
+                    Pb_out[m, j, t, t2] = v
+                    acc += w[j] * (v + (xs[j, a] - xm[a]) * (xs[j, b] - xm[b]))
+                P[r, a, b] = acc
+        for j in range(2):
+            v = 0.5 * (Pb_out[m, j, 0, 1] + Pb_out[m, j, 1, 0])
+            Pb_out[m, j, 0, 1] = Pb_out[m, j, 1, 0] = v
+            xb_out[m, j, 0], xb_out[m, j, 1] = xs[j, i0], xs[j, i0 + 1]
+        v = 0.5 * (P[r, i0, i0 + 1] + P[r, i0 + 1, i0])
+        P[r, i0, i0 + 1] = P[r, i0 + 1, i0] = v
         X[r] = xm
-        w_out[m, 0], w_out[m, 1] = w0, w1
+        w_out[m, 0], w_out[m, 1] = w[0], w[1]
 
 
 @njit(cache=True, error_model="numpy")

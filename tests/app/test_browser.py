@@ -172,7 +172,7 @@ def test_a_broken_upload_shows_the_error_in_the_page(served, page, tmp_path):
     text = api.DEFAULT_SCENARIO.read_text().replace("range_tau_s = 500.0", "range_tau_s = -5.0")
     page.locator(f'[id="file_upload_{br.uuid_of(dash.scenario.upload)}"]').set_input_files(
         files=[{"name": "broken.toml", "mimeType": "text/plain", "buffer": text.encode()}])
-    page.get_by_text("Upload refused").wait_for(timeout=30000)
+    page.get_by_text("Upload refused").first.wait_for(timeout=30000)  # the notice and the status line
     assert page.get_by_text("bias.range_tau_s").count() >= 1
     assert dash.base is base
     page.wait_for_timeout(3000)  # the replacement notices are sent within 2.5 s of the refusal

@@ -11,12 +11,14 @@ uses the confirmed road tracks.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from core.estimation.interfaces import FiducialBatch
 from core.estimation.results import CONFIRMED
 from core.models.measurement import bias_ground_jacobian
-from core.tracking.track_management import recognised_static
 
 STATIC_MAX_SPEED_MPS = 1.0
 """Largest mean radial speed of a track recognised as a static mover."""
@@ -46,81 +48,251 @@ def oldest(static_track, uid, n):
     return static_track & (rank < n)
 
 
+@njit(cache=True, error_model="numpy")
+def _snap_candidates(f_sv, static_track, lane_ok, xs, Pcs, Ps, f_best, survey_en, foot, P_survey, run_of, cand_b,
+                     cand_f, dx, Sg):  # pragma: no cover - compiled
+    """The first half of ``snap_surveyed``: a track no longer static loses its location (in place
+    on f_sv (B, F)); the candidates, recognised static tracks (static_track (B, F)) without a
+    location in a problem whose lane is surveyed (lane_ok (B,)), in (problem, family) order into
+    cand_b, cand_f, with each one's offset dx (n, U, 2) = track - surveyed point (m) and gate
+    covariance Sg (n, U, 2, 2) = track + survey + footprint (m^2), summed in that order. xs
+    (B * Ps, 2), Pcs (B * Ps, 2, 2) the static slots; f_best (B, F); survey_en (R, U, 2), foot
+    (R, U, 2, 2), P_survey (2, 2), run_of (B,). Returns the number of candidates n."""
+    B, F = f_sv.shape
+    U = survey_en.shape[1]
+    n = 0
+    for b in range(B):
+        for f in range(F):
+            if not static_track[b, f]:
+                if f_sv[b, f] >= 0:
+                    f_sv[b, f] = -1
+                continue
+            if f_sv[b, f] >= 0 or not lane_ok[b]:
+                continue
+            fl = b * Ps + max(f_best[b, f], 0)
+            r = run_of[b]
+            cand_b[n] = b
+            cand_f[n] = f
+            for u in range(U):
+                for i in range(2):
+                    dx[n, u, i] = xs[fl, i] - survey_en[r, u, i]
+                    for j in range(2):
+                        Sg[n, u, i, j] = Pcs[fl, i, j] + P_survey[i, j] + foot[r, u, i, j]
+            n += 1
+    return n
+
+
+@njit(cache=True, error_model="numpy")
+def _snap_take(f_sv, cand_b, cand_f, d2, gate):  # pragma: no cover - compiled
+    """The second half of ``snap_surveyed``: each candidate i (cand_b, cand_f (n,)) takes the
+    nearest (d2 (n, U), its squared Mahalanobis distances) location not taken at the start of
+    the dwell when within the gate, unless a candidate before it took that one this dwell (in
+    place on f_sv (B, F)). Nearest as np.argmin: the first minimum, or the first NaN."""
+    B, F = f_sv.shape
+    n, U = d2.shape
+    if U == 0:
+        return
+    taken = np.zeros((B, U), np.bool_)  # at the start of the dwell
+    for b in range(B):
+        for f in range(F):
+            if f_sv[b, f] >= 0:
+                taken[b, f_sv[b, f]] = True
+    now = taken.copy()
+    for i in range(n):
+        b = cand_b[i]
+        best, d_best = 0, np.inf if taken[b, 0] else d2[i, 0]
+        if d_best == d_best:
+            for u in range(1, U):
+                d = np.inf if taken[b, u] else d2[i, u]
+                if not d >= d_best:
+                    best, d_best = u, d
+                    if d != d:
+                        break
+        if d_best <= gate and not now[b, best]:
+            f_sv[b, cand_f[i]] = best
+            now[b, best] = True
+
+
 def snap_surveyed(f_sv, static_track, xs, Pcs, Ps, best_p, survey_en, foot, P_survey, gate, run_of, lane_of,
                   lane_surveyed):
     """A recognised static track within the gate of a surveyed location takes it (each location
-    one track; in place on f_sv). The gate's covariance: track + survey + the prior bias footprint."""
-    cand = static_track & (f_sv < 0) & lane_surveyed[lane_of][:, None]
-    lost = (f_sv >= 0) & ~static_track
-    f_sv[lost] = -1
-    if not cand.any():
+    one track; in place on f_sv). The gate's covariance: track + survey + the prior bias
+    footprint. The bookkeeping is compiled (``_snap_candidates``, ``_snap_take``); the gate's
+    inverse and distance are NumPy's (np.linalg.inv, np.einsum) on the candidates."""
+    B, F = f_sv.shape
+    U = survey_en.shape[1]
+    cand_b = np.empty(B * F, np.int64)
+    cand_f = np.empty(B * F, np.int64)
+    dx = np.empty((B * F, U, 2))
+    Sg = np.empty((B * F, U, 2, 2))
+    n = _snap_candidates(f_sv, static_track, lane_surveyed[lane_of], xs, Pcs, Ps, best_p, survey_en, foot,
+                         np.ascontiguousarray(P_survey, float), run_of, cand_b, cand_f, dx, Sg)
+    if n == 0:
         return
-    bb, ff = np.nonzero(cand)
-    fl = bb * Ps + best_p[bb, ff]
-    r = run_of[bb]
-    dx = xs[fl][:, None, :] - survey_en[r]  # (n, U, 2)
-    Sg = Pcs[fl][:, None] + P_survey + foot[r]
-    d2 = np.einsum("nui,nuij,nuj->nu", dx, np.linalg.inv(Sg), dx)
-    taken = np.zeros((f_sv.shape[0], survey_en.shape[1] + 1), bool)
-    bt, ft = np.nonzero(f_sv >= 0)
-    taken[bt, f_sv[bt, ft]] = True
-    d2 = np.where(taken[bb, :-1], np.inf, d2)
-    u = np.argmin(d2, axis=1)
-    ok = d2[np.arange(bb.size), u] <= gate
-    for i in np.flatnonzero(ok):  # the few tracks recognised at this dwell
-        if not taken[bb[i], u[i]]:
-            f_sv[bb[i], ff[i]] = u[i]
-            taken[bb[i], u[i]] = True
+    d2 = np.einsum("nui,nuij,nuj->nu", dx[:n], np.linalg.inv(Sg[:n]), dx[:n])
+    _snap_take(f_sv, cand_b[:n], cand_f[:n], d2, gate)
+
+
+MAX_WINDOW = 128
+"""The longest static window ``_numpy_sum`` adds as NumPy does (the scenario allows up to 63)."""
+
+
+@njit(cache=True, error_model="numpy")
+def _numpy_sum(a, lo, n):  # pragma: no cover - compiled
+    """a[lo:lo + n] (n <= MAX_WINDOW) summed in NumPy's order for a contiguous reduction
+    (pairwise_sum in numpy/_core/src/umath/loops_utils.h: sequential below 8 entries, else 8
+    interleaved partial sums combined pairwise, then the remainder in order), added to the
+    reduction's initial 0.0. (NumPy halves longer runs first; not needed here.)"""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return 0.0 + res
+
+
+@njit(cache=True, error_model="numpy")
+def _static_tracks(f_active, f_status, f_best, f_rv, f_rvar, f_rn, Ps, window, k_sigma, max_speed_mps,
+                   out):  # pragma: no cover - compiled
+    """Confirmed families whose best leaf is static and recognised as a static mover, into out
+    (B, F) bool: ``track_management.recognised_static`` on the last ``window`` entries of the
+    range-rate residuals f_rv (B, F, W) (m/s) and their variances f_rvar (m^2/s^2), complete when
+    f_rn (B, F) >= window; the mean and the sum of variances in NumPy's summation order over the
+    window. f_active, f_status, f_best (B, F); Ps static slots per problem."""
+    B, F = f_active.shape
+    lo = f_rv.shape[2] - window
+    g2 = np.empty(window)
+    for b in range(B):
+        for f in range(F):
+            p = f_best[b, f]
+            ok = f_active[b, f] and f_status[b, f] == CONFIRMED and 0 <= p < Ps and f_rn[b, f] >= window
+            if ok:
+                for w in range(window):
+                    g = math.sqrt(f_rvar[b, f, lo + w])
+                    g2[w] = g * g  # the reference's sqrt(var)**2
+                mean = _numpy_sum(f_rv[b, f], lo, window) / window
+                sem = math.sqrt(_numpy_sum(g2, 0, window)) / window
+                lim = k_sigma * sem
+                if not lim <= max_speed_mps and lim == lim:  # np.minimum: NaN stays NaN
+                    lim = max_speed_mps
+                ok = abs(mean) <= lim
+            out[b, f] = ok
 
 
 def recognise_static(pool, cfg, survey, lanes, lane_of, run_of):
-    """Confirmed static tracks recognised as static movers (B, F) bool; in the surveyed modes
-    they take their surveyed locations (``snap_surveyed``)."""
+    """Confirmed static tracks recognised as static movers (B, F) bool (``_static_tracks``:
+    ``recognised_static`` on each family's range-rate residuals); in the surveyed modes they
+    take their surveyed locations (``snap_surveyed``)."""
     f_best, f_active = pool.f_best, pool.f_active
     W = cfg.static_window
-    B, F = f_active.shape
-    recognised = recognised_static(np.moveaxis(pool.f_rv, -1, 0), np.sqrt(np.moveaxis(pool.f_rvar, -1, 0)),
-                                   np.broadcast_to(pool.f_rn >= W, (W, B, F)), W, 3.0, STATIC_MAX_SPEED_MPS)
-    static_track = f_active & (pool.f_status == CONFIRMED) & (f_best < pool.Ps) & (f_best >= 0) & recognised
+    if not W <= pool.f_rv.shape[-1] or W > MAX_WINDOW:
+        raise ValueError(f"window = {W}: needs at least that many entries (got {pool.f_rv.shape[-1]}), "
+                         f"at most {MAX_WINDOW}")
+    static_track = np.empty(f_active.shape, bool)
+    _static_tracks(f_active, pool.f_status, f_best, pool.f_rv, pool.f_rvar, pool.f_rn, pool.Ps, W, 3.0,
+                   STATIC_MAX_SPEED_MPS, static_track)
     if cfg.n_used and lanes.surveyed.any():
         snap_surveyed(pool.f_sv, static_track, pool.xs, pool.Pcs, pool.Ps, np.maximum(f_best, 0), survey.en,
                       survey.footprint, survey.P, cfg.snap_gate, run_of, lane_of, lanes.surveyed)
     return static_track
 
 
+@njit(cache=True, error_model="numpy")
+def _select(eb_i, lane_of, run_of, lane_rules, families, static_track, Ps, n_used, survey_X, survey_J, use,
+            surveyed, X_sv, J_sv, rows_b, rows_f):  # pragma: no cover - compiled
+    """The fiducial rule of ``select_fiducials`` for the estimating problems eb_i (Ne,), in place
+    on use (Ne, P), surveyed (Ne, Ps), X_sv (Ne, Ps, 3) and J_sv (Ne, Ps, 3, 2) (zero on entry).
+
+    lane_of, run_of (B,); lane_rules (surveyed, non_surveyed, tracks) (L,) bool; families
+    (f_active, f_status, f_best, best_rep, f_amb, f_sv, f_uid) (B, F); static_track (B, F) the
+    recognised static tracks; n_used the static tracks a non-surveyed mode uses (the oldest, as
+    ``oldest``); survey_X (R, U, 3) (m), survey_J (R, U, 3, 2). Writes the fiducials' (problem,
+    family) rows, in (problem, family) order, into rows_b, rows_f and returns their count.
+    """
+    lane_sv, lane_nsv, lane_tr = lane_rules
+    f_active, f_status, f_best, best_rep, f_amb, f_sv, f_uid = families
+    F = f_active.shape[1]
+    big = np.iinfo(np.int64).max
+    count = 0
+    for e in range(eb_i.size):
+        b = eb_i[e]
+        le = lane_of[b]
+        for f in range(F):
+            p = f_best[b, f]
+            if not (f_active[b, f] and f_status[b, f] == CONFIRMED and p >= 0 and best_rep[b, f] >= 0
+                    and not f_amb[b, f]):
+                continue
+            sel = not p < Ps and lane_tr[le]
+            if static_track[b, f]:
+                if lane_sv[le] and f_sv[b, f] >= 0:
+                    sel = True
+                elif lane_nsv[le]:
+                    # rank of its track number among the recognised static tracks (ties: the family)
+                    key = f_uid[b, f]
+                    rank = 0
+                    for g in range(F):
+                        kg = f_uid[b, g] if static_track[b, g] else big
+                        if kg < key or (kg == key and g < f):
+                            rank += 1
+                    sel = sel or rank < n_used
+            if not sel:
+                continue
+            use[e, p] = True
+            rows_b[count] = b
+            rows_f[count] = f
+            count += 1
+            if p < Ps and f_sv[b, f] >= 0 and lane_sv[le]:
+                surveyed[e, p] = True
+                r, u = run_of[b], f_sv[b, f]
+                for i in range(3):
+                    X_sv[e, p, i] = survey_X[r, u, i]
+                    for j in range(2):
+                        J_sv[e, p, i, j] = survey_J[r, u, i, j]
+    return count
+
+
 def select_fiducials(pool, cfg, survey, lanes, lane_of, run_of, best_rep, static_track, zs):
     """The fiducial batch of the estimating problems, and the rows (problem, family) of the
-    fiducials used (for their provenance). ``best_rep`` (B, F) from track management."""
+    fiducials used (for their provenance). ``best_rep`` (B, F) from track management. The rule
+    (module docstring) is the compiled ``_select``. When the estimating problems are
+    contiguous (lanes in order), the batch's track states and reports are views of the pool's
+    and of zs, not copies: the batch is for this dwell's bias update, before the next dwell's
+    phases change the pool."""
     Ps, Pm = pool.Ps, pool.Pm
     B, P = pool.active.shape
-    f_best, f_sv = pool.f_best, pool.f_sv
-    conf = pool.f_active & (pool.f_status == CONFIRMED) & (f_best >= 0) & (best_rep >= 0) & ~pool.f_amb
-    is_static_leaf = f_best < Ps
+    F = pool.n_families
     eb_i = np.flatnonzero(lanes.estimates[lane_of])  # problems of estimating lanes
-    le = lane_of[eb_i]
     Ne = eb_i.size
-    st_e, sv_e = static_track[eb_i], f_sv[eb_i]
-    use_f = conf[eb_i] & (
-        (st_e & ((lanes.surveyed[le][:, None] & (sv_e >= 0))
-                 | (lanes.non_surveyed[le][:, None] & oldest(st_e, pool.f_uid[eb_i], cfg.n_used))))
-        | (~is_static_leaf[eb_i] & lanes.tracks[le][:, None]))
+    rows = slice(eb_i[0], eb_i[0] + Ne) if Ne and eb_i[-1] - eb_i[0] == Ne - 1 else eb_i
     use = np.zeros((Ne, P), bool)
-    bb, ff = np.nonzero(use_f)
-    use[bb, f_best[eb_i][bb, ff]] = True
     surveyed_slot = np.zeros((Ne, Ps), bool)
     Xsv = np.zeros((Ne, Ps, 3))
     Jsv = np.zeros((Ne, Ps, 3, 2))
-    sv_ok = use_f & is_static_leaf[eb_i] & (sv_e >= 0) & lanes.surveyed[le][:, None]
-    bb2, ff2 = np.nonzero(sv_ok)
-    if bb2.size:
-        pp2 = f_best[eb_i][bb2, ff2]
-        surveyed_slot[bb2, pp2] = True
-        rr_ = run_of[eb_i][bb2]
-        Xsv[bb2, pp2] = survey.X[rr_, sv_e[bb2, ff2]]
-        Jsv[bb2, pp2] = survey.J[rr_, sv_e[bb2, ff2]]
+    gb = np.empty(Ne * F, np.int64)
+    ff = np.empty(Ne * F, np.int64)
+    n = _select(eb_i, lane_of, run_of, (lanes.surveyed, lanes.non_surveyed, lanes.tracks),
+                (pool.f_active, pool.f_status, pool.f_best, best_rep, pool.f_amb, pool.f_sv, pool.f_uid), static_track,
+                Ps, cfg.n_used, survey.X, survey.J, use, surveyed_slot, Xsv, Jsv, gb, ff)
     batch = FiducialBatch(
-        static_en=pool.xs.reshape(B, Ps, 2)[eb_i], static_P=pool.Pcs.reshape(B, Ps, 2, 2)[eb_i],
+        static_en=pool.xs.reshape(B, Ps, 2)[rows], static_P=pool.Pcs.reshape(B, Ps, 2, 2)[rows],
         surveyed=surveyed_slot, survey_X=Xsv, survey_J=Jsv, survey_P=survey.P,
-        road_row=pool.row_c.reshape(B, Pm, 13)[eb_i], road_var=pool.Pc.reshape(B, Pm, 2, 2)[eb_i][..., 0, 0],
-        z=zs[eb_i], use=use)
-    return batch, eb_i[bb], ff, is_static_leaf
+        road_row=pool.row_c.reshape(B, Pm, 13)[rows], road_var=pool.Pc.reshape(B, Pm, 2, 2)[rows][..., 0, 0],
+        z=zs[rows], use=use)
+    return batch, gb[:n], ff[:n], pool.f_best < Ps

@@ -6,7 +6,8 @@ two-model IMM on its road), its family (the track it belongs to), score, report 
 report history over the N-scan window and road. A family has a status (tentative, confirmed),
 an M-of-N history, its best leaf and what the fiducial selection needs (survey location
 taken, range-rate residuals). ``predict_slots`` and ``update_slots`` run the compiled filter
-steps on the occupied slots; ``branch_at_junctions`` adds MHT road branches.
+steps (``core.kernels.steps``) on the occupied slots, run by run inside a compiled loop;
+``branch_at_junctions`` adds MHT road branches.
 """
 from __future__ import annotations
 
@@ -149,50 +150,140 @@ def allocate(free, owner, want):  # pragma: no cover - compiled
 
 
 
+@njit(cache=True, error_model="numpy")
+def _run_end(active, b, p, stop):  # pragma: no cover - compiled
+    """The end of the run of occupied slots active[b, p:q] that starts at p (q <= stop)."""
+    q = p + 1
+    while q < stop and active[b, q]:
+        q += 1
+    return q
+
+
+@njit(cache=True, error_model="numpy")
+def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s, bias_s, motion,
+                    dt, roads, ground, sensor, noise):  # pragma: no cover - compiled
+    """``kernels.road_predict`` on every occupied road slot and ``kernels.static_predict`` on
+    every occupied static slot, called on each run of consecutive occupied slots of a problem,
+    in place on the pool's flat arrays.
+
+    active, road_key (B, P) the slots (static [0, Ps), road [Ps, P)); road_tracks (x, P, mu),
+    road_pred (c, zp, H, R, Hb) and infl_m: the road slots (B * Pm, ...) as ``RoadTracks``,
+    ``RoadPrediction``; xs (B * Ps, 2), static_pred (zp, H, R, Hb) and infl_s: the static slots as
+    ``StaticPrediction``; bias_r, bias_s (B, 5) the bias each problem's road and static
+    predictions use (m, rad); motion, dt (s), roads, ground, sensor, noise as the kernels take them.
+    """
+    xr, Pr, mu = road_tracks
+    c, zp, H, Rk, Hb = road_pred
+    zp_s, H_s, R_s, Hb_s = static_pred
+    B, P = active.shape
+    Pm = mu.shape[0] // B
+    Ps = P - Pm
+    road = np.empty(Pm, np.int64)
+    bias = np.empty((max(Ps, Pm), bias_r.shape[1]))
+    for b in range(B):
+        p = Ps
+        while p < P:
+            if not active[b, p]:
+                p += 1
+                continue
+            q = _run_end(active, b, p, P)
+            n, i0, i1 = q - p, b * Pm + p - Ps, b * Pm + q - Ps
+            for t in range(n):
+                road[t] = max(road_key[b, p + t], 0)
+                bias[t] = bias_r[b]
+            kernels.road_predict(RoadTracks(xr[i0:i1], Pr[i0:i1], mu[i0:i1]), motion, dt, road[:n], roads, sensor,
+                                 bias[:n], infl_m[i0:i1], noise,
+                                 RoadPrediction(c[i0:i1], zp[i0:i1], H[i0:i1], Rk[i0:i1], Hb[i0:i1]))
+            p = q
+        p = 0
+        while p < Ps:
+            if not active[b, p]:
+                p += 1
+                continue
+            q = _run_end(active, b, p, Ps)
+            n, i0, i1 = q - p, b * Ps + p, b * Ps + q
+            for t in range(n):
+                bias[t] = bias_s[b]
+            kernels.static_predict(xs[i0:i1], ground, sensor, bias[:n], infl_s[i0:i1], noise,
+                                   StaticPrediction(zp_s[i0:i1], H_s[i0:i1], R_s[i0:i1], Hb_s[i0:i1]))
+            p = q
+
+
+@njit(cache=True, error_model="numpy")
+def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs, static_pred,
+                   zs):  # pragma: no cover - compiled
+    """Each slot's report into zs (B, P, 3) (report 0 where it has none, as a gather with
+    max(report, 0)), then ``kernels.road_update`` on every occupied road slot (called on each run
+    of consecutive occupied slots of a problem) and ``kernels.static_update`` on the static slots
+    with a report (once per problem, with its mask), in place on the pool's flat arrays.
+
+    active, report, road_key (B, P); z (B, J, 3) the reports (m, rad, m/s); road_tracks (x, P,
+    mu), road_pred (c, zp, H, R, Hb) and combined (x, P, row): the road slots (B * Pm, ...) as
+    ``RoadTracks``, ``RoadPrediction``, ``RoadCombined``; xs (B * Ps, 2), Pcs (B * Ps, 2, 2) and
+    static_pred (zp, H, R, Hb): the static slots; roads as the kernels take them.
+    """
+    xr, Pr, mu = road_tracks
+    c, zp, H, Rk, Hb = road_pred
+    xc, Pc, row_c = combined
+    zp_s, H_s, R_s, Hb_s = static_pred
+    B, P = active.shape
+    Pm = mu.shape[0] // B
+    Ps = P - Pm
+    road = np.empty(Pm, np.int64)
+    upd = np.empty(max(Ps, Pm), np.bool_)
+    for b in range(B):
+        for p in range(P):
+            j = max(report[b, p], 0)
+            for a in range(3):
+                zs[b, p, a] = z[b, j, a]
+        p = Ps
+        while p < P:
+            if not active[b, p]:
+                p += 1
+                continue
+            q = _run_end(active, b, p, P)
+            n, i0, i1 = q - p, b * Pm + p - Ps, b * Pm + q - Ps
+            for t in range(n):
+                road[t] = max(road_key[b, p + t], 0)
+                upd[t] = report[b, p + t] >= 0
+            kernels.road_update(RoadTracks(xr[i0:i1], Pr[i0:i1], mu[i0:i1]),
+                                RoadPrediction(c[i0:i1], zp[i0:i1], H[i0:i1], Rk[i0:i1], Hb[i0:i1]), zs[b, p:q],
+                                upd[:n], road[:n], roads, RoadCombined(xc[i0:i1], Pc[i0:i1], row_c[i0:i1]))
+            p = q
+        n_upd = 0
+        for p in range(Ps):
+            upd[p] = active[b, p] and report[b, p] >= 0
+            n_upd += upd[p]
+        if n_upd:
+            i0, i1 = b * Ps, (b + 1) * Ps
+            kernels.static_update(xs[i0:i1], Pcs[i0:i1],
+                                  StaticPrediction(zp_s[i0:i1], H_s[i0:i1], R_s[i0:i1], Hb_s[i0:i1]), zs[b, :Ps],
+                                  upd[:Ps])
+
+
 def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     """IMM time update of every occupied road slot and the bias-aware predicted measurement,
-    gradient and R of every occupied slot (the compiled steps on the occupied slots only,
-    gathered, then written back). b_use (B, 5) the bias each problem's filters subtract."""
-    Ps, Pm = pool.Ps, pool.Pm
-    sensor = dwell.sensor_state
-    ar = np.flatnonzero(pool.active[:, Ps:])  # flat road slots
-    road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
-    if ar.size:
-        xr_a, Pr_a, mu_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar]
-        pred = RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar])
-        kernels.road_predict(RoadTracks(xr_a, Pr_a, mu_a), cfg.motion, dwell.dt_s, road_f[ar], table.kernel_arrays,
-                             sensor, b_use[ar // Pm], pool.infl_m[ar], cfg.noise, pred)
-        pool.xr[ar], pool.Pr[ar], pool.mu[ar] = xr_a, Pr_a, mu_a
-        pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar] = pred
-    a_s = np.flatnonzero(pool.active[:, :Ps])
-    if a_s.size:
-        pred = StaticPrediction(pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s], pool.Hb_s[a_s])
-        b_s = b_use[a_s // Ps] if cfg.feedback else np.zeros((a_s.size, N_BIAS))
-        kernels.static_predict(pool.xs[a_s], frame.kernel_arrays, sensor, b_s, pool.infl_s[a_s], cfg.noise, pred)
-        pool.zp_s[a_s], pool.H_s[a_s], pool.Rm_s[a_s], pool.Hb_s[a_s] = pred
+    gradient and R of every occupied slot (the compiled steps on the occupied slots only, in
+    place: ``_predict_active``). b_use (B, 5) the bias each problem's filters subtract (the
+    static slots' only with ``cfg.feedback``, else none)."""
+    b_use = np.ascontiguousarray(b_use, float)
+    b_s = b_use if cfg.feedback else np.zeros((b_use.shape[0], N_BIAS))
+    _predict_active(pool.active, pool.road_key, (pool.xr, pool.Pr, pool.mu),
+                    (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.infl_m, b_use, pool.xs,
+                    (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.infl_s, b_s, cfg.motion, dwell.dt_s,
+                    table.kernel_arrays, frame.kernel_arrays, dwell.sensor_state, cfg.noise)
 
 
 def update_slots(pool: TrackPool, table, z):
     """EKF update (Joseph form; IMM probabilities for road slots) of every slot with its
-    report. z (B, J, 3). Returns zs (B, P, 3) each slot's report."""
-    Ps = pool.Ps
-    upd = pool.active & (pool.report >= 0)
-    zs = np.take_along_axis(z, np.maximum(pool.report, 0)[..., None], axis=1)  # (B, P, 3)
-    u_s = upd[:, :Ps].reshape(-1).copy()
-    u_m = upd[:, Ps:].reshape(-1).copy()
-    road_f = np.maximum(pool.road_key[:, Ps:], 0).reshape(-1)
-    ar = np.flatnonzero(pool.active[:, Ps:])
-    if ar.size:
-        xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a = pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], \
-            pool.row_c[ar]
-        kernels.road_update(RoadTracks(xr_a, Pr_a, mu_a),
-                            RoadPrediction(pool.c_r[ar], pool.zp_r[ar], pool.H_r[ar], pool.Rm_r[ar], pool.Hb_r[ar]),
-                            zs[:, Ps:].reshape(-1, 3)[ar], u_m[ar], road_f[ar], table.kernel_arrays,
-                            RoadCombined(xc_a, Pc_a, row_a))
-        pool.xr[ar], pool.Pr[ar], pool.mu[ar], pool.xc[ar], pool.Pc[ar], pool.row_c[ar] = \
-            xr_a, Pr_a, mu_a, xc_a, Pc_a, row_a
-    kernels.static_update(pool.xs, pool.Pcs, StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s),
-                          zs[:, :Ps].reshape(-1, 3), u_s)
+    report (``_update_active``). z (B, J, 3). Returns zs (B, P, 3) each slot's report (report 0
+    of its problem where the slot has none)."""
+    B, P = pool.active.shape
+    zs = np.empty((B, P, 3))
+    _update_active(pool.active, pool.report, pool.road_key, np.ascontiguousarray(z, float),
+                   (pool.xr, pool.Pr, pool.mu), (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r),
+                   table.kernel_arrays, (pool.xc, pool.Pc, pool.row_c), pool.xs, pool.Pcs,
+                   (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), zs)
     return zs
 
 

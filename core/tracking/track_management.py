@@ -1,5 +1,6 @@
 """Track management for a measurement-driven tracker: confirmation, deletion, ambiguity,
-static-mover recognition. Arrays over any leading axes (mode, run, track slot); no loops.
+static-mover recognition. The rules are array functions over any leading axes (mode, run, track
+slot); ``manage``, the tracker's phase, applies them in one compiled pass over the families.
 
 These are the rules the tracker of issue 4 applies after each dwell's association:
 
@@ -17,6 +18,7 @@ These are the rules the tracker of issue 4 applies after each dwell's associatio
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from core.estimation.results import CONFIRMED, FREE, TENTATIVE
 
@@ -32,6 +34,13 @@ def _popcount(x: np.ndarray) -> np.ndarray:
     return count
 
 
+def _check_rules(m: int, n: int, max_misses: int) -> None:
+    if not 1 <= m <= n <= 63:
+        raise ValueError(f"M-of-N: m = {m}, n = {n}: need 1 <= m <= n <= 63")
+    if max_misses < 1:
+        raise ValueError(f"max_misses = {max_misses}: must be >= 1")
+
+
 def update_status(status, history, chances, misses, hit, observable, m: int = 3, n: int = 4,
                   max_misses: int = 3):
     """One dwell of M-of-N confirmation and deletion for every track slot.
@@ -43,10 +52,7 @@ def update_status(status, history, chances, misses, hit, observable, m: int = 3,
     Returns new (status, history, chances, misses). Slots that are FREE stay FREE (a new track
     is started by the caller with status TENTATIVE, history 1, chances 1, misses 0).
     """
-    if not 1 <= m <= n <= 63:
-        raise ValueError(f"M-of-N: m = {m}, n = {n}: need 1 <= m <= n <= 63")
-    if max_misses < 1:
-        raise ValueError(f"max_misses = {max_misses}: must be >= 1")
+    _check_rules(m, n, max_misses)
     status = np.asarray(status).copy()
     hit = np.asarray(hit, bool) & observable
     active = (status != FREE) & observable
@@ -110,56 +116,127 @@ def recognised_static(speed_mps, speed_sigma_mps, updated, window: int = 10, k_s
     return np.all(u, axis=0) & (np.abs(mean) <= np.minimum(k_sigma * sem, max_speed_mps))
 
 
+@njit(cache=True, error_model="numpy")
+def _popcount1(x):  # pragma: no cover - compiled
+    """The number of bits set in one uint64."""
+    count = 0
+    while x:
+        count += np.int64(x & np.uint64(1))
+        x = x >> np.uint64(1)
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def _manage(Ps, window, m, n, mask, max_misses, slots, families, zp_s, z, ll, srr, rep_track_k, best_rep,
+            used_rep):  # pragma: no cover - compiled
+    """The track-management phase of every problem in one pass (see ``manage``), in place.
+
+    Ps static slots per problem; window the range-rate residual window; m, n, mask = 2^n - 1
+    (uint64), max_misses the M-of-N and deletion rules. slots = (active, family, report) (B, P);
+    families = (f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid,
+    f_rn) (B, F) and (f_rv, f_rvar) (B, F, W); zp_s (B * Ps, 3) the static predictions; z (B, J, 3)
+    the reports (m, rad, m/s); ll (B, P, J) the gate's log-likelihoods (-inf outside); srr (B, P)
+    the range-rate innovation variance (m^2/s^2). Outputs rep_track_k (B, J) (the best leaves'
+    reports' track numbers), best_rep (B, F), used_rep (B, J). Per problem, the same steps in the
+    same order as the NumPy phase: ambiguity (``ambiguous_tracks``), static residuals,
+    ``update_status``, families without leaves gone, the reports taken.
+    """
+    active, family, report = slots
+    f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid, f_rn, f_rv, f_rvar = families
+    B, P = active.shape
+    F = f_active.shape[1]
+    J = ll.shape[2]
+    n_tracks = np.zeros(J, np.int64)  # tracks whose best leaf's gate holds report j
+    n_gate = np.zeros(F, np.int64)  # reports in the best leaf's gate
+    has_leaf = np.zeros(F, np.bool_)
+    gone = np.zeros(F, np.bool_)
+    one = np.uint64(1)
+    for b in range(B):
+        n_tracks[:] = 0
+        for f in range(F):
+            p = f_best[b, f]
+            best_rep[b, f] = report[b, p] if p >= 0 else -1
+            n_gate[f] = 0
+            if f_active[b, f] and p >= 0:
+                for j in range(J):
+                    if ll[b, p, j] > -np.inf:
+                        n_tracks[j] += 1
+                        n_gate[f] += 1
+        for f in range(F):
+            p, r = f_best[b, f], best_rep[b, f]
+            # shared-gate ambiguity on the best leaves
+            if r >= 0 and (n_tracks[r] > 1 or n_gate[f] > 1):
+                f_amb[b, f] = True
+            hit = p >= 0 and r >= 0
+            if not f_active[b, f]:
+                continue
+            # static recognition: range-rate residuals of the static best leaves
+            if hit and p < Ps:
+                slot = f_rn[b, f] % window
+                f_rv[b, f, slot] = z[b, r, 2] - zp_s[b * Ps + p, 2]
+                f_rvar[b, f, slot] = srr[b, p]
+                f_rn[b, f] += 1
+            # M-of-N confirmation and deletion (update_status)
+            status = f_status[b, f]
+            if status == FREE:
+                continue
+            bits = ((f_bits[b, f] << one) | (one if hit else np.uint64(0))) & mask
+            f_bits[b, f] = bits
+            chances = f_chances[b, f] + 1
+            f_chances[b, f] = chances
+            misses = 0 if hit else f_misses[b, f] + 1
+            f_misses[b, f] = misses
+            if status == TENTATIVE:
+                hits = _popcount1(bits)
+                if hits >= m:
+                    status = CONFIRMED
+                elif hits + max(n - chances, 0) < m:
+                    status = FREE
+            if status == CONFIRMED and misses >= max_misses:
+                status = FREE
+            f_status[b, f] = status
+        # a family without leaves is gone too
+        has_leaf[:] = False
+        for p in range(P):
+            if active[b, p]:
+                has_leaf[family[b, p]] = True
+        for f in range(F):
+            gone[f] = f_active[b, f] and (f_status[b, f] == FREE or not has_leaf[f])
+        for p in range(P):
+            if active[b, p] and gone[max(family[b, p], 0)]:
+                active[b, p] = False
+        for f in range(F):
+            if gone[f]:
+                f_active[b, f] = False
+                f_status[b, f] = FREE
+                f_best[b, f] = -1
+                f_sv[b, f] = -1
+        # the reports a track took in the best hypothesis
+        for f in range(F):
+            if f_active[b, f] and f_best[b, f] >= 0 and best_rep[b, f] >= 0:
+                rep_track_k[b, best_rep[b, f]] = f_uid[b, f]
+        # a report that some kept branch took does not start a track (it would duplicate that one)
+        for p in range(P):
+            if active[b, p] and report[b, p] >= 0:
+                used_rep[b, report[b, p]] = True
+
+
 def manage(pool, cfg, z, ll, srr, rep_track_k):
-    """The track-management phase after the global hypothesis: ambiguity on the best leaves,
-    range-rate residuals of static best leaves, M-of-N confirmation and deletion (a hit is a
-    report on the family's leaf in the best global hypothesis), families without leaves gone.
-    Writes each best leaf's report's track number into rep_track_k (B, J).
+    """The track-management phase after the global hypothesis: ambiguity on the best leaves
+    (``ambiguous_tracks``), range-rate residuals of static best leaves, M-of-N confirmation and
+    deletion (``update_status``; a hit is a report on the family's leaf in the best global
+    hypothesis), families without leaves gone; one compiled pass (``_manage``), in place on the
+    pool. Writes each best leaf's report's track number into rep_track_k (B, J).
 
     Returns (best_rep (B, F) each family's report in the best hypothesis (-1: none),
     used_rep (B, J) the reports some kept branch took)."""
-    Ps = pool.Ps
+    m, n, max_misses = cfg.confirm_m, cfg.confirm_n, cfg.delete_misses
+    _check_rules(m, n, max_misses)
     B, F = pool.f_active.shape
-    f_best, f_active = pool.f_best, pool.f_active
-    has_best = f_best >= 0
-    best_p = np.maximum(f_best, 0)
-    best_rep = np.where(has_best, np.take_along_axis(pool.report, best_p, axis=1), -1)  # (B, F)
-    # shared-gate ambiguity on the best leaves
-    in_gate = np.take_along_axis(ll, best_p[..., None], axis=1) > -np.inf  # (B, F, J)
-    in_gate &= (f_active & has_best)[..., None]
-    pool.f_amb |= ambiguous_tracks(in_gate, best_rep)
-    # static recognition: range-rate residuals of the static best leaves
-    st_upd = has_best & (best_rep >= 0) & (f_best < Ps) & f_active
-    if st_upd.any():
-        bb, ff = np.nonzero(st_upd)
-        pp = f_best[bb, ff]
-        v = z[bb, best_rep[bb, ff], 2] - pool.zp_s[bb * Ps + pp, 2]
-        slot = pool.f_rn[bb, ff] % cfg.static_window
-        pool.f_rv[bb, ff, slot] = v
-        pool.f_rvar[bb, ff, slot] = srr[bb, pp]
-        pool.f_rn[bb, ff] += 1
-    hit = has_best & (best_rep >= 0)
-    pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses = update_status(
-        pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses, hit, f_active, cfg.confirm_m, cfg.confirm_n,
-        cfg.delete_misses)
-    # a family without leaves is gone too
-    active, family = pool.active, pool.family
-    has_leaf = np.zeros((B, F), bool)
-    bb, pp = np.nonzero(active)
-    has_leaf[bb, family[bb, pp]] = True
-    gone = f_active & ((pool.f_status == FREE) | ~has_leaf)
-    if gone.any():
-        kill = gone[np.arange(B)[:, None], np.maximum(family, 0)] & active
-        active &= ~kill
-        f_active &= ~gone
-        pool.f_status[gone] = FREE
-        f_best[gone] = -1
-        pool.f_sv[gone] = -1
-    # the reports a track took in the best hypothesis
-    bb, ff = np.nonzero(f_active & (f_best >= 0) & (best_rep >= 0))
-    rep_track_k[bb, best_rep[bb, ff]] = pool.f_uid[bb, ff]
-    # a report that some kept branch took does not start a track (it would duplicate that one)
+    best_rep = np.empty((B, F), np.int64)
     used_rep = np.zeros((B, z.shape[1]), bool)
-    bb, pp = np.nonzero(active & (pool.report >= 0))
-    used_rep[bb, pool.report[bb, pp]] = True
+    families = (pool.f_active, pool.f_best, pool.f_amb, pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses,
+                pool.f_sv, pool.f_uid, pool.f_rn, pool.f_rv, pool.f_rvar)
+    _manage(pool.Ps, cfg.static_window, m, n, np.uint64((1 << n) - 1), max_misses,
+            (pool.active, pool.family, pool.report), families, pool.zp_s, z, ll, srr, rep_track_k, best_rep, used_rep)
     return best_rep, used_rep

@@ -104,3 +104,123 @@ def test_static_recognition():
     assert not recognised_static(speed, sig, upd, window=10)[0]
     with pytest.raises(ValueError, match="window = 20"):
         recognised_static(speed, sig, upd, window=20)
+
+
+def manage_reference(pool, cfg, z, ll, srr, rep_track_k):
+    """The NumPy track-management phase that track_management.manage compiles (its code before
+    the kernel, kept as the reference): the array rules above on the best leaves, in place."""
+    from core.tracking.track_management import FREE as FREE_
+
+    Ps = pool.Ps
+    B, F = pool.f_active.shape
+    f_best, f_active = pool.f_best, pool.f_active
+    has_best = f_best >= 0
+    best_p = np.maximum(f_best, 0)
+    best_rep = np.where(has_best, np.take_along_axis(pool.report, best_p, axis=1), -1)  # (B, F)
+    in_gate = np.take_along_axis(ll, best_p[..., None], axis=1) > -np.inf  # (B, F, J)
+    in_gate &= (f_active & has_best)[..., None]
+    pool.f_amb |= ambiguous_tracks(in_gate, best_rep)
+    st_upd = has_best & (best_rep >= 0) & (f_best < Ps) & f_active
+    if st_upd.any():
+        bb, ff = np.nonzero(st_upd)
+        pp = f_best[bb, ff]
+        v = z[bb, best_rep[bb, ff], 2] - pool.zp_s[bb * Ps + pp, 2]
+        slot = pool.f_rn[bb, ff] % cfg.static_window
+        pool.f_rv[bb, ff, slot] = v
+        pool.f_rvar[bb, ff, slot] = srr[bb, pp]
+        pool.f_rn[bb, ff] += 1
+    hit = has_best & (best_rep >= 0)
+    pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses = update_status(
+        pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses, hit, f_active, cfg.confirm_m, cfg.confirm_n,
+        cfg.delete_misses)
+    active, family = pool.active, pool.family
+    has_leaf = np.zeros((B, F), bool)
+    bb, pp = np.nonzero(active)
+    has_leaf[bb, family[bb, pp]] = True
+    gone = f_active & ((pool.f_status == FREE_) | ~has_leaf)
+    if gone.any():
+        kill = gone[np.arange(B)[:, None], np.maximum(family, 0)] & active
+        active &= ~kill
+        f_active &= ~gone
+        pool.f_status[gone] = FREE_
+        f_best[gone] = -1
+        pool.f_sv[gone] = -1
+    bb, ff = np.nonzero(f_active & (f_best >= 0) & (best_rep >= 0))
+    rep_track_k[bb, best_rep[bb, ff]] = pool.f_uid[bb, ff]
+    used_rep = np.zeros((B, z.shape[1]), bool)
+    bb, pp = np.nonzero(active & (pool.report >= 0))
+    used_rep[bb, pool.report[bb, pp]] = True
+    return best_rep, used_rep
+
+
+MANAGE_FIELDS = ("active", "family", "report", "f_active", "f_best", "f_amb", "f_status", "f_bits", "f_chances",
+                 "f_misses", "f_sv", "f_uid", "f_rn", "f_rv", "f_rvar", "zp_s")
+
+
+def _random_pool(rng, B=8, Ps=6, F=5, J=7, W=4, n=4, max_misses=3):
+    """A pool of the fields manage reads, with the tracker's invariants (an occupied slot's
+    family is active; an active family's best leaf is one of its leaves or none) and some
+    families outside them (active without leaves, inactive with a best slot)."""
+    from types import SimpleNamespace
+
+    P = 2 * Ps
+    active = rng.random((B, P)) < 0.5
+    family = np.where(active, rng.integers(0, F, (B, P)), -1)
+    f_active = np.zeros((B, F), bool)
+    f_best = np.full((B, F), -1, np.int64)
+    for b in range(B):
+        for f in range(F):
+            leaves = np.flatnonzero(active[b] & (family[b] == f))
+            f_active[b, f] = leaves.size > 0 or rng.random() < 0.2
+            if leaves.size and rng.random() < 0.85:
+                f_best[b, f] = rng.choice(leaves)
+            elif not f_active[b, f] and rng.random() < 0.3:
+                f_best[b, f] = rng.integers(0, P)
+    status = np.where(f_active, rng.integers(0, 3, (B, F)), FREE)
+    pool = SimpleNamespace(
+        Ps=Ps, active=active, family=family, report=rng.integers(-1, J, (B, P)), f_active=f_active, f_best=f_best,
+        f_amb=rng.random((B, F)) < 0.2, f_status=status,
+        f_bits=rng.integers(0, 2**n, (B, F)).astype(np.uint64), f_chances=rng.integers(1, 2 * n, (B, F)),
+        f_misses=rng.integers(0, max_misses + 1, (B, F)), f_sv=rng.integers(-1, 3, (B, F)),
+        f_uid=rng.permutation(B * F).reshape(B, F), f_rn=rng.integers(0, 2 * W, (B, F)),
+        f_rv=rng.normal(0, 2, (B, F, W)), f_rvar=rng.uniform(1, 5, (B, F, W)), zp_s=rng.normal(0, 3, (B * Ps, 3)))
+    cfg = SimpleNamespace(static_window=W, confirm_m=3, confirm_n=n, delete_misses=max_misses)
+    ll = np.where(rng.random((B, P, J)) < 0.6, -np.inf, rng.normal(-5, 2, (B, P, J)))
+    return pool, cfg, rng.normal(0, 3, (B, J, 3)), ll, rng.uniform(1, 5, (B, P))
+
+
+def test_compiled_manage_matches_the_numpy_reference():
+    """manage (one compiled pass) against manage_reference (the NumPy phase) on random pools:
+    every field it writes, best_rep, used_rep and the report-to-track row equal exactly. The
+    random pools make every rule fire (counted on the reference's results)."""
+    import copy
+
+    from core.tracking.track_management import manage
+
+    rng = np.random.default_rng(14)
+    fired = dict.fromkeys(("confirmed", "dropped", "deleted", "no_leaf", "ambiguous"), 0)
+    for _ in range(30):
+        pool, cfg, z, ll, srr = _random_pool(rng)
+        ref = copy.deepcopy(pool)
+        rt, rt_ref = np.full((8, 7), -1, np.int32), np.full((8, 7), -1, np.int32)
+        out = manage(pool, cfg, z, ll, srr, rt)
+        out_ref = manage_reference(ref, cfg, z, ll, srr, rt_ref)
+        for name in MANAGE_FIELDS:
+            assert np.array_equal(getattr(pool, name), getattr(ref, name)), name
+        assert all(np.array_equal(a, b) for a, b in zip(out, out_ref, strict=True))
+        assert np.array_equal(rt, rt_ref)
+    # every rule fired somewhere (re-run a few pools on the reference and count its transitions)
+    rng = np.random.default_rng(14)
+    for _ in range(30):
+        pool, cfg, z, ll, srr = _random_pool(rng)
+        s0, a0, amb0 = pool.f_status.copy(), pool.f_active.copy(), pool.f_amb.copy()
+        has_leaf = np.zeros_like(a0)
+        bb, pp = np.nonzero(pool.active)
+        has_leaf[bb, pool.family[bb, pp]] = True
+        manage_reference(pool, cfg, z, ll, srr, np.full((8, 7), -1, np.int32))
+        fired["confirmed"] += int(((s0 == TENTATIVE) & (pool.f_status == CONFIRMED)).sum())
+        fired["dropped"] += int(((s0 == TENTATIVE) & ~pool.f_active & has_leaf).sum())
+        fired["deleted"] += int(((s0 == CONFIRMED) & ~pool.f_active & has_leaf).sum())
+        fired["no_leaf"] += int((a0 & ~has_leaf).sum())
+        fired["ambiguous"] += int((pool.f_amb & ~amb0).sum())
+    assert min(fired.values()) > 0, fired

@@ -24,6 +24,12 @@ from core.sweep import (
 
 PAPER = api.SCENARIO_DIR / "paper_eds1.toml"
 
+ACROSS_PROCESSES_RTOL = 1e-9
+"""A sweep point computed on a worker against the same run in this process. The last bit of a
+numba-vectorised loop can depend on where its arrays lie in memory, which differs between
+processes (seen 2026-12-22: one range-rate of one dwell 1 ulp apart, 2.7e-12 relative in an
+RMS HTLE); a real difference of settings or seeds shows at 1e-3 and more."""
+
 SWEEP = f"""
 scenario = "{PAPER}"
 modes = ["bias_comp", "surveyed"]
@@ -113,7 +119,7 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
         got = table[table["bias.range_sigma_m"] == value].drop(columns="bias.range_sigma_m").reset_index(drop=True)
         assert "all_movers" in set(got["target"]) and len(got) == len(want)
         for col in ("rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "pcrlb_m", "runs", "bias_nees_in_band"):
-            np.testing.assert_allclose(got[col].to_numpy(float), want[col].to_numpy(float), rtol=1e-12)
+            np.testing.assert_allclose(got[col].to_numpy(float), want[col].to_numpy(float), rtol=ACROSS_PROCESSES_RTOL)
         assert list(got["mode"]) == list(want["mode"]) and list(got["target"]) == list(want["target"])
 
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()}
@@ -182,7 +188,7 @@ def test_a_scenario_axis_runs_each_file_with_the_other_settings(tmp_path):
             want = api.run(scn, ["bias_comp", "surveyed"], runs=2, seed=3).summary()
             got = table[(table["scenario"] == name) & (table["fiducials.survey_sigma_m"] == sigma)]
             np.testing.assert_allclose(got["rms_htle_m"].to_numpy(float), want["rms_htle_m"].to_numpy(float),
-                                       rtol=1e-12)
+                                       rtol=ACROSS_PROCESSES_RTOL)
     # the two files differ only in the range bias, and it shows (a difference the test can see)
     surveyed = table[(table["mode"] == "surveyed") & (table["target"] == "all_movers")]
     assert surveyed["rms_htle_m"].nunique() == 4
@@ -333,7 +339,7 @@ def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(t
                            runs=2, seed=5).summary()
             rows = got[got["bias.range_sigma_m"] == value].reset_index(drop=True)
             np.testing.assert_allclose(rows["rms_htle_m"].to_numpy(float), want["rms_htle_m"].to_numpy(float),
-                                       rtol=1e-12)
+                                       rtol=ACROSS_PROCESSES_RTOL)
     finally:
         for p in reversed(procs):
             p.terminate()

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from core.tracking.assignment import _hungarian, assign_batch
+from core.tracking.assignment import _hungarian, assign_one
 
 BIG = 1e12  # "forbidden" in the finite-cost assignment problems
 MAX_ENUMERATED = 20000.0
@@ -21,17 +21,9 @@ MAX_ENUMERATED = 20000.0
 def assign_gnn(pool, cfg, reports, ll):
     """GNN: every track keeps one hypothesis; the maximum-score assignment of reports to
     tracks (each report to at most one track, a track may take none: costs are the negative
-    score increments, ``assignment.assign_batch``). Sets the slots' reports and scores."""
-    B, P = pool.active.shape
-    active, ln_beta = pool.active, reports.ln_beta
-    cost = -(cfg.ln_pd + ll - ln_beta[:, None, :])
-    assign = assign_batch(cost, active, reports.z_ok, unassigned_cost=np.full((B, P), -cfg.ln_miss))
-    pool.report = report = np.where(active, assign, -1)
-    pool.score = pool.score + np.where(active, np.where(
-        report >= 0,
-        cfg.ln_pd + np.take_along_axis(ll, np.maximum(report, 0)[..., None], axis=2)[..., 0]
-        - np.take_along_axis(ln_beta, np.maximum(report, 0), axis=1),
-        cfg.ln_miss), 0.0)
+    score increments, ``assignment.assign_one`` per problem, the Hungarian method checked against
+    scipy's ``linear_sum_assignment``). Sets the slots' reports and scores (``gnn_assign``)."""
+    gnn_assign(ll, pool.active, reports.z_ok, reports.ln_beta, cfg.ln_pd, cfg.ln_miss, pool.score, pool.report)
 
 
 def branch_mht(pool, cfg, reports, ll, srr, rid: int):
@@ -73,6 +65,36 @@ def select_global(pool, cfg, k: int, rid: int, J: int):
 
 # ---------------------------------------------------------------------------------------------
 # compiled steps
+
+@njit(cache=True, error_model="numpy")
+def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report):  # pragma: no cover - compiled
+    """GNN's assignment of every problem, in place on score and report (B, P).
+
+    ll (B, P, J) from :func:`gate_reports`, active (B, P), z_ok (B, J), ln_beta (B, J). The cost
+    of slot p taking report j is -(ln Pd + ll - ln beta_j) (+inf outside the gate), of taking
+    none -ln(1 - Pd); ``assignment.assign_one`` finds the minimum-cost assignment. A slot's
+    score gains ln Pd + ll - ln beta_j for its report, ln(1 - Pd) for none; inactive slots keep
+    report -1."""
+    B, P, J = ll.shape
+    cost = np.empty((P, J))
+    u = np.full(P, -ln_miss)
+    out = np.empty(P, np.int64)
+    rows = np.empty(P, np.int64)
+    cols = np.empty(J, np.int64)
+    for b in range(B):
+        for p in range(P):
+            if active[b, p]:
+                for j in range(J):
+                    cost[p, j] = -(ln_pd + ll[b, p, j] - ln_beta[b, j])
+        assign_one(cost, active[b], z_ok[b], u, out, rows, cols)
+        for p in range(P):
+            if not active[b, p]:
+                report[b, p] = -1
+                continue
+            j = out[p]
+            report[b, p] = j
+            score[b, p] = score[b, p] + (ln_pd + ll[b, p, j] - ln_beta[b, j] if j >= 0 else ln_miss)
+
 
 @njit(cache=True, error_model="numpy")
 def _find_free(active, b, lo, hi, start):  # pragma: no cover - compiled

@@ -1,4 +1,5 @@
-"""The MHT's compiled branching and global-hypothesis kernels against their earlier versions.
+"""The MHT's compiled branching and global-hypothesis kernels, and GNN's assignment, against their
+earlier versions.
 
 ``core.tracking.hypotheses.mht_branch`` and ``mht_select`` were rewritten for speed (a family's
 leaves listed once, scratch arrays allocated once per call, no per-cluster allocation). The
@@ -96,3 +97,31 @@ def test_kernels_match_the_reference_on_random_pools():
         ref.mht_branch(*old)
         hypotheses.mht_branch(*bargs)
         _same(bargs, old, "mht_branch")
+
+
+def test_gnn_assignment_matches_the_batched_assignment_it_replaced():
+    """``gnn_assign`` against GNN as it was (commit 84b00ca): the costs -(ln Pd + ll - ln beta)
+    over the whole (B, P, J) array into ``assignment.assign_batch`` (itself checked against
+    scipy's linear_sum_assignment), then the scores; random gates with clutter columns."""
+    from core.tracking.assignment import assign_batch
+
+    rng = np.random.default_rng(8)
+    B, P, J = 7, 20, 9
+    ln_pd, ln_miss = np.log(0.9), np.log(0.1)
+    for _ in range(10):
+        active = rng.random((B, P)) < 0.6
+        ll = np.where(rng.random((B, P, J)) < 0.3, rng.normal(-6.0, 2.0, (B, P, J)), -np.inf)
+        z_ok = rng.random((B, J)) < 0.8
+        ln_beta = rng.normal(-9.0, 1.0, (B, J))
+        score = rng.normal(0.0, 3.0, (B, P))
+        cost = -(ln_pd + ll - ln_beta[:, None, :])
+        assign = assign_batch(cost, active, z_ok, unassigned_cost=np.full((B, P), -ln_miss))
+        report_ref = np.where(active, assign, -1)
+        score_ref = score + np.where(active, np.where(
+            report_ref >= 0,
+            ln_pd + np.take_along_axis(ll, np.maximum(report_ref, 0)[..., None], axis=2)[..., 0]
+            - np.take_along_axis(ln_beta, np.maximum(report_ref, 0), axis=1), ln_miss), 0.0)
+        report = np.full((B, P), 5, np.int64)
+        hypotheses.gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report)
+        assert (report_ref >= 0).sum() > 10
+        assert np.array_equal(report, report_ref) and np.array_equal(score, score_ref)

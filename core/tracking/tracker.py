@@ -33,8 +33,8 @@ Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
 4. **Association.**
    * ``gnn``: every track keeps one hypothesis. The maximum-score assignment of reports to
      tracks (each report to at most one track, a track may take none: costs are the negative
-     score increments, ``assignment.assign_batch``, the batched Hungarian method checked
-     against scipy's ``linear_sum_assignment``).
+     score increments; ``hypotheses.gnn_assign``, the Hungarian method of
+     ``assignment.assign_one`` per problem, checked against scipy's ``linear_sum_assignment``).
    * ``mht``: a track is a tree of hypotheses (leaves in slots, one family per track). Each
      leaf branches into "missed" and one child per report in its gate; children of one
      family that reach the same hypothesis (same road, same reports over the N-scan window)

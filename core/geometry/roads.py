@@ -159,6 +159,26 @@ class RoadTable:
             blocks[w] = tuple(out)
         return blocks[w]
 
+    @property
+    def block_arrays(self):
+        """Every road's ``_blocks``, concatenated for the compiled searches of many roads at once
+        (``tracking.initiation``): (block_offset (W + 1,), centre, reach, super_offset (W + 1,),
+        super_centre, super_reach); road w's blocks are ``block_offset[w]:block_offset[w + 1]``,
+        their centres indices within the road (built once)."""
+        out = self.__dict__.get("_block_arrays")
+        if out is None:
+            W = self.count.size
+            parts = [self._blocks(w) for w in range(W)]
+            out = []
+            for k in (0, 2):  # blocks, superblocks
+                off = np.zeros(W + 1, np.int64)
+                off[1:] = np.cumsum([p[k].size for p in parts])
+                out += [off, np.concatenate([p[k] for p in parts] + [np.zeros(0, np.int64)]).astype(np.int64),
+                        np.concatenate([p[k + 1] for p in parts] + [np.zeros(0)]).astype(float)]
+            out = tuple(out)
+            object.__setattr__(self, "_block_arrays", out)
+        return out
+
     def tree(self, w):
         """k-d tree of road w's samples (built once; the tests' reference for ``nearest_sample``)."""
         from scipy.spatial import cKDTree
@@ -272,6 +292,78 @@ def road_splits(table: RoadTable, tol_m: float = 3.0, step: int = 5) -> RoadSpli
 
 
 @njit(cache=True)
+def mahalanobis_nearest1(road_en, e0, e1, Pinv, nearest, radius, stride):  # pragma: no cover - compiled
+    """``mahalanobis_nearest`` of one point (e0, e1) (m) with inverse covariance Pinv (2, 2),
+    its nearest sample in metres ``nearest`` and search radius (m): the sample index. A device
+    function (``mahalanobis_nearest`` calls it; ``mahalanobis_nearest_blocks1`` is its pruned twin,
+    which the initiation kernels call)."""
+    count = road_en.shape[0]
+    a, b, c, d = Pinv[0, 0], Pinv[0, 1], Pinv[1, 0], Pinv[1, 1]
+    r2 = radius * radius
+    best, best_q = -1, np.inf
+    for j in range(0, count, stride):
+        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+        if x * x + y * y <= r2:
+            q = x * (a * x + b * y) + y * (c * x + d * y)
+            if q < best_q:
+                best, best_q = j, q
+    j = nearest
+    x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+    q = x * (a * x + b * y) + y * (c * x + d * y)
+    if q < best_q:
+        best, best_q = j, q
+    pick, pick_q = -1, np.inf
+    for j in range(max(best - stride, 0), min(best + stride, count - 1) + 1):
+        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+        q = x * (a * x + b * y) + y * (c * x + d * y)
+        if q < pick_q:
+            pick, pick_q = j, q
+    return pick
+
+
+@njit(cache=True)
+def mahalanobis_nearest_blocks1(road_en, centre, reach, s_centre, s_reach, e0, e1, Pinv, nearest, radius,
+                                stride):  # pragma: no cover - compiled
+    """``mahalanobis_nearest1`` that skips the superblocks and blocks (``RoadTable._blocks``)
+    lying wholly outside the radius: the same candidates in the same order, so the same sample
+    (the skip test has ``nearest_sample1``'s margin over the rounding; each coarse sample is its
+    block's first, within the block's reach of its centre, so stride must be the blocks' size,
+    ``COARSE_STRIDE``). centre, reach, s_centre, s_reach: road w's ``_blocks(w)``."""
+    count, nb = road_en.shape[0], centre.shape[0]
+    a, b, c, d = Pinv[0, 0], Pinv[0, 1], Pinv[1, 0], Pinv[1, 1]
+    r2 = radius * radius
+    best, best_q = -1, np.inf
+    for sb in range(s_centre.shape[0]):
+        x, y = road_en[s_centre[sb], 0] - e0, road_en[s_centre[sb], 1] - e1
+        lim = (radius + s_reach[sb]) * (1.0 + 1e-12) + 1e-9
+        if x * x + y * y > lim * lim:
+            continue
+        for k in range(sb * stride, min((sb + 1) * stride, nb)):
+            x, y = road_en[centre[k], 0] - e0, road_en[centre[k], 1] - e1
+            lim = (radius + reach[k]) * (1.0 + 1e-12) + 1e-9
+            if x * x + y * y > lim * lim:
+                continue
+            j = k * stride
+            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+            if x * x + y * y <= r2:
+                q = x * (a * x + b * y) + y * (c * x + d * y)
+                if q < best_q:
+                    best, best_q = j, q
+    j = nearest
+    x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+    q = x * (a * x + b * y) + y * (c * x + d * y)
+    if q < best_q:
+        best, best_q = j, q
+    pick, pick_q = -1, np.inf
+    for j in range(max(best - stride, 0), min(best + stride, count - 1) + 1):
+        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+        q = x * (a * x + b * y) + y * (c * x + d * y)
+        if q < pick_q:
+            pick, pick_q = j, q
+    return pick
+
+
+@njit(cache=True)
 def mahalanobis_nearest(road_en, en, Pinv, nearest, radius, stride):  # pragma: no cover - compiled
     """For each point en[i] (n, 2) with inverse covariance Pinv[i]: among every ``stride``-th
     sample of road_en (count, 2) within ``radius[i]`` (m) of it and its nearest sample in metres
@@ -279,32 +371,49 @@ def mahalanobis_nearest(road_en, en, Pinv, nearest, radius, stride):  # pragma: 
     samples within one stride of that one (``RoadTable.nearest_samples``; ties go to the first
     coarse candidate, then the nearest in metres, then the lowest index of the window).
     Tested against the plain NumPy search (``nearest_samples_reference``)."""
-    n, count = en.shape[0], road_en.shape[0]
+    n = en.shape[0]
     out = np.empty(n, np.int64)
     for i in range(n):
-        e0, e1 = en[i, 0], en[i, 1]
-        a, b, c, d = Pinv[i, 0, 0], Pinv[i, 0, 1], Pinv[i, 1, 0], Pinv[i, 1, 1]
-        r2 = radius[i] * radius[i]
-        best, best_q = -1, np.inf
-        for j in range(0, count, stride):
-            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-            if x * x + y * y <= r2:
-                q = x * (a * x + b * y) + y * (c * x + d * y)
-                if q < best_q:
-                    best, best_q = j, q
-        j = nearest[i]
-        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-        q = x * (a * x + b * y) + y * (c * x + d * y)
-        if q < best_q:
-            best, best_q = j, q
-        pick, pick_q = -1, np.inf
-        for j in range(max(best - stride, 0), min(best + stride, count - 1) + 1):
-            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-            q = x * (a * x + b * y) + y * (c * x + d * y)
-            if q < pick_q:
-                pick, pick_q = j, q
-        out[i] = pick
+        out[i] = mahalanobis_nearest1(road_en, en[i, 0], en[i, 1], Pinv[i], nearest[i], radius[i], stride)
     return out
+
+
+@njit(cache=True)
+def nearest_sample1(road_en, centre, reach, s_centre, s_reach, stride, e0, e1, dsc2, dc2, cand):  # pragma: no cover
+    """``nearest_sample`` of one point (e0, e1) (m): (index, distance m). dsc2 (>= ns,), dc2
+    (>= nb,) float and cand (>= nb,) int64 are scratch. A device function: ``nearest_sample``
+    and the initiation kernels (``tracking.initiation``) call it."""
+    nb, ns = centre.shape[0], s_centre.shape[0]
+    upper2 = np.inf
+    for b in range(ns):
+        x, y = road_en[s_centre[b], 0] - e0, road_en[s_centre[b], 1] - e1
+        dsc2[b] = x * x + y * y
+        upper2 = min(upper2, dsc2[b])
+    upper = np.sqrt(upper2)
+    nc = 0
+    for sb in range(ns):  # the blocks of the superblocks that may hold the nearest
+        lim = (upper + s_reach[sb]) * (1.0 + 1e-12) + 1e-9
+        if dsc2[sb] > lim * lim:
+            continue
+        for b in range(sb * stride, min((sb + 1) * stride, nb)):
+            x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
+            dc2[b] = x * x + y * y
+            upper2 = min(upper2, dc2[b])
+            cand[nc] = b
+            nc += 1
+    upper = np.sqrt(upper2)
+    best, best_d2 = -1, np.inf
+    for c in range(nc):
+        b = cand[c]
+        lim = (upper + reach[b]) * (1.0 + 1e-12) + 1e-9  # a margin over the square root's rounding
+        if dc2[b] > lim * lim:  # every sample of the block lies farther than the best centre
+            continue
+        for j in range(b * stride, min((b + 1) * stride, road_en.shape[0])):
+            x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+            d2 = x * x + y * y
+            if d2 < best_d2:
+                best, best_d2 = j, d2
+    return best, np.sqrt(best_d2)
 
 
 @njit(cache=True)
@@ -323,36 +432,6 @@ def nearest_sample(road_en, centre, reach, s_centre, s_reach, stride, en):  # pr
     dc2 = np.empty(nb)
     cand = np.empty(nb, np.int64)
     for i in range(n):
-        e0, e1 = en[i, 0], en[i, 1]
-        upper2 = np.inf
-        for b in range(ns):
-            x, y = road_en[s_centre[b], 0] - e0, road_en[s_centre[b], 1] - e1
-            dsc2[b] = x * x + y * y
-            upper2 = min(upper2, dsc2[b])
-        upper = np.sqrt(upper2)
-        nc = 0
-        for sb in range(ns):  # the blocks of the superblocks that may hold the nearest
-            lim = (upper + s_reach[sb]) * (1.0 + 1e-12) + 1e-9
-            if dsc2[sb] > lim * lim:
-                continue
-            for b in range(sb * stride, min((sb + 1) * stride, nb)):
-                x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
-                dc2[b] = x * x + y * y
-                upper2 = min(upper2, dc2[b])
-                cand[nc] = b
-                nc += 1
-        upper = np.sqrt(upper2)
-        best, best_d2 = -1, np.inf
-        for c in range(nc):
-            b = cand[c]
-            lim = (upper + reach[b]) * (1.0 + 1e-12) + 1e-9  # a margin over the square root's rounding
-            if dc2[b] > lim * lim:  # every sample of the block lies farther than the best centre
-                continue
-            for j in range(b * stride, min((b + 1) * stride, road_en.shape[0])):
-                x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-                d2 = x * x + y * y
-                if d2 < best_d2:
-                    best, best_d2 = j, d2
-        out[i] = best
-        dist[i] = np.sqrt(best_d2)
+        out[i], dist[i] = nearest_sample1(road_en, centre, reach, s_centre, s_reach, stride, en[i, 0], en[i, 1],
+                                          dsc2, dc2, cand)
     return out, dist

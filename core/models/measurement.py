@@ -117,16 +117,25 @@ def horizontal_covariance_from_measurement(z, R_meas, X_s, R_s, frame: GroundFra
     """Region-frame horizontal covariance (..., 2, 2) of a point located by one report.
 
     First-order map of range and azimuth errors: range along the line of sight, azimuth
-    across it scaled by the horizontal range.
+    across it scaled by the horizontal range (G = :func:`horizontal_map_from_measurement`,
+    G R G').
     """
+    G = horizontal_map_from_measurement(z, R_s, frame)
+    return G @ R_meas[..., :2, :2] @ np.swapaxes(G, -1, -2)
+
+
+def horizontal_map_from_measurement(z, R_s, frame: GroundFrame):
+    """G (..., 2, 2): how range and azimuth errors (m, rad) of reports z (..., >=2) move the
+    region-frame point they locate, first order: column 0 the line of sight, column 1 across it
+    times the range (R_s (..., 3, 3) the sensor's R_enu_ecef). One G serves several R
+    (``tracking.initiation``)."""
     th = z[..., 1]
     r = z[..., 0]
     A = np.einsum("ij,...kj->...ik", frame.R_enu_ecef[:2], R_s)  # sensor ENU -> region (2,3)
     los = np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
     crs = np.stack([-np.sin(th), np.cos(th), np.zeros_like(th)], axis=-1)
-    G = np.stack([np.einsum("...ij,...j->...i", A, los),
-                  np.einsum("...ij,...j->...i", A, crs) * r[..., None]], axis=-1)  # (..., 2, 2)
-    return G @ R_meas[..., :2, :2] @ np.swapaxes(G, -1, -2)
+    return np.stack([np.einsum("...ij,...j->...i", A, los),
+                     np.einsum("...ij,...j->...i", A, crs) * r[..., None]], axis=-1)  # (..., 2, 2)
 
 
 def bias_ground_jacobian(X_t, X_s, R_s, frame: GroundFrame, steps=(1.0, 1.0, 1.0, 1.0, 1e-5)):

@@ -7,24 +7,43 @@ road whose nearest point lies within the gate across the road. gnn starts one le
 when a candidate, else the nearest road); mht starts a leaf for the static candidate and for up
 to ``init_road_candidates`` roads, nearest first. A road leaf's initial speed is the
 range-rate excess over the ground's divided by the line of sight's share of the road direction.
+
+A dwell is a few NumPy calls and four compiled steps over the new reports only. NumPy keeps
+the reports' covariances G R G' (its 2 x 2 products go to BLAS, which may fuse multiply-adds)
+and LAPACK's eigenvalues and inverses of the gate covariances; the steps are ``locate``
+(ground locations and the static test), ``nearest_roads`` (each road's bounding box, then its
+nearest sample, ``roads.nearest_sample1``), ``rank_roads`` (the Mahalanobis-nearest sample,
+``roads.mahalanobis_nearest_blocks1``, the gate across the road and the nearest roads first)
+and ``start_tracks`` (the families and leaves, written into the pool). What several lanes ask
+for with the same inputs is computed once: a report's location without the bias (the lanes
+that estimate nothing, and the static location in those that do), and its road search where
+the gate covariance is the same too. The steps do the arithmetic of the NumPy code they
+replaced in its order, so the tracker's results are bit for bit the same;
+tests/tracking/test_initiation.py keeps that code as the reference.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from core.estimation.results import TENTATIVE
-from core.models.bias_dynamics import N_BIAS
-from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement, measure
+from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
+from core.kernels import steps as kernels
+from core.models.measurement import horizontal_map_from_measurement
 from core.tracking.gating import Pb_gate
-from core.tracking.pool import allocate
+
+GROUND_ITERATIONS = 4
+"""Height iterations of a report's ground location (``measurement.ground_from_measurement``'s)."""
 
 
 class NewReports(NamedTuple):
     """The reports that start tracks: problem nb (n,), report nj (n,), z (n, 3), ground
     location as a mover en_m and as a static mover en_s (n, 2), initial covariance Pen0 and
-    gate covariance Pgate (n, 2, 2), static candidate is_st (n,)."""
+    gate covariance Pgate (n, 2, 2), static candidate is_st (n,); loc (n,) which location
+    en_m is (reports of one loc have the same en_m: ``locate``), or None."""
 
     nb: np.ndarray
     nj: np.ndarray
@@ -34,157 +53,495 @@ class NewReports(NamedTuple):
     Pen0: np.ndarray
     Pgate: np.ndarray
     is_st: np.ndarray
+    loc: np.ndarray | None = None
+
+
+class RoadCandidates(NamedTuple):
+    """The roads each new report may start on, nearest first: order (n, C) road indices, ok
+    (n, C) a leaf starts there, s_m (n, C) arc length of the road's nearest sample (m; 0 where
+    not ok); C = min(``init_road_candidates``, W). want (n,): the report starts a family (a
+    static candidate or some road)."""
+
+    order: np.ndarray
+    ok: np.ndarray
+    s_m: np.ndarray
+    want: np.ndarray
 
 
 def initiate(pool, cfg, lanes, lane_of, table, frame, dwell, reports, used_rep, b_use, Pb_use, rep_track_k, rid):
     """Start a tentative family from every report that no kept branch took (in place on the
     pool; rep_track_k (B, J) gets the new tracks' numbers)."""
-    nb_, nj_ = np.nonzero(reports.z_ok & ~used_rep)
+    nb_, nj_ = (np.ascontiguousarray(a) for a in np.nonzero(reports.z_ok & ~used_rep))  # one signature
     if not nb_.size:
         return
     new = locate_new_reports(cfg, lanes, lane_of, frame, dwell, reports.z, nb_, nj_, b_use, Pb_use)
-    order, ok_road, cand_s = road_candidates(cfg, table, new)
-    want = new.is_st | ok_road.any(axis=1)
-    g, bf, ff = start_families(pool, new, want, dwell.k)
-    if not g.size:
-        return
-    s0 = np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density)  # ln(Pd beta_NT / beta_FA)
-    rep_track_k[bf, nj_[g]] = pool.f_uid[bf, ff]
-    start_static_leaves(pool, new, g, bf, ff, s0, rid)
-    start_road_leaves(pool, cfg, table, dwell, new, g, bf, ff, s0, rid, order, ok_road, cand_s)
+    cand = road_candidates(cfg, table, new)
+    s0 = float(np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density))  # ln(Pd beta_NT / beta_FA)
+    road = table.kernel_arrays
+    start_tracks(new.nb, new.nj, cand.want, new.is_st, cand.ok, cand.order, cand.s_m, new.en_s, new.Pen0, new.z,
+                 s0, rid, dwell.k, TENTATIVE, dwell.X_s, dwell.R_s, dwell.V_s, road.table, road.offset, road.count,
+                 road.length_m, road.ds_m, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps,
+                 (pool.f_active, pool.f_uid, pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses, pool.f_best,
+                  pool.f_amb, pool.f_sv, pool.f_rn, pool.f_born, pool.next_uid, pool.dropped),
+                 (pool.active, pool.family, pool.score, pool.report, pool.hist, pool.road_key),
+                 (pool.xs, pool.Pcs, pool.zp_s), (pool.xr, pool.Pr, pool.mu, pool.xc, pool.Pc, pool.row_c),
+                 rep_track_k)
 
 
 def locate_new_reports(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb_use) -> NewReports:
     """Ground locations, covariances and the static-candidate test of the new reports."""
     Xs, Rs, Vs = dwell.X_s, dwell.R_s, dwell.V_s
     zn = z[nb_, nj_]
-    bias_n = b_use[nb_]
-    # static candidates are located without the bias estimate unless they feed back:
-    # those reports are located twice, in one call
+    # static candidates are located without the bias estimate unless they feed back
     corr = lanes.estimates[lane_of[nb_]] & (not cfg.feedback)
-    n_corr = int(corr.sum())
-    en_both = ground_from_measurement(np.concatenate([zn, zn[corr]]),
-                                      np.concatenate([bias_n, np.zeros((n_corr, N_BIAS))]), Xs, Rs, frame)
-    en_m = en_both[:nb_.size]
-    en_s = en_m
-    if n_corr:
-        en_s = en_m.copy()
-        en_s[corr] = en_both[nb_.size:]
     R_eff = np.where(lanes.inflate[lane_of[nb_]][:, None, None], cfg.R_gate, cfg.R_meas)
-    Pen0 = horizontal_covariance_from_measurement(zn, R_eff, Xs, Rs, frame)
-    Pgate = horizontal_covariance_from_measurement(zn, cfg.R_gate, Xs, Rs, frame) + Pb_gate(Pb_use[nb_], zn)
-    # static candidate: the range-rate of the ground there
-    X0, _ = frame.ground(en_s)
-    rr0 = measure(X0, np.zeros_like(X0), Xs, Rs, Vs, np.zeros((1, N_BIAS)))[..., 2]
-    is_st = np.abs(zn[:, 2] - rr0) <= cfg.init_static_k * cfg.range_rate_sigma_mps
-    return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, is_st)
+    # measurement.horizontal_covariance_from_measurement with two R, G computed once
+    G = horizontal_map_from_measurement(zn, Rs, frame)
+    Gt = np.swapaxes(G, -1, -2)
+    Pen0 = G @ R_eff[..., :2, :2] @ Gt
+    Pgate = G @ cfg.R_gate[..., :2, :2] @ Gt + Pb_gate(Pb_use[nb_], zn)
+    n = nb_.size
+    en_m, en_s, is_st, loc = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, bool), np.empty(n, np.int64)
+    locate(zn, np.ascontiguousarray(b_use[nb_], dtype=float), corr, nj_, z.shape[1], Xs, Rs, Vs,
+           *frame.kernel_arrays, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps, en_m, en_s, is_st,
+           loc)
+    return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, is_st, loc)
 
 
-def road_candidates(cfg, table, new: NewReports):
+def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     """The roads a new report may start on: the nearest point of every road within the gate
-    across it, nearest first. Returns (order (n, c) road indices, ok_road (n, c) bool,
-    cand_s (n, W) arc length of the nearest point)."""
-    en_m, Pgate = new.en_m, new.Pgate
-    n, W = en_m.shape[0], table.count.size
-    cand_d2 = np.full((n, W), np.inf)
-    cand_s = np.zeros((n, W))
-    reach = np.sqrt(cfg.gate1 * np.linalg.eigvalsh(Pgate)[:, -1])
-    near_all = np.all((en_m[:, None] > cfg.box_lo - reach[:, None, None])
-                      & (en_m[:, None] < cfg.box_hi + reach[:, None, None]), axis=2)  # (n, W)
-    for w in np.flatnonzero(near_all.any(axis=0)):  # the roads near a new report (vectorised over reports)
-        lo = table.offset[w]
-        idx = np.flatnonzero(near_all[:, w])
-        i = table.nearest_samples(w, en_m[idx], Pgate[idx])  # Mahalanobis-nearest (RoadTable.project)
-        tan = table.tangent_en[lo + i]
-        nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
-        off = np.einsum("ni,ni->n", en_m[idx] - table.en[lo + i], nrm)
-        var = np.einsum("ni,nij,nj->n", nrm, Pgate[idx], nrm)
-        d2 = off**2 / var
-        ok = d2 <= cfg.gate1
-        cand_d2[idx[ok], w] = d2[ok]
-        cand_s[idx[ok], w] = i[ok] * table.ds_m
-    order = np.argsort(cand_d2, axis=1, kind="stable")[:, :cfg.n_roads_init]  # ties: the lower road index
-    ok_road = np.take_along_axis(cand_d2, order, axis=1) < np.inf
-    if not cfg.mht:  # gnn: one leaf: static when a candidate, else the nearest road
-        ok_road &= ~new.is_st[:, None]
-    return order, ok_road, cand_s
+    across it, nearest first (``nearest_roads``, then ``rank_roads``). The nearest point is in
+    the report's Mahalanobis distance where a road sample lies in its 99.9 % ellipse
+    (``RoadTable.nearest_samples``)."""
+    n, W = new.nb.size, table.count.size
+    lam = np.ascontiguousarray(np.linalg.eigvalsh(new.Pgate)[:, -1])  # the gate ellipse's long axis
+    near = np.empty((n, W), bool)
+    nearest = np.empty((n, W), np.int64)
+    dist = np.empty((n, W))
+    need = np.empty(n, bool)
+    same = np.empty(n, np.int64)
+    loc = np.arange(n) if new.loc is None else new.loc
+    nearest_roads(new.en_m, loc, new.Pgate, lam, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M, table.en, table.offset,
+                  table.count, cfg.box_lo, cfg.box_hi, *table.block_arrays, COARSE_STRIDE, near, nearest, dist, need,
+                  same)
+    Pinv = np.linalg.inv(new.Pgate[need]) if need.any() else np.zeros((0, 2, 2))  # only where it is used
+    inv_row = np.cumsum(need) - 1
+    C = min(cfg.n_roads_init, W)
+    order, ok, s_m, want = np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool)
+    rank_roads(new.en_m, new.Pgate, Pinv, inv_row, lam, new.is_st, cfg.mht, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M,
+               table.en, table.tangent_en, table.offset, table.count, table.ds_m, *table.block_arrays, COARSE_STRIDE,
+               near, nearest, dist, same, order, ok, s_m, want)
+    return RoadCandidates(order, ok, s_m, want)
 
 
-def start_families(pool, new: NewReports, want, k: int):
-    """A free family slot for every wanted new report (counted in ``pool.dropped`` when none
-    is free). Returns (g the new reports that got one, their problems bf and families ff)."""
-    B = pool.n_problems
-    nb_ = new.nb
-    fslot = allocate(~pool.f_active, nb_, want)
-    got = fslot >= 0
-    pool.dropped += np.bincount(nb_[want & ~got], minlength=B)
-    g = np.flatnonzero(got)
-    if not g.size:
-        return g, g, g
-    bf, ff = nb_[g], fslot[g]
-    pool.f_active[bf, ff] = True
-    pool.f_uid[bf, ff] = pool.next_uid[bf] + np.arange(g.size) - np.searchsorted(bf, bf)  # per problem, in order
-    np.add.at(pool.next_uid, bf, 1)
-    pool.f_status[bf, ff] = TENTATIVE
-    pool.f_bits[bf, ff] = 1
-    pool.f_chances[bf, ff] = 1
-    pool.f_misses[bf, ff] = 0
-    pool.f_best[bf, ff] = -1
-    pool.f_amb[bf, ff] = True
-    pool.f_sv[bf, ff] = -1
-    pool.f_rn[bf, ff] = 0
-    pool.f_born[bf, ff] = k
-    return g, bf, ff
+# ---------------------------------------------------------------------------------------------
+# compiled steps
 
 
-def start_static_leaves(pool, new: NewReports, g, bf, ff, s0, rid: int):
-    """A static leaf for every new family whose report is a static candidate."""
-    Ps = pool.Ps
-    sl = allocate(~pool.active[:, :Ps], bf, new.is_st[g])
-    gs = np.flatnonzero(sl >= 0)
-    if not gs.size:
-        return
-    b2, p2, n2 = bf[gs], sl[gs], g[gs]
-    pool.start_leaf(b2, p2, ff[gs], s0, new.nj[n2] + rid, new.nj[n2], -1)
-    fl = b2 * Ps + p2
-    pool.xs[fl] = new.en_s[n2]
-    pool.Pcs[fl] = new.Pen0[n2]
-    pool.zp_s[fl] = new.z[n2]
-    pool.f_best[b2, ff[gs]] = p2
+@njit(cache=True, error_model="numpy")
+def _same(a, b):  # pragma: no cover - compiled
+    """a and b are the same float, sign of zero included."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
-def start_road_leaves(pool, cfg, table, dwell, new: NewReports, g, bf, ff, s0, rid, order, ok_road, cand_s):
-    """Road leaves for the new families, nearest road first (up to ``init_road_candidates``)."""
-    Ps, Pm = pool.Ps, pool.Pm
-    Xs, Rs, Vs = dwell.X_s, dwell.R_s, dwell.V_s
-    zero_b = np.zeros((1, N_BIAS))
-    for c in range(order.shape[1]):
-        sl = allocate(~pool.active[:, Ps:], bf, ok_road[g, c])
-        gr = np.flatnonzero(sl >= 0)
-        if not gr.size:
+@njit(cache=True, error_model="numpy")
+def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heights, iterations, static_rr_mps,
+           en_m, en_s, is_st, loc):  # pragma: no cover - compiled
+    """Ground locations and static-candidate test of n new reports.
+
+    z (n, 3) reports (m, rad, m/s), bias (n, 5) the bias estimate that locates each as a mover,
+    corr (n,) bool its static location is without the bias (else the mover's), nj (n,) its
+    report column (< n_cols); the dwell's sensor X_s (3,) ECEF m, R_s (3, 3), V_s (3,) m/s; the
+    ground frame (``GroundArrays``); static_rr_mps: how far the range-rate may be from the
+    ground's for a static candidate. Outputs en_m, en_s (n, 2) region-frame m, is_st (n,) bool,
+    loc (n,) the location en_m is (reports of one loc have the same inputs and en_m).
+
+    The locations are ``kernels.ground_from_measurement`` in one call; a report located with a
+    zero bias is located once whichever lanes and roles (mover, static) ask for it (the same
+    report column, range and azimuth: the same inputs, so the same result). The static test
+    is ``measurement.measure``'s range-rate of the ground point (``kernels._ground1``) at en_s.
+    """
+    n = z.shape[0]
+    zq = np.empty((2 * n, 2))
+    bq = np.zeros((2 * n, 5))
+    nxt = np.full(2 * n, -1, np.int64)  # the zero-bias requests of one report column, chained
+    head = np.full(n_cols, -1, np.int64)
+    src_m = np.empty(n, np.int64)
+    src_s = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        zero = True
+        for c in range(5):
+            if not _same(bias[i, c], 0.0):
+                zero = False
+        for role in range(2):  # mover, static
+            if role == 1 and not corr[i]:
+                src_s[i] = src_m[i]
+                continue
+            r = -1
+            if role == 1 or zero:  # a zero-bias location: asked for before?
+                r = head[nj[i]]
+                while r >= 0 and not (_same(zq[r, 0], z[i, 0]) and _same(zq[r, 1], z[i, 1])):
+                    r = nxt[r]
+            if r < 0:
+                r = m
+                m += 1
+                zq[r, 0], zq[r, 1] = z[i, 0], z[i, 1]
+                if role == 0 and not zero:
+                    for c in range(5):
+                        bq[r, c] = bias[i, c]
+                else:
+                    nxt[r] = head[nj[i]]
+                    head[nj[i]] = r
+            if role == 0:
+                src_m[i] = r
+            else:
+                src_s[i] = r
+    Xq = np.empty((m, 3))
+    Rq = np.empty((m, 3, 3))
+    for r in range(m):
+        Xq[r] = X_s
+        Rq[r] = R_s
+    en = np.empty((m, 2))
+    kernels.ground_from_measurement(zq[:m], bq[:m], Xq, Rq, origin_ecef, R0, grid, heights, iterations, en)
+    # the range-rate of the ground at each static location
+    rr0 = np.empty(m)
+    want = np.zeros(m, np.bool_)
+    for i in range(n):
+        want[src_s[i]] = True
+    X = np.empty(3)
+    lla = np.empty(3)
+    J = np.empty((3, 2))
+    zero3 = np.zeros(3)
+    zero5 = np.zeros(5)
+    zz = np.empty(3)
+    dd = np.empty((3, 3))
+    dv = np.empty((3, 3))
+    db = np.empty((3, 5))
+    for r in range(m):
+        if want[r]:
+            kernels._ground1(en[r, 0], en[r, 1], origin_ecef, R0, grid, heights, X, lla, J)
+            kernels._measure1(X, zero3, X_s, R_s, V_s, zero5, zz, dd, dv, db)
+            rr0[r] = zz[2]
+    for i in range(n):
+        for c in range(2):
+            en_m[i, c] = en[src_m[i], c]
+            en_s[i, c] = en[src_s[i], c]
+        loc[i] = src_m[i]
+        is_st[i] = abs(z[i, 2] - rr0[src_s[i]]) <= static_rr_mps
+
+
+@njit(cache=True, error_model="numpy")
+def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, offset, count, box_lo, box_hi,
+                  block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist, need,
+                  same):  # pragma: no cover - compiled
+    """The roads near each new report and each one's nearest sample in metres.
+
+    en (n, 2) region-frame m, loc (n,) its location (``locate``), Pgate (n, 2, 2) m^2 the gate
+    covariance and lam (n,) its largest eigenvalue (m^2); gate1 the chi-square gate across a
+    road; the roads: road_en (N, 2), offset, count (W,), bounding boxes box_lo, box_hi (W, 2) m,
+    ``RoadTable.block_arrays``. A road is near when the
+    report lies within sqrt(gate1 lam) of its box. Outputs (n, W): near, nearest (sample index
+    within the road, ``roads.nearest_sample1``), dist (m); need (n,) some near road has its
+    nearest sample within the 99.9 % radius sqrt(chi2_999 lam) (at most max_search_m): the
+    report's Mahalanobis search there needs its inverse covariance. A report of the same
+    location and gate covariance as an earlier one (the lanes that estimate nothing share both)
+    is that one's copy: same (n,) its index (the rows are copied; it needs nothing), else -1.
+    """
+    n, W = en.shape[0], offset.shape[0]
+    nbmax = 1
+    nsmax = 1
+    for w in range(W):
+        nbmax = max(nbmax, block_off[w + 1] - block_off[w])
+        nsmax = max(nsmax, super_off[w + 1] - super_off[w])
+    dsc2 = np.empty(nsmax)
+    dc2 = np.empty(nbmax)
+    cand = np.empty(nbmax, np.int64)
+    n_loc = 0
+    for i in range(n):
+        n_loc = max(n_loc, loc[i] + 1)
+    first = np.full(n_loc, -1, np.int64)  # per location, the first report searched
+    for i in range(n):
+        same[i] = -1
+        f = first[loc[i]]
+        if f >= 0 and _same(lam[i], lam[f]) and _same(Pgate[i, 0, 0], Pgate[f, 0, 0]) \
+                and _same(Pgate[i, 0, 1], Pgate[f, 0, 1]) and _same(Pgate[i, 1, 0], Pgate[f, 1, 0]) \
+                and _same(Pgate[i, 1, 1], Pgate[f, 1, 1]):
+            same[i] = f
+            need[i] = False
+            for w in range(W):
+                near[i, w], nearest[i, w], dist[i, w] = near[f, w], nearest[f, w], dist[f, w]
             continue
-        b2, p2, n2 = bf[gr], sl[gr] + Ps, g[gr]
-        w2 = order[n2, c]
-        pool.start_leaf(b2, p2, ff[gr], s0, new.nj[n2] + rid, new.nj[n2], w2)
-        fl = b2 * Pm + p2 - Ps
-        s_0 = cand_s[n2, w2]
-        Xr, dXr, d2Xr, e0, tan0 = table.evaluate(w2, s_0)
-        zr0 = measure(Xr, np.zeros_like(Xr), Xs, Rs, Vs, zero_b)[..., 2]
-        gain = measure(Xr, dXr / np.linalg.norm(dXr, axis=1, keepdims=True), Xs, Rs, Vs, zero_b)[..., 2] - zr0
-        fast = np.abs(gain) > 0.2
-        v0 = np.where(fast, (new.z[n2, 2] - zr0) / np.where(fast, gain, 1.0), 0.0)
-        sv = np.where(fast, np.minimum(cfg.range_rate_sigma_mps / np.maximum(np.abs(gain), 1e-3),
-                                       cfg.initial_speed_sigma_mps), cfg.initial_speed_sigma_mps)
-        var_s = np.einsum("ni,nij,nj->n", tan0, new.Pen0[n2], tan0)
-        xi = np.stack([s_0, v0], axis=-1)
-        Pi0 = np.zeros((gr.size, 2, 2))
-        Pi0[:, 0, 0] = var_s
-        Pi0[:, 1, 1] = sv**2
-        pool.xr[fl] = xi[:, None]
-        pool.Pr[fl] = Pi0[:, None]
-        pool.mu[fl] = 0.5
-        pool.xc[fl] = xi
-        pool.Pc[fl] = Pi0
-        pool.row_c[fl] = np.concatenate([Xr, dXr, d2Xr, e0, tan0], axis=-1)
-        nobest = pool.f_best[b2, ff[gr]] < 0
-        pool.f_best[b2[nobest], ff[gr][nobest]] = p2[nobest]
+        if f < 0:
+            first[loc[i]] = i
+        e0, e1 = en[i, 0], en[i, 1]
+        rch = math.sqrt(gate1 * lam[i])
+        radius = math.sqrt(chi2_999 * lam[i])
+        if radius > max_search_m:
+            radius = max_search_m
+        need[i] = False
+        for w in range(W):
+            near[i, w] = (e0 > box_lo[w, 0] - rch) and (e1 > box_lo[w, 1] - rch) \
+                and (e0 < box_hi[w, 0] + rch) and (e1 < box_hi[w, 1] + rch)
+            nearest[i, w] = -1
+            dist[i, w] = np.inf
+            if not near[i, w]:
+                continue
+            lo, hi = offset[w], offset[w] + count[w]
+            j, d = nearest_sample1(road_en[lo:hi], centre[block_off[w]:block_off[w + 1]],
+                                   reach[block_off[w]:block_off[w + 1]], super_centre[super_off[w]:super_off[w + 1]],
+                                   super_reach[super_off[w]:super_off[w + 1]], stride, e0, e1, dsc2, dc2, cand)
+            nearest[i, w] = j
+            dist[i, w] = d
+            if d <= radius:
+                need[i] = True
+
+
+@njit(cache=True, error_model="numpy")
+def _quad(t0, t1, P, pairwise):  # pragma: no cover - compiled
+    """t' P t as NumPy's einsum("ni,nij,nj->n") sums it: the terms (t_i P_ij) t_j in the order
+    (0, 0), (0, 1), (1, 0), (1, 1), one after the other, or in pairs when the batch is a
+    single row (einsum's loop for a length-1 batch)."""
+    a = (t0 * P[0, 0]) * t0
+    b = (t0 * P[0, 1]) * t1
+    c = (t1 * P[1, 0]) * t0
+    d = (t1 * P[1, 1]) * t1
+    if pairwise:
+        return (a + b) + (c + d)
+    return ((a + b) + c) + d
+
+
+@njit(cache=True, error_model="numpy")
+def rank_roads(en, Pgate, Pinv, inv_row, lam, is_st, mht, gate1, chi2_999, max_search_m, road_en, tangent_en, offset,
+               count, ds_m, block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist,
+               same, order, ok, s_m, want):  # pragma: no cover - compiled
+    """Each new report's road candidates, nearest first (after ``nearest_roads``).
+
+    en (n, 2) m, Pgate (n, 2, 2) m^2; Pinv (n', 2, 2) the inverses of the Pgate that
+    ``nearest_roads`` flagged (``need``), inv_row (n,) each report's row there; lam (n,) as
+    ``nearest_roads``; is_st (n,) static candidates; mht: else gnn (one leaf: a static
+    candidate starts no road leaf); near, nearest, dist (n, W), same (n,) from ``nearest_roads``
+    (a copy takes its original's distances). On each
+    near road the nearest sample is the Mahalanobis-nearest (``roads.mahalanobis_nearest_blocks1``)
+    where the metric one lies within the 99.9 % radius (``RoadTable.nearest_samples``); the road
+    is a candidate when the report's offset across it, squared over its variance across, is
+    within gate1. Outputs (n, C): order (the roads by that distance, ties to the lower index, as
+    a stable argsort), ok, s_m (arc length m of the nearest sample, 0 where not ok); want (n,).
+    """
+    n, W = en.shape[0], offset.shape[0]
+    C = order.shape[1]
+    n_near = np.zeros(W, np.int64)  # reports near each road: the NumPy code's batch per road
+    for i in range(n):
+        for w in range(W):
+            if near[i, w]:
+                n_near[w] += 1
+    d2_all = np.empty((n, W))
+    s_all = np.zeros((n, W))
+    idx = np.empty(W, np.int64)
+    for i in range(n):
+        d2w, sw = d2_all[i], s_all[i]
+        e0, e1 = en[i, 0], en[i, 1]
+        radius = math.sqrt(chi2_999 * lam[i])
+        if radius > max_search_m:
+            radius = max_search_m
+        for w in range(W):
+            d2w[w] = np.inf
+            sw[w] = 0.0
+            if same[i] >= 0:
+                d2w[w], sw[w] = d2_all[same[i], w], s_all[same[i], w]
+                continue
+            if not near[i, w]:
+                continue
+            lo, hi = offset[w], offset[w] + count[w]
+            j = nearest[i, w]
+            if dist[i, w] <= radius:
+                j = mahalanobis_nearest_blocks1(road_en[lo:hi], centre[block_off[w]:block_off[w + 1]],
+                                                reach[block_off[w]:block_off[w + 1]],
+                                                super_centre[super_off[w]:super_off[w + 1]],
+                                                super_reach[super_off[w]:super_off[w + 1]], e0, e1, Pinv[inv_row[i]],
+                                                j, radius, stride)
+            n0, n1 = -tangent_en[lo + j, 1], tangent_en[lo + j, 0]
+            off = (e0 - road_en[lo + j, 0]) * n0 + (e1 - road_en[lo + j, 1]) * n1
+            d2 = off * off / _quad(n0, n1, Pgate[i], n_near[w] == 1)
+            if d2 <= gate1:
+                d2w[w] = d2
+                sw[w] = j * ds_m
+        for w in range(W):  # stable insertion sort of the roads by d2
+            q = w
+            while q > 0 and d2w[idx[q - 1]] > d2w[w]:
+                idx[q] = idx[q - 1]
+                q -= 1
+            idx[q] = w
+        any_ok = False
+        for c in range(C):
+            w = idx[c]
+            order[i, c] = w
+            ok[i, c] = d2w[w] < np.inf and (mht or not is_st[i])
+            s_m[i, c] = sw[w] if ok[i, c] else 0.0
+            any_ok = any_ok or ok[i, c]
+        want[i] = is_st[i] or any_ok
+
+
+@njit(cache=True, error_model="numpy")
+def _free_slot(active, b, lo, hi, start):  # pragma: no cover - compiled
+    """``pool.allocate``'s search: the first free entry of active[b, lo + start[b]:hi] (index
+    from lo), -1 when none; advances start[b]."""
+    for p in range(lo + start[b], hi):
+        if not active[b, p]:
+            start[b] = p - lo + 1
+            return p - lo
+    start[b] = hi - lo
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k, tentative, X_s, R_s, V_s, tab,
+                 offset, count, length, ds, rr_sigma_mps, speed_sigma_mps, families, slots, static, road,
+                 rep_track_k):  # pragma: no cover - compiled
+    """Start the new families and their leaves, in place on the pool's arrays.
+
+    New reports (n,): problem nb, report column nj, want, is_st; road candidates ok, order, s_m
+    (n, C) (``rank_roads``); en_s (n, 2) m, Pen0 (n, 2, 2) m^2, z (n, 3); s0 a new leaf's score;
+    rid the dwell's first report id; k the dwell; tentative the status; the sensor X_s, R_s, V_s;
+    the road table (``RoadArrays``); rr_sigma_mps the range-rate sigma, speed_sigma_mps a road
+    leaf's speed sigma when the line of sight hardly sees the road's direction. families, slots,
+    static, road: the pool's family arrays (f_active, f_uid, f_status, f_bits, f_chances,
+    f_misses, f_best, f_amb, f_sv, f_rn, f_born, next_uid, dropped), slot arrays (active,
+    family, score, report, hist, road_key), static state (xs, Pcs, zp_s) and road state (xr, Pr,
+    mu, xc, Pc, row_c); rep_track_k (B, J) the new tracks' numbers by report.
+
+    As ``pool.allocate`` per pass: families per problem in report order (the lowest free family,
+    or counted in ``dropped``), then the static leaves in report order, then per candidate rank
+    c = 0, 1, ... the road leaves in report order, each in the lowest free slot of its kind.
+    A road leaf starts at the candidate's arc length with the speed that explains the
+    range-rate (``measurement.measure`` at the road point, with and without a unit speed along
+    the road), the first-order variance of the arc length and a speed sigma from the
+    range-rate's.
+    """
+    f_active, f_uid, f_status, f_bits, f_chances, f_misses, f_best, f_amb, f_sv, f_rn, f_born, next_uid, dropped = \
+        families
+    active, family, score, report, hist, road_key = slots
+    xs, Pcs, zp_s = static
+    xr, Pr, mu, xc, Pc, row_c = road
+    n = nb.shape[0]
+    B, F = f_active.shape
+    P = active.shape[1]
+    Ps = xs.shape[0] // B
+    Pm = P - Ps
+    Mo = xr.shape[1]
+    C = order.shape[1]
+    start = np.zeros(B, np.int64)
+    ff = np.full(n, -1, np.int64)
+    for i in range(n):  # families
+        if not want[i]:
+            continue
+        b = nb[i]
+        f = _free_slot(f_active, b, 0, F, start)
+        if f < 0:
+            dropped[b] += 1
+            continue
+        ff[i] = f
+        f_active[b, f] = True
+        f_uid[b, f] = next_uid[b]
+        next_uid[b] += 1
+        f_status[b, f] = tentative
+        f_bits[b, f] = 1
+        f_chances[b, f] = 1
+        f_misses[b, f] = 0
+        f_best[b, f] = -1
+        f_amb[b, f] = True
+        f_sv[b, f] = -1
+        f_rn[b, f] = 0
+        f_born[b, f] = k
+        rep_track_k[b, nj[i]] = f_uid[b, f]
+    start[:] = 0
+    for i in range(n):  # static leaves
+        if ff[i] < 0 or not is_st[i]:
+            continue
+        b = nb[i]
+        p = _free_slot(active, b, 0, Ps, start)
+        if p < 0:
+            continue
+        _start_leaf(active, family, score, report, hist, road_key, b, p, ff[i], s0, nj[i] + rid, nj[i], -1)
+        fl = b * Ps + p
+        for a in range(2):
+            xs[fl, a] = en_s[i, a]
+            for c in range(2):
+                Pcs[fl, a, c] = Pen0[i, a, c]
+        for a in range(3):
+            zp_s[fl, a] = z[i, a]
+        f_best[b, ff[i]] = p
+    took = np.empty(n, np.int64)
+    slot = np.empty(n, np.int64)
+    row = np.empty(13)
+    V = np.empty(3)
+    zero3 = np.zeros(3)
+    zero5 = np.zeros(5)
+    zz = np.empty(3)
+    dd = np.empty((3, 3))
+    dv = np.empty((3, 3))
+    db = np.empty((3, 5))
+    for c in range(C):  # road leaves, per candidate rank
+        start[:] = 0
+        m = 0
+        for i in range(n):
+            if ff[i] < 0 or not ok[i, c]:
+                continue
+            q = _free_slot(active, nb[i], Ps, P, start)
+            if q >= 0:
+                active[nb[i], Ps + q] = True
+                took[m] = i
+                slot[m] = q
+                m += 1
+        for t in range(m):
+            i, q = took[t], slot[t]
+            b, f, w, s = nb[i], ff[i], order[i, c], s_m[i, c]
+            p = Ps + q
+            _start_leaf(active, family, score, report, hist, road_key, b, p, f, s0, nj[i] + rid, nj[i], w)
+            kernels._road_lerp(tab, offset, count, length, ds, w, s, row)  # X, dX, d2X, en, tangent
+            kernels._measure1(row[0:3], zero3, X_s, R_s, V_s, zero5, zz, dd, dv, db)
+            zr0 = zz[2]
+            nrm = math.sqrt((row[3] * row[3] + row[4] * row[4]) + row[5] * row[5])
+            for a in range(3):
+                V[a] = row[3 + a] / nrm
+            kernels._measure1(row[0:3], V, X_s, R_s, V_s, zero5, zz, dd, dv, db)
+            gain = zz[2] - zr0
+            fast = abs(gain) > 0.2
+            v0 = (z[i, 2] - zr0) / gain if fast else 0.0
+            sv = speed_sigma_mps
+            if fast:
+                g = abs(gain) if abs(gain) > 1e-3 else 1e-3
+                sv = min(rr_sigma_mps / g, speed_sigma_mps)
+            var_s = _quad(row[11], row[12], Pen0[i], m == 1)
+            fl = b * Pm + q
+            for mo in range(Mo):
+                xr[fl, mo, 0] = s
+                xr[fl, mo, 1] = v0
+                Pr[fl, mo, 0, 0] = var_s
+                Pr[fl, mo, 0, 1] = 0.0
+                Pr[fl, mo, 1, 0] = 0.0
+                Pr[fl, mo, 1, 1] = sv * sv
+                mu[fl, mo] = 0.5
+            xc[fl, 0] = s
+            xc[fl, 1] = v0
+            Pc[fl, 0, 0] = var_s
+            Pc[fl, 0, 1] = 0.0
+            Pc[fl, 1, 0] = 0.0
+            Pc[fl, 1, 1] = sv * sv
+            for a in range(13):
+                row_c[fl, a] = row[a]
+            if f_best[b, f] < 0:
+                f_best[b, f] = p
+
+
+@njit(cache=True, error_model="numpy")
+def _start_leaf(active, family, score, report, hist, road_key, b, p, f, s0, rid, j, w):  # pragma: no cover
+    """``TrackPool.start_leaf`` of one slot (b, p)."""
+    active[b, p] = True
+    family[b, p] = f
+    score[b, p] = s0
+    report[b, p] = j
+    for h in range(hist.shape[2]):
+        hist[b, p, h] = -1
+    hist[b, p, 0] = rid
+    road_key[b, p] = w

@@ -35,10 +35,16 @@ from core.kernels.bundles import (
 from core.models.measurement import measure, wrap_innovation
 from core.scenario import with_overrides
 from core.simulation import build_world, map_error_variances
+from estimation_digest import environment
 
 R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
 SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
-WORLD_SHA256 = "c0f139017fced6fb1af798a93b846cc3885658f2dc6d61d63a4b4ef534f2228a"
+WORLD_SHA256 = "570cf566b8641236c72c7f254e93a2813d599dc50b37c3fc10fb5e0afd7abe05"
+WORLD_ENVIRONMENT = {"python": "3.11.7", "machine": "x86_64", "numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1",
+                     "llvmlite": "0.50.0"}
+"""The paper file's world before the map error existed, and the packages it was hashed with (the
+last bits of the geodesy depend on them: tests/estimation_digest.py; rehashed 2026-12-22 from the
+unchanged world code when the packages changed)."""
 WORLD_ARRAYS = ("truth_en_m", "truth_ven_mps", "truth_ecef", "truth_vel_ecef", "truth_lla", "sensor_ecef",
                 "dwell_t_s")
 
@@ -70,10 +76,14 @@ def test_an_exact_map_leaves_the_world_bit_identical(file):
     """sigma 0 (the shipped files), whatever the correlation length and seed: the world of
     before the map error, bit for bit, and no offset."""
     scn = api.load_scenario(api.DEFAULT_SCENARIO.parent / file)
+    hashes = set()
     for s in (scn, all_targets(scn, map_error_correlation_m=123.0, map_error_seed=9)):
         w = build_world(s)
-        assert world_hash(w) == WORLD_SHA256
+        hashes.add(world_hash(w))
         assert w.truth_map_offset_m.shape == w.truth_en_m.shape[:2] and not w.truth_map_offset_m.any()
+    assert len(hashes) == 1  # the map-error keys change nothing with sigma 0
+    if WORLD_ENVIRONMENT == environment():  # the hash holds to the bit only in the packages it was made with
+        assert hashes == {WORLD_SHA256}
     assert not map_error_variances(scn).any()
 
 
@@ -214,19 +224,27 @@ def test_bias_step_adds_the_map_share_to_the_road_fiducials(world):
 
 
 def _spy(monkeypatch):
-    """Record the map variances road_predict and bias_step receive."""
+    """Record the map variances road_predict and bias_step receive (the tracker calls
+    road_predict from its compiled slot pass, ``pool._predict_active``: its noise argument)."""
+    from core.tracking import pool
+
     seen = {"road": [], "fid": []}
-    road_predict, bias_step = kernels.road_predict, kernels.bias_step
+    road_predict, bias_step, predict_active = kernels.road_predict, kernels.bias_step, pool._predict_active
 
     def rp(*args):
         seen["road"].append(np.array(args[8].map_var))
         return road_predict(*args)
+
+    def pa(*args):
+        seen["road"].append(np.array(args[-1].map_var))
+        return predict_active(*args)
 
     def bs(xb, Pb, fiducials, *args):
         seen["fid"].append((np.array(fiducials.road_map_var), fiducials.use.copy(), fiducials.road_row.shape[1]))
         return bias_step(xb, Pb, fiducials, *args)
 
     monkeypatch.setattr(kernels, "road_predict", rp)
+    monkeypatch.setattr(pool, "_predict_active", pa)
     monkeypatch.setattr(kernels, "bias_step", bs)
     return seen
 

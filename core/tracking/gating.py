@@ -98,8 +98,14 @@ def _inv3(S, Si):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _slot_S(H, P, Rk, Hb, Pb, S):  # pragma: no cover - compiled
-    """S = H P H' + R + Hb Pb Hb' of one slot (3 x 3)."""
+def _slot_S(H, P, Rk, Hb, Pb, S, T):  # pragma: no cover - compiled
+    """S = H P H' + R + Hb Pb Hb' of one slot (3 x 3); T (3, 5, 5) scratch: the products
+    Hb[r, a] Pb[a, c], formed once for the three columns q (each term is (Hb Pb) Hb[q, c], in
+    the same order as summing Hb[r, a] Pb[a, c] Hb[q, c] term by term)."""
+    for r in range(3):
+        for a in range(5):
+            for c in range(5):
+                T[r, a, c] = Hb[r, a] * Pb[a, c]
     for r in range(3):
         for q in range(3):
             acc = Rk[r, q]
@@ -108,7 +114,7 @@ def _slot_S(H, P, Rk, Hb, Pb, S):  # pragma: no cover - compiled
                     acc += H[r, a] * P[a, c] * H[q, c]
             for a in range(5):
                 for c in range(5):
-                    acc += Hb[r, a] * Pb[a, c] * Hb[q, c]
+                    acc += T[r, a, c] * Hb[q, c]
             S[r, q] = acc
 
 
@@ -133,6 +139,7 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
     Pm = P - Ps
     Mo = c_r.shape[1]
     S = np.empty((3, 3))
+    T = np.empty((3, 5, 5))
     Si = np.empty((Mo, 3, 3))
     lds = np.empty(Mo)
     y = np.empty(3)
@@ -151,7 +158,7 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
                 ll[b, p, j] = -np.inf
             if p < Ps:
                 i = b * Ps + p
-                _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S)
+                _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S, T)
                 srr[b, p] = S[2, 2]
                 lds[0] = _inv3(S, Si[0])
                 for a in range(3):
@@ -161,7 +168,7 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
             else:
                 i = b * Pm + (p - Ps)
                 for m in range(Mo):
-                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], S)
+                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], S, T)
                     if m == 0:
                         srr[b, p] = S[2, 2]
                     lds[m] = _inv3(S, Si[m])

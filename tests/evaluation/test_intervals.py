@@ -184,7 +184,9 @@ def test_rankings_separated_identical_and_reversed():
     assert r.verdict == "a < b" and r.resolved and r.hi_m < 0 and r.lo_m <= r.difference_m <= r.hi_m
     assert iv.rank_modes(res, "b", "a").verdict == "b > a"
     same = iv.rank_modes(res, "a", "c", "target-2")
-    assert same.verdict == "unresolved" and not same.resolved and same.lo_m == same.hi_m == 0.0
+    # identical runs: a zero interval up to the rounding of sums over differently aligned copies
+    # (NumPy's vectorised sums; 8e-9 m seen with the packages of 2026-12-22)
+    assert same.verdict == "unresolved" and not same.resolved and max(abs(same.lo_m), abs(same.hi_m)) < 1e-6
     assert "unresolved" in str(same) and "a < b" in str(r)
 
 

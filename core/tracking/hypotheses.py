@@ -141,9 +141,9 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     copies the caller makes in the filter arrays (-1: none) and adds to dropped_out (B,) the
     children dropped for want of a free slot.
 
-    A family's children so far are kept in a list (``kids``), so the merge test looks at
-    them only; no two of them share a hypothesis (each was tested before it was written), so
-    the first match is the only one.
+    A family's children so far are kept in a linked list (``kid_head``, ``kid_next``: memory
+    O(F + P)), so the merge test looks at them only; no two of them share a hypothesis (each
+    was tested before it was written), so the first match is the only one.
     """
     B, P, J = ll.shape
     N = hist.shape[2]
@@ -157,8 +157,8 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     key = np.empty(J + 1)
     order = np.empty(J + 1, np.int64)
     parents = np.empty(P, np.int64)
-    kids = np.empty((max(F, 1), P), np.int64)
-    n_kids = np.zeros(max(F, 1), np.int64)
+    kid_head = np.full(max(F, 1), -1, np.int64)  # each family's children so far: a linked list
+    kid_next = np.empty(P, np.int64)
     newh = np.empty(N, np.int64)
     for b in range(B):
         for p in range(P):
@@ -168,7 +168,7 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
             if active[b, p]:
                 parents[npar] = p
                 npar += 1
-                n_kids[family[b, p]] = 0
+                kid_head[family[b, p]] = -1
         nxt_s, nxt_r = 0, n_ps  # search starts for free slots in each pool
         for ip in range(npar):
             p = parents[ip]
@@ -194,21 +194,22 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                 # report history over the window (the same hypothesis reached twice)
                 newh[0] = rid + j if j >= 0 else -1
                 merged = False
-                for t in range(n_kids[f]):
-                    q = kids[f, t]
+                q = kid_head[f]
+                while q >= 0:
+                    q_next = kid_next[q]
                     if report[b, q] == j and road_key[b, q] == road_key[b, p]:
                         same = True
                         for a in range(N):
                             if hist[b, q, a] != newh[a]:
                                 same = False
                                 break
-                        if not same:
-                            continue
-                        if opt_s[o] > score[b, q]:
-                            score[b, q] = opt_s[o]
-                            src_out[b, q] = p
-                        merged = True
-                        break
+                        if same:
+                            if opt_s[o] > score[b, q]:
+                                score[b, q] = opt_s[o]
+                                src_out[b, q] = p
+                            merged = True
+                            break
+                    q = q_next
                 if merged:
                     continue
                 if not used_self:
@@ -230,8 +231,8 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                     family[b, q] = f
                     road_key[b, q] = road_key[b, p]
                     src_out[b, q] = p
-                    kids[f, n_kids[f]] = q
-                    n_kids[f] += 1
+                    kid_next[q] = kid_head[f]
+                    kid_head[f] = q
                 for a in range(N):
                     hist[b, q, a] = newh[a]
                 score[b, q] = opt_s[o]
@@ -239,8 +240,8 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
             if not used_self:  # every option merged into a relative: the leaf itself goes
                 active[b, p] = False
             else:
-                kids[f, n_kids[f]] = p
-                n_kids[f] += 1
+                kid_next[p] = kid_head[f]
+                kid_head[f] = p
 
 
 @njit(cache=True, error_model="numpy")
@@ -466,7 +467,8 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     another report or road (or none). See the module docstring, step 4.
 
     Each family's leaves are listed once per problem (``leaves``, in slot order) and every
-    cluster works in scratch arrays allocated once per call.
+    cluster works in scratch arrays allocated once per call, F x (the most leaves of a family)
+    wide.
     """
     B, P = active.shape
     F = f_active.shape[1]
@@ -476,8 +478,18 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     rows = np.empty(F, np.int64)
     best_any = np.empty(F, np.int64)
     nl = np.zeros(F, np.int64)
-    leaves = np.empty((F, P), np.int64)  # each family's active slots, ascending
-    members = np.empty((F, F), np.int64)  # each cluster root's families, ascending
+    L = 1  # the most leaves of one family (the scratch's width)
+    for b in range(B):
+        for f in range(F):
+            nl[f] = 0
+        for p in range(P):
+            if active[b, p]:
+                nl[family[b, p]] += 1
+                L = max(L, nl[family[b, p]])
+    leaves = np.empty((F, L), np.int64)  # each family's active slots, ascending
+    mem_head = np.empty(F, np.int64)  # each cluster root's families, ascending: a linked list
+    mem_tail = np.empty(F, np.int64)
+    mem_next = np.empty(F, np.int64)
     n_members = np.zeros(F, np.int64)
     keep = np.zeros(P, np.bool_)
     exact_done = np.zeros(F, np.bool_)
@@ -485,17 +497,17 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     usedc = np.zeros((nwin, stride), np.int64)
     used = np.zeros((nwin, stride), np.bool_)
     # the exact clusters' scratch (rows x options), the per-row sort and the hypotheses
-    opts = np.empty((F, P), np.int64)
-    osc = np.empty((F, P))
-    ids = np.empty((F, P, N), np.int64)
-    nid = np.empty((F, P), np.int64)
+    opts = np.empty((F, L), np.int64)
+    osc = np.empty((F, L))
+    ids = np.empty((F, L, N), np.int64)
+    nid = np.empty((F, L), np.int64)
     nopt = np.empty(F, np.int64)
-    key = np.empty(P)
-    order = np.empty(P, np.int64)
-    t_opts = np.empty(P, np.int64)
-    t_osc = np.empty(P)
-    t_ids = np.empty((P, N), np.int64)
-    t_nid = np.empty(P, np.int64)
+    key = np.empty(L)
+    order = np.empty(L, np.int64)
+    t_opts = np.empty(L, np.int64)
+    t_osc = np.empty(L)
+    t_ids = np.empty((L, N), np.int64)
+    t_nid = np.empty(L, np.int64)
     oc = np.empty((k_best, F), np.int64)
     ot = np.empty(k_best)
     suffix = np.empty(F + 1)
@@ -544,16 +556,23 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                 r1 = uf[r1]
             uf[f] = r1
             if best_any[f] >= 0:
-                members[r1, n_members[r1]] = f
+                mem_next[f] = -1
+                if n_members[r1] == 0:
+                    mem_head[r1] = f
+                else:
+                    mem_next[mem_tail[r1]] = f
+                mem_tail[r1] = f
                 n_members[r1] += 1
         for root in range(F):
             if best_any[root] < 0 or uf[root] != root:
                 continue
             n = n_members[root]
             combos = 1.0
+            f = mem_head[root]
             for i in range(n):
-                rows[i] = members[root, i]
-                combos *= nl[rows[i]] + 1
+                rows[i] = f
+                combos *= nl[f] + 1
+                f = mem_next[f]
             if combos <= max_enum:
                 # exact: enumerate the cluster's joint choices
                 for i in range(n):

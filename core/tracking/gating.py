@@ -42,13 +42,49 @@ def beta_density(per_km2: float, range_m, mdv_mps: float):
 
 
 def dwell_reports(meas, k: int, unbiased_b, run_of, fa_density: float, mdv_mps: float) -> DwellReports:
-    """The dwell's reports as each problem's lane sees them (biased or not)."""
-    zb, zok_r, label_r = meas.dwell_reports(k, biased=True)
-    zu, _, _ = meas.dwell_reports(k, biased=False)
-    z = np.where(unbiased_b[:, None, None], zu[run_of], zb[run_of])  # (B, J, 3)
-    z = np.nan_to_num(z)
+    """The dwell's reports as each problem's lane sees them (biased or not): the targets' reports
+    (``Measurements.dwell_reports``'s order: targets first, then false reports), NaN-free
+    (``np.nan_to_num``'s rule), in one compiled pass (``gather_reports``)."""
+    B = run_of.size
+    R, T = meas.z_biased.shape[1:3]
+    J = T + meas.false_z.shape[2]
+    z, z_ok, label = np.empty((B, J, 3)), np.empty((B, J), bool), np.empty((R, J), np.int64)
+    gather_reports(meas.z_biased[k], meas.z_unbiased[k], meas.false_z[k], meas.detected[k], meas.false_valid[k],
+                   np.ascontiguousarray(unbiased_b), np.ascontiguousarray(run_of), z, z_ok, label)
     r_slant = np.maximum(z[..., 0], 1.0)
-    return DwellReports(z, zok_r[run_of], label_r, np.log(beta_density(fa_density, r_slant, mdv_mps)), r_slant)
+    return DwellReports(z, z_ok, label, np.log(beta_density(fa_density, r_slant, mdv_mps)), r_slant)
+
+
+@njit(cache=True, error_model="numpy")
+def gather_reports(zb, zu, fz, det, fval, unbiased_b, run_of, z, z_ok, label):  # pragma: no cover - compiled
+    """z (B, J, 3), z_ok (B, J) of every problem b from its run's reports: the targets' biased
+    zb or unbiased zu (R, T, 3) (unbiased_b (B,)), then the false reports fz (R, F, 3); NaN to 0
+    and +-inf to the largest finite value (as ``np.nan_to_num``); z_ok from det (R, T) and fval
+    (R, F). label (R, J): each report's target (-1 for a false or missing report)."""
+    R, T = det.shape
+    F = fval.shape[1]
+    big = np.finfo(np.float64).max
+    for r in range(R):
+        for j in range(T):
+            label[r, j] = j if det[r, j] else -1
+        for j in range(F):
+            label[r, T + j] = -1
+    for b in range(run_of.size):
+        r = run_of[b]
+        for j in range(T + F):
+            for a in range(3):
+                if j < T:
+                    v = zu[r, j, a] if unbiased_b[b] else zb[r, j, a]
+                else:
+                    v = fz[r, j - T, a]
+                if math.isnan(v):
+                    v = 0.0
+                elif v == np.inf:
+                    v = big
+                elif v == -np.inf:
+                    v = -big
+                z[b, j, a] = v
+            z_ok[b, j] = det[r, j] if j < T else fval[r, j - T]
 
 
 def Pb_gate(Pb_use, zn):

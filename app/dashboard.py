@@ -13,8 +13,8 @@ mode's tracks of run 0 up to the playback time, magnified 2-sigma ellipses, bias
 
 Live behaviour: any estimator input submits a request to a LatestOnlyWorker (app.worker);
 the websocket thread and viser's callback pool never compute. Unchanged modes are reused
-(core.api.run(reuse=...)). With a measurement-driven tracker (gnn / mht), whose runs take
-about a second each, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
+(core.api.run(reuse=...)). With a measurement-driven tracker (gnn / mht), whose 20 runs take
+a few seconds, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
 Playback reads the arrays of the last result only.
 
 Untrusted text (scenario keys, values, file names and names inside an uploaded scenario)
@@ -64,8 +64,9 @@ them: the curve reached the browser 2.0-2.5 s after a slider release (median of 
 0.8-0.9 s (`gmti-bias bench-dashboard`, 2026-12-15)."""
 
 PREVIEW_RUNS = 1
-"""Runs of the quick first answer with a gnn / mht tracker (one run: about 1.05 s for five modes
-of the paper scenario with mht; `gmti-bias bench-dashboard --association mht` measures it)."""
+"""Runs of the quick first answer with a gnn / mht tracker (one run: about 0.5 s for five modes
+of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --association mht`
+measures it)."""
 
 
 class Dashboard:
@@ -228,12 +229,12 @@ class Dashboard:
     def _compute(self, req: Request, check) -> View:
         """The worker's job (its thread, no lock held): a tracker's preview first, then the
         result; with ``refine_runs``, that result is shown and more runs follow while nothing
-        changes (oracle association: a tracker's run takes about a second)."""
+        changes (oracle association only: a tracker's 20 runs take seconds)."""
         t0 = time.perf_counter()
         scn = api.with_overrides(req.base, **dict(req.overrides))
         full = check
         if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
-            # a tracker takes about a second per run: answer with a preview first
+            # a tracker's full answer takes seconds: answer with a one-run preview first
             share = PREVIEW_RUNS / (PREVIEW_RUNS + req.runs)
             res = api.run(scn, req.modes, runs=PREVIEW_RUNS, seed=req.seed,
                           progress=lambda done, total: check(share * done, total))

@@ -292,21 +292,12 @@ def road_splits(table: RoadTable, tol_m: float = 3.0, step: int = 5) -> RoadSpli
 
 
 @njit(cache=True)
-def mahalanobis_nearest1(road_en, e0, e1, Pinv, nearest, radius, stride):  # pragma: no cover - compiled
-    """``mahalanobis_nearest`` of one point (e0, e1) (m) with inverse covariance Pinv (2, 2),
-    its nearest sample in metres ``nearest`` and search radius (m): the sample index. A device
-    function (``mahalanobis_nearest`` calls it; ``mahalanobis_nearest_blocks1`` is its pruned twin,
-    which the initiation kernels call)."""
+def _refine_pick(road_en, e0, e1, Pinv, best, best_q, nearest, stride):  # pragma: no cover - compiled
+    """The Mahalanobis searches' last step: the coarse best (best, its distance best_q) against
+    the nearest sample in metres, then the nearest in the Mahalanobis distance among the samples
+    within ``stride`` of the winner."""
     count = road_en.shape[0]
     a, b, c, d = Pinv[0, 0], Pinv[0, 1], Pinv[1, 0], Pinv[1, 1]
-    r2 = radius * radius
-    best, best_q = -1, np.inf
-    for j in range(0, count, stride):
-        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-        if x * x + y * y <= r2:
-            q = x * (a * x + b * y) + y * (c * x + d * y)
-            if q < best_q:
-                best, best_q = j, q
     j = nearest
     x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
     q = x * (a * x + b * y) + y * (c * x + d * y)
@@ -322,6 +313,25 @@ def mahalanobis_nearest1(road_en, e0, e1, Pinv, nearest, radius, stride):  # pra
 
 
 @njit(cache=True)
+def mahalanobis_nearest1(road_en, e0, e1, Pinv, nearest, radius, stride):  # pragma: no cover - compiled
+    """``mahalanobis_nearest`` of one point (e0, e1) (m) with inverse covariance Pinv (2, 2),
+    its nearest sample in metres ``nearest`` and search radius (m): the sample index. A device
+    function (``mahalanobis_nearest`` calls it; ``mahalanobis_nearest_blocks1`` is its pruned twin,
+    which the initiation kernels call)."""
+    count = road_en.shape[0]
+    a, b, c, d = Pinv[0, 0], Pinv[0, 1], Pinv[1, 0], Pinv[1, 1]
+    r2 = radius * radius
+    best, best_q = -1, np.inf
+    for j in range(0, count, stride):
+        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
+        if x * x + y * y <= r2:
+            q = x * (a * x + b * y) + y * (c * x + d * y)
+            if q < best_q:
+                best, best_q = j, q
+    return _refine_pick(road_en, e0, e1, Pinv, best, best_q, nearest, stride)
+
+
+@njit(cache=True)
 def mahalanobis_nearest_blocks1(road_en, centre, reach, s_centre, s_reach, e0, e1, Pinv, nearest, radius,
                                 stride):  # pragma: no cover - compiled
     """``mahalanobis_nearest1`` that skips the superblocks and blocks (``RoadTable._blocks``)
@@ -329,7 +339,7 @@ def mahalanobis_nearest_blocks1(road_en, centre, reach, s_centre, s_reach, e0, e
     (the skip test has ``nearest_sample1``'s margin over the rounding; each coarse sample is its
     block's first, within the block's reach of its centre, so stride must be the blocks' size,
     ``COARSE_STRIDE``). centre, reach, s_centre, s_reach: road w's ``_blocks(w)``."""
-    count, nb = road_en.shape[0], centre.shape[0]
+    nb = centre.shape[0]
     a, b, c, d = Pinv[0, 0], Pinv[0, 1], Pinv[1, 0], Pinv[1, 1]
     r2 = radius * radius
     best, best_q = -1, np.inf
@@ -349,18 +359,7 @@ def mahalanobis_nearest_blocks1(road_en, centre, reach, s_centre, s_reach, e0, e
                 q = x * (a * x + b * y) + y * (c * x + d * y)
                 if q < best_q:
                     best, best_q = j, q
-    j = nearest
-    x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-    q = x * (a * x + b * y) + y * (c * x + d * y)
-    if q < best_q:
-        best, best_q = j, q
-    pick, pick_q = -1, np.inf
-    for j in range(max(best - stride, 0), min(best + stride, count - 1) + 1):
-        x, y = road_en[j, 0] - e0, road_en[j, 1] - e1
-        q = x * (a * x + b * y) + y * (c * x + d * y)
-        if q < pick_q:
-            pick, pick_q = j, q
-    return pick
+    return _refine_pick(road_en, e0, e1, Pinv, best, best_q, nearest, stride)
 
 
 @njit(cache=True)

@@ -113,6 +113,25 @@ def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
 
 
 @njit(cache=True, error_model="numpy")
+def _innovation_cov(Hl, PHt, idx, R, S, Si):  # pragma: no cover - compiled
+    """S = Hl PHt[idx] + R (3 x 3, symmetrised) of a report measuring the states idx (k,), Hl
+    (3, k), PHt (n, 3) = P[:, idx] Hl'; its inverse into Si; returns ln det S (-inf: not
+    positive definite)."""
+    for r in range(3):
+        for c in range(3):
+            acc = R[r, c]
+            for q in range(idx.size):
+                acc += Hl[r, q] * PHt[idx[q], c]
+            S[r, c] = acc
+    for r in range(3):
+        for c in range(r + 1, 3):
+            v = 0.5 * (S[r, c] + S[c, r])
+            S[r, c] = v
+            S[c, r] = v
+    return _inv3(S, Si)
+
+
+@njit(cache=True, error_model="numpy")
 def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cover - compiled
     """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S).
 
@@ -128,18 +147,7 @@ def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cove
             for q in range(k):
                 acc += P[a, idx[q]] * Hl[r, q]
             PHt[a, r] = acc
-    for r in range(3):
-        for c in range(3):
-            acc = R[r, c]
-            for q in range(k):
-                acc += Hl[r, q] * PHt[idx[q], c]
-            S[r, c] = acc
-    for r in range(3):
-        for c in range(r + 1, 3):
-            v = 0.5 * (S[r, c] + S[c, r])
-            S[r, c] = v
-            S[c, r] = v
-    logdet = _inv3(S, Si)
+    logdet = _innovation_cov(Hl, PHt, idx, R, S, Si)
     if logdet == -np.inf:  # not positive definite: no update
         return -np.inf
     for a in range(n):
@@ -235,18 +243,7 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
                         else:
                             acc += P[r, a, idx[m, t]] * Hl[m, j, q, t]
                     PHt[j, a, q] = acc
-            for q in range(3):
-                for q2 in range(3):
-                    acc = R[m, j, q, q2]
-                    for t in range(k):
-                        acc += Hl[m, j, q, t] * PHt[j, idx[m, t], q2]
-                    S[q, q2] = acc
-            for q in range(3):
-                for q2 in range(q + 1, 3):
-                    v = 0.5 * (S[q, q2] + S[q2, q])
-                    S[q, q2] = v
-                    S[q2, q] = v
-            logdet = _inv3(S, Si)
+            logdet = _innovation_cov(Hl[m, j], PHt[j], idx[m], R[m, j], S, Si)
             if logdet == -np.inf:  # not positive definite: no update of this track
                 ok = False
                 break

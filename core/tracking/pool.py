@@ -151,12 +151,15 @@ def allocate(free, owner, want):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _run_end(active, b, p, stop):  # pragma: no cover - compiled
-    """The end of the run of occupied slots active[b, p:q] that starts at p (q <= stop)."""
-    q = p + 1
+def _next_run(active, b, p, stop):  # pragma: no cover - compiled
+    """The next run of occupied slots of problem b at or after p: (start, end), active[b,
+    start:end] all occupied; (stop, stop) when there is none before stop."""
+    while p < stop and not active[b, p]:
+        p += 1
+    q = p
     while q < stop and active[b, q]:
         q += 1
-    return q
+    return p, q
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,12 +184,8 @@ def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs
     road = np.empty(Pm, np.int64)
     bias = np.empty((max(Ps, Pm), bias_r.shape[1]))
     for b in range(B):
-        p = Ps
+        p, q = _next_run(active, b, Ps, P)
         while p < P:
-            if not active[b, p]:
-                p += 1
-                continue
-            q = _run_end(active, b, p, P)
             n, i0, i1 = q - p, b * Pm + p - Ps, b * Pm + q - Ps
             for t in range(n):
                 road[t] = max(road_key[b, p + t], 0)
@@ -194,19 +193,15 @@ def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs
             kernels.road_predict(RoadTracks(xr[i0:i1], Pr[i0:i1], mu[i0:i1]), motion, dt, road[:n], roads, sensor,
                                  bias[:n], infl_m[i0:i1], noise,
                                  RoadPrediction(c[i0:i1], zp[i0:i1], H[i0:i1], Rk[i0:i1], Hb[i0:i1]))
-            p = q
-        p = 0
+            p, q = _next_run(active, b, q, P)
+        p, q = _next_run(active, b, 0, Ps)
         while p < Ps:
-            if not active[b, p]:
-                p += 1
-                continue
-            q = _run_end(active, b, p, Ps)
             n, i0, i1 = q - p, b * Ps + p, b * Ps + q
             for t in range(n):
                 bias[t] = bias_s[b]
             kernels.static_predict(xs[i0:i1], ground, sensor, bias[:n], infl_s[i0:i1], noise,
                                    StaticPrediction(zp_s[i0:i1], H_s[i0:i1], R_s[i0:i1], Hb_s[i0:i1]))
-            p = q
+            p, q = _next_run(active, b, q, Ps)
 
 
 @njit(cache=True, error_model="numpy")
@@ -236,12 +231,8 @@ def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, c
             j = max(report[b, p], 0)
             for a in range(3):
                 zs[b, p, a] = z[b, j, a]
-        p = Ps
+        p, q = _next_run(active, b, Ps, P)
         while p < P:
-            if not active[b, p]:
-                p += 1
-                continue
-            q = _run_end(active, b, p, P)
             n, i0, i1 = q - p, b * Pm + p - Ps, b * Pm + q - Ps
             for t in range(n):
                 road[t] = max(road_key[b, p + t], 0)
@@ -249,7 +240,7 @@ def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, c
             kernels.road_update(RoadTracks(xr[i0:i1], Pr[i0:i1], mu[i0:i1]),
                                 RoadPrediction(c[i0:i1], zp[i0:i1], H[i0:i1], Rk[i0:i1], Hb[i0:i1]), zs[b, p:q],
                                 upd[:n], road[:n], roads, RoadCombined(xc[i0:i1], Pc[i0:i1], row_c[i0:i1]))
-            p = q
+            p, q = _next_run(active, b, q, P)
         n_upd = 0
         for p in range(Ps):
             upd[p] = active[b, p] and report[b, p] >= 0

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from core.tracking.assignment import _hungarian, assign_one
+from core.tracking.pool import first_free
 
 BIG = 1e12  # "forbidden" in the finite-cost assignment problems
 MAX_ENUMERATED = 20000.0
@@ -94,14 +95,6 @@ def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report):  # pra
             j = out[p]
             report[b, p] = j
             score[b, p] = score[b, p] + (ln_pd + ll[b, p, j] - ln_beta[b, j] if j >= 0 else ln_miss)
-
-
-@njit(cache=True, error_model="numpy")
-def _find_free(active, b, lo, hi, start):  # pragma: no cover - compiled
-    for p in range(max(start, lo), hi):
-        if not active[b, p]:
-            return p
-    return -1
 
 
 @njit(cache=True, error_model="numpy")
@@ -217,11 +210,11 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
                     used_self = True
                 else:
                     if p < n_ps:
-                        q = _find_free(active, b, 0, n_ps, nxt_s)
+                        q = first_free(active, b, 0, n_ps, nxt_s)
                         if q >= 0:
                             nxt_s = q + 1
                     else:
-                        q = _find_free(active, b, n_ps, P, nxt_r)
+                        q = first_free(active, b, n_ps, P, nxt_r)
                         if q >= 0:
                             nxt_r = q + 1
                     if q < 0:

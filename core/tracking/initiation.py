@@ -34,6 +34,7 @@ from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, maha
 from core.kernels import steps as kernels
 from core.models.measurement import horizontal_map_from_measurement
 from core.tracking.gating import Pb_gate
+from core.tracking.pool import first_free
 
 GROUND_ITERATIONS = 4
 """Height iterations of a report's ground location (``measurement.ground_from_measurement``'s)."""
@@ -386,12 +387,9 @@ def rank_roads(en, Pgate, Pinv, inv_row, lam, is_st, mht, gate1, chi2_999, max_s
 def _free_slot(active, b, lo, hi, start):  # pragma: no cover - compiled
     """``pool.allocate``'s search: the first free entry of active[b, lo + start[b]:hi] (index
     from lo), -1 when none; advances start[b]."""
-    for p in range(lo + start[b], hi):
-        if not active[b, p]:
-            start[b] = p - lo + 1
-            return p - lo
-    start[b] = hi - lo
-    return -1
+    p = first_free(active, b, lo, hi, lo + start[b])
+    start[b] = p - lo + 1 if p >= 0 else hi - lo
+    return p - lo if p >= 0 else -1
 
 
 @njit(cache=True, error_model="numpy")

@@ -128,6 +128,15 @@ class TrackPool:
 
 
 @njit(cache=True, error_model="numpy")
+def first_free(active, b, lo, hi, start):  # pragma: no cover - compiled
+    """The first free slot p of problem b with max(start, lo) <= p < hi (-1: none)."""
+    for p in range(max(start, lo), hi):
+        if not active[b, p]:
+            return p
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
 def allocate(free, owner, want):  # pragma: no cover - compiled
     """Give each request a free entry of its problem's row: free (B, n) bool (updated), owner (M,)
     the problem of each request, want (M,) bool; returns (M,) index, -1 where the row is full."""

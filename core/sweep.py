@@ -401,7 +401,9 @@ def _fmt(settings: dict) -> str:
 
 def _client(scheduler: str | None, workers: int | None):
     """A dask.distributed Client: to ``scheduler`` if given, else to a new LocalCluster of worker
-    processes (``workers``, default the number of cores; one thread each)."""
+    processes (``workers``, default the number of cores; one thread each, and the cores shared
+    out among them for numba's parallel kernels, ``NUMBA_NUM_THREADS``, so that n workers do
+    not start n x cores threads; see ``core.tracking.parallel``)."""
     import logging
 
     from dask.distributed import Client, LocalCluster
@@ -412,8 +414,9 @@ def _client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ValueError(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split())[:200]})") from None
     n = workers or os.cpu_count() or 1
+    numba_threads = max(1, (os.cpu_count() or 1) // n)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": str(numba_threads)})
     client = Client(cluster)
     client._sweep_cluster = cluster  # closed with the client (see _close)
     return client

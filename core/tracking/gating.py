@@ -14,11 +14,12 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.kernels import steps as kernels
 from core.kernels.bundles import RoadPrediction, StaticPrediction
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
+from core.tracking.parallel import thread_chunks
 
 
 class DwellReports(NamedTuple):
@@ -106,7 +107,7 @@ def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float, out=None):
     ll, srr = out if out is not None else (np.full((B, P, J), -np.inf), np.full((B, P), np.nan))
     gate_reports(StaticPrediction(pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.Pcs,
                  RoadPrediction(pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.Pr, pool.active,
-                 np.ascontiguousarray(Pb_use), reports.z, reports.z_ok, gate_chi2, ll, srr)
+                 np.ascontiguousarray(Pb_use), reports.z, reports.z_ok, gate_chi2, ll, srr, thread_chunks(B))
     return ll, srr
 
 
@@ -155,7 +156,8 @@ def _slot_S(H, P, Rk, Hb, Pb, S, T):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  # pragma: no cover - compiled
+def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll,
+                           srr):  # pragma: no cover - compiled
     """Gate and score every (slot, report) pair of every problem.
 
     Static slots: static (``bundles.StaticPrediction``, (B*Ps, ...)), P_s (B*Ps, 2, 2); road slots
@@ -182,7 +184,7 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
     zpm = np.empty((Mo, 3))
     cm = np.empty(Mo)
     log2pi3 = 3.0 * math.log(2.0 * math.pi)
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             if not active[b, p]:
                 if not math.isnan(srr[b, p]):
@@ -240,4 +242,15 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr):  #
                         tot += math.exp(lm - lmax)
                 if best <= gate:
                     ll[b, p, j] = lmax + math.log(tot)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr, n_chunks=1):  # pragma: no cover - compiled
+    """``_gate_reports_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = active.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _gate_reports_problems(c * B // n, (c + 1) * B // n, static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr)
+
 

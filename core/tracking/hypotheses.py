@@ -9,9 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.tracking.assignment import _hungarian, assign_one
+from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
 BIG = 1e12  # "forbidden" in the finite-cost assignment problems
@@ -24,7 +25,8 @@ def assign_gnn(pool, cfg, reports, ll):
     tracks (each report to at most one track, a track may take none: costs are the negative
     score increments, ``assignment.assign_one`` per problem, the Hungarian method checked against
     scipy's ``linear_sum_assignment``). Sets the slots' reports and scores (``gnn_assign``)."""
-    gnn_assign(ll, pool.active, reports.z_ok, reports.ln_beta, cfg.ln_pd, cfg.ln_miss, pool.score, pool.report)
+    gnn_assign(ll, pool.active, reports.z_ok, reports.ln_beta, cfg.ln_pd, cfg.ln_miss, pool.score, pool.report,
+               thread_chunks(ll.shape[0]))
 
 
 def branch_mht(pool, cfg, reports, ll, srr, rid: int):
@@ -35,7 +37,8 @@ def branch_mht(pool, cfg, reports, ll, srr, rid: int):
     Ps = pool.Ps
     src = np.empty((B, P), np.int64)
     mht_branch(ll, pool.active, pool.family, pool.score, pool.report, pool.hist, pool.road_key, reports.z_ok,
-               cfg.ln_pd, cfg.ln_miss, reports.ln_beta, rid, Ps, cfg.max_leaves + 1, src, pool.dropped)
+               cfg.ln_pd, cfg.ln_miss, reports.ln_beta, rid, Ps, cfg.max_leaves + 1, src, pool.dropped,
+               thread_chunks(B))
     copy_branches(src, Ps, tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
                   tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r,
                                            pool.Hb_r, pool.xc, pool.Pc, pool.row_c)),
@@ -56,7 +59,7 @@ def select_global(pool, cfg, k: int, rid: int, J: int):
     if cfg.mht:
         mht_select(pool.active, pool.family, pool.score, pool.report, pool.hist, pool.road_key, pool.f_active,
                    cfg.k_best, cfg.prune_gap, cfg.amb_gap, cfg.max_leaves, rid, max(0, k - cfg.n_scan + 1) * J, J,
-                   MAX_ENUMERATED, pool.f_best, pool.f_amb)
+                   MAX_ENUMERATED, pool.f_best, pool.f_amb, thread_chunks(pool.active.shape[0]))
     else:
         pool.f_best[:] = -1
         bb, pp = np.nonzero(pool.active)
@@ -68,7 +71,8 @@ def select_global(pool, cfg, k: int, rid: int, J: int):
 # compiled steps
 
 @njit(cache=True, error_model="numpy")
-def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report):  # pragma: no cover - compiled
+def _gnn_assign_problems(b0, b1, ll, active, z_ok, ln_beta, ln_pd, ln_miss, score,
+                         report):  # pragma: no cover - compiled
     """GNN's assignment of every problem, in place on score and report (B, P).
 
     ll (B, P, J) from :func:`gate_reports`, active (B, P), z_ok (B, J), ln_beta (B, J). The cost
@@ -82,7 +86,7 @@ def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report):  # pra
     out = np.empty(P, np.int64)
     rows = np.empty(P, np.int64)
     cols = np.empty(J, np.int64)
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             if active[b, p]:
                 for j in range(J):
@@ -95,6 +99,16 @@ def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report):  # pra
             j = out[p]
             report[b, p] = j
             score[b, p] = score[b, p] + (ln_pd + ll[b, p, j] - ln_beta[b, j] if j >= 0 else ln_miss)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report, n_chunks=1):  # pragma: no cover - compiled
+    """``_gnn_assign_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = ll.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _gnn_assign_problems(c * B // n, (c + 1) * B // n, ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report)
 
 
 @njit(cache=True, error_model="numpy")
@@ -121,8 +135,8 @@ def _order_desc(s, n, key, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
-               max_children, src_out, dropped_out):  # pragma: no cover - compiled
+def _mht_branch_problems(b0, b1, ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid,
+                         n_ps, max_children, src_out, dropped_out):  # pragma: no cover - compiled
     """Branch every leaf into "missed" and one child per report in its gate (in place).
 
     ll (B, P, J) from :func:`gate_reports`; active, family, score, report (B, P); hist (B, P, N)
@@ -141,7 +155,7 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     B, P, J = ll.shape
     N = hist.shape[2]
     F = 0
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             if active[b, p]:
                 F = max(F, family[b, p] + 1)
@@ -153,7 +167,7 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
     kid_head = np.full(max(F, 1), -1, np.int64)  # each family's children so far: a linked list
     kid_next = np.empty(P, np.int64)
     newh = np.empty(N, np.int64)
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             src_out[b, p] = -1
         npar = 0
@@ -235,6 +249,18 @@ def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, l
             else:
                 kid_next[p] = kid_head[f]
                 kid_head[f] = p
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
+               max_children, src_out, dropped_out, n_chunks=1):  # pragma: no cover - compiled
+    """``_mht_branch_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = ll.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _mht_branch_problems(c * B // n, (c + 1) * B // n, ll, active, family, score, report, hist, road_key, z_ok,
+                             ln_pd, ln_miss, ln_beta, rid, n_ps, max_children, src_out, dropped_out)
 
 
 @njit(cache=True, error_model="numpy")
@@ -443,8 +469,8 @@ def _enumerate_best(nopt, osc, ids, nid, k, rid, stride, usedc, out_choice, out_
 
 
 @njit(cache=True, error_model="numpy")
-def mht_select(active, family, score, report, hist, road_key, f_active, k_best, prune_gap, amb_gap, max_leaves,
-               rid, rid_lo, stride, max_enum, f_best, f_amb):  # pragma: no cover - compiled
+def _mht_select_problems(b0, b1, active, family, score, report, hist, road_key, f_active, k_best, prune_gap, amb_gap,
+                         max_leaves, rid, rid_lo, stride, max_enum, f_best, f_amb):  # pragma: no cover - compiled
     """Global hypotheses, pruning and N-scan for every problem (in place on ``active``).
 
     active, family, score, report, road_key (B, P), hist (B, P, N) as :func:`mht_branch` left
@@ -472,7 +498,7 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     best_any = np.empty(F, np.int64)
     nl = np.zeros(F, np.int64)
     L = 1  # the most leaves of one family (the scratch's width)
-    for b in range(B):
+    for b in range(b0, b1):
         for f in range(F):
             nl[f] = 0
         for p in range(P):
@@ -507,7 +533,7 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
     choice = np.empty(F, np.int64)
     applied = np.empty(F, np.bool_)
     fs = np.empty(F)
-    for b in range(B):
+    for b in range(b0, b1):
         first[:, :] = -1
         for f in range(F):
             uf[f] = f
@@ -734,3 +760,17 @@ def mht_select(active, family, score, report, hist, road_key, f_active, k_best, 
                         used[dk, j] = True
         for p in range(P):
             active[b, p] = active[b, p] and keep[p]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def mht_select(active, family, score, report, hist, road_key, f_active, k_best, prune_gap, amb_gap, max_leaves, rid,
+               rid_lo, stride, max_enum, f_best, f_amb, n_chunks=1):  # pragma: no cover - compiled
+    """``_mht_select_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = active.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _mht_select_problems(c * B // n, (c + 1) * B // n, active, family, score, report, hist, road_key, f_active,
+                             k_best, prune_gap, amb_gap, max_leaves, rid, rid_lo, stride, max_enum, f_best, f_amb)
+
+

@@ -27,13 +27,14 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.estimation.results import TENTATIVE
 from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
 from core.kernels import steps as kernels
 from core.models.measurement import horizontal_map_from_measurement
 from core.tracking.gating import Pb_gate
+from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
 GROUND_ITERATIONS = 4
@@ -105,7 +106,7 @@ def locate_new_reports(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb
     en_m, en_s, is_st, loc = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, bool), np.empty(n, np.int64)
     locate(zn, np.ascontiguousarray(b_use[nb_], dtype=float), corr, nj_, z.shape[1], Xs, Rs, Vs,
            *frame.kernel_arrays, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps, en_m, en_s, is_st,
-           loc)
+           loc, thread_chunks(n))
     return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, is_st, loc)
 
 
@@ -145,9 +146,22 @@ def _same(a, b):  # pragma: no cover - compiled
     return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def ground_in_chunks(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, iterations, en,
+                     n_chunks):  # pragma: no cover - compiled
+    """``kernels.ground_from_measurement`` of the n reports in n_chunks chunks run in parallel
+    (``numba.prange``; each point's iteration is its own, so the same result for any n_chunks)."""
+    n = z.shape[0]
+    c_n = max(1, min(n, n_chunks))
+    for c in prange(c_n):
+        i0, i1 = c * n // c_n, (c + 1) * n // c_n
+        kernels.ground_from_measurement(z[i0:i1], bias[i0:i1], X_s[i0:i1], R_s[i0:i1], origin_ecef, R0, grid, heights,
+                                        iterations, en[i0:i1])
+
+
 @njit(cache=True, error_model="numpy")
 def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heights, iterations, static_rr_mps,
-           en_m, en_s, is_st, loc):  # pragma: no cover - compiled
+           en_m, en_s, is_st, loc, n_chunks=1):  # pragma: no cover - compiled
     """Ground locations and static-candidate test of n new reports.
 
     z (n, 3) reports (m, rad, m/s), bias (n, 5) the bias estimate that locates each as a mover,
@@ -157,7 +171,8 @@ def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heig
     ground's for a static candidate. Outputs en_m, en_s (n, 2) region-frame m, is_st (n,) bool,
     loc (n,) the location en_m is (reports of one loc have the same inputs and en_m).
 
-    The locations are ``kernels.ground_from_measurement`` in one call; a report located with a
+    The locations are ``kernels.ground_from_measurement`` in n_chunks chunks run in parallel
+    (``ground_in_chunks``; the same result for any n_chunks); a report located with a
     zero bias is located once whichever lanes and roles (mover, static) ask for it (the same
     report column, range and azimuth: the same inputs, so the same result). The static test
     is ``measurement.measure``'s range-rate of the ground point (``kernels._ground1``) at en_s.
@@ -204,7 +219,7 @@ def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heig
         Xq[r] = X_s
         Rq[r] = R_s
     en = np.empty((m, 2))
-    kernels.ground_from_measurement(zq[:m], bq[:m], Xq, Rq, origin_ecef, R0, grid, heights, iterations, en)
+    ground_in_chunks(zq[:m], bq[:m], Xq, Rq, origin_ecef, R0, grid, heights, iterations, en, n_chunks)
     # the range-rate of the ground at each static location
     rr0 = np.empty(m)
     want = np.zeros(m, np.bool_)

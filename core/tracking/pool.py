@@ -14,11 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.kernels import steps as kernels
 from core.kernels.bundles import RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
+from core.tracking.parallel import thread_chunks
 
 
 @dataclass
@@ -172,8 +173,8 @@ def _next_run(active, b, p, stop):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s, bias_s, motion,
-                    dt, roads, ground, sensor, noise):  # pragma: no cover - compiled
+def _predict_active_problems(b0, b1, active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s,
+                             bias_s, motion, dt, roads, ground, sensor, noise):  # pragma: no cover - compiled
     """``kernels.road_predict`` on every occupied road slot and ``kernels.static_predict`` on
     every occupied static slot, called on each run of consecutive occupied slots of a problem,
     in place on the pool's flat arrays.
@@ -192,7 +193,7 @@ def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs
     Ps = P - Pm
     road = np.empty(Pm, np.int64)
     bias = np.empty((max(Ps, Pm), bias_r.shape[1]))
-    for b in range(B):
+    for b in range(b0, b1):
         p, q = _next_run(active, b, Ps, P)
         while p < P:
             n, i0, i1 = q - p, b * Pm + p - Ps, b * Pm + q - Ps
@@ -213,9 +214,21 @@ def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs
             p, q = _next_run(active, b, q, Ps)
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s, bias_s, motion,
+                    dt, roads, ground, sensor, noise, n_chunks=1):  # pragma: no cover - compiled
+    """``_predict_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = active.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _predict_active_problems(c * B // n, (c + 1) * B // n, active, road_key, road_tracks, road_pred, infl_m, bias_r,
+                                 xs, static_pred, infl_s, bias_s, motion, dt, roads, ground, sensor, noise)
+
+
 @njit(cache=True, error_model="numpy")
-def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs, static_pred,
-                   zs):  # pragma: no cover - compiled
+def _update_active_problems(b0, b1, active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs,
+                            static_pred, zs):  # pragma: no cover - compiled
     """Each slot's report into zs (B, P, 3) (report 0 where it has none, as a gather with
     max(report, 0)), then ``kernels.road_update`` on every occupied road slot (called on each run
     of consecutive occupied slots of a problem) and ``kernels.static_update`` on the static slots
@@ -235,7 +248,7 @@ def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, c
     Ps = P - Pm
     road = np.empty(Pm, np.int64)
     upd = np.empty(max(Ps, Pm), np.bool_)
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             j = max(report[b, p], 0)
             for a in range(3):
@@ -261,6 +274,18 @@ def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, c
                                   upd[:Ps])
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs, static_pred, zs,
+                   n_chunks=1):  # pragma: no cover - compiled
+    """``_update_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
+    in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = active.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _update_active_problems(c * B // n, (c + 1) * B // n, active, report, road_key, z, road_tracks, road_pred,
+                                roads, combined, xs, Pcs, static_pred, zs)
+
+
 def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     """IMM time update of every occupied road slot and the bias-aware predicted measurement,
     gradient and R of every occupied slot (the compiled steps on the occupied slots only, in
@@ -271,7 +296,8 @@ def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     _predict_active(pool.active, pool.road_key, (pool.xr, pool.Pr, pool.mu),
                     (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.infl_m, b_use, pool.xs,
                     (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.infl_s, b_s, cfg.motion, dwell.dt_s,
-                    table.kernel_arrays, frame.kernel_arrays, dwell.sensor_state, cfg.noise)
+                    table.kernel_arrays, frame.kernel_arrays, dwell.sensor_state, cfg.noise,
+                    thread_chunks(b_use.shape[0]))
 
 
 def update_slots(pool: TrackPool, table, z):
@@ -283,7 +309,7 @@ def update_slots(pool: TrackPool, table, z):
     _update_active(pool.active, pool.report, pool.road_key, np.ascontiguousarray(z, float),
                    (pool.xr, pool.Pr, pool.mu), (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r),
                    table.kernel_arrays, (pool.xc, pool.Pc, pool.row_c), pool.xs, pool.Pcs,
-                   (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), zs)
+                   (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), zs, thread_chunks(B))
     return zs
 
 

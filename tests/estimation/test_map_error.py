@@ -235,8 +235,8 @@ def _spy(monkeypatch):
         seen["road"].append(np.array(args[8].map_var))
         return road_predict(*args)
 
-    def pa(*args):
-        seen["road"].append(np.array(args[-1].map_var))
+    def pa(*args):  # (..., noise, n_chunks)
+        seen["road"].append(np.array(args[-2].map_var))
         return predict_active(*args)
 
     def bs(xb, Pb, fiducials, *args):

@@ -34,20 +34,20 @@ def checked_calls():
     calls = {"branch": 0, "select": 0, "clusters": 0}
     branch, select = hypotheses.mht_branch, hypotheses.mht_select
 
-    def mht_branch(*args):
-        old = _copies(args)
+    def mht_branch(*args):  # the tracker passes n_chunks last; the reference has no such argument
+        old = _copies(args[:-1])
         ref.mht_branch(*old)
         branch(*args)
-        _same(args, old, "mht_branch")
+        _same(args[:-1], old, "mht_branch")
         calls["branch"] += 1
 
     def mht_select(*args):
-        old = _copies(args)
+        old = _copies(args[:-1])
         ref.mht_select(*old)
         select(*args)
-        _same(args, old, "mht_select")
+        _same(args[:-1], old, "mht_select")
         calls["select"] += 1
-        calls["clusters"] += int((args[-2] >= 0).sum())
+        calls["clusters"] += int((args[-3] >= 0).sum())  # f_best
 
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": "mht", "time.end_s": 700.0})
@@ -68,7 +68,8 @@ def test_branching_and_global_hypotheses_match_the_reference_on_a_clutter_run(ch
 
 def test_kernels_match_the_reference_on_random_pools():
     """Random pools (families of several leaves sharing reports in the window, big enough for
-    Murty's fallback in some problems) give the same outputs."""
+    Murty's fallback in some problems) give the same outputs, run serially and with the six
+    problems in 4 uneven chunks (``core.tracking.parallel``)."""
     rng = np.random.default_rng(5)
     B, F, Ps, Pm, N, J = 6, 12, 30, 30, 3, 7
     P = Ps + Pm
@@ -87,16 +88,20 @@ def test_kernels_match_the_reference_on_random_pools():
                 max_enum, np.empty((B, F), np.int64), np.empty((B, F), bool))
         old = _copies(args)
         ref.mht_select(*old)
-        hypotheses.mht_select(*args)
-        _same(args, old, "mht_select")
+        for n_chunks in (1, 4):
+            new = _copies(args)
+            hypotheses.mht_select(*new, n_chunks)
+            _same(new, old, f"mht_select, {n_chunks} chunks")
         ll = np.where(rng.random((B, P, J)) < 0.3, rng.normal(-5.0, 2.0, (B, P, J)), -np.inf)
         bargs = (ll, active, family, score, report, hist, road, rng.random((B, J)) < 0.9, np.log(0.9),
                  np.log(0.1), rng.normal(-8.0, 1.0, (B, J)), rid + J, Ps, 4, np.empty((B, P), np.int64),
                  np.zeros(B, np.int64))
         old = _copies(bargs)
         ref.mht_branch(*old)
-        hypotheses.mht_branch(*bargs)
-        _same(bargs, old, "mht_branch")
+        for n_chunks in (1, 4):
+            new = _copies(bargs)
+            hypotheses.mht_branch(*new, n_chunks)
+            _same(new, old, f"mht_branch, {n_chunks} chunks")
 
 
 def test_gnn_assignment_matches_the_batched_assignment_it_replaced():
@@ -121,7 +126,8 @@ def test_gnn_assignment_matches_the_batched_assignment_it_replaced():
             report_ref >= 0,
             ln_pd + np.take_along_axis(ll, np.maximum(report_ref, 0)[..., None], axis=2)[..., 0]
             - np.take_along_axis(ln_beta, np.maximum(report_ref, 0), axis=1), ln_miss), 0.0)
-        report = np.full((B, P), 5, np.int64)
-        hypotheses.gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report)
         assert (report_ref >= 0).sum() > 10
-        assert np.array_equal(report, report_ref) and np.array_equal(score, score_ref)
+        for n_chunks in (1, 3):
+            report, sc = np.full((B, P), 5, np.int64), score.copy()
+            hypotheses.gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, sc, report, n_chunks)
+            assert np.array_equal(report, report_ref) and np.array_equal(sc, score_ref), n_chunks

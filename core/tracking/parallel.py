@@ -1,0 +1,21 @@
+"""How the tracker's compiled phases split the problems (lane x run) over numba's threads.
+
+Each phase that works problem by problem (gating, GNN assignment, MHT branching and global
+hypotheses, the slots' predict and update) is a serial kernel over a range of problems
+(``_..._problems(b0, b1, ...)``) and a ``parallel=True`` kernel that runs it on ``n_chunks``
+chunks of consecutive problems with ``numba.prange``. No problem reads another's arrays, so
+the results are the same, bit for bit, for any number of chunks and threads
+(``tests/tracking/test_parallel.py``). The number of threads is numba's
+(``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the machine's cores by default); the Dask
+sweep's local workers run with one each. Initiation's ground location of the new reports
+(``initiation.ground_in_chunks``) is split the same way, by report.
+"""
+from __future__ import annotations
+
+import numba
+
+
+def thread_chunks(n_items: int) -> int:
+    """Chunks to split n_items independent items (problems, reports) into: one per numba
+    thread, at most one per item."""
+    return max(1, min(int(n_items), numba.get_num_threads()))

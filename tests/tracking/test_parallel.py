@@ -1,0 +1,70 @@
+"""The tracker's phases split over numba's threads (``core.tracking.parallel``) give the same
+results, bit for bit, however the problems are chunked, and their kernels are cached on disk.
+
+Expected values: the same run with every phase serial (one chunk). The chunked run uses more
+chunks than problems allow evenly (uneven chunks, more chunks than this machine's threads), so
+a phase that read or wrote another chunk's problem would differ.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from core import api
+from core.tracking import gating, hypotheses, initiation, pool
+
+MODULES = (gating, hypotheses, initiation, pool)
+"""The modules whose compiled phases take ``thread_chunks``'s split."""
+
+PARALLEL_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
+                    pool._predict_active, pool._update_active, initiation.locate)
+"""The kernels with a parallel loop (``initiation.locate`` calls ``ground_in_chunks``)."""
+
+
+def _arrays(obj, prefix="est"):
+    out = {}
+    if isinstance(obj, np.ndarray):
+        out[prefix] = obj
+    elif dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            out.update(_arrays(getattr(obj, f.name), f"{prefix}.{f.name}"))
+    elif isinstance(obj, tuple) and hasattr(obj, "_fields"):
+        for f in obj._fields:
+            out.update(_arrays(getattr(obj, f), f"{prefix}.{f}"))
+    return out
+
+
+def _run(monkeypatch, chunks, association):
+    for module in MODULES:
+        monkeypatch.setattr(module, "thread_chunks", chunks)
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
+                             **{"tracker.association": association, "time.end_s": 600.0})
+    return _arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
+
+
+@pytest.mark.parametrize("association", ["gnn", "mht"])
+def test_chunked_phases_give_the_serial_result_bit_for_bit(monkeypatch, association):
+    serial = _run(monkeypatch, lambda n: 1, association)
+    chunked = _run(monkeypatch, lambda n: max(1, min(int(n), 4)), association)  # 9 problems: 2, 2, 2, 3
+    assert serial.keys() == chunked.keys() and len(serial) > 30
+    differ = [k for k in serial if not np.array_equal(serial[k], chunked[k], equal_nan=True)]
+    assert not differ, differ
+    assert np.isfinite(serial["est.track_en"]).any()  # the run did track
+
+
+def test_parallel_kernels_are_cached_on_disk():
+    """Each parallel kernel's compiled code loads from numba's cache (a kernel that cannot be
+    cached, e.g. one calling ``numba.get_num_threads`` inside, would be compiled again by every
+    process: seconds at each start of the command line or the dashboard)."""
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
+                             **{"tracker.association": "mht", "time.end_s": 500.0})
+    api.run(scn, ("bias_comp",), runs=1, seed=1)
+    gnn = api.with_overrides(scn, **{"tracker.association": "gnn"})
+    api.run(gnn, ("bias_comp",), runs=1, seed=1)
+    for kernel in PARALLEL_KERNELS:
+        assert kernel.overloads, f"{kernel.__name__}: not called by the runs"
+        for sig in kernel.overloads:
+            assert kernel._cache.load_overload(sig, kernel.targetctx) is not None, \
+                f"{kernel.__name__}{sig}: not in numba's cache"

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from core.budget import check_coupled, check_run, check_scenario
 from core.estimation.bias_estimators import DecoupledBiasEKF
@@ -412,6 +411,8 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
 def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None):
     """Run a scenario's five paper curves (by default the paper scenario); return (Results,
     table for its Figure 4 target -- ``figure4_target`` -- and the aggregate of all movers)."""
+    import pandas as pd
+
     scn = load_scenario(scenario_path)
     res = run(scn, PAPER_MODES, runs=runs, seed=seed, progress=progress)
     targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))

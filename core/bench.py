@@ -226,25 +226,42 @@ def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0, clutter_p
 TRACKER_SCENARIO = "paper_eds1_clutter.toml"
 
 
-def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20) -> dict:
+def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20, repeats: int = 3) -> dict:
     """The measurement-driven tracker on the clutter file: the five paper modes at ``runs``
-    runs, simulation and estimation (every phase) per target update (us), per association; and
-    the three @coupled modes with gnn."""
+    runs, simulation and estimation (every phase) per target update (us), per association, the
+    best of ``repeats``; and the three @coupled modes with gnn. Each case also once with one
+    numba thread (``numba.set_num_threads(1)``): what the tracker's parallel phases
+    (``core.tracking.parallel``) gain on this machine's cores."""
+    import numba
+
     scn0 = api.load_scenario(api.SCENARIO_DIR / TRACKER_SCENARIO)
     out = {}
     cases = [(a, api.PAPER_MODES) for a in associations]
     cases.append(("gnn", ("surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")))
+    threads = numba.get_num_threads()
+    print(f"numba threads: {threads}")
     for assoc, modes in cases:  # a few cases
         scn = api.with_overrides(scn0, **{"tracker.association": assoc})
         api.run(scn, modes, runs=1, seed=1)  # compile, build the world
-        res = api.run(scn, modes, runs=runs, seed=1)
+
+        def seconds(scn=scn, modes=modes):
+            res = api.run(scn, modes, runs=runs, seed=1)
+            return res.seconds["simulate"] + res.seconds["estimate"], res
+
+        secs, res = min((seconds() for _ in range(repeats)), key=lambda p: p[0])
+        numba.set_num_threads(1)
+        try:
+            serial = seconds()[0]
+        finally:
+            numba.set_num_threads(threads)
         K, T = res.world.dwell_t_s.size, res.world.n_targets
-        secs = res.seconds["simulate"] + res.seconds["estimate"]
         us = secs / (K * len(modes) * runs * T) * 1e6
         name = f"{assoc}_{'coupled' if modes[0].endswith('@coupled') else 'paper'}_us"
         out[name] = us
-        print(f"{assoc} on {TRACKER_SCENARIO}, {len(modes)} modes ({', '.join(modes)}), {runs} runs: {secs:.2f} s, "
-              f"{us:.1f} us per target update, simulation included")
+        out[name.removesuffix("_us") + "_one_thread_s"] = serial
+        print(f"{assoc} on {TRACKER_SCENARIO}, {len(modes)} modes ({', '.join(modes)}), {runs} runs: {secs:.2f} s "
+              f"(best of {repeats}), {us:.1f} us per target update, simulation included; one thread {serial:.2f} s "
+              f"(x{serial / secs:.2f} from {threads})")
     return out
 
 

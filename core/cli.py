@@ -7,10 +7,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from core import api
 from core.evaluation.files import OUTPUTS, check_outputs
+from core.evaluation.tables import format_columns
 from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
@@ -221,7 +221,7 @@ def _cmd_run(args) -> int:
     out = out_dir(args.out)
     res = computed(args)
     paths = res.write(out, args.outputs)
-    print(res.summary().to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    print(format_columns(res.summary_columns()))  # without pandas (``--outputs summary,htle`` needs none)
     for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))
@@ -268,6 +268,8 @@ def _figure4_text(table) -> str:
         if not np.isfinite(v):
             return "-"
         return f"{v:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) and np.isfinite(hi) else "")
+
+    import pandas as pd
 
     fmt = pd.DataFrame({
         "target": table["target"], "mode": table["mode"], "paper_m": table["paper_m"].map(lambda v: f"{v:g}"),

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import io
 import os
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from core.errors import cut
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["MAX_TABLE_BYTES", "MAX_TABLE_ROWS", "REQUIRED_COLUMNS", "axis_columns", "read_sweep_table"]
 
@@ -42,6 +44,7 @@ def read_sweep_table(source: str | os.PathLike | bytes, name: str | None = None)
     metadata checked (rows, columns, decompressed size) before its data is read, then its
     columns (REQUIRED_COLUMNS, at least one axis column before ``mode``, numbers where numbers
     belong). Any refusal is one ValueError line starting with ``name`` (the file's name)."""
+
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -89,6 +92,8 @@ def _read_bytes(path, name: str) -> bytes:
 
 
 def _checked(table: pd.DataFrame, name: str) -> pd.DataFrame:
+    import pandas as pd
+
     columns = [str(c) for c in table.columns]
     missing = [c for c in REQUIRED_COLUMNS if c not in columns]
     if missing:

@@ -8,10 +8,14 @@ Sec. 5.4.2). Above the band the filter claims more than it knows: its ellipses a
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from core.evaluation.metrics import chi2_ppf, nanmean, window_mask
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TRACK_NEES_COLUMNS = ("time_s", "mode", "targets", "state", "nees_mean", "dof", "band_lo", "band_hi", "samples")
 
@@ -43,6 +47,8 @@ def track_nees_frame(res) -> pd.DataFrame:
     NEES in its own filter state, averaged over the runs and the targets of a class (movers:
     (s, s_dot) on the road, 2 dof, and the position s alone, 1 dof; static movers: (e, n), 2 dof),
     with the 95% band of that average (``samples`` values averaged)."""
+    import pandas as pd
+
     frames = []
     for li, mode in enumerate(res.mode_names):
         for targets, state, array, dof in _TRACK_STATES:

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import csv
+import operator
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,8 +15,8 @@ if TYPE_CHECKING:
     from core.evaluation.results import Results
 
 CSV_FILES = (
-    ("summary.csv", tables.summary),
-    ("htle.csv", tables.htle_frame),
+    ("summary.csv", operator.methodcaller("summary_columns")),  # ``Results.summary_columns``: no pandas
+    ("htle.csv", tables.htle_columns),
     ("measurements.csv", tables.measurements_frame),
     ("tracks.csv", tables.tracks_frame),
     ("biases.csv", tables.biases_frame),
@@ -23,7 +25,9 @@ CSV_FILES = (
     ("track_quality.csv", tables.track_quality_frame),
     ("observability.csv", observability.observability_frame),
 )
-"""File name and the table it holds (every table with its defaults: run 0, lost_m 50 m)."""
+"""File name and the table it holds (every table with its defaults: run 0, lost_m 50 m): a pandas
+frame, or for the summary and the HTLE table the same columns as NumPy arrays, so that
+``--outputs summary,htle`` does not import pandas."""
 
 PNG_FILE = "htle.png"
 
@@ -82,6 +86,20 @@ def _float_text(v: np.ndarray) -> list[str]:
     return text
 
 
+def _array_text(a: np.ndarray) -> list[str] | None:
+    """``_column_text`` of a 1-D NumPy column: float64, integers, booleans, and strings (str or
+    object holding only str); None for another kind."""
+    kind = a.dtype.kind
+    if kind == "f" and a.dtype.itemsize == 8:
+        return _float_text(a)
+    if kind in "iub":
+        return list(map(str, a.tolist()))
+    if kind in "UO":
+        cells = a.tolist()
+        return cells if all(type(c) is str for c in cells) else None
+    return None
+
+
 def _column_text(col) -> list[str] | None:
     """A column's cells as ``DataFrame.to_csv`` writes them (floats in shortest repr and NaN as
     '', integers and booleans as ``str`` gives them, strings as they are, missing ones ''); None
@@ -106,13 +124,27 @@ def write_csv(frame, path) -> None:
     columns are formatted as whole lists (``_column_text``) and joined; where a cell needs
     quoting (or the frame has one column, whose empty cells the csv module quotes) the
     standard csv module writes them with pandas' dialect; a frame with a column of another
-    kind (dates, categories, nullable types, mixed objects) goes to pandas."""
-    header = list(frame.columns)
-    cells = [_column_text(frame.iloc[:, i]) for i in range(frame.shape[1])]
+    kind (dates, categories, nullable types, mixed objects) goes to pandas. frame: a pandas
+    frame, or a mapping of column names to 1-D NumPy arrays of one length (written as
+    ``DataFrame(frame)`` would be, without importing pandas where every column is of a kind
+    ``_array_text`` formats)."""
+    if isinstance(frame, Mapping):
+        header = list(frame)
+        arrays = [np.asarray(frame[h]) for h in header]
+        dtypes = [a.dtype for a in arrays]
+        cells = [_array_text(a) for a in arrays]
+    else:
+        header = list(frame.columns)
+        dtypes = list(frame.dtypes)
+        cells = [_column_text(frame.iloc[:, i]) for i in range(frame.shape[1])]
     if any(c is None for c in cells) or not all(type(h) is str for h in header):
+        if isinstance(frame, Mapping):
+            import pandas as pd
+
+            frame = pd.DataFrame(frame)
         frame.to_csv(path, index=False)
         return
-    numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in frame.dtypes]  # cells never quoted
+    numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in dtypes]  # cells never quoted
     words = set(header).union(*(col for col, num in zip(cells, numeric, strict=True) if not num))
     plain = len(header) > 1 and all(_QUOTED.isdisjoint(w) for w in words)
     with open(path, "w", newline="", encoding="utf-8") as f:

@@ -46,12 +46,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from core.estimation.parameters import bias_prior
 from core.evaluation.metrics import window_mask
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from core.evaluation.results import Results
 
 COLUMNS = ("mode", "sensor", "direction", "sigma_ratio", "description", "error_ratio")
@@ -163,6 +164,8 @@ def observability_frame(res: Results) -> pd.DataFrame:
     over those dwells and over the runs it is kept for (run 0 by default); the line of sight
     is that of the sensor's dwell nearest the middle of the window; ``error_ratio`` uses
     every run (see the module's docstring)."""
+    import pandas as pd
+
     est, world = res.est, res.world
     sigma = bias_prior(res.scenario.bias)[0]
     start, end = res.window()

@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from core.estimation.results import EstimationResult
 from core.evaluation import files, intervals, plots, tables
@@ -32,6 +32,9 @@ from core.models.bias_dynamics import BIAS_COMPONENTS
 from core.models.measurement import bias_jacobians
 from core.scenario import Scenario
 from core.simulation import Measurements, World
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass
@@ -339,8 +342,22 @@ class Results:
     # -- the tables (core.evaluation.tables), the figure (plots) and the files (files)
 
     @cached_property
+    def _summary_columns(self) -> dict[str, np.ndarray]:
+        columns = tables.summary_columns(self)
+        for a in columns.values():
+            a.flags.writeable = False
+        return columns
+
+    def summary_columns(self) -> dict[str, np.ndarray]:
+        """``summary``'s columns as NumPy arrays, without pandas (``tables.summary_columns``;
+        computed once per result, read-only arrays)."""
+        return dict(self._summary_columns)
+
+    @cached_property
     def _summary(self) -> pd.DataFrame:
-        return tables.summary(self)
+        import pandas as pd
+
+        return pd.DataFrame({k: np.array(v) for k, v in self._summary_columns.items()})
 
     def summary(self) -> pd.DataFrame:
         """One row per mode and reported target, plus the aggregate (``tables.summary``;

@@ -1,4 +1,6 @@
-"""The tables of a result (pandas frames): what ``gmti-bias run`` writes and the pages show.
+"""The tables of a result (pandas frames, imported when a frame is made; the summary and the
+HTLE table also as plain columns, which ``gmti-bias run`` writes without pandas): what
+``gmti-bias run`` writes and the pages show.
 
 Every function takes a :class:`core.evaluation.results.Results` and reads its arrays and
 figures; none runs an estimation. The Figure 4 table and its bands are here too.
@@ -8,17 +10,25 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from core.evaluation import consistency, intervals
 from core.evaluation.metrics import chi2_ppf, nanmax, nanmean, nees_band, window_mask
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from core.evaluation.results import Results
 
 
 def summary(res: Results) -> pd.DataFrame:
+    """``summary_columns`` as a pandas frame."""
+    import pandas as pd
+
+    return pd.DataFrame(summary_columns(res))
+
+
+def summary_columns(res: Results) -> dict[str, np.ndarray]:
     """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, pcrlb_m, runs, association,
     track_purity, gospa_m, ospa_m, identity_switches, false_tracks, missed_share,
     fiducials_from_false_tracks, dropped_tracks, track_nees_in_band,
@@ -58,7 +68,41 @@ def summary(res: Results) -> pd.DataFrame:
                 row[key] = value if agg_row else np.nan
             row["tracked_share"] = res.tracked_share(mode, tgt)
             rows.append(row)
-    return pd.DataFrame(rows)
+    return columns_of_rows(rows)
+
+
+def format_columns(columns: dict[str, np.ndarray], float_format=lambda v: f"{v:.2f}") -> str:
+    """The columns as a text table without pandas (what ``gmti-bias run`` prints): a header line
+    and one line per row, each column right-aligned to its widest cell or header, two spaces
+    between columns; floats through float_format and NaN as 'NaN', other values as ``str``."""
+    texts = []
+    for name, a in columns.items():
+        a = np.asarray(a)
+        if a.dtype.kind == "f":
+            cells = ["NaN" if v != v else float_format(v) for v in a.tolist()]
+        else:
+            cells = [str(v) for v in a.tolist()]
+        width = max([len(str(name))] + [len(c) for c in cells])
+        texts.append([str(name).rjust(width)] + [c.rjust(width) for c in cells])
+    return "\n".join("  ".join(row) for row in zip(*texts, strict=True))
+
+
+def columns_of_rows(rows: list[dict]) -> dict[str, np.ndarray]:
+    """The columns of rows of one set of keys, with the dtype pandas gives them
+    (``DataFrame(rows)``): strings as str (object), integers as int64, booleans as bool, floats
+    (and integers mixed with NaN) as float64."""
+    out = {}
+    for key in rows[0]:
+        values = [row[key] for row in rows]
+        if all(isinstance(v, str) for v in values):
+            out[key] = np.array(values, dtype=object)
+        elif all(isinstance(v, (bool, np.bool_)) for v in values):
+            out[key] = np.array(values, dtype=bool)
+        elif all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in values):
+            out[key] = np.array(values, dtype=np.int64)
+        else:
+            out[key] = np.array(values, dtype=np.float64)
+    return out
 
 
 def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
@@ -67,6 +111,8 @@ def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
     track that left its target: with many movers, RMS figures over all tracks are ruled by
     those, medians and the lost share are not). rms_htle_m and max_htle_m are NaN (lost
     False) for a track that never existed in the window."""
+    import pandas as pd
+
     m = window_mask(res.times_s, *res.window())
     idx = res.reported_targets[0]
     h = res.htle[m][..., idx]  # (K, L, R, T)
@@ -82,22 +128,31 @@ def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
 
 
 def htle_frame(res: Results) -> pd.DataFrame:
+    """``htle_columns`` as a pandas frame."""
+    import pandas as pd
+
+    return pd.DataFrame(htle_columns(res))
+
+
+def htle_columns(res: Results) -> dict[str, np.ndarray]:
     """time_s, mode, target, htle_rms_m, pcrlb_m: RMS over runs at every dwell of the window
     (time.start_s .. time.end_s), per moving target and for all_movers, and its posterior CRLB
-    (``Results.pcrlb``)."""
+    (``Results.pcrlb``); one block of rows per mode and target."""
     m = window_mask(res.times_s, *res.window())
     t = res.times_s[m]
-    frames = []
+    blocks = []  # (mode, target, htle, pcrlb)
     idx, agg = res.reported_targets
     for li, mode in enumerate(res.mode_names):
         for j in idx:
             name = res.world.target_names[j]
-            frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": name,
-                                        "htle_rms_m": res.htle_rms[m, li, j],
-                                        "pcrlb_m": res.pcrlb_curve(mode, name)[m]}))
-        frames.append(pd.DataFrame({"time_s": t, "mode": mode, "target": agg,
-                                    "htle_rms_m": res.htle_rms_movers[m, li], "pcrlb_m": res.pcrlb_curve(mode)[m]}))
-    return pd.concat(frames, ignore_index=True)
+            blocks.append((mode, name, res.htle_rms[m, li, j], res.pcrlb_curve(mode, name)[m]))
+        blocks.append((mode, agg, res.htle_rms_movers[m, li], res.pcrlb_curve(mode)[m]))
+    n = t.size
+    return {"time_s": np.tile(t, len(blocks)),
+            "mode": np.repeat(np.array([b[0] for b in blocks], dtype=object), n),
+            "target": np.repeat(np.array([b[1] for b in blocks], dtype=object), n),
+            "htle_rms_m": np.concatenate([np.asarray(b[2], float) for b in blocks]),
+            "pcrlb_m": np.concatenate([np.asarray(b[3], float) for b in blocks])}
 
 
 def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
@@ -106,6 +161,8 @@ def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
     False reports (clutter) have an empty target and no truth (NaN). ``track_<mode>``: the
     track each mode's association updated with the report (-1: none). With gnn / mht the
     numbers are the tracker's own per mode and run; the oracle's track j is target j."""
+    import pandas as pd
+
     w, m = res.world, res.meas
     kt, tt = np.nonzero(m.detected[:, run])  # target reports
     kf, jf = np.nonzero(m.false_valid[:, run])  # false reports: no target, no truth
@@ -139,6 +196,8 @@ def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
 
 def tracks_frame(res: Results, run: int = 0) -> pd.DataFrame:
     """Estimated and true positions of every track of one run, every mode and dwell."""
+    import pandas as pd
+
     w = res.world
     frames = []
     true_lla = w.truth_lla
@@ -161,6 +220,8 @@ BIASES_COLUMNS = ("run", "time_s", "mode", "sensor", "component", "true", "estim
 
 def biases_frame(res: Results, run: int = 0) -> pd.DataFrame:
     """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
+    import pandas as pd
+
     w, est = res.world, res.est
     S = w.n_sensors
     frames = []
@@ -187,6 +248,8 @@ def nees_frame(res: Results) -> pd.DataFrame:
     runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
     averaged over the runs that had fiducials, its mean degrees of freedom (2 per fiducial)
     and its 95% band (the sum over those runs is chi-square with the summed dof)."""
+    import pandas as pd
+
     lo, hi = nees_band(5, res.runs)
     frames = []
     for li, mode in enumerate(res.est.modes):
@@ -242,6 +305,8 @@ def figure4_table(res: Results, target: str) -> pd.DataFrame:
     that (``band_check``: "resolved in" / "resolved out" when it lies entirely inside / outside
     the band, "unresolved" when it straddles an edge or is empty, as with one run). ``attrs``
     ``order_ok``: surveyed < non_surveyed < bias_comp on the figures."""
+    import pandas as pd
+
     boot = res.rms_htle_bootstrap
     agg = target in ("all_movers", "all_static")
     rep = {m: boot.of(m, boot.targets[-1] if agg else target) for m in res.mode_names}

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.evaluation import files
+from core.evaluation import files, tables
 from core.evaluation.metrics import chi2_ppf
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,11 +65,56 @@ def res():
 
 
 def test_the_run_tables_are_written_as_pandas_writes_them(res, tmp_path):
+    """Each table (a frame, or for the summary and the HTLE table NumPy columns) is written with
+    the bytes of ``DataFrame(table).to_csv``; the columns make the frames ``Results`` gives."""
     for name, table in files.CSV_FILES:
         frame = table(res)
-        frame.to_csv(tmp_path / f"pandas_{name}", index=False)
+        pd.DataFrame(frame).to_csv(tmp_path / f"pandas_{name}", index=False)
         files.write_csv(frame, tmp_path / name)
         assert (tmp_path / name).read_bytes() == (tmp_path / f"pandas_{name}").read_bytes(), name
+    pd.testing.assert_frame_equal(pd.DataFrame(res.summary_columns()), res.summary())
+    pd.testing.assert_frame_equal(pd.DataFrame(tables.htle_columns(res)), res.htle_frame())
+    assert res.summary()["mode"].dtype == "str" and res.summary()["runs"].dtype == np.int64
+
+
+COLUMNS = {
+    "mixed": {"mode": np.array(["a", "bbbbbbb", "c"], dtype=object), "v": np.array([1.234, np.nan, -0.0]),
+              "n": np.array([3, 12, -4]), "b": np.array([True, False, True]), "allnan": np.full(3, np.nan),
+              "long_header_name": np.array([0.005, 1e6, -2.5])},
+    "unicode_and_quotes": {"s": np.array(["é,x", 'he said "hi"', "plain"]), "t": np.array([1.0, 2.0, 3.0])},
+    "one_column": {"a": np.array(["", "x", ""], dtype=object)},
+    "float32_goes_to_pandas": {"f": np.array([0.1, 0.2], dtype=np.float32), "i": np.array([1, 2])},
+}
+
+
+@pytest.mark.parametrize("name", list(COLUMNS))
+def test_columns_are_written_as_pandas_writes_them(name, tmp_path):
+    """A mapping of NumPy columns gives the CSV bytes of ``DataFrame(columns).to_csv`` (without
+    pandas where every column is float64, an integer, a boolean or text)."""
+    cols = COLUMNS[name]
+    pd.DataFrame(cols).to_csv(tmp_path / "pandas.csv", index=False)
+    files.write_csv(cols, tmp_path / "fast.csv")
+    assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
+
+
+def test_the_printed_table_reads_back_as_its_columns():
+    """``tables.format_columns`` (the summary ``gmti-bias run`` prints): one header line with
+    the names, one line per row, columns aligned (every line as long, each column's cells
+    ending at the same place as its name), floats to two decimals, NaN as 'NaN'."""
+    cols = COLUMNS["mixed"]
+    lines = tables.format_columns(cols).split("\n")
+    assert len(lines) == 4 and len({len(line) for line in lines}) == 1
+    assert lines[0].split() == list(cols)
+    ends = [lines[0].index(name) + len(name) for name in cols]
+    for r, line in enumerate(lines[1:]):
+        cells = line.split()
+        assert [line[:e].rstrip()[-len(c):] == c for e, c in zip(ends, cells, strict=True)] == [True] * len(cols)
+        for (name, a), c in zip(cols.items(), cells, strict=True):
+            v = a[r]
+            if a.dtype.kind == "f":
+                assert c == ("NaN" if np.isnan(v) else f"{v:.2f}"), (name, c)
+            else:
+                assert c == str(v), (name, c)
 
 
 def test_the_tables_need_neither_scipy_stats_nor_matplotlib(tmp_path):
@@ -83,3 +128,18 @@ def test_the_tables_need_neither_scipy_stats_nor_matplotlib(tmp_path):
             "assert 'matplotlib.pyplot' not in sys.modules and 'scipy.stats' not in sys.modules, 'pyplot'\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_the_command_line_with_summary_and_htle_does_not_import_pandas(tmp_path):
+    """``gmti-bias run --outputs summary,htle``: the two files and the printed summary come from
+    NumPy columns (``Results.summary_columns``, ``tables.htle_columns``); pandas (about 0.3 s of
+    import) is left out. The files are those pandas writes (the tests above)."""
+    code = ("import sys\nfrom core import cli\n"
+            f"status = cli.main(['run', '--runs', '1', '--out', {str(tmp_path / 'o')!r}, "
+            "'--outputs', 'summary,htle'])\n"
+            "assert status == 0, status\n"
+            "assert 'pandas' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.csv", "summary.csv"]
+    assert "all_movers" in r.stdout and "rms_htle_m" in r.stdout

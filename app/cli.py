@@ -7,6 +7,27 @@ from core import api
 from core.cli import Command, int_in_range
 from core.cli import main as core_main
 
+COMPUTE_THREADS = 1
+"""Default of ``--threads`` (``app.dashboard.COMPUTE_THREADS``, kept equal by a test; not imported
+here so that the command line starts without the dashboard's imports)."""
+
+
+def threads_option(text: str) -> int | None:
+    """``--threads N`` (1 .. NUMBA_NUM_THREADS) or ``all`` (None: every numba thread)."""
+    import argparse
+    import os
+
+    if text.strip().lower() == "all":
+        return None
+    most = int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1)
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: an integer in [1, {most}] or 'all'") from None
+    if not 1 <= n <= most:
+        raise argparse.ArgumentTypeError(f"{n}: must be an integer in [1, {most}] (NUMBA_NUM_THREADS) or 'all'")
+    return n
+
 
 class Serve(Command):
     name = "serve"
@@ -26,6 +47,9 @@ class Serve(Command):
         parser.add_argument("--refine-runs", type=int_in_range("--refine-runs", 0, 1000), default=100,
                             help="after each answer, recompute with this many runs in the background while "
                                  "nothing changes (oracle association; 0: off; default %(default)s)")
+        parser.add_argument("--threads", type=threads_option, default=COMPUTE_THREADS, metavar="N",
+                            help="numba threads for the dashboard's computations (default %(default)s: the "
+                                 "browser and the server keep the other cores; 'all': every core)")
         parser.add_argument("--sweeps", default=None, metavar="DIR",
                             help="a folder of sweep results (gmti-bias sweep --out): its sweep.parquet files "
                                  "are offered in the Sweeps panel")
@@ -41,7 +65,7 @@ class Serve(Command):
             return 2
         try:
             serve(args.scenario, host=args.host, port=args.port, runs=args.runs, seed=args.seed,
-                  refine_runs=args.refine_runs, sweeps_dir=args.sweeps)
+                  refine_runs=args.refine_runs, sweeps_dir=args.sweeps, compute_threads=args.threads)
         except HostError as exc:  # an address no server can listen on: say so at once
             print(f"gmti-bias: error: --host {exc}", file=sys.stderr)
             return 2
@@ -59,6 +83,8 @@ class BenchDashboard(Command):
                             help="slider releases per slider (default 5)")
         parser.add_argument("--association", choices=api.ASSOCIATIONS, default="oracle",
                             help="association in the dashboard (default %(default)s; gnn / mht show a preview first)")
+        parser.add_argument("--threads", type=threads_option, default=COMPUTE_THREADS, metavar="N",
+                            help="numba threads for the dashboard's computations (default %(default)s; 'all')")
         parser.add_argument("--fiducials", default="surveyed",
                             help="the estimator's mode in the dashboard (default %(default)s; e.g. "
                                  "non_surveyed@coupled)")
@@ -67,7 +93,8 @@ class BenchDashboard(Command):
         from .latency import measure
 
         try:
-            measure(runs=args.runs, trials=args.trials, association=args.association, fiducials=args.fiducials)
+            measure(runs=args.runs, trials=args.trials, association=args.association, fiducials=args.fiducials,
+                    compute_threads=args.threads)
         except RuntimeError as exc:
             print(f"gmti-bias: error: {exc}", file=sys.stderr)
             return 2

@@ -50,7 +50,8 @@ from .uploads import MAX_UPLOAD_BYTES
 from .view import Request, View, make_view
 from .worker import LatestOnlyWorker
 
-__all__ = ["Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "REFINE_RUNS", "check_host", "serve"]
+__all__ = ["COMPUTE_THREADS", "Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "REFINE_RUNS", "check_host",
+           "serve"]
 
 REFINE_RUNS = 100
 """Runs the served dashboard refines each oracle answer to while nothing changes (the first
@@ -62,6 +63,14 @@ summary: the bootstrap intervals and the bound, about a second of Python at 20 r
 that work holds the interpreter and a core while viser sends the curves and the browser draws
 them: the curve reached the browser 2.0-2.5 s after a slider release (median of 8) instead of
 0.8-0.9 s (`gmti-bias bench-dashboard`, 2026-12-15)."""
+
+COMPUTE_THREADS = 1
+"""numba threads of the dashboard's computations (``gmti-bias serve --threads``). One: the browser
+and the server share the cores with the computation, and the tracker's parallel phases waiting
+on a core the browser holds made the answers slower: `gmti-bias bench-dashboard --association
+mht --trials 4` on this 2-core machine (2026-12-22), one thread: the first curve 0.67-0.68 s
+after a release and the full 20 runs after 5.3 s (medians); two threads: 1.01-1.05 s and
+6.7-7.1 s. With the browser on another machine, more may pay (``--threads``)."""
 
 PREVIEW_RUNS = 1
 """Runs of the quick first answer with a gnn / mht tracker (one run: about 0.5 s for five modes
@@ -107,8 +116,10 @@ class Dashboard:
     """
 
     def __init__(self, server, scenario_path=api.DEFAULT_SCENARIO, runs: int = 20, seed: int = 1,
-                 refine_runs: int = 0, sweeps_dir=None):
+                 refine_runs: int = 0, sweeps_dir=None, compute_threads: int | None = COMPUTE_THREADS):
         self.server = server
+        self.compute_threads = compute_threads
+        """numba threads of the worker's computations (``api.set_compute_threads``; None: all)."""
         self._lock = threading.RLock()
         self._quiet = Quiet(self._lock)
         scenario_path = Path(scenario_path)
@@ -231,6 +242,7 @@ class Dashboard:
         result; with ``refine_runs``, that result is shown and more runs follow while nothing
         changes (oracle association only: a tracker's 20 runs take seconds)."""
         t0 = time.perf_counter()
+        api.set_compute_threads(self.compute_threads)  # this (the worker's) thread's, see COMPUTE_THREADS
         scn = api.with_overrides(req.base, **dict(req.overrides))
         full = check
         if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
@@ -319,7 +331,8 @@ class Dashboard:
 
 
 def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int = 8080, runs: int = 20,
-          seed: int = 1, block: bool = True, refine_runs: int = REFINE_RUNS, sweeps_dir=None):
+          seed: int = 1, block: bool = True, refine_runs: int = REFINE_RUNS, sweeps_dir=None,
+          compute_threads: int | None = COMPUTE_THREADS):
     """Start the dashboard; print its address; with block, serve until interrupted.
 
     Raises HostError (a ValueError) at once for an address that cannot be served on, and
@@ -331,7 +344,8 @@ def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int
     scn_path = Path(scenario_path)
     api.load_scenario(scn_path)  # a bad file fails here, before a server starts
     server = viser.ViserServer(host=host, port=port, label="gmti-bias")
-    dash = Dashboard(server, scn_path, runs=runs, seed=seed, refine_runs=refine_runs, sweeps_dir=sweeps_dir)
+    dash = Dashboard(server, scn_path, runs=runs, seed=seed, refine_runs=refine_runs, sweeps_dir=sweeps_dir,
+                     compute_threads=compute_threads)
     shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
     if ":" in shown:
         shown = f"[{shown}]"  # an IPv6 address in a URL

@@ -58,7 +58,7 @@ def _presets(page, dash, trials: int, out) -> list:
 
 
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
-            association: str = "oracle", fiducials: str = "surveyed") -> dict:
+            association: str = "oracle", fiducials: str = "surveyed", compute_threads: int | None = 1) -> dict:
     """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve]}."""
     import viser
     from playwright.sync_api import sync_playwright
@@ -69,7 +69,8 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
     if fiducials not in FIDUCIAL_LABEL:
         raise RuntimeError(f"--fiducials {fiducials!r}: one of {', '.join(FIDUCIAL_LABEL)}")
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    dash = Dashboard(server, scenario_path, runs=runs, seed=1, refine_runs=REFINE_RUNS)  # as served
+    dash = Dashboard(server, scenario_path, runs=runs, seed=1, refine_runs=REFINE_RUNS,
+                     compute_threads=compute_threads)  # as served
     results = {}
     try:
         if association != dash.controls.association.value:

@@ -65,7 +65,7 @@ from core.tracking.tracker import MeasurementTracker
 
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
-    "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce",
+    "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce", "set_compute_threads",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
     "bias_jacobians",
@@ -406,6 +406,22 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     return Results(scn, world, meas, est, runs, seed,
                    seconds={"world": t1 - t0, "simulate": t2 - t1, "estimate": t3 - t2},
                    recomputed=tuple(m.name for m in todo))
+
+
+def set_compute_threads(n: int | None = None) -> int:
+    """numba threads for the compiled phases that the calling thread runs from now on (the
+    tracker's parallel phases, ``core.tracking.parallel``; results are the same for any
+    number). None: every thread numba has (``NUMBA_NUM_THREADS``, default the cores). Returns
+    the number now in use; ValueError for n outside [1, NUMBA_NUM_THREADS]."""
+    import numba
+
+    most = int(numba.config.NUMBA_NUM_THREADS)
+    if n is None:
+        n = most
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= most:
+        raise ValueError(f"compute threads = {n!r}: must be an integer in [1, {most}] (NUMBA_NUM_THREADS)")
+    numba.set_num_threads(int(n))
+    return int(numba.get_num_threads())
 
 
 def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None):

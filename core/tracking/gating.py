@@ -245,7 +245,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr, n_chunks=1):  # pragma: no cover - compiled
+def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr, n_chunks):  # pragma: no cover - compiled
     """``_gate_reports_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = active.shape[0]

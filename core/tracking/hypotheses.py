@@ -102,7 +102,7 @@ def _gnn_assign_problems(b0, b1, ll, active, z_ok, ln_beta, ln_pd, ln_miss, scor
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report, n_chunks=1):  # pragma: no cover - compiled
+def gnn_assign(ll, active, z_ok, ln_beta, ln_pd, ln_miss, score, report, n_chunks):  # pragma: no cover - compiled
     """``_gnn_assign_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = ll.shape[0]
@@ -253,7 +253,7 @@ def _mht_branch_problems(b0, b1, ll, active, family, score, report, hist, road_k
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def mht_branch(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
-               max_children, src_out, dropped_out, n_chunks=1):  # pragma: no cover - compiled
+               max_children, src_out, dropped_out, n_chunks):  # pragma: no cover - compiled
     """``_mht_branch_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = ll.shape[0]
@@ -764,7 +764,7 @@ def _mht_select_problems(b0, b1, active, family, score, report, hist, road_key, 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def mht_select(active, family, score, report, hist, road_key, f_active, k_best, prune_gap, amb_gap, max_leaves, rid,
-               rid_lo, stride, max_enum, f_best, f_amb, n_chunks=1):  # pragma: no cover - compiled
+               rid_lo, stride, max_enum, f_best, f_amb, n_chunks):  # pragma: no cover - compiled
     """``_mht_select_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = active.shape[0]

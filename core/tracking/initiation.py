@@ -161,7 +161,7 @@ def ground_in_chunks(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, iteratio
 
 @njit(cache=True, error_model="numpy")
 def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heights, iterations, static_rr_mps,
-           en_m, en_s, is_st, loc, n_chunks=1):  # pragma: no cover - compiled
+           en_m, en_s, is_st, loc, n_chunks):  # pragma: no cover - compiled
     """Ground locations and static-candidate test of n new reports.
 
     z (n, 3) reports (m, rad, m/s), bias (n, 5) the bias estimate that locates each as a mover,

@@ -5,7 +5,9 @@ hypotheses, the slots' predict and update) is a serial kernel over a range of pr
 (``_..._problems(b0, b1, ...)``) and a ``parallel=True`` kernel that runs it on ``n_chunks``
 chunks of consecutive problems with ``numba.prange``. No problem reads another's arrays, so
 the results are the same, bit for bit, for any number of chunks and threads
-(``tests/tracking/test_parallel.py``). The number of threads is numba's
+(``tests/tracking/test_parallel.py``). ``n_chunks`` has no default: every caller passes it, so that each
+kernel is compiled once (a compiled ``parallel=True`` kernel costs several seconds more to
+compile than its serial body, and an omitted argument would be a second signature). The number of threads is numba's
 (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the machine's cores by default); the Dask
 sweep's local workers run with one each. Initiation's ground location of the new reports
 (``initiation.ground_in_chunks``) is split the same way, by report.

@@ -216,7 +216,7 @@ def _predict_active_problems(b0, b1, active, road_key, road_tracks, road_pred, i
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s, bias_s, motion,
-                    dt, roads, ground, sensor, noise, n_chunks=1):  # pragma: no cover - compiled
+                    dt, roads, ground, sensor, noise, n_chunks):  # pragma: no cover - compiled
     """``_predict_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = active.shape[0]
@@ -276,7 +276,7 @@ def _update_active_problems(b0, b1, active, report, road_key, z, road_tracks, ro
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs, static_pred, zs,
-                   n_chunks=1):  # pragma: no cover - compiled
+                   n_chunks):  # pragma: no cover - compiled
     """``_update_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = active.shape[0]

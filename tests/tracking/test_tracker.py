@@ -255,7 +255,7 @@ def test_compiled_gate_matches_the_numpy_reference():
     gate = float(chi2.ppf(0.999, 3))
     road = RoadPrediction(empty, empty3, np.zeros((0, 2, 3, 2)), np.zeros((0, 2, 3, 3)), np.zeros((0, 2, 3, 5)))
     gate_reports(StaticPrediction(zp, H, Rk, Hb), P, road, np.zeros((0, 2, 2, 2)), active, Pb, z, z_ok, gate,
-                 ll, srr)
+                 ll, srr, 1)  # one chunk (core.tracking.parallel)
     cost, in_gate, _ = gnn_costs(zp.reshape(B, Ps, 3), S.reshape(B, Ps, 3, 3), active, z, z_ok, 0.999)
     assert in_gate.any() and (~in_gate).any()
     assert np.array_equal(np.isfinite(ll), in_gate)
@@ -280,7 +280,7 @@ def _select(scores_reports, amb_gap=4.6, k=5):
     f_best = np.empty((1, F), np.int64)
     f_amb = np.empty((1, F), bool)
     mht_select(active, family, score, report, hist, road_key, np.ones((1, F), bool), k, 9.2, amb_gap, 3,
-               2, 0, 2, MAX_ENUMERATED, f_best, f_amb)
+               2, 0, 2, MAX_ENUMERATED, f_best, f_amb, 1)
     return f_best[0].tolist(), f_amb[0].tolist(), active[0].tolist()
 
 

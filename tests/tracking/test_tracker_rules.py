@@ -73,7 +73,7 @@ def _run_select(F, leaves, k, max_enum, prune=PRUNE):
     f_best = np.empty((1, F), np.int64)
     f_amb = np.empty((1, F), bool)
     mht_select(active, family, score, report, hist, road, np.ones((1, F), bool), k, prune, AMB, MAX_LEAVES,
-               RID, 0, STRIDE, float(max_enum), f_best, f_amb)
+               RID, 0, STRIDE, float(max_enum), f_best, f_amb, 1)  # one chunk (core.tracking.parallel)
     assert not active[0, len(leaves):].any()
     return f_best[0].tolist(), f_amb[0].tolist(), active[0, :len(leaves)].tolist()
 
@@ -312,7 +312,7 @@ def _branch(hist1=(4, 1), road1=0, family1=0, ll1=-2.0):
     road = np.array([[0, road1, -1, -1]], np.int64)
     src, dropped = np.empty((1, 4), np.int64), np.zeros(1, np.int64)
     mht_branch(ll, active, family, score, report, hist, road, np.ones((1, 2), bool), LN_PD, LN_MISS,
-               np.full((1, 2), LN_BETA), 6, 0, 3, src, dropped)
+               np.full((1, 2), LN_BETA), 6, 0, 3, src, dropped, 1)
     assert dropped.tolist() == [0]
     return active[0].tolist(), score[0], report[0].tolist(), hist[0].tolist(), src[0].tolist()
 

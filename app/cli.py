@@ -15,11 +15,12 @@ here so that the command line starts without the dashboard's imports)."""
 def threads_option(text: str) -> int | None:
     """``--threads N`` (1 .. NUMBA_NUM_THREADS) or ``all`` (None: every numba thread)."""
     import argparse
-    import os
 
     if text.strip().lower() == "all":
         return None
-    most = int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1)
+    import numba  # the dashboard imports it anyway
+
+    most = int(numba.config.NUMBA_NUM_THREADS)
     try:
         n = int(text)
     except ValueError:

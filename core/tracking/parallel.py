@@ -11,6 +11,11 @@ compile than its serial body, and an omitted argument would be a second signatur
 (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the machine's cores by default); the Dask
 sweep's local workers run with one each. Initiation's ground location of the new reports
 (``initiation.ground_in_chunks``) is split the same way, by report.
+
+numba picks its threading layer (TBB, OpenMP, else its own workqueue; ``numba -s`` shows which
+are available). The workqueue layer must not be entered by two threads at once; the project
+calls the parallel kernels from one thread at a time (the dashboard computes in its one worker
+thread, on one numba thread by default: ``app.dashboard.COMPUTE_THREADS``).
 """
 from __future__ import annotations
 

@@ -104,11 +104,8 @@ def _column_text(col) -> list[str] | None:
     """A column's cells as ``DataFrame.to_csv`` writes them (floats in shortest repr and NaN as
     '', integers and booleans as ``str`` gives them, strings as they are, missing ones ''); None
     for a column of another kind."""
-    kind = col.dtype.kind
-    if isinstance(col.dtype, np.dtype) and kind == "f" and col.dtype.itemsize == 8:
-        return _float_text(col.to_numpy())
-    if isinstance(col.dtype, np.dtype) and kind in "iub":
-        return list(map(str, col.to_numpy().tolist()))
+    if isinstance(col.dtype, np.dtype) and col.dtype.kind in "fiub":
+        return _array_text(col.to_numpy())
     if col.dtype == object or str(col.dtype) == "str":
         cells = col.to_numpy(dtype=object, na_value="").tolist()
         return cells if all(type(c) is str for c in cells) else None

@@ -360,8 +360,8 @@ class Results:
         return pd.DataFrame({k: np.array(v) for k, v in self._summary_columns.items()})
 
     def summary(self) -> pd.DataFrame:
-        """One row per mode and reported target, plus the aggregate (``tables.summary``;
-        computed once per result, a copy each call)."""
+        """One row per mode and reported target, plus the aggregate (``tables.summary_columns`` as
+        a pandas frame; computed once per result, a copy each call)."""
         return self._summary.copy()
 
     def track_quality_frame(self, lost_m: float = 50.0) -> pd.DataFrame:

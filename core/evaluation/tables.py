@@ -21,13 +21,6 @@ if TYPE_CHECKING:
     from core.evaluation.results import Results
 
 
-def summary(res: Results) -> pd.DataFrame:
-    """``summary_columns`` as a pandas frame."""
-    import pandas as pd
-
-    return pd.DataFrame(summary_columns(res))
-
-
 def summary_columns(res: Results) -> dict[str, np.ndarray]:
     """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, pcrlb_m, runs, association,
     track_purity, gospa_m, ospa_m, identity_switches, false_tracks, missed_share,

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from core.evaluation import columns
 from core.evaluation.metrics import chi2_ppf, nanmean, window_mask
 
 if TYPE_CHECKING:
@@ -43,22 +44,25 @@ def _track_series(res, li: int, targets: str, array: str):
 
 
 def track_nees_frame(res) -> pd.DataFrame:
+    """``track_nees_columns`` as a pandas frame."""
+    return columns.frame(track_nees_columns(res))
+
+
+def track_nees_columns(res) -> dict[str, np.ndarray]:
     """time_s, mode, targets, state, nees_mean, dof, band_lo, band_hi, samples: every mode's track
     NEES in its own filter state, averaged over the runs and the targets of a class (movers:
     (s, s_dot) on the road, 2 dof, and the position s alone, 1 dof; static movers: (e, n), 2 dof),
     with the 95% band of that average (``samples`` values averaged)."""
-    import pandas as pd
-
-    frames = []
+    blocks = []
     for li, mode in enumerate(res.mode_names):
         for targets, state, array, dof in _TRACK_STATES:
             if not (res.world.mover_index if targets == "movers" else res.world.static_index).size:
                 continue
             mean, n = _track_series(res, li, targets, array)
             lo, hi = averaged_band(dof, n)
-            frames.append(pd.DataFrame({"time_s": res.times_s, "mode": mode, "targets": targets, "state": state,
-                                        "nees_mean": mean, "dof": dof, "band_lo": lo, "band_hi": hi, "samples": n}))
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(TRACK_NEES_COLUMNS))
+            blocks.append({"time_s": res.times_s, "mode": mode, "targets": targets, "state": state,
+                           "nees_mean": mean, "dof": dof, "band_lo": lo, "band_hi": hi, "samples": n})
+    return columns.stack_blocks(blocks, TRACK_NEES_COLUMNS)
 
 
 def share_in_band(mean, lo, hi, mask) -> float:

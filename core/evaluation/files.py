@@ -17,17 +17,17 @@ if TYPE_CHECKING:
 CSV_FILES = (
     ("summary.csv", operator.methodcaller("summary_columns")),  # ``Results.summary_columns``: no pandas
     ("htle.csv", tables.htle_columns),
-    ("measurements.csv", tables.measurements_frame),
-    ("tracks.csv", tables.tracks_frame),
-    ("biases.csv", tables.biases_frame),
-    ("bias_nees.csv", tables.nees_frame),
-    ("track_nees.csv", consistency.track_nees_frame),
-    ("track_quality.csv", tables.track_quality_frame),
-    ("observability.csv", observability.observability_frame),
+    ("measurements.csv", tables.measurements_columns),
+    ("tracks.csv", tables.tracks_columns),
+    ("biases.csv", tables.biases_columns),
+    ("bias_nees.csv", tables.nees_columns),
+    ("track_nees.csv", consistency.track_nees_columns),
+    ("track_quality.csv", tables.track_quality_columns),
+    ("observability.csv", observability.observability_columns),
 )
-"""File name and the table it holds (every table with its defaults: run 0, lost_m 50 m): a pandas
-frame, or for the summary and the HTLE table the same columns as NumPy arrays, so that
-``--outputs summary,htle`` does not import pandas."""
+"""File name and the table it holds (every table with its defaults: run 0, lost_m 50 m), as NumPy
+columns (``core.evaluation.columns``): the same columns as the result's frames
+(``Results.measurements_frame`` ...), written without importing pandas."""
 
 PNG_FILE = "htle.png"
 

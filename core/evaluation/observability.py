@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from core.estimation.parameters import bias_prior
+from core.evaluation import columns
 from core.evaluation.metrics import window_mask
 
 if TYPE_CHECKING:
@@ -156,6 +157,11 @@ def bias_directions(P, sigma, los_enu, errors=None) -> list[Direction]:
 
 
 def observability_frame(res: Results) -> pd.DataFrame:
+    """``observability_columns`` as a pandas frame."""
+    return columns.frame(observability_columns(res))
+
+
+def observability_columns(res: Results) -> dict[str, np.ndarray]:
     """The observability report of a result: one block of five rows per estimating mode and
     sensor (modes that estimate nothing are left out; a sensor without a dwell in the window
     too), columns ``COLUMNS``; direction 1..5 from the least to the most observable.
@@ -164,8 +170,6 @@ def observability_frame(res: Results) -> pd.DataFrame:
     over those dwells and over the runs it is kept for (run 0 by default); the line of sight
     is that of the sensor's dwell nearest the middle of the window; ``error_ratio`` uses
     every run (see the module's docstring)."""
-    import pandas as pd
-
     est, world = res.est, res.world
     sigma = bias_prior(res.scenario.bias)[0]
     start, end = res.window()
@@ -182,5 +186,6 @@ def observability_frame(res: Results) -> pd.DataFrame:
             k_mid = ks[np.argmin(np.abs(res.times_s[ks] - 0.5 * (start + end)))]
             errors = (est.bias_est[ks, li, :, s] - res.meas.bias_true[ks, :, s]) / sigma
             for n, d in enumerate(bias_directions(P, sigma, sensor_line_of_sight(world, k_mid), errors), 1):
-                rows.append((mode.name, sensor, n, d.sigma_ratio, d.description, d.error_ratio))
-    return pd.DataFrame(rows, columns=list(COLUMNS))
+                rows.append(dict(zip(COLUMNS, (mode.name, sensor, n, float(d.sigma_ratio), d.description,
+                                               float(d.error_ratio)), strict=True)))
+    return columns.columns_of_rows(rows, COLUMNS)

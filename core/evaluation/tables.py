@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from core.evaluation import consistency, intervals
+from core.evaluation import columns, consistency, intervals
 from core.evaluation.metrics import chi2_ppf, nanmax, nanmean, nees_band, window_mask
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
@@ -61,15 +61,15 @@ def summary_columns(res: Results) -> dict[str, np.ndarray]:
                 row[key] = value if agg_row else np.nan
             row["tracked_share"] = res.tracked_share(mode, tgt)
             rows.append(row)
-    return columns_of_rows(rows)
+    return columns.columns_of_rows(rows)
 
 
-def format_columns(columns: dict[str, np.ndarray], float_format=lambda v: f"{v:.2f}") -> str:
+def format_columns(table: dict[str, np.ndarray], float_format=lambda v: f"{v:.2f}") -> str:
     """The columns as a text table without pandas (what ``gmti-bias run`` prints): a header line
     and one line per row, each column right-aligned to its widest cell or header, two spaces
     between columns; floats through float_format and NaN as 'NaN', other values as ``str``."""
     texts = []
-    for name, a in columns.items():
+    for name, a in table.items():
         a = np.asarray(a)
         if a.dtype.kind == "f":
             cells = ["NaN" if v != v else float_format(v) for v in a.tolist()]
@@ -80,32 +80,17 @@ def format_columns(columns: dict[str, np.ndarray], float_format=lambda v: f"{v:.
     return "\n".join("  ".join(row) for row in zip(*texts, strict=True))
 
 
-def columns_of_rows(rows: list[dict]) -> dict[str, np.ndarray]:
-    """The columns of rows of one set of keys, with the dtype pandas gives them
-    (``DataFrame(rows)``): strings as str (object), integers as int64, booleans as bool, floats
-    (and integers mixed with NaN) as float64."""
-    out = {}
-    for key in rows[0]:
-        values = [row[key] for row in rows]
-        if all(isinstance(v, str) for v in values):
-            out[key] = np.array(values, dtype=object)
-        elif all(isinstance(v, (bool, np.bool_)) for v in values):
-            out[key] = np.array(values, dtype=bool)
-        elif all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in values):
-            out[key] = np.array(values, dtype=np.int64)
-        else:
-            out[key] = np.array(values, dtype=np.float64)
-    return out
-
-
 def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
+    """``track_quality_columns`` as a pandas frame."""
+    return columns.frame(track_quality_columns(res, lost_m))
+
+
+def track_quality_columns(res: Results, lost_m: float = 50.0) -> dict[str, np.ndarray]:
     """mode, run, target, rms_htle_m, max_htle_m, lost: every reported track of every run over
     the window (start_s..end_s); lost when its HTLE exceeds lost_m there at some dwell (a
     track that left its target: with many movers, RMS figures over all tracks are ruled by
     those, medians and the lost share are not). rms_htle_m and max_htle_m are NaN (lost
     False) for a track that never existed in the window."""
-    import pandas as pd
-
     m = window_mask(res.times_s, *res.window())
     idx = res.reported_targets[0]
     h = res.htle[m][..., idx]  # (K, L, R, T)
@@ -113,18 +98,16 @@ def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
     mx = nanmax(h, axis=0)
     L, R, T = rms_.shape
     li, ri, ti = np.meshgrid(np.arange(L), np.arange(R), np.arange(T), indexing="ij")
-    return pd.DataFrame({
-        "mode": np.array(res.mode_names)[li.ravel()], "run": ri.ravel(),
-        "target": np.array(res.world.target_names)[idx][ti.ravel()],
+    return {
+        "mode": np.array(res.mode_names, dtype=object)[li.ravel()], "run": ri.ravel().astype(np.int64),
+        "target": np.array(res.world.target_names, dtype=object)[idx][ti.ravel()],
         "rms_htle_m": rms_.ravel(), "max_htle_m": mx.ravel(), "lost": (mx > lost_m).ravel(),
-    })
+    }
 
 
 def htle_frame(res: Results) -> pd.DataFrame:
     """``htle_columns`` as a pandas frame."""
-    import pandas as pd
-
-    return pd.DataFrame(htle_columns(res))
+    return columns.frame(htle_columns(res))
 
 
 def htle_columns(res: Results) -> dict[str, np.ndarray]:
@@ -133,29 +116,33 @@ def htle_columns(res: Results) -> dict[str, np.ndarray]:
     (``Results.pcrlb``); one block of rows per mode and target."""
     m = window_mask(res.times_s, *res.window())
     t = res.times_s[m]
-    blocks = []  # (mode, target, htle, pcrlb)
+    blocks = []
     idx, agg = res.reported_targets
     for li, mode in enumerate(res.mode_names):
         for j in idx:
             name = res.world.target_names[j]
-            blocks.append((mode, name, res.htle_rms[m, li, j], res.pcrlb_curve(mode, name)[m]))
-        blocks.append((mode, agg, res.htle_rms_movers[m, li], res.pcrlb_curve(mode)[m]))
-    n = t.size
-    return {"time_s": np.tile(t, len(blocks)),
-            "mode": np.repeat(np.array([b[0] for b in blocks], dtype=object), n),
-            "target": np.repeat(np.array([b[1] for b in blocks], dtype=object), n),
-            "htle_rms_m": np.concatenate([np.asarray(b[2], float) for b in blocks]),
-            "pcrlb_m": np.concatenate([np.asarray(b[3], float) for b in blocks])}
+            blocks.append({"time_s": t, "mode": mode, "target": name, "htle_rms_m": res.htle_rms[m, li, j],
+                           "pcrlb_m": res.pcrlb_curve(mode, name)[m]})
+        blocks.append({"time_s": t, "mode": mode, "target": agg, "htle_rms_m": res.htle_rms_movers[m, li],
+                       "pcrlb_m": res.pcrlb_curve(mode)[m]})
+    return columns.stack_blocks(blocks, HTLE_COLUMNS)
+
+
+HTLE_COLUMNS = ("time_s", "mode", "target", "htle_rms_m", "pcrlb_m")
 
 
 def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
+    """``measurements_columns`` as a pandas frame."""
+    return columns.frame(measurements_columns(res, run))
+
+
+def measurements_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
     """The biased measurement set of one run, with sensor, truth and true bias columns.
 
     False reports (clutter) have an empty target and no truth (NaN). ``track_<mode>``: the
     track each mode's association updated with the report (-1: none). With gnn / mht the
-    numbers are the tracker's own per mode and run; the oracle's track j is target j."""
-    import pandas as pd
-
+    numbers are the tracker's own per mode and run; the oracle's track j is target j. Rows
+    by time (stable: each dwell's false reports after its target reports)."""
     w, m = res.world, res.meas
     kt, tt = np.nonzero(m.detected[:, run])  # target reports
     kf, jf = np.nonzero(m.false_valid[:, run])  # false reports: no target, no truth
@@ -163,72 +150,79 @@ def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
     jj = np.concatenate([tt, w.n_targets + jf])  # the report's index in Measurements.dwell_reports
     z = np.concatenate([m.z_biased[kt, run, tt], m.false_z[kf, run, jf]])
     truth = np.concatenate([w.truth_lla[kt, tt], np.full((kf.size, 3), np.nan)])
-    target = np.concatenate([np.array(w.target_names)[tt], np.full(kf.size, "")])
+    target = np.concatenate([np.array(w.target_names, dtype=object)[tt], np.full(kf.size, "", dtype=object)])
     s = w.dwell_sensor[kk]
     b = m.bias_true[kk, run, s]
-    frame = pd.DataFrame({
-        "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names)[s], "target": target,
-        "range_m": z[:, 0], "azimuth_rad": z[:, 1], "range_rate_mps": z[:, 2],
+    block = {
+        "run": run, "time_s": w.dwell_t_s[kk], "sensor": np.array(w.sensor_names, dtype=object)[s],
+        "target": target, "range_m": z[:, 0], "azimuth_rad": z[:, 1], "range_rate_mps": z[:, 2],
         "sensor_lat_deg": np.degrees(w.sensor_lla[kk, 0]), "sensor_lon_deg": np.degrees(w.sensor_lla[kk, 1]),
         "sensor_alt_m": w.sensor_lla[kk, 2],
         "target_lat_deg": np.degrees(truth[:, 0]), "target_lon_deg": np.degrees(truth[:, 1]),
         "target_alt_m": truth[:, 2],
         "bias_x_m": b[:, 0], "bias_y_m": b[:, 1], "bias_z_m": b[:, 2],
         "bias_range_m": b[:, 3], "bias_azimuth_rad": b[:, 4],
-    })
+    }
     # the track each mode's association gave the report (-1: none; the oracle's track j is target j)
     tr = res.est.tracker
     for li, mode in enumerate(res.mode_names):
-        if tr is None:
-            frame[f"track_{mode}"] = np.where(jj < w.n_targets, jj, -1)
-        else:
-            frame[f"track_{mode}"] = tr.report_track[kk, li, run, jj]
-    # each dwell's false reports after its target reports
-    return frame.sort_values("time_s", kind="stable", ignore_index=True)
+        block[f"track_{mode}"] = np.where(jj < w.n_targets, jj, -1) if tr is None else tr.report_track[kk, li, run, jj]
+    out = columns.stack_blocks([block], block)
+    return columns.take_rows(out, np.argsort(out["time_s"], kind="stable"))
+
+
+TRACKS_COLUMNS = ("run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg", "true_lat_deg",
+                  "true_lon_deg", "htle_m")
 
 
 def tracks_frame(res: Results, run: int = 0) -> pd.DataFrame:
-    """Estimated and true positions of every track of one run, every mode and dwell."""
-    import pandas as pd
+    """``tracks_columns`` as a pandas frame."""
+    return columns.frame(tracks_columns(res, run))
 
+
+def tracks_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
+    """Estimated and true positions of every track of one run, every mode and dwell."""
     w = res.world
-    frames = []
+    blocks = []
     true_lla = w.truth_lla
     for li, mode in enumerate(res.mode_names):
         valid = res.est.track_valid[:, li, run]
         kk, tt = np.nonzero(valid)
         en = res.est.track_en[kk, li, run, tt]
         lla = w.frame.ground_lla(en)
-        frames.append(pd.DataFrame({
-            "run": run, "time_s": w.dwell_t_s[kk], "mode": mode, "target": np.array(w.target_names)[tt],
+        blocks.append({
+            "run": run, "time_s": w.dwell_t_s[kk], "mode": mode, "target": np.array(w.target_names, dtype=object)[tt],
             "est_lat_deg": np.degrees(lla[:, 0]), "est_lon_deg": np.degrees(lla[:, 1]),
             "true_lat_deg": np.degrees(true_lla[kk, tt, 0]), "true_lon_deg": np.degrees(true_lla[kk, tt, 1]),
             "htle_m": res.htle[kk, li, run, tt],
-        }))
-    return pd.concat(frames, ignore_index=True)
+        })
+    return columns.stack_blocks(blocks, TRACKS_COLUMNS)
 
 
 BIASES_COLUMNS = ("run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma")
 
 
 def biases_frame(res: Results, run: int = 0) -> pd.DataFrame:
-    """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
-    import pandas as pd
+    """``biases_columns`` as a pandas frame."""
+    return columns.frame(biases_columns(res, run))
 
+
+def biases_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
+    """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
     w, est = res.world, res.est
     S = w.n_sensors
-    frames = []
+    blocks = []
     for li, mode in enumerate(est.modes):
         if not mode.estimates_bias:
             continue
         for s in range(S):
             for c, comp in enumerate(BIAS_COMPONENTS):
-                frames.append(pd.DataFrame({
+                blocks.append({
                     "run": run, "time_s": w.dwell_t_s, "mode": mode.name, "sensor": w.sensor_names[s],
                     "component": comp, "true": res.meas.bias_true[:, run, s, c],
                     "estimate": est.bias_est[:, li, run, s, c], "sigma": est.bias_sigma[:, li, run, s, c],
-                }))
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(BIASES_COLUMNS))
+                })
+    return columns.stack_blocks(blocks, BIASES_COLUMNS)
 
 
 NEES_COLUMNS = ("time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "runs", "nis_mean", "nis_dof",
@@ -236,15 +230,18 @@ NEES_COLUMNS = ("time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "
 
 
 def nees_frame(res: Results) -> pd.DataFrame:
+    """``nees_columns`` as a pandas frame."""
+    return columns.frame(nees_columns(res))
+
+
+def nees_columns(res: Results) -> dict[str, np.ndarray]:
     """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs, nis_mean, nis_dof, nis_band_lo,
     nis_band_hi: the bias filter's NEES of the dwell sensor's posterior, averaged over the
     runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
     averaged over the runs that had fiducials, its mean degrees of freedom (2 per fiducial)
     and its 95% band (the sum over those runs is chi-square with the summed dof)."""
-    import pandas as pd
-
     lo, hi = nees_band(5, res.runs)
-    frames = []
+    blocks = []
     for li, mode in enumerate(res.est.modes):
         if not mode.estimates_bias:
             continue
@@ -258,12 +255,12 @@ def nees_frame(res: Results) -> pd.DataFrame:
         n_lo = np.where(runs_with > 0, chi2_ppf(0.025, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
         n_hi = np.where(runs_with > 0, chi2_ppf(0.975, np.maximum(dof, 1)) / np.maximum(runs_with, 1), np.nan)
         dof_mean = np.where(runs_with > 0, dof / np.maximum(runs_with, 1), np.nan)
-        frames.append(pd.DataFrame({"time_s": res.times_s, "mode": mode.name,
-                                    "sensor": np.array(res.world.sensor_names)[res.world.dwell_sensor],
-                                    "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": res.runs,
-                                    "nis_mean": nis_mean, "nis_dof": dof_mean, "nis_band_lo": n_lo,
-                                    "nis_band_hi": n_hi}))
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(NEES_COLUMNS))
+        blocks.append({"time_s": res.times_s, "mode": mode.name,
+                       "sensor": np.array(res.world.sensor_names, dtype=object)[res.world.dwell_sensor],
+                       "nees_mean": n, "band_lo": lo, "band_hi": hi, "runs": res.runs,
+                       "nis_mean": nis_mean, "nis_dof": dof_mean, "nis_band_lo": n_lo,
+                       "nis_band_hi": n_hi})
+    return columns.stack_blocks(blocks, NEES_COLUMNS)
 
 
 # -- Figure 4 of the paper

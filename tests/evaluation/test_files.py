@@ -65,8 +65,8 @@ def res():
 
 
 def test_the_run_tables_are_written_as_pandas_writes_them(res, tmp_path):
-    """Each table (a frame, or for the summary and the HTLE table NumPy columns) is written with
-    the bytes of ``DataFrame(table).to_csv``; the columns make the frames ``Results`` gives."""
+    """Each table (NumPy columns) is written with the bytes of ``DataFrame(table).to_csv``; the
+    columns make the frames ``Results`` gives."""
     for name, table in files.CSV_FILES:
         frame = table(res)
         pd.DataFrame(frame).to_csv(tmp_path / f"pandas_{name}", index=False)
@@ -130,16 +130,19 @@ def test_the_tables_need_neither_scipy_stats_nor_matplotlib(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-def test_the_command_line_with_summary_and_htle_does_not_import_pandas(tmp_path):
-    """``gmti-bias run --outputs summary,htle``: the two files and the printed summary come from
-    NumPy columns (``Results.summary_columns``, ``tables.htle_columns``); pandas (about 0.3 s of
-    import) is left out. The files are those pandas writes (the tests above)."""
+def test_the_command_line_writes_its_tables_without_pandas(tmp_path):
+    """``gmti-bias run`` without the figure: every CSV file and the printed summary come from
+    NumPy columns (``core.evaluation.columns``); pandas (about 0.3 s of import) is left out, and
+    with ``--outputs summary,htle`` the other tables are not made. The files are those pandas
+    writes (the tests above)."""
+    csvs = ",".join(o for o in files.OUTPUTS if o != "png")
     code = ("import sys\nfrom core import cli\n"
-            f"status = cli.main(['run', '--runs', '1', '--out', {str(tmp_path / 'o')!r}, "
-            "'--outputs', 'summary,htle'])\n"
-            "assert status == 0, status\n"
-            "assert 'pandas' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n")
+            f"for out, outputs in (({str(tmp_path / 'a')!r}, 'summary,htle'), ({str(tmp_path / 'b')!r}, {csvs!r})):\n"
+            "    status = cli.main(['run', '--runs', '1', '--out', out, '--outputs', outputs])\n"
+            "    assert status == 0, status\n"
+            "    assert 'pandas' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.csv", "summary.csv"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["htle.csv", "summary.csv"]
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted(name for name, _ in files.CSV_FILES)
     assert "all_movers" in r.stdout and "rms_htle_m" in r.stdout

@@ -31,6 +31,7 @@ import numpy as np
 
 from core import api
 from core.estimation.parameters import road_table
+from core.evaluation.files import OUTPUTS
 from core.models.measurement import measure, wrap_innovation
 
 
@@ -332,8 +333,10 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
     out["cli_run_1_s"] = cli_seconds(scenario_path)
+    out["cli_run_1_csv_s"] = cli_seconds(scenario_path, outputs=",".join(o for o in OUTPUTS if o != "png"))
     out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
     print(f"command line, 5 paper modes, 1 run: {out['cli_run_1_s']:.2f} s whole process, all files; "
+          f"{out['cli_run_1_csv_s']:.2f} s every CSV file without the figure; "
           f"{out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle (median of 5; goal < 1.5 s)")
     out.update(stonesoup_side_by_side(scenario_path, res20))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -14,7 +14,7 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import bias_prior, fiducial_gate, filter_parameters
 from core.filters.bias_filter import bias_predict
 from core.kernels import steps as kernels
-from core.kernels.bundles import BiasOutputs
+from core.kernels.bundles import BiasOutputs, kernel_array
 from core.models.bias_dynamics import N_BIAS
 
 
@@ -40,8 +40,7 @@ class DecoupledBiasEKF:
         self.ground = world.frame
         # the true bias of the dwell's sensor for every estimating problem, for the NEES: (K, Ne, 5)
         dwell_bias = meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None]
-        self.bias_true_e = np.ascontiguousarray(
-            np.broadcast_to(dwell_bias, (K, Le, R, N_BIAS)).reshape(K, self.Ne, N_BIAS))
+        self.bias_true_e = kernel_array(dwell_bias, (K, Le, R, N_BIAS)).reshape(K, self.Ne, N_BIAS)
         self.outputs = BiasOutputs(np.empty(self.Ne), np.empty(self.Ne, np.int64), np.empty(self.Ne))
 
     def predict(self, dwell: Dwell) -> BiasPrediction:

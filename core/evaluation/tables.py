@@ -1,6 +1,6 @@
-"""The tables of a result (pandas frames, imported when a frame is made; the summary and the
-HTLE table also as plain columns, which ``gmti-bias run`` writes without pandas): what
-``gmti-bias run`` writes and the pages show.
+"""The tables of a result as NumPy columns (``core.evaluation.columns``; what ``gmti-bias run``
+writes, without pandas) and as pandas frames of those columns (imported when a frame is made;
+what the pages and the API give): ``X_columns`` and ``X_frame`` for each table.
 
 Every function takes a :class:`core.evaluation.results.Results` and reads its arrays and
 figures; none runs an estimation. The Figure 4 table and its bands are here too.

@@ -11,6 +11,23 @@ from typing import NamedTuple
 import numpy as np
 
 
+def kernel_array(a, shape, dtype=float) -> np.ndarray:
+    """a broadcast to shape, as the compiled kernels take their arrays: C-contiguous, writable,
+    of dtype; a itself where it is one already, else a copy.
+
+    numba compiles one specialisation per argument type, and a read-only array (what
+    ``np.broadcast_to`` returns, even where nothing is broadcast) or a strided one is a type
+    of its own: a kernel given sometimes one, sometimes the other compiles again, seconds
+    each time, depending only on the shapes a call happens to have."""
+    a = np.asarray(a, dtype=dtype)
+    shape = tuple(shape)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = np.array(a, order="C")
+    return a
+
+
 class SensorState(NamedTuple):
     """The dwell sensor's reported ECEF position X (3,), ENU-to-ECEF rotation R (3, 3) and
     ECEF velocity V (3,)."""

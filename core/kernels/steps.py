@@ -27,6 +27,7 @@ import numpy as np
 from numba import guvectorize, njit
 
 from core.geometry.geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
+from core.kernels.bundles import kernel_array
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -370,11 +371,11 @@ def ekf_update(x, P, y, H, R, mask):
     lead = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], y.shape[:-1], H.shape[:-2], R.shape[:-2], np.shape(mask))
 
     def flat(a, core):
-        return np.ascontiguousarray(np.broadcast_to(a, lead + core), dtype=float).reshape((-1,) + core)
+        return kernel_array(a, lead + core).reshape((-1,) + core)
 
     xf, Pf, yf = flat(x, (n,)), flat(P, (n, n)), flat(y, (m,))
     Hf, Rf = flat(H, (m, n)), flat(R, (m, m))
-    mf = np.ascontiguousarray(np.broadcast_to(mask, lead)).reshape(-1)
+    mf = kernel_array(mask, lead, bool).reshape(-1)
     x_out, P_out, ll, nis = _ekf_update_flat(xf, Pf, yf, Hf, Rf, mf)
     return x_out.reshape(lead + (n,)), P_out.reshape(lead + (n, n)), ll.reshape(lead), nis.reshape(lead)
 
@@ -744,7 +745,7 @@ def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate=np.inf):  # pragma: no cover - compiled
+def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate):  # pragma: no cover - compiled
     """Compound bias update of one sensor for every estimating (mode, run), in place.
 
     xb (N, 5), Pb (N, 5, 5) predicted bias; fiducials (``bundles.FiducialBatch``): static
@@ -755,7 +756,8 @@ def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate=np.inf): 
     no fiducial). Information form of
     bias_filter.compound_update: P+ = (P^-1 + sum_f Hb' B_f^-1 Hb)^-1, x+ = x + P+ sum_f Hb' B_f^-1 y_f.
     gate : a fiducial whose innovation has y' (B_f + Hb P Hb')^-1 y > gate is left out of the
-    update (inf: every fiducial is used; see ``tracker.fiducial_gate_probability``).
+    update (inf: every fiducial is used; see ``tracker.fiducial_gate_probability``); required,
+    as an omitted argument would compile a second specialisation.
     With a road-map error (fiducials.road_map_var[n, m] > 0) road fiducial m's B_f gains
     road_map_var h h' on (r, theta), h = dz_dd[:2] R_s J n with J = d(ECEF)/d(e, n) at the
     fiducial's point and n the unit left normal of its road there (skipped where it is 0 or

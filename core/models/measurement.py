@@ -28,6 +28,7 @@ from core.filters.kalman import wrap_angle
 from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import sample_platform
 from core.kernels import steps as kernels
+from core.kernels.bundles import kernel_array
 
 if TYPE_CHECKING:  # core.simulation imports this module
     from core.simulation import World
@@ -104,7 +105,7 @@ def ground_from_measurement(z, bias, X_s, R_s, frame: GroundFrame, iterations: i
     n = int(np.prod(shape))
 
     def flat(a, tail):
-        return np.ascontiguousarray(np.broadcast_to(a, shape + tail).reshape((n,) + tail))
+        return kernel_array(a, shape + tail).reshape((n,) + tail)
 
     en = np.empty((n, 2))
     kernels.ground_from_measurement(flat(z[..., :2], (2,)), flat(bias, (5,)), flat(X_s, (3,)), flat(R_s, (3, 3)),

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from core.kernels.bundles import kernel_array
+
 
 @njit(cache=True, error_model="numpy")
 def _hungarian(a, n, m, row_to_col):  # pragma: no cover - compiled
@@ -146,13 +148,14 @@ def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.nda
     B, N, M = cost.shape
     if np.isnan(cost).any():
         raise ValueError("cost: contains NaN; use +inf for forbidden pairs")
-    row_ok = np.ones((B, N), bool) if row_ok is None else np.ascontiguousarray(np.broadcast_to(row_ok, (B, N)))
-    col_ok = np.ones((B, M), bool) if col_ok is None else np.ascontiguousarray(np.broadcast_to(col_ok, (B, M)))
+    cost = kernel_array(cost, cost.shape)  # one specialisation of the kernel (``kernel_array``)
+    row_ok = np.ones((B, N), bool) if row_ok is None else kernel_array(row_ok, (B, N), bool)
+    col_ok = np.ones((B, M), bool) if col_ok is None else kernel_array(col_ok, (B, M), bool)
     if unassigned_cost is None:
         u = np.full((B, N), np.inf)
     else:
         u = np.asarray(unassigned_cost, float)
-        u = np.ascontiguousarray(np.broadcast_to(u[:, None] if u.ndim == 1 else u, (B, N)))
+        u = kernel_array(u[:, None] if u.ndim == 1 else u, (B, N))
     out = np.empty((B, N), np.int64)
     _assign_batch(cost, row_ok, col_ok, u, out)
     return out

@@ -293,6 +293,7 @@ def select_fiducials(pool, cfg, survey, lanes, lane_of, run_of, best_rep, static
     batch = FiducialBatch(
         static_en=pool.xs.reshape(B, Ps, 2)[rows], static_P=pool.Pcs.reshape(B, Ps, 2, 2)[rows],
         surveyed=surveyed_slot, survey_X=Xsv, survey_J=Jsv, survey_P=survey.P,
-        road_row=pool.row_c.reshape(B, Pm, 13)[rows], road_var=pool.Pc.reshape(B, Pm, 2, 2)[rows][..., 0, 0],
+        road_row=pool.row_c.reshape(B, Pm, 13)[rows],
+        road_var=np.ascontiguousarray(pool.Pc.reshape(B, Pm, 2, 2)[rows][..., 0, 0]),  # one kernel type
         z=zs[rows], use=use)
     return batch, gb[:n], ff[:n], pool.f_best < Ps

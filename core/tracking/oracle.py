@@ -225,7 +225,8 @@ class OracleAssociation:
         return FiducialBatch(
             static_en=self.xs_g[ge].reshape(Ne, Ts, 2), static_P=self.Ps_g[ge].reshape(Ne, Ts, 2, 2),
             surveyed=self.surv_e, survey_X=self.Xsv_e, survey_J=self.Jsv_e, survey_P=self.P_survey,
-            road_row=self.row_c[est_idx].reshape(Ne, Tm, 13), road_var=self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm),
+            road_row=self.row_c[est_idx].reshape(Ne, Tm, 13),
+            road_var=np.ascontiguousarray(self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm)),
             z=self.z[est_idx].reshape(Ne, T, 3), use=use,
             **({"road_map_var": np.tile(self.map_var, (Ne, 1))} if self.map_var.any() else {}))
 

@@ -208,7 +208,7 @@ def test_bias_step_adds_the_map_share_to_the_road_fiducials(world):
         xk, Pk = xb.copy(), Pb.copy()
         out = BiasOutputs(np.empty(N), np.empty(N, np.int64), np.empty(N))
         kernels.bias_step(xk, Pk, FiducialBatch(xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss, z, use, **extra),
-                          frame.kernel_arrays, SensorState(Xs, Rs, Vs), R_MEAS[:2, :2], b_true, out)
+                          frame.kernel_arrays, SensorState(Xs, Rs, Vs), R_MEAS[:2, :2], b_true, out, np.inf)
         return xk, Pk, out.nis
 
     for extra, S_road in (({}, Sm), ({"road_map_var": v_map}, Sm_map)):

@@ -7,3 +7,25 @@ from pathlib import Path
 for _path in (Path(__file__).resolve().parents[1], Path(__file__).resolve().parent):
     if str(_path) not in sys.path:
         sys.path.insert(0, str(_path))
+
+
+def pytest_sessionstart(session):
+    """With ``-n N`` (pytest-xdist, the README's test command), before the N test workers start:
+    compile the kernels into numba's cache in parallel processes (``core.warmup``), so that the
+    workers do not each compile the same kernels at once (a cold cache costs about 2.5 minutes
+    of compilation; the warm-up takes about 1.5 on two cores). ``GMTI_TEST_WARMUP=0`` skips it."""
+    import os
+
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return  # an xdist worker (the controller warmed up), or a run without workers
+    if os.environ.get("GMTI_TEST_WARMUP", "1") == "0":
+        return
+    import time
+
+    from core import warmup
+
+    t0 = time.perf_counter()
+    seconds = warmup.compile_kernels()
+    print(f"\nkernels compiled ahead ({', '.join(f'{g} {s:.0f} s' for g, s in seconds.items())}; "
+          f"{time.perf_counter() - t0:.0f} s in all)", flush=True)

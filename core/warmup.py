@@ -1,0 +1,76 @@
+"""Compile the kernels into numba's cache ahead of their first use, on several cores at once.
+
+numba compiles each kernel when it is first called and keeps it in its cache (``__pycache__``
+beside the source). On a fresh install the first run with a tracker therefore waits one to two
+minutes, most of it compiling (the MHT's global hypotheses alone take about 20 s). The work
+splits into groups that need different kernels (``WARMUP_GROUPS``); ``compile_kernels`` runs
+each group's small computations in its own process of a local Dask cluster, so that the
+groups compile side by side. Kernels two groups share are compiled by both at once (numba
+writes its cache files whole, so the second write replaces the first with the same code).
+
+A group's computations are short (two runs, the first 500 s of the scenario) and cover what
+the command line, the dashboard and the tests call: the oracle engine in every mode, GNN and
+MHT with clutter, the coupled and consider estimators, the posterior CRLB, GOSPA and the
+tables. A kernel they miss is compiled where it is first called, as without the warm-up.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
+    "mht": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "ignore", "consider", "surveyed",
+                                                  "non_surveyed", "tracks", "surveyed@coupled")),),
+    "oracle_gnn": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "ignore", "consider", "surveyed",
+                                                  "non_surveyed", "tracks", "surveyed@coupled",
+                                                  "non_surveyed+tracks@coupled")),
+                   ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "consider", "surveyed", "non_surveyed",
+                                                       "tracks", "surveyed@coupled"))),
+}
+"""Group name: (scenario file in scenarios/, association, modes) of each computation it runs."""
+
+WARMUP_END_S = 500.0
+"""The warm-up's computations stop here (s): enough dwells for every phase of the trackers."""
+
+
+def warm_group(group: str) -> float:
+    """Run one group's computations in this process (two runs each, to ``WARMUP_END_S``, and
+    every CSV table of the result) and return their wall time (s); ValueError naming the
+    group and the groups there are for an unknown one."""
+    from core import api
+    from core.evaluation.files import OUTPUTS
+
+    if group not in WARMUP_GROUPS:
+        raise ValueError(f"warm-up group {group!r}: unknown; allowed: {', '.join(WARMUP_GROUPS)}")
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (scenario, association, modes) in enumerate(WARMUP_GROUPS[group]):
+            scn = api.load_scenario(api.SCENARIO_DIR / scenario)
+            scn = api.with_overrides(scn, **{"tracker.association": association, "time.end_s": WARMUP_END_S})
+            res = api.run(scn, modes, runs=2, seed=1)
+            res.write(Path(tmp) / str(i), [o for o in OUTPUTS if o != "png"])
+    return time.perf_counter() - t0
+
+
+def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]:
+    """Run the warm-up groups (default all of ``WARMUP_GROUPS``), each in its own worker process
+    of a local Dask cluster (``workers``, default one per group up to the number of cores);
+    returns each group's wall time in its worker (s)."""
+    import os
+
+    from core.sweep import _client, _close
+
+    groups = tuple(WARMUP_GROUPS) if groups is None else tuple(groups)
+    for g in groups:
+        if g not in WARMUP_GROUPS:
+            raise ValueError(f"warm-up group {g!r}: unknown; allowed: {', '.join(WARMUP_GROUPS)}")
+    n = workers or max(1, min(len(groups), os.cpu_count() or 1))
+    if n < 1:
+        raise ValueError(f"workers {n}: must be at least 1")
+    client = _client(None, n)
+    try:
+        futures = [client.submit(warm_group, g, key=f"warmup-{g}", pure=False) for g in groups]
+        return dict(zip(groups, client.gather(futures), strict=True))
+    finally:
+        _close(client)

@@ -1,9 +1,10 @@
-"""Command line: ``gmti-bias run | report | reproduce | bench | sweep`` (also ``python -m core``)."""
+"""Command line: ``gmti-bias run | report | reproduce | bench | sweep | compile`` (also ``python -m core``)."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -212,9 +213,21 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                    help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local cluster)")
     w.add_argument("--workers", type=int_in_range("--workers", 1, 1024), default=None,
                    help="local worker processes (default: the number of cores; ignored with --scheduler)")
+    c = sub.add_parser("compile", help="compile the kernels into numba's cache ahead of first use (a fresh install's "
+                                       "first tracker run otherwise waits 1-2 minutes)")
+    c.add_argument("--workers", type=int_in_range("--workers", 1, 64), default=None,
+                   help="local worker processes compiling side by side (default: one per group, up to the cores)")
     for cmd in extra_commands:
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
+
+
+def _cmd_compile(args) -> int:
+    t0 = time.perf_counter()
+    seconds = api.compile_kernels(args.workers)
+    print("compiled: " + ", ".join(f"{group} {s:.1f} s" for group, s in seconds.items())
+          + f"; {time.perf_counter() - t0:.1f} s in all (cached for later runs)")
+    return 0
 
 
 def _cmd_run(args) -> int:
@@ -368,7 +381,7 @@ def _main(argv, extra_commands) -> tuple[int, str | None]:
     """(exit status, the command's name or None where the arguments did not parse)."""
     parser = build_parser(extra_commands)
     handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
-                "sweep": _cmd_sweep}
+                "sweep": _cmd_sweep, "compile": _cmd_compile}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
     args = None
     try:

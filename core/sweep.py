@@ -415,8 +415,19 @@ def _client(scheduler: str | None, workers: int | None):
             raise ValueError(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split())[:200]})") from None
     n = workers or os.cpu_count() or 1
     numba_threads = max(1, (os.cpu_count() or 1) // n)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                           silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": str(numba_threads)})
+    environ = dict(os.environ)
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               env={"NUMBA_NUM_THREADS": str(numba_threads)})
+    finally:
+        # Dask's nanny leaves its workers' settings (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1,
+        # PYTHONHASHSEED, ...) in this process's environment, where every process started
+        # later (a test worker, a command) would inherit them; and OpenBLAS on one thread gives
+        # other last bits (README, Reproducibility). Put the caller's environment back.
+        for key in set(os.environ) - set(environ):
+            del os.environ[key]
+        os.environ.update(environ)
     client = Client(cluster)
     client._sweep_cluster = cluster  # closed with the client (see _close)
     return client

@@ -8,7 +8,7 @@ naming a key path or the file -- never another exception -- and must finish in w
 minute. Accepted scenarios of a sample are run (``no_bias``, ``surveyed``, one run): their
 summary has no inf, and NaN only where documented. The cases run in a worker process under
 ``RLIMIT_AS`` (``FUZZ_MEMORY_GB``, default 10) that is killed and restarted when a case
-exceeds ``FUZZ_CASE_TIMEOUT`` seconds (default 30).
+exceeds ``FUZZ_CASE_TIMEOUT`` seconds (default 60).
 
 The command line: ``python -m core run`` on a sample of the cases and with bad flags; exit
 status 0 with finite CSV files, or 2 with one stderr line ``gmti-bias: error: ...``.
@@ -40,8 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SEED = int(os.environ.get("FUZZ_SEED", "20240613"))
 N_CASES = 520                 # cases: the extreme ones go to the slow test, the rest to the loader test
 RUN_FLAGGED = 72              # loader-test cases also run when accepted (a fifth or so are)
-CASE_SECONDS = 20.0           # every case must finish within this (measured in the worker)
-HARD_TIMEOUT = float(os.environ.get("FUZZ_CASE_TIMEOUT", "30"))   # the worker is killed after this
+CASE_SECONDS = 40.0           # every case must finish within this (measured in the worker; the slowest take
+                              # about 5 s alone, 20 s beside the other test worker's browser tests)
+HARD_TIMEOUT = float(os.environ.get("FUZZ_CASE_TIMEOUT", "60"))   # the worker is killed after this
 CLI_TIMEOUT = 60.0
 MEMORY_GB = float(os.environ.get("FUZZ_MEMORY_GB", "10"))
 

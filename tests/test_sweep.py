@@ -103,18 +103,24 @@ def test_the_grid_is_every_combination_first_axis_slowest(tmp_path):
 
 def test_local_workers_share_the_cores_for_numbas_threads():
     """The local cluster's n workers each get cores // n of numba's threads (at least one), so
-    the tracker's parallel kernels (``core.tracking.parallel``) do not run n x cores threads."""
+    the tracker's parallel kernels (``core.tracking.parallel``) do not run n x cores threads;
+    and the settings Dask gives its workers (OPENBLAS_NUM_THREADS=1 ...) do not stay in this
+    process's environment, for the processes it starts later to inherit."""
     import os
 
     from core import sweep as sweep_module
 
+    environ = dict(os.environ)
     client = sweep_module._client(None, 2)
     try:
-        got = client.run(lambda: (os.environ.get("NUMBA_NUM_THREADS"), __import__("numba").get_num_threads()))
+        assert dict(os.environ) == environ
+        got = client.run(lambda: (os.environ.get("NUMBA_NUM_THREADS"), __import__("numba").get_num_threads(),
+                                  os.environ.get("OPENBLAS_NUM_THREADS")))
     finally:
         sweep_module._close(client)
     want = max(1, (os.cpu_count() or 1) // 2)
-    assert len(got) == 2 and all(v == (str(want), want) for v in got.values()), got
+    assert len(got) == 2 and all(v == (str(want), want, "1") for v in got.values()), got
+    assert dict(os.environ) == environ
 
 
 def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys):

@@ -1,0 +1,47 @@
+"""The warm-up compile (``core.warmup``, ``gmti-bias compile``): each group reaches the kernels it
+is there for, so that compiling the groups side by side leaves them in numba's cache; unknown
+groups are refused by name. (``tests/conftest.py`` runs ``compile_kernels`` before the xdist
+workers start, so the suite itself runs the cluster path.)"""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from core import warmup
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# the kernels a group is there for: (module, dispatcher); reached means compiled or loaded
+REACHED = {
+    "mht": [("core.tracking.hypotheses", "mht_select"), ("core.tracking.hypotheses", "mht_branch"),
+            ("core.tracking.coupled_tracker", "road_pair_updates"), ("core.tracking.initiation", "locate")],
+    "oracle_gnn": [("core.tracking.hypotheses", "gnn_assign"), ("core.kernels.steps", "bias_step"),
+                   ("core.evaluation.pcrlb", "_advance"), ("core.evaluation.metrics", "gospa_pairs"),
+                   ("core.kernels.steps", "road_update")],
+}
+
+
+def test_each_group_reaches_its_kernels():
+    """In a fresh process (nothing loaded yet), a group's computations give each of its kernels
+    a compiled specialisation."""
+    code = ("import importlib, json, sys\nfrom core import warmup\n"
+            f"reached = {REACHED!r}\nout = {{}}\n"
+            "for group, kernels in reached.items():\n"
+            "    warmup.warm_group(group)\n"
+            "    out[group] = [len(getattr(importlib.import_module(m), f).signatures) for m, f in kernels]\n"
+            "print(json.dumps(out))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import json
+
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
+    for group, kernels in REACHED.items():
+        assert all(n >= 1 for n in counts[group]), (group, list(zip(kernels, counts[group], strict=True)))
+
+
+def test_unknown_groups_are_refused_by_name():
+    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: mht, oracle_gnn"):
+        warmup.warm_group("tracks")
+    with pytest.raises(ValueError, match=r"warm-up group 'x': unknown"):
+        warmup.compile_kernels(groups=["mht", "x"])

@@ -66,7 +66,6 @@ from core.tracking.tracker import MeasurementTracker
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce", "set_compute_threads",
-    "compile_kernels",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
     "bias_jacobians",
@@ -423,14 +422,6 @@ def set_compute_threads(n: int | None = None) -> int:
         raise ValueError(f"compute threads = {n!r}: must be an integer in [1, {most}] (NUMBA_NUM_THREADS)")
     numba.set_num_threads(int(n))
     return int(numba.get_num_threads())
-
-
-def compile_kernels(workers: int | None = None) -> dict[str, float]:
-    """Compile the kernels into numba's cache ahead of first use, the groups side by side in the
-    processes of a local Dask cluster (``core.warmup``); returns each group's seconds."""
-    from core import warmup
-
-    return warmup.compile_kernels(workers)
 
 
 def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None):

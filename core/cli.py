@@ -223,8 +223,10 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 
 def _cmd_compile(args) -> int:
+    from core.warmup import compile_kernels  # as ``sweep``: a Dask job over the facade (core.warmup uses core.api)
+
     t0 = time.perf_counter()
-    seconds = api.compile_kernels(args.workers)
+    seconds = compile_kernels(args.workers)
     print("compiled: " + ", ".join(f"{group} {s:.1f} s" for group, s in seconds.items())
           + f"; {time.perf_counter() - t0:.1f} s in all (cached for later runs)")
     return 0

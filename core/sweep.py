@@ -424,7 +424,7 @@ def _client(scheduler: str | None, workers: int | None):
         # Dask's nanny leaves its workers' settings (OMP_NUM_THREADS=1, OPENBLAS_NUM_THREADS=1,
         # PYTHONHASHSEED, ...) in this process's environment, where every process started
         # later (a test worker, a command) would inherit them; and OpenBLAS on one thread gives
-        # other last bits (README, Reproducibility). Put the caller's environment back.
+        # other last bits (README, *Sweep files*). Put the caller's environment back.
         for key in set(os.environ) - set(environ):
             del os.environ[key]
         os.environ.update(environ)

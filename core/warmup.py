@@ -34,15 +34,20 @@ WARMUP_END_S = 500.0
 """The warm-up's computations stop here (s): enough dwells for every phase of the trackers."""
 
 
+def check_group(group: str) -> str:
+    """The group's name; ValueError naming it and the groups there are where it is unknown."""
+    if group not in WARMUP_GROUPS:
+        raise ValueError(f"warm-up group {group!r}: unknown; allowed: {', '.join(WARMUP_GROUPS)}")
+    return group
+
+
 def warm_group(group: str) -> float:
     """Run one group's computations in this process (two runs each, to ``WARMUP_END_S``, and
-    every CSV table of the result) and return their wall time (s); ValueError naming the
-    group and the groups there are for an unknown one."""
+    every CSV table of the result) and return their wall time (s) (``check_group`` first)."""
     from core import api
     from core.evaluation.files import OUTPUTS
 
-    if group not in WARMUP_GROUPS:
-        raise ValueError(f"warm-up group {group!r}: unknown; allowed: {', '.join(WARMUP_GROUPS)}")
+    check_group(group)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for i, (scenario, association, modes) in enumerate(WARMUP_GROUPS[group]):
@@ -61,13 +66,10 @@ def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]
 
     from core.sweep import _client, _close
 
-    groups = tuple(WARMUP_GROUPS) if groups is None else tuple(groups)
-    for g in groups:
-        if g not in WARMUP_GROUPS:
-            raise ValueError(f"warm-up group {g!r}: unknown; allowed: {', '.join(WARMUP_GROUPS)}")
-    n = workers or max(1, min(len(groups), os.cpu_count() or 1))
+    groups = tuple(check_group(g) for g in (WARMUP_GROUPS if groups is None else groups))
+    n = max(1, min(len(groups), os.cpu_count() or 1)) if workers is None else int(workers)
     if n < 1:
-        raise ValueError(f"workers {n}: must be at least 1")
+        raise ValueError(f"workers {workers!r}: must be at least 1")
     client = _client(None, n)
     try:
         futures = [client.submit(warm_group, g, key=f"warmup-{g}", pure=False) for g in groups]

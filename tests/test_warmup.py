@@ -45,3 +45,8 @@ def test_unknown_groups_are_refused_by_name():
         warmup.warm_group("tracks")
     with pytest.raises(ValueError, match=r"warm-up group 'x': unknown"):
         warmup.compile_kernels(groups=["mht", "x"])
+
+
+def test_no_workers_is_refused_before_a_cluster_starts():
+    with pytest.raises(ValueError, match=r"workers 0: must be at least 1"):
+        warmup.compile_kernels(workers=0)

@@ -25,10 +25,11 @@ from core.sweep import (
 PAPER = api.SCENARIO_DIR / "paper_eds1.toml"
 
 ACROSS_PROCESSES_RTOL = 1e-9
-"""A sweep point computed on a worker against the same run in this process. The last bit of a
-numba-vectorised loop can depend on where its arrays lie in memory, which differs between
-processes (seen 2026-12-22: one range-rate of one dwell 1 ulp apart, 2.7e-12 relative in an
-RMS HTLE); a real difference of settings or seeds shows at 1e-3 and more."""
+"""A sweep point computed on a worker against the same run in this process. Dask runs its
+workers with OPENBLAS_NUM_THREADS=1, and OpenBLAS on one thread rounds some of the filters'
+NumPy linear algebra differently (measured 2026-12-23, README *Sweep files*: the summary's RMS
+HTLE up to 9e-12 relative apart); a real difference of settings or seeds shows at 1e-3 and
+more."""
 
 SWEEP = f"""
 scenario = "{PAPER}"

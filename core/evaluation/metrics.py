@@ -159,8 +159,7 @@ def gospa_batch(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSPA_CUTOFF_M,
     if not c_m > 0 or not p >= 1:
         raise ValueError(f"gospa: c_m = {c_m!r} must be > 0 and p = {p!r} >= 1")
     # one specialisation of the kernel whatever the inputs' layout (``kernel_array``)
-    est_en, truth_en = np.asarray(est_en, float), np.asarray(truth_en, float)
-    est_en, truth_en = kernel_array(est_en, est_en.shape), kernel_array(truth_en, truth_en.shape)
+    est_en, truth_en = kernel_array(est_en, np.shape(est_en)), kernel_array(truth_en, np.shape(truth_en))
     est_ok, truth_ok = kernel_array(est_ok, np.shape(est_ok), bool), kernel_array(truth_ok, np.shape(truth_ok), bool)
     B = est_en.shape[0]
     loc = np.zeros(B)

@@ -142,13 +142,12 @@ def assign_batch(cost, row_ok=None, col_ok=None, unassigned_cost=None) -> np.nda
         rule: the gate's cost of a missed track). Without it, as many pairs as possible are made.
     Returns (B, N) int: the column of each row, -1 where none.
     """
-    cost = np.ascontiguousarray(cost, dtype=float)
+    cost = kernel_array(cost, np.shape(cost))  # one specialisation of the kernel (``kernel_array``)
     if cost.ndim != 3:
         raise ValueError(f"cost: shape {cost.shape}; must be (B, N, M)")
     B, N, M = cost.shape
     if np.isnan(cost).any():
         raise ValueError("cost: contains NaN; use +inf for forbidden pairs")
-    cost = kernel_array(cost, cost.shape)  # one specialisation of the kernel (``kernel_array``)
     row_ok = np.ones((B, N), bool) if row_ok is None else kernel_array(row_ok, (B, N), bool)
     col_ok = np.ones((B, M), bool) if col_ok is None else kernel_array(col_ok, (B, M), bool)
     if unassigned_cost is None:

@@ -4,6 +4,15 @@ that ``import core.scenario`` stays light."""
 from __future__ import annotations
 
 import importlib
+import os
+
+# numba runs its parallel kernels on GNU OpenMP here (its "omp" threading layer), whose waiting
+# threads spin. Two processes spinning on the same cores (the dashboard beside a command-line run,
+# two test workers, Dask workers) slowed each other twenty-fold: one mht run of the fuzz suite's
+# dense-clutter case took 1.2-1.5 s alone and 39 s each with two at once, 1.5 s each with sleeping
+# waiters (README, "Speed"). Waiting threads sleep unless the user chose otherwise; libgomp reads
+# this when it loads, at numba's first parallel kernel, so it is set before anything imports numba.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 
 def __getattr__(name: str):

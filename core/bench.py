@@ -288,6 +288,49 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
     return float(np.median(times[1:]))
 
 
+def side_by_side_seconds(association: str = "mht", wait_policy: str | None = None) -> dict:
+    """Whole-process wall time (s) of ``gmti-bias run`` on the clutter file (five paper modes, one
+    run, ``--outputs summary``): alone (median of 2, after one untimed call that fills the kernel
+    cache), and the slower of two started at once on the same cores. ``wait_policy``: the
+    processes' ``OMP_WAIT_POLICY`` (None: the project's default, ``passive``, set by ``core``;
+    ``"active"``: OpenMP's spinning waiters, what two numba processes did to each other before)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    env = dict(os.environ)
+    env.pop("OMP_WAIT_POLICY", None)
+    if wait_policy is not None:
+        env["OMP_WAIT_POLICY"] = wait_policy
+    root = Path(__file__).resolve().parent.parent
+
+    def cmd(out: Path) -> list[str]:
+        return [sys.executable, "-m", "core", "run", "--runs", "1", "--association", association,
+                "--scenario", str(api.SCENARIO_DIR / TRACKER_SCENARIO), "--outputs", "summary", "--out", str(out)]
+
+    def start(out: Path):
+        return subprocess.Popen(cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=root, env=env)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start(Path(tmp) / "warm").wait()
+        alone = []
+        for i in range(2):
+            t0 = time.perf_counter()
+            if start(Path(tmp) / f"a{i}").wait():
+                raise RuntimeError(f"side-by-side benchmark: {' '.join(cmd(Path(tmp)))} failed")
+            alone.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        procs = [start(Path(tmp) / f"b{i}") for i in range(2)]
+        ends = []
+        for p in procs:
+            if p.wait():
+                raise RuntimeError(f"side-by-side benchmark: {' '.join(cmd(Path(tmp)))} failed")
+            ends.append(time.perf_counter() - t0)
+    return {"alone_s": float(np.median(alone)), "two_at_once_s": max(ends)}
+
+
 def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     scn = api.load_scenario(scenario_path)
     api.run(scn, api.PAPER_MODES, runs=2, seed=1)  # compile the kernels, build the world
@@ -339,6 +382,12 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{out['cli_run_1_csv_s']:.2f} s every CSV file without the figure; "
           f"{out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle (median of 5; goal < 1.5 s)")
     out.update(stonesoup_side_by_side(scenario_path, res20))
+    sleeping, spinning = side_by_side_seconds(), side_by_side_seconds(wait_policy="active")
+    out["side_by_side"] = {"passive": sleeping, "active": spinning}
+    print(f"two command-line runs at once (mht on {TRACKER_SCENARIO}, 5 modes, 1 run, --outputs summary): "
+          f"{sleeping['two_at_once_s']:.2f} s against {sleeping['alone_s']:.2f} s alone with sleeping OpenMP "
+          f"waiters (the default); {spinning['two_at_once_s']:.2f} s against {spinning['alone_s']:.2f} s with "
+          f"OMP_WAIT_POLICY=active")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")

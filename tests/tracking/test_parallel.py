@@ -68,3 +68,20 @@ def test_parallel_kernels_are_cached_on_disk():
         for sig in kernel.overloads:
             assert kernel._cache.load_overload(sig, kernel.targetctx) is not None, \
                 f"{kernel.__name__}{sig}: not in numba's cache"
+
+
+@pytest.mark.parametrize("given, expected", [(None, "passive"), ("active", "active")])
+def test_openmp_waiters_sleep_unless_the_user_chose(given, expected):
+    """``import core`` sets OMP_WAIT_POLICY=passive before numba's OpenMP layer loads, and keeps a
+    value the user gave. Why (``gmti-bias bench``, "two command-line runs at once"): with spinning
+    waiters two mht runs side by side took 37 s where one alone took 2 s; sleeping, 2.5 s."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if given is not None:
+        env["OMP_WAIT_POLICY"] = given
+    code = "import os, core; print(os.environ['OMP_WAIT_POLICY'])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == expected

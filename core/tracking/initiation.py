@@ -8,18 +8,21 @@ when a candidate, else the nearest road); mht starts a leaf for the static candi
 to ``init_road_candidates`` roads, nearest first. A road leaf's initial speed is the
 range-rate excess over the ground's divided by the line of sight's share of the road direction.
 
-A dwell is a few NumPy calls and four compiled steps over the new reports only. NumPy keeps
-the reports' covariances G R G' (its 2 x 2 products go to BLAS, which may fuse multiply-adds)
-and LAPACK's eigenvalues and inverses of the gate covariances; the steps are ``locate``
+A dwell is a few NumPy calls and five compiled steps over the new reports only:
+``report_covariances`` (each report's initial and gate covariances G R G', the gate's inverse
+and larger eigenvalue, in closed form), ``locate``
 (ground locations and the static test), ``nearest_roads`` (each road's bounding box, then its
 nearest sample, ``roads.nearest_sample1``), ``rank_roads`` (the Mahalanobis-nearest sample,
 ``roads.mahalanobis_nearest_blocks1``, the gate across the road and the nearest roads first)
 and ``start_tracks`` (the families and leaves, written into the pool). What several lanes ask
 for with the same inputs is computed once: a report's location without the bias (the lanes
 that estimate nothing, and the static location in those that do), and its road search where
-the gate covariance is the same too. The steps do the arithmetic of the NumPy code they
-replaced in its order, so the tracker's results are bit for bit the same;
-tests/tracking/test_initiation.py keeps that code as the reference.
+the gate covariance is the same too. The last four steps do the arithmetic of the NumPy code
+they replaced in its order, bit for bit; tests/tracking/test_initiation.py keeps that code as
+the reference. ``report_covariances`` replaced NumPy's stacked 2 x 2 products (through BLAS,
+whose kernels may fuse multiply-adds, by CPU) and LAPACK's ``eigvalsh`` and ``inv``: the same
+values to rounding (tested against them), not the same bits; the clutter file's 20-run summary
+moved by at most 1.6e-10 relative (README, *Speed and memory*).
 """
 from __future__ import annotations
 
@@ -32,8 +35,6 @@ from numba import njit, prange
 from core.estimation.results import TENTATIVE
 from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
 from core.kernels import steps as kernels
-from core.models.measurement import horizontal_map_from_measurement
-from core.tracking.gating import Pb_gate
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
@@ -44,8 +45,9 @@ GROUND_ITERATIONS = 4
 class NewReports(NamedTuple):
     """The reports that start tracks: problem nb (n,), report nj (n,), z (n, 3), ground
     location as a mover en_m and as a static mover en_s (n, 2), initial covariance Pen0 and
-    gate covariance Pgate (n, 2, 2), static candidate is_st (n,); loc (n,) which location
-    en_m is (reports of one loc have the same en_m: ``locate``), or None."""
+    gate covariance Pgate (n, 2, 2), Pgate's inverse Pinv (n, 2, 2) and larger eigenvalue lam
+    (n,) (``report_covariances``), static candidate is_st (n,); loc (n,) which location en_m is
+    (reports of one loc have the same en_m: ``locate``), or None."""
 
     nb: np.ndarray
     nj: np.ndarray
@@ -54,6 +56,8 @@ class NewReports(NamedTuple):
     en_s: np.ndarray
     Pen0: np.ndarray
     Pgate: np.ndarray
+    Pinv: np.ndarray
+    lam: np.ndarray
     is_st: np.ndarray
     loc: np.ndarray | None = None
 
@@ -94,20 +98,18 @@ def locate_new_reports(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb
     """Ground locations, covariances and the static-candidate test of the new reports."""
     Xs, Rs, Vs = dwell.X_s, dwell.R_s, dwell.V_s
     zn = z[nb_, nj_]
+    ground = frame.kernel_arrays
     # static candidates are located without the bias estimate unless they feed back
     corr = lanes.estimates[lane_of[nb_]] & (not cfg.feedback)
-    R_eff = np.where(lanes.inflate[lane_of[nb_]][:, None, None], cfg.R_gate, cfg.R_meas)
-    # measurement.horizontal_covariance_from_measurement with two R, G computed once
-    G = horizontal_map_from_measurement(zn, Rs, frame)
-    Gt = np.swapaxes(G, -1, -2)
-    Pen0 = G @ R_eff[..., :2, :2] @ Gt
-    Pgate = G @ cfg.R_gate[..., :2, :2] @ Gt + Pb_gate(Pb_use[nb_], zn)
     n = nb_.size
+    Pen0, Pgate, Pinv, lam = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+    report_covariances(zn, nb_, ground.R_enu_ecef, *(np.ascontiguousarray(a) for a in (
+        Rs, lanes.inflate[lane_of], cfg.R_gate, cfg.R_meas, Pb_use)), Pen0, Pgate, Pinv, lam)  # one signature
     en_m, en_s, is_st, loc = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, bool), np.empty(n, np.int64)
     locate(zn, np.ascontiguousarray(b_use[nb_], dtype=float), corr, nj_, z.shape[1], Xs, Rs, Vs,
-           *frame.kernel_arrays, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps, en_m, en_s, is_st,
+           *ground, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps, en_m, en_s, is_st,
            loc, thread_chunks(n))
-    return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, is_st, loc)
+    return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st, loc)
 
 
 def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
@@ -116,21 +118,16 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     the report's Mahalanobis distance where a road sample lies in its 99.9 % ellipse
     (``RoadTable.nearest_samples``)."""
     n, W = new.nb.size, table.count.size
-    lam = np.ascontiguousarray(np.linalg.eigvalsh(new.Pgate)[:, -1])  # the gate ellipse's long axis
     near = np.empty((n, W), bool)
     nearest = np.empty((n, W), np.int64)
     dist = np.empty((n, W))
-    need = np.empty(n, bool)
     same = np.empty(n, np.int64)
     loc = np.arange(n) if new.loc is None else new.loc
-    nearest_roads(new.en_m, loc, new.Pgate, lam, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M, table.en, table.offset,
-                  table.count, cfg.box_lo, cfg.box_hi, *table.block_arrays, COARSE_STRIDE, near, nearest, dist, need,
-                  same)
-    Pinv = np.linalg.inv(new.Pgate[need]) if need.any() else np.zeros((0, 2, 2))  # only where it is used
-    inv_row = np.cumsum(need) - 1
+    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, table.en, table.offset, table.count, cfg.box_lo,
+                  cfg.box_hi, *table.block_arrays, COARSE_STRIDE, near, nearest, dist, same)
     C = min(cfg.n_roads_init, W)
     order, ok, s_m, want = np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool)
-    rank_roads(new.en_m, new.Pgate, Pinv, inv_row, lam, new.is_st, cfg.mht, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M,
+    rank_roads(new.en_m, new.Pgate, new.Pinv, new.lam, new.is_st, cfg.mht, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M,
                table.en, table.tangent_en, table.offset, table.count, table.ds_m, *table.block_arrays, COARSE_STRIDE,
                near, nearest, dist, same, order, ok, s_m, want)
     return RoadCandidates(order, ok, s_m, want)
@@ -138,6 +135,58 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
 
 # ---------------------------------------------------------------------------------------------
 # compiled steps
+
+
+@njit(cache=True, error_model="numpy")
+def _grg(g00, g01, g10, g11, R, out):  # pragma: no cover - compiled
+    """out (2, 2) = G R[:2, :2] G' for G = [[g00, g01], [g10, g11]], R symmetric: (G R) G', its
+    upper triangle mirrored (exactly symmetric)."""
+    m00 = g00 * R[0, 0] + g01 * R[1, 0]
+    m01 = g00 * R[0, 1] + g01 * R[1, 1]
+    m10 = g10 * R[0, 0] + g11 * R[1, 0]
+    m11 = g10 * R[0, 1] + g11 * R[1, 1]
+    out[0, 0] = m00 * g00 + m01 * g01
+    out[0, 1] = m00 * g10 + m01 * g11
+    out[1, 0] = out[0, 1]
+    out[1, 1] = m10 * g10 + m11 * g11
+
+
+@njit(cache=True, error_model="numpy")
+def report_covariances(z, nb, R0, R_s, inflate, R_gate, R_meas, Pb_use, Pen0, Pgate, Pinv, lam):  # pragma: no cover
+    """The new reports' ground covariances, first order in range and azimuth.
+
+    z (n, 3) reports (m, rad, m/s) of problems nb (n,); R0 (3, 3) the region frame's
+    R_enu_ecef, R_s (3, 3) the dwell sensor's; inflate (B,) the problems whose filters take
+    R_gate; R_gate, R_meas (3, 3); Pb_use (B, 5, 5) each problem's bias covariance. G (2, 2)
+    maps range and azimuth errors to the region frame (``measurement.horizontal_map_from_measurement``:
+    the line of sight and across it times the range). Outputs: Pen0 = G R G' (R = R_gate where
+    inflated, else R_meas), the initial covariance; Pgate = G R_gate G' + the bias share
+    (``gating.Pb_gate``: isotropic, the larger of the range and cross-range variances); Pinv its
+    inverse and lam its larger eigenvalue, in closed form (2 x 2: a d - b^2, and
+    (a + d) / 2 + hypot((a - d) / 2, b)).
+    """
+    A = np.empty((2, 3))  # sensor ENU -> region frame
+    for i in range(2):
+        for k in range(3):
+            A[i, k] = (R0[i, 0] * R_s[k, 0] + R0[i, 1] * R_s[k, 1]) + R0[i, 2] * R_s[k, 2]
+    for q in range(z.shape[0]):
+        r, c, s = z[q, 0], math.cos(z[q, 1]), math.sin(z[q, 1])
+        g00, g10 = A[0, 0] * c + A[0, 1] * s, A[1, 0] * c + A[1, 1] * s
+        g01, g11 = (A[0, 1] * c - A[0, 0] * s) * r, (A[1, 1] * c - A[1, 0] * s) * r
+        b = nb[q]
+        _grg(g00, g01, g10, g11, R_gate if inflate[b] else R_meas, Pen0[q])
+        P = Pgate[q]
+        _grg(g00, g01, g10, g11, R_gate, P)
+        Pb = Pb_use[b]
+        var_r = Pb[3, 3] + ((Pb[0, 0] + Pb[1, 1]) + Pb[2, 2]) / 3.0
+        var_c = Pb[4, 4] * (r * r) + (Pb[0, 0] + Pb[1, 1]) / 2.0
+        v = var_r if var_r >= var_c or math.isnan(var_r) else var_c
+        P[0, 0] += v
+        P[1, 1] += v
+        a, o, d = P[0, 0], P[0, 1], P[1, 1]
+        lam[q] = 0.5 * (a + d) + math.hypot(0.5 * (a - d), o)
+        det = a * d - o * o
+        Pinv[q, 0, 0], Pinv[q, 0, 1], Pinv[q, 1, 0], Pinv[q, 1, 1] = d / det, -o / det, -o / det, a / det
 
 
 @njit(cache=True, error_model="numpy")
@@ -248,8 +297,8 @@ def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heig
 
 
 @njit(cache=True, error_model="numpy")
-def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, offset, count, box_lo, box_hi,
-                  block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist, need,
+def nearest_roads(en, loc, Pgate, lam, gate1, road_en, offset, count, box_lo, box_hi,
+                  block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist,
                   same):  # pragma: no cover - compiled
     """The roads near each new report and each one's nearest sample in metres.
 
@@ -258,11 +307,9 @@ def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, o
     road; the roads: road_en (N, 2), offset, count (W,), bounding boxes box_lo, box_hi (W, 2) m,
     ``RoadTable.block_arrays``. A road is near when the
     report lies within sqrt(gate1 lam) of its box. Outputs (n, W): near, nearest (sample index
-    within the road, ``roads.nearest_sample1``), dist (m); need (n,) some near road has its
-    nearest sample within the 99.9 % radius sqrt(chi2_999 lam) (at most max_search_m): the
-    report's Mahalanobis search there needs its inverse covariance. A report of the same
+    within the road, ``roads.nearest_sample1``), dist (m). A report of the same
     location and gate covariance as an earlier one (the lanes that estimate nothing share both)
-    is that one's copy: same (n,) its index (the rows are copied; it needs nothing), else -1.
+    is that one's copy: same (n,) its index (the rows are copied), else -1.
     """
     n, W = en.shape[0], offset.shape[0]
     nbmax = 1
@@ -284,7 +331,6 @@ def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, o
                 and _same(Pgate[i, 0, 1], Pgate[f, 0, 1]) and _same(Pgate[i, 1, 0], Pgate[f, 1, 0]) \
                 and _same(Pgate[i, 1, 1], Pgate[f, 1, 1]):
             same[i] = f
-            need[i] = False
             for w in range(W):
                 near[i, w], nearest[i, w], dist[i, w] = near[f, w], nearest[f, w], dist[f, w]
             continue
@@ -292,10 +338,6 @@ def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, o
             first[loc[i]] = i
         e0, e1 = en[i, 0], en[i, 1]
         rch = math.sqrt(gate1 * lam[i])
-        radius = math.sqrt(chi2_999 * lam[i])
-        if radius > max_search_m:
-            radius = max_search_m
-        need[i] = False
         for w in range(W):
             near[i, w] = (e0 > box_lo[w, 0] - rch) and (e1 > box_lo[w, 1] - rch) \
                 and (e0 < box_hi[w, 0] + rch) and (e1 < box_hi[w, 1] + rch)
@@ -309,8 +351,6 @@ def nearest_roads(en, loc, Pgate, lam, gate1, chi2_999, max_search_m, road_en, o
                                    super_reach[super_off[w]:super_off[w + 1]], stride, e0, e1, dsc2, dc2, cand)
             nearest[i, w] = j
             dist[i, w] = d
-            if d <= radius:
-                need[i] = True
 
 
 @njit(cache=True, error_model="numpy")
@@ -328,13 +368,12 @@ def _quad(t0, t1, P, pairwise):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def rank_roads(en, Pgate, Pinv, inv_row, lam, is_st, mht, gate1, chi2_999, max_search_m, road_en, tangent_en, offset,
+def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gate1, chi2_999, max_search_m, road_en, tangent_en, offset,
                count, ds_m, block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist,
                same, order, ok, s_m, want):  # pragma: no cover - compiled
     """Each new report's road candidates, nearest first (after ``nearest_roads``).
 
-    en (n, 2) m, Pgate (n, 2, 2) m^2; Pinv (n', 2, 2) the inverses of the Pgate that
-    ``nearest_roads`` flagged (``need``), inv_row (n,) each report's row there; lam (n,) as
+    en (n, 2) m, Pgate (n, 2, 2) m^2, Pinv (n, 2, 2) their inverses and lam (n,) as
     ``nearest_roads``; is_st (n,) static candidates; mht: else gnn (one leaf: a static
     candidate starts no road leaf); near, nearest, dist (n, W), same (n,) from ``nearest_roads``
     (a copy takes its original's distances). On each
@@ -374,7 +413,7 @@ def rank_roads(en, Pgate, Pinv, inv_row, lam, is_st, mht, gate1, chi2_999, max_s
                 j = mahalanobis_nearest_blocks1(road_en[lo:hi], centre[block_off[w]:block_off[w + 1]],
                                                 reach[block_off[w]:block_off[w + 1]],
                                                 super_centre[super_off[w]:super_off[w + 1]],
-                                                super_reach[super_off[w]:super_off[w + 1]], e0, e1, Pinv[inv_row[i]],
+                                                super_reach[super_off[w]:super_off[w + 1]], e0, e1, Pinv[i],
                                                 j, radius, stride)
             n0, n1 = -tangent_en[lo + j, 1], tangent_en[lo + j, 0]
             off = (e0 - road_en[lo + j, 0]) * n0 + (e1 - road_en[lo + j, 1]) * n1

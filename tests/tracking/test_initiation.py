@@ -18,6 +18,7 @@ import pytest
 
 from core import api
 from core.estimation.results import TENTATIVE
+from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest, nearest_sample
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement, measure
 from core.tracking import initiation
@@ -59,13 +60,47 @@ def _reference_locate(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb_
     if n_corr:
         en_s = en_m.copy()
         en_s[corr] = en_both[nb_.size:]
-    R_eff = np.where(lanes.inflate[lane_of[nb_]][:, None, None], cfg.R_gate, cfg.R_meas)
-    Pen0 = horizontal_covariance_from_measurement(zn, R_eff, Xs, Rs, frame)
-    Pgate = horizontal_covariance_from_measurement(zn, cfg.R_gate, Xs, Rs, frame) + Pb_gate(Pb_use[nb_], zn)
+    Pen0, Pgate, Pinv, lam = _covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use)
     X0, _ = frame.ground(en_s)
     rr0 = measure(X0, np.zeros_like(X0), Xs, Rs, Vs, np.zeros((1, N_BIAS)))[..., 2]
     is_st = np.abs(zn[:, 2] - rr0) <= cfg.init_static_k * cfg.range_rate_sigma_mps
-    return initiation.NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, is_st)
+    return initiation.NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st)
+
+
+def _covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use):
+    """(Pen0, Pgate, Pinv, lam) of the new reports: the compiled ``report_covariances``, which
+    ``test_report_covariances_are_the_numpy_formulas`` checks against NumPy and LAPACK."""
+    n = nb_.size
+    out = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+    initiation.report_covariances(zn, nb_, frame.R_enu_ecef, dwell.R_s, lanes.inflate[lane_of], cfg.R_gate,
+                                  cfg.R_meas, Pb_use, *out)
+    return out
+
+
+def _numpy_covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use):
+    """The same from the NumPy functions the tracker used before (2 x 2 products through BLAS,
+    LAPACK's eigenvalues and inverse)."""
+    R_eff = np.where(lanes.inflate[lane_of[nb_]][:, None, None], cfg.R_gate, cfg.R_meas)
+    Pen0 = horizontal_covariance_from_measurement(zn, R_eff, dwell.X_s, dwell.R_s, frame)
+    Pgate = (horizontal_covariance_from_measurement(zn, cfg.R_gate, dwell.X_s, dwell.R_s, frame)
+             + Pb_gate(Pb_use[nb_], zn))
+    return Pen0, Pgate, np.linalg.inv(Pgate), np.linalg.eigvalsh(Pgate)[:, -1]
+
+
+def _nearest_samples(table, w, en, lam, Pinv):
+    """``RoadTable.nearest_samples`` with the gate ellipse's larger eigenvalue lam and inverse
+    Pinv given (the tracker's closed forms) rather than taken from LAPACK."""
+    lo, count = int(table.offset[w]), int(table.count[w])
+    nearest, dist = nearest_sample(table.en[lo:lo + count], *table._blocks(w), COARSE_STRIDE,
+                                   np.ascontiguousarray(en, dtype=float))
+    radius = np.minimum(np.sqrt(CHI2_2DOF_999 * lam), MAX_SEARCH_M)
+    near = dist <= radius
+    if not near.any():
+        return nearest
+    out = nearest.copy()
+    out[near] = mahalanobis_nearest(table.en[lo:lo + count], np.ascontiguousarray(en[near]), Pinv[near],
+                                    nearest[near].astype(np.int64), radius[near], COARSE_STRIDE)
+    return out
 
 
 def _reference_road_candidates(cfg, table, new):
@@ -73,13 +108,13 @@ def _reference_road_candidates(cfg, table, new):
     n, W = en_m.shape[0], table.count.size
     cand_d2 = np.full((n, W), np.inf)
     cand_s = np.zeros((n, W))
-    reach = np.sqrt(cfg.gate1 * np.linalg.eigvalsh(Pgate)[:, -1])
+    reach = np.sqrt(cfg.gate1 * new.lam)
     near_all = np.all((en_m[:, None] > cfg.box_lo - reach[:, None, None])
                       & (en_m[:, None] < cfg.box_hi + reach[:, None, None]), axis=2)
     for w in np.flatnonzero(near_all.any(axis=0)):
         lo = table.offset[w]
         idx = np.flatnonzero(near_all[:, w])
-        i = table.nearest_samples(w, en_m[idx], Pgate[idx])
+        i = _nearest_samples(table, w, en_m[idx], new.lam[idx], new.Pinv[idx])
         tan = table.tangent_en[lo + i]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
         off = np.einsum("ni,ni->n", en_m[idx] - table.en[lo + i], nrm)
@@ -288,6 +323,60 @@ def test_crowded_pools(captured):
             after, before = _run_both(_with(args, pool=p))
             dropped += int(after.dropped.sum() - before.dropped.sum())
     assert dropped > 0
+
+
+def test_report_covariances_are_the_numpy_formulas(captured):
+    """``initiation.report_covariances`` (compiled, closed forms) against the NumPy code the
+    tracker ran before on every captured dwell: G R G' (``measurement.horizontal_covariance_from_measurement``,
+    whose 2 x 2 products go to BLAS) plus ``gating.Pb_gate``, LAPACK's inverse and larger
+    eigenvalue. Same values to rounding: Pen0, Pgate and the eigenvalue within 1e-14 of the
+    larger eigenvalue (measured at most 4e-16); the inverse within 4 cond eps of its largest
+    entry, cond the gate covariance's condition number (up to about 1500 here), as any two
+    inversions of a 2 x 2 matrix may differ (measured at most 0.66 cond eps); and exactly
+    symmetric, which BLAS's products need not be. The inputs span inflated and plain lanes."""
+    checked = inflated = 0
+    eps = np.finfo(float).eps
+    for case in ("mht", "gnn", "mht_fb"):
+        for args in captured[case]:
+            pool, cfg, lanes, lane_of, table, frame, dwell, reports, used_rep, b_use, Pb_use = args[:11]
+            nb_, nj_ = np.nonzero(reports.z_ok & ~used_rep)
+            if not nb_.size:
+                continue
+            zn = reports.z[nb_, nj_]
+            got = _covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use)
+            want = _numpy_covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use)
+            ev = np.linalg.eigvalsh(want[1])
+            cond = ev[:, -1] / ev[:, 0]
+            for name, g, w, tol in (("Pen0", got[0], want[0], 1e-14 * ev[:, -1]),
+                                    ("Pgate", got[1], want[1], 1e-14 * ev[:, -1]),
+                                    ("Pinv", got[2], want[2], 4 * cond * eps * np.abs(want[2]).max(axis=(1, 2)))):
+                err = np.max(np.abs(g - w), axis=(1, 2))
+                assert np.all(err <= tol), (case, name, float(np.max(err / tol)))
+                assert np.array_equal(g, np.swapaxes(g, 1, 2)), name
+            assert np.all(np.abs(got[3] - want[3]) <= 1e-14 * want[3])
+            checked += nb_.size
+            inflated += int(lanes.inflate[lane_of[nb_]].sum())
+    assert checked > 1000 and 0 < inflated < checked, (checked, inflated)
+
+
+def test_closed_form_eigenvalue_and_inverse_on_known_matrices():
+    """The closed forms on matrices whose answers are known exactly: a diagonal gate (its larger
+    entry, its reciprocals) and a rotated one, R diag(l1, l2) R' (larger eigenvalue l1 and inverse
+    R diag(1/l1, 1/l2) R', to rounding), through one report with a zero-bias covariance."""
+    eye3 = np.eye(3)
+    for l1, l2, ang in ((400.0, 9.0, 0.0), (2.5e5, 16.0, 0.7), (1.0, 1.0, 1.1)):
+        # A = identity in the plane: G = [[c, -s r], [s, c r]] for azimuth th, range r
+        r, th = 1.0, ang
+        R = np.diag([l2, l1 / r**2, 1.0]) if ang else np.diag([l1, l2, 1.0])
+        out = np.empty((1, 2, 2)), np.empty((1, 2, 2)), np.empty((1, 2, 2)), np.empty(1)
+        initiation.report_covariances(np.array([[r, th, 0.0]]), np.array([0]), eye3, eye3, np.array([False]), R, R,
+                                      np.zeros((1, 5, 5)), *out)
+        c, s = np.cos(th), np.sin(th)
+        G = np.array([[c, -s * r], [s, c * r]])
+        P = G @ R[:2, :2] @ G.T
+        assert np.allclose(out[1][0], P, rtol=0, atol=1e-12 * l1)
+        assert abs(out[3][0] - max(l1, l2)) <= 1e-12 * l1
+        assert np.allclose(out[2][0], np.linalg.inv(P), rtol=0, atol=1e-12 / min(l1, l2))
 
 
 def test_block_arrays_are_each_roads_blocks():

@@ -10,11 +10,12 @@ has no estimate at that dwell.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
 from core.tracking.assignment import assign_one
+from core.tracking.parallel import thread_chunks
 
 TRUTH_GATE_M = 500.0
 """Track-to-truth cut-off (m) for the HTLE tables: wide enough for the bias-blind modes,
@@ -69,7 +70,7 @@ class TrackerLog:
                       self.tgt_track[k], self.n_confirmed[k], self.n_false_conf[k], en_f, road_conf,
                       out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
                       out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k],
-                      self.view_en[k], self.view_status[k], self.view_uid[k])
+                      self.view_en[k], self.view_status[k], self.view_uid[k], thread_chunks(B))
         g = gospa_batch(en_f, road_conf, self.mover_truth[k][None].repeat(B, 0),
                         np.ones((B, self.mover_truth.shape[1]), bool), GOSPA_CUTOFF_M)
         for name, arr in self.gospa.items():
@@ -136,22 +137,47 @@ class TrackerLog:
         return purity, set((tk[maj_lab < 0]).tolist()), U
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", parallel=True)
 def _record_dwell(k, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs, row_c, xc, Pc, mu,
                   road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of, run_of, prev_col, prev_uid,
                   tgt_track, n_confirmed, n_false, en_f, road_conf, o_en, o_ven, o_valid, o_nees, o_nees_pos,
-                  o_P, o_mu, v_en, v_status, v_uid):  # pragma: no cover - compiled
+                  o_P, o_mu, v_en, v_status, v_uid, n_chunks):  # pragma: no cover - compiled
     """``TrackerLog.record`` of one dwell for every problem b: each family's displayed leaf (its
     best hypothesis's, else its highest-scoring one) and position (en_f (B, F, 2), and
     road_conf (B, F): its confirmed road tracks, for GOSPA), the confirmed tracks' assignment to
     the targets (``_assign_to_truth``; prev_col / prev_uid (B, T) carried over), and the
     assigned tracks' states, NEES and run 0's view into the o_* (the record's arrays of dwell k,
-    (L, R, T, ...)) and v_* (L, F, ...) arrays."""
+    (L, R, T, ...)) and v_* (L, F, ...) arrays. The problems in n_chunks chunks run in parallel
+    (``tracking.parallel``): each writes only its own rows, its (lane, run) of the record and,
+    for run 0, its lane's view."""
     B, F = f_active.shape
+    c_n = max(1, min(B, n_chunks))
     leaf = np.empty((B, F), np.int64)
     confirmed = np.empty((B, F), np.bool_)
-    _families(Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f, road_conf)
-    for b in range(B):
+    col = np.empty((B, truth_en.shape[0]), np.int64)
+    bad = np.zeros(c_n, np.bool_)
+    for c in prange(c_n):
+        b0, b1 = c * B // c_n, (c + 1) * B // c_n
+        bad[c] = _record_problems(b0, b1, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs,
+                                  row_c, xc, Pc, mu, road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of,
+                                  run_of, prev_col, prev_uid, tgt_track, n_confirmed, n_false, en_f, road_conf, o_en,
+                                  o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu, v_en, v_status, v_uid, leaf,
+                                  confirmed, col)
+    if bad.any():
+        raise ValueError("track-to-truth: NaN distance")
+
+
+@njit(cache=True, error_model="numpy")
+def _record_problems(b0, b1, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs, row_c, xc, Pc,
+                     mu, road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of, run_of, prev_col, prev_uid,
+                     tgt_track, n_confirmed, n_false, en_f, road_conf, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
+                     o_mu, v_en, v_status, v_uid, leaf, confirmed, col):  # pragma: no cover - compiled
+    """``_record_dwell`` of problems b0 <= b < b1 (leaf, confirmed (B, F) and col (B, T) are
+    scratch). Returns True where a track-to-truth distance was NaN (nothing assigned then)."""
+    F = f_active.shape[1]
+    _families(b0, b1, Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
+              road_conf)
+    for b in range(b0, b1):
         n_confirmed[b] = confirmed[b].sum()
         if run_of[b] == 0:
             ln = lane_of[b]
@@ -161,27 +187,29 @@ def _record_dwell(k, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, f
                 v_en[ln, f, 1] = en_f[b, f, 1] if shown else np.nan
                 v_status[ln, f] = f_status[b, f] if shown else FREE
                 v_uid[ln, f] = f_uid[b, f] if shown else -1
-    col = _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid)
-    _write_tracks(col, leaf, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key, truth_en,
-                  road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu)
-    for b in range(B):
+    if _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_uid, col):
+        return True
+    _write_tracks(b0, b1, col, leaf, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key,
+                  truth_en, road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu)
+    for b in range(b0, b1):
         n_false[b] = n_confirmed[b]
         for t in range(col.shape[1]):
             if col[b, t] >= 0:
                 n_false[b] -= 1
                 tgt_track[b, t] = f_uid[b, col[b, t]]
+    return False
 
 
 @njit(cache=True, error_model="numpy")
-def _families(Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
+def _families(b0, b1, Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
               road_conf):  # pragma: no cover - compiled
-    """Each problem's displayed leaf of each family (leaf (B, F), -1 for none: its best
+    """Each problem's (b0 <= b < b1) displayed leaf of each family (leaf (B, F), -1 for none: its best
     hypothesis's, else ``pool.best_leaf``'s highest-scoring one, the last of equal scores, NaN
     highest), its position (en_f), whether it is a confirmed track (confirmed) and a road one
     (road_conf)."""
-    B, F = f_active.shape
-    leaf[:] = -1
-    for b in range(B):
+    F = f_active.shape[1]
+    for b in range(b0, b1):
+        leaf[b] = -1
         for p in range(active.shape[1]):
             if active[b, p]:
                 f = family[b, p]
@@ -203,17 +231,18 @@ def _families(Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row
 
 
 @njit(cache=True, error_model="numpy")
-def _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid):  # pragma: no cover - compiled
-    """Each problem's confirmed tracks assigned to the targets ((B, T): the family of each
-    target's track, -1 for none): min sum of min(d, TRUTH_GATE_M)^2 (``assignment.assign_one``),
-    a target's track of the last dwell (prev_col, prev_uid (B, T), updated) at TRACK_CONTINUITY
-    of its distance, then no pair at TRUTH_GATE_M or beyond."""
-    B, F = f_uid.shape
+def _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_uid,
+                     col):  # pragma: no cover - compiled
+    """Each problem's (b0 <= b < b1) confirmed tracks assigned to the targets (into col (B, T):
+    the family of each target's track, -1 for none): min sum of min(d, TRUTH_GATE_M)^2
+    (``assignment.assign_one``), a target's track of the last dwell (prev_col, prev_uid (B, T),
+    updated) at TRACK_CONTINUITY of its distance, then no pair at TRUTH_GATE_M or beyond.
+    Returns True, at once, on a NaN distance."""
+    F = f_uid.shape[1]
     T = truth_en.shape[0]
-    col = np.empty((B, T), np.int64)
     d, cost = np.empty((T, F)), np.empty((T, F))
     rows_ok, u, rows, cols = np.ones(T, np.bool_), np.full(T, np.inf), np.empty(T, np.int64), np.empty(F, np.int64)
-    for b in range(B):
+    for b in range(b0, b1):
         for t in range(T):
             for f in range(F):
                 dx, dy = truth_en[t, 0] - en_f[b, f, 0], truth_en[t, 1] - en_f[b, f, 1]
@@ -224,7 +253,7 @@ def _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid):  # p
                 cost[t, pc] *= TRACK_CONTINUITY
             for f in range(F):
                 if np.isnan(cost[t, f]):
-                    raise ValueError("track-to-truth: NaN distance")
+                    return True
                 x = min(cost[t, f], TRUTH_GATE_M)
                 cost[t, f] = x * x
         assign_one(cost, rows_ok, confirmed[b], u, col[b], rows, cols)
@@ -233,7 +262,7 @@ def _assign_to_truth(truth_en, en_f, confirmed, f_uid, prev_col, prev_uid):  # p
                 col[b, t] = -1
             prev_col[b, t] = col[b, t]
             prev_uid[b, t] = f_uid[b, col[b, t]] if col[b, t] >= 0 else -1
-    return col
+    return False
 
 
 @njit(cache=True, error_model="numpy")
@@ -245,15 +274,16 @@ def _nees2(e0, e1, P):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _write_tracks(col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key, truth_en,
-                  road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
+def _write_tracks(b0, b1, col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key,
+                  truth_en, road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
                   o_mu):  # pragma: no cover - compiled
     """Each target's track (col (B, T), the families' displayed leaves leaf_f (B, F)) into the
     record at (lane, run): position, velocity, NEES in its own state against the truth (static
     leaves (e, n), road leaves (s, s_dot) on their target's road, else NaN) and of the position
-    alone, and for runs < Rc its (e, n) covariance and manoeuvre probability."""
-    B, T = col.shape
-    for b in range(B):
+    alone, and for runs < Rc its (e, n) covariance and manoeuvre probability; problems
+    b0 <= b < b1."""
+    T = col.shape[1]
+    for b in range(b0, b1):
         ln, r = lane_of[b], run_of[b]
         for t in range(T):
             fc = col[b, t]

@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking import gating, hypotheses, initiation, pool
+from core.tracking import gating, hypotheses, initiation, pool, truth
 
-MODULES = (gating, hypotheses, initiation, pool)
+MODULES = (gating, hypotheses, initiation, pool, truth)
 """The modules whose compiled phases take ``thread_chunks``'s split."""
 
 PARALLEL_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
-                    pool._predict_active, pool._update_active, initiation.locate)
+                    pool._predict_active, pool._update_active, initiation.locate, truth._record_dwell)
 """The kernels with a parallel loop (``initiation.locate`` calls ``ground_in_chunks``)."""
 
 

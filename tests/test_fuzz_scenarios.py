@@ -41,7 +41,8 @@ SEED = int(os.environ.get("FUZZ_SEED", "20240613"))
 N_CASES = 520                 # cases: the extreme ones go to the slow test, the rest to the loader test
 RUN_FLAGGED = 72              # loader-test cases also run when accepted (a fifth or so are)
 CASE_SECONDS = 40.0           # every case must finish within this (measured in the worker; the slowest take
-                              # about 5 s alone, 20 s beside the other test worker's browser tests)
+                              # about 5 s alone. CI on 2026-12-23 saw 41 s: OpenMP's waiting threads spun
+                              # against the other test worker's; core/__init__.py makes them sleep)
 HARD_TIMEOUT = float(os.environ.get("FUZZ_CASE_TIMEOUT", "60"))   # the worker is killed after this
 CLI_TIMEOUT = 60.0
 MEMORY_GB = float(os.environ.get("FUZZ_MEMORY_GB", "10"))

@@ -42,7 +42,7 @@ def branch_mht(pool, cfg, reports, ll, srr, rid: int):
     copy_branches(src, Ps, tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
                   tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r,
                                            pool.Hb_r, pool.xc, pool.Pc, pool.row_c)),
-                  _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)))
+                  _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)), thread_chunks(B))
 
 
 def _rows(a: np.ndarray) -> np.ndarray:
@@ -277,18 +277,29 @@ def _copy_rows(arrays, dst, src, n):  # pragma: no cover - compiled
                 a[dst[t], c] = tmp[t, c]
 
 
-@njit(cache=True, error_model="numpy")
-def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows):  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy", parallel=True)
+def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows, n_chunks):  # pragma: no cover - compiled
     """The children :func:`mht_branch` made take their parents' predicted state and gate rows.
 
     src_out (B, P): each slot's parent (-1: none); n_ps static slots per problem; static_rows
     (B*Ps, .) and road_rows (B*Pm, .): the pool's static and road filter arrays as rows (a
     tuple each); ll_rows (B*P, J), srr_rows (B*P, 1) the gate's. Every row is copied from the
-    parent's values before any is written (a parent may also be a merge target)."""
-    B, P = src_out.shape
+    parent's values before any is written (a parent may also be a merge target). The problems
+    in n_chunks chunks run in parallel (``core.tracking.parallel``; a problem's rows are its own)."""
+    B = src_out.shape[0]
+    n = max(1, min(B, n_chunks))
+    for c in prange(n):
+        _copy_branch_problems(c * B // n, (c + 1) * B // n, src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows)
+
+
+@njit(cache=True, error_model="numpy")
+def _copy_branch_problems(b0, b1, src_out, n_ps, static_rows, road_rows, ll_rows,
+                          srr_rows):  # pragma: no cover - compiled
+    """``copy_branches`` of the problems b0 <= b < b1."""
+    P = src_out.shape[1]
     n_pm = P - n_ps
     n_all = 0
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             if src_out[b, p] >= 0:
                 n_all += 1
@@ -300,7 +311,7 @@ def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows):  # 
     s_a = np.empty(n_all, np.int64)
     ns = nr = 0
     na = 0
-    for b in range(B):
+    for b in range(b0, b1):
         for p in range(P):
             q = src_out[b, p]
             if q < 0:

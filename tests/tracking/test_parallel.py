@@ -19,7 +19,8 @@ MODULES = (gating, hypotheses, initiation, pool, truth)
 """The modules whose compiled phases take ``thread_chunks``'s split."""
 
 PARALLEL_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
-                    pool._predict_active, pool._update_active, initiation.locate, truth._record_dwell)
+                    pool._predict_active, pool._update_active, initiation.locate, truth._record_dwell,
+                    hypotheses.copy_branches)
 """The kernels with a parallel loop (``initiation.locate`` calls ``ground_in_chunks``)."""
 
 

@@ -106,9 +106,11 @@ class RoadTable:
             out[sel] = self.nearest_samples(int(w), en[sel], None if P is None else P[sel]) * self.ds_m
         return out
 
-    def nearest_samples(self, w: int, en, P=None) -> np.ndarray:
+    def nearest_samples(self, w: int, en, P=None, lam=None, Pinv=None) -> np.ndarray:
         """Index (within road w) of the sample nearest to each point en (n, 2): in metres, or
-        with P (n, 2, 2) in the Mahalanobis distance (x - en)' P^-1 (x - en).
+        with P (n, 2, 2) in the Mahalanobis distance (x - en)' P^-1 (x - en). lam (n,) and Pinv
+        (n, 2, 2): P's larger eigenvalues and inverses where the caller has them (the tracker's
+        closed forms, ``initiation.report_covariances``); default LAPACK's.
 
         With P, vectorised over the points: every ``COARSE_STRIDE``-th sample inside the
         point's 99.9 % ellipse (at most ``MAX_SEARCH_M`` away) and the nearest in metres are the
@@ -121,19 +123,21 @@ class RoadTable:
                                        np.ascontiguousarray(np.reshape(en, (-1, 2)), dtype=float))
         if P is None or nearest.size == 0:
             return nearest
-        radius = np.minimum(np.sqrt(CHI2_2DOF_999 * np.linalg.eigvalsh(P)[:, -1]), MAX_SEARCH_M)
+        lam = np.linalg.eigvalsh(P)[:, -1] if lam is None else lam
+        radius = np.minimum(np.sqrt(CHI2_2DOF_999 * lam), MAX_SEARCH_M)
         near = dist <= radius  # elsewhere no sample lies in the ellipse: the nearest in metres stands
         if not near.any():
             return nearest
         out = nearest.copy()
-        out[near] = self._mahalanobis_nearest(w, en[near], P[near], nearest[near], radius[near])
+        Pinv = np.linalg.inv(P[near]) if Pinv is None else Pinv[near]
+        out[near] = self._mahalanobis_nearest(w, en[near], Pinv, nearest[near], radius[near])
         return out
 
-    def _mahalanobis_nearest(self, w, en, P, nearest, radius) -> np.ndarray:
-        """``nearest_samples`` with P for points that have road samples inside their ellipse
-        (compiled: ``mahalanobis_nearest``)."""
+    def _mahalanobis_nearest(self, w, en, Pinv, nearest, radius) -> np.ndarray:
+        """``nearest_samples`` with P's inverse Pinv for points that have road samples inside
+        their ellipse (compiled: ``mahalanobis_nearest``)."""
         lo, count = int(self.offset[w]), int(self.count[w])
-        return mahalanobis_nearest(self.en[lo:lo + count], np.ascontiguousarray(en), np.linalg.inv(P),
+        return mahalanobis_nearest(self.en[lo:lo + count], np.ascontiguousarray(en), np.ascontiguousarray(Pinv),
                                    nearest.astype(np.int64), radius, COARSE_STRIDE)
 
     @property

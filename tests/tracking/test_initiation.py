@@ -18,7 +18,6 @@ import pytest
 
 from core import api
 from core.estimation.results import TENTATIVE
-from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest, nearest_sample
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement, measure
 from core.tracking import initiation
@@ -87,22 +86,6 @@ def _numpy_covariances(cfg, lanes, lane_of, frame, dwell, zn, nb_, Pb_use):
     return Pen0, Pgate, np.linalg.inv(Pgate), np.linalg.eigvalsh(Pgate)[:, -1]
 
 
-def _nearest_samples(table, w, en, lam, Pinv):
-    """``RoadTable.nearest_samples`` with the gate ellipse's larger eigenvalue lam and inverse
-    Pinv given (the tracker's closed forms) rather than taken from LAPACK."""
-    lo, count = int(table.offset[w]), int(table.count[w])
-    nearest, dist = nearest_sample(table.en[lo:lo + count], *table._blocks(w), COARSE_STRIDE,
-                                   np.ascontiguousarray(en, dtype=float))
-    radius = np.minimum(np.sqrt(CHI2_2DOF_999 * lam), MAX_SEARCH_M)
-    near = dist <= radius
-    if not near.any():
-        return nearest
-    out = nearest.copy()
-    out[near] = mahalanobis_nearest(table.en[lo:lo + count], np.ascontiguousarray(en[near]), Pinv[near],
-                                    nearest[near].astype(np.int64), radius[near], COARSE_STRIDE)
-    return out
-
-
 def _reference_road_candidates(cfg, table, new):
     en_m, Pgate = new.en_m, new.Pgate
     n, W = en_m.shape[0], table.count.size
@@ -114,7 +97,7 @@ def _reference_road_candidates(cfg, table, new):
     for w in np.flatnonzero(near_all.any(axis=0)):
         lo = table.offset[w]
         idx = np.flatnonzero(near_all[:, w])
-        i = _nearest_samples(table, w, en_m[idx], new.lam[idx], new.Pinv[idx])
+        i = table.nearest_samples(w, en_m[idx], Pgate[idx], lam=new.lam[idx], Pinv=new.Pinv[idx])
         tan = table.tangent_en[lo + i]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
         off = np.einsum("ni,ni->n", en_m[idx] - table.en[lo + i], nrm)

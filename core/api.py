@@ -35,7 +35,6 @@ from core.estimation.modes import (
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M
-from core.evaluation.report import report_html, write_report
 from core.evaluation.results import Results
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
@@ -56,12 +55,8 @@ from core.scenario import (
 )
 from core.simulation import Measurements, World, build_world, simulate
 from core.sweep_table import read_sweep_table
-from core.tracking.consider import ConsiderOracle
-from core.tracking.coupled import CoupledBias, CoupledOracle
-from core.tracking.coupled_tracker import CoupledTracker
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
-from core.tracking.tracker import MeasurementTracker
 
 __all__ = [
     "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
@@ -335,6 +330,8 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
     if association == "oracle":
         tracks = OracleAssociation(world, meas, scn, modes, covariance_runs)
     else:
+        from core.tracking.tracker import MeasurementTracker  # imported when used: the oracle runs start faster
+
         tracks = MeasurementTracker(world, meas, scn, modes, association, covariance_runs)
     bias = DecoupledBiasEKF(world, meas, scn, modes)
     return run_estimation(world, modes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
@@ -343,7 +340,12 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
 
 def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int, association: str) -> tuple:
     """(association, bias estimator) of the lanes that run apart: the coupled estimator is both
-    (with the truth labels, or with the tracker's associations)."""
+    (with the truth labels, or with the tracker's associations). Imported when used: most
+    runs need none of them."""
+    from core.tracking.consider import ConsiderOracle
+    from core.tracking.coupled import CoupledBias, CoupledOracle
+    from core.tracking.coupled_tracker import CoupledTracker
+
     if kind == "coupled":
         if association == "oracle":
             joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
@@ -434,3 +436,19 @@ def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, pro
     targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))
     table = pd.concat([figure4_table(res, t) for t in targets], ignore_index=True)
     return res, table
+
+
+def report_html(res: Results, extra_sections=(), **options) -> str:
+    """``core.evaluation.report.report_html``: a result as one self-contained HTML page. Its
+    module is imported here, on first use: ``gmti-bias run`` does not need it."""
+    from core.evaluation.report import report_html as page
+
+    return page(res, extra_sections, **options)
+
+
+def write_report(res: Results, path_or_buffer, **options) -> int:
+    """``core.evaluation.report.write_report``: the page of ``report_html`` written to a path or
+    a file object; the bytes written. Imported on first use, as ``report_html``."""
+    from core.evaluation.report import write_report as write
+
+    return write(res, path_or_buffer, **options)

@@ -146,3 +146,26 @@ def test_the_command_line_writes_its_tables_without_pandas(tmp_path):
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["htle.csv", "summary.csv"]
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted(name for name, _ in files.CSV_FILES)
     assert "all_movers" in r.stdout and "rms_htle_m" in r.stdout
+
+
+def test_an_oracle_run_loads_neither_the_tracker_nor_the_report(tmp_path):
+    """``core.api`` imports the measurement tracker, the coupled and consider estimators and the
+    HTML report where they are used (about 0.2 s of a one-run command): a truth-label run with
+    its files loads none of them, and each loads when asked for (the report by
+    ``api.report_html``, the tracker by ``association="mht"``, the coupled filter by its mode)."""
+    code = ("import sys\nfrom core import api\n"
+            "apart = ('core.tracking.tracker', 'core.tracking.coupled_tracker', 'core.tracking.coupled', "
+            "'core.tracking.consider', 'core.evaluation.report')\n"
+            "scn = api.load_scenario(api.DEFAULT_SCENARIO)\n"
+            "res = api.run(scn, api.PAPER_MODES, runs=1, seed=1)\n"
+            f"res.write({str(tmp_path / 'a')!r}, ['summary', 'htle'])\n"
+            "loaded = [m for m in apart if m in sys.modules]; assert not loaded, loaded\n"
+            "assert api.report_html(res).startswith('<!DOCTYPE html>') and 'core.evaluation.report' in sys.modules\n"
+            "api.run(scn, ('surveyed',), runs=1, seed=1, covariance_runs=1)\n"
+            "assert 'core.tracking.tracker' not in sys.modules\n"
+            "api.run(api.with_overrides(scn, **{'tracker.association': 'mht'}), ('surveyed',), runs=1, seed=1)\n"
+            "assert 'core.tracking.tracker' in sys.modules\n"
+            "api.run(scn, ('surveyed@coupled',), runs=1, seed=1)\n"
+            "assert 'core.tracking.coupled' in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -270,11 +270,16 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
                 runs: int = 1) -> float:
     """Median wall time (s) of the whole process ``python -m core run --runs RUNS --out DIR`` (what
     ``gmti-bias run`` does), five paper modes, after one untimed call that fills the kernel
-    cache; ``outputs``: its ``--outputs``."""
+    cache and with the package's bytecode written (``warmup.compile_bytecode``, as Python's
+    first import does unless ``PYTHONDONTWRITEBYTECODE`` is set); ``outputs``: its ``--outputs``."""
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
+
+    from core.warmup import compile_bytecode
+
+    compile_bytecode()
 
     times = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -293,12 +298,17 @@ def side_by_side_seconds(association: str = "mht", wait_policy: str | None = Non
     run, ``--outputs summary``): alone (median of 2, after one untimed call that fills the kernel
     cache), and the slower of two started at once on the same cores. ``wait_policy``: the
     processes' ``OMP_WAIT_POLICY`` (None: the project's default, ``passive``, set by ``core``;
-    ``"active"``: OpenMP's spinning waiters, what two numba processes did to each other before)."""
+    ``"active"``: OpenMP's spinning waiters, what two numba processes did to each other before).
+    The package's bytecode is written first, as for ``cli_seconds``."""
     import os
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
+
+    from core.warmup import compile_bytecode
+
+    compile_bytecode()
 
     env = dict(os.environ)
     env.pop("OMP_WAIT_POLICY", None)

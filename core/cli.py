@@ -213,8 +213,8 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                    help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local cluster)")
     w.add_argument("--workers", type=int_in_range("--workers", 1, 1024), default=None,
                    help="local worker processes (default: the number of cores; ignored with --scheduler)")
-    c = sub.add_parser("compile", help="compile the kernels into numba's cache ahead of first use (a fresh install's "
-                                       "first tracker run otherwise waits 1-2 minutes)")
+    c = sub.add_parser("compile", help="compile the kernels into numba's cache, and the package's bytecode, ahead of "
+                                       "first use (a fresh install's first tracker run otherwise waits 1-2 minutes)")
     c.add_argument("--workers", type=int_in_range("--workers", 1, 64), default=None,
                    help="local worker processes compiling side by side (default: one per group, up to the cores)")
     for cmd in extra_commands:
@@ -223,12 +223,15 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 
 def _cmd_compile(args) -> int:
-    from core.warmup import compile_kernels  # as ``sweep``: a Dask job over the facade (core.warmup uses core.api)
+    # as ``sweep``: a Dask job over the facade (core.warmup uses core.api)
+    from core.warmup import compile_bytecode, compile_kernels
 
     t0 = time.perf_counter()
+    bytecode = compile_bytecode()
     seconds = compile_kernels(args.workers)
     print("compiled: " + ", ".join(f"{group} {s:.1f} s" for group, s in seconds.items())
-          + f"; {time.perf_counter() - t0:.1f} s in all (cached for later runs)")
+          + f"; {time.perf_counter() - t0:.1f} s in all (cached for later runs)"
+          + ("" if bytecode else "; the package's bytecode could not be written (imports compile it)"))
     return 0
 
 

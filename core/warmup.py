@@ -12,6 +12,11 @@ A group's computations are short (two runs, the first 500 s of the scenario) and
 the command line, the dashboard and the tests call: the oracle engine in every mode, GNN and
 MHT with clutter, the coupled and consider estimators, the posterior CRLB, GOSPA and the
 tables. A kernel they miss is compiled where it is first called, as without the warm-up.
+
+``compile_bytecode`` writes the Python bytecode of a package's modules (``compileall``), which
+Python itself does at the first import unless ``PYTHONDONTWRITEBYTECODE`` is set: where it is
+(as on the project's CI machine), every process would compile ``core`` from its source again,
+about 0.15 s of each ``gmti-bias run``. ``gmti-bias compile`` does both.
 """
 from __future__ import annotations
 
@@ -32,6 +37,18 @@ WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
 
 WARMUP_END_S = 500.0
 """The warm-up's computations stop here (s): enough dwells for every phase of the trackers."""
+
+
+def compile_bytecode(package_dir=None) -> bool:
+    """Write the bytecode (``__pycache__/*.pyc``, checked against the sources' times as an
+    import's own) of every module under package_dir (default: the ``core`` package), without
+    printing; False where some could not be written (a read-only install, whose installer
+    wrote them already), which is not an error: imports then compile from the source, as
+    before."""
+    import compileall
+
+    root = Path(__file__).resolve().parent if package_dir is None else Path(package_dir)
+    return bool(compileall.compile_dir(str(root), quiet=2, workers=1))
 
 
 def check_group(group: str) -> str:

@@ -13,7 +13,9 @@ def pytest_sessionstart(session):
     """With ``-n N`` (pytest-xdist, the README's test command), before the N test workers start:
     compile the kernels into numba's cache in parallel processes (``core.warmup``), so that the
     workers do not each compile the same kernels at once (a cold cache costs about 2.5 minutes
-    of compilation; the warm-up takes about 1.5 on two cores). ``GMTI_TEST_WARMUP=0`` skips it."""
+    of compilation; the warm-up takes about 1.5 on two cores), and write the bytecode of core
+    and app (``warmup.compile_bytecode``: with ``PYTHONDONTWRITEBYTECODE`` set, each of the
+    tests' subprocesses would compile them from source). ``GMTI_TEST_WARMUP=0`` skips it."""
     import os
 
     config = session.config
@@ -26,6 +28,8 @@ def pytest_sessionstart(session):
     from core import warmup
 
     t0 = time.perf_counter()
+    for package in ("core", "app"):  # the subprocess tests then import bytecode, not sources
+        warmup.compile_bytecode(Path(__file__).resolve().parents[1] / package)
     seconds = warmup.compile_kernels()
     print(f"\nkernels compiled ahead ({', '.join(f'{g} {s:.0f} s' for g, s in seconds.items())}; "
           f"{time.perf_counter() - t0:.0f} s in all)", flush=True)

@@ -50,3 +50,22 @@ def test_unknown_groups_are_refused_by_name():
 def test_no_workers_is_refused_before_a_cluster_starts():
     with pytest.raises(ValueError, match=r"workers 0: must be at least 1"):
         warmup.compile_kernels(workers=0)
+
+
+def test_compile_bytecode_writes_what_an_import_then_reads(tmp_path):
+    """Each module's bytecode lands where Python's import looks for it
+    (``importlib.util.cache_from_source``), as an import would write it; a module that does
+    not compile gives False and leaves the others written."""
+    import importlib.util
+
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    for name, text in (("__init__.py", ""), ("a.py", "X = 1\n"), ("sub/__init__.py", ""), ("sub/b.py", "Y = 2\n")):
+        (pkg / name).write_text(text)
+    assert warmup.compile_bytecode(pkg) is True
+    for name in ("__init__.py", "a.py", "sub/b.py"):
+        assert Path(importlib.util.cache_from_source(str(pkg / name))).is_file(), name
+    (pkg / "bad.py").write_text("def (:\n")
+    assert warmup.compile_bytecode(pkg) is False
+    assert not Path(importlib.util.cache_from_source(str(pkg / "bad.py"))).exists()
+    assert Path(importlib.util.cache_from_source(str(pkg / "a.py"))).is_file()

@@ -18,6 +18,7 @@ import hashlib
 import numpy as np
 import pytest
 
+import estimation_digest as ed
 from core import api
 from core.estimation.parameters import road_table
 from core.filters.bias_filter import compound_update
@@ -35,18 +36,14 @@ from core.kernels.bundles import (
 from core.models.measurement import measure, wrap_innovation
 from core.scenario import with_overrides
 from core.simulation import build_world, map_error_variances
-from estimation_digest import environment
 
 R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
 SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
 WORLD_SHA256 = "570cf566b8641236c72c7f254e93a2813d599dc50b37c3fc10fb5e0afd7abe05"
-WORLD_ENVIRONMENT = {"python": "3.11.7", "machine": "x86_64", "numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1",
-                     "llvmlite": "0.50.0"}
-"""The paper file's world before the map error existed, and the packages it was hashed with (the
-last bits of the geodesy depend on them: tests/estimation_digest.py; rehashed 2026-12-22 from the
-unchanged world code when the packages changed)."""
-WORLD_ARRAYS = ("truth_en_m", "truth_ven_mps", "truth_ecef", "truth_vel_ecef", "truth_lla", "sensor_ecef",
-                "dwell_t_s")
+"""The paper file's world before the map error existed (commit ab17215), as the processor and
+packages that wrote tests/data/estimation_digest.json compute it (the last bits of the geodesy
+are the build's: tests/estimation_digest.py); the digest's ``world:`` cases hold the same world,
+checked within the digest's tolerance on any other processor."""
 
 
 def all_targets(scn, **keys):
@@ -66,7 +63,7 @@ def world(paper):
 
 def world_hash(w) -> str:
     h = hashlib.sha256()
-    for name in WORLD_ARRAYS:
+    for name in ed.WORLD_ARRAYS:
         h.update(np.ascontiguousarray(getattr(w, name)).tobytes())
     return h.hexdigest()
 
@@ -82,8 +79,13 @@ def test_an_exact_map_leaves_the_world_bit_identical(file):
         hashes.add(world_hash(w))
         assert w.truth_map_offset_m.shape == w.truth_en_m.shape[:2] and not w.truth_map_offset_m.any()
     assert len(hashes) == 1  # the map-error keys change nothing with sigma 0
-    if WORLD_ENVIRONMENT == environment():  # the hash holds to the bit only in the packages it was made with
-        assert hashes == {WORLD_SHA256}
+    data, reduced = ed.load()
+    if data["environment"] == ed.environment():  # other packages round differently
+        if data["processor"] == ed.processor():  # to the bit only where the digest was written
+            assert hashes == {WORLD_SHA256}
+        got = {name: np.ascontiguousarray(getattr(w, name)) for name in ed.WORLD_ARRAYS}
+        bad = ed.compare(got, data["cases"][f"world:{file}"], reduced[f"world:{file}"])
+        assert not bad, "; ".join(bad)
     assert not map_error_variances(scn).any()
 
 

@@ -46,6 +46,14 @@ bend, a long MDV notch) would otherwise drag every bias and track with it (measu
 10-mover dense grid: all-movers RMS HTLE 10.3 m with the restart against hundreds of metres
 without). A consistent filter meets the gate once in 10^6 reports; none on the paper scenario.
 The decoupled oracle tracks have no such restart (their lost tracks stay lost).
+
+Compiled (``CoupledOracle.compiled``, the default): the time update, the dwell's sequential
+updates and the record run in the kernels of ``core.kernels.coupled_steps``, one call each over
+every (lane, run) problem (``joint_predict``, ``joint_update``, ``joint_record``); a block's start
+(``_start``) and a plain static track's first report stay the NumPy code below, called where
+``joint_update`` stops. ``compiled = False`` runs the NumPy implementation (``joint_update``
+dense Joseph form, one NumPy call per target and model), the reference the kernels are tested
+against (tests/tracking/test_coupled_kernels.py).
 """
 from __future__ import annotations
 
@@ -57,8 +65,18 @@ from core.estimation.interfaces import BiasPrediction, Dwell, Record
 from core.estimation.parameters import bias_prior, filter_parameters, road_table
 from core.estimation.results import nees2
 from core.filters.kalman import wrap_angle
+from core.kernels import coupled_steps as joint_kernels
 from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.coupled_steps import (
+    JointDwell,
+    JointLayout,
+    JointRecord,
+    JointStates,
+    JointTruth,
+    MoverModels,
+    PlainStatic,
+)
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
@@ -144,6 +162,9 @@ class CoupledOracle:
     """The coupled estimator for the ``@coupled`` lanes: both an ``Association`` and a
     ``BiasEstimator`` of the dwell loop (the biases are part of its joint state)."""
 
+    compiled = True
+    """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
+
     def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
         if any(not m.coupled for m in modes):
             raise ValueError("CoupledOracle runs @coupled modes only")
@@ -195,6 +216,21 @@ class CoupledOracle:
         self.in_joint[:, si[:U]] = self.uses_static[:, None]
         self.t_target = 0.0
         self.restarts = 0  # mover blocks started again after a report outside LOST_GATE
+        self.c = np.zeros((self.N, self.Tm, 2))
+        self.motion = MotionModel(np.ascontiguousarray(Pi, dtype=float), np.ascontiguousarray(q, dtype=float))
+        # the kernels' layout (``coupled_steps.JointLayout``): each target's block, mover and static index
+        self.k_block = np.full(T, -1, np.int64)
+        self.k_block[si[:U]] = self.i_static
+        self.k_block[mi] = self.i_mover
+        self.k_mover = np.full(T, -1, np.int64)
+        self.k_mover[mi] = np.arange(self.Tm)
+        self.k_static = np.full(T, -1, np.int64)
+        self.k_static[si] = np.arange(si.size)
+        Nn = self.N
+        self.rec = JointRecord(np.empty((Nn, T, 2)), np.empty((Nn, T, 2, 2)), np.zeros((Nn, T, 2)),
+                               np.empty((Nn, self.Tm)), np.empty((Nn, T)), np.empty((Nn, T)),
+                               np.empty((Nn, S, N_BIAS)), np.empty((Nn, S, N_BIAS)),
+                               np.empty((Nn, S, N_BIAS, N_BIAS)), np.empty(Nn))
 
     # -- helpers
 
@@ -206,11 +242,31 @@ class CoupledOracle:
     def _bias(self, s: int) -> slice:
         return slice(s * N_BIAS, (s + 1) * N_BIAS)
 
+    def _models(self) -> MoverModels:
+        return MoverModels(self.xj, self.Pj, self.mu, self.c)
+
+    def _layout(self) -> JointLayout:
+        return JointLayout(self.k_block, self.k_mover, self.k_static, self.in_joint, self.started, self.valid)
+
     # -- the time update of the whole joint state (called by CoupledBias.predict)
     def time_update(self, dwell: Dwell) -> BiasPrediction:
         t0 = time.perf_counter()
         dt = dwell.dt_s
         F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
+        if self.compiled:
+            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), np.tile(F_b, self.S),
+                                        np.tile(Q_b, self.S), self.i_mover, self.started[:, self.world.mover_index],
+                                        self.motion, float(dt))
+        else:
+            self._time_update_numpy(dt, F_b, Q_b)
+        self.t_target += time.perf_counter() - t0
+        s = dwell.sensor
+        x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
+        P_s = self.P[:, self._bias(s), self._bias(s)].reshape(self.L, self.R, N_BIAS, N_BIAS)
+        return BiasPrediction(x_s, P_s, x_s, np.ones(self.L, bool))
+
+    def _time_update_numpy(self, dt, F_b, Q_b) -> None:
+        """The NumPy reference of ``coupled_steps.joint_predict``."""
         F = np.ones(self.x.shape[1])
         F[:self.nb] = np.tile(F_b, self.S)
         self.x[:, :self.nb] *= F[:self.nb]
@@ -224,11 +280,6 @@ class CoupledOracle:
         self.P = P
         self.dt = dt
         self._imm_predict(dt)
-        self.t_target += time.perf_counter() - t0
-        s = dwell.sensor
-        x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
-        P_s = self.P[:, self._bias(s), self._bias(s)].reshape(self.L, self.R, N_BIAS, N_BIAS)
-        return BiasPrediction(x_s, P_s, x_s, np.ones(self.L, bool))
 
     def _imm_predict(self, dt: float) -> None:
         """Each mover's IMM interaction and model-conditioned prediction (local (s, s_dot) blocks);
@@ -268,6 +319,39 @@ class CoupledOracle:
 
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
         t0 = time.perf_counter()
+        if self.compiled:
+            self._update_compiled(dwell)
+        else:
+            self._update_numpy(dwell)
+        self.valid |= self.has & (self.started | ~self.in_joint)
+        self.t_target += time.perf_counter() - t0
+
+    def _update_compiled(self, dwell: Dwell) -> None:
+        """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target
+        whose block must start, or a lost mover), the block starts here (``_start``) and the
+        kernel resumes after it. Then the plain static tracks' first reports."""
+        s, N, T = dwell.sensor, self.N, self.T
+        self.n_used = np.zeros(N, np.int64)
+        rep = JointDwell(self.z, self.has, np.zeros(N, np.int64), np.empty(N, np.int64), self.n_used)
+        states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
+        while True:  # a few rounds: one per start (each target's first report, a rare restart)
+            joint_kernels.joint_update(states, self._models(), plain, self._layout(), rep, dwell.sensor_state,
+                                       self.frame.kernel_arrays, self.table.kernel_arrays, self.R_meas, s, LOST_GATE)
+            stopped = rep.stop < T
+            if not stopped.any():
+                break
+            for t in np.unique(rep.stop[stopped]):
+                rows = stopped & (rep.stop == t)
+                self.restarts += int((rows & self.started[:, t]).sum())  # started already: a lost mover
+                self._start(int(t), s, rows, dwell)
+            rep.resume[:] = np.where(stopped, rep.stop + 1, T)
+        first = self.has & ~self.in_joint & ~self.valid & self.world.is_static
+        for t in np.flatnonzero(first.any(axis=0)):
+            self._plain_first(int(np.searchsorted(self.world.static_index, t)), t, np.flatnonzero(first[:, t]),
+                              dwell)
+
+    def _update_numpy(self, dwell: Dwell) -> None:
+        """The NumPy reference of ``_update_compiled``."""
         s = dwell.sensor
         self.n_used = np.zeros(self.N, np.int64)
         for t in range(self.T):  # a few targets: sequential updates of the joint state
@@ -282,8 +366,6 @@ class CoupledOracle:
             if new.any():
                 self._start(t, s, new, dwell)
             self._plain_static(t, dwell, ~joint)
-        self.valid |= self.has & (self.started | ~self.in_joint)
-        self.t_target += time.perf_counter() - t0
 
     def _plain_static(self, t, dwell, rows):
         """Static movers outside the joint state: the decoupled modes' uncorrected static track."""
@@ -295,13 +377,7 @@ class CoupledOracle:
             return
         first = r[~self.valid[r, t]]
         if first.size:
-            z = self.z[first, t]
-            self.xs[first, j] = ground_from_measurement(z, np.zeros((first.size, N_BIAS)), dwell.X_s, dwell.R_s,
-                                                        self.frame)
-            zp, H, _, _ = predict_static(self.frame, self.noise, self.xs[first, j], np.zeros((first.size, N_BIAS)),
-                                         dwell)
-            G = np.linalg.inv(H[:, :2, :])
-            self.Ps[first, j] = G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
+            self._plain_first(j, t, first, dwell)
         again = r[self.valid[r, t]]
         if again.size:
             xs, Ps = self.xs[again, j].copy(), self.Ps[again, j].copy()
@@ -310,6 +386,14 @@ class CoupledOracle:
             y[:, 1] = wrap_angle(y[:, 1])
             joint_update(xs, Ps, y, H, self.R_meas)
             self.xs[again, j], self.Ps[again, j] = xs, Ps
+
+    def _plain_first(self, j, t, first, dwell) -> None:
+        """Plain static track j (target t) from its first report in rows ``first``."""
+        z = self.z[first, t]
+        self.xs[first, j] = ground_from_measurement(z, np.zeros((first.size, N_BIAS)), dwell.X_s, dwell.R_s, self.frame)
+        zp, H, _, _ = predict_static(self.frame, self.noise, self.xs[first, j], np.zeros((first.size, N_BIAS)), dwell)
+        G = np.linalg.inv(H[:, :2, :])
+        self.Ps[first, j] = G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
 
     def _H_full(self, t, s, H, Hb, n_rows):
         Hf = np.zeros((n_rows, 3, self.x.shape[1]))
@@ -424,6 +508,33 @@ class CoupledOracle:
         return None  # the joint update used every report
 
     def record(self, dwell: Dwell, out: Record) -> None:
+        if self.compiled:
+            self._record_compiled(dwell, out)
+        else:
+            self._record_numpy(dwell, out)
+
+    def _record_compiled(self, dwell: Dwell, out: Record) -> None:
+        """``coupled_steps.joint_record`` into the scratch ``self.rec``, then into ``out``."""
+        k, Rc, L, R, T, S = dwell.k, self.Rc, self.L, self.R, self.T, self.S
+        w, s, rec = self.world, dwell.sensor, self.rec
+        truth = JointTruth(w.truth_en_m[k], w.truth_road_state[k], self.meas.bias_true[k][self.run_of, s])
+        joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), PlainStatic(self.xs, self.Ps),
+                                   self._layout(), truth, self.table.kernel_arrays, s, rec)
+        out.track_en[k] = rec.en.reshape(L, R, T, 2)
+        out.track_P_en[k] = rec.P_en.reshape(L, R, T, 2, 2)[:, :Rc]
+        out.track_ven[k] = rec.ven.reshape(L, R, T, 2)  # zero for static movers
+        out.manoeuvre_prob[k][:, :, w.mover_index] = rec.mu1.reshape(L, R, self.Tm)[:, :Rc]
+        out.track_valid[k] = self.valid.reshape(L, R, T)
+        out.track_nees[k] = rec.nees.reshape(L, R, T)
+        out.track_nees_position[k] = rec.nees_position.reshape(L, R, T)
+        out.bias_est[k] = rec.bias.reshape(L, R, S, N_BIAS)
+        out.bias_sigma[k] = rec.bias_var.reshape(L, R, S, N_BIAS)
+        out.bias_P[k] = rec.bias_P.reshape(L, R, S, N_BIAS, N_BIAS)[:, :Rc]
+        out.bias_nees[k] = rec.bias_nees.reshape(L, R)
+        out.n_fiducials[k] = self.n_used.reshape(L, R)
+
+    def _record_numpy(self, dwell: Dwell, out: Record) -> None:
+        """The NumPy reference of ``_record_compiled``."""
         k, Rc, L, R = dwell.k, self.Rc, self.L, self.R
         w = self.world
         si, mi = w.static_index, w.mover_index

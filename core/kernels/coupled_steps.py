@@ -1,0 +1,758 @@
+"""Compiled kernels of the coupled (augmented) estimator (``core.tracking.coupled``, oracle, and
+``core.tracking.coupled_tracker``, gnn / mht).
+
+The joint state of one problem (one lane and run) is x (n,), P (n, n): both sensors' five biases
+(nb = 5 S), then the static movers' (e, n) blocks, then the movers' (s, s_dot) blocks. The
+kernels loop over every problem of the dwell (N = L R) in one compiled call and use its
+structure:
+
+* the time update is diagonal on the biases (exact OU: rows and columns scaled by F, + Q on the
+  diagonal), the identity on the static blocks and a 2 x 2 shear s <- s + dt s_dot on each mover
+  block, so it costs O(n nb) instead of the dense F P F' (``joint_predict``); the movers' IMM
+  interaction and model-conditioned predictions (2 x 2 blocks) come with it;
+* a report measures 7 states (its target's block and the dwell sensor's five biases): the
+  update is the low-rank form P - K (P H')', O(n^2) per report, computed on the upper triangle
+  and mirrored, so P stays exactly symmetric (``_lowrank_row``; the Joseph form equals it for
+  the optimal gain, and the Schmidt update of the tracker's own-only reports is its Joseph
+  form); a mover's report is taken under each IMM model and collapsed (``_road_pair_row``);
+* the reports of a dwell are taken one target after another within each problem, as the NumPy
+  reference does (``coupled.CoupledOracle`` with ``compiled = False``), relinearised at the
+  current joint estimate.
+
+What the kernels leave to Python: a block's start from its first report (the inversion onto the
+terrain and the road projection, once per target and problem, and the rare restart of a lost
+mover): ``joint_update`` stops a problem at the target that needs it and resumes after it.
+
+Tests: ``tests/tracking/test_coupled_kernels.py`` (compiled against the NumPy reference, whole
+runs) and ``tests/tracking/test_coupled_tracker.py`` (``point_updates``, ``road_pair_updates``,
+``joint_time_update`` against ``coupled_tracker.lowrank_update`` and the NumPy time update).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from core.kernels.steps import _ekf23, _ekf_scratch, _ground1, _measure1, _road_lerp, _wrap
+from core.tracking.gating import _inv3
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+# ----------------------------------------------------------------------------- bundles
+
+
+class JointStates(NamedTuple):
+    """The joint states of every problem: x (N, n), P (N, n, n)."""
+
+    x: np.ndarray
+    P: np.ndarray
+
+
+class MoverModels(NamedTuple):
+    """Each mover's IMM models per problem: model-conditioned states x (N, Tm, 2, 2) (s, s_dot),
+    covariances P (N, Tm, 2, 2, 2), model probabilities mu (N, Tm, 2) and the predicted ones c
+    (N, Tm, 2)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    mu: np.ndarray
+    c: np.ndarray
+
+
+class PlainStatic(NamedTuple):
+    """The static movers' tracks outside the joint state (no bias correction): x (N, Ts, 2),
+    P (N, Ts, 2, 2)."""
+
+    x: np.ndarray
+    P: np.ndarray
+
+
+class JointLayout(NamedTuple):
+    """Where each target sits: block (T,) its block's first state in the joint state (-1: none),
+    mover (T,) its mover index (its road; -1: static), static (T,) its static index (-1: mover);
+    per problem in_joint (N, T) it is (or will be) a block, started (N, T) its block is in the
+    state, valid (N, T) its track exists (before this dwell's reports)."""
+
+    block: np.ndarray
+    mover: np.ndarray
+    static: np.ndarray
+    in_joint: np.ndarray
+    started: np.ndarray
+    valid: np.ndarray
+
+
+class JointDwell(NamedTuple):
+    """One dwell's reports and the progress of the sequential updates: z (N, T, 3) each target's
+    report, has (N, T) bool it has one; resume (N,) the target each problem starts from (T:
+    nothing left), stop (N,) where it stopped (output; T: done, else the target whose block
+    must be started in Python), n_used (N,) reports taken into the joint state (accumulated)."""
+
+    z: np.ndarray
+    has: np.ndarray
+    resume: np.ndarray
+    stop: np.ndarray
+    n_used: np.ndarray
+
+
+class JointTruth(NamedTuple):
+    """What the record compares with at dwell k: truth_en (T, 2) each target's (e, n),
+    truth_road (Tm, 2) each mover's (s, s_dot), bias (N, 5) the dwell sensor's true bias."""
+
+    truth_en: np.ndarray
+    truth_road: np.ndarray
+    bias: np.ndarray
+
+
+class JointRecord(NamedTuple):
+    """The dwell's outputs per problem: en (N, T, 2), P_en (N, T, 2, 2), ven (N, T, 2) (movers
+    only), mu1 (N, Tm) the manoeuvre probability, nees, nees_position (N, T) (NaN where no
+    track), bias (N, S, 5), bias_var (N, S, 5) the variances, bias_P (N, S, 5, 5), bias_nees
+    (N,) of the dwell sensor."""
+
+    en: np.ndarray
+    P_en: np.ndarray
+    ven: np.ndarray
+    mu1: np.ndarray
+    nees: np.ndarray
+    nees_position: np.ndarray
+    bias: np.ndarray
+    bias_var: np.ndarray
+    bias_P: np.ndarray
+    bias_nees: np.ndarray
+
+
+# ----------------------------------------------------------------------------- devices
+
+
+@njit(cache=True, error_model="numpy")
+def _innovation_cov(Hl, PHt, idx, R, S, Si):  # pragma: no cover - compiled
+    """S = Hl PHt[idx] + R (3 x 3, symmetrised) of a report measuring the states idx (k,), Hl
+    (3, k), PHt (n, 3) = P[:, idx] Hl'; its inverse into Si; returns ln det S (-inf: not
+    positive definite)."""
+    for r in range(3):
+        for c in range(3):
+            acc = R[r, c]
+            for q in range(idx.size):
+                acc += Hl[r, q] * PHt[idx[q], c]
+            S[r, c] = acc
+    for r in range(3):
+        for c in range(r + 1, 3):
+            v = 0.5 * (S[r, c] + S[c, r])
+            S[r, c] = v
+            S[c, r] = v
+    return _inv3(S, Si)
+
+
+@njit(cache=True, error_model="numpy")
+def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cover - compiled
+    """``coupled_tracker.lowrank_update`` of one joint state x (n,), P (n, n), in place; returns
+    ln N(y; 0, S).
+
+    Loops over the n states (no temporaries): PHt = P[:, idx] Hl', S = Hl PHt[idx] + R
+    (symmetrised), its closed-form inverse, K = PHt S^-1; the full update P -= K PHt' on the
+    upper triangle, mirrored (P stays exactly symmetric), or the Schmidt update, which changes
+    only the rows and columns of the block's two states.
+    Scratch: PHt, K (n, 3), S, Si (3, 3), u (2, n)."""
+    n, k = x.size, idx.size
+    for a in range(n):
+        for r in range(3):
+            acc = 0.0
+            for q in range(k):
+                acc += P[a, idx[q]] * Hl[r, q]
+            PHt[a, r] = acc
+    logdet = _innovation_cov(Hl, PHt, idx, R, S, Si)
+    if logdet == -np.inf:  # not positive definite: no update
+        return -np.inf
+    for a in range(n):
+        for r in range(3):
+            K[a, r] = PHt[a, 0] * Si[0, r] + PHt[a, 1] * Si[1, r] + PHt[a, 2] * Si[2, r]
+    if own:  # the Schmidt update of the first two states of idx alone (Joseph form)
+        for t in range(2):  # u[t] = K[i_t] PHt': the block rows of K H P
+            it = idx[t]
+            for b in range(n):
+                u[t, b] = K[it, 0] * PHt[b, 0] + K[it, 1] * PHt[b, 1] + K[it, 2] * PHt[b, 2]
+        for t in range(2):
+            it = idx[t]
+            for b in range(n):
+                P[it, b] -= u[t, b]
+                P[b, it] -= u[t, b]
+        for t in range(2):  # + K S K' on the block
+            for t2 in range(2):
+                acc = 0.0
+                for r in range(3):
+                    for c in range(3):
+                        acc += K[idx[t], r] * S[r, c] * K[idx[t2], c]
+                P[idx[t], idx[t2]] += acc
+        for t in range(2):
+            it = idx[t]
+            x[it] += K[it, 0] * y[0] + K[it, 1] * y[1] + K[it, 2] * y[2]
+            for b in range(n):  # only the block's rows and columns changed: symmetrise those
+                v = 0.5 * (P[it, b] + P[b, it])
+                P[it, b] = v
+                P[b, it] = v
+    else:  # P - K PHt' on the upper triangle (K PHt' = PHt S^-1 PHt' is symmetric), mirrored
+        for a in range(n):
+            k0, k1, k2 = K[a, 0], K[a, 1], K[a, 2]
+            for b in range(a, n):
+                P[a, b] -= k0 * PHt[b, 0] + k1 * PHt[b, 1] + k2 * PHt[b, 2]
+            x[a] += k0 * y[0] + k1 * y[1] + k2 * y[2]
+        for a in range(n):
+            for b in range(a + 1, n):
+                P[b, a] = P[a, b]
+    d2 = 0.0
+    for r in range(3):
+        for c in range(3):
+            d2 += y[r] * Si[r, c] * y[c]
+    return -0.5 * (d2 + logdet + 3 * _LOG_2PI)
+
+
+_pair_scratch = njit(cache=True, error_model="numpy")(lambda n: (
+    np.empty((2, n, 3)), np.empty((2, n, 3)), np.empty((2, n)), np.empty((3, 3)), np.empty((3, 3)),
+    np.zeros((2, 2, 2)), np.empty(2), np.empty(2), np.empty(n), np.empty((14, n)), np.empty((14, n))))
+
+
+@njit(cache=True, error_model="numpy")
+def _road_pair_row(X, P, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out, scratch):  # pragma: no cover
+    """A road track's report under each IMM model on one joint state X (n,), P (n, n), then the
+    moment-matched collapse, in place; returns False (nothing changed) where a model's S is not
+    positive definite. Model j's state sets the block (idx[:2]) to xb[j] (2,), Pb[j] (2, 2) (the
+    cross-covariances shared) and takes the update with Hl[j] (3, k), y[j] (3,), R[j] (3, 3);
+    the model posteriors' blocks go to xb_out (2, 2), Pb_out (2, 2, 2), the weights (c_j
+    N(y_j; 0, S_j), normalised) to w_out (2,). own: the Schmidt update (the gain's block rows
+    only).
+
+    Neither model's posterior is formed: outside the block both priors are P, so the collapse
+    sum_j w_j (P_j - dP_j + d_j d_j') is (w_0 + w_1) P plus a low-rank sum (dP_j = K_j H_j P_j;
+    for own the Schmidt form, K_j zero outside the block, K_j H P + P H' K_j'), added on the
+    upper triangle and mirrored (each term is symmetric: the symmetrisation); the block's 2 x 2
+    entries are then set from the models' own priors. Scratch: ``_pair_scratch(n)``."""
+    PHt, K, xs, S, Si, KSK, lw, w, xm, Lf, Rf = scratch
+    n = X.shape[0]
+    k = idx.shape[0]
+    i0 = idx[0]
+    o = own
+    for j in range(2):
+        for a in range(n):  # P_j H_j' : P on the columns idx, the block's rows from Pb
+            inb = i0 <= a < i0 + 2
+            for q in range(3):
+                acc = 0.0
+                for t in range(k):
+                    if inb and t < 2:
+                        acc += Pb[j, a - i0, t] * Hl[j, q, t]
+                    else:
+                        acc += P[a, idx[t]] * Hl[j, q, t]
+                PHt[j, a, q] = acc
+        logdet = _innovation_cov(Hl[j], PHt[j], idx, R[j], S, Si)
+        if logdet == -np.inf:  # not positive definite: no update of this track
+            return False
+        for a in range(n):
+            if o and not i0 <= a < i0 + 2:  # Schmidt: the gain's block rows only
+                K[j, a, 0] = K[j, a, 1] = K[j, a, 2] = 0.0
+                continue
+            for q in range(3):
+                K[j, a, q] = PHt[j, a, 0] * Si[0, q] + PHt[j, a, 1] * Si[1, q] + PHt[j, a, 2] * Si[2, q]
+        if o:
+            for t in range(2):
+                for t2 in range(2):
+                    acc = 0.0
+                    for q in range(3):
+                        for q2 in range(3):
+                            acc += K[j, i0 + t, q] * S[q, q2] * K[j, i0 + t2, q2]
+                    KSK[j, t, t2] = acc
+        for a in range(n):
+            xs[j, a] = X[a] + K[j, a, 0] * y[j, 0] + K[j, a, 1] * y[j, 1] + K[j, a, 2] * y[j, 2]
+        for t in range(2):
+            xs[j, i0 + t] = xb[j, t] + K[j, i0 + t, 0] * y[j, 0] + K[j, i0 + t, 1] * y[j, 1] \
+                + K[j, i0 + t, 2] * y[j, 2]
+        d2 = 0.0
+        for q in range(3):
+            for q2 in range(3):
+                d2 += y[j, q] * Si[q, q2] * y[j, q2]
+        lw[j] = math.log(max(c[j], 1e-300)) - 0.5 * (d2 + logdet + 3 * _LOG_2PI)
+    top = max(lw[0], lw[1])
+    w0, w1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
+    tot = w0 + w1
+    w[0], w[1] = w0 / tot, w1 / tot
+    for a in range(n):
+        xm[a] = w[0] * xs[0, a] + w[1] * xs[1, a]
+    nt = 0  # low-rank terms: -w_j K_j PHt_j' (and -w_j PHt_j K_j' for own), + w_j d_j d_j'
+    for j in range(2):
+        for q in range(3):
+            for a in range(n):
+                Lf[nt, a] = -w[j] * K[j, a, q]
+                Rf[nt, a] = PHt[j, a, q]
+            nt += 1
+            if o:
+                for a in range(n):
+                    Lf[nt, a] = -w[j] * PHt[j, a, q]
+                    Rf[nt, a] = K[j, a, q]
+                nt += 1
+        for a in range(n):
+            d = xs[j, a] - xm[a]
+            Lf[nt, a] = w[j] * d
+            Rf[nt, a] = d
+        nt += 1
+    s_w = w[0] + w[1]
+    for a in range(n):  # the upper triangle (every term is symmetric), then mirrored
+        for b in range(a, n):
+            P[a, b] *= s_w
+        for t in range(nt):
+            la = Lf[t, a]
+            if la != 0.0:
+                for b in range(a, n):
+                    P[a, b] += la * Rf[t, b]
+    for a in range(n):
+        for b in range(a + 1, n):
+            P[b, a] = P[a, b]
+    for t in range(2):  # the block: each model's own prior there (+ K S K' for own)
+        for t2 in range(2):
+            a, b = i0 + t, i0 + t2
+            acc = 0.0
+            for j in range(2):
+                v = Pb[j, t, t2] - (K[j, a, 0] * PHt[j, b, 0] + K[j, a, 1] * PHt[j, b, 1]
+                                    + K[j, a, 2] * PHt[j, b, 2])
+                if o:
+                    v += KSK[j, t, t2] - (K[j, b, 0] * PHt[j, a, 0] + K[j, b, 1] * PHt[j, a, 1]
+                                          + K[j, b, 2] * PHt[j, a, 2])
+                Pb_out[j, t, t2] = v
+                acc += w[j] * (v + (xs[j, a] - xm[a]) * (xs[j, b] - xm[b]))
+            P[a, b] = acc
+    for j in range(2):
+        v = 0.5 * (Pb_out[j, 0, 1] + Pb_out[j, 1, 0])
+        Pb_out[j, 0, 1] = Pb_out[j, 1, 0] = v
+        xb_out[j, 0], xb_out[j, 1] = xs[j, i0], xs[j, i0 + 1]
+    v = 0.5 * (P[i0, i0 + 1] + P[i0 + 1, i0])
+    P[i0, i0 + 1] = P[i0 + 1, i0] = v
+    for a in range(n):
+        X[a] = xm[a]
+    w_out[0], w_out[1] = w[0], w[1]
+    return True
+
+
+_measure_scratch = njit(cache=True, error_model="numpy")(lambda: (
+    np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
+    np.zeros(3), np.empty(13), np.empty(3)))
+
+
+@njit(cache=True, error_model="numpy")
+def _static_measure(e, nn, ground, sensor, bias, zp, Hl, w):  # pragma: no cover - compiled
+    """Predicted report zp (3,) of the ground point (e, nn) with the biases ``bias`` (5,) and its
+    Jacobian Hl (3, 7): w.r.t. (e, n) then the five biases; the arithmetic of
+    ``steps.static_predict`` (so ``coupled.predict_static``). w: ``_measure_scratch()``."""
+    origin, R0, grid, heights = ground
+    X_s, R_s, V_s = sensor
+    X, lla, J, dd, dv, db, zero3, _, _ = w
+    _ground1(e, nn, origin, R0, grid, heights, X, lla, J)
+    _measure1(X, zero3, X_s, R_s, V_s, bias, zp, dd, dv, db)
+    for r in range(3):
+        for col in range(2):
+            acc = 0.0
+            for a in range(3):
+                rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
+                acc += dd[r, a] * rj
+            Hl[r, col] = acc
+        for a in range(5):
+            Hl[r, 2 + a] = db[r, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _road_measure(roads, road, s, s_dot, sensor, bias, zp, Hl, w):  # pragma: no cover - compiled
+    """Predicted report zp (3,) of the road state (s, s_dot) on road ``road`` with the biases
+    ``bias`` (5,) and its Jacobian Hl (3, 7): w.r.t. (s, s_dot) then the five biases; the
+    arithmetic of ``steps.road_predict`` (so ``coupled.predict_road``). w: ``_measure_scratch()``."""
+    tab, off, cnt, length, ds = roads
+    X_s, R_s, V_s = sensor
+    _, _, _, dd, dv, db, _, row, Vt = w
+    _road_lerp(tab, off, cnt, length, ds, road, s, row)
+    for a in range(3):
+        Vt[a] = row[3 + a] * s_dot
+    _measure1(row[0:3], Vt, X_s, R_s, V_s, bias, zp, dd, dv, db)
+    for r in range(3):
+        hs = 0.0
+        hv = 0.0
+        for a in range(3):
+            rdx = R_s[a, 0] * row[3] + R_s[a, 1] * row[4] + R_s[a, 2] * row[5]
+            rd2x = R_s[a, 0] * row[6] + R_s[a, 1] * row[7] + R_s[a, 2] * row[8]
+            hs += dd[r, a] * rdx + dv[r, a] * rd2x * s_dot
+            hv += dv[r, a] * rdx
+        Hl[r, 0] = hs
+        Hl[r, 1] = hv
+        for a in range(5):
+            Hl[r, 2 + a] = db[r, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
+    """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R (the report's predicted covariance over the
+    whole joint state; inf where S is not positive definite)."""
+    k = idx.size
+    for t in range(k):
+        a = idx[t]
+        for r in range(3):
+            acc = 0.0
+            for q in range(k):
+                acc += P[a, idx[q]] * Hl[r, q]
+            PHt[a, r] = acc
+    if _innovation_cov(Hl, PHt, idx, R, S, Si) == -np.inf:
+        return np.inf
+    d2 = 0.0
+    for r in range(3):
+        for c in range(3):
+            d2 += y[r] * Si[r, c] * y[c]
+    return d2
+
+
+@njit(cache=True, error_model="numpy")
+def _nees2(e0, e1, a, b, c, d):  # pragma: no cover - compiled
+    """``results.nees2`` of one 2-vector: e' P^-1 e by the closed-form inverse, NaN unless det > 0."""
+    det = a * d - b * c
+    if not det > 0:
+        return np.nan
+    return (d * e0 ** 2 - (b + c) * e0 * e1 + a * e1 ** 2) / det
+
+
+# ----------------------------------------------------------------------------- steps
+
+
+@njit(cache=True, error_model="numpy")
+def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - compiled
+    """The joint states' time update, in place: x (B, n), P (B, n, n); the nb = Fb.size bias
+    states decay (x_b <- F x_b, P <- F P F' on their rows and columns, + diag Qb: exact OU);
+    each road block (i_block[c], road (B, C) True) moves s <- s + dt s_dot (rows of every block
+    first, then columns, as the NumPy form ``P[:, i, :] += d P[:, i + 1, :]`` ... does). Its
+    process noise comes with the IMM prediction (``CoupledTracker.predict``)."""
+    B, n = x.shape
+    nb = Fb.size
+    C = i_block.size
+    for b in range(B):
+        for a in range(nb):
+            x[b, a] *= Fb[a]
+            for c in range(n):
+                P[b, a, c] *= Fb[a]
+        for a in range(n):
+            for c in range(nb):
+                P[b, a, c] *= Fb[c]
+        for a in range(nb):
+            P[b, a, a] += Qb[a]
+        for k in range(C):
+            if road[b, k]:
+                i = i_block[k]
+                x[b, i] += dt * x[b, i + 1]
+                for c in range(n):
+                    P[b, i, c] += dt * P[b, i + 1, c]
+        for k in range(C):
+            if road[b, k]:
+                i = i_block[k]
+                for a in range(n):
+                    P[b, a, i] += dt * P[b, a, i + 1]
+
+
+@njit(cache=True, error_model="numpy")
+def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compiled
+    """``lowrank_update`` of the joint states X[rows[m]], P[rows[m]] in place (rows distinct)."""
+    n = X.shape[1]
+    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
+    for m in range(rows.size):
+        _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m], PHt, K, S, Si, u)
+
+
+@njit(cache=True, error_model="numpy")
+def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out):  # pragma: no cover
+    """``_road_pair_row`` of the joint states X[r], P[r] (r = rows[m], distinct): track m's
+    block idx[m, :2] under model j at xb[m, j], Pb[m, j], the update with Hl[m, j] (3, 7),
+    y[m, j], R[m, j]; outputs xb_out[m], Pb_out[m], w_out[m] (left as they were where S is not
+    positive definite). ``CoupledTracker._update_road``; tested against the NumPy composition
+    of ``lowrank_update``."""
+    scratch = _pair_scratch(X.shape[1])
+    for m in range(rows.size):
+        r = rows[m]
+        _road_pair_row(X[r], P[r], idx[m], xb[m], Pb[m], Hl[m], y[m], R[m], own[m], c[m], xb_out[m], Pb_out[m],
+                       w_out[m], scratch)
+
+
+@njit(cache=True, error_model="numpy")
+def joint_predict(states, models, Fb, Qb, i_mover, started, motion, dt):  # pragma: no cover - compiled
+    """The oracle coupled estimator's time update of every problem, in place (NumPy reference
+    ``CoupledOracle.time_update`` with ``_imm_predict``).
+
+    states (``JointStates``); models (``MoverModels``); Fb, Qb (nb,) the OU transition and noise
+    diagonals of both sensors' biases; i_mover (Tm,) each mover block's first state; started
+    (N, Tm) bool the mover's block is in the joint state; motion (``bundles.MotionModel``: Pi,
+    q); dt the step. The biases decay (rows and columns scaled, + Qb), every mover block takes
+    s <- s + dt s_dot on its rows then its columns (mover after mover), each mover's IMM
+    interaction and model-conditioned prediction gives models.x, .P and c, and where the
+    mover's block is started the joint state's block becomes their moment-matched combination
+    (its cross-covariances are the shear's: both models share F)."""
+    x, P = states
+    xj, Pj, mu, c = models
+    Pi, q = motion
+    N, n = x.shape
+    nb = Fb.size
+    Tm = i_mover.size
+    dt2, dt3 = dt * dt / 2.0, dt * dt * dt / 3.0
+    x0 = np.empty((2, 2))
+    P0 = np.empty((2, 2, 2))
+    for p in range(N):
+        for a in range(nb):
+            x[p, a] *= Fb[a]
+            for b in range(n):
+                P[p, a, b] *= Fb[a]
+        for a in range(n):
+            for b in range(nb):
+                P[p, a, b] *= Fb[b]
+        for a in range(nb):
+            P[p, a, a] += Qb[a]
+        for m in range(Tm):
+            i = i_mover[m]
+            x[p, i] += dt * x[p, i + 1]
+            for b in range(n):
+                P[p, i, b] += dt * P[p, i + 1, b]
+            for a in range(n):
+                P[p, a, i] += dt * P[p, a, i + 1]
+    for p in range(N):
+        for m in range(Tm):
+            for j in range(2):
+                c[p, m, j] = Pi[0, j] * mu[p, m, 0] + Pi[1, j] * mu[p, m, 1]
+            for j in range(2):
+                cj = max(c[p, m, j], 1e-300)
+                w0 = Pi[0, j] * mu[p, m, 0] / cj
+                w1 = Pi[1, j] * mu[p, m, 1] / cj
+                for a in range(2):
+                    x0[j, a] = w0 * xj[p, m, 0, a] + w1 * xj[p, m, 1, a]
+                for a in range(2):
+                    for b in range(2):
+                        P0[j, a, b] = (w0 * Pj[p, m, 0, a, b] + w1 * Pj[p, m, 1, a, b]) \
+                            + (w0 * (xj[p, m, 0, a] - x0[j, a]) * (xj[p, m, 0, b] - x0[j, b])
+                               + w1 * (xj[p, m, 1, a] - x0[j, a]) * (xj[p, m, 1, b] - x0[j, b]))
+            for j in range(2):  # F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
+                xj[p, m, j, 0] = x0[j, 0] + dt * x0[j, 1]
+                xj[p, m, j, 1] = x0[j, 1]
+                p00, p01, p10, p11 = P0[j, 0, 0], P0[j, 0, 1], P0[j, 1, 0], P0[j, 1, 1]
+                Pj[p, m, j, 0, 0] = (p00 + dt * p10) + dt * (p01 + dt * p11) + q[j] * dt3
+                Pj[p, m, j, 0, 1] = (p01 + dt * p11) + q[j] * dt2
+                Pj[p, m, j, 1, 0] = (p10 + dt * p11) + q[j] * dt2
+                Pj[p, m, j, 1, 1] = p11 + q[j] * dt
+            if not started[p, m]:
+                continue
+            i = i_mover[m]
+            for a in range(2):
+                x[p, i + a] = c[p, m, 0] * xj[p, m, 0, a] + c[p, m, 1] * xj[p, m, 1, a]
+            for a in range(2):
+                for b in range(2):
+                    acc = 0.0
+                    for j in range(2):
+                        acc += c[p, m, j] * (Pj[p, m, j, a, b] + (xj[p, m, j, a] - x[p, i + a])
+                                             * (xj[p, m, j, b] - x[p, i + b]))
+                    P[p, i + a, i + b] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate):  # pragma: no cover
+    """The dwell's reports into every problem's joint state, target after target, in place (NumPy
+    reference ``CoupledOracle.update``).
+
+    states, models, plain, layout, dwell: the bundles above; sensor (``SensorState``), ground
+    (``GroundArrays``), roads (``RoadArrays``); R_meas (3, 3); s the dwell's sensor; gate the
+    lost-mover gate (``coupled.LOST_GATE``). For each problem p from target dwell.resume[p]:
+
+    * a started static block with a report: the low-rank update with its Jacobian on the block
+      and sensor s's biases (``_lowrank_row``);
+    * a mover without a report (or not started): mu = c; a started mover with a report: if the
+      report lies beyond the gate of the moment-matched block's prediction (S over the joint
+      state) the problem stops there (the block restarts in Python), else the update under each
+      IMM model and the collapse (``_road_pair_row``), the models' posteriors into models;
+    * a target in the joint state with a report and no block yet: the problem stops there;
+    * a static mover outside the joint state with a report and a track: its plain 2-state
+      Joseph update (no bias), symmetrised; a first report is left to Python.
+
+    dwell.stop[p]: the target where problem p stopped (T: it went through); dwell.n_used counts
+    the reports of started blocks (a lost mover's included)."""
+    x, P = states
+    xj, Pj, mu, c = models
+    xs, Ps = plain
+    block, mover, static, in_joint, started, valid = layout
+    z, has, resume, stop, n_used = dwell
+    N, n = x.shape
+    T = block.size
+    b0 = 5 * s
+    idx = np.empty(7, np.int64)
+    for a in range(5):
+        idx[2 + a] = b0 + a
+    zp = np.empty(3)
+    y = np.empty(3)
+    Hl = np.empty((3, 7))
+    Hl2 = np.empty((2, 3, 7))
+    y2 = np.empty((2, 3))
+    R2 = np.empty((2, 3, 3))
+    for j in range(2):
+        for a in range(3):
+            for b in range(3):
+                R2[j, a, b] = R_meas[a, b]
+    w = _measure_scratch()
+    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
+    pair = _pair_scratch(n)
+    ekf = _ekf_scratch(2, 3)
+    xo = np.empty(2)
+    Po = np.empty((2, 2))
+    xb_out = np.empty((2, 2))
+    Pb_out = np.empty((2, 2, 2))
+    w_out = np.empty(2)
+    zero5 = np.zeros(5)
+    for p in range(N):
+        stop[p] = T
+        for t in range(resume[p], T):
+            i = block[t]
+            m = mover[t]
+            joint = in_joint[p, t]
+            upd = has[p, t] and started[p, t] and joint
+            if m >= 0 and not upd:
+                mu[p, m, 0] = c[p, m, 0]
+                mu[p, m, 1] = c[p, m, 1]
+            if upd:
+                n_used[p] += 1
+                idx[0] = i
+                idx[1] = i + 1
+                bias = x[p, b0:b0 + 5]
+                if m < 0:
+                    _static_measure(x[p, i], x[p, i + 1], ground, sensor, bias, zp, Hl, w)
+                    for a in range(3):
+                        y[a] = z[p, t, a] - zp[a]
+                    y[1] = _wrap(y[1])
+                    _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, False, PHt, K, S, Si, u)
+                else:
+                    _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
+                    for a in range(3):
+                        y[a] = z[p, t, a] - zp[a]
+                    y[1] = _wrap(y[1])
+                    if _gate_d2(P[p], idx, Hl, y, R_meas, PHt, S, Si) > gate:  # lost: restart in Python
+                        stop[p] = t
+                        break
+                    for j in range(2):
+                        _road_measure(roads, m, xj[p, m, j, 0], xj[p, m, j, 1], sensor, bias, zp, Hl2[j], w)
+                        for a in range(3):
+                            y2[j, a] = z[p, t, a] - zp[a]
+                        y2[j, 1] = _wrap(y2[j, 1])
+                    if _road_pair_row(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R2, False, c[p, m], xb_out,
+                                      Pb_out, w_out, pair):
+                        for j in range(2):
+                            mu[p, m, j] = w_out[j]
+                            for a in range(2):
+                                xj[p, m, j, a] = xb_out[j, a]
+                                for b in range(2):
+                                    Pj[p, m, j, a, b] = Pb_out[j, a, b]
+            elif joint and has[p, t] and not started[p, t]:  # a new block: started in Python
+                stop[p] = t
+                break
+            elif not joint and m < 0 and has[p, t] and valid[p, t]:  # a plain static track
+                jj = static[t]
+                _static_measure(xs[p, jj, 0], xs[p, jj, 1], ground, sensor, zero5, zp, Hl, w)
+                for a in range(3):
+                    y[a] = z[p, t, a] - zp[a]
+                y[1] = _wrap(y[1])
+                _ekf23(xs[p, jj], Ps[p, jj], y, Hl[:, 0:2], R_meas, xo, Po, ekf)
+                for a in range(2):
+                    xs[p, jj, a] = xo[a]
+                    for b in range(2):
+                        Ps[p, jj, a, b] = 0.5 * (Po[a, b] + Po[b, a])
+
+
+@njit(cache=True, error_model="numpy")
+def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma: no cover - compiled
+    """The dwell's outputs of every problem (NumPy reference ``CoupledOracle.record``) into out
+    (``JointRecord``): static movers from their joint block (in the joint state) or their plain
+    track, movers from their joint block on their road (the road table row at s: (e, n), the
+    tangent), the NEES of each track in its own state (NaN where no track), the biases and
+    their covariances, and the dwell sensor s's bias NEES against truth.bias (Cholesky solve)."""
+    x, P = states
+    _, _, mu, _ = models
+    xs, Ps = plain
+    block, mover, static, in_joint, _, valid = layout
+    truth_en, truth_road, b_true = truth
+    tab, off, cnt, length, ds = roads
+    en, P_en, ven, mu1, nees, nees_pos, bias, bias_var, bias_P, bias_nees = out
+    N, n = x.shape
+    T = block.size
+    S = bias.shape[1]
+    row = np.empty(13)
+    Lc = np.zeros((5, 5))
+    col = np.empty(5)
+    e = np.empty(5)
+    for p in range(N):
+        for t in range(T):
+            i = block[t]
+            m = mover[t]
+            if m < 0:
+                jj = static[t]
+                if i >= 0 and in_joint[p, t]:
+                    e0, e1 = x[p, i], x[p, i + 1]
+                    a, b, c, d = P[p, i, i], P[p, i, i + 1], P[p, i + 1, i], P[p, i + 1, i + 1]
+                else:
+                    e0, e1 = xs[p, jj, 0], xs[p, jj, 1]
+                    a, b, c, d = Ps[p, jj, 0, 0], Ps[p, jj, 0, 1], Ps[p, jj, 1, 0], Ps[p, jj, 1, 1]
+                en[p, t, 0], en[p, t, 1] = e0, e1
+                P_en[p, t, 0, 0], P_en[p, t, 0, 1], P_en[p, t, 1, 0], P_en[p, t, 1, 1] = a, b, c, d
+                v = _nees2(e0 - truth_en[t, 0], e1 - truth_en[t, 1], a, b, c, d)
+                nees[p, t] = v
+                nees_pos[p, t] = v
+            else:
+                s_, sd = x[p, i], x[p, i + 1]
+                _road_lerp(tab, off, cnt, length, ds, m, s_, row)
+                en[p, t, 0], en[p, t, 1] = row[9], row[10]
+                pss = P[p, i, i]
+                for a in range(2):
+                    ven[p, t, a] = row[11 + a] * sd
+                    for b in range(2):
+                        P_en[p, t, a, b] = pss * row[11 + a] * row[11 + b]
+                mu1[p, m] = mu[p, m, 1]
+                e0, e1 = s_ - truth_road[m, 0], sd - truth_road[m, 1]
+                nees[p, t] = _nees2(e0, e1, pss, P[p, i, i + 1], P[p, i + 1, i], P[p, i + 1, i + 1])
+                nees_pos[p, t] = e0 ** 2 / pss
+            if not valid[p, t]:
+                nees[p, t] = np.nan
+                nees_pos[p, t] = np.nan
+        for q in range(S):
+            for a in range(5):
+                bias[p, q, a] = x[p, 5 * q + a]
+                bias_var[p, q, a] = P[p, 5 * q + a, 5 * q + a]
+                for b in range(5):
+                    bias_P[p, q, a, b] = P[p, 5 * q + a, 5 * q + b]
+        for a in range(5):
+            e[a] = b_true[p, a] - x[p, 5 * s + a]
+        _cholesky_solve(P[p, 5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)
+        acc = 0.0
+        for a in range(5):
+            acc += (b_true[p, a] - x[p, 5 * s + a]) * e[a]
+        bias_nees[p] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _cholesky_solve(A, b, Lc, col):  # pragma: no cover - compiled
+    """b <- A^-1 b for a symmetric positive-definite A (m, m) through its Cholesky factor (NaN
+    where A is not positive definite)."""
+    m = A.shape[0]
+    for a in range(m):
+        for c in range(a + 1):
+            acc = A[a, c]
+            for k in range(c):
+                acc -= Lc[a, k] * Lc[c, k]
+            if a == c:
+                if not acc > 0.0:
+                    for q in range(m):
+                        b[q] = np.nan
+                    return
+                Lc[a, a] = math.sqrt(acc)
+            else:
+                Lc[a, c] = acc / Lc[c, c]
+    for a in range(m):
+        acc = b[a]
+        for k in range(a):
+            acc -= Lc[a, k] * col[k]
+        col[a] = acc / Lc[a, a]
+    for a in range(m - 1, -1, -1):
+        acc = col[a]
+        for k in range(a + 1, m):
+            acc -= Lc[k, a] * b[k]
+        b[a] = acc / Lc[a, a]

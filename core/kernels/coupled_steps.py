@@ -97,6 +97,15 @@ class JointDwell(NamedTuple):
     n_used: np.ndarray
 
 
+class BiasStep(NamedTuple):
+    """The biases' exact OU step over dt: the transition F (5,) and noise Q (5,) diagonals of one
+    sensor's five biases (every sensor's alike), n_sensors of them in the joint state."""
+
+    F: np.ndarray
+    Q: np.ndarray
+    n_sensors: int
+
+
 class JointTruth(NamedTuple):
     """What the record compares with at dwell k: truth_en (T, 2) each target's (e, n),
     truth_road (Tm, 2) each mover's (s, s_dot), bias (N, 5) the dwell sensor's true bias."""
@@ -107,10 +116,11 @@ class JointTruth(NamedTuple):
 
 
 class JointRecord(NamedTuple):
-    """The dwell's outputs per problem: en (N, T, 2), P_en (N, T, 2, 2), ven (N, T, 2) (movers
-    only), mu1 (N, Tm) the manoeuvre probability, nees, nees_position (N, T) (NaN where no
-    track), bias (N, S, 5), bias_var (N, S, 5) the variances, bias_P (N, S, 5, 5), bias_nees
-    (N,) of the dwell sensor."""
+    """The dwell's outputs (views of the dwell's rows of ``interfaces.Record``; problem p is lane
+    p // R, run p % R): en (N, T, 2), P_en (L, Rc, T, 2, 2) (the first Rc runs), ven (N, T, 2)
+    (movers only), mu1 (L, Rc, T) the manoeuvre probability (movers only), nees, nees_position
+    (N, T) (NaN where no track), bias (N, S, 5), bias_var (N, S, 5) the variances, bias_P
+    (L, Rc, S, 5, 5), bias_nees (N,) of the dwell sensor."""
 
     en: np.ndarray
     P_en: np.ndarray
@@ -332,6 +342,181 @@ def _road_pair_row(X, P, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out, s
     return True
 
 
+_fast_scratch = njit(cache=True, error_model="numpy")(lambda n: (
+    np.empty((2, 3, n)), np.empty((2, 3, n)), np.empty((2, n)), np.empty((3, 3)), np.empty(3), np.empty(2),
+    np.empty(n)))
+
+
+@njit(cache=True, error_model="numpy")
+def _hp_rows(P, idx, Hl, Q):  # pragma: no cover - compiled
+    """Q (3, n) = Hl P[idx, :] (= (P H')' for a symmetric P): the rows of P the report measures,
+    read contiguously."""
+    n = P.shape[0]
+    for r in range(3):
+        for a in range(n):
+            Q[r, a] = 0.0
+    for q in range(idx.size):
+        row = idx[q]
+        h0, h1, h2 = Hl[0, q], Hl[1, q], Hl[2, q]
+        for a in range(n):
+            v = P[row, a]
+            Q[0, a] += h0 * v
+            Q[1, a] += h1 * v
+            Q[2, a] += h2 * v
+
+
+@njit(cache=True, error_model="numpy")
+def _whitened_gain(Q, Hl, idx, R, y, L, v, G):  # pragma: no cover - compiled
+    """The report's innovation covariance S = Hl Q[:, idx]' + R (its lower triangle: symmetric by
+    construction), its Cholesky factor L (3, 3), G (3, n) = L^-1 Q and v (3,) = L^-1 y: the gain
+    is K = G' L^-1 = Q' S^-1, the covariance decrease K (P H')' = G' G (every entry a sum of
+    products G[r, a] G[r, b]: exactly symmetric), the update of the mean G' v and y' S^-1 y =
+    v' v. Returns ln det S (-inf: S not positive definite, G and v not formed)."""
+    n = Q.shape[1]
+    k = idx.size
+    for r in range(3):
+        for c in range(r + 1):
+            acc = R[r, c]
+            for q in range(k):
+                acc += Hl[r, q] * Q[c, idx[q]]
+            L[r, c] = acc  # S, lower triangle; factorised in place
+    s00 = L[0, 0]
+    if not s00 > 0.0:
+        return -np.inf
+    l00 = math.sqrt(s00)
+    l10 = L[1, 0] / l00
+    l20 = L[2, 0] / l00
+    s11 = L[1, 1] - l10 * l10
+    if not s11 > 0.0:
+        return -np.inf
+    l11 = math.sqrt(s11)
+    l21 = (L[2, 1] - l20 * l10) / l11
+    s22 = L[2, 2] - l20 * l20 - l21 * l21
+    if not s22 > 0.0:
+        return -np.inf
+    l22 = math.sqrt(s22)
+    L[0, 0], L[1, 0], L[2, 0], L[1, 1], L[2, 1], L[2, 2] = l00, l10, l20, l11, l21, l22
+    i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+    for a in range(n):
+        g0 = Q[0, a] * i00
+        g1 = (Q[1, a] - l10 * g0) * i11
+        G[0, a] = g0
+        G[1, a] = g1
+        G[2, a] = (Q[2, a] - l20 * g0 - l21 * g1) * i22
+    v0 = y[0] * i00
+    v1 = (y[1] - l10 * v0) * i11
+    v[0], v[1], v[2] = v0, v1, (y[2] - l20 * v0 - l21 * v1) * i22
+    return 2.0 * (math.log(l00) + math.log(l11) + math.log(l22))
+
+
+@njit(cache=True, error_model="numpy")
+def _mirror(P):  # pragma: no cover - compiled
+    """The upper triangle of P copied onto the lower one."""
+    n = P.shape[0]
+    for a in range(n):
+        for b in range(a + 1, n):
+            P[b, a] = P[a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def _report_update(x, P, idx, Hl, y, R, w):  # pragma: no cover - compiled
+    """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
+    Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
+    optimal gain's K (P H')', which the Joseph form equals; ``_whitened_gain``), exactly
+    symmetric, in O(n^2) with contiguous inner loops. Returns ln N(y; 0, S) (-inf: S not positive
+    definite, nothing changed). w: ``_fast_scratch(n)``."""
+    Qs, Gs, _, L, v, _, _ = w
+    Q, G = Qs[0], Gs[0]
+    n = x.size
+    _hp_rows(P, idx, Hl, Q)
+    logdet = _whitened_gain(Q, Hl, idx, R, y, L, v, G)
+    if logdet == -np.inf:
+        return logdet
+    v0, v1, v2 = v[0], v[1], v[2]
+    G0, G1, G2 = G[0], G[1], G[2]
+    for a in range(n):
+        g0, g1, g2 = G0[a], G1[a], G2[a]
+        x[a] += g0 * v0 + g1 * v1 + g2 * v2
+        Pa = P[a]
+        for b in range(n):
+            Pa[b] -= g0 * G0[b] + g1 * G1[b] + g2 * G2[b]
+    return -0.5 * (v0 * v0 + v1 * v1 + v2 * v2 + logdet + 3 * _LOG_2PI)
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # pragma: no cover - compiled
+    """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
+    under each IMM model j (block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the cross-covariances
+    shared; Jacobian Hl[j] (3, k), innovation y[j]) on one joint state, then the moment-matched
+    collapse, in place; False where a model's S is not positive definite (nothing changed).
+    The collapse sum_j w_j (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over P (exactly
+    symmetric: sums of products u[a] u[b]); the block's 2 x 2 comes from each model's own prior
+    (Pb[j] - G_j' G_j there). w: ``_fast_scratch(n)``."""
+    Q, G, xs, L, v, lw, xm = w
+    n = x.size
+    k = idx.size
+    i0 = idx[0]
+    for j in range(2):
+        _hp_rows(P, idx, Hl[j], Q[j])
+        for t in range(2):  # the block's columns: model j's own prior there
+            a = i0 + t
+            for r in range(3):
+                acc = 0.0
+                for q in range(k):
+                    if q < 2:
+                        acc += Hl[j, r, q] * Pb[j, q, t]
+                    else:
+                        acc += Hl[j, r, q] * P[idx[q], a]
+                Q[j, r, a] = acc
+        logdet = _whitened_gain(Q[j], Hl[j], idx, R, y[j], L, v, G[j])
+        if logdet == -np.inf:
+            return False
+        v0, v1, v2 = v[0], v[1], v[2]
+        for a in range(n):
+            xs[j, a] = x[a] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
+        for t in range(2):
+            a = i0 + t
+            xs[j, a] = xb[j, t] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
+        lw[j] = math.log(max(c[j], 1e-300)) - 0.5 * (v0 * v0 + v1 * v1 + v2 * v2 + logdet + 3 * _LOG_2PI)
+    top = max(lw[0], lw[1])
+    e0, e1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
+    tot = e0 + e1
+    w0, w1 = e0 / tot, e1 / tot
+    s_w = w0 + w1
+    for a in range(n):
+        xm[a] = w0 * xs[0, a] + w1 * xs[1, a]
+    for j in range(2):  # xs[j] becomes d_j = xs_j - xm (the block's posteriors kept first)
+        xb_out[j, 0], xb_out[j, 1] = xs[j, i0], xs[j, i0 + 1]
+        for a in range(n):
+            xs[j, a] -= xm[a]
+    d0, d1 = xs[0], xs[1]
+    A0, A1, A2, B0, B1, B2 = G[0, 0], G[0, 1], G[0, 2], G[1, 0], G[1, 1], G[1, 2]
+    for a in range(n):
+        a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
+        b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
+        Pa = P[a]
+        for b in range(n):
+            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * A0[b] + a1 * A1[b] + a2 * A2[b]) - da * d0[b])
+                     - w1 * ((b0 * B0[b] + b1 * B1[b] + b2 * B2[b]) - db * d1[b]))
+    for j in range(2):  # the block: each model's own posterior there
+        for t in range(2):
+            for t2 in range(2):
+                a, b = i0 + t, i0 + t2
+                Pb_out[j, t, t2] = Pb[j, t, t2] - (G[j, 0, a] * G[j, 0, b] + G[j, 1, a] * G[j, 1, b]
+                                                   + G[j, 2, a] * G[j, 2, b])
+        vv = 0.5 * (Pb_out[j, 0, 1] + Pb_out[j, 1, 0])
+        Pb_out[j, 0, 1] = Pb_out[j, 1, 0] = vv
+    for t in range(2):
+        for t2 in range(2):
+            a, b = i0 + t, i0 + t2
+            P[a, b] = (w0 * (Pb_out[0, t, t2] + xs[0, a] * xs[0, b])
+                       + w1 * (Pb_out[1, t, t2] + xs[1, a] * xs[1, b]))
+    for a in range(n):
+        x[a] = xm[a]
+    w_out[0], w_out[1] = w0, w1
+    return True
+
+
 _measure_scratch = njit(cache=True, error_model="numpy")(lambda: (
     np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
     np.zeros(3), np.empty(13), np.empty(3)))
@@ -474,12 +659,12 @@ def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out,
 
 
 @njit(cache=True, error_model="numpy")
-def joint_predict(states, models, Fb, Qb, i_mover, started, motion, dt):  # pragma: no cover - compiled
+def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: no cover - compiled
     """The oracle coupled estimator's time update of every problem, in place (NumPy reference
     ``CoupledOracle.time_update`` with ``_imm_predict``).
 
-    states (``JointStates``); models (``MoverModels``); Fb, Qb (nb,) the OU transition and noise
-    diagonals of both sensors' biases; i_mover (Tm,) each mover block's first state; started
+    states (``JointStates``); models (``MoverModels``); ou (``BiasStep``) the biases' OU step;
+    i_mover (Tm,) each mover block's first state; started
     (N, Tm) bool the mover's block is in the joint state; motion (``bundles.MotionModel``: Pi,
     q); dt the step. The biases decay (rows and columns scaled, + Qb), every mover block takes
     s <- s + dt s_dot on its rows then its columns (mover after mover), each mover's IMM
@@ -490,21 +675,23 @@ def joint_predict(states, models, Fb, Qb, i_mover, started, motion, dt):  # prag
     xj, Pj, mu, c = models
     Pi, q = motion
     N, n = x.shape
-    nb = Fb.size
+    Fb, Qb, S = ou
+    nb = 5 * S
     Tm = i_mover.size
     dt2, dt3 = dt * dt / 2.0, dt * dt * dt / 3.0
     x0 = np.empty((2, 2))
     P0 = np.empty((2, 2, 2))
     for p in range(N):
         for a in range(nb):
-            x[p, a] *= Fb[a]
-            for b in range(n):
-                P[p, a, b] *= Fb[a]
-        for a in range(n):
+            fa = Fb[a % 5]
+            x[p, a] *= fa
             for b in range(nb):
-                P[p, a, b] *= Fb[b]
+                P[p, a, b] *= fa * Fb[b % 5]
+            for b in range(nb, n):
+                P[p, a, b] *= fa
+                P[p, b, a] *= fa
         for a in range(nb):
-            P[p, a, a] += Qb[a]
+            P[p, a, a] += Qb[a % 5]
         for m in range(Tm):
             i = i_mover[m]
             x[p, i] += dt * x[p, i + 1]
@@ -512,6 +699,7 @@ def joint_predict(states, models, Fb, Qb, i_mover, started, motion, dt):  # prag
                 P[p, i, b] += dt * P[p, i + 1, b]
             for a in range(n):
                 P[p, a, i] += dt * P[p, a, i + 1]
+        _mirror(P[p])  # the shears of two mover blocks round their cross-covariances differently
     for p in range(N):
         for m in range(Tm):
             for j in range(2):
@@ -586,14 +774,9 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     Hl = np.empty((3, 7))
     Hl2 = np.empty((2, 3, 7))
     y2 = np.empty((2, 3))
-    R2 = np.empty((2, 3, 3))
-    for j in range(2):
-        for a in range(3):
-            for b in range(3):
-                R2[j, a, b] = R_meas[a, b]
     w = _measure_scratch()
-    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
-    pair = _pair_scratch(n)
+    PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the gate's
+    fast = _fast_scratch(n)
     ekf = _ekf_scratch(2, 3)
     xo = np.empty(2)
     Po = np.empty((2, 2))
@@ -603,6 +786,8 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     zero5 = np.zeros(5)
     for p in range(N):
         stop[p] = T
+        if resume[p] > 0 and resume[p] < T:  # after a start in Python: P exactly symmetric again
+            _mirror(P[p])
         for t in range(resume[p], T):
             i = block[t]
             m = mover[t]
@@ -621,7 +806,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                     for a in range(3):
                         y[a] = z[p, t, a] - zp[a]
                     y[1] = _wrap(y[1])
-                    _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, False, PHt, K, S, Si, u)
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast)
                 else:
                     _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
                     for a in range(3):
@@ -635,8 +820,8 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                         for a in range(3):
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
-                    if _road_pair_row(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R2, False, c[p, m], xb_out,
-                                      Pb_out, w_out, pair):
+                    if _pair_update(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R_meas, c[p, m], xb_out, Pb_out,
+                                    w_out, fast):
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):
@@ -676,11 +861,15 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
     N, n = x.shape
     T = block.size
     S = bias.shape[1]
+    L, Rc = P_en.shape[0], P_en.shape[1]
+    R = N // L
     row = np.empty(13)
     Lc = np.zeros((5, 5))
     col = np.empty(5)
     e = np.empty(5)
     for p in range(N):
+        lane, run = p // R, p % R
+        cov = run < Rc
         for t in range(T):
             i = block[t]
             m = mover[t]
@@ -693,7 +882,9 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
                     e0, e1 = xs[p, jj, 0], xs[p, jj, 1]
                     a, b, c, d = Ps[p, jj, 0, 0], Ps[p, jj, 0, 1], Ps[p, jj, 1, 0], Ps[p, jj, 1, 1]
                 en[p, t, 0], en[p, t, 1] = e0, e1
-                P_en[p, t, 0, 0], P_en[p, t, 0, 1], P_en[p, t, 1, 0], P_en[p, t, 1, 1] = a, b, c, d
+                if cov:
+                    P_en[lane, run, t, 0, 0], P_en[lane, run, t, 0, 1] = a, b
+                    P_en[lane, run, t, 1, 0], P_en[lane, run, t, 1, 1] = c, d
                 v = _nees2(e0 - truth_en[t, 0], e1 - truth_en[t, 1], a, b, c, d)
                 nees[p, t] = v
                 nees_pos[p, t] = v
@@ -704,9 +895,11 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
                 pss = P[p, i, i]
                 for a in range(2):
                     ven[p, t, a] = row[11 + a] * sd
-                    for b in range(2):
-                        P_en[p, t, a, b] = pss * row[11 + a] * row[11 + b]
-                mu1[p, m] = mu[p, m, 1]
+                if cov:
+                    for a in range(2):
+                        for b in range(2):
+                            P_en[lane, run, t, a, b] = pss * row[11 + a] * row[11 + b]
+                    mu1[lane, run, t] = mu[p, m, 1]
                 e0, e1 = s_ - truth_road[m, 0], sd - truth_road[m, 1]
                 nees[p, t] = _nees2(e0, e1, pss, P[p, i, i + 1], P[p, i + 1, i], P[p, i + 1, i + 1])
                 nees_pos[p, t] = e0 ** 2 / pss
@@ -717,8 +910,9 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
             for a in range(5):
                 bias[p, q, a] = x[p, 5 * q + a]
                 bias_var[p, q, a] = P[p, 5 * q + a, 5 * q + a]
-                for b in range(5):
-                    bias_P[p, q, a, b] = P[p, 5 * q + a, 5 * q + b]
+                if cov:
+                    for b in range(5):
+                        bias_P[lane, run, q, a, b] = P[p, 5 * q + a, 5 * q + b]
         for a in range(5):
             e[a] = b_true[p, a] - x[p, 5 * s + a]
         _cholesky_solve(P[p, 5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)

@@ -69,6 +69,7 @@ from core.kernels import coupled_steps as joint_kernels
 from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
 from core.kernels.coupled_steps import (
+    BiasStep,
     JointDwell,
     JointLayout,
     JointRecord,
@@ -158,6 +159,13 @@ def joint_update(x, P, y, H, R, mask=None):
     return ll
 
 
+def _view(a: np.ndarray, shape) -> np.ndarray:
+    """a viewed with shape (an error where that would need a copy: the kernels write through it)."""
+    v = a.view()
+    v.shape = shape
+    return v
+
+
 class CoupledOracle:
     """The coupled estimator for the ``@coupled`` lanes: both an ``Association`` and a
     ``BiasEstimator`` of the dwell loop (the biases are part of its joint state)."""
@@ -226,11 +234,8 @@ class CoupledOracle:
         self.k_mover[mi] = np.arange(self.Tm)
         self.k_static = np.full(T, -1, np.int64)
         self.k_static[si] = np.arange(si.size)
-        Nn = self.N
-        self.rec = JointRecord(np.empty((Nn, T, 2)), np.empty((Nn, T, 2, 2)), np.zeros((Nn, T, 2)),
-                               np.empty((Nn, self.Tm)), np.empty((Nn, T)), np.empty((Nn, T)),
-                               np.empty((Nn, S, N_BIAS)), np.empty((Nn, S, N_BIAS)),
-                               np.empty((Nn, S, N_BIAS, N_BIAS)), np.empty(Nn))
+        self.mi, self.is_static = mi, world.is_static
+        self.ground, self.roads = self.frame.kernel_arrays, self.table.kernel_arrays
 
     # -- helpers
 
@@ -254,9 +259,8 @@ class CoupledOracle:
         dt = dwell.dt_s
         F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
         if self.compiled:
-            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), np.tile(F_b, self.S),
-                                        np.tile(Q_b, self.S), self.i_mover, self.started[:, self.world.mover_index],
-                                        self.motion, float(dt))
+            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), BiasStep(F_b, Q_b, self.S),
+                                        self.i_mover, self.started[:, self.mi], self.motion, float(dt))
         else:
             self._time_update_numpy(dt, F_b, Q_b)
         self.t_target += time.perf_counter() - t0
@@ -336,7 +340,7 @@ class CoupledOracle:
         states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
             joint_kernels.joint_update(states, self._models(), plain, self._layout(), rep, dwell.sensor_state,
-                                       self.frame.kernel_arrays, self.table.kernel_arrays, self.R_meas, s, LOST_GATE)
+                                       self.ground, self.roads, self.R_meas, s, LOST_GATE)
             stopped = rep.stop < T
             if not stopped.any():
                 break
@@ -345,7 +349,7 @@ class CoupledOracle:
                 self.restarts += int((rows & self.started[:, t]).sum())  # started already: a lost mover
                 self._start(int(t), s, rows, dwell)
             rep.resume[:] = np.where(stopped, rep.stop + 1, T)
-        first = self.has & ~self.in_joint & ~self.valid & self.world.is_static
+        first = self.has & ~self.in_joint & ~self.valid & self.is_static
         for t in np.flatnonzero(first.any(axis=0)):
             self._plain_first(int(np.searchsorted(self.world.static_index, t)), t, np.flatnonzero(first[:, t]),
                               dwell)
@@ -514,23 +518,18 @@ class CoupledOracle:
             self._record_numpy(dwell, out)
 
     def _record_compiled(self, dwell: Dwell, out: Record) -> None:
-        """``coupled_steps.joint_record`` into the scratch ``self.rec``, then into ``out``."""
-        k, Rc, L, R, T, S = dwell.k, self.Rc, self.L, self.R, self.T, self.S
-        w, s, rec = self.world, dwell.sensor, self.rec
-        truth = JointTruth(w.truth_en_m[k], w.truth_road_state[k], self.meas.bias_true[k][self.run_of, s])
+        """``coupled_steps.joint_record`` straight into the dwell's rows of ``out``."""
+        k, L, R, T, S, N = dwell.k, self.L, self.R, self.T, self.S, self.N
+        s = dwell.sensor
+        rec = JointRecord(_view(out.track_en[k], (N, T, 2)), out.track_P_en[k], _view(out.track_ven[k], (N, T, 2)),
+                          out.manoeuvre_prob[k], _view(out.track_nees[k], (N, T)),
+                          _view(out.track_nees_position[k], (N, T)), _view(out.bias_est[k], (N, S, N_BIAS)),
+                          _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], _view(out.bias_nees[k], (N,)))
+        truth = JointTruth(self.world.truth_en_m[k], self.world.truth_road_state[k],
+                           self.meas.bias_true[k][self.run_of, s])
         joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), PlainStatic(self.xs, self.Ps),
-                                   self._layout(), truth, self.table.kernel_arrays, s, rec)
-        out.track_en[k] = rec.en.reshape(L, R, T, 2)
-        out.track_P_en[k] = rec.P_en.reshape(L, R, T, 2, 2)[:, :Rc]
-        out.track_ven[k] = rec.ven.reshape(L, R, T, 2)  # zero for static movers
-        out.manoeuvre_prob[k][:, :, w.mover_index] = rec.mu1.reshape(L, R, self.Tm)[:, :Rc]
+                                   self._layout(), truth, self.roads, s, rec)
         out.track_valid[k] = self.valid.reshape(L, R, T)
-        out.track_nees[k] = rec.nees.reshape(L, R, T)
-        out.track_nees_position[k] = rec.nees_position.reshape(L, R, T)
-        out.bias_est[k] = rec.bias.reshape(L, R, S, N_BIAS)
-        out.bias_sigma[k] = rec.bias_var.reshape(L, R, S, N_BIAS)
-        out.bias_P[k] = rec.bias_P.reshape(L, R, S, N_BIAS, N_BIAS)[:, :Rc]
-        out.bias_nees[k] = rec.bias_nees.reshape(L, R)
         out.n_fiducials[k] = self.n_used.reshape(L, R)
 
     def _record_numpy(self, dwell: Dwell, out: Record) -> None:

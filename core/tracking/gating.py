@@ -21,6 +21,12 @@ from core.kernels.bundles import RoadPrediction, StaticPrediction
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
 from core.tracking.parallel import thread_chunks
 
+LOST_GATE = 30.66
+"""chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): an oracle
+mover track's report farther than this from its prediction restarts the track from that report
+(``road_outside_gate``, ``oracle.OracleAssociation.update``; the coupled estimator's
+``CoupledOracle._outside_gate``). A consistent filter puts a report there once in 10^6."""
+
 
 class DwellReports(NamedTuple):
     """The dwell's reports per problem: z (B, J, 3) (NaN-free), z_ok (B, J) a report is in the
@@ -254,3 +260,38 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr, n_c
         _gate_reports_problems(c * B // n, (c + 1) * B // n, static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr)
 
 
+@njit(cache=True, error_model="numpy")
+def road_outside_gate(road, P_r, Pb, per_problem, z, upd, gate, out):  # pragma: no cover - compiled
+    """out (N,) bool: road track i has a report (upd (N,)) outside the gate under every IMM model.
+
+    road (``RoadPrediction``, (N, Mo, ...)) and P_r (N, Mo, 2, 2) the tracks' predictions
+    (``kernels.road_predict``, before the update); Pb (B, 5, 5) the predicted bias covariance of
+    each problem (zero in lanes that estimate nothing), track i in problem i // per_problem; z
+    (N, 3) each track's report. The distance is y' S^-1 y with S = H P H' + R + Hb Pb Hb'
+    (``_slot_S``, the measurement tracker's gate), the smallest over the models; out[i] when it
+    exceeds gate (``LOST_GATE``). A model whose S is not positive definite is skipped; a track
+    with none is not out."""
+    _, zp, H, Rk, Hb = road
+    N, Mo = zp.shape[0], zp.shape[1]
+    S = np.empty((3, 3))
+    T = np.empty((3, 5, 5))
+    Si = np.empty((3, 3))
+    y = np.empty(3)
+    for i in range(N):
+        out[i] = False
+        if not upd[i]:
+            continue
+        best = np.inf
+        for m in range(Mo):
+            _slot_S(H[i, m], P_r[i, m], Rk[i, m], Hb[i, m], Pb[i // per_problem], S, T)
+            if _inv3(S, Si) == -np.inf:
+                continue
+            for a in range(3):
+                y[a] = z[i, a] - zp[i, m, a]
+            y[1] = kernels._wrap(y[1])
+            d2 = 0.0
+            for a in range(3):
+                for c in range(3):
+                    d2 += y[a] * Si[a, c] * y[c]
+            best = min(best, d2)
+        out[i] = gate < best < np.inf

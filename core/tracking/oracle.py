@@ -8,6 +8,27 @@ arrays, every lane, run and target at once.
 Static-mover tracks depend on a mode only through its measurements (biased or not) and its R
 (inflated or not), not on the bias estimate (see ``predict``): modes that agree on both share
 one bank of static tracks ("static groups").
+
+No track stays lost: a mover's report beyond ``gating.LOST_GATE`` (chi-square, 3 dof, at
+1 - 1e-6) of its track's prediction under both IMM models updates nothing (an outlier, taken as
+a miss); when one of the track's two reports before it was beyond the gate too, the report
+restarts the track instead, as a new track starts (``update``; ``outliers`` and ``restarts``
+count them). A track that has lost its target puts its reports there: all of them, or, when
+it runs mirrored about a bend, those of one sensor (the other's alternate with them, hence two
+of three, not two in a row). A consistent track puts one there once in 10^6 reports and two of
+three about once in 10^12. One report is not enough: restarting from an outlier puts the track
+where the outlier is (the paper scenario, 100 runs, seed 1, run 18: target-3's report at
+1084.5 s has a 5.4-sigma azimuth error; the coupled estimator, which restarts on one report,
+puts the track 398 m off).
+
+The distance is taken on S = H P H' + R + H_b P_b H_b' (``gating.road_outside_gate``), P_b the
+bias error the track's prediction may carry: the predicted bias covariance in the lanes that
+estimate it (the measurement tracker's gate), none with unbiased reports, and where biased
+reports meet no bias estimate the difference of the two sensors' stationary biases
+(2 diag(sigma_b^2): a track that has absorbed one sensor's bias meets the other's), of which
+bias_comp's inflated R holds one share already. On the dense grid a track started on the wrong
+leg of a bend would otherwise stay kilometres off (dense_010, 4 runs: mover-008 of run 3,
+per-run RMS HTLE 3.5 km in ``tracks``).
 """
 from __future__ import annotations
 
@@ -24,6 +45,7 @@ from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPred
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
 from core.simulation import map_error_variances
+from core.tracking.gating import LOST_GATE, road_outside_gate
 
 
 def fiducial_masks(modes, world, static_used: int):
@@ -68,6 +90,14 @@ class OracleAssociation:
         self._allocate_tracks()
         self._fiducial_inputs(modes, scn)
         self.valid = np.zeros((L, R, T), bool)
+        self.lost_m = np.zeros(self.Nm, bool)  # per dwell: the mover track's report is beyond LOST_GATE
+        self.out1_m = np.zeros(self.Nm, bool)  # the mover track's last report was beyond LOST_GATE
+        self.out2_m = np.zeros(self.Nm, bool)  # ... its report before that
+        # the multiple of the bias prior in the lost gate's S of the lanes that estimate nothing (module docstring)
+        la = self.lanes
+        self.gate_prior = np.where(la.unbiased, 0.0, np.where(la.inflate, 1.0, 2.0))[:, None, None, None]
+        self.outliers = 0  # mover reports beyond LOST_GATE that updated nothing
+        self.restarts = 0  # mover tracks started again from a report beyond LOST_GATE (two of three)
         self.t_target = 0.0  # time in the target-filter steps, for the benchmark
 
     def _static_groups(self, modes):
@@ -165,24 +195,46 @@ class OracleAssociation:
 
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """EKF updates (Joseph form), IMM model probabilities and combination; tracks start
-        from their first report. Targets are ordered static movers first, then movers: slices,
-        not index arrays."""
-        Ts, Nm, Ns, table = self.Ts, self.Nm, self.Ns, self.table
+        from their first report. A mover's report beyond ``LOST_GATE`` updates nothing and is
+        no fiducial; the second among three restarts its track (module docstring).
+        Targets are ordered static movers first, then movers: slices, not index arrays."""
+        L, R, Ts, Tm, Nm, Ns, table = self.L, self.R, self.Ts, self.Tm, self.Nm, self.Ns, self.table
         z, upd, rep = self.z, self.upd, self.group_rep
         z_m, u_m = z[:, :, Ts:].reshape(Nm, 3), upd[..., Ts:].reshape(-1).copy()
         z_s, u_s = z[rep][:, :, :Ts].reshape(Ns, 3), upd[rep][..., :Ts].reshape(-1).copy()
         t_k = time.perf_counter()
+        Pb = np.where(bias.estimating[:, None, None, None], bias.P, self.gate_prior * bias.P).reshape(L * R, N_BIAS,
+                                                                                                     N_BIAS)
+        road_outside_gate(self.road_pred, self.road_tracks.P, Pb, Tm, z_m, u_m, LOST_GATE, self.lost_m)
+        restart = None
+        out, out1, out2 = self.lost_m, self.out1_m, self.out2_m
+        if out.any() or out1.any() or out2.any():
+            again = out & (out1 | out2)  # two of the track's last three reports: restart from this one
+            out2[u_m] = out1[u_m]
+            out1[u_m] = (out & ~again)[u_m]  # a restarted track starts with a clean history
+            out2[again] = False
+            u_m &= ~out
+            skip = np.zeros_like(self.valid)
+            skip[..., Ts:] = out.reshape(L, R, Tm)
+            self.upd = upd & ~skip
+            self.outliers += int(out.sum() - again.sum())
+            if again.any():
+                restart = np.zeros_like(self.valid)
+                restart[..., Ts:] = again.reshape(L, R, Tm)
+                self.restarts += int(again.sum())
         kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, table.kernel_arrays,
                             RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13)))
         kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.static_pred, z_s, u_s)
         self.t_target += time.perf_counter() - t_k
         new = self.has & ~self.valid
-        if new.any():
-            self._start_tracks(dwell, bias, new)
+        start = new if restart is None else new | restart
+        if start.any():
+            self._start_tracks(dwell, bias, start)
             self.valid = self.valid | new
 
     def _start_tracks(self, dwell: Dwell, bias: BiasPrediction, new):
-        """Start tracks from their first report: invert it, on the road for movers."""
+        """Start tracks from their first report (or, for a mover, from a report beyond
+        ``LOST_GATE``): invert it, on the road for movers. new (L, R, T) bool."""
         world, table, frame = self.world, self.table, self.frame
         si, mi = world.static_index, world.mover_index
         li, ri, ti = np.nonzero(new)

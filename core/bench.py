@@ -14,6 +14,9 @@ Prints, on the paper scenario:
    without and with clutter, its growth with the number of targets and how much faster than
    real time it runs; the measurement-driven tracker (gnn, mht; the coupled estimator with gnn)
    per target update on the clutter file, five modes at 20 runs, simulation included;
+   the coupled estimator against the decoupled one, ``non_surveyed@coupled`` and ``non_surveyed``
+   alone at 20 runs, with the oracle, gnn and mht association (``coupled_figures``; alone:
+   ``python -m core.bench coupled``);
 5. the command line's fixed cost: ``gmti-bias run --runs 1`` of the five paper modes, whole
    process (start, imports, the cached kernels' loading, estimation, files, exit), with all
    files and with ``--outputs summary,htle``;
@@ -179,6 +182,43 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
             states[j] = ExtendedKalmanUpdater(model).update(SingleHypothesis(prior, detection))
             n_upd += 1
     return (time.perf_counter() - t0) / n_upd * 1e6
+
+
+COUPLED_ASSOCIATIONS = ("oracle", "gnn", "mht")
+
+
+def coupled_figures(scenario_path=api.DEFAULT_SCENARIO, associations=COUPLED_ASSOCIATIONS, runs: int = 20,
+                    repeats: int = 3) -> dict:
+    """The coupled estimator at the engine's speed: ``api.run`` of ``non_surveyed@coupled`` and
+    of the decoupled ``non_surveyed`` alone, ``runs`` runs on the scenario, with each association;
+    the best of ``repeats`` wall times each (simulation included; the two interleaved, so that
+    other work on the machine slows both alike), their ratio, and per target update (dwells x
+    runs x targets): the whole ``api.run`` and its estimation alone (``Results.seconds``)."""
+    scn0 = api.load_scenario(scenario_path)
+    out = {}
+    for assoc in associations:  # three associations
+        scn = api.with_overrides(scn0, **{"tracker.association": assoc})
+        api.run(scn, ("non_surveyed", "non_surveyed@coupled"), runs=1, seed=1)  # compile, build the world
+        best: dict = {}
+        for _ in range(repeats):
+            for mode in ("non_surveyed@coupled", "non_surveyed"):
+                t0 = time.perf_counter()
+                res = api.run(scn, (mode,), runs=runs, seed=1)
+                took = time.perf_counter() - t0
+                if mode not in best or took < best[mode][0]:
+                    best[mode] = (took, res.seconds["estimate"])
+        K, T = res.world.dwell_t_s.size, res.world.n_targets
+        n = K * runs * T
+        (tc, ec), (td, ed) = best["non_surveyed@coupled"], best["non_surveyed"]
+        fig = {"coupled_s": tc, "decoupled_s": td, "ratio": tc / td, "coupled_us": tc / n * 1e6,
+               "decoupled_us": td / n * 1e6, "coupled_estimate_us": ec / n * 1e6, "decoupled_estimate_us": ed / n * 1e6}
+        out[assoc] = fig
+        print(f"coupled estimator, {assoc}, {runs} runs: non_surveyed@coupled {tc:.2f} s against non_surveyed "
+              f"{td:.2f} s (x{fig['ratio']:.2f}; best of {repeats}, simulation included); per target update "
+              f"({K} dwells x {runs} runs x {T} targets) {fig['coupled_us']:.2f} us against {fig['decoupled_us']:.2f} "
+              f"us, the estimation alone {fig['coupled_estimate_us']:.2f} us against "
+              f"{fig['decoupled_estimate_us']:.2f} us")
+    return out
 
 
 MHT_DENSE_MOVERS = (50, 100, 200)
@@ -382,6 +422,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{out['eight_modes_20_runs_s']:.2f} s; the coupled estimator alone {tc:.2f} s, "
           f"{out['coupled_per_target_update_us']:.1f} us per target update (simulation included)")
     del resc
+    out["coupled_vs_decoupled"] = coupled_figures(scenario_path)
     out["mht_dense"] = mht_dense_per_dwell()
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
@@ -594,8 +635,11 @@ def _largest_sweep(name: str, overhead_s: float, start_s: float, out) -> dict:
     return {"largest_points": P, "largest_point_s": t, "largest_total_s": sum(times), "cluster_estimates_s": est}
 
 
-if __name__ == "__main__":  # a budget case in a fresh process (budget_bench)
+if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), or the coupled figures alone
     import json
     import sys
 
-    print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))
+    if sys.argv[1:] == ["coupled"]:
+        coupled_figures()
+    else:
+        print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from core.kernels.steps import _ekf23, _ekf_scratch, _ground1, _measure1, _road_lerp, _wrap
+from core.kernels.steps import _ekf23, _ekf_scratch, _ground1, _map_share, _measure1, _road_lerp, _wrap
 from core.tracking.gating import _inv3
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -104,6 +104,21 @@ class BiasStep(NamedTuple):
     F: np.ndarray
     Q: np.ndarray
     n_sensors: int
+
+
+class UpdateBatch(NamedTuple):
+    """The tracker's joint updates of one dwell (``CoupledTracker``), problem by problem in the
+    order taken: problem (M,) the joint state, first (M,) the measured block's first state (a
+    track block or a surveyed location), block (M,) its track block (road tracks; -1: a point),
+    road (M,) its road (-1: a point: static track or surveyed location), z (M, 3) the report,
+    own (M,) bool a Schmidt update of the block alone."""
+
+    problem: np.ndarray
+    first: np.ndarray
+    block: np.ndarray
+    road: np.ndarray
+    z: np.ndarray
+    own: np.ndarray
 
 
 class JointTruth(NamedTuple):
@@ -447,7 +462,7 @@ def _report_update(x, P, idx, Hl, y, R, w):  # pragma: no cover - compiled
 def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # pragma: no cover - compiled
     """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
     under each IMM model j (block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the cross-covariances
-    shared; Jacobian Hl[j] (3, k), innovation y[j]) on one joint state, then the moment-matched
+    shared; Jacobian Hl[j] (3, k), innovation y[j], noise R[j] (3, 3)) on one joint state, then the moment-matched
     collapse, in place; False where a model's S is not positive definite (nothing changed).
     The collapse sum_j w_j (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over P (exactly
     symmetric: sums of products u[a] u[b]); the block's 2 x 2 comes from each model's own prior
@@ -468,7 +483,7 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # p
                     else:
                         acc += Hl[j, r, q] * P[idx[q], a]
                 Q[j, r, a] = acc
-        logdet = _whitened_gain(Q[j], Hl[j], idx, R, y[j], L, v, G[j])
+        logdet = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j])
         if logdet == -np.inf:
             return False
         v0, v1, v2 = v[0], v[1], v[2]
@@ -774,6 +789,11 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     Hl = np.empty((3, 7))
     Hl2 = np.empty((2, 3, 7))
     y2 = np.empty((2, 3))
+    R2 = np.empty((2, 3, 3))
+    for j in range(2):
+        for a in range(3):
+            for b in range(3):
+                R2[j, a, b] = R_meas[a, b]
     w = _measure_scratch()
     PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the gate's
     fast = _fast_scratch(n)
@@ -820,8 +840,8 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                         for a in range(3):
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
-                    if _pair_update(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R_meas, c[p, m], xb_out, Pb_out,
-                                    w_out, fast):
+                    if _pair_update(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R2, c[p, m], xb_out, Pb_out, w_out,
+                                    fast):
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):
@@ -950,3 +970,92 @@ def _cholesky_solve(A, b, Lc, col):  # pragma: no cover - compiled
         for k in range(a + 1, m):
             acc -= Lc[k, a] * b[k]
         b[a] = acc / Lc[a, a]
+
+
+@njit(cache=True, error_model="numpy")
+def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # pragma: no cover - compiled
+    """The measurement tracker's joint updates of a dwell in one call, in place (NumPy reference
+    ``CoupledTracker._updates_reference``: one ``point_updates`` / ``road_pair_updates`` call per
+    round, the predictions in NumPy).
+
+    states (``JointStates``, (B, n)); blocks (``MoverModels`` over (B, C): each road block's
+    model-conditioned states, predicted and updated model probabilities); batch
+    (``UpdateBatch``), taken in its order (within a problem the reference's order; problems
+    are independent); sensor, ground, roads as in ``joint_update``; noise (``bundles.NoiseModel``:
+    R_meas and each road's map-error variance, added to a road report's R as
+    ``steps.road_predict`` does); s the dwell's sensor. Each update is predicted at the current
+    joint estimate (the block, sensor s's biases): a point (static track, surveyed location) by
+    ``_static_measure`` and the low-rank update, a road track under each IMM model and
+    collapsed; own rows take the Schmidt form (``_lowrank_row``, ``_road_pair_row``), the others
+    the whitened one (``_report_update``, ``_pair_update``). Each problem's P is mirrored
+    before its first update (exactly symmetric)."""
+    x, P = states
+    xj, Pj, mu, c = blocks
+    problem, first, block, road, z, own = batch
+    R_meas, _, map_var = noise
+    tab, off, cnt, length, ds = roads
+    R_s = sensor[1]
+    n = x.shape[1]
+    b0 = 5 * s
+    idx = np.empty(7, np.int64)
+    for a in range(5):
+        idx[2 + a] = b0 + a
+    zp = np.empty(3)
+    y = np.empty(3)
+    Hl = np.empty((3, 7))
+    Hl2 = np.empty((2, 3, 7))
+    y2 = np.empty((2, 3))
+    R2 = np.empty((2, 3, 3))
+    w = _measure_scratch()
+    dd = w[3]
+    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
+    pair = _pair_scratch(n)
+    fast = _fast_scratch(n)
+    xb_out = np.empty((2, 2))
+    Pb_out = np.empty((2, 2, 2))
+    w_out = np.empty(2)
+    prev = -1
+    for m in range(problem.size):
+        p = problem[m]
+        if p != prev:
+            _mirror(P[p])
+            prev = p
+        i = first[m]
+        idx[0] = i
+        idx[1] = i + 1
+        bias = x[p, b0:b0 + 5]
+        wr = road[m]
+        if wr < 0:
+            _static_measure(x[p, i], x[p, i + 1], ground, sensor, bias, zp, Hl, w)
+            for a in range(3):
+                y[a] = z[m, a] - zp[a]
+            y[1] = _wrap(y[1])
+            if own[m]:
+                _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
+            else:
+                _report_update(x[p], P[p], idx, Hl, y, R_meas, fast)
+            continue
+        cb = block[m]
+        for j in range(2):
+            _road_measure(roads, wr, xj[p, cb, j, 0], xj[p, cb, j, 1], sensor, bias, zp, Hl2[j], w)
+            for a in range(3):
+                y2[j, a] = z[m, a] - zp[a]
+            y2[j, 1] = _wrap(y2[j, 1])
+            for a in range(3):
+                for b in range(3):
+                    R2[j, a, b] = R_meas[a, b]
+            if map_var.shape[0] > 0 and map_var[wr] > 0.0:
+                _map_share(tab, off, cnt, length, ds, wr, xj[p, cb, j, 0], R_s, dd, map_var[wr], R2[j])
+        if own[m]:
+            ok = _road_pair_row(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, True, c[p, cb], xb_out, Pb_out,
+                                w_out, pair)
+        else:
+            ok = _pair_update(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, c[p, cb], xb_out, Pb_out, w_out,
+                              fast)
+        if ok:
+            for j in range(2):
+                mu[p, cb, j] = w_out[j]
+                for a in range(2):
+                    xj[p, cb, j, a] = xb_out[j, a]
+                    for b in range(2):
+                        Pj[p, cb, j, a, b] = Pb_out[j, a, b]

@@ -55,22 +55,28 @@ best (mht) keep their decoupled states.
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
-from numba import njit
 
 from core.budget import block_capacity
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
 from core.estimation.parameters import bias_prior
 from core.estimation.results import CONFIRMED
 from core.filters.kalman import wrap_angle
+from core.kernels import coupled_steps as joint_kernels
 from core.kernels.bundles import NoiseModel
+from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point_updates, road_pair_updates: tested here)
+    JointStates,
+    MoverModels,
+    UpdateBatch,
+    joint_time_update,
+    point_updates,
+    road_pair_updates,
+)
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.tracking.coupled import first_report_prior, onto_road, predict_road, predict_static
 from core.tracking.fiducials import oldest, recognise_static
-from core.tracking.gating import _inv3
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
 
@@ -112,261 +118,13 @@ def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
                    + 3 * np.log(2.0 * np.pi))
 
 
-@njit(cache=True, error_model="numpy")
-def _innovation_cov(Hl, PHt, idx, R, S, Si):  # pragma: no cover - compiled
-    """S = Hl PHt[idx] + R (3 x 3, symmetrised) of a report measuring the states idx (k,), Hl
-    (3, k), PHt (n, 3) = P[:, idx] Hl'; its inverse into Si; returns ln det S (-inf: not
-    positive definite)."""
-    for r in range(3):
-        for c in range(3):
-            acc = R[r, c]
-            for q in range(idx.size):
-                acc += Hl[r, q] * PHt[idx[q], c]
-            S[r, c] = acc
-    for r in range(3):
-        for c in range(r + 1, 3):
-            v = 0.5 * (S[r, c] + S[c, r])
-            S[r, c] = v
-            S[c, r] = v
-    return _inv3(S, Si)
-
-
-@njit(cache=True, error_model="numpy")
-def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cover - compiled
-    """``lowrank_update`` of one joint state x (n,), P (n, n), in place; returns ln N(y; 0, S).
-
-    Loops over the n states (no temporaries): PHt = P[:, idx] Hl', S = Hl PHt[idx] + R
-    (symmetrised), its closed-form inverse, K = PHt S^-1; the full update P -= K PHt' on the
-    upper triangle, mirrored (P stays exactly symmetric), or the Schmidt update, which changes
-    only the rows and columns of the block's two states.
-    Scratch: PHt, K (n, 3), S, Si (3, 3), u (2, n)."""
-    n, k = x.size, idx.size
-    for a in range(n):
-        for r in range(3):
-            acc = 0.0
-            for q in range(k):
-                acc += P[a, idx[q]] * Hl[r, q]
-            PHt[a, r] = acc
-    logdet = _innovation_cov(Hl, PHt, idx, R, S, Si)
-    if logdet == -np.inf:  # not positive definite: no update
-        return -np.inf
-    for a in range(n):
-        for r in range(3):
-            K[a, r] = PHt[a, 0] * Si[0, r] + PHt[a, 1] * Si[1, r] + PHt[a, 2] * Si[2, r]
-    if own:  # the Schmidt update of the first two states of idx alone (Joseph form)
-        for t in range(2):  # u[t] = K[i_t] PHt': the block rows of K H P
-            it = idx[t]
-            for b in range(n):
-                u[t, b] = K[it, 0] * PHt[b, 0] + K[it, 1] * PHt[b, 1] + K[it, 2] * PHt[b, 2]
-        for t in range(2):
-            it = idx[t]
-            for b in range(n):
-                P[it, b] -= u[t, b]
-                P[b, it] -= u[t, b]
-        for t in range(2):  # + K S K' on the block
-            for t2 in range(2):
-                acc = 0.0
-                for r in range(3):
-                    for c in range(3):
-                        acc += K[idx[t], r] * S[r, c] * K[idx[t2], c]
-                P[idx[t], idx[t2]] += acc
-        for t in range(2):
-            it = idx[t]
-            x[it] += K[it, 0] * y[0] + K[it, 1] * y[1] + K[it, 2] * y[2]
-            for b in range(n):  # only the block's rows and columns changed: symmetrise those
-                v = 0.5 * (P[it, b] + P[b, it])
-                P[it, b] = v
-                P[b, it] = v
-    else:  # P - K PHt' on the upper triangle (K PHt' = PHt S^-1 PHt' is symmetric), mirrored
-        for a in range(n):
-            k0, k1, k2 = K[a, 0], K[a, 1], K[a, 2]
-            for b in range(a, n):
-                P[a, b] -= k0 * PHt[b, 0] + k1 * PHt[b, 1] + k2 * PHt[b, 2]
-            x[a] += k0 * y[0] + k1 * y[1] + k2 * y[2]
-        for a in range(n):
-            for b in range(a + 1, n):
-                P[b, a] = P[a, b]
-    d2 = 0.0
-    for r in range(3):
-        for c in range(3):
-            d2 += y[r] * Si[r, c] * y[c]
-    return -0.5 * (d2 + logdet + 3 * math.log(2.0 * math.pi))
-
-
-@njit(cache=True, error_model="numpy")
-def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compiled
-    """``lowrank_update`` of the joint states X[rows[m]], P[rows[m]] in place (rows distinct)."""
-    n = X.shape[1]
-    PHt, K, S, Si, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((2, n))
-    for m in range(rows.size):
-        _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m], PHt, K, S, Si, u)
-
-
-@njit(cache=True, error_model="numpy")
-def road_pair_updates(X, P, rows, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out):  # pragma: no cover
-    """A road track's report under each IMM model on the joint state X[r], P[r] (r = rows[m],
-    distinct), then the moment-matched collapse, in place: model j's state sets the block
-    (idx[m, :2]) to xb[m, j], Pb[m, j] (the cross-covariances shared) and takes the update with
-    Hl[m, j] (3, 7), y[m, j], R[m, j]; the model posteriors' blocks go to xb_out, Pb_out, the
-    weights (c_j N(y_j; 0, S_j), normalised) to w_out. ``CoupledTracker._update_road``; tested
-    against the NumPy composition of ``lowrank_update``.
-
-    Neither model's posterior is formed: outside the block both priors are P[r], so the
-    collapse sum_j w_j (P_j - dP_j + d_j d_j') is (w_0 + w_1) P[r] plus a low-rank sum (dP_j =
-    K_j H_j P_j; for own the Schmidt form, K_j zero outside the block, K_j H P + P H' K_j'),
-    added on the upper triangle and mirrored (each term is symmetric: the symmetrisation); the
-    block's 2 x 2 entries are then set from the models' own priors."""
-    n = X.shape[1]
-    k = idx.shape[1]
-    PHt = np.empty((2, n, 3))
-    K = np.empty((2, n, 3))
-    xs = np.empty((2, n))
-    S, Si = np.empty((3, 3)), np.empty((3, 3))
-    KSK = np.zeros((2, 2, 2))
-    lw = np.empty(2)
-    w = np.empty(2)
-    xm = np.empty(n)
-    Lf = np.empty((14, n))  # the collapse's low-rank terms: P_new = s P + Lf' Rf (2 x (3 + 3 + 1))
-    Rf = np.empty((14, n))
-    for m in range(rows.size):
-        r, i0 = rows[m], idx[m, 0]
-        o = own[m]
-        ok = True
-        for j in range(2):
-            for a in range(n):  # P_j H_j' : P[r] on the columns idx, the block's rows from Pb
-                inb = i0 <= a < i0 + 2
-                for q in range(3):
-                    acc = 0.0
-                    for t in range(k):
-                        if inb and t < 2:
-                            acc += Pb[m, j, a - i0, t] * Hl[m, j, q, t]
-                        else:
-                            acc += P[r, a, idx[m, t]] * Hl[m, j, q, t]
-                    PHt[j, a, q] = acc
-            logdet = _innovation_cov(Hl[m, j], PHt[j], idx[m], R[m, j], S, Si)
-            if logdet == -np.inf:  # not positive definite: no update of this track
-                ok = False
-                break
-            for a in range(n):
-                if o and not i0 <= a < i0 + 2:  # Schmidt: the gain's block rows only
-                    K[j, a, 0] = K[j, a, 1] = K[j, a, 2] = 0.0
-                    continue
-                for q in range(3):
-                    K[j, a, q] = PHt[j, a, 0] * Si[0, q] + PHt[j, a, 1] * Si[1, q] + PHt[j, a, 2] * Si[2, q]
-            if o:
-                for t in range(2):
-                    for t2 in range(2):
-                        acc = 0.0
-                        for q in range(3):
-                            for q2 in range(3):
-                                acc += K[j, i0 + t, q] * S[q, q2] * K[j, i0 + t2, q2]
-                        KSK[j, t, t2] = acc
-            for a in range(n):
-                xs[j, a] = X[r, a] + K[j, a, 0] * y[m, j, 0] + K[j, a, 1] * y[m, j, 1] + K[j, a, 2] * y[m, j, 2]
-            for t in range(2):
-                xs[j, i0 + t] = xb[m, j, t] + K[j, i0 + t, 0] * y[m, j, 0] + K[j, i0 + t, 1] * y[m, j, 1] \
-                    + K[j, i0 + t, 2] * y[m, j, 2]
-            d2 = 0.0
-            for q in range(3):
-                for q2 in range(3):
-                    d2 += y[m, j, q] * Si[q, q2] * y[m, j, q2]
-            lw[j] = math.log(max(c[m, j], 1e-300)) - 0.5 * (d2 + logdet + 3 * math.log(2.0 * math.pi))
-        if not ok:
-            continue
-        top = max(lw[0], lw[1])
-        w0, w1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
-        tot = w0 + w1
-        w[0], w[1] = w0 / tot, w1 / tot
-        for a in range(n):
-            xm[a] = w[0] * xs[0, a] + w[1] * xs[1, a]
-        nt = 0  # low-rank terms: -w_j K_j PHt_j' (and -w_j PHt_j K_j' for own), + w_j d_j d_j'
-        for j in range(2):
-            for q in range(3):
-                for a in range(n):
-                    Lf[nt, a] = -w[j] * K[j, a, q]
-                    Rf[nt, a] = PHt[j, a, q]
-                nt += 1
-                if o:
-                    for a in range(n):
-                        Lf[nt, a] = -w[j] * PHt[j, a, q]
-                        Rf[nt, a] = K[j, a, q]
-                    nt += 1
-            for a in range(n):
-                d = xs[j, a] - xm[a]
-                Lf[nt, a] = w[j] * d
-                Rf[nt, a] = d
-            nt += 1
-        s_w = w[0] + w[1]
-        for a in range(n):  # the upper triangle (every term is symmetric), then mirrored
-            for b in range(a, n):
-                P[r, a, b] *= s_w
-            for t in range(nt):
-                la = Lf[t, a]
-                if la != 0.0:
-                    for b in range(a, n):
-                        P[r, a, b] += la * Rf[t, b]
-        for a in range(n):
-            for b in range(a + 1, n):
-                P[r, b, a] = P[r, a, b]
-        for t in range(2):  # the block: each model's own prior there (+ K S K' for own)
-            for t2 in range(2):
-                a, b = i0 + t, i0 + t2
-                acc = 0.0
-                for j in range(2):
-                    v = Pb[m, j, t, t2] - (K[j, a, 0] * PHt[j, b, 0] + K[j, a, 1] * PHt[j, b, 1]
-                                           + K[j, a, 2] * PHt[j, b, 2])
-                    if o:
-                        v += KSK[j, t, t2] - (K[j, b, 0] * PHt[j, a, 0] + K[j, b, 1] * PHt[j, a, 1]
-                                              + K[j, b, 2] * PHt[j, a, 2])
-                    Pb_out[m, j, t, t2] = v
-                    acc += w[j] * (v + (xs[j, a] - xm[a]) * (xs[j, b] - xm[b]))
-                P[r, a, b] = acc
-        for j in range(2):
-            v = 0.5 * (Pb_out[m, j, 0, 1] + Pb_out[m, j, 1, 0])
-            Pb_out[m, j, 0, 1] = Pb_out[m, j, 1, 0] = v
-            xb_out[m, j, 0], xb_out[m, j, 1] = xs[j, i0], xs[j, i0 + 1]
-        v = 0.5 * (P[r, i0, i0 + 1] + P[r, i0 + 1, i0])
-        P[r, i0, i0 + 1] = P[r, i0 + 1, i0] = v
-        X[r] = xm
-        w_out[m, 0], w_out[m, 1] = w[0], w[1]
-
-
-@njit(cache=True, error_model="numpy")
-def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - compiled
-    """The joint states' time update, in place: x (B, n), P (B, n, n); the nb = Fb.size bias
-    states decay (x_b <- F x_b, P <- F P F' on their rows and columns, + diag Qb: exact OU);
-    each road block (i_block[c], road (B, C) True) moves s <- s + dt s_dot (rows of every block
-    first, then columns, as the NumPy form ``P[:, i, :] += d P[:, i + 1, :]`` ... does). Its
-    process noise comes with the IMM prediction (``CoupledTracker.predict``)."""
-    B, n = x.shape
-    nb = Fb.size
-    C = i_block.size
-    for b in range(B):
-        for a in range(nb):
-            x[b, a] *= Fb[a]
-            for c in range(n):
-                P[b, a, c] *= Fb[a]
-        for a in range(n):
-            for c in range(nb):
-                P[b, a, c] *= Fb[c]
-        for a in range(nb):
-            P[b, a, a] += Qb[a]
-        for k in range(C):
-            if road[b, k]:
-                i = i_block[k]
-                x[b, i] += dt * x[b, i + 1]
-                for c in range(n):
-                    P[b, i, c] += dt * P[b, i + 1, c]
-        for k in range(C):
-            if road[b, k]:
-                i = i_block[k]
-                for a in range(n):
-                    P[b, a, i] += dt * P[b, a, i + 1]
-
-
 class CoupledTracker(MeasurementTracker):
     """GNN or MHT association with the coupled estimator (module docstring): both an
     ``Association`` and, through ``coupled.CoupledBias``, the lanes' bias estimator."""
+
+    compiled = True
+    """The dwell's joint updates in one compiled call (``coupled_steps.tracker_updates``); False:
+    the NumPy reference (``_updates_reference``)."""
 
     def __init__(self, world, meas, scn, modes, association: str, covariance_runs: int = 1):
         self.consider = all(m.consider for m in modes)
@@ -561,8 +319,32 @@ class CoupledTracker(MeasurementTracker):
         self.blk_road[bb, blk] = w
 
     def _updates(self, dwell: Dwell, upd_b, on_survey, own) -> None:
-        """Sequential joint updates: round q takes the q-th updated track of every problem; the
-        tracks in ``own`` (B, F) update their block alone (``lowrank_update``'s own_only)."""
+        """Sequential joint updates, within each problem track after track (family order); the
+        tracks in ``own`` (B, F) update their block alone (``lowrank_update``'s own_only).
+        Compiled (``compiled``): one ``coupled_steps.tracker_updates`` call over every problem;
+        else the NumPy reference ``_updates_reference``."""
+        if not self.compiled:
+            self._updates_reference(dwell, upd_b, on_survey, own)
+            return
+        pool = self.pool
+        bb, ff = np.nonzero(upd_b | on_survey | own)
+        if not bb.size:
+            return
+        surv = on_survey[bb, ff]
+        blk = self.fam_blk[bb, ff]
+        first = self.i_block[np.maximum(blk, 0)]
+        first[surv] = self.i_survey[pool.f_sv[bb[surv], ff[surv]]]
+        road = np.where(surv, -1, self.blk_road[bb, np.maximum(blk, 0)])  # -1: a static block
+        batch = UpdateBatch(bb, first, np.where(road >= 0, blk, -1), road,
+                            np.ascontiguousarray(self.reports.z[bb, self.best_rep[bb, ff]]), own[bb, ff])
+        joint_kernels.tracker_updates(JointStates(self.x, self.P), MoverModels(self.xj, self.Pj, self.mu_j, self.cj),
+                                      batch, dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
+                                      self.point, dwell.sensor)
+
+    def _updates_reference(self, dwell: Dwell, upd_b, on_survey, own) -> None:
+        """The NumPy reference of the compiled ``_updates``: round q takes the q-th updated track
+        of every problem, its prediction in NumPy, its update one ``point_updates`` /
+        ``road_pair_updates`` call (the low-rank form of ``lowrank_update``)."""
         pool = self.pool
         bb, ff = np.nonzero(upd_b | on_survey | own)
         if not bb.size:

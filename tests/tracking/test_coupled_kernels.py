@@ -1,6 +1,8 @@
-"""The compiled coupled estimator (core/kernels/coupled_steps.py, ``CoupledOracle.compiled``)
-against its NumPy reference (``CoupledOracle.compiled = False``: dense Joseph-form updates, one
-NumPy call per target and model), run on the same code and the same measurements.
+"""The compiled coupled estimator (core/kernels/coupled_steps.py, ``CoupledOracle.compiled``,
+``CoupledTracker.compiled``) against its NumPy reference (``compiled = False``: for the oracle
+dense Joseph-form updates, one NumPy call per target and model; with gnn / mht the predictions
+in NumPy and one ``point_updates`` / ``road_pair_updates`` call per round), run on the same code
+and the same measurements.
 
 Tolerance: the two differ in rounding only (the low-rank update P - K (P H')' on the upper
 triangle against the dense Joseph form; Cholesky and closed-form 3 x 3 inverses against LAPACK).
@@ -14,7 +16,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking import coupled
+from core.tracking import coupled, coupled_tracker
 
 REL_TOL = 1e-9
 """max |compiled - reference| / max |reference| per array of est (measured <= 4e-11)."""
@@ -24,6 +26,7 @@ def _both(monkeypatch, modes, runs=2, end_s=500.0, **overrides):
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": end_s, **overrides})
     fast = api.run(scn, modes, runs=runs, seed=1)
     monkeypatch.setattr(coupled.CoupledOracle, "compiled", False)
+    monkeypatch.setattr(coupled_tracker.CoupledTracker, "compiled", False)
     ref = api.run(scn, modes, runs=runs, seed=1)
     return fast, ref
 
@@ -73,3 +76,15 @@ def test_a_lost_mover_restarts_the_same_in_both(monkeypatch):
     fast, ref = _both(monkeypatch, ("non_surveyed@coupled",), end_s=500.0)
     assert made[0].restarts > 0 and made[0].restarts == made[1].restarts
     _assert_same(fast, ref)
+
+
+@pytest.mark.parametrize("association", ["gnn", "mht"])
+def test_the_compiled_tracker_updates_equal_the_numpy_reference(monkeypatch, association):
+    """With the measurement-driven tracker: the dwell's joint updates in one compiled call
+    (``coupled_steps.tracker_updates``) against the reference's rounds; every array of est and
+    the tracker's track counts the same (to REL_TOL; measured <= 4e-11 of each scale)."""
+    modes = ("non_surveyed@coupled", "surveyed@coupled", "tracks@coupled")
+    fast, ref = _both(monkeypatch, modes, **{"tracker.association": association})
+    _assert_same(fast, ref)
+    assert np.array_equal(fast.est.tracker.tracks_confirmed, ref.est.tracker.tracks_confirmed)
+    assert np.array_equal(fast.est.tracker.report_track, ref.est.tracker.report_track)

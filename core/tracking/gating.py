@@ -27,6 +27,12 @@ mover track's report farther than this from its prediction restarts the track fr
 (``road_outside_gate``, ``oracle.OracleAssociation.update``; the coupled estimator's
 ``CoupledOracle._outside_gate``). A consistent filter puts a report there once in 10^6."""
 
+LOST_COAST_S = 30.0
+"""A mover track that has had no report for longer than this (s) restarts on its first report
+beyond ``LOST_GATE``; otherwise it takes a second one (``oracle`` module docstring): after a long
+coast (an MDV notch through a speed change) a report that far off means a lost track, not an
+outlier."""
+
 
 class DwellReports(NamedTuple):
     """The dwell's reports per problem: z (B, J, 3) (NaN-free), z_ok (B, J) a report is in the

@@ -11,15 +11,18 @@ one bank of static tracks ("static groups").
 
 No track stays lost: a mover's report beyond ``gating.LOST_GATE`` (chi-square, 3 dof, at
 1 - 1e-6) of its track's prediction under both IMM models updates nothing (an outlier, taken as
-a miss); when one of the track's two reports before it was beyond the gate too, the report
-restarts the track instead, as a new track starts (``update``; ``outliers`` and ``restarts``
-count them). A track that has lost its target puts its reports there: all of them, or, when
-it runs mirrored about a bend, those of one sensor (the other's alternate with them, hence two
-of three, not two in a row). A consistent track puts one there once in 10^6 reports and two of
-three about once in 10^12. One report is not enough: restarting from an outlier puts the track
-where the outlier is (the paper scenario, 100 runs, seed 1, run 18: target-3's report at
-1084.5 s has a 5.4-sigma azimuth error; the coupled estimator, which restarts on one report,
-puts the track 398 m off).
+a miss); when one of the track's two reports before it was beyond the gate too, or the track
+has had no report for more than ``gating.LOST_COAST_S``, the report restarts the track instead,
+as a new track starts (``update``; ``outliers`` and ``restarts`` count them). A track that has
+lost its target puts its reports there: all of them, or, when it runs mirrored about a bend,
+those of one sensor (the other's alternate with them, hence two of three, not two in a row). A
+consistent track puts one there once in 10^6 reports and two of three about once in 10^12. One
+report is not enough: restarting from an outlier puts the track where the outlier is (the paper
+scenario, 100 runs, seed 1, run 18: target-3's report at 1084.5 s has a 5.4-sigma azimuth
+error; the coupled estimator, which restarts on one report, puts the track 398 m off). After a
+long coast a report that far off is a lost track, not an outlier, and waiting for a second
+costs the track's error over the wait (dense_010, one run: mover-003 comes out of a 93 s MDV
+notch, through a speed change, 750 m behind).
 
 The distance is taken on S = H P H' + R + H_b P_b H_b' (``gating.road_outside_gate``), P_b the
 bias error the track's prediction may carry: the predicted bias covariance in the lanes that
@@ -45,7 +48,7 @@ from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPred
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
 from core.simulation import map_error_variances
-from core.tracking.gating import LOST_GATE, road_outside_gate
+from core.tracking.gating import LOST_COAST_S, LOST_GATE, road_outside_gate
 
 
 def fiducial_masks(modes, world, static_used: int):
@@ -93,6 +96,7 @@ class OracleAssociation:
         self.lost_m = np.zeros(self.Nm, bool)  # per dwell: the mover track's report is beyond LOST_GATE
         self.out1_m = np.zeros(self.Nm, bool)  # the mover track's last report was beyond LOST_GATE
         self.out2_m = np.zeros(self.Nm, bool)  # ... its report before that
+        self.t_report_m = np.zeros(self.Nm)  # the time of the mover track's last report (s)
         # the multiple of the bias prior in the lost gate's S of the lanes that estimate nothing (module docstring)
         la = self.lanes
         self.gate_prior = np.where(la.unbiased, 0.0, np.where(la.inflate, 1.0, 2.0))[:, None, None, None]
@@ -196,7 +200,8 @@ class OracleAssociation:
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """EKF updates (Joseph form), IMM model probabilities and combination; tracks start
         from their first report. A mover's report beyond ``LOST_GATE`` updates nothing and is
-        no fiducial; the second among three restarts its track (module docstring).
+        no fiducial; the second among three, or the first after a long coast, restarts its track
+        (module docstring).
         Targets are ordered static movers first, then movers: slices, not index arrays."""
         L, R, Ts, Tm, Nm, Ns, table = self.L, self.R, self.Ts, self.Tm, self.Nm, self.Ns, self.table
         z, upd, rep = self.z, self.upd, self.group_rep
@@ -209,7 +214,8 @@ class OracleAssociation:
         restart = None
         out, out1, out2 = self.lost_m, self.out1_m, self.out2_m
         if out.any() or out1.any() or out2.any():
-            again = out & (out1 | out2)  # two of the track's last three reports: restart from this one
+            # two of the track's last three reports, or the first after a long coast: restart from this one
+            again = out & (out1 | out2 | (dwell.t_s - self.t_report_m > LOST_COAST_S))
             out2[u_m] = out1[u_m]
             out1[u_m] = (out & ~again)[u_m]  # a restarted track starts with a clean history
             out2[again] = False
@@ -226,6 +232,7 @@ class OracleAssociation:
                             RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13)))
         kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.static_pred, z_s, u_s)
         self.t_target += time.perf_counter() - t_k
+        self.t_report_m[np.broadcast_to(self.has[:, Ts:], (L, R, Tm)).reshape(-1)] = dwell.t_s
         new = self.has & ~self.valid
         start = new if restart is None else new | restart
         if start.any():

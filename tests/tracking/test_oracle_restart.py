@@ -97,6 +97,19 @@ def test_no_track_of_the_dense_grid_stays_lost(monkeypatch):
     assert res.mean_rms_htle("tracks") < 2.5 * median
 
 
+def test_the_first_report_after_a_long_coast_restarts_at_once(monkeypatch):
+    """dense_010, one run: mover-003 leaves the MDV notch at 1003.5 s after 93 s without a report,
+    750 m behind (it sped up from 5 to 13 m/s unseen). That report is beyond the gate and the
+    track has had none for more than LOST_COAST_S: it restarts there, in every lane, and is on
+    its target at once, instead of coasting on to its next report."""
+    made = _capture(monkeypatch)
+    res = api.run(api.load_scenario(DENSE_010), ("no_bias", "tracks"), runs=1, seed=1)
+    k = int(np.flatnonzero(res.times_s == 1003.5)[0])
+    h = res.htle[:, :, 0, res.world.target_names.index("mover-003")]  # (K, L)
+    assert h[k - 1].min() > 700.0 and h[k].max() < 30.0
+    assert made[0].restarts == 2 and made[0].outliers == 0
+
+
 @pytest.mark.parametrize("scenario", ["paper_eds1.toml", "paper_eds1_clutter.toml"])
 def test_no_track_restarts_on_the_paper_files(monkeypatch, scenario):
     """A consistent track meets the restart rule (two of three reports beyond chi2_3(1 - 1e-6))

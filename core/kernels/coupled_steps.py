@@ -111,7 +111,9 @@ class UpdateBatch(NamedTuple):
     order taken: problem (M,) the joint state, first (M,) the measured block's first state (a
     track block or a surveyed location), block (M,) its track block (road tracks; -1: a point),
     road (M,) its road (-1: a point: static track or surveyed location), z (M, 3) the report,
-    own (M,) bool a Schmidt update of the block alone."""
+    own (M,) bool a Schmidt update of the block alone; ne (M,) the problem's active states
+    [0, ne) (the states after them, free blocks beyond the last used one, are uncorrelated with
+    them: their gains are 0)."""
 
     problem: np.ndarray
     first: np.ndarray
@@ -119,6 +121,7 @@ class UpdateBatch(NamedTuple):
     road: np.ndarray
     z: np.ndarray
     own: np.ndarray
+    ne: np.ndarray
 
 
 class JointTruth(NamedTuple):
@@ -363,17 +366,17 @@ _fast_scratch = njit(cache=True, error_model="numpy")(lambda n: (
 
 
 @njit(cache=True, error_model="numpy")
-def _hp_rows(P, idx, Hl, Q):  # pragma: no cover - compiled
-    """Q (3, n) = Hl P[idx, :] (= (P H')' for a symmetric P): the rows of P the report measures,
+def _hp_rows(P, idx, Hl, Q, ne):  # pragma: no cover - compiled
+    """Q (3, n) = Hl P[idx, :] (= (P H')' for a symmetric P) on the active states [0, ne) (every
+    later state uncorrelated with them: ``UpdateBatch``); the rows of P the report measures,
     read contiguously."""
-    n = P.shape[0]
     for r in range(3):
-        for a in range(n):
+        for a in range(ne):
             Q[r, a] = 0.0
     for q in range(idx.size):
         row = idx[q]
         h0, h1, h2 = Hl[0, q], Hl[1, q], Hl[2, q]
-        for a in range(n):
+        for a in range(ne):
             v = P[row, a]
             Q[0, a] += h0 * v
             Q[1, a] += h1 * v
@@ -381,13 +384,13 @@ def _hp_rows(P, idx, Hl, Q):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _whitened_gain(Q, Hl, idx, R, y, L, v, G):  # pragma: no cover - compiled
+def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne):  # pragma: no cover - compiled
     """The report's innovation covariance S = Hl Q[:, idx]' + R (its lower triangle: symmetric by
-    construction), its Cholesky factor L (3, 3), G (3, n) = L^-1 Q and v (3,) = L^-1 y: the gain
-    is K = G' L^-1 = Q' S^-1, the covariance decrease K (P H')' = G' G (every entry a sum of
-    products G[r, a] G[r, b]: exactly symmetric), the update of the mean G' v and y' S^-1 y =
-    v' v. Returns ln det S (-inf: S not positive definite, G and v not formed)."""
-    n = Q.shape[1]
+    construction), its Cholesky factor L (3, 3), G (3, n) = L^-1 Q (on the active states [0,
+    ne)) and v (3,) = L^-1 y: the gain is K = G' L^-1 = Q' S^-1, the covariance decrease
+    K (P H')' = G' G (every entry a sum of products G[r, a] G[r, b]: exactly symmetric), the
+    update of the mean G' v and y' S^-1 y = v' v. Returns ln det S (-inf: S not positive
+    definite, G and v not formed)."""
     k = idx.size
     for r in range(3):
         for c in range(r + 1):
@@ -412,7 +415,7 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G):  # pragma: no cover - compiled
     l22 = math.sqrt(s22)
     L[0, 0], L[1, 0], L[2, 0], L[1, 1], L[2, 1], L[2, 2] = l00, l10, l20, l11, l21, l22
     i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
-    for a in range(n):
+    for a in range(ne):
         g0 = Q[0, a] * i00
         g1 = (Q[1, a] - l10 * g0) * i11
         G[0, a] = g0
@@ -425,54 +428,53 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _mirror(P):  # pragma: no cover - compiled
-    """The upper triangle of P copied onto the lower one."""
-    n = P.shape[0]
-    for a in range(n):
-        for b in range(a + 1, n):
+def _mirror(P, ne):  # pragma: no cover - compiled
+    """The upper triangle of P[:ne, :ne] copied onto the lower one."""
+    for a in range(ne):
+        for b in range(a + 1, ne):
             P[b, a] = P[a, b]
 
 
 @njit(cache=True, error_model="numpy")
-def _report_update(x, P, idx, Hl, y, R, w):  # pragma: no cover - compiled
+def _report_update(x, P, idx, Hl, y, R, w, ne):  # pragma: no cover - compiled
     """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
     Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
     optimal gain's K (P H')', which the Joseph form equals; ``_whitened_gain``), exactly
-    symmetric, in O(n^2) with contiguous inner loops. Returns ln N(y; 0, S) (-inf: S not positive
-    definite, nothing changed). w: ``_fast_scratch(n)``."""
+    symmetric, in O(ne^2) with contiguous inner loops, on the active states [0, ne) only (every
+    later state is uncorrelated with them: its gain is 0, nothing there changes). Returns
+    ln N(y; 0, S) (-inf: S not positive definite, nothing changed). w: ``_fast_scratch(n)``."""
     Qs, Gs, _, L, v, _, _ = w
     Q, G = Qs[0], Gs[0]
-    n = x.size
-    _hp_rows(P, idx, Hl, Q)
-    logdet = _whitened_gain(Q, Hl, idx, R, y, L, v, G)
+    _hp_rows(P, idx, Hl, Q, ne)
+    logdet = _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne)
     if logdet == -np.inf:
         return logdet
     v0, v1, v2 = v[0], v[1], v[2]
     G0, G1, G2 = G[0], G[1], G[2]
-    for a in range(n):
+    for a in range(ne):
         g0, g1, g2 = G0[a], G1[a], G2[a]
         x[a] += g0 * v0 + g1 * v1 + g2 * v2
         Pa = P[a]
-        for b in range(n):
+        for b in range(ne):
             Pa[b] -= g0 * G0[b] + g1 * G1[b] + g2 * G2[b]
     return -0.5 * (v0 * v0 + v1 * v1 + v2 * v2 + logdet + 3 * _LOG_2PI)
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # pragma: no cover - compiled
+def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne):  # pragma: no cover - compiled
     """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
     under each IMM model j (block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the cross-covariances
-    shared; Jacobian Hl[j] (3, k), innovation y[j], noise R[j] (3, 3)) on one joint state, then the moment-matched
-    collapse, in place; False where a model's S is not positive definite (nothing changed).
-    The collapse sum_j w_j (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over P (exactly
-    symmetric: sums of products u[a] u[b]); the block's 2 x 2 comes from each model's own prior
-    (Pb[j] - G_j' G_j there). w: ``_fast_scratch(n)``."""
+    shared; Jacobian Hl[j] (3, k), innovation y[j], noise R[j] (3, 3)) on one joint state, then
+    the moment-matched collapse, in place, on the active states [0, ne) (``_report_update``);
+    False where a model's S is not positive definite (nothing changed). The collapse sum_j w_j
+    (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over P (exactly symmetric: sums of
+    products u[a] u[b]); the block's 2 x 2 comes from each model's own prior (Pb[j] - G_j' G_j
+    there). w: ``_fast_scratch(n)``."""
     Q, G, xs, L, v, lw, xm = w
-    n = x.size
     k = idx.size
     i0 = idx[0]
     for j in range(2):
-        _hp_rows(P, idx, Hl[j], Q[j])
+        _hp_rows(P, idx, Hl[j], Q[j], ne)
         for t in range(2):  # the block's columns: model j's own prior there
             a = i0 + t
             for r in range(3):
@@ -483,11 +485,11 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # p
                     else:
                         acc += Hl[j, r, q] * P[idx[q], a]
                 Q[j, r, a] = acc
-        logdet = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j])
+        logdet = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j], ne)
         if logdet == -np.inf:
             return False
         v0, v1, v2 = v[0], v[1], v[2]
-        for a in range(n):
+        for a in range(ne):
             xs[j, a] = x[a] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
         for t in range(2):
             a = i0 + t
@@ -498,19 +500,19 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # p
     tot = e0 + e1
     w0, w1 = e0 / tot, e1 / tot
     s_w = w0 + w1
-    for a in range(n):
+    xb_out[0, 0], xb_out[0, 1] = xs[0, i0], xs[0, i0 + 1]
+    xb_out[1, 0], xb_out[1, 1] = xs[1, i0], xs[1, i0 + 1]
+    for a in range(ne):  # xs[j] becomes d_j = xs_j - xm (the block's posteriors kept above)
         xm[a] = w0 * xs[0, a] + w1 * xs[1, a]
-    for j in range(2):  # xs[j] becomes d_j = xs_j - xm (the block's posteriors kept first)
-        xb_out[j, 0], xb_out[j, 1] = xs[j, i0], xs[j, i0 + 1]
-        for a in range(n):
-            xs[j, a] -= xm[a]
+        xs[0, a] -= xm[a]
+        xs[1, a] -= xm[a]
     d0, d1 = xs[0], xs[1]
     A0, A1, A2, B0, B1, B2 = G[0, 0], G[0, 1], G[0, 2], G[1, 0], G[1, 1], G[1, 2]
-    for a in range(n):
+    for a in range(ne):
         a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
         b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
         Pa = P[a]
-        for b in range(n):
+        for b in range(ne):
             Pa[b] = (s_w * Pa[b] - w0 * ((a0 * A0[b] + a1 * A1[b] + a2 * A2[b]) - da * d0[b])
                      - w1 * ((b0 * B0[b] + b1 * B1[b] + b2 * B2[b]) - db * d1[b]))
     for j in range(2):  # the block: each model's own posterior there
@@ -526,7 +528,7 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w):  # p
             a, b = i0 + t, i0 + t2
             P[a, b] = (w0 * (Pb_out[0, t, t2] + xs[0, a] * xs[0, b])
                        + w1 * (Pb_out[1, t, t2] + xs[1, a] * xs[1, b]))
-    for a in range(n):
+    for a in range(ne):
         x[a] = xm[a]
     w_out[0], w_out[1] = w0, w1
     return True
@@ -714,7 +716,7 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
                 P[p, i, b] += dt * P[p, i + 1, b]
             for a in range(n):
                 P[p, a, i] += dt * P[p, a, i + 1]
-        _mirror(P[p])  # the shears of two mover blocks round their cross-covariances differently
+        _mirror(P[p], n)  # the shears of two mover blocks round their cross-covariances differently
     for p in range(N):
         for m in range(Tm):
             for j in range(2):
@@ -807,7 +809,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     for p in range(N):
         stop[p] = T
         if resume[p] > 0 and resume[p] < T:  # after a start in Python: P exactly symmetric again
-            _mirror(P[p])
+            _mirror(P[p], n)
         for t in range(resume[p], T):
             i = block[t]
             m = mover[t]
@@ -826,7 +828,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                     for a in range(3):
                         y[a] = z[p, t, a] - zp[a]
                     y[1] = _wrap(y[1])
-                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast)
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n)
                 else:
                     _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
                     for a in range(3):
@@ -841,7 +843,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
                     if _pair_update(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R2, c[p, m], xb_out, Pb_out, w_out,
-                                    fast):
+                                    fast, n):
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):
@@ -991,7 +993,7 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
     before its first update (exactly symmetric)."""
     x, P = states
     xj, Pj, mu, c = blocks
-    problem, first, block, road, z, own = batch
+    problem, first, block, road, z, own, ne = batch
     R_meas, _, map_var = noise
     tab, off, cnt, length, ds = roads
     R_s = sensor[1]
@@ -1018,7 +1020,7 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
     for m in range(problem.size):
         p = problem[m]
         if p != prev:
-            _mirror(P[p])
+            _mirror(P[p], ne[m])
             prev = p
         i = first[m]
         idx[0] = i
@@ -1033,7 +1035,7 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
             if own[m]:
                 _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
             else:
-                _report_update(x[p], P[p], idx, Hl, y, R_meas, fast)
+                _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne[m])
             continue
         cb = block[m]
         for j in range(2):
@@ -1051,7 +1053,7 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
                                 w_out, pair)
         else:
             ok = _pair_update(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, c[p, cb], xb_out, Pb_out, w_out,
-                              fast)
+                              fast, ne[m])
         if ok:
             for j in range(2):
                 mu[p, cb, j] = w_out[j]

@@ -134,7 +134,9 @@ class CoupledTracker(MeasurementTracker):
         self.sigma_b, self.tau_b = bias_prior(scn.bias)
         self.S = world.n_sensors
         self.nb = N_BIAS * self.S
-        B, U = self.B, 0 if self.consider else self.survey.en.shape[1]
+        # the surveyed locations are states only where a lane uses them (else their rows would only
+        # widen every update)
+        B, U = self.B, 0 if self.consider or not self.lanes.surveyed.any() else self.survey.en.shape[1]
         C = block_capacity(self.cfg.max_tracks, world.n_targets)
         self.U, self.C = U, C
         self.i_survey = self.nb + 2 * np.arange(U)
@@ -335,8 +337,12 @@ class CoupledTracker(MeasurementTracker):
         first = self.i_block[np.maximum(blk, 0)]
         first[surv] = self.i_survey[pool.f_sv[bb[surv], ff[surv]]]
         road = np.where(surv, -1, self.blk_road[bb, np.maximum(blk, 0)])  # -1: a static block
+        # the active states: the biases, the surveyed locations, the blocks up to the last used one
+        used = self.blk_road > -2
+        last = np.where(used.any(axis=1), self.C - np.argmax(used[:, ::-1], axis=1), 0)
+        ne = self.nb + 2 * self.U + 2 * last
         batch = UpdateBatch(bb, first, np.where(road >= 0, blk, -1), road,
-                            np.ascontiguousarray(self.reports.z[bb, self.best_rep[bb, ff]]), own[bb, ff])
+                            np.ascontiguousarray(self.reports.z[bb, self.best_rep[bb, ff]]), own[bb, ff], ne[bb])
         joint_kernels.tracker_updates(JointStates(self.x, self.P), MoverModels(self.xj, self.Pj, self.mu_j, self.cj),
                                       batch, dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
                                       self.point, dwell.sensor)

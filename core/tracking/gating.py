@@ -276,28 +276,51 @@ def road_outside_gate(road, P_r, Pb, per_problem, z, upd, gate, out):  # pragma:
     (N, 3) each track's report. The distance is y' S^-1 y with S = H P H' + R + Hb Pb Hb'
     (``_slot_S``, the measurement tracker's gate), the smallest over the models; out[i] when it
     exceeds gate (``LOST_GATE``). A model whose S is not positive definite is skipped; a track
-    with none is not out."""
+    with none is not out. The bias share only shrinks the distance, so it is formed only for the
+    rare report that lies beyond the gate of S without it (H P H' + R) under every model."""
     _, zp, H, Rk, Hb = road
     N, Mo = zp.shape[0], zp.shape[1]
     S = np.empty((3, 3))
     T = np.empty((3, 5, 5))
     Si = np.empty((3, 3))
-    y = np.empty(3)
+    y = np.empty((Mo, 3))
     for i in range(N):
         out[i] = False
         if not upd[i]:
+            continue
+        inside = False
+        for m in range(Mo):
+            for a in range(3):
+                y[m, a] = z[i, a] - zp[i, m, a]
+            y[m, 1] = kernels._wrap(y[m, 1])
+            for a in range(3):
+                for c in range(3):
+                    acc = Rk[i, m, a, c]
+                    for e in range(2):
+                        for f in range(2):
+                            acc += H[i, m, a, e] * P_r[i, m, e, f] * H[i, m, c, f]
+                    S[a, c] = acc
+            if _inv3(S, Si) == -np.inf:
+                continue
+            if _d2(y[m], Si) <= gate:
+                inside = True
+                break
+        if inside:
             continue
         best = np.inf
         for m in range(Mo):
             _slot_S(H[i, m], P_r[i, m], Rk[i, m], Hb[i, m], Pb[i // per_problem], S, T)
             if _inv3(S, Si) == -np.inf:
                 continue
-            for a in range(3):
-                y[a] = z[i, a] - zp[i, m, a]
-            y[1] = kernels._wrap(y[1])
-            d2 = 0.0
-            for a in range(3):
-                for c in range(3):
-                    d2 += y[a] * Si[a, c] * y[c]
-            best = min(best, d2)
+            best = min(best, _d2(y[m], Si))
         out[i] = gate < best < np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _d2(y, Si):  # pragma: no cover - compiled
+    """y' Si y of a 3-vector."""
+    d2 = 0.0
+    for a in range(3):
+        for c in range(3):
+            d2 += y[a] * Si[a, c] * y[c]
+    return d2

@@ -124,6 +124,57 @@ class UpdateBatch(NamedTuple):
     ne: np.ndarray
 
 
+class TrackLinks(NamedTuple):
+    """Which tracker track each joint-state block mirrors (``CoupledTracker``): per problem and
+    block blk_road (B, C) its road (-1: a static block, -2: free) and blk_uid (B, C) its track;
+    the tracker pool's f_uid (B, F) each family slot's track and f_best (B, F) its best leaf;
+    i_block (C,) each block's first state; the pool's static and road slots per problem Ps, Pm
+    (a road leaf l of problem b is flat row b Pm + l - Ps, a static one b Ps + l)."""
+
+    blk_road: np.ndarray
+    blk_uid: np.ndarray
+    f_uid: np.ndarray
+    f_best: np.ndarray
+    i_block: np.ndarray
+    Ps: int
+    Pm: int
+
+
+class PoolRows(NamedTuple):
+    """The tracker pool's flat per-slot arrays (``tracking.pool``): road slots' model states xr
+    (B Pm, 2, 2), Pr (B Pm, 2, 2, 2), mu, c_r (B Pm, 2), combined xc (B Pm, 2), Pc (B Pm, 2, 2),
+    row_c (B Pm, 13); static slots' xs (B Ps, 2), Pcs (B Ps, 2, 2)."""
+
+    xr: np.ndarray
+    Pr: np.ndarray
+    mu: np.ndarray
+    c_r: np.ndarray
+    xc: np.ndarray
+    Pc: np.ndarray
+    row_c: np.ndarray
+    xs: np.ndarray
+    Pcs: np.ndarray
+
+
+class SurveyLinks(NamedTuple):
+    """The dwell's static tracks on a surveyed location: on_survey (B, F) bool, f_sv (B, F) the
+    location of each family slot, i_survey (U,) each location's first state."""
+
+    on_survey: np.ndarray
+    f_sv: np.ndarray
+    i_survey: np.ndarray
+
+
+class BiasRecord(NamedTuple):
+    """The dwell's bias outputs (views of ``interfaces.Record``'s rows): bias (N, S, 5), bias_var
+    (N, S, 5), bias_P (L, Rc, S, 5, 5), bias_nees (N,) of the dwell sensor."""
+
+    bias: np.ndarray
+    bias_var: np.ndarray
+    bias_P: np.ndarray
+    bias_nees: np.ndarray
+
+
 class JointTruth(NamedTuple):
     """What the record compares with at dwell k: truth_en (T, 2) each target's (e, n),
     truth_road (Tm, 2) each mover's (s, s_dot), bias (N, 5) the dwell sensor's true bias."""
@@ -882,7 +933,6 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
     en, P_en, ven, mu1, nees, nees_pos, bias, bias_var, bias_P, bias_nees = out
     N, n = x.shape
     T = block.size
-    S = bias.shape[1]
     L, Rc = P_en.shape[0], P_en.shape[1]
     R = N // L
     row = np.empty(13)
@@ -928,20 +978,46 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
             if not valid[p, t]:
                 nees[p, t] = np.nan
                 nees_pos[p, t] = np.nan
-        for q in range(S):
-            for a in range(5):
-                bias[p, q, a] = x[p, 5 * q + a]
-                bias_var[p, q, a] = P[p, 5 * q + a, 5 * q + a]
-                if cov:
-                    for b in range(5):
-                        bias_P[lane, run, q, a, b] = P[p, 5 * q + a, 5 * q + b]
+        _bias_row(x[p], P[p], b_true[p], s, BiasRecord(bias, bias_var, bias_P, bias_nees), p, lane, run, Lc, col, e)
+
+
+@njit(cache=True, error_model="numpy")
+def _bias_row(x, P, b_true, s, out, p, lane, run, Lc, col, e):  # pragma: no cover - compiled
+    """Problem p's bias outputs (``BiasRecord``) from its joint state x (n,), P (n, n): every
+    sensor's biases and their covariance (bias_P for the first Rc runs), and the dwell sensor
+    s's NEES against b_true (5,) (Cholesky solve). Scratch Lc (5, 5), col, e (5,)."""
+    bias, bias_var, bias_P, bias_nees = out
+    S = bias.shape[1]
+    cov = run < bias_P.shape[1]
+    for q in range(S):
         for a in range(5):
-            e[a] = b_true[p, a] - x[p, 5 * s + a]
-        _cholesky_solve(P[p, 5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)
-        acc = 0.0
-        for a in range(5):
-            acc += (b_true[p, a] - x[p, 5 * s + a]) * e[a]
-        bias_nees[p] = acc
+            bias[p, q, a] = x[5 * q + a]
+            bias_var[p, q, a] = P[5 * q + a, 5 * q + a]
+            if cov:
+                for b in range(5):
+                    bias_P[lane, run, q, a, b] = P[5 * q + a, 5 * q + b]
+    for a in range(5):
+        e[a] = b_true[a] - x[5 * s + a]
+    _cholesky_solve(P[5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)
+    acc = 0.0
+    for a in range(5):
+        acc += (b_true[a] - x[5 * s + a]) * e[a]
+    bias_nees[p] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def joint_bias_record(states, b_true, s, out):  # pragma: no cover - compiled
+    """Every problem's bias outputs (``BiasRecord``; ``_bias_row``; NumPy reference
+    ``CoupledTracker.record`` with ``compiled = False``); b_true (N, 5) the dwell sensor s's
+    true bias. Problem p is lane p // R, run p % R."""
+    x, P = states
+    N = x.shape[0]
+    R = N // out.bias_P.shape[0]
+    Lc = np.zeros((5, 5))
+    col = np.empty(5)
+    e = np.empty(5)
+    for p in range(N):
+        _bias_row(x[p], P[p], b_true[p], s, out, p, p // R, p % R, Lc, col, e)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1061,3 +1137,101 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
                     xj[p, cb, j, a] = xb_out[j, a]
                     for b in range(2):
                         Pj[p, cb, j, a, b] = Pb_out[j, a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def _family(f_uid, uid):  # pragma: no cover - compiled
+    """The first family slot holding track uid (0 where none: as ``np.argmax`` of no match)."""
+    for f in range(f_uid.size):
+        if f_uid[f] == uid:
+            return f
+    return 0
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_predict(states, blocks, links, pool):  # pragma: no cover - compiled
+    """Each road block's IMM prediction from its track's best leaf, in place (NumPy reference
+    ``CoupledTracker.predict`` with ``compiled = False``): the leaf's model-conditioned states,
+    covariances and predicted model probabilities (pool, ``PoolRows``) into blocks
+    (``MoverModels``: x, P, c) and their moment-matched combination into the joint state's
+    block (its cross-covariances are the joint time update's)."""
+    x, P = states
+    xj, Pj, _, cj = blocks
+    blk_road, blk_uid, f_uid, f_best, i_block, Ps, Pm = links
+    xr, Pr, _, c_r, _, _, _, _, _ = pool
+    B, C = blk_road.shape
+    for b in range(B):
+        for c in range(C):
+            if blk_road[b, c] < 0:
+                continue
+            f = _family(f_uid[b], blk_uid[b, c])
+            fl = b * Pm + f_best[b, f] - Ps
+            for j in range(2):
+                cj[b, c, j] = c_r[fl, j]
+                for a in range(2):
+                    xj[b, c, j, a] = xr[fl, j, a]
+                    for q in range(2):
+                        Pj[b, c, j, a, q] = Pr[fl, j, a, q]
+            i = i_block[c]
+            for a in range(2):
+                x[b, i + a] = cj[b, c, 0] * xj[b, c, 0, a] + cj[b, c, 1] * xj[b, c, 1, a]
+            for a in range(2):
+                for q in range(2):
+                    acc = 0.0
+                    for j in range(2):
+                        acc += cj[b, c, j] * (Pj[b, c, j, a, q] + (xj[b, c, j, a] - x[b, i + a])
+                                              * (xj[b, c, j, q] - x[b, i + q]))
+                    P[b, i + a, i + q] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_write_back(states, blocks, links, pool, roads, survey):  # pragma: no cover - compiled
+    """Every block's marginal into its track's best leaf, in place (NumPy reference
+    ``CoupledTracker._write_back`` with ``compiled = False``): a road block's models (blocks)
+    and its combination (the joint block; row_c the road table row at its arc length), a static
+    block's point; then each static track on a surveyed location (survey, ``SurveyLinks``) takes
+    the location's marginal."""
+    x, P = states
+    xj, Pj, mu_j, _ = blocks
+    blk_road, blk_uid, f_uid, f_best, i_block, Ps, Pm = links
+    xr, Pr, mu, _, xc, Pc, row_c, xs, Pcs = pool
+    tab, off, cnt, length, ds = roads
+    on_survey, f_sv, i_survey = survey
+    B, C = blk_road.shape
+    for b in range(B):
+        for c in range(C):
+            w = blk_road[b, c]
+            if w < -1:
+                continue
+            leaf = f_best[b, _family(f_uid[b], blk_uid[b, c])]
+            i = i_block[c]
+            if w >= 0:
+                fl = b * Pm + leaf - Ps
+                for j in range(2):
+                    mu[fl, j] = mu_j[b, c, j]
+                    for a in range(2):
+                        xr[fl, j, a] = xj[b, c, j, a]
+                        for q in range(2):
+                            Pr[fl, j, a, q] = Pj[b, c, j, a, q]
+                for a in range(2):
+                    xc[fl, a] = x[b, i + a]
+                    for q in range(2):
+                        Pc[fl, a, q] = P[b, i + a, i + q]
+                _road_lerp(tab, off, cnt, length, ds, w, x[b, i], row_c[fl])
+            else:
+                fl = b * Ps + leaf
+                for a in range(2):
+                    xs[fl, a] = x[b, i + a]
+                    for q in range(2):
+                        Pcs[fl, a, q] = P[b, i + a, i + q]
+    F = on_survey.shape[1]
+    for b in range(B):
+        for f in range(F):
+            if not on_survey[b, f]:
+                continue
+            i = i_survey[f_sv[b, f]]
+            fl = b * Ps + f_best[b, f]
+            for a in range(2):
+                xs[fl, a] = x[b, i + a]
+                for q in range(2):
+                    Pcs[fl, a, q] = P[b, i + a, i + q]

@@ -67,15 +67,19 @@ from core.filters.kalman import wrap_angle
 from core.kernels import coupled_steps as joint_kernels
 from core.kernels.bundles import NoiseModel
 from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point_updates, road_pair_updates: tested here)
+    BiasRecord,
     JointStates,
     MoverModels,
+    PoolRows,
+    SurveyLinks,
+    TrackLinks,
     UpdateBatch,
     joint_time_update,
     point_updates,
     road_pair_updates,
 )
 from core.models.bias_dynamics import N_BIAS, ou_transition
-from core.tracking.coupled import first_report_prior, onto_road, predict_road, predict_static
+from core.tracking.coupled import _view, first_report_prior, onto_road, predict_road, predict_static
 from core.tracking.fiducials import oldest, recognise_static
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
@@ -182,9 +186,28 @@ class CoupledTracker(MeasurementTracker):
         return BiasPrediction(x_s, P_s, x_s, np.ones(L, bool))
 
     # -- the Association protocol: the tracker's phases, then the joint state
+    def _links(self) -> TrackLinks:
+        pool = self.pool
+        return TrackLinks(self.blk_road, self.blk_uid, pool.f_uid, pool.f_best, self.i_block, pool.Ps, pool.Pm)
+
+    def _pool_rows(self) -> PoolRows:
+        p = self.pool
+        return PoolRows(p.xr, p.Pr, p.mu, p.c_r, p.xc, p.Pc, p.row_c, p.xs, p.Pcs)
+
+    def _blocks(self) -> MoverModels:
+        return MoverModels(self.xj, self.Pj, self.mu_j, self.cj)
+
     def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
         super().predict(dwell, bias)
         t0 = time.perf_counter()
+        if self.compiled:
+            joint_kernels.blocks_predict(JointStates(self.x, self.P), self._blocks(), self._links(), self._pool_rows())
+        else:
+            self._predict_reference()
+        self.t_joint += time.perf_counter() - t0
+
+    def _predict_reference(self) -> None:
+        """The NumPy reference of ``coupled_steps.blocks_predict``."""
         bb, cc = np.nonzero(self.blk_road >= 0)
         if bb.size:  # the IMM prediction of each road block's leaf, moment-matched into the joint state
             ff = self._family_of(bb, cc)
@@ -198,7 +221,6 @@ class CoupledTracker(MeasurementTracker):
             ii = i[:, None] + np.arange(2)
             self.x[bb[:, None], ii] = xbar
             self.P[bb[:, None, None], ii[:, :, None], ii[:, None, :]] = Pbar
-        self.t_joint += time.perf_counter() - t0
 
     def _family_of(self, bb, cc):
         """The family slot holding each block (b, c) (its track uid is ``blk_uid``)."""
@@ -343,9 +365,8 @@ class CoupledTracker(MeasurementTracker):
         ne = self.nb + 2 * self.U + 2 * last
         batch = UpdateBatch(bb, first, np.where(road >= 0, blk, -1), road,
                             np.ascontiguousarray(self.reports.z[bb, self.best_rep[bb, ff]]), own[bb, ff], ne[bb])
-        joint_kernels.tracker_updates(JointStates(self.x, self.P), MoverModels(self.xj, self.Pj, self.mu_j, self.cj),
-                                      batch, dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
-                                      self.point, dwell.sensor)
+        joint_kernels.tracker_updates(JointStates(self.x, self.P), self._blocks(), batch, dwell.sensor_state,
+                                      self.frame.kernel_arrays, self.table.kernel_arrays, self.point, dwell.sensor)
 
     def _updates_reference(self, dwell: Dwell, upd_b, on_survey, own) -> None:
         """The NumPy reference of the compiled ``_updates``: round q takes the q-th updated track
@@ -408,8 +429,14 @@ class CoupledTracker(MeasurementTracker):
 
     def _write_back(self, on_survey) -> None:
         """Every block's marginal into its track's best leaf (the tracker's next prediction and
-        gate use it, and the record reads it)."""
+        gate use it, and the record reads it): ``coupled_steps.blocks_write_back``, or (not
+        ``compiled``) the NumPy reference below."""
         pool = self.pool
+        if self.compiled:
+            joint_kernels.blocks_write_back(JointStates(self.x, self.P), self._blocks(), self._links(),
+                                            self._pool_rows(), self.table.kernel_arrays,
+                                            SurveyLinks(on_survey, pool.f_sv, self.i_survey))
+            return
         Ps, Pm = pool.Ps, pool.Pm
         bb, cc = np.nonzero(self.blk_road > -2)
         if bb.size:
@@ -438,6 +465,19 @@ class CoupledTracker(MeasurementTracker):
 
     def record(self, dwell: Dwell, out: Record) -> None:
         super().record(dwell, out)
+        if not self.compiled:
+            self._record_reference(dwell, out)
+            return
+        k, N, S, s = dwell.k, self.B, self.S, dwell.sensor
+        nees = np.empty(N) if self.consider else _view(out.bias_nees[k], (N,))  # consider: no NEES
+        joint_kernels.joint_bias_record(JointStates(self.x, self.P), self.meas.bias_true[k][self.run_of, s], s,
+                                        BiasRecord(_view(out.bias_est[k], (N, S, N_BIAS)),
+                                                   _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], nees))
+        if not self.consider:
+            out.n_fiducials[k] = self.n_used.reshape(self.L, self.R)
+
+    def _record_reference(self, dwell: Dwell, out: Record) -> None:
+        """The NumPy reference of the compiled bias record (``coupled_steps.joint_bias_record``)."""
         k, L, R, S = dwell.k, self.L, self.R, self.S
         Pb = np.stack([self.P[:, s * N_BIAS:(s + 1) * N_BIAS, s * N_BIAS:(s + 1) * N_BIAS] for s in range(S)], axis=1)
         out.bias_est[k] = self.x[:, :self.nb].reshape(L, R, S, N_BIAS)

@@ -81,9 +81,12 @@ def test_a_lost_mover_restarts_the_same_in_both(monkeypatch):
 @pytest.mark.parametrize("association", ["gnn", "mht"])
 def test_the_compiled_tracker_updates_equal_the_numpy_reference(monkeypatch, association):
     """With the measurement-driven tracker: the dwell's joint updates in one compiled call
-    (``coupled_steps.tracker_updates``) against the reference's rounds; every array of est and
-    the tracker's track counts the same (to REL_TOL; measured <= 4e-11 of each scale)."""
-    modes = ("non_surveyed@coupled", "surveyed@coupled", "tracks@coupled")
+    (``coupled_steps.tracker_updates``), the blocks' predictions, write-back and bias record
+    compiled, against the NumPy reference; the coupled lanes and the consider filter (its own
+    ``CoupledTracker``, Schmidt updates only); every array of est and the tracker's track
+    counts and report-to-track assignments the same (to REL_TOL; measured <= 4e-11 of each
+    scale)."""
+    modes = ("non_surveyed@coupled", "surveyed@coupled", "tracks@coupled", "consider")
     fast, ref = _both(monkeypatch, modes, **{"tracker.association": association})
     _assert_same(fast, ref)
     assert np.array_equal(fast.est.tracker.tracks_confirmed, ref.est.tracker.tracks_confirmed)

@@ -22,10 +22,12 @@ from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
 from core.tracking.parallel import thread_chunks
 
 LOST_GATE = 30.66
-"""chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): an oracle
-mover track's report farther than this from its prediction restarts the track from that report
-(``road_outside_gate``, ``oracle.OracleAssociation.update``; the coupled estimator's
-``CoupledOracle._outside_gate``). A consistent filter puts a report there once in 10^6."""
+"""chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): the lost-track
+gate of a mover's report (``road_outside_gate``). An oracle track's report beyond it updates
+nothing, and the second of three, or the first after ``LOST_COAST_S`` without a report, restarts
+the track from it (``oracle.OracleAssociation.update``); the coupled estimator's
+``CoupledOracle._outside_gate`` restarts on the first. A consistent filter puts a report there
+once in 10^6."""
 
 LOST_COAST_S = 30.0
 """A mover track that has had no report for longer than this (s) restarts on its first report

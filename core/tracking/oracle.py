@@ -16,7 +16,7 @@ has had no report for more than ``gating.LOST_COAST_S``, the report restarts the
 as a new track starts (``update``; ``outliers`` and ``restarts`` count them). A track that has
 lost its target puts its reports there: all of them, or, when it runs mirrored about a bend,
 those of one sensor (the other's alternate with them, hence two of three, not two in a row). A
-consistent track puts one there once in 10^6 reports and two of three about once in 10^12. One
+consistent track puts one there once in 10^6 reports and two of three about 3 in 10^12. One
 report is not enough: restarting from an outlier puts the track where the outlier is (the paper
 scenario, 100 runs, seed 1, run 18: target-3's report at 1084.5 s has a 5.4-sigma azimuth
 error; the coupled estimator, which restarts on one report, puts the track 398 m off). After a

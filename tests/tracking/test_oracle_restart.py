@@ -113,8 +113,8 @@ def test_the_first_report_after_a_long_coast_restarts_at_once(monkeypatch):
 @pytest.mark.parametrize("scenario", ["paper_eds1.toml", "paper_eds1_clutter.toml"])
 def test_no_track_restarts_on_the_paper_files(monkeypatch, scenario):
     """A consistent track meets the restart rule (two of three reports beyond chi2_3(1 - 1e-6))
-    about once in 10^12 reports: none in the paper modes' 20 runs (about 2.6 x 10^5 mover
-    reports); 100 runs measured none either (README)."""
+    about 3 times in 10^12 reports: none in the paper modes' 20 runs (about 2.6 x 10^5 mover
+    reports); 100 runs, with the ignore mode too, measured none either (5 outliers, no restart)."""
     made = _capture(monkeypatch)
     api.run(api.load_scenario(api.SCENARIO_DIR / scenario), api.PAPER_MODES, runs=20, seed=1)
     assert made and made[0].restarts == 0

@@ -106,22 +106,23 @@ class BiasStep(NamedTuple):
     n_sensors: int
 
 
-class UpdateBatch(NamedTuple):
-    """The tracker's joint updates of one dwell (``CoupledTracker``), problem by problem in the
-    order taken: problem (M,) the joint state, first (M,) the measured block's first state (a
-    track block or a surveyed location), block (M,) its track block (road tracks; -1: a point),
-    road (M,) its road (-1: a point: static track or surveyed location), z (M, 3) the report,
-    own (M,) bool a Schmidt update of the block alone; ne (M,) the problem's active states
-    [0, ne) (the states after them, free blocks beyond the last used one, are uncorrelated with
-    them: their gains are 0)."""
+class TrackerDwell(NamedTuple):
+    """The tracker's joint updates of one dwell (``CoupledTracker._updates``): per problem and
+    family slot upd (B, F) the track's report updates its block (or surveyed location), on_survey
+    (B, F) it updates the surveyed location f_sv (B, F) of its static track, own (B, F) a Schmidt
+    update of the block alone; fam_blk (B, F) each track's block, best_rep (B, F) its report
+    among z (B, J, 3); i_survey (U,) each surveyed location's first state; n_fixed the states
+    before the first block (biases, surveyed locations)."""
 
-    problem: np.ndarray
-    first: np.ndarray
-    block: np.ndarray
-    road: np.ndarray
-    z: np.ndarray
+    upd: np.ndarray
+    on_survey: np.ndarray
     own: np.ndarray
-    ne: np.ndarray
+    fam_blk: np.ndarray
+    f_sv: np.ndarray
+    best_rep: np.ndarray
+    z: np.ndarray
+    i_survey: np.ndarray
+    n_fixed: int
 
 
 class TrackLinks(NamedTuple):
@@ -419,7 +420,7 @@ _fast_scratch = njit(cache=True, error_model="numpy")(lambda n: (
 @njit(cache=True, error_model="numpy")
 def _hp_rows(P, idx, Hl, Q, ne):  # pragma: no cover - compiled
     """Q (3, n) = Hl P[idx, :] (= (P H')' for a symmetric P) on the active states [0, ne) (every
-    later state uncorrelated with them: ``UpdateBatch``); the rows of P the report measures,
+    later state uncorrelated with them: ``tracker_updates``); the rows of P the report measures,
     read contiguously."""
     for r in range(3):
         for a in range(ne):
@@ -1051,29 +1052,34 @@ def _cholesky_solve(A, b, Lc, col):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # pragma: no cover - compiled
+def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, s):  # pragma: no cover - compiled
     """The measurement tracker's joint updates of a dwell in one call, in place (NumPy reference
     ``CoupledTracker._updates_reference``: one ``point_updates`` / ``road_pair_updates`` call per
     round, the predictions in NumPy).
 
     states (``JointStates``, (B, n)); blocks (``MoverModels`` over (B, C): each road block's
-    model-conditioned states, predicted and updated model probabilities); batch
-    (``UpdateBatch``), taken in its order (within a problem the reference's order; problems
-    are independent); sensor, ground, roads as in ``joint_update``; noise (``bundles.NoiseModel``:
-    R_meas and each road's map-error variance, added to a road report's R as
-    ``steps.road_predict`` does); s the dwell's sensor. Each update is predicted at the current
-    joint estimate (the block, sensor s's biases): a point (static track, surveyed location) by
-    ``_static_measure`` and the low-rank update, a road track under each IMM model and
-    collapsed; own rows take the Schmidt form (``_lowrank_row``, ``_road_pair_row``), the others
-    the whitened one (``_report_update``, ``_pair_update``). Each problem's P is mirrored
-    before its first update (exactly symmetric)."""
+    model-conditioned states, predicted and updated model probabilities); links
+    (``TrackLinks``); dwell (``TrackerDwell``): within each problem the tracks in family order,
+    as the reference's rounds (problems are independent); sensor, ground, roads as in
+    ``joint_update``; noise (``bundles.NoiseModel``: R_meas and each road's map-error variance,
+    added to a road report's R as ``steps.road_predict`` does); s the dwell's sensor. Each
+    update is predicted at the current joint estimate (the block, sensor s's biases): a point
+    (static track, surveyed location) by ``_static_measure`` and the low-rank update, a road
+    track under each IMM model and collapsed; own rows take the Schmidt form (``_lowrank_row``,
+    ``_road_pair_row``), the others the whitened one (``_report_update``, ``_pair_update``) on
+    the problem's active states [0, ne): the biases, surveyed locations and blocks up to the
+    last used one (the free blocks after it are uncorrelated with them: their gains are 0).
+    Each problem's P is mirrored before its first update (exactly symmetric)."""
     x, P = states
     xj, Pj, mu, c = blocks
-    problem, first, block, road, z, own, ne = batch
+    blk_road, _, _, _, i_block, _, _ = links
+    upd, on_survey, own, fam_blk, f_sv, best_rep, z, i_survey, n_fixed = dwell
     R_meas, _, map_var = noise
     tab, off, cnt, length, ds = roads
     R_s = sensor[1]
-    n = x.shape[1]
+    B, n = x.shape
+    C = blk_road.shape[1]
+    F = upd.shape[1]
     b0 = 5 * s
     idx = np.empty(7, np.int64)
     for a in range(5):
@@ -1092,51 +1098,85 @@ def tracker_updates(states, blocks, batch, sensor, ground, roads, noise, s):  # 
     xb_out = np.empty((2, 2))
     Pb_out = np.empty((2, 2, 2))
     w_out = np.empty(2)
-    prev = -1
-    for m in range(problem.size):
-        p = problem[m]
-        if p != prev:
-            _mirror(P[p], ne[m])
-            prev = p
-        i = first[m]
-        idx[0] = i
-        idx[1] = i + 1
-        bias = x[p, b0:b0 + 5]
-        wr = road[m]
-        if wr < 0:
-            _static_measure(x[p, i], x[p, i + 1], ground, sensor, bias, zp, Hl, w)
-            for a in range(3):
-                y[a] = z[m, a] - zp[a]
-            y[1] = _wrap(y[1])
-            if own[m]:
-                _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
+    for p in range(B):
+        first = True
+        for f in range(F):
+            if not upd[p, f]:
+                continue
+            if first:  # the active states; P exactly symmetric
+                last = 0
+                for cb in range(C):
+                    if blk_road[p, cb] > -2:
+                        last = cb + 1
+                ne = n_fixed + 2 * last
+                _mirror(P[p], ne)
+                first = False
+            if on_survey[p, f]:
+                i, wr, cb = i_survey[f_sv[p, f]], -1, -1
             else:
-                _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne[m])
-            continue
-        cb = block[m]
-        for j in range(2):
-            _road_measure(roads, wr, xj[p, cb, j, 0], xj[p, cb, j, 1], sensor, bias, zp, Hl2[j], w)
-            for a in range(3):
-                y2[j, a] = z[m, a] - zp[a]
-            y2[j, 1] = _wrap(y2[j, 1])
-            for a in range(3):
-                for b in range(3):
-                    R2[j, a, b] = R_meas[a, b]
-            if map_var.shape[0] > 0 and map_var[wr] > 0.0:
-                _map_share(tab, off, cnt, length, ds, wr, xj[p, cb, j, 0], R_s, dd, map_var[wr], R2[j])
-        if own[m]:
-            ok = _road_pair_row(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, True, c[p, cb], xb_out, Pb_out,
-                                w_out, pair)
-        else:
-            ok = _pair_update(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, c[p, cb], xb_out, Pb_out, w_out,
-                              fast, ne[m])
-        if ok:
+                cb = fam_blk[p, f]
+                i, wr = i_block[cb], blk_road[p, cb]
+            idx[0] = i
+            idx[1] = i + 1
+            bias = x[p, b0:b0 + 5]
+            zr = z[p, best_rep[p, f]]
+            if wr < 0:
+                _static_measure(x[p, i], x[p, i + 1], ground, sensor, bias, zp, Hl, w)
+                for a in range(3):
+                    y[a] = zr[a] - zp[a]
+                y[1] = _wrap(y[1])
+                if own[p, f]:
+                    _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
+                else:
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne)
+                continue
             for j in range(2):
-                mu[p, cb, j] = w_out[j]
-                for a in range(2):
-                    xj[p, cb, j, a] = xb_out[j, a]
-                    for b in range(2):
-                        Pj[p, cb, j, a, b] = Pb_out[j, a, b]
+                _road_measure(roads, wr, xj[p, cb, j, 0], xj[p, cb, j, 1], sensor, bias, zp, Hl2[j], w)
+                for a in range(3):
+                    y2[j, a] = zr[a] - zp[a]
+                y2[j, 1] = _wrap(y2[j, 1])
+                for a in range(3):
+                    for b in range(3):
+                        R2[j, a, b] = R_meas[a, b]
+                if map_var.shape[0] > 0 and map_var[wr] > 0.0:
+                    _map_share(tab, off, cnt, length, ds, wr, xj[p, cb, j, 0], R_s, dd, map_var[wr], R2[j])
+            if own[p, f]:
+                ok = _road_pair_row(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, True, c[p, cb], xb_out,
+                                    Pb_out, w_out, pair)
+            else:
+                ok = _pair_update(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, c[p, cb], xb_out, Pb_out,
+                                  w_out, fast, ne)
+            if ok:
+                for j in range(2):
+                    mu[p, cb, j] = w_out[j]
+                    for a in range(2):
+                        xj[p, cb, j, a] = xb_out[j, a]
+                        for b in range(2):
+                            Pj[p, cb, j, a, b] = Pb_out[j, a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def stale_blocks(links, f_active, road_key, stale):  # pragma: no cover - compiled
+    """stale (B, C) <- the used blocks whose track is gone, or whose best leaf is now on another
+    road or of another kind (NumPy reference ``CoupledTracker._free_stale`` with ``compiled =
+    False``); returns whether any is."""
+    blk_road, blk_uid, f_uid, f_best, _, Ps, _ = links
+    B, C = blk_road.shape
+    found = False
+    for b in range(B):
+        for c in range(C):
+            stale[b, c] = False
+            if blk_road[b, c] == -2:
+                continue
+            f = _family(f_uid[b], blk_uid[b, c])
+            leaf = f_best[b, f]
+            alive = f_active[b, f] and f_uid[b, f] == blk_uid[b, c] and leaf >= 0
+            leaf = max(leaf, 0)
+            road_now = road_key[b, leaf] if leaf >= Ps else -1
+            if not alive or road_now != blk_road[b, c]:
+                stale[b, c] = True
+                found = True
+    return found
 
 
 @njit(cache=True, error_model="numpy")

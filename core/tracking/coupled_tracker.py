@@ -72,8 +72,8 @@ from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point
     MoverModels,
     PoolRows,
     SurveyLinks,
+    TrackerDwell,
     TrackLinks,
-    UpdateBatch,
     joint_time_update,
     point_updates,
     road_pair_updates,
@@ -263,19 +263,26 @@ class CoupledTracker(MeasurementTracker):
         return None  # the joint update used the fiducial-grade reports
 
     def _free_stale(self) -> None:
-        """Free the blocks whose track is gone, or (mht) whose best leaf changed road or kind."""
+        """Free the blocks whose track is gone, or (mht) whose best leaf changed road or kind
+        (found by ``coupled_steps.stale_blocks``, or, not ``compiled``, by the NumPy reference)."""
         pool = self.pool
-        bb, cc = np.nonzero(self.blk_road > -2)
-        if not bb.size:
-            return
-        ff = self._family_of(bb, cc)
-        alive = pool.f_active[bb, ff] & (pool.f_uid[bb, ff] == self.blk_uid[bb, cc]) & (pool.f_best[bb, ff] >= 0)
-        leaf = np.maximum(pool.f_best[bb, ff], 0)
-        road_now = np.where(leaf >= pool.Ps, pool.road_key[bb, leaf], -1)
-        stale = ~alive | (road_now != self.blk_road[bb, cc])
-        if not stale.any():
-            return
-        bb, cc, ff = bb[stale], cc[stale], ff[stale]
+        if self.compiled:
+            stale = np.empty(self.blk_road.shape, bool)
+            if not joint_kernels.stale_blocks(self._links(), pool.f_active, pool.road_key, stale):
+                return
+            bb, cc = np.nonzero(stale)
+        else:
+            bb, cc = np.nonzero(self.blk_road > -2)
+            if not bb.size:
+                return
+            ff = self._family_of(bb, cc)
+            alive = pool.f_active[bb, ff] & (pool.f_uid[bb, ff] == self.blk_uid[bb, cc]) & (pool.f_best[bb, ff] >= 0)
+            leaf = np.maximum(pool.f_best[bb, ff], 0)
+            road_now = np.where(leaf >= pool.Ps, pool.road_key[bb, leaf], -1)
+            stale = ~alive | (road_now != self.blk_road[bb, cc])
+            if not stale.any():
+                return
+            bb, cc = bb[stale], cc[stale]
         ii = self.i_block[cc][:, None] + np.arange(2)  # (n, 2)
         self.P[bb[:, None], ii, :] = 0.0
         self.P[bb[:, None], :, ii] = 0.0
@@ -351,22 +358,14 @@ class CoupledTracker(MeasurementTracker):
             self._updates_reference(dwell, upd_b, on_survey, own)
             return
         pool = self.pool
-        bb, ff = np.nonzero(upd_b | on_survey | own)
-        if not bb.size:
+        upd = upd_b | on_survey | own
+        if not upd.any():
             return
-        surv = on_survey[bb, ff]
-        blk = self.fam_blk[bb, ff]
-        first = self.i_block[np.maximum(blk, 0)]
-        first[surv] = self.i_survey[pool.f_sv[bb[surv], ff[surv]]]
-        road = np.where(surv, -1, self.blk_road[bb, np.maximum(blk, 0)])  # -1: a static block
-        # the active states: the biases, the surveyed locations, the blocks up to the last used one
-        used = self.blk_road > -2
-        last = np.where(used.any(axis=1), self.C - np.argmax(used[:, ::-1], axis=1), 0)
-        ne = self.nb + 2 * self.U + 2 * last
-        batch = UpdateBatch(bb, first, np.where(road >= 0, blk, -1), road,
-                            np.ascontiguousarray(self.reports.z[bb, self.best_rep[bb, ff]]), own[bb, ff], ne[bb])
-        joint_kernels.tracker_updates(JointStates(self.x, self.P), self._blocks(), batch, dwell.sensor_state,
-                                      self.frame.kernel_arrays, self.table.kernel_arrays, self.point, dwell.sensor)
+        batch = TrackerDwell(upd, on_survey, own, self.fam_blk, pool.f_sv, self.best_rep, self.reports.z, self.i_survey,
+                             self.nb + 2 * self.U)
+        joint_kernels.tracker_updates(JointStates(self.x, self.P), self._blocks(), self._links(), batch,
+                                      dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
+                                      self.point, dwell.sensor)
 
     def _updates_reference(self, dwell: Dwell, upd_b, on_survey, own) -> None:
         """The NumPy reference of the compiled ``_updates``: round q takes the q-th updated track

@@ -52,6 +52,17 @@ its marginal covariance, with the joint bias prediction and its covariance as th
 (``gating``). The gate leaves out the track-bias cross-covariance of the joint state (the
 gating phase is the decoupled one's, per slot); the update uses it. Leaves other than the
 best (mht) keep their decoupled states.
+
+Compiled (``CoupledTracker.compiled``, the default): the joint time update, the blocks' IMM
+prediction, the dwell's joint updates (every problem, track after track, predictions included),
+the stale-block check, the write-back and the bias record are kernels of
+``core.kernels.coupled_steps`` (``joint_time_update``, ``blocks_predict``, ``tracker_updates``,
+``stale_blocks``, ``blocks_write_back``, ``joint_bias_record``), one call each per dwell; the
+updates run over each problem's active states only (the biases, the surveyed locations, the
+blocks up to the last used one: a free block is uncorrelated with every state). Block starts,
+frees and the fiducial selection stay NumPy. ``compiled = False`` runs the NumPy reference
+(the predictions in NumPy, one ``point_updates`` / ``road_pair_updates`` call per round), which
+tests/tracking/test_coupled_kernels.py compares the kernels with.
 """
 from __future__ import annotations
 

@@ -16,10 +16,90 @@ import numpy as np
 import pytest
 
 from core import api
+from core.kernels import coupled_steps as ck
 from core.tracking import coupled, coupled_tracker
 
 REL_TOL = 1e-9
 """max |compiled - reference| / max |reference| per array of est (measured <= 4e-11)."""
+
+
+def _joint(rng, n, inactive=0):
+    """A random joint state x (n,), P (n, n) exactly symmetric and positive definite, its last
+    ``inactive`` states uncorrelated with the rest (P = I there, x = 0: a free block)."""
+    m = n - inactive
+    A = rng.normal(size=(m, m))
+    P = np.eye(n)
+    P[:m, :m] = A @ A.T + np.eye(m)
+    P = np.triu(P) + np.triu(P, 1).T
+    x = np.zeros(n)
+    x[:m] = rng.normal(size=m)
+    return x, P
+
+
+def test_the_whitened_report_update_equals_the_dense_joseph_update():
+    """``coupled_steps._report_update`` (P - G'G, G = L^-1 Q) against the NumPy reference's dense
+    Joseph-form ``coupled.joint_update`` with the 3 x 7 Jacobian scattered into n columns: the
+    same mean, covariance and likelihood to rounding, and P stays exactly symmetric."""
+    rng = np.random.default_rng(21)
+    n = 26
+    for _ in range(5):
+        x, P = _joint(rng, n)
+        idx = np.concatenate([[14, 15], np.arange(5)]).astype(np.int64)
+        Hl = rng.normal(size=(3, 7))
+        y = rng.normal(size=3)
+        R = np.diag([4.0, 1e-2, 1.0])
+        H = np.zeros((1, 3, n))
+        H[0][:, idx] = Hl
+        x_ref, P_ref = x[None].copy(), P[None].copy()
+        ll_ref = coupled.joint_update(x_ref, P_ref, y[None], H, R)[0]
+        ll = ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n)
+        np.testing.assert_allclose(x, x_ref[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(P, P_ref[0], rtol=1e-11, atol=1e-11)
+        assert ll == pytest.approx(ll_ref, rel=1e-12)
+        assert np.array_equal(P, P.T)
+
+
+def test_the_whitened_pair_update_equals_road_pair_row():
+    """``coupled_steps._pair_update`` (a road report under both IMM models, collapsed) against
+    ``_road_pair_row`` (tested against the NumPy ``lowrank_update`` composition in
+    test_coupled_tracker.py): the same joint state, model posteriors and weights; P exactly
+    symmetric."""
+    rng = np.random.default_rng(22)
+    n = 26
+    for _ in range(5):
+        x, P = _joint(rng, n)
+        idx = np.concatenate([[20, 21], np.arange(5, 10)]).astype(np.int64)
+        A = rng.normal(size=(2, 2, 2))
+        xb = rng.normal(size=(2, 2))
+        Pb = P[20:22, 20:22] + A @ np.swapaxes(A, 1, 2) + np.eye(2)  # each model's joint stays positive
+        Hl = rng.normal(size=(2, 3, 7))
+        y = rng.normal(size=(2, 3))
+        R = np.tile(np.diag([4.0, 1e-2, 1.0]), (2, 1, 1))
+        c = np.array([0.8, 0.2])
+        out = [np.empty((2, 2)), np.empty((2, 2, 2)), np.empty(2)]
+        ref = [np.empty((2, 2)), np.empty((2, 2, 2)), np.empty(2)]
+        x_ref, P_ref = x.copy(), P.copy()
+        assert ck._road_pair_row(x_ref, P_ref, idx, xb, Pb, Hl, y, R, False, c, *ref, ck._pair_scratch(n))
+        assert ck._pair_update(x, P, idx, xb, Pb, Hl, y, R, c, *out, ck._fast_scratch(n), n)
+        np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(P, P_ref, rtol=1e-11, atol=1e-11)
+        for a, b in zip(out, ref, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(P, P.T)
+
+
+def test_the_updates_on_the_active_states_leave_the_uncorrelated_ones_and_equal_the_full_ones():
+    """States after ne uncorrelated with the first ne (free blocks): the updates over [0, ne)
+    equal those over every state on [0, ne) and leave the rest exactly as it was."""
+    rng = np.random.default_rng(23)
+    n, ne = 36, 26
+    x, P = _joint(rng, n, inactive=n - ne)
+    idx = np.concatenate([[14, 15], np.arange(5)]).astype(np.int64)
+    Hl, y, R = rng.normal(size=(3, 7)), rng.normal(size=3), np.diag([4.0, 1e-2, 1.0])
+    xa, Pa = x.copy(), P.copy()
+    ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n)
+    ck._report_update(xa, Pa, idx, Hl, y, R, ck._fast_scratch(n), ne)
+    assert np.array_equal(xa, x) and np.array_equal(Pa, P)
 
 
 def _both(monkeypatch, modes, runs=2, end_s=500.0, **overrides):
@@ -59,6 +139,23 @@ def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, 
     _assert_same(fast, ref)
     for m in modes:
         assert fast.mean_rms_htle(m) == pytest.approx(ref.mean_rms_htle(m), rel=1e-9)
+
+
+def test_the_compiled_joint_covariances_stay_exactly_symmetric_and_positive(monkeypatch):
+    """At the end of a run (all dwells, 3 runs): every joint covariance of the compiled oracle
+    estimator exactly symmetric and positive definite."""
+    made = []
+    orig = coupled.CoupledOracle.__init__
+
+    def init(self, *a, **k):
+        orig(self, *a, **k)
+        made.append(self)
+
+    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed@coupled", "surveyed@coupled"), runs=3, seed=2)
+    P = made[0].P
+    assert np.array_equal(P, np.swapaxes(P, 1, 2))
+    assert np.linalg.eigvalsh(P).min() > 0
 
 
 def test_a_lost_mover_restarts_the_same_in_both(monkeypatch):

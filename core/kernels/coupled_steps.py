@@ -33,7 +33,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.kernels.steps import _ekf23, _ekf_scratch, _ground1, _map_share, _measure1, _road_lerp, _wrap
 from core.tracking.gating import _inv3
@@ -1051,9 +1051,22 @@ def _cholesky_solve(A, b, Lc, col):  # pragma: no cover - compiled
         b[a] = acc / Lc[a, a]
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, s, n_chunks):  # pragma: no cover
+    """``_tracker_updates_problems`` on every problem, in n_chunks chunks of consecutive problems
+    run in parallel (as the tracker's phases: ``core.tracking.parallel``; no problem reads
+    another's arrays: the same result for any n_chunks)."""
+    B = states.x.shape[0]
+    n = min(B, n_chunks)
+    for c in prange(n):
+        _tracker_updates_problems(c * B // n, (c + 1) * B // n, states, blocks, links, dwell, sensor, ground, roads,
+                                  noise, s)
+
+
 @njit(cache=True, error_model="numpy")
-def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, s):  # pragma: no cover - compiled
-    """The measurement tracker's joint updates of a dwell in one call, in place (NumPy reference
+def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, ground, roads, noise, s):
+    # pragma: no cover - compiled
+    """The measurement tracker's joint updates of a dwell, problems [p0, p1), in place (NumPy reference
     ``CoupledTracker._updates_reference``: one ``point_updates`` / ``road_pair_updates`` call per
     round, the predictions in NumPy).
 
@@ -1077,7 +1090,7 @@ def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, 
     R_meas, _, map_var = noise
     tab, off, cnt, length, ds = roads
     R_s = sensor[1]
-    B, n = x.shape
+    n = x.shape[1]
     C = blk_road.shape[1]
     F = upd.shape[1]
     b0 = 5 * s
@@ -1098,7 +1111,7 @@ def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, 
     xb_out = np.empty((2, 2))
     Pb_out = np.empty((2, 2, 2))
     w_out = np.empty(2)
-    for p in range(B):
+    for p in range(p0, p1):
         first = True
         for f in range(F):
             if not upd[p, f]:

@@ -92,6 +92,7 @@ from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.tracking.coupled import _view, first_report_prior, onto_road, predict_road, predict_static
 from core.tracking.fiducials import oldest, recognise_static
+from core.tracking.parallel import thread_chunks
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
 
@@ -376,7 +377,7 @@ class CoupledTracker(MeasurementTracker):
                              self.nb + 2 * self.U)
         joint_kernels.tracker_updates(JointStates(self.x, self.P), self._blocks(), self._links(), batch,
                                       dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
-                                      self.point, dwell.sensor)
+                                      self.point, dwell.sensor, thread_chunks(self.B))
 
     def _updates_reference(self, dwell: Dwell, upd_b, on_survey, own) -> None:
         """The NumPy reference of the compiled ``_updates``: round q takes the q-th updated track

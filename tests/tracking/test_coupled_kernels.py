@@ -188,3 +188,22 @@ def test_the_compiled_tracker_updates_equal_the_numpy_reference(monkeypatch, ass
     _assert_same(fast, ref)
     assert np.array_equal(fast.est.tracker.tracks_confirmed, ref.est.tracker.tracks_confirmed)
     assert np.array_equal(fast.est.tracker.report_track, ref.est.tracker.report_track)
+
+
+def test_the_tracker_updates_are_the_same_on_any_number_of_threads():
+    """``tracker_updates`` runs its problems in chunks on numba's threads (as the tracker's phases,
+    ``core.tracking.parallel``): one thread and two give the same arrays, bit for bit."""
+    import numba
+
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": 500.0,
+                                                                         "tracker.association": "gnn"})
+    modes = ("non_surveyed@coupled", "surveyed@coupled")
+    threads = numba.get_num_threads()
+    two = api.run(scn, modes, runs=3, seed=1)
+    numba.set_num_threads(1)
+    try:
+        one = api.run(scn, modes, runs=3, seed=1)
+    finally:
+        numba.set_num_threads(threads)
+    for name in ("track_en", "track_P_en", "bias_est", "bias_P", "bias_nees", "track_nees"):
+        assert np.array_equal(getattr(one.est, name), getattr(two.est, name), equal_nan=True), name

@@ -4,12 +4,14 @@ dense Joseph-form updates, one NumPy call per target and model; with gnn / mht t
 in NumPy and one ``point_updates`` / ``road_pair_updates`` call per round), run on the same code
 and the same measurements.
 
-Tolerance: the two differ in rounding only (the low-rank update P - K (P H')' on the upper
-triangle against the dense Joseph form; Cholesky and closed-form 3 x 3 inverses against LAPACK).
-Measured on the paper scenario, 2 runs, dwells 100-500 s (the test below), every mode: max abs
-difference / max abs of the array <= 2e-12 for every float array of ``est`` (track_en 6e-14,
-bias_est 1e-11, bias_nees 3e-12, track_nees 1.4e-11), the boolean and integer arrays equal.
-The test asserts 1e-9 of each array's scale."""
+Tolerance: the two differ in rounding only (the whitened low-rank update P - G'G against the
+dense Joseph form, Cholesky and closed-form 3 x 3 inverses against LAPACK, the collapse's
+summation order). Measured on the paper scenario (2026-12-24, the working tree's parameters) as
+max |compiled - reference| / max |reference| over each float array of ``est``: 20 runs, every
+dwell, non_surveyed@coupled + surveyed@coupled + tracks@coupled, worst 8.6e-11 (oracle),
+1.0e-10 (gnn, mht; the worst array manoeuvre_prob, then bias_nees 2e-11, bias_est 1.1e-11,
+track_en 8e-13); booleans and counts equal; mean RMS HTLE equal to 1e-12 relative. The tests
+below (2 runs, dwells 100-500 s) assert REL_TOL = 1e-9 of each array's scale."""
 import dataclasses
 
 import numpy as np
@@ -20,7 +22,7 @@ from core.kernels import coupled_steps as ck
 from core.tracking import coupled, coupled_tracker
 
 REL_TOL = 1e-9
-"""max |compiled - reference| / max |reference| per array of est (measured <= 4e-11)."""
+"""max |compiled - reference| / max |reference| per array of est (measured <= 1.0e-10)."""
 
 
 def _joint(rng, n, inactive=0):
@@ -102,12 +104,12 @@ def test_the_updates_on_the_active_states_leave_the_uncorrelated_ones_and_equal_
     assert np.array_equal(xa, x) and np.array_equal(Pa, P)
 
 
-def _both(monkeypatch, modes, runs=2, end_s=500.0, **overrides):
+def _both(monkeypatch, modes, runs=2, end_s=500.0, covariance_runs=1, **overrides):
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": end_s, **overrides})
-    fast = api.run(scn, modes, runs=runs, seed=1)
+    fast = api.run(scn, modes, runs=runs, seed=1, covariance_runs=covariance_runs)
     monkeypatch.setattr(coupled.CoupledOracle, "compiled", False)
     monkeypatch.setattr(coupled_tracker.CoupledTracker, "compiled", False)
-    ref = api.run(scn, modes, runs=runs, seed=1)
+    ref = api.run(scn, modes, runs=runs, seed=1, covariance_runs=covariance_runs)
     return fast, ref
 
 
@@ -130,12 +132,14 @@ def _assert_same(fast, ref):
     assert checked >= 8
 
 
-@pytest.mark.parametrize("modes", [("non_surveyed@coupled",), ("surveyed@coupled", "tracks@coupled")])
-def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, modes):
+@pytest.mark.parametrize("modes, covariance_runs", [(("non_surveyed@coupled",), 1),
+                                                     (("surveyed@coupled", "tracks@coupled"), 2)])
+def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, modes, covariance_runs):
     """Every array of est (tracks, covariances, NEES, biases, their NEES, fiducial counts) of the
-    compiled kernels equals the NumPy reference's to REL_TOL of its scale; so do HTLE and NEES
-    summaries. tracks@coupled has static movers outside the joint state (plain tracks)."""
-    fast, ref = _both(monkeypatch, modes)
+    compiled kernels equals the NumPy reference's to REL_TOL of its scale; so does HTLE.
+    tracks@coupled has static movers outside the joint state (plain tracks); with two lanes
+    and full covariances of both runs the record's lane / run split is checked too."""
+    fast, ref = _both(monkeypatch, modes, covariance_runs=covariance_runs)
     _assert_same(fast, ref)
     for m in modes:
         assert fast.mean_rms_htle(m) == pytest.approx(ref.mean_rms_htle(m), rel=1e-9)
@@ -181,8 +185,7 @@ def test_the_compiled_tracker_updates_equal_the_numpy_reference(monkeypatch, ass
     (``coupled_steps.tracker_updates``), the blocks' predictions, write-back and bias record
     compiled, against the NumPy reference; the coupled lanes and the consider filter (its own
     ``CoupledTracker``, Schmidt updates only); every array of est and the tracker's track
-    counts and report-to-track assignments the same (to REL_TOL; measured <= 4e-11 of each
-    scale)."""
+    counts and report-to-track assignments the same (to REL_TOL)."""
     modes = ("non_surveyed@coupled", "surveyed@coupled", "tracks@coupled", "consider")
     fast, ref = _both(monkeypatch, modes, **{"tracker.association": association})
     _assert_same(fast, ref)

@@ -218,7 +218,36 @@ def coupled_figures(scenario_path=api.DEFAULT_SCENARIO, associations=COUPLED_ASS
               f"({K} dwells x {runs} runs x {T} targets) {fig['coupled_us']:.2f} us against {fig['decoupled_us']:.2f} "
               f"us, the estimation alone {fig['coupled_estimate_us']:.2f} us against "
               f"{fig['decoupled_estimate_us']:.2f} us")
+        if assoc == "oracle":
+            steps, target_steps = coupled_steps_us(scn, runs, repeats)
+            fig["coupled_steps_us"], fig["decoupled_target_steps_us"] = steps, target_steps
+            print(f"  the coupled estimator's compiled steps (joint time update and sequential updates, biases "
+                  f"included) {steps:.2f} us per target update (best of {repeats}; goal <= 2 us) against the "
+                  f"decoupled target-filter steps {target_steps:.2f} us")
     return out
+
+
+def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, float]:
+    """The oracle coupled estimator's own time per target update (us; ``CoupledOracle``'s
+    ``target_steps``: the joint time update and the dwell's sequential updates, the biases' part
+    of the joint state included, the record apart), non_surveyed@coupled at ``runs`` runs, the
+    best of ``repeats``; and the decoupled non_surveyed's target-filter steps per target update
+    (``target_update_us``, its bias filter apart)."""
+    from core.estimation.loop import run_estimation
+    from core.simulation import simulate
+    from core.tracking.coupled import CoupledBias, CoupledOracle
+
+    world = api.prepare(scn)
+    meas = simulate(world, scn, runs, np.random.default_rng(1))
+    modes = api.parse_modes("non_surveyed@coupled")
+    n = world.dwell_t_s.size * runs * world.n_targets
+    best = np.inf
+    for _ in range(repeats):
+        joint = CoupledOracle(world, meas, scn, modes)
+        run_estimation(world, modes, runs, joint, CoupledBias(joint))
+        best = min(best, joint.seconds()["target_steps"] / n * 1e6)
+    decoupled = min(target_update_us(api.run(scn, ("non_surveyed",), runs=runs, seed=1))[0] for _ in range(repeats))
+    return best, decoupled
 
 
 MHT_DENSE_MOVERS = (50, 100, 200)

@@ -806,9 +806,23 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
                     P[p, i + a, i + b] = acc
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate, n_chunks):
+    # pragma: no cover - compiled
+    """``_joint_update_problems`` on every problem, in n_chunks chunks of consecutive problems run
+    in parallel (as the tracker's phases: ``core.tracking.parallel``; no problem reads another's
+    arrays: the same result for any n_chunks)."""
+    N = states.x.shape[0]
+    n = min(N, n_chunks)
+    for c in prange(n):
+        _joint_update_problems(c * N // n, (c + 1) * N // n, states, models, plain, layout, dwell, sensor, ground,
+                               roads, R_meas, s, gate)
+
+
 @njit(cache=True, error_model="numpy")
-def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate):  # pragma: no cover
-    """The dwell's reports into every problem's joint state, target after target, in place (NumPy
+def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate):
+    # pragma: no cover - compiled
+    """The dwell's reports into the joint states of problems [p0, p1), target after target, in place (NumPy
     reference ``CoupledOracle.update``).
 
     states, models, plain, layout, dwell: the bundles above; sensor (``SensorState``), ground
@@ -832,7 +846,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     xs, Ps = plain
     block, mover, static, in_joint, started, valid = layout
     z, has, resume, stop, n_used = dwell
-    N, n = x.shape
+    n = x.shape[1]
     T = block.size
     b0 = 5 * s
     idx = np.empty(7, np.int64)
@@ -858,7 +872,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     Pb_out = np.empty((2, 2, 2))
     w_out = np.empty(2)
     zero5 = np.zeros(5)
-    for p in range(N):
+    for p in range(p0, p1):
         stop[p] = T
         if resume[p] > 0 and resume[p] < T:  # after a start in Python: P exactly symmetric again
             _mirror(P[p], n)

@@ -81,6 +81,7 @@ from core.kernels.coupled_steps import (
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
+from core.tracking.parallel import thread_chunks
 
 LOST_GATE = 30.66
 """chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): a mover's report
@@ -340,7 +341,7 @@ class CoupledOracle:
         states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
             joint_kernels.joint_update(states, self._models(), plain, self._layout(), rep, dwell.sensor_state,
-                                       self.ground, self.roads, self.R_meas, s, LOST_GATE)
+                                       self.ground, self.roads, self.R_meas, s, LOST_GATE, thread_chunks(N))
             stopped = rep.stop < T
             if not stopped.any():
                 break

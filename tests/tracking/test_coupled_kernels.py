@@ -193,13 +193,15 @@ def test_the_compiled_tracker_updates_equal_the_numpy_reference(monkeypatch, ass
     assert np.array_equal(fast.est.tracker.report_track, ref.est.tracker.report_track)
 
 
-def test_the_tracker_updates_are_the_same_on_any_number_of_threads():
-    """``tracker_updates`` runs its problems in chunks on numba's threads (as the tracker's phases,
-    ``core.tracking.parallel``): one thread and two give the same arrays, bit for bit."""
+@pytest.mark.parametrize("association", ["oracle", "gnn"])
+def test_the_updates_are_the_same_on_any_number_of_threads(association):
+    """``joint_update`` and ``tracker_updates`` run their problems in chunks on numba's threads
+    (as the tracker's phases, ``core.tracking.parallel``): one thread and two give the same
+    arrays, bit for bit."""
     import numba
 
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": 500.0,
-                                                                         "tracker.association": "gnn"})
+                                                                         "tracker.association": association})
     modes = ("non_surveyed@coupled", "surveyed@coupled")
     threads = numba.get_num_threads()
     two = api.run(scn, modes, runs=3, seed=1)

@@ -67,7 +67,7 @@ __all__ = [
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
     "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
-    "read_sweep_table",
+    "read_sweep_table", "model_motion_consistency",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -436,6 +436,34 @@ def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, pro
     targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))
     table = pd.concat([figure4_table(res, t) for t in targets], ignore_index=True)
     return res, table
+
+
+def model_motion_consistency(scn: Scenario, modes, worlds: int = 50, seed: int = 1) -> dict:
+    """The movers' track-NEES figures (``consistency.nees_figures``) where the filter's motion
+    model holds: every target with ``motion = "model"``, over ``worlds`` independent worlds of
+    one run each (world w: ``motion_seed`` = seed + w, measurement seed seed + w).
+
+    Independent worlds, not runs of one world: a world's motion draw is the same in all its runs,
+    so the runs of one world share the error its process noise causes, and their average NEES is
+    not that of independent samples (measured on the paper file, quiet PSD 1e-8, 50 runs of one
+    world: speed NEES down to 0.3 of its dof in the runs' spread, the rest in a common error)."""
+    from core.evaluation.consistency import nees_figures_of
+    from core.evaluation.metrics import window_mask
+
+    if not isinstance(worlds, (int, np.integer)) or isinstance(worlds, bool) or not 1 <= worlds <= 1000:
+        raise ValueError(f"worlds = {worlds!r}: must be an integer in [1, 1000]")
+    modes = parse_modes(modes) if isinstance(modes, str) or isinstance(next(iter(modes)), str) else modes
+    n = len(scn.targets)
+    full, pos = [], []
+    for w in range(worlds):  # one world each: the motion draw is part of the world
+        keys = {f"targets[{i}].motion": "model" for i in range(n)}
+        keys.update({f"targets[{i}].motion_seed": seed + w for i in range(n)})
+        res = run(with_overrides(scn, **keys), modes, runs=1, seed=seed + w)
+        full.append(res.est.track_nees)
+        pos.append(res.est.track_nees_position)
+    return nees_figures_of(res.times_s, window_mask(res.times_s, *res.window()), res.mode_names,
+                           res.world.mover_index, res.world.static_index, np.concatenate(full, axis=2),
+                           np.concatenate(pos, axis=2))
 
 
 def report_html(res: Results, extra_sections=(), **options) -> str:

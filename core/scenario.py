@@ -78,6 +78,7 @@ __all__ = [
 #: How static-mover tracks (the non-surveyed fiducials) are predicted: see
 #: core/tracking/oracle.py (OracleAssociation.predict).
 STATIC_FIDUCIAL_TRACKS = ("uncorrected", "bias_corrected")
+TARGET_MOTIONS = ("scripted", "model")
 
 #: Data-association methods: truth labels ("oracle"), global nearest neighbour ("gnn") and the
 #: track-oriented multiple-hypothesis tracker ("mht"); see core/tracking/tracker.py.
@@ -727,6 +728,11 @@ class TargetSpec(_Spec):
     and take the map error as known uncertainty: a prediction on this road adds
     sigma^2 (dz/dn)(dz/dn)' to R (n the road normal), and so does the road's fiducial in the
     bias update. The keys are optional; without them the map is exact.
+
+    ``motion = "model"`` replaces the legs' speed profile (the road stays the legs') by one drawn
+    from the tracker's own motion model (``targets.model_speed_profile``), so that the target
+    filter's consistency can be checked where its model holds; the draw is part of the world
+    (``motion_seed`` and the target's index), like the map error.
     """
 
     name: str = _str("name", "Unique name", nonempty=True)
@@ -756,6 +762,18 @@ class TargetSpec(_Spec):
     map_error_seed: int = _int(
         "map_error_seed", "[0, inf)",
         "Seed of the map error, with the target's index (part of the world: the same in every run)",
+        default=0,
+    )
+    motion: str = _str(
+        "motion",
+        "How the target moves along its road: 'scripted' (the legs' speeds, ramps at accel_mps2; default) "
+        "or 'model' (the tracker's own IMM: white along-road acceleration at the quiet PSD, Markov "
+        "switches to the manoeuvre PSD at the tracker's rates, from the first leg's speed)",
+        choices=TARGET_MOTIONS, default="scripted",
+    )
+    motion_seed: int = _int(
+        "motion_seed", "[0, inf)",
+        "motion = 'model': seed of the motion, with the target's index (part of the world: the same in every run)",
         default=0,
     )
     legs: tuple[LegSpec, ...] = _array("legs", LegSpec, "The legs, in order", min_len=1)

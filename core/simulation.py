@@ -20,7 +20,7 @@ from core.filters.kalman import wrap_angle
 from core.geometry import geodesy
 from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
-from core.geometry.targets import RoadPath, build_road_path, lateral_map_offsets
+from core.geometry.targets import RoadPath, build_road_path, lateral_map_offsets, model_speed_profile
 from core.geometry.terrain import ElevationGrid, load_elevation_file, synthetic_terrain
 from core.models.bias_dynamics import N_BIAS, sample_ou_paths
 from core.models.measurement import measure
@@ -147,6 +147,30 @@ def path_of(target) -> RoadPath:
                            target.turn_radius_m, target.accel_mps2, t0_s=0.0)
 
 
+def model_motion_paths(scn, paths: tuple[RoadPath, ...], t_s: np.ndarray) -> tuple[RoadPath, ...]:
+    """The paths with ``motion = "model"`` targets' speed profiles drawn from the tracker's IMM
+    (``targets.model_speed_profile`` with ``tracker.quiet_q_m2ps3`` / ``manoeuvre_q_m2ps3`` and
+    the switching rates), each from its own generator ``SeedSequence(motion_seed, spawn_key=(target
+    index,))``; per world, the same in every Monte-Carlo run, as the map error."""
+    from core.filters.target_filter import switching_matrix
+
+    trk = scn.tracker
+    q = (trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3)
+    Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
+    out = []
+    for j, (tg, p) in enumerate(zip(scn.targets, paths, strict=True)):  # once per road definition
+        if tg.motion != "model":
+            out.append(p)
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence(tg.motion_seed, spawn_key=(j,)))
+        try:
+            out.append(model_speed_profile(p, t_s, q, Pi, rng))
+        except ValueError as err:
+            raise ValueError(f"targets[{j}] ({tg.name}): {err}; choose another targets[{j}].motion_seed "
+                             "or a lower tracker.manoeuvre_q_m2ps3") from None
+    return tuple(out)
+
+
 def map_error_offsets(scn, paths: tuple[RoadPath, ...], t_s: np.ndarray) -> np.ndarray:
     """(K, Tm) each mover's lateral map error at times t_s: its offset from the mapped road
     along the left road normal (``RoadPath.normal``), at its arc length then
@@ -204,6 +228,8 @@ def build_world(scn, terrain: ElevationGrid | None = None) -> World:
         X_s[sel], V_s[sel], lla_s[sel], R_s[sel] = pt.ecef, pt.vel_ecef, pt.lla, pt.R_enu_ecef
 
     paths = tuple(path_of(t) for t in scn.targets)
+    if any(t.motion == "model" for t in scn.targets):
+        paths = model_motion_paths(scn, paths, dwell_t)
     n_static, n_mov = len(scn.static_movers), len(scn.targets)
     en = np.zeros((K, n_static + n_mov, 2))
     ven = np.zeros_like(en)

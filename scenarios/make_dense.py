@@ -23,6 +23,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from core import api  # noqa: E402
+from core.filters.target_filter import road_motion_design  # noqa: E402
 from core.scenario import parse_scenario, scenario_to_dict  # noqa: E402
 
 SPACING_KM = 2.5
@@ -127,6 +128,10 @@ def dense_scenario(movers: int = 100, seed: int = 7):
         t["name"] = f"mover-{i + 1:03d}"
         targets.append(t)
     data["targets"] = targets
+    # the road trackers' IMM from these targets' own legs and ramps (as the paper file's)
+    scn = parse_scenario(data, "dense", base_dir=HERE)
+    dt = min(s.revisit_s for s in scn.sensors) / len(scn.sensors)
+    data["tracker"].update({k: float(f"{v:.2g}") for k, v in road_motion_design(scn.targets, dt).items()})
     return parse_scenario(data, "dense", base_dir=HERE)
 
 

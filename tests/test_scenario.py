@@ -71,7 +71,7 @@ def test_shipped_scenario_loads_in_si_units(scn: Scenario) -> None:
     assert scn.detection.probability == 1.0 and scn.detection.mdv_mps == 2.0
     assert scn.fiducials.survey_sigma_m == 0.5 and scn.fiducials.static_movers_used == 5
     assert scn.tracker.association == "oracle"
-    assert scn.tracker.quiet_q_m2ps3 == 1.0e-4
+    assert scn.tracker.quiet_q_m2ps3 == 1.0e-8 and scn.tracker.manoeuvre_q_m2ps3 == 1.8
 
     assert len(scn.sensors) == 2
     s1, s2 = scn.sensors
@@ -345,11 +345,11 @@ TEXT_CASES = {
         "detection.probability = 1.5: must be > 0 and <= 1",
     ),
     "transition-probability": (
-        _sub("quiet_to_manoeuvre_prob = 0.001", "quiet_to_manoeuvre_prob = 1.0"),
+        _sub("quiet_to_manoeuvre_prob = 5.6e-11", "quiet_to_manoeuvre_prob = 1.0"),
         "tracker.quiet_to_manoeuvre_prob = 1.0: must be > 0 and < 1",
     ),
     "q-zero": (
-        _sub("quiet_q_m2ps3 = 1.0e-4", "quiet_q_m2ps3 = 0.0"),
+        _sub("quiet_q_m2ps3 = 1.0e-8", "quiet_q_m2ps3 = 0.0"),
         "tracker.quiet_q_m2ps3 = 0.0: must be > 0 and <= 1000 (m^2/s^3)",
     ),
     "sensor-speed": (

@@ -96,3 +96,43 @@ def consistency_shares(res) -> dict[str, dict[str, float]]:
             row["bias_nees_in_band"] = share_in_band(nanmean(b, axis=1), *averaged_band(5, n), m)
         out[mode.name] = row
     return out
+
+
+def nees_figures(res) -> dict[str, dict[str, dict[str, float]]]:
+    """Per mode and tracked state, the window's figures of the run-averaged track NEES
+    (``track_nees_columns``): ``median_over_dof`` (the median over the dwells of the mean NEES,
+    over its degrees of freedom: 1 for an honest filter), ``in_band`` (share of the dwells in the
+    95 % band), ``above_999`` (share above the 99.9 % bound of that mean: overconfident beyond
+    the noise) and ``below`` (share below the band: underconfident). States: ``movers (s, s_dot)``,
+    ``movers (s)`` and ``static_movers (e, n)``."""
+    return nees_figures_of(res.times_s, window_mask(res.times_s, *res.window()), res.mode_names,
+                           res.world.mover_index, res.world.static_index, res.est.track_nees,
+                           res.est.track_nees_position)
+
+
+def nees_figures_of(times_s, window, mode_names, mover_index, static_index, track_nees, track_nees_position):
+    """``nees_figures`` of NEES arrays (K, L, R, T) given whole: e.g. runs of independent worlds
+    stacked along the run axis (``api.model_motion_consistency``)."""
+    out = {}
+    arrays = {"track_nees": track_nees, "track_nees_position": track_nees_position}
+    for li, mode in enumerate(mode_names):
+        row = {}
+        for targets, state, array, dof in _TRACK_STATES:
+            idx = mover_index if targets == "movers" else static_index
+            if not idx.size:
+                continue
+            nees = arrays[array][:, li][:, :, idx].reshape(len(times_s), -1)
+            n = np.isfinite(nees).sum(axis=1)
+            mean = nanmean(nees, axis=1)
+            ok = window & np.isfinite(mean) & (n > 0)
+            if not ok.any():
+                continue
+            lo, hi = averaged_band(dof, n)
+            safe = np.maximum(n, 1)
+            hi999 = chi2_ppf(0.999, dof * safe) / safe
+            mo, lo_, hi_, h9 = mean[ok], lo[ok], hi[ok], hi999[ok]
+            row[f"{targets} ({state})"] = {
+                "median_over_dof": float(np.median(mo) / dof), "in_band": float(((mo >= lo_) & (mo <= hi_)).mean()),
+                "above_999": float((mo > h9).mean()), "below": float((mo < lo_).mean())}
+        out[mode] = row
+    return out

@@ -64,6 +64,57 @@ def imm_probabilities(c, loglik, mask):
     return np.where(mask[..., None], mu, c)
 
 
+QUIET_Q_M2PS3 = 1.0e-8
+"""The quiet model's PSD where the targets cruise at constant speed (``road_motion_design``): a
+floor that keeps the covariance positive and lets the filter forget slowly (a speed random walk
+of 0.1 mm/s per root second). A nearly-constant-speed filter reaches its steady state, where this
+process noise makes up most of its speed variance, after about (sigma_s^2 dt / q)^(1/4) s
+(sigma_s ~ 6 m a report, dt 1.5 s): 270 s here (measured, 50 runs: at 1e-12, 2700 s, the
+coupled tracks-only lane lost its biases in one run of 20; at 1e-4 the legs' NEES is half its dof)."""
+
+INFLOW_SHARE = 0.01
+"""The quiet -> manoeuvre rate keeps what the IMM's interaction mixes into the quiet model at
+this share of the quiet model's own process noise (``road_motion_design``)."""
+
+
+def road_motion_design(targets, update_interval_s: float, quiet_q_m2ps3: float = QUIET_Q_M2PS3) -> dict:
+    """The two-model IMM that describes scripted road targets: legs at constant speed, speed
+    changes ramping at ``accel_mps2`` between them (``scenario.TargetSpec``).
+
+    * quiet model: ``quiet_q_m2ps3`` (the legs have no process noise; ``QUIET_Q_M2PS3``);
+    * manoeuvre model: the PSD whose speed variance over a ramp equals the ramp's squared speed
+      change, q = a^2 T (a the acceleration, T = |dv| / a the ramp's duration), averaged over
+      the targets' ramps;
+    * manoeuvre -> quiet: one update in the ramps' mean duration, dt / T;
+    * quiet -> manoeuvre: ``INFLOW_SHARE`` q_quiet / q_manoeuvre. The IMM's interaction mixes a
+      share of about p_qm of the manoeuvre model into the quiet one at every update: about
+      p_qm q_m dt of speed variance, an effective process noise that constant-speed legs do not
+      have (and that a target which manoeuvres at that rate has only rarely: the errors are then
+      heavy-tailed, most of them smaller than the moment-matched covariance). This rate keeps it
+      at 1 % of the quiet model's own q dt. The scenario's literal rate, one change per leg,
+      ~1/330 updates on the paper file, makes the quiet model's speed variance four times its
+      error on the legs (the (s, s_dot) NEES at half its dof); the cost of the low rate is a
+      slower response to a speed change, whose first updates are overconfident.
+
+    targets: ``scenario.TargetSpec``s; update_interval_s: the time between two updates of a
+    track (the dwells of all sensors: revisit / number of sensors). Returns the four
+    ``[tracker]`` keys; ValueError where no target changes speed.
+    """
+    ramps, q_ramp = [], []
+    for t in targets:
+        for a, b in zip(t.legs[:-1], t.legs[1:], strict=True):
+            if a.speed_mps != b.speed_mps:
+                T = abs(b.speed_mps - a.speed_mps) / t.accel_mps2
+                ramps.append(T)
+                q_ramp.append(t.accel_mps2**2 * T)
+    if not ramps:
+        raise ValueError("no target changes speed between legs: nothing to derive a manoeuvre model from")
+    q_m = float(np.mean(q_ramp))
+    return {"quiet_q_m2ps3": quiet_q_m2ps3, "manoeuvre_q_m2ps3": q_m,
+            "quiet_to_manoeuvre_prob": INFLOW_SHARE * quiet_q_m2ps3 / q_m,
+            "manoeuvre_to_quiet_prob": min(update_interval_s / float(np.mean(ramps)), 0.999)}
+
+
 def switching_matrix(p_quiet_to_manoeuvre, p_manoeuvre_to_quiet):
     """2x2 Markov matrix Pi[i, j] = P(model j at k | model i at k-1); model 0 quiet, 1 manoeuvre."""
     a, b = p_quiet_to_manoeuvre, p_manoeuvre_to_quiet

@@ -17,6 +17,7 @@ length (``simulation.map_error_offsets`` applies it).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,6 +149,49 @@ def build_road_path(start_m, heading_rad, legs, turn_radius_m, accel_mps2, t0_s=
         np.array(g_s0), np.array(g_p0), np.array(g_psi0), np.array(g_k), s,
         np.array(t_knots), np.array(s_knots), np.array(v_knots), np.array(a_knots),
     )
+
+
+def model_speed_profile(path: RoadPath, t_s: np.ndarray, q_m2ps3, Pi, rng: np.random.Generator) -> RoadPath:
+    """The path with its speed profile replaced by a draw from the road trackers' motion model.
+
+    The target starts at the path's mean speed over the scripted profile (the arc length that
+    covers by ``t_s[-1]``, over the time), so that it drives as much of the road, and keeps it
+    up to ``t_s[0]``; from there, at every update time
+    ``t_s[k]`` (the dwells of all sensors, sorted: the filters' own steps), the model switches
+    with the Markov matrix ``Pi`` (2, 2) (start: model 0, quiet) and (s, s_dot) moves by the
+    nearly-constant-speed model of that model's PSD ``q_m2ps3[j]``: the exact discrete step
+    F x + w, w ~ N(0, q [[dt^3/3, dt^2/2], [dt^2/2, dt]]), the filters' own ``cv_predict``.
+    Between update times the step is stored as two constant accelerations over the two half
+    intervals that reach the drawn (s, s_dot) exactly, so that ``arc_state`` returns it at the
+    update times. ValueError where the draw's speed falls below 0 (the road would be driven
+    backwards) before the path's end.
+    """
+    t = np.asarray(t_s, dtype=float)
+    q = np.asarray(q_m2ps3, dtype=float)
+    v = float(path.arc_state(t[-1])[0] / max(t[-1] - path.spd_t0[0], 1e-9))  # covers the scripted road
+    s = v * max(t[0] - path.spd_t0[0], 0.0) + path.spd_s0[0]
+    n = t.size
+    t0, s0, v0, a = [path.spd_t0[0]], [path.spd_s0[0]], [v], [0.0]
+    regime = 0
+    for k in range(1, n):  # the dwells: the draw is sequential (a Markov chain)
+        regime = int(rng.random() < Pi[regime, 1])
+        dt = t[k] - t[k - 1]
+        if dt <= 0.0:
+            continue
+        cov = q[regime] * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        w_s, w_v = rng.multivariate_normal(np.zeros(2), cov, method="cholesky")
+        h = dt / 2.0
+        a1 = w_s / h**2 - w_v / (2 * h)
+        a2 = w_v / h - a1
+        t0 += [t[k - 1], t[k - 1] + h]
+        s0 += [s, s + v * h + a1 * h * h / 2]
+        v0 += [v, v + a1 * h]
+        a += [a1, a2]
+        s, v = s + v * dt + w_s, v + w_v
+        if v < 0.0 and s < path.length_m:
+            raise ValueError(f"motion = 'model' drives the speed below 0 at {t[k]:.1f} s")
+    return dataclasses.replace(path, spd_t0=np.array(t0), spd_s0=np.array(s0), spd_v0=np.array(v0),
+                               spd_a=np.array(a))
 
 
 MAP_ERROR_STEP_M = 1.0

@@ -2,10 +2,11 @@
 
 Expected values: the paper's Sec. 5 / Figure 4 (no bias ~2 m, bias comp ~8 m = 4x, surveyed
 ~2 m, non-surveyed ~5 m = 2.5x, tracks: no significant gain), as bands on ratios to the same
-run's no_bias figure. 30 runs, seed 1 (deterministic). Two bands are missed by the faithful
-implementation; they are kept as strict xfails so that a change that meets them shows up. Both
-misses are inside the Monte-Carlo noise (their paired intervals straddle the band's edge), which
-the table's band_check says and a test below pins.
+run's no_bias figure. 30 runs, seed 1 (deterministic). Since the road trackers' IMM describes the
+scripted motion (filters.target_filter.road_motion_design, 2026-12-24) every band is met, each
+beyond the Monte-Carlo noise (the paired intervals lie inside the band: band_check "resolved in");
+before, bias_comp (2.40-2.46 x no_bias) and tracks (0.82 x bias_comp) missed theirs inside the
+noise, with an underconfident target filter and a no_bias figure of 2.5 m.
 """
 import numpy as np
 import pytest
@@ -51,19 +52,11 @@ def test_non_surveyed_band(fig4, target):
     assert 1.5 <= r <= 3.5
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 2.40-2.46 with 30 runs (band 2.5-6; paired 95% intervals 2.21-2.65 and 2.25-2.71: a miss inside the "
-    "noise): road-constrained tracks keep movers on their roads, which removes the cross-road part of the bias "
-    "effect; see README 'Figure 4'"))
 def test_bias_comp_band(fig4, target):
     r = htle(fig4, "bias_comp", target) / htle(fig4, "no_bias", target)
     assert 2.5 <= r <= 6.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 0.82 for target-3 and all movers (band >= 0.85; paired 95% intervals 0.77-0.87 and 0.76-0.87: a miss "
-    "inside the noise): the cross-road residuals of road-constrained mover tracks carry bias information, so 3 "
-    "movers already help a little; see README 'Figure 4'"))
 def test_tracks_no_real_gain(fig4):
     for target in ("target-3", "all_movers"):
         assert htle(fig4, "tracks", target) / htle(fig4, "bias_comp", target) >= 0.85
@@ -127,22 +120,21 @@ def test_figure4_table_carries_paired_intervals_and_band_checks(fig4, fig4_table
     assert t.loc["no_bias", "ours_over_no_bias_lo"] == t.loc["no_bias", "ours_over_no_bias_hi"] == 1.0
 
 
-def test_the_missed_bands_are_inside_the_noise_at_30_runs(fig4_table, target):
-    """README 'Figure 4': the two bands the figures miss (bias_comp 2.5-6 x no_bias, tracks
-    >= 0.85 x bias_comp) are missed inside the noise: their paired intervals straddle the edge;
-    the three bands met are met beyond it."""
+def test_every_band_is_met_beyond_the_noise_at_30_runs(fig4_table, target):
+    """docs 'Figure 4': every mode's band is met, and its paired interval lies inside it
+    (measured 2026-12-24, 30 runs, seed 1: bias_comp 2.74-3.30 x no_bias for all movers, tracks
+    1.20 x bias_comp)."""
     t = fig4_table[target]
-    assert t.loc["bias_comp", "band_check"] == "unresolved" and not t.loc["bias_comp", "in_band"]
-    assert t.loc["tracks", "band_check"] == "unresolved" and not t.loc["tracks", "in_band"]
-    for mode in ("no_bias", "surveyed", "non_surveyed"):
-        assert t.loc[mode, "band_check"] == "resolved in"
+    for mode in api.PAPER_MODES:
+        assert t.loc[mode, "band_check"] == "resolved in", mode
 
 
-def test_the_rankings_the_readme_states(fig4):
-    """README 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed and tracks < bias_comp are
-    resolved for target-3 and all movers; non_surveyed < bias_comp for all movers only."""
+def test_the_rankings_the_docs_state(fig4):
+    """docs 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed < bias_comp < tracks,
+    every step resolved, for target-3 and all movers: with honest mover covariances the
+    decoupled tracks-only filter trusts its fiducial movers more and does worse than no
+    estimation (the paper: 'no real gain')."""
     for target in ("target-3", "all_movers"):
         assert fig4.rank_modes("surveyed", "non_surveyed", target).verdict == "surveyed < non_surveyed"
-        assert fig4.rank_modes("tracks", "bias_comp", target).verdict == "tracks < bias_comp"
-    assert fig4.rank_modes("non_surveyed", "bias_comp", "all_movers").verdict == "non_surveyed < bias_comp"
-    assert fig4.rank_modes("non_surveyed", "bias_comp", "target-3").verdict == "unresolved"
+        assert fig4.rank_modes("non_surveyed", "bias_comp", target).verdict == "non_surveyed < bias_comp"
+        assert fig4.rank_modes("bias_comp", "tracks", target).verdict == "bias_comp < tracks"

@@ -11,7 +11,7 @@ Where the expected numbers come from:
   ``RoadTable.evaluate`` / ``lateral``, ``GroundFrame.ground``, ``bias_filter.compound_update``)
   with the map's share written out as sigma^2 h h', h = dz/dd R_s dX/dn; tolerance 1e-9
   relative as in tests/kernels/test_kernels.py (the same arithmetic in another order);
-- the Figure 4 figures: README, "Figure 4 with road-map errors (measured)".
+- the Figure 4 figures: measured (docs, "Figure 4 with road-map errors").
 """
 import hashlib
 
@@ -280,20 +280,21 @@ def test_every_association_passes_each_roads_variance(paper, monkeypatch, associ
 
 
 @pytest.mark.slow
-def test_tracks_gain_over_bias_comp_shrinks_as_the_map_error_grows(paper):
-    """Figure 4 (all movers, 30 runs, seed 1), map error 0, 2 and 5 m on every road: tracks over
-    bias_comp rises 0.82 -> 0.83 -> 0.89 (README), the paired gain bias_comp - tracks falls from
-    1.10 m to 0.93 m, and no_bias takes the map's error (2.48 -> 3.40 -> 6.18 m). The gain is
-    still resolved at 5 m: a wrong map alone does not erase it."""
-    ratio, gain, no_bias = [], [], []
+def test_tracks_against_bias_comp_as_the_map_error_grows(paper):
+    """Figure 4 (all movers, 30 runs, seed 1), map error 0, 2 and 5 m on every road. Since the
+    road IMM describes the scripted motion (2026-12-24) the decoupled tracks-only filter does
+    worse than no estimation at every map error, resolved: tracks over bias_comp 1.20 -> 1.18 ->
+    1.13, the paired loss 1.20 -> 1.19 -> 1.10 m; no_bias takes the map's error (2.02 -> 3.14 ->
+    6.04 m). (Before, with an underconfident mover filter, tracks gained 0.82 -> 0.89.)"""
+    ratio, loss, no_bias = [], [], []
     for sigma in (0.0, 2.0, 5.0):
         res = api.run(all_targets(paper, map_error_sigma_m=sigma), ("no_bias", "bias_comp", "tracks"), runs=30, seed=1)
         ratio.append(res.mean_rms_htle("tracks") / res.mean_rms_htle("bias_comp"))
         r = res.rank_modes("tracks", "bias_comp")
-        gain.append(-r.difference_m)
+        loss.append(r.difference_m)
         no_bias.append(res.mean_rms_htle("no_bias"))
-    assert ratio[0] < ratio[1] < ratio[2], ratio
-    assert ratio[0] == pytest.approx(0.815, abs=0.01) and ratio[2] == pytest.approx(0.888, abs=0.01)
-    assert gain[2] < gain[0], gain
-    assert r.verdict == "tracks < bias_comp"  # at 5 m
+        assert r.verdict == "tracks > bias_comp", sigma
+    assert ratio[0] > ratio[1] > ratio[2] > 1.0, ratio
+    assert ratio[0] == pytest.approx(1.196, abs=0.01) and ratio[2] == pytest.approx(1.131, abs=0.01)
+    assert loss[2] < loss[0], loss
     assert no_bias[0] < no_bias[1] < no_bias[2] and no_bias[2] > 2 * no_bias[0], no_bias

@@ -5,7 +5,13 @@ import pytest
 from scipy.stats import chi2
 
 from core import api
-from core.evaluation.consistency import averaged_band, consistency_shares, share_in_band, track_nees_frame
+from core.evaluation.consistency import (
+    averaged_band,
+    consistency_shares,
+    nees_figures,
+    share_in_band,
+    track_nees_frame,
+)
 
 
 def test_averaged_band_is_the_chi_square_of_the_sum_over_n():
@@ -38,20 +44,22 @@ def paper():
 
 
 def test_track_nees_on_the_paper_scenario(paper):
-    """Measured, and the reason each figure is what it is: without biases the road tracks'
-    position NEES (1 dof) is consistent (mean about 0.9); the surveyed bias EKF keeps it so (about
-    1.1); the non-surveyed one is overconfident (about 5: its bias posterior claims the absolute
-    bias the static-mover tracks cannot give, see the README). The speed adds inconsistency in
-    every mode (the IMM's quiet PSD under the paths' accelerations), so the full-state NEES is
-    above its 2 dof even without biases."""
-    f = track_nees_frame(paper)
-    w = f[(f.time_s >= paper.window()[0]) & (f.time_s <= paper.window()[1])]
-    pos = w[(w.targets == "movers") & (w.state == "s")].groupby("mode")["nees_mean"].mean()
-    assert 0.6 < pos["no_bias"] < 1.3 and 0.7 < pos["surveyed"] < 1.5 and pos["non_surveyed"] > 3.0
-    full = w[(w.targets == "movers") & (w.state == "s, s_dot")].groupby("mode")["nees_mean"].mean()
-    assert (full > 2.0).all()
+    """Measured (10 runs, seed 1), and the reason each figure is what it is: without biases the
+    road tracks' NEES has its median at its dof (position 0.89 of it, (s, s_dot) 0.78: the
+    IMM describes the motion, filters.target_filter.road_motion_design); the surveyed bias EKF
+    keeps it near (1.2-1.3); the non-surveyed one is overconfident (15: its bias posterior claims
+    the absolute bias the static-mover tracks cannot give). The means are ruled by the speed
+    changes, where the filter responds late: above the 99.9 % bound at 6-11 % of the dwells."""
+    f = nees_figures(paper)
+    assert 0.75 < f["no_bias"]["movers (s)"]["median_over_dof"] < 1.33
+    assert 0.75 < f["no_bias"]["movers (s, s_dot)"]["median_over_dof"] < 1.33
+    assert 0.75 < f["surveyed"]["movers (s)"]["median_over_dof"] < 1.5
+    assert f["non_surveyed"]["movers (s)"]["median_over_dof"] > 3.0
+    assert f["no_bias"]["movers (s)"]["above_999"] <= 0.10
+    fr = track_nees_frame(paper)  # the file's frame (track_nees.csv) holds the same series
+    assert {"movers", "static_movers"} <= set(fr.targets) and {"s", "s, s_dot", "e, n"} <= set(fr.state)
     shares = consistency_shares(paper)
-    assert shares["no_bias"]["track_position_nees_in_band"] > 0.7
+    assert shares["no_bias"]["track_position_nees_in_band"] > 0.8
     assert shares["surveyed"]["bias_nees_in_band"] > 0.8
     assert shares["non_surveyed"]["bias_nees_in_band"] < 0.2  # the decoupled non-surveyed filter is overconfident
     assert np.isnan(shares["no_bias"]["bias_nees_in_band"])
@@ -64,4 +72,5 @@ def test_the_tracker_records_track_nees_for_its_assigned_tracks(association):
     n = res.est.track_nees
     assert np.isfinite(n[res.est.track_valid]).mean() > 0.95  # assigned tracks on their target's road
     assert np.isnan(n[~res.est.track_valid]).all()
-    assert 0.3 < np.nanmean(res.est.track_nees_position[:, 0][:, :, res.world.mover_index]) < 3.0
+    # the median of the single NEES (chi2, 1 dof: 0.455); measured 0.39 for both (2 runs, seed 1)
+    assert 0.3 < np.nanmedian(res.est.track_nees_position[:, 0][:, :, res.world.mover_index]) < 0.6

@@ -51,9 +51,10 @@ def test_with_nothing_to_couple_it_is_the_decoupled_filter(monkeypatch):
     apart in position, and the same RMS HTLE to 0.1 %. The restart of a lost mover is switched
     off (the decoupled tracks have none; with both models quiet the speed changes put reports
     beyond its gate)."""
-    from core.tracking import coupled
+    from core.tracking import coupled, oracle
 
     monkeypatch.setattr(coupled, "LOST_GATE", np.inf)
+    monkeypatch.setattr(oracle, "LOST_GATE", np.inf)  # the decoupled lane's restart too
     scn = api.load_scenario(api.DEFAULT_SCENARIO)
     q = scn.tracker.quiet_q_m2ps3
     scn = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.azimuth_sigma_mrad": 0.0,
@@ -120,6 +121,9 @@ def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
     some restarts, and every mover's per-run RMS HTLE under 150 m where the decoupled lane has
     one over 1 km (a lost track gives km; mover-003's 90 s in the MDV notch, coasting, gives
     about 100 m in both lanes)."""
+    from core.tracking import oracle
+
+    monkeypatch.setattr(oracle, "LOST_GATE", np.inf)  # the decoupled lane without its own restart
     made = _capture_coupled(monkeypatch)
     scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
     res = api.run(scn, ("tracks", "tracks@coupled"), runs=4, seed=1)

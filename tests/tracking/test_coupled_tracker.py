@@ -115,14 +115,17 @@ def gnn_runs():
 
 
 def test_coupled_gnn_beats_the_decoupled_scheme_and_is_consistent(gnn_runs):
-    """The done-when figures of issue 11 with gnn: measured at 5 runs, seed 1 (README), the
-    coupled non-surveyed lane gives 3.05 m against 6.29 m decoupled, its bias NEES in band at 96 %
-    of the window's dwells, its bound 2.68 m; here 4 other runs must keep those orders."""
+    """The done-when figures of issue 11 with gnn: the coupled non-surveyed lane below the
+    decoupled one, its bias NEES in band. Against the bound: since the road IMM's quiet PSD is
+    1e-8 (2026-12-24) the bound is that of nearly constant speeds, which the speed ramps leave
+    behind (evaluation.pcrlb): measured here (4 runs, seed 3) non_surveyed@coupled 3.27 m against
+    a bound of 1.63 m (2.0x), tracks@coupled 4.5 m against 2.4 m; before, 1.1-1.3x of a bound
+    made with the quiet PSD 1e-4."""
     both, _ = gnn_runs
     rms, bound = both.mean_rms_htle, both.mean_pcrlb
     assert rms("non_surveyed@coupled") < rms("non_surveyed")
-    assert rms("non_surveyed@coupled") < 1.3 * bound("non_surveyed@coupled")
-    assert 0.85 * bound("tracks@coupled") < rms("tracks@coupled") < 1.3 * bound("tracks@coupled")
+    assert bound("non_surveyed@coupled") < rms("non_surveyed@coupled") < 2.5 * bound("non_surveyed@coupled")
+    assert bound("tracks@coupled") < rms("tracks@coupled") < 2.5 * bound("tracks@coupled")
     shares = consistency_shares(both)
     for mode in ("non_surveyed@coupled", "tracks@coupled"):
         assert shares[mode]["bias_nees_in_band"] > 0.8, mode

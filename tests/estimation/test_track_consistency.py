@@ -1,0 +1,98 @@
+"""The target filter's covariance against its own errors: the movers' run-averaged NEES
+(consistency.nees_figures) for no_bias and the coupled modes, paper file, 50 runs.
+
+Criteria (issue 24, item 2), on seeds the design (filters.target_filter.road_motion_design) was
+not chosen on (it was chosen looking at seeds 4242, 777, 2027 and, for model motion, 7001):
+
+* targets[].motion = "model", the filter's own motion model, over 50 independent worlds of one
+  run each (api.model_motion_consistency: the runs of one world share its motion draw): the
+  (s, s_dot) and s NEES in their 95 % band at >= 85 % of the window's dwells, the median within
+  0.75-1.33 of the dof.
+* the scripted paths (the paper's): the median within 0.75-1.33 of the dof and above the 99.9 %
+  bound at <= 10 % of the dwells (the speed changes, where the filter responds late).
+
+The coupled modes miss some of these (measured below); they are strict xfails, so that a fix shows.
+"""
+import pytest
+
+from core import api
+from core.evaluation.consistency import nees_figures
+
+pytestmark = pytest.mark.slow
+
+RUNS = 50
+MODEL_SEED = 9101
+SCRIPTED_SEEDS = (1, 31337)
+MOVER_STATES = ("movers (s, s_dot)", "movers (s)")
+MODES = ("no_bias", "surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.load_scenario(api.DEFAULT_SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def model_figures(paper):
+    return api.model_motion_consistency(paper, MODES[:3], worlds=RUNS, seed=MODEL_SEED)
+
+
+@pytest.fixture(scope="module")
+def scripted_figures(paper):
+    return [nees_figures(api.run(paper, list(MODES), runs=RUNS, seed=s)) for s in SCRIPTED_SEEDS]
+
+
+def test_model_motion_medians(model_figures):
+    for mode, row in model_figures.items():
+        for state in MOVER_STATES:
+            assert 0.75 <= row[state]["median_over_dof"] <= 1.33, (mode, state, row[state])
+
+
+@pytest.mark.parametrize("mode", [
+    "no_bias",
+    pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, 50 worlds, seed 7001: (s, s_dot) in band at 68 %, s at 77 % (medians 0.87, 0.85 of the dof)"))),
+    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, 50 worlds, seed 7001: (s, s_dot) in band at 81 %, s at 77 %")))])
+def test_model_motion_nees_in_band(model_figures, mode):
+    for state in MOVER_STATES:
+        assert model_figures[mode][state]["in_band"] >= 0.85, (state, model_figures[mode][state])
+
+
+@pytest.mark.parametrize("mode", [
+    pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured: static movers (e, n) in band at 82 % of the dwells (seed 9101; 100 % at seed 7001)"))),
+    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured: static movers (e, n) in band at 47 % of the dwells (seed 9101; 96 % at seed 7001)")))])
+def test_model_motion_static_movers_in_band(model_figures, mode):
+    assert model_figures[mode]["static_movers (e, n)"]["in_band"] >= 0.85
+
+
+def _scripted_ok(figures, mode):
+    for fig in figures:
+        for state in MOVER_STATES:
+            f = fig[mode][state]
+            assert 0.75 <= f["median_over_dof"] <= 1.33, (state, f)
+            assert f["above_999"] <= 0.10, (state, f)
+
+
+@pytest.mark.parametrize("mode", [
+    "no_bias", "surveyed@coupled",
+    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 29 % of the dwells (seed 31337: 9 %)"))),
+    pytest.param("tracks@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 21 % of the dwells (seed 31337: 9 %)")))])
+def test_scripted_nees_median_and_overconfident_share(scripted_figures, mode):
+    _scripted_ok(scripted_figures, mode)
+
+
+def test_scripted_coupled_static_movers_in_band(scripted_figures):
+    for fig in scripted_figures:
+        assert fig["surveyed@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85
+
+
+@pytest.mark.xfail(strict=True, reason="tracks@coupled leaves the static movers outside its joint state: their "
+                   "plain tracks ignore the bias (NEES ~150)")
+def test_scripted_tracks_coupled_static_movers(scripted_figures):
+    for fig in scripted_figures:
+        assert fig["tracks@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85

@@ -23,6 +23,7 @@ from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
 from core.estimation.modes import (
     ALL_SINGLE_MODES,
+    COUPLED_MODES,
     FIDUCIAL_SOURCES,
     MODE_STYLES,
     PAPER_MODES,
@@ -59,7 +60,7 @@ from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
 
 __all__ = [
-    "PAPER_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
+    "PAPER_MODES", "COUPLED_MODES", "PAPER_FIGURE4_M", "Results", "Scenario", "ScenarioError", "load_scenario",
     "scenario_to_toml", "with_overrides", "parse_modes", "prepare", "run", "reproduce", "set_compute_threads",
     "DEFAULT_SCENARIO", "SCENARIO_DIR", "list_scenarios", "parse_scenario_text", "scenario_values", "key_spec",
     "BIAS_COMPONENTS", "GOSPA_CUTOFF_M", "SceneGeometry", "scene_geometry", "ignored_inputs", "sensor_positions",
@@ -426,13 +427,15 @@ def set_compute_threads(n: int | None = None) -> int:
     return int(numba.get_num_threads())
 
 
-def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None):
-    """Run a scenario's five paper curves (by default the paper scenario); return (Results,
-    table for its Figure 4 target -- ``figure4_target`` -- and the aggregate of all movers)."""
+def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, progress=None, coupled: bool = True):
+    """Run a scenario's five paper curves (by default the paper scenario) and, with ``coupled``,
+    the same three fiducial setups in the coupled estimator (``COUPLED_MODES``, the paper's
+    future work); return (Results, table for its Figure 4 target -- ``figure4_target`` -- and
+    the aggregate of all movers, one row per mode: the coupled rows have no paper figure)."""
     import pandas as pd
 
     scn = load_scenario(scenario_path)
-    res = run(scn, PAPER_MODES, runs=runs, seed=seed, progress=progress)
+    res = run(scn, PAPER_MODES + (COUPLED_MODES if coupled else ()), runs=runs, seed=seed, progress=progress)
     targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))
     table = pd.concat([figure4_table(res, t) for t in targets], ignore_index=True)
     return res, table

@@ -192,12 +192,17 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     h = sub.add_parser("report", help="run as `run` does, then write one self-contained HTML report (table with "
                                       "intervals, figures, map, settings) that opens without the server")
     add_run_arguments(h)
+    h.set_defaults(modes=",".join(api.PAPER_MODES + api.COUPLED_MODES))  # the paper's five and its future work
     h.add_argument("--out", required=True, metavar="FILE.html", help="the report file (its folder must exist)")
-    q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands")
+    q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands, "
+                                         "and the coupled estimator's rows for the same fiducials")
     q.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=30, help="Monte-Carlo runs (default 30)")
     q.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)
     q.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     q.add_argument("--out", default=None, help="also write the run's files here")
+    q.add_argument("--no-coupled", dest="coupled", action="store_false",
+                   help="the paper's five curves only (default: with surveyed@coupled, non_surveyed@coupled and "
+                        "tracks@coupled beside them)")
     b = sub.add_parser("bench", help="print the speed and memory figures")
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     b.add_argument("--budget", action="store_true",
@@ -261,7 +266,7 @@ def _cmd_report(args) -> int:
 def _cmd_reproduce(args) -> int:
     out = out_dir(args.out) if args.out is not None else None
     res, table = api.reproduce(runs=args.runs, seed=args.seed, scenario_path=args.scenario,
-                               progress=_progress_bar("estimating"))
+                               progress=_progress_bar("estimating"), coupled=args.coupled)
     print(f"Figure 4, {args.runs} runs, seed {args.seed}: "
           f"time-averaged RMS HTLE {res.window()[0]:g}-{res.window()[1]:g} s; [95% bootstrap interval over the "
           "runs; ratios paired]")
@@ -270,7 +275,9 @@ def _cmd_reproduce(args) -> int:
         o = {m: res.mean_rms_htle(m, tgt) for m in res.mode_names}
         ok = o["surveyed"] < o["non_surveyed"] < o["bias_comp"]
         print(f"{tgt}: surveyed < non_surveyed < bias_comp: {'yes' if ok else 'NO'}")
-        for a, b in (("surveyed", "non_surveyed"), ("non_surveyed", "bias_comp"), ("tracks", "bias_comp")):
+        pairs = [("surveyed", "non_surveyed"), ("non_surveyed", "bias_comp"), ("tracks", "bias_comp")]
+        pairs += [(f"{m}@coupled", m) for m in ("surveyed", "non_surveyed", "tracks") if f"{m}@coupled" in o]
+        for a, b in pairs:
             print(f"  {res.rank_modes(a, b, tgt)}")
     for note in res.notes():
         print(f"note: {note}")
@@ -290,13 +297,13 @@ def _figure4_text(table) -> str:
     import pandas as pd
 
     fmt = pd.DataFrame({
-        "target": table["target"], "mode": table["mode"], "paper_m": table["paper_m"].map(lambda v: f"{v:g}"),
+        "target": table["target"], "mode": table["mode"], "paper_m": table["paper_m"].map(lambda v: f"{v:g}" if np.isfinite(v) else "-"),  # noqa: E501
         "ours_m": [cell(*r) for r in table[["ours_m", "ours_lo_m", "ours_hi_m"]].to_numpy()],
         "over_no_bias": [cell(*r) for r in table[["ours_over_no_bias", "ours_over_no_bias_lo",
                                                    "ours_over_no_bias_hi"]].to_numpy()],
         "over_bias_comp": [cell(*r) for r in table[["ours_over_bias_comp", "ours_over_bias_comp_lo",
                                                      "ours_over_bias_comp_hi"]].to_numpy()],
-        "band": table["band"], "in_band": table["in_band"].map({True: "yes", False: "NO"}),
+        "band": table["band"], "in_band": table["in_band"].map(lambda v: {True: "yes", False: "NO"}.get(v, "-")),
         "band_check": table["band_check"]})
     return fmt.to_string(index=False)
 

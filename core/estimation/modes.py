@@ -30,6 +30,9 @@ import numpy as np
 FIDUCIAL_SOURCES = ("surveyed", "non_surveyed", "tracks")
 REFERENCE_MODES = ("no_bias", "bias_comp", "ignore", "consider")
 PAPER_MODES = ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
+COUPLED_MODES = ("surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")
+"""The paper's three fiducial setups in the coupled track-and-bias estimator (its "future work"):
+the rows ``reproduce`` and ``report`` carry beside the paper's five."""
 ALL_SINGLE_MODES = ("no_bias", "bias_comp", "ignore", "consider", "surveyed", "non_surveyed", "tracks")
 
 

@@ -414,7 +414,7 @@ def _road_pair_row(X, P, idx, xb, Pb, Hl, y, R, own, c, xb_out, Pb_out, w_out, s
 
 _fast_scratch = njit(cache=True, error_model="numpy")(lambda n: (
     np.empty((2, 3, n)), np.empty((2, 3, n)), np.empty((2, n)), np.empty((3, 3)), np.empty(3), np.empty(2),
-    np.empty(n)))
+    np.empty(n), np.empty((3, 3)), np.empty((3, 3))))
 
 
 @njit(cache=True, error_model="numpy")
@@ -436,34 +436,70 @@ def _hp_rows(P, idx, Hl, Q, ne):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne):  # pragma: no cover - compiled
-    """The report's innovation covariance S = Hl Q[:, idx]' + R (its lower triangle: symmetric by
-    construction), its Cholesky factor L (3, 3), G (3, n) = L^-1 Q (on the active states [0,
-    ne)) and v (3,) = L^-1 y: the gain is K = G' L^-1 = Q' S^-1, the covariance decrease
-    K (P H')' = G' G (every entry a sum of products G[r, a] G[r, b]: exactly symmetric), the
-    update of the mean G' v and y' S^-1 y = v' v. Returns ln det S (-inf: S not positive
-    definite, G and v not formed)."""
+def _inv3_any(S, Si):  # pragma: no cover - compiled
+    """Inverse of a symmetric 3 x 3 S (any sign of det) into Si; returns (ln |det S|, det S > 0)
+    (-inf: S singular or not finite, Si not formed)."""
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 1], S[1, 2], S[2, 2]
+    A = d * f - e * e
+    Bc = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * Bc + c * C
+    if det == 0.0 or not math.isfinite(det):
+        return -np.inf, False
+    Si[0, 0] = A / det
+    Si[0, 1] = Si[1, 0] = Bc / det
+    Si[0, 2] = Si[2, 0] = C / det
+    Si[1, 1] = (a * f - c * c) / det
+    Si[1, 2] = Si[2, 1] = (b * c - a * e) / det
+    Si[2, 2] = (a * d - b * b) / det
+    return math.log(abs(det)), det > 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite):  # pragma: no cover - compiled
+    """The report's innovation covariance S = Hl Q[:, idx]' + R (symmetric by construction) and
+    what its update needs, on the active states [0, ne); returns (ln |det S|, y' S^-1 y,
+    whitened).
+
+    whitened (S positive definite, the rule): its Cholesky factor L (3, 3), G (3, n) = L^-1 Q and
+    v (3,) = L^-1 y; the gain is K = G' L^-1 = Q' S^-1, the covariance decrease K (P H')' = G' G
+    (every entry a sum of products G[r, a] G[r, b]: exactly symmetric), the mean's update G' v.
+    Else (an indefinite S, which a joint covariance that has lost positive definiteness gives),
+    with ``indefinite`` (the oracle's NumPy reference: its LAPACK solve takes S as it is), else
+    where det S > 0 (the tracker's reference, ``_lowrank_row``, updates unless det S <= 0): G =
+    S^-1 Q, v = y, the decrease G' Q (to be symmetrised), the mean's update G' v again. ln |det
+    S| -inf: no update, nothing formed. Scratch S, Si (3, 3)."""
     k = idx.size
     for r in range(3):
         for c in range(r + 1):
             acc = R[r, c]
             for q in range(k):
                 acc += Hl[r, q] * Q[c, idx[q]]
-            L[r, c] = acc  # S, lower triangle; factorised in place
-    s00 = L[0, 0]
-    if not s00 > 0.0:
-        return -np.inf
-    l00 = math.sqrt(s00)
-    l10 = L[1, 0] / l00
-    l20 = L[2, 0] / l00
-    s11 = L[1, 1] - l10 * l10
-    if not s11 > 0.0:
-        return -np.inf
-    l11 = math.sqrt(s11)
-    l21 = (L[2, 1] - l20 * l10) / l11
-    s22 = L[2, 2] - l20 * l20 - l21 * l21
-    if not s22 > 0.0:
-        return -np.inf
+            S[r, c] = acc
+            S[c, r] = acc
+    s00 = S[0, 0]
+    l00 = math.sqrt(s00) if s00 > 0.0 else 0.0
+    l10 = S[1, 0] / l00 if l00 > 0.0 else 0.0
+    l20 = S[2, 0] / l00 if l00 > 0.0 else 0.0
+    s11 = S[1, 1] - l10 * l10
+    l11 = math.sqrt(s11) if s11 > 0.0 else 0.0
+    l21 = (S[2, 1] - l20 * l10) / l11 if l11 > 0.0 else 0.0
+    s22 = S[2, 2] - l20 * l20 - l21 * l21
+    if not (l00 > 0.0 and l11 > 0.0 and s22 > 0.0):  # not positive definite: the general inverse
+        logdet, positive = _inv3_any(S, Si)
+        if logdet == -np.inf or not (indefinite or positive):
+            return -np.inf, 0.0, False
+        for r in range(3):
+            s0, s1, s2 = Si[r, 0], Si[r, 1], Si[r, 2]
+            for a in range(ne):
+                G[r, a] = s0 * Q[0, a] + s1 * Q[1, a] + s2 * Q[2, a]
+        d2 = 0.0
+        for r in range(3):
+            v[r] = y[r]
+            for c in range(3):
+                d2 += y[r] * Si[r, c] * y[c]
+        return logdet, d2, False
     l22 = math.sqrt(s22)
     L[0, 0], L[1, 0], L[2, 0], L[1, 1], L[2, 1], L[2, 2] = l00, l10, l20, l11, l21, l22
     i00, i11, i22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
@@ -475,8 +511,9 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne):  # pragma: no cover - compile
         G[2, a] = (Q[2, a] - l20 * g0 - l21 * g1) * i22
     v0 = y[0] * i00
     v1 = (y[1] - l10 * v0) * i11
-    v[0], v[1], v[2] = v0, v1, (y[2] - l20 * v0 - l21 * v1) * i22
-    return 2.0 * (math.log(l00) + math.log(l11) + math.log(l22))
+    v2 = (y[2] - l20 * v0 - l21 * v1) * i22
+    v[0], v[1], v[2] = v0, v1, v2
+    return 2.0 * (math.log(l00) + math.log(l11) + math.log(l22)), v0 * v0 + v1 * v1 + v2 * v2, True
 
 
 @njit(cache=True, error_model="numpy")
@@ -488,43 +525,62 @@ def _mirror(P, ne):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _report_update(x, P, idx, Hl, y, R, w, ne):  # pragma: no cover - compiled
+def _symmetrise(P, ne):  # pragma: no cover - compiled
+    """P[:ne, :ne] <- (P + P') / 2 there."""
+    for a in range(ne):
+        for b in range(a + 1, ne):
+            v = 0.5 * (P[a, b] + P[b, a])
+            P[a, b] = v
+            P[b, a] = v
+
+
+@njit(cache=True, error_model="numpy")
+def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover - compiled
     """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
     Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
     optimal gain's K (P H')', which the Joseph form equals; ``_whitened_gain``), exactly
     symmetric, in O(ne^2) with contiguous inner loops, on the active states [0, ne) only (every
-    later state is uncorrelated with them: its gain is 0, nothing there changes). Returns
-    ln N(y; 0, S) (-inf: S not positive definite, nothing changed). w: ``_fast_scratch(n)``."""
-    Qs, Gs, _, L, v, _, _ = w
+    later state is uncorrelated with them: its gain is 0, nothing there changes); with an
+    indefinite S the same update through S^-1, symmetrised (``_whitened_gain``: always with
+    ``indefinite``, else where det S > 0).
+    Returns ln N(y; 0, S) (with ln |det S|; -inf: no update, nothing changed). w:
+    ``_fast_scratch(n)``."""
+    Qs, Gs, _, L, v, _, _, S, Si = w
     Q, G = Qs[0], Gs[0]
     _hp_rows(P, idx, Hl, Q, ne)
-    logdet = _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne)
+    logdet, d2, white = _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite)
     if logdet == -np.inf:
         return logdet
+    B = G if white else Q
     v0, v1, v2 = v[0], v[1], v[2]
     G0, G1, G2 = G[0], G[1], G[2]
+    B0, B1, B2 = B[0], B[1], B[2]
     for a in range(ne):
         g0, g1, g2 = G0[a], G1[a], G2[a]
         x[a] += g0 * v0 + g1 * v1 + g2 * v2
         Pa = P[a]
         for b in range(ne):
-            Pa[b] -= g0 * G0[b] + g1 * G1[b] + g2 * G2[b]
-    return -0.5 * (v0 * v0 + v1 * v1 + v2 * v2 + logdet + 3 * _LOG_2PI)
+            Pa[b] -= g0 * B0[b] + g1 * B1[b] + g2 * B2[b]
+    if not white:
+        _symmetrise(P, ne)
+    return -0.5 * (d2 + logdet + 3 * _LOG_2PI)
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne):  # pragma: no cover - compiled
+def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne, indefinite):  # pragma: no cover
     """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
     under each IMM model j (block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the cross-covariances
     shared; Jacobian Hl[j] (3, k), innovation y[j], noise R[j] (3, 3)) on one joint state, then
     the moment-matched collapse, in place, on the active states [0, ne) (``_report_update``);
-    False where a model's S is not positive definite (nothing changed). The collapse sum_j w_j
-    (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over P (exactly symmetric: sums of
-    products u[a] u[b]); the block's 2 x 2 comes from each model's own prior (Pb[j] - G_j' G_j
-    there). w: ``_fast_scratch(n)``."""
-    Q, G, xs, L, v, lw, xm = w
+    False where a model's update is not made (``_report_update``; nothing changed). The collapse sum_j w_j (P - G_j' G_j
+    + d_j d_j') (d_j = x_j - x) is one pass over P (exactly symmetric: sums of products
+    u[a] u[b]; an indefinite S_j: G_j' Q_j, symmetrised); the block's 2 x 2 comes from each
+    model's own prior (Pb[j] - G_j' G_j there). w: ``_fast_scratch(n)``."""
+    Q, G, xs, L, v, lw, xm, S, Si = w
     k = idx.size
     i0 = idx[0]
+    white0 = True
+    white1 = True
     for j in range(2):
         _hp_rows(P, idx, Hl[j], Q[j], ne)
         for t in range(2):  # the block's columns: model j's own prior there
@@ -537,16 +593,20 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne): 
                     else:
                         acc += Hl[j, r, q] * P[idx[q], a]
                 Q[j, r, a] = acc
-        logdet = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j], ne)
+        logdet, d2, white = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j], ne, S, Si, indefinite)
         if logdet == -np.inf:
             return False
+        if j == 0:
+            white0 = white
+        else:
+            white1 = white
         v0, v1, v2 = v[0], v[1], v[2]
         for a in range(ne):
             xs[j, a] = x[a] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
         for t in range(2):
             a = i0 + t
             xs[j, a] = xb[j, t] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
-        lw[j] = math.log(max(c[j], 1e-300)) - 0.5 * (v0 * v0 + v1 * v1 + v2 * v2 + logdet + 3 * _LOG_2PI)
+        lw[j] = math.log(max(c[j], 1e-300)) - 0.5 * (d2 + logdet + 3 * _LOG_2PI)
     top = max(lw[0], lw[1])
     e0, e1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
     tot = e0 + e1
@@ -560,21 +620,27 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne): 
         xs[1, a] -= xm[a]
     d0, d1 = xs[0], xs[1]
     A0, A1, A2, B0, B1, B2 = G[0, 0], G[0, 1], G[0, 2], G[1, 0], G[1, 1], G[1, 2]
+    M = G[0] if white0 else Q[0]  # the right-hand factors of the decreases
+    N = G[1] if white1 else Q[1]
+    M0, M1, M2, N0, N1, N2 = M[0], M[1], M[2], N[0], N[1], N[2]
     for a in range(ne):
         a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
         b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
         Pa = P[a]
         for b in range(ne):
-            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * A0[b] + a1 * A1[b] + a2 * A2[b]) - da * d0[b])
-                     - w1 * ((b0 * B0[b] + b1 * B1[b] + b2 * B2[b]) - db * d1[b]))
+            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * M0[b] + a1 * M1[b] + a2 * M2[b]) - da * d0[b])
+                     - w1 * ((b0 * N0[b] + b1 * N1[b] + b2 * N2[b]) - db * d1[b]))
     for j in range(2):  # the block: each model's own posterior there
+        F = M if j == 0 else N
         for t in range(2):
             for t2 in range(2):
                 a, b = i0 + t, i0 + t2
-                Pb_out[j, t, t2] = Pb[j, t, t2] - (G[j, 0, a] * G[j, 0, b] + G[j, 1, a] * G[j, 1, b]
-                                                   + G[j, 2, a] * G[j, 2, b])
+                Pb_out[j, t, t2] = Pb[j, t, t2] - (G[j, 0, a] * F[0, b] + G[j, 1, a] * F[1, b]
+                                                   + G[j, 2, a] * F[2, b])
         vv = 0.5 * (Pb_out[j, 0, 1] + Pb_out[j, 1, 0])
         Pb_out[j, 0, 1] = Pb_out[j, 1, 0] = vv
+    if not (white0 and white1):
+        _symmetrise(P, ne)
     for t in range(2):
         for t2 in range(2):
             a, b = i0 + t, i0 + t2
@@ -641,7 +707,8 @@ def _road_measure(roads, road, s, s_dot, sensor, bias, zp, Hl, w):  # pragma: no
 @njit(cache=True, error_model="numpy")
 def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
     """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R (the report's predicted covariance over the
-    whole joint state; inf where S is not positive definite)."""
+    whole joint state; as the NumPy reference's solve, whatever the sign of S; inf where S is
+    singular)."""
     k = idx.size
     for t in range(k):
         a = idx[t]
@@ -650,7 +717,18 @@ def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
             for q in range(k):
                 acc += P[a, idx[q]] * Hl[r, q]
             PHt[a, r] = acc
-    if _innovation_cov(Hl, PHt, idx, R, S, Si) == -np.inf:
+    for r in range(3):
+        for c in range(3):
+            acc = R[r, c]
+            for q in range(k):
+                acc += Hl[r, q] * PHt[idx[q], c]
+            S[r, c] = acc
+    for r in range(3):
+        for c in range(r + 1, 3):
+            v = 0.5 * (S[r, c] + S[c, r])
+            S[r, c] = v
+            S[c, r] = v
+    if _inv3_any(S, Si)[0] == -np.inf:
         return np.inf
     d2 = 0.0
     for r in range(3):
@@ -894,7 +972,7 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, sensor,
                     for a in range(3):
                         y[a] = z[p, t, a] - zp[a]
                     y[1] = _wrap(y[1])
-                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n)
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True)
                 else:
                     _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
                     for a in range(3):
@@ -909,7 +987,7 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, sensor,
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
                     if _pair_update(x[p], P[p], idx, xj[p, m], Pj[p, m], Hl2, y2, R2, c[p, m], xb_out, Pb_out, w_out,
-                                    fast, n):
+                                    fast, n, True):
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):
@@ -938,7 +1016,7 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
     (``JointRecord``): static movers from their joint block (in the joint state) or their plain
     track, movers from their joint block on their road (the road table row at s: (e, n), the
     tangent), the NEES of each track in its own state (NaN where no track), the biases and
-    their covariances, and the dwell sensor s's bias NEES against truth.bias (Cholesky solve)."""
+    their covariances, and the dwell sensor s's bias NEES against truth.bias (``_lu_solve``)."""
     x, P = states
     _, _, mu, _ = models
     xs, Ps = plain
@@ -1000,7 +1078,7 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
 def _bias_row(x, P, b_true, s, out, p, lane, run, Lc, col, e):  # pragma: no cover - compiled
     """Problem p's bias outputs (``BiasRecord``) from its joint state x (n,), P (n, n): every
     sensor's biases and their covariance (bias_P for the first Rc runs), and the dwell sensor
-    s's NEES against b_true (5,) (Cholesky solve). Scratch Lc (5, 5), col, e (5,)."""
+    s's NEES against b_true (5,) (``_lu_solve``). Scratch Lc (5, 5), col, e (5,)."""
     bias, bias_var, bias_P, bias_nees = out
     S = bias.shape[1]
     cov = run < bias_P.shape[1]
@@ -1013,7 +1091,7 @@ def _bias_row(x, P, b_true, s, out, p, lane, run, Lc, col, e):  # pragma: no cov
                     bias_P[lane, run, q, a, b] = P[5 * q + a, 5 * q + b]
     for a in range(5):
         e[a] = b_true[a] - x[5 * s + a]
-    _cholesky_solve(P[5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)
+    _lu_solve(P[5 * s:5 * s + 5, 5 * s:5 * s + 5], e, Lc, col)
     acc = 0.0
     for a in range(5):
         acc += (b_true[a] - x[5 * s + a]) * e[a]
@@ -1036,33 +1114,42 @@ def joint_bias_record(states, b_true, s, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _cholesky_solve(A, b, Lc, col):  # pragma: no cover - compiled
-    """b <- A^-1 b for a symmetric positive-definite A (m, m) through its Cholesky factor (NaN
-    where A is not positive definite)."""
+def _lu_solve(A, b, LU, col):  # pragma: no cover - compiled
+    """b <- A^-1 b for a square A (m, m) by LU with partial pivoting (LAPACK's gesv, which the
+    NumPy reference's ``np.linalg.solve`` calls; any sign of A; NaN where A is singular).
+    Scratch LU (m, m), col (m,)."""
     m = A.shape[0]
     for a in range(m):
-        for c in range(a + 1):
-            acc = A[a, c]
-            for k in range(c):
-                acc -= Lc[a, k] * Lc[c, k]
-            if a == c:
-                if not acc > 0.0:
-                    for q in range(m):
-                        b[q] = np.nan
-                    return
-                Lc[a, a] = math.sqrt(acc)
-            else:
-                Lc[a, c] = acc / Lc[c, c]
-    for a in range(m):
-        acc = b[a]
-        for k in range(a):
-            acc -= Lc[a, k] * col[k]
-        col[a] = acc / Lc[a, a]
+        for c in range(m):
+            LU[a, c] = A[a, c]
+    for k in range(m):
+        piv = k
+        big = abs(LU[k, k])
+        for a in range(k + 1, m):
+            if abs(LU[a, k]) > big:
+                big = abs(LU[a, k])
+                piv = a
+        if big == 0.0:
+            for q in range(m):
+                b[q] = np.nan
+            return
+        if piv != k:
+            for c in range(m):
+                LU[k, c], LU[piv, c] = LU[piv, c], LU[k, c]
+            b[k], b[piv] = b[piv], b[k]
+        for a in range(k + 1, m):
+            f = LU[a, k] / LU[k, k]
+            LU[a, k] = f
+            for c in range(k + 1, m):
+                LU[a, c] -= f * LU[k, c]
+            b[a] -= f * b[k]
     for a in range(m - 1, -1, -1):
-        acc = col[a]
-        for k in range(a + 1, m):
-            acc -= Lc[k, a] * b[k]
-        b[a] = acc / Lc[a, a]
+        acc = b[a]
+        for c in range(a + 1, m):
+            acc -= LU[a, c] * col[c]
+        col[a] = acc / LU[a, a]
+    for a in range(m):
+        b[a] = col[a]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -1155,7 +1242,7 @@ def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, grou
                 if own[p, f]:
                     _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
                 else:
-                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne)
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne, False)
                 continue
             for j in range(2):
                 _road_measure(roads, wr, xj[p, cb, j, 0], xj[p, cb, j, 1], sensor, bias, zp, Hl2[j], w)
@@ -1172,7 +1259,7 @@ def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, grou
                                     Pb_out, w_out, pair)
             else:
                 ok = _pair_update(x[p], P[p], idx, xj[p, cb], Pj[p, cb], Hl2, y2, R2, c[p, cb], xb_out, Pb_out,
-                                  w_out, fast, ne)
+                                  w_out, fast, ne, False)
             if ok:
                 for j in range(2):
                     mu[p, cb, j] = w_out[j]

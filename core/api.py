@@ -35,6 +35,7 @@ from core.estimation.modes import (
 )
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
+from core.evaluation.joint_dwell import JointDwell
 from core.evaluation.metrics import GOSPA_CUTOFF_M
 from core.evaluation.results import Results
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
@@ -68,7 +69,7 @@ __all__ = [
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
     "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
-    "read_sweep_table", "model_motion_consistency",
+    "read_sweep_table", "model_motion_consistency", "joint_dwell", "JointDwell",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -467,6 +468,16 @@ def model_motion_consistency(scn: Scenario, modes, worlds: int = 50, seed: int =
     return nees_figures_of(res.times_s, window_mask(res.times_s, *res.window()), res.mode_names,
                            res.world.mover_index, res.world.static_index, np.concatenate(full, axis=2),
                            np.concatenate(pos, axis=2))
+
+
+def joint_dwell(res: Results, mode: str, k: int | None = None, time_s: float | None = None, run: int = 0,
+                reference: str = "compiled") -> JointDwell:
+    """``core.evaluation.joint_dwell.joint_dwell``: one dwell of a coupled lane replayed (the
+    joint state's blocks, its cross-covariances, the update with them and with them zeroed).
+    Imported on first use: it brings in the coupled estimator."""
+    from core.evaluation.joint_dwell import joint_dwell as replay
+
+    return replay(res, mode, k=k, time_s=time_s, run=run, reference=reference)
 
 
 def report_html(res: Results, extra_sections=(), **options) -> str:

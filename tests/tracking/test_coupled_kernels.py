@@ -212,3 +212,36 @@ def test_the_updates_are_the_same_on_any_number_of_threads(association):
         numba.set_num_threads(threads)
     for name in ("track_en", "track_P_en", "bias_est", "bias_P", "bias_nees", "track_nees"):
         assert np.array_equal(getattr(one.est, name), getattr(two.est, name), equal_nan=True), name
+
+
+def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definiteness(monkeypatch):
+    """The 10-mover dense grid, 4 runs (as test_coupled's lost-mover test): many restarts, and in
+    one run the joint covariance loses positive definiteness (the IMM model-conditioned block
+    under shared cross-covariances; with the 2026-12-24 IMM parameters, run 2 from dwell 574),
+    where the innovation covariance is indefinite and the compiled updates take it as the NumPy
+    reference does (``_whitened_gain``). The same restarts, every mover's per-run RMS HTLE the
+    same to 1e-6; after the loss the rounding differences grow (measured, of each array's scale:
+    track_en 8e-9, bias_est 7e-7, bias_nees 7e-5, track_nees 2e-4; the other runs 1e-10)."""
+    made = []
+    orig = coupled.CoupledOracle.__init__
+
+    def init(self, *a, **k):
+        orig(self, *a, **k)
+        made.append(self)
+
+    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
+    fast = api.run(scn, ("tracks@coupled",), runs=4, seed=1)
+    monkeypatch.setattr(coupled.CoupledOracle, "compiled", False)
+    ref = api.run(scn, ("tracks@coupled",), runs=4, seed=1)
+    assert made[0].restarts == made[1].restarts > 0
+    for name, tol in (("track_en", 1e-7), ("bias_est", 1e-5), ("bias_nees", 1e-3), ("track_nees", 1e-3)):
+        a, b = getattr(fast.est, name), getattr(ref.est, name)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        ok = ~np.isnan(b)
+        assert np.max(np.abs(a[ok] - b[ok])) <= tol * np.max(np.abs(b[ok])), name
+    t = ref.times_s
+    lo, hi = ref.window()
+    w = (t >= lo) & (t <= hi)
+    rms = [np.sqrt(np.nanmean(r.htle[w] ** 2, axis=0)) for r in (fast, ref)]
+    np.testing.assert_allclose(rms[0], rms[1], rtol=1e-6)

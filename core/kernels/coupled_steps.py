@@ -2,29 +2,44 @@
 ``core.tracking.coupled_tracker``, gnn / mht).
 
 The joint state of one problem (one lane and run) is x (n,), P (n, n): both sensors' five biases
-(nb = 5 S), then the static movers' (e, n) blocks, then the movers' (s, s_dot) blocks. The
-kernels loop over every problem of the dwell (N = L R) in one compiled call and use its
-structure:
+(nb = 5 S), then the static movers' (e, n) blocks (oracle; the tracker: surveyed locations),
+then the movers' (s, s_dot) blocks (the tracker: its track blocks). The kernels loop over every
+problem of the dwell (N = L R) in one compiled call, their arguments bundled in the named tuples
+below (as ``core.kernels.bundles``), and use its structure:
 
 * the time update is diagonal on the biases (exact OU: rows and columns scaled by F, + Q on the
   diagonal), the identity on the static blocks and a 2 x 2 shear s <- s + dt s_dot on each mover
-  block, so it costs O(n nb) instead of the dense F P F' (``joint_predict``); the movers' IMM
-  interaction and model-conditioned predictions (2 x 2 blocks) come with it;
+  block, so it costs O(n nb) instead of the dense F P F' (``joint_predict``,
+  ``joint_time_update``); the movers' IMM interaction and model-conditioned predictions (2 x 2
+  blocks) come with it (``joint_predict``, ``blocks_predict``);
 * a report measures 7 states (its target's block and the dwell sensor's five biases): the
-  update is the low-rank form P - K (P H')', O(n^2) per report, computed on the upper triangle
-  and mirrored, so P stays exactly symmetric (``_lowrank_row``; the Joseph form equals it for
-  the optimal gain, and the Schmidt update of the tracker's own-only reports is its Joseph
-  form); a mover's report is taken under each IMM model and collapsed (``_road_pair_row``);
+  update is P - G' G with G = L^-1 P[idx] H' (L the Cholesky factor of S), which is
+  P - K (P H')' for the optimal gain and so the Joseph form, in O(n^2) per report with
+  contiguous inner loops; every entry is a sum of products G[r, a] G[r, b], so P stays exactly
+  symmetric (``_report_update``); a mover's report is taken under each IMM model and collapsed
+  in one pass (``_pair_update``); the tracker's own-only (Schmidt) reports take the Joseph form
+  for their gain (``_lowrank_row``, ``_road_pair_row``, the former compiled updates);
 * the reports of a dwell are taken one target after another within each problem, as the NumPy
-  reference does (``coupled.CoupledOracle`` with ``compiled = False``), relinearised at the
-  current joint estimate.
+  references do (``CoupledOracle`` / ``CoupledTracker`` with ``compiled = False``),
+  relinearised at the current joint estimate (predictions ``_static_measure``,
+  ``_road_measure``: the arithmetic of ``steps.static_predict`` / ``road_predict``);
+* with the tracker a free block is uncorrelated with every state: the updates run over the
+  problem's active states only, a prefix (the biases, the surveyed locations, the blocks up to
+  the last used one);
+* a joint covariance that has lost positive definiteness (the IMM model-conditioned block under
+  shared cross-covariances can do that) gives an indefinite S: the updates then take it as the
+  references do (``_whitened_gain``);
+* ``joint_update`` and ``tracker_updates`` run their problems in chunks on numba's threads, as
+  the tracker's phases (``core.tracking.parallel``; the same result on any number of threads).
 
 What the kernels leave to Python: a block's start from its first report (the inversion onto the
 terrain and the road projection, once per target and problem, and the rare restart of a lost
-mover): ``joint_update`` stops a problem at the target that needs it and resumes after it.
+mover): ``joint_update`` stops a problem at the target that needs it and resumes after it; the
+tracker's block starts and frees and its fiducial selection.
 
-Tests: ``tests/tracking/test_coupled_kernels.py`` (compiled against the NumPy reference, whole
-runs) and ``tests/tracking/test_coupled_tracker.py`` (``point_updates``, ``road_pair_updates``,
+Tests: ``tests/tracking/test_coupled_kernels.py`` (compiled against the NumPy references, whole
+runs, and the device updates against the dense Joseph update) and
+``tests/tracking/test_coupled_tracker.py`` (``point_updates``, ``road_pair_updates``,
 ``joint_time_update`` against ``coupled_tracker.lowrank_update`` and the NumPy time update).
 """
 from __future__ import annotations

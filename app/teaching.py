@@ -3,9 +3,12 @@
 ``teaching_sections(mode, values, results, time_s)`` returns the panel's sections, each an
 HTML fragment (no <html>/<body>) for viser's ``gui.add_html``, most important first:
 
-1. The bias EKF, one dwell      the whole cycle of the paper's filter (OU prediction, compound
+1. The bias filter, one dwell   the whole cycle of the paper's filter (OU prediction, compound
                                 innovation, H_b, H_f, S, gain, state and Joseph covariance update)
-                                at one dwell of the result, every number recomputed from it
+                                at one dwell of the result, every number recomputed from it; for a
+                                coupled mode the joint filter's dwell instead (its blocks and their
+                                sigmas, the bias / fiducial cross-correlations, and the update
+                                redone with the cross-covariances zeroed: ``core.api.joint_dwell``)
 2. What to look for             the table's RMS HTLE with intervals, beside the paper's Fig. 4,
                                 and only the orderings the intervals resolve
 3. Non-surveyed fiducials       the observability report: what the filter claims to learn
@@ -57,7 +60,7 @@ VALUE_KEYS = (
 _POSITIVE_KEYS = ("range_tau_s", "azimuth_tau_s", "platform_tau_s", "revisit_s", "standoff_km")
 
 SECTION_TITLES = (
-    "1. The bias EKF, one dwell (this result's numbers)",
+    "1. The bias filter, one dwell (this result's numbers)",
     "2. What to look for",
     "3. Non-surveyed: the bias relative to the static tracks",
     "4. The spikes in the curves",
@@ -841,11 +844,19 @@ def _split(name, row: str, total, bias, fiducial, noise, scale: float) -> str:
 
 
 def _section_cycle(res, mode_name: str, time_s: float | None) -> str:
-    """Section 1: one dwell of the bias EKF with the result's numbers."""
+    """Section 1: one dwell of the bias EKF with the result's numbers (of the joint filter for a
+    coupled mode, ``_section_joint``)."""
+    joint_note = ""
+    if mode_name in res.mode_names and res.est.modes[res.mode_names.index(mode_name)].coupled:
+        try:
+            return _section_joint(api.joint_dwell(res, mode_name, time_s=time_s))
+        except ValueError as exc:
+            joint_note = _p(f"The joint filter of <code>{_name(mode_name)}</code> is not replayed here: "
+                            f"{html_text(exc, 300)}.")
     modes = cycle_modes(res)
     if not modes:
-        return _p("No mode on screen runs the paper's decoupled bias EKF with the oracle association "
-                  "(choose a fiducial source): nothing to fill in.")
+        return joint_note + _p("No mode on screen runs the paper's decoupled bias EKF with the oracle "
+                               "association (choose a fiducial source): nothing to fill in.")
     shown = mode_name if mode_name in modes else modes[0]
     k = cycle_dwell(res, shown, time_s)
     if k is None:
@@ -869,6 +880,7 @@ def _section_cycle(res, mode_name: str, time_s: float | None) -> str:
                                           f"shown: <code>{_name(shown)}</code>)")
     F = len(c.fiducials)
     return "".join([
+        joint_note,
         _p(f"Mode <code>{_name(shown)}</code>{note}, {_name(c.sensor)}, dwell at t = {_s(c.t_s)}, run 1. "
            f"State x<sub>b</sub> = (x<sub>b</sub>, y<sub>b</sub>, z<sub>b</sub>, r<sub>b</sub>, θ<sub>b</sub>) "
            "in m and mrad."),
@@ -910,6 +922,123 @@ def _section_cycle(res, mode_name: str, time_s: float | None) -> str:
            "Σ<sub>f</sub> H<sub>b,f</sub>ᵀ B<sub>f</sub>⁻¹ y<sub>f</sub>, one 5 × 5 inverse instead of "
            f"a 2F × 2F one. Recomputed here from the result, P⁺ matches the filter's to "
            f"{c.posterior_mismatch:.0e} of its largest entry (NIS {format_number(c.nis_filter)})."),
+    ])
+
+
+JOINT_RATIO_SHOWN = 1e-3
+"""A bias sigma the zeroed update shrinks by more than this share (0.1 %) is named tighter."""
+_JOINT_UNITS = {"bias": ("x_b, y_b, z_b, r_b (m), θ_b (mrad)", BIAS_DISPLAY_SCALE),
+                "static": ("e, n (m)", np.ones(2)), "mover": ("s (m), ṡ (m/s)", np.ones(2))}
+_JOINT_KINDS = {"bias": "biases", "static": "static mover", "mover": "mover"}
+_JOINT_COLUMNS = {"static": "e n", "mover": "s ṡ"}
+_CELL = "padding:1px 6px;text-align:right;white-space:nowrap"
+_FIRST = "padding:1px 6px;text-align:left;white-space:nowrap"
+_HEAD = "padding:1px 6px;text-align:left;border-bottom:1px solid #999"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    """A small HTML table (cells already HTML); the first column left-aligned."""
+    top = "".join(f'<th style="{_HEAD}">{c}</th>' for c in head)
+    body = "".join("<tr>" + "".join(f'<td style="{_FIRST if i == 0 else _CELL}">{c}</td>' for i, c in enumerate(r))
+                   + "</tr>" for r in rows)
+    return f'<table style="border-collapse:collapse;font-size:12px;margin:4px 0 4px 8px"><tr>{top}</tr>{body}</table>'
+
+
+def _block_sigmas(kind: str, sig: np.ndarray) -> str:
+    if not np.isfinite(sig).all():
+        return "not in the state"
+    scale = _JOINT_UNITS[kind][1]
+    return ", ".join(format_number(v) for v in scale * sig)
+
+
+def _section_joint(jd) -> str:
+    """Section 1 for a coupled mode: one dwell of the joint (coupled) filter with the result's
+    numbers (``core.api.joint_dwell``: the lane replayed up to the dwell)."""
+    r = jd.run
+    D = BIAS_DISPLAY_SCALE
+    own = jd.bias_block
+    n = len(jd.labels)
+    n_used = sum(b.size for b in jd.blocks)
+    prev, pred, post = jd.sigmas("prev"), jd.sigmas("pred"), jd.sigmas("filter")
+    used = {b.target for b in jd.fiducials}
+    rows = []
+    for b, s0, s1, s2 in zip(jd.blocks, prev, pred, post, strict=True):
+        mark = "✓" if b.target in used else ("this dwell's sensor" if b == own else "")
+        rows.append([f"{_JOINT_KINDS[b.kind]} <b>{_name(b.name)}</b>", _JOINT_UNITS[b.kind][0], str(b.size),
+                     _block_sigmas(b.kind, s0), _block_sigmas(b.kind, s1), _block_sigmas(b.kind, s2), mark])
+    blocks_table = _table(["block", "states", "size", "σ before (previous dwell)", "σ predicted",
+                           "σ after this dwell", "report used"], rows)
+    fid = next((b for b in jd.fiducials if b.kind == "static"), jd.fiducials[0] if jd.fiducials else None)
+    corr = []
+    if fid is not None:
+        cols = _JOINT_COLUMNS[fid.kind]
+        C0, C1 = jd.cross_correlation("pred", own, fid), jd.cross_correlation("filter", own, fid)
+        corr = [_p(f"<b>Cross-covariance</b>: the correlation between {_name(own.name)}'s biases (rows x_b, y_b, "
+                   f"z_b, r_b, θ_b) and {_JOINT_KINDS[fid.kind]} {_name(fid.name)}'s ({cols}) (columns), "
+                   "predicted and after this dwell's update:"),
+                _eq(f"ρ predicted (columns {cols}):", *_matrix(C0, 3),
+                    f"ρ after the update (columns {cols}):", *_matrix(C1, 3))]
+    peaks0, peaks1 = jd.bias_correlation_peaks("pred"), jd.bias_correlation_peaks("filter")
+    peak_items = [f"{_JOINT_KINDS[b.kind]} {_name(b.name)}: {format_number(a)} → {format_number(c)}"
+                  for b, a, c in zip(jd.blocks, peaks0, peaks1, strict=True) if b != own and np.isfinite(c)]
+    upd = {u.label: u for u in jd.updates}
+    lo, hi = jd.nees_band
+    names = {"predicted": "predicted", "filter": "the filter's (sequential, IMM, r θ ṙ)",
+             "joint": "one joint update (r θ ṙ)", "joint (r, θ)": "one joint update (r θ)",
+             "decoupled": "cross-covariances zeroed (r θ)"}
+    var_rows = [[names[u.label], *(format_number(v) for v in D * u.bias_sigma[r]), format_number(u.bias_nees[r]),
+                 format_number(u.mean_bias_nees)] for u in (jd.prediction, *jd.updates)]
+    var_table = _table(["update of " + _name(own.name), *(f"σ {BIAS_SYMBOLS[i]} ({BIAS_UNITS[i]})" for i in range(5)),
+                        "NEES run 1", f"NEES mean of {jd.runs} runs"], var_rows)
+    ratio = jd.sigma_ratio()[r]
+    tighter = [BIAS_SYMBOLS[i] for i in range(5) if ratio[i] < 1.0 - JOINT_RATIO_SHOWN]
+    m_joint, m_dec = upd["joint (r, θ)"].mean_bias_nees, upd["decoupled"].mean_bias_nees
+    in_band = {lab: lo <= v <= hi for lab, v in (("joint", m_joint), ("decoupled", m_dec))}
+    verdict = (f"Without the cross-covariances the update claims a tighter {', '.join(tighter)} than the joint one "
+               "from the same reports: it counts the fiducials' position errors as independent of the bias, "
+               "though they were learnt from the same biased reports." if tighter else
+               f"Here zeroing the cross-covariances changes no bias σ by more than "
+               f"{format_number(100 * JOINT_RATIO_SHOWN)} %.")
+    nees_text = (f"Mean bias NEES over the {jd.runs} runs at this dwell: joint {format_number(m_joint)}, "
+                 f"cross-covariances zeroed {format_number(m_dec)}; 95 % band for 5 degrees of freedom "
+                 f"[{format_number(lo)}, {format_number(hi)}] (joint {'inside' if in_band['joint'] else 'outside'}, "
+                 f"zeroed {'inside' if in_band['decoupled'] else 'outside'}). This is one dwell, from the joint "
+                 "filter's own prediction: the decoupled filter drops these terms at every dwell, and its "
+                 "predictions drift apart from these; its bias NEES curve beside this mode's shows the sum.")
+    origin = ("A block starts from its target's first report, inverted onto the ground with the bias estimate, so "
+              "it is correlated with the biases from its start (C = −G H<sub>b</sub> P<sub>b·</sub>), and every "
+              "report since adds to it."
+              + (" The surveyed static movers are the exception: in the state from the start with their survey "
+                 "prior, independent of the biases, correlated with them only through the reports since."
+                 if "surveyed" in api.parse_modes([jd.mode])[0].fiducials else ""))
+    restart = (_p(f"{jd.restarts} mover block(s) restarted at this dwell (report outside the lost-track gate); "
+                  "the one-step updates still take that report.") if jd.restarts else "")
+    return "".join([
+        _p(f"Mode <code>{_name(jd.mode)}</code>: the <b>joint (coupled) filter</b>, {_name(jd.sensor_name)}, dwell "
+           f"at t = {_s(jd.t_s)}, run 1 (replayed from the result with the estimator's NumPy reference at this "
+           f"dwell; its biases match the stored ones to {jd.replay_mismatch:.0e} of the largest)."),
+        _p(f"One Gaussian state per run holds every sensor's biases, the static movers of the mode and every "
+           f"mover on its road: {n_used} states"
+           + (f" (of the estimator's {n} slots)" if n_used != n else "")
+           + ", with every cross-covariance kept. Its blocks (σ in the units given):"),
+        blocks_table,
+        _p(f"<b>Predict</b> over Δt = {_s(jd.dt_s)} since the previous dwell of any sensor: every sensor's "
+           "biases the exact OU step, static movers fixed, each mover s ← s + Δt ṡ with its IMM interaction "
+           "and process noise. The joint step carries the cross-covariances: F P Fᵀ + Q on the whole state."),
+        _p("<b>Update</b>: each report of a target in the state (✓, r θ ṙ) updates all of it, target by target: "
+           "K = P Hᵀ S⁻¹ has a row for every state, so a static mover's report also moves the biases, the "
+           "other sensor's biases and the other tracks, through the cross-covariances."),
+        *corr,
+        _p(origin + " Largest |ρ| between " + _name(own.name) + "'s biases and each block, predicted → after:"),
+        _ul(*peak_items) if peak_items else _p("No other block in the state yet."),
+        _p("<b>What the decoupled filter drops</b>: it carries each block alone (a bias EKF per sensor, a "
+           "filter per track): P with every cross-covariance zeroed. Redone from this dwell's predicted "
+           "joint state, with the same reports, once with the cross-covariances and once without (that "
+           "one is exactly the decoupled compound update on these fiducials):"),
+        var_table,
+        _p(f"σ zeroed / σ joint, same (r, θ) reports: {_vec(ratio, 4)}. {verdict}"),
+        _p(nees_text),
+        restart,
     ])
 
 

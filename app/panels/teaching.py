@@ -1,5 +1,7 @@
 """The Teaching folder: app/teaching.py's sections about the result on screen, each a folder
-of its own (the EKF cycle with numbers and what to look for open, the rest collapsed)."""
+of its own (the EKF cycle with numbers and what to look for open, the rest collapsed). With a
+coupled mode in focus the first section walks through one dwell of the joint filter
+(``core.api.joint_dwell``, replayed once per result, mode and dwell, then cached)."""
 from __future__ import annotations
 
 import numpy as np

@@ -202,10 +202,18 @@ class JointDwell:
         return tuple(out)
 
     @property
-    def pred_bias_nees(self) -> np.ndarray:
-        """(R,) the dwell sensor's bias NEES of the predicted state."""
+    def replay_mismatch(self) -> float:
+        """Largest difference between the replay's posterior biases (all runs) and the result's
+        stored ones, over the largest stored one."""
+        x = self.update("filter").x[:, self.bias_block.index]
+        return float(np.max(np.abs(x - self.stored_bias)) / max(np.max(np.abs(self.stored_bias)), 1e-300))
+
+    @property
+    def prediction(self) -> JointUpdate:
+        """The predicted joint state as a ``JointUpdate`` ("predicted"): its bias sigmas and NEES."""
         bs = self.bias_block.index
-        return bias_nees(self.bias_true, self.x_pred[:, bs], self.P_pred[:, bs, bs])
+        return JointUpdate("predicted", self.x_pred, self.P_pred, sigma(self.P_pred[:, bs, bs]),
+                           bias_nees(self.bias_true, self.x_pred[:, bs], self.P_pred[:, bs, bs]))
 
     def sigma_ratio(self, label: str = "decoupled", against: str = "joint (r, θ)") -> np.ndarray:
         """(R, 5) the dwell sensor's posterior bias sigmas of update ``label`` over those of

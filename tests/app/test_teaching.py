@@ -272,6 +272,85 @@ def test_a_mode_without_a_bias_filter_shows_an_estimating_one(res):
     assert "runs no decoupled bias EKF; shown: surveyed" in text
 
 
+# ----------------------------------------------------------------------------- the joint (coupled) filter
+
+COUPLED_MODES = ["surveyed@coupled", "non_surveyed@coupled", "tracks@coupled"]
+
+
+@pytest.fixture(scope="module")
+def res_coupled(scn):
+    return api.run(scn, COUPLED_MODES + ["surveyed"], runs=RUNS, seed=1)
+
+
+@pytest.mark.parametrize("mode", COUPLED_MODES)
+def test_a_coupled_mode_walks_through_the_joint_filters_dwell(res_coupled, mode):
+    """The text's numbers are core.api.joint_dwell's (itself tested in tests/evaluation/test_joint_dwell.py)."""
+    html = [s.html for s in teaching_sections(mode, PAPER_VALUES, res_coupled) if s.title == SECTION_TITLES[0]][0]
+    assert parse(html).errors == []
+    text = text_of(re.sub(r"</t[dh]>", " ", html))  # table cells apart
+    jd = api.joint_dwell(res_coupled, mode, time_s=None)
+    assert "runs no decoupled bias EKF" not in text and "joint (coupled) filter" in text
+    assert f"t = {T.format_number(jd.t_s)} s" in text and jd.sensor_name in text
+    # every block with its sigmas before, predicted and after
+    for b, s0, s1 in zip(jd.blocks, jd.sigmas("pred"), jd.sigmas("filter"), strict=True):
+        scale = T.BIAS_DISPLAY_SCALE if b.kind == "bias" else np.ones(2)
+        assert b.name in text
+        assert ", ".join(T.format_number(v) for v in scale * s0) in text
+        assert ", ".join(T.format_number(v) for v in scale * s1) in text
+    # the correlation of the dwell sensor's biases with the first static fiducial (else the first mover)
+    fid = next((b for b in jd.fiducials if b.kind == "static"), jd.fiducials[0])
+    for which in ("pred", "filter"):
+        C = jd.cross_correlation(which, jd.bias_block, fid)
+        assert re.sub(r"\s+", " ", T._matrix(C[3:4], 3)[0]) in text  # the r_b row
+    # the updates' bias sigmas and NEES: predicted, filter, joint, joint (r, theta), zeroed
+    for u in (jd.prediction, *jd.updates):
+        row = " ".join(T.format_number(v) for v in T.BIAS_DISPLAY_SCALE * u.bias_sigma[0])
+        assert f"{row} {T.format_number(u.bias_nees[0])} {T.format_number(u.mean_bias_nees)}" in text
+    assert T._vec(jd.sigma_ratio()[0], 4).replace("  ", " ") in text
+    lo, hi = jd.nees_band
+    assert f"[{T.format_number(lo)}, {T.format_number(hi)}]" in text
+
+
+def test_the_joint_text_names_the_tighter_components_only(res_coupled):
+    mode = "non_surveyed@coupled"
+    jd = api.joint_dwell(res_coupled, mode)
+    text = section(teaching_sections(mode, PAPER_VALUES, res_coupled), 0)
+    ratio = jd.sigma_ratio()[0]
+    named = [T.BIAS_SYMBOLS[i] for i in range(5) if ratio[i] < 1 - T.JOINT_RATIO_SHOWN]
+    assert named, "the non-surveyed tracks' cross-covariance with r_b matters at the paper's settings"
+    assert f"claims a tighter {', '.join(named)} than" in text
+
+
+def test_untrusted_names_are_escaped_in_the_joint_filter_text(scn):
+    evil = "<img src=x onerror=alert(1)>&"
+    targets = tuple(dataclasses.replace(tg, name=evil + str(i)) for i, tg in enumerate(scn.targets))
+    statics = tuple(dataclasses.replace(sm, name=f"<b>s{i}</b>") for i, sm in enumerate(scn.static_movers))
+    sensors = (dataclasses.replace(scn.sensors[0], name="<script>x</script>"),) + tuple(scn.sensors[1:])
+    bad = dataclasses.replace(scn, targets=targets, static_movers=statics, sensors=sensors)
+    r = api.run(bad, ["surveyed@coupled"], runs=2, seed=1)
+    t = float(r.times_s[r.world.dwell_sensor == 0][300])
+    fragment = teaching_html("surveyed@coupled", PAPER_VALUES, r, time_s=t)
+    assert "joint (coupled) filter" in fragment
+    assert "<img" not in fragment and "<script" not in fragment and "<b>s0" not in fragment
+    assert "&lt;b&gt;s0&lt;/b&gt;" in fragment and "&lt;img src=x" in fragment
+    assert parse(fragment).errors == []
+
+
+def test_the_panel_shows_the_joint_filter_for_a_coupled_focus(res_coupled):
+    from app.view import Request, make_view
+
+    gui = FakeGui()
+    panel = TeachingPanel(gui)
+    modes = tuple(api.parse_modes(COUPLED_MODES + ["surveyed"]))
+    panel.show(make_view(Request(res_coupled.scenario, (), modes, "non_surveyed@coupled", RUNS, 1), res_coupled, 0.0),
+               PAPER_VALUES)
+    body = panel.sections[SECTION_TITLES[0]].content
+    assert "joint (coupled) filter" in body and "cross-covariances zeroed" in body
+    panel.show(make_view(Request(res_coupled.scenario, (), modes, "surveyed", RUNS, 1), res_coupled, 0.0),
+               PAPER_VALUES)
+    assert "Joseph" in panel.sections[SECTION_TITLES[0]].content
+
+
 # ----------------------------------------------------------------------------- orderings
 
 def test_the_text_never_claims_an_unresolved_order(res):

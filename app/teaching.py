@@ -25,7 +25,9 @@ Numbers come from the ``core.api.Results`` on screen: the filter's stored estima
 covariances (``est.bias_est``, ``est.bias_P``, run 0, whose covariances are kept), its tracks,
 reports and geometry; ``bias_cycle`` recomputes the stacked EKF update from them, and the
 panel shows how closely that reproduces the filter's own posterior (the project computes it
-in information form, ``core.kernels.steps.bias_step``; the two forms are equal).
+in information form, ``core.kernels.steps.bias_step``; the two forms are equal). For a
+coupled mode (oracle association) section 1 shows ``core.api.joint_dwell`` instead: the lane
+replayed to the dwell in core, every number of it computed there (this module formats them).
 
 viser 1.1.1's markdown and HTML have no KaTeX: equations are Unicode text in monospace blocks.
 Untrusted names (targets, sensors, modes from an uploaded scenario) go through ``app.text``.
@@ -1033,8 +1035,8 @@ def _section_joint(jd) -> str:
         _ul(*peak_items) if peak_items else _p("No other block in the state yet."),
         _p("<b>What the decoupled filter drops</b>: it carries each block alone (a bias EKF per sensor, a "
            "filter per track): P with every cross-covariance zeroed. Redone from this dwell's predicted "
-           "joint state, with the same reports, once with the cross-covariances and once without (that "
-           "one is exactly the decoupled compound update on these fiducials):"),
+           "joint state, with the same reports (✓), once with the cross-covariances and once without (that "
+           "one is exactly the decoupled compound update with the ✓ targets as fiducials):"),
         var_table,
         _p(f"σ zeroed / σ joint, same (r, θ) reports: {_vec(ratio, 4)}. {verdict}"),
         _p(nees_text),

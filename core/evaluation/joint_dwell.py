@@ -26,7 +26,10 @@ k itself with the NumPy reference, ``compiled = False``), and returns a ``JointD
                     independent of the others, as the decoupled filters carry them. For the
                     dwell's sensor this is exactly the decoupled compound update
                     (``core.filters.bias_filter.compound_update``, fiducials at their predicted
-                    blocks, P_f their covariance blocks; tests/evaluation/test_joint_dwell.py).
+                    blocks, P_f their covariance blocks; tests/evaluation/test_joint_dwell.py),
+                    with the joint update's reports as the fiducials: every target in the
+                    state, so the movers too in ``surveyed@coupled`` (which the decoupled
+                    ``surveyed`` mode does not use).
 
   ``joint (r, θ)`` against ``decoupled`` is what the cross-covariances do at that dwell (same
   measurements, same predicted marginals); ``joint`` against ``joint (r, θ)`` is the range

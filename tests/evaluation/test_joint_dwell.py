@@ -20,7 +20,7 @@ import pytest
 from scipy import stats
 
 from core import api
-from core.estimation.parameters import bias_prior
+from core.estimation.parameters import bias_prior, road_table
 from core.evaluation import joint_dwell as J
 from core.filters.bias_filter import bias_predict, compound_update
 from core.filters.kalman import wrap_angle
@@ -174,6 +174,26 @@ def test_a_static_fiducials_rows_are_the_measurement_model(res, jd):
     np.testing.assert_allclose(jd.y[r, 3 * t:3 * t + 3], y, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(jd.H[r, 3 * t:3 * t + 3, b.index], dd @ w.sensor_R_enu_ecef[k] @ Jg, rtol=1e-9,
                                atol=1e-12)
+    np.testing.assert_allclose(jd.H[r, 3 * t:3 * t + 3, bs], db, rtol=1e-9, atol=1e-12)
+
+
+def test_a_movers_rows_are_the_measurement_model_on_its_road(res, jd):
+    """H w.r.t. (s, s_dot) = [dz_dd R_s dX + dz_dv R_s d2X s_dot, dz_dv R_s dX] with V_t = dX s_dot
+    (NOTATION.md), at the road table's point of the predicted s."""
+    w, meas = res.world, res.meas
+    b = next(b for b in jd.fiducials if b.kind == "mover")
+    r, k, bs, t = jd.run, jd.k, jd.bias_block.index, b.target
+    m = int(np.searchsorted(w.mover_index, t))
+    s, s_dot = jd.x_pred[r, b.index]
+    X, dX, d2X, _, _ = road_table(w).evaluate(np.array(m), np.array(s))
+    Rs = w.sensor_R_enu_ecef[k]
+    z, dd, dv, db = measure(X, dX * s_dot, w.sensor_ecef[k], Rs, w.sensor_vel_ecef[k], jd.x_pred[r, bs],
+                            jacobian=True)
+    y = meas.z_biased[k, r, t] - z
+    y[1] = wrap_angle(y[1])
+    H = np.stack([dd @ Rs @ dX + dv @ Rs @ d2X * s_dot, dv @ Rs @ dX], axis=-1)
+    np.testing.assert_allclose(jd.y[r, 3 * t:3 * t + 3], y, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(jd.H[r, 3 * t:3 * t + 3, b.index], H, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(jd.H[r, 3 * t:3 * t + 3, bs], db, rtol=1e-9, atol=1e-12)
 
 

@@ -86,9 +86,9 @@ class BenchDashboard(Command):
                             help="association in the dashboard (default %(default)s; gnn / mht show a preview first)")
         parser.add_argument("--threads", type=threads_option, default=COMPUTE_THREADS, metavar="N",
                             help="numba threads for the dashboard's computations (default %(default)s; 'all')")
-        parser.add_argument("--fiducials", default="surveyed",
-                            help="the estimator's mode in the dashboard (default %(default)s; e.g. "
-                                 "non_surveyed@coupled)")
+        parser.add_argument("--fiducials", default=None,
+                            help="the estimator's mode in the dashboard (default: the one the page opens with, "
+                                 "surveyed@coupled; e.g. non_surveyed@coupled, surveyed)")
 
     def __call__(self, args) -> int:
         from .latency import measure

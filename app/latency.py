@@ -11,7 +11,7 @@ four modes recomputed), a noise slider (all five) and the paper's preset buttons
 With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
 (app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
 ``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
-the default ``surveyed``.
+the one the page opens with (``surveyed@coupled``).
 The browser renders in software on the same cores, as in the tests.
 """
 from __future__ import annotations
@@ -58,7 +58,7 @@ def _presets(page, dash, trials: int, out) -> list:
 
 
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
-            association: str = "oracle", fiducials: str = "surveyed", compute_threads: int | None = 1) -> dict:
+            association: str = "oracle", fiducials: str | None = None, compute_threads: int | None = 1) -> dict:
     """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve]}."""
     import viser
     from playwright.sync_api import sync_playwright
@@ -66,7 +66,7 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
     reason = br.missing_reason()
     if reason:
         raise RuntimeError(f"bench-dashboard {reason}")
-    if fiducials not in FIDUCIAL_LABEL:
+    if fiducials is not None and fiducials not in FIDUCIAL_LABEL:
         raise RuntimeError(f"--fiducials {fiducials!r}: one of {', '.join(FIDUCIAL_LABEL)}")
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     dash = Dashboard(server, scenario_path, runs=runs, seed=1, refine_runs=REFINE_RUNS,
@@ -76,7 +76,7 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
         if association != dash.controls.association.value:
             dash.worker.wait_idle(300)
             dash.controls.association.value = association  # submits
-        if fiducials != dash.controls.focus_mode():
+        if fiducials is not None and fiducials != dash.controls.focus_mode():
             dash.worker.wait_idle(300)
             dash.controls.fiducials.value = fiducial_choice(fiducials)  # submits
         if not dash.worker.wait_idle(300):

@@ -119,7 +119,7 @@ class ControlsPanel:
 
         with gui.add_folder("Fiducials"):
             self.fiducials = gui.add_dropdown(
-                "estimator's fiducials", tuple(FIDUCIAL_CHOICES), initial_value=fiducial_choice(("surveyed",)),
+                "estimator's fiducials", tuple(FIDUCIAL_CHOICES), initial_value=fiducial_choice("surveyed@coupled"),
                 hint="what the bias filter takes as fiducials: the paper's decoupled filter, or 'coupled:' "
                      "the coupled track-and-bias estimator (several seconds at 20 runs; about 11 s with gnn / mht)")
             n_static = len(scn.static_movers)

@@ -69,7 +69,9 @@ def test_first_result_is_the_default_scenario(dash):
     res = settle(dash)
     assert dash.base.source_path == str(api.DEFAULT_SCENARIO)
     assert res.runs == RUNS and res.seed == 2
-    assert res.mode_names == ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")
+    # the page opens with the coupled estimator (surveyed@coupled) beside the paper's five curves
+    assert res.mode_names == ("no_bias", "bias_comp", "surveyed@coupled", "surveyed", "non_surveyed", "tracks")
+    assert dash.controls.focus_mode() == "surveyed@coupled"
     assert dash.status.error is None
     assert "Ready" in dash.status.line.content
     # the table holds the same figures the facade gives

@@ -270,7 +270,7 @@ def pages(dash, chromium):
         out.append(br.open_dashboard(ctx, url))
     for page in out:  # the legend (sensor names) lives in the Map folder
         page.get_by_text("Map", exact=True).first.click()
-        page.get_by_text("surveyed fiducial").first.wait_for(timeout=30000)
+        page.get_by_text("surveyed fiducial").filter(visible=True).first.wait_for(timeout=30000)
     yield out
     for ctx in contexts:
         ctx.close()

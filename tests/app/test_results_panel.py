@@ -176,7 +176,7 @@ def test_bias_plot_draws_truth_estimate_two_sigma_and_the_bound(dash):
 def test_nees_plot_holds_the_modes_track_and_bias_nees(dash):
     res = settle(dash)
     c = dash.consistency
-    assert c.mode.value == "surveyed"  # the estimator's mode
+    assert c.mode.value == "surveyed@coupled"  # the estimator's mode, the one the page opens with
     c.mode.value = "non_surveyed"
     lo, hi = res.window()
     m = (res.times_s >= lo) & (res.times_s <= hi)

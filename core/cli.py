@@ -1,4 +1,5 @@
-"""Command line: ``gmti-bias run | report | reproduce | bench | sweep | compile`` (also ``python -m core``)."""
+"""Command line: ``gmti-bias run | report | reproduce | consistency | bench | sweep | compile`` (also
+``python -m core``)."""
 from __future__ import annotations
 
 import argparse
@@ -222,9 +223,38 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                                        "first use (a fresh install's first tracker run otherwise waits 1-2 minutes)")
     c.add_argument("--workers", type=int_in_range("--workers", 1, 64), default=None,
                    help="local worker processes compiling side by side (default: one per group, up to the cores)")
+    k = sub.add_parser("consistency", help="the movers' track NEES against its chi-square bands: on the scenario's "
+                                          "paths and where the filter's motion model holds (motion = 'model')")
+    k.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
+    k.add_argument("--modes", default="no_bias,surveyed@coupled,non_surveyed@coupled,tracks@coupled")
+    k.add_argument("--runs", type=int_in_range("--runs", 1, 10000), default=50,
+                   help="Monte-Carlo runs on the scenario's paths, and independent model-motion worlds (default 50)")
+    k.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)
+    k.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
+                   help="replace a scenario value (repeatable), e.g. --set tracker.quiet_q_m2ps3=1e-4")
     for cmd in extra_commands:
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
+
+
+def _cmd_consistency(args) -> int:
+    from core.evaluation.consistency import nees_figures
+
+    scn = with_settings(api.load_scenario(args.scenario), args.settings)
+    modes = api.parse_modes(args.modes)
+    scripted = nees_figures(api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("scripted")))
+    model = api.model_motion_consistency(scn, modes, worlds=args.runs, seed=args.seed)
+    print(f"Track NEES, {args.runs} runs (paths) / {args.runs} independent worlds (model motion), seed {args.seed}, "
+          "window of the scenario: median of the run-averaged NEES over its dof; share of the dwells in its 95 % "
+          "band; share above its 99.9 % bound")
+    print("| motion | mode | state | median / dof | in band | above 99.9 % |")
+    print("|---|---|---|---|---|---|")
+    for motion, figures in (("scripted", scripted), ("model", model)):
+        for mode, row in figures.items():
+            for state, f in row.items():
+                print(f"| {motion} | {mode} | {state} | {f['median_over_dof']:.2f} | {f['in_band']:.0%} | "
+                      f"{f['above_999']:.0%} |")
+    return 0
 
 
 def _cmd_compile(args) -> int:
@@ -393,6 +423,7 @@ def _main(argv, extra_commands) -> tuple[int, str | None]:
     """(exit status, the command's name or None where the arguments did not parse)."""
     parser = build_parser(extra_commands)
     handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
+                "consistency": _cmd_consistency,
                 "sweep": _cmd_sweep, "compile": _cmd_compile}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
     args = None

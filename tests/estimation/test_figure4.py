@@ -122,7 +122,7 @@ def test_figure4_table_carries_paired_intervals_and_band_checks(fig4, fig4_table
 
 def test_every_band_is_met_beyond_the_noise_at_30_runs(fig4_table, target):
     """docs 'Figure 4': every mode's band is met, and its paired interval lies inside it
-    (measured 2026-12-24, 30 runs, seed 1: bias_comp 2.74-3.30 x no_bias for all movers, tracks
+    (measured, 30 runs, seed 1: bias_comp 2.78-3.35 x no_bias for all movers, tracks
     1.20 x bias_comp)."""
     t = fig4_table[target]
     for mode in api.PAPER_MODES:
@@ -130,11 +130,24 @@ def test_every_band_is_met_beyond_the_noise_at_30_runs(fig4_table, target):
 
 
 def test_the_rankings_the_docs_state(fig4):
-    """docs 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed < bias_comp < tracks,
-    every step resolved, for target-3 and all movers: with honest mover covariances the
-    decoupled tracks-only filter trusts its fiducial movers more and does worse than no
-    estimation (the paper: 'no real gain')."""
+    """docs 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed and bias_comp < tracks are
+    resolved for target-3 and all movers, non_surveyed < bias_comp for all movers only (target-3:
+    -0.87 m [-1.64, +0.00], unresolved). With honest mover covariances the decoupled tracks-only
+    filter trusts its fiducial movers more and does worse than no estimation (the paper: 'no real
+    gain')."""
     for target in ("target-3", "all_movers"):
         assert fig4.rank_modes("surveyed", "non_surveyed", target).verdict == "surveyed < non_surveyed"
-        assert fig4.rank_modes("non_surveyed", "bias_comp", target).verdict == "non_surveyed < bias_comp"
         assert fig4.rank_modes("bias_comp", "tracks", target).verdict == "bias_comp < tracks"
+    assert fig4.rank_modes("non_surveyed", "bias_comp", "all_movers").verdict == "non_surveyed < bias_comp"
+    assert fig4.rank_modes("non_surveyed", "bias_comp", "target-3").verdict == "unresolved"
+
+
+def test_the_coupled_rows_beside_the_paper(fig4):
+    """reproduce carries the coupled estimator's rows (api.COUPLED_MODES): measured, 30 runs, seed 1,
+    all movers: non_surveyed@coupled 3.01 m against 5.06 m decoupled, tracks@coupled 4.39 against
+    7.35 m, both resolved; surveyed@coupled against surveyed unresolved (2.24 against 2.26 m)."""
+    assert set(api.COUPLED_MODES) <= set(fig4.mode_names)
+    for target in ("target-3", "all_movers"):
+        for m in ("non_surveyed", "tracks"):
+            assert fig4.rank_modes(f"{m}@coupled", m, target).verdict == f"{m}@coupled < {m}"
+        assert fig4.rank_modes("surveyed@coupled", "surveyed", target).verdict == "unresolved"

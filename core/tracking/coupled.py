@@ -236,6 +236,8 @@ class CoupledOracle:
         self.k_static = np.full(T, -1, np.int64)
         self.k_static[si] = np.arange(si.size)
         self.mi, self.is_static = mi, world.is_static
+        self._ou_steps: dict = {}  # dt -> the biases' OU step (``BiasStep``)
+        self.plain_static = bool((~self.in_joint & world.is_static).any())  # static movers outside the joint state
         self.ground, self.roads = self.frame.kernel_arrays, self.table.kernel_arrays
 
     # -- helpers
@@ -258,12 +260,14 @@ class CoupledOracle:
     def time_update(self, dwell: Dwell) -> BiasPrediction:
         t0 = time.perf_counter()
         dt = dwell.dt_s
-        F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
         if self.compiled:
-            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), BiasStep(F_b, Q_b, self.S),
-                                        self.i_mover, self.started[:, self.mi], self.motion, float(dt))
+            step = self._ou_steps.get(dt)
+            if step is None:  # a few distinct steps between dwells: each computed once
+                step = self._ou_steps[dt] = BiasStep(*ou_transition(dt, self.tau_b, self.sigma_b), self.S)
+            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
+                                        self.started[:, self.mi], self.motion, float(dt))
         else:
-            self._time_update_numpy(dt, F_b, Q_b)
+            self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
         self.t_target += time.perf_counter() - t0
         s = dwell.sensor
         x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
@@ -350,6 +354,8 @@ class CoupledOracle:
                 self.restarts += int((rows & self.started[:, t]).sum())  # started already: a lost mover
                 self._start(int(t), s, rows, dwell)
             rep.resume[:] = np.where(stopped, rep.stop + 1, T)
+        if not self.plain_static:
+            return
         first = self.has & ~self.in_joint & ~self.valid & self.is_static
         for t in np.flatnonzero(first.any(axis=0)):
             self._plain_first(int(np.searchsorted(self.world.static_index, t)), t, np.flatnonzero(first[:, t]),

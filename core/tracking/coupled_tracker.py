@@ -177,6 +177,7 @@ class CoupledTracker(MeasurementTracker):
         self.mu_j = np.full((B, C, 2), 0.5)
         self.point = NoiseModel(self.cfg.R_meas, np.zeros(N_BIAS), self.cfg.noise.map_var)
         self.blocks_dropped = 0
+        self._ou_steps: dict = {}  # dt -> the biases' OU step, tiled over the sensors
         self.n_used = np.zeros(B, np.int64)
         self.t_joint = 0.0
 
@@ -184,9 +185,11 @@ class CoupledTracker(MeasurementTracker):
     def time_update(self, dwell: Dwell) -> BiasPrediction:
         t0 = time.perf_counter()
         dt = dwell.dt_s
-        F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
-        joint_time_update(self.x, self.P, np.tile(F_b, self.S), np.tile(Q_b, self.S), self.i_block,
-                          self.blk_road >= 0, dt)
+        step = self._ou_steps.get(dt) if self.compiled else None
+        if step is None:  # a few distinct steps between dwells: each computed once
+            F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
+            step = self._ou_steps[dt] = (np.tile(F_b, self.S), np.tile(Q_b, self.S))
+        joint_time_update(self.x, self.P, step[0], step[1], self.i_block, self.blk_road >= 0, dt)
         self.t_joint += time.perf_counter() - t0
         return self._bias_prediction(dwell.sensor)
 

@@ -219,10 +219,10 @@ def coupled_figures(scenario_path=api.DEFAULT_SCENARIO, associations=COUPLED_ASS
               f"us, the estimation alone {fig['coupled_estimate_us']:.2f} us against "
               f"{fig['decoupled_estimate_us']:.2f} us")
         if assoc == "oracle":
-            steps, target_steps = coupled_steps_us(scn, runs, repeats)
+            steps, target_steps = coupled_steps_us(scn, runs, 2 * repeats)
             fig["coupled_steps_us"], fig["decoupled_target_steps_us"] = steps, target_steps
             print(f"  the coupled estimator's compiled steps (joint time update and sequential updates, biases "
-                  f"included) {steps:.2f} us per target update (best of {repeats}; goal <= 2 us) against the "
+                  f"included) {steps:.2f} us per target update (best of {2 * repeats}; goal <= 2 us) against the "
                   f"decoupled target-filter steps {target_steps:.2f} us")
     return out
 
@@ -241,12 +241,12 @@ def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, floa
     meas = simulate(world, scn, runs, np.random.default_rng(1))
     modes = api.parse_modes("non_surveyed@coupled")
     n = world.dwell_t_s.size * runs * world.n_targets
-    best = np.inf
-    for _ in range(repeats):
+    best, decoupled = np.inf, np.inf
+    for _ in range(repeats):  # interleaved: other work on the machine slows both alike
         joint = CoupledOracle(world, meas, scn, modes)
         run_estimation(world, modes, runs, joint, CoupledBias(joint))
         best = min(best, joint.seconds()["target_steps"] / n * 1e6)
-    decoupled = min(target_update_us(api.run(scn, ("non_surveyed",), runs=runs, seed=1))[0] for _ in range(repeats))
+        decoupled = min(decoupled, target_update_us(api.run(scn, ("non_surveyed",), runs=runs, seed=1))[0])
     return best, decoupled
 
 

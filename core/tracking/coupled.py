@@ -40,12 +40,15 @@ state keep the decoupled modes' plain static tracks (no bias correction). Associ
 (with gnn / mht: ``core.tracking.coupled_tracker``).
 
 A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its predicted
-measurement restarts the mover's block from that report instead of updating the joint state
-with it: a track that has lost its target (on the dense grid: a start on the wrong leg of a
-bend, a long MDV notch) would otherwise drag every bias and track with it (measured on the
-10-mover dense grid: all-movers RMS HTLE 10.3 m with the restart against hundreds of metres
-without). A consistent filter meets the gate once in 10^6 reports; none on the paper scenario.
-The decoupled oracle tracks have no such restart (their lost tracks stay lost).
+measurement updates nothing (an outlier: the mover's models keep their predictions); the block
+restarts from such a report when one of the mover's two previous reports lay beyond the gate
+too, or when it had none for more than ``LOST_COAST_S`` (``gating``: the decoupled oracle's own
+rule, ``CoupledOracle._lost_again``). A track that has lost its target (on the dense grid: a
+start on the wrong leg of a bend, a long MDV notch) would otherwise drag every bias and track
+with it; a single outlying report (a 5-sigma azimuth error, once in 10^5 reports) no longer
+restarts a healthy block, which put target-3 398 m off in one run of 100 at 1084.5 s. On the
+paper scenario the reports beyond the gate come during a speed ramp or within 15 s of its end,
+where the road IMM answers late (tests/tracking/test_coupled.py).
 
 Compiled (``CoupledOracle.compiled``, the default): the time update, the dwell's sequential
 updates and the record run in the kernels of ``core.kernels.coupled_steps``, one call each over
@@ -81,11 +84,8 @@ from core.kernels.coupled_steps import (
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
 from core.simulation import map_error_variances
+from core.tracking.gating import LOST_COAST_S, LOST_GATE  # the decoupled oracle's own rule
 from core.tracking.parallel import thread_chunks
-
-LOST_GATE = 30.66
-"""chi-square, 3 dof, at 1 - 1e-6 (scipy.stats.chi2.ppf(1 - 1e-6, 3) = 30.664): a mover's report
-farther than this from its prediction restarts the mover's block (``CoupledOracle._outside_gate``)."""
 
 
 def predict_static(frame, noise, en, bias, dwell):
@@ -225,6 +225,10 @@ class CoupledOracle:
         self.in_joint[:, si[:U]] = self.uses_static[:, None]
         self.t_target = 0.0
         self.restarts = 0  # mover blocks started again after a report outside LOST_GATE
+        self.outliers = 0  # mover reports beyond LOST_GATE that updated nothing
+        self.out1 = np.zeros((self.N, self.Tm), bool)  # the mover's last report lay beyond LOST_GATE
+        self.out2 = np.zeros((self.N, self.Tm), bool)  # ... the one before
+        self.t_report = np.zeros((self.N, self.Tm))  # the time of the mover's last report
         self.c = np.zeros((self.N, self.Tm, 2))
         self.motion = MotionModel(np.ascontiguousarray(Pi, dtype=float), np.ascontiguousarray(q, dtype=float))
         # the kernels' layout (``coupled_steps.JointLayout``): each target's block, mover and static index
@@ -343,6 +347,9 @@ class CoupledOracle:
         self.n_used = np.zeros(N, np.int64)
         rep = JointDwell(self.z, self.has, np.zeros(N, np.int64), np.empty(N, np.int64), self.n_used)
         states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
+        mi = self.world.mover_index
+        reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate
+        beyond = np.zeros_like(reported)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
             joint_kernels.joint_update(states, self._models(), plain, self._layout(), rep, dwell.sensor_state,
                                        self.ground, self.roads, self.R_meas, s, LOST_GATE, thread_chunks(N))
@@ -351,9 +358,26 @@ class CoupledOracle:
                 break
             for t in np.unique(rep.stop[stopped]):
                 rows = stopped & (rep.stop == t)
-                self.restarts += int((rows & self.started[:, t]).sum())  # started already: a lost mover
-                self._start(int(t), s, rows, dwell)
+                lost = rows & self.started[:, t]  # started already: a mover beyond the gate
+                if lost.any():
+                    m = int(np.searchsorted(mi, t))
+                    r = np.flatnonzero(lost)
+                    beyond[r, m] = True
+                    again = self._lost_again(m, r, np.ones(r.size, bool), dwell.t_s)
+                    skip = r[~again]  # an outlier: no update, the models keep their predictions
+                    self.mu[skip, m] = self.c[skip, m]
+                    self.outliers += skip.size
+                    rows = rows.copy()
+                    rows[skip] = False
+                    self.restarts += int(again.sum())
+                if rows.any():
+                    self._start(int(t), s, rows, dwell)
             rep.resume[:] = np.where(stopped, rep.stop + 1, T)
+        within = reported & ~beyond  # the reports within the gate: the history moves on
+        if within.any():
+            self.out2[within] = self.out1[within]
+            self.out1[within] = False
+            self.t_report[within] = dwell.t_s
         if not self.plain_static:
             return
         first = self.has & ~self.in_joint & ~self.valid & self.is_static
@@ -437,7 +461,16 @@ class CoupledOracle:
         r = np.flatnonzero(upd)
         if not r.size:
             return
-        lost = r[self._outside_gate(m, i, t, s, r, dwell)]
+        out = self._outside_gate(m, i, t, s, r, dwell)
+        again = self._lost_again(m, r, out, dwell.t_s)
+        skip = out & ~again
+        if skip.any():  # an outlier: no update, the models keep their predictions
+            self.mu[r[skip], m] = c[r[skip]]
+            self.outliers += int(skip.sum())
+            r, out = r[~skip], out[~skip]
+            if not r.size:
+                return
+        lost = r[out]
         if lost.size:  # the track has lost its target: start it again, the biases untouched
             rows = np.zeros(self.N, bool)
             rows[lost] = True
@@ -468,6 +501,17 @@ class CoupledOracle:
         P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
         self.x[r], self.P[r] = x, 0.5 * (P + np.swapaxes(P, -1, -2))
         self.mu[r, m] = w
+
+    def _lost_again(self, m: int, r: np.ndarray, out: np.ndarray, t_s: float) -> np.ndarray:
+        """(len(r),) bool: which of mover m's reports in rows r, ``out`` beyond ``LOST_GATE``,
+        restart its block: one of its two previous reports was beyond the gate too, or it had
+        none for more than ``LOST_COAST_S`` (the decoupled oracle's rule, ``gating``); the
+        others update nothing (an outlier). Keeps the rows' history."""
+        again = out & (self.out1[r, m] | self.out2[r, m] | (t_s - self.t_report[r, m] > LOST_COAST_S))
+        self.out2[r, m] = self.out1[r, m] & ~again
+        self.out1[r, m] = out & ~again
+        self.t_report[r, m] = t_s
+        return again
 
     def _outside_gate(self, m, i, t, s, r, dwell) -> np.ndarray:
         """(len(r),) bool: the report of mover m lies outside ``LOST_GATE`` of its predicted
@@ -505,6 +549,8 @@ class CoupledOracle:
             Pblk[:, 0, 0] = var_s
             Pblk[:, 1, 1] = self.initial_speed_sigma_mps**2
             self.mu[r, m] = 0.5
+            self.t_report[r, m] = dwell.t_s
+            self.out1[r, m] = self.out2[r, m] = False
             self.xj[r, m] = x0[:, None]
             self.Pj[r, m] = Pblk[:, None]
         P = self.P[r]

@@ -550,6 +550,20 @@ def _symmetrise(P, ne):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _decrease(x, P, G, B, v, ne):  # pragma: no cover - compiled
+    """x[:ne] += G' v, P[:ne, :ne] -= G' B (``_report_update``)."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    G0, G1, G2 = G[0], G[1], G[2]
+    B0, B1, B2 = B[0], B[1], B[2]
+    for a in range(ne):
+        g0, g1, g2 = G0[a], G1[a], G2[a]
+        x[a] += g0 * v0 + g1 * v1 + g2 * v2
+        Pa = P[a]
+        for b in range(ne):
+            Pa[b] -= g0 * B0[b] + g1 * B1[b] + g2 * B2[b]
+
+
+@njit(cache=True, error_model="numpy")
 def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover - compiled
     """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
     Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
@@ -566,19 +580,40 @@ def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover 
     logdet, d2, white = _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite)
     if logdet == -np.inf:
         return logdet
-    B = G if white else Q
-    v0, v1, v2 = v[0], v[1], v[2]
-    G0, G1, G2 = G[0], G[1], G[2]
-    B0, B1, B2 = B[0], B[1], B[2]
-    for a in range(ne):
-        g0, g1, g2 = G0[a], G1[a], G2[a]
-        x[a] += g0 * v0 + g1 * v1 + g2 * v2
-        Pa = P[a]
-        for b in range(ne):
-            Pa[b] -= g0 * B0[b] + g1 * B1[b] + g2 * B2[b]
-    if not white:
+    if white:
+        _decrease(x, P, G, G, v, ne)
+    else:
+        _decrease(x, P, G, Q, v, ne)
         _symmetrise(P, ne)
     return -0.5 * (d2 + logdet + 3 * _LOG_2PI)
+
+
+@njit(cache=True, error_model="numpy")
+def _collapse(P, s_w, w0, w1, A, d0, B, d1, ne):  # pragma: no cover - compiled
+    """P[:ne, :ne] <- s_w P - w0 (A' A - d0 d0') - w1 (B' B - d1 d1') (``_pair_update``, both
+    models' S positive definite: exactly symmetric)."""
+    A0, A1, A2, B0, B1, B2 = A[0], A[1], A[2], B[0], B[1], B[2]
+    for a in range(ne):
+        a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
+        b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
+        Pa = P[a]
+        for b in range(ne):
+            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * A0[b] + a1 * A1[b] + a2 * A2[b]) - da * d0[b])
+                     - w1 * ((b0 * B0[b] + b1 * B1[b] + b2 * B2[b]) - db * d1[b]))
+
+
+@njit(cache=True, error_model="numpy")
+def _collapse_any(P, s_w, w0, w1, A, M, d0, B, N, d1, ne):  # pragma: no cover - compiled
+    """``_collapse`` with the decreases A' M and B' N (an indefinite S: symmetrised after)."""
+    A0, A1, A2, B0, B1, B2 = A[0], A[1], A[2], B[0], B[1], B[2]
+    M0, M1, M2, N0, N1, N2 = M[0], M[1], M[2], N[0], N[1], N[2]
+    for a in range(ne):
+        a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
+        b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
+        Pa = P[a]
+        for b in range(ne):
+            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * M0[b] + a1 * M1[b] + a2 * M2[b]) - da * d0[b])
+                     - w1 * ((b0 * N0[b] + b1 * N1[b] + b2 * N2[b]) - db * d1[b]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -634,17 +669,12 @@ def _pair_update(x, P, idx, xb, Pb, Hl, y, R, c, xb_out, Pb_out, w_out, w, ne, i
         xs[0, a] -= xm[a]
         xs[1, a] -= xm[a]
     d0, d1 = xs[0], xs[1]
-    A0, A1, A2, B0, B1, B2 = G[0, 0], G[0, 1], G[0, 2], G[1, 0], G[1, 1], G[1, 2]
     M = G[0] if white0 else Q[0]  # the right-hand factors of the decreases
     N = G[1] if white1 else Q[1]
-    M0, M1, M2, N0, N1, N2 = M[0], M[1], M[2], N[0], N[1], N[2]
-    for a in range(ne):
-        a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
-        b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
-        Pa = P[a]
-        for b in range(ne):
-            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * M0[b] + a1 * M1[b] + a2 * M2[b]) - da * d0[b])
-                     - w1 * ((b0 * N0[b] + b1 * N1[b] + b2 * N2[b]) - db * d1[b]))
+    if white0 and white1:
+        _collapse(P, s_w, w0, w1, G[0], d0, G[1], d1, ne)
+    else:
+        _collapse_any(P, s_w, w0, w1, G[0], M, d0, G[1], N, d1, ne)
     for j in range(2):  # the block: each model's own posterior there
         F = M if j == 0 else N
         for t in range(2):

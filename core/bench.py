@@ -227,6 +227,33 @@ def coupled_figures(scenario_path=api.DEFAULT_SCENARIO, associations=COUPLED_ASS
     return out
 
 
+DENSE_COUPLED_SCENARIO = "sweeps/variants/dense_100.toml"
+
+
+def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 2) -> dict:
+    """``tracks@coupled`` on the 100-mover dense grid, one run (oracle; the goal: <= 10 s), the
+    best of ``repeats`` wall times of ``api.run`` (the world built before), beside the decoupled
+    ``tracks``; and, for each, the all-movers RMS HTLE against the median track's (per-run RMS
+    over the window, ``core.sweep.median_track_rows``; goal: within 1.5x)."""
+    from core.sweep import median_track_rows
+
+    scn = api.load_scenario(api.SCENARIO_DIR / scenario)
+    api.run(scn, ("tracks", "tracks@coupled"), runs=1, seed=1)  # compile, build the world
+    out = {}
+    for mode in ("tracks@coupled", "tracks"):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = api.run(scn, (mode,), runs=1, seed=1)
+            best = min(best, time.perf_counter() - t0)
+        allm, med = res.mean_rms_htle(mode), median_track_rows(res, 1, resamples=1)[0]["rms_htle_m"]
+        out[mode] = {"seconds": best, "all_movers_m": allm, "median_track_m": med, "ratio": allm / med}
+        print(f"dense grid ({len(scn.targets)} movers), {mode}, 1 run: {best:.2f} s (best of {repeats}; goal <= 10 s "
+              f"for tracks@coupled); all-movers RMS HTLE {allm:.2f} m against the median track's {med:.2f} m "
+              f"(x{allm / med:.2f}; goal <= 1.5)")
+    return out
+
+
 def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, float]:
     """The oracle coupled estimator's own time per target update (us; ``CoupledOracle``'s
     ``target_steps``: the joint time update and the dwell's sequential updates, the biases' part
@@ -452,6 +479,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{out['coupled_per_target_update_us']:.1f} us per target update (simulation included)")
     del resc
     out["coupled_vs_decoupled"] = coupled_figures(scenario_path)
+    out["dense_coupled"] = dense_coupled_figure()
     out["mht_dense"] = mht_dense_per_dwell()
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
@@ -670,5 +698,7 @@ if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), o
 
     if sys.argv[1:] == ["coupled"]:
         coupled_figures()
+    elif sys.argv[1:] == ["dense"]:
+        dense_coupled_figure()
     else:
         print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))

@@ -6,12 +6,14 @@ and the same measurements.
 
 Tolerance: the two differ in rounding only (the whitened low-rank update P - G'G against the
 dense Joseph form, Cholesky and closed-form 3 x 3 inverses against LAPACK, the collapse's
-summation order). Measured on the paper scenario (2026-12-24, the working tree's parameters) as
+summation order). Measured on the paper scenario (2026-12-24, the day's IMM parameters) as
 max |compiled - reference| / max |reference| over each float array of ``est``: 20 runs, every
-dwell, non_surveyed@coupled + surveyed@coupled + tracks@coupled, worst 8.6e-11 (oracle),
-1.0e-10 (gnn, mht; the worst array manoeuvre_prob, then bias_nees 2e-11, bias_est 1.1e-11,
-track_en 8e-13); booleans and counts equal; mean RMS HTLE equal to 1e-12 relative. The tests
-below (2 runs, dwells 100-500 s) assert REL_TOL = 1e-9 of each array's scale."""
+dwell, non_surveyed@coupled + surveyed@coupled + tracks@coupled, worst 1.1e-10 (oracle),
+1.0e-10 (gnn, mht); the worst array manoeuvre_prob, then bias_nees 2e-11, bias_est 1.1e-11,
+track_en 8e-13; booleans and counts equal; mean RMS HTLE equal to 1e-12 relative. Against the
+code before the kernels (commit 26e1054's coupled.py and coupled_tracker.py on the same tree):
+2.5e-11 (oracle), 1.0e-10 (gnn), 5.9e-11 (mht). The tests below (2 runs, dwells 100-500 s)
+assert REL_TOL = 1e-9 of each array's scale."""
 import dataclasses
 
 import numpy as np
@@ -215,13 +217,14 @@ def test_the_updates_are_the_same_on_any_number_of_threads(association):
 
 
 def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definiteness(monkeypatch):
-    """The 10-mover dense grid, 4 runs (as test_coupled's lost-mover test): many restarts, and in
-    one run the joint covariance loses positive definiteness (the IMM model-conditioned block
-    under shared cross-covariances; with the 2026-12-24 IMM parameters, run 2 from dwell 574),
-    where the innovation covariance is indefinite and the compiled updates take it as the NumPy
-    reference does (``_whitened_gain``). The same restarts, every mover's per-run RMS HTLE the
-    same to 1e-6; after the loss the rounding differences grow (measured, of each array's scale:
-    track_en 8e-9, bias_est 7e-7, bias_nees 7e-5, track_nees 2e-4; the other runs 1e-10)."""
+    """The 10-mover dense grid, 4 runs (as test_coupled's lost-mover test): many restarts; with
+    some IMM parameters a joint covariance loses positive definiteness in one run (the IMM
+    model-conditioned block under shared cross-covariances: run 2 from dwell 574 with those of
+    commit 9b26e2e before the coupled lost-track rule), where the innovation covariance is
+    indefinite and the compiled updates take it as the NumPy reference does
+    (``_whitened_gain``). The same restarts, every mover's per-run RMS HTLE the same to 1e-6;
+    after such a loss the rounding differences grow (measured then, of each array's scale:
+    track_en 8e-9, bias_est 7e-7, bias_nees 7e-5, track_nees 2e-4; without one 1e-11)."""
     made = []
     orig = coupled.CoupledOracle.__init__
 

@@ -347,7 +347,7 @@ class CoupledOracle:
         self.n_used = np.zeros(N, np.int64)
         rep = JointDwell(self.z, self.has, np.zeros(N, np.int64), np.empty(N, np.int64), self.n_used)
         states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
-        mi = self.world.mover_index
+        mi = self.mi
         reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate
         beyond = np.zeros_like(reported)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)

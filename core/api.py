@@ -69,7 +69,7 @@ __all__ = [
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
     "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
-    "read_sweep_table", "model_motion_consistency", "joint_dwell", "JointDwell",
+    "read_sweep_table", "model_motion_consistency", "track_nees_figures", "joint_dwell", "JointDwell",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -440,6 +440,15 @@ def reproduce(runs: int = 30, seed: int = 1, scenario_path=DEFAULT_SCENARIO, pro
     targets = dict.fromkeys((figure4_target(res), res.reported_targets[1]))
     table = pd.concat([figure4_table(res, t) for t in targets], ignore_index=True)
     return res, table
+
+
+def track_nees_figures(res: Results) -> dict:
+    """``core.evaluation.consistency.nees_figures``: per mode and tracked state, the median of the
+    run-averaged track NEES over its dof and the shares of the window's dwells in its 95 % band,
+    above its 99.9 % bound and below the band."""
+    from core.evaluation.consistency import nees_figures
+
+    return nees_figures(res)
 
 
 def model_motion_consistency(scn: Scenario, modes, worlds: int = 50, seed: int = 1) -> dict:

@@ -32,6 +32,20 @@ NEES_TITLE = "NEES, mean over runs, and 95 % bands (y cut at the 95th percentile
 _EMPTY = ((np.zeros(2), np.ones(2)), ({"label": "time (s)"}, {"label": "-", "stroke": "#999"}))
 
 
+def nees_figures_text(res, mode: str) -> str:
+    """The plotted track NEES in figures (``core.api.track_nees_figures``: median over its dof,
+    the shares in the band and above the 99.9 % bound), and why the movers' curve spikes."""
+    rows = api.track_nees_figures(res).get(mode, {})
+    lines = [f"- {md_text(state)}: median {f['median_over_dof']:.2f} x its dof, in band at {f['in_band']:.0%} "
+             f"of the dwells, above the 99.9 % bound at {f['above_999']:.0%}" for state, f in rows.items()]
+    if not lines:
+        return ""
+    return ("**Track NEES over the window** (" + md_text(mode) + ")\n\n" + "\n".join(lines) + "\n\n"
+            "The movers' curve spikes where a mover changes speed: the road filter's IMM (derived from the "
+            "scenario's legs and ramps) believes a speed change only after a few reports and is overconfident "
+            "until then; between the changes its median sits at its dof (docs/consistency.md).")
+
+
 def nees_series(res, mode: str):
     """(series, data, bands, (0, top)) of the NEES plot of a mode over the window: the
     track NEES of the movers (of the static movers in a scenario without movers) and its band,
@@ -149,6 +163,7 @@ class ConsistencyPanel:
                                            aspect=PLOT_ASPECT, axes=plot_axes("NEES"), legend={"live": False},
                                            scales={"x": {"time": False},
                                                    "y": {"auto": False, "range": (0.0, 10.0)}})
+            self.figures = gui.add_markdown("")
             self.observability = gui.add_html("")
 
     def use_pane(self, pane: PlotsPane):
@@ -193,6 +208,7 @@ class ConsistencyPanel:
             return
         spec = nees_spec(res, mode)
         bars = observability_html(res, mode)
+        figures = nees_figures_text(res, mode)
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile
@@ -201,3 +217,4 @@ class ConsistencyPanel:
             if self._pane is not None:
                 self._pane.send("nees", spec)
             self.observability.content = bars
+            self.figures.content = figures

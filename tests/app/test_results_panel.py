@@ -278,3 +278,16 @@ def test_page_nees_plot_holds_data(dash, page):
     assert abs(sum(v for v in got if v is not None) - float(np.nansum(want))) < 1e-6 * np.nansum(want)
     for sensor in res.sensor_names:
         assert sum(v is not None for v in data[labels.index(f"bias NEES, {sensor}")]) > 100
+
+
+def test_the_consistency_folder_states_the_track_nees_figures(dash):
+    """The figures under the NEES plot are core's (api.track_nees_figures) for the mode shown,
+    with the note on the speed changes."""
+    res = settle(dash)
+    c = dash.consistency
+    c.mode.value = "no_bias"
+    text = c.figures.content
+    for state, f in api.track_nees_figures(res)["no_bias"].items():
+        assert (f"{state}: median {f['median_over_dof']:.2f} x its dof, in band at {f['in_band']:.0%} of the dwells, "
+                f"above the 99.9 % bound at {f['above_999']:.0%}") in text.replace("\\_", "_")
+    assert "changes speed" in text

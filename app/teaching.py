@@ -594,22 +594,8 @@ def bias_cycle(res, mode: str, k: int, run: int = 0) -> BiasCycle:
 
 
 def cycle_dwell(res, mode: str, time_s: float | None = None, run: int = 0) -> int | None:
-    """The dwell the cycle is shown at: the one nearest time_s (default: the middle of the
-    averaging window) with a previous dwell of its sensor and a fiducial; None if none has."""
-    if mode not in res.mode_names:
-        return None
-    t = res.times_s
-    if time_s is None:
-        time_s = 0.5 * sum(res.window())
-    li = res.mode_names.index(mode)
-    sensor = res.world.dwell_sensor
-    first = np.array([np.flatnonzero(sensor == s)[0] if (sensor == s).any() else -1
-                      for s in range(res.world.n_sensors)])
-    ok = (res.est.n_fiducials[:, li, run] > 0) & (np.arange(t.size) != first[sensor]) & (np.arange(t.size) > 0)
-    if not ok.any():
-        return None
-    cand = np.flatnonzero(ok)
-    return int(cand[np.argmin(np.abs(t[cand] - time_s))])
+    """The dwell the cycle is shown at (``core.api.lesson_dwell``)."""
+    return api.lesson_dwell(res, mode, time_s, run)
 
 
 # ----------------------------------------------------------------------------- spikes and their causes

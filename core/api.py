@@ -36,7 +36,7 @@ from core.estimation.modes import (
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.joint_dwell import JointDwell
-from core.evaluation.metrics import GOSPA_CUTOFF_M
+from core.evaluation.metrics import GOSPA_CUTOFF_M, lesson_dwell
 from core.evaluation.results import Results
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
@@ -69,7 +69,7 @@ __all__ = [
     "ASSOCIATIONS", "CONFIRMED", "TENTATIVE", "MAX_SCENARIO_BYTES", "figure4_target", "figure4_table", "BANDS",
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
     "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
-    "read_sweep_table", "model_motion_consistency", "track_nees_figures", "joint_dwell", "JointDwell",
+    "read_sweep_table", "model_motion_consistency", "track_nees_figures", "lesson_dwell", "joint_dwell", "JointDwell",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"

@@ -51,6 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.evaluation.metrics import lesson_dwell
+
 BIAS_NAMES = ("x_b", "y_b", "z_b", "r_b", "θ_b")
 STATIC_NAMES = ("e", "n")
 MOVER_NAMES = ("s", "s_dot")
@@ -276,23 +278,8 @@ def coupled_modes(res) -> list[str]:
 
 
 def joint_dwell_index(res, mode: str, time_s: float | None = None, run: int = 0) -> int | None:
-    """The dwell nearest time_s (default: the middle of the averaging window) at which the
-    mode's joint state took at least one report in run ``run`` and the dwell's sensor had a
-    dwell before; None if there is none."""
-    if mode not in res.mode_names:
-        return None
-    t = res.times_s
-    if time_s is None:
-        time_s = 0.5 * sum(res.window())
-    li = res.mode_names.index(mode)
-    sensor = res.world.dwell_sensor
-    first = np.array([np.flatnonzero(sensor == s)[0] if (sensor == s).any() else -1
-                      for s in range(res.world.n_sensors)])
-    ok = (res.est.n_fiducials[:, li, run] > 0) & (np.arange(t.size) != first[sensor]) & (np.arange(t.size) > 0)
-    if not ok.any():
-        return None
-    cand = np.flatnonzero(ok)
-    return int(cand[np.argmin(np.abs(t[cand] - time_s))])
+    """The dwell a replay shows by default: ``metrics.lesson_dwell`` (the teaching panel's)."""
+    return lesson_dwell(res, mode, time_s, run)
 
 
 _CACHE: dict = {}

@@ -301,3 +301,23 @@ def assign_tracks_to_truth(est_en, est_ok, truth_en, truth_ok, c_m: float = GOSP
     far = d[b, i, col[b, i]] >= c_m
     col[b[far], i[far]] = -1
     return col
+
+
+def lesson_dwell(res, mode: str, time_s: float | None = None, run: int = 0) -> int | None:
+    """The dwell a one-dwell walk-through shows (the teaching panel, ``joint_dwell``): the one
+    nearest time_s (default: the middle of the averaging window) at which the mode took at least
+    one fiducial in run ``run`` and the dwell's sensor had a dwell before; None if none has."""
+    if mode not in res.mode_names:
+        return None
+    t = res.times_s
+    if time_s is None:
+        time_s = 0.5 * sum(res.window())
+    li = res.mode_names.index(mode)
+    sensor = res.world.dwell_sensor
+    first = np.array([np.flatnonzero(sensor == s)[0] if (sensor == s).any() else -1
+                      for s in range(res.world.n_sensors)])
+    ok = (res.est.n_fiducials[:, li, run] > 0) & (np.arange(t.size) != first[sensor]) & (np.arange(t.size) > 0)
+    if not ok.any():
+        return None
+    cand = np.flatnonzero(ok)
+    return int(cand[np.argmin(np.abs(t[cand] - time_s))])

@@ -20,7 +20,7 @@ from numba import njit
 
 from core.geometry.ground_frame import GroundFrame
 from core.geometry.targets import RoadPath
-from core.kernels.bundles import RoadArrays
+from core.kernels.bundles import ROW_D2X, ROW_DX, ROW_EN, ROW_TANGENT, ROW_X, RoadArrays
 
 CHI2_2DOF_999 = 13.815510557964274
 """The 99.9 % quantile of the chi-square distribution with 2 degrees of freedom, -2 ln(0.001)."""
@@ -73,7 +73,8 @@ class RoadTable:
         g, f = self._index(road, s)
         a = self.stacked[g]
         v = a + f * (self.stacked[g + 1] - a)
-        return v[..., 0:3], v[..., 3:6], v[..., 6:9], v[..., 9:11], v[..., 11:13]
+        return (v[..., ROW_X:ROW_X + 3], v[..., ROW_DX:ROW_DX + 3], v[..., ROW_D2X:ROW_D2X + 3],
+                v[..., ROW_EN:ROW_EN + 2], v[..., ROW_TANGENT:ROW_TANGENT + 2])
 
     def lateral(self, road, s):
         """dX/dn (..., 3) at arc lengths s (clipped to the road), interpolated as ``evaluate``."""
@@ -83,7 +84,7 @@ class RoadTable:
     @property
     def stacked(self) -> np.ndarray:
         """(N, 16) columns X, dX, d2X, en, tangent_en, dX_dn: one gather serves them all. The
-        first 13 are a track's row (``bundles.RoadCombined.row``, ``kernels._road_lerp``)."""
+        first ROW_WIDTH (13) are a track's row (``bundles.RoadCombined.row``, ``kernels._road_lerp``)."""
         st = self.__dict__.get("_st")
         if st is None:
             st = np.concatenate([self.X, self.dX, self.d2X, self.en, self.tangent_en, self.dX_dn], axis=1)

@@ -105,6 +105,18 @@ class RoadPrediction(NamedTuple):
     Hb: np.ndarray
 
 
+# Columns of a road-table row (``RoadTable.stacked``'s first ROW_WIDTH, ``RoadCombined.row``):
+# the ground point X (ECEF, 3), dX/ds (3), d2X/ds2 (3), (e, n) in the region frame (2) and the
+# unit tangent in (e, n) (2). Each name is the first column of its block: ``row[..., ROW_EN:ROW_EN + 2]``.
+# Plain ints, so the compiled kernels read them as constants.
+ROW_X = 0
+ROW_DX = 3
+ROW_D2X = 6
+ROW_EN = 9
+ROW_TANGENT = 11
+ROW_WIDTH = 13
+
+
 class RoadCombined(NamedTuple):
     """The moment-matched combination of a road track's models: x (N, 2), P (N, 2, 2) and the
     road table row at its arc length (N, 13)."""

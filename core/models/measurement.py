@@ -20,8 +20,6 @@ Measurement (paper Eq. 6-7, azimuth counter-clockwise from east as Eq. 5 and 7):
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from core.filters.kalman import wrap_angle
@@ -29,9 +27,7 @@ from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import sample_platform
 from core.kernels import steps as kernels
 from core.kernels.bundles import kernel_array
-
-if TYPE_CHECKING:  # core.simulation imports this module
-    from core.simulation import World
+from core.models.world import World
 
 
 def measure(X_t, V_t, X_s, R_s, V_s, bias, jacobian=False):

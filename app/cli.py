@@ -4,8 +4,8 @@ from __future__ import annotations
 import sys
 
 from core import api
-from core.cli import Command, int_in_range
-from core.cli import main as core_main
+from core.commands.cli import Command, int_in_range
+from core.commands.cli import main as core_main
 
 COMPUTE_THREADS = 1
 """Default of ``--threads`` (``app.dashboard.COMPUTE_THREADS``, kept equal by a test; not imported

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from core.budget import check_coupled, check_run, check_scenario
+from core.commands.sweep_table import read_sweep_table
 from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
 from core.estimation.modes import (
@@ -56,7 +57,6 @@ from core.scenario import (
     with_overrides,
 )
 from core.simulation import Measurements, World, build_world, simulate
-from core.sweep_table import read_sweep_table
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
 

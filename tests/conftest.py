@@ -11,7 +11,7 @@ for _path in (Path(__file__).resolve().parents[1], Path(__file__).resolve().pare
 
 def pytest_sessionstart(session):
     """With ``-n N`` (pytest-xdist, the README's test command), before the N test workers start:
-    compile the kernels into numba's cache in parallel processes (``core.warmup``), so that the
+    compile the kernels into numba's cache in parallel processes (``core.commands.warmup``), so that the
     workers do not each compile the same kernels at once (a cold cache costs about 2.5 minutes
     of compilation; the warm-up takes about 1.5 on two cores), and write the bytecode of core
     and app (``warmup.compile_bytecode``: with ``PYTHONDONTWRITEBYTECODE`` set, each of the
@@ -25,7 +25,7 @@ def pytest_sessionstart(session):
         return
     import time
 
-    from core import warmup
+    from core.commands import warmup
 
     t0 = time.perf_counter()
     for package in ("core", "app"):  # the subprocess tests then import bytecode, not sources

@@ -1,7 +1,8 @@
 """House rules of the architecture issue, checked on the source: no import cycle among the
 modules of core/ and app/, core/ never imports app/, core/estimation imports nothing from
 core/tracking (the facade hands the association to the loop), nothing below core/ imports the
-facade, and no function outside the compiled kernels is longer than MAX_FUNCTION_LINES."""
+facade except the entry points (core/commands, the facade's users), and no function outside
+the compiled kernels is longer than MAX_FUNCTION_LINES."""
 from __future__ import annotations
 
 import ast
@@ -100,7 +101,8 @@ def test_layering():
     bad = [(a, b) for a, deps in graph.items() for b in deps
            if (a.startswith("core") and b.startswith("app"))
            or (a.startswith("core.estimation") and b.startswith("core.tracking"))
-           or (a.startswith("core.") and a.count(".") >= 2 and b == "core.api")]
+           or (a.startswith("core.") and a.count(".") >= 2 and not a.startswith("core.commands.")
+               and b == "core.api")]
     assert not bad, bad
 
 

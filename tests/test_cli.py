@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from core import cli
+from core.commands import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 

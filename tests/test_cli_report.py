@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from core import api, cli
+from core import api
+from core.commands import cli
 
 
 def _options(name: str) -> set[str]:

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core import api, budget, cli
+from core import api, budget
+from core.commands import cli
 from core.scenario import MAX_NESTING_DEPTH, MAX_SCENARIO_BYTES, ScenarioError, loads_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

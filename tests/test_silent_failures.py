@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from core import api, cli
+from core import api
+from core.commands import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 

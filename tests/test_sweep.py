@@ -7,9 +7,8 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.cli import main
-from core.errors import ScenarioError
-from core.sweep import (
+from core.commands.cli import main
+from core.commands.sweep import (
     MAX_TABLE_BYTES,
     Axis,
     axis_columns,
@@ -21,6 +20,7 @@ from core.sweep import (
     read_sweep_table,
     run_sweep,
 )
+from core.errors import ScenarioError
 
 PAPER = api.SCENARIO_DIR / "paper_eds1.toml"
 
@@ -109,7 +109,7 @@ def test_local_workers_share_the_cores_for_numbas_threads():
     process's environment, for the processes it starts later to inherit."""
     import os
 
-    from core import sweep as sweep_module
+    from core.commands import sweep as sweep_module
 
     environ = dict(os.environ)
     client = sweep_module._client(None, 2)
@@ -164,7 +164,9 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
 
 
 def test_a_failed_point_is_its_one_line_error_not_an_exception():
-    out = __import__("core.sweep", fromlist=["run_point"]).run_point(api.load_scenario(PAPER), ["bias_comp"], 0, 1)
+    from core.commands.sweep import run_point
+
+    out = run_point(api.load_scenario(PAPER), ["bias_comp"], 0, 1)
     assert set(out) == {"error"} and out["error"].startswith("ValueError: runs = 0") and "\n" not in out["error"]
 
 

@@ -1,4 +1,4 @@
-"""The warm-up compile (``core.warmup``, ``gmti-bias compile``): each group reaches the kernels it
+"""The warm-up compile (``core.commands.warmup``, ``gmti-bias compile``): each group reaches the kernels it
 is there for, so that compiling the groups side by side leaves them in numba's cache; unknown
 groups are refused by name. (``tests/conftest.py`` runs ``compile_kernels`` before the xdist
 workers start, so the suite itself runs the cluster path.)"""
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from core import warmup
+from core.commands import warmup
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,7 @@ REACHED = {
 def test_each_group_reaches_its_kernels():
     """In a fresh process (nothing loaded yet), a group's computations give each of its kernels
     a compiled specialisation."""
-    code = ("import importlib, json, sys\nfrom core import warmup\n"
+    code = ("import importlib, json, sys\nfrom core.commands import warmup\n"
             f"reached = {REACHED!r}\nout = {{}}\n"
             "for group, kernels in reached.items():\n"
             "    warmup.warm_group(group)\n"

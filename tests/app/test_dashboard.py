@@ -311,7 +311,7 @@ def test_serve_rejects_a_bad_scenario_with_one_line(capsys, tmp_path):
 
 def test_serve_binds_to_localhost_by_default():
     from app.cli import COMMANDS
-    from core.cli import build_parser
+    from core.commands.cli import build_parser
 
     args = build_parser(COMMANDS).parse_args(["serve"])
     assert args.host == "127.0.0.1" and args.port == 8080

@@ -21,7 +21,7 @@ USED = (3, 5)
 
 
 def sweep_frame() -> pd.DataFrame:
-    """A table laid out as core.sweep writes it (axis columns, then the summary's), with made-up
+    """A table laid out as core.commands.sweep writes it (axis columns, then the summary's), with made-up
     figures that differ in every row, so a row shown in the wrong place is seen."""
     rows = []
     for i, (s, u, mode, target) in enumerate(

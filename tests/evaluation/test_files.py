@@ -136,7 +136,7 @@ def test_the_command_line_writes_its_tables_without_pandas(tmp_path):
     with ``--outputs summary,htle`` the other tables are not made. The files are those pandas
     writes (the tests above)."""
     csvs = ",".join(o for o in files.OUTPUTS if o != "png")
-    code = ("import sys\nfrom core import cli\n"
+    code = ("import sys\nfrom core.commands import cli\n"
             f"for out, outputs in (({str(tmp_path / 'a')!r}, 'summary,htle'), ({str(tmp_path / 'b')!r}, {csvs!r})):\n"
             "    status = cli.main(['run', '--runs', '1', '--out', out, '--outputs', outputs])\n"
             "    assert status == 0, status\n"

@@ -258,8 +258,8 @@ def _cmd_consistency(args) -> int:
 
 
 def _cmd_compile(args) -> int:
-    # as ``sweep``: a Dask job over the facade (core.warmup uses core.api)
-    from core.warmup import compile_bytecode, compile_kernels
+    # as ``sweep``: a Dask job over the facade (core.commands.warmup uses core.api)
+    from core.commands.warmup import compile_bytecode, compile_kernels
 
     t0 = time.perf_counter()
     bytecode = compile_bytecode()
@@ -339,7 +339,7 @@ def _figure4_text(table) -> str:
 
 
 def _cmd_sweep(args) -> int:
-    from core.sweep import load_sweep, run_sweep
+    from core.commands.sweep import load_sweep, run_sweep
 
     out = out_dir(args.out)
     sweep = load_sweep(args.sweep)
@@ -356,10 +356,10 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from core.bench import budget_bench, run_bench
+    from core.commands.bench import budget_bench, run_bench
 
     if args.sweep:
-        from core.bench import sweep_figures
+        from core.commands.bench import sweep_figures
 
         sweep_figures()
     elif args.budget:

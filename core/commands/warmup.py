@@ -47,7 +47,7 @@ def compile_bytecode(package_dir=None) -> bool:
     before."""
     import compileall
 
-    root = Path(__file__).resolve().parent if package_dir is None else Path(package_dir)
+    root = Path(__file__).resolve().parents[1] if package_dir is None else Path(package_dir)
     return bool(compileall.compile_dir(str(root), quiet=2, workers=1))
 
 
@@ -81,7 +81,7 @@ def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]
     returns each group's wall time in its worker (s)."""
     import os
 
-    from core.sweep import _client, _close
+    from core.commands.sweep import _client, _close
 
     groups = tuple(check_group(g) for g in (WARMUP_GROUPS if groups is None else groups))
     n = max(1, min(len(groups), os.cpu_count() or 1)) if workers is None else int(workers)

@@ -16,7 +16,7 @@ Prints, on the paper scenario:
    per target update on the clutter file, five modes at 20 runs, simulation included;
    the coupled estimator against the decoupled one, ``non_surveyed@coupled`` and ``non_surveyed``
    alone at 20 runs, with the oracle, gnn and mht association (``coupled_figures``; alone:
-   ``python -m core.bench coupled``);
+   ``python -m core.commands.bench coupled``);
 5. the command line's fixed cost: ``gmti-bias run --runs 1`` of the five paper modes, whole
    process (start, imports, the cached kernels' loading, estimation, files, exit), with all
    files and with ``--outputs summary,htle``;
@@ -234,8 +234,8 @@ def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 
     """``tracks@coupled`` on the 100-mover dense grid, one run (oracle; the goal: <= 10 s), the
     best of ``repeats`` wall times of ``api.run`` (the world built before), beside the decoupled
     ``tracks``; and, for each, the all-movers RMS HTLE against the median track's (per-run RMS
-    over the window, ``core.sweep.median_track_rows``; goal: within 1.5x)."""
-    from core.sweep import median_track_rows
+    over the window, ``core.commands.sweep.median_track_rows``; goal: within 1.5x)."""
+    from core.commands.sweep import median_track_rows
 
     scn = api.load_scenario(api.SCENARIO_DIR / scenario)
     api.run(scn, ("tracks", "tracks@coupled"), runs=1, seed=1)  # compile, build the world
@@ -373,7 +373,7 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
     import tempfile
     from pathlib import Path
 
-    from core.warmup import compile_bytecode
+    from core.commands.warmup import compile_bytecode
 
     compile_bytecode()
 
@@ -384,7 +384,7 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
                    "--out", str(Path(tmp) / f"o{i}")] + (["--outputs", outputs] if outputs else [])
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           cwd=Path(__file__).resolve().parent.parent)
+                           cwd=Path(__file__).resolve().parents[2])
             times.append(time.perf_counter() - t0)
     return float(np.median(times[1:]))
 
@@ -402,7 +402,7 @@ def side_by_side_seconds(association: str = "mht", wait_policy: str | None = Non
     import tempfile
     from pathlib import Path
 
-    from core.warmup import compile_bytecode
+    from core.commands.warmup import compile_bytecode
 
     compile_bytecode()
 
@@ -410,7 +410,7 @@ def side_by_side_seconds(association: str = "mht", wait_policy: str | None = Non
     env.pop("OMP_WAIT_POLICY", None)
     if wait_policy is not None:
         env["OMP_WAIT_POLICY"] = wait_policy
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
 
     def cmd(out: Path) -> list[str]:
         return [sys.executable, "-m", "core", "run", "--runs", "1", "--association", association,
@@ -557,7 +557,7 @@ def budget_bench() -> list[dict]:
 
     rows = []
     for scenario, runs, association in BUDGET_CASES:
-        out = subprocess.run([sys.executable, "-m", "core.bench", scenario, str(runs), association],
+        out = subprocess.run([sys.executable, "-m", "core.commands.bench", scenario, str(runs), association],
                              capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append({"scenario": scenario, "runs": runs, "association": association, **r})
@@ -579,7 +579,7 @@ the coupled estimator among them, at 50 runs)."""
 def _warm_cluster(n: int):
     """A local cluster of n one-thread worker processes (as ``gmti-bias sweep`` starts), each
     worker's compiled kernels loaded by a tiny point; (client, seconds to start and warm)."""
-    from core.sweep import _client, run_point
+    from core.commands.sweep import _client, run_point
 
     t0 = time.perf_counter()
     client = _client(None, n)
@@ -589,7 +589,7 @@ def _warm_cluster(n: int):
 
 def _timed_points(client, scns, modes, runs: int, seed: int) -> float:
     """Wall time of every point submitted at once and gathered (one task each)."""
-    from core.sweep import run_point
+    from core.commands.sweep import run_point
 
     t0 = time.perf_counter()
     futures = [client.submit(run_point, scn, list(modes), runs, seed, pure=False) for scn in scns]
@@ -615,7 +615,7 @@ def sweep_figures(out=print, workers=(1, 2), largest: str = SWEEP_LARGEST) -> di
     """
     import os
 
-    from core.sweep import load_sweep, run_point
+    from core.commands.sweep import load_sweep, run_point
 
     fig: dict = {}
     out(f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} (other work on the machine slows the "
@@ -662,7 +662,7 @@ def _timed(fn) -> float:
 
 
 def _close_client(client) -> None:
-    from core.sweep import _close
+    from core.commands.sweep import _close
 
     _close(client)
 
@@ -671,7 +671,7 @@ def _largest_sweep(name: str, overhead_s: float, start_s: float, out) -> dict:
     """The largest example sweep's per-point time in this process and the cluster estimates."""
     import math
 
-    from core.sweep import load_sweep, run_point
+    from core.commands.sweep import load_sweep, run_point
 
     sweep = load_sweep(api.SCENARIO_DIR / "sweeps" / name)
     times = []

@@ -1,6 +1,6 @@
-"""A sweep's table (``sweep.parquet``, written by core.sweep) read back, bounded and checked.
+"""A sweep's table (``sweep.parquet``, written by core.commands.sweep) read back, bounded and checked.
 
-Kept apart from core.sweep, which runs sweeps through the facade: ``core.api`` re-exports
+Kept apart from core.commands.sweep, which runs sweeps through the facade: ``core.api`` re-exports
 ``read_sweep_table`` for the dashboard without an import cycle (this module imports no other
 module of core but core.errors).
 

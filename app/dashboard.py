@@ -44,7 +44,7 @@ from .panels.scenario import ScenarioPanel
 from .panels.status import StatusPanel
 from .panels.story import StoryPanel, StoryStep
 from .panels.sweep import SweepPanel
-from .panels.teaching import TeachingPanel, teaching_values
+from .panels.teaching import TeachingPanel
 from .text import describe
 from .uploads import MAX_UPLOAD_BYTES
 from .view import Request, View, make_view
@@ -297,7 +297,7 @@ class Dashboard:
             self.results.show_bias(view)
             self.results.show_table(view)
             self.consistency.show(view)
-            self.teaching.show(view, teaching_values(self.controls.overrides(), self.base))
+            self.teaching.show(view)  # at the settings of the result shown
             shown_target = self.results.htle_target.value
             self.story.show(view, None if shown_target == ALL_MOVERS else shown_target)
             self.map.show_static(view)

@@ -28,6 +28,7 @@ from core.estimation.modes import (
     FIDUCIAL_SOURCES,
     MODE_STYLES,
     PAPER_MODES,
+    REFERENCE_MODES,
     Mode,
     ModeStyle,
     ignored_inputs,
@@ -36,9 +37,22 @@ from core.estimation.modes import (
 )
 from core.estimation.parameters import bias_prior
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
+from core.evaluation.explain import (
+    AzimuthEffect,
+    BiasCycle,
+    SettingsNumbers,
+    added_in_quadrature_m,
+    azimuth_effect,
+    bias_comp_sigmas,
+    bias_cycle,
+    cycle_modes,
+    ground_displacement_m,
+    settings_numbers,
+)
 from core.evaluation.joint_dwell import JointDwell
 from core.evaluation.metrics import GOSPA_CUTOFF_M, lesson_dwell
 from core.evaluation.results import Results
+from core.evaluation.spikes import SPIKE_MIN_RATIO, Spike, detect_spikes
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
 from core.geometry.platforms import platform_ecef, sensor_ground_tracks
@@ -70,6 +84,9 @@ __all__ = [
     "estimate", "ALL_SINGLE_MODES", "FIDUCIAL_SOURCES", "MODE_STYLES", "ModeStyle", "mode_style",
     "EstimationResult", "TrackerResult", "TrackView", "GospaSeries", "report_html", "write_report",
     "read_sweep_table", "model_motion_consistency", "track_nees_figures", "lesson_dwell", "joint_dwell", "JointDwell",
+    "REFERENCE_MODES", "bias_cycle", "BiasCycle", "cycle_modes", "settings_numbers", "SettingsNumbers",
+    "bias_comp_sigmas", "ground_displacement_m", "azimuth_effect", "AzimuthEffect", "detect_spikes", "Spike",
+    "SPIKE_MIN_RATIO", "added_in_quadrature_m",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"

@@ -4,27 +4,9 @@ coupled mode in focus the first section walks through one dwell of the joint fil
 (``core.api.joint_dwell``, replayed once per result, mode and dwell, then cached)."""
 from __future__ import annotations
 
-import numpy as np
-
 from ..teaching import NEEDS_RESULT, SECTION_TITLES, mode_summary, teaching_sections
 from ..text import MAX_SHOWN_CHARS, html_text
 from ..view import View
-
-
-def teaching_values(overrides: dict, scn) -> dict:
-    """The values app.teaching explains (display units): the controls' overrides and the
-    scenario's mean revisit and standoff."""
-    o = overrides
-    return {
-        "range_sigma_m": o["bias.range_sigma_m"], "range_tau_s": o["bias.range_tau_s"],
-        "azimuth_sigma_mrad": o["bias.azimuth_sigma_mrad"], "azimuth_tau_s": o["bias.azimuth_tau_s"],
-        "platform_sigma_m": o["bias.platform_sigma_m"], "platform_tau_s": o["bias.platform_tau_s"],
-        "noise_range_sigma_m": o["noise.range_sigma_m"], "noise_azimuth_sigma_mrad": o["noise.azimuth_sigma_mrad"],
-        "noise_range_rate_sigma_mps": o["noise.range_rate_sigma_mps"],
-        "survey_sigma_m": o["fiducials.survey_sigma_m"], "static_movers_used": o["fiducials.static_movers_used"],
-        "revisit_s": float(np.mean([s.revisit_s for s in scn.sensors])),
-        "standoff_km": float(np.mean([s.standoff_m for s in scn.sensors])) / 1000.0,
-    }
 
 
 class TeachingPanel:
@@ -46,13 +28,15 @@ class TeachingPanel:
                 parts.append(f"<h3>{html_text(title)}</h3>{h.content}")
         return "\n".join(parts)
 
-    def show(self, view: View, values: dict, time_s: float | None = None):
-        """The sections of the view's estimator mode (or its first curve), the EKF cycle at the
-        dwell nearest time_s (default: the middle of the averaging window)."""
+    def show(self, view: View, scn=None, time_s: float | None = None):
+        """The sections of the view's estimator mode (or its first curve) at the settings of the
+        scenario scn (default: the one the view's result ran), the EKF cycle at the dwell nearest
+        time_s (default: the middle of the averaging window)."""
         mode = view.request.focus or view.request.modes[0]
         try:
             head = mode_summary(mode)
-            sections = {s.title: s.html for s in teaching_sections(mode, values, view.results, time_s)}
+            scn = view.results.scenario if scn is None else scn
+            sections = {s.title: s.html for s in teaching_sections(mode, scn, view.results, time_s)}
         except ValueError as exc:
             self.html.content = f"<p>{html_text(exc, MAX_SHOWN_CHARS)}</p>"
             return

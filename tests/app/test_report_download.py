@@ -12,10 +12,6 @@ from app.view import Request, make_view
 from core import api
 
 HOSTILE = "<script>alert(1)</script>"
-VALUES = {"range_sigma_m": 6, "range_tau_s": 500, "azimuth_sigma_mrad": 2, "azimuth_tau_s": 300,
-          "platform_sigma_m": 2.5, "platform_tau_s": 120, "noise_range_sigma_m": 6, "noise_azimuth_sigma_mrad": 2,
-          "noise_range_rate_sigma_mps": 2, "survey_sigma_m": 0.5, "static_movers_used": 5, "revisit_s": 3,
-          "standoff_km": 100}
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +38,7 @@ def test_teaching_markdown_keeps_the_panels_blocks():
     shaped as app.teaching's come out as the markdown the report renders; on the panel's
     real text, every heading of it becomes a markdown heading and no tag is left."""
     assert report.teaching_markdown(FRAGMENT) == FRAGMENT_MD
-    fragment = teaching_html("non_surveyed", VALUES)
+    fragment = teaching_html("non_surveyed", api.load_scenario(api.DEFAULT_SCENARIO))
     md = report.teaching_markdown(fragment)
     titles = re.findall(r"<h4[^>]*>(.*?)</h4>", fragment)
     assert titles and all(f"\n#### {html.unescape(t)}\n" in md for t in titles)

@@ -1,17 +1,16 @@
-"""Tests for app.teaching (the dashboard's Teaching panel) and its panel.
+"""Tests for app.teaching (the dashboard's Teaching panel) and its panel: the rendering.
 
-Where the expected numbers come from:
+The numbers themselves are core's (``core.evaluation.explain`` and ``spikes``, tested in
+tests/evaluation/test_explain.py; ``joint_dwell`` in tests/evaluation/test_joint_dwell.py). Here:
 - Settings-only text, by hand: F = exp(-revisit_s / tau_s): exp(-3/300) = 0.990049 -> "0.9900",
   exp(-3/600) -> "0.9950", exp(-3/500) -> "0.9940", exp(-3/120) -> "0.9753"; OU step sigma 2 mrad
   sqrt(1 - exp(-0.02)) = 0.2814 -> "0.281 mrad"; mrad x km = m (2 x 100 = 200); bias_comp
   sqrt(6^2 + 6^2 + 2.5^2) = 8.846 -> "8.85 m", sqrt(2^2 + 2^2 + 0.025^2) = 2.8285 -> "2.83 mrad".
-- The EKF cycle: the filter's own stored posterior (core's information-form ``bias_step``)
-  against the stacked Joseph form recomputed here, and the measurement Jacobians against
-  ``core.models.measurement.measure`` (the compiled model, itself checked against finite
-  differences in tests/models).
-- Orderings: ``Results.rank_modes``. Spikes: the scenario's own legs (a leg ends at
-  length / speed after the start) and a counterfactual scenario at constant speed.
-- The azimuth-bias sensitivity: a simulation with only an azimuth bias (ignore minus no_bias).
+- The EKF cycle text: S, K and the Joseph update recomputed in the test from the cycle's H_b,
+  P-, H_f, P_f and R, against the numbers quoted.
+- Orderings: ``Results.rank_modes``. Spikes and the azimuth effect: the text quotes
+  ``core.api.detect_spikes`` / ``azimuth_effect``.
+- The HTML: balanced tags, untrusted names escaped.
 """
 import dataclasses
 import html as html_lib
@@ -24,16 +23,13 @@ import pytest
 
 from app import teaching as T
 from app.panels.teaching import TeachingPanel
-from app.teaching import SECTION_TITLES, VALUE_KEYS, teaching_html, teaching_sections
+from app.teaching import SECTION_TITLES, teaching_html, teaching_sections
+from app.teaching_joint import JOINT_RATIO_SHOWN
 from core import api
 
-# the paper's EDS1 settings (Sec. 5), as the dashboard passes them (display units)
-PAPER_VALUES = dict(
-    range_sigma_m=6.0, range_tau_s=500.0, azimuth_sigma_mrad=2.0, azimuth_tau_s=300.0,
-    platform_sigma_m=2.5, platform_tau_s=120.0,
-    noise_range_sigma_m=6.0, noise_azimuth_sigma_mrad=2.0, noise_range_rate_sigma_mps=2.0,
-    survey_sigma_m=0.5, static_movers_used=5, revisit_s=3.0, standoff_km=100.0,
-)
+PAPER = api.load_scenario(api.DEFAULT_SCENARIO)
+"""The paper's EDS1 settings (Sec. 5): sigmas 6 m, 2 mrad, 2.5 m; tau 500, 300, 120 s; noise 6 m,
+2 mrad, 2 m/s; survey 0.5 m, 5 static movers; two sensors at 100 km, revisit 3 s."""
 ALL_MODES = ["no_bias", "ignore", "bias_comp", "surveyed", "non_surveyed", "tracks",
              "surveyed+non_surveyed", "surveyed+tracks", "non_surveyed+tracks",
              "surveyed+non_surveyed+tracks"]
@@ -46,7 +42,7 @@ RUNS = 5
 
 @pytest.fixture(scope="module")
 def scn():
-    return api.load_scenario(api.DEFAULT_SCENARIO)
+    return PAPER
 
 
 @pytest.fixture(scope="module")
@@ -105,8 +101,9 @@ def text_of(fragment: str) -> str:
     return re.sub(r"\s+", " ", "".join(parse(fragment).text))
 
 
-def with_values(**changes) -> dict:
-    return {**PAPER_VALUES, **changes}
+def with_values(**changes):
+    """The paper scenario with some file values changed (``api.with_overrides`` keys)."""
+    return api.with_overrides(PAPER, **changes)
 
 
 def section(sections, index: int) -> str:
@@ -127,9 +124,9 @@ def test_tag_checker_catches_unbalanced_and_misnested_tags():
 
 @pytest.mark.parametrize("mode", ALL_MODES)
 def test_without_a_result_the_settings_sections_are_balanced_html(mode):
-    sections = teaching_sections(mode, PAPER_VALUES)
+    sections = teaching_sections(mode, PAPER)
     assert [s.title for s in sections] == [SECTION_TITLES[i] for i in (1, 4, 5, 6, 7)]
-    fragment = teaching_html(mode, PAPER_VALUES)
+    fragment = teaching_html(mode, PAPER)
     checker = parse(fragment)
     assert checker.errors == [] and checker.stack == [], (checker.errors, checker.stack)
     assert not re.search(r"<\s*/?\s*(html|body|head)\b", fragment, re.I)
@@ -139,106 +136,67 @@ def test_without_a_result_the_settings_sections_are_balanced_html(mode):
 @pytest.mark.parametrize("bad", ["", "bias", "No_bias", "tracks+surveyed", "surveyed+", None])
 def test_unknown_mode_raises_naming_it_and_the_allowed_names(bad):
     with pytest.raises(ValueError) as info:
-        teaching_sections(bad, PAPER_VALUES)
+        teaching_sections(bad, PAPER)
     message = str(info.value)
     assert repr(bad) in message
     for name in ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks", "surveyed+tracks"):
         assert name in message
 
 
-@pytest.mark.parametrize("key", VALUE_KEYS)
-def test_missing_key_raises_naming_it(key):
-    values = dict(PAPER_VALUES)
-    del values[key]
-    with pytest.raises(ValueError, match=re.escape(repr(key))):
-        teaching_sections("surveyed", values)
-
-
-@pytest.mark.parametrize("key, bad", [("azimuth_tau_s", 0.0), ("revisit_s", -3.0),
-                                      ("range_sigma_m", float("nan")), ("standoff_km", "100"),
-                                      ("static_movers_used", 2.5), ("survey_sigma_m", -0.1)])
-def test_bad_value_raises_naming_the_key(key, bad):
-    with pytest.raises(ValueError, match=re.escape(repr(key))):
-        teaching_sections("surveyed", with_values(**{key: bad}))
+@pytest.mark.parametrize("bad", [None, {"range_sigma_m": 6.0}, "paper_eds1.toml"])
+def test_the_settings_must_be_a_scenario(bad):
+    """The values come from a validated Scenario (core's KeySpec), not from a raw dict."""
+    with pytest.raises(ValueError, match="Scenario"):
+        teaching_sections("surveyed", bad)
 
 
 def test_transition_follows_tau_and_revisit():
     """exp(-3/300) = 0.99005 -> 0.9900; range 0.9940, platform 0.9753 (module docstring)."""
-    text = section(teaching_sections("surveyed", PAPER_VALUES), 7)
+    text = section(teaching_sections("surveyed", PAPER), 7)
     assert "F = 0.9900" in text and "F = 0.9940" in text and "F = 0.9753" in text
     assert "step σ = 0.281 mrad" in text
-    slower = section(teaching_sections("surveyed", with_values(azimuth_tau_s=600.0)), 7)
+    slower = section(teaching_sections("surveyed", with_values(**{"bias.azimuth_tau_s": 600.0})), 7)
     assert "F = 0.9950" in slower and "F = 0.9900" not in slower
 
 
 def test_ground_displacement_follows_azimuth_sigma_and_standoff():
     pattern = r"azimuth bias: ([\d.]+) mrad × ([\d.]+) km ≈ ([\d.]+) m across"
-    for changes, expected in (({}, ("2.0", "100", "200")), ({"azimuth_sigma_mrad": 4.0}, ("4.0", "100", "400")),
-                              ({"standoff_km": 50.0}, ("2.0", "50", "100"))):
+    nearer = {"sensors[0].standoff_km": 50.0, "sensors[1].standoff_km": 50.0}
+    for changes, expected in (({}, ("2.0", "100", "200")), ({"bias.azimuth_sigma_mrad": 4.0}, ("4.0", "100", "400")),
+                              (nearer, ("2.0", "50", "100"))):
         found = re.search(pattern, section(teaching_sections("ignore", with_values(**changes)), 6))
         assert found and found.groups() == expected
 
 
 def test_bias_comp_shows_the_inflated_sigmas():
-    text = section(teaching_sections("bias_comp", PAPER_VALUES), 5)
+    text = section(teaching_sections("bias_comp", PAPER), 5)
     assert "≈ 8.85 m" in text and "≈ 2.83 mrad" in text
-    assert "≈ 6.5 m" in section(teaching_sections("bias_comp", with_values(range_sigma_m=0.0)), 5)
+    assert "≈ 6.5 m" in section(teaching_sections("bias_comp", with_values(**{"bias.range_sigma_m": 0.0})), 5)
 
 
 @pytest.mark.parametrize("mode", ESTIMATING)
 def test_estimating_modes_explain_the_compound_update(mode):
-    text = section(teaching_sections(mode, PAPER_VALUES), 5)
+    text = section(teaching_sections(mode, PAPER), 5)
     assert "S = Hb Pb Hbᵀ + blockdiag(Hf Pf Hfᵀ + R)" in text
     assert ("surveyed locations" in text) == ("surveyed" in mode.split("+"))
     assert ("moving-target tracks (three" in text) == ("tracks" in mode)
 
 
 def test_fiducial_text_follows_the_settings():
-    text = section(teaching_sections("surveyed", with_values(static_movers_used=3, survey_sigma_m=1.5)), 5)
+    text = section(teaching_sections("surveyed", with_values(**{"fiducials.static_movers_used": 3,
+                                                                "fiducials.survey_sigma_m": 1.5})), 5)
     assert "the first 3 static movers at their surveyed locations" in text
     assert "(1.5 m)² I" in text
 
 
 # ----------------------------------------------------------------------------- the EKF cycle
 
-def test_report_model_equals_the_core_measurement_model(res):
-    """h and its Jacobians (app) against core.models.measurement.measure at a static mover."""
-    from core.models.measurement import measure
-
-    w, k = res.world, 400
-    X_t, X_s, R_s = w.truth_ecef[k, 0], w.sensor_ecef[k], w.sensor_R_enu_ecef[k]
-    bias = np.array([1.5, -2.0, 0.7, 4.0, 1.2e-3])
-    z, dz_dd, dz_db = T.report_model(X_t, X_s, R_s, bias)
-    z_c, dd_c, _, db_c = measure(X_t, np.zeros(3), X_s, R_s, np.zeros(3), bias, jacobian=True)
-    np.testing.assert_allclose(z, z_c[:2], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(dz_dd, dd_c[:2], rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose(dz_db, db_c[:2], rtol=1e-9, atol=1e-15)
-
-
-@pytest.mark.parametrize("mode", ["surveyed", "non_surveyed", "tracks", "surveyed+tracks"])
-def test_the_stacked_joseph_update_reproduces_the_filters_posterior(res, mode):
-    """Recomputed from the result's stored prior, tracks and reports, the EKF in its textbook
-    form lands on the posterior the filter computed in information form (kernels.bias_step)."""
-    t = res.times_s
-    for time_s in (450.0, 905.0, 1300.0):
-        k = T.cycle_dwell(res, mode, time_s)
-        c = T.bias_cycle(res, mode, k)
-        assert len(c.fiducials) == res.est.n_fiducials[k, res.mode_names.index(mode), 0]
-        assert abs(t[k] - time_s) < 3.1
-        assert c.posterior_mismatch < 1e-6, c.posterior_mismatch
-        sig = np.sqrt(np.diag(c.P_filter))
-        assert np.max(np.abs(c.x_post - c.x_filter) / sig) < 1e-5
-        assert c.nis == pytest.approx(c.nis_filter, rel=1e-6)
-        # and the update did something: the posterior is tighter than the prior in some direction
-        assert np.linalg.eigvalsh(c.P_prior - c.P_post).max() > 0
-
-
 def test_the_cycle_text_quotes_S_K_and_the_update_recomputed_here(res):
     """The text's numbers against S and K computed in the test from H_b, P-, H_f, P_f and R."""
     mode = "surveyed"
-    sections = teaching_sections(mode, PAPER_VALUES, res)
+    sections = teaching_sections(mode, PAPER, res)
     text = section(sections, 0)
-    c = T.bias_cycle(res, mode, T.cycle_dwell(res, mode))
+    c = api.bias_cycle(res, mode, api.lesson_dwell(res, mode))
     assert f"t = {T.format_number(c.t_s)} s" in text and c.sensor in text
     f0 = c.fiducials[0]
     R = np.diag([6.0**2, 2e-3**2])  # the scenario's noise: 6 m, 2 mrad
@@ -268,7 +226,7 @@ def test_the_cycle_text_quotes_S_K_and_the_update_recomputed_here(res):
 
 
 def test_a_mode_without_a_bias_filter_shows_an_estimating_one(res):
-    text = section(teaching_sections("bias_comp", PAPER_VALUES, res), 0)
+    text = section(teaching_sections("bias_comp", PAPER, res), 0)
     assert "runs no decoupled bias EKF; shown: surveyed" in text
 
 
@@ -285,7 +243,7 @@ def res_coupled(scn):
 @pytest.mark.parametrize("mode", COUPLED_MODES)
 def test_a_coupled_mode_walks_through_the_joint_filters_dwell(res_coupled, mode):
     """The text's numbers are core.api.joint_dwell's (itself tested in tests/evaluation/test_joint_dwell.py)."""
-    html = [s.html for s in teaching_sections(mode, PAPER_VALUES, res_coupled) if s.title == SECTION_TITLES[0]][0]
+    html = [s.html for s in teaching_sections(mode, PAPER, res_coupled) if s.title == SECTION_TITLES[0]][0]
     assert parse(html).errors == []
     text = text_of(re.sub(r"</t[dh]>", " ", html))  # table cells apart
     jd = api.joint_dwell(res_coupled, mode, time_s=None)
@@ -314,9 +272,9 @@ def test_a_coupled_mode_walks_through_the_joint_filters_dwell(res_coupled, mode)
 def test_the_joint_text_names_the_tighter_components_only(res_coupled):
     mode = "non_surveyed@coupled"
     jd = api.joint_dwell(res_coupled, mode)
-    text = section(teaching_sections(mode, PAPER_VALUES, res_coupled), 0)
+    text = section(teaching_sections(mode, PAPER, res_coupled), 0)
     ratio = jd.sigma_ratio()[0]
-    named = [T.BIAS_SYMBOLS[i] for i in range(5) if ratio[i] < 1 - T.JOINT_RATIO_SHOWN]
+    named = [T.BIAS_SYMBOLS[i] for i in range(5) if ratio[i] < 1 - JOINT_RATIO_SHOWN]
     assert named, "the non-surveyed tracks' cross-covariance with r_b matters at the paper's settings"
     assert f"claims a tighter {', '.join(named)} than" in text
 
@@ -329,7 +287,7 @@ def test_untrusted_names_are_escaped_in_the_joint_filter_text(scn):
     bad = dataclasses.replace(scn, targets=targets, static_movers=statics, sensors=sensors)
     r = api.run(bad, ["surveyed@coupled"], runs=2, seed=1)
     t = float(r.times_s[r.world.dwell_sensor == 0][300])
-    fragment = teaching_html("surveyed@coupled", PAPER_VALUES, r, time_s=t)
+    fragment = teaching_html("surveyed@coupled", bad, r, time_s=t)
     assert "joint (coupled) filter" in fragment
     assert "<img" not in fragment and "<script" not in fragment and "<b>s0" not in fragment
     assert "&lt;b&gt;s0&lt;/b&gt;" in fragment and "&lt;img src=x" in fragment
@@ -342,19 +300,17 @@ def test_the_panel_shows_the_joint_filter_for_a_coupled_focus(res_coupled):
     gui = FakeGui()
     panel = TeachingPanel(gui)
     modes = tuple(api.parse_modes(COUPLED_MODES + ["surveyed"]))
-    panel.show(make_view(Request(res_coupled.scenario, (), modes, "non_surveyed@coupled", RUNS, 1), res_coupled, 0.0),
-               PAPER_VALUES)
+    panel.show(make_view(Request(res_coupled.scenario, (), modes, "non_surveyed@coupled", RUNS, 1), res_coupled, 0.0))
     body = panel.sections[SECTION_TITLES[0]].content
     assert "joint (coupled) filter" in body and "cross-covariances zeroed" in body
-    panel.show(make_view(Request(res_coupled.scenario, (), modes, "surveyed", RUNS, 1), res_coupled, 0.0),
-               PAPER_VALUES)
+    panel.show(make_view(Request(res_coupled.scenario, (), modes, "surveyed", RUNS, 1), res_coupled, 0.0), PAPER)
     assert "Joseph" in panel.sections[SECTION_TITLES[0]].content
 
 
 # ----------------------------------------------------------------------------- orderings
 
 def test_the_text_never_claims_an_unresolved_order(res):
-    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 1)
+    text = section(teaching_sections("surveyed", PAPER, res), 1)
     target = api.figure4_target(res)
     claims = re.findall(r"(\w+) ([<>]) (\w+): resolved", text)
     unresolved = re.findall(r"(\w+) vs (\w+): order not resolved", text)
@@ -370,70 +326,42 @@ def test_the_text_never_claims_an_unresolved_order(res):
     assert "paper ≈" in text
     other = api.run(api.with_overrides(res.scenario, **{"bias.range_sigma_m": 3.0}), ["no_bias", "surveyed"],
                     runs=2, seed=1)
-    assert "paper ≈" not in section(teaching_sections("surveyed", with_values(range_sigma_m=3.0), other), 1)
+    assert "paper ≈" not in section(teaching_sections("surveyed", other.scenario, other), 1)
 
 
 def test_a_resolved_order_against_the_paper_is_reported_as_the_runs_show_it(res):
     """The paper's own wording ("non-surveyed ... better than bias comp", which the issue saw beside
     a table showing the opposite) is gone: orders are only the verdicts of rank_modes (above)."""
-    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 1)
+    text = section(teaching_sections("surveyed", PAPER, res), 1)
     assert "better than" not in text
 
 
-# ----------------------------------------------------------------------------- spikes
+# ----------------------------------------------------------------------------- spikes, the azimuth slider
 
-def leg_end_times_s(target) -> list[float]:
-    """When a target finishes each leg but the last, from the scenario (start at 0 s, each leg
-    length / speed; the speed ramps and bends take a few seconds, ignored here)."""
-    t, out = 0.0, []
-    for leg in target.legs[:-1]:
-        t += leg.length_m / leg.speed_mps
-        out.append(t)
-    return out
-
-
-def test_spikes_are_found_at_the_speed_changes_and_named_so(res, scn):
-    spikes = T.detect_spikes(res)
-    t3 = [tg for tg in scn.targets if tg.name == "target-3"][0]
-    ends = leg_end_times_s(t3)  # 600 s and 808.3 s
-    assert ends == pytest.approx([600.0, 600.0 + 2500.0 / 12.0])
-    for end in ends:
-        near = [s for s in spikes if s.target == "target-3" and 0 <= s.t_s - end <= 20]
-        assert len(near) == 1, (end, spikes)
-        sp = near[0]
-        assert sp.cause == "speed change" and sp.peak_m > 2 * sp.median_m
-        assert abs(sp.along_mean_m) > 3 and sp.across_rms_m < 0.1  # along the road only
-        # in every mode, no_bias included: at least half the reference's rise above its median
-        assert min(sp.excess_m.values()) > max(0.5 * sp.excess_m["no_bias"], 2.0), sp.excess_m
-    text = section(teaching_sections("surveyed", PAPER_VALUES, res), 3)
-    assert "target-3 at" in text and "cause: speed change" in text
+def test_the_spike_text_names_each_spike_and_its_cause(res):
+    spikes = api.detect_spikes(res)
+    assert any(sp.cause == "speed change" for sp in spikes)  # the paper's legs (tests/evaluation/test_explain.py)
+    text = section(teaching_sections("surveyed", PAPER, res), 3)
+    for sp in spikes:
+        assert f"{sp.target} at {T.format_number(sp.t_s)} s" in text
+        assert f"cause: {sp.cause}" in text
+        assert f"{T.format_number(sp.peak_m)} m in no_bias" in text
 
 
-def test_a_target_at_constant_speed_has_no_spike(scn):
-    """The counterfactual: the same roads and bends at 10 m/s throughout give no spike."""
-    targets = tuple(dataclasses.replace(tg, legs=tuple(dataclasses.replace(leg, speed_mps=10.0) for leg in tg.legs))
-                    for tg in scn.targets)
-    flat = api.run(dataclasses.replace(scn, targets=targets), ["no_bias"], runs=RUNS, seed=1)
-    assert T.detect_spikes(flat) == []
-    assert "No spike" in section(teaching_sections("no_bias", PAPER_VALUES, flat), 3)
+def test_without_a_spike_the_text_says_so(res, monkeypatch):
+    monkeypatch.setattr(api, "detect_spikes", lambda res: [])
+    assert "No spike" in section(teaching_sections("no_bias", PAPER, res), 3)
 
 
-# ----------------------------------------------------------------------------- the azimuth slider
-
-def test_the_azimuth_sensitivity_matches_a_simulation(scn):
-    """Only an azimuth bias (20 mrad), ignore against no_bias: the tracks move by the shift the
-    geometry predicts per mrad of the true azimuth bias (within 30 %: linearised, two sensors)."""
-    only_az = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.platform_sigma_m": 0.0,
-                                        "bias.azimuth_sigma_mrad": 20.0})
-    r = api.run(only_az, ["no_bias", "ignore"], runs=RUNS, seed=1)
-    t, mi = r.times_s, r.world.mover_index
-    win = (t >= r.window()[0]) & (t <= r.window()[1])
-    moved = np.linalg.norm(r.est.track_en[win][:, 1][:, :, mi] - r.est.track_en[win][:, 0][:, :, mi], axis=-1)
-    theta_mrad = 1e3 * np.sqrt(np.mean(r.meas.bias_true[win][..., 4] ** 2))
-    measured = np.sqrt(np.nanmean(moved**2)) / theta_mrad
-    predicted = T.azimuth_effect(r).m_per_mrad
-    assert predicted == pytest.approx(measured, rel=0.3), (predicted, measured)
-    assert predicted < 0.5  # m per mrad, against 100 m per mrad across the line of sight
+def test_the_slider_text_quotes_the_azimuth_effect(res):
+    white, inflated = api.azimuth_effect(res), api.azimuth_effect(res, inflated=True)
+    text = section(teaching_sections("surveyed", PAPER, res), 4)
+    assert f"shift of s ≈ {T.format_number(white.m_per_mrad, significant=2)} m per mrad" in text
+    assert f"σ = 2.0 mrad: ≈ {T.format_number(white.shift_m(2e-3))} m" in text
+    assert f"σ_θ′ {T.format_number(inflated.sigma_azimuth_mrad, 1)} mrad" in text
+    assert f"{100 * white.azimuth_share:.2g} % of the information on s" in text
+    without = section(teaching_sections("surveyed", PAPER), 4)
+    assert "an azimuth bias of 2.0 mrad is 200 m across the line of sight" in without
 
 
 # ----------------------------------------------------------------------------- untrusted names, the panel
@@ -445,7 +373,7 @@ def test_untrusted_names_are_escaped(scn):
     sensors = (dataclasses.replace(scn.sensors[0], name="<script>x</script>"),) + tuple(scn.sensors[1:])
     bad = dataclasses.replace(scn, targets=targets, static_movers=statics, sensors=sensors)
     r = api.run(bad, ["no_bias", "surveyed", "non_surveyed"], runs=2, seed=1)
-    fragment = teaching_html("surveyed", PAPER_VALUES, r, time_s=r.times_s[r.world.dwell_sensor == 0][300])
+    fragment = teaching_html("surveyed", bad, r, time_s=r.times_s[r.world.dwell_sensor == 0][300])
     assert "<img" not in fragment and "<script" not in fragment and "<b>s0" not in fragment
     assert html_lib.escape("<script>x</script>") in fragment  # the names are there, shown literally
     assert "&lt;b&gt;s0&lt;/b&gt;" in fragment and "&lt;img src=x" in fragment
@@ -488,9 +416,9 @@ def test_the_panel_has_a_folder_per_section_cycle_first_and_open(res):
     assert [f[0] for f in gui.folders[1:]] == list(SECTION_TITLES)
     assert [f[1] for f in gui.folders[1:3]] == [True, True] and not any(f[1] for f in gui.folders[3:])
     req = Request(res.scenario, (), tuple(api.parse_modes(CYCLE_MODES)), "surveyed", RUNS, 1)
-    panel.show(make_view(req, res, 0.0), PAPER_VALUES)
+    panel.show(make_view(req, res, 0.0))  # at the result's settings
     assert "surveyed" in panel.html.content
     assert "Joseph" in panel.sections[SECTION_TITLES[0]].content
     assert "speed change" in panel.sections[SECTION_TITLES[3]].content
-    panel.show(make_view(dataclasses.replace(req, focus="no such mode"), res, 0.0), PAPER_VALUES)
+    panel.show(make_view(dataclasses.replace(req, focus="no such mode"), res, 0.0), PAPER)
     assert "no such mode" in panel.html.content

@@ -18,6 +18,8 @@ from core.evaluation.metrics import chi2_ppf, nanmean, window_mask
 if TYPE_CHECKING:
     import pandas as pd
 
+    from core.evaluation.result_data import ResultData
+
 TRACK_NEES_COLUMNS = ("time_s", "mode", "targets", "state", "nees_mean", "dof", "band_lo", "band_hi", "samples")
 
 # (targets, state, which array, dof)
@@ -35,7 +37,7 @@ def averaged_band(dof: int, n):
     return lo, hi
 
 
-def _track_series(res, li: int, targets: str, array: str):
+def _track_series(res: ResultData, li: int, targets: str, array: str):
     """(mean NEES (K,), samples (K,)) of a mode's tracks of one target class, over runs and targets."""
     idx = res.world.mover_index if targets == "movers" else res.world.static_index
     nees = getattr(res.est, array)[:, li][:, :, idx].reshape(res.times_s.size, -1)  # (K, R * n)
@@ -43,12 +45,12 @@ def _track_series(res, li: int, targets: str, array: str):
     return nanmean(nees, axis=1), n
 
 
-def track_nees_frame(res) -> pd.DataFrame:
+def track_nees_frame(res: ResultData) -> pd.DataFrame:
     """``track_nees_columns`` as a pandas frame."""
     return columns.frame(track_nees_columns(res))
 
 
-def track_nees_columns(res) -> dict[str, np.ndarray]:
+def track_nees_columns(res: ResultData) -> dict[str, np.ndarray]:
     """time_s, mode, targets, state, nees_mean, dof, band_lo, band_hi, samples: every mode's track
     NEES in its own filter state, averaged over the runs and the targets of a class (movers:
     (s, s_dot) on the road, 2 dof, and the position s alone, 1 dof; static movers: (e, n), 2 dof),
@@ -76,7 +78,7 @@ def share_in_band(mean, lo, hi, mask) -> float:
 SHARE_COLUMNS = ("track_nees_in_band", "track_position_nees_in_band", "bias_nees_in_band")
 
 
-def consistency_shares(res) -> dict[str, dict[str, float]]:
+def consistency_shares(res: ResultData) -> dict[str, dict[str, float]]:
     """Per mode: the share of the window's dwells at which the run-averaged NEES lies in its 95%
     band: the movers' tracks in their full state (``track_nees_in_band``, (s, s_dot)) and in
     position alone (``track_position_nees_in_band``, s), and the bias filter of the dwell's
@@ -98,7 +100,7 @@ def consistency_shares(res) -> dict[str, dict[str, float]]:
     return out
 
 
-def nees_figures(res) -> dict[str, dict[str, dict[str, float]]]:
+def nees_figures(res: ResultData) -> dict[str, dict[str, dict[str, float]]]:
     """Per mode and tracked state, the window's figures of the run-averaged track NEES
     (``track_nees_columns``): ``median_over_dof`` (the median over the dwells of the mean NEES,
     over its degrees of freedom: 1 for an honest filter), ``in_band`` (share of the dwells in the

@@ -12,7 +12,7 @@ import numpy as np
 from core.evaluation import consistency, observability, plots, tables
 
 if TYPE_CHECKING:
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 CSV_FILES = (
     ("summary.csv", operator.methodcaller("summary_columns")),  # ``Results.summary_columns``: no pandas
@@ -47,7 +47,7 @@ def check_outputs(outputs) -> tuple[str, ...]:
     return outputs
 
 
-def write(res: Results, out_dir, outputs=None) -> list[Path]:
+def write(res: ResultData, out_dir, outputs=None) -> list[Path]:
     """Write the CSV files and htle.png into out_dir (created), or only the ``outputs`` named
     (``OUTPUTS``); returns the paths.
 

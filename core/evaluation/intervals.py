@@ -38,7 +38,7 @@ import numpy as np
 from core.evaluation.metrics import window_mask
 
 if TYPE_CHECKING:
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 RESAMPLES = 1000
 """Bootstrap resamples of the runs (B)."""
@@ -299,7 +299,7 @@ class RunBootstrap:
         return self.replicates.interval(level)
 
 
-def bootstrap_rms_htle(res: Results, resamples: int = RESAMPLES) -> RunBootstrap:
+def bootstrap_rms_htle(res: ResultData, resamples: int = RESAMPLES) -> RunBootstrap:
     """The bootstrap of ``res.mean_rms_htle`` over its runs, for every mode and reported target
     and the aggregate, from one set of resamples (``bootstrap_rng(res.seed)``)."""
     idx, agg = res.reported_targets
@@ -322,7 +322,7 @@ def bootstrap_rms_htle(res: Results, resamples: int = RESAMPLES) -> RunBootstrap
     return RunBootstrap(res.mode_names, targets, Replicates(exact[0], samples, exact[1:]), R)
 
 
-def rank_modes(res: Results, a: str, b: str, target: str = "all_movers", level: float = LEVEL) -> Ranking:
+def rank_modes(res: ResultData, a: str, b: str, target: str = "all_movers", level: float = LEVEL) -> Ranking:
     """Rank two modes of a result on the time-averaged RMS HTLE of a target (or the aggregate):
     the paired difference a - b over the runs with its BCa bootstrap interval
     (``Results.rms_htle_bootstrap``); verdict "a < b", "a > b" or "unresolved"."""

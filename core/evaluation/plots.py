@@ -13,10 +13,10 @@ from core.estimation.modes import mode_style
 from core.evaluation.metrics import nanmean, window_mask
 
 if TYPE_CHECKING:
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 
-def plot_htle(res: Results, path, target: str = "target-3") -> None:
+def plot_htle(res: ResultData, path, target: str = "target-3") -> None:
     """HTLE against time, one curve per mode, in the manner of Figure 4 (PNG, to a path or file
     object); the aggregate of the reported targets for a name that is not a target."""
     fig, axes = _figure(1, 1, (8, 5), 110)
@@ -64,12 +64,12 @@ def _rgb01(rgb) -> tuple[float, float, float]:
     return tuple(c / 255.0 for c in rgb)
 
 
-def first_estimating_mode(res: Results) -> str | None:
+def first_estimating_mode(res: ResultData) -> str | None:
     """The first of a result's modes that estimates the biases (None when none does)."""
     return next((m.name for m in res.est.modes if m.estimates_bias), None)
 
 
-def plot_bias(res: Results, path, mode: str | None = None, run: int = 0, dpi: int = SNAPSHOT_DPI) -> None:
+def plot_bias(res: ResultData, path, mode: str | None = None, run: int = 0, dpi: int = SNAPSHOT_DPI) -> None:
     """Range bias (m) and azimuth bias (mrad) of every sensor in one run: the truth, a mode's
     estimate and its +-2 sigma band (one legend entry), over the window. ``mode``: an
     estimating mode (default the first); with none, the truth alone and a line saying so."""
@@ -107,7 +107,7 @@ def _shade_band(ax, t, lo, hi, colour, label):
     ax.fill_between(t, lo, hi, color=colour, alpha=0.15, lw=0, label=label, step="mid")
 
 
-def plot_nees(res: Results, path, dpi: int = SNAPSHOT_DPI) -> None:
+def plot_nees(res: ResultData, path, dpi: int = SNAPSHOT_DPI) -> None:
     """The run-averaged NEES over the window, log scale, with the 95 % chi-square bands shaded
     (one legend entry each): top, every mode's mover tracks in their road state (s, s_dot,
     2 dof; ``Results.track_nees_frame``); below, one panel per sensor, every estimating mode's
@@ -159,7 +159,7 @@ def plot_nees(res: Results, path, dpi: int = SNAPSHOT_DPI) -> None:
     fig.savefig(path)
 
 
-def static_roles(res: Results, mode: str | None) -> list[str]:
+def static_roles(res: ResultData, mode: str | None) -> list[str]:
     """Each static mover's role in a mode: "surveyed" / "non_surveyed" for the first
     ``fiducials.static_movers_used`` when the mode takes that source, else "unused"."""
     parts = set(res.est.modes[res.mode_names.index(mode)].fiducials) if mode in res.mode_names else set()
@@ -168,7 +168,7 @@ def static_roles(res: Results, mode: str | None) -> list[str]:
     return [role if j < used else "unused" for j in range(res.world.static_index.size)]
 
 
-def snapshot_dwell(res: Results) -> int:
+def snapshot_dwell(res: ResultData) -> int:
     """The dwell a map snapshot shows by default: the one nearest the middle of the window."""
     start, end = res.window()
     return int(np.argmin(np.abs(res.times_s - 0.5 * (start + end))))
@@ -193,7 +193,7 @@ def _place_labels(ax, points_km: np.ndarray, names, step_km: float, colour="blac
         ax.text(q[0], q[1], name, fontsize=7, color=colour, ha="left" if best[0] >= 0 else "right", va="center")
 
 
-def _theatre_panel(ax, res: Results, k: int) -> None:
+def _theatre_panel(ax, res: ResultData, k: int) -> None:
     """Sensors' ground tracks over the run (grey in a turn, where they report nothing), each
     aircraft at dwell k with an arrow along its flight, its line of sight to the region
     centre, and the terrain square."""
@@ -229,7 +229,7 @@ def _square(half_km: float, label: str):
                      linestyle="-", label=label)
 
 
-def _region_panel(ax, res: Results, k: int, mode: str | None) -> None:
+def _region_panel(ax, res: ResultData, k: int, mode: str | None) -> None:
     """The region at dwell k: terrain square, true paths of the movers over the run, static
     movers by role in ``mode``, the movers' true positions, the sensors' lines of sight."""
     w, scn = res.world, res.scenario
@@ -267,7 +267,7 @@ def _region_panel(ax, res: Results, k: int, mode: str | None) -> None:
     ax.grid(alpha=0.3)
 
 
-def plot_map(res: Results, path, mode: str | None = None, k: int | None = None, dpi: int = SNAPSHOT_DPI) -> None:
+def plot_map(res: ResultData, path, mode: str | None = None, k: int | None = None, dpi: int = SNAPSHOT_DPI) -> None:
     """A plan view of the scenario at dwell k (default ``snapshot_dwell``), region frame, km:
     left the theatre (sensors' ground tracks, where they are and fly, lines of sight), right
     the region (roads as the movers' true paths, static movers by role in ``mode`` -- default

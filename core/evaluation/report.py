@@ -43,7 +43,7 @@ from core.evaluation.tables import figure4_target
 from core.scenario import scenario_to_toml
 
 if TYPE_CHECKING:
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 MAX_SECTION_CHARS = 200_000
 """A caller's section is cut to this many characters."""
@@ -172,7 +172,7 @@ def _img(png: bytes, alt: str) -> str:
     return (f'<img alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}">')
 
 
-def figures_html(res: Results, htle_target: str, bias_mode: str | None) -> str:
+def figures_html(res: ResultData, htle_target: str, bias_mode: str | None) -> str:
     """The four figures, each under a heading, as inline PNG images."""
     figs = [
         ("HTLE", f"Horizontal target location error of {htle_target}, RMS over the runs, and its bound",
@@ -192,7 +192,7 @@ def figures_html(res: Results, htle_target: str, bias_mode: str | None) -> str:
 
 # -- the tables
 
-def _columns(res: Results) -> list[tuple[str, str, Callable]]:
+def _columns(res: ResultData) -> list[tuple[str, str, Callable]]:
     """(summary column, header, formatter) of the table; the association's figures only where
     they vary (gnn / mht: under the oracle purity is 1 and there are no switches or false tracks)."""
     cols = [("rms_htle_m", "RMS HTLE (m)", number), ("rms_htle_lo_m", "95% lo (m)", number),
@@ -207,7 +207,7 @@ def _columns(res: Results) -> list[tuple[str, str, Callable]]:
     return cols
 
 
-def summary_table_html(res: Results) -> str:
+def summary_table_html(res: ResultData) -> str:
     """The summary as an HTML table: one row per mode and target (the aggregate row bold)."""
     table = res.summary()
     agg = res.reported_targets[1]
@@ -225,7 +225,7 @@ def summary_table_html(res: Results) -> str:
             f"</tr></thead><tbody>{''.join(rows)}</tbody></table>")
 
 
-def rankings_html(res: Results) -> str:
+def rankings_html(res: ResultData) -> str:
     """Per target (the aggregate first), the modes in order of their RMS HTLE and, for each
     adjacent pair, whether the order is resolved (the paired 95 % interval of the difference
     excludes 0) at this run count."""
@@ -250,7 +250,7 @@ def rankings_html(res: Results) -> str:
     return "\n".join(blocks) or "<p>Fewer than two modes with a figure: nothing to rank.</p>"
 
 
-def observability_html(res: Results) -> str:
+def observability_html(res: ResultData) -> str:
     """The observability report as a table (one block per estimating mode and sensor)."""
     frame = res.observability_frame()
     if frame.empty:
@@ -275,7 +275,7 @@ def _checked_sections(extra_sections) -> list[tuple[str, str]]:
     return sections
 
 
-def report_html(res: Results, extra_sections: Iterable[tuple[str, str]] = (), *, htle_target: str | None = None,
+def report_html(res: ResultData, extra_sections: Iterable[tuple[str, str]] = (), *, htle_target: str | None = None,
                 bias_mode: str | None = None, now: dt.datetime | None = None) -> str:
     """The report of a result as one HTML page (see the module's docstring).
 
@@ -325,7 +325,7 @@ def report_html(res: Results, extra_sections: Iterable[tuple[str, str]] = (), *,
     return "\n".join(p for p in parts if p) + "\n"
 
 
-def write_report(res: Results, path_or_buffer, *, extra_sections: Iterable[tuple[str, str]] = (),
+def write_report(res: ResultData, path_or_buffer, *, extra_sections: Iterable[tuple[str, str]] = (),
                  **options) -> int:
     """Write ``report_html(res, extra_sections, **options)`` (UTF-8) to a path or a file object
     (a text buffer gets the text, any other the bytes); returns the bytes written."""

@@ -2,8 +2,9 @@
 writes, without pandas) and as pandas frames of those columns (imported when a frame is made;
 what the pages and the API give): ``X_columns`` and ``X_frame`` for each table.
 
-Every function takes a :class:`core.evaluation.results.Results` and reads its arrays and
-figures; none runs an estimation. The Figure 4 table and its bands are here too.
+Every function takes a result (``result_data.ResultData``: what ``core.evaluation.results.Results``
+holds) and reads its arrays and figures; none runs an estimation. The Figure 4 table and its
+bands, and the notes on the summary, are here too.
 """
 from __future__ import annotations
 
@@ -13,15 +14,16 @@ import numpy as np
 
 from core.evaluation import columns, consistency, intervals
 from core.evaluation.metrics import chi2_ppf, nanmax, nanmean, nees_band, window_mask
+from core.evaluation.result_metrics import PCRLB_MAX_STATES
 from core.models.bias_dynamics import BIAS_COMPONENTS
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 
-def summary_columns(res: Results) -> dict[str, np.ndarray]:
+def summary_columns(res: ResultData) -> dict[str, np.ndarray]:
     """mode, target, rms_htle_m, rms_htle_lo_m, rms_htle_hi_m, pcrlb_m, runs, association,
     track_purity, gospa_m, ospa_m, identity_switches, false_tracks, missed_share,
     fiducials_from_false_tracks, dropped_tracks, track_nees_in_band,
@@ -64,6 +66,34 @@ def summary_columns(res: Results) -> dict[str, np.ndarray]:
     return columns.columns_of_rows(rows)
 
 
+def notes(res: ResultData) -> list[str]:
+    """One-line notes on the summary for the command line and the page (empty when there
+    is nothing to say): a window holding no dwell, the tracker's branches or new tracks
+    that found no free slot, targets that never had a track in the window."""
+    start, end = res.window()
+    if not window_mask(res.times_s, start, end).any():
+        return [f"the window {start:g}-{end:g} s holds no dwell: the summary's time averages are empty"]
+    lines = []
+    if res.pcrlb is None:
+        lines.append(f"pcrlb_m left empty: the bound's joint state would exceed {PCRLB_MAX_STATES} states "
+                     "(its cost grows as their cube)")
+    dropped = res.est.dropped_tracks
+    if dropped.any():
+        per_mode = ", ".join(f"{mode} {int(n)}" for mode, n in zip(res.mode_names, dropped, strict=True) if n)
+        lines.append(f"{int(dropped.sum())} track branches or new tracks found no free slot and were dropped "
+                     f"({per_mode}; all runs; tracker.max_tracks = {res.scenario.tracker.max_tracks} per mode "
+                     "and run): raise tracker.max_tracks")
+    modes_of: dict[str, list[str]] = {}
+    for mode, target in res.untracked():
+        modes_of.setdefault(target, []).append(mode)
+    for target, modes in modes_of.items():
+        which = ("any mode" if len(modes) == len(res.mode_names) else
+                 ("mode " if len(modes) == 1 else "modes ") + ", ".join(modes))
+        lines.append(f"{target}: never tracked in the window {start:g}-{end:g} s ({res.runs} run"
+                     f"{'' if res.runs == 1 else 's'}, {which}): tracked_share 0, rms_htle_m left empty")
+    return lines
+
+
 def format_columns(table: dict[str, np.ndarray], float_format=lambda v: f"{v:.2f}") -> str:
     """The columns as a text table without pandas (what ``gmti-bias run`` prints): a header line
     and one line per row, each column right-aligned to its widest cell or header, two spaces
@@ -80,12 +110,12 @@ def format_columns(table: dict[str, np.ndarray], float_format=lambda v: f"{v:.2f
     return "\n".join("  ".join(row) for row in zip(*texts, strict=True))
 
 
-def track_quality_frame(res: Results, lost_m: float = 50.0) -> pd.DataFrame:
+def track_quality_frame(res: ResultData, lost_m: float = 50.0) -> pd.DataFrame:
     """``track_quality_columns`` as a pandas frame."""
     return columns.frame(track_quality_columns(res, lost_m))
 
 
-def track_quality_columns(res: Results, lost_m: float = 50.0) -> dict[str, np.ndarray]:
+def track_quality_columns(res: ResultData, lost_m: float = 50.0) -> dict[str, np.ndarray]:
     """mode, run, target, rms_htle_m, max_htle_m, lost: every reported track of every run over
     the window (start_s..end_s); lost when its HTLE exceeds lost_m there at some dwell (a
     track that left its target: with many movers, RMS figures over all tracks are ruled by
@@ -105,12 +135,12 @@ def track_quality_columns(res: Results, lost_m: float = 50.0) -> dict[str, np.nd
     }
 
 
-def htle_frame(res: Results) -> pd.DataFrame:
+def htle_frame(res: ResultData) -> pd.DataFrame:
     """``htle_columns`` as a pandas frame."""
     return columns.frame(htle_columns(res))
 
 
-def htle_columns(res: Results) -> dict[str, np.ndarray]:
+def htle_columns(res: ResultData) -> dict[str, np.ndarray]:
     """time_s, mode, target, htle_rms_m, pcrlb_m: RMS over runs at every dwell of the window
     (time.start_s .. time.end_s), per moving target and for all_movers, and its posterior CRLB
     (``Results.pcrlb``); one block of rows per mode and target."""
@@ -131,12 +161,12 @@ def htle_columns(res: Results) -> dict[str, np.ndarray]:
 HTLE_COLUMNS = ("time_s", "mode", "target", "htle_rms_m", "pcrlb_m")
 
 
-def measurements_frame(res: Results, run: int = 0) -> pd.DataFrame:
+def measurements_frame(res: ResultData, run: int = 0) -> pd.DataFrame:
     """``measurements_columns`` as a pandas frame."""
     return columns.frame(measurements_columns(res, run))
 
 
-def measurements_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
+def measurements_columns(res: ResultData, run: int = 0) -> dict[str, np.ndarray]:
     """The biased measurement set of one run, with sensor, truth and true bias columns.
 
     False reports (clutter) have an empty target and no truth (NaN). ``track_<mode>``: the
@@ -175,12 +205,12 @@ TRACKS_COLUMNS = ("run", "time_s", "mode", "target", "est_lat_deg", "est_lon_deg
                   "true_lon_deg", "htle_m")
 
 
-def tracks_frame(res: Results, run: int = 0) -> pd.DataFrame:
+def tracks_frame(res: ResultData, run: int = 0) -> pd.DataFrame:
     """``tracks_columns`` as a pandas frame."""
     return columns.frame(tracks_columns(res, run))
 
 
-def tracks_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
+def tracks_columns(res: ResultData, run: int = 0) -> dict[str, np.ndarray]:
     """Estimated and true positions of every track of one run, every mode and dwell."""
     w = res.world
     blocks = []
@@ -202,12 +232,12 @@ def tracks_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
 BIASES_COLUMNS = ("run", "time_s", "mode", "sensor", "component", "true", "estimate", "sigma")
 
 
-def biases_frame(res: Results, run: int = 0) -> pd.DataFrame:
+def biases_frame(res: ResultData, run: int = 0) -> pd.DataFrame:
     """``biases_columns`` as a pandas frame."""
     return columns.frame(biases_columns(res, run))
 
 
-def biases_columns(res: Results, run: int = 0) -> dict[str, np.ndarray]:
+def biases_columns(res: ResultData, run: int = 0) -> dict[str, np.ndarray]:
     """run, time_s, mode, sensor, component, true, estimate, sigma (estimating modes)."""
     w, est = res.world, res.est
     S = w.n_sensors
@@ -229,12 +259,12 @@ NEES_COLUMNS = ("time_s", "mode", "sensor", "nees_mean", "band_lo", "band_hi", "
                 "nis_band_lo", "nis_band_hi")
 
 
-def nees_frame(res: Results) -> pd.DataFrame:
+def nees_frame(res: ResultData) -> pd.DataFrame:
     """``nees_columns`` as a pandas frame."""
     return columns.frame(nees_columns(res))
 
 
-def nees_columns(res: Results) -> dict[str, np.ndarray]:
+def nees_columns(res: ResultData) -> dict[str, np.ndarray]:
     """time_s, mode, sensor, nees_mean, band_lo, band_hi, runs, nis_mean, nis_dof, nis_band_lo,
     nis_band_hi: the bias filter's NEES of the dwell sensor's posterior, averaged over the
     runs, with its two-sided 95% chi-square band; and the NIS of the dwell's compound update
@@ -287,7 +317,7 @@ FIGURE4_COLUMNS = ("target", "mode", "paper_m", "ours_m", "ours_lo_m", "ours_hi_
 """The Figure 4 table's columns (``figure4_table``)."""
 
 
-def figure4_table(res: Results, target: str) -> pd.DataFrame:
+def figure4_table(res: ResultData, target: str) -> pd.DataFrame:
     """Per mode: the paper's figure, ours (time-averaged RMS HTLE) with its 95 % interval over
     the runs, ours over no_bias and over bias_comp with their paired intervals (numerator and
     denominator from the same resamples of runs, ``Results.rms_htle_bootstrap``), the band
@@ -330,7 +360,7 @@ def figure4_table(res: Results, target: str) -> pd.DataFrame:
     return df
 
 
-def figure4_target(res: Results) -> str:
+def figure4_target(res: ResultData) -> str:
     """The single target of the Figure 4 table: the paper's target-3 where the scenario has a
     moving target of that name, else its first moving target (or the static aggregate)."""
     movers = [res.world.target_names[j] for j in res.world.mover_index]

@@ -116,12 +116,6 @@ def parse_teaching_mode(mode: str):
     return parsed
 
 
-def fiducial_sources(mode: str) -> tuple[str, ...]:
-    """The fiducial sources of a mode in canonical order (empty for a mode that estimates nothing)."""
-    fid = parse_teaching_mode(mode).fiducials
-    return tuple(s for s in FIDUCIAL_SOURCES if s in fid)
-
-
 def _checked_scenario(scn) -> api.Scenario:
     """scn itself: a ``core.api.Scenario`` (validated when it was built); ValueError otherwise."""
     if not isinstance(scn, api.Scenario):
@@ -135,7 +129,6 @@ def paper_settings(scn) -> bool:
     """Whether a scenario has the paper's settings: all its values are those of the paper
     scenario file (``core.api.DEFAULT_SCENARIO``) as it is now."""
     return api.scenario_values(scn) == api.scenario_values(api.load_scenario(api.DEFAULT_SCENARIO))
-
 
 
 def _split(name, row: int, sigmas) -> str:

@@ -122,7 +122,7 @@ def test_tag_checker_catches_unbalanced_and_misnested_tags():
 
 # ----------------------------------------------------------------------------- settings only
 
-@pytest.mark.parametrize("mode", ALL_MODES)
+@pytest.mark.parametrize("mode", ALL_MODES + ["consider", "non_surveyed+tracks@coupled"])
 def test_without_a_result_the_settings_sections_are_balanced_html(mode):
     sections = teaching_sections(mode, PAPER)
     assert [s.title for s in sections] == [SECTION_TITLES[i] for i in (1, 4, 5, 6, 7)]

@@ -13,13 +13,13 @@ public implementations found with the search tool):
 field             wire type, unit             here                             step (quantisation)
 ================  ==========================  ===============================  =====================
 D6  dwell time    I32 ms from midnight of M5-7 ``time_s`` UTC s since 1970      1 ms
-D7/D8 sensor      SA32 / BA32                 ``sensor_lat_rad/lon_rad``        8.4e-8 deg (0.9 cm)
+D7/D8 sensor      SA32 / BA32                 ``sensor_lat_rad/lon_rad``        4.2e-8 / 8.4e-8 deg
 D9 sensor alt.    S32 cm, above WGS-84 ellips.  ``sensor_height_m``               1 cm
 D12/D13/D14       I32/I32/I16 cm              ``sigma_sensor_*_m``              1 cm
 D15 track         BA16, clockwise from north  ``sensor_track_rad``              0.0055 deg
 D16 speed         I32 mm/s (ground speed)     ``sensor_speed_mps``              1 mm/s
 D17 vert. vel.    S8 dm/s                     ``sensor_vertical_velocity_mps``  0.1 m/s
-D32.2/D32.3       SA32 / BA32                 ``lat_rad/lon_rad``               8.4e-8 deg (0.9 cm)
+D32.2/D32.3       SA32 / BA32                 ``lat_rad/lon_rad``               4.2e-8 / 8.4e-8 deg
 D32.4/D32.5       S16 x D10/D11 + D24/D25     ``lat_rad/lon_rad`` (reduced)     the scale D10/D11
 D32.6 height      S16 m, above WGS-84 ellips.  ``height_m``                      1 m
 D32.7 radial v.   S16 cm/s                    ``radial_velocity_mps``           1 cm/s
@@ -38,6 +38,8 @@ J21/J22/J23       I16 cm / BA16 / I16 cm/s    job ``sigma_slant_range_m`` ...   
   motion is removed, so the project's range rate (which includes it) is D32.7 minus the sensor
   velocity (D15-D17) along the line of sight (``core.io.measurements``).
 * D32.13 is a distance across the line of sight (m), J22 an angle (the azimuth sigma).
+* On the ground the SA32 latitude step is 4.7 mm and the BA32 longitude step 9.3 mm x cos(lat):
+  rounding to the nearest step moves a point by at most 5.2 mm.
 
 Untrusted input
 ---------------
@@ -54,18 +56,18 @@ the packet, the segment, the field, its value and what is allowed.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import os
 import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
+import core.io.stanag4607_columns as columns
 import core.io.stanag4607_fields as F
 from core.io.stanag4607_fields import DwellFileError
 from core.io.stanag4607_types import (
-    DWELL_DTYPE,
     LOCATION_DTYPE,
-    REPORT_DTYPE,
     DwellFile,
     Dwells,
     JobDefinition,
@@ -112,13 +114,15 @@ class _Where:
 
 @dataclass
 class _PlatformState:
-    """What has been read of one platform so far."""
+    """What has been read of one platform so far: checked dwells kept as raw bytes, grouped by
+    the fields their mask selects, and decoded together at the end (``stanag4607_columns``)."""
 
     platform_id: str
     missions: list = field(default_factory=list)
     jobs: dict = field(default_factory=dict)
-    dwell_rows: list = field(default_factory=list)
-    report_chunks: list = field(default_factory=list)
+    dwell_meta: list = field(default_factory=list)
+    dwell_groups: dict = field(default_factory=dict)
+    report_groups: dict = field(default_factory=dict)
     location_rows: list = field(default_factory=list)
     last_time_s: float = -np.inf
     last_where: str = ""
@@ -129,13 +133,13 @@ class _PlatformState:
                              f"{self.platform_id!r} before it; none was sent")
         return float((self.missions[-1].reference_date - _EPOCH).days) * 86400.0
 
-    def build(self) -> Platform:
-        dwells = np.array(self.dwell_rows, dtype=DWELL_DTYPE) if self.dwell_rows else np.zeros(0, DWELL_DTYPE)
-        reports = np.concatenate(self.report_chunks) if self.report_chunks else np.zeros(0, REPORT_DTYPE)
+    def build(self, source: str) -> Platform:
+        dwells, geo = columns.dwell_columns(self.dwell_meta, self.dwell_groups)
+        reports = columns.report_columns(dwells, geo, self.report_groups, source)
         locations = np.array(self.location_rows, dtype=LOCATION_DTYPE) if self.location_rows \
             else np.zeros(0, LOCATION_DTYPE)
-        return Platform(self.platform_id, tuple(self.missions), dict(self.jobs), Dwells.from_table(dwells),
-                        Reports.from_table(reports), PlatformLocations.from_table(locations))
+        return Platform(self.platform_id, tuple(self.missions), dict(self.jobs), Dwells(**dwells),
+                        Reports(**reports), PlatformLocations.from_table(locations))
 
 
 @dataclass
@@ -176,7 +180,7 @@ def decode_4607(data: bytes, *, source: str = "<bytes>", limits: ReadLimits = Re
         end, header = _packet_header(data, offset, where, limits)
         _packet_segments(data, offset + F.PACKET_HEADER_BYTES, end, header, where, state)
         offset, packet = end, packet + 1
-    return DwellFile(source, {pid: st.build() for pid, st in state.platforms.items()}, packet)
+    return DwellFile(source, {pid: st.build(source) for pid, st in state.platforms.items()}, packet)
 
 
 def _text(raw: bytes) -> str:
@@ -191,7 +195,7 @@ def _packet_header(data: bytes, offset: int, where: _Where, limits: ReadLimits) 
                          f"{F.PACKET_HEADER_BYTES}-byte packet header (truncated file)")
     header = _PACKET_HEADER.unpack_from(data, offset)
     version, size = header[0], header[1]
-    if len(version) != 2 or version[0] not in F.ACCEPTED_EDITIONS or not chr(version[1]).isdigit():
+    if len(version) != 2 or version[0] not in F.ACCEPTED_EDITIONS or not 0x30 <= version[1] <= 0x39:
         raise where.fail("P1 version ID", repr(version), "an edition digit 2-5 and a version digit (e.g. b'30', "
                          "b'41'): not a STANAG 4607 packet")
     if size < F.PACKET_HEADER_BYTES:
@@ -260,7 +264,7 @@ def _mission(payload: bytes, where: _Where) -> Mission:
 
 
 def _none_if(raw: int, sentinel: int, scale: float) -> float:
-    return float("nan") if raw == sentinel else float(_scaled(raw, scale))
+    return float("nan") if raw == sentinel else float(columns.scaled(np.asarray(raw), scale))
 
 
 def _job_definition(payload: bytes, where: _Where) -> JobDefinition:
@@ -300,44 +304,60 @@ def _platform_location(payload: bytes, where: _Where, st: _PlatformState) -> tup
             track * F.BA16_RAD, speed / 1000.0, vvel / 10.0)
 
 
+@functools.lru_cache(maxsize=256)
+def _missing_mandatory(mask: int) -> tuple[int, ...]:
+    return tuple(f for f in F.MANDATORY_DWELL_FIELDS if not mask & F.dwell_bit(f))
+
+
+@functools.lru_cache(maxsize=256)
+def _layout(mask: int) -> tuple[tuple[int, ...], int, tuple[int, ...], int]:
+    """(present D fields, their bytes, present D32 fields, bytes of one report) of an existence mask."""
+    d_fields, t_fields = F.present_dwell_fields(mask), F.present_target_fields(mask)
+    return (d_fields, sum(F.DWELL_FIELDS[f][0] for f in d_fields), t_fields,
+            sum(F.TARGET_FIELDS[f][0] for f in t_fields))
+
+
 def _dwell(payload: bytes, header: tuple, where: _Where, st: _PlatformState, state: _State) -> None:
-    """Decode one dwell segment: its fields, then its target reports, every size checked first."""
+    """Check one dwell segment, every size before anything is kept; keep its bytes for decoding."""
     if len(payload) < F.DWELL_MASK_BYTES:
         raise where.fail("D1 existence mask", f"{len(payload)} bytes", f"a dwell segment starts with an "
                          f"{F.DWELL_MASK_BYTES}-byte existence mask (S2 too small)")
     mask = int.from_bytes(payload[:F.DWELL_MASK_BYTES], "big")
-    missing = [f for f in F.MANDATORY_DWELL_FIELDS if not mask & F.dwell_bit(f)]
+    missing = _missing_mandatory(mask)
     if missing:
         raise where.fail("D1 existence mask", f"0x{mask:016x}", "must mark the mandatory fields present; "
                          + ", ".join(f"D{f}" for f in missing) + " absent")
-    d_fields = F.present_dwell_fields(mask)
-    d_dtype = F.record_dtype(d_fields, F.DWELL_FIELDS, "d")
-    prefix = F.DWELL_MASK_BYTES + d_dtype.itemsize
+    d_fields, d_bytes, t_fields, t_bytes = _layout(mask)
+    prefix = F.DWELL_MASK_BYTES + d_bytes
     if len(payload) < prefix:
         raise where.fail("S2 segment size", len(payload) + F.SEGMENT_HEADER_BYTES, f"the mask D1 = 0x{mask:016x} "
                          f"needs {prefix + F.SEGMENT_HEADER_BYTES} bytes before the target reports")
-    d = np.frombuffer(payload, d_dtype, count=1, offset=F.DWELL_MASK_BYTES)[0]
-    count = int(d["d5"])
-    t_fields = F.present_target_fields(mask)
-    t_dtype = F.record_dtype(t_fields, F.TARGET_FIELDS, "t")
-    _check_report_bytes(len(payload) - prefix, count, t_dtype.itemsize, mask, where)
-    _check_dwell_fields(d, d_fields, t_fields, count, where)
+    # D2-D9 are mandatory, so they are the first 23 bytes after the mask in every dwell.
+    last_dwell, count = payload[12], int.from_bytes(payload[13:15], "big")
+    time_ms, alt_cm = int.from_bytes(payload[15:19], "big"), int.from_bytes(payload[27:31], "big", signed=True)
+    _check_report_bytes(len(payload) - prefix, count, t_bytes, mask, where)
+    _check_dwell_fields(last_dwell, alt_cm, d_fields, t_fields, count, where)
     if state.n_reports + count > state.limits.max_total_reports:
         raise where.fail("D5 target report count", count, f"the file's reports would pass "
                          f"{state.limits.max_total_reports} (core.io.stanag4607_fields.MAX_TOTAL_REPORTS)")
     if state.n_dwells + 1 > state.limits.max_total_dwells:
         raise where.fail("dwell count", state.n_dwells + 1, f"at most {state.limits.max_total_dwells} dwells a "
                          "file (core.io.stanag4607_fields.MAX_TOTAL_DWELLS)")
-    time_s = st.reference_day_s(where, "D6 dwell time") + int(d["d6"]) * 1e-3
-    here = f"packet {where.packet}, segment {where.segment}"
+    time_s = st.reference_day_s(where, "D6 dwell time") + time_ms / 1000.0
     if time_s < st.last_time_s:
-        raise where.fail("D6 dwell time", f"{int(d['d6'])} ms", f"not before the platform's previous dwell "
+        raise where.fail("D6 dwell time", f"{time_ms} ms", f"not before the platform's previous dwell "
                          f"({st.last_where}, {st.last_time_s - time_s:.3f} s later): time runs backwards")
-    st.last_time_s, st.last_where = time_s, here
-    row = _dwell_row(d, d_fields, time_s, header, where, count)
-    targets = np.frombuffer(payload, t_dtype, count=count, offset=prefix)
-    st.report_chunks.append(_report_table(targets, t_fields, d, d_fields, len(st.dwell_rows), where))
-    st.dwell_rows.append(row)
+    st.last_time_s, st.last_where = time_s, f"packet {where.packet}, segment {where.segment}"
+    row = len(st.dwell_meta)
+    st.dwell_meta.append((time_s, header[9], header[8], count, where.packet, where.segment))
+    rows, chunks = st.dwell_groups.setdefault(d_fields, ([], []))
+    rows.append(row)
+    chunks.append(payload[F.DWELL_MASK_BYTES:prefix])
+    if count:
+        rows, counts, chunks = st.report_groups.setdefault(t_fields, ([], [], []))
+        rows.append(row)
+        counts.append(count)
+        chunks.append(payload[prefix:])
     state.n_reports += count
     state.n_dwells += 1
 
@@ -354,10 +374,11 @@ def _check_report_bytes(available: int, count: int, width: int, mask: int, where
                          "count, the mask or the segment size is wrong")
 
 
-def _check_dwell_fields(d, d_fields: tuple, t_fields: tuple, count: int, where: _Where) -> None:
-    if int(d["d4"]) not in (0, 1):
-        raise where.fail("D4 last dwell of revisit", int(d["d4"]), "0 or 1")
-    _check_altitude(int(d["d9"]) / 100.0, where, "D9 sensor altitude")
+def _check_dwell_fields(last_dwell: int, alt_cm: int, d_fields: tuple, t_fields: tuple, count: int,
+                        where: _Where) -> None:
+    if last_dwell not in (0, 1):
+        raise where.fail("D4 last dwell of revisit", last_dwell, "0 or 1")
+    _check_altitude(alt_cm / 100.0, where, "D9 sensor altitude")
     if count:
         high = 2 in t_fields and 3 in t_fields
         reduced = 4 in t_fields and 5 in t_fields
@@ -367,73 +388,3 @@ def _check_dwell_fields(d, d_fields: tuple, t_fields: tuple, count: int, where: 
         if not high and not (10 in d_fields and 11 in d_fields):
             raise where.fail("D1 existence mask", "D32.4/D32.5 without D10/D11", "reduced-resolution "
                              "locations need the scale factors D10 and D11")
-
-
-def _scaled(raw, scale: float):
-    """raw * scale; a decimal unit (scale 0.1, 0.01, 1e-3) by division, so that 190 cm is 1.9 m exactly."""
-    div = round(1.0 / scale)
-    return raw / float(div) if scale < 1.0 and abs(div * scale - 1.0) < 1e-12 else raw * scale
-
-
-def _opt(d, d_fields: tuple, n: int, scale: float) -> float:
-    return float(_scaled(float(d[f"d{n}"]), scale)) if n in d_fields else float("nan")
-
-
-def _signed_ba32(raw):
-    raw = np.asarray(raw, dtype=np.int64)
-    return np.where(raw >= 2**31, raw - 2**32, raw)
-
-
-def _dwell_row(d, d_fields: tuple, time_s: float, header: tuple, where: _Where, count: int) -> tuple:
-    """One row of DWELL_DTYPE (SI units and radians) from the decoded dwell fields."""
-    o = lambda n, s: _opt(d, d_fields, n, s)  # noqa: E731
-    return (
-        time_s, header[9], header[8], int(d["d2"]), int(d["d3"]), bool(d["d4"]),
-        int(d["d7"]) * F.SA32_RAD, int(_signed_ba32(int(d["d8"]))) * F.BA32_RAD, int(d["d9"]) / 100.0,
-        o(12, 0.01), o(13, 0.01), o(14, 0.01), o(15, F.BA16_RAD), o(16, 1e-3), o(17, 0.1),
-        o(18, F.DEG_RAD), o(19, 1e-3), o(20, 0.01), o(21, F.BA16_RAD), o(22, F.SA16_RAD), o(23, F.SA16_RAD),
-        int(d["d24"]) * F.SA32_RAD, int(_signed_ba32(int(d["d25"]))) * F.BA32_RAD, int(d["d26"]) / 128.0 * 1000.0,
-        int(d["d27"]) * F.BA16_RAD, o(28, F.BA16_RAD), o(29, F.SA16_RAD), o(30, F.SA16_RAD), o(31, 0.1),
-        count, where.packet, where.segment,
-    )
-
-
-def _report_table(t: np.ndarray, t_fields: tuple, d, d_fields: tuple, dwell_row: int, where: _Where) -> np.ndarray:
-    """REPORT_DTYPE rows (SI units and radians) of one dwell's target reports."""
-    n = len(t)
-    out = np.zeros(n, dtype=REPORT_DTYPE)
-    nan = np.full(n, np.nan)
-    col = lambda k, scale: _scaled(t[f"t{k}"].astype(np.float64), scale) if k in t_fields else nan  # noqa: E731
-    icol = lambda k: t[f"t{k}"].astype(np.int64) if k in t_fields else np.full(n, -1)  # noqa: E731
-    out["dwell"] = dwell_row
-    out["report_index"] = icol(1)
-    high = 2 in t_fields and 3 in t_fields
-    if high:
-        lat_raw, lon_raw = t["t2"].astype(np.int64), t["t3"].astype(np.int64)
-    elif n:
-        lat_raw = int(d["d24"]) + t["t4"].astype(np.int64) * int(d["d10"])
-        lon_raw = (int(d["d25"]) + t["t5"].astype(np.int64) * int(d["d11"])) % 2**32
-        bad = (lat_raw < -2**31) | (lat_raw >= 2**31)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise where.fail("D32.4 delta latitude", int(t["t4"][i]), f"D24 + D32.4 x D10 within -90 to 90 deg "
-                             f"(report {i})")
-    else:
-        lat_raw = lon_raw = np.zeros(0, np.int64)
-    out["lat_rad"] = lat_raw * F.SA32_RAD
-    out["lon_rad"] = _signed_ba32(lon_raw) * F.BA32_RAD
-    out["high_resolution"] = high
-    out["height_m"] = col(6, 1.0)
-    out["radial_velocity_mps"] = col(7, 0.01)
-    out["wrap_velocity_mps"] = col(8, 0.01)
-    out["snr_db"] = col(9, 1.0)
-    out["classification"] = icol(10)
-    out["class_probability"] = col(11, 0.01)
-    out["sigma_slant_range_m"] = col(12, 0.01)
-    out["sigma_cross_range_m"] = col(13, 0.1)
-    out["sigma_height_m"] = col(14, 1.0)
-    out["sigma_radial_velocity_mps"] = col(15, 0.01)
-    out["truth_tag_application"] = icol(16)
-    out["truth_tag_entity"] = icol(17)
-    out["rcs_dbsm"] = col(18, 0.5)
-    return out

@@ -119,7 +119,7 @@ def test_measurements_after_write_and_read_within_the_quantisation():
     """Measured (seed 13, 240 reports at 50-150 km, depression up to 8.4 deg): range error
     0.058 m, azimuth 1.1e-7 rad, range rate 0.012 m/s. The bounds are the LSB sums: the 1 m height
     step and the 1 cm sensor altitude step seen along the line of sight (times sin of the
-    depression), the SA32/BA32 half-steps (4.7 mm on the ground) at both ends, and for the range
+    depression), the SA32/BA32 half-steps (at most 5.2 mm on the ground) at both ends, and for the range
     rate D32.7's 1 cm/s, D17's 0.1 m/s vertical-velocity step times sin of the depression, D15's
     0.0055 deg track step times the sensor speed and D16's 1 mm/s."""
     platform, geometry = platform_from_geometry(np.random.default_rng(13), n_dwells=24, per_dwell=10)
@@ -133,7 +133,7 @@ def test_measurements_after_write_and_read_within_the_quantisation():
     d = np.einsum("nij,nj->ni", geodesy.R_enu_ecef(lla_s[:, 0], lla_s[:, 1])[dwell], X_t - X_s[dwell])
     sin_dep = np.max(np.abs(d[:, 2]) / np.linalg.norm(d, axis=-1))
     speed = np.max(platform.dwells.sensor_speed_mps)
-    horizontal_step_m = 0.0047  # half the SA32/BA32 LSB on the ground, per end of the line of sight
+    horizontal_step_m = 6.4e6 * np.hypot(np.pi / 2**33, np.pi / 2**32)  # half SA32 and BA32 steps: 5.2 mm
     range_bound_m = (0.5 + 0.005) * sin_dep + 2 * horizontal_step_m
     azimuth_bound_rad = 2 * horizontal_step_m / np.min(np.hypot(d[:, 0], d[:, 1]))
     rate_bound_mps = 0.005 + 0.05 * sin_dep + speed * np.pi / 2**16 + 0.0005

@@ -396,8 +396,8 @@ def test_written_files_decode_with_tshark(written, tmp_path):
 
 
 def test_write_then_read_round_trip_within_the_quantisation(written, tmp_path):
-    """Measured (seed 26, 103 reports): target latitude/longitude error <= 4.2e-3 m on the ground
-    (SA32/BA32 half LSB 4.7e-3 m), height <= 0.5 m, radial velocity <= 0.005 m/s, sensor altitude
+    """Measured (seed 26): target latitude and longitude errors within half their LSB (SA32: 2.3 mm,
+    BA32: 4.7 mm x cos(lat) on the ground), height <= 0.5 m, radial velocity <= 0.005 m/s, sensor altitude
     <= 0.005 m, times exact at 1 ms, sigmas within half their LSB; integers exact."""
     platforms, _ = written
     path = tmp_path / "w.4607"
@@ -427,6 +427,37 @@ def test_write_then_read_round_trip_within_the_quantisation(written, tmp_path):
         assert job_back.sigma_slant_range_m == job.sigma_slant_range_m
         assert abs(job_back.sigma_cross_range_rad - job.sigma_cross_range_rad) <= F.BA16_RAD / 2
         assert np.isnan(job_back.false_alarm_density_db)
+
+
+def test_writer_masks_per_dwell_and_fills_the_dwell_area():
+    """A dwell with one report lacking its height sends no D32.6 (and so no D32.12-D32.15), the
+    others do; trailing empty dwells are written with D5 = 0; a NaN dwell-area centre becomes the
+    mean of the dwell's report locations. The packets pass the stanag4607 validators."""
+    rng = np.random.default_rng(6)
+    p = make_platform(rng, n_dwells=6)
+    d_table, r_table = p.dwells.to_table(), p.reports.to_table()
+    n = np.array([3, 2, 4, 1, 0, 0])
+    d_table["n_reports"], d_table["center_lat_rad"], d_table["center_lon_rad"] = n, np.nan, np.nan
+    r_table = r_table[:n.sum()]
+    r_table["dwell"] = np.repeat(np.arange(6), n)
+    r_table["height_m"][3] = np.nan  # the first report of dwell 1
+    q = Platform("MIX", p.missions, p.jobs, Dwells.from_table(d_table), Reports.from_table(r_table), p.locations)
+    data = encode_4607([q])
+    back = decode_4607(data).platforms["MIX"]
+    np.testing.assert_array_equal(back.dwells.n_reports, n)
+    h = back.reports.height_m
+    assert np.all(np.isnan(h[3:5])) and np.all(np.isfinite(np.delete(h, [3, 4])))
+    assert np.all(np.isnan(back.reports.sigma_slant_range_m[3:5]))
+    assert np.all(np.isfinite(back.reports.radial_velocity_mps))
+    lat0 = np.mean(q.reports.lat_rad[:3])
+    assert abs(back.dwells.center_lat_rad[0] - lat0) <= F.SA32_RAD
+    assert back.dwells.center_lat_rad[5] == pytest.approx(q.dwells.sensor_lat_rad[5], abs=F.SA32_RAD)
+    decoder = stanag4607.PacketStreamDecoder()
+    for packet in decoder.feed(data):
+        for event in stanag4607.iter_packet_events(packet):
+            if isinstance(event.value, stanag4607.DwellSegment):
+                assert not stanag4607.validate_dwell(event.value)
+    decoder.finish()
 
 
 def test_writer_refuses_values_beyond_their_field():

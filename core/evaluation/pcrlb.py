@@ -85,6 +85,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -307,18 +308,51 @@ def _update_block1(P, cols, H, HP, Kt, W, L):  # pragma: no cover - compiled
             P[j, i] = p
 
 
-@njit(cache=True, error_model="numpy")
-def _advance(P, seen, dt, fb, qb, sensor, H, hsel, det, known, static_rep, nb, Tsu, mover_prior, q,
-             diag):  # pragma: no cover - compiled
-    """Run the bound through a block of dwells, in place.
+class BoundDwells(NamedTuple):
+    """A block of Kc dwells for ``_advance``: dt (Kc,) the steps, fb and qb (Kc, 5) the OU
+    diagonals, sensor (Kc,) the dwell sensor, H (Kc, 2 or 1, R, Tu, 3, 7) the whitened Jacobians
+    at the true bias / at zero (columns the sensor's 5 biases then the target's 2), det (Kc, R,
+    Tu) which used targets are detected."""
 
-    P (G, R, n, n) covariances per set and run; seen (R, Tu) targets detected so far;
-    per dwell k (Kc,): dt, fb and qb (Kc, 5) the OU diagonals, the sensor; H (Kc, 2 or 1, R,
-    Tu, 3, 7) whitened Jacobians at the true bias / at zero (hsel (G,) picks), columns the
-    sensor's 5 biases then the target's 2; det (Kc, R, Tu); known, static_rep (G,) whether the
-    set knows the biases / holds the static movers' reports. diag (Kc, G, R, n) <- P's diagonal
-    after each dwell. One (set, run) at a time through the block, so that its P stays in cache.
+    dt: np.ndarray
+    fb: np.ndarray
+    qb: np.ndarray
+    sensor: np.ndarray
+    H: np.ndarray
+    det: np.ndarray
+
+
+class BoundSets(NamedTuple):
+    """Per information set (G,): hsel which Jacobians of ``BoundDwells.H`` it takes, known
+    whether it knows the biases, static_rep whether it holds the static movers' reports."""
+
+    hsel: np.ndarray
+    known: np.ndarray
+    static_rep: np.ndarray
+
+
+class BoundStates(NamedTuple):
+    """The bound's state layout: nb bias states, then Tsu static movers' (e, n), then the movers'
+    (s, s_dot) with the prior variances mover_prior (2,) of one not yet detected and the
+    acceleration PSD q (m^2/s^3)."""
+
+    nb: int
+    Tsu: int
+    mover_prior: np.ndarray
+    q: float
+
+
+@njit(cache=True, error_model="numpy")
+def _advance(P, seen, dwells, sets, states, diag):  # pragma: no cover - compiled
+    """Run the bound through a block of dwells (``BoundDwells``), in place.
+
+    P (G, R, n, n) covariances per set (``BoundSets``) and run, in the layout ``BoundStates``;
+    seen (R, Tu) targets detected so far. diag (Kc, G, R, n) <- P's diagonal after each dwell.
+    One (set, run) at a time through the block, so that its P stays in cache.
     """
+    dt, fb, qb, sensor, H, det = dwells
+    hsel, known, static_rep = sets
+    nb, Tsu, mover_prior, q = states
     G, R, n = P.shape[0], P.shape[1], P.shape[2]
     Tu = det.shape[2]
     cv0 = nb + 2 * Tsu
@@ -440,12 +474,13 @@ def _recursion(world: World, meas: Measurements, scn, sets: tuple[str, ...]) -> 
     rep_u = np.flatnonzero(np.isin(lay.targets, world.mover_index if world.mover_index.size
                                    else world.static_index))
     seen = np.zeros((R, Tu), bool)
+    layout = BoundStates(lay.nb, Tsu, mover_prior, float(scn.tracker.quiet_q_m2ps3))
     for k0 in range(0, K, BLOCK_DWELLS):  # blocks of dwells
         ks = np.arange(k0, min(k0 + BLOCK_DWELLS, K))
         H, hsel = _block_jacobians(lay, ks, world, meas, truth, known, sig)
         diag = np.empty((ks.size, G, R, n))
-        _advance(P, seen, dt[ks], fb[ks], qb[ks], sensor[ks], np.ascontiguousarray(H), hsel, det[ks], known,
-                 static_rep, lay.nb, Tsu, mover_prior, float(scn.tracker.quiet_q_m2ps3), diag)
+        _advance(P, seen, BoundDwells(dt[ks], fb[ks], qb[ks], sensor[ks], np.ascontiguousarray(H), det[ks]),
+                 BoundSets(hsel, known, static_rep), layout, diag)
         tr = diag[..., lay.col(np.arange(Tu))]  # (Kc, G, R, Tu)
         tr[..., :Tsu] += diag[..., lay.col(np.arange(Tsu)) + 1]
         tr = np.where(seen_after[ks][:, None] & use_rows[None, :, None], np.maximum(tr, 0.0), np.nan)

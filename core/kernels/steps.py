@@ -2,8 +2,10 @@
 
 Three layers:
 
-* device functions (``_measure1``, ``_ground1``, ``_ekf1``, ``_spd_inverse``): one measurement
-  prediction, one terrain point, one Joseph-form EKF update, for a single filter;
+* device functions: one measurement prediction, one terrain point, one road-table row
+  (``core.kernels.devices``: ``_measure1``, ``_ground1``, ``_road_lerp``, re-exported here),
+  the small inverses (``core.kernels.linalg``) and one Joseph-form EKF update (``_ekf1``,
+  ``_ekf23``), for a single filter;
 * NumPy-style wrappers over any leading axes (``measure``, ``ground_point``, ``ekf_update``),
   which the library's public functions call (``measurement.measure``,
   ``geometry.ground_frame.GroundFrame.ground``, ``kalman.update``);
@@ -26,190 +28,22 @@ import math
 import numpy as np
 from numba import guvectorize, njit
 
-from core.geometry.geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
+from core.geometry.geodesy import WGS84_A_M, WGS84_E2
 from core.kernels.bundles import kernel_array
+from core.kernels.devices import (  # the device functions, re-exported: callers use ``steps._wrap`` ...
+    _geodetic_latitude,
+    _ground1,
+    _inflate_R,
+    _map_share,
+    _measure1,
+    _road_lerp,
+    _wrap,
+)
+from core.kernels.linalg import inv2, inv3, quad2_sym, quad3, spd_inverse
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
-# ----------------------------------------------------------------------------- devices
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap(a):  # pragma: no cover - compiled
-    """Angle wrapped to [-pi, pi)."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-
-
-@njit(cache=True, error_model="numpy")
-def _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
-    """One range, azimuth, range-rate prediction and its Jacobians (paper Eq. 6-7)."""
-    d0 = X_t[0] - X_s[0]
-    d1 = X_t[1] - X_s[1]
-    d2 = X_t[2] - X_s[2]
-    w0 = V_t[0] - V_s[0]
-    w1 = V_t[1] - V_s[1]
-    w2 = V_t[2] - V_s[2]
-    r0 = R_s[0, 0] * d0 + R_s[0, 1] * d1 + R_s[0, 2] * d2 - bias[0]
-    r1 = R_s[1, 0] * d0 + R_s[1, 1] * d1 + R_s[1, 2] * d2 - bias[1]
-    r2 = R_s[2, 0] * d0 + R_s[2, 1] * d1 + R_s[2, 2] * d2 - bias[2]
-    q0 = R_s[0, 0] * w0 + R_s[0, 1] * w1 + R_s[0, 2] * w2
-    q1 = R_s[1, 0] * w0 + R_s[1, 1] * w1 + R_s[1, 2] * w2
-    q2 = R_s[2, 0] * w0 + R_s[2, 1] * w1 + R_s[2, 2] * w2
-    rho2_h = r0 * r0 + r1 * r1
-    rho = math.sqrt(rho2_h + r2 * r2)
-    rdot = (r0 * q0 + r1 * q1 + r2 * q2) / rho
-    az = _wrap(math.atan2(r1, r0) + bias[4])
-    z[0] = rho + bias[3]
-    z[1] = az
-    z[2] = rdot
-    for i in range(3):
-        ri = r0 if i == 0 else (r1 if i == 1 else r2)
-        qi = q0 if i == 0 else (q1 if i == 1 else q2)
-        u = ri / rho
-        dz_dd[0, i] = u
-        dz_dd[2, i] = (qi - rdot * u) / rho
-        dz_dv[0, i] = 0.0
-        dz_dv[1, i] = 0.0
-        dz_dv[2, i] = u
-    dz_dd[1, 0] = -r1 / rho2_h
-    dz_dd[1, 1] = r0 / rho2_h
-    dz_dd[1, 2] = 0.0
-    for r in range(3):
-        for i in range(3):
-            dz_db[r, i] = -dz_dd[r, i]
-        dz_db[r, 3] = 1.0 if r == 0 else 0.0
-        dz_db[r, 4] = 1.0 if r == 1 else 0.0
-
-
-
-@njit(cache=True, error_model="numpy")
-def _geodetic_latitude(x, y, z):  # pragma: no cover - compiled
-    """(sin lat, cos lat, p = sqrt(x^2 + y^2), |z|) of an ECEF point: geodesy.ecef2lla's
-    Bowring (1976) iteration, one update, solved in the northern hemisphere."""
-    p = math.sqrt(x * x + y * y)
-    za = abs(z)
-    cb = (1.0 - WGS84_F) * p
-    sb = za
-    num = 0.0
-    den = 1.0
-    for _ in range(2):
-        ir = 1.0 / math.sqrt(max(cb * cb + sb * sb, 1e-300))
-        cb *= ir
-        sb *= ir
-        num = za + WGS84_EP2 * WGS84_B_M * sb * sb * sb
-        den = max(p - WGS84_E2 * WGS84_A_M * cb * cb * cb, 1e-300)
-        cb = den
-        sb = (1.0 - WGS84_F) * num
-    ir = 1.0 / math.sqrt(max(num * num + den * den, 1e-300))
-    sin_lat = num * ir
-    cos_lat = den * ir
-    if z < 0.0:
-        sin_lat = -sin_lat
-    return sin_lat, cos_lat, p, za
-
-
-@njit(cache=True, error_model="numpy")
-def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
-    """Terrain point of region-frame (e, n) and dX/d(e, n).
-
-    grid = [lat0_rad, lon0_rad, dlat_rad, dlon_rad, geoid_undulation_m]; heights (n_lat, n_lon)
-    orthometric, row 0 south. Mirrors geodesy.ecef2lla (Bowring, one update), the bilinear
-    interpolation of terrain.ElevationGrid (clamped at the edges) and geodesy.lla2ecef.
-    """
-    p0 = origin_ecef[0] + e * R0[0, 0] + n * R0[1, 0]
-    p1 = origin_ecef[1] + e * R0[0, 1] + n * R0[1, 1]
-    p2 = origin_ecef[2] + e * R0[0, 2] + n * R0[1, 2]
-    # --- ecef2lla (Bowring 1976, one update; as geodesy.ecef2lla)
-    sin_lat, cos_lat, p, za = _geodetic_latitude(p0, p1, p2)
-    lat = math.atan2(sin_lat, cos_lat)
-    lon = math.atan2(p1, p0)
-    w2 = 1.0 - WGS84_E2 * sin_lat * sin_lat
-    Nr = WGS84_A_M / math.sqrt(w2)
-    Mr = WGS84_A_M * (1.0 - WGS84_E2) / (w2 * math.sqrt(w2))
-    h0 = p * cos_lat + za * abs(sin_lat) - WGS84_A_M * math.sqrt(w2)
-    # --- terrain: bilinear on the posts, clamped at the edges (as terrain.ElevationGrid)
-    n_lat = heights.shape[0]
-    n_lon = heights.shape[1]
-    half_width = 0.5 * (n_lon - 1) * grid[3]
-    d_lon = lon - grid[1]
-    d_lon -= 2.0 * math.pi * math.floor((d_lon - half_width) * (0.5 / math.pi) + 0.5)
-    u = (lat - grid[0]) / grid[2]
-    v = d_lon / grid[3]
-    # a NaN point: post 0 (int(NaN) would index anywhere); X stays NaN through p0..p2
-    uc = 0.0 if math.isnan(u) else min(max(u, 0.0), n_lat - 1.0)
-    vc = 0.0 if math.isnan(v) else min(max(v, 0.0), n_lon - 1.0)
-    i = int(min(uc, n_lat - 2.0))
-    j = int(min(vc, n_lon - 2.0))
-    tt = uc - i
-    ss = vc - j
-    h00 = heights[i, j]
-    h01 = heights[i, j + 1]
-    h10 = heights[i + 1, j]
-    h11 = heights[i + 1, j + 1]
-    d_lat0 = h10 - h00
-    d_lon0 = h01 - h00
-    g_lat = d_lat0 + ss * ((h11 - h01) - d_lat0)
-    h = h00 + ss * d_lon0 + tt * g_lat + grid[4]
-    dh_dlat = g_lat / grid[2] if u == uc else 0.0
-    dh_dlon = (d_lon0 + tt * ((h11 - h10) - d_lon0)) / grid[3] if v == vc else 0.0
-    # --- lla2ecef (cos / sin of the longitude straight from the point: lon = atan2(p1, p0))
-    if p > 0.0:
-        cl = p0 / p
-        sl = p1 / p
-    else:
-        cl = math.cos(lon)
-        sl = math.sin(lon)
-    X[0] = (Nr + h) * cos_lat * cl
-    X[1] = (Nr + h) * cos_lat * sl
-    X[2] = ((1.0 - WGS84_E2) * Nr + h) * sin_lat
-    lla[0] = lat
-    lla[1] = lon
-    lla[2] = h
-    # --- Jacobian dX/d(e, n); local axes e_hat, n_hat, u_hat at (lat, lon)
-    e_hat0, e_hat1, e_hat2 = -sl, cl, 0.0
-    n_hat0, n_hat1, n_hat2 = -sin_lat * cl, -sin_lat * sl, cos_lat
-    u_hat0, u_hat1, u_hat2 = cos_lat * cl, cos_lat * sl, sin_lat
-    for c in range(2):
-        dlat = (n_hat0 * R0[c, 0] + n_hat1 * R0[c, 1] + n_hat2 * R0[c, 2]) / (Mr + h0)
-        dlon = (e_hat0 * R0[c, 0] + e_hat1 * R0[c, 1] + e_hat2 * R0[c, 2]) / ((Nr + h0) * cos_lat)
-        a_lat = (Mr + h) * dlat
-        a_lon = (Nr + h) * cos_lat * dlon
-        a_up = dh_dlat * dlat + dh_dlon * dlon
-        J[0, c] = a_lat * n_hat0 + a_lon * e_hat0 + a_up * u_hat0
-        J[1, c] = a_lat * n_hat1 + a_lon * e_hat1 + a_up * u_hat1
-        J[2, c] = a_lat * n_hat2 + a_lon * e_hat2 + a_up * u_hat2
-
-
-@njit(cache=True, error_model="numpy")
-def _spd_inverse(S, Lc, col, Sinv):  # pragma: no cover - compiled
-    """Inverse of a symmetric positive-definite S through its Cholesky factor; returns log det S."""
-    m = S.shape[0]
-    logdet = 0.0
-    for a in range(m):
-        for b in range(a + 1):
-            acc = 0.5 * (S[a, b] + S[b, a])
-            for c in range(b):
-                acc -= Lc[a, c] * Lc[b, c]
-            if a == b:
-                d = math.sqrt(acc) if acc > 0.0 else 1e-300
-                Lc[a, a] = d
-                logdet += 2.0 * math.log(d)
-            else:
-                Lc[a, b] = acc / Lc[b, b]
-    for c in range(m):  # solve L L' X = I column by column
-        for a in range(m):
-            acc = 1.0 if a == c else 0.0
-            for b in range(a):
-                acc -= Lc[a, b] * col[b]
-            col[a] = acc / Lc[a, a]
-        for a in range(m - 1, -1, -1):
-            acc = col[a]
-            for b in range(a + 1, m):
-                acc -= Lc[b, a] * col[b]
-            col[a] = acc / Lc[a, a]
-        for a in range(m):
-            Sinv[a, c] = col[a]
-    return logdet
+# ----------------------------------------------------------------------------- one filter's EKF
 
 
 _ekf_scratch = njit(cache=True, error_model="numpy")(lambda n, m: (
@@ -239,7 +73,7 @@ def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
             for j in range(n):
                 acc += H[a, j] * PHt[j, b]
             S[a, b] = acc
-    logdet = _spd_inverse(S, Lc, col, Sinv)
+    logdet = spd_inverse(S, Lc, col, Sinv)
     for i in range(n):
         for b in range(m):
             acc = 0.0
@@ -285,27 +119,12 @@ def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - compiled
-    """Road table row (X, dX, d2X, en, tangent: 13 values) at arc length s, clipped to the road."""
-    if math.isnan(s):  # a NaN state: a NaN row (int(NaN) would index anywhere)
-        for c in range(13):
-            out[c] = math.nan
-        return
-    sc = min(max(s, 0.0), length[road])
-    u = sc / ds
-    i = min(int(math.floor(u)), cnt[road] - 2)
-    f = u - i
-    g = off[road] + i
-    for c in range(13):
-        out[c] = tab[g, c] + f * (tab[g + 1, c] - tab[g, c])
-
-
-@njit(cache=True, error_model="numpy")
 def _ekf23(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
     """``_ekf1`` for a 2-state filter and a 3-component measurement, the engine's case.
 
-    Same algebra with the sizes fixed at compile time and S (3x3) inverted by cofactors, so
-    the loops unroll: ~10x faster than the general version (tests check both agree).
+    Same algebra with the sizes fixed at compile time and S (3x3) inverted by cofactors
+    (``linalg.inv3``), so the loops unroll: ~10x faster than the general version (tests check
+    both agree).
     """
     PHt, S, _, Sinv, _, K, A, AP, KR = w
     for i in range(2):
@@ -319,20 +138,7 @@ def _ekf23(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
             v = 0.5 * (S[a, b] + S[b, a])
             S[a, b] = v
             S[b, a] = v
-    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
-    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
-    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
-    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
-    inv = 1.0 / det
-    Sinv[0, 0] = c00 * inv
-    Sinv[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) * inv
-    Sinv[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) * inv
-    Sinv[1, 0] = c01 * inv
-    Sinv[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) * inv
-    Sinv[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) * inv
-    Sinv[2, 0] = c02 * inv
-    Sinv[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) * inv
-    Sinv[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) * inv
+    det = inv3(S, Sinv)
     for i in range(2):
         for b in range(3):
             K[i, b] = PHt[i, 0] * Sinv[0, b] + PHt[i, 1] * Sinv[1, b] + PHt[i, 2] * Sinv[2, b]
@@ -351,10 +157,7 @@ def _ekf23(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
         for j in range(2):
             P_out[i, j] = (AP[i, 0] * A[j, 0] + AP[i, 1] * A[j, 1]
                            + KR[i, 0] * K[j, 0] + KR[i, 1] * K[j, 1] + KR[i, 2] * K[j, 2])
-    maha = 0.0
-    for a in range(3):
-        for b in range(3):
-            maha += y[a] * Sinv[a, b] * y[b]
+    maha = quad3(y, Sinv)
     return -0.5 * (maha + math.log(det) + 3.0 * _LOG_2PI), maha
 
 
@@ -480,56 +283,6 @@ def ground_from_measurement(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, i
 
 
 # ----------------------------------------------------------------------------- fused steps
-
-
-@njit(cache=True, error_model="numpy")
-def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
-    """bias_comp: R + diag(H_b Sigma_b H_b') on range and azimuth."""
-    for a in range(3):
-        for b in range(3):
-            Rk[a, b] = R_meas[a, b]
-    for r in range(2):
-        acc = 0.0
-        for c in range(5):
-            acc += db[r, c] * db[r, c] * sig_b2[c]
-        Rk[r, r] += acc
-
-
-@njit(cache=True, error_model="numpy")
-def _map_share(tab, off, cnt, length, ds, road, s, R_s, dd, map_var, Rk):  # pragma: no cover - compiled
-    """Road-map error: Rk += map_var h h', h = dz/dn = dz_dd R_s dX/dn, with dX/dn (table
-    columns 13-15, interpolated at arc length s as ``_road_lerp``) the ground point's derivative
-    across the road: the share of a lateral offset of 1-sigma sqrt(map_var) of the true road."""
-    if math.isnan(s):
-        for a in range(3):
-            for b in range(3):
-                Rk[a, b] = math.nan
-        return
-    sc = min(max(s, 0.0), length[road])
-    u = sc / ds
-    i = min(int(math.floor(u)), cnt[road] - 2)
-    f = u - i
-    g = off[road] + i
-    n0 = tab[g, 13] + f * (tab[g + 1, 13] - tab[g, 13])
-    n1 = tab[g, 14] + f * (tab[g + 1, 14] - tab[g, 14])
-    n2 = tab[g, 15] + f * (tab[g + 1, 15] - tab[g, 15])
-    h0 = 0.0
-    h1 = 0.0
-    h2 = 0.0
-    for a in range(3):
-        rn = R_s[a, 0] * n0 + R_s[a, 1] * n1 + R_s[a, 2] * n2
-        h0 += dd[0, a] * rn
-        h1 += dd[1, a] * rn
-        h2 += dd[2, a] * rn
-    Rk[0, 0] += map_var * h0 * h0
-    Rk[0, 1] += map_var * h0 * h1
-    Rk[0, 2] += map_var * h0 * h2
-    Rk[1, 0] += map_var * h1 * h0
-    Rk[1, 1] += map_var * h1 * h1
-    Rk[1, 2] += map_var * h1 * h2
-    Rk[2, 0] += map_var * h2 * h0
-    Rk[2, 1] += map_var * h2 * h1
-    Rk[2, 2] += map_var * h2 * h2
 
 
 @njit(cache=True, error_model="numpy")
@@ -744,6 +497,153 @@ def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
                 Ps[i, a, b] = Po[a, b]
 
 
+_bias_scratch = njit(cache=True, error_model="numpy")(lambda: (
+    np.empty(3), np.empty(3), np.empty((3, 2)), np.zeros(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
+    np.empty((3, 5)), np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2)), np.empty(2), np.empty((5, 2)),
+    np.empty((5, 5)), np.empty(5), np.zeros((5, 5)), np.empty(5), np.empty((5, 5)), np.empty((5, 5)),
+    np.zeros((5, 5))))
+"""The bias step's scratch: X, lla (3,), J (3, 2), zero3, zp (3,), dd, dv (3, 3), db (3, 5), Hf,
+Sf, Pf (2, 2), y (2,), HtB (5, 2), Y (5, 5), info (5,), Lc (5, 5), col (5,), Pinv, Ppost, Lc2
+(5, 5)."""
+
+
+@njit(cache=True, error_model="numpy")
+def _static_fiducial(fiducials, n, f, ground, sensor, xb, R2, w):  # pragma: no cover - compiled
+    """Static fiducial f of problem n (a track, or its surveyed point): its predicted report zp
+    with the bias xb (5,), the Jacobians dd, db (``_measure1``) and its innovation covariance on
+    (r, theta) Sf = R2 + Hf Pf Hf', Hf = dz_dd[:2] R_s J, into the scratch w (``_bias_scratch``)."""
+    xs, Ps, surveyed, X_sv, J_sv, P_survey = fiducials[:6]
+    origin, R0, grid, heights = ground
+    X_s, R_s, V_s = sensor
+    X, lla, J, zero3, zp, dd, dv, db, Hf, Sf, Pf = w[:11]
+    if surveyed[n, f]:
+        for a in range(3):
+            X[a] = X_sv[n, f, a]
+            for b in range(2):
+                J[a, b] = J_sv[n, f, a, b]
+        for a in range(2):
+            for b in range(2):
+                Pf[a, b] = P_survey[a, b]
+    else:
+        _ground1(xs[n, f, 0], xs[n, f, 1], origin, R0, grid, heights, X, lla, J)
+        for a in range(2):
+            for b in range(2):
+                Pf[a, b] = Ps[n, f, a, b]
+    _measure1(X, zero3, X_s, R_s, V_s, xb, zp, dd, dv, db)
+    for r in range(2):
+        for cc in range(2):
+            acc = 0.0
+            for a in range(3):
+                acc += dd[r, a] * (R_s[a, 0] * J[0, cc] + R_s[a, 1] * J[1, cc] + R_s[a, 2] * J[2, cc])
+            Hf[r, cc] = acc
+    for a in range(2):
+        for b in range(2):
+            acc = R2[a, b]
+            for c1 in range(2):
+                for c2 in range(2):
+                    acc += Hf[a, c1] * Pf[c1, c2] * Hf[b, c2]
+            Sf[a, b] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _road_fiducial(fiducials, n, m, ground, sensor, xb, R2, w):  # pragma: no cover - compiled
+    """Road fiducial m of problem n (a road track's combined state row): its predicted report zp
+    with the bias xb (5,), the Jacobians (``_measure1``) and its innovation covariance on (r,
+    theta) Sf = R2 + v h h' (v the along-road variance, h = dz_dd[:2] R_s dX/ds), plus the
+    road-map error across the road where fiducials.road_map_var[n, m] > 0, into w."""
+    row_m, Pss_m, map_var = fiducials[6], fiducials[7], fiducials[10]
+    origin, R0, grid, heights = ground
+    X_s, R_s, V_s = sensor
+    X, lla, J, zero3, zp, dd, dv, db, _, Sf = w[:10]
+    _measure1(row_m[n, m, 0:3], zero3, X_s, R_s, V_s, xb, zp, dd, dv, db)
+    h0 = 0.0
+    h1 = 0.0
+    for a in range(3):
+        rdx = R_s[a, 0] * row_m[n, m, 3] + R_s[a, 1] * row_m[n, m, 4] + R_s[a, 2] * row_m[n, m, 5]
+        h0 += dd[0, a] * rdx
+        h1 += dd[1, a] * rdx
+    v = Pss_m[n, m]
+    Sf[0, 0] = R2[0, 0] + v * h0 * h0
+    Sf[0, 1] = R2[0, 1] + v * h0 * h1
+    Sf[1, 0] = R2[1, 0] + v * h1 * h0
+    Sf[1, 1] = R2[1, 1] + v * h1 * h1
+    vm = map_var[n, m] if map_var.shape[0] > 0 else 0.0
+    if vm > 0.0:  # the road-map error across the road (``_map_share``)
+        _ground1(row_m[n, m, 9], row_m[n, m, 10], origin, R0, grid, heights, X, lla, J)
+        t0 = row_m[n, m, 11]
+        t1 = row_m[n, m, 12]
+        tn = math.sqrt(t0 * t0 + t1 * t1)
+        g0 = 0.0
+        g1 = 0.0
+        for a in range(3):
+            rn = 0.0
+            for c1 in range(3):
+                rn += R_s[a, c1] * (J[c1, 1] * t0 - J[c1, 0] * t1) / tn
+            g0 += dd[0, a] * rn
+            g1 += dd[1, a] * rn
+        Sf[0, 0] += vm * g0 * g0
+        Sf[0, 1] += vm * g0 * g1
+        Sf[1, 0] += vm * g1 * g0
+        Sf[1, 1] += vm * g1 * g1
+
+
+@njit(cache=True, error_model="numpy")
+def _fiducial_d2(Sf, db, Pb, y):  # pragma: no cover - compiled
+    """The fiducial's own innovation test statistic y' (Sf + Hb Pb Hb')^-1 y on (r, theta), with
+    the bias uncertainty Pb (5, 5) (Hb = db[:2])."""
+    g00, g01, g11 = Sf[0, 0], Sf[0, 1], Sf[1, 1]
+    for a in range(5):
+        for b in range(5):
+            g00 += db[0, a] * Pb[a, b] * db[0, b]
+            g01 += db[0, a] * Pb[a, b] * db[1, b]
+            g11 += db[1, a] * Pb[a, b] * db[1, b]
+    return quad2_sym(y[0], y[1], g00, g01, g11)
+
+
+@njit(cache=True, error_model="numpy")
+def _add_fiducial(Sf, db, y, HtB, info, Y):  # pragma: no cover - compiled
+    """One fiducial into the information sums, in place: Y += Hb' B^-1 Hb, info += Hb' B^-1 y
+    (B = Sf, Hb = db[:2]); returns y' B^-1 y."""
+    b00, b01, b10, b11 = inv2(Sf[0, 0], Sf[0, 1], Sf[1, 0], Sf[1, 1])
+    yBy = y[0] * (b00 * y[0] + b01 * y[1]) + y[1] * (b10 * y[0] + b11 * y[1])
+    for c in range(5):
+        HtB[c, 0] = db[0, c] * b00 + db[1, c] * b10
+        HtB[c, 1] = db[0, c] * b01 + db[1, c] * b11
+    for a in range(5):
+        info[a] += HtB[a, 0] * y[0] + HtB[a, 1] * y[1]
+        for b in range(5):
+            Y[a, b] += HtB[a, 0] * db[0, b] + HtB[a, 1] * db[1, b]
+    return yBy
+
+
+@njit(cache=True, error_model="numpy")
+def _bias_posterior(xb, Pb, b_true, w):  # pragma: no cover - compiled
+    """The information-form posterior of one problem's bias, in place: P+ = (Pb^-1 + Y)^-1,
+    x+ = xb + P+ info (Y, info in the scratch w); returns (info' P+ info, the NEES of x+
+    against b_true (5,) in the posterior information Pb^-1 + Y)."""
+    Y, info, Lc, col, Pinv, Ppost, Lc2 = w[13:]
+    spd_inverse(Pb, Lc, col, Pinv)
+    for a in range(5):
+        for b in range(5):
+            Pinv[a, b] += Y[a, b]
+    spd_inverse(Pinv, Lc2, col, Ppost)
+    corr = 0.0
+    for a in range(5):
+        acc = 0.0
+        for b in range(5):
+            acc += Ppost[a, b] * info[b]
+        xb[a] += acc
+        corr += info[a] * acc
+    for a in range(5):
+        for b in range(5):
+            Pb[a, b] = 0.5 * (Ppost[a, b] + Ppost[b, a])
+    e = 0.0
+    for a in range(5):
+        for b in range(5):
+            e += (b_true[a] - xb[a]) * Pinv[a, b] * (b_true[b] - xb[b])
+    return corr, e
+
+
 @njit(cache=True, error_model="numpy")
 def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate):  # pragma: no cover - compiled
     """Compound bias update of one sensor for every estimating (mode, run), in place.
@@ -762,33 +662,16 @@ def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate):  # prag
     road_map_var h h' on (r, theta), h = dz_dd[:2] R_s J n with J = d(ECEF)/d(e, n) at the
     fiducial's point and n the unit left normal of its road there (skipped where it is 0 or
     road_map_var is empty).
+    Phases, per fiducial: its prediction and B_f (``_static_fiducial``, ``_road_fiducial``), the
+    gate (``_fiducial_d2``), the information sums (``_add_fiducial``); per problem the posterior
+    (``_bias_posterior``).
     """
-    xs, Ps, surveyed, X_sv, J_sv, P_survey, row_m, Pss_m, z, use, map_var = fiducials
-    origin, R0, grid, heights = ground
-    X_s, R_s, V_s = sensor
+    surveyed, z, use = fiducials.surveyed, fiducials.z, fiducials.use
     nis, nused, nees = out
     N, Ts = surveyed.shape
-    Tm = row_m.shape[1]
-    X = np.empty(3)
-    lla = np.empty(3)
-    J = np.empty((3, 2))
-    zero3 = np.zeros(3)
-    zp = np.empty(3)
-    dd = np.empty((3, 3))
-    dv = np.empty((3, 3))
-    db = np.empty((3, 5))
-    Hf = np.empty((2, 2))
-    Sf = np.empty((2, 2))
-    Pf = np.empty((2, 2))
-    y = np.empty(2)
-    HtB = np.empty((5, 2))
-    Y = np.empty((5, 5))
-    info = np.empty(5)
-    Lc = np.zeros((5, 5))
-    col = np.empty(5)
-    Pinv = np.empty((5, 5))
-    Ppost = np.empty((5, 5))
-    Lc2 = np.zeros((5, 5))
+    Tm = fiducials.road_row.shape[1]
+    w = _bias_scratch()
+    zp, db, Sf, y, HtB, Y, info = w[4], w[7], w[9], w[11], w[12], w[13], w[14]
     for n in range(N):
         Y[:, :] = 0.0
         info[:] = 0.0
@@ -798,112 +681,20 @@ def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate):  # prag
             if not use[n, f]:
                 continue
             if f < Ts:
-                if surveyed[n, f]:
-                    for a in range(3):
-                        X[a] = X_sv[n, f, a]
-                        for b in range(2):
-                            J[a, b] = J_sv[n, f, a, b]
-                    for a in range(2):
-                        for b in range(2):
-                            Pf[a, b] = P_survey[a, b]
-                else:
-                    _ground1(xs[n, f, 0], xs[n, f, 1], origin, R0, grid, heights, X, lla, J)
-                    for a in range(2):
-                        for b in range(2):
-                            Pf[a, b] = Ps[n, f, a, b]
-                _measure1(X, zero3, X_s, R_s, V_s, xb[n], zp, dd, dv, db)
-                for r in range(2):
-                    for cc in range(2):
-                        acc = 0.0
-                        for a in range(3):
-                            acc += dd[r, a] * (R_s[a, 0] * J[0, cc] + R_s[a, 1] * J[1, cc] + R_s[a, 2] * J[2, cc])
-                        Hf[r, cc] = acc
-                for a in range(2):
-                    for b in range(2):
-                        acc = R2[a, b]
-                        for c1 in range(2):
-                            for c2 in range(2):
-                                acc += Hf[a, c1] * Pf[c1, c2] * Hf[b, c2]
-                        Sf[a, b] = acc
+                _static_fiducial(fiducials, n, f, ground, sensor, xb[n], R2, w)
             else:
-                m = f - Ts
-                _measure1(row_m[n, m, 0:3], zero3, X_s, R_s, V_s, xb[n], zp, dd, dv, db)
-                h0 = 0.0
-                h1 = 0.0
-                for a in range(3):
-                    rdx = R_s[a, 0] * row_m[n, m, 3] + R_s[a, 1] * row_m[n, m, 4] + R_s[a, 2] * row_m[n, m, 5]
-                    h0 += dd[0, a] * rdx
-                    h1 += dd[1, a] * rdx
-                v = Pss_m[n, m]
-                Sf[0, 0] = R2[0, 0] + v * h0 * h0
-                Sf[0, 1] = R2[0, 1] + v * h0 * h1
-                Sf[1, 0] = R2[1, 0] + v * h1 * h0
-                Sf[1, 1] = R2[1, 1] + v * h1 * h1
-                vm = map_var[n, m] if map_var.shape[0] > 0 else 0.0
-                if vm > 0.0:  # the road-map error across the road (``_map_share``)
-                    _ground1(row_m[n, m, 9], row_m[n, m, 10], origin, R0, grid, heights, X, lla, J)
-                    t0 = row_m[n, m, 11]
-                    t1 = row_m[n, m, 12]
-                    tn = math.sqrt(t0 * t0 + t1 * t1)
-                    g0 = 0.0
-                    g1 = 0.0
-                    for a in range(3):
-                        rn = 0.0
-                        for c1 in range(3):
-                            rn += R_s[a, c1] * (J[c1, 1] * t0 - J[c1, 0] * t1) / tn
-                        g0 += dd[0, a] * rn
-                        g1 += dd[1, a] * rn
-                    Sf[0, 0] += vm * g0 * g0
-                    Sf[0, 1] += vm * g0 * g1
-                    Sf[1, 0] += vm * g1 * g0
-                    Sf[1, 1] += vm * g1 * g1
+                _road_fiducial(fiducials, n, f - Ts, ground, sensor, xb[n], R2, w)
             y[0] = z[n, f, 0] - zp[0]
             y[1] = _wrap(z[n, f, 1] - zp[1])
-            if gate < np.inf:  # the fiducial's own innovation test, with the bias uncertainty
-                g00, g01, g11 = Sf[0, 0], Sf[0, 1], Sf[1, 1]
-                for a in range(5):
-                    for b in range(5):
-                        g00 += db[0, a] * Pb[n, a, b] * db[0, b]
-                        g01 += db[0, a] * Pb[n, a, b] * db[1, b]
-                        g11 += db[1, a] * Pb[n, a, b] * db[1, b]
-                gdet = g00 * g11 - g01 * g01
-                d2 = (g11 * y[0] * y[0] - 2.0 * g01 * y[0] * y[1] + g00 * y[1] * y[1]) / gdet
-                if d2 > gate:
-                    continue
+            if gate < np.inf and _fiducial_d2(Sf, db, Pb[n], y) > gate:  # with the bias uncertainty
+                continue
             cnt += 1
-            det = Sf[0, 0] * Sf[1, 1] - Sf[0, 1] * Sf[1, 0]
-            b00, b01, b10, b11 = Sf[1, 1] / det, -Sf[0, 1] / det, -Sf[1, 0] / det, Sf[0, 0] / det
-            yBy += y[0] * (b00 * y[0] + b01 * y[1]) + y[1] * (b10 * y[0] + b11 * y[1])
-            for c in range(5):
-                HtB[c, 0] = db[0, c] * b00 + db[1, c] * b10
-                HtB[c, 1] = db[0, c] * b01 + db[1, c] * b11
-            for a in range(5):
-                info[a] += HtB[a, 0] * y[0] + HtB[a, 1] * y[1]
-                for b in range(5):
-                    Y[a, b] += HtB[a, 0] * db[0, b] + HtB[a, 1] * db[1, b]
+            yBy += _add_fiducial(Sf, db, y, HtB, info, Y)
         nused[n] = cnt
         if cnt == 0:
             nis[n] = np.nan
             nees[n] = np.nan
             continue
-        _spd_inverse(Pb[n], Lc, col, Pinv)
-        for a in range(5):
-            for b in range(5):
-                Pinv[a, b] += Y[a, b]
-        _spd_inverse(Pinv, Lc2, col, Ppost)
-        corr = 0.0
-        for a in range(5):
-            acc = 0.0
-            for b in range(5):
-                acc += Ppost[a, b] * info[b]
-            xb[n, a] += acc
-            corr += info[a] * acc
-        for a in range(5):
-            for b in range(5):
-                Pb[n, a, b] = 0.5 * (Ppost[a, b] + Ppost[b, a])
+        corr, e = _bias_posterior(xb[n], Pb[n], b_true[n], w)
         nis[n] = yBy - corr
-        e = 0.0
-        for a in range(5):
-            for b in range(5):
-                e += (b_true[n, a] - xb[n, a]) * Pinv[a, b] * (b_true[n, b] - xb[n, b])
         nees[n] = e

@@ -437,8 +437,10 @@ class CoupledTracker(MeasurementTracker):
             y[:, j, 1] = wrap_angle(y[:, j, 1])
             Hl[:, j] = np.concatenate([H, Hb], axis=-1)
         xo, Po, w = np.empty_like(xb), np.empty_like(Pb), np.empty((b.size, 2))
-        road_pair_updates(self.x, self.P, b.astype(np.int64), idx, np.ascontiguousarray(xb), np.ascontiguousarray(Pb),
-                          Hl, y, R, np.asarray(own_only, bool), np.ascontiguousarray(self.cj[b, blk]), xo, Po, w)
+        prior = joint_kernels.PairPrior(np.ascontiguousarray(xb), np.ascontiguousarray(Pb),
+                                        np.ascontiguousarray(self.cj[b, blk]))
+        road_pair_updates(self.x, self.P, b.astype(np.int64), idx, prior, joint_kernels.PairReport(Hl, y, R),
+                          np.asarray(own_only, bool), joint_kernels.PairPosterior(xo, Po, w))
         self.xj[b, blk], self.Pj[b, blk], self.mu_j[b, blk] = xo, Po, w
 
     def _write_back(self, on_survey) -> None:

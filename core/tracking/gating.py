@@ -18,6 +18,7 @@ from numba import njit, prange
 
 from core.kernels import steps as kernels
 from core.kernels.bundles import RoadPrediction, StaticPrediction
+from core.kernels.linalg import inv3_spd, quad3
 from core.simulation import FALSE_ALARM_MAX_RANGE_RATE_MPS
 from core.tracking.parallel import thread_chunks
 
@@ -46,6 +47,14 @@ class DwellReports(NamedTuple):
     label: np.ndarray
     ln_beta: np.ndarray
     r_slant: np.ndarray
+
+
+class GateScores(NamedTuple):
+    """What the gate writes per problem and slot: ll (B, P, J) each (slot, report) pair's
+    log-likelihood (-inf outside the gate), srr (B, P) the slot's range-rate innovation variance."""
+
+    ll: np.ndarray
+    srr: np.ndarray
 
 
 def beta_density(per_km2: float, range_m, mdv_mps: float):
@@ -129,26 +138,6 @@ def gate(pool, reports: DwellReports, Pb_use, gate_chi2: float, out=None):
 # compiled steps
 
 @njit(cache=True, error_model="numpy")
-def _inv3(S, Si):  # pragma: no cover - compiled
-    """Inverse of a symmetric 3x3 into Si; returns ln det S (-inf if not positive)."""
-    a, b, c = S[0, 0], S[0, 1], S[0, 2]
-    d, e, f = S[1, 1], S[1, 2], S[2, 2]
-    A = d * f - e * e
-    Bc = c * e - b * f
-    C = b * e - c * d
-    det = a * A + b * Bc + c * C
-    if det <= 0.0:
-        return -np.inf
-    Si[0, 0] = A / det
-    Si[0, 1] = Si[1, 0] = Bc / det
-    Si[0, 2] = Si[2, 0] = C / det
-    Si[1, 1] = (a * f - c * c) / det
-    Si[1, 2] = Si[2, 1] = (b * c - a * e) / det
-    Si[2, 2] = (a * d - b * b) / det
-    return math.log(det)
-
-
-@njit(cache=True, error_model="numpy")
 def _slot_S(H, P, Rk, Hb, Pb, S, T):  # pragma: no cover - compiled
     """S = H P H' + R + Hb Pb Hb' of one slot (3 x 3); T (3, 5, 5) scratch: the products
     Hb[r, a] Pb[a, c], formed once for the three columns q (each term is (Hb Pb) Hb[q, c], in
@@ -170,22 +159,24 @@ def _slot_S(H, P, Rk, Hb, Pb, S, T):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll,
-                           srr):  # pragma: no cover - compiled
+def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, gate, scores):
+    # pragma: no cover - compiled
     """Gate and score every (slot, report) pair of every problem.
 
     Static slots: static (``bundles.StaticPrediction``, (B*Ps, ...)), P_s (B*Ps, 2, 2); road slots
     per IMM model: road (``RoadPrediction``, (B*Pm, Mo, ...)), P_r (B*Pm, Mo, 2, 2); active
     (B, Ps + Pm); Pb (B, 5, 5) each problem's predicted bias covariance; z (B, J, 3), z_ok
-    (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model.
-    Outputs ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf outside the gate;
-    srr (B, Ps + Pm): the range-rate innovation variance (the first model's for road slots).
+    (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model. Outputs
+    (scores, ``GateScores``): ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf
+    outside the gate; srr (B, Ps + Pm): the range-rate innovation variance (the first model's for
+    road slots).
     Rewritten in place: on entry every row with a finite ll has srr set (a row is written with
     its srr, and copied with it), so an inactive slot's row is reset to -inf / NaN only where
     its srr is set; rows already clear are not touched.
     """
     zp_s, H_s, R_s, Hb_s = static
     c_r, zp_r, H_r, R_r, Hb_r = road
+    ll, srr = scores
     B, P, J = ll.shape
     Ps = zp_s.shape[0] // B
     Pm = P - Ps
@@ -212,7 +203,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
                 i = b * Ps + p
                 _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S, T)
                 srr[b, p] = S[2, 2]
-                lds[0] = _inv3(S, Si[0])
+                lds[0] = inv3_spd(S, Si[0])
                 for a in range(3):
                     zpm[0, a] = zp_s[i, a]
                 cm[0] = 1.0
@@ -223,7 +214,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
                     _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], S, T)
                     if m == 0:
                         srr[b, p] = S[2, 2]
-                    lds[m] = _inv3(S, Si[m])
+                    lds[m] = inv3_spd(S, Si[m])
                     for a in range(3):
                         zpm[m, a] = zp_r[i, m, a]
                     cm[m] = max(c_r[i, m], 1e-300)
@@ -243,10 +234,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
                     for a in range(3):
                         y[a] = z[b, j, a] - zpm[m, a]
                     y[1] = kernels._wrap(y[1])
-                    d2 = 0.0
-                    for a in range(3):
-                        for c in range(3):
-                            d2 += y[a] * Si[m, a, c] * y[c]
+                    d2 = quad3(y, Si[m])
                     best = min(best, d2)
                     lm = math.log(cm[m]) - 0.5 * (d2 + lds[m] + log2pi3)
                     if lm > lmax:
@@ -265,7 +253,8 @@ def gate_reports(static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr, n_c
     B = active.shape[0]
     n = min(B, n_chunks)
     for c in prange(n):
-        _gate_reports_problems(c * B // n, (c + 1) * B // n, static, P_s, road, P_r, active, Pb, z, z_ok, gate, ll, srr)
+        _gate_reports_problems(c * B // n, (c + 1) * B // n, static, P_s, road, P_r, active, Pb, z, z_ok, gate,
+                               GateScores(ll, srr))
 
 
 @njit(cache=True, error_model="numpy")
@@ -302,9 +291,9 @@ def road_outside_gate(road, P_r, Pb, per_problem, z, upd, gate, out):  # pragma:
                         for f in range(2):
                             acc += H[i, m, a, e] * P_r[i, m, e, f] * H[i, m, c, f]
                     S[a, c] = acc
-            if _inv3(S, Si) == -np.inf:
+            if inv3_spd(S, Si) == -np.inf:
                 continue
-            if _d2(y[m], Si) <= gate:
+            if quad3(y[m], Si) <= gate:
                 inside = True
                 break
         if inside:
@@ -312,17 +301,8 @@ def road_outside_gate(road, P_r, Pb, per_problem, z, upd, gate, out):  # pragma:
         best = np.inf
         for m in range(Mo):
             _slot_S(H[i, m], P_r[i, m], Rk[i, m], Hb[i, m], Pb[i // per_problem], S, T)
-            if _inv3(S, Si) == -np.inf:
+            if inv3_spd(S, Si) == -np.inf:
                 continue
-            best = min(best, _d2(y[m], Si))
+            best = min(best, quad3(y[m], Si))
         out[i] = gate < best < np.inf
 
-
-@njit(cache=True, error_model="numpy")
-def _d2(y, Si):  # pragma: no cover - compiled
-    """y' Si y of a 3-vector."""
-    d2 = 0.0
-    for a in range(3):
-        for c in range(3):
-            d2 += y[a] * Si[a, c] * y[c]
-    return d2

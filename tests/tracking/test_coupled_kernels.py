@@ -83,8 +83,9 @@ def test_the_whitened_pair_update_equals_road_pair_row():
         out = [np.empty((2, 2)), np.empty((2, 2, 2)), np.empty(2)]
         ref = [np.empty((2, 2)), np.empty((2, 2, 2)), np.empty(2)]
         x_ref, P_ref = x.copy(), P.copy()
-        assert ck._road_pair_row(x_ref, P_ref, idx, xb, Pb, Hl, y, R, False, c, *ref, ck._pair_scratch(n))
-        assert ck._pair_update(x, P, idx, xb, Pb, Hl, y, R, c, *out, ck._fast_scratch(n), n, False)
+        prior, report = ck.PairPrior(xb, Pb, c), ck.PairReport(Hl, y, R)
+        assert ck._road_pair_row(x_ref, P_ref, idx, prior, report, False, ck.PairPosterior(*ref), ck._pair_scratch(n))
+        assert ck._pair_update(x, P, idx, prior, report, ck.PairPosterior(*out), ck._fast_scratch(n), n, False)
         np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(P, P_ref, rtol=1e-11, atol=1e-11)
         for a, b in zip(out, ref, strict=True):

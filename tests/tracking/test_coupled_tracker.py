@@ -7,6 +7,7 @@ import pytest
 from core import api
 from core.budget import block_capacity, joint_state_bytes
 from core.evaluation.consistency import consistency_shares
+from core.kernels.coupled_bundles import PairPosterior, PairPrior, PairReport
 from core.tracking.coupled import joint_update
 from core.tracking.coupled_tracker import joint_time_update, lowrank_update, point_updates, road_pair_updates
 
@@ -245,7 +246,7 @@ def test_the_compiled_road_pair_update_equals_the_numpy_composition():
                 for j in range(2))
     xo, Po, wo = np.empty_like(xb), np.empty_like(Pb), np.empty((M, 2))
     xc, Pc = x.copy(), P.copy()
-    road_pair_updates(xc, Pc, rows, idx, xb, Pb, Hl, y, R, own, c, xo, Po, wo)
+    road_pair_updates(xc, Pc, rows, idx, PairPrior(xb, Pb, c), PairReport(Hl, y, R), own, PairPosterior(xo, Po, wo))
     np.testing.assert_allclose(wo, w, rtol=1e-10)
     np.testing.assert_allclose(xc[rows], x_ref, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(Pc[rows], P_ref, rtol=1e-8, atol=1e-8)

@@ -29,6 +29,10 @@ else NaN (the caller's scenario ``[noise]`` then):
 The cross-range sigma D32.13 is a distance across the line of sight; it is turned into an angle
 with the slant range r, as ``core.models.measurement.horizontal_map_from_measurement`` scales the
 azimuth error by r, so a writer that sends r * sigma_theta gets sigma_theta back.
+
+The writer's side, :func:`geolocate_reports`, is the inverse: measured (r, theta, rdot) located on
+the terrain from the reported sensor position with no bias correction (as the platform did), and
+D32.7 = rdot + (d / r) . V_s.
 """
 from __future__ import annotations
 
@@ -39,6 +43,7 @@ import numpy as np
 from core.filters.kalman import wrap_angle
 from core.geometry import geodesy
 from core.io.stanag4607_types import Platform
+from core.models.measurement import ground_from_measurement
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +109,44 @@ def platform_measurements(platform: Platform) -> PlatformMeasurements:
         sigma=sigma, truth_entity=r.truth_tag_entity, target_ecef=X_t, sensor_ecef=X_s, sensor_vel_ecef=V_s,
         sensor_R_enu_ecef=R_s,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class GeolocatedReports:
+    """What a platform would send for measured reports: the inverse of :func:`platform_measurements`
+    (shape (...) each, the leading shape of ``z``)."""
+
+    lat_rad: np.ndarray
+    lon_rad: np.ndarray
+    height_m: np.ndarray
+    """Above the WGS-84 ellipsoid: the terrain height where the report lands."""
+    radial_velocity_mps: np.ndarray
+    """D32.7: the range rate with the sensor's own motion along the line of sight removed."""
+    sigma_cross_range_m: np.ndarray
+    """D32.13: sigma_azimuth_rad times the slant range."""
+
+
+def geolocate_reports(z, sigma_azimuth_rad, X_s, V_s, R_s, frame, iterations: int = 8) -> GeolocatedReports:
+    """Locate measured (range, azimuth, range rate) on the terrain as the platform would, from its
+    reported position and no bias correction: the 4607 report of a simulated measurement.
+
+    z : (..., 3) [range_m, azimuth_rad, range_rate_mps]; sigma_azimuth_rad : (...);
+    X_s, V_s : (..., 3) reported sensor position and velocity, ECEF; R_s : (..., 3, 3) its R_enu_ecef;
+    frame : core.geometry.ground_frame.GroundFrame (the terrain the reports land on).
+
+    The point is ``core.models.measurement.ground_from_measurement`` with zero bias (``iterations``
+    lifts to the terrain), so :func:`platform_measurements` of the written report gives back z to
+    the iteration's accuracy and the format's quantisation (tests/io/test_measurements.py).
+    """
+    z = np.asarray(z, dtype=float)
+    en = ground_from_measurement(z, np.zeros(z.shape[:-1] + (5,)), X_s, R_s, frame, iterations=iterations)
+    X_t, lla = frame.ground(en)
+    d = np.einsum("...ij,...j->...i", np.asarray(R_s), X_t - X_s)
+    u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    v_s_enu = np.einsum("...ij,...j->...i", np.asarray(R_s), np.asarray(V_s))
+    radial = z[..., 2] + np.einsum("...i,...i->...", u, v_s_enu)
+    return GeolocatedReports(lla[..., 0], wrap_angle(lla[..., 1]), lla[..., 2], radial,
+                             np.asarray(sigma_azimuth_rad) * z[..., 0])
 
 
 def _nominal_sigmas(platform: Platform) -> np.ndarray:

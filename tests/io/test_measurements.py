@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 
 from core.geometry import geodesy
+from core.geometry.ground_frame import GroundFrame
+from core.geometry.terrain import synthetic_terrain
 from core.io import Dwells, JobDefinition, Mission, Platform, PlatformLocations, Reports, decode_4607
-from core.io.measurements import platform_measurements
+from core.io.measurements import geolocate_reports, platform_measurements
 from core.io.stanag4607_writer import encode_4607
 from core.models import measurement
 
@@ -160,3 +162,56 @@ def test_missing_geometry_gives_nan_not_a_guess(missing):
         z = platform_measurements(p).z
         first = p.dwells.report_start[1]
         assert np.all(np.isnan(z[:first, 2])) and np.all(np.isfinite(z[:first, :2])) and np.all(np.isfinite(z[first:]))
+
+
+def test_geolocated_measurements_come_back_from_the_reports():
+    """The writer's side: biased simulated measurements located on the terrain from the reported
+    sensor position (geolocate_reports), sent as 4607 reports and recomputed, give back z. Without
+    quantisation to the inversion's convergence (measured: 2.7e-9 m, 2.5e-14 rad, 3.7e-12 m/s with 8
+    lifts); through write/read (measured: 0.052 m, 4.6e-8 rad, 0.0093 m/s, the azimuth sigma 4.9e-7 rad)
+    within bounds from the LSBs as in the test above (1 m heights, depression below 8 deg here;
+    the 1 dm cross-range step over 90 km for the sigma)."""
+    rng = np.random.default_rng(15)
+    terrain = synthetic_terrain(LAT0, LON0, 18e3, 100.0, 700.0, 12, rng=np.random.default_rng(3),
+                                geoid_undulation_m=-32.0)
+    frame = GroundFrame(np.array([LAT0, LON0, 0.0]), terrain)
+    K, per = 5, 8
+    az = rng.uniform(0, 2 * np.pi, K)
+    sensor_enu = np.stack([1e5 * np.cos(az), 1e5 * np.sin(az), rng.uniform(8e3, 12e3, K)], axis=-1)
+    X_s = geodesy.enu2ecef(sensor_enu, np.array([LAT0, LON0, 0.0]))
+    lla_s = geodesy.ecef2lla(X_s)
+    R_s = geodesy.R_enu_ecef(lla_s[:, 0], lla_s[:, 1])
+    v_enu = np.stack([rng.uniform(-200, 200, K), rng.uniform(-200, 200, K), np.zeros(K)], axis=-1)
+    V_s = geodesy.enu2ecefv(v_enu, lla_s[:, 0], lla_s[:, 1])
+    dwell = np.repeat(np.arange(K), per)
+    X_t, _ = frame.ground(rng.uniform(-6e3, 6e3, (K * per, 2)))
+    V_t = geodesy.enu2ecefv(np.stack([rng.uniform(-20, 20, K * per), rng.uniform(-20, 20, K * per),
+                                      np.zeros(K * per)], -1), LAT0, LON0)
+    bias = np.array([20.0, -15.0, 10.0, 25.0, 2e-3])
+    z = measurement.measure(X_t, V_t, X_s[dwell], R_s[dwell], V_s[dwell], bias)
+    sigma_az = np.full(K * per, 1.5e-3)
+    g = geolocate_reports(z, sigma_az, X_s[dwell], V_s[dwell], R_s[dwell], frame)
+    dwells = Dwells.build(K, time_s=DAY_S + 40_000.0 + np.arange(K), job_id=5, mission_id=1, revisit_index=0,
+                          dwell_index=np.arange(K), last_dwell=False, sensor_lat_rad=lla_s[:, 0],
+                          sensor_lon_rad=lla_s[:, 1], sensor_height_m=lla_s[:, 2], sigma_sensor_along_track_m=3.0,
+                          sigma_sensor_cross_track_m=3.0, sigma_sensor_altitude_m=5.0,
+                          sensor_track_rad=np.arctan2(v_enu[:, 0], v_enu[:, 1]) % (2 * np.pi),
+                          sensor_speed_mps=np.hypot(v_enu[:, 0], v_enu[:, 1]), sensor_vertical_velocity_mps=0.0,
+                          n_reports=np.full(K, per))
+    reports = Reports.build(K * per, dwell=dwell, lat_rad=g.lat_rad, lon_rad=g.lon_rad, height_m=g.height_m,
+                            radial_velocity_mps=g.radial_velocity_mps, sigma_slant_range_m=10.0,
+                            sigma_cross_range_m=g.sigma_cross_range_m, sigma_height_m=5.0,
+                            sigma_radial_velocity_mps=1.0, truth_tag_application=1, truth_tag_entity=np.arange(K * per))
+    job = JobDefinition(5, 5, "SIM", 0, 1, (0.6, 0.6, 0.63, 0.63), (-2.06, -2.04, -2.04, -2.06), 1, 10.0,
+                        3.0, 3.0, 5.0, np.nan, np.nan, 12.5, 1.5e-3, 0.75, np.nan, np.nan, np.nan, 1, 1)
+    platform = Platform("GEO", (Mission("M", "F", 0, "C", DAY),), {5: job}, dwells, reports, PlatformLocations.empty())
+    got = platform_measurements(platform)
+    assert np.max(np.abs(got.z[:, 0] - z[:, 0])) < 1e-6
+    assert np.max(np.abs(np.angle(np.exp(1j * (got.z[:, 1] - z[:, 1]))))) < 1e-10
+    assert np.max(np.abs(got.z[:, 2] - z[:, 2])) < 1e-9
+    np.testing.assert_allclose(got.sigma[:, 1], sigma_az, rtol=1e-12)
+    back = platform_measurements(decode_4607(encode_4607([platform])).platforms["GEO"])
+    assert np.max(np.abs(back.z[:, 0] - z[:, 0])) < 0.5 * np.sin(np.radians(8.0)) + 0.02
+    assert np.max(np.abs(np.angle(np.exp(1j * (back.z[:, 1] - z[:, 1]))))) < 2 * 5.2e-3 / 9e4
+    assert np.max(np.abs(back.z[:, 2] - z[:, 2])) < 0.005 + 200 * np.hypot(1, 1) * np.pi / 2**16 + 0.0005
+    assert np.max(np.abs(back.sigma[:, 1] - sigma_az)) < 0.05 / 9e4 + 1e-9

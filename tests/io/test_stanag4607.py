@@ -588,6 +588,25 @@ def test_refuses_a_platform_inside_the_earth():
     one_line_refusal(encode_4607([deep]), "(dwell): D9 sensor altitude = -6000000.00 m", "inside the Earth")
 
 
+def test_platform_locations_decode_and_one_inside_the_earth_is_refused():
+    """Platform location segments (type 13) built with the stanag4607 encoder: decoded to its
+    values; an altitude L4 of -7 km is refused like D9."""
+    mission = stanag4607.MissionSegment(b"MSN".ljust(12), b"FLT".ljust(12), 200, b"CFG".ljust(10), 2026, 4, 29)
+
+    def location(alt_cm):
+        return stanag4607.PlatformLocationSegment(
+            30_600_000, stanag4607.SignedBinaryAngle(2**30, 32), stanag4607.BinaryAngle(3 * 2**30, 32), alt_cm,
+            stanag4607.BinaryAngle(2**14, 16), 118_000, -3).to_segment()
+
+    good = _ref_packet(b"LOC", 0, [mission.to_segment(), location(860_000)])
+    loc = decode_4607(good).platforms["LOC"].locations
+    assert loc.time_s[0] == DAY_S + 30_600.0 and np.degrees(loc.lat_rad[0]) == 45.0
+    assert np.degrees(loc.lon_rad[0]) == -90.0 and np.degrees(loc.track_rad[0]) == 90.0
+    assert (loc.height_m[0], loc.speed_mps[0], loc.vertical_velocity_mps[0]) == (8600.0, 118.0, -0.3)
+    one_line_refusal(_ref_packet(b"LOC", 0, [mission.to_segment(), location(-700_000)]),
+                     "packet 0, segment 1 (platform location): L4 platform altitude = -7000.00 m", "inside the Earth")
+
+
 def test_refuses_a_dwell_before_any_mission_segment():
     rng = np.random.default_rng(5)
     data = encode_4607([make_platform(rng, n_dwells=2)])

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from core.estimation.results import EstimationResult
-from core.evaluation import files, intervals, plots, result_metrics, scene, tables
+from core.evaluation import consistency, files, intervals, observability, plots, result_metrics, scene, tables
 from core.evaluation.metrics import htle_m, rms
 from core.scenario import Scenario
 from core.simulation import Measurements, World
@@ -240,14 +240,11 @@ class Results:
 
     def track_nees_frame(self) -> pd.DataFrame:
         """The tracks' NEES per mode, target class and state, with its bands (``consistency``)."""
-        from core.evaluation import consistency
-
         return consistency.track_nees_frame(self)
 
     def observability_frame(self) -> pd.DataFrame:
         """Eigen-directions of each estimating mode's and sensor's bias information (``observability``)."""
-        from core.evaluation.observability import observability_frame
-        return observability_frame(self)
+        return observability.observability_frame(self)
 
     def plot_htle(self, path, target: str = "target-3"):
         """HTLE against time, one curve per mode, as Figure 4 (PNG; ``plots.plot_htle``)."""

@@ -55,7 +55,7 @@ MAX_PACKET_BYTES = 4 * 1024 * 1024
 MAX_TOTAL_REPORTS = 2_000_000
 """Most target reports in one file: the decoded arrays take about 140 bytes per report (280 MB)."""
 MAX_TOTAL_DWELLS = 200_000
-"""Most dwells in one file (55 h at one dwell per second), about 1 kB each while reading."""
+"""Most dwells in one file (55 h at one dwell per second), a few hundred bytes each while reading."""
 MAX_REPORTS_PER_DWELL = 65_535
 """D5 is a 16-bit count; the segment's own bytes are the binding limit (checked before allocating)."""
 MIN_SENSOR_ALTITUDE_M = -500.0

@@ -35,7 +35,7 @@ from core.estimation.modes import (
     mode_style,
     parse_mode,
 )
-from core.estimation.parameters import bias_prior
+from core.estimation.parameters import FilterSettings, filter_settings
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.explain import (
     AzimuthEffect,
@@ -56,7 +56,7 @@ from core.evaluation.spikes import SPIKE_MIN_RATIO, Spike, detect_spikes
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
 from core.geometry.platforms import platform_ecef, sensor_ground_tracks
-from core.models.bias_dynamics import BIAS_COMPONENTS
+from core.models.bias_dynamics import BIAS_COMPONENTS, bias_prior
 from core.models.measurement import bias_jacobians
 from core.scenario import (
     ASSOCIATIONS,
@@ -325,14 +325,16 @@ def _merge_trackers(modes, parts, where) -> TrackerResult:
 
 
 def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_runs: int = 1, progress=None,
-             association: str | None = None) -> EstimationResult:
+             association: str | None = None, settings: FilterSettings | None = None) -> EstimationResult:
     """Every mode over every Monte-Carlo run of simulated measurements: the facade picks the
     association (``oracle``, ``gnn`` or ``mht``; None: the scenario's ``tracker.association``)
-    and the bias estimator and hands them to the one dwell loop."""
+    and the bias estimator and hands them to the one dwell loop, each with the same filter
+    settings (None: built here from the scenario and the world, ``filter_settings``)."""
     association = scn.tracker.association if association is None else association
     if association not in ASSOCIATIONS:
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
     modes = tuple(modes)
+    settings = filter_settings(scn, world) if settings is None else settings
     # lanes with an estimator of their own run in their own loop, merged by lane: the coupled
     # estimator (one joint state per lane and run) and the consider filter (Schmidt-Kalman tracks)
     for kind in ("coupled", "consider"):
@@ -340,24 +342,25 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
         if not apart:
             continue
         others = tuple(m for m in modes if not getattr(m, kind))
-        parts = [run_estimation(world, apart, meas.n_runs, *_own_strategies(kind, world, meas, scn, apart,
-                                                                              covariance_runs, association),
-                                covariance_runs=covariance_runs, progress=progress if not others else None)]
+        strategies = _own_strategies(kind, world, meas, scn, settings, apart, covariance_runs, association)
+        parts = [run_estimation(world, apart, meas.n_runs, *strategies, covariance_runs=covariance_runs,
+                                progress=progress if not others else None)]
         if others:
-            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association))
+            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association, settings))
         return _merge_lanes(modes, parts)
     if association == "oracle":
-        tracks = OracleAssociation(world, meas, scn, modes, covariance_runs)
+        tracks = OracleAssociation(world, meas, scn, settings, modes, covariance_runs)
     else:
         from core.tracking.tracker import MeasurementTracker  # imported when used: the oracle runs start faster
 
-        tracks = MeasurementTracker(world, meas, scn, modes, association, covariance_runs)
-    bias = DecoupledBiasEKF(world, meas, scn, modes)
+        tracks = MeasurementTracker(world, meas, scn, settings, modes, association, covariance_runs)
+    bias = DecoupledBiasEKF(world, meas, settings, modes)
     return run_estimation(world, modes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
                           progress=progress)
 
 
-def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int, association: str) -> tuple:
+def _own_strategies(kind: str, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int,
+                    association: str) -> tuple:
     """(association, bias estimator) of the lanes that run apart: the coupled estimator is both
     (with the truth labels, or with the tracker's associations). Imported when used: most
     runs need none of them."""
@@ -367,14 +370,15 @@ def _own_strategies(kind: str, world, meas, scn, modes, covariance_runs: int, as
 
     if kind == "coupled":
         if association == "oracle":
-            joint = CoupledOracle(world, meas, scn, modes, covariance_runs)
+            joint = CoupledOracle(world, meas, scn, settings, modes, covariance_runs)
         else:
-            joint = CoupledTracker(world, meas, scn, modes, association, covariance_runs)
+            joint = CoupledTracker(world, meas, scn, settings, modes, association, covariance_runs)
         return joint, CoupledBias(joint)
     if association != "oracle":
-        joint = CoupledTracker(world, meas, scn, modes, association, covariance_runs)
+        joint = CoupledTracker(world, meas, scn, settings, modes, association, covariance_runs)
         return joint, CoupledBias(joint)
-    return ConsiderOracle(world, meas, scn, modes, covariance_runs), DecoupledBiasEKF(world, meas, scn, modes)
+    return (ConsiderOracle(world, meas, scn, settings, modes, covariance_runs),
+            DecoupledBiasEKF(world, meas, settings, modes))
 
 
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,

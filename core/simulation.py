@@ -22,16 +22,9 @@ from core.geometry.ground_frame import GroundFrame
 from core.geometry.platforms import Racetrack, dwell_schedule, platform_ecef, sample_platform
 from core.geometry.targets import RoadPath, build_road_path, lateral_map_offsets, model_speed_profile
 from core.geometry.terrain import ElevationGrid, load_elevation_file, synthetic_terrain
-from core.models.bias_dynamics import N_BIAS, sample_ou_paths
+from core.models.bias_dynamics import N_BIAS, bias_sigmas, sample_ou_paths
 from core.models.measurement import measure
 from core.models.world import World
-
-
-def bias_sigmas(bias) -> tuple[np.ndarray, np.ndarray]:
-    """Per-component (sigma, tau) arrays (5,) for (x_b, y_b, z_b, r_b, theta_b)."""
-    sigma = np.array([bias.platform_sigma_m] * 3 + [bias.range_sigma_m, bias.azimuth_sigma_rad])
-    tau = np.array([bias.platform_tau_s] * 3 + [bias.range_tau_s, bias.azimuth_tau_s])
-    return sigma, tau
 
 
 def build_terrain(scn) -> ElevationGrid:
@@ -115,12 +108,6 @@ def map_error_offsets(scn, paths: tuple[RoadPath, ...], t_s: np.ndarray) -> np.n
         s_grid, d_grid = lateral_map_offsets(p.length_m, tg.map_error_sigma_m, tg.map_error_correlation_m, rng)
         out[:, j] = np.interp(p.arc_state(t_s)[0], s_grid, d_grid)
     return out
-
-
-def map_error_variances(scn) -> np.ndarray:
-    """(Tm,) the lateral variance of each mover's mapped road (m^2): ``map_error_sigma_m``
-    squared, what the trackers take as known map uncertainty (0: an exact map)."""
-    return np.array([t.map_error_sigma_m for t in scn.targets], dtype=float) ** 2
 
 
 def build_world(scn, terrain: ElevationGrid | None = None) -> World:

@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from core import api
-from core.estimation.parameters import road_table
+from core.estimation.parameters import filter_settings, road_table
 from core.evaluation.files import OUTPUTS
 from core.models.measurement import measure, wrap_innovation
 
@@ -270,7 +270,7 @@ def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, floa
     n = world.dwell_t_s.size * runs * world.n_targets
     best, decoupled = np.inf, np.inf
     for _ in range(repeats):  # interleaved: other work on the machine slows both alike
-        joint = CoupledOracle(world, meas, scn, modes)
+        joint = CoupledOracle(world, meas, scn, filter_settings(scn, world), modes)
         run_estimation(world, modes, runs, joint, CoupledBias(joint))
         best = min(best, joint.seconds()["target_steps"] / n * 1e6)
         decoupled = min(decoupled, target_update_us(api.run(scn, ("non_surveyed",), runs=runs, seed=1))[0])

@@ -11,7 +11,7 @@ import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
-from core.estimation.parameters import bias_prior, fiducial_gate, filter_parameters
+from core.estimation.parameters import FilterSettings
 from core.filters.bias_filter import bias_predict
 from core.kernels import steps as kernels
 from core.kernels.bundles import BiasOutputs, kernel_array
@@ -21,10 +21,10 @@ from core.models.bias_dynamics import N_BIAS
 class DecoupledBiasEKF:
     """Per-sensor decoupled bias EKF for every lane and run (see the module docstring)."""
 
-    def __init__(self, world, meas, scn, modes):
+    def __init__(self, world, meas, settings: FilterSettings, modes):
         K, R, S = world.dwell_t_s.size, meas.n_runs, world.n_sensors
         L = len(modes)
-        self.sigma_b, self.tau_b = bias_prior(scn.bias)
+        self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
         lanes = ModeLanes.of(modes)
         self.est_lane = lanes.estimates
         self.est_idx = lanes.estimating
@@ -35,8 +35,8 @@ class DecoupledBiasEKF:
         self.Pb = np.broadcast_to(np.diag(self.sigma_b**2), (L, R, S, N_BIAS, N_BIAS)).copy()
         self.tb_last = np.full(S, world.dwell_t_s[0])
         self.ou_cache: dict = {}  # OU transition per step length
-        self.gate = fiducial_gate(scn.tracker.fiducial_gate_probability)
-        self.R2 = filter_parameters(scn)[2][:2, :2]
+        self.gate = settings.fiducial_gate
+        self.R2 = settings.meas_cov[:2, :2]
         self.ground = world.frame
         # the true bias of the dwell's sensor for every estimating problem, for the NEES: (K, Ne, 5)
         dwell_bias = meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None]

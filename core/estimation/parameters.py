@@ -1,32 +1,66 @@
-"""Filter settings derived from a scenario, shared by the associations and the bias estimators."""
+"""The filter settings of one estimation: what every strategy's filters take from the scenario
+and the world, built once (``filter_settings``, called by the facade, ``core.api.estimate``)
+and handed to each strategy's constructor (the associations and the bias estimators)."""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from core.filters.target_filter import switching_matrix
 from core.geometry.roads import RoadTable, tabulate_roads
-from core.simulation import World, bias_sigmas
+from core.kernels.bundles import MotionModel, NoiseModel
+from core.models.bias_dynamics import bias_prior
+from core.models.map_error import map_error_variances
+from core.simulation import World
 
 
-def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
-    """The bias filter's prior 1-sigma (5,) and correlation times (5,) from ``[bias]``.
+@dataclass(frozen=True, eq=False)
+class FilterSettings:
+    """The settings every strategy's filters share (``filter_settings`` builds them).
 
-    A bias switched off (sigma 0) keeps a tiny prior (1 um, 1 nrad) so that the bias
-    covariance stays invertible for the information-form update. Lanes that estimate
-    nothing carry this stationary prior as their bias covariance.
+    The arrays are the ones the kernels take as they are: a strategy passes ``motion`` and
+    ``noise`` straight to ``kernels.road_predict`` / ``static_predict``.
     """
-    sigma_b, tau_b = bias_sigmas(bias)
-    return np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9])), np.maximum(tau_b, 1e-9)
+
+    motion: MotionModel
+    """The road IMM: the models' switching matrix Pi (2, 2) and acceleration PSDs q (2,)
+    (m^2/s^3), quiet model first, then manoeuvre (``[tracker]``)."""
+    meas_cov: np.ndarray
+    """(3, 3) the reports' noise covariance diag(range m^2, azimuth rad^2, range rate (m/s)^2)."""
+    bias_sigma: np.ndarray
+    """(5,) the bias prior's 1-sigma per component (m, m, m, m, rad; ``bias_dynamics.bias_prior``)."""
+    bias_tau_s: np.ndarray
+    """(5,) the bias components' correlation times (s)."""
+    map_var_m2: np.ndarray
+    """(Tm,) each mover's road-map lateral variance (m^2; ``map_error.map_error_variances``)."""
+    noise: NoiseModel
+    """(meas_cov, bias_sigma^2, map_var_m2): the kernels add the bias prior's share to R only in
+    the problems flagged to inflate it (bias_comp) and the map's share on roads with one."""
+    fiducial_gate: float
+    """The chi-square (2 dof) gate of a fiducial's innovation in the bias update (inf: none)."""
+    road_table: RoadTable
+    """The movers' roads, tabulated (``road_table``)."""
+    initial_speed_sigma_mps: float
+    """A new road track's prior 1-sigma of its speed along the road (m/s)."""
+    survey_cov_m2: np.ndarray
+    """(2, 2) a surveyed location's covariance in (east, north) (m^2)."""
 
 
-def filter_parameters(scn) -> tuple:
-    """(Pi, q, R_meas, sigma_b, tau_b) of a scenario: the IMM switching matrix (2, 2), the two
-    models' PSDs (2,), the measurement covariance (3, 3) and the bias prior (``bias_prior``)."""
-    trk = scn.tracker
-    Pi = switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob)
-    q = np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])
-    sig_noise = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
-    return (Pi, q, np.diag(sig_noise**2)) + bias_prior(scn.bias)
+def filter_settings(scn, world: World) -> FilterSettings:
+    """The filter settings of a scenario and its world (see ``FilterSettings``)."""
+    trk, noise = scn.tracker, scn.noise
+    sigma_b, tau_b = bias_prior(scn.bias)
+    sig_noise = np.array([noise.range_sigma_m, noise.azimuth_sigma_rad, noise.range_rate_sigma_mps])
+    meas_cov = np.diag(sig_noise**2)
+    map_var = map_error_variances(scn)
+    return FilterSettings(
+        motion=MotionModel(switching_matrix(trk.quiet_to_manoeuvre_prob, trk.manoeuvre_to_quiet_prob),
+                           np.array([trk.quiet_q_m2ps3, trk.manoeuvre_q_m2ps3])),
+        meas_cov=meas_cov, bias_sigma=sigma_b, bias_tau_s=tau_b, map_var_m2=map_var,
+        noise=NoiseModel(meas_cov, sigma_b**2, map_var), fiducial_gate=fiducial_gate(trk.fiducial_gate_probability),
+        road_table=road_table(world), initial_speed_sigma_mps=trk.initial_speed_sigma_mps,
+        survey_cov_m2=np.eye(2) * scn.fiducials.survey_sigma_m**2)
 
 
 def fiducial_gate(probability: float) -> float:

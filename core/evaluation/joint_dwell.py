@@ -346,6 +346,7 @@ def _started(joint, blocks) -> np.ndarray:
 
 def _replay(res, mode_name: str, k: int, run: int, reference: str) -> JointDwell:
     from core.estimation.interfaces import Dwell
+    from core.estimation.parameters import filter_settings
     from core.evaluation.metrics import nees_band
     from core.filters.kalman import wrap_angle
     from core.models.bias_dynamics import N_BIAS
@@ -354,7 +355,7 @@ def _replay(res, mode_name: str, k: int, run: int, reference: str) -> JointDwell
     world, meas, scn, est = res.world, res.meas, res.scenario, res.est
     li = res.mode_names.index(mode_name)
     mode = est.modes[li]
-    joint = CoupledOracle(world, meas, scn, (mode,), covariance_runs=1)
+    joint = CoupledOracle(world, meas, scn, filter_settings(scn, world), (mode,), covariance_runs=1)
     joint.compiled = reference == "compiled"  # "all": the NumPy reference from the first dwell
     t_prev = float(world.dwell_t_s[0])
     for kk in range(k):

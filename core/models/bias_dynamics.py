@@ -81,3 +81,22 @@ def sample_ou_paths(times_s, tau_s, sigma, rng, leading_shape=()):
         b = F[k - 1] * b + np.sqrt(Q[k - 1]) * w[k - 1]
         out[k] = b
     return out
+
+
+def bias_sigmas(bias) -> tuple[np.ndarray, np.ndarray]:
+    """The stationary sigma (5,) and time constant tau (5,) (s) of each component of a
+    scenario's ``[bias]`` table, in state order: what the simulation draws the true biases from."""
+    sigma = np.array([bias.platform_sigma_m] * 3 + [bias.range_sigma_m, bias.azimuth_sigma_rad])
+    tau = np.array([bias.platform_tau_s] * 3 + [bias.range_tau_s, bias.azimuth_tau_s])
+    return sigma, tau
+
+
+def bias_prior(bias) -> tuple[np.ndarray, np.ndarray]:
+    """The bias filters' prior 1-sigma (5,) and correlation times (5,) (s) from ``[bias]``.
+
+    A bias switched off (sigma 0) keeps a tiny prior (1 um, 1 nrad) so that the bias
+    covariance stays invertible for the information-form update. Lanes that estimate
+    nothing carry this stationary prior as their bias covariance.
+    """
+    sigma_b, tau_b = bias_sigmas(bias)
+    return np.maximum(sigma_b, np.array([1e-6, 1e-6, 1e-6, 1e-6, 1e-9])), np.maximum(tau_b, 1e-9)

@@ -29,33 +29,31 @@ import time
 import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
-from core.estimation.parameters import filter_parameters, road_table
-from core.estimation.results import nees2
+from core.estimation.parameters import FilterSettings
 from core.filters.kalman import wrap_angle
 from core.kernels import steps as kernels
-from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.bundles import ROW_WIDTH, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
-from core.simulation import map_error_variances
+from core.tracking.recording import write_tracks
 
 
 class ConsiderOracle:
     """Schmidt-Kalman tracks with truth-label association (``interfaces.Association``)."""
 
-    def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
+    def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         if any(not m.consider for m in modes):
             raise ValueError("ConsiderOracle runs the consider mode only")
         self.world, self.meas, self.frame = world, meas, world.frame
-        self.table = road_table(world)
-        Pi, q, R_meas, sigma_b, tau_b = filter_parameters(scn)
-        self.Pi, self.motion, self.R_meas = Pi, MotionModel(Pi, q), R_meas
-        # R is not inflated; the road-map error's lateral share is added to the road tracks' R
-        self.map_var = map_error_variances(scn)
-        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS), self.map_var)
-        self.sigma_b, self.tau_b = sigma_b, tau_b
+        self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
+        self.Pi = self.motion.Pi
+        # R is never inflated (no problem flagged bias_comp); the road-map error's lateral share is
+        # added to the road tracks' R
+        self.map_var, self.noise = settings.map_var_m2, settings.noise
+        self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
         S = world.n_sensors
-        self.Pbb = np.diag(np.tile(sigma_b**2, S))  # (5S, 5S) stationary
-        self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
+        self.Pbb = np.diag(np.tile(self.sigma_b**2, S))  # (5S, 5S) stationary
+        self.initial_speed_sigma_mps = settings.initial_speed_sigma_mps
         L, R, T = len(modes), meas.n_runs, world.n_targets
         si, mi = world.static_index, world.mover_index
         self.L, self.R, self.Rc, self.Ts, self.Tm, self.S = L, R, min(covariance_runs, R), si.size, mi.size, S
@@ -68,7 +66,7 @@ class ConsiderOracle:
         self.mu = np.full((L, R, self.Tm, Mo), 0.5)
         self.xc = np.zeros((L, R, self.Tm, 2))
         self.Pc = np.tile(np.eye(2), (L, R, self.Tm, 1, 1))
-        self.row_c = np.zeros((L, R, self.Tm, 13))
+        self.row_c = np.zeros((L, R, self.Tm, ROW_WIDTH))
         self.valid = np.zeros((L, R, T), bool)
         self.road = np.broadcast_to(np.arange(self.Tm), (L, R, self.Tm)).reshape(-1).copy()
         self.t_prev = np.full(S, np.nan)
@@ -213,23 +211,8 @@ class ConsiderOracle:
         return None  # the biases are not estimated
 
     def record(self, dwell: Dwell, out: Record) -> None:
-        k, Rc = dwell.k, self.Rc
-        si, mi = self.world.static_index, self.world.mover_index
-        tan = self.row_c[..., 11:13]
-        out.track_en[k][:, :, si] = self.xs
-        out.track_en[k][:, :, mi] = self.row_c[..., 9:11]
-        out.track_ven[k][:, :, mi] = tan * self.xc[..., 1, None]
-        out.track_P_en[k][:, :, si] = self.Ps[:, :Rc]
-        out.track_P_en[k][:, :, mi] = (self.Pc[:, :Rc, :, 0, 0, None, None] * tan[:, :Rc, :, :, None]
-                                       * tan[:, :Rc, :, None, :])
-        out.track_valid[k] = self.valid
-        out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :Rc, :, 1]
-        nees, nees_pos = out.track_nees[k], out.track_nees_position[k]
-        e = self.xc - self.world.truth_road_state[k]
-        nees[:, :, mi] = nees2(e, self.Pc)
-        nees_pos[:, :, mi] = e[..., 0] ** 2 / self.Pc[..., 0, 0]
-        nees[:, :, si] = nees_pos[:, :, si] = nees2(self.xs - self.world.truth_en_m[k, si], self.Ps)
-        nees[~self.valid] = nees_pos[~self.valid] = np.nan
+        """The dwell's track rows (``recording.write_tracks``)."""
+        write_tracks(out, dwell.k, self.world, self.xs, self.Ps, self.row_c, self.xc, self.Pc, self.mu, self.valid)
 
     def seconds(self) -> dict:
         return {"target_steps": self.t_target}

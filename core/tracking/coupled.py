@@ -65,12 +65,12 @@ import time
 import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
-from core.estimation.parameters import bias_prior, filter_parameters, road_table
+from core.estimation.parameters import FilterSettings
 from core.estimation.results import nees2
 from core.filters.kalman import wrap_angle
 from core.kernels import coupled_steps as joint_kernels
 from core.kernels import steps as kernels
-from core.kernels.bundles import MotionModel, NoiseModel, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.bundles import MotionModel, RoadPrediction, RoadTracks, StaticPrediction
 from core.kernels.coupled_steps import (
     BiasStep,
     JointDwell,
@@ -83,9 +83,9 @@ from core.kernels.coupled_steps import (
 )
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
-from core.simulation import map_error_variances
 from core.tracking.gating import LOST_COAST_S, LOST_GATE  # the decoupled oracle's own rule
 from core.tracking.parallel import thread_chunks
+from core.tracking.recording import road_states_record
 
 
 def predict_static(frame, noise, en, bias, dwell):
@@ -174,16 +174,15 @@ class CoupledOracle:
     compiled = True
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
-    def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
+    def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         if any(not m.coupled for m in modes):
             raise ValueError("CoupledOracle runs @coupled modes only")
         self.world, self.meas, self.frame = world, meas, world.frame
-        self.table = road_table(world)
-        Pi, q, R_meas, _, _ = filter_parameters(scn)
-        self.Pi, self.q, self.R_meas = Pi, q, R_meas
-        self.noise = NoiseModel(R_meas, np.zeros(N_BIAS), map_error_variances(scn))  # the map's share of R
-        self.sigma_b, self.tau_b = bias_prior(scn.bias)
-        self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
+        self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
+        self.Pi, self.q = self.motion
+        self.noise = settings.noise  # the map's share of R (never inflated: no problem is flagged bias_comp)
+        self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
+        self.initial_speed_sigma_mps = settings.initial_speed_sigma_mps
         L, R, S, T = len(modes), meas.n_runs, world.n_sensors, world.n_targets
         si, mi = world.static_index, world.mover_index
         U = min(scn.fiducials.static_movers_used, si.size)
@@ -212,7 +211,7 @@ class CoupledOracle:
             for u in range(U):
                 i = self.i_static[u]
                 self.x[sv, i:i + 2] = survey[self.run_of[sv], u]
-                self.P[sv, i:i + 2, i:i + 2] = np.eye(2) * scn.fiducials.survey_sigma_m**2
+                self.P[sv, i:i + 2, i:i + 2] = settings.survey_cov_m2
             self.started[np.ix_(sv, si[:U])] = True
         # static movers outside the joint state: plain static tracks (no bias correction)
         self.xs = np.zeros((self.N, si.size, 2))
@@ -230,7 +229,6 @@ class CoupledOracle:
         self.out2 = np.zeros((self.N, self.Tm), bool)  # ... the one before
         self.t_report = np.zeros((self.N, self.Tm))  # the time of the mover's last report
         self.c = np.zeros((self.N, self.Tm, 2))
-        self.motion = MotionModel(np.ascontiguousarray(Pi, dtype=float), np.ascontiguousarray(q, dtype=float))
         # the kernels' layout (``coupled_steps.JointLayout``): each target's block, mover and static index
         self.k_block = np.full(T, -1, np.int64)
         self.k_block[si[:U]] = self.i_static
@@ -608,14 +606,11 @@ class CoupledOracle:
                         + np.arange(2)[None, :]]  # (N, Tm, 2, 2)
             row = np.concatenate(self.table.evaluate(np.broadcast_to(np.arange(self.Tm), (self.N, self.Tm)),
                                                      xm[..., 0]), axis=-1)
-            tan = row[..., 11:13]
-            en[:, mi] = row[..., 9:11]
-            Pen[:, mi] = Pm[..., 0, 0, None, None] * tan[..., :, None] * tan[..., None, :]
-            out.track_ven[k][:, :, mi] = (tan * xm[..., 1, None]).reshape(L, R, self.Tm, 2)
+            road = road_states_record(row, xm, Pm, w.truth_road_state[k])
+            en[:, mi], Pen[:, mi] = road.en, road.P_en
+            out.track_ven[k][:, :, mi] = road.ven.reshape(L, R, self.Tm, 2)
             out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :, 1].reshape(L, R, self.Tm)[:, :Rc]
-            e = xm - w.truth_road_state[k]
-            nees[:, mi] = nees2(e, Pm)
-            nees_pos[:, mi] = e[..., 0] ** 2 / Pm[..., 0, 0]
+            nees[:, mi], nees_pos[:, mi] = road.nees, road.nees_position
         valid = self.valid
         nees[~valid] = nees_pos[~valid] = np.nan
         out.track_en[k] = en.reshape(L, R, self.T, 2)

@@ -72,11 +72,10 @@ import numpy as np
 
 from core.budget import block_capacity
 from core.estimation.interfaces import BiasPrediction, Dwell, Record
-from core.estimation.parameters import bias_prior
+from core.estimation.parameters import FilterSettings
 from core.estimation.results import CONFIRMED
 from core.filters.kalman import wrap_angle
 from core.kernels import coupled_steps as joint_kernels
-from core.kernels.bundles import NoiseModel
 from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point_updates, road_pair_updates: tested here)
     BiasRecord,
     JointStates,
@@ -142,12 +141,12 @@ class CoupledTracker(MeasurementTracker):
     """The dwell's joint updates in one compiled call (``coupled_steps.tracker_updates``); False:
     the NumPy reference (``_updates_reference``)."""
 
-    def __init__(self, world, meas, scn, modes, association: str, covariance_runs: int = 1):
+    def __init__(self, world, meas, scn, settings: FilterSettings, modes, association: str, covariance_runs: int = 1):
         self.consider = all(m.consider for m in modes)
         if not (self.consider or all(m.coupled for m in modes)):
             raise ValueError("CoupledTracker runs either @coupled modes or the consider mode")
-        super().__init__(world, meas, scn, modes, association, covariance_runs)
-        self.sigma_b, self.tau_b = bias_prior(scn.bias)
+        super().__init__(world, meas, scn, settings, modes, association, covariance_runs)
+        self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
         self.S = world.n_sensors
         self.nb = N_BIAS * self.S
         # the surveyed locations are states only where a lane uses them (else their rows would only
@@ -175,7 +174,6 @@ class CoupledTracker(MeasurementTracker):
         self.Pj = np.tile(np.eye(2), (B, C, 2, 1, 1))
         self.cj = np.full((B, C, 2), 0.5)  # predicted model probabilities
         self.mu_j = np.full((B, C, 2), 0.5)
-        self.point = NoiseModel(self.cfg.R_meas, np.zeros(N_BIAS), self.cfg.noise.map_var)
         self.blocks_dropped = 0
         self._ou_steps: dict = {}  # dt -> the biases' OU step, tiled over the sensors
         self.n_used = np.zeros(B, np.int64)
@@ -337,8 +335,8 @@ class CoupledTracker(MeasurementTracker):
         bs = slice(s * N_BIAS, (s + 1) * N_BIAS)
         leaf = pool.f_best[bb, ff]
         z = self.reports.z[bb, self.best_rep[bb, ff]]
-        en0, C, P0 = first_report_prior(self.frame, self.point, self.cfg.R_meas, z, self.x[bb, bs], self.P[bb, bs, :],
-                                        self.P[bb, bs, bs], dwell)
+        en0, C, P0 = first_report_prior(self.frame, self.cfg.noise, self.cfg.R_meas, z, self.x[bb, bs],
+                                        self.P[bb, bs, :], self.P[bb, bs, bs], dwell)
         is_road = leaf >= pool.Ps
         x0, C0, Pblk = en0.copy(), C.copy(), P0.copy()
         w = np.where(is_road, pool.road_key[bb, np.maximum(leaf, 0)], -1)
@@ -380,7 +378,7 @@ class CoupledTracker(MeasurementTracker):
                              self.nb + 2 * self.U)
         joint_kernels.tracker_updates(JointStates(self.x, self.P), self._blocks(), self._links(), batch,
                                       dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays,
-                                      self.point, dwell.sensor, thread_chunks(self.B))
+                                      self.cfg.noise, dwell.sensor, thread_chunks(self.B))
 
     def _updates_reference(self, dwell: Dwell, upd_b, on_survey, own) -> None:
         """The NumPy reference of the compiled ``_updates``: round q takes the q-th updated track
@@ -413,7 +411,7 @@ class CoupledTracker(MeasurementTracker):
         idx = np.concatenate([i[:, None] + np.arange(2), np.broadcast_to(bias_idx, (b.size, N_BIAS))], axis=1)
         x = self.x[b]
         en = x[np.arange(b.size)[:, None], idx[:, :2]]
-        zp, H, Hb, Rm = predict_static(self.frame, self.point, en, x[:, bias_idx], dwell)
+        zp, H, Hb, Rm = predict_static(self.frame, self.cfg.noise, en, x[:, bias_idx], dwell)
         y = z - zp
         y[:, 1] = wrap_angle(y[:, 1])
         point_updates(self.x, self.P, b.astype(np.int64), idx.astype(np.int64),
@@ -432,7 +430,7 @@ class CoupledTracker(MeasurementTracker):
         y = np.empty((b.size, 2, 3))
         R = np.empty((b.size, 2, 3, 3))
         for j in range(2):
-            zp, H, Hb, R[:, j] = predict_road(self.table, self.point, road, xb[:, j], bias, dwell)
+            zp, H, Hb, R[:, j] = predict_road(self.table, self.cfg.noise, road, xb[:, j], bias, dwell)
             y[:, j] = z - zp
             y[:, j, 1] = wrap_angle(y[:, j, 1])
             Hl[:, j] = np.concatenate([H, Hb], axis=-1)

@@ -41,14 +41,13 @@ import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
-from core.estimation.parameters import filter_parameters, road_table
-from core.estimation.results import nees2
+from core.estimation.parameters import FilterSettings
 from core.kernels import steps as kernels
-from core.kernels.bundles import MotionModel, NoiseModel, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
-from core.simulation import map_error_variances
 from core.tracking.gating import LOST_COAST_S, LOST_GATE, road_outside_gate
+from core.tracking.recording import write_tracks
 
 
 def fiducial_masks(modes, world, static_used: int):
@@ -73,25 +72,22 @@ def fiducial_masks(modes, world, static_used: int):
 class OracleAssociation:
     """Truth-label association over every lane, run and target (``interfaces.Association``)."""
 
-    def __init__(self, world, meas, scn, modes, covariance_runs: int = 1):
+    def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         si, mi = world.static_index, world.mover_index
         if not (np.array_equal(si, np.arange(si.size)) and np.array_equal(mi, np.arange(si.size, world.n_targets))):
             raise ValueError("targets must be ordered static movers first, then movers (simulation.build_world)")
         self.world, self.meas, self.frame = world, meas, world.frame
-        self.table = road_table(world)
-        Pi, q, self.R_meas, sigma_b, _ = filter_parameters(scn)
-        self.motion = MotionModel(Pi, q)
+        self.table, self.R_meas, self.motion = settings.road_table, settings.meas_cov, settings.motion
         # each road's map-error lateral variance: its predictions and its fiducial add that share
-        self.map_var = map_error_variances(scn)
-        self.noise = NoiseModel(self.R_meas, sigma_b**2, self.map_var)
-        self.initial_speed_sigma_mps = scn.tracker.initial_speed_sigma_mps
+        self.map_var, self.noise = settings.map_var_m2, settings.noise
+        self.initial_speed_sigma_mps = settings.initial_speed_sigma_mps
         self.feedback = scn.tracker.static_fiducial_tracks == "bias_corrected"
         self.lanes = ModeLanes.of(modes)
         L, R, T = len(modes), meas.n_runs, world.n_targets
         self.L, self.R, self.Rc, self.Ts, self.Tm = L, R, min(covariance_runs, R), si.size, mi.size
         self._static_groups(modes)
         self._allocate_tracks()
-        self._fiducial_inputs(modes, scn)
+        self._fiducial_inputs(modes, scn, settings)
         self.valid = np.zeros((L, R, T), bool)
         self.lost_m = np.zeros(self.Nm, bool)  # per dwell: the mover track's report is beyond LOST_GATE
         self.out1_m = np.zeros(self.Nm, bool)  # the mover track's last report was beyond LOST_GATE
@@ -128,7 +124,7 @@ class OracleAssociation:
         self.infl_s = np.broadcast_to(inflate[self.group_rep][:, None, None], (G, R, Ts)).reshape(-1).copy()
         self.xc = np.zeros((L, R, Tm, 2))
         self.Pc = np.zeros((L, R, Tm, 2, 2))
-        self.row_c = np.zeros((L, R, Tm, 13))
+        self.row_c = np.zeros((L, R, Tm, ROW_WIDTH))
         self.c_r = np.zeros((L, R, Tm, Mo))
         self.zp_r = np.zeros((L, R, Tm, Mo, 3))
         self.H_r = np.zeros((L, R, Tm, Mo, 3, 2))
@@ -148,7 +144,7 @@ class OracleAssociation:
         self.static_pred = StaticPrediction(self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
                                             self.Rm_s.reshape(Ns, 3, 3), Hb_s.reshape(Ns, 3, 5))
 
-    def _fiducial_inputs(self, modes, scn):
+    def _fiducial_inputs(self, modes, scn, settings: FilterSettings):
         """The fixed parts of the fiducial batch: which targets are fiducials, the survey."""
         world, meas, si = self.world, self.meas, self.world.static_index
         est_idx = self.lanes.estimating
@@ -157,7 +153,7 @@ class OracleAssociation:
         fid, surveyed = fiducial_masks(modes, world, scn.fiducials.static_movers_used)
         self.fid_e = fid[est_idx][:, None, :]                   # (Le, 1, T)
         surv_s = surveyed[est_idx][:, None, :][..., si]         # (Le, 1, Ts)
-        self.P_survey = np.eye(2) * scn.fiducials.survey_sigma_m**2
+        self.P_survey = settings.survey_cov_m2
         Xsv, _, Jsv = self.frame.ground(meas.survey_en_m[:, si], jacobian=True)  # (R, Ts, ...) fixed points
         self.surv_e = np.broadcast_to(surv_s, (Le, R, Ts)).reshape(self.Ne, Ts).copy()
         self.Xsv_e = np.broadcast_to(Xsv, (Le, R, Ts, 3)).reshape(self.Ne, Ts, 3).copy()
@@ -228,8 +224,8 @@ class OracleAssociation:
                 restart = np.zeros_like(self.valid)
                 restart[..., Ts:] = again.reshape(L, R, Tm)
                 self.restarts += int(again.sum())
-        kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, table.kernel_arrays,
-                            RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, 13)))
+        combined = RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, ROW_WIDTH))
+        kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, table.kernel_arrays, combined)
         kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.static_pred, z_s, u_s)
         self.t_target += time.perf_counter() - t_k
         self.t_report_m[np.broadcast_to(self.has[:, Ts:], (L, R, Tm)).reshape(-1)] = dwell.t_s
@@ -284,31 +280,17 @@ class OracleAssociation:
         return FiducialBatch(
             static_en=self.xs_g[ge].reshape(Ne, Ts, 2), static_P=self.Ps_g[ge].reshape(Ne, Ts, 2, 2),
             surveyed=self.surv_e, survey_X=self.Xsv_e, survey_J=self.Jsv_e, survey_P=self.P_survey,
-            road_row=self.row_c[est_idx].reshape(Ne, Tm, 13),
+            road_row=self.row_c[est_idx].reshape(Ne, Tm, ROW_WIDTH),
             road_var=np.ascontiguousarray(self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm)),
             z=self.z[est_idx].reshape(Ne, T, 3), use=use,
             **({"road_map_var": np.tile(self.map_var, (Ne, 1))} if self.map_var.any() else {}))
 
     def record(self, dwell: Dwell, out: Record) -> None:
-        k, Rc, lg = dwell.k, self.Rc, self.lane_group
-        si, mi = self.world.static_index, self.world.mover_index
-        row_c, xc, Pc = self.row_c, self.xc, self.Pc
-        tan_m = row_c[..., 11:13]
-        out.track_en[k][:, :, si] = self.xs_g[lg]
-        out.track_en[k][:, :, mi] = row_c[..., 9:11]
-        out.track_ven[k][:, :, mi] = tan_m * xc[..., 1, None]
-        out.track_P_en[k][:, :, si] = self.Ps_g[lg, :Rc]
-        out.track_P_en[k][:, :, mi] = (Pc[:, :Rc, :, 0, 0, None, None] * tan_m[:, :Rc, :, :, None]
-                                       * tan_m[:, :Rc, :, None, :])
-        out.track_valid[k] = self.valid
-        out.manoeuvre_prob[k][:, :, mi] = self.mu[:, :Rc, :, 1]
-        # NEES of each track in its own state: movers (s, s_dot) on their road, static (e, n)
-        nees, nees_pos = out.track_nees[k], out.track_nees_position[k]
-        e = xc - self.world.truth_road_state[k]
-        nees[:, :, mi] = nees2(e, Pc)
-        nees_pos[:, :, mi] = e[..., 0] ** 2 / Pc[..., 0, 0]
-        nees[:, :, si] = nees_pos[:, :, si] = nees2(self.xs_g[lg] - self.world.truth_en_m[k, si], self.Ps_g[lg])
-        nees[~self.valid] = nees_pos[~self.valid] = np.nan
+        """The dwell's track rows (``recording.write_tracks``): each lane's static group's static
+        tracks, its road tracks' combined states."""
+        lg = self.lane_group
+        write_tracks(out, dwell.k, self.world, self.xs_g[lg], self.Ps_g[lg], self.row_c, self.xc, self.Pc, self.mu,
+                     self.valid)
 
     def seconds(self) -> dict:
         return {"target_steps": self.t_target}

@@ -100,10 +100,9 @@ import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
-from core.estimation.parameters import filter_parameters, road_table
+from core.estimation.parameters import FilterSettings
 from core.geometry.roads import road_splits
 from core.kernels.bundles import MotionModel, NoiseModel
-from core.simulation import map_error_variances
 from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
 from core.tracking.gating import dwell_reports, gate
 from core.tracking.hypotheses import assign_gnn, branch_mht, select_global
@@ -154,13 +153,12 @@ class TrackerConfig:
     box_hi: np.ndarray
 
     @classmethod
-    def of(cls, scn, association: str, table) -> TrackerConfig:
+    def of(cls, scn, settings: FilterSettings, association: str) -> TrackerConfig:
         from core.evaluation.metrics import chi2_ppf as ppf  # scipy.stats.chi2.ppf to the bit, lighter
 
         mht = association == "mht"
-        trk, det = scn.tracker, scn.detection
-        Pi, q, R_meas, sigma_b, _ = filter_parameters(scn)
-        sig_b2 = sigma_b**2
+        trk, det, table = scn.tracker, scn.detection, settings.road_table
+        R_meas, sig_b2 = settings.meas_cov, settings.noise.sig_b2
         R_gate = R_meas.copy()
         R_gate[0, 0] += sig_b2[3] + sig_b2[:3].mean()
         R_gate[1, 1] += sig_b2[4]
@@ -169,8 +167,7 @@ class TrackerConfig:
         W = table.count.size
         return cls(
             mht=mht, max_tracks=trk.max_tracks, max_leaves=trk.mht_max_leaves if mht else 1,
-            n_scan=trk.mht_n_scan if mht else 1, motion=MotionModel(Pi, q),
-            noise=NoiseModel(R_meas, sig_b2, map_error_variances(scn)),
+            n_scan=trk.mht_n_scan if mht else 1, motion=settings.motion, noise=settings.noise,
             R_meas=R_meas, R_gate=R_gate,
             gate=float(ppf(trk.gate_probability, 3)), gate1=float(ppf(trk.gate_probability, 1)),
             snap_gate=float(ppf(0.999, 2)), pd=det.probability, ln_pd=math.log(det.probability),
@@ -182,7 +179,7 @@ class TrackerConfig:
             confirm_m=trk.confirm_m, confirm_n=trk.confirm_n, delete_misses=trk.delete_misses,
             k_best=trk.mht_hypotheses, prune_gap=trk.mht_prune_log_ratio, amb_gap=trk.mht_ambiguity_log_ratio,
             n_used=scn.fiducials.static_movers_used, range_rate_sigma_mps=scn.noise.range_rate_sigma_mps,
-            initial_speed_sigma_mps=trk.initial_speed_sigma_mps,
+            initial_speed_sigma_mps=settings.initial_speed_sigma_mps,
             box_lo=np.array([b[0] for b in boxes]).reshape(W, 2), box_hi=np.array([b[1] for b in boxes]).reshape(W, 2))
 
 
@@ -203,13 +200,13 @@ class MeasurementTracker:
 
     PHASES = ("predict", "gate", "associate", "update", "manage", "fiducials", "output")
 
-    def __init__(self, world, meas, scn, modes, association: str, covariance_runs: int = 1):
+    def __init__(self, world, meas, scn, settings: FilterSettings, modes, association: str, covariance_runs: int = 1):
         if association not in ("gnn", "mht"):
             raise ValueError(f"association {association!r}: the tracker runs 'gnn' or 'mht'")
         self.association = association
         self.world, self.meas, self.frame = world, meas, world.frame
-        self.table = road_table(world)
-        self.cfg = cfg = TrackerConfig.of(scn, association, self.table)
+        self.table = settings.road_table
+        self.cfg = cfg = TrackerConfig.of(scn, settings, association)
         L, R = len(modes), meas.n_runs
         self.L, self.R, self.B = L, R, L * R
         self.lanes = ModeLanes.of(modes)
@@ -219,8 +216,8 @@ class MeasurementTracker:
         si = world.static_index
         survey_en = meas.survey_en_m[:, si[:cfg.n_used]]  # (R, U, 2) the surveyed locations known
         X, _, Jsv = self.frame.ground(survey_en, jacobian=True)
-        foot = static_footprint(world, meas, filter_parameters(scn)[3])[:, :cfg.n_used]  # (R, U, 2, 2)
-        self.survey = SurveyedLocations(survey_en, X, Jsv, foot, np.eye(2) * scn.fiducials.survey_sigma_m**2)
+        foot = static_footprint(world, meas, settings.bias_sigma)[:, :cfg.n_used]  # (R, U, 2, 2)
+        self.survey = SurveyedLocations(survey_en, X, Jsv, foot, settings.survey_cov_m2)
         self.J = world.n_targets + meas.false_z.shape[2]
         self.log = TrackerLog(world, world.dwell_t_s.size, L, R, cfg.max_tracks, self.J, min(covariance_runs, R))
         self.splits = road_splits(self.table) if cfg.mht else None

@@ -352,3 +352,45 @@ def test_track_quality_is_the_per_track_htle(small):
     h = small.htle[m, li, 1, j]
     assert row["rms_htle_m"] == pytest.approx(np.sqrt(np.mean(h**2)))
     assert row["max_htle_m"] == pytest.approx(h.max()) and row["lost"] == (h.max() > 50.0)
+
+
+def test_filter_settings_hold_the_scenarios_numbers(scn):
+    """``filter_settings`` against the paper file's [noise], [bias] and [tracker] (6 m, 2 mrad,
+    2 m/s; the bias prior 2.5 m x 3, 6 m, 2 mrad with 120, 500, 300 s), the kernels' NoiseModel
+    made of the same arrays, the world's road table; a bias switched off keeps the tiny prior
+    (1 um, 1 nrad) that keeps the bias covariance invertible."""
+    from core.estimation.parameters import filter_settings, road_table
+
+    world = api.prepare(scn)
+    fs = filter_settings(scn, world)
+    np.testing.assert_array_equal(fs.meas_cov, np.diag([6.0**2, 2e-3**2, 2.0**2]))
+    np.testing.assert_array_equal(fs.bias_sigma, [2.5, 2.5, 2.5, 6.0, 2e-3])
+    np.testing.assert_array_equal(fs.bias_tau_s, [120.0, 120.0, 120.0, 500.0, 300.0])
+    assert fs.noise.R_meas is fs.meas_cov and fs.noise.map_var is fs.map_var_m2
+    np.testing.assert_array_equal(fs.noise.sig_b2, fs.bias_sigma**2)
+    np.testing.assert_array_equal(fs.motion.Pi.sum(axis=1), [1.0, 1.0])
+    assert fs.motion.q.tolist() == [scn.tracker.quiet_q_m2ps3, scn.tracker.manoeuvre_q_m2ps3]
+    assert fs.road_table is road_table(world) and fs.map_var_m2.shape == (world.mover_index.size,)
+    assert fs.fiducial_gate == np.inf  # the paper files' gate probability 1: no gate
+    off = api.with_overrides(scn, **{"bias.range_sigma_m": 0.0, "bias.azimuth_sigma_mrad": 0.0})
+    np.testing.assert_array_equal(filter_settings(off, world).bias_sigma, [2.5, 2.5, 2.5, 1e-6, 1e-9])
+
+
+def test_one_estimation_builds_its_filter_settings_once(scn, monkeypatch):
+    """The decoupled, consider and coupled lanes run in three loops (``api.estimate``); the
+    settings are built once and every strategy gets that one object."""
+    from core.estimation import bias_estimators
+    from core.tracking import consider, coupled, oracle
+
+    built, seen = [], []
+    real = api.filter_settings
+    monkeypatch.setattr(api, "filter_settings", lambda s, w: built.append(real(s, w)) or built[-1])
+    for cls in (oracle.OracleAssociation, consider.ConsiderOracle, coupled.CoupledOracle):
+        init = cls.__init__
+        monkeypatch.setattr(cls, "__init__", lambda self, *a, init=init: seen.append(a[3]) or init(self, *a))
+    init = bias_estimators.DecoupledBiasEKF.__init__
+    monkeypatch.setattr(bias_estimators.DecoupledBiasEKF, "__init__",
+                        lambda self, *a, init=init: seen.append(a[2]) or init(self, *a))
+    short = api.with_overrides(scn, **{"time.end_s": 500.0})
+    api.run(short, ("bias_comp", "consider", "surveyed", "surveyed@coupled"), runs=1, seed=1)
+    assert len(built) == 1 and len(seen) == 5 and all(s is built[0] for s in seen)

@@ -50,11 +50,11 @@ def test_the_tolerance_catches_a_tiny_change_of_an_estimator_constant(stored, or
     """The decoupled bias filter's azimuth time constant (300 s; the simulated truth keeps its
     own) moved by 1e-6 relative, 0.3 ms: the tolerance check fails. Moved by one ulp (5.7e-14 s),
     the results move by less than two builds differ by: only the bit check sees that change."""
-    from core.estimation import bias_estimators
+    from core.estimation import parameters
 
     got0, want_sha, want_reduced = oracle_case
     assert not ed.compare(got0, want_sha, want_reduced)
-    real = bias_estimators.bias_prior
+    real = parameters.bias_prior
 
     def prior(bias, factor):
         sigma, tau = real(bias)
@@ -63,7 +63,7 @@ def test_the_tolerance_catches_a_tiny_change_of_an_estimator_constant(stored, or
         return sigma, tau
 
     for factor, caught_by_tolerance in ((1.0 + 1e-6, True), (np.nextafter(1.0, 2.0), False)):
-        monkeypatch.setattr(bias_estimators, "bias_prior", lambda b, f=factor: prior(b, f))
+        monkeypatch.setattr(parameters, "bias_prior", lambda b, f=factor: prior(b, f))
         got = ed.case_results(ed.SCENARIOS[0], "oracle")
         assert bool(ed.compare(got, want_sha, want_reduced)) == caught_by_tolerance, factor
         assert ed.changed_bits(got, want_sha), factor  # the bit check sees both
@@ -73,9 +73,9 @@ def test_the_tolerance_catches_a_one_line_change_of_a_gate(stored, oracle_case, 
     """The fiducial gate (no gate at the paper files' probability 1) replaced by the 99.9 %
     chi-square gate, as a one-line change of ``parameters.fiducial_gate`` would: the bias
     updates drop some fiducials and the check fails, naming the bias arrays."""
-    from core.estimation import bias_estimators
+    from core.estimation import parameters
 
     got0, want_sha, want_reduced = oracle_case
-    monkeypatch.setattr(bias_estimators, "fiducial_gate", lambda probability: float(-2.0 * np.log1p(-0.999)))
+    monkeypatch.setattr(parameters, "fiducial_gate", lambda probability: float(-2.0 * np.log1p(-0.999)))
     bad = ed.compare(ed.case_results(ed.SCENARIOS[0], "oracle"), want_sha, want_reduced)
     assert any(b.startswith("bias_est") for b in bad), bad

@@ -33,9 +33,10 @@ from core.kernels.bundles import (
     RoadTracks,
     SensorState,
 )
+from core.models.map_error import map_error_variances
 from core.models.measurement import measure, wrap_innovation
 from core.scenario import with_overrides
-from core.simulation import build_world, map_error_variances
+from core.simulation import build_world
 
 R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
 SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])

@@ -132,3 +132,38 @@ def test_core_reexports_the_facade_lazily():
             "import core, core.api; assert core.run is core.api.run and core.Results is core.api.Results; "
             "assert set(core.api.__all__) <= set(dir(core))")
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+MAX_CORE_TOP_MODULES = 6
+"""Most .py files directly in core/ (issue 25: the library's own modules; the rest live in packages)."""
+MAX_MODULE_LINES = 800
+"""Longest module of core/ or app/ (issue 25), in lines."""
+LONG_MODULES_BEING_SPLIT = {
+    # Still being split by other helpers of issue 25 as this rule lands; the lead removes each
+    # entry when its split is committed. Nothing else may be added here.
+    "core/kernels/coupled_steps.py",
+    "core/kernels/steps.py",
+    "app/teaching.py",
+}
+
+
+def test_core_keeps_at_most_six_modules_at_its_top():
+    top = sorted(p.name for p in (ROOT / "core").glob("*.py"))
+    assert "api.py" in top and "__init__.py" in top
+    assert len(top) <= MAX_CORE_TOP_MODULES, top
+
+
+def _long_modules(limit: int = MAX_MODULE_LINES) -> list[str]:
+    out = []
+    for path in _modules().values():
+        rel = path.relative_to(ROOT).as_posix()
+        n = len(path.read_text().splitlines())
+        if n > limit and rel not in LONG_MODULES_BEING_SPLIT:
+            out.append(f"{rel}: {n} lines")
+    return out
+
+
+def test_no_module_longer_than_800_lines():
+    # the counter itself: with a limit of 100 lines, core/api.py (hundreds of lines) is reported
+    assert any(s.startswith("core/api.py: ") for s in _long_modules(limit=100))
+    assert not _long_modules(), _long_modules()

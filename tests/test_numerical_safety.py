@@ -1,6 +1,6 @@
 """Numerical safety (issue 9, item 4): no NaN results with exit status 0.
 
-1. The [noise] sigmas have floors (core/scenario.py, ``NoiseSpec``): just below one the
+1. The [noise] sigmas have floors (core/scenario/schema.py, ``NoiseSpec``): just below one the
    scenario is refused with a one-line error naming the key; at the floors every result is
    finite and the estimating modes stay sane. The floors come from this measurement on
    scenarios/paper_eds1.toml (oracle, seed 1, one sigma scanned, the others at the paper's

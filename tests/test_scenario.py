@@ -1,4 +1,4 @@
-"""Tests of core/scenario.py: the shipped file, laws (round trips), and error messages.
+"""Tests of core/scenario/ (keys, schema, io): the shipped file, laws (round trips), and error messages.
 
 Expected numbers come from the shipped file ``scenarios/paper_eds1.toml`` and the unit
 definitions (1 deg = pi/180 rad, 1 mrad = 1e-3 rad, 1 km = 1e3 m, 1 arcsec = pi/648000 rad).
@@ -21,6 +21,7 @@ from core.scenario import (
     Scenario,
     ScenarioError,
     key_spec,
+    keys,
     load_scenario,
     parse_scenario,
     scenario_to_dict,
@@ -134,7 +135,7 @@ def test_round_trip_through_dict(scn: Scenario) -> None:
 
 def _float_leaves(d: dict, spec_cls: type, prefix: str = ""):
     """(container, key, KeySpec) of every float leaf in a file-unit dict."""
-    for _field, spec in sc._specs(spec_cls):
+    for _field, spec in keys._specs(spec_cls):
         if spec.key not in d:
             continue
         if spec.kind == "table":
@@ -174,10 +175,10 @@ def test_random_values_round_trip_exactly(seed: int) -> None:
      ("mrad", 0.3), ("km", 3.82), ("km", 0.1), ("arcsec", 3.0), ("arcsec", 1.0)],
 )
 def test_to_file_units_is_exact_inverse(unit: str, value: float) -> None:
-    spec = sc.KeySpec("x", "float", "x", unit, *sc._UNIT_TO_SI[unit])
-    si = sc._to_si(value, spec)
-    assert sc._to_file(si, spec) == value
-    assert sc._to_si(sc._to_file(si, spec), spec) == si
+    spec = sc.KeySpec("x", "float", "x", unit, *keys._UNIT_TO_SI[unit])
+    si = keys._to_si(value, spec)
+    assert keys._to_file(si, spec) == value
+    assert keys._to_si(keys._to_file(si, spec), spec) == si
 
 
 # ---------------------------------------------------------------------------------------

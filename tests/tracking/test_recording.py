@@ -4,10 +4,11 @@ and the consider filter's ``record``, ``results.nees2``), bit for bit, over seve
 the laws of the mapping (a covariance along the tangent only, the NEES of a state at its truth)."""
 import numpy as np
 import pytest
+from numba import njit
 
 from core.estimation.results import nees2
 from core.kernels.bundles import ROW_EN, ROW_TANGENT, ROW_WIDTH
-from core.tracking.recording import road_states_record
+from core.tracking.recording import road_state_en, road_state_nees, road_states_record
 
 
 def _tracks(rng, lead, M):
@@ -66,3 +67,30 @@ def test_no_movers_give_empty_records():
     got = road_states_record(np.zeros((2, 0, ROW_WIDTH)), np.zeros((2, 0, 2)), np.zeros((2, 0, 2, 2)),
                              np.zeros((0, 2)))
     assert [a.shape for a in got] == [(2, 0, 2), (2, 0, 2), (2, 0, 2, 2), (2, 0), (2, 0)]
+
+
+@njit(cache=False)
+def _kernel_record(rows, x, P, truth, Rc, o_en, o_ven, o_P, o_nees, o_pos):  # pragma: no cover - compiled
+    """A compiled caller laid out as ``truth._write_tracks``' record (lane, run, target): one
+    track at a time into views of 4-D and 5-D outputs, the covariance only for runs < Rc."""
+    scratch = np.empty((2, 2))
+    for ln in range(x.shape[0]):
+        for r in range(x.shape[1]):
+            for t in range(x.shape[2]):
+                road_state_en(rows[ln, r, t], x[ln, r, t], P[ln, r, t], o_en[ln, r, t], o_ven[ln, r, t],
+                              o_P[ln, r, t] if r < Rc else scratch)
+                o_nees[ln, r, t], o_pos[ln, r, t] = road_state_nees(x[ln, r, t], P[ln, r, t], truth[t])
+
+
+def test_a_compiled_kernel_records_one_track_at_a_time_alike():
+    """The one-track functions called from a kernel, as ``truth._write_tracks`` would call them,
+    write what ``road_states_record`` returns, bit for bit."""
+    L, R, Rc, M = 2, 3, 2, 3
+    rows, x, P, truth = _tracks(np.random.default_rng(5), (L, R), M)
+    want = road_states_record(rows, x, P, truth)
+    o_en, o_ven, o_P = np.full((L, R, M, 2), np.nan), np.full((L, R, M, 2), np.nan), np.full((L, Rc, M, 2, 2), np.nan)
+    o_nees, o_pos = np.full((L, R, M), np.nan), np.full((L, R, M), np.nan)
+    _kernel_record(rows, x, P, truth, Rc, o_en, o_ven, o_P, o_nees, o_pos)
+    for a, b in ((o_en, want.en), (o_ven, want.ven), (o_P, want.P_en[:, :Rc]), (o_nees, want.nees),
+                 (o_pos, want.nees_position)):
+        assert not np.isnan(a).any() and a.tobytes() == np.ascontiguousarray(b).tobytes()

@@ -33,3 +33,30 @@ def pytest_sessionstart(session):
     seconds = warmup.compile_kernels()
     print(f"\nkernels compiled ahead ({', '.join(f'{g} {s:.0f} s' for g, s in seconds.items())}; "
           f"{time.perf_counter() - t0:.0f} s in all)", flush=True)
+
+
+QUICK_TESTS = (
+    "kernels/test_kernels.py", "kernels/test_kernel_arrays.py", "tracking/test_hypotheses_reference.py",
+    "filters/test_kalman.py", "models/test_bias_dynamics.py", "models/test_measurement.py",
+    "geometry/test_geodesy.py", "test_scenario.py",
+)
+"""The quick subset (marker ``quick``; ``python -m pytest -q -m quick``): the compiled kernels
+against their NumPy / filterpy / Van Loan references, the geodesy, and the scenario loader.
+Paths relative to tests/. The coupled and pool kernels' reference tests are left out (they run a
+tracker: minutes with a cold cache)."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of ``QUICK_TESTS`` quick; with ``-m quick``, a listed file that no longer
+    exists is an error (a renamed test file would otherwise drop out of the subset unseen)."""
+    import pytest
+
+    tests_dir = Path(__file__).resolve().parent
+    quick = {tests_dir / name for name in QUICK_TESTS}
+    if "quick" in (config.getoption("markexpr", "") or ""):
+        missing = sorted(str(p.relative_to(tests_dir)) for p in quick if not p.is_file())
+        if missing:
+            raise pytest.UsageError(f"tests/conftest.py QUICK_TESTS: no such test file: {', '.join(missing)}")
+    for item in items:
+        if Path(str(item.fspath)).resolve() in quick:
+            item.add_marker(pytest.mark.quick)

@@ -204,6 +204,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     q.add_argument("--no-coupled", dest="coupled", action="store_false",
                    help="the paper's five curves only (default: with surveyed@coupled, non_surveyed@coupled and "
                         "tracks@coupled beside them)")
+    q.add_argument("--docs-page", default=None, metavar="FILE.md",
+                   help="also write the table as the site's Markdown fragment (docs/generated/figure4.md), "
+                        "headed by this command line")
     b = sub.add_parser("bench", help="print the speed and memory figures")
     b.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
     b.add_argument("--budget", action="store_true",
@@ -314,7 +317,21 @@ def _cmd_reproduce(args) -> int:
     if out is not None:
         res.write(out)
         print(f"wrote the run's files to {out}")
+    if args.docs_page is not None:
+        _write_figure4_page(args, table)
     return 0
+
+
+def _write_figure4_page(args, table) -> None:
+    """``reproduce --docs-page FILE``: the table as the site's fragment, headed by the command."""
+    from core.evaluation.docs_tables import figure4_markdown
+
+    command = f"gmti-bias reproduce --runs {args.runs} --seed {args.seed}"
+    if Path(args.scenario).resolve() != api.DEFAULT_SCENARIO.resolve():
+        command += f" --scenario {args.scenario}"
+    command += ("" if args.coupled else " --no-coupled") + f" --docs-page {args.docs_page}"
+    Path(args.docs_page).write_text(figure4_markdown(table, command))
+    print(f"wrote {args.docs_page}")
 
 
 def _figure4_text(table) -> str:

@@ -72,3 +72,15 @@ def test_one_run_prints_the_value_alone_and_a_mode_without_band_dashes(table):
     coupled = body[-1]
     assert coupled[0] == "surveyed@coupled" and coupled[1] == "-" and coupled[6:] == ["-", "-", "-"]
     assert not math.isnan(_numbers(coupled[2])[0])
+
+
+def test_reproduce_writes_the_page_it_prints(tmp_path, table, capsys):
+    """``gmti-bias reproduce --docs-page FILE`` writes figure4_markdown of its own table, headed by
+    the command line that gives the same page again."""
+    from core.commands import cli
+
+    page = tmp_path / "figure4.md"
+    assert cli.main(["reproduce", "--runs", "2", "--seed", "1", "--no-coupled", "--docs-page", str(page)]) == 0
+    assert f"wrote {page}" in capsys.readouterr().out
+    command = f"gmti-bias reproduce --runs 2 --seed 1 --no-coupled --docs-page {page}"
+    assert page.read_text() == figure4_markdown(table, command)

@@ -335,50 +335,81 @@ def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
     modes = tuple(modes)
     settings = filter_settings(scn, world) if settings is None else settings
-    # lanes with an estimator of their own run in their own loop, merged by lane: the coupled
-    # estimator (one joint state per lane and run) and the consider filter (Schmidt-Kalman tracks)
-    for kind in ("coupled", "consider"):
-        apart = tuple(m for m in modes if getattr(m, kind))
-        if not apart:
-            continue
-        others = tuple(m for m in modes if not getattr(m, kind))
-        strategies = _own_strategies(kind, world, meas, scn, settings, apart, covariance_runs, association)
-        parts = [run_estimation(world, apart, meas.n_runs, *strategies, covariance_runs=covariance_runs,
-                                progress=progress if not others else None)]
-        if others:
-            parts.append(estimate(world, meas, scn, others, covariance_runs, progress, association, settings))
-        return _merge_lanes(modes, parts)
-    if association == "oracle":
-        tracks = OracleAssociation(world, meas, scn, settings, modes, covariance_runs)
-    else:
-        from core.tracking.tracker import MeasurementTracker  # imported when used: the oracle runs start faster
-
-        tracks = MeasurementTracker(world, meas, scn, settings, modes, association, covariance_runs)
-    bias = DecoupledBiasEKF(world, meas, settings, modes)
-    return run_estimation(world, modes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
-                          progress=progress)
+    # the modes by estimator, each kind in its own dwell loop, merged by lane: the coupled
+    # estimator (one joint state per lane and run), the consider filter (Schmidt-Kalman tracks)
+    # and the paper's decoupled bias EKF
+    kinds = [kind for kind in ESTIMATOR_KINDS if any(estimator_kind(m) == kind for m in modes)]
+    parts = []
+    for i, kind in enumerate(kinds):
+        lanes = tuple(m for m in modes if estimator_kind(m) == kind)
+        build = STRATEGIES[("oracle" if association == "oracle" else "tracker", kind)]
+        tracks, bias = build(world, meas, scn, settings, lanes, association, covariance_runs)
+        parts.append(run_estimation(world, lanes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
+                                    progress=progress if i == len(kinds) - 1 else None))
+    return parts[0] if len(parts) == 1 else _merge_lanes(modes, parts)
 
 
-def _own_strategies(kind: str, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int,
-                    association: str) -> tuple:
-    """(association, bias estimator) of the lanes that run apart: the coupled estimator is both
-    (with the truth labels, or with the tracker's associations). Imported when used: most
-    runs need none of them."""
+ESTIMATOR_KINDS = ("coupled", "consider", "decoupled")
+"""The bias estimators a mode can run with, in the order ``estimate`` runs them."""
+
+
+def estimator_kind(mode: Mode) -> str:
+    """Which estimator a mode runs with: ``coupled`` (``...@coupled``), ``consider`` or
+    ``decoupled`` (the paper's per-sensor bias EKF)."""
+    return "coupled" if mode.coupled else "consider" if mode.consider else "decoupled"
+
+
+# The strategies: (association, bias estimator) of a set of lanes, built from the world, the
+# measurements and the one FilterSettings. The trackers and the joint estimators are imported
+# when used: most runs need none of them.
+
+def _oracle_decoupled(world, meas, scn, settings, modes, association, covariance_runs):
+    return (OracleAssociation(world, meas, scn, settings, modes, covariance_runs),
+            DecoupledBiasEKF(world, meas, settings, modes))
+
+
+def _tracker_decoupled(world, meas, scn, settings, modes, association, covariance_runs):
+    from core.tracking.tracker import MeasurementTracker
+
+    return (MeasurementTracker(world, meas, scn, settings, modes, association, covariance_runs),
+            DecoupledBiasEKF(world, meas, settings, modes))
+
+
+def _oracle_consider(world, meas, scn, settings, modes, association, covariance_runs):
     from core.tracking.consider import ConsiderOracle
-    from core.tracking.coupled import CoupledBias, CoupledOracle
-    from core.tracking.coupled_tracker import CoupledTracker
 
-    if kind == "coupled":
-        if association == "oracle":
-            joint = CoupledOracle(world, meas, scn, settings, modes, covariance_runs)
-        else:
-            joint = CoupledTracker(world, meas, scn, settings, modes, association, covariance_runs)
-        return joint, CoupledBias(joint)
-    if association != "oracle":
-        joint = CoupledTracker(world, meas, scn, settings, modes, association, covariance_runs)
-        return joint, CoupledBias(joint)
     return (ConsiderOracle(world, meas, scn, settings, modes, covariance_runs),
             DecoupledBiasEKF(world, meas, settings, modes))
+
+
+def _oracle_coupled(world, meas, scn, settings, modes, association, covariance_runs):
+    from core.tracking.coupled import CoupledBias, CoupledOracle
+
+    joint = CoupledOracle(world, meas, scn, settings, modes, covariance_runs)
+    return joint, CoupledBias(joint)
+
+
+def _tracker_joint(world, meas, scn, settings, modes, association, covariance_runs):
+    """The coupled tracker: the joint state with the tracker's associations; it also carries
+    the consider lanes under a tracker (their tracks consider the bias as the joint state does)."""
+    from core.tracking.coupled import CoupledBias
+    from core.tracking.coupled_tracker import CoupledTracker
+
+    joint = CoupledTracker(world, meas, scn, settings, modes, association, covariance_runs)
+    return joint, CoupledBias(joint)
+
+
+STRATEGIES = {
+    ("oracle", "decoupled"): _oracle_decoupled,
+    ("tracker", "decoupled"): _tracker_decoupled,
+    ("oracle", "consider"): _oracle_consider,
+    ("tracker", "consider"): _tracker_joint,
+    ("oracle", "coupled"): _oracle_coupled,
+    ("tracker", "coupled"): _tracker_joint,
+}
+"""(association: ``oracle`` or ``tracker`` (gnn / mht), estimator kind) -> the function that
+builds that pair of strategies for a set of lanes; ``estimate`` looks it up instead of an
+if/else chain."""
 
 
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,

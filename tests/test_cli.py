@@ -124,4 +124,61 @@ def test_the_command_keeps_its_exit_status_when_it_ends_the_process_itself(tmp_p
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "all_movers" in r.stdout and r.stdout.rstrip().endswith("htle.png")
+    table = [line for line in r.stdout.splitlines() if not line.startswith(("note: ", "wrote "))]
+    assert table[0].split()[:3] == ["mode", "target", "rms_htle_m"] and max(map(len, table)) <= 100, table
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.png", "summary.csv"]
+
+
+def _paper_like_summary(runs: int) -> dict:
+    """Summary columns laid out as ``tables.summary_columns`` makes them for the default modes
+    (api.PAPER_MODES) on the paper file's targets plus all_movers, with figures as wide as
+    a bad run gives (four digits before the point); the NEES shares only on the aggregate rows,
+    the interval NaN with one run, as there."""
+    import numpy as np
+
+    from core import api
+
+    targets = [t.name for t in api.load_scenario(api.DEFAULT_SCENARIO).targets] + ["all_movers"]
+    rows = [(m, t) for m in api.PAPER_MODES for t in targets]
+    n = len(rows)
+    agg = np.array([t == "all_movers" for _, t in rows])
+    rms = np.full(n, 1234.56)
+    cols = {"mode": np.array([m for m, _ in rows]), "target": np.array([t for _, t in rows]),
+            "rms_htle_m": rms, "rms_htle_lo_m": rms - 100.0 if runs > 1 else np.full(n, np.nan),
+            "rms_htle_hi_m": rms + 1000.0 if runs > 1 else np.full(n, np.nan), "pcrlb_m": np.full(n, 999.99),
+            "runs": np.full(n, runs), "gospa_m": np.where(agg, 5.0, np.nan),
+            "track_nees_in_band": np.where(agg, 0.953, np.nan),
+            "track_position_nees_in_band": np.where(agg, 0.9, np.nan),
+            "bias_nees_in_band": np.where(agg, 1.0, np.nan), "tracked_share": np.ones(n)}
+    cols["bias_nees_in_band"][cols["mode"] == "no_bias"] = np.nan  # no_bias estimates no bias
+    return cols
+
+
+@pytest.mark.parametrize("runs", [1, 300])
+def test_the_run_table_fits_100_columns_with_the_headline_columns(runs):
+    from core.commands.summary_table import LEGEND, headline_table
+
+    summary = _paper_like_summary(runs)
+    lines = headline_table(summary).split("\n")
+    assert max(len(line) for line in lines) <= 100, max(lines, key=len)
+    header, body, legend = lines[0], lines[1:-len(LEGEND)], lines[-len(LEGEND):]
+    assert header.split() == ["mode", "target", "rms_htle_m", "95", "%", "interval", "pcrlb_m",
+                              "track", "NEES", "bias", "NEES", "tracked"]
+    assert legend == list(LEGEND) and len(body) == len(summary["mode"])
+    agg = body[len(body) // 5 - 1]  # no_bias, all_movers: the last row of the first mode
+    assert agg.split()[:2] == ["no_bias", "all_movers"]
+    interval = "–" if runs == 1 else "[1134.56, 2234.56]"
+    assert agg.split()[2:] == ["1234.56", *interval.split(), "999.99", "95%", "–", "100%"]
+    car = body[0].split()  # a per-target row: no NEES shares there (NaN in the summary)
+    assert car[0] == "no_bias" and car[-3:] == ["–", "–", "100%"]
+    assert "gospa_m" not in header and "runs" not in header  # the rest stays in summary.csv
+
+
+def test_the_run_table_cuts_long_target_names():
+    from core.commands.summary_table import headline_rows
+
+    summary = _paper_like_summary(1)
+    summary["target"] = summary["target"].astype(object)
+    summary["target"][0] = "x" * 200
+    _, rows = headline_rows(summary, max_target_chars=20)
+    assert rows[0][1] == "x" * 19 + "…" and rows[1][1] == "target-2"

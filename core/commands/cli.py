@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from core import api
+from core.commands.summary_table import headline_table
 from core.evaluation.files import OUTPUTS, check_outputs
-from core.evaluation.tables import format_columns
 from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
@@ -277,7 +277,7 @@ def _cmd_run(args) -> int:
     out = out_dir(args.out)
     res = computed(args)
     paths = res.write(out, args.outputs)
-    print(format_columns(res.summary_columns()))  # without pandas (``--outputs summary,htle`` needs none)
+    print(headline_table(res.summary_columns()))  # the headline columns; summary.csv has them all
     for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))

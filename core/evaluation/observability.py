@@ -47,14 +47,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from core.estimation.parameters import bias_prior
 from core.evaluation import columns
 from core.evaluation.metrics import window_mask
+from core.models.bias_dynamics import bias_prior
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from core.evaluation.results import Results
+    from core.evaluation.result_data import ResultData
 
 COLUMNS = ("mode", "sensor", "direction", "sigma_ratio", "description", "error_ratio")
 """Columns of ``observability_frame`` (and observability.csv)."""
@@ -156,12 +156,12 @@ def bias_directions(P, sigma, los_enu, errors=None) -> list[Direction]:
     return out
 
 
-def observability_frame(res: Results) -> pd.DataFrame:
+def observability_frame(res: ResultData) -> pd.DataFrame:
     """``observability_columns`` as a pandas frame."""
     return columns.frame(observability_columns(res))
 
 
-def observability_columns(res: Results) -> dict[str, np.ndarray]:
+def observability_columns(res: ResultData) -> dict[str, np.ndarray]:
     """The observability report of a result: one block of five rows per estimating mode and
     sensor (modes that estimate nothing are left out; a sensor without a dwell in the window
     too), columns ``COLUMNS``; direction 1..5 from the least to the most observable.

@@ -24,12 +24,9 @@ def _modules() -> dict[str, Path]:
 
 
 def _imports(path: Path, name: str, modules) -> set[str]:
-    """Project modules a module imports anywhere (top level or inside functions), except the
-    type-checking-only imports (``if TYPE_CHECKING:``), which never run."""
+    """Project modules a module imports anywhere: top level, inside functions, and under
+    ``if TYPE_CHECKING:`` (those never run, but a cycle through them is a cycle of the design)."""
     tree = ast.parse(path.read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
-            node.body = []
     is_pkg = path.name == "__init__.py"
     found = set()
     for node in ast.walk(tree):

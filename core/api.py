@@ -87,6 +87,7 @@ __all__ = [
     "REFERENCE_MODES", "bias_cycle", "BiasCycle", "cycle_modes", "settings_numbers", "SettingsNumbers",
     "bias_comp_sigmas", "ground_displacement_m", "azimuth_effect", "AzimuthEffect", "detect_spikes", "Spike",
     "SPIKE_MIN_RATIO", "added_in_quadrature_m",
+    "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES",
 ]
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -462,6 +463,80 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     return Results(scn, world, meas, est, runs, seed,
                    seconds={"world": t1 - t0, "simulate": t2 - t1, "estimate": t3 - t2},
                    recomputed=tuple(m.name for m in todo))
+
+
+RECORDED_MODES = ("bias_comp", "surveyed", "non_surveyed", "tracks")
+"""The modes ``run_recorded`` runs by default: the paper's without ``no_bias`` (which needs the
+unbiased measurements a recording does not have); ``surveyed`` only with a survey."""
+
+
+def export_4607(scn: Scenario, seed: int, out_path) -> tuple[Path, Path]:
+    """Run 0 of ``seed`` (the measurements ``run(scn, runs=1, seed=seed)`` draws) of every sensor
+    as a STANAG 4607 file, and beside it ``<out_path>.survey.toml``, the static movers' surveyed
+    positions of that run (``core.io.export``). Returns both paths."""
+    from core.io import write_4607
+    from core.io.export import export_platforms, survey_toml
+
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    check_run(scn, 1, 1)
+    world = prepare(scn)
+    meas = simulate(world, scn, 1, np.random.default_rng(seed))
+    out = Path(out_path)
+    write_4607(out, export_platforms(world, meas, scn, run=0, seed=int(seed)))
+    survey = out.with_name(out.name + ".survey.toml")
+    survey.write_text(survey_toml(world, meas, scn, run=0))
+    return out, survey
+
+
+def load_dwells(paths, scn: Scenario, survey=None):
+    """Recorded STANAG 4607 files (and a survey TOML file) as the estimator's input, in scenario
+    ``scn`` (its terrain, roads, bias prior, taus and tracker): a ``core.io.mission.RecordedMission``
+    (``.world``, ``.meas``, ``.scenario``, ``.notes``). Refusals are one-line ``ValueError``s."""
+    from core.io import read_4607
+    from core.io.mission import read_survey, recorded_mission
+
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    world = prepare(scn)
+    files = [read_4607(p) for p in paths]
+    points = read_survey(survey, world) if survey is not None else None
+    return recorded_mission(files, scn, world, points)
+
+
+def run_recorded(mission, modes=None, association: str | None = None, progress=None) -> Results:
+    """Estimate on a recorded mission (``load_dwells``) in every mode: a ``Results`` without truth
+    (``core.io.recorded_results.RecordedResults``). Default modes ``RECORDED_MODES`` (``surveyed``
+    only with a survey); ``no_bias`` is refused (no unbiased measurements), and so is a surveyed
+    mode without a surveyed point for every static mover it uses."""
+    from core.io.mission import tracker_world
+    from core.io.recorded_results import RecordedResults
+
+    scn = mission.scenario
+    if modes is None:
+        modes = tuple(m for m in RECORDED_MODES if m != "surveyed" or _surveyed_missing(mission, scn) == [])
+    modes = parse_modes(modes) if isinstance(modes, str) or isinstance(next(iter(modes)), str) else tuple(modes)
+    for m in modes:
+        if m.unbiased:
+            raise ValueError(f"mode {m.name}: needs the measurements without bias, which recorded data do not have")
+        missing = _surveyed_missing(mission, scn) if "surveyed" in m.fiducials else []
+        if missing:
+            raise ValueError(f"mode {m.name}: needs a surveyed point (--survey) for each of the first "
+                             f"fiducials.static_movers_used = {scn.fiducials.static_movers_used} static movers; "
+                             f"none for {', '.join(missing)}")
+    if association is not None and association != scn.tracker.association:
+        scn = with_overrides(scn, **{"tracker.association": association})
+    check_coupled(scn, sum(m.coupled for m in modes), 1, scn.tracker.association)
+    t0 = time.perf_counter()
+    world = mission.world if scn.tracker.association == "oracle" else tracker_world(mission.world)
+    est = estimate(world, mission.meas, scn, modes, progress=progress)
+    return RecordedResults(scn, mission.world, mission.meas, est, 1, 0, seconds={"estimate": time.perf_counter() - t0},
+                           recomputed=tuple(m.name for m in modes), mission=mission)
+
+
+def _surveyed_missing(mission, scn: Scenario) -> list[str]:
+    """The static movers a surveyed mode uses that the mission's survey has no point for."""
+    used = mission.world.static_index[:scn.fiducials.static_movers_used]
+    return [mission.world.target_names[j] for j in used if not mission.surveyed[j]]
 
 
 def set_compute_threads(n: int | None = None) -> int:

@@ -1,5 +1,5 @@
-"""Command line: ``gmti-bias run | report | reproduce | consistency | bench | sweep | compile`` (also
-``python -m core``)."""
+"""Command line: ``gmti-bias run | report | reproduce | consistency | bench | sweep | compile |
+export-4607`` (also ``python -m core``)."""
 from __future__ import annotations
 
 import argparse
@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from core import api
+from core.commands import dwells
 from core.commands.summary_table import headline_table
 from core.evaluation.files import OUTPUTS, check_outputs
 from core.scenario import ASSOCIATIONS
@@ -190,6 +191,10 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output folder (created)")
     r.add_argument("--outputs", type=outputs_list, default=None, metavar="NAME,...",
                    help="write only these files (default: all): " + ",".join(OUTPUTS))
+    dwells.add_dwells_arguments(r)
+    x = sub.add_parser("export-4607", help="write run 0 of a seed of a scenario as STANAG 4607 (every sensor one "
+                                           "platform, truth tags) and its static movers' survey beside it")
+    dwells.add_export_arguments(x, setting, int_in_range("--seed", 0, 2**63 - 1))
     h = sub.add_parser("report", help="run as `run` does, then write one self-contained HTML report (table with "
                                       "intervals, figures, map, settings) that opens without the server")
     add_run_arguments(h)
@@ -273,8 +278,20 @@ def _cmd_compile(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    out = dwells.export_file(args.out)
+    return dwells.export(with_settings(api.load_scenario(args.scenario), args.settings), args.seed, out)
+
+
 def _cmd_run(args) -> int:
     out = out_dir(args.out)
+    if args.dwells or args.survey:
+        if not args.dwells:
+            raise ValueError("--survey: needs --dwells FILE.4607 (a survey goes with recorded data)")
+        modes = None if args.modes == ",".join(api.PAPER_MODES) else args.modes  # the default: RECORDED_MODES
+        return dwells.run_dwells(args.dwells, with_settings(api.load_scenario(args.scenario), args.settings),
+                                 args.survey, modes, args.association, out, args.outputs,
+                                 _progress_bar("estimating"))
     res = computed(args)
     paths = res.write(out, args.outputs)
     print(headline_table(res.summary_columns()))  # the headline columns; summary.csv has them all
@@ -440,7 +457,7 @@ def _main(argv, extra_commands) -> tuple[int, str | None]:
     """(exit status, the command's name or None where the arguments did not parse)."""
     parser = build_parser(extra_commands)
     handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
-                "consistency": _cmd_consistency,
+                "consistency": _cmd_consistency, "export-4607": _cmd_export,
                 "sweep": _cmd_sweep, "compile": _cmd_compile}
     handlers.update({cmd.name: cmd for cmd in extra_commands})
     args = None

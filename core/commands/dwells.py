@@ -1,0 +1,102 @@
+"""The recorded-data commands: ``gmti-bias export-4607`` and ``gmti-bias run --dwells``.
+
+``core.commands.cli`` parses the options and turns them into a scenario and an output folder;
+these functions do the rest through the facade and print what a user reads.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from core import api
+from core.evaluation.tables import format_columns
+
+__all__ = ["add_dwells_arguments", "add_export_arguments", "export_file", "final_bias_columns", "export",
+           "run_dwells"]
+
+
+def add_dwells_arguments(r) -> None:
+    """``run``'s options for recorded data."""
+    r.add_argument("--dwells", nargs="+", default=None, metavar="FILE.4607",
+                   help="estimate on recorded STANAG 4607 files instead of simulating (one run; --runs and --seed "
+                        "are not used); --scenario gives the terrain, roads, bias prior and tracker")
+    r.add_argument("--survey", default=None, metavar="SURVEY.toml",
+                   help="with --dwells: surveyed points of the static movers (export-4607 writes FILE.survey.toml)")
+
+
+def add_export_arguments(x, setting, seed_type) -> None:
+    """``export-4607``'s options (``setting`` and ``seed_type`` are the command line's parsers)."""
+    x.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
+    x.add_argument("--seed", type=seed_type, default=1, help="random seed of the run (default 1): run 0 of "
+                                                             "`run --runs 1 --seed N`")
+    x.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
+                   help="replace a scenario value (repeatable)")
+    x.add_argument("--out", required=True, metavar="FILE.4607",
+                   help="the STANAG 4607 file; FILE.4607.survey.toml is written beside it")
+
+
+def export_file(text: str) -> Path:
+    """The ``export-4607 --out`` file, checked before any computation: not empty, not a folder,
+    in a folder that exists and can be written."""
+    if not text or not text.strip():
+        raise ValueError("--out '': give the file name, e.g. --out mission.4607")
+    path = Path(text)
+    parent = path.absolute().parent
+    if path.is_dir():
+        raise ValueError(f"--out {text}: is a folder; give a file name in it, e.g. {path / 'mission.4607'}")
+    if not parent.is_dir():
+        raise ValueError(f"--out {text}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"--out {text}: cannot write in {parent}")
+    return path
+
+
+def export(scn, seed: int, out: Path) -> int:
+    """``export-4607``: write the file and its survey, say what was written."""
+    path, survey = api.export_4607(scn, seed, out)
+    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB, run 0 of seed {seed}, "
+          f"{len(scn.sensors)} platform{'s' * (len(scn.sensors) != 1)}) and {survey}")
+    return 0
+
+
+def final_bias_columns(res) -> dict[str, np.ndarray]:
+    """Each estimating mode's and sensor's bias estimate and sigma after the sensor's last dwell
+    (m, and mrad for the azimuth)."""
+    rows: dict[str, list] = {"mode": [], "sensor": []}
+    names = [c.replace("_rad", "_mrad") for c in api.BIAS_COMPONENTS]
+    for c in names:
+        rows[c] = []
+        rows[f"sigma_{c}"] = []
+    scale = np.array([1.0, 1.0, 1.0, 1.0, 1e3])
+    for li, m in enumerate(res.est.modes):
+        if not m.estimates_bias:
+            continue
+        for s, sensor in enumerate(res.world.sensor_names):
+            k = int(np.flatnonzero(res.world.dwell_sensor == s)[-1])
+            rows["mode"].append(m.name)
+            rows["sensor"].append(sensor)
+            for c, name in enumerate(names):
+                rows[name].append(res.est.bias_est[k, li, 0, s, c] * scale[c])
+                rows[f"sigma_{name}"].append(res.est.bias_sigma[k, li, 0, s, c] * scale[c])
+    return {k: np.array(v, dtype=object if k in ("mode", "sensor") else float) for k, v in rows.items()}
+
+
+def run_dwells(paths, scn, survey, modes, association, out: Path, outputs, progress) -> int:
+    """``run --dwells``: load the mission, estimate, write the run's files, print the final biases."""
+    mission = api.load_dwells(paths, scn, survey=survey)
+    # NaN by design (the truth, the survey of static movers without a point, the target columns
+    # of unlabelled dwells): no warnings about invalid values and empty means
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = api.run_recorded(mission, modes, association=association, progress=progress)
+        written = res.write(out, outputs)
+    print(f"Biases after each sensor's last dwell ({', '.join(mission.sources)}; association "
+          f"{res.scenario.tracker.association}):")
+    print(format_columns(final_bias_columns(res)))
+    for note in res.notes():
+        print(f"note: {note}")
+    print(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
+    return 0

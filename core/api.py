@@ -10,6 +10,7 @@ files), the bias Jacobians ``core.models.measurement.bias_jacobians``: re-export
 """
 from __future__ import annotations
 
+import importlib.resources
 import threading
 import time
 from collections import OrderedDict
@@ -90,7 +91,12 @@ __all__ = [
     "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES",
 ]
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: The default scenarios and the example sweeps: the package data ``core/scenario_files`` of an
+#: installed wheel (setup.py ships the top-level scenarios/ folder there), else the checkout's
+#: ``scenarios/`` beside core/ (an editable install, a source tree).
+_SHIPPED_SCENARIOS = Path(str(importlib.resources.files("core") / "scenario_files"))
+SCENARIO_DIR = (_SHIPPED_SCENARIOS if _SHIPPED_SCENARIOS.is_dir()
+                else Path(__file__).resolve().parent.parent / "scenarios")
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper_eds1.toml"
 
 

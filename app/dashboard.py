@@ -62,13 +62,13 @@ CURVES_FIRST_S = 0.3
 summary: the bootstrap intervals and the bound, about a second of Python at 20 runs). Without it
 that work holds the interpreter and a core while viser sends the curves and the browser draws
 them: the curve reached the browser 2.0-2.5 s after a slider release (median of 8) instead of
-0.8-0.9 s (`gmti-bias bench-dashboard`, 2026-12-15)."""
+0.8-0.9 s (`gmti-bias bench-dashboard`)."""
 
 COMPUTE_THREADS = 1
 """numba threads of the dashboard's computations (``gmti-bias serve --threads``). One: the browser
 and the server share the cores with the computation, and the tracker's parallel phases waiting
 on a core the browser holds made the answers slower: `gmti-bias bench-dashboard --association
-mht --trials 4` on this 2-core machine (2026-12-22), one thread: the first curve 0.67-0.68 s
+mht --trials 4` on this 2-core machine, one thread: the first curve 0.67-0.68 s
 after a release and the full 20 runs after 5.3 s (medians); two threads: 1.01-1.05 s and
 6.7-7.1 s. With the browser on another machine, more may pay (``--threads``)."""
 

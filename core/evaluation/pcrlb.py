@@ -76,7 +76,7 @@ independent; tests/evaluation/test_pcrlb.py keeps that NumPy recursion as the re
 checks the two agree to 1e-10). Python loops over blocks of ``BLOCK_DWELLS`` dwells, whose
 Jacobians it computes in one vectorised call. Paper scenario, the five paper modes (four
 sets, 833 dwells, 26 states, 8 targets): 1 run 0.04 s (the NumPy recursion 0.32 s), 20 runs
-0.65 s (2.0 s) on a 2-core machine (2026-12-15); linear in the runs and the number of sets.
+0.65 s (2.0 s) on a 2-core machine; linear in the runs and the number of sets.
 Serial on purpose: the dashboard calls it from worker threads, and numba's workqueue
 threading layer (the one that needs neither TBB nor OpenMP) does not allow concurrent calls.
 """

@@ -27,6 +27,7 @@ nav:
       - The command line: cli.md
       - Scenario files: scenarios.md
       - Sweeps: sweeps.md
+      - "Recorded data (STANAG 4607)": recorded_data.md
   - The science:
       - What is modelled: model.md
       - "The estimators: decoupled, coupled, consider": estimators.md

@@ -100,3 +100,70 @@ def run_dwells(paths, scn, survey, modes, association, out: Path, outputs, progr
         print(f"note: {note}")
     print(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
     return 0
+
+
+ROUND_TRIP_MODES = "surveyed,non_surveyed,tracks,surveyed@coupled"
+"""The modes the round trip of issue 26 item 4 compares."""
+
+
+def round_trip(scn, seed: int, folder, modes: str = ROUND_TRIP_MODES):
+    """``export-4607`` of run 0 of ``seed``, then ``run --dwells FILE --survey FILE.survey.toml
+    --association oracle``, against the direct ``run --runs 1 --seed N``: returns (times_s (K,),
+    mode names, (K, L, 5) max over the sensors of |recorded - direct| bias estimate / the direct
+    run's bias sigma)."""
+    path, survey = api.export_4607(scn, seed, Path(folder) / "round_trip.4607")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        recorded = api.run_recorded(api.load_dwells([path], scn, survey=survey), modes, association="oracle")
+    direct = api.run(scn, modes, runs=1, seed=seed)
+    rel = np.abs(recorded.est.bias_est - direct.est.bias_est)[:, :, 0] / direct.est.bias_sigma[:, :, 0]
+    return direct.times_s, direct.mode_names, rel.max(axis=2)
+
+
+def round_trip_figure(times_s, names, rel, path) -> None:
+    """The round trip's differences against time, one panel per bias component (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 5, figsize=(15, 3.2), sharey=True)
+    for c, ax in enumerate(axes):
+        for li, name in enumerate(names):
+            ax.plot(times_s, rel[:, li, c], lw=0.8, label=name)
+        ax.set_title(api.BIAS_COMPONENTS[c])
+        ax.set_xlabel("time (s)")
+    axes[0].set_ylabel("|recorded - direct| / sigma")
+    axes[-1].legend(fontsize=7)
+    fig.suptitle("Bias estimates through STANAG 4607 (export-4607, run --dwells) against the direct run")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    """``python -m core.commands.dwells [--seed N] [--figure FILE.png]``: measure the round trip
+    on the paper scenario, print the largest difference per mode and component (a Markdown table)
+    and draw the figure."""
+    import argparse
+    import tempfile
+
+    p = argparse.ArgumentParser(prog="python -m core.commands.dwells", description=main.__doc__)
+    p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO))
+    p.add_argument("--figure", default=None, metavar="FILE.png")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as folder:
+        t, names, rel = round_trip(api.load_scenario(args.scenario), args.seed, folder)
+    print("| mode | " + " | ".join(api.BIAS_COMPONENTS) + " |")
+    print("|---" * (1 + len(api.BIAS_COMPONENTS)) + "|")
+    for li, name in enumerate(names):
+        print(f"| {name} | " + " | ".join(f"{v:.4f}" for v in rel[:, li].max(axis=0)) + " |")
+    if args.figure:
+        round_trip_figure(t, names, rel, args.figure)
+        print(f"wrote {args.figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -9,7 +9,8 @@ velocity 4 mm/s). The range step dominates: D32.6 sends the report's height in w
 seen along a line of sight at a 4-6 deg depression, so up to 0.5 m x sin(6 deg) = 0.05 m, 0.9 %
 of the 6 m range sigma. Through filters whose gains are below one the bias estimates move by a
 fraction of that: measured, max over dwells, modes, sensors and components of |difference| /
-bias sigma = 0.0060 (0.87 % of sigma for the range bias at seed 1). The tolerance, 0.02, is that
+bias sigma = 0.0060 at seed 3 (0.0087 at seed 1, 0.0121 at seed 2; always ``tracks``' range bias;
+``python -m core.commands.dwells --seed N``). The tolerance, 0.02, is that
 0.9 % range step twice over, with room: a quantisation-sized change, far below the 1-sigma
 changes a wrong mapping (a sign, a frame, a time offset) makes.
 """

@@ -153,3 +153,104 @@ def test_survey_refusals_are_one_line_naming_the_file_and_the_key(paper, exporte
 def test_survey_without_dwells_is_a_usage_error(tmp_path, capsys):
     assert cli.main(["run", "--survey", "x.toml", "--out", str(tmp_path / "o")]) == 2
     assert "--survey: needs --dwells" in capsys.readouterr().err
+
+
+def test_exported_files_pass_the_stanag4607_validators_and_tshark(exported):
+    """The exporter's output read by two other readers: the ``stanag4607`` package's Edition-A
+    validators find no issue, and Wireshark's dissector (when installed) flags no malformed item
+    and counts the dwells and truth tags our reader counts."""
+    import shutil
+    import subprocess
+
+    stanag4607 = pytest.importorskip("stanag4607")
+    data = exported[0].read_bytes()
+    decoder = stanag4607.PacketStreamDecoder()
+    packets = decoder.feed(data)
+    decoder.finish()
+    issues, n_dwells = [], 0
+    for packet in packets:
+        issues += [*stanag4607.validate_packet_header(packet.header), *stanag4607.validate_packet_context(packet)]
+        for event in stanag4607.iter_packet_events(packet):
+            v = event.value
+            if isinstance(v, stanag4607.JobDefinitionSegment):
+                issues += stanag4607.validate_job_definition(v)
+            elif isinstance(v, stanag4607.MissionSegment):
+                issues += stanag4607.validate_mission(v)
+            elif isinstance(v, stanag4607.DwellSegment):
+                issues += stanag4607.validate_dwell(v)
+                n_dwells += 1
+    assert not issues, issues[:3]
+    ours = read_4607_file(exported[0])
+    assert n_dwells == ours.n_dwells
+    if shutil.which("tshark") is None:
+        return
+    out = subprocess.run(["tshark", "-r", str(exported[0]), "-T", "fields", "-E", "separator=;", "-E",
+                          "occurrence=a", "-e", "s4607.dwell.rpt.tag.entity", "-e", "_ws.expert"],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    rows = [line.split(";") for line in out.splitlines()]
+    assert not any(row[-1] for row in rows), "tshark flagged an expert (malformed) item"
+    tags = [int(v) for row in rows if row[0] for v in row[0].split(",")]
+    assert sorted(tags) == sorted(np.concatenate([p.reports.truth_tag_entity for p in ours.platforms.values()]))
+
+
+def read_4607_file(path):
+    from core.io import read_4607
+
+    return read_4607(path)
+
+
+def test_platforms_split_over_files_give_the_mission_of_one_file(paper, exported, tmp_path):
+    """Each platform in its own file, and one platform's dwells split in time over two files (given
+    in reverse order): the same world and measurements as the one file."""
+    from core.io import write_4607
+
+    one = api.load_dwells([exported[0]], paper)
+    f = read_4607_file(exported[0])
+    a, b = f.platforms["sensor-1"], f.platforms["sensor-2"]
+    half = len(b.dwells) // 2
+    early = type(b)(b.platform_id, b.missions, b.jobs, b.dwells.take(slice(0, half)),
+                    b.reports.take(slice(0, int(b.dwells.report_start[half]))), b.locations)
+    late_reports = b.reports.take(slice(int(b.dwells.report_start[half]), None))
+    late_table = late_reports.to_table()
+    late_table["dwell"] -= half
+    late = type(b)(b.platform_id, b.missions, b.jobs, b.dwells.take(slice(half, None)),
+                   type(late_reports).from_table(late_table), b.locations)
+    paths = [tmp_path / "b_late.4607", tmp_path / "a.4607", tmp_path / "b_early.4607"]
+    for path, p in zip(paths, (late, a, early), strict=True):
+        write_4607(path, [p])
+    split = api.load_dwells(paths, paper)
+    assert split.world.sensor_names == ("sensor-2", "sensor-1")  # by first appearance across the files
+    order = [1, 0]  # sensor index of the split mission -> the one file's
+    np.testing.assert_array_equal(split.world.dwell_t_s, one.world.dwell_t_s)
+    np.testing.assert_array_equal(np.array(order)[split.world.dwell_sensor], one.world.dwell_sensor)
+    np.testing.assert_array_equal(split.meas.z_biased, one.meas.z_biased)
+    np.testing.assert_array_equal(split.meas.detected, one.meas.detected)
+
+
+def test_report_sigmas_that_differ_from_the_scenario_replace_its_noise_with_a_note(paper, tmp_path):
+    noisy = api.with_overrides(paper, **{"noise.range_sigma_m": 9.0, "time.end_s": 500.0})
+    path, _ = api.export_4607(noisy, 1, tmp_path / "noisy.4607")
+    mission = api.load_dwells([path], paper)
+    assert mission.scenario.noise.range_sigma_m == 9.0  # D32.12 in cm: exact
+    assert mission.scenario.noise.azimuth_sigma_rad == paper.noise.azimuth_sigma_rad  # within 0.1 %: kept
+    assert any("noise.range_sigma_m = 9" in n for n in mission.notes)
+
+
+def test_data_beyond_the_scenario_s_time_window_set_it_from_the_data(paper, exported, tmp_path):
+    """The exported dwells moved 3000 s later (D6 rewritten): beyond the scenario's 100-1400 s."""
+    from core.io import write_4607
+
+    platforms = []
+    for p in read_4607_file(exported[0]).platforms.values():
+        table = p.dwells.to_table()
+        table["time_s"] += 3000.0
+        platforms.append(type(p)(p.platform_id, p.missions, p.jobs, type(p.dwells).from_table(table), p.reports,
+                                 p.locations))
+    path = tmp_path / "late.4607"
+    write_4607(path, platforms)
+    mission = api.load_dwells([path], paper)
+    t = mission.world.dwell_t_s
+    np.testing.assert_array_equal(t, api.prepare(paper).dwell_t_s + 3000.0)
+    tm = mission.scenario.time
+    assert (tm.track_start_s, tm.start_s, tm.end_s) == (np.floor(t[0]), np.floor(t[0]), np.ceil(t[-1]))
+    assert any("time window from the data" in n for n in mission.notes)

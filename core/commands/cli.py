@@ -240,6 +240,8 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     k.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1)
     k.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
                    help="replace a scenario value (repeatable), e.g. --set tracker.quiet_q_m2ps3=1e-4")
+    k.add_argument("--docs-page", default=None, metavar="FILE.md",
+                   help="also write the table as the site's Markdown fragment (docs/generated/consistency.md)")
     for cmd in extra_commands:
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
@@ -247,6 +249,7 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
 def _cmd_consistency(args) -> int:
     from core.evaluation.consistency import nees_figures
+    from core.evaluation.docs_tables import consistency_markdown
 
     scn = with_settings(api.load_scenario(args.scenario), args.settings)
     modes = api.parse_modes(args.modes)
@@ -255,13 +258,14 @@ def _cmd_consistency(args) -> int:
     print(f"Track NEES, {args.runs} runs (paths) / {args.runs} independent worlds (model motion), seed {args.seed}, "
           "window of the scenario: median of the run-averaged NEES over its dof; share of the dwells in its 95 % "
           "band; share above its 99.9 % bound")
-    print("| motion | mode | state | median / dof | in band | above 99.9 % |")
-    print("|---|---|---|---|---|---|")
-    for motion, figures in (("scripted", scripted), ("model", model)):
-        for mode, row in figures.items():
-            for state, f in row.items():
-                print(f"| {motion} | {mode} | {state} | {f['median_over_dof']:.2f} | {f['in_band']:.0%} | "
-                      f"{f['above_999']:.0%} |")
+    print(consistency_markdown(scripted, model), end="")
+    if args.docs_page is not None:  # the site's fragment, headed by the command that gives it again
+        default = Path(args.scenario).resolve() == api.DEFAULT_SCENARIO.resolve()
+        scenario = "" if default else f" --scenario {args.scenario}"
+        command = (f"gmti-bias consistency{scenario} --modes {args.modes} --runs {args.runs} --seed {args.seed}"
+                   + "".join(f" --set {k}={v}" for k, v in (args.settings or ())) + f" --docs-page {args.docs_page}")
+        Path(args.docs_page).write_text(consistency_markdown(scripted, model, command))
+        print(f"wrote {args.docs_page}")
     return 0
 
 

@@ -71,3 +71,27 @@ def figure4_markdown(table: pd.DataFrame, command: str) -> str:
         cells += [_band_cell(rows[(mode, target)]) for target in targets]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+CONSISTENCY_HEAD = "| motion | mode | state | median / dof | in band | above 99.9 % |\n|---|---|---|---|---|---|\n"
+"""The head of ``consistency_markdown``'s table (``gmti-bias consistency`` prints the same)."""
+
+
+def consistency_markdown(scripted: dict, model: dict, command: str | None = None) -> str:
+    """The movers' track-NEES figures as a Markdown table, a row per motion (the scenario's
+    scripted paths, then model motion), mode and tracked state: the median of the run-averaged
+    NEES over its dof, the share of the window's dwells in its 95 % band and above its 99.9 %
+    bound.
+
+    scripted, model : ``consistency.nees_figures`` of the scenario's runs and
+    ``api.model_motion_consistency`` (mode -> state -> figures). command : the command line that
+    measured them, printed above the table (None: the table alone).
+    """
+    lines = [f"*Written by `{command}`; measure again with the same command.*\n\n"] if command else []
+    lines.append(CONSISTENCY_HEAD)
+    for motion, figures in (("scripted", scripted), ("model", model)):
+        for mode, row in figures.items():
+            for state, f in row.items():
+                lines.append(f"| {motion} | {mode} | {state} | {f['median_over_dof']:.2f} | {f['in_band']:.0%} | "
+                             f"{f['above_999']:.0%} |\n")
+    return "".join(lines)

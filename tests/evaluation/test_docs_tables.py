@@ -1,6 +1,7 @@
-"""The site's Figure 4 fragment (core.evaluation.docs_tables): every number in it is the table's
-number (``tables.figure4_table`` of a 2-run result of the paper modes), in the table's row order,
-under the command that measured it."""
+"""The site's measured fragments (core.evaluation.docs_tables): every number in the Figure 4 one
+is the table's number (``tables.figure4_table`` of a 2-run result of the paper modes), in the
+table's row order, under the command that measured it; the consistency one is the figures of
+``consistency.nees_figures`` of a 2-run result and of 2 model-motion worlds."""
 import math
 import re
 
@@ -9,7 +10,7 @@ import pandas as pd
 import pytest
 
 from core import api
-from core.evaluation.docs_tables import figure4_markdown
+from core.evaluation.docs_tables import consistency_markdown, figure4_markdown
 
 COMMAND = "gmti-bias reproduce --runs 2 --seed 1 --no-coupled"
 
@@ -84,3 +85,25 @@ def test_reproduce_writes_the_page_it_prints(tmp_path, table, capsys):
     assert f"wrote {page}" in capsys.readouterr().out
     command = f"gmti-bias reproduce --runs 2 --seed 1 --no-coupled --docs-page {page}"
     assert page.read_text() == figure4_markdown(table, command)
+
+
+def test_the_consistency_rows_are_the_figures():
+    from core.evaluation.consistency import nees_figures
+
+    scn = api.load_scenario(api.DEFAULT_SCENARIO)
+    modes = api.parse_modes("no_bias,surveyed")
+    scripted = nees_figures(api.run(scn, modes, runs=2, seed=1))
+    model = api.model_motion_consistency(scn, modes, worlds=2, seed=1)
+    text = consistency_markdown(scripted, model, "gmti-bias consistency --runs 2")
+    assert text.splitlines()[0] == "*Written by `gmti-bias consistency --runs 2`; measure again with the same command.*"
+    head, *body = _rows(text)
+    assert head == ["motion", "mode", "state", "median / dof", "in band", "above 99.9 %"]
+    expected = [(motion, mode, state, f) for motion, figures in (("scripted", scripted), ("model", model))
+                for mode, row in figures.items() for state, f in row.items()]
+    assert len(body) == len(expected) and {row[2] for row in body} >= {"movers (s)", "static_movers (e, n)"}
+    for row, (motion, mode, state, f) in zip(body, expected, strict=True):
+        assert row[:3] == [motion, mode, state]
+        assert float(row[3]) == pytest.approx(f["median_over_dof"], abs=0.005)
+        assert float(row[4].rstrip("%")) == pytest.approx(100 * f["in_band"], abs=0.5)
+        assert float(row[5].rstrip("%")) == pytest.approx(100 * f["above_999"], abs=0.5)
+    assert consistency_markdown(scripted, model).startswith("| motion |")  # what the command prints

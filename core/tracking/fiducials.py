@@ -18,7 +18,9 @@ from numba import njit
 
 from core.estimation.interfaces import FiducialBatch
 from core.estimation.results import CONFIRMED
+from core.kernels.bundles import ROW_WIDTH
 from core.models.measurement import bias_ground_jacobian
+from core.tracking.bundles import SnapCandidates, SurveyedFiducials, SurveyGate
 
 STATIC_MAX_SPEED_MPS = 1.0
 """Largest mean radial speed of a track recognised as a static mover."""
@@ -49,16 +51,20 @@ def oldest(static_track, uid, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _snap_candidates(f_sv, static_track, lane_ok, xs, Pcs, Ps, f_best, survey_en, foot, P_survey, run_of, cand_b,
-                     cand_f, dx, Sg):  # pragma: no cover - compiled
+def _snap_candidates(f_sv, static_track, lane_ok, xs, Pcs, f_best, survey, run_of,
+                     candidates):  # pragma: no cover - compiled
     """The first half of ``snap_surveyed``: a track no longer static loses its location (in place
     on f_sv (B, F)); the candidates, recognised static tracks (static_track (B, F)) without a
     location in a problem whose lane is surveyed (lane_ok (B,)), in (problem, family) order into
-    cand_b, cand_f, with each one's offset dx (n, U, 2) = track - surveyed point (m) and gate
-    covariance Sg (n, U, 2, 2) = track + survey + footprint (m^2), summed in that order. xs
-    (B * Ps, 2), Pcs (B * Ps, 2, 2) the static slots; f_best (B, F); survey_en (R, U, 2), foot
-    (R, U, 2, 2), P_survey (2, 2), run_of (B,). Returns the number of candidates n."""
+    candidates (``SnapCandidates``: b, f, each one's offset dx (n, U, 2) = track - surveyed point
+    (m) and gate covariance Sg (n, U, 2, 2) = track + survey + footprint (m^2), summed in that
+    order). xs (B * Ps, 2), Pcs (B * Ps, 2, 2) the static slots; f_best (B, F); survey a
+    ``SurveyGate`` (en (R, U, 2), footprint (R, U, 2, 2), P (2, 2)); run_of (B,). Returns the
+    number of candidates n."""
+    survey_en, foot, P_survey = survey
+    cand_b, cand_f, dx, Sg = candidates
     B, F = f_sv.shape
+    Ps = xs.shape[0] // B
     U = survey_en.shape[1]
     n = 0
     for b in range(B):
@@ -125,8 +131,9 @@ def snap_surveyed(f_sv, static_track, xs, Pcs, Ps, best_p, survey_en, foot, P_su
     cand_f = np.empty(B * F, np.int64)
     dx = np.empty((B * F, U, 2))
     Sg = np.empty((B * F, U, 2, 2))
-    n = _snap_candidates(f_sv, static_track, lane_surveyed[lane_of], xs, Pcs, Ps, best_p, survey_en, foot,
-                         np.ascontiguousarray(P_survey, float), run_of, cand_b, cand_f, dx, Sg)
+    n = _snap_candidates(f_sv, static_track, lane_surveyed[lane_of], xs, Pcs, best_p,
+                         SurveyGate(survey_en, foot, np.ascontiguousarray(P_survey, float)), run_of,
+                         SnapCandidates(cand_b, cand_f, dx, Sg))
     if n == 0:
         return
     d2 = np.einsum("nui,nuij,nuj->nu", dx[:n], np.linalg.inv(Sg[:n]), dx[:n])
@@ -215,19 +222,24 @@ def recognise_static(pool, cfg, survey, lanes, lane_of, run_of):
 
 
 @njit(cache=True, error_model="numpy")
-def _select(eb_i, lane_of, run_of, lane_rules, families, static_track, Ps, n_used, survey_X, survey_J, use,
-            surveyed, X_sv, J_sv, rows_b, rows_f):  # pragma: no cover - compiled
+def _select(eb_i, lane_of, run_of, lane_rules, families, static_track, n_used, survey_frames, out, rows_b,
+            rows_f):  # pragma: no cover - compiled
     """The fiducial rule of ``select_fiducials`` for the estimating problems eb_i (Ne,), in place
-    on use (Ne, P), surveyed (Ne, Ps), X_sv (Ne, Ps, 3) and J_sv (Ne, Ps, 3, 2) (zero on entry).
+    on out (``SurveyedFiducials``: use (Ne, P), surveyed (Ne, Ps), X (Ne, Ps, 3) and J (Ne, Ps,
+    3, 2), zero on entry).
 
     lane_of, run_of (B,); lane_rules (surveyed, non_surveyed, tracks) (L,) bool; families
     (f_active, f_status, f_best, best_rep, f_amb, f_sv, f_uid) (B, F); static_track (B, F) the
     recognised static tracks; n_used the static tracks a non-surveyed mode uses (the oldest, as
-    ``oldest``); survey_X (R, U, 3) (m), survey_J (R, U, 3, 2). Writes the fiducials' (problem,
-    family) rows, in (problem, family) order, into rows_b, rows_f and returns their count.
+    ``oldest``); survey_frames (survey_X (R, U, 3) (m), survey_J (R, U, 3, 2)). Writes the
+    fiducials' (problem, family) rows, in (problem, family) order, into rows_b, rows_f and
+    returns their count.
     """
     lane_sv, lane_nsv, lane_tr = lane_rules
     f_active, f_status, f_best, best_rep, f_amb, f_sv, f_uid = families
+    survey_X, survey_J = survey_frames
+    use, surveyed, X_sv, J_sv = out
+    Ps = surveyed.shape[1]
     F = f_active.shape[1]
     big = np.iinfo(np.int64).max
     count = 0
@@ -289,11 +301,11 @@ def select_fiducials(pool, cfg, survey, lanes, lane_of, run_of, best_rep, static
     ff = np.empty(Ne * F, np.int64)
     n = _select(eb_i, lane_of, run_of, (lanes.surveyed, lanes.non_surveyed, lanes.tracks),
                 (pool.f_active, pool.f_status, pool.f_best, best_rep, pool.f_amb, pool.f_sv, pool.f_uid), static_track,
-                Ps, cfg.n_used, survey.X, survey.J, use, surveyed_slot, Xsv, Jsv, gb, ff)
+                cfg.n_used, (survey.X, survey.J), SurveyedFiducials(use, surveyed_slot, Xsv, Jsv), gb, ff)
     batch = FiducialBatch(
         static_en=pool.xs.reshape(B, Ps, 2)[rows], static_P=pool.Pcs.reshape(B, Ps, 2, 2)[rows],
         surveyed=surveyed_slot, survey_X=Xsv, survey_J=Jsv, survey_P=survey.P,
-        road_row=pool.row_c.reshape(B, Pm, 13)[rows],
+        road_row=pool.row_c.reshape(B, Pm, ROW_WIDTH)[rows],
         road_var=np.ascontiguousarray(pool.Pc.reshape(B, Pm, 2, 2)[rows][..., 0, 0]),  # one kernel type
         z=zs[rows], use=use)
     return batch, gb[:n], ff[:n], pool.f_best < Ps

@@ -35,6 +35,8 @@ from numba import njit, prange
 from core.estimation.results import TENTATIVE
 from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
 from core.kernels import steps as kernels
+from core.kernels.bundles import ROW_DX, ROW_TANGENT, ROW_WIDTH, ROW_X, SensorState
+from core.tracking.bundles import LeafStart, LocatedReports, NearRoads, RoadGates, RoadSearch
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
@@ -83,15 +85,9 @@ def initiate(pool, cfg, lanes, lane_of, table, frame, dwell, reports, used_rep, 
     new = locate_new_reports(cfg, lanes, lane_of, frame, dwell, reports.z, nb_, nj_, b_use, Pb_use)
     cand = road_candidates(cfg, table, new)
     s0 = float(np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density))  # ln(Pd beta_NT / beta_FA)
-    road = table.kernel_arrays
-    start_tracks(new.nb, new.nj, cand.want, new.is_st, cand.ok, cand.order, cand.s_m, new.en_s, new.Pen0, new.z,
-                 s0, rid, dwell.k, TENTATIVE, dwell.X_s, dwell.R_s, dwell.V_s, road.table, road.offset, road.count,
-                 road.length_m, road.ds_m, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps,
-                 (pool.f_active, pool.f_uid, pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses, pool.f_best,
-                  pool.f_amb, pool.f_sv, pool.f_rn, pool.f_born, pool.next_uid, pool.dropped),
-                 (pool.active, pool.family, pool.score, pool.report, pool.hist, pool.road_key),
-                 (pool.xs, pool.Pcs, pool.zp_s), (pool.xr, pool.Pr, pool.mu, pool.xc, pool.Pc, pool.row_c),
-                 rep_track_k)
+    rule = LeafStart(s0, rid, dwell.k, TENTATIVE, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps)
+    start_tracks(new, cand, rule, SensorState(dwell.X_s, dwell.R_s, dwell.V_s), table.kernel_arrays, pool.families,
+                 pool.leaves, pool.static_slots, pool.road_slots, rep_track_k)
 
 
 def locate_new_reports(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb_use) -> NewReports:
@@ -106,9 +102,9 @@ def locate_new_reports(cfg, lanes, lane_of, frame, dwell, z, nb_, nj_, b_use, Pb
     report_covariances(zn, nb_, ground.R_enu_ecef, *(np.ascontiguousarray(a) for a in (
         Rs, lanes.inflate[lane_of], cfg.R_gate, cfg.R_meas, Pb_use)), Pen0, Pgate, Pinv, lam)  # one signature
     en_m, en_s, is_st, loc = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, bool), np.empty(n, np.int64)
-    locate(zn, np.ascontiguousarray(b_use[nb_], dtype=float), corr, nj_, z.shape[1], Xs, Rs, Vs,
-           *ground, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps, en_m, en_s, is_st,
-           loc, thread_chunks(n))
+    locate(zn, np.ascontiguousarray(b_use[nb_], dtype=float), corr, nj_, z.shape[1], SensorState(Xs, Rs, Vs),
+           ground, GROUND_ITERATIONS, cfg.init_static_k * cfg.range_rate_sigma_mps,
+           LocatedReports(en_m, en_s, is_st, loc), thread_chunks(n))
     return NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st, loc)
 
 
@@ -123,14 +119,15 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     dist = np.empty((n, W))
     same = np.empty(n, np.int64)
     loc = np.arange(n) if new.loc is None else new.loc
-    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, table.en, table.offset, table.count, cfg.box_lo,
-                  cfg.box_hi, *table.block_arrays, COARSE_STRIDE, near, nearest, dist, same)
+    roads = RoadSearch(table.en, table.tangent_en, table.offset, table.count, table.ds_m, cfg.box_lo, cfg.box_hi)
+    near_roads = NearRoads(near, nearest, dist, same)
+    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads)
     C = min(cfg.n_roads_init, W)
-    order, ok, s_m, want = np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool)
-    rank_roads(new.en_m, new.Pgate, new.Pinv, new.lam, new.is_st, cfg.mht, cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M,
-               table.en, table.tangent_en, table.offset, table.count, table.ds_m, *table.block_arrays, COARSE_STRIDE,
-               near, nearest, dist, same, order, ok, s_m, want)
-    return RoadCandidates(order, ok, s_m, want)
+    out = RoadCandidates(np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool))
+    rank_roads(new.en_m, new.Pgate, new.Pinv, new.lam, new.is_st, cfg.mht, RoadGates(cfg.gate1, CHI2_2DOF_999,
+                                                                                     MAX_SEARCH_M),
+               roads, table.block_arrays, COARSE_STRIDE, near_roads, out)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -209,16 +206,17 @@ def ground_in_chunks(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, iteratio
 
 
 @njit(cache=True, error_model="numpy")
-def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heights, iterations, static_rr_mps,
-           en_m, en_s, is_st, loc, n_chunks):  # pragma: no cover - compiled
+def locate(z, bias, corr, nj, n_cols, sensor, ground, iterations, static_rr_mps, out,
+           n_chunks):  # pragma: no cover - compiled
     """Ground locations and static-candidate test of n new reports.
 
     z (n, 3) reports (m, rad, m/s), bias (n, 5) the bias estimate that locates each as a mover,
     corr (n,) bool its static location is without the bias (else the mover's), nj (n,) its
-    report column (< n_cols); the dwell's sensor X_s (3,) ECEF m, R_s (3, 3), V_s (3,) m/s; the
-    ground frame (``GroundArrays``); static_rr_mps: how far the range-rate may be from the
-    ground's for a static candidate. Outputs en_m, en_s (n, 2) region-frame m, is_st (n,) bool,
-    loc (n,) the location en_m is (reports of one loc have the same inputs and en_m).
+    report column (< n_cols); the dwell's sensor (``SensorState``: X_s (3,) ECEF m, R_s (3, 3),
+    V_s (3,) m/s); the ground frame (``GroundArrays``); static_rr_mps: how far the range-rate
+    may be from the ground's for a static candidate. Outputs into out (``LocatedReports``):
+    en_m, en_s (n, 2) region-frame m, is_st (n,) bool, loc (n,) the location en_m is (reports
+    of one loc have the same inputs and en_m).
 
     The locations are ``kernels.ground_from_measurement`` in n_chunks chunks run in parallel
     (``ground_in_chunks``; the same result for any n_chunks); a report located with a
@@ -226,6 +224,9 @@ def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heig
     report column, range and azimuth: the same inputs, so the same result). The static test
     is ``measurement.measure``'s range-rate of the ground point (``kernels._ground1``) at en_s.
     """
+    X_s, R_s, V_s = sensor
+    origin_ecef, R0, grid, heights = ground
+    en_m, en_s, is_st, loc = out
     n = z.shape[0]
     zq = np.empty((2 * n, 2))
     bq = np.zeros((2 * n, 5))
@@ -297,20 +298,22 @@ def locate(z, bias, corr, nj, n_cols, X_s, R_s, V_s, origin_ecef, R0, grid, heig
 
 
 @njit(cache=True, error_model="numpy")
-def nearest_roads(en, loc, Pgate, lam, gate1, road_en, offset, count, box_lo, box_hi,
-                  block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist,
-                  same):  # pragma: no cover - compiled
+def nearest_roads(en, loc, Pgate, lam, gate1, roads, blocks, stride, out):  # pragma: no cover - compiled
     """The roads near each new report and each one's nearest sample in metres.
 
     en (n, 2) region-frame m, loc (n,) its location (``locate``), Pgate (n, 2, 2) m^2 the gate
     covariance and lam (n,) its largest eigenvalue (m^2); gate1 the chi-square gate across a
-    road; the roads: road_en (N, 2), offset, count (W,), bounding boxes box_lo, box_hi (W, 2) m,
-    ``RoadTable.block_arrays``. A road is near when the
-    report lies within sqrt(gate1 lam) of its box. Outputs (n, W): near, nearest (sample index
-    within the road, ``roads.nearest_sample1``), dist (m). A report of the same
-    location and gate covariance as an earlier one (the lanes that estimate nothing share both)
-    is that one's copy: same (n,) its index (the rows are copied), else -1.
+    road; the roads (``RoadSearch``: en (N, 2), offset, count (W,), bounding boxes box_lo,
+    box_hi (W, 2) m) and their blocks (``RoadTable.block_arrays``), searched with stride. A road
+    is near when the report lies within sqrt(gate1 lam) of its box. Outputs into out
+    (``NearRoads``), (n, W): near, nearest (sample index within the road,
+    ``roads.nearest_sample1``), dist (m). A report of the same location and gate covariance as
+    an earlier one (the lanes that estimate nothing share both) is that one's copy: same (n,)
+    its index (the rows are copied), else -1.
     """
+    road_en, offset, count, box_lo, box_hi = roads.en, roads.offset, roads.count, roads.box_lo, roads.box_hi
+    block_off, centre, reach, super_off, super_centre, super_reach = blocks
+    near, nearest, dist, same = out
     n, W = en.shape[0], offset.shape[0]
     nbmax = 1
     nsmax = 1
@@ -368,21 +371,28 @@ def _quad(t0, t1, P, pairwise):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gate1, chi2_999, max_search_m, road_en, tangent_en, offset,
-               count, ds_m, block_off, centre, reach, super_off, super_centre, super_reach, stride, near, nearest, dist,
-               same, order, ok, s_m, want):  # pragma: no cover - compiled
+def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads,
+               out):  # pragma: no cover - compiled
     """Each new report's road candidates, nearest first (after ``nearest_roads``).
 
     en (n, 2) m, Pgate (n, 2, 2) m^2, Pinv (n, 2, 2) their inverses and lam (n,) as
     ``nearest_roads``; is_st (n,) static candidates; mht: else gnn (one leaf: a static
-    candidate starts no road leaf); near, nearest, dist (n, W), same (n,) from ``nearest_roads``
-    (a copy takes its original's distances). On each
-    near road the nearest sample is the Mahalanobis-nearest (``roads.mahalanobis_nearest_blocks1``)
-    where the metric one lies within the 99.9 % radius (``RoadTable.nearest_samples``); the road
-    is a candidate when the report's offset across it, squared over its variance across, is
-    within gate1. Outputs (n, C): order (the roads by that distance, ties to the lower index, as
-    a stable argsort), ok, s_m (arc length m of the nearest sample, 0 where not ok); want (n,).
+    candidate starts no road leaf); gates (``RoadGates``: gate1, chi2_999, max_search_m); roads,
+    blocks, stride as ``nearest_roads`` (of ``RoadSearch``: en, tangent_en, offset, count,
+    ds_m); near_roads (``NearRoads``: near, nearest, dist (n, W), same (n,)) from
+    ``nearest_roads`` (a copy takes its original's distances). On each near road the nearest
+    sample is the Mahalanobis-nearest (``roads.mahalanobis_nearest_blocks1``) where the metric
+    one lies within the 99.9 % radius (``RoadTable.nearest_samples``); the road is a candidate
+    when the report's offset across it, squared over its variance across, is within gate1.
+    Outputs into out (``RoadCandidates``), (n, C): order (the roads by that distance, ties to
+    the lower index, as a stable argsort), ok, s_m (arc length m of the nearest sample, 0 where
+    not ok); want (n,).
     """
+    gate1, chi2_999, max_search_m = gates
+    road_en, tangent_en, offset, count, ds_m = roads.en, roads.tangent_en, roads.offset, roads.count, roads.ds_m
+    block_off, centre, reach, super_off, super_centre, super_reach = blocks
+    near, nearest, dist, same = near_roads
+    order, ok, s_m, want = out
     n, W = en.shape[0], offset.shape[0]
     C = order.shape[1]
     n_near = np.zeros(W, np.int64)  # reports near each road: the NumPy code's batch per road
@@ -447,41 +457,38 @@ def _free_slot(active, b, lo, hi, start):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k, tentative, X_s, R_s, V_s, tab,
-                 offset, count, length, ds, rr_sigma_mps, speed_sigma_mps, families, slots, static, road,
+def start_tracks(new, cand, rule, sensor, roads, families, leaves, static_slots, road_slots,
                  rep_track_k):  # pragma: no cover - compiled
     """Start the new families and their leaves, in place on the pool's arrays.
 
-    New reports (n,): problem nb, report column nj, want, is_st; road candidates ok, order, s_m
-    (n, C) (``rank_roads``); en_s (n, 2) m, Pen0 (n, 2, 2) m^2, z (n, 3); s0 a new leaf's score;
-    rid the dwell's first report id; k the dwell; tentative the status; the sensor X_s, R_s, V_s;
-    the road table (``RoadArrays``); rr_sigma_mps the range-rate sigma, speed_sigma_mps a road
-    leaf's speed sigma when the line of sight hardly sees the road's direction. families, slots,
-    static, road: the pool's family arrays (f_active, f_uid, f_status, f_bits, f_chances,
-    f_misses, f_best, f_amb, f_sv, f_rn, f_born, next_uid, dropped), slot arrays (active,
-    family, score, report, hist, road_key), static state (xs, Pcs, zp_s) and road state (xr, Pr,
-    mu, xc, Pc, row_c); rep_track_k (B, J) the new tracks' numbers by report.
+    new (``NewReports``, (n,)): problem nb, report column nj, is_st, en_s (n, 2) m, Pen0 (n, 2,
+    2) m^2, z (n, 3); cand (``RoadCandidates``): want (n,), ok, order, s_m (n, C)
+    (``rank_roads``); rule (``LeafStart``): the new leaves' score, report ids, birth, status
+    and speed sigmas; sensor (``SensorState``); roads the road table (``RoadArrays``);
+    families, leaves, static_slots, road_slots: the pool's (``core.tracking.bundles``);
+    rep_track_k (B, J) the new tracks' numbers by report.
 
-    As ``pool.allocate`` per pass: families per problem in report order (the lowest free family,
-    or counted in ``dropped``), then the static leaves in report order, then per candidate rank
-    c = 0, 1, ... the road leaves in report order, each in the lowest free slot of its kind.
-    A road leaf starts at the candidate's arc length with the speed that explains the
-    range-rate (``measurement.measure`` at the road point, with and without a unit speed along
-    the road), the first-order variance of the arc length and a speed sigma from the
-    range-rate's.
+    As ``pool.allocate`` per pass: families per problem in report order (``_start_families``:
+    the lowest free family, or counted in ``dropped``), then the static leaves in report order
+    (``_start_static_leaves``), then per candidate rank c = 0, 1, ... the road leaves in report
+    order (``_start_road_leaves``), each in the lowest free slot of its kind.
     """
-    f_active, f_uid, f_status, f_bits, f_chances, f_misses, f_best, f_amb, f_sv, f_rn, f_born, next_uid, dropped = \
-        families
-    active, family, score, report, hist, road_key = slots
-    xs, Pcs, zp_s = static
-    xr, Pr, mu, xc, Pc, row_c = road
+    ff = _start_families(new.nb, new.nj, cand.want, rule, families, rep_track_k)
+    _start_static_leaves(new, ff, rule, families.f_best, leaves, static_slots)
+    _start_road_leaves(new, ff, cand, rule, sensor, roads, families.f_best, leaves, road_slots)
+
+
+@njit(cache=True, error_model="numpy")
+def _start_families(nb, nj, want, rule, families, rep_track_k):  # pragma: no cover - compiled
+    """A new tentative family for each new report that wants one (nb, nj, want (n,)), per problem
+    in report order in the lowest free family (else counted in ``dropped``); returns ff (n,)
+    each report's family (-1: none)."""
+    f_active, f_uid, f_status, f_bits, f_chances = (families.f_active, families.f_uid, families.f_status,
+                                                    families.f_bits, families.f_chances)
+    f_misses, f_best, f_amb, f_sv = families.f_misses, families.f_best, families.f_amb, families.f_sv
+    f_rn, f_born, next_uid, dropped = families.f_rn, families.f_born, families.next_uid, families.dropped
     n = nb.shape[0]
     B, F = f_active.shape
-    P = active.shape[1]
-    Ps = xs.shape[0] // B
-    Pm = P - Ps
-    Mo = xr.shape[1]
-    C = order.shape[1]
     start = np.zeros(B, np.int64)
     ff = np.full(n, -1, np.int64)
     for i in range(n):  # families
@@ -496,7 +503,7 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
         f_active[b, f] = True
         f_uid[b, f] = next_uid[b]
         next_uid[b] += 1
-        f_status[b, f] = tentative
+        f_status[b, f] = rule.tentative
         f_bits[b, f] = 1
         f_chances[b, f] = 1
         f_misses[b, f] = 0
@@ -504,17 +511,29 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
         f_amb[b, f] = True
         f_sv[b, f] = -1
         f_rn[b, f] = 0
-        f_born[b, f] = k
+        f_born[b, f] = rule.k
         rep_track_k[b, nj[i]] = f_uid[b, f]
-    start[:] = 0
-    for i in range(n):  # static leaves
+    return ff
+
+
+@njit(cache=True, error_model="numpy")
+def _start_static_leaves(new, ff, rule, f_best, leaves, static_slots):  # pragma: no cover - compiled
+    """The static leaves of the new families ff (n,) of the static candidates, in report order,
+    each in its problem's lowest free static slot: at the static location en_s with covariance
+    Pen0, the report as its prediction; it is its family's best leaf."""
+    nb, nj, z, en_s, Pen0, is_st = new.nb, new.nj, new.z, new.en_s, new.Pen0, new.is_st
+    xs, Pcs, zp_s = static_slots.xs, static_slots.Pcs, static_slots.zp_s
+    B = f_best.shape[0]
+    Ps = xs.shape[0] // B
+    start = np.zeros(B, np.int64)
+    for i in range(nb.shape[0]):  # static leaves
         if ff[i] < 0 or not is_st[i]:
             continue
         b = nb[i]
-        p = _free_slot(active, b, 0, Ps, start)
+        p = _free_slot(leaves.active, b, 0, Ps, start)
         if p < 0:
             continue
-        _start_leaf(active, family, score, report, hist, road_key, b, p, ff[i], s0, nj[i] + rid, nj[i], -1)
+        _start_leaf(leaves, b, p, ff[i], rule.s0, nj[i] + rule.rid, nj[i], -1)
         fl = b * Ps + p
         for a in range(2):
             xs[fl, a] = en_s[i, a]
@@ -523,9 +542,31 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
         for a in range(3):
             zp_s[fl, a] = z[i, a]
         f_best[b, ff[i]] = p
+
+
+@njit(cache=True, error_model="numpy")
+def _start_road_leaves(new, ff, cand, rule, sensor, roads, f_best, leaves, road_slots):  # pragma: no cover - compiled
+    """The road leaves of the new families ff (n,): per candidate rank c, the reports with a
+    candidate there take, in report order, their problem's lowest free road slots; then each
+    leaf starts at the candidate's arc length with the speed that explains the range-rate
+    (``measurement.measure`` at the road point, with and without a unit speed along the road),
+    the first-order variance of the arc length and a speed sigma from the range-rate's. The
+    first leaf of a family without one is its best."""
+    nb, nj, z, Pen0 = new.nb, new.nj, new.z, new.Pen0
+    ok, order, s_m = cand.ok, cand.order, cand.s_m
+    X_s, R_s, V_s = sensor
+    xr, Pr, mu, xc, Pc, row_c = (road_slots.xr, road_slots.Pr, road_slots.mu, road_slots.xc, road_slots.Pc,
+                                 road_slots.row_c)
+    active = leaves.active
+    n = nb.shape[0]
+    B, P = active.shape
+    Pm = xr.shape[0] // B
+    Ps = P - Pm
+    Mo = xr.shape[1]
+    start = np.zeros(B, np.int64)
     took = np.empty(n, np.int64)
     slot = np.empty(n, np.int64)
-    row = np.empty(13)
+    row = np.empty(ROW_WIDTH)
     V = np.empty(3)
     zero3 = np.zeros(3)
     zero5 = np.zeros(5)
@@ -533,7 +574,7 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
     dd = np.empty((3, 3))
     dv = np.empty((3, 3))
     db = np.empty((3, 5))
-    for c in range(C):  # road leaves, per candidate rank
+    for c in range(order.shape[1]):  # road leaves, per candidate rank
         start[:] = 0
         m = 0
         for i in range(n):
@@ -549,22 +590,24 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
             i, q = took[t], slot[t]
             b, f, w, s = nb[i], ff[i], order[i, c], s_m[i, c]
             p = Ps + q
-            _start_leaf(active, family, score, report, hist, road_key, b, p, f, s0, nj[i] + rid, nj[i], w)
-            kernels._road_lerp(tab, offset, count, length, ds, w, s, row)  # X, dX, d2X, en, tangent
-            kernels._measure1(row[0:3], zero3, X_s, R_s, V_s, zero5, zz, dd, dv, db)
+            _start_leaf(leaves, b, p, f, rule.s0, nj[i] + rule.rid, nj[i], w)
+            kernels._road_lerp(roads.table, roads.offset, roads.count, roads.length_m, roads.ds_m, w, s,
+                               row)  # X, dX, d2X, en, tangent
+            kernels._measure1(row[ROW_X:ROW_X + 3], zero3, X_s, R_s, V_s, zero5, zz, dd, dv, db)
             zr0 = zz[2]
-            nrm = math.sqrt((row[3] * row[3] + row[4] * row[4]) + row[5] * row[5])
+            nrm = math.sqrt((row[ROW_DX] * row[ROW_DX] + row[ROW_DX + 1] * row[ROW_DX + 1])
+                            + row[ROW_DX + 2] * row[ROW_DX + 2])
             for a in range(3):
-                V[a] = row[3 + a] / nrm
-            kernels._measure1(row[0:3], V, X_s, R_s, V_s, zero5, zz, dd, dv, db)
+                V[a] = row[ROW_DX + a] / nrm
+            kernels._measure1(row[ROW_X:ROW_X + 3], V, X_s, R_s, V_s, zero5, zz, dd, dv, db)
             gain = zz[2] - zr0
             fast = abs(gain) > 0.2
             v0 = (z[i, 2] - zr0) / gain if fast else 0.0
-            sv = speed_sigma_mps
+            sv = rule.speed_sigma_mps
             if fast:
                 g = abs(gain) if abs(gain) > 1e-3 else 1e-3
-                sv = min(rr_sigma_mps / g, speed_sigma_mps)
-            var_s = _quad(row[11], row[12], Pen0[i], m == 1)
+                sv = min(rule.rr_sigma_mps / g, rule.speed_sigma_mps)
+            var_s = _quad(row[ROW_TANGENT], row[ROW_TANGENT + 1], Pen0[i], m == 1)
             fl = b * Pm + q
             for mo in range(Mo):
                 xr[fl, mo, 0] = s
@@ -580,15 +623,16 @@ def start_tracks(nb, nj, want, is_st, ok, order, s_m, en_s, Pen0, z, s0, rid, k,
             Pc[fl, 0, 1] = 0.0
             Pc[fl, 1, 0] = 0.0
             Pc[fl, 1, 1] = sv * sv
-            for a in range(13):
+            for a in range(ROW_WIDTH):
                 row_c[fl, a] = row[a]
             if f_best[b, f] < 0:
                 f_best[b, f] = p
 
 
 @njit(cache=True, error_model="numpy")
-def _start_leaf(active, family, score, report, hist, road_key, b, p, f, s0, rid, j, w):  # pragma: no cover
-    """``TrackPool.start_leaf`` of one slot (b, p)."""
+def _start_leaf(leaves, b, p, f, s0, rid, j, w):  # pragma: no cover - compiled
+    """``TrackPool.start_leaf`` of one slot (b, p) of leaves (``Leaves``)."""
+    active, family, score, report, hist, road_key = leaves
     active[b, p] = True
     family[b, p] = f
     score[b, p] = s0

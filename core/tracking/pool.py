@@ -17,8 +17,9 @@ import numpy as np
 from numba import njit, prange
 
 from core.kernels import steps as kernels
-from core.kernels.bundles import RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
+from core.tracking.bundles import Families, Leaves, RoadSlots, SlotBiases, StaticSlots
 from core.tracking.parallel import thread_chunks
 
 
@@ -85,7 +86,7 @@ class TrackPool:
             H_s=np.zeros((B * Ps, 3, 2)), Rm_s=np.zeros((B * Ps, 3, 3)), Hb_s=np.zeros((B * Ps, 3, 5)),
             infl_s=np.repeat(inflate, Ps),
             xr=np.zeros((B * Pm, Mo, 2)), Pr=np.tile(np.eye(2), (B * Pm, Mo, 1, 1)), mu=np.full((B * Pm, Mo), 0.5),
-            xc=np.zeros((B * Pm, 2)), Pc=np.tile(np.eye(2), (B * Pm, 1, 1)), row_c=np.zeros((B * Pm, 13)),
+            xc=np.zeros((B * Pm, 2)), Pc=np.tile(np.eye(2), (B * Pm, 1, 1)), row_c=np.zeros((B * Pm, ROW_WIDTH)),
             c_r=np.zeros((B * Pm, Mo)), zp_r=np.zeros((B * Pm, Mo, 3)), H_r=np.zeros((B * Pm, Mo, 3, 2)),
             Rm_r=np.zeros((B * Pm, Mo, 3, 3)), Hb_r=np.zeros((B * Pm, Mo, 3, 5)), infl_m=np.repeat(inflate, Pm),
             active=np.zeros((B, P), bool), family=np.full((B, P), -1, np.int64), score=np.zeros((B, P)),
@@ -97,6 +98,29 @@ class TrackPool:
             f_sv=np.full((B, F), -1, np.int64), f_rv=np.zeros((B, F, window)), f_rvar=np.ones((B, F, window)),
             f_rn=np.zeros((B, F), np.int64), f_born=np.zeros((B, F), np.int64), next_uid=np.zeros(B, np.int64),
             dropped=np.zeros(B, np.int64))
+
+    @property
+    def static_slots(self) -> StaticSlots:
+        """The static slots' arrays as the compiled phases take them (views: they write through)."""
+        return StaticSlots(self.xs, self.Pcs, self.zp_s, self.H_s, self.Rm_s, self.Hb_s, self.infl_s)
+
+    @property
+    def road_slots(self) -> RoadSlots:
+        """The road slots' arrays as the compiled phases take them (views: they write through)."""
+        return RoadSlots(self.xr, self.Pr, self.mu, self.xc, self.Pc, self.row_c, self.c_r, self.zp_r, self.H_r,
+                         self.Rm_r, self.Hb_r, self.infl_m)
+
+    @property
+    def leaves(self) -> Leaves:
+        """The slots' hypothesis bookkeeping as the compiled phases take it (views)."""
+        return Leaves(self.active, self.family, self.score, self.report, self.hist, self.road_key)
+
+    @property
+    def families(self) -> Families:
+        """The family arrays as the compiled phases take them (views)."""
+        return Families(self.f_active, self.f_uid, self.f_status, self.f_bits, self.f_chances, self.f_misses,
+                        self.f_best, self.f_amb, self.f_sv, self.f_rv, self.f_rvar, self.f_rn, self.f_born,
+                        self.next_uid, self.dropped)
 
     @property
     def n_problems(self) -> int:
@@ -173,21 +197,24 @@ def _next_run(active, b, p, stop):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_active_problems(b0, b1, active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s,
-                             bias_s, motion, dt, roads, ground, sensor, noise):  # pragma: no cover - compiled
+def _predict_active_problems(b0, b1, leaves, static_slots, road_slots, biases, motion, dt, roads, ground, sensor,
+                             noise):  # pragma: no cover - compiled
     """``kernels.road_predict`` on every occupied road slot and ``kernels.static_predict`` on
-    every occupied static slot, called on each run of consecutive occupied slots of a problem,
-    in place on the pool's flat arrays.
+    every occupied static slot of the problems b0 <= b < b1, called on each run of consecutive
+    occupied slots of a problem, in place on the pool's flat arrays.
 
-    active, road_key (B, P) the slots (static [0, Ps), road [Ps, P)); road_tracks (x, P, mu),
-    road_pred (c, zp, H, R, Hb) and infl_m: the road slots (B * Pm, ...) as ``RoadTracks``,
-    ``RoadPrediction``; xs (B * Ps, 2), static_pred (zp, H, R, Hb) and infl_s: the static slots as
-    ``StaticPrediction``; bias_r, bias_s (B, 5) the bias each problem's road and static
-    predictions use (m, rad); motion, dt (s), roads, ground, sensor, noise as the kernels take them.
+    leaves (``Leaves``: active, road_key (B, P), static [0, Ps), road [Ps, P)); static_slots,
+    road_slots (``StaticSlots``, ``RoadSlots``) the pool's slots; biases (``SlotBiases``) the
+    bias (B, 5) each problem's road and static predictions use (m, rad); motion, dt (s), roads,
+    ground, sensor, noise as the kernels take them.
     """
-    xr, Pr, mu = road_tracks
-    c, zp, H, Rk, Hb = road_pred
-    zp_s, H_s, R_s, Hb_s = static_pred
+    active, road_key = leaves.active, leaves.road_key
+    xr, Pr, mu, c, zp, H, Rk, Hb, infl_m = (road_slots.xr, road_slots.Pr, road_slots.mu, road_slots.c_r,
+                                            road_slots.zp_r, road_slots.H_r, road_slots.Rm_r, road_slots.Hb_r,
+                                            road_slots.infl_m)
+    xs, zp_s, H_s, R_s, Hb_s, infl_s = (static_slots.xs, static_slots.zp_s, static_slots.H_s, static_slots.Rm_s,
+                                        static_slots.Hb_s, static_slots.infl_s)
+    bias_r, bias_s = biases
     B, P = active.shape
     Pm = mu.shape[0] // B
     Ps = P - Pm
@@ -215,34 +242,35 @@ def _predict_active_problems(b0, b1, active, road_key, road_tracks, road_pred, i
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _predict_active(active, road_key, road_tracks, road_pred, infl_m, bias_r, xs, static_pred, infl_s, bias_s, motion,
-                    dt, roads, ground, sensor, noise, n_chunks):  # pragma: no cover - compiled
+def _predict_active(leaves, static_slots, road_slots, biases, motion, dt, roads, ground, sensor, noise,
+                    n_chunks):  # pragma: no cover - compiled
     """``_predict_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
-    B = active.shape[0]
+    B = leaves.active.shape[0]
     n = min(B, n_chunks)
     for c in prange(n):
-        _predict_active_problems(c * B // n, (c + 1) * B // n, active, road_key, road_tracks, road_pred, infl_m, bias_r,
-                                 xs, static_pred, infl_s, bias_s, motion, dt, roads, ground, sensor, noise)
+        _predict_active_problems(c * B // n, (c + 1) * B // n, leaves, static_slots, road_slots, biases, motion, dt,
+                                 roads, ground, sensor, noise)
 
 
 @njit(cache=True, error_model="numpy")
-def _update_active_problems(b0, b1, active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs,
-                            static_pred, zs):  # pragma: no cover - compiled
+def _update_active_problems(b0, b1, leaves, z, static_slots, road_slots, roads, zs):  # pragma: no cover - compiled
     """Each slot's report into zs (B, P, 3) (report 0 where it has none, as a gather with
     max(report, 0)), then ``kernels.road_update`` on every occupied road slot (called on each run
     of consecutive occupied slots of a problem) and ``kernels.static_update`` on the static slots
-    with a report (once per problem, with its mask), in place on the pool's flat arrays.
+    with a report (once per problem, with its mask), in place on the pool's flat arrays; problems
+    b0 <= b < b1.
 
-    active, report, road_key (B, P); z (B, J, 3) the reports (m, rad, m/s); road_tracks (x, P,
-    mu), road_pred (c, zp, H, R, Hb) and combined (x, P, row): the road slots (B * Pm, ...) as
-    ``RoadTracks``, ``RoadPrediction``, ``RoadCombined``; xs (B * Ps, 2), Pcs (B * Ps, 2, 2) and
-    static_pred (zp, H, R, Hb): the static slots; roads as the kernels take them.
+    leaves (``Leaves``: active, report, road_key (B, P)); z (B, J, 3) the reports (m, rad, m/s);
+    static_slots, road_slots (``StaticSlots``, ``RoadSlots``) the pool's slots; roads as the
+    kernels take them.
     """
-    xr, Pr, mu = road_tracks
-    c, zp, H, Rk, Hb = road_pred
-    xc, Pc, row_c = combined
-    zp_s, H_s, R_s, Hb_s = static_pred
+    active, report, road_key = leaves.active, leaves.report, leaves.road_key
+    xr, Pr, mu, c, zp, H, Rk, Hb = (road_slots.xr, road_slots.Pr, road_slots.mu, road_slots.c_r, road_slots.zp_r,
+                                    road_slots.H_r, road_slots.Rm_r, road_slots.Hb_r)
+    xc, Pc, row_c = road_slots.xc, road_slots.Pc, road_slots.row_c
+    xs, Pcs, zp_s, H_s, R_s, Hb_s = (static_slots.xs, static_slots.Pcs, static_slots.zp_s, static_slots.H_s,
+                                     static_slots.Rm_s, static_slots.Hb_s)
     B, P = active.shape
     Pm = mu.shape[0] // B
     Ps = P - Pm
@@ -275,15 +303,13 @@ def _update_active_problems(b0, b1, active, report, road_key, z, road_tracks, ro
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _update_active(active, report, road_key, z, road_tracks, road_pred, roads, combined, xs, Pcs, static_pred, zs,
-                   n_chunks):  # pragma: no cover - compiled
+def _update_active(leaves, z, static_slots, road_slots, roads, zs, n_chunks):  # pragma: no cover - compiled
     """``_update_active_problems`` on every problem b, in n_chunks chunks of consecutive problems run
     in parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
-    B = active.shape[0]
+    B = leaves.active.shape[0]
     n = min(B, n_chunks)
     for c in prange(n):
-        _update_active_problems(c * B // n, (c + 1) * B // n, active, report, road_key, z, road_tracks, road_pred,
-                                roads, combined, xs, Pcs, static_pred, zs)
+        _update_active_problems(c * B // n, (c + 1) * B // n, leaves, z, static_slots, road_slots, roads, zs)
 
 
 def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
@@ -293,9 +319,7 @@ def predict_slots(pool: TrackPool, cfg, table, frame, dwell, b_use):
     static slots' only with ``cfg.feedback``, else none)."""
     b_use = np.ascontiguousarray(b_use, float)
     b_s = b_use if cfg.feedback else np.zeros((b_use.shape[0], N_BIAS))
-    _predict_active(pool.active, pool.road_key, (pool.xr, pool.Pr, pool.mu),
-                    (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r), pool.infl_m, b_use, pool.xs,
-                    (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), pool.infl_s, b_s, cfg.motion, dwell.dt_s,
+    _predict_active(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s), cfg.motion, dwell.dt_s,
                     table.kernel_arrays, frame.kernel_arrays, dwell.sensor_state, cfg.noise,
                     thread_chunks(b_use.shape[0]))
 
@@ -306,10 +330,8 @@ def update_slots(pool: TrackPool, table, z):
     of its problem where the slot has none)."""
     B, P = pool.active.shape
     zs = np.empty((B, P, 3))
-    _update_active(pool.active, pool.report, pool.road_key, np.ascontiguousarray(z, float),
-                   (pool.xr, pool.Pr, pool.mu), (pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r),
-                   table.kernel_arrays, (pool.xc, pool.Pc, pool.row_c), pool.xs, pool.Pcs,
-                   (pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s), zs, thread_chunks(B))
+    _update_active(pool.leaves, np.ascontiguousarray(z, float), pool.static_slots, pool.road_slots,
+                   table.kernel_arrays, zs, thread_chunks(B))
     return zs
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from core.estimation.results import CONFIRMED, FREE, TENTATIVE
+from core.tracking.bundles import StatusRule
 
 __all__ = ["CONFIRMED", "FREE", "TENTATIVE", "update_status", "ambiguous_tracks", "recognised_static"]
 
@@ -127,25 +128,29 @@ def _popcount1(x):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _manage(Ps, window, m, n, mask, max_misses, slots, families, zp_s, z, ll, srr, rep_track_k, best_rep,
+def _manage(window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep,
             used_rep):  # pragma: no cover - compiled
     """The track-management phase of every problem in one pass (see ``manage``), in place.
 
-    Ps static slots per problem; window the range-rate residual window; m, n, mask = 2^n - 1
-    (uint64), max_misses the M-of-N and deletion rules. slots = (active, family, report) (B, P);
-    families = (f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid,
-    f_rn) (B, F) and (f_rv, f_rvar) (B, F, W); zp_s (B * Ps, 3) the static predictions; z (B, J, 3)
-    the reports (m, rad, m/s); ll (B, P, J) the gate's log-likelihoods (-inf outside); srr (B, P)
-    the range-rate innovation variance (m^2/s^2). Outputs rep_track_k (B, J) (the best leaves'
-    reports' track numbers), best_rep (B, F), used_rep (B, J). Per problem, the same steps in the
-    same order as the NumPy phase: ambiguity (``ambiguous_tracks``), static residuals,
-    ``update_status``, families without leaves gone, the reports taken.
+    window the range-rate residual window; rule the M-of-N and deletion rules (``StatusRule``).
+    leaves, families, static_slots: the pool's (``core.tracking.bundles``; of the static slots,
+    the predictions zp_s (B * Ps, 3)); z (B, J, 3) the reports (m, rad, m/s); ll (B, P, J) the
+    gate's log-likelihoods (-inf outside); srr (B, P) the range-rate innovation variance
+    (m^2/s^2). Outputs rep_track_k (B, J) (the best leaves' reports' track numbers), best_rep
+    (B, F), used_rep (B, J). Per problem, the same steps in the same order as the NumPy phase:
+    ambiguity (``ambiguous_tracks``), static residuals, ``update_status``, families without
+    leaves gone, the reports taken.
     """
-    active, family, report = slots
-    f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid, f_rn, f_rv, f_rvar = families
+    m, n, mask, max_misses = rule
+    active, family, report = leaves.active, leaves.family, leaves.report
+    f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid, f_rn, f_rv, f_rvar = (
+        families.f_active, families.f_best, families.f_amb, families.f_status, families.f_bits, families.f_chances,
+        families.f_misses, families.f_sv, families.f_uid, families.f_rn, families.f_rv, families.f_rvar)
+    zp_s = static_slots.zp_s
     B, P = active.shape
     F = f_active.shape[1]
     J = ll.shape[2]
+    Ps = zp_s.shape[0] // B
     n_tracks = np.zeros(J, np.int64)  # tracks whose best leaf's gate holds report j
     n_gate = np.zeros(F, np.int64)  # reports in the best leaf's gate
     has_leaf = np.zeros(F, np.bool_)
@@ -235,8 +240,6 @@ def manage(pool, cfg, z, ll, srr, rep_track_k):
     B, F = pool.f_active.shape
     best_rep = np.empty((B, F), np.int64)
     used_rep = np.zeros((B, z.shape[1]), bool)
-    families = (pool.f_active, pool.f_best, pool.f_amb, pool.f_status, pool.f_bits, pool.f_chances, pool.f_misses,
-                pool.f_sv, pool.f_uid, pool.f_rn, pool.f_rv, pool.f_rvar)
-    _manage(pool.Ps, cfg.static_window, m, n, np.uint64((1 << n) - 1), max_misses,
-            (pool.active, pool.family, pool.report), families, pool.zp_s, z, ll, srr, rep_track_k, best_rep, used_rep)
+    _manage(cfg.static_window, StatusRule(m, n, np.uint64((1 << n) - 1), max_misses), pool.leaves, pool.families,
+            pool.static_slots, z, ll, srr, rep_track_k, best_rep, used_rep)
     return best_rep, used_rep

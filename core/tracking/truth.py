@@ -14,7 +14,16 @@ from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
+from core.kernels.bundles import ROW_EN, ROW_TANGENT
 from core.tracking.assignment import assign_one
+from core.tracking.bundles import (
+    DisplayedLeaves,
+    ProblemLayout,
+    TargetTruth,
+    TrackRecordDwell,
+    TrackViewDwell,
+    TruthAssignment,
+)
 from core.tracking.parallel import thread_chunks
 
 TRUTH_GATE_M = 500.0
@@ -60,17 +69,20 @@ class TrackerLog:
         """Every confirmed track, assigned to the true targets, into the loop's record: one
         compiled pass over the problems (``_record_dwell``), then GOSPA's (``gospa_batch``)."""
         B, F = pool.f_active.shape
-        en_f = np.empty((B, F, 2))
-        road_conf = np.empty((B, F), bool)
         world = self.world
-        _record_dwell(k, pool.Ps, pool.Pm, pool.f_active, pool.f_uid, pool.f_best, pool.f_status, pool.active,
-                      pool.score, pool.family, pool.xs, pool.Pcs, pool.row_c, pool.xc, pool.Pc, pool.mu,
-                      pool.road_key, world.truth_en_m[k], world.truth_road_state[k], world.is_static,
-                      world.static_index.size, self.Rc, self.lane_of, self.run_of, self.prev_col, self.prev_uid,
-                      self.tgt_track[k], self.n_confirmed[k], self.n_false_conf[k], en_f, road_conf,
-                      out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
-                      out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k],
-                      self.view_en[k], self.view_status[k], self.view_uid[k], thread_chunks(B))
+        T = world.n_targets
+        shown = DisplayedLeaves(np.empty((B, F), np.int64), np.empty((B, F, 2)), np.empty((B, F), bool),
+                                np.empty((B, F), bool))
+        truth = TargetTruth(world.truth_en_m[k], world.truth_road_state[k], world.is_static, world.static_index.size)
+        assignment = TruthAssignment(np.empty((B, T), np.int64), self.prev_col, self.prev_uid, self.tgt_track[k],
+                                     self.n_confirmed[k], self.n_false_conf[k])
+        record = TrackRecordDwell(out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
+                                  out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k])
+        view = TrackViewDwell(self.view_en[k], self.view_status[k], self.view_uid[k])
+        _record_dwell(pool.leaves, pool.families, pool.static_slots, pool.road_slots, truth,
+                      ProblemLayout(self.lane_of, self.run_of, self.Rc), shown, assignment, record, view,
+                      thread_chunks(B))
+        en_f, road_conf = shown.en, shown.road_conf
         g = gospa_batch(en_f, road_conf, self.mover_truth[k][None].repeat(B, 0),
                         np.ones((B, self.mover_truth.shape[1]), bool), GOSPA_CUTOFF_M)
         for name, arr in self.gospa.items():
@@ -138,59 +150,55 @@ class TrackerLog:
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _record_dwell(k, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs, row_c, xc, Pc, mu,
-                  road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of, run_of, prev_col, prev_uid,
-                  tgt_track, n_confirmed, n_false, en_f, road_conf, o_en, o_ven, o_valid, o_nees, o_nees_pos,
-                  o_P, o_mu, v_en, v_status, v_uid, n_chunks):  # pragma: no cover - compiled
+def _record_dwell(leaves, families, static_slots, road_slots, truth, layout, shown, assignment, record, view,
+                  n_chunks):  # pragma: no cover - compiled
     """``TrackerLog.record`` of one dwell for every problem b: each family's displayed leaf (its
-    best hypothesis's, else its highest-scoring one) and position (en_f (B, F, 2), and
-    road_conf (B, F): its confirmed road tracks, for GOSPA), the confirmed tracks' assignment to
-    the targets (``_assign_to_truth``; prev_col / prev_uid (B, T) carried over), and the
-    assigned tracks' states, NEES and run 0's view into the o_* (the record's arrays of dwell k,
-    (L, R, T, ...)) and v_* (L, F, ...) arrays. The problems in n_chunks chunks run in parallel
+    best hypothesis's, else its highest-scoring one) and position (into shown, a
+    ``DisplayedLeaves``: its confirmed road tracks, for GOSPA), the confirmed tracks' assignment
+    to the targets (``_assign_to_truth``, into assignment, a ``TruthAssignment``: prev_col /
+    prev_uid carried over), and the assigned tracks' states, NEES and run 0's view into record
+    (``TrackRecordDwell``, (L, R, T, ...)) and view (``TrackViewDwell``, (L, F, ...)). leaves,
+    families, static_slots, road_slots: the pool's (``core.tracking.bundles``); truth a
+    ``TargetTruth``, layout a ``ProblemLayout``. The problems in n_chunks chunks run in parallel
     (``tracking.parallel``): each writes only its own rows, its (lane, run) of the record and,
     for run 0, its lane's view."""
-    B, F = f_active.shape
+    B = families.f_active.shape[0]
     c_n = max(1, min(B, n_chunks))
-    leaf = np.empty((B, F), np.int64)
-    confirmed = np.empty((B, F), np.bool_)
-    col = np.empty((B, truth_en.shape[0]), np.int64)
     bad = np.zeros(c_n, np.bool_)
     for c in prange(c_n):
         b0, b1 = c * B // c_n, (c + 1) * B // c_n
-        bad[c] = _record_problems(b0, b1, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs,
-                                  row_c, xc, Pc, mu, road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of,
-                                  run_of, prev_col, prev_uid, tgt_track, n_confirmed, n_false, en_f, road_conf, o_en,
-                                  o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu, v_en, v_status, v_uid, leaf,
-                                  confirmed, col)
+        bad[c] = _record_problems(b0, b1, leaves, families, static_slots, road_slots, truth, layout, shown,
+                                  assignment, record, view)
     if bad.any():
         raise ValueError("track-to-truth: NaN distance")
 
 
 @njit(cache=True, error_model="numpy")
-def _record_problems(b0, b1, Ps, Pm, f_active, f_uid, f_best, f_status, active, score, family, xs, Pcs, row_c, xc, Pc,
-                     mu, road_key, truth_en, road_truth, is_static, Ts, Rc, lane_of, run_of, prev_col, prev_uid,
-                     tgt_track, n_confirmed, n_false, en_f, road_conf, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
-                     o_mu, v_en, v_status, v_uid, leaf, confirmed, col):  # pragma: no cover - compiled
-    """``_record_dwell`` of problems b0 <= b < b1 (leaf, confirmed (B, F) and col (B, T) are
-    scratch). Returns True where a track-to-truth distance was NaN (nothing assigned then)."""
+def _record_problems(b0, b1, leaves, families, static_slots, road_slots, truth, layout, shown, assignment, record,
+                     view):  # pragma: no cover - compiled
+    """``_record_dwell`` of problems b0 <= b < b1. Returns True where a track-to-truth distance
+    was NaN (nothing assigned then)."""
+    f_active, f_uid, f_status = families.f_active, families.f_uid, families.f_status
+    lane_of, run_of = layout.lane_of, layout.run_of
+    leaf, en_f, confirmed = shown.leaf, shown.en, shown.confirmed
+    col, n_confirmed, n_false, tgt_track = assignment.col, assignment.n_confirmed, assignment.n_false, \
+        assignment.tgt_track
+    v_en, v_status, v_uid = view
     F = f_active.shape[1]
-    _families(b0, b1, Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
-              road_conf)
+    _families(b0, b1, leaves, families, static_slots, road_slots, shown)
     for b in range(b0, b1):
         n_confirmed[b] = confirmed[b].sum()
         if run_of[b] == 0:
             ln = lane_of[b]
             for f in range(F):
-                shown = f_active[b, f] and leaf[b, f] >= 0
-                v_en[ln, f, 0] = en_f[b, f, 0] if shown else np.nan
-                v_en[ln, f, 1] = en_f[b, f, 1] if shown else np.nan
-                v_status[ln, f] = f_status[b, f] if shown else FREE
-                v_uid[ln, f] = f_uid[b, f] if shown else -1
-    if _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_uid, col):
+                shown_f = f_active[b, f] and leaf[b, f] >= 0
+                v_en[ln, f, 0] = en_f[b, f, 0] if shown_f else np.nan
+                v_en[ln, f, 1] = en_f[b, f, 1] if shown_f else np.nan
+                v_status[ln, f] = f_status[b, f] if shown_f else FREE
+                v_uid[ln, f] = f_uid[b, f] if shown_f else -1
+    if _assign_to_truth(b0, b1, truth.en, en_f, confirmed, f_uid, assignment.prev_col, assignment.prev_uid, col):
         return True
-    _write_tracks(b0, b1, col, leaf, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key,
-                  truth_en, road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu)
+    _write_tracks(b0, b1, col, shown, layout, leaves.road_key, static_slots, road_slots, truth, record)
     for b in range(b0, b1):
         n_false[b] = n_confirmed[b]
         for t in range(col.shape[1]):
@@ -201,13 +209,18 @@ def _record_problems(b0, b1, Ps, Pm, f_active, f_uid, f_best, f_status, active, 
 
 
 @njit(cache=True, error_model="numpy")
-def _families(b0, b1, Ps, Pm, f_active, f_best, f_status, active, score, family, xs, row_c, leaf, confirmed, en_f,
-              road_conf):  # pragma: no cover - compiled
-    """Each problem's (b0 <= b < b1) displayed leaf of each family (leaf (B, F), -1 for none: its best
-    hypothesis's, else ``pool.best_leaf``'s highest-scoring one, the last of equal scores, NaN
-    highest), its position (en_f), whether it is a confirmed track (confirmed) and a road one
-    (road_conf)."""
-    F = f_active.shape[1]
+def _families(b0, b1, leaves, families, static_slots, road_slots, shown):  # pragma: no cover - compiled
+    """Each problem's (b0 <= b < b1) displayed leaf of each family (shown.leaf (B, F), -1 for none:
+    its best hypothesis's, else ``pool.best_leaf``'s highest-scoring one, the last of equal
+    scores, NaN highest), its position (shown.en), whether it is a confirmed track
+    (shown.confirmed) and a road one (shown.road_conf)."""
+    active, score, family = leaves.active, leaves.score, leaves.family
+    f_active, f_best, f_status = families.f_active, families.f_best, families.f_status
+    xs, row_c = static_slots.xs, road_slots.row_c
+    leaf, en_f, confirmed, road_conf = shown
+    B, F = f_active.shape
+    Ps = xs.shape[0] // B
+    Pm = active.shape[1] - Ps
     for b in range(b0, b1):
         leaf[b] = -1
         for p in range(active.shape[1]):
@@ -225,7 +238,7 @@ def _families(b0, b1, Ps, Pm, f_active, f_best, f_status, active, score, family,
                 en_f[b, f, 0], en_f[b, f, 1] = xs[i, 0], xs[i, 1]
             else:
                 i = b * Pm + min(dp - Ps, Pm - 1)
-                en_f[b, f, 0], en_f[b, f, 1] = row_c[i, 9], row_c[i, 10]
+                en_f[b, f, 0], en_f[b, f, 1] = row_c[i, ROW_EN], row_c[i, ROW_EN + 1]
             confirmed[b, f] = f_active[b, f] and leaf[b, f] >= 0 and f_status[b, f] == CONFIRMED
             road_conf[b, f] = confirmed[b, f] and dp >= Ps
 
@@ -274,15 +287,22 @@ def _nees2(e0, e1, P):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _write_tracks(b0, b1, col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, Pcs, row_c, xc, Pc, mu, road_key,
-                  truth_en, road_truth, is_static, Ts, en_f, o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P,
-                  o_mu):  # pragma: no cover - compiled
-    """Each target's track (col (B, T), the families' displayed leaves leaf_f (B, F)) into the
-    record at (lane, run): position, velocity, NEES in its own state against the truth (static
-    leaves (e, n), road leaves (s, s_dot) on their target's road, else NaN) and of the position
-    alone, and for runs < Rc its (e, n) covariance and manoeuvre probability; problems
-    b0 <= b < b1."""
-    T = col.shape[1]
+def _write_tracks(b0, b1, col, shown, layout, road_key, static_slots, road_slots, truth,
+                  record):  # pragma: no cover - compiled
+    """Each target's track (col (B, T), the families' displayed leaves shown.leaf (B, F)) into
+    the record (a ``TrackRecordDwell``) at (lane, run): position, velocity, NEES in its own
+    state against the truth (static leaves (e, n), road leaves (s, s_dot) on their target's
+    road, else NaN) and of the position alone, and for runs < layout.n_cov_runs its (e, n)
+    covariance and manoeuvre probability; problems b0 <= b < b1."""
+    leaf_f, en_f = shown.leaf, shown.en
+    lane_of, run_of, Rc = layout
+    xs, Pcs = static_slots.xs, static_slots.Pcs
+    xc, Pc, row_c, mu = road_slots.xc, road_slots.Pc, road_slots.row_c, road_slots.mu
+    truth_en, road_truth, is_static, Ts = truth
+    o_en, o_ven, o_valid, o_nees, o_nees_pos, o_P, o_mu = record
+    B, T = col.shape
+    Ps = xs.shape[0] // B
+    Pm = road_key.shape[1] - Ps
     for b in range(b0, b1):
         ln, r = lane_of[b], run_of[b]
         for t in range(T):
@@ -295,7 +315,7 @@ def _write_tracks(b0, b1, col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, P
             i_r = b * Pm + min(max(leaf - Ps, 0), Pm - 1)
             o_en[ln, r, t, 0], o_en[ln, r, t, 1] = en_f[b, fc, 0], en_f[b, fc, 1]
             for j in range(2):
-                o_ven[ln, r, t, j] = 0.0 if st else row_c[i_r, 11 + j] * xc[i_r, 1]
+                o_ven[ln, r, t, j] = 0.0 if st else row_c[i_r, ROW_TANGENT + j] * xc[i_r, 1]
             o_valid[ln, r, t] = True
             nees = pos = np.nan
             if st and is_static[t]:
@@ -310,5 +330,6 @@ def _write_tracks(b0, b1, col, leaf_f, Ps, Pm, lane_of, run_of, Rc, f_uid, xs, P
                 for i in range(2):
                     for j in range(2):
                         o_P[ln, r, t, i, j] = (Pcs[i_s, i, j] if st
-                                               else Pc[i_r, 0, 0] * row_c[i_r, 11 + i] * row_c[i_r, 11 + j])
+                                               else Pc[i_r, 0, 0] * row_c[i_r, ROW_TANGENT + i]
+                                               * row_c[i_r, ROW_TANGENT + j])
                 o_mu[ln, r, t] = np.nan if st else mu[i_r, 1]

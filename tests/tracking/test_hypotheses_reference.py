@@ -15,11 +15,38 @@ import pytest
 
 from core import api
 from core.tracking import hypotheses
+from core.tracking.bundles import LeafScores, Leaves, ReportWindow, SelectRule
 from tests.tracking import reference_hypotheses as ref
 
 
 def _copies(args):
     return [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+
+
+def _branch_flat(ll, leaves, z_ok, scores, rid, n_ps, max_children, src_out, dropped_out):
+    """mht_branch's bundled arguments as the reference takes them, one by one (the same arrays)."""
+    return [ll, *leaves, z_ok, *scores, rid, n_ps, max_children, src_out, dropped_out]
+
+
+def _branch_bundled(ll, active, family, score, report, hist, road_key, z_ok, ln_pd, ln_miss, ln_beta, rid, n_ps,
+                    max_children, src_out, dropped_out):
+    """The reference's arguments bundled as mht_branch takes them (the same arrays)."""
+    return (ll, Leaves(active, family, score, report, hist, road_key), z_ok, LeafScores(ln_pd, ln_miss, ln_beta), rid,
+            n_ps, max_children, src_out, dropped_out)
+
+
+def _select_flat(leaves, f_active, rule, window, f_best, f_amb):
+    """mht_select's bundled arguments as the reference takes them, one by one (the same arrays)."""
+    k_best, prune_gap, amb_gap, max_leaves, max_enum = rule
+    return [*leaves, f_active, k_best, prune_gap, amb_gap, max_leaves, *window, max_enum, f_best, f_amb]
+
+
+def _select_bundled(active, family, score, report, hist, road_key, f_active, k_best, prune_gap, amb_gap, max_leaves,
+                    rid, rid_lo, stride, max_enum, f_best, f_amb):
+    """The reference's arguments bundled as mht_select takes them (the same arrays)."""
+    return (Leaves(active, family, score, report, hist, road_key), f_active,
+            SelectRule(k_best, prune_gap, amb_gap, max_leaves, max_enum), ReportWindow(rid, rid_lo, stride), f_best,
+            f_amb)
 
 
 def _same(new, old, what):
@@ -35,17 +62,19 @@ def checked_calls():
     branch, select = hypotheses.mht_branch, hypotheses.mht_select
 
     def mht_branch(*args):  # the tracker passes n_chunks last; the reference has no such argument
-        old = _copies(args[:-1])
+        flat = _branch_flat(*args[:-1])
+        old = _copies(flat)
         ref.mht_branch(*old)
         branch(*args)
-        _same(args[:-1], old, "mht_branch")
+        _same(flat, old, "mht_branch")
         calls["branch"] += 1
 
     def mht_select(*args):
-        old = _copies(args[:-1])
+        flat = _select_flat(*args[:-1])
+        old = _copies(flat)
         ref.mht_select(*old)
         select(*args)
-        _same(args[:-1], old, "mht_select")
+        _same(flat, old, "mht_select")
         calls["select"] += 1
         calls["clusters"] += int((args[-3] >= 0).sum())  # f_best
 
@@ -90,7 +119,7 @@ def test_kernels_match_the_reference_on_random_pools():
         ref.mht_select(*old)
         for n_chunks in (1, 4):
             new = _copies(args)
-            hypotheses.mht_select(*new, n_chunks)
+            hypotheses.mht_select(*_select_bundled(*new), n_chunks)
             _same(new, old, f"mht_select, {n_chunks} chunks")
         ll = np.where(rng.random((B, P, J)) < 0.3, rng.normal(-5.0, 2.0, (B, P, J)), -np.inf)
         bargs = (ll, active, family, score, report, hist, road, rng.random((B, J)) < 0.9, np.log(0.9),
@@ -100,7 +129,7 @@ def test_kernels_match_the_reference_on_random_pools():
         ref.mht_branch(*old)
         for n_chunks in (1, 4):
             new = _copies(bargs)
-            hypotheses.mht_branch(*new, n_chunks)
+            hypotheses.mht_branch(*_branch_bundled(*new), n_chunks)
             _same(new, old, f"mht_branch, {n_chunks} chunks")
 
 

@@ -14,7 +14,7 @@ from core import api
 from core.estimation.interfaces import FiducialBatch
 from core.estimation.results import CONFIRMED
 from core.kernels import steps as kernels
-from core.kernels.bundles import RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.models.bias_dynamics import N_BIAS
 from core.tracking import fiducials, track_management
 from core.tracking import pool as pool_mod
@@ -139,7 +139,7 @@ def select_fiducials_reference(pool, cfg, survey, lanes, lane_of, run_of, best_r
     batch = FiducialBatch(
         static_en=pool.xs.reshape(B, Ps, 2)[eb_i], static_P=pool.Pcs.reshape(B, Ps, 2, 2)[eb_i],
         surveyed=surveyed_slot, survey_X=Xsv, survey_J=Jsv, survey_P=survey.P,
-        road_row=pool.row_c.reshape(B, Pm, 13)[eb_i], road_var=pool.Pc.reshape(B, Pm, 2, 2)[eb_i][..., 0, 0],
+        road_row=pool.row_c.reshape(B, Pm, ROW_WIDTH)[eb_i], road_var=pool.Pc.reshape(B, Pm, 2, 2)[eb_i][..., 0, 0],
         z=zs[eb_i], use=use)
     return batch, eb_i[bb], ff, is_static_leaf
 

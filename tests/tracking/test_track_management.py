@@ -3,6 +3,7 @@ expected states are worked out by hand from the rules in core.tracking.track_man
 import numpy as np
 import pytest
 
+from core.tracking.pool import TrackPool
 from core.tracking.track_management import (
     CONFIRMED,
     FREE,
@@ -177,7 +178,14 @@ def _random_pool(rng, B=8, Ps=6, F=5, J=7, W=4, n=4, max_misses=3):
             elif not f_active[b, f] and rng.random() < 0.3:
                 f_best[b, f] = rng.integers(0, P)
     status = np.where(f_active, rng.integers(0, 3, (B, F)), FREE)
-    pool = SimpleNamespace(
+    class Pool(SimpleNamespace):  # TrackPool's bundles of these fields (and placeholders manage does not read)
+        leaves, families, static_slots = TrackPool.leaves, TrackPool.families, TrackPool.static_slots
+
+    pool = Pool(
+        score=np.zeros((B, P)), hist=np.full((B, P, 1), -1, np.int64), road_key=np.full((B, P), -1, np.int64),
+        f_born=np.zeros((B, F), np.int64), next_uid=np.zeros(B, np.int64), dropped=np.zeros(B, np.int64),
+        xs=np.zeros((B * Ps, 2)), Pcs=np.zeros((B * Ps, 2, 2)), H_s=np.zeros((B * Ps, 3, 2)),
+        Rm_s=np.zeros((B * Ps, 3, 3)), Hb_s=np.zeros((B * Ps, 3, 5)), infl_s=np.zeros(B * Ps, bool),
         Ps=Ps, active=active, family=family, report=rng.integers(-1, J, (B, P)), f_active=f_active, f_best=f_best,
         f_amb=rng.random((B, F)) < 0.2, f_status=status,
         f_bits=rng.integers(0, 2**n, (B, F)).astype(np.uint64), f_chances=rng.integers(1, 2 * n, (B, F)),

@@ -111,8 +111,8 @@ def test_enumerated_hypotheses_match_brute_force():
         oc = np.empty((k, n + 2), np.int64)  # mht_select passes rows wider than the cluster
         ot = np.empty(k)
         found = _enumerate_best(nopt.astype(np.int64), osc, ids, nid.astype(np.int64), k, 5, 3,
-                                np.zeros((2, 3), np.int64), oc, ot, np.empty(n + 1), np.empty(n, np.int64),
-                                np.empty(n, bool))
+                                np.zeros((2, 3), np.int64), oc, ot, (np.empty(n + 1), np.empty(n, np.int64),
+                                                                     np.empty(n, bool)))
         expected = sorted(totals)[:k]
         assert found == len(expected)
         assert np.allclose(ot[:found], expected)
@@ -271,6 +271,7 @@ def test_compiled_gate_matches_the_numpy_reference():
 
 def _select(scores_reports, amb_gap=4.6, k=5):
     """mht_select on one problem: scores_reports = [(family, score, report or -1), ...]."""
+    from core.tracking.bundles import Leaves, ReportWindow, SelectRule
     from core.tracking.hypotheses import MAX_ENUMERATED, mht_select
 
     P, F = len(scores_reports), 1 + max(f for f, _, _ in scores_reports)
@@ -284,8 +285,8 @@ def _select(scores_reports, amb_gap=4.6, k=5):
     road_key = np.zeros((1, P), np.int64)
     f_best = np.empty((1, F), np.int64)
     f_amb = np.empty((1, F), bool)
-    mht_select(active, family, score, report, hist, road_key, np.ones((1, F), bool), k, 9.2, amb_gap, 3,
-               2, 0, 2, MAX_ENUMERATED, f_best, f_amb, 1)
+    mht_select(Leaves(active, family, score, report, hist, road_key), np.ones((1, F), bool),
+               SelectRule(k, 9.2, amb_gap, 3, MAX_ENUMERATED), ReportWindow(2, 0, 2), f_best, f_amb, 1)
     return f_best[0].tolist(), f_amb[0].tolist(), active[0].tolist()
 
 

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from core.tracking.bundles import LeafScores, Leaves, ReportWindow, SelectRule
 from core.tracking.hypotheses import MAX_ENUMERATED, mht_branch, mht_select
 
 # ---------------------------------------------------------------------------------------------
@@ -72,8 +73,9 @@ def _run_select(F, leaves, k, max_enum, prune=PRUNE):
         family[0, p], score[0, p], report[0, p], hist[0, p], road[0, p] = f, s, j, h, rd
     f_best = np.empty((1, F), np.int64)
     f_amb = np.empty((1, F), bool)
-    mht_select(active, family, score, report, hist, road, np.ones((1, F), bool), k, prune, AMB, MAX_LEAVES,
-               RID, 0, STRIDE, float(max_enum), f_best, f_amb, 1)  # one chunk (core.tracking.parallel)
+    mht_select(Leaves(active, family, score, report, hist, road), np.ones((1, F), bool),
+               SelectRule(k, prune, AMB, MAX_LEAVES, float(max_enum)), ReportWindow(RID, 0, STRIDE), f_best, f_amb,
+               1)  # one chunk (core.tracking.parallel)
     assert not active[0, len(leaves):].any()
     return f_best[0].tolist(), f_amb[0].tolist(), active[0, :len(leaves)].tolist()
 
@@ -311,8 +313,8 @@ def _branch(hist1=(4, 1), road1=0, family1=0, ll1=-2.0):
     hist = np.array([[[4, 0], list(hist1), [-1, -1], [-1, -1]]], np.int64)
     road = np.array([[0, road1, -1, -1]], np.int64)
     src, dropped = np.empty((1, 4), np.int64), np.zeros(1, np.int64)
-    mht_branch(ll, active, family, score, report, hist, road, np.ones((1, 2), bool), LN_PD, LN_MISS,
-               np.full((1, 2), LN_BETA), 6, 0, 3, src, dropped, 1)
+    mht_branch(ll, Leaves(active, family, score, report, hist, road), np.ones((1, 2), bool),
+               LeafScores(LN_PD, LN_MISS, np.full((1, 2), LN_BETA)), 6, 0, 3, src, dropped, 1)
     assert dropped.tolist() == [0]
     return active[0].tolist(), score[0], report[0].tolist(), hist[0].tolist(), src[0].tolist()
 

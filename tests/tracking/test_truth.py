@@ -11,6 +11,7 @@ from core import api
 from core.estimation.interfaces import Record
 from core.estimation.results import CONFIRMED, FREE, nees2
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch
+from core.kernels.bundles import ROW_EN, ROW_TANGENT, ROW_WIDTH
 from core.tracking.assignment import assign_batch
 from core.tracking.pool import TrackPool
 from core.tracking.truth import TRACK_CONTINUITY, TRUTH_GATE_M, TrackerLog
@@ -31,8 +32,8 @@ def record_reference(log, k, pool, out):
     is_st_d = dp < Ps
     fl_s = np.arange(B)[:, None] * Ps + np.minimum(dp, Ps - 1)
     fl_r = np.arange(B)[:, None] * Pm + np.clip(dp - Ps, 0, Pm - 1)
-    en_f = np.where(is_st_d[..., None], pool.xs[fl_s], pool.row_c[fl_r, 9:11])
-    ven_f = np.where(is_st_d[..., None], 0.0, pool.row_c[fl_r, 11:13] * pool.xc[fl_r, 1, None])
+    en_f = np.where(is_st_d[..., None], pool.xs[fl_s], pool.row_c[fl_r, ROW_EN:ROW_EN + 2])
+    ven_f = np.where(is_st_d[..., None], 0.0, pool.row_c[fl_r, ROW_TANGENT:ROW_TANGENT + 2] * pool.xc[fl_r, 1, None])
     shown = pool.f_active & (disp >= 0)
     confirmed = shown & (pool.f_status == CONFIRMED)
     bt, tt, fc = _assign_to_truth_reference(log, k, en_f, confirmed, f_uid)
@@ -49,7 +50,7 @@ def record_reference(log, k, pool, out):
         st_c = pcv < Ps
         Pst = pool.Pcs[bcv * Ps + np.minimum(pcv, Ps - 1)]
         ir = bcv * Pm + np.clip(pcv - Ps, 0, Pm - 1)
-        tanr = pool.row_c[ir, 11:13]
+        tanr = pool.row_c[ir, ROW_TANGENT:ROW_TANGENT + 2]
         Prd = pool.Pc[ir, 0, 0, None, None] * tanr[:, :, None] * tanr[:, None, :]
         out.track_P_en[k, lt[cov], rt[cov], tt[cov]] = np.where(st_c[:, None, None], Pst, Prd)
         out.manoeuvre_prob[k, lt[cov], rt[cov], tt[cov]] = np.where(st_c, np.nan, pool.mu[ir, 1])
@@ -121,11 +122,28 @@ class _World:
 
 
 class _Pool:
-    """The TrackPool fields the record reads, with TrackPool's own best_leaf."""
+    """The TrackPool fields the record reads, with TrackPool's own best_leaf and bundles; the
+    fields it does not read are placeholders of TrackPool's dtypes and dimensions."""
 
     best_leaf, n_problems, n_families = TrackPool.best_leaf, TrackPool.n_problems, TrackPool.n_families
+    leaves, families = TrackPool.leaves, TrackPool.families
+    static_slots, road_slots = TrackPool.static_slots, TrackPool.road_slots
 
     def __init__(self, **fields):
+        B, F = fields["f_active"].shape
+        P = fields["active"].shape[1]
+        unread = {"report": np.full((B, P), -1, np.int64), "hist": np.full((B, P, 1), -1, np.int64),
+                  "zp_s": np.zeros((0, 3)), "H_s": np.zeros((0, 3, 2)), "Rm_s": np.zeros((0, 3, 3)),
+                  "Hb_s": np.zeros((0, 3, 5)), "infl_s": np.zeros(0, bool), "xr": np.zeros((0, 2, 2)),
+                  "Pr": np.zeros((0, 2, 2, 2)), "c_r": np.zeros((0, 2)), "zp_r": np.zeros((0, 2, 3)),
+                  "H_r": np.zeros((0, 2, 3, 2)), "Rm_r": np.zeros((0, 2, 3, 3)), "Hb_r": np.zeros((0, 2, 3, 5)),
+                  "infl_m": np.zeros(0, bool), "f_bits": np.zeros((B, F), np.uint64),
+                  "f_chances": np.zeros((B, F), np.int64), "f_misses": np.zeros((B, F), np.int64),
+                  "f_amb": np.zeros((B, F), bool), "f_sv": np.full((B, F), -1, np.int64), "f_rv": np.zeros((B, F, 1)),
+                  "f_rvar": np.ones((B, F, 1)), "f_rn": np.zeros((B, F), np.int64),
+                  "f_born": np.zeros((B, F), np.int64), "next_uid": np.zeros(B, np.int64),
+                  "dropped": np.zeros(B, np.int64)}
+        self.__dict__.update(unread)
         self.__dict__.update(fields)
 
 
@@ -143,8 +161,8 @@ def _random_pool(rng, world, k, B, F, Ps, Pm, uid):
     near = world.truth_en_m[k][rng.integers(0, T, 2 * B * P)]
     off_m = rng.choice([30.0, 200.0, 700.0, 3000.0], 2 * B * P, p=[0.5, 0.3, 0.15, 0.05])
     pos = near + rng.normal(0, 1, (2 * B * P, 2)) * off_m[:, None]
-    row_c = rng.normal(0, 1, (B * Pm, 13))
-    row_c[:, 9:11] = pos[:B * Pm]
+    row_c = rng.normal(0, 1, (B * Pm, ROW_WIDTH))
+    row_c[:, ROW_EN:ROW_EN + 2] = pos[:B * Pm]
     score = np.round(rng.normal(0, 2, (B, P)) * 2) / 2
     score[rng.random((B, P)) < 0.03] = np.nan
     f_best = np.where(rng.random((B, F)) < 0.5, rng.integers(0, P, (B, F)), -1)
@@ -205,7 +223,7 @@ def test_record_rejects_a_nan_position_as_the_reference_did():
                    is_static=np.array([True, False]))
     pool = _random_pool(rng, world, 0, 2, 3, 2, 2, np.tile(np.arange(3), (2, 1)))
     pool.xs[:] = np.nan
-    pool.row_c[:, 9:11] = np.nan
+    pool.row_c[:, ROW_EN:ROW_EN + 2] = np.nan
     for rec in (lambda lg, o: lg.record(0, pool, o), lambda lg, o: record_reference(lg, 0, pool, o)):
         with pytest.raises(ValueError, match="NaN"):
             rec(TrackerLog(world, 1, 1, 2, 3, 2, 1), Record.allocate(1, 1, 2, 1, 2, 1))

@@ -164,3 +164,46 @@ def test_no_module_longer_than_800_lines():
     # the counter itself: with a limit of 100 lines, core/api.py (hundreds of lines) is reported
     assert any(s.startswith("core/api.py: ") for s in _long_modules(limit=100))
     assert not _long_modules(), _long_modules()
+
+
+MAX_KERNEL_ARGUMENTS = 12
+MAX_KERNEL_LINES = 120
+KERNEL_RULE_EXCEPTIONS: frozenset[str] = frozenset({
+    # Compiled kernels ("module.kernel") that may still break the rule while their split is in
+    # progress (issue 25, item 6). Empty as the rule lands: the kernels of core/kernels,
+    # core/tracking and core/evaluation/pcrlb.py all meet it (counted at commit 7b3d7cc).
+    # Nothing is to be added here; the lead keeps it empty.
+})
+
+
+def _kernel_sizes(source: str) -> list[tuple[str, int, int]]:
+    """(name, arguments, lines) of every compiled kernel (``njit`` or ``guvectorize`` decorator)
+    in a module's source; arguments count every parameter (positional, keyword, * and **)."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and any(
+                "njit" in ast.unparse(d) or "guvectorize" in ast.unparse(d) for d in node.decorator_list):
+            a = node.args
+            n = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs) + (a.vararg is not None) + (a.kwarg is not None)
+            out.append((node.name, n, node.end_lineno - node.lineno + 1))
+    return out
+
+
+def test_the_kernel_size_finder_counts_a_planted_kernel():
+    """A planted kernel of 13 arguments and 3 lines, and a plain function beside it: counted by hand."""
+    planted = ("@njit(cache=True)\ndef k(a, b, c, d, e, f, g, h, i, j, k, l, *m):\n    x = a\n    return x\n\n"
+               "def plain(a, b, c, d, e, f, g, h, i, j, k, l, m):\n    return a\n")
+    assert _kernel_sizes(planted) == [("k", 13, 3)]
+
+
+def test_compiled_kernels_take_few_arguments_and_fit_a_screen():
+    """Every compiled kernel in core/ takes at most MAX_KERNEL_ARGUMENTS arguments (bundle the
+    arrays of one concept in a NamedTuple: ``core.kernels.bundles``, ``core.tracking.bundles``)
+    and has at most MAX_KERNEL_LINES lines (split it into phases), but those listed in
+    KERNEL_RULE_EXCEPTIONS."""
+    kernels = [(f"{name}.{k}", n, lines) for name, path in _modules().items() if name.startswith("core")
+               for k, n, lines in _kernel_sizes(path.read_text())]
+    assert len(kernels) > 80  # the finder sees core's kernels
+    bad = [f"{k}: {n} arguments, {lines} lines" for k, n, lines in kernels
+           if (n > MAX_KERNEL_ARGUMENTS or lines > MAX_KERNEL_LINES) and k not in KERNEL_RULE_EXCEPTIONS]
+    assert not bad, bad

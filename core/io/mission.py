@@ -252,7 +252,8 @@ def _check_region(sensor: _Sensor, frame, scn) -> int:
 def _seed_derived(world: World) -> None:
     """The world's derived tables that the simulation computes from truth and orbits, from the
     data instead: no road truth (NaN), the sensors' ground tracks at every dwell (a sensor's
-    position between its own dwells interpolated in time, in-turn where it sends none)."""
+    position between its own dwells interpolated in time; in a turn outside its dwells' span and
+    in gaps of more than twice its usual revisit), and the bias Jacobians (``_RecordedJacobians``)."""
     K, T = world.dwell_t_s.size, len(world.paths)
     world.derived("truth_road_state", lambda: np.full((K, T, 2), np.nan))
 
@@ -264,10 +265,46 @@ def _seed_derived(world: World) -> None:
             t = world.dwell_t_s[own]
             for c, v in enumerate((en[own, 0], en[own, 1], world.sensor_lla[own, 2])):
                 pos[:, s, c] = np.interp(world.dwell_t_s, t, v)
-            turn[:, s] = (world.dwell_t_s < t[0]) | (world.dwell_t_s > t[-1])
+            # "in a turn": before its first dwell, after its last, or inside a gap of more than
+            # twice its usual revisit (a sensor in a turn reports nothing)
+            i = np.clip(np.searchsorted(t, world.dwell_t_s), 1, max(t.size - 1, 1))
+            gap = t[i] - t[i - 1] if t.size > 1 else np.zeros(K)
+            usual = np.median(np.diff(t)) if t.size > 1 else 0.0
+            turn[:, s] = (world.dwell_t_s < t[0]) | (world.dwell_t_s > t[-1]) | (gap > 2 * usual)
+            turn[own, s] = False
         return pos, turn
 
     world.derived("sensor_positions", tracks)
+    world.derived("bias_jacobians", lambda: _RecordedJacobians(world))
+
+
+class _RecordedJacobians(dict):
+    """``measurement.bias_jacobians``' per-dwell cache for a recorded world, which has no orbits
+    to place the sensors with: an entry is computed when first asked for (``in``), each sensor
+    where the data put it at that time (its reported positions interpolated between its own
+    dwells, held beyond them), at the targets' (NaN) truth and the region centre."""
+
+    def __init__(self, world: World):
+        super().__init__()
+        self.world = world
+
+    def __contains__(self, k) -> bool:
+        if not super().__contains__(k):
+            self[k] = self._jacobian(int(k))
+        return True
+
+    def _jacobian(self, k: int) -> np.ndarray:
+        from core.models.measurement import bias_ground_jacobian
+
+        w = self.world
+        X_s = np.empty((w.n_sensors, 3))
+        for s in range(w.n_sensors):  # a few sensors
+            own = w.dwell_sensor == s
+            X_s[s] = [np.interp(w.dwell_t_s[k], w.dwell_t_s[own], w.sensor_ecef[own, c]) for c in range(3)]
+        lla = geodesy.ecef2lla(X_s)
+        R_s = geodesy.R_enu_ecef(lla[:, 0], lla[:, 1])
+        pts = np.concatenate([w.truth_ecef[k], w.frame.ground(np.zeros(2))[0][None]])  # (T + 1, 3)
+        return bias_ground_jacobian(pts[None], X_s[:, None], R_s[:, None], w.frame)
 
 
 def _measurements(world: World, dwell, z, entity, X_t, survey: Survey | None):

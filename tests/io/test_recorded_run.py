@@ -254,3 +254,31 @@ def test_data_beyond_the_scenario_s_time_window_set_it_from_the_data(paper, expo
     tm = mission.scenario.time
     assert (tm.track_start_s, tm.start_s, tm.end_s) == (np.floor(t[0]), np.floor(t[0]), np.ceil(t[-1]))
     assert any("time window from the data" in n for n in mission.notes)
+
+
+def test_the_recorded_world_places_the_sensors_where_the_simulation_did(paper, exported):
+    """Without orbits, the map's sensor tracks and the bias Jacobians come from the reported
+    positions (interpolated between a sensor's dwells): against the simulated world's orbits, the
+    ground tracks within 0.05 m (the 1.5 s interpolation of a straight leg, and the 5 mm steps),
+    the in-turn flags between the first and last dwells the same to within a revisit (sensor-2's
+    turn at 900-1000 s: its reports stop at 898.5 s), and the Jacobians at the region centre to
+    1e-4 of their size (elements above 1 m/m or m/rad; the numerical derivative's
+    step dominates)."""
+    from core.models.measurement import bias_jacobians
+
+    world = api.prepare(paper)
+    rec = api.load_dwells([exported[0]], paper).world
+    pos0, turn0 = api.sensor_positions(world)
+    pos1, turn1 = api.sensor_positions(rec)
+    t, s = world.dwell_t_s, world.dwell_sensor
+    inner = (t >= max(t[s == i][0] for i in range(2))) & (t <= min(t[s == i][-1] for i in range(2)))
+    assert not (turn0 & ~turn1)[inner].any()  # before or after a sensor's dwells: unknown, a turn
+    for k, i in np.argwhere(turn1 & ~turn0 & inner[:, None]):  # a gap's edge: within a revisit of the turn
+        assert np.any(turn0[np.abs(t - t[k]) <= 3.0, i])
+    ok = ~turn1 & inner[:, None]
+    assert np.max(np.abs(pos1 - pos0)[ok]) < 0.05
+    ks = [1, 300, 700, 831]  # inside both sensors' spans (held, not extrapolated, beyond them)
+    J0, J1 = bias_jacobians(world, ks)[:, :, -1], bias_jacobians(rec, ks)[:, :, -1]
+    big = np.abs(J0) > 1
+    assert big.sum() > 15 and np.max(np.abs(J1 - J0)[big] / np.abs(J0)[big]) < 1e-4
+    assert np.all(np.isnan(bias_jacobians(rec, ks)[:, :, :-1]))  # at the (unknown) targets: NaN

@@ -318,12 +318,12 @@ def _measurements(world: World, dwell, z, entity, X_t, survey: Survey | None):
     detected = np.zeros((K, 1, T), bool)
     target = np.where((entity >= 1) & (entity <= T), entity - 1, -1)
     labelled = np.zeros(dwell.size, bool)
-    for i in np.flatnonzero(target >= 0):  # a second report of a target in a dwell is a false one
-        k, j = dwell[i], target[i]
-        if not detected[k, 0, j]:
-            detected[k, 0, j] = True
-            z_b[k, 0, j] = z[i]
-            labelled[i] = True
+    tagged = np.flatnonzero(target >= 0)
+    _, first = np.unique(dwell[tagged] * T + target[tagged], return_index=True)
+    first = tagged[first]  # the first report of each target in each dwell; a second one is a false report
+    labelled[first] = True
+    detected[dwell[first], 0, target[first]] = True
+    z_b[dwell[first], 0, target[first]] = z[first]
     rest = np.flatnonzero(~labelled)
     rest = rest[np.argsort(dwell[rest], kind="stable")]
     counts = np.bincount(dwell[rest], minlength=K)

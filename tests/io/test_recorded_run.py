@@ -282,3 +282,22 @@ def test_the_recorded_world_places_the_sensors_where_the_simulation_did(paper, e
     big = np.abs(J0) > 1
     assert big.sum() > 15 and np.max(np.abs(J1 - J0)[big] / np.abs(J0)[big]) < 1e-4
     assert np.all(np.isnan(bias_jacobians(rec, ks)[:, :, :-1]))  # at the (unknown) targets: NaN
+
+
+def test_a_second_report_of_a_target_in_a_dwell_is_a_false_report(paper, exported, tmp_path):
+    from core.io import write_4607
+
+    f = read_4607_file(exported[0])
+    p = f.platforms["sensor-1"]
+    table = p.reports.to_table()
+    assert table["dwell"][0] == table["dwell"][1] == 0
+    table["truth_tag_entity"][1] = table["truth_tag_entity"][0]  # the dwell's second report claims the first's target
+    changed = type(p)(p.platform_id, p.missions, p.jobs, p.dwells, type(p.reports).from_table(table), p.locations)
+    path = tmp_path / "twice.4607"
+    write_4607(path, [changed, f.platforms["sensor-2"]])
+    one, twice = api.load_dwells([exported[0]], paper), api.load_dwells([path], paper)
+    assert twice.labelled_reports == one.labelled_reports - 1
+    assert twice.unlabelled_reports == one.unlabelled_reports + 1
+    j, k = int(table["truth_tag_entity"][0]) - 1, int(np.flatnonzero(one.world.dwell_sensor == 0)[0])
+    np.testing.assert_array_equal(twice.meas.z_biased[k, 0, j], one.meas.z_biased[k, 0, j])  # the first one
+    assert twice.meas.false_valid[k, 0].sum() == 1

@@ -483,6 +483,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["mht_dense"] = mht_dense_per_dwell()
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
+    out["read_4607"] = read_4607_figures()
     out["cli_run_1_s"] = cli_seconds(scenario_path)
     out["cli_run_1_csv_s"] = cli_seconds(scenario_path, outputs=",".join(o for o in OUTPUTS if o != "png"))
     out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
@@ -499,6 +500,45 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")
+    return out
+
+
+READ_4607_CLUTTER_PER_KM2 = 1.0
+"""False-report density of the large file ``read_4607_figures`` writes: the clutter file's
+scenario at 100 x its clutter, about 330 reports per dwell (8 MB)."""
+
+
+def read_4607_figures(repeats: int = 3, clutter_per_km2: float = READ_4607_CLUTTER_PER_KM2) -> dict:
+    """The STANAG 4607 reader's speed on a large file: ``api.export_4607`` writes run 0 of the
+    clutter scenario with ``clutter_per_km2`` false reports per km^2 (every sensor, every dwell),
+    then ``core.io.read_4607`` decodes it (best of ``repeats``) and ``api.load_dwells`` turns it
+    into the estimator's measurements (reports to range, azimuth, range rate)."""
+    import tempfile
+    from pathlib import Path
+
+    from core.io import read_4607
+
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / TRACKER_SCENARIO),
+                             **{"detection.false_alarm_density_per_km2": clutter_per_km2})
+    with tempfile.TemporaryDirectory() as tmp:
+        path, survey = api.export_4607(scn, 1, Path(tmp) / "mission.4607")
+        size_mb = path.stat().st_size / 1e6
+        reads, loads = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            f = read_4607(path)
+            reads.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            api.load_dwells(path, scn, survey)
+            loads.append(time.perf_counter() - t0)
+        reports, dwells = f.n_reports, f.n_dwells
+    out = {"file_mb": size_mb, "reports": reports, "dwells": dwells, "read_s": min(reads), "load_s": min(loads),
+           "read_reports_per_s": reports / min(reads), "load_reports_per_s": reports / min(loads)}
+    print(f"STANAG 4607 reader: {size_mb:.1f} MB, {dwells} dwells, {reports} target reports: read in "
+          f"{out['read_s']:.2f} s ({out['read_reports_per_s'] / 1e6:.2f} M reports/s, "
+          f"{size_mb / out['read_s']:.0f} MB/s); "
+          f"read and turned into measurements (api.load_dwells) in {out['load_s']:.2f} s "
+          f"({out['load_reports_per_s'] / 1e6:.2f} M reports/s; best of {repeats})")
     return out
 
 
@@ -700,5 +740,7 @@ if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), o
         coupled_figures()
     elif sys.argv[1:] == ["dense"]:
         dense_coupled_figure()
+    elif sys.argv[1:] == ["read_4607"]:
+        read_4607_figures()
     else:
         print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))

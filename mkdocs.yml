@@ -40,6 +40,7 @@ nav:
       - Scenarios (core.scenario): api/scenario.md
       - Results (core.evaluation): api/evaluation.md
       - Estimation (core.estimation): api/estimation.md
+      - Recorded data (core.io): api/io.md
 
 # Generated tables are included into the pages (pymdownx.snippets), not pages of their own.
 exclude_docs: |

@@ -107,6 +107,19 @@ def _shade_band(ax, t, lo, hi, colour, label):
     ax.fill_between(t, lo, hi, color=colour, alpha=0.15, lw=0, label=label, step="mid")
 
 
+NO_DATA = "no data: every value is NaN (a recorded mission has no truth to measure the NEES against)"
+"""What a NEES panel says in place of its curves when none of them holds a value."""
+
+
+def _has_positive_data(ax) -> bool:
+    """Whether any line of ``ax`` holds a finite value > 0 (a log scale needs one)."""
+    for line in ax.lines:
+        y = np.asarray(line.get_ydata(), dtype=float)
+        if np.any(np.isfinite(y) & (y > 0)):
+            return True
+    return False
+
+
 def plot_nees(res: ResultData, path, dpi: int = SNAPSHOT_DPI) -> None:
     """The run-averaged NEES over the window, log scale, with the 95 % chi-square bands shaded
     (one legend entry each): top, every mode's mover tracks in their road state (s, s_dot,
@@ -148,11 +161,13 @@ def plot_nees(res: ResultData, path, dpi: int = SNAPSHOT_DPI) -> None:
             ax.plot(part["time_s"], part["nees_mean"], color=style.mpl, linestyle=style.line, lw=1.1, label=mode)
         ax.set_ylabel(f"{sensor}: bias NEES (5 dof)")
     for ax in axes:
-        if ax.lines:
+        if ax.lines and _has_positive_data(ax):
             ax.set_yscale("log")
             ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             ax.yaxis.set_minor_formatter(NullFormatter())
             ax.legend(fontsize=8, loc="upper left", ncol=3)
+        elif ax.lines:  # every value NaN (e.g. a recorded mission: no truth to measure the NEES against)
+            ax.text(0.5, 0.5, NO_DATA, transform=ax.transAxes, ha="center", color="grey")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("Time (s)")
     fig.tight_layout()

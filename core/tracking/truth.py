@@ -14,7 +14,8 @@ from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
 from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
-from core.kernels.bundles import ROW_EN, ROW_TANGENT
+from core.kernels.bundles import ROW_EN
+from core.kernels.linalg import quad2
 from core.tracking.assignment import assign_one
 from core.tracking.bundles import (
     DisplayedLeaves,
@@ -25,6 +26,7 @@ from core.tracking.bundles import (
     TruthAssignment,
 )
 from core.tracking.parallel import thread_chunks
+from core.tracking.recording import road_state_en, road_state_nees
 
 TRUTH_GATE_M = 500.0
 """Track-to-truth cut-off (m) for the HTLE tables: wide enough for the bias-blind modes,
@@ -279,21 +281,15 @@ def _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_ui
 
 
 @njit(cache=True, error_model="numpy")
-def _nees2(e0, e1, P):  # pragma: no cover - compiled
-    """``results.nees2`` of one 2-vector (the same operations in the same order)."""
-    a, b, c, d = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
-    det = a * d - b * c
-    return (d * (e0 * e0) - (b + c) * e0 * e1 + a * (e1 * e1)) / det if det > 0 else np.nan
-
-
-@njit(cache=True, error_model="numpy")
 def _write_tracks(b0, b1, col, shown, layout, road_key, static_slots, road_slots, truth,
                   record):  # pragma: no cover - compiled
     """Each target's track (col (B, T), the families' displayed leaves shown.leaf (B, F)) into
     the record (a ``TrackRecordDwell``) at (lane, run): position, velocity, NEES in its own
     state against the truth (static leaves (e, n), road leaves (s, s_dot) on their target's
     road, else NaN) and of the position alone, and for runs < layout.n_cov_runs its (e, n)
-    covariance and manoeuvre probability; problems b0 <= b < b1."""
+    covariance and manoeuvre probability; problems b0 <= b < b1. A road leaf's velocity,
+    covariance and NEES are the shared recorder's (``recording.road_state_en``,
+    ``recording.road_state_nees``); a static leaf's NEES is ``linalg.quad2``."""
     leaf_f, en_f = shown.leaf, shown.en
     lane_of, run_of, Rc = layout
     xs, Pcs = static_slots.xs, static_slots.Pcs
@@ -303,6 +299,7 @@ def _write_tracks(b0, b1, col, shown, layout, road_key, static_slots, road_slots
     B, T = col.shape
     Ps = xs.shape[0] // B
     Pm = road_key.shape[1] - Ps
+    en_r, ven_r, P_en_r = np.empty(2), np.empty(2), np.empty((2, 2))
     for b in range(b0, b1):
         ln, r = lane_of[b], run_of[b]
         for t in range(T):
@@ -314,22 +311,21 @@ def _write_tracks(b0, b1, col, shown, layout, road_key, static_slots, road_slots
             i_s = b * Ps + min(leaf, Ps - 1)
             i_r = b * Pm + min(max(leaf - Ps, 0), Pm - 1)
             o_en[ln, r, t, 0], o_en[ln, r, t, 1] = en_f[b, fc, 0], en_f[b, fc, 1]
+            if not st:
+                road_state_en(row_c[i_r], xc[i_r], Pc[i_r], en_r, ven_r, P_en_r)
             for j in range(2):
-                o_ven[ln, r, t, j] = 0.0 if st else row_c[i_r, ROW_TANGENT + j] * xc[i_r, 1]
+                o_ven[ln, r, t, j] = 0.0 if st else ven_r[j]
             o_valid[ln, r, t] = True
             nees = pos = np.nan
             if st and is_static[t]:
                 e0, e1 = xs[i_s, 0] - truth_en[t, 0], xs[i_s, 1] - truth_en[t, 1]
-                nees = pos = _nees2(e0, e1, Pcs[i_s])
+                P = Pcs[i_s]
+                nees = pos = quad2(e0, e1, P[0, 0], P[0, 1], P[1, 0], P[1, 1])
             elif not st and not is_static[t] and road_key[b, leaf] == t - Ts:  # the roads: the movers' paths, in order
-                e0, e1 = xc[i_r, 0] - road_truth[t - Ts, 0], xc[i_r, 1] - road_truth[t - Ts, 1]
-                nees = _nees2(e0, e1, Pc[i_r])
-                pos = e0 * e0 / Pc[i_r, 0, 0]
+                nees, pos = road_state_nees(xc[i_r], Pc[i_r], road_truth[t - Ts])
             o_nees[ln, r, t], o_nees_pos[ln, r, t] = nees, pos
             if r < Rc:
                 for i in range(2):
                     for j in range(2):
-                        o_P[ln, r, t, i, j] = (Pcs[i_s, i, j] if st
-                                               else Pc[i_r, 0, 0] * row_c[i_r, ROW_TANGENT + i]
-                                               * row_c[i_r, ROW_TANGENT + j])
+                        o_P[ln, r, t, i, j] = Pcs[i_s, i, j] if st else P_en_r[i, j]
                 o_mu[ln, r, t] = np.nan if st else mu[i_r, 1]

@@ -383,16 +383,16 @@ def _tracker_decoupled(world, meas, scn, settings, modes, association, covarianc
 
 
 def _oracle_consider(world, meas, scn, settings, modes, association, covariance_runs):
-    from core.tracking.consider import ConsiderOracle
+    from core.tracking.consider import ConsiderFilter
 
-    return (ConsiderOracle(world, meas, scn, settings, modes, covariance_runs),
+    return (ConsiderFilter(world, meas, scn, settings, modes, covariance_runs),
             DecoupledBiasEKF(world, meas, settings, modes))
 
 
 def _oracle_coupled(world, meas, scn, settings, modes, association, covariance_runs):
-    from core.tracking.coupled import CoupledBias, CoupledOracle
+    from core.tracking.coupled import CoupledBias, CoupledEstimator
 
-    joint = CoupledOracle(world, meas, scn, settings, modes, covariance_runs)
+    joint = CoupledEstimator(world, meas, scn, settings, modes, covariance_runs)
     return joint, CoupledBias(joint)
 
 

@@ -255,14 +255,14 @@ def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 
 
 
 def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, float]:
-    """The oracle coupled estimator's own time per target update (us; ``CoupledOracle``'s
+    """The oracle coupled estimator's own time per target update (us; ``CoupledEstimator``'s
     ``target_steps``: the joint time update and the dwell's sequential updates, the biases' part
     of the joint state included, the record apart), non_surveyed@coupled at ``runs`` runs, the
     best of ``repeats``; and the decoupled non_surveyed's target-filter steps per target update
     (``target_update_us``, its bias filter apart)."""
     from core.estimation.loop import run_estimation
     from core.simulation import simulate
-    from core.tracking.coupled import CoupledBias, CoupledOracle
+    from core.tracking.coupled import CoupledBias, CoupledEstimator
 
     world = api.prepare(scn)
     meas = simulate(world, scn, runs, np.random.default_rng(1))
@@ -270,7 +270,7 @@ def coupled_steps_us(scn, runs: int = 20, repeats: int = 3) -> tuple[float, floa
     n = world.dwell_t_s.size * runs * world.n_targets
     best, decoupled = np.inf, np.inf
     for _ in range(repeats):  # interleaved: other work on the machine slows both alike
-        joint = CoupledOracle(world, meas, scn, filter_settings(scn, world), modes)
+        joint = CoupledEstimator(world, meas, scn, filter_settings(scn, world), modes)
         run_estimation(world, modes, runs, joint, CoupledBias(joint))
         best = min(best, joint.seconds()["target_steps"] / n * 1e6)
         decoupled = min(decoupled, target_update_us(api.run(scn, ("non_surveyed",), runs=runs, seed=1))[0])

@@ -3,7 +3,7 @@ holds, what its cross-covariances are, and what the decoupled filter loses by dr
 
 ``joint_dwell(res, mode, k=None, time_s=None, run=0)`` replays the ``<source>@coupled`` lane of
 a result (oracle association, the lane alone: lanes and runs are independent problems) over
-every run up to dwell k with the coupled estimator (``core.tracking.coupled.CoupledOracle``:
+every run up to dwell k with the coupled estimator (``core.tracking.coupled.CoupledEstimator``:
 its kernels up to dwell k - 1, or with ``reference="all"`` its NumPy reference there too; dwell
 k itself with the NumPy reference, ``compiled = False``), and returns a ``JointDwell``:
 
@@ -294,7 +294,7 @@ def joint_dwell(res, mode: str, k: int | None = None, time_s: float | None = Non
     views show (every run is replayed). reference : how the dwells before k are replayed:
     "compiled" the estimator's kernels (``coupled_steps``, equal to the NumPy reference to
     1e-10 of each array's scale, tests/tracking/test_coupled_kernels.py; about 30 times faster),
-    "all" the NumPy reference (``CoupledOracle.compiled = False``); dwell k itself is always the
+    "all" the NumPy reference (``CoupledEstimator.compiled = False``); dwell k itself is always the
     NumPy reference. ValueError: the mode is not one of ``coupled_modes``, no dwell qualifies,
     k, run or reference out of range. The last few are cached per result.
     """
@@ -324,7 +324,7 @@ def joint_dwell(res, mode: str, k: int | None = None, time_s: float | None = Non
 
 
 def _blocks(world, joint) -> tuple:
-    """The joint state's blocks in the layout of ``CoupledOracle`` (biases, static, movers)."""
+    """The joint state's blocks in the layout of ``CoupledEstimator`` (biases, static, movers)."""
     from core.models.bias_dynamics import N_BIAS
 
     blocks = [JointBlock("bias", world.sensor_names[s], s * N_BIAS, N_BIAS, BIAS_NAMES, sensor=s)
@@ -350,12 +350,12 @@ def _replay(res, mode_name: str, k: int, run: int, reference: str) -> JointDwell
     from core.evaluation.metrics import nees_band
     from core.filters.kalman import wrap_angle
     from core.models.bias_dynamics import N_BIAS
-    from core.tracking.coupled import CoupledOracle, predict_road, predict_static
+    from core.tracking.coupled import CoupledEstimator, predict_road, predict_static
 
     world, meas, scn, est = res.world, res.meas, res.scenario, res.est
     li = res.mode_names.index(mode_name)
     mode = est.modes[li]
-    joint = CoupledOracle(world, meas, scn, filter_settings(scn, world), (mode,), covariance_runs=1)
+    joint = CoupledEstimator(world, meas, scn, filter_settings(scn, world), (mode,), covariance_runs=1)
     joint.compiled = reference == "compiled"  # "all": the NumPy reference from the first dwell
     t_prev = float(world.dwell_t_s[0])
     for kk in range(k):

@@ -104,7 +104,7 @@ def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - co
 @njit(cache=True, error_model="numpy")
 def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: no cover - compiled
     """The oracle coupled estimator's time update of every problem, in place (NumPy reference
-    ``CoupledOracle.time_update`` with ``_imm_predict``).
+    ``CoupledEstimator.time_update`` with ``_imm_predict``).
 
     states (``JointStates``); models (``MoverModels``); ou (``BiasStep``) the biases' OU step;
     i_mover (Tm,) each mover block's first state; started

@@ -17,7 +17,7 @@ from core.kernels.linalg import lu_solve, quad2
 
 @njit(cache=True, error_model="numpy")
 def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma: no cover - compiled
-    """The dwell's outputs of every problem (NumPy reference ``CoupledOracle.record``) into out
+    """The dwell's outputs of every problem (NumPy reference ``CoupledEstimator.record``) into out
     (``JointRecord``): static movers from their joint block (in the joint state) or their plain
     track, movers from their joint block on their road (the road table row at s: (e, n), the
     tangent), the NEES of each track in its own state (NaN where no track), the biases and

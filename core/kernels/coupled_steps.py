@@ -20,7 +20,7 @@ of ``coupled_bundles`` (as ``core.kernels.bundles``), and use its structure:
   in one pass (``_pair_update``); the tracker's own-only (Schmidt) reports take the Joseph form
   for their gain (``_lowrank_row``, ``_road_pair_row``, the former compiled updates);
 * the reports of a dwell are taken one target after another within each problem, as the NumPy
-  references do (``CoupledOracle`` / ``CoupledTracker`` with ``compiled = False``),
+  references do (``CoupledEstimator`` / ``CoupledTracker`` with ``compiled = False``),
   relinearised at the current joint estimate (predictions ``_static_measure``,
   ``_road_measure``: the arithmetic of ``steps.static_predict`` / ``road_predict``);
 * with the tracker a free block is uncorrelated with every state: the updates run over the
@@ -124,7 +124,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
 def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, gate):
     # pragma: no cover - compiled
     """The dwell's reports into the joint states of problems [p0, p1), target after target, in place (NumPy
-    reference ``CoupledOracle.update``).
+    reference ``CoupledEstimator.update``).
 
     states, models, plain, layout, dwell: the bundles (``coupled_bundles``); meas
     (``DwellMeasurement``): the sensor, ground, roads, R_meas and the dwell's sensor s; gate the

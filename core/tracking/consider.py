@@ -38,12 +38,12 @@ from core.models.measurement import ground_from_measurement
 from core.tracking.recording import write_tracks
 
 
-class ConsiderOracle:
+class ConsiderFilter:
     """Schmidt-Kalman tracks with truth-label association (``interfaces.Association``)."""
 
     def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         if any(not m.consider for m in modes):
-            raise ValueError("ConsiderOracle runs the consider mode only")
+            raise ValueError("ConsiderFilter runs the consider mode only")
         self.world, self.meas, self.frame = world, meas, world.frame
         self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
         self.Pi = self.motion.Pi

@@ -43,14 +43,14 @@ A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its pr
 measurement updates nothing (an outlier: the mover's models keep their predictions); the block
 restarts from such a report when one of the mover's two previous reports lay beyond the gate
 too, or when it had none for more than ``LOST_COAST_S`` (``gating``: the decoupled oracle's own
-rule, ``CoupledOracle._lost_again``). A track that has lost its target (on the dense grid: a
+rule, ``CoupledEstimator._lost_again``). A track that has lost its target (on the dense grid: a
 start on the wrong leg of a bend, a long MDV notch) would otherwise drag every bias and track
 with it; a single outlying report (a 5-sigma azimuth error, once in 10^5 reports) no longer
 restarts a healthy block, which put target-3 398 m off in one run of 100 at 1084.5 s. On the
 paper scenario the reports beyond the gate come during a speed ramp or within 15 s of its end,
 where the road IMM answers late (tests/tracking/test_coupled.py).
 
-Compiled (``CoupledOracle.compiled``, the default): the time update, the dwell's sequential
+Compiled (``CoupledEstimator.compiled``, the default): the time update, the dwell's sequential
 updates and the record run in the kernels of ``core.kernels.coupled_steps``, one call each over
 every (lane, run) problem (``joint_predict``, ``joint_update``, ``joint_record``); a block's start
 (``_start``) and a plain static track's first report stay the NumPy code below, called where
@@ -167,16 +167,18 @@ def _view(a: np.ndarray, shape) -> np.ndarray:
     return v
 
 
-class CoupledOracle:
-    """The coupled estimator for the ``@coupled`` lanes: both an ``Association`` and a
-    ``BiasEstimator`` of the dwell loop (the biases are part of its joint state)."""
+class CoupledEstimator:
+    """The coupled estimator for the ``@coupled`` lanes with the truth labels (association
+    ``oracle``; with the tracker's associations: ``coupled_tracker.CoupledTracker``): both an
+    ``Association`` and a ``BiasEstimator`` of the dwell loop (the biases are part of its joint
+    state)."""
 
     compiled = True
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
     def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         if any(not m.coupled for m in modes):
-            raise ValueError("CoupledOracle runs @coupled modes only")
+            raise ValueError("CoupledEstimator runs @coupled modes only")
         self.world, self.meas, self.frame = world, meas, world.frame
         self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
         self.Pi, self.q = self.motion
@@ -642,7 +644,7 @@ class CoupledBias:
     (its bias, static and mover blocks) and the record of the biases are the estimator's; the
     compound update is the joint update the association already made."""
 
-    def __init__(self, coupled: CoupledOracle):
+    def __init__(self, coupled: CoupledEstimator):
         self.coupled = coupled
 
     def predict(self, dwell: Dwell) -> BiasPrediction:
@@ -652,4 +654,4 @@ class CoupledBias:
         return None
 
     def record(self, k: int, out: Record) -> None:
-        return None  # written with the tracks in CoupledOracle.record
+        return None  # written with the tracks in CoupledEstimator.record

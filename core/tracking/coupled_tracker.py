@@ -36,7 +36,7 @@ confirmed track (road or static) and only Schmidt updates: the biases stay consi
 (as in the coupled modes).
 
 Births and deaths: a track's block starts at its first fiducial-grade report, from that report
-(``coupled.CoupledOracle._start``: position inverted with the current bias estimate, its error
+(``coupled.CoupledEstimator._start``: position inverted with the current bias estimate, its error
 -G (H_b b_tilde + v), so its cross-covariance with every state is -G H_b P_b.), with the
 tracker's own speed estimate and variance (uncorrelated with the rest; the oracle version
 starts at speed 0 with ``initial_speed_sigma_mps``, the tracker's leaf has already filtered a

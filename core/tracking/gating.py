@@ -27,7 +27,7 @@ LOST_GATE = 30.66
 gate of a mover's report (``road_outside_gate``). An oracle track's report beyond it updates
 nothing, and the second of three, or the first after ``LOST_COAST_S`` without a report, restarts
 the track from it (``oracle.OracleAssociation.update``); the coupled estimator's
-``CoupledOracle._outside_gate`` restarts on the first. A consistent filter puts a report there
+``CoupledEstimator._outside_gate`` restarts on the first. A consistent filter puts a report there
 once in 10^6."""
 
 LOST_COAST_S = 30.0

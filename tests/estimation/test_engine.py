@@ -385,7 +385,7 @@ def test_one_estimation_builds_its_filter_settings_once(scn, monkeypatch):
     built, seen = [], []
     real = api.filter_settings
     monkeypatch.setattr(api, "filter_settings", lambda s, w: built.append(real(s, w)) or built[-1])
-    for cls in (oracle.OracleAssociation, consider.ConsiderOracle, coupled.CoupledOracle):
+    for cls in (oracle.OracleAssociation, consider.ConsiderFilter, coupled.CoupledEstimator):
         init = cls.__init__
         monkeypatch.setattr(cls, "__init__", lambda self, *a, init=init: seen.append(a[3]) or init(self, *a))
     init = bias_estimators.DecoupledBiasEKF.__init__

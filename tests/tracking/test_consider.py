@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking.consider import ConsiderOracle
+from core.tracking.consider import ConsiderFilter
 
 
 def _textbook(x, P, C, Pbb, y, H, Hb, R):
@@ -22,7 +22,7 @@ def _textbook(x, P, C, Pbb, y, H, Hb, R):
 
 def test_update_equals_the_textbook_schmidt_kalman_filter():
     rng = np.random.default_rng(7)
-    f = ConsiderOracle.__new__(ConsiderOracle)  # only the update's inputs: R and the bias prior
+    f = ConsiderFilter.__new__(ConsiderFilter)  # only the update's inputs: R and the bias prior
     f.R_meas = np.diag([36.0, 4e-6, 1.0])
     nb = 10
     f.Pbb = np.diag(rng.uniform(1.0, 30.0, nb))

@@ -99,17 +99,17 @@ def test_coupled_modes_parse_and_refuse_malformed_names():
 
 
 def _capture_coupled(monkeypatch):
-    """The CoupledOracle instances api.run builds (to read their restart count)."""
+    """The CoupledEstimator instances api.run builds (to read their restart count)."""
     from core.tracking import coupled
 
     made = []
-    orig = coupled.CoupledOracle.__init__
+    orig = coupled.CoupledEstimator.__init__
 
     def init(self, *a, **k):
         orig(self, *a, **k)
         made.append(self)
 
-    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
     return made
 
 
@@ -147,7 +147,7 @@ def test_the_coupled_filter_restarts_only_after_the_speed_ramps(monkeypatch):
     from core.tracking import coupled
 
     log = []
-    real = coupled.CoupledOracle._lost_again
+    real = coupled.CoupledEstimator._lost_again
 
     def lost_again(self, m, r, out, t_s):
         again = real(self, m, r, out, t_s)
@@ -155,7 +155,7 @@ def test_the_coupled_filter_restarts_only_after_the_speed_ramps(monkeypatch):
             log.append((t_s, m, int(again.sum())))
         return again
 
-    monkeypatch.setattr(coupled.CoupledOracle, "_lost_again", lost_again)
+    monkeypatch.setattr(coupled.CoupledEstimator, "_lost_again", lost_again)
     res = api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("surveyed@coupled", "non_surveyed@coupled"), runs=8,
                   seed=1)
     assert log and sum(n for *_, n in log) >= 1

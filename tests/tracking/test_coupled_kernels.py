@@ -1,4 +1,4 @@
-"""The compiled coupled estimator (core/kernels/coupled_steps.py, ``CoupledOracle.compiled``,
+"""The compiled coupled estimator (core/kernels/coupled_steps.py, ``CoupledEstimator.compiled``,
 ``CoupledTracker.compiled``) against its NumPy reference (``compiled = False``: for the oracle
 dense Joseph-form updates, one NumPy call per target and model; with gnn / mht the predictions
 in NumPy and one ``point_updates`` / ``road_pair_updates`` call per round), run on the same code
@@ -110,7 +110,7 @@ def test_the_updates_on_the_active_states_leave_the_uncorrelated_ones_and_equal_
 def _both(monkeypatch, modes, runs=2, end_s=500.0, covariance_runs=1, **overrides):
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": end_s, **overrides})
     fast = api.run(scn, modes, runs=runs, seed=1, covariance_runs=covariance_runs)
-    monkeypatch.setattr(coupled.CoupledOracle, "compiled", False)
+    monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
     monkeypatch.setattr(coupled_tracker.CoupledTracker, "compiled", False)
     ref = api.run(scn, modes, runs=runs, seed=1, covariance_runs=covariance_runs)
     return fast, ref
@@ -152,13 +152,13 @@ def test_the_compiled_joint_covariances_stay_exactly_symmetric_and_positive(monk
     """At the end of a run (all dwells, 3 runs): every joint covariance of the compiled oracle
     estimator exactly symmetric and positive definite."""
     made = []
-    orig = coupled.CoupledOracle.__init__
+    orig = coupled.CoupledEstimator.__init__
 
     def init(self, *a, **k):
         orig(self, *a, **k)
         made.append(self)
 
-    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
     api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed@coupled", "surveyed@coupled"), runs=3, seed=2)
     P = made[0].P
     assert np.array_equal(P, np.swapaxes(P, 1, 2))
@@ -169,13 +169,13 @@ def test_a_lost_mover_restarts_the_same_in_both(monkeypatch):
     """A tight lost-mover gate makes restarts frequent (the kernel stops a problem there and the
     NumPy ``_start`` restarts the block): the same restarts and the same results."""
     made = []
-    orig = coupled.CoupledOracle.__init__
+    orig = coupled.CoupledEstimator.__init__
 
     def init(self, *a, **k):
         orig(self, *a, **k)
         made.append(self)
 
-    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
     monkeypatch.setattr(coupled, "LOST_GATE", 6.0)
     fast, ref = _both(monkeypatch, ("non_surveyed@coupled",), end_s=500.0)
     assert made[0].restarts > 0 and made[0].restarts == made[1].restarts
@@ -227,16 +227,16 @@ def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definitene
     after such a loss the rounding differences grow (measured then, of each array's scale:
     track_en 8e-9, bias_est 7e-7, bias_nees 7e-5, track_nees 2e-4; without one 1e-11)."""
     made = []
-    orig = coupled.CoupledOracle.__init__
+    orig = coupled.CoupledEstimator.__init__
 
     def init(self, *a, **k):
         orig(self, *a, **k)
         made.append(self)
 
-    monkeypatch.setattr(coupled.CoupledOracle, "__init__", init)
+    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
     scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
     fast = api.run(scn, ("tracks@coupled",), runs=4, seed=1)
-    monkeypatch.setattr(coupled.CoupledOracle, "compiled", False)
+    monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
     ref = api.run(scn, ("tracks@coupled",), runs=4, seed=1)
     assert made[0].restarts == made[1].restarts > 0
     for name, tol in (("track_en", 1e-7), ("bias_est", 1e-5), ("bias_nees", 1e-3), ("track_nees", 1e-3)):

@@ -135,13 +135,6 @@ MAX_CORE_TOP_MODULES = 6
 """Most .py files directly in core/ (issue 25: the library's own modules; the rest live in packages)."""
 MAX_MODULE_LINES = 800
 """Longest module of core/ or app/ (issue 25), in lines."""
-LONG_MODULES_BEING_SPLIT = {
-    # Still being split by other helpers of issue 25 as this rule lands; the lead removes each
-    # entry when its split is committed. Nothing else may be added here.
-    "core/kernels/coupled_steps.py",
-    "core/kernels/steps.py",
-    "app/teaching.py",
-}
 
 
 def test_core_keeps_at_most_six_modules_at_its_top():
@@ -155,7 +148,7 @@ def _long_modules(limit: int = MAX_MODULE_LINES) -> list[str]:
     for path in _modules().values():
         rel = path.relative_to(ROOT).as_posix()
         n = len(path.read_text().splitlines())
-        if n > limit and rel not in LONG_MODULES_BEING_SPLIT:
+        if n > limit:
             out.append(f"{rel}: {n} lines")
     return out
 
@@ -168,12 +161,6 @@ def test_no_module_longer_than_800_lines():
 
 MAX_KERNEL_ARGUMENTS = 12
 MAX_KERNEL_LINES = 120
-KERNEL_RULE_EXCEPTIONS: frozenset[str] = frozenset({
-    # Compiled kernels ("module.kernel") that may still break the rule while their split is in
-    # progress (issue 25, item 6). Empty as the rule lands: the kernels of core/kernels,
-    # core/tracking and core/evaluation/pcrlb.py all meet it (counted at commit 7b3d7cc).
-    # Nothing is to be added here; the lead keeps it empty.
-})
 
 
 def _kernel_sizes(source: str) -> list[tuple[str, int, int]]:
@@ -199,11 +186,10 @@ def test_the_kernel_size_finder_counts_a_planted_kernel():
 def test_compiled_kernels_take_few_arguments_and_fit_a_screen():
     """Every compiled kernel in core/ takes at most MAX_KERNEL_ARGUMENTS arguments (bundle the
     arrays of one concept in a NamedTuple: ``core.kernels.bundles``, ``core.tracking.bundles``)
-    and has at most MAX_KERNEL_LINES lines (split it into phases), but those listed in
-    KERNEL_RULE_EXCEPTIONS."""
+    and has at most MAX_KERNEL_LINES lines (split it into phases)."""
     kernels = [(f"{name}.{k}", n, lines) for name, path in _modules().items() if name.startswith("core")
                for k, n, lines in _kernel_sizes(path.read_text())]
     assert len(kernels) > 80  # the finder sees core's kernels
     bad = [f"{k}: {n} arguments, {lines} lines" for k, n, lines in kernels
-           if (n > MAX_KERNEL_ARGUMENTS or lines > MAX_KERNEL_LINES) and k not in KERNEL_RULE_EXCEPTIONS]
+           if (n > MAX_KERNEL_ARGUMENTS or lines > MAX_KERNEL_LINES)]
     assert not bad, bad

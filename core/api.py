@@ -514,7 +514,6 @@ def run_recorded(mission, modes=None, association: str | None = None, progress=N
     (``core.io.recorded_results.RecordedResults``). Default modes ``RECORDED_MODES`` (``surveyed``
     only with a survey); ``no_bias`` is refused (no unbiased measurements), and so is a surveyed
     mode without a surveyed point for every static mover it uses."""
-    from core.io.mission import tracker_world
     from core.io.recorded_results import RecordedResults
 
     scn = mission.scenario
@@ -533,8 +532,7 @@ def run_recorded(mission, modes=None, association: str | None = None, progress=N
         scn = with_overrides(scn, **{"tracker.association": association})
     check_coupled(scn, sum(m.coupled for m in modes), 1, scn.tracker.association)
     t0 = time.perf_counter()
-    world = mission.world if scn.tracker.association == "oracle" else tracker_world(mission.world)
-    est = estimate(world, mission.meas, scn, modes, progress=progress)
+    est = estimate(mission.world, mission.meas, scn, modes, progress=progress)
     return RecordedResults(scn, mission.world, mission.meas, est, 1, 0, seconds={"estimate": time.perf_counter() - t0},
                            recomputed=tuple(m.name for m in modes), mission=mission)
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -159,23 +159,6 @@ def recorded_mission(files, scn, scenario_world: World, survey: Survey | None = 
     surveyed = np.isfinite(meas.survey_en_m[0, :, 0])
     return RecordedMission(world, meas, scenario, tuple(f.source for f in files), ids, reference_s, labelled,
                            n_rep - labelled, surveyed, tuple(notes))
-
-
-UNASSIGNABLE_TRUTH_M = 1e8
-"""Where ``tracker_world`` puts the targets (region frame, m): farther from every track than
-the tracker's track-to-truth cut-off (``tracking.truth.TRUTH_GATE_M``)."""
-
-
-def tracker_world(world: World) -> World:
-    """The world the gnn / mht trackers run in: the recorded world with its targets' (unknown)
-    positions put ``UNASSIGNABLE_TRUTH_M`` away instead of NaN. The trackers assign their
-    confirmed tracks to the truth for their figures and refuse a NaN distance; this way no track
-    is assigned to a target, and the estimation (which never reads the truth) is unchanged."""
-    far = np.full_like(world.truth_en_m, UNASSIGNABLE_TRUTH_M)
-    out = replace(world, truth_en_m=far, truth_ven_mps=np.zeros_like(far))
-    out.derived("truth_road_state", lambda: np.zeros((world.dwell_t_s.size, len(world.paths), 2)))
-    _seed_derived(out)  # the road truth above stays: derived tables are built once
-    return out
 
 
 def _reference_s(files) -> float:

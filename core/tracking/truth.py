@@ -251,17 +251,19 @@ def _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_ui
     """Each problem's (b0 <= b < b1) confirmed tracks assigned to the targets (into col (B, T):
     the family of each target's track, -1 for none): min sum of min(d, TRUTH_GATE_M)^2
     (``assignment.assign_one``), a target's track of the last dwell (prev_col, prev_uid (B, T),
-    updated) at TRACK_CONTINUITY of its distance, then no pair at TRUTH_GATE_M or beyond.
-    Returns True, at once, on a NaN distance."""
+    updated) at TRACK_CONTINUITY of its distance, then no pair at TRUTH_GATE_M or beyond. A
+    target whose truth is unknown (NaN: a recorded mission) is at infinite distance from every
+    track, so never assigned. Returns True, at once, on a NaN distance (a track without a position)."""
     F = f_uid.shape[1]
     T = truth_en.shape[0]
     d, cost = np.empty((T, F)), np.empty((T, F))
     rows_ok, u, rows, cols = np.ones(T, np.bool_), np.full(T, np.inf), np.empty(T, np.int64), np.empty(F, np.int64)
     for b in range(b0, b1):
         for t in range(T):
+            known = not (np.isnan(truth_en[t, 0]) or np.isnan(truth_en[t, 1]))
             for f in range(F):
                 dx, dy = truth_en[t, 0] - en_f[b, f, 0], truth_en[t, 1] - en_f[b, f, 1]
-                d[t, f] = np.sqrt(dx * dx + dy * dy)
+                d[t, f] = np.sqrt(dx * dx + dy * dy) if known else np.inf
                 cost[t, f] = d[t, f]
             pc = prev_col[b, t]
             if pc >= 0 and f_uid[b, pc] == prev_uid[b, t]:

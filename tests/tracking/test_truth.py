@@ -229,6 +229,27 @@ def test_record_rejects_a_nan_position_as_the_reference_did():
             rec(TrackerLog(world, 1, 1, 2, 3, 2, 1), Record.allocate(1, 1, 2, 1, 2, 1))
 
 
+def test_targets_of_unknown_truth_are_never_assigned():
+    """A recorded mission has no truth (NaN): its targets are at infinite distance from every
+    track, so no track is assigned to one and nothing raises (the same pools, with the truth
+    known, do get assignments: the random-pool test above)."""
+    rng = np.random.default_rng(5)
+    known = _World(truth_en_m=rng.normal(0, 100, (1, 2, 2)), truth_road_state=np.zeros((1, 1, 2)),
+                   is_static=np.array([True, False]))
+    unknown = _World(truth_en_m=np.full((1, 2, 2), np.nan), truth_road_state=np.zeros((1, 1, 2)),
+                     is_static=known.is_static)
+    pool = _random_pool(rng, known, 0, 2, 3, 2, 2, np.tile(np.arange(3), (2, 1)))
+    pool.f_status[:] = CONFIRMED
+    pool.f_active[:] = True
+    pool.active[:] = True
+    assigned = {}
+    for name, world in (("known", known), ("unknown", unknown)):
+        log = TrackerLog(world, 1, 1, 2, 3, 2, 1)
+        log.record(0, pool, Record.allocate(1, 1, 2, 1, 2, 1))
+        assigned[name] = int((log.tgt_track >= 0).sum())
+    assert assigned["known"] > 0 and assigned["unknown"] == 0
+
+
 @pytest.mark.slow
 def test_compiled_record_equals_the_numpy_reference_on_a_real_run(monkeypatch):
     """The paper clutter scenario with the MHT, recorded by the kernel and by the reference:

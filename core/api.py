@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from core.budget import check_coupled, check_run, check_scenario
-from core.commands.sweep_table import read_sweep_table
 from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
 from core.estimation.modes import (
@@ -54,6 +53,7 @@ from core.evaluation.joint_dwell import JointDwell
 from core.evaluation.metrics import GOSPA_CUTOFF_M, lesson_dwell
 from core.evaluation.results import Results
 from core.evaluation.spikes import SPIKE_MIN_RATIO, Spike, detect_spikes
+from core.evaluation.sweep_table import read_sweep_table
 from core.evaluation.tables import BANDS, PAPER_FIGURE4_M, figure4_table, figure4_target
 from core.geometry.geodesy import lla2ecef
 from core.geometry.platforms import platform_ecef, sensor_ground_tracks

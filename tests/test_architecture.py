@@ -99,7 +99,10 @@ def test_layering():
            if (a.startswith("core") and b.startswith("app"))
            or (a.startswith("core.estimation") and b.startswith("core.tracking"))
            or (a.startswith("core.") and a.count(".") >= 2 and not a.startswith("core.commands.")
-               and b == "core.api")]
+               and b == "core.api")
+           # the library never imports its entry points (core.__main__ runs the command line)
+           or (a.startswith("core") and not a.startswith("core.commands") and a != "core.__main__"
+               and b.startswith("core.commands"))]
     assert not bad, bad
 
 

@@ -43,7 +43,7 @@ sweep's seed, so a point equals ``gmti-bias run --set ... --seed S``, whatever t
 order. Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
 settings, the scenario, the modes, runs and seed), so a second call skips it; the tables
 ``DIR/sweep.parquet`` / ``DIR/sweep.csv`` and the figure ``DIR/sweep.png`` are assembled from
-those files. ``read_sweep_table`` (core.commands.sweep_table) reads such a table back, bounded and checked.
+those files. ``read_sweep_table`` (core.evaluation.sweep_table) reads such a table back, bounded and checked.
 """
 from __future__ import annotations
 
@@ -62,9 +62,9 @@ import pandas as pd
 
 from core import api
 from core.budget import MAX_BYTES, check_run, run_bytes
-from core.commands.sweep_table import MAX_TABLE_BYTES, REQUIRED_COLUMNS, axis_columns, read_sweep_table
 from core.errors import ScenarioError, cut
 from core.errors import show_value as _show
+from core.evaluation.sweep_table import MAX_TABLE_BYTES, REQUIRED_COLUMNS, axis_columns, read_sweep_table
 from core.scenario import key_spec, read_bounded, read_toml, scenario_to_toml, with_overrides
 
 __all__ = ["MAX_POINTS", "MAX_TABLE_BYTES", "REQUIRED_COLUMNS", "SCENARIO_AXIS", "Axis", "Sweep", "SweepOutcome",

@@ -1,7 +1,7 @@
 """A sweep's table (``sweep.parquet``, written by core.commands.sweep) read back, bounded and checked.
 
-Kept apart from core.commands.sweep, which runs sweeps through the facade: ``core.api`` re-exports
-``read_sweep_table`` for the dashboard without an import cycle (this module imports no other
+Part of the library, apart from core.commands.sweep, which runs sweeps through the facade:
+``core.api`` re-exports ``read_sweep_table`` for the dashboard (this module imports no other
 module of core but core.errors).
 
 The table has one row per point, mode and target: first a column per axis (named by its key

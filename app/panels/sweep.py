@@ -35,7 +35,7 @@ from .results import NO_LEGEND
 from .status import StatusPanel
 
 MAX_SWEEP_UPLOAD_BYTES = 16 * 2**20
-"""Largest sweep table upload accepted (the reader's own limit, core.commands.sweep_table)."""
+"""Largest sweep table upload accepted (the reader's own limit, core.evaluation.sweep_table)."""
 MAX_SWEEP_FILES = 200
 """Most sweep.parquet files listed from a results directory."""
 MAX_FIXED_AXES = 7

@@ -3,7 +3,7 @@ that share a report in the N-scan window form clusters; a small cluster's k best
 hypotheses come from a branch and bound over its joint choices (``_enumerate_best``), a large
 one's from Murty's k-best assignment on the dwell's reports (``_murty``); then pruning, the
 leaves-per-family cap and N-scan. ``mht_select`` runs it per problem, in phases
-(``_clusters``, ``_select_exact``, ``_select_murty``, ``_keep_and_nscan``,
+(``_clusters``, ``_select_clusters``, ``_select_murty``, ``_keep_and_nscan``,
 ``_repair_conflicts``) over scratch arrays allocated once per call (``ClusterScratch``,
 ``ExactScratch``). See ``core.tracking.tracker`` for the rules.
 """
@@ -251,7 +251,7 @@ def _mht_select_problems(b0, b1, leaves, f_active, rule, window, f_best, f_amb):
     amb_gap, max_leaves, max_enum); window a ``ReportWindow`` (rid: this dwell's first report id;
     rid_lo: the oldest id in the window; stride: ids per dwell). Families that share a report
     anywhere in the window form a cluster (``_clusters``). A cluster of at most ``max_enum``
-    joint choices is solved exactly (``_select_exact``): its ``k_best`` global hypotheses (each
+    joint choices is solved exactly (``_select_clusters``): its ``k_best`` global hypotheses (each
     family one leaf or none, no report twice in the window; score = the sum of the chosen leaves'
     scores) by branch and bound. A larger cluster falls back to Murty's k-best assignment on this
     dwell's reports (``_select_murty``: rows families, columns reports plus a private "none"
@@ -293,24 +293,12 @@ def _mht_select_problems(b0, b1, leaves, f_active, rule, window, f_best, f_amb):
                       (np.empty(F + 1), np.empty(F, np.int64), np.empty(F, np.bool_)))
     for b in range(b0, b1):
         _clusters(b, leaves, window, cl, f_best, f_amb)
-        for root in range(F):
-            if cl.best_any[root] < 0 or cl.uf[root] != root:
-                continue
-            n = cl.n_members[root]
-            combos = 1.0
-            f = cl.mem_head[root]
-            for i in range(n):
-                cl.rows[i] = f
-                combos *= cl.nl[f] + 1
-                f = cl.mem_next[f]
-            if combos <= rule.max_enum:
-                _select_exact(b, n, leaves, rule, window, cl, ex, f_best, f_amb)
-            else:
-                _select_murty(b, root, n, leaves, rule, cl, f_best, f_amb)
+        _select_clusters(b, leaves, rule, window, cl, ex, f_best, f_amb)
         _keep_and_nscan(b, leaves, rule.max_leaves, cl, f_best)
         _repair_conflicts(b, leaves, window, cl, f_best, f_amb)
+        keep = cl.keep
         for p in range(P):
-            active[b, p] = active[b, p] and cl.keep[p]
+            active[b, p] = active[b, p] and keep[p]
 
 
 @njit(cache=True, error_model="numpy")
@@ -324,6 +312,7 @@ def _clusters(b, leaves, window, cl, f_best, f_amb):  # pragma: no cover - compi
     rid, rid_lo, stride = window
     uf, best_any, nl, slots_of = cl.uf, cl.best_any, cl.nl, cl.slots_of
     mem_head, mem_tail, mem_next, n_members, first = cl.mem_head, cl.mem_tail, cl.mem_next, cl.n_members, cl.first
+    exact_done, keep = cl.exact_done, cl.keep
     P, N = hist.shape[1], hist.shape[2]
     F = uf.shape[0]
     first[:, :] = -1
@@ -334,9 +323,9 @@ def _clusters(b, leaves, window, cl, f_best, f_amb):  # pragma: no cover - compi
         best_any[f] = -1
         nl[f] = 0
         n_members[f] = 0
-        cl.exact_done[f] = False
+        exact_done[f] = False
     for p in range(P):
-        cl.keep[p] = False
+        keep[p] = False
         if not active[b, p]:
             continue
         f = family[b, p]
@@ -377,74 +366,85 @@ def _clusters(b, leaves, window, cl, f_best, f_amb):  # pragma: no cover - compi
 
 
 @njit(cache=True, error_model="numpy")
-def _exact_options(b, n, leaves, rid_lo, cl, ex):  # pragma: no cover - compiled
-    """The options of the exact cluster's rows i < n (the families cl.rows[:n]) into ex: each
-    leaf's slot (opts), score (osc) and report ids in the window (ids, nid), best first (the
-    bound's order, ``_order_desc``); nopt the leaves per row."""
-    score, hist = leaves.score, leaves.hist
-    N = hist.shape[2]
-    opts, osc, ids, nid, nopt = ex.opts, ex.osc, ex.ids, ex.nid, ex.nopt
-    t_opts, t_osc, t_ids, t_nid, order = ex.t_opts, ex.t_osc, ex.t_ids, ex.t_nid, ex.order
-    for i in range(n):
-        f = cl.rows[i]
-        nopt[i] = cl.nl[f]
-        for o in range(cl.nl[f]):
-            p = cl.slots_of[f, o]
-            opts[i, o] = p
-            osc[i, o] = score[b, p]
-            c = 0
-            for a in range(N):
-                r = hist[b, p, a]
-                if r >= rid_lo:
-                    ids[i, o, c] = r
-                    c += 1
-            nid[i, o] = c
-        m = nopt[i]  # best options first, for the bound
-        _order_desc(osc[i], m, ex.key, order)
-        for o in range(m):
-            t_opts[o] = opts[i, order[o]]
-            t_osc[o] = osc[i, order[o]]
-            t_nid[o] = nid[i, order[o]]
-            for a in range(N):
-                t_ids[o, a] = ids[i, order[o], a]
-        for o in range(m):
-            opts[i, o] = t_opts[o]
-            osc[i, o] = t_osc[o]
-            nid[i, o] = t_nid[o]
-            for a in range(N):
-                ids[i, o, a] = t_ids[o, a]
-
-
-@njit(cache=True, error_model="numpy")
-def _select_exact(b, n, leaves, rule, window, cl, ex, f_best, f_amb):  # pragma: no cover - compiled
-    """An exact cluster of problem b (rows i < n, the families cl.rows[:n]): its k_best global
-    hypotheses (``_enumerate_best`` on ``_exact_options``); the leaves of those within
-    prune_gap of the best are kept (cl.keep), the best's are f_best, and a family whose choice
-    differs in report or road (or none) in a hypothesis within amb_gap is ambiguous (f_amb)."""
-    report, road_key = leaves.report, leaves.road_key
+def _select_clusters(b, leaves, rule, window, cl, ex, f_best, f_amb):  # pragma: no cover - compiled
+    """Every cluster of problem b (its root's members into cl.rows): one of at most max_enum
+    joint choices exactly, its k_best global hypotheses (``_enumerate_best`` on each row's
+    options, best first: slot opts, score osc, report ids in the window ids, nid); the leaves of
+    those within prune_gap of the best are kept (cl.keep), the best's are f_best, and a family
+    whose choice differs in report or road (or none) in a hypothesis within amb_gap is
+    ambiguous (f_amb); a larger one by ``_select_murty``. One call per problem, the clusters'
+    loop inside it (a call per cluster, with the scratch bundles, ran slower)."""
+    score, report, hist, road_key = leaves.score, leaves.report, leaves.hist, leaves.road_key
     rid, rid_lo, stride = window
-    opts, nopt, oc, ot = ex.opts, ex.nopt, ex.oc, ex.ot
-    rows, keep = cl.rows, cl.keep
-    _exact_options(b, n, leaves, rid_lo, cl, ex)
-    ex.usedc[:, :] = 0
-    nh = _enumerate_best(nopt[:n], ex.osc, ex.ids, ex.nid, rule.k_best, rid, stride, ex.usedc, oc, ot, ex.bound)
-    for h in range(nh):
-        if ot[h] > ot[0] + rule.prune_gap:
-            break
+    N = hist.shape[2]
+    k_best, prune_gap, amb_gap, max_enum = rule.k_best, rule.prune_gap, rule.amb_gap, rule.max_enum
+    uf, rows, best_any, nl, slots_of, mem_head, mem_next, n_members, keep, exact_done = (
+        cl.uf, cl.rows, cl.best_any, cl.nl, cl.slots_of, cl.mem_head, cl.mem_next, cl.n_members, cl.keep,
+        cl.exact_done)
+    opts, osc, ids, nid, nopt, key, order = ex.opts, ex.osc, ex.ids, ex.nid, ex.nopt, ex.key, ex.order
+    t_opts, t_osc, t_ids, t_nid, oc, ot, usedc, bound = (ex.t_opts, ex.t_osc, ex.t_ids, ex.t_nid, ex.oc, ex.ot,
+                                                         ex.usedc, ex.bound)
+    for root in range(uf.shape[0]):
+        if best_any[root] < 0 or uf[root] != root:
+            continue
+        n = n_members[root]
+        combos = 1.0
+        f = mem_head[root]
         for i in range(n):
-            o = oc[h, i]
-            p = opts[i, o] if o < nopt[i] else -1
-            if p >= 0:
-                keep[p] = True
-            if h == 0:
-                f_best[b, rows[i]] = p
-            elif ot[h] <= ot[0] + rule.amb_gap:
-                p0 = f_best[b, rows[i]]
-                if (p < 0) != (p0 < 0) or p >= 0 and (report[b, p] != report[b, p0]
-                                                     or road_key[b, p] != road_key[b, p0]):
-                    f_amb[b, rows[i]] = True
-    for i in range(n):
-        cl.exact_done[rows[i]] = True
+            rows[i] = f
+            combos *= nl[f] + 1
+            f = mem_next[f]
+        if not combos <= max_enum:
+            _select_murty(b, root, n, leaves, rule, cl, f_best, f_amb)
+            continue
+        # exact: enumerate the cluster's joint choices
+        for i in range(n):
+            f = rows[i]
+            nopt[i] = nl[f]
+            for o in range(nl[f]):
+                p = slots_of[f, o]
+                opts[i, o] = p
+                osc[i, o] = score[b, p]
+                c = 0
+                for a in range(N):
+                    r = hist[b, p, a]
+                    if r >= rid_lo:
+                        ids[i, o, c] = r
+                        c += 1
+                nid[i, o] = c
+            m = nopt[i]  # best options first, for the bound
+            _order_desc(osc[i], m, key, order)
+            for o in range(m):
+                t_opts[o] = opts[i, order[o]]
+                t_osc[o] = osc[i, order[o]]
+                t_nid[o] = nid[i, order[o]]
+                for a in range(N):
+                    t_ids[o, a] = ids[i, order[o], a]
+            for o in range(m):
+                opts[i, o] = t_opts[o]
+                osc[i, o] = t_osc[o]
+                nid[i, o] = t_nid[o]
+                for a in range(N):
+                    ids[i, o, a] = t_ids[o, a]
+        usedc[:, :] = 0
+        nh = _enumerate_best(nopt[:n], osc, ids, nid, k_best, rid, stride, usedc, oc, ot, bound)
+        for h in range(nh):
+            if ot[h] > ot[0] + prune_gap:
+                break
+            for i in range(n):
+                o = oc[h, i]
+                p = opts[i, o] if o < nopt[i] else -1
+                if p >= 0:
+                    keep[p] = True
+                if h == 0:
+                    f_best[b, rows[i]] = p
+                elif ot[h] <= ot[0] + amb_gap:
+                    p0 = f_best[b, rows[i]]
+                    if (p < 0) != (p0 < 0) or p >= 0 and (report[b, p] != report[b, p0]
+                                                         or road_key[b, p] != road_key[b, p0]):
+                        f_amb[b, rows[i]] = True
+        for i in range(n):
+            exact_done[rows[i]] = True
 
 
 @njit(cache=True, error_model="numpy")
@@ -452,7 +452,7 @@ def _select_murty(b, root, n, leaves, rule, cl, f_best, f_amb):  # pragma: no co
     """A large cluster of problem b (root, rows i < n the families cl.rows[:n]): Murty's k-best
     assignment on this dwell's reports (``_murty``: rows families, columns the reports the
     cluster's leaves took plus a private "none" column per family, cost minus the best leaf
-    score of each cell); keep, f_best and f_amb as ``_select_exact`` (ambiguous: another
+    score of each cell); keep, f_best and f_amb as ``_select_clusters`` (ambiguous: another
     column)."""
     active, family, score, report = leaves.active, leaves.family, leaves.score, leaves.report
     uf, rows, keep = cl.uf, cl.rows, cl.keep
@@ -551,7 +551,7 @@ def _repair_conflicts(b, leaves, window, cl, f_best, f_amb):  # pragma: no cover
     score, hist = leaves.score, leaves.hist
     rid, rid_lo, stride = window
     N = hist.shape[2]
-    nl, slots_of, keep, used, fs = cl.nl, cl.slots_of, cl.keep, cl.used, cl.fs
+    nl, slots_of, keep, used, fs, exact_done = cl.nl, cl.slots_of, cl.keep, cl.used, cl.fs, cl.exact_done
     F = fs.shape[0]
     used[:, :] = False
     for f in range(F):
@@ -562,7 +562,7 @@ def _repair_conflicts(b, leaves, window, cl, f_best, f_amb):  # pragma: no cover
         if p < 0:
             continue
         cand = p
-        if not cl.exact_done[f]:
+        if not exact_done[f]:
             while True:
                 ok = True
                 for a in range(N):

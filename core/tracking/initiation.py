@@ -525,12 +525,13 @@ def _start_static_leaves(new, ff, rule, f_best, leaves, static_slots):  # pragma
     xs, Pcs, zp_s = static_slots.xs, static_slots.Pcs, static_slots.zp_s
     B = f_best.shape[0]
     Ps = xs.shape[0] // B
+    active = leaves.active
     start = np.zeros(B, np.int64)
     for i in range(nb.shape[0]):  # static leaves
         if ff[i] < 0 or not is_st[i]:
             continue
         b = nb[i]
-        p = _free_slot(leaves.active, b, 0, Ps, start)
+        p = _free_slot(active, b, 0, Ps, start)
         if p < 0:
             continue
         _start_leaf(leaves, b, p, ff[i], rule.s0, nj[i] + rule.rid, nj[i], -1)
@@ -558,6 +559,8 @@ def _start_road_leaves(new, ff, cand, rule, sensor, roads, f_best, leaves, road_
     xr, Pr, mu, xc, Pc, row_c = (road_slots.xr, road_slots.Pr, road_slots.mu, road_slots.xc, road_slots.Pc,
                                  road_slots.row_c)
     active = leaves.active
+    s0, rid, speed_sigma_mps, rr_sigma_mps = rule.s0, rule.rid, rule.speed_sigma_mps, rule.rr_sigma_mps
+    tab, offset, count, length_m, ds_m = roads  # out of the bundle once: a field read in a loop is a reference count
     n = nb.shape[0]
     B, P = active.shape
     Pm = xr.shape[0] // B
@@ -590,9 +593,8 @@ def _start_road_leaves(new, ff, cand, rule, sensor, roads, f_best, leaves, road_
             i, q = took[t], slot[t]
             b, f, w, s = nb[i], ff[i], order[i, c], s_m[i, c]
             p = Ps + q
-            _start_leaf(leaves, b, p, f, rule.s0, nj[i] + rule.rid, nj[i], w)
-            kernels._road_lerp(roads.table, roads.offset, roads.count, roads.length_m, roads.ds_m, w, s,
-                               row)  # X, dX, d2X, en, tangent
+            _start_leaf(leaves, b, p, f, s0, nj[i] + rid, nj[i], w)
+            kernels._road_lerp(tab, offset, count, length_m, ds_m, w, s, row)  # X, dX, d2X, en, tangent
             kernels._measure1(row[ROW_X:ROW_X + 3], zero3, X_s, R_s, V_s, zero5, zz, dd, dv, db)
             zr0 = zz[2]
             nrm = math.sqrt((row[ROW_DX] * row[ROW_DX] + row[ROW_DX + 1] * row[ROW_DX + 1])
@@ -603,10 +605,10 @@ def _start_road_leaves(new, ff, cand, rule, sensor, roads, f_best, leaves, road_
             gain = zz[2] - zr0
             fast = abs(gain) > 0.2
             v0 = (z[i, 2] - zr0) / gain if fast else 0.0
-            sv = rule.speed_sigma_mps
+            sv = speed_sigma_mps
             if fast:
                 g = abs(gain) if abs(gain) > 1e-3 else 1e-3
-                sv = min(rule.rr_sigma_mps / g, rule.speed_sigma_mps)
+                sv = min(rr_sigma_mps / g, speed_sigma_mps)
             var_s = _quad(row[ROW_TANGENT], row[ROW_TANGENT + 1], Pen0[i], m == 1)
             fl = b * Pm + q
             for mo in range(Mo):

@@ -47,7 +47,7 @@ from .panels.sweep import SweepPanel
 from .panels.teaching import TeachingPanel
 from .text import describe
 from .uploads import MAX_UPLOAD_BYTES
-from .view import Request, View, make_view
+from .view import Recording, Request, View, make_view
 from .worker import LatestOnlyWorker
 
 __all__ = ["COMPUTE_THREADS", "Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "REFINE_RUNS", "check_host",
@@ -76,6 +76,18 @@ PREVIEW_RUNS = 1
 """Runs of the quick first answer with a gnn / mht tracker (one run: about 0.5 s for five modes
 of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --association mht`
 measures it)."""
+
+
+class RecordingRefused(ValueError):
+    """An uploaded STANAG 4607 file the worker could not decode or load (one line naming it)."""
+
+
+RECORDED_APPLIES = ("Recorded data: the estimator's prior (Biases: σ and τ), the association, the fiducials, "
+                    "the static movers used and the curves apply; the truth's settings do not (the biases "
+                    "and random errors the simulation draws, Detection's rates, seed and Monte-Carlo runs: "
+                    "a recording is one run). The measurement σ's are the reports' own where they carry "
+                    "them (the notes say so).")
+"""What the page says about the controls while a recording is the input."""
 
 
 class Dashboard:
@@ -126,6 +138,7 @@ class Dashboard:
         self._base = api.load_scenario(scenario_path)
         self._scenario_name = scenario_path.name
         self._view: View | None = None
+        self._recording: Recording | None = None  # an uploaded .4607 file: the input instead of a simulation
         self.refine_runs = int(refine_runs)
         """Runs computed in the background after each answer while nothing changes (0: none)."""
         self._reuse = None  # the worker's last result at the requested runs (its modes are reused)
@@ -147,7 +160,7 @@ class Dashboard:
         self.teaching = TeachingPanel(gui)  # beside the plots it explains
         self.scenario = ScenarioPanel(gui, server, lock, self._quiet, self.status, scenario_path, runs, seed,
                                       on_scenario=self._use_scenario, on_preset=self.apply_preset,
-                                      settings=self._settings)
+                                      settings=self._settings, on_recording=self.use_recording)
         self.controls = ControlsPanel(gui, scn)
         self.map = MapPanel(gui, server, lock, lambda: self.view, self.playback)
         self.sweeps = SweepPanel(gui, lock, self._quiet, self.status, self.load_point, results_dir=sweeps_dir)
@@ -188,10 +201,28 @@ class Dashboard:
         with self._lock:
             return self.current_scenario(), self._scenario_name
 
+    @property
+    def recording(self) -> Recording | None:
+        """The uploaded STANAG 4607 file the estimation runs on (None: the scenario's simulation)."""
+        with self._lock:
+            return self._recording
+
+    def use_recording(self, recording: Recording | None):
+        """Estimate on this recording from now on (decoded by the worker, in the scenario
+        edited: its terrain, prior, taus and tracker); None: back to the simulation. One request."""
+        with self._lock:
+            self._recording = recording
+            self.status.clear_error()
+            self.scenario.show_recording(recording, RECORDED_APPLIES)
+            self.submit()
+
     def _use_scenario(self, scn, name: str):
-        """Edit this scenario from now on: its values in the controls, then one request."""
+        """Edit this scenario from now on: its values in the controls, then one request (a
+        recording shown so far is left: the simulation of this scenario is the input again)."""
         with self._lock:
             self._base, self._scenario_name = scn, name
+            self._recording = None
+            self.scenario.show_recording(None, "")
             self.status.clear_error()
             with self._quiet:
                 self._show_scenario(scn)
@@ -233,7 +264,8 @@ class Dashboard:
                 return None
             self.status.clear_error("input")  # a refused upload's message stays until the next change
             req = Request(self._base, tuple(sorted(self.controls.overrides().items())), modes,
-                          self.controls.focus_mode(), int(self.scenario.runs.value), int(self.scenario.seed.value))
+                          self.controls.focus_mode(), int(self.scenario.runs.value), int(self.scenario.seed.value),
+                          recording=self._recording)
             self.status.computing(first=self._computed == 0)
             return self.worker.submit(req)
 
@@ -244,6 +276,8 @@ class Dashboard:
         t0 = time.perf_counter()
         api.set_compute_threads(self.compute_threads)  # this (the worker's) thread's, see COMPUTE_THREADS
         scn = api.with_overrides(req.base, **dict(req.overrides))
+        if req.recording is not None:
+            return self._compute_recorded(req, scn, check, t0)
         full = check
         if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
             # a tracker's full answer takes seconds: answer with a one-run preview first
@@ -268,6 +302,24 @@ class Dashboard:
         check(0, 0)
         return make_view(req, more, time.perf_counter() - t1)
 
+    def _compute_recorded(self, req: Request, scn, check, t0: float) -> View:
+        """A recording's job (the worker's thread): decode the upload (once), load it in the
+        scenario with the controls' values, run the modes a recording allows (the others left
+        out with core's one-line reason, shown on the page)."""
+        try:
+            mission = api.load_dwells([req.recording.decoded()], scn)
+        except Exception as exc:  # noqa: BLE001 - the file is refused in one line naming it
+            msg = describe(exc)
+            name = req.recording.name
+            raise RecordingRefused(f"Upload refused: {msg if msg.startswith(name) else f'{name}: {msg}'}") from None
+        check(0, 1)
+        modes, left_out = api.recorded_modes(mission, req.modes)
+        if not modes:
+            raise ValueError("Nothing to compute on the recording: " + "; ".join(left_out))
+        res = api.run_recorded(mission, modes, association=scn.tracker.association, progress=check)
+        check(0, 0)
+        return make_view(req, res, time.perf_counter() - t0, left_out=left_out)
+
     def _on_progress(self, serial, fraction):
         self.status.set_progress(fraction)
 
@@ -275,6 +327,14 @@ class Dashboard:
         # the page shows one line; the server log keeps the traceback for whoever runs it
         if not isinstance(exc, (api.ScenarioError, ValueError)) and tb:
             print(f"[gmti-bias] computation failed:\n{tb}", file=sys.stderr, flush=True)
+        if isinstance(exc, RecordingRefused):
+            with self._lock:  # a refused file is no input: the page goes back to what it showed
+                if req is not None and self._recording is req.recording:
+                    self._recording = None
+                    self.scenario.show_recording(None, "")
+            self.status.show_error(describe(exc), "input")
+            self.status.not_computed()
+            return
         self.status.show_error(describe(exc), "compute")
         self.status.not_computed()
 

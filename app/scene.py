@@ -153,9 +153,10 @@ def draw_static_movers(sc, view: View):
     g = view.geometry
     if not len(g.static_names):
         return
-    cols = [ROLE_COLOURS[role] for role in static_roles(view)]
-    pts = _at_height(g.static_en_m / 1000.0, 0.08)
-    sc.add_point_cloud("/static_movers", pts.astype(np.float32), np.array(cols, np.uint8), point_size=0.4,
+    known = np.all(np.isfinite(g.static_en_m), axis=-1)  # a recording's: only the surveyed ones are placed
+    cols = np.array([ROLE_COLOURS[role] for role in static_roles(view)], np.uint8).reshape(-1, 3)[known]
+    pts = _at_height(g.static_en_m[known] / 1000.0, 0.08)
+    sc.add_point_cloud("/static_movers", pts.astype(np.float32), cols, point_size=0.4,
                        point_shape="diamond", precision="float32")
 
 
@@ -224,6 +225,8 @@ def draw_frame(sc, view: View, k: int, style: FrameStyle) -> np.ndarray:
     names = view.results.mode_names
     steps = trail_dwells(view.times_s, k, style.whole_trail)
     truth = view.truth_en_m[steps, None]
+    # no truth (a recording): the tracks are drawn where they are, their errors unknown, not magnified
+    truth = np.where(np.isfinite(truth), truth, view.track_en_m[steps])
     drawn_trail = truth + style.magnify_tracks * (view.track_en_m[steps] - truth)  # (len(steps), L, T, 2)
     # with many movers only the estimator's mode is drawn (software WebGL pays per segment)
     crowded = view.mover_index.size > CROWDED_MOVERS
@@ -242,12 +245,13 @@ def _draw_labels(sc, view: View, k: int, crowded: bool):
     """The static movers' and movers' labels at dwell k, placed apart (one node each: no movers'
     labels for a crowd)."""
     g = view.geometry
-    names = list(g.static_names)
-    pts = [_at_height(g.static_en_m / 1000.0, 0.08)]
-    movers = [] if crowded else list(view.mover_index)
+    known = np.flatnonzero(np.all(np.isfinite(g.static_en_m), axis=-1))  # a recording: the surveyed only
+    names = [g.static_names[j] for j in known]
+    pts = [_at_height(g.static_en_m[known] / 1000.0, 0.08)]
+    movers = [] if crowded else [j for j in view.mover_index if np.all(np.isfinite(view.truth_en_m[k, j]))]
     names += [view.results.target_names[j] for j in movers]
     pts.append(_at_height(view.truth_en_m[k, movers] / 1000.0, 0.1))
-    folder = ["static"] * len(g.static_names) + ["movers"] * len(movers)
+    folder = ["static"] * len(known) + ["movers"] * len(movers)
     for name, kind, (pos, anchor) in zip(names, folder, label_layout(np.concatenate(pts), names,
                                                                     opening_pose(g)), strict=True):
         sc.add_label(f"/labels/{kind}/{name}", name, position=tuple(pos), anchor=anchor,
@@ -293,7 +297,8 @@ def _draw_points(sc, view: View, k):
                        point_shape="sparkle", precision="float32")
     sc.add_point_cloud("/tracks/tentative", tentative_tracks(view, k).astype(np.float32), TENTATIVE_COLOUR,
                        point_size=0.16, point_shape="rounded", precision="float32")
-    truth_now = _at_height(view.truth_en_m[k, view.mover_index] / 1000.0, 0.035)
+    truth_now = view.truth_en_m[k, view.mover_index]
+    truth_now = _at_height(truth_now[np.all(np.isfinite(truth_now), axis=-1)] / 1000.0, 0.035)
     sc.add_point_cloud("/truth/now", truth_now.astype(np.float32), drawing.TRUTH_COLOUR, point_size=0.15,
                        point_shape="square", precision="float32")
 
@@ -304,6 +309,8 @@ def _draw_footprints(sc, view: View, k, magnify):
     S = len(view.results.sensor_names)
     at = np.append(fiducial_targets(view), len(view.results.target_names))  # fiducials, then the centre
     centres = np.concatenate([view.truth_en_m[k], np.zeros((1, 2))])[at]
+    placed = np.all(np.isfinite(centres), axis=-1)  # a recording's fiducials have no true place: the centre only
+    at, centres = at[placed], centres[placed]
     cen = np.broadcast_to(centres / 1000.0, (S,) + centres.shape).reshape(-1, 2)
     fp = view.footprint_at(k)[:, at].reshape(-1, 2, 2)
     fseg = drawing.dashed(drawing.ellipse_segments(cen, fp, magnify, 0.06, n_sides=FOOTPRINT_SIDES))
@@ -350,15 +357,19 @@ def _draw_arrows(sc, view: View, k, style: FrameStyle):
     arrows, acol = [], []
     for s in range(len(view.results.sensor_names)):
         head = np.array(drawing.SENSOR_COLOURS[s % 4], np.uint8)
-        a = drawing.arrow_segments(np.zeros((1, 2)), mb * off_true[s] / 1000.0, 0.07)  # shaft, two head strokes
-        arrows.append(a)
-        acol.append(np.stack([np.array(drawing.TRUTH_COLOUR, np.uint8), head, head])[:, None].repeat(2, axis=1))
+        if np.all(np.isfinite(off_true[s])):  # no true bias in a recording
+            a = drawing.arrow_segments(np.zeros((1, 2)), mb * off_true[s] / 1000.0, 0.07)  # shaft, two head strokes
+            arrows.append(a)
+            acol.append(np.stack([np.array(drawing.TRUTH_COLOUR, np.uint8), head, head])[:, None].repeat(2, axis=1))
         if estimates:
             a = drawing.arrow_segments(np.zeros((1, 2)), mb * off_est[lf, s] / 1000.0, 0.075)
             shaft = drawing.dashed(drawing.split_segments(a[:1], 9))
             arrows.append(np.concatenate([shaft, a[1:]]))
             acol.append(np.concatenate([np.broadcast_to(mode_rgb, (shaft.shape[0], 2, 3)),
                                         np.broadcast_to(head, (2, 2, 3))]))
+    if not arrows:
+        sc.add_line_segments("/bias_arrows", np.zeros((0, 2, 3), np.float32), (0, 0, 0))
+        return
     sc.add_line_segments("/bias_arrows", np.concatenate(arrows).astype(np.float32), np.concatenate(acol),
                          thickness=3.0, **_LINES)
 
@@ -410,9 +421,11 @@ class CameraPose:
 
 def region_points_km(g: api.SceneGeometry) -> np.ndarray:
     """(N, 2) km: where something happens in the surveillance region: the static movers and the
-    movers' true paths (sampled); the terrain's corners when the scenario has no target."""
+    movers' true paths (sampled); the terrain's corners when the scenario has no target (or,
+    recorded, none placed)."""
     pts = [np.asarray(g.static_en_m, float).reshape(-1, 2)] + [np.asarray(p, float) for p in g.mover_path_en_m]
     pts = np.concatenate(pts) / 1000.0
+    pts = pts[np.all(np.isfinite(pts), axis=1)]  # a recording's static movers without a surveyed point
     if pts.shape[0] == 0:
         en = g.terrain_en_m.reshape(-1, 2) / 1000.0
         return _box_corners(en.min(axis=0), en.max(axis=0))
@@ -674,7 +687,11 @@ def legend_entries(view: View, style: FrameStyle, claims: dict[str, Claim] | Non
     out += [LegendEntry("━●◯", api.mode_style(m).rgb, f"{m}: {api.mode_style(m).label}") for m in drawn]
     if len(g.static_names) and (note := _static_rings_note(drawn, claims)):
         out.append(LegendEntry("", None, note, "note"))
-    out.append(LegendEntry("━■", drawing.TRUTH_COLOUR, "truth (black): paths of the movers, positions now"))
+    if view.recorded:
+        out.append(LegendEntry("", None, "recorded data: no truth; the tracks are drawn where they are "
+                                         "(not magnified)", "note"))
+    else:
+        out.append(LegendEntry("━■", drawing.TRUTH_COLOUR, "truth (black): paths of the movers, positions now"))
     roles = static_roles(view)
     if roles:
         out.append(_heading(f"Static movers, as {view.request.focus or 'no estimator'} uses them"))
@@ -683,10 +700,12 @@ def legend_entries(view: View, style: FrameStyle, claims: dict[str, Claim] | Non
     for s, name in enumerate(g.sensor_names):
         out.append(LegendEntry("●━◌", drawing.SENSOR_COLOURS[s % 4],
                                f"{one_line(name, MAX_NAME_CHARS)} (grey: in turn, no reports): aircraft, "
-                               "racetrack, line of sight; dashed rings: its bias footprints"))
+                               + ("its path through its dwells" if view.recorded else "racetrack")
+                               + ", line of sight; dashed rings: its bias footprints"))
     out += _bias_entries(view, style, claims.get(view.footprint_mode))
     if bool(np.any(view.false_valid)):
-        out.append(LegendEntry("✦", (90, 90, 90), "false reports of the dwell (run 0)"))
+        out.append(LegendEntry("✦", (90, 90, 90), "the recording's reports of the dwell" if view.recorded
+                               else "false reports of the dwell (run 0)"))
     if res.est.tracker is not None:
         out.append(LegendEntry("▢", TENTATIVE_COLOUR, f"tentative (unconfirmed) tracks of {view.footprint_mode} "
                                                       "(run 0, where they are: not magnified)"))

@@ -22,16 +22,30 @@ from .text import MAX_NAME_CHARS, describe, one_line, size_text
 
 MAX_UPLOAD_BYTES = api.MAX_SCENARIO_BYTES
 """Largest scenario upload accepted: the loader's own limit on a scenario file (4 MiB)."""
+MAX_RECORDING_BYTES = api.MAX_DWELL_FILE_BYTES
+"""Largest STANAG 4607 upload accepted: the reader's own limit on a file (64 MiB)."""
+SCENARIO_FILE = "a scenario file"
+RECORDING_FILE = "a STANAG 4607 file"
 
 
-def too_big(filename, size: int) -> str:
-    """The refusal of an upload over MAX_UPLOAD_BYTES (one line, naming the file)."""
+def too_big(filename, size: int, limit: int = MAX_UPLOAD_BYTES, what: str = SCENARIO_FILE) -> str:
+    """The refusal of an upload over its limit (one line, naming the file)."""
     return (f"Upload refused: {one_line(filename, MAX_NAME_CHARS)}: {size_text(size)} is over the "
-            f"{size_text(MAX_UPLOAD_BYTES)} limit of a scenario file")
+            f"{size_text(limit)} limit of {what}")
+
+
+def _handler_index(handlers: list, viser_handler) -> int:
+    """Where viser's handler (or a guard wrapping it, which names it ``viser_handler``) is in the
+    websocket's list of handlers of a message type; ValueError if neither is."""
+    for i, h in enumerate(handlers):
+        if h == viser_handler or getattr(h, "viser_handler", None) == viser_handler:
+            return i
+    raise ValueError("viser's upload handler not found")
 
 
 class UploadGuard:
-    """Refuses uploads to one upload button over MAX_UPLOAD_BYTES at their first message.
+    """Refuses uploads to one upload button over ``limit`` bytes (default MAX_UPLOAD_BYTES; the
+    refusal names ``what`` the button takes) at their first message.
 
     ``on_refused(message)`` shows a refusal (called on a thread of its own, never on viser's
     event loop). The transfer table (client id -> its last upload's transfer id) is written on
@@ -39,8 +53,10 @@ class UploadGuard:
     loop never waits for the dashboard's lock.
     """
 
-    def __init__(self, server, upload_handle, on_refused: Callable[[str], None]):
+    def __init__(self, server, upload_handle, on_refused: Callable[[str], None], limit: int = MAX_UPLOAD_BYTES,
+                 what: str = SCENARIO_FILE):
         self._server = server
+        self._limit, self._what = int(limit), what
         self._uuid = upload_handle._impl.uuid
         self._on_refused = on_refused
         self._transfers: dict[int, str] = {}
@@ -57,13 +73,16 @@ class UploadGuard:
             handlers = self._server._websock_server._incoming_handlers
             starts = handlers[_messages.FileTransferStartUpload]
             parts = handlers[_messages.FileTransferPart]
-            orig_start, orig_part = gui._handle_file_transfer_start, gui._handle_file_transfer_part
-            i_start, i_part = starts.index(orig_start), parts.index(orig_part)
+            i_start = _handler_index(starts, gui._handle_file_transfer_start)
+            i_part = _handler_index(parts, gui._handle_file_transfer_part)
+            # viser's handlers, or the guard of another upload button wrapping them (it passes
+            # every other button's messages on): each guard wraps the one before
+            orig_start, orig_part = starts[i_start], parts[i_part]
             states = gui._current_file_upload_states
         except (ImportError, AttributeError, KeyError, ValueError):
             return False
         self._messages = _messages
-        uuid, limit = self._uuid, MAX_UPLOAD_BYTES
+        uuid, limit = self._uuid, self._limit
 
         def on_start(client_id, message):
             if message.source_component_uuid != uuid:
@@ -82,6 +101,8 @@ class UploadGuard:
                                     max(state["total_bytes"], state["transferred_bytes"] + len(message.content)))
             return orig_part(client_id, message)
 
+        on_start.viser_handler = getattr(orig_start, "viser_handler", orig_start)
+        on_part.viser_handler = getattr(orig_part, "viser_handler", orig_part)
         starts[i_start], parts[i_part] = on_start, on_part
         return True
 
@@ -97,7 +118,7 @@ class UploadGuard:
         """An upload over the limit (a thread of its own, not viser's event loop): the message in
         every page's error box; the uploading page's upload state ended (its button enabled
         again) and its upload notice replaced by the refusal."""
-        msg = too_big(filename, size)
+        msg = too_big(filename, size, self._limit, self._what)
         self._on_refused(msg)
         client = self._server.get_clients().get(client_id)
         if client is None:

@@ -88,7 +88,8 @@ __all__ = [
     "REFERENCE_MODES", "bias_cycle", "BiasCycle", "cycle_modes", "settings_numbers", "SettingsNumbers",
     "bias_comp_sigmas", "ground_displacement_m", "azimuth_effect", "AzimuthEffect", "detect_spikes", "Spike",
     "SPIKE_MIN_RATIO", "added_in_quadrature_m",
-    "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES",
+    "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES", "MAX_DWELL_FILE_BYTES", "decode_dwells",
+    "recorded_modes", "recorded_scene_geometry",
 ]
 
 #: The default scenarios and the example sweeps: the package data ``core/scenario_files`` of an
@@ -495,16 +496,32 @@ def export_4607(scn: Scenario, seed: int, out_path) -> tuple[Path, Path]:
     return out, survey
 
 
+MAX_DWELL_FILE_BYTES = 64 * 1024 * 1024
+"""Largest STANAG 4607 file read: the reader's own limit (``core.io.stanag4607_fields.MAX_FILE_BYTES``,
+the default ``ReadLimits.max_file_bytes``; tests/app/test_upload_4607.py checks they agree)."""
+
+
+def decode_dwells(data: bytes, source: str = "<upload>"):
+    """The bytes of a STANAG 4607 file (an upload) decoded: a ``core.io.DwellFile`` for
+    ``load_dwells``. At most ``MAX_DWELL_FILE_BYTES``; every refusal a one-line ``ValueError``
+    (``DwellFileError``) naming ``source``, the packet, the segment and the field."""
+    from core.io import decode_4607
+
+    return decode_4607(data, source=source)
+
+
 def load_dwells(paths, scn: Scenario, survey=None):
     """Recorded STANAG 4607 files (and a survey TOML file) as the estimator's input, in scenario
     ``scn`` (its terrain, roads, bias prior, taus and tracker): a ``core.io.mission.RecordedMission``
-    (``.world``, ``.meas``, ``.scenario``, ``.notes``). Refusals are one-line ``ValueError``s."""
-    from core.io import read_4607
+    (``.world``, ``.meas``, ``.scenario``, ``.notes``). Refusals are one-line ``ValueError``s.
+
+    paths : file paths, or files already decoded (``decode_dwells``: an upload's bytes)."""
+    from core.io import DwellFile, read_4607
     from core.io.mission import read_survey, recorded_mission
 
-    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    paths = [paths] if isinstance(paths, (str, Path, DwellFile)) else list(paths)
     world = prepare(scn)
-    files = [read_4607(p) for p in paths]
+    files = [p if isinstance(p, DwellFile) else read_4607(p) for p in paths]
     points = read_survey(survey, world) if survey is not None else None
     return recorded_mission(files, scn, world, points)
 
@@ -521,13 +538,9 @@ def run_recorded(mission, modes=None, association: str | None = None, progress=N
         modes = tuple(m for m in RECORDED_MODES if m != "surveyed" or _surveyed_missing(mission, scn) == [])
     modes = parse_modes(modes) if isinstance(modes, str) or isinstance(next(iter(modes)), str) else tuple(modes)
     for m in modes:
-        if m.unbiased:
-            raise ValueError(f"mode {m.name}: needs the measurements without bias, which recorded data do not have")
-        missing = _surveyed_missing(mission, scn) if "surveyed" in m.fiducials else []
-        if missing:
-            raise ValueError(f"mode {m.name}: needs a surveyed point (--survey) for each of the first "
-                             f"fiducials.static_movers_used = {scn.fiducials.static_movers_used} static movers; "
-                             f"none for {', '.join(missing)}")
+        refusal = _recorded_refusal(mission, scn, m)
+        if refusal is not None:
+            raise ValueError(refusal)
     if association is not None and association != scn.tracker.association:
         scn = with_overrides(scn, **{"tracker.association": association})
     check_coupled(scn, sum(m.coupled for m in modes), 1, scn.tracker.association)
@@ -535,6 +548,47 @@ def run_recorded(mission, modes=None, association: str | None = None, progress=N
     est = estimate(mission.world, mission.meas, scn, modes, progress=progress)
     return RecordedResults(scn, mission.world, mission.meas, est, 1, 0, seconds={"estimate": time.perf_counter() - t0},
                            recomputed=tuple(m.name for m in modes), mission=mission)
+
+
+def _recorded_refusal(mission, scn: Scenario, mode: Mode) -> str | None:
+    """Why ``run_recorded`` refuses a mode on this mission (one line), or None."""
+    if mode.unbiased:
+        return f"mode {mode.name}: needs the measurements without bias, which recorded data do not have"
+    missing = _surveyed_missing(mission, scn) if "surveyed" in mode.fiducials else []
+    if missing:
+        return (f"mode {mode.name}: needs a surveyed point (--survey) for each of the first "
+                f"fiducials.static_movers_used = {scn.fiducials.static_movers_used} static movers; "
+                f"none for {', '.join(missing)}")
+    return None
+
+
+def recorded_modes(mission, modes) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The modes (names) ``run_recorded`` runs on this mission, and the one-line reasons why the
+    others are left out (``no_bias``; a surveyed mode without a survey), in ``modes`` order."""
+    kept, reasons = [], []
+    for m in parse_modes(modes):
+        refusal = _recorded_refusal(mission, mission.scenario, m)
+        if refusal is None:
+            kept.append(m.name)
+        else:
+            reasons.append(refusal)
+    return tuple(kept), tuple(reasons)
+
+
+def recorded_scene_geometry(res, scn: Scenario, max_posts: int = 121) -> SceneGeometry:
+    """The map of a recorded result (``run_recorded``) loaded in scenario ``scn``: that
+    scenario's terrain; per platform its path through its dwells' reported positions in place of
+    a racetrack (never "in a turn": it reported at each); the static movers at their surveyed
+    points (NaN without one: nothing true is known); no movers' paths (none known)."""
+    g = scene_geometry(scn, max_posts)
+    paths, heights = res.platform_paths()
+    w = res.world
+    return SceneGeometry(
+        terrain_en_m=g.terrain_en_m, terrain_height_m=g.terrain_height_m, orbit_en_m=paths,
+        orbit_in_turn=tuple(np.zeros(len(p), bool) for p in paths), orbit_altitude_m=heights,
+        sensor_names=w.sensor_names, static_en_m=res.meas.survey_en_m[0, w.static_index],
+        static_names=tuple(w.target_names[j] for j in w.static_index), mover_path_en_m=(), mover_names=(),
+    )
 
 
 def _surveyed_missing(mission, scn: Scenario) -> list[str]:

@@ -232,10 +232,15 @@ class MapPanel:
             if target is None or cid not in clients or target not in names:
                 continue
             j = names.index(target)
+            centre_m = f.view.truth_en_m[f.k, j]
+            if not np.all(np.isfinite(centre_m)):  # no truth (a recording): where its tracks are drawn
+                tracked = drawn_now_m[:, j][np.all(np.isfinite(drawn_now_m[:, j]), axis=-1)]
+                if not len(tracked):
+                    continue
+                centre_m = tracked.mean(axis=0)
             half = scene.follow_half_km(f.view, f.k, j, drawn_now_m, f.style.magnify_tracks)
             aspect, fov = _picture(clients[cid])
-            self._look(clients[cid], scene.follow_pose(f.view.geometry, f.view.truth_en_m[f.k, j] / 1000.0, half,
-                                                       aspect, fov))
+            self._look(clients[cid], scene.follow_pose(f.view.geometry, centre_m / 1000.0, half, aspect, fov))
 
 
 def _picture(client) -> tuple[float, float]:

@@ -276,6 +276,12 @@ class _Curves:
     """Whether the bounds are drawn (they are once the result's bound is computed)."""
 
 
+RECORDED_HTLE_NOTE = ("*Recorded data*: the HTLE curves are empty (no truth to measure the track error "
+                      "against); the bias estimates and their σ's, the NIS and the number of fiducials are "
+                      "the recording's.")
+"""Under the HTLE plot while a recording's result is shown."""
+
+
 class ResultsPanel:
     """HTLE of (which mover), the HTLE plot, bias plot and its choices, the table, downloads.
 
@@ -309,6 +315,7 @@ class ResultsPanel:
             self.htle_plot = gui.add_uplot(*_EMPTY_PLOT, title=HTLE_TITLE,
                                            aspect=PLOT_ASPECT, axes=plot_axes("HTLE (m)"), legend={"live": False},
                                            scales={"x": {"time": False}, "y": {"auto": False, "range": (0, 1)}})
+            self.recorded_note = gui.add_markdown(RECORDED_HTLE_NOTE, visible=False)
             self.bias_sensor = gui.add_dropdown("bias of sensor", tuple(s.name for s in scn.sensors))
             self.bias_component = gui.add_dropdown("component", tuple(c[1] for c in COMPONENT_LABELS),
                                                    initial_value="azimuth bias")
@@ -364,6 +371,7 @@ class ResultsPanel:
         with self._lock, self._server.atomic():
             if view is not self._current_view():
                 return  # a newer result came meanwhile: its curves are (being) sent
+            self.recorded_note.visible = view.recorded
             self._curves = _Curves(spec, view, bounds)
             self._cursor_i = cursor_dwell(spec, self._playback_time())
             spec = with_cursor(spec, self._cursor_i)

@@ -1,4 +1,5 @@
-"""The Scenario folder (file, upload, settings download, seed, runs) and the Presets folder."""
+"""The Scenario folder (file, upload, recorded-data upload, settings download, seed, runs) and the
+Presets folder."""
 from __future__ import annotations
 
 import threading
@@ -7,8 +8,9 @@ from pathlib import Path
 
 from core import api
 
-from ..text import MAX_NAME_CHARS, describe, one_line, size_text
-from ..uploads import MAX_UPLOAD_BYTES, UploadGuard, too_big
+from ..text import MAX_NAME_CHARS, describe, md_text, one_line, size_text
+from ..uploads import MAX_RECORDING_BYTES, MAX_UPLOAD_BYTES, RECORDING_FILE, UploadGuard, too_big
+from ..view import Recording
 from . import Quiet
 from .status import StatusPanel
 
@@ -34,12 +36,17 @@ class ScenarioPanel:
     read by the dropdown's: guarded by the dashboard's lock. Parsing runs outside that lock, one
     upload at a time (``_one_parse``, a limit and not a guard of state: each upload may build a
     world as large as the budget allows, and a page waits for nothing else meanwhile).
+
+    A STANAG 4607 upload (``load_recording``) is only size-checked here and handed, undecoded,
+    to ``on_recording(Recording)``: the worker decodes it (app.view.Recording).
     """
 
     def __init__(self, gui, server, lock: threading.RLock, quiet: Quiet, status: StatusPanel, scenario_path: Path,
-                 runs: int, seed: int, *, on_scenario: Callable, on_preset: Callable, settings: Callable):
+                 runs: int, seed: int, *, on_scenario: Callable, on_preset: Callable, settings: Callable,
+                 on_recording: Callable | None = None):
         self._lock, self._quiet, self._status = lock, quiet, status
         self._on_scenario, self._settings = on_scenario, settings
+        self._on_recording = on_recording
         self._files: dict[str, Path | None] = {p.name: p for p in api.list_scenarios()}
         self._uploaded: dict[str, object] = {}  # "uploaded: name" -> its scenario
         self._one_parse = threading.BoundedSemaphore(1)
@@ -53,6 +60,12 @@ class ScenarioPanel:
                 "Upload scenario TOML", mime_type=".toml,text/plain,application/toml",
                 hint=f"at most {size_text(MAX_UPLOAD_BYTES)}")
             self.upload.on_upload(self._on_upload)
+            self.upload_4607 = gui.add_upload_button(
+                "Upload recorded STANAG 4607", mime_type=".4607,application/octet-stream",
+                hint=f"a recorded GMTI mission (.4607), at most {size_text(MAX_RECORDING_BYTES)}; estimated in the "
+                     "scenario chosen here (its terrain must cover the reports)")
+            self.upload_4607.on_upload(self._on_upload_4607)
+            self.recording_note = gui.add_markdown("", visible=False)
             gui.add_button("Download settings (TOML)").on_click(self.download_toml)
             self.seed = gui.add_number("seed", int(seed), min=0, max=2**31 - 1, step=1)
             self.runs = gui.add_slider("Monte-Carlo runs", 1, 100, 1, int(runs))
@@ -60,6 +73,8 @@ class ScenarioPanel:
             for name, (curves, sources) in PRESETS.items():
                 gui.add_button(name).on_click(lambda e, c=curves, s=sources: on_preset(c, s))
         self._guard = UploadGuard(server, self.upload, status.show_error)
+        self._guard_4607 = UploadGuard(server, self.upload_4607, status.show_error, MAX_RECORDING_BYTES,
+                                       RECORDING_FILE)
 
     def load_named(self, name):
         """The dropdown's choice: load its file (or take the upload kept under that name)."""
@@ -117,6 +132,46 @@ class ScenarioPanel:
             self._status.show_error(f"Upload refused: {filename}: {describe(exc)}")
             return False
         return True
+
+    def _on_upload_4607(self, event):
+        """viser's upload callback of the STANAG 4607 button (its thread pool): nothing escapes."""
+        try:
+            value = event.target.value
+            ok = self.load_recording(value.name, value.content)
+        except Exception as exc:  # noqa: BLE001
+            self._status.show_error(f"Upload refused: {describe(exc)}")
+            ok = False
+        transfer = self._guard_4607.take_transfer(event.client_id)
+        if not ok:
+            self._guard_4607.replace_notice(event.client_id, transfer, self._status.error or "Upload refused")
+
+    def load_recording(self, filename: str, content: bytes) -> bool:
+        """An uploaded STANAG 4607 file: refused at once over MAX_RECORDING_BYTES or empty (one
+        line naming the file), else handed undecoded to ``on_recording``: the worker decodes it,
+        and a file it refuses is shown as one line naming it (the page keeps what it showed).
+        False when refused here. Never raises."""
+        filename = one_line(filename, MAX_NAME_CHARS) or "(unnamed file)"
+        if len(content) > MAX_RECORDING_BYTES:
+            self._status.show_error(too_big(filename, len(content), MAX_RECORDING_BYTES, RECORDING_FILE))
+            return False
+        if self._on_recording is None:
+            self._status.show_error(f"Upload refused: {filename}: this page does not take recorded data")
+            return False
+        try:
+            self._on_recording(Recording(filename, content))
+        except Exception as exc:  # noqa: BLE001
+            self._status.show_error(f"Upload refused: {filename}: {describe(exc)}")
+            return False
+        return True
+
+    def show_recording(self, recording: Recording | None, applies: str):
+        """Say which recording the page estimates on, and which controls apply (hidden: none)."""
+        if recording is None:
+            self.recording_note.visible = False
+            return
+        self.recording_note.content = (f"**Recording**: {md_text(recording.name)} (choose a scenario above to go "
+                                       f"back to its simulation).  \n{md_text(applies)}")
+        self.recording_note.visible = True
 
     def download_toml(self, event):
         """The current settings (the scenario with the controls' values) as a scenario file."""

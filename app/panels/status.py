@@ -74,7 +74,13 @@ class StatusPanel:
         reused = len(req.modes) - len(view.recomputed)
         runs = (f"{res.runs} runs" if res.runs == req.runs else
                 f"{res.runs} runs (refined in the background from the {req.runs} asked for)")
-        self.line.content = (f"**Ready**: {len(req.modes)} modes × {runs}, seed {req.seed}, "
+        if view.recorded:  # one recorded run, every mode computed; the modes left out are in the notes
+            reused = 0
+            what = f"{len(res.mode_names)} modes on the recording {md_text(req.recording.name)}"
+        else:
+            what = f"{len(req.modes)} modes × {runs}, seed {req.seed}"
+        self.line.content = (f"**Ready**: {what}, "
                              f"in {view.computed_s:.2f} s" + (f" ({reused} reused)" if reused else "")
                              + (f"; refining to {view.refining} runs in the background…" if view.refining else "")
-                             + ("".join(f"  \n*Note*: {md_text(one_line(n))}" for n in res.notes()) if notes else ""))
+                             + ("".join(f"  \n*Note*: {md_text(one_line(n))}"
+                                        for n in (*res.notes(), *view.left_out)) if notes else ""))

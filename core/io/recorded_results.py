@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numpy as np
+
 from core.evaluation import tables
 from core.evaluation.results import Results
 from core.io.mission import RecordedMission
@@ -48,3 +50,31 @@ class RecordedResults(Results):
                 continue
             lines.append(line)
         return lines
+
+    def reports_en(self, run: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Every report of each dwell where it lies on the ground (region frame, m): (K, T + F, 2)
+        and (K, T + F) bool, the labelled reports in their target's column (T) first, then the
+        unlabelled ones (F, ``false_reports_en``). A labelled report's point is its (r, theta)
+        inverted without bias correction (``measurement.ground_from_measurement``, zero bias), as
+        the platform located it; an unlabelled one's is the reported location itself."""
+        from core.models.measurement import ground_from_measurement
+
+        w, z = self.world, self.meas.z_biased[:, run]  # (K, T, 3)
+        K, T = z.shape[:2]
+        ok = self.meas.detected[:, run] & np.all(np.isfinite(z), axis=-1)
+        en = np.full((K, T, 2), np.nan)
+        k, j = np.nonzero(ok)
+        if k.size:
+            en[k, j] = ground_from_measurement(z[k, j], np.zeros((k.size, 5)), w.sensor_ecef[k],
+                                               w.sensor_R_enu_ecef[k], w.frame, iterations=8)
+        false_en, false_valid = self.false_reports_en(run)
+        return np.concatenate([en, false_en], axis=1), np.concatenate([ok, false_valid], axis=1)
+
+    def platform_paths(self) -> tuple[tuple[np.ndarray, ...], tuple[float, ...]]:
+        """Each platform's path through its own dwells: per sensor (K_s, 2) region-frame east,
+        north of its reported positions (m), in time order, and its median height (m)."""
+        pos, _ = self.sensor_positions()
+        w = self.world
+        own = [w.dwell_sensor == s for s in range(w.n_sensors)]
+        return (tuple(pos[o, s, :2] for s, o in enumerate(own)),
+                tuple(float(np.median(pos[o, s, 2])) for s, o in enumerate(own)))

@@ -17,6 +17,11 @@ the websocket thread and viser's callback pool never compute. Unchanged modes ar
 a few seconds, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
 Playback reads the arrays of the last result only.
 
+Recorded data: an uploaded STANAG 4607 file (Scenario folder, at most MAX_RECORDING_BYTES) is
+the input instead of the simulation until a scenario is chosen: the worker decodes it once
+(app.view.Recording), loads it in the scenario with the controls' values and runs
+``api.run_recorded``; a file it refuses is one line naming it and the page keeps what it showed.
+
 Untrusted text (scenario keys, values, file names and names inside an uploaded scenario)
 reaches the page only through app.text (``md_text``, ``html_text``, ``one_line``). Uploads over
 MAX_UPLOAD_BYTES are refused at their first (metadata) message, before viser buffers any of

@@ -277,8 +277,9 @@ class _Curves:
 
 
 RECORDED_HTLE_NOTE = ("*Recorded data*: the HTLE curves are empty (no truth to measure the track error "
-                      "against); the bias estimates and their σ's, the NIS and the number of fiducials are "
-                      "the recording's.")
+                      "against). The bias plot shows the recording's estimates and their 2σ band (no truth, no "
+                      "bound); the bias filter's NIS per dwell and its degrees of freedom (2 × the fiducials) "
+                      "are in bias_nees.csv of the zip download.")
 """Under the HTLE plot while a recording's result is shown."""
 
 
@@ -341,6 +342,9 @@ class ResultsPanel:
         opts = (ALL_MOVERS,) + view.geometry.mover_names
         if self.htle_target.options != opts:
             self.htle_target.options = opts
+        sensors = tuple(view.results.sensor_names)  # a recording's are its platform IDs
+        if tuple(self.bias_sensor.options) != sensors:
+            self.bias_sensor.options = sensors
         est = tuple(m for m in view.results.mode_names if api.parse_modes([m])[0].estimates_bias) or ("-",)
         if self.bias_mode.options != est:
             self.bias_mode.options = est

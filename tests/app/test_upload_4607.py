@@ -101,6 +101,7 @@ def test_a_written_file_uploads_and_computes_as_the_facade_does(simulated, recor
     assert d.scenario.recording_note.visible and md_text(RECORDED_APPLIES) in d.scenario.recording_note.content
     assert d.results.recorded_note.visible and d.results.recorded_note.content == RECORDED_HTLE_NOTE
     assert "| bias_comp |" in d.results.table.content
+    assert tuple(d.results.bias_sensor.options) == res.sensor_names  # the recording's platforms
     # the map: the platforms' paths through their dwells, the dwell's reports, the tracks
     assert view.geometry.sensor_names == ("sensor-1", "sensor-2") and view.geometry.mover_path_en_m == ()
     assert [len(p) for p in view.geometry.orbit_en_m] == [int((res.world.dwell_sensor == s).sum()) for s in (0, 1)]

@@ -339,6 +339,8 @@ class Dashboard:
                     self.scenario.show_recording(None, "")
             self.status.show_error(describe(exc), "input")
             self.status.not_computed()
+            if req is not None:
+                self.scenario.refused_later(req.recording, self.status.error or describe(exc))
             return
         self.status.show_error(describe(exc), "compute")
         self.status.not_computed()

@@ -21,6 +21,8 @@ class Recording:
         self._content: bytes | None = bytes(content)
         self._decoded = None
         self._lock = threading.Lock()
+        self.notice = None
+        """(client id, transfer id) of the upload, whose notice a refusal replaces (None: unknown)."""
 
     def decoded(self):
         """The decoded file (``api.decode_dwells``; its refusal, a ValueError naming the file,

@@ -135,21 +135,22 @@ class ScenarioPanel:
 
     def _on_upload_4607(self, event):
         """viser's upload callback of the STANAG 4607 button (its thread pool): nothing escapes."""
+        transfer = self._guard_4607.take_transfer(event.client_id)
         try:
             value = event.target.value
-            ok = self.load_recording(value.name, value.content)
+            ok = self.load_recording(value.name, value.content, notice=(event.client_id, transfer))
         except Exception as exc:  # noqa: BLE001
             self._status.show_error(f"Upload refused: {describe(exc)}")
             ok = False
-        transfer = self._guard_4607.take_transfer(event.client_id)
         if not ok:
             self._guard_4607.replace_notice(event.client_id, transfer, self._status.error or "Upload refused")
 
-    def load_recording(self, filename: str, content: bytes) -> bool:
+    def load_recording(self, filename: str, content: bytes, notice=None) -> bool:
         """An uploaded STANAG 4607 file: refused at once over MAX_RECORDING_BYTES or empty (one
         line naming the file), else handed undecoded to ``on_recording``: the worker decodes it,
-        and a file it refuses is shown as one line naming it (the page keeps what it showed).
-        False when refused here. Never raises."""
+        and a file it refuses is shown as one line naming it (the page keeps what it showed;
+        ``refused_later``). ``notice``: (client id, transfer id) of the upload, whose "File
+        uploaded successfully" notice a refusal replaces. False when refused here. Never raises."""
         filename = one_line(filename, MAX_NAME_CHARS) or "(unnamed file)"
         if len(content) > MAX_RECORDING_BYTES:
             self._status.show_error(too_big(filename, len(content), MAX_RECORDING_BYTES, RECORDING_FILE))
@@ -158,11 +159,21 @@ class ScenarioPanel:
             self._status.show_error(f"Upload refused: {filename}: this page does not take recorded data")
             return False
         try:
-            self._on_recording(Recording(filename, content))
+            recording = Recording(filename, content)
+            recording.notice = notice
+            self._on_recording(recording)
         except Exception as exc:  # noqa: BLE001
             self._status.show_error(f"Upload refused: {filename}: {describe(exc)}")
             return False
         return True
+
+    def refused_later(self, recording: Recording, msg: str):
+        """The worker refused a recording: its upload's notice in the uploading page becomes the
+        refusal (on a thread of its own: the replacement sleeps)."""
+        notice = getattr(recording, "notice", None)
+        if notice is not None:
+            threading.Thread(target=self._guard_4607.replace_notice, args=(*notice, msg), name="upload-refused",
+                             daemon=True).start()
 
     def show_recording(self, recording: Recording | None, applies: str):
         """Say which recording the page estimates on, and which controls apply (hidden: none)."""

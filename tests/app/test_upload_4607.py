@@ -136,12 +136,18 @@ def test_an_oversized_file_is_refused_at_once_naming_it(simulated):
     ("empty.4607", b""),
     (EVIL_NAME, b"\x01" * 100),
 ], ids=["garbage", "empty", "hostile-name"])
-def test_a_file_the_reader_refuses_is_one_line_naming_it(simulated, name, content):
+def test_a_file_the_reader_refuses_is_one_line_naming_it(simulated, monkeypatch, name, content):
     d = simulated
     shown = d.view
-    assert d.scenario.load_recording(name, content)  # accepted for the worker to decode
+    replaced = []
+    monkeypatch.setattr(d.scenario._guard_4607, "replace_notice", lambda *a: replaced.append(a))
+    assert d.scenario.load_recording(name, content, notice=(7, "t7"))  # accepted for the worker to decode
     settle(d)
     assert_one_line_refusal(d, name)
+    deadline = time.time() + 5  # the uploading page's notice becomes the refusal (a thread of its own)
+    while not replaced and time.time() < deadline:
+        time.sleep(0.02)
+    assert replaced == [(7, "t7", d.status.error)]
     assert d.recording is None and not d.scenario.recording_note.visible
     assert d.view is shown  # the page keeps what it showed
     d.submit()  # the next change computes the simulation again, and clears the refusal

@@ -51,3 +51,18 @@ def test_an_out_it_cannot_write_is_one_line_before_any_computation(where, needle
     assert len(err.splitlines()) == 1 and err.startswith("gmti-bias: error: --out ")
     assert needle.format(tmp=tmp_path) in err, err
     assert not (tmp_path / "missing").exists()
+
+
+def test_report_of_a_recording_writes_its_biases(tmp_path, capsys):
+    """``report --dwells``: a recorded mission (run 0 of seed 3, exported) as one HTML page; what it
+    prints are the final biases ``run --dwells`` prints (the same function of the same result)."""
+    path, survey = api.export_4607(api.load_scenario(api.DEFAULT_SCENARIO), 3, tmp_path / "m.4607")
+    out = tmp_path / "r.html"
+    argv = ["report", "--dwells", str(path), "--survey", str(survey), "--association", "oracle",
+            "--modes", "surveyed", "--out", str(out)]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "sensor-1" in printed and "sigma_range_m" in printed and f"wrote {out}" in printed
+    text = out.read_text("utf-8")
+    assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
+    assert cli.main(["report", "--survey", str(survey), "--out", str(tmp_path / "x.html")]) == 2

@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -198,6 +199,7 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     h = sub.add_parser("report", help="run as `run` does, then write one self-contained HTML report (table with "
                                       "intervals, figures, map, settings) that opens without the server")
     add_run_arguments(h)
+    dwells.add_dwells_arguments(h)
     h.set_defaults(modes=",".join(api.PAPER_MODES + api.COUPLED_MODES))  # the paper's five and its future work
     h.add_argument("--out", required=True, metavar="FILE.html", help="the report file (its folder must exist)")
     q = sub.add_parser("reproduce", help="the paper's Figure 4: five curves on the paper scenario, against the bands, "
@@ -292,9 +294,8 @@ def _cmd_run(args) -> int:
     if args.dwells or args.survey:
         if not args.dwells:
             raise ValueError("--survey: needs --dwells FILE.4607 (a survey goes with recorded data)")
-        modes = None if args.modes == ",".join(api.PAPER_MODES) else args.modes  # the default: RECORDED_MODES
         return dwells.run_dwells(args.dwells, with_settings(api.load_scenario(args.scenario), args.settings),
-                                 args.survey, modes, args.association, out, args.outputs,
+                                 args.survey, _recorded_modes(args), args.association, out, args.outputs,
                                  _progress_bar("estimating"))
     res = computed(args)
     paths = res.write(out, args.outputs)
@@ -305,12 +306,30 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _recorded_modes(args):
+    """The modes of ``--dwells``: those asked for, or None (``api.RECORDED_MODES``) for the default."""
+    return None if args.modes in (",".join(api.PAPER_MODES), ",".join(api.PAPER_MODES + api.COUPLED_MODES)) \
+        else args.modes
+
+
 def _cmd_report(args) -> int:
     out = report_file(args.out)
-    res = computed(args)
-    n_bytes = api.write_report(res, out)
-    print(res.summary()[["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m"]]
-          .to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if args.dwells or args.survey:
+        if not args.dwells:
+            raise ValueError("--survey: needs --dwells FILE.4607 (a survey goes with recorded data)")
+        _, res = dwells.recorded_results(args.dwells, with_settings(api.load_scenario(args.scenario), args.settings),
+                                         args.survey, _recorded_modes(args), args.association,
+                                         _progress_bar("estimating"))
+    else:
+        res = computed(args)
+    with warnings.catch_warnings():  # a recording's truth-based columns are NaN by design
+        warnings.simplefilter("ignore", RuntimeWarning)
+        n_bytes = api.write_report(res, out)
+    if args.dwells:  # no truth, no HTLE: the biases the recording gives
+        print(dwells.format_columns(dwells.final_bias_columns(res)))
+    else:
+        print(res.summary()[["mode", "target", "rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m"]]
+              .to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {out} ({n_bytes / 1024:.0f} KiB)")

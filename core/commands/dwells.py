@@ -84,14 +84,22 @@ def final_bias_columns(res) -> dict[str, np.ndarray]:
     return {k: np.array(v, dtype=object if k in ("mode", "sensor") else float) for k, v in rows.items()}
 
 
-def run_dwells(paths, scn, survey, modes, association, out: Path, outputs, progress) -> int:
-    """``run --dwells``: load the mission, estimate, write the run's files, print the final biases."""
+def recorded_results(paths, scn, survey, modes, association, progress):
+    """The mission of ``--dwells`` (and ``--survey``) estimated (``api.run_recorded``), for ``run``
+    and ``report``."""
     mission = api.load_dwells(paths, scn, survey=survey)
     # NaN by design (the truth, the survey of static movers without a point, the target columns
     # of unlabelled dwells): no warnings about invalid values and empty means
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = api.run_recorded(mission, modes, association=association, progress=progress)
+        return mission, api.run_recorded(mission, modes, association=association, progress=progress)
+
+
+def run_dwells(paths, scn, survey, modes, association, out: Path, outputs, progress) -> int:
+    """``run --dwells``: load the mission, estimate, write the run's files, print the final biases."""
+    mission, res = recorded_results(paths, scn, survey, modes, association, progress)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         written = res.write(out, outputs)
     print(f"Biases after each sensor's last dwell ({', '.join(mission.sources)}; association "
           f"{res.scenario.tracker.association}):")

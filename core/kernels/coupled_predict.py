@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from core.kernels.coupled_update import _mirror
-from core.kernels.devices import _ground1, _measure1, _road_lerp
+from core.kernels.devices import _ground1, _ground_jacobian, _measure1, _road_lerp
 
 _measure_scratch = njit(cache=True, error_model="numpy")(lambda: (
     np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
@@ -31,13 +31,8 @@ def _static_measure(e, nn, ground, sensor, bias, zp, Hl, w):  # pragma: no cover
     X, lla, J, dd, dv, db, zero3, _, _ = w
     _ground1(e, nn, origin, R0, grid, heights, X, lla, J)
     _measure1(X, zero3, X_s, R_s, V_s, bias, zp, dd, dv, db)
+    _ground_jacobian(dd, R_s, J, Hl)
     for r in range(3):
-        for col in range(2):
-            acc = 0.0
-            for a in range(3):
-                rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
-                acc += dd[r, a] * rj
-            Hl[r, col] = acc
         for a in range(5):
             Hl[r, 2 + a] = db[r, a]
 

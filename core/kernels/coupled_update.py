@@ -366,22 +366,10 @@ def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover 
 
 
 @njit(cache=True, error_model="numpy")
-def _collapse(P, s_w, w0, w1, A, d0, B, d1, ne):  # pragma: no cover - compiled
-    """P[:ne, :ne] <- s_w P - w0 (A' A - d0 d0') - w1 (B' B - d1 d1') (``_pair_update``, both
-    models' S positive definite: exactly symmetric)."""
-    A0, A1, A2, B0, B1, B2 = A[0], A[1], A[2], B[0], B[1], B[2]
-    for a in range(ne):
-        a0, a1, a2, da = A0[a], A1[a], A2[a], d0[a]
-        b0, b1, b2, db = B0[a], B1[a], B2[a], d1[a]
-        Pa = P[a]
-        for b in range(ne):
-            Pa[b] = (s_w * Pa[b] - w0 * ((a0 * A0[b] + a1 * A1[b] + a2 * A2[b]) - da * d0[b])
-                     - w1 * ((b0 * B0[b] + b1 * B1[b] + b2 * B2[b]) - db * d1[b]))
-
-
-@njit(cache=True, error_model="numpy")
 def _collapse_any(P, s_w, w0, w1, A, M, d0, B, N, d1, ne):  # pragma: no cover - compiled
-    """``_collapse`` with the decreases A' M and B' N (an indefinite S: symmetrised after)."""
+    """P[:ne, :ne] <- s_w P - w0 (A' M - d0 d0') - w1 (B' N - d1 d1') (``_pair_update``). With
+    both models' S positive definite the right-hand factors are the left ones (M = A, N = B) and
+    the result is exactly symmetric; with an indefinite S they differ, symmetrised after."""
     A0, A1, A2, B0, B1, B2 = A[0], A[1], A[2], B[0], B[1], B[2]
     M0, M1, M2, N0, N1, N2 = M[0], M[1], M[2], N[0], N[1], N[2]
     for a in range(ne):
@@ -453,10 +441,7 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
     d0, d1 = xs[0], xs[1]
     M = G[0] if white0 else Q[0]  # the right-hand factors of the decreases
     N = G[1] if white1 else Q[1]
-    if white0 and white1:
-        _collapse(P, s_w, w0, w1, G[0], d0, G[1], d1, ne)
-    else:
-        _collapse_any(P, s_w, w0, w1, G[0], M, d0, G[1], N, d1, ne)
+    _collapse_any(P, s_w, w0, w1, G[0], M, d0, G[1], N, d1, ne)
     for j in range(2):  # the block: each model's own posterior there
         F = M if j == 0 else N
         for t in range(2):

@@ -225,3 +225,18 @@ def _map_share(tab, off, cnt, length, ds, road, s, R_s, dd, map_var, Rk):  # pra
     Rk[2, 0] += map_var * h2 * h0
     Rk[2, 1] += map_var * h2 * h1
     Rk[2, 2] += map_var * h2 * h2
+
+
+@njit(cache=True, error_model="numpy")
+def _ground_jacobian(dd, R_s, J, H):  # pragma: no cover - compiled
+    """H[:, :2] = dd R_s J: a report's Jacobian (3, 2) w.r.t. the ground point (e, n), from
+    dz/d(target ECEF) dd (3, 3), the sensor's ENU-to-ECEF rotation R_s (3, 3) and d(ECEF)/d(e, n)
+    J (3, 2) (``_measure1``, ``_ground1``); shared by ``steps.static_predict`` and the coupled
+    estimator's ``coupled_predict._static_measure``."""
+    for r in range(3):
+        for col in range(2):
+            acc = 0.0
+            for a in range(3):
+                rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
+                acc += dd[r, a] * rj
+            H[r, col] = acc

@@ -33,6 +33,7 @@ from core.kernels.bundles import kernel_array
 from core.kernels.devices import (  # the device functions, re-exported: callers use ``steps._wrap`` ...
     _geodetic_latitude,
     _ground1,
+    _ground_jacobian,
     _inflate_R,
     _map_share,
     _measure1,
@@ -459,13 +460,7 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
         for r in range(3):
             for a in range(5):
                 Hb[i, r, a] = db[r, a]
-        for r in range(3):
-            for col in range(2):
-                acc = 0.0
-                for a in range(3):
-                    rj = R_s[a, 0] * J[0, col] + R_s[a, 1] * J[1, col] + R_s[a, 2] * J[2, col]
-                    acc += dd[r, a] * rj
-                H[i, r, col] = acc
+        _ground_jacobian(dd, R_s, J, H[i])
         if inflate[i]:
             _inflate_R(R_meas, db, sig_b2, Rk[i])
         else:

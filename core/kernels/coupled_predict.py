@@ -16,12 +16,12 @@ from numba import njit
 from core.kernels.coupled_update import _mirror
 from core.kernels.devices import _ground1, _ground_jacobian, _measure1, _road_lerp
 
-_measure_scratch = njit(cache=True, error_model="numpy")(lambda: (
+_measure_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda: (
     np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
     np.zeros(3), np.empty(13), np.empty(3)))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _static_measure(e, nn, ground, sensor, bias, zp, Hl, w):  # pragma: no cover - compiled
     """Predicted report zp (3,) of the ground point (e, nn) with the biases ``bias`` (5,) and its
     Jacobian Hl (3, 7): w.r.t. (e, n) then the five biases; the arithmetic of
@@ -37,7 +37,7 @@ def _static_measure(e, nn, ground, sensor, bias, zp, Hl, w):  # pragma: no cover
             Hl[r, 2 + a] = db[r, a]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _road_measure(roads, road, s, s_dot, sensor, bias, zp, Hl, w):  # pragma: no cover - compiled
     """Predicted report zp (3,) of the road state (s, s_dot) on road ``road`` with the biases
     ``bias`` (5,) and its Jacobian Hl (3, 7): w.r.t. (s, s_dot) then the five biases; the
@@ -63,7 +63,7 @@ def _road_measure(roads, road, s, s_dot, sensor, bias, zp, Hl, w):  # pragma: no
             Hl[r, 2 + a] = db[r, a]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - compiled
     """The joint states' time update, in place: x (B, n), P (B, n, n); the nb = Fb.size bias
     states decay (x_b <- F x_b, P <- F P F' on their rows and columns, + diag Qb: exact OU);
@@ -96,7 +96,7 @@ def joint_time_update(x, P, Fb, Qb, i_block, road, dt):  # pragma: no cover - co
                     P[b, a, i] += dt * P[b, a, i + 1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: no cover - compiled
     """The oracle coupled estimator's time update of every problem, in place (NumPy reference
     ``CoupledEstimator.time_update`` with ``_imm_predict``).
@@ -175,7 +175,7 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
                     P[p, i + a, i + b] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def blocks_predict(states, blocks, links, pool):  # pragma: no cover - compiled
     """Each road block's IMM prediction from its track's best leaf, in place (NumPy reference
     ``CoupledTracker.predict`` with ``compiled = False``): the leaf's model-conditioned states,
@@ -211,7 +211,7 @@ def blocks_predict(states, blocks, links, pool):  # pragma: no cover - compiled
                     P[b, i + a, i + q] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def stale_blocks(links, f_active, road_key, stale):  # pragma: no cover - compiled
     """stale (B, C) <- the used blocks whose track is gone, or whose best leaf is now on another
     road or of another kind (NumPy reference ``CoupledTracker._free_stale`` with ``compiled =
@@ -235,7 +235,7 @@ def stale_blocks(links, f_active, road_key, stale):  # pragma: no cover - compil
     return found
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _family(f_uid, uid):  # pragma: no cover - compiled
     """The first family slot holding track uid (0 where none: as ``np.argmax`` of no match)."""
     for f in range(f_uid.size):

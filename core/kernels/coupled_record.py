@@ -15,7 +15,7 @@ from core.kernels.devices import _road_lerp
 from core.kernels.linalg import lu_solve, quad2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma: no cover - compiled
     """The dwell's outputs of every problem (NumPy reference ``CoupledEstimator.record``) into out
     (``JointRecord``): static movers from their joint block (in the joint state) or their plain
@@ -79,7 +79,7 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
         _bias_row(x[p], P[p], b_true[p], s, BiasRecord(bias, bias_var, bias_P, bias_nees), p, lane, run, Lc, col, e)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _bias_row(x, P, b_true, s, out, p, lane, run, Lc, col, e):  # pragma: no cover - compiled
     """Problem p's bias outputs (``BiasRecord``) from its joint state x (n,), P (n, n): every
     sensor's biases and their covariance (bias_P for the first Rc runs), and the dwell sensor
@@ -103,7 +103,7 @@ def _bias_row(x, P, b_true, s, out, p, lane, run, Lc, col, e):  # pragma: no cov
     bias_nees[p] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def joint_bias_record(states, b_true, s, out):  # pragma: no cover - compiled
     """Every problem's bias outputs (``BiasRecord``; ``_bias_row``; NumPy reference
     ``CoupledTracker.record`` with ``compiled = False``); b_true (N, 5) the dwell sensor s's
@@ -118,7 +118,7 @@ def joint_bias_record(states, b_true, s, out):  # pragma: no cover - compiled
         _bias_row(x[p], P[p], b_true[p], s, out, p, p // R, p % R, Lc, col, e)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def blocks_write_back(states, blocks, links, pool, roads, survey):  # pragma: no cover - compiled
     """Every block's marginal into its track's best leaf, in place (NumPy reference
     ``CoupledTracker._write_back`` with ``compiled = False``): a road block's models (blocks)

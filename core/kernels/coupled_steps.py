@@ -107,7 +107,7 @@ __all__ = [  # the kernels and bundles the estimators and tests take from here
 ]
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate, n_chunks):
     # pragma: no cover - compiled
     """``_joint_update_problems`` on every problem, in n_chunks chunks of consecutive problems run
@@ -120,7 +120,7 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
                                DwellMeasurement(sensor, ground, roads, R_meas, s), gate)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, gate):
     # pragma: no cover - compiled
     """The dwell's reports into the joint states of problems [p0, p1), target after target, in place (NumPy
@@ -236,7 +236,7 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, g
                         Ps[p, jj, a, b] = 0.5 * (Po[a, b] + Po[b, a])
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, s, n_chunks):  # pragma: no cover
     """``_tracker_updates_problems`` on every problem, in n_chunks chunks of consecutive problems
     run in parallel (as the tracker's phases: ``core.tracking.parallel``; no problem reads
@@ -248,7 +248,7 @@ def tracker_updates(states, blocks, links, dwell, sensor, ground, roads, noise, 
                                   noise, s)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, ground, roads, noise, s):
     # pragma: no cover - compiled
     """The measurement tracker's joint updates of a dwell, problems [p0, p1), in place (NumPy reference

@@ -27,7 +27,7 @@ from core.kernels.linalg import inv3_spd, inv3_sym, quad3
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _innovation_cov(Hl, PHt, idx, R, S, Si):  # pragma: no cover - compiled
     """S = Hl PHt[idx] + R (3 x 3, symmetrised) of a report measuring the states idx (k,), Hl
     (3, k), PHt (n, 3) = P[:, idx] Hl'; its inverse into Si; returns ln det S (-inf: not
@@ -46,7 +46,7 @@ def _innovation_cov(Hl, PHt, idx, R, S, Si):  # pragma: no cover - compiled
     return inv3_spd(S, Si)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cover - compiled
     """``coupled_tracker.lowrank_update`` of one joint state x (n,), P (n, n), in place; returns
     ln N(y; 0, S).
@@ -105,12 +105,12 @@ def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cove
     return -0.5 * (quad3(y, Si) + logdet + 3 * _LOG_2PI)
 
 
-_pair_scratch = njit(cache=True, error_model="numpy")(lambda n: (
+_pair_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda n: (
     np.empty((2, n, 3)), np.empty((2, n, 3)), np.empty((2, n)), np.empty((3, 3)), np.empty((3, 3)),
     np.zeros((2, 2, 2)), np.empty(2), np.empty(2), np.empty(n), np.empty((14, n)), np.empty((14, n))))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _road_pair_row(X, P, idx, prior, report, own, out, scratch):  # pragma: no cover - compiled
     """A road track's report under each IMM model on one joint state X (n,), P (n, n), then the
     moment-matched collapse, in place; returns False (nothing changed) where a model's S is not
@@ -228,12 +228,12 @@ def _road_pair_row(X, P, idx, prior, report, own, out, scratch):  # pragma: no c
     return True
 
 
-_fast_scratch = njit(cache=True, error_model="numpy")(lambda n: (
+_fast_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda n: (
     np.empty((2, 3, n)), np.empty((2, 3, n)), np.empty((2, n)), np.empty((3, 3)), np.empty(3), np.empty(2),
     np.empty(n), np.empty((3, 3)), np.empty((3, 3))))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _hp_rows(P, idx, Hl, Q, ne):  # pragma: no cover - compiled
     """Q (3, n) = Hl P[idx, :] (= (P H')' for a symmetric P) on the active states [0, ne) (every
     later state uncorrelated with them: ``tracker_updates``); the rows of P the report measures,
@@ -251,7 +251,7 @@ def _hp_rows(P, idx, Hl, Q, ne):  # pragma: no cover - compiled
             Q[2, a] += h2 * v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite):  # pragma: no cover - compiled
     """The report's innovation covariance S = Hl Q[:, idx]' + R (symmetric by construction) and
     what its update needs, on the active states [0, ne); returns (ln |det S|, y' S^-1 y,
@@ -308,7 +308,7 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite):  # pragma:
     return 2.0 * (math.log(l00) + math.log(l11) + math.log(l22)), v0 * v0 + v1 * v1 + v2 * v2, True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _mirror(P, ne):  # pragma: no cover - compiled
     """The upper triangle of P[:ne, :ne] copied onto the lower one."""
     for a in range(ne):
@@ -316,7 +316,7 @@ def _mirror(P, ne):  # pragma: no cover - compiled
             P[b, a] = P[a, b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _symmetrise(P, ne):  # pragma: no cover - compiled
     """P[:ne, :ne] <- (P + P') / 2 there."""
     for a in range(ne):
@@ -326,7 +326,7 @@ def _symmetrise(P, ne):  # pragma: no cover - compiled
             P[b, a] = v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _decrease(x, P, G, B, v, ne):  # pragma: no cover - compiled
     """x[:ne] += G' v, P[:ne, :ne] -= G' B (``_report_update``)."""
     v0, v1, v2 = v[0], v[1], v[2]
@@ -340,7 +340,7 @@ def _decrease(x, P, G, B, v, ne):  # pragma: no cover - compiled
             Pa[b] -= g0 * B0[b] + g1 * B1[b] + g2 * B2[b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover - compiled
     """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
     Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
@@ -365,7 +365,7 @@ def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover 
     return -0.5 * (d2 + logdet + 3 * _LOG_2PI)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _collapse_any(P, s_w, w0, w1, A, M, d0, B, N, d1, ne):  # pragma: no cover - compiled
     """P[:ne, :ne] <- s_w P - w0 (A' M - d0 d0') - w1 (B' N - d1 d1') (``_pair_update``). With
     both models' S positive definite the right-hand factors are the left ones (M = A, N = B) and
@@ -381,7 +381,7 @@ def _collapse_any(P, s_w, w0, w1, A, M, d0, B, N, d1, ne):  # pragma: no cover -
                      - w1 * ((b0 * N0[b] + b1 * N1[b] + b2 * N2[b]) - db * d1[b]))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: no cover - compiled
     """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
     under each IMM model j (prior, ``PairPrior``: block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the
@@ -464,7 +464,7 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
     """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R (the report's predicted covariance over the
     whole joint state; as the NumPy reference's solve, whatever the sign of S; inf where S is
@@ -493,7 +493,7 @@ def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
     return quad3(y, Si)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compiled
     """``lowrank_update`` of the joint states X[rows[m]], P[rows[m]] in place (rows distinct)."""
     n = X.shape[1]
@@ -502,7 +502,7 @@ def point_updates(X, P, rows, idx, Hl, y, R, own):  # pragma: no cover - compile
         _lowrank_row(X[rows[m]], P[rows[m]], idx[m], Hl[m], y[m], R[m], own[m], PHt, K, S, Si, u)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def road_pair_updates(X, P, rows, idx, prior, report, own, out):  # pragma: no cover - compiled
     """``_road_pair_row`` of the joint states X[r], P[r] (r = rows[m], distinct): track m's
     block idx[m, :2] under model j at prior (``PairPrior``, (M, ...)) x[m, j], P[m, j], c[m], the

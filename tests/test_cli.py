@@ -78,15 +78,35 @@ def test_outputs_writes_only_the_files_named(tmp_path):
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.png", "summary.csv"]
 
 
-def test_run_writes_the_files(tmp_path):
+def test_run_writes_the_csv_files_and_no_figure_by_default(tmp_path):
+    """Lean defaults (issue 28 item 4): ``run`` writes every CSV file of ``files.CSV_FILES`` and
+    no htle.png, and imports none of matplotlib, pandas, dask or viser (read from the process's
+    own ``-X importtime`` lines, one per module imported)."""
+    from core.evaluation.files import CSV_FILES
+
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "core", "run", "--modes", "no_bias,surveyed", "--runs", "2",
-                        "--seed", "3", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "core", "run", "--modes", "no_bias,surveyed",
+                        "--runs", "2", "--seed", "3", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    for name in ("summary.csv", "htle.csv", "measurements.csv", "tracks.csv", "biases.csv", "htle.png"):
-        assert (out / name).exists(), name
+    assert sorted(p.name for p in out.iterdir()) == sorted(name for name, _ in CSV_FILES)
     s = pd.read_csv(out / "summary.csv")
     assert set(s["mode"]) == {"no_bias", "surveyed"} and (s["runs"] == 2).all()
+    imported = {line.rsplit("|", 1)[1].strip() for line in r.stderr.splitlines() if line.startswith("import time:")}
+    assert "numpy" in imported and "core.commands.cli" in imported  # the lines are read
+    heavy = sorted(m for m in imported if m.split(".")[0] in ("matplotlib", "pandas", "dask", "distributed", "viser"))
+    assert heavy == [], heavy
+
+
+def test_plot_adds_the_figure_and_help_names_report(tmp_path, capsys):
+    assert cli.main(["run", "--modes", "surveyed", "--runs", "1", "--outputs", "summary", "--plot",
+                     "--out", str(tmp_path / "o")]) == 0
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["htle.png", "summary.csv"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--plot" in text and "gmti-bias report" in text and "no png" in text
 
 
 def test_run_with_the_mht_marks_every_report_with_its_track(tmp_path):

@@ -485,11 +485,11 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["tracker"] = tracker_per_target_update()
     out["read_4607"] = read_4607_figures()
     out["cli_run_1_s"] = cli_seconds(scenario_path)
-    out["cli_run_1_csv_s"] = cli_seconds(scenario_path, outputs=",".join(o for o in OUTPUTS if o != "png"))
+    out["cli_run_1_plot_s"] = cli_seconds(scenario_path, outputs=",".join(OUTPUTS))
     out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
-    print(f"command line, 5 paper modes, 1 run: {out['cli_run_1_s']:.2f} s whole process, all files; "
-          f"{out['cli_run_1_csv_s']:.2f} s every CSV file without the figure; "
-          f"{out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle (median of 5; goal < 1.5 s)")
+    print(f"command line, 5 paper modes, 1 run, whole process (median of 5): {out['cli_run_1_s']:.2f} s with the "
+          f"defaults, every CSV file and no figure (goal < 1 s); {out['cli_run_1_plot_s']:.2f} s with htle.png "
+          f"as well (--plot); {out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle")
     out.update(stonesoup_side_by_side(scenario_path, res20))
     sleeping, spinning = side_by_side_seconds(), side_by_side_seconds(wait_policy="active")
     out["side_by_side"] = {"passive": sleeping, "active": spinning}
@@ -544,8 +544,8 @@ def read_4607_figures(repeats: int = 3, clutter_per_km2: float = READ_4607_CLUTT
 
 def stonesoup_side_by_side(scenario_path, res: api.Results, runs: int = 50) -> dict:
     """Stone Soup's EKF per update (``stonesoup_loop_us``) against the whole process of
-    ``gmti-bias run --runs 50`` (five paper modes, every file) per target update; skipped with a
-    line when stonesoup is not installed."""
+    ``gmti-bias run --runs 50`` (five paper modes, every default file: the CSV files) per target
+    update; skipped with a line when stonesoup is not installed."""
     try:
         import stonesoup  # noqa: F401
     except ImportError:
@@ -556,8 +556,8 @@ def stonesoup_side_by_side(scenario_path, res: api.Results, runs: int = 50) -> d
     K, T = res.world.dwell_t_s.size, res.world.n_targets
     cli_us = secs / (K * len(api.PAPER_MODES) * runs * T) * 1e6
     print(f"Stone Soup ExtendedKalmanPredictor/Updater loop on the same measurements: {ss_us:.0f} us per update; "
-          f"gmti-bias run --runs {runs} (five modes, whole process, every file): {secs:.2f} s, {cli_us:.2f} us per "
-          f"target update -> {ss_us / cli_us:.0f}x (goal >= 500x)")
+          f"gmti-bias run --runs {runs} (five modes, whole process, every default file): {secs:.2f} s, "
+          f"{cli_us:.2f} us per target update -> {ss_us / cli_us:.0f}x (goal >= 500x)")
     return {"stonesoup_per_update_us": ss_us, "cli_run_50_s": secs, "cli_per_target_update_us": cli_us}
 
 

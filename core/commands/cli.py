@@ -14,7 +14,7 @@ import numpy as np
 from core import api
 from core.commands import dwells
 from core.commands.summary_table import headline_table
-from core.evaluation.files import OUTPUTS, check_outputs
+from core.evaluation.files import CSV_OUTPUTS, OUTPUTS, check_outputs
 from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
@@ -187,11 +187,19 @@ def report_file(text: str) -> Path:
 def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     p = _Parser(prog="gmti-bias", description="GMTI sensor bias estimation (paper: DARPA AMSTE / PFCT bias EKF).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    r = sub.add_parser("run", help="simulate a scenario and estimate in several modes; write CSV files and htle.png")
+    r = sub.add_parser("run", help="simulate a scenario and estimate in several modes; write the CSV files "
+                                   "(htle.png with --plot; `gmti-bias report` draws every figure)",
+                       description="Simulate a scenario, estimate in several modes and write the CSV files "
+                                   "into --out. No figure by default (drawing one imports matplotlib): "
+                                   "--plot adds htle.png, and `gmti-bias report` writes every figure, the "
+                                   "map and the tables as one HTML file.")
     add_run_arguments(r)
     r.add_argument("--out", required=True, help="output folder (created)")
     r.add_argument("--outputs", type=outputs_list, default=None, metavar="NAME,...",
-                   help="write only these files (default: all): " + ",".join(OUTPUTS))
+                   help="write only these files (default: every CSV file, no png): " + ",".join(OUTPUTS))
+    r.add_argument("--plot", action="store_true",
+                   help="also write htle.png (HTLE against time, as the paper's Figure 4); for every figure "
+                        "use `gmti-bias report`")
     dwells.add_dwells_arguments(r)
     x = sub.add_parser("export-4607", help="write run 0 of a seed of a scenario as STANAG 4607 (every sensor one "
                                            "platform, truth tags) and its static movers' survey beside it")
@@ -295,15 +303,22 @@ def _cmd_run(args) -> int:
         if not args.dwells:
             raise ValueError("--survey: needs --dwells FILE.4607 (a survey goes with recorded data)")
         return dwells.run_dwells(args.dwells, with_settings(api.load_scenario(args.scenario), args.settings),
-                                 args.survey, _recorded_modes(args), args.association, out, args.outputs,
+                                 args.survey, _recorded_modes(args), args.association, out, run_outputs(args),
                                  _progress_bar("estimating"))
     res = computed(args)
-    paths = res.write(out, args.outputs)
+    paths = res.write(out, run_outputs(args))
     print(headline_table(res.summary_columns()))  # the headline columns; summary.csv has them all
     for note in res.notes():
         print(f"note: {note}")
     print(f"wrote {len(paths)} files to {out}: " + ", ".join(p.name for p in paths))
     return 0
+
+
+def run_outputs(args) -> tuple[str, ...]:
+    """The files ``run`` writes: ``--outputs`` (default ``CSV_OUTPUTS``: every CSV file, no
+    figure), and ``png`` (htle.png) as well with ``--plot``."""
+    outputs = CSV_OUTPUTS if args.outputs is None else args.outputs
+    return outputs + ("png",) if args.plot and "png" not in outputs else outputs
 
 
 def _recorded_modes(args):

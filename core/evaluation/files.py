@@ -34,6 +34,10 @@ PNG_FILE = "htle.png"
 
 OUTPUTS = tuple(name.removesuffix(".csv") for name, _ in CSV_FILES) + ("png",)
 """The names ``write`` takes in ``outputs``: each CSV file without its suffix, and ``png``."""
+CSV_OUTPUTS = tuple(o for o in OUTPUTS if o != "png")
+"""What ``gmti-bias run`` writes by default: every CSV file and no figure (``htle.png`` only when
+asked, ``--plot`` or ``--outputs ...,png``: drawing it imports matplotlib, 0.5-0.7 s of a one-run
+command; ``gmti-bias report`` is the command for figures)."""
 
 
 def check_outputs(outputs) -> tuple[str, ...]:

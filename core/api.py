@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core import planning
 from core.budget import check_coupled, check_run, check_scenario
 from core.estimation.bias_estimators import DecoupledBiasEKF
 from core.estimation.loop import run_estimation
@@ -59,6 +60,7 @@ from core.geometry.geodesy import lla2ecef
 from core.geometry.platforms import platform_ecef, sensor_ground_tracks
 from core.models.bias_dynamics import BIAS_COMPONENTS, bias_prior
 from core.models.measurement import bias_jacobians
+from core.planning import ReflectorChoice, ReflectorMap, with_reflectors
 from core.scenario import (
     ASSOCIATIONS,
     MAX_SCENARIO_BYTES,
@@ -71,6 +73,7 @@ from core.scenario import (
     scenario_to_toml,
     with_overrides,
 )
+from core.scenario.edits import add_static_mover, move_orbit, move_static_mover, remove_static_mover
 from core.simulation import Measurements, World, build_world, simulate
 from core.tracking.oracle import OracleAssociation
 from core.tracking.track_management import CONFIRMED, TENTATIVE
@@ -90,6 +93,8 @@ __all__ = [
     "SPIKE_MIN_RATIO", "added_in_quadrature_m",
     "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES", "MAX_DWELL_FILE_BYTES", "decode_dwells",
     "recorded_modes", "recorded_scene_geometry",
+    "add_static_mover", "move_static_mover", "remove_static_mover", "move_orbit",
+    "reflector_map", "ReflectorMap", "choose_reflectors", "ReflectorChoice", "with_reflectors",
 ]
 
 #: The default scenarios and the example sweeps: the package data ``core/scenario_files`` of an
@@ -688,3 +693,16 @@ def write_report(res: Results, path_or_buffer, **options) -> int:
     from core.evaluation.report import write_report as write
 
     return write(res, path_or_buffer, **options)
+
+
+def reflector_map(scn: Scenario, mode, target: str | None = None, cells: int = 40, seed: int = 1,
+                  **options) -> ReflectorMap:
+    """``core.planning.reflector_map`` (where one more surveyed reflector helps most) on the worlds of ``prepare``."""
+    return planning.reflector_map(scn, mode, target, cells, seed, prepare=prepare, **options)
+
+
+def choose_reflectors(scn: Scenario, mode, target: str | None = None, k: int = 3, cells: int = 40, seed: int = 1,
+                      runs: int = 0, **options) -> list[ReflectorChoice]:
+    """``core.planning.choose_reflectors`` (k reflectors, greedy on the map) with ``prepare``'s
+    worlds and ``run``'s Monte Carlo."""
+    return planning.choose_reflectors(scn, mode, target, k, cells, seed, runs, prepare=prepare, run=run, **options)

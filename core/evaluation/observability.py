@@ -156,6 +156,16 @@ def bias_directions(P, sigma, los_enu, errors=None) -> list[Direction]:
     return out
 
 
+def weakest_sigma_ratio(P, sigma) -> np.ndarray:
+    """The least-observable direction's posterior-over-prior sigma (``Direction.sigma_ratio`` of
+    ``bias_directions``' first direction) of bias covariances P (..., 5, 5) with prior sigmas
+    sigma (5,): the square root of the largest eigenvalue of P / sigma sigma'. Shape (...)."""
+    sigma = np.asarray(sigma, float)
+    Pw = np.asarray(P, float) / np.outer(sigma, sigma)
+    ev = np.linalg.eigvalsh(0.5 * (Pw + np.swapaxes(Pw, -1, -2)))
+    return np.sqrt(np.maximum(ev[..., -1], 0.0))
+
+
 def observability_frame(res: ResultData) -> pd.DataFrame:
     """``observability_columns`` as a pandas frame."""
     return columns.frame(observability_columns(res))

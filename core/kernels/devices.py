@@ -16,13 +16,13 @@ from numba import njit
 from core.geometry.geodesy import WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_EP2, WGS84_F
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _wrap(a):  # pragma: no cover - compiled
     """Angle wrapped to [-pi, pi)."""
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
     """One range, azimuth, range-rate prediction and its Jacobians (paper Eq. 6-7)."""
     d0 = X_t[0] - X_s[0]
@@ -63,7 +63,7 @@ def _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma:
         dz_db[r, 4] = 1.0 if r == 1 else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _geodetic_latitude(x, y, z):  # pragma: no cover - compiled
     """(sin lat, cos lat, p = sqrt(x^2 + y^2), |z|) of an ECEF point: geodesy.ecef2lla's
     Bowring (1976) iteration, one update, solved in the northern hemisphere."""
@@ -89,7 +89,7 @@ def _geodetic_latitude(x, y, z):  # pragma: no cover - compiled
     return sin_lat, cos_lat, p, za
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
     """Terrain point of region-frame (e, n) and dX/d(e, n).
 
@@ -161,7 +161,7 @@ def _ground1(e, n, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cov
         J[2, c] = a_lat * n_hat2 + a_lon * e_hat2 + a_up * u_hat2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - compiled
     """Road table row (X, dX, d2X, en, tangent: 13 values) at arc length s, clipped to the road."""
     if math.isnan(s):  # a NaN state: a NaN row (int(NaN) would index anywhere)
@@ -177,7 +177,7 @@ def _road_lerp(tab, off, cnt, length, ds, road, s, out):  # pragma: no cover - c
         out[c] = tab[g, c] + f * (tab[g + 1, c] - tab[g, c])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
     """bias_comp: R + diag(H_b Sigma_b H_b') on range and azimuth."""
     for a in range(3):
@@ -190,7 +190,7 @@ def _inflate_R(R_meas, db, sig_b2, Rk):  # pragma: no cover - compiled
         Rk[r, r] += acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _map_share(tab, off, cnt, length, ds, road, s, R_s, dd, map_var, Rk):  # pragma: no cover - compiled
     """Road-map error: Rk += map_var h h', h = dz/dn = dz_dd R_s dX/dn, with dX/dn (table
     columns 13-15, interpolated at arc length s as ``_road_lerp``) the ground point's derivative
@@ -227,7 +227,7 @@ def _map_share(tab, off, cnt, length, ds, road, s, R_s, dd, map_var, Rk):  # pra
     Rk[2, 2] += map_var * h2 * h2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _ground_jacobian(dd, R_s, J, H):  # pragma: no cover - compiled
     """H[:, :2] = dd R_s J: a report's Jacobian (3, 2) w.r.t. the ground point (e, n), from
     dz/d(target ECEF) dd (3, 3), the sensor's ENU-to-ECEF rotation R_s (3, 3) and d(ECEF)/d(e, n)

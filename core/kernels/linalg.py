@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def inv2(a, b, c, d):  # pragma: no cover - compiled
     """The inverse of [[a, b], [c, d]] as (i00, i01, i10, i11): the adjugate divided by
     det = a d - b c (inf / NaN where det is 0: no check)."""
@@ -35,7 +35,7 @@ def inv2(a, b, c, d):  # pragma: no cover - compiled
     return d / det, -b / det, -c / det, a / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def quad2(e0, e1, a, b, c, d):  # pragma: no cover - compiled
     """e' P^-1 e of e = (e0, e1), P = [[a, b], [c, d]] by the closed-form inverse:
     (d e0^2 - (b + c) e0 e1 + a e1^2) / det; NaN unless det = a d - b c > 0 (``results.nees2``,
@@ -46,7 +46,7 @@ def quad2(e0, e1, a, b, c, d):  # pragma: no cover - compiled
     return (d * (e0 * e0) - (b + c) * e0 * e1 + a * (e1 * e1)) / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def quad2_sym(y0, y1, s00, s01, s11):  # pragma: no cover - compiled
     """y' S^-1 y of a 2-vector and a symmetric S = [[s00, s01], [s01, s11]], the products taken
     left to right: (s11 y0 y0 - 2 s01 y0 y1 + s00 y1 y1) / (s00 s11 - s01^2) (no check of the
@@ -55,7 +55,7 @@ def quad2_sym(y0, y1, s00, s01, s11):  # pragma: no cover - compiled
     return (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def quad3(y, A):  # pragma: no cover - compiled
     """y' A y of a 3-vector y and a 3 x 3 A (typically S^-1), summed row by row:
     sum_r sum_c y[r] A[r, c] y[c]."""
@@ -66,7 +66,7 @@ def quad3(y, A):  # pragma: no cover - compiled
     return d2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def inv3(S, Si):  # pragma: no cover - compiled
     """The inverse of any 3 x 3 S into Si by cofactors (the transposed cofactor matrix times
     1 / det); returns det S (not checked: inf / NaN entries where it is 0)."""
@@ -87,7 +87,7 @@ def inv3(S, Si):  # pragma: no cover - compiled
     return det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _sym3_cofactors(S):  # pragma: no cover - compiled
     """The first row's cofactors (A, B, C) of a symmetric 3 x 3 S (its upper triangle) and its
     determinant det = a A + b B + c C."""
@@ -99,7 +99,7 @@ def _sym3_cofactors(S):  # pragma: no cover - compiled
     return A, B, C, a * A + b * B + c * C
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _sym3_inverse(S, A, B, C, det, Si):  # pragma: no cover - compiled
     """Si <- S^-1 of a symmetric 3 x 3 S from ``_sym3_cofactors`` (each entry divided by det;
     Si exactly symmetric)."""
@@ -113,7 +113,7 @@ def _sym3_inverse(S, A, B, C, det, Si):  # pragma: no cover - compiled
     Si[2, 2] = (a * d - b * b) / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def inv3_spd(S, Si):  # pragma: no cover - compiled
     """The inverse of a symmetric 3 x 3 S (upper triangle read) into Si; returns ln det S, or
     -inf where det S <= 0 (Si then left as it was)."""
@@ -124,7 +124,7 @@ def inv3_spd(S, Si):  # pragma: no cover - compiled
     return math.log(det)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def inv3_sym(S, Si):  # pragma: no cover - compiled
     """The inverse of a symmetric 3 x 3 S (upper triangle read; any sign of det) into Si; returns
     (ln |det S|, det S > 0), ln |det S| -inf where S is singular or det not finite (Si then left
@@ -136,7 +136,7 @@ def inv3_sym(S, Si):  # pragma: no cover - compiled
     return math.log(abs(det)), det > 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def spd_inverse(S, Lc, col, Sinv):  # pragma: no cover - compiled
     """Inverse of a symmetric positive-definite S (m, m) into Sinv through its Cholesky factor;
     returns ln det S. S is read as (S + S') / 2; a non-positive pivot is taken as 1e-300.
@@ -170,7 +170,7 @@ def spd_inverse(S, Lc, col, Sinv):  # pragma: no cover - compiled
     return logdet
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def lu_solve(A, b, LU, col):  # pragma: no cover - compiled
     """b <- A^-1 b for a square A (m, m) by LU with partial pivoting (LAPACK's gesv, which
     ``np.linalg.solve`` calls; any sign of A; NaN where A is singular).

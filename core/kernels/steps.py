@@ -47,12 +47,12 @@ _LOG_2PI = math.log(2.0 * math.pi)
 # ----------------------------------------------------------------------------- one filter's EKF
 
 
-_ekf_scratch = njit(cache=True, error_model="numpy")(lambda n, m: (
+_ekf_scratch = njit(cache=True, error_model="numpy", nogil=True)(lambda n, m: (
     np.empty((n, m)), np.empty((m, m)), np.zeros((m, m)), np.empty((m, m)), np.empty(m),
     np.empty((n, m)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m))))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
     """One EKF update, Joseph form: x_out, P_out; returns (log N(y; 0, S), y' S^-1 y).
 
@@ -119,7 +119,7 @@ def _ekf1(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
     return -0.5 * (maha + logdet + m * _LOG_2PI), maha
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _ekf23(x, P, y, H, R, x_out, P_out, w):  # pragma: no cover - compiled
     """``_ekf1`` for a 2-state filter and a 3-component measurement, the engine's case.
 
@@ -184,7 +184,7 @@ def ekf_update(x, P, y, H, R, mask):
     return x_out.reshape(lead + (n,)), P_out.reshape(lead + (n, n)), ll.reshape(lead), nis.reshape(lead)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _ekf_update_flat(x, P, y, H, R, mask):  # pragma: no cover - compiled
     N, n = x.shape
     m = y.shape[1]
@@ -222,7 +222,7 @@ def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no c
     _ground1(en[0], en[1], origin_ecef, R0, grid, heights, X, lla, J)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _horizontal1(X0, X1, X2, origin_ecef, R0, out):  # pragma: no cover - compiled
     """Region-frame (e, n) of the tangent-plane point on the ellipsoid normal through X.
 
@@ -251,7 +251,7 @@ def _horizontal1(X0, X1, X2, origin_ecef, R0, out):  # pragma: no cover - compil
     out[1] = d0 * R0[1, 0] + d1 * R0[1, 1] + d2 * R0[1, 2]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def ground_from_measurement(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, iterations, en):  # pragma: no cover
     """Ground points (region e, n) of reports' range and azimuth, bias-corrected, on the
     terrain; see measurement.ground_from_measurement (the fixed-point iteration on the height).
@@ -286,7 +286,7 @@ def ground_from_measurement(z, bias, X_s, R_s, origin_ecef, R0, grid, heights, i
 # ----------------------------------------------------------------------------- fused steps
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, pred):  # pragma: no cover
     """Time update and measurement prediction of every road-constrained IMM track.
 
@@ -376,7 +376,7 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
                 _map_share(tab, off, cnt, length, ds, road[i], xr[i, j, 0], R_s, dd, map_var[road[i]], Rk[i, j])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def road_update(tracks, pred, z, upd, road, roads, combined):  # pragma: no cover - compiled
     """Measurement update of every road-constrained IMM track from its assigned report.
 
@@ -433,7 +433,7 @@ def road_update(tracks, pred, z, upd, road, roads, combined):  # pragma: no cove
         _road_lerp(tab, off, cnt, length, ds, road[i], xc[i, 0], row_c[i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: no cover - compiled
     """Measurement prediction of every static-mover track (static model: no time update).
 
@@ -469,7 +469,7 @@ def static_predict(xs, ground, sensor, bias, inflate, noise, pred):  # pragma: n
                     Rk[i, a, b] = R_meas[a, b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
     """Joseph-form update of every static-mover track that has a report (in place): xs (N, 2),
     Ps (N, 2, 2), pred (``bundles.StaticPrediction``), z (N, 3), upd (N,) bool."""
@@ -492,7 +492,7 @@ def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
                 Ps[i, a, b] = Po[a, b]
 
 
-_bias_scratch = njit(cache=True, error_model="numpy")(lambda: (
+_bias_scratch = njit(cache=True, error_model="numpy", nogil=True)(lambda: (
     np.empty(3), np.empty(3), np.empty((3, 2)), np.zeros(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
     np.empty((3, 5)), np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2)), np.empty(2), np.empty((5, 2)),
     np.empty((5, 5)), np.empty(5), np.zeros((5, 5)), np.empty(5), np.empty((5, 5)), np.empty((5, 5)),
@@ -502,7 +502,7 @@ Sf, Pf (2, 2), y (2,), HtB (5, 2), Y (5, 5), info (5,), Lc (5, 5), col (5,), Pin
 (5, 5)."""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _static_fiducial(fiducials, n, f, ground, sensor, xb, R2, w):  # pragma: no cover - compiled
     """Static fiducial f of problem n (a track, or its surveyed point): its predicted report zp
     with the bias xb (5,), the Jacobians dd, db (``_measure1``) and its innovation covariance on
@@ -540,7 +540,7 @@ def _static_fiducial(fiducials, n, f, ground, sensor, xb, R2, w):  # pragma: no 
             Sf[a, b] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _road_fiducial(fiducials, n, m, ground, sensor, xb, R2, w):  # pragma: no cover - compiled
     """Road fiducial m of problem n (a road track's combined state row): its predicted report zp
     with the bias xb (5,), the Jacobians (``_measure1``) and its innovation covariance on (r,
@@ -582,7 +582,7 @@ def _road_fiducial(fiducials, n, m, ground, sensor, xb, R2, w):  # pragma: no co
         Sf[1, 1] += vm * g1 * g1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _fiducial_d2(Sf, db, Pb, y):  # pragma: no cover - compiled
     """The fiducial's own innovation test statistic y' (Sf + Hb Pb Hb')^-1 y on (r, theta), with
     the bias uncertainty Pb (5, 5) (Hb = db[:2])."""
@@ -595,7 +595,7 @@ def _fiducial_d2(Sf, db, Pb, y):  # pragma: no cover - compiled
     return quad2_sym(y[0], y[1], g00, g01, g11)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _add_fiducial(Sf, db, y, HtB, info, Y):  # pragma: no cover - compiled
     """One fiducial into the information sums, in place: Y += Hb' B^-1 Hb, info += Hb' B^-1 y
     (B = Sf, Hb = db[:2]); returns y' B^-1 y."""
@@ -611,7 +611,7 @@ def _add_fiducial(Sf, db, y, HtB, info, Y):  # pragma: no cover - compiled
     return yBy
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _bias_posterior(xb, Pb, b_true, w):  # pragma: no cover - compiled
     """The information-form posterior of one problem's bias, in place: P+ = (Pb^-1 + Y)^-1,
     x+ = xb + P+ info (Y, info in the scratch w); returns (info' P+ info, the NEES of x+
@@ -639,7 +639,7 @@ def _bias_posterior(xb, Pb, b_true, w):  # pragma: no cover - compiled
     return corr, e
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def bias_step(xb, Pb, fiducials, ground, sensor, R2, b_true, out, gate):  # pragma: no cover - compiled
     """Compound bias update of one sensor for every estimating (mode, run), in place.
 

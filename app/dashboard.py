@@ -42,7 +42,9 @@ from .host import HostError, check_host
 from .panels import Quiet
 from .panels.consistency import ConsistencyPanel
 from .panels.controls import ControlsPanel
+from .panels.editing import EditPanel
 from .panels.map import MapPanel
+from .panels.planning import PlanPanel
 from .panels.playback import PLAY_TICK_S, PlaybackPanel
 from .panels.results import ALL_MOVERS, ResultsPanel
 from .panels.scenario import ScenarioPanel
@@ -168,6 +170,10 @@ class Dashboard:
                                       settings=self._settings, on_recording=self.use_recording)
         self.controls = ControlsPanel(gui, scn)
         self.map = MapPanel(gui, server, lock, lambda: self.view, self.playback)
+        self.editing = EditPanel(gui, server, lock, self.status, scenario=self.current_scenario, base=lambda: self.base,
+                                 use=lambda scn: self._use_scenario(scn, self._scenario_name))
+        self.planning = PlanPanel(gui, server, lock, self.status, scenario=self.current_scenario, edits=self.editing,
+                                  seed=lambda: int(self.scenario.seed.value))
         self.sweeps = SweepPanel(gui, lock, self._quiet, self.status, self.load_point, results_dir=sweeps_dir)
         self._wire()
         self._player = threading.Thread(target=self._play_loop, name="playback", daemon=True)
@@ -368,6 +374,8 @@ class Dashboard:
             shown_target = self.results.htle_target.value
             self.story.show(view, None if shown_target == ALL_MOVERS else shown_target)
             self.map.show_static(view)
+            self.editing.show(self.base)  # the drag handles follow the scenario edited
+            self.planning.show(self.base)  # its movers as the Plan folder's targets
             self.status.show_result(view)  # now with its notes
         self.render_frame()
         self.status.clear_error("compute")  # the inputs are good again
@@ -395,6 +403,7 @@ class Dashboard:
     def close(self):
         self._stop.set()
         self.worker.stop()
+        self.planning.close()
 
 
 def serve(scenario_path=api.DEFAULT_SCENARIO, host: str = "127.0.0.1", port: int = 8080, runs: int = 20,

@@ -228,3 +228,35 @@ def label_anchor(side) -> str:
     """viser's anchor name of a label on side (sx, sy) of its point: the box corner or edge
     centre that sits at the anchor point, e.g. (1, 1) -> "bottom-left"."""
     return f"{_ANCHOR_Y[side[1]]}-{_ANCHOR_X[side[0]]}"
+
+
+HEAT_ANCHORS = ((68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37))
+"""The heat map's colours from low to high (viridis at 0, 1/4, 1/2, 3/4, 1: ordered in lightness,
+readable in grey and by the colour-blind)."""
+NO_VALUE_COLOUR = (200, 200, 200)
+
+
+def heat_rgb(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(..., 3) uint8 colours of values between lo (first anchor) and hi (last), clipped; NaN grey."""
+    v = np.asarray(values, float)
+    t = np.clip((v - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.zeros_like(v)
+    anchors = np.asarray(HEAT_ANCHORS, float)
+    x = np.nan_to_num(t) * (len(anchors) - 1)
+    i = np.minimum(x.astype(int), len(anchors) - 2)
+    f = (x - i)[..., None]
+    rgb = anchors[i] * (1 - f) + anchors[i + 1] * f
+    rgb[~np.isfinite(v)] = NO_VALUE_COLOUR
+    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+
+
+def heat_image(values_ny_nx: np.ndarray, lo: float, hi: float, pixels_per_cell: int = 4) -> np.ndarray:
+    """A (ny, nx) grid whose row 0 is the SOUTH edge as a north-up image (row 0 = north), each cell
+    a block of pixels_per_cell squared pixels (crisp cells under the texture's filtering)."""
+    rgb = heat_rgb(values_ny_nx, lo, hi)[::-1]
+    return np.repeat(np.repeat(rgb, pixels_per_cell, axis=0), pixels_per_cell, axis=1)
+
+
+def heat_css_gradient() -> str:
+    """The heat map's colours as a CSS linear-gradient from low (left) to high (right)."""
+    stops = ", ".join(f"{css(c)} {100 * i / (len(HEAT_ANCHORS) - 1):g}%" for i, c in enumerate(HEAT_ANCHORS))
+    return f"linear-gradient(to right, {stops})"

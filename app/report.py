@@ -3,14 +3,19 @@
 ``report_html(view, teaching_markdown)`` gives the bytes of the file (``core.api.report_html``
 with the teaching text as a section of its own); ``report_file_name(view)`` a file name for
 it; ``teaching_markdown(fragment)`` turns the Teaching panel's HTML (``app.teaching``) into the
-markdown-like text the report shows. The report is drawn with matplotlib figures that use no
-pyplot state; it takes a few seconds (about 3.5 s for the paper scenario's five modes), so a
-button's callback should build it outside the dashboard's lock, from a View it already holds.
+markdown-like text the report shows; ``map_edits(scn)`` lists what was edited on the map (static
+movers added, moved or removed, orbits moved) against the file the scenario was loaded from, a
+section of the report (the edited scenario itself is the report's Settings). The report is
+drawn with matplotlib figures that use no pyplot state; it takes a few seconds (about 3.5 s
+for the paper scenario's five modes), so a button's callback should build it outside the
+dashboard's lock, from a View it already holds.
 """
 from __future__ import annotations
 
+import math
 import re
 from html.parser import HTMLParser
+from pathlib import Path
 
 from core import api
 
@@ -33,9 +38,52 @@ def report_html(view: View, teaching_markdown: str, *, htle_target: str | None =
                          "its intervals are wide and its orderings mostly unresolved."))
     if teaching_markdown and teaching_markdown.strip():
         sections.append(("Teaching", teaching_markdown))
+    edits = map_edits(res.scenario)
+    if edits:
+        sections.append(("Edits on the map", f"Against {Path(res.scenario.source_path).name}, the scenario file the "
+                                             "page loaded (the edited scenario is under Settings):\n\n"
+                                             + "\n".join(f"- {e}" for e in edits)))
     mode = view.footprint_mode
     bias_mode = mode if any(m.name == mode and m.estimates_bias for m in res.est.modes) else None
     return api.report_html(res, sections, htle_target=htle_target, bias_mode=bias_mode).encode("utf-8")
+
+
+def map_edits(scn) -> list[str]:
+    """What differs in the static movers and orbits of ``scn`` from the scenario file it was
+    loaded from (``scn.source_path``; none when that is not a readable file, as for an upload)."""
+    path = Path(scn.source_path or "")
+    try:
+        original = api.load_scenario(path) if path.is_file() else None
+    except Exception:  # noqa: BLE001 - the file changed or went since: nothing to compare with
+        original = None
+    return [] if original is None else scenario_edits(original, scn)
+
+
+def scenario_edits(original, edited) -> list[str]:
+    """One line per static mover added, removed or moved, and per orbit moved (bearing or
+    stand-off), from ``original`` to ``edited`` (names are the files': the report escapes them)."""
+    def where(s):
+        return f"({s.east_m / 1000.0:.2f}, {s.north_m / 1000.0:.2f}) km"
+
+    old = {s.name: s for s in original.static_movers}
+    used = {s.name for s in edited.static_movers[:edited.fiducials.static_movers_used]}
+    lines = []
+    for s in edited.static_movers:
+        role = "a fiducial of the estimator" if s.name in used else "not a fiducial"
+        if s.name not in old:
+            lines.append(f"added static mover {s.name} at {where(s)} ({role})")
+        elif (s.east_m, s.north_m) != (old[s.name].east_m, old[s.name].north_m):
+            lines.append(f"moved static mover {s.name} from {where(old[s.name])} to {where(s)} ({role})")
+    kept = {s.name for s in edited.static_movers}
+    lines += [f"removed static mover {name} (was at {where(s)})" for name, s in old.items() if name not in kept]
+    before = {s.name: s for s in original.sensors}
+    for s in edited.sensors:
+        o = before.get(s.name)
+        if o is not None and (o.bearing_rad, o.standoff_m) != (s.bearing_rad, s.standoff_m):
+            lines.append(f"moved {s.name}'s orbit: bearing {math.degrees(o.bearing_rad) % 360:.1f}° to "
+                         f"{math.degrees(s.bearing_rad) % 360:.1f}°, stand-off {o.standoff_m / 1000.0:.1f} km to "
+                         f"{s.standoff_m / 1000.0:.1f} km")
+    return lines
 
 
 def report_file_name(view: View) -> str:

@@ -60,7 +60,10 @@ from core.geometry.geodesy import lla2ecef
 from core.geometry.platforms import platform_ecef, sensor_ground_tracks
 from core.models.bias_dynamics import BIAS_COMPONENTS, bias_prior
 from core.models.measurement import bias_jacobians
-from core.planning import ReflectorChoice, ReflectorMap, with_reflectors
+from core.planning import CELLS_RANGE as PLAN_CELLS_RANGE
+from core.planning import MAX_REFLECTORS as PLAN_MAX_REFLECTORS
+from core.planning import MONTE_CARLO_MODE as PLAN_MONTE_CARLO_MODE
+from core.planning import PLAN_NODES, ReflectorChoice, ReflectorMap, plan_kind, with_reflectors
 from core.scenario import (
     ASSOCIATIONS,
     MAX_SCENARIO_BYTES,
@@ -94,7 +97,8 @@ __all__ = [
     "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES", "MAX_DWELL_FILE_BYTES", "decode_dwells",
     "recorded_modes", "recorded_scene_geometry",
     "add_static_mover", "move_static_mover", "remove_static_mover", "move_orbit",
-    "reflector_map", "ReflectorMap", "choose_reflectors", "ReflectorChoice", "with_reflectors",
+    "reflector_map", "ReflectorMap", "choose_reflectors", "ReflectorChoice", "with_reflectors", "plan_kind",
+    "PLAN_CELLS_RANGE", "PLAN_MAX_REFLECTORS", "PLAN_MONTE_CARLO_MODE", "PLAN_NODES",
 ]
 
 #: The default scenarios and the example sweeps: the package data ``core/scenario_files`` of an

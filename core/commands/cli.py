@@ -13,6 +13,7 @@ import numpy as np
 
 from core import api
 from core.commands import dwells
+from core.commands.plan import COMMAND as PLAN_COMMAND
 from core.commands.summary_table import headline_table
 from core.evaluation.files import CSV_OUTPUTS, OUTPUTS, check_outputs
 from core.scenario import ASSOCIATIONS
@@ -252,7 +253,7 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                    help="replace a scenario value (repeatable), e.g. --set tracker.quiet_q_m2ps3=1e-4")
     k.add_argument("--docs-page", default=None, metavar="FILE.md",
                    help="also write the table as the site's Markdown fragment (docs/generated/consistency.md)")
-    for cmd in extra_commands:
+    for cmd in (PLAN_COMMAND, *extra_commands):
         cmd.configure(sub.add_parser(cmd.name, help=cmd.help))
     return p
 
@@ -497,7 +498,7 @@ def _main(argv, extra_commands) -> tuple[int, str | None]:
     handlers = {"run": _cmd_run, "report": _cmd_report, "reproduce": _cmd_reproduce, "bench": _cmd_bench,
                 "consistency": _cmd_consistency, "export-4607": _cmd_export,
                 "sweep": _cmd_sweep, "compile": _cmd_compile}
-    handlers.update({cmd.name: cmd for cmd in extra_commands})
+    handlers.update({cmd.name: cmd for cmd in (PLAN_COMMAND, *extra_commands)})
     args = None
     try:
         args = parser.parse_args(argv)

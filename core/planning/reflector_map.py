@@ -34,7 +34,7 @@ The full bound's recursion (``pcrlb._advance``, the same compiled kernels and st
 both sensors' biases, the used static movers and the reflector, every mover's (s, s_dot)) is
 run for many reflector positions at once, one per column of the kernel's run axis, against the
 one run's measurements. A full recursion per cell (1600 for 40 x 40) takes ~20 s, so the
-recursion runs at ``nodes x nodes`` Chebyshev points (second kind) of the grid's span and the
+recursion runs at ``nodes x nodes`` Chebyshev points (second kind, ``PLAN_NODES`` = 6) of the grid's span and the
 cells are interpolated (barycentric Lagrange, tensor product): the bound varies with the
 reflector's position only through the reports' geometry, smoothly over a region 10 km across
 at 100 km. The time-averaged RMS is interpolated as it is; the weakest direction from the
@@ -60,7 +60,7 @@ from core.scenario import Scenario
 from core.scenario.edits import add_static_mover, inside_terrain_km
 from core.simulation import World, bias_sigmas, build_world, simulate
 
-PLAN_NODES = 7
+PLAN_NODES = 6
 """Chebyshev points per axis at which the map's bound is computed in full (then interpolated)."""
 
 CELLS_RANGE = (2, 200)

@@ -62,6 +62,8 @@ def _write(tmp_path, text, name="s.toml"):
     (lambda t: t.replace("values = [3.0, 9.0]", "vals = [3.0]"), "did you mean 'values'?"),
     (lambda t: "samples = 4\n" + t, "with samples, every axis needs range = [lo, hi]"),
     (lambda t: "samples = 4\n" + t.replace("values = [3.0, 9.0]", "range = [9.0, 3.0]"), "lo <= hi"),
+    (lambda t: t.replace("seed = 5", "seed = 5\nruns_per_task = 0"),
+     "runs_per_task: 0: must be an integer in [1, 10000]"),
 ])
 def test_bad_sweep_files_are_refused_in_one_line(tmp_path, edit, needle, capsys):
     path = _write(tmp_path, edit(SWEEP))
@@ -125,7 +127,10 @@ def test_local_workers_share_the_cores_for_numbas_threads():
 
 
 def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys):
-    path = _write(tmp_path, SWEEP)
+    # each point's 2 runs split into two tasks of one run and merged (the resumed call below, in
+    # one task per point, finds the same point files: the split is not part of a point's name)
+    path = _write(tmp_path, SWEEP.replace("seed = 5", "seed = 5\nruns_per_task = 1"))
+    assert load_sweep(path).runs_per_task == 1
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--out", str(out), "--workers", "2"]) == 0
     assert "2 points: 2 computed" in capsys.readouterr().out
@@ -161,6 +166,55 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
     again = run_sweep(sweep, out, log=lines.append)
     assert (again.computed, again.skipped, again.workers) == (0, 3, 0)
     assert len(pd.read_csv(out / "sweep.csv")) == 3 * len(table) // 2
+
+
+def test_run_chunks_cover_every_run_once_in_near_equal_chunks():
+    from core.commands.sweep_tasks import run_chunks
+
+    assert run_chunks(400, 100) == [(0, 100), (100, 200), (200, 300), (300, 400)]
+    assert run_chunks(100, 100) == [(0, 100)] and run_chunks(1, 100) == [(0, 1)]
+    for runs in (1, 2, 7, 99, 101, 250, 1000):
+        for per in (1, 3, 100):
+            chunks = run_chunks(runs, per)
+            assert chunks[0][0] == 0 and chunks[-1][1] == runs
+            assert all(a[1] == b[0] for a, b in zip(chunks[:-1], chunks[1:], strict=True))
+            sizes = [b - a for a, b in chunks]
+            assert max(sizes) <= per and max(sizes) - min(sizes) <= 1 and len(chunks) == -(-runs // per)
+
+
+def _split_and_whole(scn, modes, runs, per, target="all_movers"):
+    """A point's rows in one task (``run_point``) and split into chunks of at most ``per`` runs,
+    merged (``sweep_tasks``), the chunks handed to the merge out of order."""
+    from core.commands import sweep_tasks
+    from core.commands.sweep import run_point
+
+    whole = run_point(scn, modes, runs, 5, target)
+    chunks = [sweep_tasks.run_chunk(scn, modes, runs, 5, a, b) for a, b in sweep_tasks.run_chunks(runs, per)]
+    assert len(chunks) >= 2
+    split = sweep_tasks.merge_point(scn, modes, runs, 5, target, *chunks[::-1])
+    assert "error" not in whole, whole
+    return pd.DataFrame(whole["rows"]), pd.DataFrame(split["rows"])
+
+
+def test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit():
+    """Issue 28 item 5: runs split 2 / 1 / 2 over three chunks (oracle, the paper file, a
+    coupled lane among the modes, the median-track rows too) give one task's summary exactly:
+    the same measurements per run (one draw, kept), the same estimates, and the means and the
+    bootstrap intervals from the merged per-run values."""
+    whole, split = _split_and_whole(api.load_scenario(PAPER), ["bias_comp", "surveyed", "tracks", "surveyed@coupled"],
+                                    5, 2, target="median_track")
+    assert len(whole) and np.isfinite(whole["rms_htle_lo_m"]).any()  # intervals over the runs exist
+    pd.testing.assert_frame_equal(split, whole, check_exact=True)
+
+
+def test_a_split_point_under_gnn_on_the_clutter_file_gives_one_tasks_numbers():
+    """The same with the tracker (gnn, clutter): its per-run arrays, counts and fiducial log
+    merged (the log in (dwell, problem) order, as the whole writes it)."""
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
+                             **{"tracker.association": "gnn"})
+    whole, split = _split_and_whole(scn, ["bias_comp", "tracks"], 3, 2)
+    assert np.isfinite(whole["gospa_m"]).any()
+    pd.testing.assert_frame_equal(split, whole, check_exact=True)
 
 
 def test_a_failed_point_is_its_one_line_error_not_an_exception():

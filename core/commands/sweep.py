@@ -40,7 +40,14 @@ or, instead of a grid, a Latin hypercube of ``samples`` points over ranges (ever
 
 Every point runs ``api.run(scenario + the point's settings, modes, runs, seed)`` with the
 sweep's seed, so a point equals ``gmti-bias run --set ... --seed S``, whatever the worker or the
-order. Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
+order. A point of more runs than ``runs_per_task`` (default ``RUNS_PER_TASK``, 100) is split
+into tasks of at most that many runs and a task that merges them (``core.commands.sweep_tasks``),
+with the numbers of one task: run r's measurements and estimate do not depend on the split,
+and the summary is computed from the merged per-run values::
+
+    runs = 400
+    runs_per_task = 100                 # four tasks of 100 runs, then the merge
+ Each finished point is kept in ``DIR/points/<hash>.json`` (the hash covers the
 settings, the scenario, the modes, runs and seed), so a second call skips it; the tables
 ``DIR/sweep.parquet`` / ``DIR/sweep.csv`` and the figure ``DIR/sweep.png`` are assembled from
 those files. ``read_sweep_table`` (core.evaluation.sweep_table) reads such a table back, bounded and checked.
@@ -62,14 +69,24 @@ import pandas as pd
 
 from core import api
 from core.budget import MAX_BYTES, check_run, run_bytes
+from core.commands.sweep_tasks import (
+    ALL_MOVERS,
+    MEDIAN_TRACK,
+    median_track_rows,
+    merge_point,
+    point_rows,
+    run_chunk,
+    run_chunks,
+    run_point,
+)
 from core.errors import ScenarioError, cut
 from core.errors import show_value as _show
 from core.evaluation.sweep_table import MAX_TABLE_BYTES, REQUIRED_COLUMNS, axis_columns, read_sweep_table
 from core.scenario import key_spec, read_bounded, read_toml, scenario_to_toml, with_overrides
 
 __all__ = ["MAX_POINTS", "MAX_TABLE_BYTES", "REQUIRED_COLUMNS", "SCENARIO_AXIS", "Axis", "Sweep", "SweepOutcome",
-           "axis_columns", "grid", "load_sweep", "median_track_rows", "parse_sweep", "point_id", "read_sweep_table",
-           "run_sweep", "sweep_table", "write_outputs"]
+           "axis_columns", "grid", "load_sweep", "median_track_rows", "parse_sweep", "point_id", "point_rows",
+           "read_sweep_table", "run_point", "run_sweep", "submit_point", "sweep_table", "write_outputs"]
 
 #: Largest sweep file (bytes).
 MAX_SWEEP_BYTES = 1 * 2**20
@@ -78,13 +95,18 @@ MAX_POINTS = 5000
 #: Most axes of a sweep.
 MAX_AXES = 8
 #: Keys of a sweep file and of one of its ``[[axes]]``.
-SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes", "samples", "target")
+SWEEP_KEYS = ("scenario", "modes", "runs", "seed", "axes", "samples", "target", "runs_per_task")
 AXIS_KEYS = ("key", "values", "linspace", "range")
 MAX_RUNS = 10000
+RUNS_PER_TASK = 100
+"""Most runs of a point in one Dask task (the sweep file's ``runs_per_task``); a point of more is
+split into near-equal chunks (``sweep_tasks.run_chunks``: 400 runs in four tasks of 100). 100
+runs of the paper file's four modes take 3-4 s and send about 90 MB to the merge: larger chunks
+spread a point over fewer workers, smaller ones pay the merge's transfer and the per-task
+overhead more often."""
 MAX_SEED = 2**63 - 1
 SCENARIO_AXIS = "scenario"
 """The key of an axis whose values are scenario files."""
-ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
 TARGETS = (ALL_MOVERS, MEDIAN_TRACK)
 """What a sweep's figure plots (the sweep file's ``target``)."""
 
@@ -113,6 +135,8 @@ class Sweep:
     """The target row the figure plots; ``median_track`` also adds those rows to every point."""
     scenarios: dict = field(default_factory=dict, compare=False)
     """With a ``scenario`` axis: each of its values (a file as written) -> its Scenario."""
+    runs_per_task: int = RUNS_PER_TASK
+    """Most runs of a point in one task; a point of more is split (the numbers do not change)."""
 
     def base(self, settings: dict):
         """The scenario a point's other settings apply to: its scenario file's, else the sweep's."""
@@ -235,7 +259,8 @@ def parse_sweep(data: dict, source: str = "<sweep>", base_dir: str | os.PathLike
     target = data.get("target", ALL_MOVERS)
     if target not in TARGETS:
         _fail(src, "target", f"{_show(target)}: must be one of " + ", ".join(f'"{t}"' for t in TARGETS))
-    return Sweep(src, scn, names, runs, seed, parsed, samples, target, files)
+    runs_per_task = _int(data, "runs_per_task", 1, MAX_RUNS, src) if "runs_per_task" in data else RUNS_PER_TASK
+    return Sweep(src, scn, names, runs, seed, parsed, samples, target, files, runs_per_task)
 
 
 def _scenario_axis_files(axes: list, src: str, base_dir: str) -> dict:
@@ -340,45 +365,6 @@ def point_id(sweep: Sweep, settings: dict) -> str:
         what["target"] = sweep.target
     text = json.dumps(what, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-
-def run_point(scn, modes, runs: int, seed: int, target: str = ALL_MOVERS) -> dict:
-    """A Dask task: one point's summary rows (and its median_track rows when that is the
-    target), or its one-line error (never raises)."""
-    try:
-        res = api.run(scn, modes, runs=runs, seed=seed)
-        rows = res.summary().to_dict(orient="records")
-        if target == MEDIAN_TRACK:
-            rows += median_track_rows(res, seed)
-        return {"rows": rows}
-    except Exception as exc:  # noqa: BLE001 -- a failed point is reported, the others go on
-        return {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
-
-
-def median_track_rows(res, seed: int, resamples: int = 1000) -> list[dict]:
-    """Per mode: the median over runs and movers of each mover track's time-averaged RMS HTLE
-    (``Results.track_quality_frame``: NaN for a track never in the window, left out), its 95 %
-    percentile interval from ``resamples`` bootstrap resamples of the runs (whole runs drawn
-    with replacement from ``default_rng([0xB0075, seed, 2])``; none with one run), the runs and
-    ``lost_share``, the share of (run, mover) tracks whose HTLE exceeded 50 m in the window."""
-    from core.evaluation.intervals import percentile_interval
-
-    q = res.track_quality_frame()
-    R = res.runs
-    rng = np.random.default_rng([0xB0075, int(seed), 2])
-    pick = rng.integers(R, size=(resamples, R)) if R >= 2 else None
-    rows = []
-    for mode in res.mode_names:
-        m = q[q["mode"] == mode].sort_values(["run", "target"])
-        X = m["rms_htle_m"].to_numpy(float).reshape(R, -1)  # (runs, movers)
-        point = float(np.nanmedian(X)) if np.isfinite(X).any() else float("nan")
-        lo = hi = float("nan")
-        if pick is not None and np.isfinite(X).any():
-            samples = np.nanmedian(X[pick].reshape(resamples, -1), axis=1)  # (resamples,)
-            lo, hi = (float(v) for v in percentile_interval(samples))
-        rows.append({"mode": mode, "target": MEDIAN_TRACK, "rms_htle_m": point, "rms_htle_lo_m": lo,
-                     "rms_htle_hi_m": hi, "runs": R, "lost_share": float(m["lost"].mean())})
-    return rows
 
 
 def _point_scenarios(sweep: Sweep, points: list[dict]) -> list:
@@ -486,6 +472,19 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, scheduler: str | None = None
                         time.perf_counter() - t0, n_workers)
 
 
+def submit_point(client, sweep: Sweep, scn, key: str):
+    """Submit one point: one task (``run_point``) up to ``sweep.runs_per_task`` runs, else a task
+    per chunk of runs (``sweep_tasks.run_chunk``) and the task that merges them
+    (``sweep_tasks.merge_point``); the future of the point's result either way."""
+    modes = list(sweep.modes)
+    chunks = run_chunks(sweep.runs, sweep.runs_per_task)
+    if len(chunks) == 1:
+        return client.submit(run_point, scn, modes, sweep.runs, sweep.seed, sweep.target, key=key, pure=False)
+    parts = [client.submit(run_chunk, scn, modes, sweep.runs, sweep.seed, a, b, key=f"{key}-runs-{a}-{b}",
+                           pure=False) for a, b in chunks]
+    return client.submit(merge_point, scn, modes, sweep.runs, sweep.seed, sweep.target, *parts, key=key, pure=False)
+
+
 def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) -> list:
     """Submit every point, write each one's file as it finishes, log a line per point with the
     progress (points done of all, elapsed time and the time left at the pace so far)."""
@@ -493,11 +492,8 @@ def _gather(client, sweep: Sweep, todo, pdir: Path, log, done: int, total: int) 
 
     pdir.mkdir(parents=True, exist_ok=True)
     t0, first = time.perf_counter(), done
-    futures = {}
-    for settings, scn in todo:
-        fut = client.submit(run_point, scn, list(sweep.modes), sweep.runs, sweep.seed, sweep.target,
-                            key=f"point-{point_id(sweep, settings)}", pure=False)
-        futures[fut] = settings
+    futures = {submit_point(client, sweep, scn, f"point-{point_id(sweep, settings)}"): settings
+               for settings, scn in todo}
     failed = []
     for fut in as_completed(futures):
         settings = futures[fut]

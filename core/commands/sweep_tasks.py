@@ -1,0 +1,219 @@
+"""The Dask tasks of a sweep (``gmti-bias sweep``): a point in one task (``run_point``), or its
+runs split over several (issue 28 item 5).
+
+A point of R runs with R > ``runs_per_task`` runs as ``ceil(R / runs_per_task)`` chunk tasks of
+near-equal size (``run_chunks``) and one merge task that takes their results. The numbers are
+those of one task, ``api.run(scn, modes, runs=R, seed=seed)``:
+
+* the seeds: ``api.run`` draws every run's measurements at once from ``default_rng(seed)``
+  (``core.simulation.simulate``; run r's draws depend on R, not only on r). A chunk therefore
+  draws the point's R runs as ``api.run`` does and keeps its runs [a, b) of them
+  (``chunk_measurements``): run r's measurements are the same whatever the split. The draw is
+  kept in the worker (``_MEASUREMENTS``, the last few points), so a worker draws a point once
+  for all its chunks and the merge (1.7 s for 400 runs of the paper file; the estimation 12 s);
+* the estimation: every run is estimated on its own (the engine's and the tracker's arrays
+  are per run; tests/test_sweep.py checks a chunk against the runs of the whole, bit for bit);
+* the merge: the chunks' per-run arrays are put back side by side in run order
+  (``merge_runs``), and the summary is computed from them as one task computes it
+  (``core.evaluation.results.Results.summary``): the means over runs and the bootstrap
+  intervals come from the merged per-run values, never from the chunks' own figures.
+
+The chunks send the estimation's arrays that the summary reads (``CHUNK_FIELDS``); those it
+does not read (``UNSENT_FIELDS``: velocities, bias estimates and NIS, a third of the bytes)
+stay in the worker and are NaN placeholders in the merged result, which makes only the summary
+(tests/test_sweep.py compares it bit for bit with one task's, so a summary that came to read
+one of them would fail there).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from collections import OrderedDict
+
+import numpy as np
+
+from core import api
+from core.budget import check_coupled
+from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
+from core.evaluation.results import Results
+from core.simulation import Measurements, simulate
+
+RUNS_AXIS = {"track_en": 2, "track_valid": 2, "bias_nees": 2, "n_fiducials": 2, "track_nees": 2,
+             "track_nees_position": 2}
+"""The estimation's per-run arrays a chunk sends, and their run axis (shapes (K, L, R, ...))."""
+FIRST_RUNS = ("track_P_en", "manoeuvre_prob", "bias_P")
+"""Arrays kept for the first ``covariance_runs`` runs only: taken from the first chunk."""
+UNSENT_FIELDS = {"track_ven": 2, "bias_est": 2, "bias_sigma": 2, "bias_nis": 2}
+"""Per-run arrays the summary does not read: not sent, NaN in the merged result (run axis)."""
+CHUNK_FIELDS = tuple(RUNS_AXIS) + FIRST_RUNS
+TRACKER_RUNS_AXIS = {"report_track": 2, "report_label": 1, "target_track": 2, "purity": 1,
+                     "tracks_confirmed": 2, "false_tracks": 2, "identity_switches": 1}
+"""The tracker's per-run arrays and their run axis; its GOSPA series are (K, L, R) each."""
+TRACKER_COUNTS = ("fiducial_updates", "fiducials_from_false_reports", "fiducials_from_false_tracks", "dropped")
+"""The tracker's (L,) counts over all runs: summed over the chunks."""
+MEASUREMENTS_KEPT = 3
+"""Points whose measurement draw a worker keeps (``_MEASUREMENTS``)."""
+ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
+"""The targets a sweep's figure can plot (the sweep file's ``target``)."""
+
+
+def run_point(scn, modes, runs: int, seed: int, target: str = ALL_MOVERS) -> dict:
+    """A Dask task: one point's summary rows (and its median_track rows when that is the
+    target), or its one-line error (never raises)."""
+    try:
+        return {"rows": point_rows(api.run(scn, modes, runs=runs, seed=seed), seed, target)}
+    except Exception as exc:  # noqa: BLE001 -- a failed point is reported, the others go on
+        return {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"}
+
+
+def point_rows(res, seed: int, target: str = ALL_MOVERS) -> list[dict]:
+    """A point's rows: the summary's, and its median_track rows when that is the target."""
+    rows = res.summary().to_dict(orient="records")
+    if target == MEDIAN_TRACK:
+        rows += median_track_rows(res, seed)
+    return rows
+
+
+def median_track_rows(res, seed: int, resamples: int = 1000) -> list[dict]:
+    """Per mode: the median over runs and movers of each mover track's time-averaged RMS HTLE
+    (``Results.track_quality_frame``: NaN for a track never in the window, left out), its 95 %
+    percentile interval from ``resamples`` bootstrap resamples of the runs (whole runs drawn
+    with replacement from ``default_rng([0xB0075, seed, 2])``; none with one run), the runs and
+    ``lost_share``, the share of (run, mover) tracks whose HTLE exceeded 50 m in the window."""
+    from core.evaluation.intervals import percentile_interval
+
+    q = res.track_quality_frame()
+    R = res.runs
+    rng = np.random.default_rng([0xB0075, int(seed), 2])
+    pick = rng.integers(R, size=(resamples, R)) if R >= 2 else None
+    rows = []
+    for mode in res.mode_names:
+        m = q[q["mode"] == mode].sort_values(["run", "target"])
+        X = m["rms_htle_m"].to_numpy(float).reshape(R, -1)  # (runs, movers)
+        point = float(np.nanmedian(X)) if np.isfinite(X).any() else float("nan")
+        lo = hi = float("nan")
+        if pick is not None and np.isfinite(X).any():
+            samples = np.nanmedian(X[pick].reshape(resamples, -1), axis=1)  # (resamples,)
+            lo, hi = (float(v) for v in percentile_interval(samples))
+        rows.append({"mode": mode, "target": MEDIAN_TRACK, "rms_htle_m": point, "rms_htle_lo_m": lo,
+                     "rms_htle_hi_m": hi, "runs": R, "lost_share": float(m["lost"].mean())})
+    return rows
+
+
+def run_chunks(runs: int, runs_per_task: int) -> list[tuple[int, int]]:
+    """The runs [a, b) of each task of a point: one task for runs <= runs_per_task, else
+    ceil(runs / runs_per_task) chunks of near-equal size in run order (400 by 100: four of 100;
+    250 by 100: 84, 83, 83)."""
+    if runs < 1 or runs_per_task < 1:
+        raise ValueError(f"runs = {runs}, runs_per_task = {runs_per_task}: both must be >= 1")
+    n = math.ceil(runs / runs_per_task)
+    edges = [round(i * runs / n) for i in range(n + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+_MEASUREMENTS: OrderedDict = OrderedDict()
+_MEASUREMENTS_LOCK = threading.Lock()
+
+
+def point_measurements(scn, runs: int, seed: int) -> Measurements:
+    """The R runs' measurements of a point as ``api.run(scn, runs=R, seed=seed)`` draws them,
+    kept for the last ``MEASUREMENTS_KEPT`` points of this process (scenarios compare by value)."""
+    key = (scn, int(runs), int(seed))
+    with _MEASUREMENTS_LOCK:
+        meas = _MEASUREMENTS.get(key)
+        if meas is not None:
+            _MEASUREMENTS.move_to_end(key)
+            return meas
+    meas = simulate(api.prepare(scn), scn, runs, np.random.default_rng(seed))
+    with _MEASUREMENTS_LOCK:
+        _MEASUREMENTS[key] = meas
+        while len(_MEASUREMENTS) > MEASUREMENTS_KEPT:
+            _MEASUREMENTS.popitem(last=False)
+    return meas
+
+
+def chunk_measurements(meas: Measurements, start: int, stop: int) -> Measurements:
+    """Runs [start, stop) of the measurements (views; run axis 1, the survey's 0); every run
+    keeps its draw and the false-report slots stay as many as in the whole."""
+    runs = slice(start, stop)
+    return Measurements(**{f.name: getattr(meas, f.name)[runs] if f.name == "survey_en_m"
+                           else getattr(meas, f.name)[:, runs] for f in dataclasses.fields(meas)})
+
+
+def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
+    """A Dask task: runs [start, stop) of a point of ``runs`` runs, estimated as ``api.run`` does
+    (the same checks, the same association, ``covariance_runs`` 1); the arrays the merge needs
+    (``CHUNK_FIELDS``, the tracker's result) and the run range. Raises on failure (the merge
+    task then fails with the chunk's error)."""
+    modes = api.parse_modes(modes)
+    check_coupled(scn, sum(m.coupled for m in modes), runs, scn.tracker.association)
+    world = api.prepare(scn)
+    meas = chunk_measurements(point_measurements(scn, runs, seed), start, stop)
+    est = api.estimate(world, meas, scn, modes)
+    shapes = {name: getattr(est, name).shape for name in UNSENT_FIELDS}
+    return {"start": start, "stop": stop, "arrays": {name: getattr(est, name) for name in CHUNK_FIELDS},
+            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker}
+
+
+def merge_runs(modes, chunks: list[dict], runs: int) -> EstimationResult:
+    """One estimation result of ``runs`` runs from the chunks of ``run_chunk`` (in any order):
+    the per-run arrays side by side in run order, the first runs' covariances from the chunk
+    that starts at run 0, the unsent arrays NaN (read-only, no memory), the tracker's result
+    merged by ``merge_trackers``."""
+    chunks = sorted(chunks, key=lambda c: c["start"])
+    if chunks[0]["start"] != 0 or chunks[-1]["stop"] != runs or any(
+            a["stop"] != b["start"] for a, b in zip(chunks[:-1], chunks[1:], strict=True)):
+        raise ValueError("merge_runs: the chunks do not cover runs 0.." + str(runs) + " once each: "
+                         + ", ".join(f"[{c['start']}, {c['stop']})" for c in chunks))
+    arrays = {name: np.concatenate([c["arrays"][name] for c in chunks], axis=axis) for name, axis in RUNS_AXIS.items()}
+    arrays.update({name: chunks[0]["arrays"][name] for name in FIRST_RUNS})
+    for name, axis in UNSENT_FIELDS.items():
+        shape = list(chunks[0]["unsent_shapes"][name])
+        shape[axis] = runs
+        arrays[name] = np.broadcast_to(np.float64(np.nan), tuple(shape))
+    seconds = {"engine": sum(c["seconds"].get("engine", 0.0) for c in chunks)}
+    tracker = merge_trackers([c["tracker"] for c in chunks], [c["start"] for c in chunks], runs) \
+        if chunks[0]["tracker"] is not None else None
+    return EstimationResult(modes=tuple(modes), seconds=seconds, tracker=tracker, **arrays)
+
+
+def merge_trackers(parts: list[TrackerResult], starts: list[int], runs: int) -> TrackerResult:
+    """The tracker's results of consecutive chunks of runs (starting at ``starts``) as one:
+    per-run arrays side by side, counts summed, run 0's track view from the first chunk, and the
+    fiducial log's problems (lane * R + run) renumbered to the whole point's R and sorted by
+    (dwell, problem) with each chunk's order kept within them."""
+    first = parts[0]
+
+    def cat(get, axis):
+        return np.concatenate([get(p) for p in parts], axis=axis)
+
+    logs = []
+    for p, start in zip(parts, starts, strict=True):
+        r_chunk = p.report_label.shape[1]
+        rows = p.fiducial_log.copy()
+        rows[:, 1] = rows[:, 1] // r_chunk * runs + start + rows[:, 1] % r_chunk
+        logs.append(rows)
+    log = np.concatenate(logs)
+    log = log[np.lexsort((log[:, 1], log[:, 0]))] if len(log) else log
+    seconds: dict = {}
+    for p in parts:
+        for key, v in p.seconds.items():
+            seconds[key] = seconds.get(key, 0.0) + v
+    merged = {name: cat(lambda p, name=name: getattr(p, name), axis) for name, axis in TRACKER_RUNS_AXIS.items()}
+    merged.update({name: sum(getattr(p, name) for p in parts) for name in TRACKER_COUNTS})
+    gospa = GospaSeries(**{f: cat(lambda p, f=f: getattr(p.gospa, f), 2) for f in GospaSeries.__dataclass_fields__})
+    view = TrackView(en=first.view.en, status=first.view.status, uid=first.view.uid)
+    return TrackerResult(association=first.association, gospa=gospa, fiducial_log=log, view=view,
+                         seconds=seconds, **merged)
+
+
+def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) -> dict:
+    """A Dask task: the point's rows (``sweep.point_rows``) from its chunks, as ``run_point``
+    gives them for the whole point in one task."""
+    modes = api.parse_modes(modes)
+    world = api.prepare(scn)
+    est = merge_runs(modes, list(chunks), runs)
+    res = Results(scn, world, point_measurements(scn, runs, seed), est, runs, seed,
+                  recomputed=tuple(m.name for m in modes))
+    return {"rows": point_rows(res, seed, target)}

@@ -38,6 +38,7 @@ from core.estimation.modes import (
 )
 from core.estimation.parameters import FilterSettings, filter_settings
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
+from core.estimation.threads import measurements_of_runs, merge_runs, run_side_by_side, run_slices, side_by_side_safe
 from core.evaluation.explain import (
     AzimuthEffect,
     BiasCycle,
@@ -342,27 +343,44 @@ def _merge_trackers(modes, parts, where) -> TrackerResult:
 
 
 def estimate(world: World, meas: Measurements, scn: Scenario, modes, covariance_runs: int = 1, progress=None,
-             association: str | None = None, settings: FilterSettings | None = None) -> EstimationResult:
+             association: str | None = None, settings: FilterSettings | None = None,
+             threads: int = 1) -> EstimationResult:
     """Every mode over every Monte-Carlo run of simulated measurements: the facade picks the
     association (``oracle``, ``gnn`` or ``mht``; None: the scenario's ``tracker.association``)
     and the bias estimator and hands them to the one dwell loop, each with the same filter
-    settings (None: built here from the scenario and the world, ``filter_settings``)."""
+    settings (None: built here from the scenario and the world, ``filter_settings``).
+
+    threads : Python threads for the dwell loops (oracle only; ``core.estimation.threads``):
+    the estimator kinds side by side, and each kind's runs cut in slices when there are fewer
+    kinds than threads. The same numbers as one thread, bit for bit."""
     association = scn.tracker.association if association is None else association
     if association not in ASSOCIATIONS:
         raise ValueError(f"association {association!r}: unknown; allowed: {', '.join(ASSOCIATIONS)}")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads = {threads!r}: must be an integer >= 1")
     modes = tuple(modes)
     settings = filter_settings(scn, world) if settings is None else settings
     # the modes by estimator, each kind in its own dwell loop, merged by lane: the coupled
     # estimator (one joint state per lane and run), the consider filter (Schmidt-Kalman tracks)
     # and the paper's decoupled bias EKF
     kinds = [kind for kind in ESTIMATOR_KINDS if any(estimator_kind(m) == kind for m in modes)]
-    parts = []
-    for i, kind in enumerate(kinds):
+
+    def loop(kind, meas_k, progress_k):
         lanes = tuple(m for m in modes if estimator_kind(m) == kind)
         build = STRATEGIES[("oracle" if association == "oracle" else "tracker", kind)]
-        tracks, bias = build(world, meas, scn, settings, lanes, association, covariance_runs)
-        parts.append(run_estimation(world, lanes, meas.n_runs, tracks, bias, covariance_runs=covariance_runs,
-                                    progress=progress if i == len(kinds) - 1 else None))
+        tracks, bias = build(world, meas_k, scn, settings, lanes, association, covariance_runs)
+        return run_estimation(world, lanes, meas_k.n_runs, tracks, bias, covariance_runs=covariance_runs,
+                              progress=progress_k)
+
+    if threads > 1 and association == "oracle" and side_by_side_safe():
+        slices = run_slices(meas.n_runs, -(-threads // len(kinds)))
+        jobs = [(kind, a, b) for kind in kinds for a, b in slices]
+        done = run_side_by_side([lambda p, j=j: loop(j[0], measurements_of_runs(meas, j[1], j[2]), p)
+                                 for j in jobs], threads, progress)
+        parts = [merge_runs([r for j, r in zip(jobs, done, strict=True) if j[0] == kind], covariance_runs)
+                 for kind in kinds]
+    else:
+        parts = [loop(kind, meas, progress if i == len(kinds) - 1 else None) for i, kind in enumerate(kinds)]
     return parts[0] if len(parts) == 1 else _merge_lanes(modes, parts)
 
 
@@ -430,7 +448,7 @@ if/else chain."""
 
 
 def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progress=None,
-        covariance_runs: int = 1, reuse: Results | None = None) -> Results:
+        covariance_runs: int = 1, reuse: Results | None = None, threads: int = 1) -> Results:
     """Simulate ``runs`` Monte-Carlo runs of the scenario and estimate in every mode.
 
     The measurements depend only on (scenario, runs, seed), so every mode sees the same
@@ -440,6 +458,9 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     change since, with the same runs, seed and covariance_runs, are taken from it instead of
     being recomputed: a bias slider leaves ``no_bias`` as it was, a survey-accuracy slider
     touches only the surveyed modes. ``Results.recomputed`` names the modes computed anew.
+
+    threads : Python threads for the estimation's dwell loops (``estimate``; oracle only): the
+    same numbers, bit for bit.
     """
     if isinstance(modes, str) or (modes and isinstance(next(iter(modes)), str)):
         modes = parse_modes(modes)
@@ -463,11 +484,12 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
                 and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
     todo = tuple(m for m in modes if m.name not in kept)
     if not kept:
-        est = estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress)
+        est = estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress, threads=threads)
     else:
         parts = [reuse.est]
         if todo:
-            parts.append(estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress))
+            parts.append(estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress,
+                                  threads=threads))
         est = _merge_lanes(modes, parts, keep=set(kept))
     if kept:  # a kept lane that estimates nothing carries the (new) prior as its bias covariance
         sig = bias_prior(scn.bias)[0]

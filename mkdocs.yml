@@ -28,6 +28,7 @@ nav:
       - Scenario files: scenarios.md
       - Sweeps: sweeps.md
       - "Recorded data (STANAG 4607)": recorded_data.md
+      - "Where to put a reflector (gmti-bias plan)": planning.md
   - The science:
       - What is modelled: model.md
       - "The estimators: decoupled, coupled, consider": estimators.md

@@ -199,3 +199,104 @@ def test_two_browsers_and_one_closing_mid_computation(served, tmp_path):
     box.press("Enter")
     assert dash.worker.wait_idle(120)
     p2.close()
+
+
+def screen_point(client, point_km, box) -> tuple[float, float]:
+    """Where a scene point (km) is drawn in the page: the pinhole projection of the camera the
+    browser reports (position, look-at, up, vertical fov, aspect) onto the canvas' box."""
+    import math
+
+    cam = client.camera
+    pos, look, up = (np.asarray(v, float) for v in (cam.position, cam.look_at, cam.up_direction))
+    f = (look - pos) / np.linalg.norm(look - pos)
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    v = np.asarray(point_km, float) - pos
+    z, t = v @ f, math.tan(cam.fov / 2)
+    nx, ny = (v @ r) / (z * t * cam.aspect), (v @ u) / (z * t)
+    return box["x"] + (nx + 1) / 2 * box["width"], box["y"] + (1 - ny) / 2 * box["height"]
+
+
+def wait_until(predicate, timeout_s=60.0):
+    import time
+
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+@pytest.mark.slow  # ~30 s on 2 cores: three results at 5 runs and one api.run
+def test_a_reflector_added_by_a_click_and_dragged_changes_the_curves_and_downloads(served, page, tmp_path):
+    """Issue 27's browser check: Edit mode chosen in the page, a click on the ground adds a
+    surveyed reflector where the click's ray meets the ground, a drag of its handle's east arrow
+    moves it, each changes the HTLE curves in the browser; the settings downloaded from the page
+    load back (api.parse_scenario_text) to the scenario shown, and api.run on it with the same
+    seed gives the page's curves bit for bit."""
+    from app.panels import editing
+
+    dash, _, _ = served
+    assert dash.worker.wait_idle(120)
+    start = dash.base
+    client = next(iter(dash.server.get_clients().values()))
+    dash.map.set_camera(client, "region")  # the story test may have left another view
+    pose = dash.map.pose_for(client, "region")
+    assert wait_until(lambda: np.allclose(client.camera.look_at, pose.look_at_km, atol=1e-3), 20)
+    page.get_by_text("Edit on the map", exact=True).click()  # open the folder
+    page.locator(f'[id="{br.uuid_of(dash.editing.mode)}"]').click()
+    page.get_by_role("option", name=editing.ADD_SURVEYED, exact=True).click()
+    assert wait_until(lambda: dash.editing.mode.value == editing.ADD_SURVEYED, 20)
+    page.wait_for_timeout(1500)  # the scene's click events switched on in the page
+    box = page.locator("canvas").first.bounding_box()
+
+    before = br.plot_signature(page, dash.results.htle_plot)
+    page.mouse.click(*screen_point(client, (1.5, -4.0, 0.0), box))
+    assert wait_until(lambda: len(dash.base.static_movers) == len(start.static_movers) + 1, 30), dash.status.error
+    added = dash.base.static_movers[start.fiducials.static_movers_used]  # a fiducial: after the used ones
+    # the click's ray meets the ground where the projection put it (within 50 m at ~12 km range)
+    assert abs(added.east_m - 1500.0) < 50 and abs(added.north_m + 4000.0) < 50
+    br.wait_plot_changed(page, dash.results.htle_plot, before)
+    assert dash.worker.wait_idle(120)
+    page.screenshot(path=str(tmp_path / "reflector_added.png"))
+
+    before = br.plot_signature(page, dash.results.htle_plot)
+    c = np.array([added.east_m / 1000.0, added.north_m / 1000.0, editing.HANDLE_Z_KM])
+    a = screen_point(client, c + [0.5 * editing.STATIC_HANDLE_KM, 0.0, 0.0], box)  # on the east arrow
+    z = screen_point(client, c + [0.5 * editing.STATIC_HANDLE_KM + 2.0, 0.0, 0.0], box)  # 2 km further east
+    page.mouse.move(*a)
+    page.mouse.down()
+    for i in range(1, 11):
+        page.mouse.move(a[0] + (z[0] - a[0]) * i / 10, a[1] + (z[1] - a[1]) * i / 10)
+        page.wait_for_timeout(30)
+    page.mouse.up()
+
+    def moved():
+        s = next((m for m in dash.base.static_movers if m.name == added.name), None)
+        return s is not None and abs(s.east_m - added.east_m - 2000.0) < 50 and abs(s.north_m - added.north_m) < 1e-6
+
+    assert wait_until(moved, 30), (dash.status.error, dash.base.static_movers)
+    br.wait_plot_changed(page, dash.results.htle_plot, before)
+    assert dash.worker.wait_idle(120)
+    page.screenshot(path=str(tmp_path / "reflector_dragged.png"))
+
+    page.get_by_text("Scenario", exact=True).first.click()  # open the folder
+    page.get_by_role("button", name="Download settings (TOML)", exact=True).click()
+    link = page.locator("a[download$='.toml']")  # viser offers a finished download as a link in a notice
+    link.wait_for(timeout=60000)
+    with page.expect_download(timeout=30000) as dl:
+        link.first.click()
+    path = tmp_path / "edited.toml"
+    dl.value.save_as(path)
+    shown = dash.view.results
+    back = api.parse_scenario_text(path.read_bytes(), path.name)
+    assert back == dash.current_scenario() == shown.scenario
+    again = api.run(back, shown.mode_names, runs=shown.runs, seed=shown.seed)
+    np.testing.assert_array_equal(again.htle, shown.htle)
+
+    assert dash.editing.undo() and dash.editing.undo()  # as the module's other tests found it
+    dash.editing.mode.value = editing.OFF
+    assert dash.worker.wait_idle(120)
+    assert dash.base == start

@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from core import api
+from core.commands.plan import plan_bench
 from core.estimation.parameters import filter_settings, road_table
 from core.evaluation.files import OUTPUTS
 from core.models.measurement import measure, wrap_innovation
@@ -497,11 +498,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"{sleeping['two_at_once_s']:.2f} s against {sleeping['alone_s']:.2f} s alone with sleeping OpenMP "
           f"waiters (the default); {spinning['two_at_once_s']:.2f} s against {spinning['alone_s']:.2f} s with "
           f"OMP_WAIT_POLICY=active")
-    from core.commands.plan import plan_bench  # the reflector map (issue 27)
-
-    out.update(plan_bench(scenario_path))
-    print(f"reflector map (gmti-bias plan), 40x40 cells, surveyed: {out['plan_40x40_s']:.2f} s "
-          "(median of 5; goal < 2 s)")
+    out.update(plan_bench(scenario_path))  # prints the reflector map's figure (issue 27)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb
     print(f"peak resident memory: {peak_mb:.0f} MB")

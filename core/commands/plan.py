@@ -192,9 +192,15 @@ def plot_plan(path, m, scn, chosen) -> None:
     fig.savefig(path)
 
 
-def plan_bench(scenario=api.DEFAULT_SCENARIO, repeats: int = 5) -> dict:
-    """Seconds for a 40x40 map of the paper scenario (surveyed), median of ``repeats`` after one warm call."""
+def plan_bench(scenario=api.DEFAULT_SCENARIO, repeats: int = 5, out=print) -> dict:
+    """Seconds for a 40x40 map of the scenario (surveyed), median of ``repeats`` after one warm
+    call, printed with the load average (``gmti-bias bench``)."""
+    import os
+
     scn = api.load_scenario(scenario)
     api.reflector_map(scn, "surveyed", cells=40)
     times = [api.reflector_map(scn, "surveyed", cells=40).seconds for _ in range(repeats)]
-    return {"plan_40x40_s": float(np.median(times)), "plan_40x40_all_s": times}
+    fig = {"plan_40x40_s": float(np.median(times)), "plan_40x40_all_s": times}
+    out(f"reflector map (gmti-bias plan), 40x40 cells, surveyed: {fig['plan_40x40_s']:.2f} s (median of {repeats}, "
+        f"{min(times):.2f}-{max(times):.2f} s; goal < 2 s; load average {os.getloadavg()[0]:.1f})")
+    return fig

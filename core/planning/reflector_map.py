@@ -54,6 +54,7 @@ from core.budget import check_scenario
 from core.estimation.modes import Mode, parse_mode
 from core.evaluation import pcrlb as pc
 from core.evaluation.observability import weakest_sigma_ratio
+from core.evaluation.result_metrics import PCRLB_MAX_STATES
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import measure
 from core.scenario import Scenario
@@ -68,6 +69,12 @@ CELLS_RANGE = (2, 200)
 
 PLAN_BLOCK_DWELLS = 16
 """Dwells per call of the compiled recursion; the bias covariance is sampled at each block's end."""
+
+MAX_COLUMNS = 256
+"""Reflector positions run through the recursion together (memory: ~0.4 MB each on the paper scenario)."""
+
+PLAN_MAX_STATES = PCRLB_MAX_STATES + 2
+"""Largest joint state of the map's bound: the project's bound's (``PCRLB_MAX_STATES``) and the reflector."""
 
 REFLECTOR_DETECTION_STREAM = 0x5EF1
 """Mixed with the seed into the generator of the reflector's detections (its own stream)."""
@@ -320,6 +327,11 @@ def reflector_map(scn: Scenario, mode: Mode | str, target: str | None = None, ce
     base = planning_base(scn, m)
     world = (prepare or _build)(base)
     movers = target_index(world, target)
+    n_states = 5 * world.n_sensors + 2 * (min(base.fiducials.static_movers_used, world.static_index.size) + 1) \
+        + 2 * world.mover_index.size
+    if n_states > PLAN_MAX_STATES:
+        raise ValueError(f"targets: the map's bound would have {n_states} states (biases, fiducials, the reflector, "
+                         f"2 per mover); at most {PLAN_MAX_STATES} (its cost grows as the cube of the states)")
     meas = simulate(world, base, 1, np.random.default_rng(seed))
     axis = cell_centres_km(base, cells)
     pts = axis if exact or cells <= nodes else chebyshev_points(axis[0], axis[-1], nodes)
@@ -327,7 +339,9 @@ def reflector_map(scn: Scenario, mode: Mode | str, target: str | None = None, ce
     en = 1000.0 * np.concatenate([np.stack([E.ravel(), N.ravel()], axis=1), np.zeros((1, 2))])
     seen = np.repeat(reflector_detections(world, base, seed)[:, None], en.shape[0], axis=1)
     seen[:, -1] = False  # the last column: no reflector, the baseline
-    rms, cov = cell_bounds(world, meas, base, en, seen, movers)
+    parts = [cell_bounds(world, meas, base, en[c:c + MAX_COLUMNS], seen[:, c:c + MAX_COLUMNS], movers)
+             for c in range(0, en.shape[0], MAX_COLUMNS)]
+    rms, cov = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     sigma = bias_sigmas(base.bias)[0]
     g = pts.size
     if pts is axis:

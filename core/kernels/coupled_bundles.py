@@ -27,24 +27,16 @@ class MoverModels(NamedTuple):
     c: np.ndarray
 
 
-class PlainStatic(NamedTuple):
-    """The static movers' tracks outside the joint state (no bias correction): x (N, Ts, 2),
-    P (N, Ts, 2, 2)."""
-
-    x: np.ndarray
-    P: np.ndarray
-
-
 class JointLayout(NamedTuple):
-    """Where each target sits: block (T,) its block's first state in the joint state (-1: none),
-    mover (T,) its mover index (its road; -1: static), static (T,) its static index (-1: mover);
-    per problem in_joint (N, T) it is (or will be) a block, started (N, T) its block is in the
-    state, valid (N, T) its track exists (before this dwell's reports)."""
+    """Where each target sits: block (T,) its block's first state in the joint state, mover (T,)
+    its mover index (its road; -1: static); per problem own_only (N, T) its reports update its
+    block alone (a Schmidt update: a static mover that is not one of the lane's fiducials),
+    started (N, T) its block is in the state, valid (N, T) its track exists (before this dwell's
+    reports)."""
 
     block: np.ndarray
     mover: np.ndarray
-    static: np.ndarray
-    in_joint: np.ndarray
+    own_only: np.ndarray
     started: np.ndarray
     valid: np.ndarray
 

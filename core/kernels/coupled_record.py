@@ -1,6 +1,8 @@
 """Compiled outputs of the coupled estimator (``core.kernels.coupled_steps``): each dwell's
 record (targets' (e, n), covariances, velocities, NEES; the biases and their NEES) and the
-tracker's write-back of every block's marginal into its track's best leaf.
+tracker's write-back of every block's marginal into its track's best leaf. Every static mover
+is a block of the joint state (the fiducials and, with own-only updates, the others: no plain
+static tracks, ``core.tracking.coupled``).
 
 Tests: ``tests/tracking/test_coupled_kernels.py``, ``tests/tracking/test_coupled_tracker.py``.
 """
@@ -16,16 +18,15 @@ from core.kernels.linalg import lu_solve, quad2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma: no cover - compiled
+def joint_record(states, models, layout, truth, roads, s, out):  # pragma: no cover - compiled
     """The dwell's outputs of every problem (NumPy reference ``CoupledEstimator.record``) into out
-    (``JointRecord``): static movers from their joint block (in the joint state) or their plain
-    track, movers from their joint block on their road (the road table row at s: (e, n), the
-    tangent), the NEES of each track in its own state (NaN where no track), the biases and
-    their covariances, and the dwell sensor s's bias NEES against truth.bias (``linalg.lu_solve``)."""
+    (``JointRecord``): static movers from their joint block, movers from their joint block on
+    their road (the road table row at s: (e, n), the tangent), the NEES of each track in its own
+    state (NaN where no track), the biases and their covariances, and the dwell sensor s's bias
+    NEES against truth.bias (``linalg.lu_solve``)."""
     x, P = states
     _, _, mu, _ = models
-    xs, Ps = plain
-    block, mover, static, in_joint, _, valid = layout
+    block, mover, _, _, valid = layout
     truth_en, truth_road, b_true = truth
     tab, off, cnt, length, ds = roads
     en, P_en, ven, mu1, nees, nees_pos, bias, bias_var, bias_P, bias_nees = out
@@ -44,13 +45,8 @@ def joint_record(states, models, plain, layout, truth, roads, s, out):  # pragma
             i = block[t]
             m = mover[t]
             if m < 0:
-                jj = static[t]
-                if i >= 0 and in_joint[p, t]:
-                    e0, e1 = x[p, i], x[p, i + 1]
-                    a, b, c, d = P[p, i, i], P[p, i, i + 1], P[p, i + 1, i], P[p, i + 1, i + 1]
-                else:
-                    e0, e1 = xs[p, jj, 0], xs[p, jj, 1]
-                    a, b, c, d = Ps[p, jj, 0, 0], Ps[p, jj, 0, 1], Ps[p, jj, 1, 0], Ps[p, jj, 1, 1]
+                e0, e1 = x[p, i], x[p, i + 1]
+                a, b, c, d = P[p, i, i], P[p, i, i + 1], P[p, i + 1, i], P[p, i + 1, i + 1]
                 en[p, t, 0], en[p, t, 1] = e0, e1
                 if cov:
                     P_en[lane, run, t, 0, 0], P_en[lane, run, t, 0, 1] = a, b

@@ -66,7 +66,6 @@ from core.kernels.coupled_bundles import (  # re-exported: the estimators build 
     PairPosterior,
     PairPrior,
     PairReport,
-    PlainStatic,
     PoolRows,
     SurveyLinks,
     TrackerDwell,
@@ -95,11 +94,10 @@ from core.kernels.coupled_update import (
     road_pair_updates,
 )
 from core.kernels.devices import _map_share, _wrap
-from core.kernels.steps import _ekf23, _ekf_scratch
 
 __all__ = [  # the kernels and bundles the estimators and tests take from here
     "BiasRecord", "BiasStep", "DwellMeasurement", "JointDwell", "JointLayout", "JointRecord", "JointStates",
-    "JointTruth", "MoverModels", "PairPosterior", "PairPrior", "PairReport", "PlainStatic", "PoolRows",
+    "JointTruth", "MoverModels", "PairPosterior", "PairPrior", "PairReport", "PoolRows",
     "SurveyLinks", "TrackerDwell", "TrackLinks", "blocks_predict", "blocks_write_back", "joint_bias_record",
     "joint_predict", "joint_record", "joint_time_update", "joint_update", "point_updates", "road_pair_updates",
     "stale_blocks", "tracker_updates", "_fast_scratch", "_pair_scratch", "_pair_update", "_report_update",
@@ -108,7 +106,7 @@ __all__ = [  # the kernels and bundles the estimators and tests take from here
 
 
 @njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_meas, s, gate, n_chunks):
+def joint_update(states, models, layout, dwell, sensor, ground, roads, R_meas, s, gate, n_chunks):
     # pragma: no cover - compiled
     """``_joint_update_problems`` on every problem, in n_chunks chunks of consecutive problems run
     in parallel (as the tracker's phases: ``core.tracking.parallel``; no problem reads another's
@@ -116,36 +114,36 @@ def joint_update(states, models, plain, layout, dwell, sensor, ground, roads, R_
     N = states.x.shape[0]
     n = min(N, n_chunks)
     for c in prange(n):
-        _joint_update_problems(c * N // n, (c + 1) * N // n, states, models, plain, layout, dwell,
+        _joint_update_problems(c * N // n, (c + 1) * N // n, states, models, layout, dwell,
                                DwellMeasurement(sensor, ground, roads, R_meas, s), gate)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, gate):
+def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
     # pragma: no cover - compiled
     """The dwell's reports into the joint states of problems [p0, p1), target after target, in place (NumPy
     reference ``CoupledEstimator.update``).
 
-    states, models, plain, layout, dwell: the bundles (``coupled_bundles``); meas
+    states, models, layout, dwell: the bundles (``coupled_bundles``); meas
     (``DwellMeasurement``): the sensor, ground, roads, R_meas and the dwell's sensor s; gate the
     lost-mover gate (``coupled.LOST_GATE``). For each problem p from target dwell.resume[p]:
 
     * a started static block with a report: the whitened update with its Jacobian on the block
-      and sensor s's biases (``_report_update``);
+      and sensor s's biases (``_report_update``); where layout.own_only, the Schmidt update of
+      the block alone (``_lowrank_row``: the optimal gain's block rows, the Joseph form for that
+      gain; no other state's mean moves);
     * a mover without a report (or not started): mu = c; a started mover with a report: if the
       report lies beyond the gate of the moment-matched block's prediction (S over the joint
       state) the problem stops there (the block restarts in Python), else the update under each
       IMM model and the collapse (``_pair_update``), the models' posteriors into models;
-    * a target in the joint state with a report and no block yet: the problem stops there;
-    * a static mover outside the joint state with a report and a track: its plain 2-state
-      Joseph update (no bias), symmetrised; a first report is left to Python.
+    * a target with a report and no block yet: the problem stops there.
 
     dwell.stop[p]: the target where problem p stopped (T: it went through); dwell.n_used counts
-    the reports of started blocks (a lost mover's included)."""
+    the reports of started blocks that updated the biases (a lost mover's included; no
+    own-only report)."""
     x, P = states
     xj, Pj, mu, c = models
-    xs, Ps = plain
-    block, mover, static, in_joint, started, valid = layout
+    block, mover, own_only, started, _ = layout
     z, has, resume, stop, n_used = dwell
     sensor, ground, roads, R_meas, s = meas
     n = x.shape[1]
@@ -165,17 +163,14 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, g
             for b in range(3):
                 R2[j, a, b] = R_meas[a, b]
     w = _measure_scratch()
-    PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the gate's
+    PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the gate's (and the own-only update's)
+    K, u = np.empty((n, 3)), np.empty((2, n))  # the own-only update's
     fast = _fast_scratch(n)
-    ekf = _ekf_scratch(2, 3)
-    xo = np.empty(2)
-    Po = np.empty((2, 2))
     xb_out = np.empty((2, 2))
     Pb_out = np.empty((2, 2, 2))
     w_out = np.empty(2)
     report = PairReport(Hl2, y2, R2)
     post = PairPosterior(xb_out, Pb_out, w_out)
-    zero5 = np.zeros(5)
     for p in range(p0, p1):
         stop[p] = T
         if resume[p] > 0 and resume[p] < T:  # after a start in Python: P exactly symmetric again
@@ -183,13 +178,13 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, g
         for t in range(resume[p], T):
             i = block[t]
             m = mover[t]
-            joint = in_joint[p, t]
-            upd = has[p, t] and started[p, t] and joint
+            upd = has[p, t] and started[p, t]
             if m >= 0 and not upd:
                 mu[p, m, 0] = c[p, m, 0]
                 mu[p, m, 1] = c[p, m, 1]
             if upd:
-                n_used[p] += 1
+                own = own_only[p, t]
+                n_used[p] += not own
                 idx[0] = i
                 idx[1] = i + 1
                 bias = x[p, b0:b0 + 5]
@@ -198,7 +193,10 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, g
                     for a in range(3):
                         y[a] = z[p, t, a] - zp[a]
                     y[1] = _wrap(y[1])
-                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True)
+                    if own:
+                        _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
+                    else:
+                        _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True)
                 else:
                     _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
                     for a in range(3):
@@ -220,20 +218,9 @@ def _joint_update_problems(p0, p1, states, models, plain, layout, dwell, meas, g
                                 xj[p, m, j, a] = xb_out[j, a]
                                 for b in range(2):
                                     Pj[p, m, j, a, b] = Pb_out[j, a, b]
-            elif joint and has[p, t] and not started[p, t]:  # a new block: started in Python
+            elif has[p, t] and not started[p, t]:  # a new block: started in Python
                 stop[p] = t
                 break
-            elif not joint and m < 0 and has[p, t] and valid[p, t]:  # a plain static track
-                jj = static[t]
-                _static_measure(xs[p, jj, 0], xs[p, jj, 1], ground, sensor, zero5, zp, Hl, w)
-                for a in range(3):
-                    y[a] = z[p, t, a] - zp[a]
-                y[1] = _wrap(y[1])
-                _ekf23(xs[p, jj], Ps[p, jj], y, Hl[:, 0:2], R_meas, xo, Po, ekf)
-                for a in range(2):
-                    xs[p, jj, a] = xo[a]
-                    for b in range(2):
-                        Ps[p, jj, a, b] = 0.5 * (Po[a, b] + Po[b, a])
 
 
 @njit(cache=True, nogil=True, error_model="numpy", parallel=True)

@@ -1,12 +1,18 @@
 """The coupled (augmented) estimator: the paper's "full coupled filter" (its future work), modes
 ``<fiducial mode>@coupled``.
 
-Per lane and run one Gaussian state holds both sensors' five biases, the used static movers'
-ground positions (surveyed modes: from the start, with the survey prior, so a survey error is a
-constant of each static mover; non-surveyed: from their first report; ``tracks@coupled``: not
-used) and every mover's (s, s_dot) on its road, with every cross-covariance kept. Every report
-of a state's target updates the whole state (EKF, sequentially target by target within a dwell;
-for the linearised model that equals one stacked update). The information sets are those of the
+Per lane and run one Gaussian state holds both sensors' five biases, every static mover's
+ground position (the used ones in the surveyed modes: from the start, with the survey prior, so a
+survey error is a constant of each static mover; every other: from its first report) and every
+mover's (s, s_dot) on its road, with every cross-covariance kept. Every report of a fiducial or
+a mover updates the whole state (EKF, sequentially target by target within a dwell; for the
+linearised model that equals one stacked update). A static mover that is not one of the lane's
+fiducials (every static mover in ``tracks@coupled``, those beyond
+``fiducials.static_movers_used`` in the others) takes its reports in a Schmidt (own-only) update:
+the optimal gain's rows of its (e, n) and zero elsewhere (the biases and movers learn nothing
+from it: the mode's information set), with the Joseph form (I - K H) P (I - K H)' + K R K', the
+true covariance of that gain's update; its predicted report uses the bias estimate, and its
+cross-covariances with the biases carry the bias error into its (e, n) covariance. The information sets are those of the
 posterior CRLB (``evaluation.pcrlb.information_set``): the movers' reports inform the biases in
 every coupled mode.
 
@@ -35,8 +41,7 @@ A track (a state block) starts from its target's first report: x0 = g(z, b_hat) 
 inverted onto the terrain with the current bias estimate, onto the road for movers), with the
 error x0 - x = -G (H_b b_tilde + v), G = (dz/dx)^-1 on range and azimuth, so its covariance is
 G (H_b P_bb H_b' + R) G' and its cross-covariance with every other state -G H_b P_b,. (a
-diffuse prior updated by that first report, to first order). Static movers outside the joint
-state keep the decoupled modes' plain static tracks (no bias correction). Association: oracle
+diffuse prior updated by that first report, to first order). Association: oracle
 (with gnn / mht: ``core.tracking.coupled_tracker``).
 
 A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its predicted
@@ -53,10 +58,10 @@ where the road IMM answers late (tests/tracking/test_coupled.py).
 Compiled (``CoupledEstimator.compiled``, the default): the time update, the dwell's sequential
 updates and the record run in the kernels of ``core.kernels.coupled_steps``, one call each over
 every (lane, run) problem (``joint_predict``, ``joint_update``, ``joint_record``); a block's start
-(``_start``) and a plain static track's first report stay the NumPy code below, called where
-``joint_update`` stops. ``compiled = False`` runs the NumPy implementation (``joint_update``
-dense Joseph form, one NumPy call per target and model), the reference the kernels are tested
-against (tests/tracking/test_coupled_kernels.py).
+(``_start``) stays the NumPy code below, called where ``joint_update`` stops. ``compiled =
+False`` runs the NumPy implementation (``joint_update`` dense Joseph form, one NumPy call per
+target and model), the reference the kernels are tested against
+(tests/tracking/test_coupled_kernels.py).
 """
 from __future__ import annotations
 
@@ -79,7 +84,6 @@ from core.kernels.coupled_steps import (
     JointStates,
     JointTruth,
     MoverModels,
-    PlainStatic,
 )
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.models.measurement import ground_from_measurement
@@ -136,15 +140,23 @@ def onto_road(table, road, en0, C, P0):
     return s0, np.einsum("na,nad->nd", tan, C), np.einsum("na,nab,nb->n", tan, P0, tan)
 
 
-def joint_update(x, P, y, H, R, mask=None):
+def joint_update(x, P, y, H, R, mask=None, gain_rows=None):
     """EKF update of joint states x (N, n), P (N, n, n) with innovations y (N, m), Jacobians H
     (N, m, n), noise R (m, m); only where mask (N,) (all when None). In place. Returns the
-    log-likelihood ln N(y; 0, S) (N,)."""
+    log-likelihood ln N(y; 0, S) (N,).
+
+    gain_rows (a slice of the states): a Schmidt update, the optimal gain's rows there and zero
+    elsewhere (no other state's mean moves); the Joseph form below is the true covariance of the
+    update with that gain."""
     Ht = np.swapaxes(H, -1, -2)
     PHt = P @ Ht
     S = H @ PHt + R
     S = 0.5 * (S + np.swapaxes(S, -1, -2))
     K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (N, n, m)
+    if gain_rows is not None:
+        keep = np.zeros(P.shape[-1], bool)
+        keep[gain_rows] = True
+        K = np.where(keep[None, :, None], K, 0.0)
     A = np.eye(P.shape[-1]) - K @ H
     P_new = A @ P @ np.swapaxes(A, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)  # Joseph form
     P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
@@ -195,11 +207,11 @@ class CoupledEstimator:
         self.run_of = np.tile(np.arange(R), L)
         self.uses_static = np.array([bool(m.fiducials & {"surveyed", "non_surveyed"}) for m in modes])[self.lane_of]
         self.surveyed = np.array(["surveyed" in m.fiducials for m in modes])[self.lane_of]
-        # layout of the joint state: biases, static movers (U), movers (Tm)
+        # layout of the joint state: biases, static movers (every one), movers (Tm)
         self.nb = N_BIAS * S
-        self.i_static = self.nb + 2 * np.arange(U)
-        self.i_mover = self.nb + 2 * U + 2 * np.arange(self.Tm)
-        n = self.nb + 2 * U + 2 * self.Tm
+        self.i_static = self.nb + 2 * np.arange(si.size)
+        self.i_mover = self.nb + 2 * si.size + 2 * np.arange(self.Tm)
+        n = self.nb + 2 * si.size + 2 * self.Tm
         self.x = np.zeros((self.N, n))
         self.P = np.tile(np.eye(n), (self.N, 1, 1))
         self.P[:, :self.nb, :self.nb] = np.diag(np.tile(self.sigma_b**2, S))
@@ -215,15 +227,13 @@ class CoupledEstimator:
                 self.x[sv, i:i + 2] = survey[self.run_of[sv], u]
                 self.P[sv, i:i + 2, i:i + 2] = settings.survey_cov_m2
             self.started[np.ix_(sv, si[:U])] = True
-        # static movers outside the joint state: plain static tracks (no bias correction)
-        self.xs = np.zeros((self.N, si.size, 2))
-        self.Ps = np.tile(np.eye(2), (self.N, si.size, 1, 1))
         self.valid = np.zeros((self.N, T), bool)
-        # (N, T) the target is (or will be) a block of the joint state: every mover; the used
-        # static movers in the modes with static fiducials
-        self.in_joint = np.ones((self.N, T), bool)
-        self.in_joint[:, si] = False
-        self.in_joint[:, si[:U]] = self.uses_static[:, None]
+        # (N, T) the target's reports update its block alone (a Schmidt update): the static
+        # movers that are not the lane's fiducials (every one in tracks@coupled)
+        self.own_only = np.zeros((self.N, T), bool)
+        self.own_only[:, si] = True
+        self.own_only[:, si[:U]] = ~self.uses_static[:, None]
+        self.in_joint = ~self.own_only  # the target's reports update the whole joint state
         self.t_target = 0.0
         self.restarts = 0  # mover blocks started again after a report outside LOST_GATE
         self.outliers = 0  # mover reports beyond LOST_GATE that updated nothing
@@ -231,17 +241,14 @@ class CoupledEstimator:
         self.out2 = np.zeros((self.N, self.Tm), bool)  # ... the one before
         self.t_report = np.zeros((self.N, self.Tm))  # the time of the mover's last report
         self.c = np.zeros((self.N, self.Tm, 2))
-        # the kernels' layout (``coupled_steps.JointLayout``): each target's block, mover and static index
+        # the kernels' layout (``coupled_steps.JointLayout``): each target's block and mover index
         self.k_block = np.full(T, -1, np.int64)
-        self.k_block[si[:U]] = self.i_static
+        self.k_block[si] = self.i_static
         self.k_block[mi] = self.i_mover
         self.k_mover = np.full(T, -1, np.int64)
         self.k_mover[mi] = np.arange(self.Tm)
-        self.k_static = np.full(T, -1, np.int64)
-        self.k_static[si] = np.arange(si.size)
         self.mi, self.is_static = mi, world.is_static
         self._ou_steps: dict = {}  # dt -> the biases' OU step (``BiasStep``)
-        self.plain_static = bool((~self.in_joint & world.is_static).any())  # static movers outside the joint state
         self.ground, self.roads = self.frame.kernel_arrays, self.table.kernel_arrays
 
     # -- helpers
@@ -258,7 +265,7 @@ class CoupledEstimator:
         return MoverModels(self.xj, self.Pj, self.mu, self.c)
 
     def _layout(self) -> JointLayout:
-        return JointLayout(self.k_block, self.k_mover, self.k_static, self.in_joint, self.started, self.valid)
+        return JointLayout(self.k_block, self.k_mover, self.own_only, self.started, self.valid)
 
     # -- the time update of the whole joint state (called by CoupledBias.predict)
     def time_update(self, dwell: Dwell) -> BiasPrediction:
@@ -336,22 +343,22 @@ class CoupledEstimator:
             self._update_compiled(dwell)
         else:
             self._update_numpy(dwell)
-        self.valid |= self.has & (self.started | ~self.in_joint)
+        self.valid |= self.has & self.started
         self.t_target += time.perf_counter() - t0
 
     def _update_compiled(self, dwell: Dwell) -> None:
         """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target
         whose block must start, or a lost mover), the block starts here (``_start``) and the
-        kernel resumes after it. Then the plain static tracks' first reports."""
+        kernel resumes after it."""
         s, N, T = dwell.sensor, self.N, self.T
         self.n_used = np.zeros(N, np.int64)
         rep = JointDwell(self.z, self.has, np.zeros(N, np.int64), np.empty(N, np.int64), self.n_used)
-        states, plain = JointStates(self.x, self.P), PlainStatic(self.xs, self.Ps)
+        states = JointStates(self.x, self.P)
         mi = self.mi
         reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate
         beyond = np.zeros_like(reported)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
-            joint_kernels.joint_update(states, self._models(), plain, self._layout(), rep, dwell.sensor_state,
+            joint_kernels.joint_update(states, self._models(), self._layout(), rep, dwell.sensor_state,
                                        self.ground, self.roads, self.R_meas, s, LOST_GATE, thread_chunks(N))
             stopped = rep.stop < T
             if not stopped.any():
@@ -378,57 +385,21 @@ class CoupledEstimator:
             self.out2[within] = self.out1[within]
             self.out1[within] = False
             self.t_report[within] = dwell.t_s
-        if not self.plain_static:
-            return
-        first = self.has & ~self.in_joint & ~self.valid & self.is_static
-        for t in np.flatnonzero(first.any(axis=0)):
-            self._plain_first(int(np.searchsorted(self.world.static_index, t)), t, np.flatnonzero(first[:, t]),
-                              dwell)
 
     def _update_numpy(self, dwell: Dwell) -> None:
         """The NumPy reference of ``_update_compiled``."""
         s = dwell.sensor
         self.n_used = np.zeros(self.N, np.int64)
         for t in range(self.T):  # a few targets: sequential updates of the joint state
-            joint = self.in_joint[:, t]
-            upd = self.has[:, t] & self.started[:, t] & joint
+            upd = self.has[:, t] & self.started[:, t]
             if self.world.is_static[t]:
                 self._update_static(t, s, upd, dwell)
             else:
                 self._update_mover(t, s, upd, dwell)
-            self.n_used += upd
-            new = self.has[:, t] & ~self.started[:, t] & joint
+            self.n_used += upd & ~self.own_only[:, t]
+            new = self.has[:, t] & ~self.started[:, t]
             if new.any():
                 self._start(t, s, new, dwell)
-            self._plain_static(t, dwell, ~joint)
-
-    def _plain_static(self, t, dwell, rows):
-        """Static movers outside the joint state: the decoupled modes' uncorrected static track."""
-        if not (self.world.is_static[t] and rows.any()):
-            return
-        j = int(np.searchsorted(self.world.static_index, t))
-        r = np.flatnonzero(rows & self.has[:, t])
-        if not r.size:
-            return
-        first = r[~self.valid[r, t]]
-        if first.size:
-            self._plain_first(j, t, first, dwell)
-        again = r[self.valid[r, t]]
-        if again.size:
-            xs, Ps = self.xs[again, j].copy(), self.Ps[again, j].copy()
-            zp, H, _, _ = predict_static(self.frame, self.noise, xs, np.zeros((again.size, N_BIAS)), dwell)
-            y = self.z[again, t] - zp
-            y[:, 1] = wrap_angle(y[:, 1])
-            joint_update(xs, Ps, y, H, self.R_meas)
-            self.xs[again, j], self.Ps[again, j] = xs, Ps
-
-    def _plain_first(self, j, t, first, dwell) -> None:
-        """Plain static track j (target t) from its first report in rows ``first``."""
-        z = self.z[first, t]
-        self.xs[first, j] = ground_from_measurement(z, np.zeros((first.size, N_BIAS)), dwell.X_s, dwell.R_s, self.frame)
-        zp, H, _, _ = predict_static(self.frame, self.noise, self.xs[first, j], np.zeros((first.size, N_BIAS)), dwell)
-        G = np.linalg.inv(H[:, :2, :])
-        self.Ps[first, j] = G @ self.R_meas[:2, :2] @ np.swapaxes(G, -1, -2)
 
     def _H_full(self, t, s, H, Hb, n_rows):
         Hf = np.zeros((n_rows, 3, self.x.shape[1]))
@@ -446,7 +417,11 @@ class CoupledEstimator:
         y = self.z[r, t] - zp
         y[:, 1] = wrap_angle(y[:, 1])
         x, P = self.x[r], self.P[r]
-        joint_update(x, P, y, self._H_full(t, s, H, Hb, r.size), self.R_meas)
+        Hf = self._H_full(t, s, H, Hb, r.size)
+        own = self.own_only[r, t]
+        joint_update(x, P, y, Hf, self.R_meas, mask=~own)
+        if own.any():  # the Schmidt update: the gain's rows of the block alone
+            joint_update(x, P, y, Hf, self.R_meas, mask=own, gain_rows=slice(i, i + 2))
         self.x[r], self.P[r] = x, P
 
     def _update_mover(self, t, s, upd, dwell):
@@ -580,8 +555,8 @@ class CoupledEstimator:
                           _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], _view(out.bias_nees[k], (N,)))
         truth = JointTruth(self.world.truth_en_m[k], self.world.truth_road_state[k],
                            self.meas.bias_true[k][self.run_of, s])
-        joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), PlainStatic(self.xs, self.Ps),
-                                   self._layout(), truth, self.roads, s, rec)
+        joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), self._layout(), truth, self.roads,
+                                   s, rec)
         out.track_valid[k] = self.valid.reshape(L, R, T)
         out.n_fiducials[k] = self.n_used.reshape(L, R)
 
@@ -594,12 +569,9 @@ class CoupledEstimator:
         Pen = np.full((self.N, self.T, 2, 2), np.nan)
         nees = np.full((self.N, self.T), np.nan)
         nees_pos = np.full((self.N, self.T), np.nan)
-        for jj, t in enumerate(si):  # a few static movers: in the joint state, or plain tracks
-            x, P = self.xs[:, jj], self.Ps[:, jj]
-            if jj < self.U:
-                inj, i = self.in_joint[:, t], self._block(t)
-                x = np.where(inj[:, None], self.x[:, i:i + 2], x)
-                P = np.where(inj[:, None, None], self.P[:, i:i + 2, i:i + 2], P)
+        for t in si:  # a few static movers: their joint blocks
+            i = self._block(t)
+            x, P = self.x[:, i:i + 2], self.P[:, i:i + 2, i:i + 2]
             en[:, t], Pen[:, t] = x, P
             nees[:, t] = nees_pos[:, t] = nees2(x - w.truth_en_m[k, t], P)
         if mi.size:

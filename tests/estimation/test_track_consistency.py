@@ -91,8 +91,10 @@ def test_scripted_coupled_static_movers_in_band(scripted_figures):
         assert fig["surveyed@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85
 
 
-@pytest.mark.xfail(strict=True, reason="tracks@coupled leaves the static movers outside its joint state: their "
-                   "plain tracks ignore the bias (NEES ~150)")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured, seed 1: static movers (e, n) in band at 39 % of the dwells, median 1.41 of the dof, above the 99.9 % "
+    "bound at 57 % (own-only blocks of the joint state: their error is the biases' along the movers' common "
+    "directions, overconfident as non_surveyed@coupled's; before, plain tracks that ignored the bias: NEES ~150)"))
 def test_scripted_tracks_coupled_static_movers(scripted_figures):
     for fig in scripted_figures:
         assert fig["tracks@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85

@@ -43,6 +43,31 @@ def test_the_update_is_masked_and_returns_the_gaussian_log_likelihood():
     assert ll[0] == pytest.approx(-0.5 * (0.5 + 2 * np.log(2.0) + 2 * np.log(2 * np.pi)))
 
 
+def test_the_own_only_update_moves_its_block_alone_and_its_covariance_is_true():
+    """The Schmidt (own-only) update of tracks@coupled's static movers (``gain_rows``): the other
+    states' means and their covariance stay as they were, and the covariance it returns is that
+    of its errors. Checked by Monte Carlo on a linear model (truth drawn from the prior, one
+    report): 40000 draws, the sample covariance of the errors within 3 % of the returned P."""
+    rng = np.random.default_rng(11)
+    n, M = 5, 40000
+    A = rng.normal(size=(n, n))
+    P0 = A @ A.T + np.eye(n)
+    H = rng.normal(size=(3, n))
+    R = np.diag([2.0, 0.5, 1.0])
+    truth = rng.multivariate_normal(np.zeros(n), P0, size=M)
+    z = truth @ H.T + rng.multivariate_normal(np.zeros(3), R, size=M)
+    x, P = np.zeros((M, n)), np.tile(P0, (M, 1, 1))
+    joint_update(x, P, z, np.tile(H, (M, 1, 1)), R, gain_rows=slice(1, 3))
+    assert np.all(x[:, [0, 3, 4]] == 0.0)
+    np.testing.assert_allclose(P[0][np.ix_([0, 3, 4], [0, 3, 4])], P0[np.ix_([0, 3, 4], [0, 3, 4])], rtol=1e-12)
+    e = x - truth
+    d = 1.0 / np.sqrt(np.diag(P[0]))
+    assert np.abs(d[:, None] * (e.T @ e / M - P[0]) * d[None, :]).max() < 0.03  # in units of the sigmas
+    optimal_x, optimal_P = np.zeros((1, n)), P0[None].copy()
+    joint_update(optimal_x, optimal_P, z[:1], H[None], R)
+    np.testing.assert_allclose(P[0][1:3, 1:3], optimal_P[0][1:3, 1:3], rtol=1e-9)  # the block's: the optimal one's
+
+
 def test_with_nothing_to_couple_it_is_the_decoupled_filter(monkeypatch):
     """Biases switched off and both IMM models the same: the coupled tracks@coupled lane and the
     no_bias lane are the same filter (the joint state's mover blocks are then independent and

@@ -140,8 +140,8 @@ def _assert_same(fast, ref):
 def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, modes, covariance_runs):
     """Every array of est (tracks, covariances, NEES, biases, their NEES, fiducial counts) of the
     compiled kernels equals the NumPy reference's to REL_TOL of its scale; so does HTLE.
-    tracks@coupled has static movers outside the joint state (plain tracks); with two lanes
-    and full covariances of both runs the record's lane / run split is checked too."""
+    tracks@coupled takes its static movers' reports in own-only (Schmidt) updates; with two
+    lanes and full covariances of both runs the record's lane / run split is checked too."""
     fast, ref = _both(monkeypatch, modes, covariance_runs=covariance_runs)
     _assert_same(fast, ref)
     for m in modes:

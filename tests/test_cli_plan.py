@@ -64,3 +64,10 @@ def test_bad_flags_give_one_line_and_status_2_and_write_nothing(argv, needle, tm
     err = capsys.readouterr().err.strip()
     assert needle in err and "\n" not in err
     assert not out.exists()
+
+
+def test_plan_with_add_0_writes_the_map_and_the_scenario_as_it_is(tmp_path):
+    out = tmp_path / "map"
+    assert cli.main(["plan", "--cells", "3", "--add", "0", "--out", str(out)]) == 0
+    assert [r["order"] for r in _rows(out / "chosen.csv")] == ["0"]
+    assert api.load_scenario(out / "planned.toml") == api.load_scenario(api.DEFAULT_SCENARIO)

@@ -100,12 +100,8 @@ def plan(scenario: str, mode: str, target: str | None, add: int, cells: int, run
     api.plan_kind(mode)  # one line naming the mode and the modes allowed
     t0 = time.perf_counter()
     maps: list = []
-    if add:
-        choices = api.choose_reflectors(scn, mode, target, k=add, cells=cells, seed=seed, runs=runs, maps=maps,
-                                        with_baseline=True)
-    else:
-        maps.append(api.reflector_map(scn, mode, target, cells, seed))
-        choices = [api.baseline_choice(scn, mode, target, seed, runs, maps[0])]
+    choices = api.choose_reflectors(scn, mode, target, k=add, cells=cells, seed=seed, runs=runs, maps=maps,
+                                    with_baseline=True)
     first = maps[0]
     planned = api.with_reflectors(scn, [(c.east_km, c.north_km) for c in choices if c.order], mode)
     text = api.scenario_to_toml(planned)

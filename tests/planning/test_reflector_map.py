@@ -3,6 +3,8 @@ scenario with the reflector actually added), the interpolation against the map c
 cell, the greedy choice, the mode mapping and the refusals."""
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,23 @@ def test_bad_target_cells_and_counts_are_refused_in_one_line(paper):
         api.choose_reflectors(paper, "surveyed", k=21)
     with pytest.raises(ValueError, match=r"runs = -1"):
         api.choose_reflectors(paper, "surveyed", k=1, runs=-1)
+
+
+def test_positions_in_chunks_give_the_same_map(paper, monkeypatch):
+    rm = importlib.import_module("core.planning.reflector_map")  # the module (the package exports the function)
+
+    whole = api.reflector_map(paper, "tracks", cells=3, exact=True)
+    monkeypatch.setattr(rm, "MAX_COLUMNS", 4)  # 9 cells and the baseline in chunks of 4, 4, 2
+    chunked = api.reflector_map(paper, "tracks", cells=3, exact=True)
+    np.testing.assert_array_equal(chunked.rms_htle_m, whole.rms_htle_m)
+    np.testing.assert_array_equal(chunked.weakest_bias_sigma, whole.weakest_bias_sigma)
+    assert chunked.baseline_rms_htle_m == whole.baseline_rms_htle_m
+
+
+def test_a_bound_beyond_the_state_limit_is_refused(paper, monkeypatch):
+    rm = importlib.import_module("core.planning.reflector_map")  # the module (the package exports the function)
+
+    monkeypatch.setattr(rm, "PLAN_MAX_STATES", 27)  # the paper's surveyed map has 10 + 2 x 6 + 2 x 3 = 28
+    with pytest.raises(ValueError, match=r"the map's bound would have 28 states .* at most 27"):
+        api.reflector_map(paper, "surveyed", cells=2)
+    assert api.reflector_map(paper, "tracks", cells=2).nodes == 0  # 10 + 2 + 6 = 18

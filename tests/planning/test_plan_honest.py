@@ -28,8 +28,9 @@ from core.evaluation import pcrlb as pc
 from core.evaluation.metrics import time_average
 from core.simulation import simulate
 
-RUNS = 30
-"""Monte-Carlo runs per cell: the fewest at which the best and the worst cell are resolved."""
+RUNS = 20
+"""Monte-Carlo runs per cell: at 10 none of the four > 5 % pairs is resolved, at 20 three (the best
+against the worst among them), at 30 all four (docs/planning.md)."""
 CELLS = 8
 """Cells per axis: more than ``PLAN_NODES``, so that the map's values are interpolated ones."""
 

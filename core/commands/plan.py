@@ -61,7 +61,10 @@ class PlanCommand:
             "cell, K reflectors chosen greedily, the planned scenario")
 
     def configure(self, p: argparse.ArgumentParser) -> None:
-        p.description = (__doc__ or "").split("\n\n")[0].replace("\n", " ")
+        p.description = ("Where one more surveyed reflector helps most: the bound (posterior CRLB) on the target's "
+                         "time-averaged RMS HTLE with a reflector at each cell of the terrain square, K reflectors "
+                         "placed one after another on it, and the planned scenario. Writes plan.csv, plan.png, "
+                         "chosen.csv and planned.toml into --out (docs/planning.md).")
         p.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
         p.add_argument("--mode", default="surveyed",
                        help="surveyed, surveyed@coupled (a union with surveyed), tracks or tracks@coupled "

@@ -33,15 +33,16 @@ How it is computed
 The full bound's recursion (``pcrlb._advance``, the same compiled kernels and state layout:
 both sensors' biases, the used static movers and the reflector, every mover's (s, s_dot)) is
 run for many reflector positions at once, one per column of the kernel's run axis, against the
-one run's measurements. A full recursion per cell (1600 for 40 x 40) takes ~20 s, so the
-recursion runs at ``nodes x nodes`` Chebyshev points (second kind, ``PLAN_NODES`` = 6) of the grid's span and the
-cells are interpolated (barycentric Lagrange, tensor product): the bound varies with the
-reflector's position only through the reports' geometry, smoothly over a region 10 km across
-at 100 km. The time-averaged RMS is interpolated as it is; the weakest direction from the
-interpolated window-averaged bias covariances (whose entries are smooth; their largest
-eigenvalue need not be). ``exact=True`` runs the recursion at every cell instead. The error
-of the interpolation against ``exact=True`` is measured in docs/planning.md and tested
-(tests/planning/).
+one run's measurements (the reflector's detections drawn from their own stream of the seed,
+``reflector_detections``). A full recursion per cell (1600 for 40 x 40) takes 15-40 s, so the
+recursion runs at ``nodes x nodes`` Chebyshev points (second kind, ``PLAN_NODES`` = 6) of the
+grid's span and the cells are interpolated (barycentric Lagrange, tensor product): the bound
+varies with the reflector's position only through its reports' geometry, smoothly. The
+time-averaged RMS is interpolated as it is; the weakest direction from the interpolated
+window-averaged bias covariances (whose entries are smooth; their largest eigenvalue need not
+be). ``exact=True`` runs the recursion at every cell instead. Against it, over 40 x 40 cells:
+at most 1e-5 relative (paper scenario, surveyed), 1.2e-4 (tracks), 9e-4 (the same over an 80 km
+terrain); docs/planning.md, tests/planning/.
 """
 from __future__ import annotations
 

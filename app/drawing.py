@@ -250,9 +250,10 @@ def heat_rgb(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def heat_image(values_ny_nx: np.ndarray, lo: float, hi: float, pixels_per_cell: int = 4) -> np.ndarray:
-    """A (ny, nx) grid whose row 0 is the SOUTH edge as a north-up image (row 0 = north), each cell
-    a block of pixels_per_cell squared pixels (crisp cells under the texture's filtering)."""
-    rgb = heat_rgb(values_ny_nx, lo, hi)[::-1]
+    """A (ny, nx) grid whose row 0 is the SOUTH edge as an image for viser's ``add_image``, which
+    draws an image's row 0 at its -y (south) edge (checked in Chromium: tests/app/test_browser.py),
+    each cell a block of pixels_per_cell squared pixels (crisp cells under the texture's filtering)."""
+    rgb = heat_rgb(values_ny_nx, lo, hi)
     return np.repeat(np.repeat(rgb, pixels_per_cell, axis=0), pixels_per_cell, axis=1)
 
 

@@ -113,7 +113,8 @@ def draw_map(sc, g: api.SceneGeometry) -> MapLayers:
     e0, e1 = en[..., 0].min(), en[..., 0].max()
     n0, n1 = en[..., 1].min(), en[..., 1].max()
     post_m = 1000.0 * (e1 - e0) / max(en.shape[1] - 1, 1)
-    img = drawing.hillshade_rgb(g.terrain_height_m, post_m, exaggeration=15.0)
+    # north-up (row 0 = north) turned south-up: viser draws an image's row 0 at its -y (south) edge
+    img = drawing.hillshade_rgb(g.terrain_height_m, post_m, exaggeration=15.0)[::-1]
     relief = sc.add_image("/terrain/relief", img, render_width=e1 - e0, render_height=n1 - n0,
                           position=((e0 + e1) / 2, (n0 + n1) / 2, -0.05), cast_shadow=False, receive_shadow=False)
     segs, _ = drawing.contour_segments(en[..., 0], en[..., 1], g.terrain_height_m, 10.0, -0.04)

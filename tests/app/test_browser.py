@@ -300,3 +300,43 @@ def test_a_reflector_added_by_a_click_and_dragged_changes_the_curves_and_downloa
     dash.editing.mode.value = editing.OFF
     assert dash.worker.wait_idle(120)
     assert dash.base == start
+
+
+def test_the_reflector_map_is_drawn_north_up_where_its_cells_are(served, page, tmp_path):
+    """The Plan folder's map seen from straight above: the colour under the projection of a cell
+    centre is that cell's colour, not its mirror cell's (north-south, and east-west), at the
+    cells that differ most from their mirror. viser draws an image's row 0 at its south edge: a
+    map drawn flipped fails here."""
+    from PIL import Image
+
+    from app import drawing
+
+    dash, _, _ = served
+    assert dash.worker.wait_idle(120)
+    dash.planning.cells.value = 10
+    dash.planning.request_map()
+    assert dash.planning.worker.wait_idle(120)
+    m = dash.planning.answer.map
+    client = next(iter(dash.server.get_clients().values()))
+    with client.atomic():  # straight down, north up (offset a little south), the whole map in view
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = (0.0, -0.01, 30.0)
+        client.camera.look_at = (0.0, 0.0, 0.0)
+    assert wait_until(lambda: np.allclose(client.camera.position, (0.0, -0.01, 30.0), atol=1e-3), 20)
+    page.wait_for_timeout(1500)
+    shot = tmp_path / "plan_map_top.png"
+    page.screenshot(path=str(shot))
+    pixels = np.asarray(Image.open(shot).convert("RGB"), float)
+    box = page.locator("canvas").first.bounding_box()
+    v = m.rms_htle_m
+    colour = drawing.heat_rgb(v, np.nanmin(v), np.nanmax(v)).astype(float)
+    inner = np.zeros(v.shape, bool)
+    inner[1:-1, 1:-1] = True  # not the edge cells: the scale bar's label lies over the south edge
+    for axis in (0, 1):  # the north-south mirror, the east-west one
+        i, j = np.unravel_index(int(np.nanargmax(np.where(inner, np.abs(v - np.flip(v, axis)), -1.0))), v.shape)
+        mi, mj = (v.shape[0] - 1 - i, j) if axis == 0 else (i, v.shape[1] - 1 - j)
+        x, y = screen_point(client, (m.east_km[j], m.north_km[i], 0.0), box)
+        seen = np.median(pixels[int(y) - 2:int(y) + 3, int(x) - 2:int(x) + 3].reshape(-1, 3), axis=0)
+        assert np.linalg.norm(seen - colour[i, j]) < np.linalg.norm(seen - colour[mi, mj]), (i, j, seen)
+    dash.planning.visible.value = False
+    dash.map.set_camera(client, "region")

@@ -115,4 +115,5 @@ def test_heat_colours_are_ordered_and_grey_without_a_value():
     assert np.all(np.diff(lum) > 0)  # lighter as the value grows
     img = drawing.heat_image(np.array([[0.0, 1.0], [1.0, 1.0]]), 0.0, 1.0, pixels_per_cell=3)
     assert img.shape == (6, 6, 3)
-    assert tuple(img[-1, 0]) == drawing.HEAT_ANCHORS[0]  # the south-west cell at the image's bottom left
+    assert tuple(img[0, 0]) == drawing.HEAT_ANCHORS[0]  # the south-west cell in row 0 (viser's south edge)
+    assert tuple(img[0, -1]) == tuple(img[-1, 0]) == drawing.HEAT_ANCHORS[-1]

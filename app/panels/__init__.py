@@ -11,6 +11,9 @@
     controls.py     Biases, Detection, Fiducials and Modes folders: the estimator's inputs
     map.py          Map folder, the map's floating legend and view buttons, and the 3-D scene
                     (layers drawn by app/scene.py), cameras
+    editing.py      Edit on the map folder: clicks and drag handles that add, move and delete
+                    static movers and move orbits (core's edits), undo
+    planning.py     Plan folder: the reflector map on the ground, Choose for me, Apply
     sweep.py        Sweeps folder: a sweep.parquet's HTLE against an axis; a point's settings
 
 A panel builds its folder(s) in ``__init__``, handles what happens inside it (a results

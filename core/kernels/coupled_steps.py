@@ -133,8 +133,9 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
       the block alone (``_lowrank_row``: the optimal gain's block rows, the Joseph form for that
       gain; no other state's mean moves);
     * a mover without a report (or not started): mu = c; a started mover with a report: if the
-      report lies beyond the gate of the moment-matched block's prediction (S over the joint
-      state) the problem stops there (the block restarts in Python), else the update under each
+      report lies beyond the gate under both IMM models (S over the joint state, the block at
+      each model's own prior: the smaller distance, as the decoupled oracle's gate) the problem
+      stops there (the block restarts in Python), else the update under each
       IMM model and the collapse (``_pair_update``), the models' posteriors into models;
     * a target with a report and no block yet: the problem stops there.
 
@@ -198,18 +199,16 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
                     else:
                         _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True)
                 else:
-                    _road_measure(roads, m, x[p, i], x[p, i + 1], sensor, bias, zp, Hl, w)
-                    for a in range(3):
-                        y[a] = z[p, t, a] - zp[a]
-                    y[1] = _wrap(y[1])
-                    if _gate_d2(P[p], idx, Hl, y, R_meas, PHt, S, Si) > gate:  # lost: restart in Python
-                        stop[p] = t
-                        break
+                    d2 = np.inf  # the gate's distance: the smaller over the IMM models
                     for j in range(2):
                         _road_measure(roads, m, xj[p, m, j, 0], xj[p, m, j, 1], sensor, bias, zp, Hl2[j], w)
                         for a in range(3):
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
+                        d2 = min(d2, _gate_d2(P[p], idx, Hl2[j], y2[j], R_meas, Pj[p, m, j], PHt, S, Si))
+                    if gate < d2 < np.inf:  # lost under both models: restart in Python
+                        stop[p] = t
+                        break
                     if _pair_update(x[p], P[p], idx, PairPrior(xj[p, m], Pj[p, m], c[p, m]), report, post, fast, n,
                                     True):
                         for j in range(2):

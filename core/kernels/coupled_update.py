@@ -9,7 +9,7 @@ by ``core.kernels.coupled_steps``'s dwell updates).
 * the tracker's low-rank form with the Schmidt (own-only) option (``_lowrank_row``,
   ``_road_pair_row``; ``point_updates``, ``road_pair_updates`` over many rows, tested against
   ``coupled_tracker.lowrank_update``);
-* the lost-mover gate's distance over the joint state (``_gate_d2``).
+* the lost-mover gate's distance over the joint state under one IMM model (``_gate_d2``).
 
 The 3 x 3 inverses and quadratic forms are ``core.kernels.linalg``'s. Tests:
 ``tests/tracking/test_coupled_kernels.py``, ``tests/tracking/test_coupled_tracker.py``.
@@ -465,17 +465,19 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
-    """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R (the report's predicted covariance over the
-    whole joint state; as the NumPy reference's solve, whatever the sign of S; inf where S is
-    singular)."""
+def _gate_d2(P, idx, Hl, y, R, Pb, PHt, S, Si):  # pragma: no cover - compiled
+    """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R, the report's predicted covariance over the
+    whole joint state under one IMM model: the block (idx[:2]) at that model's Pb (2, 2), its
+    cross-covariances the joint's (shared by the models); inf where S is not positive definite
+    (the decoupled oracle's gate, ``gating.road_outside_gate``, skips such a model)."""
     k = idx.size
     for t in range(k):
         a = idx[t]
         for r in range(3):
             acc = 0.0
             for q in range(k):
-                acc += P[a, idx[q]] * Hl[r, q]
+                v = Pb[t, q] if t < 2 and q < 2 else P[a, idx[q]]
+                acc += v * Hl[r, q]
             PHt[a, r] = acc
     for r in range(3):
         for c in range(3):
@@ -488,7 +490,7 @@ def _gate_d2(P, idx, Hl, y, R, PHt, S, Si):  # pragma: no cover - compiled
             v = 0.5 * (S[r, c] + S[c, r])
             S[r, c] = v
             S[c, r] = v
-    if inv3_sym(S, Si)[0] == -np.inf:
+    if inv3_spd(S, Si) == -np.inf:
         return np.inf
     return quad3(y, Si)
 

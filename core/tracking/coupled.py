@@ -45,7 +45,8 @@ diffuse prior updated by that first report, to first order). Association: oracle
 (with gnn / mht: ``core.tracking.coupled_tracker``).
 
 A mover's report beyond ``LOST_GATE`` (chi-square, 3 dof, at 1 - 1e-6) of its predicted
-measurement updates nothing (an outlier: the mover's models keep their predictions); the block
+measurement under both IMM models (the smaller distance, as the decoupled oracle's gate)
+updates nothing (an outlier: the mover's models keep their predictions); the block
 restarts from such a report when one of the mover's two previous reports lay beyond the gate
 too, or when it had none for more than ``LOST_COAST_S`` (``gating``: the decoupled oracle's own
 rule, ``CoupledEstimator._lost_again``). A track that has lost its target (on the dense grid: a
@@ -490,20 +491,33 @@ class CoupledEstimator:
 
     def _outside_gate(self, m, i, t, s, r, dwell) -> np.ndarray:
         """(len(r),) bool: the report of mover m lies outside ``LOST_GATE`` of its predicted
-        measurement (the moment-matched block, S = H P H' + R over the whole joint state).
+        measurement under both IMM models (S = H P H' + R over the whole joint state, the block
+        at each model's own x_j, P_j, the cross-covariances shared): the smaller distance, as
+        the decoupled oracle's gate (``gating.road_outside_gate``; a model whose S is not positive
+        definite is skipped, a report with none is not outside).
 
         A consistent filter puts a report there once in 10^6; a track that has lost its target
         (on the dense grid: a start on the wrong leg, a long MDV notch) puts every report there,
-        and updating the joint state with them would drag every bias and track with it."""
-        x, P = self.x[r], self.P[r]
-        zp, H, Hb, _ = predict_road(self.table, self.noise, np.full(r.size, m), x[:, i:i + 2], x[:, self._bias(s)],
-                                    dwell)
-        y = self.z[r, t] - zp
-        y[:, 1] = wrap_angle(y[:, 1])
-        Hf = self._H_full(t, s, H, Hb, r.size)
-        S = Hf @ P @ np.swapaxes(Hf, -1, -2) + self.R_meas
-        d2 = np.einsum("ni,ni->n", y, np.linalg.solve(S, y[..., None])[..., 0])
-        return d2 > LOST_GATE
+        and updating the joint state with them would drag every bias and track with it. Under
+        the moment-matched block alone (before) a speed change that only the manoeuvre model
+        explains put its first reports beyond the gate, and the restart that followed, from one
+        report, could land on the wrong leg of a bend (dense grid: mover-026 at 781.5 s, -240 m)."""
+        d2 = np.full(r.size, np.inf)
+        for j in range(2):
+            x, P = self.x[r].copy(), self.P[r].copy()
+            x[:, i:i + 2], P[:, i:i + 2, i:i + 2] = self.xj[r, m, j], self.Pj[r, m, j]
+            zp, H, Hb, _ = predict_road(self.table, self.noise, np.full(r.size, m), x[:, i:i + 2],
+                                        x[:, self._bias(s)], dwell)
+            y = self.z[r, t] - zp
+            y[:, 1] = wrap_angle(y[:, 1])
+            Hf = self._H_full(t, s, H, Hb, r.size)
+            S = Hf @ P @ np.swapaxes(Hf, -1, -2) + self.R_meas
+            S = 0.5 * (S + np.swapaxes(S, -1, -2))
+            pd = np.all(np.linalg.eigvalsh(S) > 0.0, axis=-1)
+            S = np.where(pd[:, None, None], S, np.eye(3))
+            dj = np.einsum("ni,ni->n", y, np.linalg.solve(S, y[..., None])[..., 0])
+            d2 = np.minimum(d2, np.where(pd, dj, np.inf))
+        return (d2 > LOST_GATE) & np.isfinite(d2)
 
     def _start(self, t, s, rows, dwell):
         """A target's block enters the joint state from its first report (module docstring)."""

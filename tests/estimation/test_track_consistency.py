@@ -63,7 +63,11 @@ def test_model_motion_nees_in_band(model_figures, mode):
     pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
         "measured: static movers (e, n) in band at 82 % of the dwells (seed 9101; 100 % at seed 7001)"))),
     pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured: static movers (e, n) in band at 47 % of the dwells (seed 9101; 96 % at seed 7001)")))])
+        "measured: static movers (e, n) in band at 47 % of the dwells (seed 9101; 96 % at seed 7001). Out of an "
+        "honest filter's reach: errors drawn from the estimator's own joint covariance of the static blocks (50 "
+        "worlds, seed 9101) are in band at 74 %, as the five static movers share the biases' error (correlation "
+        "0.37) and the band assumes independent samples; the joint state's NEES is 0.97-1.04 of its dof, the "
+        "common shift's (1 dof) 0.87-1.35 (seeds 7001, 9101)")))])
 def test_model_motion_static_movers_in_band(model_figures, mode):
     assert model_figures[mode]["static_movers (e, n)"]["in_band"] >= 0.85
 
@@ -79,9 +83,10 @@ def _scripted_ok(figures, mode):
 @pytest.mark.parametrize("mode", [
     "no_bias", "surveyed@coupled",
     pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 29 % of the dwells (seed 31337: 9 %)"))),
+        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 21 % of the dwells (seed 31337: 11 %); the biases' "
+        "common shift is dragged at the speed ramps (its NEES 1.2 -> 1.8 at the 800 s ramp, 50 runs)"))),
     pytest.param("tracks@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 21 % of the dwells (seed 31337: 9 %)")))])
+        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 63 % of the dwells (seed 31337: 9 %)")))])
 def test_scripted_nees_median_and_overconfident_share(scripted_figures, mode):
     _scripted_ok(scripted_figures, mode)
 
@@ -92,7 +97,7 @@ def test_scripted_coupled_static_movers_in_band(scripted_figures):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured, seed 1: static movers (e, n) in band at 39 % of the dwells, median 1.41 of the dof, above the 99.9 % "
+    "measured, seed 1: static movers (e, n) in band at 39 % of the dwells, median 1.40 of the dof, above the 99.9 % "
     "bound at 57 % (own-only blocks of the joint state: their error is the biases' along the movers' common "
     "directions, overconfident as non_surveyed@coupled's; before, plain tracks that ignored the bias: NEES ~150)"))
 def test_scripted_tracks_coupled_static_movers(scripted_figures):

@@ -162,30 +162,26 @@ def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
     assert np.nanmax(per_track[1][:, movers]) < 150.0
 
 
-def test_the_coupled_filter_restarts_only_after_the_speed_ramps(monkeypatch):
-    """At a 1e-6 gate a consistent filter restarts about once per 10^6 reports; the paper
-    scenario's 8 runs hold about 2 x 10^4 mover reports. The road IMM answers a speed change late
-    (filters.target_filter.road_motion_design), so a mover's reports just after a scripted ramp
-    lie beyond the gate: measured (8 runs, seed 1, surveyed@ and non_surveyed@coupled) every
-    report beyond it, and every restart (two of three reports beyond it), came during a ramp or
-    within 15 s of its end; none elsewhere."""
+def test_no_paper_report_lies_beyond_the_gate_of_both_imm_models(monkeypatch):
+    """At a 1e-6 gate a consistent filter puts a report beyond it about once per 10^6 reports; the
+    paper scenario's 8 runs hold about 2 x 10^4 mover reports. The gate is the smaller distance
+    over the two IMM models (``CoupledEstimator._outside_gate``, as the decoupled oracle's):
+    measured (8 runs, seed 1, surveyed@ and non_surveyed@coupled), no report beyond it. Under the
+    moment-matched block's S alone (before), a mover's first reports in a speed ramp, which only
+    the manoeuvre model explains, lay beyond it at every ramp and restarted the block from one
+    report (on the dense grid, onto the wrong leg of a bend)."""
     from core.tracking import coupled
 
     log = []
     real = coupled.CoupledEstimator._lost_again
 
     def lost_again(self, m, r, out, t_s):
-        again = real(self, m, r, out, t_s)
         if out.any():
-            log.append((t_s, m, int(again.sum())))
-        return again
+            log.append((t_s, m))
+        return real(self, m, r, out, t_s)
 
     monkeypatch.setattr(coupled.CoupledEstimator, "_lost_again", lost_again)
-    res = api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("surveyed@coupled", "non_surveyed@coupled"), runs=8,
-                  seed=1)
-    assert log and sum(n for *_, n in log) >= 1
-    for t_s, m, _ in log:
-        p = res.world.paths[m]
-        ramp = p.spd_a[:-1] != 0
-        starts, ends = p.spd_t0[:-1][ramp], p.spd_t0[1:][ramp]  # each ramp's start and end
-        assert ((t_s >= starts) & (t_s <= ends + 15.0)).any(), (t_s, m, starts, ends)
+    made = _capture_coupled(monkeypatch)
+    api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("surveyed@coupled", "non_surveyed@coupled"), runs=8, seed=1)
+    assert made and made[0].restarts == 0 and made[0].outliers == 0
+    assert log == []

@@ -209,12 +209,21 @@ def test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit():
 
 def test_a_split_point_under_gnn_on_the_clutter_file_gives_one_tasks_numbers():
     """The same with the tracker (gnn, clutter): its per-run arrays, counts and fiducial log
-    merged (the log in (dwell, problem) order, as the whole writes it)."""
+    merged; the log (problems renumbered, sorted by dwell and problem) is the whole's."""
+    from core.commands import sweep_tasks
+
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": "gnn"})
-    whole, split = _split_and_whole(scn, ["bias_comp", "tracks"], 3, 2)
+    modes = ["bias_comp", "tracks"]
+    whole, split = _split_and_whole(scn, modes, 3, 2)
     assert np.isfinite(whole["gospa_m"]).any()
     pd.testing.assert_frame_equal(split, whole, check_exact=True)
+    one = api.run(scn, modes, runs=3, seed=5).est.tracker
+    chunks = [sweep_tasks.run_chunk(scn, modes, 3, 5, a, b) for a, b in sweep_tasks.run_chunks(3, 2)]
+    merged = sweep_tasks.merge_runs(api.parse_modes(modes), chunks, 3).tracker
+    assert len(one.fiducial_log) > 100 and np.array_equal(merged.fiducial_log, one.fiducial_log)
+    for name in (*sweep_tasks.TRACKER_RUNS_AXIS, *sweep_tasks.TRACKER_COUNTS):
+        assert np.array_equal(getattr(merged, name), getattr(one, name), equal_nan=True), name
 
 
 def test_a_failed_point_is_its_one_line_error_not_an_exception():

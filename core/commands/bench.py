@@ -492,6 +492,9 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
           f"defaults, every CSV file and no figure (goal < 1 s); {out['cli_run_1_plot_s']:.2f} s with htle.png "
           f"as well (--plot); {out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle")
     out.update(stonesoup_side_by_side(scenario_path, res20))
+    from core.commands.bench_split import split_point_figure  # a sweep point's runs on 2 workers (issue 28)
+
+    out.update(split_point_figure())
     sleeping, spinning = side_by_side_seconds(), side_by_side_seconds(wait_policy="active")
     out["side_by_side"] = {"passive": sleeping, "active": spinning}
     print(f"two command-line runs at once (mht on {TRACKER_SCENARIO}, 5 modes, 1 run, --outputs summary): "
@@ -693,6 +696,9 @@ def sweep_figures(out=print, workers=(1, 2), largest: str = SWEEP_LARGEST) -> di
     out("speed-up over " + f"{first} worker: " + ", ".join(f"{n} workers x{walls[first] / walls[n]:.2f}"
                                                          for n in workers[1:]))
     fig.update(_largest_sweep(largest, fig["task_overhead_s"], start_s, out))
+    from core.commands.bench_split import split_point_figure
+
+    fig.update(split_point_figure(out))
     out(f"load average at the end: {os.getloadavg()[0]:.2f}")
     return fig
 
@@ -744,5 +750,9 @@ if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), o
         dense_coupled_figure()
     elif sys.argv[1:] == ["read_4607"]:
         read_4607_figures()
+    elif sys.argv[1:] == ["split_point"]:
+        from core.commands.bench_split import split_point_figure
+
+        split_point_figure()
     else:
         print(json.dumps(budget_case(sys.argv[1], int(sys.argv[2]), sys.argv[3])))

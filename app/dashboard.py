@@ -57,7 +57,8 @@ from .uploads import MAX_UPLOAD_BYTES
 from .view import Recording, Request, View, make_view
 from .worker import LatestOnlyWorker
 
-__all__ = ["COMPUTE_THREADS", "Dashboard", "HostError", "MAX_UPLOAD_BYTES", "PREVIEW_RUNS", "REFINE_RUNS", "check_host",
+__all__ = ["ANSWER_THREADS", "COMPUTE_THREADS", "Dashboard", "HostError", "MAX_UPLOAD_BYTES", "ORACLE_PREVIEW_RUNS",
+           "PREVIEW_RUNS", "REFINE_RUNS", "check_host",
            "serve"]
 
 REFINE_RUNS = 100
@@ -83,6 +84,17 @@ PREVIEW_RUNS = 1
 """Runs of the quick first answer with a gnn / mht tracker (one run: about 0.5 s for five modes
 of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --association mht`
 measures it)."""
+
+ORACLE_PREVIEW_RUNS = 4
+"""Runs of the quick first answer with the oracle when a coupled mode is among the curves (its
+20 runs with the decoupled modes: 1.2-1.8 s on this machine, 4 runs about a third of it, most
+of that the per-dwell cost of the two dwell loops). The preview says so (its runs in the status
+line, its wider intervals in the table); the full answer follows, then the refinement."""
+
+ANSWER_THREADS = 2
+"""Python threads of an oracle answer's dwell loops (``api.run(threads=...)``: the coupled and the
+decoupled loops side by side, or a loop's runs in two slices; the same numbers). The compiled
+steps release the interpreter, so on 2 cores the two loops overlap where they compute."""
 
 
 class RecordingRefused(ValueError):
@@ -148,11 +160,11 @@ class Dashboard:
         self._recording: Recording | None = None  # an uploaded .4607 file: the input instead of a simulation
         self.refine_runs = int(refine_runs)
         """Runs computed in the background after each answer while nothing changes (0: none)."""
-        self._reuse = None  # the worker's last result at the requested runs (its modes are reused)
+        self._reuse: dict[int, api.Results] = {}  # runs -> the worker's last result at those runs (modes reused)
         self._computed = 0  # computations finished (the first compiles the filters)
         self._stop = threading.Event()
         self.worker = LatestOnlyWorker(self._compute, self._on_result, self._on_error, self._on_progress,
-                                       on_interim=self._on_result)
+                                       on_interim=self._on_result, present_in_background=True)
 
         server.scene.set_up_direction("+z")
         server.gui.configure_theme(control_width="large")
@@ -281,37 +293,54 @@ class Dashboard:
             return self.worker.submit(req)
 
     def _compute(self, req: Request, check) -> View:
-        """The worker's job (its thread, no lock held): a tracker's preview first, then the
-        result; with ``refine_runs``, that result is shown and more runs follow while nothing
-        changes (oracle association only: a tracker's 20 runs take seconds)."""
+        """The worker's job (its thread, no lock held): a preview first where the full answer
+        takes seconds (a tracker's, or the oracle's with a coupled mode), then the result; with
+        ``refine_runs``, that result is shown and more runs follow while nothing changes (oracle
+        association only: a tracker's 20 runs take seconds). The presenter shows each answer
+        while the next computes (``LatestOnlyWorker(present_in_background=True)``); every answer
+        reuses the modes that did not change since the last answer at its runs."""
         t0 = time.perf_counter()
         api.set_compute_threads(self.compute_threads)  # this (the worker's) thread's, see COMPUTE_THREADS
         scn = api.with_overrides(req.base, **dict(req.overrides))
         if req.recording is not None:
             return self._compute_recorded(req, scn, check, t0)
+        oracle = scn.tracker.association == "oracle"
+        threads = ANSWER_THREADS if oracle else 1
+        if not oracle:
+            preview_runs = PREVIEW_RUNS
+        elif any(m.coupled for m in api.parse_modes(req.modes)):
+            preview_runs = ORACLE_PREVIEW_RUNS
+        else:
+            preview_runs = req.runs
         full = check
-        if scn.tracker.association != "oracle" and req.runs > PREVIEW_RUNS:
-            # a tracker's full answer takes seconds: answer with a one-run preview first
-            share = PREVIEW_RUNS / (PREVIEW_RUNS + req.runs)
-            res = api.run(scn, req.modes, runs=PREVIEW_RUNS, seed=req.seed,
-                          progress=lambda done, total: check(share * done, total))
+        if preview_runs < req.runs:
+            # the full answer takes seconds: answer with a preview of fewer runs first
+            share = preview_runs / (preview_runs + req.runs)
+            res = self._run(scn, req, preview_runs, threads, lambda done, total: check(share * done, total))
             check.interim(make_view(req, res, time.perf_counter() - t0, preview=True))
 
             def full(done, total):
                 return check(share * total + (1 - share) * done, total)
 
-        res = api.run(scn, req.modes, runs=req.runs, seed=req.seed, progress=full, reuse=self._reuse)
-        self._reuse = res
+        res = self._run(scn, req, req.runs, threads, full)
         check(0, 0)
-        refine = self.refine_runs if scn.tracker.association == "oracle" and self.refine_runs > req.runs else 0
+        refine = self.refine_runs if oracle and self.refine_runs > req.runs else 0
         view = make_view(req, res, time.perf_counter() - t0, refining=refine)
         if not refine:
             return view
         check.interim(view)  # the first answer; then refine_runs runs drawn from the same seed (a new set)
         t1 = time.perf_counter()
-        more = api.run(scn, req.modes, runs=refine, seed=req.seed, progress=check)
+        more = self._run(scn, req, refine, threads, check)
         check(0, 0)
         return make_view(req, more, time.perf_counter() - t1)
+
+    def _run(self, scn, req: Request, runs: int, threads: int, progress) -> api.Results:
+        """``api.run`` of the request at these runs, reusing the unchanged modes of the last
+        result at the same runs (kept for the next request)."""
+        res = api.run(scn, req.modes, runs=runs, seed=req.seed, progress=progress, reuse=self._reuse.get(runs),
+                      threads=threads)
+        self._reuse[runs] = res
+        return res
 
     def _compute_recorded(self, req: Request, scn, check, t0: float) -> View:
         """A recording's job (the worker's thread): decode the upload (once), load it in the
@@ -352,10 +381,13 @@ class Dashboard:
         self.status.not_computed()
 
     def _on_result(self, serial, req, view: View):
-        """A result (or a tracker's preview) from the worker: show it in every panel."""
+        """A result (or a preview) from the worker, on its presenter thread: show it in every
+        panel. When a newer answer waits to be shown (``worker.presentation_stale``), the panels
+        not yet shown are left to it: it is shown next, in full."""
         with self._lock:
             self._view = view
             self._computed += 1
+        stale = self.worker.presentation_stale
         # the curves first, in their own batch, so that the browser draws them before it
         # rebuilds the map's layers; the panels compute outside the lock and take it to send
         with self.server.atomic():
@@ -366,11 +398,19 @@ class Dashboard:
         self.server.flush()
         if self.server.get_clients():
             time.sleep(CURVES_FIRST_S)  # let viser send the curves and the browser draw them first
+        if stale():
+            return
         with self.server.atomic():
             self.results.show_bias(view)
+            if stale():
+                return
             self.results.show_table(view)
+            if stale():
+                return
             self.consistency.show(view)
             self.teaching.show(view)  # at the settings of the result shown
+            if stale():
+                return
             shown_target = self.results.htle_target.value
             self.story.show(view, None if shown_target == ALL_MOVERS else shown_target)
             self.map.show_static(view)
@@ -378,7 +418,8 @@ class Dashboard:
             self.planning.show(self.base)  # its movers as the Plan folder's targets
             self.status.show_result(view)  # now with its notes
         self.render_frame()
-        self.status.clear_error("compute")  # the inputs are good again
+        if serial == self.worker.submitted:  # not when a newer request has failed since
+            self.status.clear_error("compute")  # the inputs are good again
 
     def load_point(self, settings: dict):
         """A sweep point's settings (key path -> file value) applied to the scenario edited

@@ -7,9 +7,14 @@ Chromium, and for each trial (1.5 s after the previous result, as a user would) 
 value into a slider's number box and presses Enter (the moment a slider is released), then
 waits until the browser's HTLE uPlot holds different data (polled every animation frame).
 Prints the time per trial and the median, for a bias slider (the no_bias curve is reused,
-four modes recomputed), a noise slider (all five) and the paper's preset buttons in turn.
-With ``--association gnn`` or ``mht`` the first change of the curves is the tracker's preview
-(app.dashboard.PREVIEW_RUNS runs); the time to the full result is printed beside it.
+the others recomputed), a noise slider (all of them) and the paper's preset buttons in turn.
+The first change of the curves may be a preview (app.dashboard: PREVIEW_RUNS runs with a gnn /
+mht tracker, ORACLE_PREVIEW_RUNS with the oracle and a coupled mode); the time to the full
+result is printed beside it. With the oracle the page then refines to REFINE_RUNS runs: the
+time from the release to the browser's plot holding the refined curves (the plot's last change,
+logged by the page every animation frame) and to the whole page shown are printed too. The last
+lines give the first-curve and the refinement medians over every release against their goals
+(< 1 s and < 5 s, issue 24 item 5).
 ``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
 the one the page opens with (``surveyed@coupled``).
 The browser renders in software on the same cores, as in the tests.
@@ -22,13 +27,34 @@ import time
 from core import api
 
 from . import browser as br
-from .dashboard import PREVIEW_RUNS, REFINE_RUNS, Dashboard
+from .dashboard import REFINE_RUNS, Dashboard
 from .panels.controls import FIDUCIAL_LABEL, fiducial_choice
 
 CASES = (
     ("bias.azimuth_sigma_mrad", "azimuth bias σ (mrad)", (3.0, 2.0, 3.5, 2.5, 4.0, 1.5, 3.0, 2.0)),
     ("noise.range_sigma_m", "range noise σ (m)", (7.0, 6.0, 8.0, 5.0, 7.5, 6.5, 7.0, 6.0)),
 )
+
+
+FIRST_CURVE_GOAL_S = 1.0
+"""Slider release to the first new curve in the browser (issue 24, item 5)."""
+
+REFINED_GOAL_S = 5.0
+"""Slider release to the REFINE_RUNS-run curves in the browser (issue 24, item 5)."""
+
+
+def _log_plot_changes_js(handle) -> str:
+    """JS: from now on, window.__plotLog holds [performance.now() ms, signature] at every change
+    of the plot's data, checked every animation frame."""
+    return ("(() => { window.__plotLog = []; let last = null; const tick = () => { const s = "
+            + br.plot_signature_js(handle) + "; if (s !== last) { window.__plotLog.push([performance.now(), s]);"
+            " last = s; } requestAnimationFrame(tick); }; requestAnimationFrame(tick); })()")
+
+
+def _last_change_s(page, since_ms: float) -> float | None:
+    """Seconds from the page time since_ms to the plot's last logged change (None: no change)."""
+    times = [t for t, _ in page.evaluate("window.__plotLog") if t > since_ms]
+    return (times[-1] - since_ms) / 1000.0 if times else None
 
 
 PRESET_CLICKS = ("Surveyed static movers", "Non-surveyed static movers", "Moving targets only",
@@ -59,7 +85,8 @@ def _presets(page, dash, trials: int, out) -> list:
 
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
             association: str = "oracle", fiducials: str | None = None, compute_threads: int | None = 1) -> dict:
-    """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve]}."""
+    """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve],
+    "refined": [seconds to the refined curves, every slider release], "presets": [...]}."""
     import viser
     from playwright.sync_api import sync_playwright
 
@@ -86,16 +113,19 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
             page = br.open_dashboard(b, f"http://127.0.0.1:{server.get_port()}")
             out(f"dashboard latency: paper scenario, {runs} runs, association {association}, "
                 f"modes {', '.join(dash.controls.curve_modes())}")
+            page.evaluate(_log_plot_changes_js(dash.results.htle_plot))
+            refined_all = []
             for key, label, values in CASES:
                 handle = dash.controls.sliders[key]
                 box = br.slider_number_box(page, handle)
                 if not box.is_visible():  # in a collapsed folder ("Random errors")
                     page.get_by_text("Random errors", exact=True).click()
                     box.wait_for(state="visible", timeout=10000)
-                times, compute, full = [], [], []
+                times, compute, full, refined = [], [], [], []
                 for v in values[:trials]:
                     page.wait_for_timeout(1500)  # a user looks at the result before the next change
                     before = br.plot_signature(page, dash.results.htle_plot)
+                    p0 = page.evaluate("performance.now()")
                     t0 = time.perf_counter()  # typing the value and Enter = releasing the slider
                     box.fill(f"{v:g}")
                     box.press("Enter")
@@ -105,14 +135,34 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     dash.worker.wait_idle(300)
                     full.append(time.perf_counter() - t0)
                     compute.append(first.computed_s)
-                    out(f"  {label} -> {v:g}: {times[-1]:.2f} s in the browser"
-                        + (f" (the tracker's {PREVIEW_RUNS}-run preview; {runs} runs after {full[-1]:.2f} s)"
-                           if preview else f" ({dash.view.results.runs} runs refined after {full[-1]:.2f} s)")
-                        + f" (computation {compute[-1]:.2f} s, recomputed {', '.join(first.recomputed)})")
+                    last = dash.view
+                    if last.results.runs > runs:  # refined: when its curves reached the browser
+                        page.wait_for_timeout(200)  # the last frames drawn
+                        refined.append(_last_change_s(page, p0))
+                    what = (f"the {first.results.runs}-run preview; " if preview else "")
+                    what += (f"{last.results.runs} runs: curves after {refined[-1]:.2f} s, "
+                             if last.results.runs > runs and refined[-1] is not None else "")
+                    out(f"  {label} -> {v:g}: {times[-1]:.2f} s to the first new curve ({what}page complete after "
+                        f"{full[-1]:.2f} s; first computation {compute[-1]:.2f} s, recomputed "
+                        f"{', '.join(first.recomputed)})")
                 out(f"  {label}: median {statistics.median(times):.2f} s, min {min(times):.2f} s, "
-                    f"max {max(times):.2f} s over {len(times)} releases to the first new curve (goal < 1 s)"
+                    f"max {max(times):.2f} s over {len(times)} releases to the first new curve "
+                    f"(goal < {FIRST_CURVE_GOAL_S:g} s)"
                     + (f"; full result median {statistics.median(full):.2f} s" if association != "oracle" else ""))
+                got = [r for r in refined if r is not None]
+                if got:
+                    out(f"  {label}: the {REFINE_RUNS}-run curves after median {statistics.median(got):.2f} s, "
+                        f"min {min(got):.2f} s, max {max(got):.2f} s (goal < {REFINED_GOAL_S:g} s); page complete "
+                        f"median {statistics.median(full):.2f} s")
                 results[key] = times
+                refined_all += got
+            first_all = [t for key, _, _ in CASES for t in results[key]]
+            out(f"first new curve after a slider release: median {statistics.median(first_all):.2f} s over "
+                f"{len(first_all)} releases (goal < {FIRST_CURVE_GOAL_S:g} s)")
+            if refined_all:
+                out(f"{REFINE_RUNS}-run refinement in the browser: median {statistics.median(refined_all):.2f} s over "
+                    f"{len(refined_all)} releases (goal < {REFINED_GOAL_S:g} s)")
+            results["refined"] = refined_all
             results["presets"] = _presets(page, dash, trials, out)
             b.close()
     finally:

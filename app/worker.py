@@ -5,6 +5,13 @@ many. The worker keeps at most one request waiting: a newer one replaces it, and
 progress is abandoned at its next progress check (``Superseded``) once a newer request is
 waiting, so the result shown is always that of the last input, about one computation after
 it arrived. Work never runs on viser's websocket thread or its callback pool.
+
+With ``present_in_background`` the results are handed to a second thread, the presenter, which
+calls ``on_interim`` / ``on_result`` while the job goes on computing (a preview is shown while
+the full answer computes, the full answer while the refinement computes). The presenter, too,
+keeps only the newest result: one handed on while another is being shown replaces any waiting,
+and ``presentation_stale()`` tells the one being shown that a newer one waits (it may stop
+early: the newer one is shown next).
 """
 from __future__ import annotations
 
@@ -38,7 +45,10 @@ class _Check:
         w = self._worker
         if w._newer_waiting():
             raise Superseded
-        (w._on_interim or w._on_result)(self._serial, self._request, result)
+        if w._present_in_background:
+            w._hand_on(self._serial, self._request, result, interim=True)
+        else:
+            (w._on_interim or w._on_result)(self._serial, self._request, result)
 
 
 class LatestOnlyWorker:
@@ -51,22 +61,30 @@ class LatestOnlyWorker:
     on_error : (serial, request, exception, traceback text) -> None, on the worker thread.
     on_progress : (serial, fraction 0..1) -> None, optional.
     on_interim : (serial, request, partial result) -> None, optional (default: on_result).
+    present_in_background : on_interim and on_result on a presenter thread of their own, the
+        newest result only (module docstring); else on the worker thread, in turn with the job.
     """
 
     def __init__(self, compute: Callable[[Any, Callable], Any], on_result, on_error, on_progress=None,
-                 name: str = "estimator", on_interim=None):
+                 name: str = "estimator", on_interim=None, present_in_background: bool = False):
         self._compute = compute
         self._on_result = on_result
         self._on_error = on_error
         self._on_progress = on_progress
         self._on_interim = on_interim
+        self._present_in_background = bool(present_in_background)
         self._cond = threading.Condition()
         self._pending: tuple[int, Any] | None = None
         self._serial = 0
         self._busy = False
         self._stopped = False
+        self._to_present: tuple | None = None  # (serial, request, result, interim) waiting for the presenter
+        self._presenting = False
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
+        if self._present_in_background:
+            self._presenter = threading.Thread(target=self._present_loop, name=f"{name}-presenter", daemon=True)
+            self._presenter.start()
 
     def submit(self, request) -> int:
         """Queue a request (replacing any waiting one); returns its serial number."""
@@ -82,15 +100,48 @@ class LatestOnlyWorker:
         with self._cond:
             return self._serial
 
+    def _idle(self) -> bool:
+        return self._pending is None and not self._busy and self._to_present is None and not self._presenting
+
     @property
     def idle(self) -> bool:
         with self._cond:
-            return self._pending is None and not self._busy
+            return self._idle()
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
-        """Block until nothing is waiting or running (for tests and the CLI); False on timeout."""
+        """Block until nothing is waiting, running or being shown (for tests and the CLI); False
+        on timeout."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._pending is None and not self._busy, timeout=timeout_s)
+            return self._cond.wait_for(self._idle, timeout=timeout_s)
+
+    def presentation_stale(self) -> bool:
+        """True while a newer result waits for the presenter than the one it is showing."""
+        with self._cond:
+            return self._to_present is not None or self._stopped
+
+    def _hand_on(self, serial, request, result, interim: bool) -> None:
+        with self._cond:
+            self._to_present = (serial, request, result, interim)
+            self._cond.notify_all()
+
+    def _present_loop(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._to_present is not None or self._stopped)
+                if self._stopped:
+                    return
+                serial, request, result, interim = self._to_present
+                self._to_present = None
+                self._presenting = True
+            try:
+                show = (self._on_interim or self._on_result) if interim else self._on_result
+                show(serial, request, result)
+            except Exception as exc:  # noqa: BLE001 - showing failed: report it, keep serving
+                self._report(serial, request, exc)
+            finally:
+                with self._cond:
+                    self._presenting = False
+                    self._cond.notify_all()
 
     def stop(self, timeout_s: float = 5.0) -> None:
         with self._cond:
@@ -98,6 +149,8 @@ class LatestOnlyWorker:
             self._pending = None
             self._cond.notify_all()
         self._thread.join(timeout_s)
+        if self._present_in_background:
+            self._presenter.join(timeout_s)
 
     def _newer_waiting(self) -> bool:
         with self._cond:
@@ -127,7 +180,10 @@ class LatestOnlyWorker:
                 result = self._compute(request, check)
                 if self._newer_waiting():  # finished, but a newer input is waiting: skip the stale result
                     raise Superseded
-                self._on_result(serial, request, result)
+                if self._present_in_background:
+                    self._hand_on(serial, request, result, interim=False)
+                else:
+                    self._on_result(serial, request, result)
             except Superseded:
                 pass  # a newer request is waiting: it is the next job
             except Exception as exc:  # noqa: BLE001 - the job failed: report it, keep serving

@@ -33,6 +33,7 @@ ALL_MOVERS = "all movers"
 CELLS_DEFAULT = 40
 MAP_Z_KM = -0.045
 """The map lies over the relief (-0.05) and under the contours (-0.04) and every other layer."""
+STALE_NOTE = "Of the scenario as it was when mapped: it has changed since (map again)."
 RMS_LAYER, SIGMA_LAYER = "predicted RMS HTLE (m)", "weakest bias direction σ (posterior / prior)"
 
 
@@ -114,6 +115,7 @@ class PlanPanel:
         self._scenario, self._edits, self._seed = scenario, edits, seed
         self._answer: PlanAnswer | None = None  # the last map (and choices) shown
         self._targets_of = None
+        self._stale = False  # the map shown is of another scenario than the one with the controls' values
         self.worker = LatestOnlyWorker(plan, self._on_answer, self._on_error, name="planner")
         scn = scenario()
         modes = PLAN_MODES
@@ -148,16 +150,23 @@ class PlanPanel:
         return (ALL_MOVERS, *movers)
 
     def show(self, scn):
-        """A new scenario edited: its movers as the target choices (the choice kept if it is one)."""
+        """A new result (of scenario edited ``scn``): its movers as the target choices (the
+        choice kept if it is one), and whether the map shown is still of the scenario with the
+        controls' values (else its statement says it is of the scenario as it was)."""
         with self._lock:
-            if scn is self._targets_of:
-                return
-            self._targets_of = scn
-            opts = self._target_options(scn)
-            if self.target.options != opts:
-                keep = self.target.value if self.target.value in opts else ALL_MOVERS
-                self.target.options = opts
-                self.target.value = keep
+            if scn is not self._targets_of:
+                self._targets_of = scn
+                opts = self._target_options(scn)
+                if self.target.options != opts:
+                    keep = self.target.value if self.target.value in opts else ALL_MOVERS
+                    self.target.options = opts
+                    self.target.value = keep
+            ans = self._answer
+        stale = ans is not None and ans.request.scenario != self._scenario()
+        with self._lock:
+            changed, self._stale = stale != self._stale, stale
+        if changed:
+            self.redraw()
 
     def _request(self, kind: str) -> int:
         target = None if self.target.value == ALL_MOVERS else str(self.target.value)
@@ -192,8 +201,9 @@ class PlanPanel:
     # ------------------------------------------------------------------ answers
 
     def _on_answer(self, serial, req, ans: PlanAnswer):
+        stale = req.scenario != self._scenario()
         with self._lock:
-            self._answer = ans
+            self._answer, self._stale = ans, stale
             self.apply_button.disabled = not ans.choices
         self.redraw()
 
@@ -238,7 +248,8 @@ class PlanPanel:
             what = self.layer.value
             self.bar.content = colour_bar_html(lo, hi, what)
             self.statement.content = (f"{md_text(one_line(m.statement))}  \nWithout it: {base:.3g}; "
-                                      f"computed in {m.seconds:.2f} s")
+                                      f"computed in {m.seconds:.2f} s"
+                                      + (f"  \n*{STALE_NOTE}*" if self._stale else ""))
             self.table.content = choices_markdown(ans.choices, ans.request.runs) if ans.choices else ""
 
     def close(self):

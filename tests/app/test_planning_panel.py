@@ -94,6 +94,18 @@ def test_choose_for_me_marks_k_cells_and_apply_adds_them_as_one_undoable_edit(da
     assert d.base == before
 
 
+def test_a_map_says_when_the_scenario_changed_since(dash):
+    d = dash
+    (d.planning.request_map(), answer_of(d))
+    assert planning.STALE_NOTE not in d.planning.statement.content
+    d.controls.sliders["fiducials.survey_sigma_m"].value = 7.0  # the bound depends on it
+    settle(d)
+    assert planning.STALE_NOTE in d.planning.statement.content
+    d.controls.sliders["fiducials.survey_sigma_m"].value = 0.5  # back: the map is of it again
+    settle(d)
+    assert planning.STALE_NOTE not in d.planning.statement.content
+
+
 def test_a_refused_plan_is_one_line_and_changes_nothing(dash):
     d = dash
     shown = d.planning.answer

@@ -51,9 +51,14 @@ def test_model_motion_medians(model_figures):
 @pytest.mark.parametrize("mode", [
     "no_bias",
     pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, 50 worlds, seed 7001: (s, s_dot) in band at 68 %, s at 77 % (medians 0.87, 0.85 of the dof)"))),
+        "measured, 50 worlds, seed 9101: (s, s_dot) in band at 82 % (below the band at 18 %), s at 100 % "
+        "(seed 7001: 68 %, 77 %)"))),
     pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, 50 worlds, seed 7001: (s, s_dot) in band at 81 %, s at 77 %")))])
+        "measured, 50 worlds, seed 9101: (s, s_dot) in band at 66 %, s at 61 %, above the 99.9 % bound at 7 %; "
+        "errors drawn from its own joint covariance of the mover blocks would be in band at 88 %. A few worlds "
+        "go bad as a whole (world 9118: every mover's NEES 6-15, the joint state's 1.46 of its dof, the same "
+        "with both IMM models quiet, so not the IMM's mixing; no_bias's movers there 1.6-5.1): the movers "
+        "share the biases' error when the biases come from them alone (tracks@coupled there: 1.71)")))])
 def test_model_motion_nees_in_band(model_figures, mode):
     for state in MOVER_STATES:
         assert model_figures[mode][state]["in_band"] >= 0.85, (state, model_figures[mode][state])
@@ -61,7 +66,8 @@ def test_model_motion_nees_in_band(model_figures, mode):
 
 @pytest.mark.parametrize("mode", [
     pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured: static movers (e, n) in band at 82 % of the dwells (seed 9101; 100 % at seed 7001)"))),
+        "measured: static movers (e, n) in band at 82 % of the dwells (seed 9101; 100 % at seed 7001); errors "
+        "drawn from its own joint covariance of the static blocks: 92 %"))),
     pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
         "measured: static movers (e, n) in band at 47 % of the dwells (seed 9101; 96 % at seed 7001). Out of an "
         "honest filter's reach: errors drawn from the estimator's own joint covariance of the static blocks (50 "

@@ -77,12 +77,23 @@ def plan(req: PlanRequest, check=None) -> PlanAnswer:
     return PlanAnswer(req, maps[0], tuple(choices))
 
 
+def range_text(lo: float, hi: float) -> tuple[str, str]:
+    """lo and hi with the fewest significant digits (3 to 6) that tell them apart (a map's
+    cells may differ in the fourth digit)."""
+    for digits in range(3, 7):
+        a, b = f"{lo:.{digits}g}", f"{hi:.{digits}g}"
+        if a != b:
+            break
+    return a, b
+
+
 def colour_bar_html(lo: float, hi: float, what: str) -> str:
     """A colour bar of the heat map's colours with its min and max (``what`` names the value)."""
+    a, b = range_text(lo, hi)
     return ("<div style='font-size:11.5px'>"
             f"<div style='height:10px;background:{drawing.heat_css_gradient()};border:1px solid #888'></div>"
-            f"<div style='display:flex;justify-content:space-between'><span>{lo:.3g}</span>"
-            f"<span>{html_text(what)}</span><span>{hi:.3g}</span></div></div>")
+            f"<div style='display:flex;justify-content:space-between'><span>{a}</span>"
+            f"<span>{html_text(what)}</span><span>{b}</span></div></div>")
 
 
 def choices_markdown(choices, mc_runs: int) -> str:
@@ -238,7 +249,7 @@ class PlanPanel:
                                                                                MAP_Z_KM),
                              cast_shadow=False, receive_shadow=False, visible=bool(self.visible.value))
                 pts = np.array([[c.east_km, c.north_km, 0.2] for c in ans.choices], np.float32).reshape(-1, 3)
-                sc.add_point_cloud("/plan/chosen", pts, (220, 30, 30), point_size=0.5, point_shape="circle",
+                sc.add_point_cloud("/plan/chosen", pts, (220, 30, 30), point_size=0.3, point_shape="circle",
                                    precision="float32", visible=bool(self.visible.value))
                 for i, c in enumerate(ans.choices):
                     sc.add_label(f"/plan/labels/{i}", str(c.order), position=(c.east_km, c.north_km, 0.3),

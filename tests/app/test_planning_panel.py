@@ -54,8 +54,9 @@ def test_the_map_is_cores_map_of_the_scenario_with_the_controls_values(dash):
     assert node.render_width == pytest.approx(2 * half) and node.render_height == pytest.approx(2 * half)
     # the statement is core's, on one line, and the colour bar gives the map's min and max
     assert want.statement.split(",")[0] in d.planning.statement.content.replace("\\", "")
-    lo, hi = float(want.rms_htle_m.min()), float(want.rms_htle_m.max())
-    assert f"{lo:.3g}" in d.planning.bar.content and f"{hi:.3g}" in d.planning.bar.content
+    lo, hi = planning.range_text(float(want.rms_htle_m.min()), float(want.rms_htle_m.max()))
+    assert lo != hi and lo in d.planning.bar.content and hi in d.planning.bar.content
+    assert float(lo) == pytest.approx(float(want.rms_htle_m.min()), rel=1e-3)
     d.controls.sliders["fiducials.survey_sigma_m"].value = 0.5
     settle(d)
 
@@ -64,8 +65,9 @@ def test_the_toggle_shows_the_weakest_bias_sigma(dash):
     d = dash
     ans = (d.planning.request_map(), answer_of(d))[1]
     d.planning.layer.value = planning.SIGMA_LAYER
-    lo = float(np.nanmin(ans.map.weakest_bias_sigma))
-    assert f"{lo:.3g}" in d.planning.bar.content and "weakest" in d.planning.bar.content
+    lo, hi = planning.range_text(float(np.nanmin(ans.map.weakest_bias_sigma)),
+                                 float(np.nanmax(ans.map.weakest_bias_sigma)))
+    assert lo in d.planning.bar.content and hi in d.planning.bar.content and "weakest" in d.planning.bar.content
     d.planning.layer.value = planning.RMS_LAYER
     d.planning.visible.value = False
     assert not d.server.scene.get_handle_by_name("/plan/map").visible
@@ -117,6 +119,12 @@ def test_a_refused_plan_is_one_line_and_changes_nothing(dash):
     assert d.status.error.startswith("Plan refused") and "non_surveyed" in d.status.error
     d.planning.mode.options = planning.PLAN_MODES
     d.planning.mode.value = "surveyed"
+
+
+def test_the_colour_bar_tells_min_and_max_apart():
+    assert planning.range_text(0.80762, 0.80891) == ("0.808", "0.809")
+    assert planning.range_text(0.80762, 0.80791) == ("0.8076", "0.8079")
+    assert planning.range_text(2.0, 2.0) == ("2", "2")  # a flat map: equal, as they are
 
 
 def test_heat_colours_are_ordered_and_grey_without_a_value():

@@ -182,6 +182,26 @@ def test_run_chunks_cover_every_run_once_in_near_equal_chunks():
             assert max(sizes) <= per and max(sizes) - min(sizes) <= 1 and len(chunks) == -(-runs // per)
 
 
+def test_a_worker_keeps_a_points_draw_within_its_byte_limit(monkeypatch):
+    """``point_measurements`` is ``api.run``'s draw (the same arrays), drawn once per point and
+    kept; over the byte limit the older draws go and the newest stays."""
+    from core.commands import sweep_tasks
+
+    monkeypatch.setattr(sweep_tasks, "_MEASUREMENTS", type(sweep_tasks._MEASUREMENTS)())
+    scn = api.load_scenario(PAPER)
+    first = sweep_tasks.point_measurements(scn, 3, 9)
+    assert sweep_tasks.point_measurements(api.load_scenario(PAPER), 3, 9) is first  # equal scenario: kept
+    want = api.run(scn, ["bias_comp"], runs=3, seed=9).meas
+    assert np.array_equal(first.z_biased, want.z_biased) and np.array_equal(first.detected, want.detected)
+    part = sweep_tasks.chunk_measurements(first, 1, 3)
+    assert np.array_equal(part.z_biased, want.z_biased[:, 1:3]) and np.array_equal(part.survey_en_m,
+                                                                                   want.survey_en_m[1:3])
+    monkeypatch.setattr(sweep_tasks, "MEASUREMENTS_KEPT_BYTES", 1)
+    second = sweep_tasks.point_measurements(scn, 2, 9)
+    kept = list(sweep_tasks._MEASUREMENTS.values())
+    assert len(kept) == 1 and kept[0] is second
+
+
 def _split_and_whole(scn, modes, runs, per, target="all_movers"):
     """A point's rows in one task (``run_point``) and split into chunks of at most ``per`` runs,
     merged (``sweep_tasks``), the chunks handed to the merge out of order."""

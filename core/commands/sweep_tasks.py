@@ -53,7 +53,10 @@ TRACKER_RUNS_AXIS = {"report_track": 2, "report_label": 1, "target_track": 2, "p
 TRACKER_COUNTS = ("fiducial_updates", "fiducials_from_false_reports", "fiducials_from_false_tracks", "dropped")
 """The tracker's (L,) counts over all runs: summed over the chunks."""
 MEASUREMENTS_KEPT = 3
-"""Points whose measurement draw a worker keeps (``_MEASUREMENTS``)."""
+"""Points whose measurement draw a worker keeps (``_MEASUREMENTS``) ..."""
+MEASUREMENTS_KEPT_BYTES = 2**30
+"""... and the most bytes they may hold together: older draws go first, the newest is always kept
+(400 runs of the paper file are 157 MB)."""
 ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
 """The targets a sweep's figure can plot (the sweep file's ``target``)."""
 
@@ -118,7 +121,8 @@ _MEASUREMENTS_LOCK = threading.Lock()
 
 def point_measurements(scn, runs: int, seed: int) -> Measurements:
     """The R runs' measurements of a point as ``api.run(scn, runs=R, seed=seed)`` draws them,
-    kept for the last ``MEASUREMENTS_KEPT`` points of this process (scenarios compare by value)."""
+    kept for the last ``MEASUREMENTS_KEPT`` points of this process, within
+    ``MEASUREMENTS_KEPT_BYTES`` (scenarios compare by value)."""
     key = (scn, int(runs), int(seed))
     with _MEASUREMENTS_LOCK:
         meas = _MEASUREMENTS.get(key)
@@ -128,9 +132,14 @@ def point_measurements(scn, runs: int, seed: int) -> Measurements:
     meas = simulate(api.prepare(scn), scn, runs, np.random.default_rng(seed))
     with _MEASUREMENTS_LOCK:
         _MEASUREMENTS[key] = meas
-        while len(_MEASUREMENTS) > MEASUREMENTS_KEPT:
+        while len(_MEASUREMENTS) > 1 and (len(_MEASUREMENTS) > MEASUREMENTS_KEPT
+                                          or sum(map(_nbytes, _MEASUREMENTS.values())) > MEASUREMENTS_KEPT_BYTES):
             _MEASUREMENTS.popitem(last=False)
     return meas
+
+
+def _nbytes(meas: Measurements) -> int:
+    return sum(getattr(meas, f.name).nbytes for f in dataclasses.fields(meas))
 
 
 def chunk_measurements(meas: Measurements, start: int, stop: int) -> Measurements:

@@ -16,9 +16,13 @@ from numba import njit
 from core.kernels.coupled_update import _mirror
 from core.kernels.devices import _ground1, _ground_jacobian, _measure1, _road_lerp
 
-_measure_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda: (
-    np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
-    np.zeros(3), np.empty(13), np.empty(3)))
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _measure_scratch():  # pragma: no cover - compiled
+    """``_static_measure`` / ``_road_measure``'s scratch (a named function, not a lambda:
+    ``coupled_update._pair_scratch`` says why)."""
+    return (np.empty(3), np.empty(3), np.empty((3, 2)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 5)),
+            np.zeros(3), np.empty(13), np.empty(3))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -105,9 +105,13 @@ def _lowrank_row(x, P, idx, Hl, y, R, own, PHt, K, S, Si, u):  # pragma: no cove
     return -0.5 * (quad3(y, Si) + logdet + 3 * _LOG_2PI)
 
 
-_pair_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda n: (
-    np.empty((2, n, 3)), np.empty((2, n, 3)), np.empty((2, n)), np.empty((3, 3)), np.empty((3, 3)),
-    np.zeros((2, 2, 2)), np.empty(2), np.empty(2), np.empty(n), np.empty((14, n)), np.empty((14, n))))
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pair_scratch(n):  # pragma: no cover - compiled
+    """``_road_pair_row``'s scratch for n states. A named function, not a lambda: numba names a
+    cached lambda's code after its qualname, the same for every lambda of a module, and a cached
+    caller then linked another lambda's code (a 'Function type returns ... but resty=' error)."""
+    return (np.empty((2, n, 3)), np.empty((2, n, 3)), np.empty((2, n)), np.empty((3, 3)), np.empty((3, 3)),
+            np.zeros((2, 2, 2)), np.empty(2), np.empty(2), np.empty(n), np.empty((14, n)), np.empty((14, n)))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -228,9 +232,12 @@ def _road_pair_row(X, P, idx, prior, report, own, out, scratch):  # pragma: no c
     return True
 
 
-_fast_scratch = njit(cache=True, nogil=True, error_model="numpy")(lambda n: (
-    np.empty((2, 3, n)), np.empty((2, 3, n)), np.empty((2, n)), np.empty((3, 3)), np.empty(3), np.empty(2),
-    np.empty(n), np.empty((3, 3)), np.empty((3, 3))))
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fast_scratch(n):  # pragma: no cover - compiled
+    """``_report_update`` / ``_pair_update``'s scratch for n states (a named function: see
+    ``_pair_scratch``)."""
+    return (np.empty((2, 3, n)), np.empty((2, 3, n)), np.empty((2, n)), np.empty((3, 3)), np.empty(3), np.empty(2),
+            np.empty(n), np.empty((3, 3)), np.empty((3, 3)))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -11,8 +11,9 @@ per lane and run, one Gaussian state over
   survey error is a constant of the location, as in the oracle version),
 * a block per track in the joint state, in fixed slots ("blocks", ``block_capacity``): a
   road track's (s, s_dot) on its road (the two-model IMM, mixed as in the oracle version), or
-  a recognised static track's (e, n) (non-surveyed modes, at most
-  ``fiducials.static_movers_used``, the oldest first),
+  a recognised static track's (e, n) (non-surveyed modes and modes without static fiducials,
+  ``tracks@coupled``: at most ``fiducials.static_movers_used``, the oldest first; in the latter
+  every report of it is own-only, below),
 
 with every cross-covariance kept. A track's block is updated with its report when the
 decoupled modes would take it as a fiducial: confirmed, its leaf in the best global
@@ -250,16 +251,19 @@ class CoupledTracker(MeasurementTracker):
                 & ~pool.f_amb)
         road = conf & (f_best >= Ps)
         on_survey = conf & (f_best < Ps) & static_track & (pool.f_sv >= 0) & self.sv_lane[:, None]
-        own_static = (conf & (f_best < Ps) & ~on_survey & lanes.non_surveyed[self.lane_of][:, None]
-                      & oldest(static_track, pool.f_uid, cfg.n_used))
+        static_blk = conf & (f_best < Ps) & ~on_survey & oldest(static_track, pool.f_uid, cfg.n_used)
+        own_static = static_blk & lanes.non_surveyed[self.lane_of][:, None]
+        # lanes without static fiducials (tracks@coupled): a block too, every report own-only
+        schmidt_static = static_blk & ~(lanes.non_surveyed | lanes.surveyed)[self.lane_of][:, None]
         if self.consider:  # every confirmed track with a report; the biases are consider states
             tracked = pool.f_active & (pool.f_status == CONFIRMED) & (f_best >= 0) & (self.best_rep >= 0)
             road, own_static, on_survey = tracked & (f_best >= Ps), tracked & (f_best < Ps), np.zeros_like(tracked)
-        with_block = road | own_static
+            schmidt_static = np.zeros_like(tracked)
+        with_block = road | own_static | schmidt_static
         new = with_block & (self.fam_blk < 0)
         if new.any():
             self._start(dwell, new)
-        upd_b = with_block & ~new & (self.fam_blk >= 0)
+        upd_b = with_block & ~new & (self.fam_blk >= 0) & ~schmidt_static
         # a track with a block whose report is not fiducial-grade (ambiguous, or a static track
         # no longer among the fiducials): a consider update of its own block, the biases and the
         # other tracks untouched (the tracker updates its tracks with such reports too)

@@ -6,7 +6,7 @@ import pytest
 
 from core import api
 from core.budget import block_capacity, joint_state_bytes
-from core.evaluation.consistency import consistency_shares
+from core.evaluation.consistency import consistency_shares, nees_figures
 from core.kernels.coupled_bundles import PairPosterior, PairPrior, PairReport
 from core.tracking.coupled import joint_update
 from core.tracking.coupled_tracker import joint_time_update, lowrank_update, point_updates, road_pair_updates
@@ -135,6 +135,18 @@ def test_coupled_gnn_beats_the_decoupled_scheme_and_is_consistent(gnn_runs):
     # correlated through the bias error, ``CoupledTracker._start``)
     Pb = both.est.bias_P[:, 1:, 0]
     assert np.linalg.eigvalsh(Pb).min() > 0
+
+
+def test_tracks_coupled_static_tracks_are_own_only_blocks_with_honest_covariances(gnn_runs):
+    """With gnn, tracks@coupled's recognised static tracks get blocks of the joint state whose
+    every report is own-only (``CoupledTracker.fiducials``): their covariance carries the bias
+    error they inherit. Measured (4 runs, seed 3): static-mover NEES median 1.73 of its 2 dof,
+    as non_surveyed@coupled's 1.76 (their errors share the biases'); before, plain tracks that
+    ignore the bias, 108.8."""
+    both, _ = gnn_runs
+    f = nees_figures(both)
+    assert f["tracks@coupled"]["static_movers (e, n)"]["median_over_dof"] < 2.5
+    assert f["non_surveyed"]["static_movers (e, n)"]["median_over_dof"] > 20.0  # the decoupled plain tracks
 
 
 def test_the_decoupled_lanes_are_unchanged_next_to_coupled_ones(gnn_runs):

@@ -144,13 +144,13 @@ def test_the_rankings_the_docs_state(fig4):
 
 def test_the_coupled_rows_beside_the_paper(fig4):
     """reproduce carries the coupled estimator's rows (api.COUPLED_MODES): measured, 30 runs, seed 1,
-    all movers: non_surveyed@coupled 3.15 m against 5.06 m decoupled, tracks@coupled 4.49 against
-    7.35 m, both resolved; surveyed@coupled 2.33 against 2.26 m, resolved worse by 0.07 m for all
-    movers (a mover's first report beyond the lost gate at a speed change updates nothing), level
-    for target-3."""
+    all movers: non_surveyed@coupled 3.04 m against 5.06 m decoupled, tracks@coupled 4.40 against
+    7.35 m, both resolved; surveyed@coupled 2.25 against 2.26 m, level for all movers and for
+    target-3 (before the coupled lost gate took the smaller distance over the IMM models, 2.33 m,
+    resolved worse: a mover's first report at a speed change updated nothing)."""
     assert set(api.COUPLED_MODES) <= set(fig4.mode_names)
     for target in ("target-3", "all_movers"):
         for m in ("non_surveyed", "tracks"):
             assert fig4.rank_modes(f"{m}@coupled", m, target).verdict == f"{m}@coupled < {m}"
     assert fig4.rank_modes("surveyed@coupled", "surveyed", "target-3").verdict == "unresolved"
-    assert fig4.rank_modes("surveyed@coupled", "surveyed", "all_movers").verdict == "surveyed@coupled > surveyed"
+    assert fig4.rank_modes("surveyed@coupled", "surveyed", "all_movers").verdict == "unresolved"

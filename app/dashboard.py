@@ -183,9 +183,9 @@ class Dashboard:
         self.controls = ControlsPanel(gui, scn)
         self.map = MapPanel(gui, server, lock, lambda: self.view, self.playback)
         self.editing = EditPanel(gui, server, lock, self.status, scenario=self.current_scenario, base=lambda: self.base,
-                                 use=lambda scn: self._use_scenario(scn, self._scenario_name))
+                                 use=lambda scn: self._use_scenario(scn, self._scenario_name), legend=self.map)
         self.planning = PlanPanel(gui, server, lock, self.status, scenario=self.current_scenario, edits=self.editing,
-                                  seed=lambda: int(self.scenario.seed.value))
+                                  seed=lambda: int(self.scenario.seed.value), legend=self.map)
         self.sweeps = SweepPanel(gui, lock, self._quiet, self.status, self.load_point, results_dir=sweeps_dir)
         self._wire()
         self._player = threading.Thread(target=self._play_loop, name="playback", daemon=True)

@@ -29,6 +29,7 @@ import numpy as np
 
 from core import api
 
+from .. import scene
 from ..text import describe, md_text, one_line
 from .status import StatusPanel
 
@@ -40,6 +41,8 @@ STATIC_HANDLE_KM, ORBIT_HANDLE_KM = 0.8, 8.0
 """Sizes of the drag gizmos: a static mover's is seen in the region view, an orbit's (100 km out
 in the paper scenario) in the theatre view."""
 HANDLE_Z_KM = 0.12
+HANDLE_LEGEND_COLOUR = (210, 40, 40)
+"""The legend's colour of the handles (viser's gizmo: a red east arrow, a green north one)."""
 MAX_LOG_LINES = 8
 """The Edit folder lists the last this many edits."""
 
@@ -94,11 +97,15 @@ class EditPanel:
     scenario : () -> the scenario with the controls' values (what an edit edits).
     base : () -> the scenario edited (an undo applies only while it is the last edit's).
     use : (Scenario) -> None: make a scenario the one edited (its values in the controls, one request).
+    legend : the map panel, whose legend lists the handles while editing is on (None: no legend).
     """
 
     def __init__(self, gui, server, lock: threading.RLock, status: StatusPanel, *, scenario: Callable,
-                 base: Callable, use: Callable):
+                 base: Callable, use: Callable, legend=None):
         self._server, self._lock, self._status = server, lock, status
+        self._legend = legend
+        if legend is not None:
+            legend.extra_legend.append(self.legend_entries)
         self._scenario, self._base, self._use = scenario, base, use
         self._one_edit = threading.Lock()
         self._stack: list[Edit] = []
@@ -217,6 +224,17 @@ class EditPanel:
                 self._server.scene.remove_click_callback(self._on_click)
             self._clicks_on = on
         self.show_handles(self._scenario(), force=True)
+        if self._legend is not None:
+            self._legend.show_legend()
+
+    def legend_entries(self) -> list:
+        """The map legend's lines for the handles (none while editing is off)."""
+        mode = self.mode.value
+        if mode == OFF:
+            return []
+        return [scene.LegendEntry("", None, f"Editing on the map: a click on the ground will {mode}", "heading"),
+                scene.LegendEntry("✥", HANDLE_LEGEND_COLOUR, "drag handles: a static mover's moves it; a sensor's "
+                                  "(under the middle of its inner leg) sets its orbit's bearing and stand-off")]
 
     def _on_click(self, event):
         """viser's scene click (its thread pool): the ground point under the click; nothing escapes."""

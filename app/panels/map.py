@@ -56,6 +56,10 @@ class MapPanel:
         self._claims: tuple = (None, {})  # (the Results, scene.covariance_claims of it)
         self._drawing = False
         self._frame_wanted = False
+        self.extra_legend: list[Callable[[], list]] = []
+        """Legend entries of layers other panels draw (the Plan folder's map, the edit handles):
+        callables giving ``scene.LegendEntry`` lists, appended to the legend; ``show_legend()``
+        after they change."""
         self.legend_window = gui.add_panel()
         with self.legend_window.add_tab("Map legend"):
             self.view_choice = gui.add_button_group("view", VIEWS)
@@ -126,7 +130,8 @@ class MapPanel:
         with self._lock:
             res, claims = self._claims
             claims = claims if res is view.results else {}
-        self.legend.content = legend_html(scene.legend_entries(view, self.frame_style(), claims))
+        extra = [e for entries in self.extra_legend for e in entries()]
+        self.legend.content = legend_html(scene.legend_entries(view, self.frame_style(), claims) + extra)
 
     def _style_changed(self):
         self.show_legend()

@@ -23,7 +23,7 @@ import numpy as np
 
 from core import api
 
-from .. import drawing
+from .. import drawing, scene
 from ..text import describe, html_text, md_text, one_line
 from ..worker import LatestOnlyWorker
 from .editing import EditPanel
@@ -33,6 +33,7 @@ ALL_MOVERS = "all movers"
 CELLS_DEFAULT = 40
 MAP_Z_KM = -0.045
 """The map lies over the relief (-0.05) and under the contours (-0.04) and every other layer."""
+CHOSEN_COLOUR = (220, 30, 30)
 STALE_NOTE = "Of the scenario as it was when mapped: it has changed since (map again)."
 RMS_LAYER, SIGMA_LAYER = "predicted RMS HTLE (m)", "weakest bias direction σ (posterior / prior)"
 
@@ -118,11 +119,15 @@ class PlanPanel:
 
     scenario : () -> the scenario with the controls' values (what a map is computed for).
     edits : the Edit folder, whose ``apply`` makes "Apply" an undoable edit.
+    legend : the map panel, whose legend lists the plan's layers while they are shown (None: no legend).
     """
 
     def __init__(self, gui, server, lock: threading.RLock, status: StatusPanel, *, scenario: Callable,
-                 edits: EditPanel, seed: Callable[[], int] = lambda: 1):
+                 edits: EditPanel, seed: Callable[[], int] = lambda: 1, legend=None):
         self._server, self._lock, self._status = server, lock, status
+        self._legend = legend
+        if legend is not None:
+            legend.extra_legend.append(self.legend_entries)
         self._scenario, self._edits, self._seed = scenario, edits, seed
         self._answer: PlanAnswer | None = None  # the last map (and choices) shown
         self._targets_of = None
@@ -249,7 +254,7 @@ class PlanPanel:
                                                                                MAP_Z_KM),
                              cast_shadow=False, receive_shadow=False, visible=bool(self.visible.value))
                 pts = np.array([[c.east_km, c.north_km, 0.2] for c in ans.choices], np.float32).reshape(-1, 3)
-                sc.add_point_cloud("/plan/chosen", pts, (220, 30, 30), point_size=0.3, point_shape="circle",
+                sc.add_point_cloud("/plan/chosen", pts, CHOSEN_COLOUR, point_size=0.3, point_shape="circle",
                                    precision="float32", visible=bool(self.visible.value))
                 for i, c in enumerate(ans.choices):
                     sc.add_label(f"/plan/labels/{i}", str(c.order), position=(c.east_km, c.north_km, 0.3),
@@ -262,6 +267,29 @@ class PlanPanel:
                                       f"computed in {m.seconds:.2f} s"
                                       + (f"  \n*{STALE_NOTE}*" if self._stale else ""))
             self.table.content = choices_markdown(ans.choices, ans.request.runs) if ans.choices else ""
+        if self._legend is not None:
+            self._legend.show_legend()
+
+    def legend_entries(self) -> list:
+        """The map legend's lines for the plan's layers (none while no map is shown)."""
+        with self._lock:
+            ans = self._answer
+        if ans is None or not self.visible.value:
+            return []
+        m, rms = ans.map, self.layer.value == RMS_LAYER
+        values = m.rms_htle_m if rms else m.weakest_bias_sigma
+        finite = values[np.isfinite(values)]
+        lo, hi = range_text(float(finite.min()), float(finite.max())) if finite.size else ("-", "-")
+        who = ALL_MOVERS if m.target is None else m.target
+        out = [scene.LegendEntry("", None, f"Plan: one more surveyed reflector ({m.mode}, {who})", "heading"),
+               scene.LegendEntry("▦", drawing.HEAT_ANCHORS[2], f"{self.layer.value} with it at the cell: {lo} "
+                                 f"(dark) to {hi} (light); a bound, not a Monte-Carlo figure")]
+        if ans.choices:
+            out.append(scene.LegendEntry("●", CHOSEN_COLOUR, "reflectors chosen for you, numbered in the order "
+                                                             "placed"))
+        if self._stale:
+            out.append(scene.LegendEntry("", None, STALE_NOTE, "note"))
+        return out
 
     def close(self):
         self.worker.stop()

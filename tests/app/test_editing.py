@@ -201,6 +201,15 @@ def test_the_edited_scenario_downloads_and_reloads_to_the_same_numbers(fresh):
     assert "Edits on the map" in html and "added" in html and sensor in html
 
 
+def test_the_map_legend_lists_the_handles_while_editing_is_on(fresh):
+    d = fresh
+    assert "drag handles" not in d.map.legend.content
+    d.editing.mode.value = editing.DELETE
+    assert "drag handles" in d.map.legend.content and editing.DELETE in d.map.legend.content
+    d.editing.mode.value = editing.OFF
+    assert "drag handles" not in d.map.legend.content
+
+
 def test_edit_text_reaches_the_page_escaped(fresh):
     d = fresh
     d.editing.mode.value = editing.ADD_SURVEYED

@@ -61,6 +61,19 @@ def test_the_map_is_cores_map_of_the_scenario_with_the_controls_values(dash):
     settle(d)
 
 
+def test_the_map_legend_lists_the_plan_layers_while_they_are_shown(dash):
+    d = dash
+    (d.planning.request_map(), answer_of(d))
+    m = d.planning.answer.map
+    lo, hi = planning.range_text(float(m.rms_htle_m.min()), float(m.rms_htle_m.max()))
+    assert "Plan: one more surveyed reflector" in d.map.legend.content
+    assert f"{lo} (dark) to {hi} (light)" in d.map.legend.content
+    d.planning.visible.value = False
+    d.map.show_legend()
+    assert "Plan: one more surveyed reflector" not in d.map.legend.content
+    d.planning.visible.value = True
+
+
 def test_the_toggle_shows_the_weakest_bias_sigma(dash):
     d = dash
     ans = (d.planning.request_map(), answer_of(d))[1]

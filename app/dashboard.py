@@ -86,10 +86,12 @@ of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --
 measures it)."""
 
 ORACLE_PREVIEW_RUNS = 4
-"""Runs of the quick first answer with the oracle when a coupled mode is among the curves (its
-20 runs with the decoupled modes: 1.2-1.8 s on this machine, 4 runs about a third of it, most
-of that the per-dwell cost of the two dwell loops). The preview says so (its runs in the status
-line, its wider intervals in the table); the full answer follows, then the refinement."""
+"""Runs of the quick first answer with the oracle when a coupled mode is among the modes to
+compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.8 s on this
+machine, 4 runs about half of it, most of that the per-dwell cost of the two dwell loops). The
+preview says so (its runs in the status line, its wider spread in the plot and intervals in the
+table); the full answer follows, then the refinement. A change that leaves the coupled mode as
+it was (a preset of decoupled curves) has no preview: its answer is quick already."""
 
 ANSWER_THREADS = 2
 """Python threads of an oracle answer's dwell loops (``api.run(threads=...)``: the coupled and the
@@ -308,8 +310,9 @@ class Dashboard:
         threads = ANSWER_THREADS if oracle else 1
         if not oracle:
             preview_runs = PREVIEW_RUNS
-        elif any(m.coupled for m in api.parse_modes(req.modes)):
-            preview_runs = ORACLE_PREVIEW_RUNS
+        elif any(m.coupled for m in api.modes_to_compute(scn, req.modes, req.runs, req.seed,
+                                                          reuse=self._reuse.get(req.runs))):
+            preview_runs = ORACLE_PREVIEW_RUNS  # a coupled mode to compute anew: a preview first
         else:
             preview_runs = req.runs
         full = check

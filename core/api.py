@@ -96,7 +96,7 @@ __all__ = [
     "bias_comp_sigmas", "ground_displacement_m", "azimuth_effect", "AzimuthEffect", "detect_spikes", "Spike",
     "SPIKE_MIN_RATIO", "added_in_quadrature_m",
     "export_4607", "load_dwells", "run_recorded", "RECORDED_MODES", "MAX_DWELL_FILE_BYTES", "decode_dwells",
-    "recorded_modes", "recorded_scene_geometry",
+    "recorded_modes", "recorded_scene_geometry", "modes_to_compute",
     "add_static_mover", "move_static_mover", "remove_static_mover", "move_orbit",
     "reflector_map", "ReflectorMap", "choose_reflectors", "ReflectorChoice", "with_reflectors", "plan_kind",
     "PLAN_CELLS_RANGE", "PLAN_MAX_REFLECTORS", "PLAN_MONTE_CARLO_MODE", "PLAN_NODES",
@@ -475,13 +475,7 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     t1 = time.perf_counter()
     meas = simulate(world, scn, runs, np.random.default_rng(seed))
     t2 = time.perf_counter()
-    kept: list[str] = []
-    # lanes are reused with the oracle only (the tracker's own results are not merged by lane)
-    if (reuse is not None and reuse.runs == runs and reuse.seed == seed and reuse.world is world
-            and scn.tracker.association == "oracle" and reuse.est.tracker is None
-            and reuse.est.track_P_en.shape[2] == min(covariance_runs, runs)):
-        kept = [m.name for m in modes if m.name in reuse.mode_names
-                and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
+    kept = _reusable(scn, world, modes, runs, seed, covariance_runs, reuse)
     todo = tuple(m for m in modes if m.name not in kept)
     if not kept:
         est = estimate(world, meas, scn, todo, covariance_runs=covariance_runs, progress=progress, threads=threads)
@@ -501,6 +495,28 @@ def run(scn: Scenario, modes=PAPER_MODES, runs: int = 20, seed: int = 1, progres
     return Results(scn, world, meas, est, runs, seed,
                    seconds={"world": t1 - t0, "simulate": t2 - t1, "estimate": t3 - t2},
                    recomputed=tuple(m.name for m in todo))
+
+
+def _reusable(scn: Scenario, world: World, modes, runs: int, seed: int, covariance_runs: int,
+              reuse: Results | None) -> list[str]:
+    """The modes ``run`` takes from ``reuse`` (their inputs unchanged, the same runs and seed)."""
+    # lanes are reused with the oracle only (the tracker's own results are not merged by lane)
+    if (reuse is not None and reuse.runs == runs and reuse.seed == seed and reuse.world is world
+            and scn.tracker.association == "oracle" and reuse.est.tracker is None
+            and reuse.est.track_P_en.shape[2] == min(covariance_runs, runs)):
+        return [m.name for m in modes if m.name in reuse.mode_names
+                and _mode_input_key(reuse.scenario, m) == _mode_input_key(scn, m)]
+    return []
+
+
+def modes_to_compute(scn: Scenario, modes, runs: int = 20, seed: int = 1, covariance_runs: int = 1,
+                     reuse: Results | None = None) -> tuple[Mode, ...]:
+    """The modes ``run(scn, modes, runs, seed, covariance_runs=..., reuse=reuse)`` would compute
+    anew (the others it takes from ``reuse``), without computing anything but the world."""
+    if isinstance(modes, str) or (modes and isinstance(next(iter(modes)), str)):
+        modes = parse_modes(modes)
+    kept = _reusable(scn, prepare(scn), modes, runs, seed, covariance_runs, reuse)
+    return tuple(m for m in modes if m.name not in kept)
 
 
 RECORDED_MODES = ("bias_comp", "surveyed", "non_surveyed", "tracks")

@@ -25,7 +25,7 @@ from core.kernels.bundles import ROW_EN, ROW_TANGENT, ROW_WIDTH
 from core.kernels.linalg import quad2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def road_state_en(row, x, P, en, ven, P_en):  # pragma: no cover - compiled
     """One road track's (e, n) record (module docstring): from its road-table row (ROW_WIDTH,)
     at s, its state x (2,) = (s, s_dot) and covariance P (2, 2), writes its position en (2,),
@@ -38,7 +38,7 @@ def road_state_en(row, x, P, en, ven, P_en):  # pragma: no cover - compiled
     P_en[1, 0], P_en[1, 1] = pss * t1 * t0, pss * t1 * t1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def road_state_nees(x, P, truth):  # pragma: no cover - compiled
     """(NEES, NEES of s alone) of one road track's state x (2,) = (s, s_dot), covariance P
     (2, 2), against its target's true (s, s_dot) truth (2,) on the same road: e' P^-1 e
@@ -47,7 +47,7 @@ def road_state_nees(x, P, truth):  # pragma: no cover - compiled
     return quad2(e0, e1, P[0, 0], P[0, 1], P[1, 0], P[1, 1]), e0 * e0 / P[0, 0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _road_states(rows, x, P, truth, en, ven, P_en, nees, nees_pos):  # pragma: no cover - compiled
     """``road_states_record`` on flat arrays: N = problems x movers tracks, the movers last
     (track i is mover i % M, truth (M, 2))."""
@@ -83,6 +83,14 @@ def road_states_record(rows, x, P, truth) -> RoadStateRecord:
     return out
 
 
+def _as_slice(index: np.ndarray):
+    """The targets ``index`` (sorted) as a slice where they are consecutive (the static movers
+    first, then the movers: a view instead of a copy), else the index itself."""
+    if index.size and index[-1] - index[0] == index.size - 1:
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
 def write_tracks(out, k: int, world, static_en, static_P, rows, x, P, mu, valid) -> None:
     """A dwell k's track rows of ``out`` (``interfaces.Record``) for tracks laid out (L, R, T),
     static movers first, then movers: the static tracks' (e, n) static_en (L, R, Ts, 2) and
@@ -92,7 +100,7 @@ def write_tracks(out, k: int, world, static_en, static_P, rows, x, P, mu, valid)
     with a track (NEES NaN elsewhere). Covariances and manoeuvre probabilities for the first
     Rc runs (``out.track_P_en``'s)."""
     Rc = out.track_P_en.shape[2]
-    si, mi = world.static_index, world.mover_index
+    si, mi = _as_slice(world.static_index), _as_slice(world.mover_index)
     road = road_states_record(rows, x, P, world.truth_road_state[k])
     out.track_en[k][:, :, si] = static_en
     out.track_en[k][:, :, mi] = road.en

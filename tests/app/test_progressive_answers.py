@@ -66,3 +66,18 @@ def test_a_bias_slider_reuses_no_bias_in_every_answer(dash):
         ORACLE_PREVIEW_RUNS, RUNS, REFINE]
     for v in views[-3:]:
         assert "no_bias" in v.request.modes and "no_bias" not in v.recomputed and v.recomputed
+
+
+def test_a_change_that_leaves_the_coupled_mode_as_it_was_has_no_preview(dash):
+    _views_until_idle(dash)
+    box = dash.controls.mode_boxes["tracks"]
+    for on in (False, True):  # tracks off (every mode kept), then on again (tracks alone anew)
+        asked = dash.worker.submitted
+        box.value = on
+        deadline = time.time() + 10
+        while dash.worker.submitted == asked and time.time() < deadline:
+            time.sleep(0.005)
+        views = _views_until_idle(dash)
+        new = [v for v in views if ("tracks" in v.request.modes) == on]
+        assert [(v.results.runs, v.preview) for v in new] == [(RUNS, False), (REFINE, False)]
+        assert not any("@coupled" in m for m in new[0].recomputed)

@@ -1,10 +1,24 @@
 """Consistency of the covariances a run reports: the tracks' and the bias filters' NEES against
 their 95% chi-square bands, per mode.
 
-A filter is consistent when its NEES, averaged over n independent Monte-Carlo runs (and
-targets), lies in the band chi2_{n dof}(0.025, 0.975) / n at about 95% of the time steps
-(Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and Navigation*,
-Sec. 5.4.2). Above the band the filter claims more than it knows: its ellipses are too small.
+A filter is consistent when its NEES, averaged over n independent Monte-Carlo runs, lies in
+the band chi2_{n dof}(0.025, 0.975) / n at about 95% of the time steps (Bar-Shalom, Li and
+Kirubarajan, *Estimation with Applications to Tracking and Navigation*, Sec. 5.4.2). Above the
+band the filter claims more than it knows: its ellipses are too small.
+
+Per target, then over the targets. The band holds for independent samples: the runs are, the
+targets of one run are not where a bias is estimated (every track of a sensor carries the same
+bias error; in the coupled modes the static movers' errors correlate at ~0.37 on the paper file).
+So the in-band, above-99.9 % and below-band shares (``nees_figures``, ``consistency_shares``)
+test each target's NEES averaged over the runs against the band of its run count, and count the
+(dwell, target) pairs. Pooling runs *and* targets into one mean against the band of their total
+count would call an honest estimator overconfident: errors drawn from the coupled estimator's
+own joint covariance land in that pooled band at 74 % of the dwells (static movers,
+non_surveyed@coupled), against 95 % per target (tests/evaluation/test_consistency.py shows the
+effect on constructed correlated samples). The medians (``median_over_dof``) and the series of
+``track_nees.csv`` are the mean over runs and targets: an unbiased estimate of the dof whatever
+the correlation; that file's band columns are the pooled band, exact only where the targets'
+errors are independent (``no_bias``).
 """
 from __future__ import annotations
 
@@ -75,6 +89,25 @@ def share_in_band(mean, lo, hi, mask) -> float:
     return float(((mean[ok] >= lo[ok]) & (mean[ok] <= hi[ok])).mean())
 
 
+def per_target_shares(nees, dof: int, mask) -> dict[str, float]:
+    """Shares of the masked (dwell, target) pairs whose NEES, averaged over the runs, lies in its
+    95 % band (``in_band``), above its 99.9 % bound (``above_999``) or below the band (``below``);
+    ``nees`` is (K, R, targets), the band that of each pair's count of finite runs (see the
+    module docstring for why per target). NaN where no pair is defined."""
+    nees = np.asarray(nees, float)
+    n = np.isfinite(nees).sum(axis=1)  # (K, targets)
+    mean = nanmean(nees, axis=1)
+    ok = np.asarray(mask, bool)[:, None] & (n > 0) & np.isfinite(mean)
+    if not ok.any():
+        return dict.fromkeys(("in_band", "above_999", "below"), float("nan"))
+    lo, hi = averaged_band(dof, n)
+    safe = np.maximum(n, 1)
+    hi999 = chi2_ppf(0.999, dof * safe) / safe
+    mo, lo_, hi_, h9 = mean[ok], lo[ok], hi[ok], hi999[ok]
+    return {"in_band": float(((mo >= lo_) & (mo <= hi_)).mean()), "above_999": float((mo > h9).mean()),
+            "below": float((mo < lo_).mean())}
+
+
 SHARE_COLUMNS = ("track_nees_in_band", "track_position_nees_in_band", "bias_nees_in_band")
 
 
@@ -90,8 +123,8 @@ def consistency_shares(res: ResultData) -> dict[str, dict[str, float]]:
         if res.world.mover_index.size:
             for col, array, dof in (("track_nees_in_band", "track_nees", 2),
                                     ("track_position_nees_in_band", "track_nees_position", 1)):
-                mean, n = _track_series(res, li, "movers", array)
-                row[col] = share_in_band(mean, *averaged_band(dof, n), m)
+                nees = getattr(res.est, array)[:, li][:, :, res.world.mover_index]
+                row[col] = per_target_shares(nees, dof, m)["in_band"]
         if mode.estimates_bias:
             b = res.est.bias_nees[:, li]
             n = np.isfinite(b).sum(axis=1)
@@ -123,18 +156,12 @@ def nees_figures_of(times_s, window, mode_names, mover_index, static_index, trac
             idx = mover_index if targets == "movers" else static_index
             if not idx.size:
                 continue
-            nees = arrays[array][:, li][:, :, idx].reshape(len(times_s), -1)
-            n = np.isfinite(nees).sum(axis=1)
-            mean = nanmean(nees, axis=1)
-            ok = window & np.isfinite(mean) & (n > 0)
+            nees = arrays[array][:, li][:, :, idx]  # (K, R, targets)
+            pooled = nanmean(nees.reshape(len(times_s), -1), axis=1)
+            ok = window & np.isfinite(pooled)
             if not ok.any():
                 continue
-            lo, hi = averaged_band(dof, n)
-            safe = np.maximum(n, 1)
-            hi999 = chi2_ppf(0.999, dof * safe) / safe
-            mo, lo_, hi_, h9 = mean[ok], lo[ok], hi[ok], hi999[ok]
-            row[f"{targets} ({state})"] = {
-                "median_over_dof": float(np.median(mo) / dof), "in_band": float(((mo >= lo_) & (mo <= hi_)).mean()),
-                "above_999": float((mo > h9).mean()), "below": float((mo < lo_).mean())}
+            row[f"{targets} ({state})"] = {"median_over_dof": float(np.median(pooled[ok]) / dof),
+                                           **per_target_shares(nees, dof, window)}
         out[mode] = row
     return out

@@ -11,6 +11,11 @@ not chosen on (it was chosen looking at seeds 4242, 777, 2027 and, for model mot
 * the scripted paths (the paper's): the median within 0.75-1.33 of the dof and above the 99.9 %
   bound at <= 10 % of the dwells (the speed changes, where the filter responds late).
 
+"In band" is per target: each target's NEES averaged over the runs (or worlds) against the band of
+its run count, the shares counted over (dwell, target) pairs (core.evaluation.consistency: the
+targets of one run share the bias error, so pooling them into one mean against the band of
+independent samples called an honest coupled estimator overconfident).
+
 The coupled modes miss some of these (measured below); they are strict xfails, so that a fix shows.
 """
 import pytest
@@ -48,32 +53,13 @@ def test_model_motion_medians(model_figures):
             assert 0.75 <= row[state]["median_over_dof"] <= 1.33, (mode, state, row[state])
 
 
-@pytest.mark.parametrize("mode", [
-    "no_bias",
-    pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, 50 worlds, seed 9101: (s, s_dot) in band at 82 % (below the band at 18 %), s at 100 % "
-        "(seed 7001: 68 %, 77 %)"))),
-    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, 50 worlds, seed 9101: (s, s_dot) in band at 66 %, s at 61 %, above the 99.9 % bound at 7 %; "
-        "errors drawn from its own joint covariance of the mover blocks would be in band at 88 %. A few worlds "
-        "go bad as a whole (world 9118: every mover's NEES 6-15, the joint state's 1.46 of its dof, the same "
-        "with both IMM models quiet, so not the IMM's mixing; no_bias's movers there 1.6-5.1): the movers "
-        "share the biases' error when the biases come from them alone (tracks@coupled there: 1.71)")))])
+@pytest.mark.parametrize("mode", MODES[:3])
 def test_model_motion_nees_in_band(model_figures, mode):
     for state in MOVER_STATES:
         assert model_figures[mode][state]["in_band"] >= 0.85, (state, model_figures[mode][state])
 
 
-@pytest.mark.parametrize("mode", [
-    pytest.param("surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured: static movers (e, n) in band at 82 % of the dwells (seed 9101; 100 % at seed 7001); errors "
-        "drawn from its own joint covariance of the static blocks: 92 %"))),
-    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured: static movers (e, n) in band at 47 % of the dwells (seed 9101; 96 % at seed 7001). Out of an "
-        "honest filter's reach: errors drawn from the estimator's own joint covariance of the static blocks (50 "
-        "worlds, seed 9101) are in band at 74 %, as the five static movers share the biases' error (correlation "
-        "0.37) and the band assumes independent samples; the joint state's NEES is 0.97-1.04 of its dof, the "
-        "common shift's (1 dof) 0.87-1.35 (seeds 7001, 9101)")))])
+@pytest.mark.parametrize("mode", MODES[1:3])
 def test_model_motion_static_movers_in_band(model_figures, mode):
     assert model_figures[mode]["static_movers (e, n)"]["in_band"] >= 0.85
 
@@ -87,25 +73,27 @@ def _scripted_ok(figures, mode):
 
 
 @pytest.mark.parametrize("mode", [
-    "no_bias", "surveyed@coupled",
-    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 21 % of the dwells (seed 31337: 11 %); the biases' "
-        "common shift is dragged at the speed ramps (its NEES 1.2 -> 1.8 at the 800 s ramp, 50 runs)"))),
+    "no_bias", "surveyed@coupled", "non_surveyed@coupled",
     pytest.param("tracks@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 63 % of the dwells (seed 31337: 9 %)")))])
+        "measured, seed 1: (s, s_dot) above the 99.9 % bound at 17 % of the (dwell, target) pairs, median 1.32 of "
+        "the dof: with the biases from the movers alone, the speed ramps drag the biases and every mover with "
+        "them")))])
 def test_scripted_nees_median_and_overconfident_share(scripted_figures, mode):
     _scripted_ok(scripted_figures, mode)
 
 
-def test_scripted_coupled_static_movers_in_band(scripted_figures):
+@pytest.mark.parametrize("mode", [
+    "surveyed@coupled",
+    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, seed 1: static movers (e, n) in band at 62 % of the (dwell, target) pairs, median 1.26 of the "
+        "dof, above the 99.9 % bound at 7 %: the biases' common shift, which only the movers' reports fix without "
+        "a survey, is dragged at the speed ramps (its NEES 1.2 -> 1.8 at the 800 s ramp, 50 runs); with the "
+        "filter's own motion model (test_model_motion_static_movers_in_band) they are in band"))),
+    pytest.param("tracks@coupled", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured, seed 1: static movers (e, n) in band at 50 %, median 1.40 of the dof, above the 99.9 % bound "
+        "at 25 % (own-only blocks of the joint state: their error is the biases' along the movers' common "
+        "directions, dragged at the speed ramps as non_surveyed@coupled's; before, plain tracks that ignored "
+        "the bias: NEES ~150)")))])
+def test_scripted_coupled_static_movers_in_band(scripted_figures, mode):
     for fig in scripted_figures:
-        assert fig["surveyed@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "measured, seed 1: static movers (e, n) in band at 39 % of the dwells, median 1.40 of the dof, above the 99.9 % "
-    "bound at 57 % (own-only blocks of the joint state: their error is the biases' along the movers' common "
-    "directions, overconfident as non_surveyed@coupled's; before, plain tracks that ignored the bias: NEES ~150)"))
-def test_scripted_tracks_coupled_static_movers(scripted_figures):
-    for fig in scripted_figures:
-        assert fig["tracks@coupled"]["static_movers (e, n)"]["in_band"] >= 0.85
+        assert fig[mode]["static_movers (e, n)"]["in_band"] >= 0.85, fig[mode]["static_movers (e, n)"]

@@ -2,13 +2,14 @@
 constructed series; the track NEES the estimation records, on the paper scenario."""
 import numpy as np
 import pytest
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 
 from core import api
 from core.evaluation.consistency import (
     averaged_band,
     consistency_shares,
     nees_figures,
+    per_target_shares,
     share_in_band,
     track_nees_frame,
 )
@@ -74,3 +75,37 @@ def test_the_tracker_records_track_nees_for_its_assigned_tracks(association):
     assert np.isnan(n[~res.est.track_valid]).all()
     # the median of the single NEES (chi2, 1 dof: 0.455); measured 0.39 for both (2 runs, seed 1)
     assert 0.3 < np.nanmedian(res.est.track_nees_position[:, 0][:, :, res.world.mover_index]) < 0.6
+
+
+def test_correlated_targets_are_in_band_per_target_not_pooled():
+    """Five targets per run whose errors share a common part (as tracks sharing one bias error):
+    each NEES is still exactly chi2(2) (an honest covariance), but the targets of a run correlate.
+    Per target over 30 runs the average lies in its band at 95 % of the steps (binomial, 2000 steps
+    x 5 targets: 3 sigma is +-0.7 %); the pooled average over runs and targets against the band of
+    150 independent samples falls short: with unit-variance axes correlated at rho across the n
+    targets, cov(x_i^2, x_j^2) = 2 rho^2, so the pooled mean's variance is 1 + (n - 1) rho^2 = 2.44
+    times what the band assumes, and (normal approximation of chi2(300)) it lies in the band with
+    probability 2 Phi(1.96 / sqrt(2.44)) - 1 = 0.79 (measured 0.81, seed 11)."""
+    rng = np.random.default_rng(11)
+    steps, runs, targets, rho = 2000, 30, 5, 0.6
+    common = rng.standard_normal((steps, runs, 1, 2))
+    own = rng.standard_normal((steps, runs, targets, 2))
+    err = np.sqrt(rho) * common + np.sqrt(1 - rho) * own  # unit variance per axis, correlation rho across targets
+    nees = (err ** 2).sum(axis=-1)  # chi2(2) per target, correlated across targets
+    mask = np.ones(steps, bool)
+    assert per_target_shares(nees, 2, mask)["in_band"] == pytest.approx(0.95, abs=0.007)
+    pooled = nees.reshape(steps, -1).mean(axis=1)
+    lo, hi = averaged_band(2, np.full(steps, runs * targets))
+    expected = 2 * norm.cdf(1.96 / np.sqrt(1 + (targets - 1) * rho ** 2)) - 1
+    assert share_in_band(pooled, lo, hi, mask) == pytest.approx(expected, abs=0.03)
+
+
+def test_per_target_shares_count_above_and_below():
+    """An overconfident target (NEES 4x its dof) is above its 99.9 % bound at every step, a
+    consistent one almost never; an underconfident one (a quarter) below its band."""
+    rng = np.random.default_rng(5)
+    nees = rng.chisquare(2, (500, 40, 3)) * np.array([1.0, 4.0, 0.25])
+    f = per_target_shares(nees, 2, np.ones(500, bool))
+    assert f["above_999"] == pytest.approx(1 / 3, abs=0.01)
+    assert f["below"] == pytest.approx(1 / 3, abs=0.01)
+    assert f["in_band"] == pytest.approx(0.95 / 3, abs=0.02)

@@ -89,9 +89,10 @@ ORACLE_PREVIEW_RUNS = 4
 """Runs of the quick first answer with the oracle when a coupled mode is among the modes to
 compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.8 s on this
 machine, 4 runs about half of it, most of that the per-dwell cost of the two dwell loops). The
-preview says so (its runs in the status line, its wider spread in the plot and intervals in the
-table); the full answer follows, then the refinement. A change that leaves the coupled mode as
-it was (a preset of decoupled curves) has no preview: its answer is quick already."""
+preview says so (*Preview* and its runs in the status line, its wider spread in the plot) and
+shows only those (``_on_result``); the full answer follows, then the refinement. A change that
+leaves the coupled mode as it was (a preset of decoupled curves) has no preview: its answer is
+quick already."""
 
 ANSWER_THREADS = 2
 """Python threads of an oracle answer's dwell loops (``api.run(threads=...)``: the coupled and the
@@ -386,7 +387,10 @@ class Dashboard:
     def _on_result(self, serial, req, view: View):
         """A result (or a preview) from the worker, on its presenter thread: show it in every
         panel. When a newer answer waits to be shown (``worker.presentation_stale``), the panels
-        not yet shown are left to it: it is shown next, in full."""
+        not yet shown are left to it: it is shown next, in full. An oracle preview shows its
+        curves (their spread over its runs) and the status line (its runs) only: the rest of the
+        page, whose bound and intervals cost about a second of Python, waits for the full answer
+        that follows it, as it waited for the answer before previews."""
         with self._lock:
             self._view = view
             self._computed += 1
@@ -401,8 +405,8 @@ class Dashboard:
         self.server.flush()
         if self.server.get_clients():
             time.sleep(CURVES_FIRST_S)  # let viser send the curves and the browser draw them first
-        if stale():
-            return
+        if stale() or (view.preview and view.results.scenario.tracker.association == "oracle"):
+            return  # an oracle preview: its curves and status only, the full answer follows in a second
         with self.server.atomic():
             self.results.show_bias(view)
             if stale():

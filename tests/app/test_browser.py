@@ -323,20 +323,34 @@ def test_the_reflector_map_is_drawn_north_up_where_its_cells_are(served, page, t
         client.camera.position = (0.0, -0.01, 30.0)
         client.camera.look_at = (0.0, 0.0, 0.0)
     assert wait_until(lambda: np.allclose(client.camera.position, (0.0, -0.01, 30.0), atol=1e-3), 20)
-    page.wait_for_timeout(1500)
-    shot = tmp_path / "plan_map_top.png"
-    page.screenshot(path=str(shot))
-    pixels = np.asarray(Image.open(shot).convert("RGB"), float)
     box = page.locator("canvas").first.bounding_box()
     v = m.rms_htle_m
     colour = drawing.heat_rgb(v, np.nanmin(v), np.nanmax(v)).astype(float)
     inner = np.zeros(v.shape, bool)
     inner[1:-1, 1:-1] = True  # not the edge cells: the scale bar's label lies over the south edge
+    cells = []
     for axis in (0, 1):  # the north-south mirror, the east-west one
         i, j = np.unravel_index(int(np.nanargmax(np.where(inner, np.abs(v - np.flip(v, axis)), -1.0))), v.shape)
-        mi, mj = (v.shape[0] - 1 - i, j) if axis == 0 else (i, v.shape[1] - 1 - j)
-        x, y = screen_point(client, (m.east_km[j], m.north_km[i], 0.0), box)
-        seen = np.median(pixels[int(y) - 2:int(y) + 3, int(x) - 2:int(x) + 3].reshape(-1, 3), axis=0)
-        assert np.linalg.norm(seen - colour[i, j]) < np.linalg.norm(seen - colour[mi, mj]), (i, j, seen)
+        cells.append(((i, j), (v.shape[0] - 1 - i, j) if axis == 0 else (i, v.shape[1] - 1 - j)))
+
+    def seen_colours(path):
+        page.screenshot(path=str(path))
+        pixels = np.asarray(Image.open(path).convert("RGB"), float)
+        out = []
+        for (i, j), _ in cells:
+            x, y = screen_point(client, (m.east_km[j], m.north_km[i], 0.0), box)
+            out.append(np.median(pixels[int(y) - 2:int(y) + 3, int(x) - 2:int(x) + 3].reshape(-1, 3), axis=0))
+        return out
+
+    def drawn_right(seen):
+        return all(np.linalg.norm(c - colour[a]) < np.linalg.norm(c - colour[b])
+                   for c, (a, b) in zip(seen, cells, strict=True))
+
+    for attempt in range(10):  # the browser may still be drawing the new camera or the image's texture
+        page.wait_for_timeout(1000)
+        seen = seen_colours(tmp_path / f"plan_map_top_{attempt}.png")
+        if drawn_right(seen):
+            break
+    assert drawn_right(seen), [(a, b, c, colour[a], colour[b]) for c, (a, b) in zip(seen, cells, strict=True)]
     dash.planning.visible.value = False
     dash.map.set_camera(client, "region")

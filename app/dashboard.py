@@ -95,9 +95,13 @@ leaves the coupled mode as it was (a preset of decoupled curves) has no preview:
 quick already."""
 
 ANSWER_THREADS = 2
-"""Python threads of an oracle answer's dwell loops (``api.run(threads=...)``: the coupled and the
-decoupled loops side by side, or a loop's runs in two slices; the same numbers). The compiled
-steps release the interpreter, so on 2 cores the two loops overlap where they compute."""
+"""Python threads of an oracle answer's dwell loops when it computes coupled and decoupled modes
+(``api.run(threads=...)``: the two loops side by side; the same numbers). The compiled steps
+release the interpreter, so the loops overlap where they compute; their Python per dwell takes
+turns. Decoupled modes alone run on one thread: with their runs cut in two slices (the Python
+per dwell once per slice, under one interpreter lock) the preset buttons' computations took
+1.4-1.7 s against 0.8-1.0 s on one thread in an A-B pair of `gmti-bias bench-dashboard` (load
+average 2-4)."""
 
 
 class RecordingRefused(ValueError):
@@ -308,11 +312,15 @@ class Dashboard:
         if req.recording is not None:
             return self._compute_recorded(req, scn, check, t0)
         oracle = scn.tracker.association == "oracle"
-        threads = ANSWER_THREADS if oracle else 1
+        todo = (api.modes_to_compute(scn, req.modes, req.runs, req.seed, reuse=self._reuse.get(req.runs))
+                if oracle else ())
+        coupled = {m.coupled for m in todo}
+        # two threads only for the coupled and the decoupled loops side by side: a loop's runs cut
+        # in two slices run its Python per dwell twice, one slice after the other (see ANSWER_THREADS)
+        threads = ANSWER_THREADS if coupled == {True, False} else 1
         if not oracle:
             preview_runs = PREVIEW_RUNS
-        elif any(m.coupled for m in api.modes_to_compute(scn, req.modes, req.runs, req.seed,
-                                                          reuse=self._reuse.get(req.runs))):
+        elif True in coupled:
             preview_runs = ORACLE_PREVIEW_RUNS  # a coupled mode to compute anew: a preview first
         else:
             preview_runs = req.runs

@@ -11,8 +11,9 @@ the others recomputed), a noise slider (all of them) and the paper's preset butt
 The first change of the curves may be a preview (app.dashboard: PREVIEW_RUNS runs with a gnn /
 mht tracker, ORACLE_PREVIEW_RUNS with the oracle and a coupled mode); the time to the full
 result is printed beside it. With the oracle the page then refines to REFINE_RUNS runs: the
-time from the release to the browser's plot holding the refined curves (the plot's last change,
-logged by the page every animation frame) and to the whole page shown are printed too. The last
+time from the release to the browser's plot holding the refined curves (the plot's first change
+after the page's result became the refined one; the page logs the plot's changes every animation
+frame) and to the whole page shown are printed too. The last
 lines give the first-curve and the refinement medians over every release against their goals
 (< 1 s and < 5 s, issue 24 item 5).
 ``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
@@ -51,10 +52,25 @@ def _log_plot_changes_js(handle) -> str:
             " last = s; } requestAnimationFrame(tick); }; requestAnimationFrame(tick); })()")
 
 
-def _last_change_s(page, since_ms: float) -> float | None:
-    """Seconds from the page time since_ms to the plot's last logged change (None: no change)."""
-    times = [t for t, _ in page.evaluate("window.__plotLog") if t > since_ms]
-    return (times[-1] - since_ms) / 1000.0 if times else None
+def _first_change_after_s(page, since_ms: float, after_ms: float) -> float | None:
+    """Seconds from the page time since_ms to the plot's first logged change after the page time
+    after_ms (None: none)."""
+    times = [t for t, _ in page.evaluate("window.__plotLog") if t > after_ms]
+    return (times[0] - since_ms) / 1000.0 if times else None
+
+
+def _wait_refined(dash, runs: int, timeout_s: float = 300.0) -> float | None:
+    """Wait until the worker is idle; returns the perf_counter time the page's result became one
+    of more than ``runs`` runs (the refinement), polled every 5 ms (None: no refinement)."""
+    seen, deadline = None, time.perf_counter() + timeout_s
+    while time.perf_counter() < deadline:
+        idle = dash.worker.idle  # before the view: once idle, the view read is the last
+        if seen is None and dash.view is not None and dash.view.results.runs > runs:
+            seen = time.perf_counter()
+        if idle:
+            return seen
+        time.sleep(0.005)
+    return seen
 
 
 PRESET_CLICKS = ("Surveyed static movers", "Non-surveyed static movers", "Moving targets only",
@@ -132,13 +148,13 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     br.wait_plot_changed(page, dash.results.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
                     preview, first = dash.view.preview, dash.view
-                    dash.worker.wait_idle(300)
+                    t_refined = _wait_refined(dash, runs)
                     full.append(time.perf_counter() - t0)
                     compute.append(first.computed_s)
                     last = dash.view
-                    if last.results.runs > runs:  # refined: when its curves reached the browser
+                    if t_refined is not None:  # refined: when its curves reached the browser
                         page.wait_for_timeout(200)  # the last frames drawn
-                        refined.append(_last_change_s(page, p0))
+                        refined.append(_first_change_after_s(page, p0, p0 + 1000.0 * (t_refined - t0)))
                     what = (f"the {first.results.runs}-run preview; " if preview else "")
                     what += (f"{last.results.runs} runs: curves after {refined[-1]:.2f} s, "
                              if last.results.runs > runs and refined[-1] is not None else "")

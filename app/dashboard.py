@@ -94,14 +94,18 @@ shows only those (``_on_result``); the full answer follows, then the refinement.
 leaves the coupled mode as it was (a preset of decoupled curves) has no preview: its answer is
 quick already."""
 
-ANSWER_THREADS = 2
+ANSWER_THREADS = 1
 """Python threads of an oracle answer's dwell loops when it computes coupled and decoupled modes
-(``api.run(threads=...)``: the two loops side by side; the same numbers). The compiled steps
-release the interpreter, so the loops overlap where they compute; their Python per dwell takes
-turns. Decoupled modes alone run on one thread: with their runs cut in two slices (the Python
-per dwell once per slice, under one interpreter lock) the preset buttons' computations took
-1.4-1.7 s against 0.8-1.0 s on one thread in an A-B pair of `gmti-bias bench-dashboard` (load
-average 2-4)."""
+(``api.run(threads=...)``: the two loops side by side; the same numbers). One: on this 2-core
+machine, shared with the browser and other work, two did not pay: ``api.run`` of the six modes
+(non_surveyed@coupled among them), in turn in one process at load average 4, 1.80 s at 20 runs
+and 6.93 s at 100 on one thread, 1.94 s and 7.60 s on two (medians of 3 and 2); only with the
+machine loaded twice as much did two threads finish sooner (5.9 s against 9.0 s at 20 runs), by
+taking a larger share of the cores. The compiled steps release the interpreter, so the loops
+overlap where they compute, but their Python per dwell takes turns. Decoupled modes alone
+always run on one thread: with their runs cut in two slices (the Python per dwell once per
+slice, under one interpreter lock) the preset buttons' computations took 1.4-1.7 s against
+0.8-1.0 s on one thread in an A-B pair of `gmti-bias bench-dashboard` (load average 2-4)."""
 
 
 class RecordingRefused(ValueError):

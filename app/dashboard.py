@@ -14,7 +14,9 @@ mode's tracks of run 0 up to the playback time, magnified 2-sigma ellipses, bias
 Live behaviour: any estimator input submits a request to a LatestOnlyWorker (app.worker);
 the websocket thread and viser's callback pool never compute. Unchanged modes are reused
 (core.api.run(reuse=...)). With a measurement-driven tracker (gnn / mht), whose 20 runs take
-a few seconds, a preview of PREVIEW_RUNS run(s) is shown first, then the full result.
+a few seconds, a preview of PREVIEW_RUNS run(s) is shown first, then the full result; with the
+oracle and a coupled mode to compute anew, a preview of ORACLE_PREVIEW_RUNS runs (its curves
+only). The worker's presenter thread shows each answer while the next computes.
 Playback reads the arrays of the last result only.
 
 Recorded data: an uploaded STANAG 4607 file (Scenario folder, at most MAX_RECORDING_BYTES) is
@@ -130,8 +132,9 @@ class Dashboard:
     Threads and shared state
     ------------------------
     viser's callback pool (GUI callbacks, connects, uploads; many at once), the compute worker
-    (``worker``), the playback thread and upload-refusal threads all touch the page. ONE lock,
-    ``_lock`` (re-entrant), guards every piece of state more than one of them reads or writes:
+    (``worker``) and its presenter thread (``_on_result``), the playback thread and upload-refusal
+    threads all touch the page. ONE lock, ``_lock`` (re-entrant), guards every piece of state more
+    than one of them reads or writes:
 
     ============  ===================================================  ==========================
     owner         state                                                written by

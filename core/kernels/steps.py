@@ -47,9 +47,13 @@ _LOG_2PI = math.log(2.0 * math.pi)
 # ----------------------------------------------------------------------------- one filter's EKF
 
 
-_ekf_scratch = njit(cache=True, error_model="numpy", nogil=True)(lambda n, m: (
-    np.empty((n, m)), np.empty((m, m)), np.zeros((m, m)), np.empty((m, m)), np.empty(m),
-    np.empty((n, m)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m))))
+@njit(cache=True, error_model="numpy", nogil=True)
+def _ekf_scratch(n, m):  # pragma: no cover - compiled
+    """``_ekf1``'s scratch for n states and m measurements. A named function, not a lambda: numba
+    caches a lambda's code under its qualname, the same for every lambda of a module, and a cached
+    caller could link the other lambda's code (``coupled_update._pair_scratch``)."""
+    return (np.empty((n, m)), np.empty((m, m)), np.zeros((m, m)), np.empty((m, m)), np.empty(m),
+            np.empty((n, m)), np.empty((n, n)), np.empty((n, n)), np.empty((n, m)))
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -492,14 +496,15 @@ def static_update(xs, Ps, pred, z, upd):  # pragma: no cover - compiled
                 Ps[i, a, b] = Po[a, b]
 
 
-_bias_scratch = njit(cache=True, error_model="numpy", nogil=True)(lambda: (
-    np.empty(3), np.empty(3), np.empty((3, 2)), np.zeros(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
-    np.empty((3, 5)), np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2)), np.empty(2), np.empty((5, 2)),
-    np.empty((5, 5)), np.empty(5), np.zeros((5, 5)), np.empty(5), np.empty((5, 5)), np.empty((5, 5)),
-    np.zeros((5, 5))))
-"""The bias step's scratch: X, lla (3,), J (3, 2), zero3, zp (3,), dd, dv (3, 3), db (3, 5), Hf,
-Sf, Pf (2, 2), y (2,), HtB (5, 2), Y (5, 5), info (5,), Lc (5, 5), col (5,), Pinv, Ppost, Lc2
-(5, 5)."""
+@njit(cache=True, error_model="numpy", nogil=True)
+def _bias_scratch():  # pragma: no cover - compiled
+    """The bias step's scratch: X, lla (3,), J (3, 2), zero3, zp (3,), dd, dv (3, 3), db (3, 5), Hf,
+    Sf, Pf (2, 2), y (2,), HtB (5, 2), Y (5, 5), info (5,), Lc (5, 5), col (5,), Pinv, Ppost, Lc2
+    (5, 5). A named function (see ``_ekf_scratch``)."""
+    return (np.empty(3), np.empty(3), np.empty((3, 2)), np.zeros(3), np.empty(3), np.empty((3, 3)),
+            np.empty((3, 3)), np.empty((3, 5)), np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2)), np.empty(2),
+            np.empty((5, 2)), np.empty((5, 5)), np.empty(5), np.zeros((5, 5)), np.empty(5), np.empty((5, 5)),
+            np.empty((5, 5)), np.zeros((5, 5)))
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

@@ -16,7 +16,9 @@ def _options(name: str) -> set[str]:
 
 
 def test_report_takes_the_options_of_run():
-    assert _options("report") == _options("run") - {"--outputs"}
+    """Every option of run but the two that choose run's files (--outputs, and --plot, which adds
+    htle.png: a report always holds its figures)."""
+    assert _options("report") == _options("run") - {"--outputs", "--plot"}
 
 
 def test_report_writes_one_file_with_the_numbers_of_run(tmp_path, capsys):

@@ -64,7 +64,7 @@ from core.models.measurement import bias_jacobians
 from core.planning import CELLS_RANGE as PLAN_CELLS_RANGE
 from core.planning import MAX_REFLECTORS as PLAN_MAX_REFLECTORS
 from core.planning import MONTE_CARLO_MODE as PLAN_MONTE_CARLO_MODE
-from core.planning import PLAN_NODES, ReflectorChoice, ReflectorMap, plan_kind, with_reflectors
+from core.planning import PLAN_MODES, PLAN_NODES, ReflectorChoice, ReflectorMap, plan_kind, with_reflectors
 from core.scenario import (
     ASSOCIATIONS,
     MAX_SCENARIO_BYTES,
@@ -99,7 +99,7 @@ __all__ = [
     "recorded_modes", "recorded_scene_geometry", "modes_to_compute",
     "add_static_mover", "move_static_mover", "remove_static_mover", "move_orbit",
     "reflector_map", "ReflectorMap", "choose_reflectors", "ReflectorChoice", "with_reflectors", "plan_kind",
-    "PLAN_CELLS_RANGE", "PLAN_MAX_REFLECTORS", "PLAN_MONTE_CARLO_MODE", "PLAN_NODES",
+    "PLAN_CELLS_RANGE", "PLAN_MAX_REFLECTORS", "PLAN_MONTE_CARLO_MODE", "PLAN_NODES", "PLAN_MODES",
 ]
 
 #: The default scenarios and the example sweeps: the package data ``core/scenario_files`` of an

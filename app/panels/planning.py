@@ -38,11 +38,10 @@ STALE_NOTE = "Of the scenario as it was when mapped: it has changed since (map a
 RMS_LAYER, SIGMA_LAYER = "predicted RMS HTLE (m)", "weakest bias direction σ (posterior / prior)"
 
 
-PLAN_MODES = ("surveyed", "surveyed@coupled", "tracks", "tracks@coupled")
-"""The modes the Plan folder offers: those core's reflector map answers (core.planning's module
-docstring: the surveyed modes, the reflector beside the used fiducials, and the tracks modes, the
-reflector as the only surveyed fiducial; core refuses the others in one line). core.api exports
-no list of them, so it is written here; a mode core stops answering is refused on the page."""
+PLAN_MODES = api.PLAN_MODES
+"""The modes the Plan folder offers: those core's reflector map answers (``api.PLAN_MODES``: the
+surveyed modes, the reflector beside the used fiducials, and the tracks modes, the reflector as
+the only surveyed fiducial)."""
 
 
 @dataclass(frozen=True)

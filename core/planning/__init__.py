@@ -3,6 +3,7 @@ from core.planning.choose import MAX_REFLECTORS, ReflectorChoice, choose_reflect
 from core.planning.reflector_map import (
     CELLS_RANGE,
     MONTE_CARLO_MODE,
+    PLAN_MODES,
     PLAN_NODES,
     ReflectorMap,
     plan_kind,
@@ -11,5 +12,6 @@ from core.planning.reflector_map import (
     with_reflectors,
 )
 
-__all__ = ["CELLS_RANGE", "MAX_REFLECTORS", "MONTE_CARLO_MODE", "PLAN_NODES", "ReflectorChoice", "ReflectorMap",
-           "choose_reflectors", "monte_carlo_rms", "plan_kind", "planning_base", "reflector_map", "with_reflectors"]
+__all__ = ["CELLS_RANGE", "MAX_REFLECTORS", "MONTE_CARLO_MODE", "PLAN_MODES", "PLAN_NODES", "ReflectorChoice",
+           "ReflectorMap", "choose_reflectors", "monte_carlo_rms", "plan_kind", "planning_base", "reflector_map",
+           "with_reflectors"]

@@ -121,6 +121,11 @@ class ReflectorMap:
 # ----------------------------------------------------------------------------- modes
 
 
+PLAN_MODES = ("surveyed", "surveyed@coupled", "tracks", "tracks@coupled")
+"""The single modes the map answers, to offer in a choice (``plan_kind`` also takes a union with
+surveyed, e.g. ``surveyed+tracks``); the others are refused in one line."""
+
+
 def plan_kind(mode: Mode | str) -> str:
     """How a mode is planned: "surveyed" (reflectors join the used fiducials) or "tracks" (the
     reflectors are the only fiducials); a mode the map cannot answer raises ValueError."""
@@ -131,8 +136,8 @@ def plan_kind(mode: Mode | str) -> str:
         return "tracks"
     why = ("the biases are known: a reflector has nothing to add" if m.unbiased
            else "it uses no surveyed fiducial" if m.fiducials else "it estimates no bias")
-    raise ValueError(f"mode = {m.name!r}: the reflector map cannot answer it ({why}); allowed: surveyed, "
-                     "surveyed@coupled (or a union with surveyed), tracks, tracks@coupled")
+    raise ValueError(f"mode = {m.name!r}: the reflector map cannot answer it ({why}); allowed: "
+                     f"{', '.join(PLAN_MODES)} (or a union with surveyed)")
 
 
 def planning_base(scn: Scenario, mode: Mode | str) -> Scenario:

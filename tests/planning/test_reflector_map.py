@@ -134,3 +134,12 @@ def test_a_bound_beyond_the_state_limit_is_refused(paper, monkeypatch):
     with pytest.raises(ValueError, match=r"the map's bound would have 28 states .* at most 27"):
         api.reflector_map(paper, "surveyed", cells=2)
     assert api.reflector_map(paper, "tracks", cells=2).nodes == 0  # 10 + 2 + 6 = 18
+
+
+def test_every_offered_mode_is_answered():
+    """api.PLAN_MODES, the modes the page offers, are each planned ("surveyed" or "tracks" as
+    plan_kind's rule says: a surveyed fiducial set, or tracks alone)."""
+    from core.planning import plan_kind
+
+    assert {m: plan_kind(m) for m in api.PLAN_MODES} == {
+        "surveyed": "surveyed", "surveyed@coupled": "surveyed", "tracks": "tracks", "tracks@coupled": "tracks"}

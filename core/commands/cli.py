@@ -13,9 +13,10 @@ import numpy as np
 
 from core import api
 from core.commands import dwells
+from core.commands.arguments import MAX_SETTINGS, int_in_range, out_dir, out_file, outputs_list, setting
 from core.commands.plan import COMMAND as PLAN_COMMAND
 from core.commands.summary_table import headline_table
-from core.evaluation.files import CSV_OUTPUTS, OUTPUTS, check_outputs
+from core.evaluation.files import CSV_OUTPUTS, OUTPUTS
 from core.scenario import ASSOCIATIONS
 
 EXIT_USAGE = 2
@@ -32,85 +33,12 @@ class _UsageError(Exception):
     pass
 
 
-def int_in_range(name, lo, hi):
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [{lo}, {hi}]") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{v}: must be an integer in [{lo}, {hi}]")
-        return v
-    return parse
-
-
-MAX_SETTINGS = 64
-"""Most ``--set`` options one command takes."""
-MAX_SETTING_CHARS = 4000
-"""Longest ``--set KEY=VALUE`` (characters)."""
-
-
-def setting(text: str) -> tuple[str, object]:
-    """``--set KEY=VALUE``: a dotted scenario key path in file keys and units
-    (``bias.range_sigma_m=9``, ``sensors[1].bearing_deg=170``, ``tracker.association=mht``) and a
-    TOML value (a number, true / false, a quoted string, an array, an inline table); a bare word
-    that is no TOML value is taken as a string. The key and the value are checked by
-    ``scenario.with_overrides`` with the loader's one-line errors."""
-    import tomllib
-
-    if len(text) > MAX_SETTING_CHARS:
-        raise argparse.ArgumentTypeError(f"--set: {len(text)} characters; at most {MAX_SETTING_CHARS}")
-    key, eq, value = text.partition("=")
-    key, value = key.strip(), value.strip()
-    if not eq or not key or not value:
-        raise argparse.ArgumentTypeError(f"--set {text!r}: expected KEY=VALUE, e.g. bias.range_sigma_m=9")
-    try:
-        return key, tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
-        if value.replace("_", "").replace("-", "").replace(".", "").isalnum() and not value[0].isdigit():
-            return key, value  # a bare word: a string
-        raise argparse.ArgumentTypeError(f"--set {key}: {value[:60]!r} is not a TOML value "
-                                         "(a number, true / false, \"a string\", [an, array])") from None
-
-
-def outputs_list(text: str) -> tuple[str, ...]:
-    """``--outputs summary,htle,png``: the files ``run`` writes (``evaluation.files.OUTPUTS``)."""
-    try:
-        return check_outputs(text.split(","))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--outputs: {exc}") from None
-
-
 def with_settings(scn, settings) -> object:
     """The scenario with the ``--set`` values applied (later ones win), validated."""
     settings = list(settings or ())
     if len(settings) > MAX_SETTINGS:
         raise api.ScenarioError(f"--set: {len(settings)} options; at most {MAX_SETTINGS}", key="--set")
     return api.with_overrides(scn, **dict(settings)) if settings else scn
-
-
-def out_dir(text: str) -> Path:
-    """The ``--out`` folder, checked before any computation and without creating anything:
-    not empty, not an existing file, and writable -- the folder itself if it exists, else the
-    nearest folder above it that does (a probe file is created there and removed at once)."""
-    if not text or not text.strip():
-        raise ValueError("--out '': give a folder to write into (it is created if missing)")
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"--out {text}: exists and is not a folder")
-    probe_dir = path.absolute()
-    while not probe_dir.exists():
-        probe_dir = probe_dir.parent
-    if not probe_dir.is_dir():
-        raise ValueError(f"--out {text}: {probe_dir} is not a folder, so it cannot be created")
-    probe = probe_dir / f".gmti-bias-write-test-{os.getpid()}"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        where = "" if probe_dir == path.absolute() else f" (in {probe_dir})"
-        raise ValueError(f"--out {text}: cannot write there{where}: {exc.strerror or exc}") from None
-    return path
 
 
 def _progress_bar(desc):
@@ -167,24 +95,6 @@ def computed(args) -> api.Results:
     return api.run(scn, modes, runs=args.runs, seed=args.seed, progress=_progress_bar("estimating"))
 
 
-def report_file(text: str) -> Path:
-    """The ``report --out`` file, checked before any computation: not empty, not a folder, in
-    a folder that exists (it is not created) and can be written."""
-    if not text or not text.strip():
-        raise ValueError("--out '': give the report's file name, e.g. --out report.html")
-    path = Path(text)
-    if path.is_dir():
-        raise ValueError(f"--out {text}: is a folder; give a file name in it, e.g. {path / 'report.html'}")
-    parent = path.absolute().parent
-    if not parent.exists():
-        raise ValueError(f"--out {text}: the folder {parent} does not exist")
-    if not parent.is_dir():
-        raise ValueError(f"--out {text}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"--out {text}: cannot write in {parent}")
-    return path
-
-
 def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     p = _Parser(prog="gmti-bias", description="GMTI sensor bias estimation (paper: DARPA AMSTE / PFCT bias EKF).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -204,7 +114,7 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     dwells.add_dwells_arguments(r)
     x = sub.add_parser("export-4607", help="write run 0 of a seed of a scenario as STANAG 4607 (every sensor one "
                                            "platform, truth tags) and its static movers' survey beside it")
-    dwells.add_export_arguments(x, setting, int_in_range("--seed", 0, 2**63 - 1))
+    dwells.add_export_arguments(x)
     h = sub.add_parser("report", help="run as `run` does, then write one self-contained HTML report (table with "
                                       "intervals, figures, map, settings) that opens without the server")
     add_run_arguments(h)
@@ -294,7 +204,7 @@ def _cmd_compile(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    out = dwells.export_file(args.out)
+    out = out_file(args.out, "mission.4607")
     return dwells.export(with_settings(api.load_scenario(args.scenario), args.settings), args.seed, out)
 
 
@@ -329,7 +239,7 @@ def _recorded_modes(args):
 
 
 def _cmd_report(args) -> int:
-    out = report_file(args.out)
+    out = out_file(args.out, "report.html")
     if args.dwells or args.survey:
         if not args.dwells:
             raise ValueError("--survey: needs --dwells FILE.4607 (a survey goes with recorded data)")

@@ -5,16 +5,16 @@ these functions do the rest through the facade and print what a user reads.
 """
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from core import api
+from core.commands.arguments import int_in_range, setting
 from core.evaluation.tables import format_columns
 
-__all__ = ["add_dwells_arguments", "add_export_arguments", "export_file", "final_bias_columns", "export",
+__all__ = ["add_dwells_arguments", "add_export_arguments", "final_bias_columns", "export",
            "run_dwells"]
 
 
@@ -27,31 +27,15 @@ def add_dwells_arguments(r) -> None:
                    help="with --dwells: surveyed points of the static movers (export-4607 writes FILE.survey.toml)")
 
 
-def add_export_arguments(x, setting, seed_type) -> None:
-    """``export-4607``'s options (``setting`` and ``seed_type`` are the command line's parsers)."""
+def add_export_arguments(x) -> None:
+    """``export-4607``'s options."""
     x.add_argument("--scenario", default=str(api.DEFAULT_SCENARIO), help="scenario TOML (default: %(default)s)")
-    x.add_argument("--seed", type=seed_type, default=1, help="random seed of the run (default 1): run 0 of "
-                                                             "`run --runs 1 --seed N`")
+    x.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1,
+                   help="random seed of the run (default 1): run 0 of `run --runs 1 --seed N`")
     x.add_argument("--set", dest="settings", action="append", type=setting, metavar="KEY=VALUE",
                    help="replace a scenario value (repeatable)")
     x.add_argument("--out", required=True, metavar="FILE.4607",
                    help="the STANAG 4607 file; FILE.4607.survey.toml is written beside it")
-
-
-def export_file(text: str) -> Path:
-    """The ``export-4607 --out`` file, checked before any computation: not empty, not a folder,
-    in a folder that exists and can be written."""
-    if not text or not text.strip():
-        raise ValueError("--out '': give the file name, e.g. --out mission.4607")
-    path = Path(text)
-    parent = path.absolute().parent
-    if path.is_dir():
-        raise ValueError(f"--out {text}: is a folder; give a file name in it, e.g. {path / 'mission.4607'}")
-    if not parent.is_dir():
-        raise ValueError(f"--out {text}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"--out {text}: cannot write in {parent}")
-    return path
 
 
 def export(scn, seed: int, out: Path) -> int:

@@ -24,33 +24,15 @@ from pathlib import Path
 import numpy as np
 
 from core import api
+from core.commands.arguments import int_in_range, out_dir
 
 
-def _int_arg(flag: str, lo: int, hi: int, why: str = ""):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [{lo}, {hi}]{why}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{v}: must be an integer in [{lo}, {hi}]{why}")
-        return v
-    return parse
-
-
-def _cells_arg(text: str) -> int:
-    lo, hi = api.PLAN_CELLS_RANGE
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be an integer in [{lo}, {hi}] (cells per axis)") from None
-    if not lo <= v <= hi:
-        mb = v * v * 8 * (2 + 2 * 25 + 4) / 2**20
-        raise argparse.ArgumentTypeError(
-            f"{v}: must be an integer in [{lo}, {hi}] (cells per axis): {v}x{v} = {v * v} cells would need about "
-            f"{mb:.0f} MB for the map's arrays and its CSV about {v * v * 40 / 2**20:.0f} MB (the bound itself is "
-            f"computed at {api.PLAN_NODES}x{api.PLAN_NODES} points, ~1 s, whatever the cells)")
-    return v
+def _cells_cost(v: int) -> str:
+    """What ``--cells v`` out of range would have cost (the refusal's second half)."""
+    mb = v * v * 8 * (2 + 2 * 25 + 4) / 2**20
+    return (f": {v}x{v} = {v * v} cells would need about {mb:.0f} MB for the map's arrays and its CSV about "
+            f"{v * v * 40 / 2**20:.0f} MB (the bound itself is computed at {api.PLAN_NODES}x{api.PLAN_NODES} "
+            "points, ~1 s, whatever the cells)")
 
 
 class PlanCommand:
@@ -71,12 +53,13 @@ class PlanCommand:
                             "(with tracks the reflectors become the only fiducials); default %(default)s")
         p.add_argument("--target", default=None,
                        help="the moving target the map is for (default: all movers together)")
-        p.add_argument("--add", type=_int_arg("--add", 0, api.PLAN_MAX_REFLECTORS, " (reflectors to place)"),
+        p.add_argument("--add", type=int_in_range("--add", 0, api.PLAN_MAX_REFLECTORS, " (reflectors to place)"),
                        default=3, metavar="K", help="reflectors to place, greedily (default 3; 0: the map only)")
-        p.add_argument("--cells", type=_cells_arg, default=40, help="cells per axis of the map (default 40)")
-        p.add_argument("--runs", type=_int_arg("--runs", 0, 10000), default=0,
+        p.add_argument("--cells", type=int_in_range("--cells", *api.PLAN_CELLS_RANGE, " (cells per axis)", _cells_cost),
+                       default=40, help="cells per axis of the map (default 40)")
+        p.add_argument("--runs", type=int_in_range("--runs", 0, 10000), default=0,
                        help=f"Monte-Carlo runs of {api.PLAN_MONTE_CARLO_MODE} per plan (default 0: the bound only)")
-        p.add_argument("--seed", type=_int_arg("--seed", 0, 2**63 - 1), default=1,
+        p.add_argument("--seed", type=int_in_range("--seed", 0, 2**63 - 1), default=1,
                        help="the run the bound is linearised at, and the Monte Carlo's seed (default 1)")
         p.add_argument("--out", required=True, help="output folder (created)")
 
@@ -87,18 +70,9 @@ class PlanCommand:
 COMMAND = PlanCommand()
 
 
-def _check_out(text: str) -> Path:
-    if not text or not text.strip():
-        raise ValueError("--out '': give a folder to write into (it is created if missing)")
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"--out {text}: exists and is not a folder")
-    return path
-
-
 def plan(scenario: str, mode: str, target: str | None, add: int, cells: int, runs: int, seed: int, out: str) -> int:
     """The command: compute, print, write the four files. Every check before any computation."""
-    out_path = _check_out(out)
+    out_path = out_dir(out)
     scn = api.load_scenario(scenario)
     api.plan_kind(mode)  # one line naming the mode and the modes allowed
     t0 = time.perf_counter()

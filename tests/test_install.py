@@ -9,8 +9,10 @@ installed with ``--no-deps --no-index``, and the venv finds the dependencies (nu
 line is not a site dir, so this environment's own editable-install hook (itself a ``.pth`` file)
 does not run there: ``core`` and ``app`` come from the wheel, which the first test checks.
 
-Slow: the installed package has a cold numba cache, so the first command compiles the kernels
-(most of the 2-3.5 minutes on 2 cores).
+The installed package's numba cache is seeded from this checkout's (``_seed_numba_cache``): the
+same sources, so the same compiled kernels; a cold cache would make the first command compile them
+again (2-3.5 minutes on 2 cores), which is the fresh checkout's cost, paid once per clone and not
+what these tests are about. A kernel the checkout has not cached compiles as in any install.
 """
 import os
 import shutil
@@ -59,11 +61,33 @@ def installed(tmp_path_factory):
     bin_dir = venv / "bin"
     subprocess.run([str(bin_dir / "python"), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)],
                    check=True, capture_output=True, text=True)
+    _seed_numba_cache(venv_site)
     work = tmp / "elsewhere"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PATH"] = f"{bin_dir}{os.pathsep}{env.get('PATH', '')}"
     return wheel, bin_dir, work, env
+
+
+def _seed_numba_cache(venv_site: Path) -> int:
+    """Copy the checkout's numba cache files (``__pycache__/*.nbi``, ``*.nbc``) beside the installed
+    sources and give each installed source this checkout's mtime: numba's index is valid for a
+    source of the stamp (mtime, size) it was written for (``numba.core.caching``), and the files
+    are byte-equal (checked here; a differing file keeps its cold cache). Returns the files copied."""
+    copied = 0
+    for package in ("core", "app"):
+        for cache in (ROOT / package).rglob("__pycache__/*.nb[ic]"):
+            source_dir = cache.parent.parent.relative_to(ROOT)
+            stem = cache.name.split(".")[0]
+            mine, theirs = ROOT / source_dir / f"{stem}.py", venv_site / source_dir / f"{stem}.py"
+            if not (mine.is_file() and theirs.is_file()) or mine.read_bytes() != theirs.read_bytes():
+                continue
+            (theirs.parent / "__pycache__").mkdir(exist_ok=True)
+            shutil.copy2(cache, theirs.parent / "__pycache__" / cache.name)
+            st = mine.stat()
+            os.utime(theirs, ns=(st.st_atime_ns, st.st_mtime_ns))
+            copied += 1
+    return copied
 
 
 def _run(installed, *argv, timeout=600):

@@ -183,6 +183,20 @@ def _fail(scn, key: str, value, problem: str):
     raise ScenarioError(f"{src}: {key} = {show_value(value)}: {problem}", source=src, key=key)
 
 
+def check_counts(src: str, n_sensors: int, n_static: int, n_targets: int) -> None:
+    """Refuse more than ``MAX_SENSORS`` sensors or ``MAX_TARGETS`` static movers and targets
+    together. The loader calls it on the file's arrays before it parses their entries (100 000
+    static movers took 10-30 s of per-entry checks to be refused), ``check_scenario`` on a
+    scenario built otherwise."""
+    if n_sensors > MAX_SENSORS:
+        raise ScenarioError(f"{src}: sensors = {show_value(f'{n_sensors} entries')}: at most {MAX_SENSORS} sensors",
+                            source=src, key="sensors")
+    if n_static + n_targets > MAX_TARGETS:
+        key, n = ("static_movers", n_static) if n_static >= n_targets else ("targets", n_targets)
+        raise ScenarioError(f"{src}: {key} = {show_value(f'{n} entries')}: at most {MAX_TARGETS} static movers and "
+                            f"targets together ({n_static} + {n_targets} given)", source=src, key=key)
+
+
 def check_scenario(scn) -> Cost:
     """Refuse a scenario whose world (terrain, dwells, truth, roads) or whose single run would
     not fit; return its cost otherwise."""
@@ -194,14 +208,7 @@ def check_scenario(scn) -> Cost:
               f"the terrain square (terrain.extent_km = {t.extent_m / 1000:g}) reaches latitude {edge:.3f} deg; "
               f"it must stay within +-{MAX_POLE_LAT_DEG:g} deg (longitudes converge at the pole): "
               f"|center_lat_deg| <= {MAX_POLE_LAT_DEG - half_lat_deg:.3f}")
-    if len(scn.sensors) > MAX_SENSORS:
-        _fail(scn, "sensors", f"{len(scn.sensors)} entries", f"at most {MAX_SENSORS} sensors")
-    n_t = len(scn.static_movers) + len(scn.targets)
-    if n_t > MAX_TARGETS:
-        key = "static_movers" if len(scn.static_movers) >= len(scn.targets) else "targets"
-        _fail(scn, key, f"{len(getattr(scn, key))} entries",
-              f"at most {MAX_TARGETS} static movers and targets together "
-              f"({len(scn.static_movers)} + {len(scn.targets)} given)")
+    check_counts(scn.source_path or "<Scenario>", len(scn.sensors), len(scn.static_movers), len(scn.targets))
     for i, tg in enumerate(scn.targets):
         if len(tg.legs) > MAX_LEGS:
             _fail(scn, f"targets[{i}].legs", f"{len(tg.legs)} entries", f"at most {MAX_LEGS} legs per target")

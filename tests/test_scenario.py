@@ -501,6 +501,24 @@ def test_broken_dict_gives_one_line_message(edit, expected) -> None:
     assert str(info.value) == f"scenarios/x.toml: {expected}"
 
 
+def test_too_many_static_movers_are_refused_before_their_entries_are_read() -> None:
+    """The count (core.budget.MAX_TARGETS, 20000 with the targets) is checked on the array before
+    any entry: the first entry here has no east_km, and the message is still the count's. (The
+    fuzz case of 100 000 movers took 10-30 s of per-entry checks before this.)"""
+    from core.budget import MAX_TARGETS
+
+    d = raw()
+    n_targets = len(d["targets"])
+    d["static_movers"] = [{"name": "broken"}] + [{"name": "m", "east_km": 0.0, "north_km": 0.0}] * MAX_TARGETS
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d, "x.toml")
+    assert str(info.value) == (f"x.toml: static_movers = '{MAX_TARGETS + 1} entries': at most {MAX_TARGETS} static "
+                               f"movers and targets together ({MAX_TARGETS + 1} + {n_targets} given)")
+    d["static_movers"] = d["static_movers"][:MAX_TARGETS - n_targets]  # at the limit: the entry's own error
+    with pytest.raises(ScenarioError, match=r"missing key static_movers\[0\]\.east_km"):
+        parse_scenario(d, "x.toml")
+
+
 def test_broken_toml_syntax(tmp_path: pathlib.Path) -> None:
     path = tmp_path / "x.toml"
     path.write_text(TEXT.replace("[noise]", "[noise", 1))

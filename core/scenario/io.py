@@ -13,6 +13,7 @@ import re
 import tomllib
 from typing import Any
 
+from core.budget import check_counts
 from core.errors import ScenarioError, cut
 from core.errors import show_value as _show
 from core.scenario.keys import KeySpec, _has_default, _specs, _to_file, _to_si
@@ -121,6 +122,10 @@ def parse_scenario(
         On the first unknown key, missing key, wrong type or value out of range.
     """
     base = os.path.abspath(os.fspath(base_dir) if base_dir is not None else os.getcwd())
+    if isinstance(data, dict):  # the counts first: each entry's checks cost ~0.1 ms
+        n = {k: len(v) if isinstance(v, list) else 0 for k in ("sensors", "static_movers", "targets")
+             for v in [data.get(k)]}
+        check_counts(source, n["sensors"], n["static_movers"], n["targets"])
     return _parse_table(Scenario, data, "", source, base, source_path=source)
 
 

@@ -227,6 +227,29 @@ def test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit():
     pd.testing.assert_frame_equal(split, whole, check_exact=True)
 
 
+def test_a_chunk_sends_its_runs_figures_and_not_the_positions():
+    """The chunks compute the summary's per-run figures (HTLE, the oracle's GOSPA; the bound in
+    the chunk of run 0) so that the merge does not compute them alone: each equals the whole
+    point's own figure over the chunk's runs, to the bit; the positions stay in the worker."""
+    from core.commands import sweep_tasks
+    from core.evaluation.results import Results
+
+    scn, modes = api.load_scenario(PAPER), ["bias_comp", "surveyed"]
+    whole = api.run(scn, modes, runs=3, seed=5)
+    chunks = [sweep_tasks.run_chunk(scn, modes, 3, 5, a, b) for a, b in sweep_tasks.run_chunks(3, 2)]
+    assert [(c["start"], c["stop"]) for c in chunks] == [(0, 2), (2, 3)]
+    for c in chunks:
+        runs = slice(c["start"], c["stop"])
+        assert "track_en" not in c["arrays"]
+        assert np.array_equal(c["figures"]["htle"], whole.htle[:, :, runs], equal_nan=True)
+        for key, value in whole.gospa.items():
+            assert np.array_equal(c["figures"]["gospa"][key], value[:, :, runs], equal_nan=True), key
+    assert np.array_equal(chunks[0]["figures"]["pcrlb"].htle_m, whole.pcrlb.htle_m, equal_nan=True)
+    assert "pcrlb" not in chunks[1]["figures"]
+    with pytest.raises(ValueError, match="'summary_columns' is not a figure Results computes once"):
+        sweep_tasks.preset_figures(Results(scn, whole.world, whole.meas, whole.est, 3, 5), {"summary_columns": 0})
+
+
 def test_a_split_point_under_gnn_on_the_clutter_file_gives_one_tasks_numbers():
     """The same with the tracker (gnn, clutter): its per-run arrays, counts and fiducial log
     merged; the log (problems renumbered, sorted by dwell and problem) is the whole's."""

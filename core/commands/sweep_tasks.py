@@ -18,15 +18,24 @@ those of one task, ``api.run(scn, modes, runs=R, seed=seed)``:
   (``core.evaluation.results.Results.summary``): the means over runs and the bootstrap
   intervals come from the merged per-run values, never from the chunks' own figures.
 
+The chunks also compute the summary's per-run figures for their runs, which the merge would
+otherwise compute alone while the other workers wait (``chunk_figures``): the HTLE (elementwise
+per run, so the chunks' side by side are the whole's to the bit), the oracle's GOSPA (per run,
+at the dwells the whole point's result evaluates it at) and, in the chunk of run 0, the bound
+(``Results.pcrlb``: from the point's first ``PCRLB_MAX_RUNS`` runs of the one draw). The merge
+presets them in its result (``preset_figures``) and computes the rest -- the means over runs,
+the bootstrap, the consistency shares -- from the merged per-run values.
+
 The chunks send the estimation's arrays that the summary reads (``CHUNK_FIELDS``); those it
-does not read (``UNSENT_FIELDS``: velocities, bias estimates and NIS, a third of the bytes)
-stay in the worker and are NaN placeholders in the merged result, which makes only the summary
-(tests/test_sweep.py compares it bit for bit with one task's, so a summary that came to read
-one of them would fail there).
+does not read (``UNSENT_FIELDS``: the positions, whose HTLE is sent instead, velocities, bias
+estimates and NIS, more than half of the bytes) stay in the worker and are NaN placeholders in
+the merged result, which makes only the summary (tests/test_sweep.py compares it bit for bit
+with one task's, so a summary that came to read one of them would fail there).
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import threading
 from collections import OrderedDict
@@ -39,13 +48,14 @@ from core.estimation.results import EstimationResult, GospaSeries, TrackerResult
 from core.evaluation.results import Results
 from core.simulation import Measurements, simulate
 
-RUNS_AXIS = {"track_en": 2, "track_valid": 2, "bias_nees": 2, "n_fiducials": 2, "track_nees": 2,
+RUNS_AXIS = {"track_valid": 2, "bias_nees": 2, "n_fiducials": 2, "track_nees": 2,
              "track_nees_position": 2}
 """The estimation's per-run arrays a chunk sends, and their run axis (shapes (K, L, R, ...))."""
 FIRST_RUNS = ("track_P_en", "manoeuvre_prob", "bias_P")
 """Arrays kept for the first ``covariance_runs`` runs only: taken from the first chunk."""
-UNSENT_FIELDS = {"track_ven": 2, "bias_est": 2, "bias_sigma": 2, "bias_nis": 2}
-"""Per-run arrays the summary does not read: not sent, NaN in the merged result (run axis)."""
+UNSENT_FIELDS = {"track_en": 2, "track_ven": 2, "bias_est": 2, "bias_sigma": 2, "bias_nis": 2}
+"""Per-run arrays the summary does not read (the positions: through the HTLE, sent by
+``chunk_figures``): not sent, NaN in the merged result (run axis)."""
 CHUNK_FIELDS = tuple(RUNS_AXIS) + FIRST_RUNS
 TRACKER_RUNS_AXIS = {"report_track": 2, "report_label": 1, "target_track": 2, "purity": 1,
                      "tracks_confirmed": 2, "false_tracks": 2, "identity_switches": 1}
@@ -158,11 +168,46 @@ def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
     modes = api.parse_modes(modes)
     check_coupled(scn, sum(m.coupled for m in modes), runs, scn.tracker.association)
     world = api.prepare(scn)
-    meas = chunk_measurements(point_measurements(scn, runs, seed), start, stop)
+    point_meas = point_measurements(scn, runs, seed)
+    meas = chunk_measurements(point_meas, start, stop)
     est = api.estimate(world, meas, scn, modes)
     shapes = {name: getattr(est, name).shape for name in UNSENT_FIELDS}
     return {"start": start, "stop": stop, "arrays": {name: getattr(est, name) for name in CHUNK_FIELDS},
-            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker}
+            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker,
+            "figures": chunk_figures(scn, world, point_meas, meas, est, runs, seed, start)}
+
+
+RUN_FIGURES = {"htle": 2}
+"""The summary's per-run figures a chunk computes for its runs (``chunk_figures``), and their
+run axis; the oracle's ``gospa`` (a dict of (K', L, R) arrays) and run 0's chunk's ``pcrlb`` too."""
+
+
+def chunk_figures(scn, world, point_meas: Measurements, meas: Measurements, est: EstimationResult, runs: int,
+                  seed: int, start: int) -> dict:
+    """The summary's figures a chunk of runs [start, start + R_c) computes, as ``Results``
+    computes them for the whole point: its runs' HTLE; the oracle's GOSPA of its runs at the
+    whole point's dwells (``Results.gospa_dwells``, which depend on the point's run count; the
+    tracker's GOSPA comes with its result); and, for the chunk of run 0, the point's bound
+    (``Results.pcrlb``, from the first runs of the point's draw)."""
+    point = Results(scn, world, point_meas, est, runs, seed)  # the point's run count and draw
+    chunk = Results(scn, world, meas, est, est.track_valid.shape[2], seed)
+    figures = {name: getattr(chunk, name) for name in RUN_FIGURES}
+    if est.tracker is None:
+        preset_figures(chunk, {"gospa_dwells": point.gospa_dwells})
+        figures["gospa"] = chunk.gospa
+    if start == 0:
+        figures["pcrlb"] = point.pcrlb
+    return figures
+
+
+def preset_figures(res: Results, figures: dict) -> Results:
+    """``res`` with figures computed elsewhere in place of those it computes on first use: each
+    a ``cached_property`` of ``Results``, which keeps its value in the instance's ``__dict__``."""
+    for name, value in figures.items():
+        if not isinstance(getattr(Results, name, None), functools.cached_property):
+            raise ValueError(f"preset_figures: {name!r} is not a figure Results computes once")
+        res.__dict__[name] = value
+    return res
 
 
 def merge_runs(modes, chunks: list[dict], runs: int) -> EstimationResult:
@@ -225,4 +270,17 @@ def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) ->
     est = merge_runs(modes, list(chunks), runs)
     res = Results(scn, world, point_measurements(scn, runs, seed), est, runs, seed,
                   recomputed=tuple(m.name for m in modes))
-    return {"rows": point_rows(res, seed, target)}
+    return {"rows": point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)}
+
+
+def merge_figures(chunks: list[dict]) -> dict:
+    """The point's figures from its chunks' (``chunk_figures``): the per-run ones side by side
+    in run order, the GOSPA's arrays likewise, the bound from the chunk of run 0."""
+    chunks = sorted(chunks, key=lambda c: c["start"])
+    figures = {name: np.concatenate([c["figures"][name] for c in chunks], axis=axis)
+               for name, axis in RUN_FIGURES.items()}
+    if "gospa" in chunks[0]["figures"]:
+        figures["gospa"] = {k: np.concatenate([c["figures"]["gospa"][k] for c in chunks], axis=2)
+                            for k in chunks[0]["figures"]["gospa"]}
+    figures["pcrlb"] = chunks[0]["figures"]["pcrlb"]
+    return figures

@@ -11,23 +11,9 @@ from app.cli import main as cli_main
 from app.dashboard import PREVIEW_RUNS
 from app.worker import LatestOnlyWorker
 from core import api
-from dashboards import running_dashboard, settle
+from dashboards import FakeEvent, running_dashboard, settle
 
 RUNS = 4
-
-
-class FakeClient:
-    def __init__(self):
-        self.files = {}
-        self.client_id = -1
-
-    def send_file_download(self, name, content, **kw):
-        self.files[name] = content
-
-
-class FakeEvent:
-    def __init__(self):
-        self.client = FakeClient()
 
 
 @pytest.fixture(scope="module")

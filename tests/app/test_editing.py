@@ -11,19 +11,10 @@ viser = pytest.importorskip("viser")
 
 from app.panels import editing
 from core import api
-from dashboards import running_dashboard, settle
+from dashboards import FakeClient, running_dashboard, settle
 
 RUNS, SEED = 2, 3
 MODES = ("no_bias", "surveyed")
-
-
-class FakeClient:
-    def __init__(self):
-        self.files = {}
-        self.client_id = -1
-
-    def send_file_download(self, name, content, **kw):
-        self.files[name] = content
 
 
 @pytest.fixture(scope="module")

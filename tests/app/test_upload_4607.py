@@ -19,24 +19,10 @@ from app.text import md_text, one_line
 from app.uploads import MAX_RECORDING_BYTES
 from core import api
 from core.io import ReadLimits
-from dashboards import running_dashboard, settle
+from dashboards import FakeEvent, running_dashboard, settle
 
 RUNS = 2
 EVIL_NAME = "<img id=pwnr src=x onerror=window.__pwned=1>**b**[x](javascript:alert(1))\n# h.4607"
-
-
-class FakeClient:
-    def __init__(self):
-        self.files = {}
-
-    def send_file_download(self, name, content, **kw):
-        self.files[name] = content
-
-
-class FakeEvent:
-    def __init__(self):
-        self.client = FakeClient()
-        self.client_id = -1
 
 
 @pytest.fixture(scope="module")

@@ -87,10 +87,13 @@ PREVIEW_RUNS = 1
 of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --association mht`
 measures it)."""
 
-ORACLE_PREVIEW_RUNS = 4
+ORACLE_PREVIEW_RUNS = 2
 """Runs of the quick first answer with the oracle when a coupled mode is among the modes to
 compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.8 s on this
-machine, 4 runs about half of it, most of that the per-dwell cost of the two dwell loops). The
+machine). Most of a preview is the per-dwell cost of the two dwell loops, the same at any runs:
+``api.run`` of the five modes a bias slider recomputes (non_surveyed@coupled among them), CPU
+time of one thread, median of 5 at load average 5-7: 0.80 s at 1 run, 0.80 s at 2, 1.02 s at 4.
+Two runs, then: a fifth less than four, and still a spread over runs in the plot. The
 preview says so (*Preview* and its runs in the status line, its wider spread in the plot) and
 shows only those (``_on_result``); the full answer follows, then the refinement. A change that
 leaves the coupled mode as it was (a preset of decoupled curves) has no preview: its answer is
@@ -430,7 +433,6 @@ class Dashboard:
             if stale():
                 return
             self.consistency.show(view)
-            self.teaching.show(view)  # at the settings of the result shown
             if stale():
                 return
             shown_target = self.results.htle_target.value
@@ -440,6 +442,13 @@ class Dashboard:
             self.planning.show(self.base)  # its movers as the Plan folder's targets
             self.status.show_result(view)  # now with its notes
         self.render_frame()
+        if stale():
+            return
+        # the lesson last, the costliest part of the page (the joint replay, core.api.joint_dwell);
+        # of an answer being refined, only its settings' sections: the refinement computes in the
+        # meantime and the rest follows with it (the CPU numbers in docs/dashboard.md)
+        with self.server.atomic():
+            self.teaching.show(view, pending_runs=view.refining)  # at the settings of the result shown
         if serial == self.worker.submitted:  # not when a newer request has failed since
             self.status.clear_error("compute")  # the inputs are good again
 

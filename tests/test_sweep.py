@@ -246,8 +246,22 @@ def test_a_chunk_sends_its_runs_figures_and_not_the_positions():
             assert np.array_equal(c["figures"]["gospa"][key], value[:, :, runs], equal_nan=True), key
     assert np.array_equal(chunks[0]["figures"]["pcrlb"].htle_m, whole.pcrlb.htle_m, equal_nan=True)
     assert "pcrlb" not in chunks[1]["figures"]
+    cpu = sweep_tasks.merge_point(scn, modes, 3, 5, "all_movers", *chunks)["cpu_s"]  # what bench_split reads
+    assert len(cpu["chunks"]) == 2 and cpu["merge"] > 0 and all(c["runs"] > 0 and c["draw"] >= 0 for c in cpu["chunks"])
     with pytest.raises(ValueError, match="'summary_columns' is not a figure Results computes once"):
         sweep_tasks.preset_figures(Results(scn, whole.world, whole.meas, whole.est, 3, 5), {"summary_columns": 0})
+
+
+def test_the_split_bench_projects_two_cores_from_the_tasks_cpu():
+    """bench_split.two_core_ratio on constructed task times: a draw of 2 s, four chunks of 4 s and
+    a merge of 1.5 s take 19.5 s on one worker and 2 + 8 + 1.5 s on two (each draws once), x0.59;
+    uneven chunks go longest first to the less loaded worker (5 + 2 against 4 + 3: 7 s)."""
+    from core.commands.bench_split import two_core_ratio
+
+    even = {"chunks": [{"draw": 2.0, "runs": 4.0}] + [{"draw": 0.0, "runs": 4.0}] * 3, "merge": 1.5}
+    assert two_core_ratio(even) == pytest.approx(11.5 / 19.5)
+    uneven = {"chunks": [{"draw": 0.0, "runs": r} for r in (2.0, 5.0, 3.0, 4.0)], "merge": 0.0}
+    assert two_core_ratio(uneven) == pytest.approx(7.0 / 14.0)
 
 
 def test_a_split_point_under_gnn_on_the_clutter_file_gives_one_tasks_numbers():

@@ -314,14 +314,19 @@ def mht_dense_per_dwell(movers=MHT_DENSE_MOVERS, end_s: float = 500.0, clutter_p
         out[n] = ms
         out[f"{n}_realtime_x"] = span_s / res.est.seconds["engine"]
         first = next(iter(out))
+        goal = "; goal >= 100x" if n == 200 and clutter_per_km2 > 0 else ""  # issue 28 item 3
         print(f"MHT on the dense grid, {n} movers + {len(scn.static_movers)} static, clutter {clutter_per_km2:g} "
               f"per km^2 (mode tracks, 1 run, {K} dwells): {ms:.1f} ms per dwell ({ms / out[first]:.2f}x the "
-              f"{first}-mover figure; {out[f'{n}_realtime_x']:.0f}x faster than real time; "
+              f"{first}-mover figure; {out[f'{n}_realtime_x']:.0f}x faster than real time{goal}; "
               f"{res.track_metrics('tracks')['track_purity']:.3f} mover-track purity)")
     return out
 
 
 TRACKER_SCENARIO = "paper_eds1_clutter.toml"
+TRACKER_GOALS_US = {"gnn_paper_us": 1.5, "mht_paper_us": 2.0}
+"""Issue 28's goals per target update for the five paper modes, with two threads ..."""
+TRACKER_SCALING_GOAL = 1.7
+"""... and for the speed-up from one thread to two."""
 
 
 def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20, repeats: int = 3) -> dict:
@@ -357,9 +362,12 @@ def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20, repea
         name = f"{assoc}_{'coupled' if modes[0].endswith('@coupled') else 'paper'}_us"
         out[name] = us
         out[name.removesuffix("_us") + "_one_thread_s"] = serial
+        goal = TRACKER_GOALS_US.get(name)  # issue 28 item 1: the paper modes on two threads
+        goals = f" (goal <= {goal} us)" if goal else ""
+        scaling = f"; goal >= x{TRACKER_SCALING_GOAL}" if goal else ""
         print(f"{assoc} on {TRACKER_SCENARIO}, {len(modes)} modes ({', '.join(modes)}), {runs} runs: {secs:.2f} s "
-              f"(best of {repeats}), {us:.1f} us per target update, simulation included; one thread {serial:.2f} s "
-              f"(x{serial / secs:.2f} from {threads})")
+              f"(best of {repeats}), {us:.1f} us per target update{goals}, simulation included; one thread "
+              f"{serial:.2f} s (x{serial / secs:.2f} from {threads}{scaling})")
     return out
 
 

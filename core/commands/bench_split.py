@@ -47,7 +47,7 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
 
     split, whole = sweep(RUNS_PER_TASK), sweep(runs)
     scn = split.point_scenario(split.points()[0])
-    walls, cpus, rows = {}, {}, {}
+    walls, cpus, rows, tasks = {}, {}, {}, {}
     for n, sw in [(n, split) for n in workers] + [(workers[0], whole)]:
         client = _warm_cluster(n)
         try:
@@ -61,6 +61,7 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
         if "error" in result:
             raise RuntimeError(f"the split-point bench failed: {result['error']}")
         rows[(n, sw.runs_per_task)] = pd.DataFrame(result["rows"])
+        tasks[(n, sw.runs_per_task)] = result.get("cpu_s")
     one, two = (walls[(n, RUNS_PER_TASK)] for n in (workers[0], workers[-1]))
     same = rows[(workers[0], RUNS_PER_TASK)].equals(rows[(workers[-1], RUNS_PER_TASK)])
     out(f"one point of {runs} runs ({len(SPLIT_POINT_MODES)} modes), split into tasks of {RUNS_PER_TASK} runs: "
@@ -68,8 +69,30 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
         f"in one task on {workers[0]} worker {walls[(workers[0], runs)]:.1f} s; the workers' CPU "
         + ", ".join(f"{cpus[k]:.1f} s" for k in walls) + f"; the same rows on both: {'yes' if same else 'NO'} "
         f"(load average {os.getloadavg()[0]:.2f})")
+    allows = two_core_ratio(tasks[(workers[0], RUNS_PER_TASK)])
+    task_cpu = tasks[(workers[0], RUNS_PER_TASK)]
+    out(f"  the split's tasks on {workers[0]} worker, CPU of their own threads: the draw "
+        f"{sum(c['draw'] for c in task_cpu['chunks']):.1f} s, the chunks' runs "
+        + " / ".join(f"{c['runs']:.1f}" for c in task_cpu["chunks"]) + f" s, the merge {task_cpu['merge']:.1f} s: "
+        f"on two cores of their own they allow x{allows:.2f} (each worker draws once, the chunks shared out "
+        "longest first, the merge after the last; without the transfer of the chunks' results)")
     return {"split_point_s": {n: walls[(n, RUNS_PER_TASK)] for n in workers},
+            "split_point_two_core_ratio": allows,
             "split_point_one_task_s": walls[(workers[0], runs)], "split_point_ratio": two / one,
             "split_point_cpu_s": {f"{n} workers, {per} runs per task": c for (n, per), c in cpus.items()},
             "split_point_same_rows": same}
 
+
+
+def two_core_ratio(cpu_s: dict) -> float:
+    """What the split allows on two cores with nothing else to run, from its tasks' CPU seconds on
+    one worker (``sweep_tasks.merge_point``'s ``cpu_s``): one worker takes the draw, every
+    chunk's runs and the merge; two take the draw each (side by side), their share of the chunks
+    (longest first to the less loaded) and then the merge. The time for the chunks' results to
+    reach the merge is not in it (on one worker they stay in its memory)."""
+    draw = sum(c["draw"] for c in cpu_s["chunks"])
+    runs = sorted((c["runs"] for c in cpu_s["chunks"]), reverse=True)
+    loads = [0.0, 0.0]
+    for r in runs:
+        loads[loads.index(min(loads))] += r
+    return (draw + max(loads) + cpu_s["merge"]) / (draw + sum(runs) + cpu_s["merge"])

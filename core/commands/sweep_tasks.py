@@ -38,6 +38,7 @@ import dataclasses
 import functools
 import math
 import threading
+import time
 from collections import OrderedDict
 
 import numpy as np
@@ -165,16 +166,19 @@ def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
     (the same checks, the same association, ``covariance_runs`` 1); the arrays the merge needs
     (``CHUNK_FIELDS``, the tracker's result) and the run range. Raises on failure (the merge
     task then fails with the chunk's error)."""
+    cpu0 = time.thread_time()
     modes = api.parse_modes(modes)
     check_coupled(scn, sum(m.coupled for m in modes), runs, scn.tracker.association)
     world = api.prepare(scn)
     point_meas = point_measurements(scn, runs, seed)
+    cpu1 = time.thread_time()
     meas = chunk_measurements(point_meas, start, stop)
     est = api.estimate(world, meas, scn, modes)
     shapes = {name: getattr(est, name).shape for name in UNSENT_FIELDS}
+    figures = chunk_figures(scn, world, point_meas, meas, est, runs, seed, start)
     return {"start": start, "stop": stop, "arrays": {name: getattr(est, name) for name in CHUNK_FIELDS},
-            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker,
-            "figures": chunk_figures(scn, world, point_meas, meas, est, runs, seed, start)}
+            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker, "figures": figures,
+            "cpu_s": {"draw": cpu1 - cpu0, "runs": time.thread_time() - cpu1}}
 
 
 RUN_FIGURES = {"htle": 2}
@@ -264,13 +268,18 @@ def merge_trackers(parts: list[TrackerResult], starts: list[int], runs: int) -> 
 
 def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) -> dict:
     """A Dask task: the point's rows (``sweep.point_rows``) from its chunks, as ``run_point``
-    gives them for the whole point in one task."""
+    gives them for the whole point in one task; and ``cpu_s``, the CPU seconds of the tasks'
+    own threads (``time.thread_time``: the chunks' draw -- 0 where the worker had it already --
+    and runs, the merge's own), which ``bench_split`` reads."""
+    cpu0 = time.thread_time()
     modes = api.parse_modes(modes)
     world = api.prepare(scn)
     est = merge_runs(modes, list(chunks), runs)
     res = Results(scn, world, point_measurements(scn, runs, seed), est, runs, seed,
                   recomputed=tuple(m.name for m in modes))
-    return {"rows": point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)}
+    rows = point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)
+    return {"rows": rows, "cpu_s": {"chunks": [c["cpu_s"] for c in sorted(chunks, key=lambda c: c["start"])],
+                                    "merge": time.thread_time() - cpu0}}
 
 
 def merge_figures(chunks: list[dict]) -> dict:

@@ -346,7 +346,7 @@ TEXT_CASES = {
         "detection.probability = 1.5: must be > 0 and <= 1",
     ),
     "transition-probability": (
-        _sub("quiet_to_manoeuvre_prob = 5.6e-11", "quiet_to_manoeuvre_prob = 1.0"),
+        _sub("quiet_to_manoeuvre_prob = 1.6e-9", "quiet_to_manoeuvre_prob = 1.0"),
         "tracker.quiet_to_manoeuvre_prob = 1.0: must be > 0 and < 1",
     ),
     "q-zero": (

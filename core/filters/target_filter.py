@@ -72,9 +72,29 @@ process noise makes up most of its speed variance, after about (sigma_s^2 dt / q
 (sigma_s ~ 6 m a report, dt 1.5 s): 270 s here (measured, 50 runs: at 1e-12, 2700 s, the
 coupled tracks-only lane lost its biases in one run of 20; at 1e-4 the legs' NEES is half its dof)."""
 
-INFLOW_SHARE = 0.01
-"""The quiet -> manoeuvre rate keeps what the IMM's interaction mixes into the quiet model at
-this share of the quiet model's own process noise (``road_motion_design``)."""
+INFLOW_SHARE = 0.3
+"""The quiet -> manoeuvre rate is INFLOW_SHARE q_quiet / q_manoeuvre (``road_motion_design``): the
+share p_qm q_m dt that the IMM's interaction can mix into the quiet model at an update, against
+the quiet model's own q dt. It trades the movers' NEES where the filter's model holds (a larger
+share: underconfident, since the rare manoeuvre's variance is in every covariance while almost no
+error has it) against the response to a speed ramp (a smaller share: the manoeuvre model believed
+later, overconfident meanwhile, and in the coupled modes the movers' unexplained motion drags the
+biases that every track shares). Measured (paper file, 50 runs or worlds; docs/consistency.md has
+the whole trade), p_qm = share x 5.6e-9:
+
+* model motion (``api.model_motion_consistency``, 50 worlds, seed 9101), the movers' (s, s_dot)
+  in band: share 0.1: 91-97 % (no_bias, surveyed@coupled, non_surveyed@coupled); 0.2: 91-95 %;
+  0.3: 87-96 %; 1: no_bias 64 %; 2: 39 % (median 0.69 of the dof): issue 24's 85 % rules out
+  a share above ~0.3;
+* scripted paths, seed 1: tracks@coupled's movers above the 99.9 % bound at 17 % of the (dwell,
+  target) pairs at 0.01 (before), 9 % at 0.1, 8 % at 0.2, 6 % at 0.3, 4 % at 2;
+  non_surveyed@coupled's static movers in band at 62, 69, 72, 73, 75 %.
+
+The two-model IMM cannot have both on the scripted paths: a ramp is believed only when its
+evidence outweighs log(1 / p_qm), which shrinks slowly with a larger rate, while the leg's speed
+error grows linearly, so every rate that keeps the filter honest where its model holds lets the
+first ~10 s of a ramp pass as quiet motion (tests/estimation/test_track_consistency.py's strict
+xfails)."""
 
 
 def road_motion_design(targets, update_interval_s: float, quiet_q_m2ps3: float = QUIET_Q_M2PS3) -> dict:
@@ -90,11 +110,12 @@ def road_motion_design(targets, update_interval_s: float, quiet_q_m2ps3: float =
       share of about p_qm of the manoeuvre model into the quiet one at every update: about
       p_qm q_m dt of speed variance, an effective process noise that constant-speed legs do not
       have (and that a target which manoeuvres at that rate has only rarely: the errors are then
-      heavy-tailed, most of them smaller than the moment-matched covariance). This rate keeps it
-      at 1 % of the quiet model's own q dt. The scenario's literal rate, one change per leg,
-      ~1/330 updates on the paper file, makes the quiet model's speed variance four times its
-      error on the legs (the (s, s_dot) NEES at half its dof); the cost of the low rate is a
-      slower response to a speed change, whose first updates are overconfident.
+      heavy-tailed, most of them smaller than the moment-matched covariance). This rate bounds
+      it at ``INFLOW_SHARE`` times the quiet model's own q dt (the share measured against the
+      ramp response there). The scenario's literal rate, one change per leg, ~1/330 updates on
+      the paper file, makes the quiet model's speed variance four times its error on the legs
+      (the (s, s_dot) NEES at half its dof); the cost of a low rate is a slower response to a
+      speed change, whose first updates are overconfident.
 
     targets: ``scenario.TargetSpec``s; update_interval_s: the time between two updates of a
     track (the dwells of all sensors: revisit / number of sensors). Returns the four

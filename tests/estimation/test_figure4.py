@@ -122,8 +122,8 @@ def test_figure4_table_carries_paired_intervals_and_band_checks(fig4, fig4_table
 
 def test_every_band_is_met_beyond_the_noise_at_30_runs(fig4_table, target):
     """docs 'Figure 4': every mode's band is met, and its paired interval lies inside it
-    (measured, 30 runs, seed 1: bias_comp 2.78-3.35 x no_bias for all movers, tracks
-    1.20 x bias_comp)."""
+    (measured, 30 runs, seed 1: bias_comp 2.82-3.41 x no_bias for all movers, tracks
+    1.18 x bias_comp; 2.78-3.35 and 1.20 with the road IMM's entry rate 5.6e-11)."""
     t = fig4_table[target]
     for mode in api.PAPER_MODES:
         assert t.loc[mode, "band_check"] == "resolved in", mode
@@ -132,9 +132,9 @@ def test_every_band_is_met_beyond_the_noise_at_30_runs(fig4_table, target):
 def test_the_rankings_the_docs_state(fig4):
     """docs 'Figure 4': at 30 runs, seed 1, surveyed < non_surveyed and bias_comp < tracks are
     resolved for target-3 and all movers, non_surveyed < bias_comp for all movers only (target-3:
-    -0.87 m [-1.64, +0.00], unresolved). With honest mover covariances the decoupled tracks-only
-    filter trusts its fiducial movers more and does worse than no estimation (the paper: 'no real
-    gain')."""
+    -0.84 m [-1.62, +0.03], unresolved; -0.87 m [-1.64, +0.00] with the entry rate 5.6e-11). With
+    honest mover covariances the decoupled tracks-only filter trusts its fiducial movers more and
+    does worse than no estimation (the paper: 'no real gain')."""
     for target in ("target-3", "all_movers"):
         assert fig4.rank_modes("surveyed", "non_surveyed", target).verdict == "surveyed < non_surveyed"
         assert fig4.rank_modes("bias_comp", "tracks", target).verdict == "bias_comp < tracks"
@@ -144,13 +144,15 @@ def test_the_rankings_the_docs_state(fig4):
 
 def test_the_coupled_rows_beside_the_paper(fig4):
     """reproduce carries the coupled estimator's rows (api.COUPLED_MODES): measured, 30 runs, seed 1,
-    all movers: non_surveyed@coupled 3.04 m against 5.06 m decoupled, tracks@coupled 4.40 against
-    7.35 m, both resolved; surveyed@coupled 2.25 against 2.26 m, level for all movers and for
-    target-3 (before the coupled lost gate took the smaller distance over the IMM models, 2.33 m,
-    resolved worse: a mover's first report at a speed change updated nothing)."""
+    all movers: non_surveyed@coupled 2.94 m against 5.02 m decoupled, tracks@coupled 4.25 against
+    7.14 m, both resolved; surveyed@coupled 2.18 against 2.21 m, level for all movers (-0.03 m
+    [-0.06, +0.00]) and 0.03 m [0.00, 0.07] better for target-3, resolved, since the road IMM's
+    entry rate is 1.6e-9 (filters.target_filter.INFLOW_SHARE; at 5.6e-11: 2.25 against 2.26 m,
+    level for both; before the coupled lost gate took the smaller distance over the IMM models,
+    2.33 m, resolved worse: a mover's first report at a speed change updated nothing)."""
     assert set(api.COUPLED_MODES) <= set(fig4.mode_names)
     for target in ("target-3", "all_movers"):
         for m in ("non_surveyed", "tracks"):
             assert fig4.rank_modes(f"{m}@coupled", m, target).verdict == f"{m}@coupled < {m}"
-    assert fig4.rank_modes("surveyed@coupled", "surveyed", "target-3").verdict == "unresolved"
+    assert fig4.rank_modes("surveyed@coupled", "surveyed", "target-3").verdict == "surveyed@coupled < surveyed"
     assert fig4.rank_modes("surveyed@coupled", "surveyed", "all_movers").verdict == "unresolved"

@@ -284,9 +284,11 @@ def test_every_association_passes_each_roads_variance(paper, monkeypatch, associ
 def test_tracks_against_bias_comp_as_the_map_error_grows(paper):
     """Figure 4 (all movers, 30 runs, seed 1), map error 0, 2 and 5 m on every road. Since the
     road IMM describes the scripted motion (2026-12-24) the decoupled tracks-only filter does
-    worse than no estimation at every map error, resolved: tracks over bias_comp 1.20 -> 1.18 ->
-    1.13, the paired loss 1.20 -> 1.19 -> 1.10 m; no_bias takes the map's error (2.02 -> 3.14 ->
-    6.04 m). (Before, with an underconfident mover filter, tracks gained 0.82 -> 0.89.)"""
+    worse than no estimation at every map error, resolved: tracks over bias_comp 1.18 -> 1.16 ->
+    1.12, the paired loss 1.07 -> 1.05 -> 0.98 m; no_bias takes the map's error (1.97 -> 3.09 ->
+    6.00 m); measured with the IMM's entry rate 1.6e-9 (filters.target_filter.INFLOW_SHARE 0.3;
+    at 5.6e-11: 1.20 -> 1.18 -> 1.13). (Before, with an underconfident mover filter, tracks
+    gained 0.82 -> 0.89.)"""
     ratio, loss, no_bias = [], [], []
     for sigma in (0.0, 2.0, 5.0):
         res = api.run(all_targets(paper, map_error_sigma_m=sigma), ("no_bias", "bias_comp", "tracks"), runs=30, seed=1)
@@ -296,6 +298,6 @@ def test_tracks_against_bias_comp_as_the_map_error_grows(paper):
         no_bias.append(res.mean_rms_htle("no_bias"))
         assert r.verdict == "tracks > bias_comp", sigma
     assert ratio[0] > ratio[1] > ratio[2] > 1.0, ratio
-    assert ratio[0] == pytest.approx(1.196, abs=0.01) and ratio[2] == pytest.approx(1.131, abs=0.01)
+    assert ratio[0] == pytest.approx(1.176, abs=0.01) and ratio[2] == pytest.approx(1.118, abs=0.01)
     assert loss[2] < loss[0], loss
     assert no_bias[0] < no_bias[1] < no_bias[2] and no_bias[2] > 2 * no_bias[0], no_bias

@@ -3,6 +3,7 @@
 Expected values by hand from the paper file's legs (scenarios/paper_eds1.toml): speed changes
 10->12, 12->8 (target-1), 14->7, 7->11 (target-2), 10->12, 12->9 (target-3), all at 0.5 m/s^2,
 so ramps of 4, 8, 14, 8, 4, 6 s (mean 44/6 s); two sensors at 3 s revisit, an update every 1.5 s.
+The entry rate's share (0.3) is filters.target_filter.INFLOW_SHARE, a measured trade (its docstring).
 """
 import dataclasses
 
@@ -23,7 +24,7 @@ def test_the_design_by_hand(paper):
     assert d["quiet_q_m2ps3"] == QUIET_Q_M2PS3
     assert d["manoeuvre_q_m2ps3"] == pytest.approx(0.25 * T, rel=1e-12)  # mean of a^2 T over the ramps
     assert d["manoeuvre_to_quiet_prob"] == pytest.approx(1.5 / T, rel=1e-12)
-    assert d["quiet_to_manoeuvre_prob"] == pytest.approx(0.01 * QUIET_Q_M2PS3 / (0.25 * T), rel=1e-12)
+    assert d["quiet_to_manoeuvre_prob"] == pytest.approx(0.3 * QUIET_Q_M2PS3 / (0.25 * T), rel=1e-12)
 
 
 @pytest.mark.parametrize("file", ["paper_eds1.toml", "paper_eds1_clutter.toml", "dense_grid.toml",

@@ -173,13 +173,19 @@ def model_speed_profile(path: RoadPath, t_s: np.ndarray, q_m2ps3, Pi, rng: np.ra
     n = t.size
     t0, s0, v0, a = [path.spd_t0[0]], [path.spd_s0[0]], [v], [0.0]
     regime = 0
+    factors: dict = {}  # (regime, dt) -> the Cholesky factor of that step's covariance
     for k in range(1, n):  # the dwells: the draw is sequential (a Markov chain)
         regime = int(rng.random() < Pi[regime, 1])
         dt = t[k] - t[k - 1]
         if dt <= 0.0:
             continue
-        cov = q[regime] * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-        w_s, w_v = rng.multivariate_normal(np.zeros(2), cov, method="cholesky")
+        L = factors.get((regime, dt))
+        if L is None:  # a few distinct steps: each factor computed once
+            cov = q[regime] * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+            L = factors[(regime, dt)] = np.linalg.cholesky(cov)
+        # rng.multivariate_normal(0, cov, method="cholesky") bit for bit (the same draws and
+        # product, tests/geometry/test_model_motion.py), without its ~100 us of checks a step
+        w_s, w_v = np.dot(rng.standard_normal(2), L.T) + 0.0
         h = dt / 2.0
         a1 = w_s / h**2 - w_v / (2 * h)
         a2 = w_v / h - a1

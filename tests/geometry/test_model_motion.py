@@ -92,3 +92,40 @@ def test_a_model_draw_that_would_drive_backwards_is_refused(paper):
             "tracker.quiet_to_manoeuvre_prob": 0.5}
     with pytest.raises(ValueError, match=r"targets\[0\] \(target-1\): motion = 'model' drives the speed below 0"):
         build_world(with_overrides(paper, **keys))
+
+
+
+def _reference_speed_profile(path, t, q, Pi, rng):
+    """model_speed_profile as first written (git 9b26e2e), rng.multivariate_normal at every
+    step: the reference of its cached Cholesky factors, which must give the same bits."""
+    v = float(path.arc_state(t[-1])[0] / max(t[-1] - path.spd_t0[0], 1e-9))
+    s = v * max(t[0] - path.spd_t0[0], 0.0) + path.spd_s0[0]
+    t0, s0, v0, a = [path.spd_t0[0]], [path.spd_s0[0]], [v], [0.0]
+    regime = 0
+    for k in range(1, t.size):
+        regime = int(rng.random() < Pi[regime, 1])
+        dt = t[k] - t[k - 1]
+        if dt <= 0.0:
+            continue
+        cov = q[regime] * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        w_s, w_v = rng.multivariate_normal(np.zeros(2), cov, method="cholesky")
+        h = dt / 2.0
+        a1 = w_s / h**2 - w_v / (2 * h)
+        a2 = w_v / h - a1
+        t0 += [t[k - 1], t[k - 1] + h]
+        s0 += [s, s + v * h + a1 * h * h / 2]
+        v0 += [v, v + a1 * h]
+        a += [a1, a2]
+        s, v = s + v * dt + w_s, v + w_v
+    return np.array(t0), np.array(s0), np.array(v0), np.array(a)
+
+
+def test_the_draw_is_bit_for_bit_the_multivariate_normal_one():
+    """Steps of two lengths and both models (rates a = b = 0.3, so both occur often), and a
+    repeated time (a zero step draws nothing): the same speed profile to the last bit."""
+    t = 100.0 + np.cumsum(np.tile([1.0, 2.0, 0.0, 1.5], 500))
+    q, Pi = np.array([1e-8, 1.8]), switching_matrix(0.3, 0.3)
+    p = model_speed_profile(_straight(), t, q, Pi, np.random.default_rng(11))
+    want = _reference_speed_profile(_straight(), t, q, Pi, np.random.default_rng(11))
+    for got, ref in zip((p.spd_t0, p.spd_s0, p.spd_v0, p.spd_a), want, strict=True):
+        np.testing.assert_array_equal(got, ref)

@@ -16,6 +16,10 @@ after the page's result became the refined one; the page logs the plot's changes
 frame) and to the whole page shown are printed too. The last
 lines give the first-curve and the refinement medians over every release against their goals
 (< 1 s and < 5 s, issue 24 item 5).
+Each line also gives the server process's CPU time from the release to the first new curve and
+to the refined result (``time.process_time``: the dashboard's threads, viser's and this script's
+polling, not the browser's): on a machine shared with other work the wall times measure the
+load as much as the page, the CPU times much less so.
 ``--fiducials MODE`` measures with that estimator mode (e.g. ``non_surveyed@coupled``) instead of
 the one the page opens with (``surveyed@coupled``).
 The browser renders in software on the same cores, as in the tests.
@@ -59,18 +63,19 @@ def _first_change_after_s(page, since_ms: float, after_ms: float) -> float | Non
     return (times[0] - since_ms) / 1000.0 if times else None
 
 
-def _wait_refined(dash, runs: int, timeout_s: float = 300.0) -> float | None:
-    """Wait until the worker is idle; returns the perf_counter time the page's result became one
-    of more than ``runs`` runs (the refinement), polled every 5 ms (None: no refinement)."""
-    seen, deadline = None, time.perf_counter() + timeout_s
+def _wait_refined(dash, runs: int, timeout_s: float = 300.0) -> tuple[float | None, float | None]:
+    """Wait until the worker is idle; returns the perf_counter time and the process CPU time
+    (``time.process_time``) when the page's result became one of more than ``runs`` runs (the
+    refinement), polled every 5 ms ((None, None): no refinement)."""
+    seen, cpu, deadline = None, None, time.perf_counter() + timeout_s
     while time.perf_counter() < deadline:
         idle = dash.worker.idle  # before the view: once idle, the view read is the last
         if seen is None and dash.view is not None and dash.view.results.runs > runs:
-            seen = time.perf_counter()
+            seen, cpu = time.perf_counter(), time.process_time()
         if idle:
-            return seen
+            return seen, cpu
         time.sleep(0.005)
-    return seen
+    return seen, cpu
 
 
 PRESET_CLICKS = ("Surveyed static movers", "Non-surveyed static movers", "Moving targets only",
@@ -102,7 +107,8 @@ def _presets(page, dash, trials: int, out) -> list:
 def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO, out=print,
             association: str = "oracle", fiducials: str | None = None, compute_threads: int | None = 1) -> dict:
     """Run the latency benchmark; returns {slider key: [seconds per trial to the first new curve],
-    "refined": [seconds to the refined curves, every slider release], "presets": [...]}."""
+    "refined": [seconds to the refined curves, every slider release], "cpu_first" / "cpu_refined":
+    [the server process's CPU seconds to the first curve / the refined result], "presets": [...]}."""
     import viser
     from playwright.sync_api import sync_playwright
 
@@ -130,25 +136,28 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
             out(f"dashboard latency: paper scenario, {runs} runs, association {association}, "
                 f"modes {', '.join(dash.controls.curve_modes())}")
             page.evaluate(_log_plot_changes_js(dash.results.htle_plot))
-            refined_all = []
+            refined_all, cpu_all = [], ([], [])
             for key, label, values in CASES:
                 handle = dash.controls.sliders[key]
                 box = br.slider_number_box(page, handle)
                 if not box.is_visible():  # in a collapsed folder ("Random errors")
                     page.get_by_text("Random errors", exact=True).click()
                     box.wait_for(state="visible", timeout=10000)
-                times, compute, full, refined = [], [], [], []
+                times, compute, full, refined, cpu_first, cpu_refined = [], [], [], [], [], []
                 for v in values[:trials]:
                     page.wait_for_timeout(1500)  # a user looks at the result before the next change
                     before = br.plot_signature(page, dash.results.htle_plot)
                     p0 = page.evaluate("performance.now()")
-                    t0 = time.perf_counter()  # typing the value and Enter = releasing the slider
+                    t0, c0 = time.perf_counter(), time.process_time()  # typing the value and Enter = releasing
                     box.fill(f"{v:g}")
                     box.press("Enter")
                     br.wait_plot_changed(page, dash.results.htle_plot, before, timeout_ms=120000)
                     times.append(time.perf_counter() - t0)
+                    cpu_first.append(time.process_time() - c0)
                     preview, first = dash.view.preview, dash.view
-                    t_refined = _wait_refined(dash, runs)
+                    t_refined, c_refined = _wait_refined(dash, runs)
+                    if c_refined is not None:
+                        cpu_refined.append(c_refined - c0)
                     full.append(time.perf_counter() - t0)
                     compute.append(first.computed_s)
                     last = dash.view
@@ -158,9 +167,11 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                     what = (f"the {first.results.runs}-run preview; " if preview else "")
                     what += (f"{last.results.runs} runs: curves after {refined[-1]:.2f} s, "
                              if last.results.runs > runs and refined[-1] is not None else "")
+                    cpu = f"server CPU {cpu_first[-1]:.2f} s to it" + (
+                        f", {cpu_refined[-1]:.2f} s to the refined result" if c_refined is not None else "")
                     out(f"  {label} -> {v:g}: {times[-1]:.2f} s to the first new curve ({what}page complete after "
                         f"{full[-1]:.2f} s; first computation {compute[-1]:.2f} s, recomputed "
-                        f"{', '.join(first.recomputed)})")
+                        f"{', '.join(first.recomputed)}; {cpu})")
                 out(f"  {label}: median {statistics.median(times):.2f} s, min {min(times):.2f} s, "
                     f"max {max(times):.2f} s over {len(times)} releases to the first new curve "
                     f"(goal < {FIRST_CURVE_GOAL_S:g} s)"
@@ -172,13 +183,19 @@ def measure(runs: int = 20, trials: int = 5, scenario_path=api.DEFAULT_SCENARIO,
                         f"median {statistics.median(full):.2f} s")
                 results[key] = times
                 refined_all += got
+                cpu_all[0].extend(cpu_first)
+                cpu_all[1].extend(cpu_refined)
             first_all = [t for key, _, _ in CASES for t in results[key]]
             out(f"first new curve after a slider release: median {statistics.median(first_all):.2f} s over "
                 f"{len(first_all)} releases (goal < {FIRST_CURVE_GOAL_S:g} s)")
             if refined_all:
                 out(f"{REFINE_RUNS}-run refinement in the browser: median {statistics.median(refined_all):.2f} s over "
                     f"{len(refined_all)} releases (goal < {REFINED_GOAL_S:g} s)")
+            out(f"server CPU from a slider release: median {statistics.median(cpu_all[0]):.2f} s to the first new "
+                f"curve" + (f", {statistics.median(cpu_all[1]):.2f} s to the {REFINE_RUNS}-run result" if cpu_all[1]
+                            else ""))
             results["refined"] = refined_all
+            results["cpu_first"], results["cpu_refined"] = cpu_all
             results["presets"] = _presets(page, dash, trials, out)
             b.close()
     finally:

@@ -223,12 +223,58 @@ class Measurements:
 
 def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurements:
     """Draw biases, random errors, detections and survey errors for ``runs`` runs."""
+    return measured(world, draw(world, scn, runs, rng))
+
+
+@dataclass(frozen=True)
+class Draws:
+    """What ``simulate`` draws from its generator, before the measurement function: the true
+    biases ``bias_true`` (K, R, S, 5), the random errors ``noise`` (K, R, T, 3) in range, azimuth
+    and range rate, ``detected``, ``survey_en_m`` and the false reports as ``Measurements``
+    holds them. ``measured`` turns any runs of them into those runs' measurements."""
+
+    bias_true: np.ndarray
+    noise: np.ndarray
+    detected: np.ndarray
+    survey_en_m: np.ndarray
+    false_z: np.ndarray
+    false_valid: np.ndarray
+    false_en_m: np.ndarray
+
+    @property
+    def n_runs(self) -> int:
+        return self.noise.shape[1]
+
+
+def draw(world: World, scn, runs: int, rng: np.random.Generator) -> Draws:
+    """``simulate``'s draws from ``rng``, in its order: the biases' paths, the random errors,
+    the detections, the survey errors, then (only with clutter) the false reports."""
     K, T, S = world.dwell_t_s.size, world.n_targets, world.n_sensors
     sigma_b, tau_b = bias_sigmas(scn.bias)
     b_all = sample_ou_paths(world.dwell_t_s, np.maximum(tau_b, 1e-9), sigma_b, rng, (runs, S))
-    b_dwell = b_all[np.arange(K), :, world.dwell_sensor]  # (K, R, 5) bias of the dwell's sensor
     sig = np.array([scn.noise.range_sigma_m, scn.noise.azimuth_sigma_rad, scn.noise.range_rate_sigma_mps])
     noise = rng.standard_normal((K, runs, T, 3)) * sig
+    # GMTI sees a mover only when its radial ground speed exceeds the MDV.
+    los = world.truth_ecef - world.sensor_ecef[:, None]
+    los /= np.linalg.norm(los, axis=-1, keepdims=True)
+    radial = np.abs(np.einsum("kti,kti->kt", los, world.truth_vel_ecef))
+    visible = world.is_static[None, :] | (radial > scn.detection.mdv_mps)
+    pd = np.where(world.is_static, scn.detection.static_probability, scn.detection.probability)
+    detected = visible[:, None, :] & (rng.random((K, runs, T)) < pd)
+    survey = world.truth_en_m[0][None] + rng.standard_normal((runs, T, 2)) * scn.fiducials.survey_sigma_m
+    # drawn last, and only with clutter, so that a clean scenario's draws stay as they were
+    fz, fvalid, fen = false_alarms(world, scn, runs, rng)
+    return Draws(b_all, noise, detected, survey, fz, fvalid, fen)
+
+
+def measured(world: World, draws: Draws, runs: slice = slice(None)) -> Measurements:
+    """The measurements of the runs ``runs`` of ``draws``: the measurement function at the
+    truth with each run's bias (and without it) plus its random errors. Every (dwell, run,
+    target) is computed on its own, so runs [a, b) of these are runs [a, b) of the whole."""
+    K = world.dwell_t_s.size
+    b_all = draws.bias_true[:, runs]
+    b_dwell = b_all[np.arange(K), :, world.dwell_sensor]  # (K, R, 5) bias of the dwell's sensor
+    noise = draws.noise[:, runs]
     Xs = world.sensor_ecef[:, None, None]
     Vs = world.sensor_vel_ecef[:, None, None]
     Rs = world.sensor_R_enu_ecef[:, None, None]
@@ -241,17 +287,8 @@ def simulate(world: World, scn, runs: int, rng: np.random.Generator) -> Measurem
     z_0 = z_0 + noise
     for z in (z_b, z_0):
         z[..., 1] = wrap_angle(z[..., 1])
-    # GMTI sees a mover only when its radial ground speed exceeds the MDV.
-    los = world.truth_ecef - world.sensor_ecef[:, None]
-    los /= np.linalg.norm(los, axis=-1, keepdims=True)
-    radial = np.abs(np.einsum("kti,kti->kt", los, world.truth_vel_ecef))
-    visible = world.is_static[None, :] | (radial > scn.detection.mdv_mps)
-    pd = np.where(world.is_static, scn.detection.static_probability, scn.detection.probability)
-    detected = visible[:, None, :] & (rng.random((K, runs, T)) < pd)
-    survey = world.truth_en_m[0][None] + rng.standard_normal((runs, T, 2)) * scn.fiducials.survey_sigma_m
-    # drawn last, and only with clutter, so that a clean scenario's draws stay as they were
-    fz, fvalid, fen = false_alarms(world, scn, runs, rng)
-    return Measurements(z_b, z_0, detected, b_all, survey, fz, fvalid, fen)
+    return Measurements(z_b, z_0, draws.detected[:, runs], b_all, draws.survey_en_m[runs], draws.false_z[:, runs],
+                        draws.false_valid[:, runs], draws.false_en_m[:, runs])
 
 
 FALSE_ALARM_MAX_RANGE_RATE_MPS = 30.0

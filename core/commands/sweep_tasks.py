@@ -5,12 +5,14 @@ A point of R runs with R > ``runs_per_task`` runs as ``ceil(R / runs_per_task)``
 near-equal size (``run_chunks``) and one merge task that takes their results. The numbers are
 those of one task, ``api.run(scn, modes, runs=R, seed=seed)``:
 
-* the seeds: ``api.run`` draws every run's measurements at once from ``default_rng(seed)``
+* the seeds: ``api.run`` draws every run's random numbers at once from ``default_rng(seed)``
   (``core.simulation.simulate``; run r's draws depend on R, not only on r). A chunk therefore
-  draws the point's R runs as ``api.run`` does and keeps its runs [a, b) of them
-  (``chunk_measurements``): run r's measurements are the same whatever the split. The draw is
-  kept in the worker (``_MEASUREMENTS``, the last few points), so a worker draws a point once
-  for all its chunks and the merge (1.7 s for 400 runs of the paper file; the estimation 12 s);
+  draws the point's R runs as ``api.run`` does (``simulation.draw``: the generator's part,
+  0.6 s for 400 runs of the paper file) and computes the measurements of its runs [a, b) only
+  (``simulation.measured``, the measurement function per (dwell, run, target): 1.4 s for the
+  400 runs, now spread over the chunks): run r's measurements are the same whatever the split.
+  The draw is kept in the worker (``_DRAWS``, the last few points), so a worker draws a point
+  once for all its chunks and the merge;
 * the estimation: every run is estimated on its own (the engine's and the tracker's arrays
   are per run; tests/test_sweep.py checks a chunk against the runs of the whole, bit for bit);
 * the merge: the chunks' per-run arrays are put back side by side in run order
@@ -47,7 +49,7 @@ from core import api
 from core.budget import check_coupled
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
 from core.evaluation.results import Results
-from core.simulation import Measurements, simulate
+from core.simulation import Draws, Measurements, draw, measured
 
 RUNS_AXIS = {"track_valid": 2, "bias_nees": 2, "n_fiducials": 2, "track_nees": 2,
              "track_nees_position": 2}
@@ -63,9 +65,9 @@ TRACKER_RUNS_AXIS = {"report_track": 2, "report_label": 1, "target_track": 2, "p
 """The tracker's per-run arrays and their run axis; its GOSPA series are (K, L, R) each."""
 TRACKER_COUNTS = ("fiducial_updates", "fiducials_from_false_reports", "fiducials_from_false_tracks", "dropped")
 """The tracker's (L,) counts over all runs: summed over the chunks."""
-MEASUREMENTS_KEPT = 3
-"""Points whose measurement draw a worker keeps (``_MEASUREMENTS``) ..."""
-MEASUREMENTS_KEPT_BYTES = 2**30
+DRAWS_KEPT = 3
+"""Points whose draw a worker keeps (``_DRAWS``) ..."""
+DRAWS_KEPT_BYTES = 2**30
 """... and the most bytes they may hold together: older draws go first, the newest is always kept
 (400 runs of the paper file are 157 MB)."""
 ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
@@ -126,39 +128,40 @@ def run_chunks(runs: int, runs_per_task: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
-_MEASUREMENTS: OrderedDict = OrderedDict()
-_MEASUREMENTS_LOCK = threading.Lock()
+_DRAWS: OrderedDict = OrderedDict()
+_DRAWS_LOCK = threading.Lock()
 
 
-def point_measurements(scn, runs: int, seed: int) -> Measurements:
-    """The R runs' measurements of a point as ``api.run(scn, runs=R, seed=seed)`` draws them,
-    kept for the last ``MEASUREMENTS_KEPT`` points of this process, within
-    ``MEASUREMENTS_KEPT_BYTES`` (scenarios compare by value)."""
+def point_draws(scn, runs: int, seed: int) -> Draws:
+    """The R runs' random draws of a point as ``api.run(scn, runs=R, seed=seed)`` draws them
+    (``simulation.draw``), kept for the last ``DRAWS_KEPT`` points of this process, within
+    ``DRAWS_KEPT_BYTES`` (scenarios compare by value)."""
     key = (scn, int(runs), int(seed))
-    with _MEASUREMENTS_LOCK:
-        meas = _MEASUREMENTS.get(key)
-        if meas is not None:
-            _MEASUREMENTS.move_to_end(key)
-            return meas
-    meas = simulate(api.prepare(scn), scn, runs, np.random.default_rng(seed))
-    with _MEASUREMENTS_LOCK:
-        _MEASUREMENTS[key] = meas
-        while len(_MEASUREMENTS) > 1 and (len(_MEASUREMENTS) > MEASUREMENTS_KEPT
-                                          or sum(map(_nbytes, _MEASUREMENTS.values())) > MEASUREMENTS_KEPT_BYTES):
-            _MEASUREMENTS.popitem(last=False)
-    return meas
+    with _DRAWS_LOCK:
+        draws = _DRAWS.get(key)
+        if draws is not None:
+            _DRAWS.move_to_end(key)
+            return draws
+    draws = draw(api.prepare(scn), scn, runs, np.random.default_rng(seed))
+    with _DRAWS_LOCK:
+        _DRAWS[key] = draws
+        while len(_DRAWS) > 1 and (len(_DRAWS) > DRAWS_KEPT
+                                   or sum(map(_nbytes, _DRAWS.values())) > DRAWS_KEPT_BYTES):
+            _DRAWS.popitem(last=False)
+    return draws
 
 
-def _nbytes(meas: Measurements) -> int:
-    return sum(getattr(meas, f.name).nbytes for f in dataclasses.fields(meas))
+def _nbytes(draws: Draws) -> int:
+    return sum(getattr(draws, f.name).nbytes for f in dataclasses.fields(draws))
 
 
-def chunk_measurements(meas: Measurements, start: int, stop: int) -> Measurements:
-    """Runs [start, stop) of the measurements (views; run axis 1, the survey's 0); every run
-    keeps its draw and the false-report slots stay as many as in the whole."""
-    runs = slice(start, stop)
-    return Measurements(**{f.name: getattr(meas, f.name)[runs] if f.name == "survey_en_m"
-                           else getattr(meas, f.name)[:, runs] for f in dataclasses.fields(meas)})
+def unmeasured(draws: Draws) -> Measurements:
+    """The merge's measurements: every drawn array of the point, the measured values NaN
+    placeholders (read-only, no memory): the summary reads none of them (the bound, which reads
+    the detections and biases of the first runs, comes from run 0's chunk)."""
+    nan = np.broadcast_to(np.float64(np.nan), draws.noise.shape)
+    return Measurements(nan, nan, draws.detected, draws.bias_true, draws.survey_en_m, draws.false_z,
+                        draws.false_valid, draws.false_en_m)
 
 
 def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
@@ -170,12 +173,12 @@ def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
     modes = api.parse_modes(modes)
     check_coupled(scn, sum(m.coupled for m in modes), runs, scn.tracker.association)
     world = api.prepare(scn)
-    point_meas = point_measurements(scn, runs, seed)
+    draws = point_draws(scn, runs, seed)
     cpu1 = time.thread_time()
-    meas = chunk_measurements(point_meas, start, stop)
+    meas = measured(world, draws, slice(start, stop))
     est = api.estimate(world, meas, scn, modes)
     shapes = {name: getattr(est, name).shape for name in UNSENT_FIELDS}
-    figures = chunk_figures(scn, world, point_meas, meas, est, runs, seed, start)
+    figures = chunk_figures(scn, world, draws, meas, est, runs, seed, start)
     return {"start": start, "stop": stop, "arrays": {name: getattr(est, name) for name in CHUNK_FIELDS},
             "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker, "figures": figures,
             "cpu_s": {"draw": cpu1 - cpu0, "runs": time.thread_time() - cpu1}}
@@ -186,14 +189,15 @@ RUN_FIGURES = {"htle": 2}
 run axis; the oracle's ``gospa`` (a dict of (K', L, R) arrays) and run 0's chunk's ``pcrlb`` too."""
 
 
-def chunk_figures(scn, world, point_meas: Measurements, meas: Measurements, est: EstimationResult, runs: int,
+def chunk_figures(scn, world, draws: Draws, meas: Measurements, est: EstimationResult, runs: int,
                   seed: int, start: int) -> dict:
     """The summary's figures a chunk of runs [start, start + R_c) computes, as ``Results``
     computes them for the whole point: its runs' HTLE; the oracle's GOSPA of its runs at the
     whole point's dwells (``Results.gospa_dwells``, which depend on the point's run count; the
     tracker's GOSPA comes with its result); and, for the chunk of run 0, the point's bound
-    (``Results.pcrlb``, from the first runs of the point's draw)."""
-    point = Results(scn, world, point_meas, est, runs, seed)  # the point's run count and draw
+    (``Results.pcrlb``, from the measurements of the point's first ``PCRLB_MAX_RUNS`` runs)."""
+    first = measured(world, draws, slice(0, min(runs, Results.PCRLB_MAX_RUNS))) if start == 0 else meas
+    point = Results(scn, world, first, est, runs, seed)  # the point's run count (and first runs)
     chunk = Results(scn, world, meas, est, est.track_valid.shape[2], seed)
     figures = {name: getattr(chunk, name) for name in RUN_FIGURES}
     if est.tracker is None:
@@ -270,12 +274,12 @@ def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) ->
     """A Dask task: the point's rows (``sweep.point_rows``) from its chunks, as ``run_point``
     gives them for the whole point in one task; and ``cpu_s``, the CPU seconds of the tasks'
     own threads (``time.thread_time``: the chunks' draw -- 0 where the worker had it already --
-    and runs, the merge's own), which ``bench_split`` reads."""
+    and runs (their measurements included), the merge's own), which ``bench_split`` reads."""
     cpu0 = time.thread_time()
     modes = api.parse_modes(modes)
     world = api.prepare(scn)
     est = merge_runs(modes, list(chunks), runs)
-    res = Results(scn, world, point_measurements(scn, runs, seed), est, runs, seed,
+    res = Results(scn, world, unmeasured(point_draws(scn, runs, seed)), est, runs, seed,
                   recomputed=tuple(m.name for m in modes))
     rows = point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)
     return {"rows": rows, "cpu_s": {"chunks": [c["cpu_s"] for c in sorted(chunks, key=lambda c: c["start"])],

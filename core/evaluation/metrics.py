@@ -9,6 +9,8 @@ scale of (M + h) / (M + h0) over a ~10 km region), i.e. well under a millimetre 
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -75,10 +77,35 @@ def chi2_ppf(q, dof):
     """The chi-square quantile: ``scipy.stats.chi2.ppf(q, dof)`` to the bit, without importing
     ``scipy.stats`` (about 0.4 s, most of ``gmti-bias run``'s fixed cost once): the same
     ``2 * gammaincinv(dof / 2, q)`` that ``chi2._ppf`` evaluates, with ``ppf``'s edges (0 at
-    q = 0, inf at q = 1, NaN for q outside [0, 1] or dof <= 0)."""
+    q = 0, inf at q = 1, NaN for q outside [0, 1] or dof <= 0). Each distinct (q, dof) pair is
+    evaluated once, through a memo when there are at most ``_PPF_MEMO_SIZE`` of them: the
+    consistency tables ask for the same few bands over (dwell, target) arrays, many times (44
+    calls, 0.34 s of ``gammaincinv`` at large dof, per table at 100 runs)."""
+    q, dof = np.asarray(q, dtype=float), np.asarray(dof, dtype=float)
+    qb, db = np.broadcast_arrays(q, dof)
+    if q.ndim == 0:  # one quantile (the bands): the distinct dof alone, a 1-D unique (~20x faster)
+        d, inverse = np.unique(db.ravel(), return_inverse=True)
+        pairs = np.stack([np.full_like(d, float(q)), d], axis=1)
+    else:
+        pairs, inverse = np.unique(np.stack([qb.ravel(), db.ravel()], axis=1), axis=0, return_inverse=True)
+    if len(pairs) <= _PPF_MEMO_SIZE:
+        values = np.array([_chi2_ppf_memo(float(a), float(b)) for a, b in pairs], dtype=float)
+    else:
+        values = _chi2_ppf(pairs[:, 0], pairs[:, 1])
+    return values[inverse.ravel()].reshape(qb.shape)[()]
+
+
+_PPF_MEMO_SIZE = 256
+
+
+@functools.lru_cache(maxsize=4096)
+def _chi2_ppf_memo(q: float, dof: float) -> float:
+    return float(_chi2_ppf(np.asarray(q), np.asarray(dof)))
+
+
+def _chi2_ppf(q, dof):
     from scipy.special import gammaincinv
 
-    q, dof = np.asarray(q, dtype=float), np.asarray(dof)
     ok = (dof > 0) & (q >= 0) & (q <= 1)
     with np.errstate(invalid="ignore"):
         x = 2 * gammaincinv(np.where(ok, dof, 1) / 2, np.where(ok, q, 0.5))

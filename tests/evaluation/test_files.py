@@ -27,6 +27,17 @@ def test_chi2_ppf_is_scipy_stats_to_the_bit():
     assert np.array_equal(chi2_ppf(q[:, None], dof[None] + 0.5), chi2.ppf(q[:, None], dof[None] + 0.5),
                           equal_nan=True)
     assert chi2_ppf(0.975, 100) == chi2.ppf(0.975, 100) and np.ndim(chi2_ppf(0.975, 100)) == 0
+    # the memo's path (at most metrics._PPF_MEMO_SIZE distinct pairs), twice: the looked-up values too
+    from core.evaluation.metrics import _PPF_MEMO_SIZE
+
+    for _ in range(2):
+        for i in range(0, q.size, 7):
+            qs, ds = q[i:i + 7, None], dof[None, i % 40:i % 40 + 8]
+            assert qs.size * ds.size <= _PPF_MEMO_SIZE
+            assert np.array_equal(chi2_ppf(qs, ds), chi2.ppf(qs, ds), equal_nan=True), i
+            assert np.array_equal(chi2_ppf(qs, ds + 0.5), chi2.ppf(qs, ds + 0.5), equal_nan=True), i
+        assert np.array_equal(chi2_ppf(q[:10], 3), chi2.ppf(q[:10], 3), equal_nan=True)
+        assert chi2_ppf(np.nan, 2) != chi2_ppf(np.nan, 2)
 
 
 FRAMES = {

@@ -69,7 +69,7 @@ DRAWS_KEPT = 3
 """Points whose draw a worker keeps (``_DRAWS``) ..."""
 DRAWS_KEPT_BYTES = 2**30
 """... and the most bytes they may hold together: older draws go first, the newest is always kept
-(400 runs of the paper file are 157 MB)."""
+(400 runs of the paper file are 93 MB of draws; their measurements were 157 MB)."""
 ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
 """The targets a sweep's figure can plot (the sweep file's ``target``)."""
 

@@ -17,6 +17,7 @@ from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
 __all__ = ["BIG", "MAX_ENUMERATED", "_enumerate_best", "_murty", "assign_gnn", "branch_mht", "copy_branches",
+           "take_parents",
            "gnn_assign", "mht_branch", "mht_select", "select_global"]
 
 
@@ -29,16 +30,27 @@ def assign_gnn(pool, cfg, reports, ll):
                thread_chunks(ll.shape[0]))
 
 
-def branch_mht(pool, cfg, reports, ll, srr, rid: int):
+def branch_mht(pool, cfg, reports, ll, srr, rid: int) -> np.ndarray:
     """MHT: every leaf branches into "missed" and one child per report in its gate
-    (``mht_branch``); children take their parent's predicted state and gate rows (in place on
-    the pool, ll and srr)."""
+    (``mht_branch``, in place on the pool's leaves). Returns src (B, P): each child's parent slot
+    (-1: none), whose predicted state and gate rows the children that survive the global
+    hypotheses take (``take_parents``): nothing reads a child's filter state before then."""
+    B, P = pool.active.shape
+    src = np.empty((B, P), np.int64)
+    mht_branch(ll, pool.leaves, reports.z_ok, LeafScores(cfg.ln_pd, cfg.ln_miss, reports.ln_beta), rid, pool.Ps,
+               cfg.max_leaves + 1, src, pool.dropped, thread_chunks(B))
+    return src
+
+
+def take_parents(pool, src, ll, srr):
+    """The children ``branch_mht`` made that are still active (those the global hypotheses kept,
+    ``select_global``) take their parents' predicted state and gate rows (``copy_branches``, in
+    place on the pool, ll and srr). The pruned children's rows are not copied: copying them
+    first, as the tracker once did, gave the kept slots the same values, bit for bit."""
     B, P = pool.active.shape
     Ps = pool.Ps
-    src = np.empty((B, P), np.int64)
-    mht_branch(ll, pool.leaves, reports.z_ok, LeafScores(cfg.ln_pd, cfg.ln_miss, reports.ln_beta), rid, Ps,
-               cfg.max_leaves + 1, src, pool.dropped, thread_chunks(B))
-    copy_branches(src, Ps, tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
+    copy_branches(src, Ps, pool.active,
+                  tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
                   tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r,
                                            pool.Hb_r, pool.xc, pool.Pc, pool.row_c)),
                   _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)), thread_chunks(B))
@@ -259,8 +271,10 @@ def _copy_rows(arrays, dst, src, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows, n_chunks):  # pragma: no cover - compiled
-    """The children :func:`mht_branch` made take their parents' predicted state and gate rows.
+def copy_branches(src_out, n_ps, active, static_rows, road_rows, ll_rows, srr_rows,
+                  n_chunks):  # pragma: no cover - compiled
+    """The children :func:`mht_branch` made that are active (B, P) take their parents' predicted
+    state and gate rows.
 
     src_out (B, P): each slot's parent (-1: none); n_ps static slots per problem; static_rows
     (B*Ps, .) and road_rows (B*Pm, .): the pool's static and road filter arrays as rows (a
@@ -270,19 +284,21 @@ def copy_branches(src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows, n_ch
     B = src_out.shape[0]
     n = max(1, min(B, n_chunks))
     for c in prange(n):
-        _copy_branch_problems(c * B // n, (c + 1) * B // n, src_out, n_ps, static_rows, road_rows, ll_rows, srr_rows)
+        _copy_branch_problems(c * B // n, (c + 1) * B // n, src_out, n_ps, active, static_rows, road_rows, ll_rows,
+                              srr_rows)
 
 
 @njit(cache=True, error_model="numpy")
-def _copy_branch_problems(b0, b1, src_out, n_ps, static_rows, road_rows, ll_rows,
+def _copy_branch_problems(b0, b1, src_out, n_ps, active, static_rows, road_rows, ll_rows,
                           srr_rows):  # pragma: no cover - compiled
-    """``copy_branches`` of the problems b0 <= b < b1."""
+    """``copy_branches`` of the problems b0 <= b < b1 (the slots p with src_out[b, p] >= 0 and
+    active[b, p])."""
     P = src_out.shape[1]
     n_pm = P - n_ps
     n_all = 0
     for b in range(b0, b1):
         for p in range(P):
-            if src_out[b, p] >= 0:
+            if src_out[b, p] >= 0 and active[b, p]:
                 n_all += 1
     d_s = np.empty(n_all, np.int64)
     s_s = np.empty(n_all, np.int64)
@@ -295,7 +311,7 @@ def _copy_branch_problems(b0, b1, src_out, n_ps, static_rows, road_rows, ll_rows
     for b in range(b0, b1):
         for p in range(P):
             q = src_out[b, p]
-            if q < 0:
+            if q < 0 or not active[b, p]:
                 continue
             if p < n_ps:
                 d_s[ns] = b * n_ps + p

@@ -105,7 +105,7 @@ from core.geometry.roads import road_splits
 from core.kernels.bundles import MotionModel, NoiseModel
 from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
 from core.tracking.gating import dwell_reports, gate
-from core.tracking.hypotheses import assign_gnn, branch_mht, select_global
+from core.tracking.hypotheses import assign_gnn, branch_mht, select_global, take_parents
 from core.tracking.initiation import initiate
 from core.tracking.pool import TrackPool, branch_at_junctions, predict_slots, update_slots
 from core.tracking.track_management import manage
@@ -223,7 +223,7 @@ class MeasurementTracker:
         self.splits = road_splits(self.table) if cfg.mht else None
         self.t_step = dict.fromkeys(self.PHASES, 0.0)
         # per dwell, between the phases
-        self.b_use = self.Pb_use = self.reports = self.ll = self.srr = self.zs = self.best_rep = None
+        self.b_use = self.Pb_use = self.reports = self.ll = self.srr = self.zs = self.best_rep = self.src = None
 
     def _time(self, phase: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -248,17 +248,23 @@ class MeasurementTracker:
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
         t0 = time.perf_counter()
         if self.cfg.mht:
-            branch_mht(self.pool, self.cfg, self.reports, self.ll, self.srr, dwell.k * self.J)
+            self.src = branch_mht(self.pool, self.cfg, self.reports, self.ll, self.srr, dwell.k * self.J)
         else:
             assign_gnn(self.pool, self.cfg, self.reports, self.ll)
         self._time("associate", t0)
 
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        """The global hypotheses first (they read the leaves' scores and reports only), so that
+        the MHT's children take their parents' state and are updated only where they survive."""
         t0 = time.perf_counter()
-        self.zs = update_slots(self.pool, self.table, self.reports.z)
-        t0 = self._time("update", t0)
         k, rid = dwell.k, dwell.k * self.J
         select_global(self.pool, self.cfg, k, rid, self.J)
+        t0 = self._time("manage", t0)
+        if self.cfg.mht:
+            take_parents(self.pool, self.src, self.ll, self.srr)
+            t0 = self._time("associate", t0)
+        self.zs = update_slots(self.pool, self.table, self.reports.z)
+        t0 = self._time("update", t0)
         self.best_rep, used_rep = manage(self.pool, self.cfg, self.reports.z, self.ll, self.srr,
                                          self.log.rep_track[k])
         initiate(self.pool, self.cfg, self.lanes, self.lane_of, self.table, self.frame, dwell, self.reports,

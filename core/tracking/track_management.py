@@ -18,10 +18,11 @@ These are the rules the tracker of issue 4 applies after each dwell's associatio
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, TENTATIVE
 from core.tracking.bundles import StatusRule
+from core.tracking.parallel import thread_chunks
 
 __all__ = ["CONFIRMED", "FREE", "TENTATIVE", "update_status", "ambiguous_tracks", "recognised_static"]
 
@@ -127,10 +128,22 @@ def _popcount1(x):  # pragma: no cover - compiled
     return count
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def _manage(window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep, used_rep,
+            n_chunks):  # pragma: no cover - compiled
+    """``_manage_problems`` on every problem b, in n_chunks chunks of consecutive problems run in
+    parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
+    B = leaves.active.shape[0]
+    n = max(1, min(B, n_chunks))
+    for c in prange(n):
+        _manage_problems(c * B // n, (c + 1) * B // n, window, rule, leaves, families, static_slots, z, ll, srr,
+                         rep_track_k, best_rep, used_rep)
+
+
 @njit(cache=True, error_model="numpy")
-def _manage(window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep,
-            used_rep):  # pragma: no cover - compiled
-    """The track-management phase of every problem in one pass (see ``manage``), in place.
+def _manage_problems(b0, b1, window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep,
+                     used_rep):  # pragma: no cover - compiled
+    """The track-management phase of the problems b0 <= b < b1 in one pass (see ``manage``), in place.
 
     window the range-rate residual window; rule the M-of-N and deletion rules (``StatusRule``).
     leaves, families, static_slots: the pool's (``core.tracking.bundles``; of the static slots,
@@ -156,7 +169,7 @@ def _manage(window, rule, leaves, families, static_slots, z, ll, srr, rep_track_
     has_leaf = np.zeros(F, np.bool_)
     gone = np.zeros(F, np.bool_)
     one = np.uint64(1)
-    for b in range(B):
+    for b in range(b0, b1):
         n_tracks[:] = 0
         for f in range(F):
             p = f_best[b, f]
@@ -241,5 +254,5 @@ def manage(pool, cfg, z, ll, srr, rep_track_k):
     best_rep = np.empty((B, F), np.int64)
     used_rep = np.zeros((B, z.shape[1]), bool)
     _manage(cfg.static_window, StatusRule(m, n, np.uint64((1 << n) - 1), max_misses), pool.leaves, pool.families,
-            pool.static_slots, z, ll, srr, rep_track_k, best_rep, used_rep)
+            pool.static_slots, z, ll, srr, rep_track_k, best_rep, used_rep, thread_chunks(B))
     return best_rep, used_rep

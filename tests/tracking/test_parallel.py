@@ -13,14 +13,15 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking import gating, hypotheses, initiation, pool, truth
+from core.tracking import gating, hypotheses, initiation, pool, track_management, truth
 
-MODULES = (gating, hypotheses, initiation, pool, truth)
+MODULES = (gating, hypotheses, initiation, pool, track_management, truth)
 """The modules whose compiled phases take ``thread_chunks``'s split."""
 
 PARALLEL_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
                     pool._predict_active, pool._update_active, initiation.locate, truth._record_dwell,
-                    hypotheses.copy_branches)
+                    hypotheses.copy_branches, track_management._manage, initiation.nearest_roads,
+                    initiation.rank_roads)
 """The kernels with a parallel loop (``initiation.locate`` calls ``ground_in_chunks``)."""
 
 

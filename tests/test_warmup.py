@@ -14,9 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # the kernels a group is there for: (module, dispatcher); reached means compiled or loaded
 REACHED = {
-    "mht": [("core.tracking.hypotheses", "mht_select"), ("core.tracking.hypotheses", "mht_branch"),
+    "mht": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
             ("core.kernels.coupled_steps", "tracker_updates"), ("core.tracking.initiation", "locate")],
-    "oracle_gnn": [("core.tracking.hypotheses", "gnn_assign"), ("core.kernels.steps", "bias_step"),
+    "oracle_gnn": [("core.tracking.dwell", "predict_gate_associate"), ("core.kernels.steps", "bias_step"),
                    ("core.evaluation.pcrlb", "_advance"), ("core.evaluation.metrics", "gospa_pairs"),
                    ("core.kernels.steps", "road_update")],
 }

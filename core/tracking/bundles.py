@@ -176,6 +176,16 @@ class StatusRule(NamedTuple):
     max_misses: int
 
 
+class ManageOutputs(NamedTuple):
+    """What track management writes besides the pool (``track_management._manage_problems``):
+    rep_track_k (B, J) the best leaves' reports' track numbers, best_rep (B, F) each family's
+    report in the best hypothesis (-1: none), used_rep (B, J) the reports some kept branch took."""
+
+    rep_track_k: np.ndarray
+    best_rep: np.ndarray
+    used_rep: np.ndarray
+
+
 class SurveyGate(NamedTuple):
     """What a static track's gate to the surveyed locations takes: en (R, U, 2) each run's
     surveyed points (region frame, m), footprint (R, U, 2, 2) the prior bias footprint there

@@ -17,7 +17,7 @@ from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
 __all__ = ["BIG", "MAX_ENUMERATED", "_enumerate_best", "_murty", "assign_gnn", "branch_mht", "copy_branches",
-           "take_parents",
+           "branch_rows", "take_parents",
            "gnn_assign", "mht_branch", "mht_select", "select_global"]
 
 
@@ -47,13 +47,17 @@ def take_parents(pool, src, ll, srr):
     ``select_global``) take their parents' predicted state and gate rows (``copy_branches``, in
     place on the pool, ll and srr). The pruned children's rows are not copied: copying them
     first, as the tracker once did, gave the kept slots the same values, bit for bit."""
+    copy_branches(src, pool.Ps, pool.active, *branch_rows(pool, ll, srr), thread_chunks(pool.active.shape[0]))
+
+
+def branch_rows(pool, ll, srr) -> tuple:
+    """What a child copies of its parent, as rows (2-D views that write through): the static slots'
+    filter arrays, the road slots', the gate's ll (B * P, J) and srr (B * P, 1)."""
     B, P = pool.active.shape
-    Ps = pool.Ps
-    copy_branches(src, Ps, pool.active,
-                  tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
-                  tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r,
-                                           pool.Hb_r, pool.xc, pool.Pc, pool.row_c)),
-                  _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)), thread_chunks(B))
+    return (tuple(_rows(a) for a in (pool.xs, pool.Pcs, pool.zp_s, pool.H_s, pool.Rm_s, pool.Hb_s)),
+            tuple(_rows(a) for a in (pool.xr, pool.Pr, pool.mu, pool.c_r, pool.zp_r, pool.H_r, pool.Rm_r, pool.Hb_r,
+                                     pool.xc, pool.Pc, pool.row_c)),
+            _rows(ll.reshape(B * P, -1)), _rows(srr.reshape(B * P)))
 
 
 def _rows(a: np.ndarray) -> np.ndarray:

@@ -121,13 +121,12 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     loc = np.arange(n) if new.loc is None else new.loc
     roads = RoadSearch(table.en, table.tangent_en, table.offset, table.count, table.ds_m, cfg.box_lo, cfg.box_hi)
     near_roads = NearRoads(near, nearest, dist, same)
-    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads,
-                  thread_chunks(n))
+    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads)
     C = min(cfg.n_roads_init, W)
     out = RoadCandidates(np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool))
     rank_roads(new.en_m, new.Pgate, new.Pinv, new.lam, new.is_st, cfg.mht, RoadGates(cfg.gate1, CHI2_2DOF_999,
                                                                                      MAX_SEARCH_M),
-               roads, table.block_arrays, COARSE_STRIDE, near_roads, out, thread_chunks(n))
+               roads, table.block_arrays, COARSE_STRIDE, near_roads, out)
     return out
 
 
@@ -298,8 +297,8 @@ def locate(z, bias, corr, nj, n_cols, sensor, ground, iterations, static_rr_mps,
         is_st[i] = abs(z[i, 2] - rr0[src_s[i]]) <= static_rr_mps
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def nearest_roads(en, loc, Pgate, lam, gate1, roads, blocks, stride, out, n_chunks):  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy")
+def nearest_roads(en, loc, Pgate, lam, gate1, roads, blocks, stride, out):  # pragma: no cover - compiled
     """The roads near each new report and each one's nearest sample in metres.
 
     en (n, 2) region-frame m, loc (n,) its location (``locate``), Pgate (n, 2, 2) m^2 the gate
@@ -310,29 +309,20 @@ def nearest_roads(en, loc, Pgate, lam, gate1, roads, blocks, stride, out, n_chun
     (``NearRoads``), (n, W): near, nearest (sample index within the road,
     ``roads.nearest_sample1``), dist (m). A report of the same location and gate covariance as
     an earlier one (the lanes that estimate nothing share both) is that one's copy: same (n,)
-    its index (the rows are copied), else -1 (``_same_search``). The searches run in n_chunks
-    chunks of reports in parallel (``_search_roads``; each report's search is its own, so the
-    same result for any n_chunks), then the copies are made.
+    its index (the rows are copied), else -1.
     """
+    road_en, offset, count, box_lo, box_hi = roads.en, roads.offset, roads.count, roads.box_lo, roads.box_hi
+    block_off, centre, reach, super_off, super_centre, super_reach = blocks
     near, nearest, dist, same = out
-    n, W = en.shape[0], roads.offset.shape[0]
-    _same_search(loc, Pgate, lam, same)
-    c_n = max(1, min(n, n_chunks))
-    for c in prange(c_n):
-        _search_roads(c * n // c_n, (c + 1) * n // c_n, en, lam, gate1, roads, blocks, stride, out)
-    for i in range(n):
-        f = same[i]
-        if f >= 0:
-            for w in range(W):
-                near[i, w], nearest[i, w], dist[i, w] = near[f, w], nearest[f, w], dist[f, w]
-
-
-@njit(cache=True, error_model="numpy")
-def _same_search(loc, Pgate, lam, same):  # pragma: no cover - compiled
-    """same (n,): the first report of the same location loc (n,) whose gate covariance Pgate
-    (n, 2, 2) and largest eigenvalue lam (n,) are the same floats (``_same``), -1 for none; a
-    report that is no copy and the first of its location is the one the later ones copy."""
-    n = loc.shape[0]
+    n, W = en.shape[0], offset.shape[0]
+    nbmax = 1
+    nsmax = 1
+    for w in range(W):
+        nbmax = max(nbmax, block_off[w + 1] - block_off[w])
+        nsmax = max(nsmax, super_off[w + 1] - super_off[w])
+    dsc2 = np.empty(nsmax)
+    dc2 = np.empty(nbmax)
+    cand = np.empty(nbmax, np.int64)
     n_loc = 0
     for i in range(n):
         n_loc = max(n_loc, loc[i] + 1)
@@ -344,28 +334,11 @@ def _same_search(loc, Pgate, lam, same):  # pragma: no cover - compiled
                 and _same(Pgate[i, 0, 1], Pgate[f, 0, 1]) and _same(Pgate[i, 1, 0], Pgate[f, 1, 0]) \
                 and _same(Pgate[i, 1, 1], Pgate[f, 1, 1]):
             same[i] = f
-        elif f < 0:
-            first[loc[i]] = i
-
-
-@njit(cache=True, error_model="numpy")
-def _search_roads(i0, i1, en, lam, gate1, roads, blocks, stride, out):  # pragma: no cover - compiled
-    """``nearest_roads``' search of the reports i0 <= i < i1 that are no copy (out.same[i] < 0)."""
-    road_en, offset, count, box_lo, box_hi = roads.en, roads.offset, roads.count, roads.box_lo, roads.box_hi
-    block_off, centre, reach, super_off, super_centre, super_reach = blocks
-    near, nearest, dist, same = out
-    W = offset.shape[0]
-    nbmax = 1
-    nsmax = 1
-    for w in range(W):
-        nbmax = max(nbmax, block_off[w + 1] - block_off[w])
-        nsmax = max(nsmax, super_off[w + 1] - super_off[w])
-    dsc2 = np.empty(nsmax)
-    dc2 = np.empty(nbmax)
-    cand = np.empty(nbmax, np.int64)
-    for i in range(i0, i1):
-        if same[i] >= 0:
+            for w in range(W):
+                near[i, w], nearest[i, w], dist[i, w] = near[f, w], nearest[f, w], dist[f, w]
             continue
+        if f < 0:
+            first[loc[i]] = i
         e0, e1 = en[i, 0], en[i, 1]
         rch = math.sqrt(gate1 * lam[i])
         for w in range(W):
@@ -397,9 +370,9 @@ def _quad(t0, t1, P, pairwise):  # pragma: no cover - compiled
     return ((a + b) + c) + d
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads, out,
-               n_chunks):  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy")
+def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads,
+               out):  # pragma: no cover - compiled
     """Each new report's road candidates, nearest first (after ``nearest_roads``).
 
     en (n, 2) m, Pgate (n, 2, 2) m^2, Pinv (n, 2, 2) their inverses and lam (n,) as
@@ -413,11 +386,15 @@ def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, n
     when the report's offset across it, squared over its variance across, is within gate1.
     Outputs into out (``RoadCandidates``), (n, C): order (the roads by that distance, ties to
     the lower index, as a stable argsort), ok, s_m (arc length m of the nearest sample, 0 where
-    not ok); want (n,). The reports that are no copy are ranked in n_chunks chunks in parallel
-    (``_rank_reports``; each is its own, so the same result for any n_chunks), then the copies.
+    not ok); want (n,).
     """
-    near = near_roads.near
-    n, W = en.shape[0], roads.offset.shape[0]
+    gate1, chi2_999, max_search_m = gates
+    road_en, tangent_en, offset, count, ds_m = roads.en, roads.tangent_en, roads.offset, roads.count, roads.ds_m
+    block_off, centre, reach, super_off, super_centre, super_reach = blocks
+    near, nearest, dist, same = near_roads
+    order, ok, s_m, want = out
+    n, W = en.shape[0], offset.shape[0]
+    C = order.shape[1]
     n_near = np.zeros(W, np.int64)  # reports near each road: the NumPy code's batch per road
     for i in range(n):
         for w in range(W):
@@ -425,31 +402,8 @@ def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, n
                 n_near[w] += 1
     d2_all = np.empty((n, W))
     s_all = np.zeros((n, W))
-    c_n = max(1, min(n, n_chunks))
-    for c in prange(c_n):
-        _rank_reports(c * n // c_n, (c + 1) * n // c_n, False, en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks,
-                      stride, near_roads, n_near, d2_all, s_all, out)
-    _rank_reports(0, n, True, en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads, n_near,
-                  d2_all, s_all, out)
-
-
-@njit(cache=True, error_model="numpy")
-def _rank_reports(i0, i1, copies, en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads, n_near,
-                  d2_all, s_all, out):  # pragma: no cover - compiled
-    """``rank_roads`` of the reports i0 <= i < i1 that are copies (near_roads.same[i] >= 0: they take
-    their original's rows of d2_all, s_all (n, W)) when copies, else of those that are not; n_near
-    (W,) the reports near each road."""
-    gate1, chi2_999, max_search_m = gates
-    road_en, tangent_en, offset, count, ds_m = roads.en, roads.tangent_en, roads.offset, roads.count, roads.ds_m
-    block_off, centre, reach, super_off, super_centre, super_reach = blocks
-    near, nearest, dist, same = near_roads
-    order, ok, s_m, want = out
-    W = offset.shape[0]
-    C = order.shape[1]
     idx = np.empty(W, np.int64)
-    for i in range(i0, i1):
-        if (same[i] >= 0) != copies:
-            continue
+    for i in range(n):
         d2w, sw = d2_all[i], s_all[i]
         e0, e1 = en[i, 0], en[i, 1]
         radius = math.sqrt(chi2_999 * lam[i])

@@ -1,7 +1,7 @@
 """How the tracker's compiled phases split the problems (lane x run) over numba's threads.
 
 Each phase that works problem by problem (gating, GNN assignment, MHT branching and global
-hypotheses, the slots' predict and update, track management, the record) is a serial kernel over a range of problems
+hypotheses, the slots' predict and update) is a serial kernel over a range of problems
 (``_..._problems(b0, b1, ...)``) and a ``parallel=True`` kernel that runs it on ``n_chunks``
 chunks of consecutive problems with ``numba.prange``. No problem reads another's arrays, so
 the results are the same, bit for bit, for any number of chunks and threads
@@ -10,9 +10,7 @@ kernel is compiled once (a compiled ``parallel=True`` kernel costs several secon
 compile than its serial body, and an omitted argument would be a second signature). The number of threads is numba's
 (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the machine's cores by default); the Dask
 sweep's local workers run with one each. Initiation's ground location of the new reports
-(``initiation.ground_in_chunks``), road search (``nearest_roads``) and road ranking
-(``rank_roads``) are split the same way, by report (a report that copies an earlier one's search
-takes it after the parallel loop).
+(``initiation.ground_in_chunks``) is split the same way, by report.
 
 numba picks its threading layer (TBB, OpenMP, else its own workqueue; ``numba -s`` shows which
 are available). The workqueue layer must not be entered by two threads at once; the project

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, TENTATIVE
-from core.tracking.bundles import StatusRule
+from core.tracking.bundles import ManageOutputs, StatusRule
 from core.tracking.parallel import thread_chunks
 
 __all__ = ["CONFIRMED", "FREE", "TENTATIVE", "update_status", "ambiguous_tracks", "recognised_static"]
@@ -129,32 +129,32 @@ def _popcount1(x):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _manage(window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep, used_rep,
-            n_chunks):  # pragma: no cover - compiled
+def _manage(window, rule, leaves, families, static_slots, z, ll, srr, outputs, n_chunks):  # pragma: no cover - compiled
     """``_manage_problems`` on every problem b, in n_chunks chunks of consecutive problems run in
     parallel (see ``core.tracking.parallel``); the same result for any n_chunks."""
     B = leaves.active.shape[0]
     n = max(1, min(B, n_chunks))
     for c in prange(n):
         _manage_problems(c * B // n, (c + 1) * B // n, window, rule, leaves, families, static_slots, z, ll, srr,
-                         rep_track_k, best_rep, used_rep)
+                         outputs)
 
 
 @njit(cache=True, error_model="numpy")
-def _manage_problems(b0, b1, window, rule, leaves, families, static_slots, z, ll, srr, rep_track_k, best_rep,
-                     used_rep):  # pragma: no cover - compiled
+def _manage_problems(b0, b1, window, rule, leaves, families, static_slots, z, ll, srr,
+                     outputs):  # pragma: no cover - compiled
     """The track-management phase of the problems b0 <= b < b1 in one pass (see ``manage``), in place.
 
     window the range-rate residual window; rule the M-of-N and deletion rules (``StatusRule``).
     leaves, families, static_slots: the pool's (``core.tracking.bundles``; of the static slots,
     the predictions zp_s (B * Ps, 3)); z (B, J, 3) the reports (m, rad, m/s); ll (B, P, J) the
     gate's log-likelihoods (-inf outside); srr (B, P) the range-rate innovation variance
-    (m^2/s^2). Outputs rep_track_k (B, J) (the best leaves' reports' track numbers), best_rep
-    (B, F), used_rep (B, J). Per problem, the same steps in the same order as the NumPy phase:
+    (m^2/s^2). Outputs (``ManageOutputs``): rep_track_k (B, J) (the best leaves' reports' track
+    numbers), best_rep (B, F), used_rep (B, J). Per problem, the same steps in the same order as the NumPy phase:
     ambiguity (``ambiguous_tracks``), static residuals, ``update_status``, families without
     leaves gone, the reports taken.
     """
     m, n, mask, max_misses = rule
+    rep_track_k, best_rep, used_rep = outputs
     active, family, report = leaves.active, leaves.family, leaves.report
     f_active, f_best, f_amb, f_status, f_bits, f_chances, f_misses, f_sv, f_uid, f_rn, f_rv, f_rvar = (
         families.f_active, families.f_best, families.f_amb, families.f_status, families.f_bits, families.f_chances,
@@ -254,5 +254,5 @@ def manage(pool, cfg, z, ll, srr, rep_track_k):
     best_rep = np.empty((B, F), np.int64)
     used_rep = np.zeros((B, z.shape[1]), bool)
     _manage(cfg.static_window, StatusRule(m, n, np.uint64((1 << n) - 1), max_misses), pool.leaves, pool.families,
-            pool.static_slots, z, ll, srr, rep_track_k, best_rep, used_rep, thread_chunks(B))
+            pool.static_slots, z, ll, srr, ManageOutputs(rep_track_k, best_rep, used_rep), thread_chunks(B))
     return best_rep, used_rep

@@ -103,13 +103,32 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
 from core.geometry.roads import road_splits
 from core.kernels.bundles import MotionModel, NoiseModel
+from core.tracking.bundles import SlotBiases
+from core.tracking.dwell import (
+    Branching,
+    DwellGate,
+    DwellManage,
+    DwellModels,
+    DwellSelect,
+    DwellUpdate,
+    predict_gate_associate,
+    select_update_manage,
+)
 from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
 from core.tracking.gating import dwell_reports, gate
-from core.tracking.hypotheses import assign_gnn, branch_mht, select_global, take_parents
+from core.tracking.global_hypotheses import MAX_ENUMERATED
+from core.tracking.hypotheses import assign_gnn, branch_mht, branch_rows, select_global, take_parents
 from core.tracking.initiation import initiate
+from core.tracking.parallel import thread_chunks
 from core.tracking.pool import TrackPool, branch_at_junctions, predict_slots, update_slots
-from core.tracking.track_management import manage
+from core.tracking.track_management import _check_rules, manage
 from core.tracking.truth import TrackerLog
+
+FUSED = True
+"""Run the dwell's phases 1-6 as the two fused compiled calls of ``core.tracking.dwell`` (else one
+call per phase: ``predict_slots``, ``gate``, ``branch_mht`` / ``assign_gnn``, ``select_global``,
+``take_parents``, ``update_slots``, ``manage``, the path the phases' reference tests hook into;
+tests/tracking/test_dwell.py checks that both give the same results bit for bit)."""
 
 MIN_FALSE_ALARM_DENSITY_PER_KM2 = 1e-4
 """The clutter density a tracker assumes at least (its scores need a finite beta_FA)."""
@@ -237,6 +256,10 @@ class MeasurementTracker:
         self.Pb_use = bias.P_used().reshape(B, *bias.P.shape[-2:])
         if self.cfg.mht and self.splits.s_m.size:  # junctions: a branch onto each road that parts from a leaf's
             branch_at_junctions(self.pool, self.splits, dwell.dt_s)
+        if FUSED:
+            self._predict_gate_associate(dwell)
+            self._time("predict", t0)
+            return
         predict_slots(self.pool, self.cfg, self.table, self.frame, dwell, self.b_use)
         t0 = self._time("predict", t0)
         self.reports = dwell_reports(self.meas, dwell.k, self.lanes.unbiased[self.lane_of], self.run_of,
@@ -245,7 +268,30 @@ class MeasurementTracker:
                                  None if self.ll is None else (self.ll, self.srr))
         self._time("gate", t0)
 
+    def _predict_gate_associate(self, dwell: Dwell) -> None:
+        """Phases 1-4a in one compiled call (``dwell.predict_gate_associate``)."""
+        cfg, pool, B = self.cfg, self.pool, self.B
+        reports = self.reports = dwell_reports(self.meas, dwell.k, self.lanes.unbiased[self.lane_of], self.run_of,
+                                               cfg.fa_density, cfg.mdv_mps)
+        if self.ll is None:
+            self.ll, self.srr = np.full((B, pool.active.shape[1], self.J), -np.inf), np.full(pool.active.shape, np.nan)
+            self.src = np.empty(pool.active.shape, np.int64)
+        b_use = np.ascontiguousarray(self.b_use, float)
+        b_s = b_use if cfg.feedback else np.zeros_like(b_use)
+        models = DwellModels(*cfg.motion, dwell.dt_s, *self.table.kernel_arrays, *self.frame.kernel_arrays,
+                             *dwell.sensor_state, *cfg.noise)
+        gate_in = DwellGate(reports.z, reports.z_ok, np.ascontiguousarray(self.Pb_use), cfg.gate, cfg.ln_pd,
+                            cfg.ln_miss, reports.ln_beta)
+        predict_gate_associate(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s), models,
+                               gate_in, self.ll, self.srr, self._branching(dwell), thread_chunks(B))
+
+    def _branching(self, dwell: Dwell) -> Branching:
+        return Branching(self.cfg.mht, dwell.k * self.J, self.pool.Ps, self.cfg.max_leaves + 1, self.src,
+                         self.pool.dropped)
+
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
+        if FUSED:  # in predict's compiled call
+            return
         t0 = time.perf_counter()
         if self.cfg.mht:
             self.src = branch_mht(self.pool, self.cfg, self.reports, self.ll, self.srr, dwell.k * self.J)
@@ -258,18 +304,41 @@ class MeasurementTracker:
         the MHT's children take their parents' state and are updated only where they survive."""
         t0 = time.perf_counter()
         k, rid = dwell.k, dwell.k * self.J
-        select_global(self.pool, self.cfg, k, rid, self.J)
-        t0 = self._time("manage", t0)
-        if self.cfg.mht:
-            take_parents(self.pool, self.src, self.ll, self.srr)
-            t0 = self._time("associate", t0)
-        self.zs = update_slots(self.pool, self.table, self.reports.z)
-        t0 = self._time("update", t0)
-        self.best_rep, used_rep = manage(self.pool, self.cfg, self.reports.z, self.ll, self.srr,
-                                         self.log.rep_track[k])
+        if FUSED:
+            used_rep = self._select_update_manage(dwell)
+            t0 = self._time("update", t0)
+        else:
+            select_global(self.pool, self.cfg, k, rid, self.J)
+            t0 = self._time("manage", t0)
+            if self.cfg.mht:
+                take_parents(self.pool, self.src, self.ll, self.srr)
+                t0 = self._time("associate", t0)
+            self.zs = update_slots(self.pool, self.table, self.reports.z)
+            t0 = self._time("update", t0)
+            self.best_rep, used_rep = manage(self.pool, self.cfg, self.reports.z, self.ll, self.srr,
+                                             self.log.rep_track[k])
         initiate(self.pool, self.cfg, self.lanes, self.lane_of, self.table, self.frame, dwell, self.reports,
                  used_rep, self.b_use, self.Pb_use, self.log.rep_track[k], rid)
         self._time("manage", t0)
+
+    def _select_update_manage(self, dwell: Dwell) -> np.ndarray:
+        """Phases 4b-6 in one compiled call (``dwell.select_update_manage``); returns used_rep (B, J)."""
+        cfg, pool, k, J = self.cfg, self.pool, dwell.k, self.J
+        B, P = pool.active.shape
+        m, n, max_misses = cfg.confirm_m, cfg.confirm_n, cfg.delete_misses
+        _check_rules(m, n, max_misses)
+        self.zs = np.empty((B, P, 3))
+        self.best_rep = np.empty((B, pool.n_families), np.int64)
+        used_rep = np.zeros((B, J), bool)
+        select = DwellSelect(cfg.mht, cfg.k_best, cfg.prune_gap, cfg.amb_gap, cfg.max_leaves, MAX_ENUMERATED, k * J,
+                             max(0, k - cfg.n_scan + 1) * J, J, self.src, pool.Ps)
+        static_rows, road_rows, ll_rows, srr_rows = branch_rows(pool, self.ll, self.srr)
+        update = DwellUpdate(np.ascontiguousarray(self.reports.z, float), self.zs, *self.table.kernel_arrays)
+        manage_io = DwellManage(self.ll, self.srr, cfg.static_window, m, n, np.uint64((1 << n) - 1), max_misses,
+                                self.log.rep_track[k], self.best_rep, used_rep)
+        select_update_manage(pool.leaves, pool.families, pool.static_slots, pool.road_slots, select, static_rows,
+                             road_rows, (ll_rows, srr_rows), update, manage_io, thread_chunks(B))
+        return used_rep
 
     def fiducials(self, dwell: Dwell) -> FiducialBatch | None:
         t0 = time.perf_counter()
@@ -293,6 +362,10 @@ class MeasurementTracker:
         self._time("output", t0)
 
     def seconds(self) -> dict:
+        """The phases' seconds; with ``FUSED`` "predict" holds phases 1-4a (prediction, gate,
+        association) and "update" phases 4b-6 but initiation (global hypotheses, filter update,
+        track management), "gate" and "associate" then nothing, and "target_steps" (predict +
+        update) those fused calls whole, not the filter steps alone."""
         out = {"target_steps": self.t_step["predict"] + self.t_step["update"]}
         out.update({f"tracker_{k}": v for k, v in self.t_step.items()})
         return out

@@ -228,11 +228,13 @@ def test_bias_step_adds_the_map_share_to_the_road_fiducials(world):
 
 def _spy(monkeypatch):
     """Record the map variances road_predict and bias_step receive (the tracker calls
-    road_predict from its compiled slot pass, ``pool._predict_active``: its noise argument)."""
-    from core.tracking import pool
+    road_predict from its compiled slot pass, ``pool._predict_active``, or with ``tracker.FUSED`` from
+    its fused dwell, ``dwell.predict_gate_associate``: their noise argument)."""
+    from core.tracking import pool, tracker
 
     seen = {"road": [], "fid": []}
     road_predict, bias_step, predict_active = kernels.road_predict, kernels.bias_step, pool._predict_active
+    predict_gate_associate = tracker.predict_gate_associate
 
     def rp(*args):
         seen["road"].append(np.array(args[8].map_var))
@@ -246,8 +248,13 @@ def _spy(monkeypatch):
         seen["fid"].append((np.array(fiducials.road_map_var), fiducials.use.copy(), fiducials.road_row.shape[1]))
         return bias_step(xb, Pb, fiducials, *args)
 
+    def pga(*args):  # the tracker's fused dwell: (leaves, static_slots, road_slots, biases, models, ...)
+        seen["road"].append(np.array(args[4].map_var))
+        return predict_gate_associate(*args)
+
     monkeypatch.setattr(kernels, "road_predict", rp)
     monkeypatch.setattr(pool, "_predict_active", pa)
+    monkeypatch.setattr(tracker, "predict_gate_associate", pga)
     monkeypatch.setattr(kernels, "bias_step", bs)
     return seen
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking import hypotheses
+from core.tracking import hypotheses, tracker
 from core.tracking.bundles import LeafScores, Leaves, ReportWindow, SelectRule
 from tests.tracking import reference_hypotheses as ref
 
@@ -81,10 +81,12 @@ def checked_calls():
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": "mht", "time.end_s": 700.0})
     hypotheses.mht_branch, hypotheses.mht_select = mht_branch, mht_select
+    tracker.FUSED = False  # the phase-by-phase path (test_dwell: the fused one equals it)
     try:
         api.run(scn, api.PAPER_MODES, runs=2, seed=4)
     finally:
         hypotheses.mht_branch, hypotheses.mht_select = branch, select
+        tracker.FUSED = True
     return calls
 
 

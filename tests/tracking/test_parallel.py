@@ -13,16 +13,17 @@ import numpy as np
 import pytest
 
 from core import api
-from core.tracking import gating, hypotheses, initiation, pool, track_management, truth
+from core.tracking import dwell, gating, hypotheses, initiation, pool, track_management, tracker, truth
 
-MODULES = (gating, hypotheses, initiation, pool, track_management, truth)
+MODULES = (gating, hypotheses, initiation, pool, track_management, tracker, truth)
 """The modules whose compiled phases take ``thread_chunks``'s split."""
 
-PARALLEL_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
-                    pool._predict_active, pool._update_active, initiation.locate, truth._record_dwell,
-                    hypotheses.copy_branches, track_management._manage, initiation.nearest_roads,
-                    initiation.rank_roads)
-"""The kernels with a parallel loop (``initiation.locate`` calls ``ground_in_chunks``)."""
+PARALLEL_KERNELS = (dwell.predict_gate_associate, dwell.select_update_manage, initiation.locate, truth._record_dwell)
+"""The kernels with a parallel loop the tracker's runs call (``initiation.locate`` calls
+``ground_in_chunks``; with ``tracker.FUSED`` the dwell's phases 1-6 are the two of ``dwell``)."""
+PHASE_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
+                 pool._predict_active, pool._update_active, hypotheses.copy_branches, track_management._manage)
+"""The parallel kernels of the phase-by-phase path (``tracker.FUSED`` off)."""
 
 
 def _arrays(obj, prefix="est"):
@@ -46,8 +47,10 @@ def _run(monkeypatch, chunks, association):
     return _arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
 
 
+@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("association", ["gnn", "mht"])
-def test_chunked_phases_give_the_serial_result_bit_for_bit(monkeypatch, association):
+def test_chunked_phases_give_the_serial_result_bit_for_bit(monkeypatch, association, fused):
+    monkeypatch.setattr(tracker, "FUSED", fused)
     serial = _run(monkeypatch, lambda n: 1, association)
     chunked = _run(monkeypatch, lambda n: max(1, min(int(n), 4)), association)  # 9 problems: 2, 2, 2, 3
     assert serial.keys() == chunked.keys() and len(serial) > 30
@@ -56,16 +59,18 @@ def test_chunked_phases_give_the_serial_result_bit_for_bit(monkeypatch, associat
     assert np.isfinite(serial["est.track_en"]).any()  # the run did track
 
 
-def test_parallel_kernels_are_cached_on_disk():
+@pytest.mark.parametrize("fused", [True, False])
+def test_parallel_kernels_are_cached_on_disk(monkeypatch, fused):
     """Each parallel kernel's compiled code loads from numba's cache (a kernel that cannot be
     cached, e.g. one calling ``numba.get_num_threads`` inside, would be compiled again by every
     process: seconds at each start of the command line or the dashboard)."""
+    monkeypatch.setattr(tracker, "FUSED", fused)
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": "mht", "time.end_s": 500.0})
     api.run(scn, ("bias_comp",), runs=1, seed=1)
     gnn = api.with_overrides(scn, **{"tracker.association": "gnn"})
     api.run(gnn, ("bias_comp",), runs=1, seed=1)
-    for kernel in PARALLEL_KERNELS:
+    for kernel in PARALLEL_KERNELS if fused else PHASE_KERNELS:
         assert kernel.overloads, f"{kernel.__name__}: not called by the runs"
         for sig in kernel.overloads:
             assert kernel._cache.load_overload(sig, kernel.targetctx) is not None, \

@@ -199,6 +199,7 @@ def test_compiled_phases_match_the_numpy_references_on_a_tracker_run(monkeypatch
             return out
         return run
 
+    monkeypatch.setattr(tracker_mod, "FUSED", False)  # the phase-by-phase path (test_dwell: the fused one equals it)
     monkeypatch.setattr(tracker_mod, "predict_slots", check("predict", pool_mod.predict_slots,
                                                             predict_slots_reference))
     monkeypatch.setattr(tracker_mod, "update_slots", check("update", pool_mod.update_slots, update_slots_reference))

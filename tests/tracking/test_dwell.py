@@ -1,0 +1,51 @@
+"""The tracker's fused dwell (``core.tracking.dwell``: two compiled calls per dwell) against its
+phases run one call each (``tracker.FUSED`` off, the path whose phases are tested against their
+NumPy references: test_pool_kernels, test_hypotheses_reference, test_track_management).
+
+Expected values: the phase-by-phase run on the same scenario, seed and modes; every array of the
+estimation and of the tracker's result must be equal bit for bit (each problem's phases in the
+same order on the same rows; test_parallel splits the problems in uneven chunks on both paths)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core import api
+from core.tracking import tracker
+from tracking.test_parallel import _arrays
+
+
+def _run(association, **overrides):
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
+                             **{"tracker.association": association, "time.end_s": 600.0, **overrides})
+    return _arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
+
+
+def _calls(monkeypatch, module, name, counter):
+    original = getattr(module, name)
+
+    def counted(*args):
+        counter[name] = counter.get(name, 0) + 1
+        return original(*args)
+
+    monkeypatch.setattr(module, name, counted)
+
+
+@pytest.mark.parametrize("association", ["gnn", "mht"])
+def test_the_fused_dwell_gives_the_phase_by_phase_result_bit_for_bit(monkeypatch, association):
+    monkeypatch.setattr(tracker, "FUSED", False)
+    phases = _run(association)
+    monkeypatch.setattr(tracker, "FUSED", True)
+    calls = {}
+    for name in ("predict_gate_associate", "select_update_manage"):
+        _calls(monkeypatch, tracker, name, calls)
+    for name in ("predict_slots", "gate", "update_slots", "manage", "select_global"):
+        _calls(monkeypatch, tracker, name, calls)
+    fused = _run(association)
+    assert calls["predict_gate_associate"] == calls["select_update_manage"] > 100, calls
+    assert not {"predict_slots", "gate", "update_slots", "manage", "select_global"} & calls.keys(), calls
+    assert phases.keys() == fused.keys() and len(phases) > 30
+    differ = [k for k in phases if not np.array_equal(phases[k], fused[k], equal_nan=True)]
+    assert not differ, differ
+    assert np.isfinite(fused["est.track_en"]).any() and (fused["est.tracker.report_track"] >= 0).any()
+

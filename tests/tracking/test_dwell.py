@@ -31,17 +31,19 @@ def _calls(monkeypatch, module, name, counter):
     monkeypatch.setattr(module, name, counted)
 
 
-@pytest.mark.parametrize("association", ["gnn", "mht"])
-def test_the_fused_dwell_gives_the_phase_by_phase_result_bit_for_bit(monkeypatch, association):
+@pytest.mark.parametrize("association, feedback", [("gnn", "uncorrected"), ("mht", "uncorrected"),
+                                                    ("mht", "bias_corrected")])
+def test_the_fused_dwell_gives_the_phase_by_phase_result_bit_for_bit(monkeypatch, association, feedback):
+    """bias_corrected: the static slots predict with the lane's bias too (``SlotBiases.static``)."""
     monkeypatch.setattr(tracker, "FUSED", False)
-    phases = _run(association)
+    phases = _run(association, **{"tracker.static_fiducial_tracks": feedback})
     monkeypatch.setattr(tracker, "FUSED", True)
     calls = {}
     for name in ("predict_gate_associate", "select_update_manage"):
         _calls(monkeypatch, tracker, name, calls)
     for name in ("predict_slots", "gate", "update_slots", "manage", "select_global"):
         _calls(monkeypatch, tracker, name, calls)
-    fused = _run(association)
+    fused = _run(association, **{"tracker.static_fiducial_tracks": feedback})
     assert calls["predict_gate_associate"] == calls["select_update_manage"] > 100, calls
     assert not {"predict_slots", "gate", "update_slots", "manage", "select_global"} & calls.keys(), calls
     assert phases.keys() == fused.keys() and len(phases) > 30

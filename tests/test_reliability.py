@@ -78,10 +78,19 @@ def test_false_alarms_are_budgeted_for_every_association():
 
 
 def test_many_static_movers_are_refused_before_the_world_is_built():
+    """The counts are refused by the loader, before it parses the entries (``with_overrides``
+    goes through it: ``budget.check_counts``), and by ``prepare`` for a scenario built otherwise
+    (``dataclasses.replace``), from the counts, before any (K x T) array is built."""
+    import dataclasses
+
     scn = api.load_scenario(ROOT / "scenarios" / "paper_eds1.toml")
     n = budget.MAX_TARGETS + 1
+    message = rf"static_movers = '{n} entries': at most {budget.MAX_TARGETS}"
     movers = [{"name": f"s{i}", "east_km": 0.0, "north_km": 0.0} for i in range(n)]
-    big = api.with_overrides(scn, static_movers=movers)  # a dict: the loader's budget is not asked
+    with pytest.raises(ScenarioError, match=message):
+        api.with_overrides(scn, static_movers=movers)
+    one = scn.static_movers[0]
+    big = dataclasses.replace(scn, static_movers=tuple(dataclasses.replace(one, name=f"s{i}") for i in range(n)))
     tracemalloc.start()
     with pytest.raises(ScenarioError, match=rf"static_movers = '{n} entries': at most {budget.MAX_TARGETS}"):
         api.prepare(big)

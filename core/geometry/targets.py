@@ -183,9 +183,11 @@ def model_speed_profile(path: RoadPath, t_s: np.ndarray, q_m2ps3, Pi, rng: np.ra
         if L is None:  # a few distinct steps: each factor computed once
             cov = q[regime] * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
             L = factors[(regime, dt)] = np.linalg.cholesky(cov)
-        # rng.multivariate_normal(0, cov, method="cholesky") bit for bit (the same draws and
-        # product, tests/geometry/test_model_motion.py), without its ~100 us of checks a step
-        w_s, w_v = np.dot(rng.standard_normal(2), L.T) + 0.0
+        # rng.multivariate_normal(0, cov, method="cholesky") bit for bit, without its ~100 us of
+        # checks a step: the same draws and the same product, a (1, 2) @ (2, 2) matmul as numpy
+        # forms it (a 1-D @ 2-D product may take another BLAS kernel, whose rounding differs by
+        # CPU), tests/geometry/test_model_motion.py
+        w_s, w_v = (rng.standard_normal(2).reshape(1, 2) @ L.T)[0] + 0.0
         h = dt / 2.0
         a1 = w_s / h**2 - w_v / (2 * h)
         a2 = w_v / h - a1

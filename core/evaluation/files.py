@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import operator
 from collections.abc import Mapping
 from pathlib import Path
@@ -74,20 +75,44 @@ def write(res: ResultData, out_dir, outputs=None) -> list[Path]:
     return paths
 
 
+try:  # shortest round-trip float text at C speed (a dependency of viser); without it, ``repr``
+    from msgspec.json import encode as _json_encode
+except ImportError:  # pragma: no cover - the same text, from repr
+    _json_encode = None
+
+_POSITIONAL_MIN, _POSITIONAL_MAX = 1e-4, 1e16
+"""``repr`` writes a float in positional notation (no exponent) where 1e-4 <= |v| < 1e16 or v = 0,
+and so does msgspec's JSON encoder, with the same digits (both the shortest that round-trip,
+the closest of those to v; tests/evaluation/test_files.py checks a million values): there the
+JSON text is ``repr``'s. Outside (exponents: repr '1e-05', JSON '1e-5'; inf, NaN) ``repr`` writes."""
+
+
+def _json_list(values: list) -> list[str]:
+    """The JSON texts of a list of numbers (finite floats or integers), one per value."""
+    if not values:
+        return []
+    return _json_encode(values)[1:-1].decode("ascii").split(",")
+
+
 def _float_text(v: np.ndarray) -> list[str]:
     """The CSV text of a float64 column as pandas writes it: the shortest round-trip repr, ''
-    for NaN. Each distinct value (by its bits, so -0.0 stays '-0.0') is formatted once: the
-    tables repeat times, truths and bands across modes, and formatting is the writer's cost."""
-    bits = np.ascontiguousarray(v).view(np.int64)
-    uniq, inverse = np.unique(bits, return_inverse=True)
-    if uniq.size > 0.8 * v.size:  # mostly distinct: the sort would cost more than it saves
+    for NaN. The values in repr's positional range (``_POSITIONAL_MIN`` ...) are formatted in one
+    JSON encoding, which gives repr's text ten times as fast; the others by repr."""
+    v = np.ascontiguousarray(v, dtype=np.float64).reshape(-1)
+    if _json_encode is None:
         text = list(map(repr, v.tolist()))
-    else:
-        words = np.array(list(map(repr, uniq.view(np.float64).tolist())), dtype=object)
-        text = words[inverse.reshape(-1)].tolist()
-    for i in np.flatnonzero(np.isnan(v)).tolist():
-        text[i] = ""
-    return text
+        for i in np.flatnonzero(np.isnan(v)).tolist():
+            text[i] = ""
+        return text
+    size = np.abs(v)
+    positional = ((size >= _POSITIONAL_MIN) & (size < _POSITIONAL_MAX)) | (v == 0)
+    if positional.all():
+        return _json_list(v.tolist())
+    text = np.empty(v.size, dtype=object)
+    text[positional] = _json_list(v[positional].tolist())
+    rest = np.flatnonzero(~positional)
+    text[rest] = ["" if x != x else repr(x) for x in v[rest].tolist()]  # x != x: NaN
+    return text.tolist()
 
 
 def _array_text(a: np.ndarray) -> list[str] | None:
@@ -96,11 +121,13 @@ def _array_text(a: np.ndarray) -> list[str] | None:
     kind = a.dtype.kind
     if kind == "f" and a.dtype.itemsize == 8:
         return _float_text(a)
-    if kind in "iub":
+    if kind in "iu":
+        return _json_list(a.tolist()) if _json_encode is not None else list(map(str, a.tolist()))
+    if kind == "b":
         return list(map(str, a.tolist()))
     if kind in "UO":
         cells = a.tolist()
-        return cells if all(type(c) is str for c in cells) else None
+        return cells if set(map(type, cells)) <= {str} else None
     return None
 
 
@@ -120,15 +147,29 @@ _QUOTED = frozenset(',"\r\n')
 """Characters that make the csv module quote a cell (pandas' dialect: minimal quoting)."""
 
 
+def _csv_cell(word: str) -> str:
+    """A cell as the csv module writes it in a row of several (pandas' dialect)."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([word])
+    return buf.getvalue()[:-1]
+
+
+def _quoted(cells: list[str]) -> list[str]:
+    """A text column with the cells the csv module quotes quoted as it quotes them (each distinct
+    one formatted once: the text columns repeat a few words)."""
+    quoted = {w: _csv_cell(w) for w in set(cells) if not _QUOTED.isdisjoint(w)}
+    return list(map(quoted.get, cells, cells)) if quoted else cells
+
+
 def write_csv(frame, path) -> None:
-    """``frame.to_csv(path, index=False)``, the same bytes, in about a third of the time: the
-    columns are formatted as whole lists (``_column_text``) and joined; where a cell needs
-    quoting (or the frame has one column, whose empty cells the csv module quotes) the
-    standard csv module writes them with pandas' dialect; a frame with a column of another
-    kind (dates, categories, nullable types, mixed objects) goes to pandas. frame: a pandas
-    frame, or a mapping of column names to 1-D NumPy arrays of one length (written as
-    ``DataFrame(frame)`` would be, without importing pandas where every column is of a kind
-    ``_array_text`` formats)."""
+    """``frame.to_csv(path, index=False)``, the same bytes, in about a sixth of the time: the
+    columns are formatted as whole lists (``_column_text``), the cells to quote quoted as the
+    csv module does (``_quoted``), and the rows joined; a frame of one column (whose empty cells
+    the csv module quotes) is written by the csv module with pandas' dialect; a frame with a
+    column of another kind (dates, categories, nullable types, mixed objects) goes to pandas.
+    frame: a pandas frame, or a mapping of column names to 1-D NumPy arrays of one length
+    (written as ``DataFrame(frame)`` would be, without importing pandas where every column is
+    of a kind ``_array_text`` formats)."""
     if isinstance(frame, Mapping):
         header = list(frame)
         arrays = [np.asarray(frame[h]) for h in header]
@@ -145,14 +186,15 @@ def write_csv(frame, path) -> None:
             frame = pd.DataFrame(frame)
         frame.to_csv(path, index=False)
         return
-    numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in dtypes]  # cells never quoted
-    words = set(header).union(*(col for col, num in zip(cells, numeric, strict=True) if not num))
-    plain = len(header) > 1 and all(_QUOTED.isdisjoint(w) for w in words)
     with open(path, "w", newline="", encoding="utf-8") as f:
-        if plain:
-            f.write(",".join(header) + "\n")
-            f.writelines(",".join(row) + "\n" for row in zip(*cells, strict=True))
-        else:
+        if len(header) == 1:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(header)
             w.writerows(zip(*cells, strict=True))
+            return
+        numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in dtypes]  # cells never quoted
+        cells = [col if num else _quoted(col) for col, num in zip(cells, numeric, strict=True)]
+        f.write(",".join(_quoted(header)) + "\n")
+        if cells and len(cells[0]):
+            f.write("\n".join(map(",".join, zip(*cells, strict=True))))
+            f.write("\n")

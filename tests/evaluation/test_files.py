@@ -70,6 +70,48 @@ def test_write_csv_gives_the_bytes_of_to_csv(name, tmp_path):
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()
 
 
+def _float_values() -> np.ndarray:
+    """Doubles for the float writer: random bit patterns over every exponent, others drawn
+    into repr's positional range [1e-4, 1e16), its edges and their neighbours, integers, short
+    decimals, signed zeros, subnormals, inf and NaN."""
+    rng = np.random.default_rng(7)
+    anywhere = rng.integers(0, 2**64, 400_000, dtype=np.uint64).view(np.float64)
+    mantissa = np.frexp(rng.standard_normal(400_000))[0]
+    positional = np.ldexp(mantissa, rng.integers(-14, 54, mantissa.size))
+    tens = 10.0 ** np.arange(-6, 18)
+    edges = np.concatenate([tens, np.nextafter(tens, 0), np.nextafter(tens, np.inf), -tens])
+    decimals = np.concatenate([np.round(rng.standard_normal(7000) * 1e3, k) for k in range(15)])
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+               2.0**53, 2.0**53 + 2, 0.1, 1 / 3, 123.0, -1.0]
+    return np.concatenate([anywhere, positional, edges, decimals, np.arange(-5000.0, 5000.0), special])
+
+
+def test_float_text_is_repr_with_nan_empty(monkeypatch):
+    """The float cells are Python's ``repr`` of each value ('' for NaN), the oracle pandas'
+    writer uses too: on ~1 million values (``_float_values``), through the JSON encoder and
+    without it (``repr`` alone)."""
+    v = _float_values()
+    expected = ["" if x != x else repr(x) for x in v.tolist()]
+    assert files._json_encode is not None  # msgspec comes with viser
+    assert files._float_text(v) == expected
+    small = v[np.isfinite(v) & (np.abs(v) < 1e3) & ((np.abs(v) >= 1e-4) | (v == 0))]  # all positional: one encoding
+    assert files._float_text(small) == list(map(repr, small.tolist()))
+    monkeypatch.setattr(files, "_json_encode", None)
+    assert files._float_text(v[::10]) == expected[::10]
+
+
+def test_integer_text_is_str(monkeypatch):
+    """Integer cells are ``str`` of each value (pandas' text), through the JSON encoder and without it."""
+    rng = np.random.default_rng(3)
+    cols = [rng.integers(-2**63, 2**63 - 1, 1000, dtype=np.int64), np.array([0, 2**64 - 1, 7], dtype=np.uint64),
+            np.array([-128, 0, 127], dtype=np.int8), np.array([], dtype=np.int64)]
+    for a in cols:
+        assert files._array_text(a) == list(map(str, a.tolist())), a.dtype
+    monkeypatch.setattr(files, "_json_encode", None)
+    for a in cols:
+        assert files._array_text(a) == list(map(str, a.tolist())), a.dtype
+
+
 @pytest.fixture(scope="module")
 def res():
     return api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("bias_comp", "surveyed"), runs=2, seed=5)

@@ -44,6 +44,18 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
 from core.kernels import steps as kernels
 from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
+from core.kernels.oracle_dwell import (
+    DwellReports,
+    FiducialGather,
+    FiducialParts,
+    LaneLayout,
+    OracleTrackState,
+    TrackReports,
+    TrackRows,
+    oracle_fiducials,
+    oracle_reports,
+    record_oracle_dwell,
+)
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement
 from core.tracking.gating import LOST_COAST_S, LOST_GATE, road_outside_gate
@@ -92,7 +104,9 @@ class OracleAssociation:
         self.lost_m = np.zeros(self.Nm, bool)  # per dwell: the mover track's report is beyond LOST_GATE
         self.out1_m = np.zeros(self.Nm, bool)  # the mover track's last report was beyond LOST_GATE
         self.out2_m = np.zeros(self.Nm, bool)  # ... its report before that
-        self.t_report_m = np.zeros(self.Nm)  # the time of the mover track's last report (s)
+        self.t_report_m = self.reports.t_report_m  # the time of the mover track's last report (s)
+        self._lost_history = False  # out1_m or out2_m holds a True
+        self._gate_estimating, self._gate_factor = None, None
         # the multiple of the bias prior in the lost gate's S of the lanes that estimate nothing (module docstring)
         la = self.lanes
         self.gate_prior = np.where(la.unbiased, 0.0, np.where(la.inflate, 1.0, 2.0))[:, None, None, None]
@@ -143,6 +157,17 @@ class OracleAssociation:
                                         Hb_r.reshape(Nm, Mo, 3, 5))
         self.static_pred = StaticPrediction(self.zp_s.reshape(Ns, 3), self.H_s.reshape(Ns, 3, 2),
                                             self.Rm_s.reshape(Ns, 3, 3), Hb_s.reshape(Ns, 3, 5))
+        self.road_combined = RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2),
+                                          self.row_c.reshape(Nm, ROW_WIDTH))
+        self.xs_flat, self.Ps_flat = self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2)
+        self.b_m = np.zeros((Nm, N_BIAS))  # the bias each mover track's prediction subtracts
+        self.b_m3 = self.b_m.reshape(L * R, Tm, N_BIAS)
+        self.road_arrays, self.ground_arrays = self.table.kernel_arrays, self.frame.kernel_arrays
+        T = Ts + Tm
+        self.reports = TrackReports(np.zeros((L, R, T, 3)), np.zeros((L, R, T), bool), np.zeros((Nm, 3)),
+                                    np.zeros(Nm, bool), np.zeros((Ns, 3)), np.zeros(Ns, bool), np.zeros(Nm, bool),
+                                    np.zeros(Nm))  # the dwell's (oracle_reports); t_report_m kept across dwells
+        self.layout = LaneLayout(self.lanes.unbiased.copy(), self.group_rep.copy(), Ts)
 
     def _fiducial_inputs(self, modes, scn, settings: FilterSettings):
         """The fixed parts of the fiducial batch: which targets are fiducials, the survey."""
@@ -156,18 +181,24 @@ class OracleAssociation:
         self.P_survey = settings.survey_cov_m2
         Xsv, _, Jsv = self.frame.ground(meas.survey_en_m[:, si], jacobian=True)  # (R, Ts, ...) fixed points
         self.surv_e = np.broadcast_to(surv_s, (Le, R, Ts)).reshape(self.Ne, Ts).copy()
+        self.est_idx, self.fid_e2 = est_idx, np.ascontiguousarray(fid[est_idx])
+        Ne, Tm, T = self.Ne, self.Tm, world.n_targets
+        self.fiducial_parts = FiducialParts(np.zeros((Ne, Ts, 2)), np.zeros((Ne, Ts, 2, 2)),
+                                            np.zeros((Ne, Tm, ROW_WIDTH)), np.zeros((Ne, Tm)), np.zeros((Ne, T, 3)),
+                                            np.zeros((Ne, T), bool))
+        self.map_var_e = {"road_map_var": np.tile(self.map_var, (Ne, 1))} if self.map_var.any() else {}
         self.Xsv_e = np.broadcast_to(Xsv, (Le, R, Ts, 3)).reshape(self.Ne, Ts, 3).copy()
         self.Jsv_e = np.broadcast_to(Jsv, (Le, R, Ts, 3, 2)).reshape(self.Ne, Ts, 3, 2).copy()
 
     def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """IMM mix + time update of every road-constrained mover track (static tracks stay
         put); predicted measurements and gradients with the predicted bias."""
-        L, R, Tm, Ns = self.L, self.R, self.Tm, self.Ns
-        table, frame = self.table, self.frame
-        b_m = np.repeat(bias.used.reshape(L * R, N_BIAS), Tm, axis=0)  # (Nm, 5): every mover track's lane and run
+        R, Ns = self.R, self.Ns
+        self.b_m3[...] = bias.used.reshape(self.L * R, 1, N_BIAS)  # every mover track's lane and run
+        sensor = dwell.sensor_state
         t_k = time.perf_counter()
-        kernels.road_predict(self.road_tracks, self.motion, dwell.dt_s, self.road_f, table.kernel_arrays,
-                             dwell.sensor_state, b_m, self.infl_m, self.noise, self.road_pred)
+        kernels.road_predict(self.road_tracks, self.motion, dwell.dt_s, self.road_f, self.road_arrays, sensor,
+                             self.b_m, self.infl_m, self.noise, self.road_pred)
         # Static-mover tracks predict without the bias estimate by default
         # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
         # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
@@ -180,18 +211,20 @@ class OracleAssociation:
                                   (self.G, R, self.Ts, N_BIAS)).reshape(Ns, N_BIAS).copy()
         else:
             b_s = self.b_s_zero
-        kernels.static_predict(self.xs_g.reshape(Ns, 2), frame.kernel_arrays, dwell.sensor_state, b_s, self.infl_s,
-                               self.noise, self.static_pred)
+        kernels.static_predict(self.xs_flat, self.ground_arrays, sensor, b_s, self.infl_s, self.noise,
+                               self.static_pred)
         self.t_target += time.perf_counter() - t_k
 
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """Track j takes report j, the report of target j, when detected (the truth-label
-        association of ``association.associate_oracle``, without an index array)."""
-        k = dwell.k
-        self.z = np.where(self.lanes.unbiased[:, None, None, None], self.meas.z_unbiased[k],
-                          self.meas.z_biased[k])  # (L, R, T, 3)
-        self.has = self.meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays
-        self.upd = self.has & self.valid
+        association of ``association.associate_oracle``, without an index array): each lane's
+        reports z (L, R, T, 3), biased or not, and upd, the tracks that take one, with their
+        flat copies for the filter kernels (``kernels.oracle_dwell.oracle_reports``)."""
+        k, meas = dwell.k, self.meas
+        self.has = meas.detected[k]  # (R, T), broadcast against the (L, R, T) arrays
+        self.starts = oracle_reports(DwellReports(meas.z_biased[k], meas.z_unbiased[k], self.has), self.layout,
+                                     self.valid, dwell.t_s, LOST_COAST_S, self.reports)
+        self.z, self.upd = self.reports.z, self.reports.upd
 
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
         """EKF updates (Joseph form), IMM model probabilities and combination; tracks start
@@ -199,40 +232,40 @@ class OracleAssociation:
         no fiducial; the second among three, or the first after a long coast, restarts its track
         (module docstring).
         Targets are ordered static movers first, then movers: slices, not index arrays."""
-        L, R, Ts, Tm, Nm, Ns, table = self.L, self.R, self.Ts, self.Tm, self.Nm, self.Ns, self.table
-        z, upd, rep = self.z, self.upd, self.group_rep
-        z_m, u_m = z[:, :, Ts:].reshape(Nm, 3), upd[..., Ts:].reshape(-1).copy()
-        z_s, u_s = z[rep][:, :, :Ts].reshape(Ns, 3), upd[rep][..., :Ts].reshape(-1).copy()
+        L, R, Ts, Tm = self.L, self.R, self.Ts, self.Tm
+        rp = self.reports
+        z_m, u_m, z_s, u_s = rp.z_m, rp.u_m, rp.z_s, rp.u_s
         t_k = time.perf_counter()
-        Pb = np.where(bias.estimating[:, None, None, None], bias.P, self.gate_prior * bias.P).reshape(L * R, N_BIAS,
-                                                                                                     N_BIAS)
+        if self._gate_estimating is not bias.estimating:  # the lanes' multiple of P in the lost gate's S
+            self._gate_estimating = bias.estimating
+            self._gate_factor = np.where(bias.estimating[:, None, None, None], 1.0, self.gate_prior)
+        Pb = (bias.P * self._gate_factor).reshape(L * R, N_BIAS, N_BIAS)
         road_outside_gate(self.road_pred, self.road_tracks.P, Pb, Tm, z_m, u_m, LOST_GATE, self.lost_m)
         restart = None
         out, out1, out2 = self.lost_m, self.out1_m, self.out2_m
-        if out.any() or out1.any() or out2.any():
+        if self._lost_history or out.any():
             # two of the track's last three reports, or the first after a long coast: restart from this one
-            again = out & (out1 | out2 | (dwell.t_s - self.t_report_m > LOST_COAST_S))
+            again = out & (out1 | out2 | rp.coast_m)
             out2[u_m] = out1[u_m]
             out1[u_m] = (out & ~again)[u_m]  # a restarted track starts with a clean history
             out2[again] = False
+            self._lost_history = bool(out1.any() or out2.any())
             u_m &= ~out
             skip = np.zeros_like(self.valid)
             skip[..., Ts:] = out.reshape(L, R, Tm)
-            self.upd = upd & ~skip
+            self.upd = self.upd & ~skip
             self.outliers += int(out.sum() - again.sum())
             if again.any():
                 restart = np.zeros_like(self.valid)
                 restart[..., Ts:] = again.reshape(L, R, Tm)
                 self.restarts += int(again.sum())
-        combined = RoadCombined(self.xc.reshape(Nm, 2), self.Pc.reshape(Nm, 2, 2), self.row_c.reshape(Nm, ROW_WIDTH))
-        kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, table.kernel_arrays, combined)
-        kernels.static_update(self.xs_g.reshape(Ns, 2), self.Ps_g.reshape(Ns, 2, 2), self.static_pred, z_s, u_s)
+        kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, self.road_arrays,
+                            self.road_combined)
+        kernels.static_update(self.xs_flat, self.Ps_flat, self.static_pred, z_s, u_s)
         self.t_target += time.perf_counter() - t_k
-        self.t_report_m[np.broadcast_to(self.has[:, Ts:], (L, R, Tm)).reshape(-1)] = dwell.t_s
-        new = self.has & ~self.valid
-        start = new if restart is None else new | restart
-        if start.any():
-            self._start_tracks(dwell, bias, start)
+        if self.starts or restart is not None:
+            new = self.has & ~self.valid
+            self._start_tracks(dwell, bias, new if restart is None else new | restart)
             self.valid = self.valid | new
 
     def _start_tracks(self, dwell: Dwell, bias: BiasPrediction, new):
@@ -270,24 +303,31 @@ class OracleAssociation:
             self.row_c[lm, rm, j] = np.concatenate([X0, dX0, d2X0, e0, tan0], axis=-1)
 
     def fiducials(self, dwell: Dwell) -> FiducialBatch | None:
-        """Fiducial targets that were reported and are tracked, in the estimating lanes."""
+        """Fiducial targets that were reported and are tracked, in the estimating lanes (their
+        tracks' per-dwell copies by ``kernels.oracle_dwell.oracle_fiducials``)."""
         if not self.Ne:
             return None
-        est_idx, Ne, T = self.lanes.estimating, self.Ne, self.world.n_targets
-        use = (self.fid_e & self.upd[est_idx]).reshape(Ne, T)
-        ge = self.lane_group[est_idx]
-        Ts, Tm = self.Ts, self.Tm
+        parts = self.fiducial_parts
+        oracle_fiducials(self._track_state(), FiducialGather(self.est_idx, self.fid_e2, self.z, self.upd), parts)
         return FiducialBatch(
-            static_en=self.xs_g[ge].reshape(Ne, Ts, 2), static_P=self.Ps_g[ge].reshape(Ne, Ts, 2, 2),
-            surveyed=self.surv_e, survey_X=self.Xsv_e, survey_J=self.Jsv_e, survey_P=self.P_survey,
-            road_row=self.row_c[est_idx].reshape(Ne, Tm, ROW_WIDTH),
-            road_var=np.ascontiguousarray(self.Pc[est_idx][..., 0, 0].reshape(Ne, Tm)),
-            z=self.z[est_idx].reshape(Ne, T, 3), use=use,
-            **({"road_map_var": np.tile(self.map_var, (Ne, 1))} if self.map_var.any() else {}))
+            static_en=parts.static_en, static_P=parts.static_P, surveyed=self.surv_e, survey_X=self.Xsv_e,
+            survey_J=self.Jsv_e, survey_P=self.P_survey, road_row=parts.road_row, road_var=parts.road_var,
+            z=parts.z, use=parts.use, **self.map_var_e)
+
+    def _track_state(self) -> OracleTrackState:
+        return OracleTrackState(self.xs_g, self.Ps_g, self.lane_group, self.row_c, self.xc, self.Pc, self.mu,
+                                self.valid)
 
     def record(self, dwell: Dwell, out: Record) -> None:
-        """The dwell's track rows (``recording.write_tracks``): each lane's static group's static
-        tracks, its road tracks' combined states."""
+        """The dwell's track rows: each lane's static group's static tracks, its road tracks'
+        combined states (``recording.write_tracks``, in one compiled call:
+        ``kernels.oracle_record.record_oracle_dwell``, bit for bit the same)."""
+        k, world = dwell.k, self.world
+        record_oracle_dwell(self._track_state(), world.truth_road_state[k], world.truth_en_m[k, :self.Ts],
+                            TrackRows.of(out, k))
+
+    def record_reference(self, dwell: Dwell, out: Record) -> None:
+        """``record`` by ``recording.write_tracks`` (NumPy): the reference the kernel is tested against."""
         lg = self.lane_group
         write_tracks(out, dwell.k, self.world, self.xs_g[lg], self.Ps_g[lg], self.row_c, self.xc, self.Pc, self.mu,
                      self.valid)

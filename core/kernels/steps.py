@@ -6,8 +6,8 @@ Three layers:
   (``core.kernels.devices``: ``_measure1``, ``_ground1``, ``_road_lerp``, re-exported here),
   the small inverses (``core.kernels.linalg``) and one Joseph-form EKF update (``_ekf1``,
   ``_ekf23``), for a single filter;
-* NumPy-style wrappers over any leading axes (``measure``, ``ground_point``, ``ekf_update``),
-  which the library's public functions call (``measurement.measure``,
+* NumPy-style wrappers over any leading axes (``measure``, ``ground_point``: gufuncs built on
+  first use, ``_GUFUNCS``; ``ekf_update``), which the library's public functions call (``measurement.measure``,
   ``geometry.ground_frame.GroundFrame.ground``, ``kalman.update``);
 * fused per-dwell steps for the dwell loop's strategies, their arguments bundled in named
   tuples (``core.kernels.bundles``): ``road_predict`` / ``road_update`` (road-constrained IMM
@@ -24,6 +24,7 @@ the compositions of the public NumPy functions they replace (tests/kernels/test_
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from numba import guvectorize, njit
@@ -203,27 +204,43 @@ def _ekf_update_flat(x, P, y, H, R, mask):  # pragma: no cover - compiled
     return x_out, P_out, loglik, nis
 
 
-@guvectorize(
-    ["void(f8[:], f8[:], f8[:], f8[:,:], f8[:], f8[:], f8[:], f8[:,:], f8[:,:], f8[:,:])"],
-    "(k),(k),(k),(k,k),(k),(b)->(k),(k,k),(k,k),(k,b)",
-    nopython=True, cache=True,
-)
-def measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
-    """Range, azimuth, range-rate and their Jacobians; see measurement.measure.
-
-    The 3 measurement components share the core dimension k = 3 with the 3-D vectors.
-    """
+def _measure(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db):  # pragma: no cover - compiled
+    """``measure``'s element: range, azimuth, range-rate and their Jacobians; see
+    measurement.measure. The 3 measurement components share the core dimension k = 3 with the
+    3-D vectors."""
     _measure1(X_t, V_t, X_s, R_s, V_s, bias, z, dz_dd, dz_dv, dz_db)
 
 
-@guvectorize(
-    ["void(f8[:], f8[:], f8[:,:], f8[:], f8[:,:], f8[:], f8[:], f8[:,:])"],
-    "(t),(c),(c,c),(g),(a,b)->(c),(c),(c,t)",
-    nopython=True, cache=True,
-)
-def ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
-    """Terrain point of region-frame (e, n) and dX/d(e, n); see ground_frame.GroundFrame.ground."""
+def _ground_point(en, origin_ecef, R0, grid, heights, X, lla, J):  # pragma: no cover - compiled
+    """``ground_point``'s element: the terrain point of region-frame (e, n) and dX/d(e, n); see
+    ground_frame.GroundFrame.ground."""
     _ground1(en[0], en[1], origin_ecef, R0, grid, heights, X, lla, J)
+
+
+_GUFUNCS = {
+    "measure": (_measure, ["void(f8[:], f8[:], f8[:], f8[:,:], f8[:], f8[:], f8[:], f8[:,:], f8[:,:], f8[:,:])"],
+                "(k),(k),(k),(k,k),(k),(b)->(k),(k,k),(k,k),(k,b)"),
+    "ground_point": (_ground_point, ["void(f8[:], f8[:], f8[:,:], f8[:], f8[:,:], f8[:], f8[:], f8[:,:])"],
+                     "(t),(c),(c,c),(g),(a,b)->(c),(c),(c,t)"),
+}
+"""The two NumPy-style gufuncs (``measure``, ``ground_point``): name -> (element function,
+signatures, layout). ``guvectorize`` with signatures builds a gufunc when it is applied, and the
+first one built starts numba's code generator (0.5-0.8 s, even from the cache): built at import,
+they made every command pay it, ``gmti-bias run --help`` included. So each is built on first
+use (the module's ``__getattr__``), once, and is then a module attribute like any other."""
+
+_GUFUNC_LOCK = threading.Lock()
+
+
+def __getattr__(name: str):
+    """``measure`` and ``ground_point``, built on first use (``_GUFUNCS``)."""
+    if name not in _GUFUNCS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    with _GUFUNC_LOCK:  # the dashboard computes on threads: build each once
+        if name not in globals():
+            element, signatures, layout = _GUFUNCS[name]
+            globals()[name] = guvectorize(signatures, layout, nopython=True, cache=True)(element)
+    return globals()[name]
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

@@ -195,6 +195,11 @@ def write_csv(frame, path) -> None:
         numeric = [isinstance(t, np.dtype) and t.kind in "fiub" for t in dtypes]  # cells never quoted
         cells = [col if num else _quoted(col) for col, num in zip(cells, numeric, strict=True)]
         f.write(",".join(_quoted(header)) + "\n")
-        if cells and len(cells[0]):
-            f.write("\n".join(map(",".join, zip(*cells, strict=True))))
-            f.write("\n")
+        n = len(cells[0]) if cells else 0
+        for i in range(0, n, _ROWS_PER_WRITE):  # one string per block: bounded memory
+            block = zip(*(col[i:i + _ROWS_PER_WRITE] for col in cells), strict=True)
+            f.write("\n".join(map(",".join, block)) + "\n")
+
+
+_ROWS_PER_WRITE = 4096
+"""Rows ``write_csv`` joins into one string and writes at once."""

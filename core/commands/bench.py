@@ -373,10 +373,19 @@ def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20, repea
 
 def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, repeats: int = 5,
                 runs: int = 1) -> float:
-    """Median wall time (s) of the whole process ``python -m core run --runs RUNS --out DIR`` (what
-    ``gmti-bias run`` does), five paper modes, after one untimed call that fills the kernel
+    """Median wall time (s) of the whole process ``python -m core run --runs RUNS --out DIR``
+    (``cli_times``)."""
+    return cli_times(scenario_path, outputs, repeats, runs)["wall_s"]
+
+
+def cli_times(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, repeats: int = 5,
+              runs: int = 1) -> dict:
+    """Median wall time and median CPU time (user + system, the operating system's accounting of
+    the finished child), in s, of the whole process ``python -m core run --runs RUNS --out DIR``
+    (what ``gmti-bias run`` does), five paper modes, after one untimed call that fills the kernel
     cache and with the package's bytecode written (``warmup.compile_bytecode``, as Python's
-    first import does unless ``PYTHONDONTWRITEBYTECODE`` is set); ``outputs``: its ``--outputs``."""
+    first import does unless ``PYTHONDONTWRITEBYTECODE`` is set); ``outputs``: its ``--outputs``.
+    On a machine shared with other work the wall time grows with the load, the CPU time much less."""
     import subprocess
     import sys
     import tempfile
@@ -386,16 +395,19 @@ def cli_seconds(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, 
 
     compile_bytecode()
 
-    times = []
+    walls, cpus = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats + 1):
             cmd = [sys.executable, "-m", "core", "run", "--runs", str(runs), "--scenario", str(scenario_path),
                    "--out", str(Path(tmp) / f"o{i}")] + (["--outputs", outputs] if outputs else [])
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            cwd=Path(__file__).resolve().parents[2])
-            times.append(time.perf_counter() - t0)
-    return float(np.median(times[1:]))
+            walls.append(time.perf_counter() - t0)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return {"wall_s": float(np.median(walls[1:])), "cpu_s": float(np.median(cpus[1:]))}
 
 
 def side_by_side_seconds(association: str = "mht", wait_policy: str | None = None) -> dict:
@@ -493,12 +505,16 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
     out["read_4607"] = read_4607_figures()
-    out["cli_run_1_s"] = cli_seconds(scenario_path)
-    out["cli_run_1_plot_s"] = cli_seconds(scenario_path, outputs=",".join(OUTPUTS))
-    out["cli_run_1_summary_s"] = cli_seconds(scenario_path, outputs="summary,htle")
-    print(f"command line, 5 paper modes, 1 run, whole process (median of 5): {out['cli_run_1_s']:.2f} s with the "
-          f"defaults, every CSV file and no figure (goal < 1 s); {out['cli_run_1_plot_s']:.2f} s with htle.png "
-          f"as well (--plot); {out['cli_run_1_summary_s']:.2f} s with --outputs summary,htle")
+    run_1 = {"": cli_times(scenario_path), "_plot": cli_times(scenario_path, outputs=",".join(OUTPUTS)),
+             "_summary": cli_times(scenario_path, outputs="summary,htle")}
+    for key, t in run_1.items():
+        out[f"cli_run_1{key}_s"], out[f"cli_run_1{key}_cpu_s"] = t["wall_s"], t["cpu_s"]
+    print("command line, 5 paper modes, 1 run, whole process (median of 5; wall, and CPU user + system): "
+          f"{out['cli_run_1_s']:.2f} s wall, {out['cli_run_1_cpu_s']:.2f} s CPU with the defaults, every CSV "
+          f"file and no figure (goal < 1 s); {out['cli_run_1_plot_s']:.2f} s wall, "
+          f"{out['cli_run_1_plot_cpu_s']:.2f} s CPU with htle.png as well (--plot); "
+          f"{out['cli_run_1_summary_s']:.2f} s wall, {out['cli_run_1_summary_cpu_s']:.2f} s CPU with "
+          "--outputs summary,htle")
     out.update(stonesoup_side_by_side(scenario_path, res20))
     from core.commands.bench_split import split_point_figure  # a sweep point's runs on 2 workers (issue 28)
 

@@ -165,6 +165,21 @@ class TrackViewDwell(NamedTuple):
     uid: np.ndarray
 
 
+class GospaDwell(NamedTuple):
+    """GOSPA at one dwell (``metrics.gospa_batch``'s figures, written by the record's kernel): truth_en
+    (M, 2) the movers' true positions (m), c_m the cut-off (m), p the order; out (B,) per problem:
+    gospa_m, localisation_m, missed, false, ospa_m."""
+
+    truth_en: np.ndarray
+    c_m: float
+    p: float
+    gospa_m: np.ndarray
+    localisation_m: np.ndarray
+    missed: np.ndarray
+    false: np.ndarray
+    ospa_m: np.ndarray
+
+
 class StatusRule(NamedTuple):
     """The M-of-N confirmation and deletion rule (``track_management.update_status``): m hits
     of the last n chances confirm, mask = 2^n - 1 (uint64) keeps n bits of history, max_misses

@@ -17,7 +17,10 @@ nearest sample, ``roads.nearest_sample1``), ``rank_roads`` (the Mahalanobis-near
 and ``start_tracks`` (the families and leaves, written into the pool). What several lanes ask
 for with the same inputs is computed once: a report's location without the bias (the lanes
 that estimate nothing, and the static location in those that do), and its road search where
-the gate covariance is the same too. The last four steps do the arithmetic of the NumPy code
+the gate covariance is the same too. The tracker's fused dwell runs all of it, the NumPy
+calls included, as one compiled call (``initiate_reports``, only at a dwell with a new report);
+``initiate`` keeps the steps one call each (the phase-by-phase path, ``tracker.FUSED`` off).
+The last four steps do the arithmetic of the NumPy code
 they replaced in its order, bit for bit; tests/tracking/test_initiation.py keeps that code as
 the reference. ``report_covariances`` replaced NumPy's stacked 2 x 2 products (through BLAS,
 whose kernels may fuse multiply-adds, by CPU) and LAPACK's ``eigvalsh`` and ``inv``: the same
@@ -35,7 +38,7 @@ from numba import njit, prange
 from core.estimation.results import TENTATIVE
 from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
 from core.kernels import steps as kernels
-from core.kernels.bundles import ROW_DX, ROW_TANGENT, ROW_WIDTH, ROW_X, SensorState
+from core.kernels.bundles import ROW_DX, ROW_TANGENT, ROW_WIDTH, ROW_X, RoadArrays, SensorState
 from core.tracking.bundles import LeafStart, LocatedReports, NearRoads, RoadGates, RoadSearch
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
@@ -76,9 +79,72 @@ class RoadCandidates(NamedTuple):
     want: np.ndarray
 
 
+class InitiationSetup(NamedTuple):
+    """What initiation takes of the tracker that is the same at every dwell, flat: per problem
+    (B,) estimates (its lane estimates the bias) and inflate (its filters take R_gate); feedback
+    (static candidates located with the bias estimate); R_gate, R_meas (3, 3); the ground
+    location's iterations; static_rr_mps (how far a static candidate's range-rate may be from
+    the ground's, m/s); gate1 (the chi-square gate across a road); gates (``RoadGates``); mht (else
+    gnn); n_roads_init (``init_road_candidates``); stride (the road search's blocks)."""
+
+    estimates: np.ndarray
+    inflate: np.ndarray
+    feedback: bool
+    R_gate: np.ndarray
+    R_meas: np.ndarray
+    iterations: int
+    static_rr_mps: float
+    gate1: float
+    gates: RoadGates
+    mht: bool
+    n_roads_init: int
+    stride: int
+
+
+class InitiationReports(NamedTuple):
+    """The dwell's reports as initiation takes them: z (B, J, 3), z_ok and used_rep (B, J) (a kept
+    branch took it), and each problem's bias b_use (B, 5) and its covariance Pb_use (B, 5, 5)."""
+
+    z: np.ndarray
+    z_ok: np.ndarray
+    used_rep: np.ndarray
+    b_use: np.ndarray
+    Pb_use: np.ndarray
+
+
+class InitiationRoads(NamedTuple):
+    """The road table as initiation takes it: search (``RoadSearch``), blocks
+    (``RoadTable.block_arrays``), arrays (``RoadArrays``)."""
+
+    search: RoadSearch
+    blocks: tuple
+    arrays: RoadArrays
+
+
+def initiation_roads(cfg, table) -> InitiationRoads:
+    """The tracker's ``InitiationRoads``."""
+    return InitiationRoads(road_search(cfg, table), table.block_arrays, table.kernel_arrays)
+
+
+def initiation_setup(cfg, lanes, lane_of) -> InitiationSetup:
+    """The tracker's ``InitiationSetup`` (problems of lanes ``lane_of`` (B,))."""
+    return InitiationSetup(np.ascontiguousarray(lanes.estimates[lane_of]), np.ascontiguousarray(lanes.inflate[lane_of]),
+                           bool(cfg.feedback), np.ascontiguousarray(cfg.R_gate, float),
+                           np.ascontiguousarray(cfg.R_meas, float), GROUND_ITERATIONS,
+                           float(cfg.init_static_k * cfg.range_rate_sigma_mps), float(cfg.gate1),
+                           RoadGates(float(cfg.gate1), float(CHI2_2DOF_999), float(MAX_SEARCH_M)), bool(cfg.mht),
+                           int(cfg.n_roads_init), int(COARSE_STRIDE))
+
+
+def road_search(cfg, table) -> RoadSearch:
+    """The road table as initiation's road search takes it (``RoadSearch``)."""
+    return RoadSearch(table.en, table.tangent_en, table.offset, table.count, table.ds_m, cfg.box_lo, cfg.box_hi)
+
+
 def initiate(pool, cfg, lanes, lane_of, table, frame, dwell, reports, used_rep, b_use, Pb_use, rep_track_k, rid):
     """Start a tentative family from every report that no kept branch took (in place on the
-    pool; rep_track_k (B, J) gets the new tracks' numbers)."""
+    pool; rep_track_k (B, J) gets the new tracks' numbers). The steps one call each, with NumPy
+    between them; ``initiate_reports`` is the same in one compiled call."""
     nb_, nj_ = (np.ascontiguousarray(a) for a in np.nonzero(reports.z_ok & ~used_rep))  # one signature
     if not nb_.size:
         return
@@ -119,7 +185,7 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     dist = np.empty((n, W))
     same = np.empty(n, np.int64)
     loc = np.arange(n) if new.loc is None else new.loc
-    roads = RoadSearch(table.en, table.tangent_en, table.offset, table.count, table.ds_m, cfg.box_lo, cfg.box_hi)
+    roads = road_search(cfg, table)
     near_roads = NearRoads(near, nearest, dist, same)
     nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads)
     C = min(cfg.n_roads_init, W)
@@ -132,6 +198,59 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
 
 # ---------------------------------------------------------------------------------------------
 # compiled steps
+
+
+@njit(cache=True, error_model="numpy")
+def initiate_reports(reports, setup, sensor, ground, roads, rule, families, leaves, static_slots, road_slots,
+                     rep_track_k, n_threads):  # pragma: no cover - compiled
+    """``initiate`` in one compiled call: the reports no kept branch took (reports, an
+    ``InitiationReports``), in the order of ``np.nonzero``, located and tested
+    (``report_covariances``, ``locate`` in min(n, n_threads) chunks), their road candidates
+    (``nearest_roads``, ``rank_roads``), then the families and leaves (``start_tracks``), in place
+    on the pool and rep_track_k (B, J). setup an ``InitiationSetup``; sensor (``SensorState``),
+    ground (``GroundArrays``), roads (``InitiationRoads``), rule (``LeafStart``); families, leaves,
+    static_slots, road_slots the pool's. The steps' arithmetic and order are ``initiate``'s: the
+    same result, bit for bit (tests/tracking/test_initiation.py, test_dwell.py)."""
+    z, z_ok, used_rep, b_use, Pb_use = reports
+    search, blocks = roads.search, roads.blocks
+    B, J = z_ok.shape
+    n = 0
+    for b in range(B):
+        for j in range(J):
+            if z_ok[b, j] and not used_rep[b, j]:
+                n += 1
+    if n == 0:
+        return
+    nb_, nj_ = np.empty(n, np.int64), np.empty(n, np.int64)
+    zn, bias, corr = np.empty((n, 3)), np.empty((n, 5)), np.empty(n, np.bool_)
+    i = 0
+    for b in range(B):
+        for j in range(J):
+            if z_ok[b, j] and not used_rep[b, j]:
+                nb_[i], nj_[i] = b, j
+                for a in range(3):
+                    zn[i, a] = z[b, j, a]
+                for a in range(5):
+                    bias[i, a] = b_use[b, a]
+                # static candidates are located without the bias estimate unless they feed back
+                corr[i] = setup.estimates[b] and not setup.feedback
+                i += 1
+    Pen0, Pgate, Pinv, lam = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+    report_covariances(zn, nb_, ground.R_enu_ecef, sensor.R, setup.inflate, setup.R_gate, setup.R_meas, Pb_use,
+                       Pen0, Pgate, Pinv, lam)
+    en_m, en_s, is_st, loc = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, np.bool_), np.empty(n, np.int64)
+    locate(zn, bias, corr, nj_, J, sensor, ground, setup.iterations, setup.static_rr_mps,
+           LocatedReports(en_m, en_s, is_st, loc), max(1, min(n, n_threads)))
+    W = search.offset.shape[0]
+    near_roads = NearRoads(np.empty((n, W), np.bool_), np.empty((n, W), np.int64), np.empty((n, W)),
+                           np.empty(n, np.int64))
+    nearest_roads(en_m, loc, Pgate, lam, setup.gate1, search, blocks, setup.stride, near_roads)
+    C = min(setup.n_roads_init, W)
+    cand = RoadCandidates(np.empty((n, C), np.int64), np.empty((n, C), np.bool_), np.empty((n, C)),
+                          np.empty(n, np.bool_))
+    rank_roads(en_m, Pgate, Pinv, lam, is_st, setup.mht, setup.gates, search, blocks, setup.stride, near_roads, cand)
+    start_tracks(NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st, loc), cand, rule, sensor,
+                 roads.arrays, families, leaves, static_slots, road_slots, rep_track_k)
 
 
 @njit(cache=True, error_model="numpy")

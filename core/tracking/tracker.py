@@ -96,14 +96,16 @@ import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
+from core.estimation.results import TENTATIVE
 from core.geometry.roads import road_splits
-from core.kernels.bundles import MotionModel, NoiseModel
-from core.tracking.bundles import SlotBiases
+from core.kernels.bundles import MotionModel, NoiseModel, SensorState
+from core.tracking.bundles import LeafStart, SlotBiases
 from core.tracking.dwell import (
     Branching,
     DwellGate,
@@ -118,7 +120,13 @@ from core.tracking.fiducials import recognise_static, select_fiducials, static_f
 from core.tracking.gating import dwell_reports, gate
 from core.tracking.global_hypotheses import MAX_ENUMERATED
 from core.tracking.hypotheses import assign_gnn, branch_mht, branch_rows, select_global, take_parents
-from core.tracking.initiation import initiate
+from core.tracking.initiation import (
+    InitiationReports,
+    initiate,
+    initiate_reports,
+    initiation_roads,
+    initiation_setup,
+)
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import TrackPool, branch_at_junctions, predict_slots, update_slots
 from core.tracking.track_management import _check_rules, manage
@@ -243,6 +251,12 @@ class MeasurementTracker:
         self.t_step = dict.fromkeys(self.PHASES, 0.0)
         # per dwell, between the phases
         self.b_use = self.Pb_use = self.reports = self.ll = self.srr = self.zs = self.best_rep = self.src = None
+        self.n_chunks = 1  # the dwell's chunks of problems (``thread_chunks``: numba's threads then)
+        self._rows = None  # the fused path's parent rows (``branch_rows``): views of arrays allocated once
+        # the fused path's initiation (``initiation.initiate_reports``): what is the same at every dwell
+        self._init_setup = initiation_setup(cfg, self.lanes, self.lane_of)
+        self._roads = initiation_roads(cfg, self.table)
+        self._s0 = float(np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density))  # ln(Pd beta_NT / beta_FA)
 
     def _time(self, phase: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -252,6 +266,7 @@ class MeasurementTracker:
     def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:
         t0 = time.perf_counter()
         B = self.B
+        self.n_chunks = thread_chunks(B)
         self.b_use = bias.used.reshape(B, -1)
         self.Pb_use = bias.P_used().reshape(B, *bias.P.shape[-2:])
         if self.cfg.mht and self.splits.s_m.size:  # junctions: a branch onto each road that parts from a leaf's
@@ -276,6 +291,7 @@ class MeasurementTracker:
         if self.ll is None:
             self.ll, self.srr = np.full((B, pool.active.shape[1], self.J), -np.inf), np.full(pool.active.shape, np.nan)
             self.src = np.empty(pool.active.shape, np.int64)
+            self._rows = branch_rows(pool, self.ll, self.srr)
         b_use = np.ascontiguousarray(self.b_use, float)
         b_s = b_use if cfg.feedback else np.zeros_like(b_use)
         models = DwellModels(*cfg.motion, dwell.dt_s, *self.table.kernel_arrays, *self.frame.kernel_arrays,
@@ -283,7 +299,7 @@ class MeasurementTracker:
         gate_in = DwellGate(reports.z, reports.z_ok, np.ascontiguousarray(self.Pb_use), cfg.gate, cfg.ln_pd,
                             cfg.ln_miss, reports.ln_beta)
         predict_gate_associate(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s), models,
-                               gate_in, self.ll, self.srr, self._branching(dwell), thread_chunks(B))
+                               gate_in, self.ll, self.srr, self._branching(dwell), self.n_chunks)
 
     def _branching(self, dwell: Dwell) -> Branching:
         return Branching(self.cfg.mht, dwell.k * self.J, self.pool.Ps, self.cfg.max_leaves + 1, self.src,
@@ -317,9 +333,24 @@ class MeasurementTracker:
             t0 = self._time("update", t0)
             self.best_rep, used_rep = manage(self.pool, self.cfg, self.reports.z, self.ll, self.srr,
                                              self.log.rep_track[k])
-        initiate(self.pool, self.cfg, self.lanes, self.lane_of, self.table, self.frame, dwell, self.reports,
-                 used_rep, self.b_use, self.Pb_use, self.log.rep_track[k], rid)
+        if FUSED:
+            self._initiate(dwell, used_rep)
+        else:
+            initiate(self.pool, self.cfg, self.lanes, self.lane_of, self.table, self.frame, dwell, self.reports,
+                     used_rep, self.b_use, self.Pb_use, self.log.rep_track[k], rid)
         self._time("manage", t0)
+
+    def _initiate(self, dwell: Dwell, used_rep: np.ndarray) -> None:
+        """Phase 7 in one compiled call (``initiation.initiate_reports``)."""
+        cfg, pool, k = self.cfg, self.pool, dwell.k
+        if not (self.reports.z_ok & ~used_rep).any():  # no new report: no call (most dwells without clutter)
+            return
+        rule = LeafStart(self._s0, k * self.J, k, TENTATIVE, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps)
+        reports = InitiationReports(self.reports.z, self.reports.z_ok, used_rep,
+                                    np.ascontiguousarray(self.b_use, float), np.ascontiguousarray(self.Pb_use))
+        initiate_reports(reports, self._init_setup, SensorState(dwell.X_s, dwell.R_s, dwell.V_s),
+                         self.frame.kernel_arrays, self._roads, rule, pool.families, pool.leaves, pool.static_slots,
+                         pool.road_slots, self.log.rep_track[k], numba.get_num_threads())
 
     def _select_update_manage(self, dwell: Dwell) -> np.ndarray:
         """Phases 4b-6 in one compiled call (``dwell.select_update_manage``); returns used_rep (B, J)."""
@@ -332,12 +363,12 @@ class MeasurementTracker:
         used_rep = np.zeros((B, J), bool)
         select = DwellSelect(cfg.mht, cfg.k_best, cfg.prune_gap, cfg.amb_gap, cfg.max_leaves, MAX_ENUMERATED, k * J,
                              max(0, k - cfg.n_scan + 1) * J, J, self.src, pool.Ps)
-        static_rows, road_rows, ll_rows, srr_rows = branch_rows(pool, self.ll, self.srr)
+        static_rows, road_rows, ll_rows, srr_rows = self._rows
         update = DwellUpdate(np.ascontiguousarray(self.reports.z, float), self.zs, *self.table.kernel_arrays)
         manage_io = DwellManage(self.ll, self.srr, cfg.static_window, m, n, np.uint64((1 << n) - 1), max_misses,
                                 self.log.rep_track[k], self.best_rep, used_rep)
         select_update_manage(pool.leaves, pool.families, pool.static_slots, pool.road_slots, select, static_rows,
-                             road_rows, (ll_rows, srr_rows), update, manage_io, thread_chunks(B))
+                             road_rows, (ll_rows, srr_rows), update, manage_io, self.n_chunks)
         return used_rep
 
     def fiducials(self, dwell: Dwell) -> FiducialBatch | None:

@@ -13,12 +13,13 @@ import numpy as np
 from numba import njit, prange
 
 from core.estimation.results import CONFIRMED, FREE, GospaSeries, TrackerResult, TrackView
-from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_batch, identity_switches
+from core.evaluation.metrics import GOSPA_CUTOFF_M, gospa_pairs, identity_switches
 from core.kernels.bundles import ROW_EN
 from core.kernels.linalg import quad2
 from core.tracking.assignment import assign_one
 from core.tracking.bundles import (
     DisplayedLeaves,
+    GospaDwell,
     ProblemLayout,
     TargetTruth,
     TrackRecordDwell,
@@ -39,6 +40,9 @@ targets on noise, a metric artefact)."""
 
 GOSPA_NAMES = ("gospa_m", "localisation_m", "missed", "false", "ospa_m")
 
+GOSPA_P = 2.0
+"""GOSPA's order p in the tracker's figures (``metrics.gospa_batch``'s default)."""
+
 
 class TrackerLog:
     """Per-dwell records of the tracker (problems b = lane * R + run)."""
@@ -58,7 +62,8 @@ class TrackerLog:
         self.view_uid = np.full((K, L, F), -1, np.int32)
         self.prev_col = np.full((B, T), -1, np.int64)
         self.prev_uid = np.full((B, T), -1, np.int64)
-        self.mover_truth = world.truth_en_m[:, world.mover_index]
+        self.mover_truth = np.ascontiguousarray(world.truth_en_m[:, world.mover_index], dtype=float)
+        self.layout = ProblemLayout(self.lane_of, self.run_of, Rc)
 
     def log_fiducials(self, k, gb, ff, pool, best_rep, is_static_leaf, label_r):
         """Where the fiducials' reports came from (-1: a false report)."""
@@ -68,8 +73,9 @@ class TrackerLog:
                                           is_static_leaf[gb, ff].astype(np.int64)], axis=1))
 
     def record(self, k: int, pool, out) -> None:
-        """Every confirmed track, assigned to the true targets, into the loop's record: one
-        compiled pass over the problems (``_record_dwell``), then GOSPA's (``gospa_batch``)."""
+        """Every confirmed track, assigned to the true targets, into the loop's record, and the
+        dwell's GOSPA against the movers (of the confirmed road tracks): one compiled call
+        (``_record_dwell``)."""
         B, F = pool.f_active.shape
         world = self.world
         T = world.n_targets
@@ -81,14 +87,11 @@ class TrackerLog:
         record = TrackRecordDwell(out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
                                   out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k])
         view = TrackViewDwell(self.view_en[k], self.view_status[k], self.view_uid[k])
-        _record_dwell(pool.leaves, pool.families, pool.static_slots, pool.road_slots, truth,
-                      ProblemLayout(self.lane_of, self.run_of, self.Rc), shown, assignment, record, view,
-                      thread_chunks(B))
-        en_f, road_conf = shown.en, shown.road_conf
-        g = gospa_batch(en_f, road_conf, self.mover_truth[k][None].repeat(B, 0),
-                        np.ones((B, self.mover_truth.shape[1]), bool), GOSPA_CUTOFF_M)
-        for name, arr in self.gospa.items():
-            arr[k] = g[name]
+        g = self.gospa
+        gospa = GospaDwell(self.mover_truth[k], GOSPA_CUTOFF_M, GOSPA_P, g["gospa_m"][k], g["localisation_m"][k],
+                           g["missed"][k], g["false"][k], g["ospa_m"][k])
+        _record_dwell(pool.leaves, pool.families, pool.static_slots, pool.road_slots, truth, self.layout, shown,
+                      assignment, record, view, gospa, thread_chunks(B))
 
     def result(self, association: str, meas, dropped, seconds: dict) -> TrackerResult:
         """The tracker's own results (``TrackerResult``); dropped (B,) per problem."""
@@ -152,7 +155,7 @@ class TrackerLog:
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _record_dwell(leaves, families, static_slots, road_slots, truth, layout, shown, assignment, record, view,
+def _record_dwell(leaves, families, static_slots, road_slots, truth, layout, shown, assignment, record, view, gospa,
                   n_chunks):  # pragma: no cover - compiled
     """``TrackerLog.record`` of one dwell for every problem b: each family's displayed leaf (its
     best hypothesis's, else its highest-scoring one) and position (into shown, a
@@ -163,7 +166,8 @@ def _record_dwell(leaves, families, static_slots, road_slots, truth, layout, sho
     families, static_slots, road_slots: the pool's (``core.tracking.bundles``); truth a
     ``TargetTruth``, layout a ``ProblemLayout``. The problems in n_chunks chunks run in parallel
     (``tracking.parallel``): each writes only its own rows, its (lane, run) of the record and,
-    for run 0, its lane's view."""
+    for run 0, its lane's view. Then, serially, GOSPA of the confirmed road tracks against the movers
+    (``_gospa_dwell``, into gospa, a ``GospaDwell``)."""
     B = families.f_active.shape[0]
     c_n = max(1, min(B, n_chunks))
     bad = np.zeros(c_n, np.bool_)
@@ -173,6 +177,44 @@ def _record_dwell(leaves, families, static_slots, road_slots, truth, layout, sho
                                   assignment, record, view)
     if bad.any():
         raise ValueError("track-to-truth: NaN distance")
+    _gospa_dwell(shown.en, shown.road_conf, gospa)
+
+
+@njit(cache=True, error_model="numpy")
+def _root(x, p):  # pragma: no cover - compiled
+    """x^(1/p) as NumPy's ``x ** (1.0 / p)`` of an array gives it: its fast path for the exponent 0.5
+    (p = 2) is the square root; other p by libm's pow."""
+    return np.sqrt(x) if p == 2.0 else x ** (1.0 / p)
+
+
+@njit(cache=True, error_model="numpy")
+def _gospa_dwell(est_en, est_ok, gospa):  # pragma: no cover - compiled
+    """``metrics.gospa_batch(est_en, est_ok, truth_en, every truth, c_m, p)`` of every problem b:
+    est_en (B, N, 2), est_ok (B, N) bool, the movers gospa.truth_en (M, 2) the same for every problem;
+    the close pairs by ``metrics.gospa_pairs``, then ``metrics.gospa_finish``'s arithmetic in its
+    order, into gospa's (B,) arrays."""
+    truth_en, c_m, p = gospa.truth_en, gospa.c_m, gospa.p
+    B, M = est_en.shape[0], truth_en.shape[0]
+    truth = np.empty((B, M, 2))
+    for b in range(B):
+        truth[b] = truth_en
+    loc = np.zeros(B)
+    n_close = np.zeros(B, np.int64)
+    gospa_pairs(est_en, est_ok, truth, np.ones((B, M), np.bool_), c_m, p, loc, n_close)
+    half = c_m**p / 2.0
+    for b in range(B):
+        n_est = 0
+        for i in range(est_ok.shape[1]):
+            n_est += est_ok[b, i]
+        missed, false = M - n_close[b], n_est - n_close[b]
+        total = loc[b] + half * (missed + false)
+        n_max = max(n_est, M)
+        ospa_p = (total + half * abs(n_est - M)) / max(n_max, 1)
+        gospa.gospa_m[b] = _root(total, p)
+        gospa.localisation_m[b] = _root(loc[b], p)
+        gospa.missed[b] = missed
+        gospa.false[b] = false
+        gospa.ospa_m[b] = _root(ospa_p if n_max > 0 else 0.0, p)
 
 
 @njit(cache=True, error_model="numpy")

@@ -8,20 +8,24 @@ and allocates with ``pool.allocate``. The inputs are captured from real tracker 
 clutter scenario, shortened, gnn and mht, with and without bias-corrected static tracks), then
 varied: one new report alone (NumPy's einsum sums a one-row batch in pairs), bias estimates of
 exactly +0 and -0 (the zero-bias locations are shared), and crowded pools (families and slots
-run out). Every pool array and the report-to-track numbers must be equal (np.array_equal).
+run out). Every pool array and the report-to-track numbers must be equal (np.array_equal), for
+``initiate`` (its steps one call each) and for ``initiate_reports`` (the fused dwell's one call).
 """
 import copy
 import dataclasses
 
+import numba
 import numpy as np
 import pytest
 
 from core import api
 from core.estimation.results import TENTATIVE
+from core.kernels.bundles import SensorState
 from core.models.bias_dynamics import N_BIAS
 from core.models.measurement import ground_from_measurement, horizontal_covariance_from_measurement, measure
 from core.tracking import initiation
 from core.tracking import tracker as tracker_module
+from core.tracking.bundles import LeafStart
 from core.tracking.gating import Pb_gate
 from core.tracking.pool import allocate
 
@@ -206,6 +210,7 @@ def _capture(monkeypatch, association, feedback=False, every=7):
 
     grab.count = 0
     monkeypatch.setattr(tracker_module, "initiate", grab)
+    monkeypatch.setattr(tracker_module, "FUSED", False)  # the fused dwell calls initiate_reports instead
     over = {"tracker.association": association, "time.start_s": 150.0, "time.end_s": 400.0,
             "detection.false_alarm_density_per_km2": 0.05}
     if feedback:
@@ -222,16 +227,34 @@ def _pool_arrays(pool):
                                                                                           np.ndarray)}
 
 
+def _initiate_in_one_call(pool, cfg, lanes, lane_of, table, frame, dwell, reports, used_rep, b_use, Pb_use,
+                          rep_track_k, rid):
+    """``initiate`` through the fused dwell's one compiled call (``initiation.initiate_reports``),
+    its inputs built as the tracker builds them."""
+    rule = LeafStart(float(np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density)), rid, dwell.k,
+                     TENTATIVE, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps)
+    inputs = initiation.InitiationReports(reports.z, reports.z_ok, used_rep, np.ascontiguousarray(b_use, float),
+                                          np.ascontiguousarray(Pb_use))
+    initiation.initiate_reports(inputs, initiation.initiation_setup(cfg, lanes, lane_of),
+                                SensorState(dwell.X_s, dwell.R_s, dwell.V_s), frame.kernel_arrays,
+                                initiation.initiation_roads(cfg, table), rule, pool.families, pool.leaves,
+                                pool.static_slots, pool.road_slots, rep_track_k, numba.get_num_threads())
+
+
 def _run_both(args):
-    """Run the reference and the module's initiate on copies of args; assert every pool array
-    and rep_track_k equal. Returns (reference pool, pool before) for the caller's checks."""
-    ref, got = copy.deepcopy(args), copy.deepcopy(args)
+    """Run the reference, the module's initiate and its one-call form (``initiate_reports``) on
+    copies of args; assert every pool array and rep_track_k equal. Returns (reference pool, pool
+    before) for the caller's checks."""
+    ref, got, one = copy.deepcopy(args), copy.deepcopy(args), copy.deepcopy(args)
     _reference_initiate(*ref)
     initiation.initiate(*got)
-    a, b = _pool_arrays(ref[0]), _pool_arrays(got[0])
-    bad = [k for k in a if not np.array_equal(a[k], b[k], equal_nan=True)]
-    assert not bad, bad
-    assert np.array_equal(ref[-2], got[-2])  # rep_track_k
+    _initiate_in_one_call(*one)
+    a = _pool_arrays(ref[0])
+    for other in (got, one):
+        b = _pool_arrays(other[0])
+        bad = [k for k in a if not np.array_equal(a[k], b[k], equal_nan=True)]
+        assert not bad, bad
+        assert np.array_equal(ref[-2], other[-2])  # rep_track_k
     return ref[0], args[0]
 
 

@@ -202,3 +202,24 @@ def test_the_run_table_cuts_long_target_names():
     summary["target"][0] = "x" * 200
     _, rows = headline_rows(summary, max_target_chars=20)
     assert rows[0][1] == "x" * 19 + "…" and rows[1][1] == "target-2"
+
+
+def test_the_process_command_line_freezes_the_imports_for_the_collector():
+    """Called as the process's own command line (``argv`` None), ``main`` freezes the objects the
+    imports made (``gc.freeze``: tens of thousands) and raises the collector's
+    first threshold to ``GC_YOUNG_OBJECTS``, the collector still on; called with ``argv`` (as a
+    library, the dashboard's tests) it leaves the collector as it was. A garbage cycle made
+    after the freeze is still collected."""
+    code = ("import gc, sys, weakref\nfrom core.commands import cli\n"
+            "before = gc.get_threshold()\n"
+            "try:\n    cli.main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
+            "assert gc.get_threshold() == before and gc.get_freeze_count() == 0, 'changed with argv'\n"
+            "sys.argv = ['gmti-bias', 'run', '--help']\n"
+            "try:\n    cli.main()\nexcept SystemExit:\n    pass\n"
+            "assert gc.get_freeze_count() > 10_000, gc.get_freeze_count()\n"
+            "assert gc.get_threshold() == (cli.GC_YOUNG_OBJECTS,) + before[1:] and gc.isenabled()\n"
+            "class Node:\n    pass\n"
+            "a, b = Node(), Node()\na.other, b.other = b, a\nalive = weakref.ref(a)\ndel a, b\n"
+            "gc.collect()\nassert alive() is None, 'a cycle made after the freeze was not collected'\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]

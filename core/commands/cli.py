@@ -3,6 +3,7 @@ export-4607`` (also ``python -m core``)."""
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import time
@@ -392,10 +393,30 @@ def exit_now(status: int):
     os._exit(status)
 
 
+GC_YOUNG_OBJECTS = 20_000
+"""The collector's first threshold for a process's own command line (Python's default: 700)."""
+
+
+def lean_collector() -> None:
+    """Set the garbage collector for a process the command line owns: the objects the imports
+    made (tens of thousands) are never garbage, so ``gc.freeze`` puts them out of the
+    collector's reach and its full passes stop rescanning them; and a young generation of
+    ``GC_YOUNG_OBJECTS`` lets most temporaries (numba's code generator makes hundreds of
+    thousands of objects when it starts) die by reference count or age before a full pass. The
+    collector still runs, so memory stays bounded. Of ``gmti-bias run --runs 1``, the
+    collections after the imports took 0.09-0.14 s of CPU, and 0.02-0.04 s so (one full pass
+    fewer, 5 young ones instead of 137)."""
+    gc.freeze()
+    gc.set_threshold(GC_YOUNG_OBJECTS, *gc.get_threshold()[1:])
+
+
 def main(argv=None, extra_commands=()) -> int:
     """The command line: parse ``argv`` (default ``sys.argv[1:]``), run the command and
     return its exit status. Called without ``argv`` (as ``gmti-bias`` and ``python -m core``
-    do), a command of ``FAST_EXIT_COMMANDS`` ends the process itself (``exit_now``)."""
+    do), the process is the command's: its collector is set so (``lean_collector``), and a
+    command of ``FAST_EXIT_COMMANDS`` ends the process itself (``exit_now``)."""
+    if argv is None:
+        lean_collector()
     status, command = _main(argv, extra_commands)
     if argv is None and command in FAST_EXIT_COMMANDS:
         exit_now(status)

@@ -89,11 +89,11 @@ measures it)."""
 
 ORACLE_PREVIEW_RUNS = 2
 """Runs of the quick first answer with the oracle when a coupled mode is among the modes to
-compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.8 s on this
-machine). Most of a preview is the per-dwell cost of the two dwell loops, the same at any runs:
-``api.run`` of the five modes a bias slider recomputes (non_surveyed@coupled among them), CPU
-time of one thread, median of 5 at load average 5-7: 0.80 s at 1 run, 0.80 s at 2, 1.02 s at 4.
-Two runs, then: a fifth less than four, and still a spread over runs in the plot. The
+compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.6 s of CPU on
+this machine). Most of a preview is the per-dwell cost of the two dwell loops, nearly the same at
+any runs: ``api.run`` of the five modes a bias slider recomputes (non_surveyed@coupled among them),
+CPU time of one thread, medians of 5 at load average 9-11: 0.40-0.42 s at 1 run, 0.47-0.56 s at 2,
+0.53-0.58 s at 4. Two runs, then: less than four, and still a spread over runs in the plot. The
 preview says so (*Preview* and its runs in the status line, its wider spread in the plot) and
 shows only those (``_on_result``); the full answer follows, then the refinement. A change that
 leaves the coupled mode as it was (a preset of decoupled curves) has no preview: its answer is

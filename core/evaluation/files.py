@@ -83,7 +83,7 @@ except ImportError:  # pragma: no cover - the same text, from repr
 _POSITIONAL_MIN, _POSITIONAL_MAX = 1e-4, 1e16
 """``repr`` writes a float in positional notation (no exponent) where 1e-4 <= |v| < 1e16 or v = 0,
 and so does msgspec's JSON encoder, with the same digits (both the shortest that round-trip,
-the closest of those to v; tests/evaluation/test_files.py checks a million values): there the
+the closest of those to v; tests/evaluation/test_files.py compares them): there the
 JSON text is ``repr``'s. Outside (exponents: repr '1e-05', JSON '1e-5'; inf, NaN) ``repr`` writes."""
 
 

@@ -12,8 +12,8 @@ for _path in (Path(__file__).resolve().parents[1], Path(__file__).resolve().pare
 def pytest_sessionstart(session):
     """With ``-n N`` (pytest-xdist, the README's test command), before the N test workers start:
     compile the kernels into numba's cache in parallel processes (``core.commands.warmup``), so that the
-    workers do not each compile the same kernels at once (a cold cache costs about 2.5 minutes
-    of compilation; the warm-up takes about 1.5 on two cores), and write the bytecode of core
+    workers do not each compile the same kernels at once (from an empty cache the warm-up's
+    stages are about 45 s of CPU on one core, then 135 s and 165 s on two: docs/cli.md), and write the bytecode of core
     and app (``warmup.compile_bytecode``: with ``PYTHONDONTWRITEBYTECODE`` set, each of the
     tests' subprocesses would compile them from source). ``GMTI_TEST_WARMUP=0`` skips it."""
     import os

@@ -14,11 +14,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # the kernels a group is there for: (module, dispatcher); reached means compiled or loaded
 REACHED = {
-    "mht": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
-            ("core.kernels.coupled_steps", "tracker_updates"), ("core.tracking.initiation", "locate")],
-    "oracle_gnn": [("core.tracking.dwell", "predict_gate_associate"), ("core.kernels.steps", "bias_step"),
-                   ("core.evaluation.pcrlb", "_advance"), ("core.evaluation.metrics", "gospa_pairs"),
-                   ("core.kernels.steps", "road_update")],
+    "basics": [("core.kernels.steps", "bias_step"), ("core.kernels.steps", "road_update"),
+               ("core.evaluation.pcrlb", "_advance")],
+    "tracker": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
+                ("core.evaluation.metrics", "gospa_pairs")],
+    "coupled": [("core.kernels.coupled_steps", "joint_update"), ("core.kernels.coupled_steps", "tracker_updates")],
 }
 
 
@@ -41,10 +41,10 @@ def test_each_group_reaches_its_kernels():
 
 
 def test_unknown_groups_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: mht, oracle_gnn"):
+    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: basics, tracker, coupled"):
         warmup.warm_group("tracks")
     with pytest.raises(ValueError, match=r"warm-up group 'x': unknown"):
-        warmup.compile_kernels(groups=["mht", "x"])
+        warmup.compile_kernels(groups=["tracker", "x"])
 
 
 def test_no_workers_is_refused_before_a_cluster_starts():
@@ -69,3 +69,9 @@ def test_compile_bytecode_writes_what_an_import_then_reads(tmp_path):
     assert warmup.compile_bytecode(pkg) is False
     assert not Path(importlib.util.cache_from_source(str(pkg / "bad.py"))).exists()
     assert Path(importlib.util.cache_from_source(str(pkg / "a.py"))).is_file()
+
+
+def test_every_group_runs_in_exactly_one_stage():
+    """compile_kernels runs the stages in order; a group in no stage (or in two) would run last (or twice)."""
+    staged = [g for stage in warmup.WARMUP_STAGES for g in stage]
+    assert sorted(staged) == sorted(warmup.WARMUP_GROUPS)

@@ -3,10 +3,16 @@
 numba compiles each kernel when it is first called and keeps it in its cache (``__pycache__``
 beside the source). On a fresh install the first run with a tracker therefore waits one to two
 minutes, most of it compiling (the MHT's global hypotheses alone take about 20 s). The work
-splits into groups that need different kernels (``WARMUP_GROUPS``); ``compile_kernels`` runs
-each group's small computations in its own process of a local Dask cluster, so that the
-groups compile side by side. Kernels two groups share are compiled by both at once (numba
-writes its cache files whole, so the second write replaces the first with the same code).
+splits into groups that need different kernels (``WARMUP_GROUPS``), run in stages (``WARMUP_STAGES``):
+``compile_kernels`` runs a stage's groups side by side, each in its own process of a local
+Dask cluster, and the next stage after it. The first stage compiles, on one core, what every
+later group calls (the oracle engine's steps, the bias EKF, the simulation, the bound, the
+tables); the second stage's two groups then need disjoint kernels (the measurement-driven
+tracker; the coupled and consider estimators), so the two cores compile different code. A kernel
+two groups running at once both need is compiled by both (numba writes its cache files whole,
+so the second write replaces the first with the same code): with the two groups of an earlier
+layout side by side, each process compiled nearly everything (from an empty cache, at load 5-8:
+each about 270 s of CPU against 289 s for all of them in one process).
 
 A group's computations are short (two runs, the first 500 s of the scenario) and cover what
 the command line, the dashboard and the tests call: the oracle engine in every mode, GNN and
@@ -25,15 +31,20 @@ import time
 from pathlib import Path
 
 WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
-    "mht": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "ignore", "consider", "surveyed",
-                                                  "non_surveyed", "tracks", "surveyed@coupled")),),
-    "oracle_gnn": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "ignore", "consider", "surveyed",
-                                                  "non_surveyed", "tracks", "surveyed@coupled",
-                                                  "non_surveyed+tracks@coupled")),
-                   ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "consider", "surveyed", "non_surveyed",
-                                                       "tracks", "surveyed@coupled"))),
+    "basics": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")),),
+    "tracker": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")),
+                ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"))),
+    "coupled": (("paper_eds1.toml", "oracle", ("ignore", "consider", "surveyed@coupled",
+                                               "non_surveyed+tracks@coupled")),
+                ("paper_eds1_clutter.toml", "mht", ("ignore", "consider", "surveyed@coupled")),
+                ("paper_eds1_clutter.toml", "gnn", ("consider", "surveyed@coupled"))),
 }
-"""Group name: (scenario file in scenarios/, association, modes) of each computation it runs."""
+"""Group name: (scenario file in scenarios/, association, modes) of each computation it runs. The
+coupled group's runs with a tracker come last: by then the tracker group has (mostly) cached the
+tracker's kernels, which they call too."""
+
+WARMUP_STAGES: tuple[tuple[str, ...], ...] = (("basics",), ("tracker", "coupled"))
+"""The groups of each stage, in order; a stage's groups run side by side, after the stage before."""
 
 WARMUP_END_S = 500.0
 """The warm-up's computations stop here (s): enough dwells for every phase of the trackers."""
@@ -76,20 +87,28 @@ def warm_group(group: str) -> float:
 
 
 def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]:
-    """Run the warm-up groups (default all of ``WARMUP_GROUPS``), each in its own worker process
-    of a local Dask cluster (``workers``, default one per group up to the number of cores);
-    returns each group's wall time in its worker (s)."""
+    """Run the warm-up groups (default all of ``WARMUP_GROUPS``) stage by stage (``WARMUP_STAGES``;
+    groups named outside every stage run last), a stage's groups each in its own worker process
+    of a local Dask cluster (``workers``, default one per group of the largest stage up to the
+    number of cores); returns each group's wall time in its worker (s)."""
     import os
 
     from core.commands.sweep import _client, _close
 
     groups = tuple(check_group(g) for g in (WARMUP_GROUPS if groups is None else groups))
-    n = max(1, min(len(groups), os.cpu_count() or 1)) if workers is None else int(workers)
+    staged = [tuple(g for g in stage if g in groups) for stage in WARMUP_STAGES]
+    staged.append(tuple(g for g in groups if not any(g in stage for stage in WARMUP_STAGES)))
+    staged = [stage for stage in staged if stage]
+    widest = max(len(stage) for stage in staged)
+    n = max(1, min(widest, os.cpu_count() or 1)) if workers is None else int(workers)
     if n < 1:
         raise ValueError(f"workers {workers!r}: must be at least 1")
     client = _client(None, n)
     try:
-        futures = [client.submit(warm_group, g, key=f"warmup-{g}", pure=False) for g in groups]
-        return dict(zip(groups, client.gather(futures), strict=True))
+        seconds: dict[str, float] = {}
+        for stage in staged:
+            futures = [client.submit(warm_group, g, key=f"warmup-{g}", pure=False) for g in stage]
+            seconds.update(zip(stage, client.gather(futures), strict=True))
+        return seconds
     finally:
         _close(client)

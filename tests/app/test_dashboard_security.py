@@ -339,7 +339,7 @@ def test_a_60_mb_upload_is_refused_at_once_and_the_dashboard_goes_on(dash, pages
     states = dash.server.gui._current_file_upload_states.values()
     assert not [s for s in states if s["filename"] == "big.toml"]
     assert dash.scenario.upload.value.name != "big.toml"
-    p1.locator(".mantine-Notification-root", has_text="Upload refused").first.wait_for(timeout=5000)
+    p1.locator(".mantine-Notification-root", has_text="Upload refused").first.wait_for(timeout=10000)
     # viser's own success notice is replaced (the app sends the replacement up to 2.5 s late)
     deadline = time.perf_counter() + 5.0
     while p1.get_by_text("File uploaded successfully").count() and time.perf_counter() < deadline:

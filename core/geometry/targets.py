@@ -186,7 +186,7 @@ def model_speed_profile(path: RoadPath, t_s: np.ndarray, q_m2ps3, Pi, rng: np.ra
         # rng.multivariate_normal(0, cov, method="cholesky") bit for bit, without its ~100 us of
         # checks a step: the same draws and the same product, a (1, 2) @ (2, 2) matmul as numpy
         # forms it (a 1-D @ 2-D product may take another BLAS kernel, whose rounding differs by
-        # CPU), tests/geometry/test_model_motion.py
+        # CPU), tests/geometry/test_model_motion.py (to 1e-12 of the scale elsewhere)
         w_s, w_v = (rng.standard_normal(2).reshape(1, 2) @ L.T)[0] + 0.0
         h = dt / 2.0
         a1 = w_s / h**2 - w_v / (2 * h)

@@ -120,12 +120,28 @@ def _reference_speed_profile(path, t, q, Pi, rng):
     return np.array(t0), np.array(s0), np.array(v0), np.array(a)
 
 
-def test_the_draw_is_bit_for_bit_the_multivariate_normal_one():
+PROFILE_REL = 1e-12
+"""The profile against the reference, |got - want| <= PROFILE_REL * max|want| per array: the two
+may take different BLAS kernels for their 2 x 2 products on another processor (an FMA or not: one
+ulp in a draw), which moves the 6000-step profile by about 1e-15 of its scale; a real change
+(another factor, draw or order) moves it by 1e-10 of it or more (the test shows a PSD 1e-10
+larger failing). Bit for bit on this project's machine."""
+
+
+def _profile_differs(got, want) -> bool:
+    return any(np.max(np.abs(g - w)) > PROFILE_REL * max(np.max(np.abs(w)), 1e-300)
+               for g, w in zip(got, want, strict=True))
+
+
+def test_the_draw_is_the_multivariate_normal_one():
     """Steps of two lengths and both models (rates a = b = 0.3, so both occur often), and a
-    repeated time (a zero step draws nothing): the same speed profile to the last bit."""
+    repeated time (a zero step draws nothing): the reference's speed profile, to PROFILE_REL."""
     t = 100.0 + np.cumsum(np.tile([1.0, 2.0, 0.0, 1.5], 500))
     q, Pi = np.array([1e-8, 1.8]), switching_matrix(0.3, 0.3)
     p = model_speed_profile(_straight(), t, q, Pi, np.random.default_rng(11))
+    got = (p.spd_t0, p.spd_s0, p.spd_v0, p.spd_a)
     want = _reference_speed_profile(_straight(), t, q, Pi, np.random.default_rng(11))
-    for got, ref in zip((p.spd_t0, p.spd_s0, p.spd_v0, p.spd_a), want, strict=True):
-        np.testing.assert_array_equal(got, ref)
+    assert [g.shape for g in got] == [w.shape for w in want]
+    assert not _profile_differs(got, want)
+    nudged = _reference_speed_profile(_straight(), t, q * (1 + 1e-10), Pi, np.random.default_rng(11))
+    assert _profile_differs(got, nudged)  # the tolerance still sees a PSD 1e-10 larger

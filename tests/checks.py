@@ -20,3 +20,16 @@ def assert_close_scaled(actual, expected, rel):
 def wrap(a):
     """Angles wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def run_fresh(code: str, timeout: float = 300.0):
+    """Run ``code`` in a fresh Python process (nothing imported yet) from the repository root;
+    assert it exits 0 (the failure shows the tail of its stderr) and return the completed process."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    r = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                       text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r

@@ -6,6 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from checks import run_fresh
 from core.commands import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,5 +222,4 @@ def test_the_process_command_line_freezes_the_imports_for_the_collector():
             "class Node:\n    pass\n"
             "a, b = Node(), Node()\na.other, b.other = b, a\nalive = weakref.ref(a)\ndel a, b\n"
             "gc.collect()\nassert alive() is None, 'a cycle made after the freeze was not collected'\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
+    run_fresh(code, timeout=300)

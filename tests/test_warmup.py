@@ -2,12 +2,11 @@
 is there for, so that compiling the groups side by side leaves them in numba's cache; unknown
 groups are refused by name. (``tests/conftest.py`` runs ``compile_kernels`` before the xdist
 workers start, so the suite itself runs the cluster path.)"""
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from checks import run_fresh
 from core.commands import warmup
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,8 +30,7 @@ def test_each_group_reaches_its_kernels():
             "    warmup.warm_group(group)\n"
             "    out[group] = [len(getattr(importlib.import_module(m), f).signatures) for m, f in kernels]\n"
             "print(json.dumps(out))\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
+    r = run_fresh(code, timeout=600)
     import json
 
     counts = json.loads(r.stdout.strip().splitlines()[-1])

@@ -1,13 +1,12 @@
 """The files ``gmti-bias run`` writes: the fast CSV writer gives pandas' bytes, and writing the
 tables imports neither scipy.stats nor matplotlib."""
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from checks import run_fresh
 from core import api
 from core.evaluation import files, tables
 from core.evaluation.metrics import chi2_ppf
@@ -180,8 +179,7 @@ def test_the_tables_need_neither_scipy_stats_nor_matplotlib(tmp_path):
             "assert 'scipy.stats' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n"
             f"res.write({str(tmp_path / 'b')!r}, ['png'])\n"
             "assert 'matplotlib.pyplot' not in sys.modules and 'scipy.stats' not in sys.modules, 'pyplot'\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
+    run_fresh(code, timeout=300)
 
 
 def test_the_command_line_writes_its_tables_without_pandas(tmp_path):
@@ -195,8 +193,7 @@ def test_the_command_line_writes_its_tables_without_pandas(tmp_path):
             "    status = cli.main(['run', '--runs', '1', '--out', out, '--outputs', outputs])\n"
             "    assert status == 0, status\n"
             "    assert 'pandas' not in sys.modules and 'matplotlib' not in sys.modules, 'imported'\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
+    r = run_fresh(code, timeout=300)
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["htle.csv", "summary.csv"]
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted(name for name, _ in files.CSV_FILES)
     assert "all_movers" in r.stdout and "rms_htle_m" in r.stdout
@@ -221,5 +218,4 @@ def test_an_oracle_run_loads_neither_the_tracker_nor_the_report(tmp_path):
             "assert 'core.tracking.tracker' in sys.modules\n"
             "api.run(scn, ('surveyed@coupled',), runs=1, seed=1)\n"
             "assert 'core.tracking.coupled' in sys.modules\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
+    run_fresh(code, timeout=300)

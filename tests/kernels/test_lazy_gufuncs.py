@@ -2,12 +2,12 @@
 use: importing the command line starts no numba code generator, so ``gmti-bias run --help``
 and a usage error answer without it, and the first use builds each once, as a module
 attribute. Their arithmetic is tested in tests/kernels/test_kernels.py."""
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from checks import run_fresh
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -28,8 +28,7 @@ def test_the_command_line_starts_no_code_generator_until_it_computes(tmp_path):
             "'--outputs', 'summary']) == 0\n"
             f"assert {GENERATOR!r} in sys.modules\n"
             "assert 'measure' in vars(steps) and 'ground_point' in vars(steps), 'not built by the run'\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
+    run_fresh(code, timeout=600)
 
 
 def test_each_gufunc_is_built_once_and_unknown_names_fail():

@@ -21,8 +21,10 @@ Prints, on the paper scenario:
    process (start, imports, the cached kernels' loading, estimation, files, exit), with all
    files and with ``--outputs summary,htle``;
 6. Stone Soup's extended Kalman predictor and updater in a per-target loop on the same
-   measurements, against ``gmti-bias run --runs 50`` per target update, whole process (when
-   stonesoup is installed: ``pip install -e '.[bench]'``);
+   measurements, against ``gmti-bias run --runs 50`` per target update, whole process; and Stone
+   Soup's GNN tracker on the clutter file against the tracker's figures of item 4
+   (``core.commands.bench_stonesoup``; alone: ``python -m core.commands.bench stonesoup_gnn``)
+   (both when stonesoup is installed: ``pip install -e '.[bench]'``);
 7. the peak resident memory of the process.
 """
 from __future__ import annotations
@@ -504,6 +506,9 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["mht_dense"] = mht_dense_per_dwell()
     out["mht_dense_clutter"] = mht_dense_per_dwell(clutter_per_km2=DENSE_CLUTTER_PER_KM2)
     out["tracker"] = tracker_per_target_update()
+    from core.commands.bench_stonesoup import gnn_side_by_side  # Stone Soup's GNN on the clutter file (issue 28)
+
+    out.update(gnn_side_by_side(out["tracker"]))
     out["read_4607"] = read_4607_figures()
     run_1 = {"": cli_times(scenario_path), "_plot": cli_times(scenario_path, outputs=",".join(OUTPUTS)),
              "_summary": cli_times(scenario_path, outputs="summary,htle")}
@@ -774,6 +779,10 @@ if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), o
         dense_coupled_figure()
     elif sys.argv[1:] == ["read_4607"]:
         read_4607_figures()
+    elif sys.argv[1:] == ["stonesoup_gnn"]:
+        from core.commands.bench_stonesoup import gnn_side_by_side
+
+        gnn_side_by_side(tracker_per_target_update())
     elif sys.argv[1:] == ["split_point"]:
         from core.commands.bench_split import split_point_figure
 

@@ -36,7 +36,7 @@ def test_stonesoup_gnn_tracks_its_targets_on_the_same_reports(clutter_run):
 
 
 def test_side_by_side_ratio_is_stonesoup_over_the_tracker(capsys):
-    fig = gnn_side_by_side({"gnn_paper_us": 2.0, "mht_paper_us": 4.0}, max_dwells=WARM_DWELLS + 2)
+    fig = gnn_side_by_side({"gnn_paper_us": 2.0, "mht_paper_us": 4.0}, TRACKER_SCENARIO, max_dwells=WARM_DWELLS + 2)
     assert fig["stonesoup_gnn_over_gnn"] == pytest.approx(fig["stonesoup_gnn_per_update_us"] / 2.0, rel=1e-12)
     assert fig["stonesoup_gnn_over_mht"] == pytest.approx(fig["stonesoup_gnn_per_update_us"] / 4.0, rel=1e-12)
     assert "goal >= 250x" in capsys.readouterr().out

@@ -35,10 +35,11 @@ import time
 import numpy as np
 
 from core import api
+from core.commands.bench_measurement import target_measurement
 from core.commands.plan import plan_bench
 from core.estimation.parameters import filter_settings, road_table
 from core.evaluation.files import OUTPUTS
-from core.models.measurement import measure, wrap_innovation
+from core.models.measurement import wrap_innovation
 
 
 def target_update_us(res: api.Results) -> tuple[float, int]:
@@ -52,35 +53,6 @@ def target_update_us(res: api.Results) -> tuple[float, int]:
     L, R, T = len(res.mode_names), res.runs, res.world.n_targets
     K = res.world.dwell_t_s.size
     return res.est.seconds["target_steps"] / (K * L * R * T) * 1e6, L * R * T
-
-
-def _target_measurement(w, table, mover_of, j: int, k: int):
-    """(h, dh/dx) of target j at dwell k for the per-target comparison loops: a static mover's
-    (e, n) or a mover's (s, s_dot) on its road to (range, azimuth, range-rate), no bias."""
-    Xs, Vs, Rs = w.sensor_ecef[k], w.sensor_vel_ecef[k], w.sensor_R_enu_ecef[k]
-    zero_b = np.zeros(5)
-    if w.is_static[j]:
-        def hx(x):
-            X, _ = w.frame.ground(x)
-            return measure(X, np.zeros(3), Xs, Rs, Vs, zero_b)
-
-        def hjac(x):
-            X, _, J = w.frame.ground(x, jacobian=True)
-            _, dd, _, _ = measure(X, np.zeros(3), Xs, Rs, Vs, zero_b, jacobian=True)
-            return dd @ (Rs @ J)
-        return hx, hjac
-    road = mover_of[j]
-
-    def hx(x):
-        X, dX, _, _, _ = table.evaluate(road, x[0])
-        return measure(X, dX * x[1], Xs, Rs, Vs, zero_b)
-
-    def hjac(x):
-        X, dX, d2X, _, _ = table.evaluate(road, x[0])
-        _, dd, dv, _ = measure(X, dX * x[1], Xs, Rs, Vs, zero_b, jacobian=True)
-        RdX, Rd2X = Rs @ dX, Rs @ d2X
-        return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
-    return hx, hjac
 
 
 def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
@@ -115,7 +87,7 @@ def filterpy_loop_us(res: api.Results, max_dwells: int = 300) -> float:
                 f.Q = scn.tracker.quiet_q_m2ps3 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
                 f.predict()
 
-            hx, hjac = _target_measurement(w, table, mover_of, j, k)
+            hx, hjac = target_measurement(w, table, mover_of, j, k)
 
             f.update(m.z_unbiased[k, 0, j], hjac, hx,
                      residual=lambda a, b: wrap_innovation(np.asarray(a, float)[None], np.asarray(b, float)[None])[0])
@@ -173,7 +145,7 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
         for j in range(w.n_targets):  # the per-target loop being measured
             static = bool(w.is_static[j])
 
-            hx, hjac = _target_measurement(w, table, mover_of, j, k)
+            hx, hjac = target_measurement(w, table, mover_of, j, k)
 
             model = GMTIMeasurement(ndim_state=2, mapping=(0, 1), noise_covar=Rm, hx=hx, hjac=hjac)
             prior = states[j]
@@ -508,7 +480,7 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     out["tracker"] = tracker_per_target_update()
     from core.commands.bench_stonesoup import gnn_side_by_side  # Stone Soup's GNN on the clutter file (issue 28)
 
-    out.update(gnn_side_by_side(out["tracker"]))
+    out.update(gnn_side_by_side(out["tracker"], TRACKER_SCENARIO))
     out["read_4607"] = read_4607_figures()
     run_1 = {"": cli_times(scenario_path), "_plot": cli_times(scenario_path, outputs=",".join(OUTPUTS)),
              "_summary": cli_times(scenario_path, outputs="summary,htle")}
@@ -782,7 +754,7 @@ if __name__ == "__main__":  # a budget case in a fresh process (budget_bench), o
     elif sys.argv[1:] == ["stonesoup_gnn"]:
         from core.commands.bench_stonesoup import gnn_side_by_side
 
-        gnn_side_by_side(tracker_per_target_update())
+        gnn_side_by_side(tracker_per_target_update(), TRACKER_SCENARIO)
     elif sys.argv[1:] == ["split_point"]:
         from core.commands.bench_split import split_point_figure
 

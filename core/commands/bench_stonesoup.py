@@ -64,7 +64,7 @@ def stonesoup_gnn_us(res: api.Results, max_dwells: int = 200, gate_sigma: float 
     from stonesoup.types.track import Track
     from stonesoup.updater.kalman import ExtendedKalmanUpdater
 
-    from core.commands.bench import _target_measurement
+    from core.commands.bench_measurement import target_measurement
 
     class GMTIMeasurement(NonLinearGaussianMeasurement):
         """Range, azimuth, range-rate of a track's ground state through given h and dh/dx."""
@@ -118,8 +118,8 @@ def stonesoup_gnn_us(res: api.Results, max_dwells: int = 200, gate_sigma: float 
         z, valid, label = z[0], valid[0], label[0]
         when = t0_s + datetime.timedelta(seconds=float(w.dwell_t_s[k] - w.dwell_t_s[0]))
         models = [GMTIMeasurement(ndim_state=2, mapping=(0, 1), noise_covar=Rm,
-                                  hx=_target_measurement(w, table, mover_of, j, k)[0],
-                                  hjac=_target_measurement(w, table, mover_of, j, k)[1])
+                                  hx=target_measurement(w, table, mover_of, j, k)[0],
+                                  hjac=target_measurement(w, table, mover_of, j, k)[1])
                   for j in range(w.n_targets)]
         detections = {Detection(StateVector(z[i]), timestamp=when, metadata={"label": int(label[i])})
                       for i in np.flatnonzero(valid)}
@@ -146,24 +146,23 @@ def stonesoup_gnn_us(res: api.Results, max_dwells: int = 200, gate_sigma: float 
             "right": right / max(associated, 1), "associated": associated}
 
 
-def gnn_side_by_side(tracker: dict, max_dwells: int = 200) -> dict:
+def gnn_side_by_side(tracker: dict, scenario: str, max_dwells: int = 200) -> dict:
     """Stone Soup's GNN per target update (``stonesoup_gnn_us``, one run of the clutter file)
     against ``bench.tracker_per_target_update``'s figures (``tracker``: gnn_paper_us,
-    mht_paper_us), printed with issue 28's goal; skipped with a line without stonesoup."""
+    mht_paper_us) on the same ``scenario`` (a file in api.SCENARIO_DIR), printed with issue
+    28's goal; skipped with a line without stonesoup."""
     try:
         import stonesoup  # noqa: F401
     except ImportError:
         print("Stone Soup GNN side by side: skipped (pip install -e '.[bench]' installs stonesoup)")
         return {}
-    from core.commands.bench import TRACKER_SCENARIO
-
-    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / TRACKER_SCENARIO), **{"tracker.association": "gnn"})
+    scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / scenario), **{"tracker.association": "gnn"})
     res = api.run(scn, ("no_bias",), runs=1, seed=1)
     ss = stonesoup_gnn_us(res, max_dwells)
     ratios = {a: ss["per_update_us"] / tracker[f"{a}_paper_us"] for a in ("gnn", "mht") if f"{a}_paper_us" in tracker}
     said = "; ".join(f"{a} {tracker[f'{a}_paper_us']:.1f} us -> {r:.0f}x" for a, r in ratios.items())
     print(f"Stone Soup GNN (EKF predictor and updater, DistanceHypothesiser with Mahalanobis, GNNWith2DAssignment) "
-          f"on {TRACKER_SCENARIO}, run 0, {ss['updates'] // res.world.n_targets} timed dwells: "
+          f"on {scenario}, run 0, {ss['updates'] // res.world.n_targets} timed dwells: "
           f"{ss['per_update_us']:.0f} us per target update ({ss['pairs']} track-report pairs; "
           f"{ss['right']:.1%} of its {ss['associated']} associations its own target's); the tracker's whole "
           f"process, five modes at 20 runs: {said} (goal >= {STONESOUP_GOAL_X:.0f}x)")

@@ -360,7 +360,6 @@ def cli_times(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, re
     cache and with the package's bytecode written (``warmup.compile_bytecode``, as Python's
     first import does unless ``PYTHONDONTWRITEBYTECODE`` is set); ``outputs``: its ``--outputs``.
     On a machine shared with other work the wall time grows with the load, the CPU time much less."""
-    import subprocess
     import sys
     import tempfile
     from pathlib import Path
@@ -368,19 +367,45 @@ def cli_times(scenario_path=api.DEFAULT_SCENARIO, outputs: str | None = None, re
     from core.commands.warmup import compile_bytecode
 
     compile_bytecode()
+    with tempfile.TemporaryDirectory() as tmp:
+        return _process_times(lambda i: [sys.executable, "-m", "core", "run", "--runs", str(runs), "--scenario",
+                                         str(scenario_path), "--out", str(Path(tmp) / f"o{i}")]
+                              + (["--outputs", outputs] if outputs else []), repeats)
+
+
+START_FLOOR_CODE = "import core.commands.cli; from core.kernels import steps; steps.measure"
+"""What every ``gmti-bias run`` does before its own work: start Python, import the command line
+(numpy, numba, the project), and load one cached compiled kernel, which makes numba set up its
+code generator and typing registries (numba.np.arraymath, which imports scipy.linalg to find
+BLAS). ``start_floor_times`` times it."""
+
+
+def start_floor_times(repeats: int = 5) -> dict:
+    """``cli_times`` of ``python -c START_FLOOR_CODE``: the part of ``run --runs 1``'s whole process
+    that no project code after the imports can remove."""
+    import sys
+
+    from core.commands.warmup import compile_bytecode
+
+    compile_bytecode()
+    return _process_times(lambda i: [sys.executable, "-c", START_FLOOR_CODE], repeats)
+
+
+def _process_times(cmd, repeats: int) -> dict:
+    """Median wall and CPU time (user + system of the finished child) of the processes cmd(i),
+    i = 0 .. repeats, the first untimed (it fills the kernel cache)."""
+    import subprocess
+    from pathlib import Path
 
     walls, cpus = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(repeats + 1):
-            cmd = [sys.executable, "-m", "core", "run", "--runs", str(runs), "--scenario", str(scenario_path),
-                   "--out", str(Path(tmp) / f"o{i}")] + (["--outputs", outputs] if outputs else [])
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           cwd=Path(__file__).resolve().parents[2])
-            walls.append(time.perf_counter() - t0)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    for i in range(repeats + 1):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(cmd(i), check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       cwd=Path(__file__).resolve().parents[2])
+        walls.append(time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
     return {"wall_s": float(np.median(walls[1:])), "cpu_s": float(np.median(cpus[1:]))}
 
 
@@ -486,9 +511,13 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
              "_summary": cli_times(scenario_path, outputs="summary,htle")}
     for key, t in run_1.items():
         out[f"cli_run_1{key}_s"], out[f"cli_run_1{key}_cpu_s"] = t["wall_s"], t["cpu_s"]
+    floor = start_floor_times()
+    out["start_floor_s"], out["start_floor_cpu_s"] = floor["wall_s"], floor["cpu_s"]
     print("command line, 5 paper modes, 1 run, whole process (median of 5; wall, and CPU user + system): "
           f"{out['cli_run_1_s']:.2f} s wall, {out['cli_run_1_cpu_s']:.2f} s CPU with the defaults, every CSV "
-          f"file and no figure (goal < 1 s); {out['cli_run_1_plot_s']:.2f} s wall, "
+          f"file and no figure (goal < 1 s; of it, starting Python with the imports and numba's set-up at the "
+          f"first cached kernel, START_FLOOR_CODE: {floor['wall_s']:.2f} s wall, {floor['cpu_s']:.2f} s CPU); "
+          f"{out['cli_run_1_plot_s']:.2f} s wall, "
           f"{out['cli_run_1_plot_cpu_s']:.2f} s CPU with htle.png as well (--plot); "
           f"{out['cli_run_1_summary_s']:.2f} s wall, {out['cli_run_1_summary_cpu_s']:.2f} s CPU with "
           "--outputs summary,htle")

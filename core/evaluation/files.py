@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from msgspec.json import encode as _json_encode  # the shortest round-trip float text, at C speed
 
 from core.evaluation import consistency, observability, plots, tables
 
@@ -75,10 +76,6 @@ def write(res: ResultData, out_dir, outputs=None) -> list[Path]:
     return paths
 
 
-try:  # shortest round-trip float text at C speed (a dependency of viser); without it, ``repr``
-    from msgspec.json import encode as _json_encode
-except ImportError:  # pragma: no cover - the same text, from repr
-    _json_encode = None
 
 _POSITIONAL_MIN, _POSITIONAL_MAX = 1e-4, 1e16
 """``repr`` writes a float in positional notation (no exponent) where 1e-4 <= |v| < 1e16 or v = 0,
@@ -99,11 +96,6 @@ def _float_text(v: np.ndarray) -> list[str]:
     for NaN. The values in repr's positional range (``_POSITIONAL_MIN`` ...) are formatted in one
     JSON encoding, which gives repr's text ten times as fast; the others by repr."""
     v = np.ascontiguousarray(v, dtype=np.float64).reshape(-1)
-    if _json_encode is None:
-        text = list(map(repr, v.tolist()))
-        for i in np.flatnonzero(np.isnan(v)).tolist():
-            text[i] = ""
-        return text
     size = np.abs(v)
     positional = ((size >= _POSITIONAL_MIN) & (size < _POSITIONAL_MAX)) | (v == 0)
     if positional.all():
@@ -122,7 +114,7 @@ def _array_text(a: np.ndarray) -> list[str] | None:
     if kind == "f" and a.dtype.itemsize == 8:
         return _float_text(a)
     if kind in "iu":
-        return _json_list(a.tolist()) if _json_encode is not None else list(map(str, a.tolist()))
+        return _json_list(a.tolist())
     if kind == "b":
         return list(map(str, a.tolist()))
     if kind in "UO":

@@ -85,29 +85,22 @@ def _float_values() -> np.ndarray:
     return np.concatenate([anywhere, positional, edges, decimals, np.arange(-5000.0, 5000.0), special])
 
 
-def test_float_text_is_repr_with_nan_empty(monkeypatch):
+def test_float_text_is_repr_with_nan_empty():
     """The float cells are Python's ``repr`` of each value ('' for NaN), the oracle pandas'
     writer uses too: on ~240 000 values (``_float_values``; ten million random bit patterns and
-    positional-range values were compared once by hand, none differed), through the JSON
-    encoder and without it (``repr`` alone)."""
+    positional-range values were compared once by hand, none differed)."""
     v = _float_values()
     expected = ["" if x != x else repr(x) for x in v.tolist()]
-    assert files._json_encode is not None  # msgspec comes with viser
     assert files._float_text(v) == expected
     small = v[np.isfinite(v) & (np.abs(v) < 1e3) & ((np.abs(v) >= 1e-4) | (v == 0))]  # all positional: one encoding
     assert files._float_text(small) == list(map(repr, small.tolist()))
-    monkeypatch.setattr(files, "_json_encode", None)
-    assert files._float_text(v[::10]) == expected[::10]
 
 
-def test_integer_text_is_str(monkeypatch):
-    """Integer cells are ``str`` of each value (pandas' text), through the JSON encoder and without it."""
+def test_integer_text_is_str():
+    """Integer cells are ``str`` of each value (pandas' text)."""
     rng = np.random.default_rng(3)
     cols = [rng.integers(-2**63, 2**63 - 1, 1000, dtype=np.int64), np.array([0, 2**64 - 1, 7], dtype=np.uint64),
             np.array([-128, 0, 127], dtype=np.int8), np.array([], dtype=np.int64)]
-    for a in cols:
-        assert files._array_text(a) == list(map(str, a.tolist())), a.dtype
-    monkeypatch.setattr(files, "_json_encode", None)
     for a in cols:
         assert files._array_text(a) == list(map(str, a.tolist())), a.dtype
 

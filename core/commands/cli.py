@@ -3,6 +3,7 @@ export-4607`` (also ``python -m core``)."""
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import os
 import sys
@@ -141,6 +142,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     b.add_argument("--sweep", action="store_true",
                    help="instead: the Dask sweep's figures (per-task overhead, speed-up from 1 to 2 local workers, "
                         "the largest example sweep's per-point time and what a cluster would take)")
+    b.add_argument("--docs-page", default=None, metavar="FILE.md",
+                   help="also write the printed figures as the site's Markdown fragment (docs/generated/bench.md), "
+                        "headed by this command line, the processor and the load average")
     w = sub.add_parser("sweep", help="a grid of scenario settings (a sweep file), each point a Monte-Carlo run, "
                                      "on Dask; write sweep.parquet / .csv / .png")
     w.add_argument("sweep", help="sweep TOML (see the README: Sweep files)")
@@ -340,16 +344,21 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from core.commands.bench import budget_bench, run_bench
+    from core.commands.bench import budget_bench, run_bench, sweep_figures
 
     if args.sweep:
-        from core.commands.bench import sweep_figures
-
-        sweep_figures()
+        figures, flag = sweep_figures, " --sweep"
     elif args.budget:
-        budget_bench()
+        figures, flag = budget_bench, " --budget"
     else:
-        run_bench(args.scenario)
+        figures = functools.partial(run_bench, args.scenario)
+        flag = "" if args.scenario == str(api.DEFAULT_SCENARIO) else f" --scenario {args.scenario}"
+    if args.docs_page is None:
+        figures()
+    else:
+        from core.commands.bench_page import run_with_page
+
+        run_with_page(figures, args.docs_page, f"gmti-bias bench{flag} --docs-page {args.docs_page}")
     return 0
 
 

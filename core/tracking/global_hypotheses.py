@@ -242,6 +242,59 @@ def _enumerate_best(nopt, osc, ids, nid, k, rid, stride, usedc, out_choice, out_
 
 
 @njit(cache=True, error_model="numpy")
+def _one_family_options(b, f, score, nl, slots_of, opts, osc, nopt, key, order, t_opts,
+                        t_osc):  # pragma: no cover - compiled
+    """Row 0 of an exact cluster of one family f (problem b): its leaves' slots opts[0, :m] and
+    scores osc[0, :m], best first (``_order_desc``, as ``_select_clusters`` orders every row),
+    nopt[0] = m; key, order, t_opts, t_osc scratch. A family alone needs no report ids: its one
+    choice cannot share a report."""
+    m = nl[f]
+    nopt[0] = m
+    for o in range(m):
+        p = slots_of[f, o]
+        opts[0, o] = p
+        osc[0, o] = score[b, p]
+    _order_desc(osc[0], m, key, order)
+    for o in range(m):
+        t_opts[o] = opts[0, order[o]]
+        t_osc[o] = osc[0, order[o]]
+    for o in range(m):
+        opts[0, o] = t_opts[o]
+        osc[0, o] = t_osc[o]
+
+
+@njit(cache=True, error_model="numpy")
+def _best_of_one(sc, m, k, out_choice, out_cost):  # pragma: no cover - compiled
+    """``_enumerate_best`` of a cluster of one row: options o < m (scores sc[:m], best first), then
+    "none" (o = m, score 0), with no report to share. The same steps as the branch and bound at
+    its last depth, in the same order (its bound, its running total cur with each option added
+    and taken off again, its insertion among the k best), so the same hypotheses and costs bit
+    for bit, ties and non-finite scores included. Fills out_choice[:, 0], out_cost; returns the
+    count."""
+    found = 0
+    cur = 0.0
+    for o in range(m + 1):
+        s = sc[o] if o < m else 0.0
+        if found == k and -(cur + s + 0.0) >= out_cost[found - 1]:  # the bound (suffix 0 past the last row)
+            continue
+        cur += s
+        c = -cur
+        pos = found if found < k else k - 1
+        if found < k or c < out_cost[k - 1]:
+            while pos > 0 and out_cost[pos - 1] > c:
+                if pos < k:
+                    out_cost[pos] = out_cost[pos - 1]
+                    out_choice[pos, 0] = out_choice[pos - 1, 0]
+                pos -= 1
+            out_cost[pos] = c
+            out_choice[pos, 0] = o
+            found = min(found + 1, k)
+        if o < m:
+            cur -= s
+    return found
+
+
+@njit(cache=True, error_model="numpy")
 def _mht_select_problems(b0, b1, leaves, f_active, rule, window, f_best, f_amb):  # pragma: no cover - compiled
     """Global hypotheses, pruning and N-scan for every problem b0 <= b < b1 (in place on
     ``leaves.active``).
@@ -372,8 +425,10 @@ def _select_clusters(b, leaves, rule, window, cl, ex, f_best, f_amb):  # pragma:
     options, best first: slot opts, score osc, report ids in the window ids, nid); the leaves of
     those within prune_gap of the best are kept (cl.keep), the best's are f_best, and a family
     whose choice differs in report or road (or none) in a hypothesis within amb_gap is
-    ambiguous (f_amb); a larger one by ``_select_murty``. One call per problem, the clusters'
-    loop inside it (a call per cluster, with the scratch bundles, ran slower)."""
+    ambiguous (f_amb); a larger one by ``_select_murty``. A cluster of one family (nearly every
+    cluster without clutter) skips the report ids and the bound's scratch: ``_best_of_one`` takes
+    the branch and bound's steps for one row (the same hypotheses bit for bit). One call per
+    problem, the clusters' loop inside it (a call per cluster, with the scratch bundles, ran slower)."""
     score, report, hist, road_key = leaves.score, leaves.report, leaves.hist, leaves.road_key
     rid, rid_lo, stride = window
     N = hist.shape[2]
@@ -397,37 +452,40 @@ def _select_clusters(b, leaves, rule, window, cl, ex, f_best, f_amb):  # pragma:
         if not combos <= max_enum:
             _select_murty(b, root, n, leaves, rule, cl, f_best, f_amb)
             continue
-        # exact: enumerate the cluster's joint choices
-        for i in range(n):
-            f = rows[i]
-            nopt[i] = nl[f]
-            for o in range(nl[f]):
-                p = slots_of[f, o]
-                opts[i, o] = p
-                osc[i, o] = score[b, p]
-                c = 0
-                for a in range(N):
-                    r = hist[b, p, a]
-                    if r >= rid_lo:
-                        ids[i, o, c] = r
-                        c += 1
-                nid[i, o] = c
-            m = nopt[i]  # best options first, for the bound
-            _order_desc(osc[i], m, key, order)
-            for o in range(m):
-                t_opts[o] = opts[i, order[o]]
-                t_osc[o] = osc[i, order[o]]
-                t_nid[o] = nid[i, order[o]]
-                for a in range(N):
-                    t_ids[o, a] = ids[i, order[o], a]
-            for o in range(m):
-                opts[i, o] = t_opts[o]
-                osc[i, o] = t_osc[o]
-                nid[i, o] = t_nid[o]
-                for a in range(N):
-                    ids[i, o, a] = t_ids[o, a]
-        usedc[:, :] = 0
-        nh = _enumerate_best(nopt[:n], osc, ids, nid, k_best, rid, stride, usedc, oc, ot, bound)
+        if n == 1:  # a family alone (most clusters): its options best first, then none
+            _one_family_options(b, rows[0], score, nl, slots_of, opts, osc, nopt, key, order, t_opts, t_osc)
+            nh = _best_of_one(osc[0], nopt[0], k_best, oc, ot)
+        else:  # exact: enumerate the cluster's joint choices
+            for i in range(n):
+                f = rows[i]
+                nopt[i] = nl[f]
+                for o in range(nl[f]):
+                    p = slots_of[f, o]
+                    opts[i, o] = p
+                    osc[i, o] = score[b, p]
+                    c = 0
+                    for a in range(N):
+                        r = hist[b, p, a]
+                        if r >= rid_lo:
+                            ids[i, o, c] = r
+                            c += 1
+                    nid[i, o] = c
+                m = nopt[i]  # best options first, for the bound
+                _order_desc(osc[i], m, key, order)
+                for o in range(m):
+                    t_opts[o] = opts[i, order[o]]
+                    t_osc[o] = osc[i, order[o]]
+                    t_nid[o] = nid[i, order[o]]
+                    for a in range(N):
+                        t_ids[o, a] = ids[i, order[o], a]
+                for o in range(m):
+                    opts[i, o] = t_opts[o]
+                    osc[i, o] = t_osc[o]
+                    nid[i, o] = t_nid[o]
+                    for a in range(N):
+                        ids[i, o, a] = t_ids[o, a]
+            usedc[:, :] = 0
+            nh = _enumerate_best(nopt[:n], osc, ids, nid, k_best, rid, stride, usedc, oc, ot, bound)
         for h in range(nh):
             if ot[h] > ot[0] + prune_gap:
                 break

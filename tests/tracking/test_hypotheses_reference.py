@@ -135,6 +135,39 @@ def test_kernels_match_the_reference_on_random_pools():
             _same(new, old, f"mht_branch, {n_chunks} chunks")
 
 
+def test_one_family_clusters_match_the_reference():
+    """Pools whose families share no report (every cluster one family, ``_best_of_one``'s path):
+    the reference's branch and bound gives the same outputs, with tied scores, scores of 0 (tied
+    with "none"), non-finite scores (+-inf: the bound's running total then turns NaN, NaN) and
+    families of fewer and of more leaves than the k best."""
+    rng = np.random.default_rng(11)
+    B, F, Ps, Pm, N = 5, 10, 20, 20, 3
+    P, J = Ps + Pm, 3 * F  # each family its own three reports per dwell
+    rid = 10 * J
+    specials = np.array([0.0, -0.0, np.inf, -np.inf, np.nan])
+    n_single = 0
+    for trial in range(30):
+        active = rng.random((B, P)) < 0.6
+        family = np.where(active, rng.integers(0, F, (B, P)), -1)
+        score = np.round(rng.normal(0.0, 2.0, (B, P)))  # whole numbers: ties
+        if trial % 3 == 0:
+            odd = rng.random((B, P)) < 0.1
+            score[odd] = specials[rng.integers(0, specials.size, odd.sum())]
+        own = 3 * np.maximum(family, 0)[..., None] + rng.integers(0, 3, (B, P, N))  # a family's reports only
+        hist = np.where(rng.random((B, P, N)) < 0.7, rid - J * np.arange(N) + own, -1)
+        report = np.where(active & (hist[..., 0] >= rid), hist[..., 0] - rid, -1)
+        road = np.where(np.arange(P) < Ps, -1, rng.integers(0, 3, (B, P)))
+        args = (active, family, score, report, hist, road, np.ones((B, F), bool), 1 + trial % 5, 9.2, 2.0, 4, rid,
+                rid - (N - 1) * J, J, hypotheses.MAX_ENUMERATED, np.empty((B, F), np.int64), np.empty((B, F), bool))
+        old = _copies(args)
+        ref.mht_select(*old)
+        new = _copies(args)
+        hypotheses.mht_select(*_select_bundled(*new), 2)
+        _same(new, old, "mht_select on one-family clusters")
+        n_single += int((old[-2] >= 0).sum())
+    assert n_single > 300  # families with a leaf in the best hypothesis: the path ran
+
+
 def test_gnn_assignment_matches_the_batched_assignment_it_replaced():
     """``gnn_assign`` against GNN as it was (commit 84b00ca): the costs -(ln Pd + ll - ln beta)
     over the whole (B, P, J) array into ``assignment.assign_batch`` (itself checked against

@@ -20,7 +20,13 @@ checks the two against each other on clutter runs (the phase-by-phase path is th
 calls and after them only Python at the ends of the dwell: the junction branches and the reports
 before; after, initiation (one compiled call, ``initiation.initiate_reports``), the fiducials and the
 record (one compiled call with its GOSPA, ``truth._record_dwell``). Per dwell that is two thread
-launches where the phase-by-phase path makes seven, and one unboxing of the pool's arrays per call.
+launches where the phase-by-phase path makes seven, and one unboxing of the pool's arrays per call;
+the tracker types each call's arguments at its first call only (``typed_once.TypedOnce``: numba's
+dispatcher would type the bundles' every array at every call).
+
+numba's cache keys a kernel on its own file: a change in a module whose kernels these call (the
+phases' modules) leaves the cached kernels here as they were compiled until this file changes too
+(or ``core/tracking/__pycache__/dwell.*`` is removed).
 
 The bundles below are flat (arrays and numbers): numba's parallel loop passes its body neither a
 bundle nested in a bundle nor one built in the kernel, so the per-problem functions rebuild the

@@ -131,6 +131,7 @@ from core.tracking.parallel import thread_chunks
 from core.tracking.pool import TrackPool, branch_at_junctions, predict_slots, update_slots
 from core.tracking.track_management import _check_rules, manage
 from core.tracking.truth import TrackerLog
+from core.tracking.typed_once import TypedOnce
 
 FUSED = True
 """Run the dwell's phases 1-6 as the two fused compiled calls of ``core.tracking.dwell`` (else one
@@ -257,6 +258,10 @@ class MeasurementTracker:
         self._init_setup = initiation_setup(cfg, self.lanes, self.lane_of)
         self._roads = initiation_roads(cfg, self.table)
         self._s0 = float(np.log(cfg.pd * cfg.new_target_density_per_km2 / cfg.fa_density))  # ln(Pd beta_NT / beta_FA)
+        # the fused path's compiled calls, typed at their first call only (``typed_once``)
+        self._predict_gate_associate_call = TypedOnce(predict_gate_associate)
+        self._select_update_manage_call = TypedOnce(select_update_manage)
+        self._initiate_call = TypedOnce(initiate_reports)
 
     def _time(self, phase: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -298,8 +303,8 @@ class MeasurementTracker:
                              *dwell.sensor_state, *cfg.noise)
         gate_in = DwellGate(reports.z, reports.z_ok, np.ascontiguousarray(self.Pb_use), cfg.gate, cfg.ln_pd,
                             cfg.ln_miss, reports.ln_beta)
-        predict_gate_associate(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s), models,
-                               gate_in, self.ll, self.srr, self._branching(dwell), self.n_chunks)
+        self._predict_gate_associate_call(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s),
+                                          models, gate_in, self.ll, self.srr, self._branching(dwell), self.n_chunks)
 
     def _branching(self, dwell: Dwell) -> Branching:
         return Branching(self.cfg.mht, dwell.k * self.J, self.pool.Ps, self.cfg.max_leaves + 1, self.src,
@@ -348,9 +353,9 @@ class MeasurementTracker:
         rule = LeafStart(self._s0, k * self.J, k, TENTATIVE, cfg.range_rate_sigma_mps, cfg.initial_speed_sigma_mps)
         reports = InitiationReports(self.reports.z, self.reports.z_ok, used_rep,
                                     np.ascontiguousarray(self.b_use, float), np.ascontiguousarray(self.Pb_use))
-        initiate_reports(reports, self._init_setup, SensorState(dwell.X_s, dwell.R_s, dwell.V_s),
-                         self.frame.kernel_arrays, self._roads, rule, pool.families, pool.leaves, pool.static_slots,
-                         pool.road_slots, self.log.rep_track[k], numba.get_num_threads())
+        self._initiate_call(reports, self._init_setup, SensorState(dwell.X_s, dwell.R_s, dwell.V_s),
+                            self.frame.kernel_arrays, self._roads, rule, pool.families, pool.leaves, pool.static_slots,
+                            pool.road_slots, self.log.rep_track[k], numba.get_num_threads())
 
     def _select_update_manage(self, dwell: Dwell) -> np.ndarray:
         """Phases 4b-6 in one compiled call (``dwell.select_update_manage``); returns used_rep (B, J)."""
@@ -367,8 +372,8 @@ class MeasurementTracker:
         update = DwellUpdate(np.ascontiguousarray(self.reports.z, float), self.zs, *self.table.kernel_arrays)
         manage_io = DwellManage(self.ll, self.srr, cfg.static_window, m, n, np.uint64((1 << n) - 1), max_misses,
                                 self.log.rep_track[k], self.best_rep, used_rep)
-        select_update_manage(pool.leaves, pool.families, pool.static_slots, pool.road_slots, select, static_rows,
-                             road_rows, (ll_rows, srr_rows), update, manage_io, self.n_chunks)
+        self._select_update_manage_call(pool.leaves, pool.families, pool.static_slots, pool.road_slots, select,
+                                        static_rows, road_rows, (ll_rows, srr_rows), update, manage_io, self.n_chunks)
         return used_rep
 
     def fiducials(self, dwell: Dwell) -> FiducialBatch | None:

@@ -28,6 +28,7 @@ from core.tracking.bundles import (
 )
 from core.tracking.parallel import thread_chunks
 from core.tracking.recording import road_state_en, road_state_nees
+from core.tracking.typed_once import TypedOnce
 
 TRUTH_GATE_M = 500.0
 """Track-to-truth cut-off (m) for the HTLE tables: wide enough for the bias-blind modes,
@@ -64,6 +65,7 @@ class TrackerLog:
         self.prev_uid = np.full((B, T), -1, np.int64)
         self.mover_truth = np.ascontiguousarray(world.truth_en_m[:, world.mover_index], dtype=float)
         self.layout = ProblemLayout(self.lane_of, self.run_of, Rc)
+        self._record_call = TypedOnce(_record_dwell)  # typed at its first call only (``typed_once``)
 
     def log_fiducials(self, k, gb, ff, pool, best_rep, is_static_leaf, label_r):
         """Where the fiducials' reports came from (-1: a false report)."""
@@ -90,8 +92,8 @@ class TrackerLog:
         g = self.gospa
         gospa = GospaDwell(self.mover_truth[k], GOSPA_CUTOFF_M, GOSPA_P, g["gospa_m"][k], g["localisation_m"][k],
                            g["missed"][k], g["false"][k], g["ospa_m"][k])
-        _record_dwell(pool.leaves, pool.families, pool.static_slots, pool.road_slots, truth, self.layout, shown,
-                      assignment, record, view, gospa, thread_chunks(B))
+        self._record_call(pool.leaves, pool.families, pool.static_slots, pool.road_slots, truth, self.layout, shown,
+                          assignment, record, view, gospa, thread_chunks(B))
 
     def result(self, association: str, meas, dropped, seconds: dict) -> TrackerResult:
         """The tracker's own results (``TrackerResult``); dropped (B,) per problem."""

@@ -142,6 +142,8 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
             for a in range(n):
                 P[p, a, i] += dt * P[p, a, i + 1]
         _mirror(P[p], n)  # the shears of two mover blocks round their cross-covariances differently
+        # (a change of _mirror reaches this cached kernel only with a change of this file: numba's
+        # cache checks the defining file alone)
     for p in range(N):
         for m in range(Tm):
             for j in range(2):

@@ -82,8 +82,9 @@ from core.kernels.coupled_predict import (
 )
 from core.kernels.coupled_record import blocks_write_back, joint_bias_record, joint_record
 from core.kernels.coupled_update import (
+    PAIR_BEYOND_GATE,
+    PAIR_UPDATED,
     _fast_scratch,
-    _gate_d2,
     _lowrank_row,
     _mirror,
     _pair_scratch,
@@ -101,7 +102,7 @@ __all__ = [  # the kernels and bundles the estimators and tests take from here
     "SurveyLinks", "TrackerDwell", "TrackLinks", "blocks_predict", "blocks_write_back", "joint_bias_record",
     "joint_predict", "joint_record", "joint_time_update", "joint_update", "point_updates", "road_pair_updates",
     "stale_blocks", "tracker_updates", "_fast_scratch", "_pair_scratch", "_pair_update", "_report_update",
-    "_road_pair_row",
+    "_road_pair_row", "PAIR_BEYOND_GATE", "PAIR_UPDATED",
 ]
 
 
@@ -132,11 +133,12 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
       and sensor s's biases (``_report_update``); where layout.own_only, the Schmidt update of
       the block alone (``_lowrank_row``: the optimal gain's block rows, the Joseph form for that
       gain; no other state's mean moves);
-    * a mover without a report (or not started): mu = c; a started mover with a report: if the
-      report lies beyond the gate under both IMM models (S over the joint state, the block at
-      each model's own prior: the smaller distance, as the decoupled oracle's gate) the problem
-      stops there (the block restarts in Python), else the update under each
-      IMM model and the collapse (``_pair_update``), the models' posteriors into models;
+    * a mover without a report (or not started): mu = c; a started mover with a report: the
+      update under each IMM model and the collapse (``_pair_update``), the models' posteriors
+      into models, unless the report lies beyond the gate under both IMM models (S over the
+      joint state, the block at each model's own prior: the smaller distance, as the decoupled
+      oracle's gate; ``_pair_update`` tells from the gains it computes): the problem then stops
+      there, nothing changed (the block restarts in Python);
     * a target with a report and no block yet: the problem stops there.
 
     dwell.stop[p]: the target where problem p stopped (T: it went through); dwell.n_used counts
@@ -164,7 +166,7 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
             for b in range(3):
                 R2[j, a, b] = R_meas[a, b]
     w = _measure_scratch()
-    PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the gate's (and the own-only update's)
+    PHt, S, Si = np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3))  # the own-only update's
     K, u = np.empty((n, 3)), np.empty((2, n))  # the own-only update's
     fast = _fast_scratch(n)
     xb_out = np.empty((2, 2))
@@ -197,20 +199,19 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
                     if own:
                         _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
                     else:
-                        _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True)
+                        _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True, False)
                 else:
-                    d2 = np.inf  # the gate's distance: the smaller over the IMM models
                     for j in range(2):
                         _road_measure(roads, m, xj[p, m, j, 0], xj[p, m, j, 1], sensor, bias, zp, Hl2[j], w)
                         for a in range(3):
                             y2[j, a] = z[p, t, a] - zp[a]
                         y2[j, 1] = _wrap(y2[j, 1])
-                        d2 = min(d2, _gate_d2(P[p], idx, Hl2[j], y2[j], R_meas, Pj[p, m, j], PHt, S, Si))
-                    if gate < d2 < np.inf:  # lost under both models: restart in Python
+                    done = _pair_update(x[p], P[p], idx, PairPrior(xj[p, m], Pj[p, m], c[p, m]), report, post, fast,
+                                        n, True, gate)
+                    if done == PAIR_BEYOND_GATE:  # lost under both models: restart in Python
                         stop[p] = t
                         break
-                    if _pair_update(x[p], P[p], idx, PairPrior(xj[p, m], Pj[p, m], c[p, m]), report, post, fast, n,
-                                    True):
+                    if done == PAIR_UPDATED:
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):
@@ -314,7 +315,7 @@ def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, grou
                 if own[p, f]:
                     _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
                 else:
-                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne, False)
+                    _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, ne, False, False)
                 continue
             for j in range(2):
                 _road_measure(roads, wr, xj[p, cb, j, 0], xj[p, cb, j, 1], sensor, bias, zp, Hl2[j], w)
@@ -330,7 +331,7 @@ def _tracker_updates_problems(p0, p1, states, blocks, links, dwell, sensor, grou
             if own[p, f]:
                 ok = _road_pair_row(x[p], P[p], idx, prior, report, True, post, pair)
             else:
-                ok = _pair_update(x[p], P[p], idx, prior, report, post, fast, ne, False)
+                ok = _pair_update(x[p], P[p], idx, prior, report, post, fast, ne, False, np.inf) == PAIR_UPDATED
             if ok:
                 for j in range(2):
                     mu[p, cb, j] = w_out[j]

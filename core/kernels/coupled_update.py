@@ -9,7 +9,8 @@ by ``core.kernels.coupled_steps``'s dwell updates).
 * the tracker's low-rank form with the Schmidt (own-only) option (``_lowrank_row``,
   ``_road_pair_row``; ``point_updates``, ``road_pair_updates`` over many rows, tested against
   ``coupled_tracker.lowrank_update``);
-* the lost-mover gate's distance over the joint state under one IMM model (``_gate_d2``).
+* the lost-mover gate: a road report's distance over the joint state under each IMM model,
+  from the gains of its update (``_pair_update``).
 
 The 3 x 3 inverses and quadratic forms are ``core.kernels.linalg``'s. Tests:
 ``tests/tracking/test_coupled_kernels.py``, ``tests/tracking/test_coupled_tracker.py``.
@@ -271,7 +272,9 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite):  # pragma:
     with ``indefinite`` (the oracle's NumPy reference: its LAPACK solve takes S as it is), else
     where det S > 0 (the tracker's reference, ``_lowrank_row``, updates unless det S <= 0): G =
     S^-1 Q, v = y, the decrease G' Q (to be symmetrised), the mean's update G' v again. ln |det
-    S| -inf: no update, nothing formed. Scratch S, Si (3, 3)."""
+    S| -inf: no update, nothing formed. Whitened, ln det S is left to the caller that wants it
+    (0 is returned; ``_chol_logdet(L)``): its three logarithms are a third of this function's
+    time, and a static report's update needs no likelihood. Scratch S, Si (3, 3)."""
     k = idx.size
     for r in range(3):
         for c in range(r + 1):
@@ -312,15 +315,23 @@ def _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite):  # pragma:
     v1 = (y[1] - l10 * v0) * i11
     v2 = (y[2] - l20 * v0 - l21 * v1) * i22
     v[0], v[1], v[2] = v0, v1, v2
-    return 2.0 * (math.log(l00) + math.log(l11) + math.log(l22)), v0 * v0 + v1 * v1 + v2 * v2, True
+    return 0.0, v0 * v0 + v1 * v1 + v2 * v2, True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chol_logdet(L):  # pragma: no cover - compiled
+    """ln det S = 2 sum ln L_ii of S's Cholesky factor L (3, 3) (``_whitened_gain``)."""
+    return 2.0 * (math.log(L[0, 0]) + math.log(L[1, 1]) + math.log(L[2, 2]))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _mirror(P, ne):  # pragma: no cover - compiled
-    """The upper triangle of P[:ne, :ne] copied onto the lower one."""
-    for a in range(ne):
-        for b in range(a + 1, ne):
-            P[b, a] = P[a, b]
+    """The upper triangle of P[:ne, :ne] copied onto the lower one, a row of it at a time (its
+    stores contiguous: half the time of writing it column by column)."""
+    for b in range(1, ne):
+        Pb = P[b]
+        for a in range(b):
+            Pb[a] = P[a, b]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -348,7 +359,7 @@ def _decrease(x, P, G, B, v, ne):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover - compiled
+def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite, likelihood):  # pragma: no cover - compiled
     """One report's EKF update of a joint state x (n,), P (n, n) (symmetric), in place: the
     Jacobian Hl (3, k) on the states idx (k,), innovation y (3,), noise R (3, 3). P - G' G (the
     optimal gain's K (P H')', which the Joseph form equals; ``_whitened_gain``), exactly
@@ -356,14 +367,17 @@ def _report_update(x, P, idx, Hl, y, R, w, ne, indefinite):  # pragma: no cover 
     later state is uncorrelated with them: its gain is 0, nothing there changes); with an
     indefinite S the same update through S^-1, symmetrised (``_whitened_gain``: always with
     ``indefinite``, else where det S > 0).
-    Returns ln N(y; 0, S) (with ln |det S|; -inf: no update, nothing changed). w:
-    ``_fast_scratch(n)``."""
+    Returns ln N(y; 0, S) (with ln |det S|; -inf: no update, nothing changed; without
+    ``likelihood``, which the dwell updates never use, ln |det S| is left out of it where S
+    is positive definite: ``_whitened_gain``). w: ``_fast_scratch(n)``."""
     Qs, Gs, _, L, v, _, _, S, Si = w
     Q, G = Qs[0], Gs[0]
     _hp_rows(P, idx, Hl, Q, ne)
     logdet, d2, white = _whitened_gain(Q, Hl, idx, R, y, L, v, G, ne, S, Si, indefinite)
     if logdet == -np.inf:
         return logdet
+    if white and likelihood:
+        logdet = _chol_logdet(L)
     if white:
         _decrease(x, P, G, G, v, ne)
     else:
@@ -388,15 +402,26 @@ def _collapse_any(P, s_w, w0, w1, A, M, d0, B, N, d1, ne):  # pragma: no cover -
                      - w1 * ((b0 * N0[b] + b1 * N1[b] + b2 * N2[b]) - db * d1[b]))
 
 
+PAIR_SKIPPED, PAIR_UPDATED, PAIR_BEYOND_GATE = 0, 1, 2
+"""What ``_pair_update`` did: nothing (a model's S singular), the update, or nothing because the
+report lies beyond the gate under both models."""
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: no cover - compiled
+def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite, gate):  # pragma: no cover - compiled
     """``_road_pair_row`` (not own) in the whitened form of ``_report_update``: a road report
     under each IMM model j (prior, ``PairPrior``: block idx[:2] at xb[j] (2,), Pb[j] (2, 2), the
     cross-covariances shared; report, ``PairReport``: Jacobian Hl[j] (3, k), innovation y[j],
     noise R[j] (3, 3)) on one joint state, then the moment-matched collapse, in place, on the
     active states [0, ne) (``_report_update``); the models' posteriors and weights into out
     (``PairPosterior``); False where a model's update is not made (``_report_update``; nothing
-    changed). The collapse sum_j w_j (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over
+    changed). gate: the lost-mover gate (``coupled.LOST_GATE``; inf: none): where the report's
+    distance y_j' S_j^-1 y_j (|L_j^-1 y_j|^2, S_j over the whole joint state, the block at model
+    j's own prior) is beyond it under both models (the smaller over the models whose S_j is
+    positive definite, none: not beyond), nothing changes and PAIR_BEYOND_GATE is returned
+    (the gate of ``_joint_update_problems``, from the gains the update computes anyway); else
+    PAIR_UPDATED, or PAIR_SKIPPED where a model's S is singular. The collapse
+    sum_j w_j (P - G_j' G_j + d_j d_j') (d_j = x_j - x) is one pass over
     P (exactly symmetric: sums of products u[a] u[b]; an indefinite S_j: G_j' Q_j, symmetrised);
     the block's 2 x 2 comes from each model's own prior (Pb[j] - G_j' G_j there). w:
     ``_fast_scratch(n)``."""
@@ -408,6 +433,8 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
     i0 = idx[0]
     white0 = True
     white1 = True
+    singular = False
+    d2_min = np.inf  # the gate's distance: the smaller over the positive definite S_j
     for j in range(2):
         _hp_rows(P, idx, Hl[j], Q[j], ne)
         for t in range(2):  # the block's columns: model j's own prior there
@@ -422,7 +449,11 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
                 Q[j, r, a] = acc
         logdet, d2, white = _whitened_gain(Q[j], Hl[j], idx, R[j], y[j], L, v, G[j], ne, S, Si, indefinite)
         if logdet == -np.inf:
-            return False
+            singular = True
+            continue
+        if white:
+            d2_min = min(d2_min, d2)
+            logdet = _chol_logdet(L)
         if j == 0:
             white0 = white
         else:
@@ -434,6 +465,10 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
             a = i0 + t
             xs[j, a] = xb[j, t] + (G[j, 0, a] * v0 + G[j, 1, a] * v1 + G[j, 2, a] * v2)
         lw[j] = math.log(max(c[j], 1e-300)) - 0.5 * (d2 + logdet + 3 * _LOG_2PI)
+    if gate < d2_min < np.inf:
+        return PAIR_BEYOND_GATE
+    if singular:
+        return PAIR_SKIPPED
     top = max(lw[0], lw[1])
     e0, e1 = math.exp(lw[0] - top), math.exp(lw[1] - top)
     tot = e0 + e1
@@ -468,38 +503,7 @@ def _pair_update(x, P, idx, prior, report, out, w, ne, indefinite):  # pragma: n
     for a in range(ne):
         x[a] = xm[a]
     w_out[0], w_out[1] = w0, w1
-    return True
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _gate_d2(P, idx, Hl, y, R, Pb, PHt, S, Si):  # pragma: no cover - compiled
-    """y' S^-1 y with S = Hl P[idx][:, idx] Hl' + R, the report's predicted covariance over the
-    whole joint state under one IMM model: the block (idx[:2]) at that model's Pb (2, 2), its
-    cross-covariances the joint's (shared by the models); inf where S is not positive definite
-    (the decoupled oracle's gate, ``gating.road_outside_gate``, skips such a model)."""
-    k = idx.size
-    for t in range(k):
-        a = idx[t]
-        for r in range(3):
-            acc = 0.0
-            for q in range(k):
-                v = Pb[t, q] if t < 2 and q < 2 else P[a, idx[q]]
-                acc += v * Hl[r, q]
-            PHt[a, r] = acc
-    for r in range(3):
-        for c in range(3):
-            acc = R[r, c]
-            for q in range(k):
-                acc += Hl[r, q] * PHt[idx[q], c]
-            S[r, c] = acc
-    for r in range(3):
-        for c in range(r + 1, 3):
-            v = 0.5 * (S[r, c] + S[c, r])
-            S[r, c] = v
-            S[c, r] = v
-    if inv3_spd(S, Si) == -np.inf:
-        return np.inf
-    return quad3(y, Si)
+    return PAIR_UPDATED
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

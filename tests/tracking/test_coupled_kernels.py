@@ -56,7 +56,7 @@ def test_the_whitened_report_update_equals_the_dense_joseph_update():
         H[0][:, idx] = Hl
         x_ref, P_ref = x[None].copy(), P[None].copy()
         ll_ref = coupled.joint_update(x_ref, P_ref, y[None], H, R)[0]
-        ll = ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n, True)
+        ll = ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n, True, True)
         np.testing.assert_allclose(x, x_ref[0], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(P, P_ref[0], rtol=1e-11, atol=1e-11)
         assert ll == pytest.approx(ll_ref, rel=1e-12)
@@ -85,7 +85,8 @@ def test_the_whitened_pair_update_equals_road_pair_row():
         x_ref, P_ref = x.copy(), P.copy()
         prior, report = ck.PairPrior(xb, Pb, c), ck.PairReport(Hl, y, R)
         assert ck._road_pair_row(x_ref, P_ref, idx, prior, report, False, ck.PairPosterior(*ref), ck._pair_scratch(n))
-        assert ck._pair_update(x, P, idx, prior, report, ck.PairPosterior(*out), ck._fast_scratch(n), n, False)
+        assert ck._pair_update(x, P, idx, prior, report, ck.PairPosterior(*out), ck._fast_scratch(n), n, False,
+                               np.inf) == ck.PAIR_UPDATED
         np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(P, P_ref, rtol=1e-11, atol=1e-11)
         for a, b in zip(out, ref, strict=True):
@@ -102,8 +103,8 @@ def test_the_updates_on_the_active_states_leave_the_uncorrelated_ones_and_equal_
     idx = np.concatenate([[14, 15], np.arange(5)]).astype(np.int64)
     Hl, y, R = rng.normal(size=(3, 7)), rng.normal(size=3), np.diag([4.0, 1e-2, 1.0])
     xa, Pa = x.copy(), P.copy()
-    ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n, False)
-    ck._report_update(xa, Pa, idx, Hl, y, R, ck._fast_scratch(n), ne, False)
+    ck._report_update(x, P, idx, Hl, y, R, ck._fast_scratch(n), n, False, False)
+    ck._report_update(xa, Pa, idx, Hl, y, R, ck._fast_scratch(n), ne, False, False)
     assert np.array_equal(xa, x) and np.array_equal(Pa, P)
 
 

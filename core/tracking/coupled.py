@@ -251,6 +251,11 @@ class CoupledEstimator:
         self.mi, self.is_static = mi, world.is_static
         self._ou_steps: dict = {}  # dt -> the biases' OU step (``BiasStep``)
         self.ground, self.roads = self.frame.kernel_arrays, self.table.kernel_arrays
+        # the dwell update's per-problem arrays, reused dwell after dwell (``_update_compiled``)
+        self.n_used = np.zeros(self.N, np.int64)
+        self._resume, self._stop = np.zeros(self.N, np.int64), np.empty(self.N, np.int64)
+        self._chunks = thread_chunks(self.N)  # the threads of the calling thread, which runs the loop
+        self._rec_views = None  # (out, its arrays viewed per problem, ``_record_compiled``)
 
     # -- helpers
 
@@ -351,16 +356,17 @@ class CoupledEstimator:
         """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target
         whose block must start, or a lost mover), the block starts here (``_start``) and the
         kernel resumes after it."""
-        s, N, T = dwell.sensor, self.N, self.T
-        self.n_used = np.zeros(N, np.int64)
-        rep = JointDwell(self.z, self.has, np.zeros(N, np.int64), np.empty(N, np.int64), self.n_used)
+        s, T = dwell.sensor, self.T
+        self.n_used[:] = 0
+        self._resume[:] = 0
+        rep = JointDwell(self.z, self.has, self._resume, self._stop, self.n_used)
         states = JointStates(self.x, self.P)
         mi = self.mi
         reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate
         beyond = np.zeros_like(reported)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
             joint_kernels.joint_update(states, self._models(), self._layout(), rep, dwell.sensor_state,
-                                       self.ground, self.roads, self.R_meas, s, LOST_GATE, thread_chunks(N))
+                                       self.ground, self.roads, self.R_meas, s, LOST_GATE, self._chunks)
             stopped = rep.stop < T
             if not stopped.any():
                 break
@@ -383,9 +389,9 @@ class CoupledEstimator:
             rep.resume[:] = np.where(stopped, rep.stop + 1, T)
         within = reported & ~beyond  # the reports within the gate: the history moves on
         if within.any():
-            self.out2[within] = self.out1[within]
-            self.out1[within] = False
-            self.t_report[within] = dwell.t_s
+            np.copyto(self.out2, self.out1, where=within)
+            np.copyto(self.out1, False, where=within)
+            np.copyto(self.t_report, dwell.t_s, where=within)
 
     def _update_numpy(self, dwell: Dwell) -> None:
         """The NumPy reference of ``_update_compiled``."""
@@ -563,10 +569,14 @@ class CoupledEstimator:
         """``coupled_steps.joint_record`` straight into the dwell's rows of ``out``."""
         k, L, R, T, S, N = dwell.k, self.L, self.R, self.T, self.S, self.N
         s = dwell.sensor
-        rec = JointRecord(_view(out.track_en[k], (N, T, 2)), out.track_P_en[k], _view(out.track_ven[k], (N, T, 2)),
-                          out.manoeuvre_prob[k], _view(out.track_nees[k], (N, T)),
-                          _view(out.track_nees_position[k], (N, T)), _view(out.bias_est[k], (N, S, N_BIAS)),
-                          _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], _view(out.bias_nees[k], (N,)))
+        if self._rec_views is None or self._rec_views[0] is not out:  # out's arrays per problem, viewed once
+            K = out.track_en.shape[0]
+            self._rec_views = (out, JointRecord(
+                _view(out.track_en, (K, N, T, 2)), out.track_P_en, _view(out.track_ven, (K, N, T, 2)),
+                out.manoeuvre_prob, _view(out.track_nees, (K, N, T)), _view(out.track_nees_position, (K, N, T)),
+                _view(out.bias_est, (K, N, S, N_BIAS)), _view(out.bias_sigma, (K, N, S, N_BIAS)), out.bias_P,
+                _view(out.bias_nees, (K, N))))
+        rec = JointRecord(*(a[k] for a in self._rec_views[1]))
         truth = JointTruth(self.world.truth_en_m[k], self.world.truth_road_state[k],
                            self.meas.bias_true[k][self.run_of, s])
         joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), self._layout(), truth, self.roads,

@@ -91,6 +91,7 @@ from core.models.measurement import ground_from_measurement
 from core.tracking.gating import LOST_COAST_S, LOST_GATE  # the decoupled oracle's own rule
 from core.tracking.parallel import thread_chunks
 from core.tracking.recording import road_states_record
+from core.tracking.typed_once import TypedOnce
 
 
 def predict_static(frame, noise, en, bias, dwell):
@@ -256,6 +257,12 @@ class CoupledEstimator:
         self._resume, self._stop = np.zeros(self.N, np.int64), np.empty(self.N, np.int64)
         self._chunks = thread_chunks(self.N)  # the threads of the calling thread, which runs the loop
         self._rec_views = None  # (out, its arrays viewed per problem, ``_record_compiled``)
+        # the per-dwell compiled calls, typed at their first call only (``typed_once``: every
+        # argument is one of the arrays above, the world's or the record's, or made the same way
+        # at every dwell)
+        self._joint_predict = TypedOnce(joint_kernels.joint_predict)
+        self._joint_update = TypedOnce(joint_kernels.joint_update)
+        self._joint_record = TypedOnce(joint_kernels.joint_record)
 
     # -- helpers
 
@@ -281,8 +288,8 @@ class CoupledEstimator:
             step = self._ou_steps.get(dt)
             if step is None:  # a few distinct steps between dwells: each computed once
                 step = self._ou_steps[dt] = BiasStep(*ou_transition(dt, self.tau_b, self.sigma_b), self.S)
-            joint_kernels.joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
-                                        self.started[:, self.mi], self.motion, float(dt))
+            self._joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
+                                self.started[:, self.mi], self.motion, float(dt))
         else:
             self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
         self.t_target += time.perf_counter() - t0
@@ -365,8 +372,8 @@ class CoupledEstimator:
         reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate
         beyond = np.zeros_like(reported)
         while True:  # a few rounds: one per start (each target's first report, a rare restart)
-            joint_kernels.joint_update(states, self._models(), self._layout(), rep, dwell.sensor_state,
-                                       self.ground, self.roads, self.R_meas, s, LOST_GATE, self._chunks)
+            self._joint_update(states, self._models(), self._layout(), rep, dwell.sensor_state,
+                               self.ground, self.roads, self.R_meas, s, LOST_GATE, self._chunks)
             stopped = rep.stop < T
             if not stopped.any():
                 break
@@ -579,8 +586,7 @@ class CoupledEstimator:
         rec = JointRecord(*(a[k] for a in self._rec_views[1]))
         truth = JointTruth(self.world.truth_en_m[k], self.world.truth_road_state[k],
                            self.meas.bias_true[k][self.run_of, s])
-        joint_kernels.joint_record(JointStates(self.x, self.P), self._models(), self._layout(), truth, self.roads,
-                                   s, rec)
+        self._joint_record(JointStates(self.x, self.P), self._models(), self._layout(), truth, self.roads, s, rec)
         out.track_valid[k] = self.valid.reshape(L, R, T)
         out.n_fiducials[k] = self.n_used.reshape(L, R)
 

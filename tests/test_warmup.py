@@ -16,7 +16,10 @@ REACHED = {
     "basics": [("core.kernels.steps", "bias_step"), ("core.kernels.steps", "road_update"),
                ("core.evaluation.pcrlb", "_advance")],
     "tracker": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
-                ("core.evaluation.metrics", "gospa_pairs")],
+                ("core.evaluation.metrics", "gospa_pairs"),
+                # the phase-by-phase path's own kernels (tracker.FUSED off: tests/tracking/test_dwell.py and others)
+                ("core.tracking.gating", "gate_reports"), ("core.tracking.track_management", "_manage"),
+                ("core.tracking.hypotheses", "mht_branch"), ("core.tracking.hypotheses", "gnn_assign")],
     "coupled": [("core.kernels.coupled_steps", "joint_update"), ("core.kernels.coupled_steps", "tracker_updates")],
 }
 
@@ -36,6 +39,24 @@ def test_each_group_reaches_its_kernels():
     counts = json.loads(r.stdout.strip().splitlines()[-1])
     for group, kernels in REACHED.items():
         assert all(n >= 1 for n in counts[group]), (group, list(zip(kernels, counts[group], strict=True)))
+
+
+def test_tracker_path_sets_fused_for_the_block_and_restores_it():
+    from core.tracking import tracker
+
+    before = tracker.FUSED
+    with warmup.tracker_path("phases"):
+        assert tracker.FUSED is False
+    assert tracker.FUSED is before
+    with pytest.raises(RuntimeError), warmup.tracker_path("fused"):  # restored after an error too
+        assert tracker.FUSED is True
+        tracker.FUSED = "changed"
+        raise RuntimeError
+    assert tracker.FUSED is before
+    with pytest.raises(ValueError, match=r"tracker path 'phase': must be 'fused' or 'phases'"), \
+            warmup.tracker_path("phase"):
+        pass
+    assert tracker.FUSED is before
 
 
 def test_unknown_groups_are_refused_by_name():

@@ -26,22 +26,32 @@ about 0.15 s of each ``gmti-bias run``. ``gmti-bias compile`` does both.
 """
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 from pathlib import Path
 
-WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
-    "basics": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")),),
-    "tracker": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks")),
-                ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"))),
+WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...], str], ...]] = {
+    "basics": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
+                "fused"),),
+    "tracker": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
+                 "fused"),
+                ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
+                 "fused"),
+                ("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
+                 "phases"),
+                ("paper_eds1_clutter.toml", "gnn", ("bias_comp", "surveyed", "tracks"), "phases")),
     "coupled": (("paper_eds1.toml", "oracle", ("ignore", "consider", "surveyed@coupled",
-                                               "non_surveyed+tracks@coupled")),
-                ("paper_eds1_clutter.toml", "mht", ("ignore", "consider", "surveyed@coupled")),
-                ("paper_eds1_clutter.toml", "gnn", ("consider", "surveyed@coupled"))),
+                                               "non_surveyed+tracks@coupled"), "fused"),
+                ("paper_eds1_clutter.toml", "mht", ("ignore", "consider", "surveyed@coupled"), "fused"),
+                ("paper_eds1_clutter.toml", "gnn", ("consider", "surveyed@coupled"), "fused")),
 }
-"""Group name: (scenario file in scenarios/, association, modes) of each computation it runs. The
-coupled group's runs with a tracker come last: by then the tracker group has (mostly) cached the
-tracker's kernels, which they call too."""
+"""Group name: (scenario file in scenarios/, association, modes, tracker path) of each computation
+it runs. The tracker path is "fused" (the tracker's default, ``tracker.FUSED``: a dwell's phases in
+two compiled calls) or "phases" (``FUSED`` off: each phase its own kernel, the path the tracking
+tests check against their references and the fused dwell against; without these two runs each
+test process compiled its kernels cold). The coupled group's runs with a tracker come last: by
+then the tracker group has (mostly) cached the tracker's kernels, which they call too."""
 
 WARMUP_STAGES: tuple[tuple[str, ...], ...] = (("basics",), ("tracker", "coupled"))
 """The groups of each stage, in order; a stage's groups run side by side, after the stage before."""
@@ -78,12 +88,29 @@ def warm_group(group: str) -> float:
     check_group(group)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (scenario, association, modes) in enumerate(WARMUP_GROUPS[group]):
+        for i, (scenario, association, modes, path) in enumerate(WARMUP_GROUPS[group]):
             scn = api.load_scenario(api.SCENARIO_DIR / scenario)
             scn = api.with_overrides(scn, **{"tracker.association": association, "time.end_s": WARMUP_END_S})
-            res = api.run(scn, modes, runs=2, seed=1)
+            with tracker_path(path):
+                res = api.run(scn, modes, runs=2, seed=1)
             res.write(Path(tmp) / str(i), [o for o in OUTPUTS if o != "png"])
     return time.perf_counter() - t0
+
+
+@contextlib.contextmanager
+def tracker_path(path: str):
+    """Run the block with the tracker's dwell on ``path`` ("fused": ``tracker.FUSED`` on, the
+    default; "phases": off), and ``FUSED`` as it was afterwards; ValueError for another path."""
+    if path not in ("fused", "phases"):
+        raise ValueError(f"tracker path {path!r}: must be 'fused' or 'phases'")
+    from core.tracking import tracker
+
+    before = tracker.FUSED
+    tracker.FUSED = path == "fused"
+    try:
+        yield
+    finally:
+        tracker.FUSED = before
 
 
 def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]:

@@ -126,7 +126,17 @@ def test_local_workers_share_the_cores_for_numbas_threads():
     assert dict(os.environ) == environ
 
 
-def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def sweep_points():
+    """SWEEP's two points (bias.range_sigma_m 3.0 and 9.0) computed by api.run in this process at
+    the sweep's modes, runs and seed: value -> Results.summary(). Both sweep tests below compare
+    their tables with these (computed once for the two)."""
+    base = api.load_scenario(PAPER)
+    return {value: api.run(api.with_overrides(base, **{"bias.range_sigma_m": value}), ["bias_comp", "surveyed"],
+                           runs=2, seed=5).summary() for value in (3.0, 9.0)}
+
+
+def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys, sweep_points):
     # each point's 2 runs split into two tasks of one run and merged (the resumed call below, in
     # one task per point, finds the same point files: the split is not part of a point's name)
     path = _write(tmp_path, SWEEP.replace("seed = 5", "seed = 5\nruns_per_task = 1"))
@@ -139,11 +149,8 @@ def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys)
     if (out / "sweep.parquet").exists():
         pd.testing.assert_frame_equal(pd.read_parquet(out / "sweep.parquet"), table, check_dtype=False)
     assert list(table.columns[:3]) == ["bias.range_sigma_m", "mode", "target"]
-    base = api.load_scenario(PAPER)
     for value in (3.0, 9.0):
-        res = api.run(api.with_overrides(base, **{"bias.range_sigma_m": value}), ["bias_comp", "surveyed"],
-                      runs=2, seed=5)
-        want = res.summary()
+        want = sweep_points[value]
         got = table[table["bias.range_sigma_m"] == value].drop(columns="bias.range_sigma_m").reset_index(drop=True)
         assert "all_movers" in set(got["target"]) and len(got) == len(want)
         for col in ("rms_htle_m", "rms_htle_lo_m", "rms_htle_hi_m", "pcrlb_m", "runs", "bias_nees_in_band"):
@@ -209,7 +216,8 @@ def test_a_worker_keeps_a_points_draw_within_its_byte_limit(monkeypatch):
 
 def _split_and_whole(scn, modes, runs, per, target="all_movers"):
     """A point's rows in one task (``run_point``) and split into chunks of at most ``per`` runs,
-    merged (``sweep_tasks``), the chunks handed to the merge out of order."""
+    merged (``sweep_tasks``), the chunks handed to the merge out of order; and the chunks (the
+    merge reads them and leaves them as they were)."""
     from core.commands import sweep_tasks
     from core.commands.sweep import run_point
 
@@ -218,7 +226,7 @@ def _split_and_whole(scn, modes, runs, per, target="all_movers"):
     assert len(chunks) >= 2
     split = sweep_tasks.merge_point(scn, modes, runs, 5, target, *chunks[::-1])
     assert "error" not in whole, whole
-    return pd.DataFrame(whole["rows"]), pd.DataFrame(split["rows"])
+    return pd.DataFrame(whole["rows"]), pd.DataFrame(split["rows"]), chunks
 
 
 COUPLED_SPLIT_RTOL = 1e-10
@@ -233,8 +241,9 @@ def test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit():
     coupled lane among the modes, the median-track rows too) give one task's summary exactly:
     the same measurements per run (one draw, kept), the same estimates, and the means and the
     bootstrap intervals from the merged per-run values (the coupled lane to its rounding)."""
-    whole, split = _split_and_whole(api.load_scenario(PAPER), ["bias_comp", "surveyed", "tracks", "surveyed@coupled"],
-                                    5, 2, target="median_track")
+    whole, split, _ = _split_and_whole(api.load_scenario(PAPER),
+                                       ["bias_comp", "surveyed", "tracks", "surveyed@coupled"], 5, 2,
+                                       target="median_track")
     assert len(whole) and np.isfinite(whole["rms_htle_lo_m"]).any()  # intervals over the runs exist
     decoupled = ~whole["mode"].str.endswith("@coupled")
     pd.testing.assert_frame_equal(split[decoupled], whole[decoupled], check_exact=True)
@@ -287,11 +296,10 @@ def test_a_split_point_under_gnn_on_the_clutter_file_gives_one_tasks_numbers():
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": "gnn"})
     modes = ["bias_comp", "tracks"]
-    whole, split = _split_and_whole(scn, modes, 3, 2)
+    whole, split, chunks = _split_and_whole(scn, modes, 3, 2)  # the chunks of run_chunks(3, 2), merged again below
     assert np.isfinite(whole["gospa_m"]).any()
     pd.testing.assert_frame_equal(split, whole, check_exact=True)
     one = api.run(scn, modes, runs=3, seed=5).est.tracker
-    chunks = [sweep_tasks.run_chunk(scn, modes, 3, 5, a, b) for a, b in sweep_tasks.run_chunks(3, 2)]
     merged = sweep_tasks.merge_runs(api.parse_modes(modes), chunks, 3).tracker
     assert len(one.fiducial_log) > 100 and np.array_equal(merged.fiducial_log, one.fiducial_log)
     for name in (*sweep_tasks.TRACKER_RUNS_AXIS, *sweep_tasks.TRACKER_COUNTS):
@@ -454,7 +462,7 @@ def _free_port() -> int:
 
 
 @pytest.mark.slow
-def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(tmp_path):
+def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(tmp_path, sweep_points):
     """`dask scheduler` and two `dask worker` processes on 127.0.0.1 (as a cluster of other
     machines would run them): the same sweep gives the same table as a local cluster, and each
     point equals api.run at the same settings and seed."""
@@ -493,10 +501,8 @@ def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(t
         assert (local.computed, local.failed) == (2, [])
         got = pd.read_parquet(tmp_path / "remote" / "sweep.parquet")
         pd.testing.assert_frame_equal(got, pd.read_parquet(tmp_path / "local" / "sweep.parquet"))
-        base = api.load_scenario(PAPER)
         for value in (3.0, 9.0):
-            want = api.run(api.with_overrides(base, **{"bias.range_sigma_m": value}), ["bias_comp", "surveyed"],
-                           runs=2, seed=5).summary()
+            want = sweep_points[value]
             rows = got[got["bias.range_sigma_m"] == value].reset_index(drop=True)
             np.testing.assert_allclose(rows["rms_htle_m"].to_numpy(float), want["rms_htle_m"].to_numpy(float),
                                        rtol=ACROSS_PROCESSES_RTOL)

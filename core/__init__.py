@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
+
+from core.kernels import cache_folder as _kernel_cache
 
 # numba runs its parallel kernels on GNU OpenMP here (its "omp" threading layer), whose waiting
 # threads spin. Two processes spinning on the same cores (the dashboard beside a command-line run,
@@ -13,6 +16,12 @@ import os
 # waiters (README, "Speed"). Waiting threads sleep unless the user chose otherwise; libgomp reads
 # this when it loads, at numba's first parallel kernel, so it is set before anything imports numba.
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+# numba checks a cached kernel against its own file only, so a kernel keeps a changed callee's old
+# code; the cache folder is keyed by every kernel source instead (core/kernels/cache_folder.py).
+# Set before anything of the project imports numba; numba imported earlier reads it again.
+if _kernel_cache.use_kernel_cache() and "numba.core.config" in sys.modules:
+    sys.modules["numba.core.config"].reload_config()
 
 
 def __getattr__(name: str):

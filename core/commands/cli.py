@@ -198,9 +198,12 @@ def _cmd_consistency(args) -> int:
 def _cmd_compile(args) -> int:
     # as ``sweep``: a Dask job over the facade (core.commands.warmup uses core.api)
     from core.commands.warmup import compile_bytecode, compile_kernels
+    from core.kernels.cache_folder import remove_stale_caches
 
     t0 = time.perf_counter()
     bytecode = compile_bytecode()
+    for stale in remove_stale_caches():  # the kernels of sources changed since (core.kernels.cache_folder)
+        print(f"removed the compiled kernels of older sources: {stale}")
     seconds = compile_kernels(args.workers)
     print("compiled: " + ", ".join(f"{group} {s:.1f} s" for group, s in seconds.items())
           + f"; {time.perf_counter() - t0:.1f} s in all (cached for later runs)"

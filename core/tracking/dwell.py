@@ -25,8 +25,9 @@ the tracker types each call's arguments at its first call only (``typed_once.Typ
 dispatcher would type the bundles' every array at every call).
 
 numba's cache keys a kernel on its own file: a change in a module whose kernels these call (the
-phases' modules) leaves the cached kernels here as they were compiled until this file changes too
-(or ``core/tracking/__pycache__/dwell.*`` is removed).
+phases' modules) would leave the cached kernels here as they were compiled; the project's cache
+folder is therefore keyed by every kernel source (``core.kernels.cache_folder``), so any such
+change compiles them again.
 
 The bundles below are flat (arrays and numbers): numba's parallel loop passes its body neither a
 bundle nested in a bundle nor one built in the kernel, so the per-problem functions rebuild the

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib
 import os
-import sys
 
 from core.kernels import cache_folder as _kernel_cache
 
@@ -19,9 +18,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 # numba checks a cached kernel against its own file only, so a kernel keeps a changed callee's old
 # code; the cache folder is keyed by every kernel source instead (core/kernels/cache_folder.py).
-# Set before anything of the project imports numba; numba imported earlier reads it again.
-if _kernel_cache.use_kernel_cache() and "numba.core.config" in sys.modules:
-    sys.modules["numba.core.config"].reload_config()
+# Set before anything of the project imports numba (numba reads it at its import; a process that
+# imported numba before core keeps numba's per-file cache). numba's configuration is not reloaded
+# here: a reload also re-reads NUMBA_NUM_THREADS, which a Dask worker receives after its import of
+# numba, and numba refuses a new thread count once its threads run ("Cannot set
+# NUMBA_NUM_THREADS to a different value once the threads have been launched", measured in
+# gmti-bias compile's workers).
+_kernel_cache.use_kernel_cache()
 
 
 def __getattr__(name: str):

@@ -126,6 +126,41 @@ def test_local_workers_share_the_cores_for_numbas_threads():
     assert dict(os.environ) == environ
 
 
+def test_workers_of_a_main_module_that_imports_numba_run_their_share_of_threads(tmp_path):
+    """The same share of numba's threads when the main module imports numba (as the gmti-bias
+    console script does, through app.cli): each spawned worker imports it again before Dask's
+    ``env`` reaches it, so numba read the default count, ran that many threads, and its next
+    compilation failed ("Cannot set NUMBA_NUM_THREADS ... once the threads have been launched",
+    in gmti-bias compile). The expected count is the one ``_client`` documents."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "main_imports_numba.py"
+    script.write_text(
+        "import app.cli  # noqa: F401 - the console script's import, in every spawned worker too\n"
+        "def probe():\n"
+        "    import numba\n"
+        "    from numba import njit\n"
+        "    threads = (numba.config.NUMBA_NUM_THREADS, numba.get_num_threads())\n"
+        "    njit(lambda x: x + 1)(1)  # a compilation after the threads run\n"
+        "    return threads\n"
+        "if __name__ == '__main__':\n"
+        "    from core.commands.sweep import _client, _close\n"
+        "    c = _client(None, 2)\n"
+        "    try:\n"
+        "        print(sorted(c.run(probe).values()))\n"
+        "    finally:\n"
+        "        _close(c)\n")
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(script)], cwd=root, capture_output=True, text=True, timeout=240,
+                       env={**os.environ, "PYTHONPATH": str(root)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    want = max(1, (os.cpu_count() or 1) // 2)
+    assert r.stdout.strip().splitlines()[-1] == str([(want, want), (want, want)]), r.stdout
+
+
 @pytest.fixture(scope="module")
 def sweep_points():
     """SWEEP's two points (bias.range_sigma_m 3.0 and 9.0) computed by api.run in this process at

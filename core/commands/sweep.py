@@ -402,6 +402,12 @@ def _client(scheduler: str | None, workers: int | None):
     n = workers or os.cpu_count() or 1
     numba_threads = max(1, (os.cpu_count() or 1) // n)
     environ = dict(os.environ)
+    # the workers inherit it at their start: Dask's own ``env`` reaches a worker only after its
+    # main module's imports, and where those import numba (the gmti-bias console script imports
+    # app.cli, so core and numba) numba had read the default thread count, ran that many threads,
+    # and failed at its next compilation ("Cannot set NUMBA_NUM_THREADS to a different value once
+    # the threads have been launched": gmti-bias compile)
+    os.environ["NUMBA_NUM_THREADS"] = str(numba_threads)
     try:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, silence_logs=logging.ERROR,

@@ -7,7 +7,7 @@ the callee's old code, silently. (Found in this project: ``dwell.select_update_m
 from the cache the global hypotheses of before a change to ``global_hypotheses.py``.)
 
 So ``core`` points numba's cache (``NUMBA_CACHE_DIR``) at a folder named by a digest of the source
-of every module of ``core`` that mentions numba (``kernel_source_key``): any change to any kernel
+of every module of ``core`` that imports numba (``kernel_source_key``): any change to any kernel
 source gives a new folder, and every kernel is compiled again, once, from the changed sources. A
 change to other modules (the command line, the docs strings of the facade) keeps the folder. The
 folder is ``core/__pycache__/numba-<key>`` where ``core`` is writable (a checkout, an editable
@@ -29,12 +29,13 @@ PREFIX = "numba-"
 
 
 def kernel_source_key(root: Path = CORE) -> str:
-    """16 hex digits of the SHA-256 of every ``*.py`` under ``root`` whose text mentions numba
-    (its path relative to root, then its bytes), in path order."""
+    """16 hex digits of the SHA-256 of every ``*.py`` under ``root`` that imports numba (its text
+    holds ``import numba`` or ``from numba``: the modules whose kernels numba compiles; its path
+    relative to root, then its bytes), in path order."""
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         data = path.read_bytes()
-        if b"numba" in data:
+        if b"import numba" in data or b"from numba" in data:
             h.update(path.relative_to(root).as_posix().encode() + b"\0" + data + b"\0")
     return h.hexdigest()[:16]
 

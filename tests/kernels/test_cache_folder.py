@@ -1,5 +1,5 @@
 """numba's cache keyed by the kernel sources (core.kernels.cache_folder): a change to any module
-that mentions numba gives a new cache folder, so no cached kernel keeps a changed callee's old
+that imports numba gives a new cache folder, so no cached kernel keeps a changed callee's old
 code; other changes keep it; a user's NUMBA_CACHE_DIR is kept; stale folders are removed only beside
 the project's own. Expected values: the folders and keys the functions are documented to give."""
 import os

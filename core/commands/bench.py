@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 from core import api
-from core.commands.bench_measurement import target_measurement
+from core.commands.bench_measurement import stonesoup_measurement_class, target_measurement
 from core.commands.plan import plan_bench
 from core.estimation.parameters import filter_settings, road_table
 from core.evaluation.files import OUTPUTS
@@ -103,8 +103,6 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     Jacobian). Needs ``pip install -e '.[bench]'`` (stonesoup)."""
     import datetime
 
-    from stonesoup.base import Property
-    from stonesoup.models.measurement.nonlinear import NonLinearGaussianMeasurement
     from stonesoup.models.transition.linear import ConstantVelocity
     from stonesoup.predictor.kalman import ExtendedKalmanPredictor
     from stonesoup.types.array import CovarianceMatrix, StateVector
@@ -113,21 +111,7 @@ def stonesoup_loop_us(res: api.Results, max_dwells: int = 300) -> float:
     from stonesoup.types.state import GaussianState
     from stonesoup.updater.kalman import ExtendedKalmanUpdater
 
-    class GMTIMeasurement(NonLinearGaussianMeasurement):
-        """Range, azimuth, range-rate of a ground state through given h and dh/dx."""
-
-        hx: object = Property(doc="h(x) -> (3,)")
-        hjac: object = Property(doc="dh/dx (3, 2)")
-
-        @property
-        def ndim_meas(self) -> int:
-            return 3
-
-        def function(self, state, noise=False, **kwargs):
-            return StateVector(self.hx(np.asarray(state.state_vector, float).ravel()))
-
-        def jacobian(self, state, **kwargs):
-            return np.asarray(self.hjac(np.asarray(state.state_vector, float).ravel()))
+    GMTIMeasurement = stonesoup_measurement_class()
 
     w, m, scn = res.world, res.meas, res.scenario
     table = road_table(w)

@@ -3,6 +3,8 @@
 the project's ``measure`` at the ground point of the target's state, without bias."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from core.models.measurement import measure
@@ -35,3 +37,31 @@ def target_measurement(w, table, mover_of, j: int, k: int):
         RdX, Rd2X = Rs @ dX, Rs @ d2X
         return np.stack([dd @ RdX + dv @ Rd2X * x[1], dv @ RdX], axis=-1)
     return hx, hjac
+
+
+@functools.cache
+def stonesoup_measurement_class():
+    """Stone Soup's ``NonLinearGaussianMeasurement`` for the comparison loops: range, azimuth,
+    range-rate of a ground state through given h and dh/dx (``target_measurement``'s pair), the
+    Jacobian analytic. Built on first use (stonesoup is imported only by the benches)."""
+    from stonesoup.base import Property
+    from stonesoup.models.measurement.nonlinear import NonLinearGaussianMeasurement
+    from stonesoup.types.array import StateVector
+
+    class GMTIMeasurement(NonLinearGaussianMeasurement):
+        """Range, azimuth, range-rate of a ground state through given h and dh/dx."""
+
+        hx: object = Property(doc="h(x) -> (3,)")
+        hjac: object = Property(doc="dh/dx (3, 2)")
+
+        @property
+        def ndim_meas(self) -> int:
+            return 3
+
+        def function(self, state, noise=False, **kwargs):
+            return StateVector(self.hx(np.asarray(state.state_vector, float).ravel()))
+
+        def jacobian(self, state, **kwargs):
+            return np.asarray(self.hjac(np.asarray(state.state_vector, float).ravel()))
+
+    return GMTIMeasurement

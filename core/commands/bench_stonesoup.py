@@ -51,7 +51,6 @@ def stonesoup_gnn_us(res: api.Results, max_dwells: int = 200, gate_sigma: float 
     from stonesoup.hypothesiser.base import Hypothesiser
     from stonesoup.hypothesiser.distance import DistanceHypothesiser
     from stonesoup.measures import Mahalanobis
-    from stonesoup.models.measurement.nonlinear import NonLinearGaussianMeasurement
     from stonesoup.models.transition.linear import (
         CombinedLinearGaussianTransitionModel,
         ConstantVelocity,
@@ -64,23 +63,9 @@ def stonesoup_gnn_us(res: api.Results, max_dwells: int = 200, gate_sigma: float 
     from stonesoup.types.track import Track
     from stonesoup.updater.kalman import ExtendedKalmanUpdater
 
-    from core.commands.bench_measurement import target_measurement
+    from core.commands.bench_measurement import stonesoup_measurement_class, target_measurement
 
-    class GMTIMeasurement(NonLinearGaussianMeasurement):
-        """Range, azimuth, range-rate of a track's ground state through given h and dh/dx."""
-
-        hx: object = Property(doc="h(x) -> (3,)")
-        hjac: object = Property(doc="dh/dx (3, 2)")
-
-        @property
-        def ndim_meas(self) -> int:
-            return 3
-
-        def function(self, state, noise=False, **kwargs):
-            return StateVector(self.hx(np.asarray(state.state_vector, float).ravel()))
-
-        def jacobian(self, state, **kwargs):
-            return np.asarray(self.hjac(np.asarray(state.state_vector, float).ravel()))
+    GMTIMeasurement = stonesoup_measurement_class()
 
     class _PerTrackHypothesiser(Hypothesiser):
         """Each track's own ``DistanceHypothesiser`` (its own measurement model)."""

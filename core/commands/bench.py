@@ -187,15 +187,18 @@ def coupled_figures(scenario_path=api.DEFAULT_SCENARIO, associations=COUPLED_ASS
 
 
 DENSE_COUPLED_SCENARIO = "sweeps/variants/dense_100.toml"
+DENSE_RATIO_RUNS = 8
+"""Runs of the dense grid's all-movers / median-track ratio and its Monte-Carlo interval."""
 
 
-def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 2) -> dict:
+def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 2,
+                         ratio_runs: int = DENSE_RATIO_RUNS) -> dict:
     """``tracks@coupled`` on the 100-mover dense grid, one run (oracle; the goal: <= 10 s), the
     best of ``repeats`` wall times of ``api.run`` (the world built before), beside the decoupled
-    ``tracks``; and, for each, the all-movers RMS HTLE against the median track's (per-run RMS
-    over the window, ``core.commands.sweep.median_track_rows``; goal: within 1.5x)."""
-    from core.commands.sweep import median_track_rows
-
+    ``tracks``; and, for each, the all-movers RMS HTLE against the median track's over
+    ``ratio_runs`` runs (``Results.all_movers_over_median_track``, with its run-bootstrap 95 %
+    interval; goal: within 1.5x) and run 0's worst track error with what the track claimed there
+    and how long its target had gone without a report (``Results.worst_track_error``)."""
     scn = api.load_scenario(api.SCENARIO_DIR / scenario)
     api.run(scn, ("tracks", "tracks@coupled"), runs=1, seed=1)  # compile, build the world
     out = {}
@@ -203,13 +206,18 @@ def dense_coupled_figure(scenario: str = DENSE_COUPLED_SCENARIO, repeats: int = 
         best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            res = api.run(scn, (mode,), runs=1, seed=1)
+            api.run(scn, (mode,), runs=1, seed=1)
             best = min(best, time.perf_counter() - t0)
-        allm, med = res.mean_rms_htle(mode), median_track_rows(res, 1, resamples=1)[0]["rms_htle_m"]
-        out[mode] = {"seconds": best, "all_movers_m": allm, "median_track_m": med, "ratio": allm / med}
+        res = api.run(scn, (mode,), runs=ratio_runs, seed=1)
+        r, worst = res.all_movers_over_median_track(mode), res.worst_track_error(mode)
+        out[mode] = {"seconds": best, "all_movers_m": r["all_movers_m"], "median_track_m": r["median_track_m"],
+                     "ratio": r["ratio"], "ratio_lo": r["lo"], "ratio_hi": r["hi"], "worst": worst}
         print(f"dense grid ({len(scn.targets)} movers), {mode}, 1 run: {best:.2f} s (best of {repeats}; goal <= 10 s "
-              f"for tracks@coupled); all-movers RMS HTLE {allm:.2f} m against the median track's {med:.2f} m "
-              f"(x{allm / med:.2f}; goal <= 1.5)")
+              f"for tracks@coupled); over {ratio_runs} runs the all-movers RMS HTLE {r['all_movers_m']:.2f} m against "
+              f"the median track's {r['median_track_m']:.2f} m: x{r['ratio']:.2f} (95 % {r['lo']:.2f}-{r['hi']:.2f}; "
+              f"runs alone {r['per_run'].min():.2f}-{r['per_run'].max():.2f}; goal <= 1.5); run 0's worst track "
+              f"error {worst['error_m']:.0f} m ({worst['target']}, {worst['time_s']:.1f} s, "
+              f"{worst['since_report_s']:.1f} s after its last report), claimed sigma {worst['claimed_m']:.1f} m")
     return out
 
 

@@ -55,6 +55,57 @@ def mean_rms_htle(res: ResultData, mode: str, target: str = "all_movers") -> flo
     return float(time_average(curve, res.times_s, *res.window()))
 
 
+def all_movers_over_median_track(res: ResultData, mode: str, resamples: int = 1000, seed: int = 0) -> dict:
+    """How much the worst tracks rule the all-movers figure: the time-averaged RMS HTLE over
+    runs and movers (``mean_rms_htle``) over the median, over runs and movers, of each mover
+    track's RMS HTLE over the window (``tables.track_quality_columns``' rms_htle_m), with its
+    95 % percentile interval from ``resamples`` bootstrap resamples of whole runs (numerator
+    and denominator from the same resample; ``default_rng([0xA11, seed])``; NaN with one run).
+    dict: ratio, lo, hi, all_movers_m, median_track_m, per_run (R,) each run's ratio alone."""
+    from core.evaluation.intervals import percentile_interval
+
+    li = res.mode_names.index(mode)
+    h = res.htle[:, li][..., res.reported_targets[0]]  # (K, R, T)
+    window = res.window()
+    track = np.sqrt(nanmean(h[window_mask(res.times_s, *window)] ** 2, axis=0))  # (R, T)
+
+    def ratio(runs):
+        curve = rms(h[:, runs].reshape(h.shape[0], -1), axis=-1)
+        allm = float(time_average(curve, res.times_s, *window))
+        med = float(np.nanmedian(track[runs])) if np.isfinite(track[runs]).any() else float("nan")
+        return allm / med, allm, med
+
+    R = h.shape[1]
+    point, allm, med = ratio(np.arange(R))
+    lo = hi = float("nan")
+    if R >= 2:
+        pick = np.random.default_rng([0xA11, int(seed)]).integers(R, size=(resamples, R))
+        lo, hi = (float(v) for v in percentile_interval(np.array([ratio(p)[0] for p in pick])))
+    per_run = np.array([ratio(np.array([r]))[0] for r in range(R)])
+    return {"ratio": point, "lo": lo, "hi": hi, "all_movers_m": allm, "median_track_m": med, "per_run": per_run}
+
+
+def worst_track_error(res: ResultData, mode: str, run: int = 0) -> dict:
+    """The largest HTLE of any reported track of one run over the window, and what the track
+    claimed there: dict target, time_s, error_m, claimed_m (sqrt of the trace of its (e, n)
+    covariance; the result keeps it for its first runs only: run < covariance runs), and
+    since_report_s, the time since the target's last detected report before that dwell (the
+    dwell's own counts; inf if none)."""
+    li = res.mode_names.index(mode)
+    idx = res.reported_targets[0]
+    m = window_mask(res.times_s, *res.window())
+    h = np.where(m[:, None], res.htle[:, li, run][:, idx], np.nan)  # (K, T)
+    if not np.isfinite(h).any():
+        raise ValueError(f"mode {mode!r}, run {run}: no track of a reported target in the window")
+    k, t = np.unravel_index(np.nanargmax(h), h.shape)
+    j = int(idx[t])
+    seen = np.flatnonzero(res.meas.detected[: k + 1, run, j])
+    P = res.est.track_P_en[k, li, run, j]
+    return {"target": res.world.target_names[j], "time_s": float(res.times_s[k]), "error_m": float(h[k, t]),
+            "claimed_m": float(np.sqrt(np.trace(P))),
+            "since_report_s": float(res.times_s[k] - res.times_s[seen[-1]]) if seen.size else float("inf")}
+
+
 def tracked_share(res: ResultData, mode: str, target: str = "all_movers") -> float:
     """Share of the window's (start_s..end_s) dwells at which a target had a track, over
     all runs: 1 when tracked throughout, 0 when never (its RMS HTLE is then NaN). For the

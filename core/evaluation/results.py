@@ -106,6 +106,15 @@ class Results:
         """Time-averaged RMS HTLE (m) of a mode for a target or the aggregate (``result_metrics.mean_rms_htle``)."""
         return result_metrics.mean_rms_htle(self, mode, target)
 
+    def all_movers_over_median_track(self, mode: str, resamples: int = 1000, seed: int = 0) -> dict:
+        """The all-movers RMS HTLE over the median track's, with its run-bootstrap interval
+        (``result_metrics.all_movers_over_median_track``)."""
+        return result_metrics.all_movers_over_median_track(self, mode, resamples, seed)
+
+    def worst_track_error(self, mode: str, run: int = 0) -> dict:
+        """One run's largest track error and the track's claim there (``result_metrics.worst_track_error``)."""
+        return result_metrics.worst_track_error(self, mode, run)
+
     @cached_property
     def pcrlb(self):
         """The posterior CRLB of every mode's information set, computed on first use (about 1 s),

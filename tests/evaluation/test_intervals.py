@@ -230,3 +230,60 @@ def test_figure4_table_carries_the_paired_intervals_and_the_band_checks():
     assert t.loc["no_bias", "band_check"] == "resolved in"
     for m in modes:
         assert t.loc[m, "ours_lo_m"] <= t.loc[m, "ours_m"] <= t.loc[m, "ours_hi_m"]
+
+
+# -- how much the worst tracks rule the all-movers figure (result_metrics.all_movers_over_median_track)
+
+def test_the_all_movers_over_median_track_ratio_is_its_two_figures_quotient():
+    """Point: mean_rms_htle over the median of tables.track_quality_columns' rms_htle_m (two
+    independent paths); the interval holds it; each run's ratio is that of the run alone."""
+    from core.evaluation.result_metrics import all_movers_over_median_track
+
+    rng = np.random.default_rng(11)
+    htle = rng.rayleigh(3.0, size=(40, 2, 6, 5))
+    htle[rng.random(htle.shape) < 0.1] = np.nan
+    res = fake_result(htle, ["a", "b"], window=(5.0, 35.0))
+    for mode in ("a", "b"):
+        got = all_movers_over_median_track(res, mode, resamples=300)
+        q = tables.track_quality_columns(res)
+        median = np.nanmedian(q["rms_htle_m"][q["mode"] == mode])
+        assert got["ratio"] == pytest.approx(res.mean_rms_htle(mode) / median, rel=1e-12)
+        assert got["lo"] <= got["ratio"] <= got["hi"]
+        one = fake_result(htle[:, :, 2:3], ["a", "b"], window=(5.0, 35.0))
+        assert got["per_run"][2] == pytest.approx(all_movers_over_median_track(one, mode)["ratio"], rel=1e-12)
+
+
+def test_one_lost_track_sets_the_ratio_to_its_closed_form():
+    """N tracks at 1 m throughout and one at E m, in every run: all-movers RMS
+    sqrt((N - 1 + E^2) / N), median 1 m (N odd > 2), a zero-width interval (identical runs)."""
+    from core.evaluation.result_metrics import all_movers_over_median_track
+
+    N, E = 5, 100.0
+    htle = np.ones((20, 1, 4, N))
+    htle[:, :, :, 3] = E
+    got = all_movers_over_median_track(fake_result(htle, ["a"]), "a", resamples=200)
+    want = np.sqrt((N - 1 + E**2) / N)
+    assert got["ratio"] == pytest.approx(want, rel=1e-12)
+    assert got["lo"] == pytest.approx(want, rel=1e-12) and got["hi"] == pytest.approx(want, rel=1e-12)
+    assert got["all_movers_m"] == pytest.approx(want) and got["median_track_m"] == pytest.approx(1.0)
+
+
+def test_the_worst_track_error_names_its_dwell_its_claim_and_the_time_without_reports():
+    """Constructed: one track at 700 m at dwell 30 (window 10-40), its covariance diag(4, 5)
+    there (claimed 3 m), the target last detected at dwell 12 (one dwell per second: 18 s)."""
+    from types import SimpleNamespace
+
+    from core.evaluation.result_metrics import worst_track_error
+
+    K, T = 50, 3
+    htle = np.ones((K, 1, 2, T))
+    htle[30, 0, 0, 1] = 700.0
+    htle[45, 0, 0, 2] = 900.0  # outside the window
+    res = fake_result(htle, ["a"], window=(10.0, 40.0))
+    P = np.zeros((K, 1, 2, T, 2, 2))
+    P[30, 0, 0, 1] = np.diag([4.0, 5.0])
+    detected = np.ones((K, 2, T), bool)
+    detected[13:, 0, 1] = False
+    res.est, res.meas = SimpleNamespace(track_P_en=P), SimpleNamespace(detected=detected)
+    got = worst_track_error(res, "a")
+    assert got == {"target": "target-2", "time_s": 30.0, "error_m": 700.0, "claimed_m": 3.0, "since_report_s": 18.0}

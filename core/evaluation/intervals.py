@@ -125,6 +125,31 @@ def _rms_sums(S, N, weights, dtype):
     return num.sum(axis=1), ok.sum(axis=1)
 
 
+def all_and_leave_one_out_rms(S: np.ndarray, N: np.ndarray) -> np.ndarray:
+    """``time_averaged_rms`` with the weights of every run (row 0) and of each leave-one-run-out
+    resample (rows 1..R, ``jackknife_weights``), in closed form: a resample that leaves run i
+    out has the sums over every run less run i's, so its R rows cost one pass over S and N, not
+    R products of R runs (400 runs, 667 dwells, 36 columns: 0.16-0.28 s against 1.5-2.1 s). S, N (K, R, M);
+    returns (1 + R, M); equal to the products to rounding (tests/evaluation/test_intervals.py).
+    Computed in blocks of dwells of at most CHUNK_ELEMENTS run-dwell-columns."""
+    K, R, M = S.shape
+    rows = 1 + R if R > 1 else 1
+    total, count = np.zeros((rows, M)), np.zeros((rows, M))
+    kstep = max(1, CHUNK_ELEMENTS // max(1, R * M))
+    for k0 in range(0, K, kstep):
+        s, n = S[k0:k0 + kstep], N[k0:k0 + kstep]  # (k, R, M)
+        ts, tn = s.sum(axis=1), n.sum(axis=1)  # (k, M): every run
+        for row, (num, den) in enumerate([(ts, tn)] + ([(ts[:, None] - s, tn[:, None] - n)] if R > 1 else [])):
+            ok = den > 0.5  # counts of tracks: whole numbers
+            q = np.divide(num, den, out=np.zeros_like(num), where=ok)
+            np.sqrt(np.maximum(q, 0.0, out=q), out=q)  # a difference of sums: never below 0 but by rounding
+            at = slice(0, 1) if row == 0 else slice(1, rows)
+            total[at] += q.sum(axis=0).reshape(-1, M)
+            count[at] += ok.sum(axis=0).reshape(-1, M)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
 def jackknife_weights(runs: int) -> np.ndarray:
     """(R, R) the leave-one-run-out weights (row i: every run but i), for BCa's acceleration
     (R >= 2)."""
@@ -316,8 +341,7 @@ def bootstrap_rms_htle(res: ResultData, resamples: int = RESAMPLES) -> RunBootst
     K = S.shape[0]
     flat = lambda a: np.moveaxis(a, 1, 2).reshape(K, R, L * G)  # noqa: E731
     S, N = flat(S), flat(N)
-    jack = jackknife_weights(R) if R > 1 else np.zeros((0, R))  # one run: nothing to leave out
-    exact = time_averaged_rms(S, N, np.vstack([np.ones((1, R)), jack])).reshape(-1, L, G)
+    exact = all_and_leave_one_out_rms(S, N).reshape(-1, L, G)  # one run: nothing to leave out
     samples = time_averaged_rms(S, N, w, np.float32).reshape(-1, L, G)
     return RunBootstrap(res.mode_names, targets, Replicates(exact[0], samples, exact[1:]), R)
 

@@ -287,3 +287,23 @@ def test_the_worst_track_error_names_its_dwell_its_claim_and_the_time_without_re
     res.est, res.meas = SimpleNamespace(track_P_en=P), SimpleNamespace(detected=detected)
     got = worst_track_error(res, "a")
     assert got == {"target": "target-2", "time_s": 30.0, "error_m": 700.0, "claimed_m": 3.0, "since_report_s": 18.0}
+
+
+@pytest.mark.parametrize("runs", [1, 2, 9])
+def test_the_closed_form_leave_one_out_equals_the_weighted_products(runs):
+    """all_and_leave_one_out_rms against time_averaged_rms with the all-ones and jackknife
+    weights (the matrix products it replaces), with missing tracks, dwells no run tracks, and
+    errors spanning six decades (the differences of sums round): relative 1e-12."""
+    rng = np.random.default_rng(runs)
+    K, M = 40, 4
+    S = (rng.random((K, runs, M)) * 10.0 ** rng.integers(-2, 4, size=(K, runs, M))) ** 2
+    N = rng.integers(1, 4, size=(K, runs, M)).astype(float)
+    gone = rng.random((K, runs, M)) < 0.3
+    S[gone], N[gone] = 0.0, 0.0
+    S[:3], N[:3] = 0.0, 0.0
+    weights = np.vstack([np.ones((1, runs)), iv.jackknife_weights(runs)]) if runs > 1 else np.ones((1, runs))
+    want = iv.time_averaged_rms(S, N, weights)
+    got = iv.all_and_leave_one_out_rms(S, N)
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got, want, rtol=1e-12)

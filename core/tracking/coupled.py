@@ -190,6 +190,13 @@ class CoupledEstimator:
     compiled = True
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
+    reprocess_window = 0
+    """Re-processing on recognition (NumPy path only; 0: off): the dwells kept to roll back
+    (``_reprocess``)."""
+    reprocess_threshold = 0.5
+    """A mover's manoeuvre probability that, first crossed after ``reprocess_window`` dwells
+    below it, triggers the re-processing."""
+
     def __init__(self, world, meas, scn, settings: FilterSettings, modes, covariance_runs: int = 1):
         if any(not m.coupled for m in modes):
             raise ValueError("CoupledEstimator runs @coupled modes only")
@@ -263,6 +270,11 @@ class CoupledEstimator:
         self._joint_predict = TypedOnce(joint_kernels.joint_predict)
         self._joint_update = TypedOnce(joint_kernels.joint_update)
         self._joint_record = TypedOnce(joint_kernels.joint_record)
+        self.forced = np.zeros((self.N, self.Tm), bool)  # the mover's IMM held on the manoeuvre model
+        self.loglik = np.zeros(self.N)  # the dwell's log-likelihood of the reports that update the joint state
+        self._history: list = []  # (dwell, z, has, snapshot before its time update, its log-likelihood)
+        self.k_high = np.full((self.N, self.Tm), -10**9)  # the last dwell the manoeuvre probability was high
+        self.reprocessed = []  # (k, mover, rows, onset dwells) of every re-processing
 
     # -- helpers
 
@@ -291,6 +303,9 @@ class CoupledEstimator:
             self._joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
                                 self.started[:, self.mi], self.motion, float(dt))
         else:
+            if self.reprocess_window:
+                self._history.append([dwell, self._snapshot()])
+                del self._history[:-self.reprocess_window]
             self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
         self.t_target += time.perf_counter() - t0
         s = dwell.sensor
@@ -319,9 +334,13 @@ class CoupledEstimator:
         the joint state's mover block becomes their moment-matched combination (module docstring).
         The cross-covariances were carried by the joint time update (F shared by both models)."""
         Pi, mu = self.Pi, self.mu
+        if self.forced.any():  # held on the manoeuvre model: both models start from it, the block is its prediction
+            mu = np.where(self.forced[..., None], np.array([0.0, 1.0]), mu)
         c = np.einsum("ij,...i->...j", Pi, mu)  # (N, Tm, 2)
-        self.c = c
         w = Pi[None, None] * mu[..., :, None] / np.maximum(c, 1e-300)[..., None, :]  # w_ij (N, Tm, 2, 2)
+        if self.forced.any():
+            c = np.where(self.forced[..., None], np.array([0.0, 1.0]), c)
+        self.c = c
         x0 = np.einsum("...ij,...ia->...ja", w, self.xj)
         d = self.xj[..., :, None, :] - x0[..., None, :, :]  # (N, Tm, i, j, 2)
         P0 = np.einsum("...ij,...iab->...jab", w, self.Pj) + np.einsum("...ij,...ija,...ijb->...jab", w, d, d)
@@ -355,9 +374,84 @@ class CoupledEstimator:
         if self.compiled:
             self._update_compiled(dwell)
         else:
+            self.loglik[:] = 0.0
             self._update_numpy(dwell)
         self.valid |= self.has & self.started
+        if self.reprocess_window and not self.compiled:
+            self._history[-1] += [self.z, self.has, self.loglik.copy()]
+            self._reprocess(dwell)
         self.t_target += time.perf_counter() - t0
+
+    # -- re-processing on recognition (NumPy path)
+    _PER_ROW = ("x", "P", "mu", "xj", "Pj", "c", "started", "valid", "out1", "out2", "t_report", "k_high", "forced")
+
+    def _snapshot(self) -> dict:
+        return {a: getattr(self, a).copy() for a in self._PER_ROW}
+
+    def _reprocess(self, dwell: Dwell) -> None:
+        """Re-processing on recognition (the Willsky-Jones idea, by re-running the filter): where
+        a mover's manoeuvre probability crosses ``reprocess_threshold`` for the first time in
+        ``reprocess_window`` dwells, the problem's joint state is rolled back to each dwell of the
+        window in turn, and the window's reports are run again with that mover's IMM held on the
+        manoeuvre model from there on (``forced``); the onset whose run gives the window's reports
+        the largest likelihood (the original run, the IMM's own, among them) is kept. Until a
+        ramp is recognised the quiet model explains the mover's innovations partly by the biases,
+        which every track shares; run again from the onset, the ramp's reports never reach them
+        through the quiet model."""
+        W, k = self.reprocess_window, dwell.k
+        hist = self._history
+        if len(hist) < W:
+            return
+        for m, t in enumerate(self.mi):
+            high = self.started[:, t] & (self.mu[:, m, 1] > self.reprocess_threshold)
+            rows = np.flatnonzero(high & (k - self.k_high[:, m] > W) & hist[0][1]["started"][:, t])
+            self.k_high[high, m] = k
+            if not rows.size:
+                continue
+            ll_orig = np.stack([h[4][rows] for h in hist])  # (W, n) the original run's dwell log-likelihoods
+            best_ll, best = ll_orig.sum(axis=0), [None] * rows.size
+            for j in range(W):  # the onset: dwell hist[j] (the manoeuvre starts after the dwell before)
+                sub, ll = self._replay(rows, m, j)
+                ll = ll + ll_orig[:j].sum(axis=0)
+                better = ll > best_ll
+                best_ll = np.where(better, ll, best_ll)
+                for q in np.flatnonzero(better):
+                    best[q] = (sub, q, hist[j][0].k)
+            chosen = [q for q in range(rows.size) if best[q] is not None]
+            for q in chosen:
+                sub, qq, _ = best[q]
+                for a in self._PER_ROW:
+                    if a != "k_high":  # the trigger's own bookkeeping stays
+                        getattr(self, a)[rows[q]] = getattr(sub, a)[qq]
+                self.n_used[rows[q]] = sub.n_used[qq]
+            self.forced[rows] = False
+            self.reprocessed.append((k, m, rows, np.array([best[q][2] if best[q] else -1 for q in range(rows.size)])))
+
+    def _replay(self, rows: np.ndarray, m: int, j: int):
+        """The problems ``rows`` run again from the history's dwell j to the present one, mover m
+        held on the manoeuvre model throughout: (the estimator of those rows, their log-likelihood
+        of the replayed dwells' reports (len(rows),))."""
+        import copy
+        sub = copy.copy(self)
+        sub.reprocess_window = 0
+        sub.N = rows.size
+        for a in ("own_only", "in_joint", "lane_of", "run_of", "uses_static", "surveyed", "loglik"):
+            setattr(sub, a, getattr(self, a)[rows].copy())
+        snap = self._history[j][1]
+        for a in self._PER_ROW:
+            setattr(sub, a, snap[a][rows].copy())
+        total = np.zeros(rows.size)
+        for dwell, _, z, has, _ in self._history[j:]:
+            sub.forced[:, m] = True
+            dt = dwell.dt_s
+            sub._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
+            sub.z, sub.has = z[rows], has[rows]
+            sub.loglik = np.zeros(rows.size)
+            sub._update_numpy(dwell)
+            sub.valid |= sub.has & sub.started
+            total += sub.loglik
+        sub.forced[:] = False
+        return sub, total
 
     def _update_compiled(self, dwell: Dwell) -> None:
         """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target
@@ -433,7 +527,8 @@ class CoupledEstimator:
         x, P = self.x[r], self.P[r]
         Hf = self._H_full(t, s, H, Hb, r.size)
         own = self.own_only[r, t]
-        joint_update(x, P, y, Hf, self.R_meas, mask=~own)
+        ll = joint_update(x, P, y, Hf, self.R_meas, mask=~own)
+        self.loglik[r] += np.where(own, 0.0, ll)
         if own.any():  # the Schmidt update: the gain's rows of the block alone
             joint_update(x, P, y, Hf, self.R_meas, mask=own, gain_rows=slice(i, i + 2))
         self.x[r], self.P[r] = x, P
@@ -484,7 +579,9 @@ class CoupledEstimator:
             xs.append(x)
             Ps.append(P)
         lw = np.log(np.maximum(c[r], 1e-300)) + np.stack(lls, axis=-1)
-        w = np.exp(lw - lw.max(axis=-1, keepdims=True))
+        lw_max = lw.max(axis=-1, keepdims=True)
+        self.loglik[r] += lw_max[:, 0] + np.log(np.exp(lw - lw_max).sum(axis=-1))  # ln sum_j c_j N(y; 0, S_j)
+        w = np.exp(lw - lw_max)
         w /= w.sum(axis=-1, keepdims=True)
         x = w[:, 0, None] * xs[0] + w[:, 1, None] * xs[1]
         P = sum(w[:, j, None, None] * (Ps[j] + (xs[j] - x)[:, :, None] * (xs[j] - x)[:, None, :]) for j in range(2))
@@ -551,6 +648,7 @@ class CoupledEstimator:
             Pblk[:, 0, 0] = var_s
             Pblk[:, 1, 1] = self.initial_speed_sigma_mps**2
             self.mu[r, m] = 0.5
+            self.k_high[r, m] = dwell.k  # no re-processing within the window of a block's start
             self.t_report[r, m] = dwell.t_s
             self.out1[r, m] = self.out2[r, m] = False
             self.xj[r, m] = x0[:, None]

@@ -272,7 +272,7 @@ class CoupledEstimator:
         self._joint_record = TypedOnce(joint_kernels.joint_record)
         self.forced = np.zeros((self.N, self.Tm), bool)  # the mover's IMM held on the manoeuvre model
         self.loglik = np.zeros(self.N)  # the dwell's log-likelihood of the reports that update the joint state
-        self._history: list = []  # (dwell, z, has, snapshot before its time update, its log-likelihood)
+        self._history: list = []  # the last reprocess_window dwells (``_reprocess``)
         self.k_high = np.full((self.N, self.Tm), -10**9)  # the last dwell the manoeuvre probability was high
         self.reprocessed = []  # (k, mover, rows, onset dwells) of every re-processing
 
@@ -304,7 +304,8 @@ class CoupledEstimator:
                                 self.started[:, self.mi], self.motion, float(dt))
         else:
             if self.reprocess_window:
-                self._history.append([dwell, self._snapshot()])
+                self._history.append({"dwell": dwell, "state": self._snapshot(),
+                                      "hold": np.zeros((self.N, self.Tm), bool)})
                 del self._history[:-self.reprocess_window]
             self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
         self.t_target += time.perf_counter() - t0
@@ -378,12 +379,12 @@ class CoupledEstimator:
             self._update_numpy(dwell)
         self.valid |= self.has & self.started
         if self.reprocess_window and not self.compiled:
-            self._history[-1] += [self.z, self.has, self.loglik.copy()]
+            self._history[-1].update(z=self.z, has=self.has, loglik=self.loglik.copy())
             self._reprocess(dwell)
         self.t_target += time.perf_counter() - t0
 
     # -- re-processing on recognition (NumPy path)
-    _PER_ROW = ("x", "P", "mu", "xj", "Pj", "c", "started", "valid", "out1", "out2", "t_report", "k_high", "forced")
+    _PER_ROW = ("x", "P", "mu", "xj", "Pj", "c", "started", "valid", "out1", "out2", "t_report", "forced")
 
     def _snapshot(self) -> dict:
         return {a: getattr(self, a).copy() for a in self._PER_ROW}
@@ -394,64 +395,79 @@ class CoupledEstimator:
         ``reprocess_window`` dwells, the problem's joint state is rolled back to each dwell of the
         window in turn, and the window's reports are run again with that mover's IMM held on the
         manoeuvre model from there on (``forced``); the onset whose run gives the window's reports
-        the largest likelihood (the original run, the IMM's own, among them) is kept. Until a
-        ramp is recognised the quiet model explains the mover's innovations partly by the biases,
-        which every track shares; run again from the onset, the ramp's reports never reach them
-        through the quiet model."""
+        the largest likelihood (the original run, the IMM's own, among them) is kept, and the
+        window's history becomes that run's (so a later re-processing rolls back onto it, holds
+        included). Until a ramp is recognised the quiet model explains the mover's innovations
+        partly by the biases, which every track shares; run again from the onset, the ramp's
+        reports never reach them through the quiet model.
+
+        History entry i (``_history``, the last ``reprocess_window`` dwells): its dwell, the state
+        before its time update, its reports z and has, its log-likelihood per problem (the
+        reports that updated the joint state) and the holds its run had (N, Tm)."""
         W, k = self.reprocess_window, dwell.k
         hist = self._history
         if len(hist) < W:
             return
         for m, t in enumerate(self.mi):
             high = self.started[:, t] & (self.mu[:, m, 1] > self.reprocess_threshold)
-            rows = np.flatnonzero(high & (k - self.k_high[:, m] > W) & hist[0][1]["started"][:, t])
+            rows = np.flatnonzero(high & (k - self.k_high[:, m] > W) & hist[0]["state"]["started"][:, t])
             self.k_high[high, m] = k
             if not rows.size:
                 continue
-            ll_orig = np.stack([h[4][rows] for h in hist])  # (W, n) the original run's dwell log-likelihoods
-            best_ll, best = ll_orig.sum(axis=0), [None] * rows.size
+            ll_orig = np.stack([h["loglik"][rows] for h in hist])  # (W, n) the window's run so far
+            best_ll = ll_orig.sum(axis=0)
+            best = np.full(rows.size, -1)  # the chosen onset's history index (-1: the run so far)
+            runs = []
             for j in range(W):  # the onset: dwell hist[j] (the manoeuvre starts after the dwell before)
-                sub, ll = self._replay(rows, m, j)
-                ll = ll + ll_orig[:j].sum(axis=0)
+                sub, steps = self._replay(rows, m, j)
+                runs.append((sub, steps))
+                ll = ll_orig[:j].sum(axis=0) + sum(st["loglik"] for st in steps)
                 better = ll > best_ll
                 best_ll = np.where(better, ll, best_ll)
-                for q in np.flatnonzero(better):
-                    best[q] = (sub, q, hist[j][0].k)
-            chosen = [q for q in range(rows.size) if best[q] is not None]
-            for q in chosen:
-                sub, qq, _ = best[q]
+                best[better] = j
+            for j in np.unique(best[best >= 0]):
+                q = np.flatnonzero(best == j)
+                r = rows[q]
+                sub, steps = runs[j]
                 for a in self._PER_ROW:
-                    if a != "k_high":  # the trigger's own bookkeeping stays
-                        getattr(self, a)[rows[q]] = getattr(sub, a)[qq]
-                self.n_used[rows[q]] = sub.n_used[qq]
+                    getattr(self, a)[r] = getattr(sub, a)[q]
+                self.n_used[r] = sub.n_used[q]
+                for h, st in zip(hist[j:], steps, strict=True):  # the history becomes the chosen run's
+                    for a in self._PER_ROW:
+                        h["state"][a][r] = st["state"][a][q]
+                    h["loglik"][r] = st["loglik"][q]
+                    h["hold"][r] = st["hold"][q]
             self.forced[rows] = False
-            self.reprocessed.append((k, m, rows, np.array([best[q][2] if best[q] else -1 for q in range(rows.size)])))
+            self.reprocessed.append((k, m, rows, np.where(best >= 0, [h["dwell"].k for h in hist][0] + best, -1)))
 
     def _replay(self, rows: np.ndarray, m: int, j: int):
         """The problems ``rows`` run again from the history's dwell j to the present one, mover m
-        held on the manoeuvre model throughout: (the estimator of those rows, their log-likelihood
-        of the replayed dwells' reports (len(rows),))."""
+        held on the manoeuvre model throughout (with the holds the history had): (the estimator
+        of those rows, per replayed dwell {"state": before its time update, "loglik", "hold"})."""
         import copy
         sub = copy.copy(self)
         sub.reprocess_window = 0
         sub.N = rows.size
-        for a in ("own_only", "in_joint", "lane_of", "run_of", "uses_static", "surveyed", "loglik"):
+        for a in ("own_only", "in_joint", "lane_of", "run_of", "uses_static", "surveyed", "k_high"):
             setattr(sub, a, getattr(self, a)[rows].copy())
-        snap = self._history[j][1]
         for a in self._PER_ROW:
-            setattr(sub, a, snap[a][rows].copy())
-        total = np.zeros(rows.size)
-        for dwell, _, z, has, _ in self._history[j:]:
+            setattr(sub, a, self._history[j]["state"][a][rows].copy())
+        steps = []
+        for h in self._history[j:]:
+            dwell = h["dwell"]
+            sub.forced = h["hold"][rows].copy()
             sub.forced[:, m] = True
+            step = {"state": sub._snapshot(), "hold": sub.forced.copy()}
             dt = dwell.dt_s
             sub._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
-            sub.z, sub.has = z[rows], has[rows]
+            sub.z, sub.has = h["z"][rows], h["has"][rows]
             sub.loglik = np.zeros(rows.size)
             sub._update_numpy(dwell)
             sub.valid |= sub.has & sub.started
-            total += sub.loglik
-        sub.forced[:] = False
-        return sub, total
+            step["loglik"] = sub.loglik
+            steps.append(step)
+        sub.forced = np.zeros_like(sub.forced)
+        return sub, steps
 
     def _update_compiled(self, dwell: Dwell) -> None:
         """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target

@@ -1,0 +1,105 @@
+"""Re-processing on recognition (``CoupledEstimator.reprocess_window``, NumPy path): where a
+mover's manoeuvre probability first crosses the threshold after a quiet window, the joint state
+is rolled back and the window's reports run again with that mover's IMM held on the manoeuvre
+model from the onset of largest likelihood (``CoupledEstimator._reprocess``)."""
+import numpy as np
+import pytest
+
+from core import api
+from core.tracking import coupled
+
+WINDOW = 12
+"""Dwells kept to roll back (18 s on the paper file: a ramp is recognised 3-9 dwells late)."""
+
+
+def _capture(monkeypatch):
+    made = []
+    orig = coupled.CoupledEstimator.__init__
+
+    def init(self, *a, **k):
+        orig(self, *a, **k)
+        made.append(self)
+
+    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
+    return made
+
+
+def _ramp_starts(world):
+    """{mover: dwell indices where its true speed starts to change} (the scripted ramps)."""
+    s_dot = world.truth_road_state[..., 1]
+    changing = np.abs(np.diff(s_dot, axis=0)) > 1e-3  # (K - 1, Tm): the speed changes into dwell k + 1
+    starts = {}
+    for m in range(s_dot.shape[1]):
+        k = np.flatnonzero(changing[:, m]) + 1
+        starts[m] = k[np.r_[True, np.diff(k) > 1]] if k.size else k
+    return starts
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return api.load_scenario(api.DEFAULT_SCENARIO)
+
+
+def test_the_rollback_is_the_filter_told_the_onset(scenario, monkeypatch):
+    """The rolled-back estimator equals, after each re-processing, a filter run once with the
+    mover's IMM held on the manoeuvre model from the onset that the re-processing chose to the
+    dwell that triggered it (told the onset, no rollback): the same bias estimates and covariances
+    at every dwell outside the held stretches. Expected equal to rounding (the replay runs the
+    same NumPy steps on a subset of the problems); asserted to 1e-9 of each array's scale."""
+    monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
+    monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
+    made = _capture(monkeypatch)
+    a = api.run(scenario, ("non_surveyed@coupled",), runs=3, seed=1)
+    events = made[0].reprocessed
+    assert events, "no re-processing on the paper file's ramps"
+    K, N, Tm = a.times_s.size, made[0].N, made[0].Tm
+    hold = np.zeros((K, N, Tm), bool)  # the filter told the onset: held on the manoeuvre model there
+    stale = np.zeros((K, N), bool)  # the rollback's own record there is its real-time one, before it
+    for k, m, rows, onsets in events:
+        for r, k0 in zip(rows, onsets, strict=True):
+            if k0 >= 0:
+                hold[k0:k + 1, r, m] = True
+                stale[k0:k, r] = True
+
+    monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", 0)
+    real = coupled.CoupledEstimator.time_update
+
+    def told(self, dwell):
+        self.forced[...] = hold[dwell.k]
+        return real(self, dwell)
+
+    monkeypatch.setattr(coupled.CoupledEstimator, "time_update", told)
+    b = api.run(scenario, ("non_surveyed@coupled",), runs=3, seed=1)
+    keep = ~stale.reshape(K, 1, N)
+    for name in ("bias_est", "bias_sigma", "track_en", "track_nees"):
+        x, y = getattr(a.est, name), getattr(b.est, name)
+        sel = np.broadcast_to(keep.reshape(keep.shape + (1,) * (x.ndim - 3)), x.shape)
+        xa, ya = x[sel], y[sel]
+        ok = np.isfinite(xa)
+        assert np.array_equal(ok, np.isfinite(ya)), name
+        scale = np.abs(ya[ok]).max()
+        assert np.abs(xa[ok] - ya[ok]).max() <= 1e-9 * scale, name
+    assert not np.array_equal(a.est.bias_est, made[1].x[:, :0]) and hold.any()
+
+
+def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch):
+    """On the paper file's scripted paths (3 movers, 6 speed ramps at 0.5 m/s^2; 8 runs of
+    non_surveyed@coupled and tracks@coupled) every re-processing comes at a ramp (within 18 dwells
+    of its true start: no false alarm on a constant-speed leg), at most ramps of most runs, and the
+    onset it chooses lies within 6 dwells before to 7 dwells after the ramp's true start. Measured
+    (50 runs, seed 1): the IMM recognises a ramp 6-16 dwells after its start, the chosen onset is
+    -4 to +6 dwells from it (mostly +2 to +4: a ramp's first seconds move a mover by less than its
+    reports' noise)."""
+    monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
+    monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
+    made = _capture(monkeypatch)
+    res = api.run(scenario, ("non_surveyed@coupled", "tracks@coupled"), runs=8, seed=1)
+    starts = _ramp_starts(res.world)
+    est = made[0]
+    onsets = []
+    for k, m, _, chosen in est.reprocessed:
+        near = starts[m][starts[m] <= k]
+        assert near.size and k - near[-1] <= 18, (k, m)
+        onsets += [c - near[-1] for c in chosen if c >= 0]
+    assert len(onsets) >= 0.8 * est.N * sum(v.size for v in starts.values())
+    assert -6 <= min(onsets) and max(onsets) <= 7, (min(onsets), max(onsets))

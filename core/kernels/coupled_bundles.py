@@ -45,13 +45,16 @@ class JointDwell(NamedTuple):
     """One dwell's reports and the progress of the sequential updates: z (N, T, 3) each target's
     report, has (N, T) bool it has one; resume (N,) the target each problem starts from (T:
     nothing left), stop (N,) where it stopped (output; T: done, else the target whose block
-    must be started in Python), n_used (N,) reports taken into the joint state (accumulated)."""
+    must be started in Python), n_used (N,) reports taken into the joint state (accumulated),
+    loglik (N,) their log-likelihood (accumulated: ln N(y; 0, S) of a static fiducial's report,
+    ln sum_j c_j N(y; 0, S_j) of a mover's; the re-processing's, ``CoupledEstimator._reprocess``)."""
 
     z: np.ndarray
     has: np.ndarray
     resume: np.ndarray
     stop: np.ndarray
     n_used: np.ndarray
+    loglik: np.ndarray
 
 
 class BiasStep(NamedTuple):

@@ -50,6 +50,8 @@ runs, and the device updates against the dense Joseph update) and
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -143,11 +145,12 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
 
     dwell.stop[p]: the target where problem p stopped (T: it went through); dwell.n_used counts
     the reports of started blocks that updated the biases (a lost mover's included; no
-    own-only report)."""
+    own-only report), dwell.loglik adds the log-likelihood of those that updated the joint state
+    (``JointDwell``)."""
     x, P = states
     xj, Pj, mu, c = models
     block, mover, own_only, started, _ = layout
-    z, has, resume, stop, n_used = dwell
+    z, has, resume, stop, n_used, loglik = dwell
     sensor, ground, roads, R_meas, s = meas
     n = x.shape[1]
     T = block.size
@@ -199,7 +202,9 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
                     if own:
                         _lowrank_row(x[p], P[p], idx, Hl, y, R_meas, True, PHt, K, S, Si, u)
                     else:
-                        _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True, False)
+                        ll = _report_update(x[p], P[p], idx, Hl, y, R_meas, fast, n, True, True)
+                        if ll > -np.inf:
+                            loglik[p] += ll
                 else:
                     for j in range(2):
                         _road_measure(roads, m, xj[p, m, j, 0], xj[p, m, j, 1], sensor, bias, zp, Hl2[j], w)
@@ -212,6 +217,9 @@ def _joint_update_problems(p0, p1, states, models, layout, dwell, meas, gate):
                         stop[p] = t
                         break
                     if done == PAIR_UPDATED:
+                        lw = fast[5]  # ln c_j N(y; 0, S_j), left by _pair_update
+                        top = max(lw[0], lw[1])
+                        loglik[p] += top + math.log(math.exp(lw[0] - top) + math.exp(lw[1] - top))
                         for j in range(2):
                             mu[p, m, j] = w_out[j]
                             for a in range(2):

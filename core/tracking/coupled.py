@@ -191,8 +191,7 @@ class CoupledEstimator:
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
     reprocess_window = 0
-    """Re-processing on recognition (NumPy path only; 0: off): the dwells kept to roll back
-    (``_reprocess``)."""
+    """Re-processing on recognition (0: off): the dwells kept to roll back (``_reprocess``)."""
     reprocess_threshold = 0.5
     """A mover's manoeuvre probability that, first crossed after ``reprocess_window`` dwells
     below it, triggers the re-processing."""
@@ -295,24 +294,38 @@ class CoupledEstimator:
     # -- the time update of the whole joint state (called by CoupledBias.predict)
     def time_update(self, dwell: Dwell) -> BiasPrediction:
         t0 = time.perf_counter()
-        dt = dwell.dt_s
-        if self.compiled:
-            step = self._ou_steps.get(dt)
-            if step is None:  # a few distinct steps between dwells: each computed once
-                step = self._ou_steps[dt] = BiasStep(*ou_transition(dt, self.tau_b, self.sigma_b), self.S)
-            self._joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
-                                self.started[:, self.mi], self.motion, float(dt))
-        else:
-            if self.reprocess_window:
-                self._history.append({"dwell": dwell, "state": self._snapshot(),
-                                      "hold": np.zeros((self.N, self.Tm), bool)})
-                del self._history[:-self.reprocess_window]
-            self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
+        self._time_step(dwell)
         self.t_target += time.perf_counter() - t0
         s = dwell.sensor
         x_s = self.x[:, self._bias(s)].reshape(self.L, self.R, N_BIAS)
         P_s = self.P[:, self._bias(s), self._bias(s)].reshape(self.L, self.R, N_BIAS, N_BIAS)
         return BiasPrediction(x_s, P_s, x_s, np.ones(self.L, bool))
+
+    def _time_step(self, dwell: Dwell) -> None:
+        dt = dwell.dt_s
+        if self.reprocess_window:
+            self._history.append({"dwell": dwell, "state": self._snapshot(), "hold": np.zeros((self.N, self.Tm), bool)})
+            del self._history[:-self.reprocess_window]
+        if self.compiled:
+            step = self._ou_steps.get(dt)
+            if step is None:  # a few distinct steps between dwells: each computed once
+                step = self._ou_steps[dt] = BiasStep(*ou_transition(dt, self.tau_b, self.sigma_b), self.S)
+            held = self.forced.any()
+            if held:  # held on the manoeuvre model (``_imm_predict``): both models start from it
+                self.mu[self.forced] = (0.0, 1.0)
+            self._joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
+                                np.ascontiguousarray(self.started[:, self.mi]), self.motion, float(dt))
+            # (C order: one type whatever the problems' count, a re-processing's few included)
+            if held:  # ... and the joint block is its prediction
+                self.c[self.forced] = (0.0, 1.0)
+                p, m = np.nonzero(self.forced & self.started[:, self.mi])
+                i = self.i_mover[m]
+                for a in range(2):
+                    self.x[p, i + a] = self.xj[p, m, 1, a]
+                    for b in range(2):
+                        self.P[p, i + a, i + b] = self.Pj[p, m, 1, a, b]
+        else:
+            self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
 
     def _time_update_numpy(self, dt, F_b, Q_b) -> None:
         """The NumPy reference of ``coupled_steps.joint_predict``."""
@@ -372,18 +385,18 @@ class CoupledEstimator:
 
     def update(self, dwell: Dwell, bias: BiasPrediction) -> None:
         t0 = time.perf_counter()
+        self.loglik[:] = 0.0
         if self.compiled:
             self._update_compiled(dwell)
         else:
-            self.loglik[:] = 0.0
             self._update_numpy(dwell)
         self.valid |= self.has & self.started
-        if self.reprocess_window and not self.compiled:
+        if self.reprocess_window:
             self._history[-1].update(z=self.z, has=self.has, loglik=self.loglik.copy())
             self._reprocess(dwell)
         self.t_target += time.perf_counter() - t0
 
-    # -- re-processing on recognition (NumPy path)
+    # -- re-processing on recognition
     _PER_ROW = ("x", "P", "mu", "xj", "Pj", "c", "started", "valid", "out1", "out2", "t_report", "forced")
 
     def _snapshot(self) -> dict:
@@ -452,18 +465,19 @@ class CoupledEstimator:
             setattr(sub, a, getattr(self, a)[rows].copy())
         for a in self._PER_ROW:
             setattr(sub, a, self._history[j]["state"][a][rows].copy())
+        if self.compiled:  # the kernels' per-problem arrays, for these problems
+            sub._resume, sub._stop = np.zeros(rows.size, np.int64), np.empty(rows.size, np.int64)
+            sub.n_used = np.zeros(rows.size, np.int64)
+            sub._chunks = thread_chunks(rows.size)
         steps = []
         for h in self._history[j:]:
-            dwell = h["dwell"]
             sub.forced = h["hold"][rows].copy()
             sub.forced[:, m] = True
             step = {"state": sub._snapshot(), "hold": sub.forced.copy()}
-            dt = dwell.dt_s
-            sub._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
-            sub.z, sub.has = h["z"][rows], h["has"][rows]
             sub.loglik = np.zeros(rows.size)
-            sub._update_numpy(dwell)
-            sub.valid |= sub.has & sub.started
+            sub._time_step(h["dwell"])
+            sub.z, sub.has = h["z"][rows], h["has"][rows]
+            sub.update(h["dwell"], None)
             step["loglik"] = sub.loglik
             steps.append(step)
         sub.forced = np.zeros_like(sub.forced)
@@ -476,7 +490,7 @@ class CoupledEstimator:
         s, T = dwell.sensor, self.T
         self.n_used[:] = 0
         self._resume[:] = 0
-        rep = JointDwell(self.z, self.has, self._resume, self._stop, self.n_used)
+        rep = JointDwell(self.z, self.has, self._resume, self._stop, self.n_used, self.loglik)
         states = JointStates(self.x, self.P)
         mi = self.mi
         reported = self.has[:, mi] & self.started[:, mi]  # the movers' reports the kernel will gate

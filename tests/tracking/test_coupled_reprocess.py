@@ -2,6 +2,8 @@
 mover's manoeuvre probability first crosses the threshold after a quiet window, the joint state
 is rolled back and the window's reports run again with that mover's IMM held on the manoeuvre
 model from the onset of largest likelihood (``CoupledEstimator._reprocess``)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,10 @@ from core import api
 from core.tracking import coupled
 
 WINDOW = 12
-"""Dwells kept to roll back (18 s on the paper file: a ramp is recognised 3-9 dwells late)."""
+"""Dwells kept to roll back (18 s on the paper file: a ramp is recognised 6-16 dwells late)."""
+REL_TOL = 1e-9
+"""The compiled kernels against the NumPy path: tests/tracking/test_coupled_kernels.py's tolerance
+(their rounding, measured there at <= 1.1e-10 of each array's scale)."""
 
 
 def _capture(monkeypatch):
@@ -103,3 +108,33 @@ def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch)
         onsets += [c - near[-1] for c in chosen if c >= 0]
     assert len(onsets) >= 0.8 * est.N * sum(v.size for v in starts.values())
     assert -6 <= min(onsets) and max(onsets) <= 7, (min(onsets), max(onsets))
+
+
+def test_the_compiled_re_processing_equals_the_numpy_reference(monkeypatch):
+    """The re-processing on the compiled kernels (their per-problem log-likelihood,
+    ``JointDwell.loglik``; the hold around ``joint_predict``) against the NumPy path, 2 runs,
+    non_surveyed@coupled and tracks@coupled, to 900 s (the six ramps): the same re-processings
+    (dwells, movers, problems, onsets) and every array of est to ``test_coupled_kernels.REL_TOL``
+    of its scale (the kernels' rounding, measured there)."""
+    monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
+    made = _capture(monkeypatch)
+    scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": 900.0})
+    modes = ("non_surveyed@coupled", "tracks@coupled")
+    fast = api.run(scn, modes, runs=2, seed=1)
+    monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
+    ref = api.run(scn, modes, runs=2, seed=1)
+    for f in dataclasses.fields(ref.est):
+        x, y = getattr(fast.est, f.name), getattr(ref.est, f.name)
+        if not isinstance(y, np.ndarray):
+            continue
+        if y.dtype.kind in "biu":
+            assert np.array_equal(x, y), f.name
+            continue
+        assert np.array_equal(np.isnan(x), np.isnan(y)), f.name
+        ok = ~np.isnan(y)
+        if ok.any():
+            assert np.abs(x[ok] - y[ok]).max() <= REL_TOL * max(np.abs(y[ok]).max(), 1e-300), f.name
+    a, b = made[0].reprocessed, made[1].reprocessed
+    assert a and len(a) == len(b)
+    for (ka, ma, ra, oa), (kb, mb, rb, ob) in zip(a, b, strict=True):
+        assert (ka, ma) == (kb, mb) and np.array_equal(ra, rb) and np.array_equal(oa, ob)

@@ -365,6 +365,7 @@ def _replay(res, mode_name: str, k: int, run: int, reference: str) -> JointDwell
         joint.associate(dwell, None)
         joint.update(dwell, None)
     joint.compiled = False  # the dwell itself: the NumPy reference
+    joint.reprocess_window = 0  # ... its update alone (a re-processing would replace it by a replay's)
     blocks = _blocks(world, joint)
     started_prev = _started(joint, blocks)
     x_prev, P_prev = joint.x.copy(), joint.P.copy()

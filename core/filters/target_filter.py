@@ -93,8 +93,9 @@ the whole trade), p_qm = share x 5.6e-9:
 The two-model IMM cannot have both on the scripted paths: a ramp is believed only when its
 evidence outweighs log(1 / p_qm), which shrinks slowly with a larger rate, while the leg's speed
 error grows linearly, so every rate that keeps the filter honest where its model holds lets the
-first ~10 s of a ramp pass as quiet motion (tests/estimation/test_track_consistency.py's strict
-xfails)."""
+first ~10 s of a ramp pass as quiet motion (the coupled estimator's static movers then: the
+figures above; its re-processing on recognition, ``tracking.coupled.CoupledEstimator._reprocess``,
+runs a recognised ramp again from its onset and brings them into band)."""
 
 
 def road_motion_design(targets, update_interval_s: float, quiet_q_m2ps3: float = QUIET_Q_M2PS3) -> dict:

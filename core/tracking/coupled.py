@@ -56,6 +56,22 @@ restarts a healthy block, which put target-3 398 m off in one run of 100 at 1084
 paper scenario the reports beyond the gate come during a speed ramp or within 15 s of its end,
 where the road IMM answers late (tests/tracking/test_coupled.py).
 
+Re-processing on recognition (``CoupledEstimator.reprocess_window``, on by default; ``_reprocess``,
+the Willsky-Jones idea done by re-running the filter): until the road IMM believes a speed ramp
+(several updates after its start, its entry rate being what keeps the legs honest) its quiet model
+explains the mover's innovations partly by the biases, which every track shares, so the joint
+state's biases, and the static movers with them, are dragged along the common shift the reports
+barely see, and the drag persists. So each (lane, run) keeps its joint state and reports for the
+last ``reprocess_window`` dwells; where a mover's manoeuvre probability first crosses
+``reprocess_threshold`` after a quiet window, the problem is rolled back to each candidate onset
+of the window (every ``reprocess_stride``-th dwell) and the window's reports run again with that
+mover's IMM held on the manoeuvre model from the onset to the present (``forced``: both models
+start from the manoeuvre model's state, the block is its prediction); the run whose reports have
+the largest likelihood, the original one among them, is kept. The result equals a filter told
+the onset (tests/tracking/test_coupled_reprocess.py). Measured (paper file, 50 runs, seed 1):
+the static movers in band at 98 % (non_surveyed@coupled) and 95 % (tracks@coupled) of the
+(dwell, target) pairs, 73 % and 52 % without (docs/consistency.md).
+
 Compiled (``CoupledEstimator.compiled``, the default): the time update, the dwell's sequential
 updates and the record run in the kernels of ``core.kernels.coupled_steps``, one call each over
 every (lane, run) problem (``joint_predict``, ``joint_update``, ``joint_record``); a block's start
@@ -91,6 +107,7 @@ from core.models.measurement import ground_from_measurement
 from core.tracking.gating import LOST_COAST_S, LOST_GATE  # the decoupled oracle's own rule
 from core.tracking.parallel import thread_chunks
 from core.tracking.recording import road_states_record
+from core.tracking.reprocess import Reprocessing
 from core.tracking.typed_once import TypedOnce
 
 
@@ -181,7 +198,7 @@ def _view(a: np.ndarray, shape) -> np.ndarray:
     return v
 
 
-class CoupledEstimator:
+class CoupledEstimator(Reprocessing):
     """The coupled estimator for the ``@coupled`` lanes with the truth labels (association
     ``oracle``; with the tracker's associations: ``coupled_tracker.CoupledTracker``): both an
     ``Association`` and a ``BiasEstimator`` of the dwell loop (the biases are part of its joint
@@ -190,8 +207,12 @@ class CoupledEstimator:
     compiled = True
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
-    reprocess_window = 0
-    """Re-processing on recognition (0: off): the dwells kept to roll back (``_reprocess``)."""
+    reprocess_window = 12
+    """Re-processing on recognition (``_reprocess``; 0: off): the dwells kept to roll back (12: 18 s
+    on the paper file, where the road IMM recognises a ramp 6-16 dwells after its start)."""
+    reprocess_stride = 2
+    """The onsets tried: every ``reprocess_stride``-th dwell of the window, from its first (1 and 3
+    gave the same in-band shares to 1 point, 50 runs, seed 1; 2 costs about half of 1)."""
     reprocess_threshold = 0.5
     """A mover's manoeuvre probability that, first crossed after ``reprocess_window`` dwells
     below it, triggers the re-processing."""
@@ -395,93 +416,6 @@ class CoupledEstimator:
             self._history[-1].update(z=self.z, has=self.has, loglik=self.loglik.copy())
             self._reprocess(dwell)
         self.t_target += time.perf_counter() - t0
-
-    # -- re-processing on recognition
-    _PER_ROW = ("x", "P", "mu", "xj", "Pj", "c", "started", "valid", "out1", "out2", "t_report", "forced")
-
-    def _snapshot(self) -> dict:
-        return {a: getattr(self, a).copy() for a in self._PER_ROW}
-
-    def _reprocess(self, dwell: Dwell) -> None:
-        """Re-processing on recognition (the Willsky-Jones idea, by re-running the filter): where
-        a mover's manoeuvre probability crosses ``reprocess_threshold`` for the first time in
-        ``reprocess_window`` dwells, the problem's joint state is rolled back to each dwell of the
-        window in turn, and the window's reports are run again with that mover's IMM held on the
-        manoeuvre model from there on (``forced``); the onset whose run gives the window's reports
-        the largest likelihood (the original run, the IMM's own, among them) is kept, and the
-        window's history becomes that run's (so a later re-processing rolls back onto it, holds
-        included). Until a ramp is recognised the quiet model explains the mover's innovations
-        partly by the biases, which every track shares; run again from the onset, the ramp's
-        reports never reach them through the quiet model.
-
-        History entry i (``_history``, the last ``reprocess_window`` dwells): its dwell, the state
-        before its time update, its reports z and has, its log-likelihood per problem (the
-        reports that updated the joint state) and the holds its run had (N, Tm)."""
-        W, k = self.reprocess_window, dwell.k
-        hist = self._history
-        if len(hist) < W:
-            return
-        for m, t in enumerate(self.mi):
-            high = self.started[:, t] & (self.mu[:, m, 1] > self.reprocess_threshold)
-            rows = np.flatnonzero(high & (k - self.k_high[:, m] > W) & hist[0]["state"]["started"][:, t])
-            self.k_high[high, m] = k
-            if not rows.size:
-                continue
-            ll_orig = np.stack([h["loglik"][rows] for h in hist])  # (W, n) the window's run so far
-            best_ll = ll_orig.sum(axis=0)
-            best = np.full(rows.size, -1)  # the chosen onset's history index (-1: the run so far)
-            runs = []
-            for j in range(W):  # the onset: dwell hist[j] (the manoeuvre starts after the dwell before)
-                sub, steps = self._replay(rows, m, j)
-                runs.append((sub, steps))
-                ll = ll_orig[:j].sum(axis=0) + sum(st["loglik"] for st in steps)
-                better = ll > best_ll
-                best_ll = np.where(better, ll, best_ll)
-                best[better] = j
-            for j in np.unique(best[best >= 0]):
-                q = np.flatnonzero(best == j)
-                r = rows[q]
-                sub, steps = runs[j]
-                for a in self._PER_ROW:
-                    getattr(self, a)[r] = getattr(sub, a)[q]
-                self.n_used[r] = sub.n_used[q]
-                for h, st in zip(hist[j:], steps, strict=True):  # the history becomes the chosen run's
-                    for a in self._PER_ROW:
-                        h["state"][a][r] = st["state"][a][q]
-                    h["loglik"][r] = st["loglik"][q]
-                    h["hold"][r] = st["hold"][q]
-            self.forced[rows] = False
-            self.reprocessed.append((k, m, rows, np.where(best >= 0, [h["dwell"].k for h in hist][0] + best, -1)))
-
-    def _replay(self, rows: np.ndarray, m: int, j: int):
-        """The problems ``rows`` run again from the history's dwell j to the present one, mover m
-        held on the manoeuvre model throughout (with the holds the history had): (the estimator
-        of those rows, per replayed dwell {"state": before its time update, "loglik", "hold"})."""
-        import copy
-        sub = copy.copy(self)
-        sub.reprocess_window = 0
-        sub.N = rows.size
-        for a in ("own_only", "in_joint", "lane_of", "run_of", "uses_static", "surveyed", "k_high"):
-            setattr(sub, a, getattr(self, a)[rows].copy())
-        for a in self._PER_ROW:
-            setattr(sub, a, self._history[j]["state"][a][rows].copy())
-        if self.compiled:  # the kernels' per-problem arrays, for these problems
-            sub._resume, sub._stop = np.zeros(rows.size, np.int64), np.empty(rows.size, np.int64)
-            sub.n_used = np.zeros(rows.size, np.int64)
-            sub._chunks = thread_chunks(rows.size)
-        steps = []
-        for h in self._history[j:]:
-            sub.forced = h["hold"][rows].copy()
-            sub.forced[:, m] = True
-            step = {"state": sub._snapshot(), "hold": sub.forced.copy()}
-            sub.loglik = np.zeros(rows.size)
-            sub._time_step(h["dwell"])
-            sub.z, sub.has = h["z"][rows], h["has"][rows]
-            sub.update(h["dwell"], None)
-            step["loglik"] = sub.loglik
-            steps.append(step)
-        sub.forced = np.zeros_like(sub.forced)
-        return sub, steps
 
     def _update_compiled(self, dwell: Dwell) -> None:
         """``coupled_steps.joint_update`` over every problem; where it stops a problem (a target

@@ -144,15 +144,17 @@ def test_the_rankings_the_docs_state(fig4):
 
 def test_the_coupled_rows_beside_the_paper(fig4):
     """reproduce carries the coupled estimator's rows (api.COUPLED_MODES): measured, 30 runs, seed 1,
-    all movers: non_surveyed@coupled 2.94 m against 5.02 m decoupled, tracks@coupled 4.25 against
-    7.14 m, both resolved; surveyed@coupled 2.18 against 2.21 m, level for all movers (-0.03 m
-    [-0.06, +0.00]) and 0.03 m [0.00, 0.07] better for target-3, resolved, since the road IMM's
-    entry rate is 1.6e-9 (filters.target_filter.INFLOW_SHARE; at 5.6e-11: 2.25 against 2.26 m,
-    level for both; before the coupled lost gate took the smaller distance over the IMM models,
-    2.33 m, resolved worse: a mover's first report at a speed change updated nothing)."""
+    all movers: non_surveyed@coupled 2.86 m against 5.02 m decoupled, tracks@coupled 4.08 against
+    7.14 m, both resolved; surveyed@coupled 2.17 against 2.21 m, better for all movers (-0.04 m
+    [-0.07, -0.01]) and for target-3 (-0.04 m [-0.07, -0.01]), resolved, since the coupled
+    estimator re-processes a recognised ramp from its onset (coupled.CoupledEstimator._reprocess;
+    without: 2.18 m, level for all movers, -0.03 m [-0.06, +0.00]; with the road IMM's entry rate
+    at 5.6e-11: 2.25 against 2.26 m, level for both; before the coupled lost gate took the smaller
+    distance over the IMM models, 2.33 m, resolved worse: a mover's first report at a speed change
+    updated nothing)."""
     assert set(api.COUPLED_MODES) <= set(fig4.mode_names)
     for target in ("target-3", "all_movers"):
         for m in ("non_surveyed", "tracks"):
             assert fig4.rank_modes(f"{m}@coupled", m, target).verdict == f"{m}@coupled < {m}"
-    assert fig4.rank_modes("surveyed@coupled", "surveyed", "target-3").verdict == "surveyed@coupled < surveyed"
-    assert fig4.rank_modes("surveyed@coupled", "surveyed", "all_movers").verdict == "unresolved"
+    for target in ("target-3", "all_movers"):
+        assert fig4.rank_modes("surveyed@coupled", "surveyed", target).verdict == "surveyed@coupled < surveyed"

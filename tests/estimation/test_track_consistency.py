@@ -16,9 +16,12 @@ its run count, the shares counted over (dwell, target) pairs (core.evaluation.co
 targets of one run share the bias error, so pooling them into one mean against the band of
 independent samples called an honest coupled estimator overconfident).
 
-The coupled modes' scripted static movers miss the 85 % (measured below); they are strict xfails, so
-that a fix shows. tracks@coupled's scripted movers pass since the IMM's entry rate was raised
-(INFLOW_SHARE 0.01 -> 0.3; seed 1: above the 99.9 % bound at 17 % of the pairs before, 6 % now).
+The coupled modes' scripted static movers reach the 85 % since the coupled estimator re-processes
+a ramp from its onset once the road IMM recognises it (``CoupledEstimator._reprocess``; seed 1:
+non_surveyed@coupled 73 -> 98 %, tracks@coupled 52 -> 95 %; they were strict xfails before).
+tracks@coupled's scripted movers pass since the IMM's entry rate was raised (INFLOW_SHARE 0.01 ->
+0.3; seed 1: above the 99.9 % bound at 17 % of the pairs before, 6 % then, 3 % with the
+re-processing).
 
 Cost: one module-scoped computation each of the scripted runs and of the model-motion worlds,
 shared by every test here, of only the modes checked (the model-motion worlds: the three that
@@ -83,18 +86,7 @@ def test_scripted_nees_median_and_overconfident_share(scripted_figures, mode):
     _scripted_ok(scripted_figures, mode)
 
 
-@pytest.mark.parametrize("mode", [
-    "surveyed@coupled",
-    pytest.param("non_surveyed@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: static movers (e, n) in band at 73 % of the (dwell, target) pairs, median 1.22 of the "
-        "dof, above the 99.9 % bound at 1 % (seed 31337: 98 %): the biases' common shift, which only the movers' "
-        "reports fix without a survey, is dragged at the speed ramps near 800 s, where the road IMM believes the "
-        "ramp only ~10 s late (filters.target_filter.INFLOW_SHARE); with the filter's own motion model "
-        "(test_model_motion_static_movers_in_band) they are in band"))),
-    pytest.param("tracks@coupled", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seed 1: static movers (e, n) in band at 52 %, median 1.36 of the dof, above the 99.9 % bound "
-        "at 21 % (seed 31337: 95 %): own-only blocks of the joint state, their error the biases' along the "
-        "movers' common directions, dragged at the speed ramps as non_surveyed@coupled's")))])
+@pytest.mark.parametrize("mode", MODES[1:])
 def test_scripted_coupled_static_movers_in_band(scripted_figures, mode):
     for fig in scripted_figures:
         assert fig[mode]["static_movers (e, n)"]["in_band"] >= 0.85, fig[mode]["static_movers (e, n)"]

@@ -68,7 +68,8 @@ of the window (every ``reprocess_stride``-th dwell) and the window's reports run
 mover's IMM held on the manoeuvre model from the onset to the present (``forced``: both models
 start from the manoeuvre model's state, the block is its prediction); the run whose reports have
 the largest likelihood, the original one among them, is kept. The result equals a filter told
-the onset (tests/tracking/test_coupled_reprocess.py). Measured (paper file, 50 runs, seed 1):
+the onset (tests/tracking/test_coupled_reprocess.py). The candidates run as one batch of
+problems (``Reprocessing._replay``). Measured (paper file, 50 runs, seed 1):
 the static movers in band at 98 % (non_surveyed@coupled) and 95 % (tracks@coupled) of the
 (dwell, target) pairs, 73 % and 52 % without (docs/consistency.md).
 
@@ -291,6 +292,7 @@ class CoupledEstimator(Reprocessing):
         self._joint_update = TypedOnce(joint_kernels.joint_update)
         self._joint_record = TypedOnce(joint_kernels.joint_record)
         self.forced = np.zeros((self.N, self.Tm), bool)  # the mover's IMM held on the manoeuvre model
+        self.waiting = None  # (N,) bool or None: problems the compiled update skips (``_replay``)
         self.loglik = np.zeros(self.N)  # the dwell's log-likelihood of the reports that update the joint state
         self._history: list = []  # the last reprocess_window dwells (``_reprocess``)
         self.k_high = np.full((self.N, self.Tm), -10**9)  # the last dwell the manoeuvre probability was high
@@ -424,6 +426,8 @@ class CoupledEstimator(Reprocessing):
         s, T = dwell.sensor, self.T
         self.n_used[:] = 0
         self._resume[:] = 0
+        if self.waiting is not None:  # a re-processing's candidates before their onset: skipped (T)
+            self._resume[self.waiting] = T
         rep = JointDwell(self.z, self.has, self._resume, self._stop, self.n_used, self.loglik)
         states = JointStates(self.x, self.P)
         mi = self.mi

@@ -49,57 +49,71 @@ class Reprocessing:
         self.k_high[high] = k
         for m in np.flatnonzero(fire.any(axis=0)):
             rows = np.flatnonzero(fire[:, m])
+            n = rows.size
+            onsets = np.arange(0, W, self.reprocess_stride)  # history indices (after the dwell before)
+            sub, steps = self._replay(rows, m, onsets)
             ll_orig = np.stack([h["loglik"][rows] for h in hist])  # (W, n) the window's run so far
-            best_ll = ll_orig.sum(axis=0)
-            best = np.full(rows.size, -1)  # the chosen onset's history index (-1: the run so far)
-            runs = []
-            for j in range(0, W, self.reprocess_stride):  # the onset: dwell hist[j] (after the dwell before)
-                sub, steps = self._replay(rows, m, j)
-                runs.append((j, sub, steps))
-                ll = ll_orig[:j].sum(axis=0) + sum(st["loglik"] for st in steps)
-                better = ll > best_ll
-                best_ll = np.where(better, ll, best_ll)
-                best[better] = j
-            for j in np.unique(best[best >= 0]):
-                q = np.flatnonzero(best == j)
-                r = rows[q]
-                sub, steps = next(run[1:] for run in runs if run[0] == j)
+            ll_new = np.stack([st["loglik"] for st in steps]).reshape(W, onsets.size, n)
+            after = np.arange(W)[:, None] >= onsets[None, :]  # (W, C) the candidate's own dwells
+            ll = np.where(after[..., None], ll_new, ll_orig[:, None, :]).sum(axis=0)  # (C, n)
+            c_best = np.argmax(ll, axis=0)
+            take = ll[c_best, np.arange(n)] > ll_orig.sum(axis=0)  # else: the run so far
+            best = np.where(take, onsets[c_best], -1)
+            q = np.flatnonzero(take)
+            r, src = rows[q], c_best[q] * n + q  # the chosen candidates' rows of the replay
+            for a in self._PER_ROW:
+                getattr(self, a)[r] = getattr(sub, a)[src]
+            self.n_used[r] = sub.n_used[src]
+            for i, (h, st) in enumerate(zip(hist, steps, strict=True)):  # the history becomes the chosen run's
+                own = best[q] <= i
+                ri, si = r[own], src[own]
                 for a in self._PER_ROW:
-                    getattr(self, a)[r] = getattr(sub, a)[q]
-                self.n_used[r] = sub.n_used[q]
-                for h, st in zip(hist[j:], steps, strict=True):  # the history becomes the chosen run's
-                    for a in self._PER_ROW:
-                        h["state"][a][r] = st["state"][a][q]
-                    h["loglik"][r] = st["loglik"][q]
-                    h["hold"][r] = st["hold"][q]
+                    h["state"][a][ri] = st["state"][a][si]
+                h["loglik"][ri] = st["loglik"][si]
+                h["hold"][ri] = st["hold"][si]
             self.forced[rows] = False
-            self.reprocessed.append((k, m, rows, np.where(best >= 0, [h["dwell"].k for h in hist][0] + best, -1)))
+            self.reprocessed.append((k, m, rows, np.where(best >= 0, hist[0]["dwell"].k + best, -1)))
 
-    def _replay(self, rows: np.ndarray, m: int, j: int):
-        """The problems ``rows`` run again from the history's dwell j to the present one, mover m
-        held on the manoeuvre model throughout (with the holds the history had): (the estimator
-        of those rows, per replayed dwell {"state": before its time update, "loglik", "hold"})."""
+    def _replay(self, rows: np.ndarray, m: int, onsets: np.ndarray):
+        """The problems ``rows`` run again over the window, once per candidate onset (history
+        indices ``onsets`` (C,)), all in one batch of C x len(rows) problems (candidate c's rows
+        c n ... c n + n - 1): candidate c takes the history's state at its onset and holds mover m
+        on the manoeuvre model from there to the present (with the holds the history had). Returns
+        (the estimator of those problems, per dwell of the window {"state": before its time
+        update, "loglik", "hold"}); before its onset a candidate's rows are not updated by the
+        compiled update (``waiting``; the NumPy path runs the history again there), and are
+        replaced at its onset."""
+        hist = self._history
+        C, n = onsets.size, rows.size
+        rows_c = np.tile(rows, C)
         sub = copy.copy(self)
         sub.reprocess_window = 0
-        sub.N = rows.size
+        sub.N = C * n
         for a in ("own_only", "in_joint", "lane_of", "run_of", "uses_static", "surveyed", "k_high"):
-            setattr(sub, a, getattr(self, a)[rows].copy())
+            setattr(sub, a, getattr(self, a)[rows_c].copy())
         for a in self._PER_ROW:
-            setattr(sub, a, self._history[j]["state"][a][rows].copy())
+            setattr(sub, a, hist[0]["state"][a][rows_c].copy())
         if self.compiled:  # the kernels' per-problem arrays, for these problems
-            sub._resume, sub._stop = np.zeros(rows.size, np.int64), np.empty(rows.size, np.int64)
-            sub.n_used = np.zeros(rows.size, np.int64)
-            sub._chunks = thread_chunks(rows.size)
+            sub._resume, sub._stop = np.zeros(C * n, np.int64), np.empty(C * n, np.int64)
+            sub.n_used = np.zeros(C * n, np.int64)
+            sub._chunks = thread_chunks(C * n)
         steps = []
-        for h in self._history[j:]:
-            sub.forced = h["hold"][rows].copy()
-            sub.forced[:, m] = True
+        for i, h in enumerate(hist):
+            for c in np.flatnonzero(onsets == i):  # candidate c starts here, from the history's state
+                block = slice(c * n, (c + 1) * n)
+                for a in self._PER_ROW:
+                    getattr(sub, a)[block] = h["state"][a][rows]
+            held = np.repeat(onsets <= i, n)
+            sub.waiting = ~held  # the compiled update skips them (their rows are replaced at their onset)
+            sub.forced = h["hold"][rows_c].copy()
+            sub.forced[held, m] = True
             step = {"state": sub._snapshot(), "hold": sub.forced.copy()}
-            sub.loglik = np.zeros(rows.size)
+            sub.loglik = np.zeros(C * n)
             sub._time_step(h["dwell"])
-            sub.z, sub.has = h["z"][rows], h["has"][rows]
+            sub.z, sub.has = h["z"][rows_c], h["has"][rows_c]
             sub.update(h["dwell"], None)
             step["loglik"] = sub.loglik
             steps.append(step)
         sub.forced = np.zeros_like(sub.forced)
+        sub.waiting = None
         return sub, steps

@@ -122,6 +122,10 @@ def dense_scenario(movers: int = 100, seed: int = 7):
     # identity switches with 3 and 3, 17 m and 174 with 8 and 8)
     data["tracker"]["init_road_candidates"] = 8
     data["tracker"]["mht_max_leaves"] = 8
+    # no re-processing of recognised ramps in the coupled estimator: with 100 movers a ramp starts
+    # every few seconds and each re-runs the whole joint state over 12 dwells (tracks@coupled, 1
+    # run, seed 1: 7.2 s without, 72 s with; all-movers RMS HTLE 8.54 and 8.26 m)
+    data["tracker"]["coupled_reprocess_dwells"] = 0
     targets = []
     for i in range(movers):  # a script run once, not a hot loop
         t = mover_path(rng, run_length_m)

@@ -356,6 +356,11 @@ class TrackerSpec(_Spec):
     initial_speed_sigma_mps: float = _float(
         "initial_speed_sigma_mps", "m/s", "(0, 100]", "1-sigma speed of a new track"
     )
+    coupled_reprocess_dwells: int = _int(
+        "coupled_reprocess_dwells", "[0, 63]",
+        "Coupled estimator (oracle): dwells kept to run a recognised speed ramp again from its onset (0: off)",
+        default=12,
+    )
 
 
 @_spec

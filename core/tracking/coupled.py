@@ -208,9 +208,10 @@ class CoupledEstimator(Reprocessing):
     compiled = True
     """Run the compiled kernels (``core.kernels.coupled_steps``); False: the NumPy reference."""
 
-    reprocess_window = 12
-    """Re-processing on recognition (``_reprocess``; 0: off): the dwells kept to roll back (12: 18 s
-    on the paper file, where the road IMM recognises a ramp 6-16 dwells after its start)."""
+    reprocess_window = None
+    """Re-processing on recognition (``_reprocess``; 0: off): the dwells kept to roll back; None: the
+    scenario's ``tracker.coupled_reprocess_dwells`` (12 by default: 18 s on the paper file, where
+    the road IMM recognises a ramp 6-16 dwells after its start)."""
     reprocess_stride = 2
     """The onsets tried: every ``reprocess_stride``-th dwell of the window, from its first (1 and 3
     gave the same in-band shares to 1 point, 50 runs, seed 1; 2 costs about half of 1)."""
@@ -226,6 +227,8 @@ class CoupledEstimator(Reprocessing):
         self.Pi, self.q = self.motion
         self.noise = settings.noise  # the map's share of R (never inflated: no problem is flagged bias_comp)
         self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
+        if self.reprocess_window is None:
+            self.reprocess_window = scn.tracker.coupled_reprocess_dwells
         self.initial_speed_sigma_mps = settings.initial_speed_sigma_mps
         L, R, S, T = len(modes), meas.n_runs, world.n_sensors, world.n_targets
         si, mi = world.static_index, world.mover_index

@@ -330,8 +330,7 @@ class CoupledEstimator(Reprocessing):
     def _time_step(self, dwell: Dwell) -> None:
         dt = dwell.dt_s
         if self.reprocess_window:
-            self._history.append({"dwell": dwell, "state": self._snapshot(), "hold": np.zeros((self.N, self.Tm), bool)})
-            del self._history[:-self.reprocess_window]
+            self._remember(dwell)
         if self.compiled:
             step = self._ou_steps.get(dt)
             if step is None:  # a few distinct steps between dwells: each computed once

@@ -25,6 +25,22 @@ class Reprocessing:
     def _snapshot(self) -> dict:
         return {a: getattr(self, a).copy() for a in self._PER_ROW}
 
+    def _remember(self, dwell: Dwell) -> None:
+        """A new history entry for ``dwell`` (its state before the time update; no holds yet),
+        the oldest dropped beyond ``reprocess_window``: once the window is full the oldest
+        entry's arrays are overwritten in place (the same values as fresh copies, without
+        allocating a dozen arrays per dwell)."""
+        hist = self._history
+        if len(hist) < self.reprocess_window:
+            hist.append({"dwell": dwell, "state": self._snapshot(), "hold": np.zeros((self.N, self.Tm), bool)})
+            return
+        entry = hist.pop(0)
+        for a, kept in entry["state"].items():
+            np.copyto(kept, getattr(self, a))
+        entry["hold"][:] = False
+        entry["dwell"] = dwell
+        hist.append(entry)
+
     def _reprocess(self, dwell: Dwell) -> None:
         """Re-processing on recognition (the Willsky-Jones idea, by re-running the filter): where
         a mover's manoeuvre probability crosses ``reprocess_threshold`` for the first time in
@@ -44,7 +60,10 @@ class Reprocessing:
         hist = self._history
         if len(hist) < W:
             return
-        high = self.started[:, self.mi] & (self.mu[:, :, 1] > self.reprocess_threshold)  # (N, Tm)
+        high = self.mu[:, :, 1] > self.reprocess_threshold  # (N, Tm)
+        if not high.any():  # most dwells: no mover's manoeuvre probability is high
+            return
+        high &= self.started[:, self.mi]
         fire = high & (k - self.k_high > W) & hist[0]["state"]["started"][:, self.mi]
         self.k_high[high] = k
         for m in np.flatnonzero(fire.any(axis=0)):

@@ -17,6 +17,30 @@ def assert_close_scaled(actual, expected, rel):
     np.testing.assert_allclose(actual, expected, rtol=0.0, atol=rel * scale)
 
 
+def assert_est_arrays_match(fast, ref, rel) -> int:
+    """Every array of ``ref.est`` (a dataclass of results) against ``fast.est``: integer and boolean
+    arrays equal, float arrays NaN where the other is and within ``rel`` of the array's largest
+    magnitude elsewhere. Returns the number of float arrays compared."""
+    import dataclasses
+
+    checked = 0
+    for f in dataclasses.fields(ref.est):
+        a, b = getattr(fast.est, f.name), getattr(ref.est, f.name)
+        if not isinstance(b, np.ndarray):
+            continue
+        if b.dtype.kind in "biu":
+            assert np.array_equal(a, b), f.name
+            continue
+        assert np.array_equal(np.isnan(a), np.isnan(b)), f.name
+        ok = ~np.isnan(b)
+        if not ok.any():
+            continue
+        scale = max(np.max(np.abs(b[ok])), 1e-300)
+        assert np.max(np.abs(a[ok] - b[ok])) <= rel * scale, (f.name, np.max(np.abs(a[ok] - b[ok])) / scale)
+        checked += 1
+    return checked
+
+
 def wrap(a):
     """Angles wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -123,22 +123,7 @@ def test_coupled_modes_parse_and_refuse_malformed_names():
             api.parse_modes(bad)
 
 
-def _capture_coupled(monkeypatch):
-    """The CoupledEstimator instances api.run builds (to read their restart count)."""
-    from core.tracking import coupled
-
-    made = []
-    orig = coupled.CoupledEstimator.__init__
-
-    def init(self, *a, **k):
-        orig(self, *a, **k)
-        made.append(self)
-
-    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
-    return made
-
-
-def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
+def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch, coupled_estimators):
     """On the dense grid (10 movers) some decoupled oracle tracks lose their target for good
     (a start on the wrong leg, a long MDV notch: per-track RMS of hundreds of metres); the
     coupled estimator restarts a mover whose report lies beyond chi2_3(1 - 1e-6) of its
@@ -149,7 +134,7 @@ def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
     from core.tracking import oracle
 
     monkeypatch.setattr(oracle, "LOST_GATE", np.inf)  # the decoupled lane without its own restart
-    made = _capture_coupled(monkeypatch)
+    made = coupled_estimators
     scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
     res = api.run(scn, ("tracks", "tracks@coupled"), runs=4, seed=1)
     assert made and made[0].restarts > 0
@@ -162,7 +147,7 @@ def test_a_lost_mover_restarts_instead_of_dragging_the_biases(monkeypatch):
     assert np.nanmax(per_track[1][:, movers]) < 150.0
 
 
-def test_no_paper_report_lies_beyond_the_gate_of_both_imm_models(monkeypatch):
+def test_no_paper_report_lies_beyond_the_gate_of_both_imm_models(monkeypatch, coupled_estimators):
     """At a 1e-6 gate a consistent filter puts a report beyond it about once per 10^6 reports; the
     paper scenario's 8 runs hold about 2 x 10^4 mover reports. The gate is the smaller distance
     over the two IMM models (``CoupledEstimator._outside_gate``, as the decoupled oracle's):
@@ -181,7 +166,7 @@ def test_no_paper_report_lies_beyond_the_gate_of_both_imm_models(monkeypatch):
         return real(self, m, r, out, t_s)
 
     monkeypatch.setattr(coupled.CoupledEstimator, "_lost_again", lost_again)
-    made = _capture_coupled(monkeypatch)
+    made = coupled_estimators
     api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("surveyed@coupled", "non_surveyed@coupled"), runs=8, seed=1)
     assert made and made[0].restarts == 0 and made[0].outliers == 0
     assert log == []

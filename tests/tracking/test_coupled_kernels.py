@@ -14,7 +14,6 @@ track_en 8e-13; booleans and counts equal; mean RMS HTLE equal to 1e-12 relative
 code before the kernels (commit 26e1054's coupled.py and coupled_tracker.py on the same tree):
 2.5e-11 (oracle), 1.0e-10 (gnn), 5.9e-11 (mht). The tests below (2 runs, dwells 100-500 s)
 assert REL_TOL = 1e-9 of each array's scale."""
-import dataclasses
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ import pytest
 from core import api
 from core.kernels import coupled_steps as ck
 from core.tracking import coupled, coupled_tracker
+from tests.checks import assert_est_arrays_match
 
 REL_TOL = 1e-9
 """max |compiled - reference| / max |reference| per array of est (measured <= 1.0e-10)."""
@@ -118,22 +118,7 @@ def _both(monkeypatch, modes, runs=2, end_s=500.0, covariance_runs=1, **override
 
 
 def _assert_same(fast, ref):
-    checked = 0
-    for f in dataclasses.fields(ref.est):
-        a, b = getattr(fast.est, f.name), getattr(ref.est, f.name)
-        if not isinstance(b, np.ndarray):
-            continue
-        if b.dtype.kind in "biu":
-            assert np.array_equal(a, b), f.name
-            continue
-        assert np.array_equal(np.isnan(a), np.isnan(b)), f.name
-        ok = ~np.isnan(b)
-        if not ok.any():
-            continue
-        scale = np.max(np.abs(b[ok]))
-        assert np.max(np.abs(a[ok] - b[ok])) <= REL_TOL * max(scale, 1e-300), f.name
-        checked += 1
-    assert checked >= 8
+    assert assert_est_arrays_match(fast, ref, REL_TOL) >= 8
 
 
 @pytest.mark.parametrize("modes, covariance_runs", [(("non_surveyed@coupled",), 1),
@@ -149,34 +134,20 @@ def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, 
         assert fast.mean_rms_htle(m) == pytest.approx(ref.mean_rms_htle(m), rel=1e-9)
 
 
-def test_the_compiled_joint_covariances_stay_exactly_symmetric_and_positive(monkeypatch):
+def test_the_compiled_joint_covariances_stay_exactly_symmetric_and_positive(monkeypatch, coupled_estimators):
     """At the end of a run (all dwells, 3 runs): every joint covariance of the compiled oracle
     estimator exactly symmetric and positive definite."""
-    made = []
-    orig = coupled.CoupledEstimator.__init__
-
-    def init(self, *a, **k):
-        orig(self, *a, **k)
-        made.append(self)
-
-    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
+    made = coupled_estimators
     api.run(api.load_scenario(api.DEFAULT_SCENARIO), ("non_surveyed@coupled", "surveyed@coupled"), runs=3, seed=2)
     P = made[0].P
     assert np.array_equal(P, np.swapaxes(P, 1, 2))
     assert np.linalg.eigvalsh(P).min() > 0
 
 
-def test_a_lost_mover_restarts_the_same_in_both(monkeypatch):
+def test_a_lost_mover_restarts_the_same_in_both(monkeypatch, coupled_estimators):
     """A tight lost-mover gate makes restarts frequent (the kernel stops a problem there and the
     NumPy ``_start`` restarts the block): the same restarts and the same results."""
-    made = []
-    orig = coupled.CoupledEstimator.__init__
-
-    def init(self, *a, **k):
-        orig(self, *a, **k)
-        made.append(self)
-
-    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
+    made = coupled_estimators
     monkeypatch.setattr(coupled, "LOST_GATE", 6.0)
     fast, ref = _both(monkeypatch, ("non_surveyed@coupled",), end_s=500.0)
     assert made[0].restarts > 0 and made[0].restarts == made[1].restarts
@@ -218,7 +189,7 @@ def test_the_updates_are_the_same_on_any_number_of_threads(association):
         assert np.array_equal(getattr(one.est, name), getattr(two.est, name), equal_nan=True), name
 
 
-def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definiteness(monkeypatch):
+def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definiteness(monkeypatch, coupled_estimators):
     """The 10-mover dense grid, 4 runs (as test_coupled's lost-mover test): many restarts; with
     some IMM parameters a joint covariance loses positive definiteness in one run (the IMM
     model-conditioned block under shared cross-covariances: run 2 from dwell 574 with those of
@@ -227,14 +198,7 @@ def test_the_dense_grid_matches_the_reference_through_a_lost_positive_definitene
     (``_whitened_gain``). The same restarts, every mover's per-run RMS HTLE the same to 1e-6;
     after such a loss the rounding differences grow (measured then, of each array's scale:
     track_en 8e-9, bias_est 7e-7, bias_nees 7e-5, track_nees 2e-4; without one 1e-11)."""
-    made = []
-    orig = coupled.CoupledEstimator.__init__
-
-    def init(self, *a, **k):
-        orig(self, *a, **k)
-        made.append(self)
-
-    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
+    made = coupled_estimators
     scn = api.load_scenario(api.SCENARIO_DIR / "sweeps" / "variants" / "dense_010.toml")
     fast = api.run(scn, ("tracks@coupled",), runs=4, seed=1)
     monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)

@@ -2,31 +2,18 @@
 mover's manoeuvre probability first crosses the threshold after a quiet window, the joint state
 is rolled back and the window's reports run again with that mover's IMM held on the manoeuvre
 model from the onset of largest likelihood (``CoupledEstimator._reprocess``)."""
-import dataclasses
-
 import numpy as np
 import pytest
 
 from core import api
 from core.tracking import coupled
+from tests.checks import assert_est_arrays_match
 
 WINDOW = 12
 """Dwells kept to roll back (18 s on the paper file: a ramp is recognised 6-16 dwells late)."""
 REL_TOL = 1e-9
 """The compiled kernels against the NumPy path: tests/tracking/test_coupled_kernels.py's tolerance
 (their rounding, measured there at <= 1.1e-10 of each array's scale)."""
-
-
-def _capture(monkeypatch):
-    made = []
-    orig = coupled.CoupledEstimator.__init__
-
-    def init(self, *a, **k):
-        orig(self, *a, **k)
-        made.append(self)
-
-    monkeypatch.setattr(coupled.CoupledEstimator, "__init__", init)
-    return made
 
 
 def _ramp_starts(world):
@@ -45,7 +32,7 @@ def scenario():
     return api.load_scenario(api.DEFAULT_SCENARIO)
 
 
-def test_the_rollback_is_the_filter_told_the_onset(scenario, monkeypatch):
+def test_the_rollback_is_the_filter_told_the_onset(scenario, monkeypatch, coupled_estimators):
     """The rolled-back estimator equals, after each re-processing, a filter run once with the
     mover's IMM held on the manoeuvre model from the onset that the re-processing chose to the
     dwell that triggered it (told the onset, no rollback): the same bias estimates and covariances
@@ -53,7 +40,7 @@ def test_the_rollback_is_the_filter_told_the_onset(scenario, monkeypatch):
     same NumPy steps on a subset of the problems); asserted to 1e-9 of each array's scale."""
     monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
     monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
-    made = _capture(monkeypatch)
+    made = coupled_estimators
     a = api.run(scenario, ("non_surveyed@coupled",), runs=3, seed=1)
     events = made[0].reprocessed
     assert events, "no re-processing on the paper file's ramps"
@@ -87,7 +74,7 @@ def test_the_rollback_is_the_filter_told_the_onset(scenario, monkeypatch):
     assert not np.array_equal(a.est.bias_est, made[1].x[:, :0]) and hold.any()
 
 
-def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch):
+def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch, coupled_estimators):
     """On the paper file's scripted paths (3 movers, 6 speed ramps at 0.5 m/s^2; 8 runs of
     non_surveyed@coupled and tracks@coupled) every re-processing comes at a ramp (within 18 dwells
     of its true start: no false alarm on a constant-speed leg), at most ramps of most runs, and the
@@ -97,7 +84,7 @@ def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch)
     reports' noise)."""
     monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
     monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
-    made = _capture(monkeypatch)
+    made = coupled_estimators
     res = api.run(scenario, ("non_surveyed@coupled", "tracks@coupled"), runs=8, seed=1)
     starts = _ramp_starts(res.world)
     est = made[0]
@@ -110,30 +97,20 @@ def test_it_fires_at_the_ramps_only_and_finds_their_onset(scenario, monkeypatch)
     assert -6 <= min(onsets) and max(onsets) <= 7, (min(onsets), max(onsets))
 
 
-def test_the_compiled_re_processing_equals_the_numpy_reference(monkeypatch):
+def test_the_compiled_re_processing_equals_the_numpy_reference(monkeypatch, coupled_estimators):
     """The re-processing on the compiled kernels (their per-problem log-likelihood,
     ``JointDwell.loglik``; the hold around ``joint_predict``) against the NumPy path, 2 runs,
     non_surveyed@coupled and tracks@coupled, to 900 s (the six ramps): the same re-processings
     (dwells, movers, problems, onsets) and every array of est to ``test_coupled_kernels.REL_TOL``
     of its scale (the kernels' rounding, measured there)."""
     monkeypatch.setattr(coupled.CoupledEstimator, "reprocess_window", WINDOW)
-    made = _capture(monkeypatch)
+    made = coupled_estimators
     scn = api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"time.end_s": 900.0})
     modes = ("non_surveyed@coupled", "tracks@coupled")
     fast = api.run(scn, modes, runs=2, seed=1)
     monkeypatch.setattr(coupled.CoupledEstimator, "compiled", False)
     ref = api.run(scn, modes, runs=2, seed=1)
-    for f in dataclasses.fields(ref.est):
-        x, y = getattr(fast.est, f.name), getattr(ref.est, f.name)
-        if not isinstance(y, np.ndarray):
-            continue
-        if y.dtype.kind in "biu":
-            assert np.array_equal(x, y), f.name
-            continue
-        assert np.array_equal(np.isnan(x), np.isnan(y)), f.name
-        ok = ~np.isnan(y)
-        if ok.any():
-            assert np.abs(x[ok] - y[ok]).max() <= REL_TOL * max(np.abs(y[ok]).max(), 1e-300), f.name
+    assert_est_arrays_match(fast, ref, REL_TOL)
     a, b = made[0].reprocessed, made[1].reprocessed
     assert a and len(a) == len(b)
     for (ka, ma, ra, oa), (kb, mb, rb, ob) in zip(a, b, strict=True):

@@ -140,6 +140,8 @@ def ignored_inputs(mode: Mode) -> tuple[str, ...]:
             out.append("fiducials.survey_sigma_m")
         if not mode.fiducials & {"surveyed", "non_surveyed"}:
             out.append("fiducials.static_movers_used")
+    if not mode.coupled:  # the coupled estimator's re-processing (``tracking.coupled``) only
+        out.append("tracker.coupled_reprocess_dwells")
     return tuple(out)
 
 

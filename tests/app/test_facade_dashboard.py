@@ -25,6 +25,7 @@ CHANGES = [
     ({"fiducials.survey_sigma_m": 20.0}, {"no_bias", "bias_comp", "non_surveyed", "tracks"}),
     ({"fiducials.static_movers_used": 2}, {"no_bias", "bias_comp", "tracks"}),
     ({"noise.range_sigma_m": 9.0}, set()),
+    ({"tracker.coupled_reprocess_dwells": 0}, {"no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"}),
 ]
 
 
@@ -153,3 +154,15 @@ def test_footprints_and_offsets_of_chosen_dwells(base):
     T, E = base.bias_ground_offsets(0)
     np.testing.assert_allclose(t, T[ks], rtol=1e-12)
     np.testing.assert_allclose(e, E[ks], rtol=1e-12)
+
+
+def test_a_coupled_mode_depends_on_its_re_processing_window(scn):
+    """The re-processing window changes a coupled mode's lane (so reuse must recompute it) and
+    no decoupled one (``CHANGES`` above)."""
+    scn_short = api.with_overrides(scn, **{"time.end_s": 900.0})
+    on = api.run(scn_short, ["tracks@coupled"], runs=2, seed=3)
+    off = api.run(api.with_overrides(scn_short, **{"tracker.coupled_reprocess_dwells": 0}), ["tracks@coupled"],
+                  runs=2, seed=3, reuse=on)
+    assert "tracker.coupled_reprocess_dwells" not in ignored_inputs(parse_mode("tracks@coupled"))
+    assert off.recomputed == ("tracks@coupled",)
+    assert not np.array_equal(off.est.track_en, on.est.track_en, equal_nan=True)

@@ -64,7 +64,8 @@ state's biases, and the static movers with them, are dragged along the common sh
 barely see, and the drag persists. So each (lane, run) keeps its joint state and reports for the
 last ``reprocess_window`` dwells; where a mover's manoeuvre probability first crosses
 ``reprocess_threshold`` after a quiet window, the problem is rolled back to each candidate onset
-of the window (every ``reprocess_stride``-th dwell) and the window's reports run again with that
+(``reprocess_candidates`` of the window's every ``reprocess_stride``-th dwell: those nearest the
+CUSUM estimate from the IMM's own model likelihoods) and the window's reports run again with that
 mover's IMM held on the manoeuvre model from the onset to the present (``forced``: both models
 start from the manoeuvre model's state, the block is its prediction); the run whose reports have
 the largest likelihood, the original one among them, is kept. The result equals a filter told
@@ -215,6 +216,9 @@ class CoupledEstimator(Reprocessing):
     reprocess_stride = 2
     """The onsets tried: every ``reprocess_stride``-th dwell of the window, from its first (1 and 3
     gave the same in-band shares to 1 point, 50 runs, seed 1; 2 costs about half of 1)."""
+    reprocess_candidates = 3
+    """The onsets tried per re-processing: those of the window's onset grid nearest the CUSUM
+    estimate (``Reprocessing._candidate_onsets``); the grid's size (6 at 12 dwells) tries them all."""
     reprocess_threshold = 0.5
     """A mover's manoeuvre probability that, first crossed after ``reprocess_window`` dwells
     below it, triggers the re-processing."""

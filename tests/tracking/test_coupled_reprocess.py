@@ -7,6 +7,7 @@ import pytest
 
 from core import api
 from core.tracking import coupled
+from core.tracking.reprocess import Reprocessing
 from tests.checks import assert_est_arrays_match
 
 WINDOW = 12
@@ -115,3 +116,37 @@ def test_the_compiled_re_processing_equals_the_numpy_reference(monkeypatch, coup
     assert a and len(a) == len(b)
     for (ka, ma, ra, oa), (kb, mb, rb, ob) in zip(a, b, strict=True):
         assert (ka, ma) == (kb, mb) and np.array_equal(ra, rb) and np.array_equal(oa, ob)
+
+
+def _fake_window(llr_of_dwell, W=12, stride=2, candidates=3):
+    """An object with the history ``_candidate_onsets`` reads: one problem, one mover, whose IMM
+    had the log-likelihood ratio llr_of_dwell[i] (manoeuvre over quiet) at window dwell i (c the
+    same at every dwell, mu after the update c times the ratio)."""
+    from types import SimpleNamespace
+
+    c = np.array([0.9, 0.1])
+    states = []
+    for llr in llr_of_dwell:
+        w = c * np.array([1.0, np.exp(llr)])
+        states.append({"mu": (w / w.sum())[None, None], "c": c[None, None].copy()})
+    hist = [{"state": {"mu": np.zeros((1, 1, 2)), "c": np.zeros((1, 1, 2))}}] + [{"state": s} for s in states[:-1]]
+    return SimpleNamespace(reprocess_window=W, reprocess_stride=stride, reprocess_candidates=candidates,
+                           _history=hist, mu=states[-1]["mu"], c=states[-1]["c"])
+
+
+@pytest.mark.parametrize("start, before, expected", [(6, -1.0, [4, 6, 8]), (7, -2.0, [6, 8, 10]),
+                                                     (0, -1.0, [0, 2, 4]), (11, -1.0, [6, 8, 10])])
+def test_the_candidate_onsets_are_the_grid_nearest_the_cusum_estimate(start, before, expected):
+    """Closed form: a ratio of ``before`` (< 0) at the dwells before ``start`` and +1 from it on
+    makes the sum over dwells >= o largest at the grid's onset nearest ``start`` (start 7, before
+    -2: the sum is 3 at o = 6 and 4 at o = 8, so 8); its neighbours are tried, shifted inside the
+    window at its ends (start 0: 0, 2, 4; start 11: the estimate 10, then 6, 8, 10)."""
+    llr = np.where(np.arange(12) >= start, 1.0, before)
+    got = Reprocessing._candidate_onsets(_fake_window(llr), np.array([0]), 0)
+    assert got[:, 0].tolist() == expected
+
+
+def test_the_whole_grid_when_the_candidates_cover_it():
+    llr = np.where(np.arange(12) >= 5, 1.0, -1.0)
+    got = Reprocessing._candidate_onsets(_fake_window(llr, candidates=6), np.array([0]), 0)
+    assert got[:, 0].tolist() == [0, 2, 4, 6, 8, 10]

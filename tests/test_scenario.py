@@ -186,7 +186,7 @@ def test_to_file_units_is_exact_inverse(unit: str, value: float) -> None:
 # ---------------------------------------------------------------------------------------
 
 _SI_SUFFIX = {"rad": "_rad", "m": "_m", "s": "_s", "m/s": "_mps", "m/s^2": "_mps2",
-              "m^2/s^3": "_m2ps3"}
+              "m^2/s^3": "_m2ps3", "1/s": "_per_s"}
 _FILE_SUFFIX = {**_SI_SUFFIX, "deg": "_deg", "mrad": "_mrad", "km": "_km",
                 "arcsec": "_arcsec"}
 _SPEC_CLASSES = [sc.ScenarioInfo, sc.Region, sc.TerrainSpec, sc.TimeSpec, sc.NoiseSpec,
@@ -634,6 +634,10 @@ OVERRIDE_CASES = {
         "bias.range_tau_s = -3.0: must be > 0 and <= 1000000 (s)",
     ),
     "nan": ({"noise.range_sigma_m": math.nan}, "noise.range_sigma_m = nan: must be finite"),
+    "coast-rate-nan": ({"tracker.coast_ramp_rate_per_s": math.nan},
+                       "tracker.coast_ramp_rate_per_s = nan: must be finite"),
+    "coast-ramp-negative": ({"tracker.coast_ramp_s": -1.0},
+                            "tracker.coast_ramp_s = -1.0: must be >= 0 and <= 1000 (s)"),
     "wrong-type": (
         {"targets[2].legs[0].speed_mps": "fast"},
         "targets[2].legs[0].speed_mps = 'fast': must be a number",

@@ -45,6 +45,11 @@ class FilterSettings:
     """A new road track's prior 1-sigma of its speed along the road (m/s)."""
     survey_cov_m2: np.ndarray
     """(2, 2) a surveyed location's covariance in (east, north) (m^2)."""
+    coast: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """The road tracks' coasting noise (``filters.target_filter.coast_psd``): the ramps' rate
+    (1/s), acceleration (m/s^2) and duration (s) (``tracker.coast_*``; a 0: off), and the time
+    after a track's last report from which a step takes it, the longest revisit of one sensor
+    (s; ``coast_after_s``)."""
 
 
 def filter_settings(scn, world: World) -> FilterSettings:
@@ -60,7 +65,14 @@ def filter_settings(scn, world: World) -> FilterSettings:
         meas_cov=meas_cov, bias_sigma=sigma_b, bias_tau_s=tau_b, map_var_m2=map_var,
         noise=NoiseModel(meas_cov, sigma_b**2, map_var), fiducial_gate=fiducial_gate(trk.fiducial_gate_probability),
         road_table=road_table(world), initial_speed_sigma_mps=trk.initial_speed_sigma_mps,
-        survey_cov_m2=np.eye(2) * scn.fiducials.survey_sigma_m**2)
+        survey_cov_m2=np.eye(2) * scn.fiducials.survey_sigma_m**2,
+        coast=(trk.coast_ramp_rate_per_s, trk.coast_accel_mps2, trk.coast_ramp_s, coast_after_s(scn)))
+
+
+def coast_after_s(scn) -> float:
+    """The longest revisit of one sensor (s; 0 without sensors): a road track still reported once
+    per revisit of some sensor does not coast (``filters.target_filter.coast_psd``'s after_s)."""
+    return max((s.revisit_s for s in scn.sensors), default=0.0)
 
 
 def fiducial_gate(probability: float) -> float:

@@ -118,23 +118,71 @@ def road_motion_design(targets, update_interval_s: float, quiet_q_m2ps3: float =
       (the (s, s_dot) NEES at half its dof); the cost of a low rate is a slower response to a
       speed change, whose first updates are overconfident.
 
+    The coasting noise (``coast_psd``): where a track has no report nothing refutes a ramp, so
+    it takes the scenario's own rate: ``coast_ramp_rate_per_s`` lambda, the ramps' count over
+    the targets' constant-speed time (each leg's length / speed, legs at speed 0 left out),
+    ``coast_accel_mps2`` a, the ramps' mean acceleration, and ``coast_ramp_s``, their mean
+    duration |dv| / a.
+
     targets: ``scenario.TargetSpec``s; update_interval_s: the time between two updates of a
-    track (the dwells of all sensors: revisit / number of sensors). Returns the four
+    track (the dwells of all sensors: revisit / number of sensors). Returns the seven
     ``[tracker]`` keys; ValueError where no target changes speed.
     """
-    ramps, q_ramp = [], []
+    ramps, q_ramp, accel = [], [], []
+    leg_time_s = 0.0
     for t in targets:
+        leg_time_s += sum(leg.length_m / leg.speed_mps for leg in t.legs if leg.speed_mps > 0)
         for a, b in zip(t.legs[:-1], t.legs[1:], strict=True):
             if a.speed_mps != b.speed_mps:
                 T = abs(b.speed_mps - a.speed_mps) / t.accel_mps2
                 ramps.append(T)
                 q_ramp.append(t.accel_mps2**2 * T)
+                accel.append(t.accel_mps2)
     if not ramps:
         raise ValueError("no target changes speed between legs: nothing to derive a manoeuvre model from")
     q_m = float(np.mean(q_ramp))
     return {"quiet_q_m2ps3": quiet_q_m2ps3, "manoeuvre_q_m2ps3": q_m,
             "quiet_to_manoeuvre_prob": INFLOW_SHARE * quiet_q_m2ps3 / q_m,
-            "manoeuvre_to_quiet_prob": min(update_interval_s / float(np.mean(ramps)), 0.999)}
+            "manoeuvre_to_quiet_prob": min(update_interval_s / float(np.mean(ramps)), 0.999),
+            "coast_ramp_rate_per_s": len(ramps) / leg_time_s, "coast_accel_mps2": float(np.mean(accel)),
+            "coast_ramp_s": float(np.mean(ramps))}
+
+
+def coast_speed_variance_m2ps2(gap_s, rate_per_s, accel_mps2, ramp_s):
+    """The speed variance a ramp may have added after gap_s (array) seconds without a report:
+    for ramps of acceleration a and duration T_r = |dv| / a starting at rate lambda at uniformly
+    random times, lambda a^2 G(T) with G(T) = int_0^T min(u, T_r)^2 du: T^3 / 3 while T < T_r,
+    then T_r^3 / 3 + T_r^2 (T - T_r) (a ramp that began earlier has ended: its speed change
+    |dv| is bounded). The integral of the coasting PSD lambda a^2 min(T, T_r)^2 (``coast_psd``)."""
+    T = np.maximum(np.asarray(gap_s, dtype=float), 0.0)
+    Tc = np.minimum(T, ramp_s)
+    return rate_per_s * accel_mps2**2 * (Tc**3 / 3.0 + ramp_s**2 * (T - Tc))
+
+
+def coast_psd(t_report_s, t0_s, t1_s, rate_per_s, accel_mps2, ramp_s, after_s=0.0):
+    """Each track's extra along-road acceleration PSD (m^2/s^3) for the time step t0_s -> t1_s,
+    on top of the IMM models' own (``road_motion_design``'s coasting noise).
+
+    Non-zero only for a step that starts later than after_s after the track's last report
+    t_report_s (array): with after_s the longest revisit of one sensor (``parameters.
+    filter_settings``: 3 s on the paper file), a track still reported once per revisit of some
+    sensor (the other one blind to it below its MDV, or in its turn) adds nothing, nor does a
+    predict right after an update (the normal revisit): the legs with reports are as without it.
+    There it is the mean over the step of lambda a^2 min(T, T_r)^2, T the time since the last
+    report, so that the speed variance it adds, q dt, is the closed form's increase over the step
+    exactly (``coast_speed_variance_m2ps2`` at t1 - t_report less at t0 - t_report). Summed over
+    a gap from its first noisy step, which starts T_1 > after_s after the report, to T s:
+    lambda a^2 (G(T) - G(T_1)), i.e. lambda a^2 (T^3 - T_1^3) / 3 for T < T_r: the closed form
+    less what the first T_1 s would have added (the steps that precede a miss cannot know it).
+    Zero where lambda, a or T_r is 0 (the scenario keys' default: off) or dt <= 0."""
+    t_report_s = np.asarray(t_report_s, dtype=float)
+    dt = t1_s - t0_s
+    if not (rate_per_s > 0.0 and accel_mps2 > 0.0 and ramp_s > 0.0 and dt > 0.0):
+        return np.zeros(t_report_s.shape)
+    gap = t0_s > t_report_s + after_s
+    dv2 = (coast_speed_variance_m2ps2(t1_s - t_report_s, rate_per_s, accel_mps2, ramp_s)
+           - coast_speed_variance_m2ps2(t0_s - t_report_s, rate_per_s, accel_mps2, ramp_s))
+    return np.where(gap, dv2 / dt, 0.0)
 
 
 def switching_matrix(p_quiet_to_manoeuvre, p_manoeuvre_to_quiet):

@@ -60,11 +60,19 @@ class RoadArrays(NamedTuple):
     ds_m: float
 
 
+NO_COAST_PSD = np.zeros(0)
+"""The default coasting PSDs of ``MotionModel``: none given, no track coasts (read only)."""
+
+
 class MotionModel(NamedTuple):
-    """The road IMM's model switching matrix Pi (M, M) and the models' acceleration PSDs q (M,)."""
+    """The road IMM's model switching matrix Pi (M, M), the models' acceleration PSDs q (M,) and
+    q_gap, each track's coasting PSD (m^2/s^3, ``filters.target_filter.coast_psd``) added to every
+    model's for this step: (N,) one per track of the call (the coupled ``joint_predict``: (N Tm,),
+    problem-major), or empty (the default): none, the arithmetic as without it."""
 
     Pi: np.ndarray
     q: np.ndarray
+    q_gap: np.ndarray = NO_COAST_PSD
 
 
 NO_MAP_ERROR_1D = np.zeros(0)

@@ -108,14 +108,16 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
     states (``JointStates``); models (``MoverModels``); ou (``BiasStep``) the biases' OU step;
     i_mover (Tm,) each mover block's first state; started
     (N, Tm) bool the mover's block is in the joint state; motion (``bundles.MotionModel``: Pi,
-    q); dt the step. The biases decay (rows and columns scaled, + Qb), every mover block takes
-    s <- s + dt s_dot on its rows then its columns (mover after mover), each mover's IMM
-    interaction and model-conditioned prediction gives models.x, .P and c, and where the
-    mover's block is started the joint state's block becomes their moment-matched combination
-    (its cross-covariances are the shear's: both models share F)."""
+    q and q_gap, empty or (N Tm,) problem-major: each mover's coasting PSD,
+    ``target_filter.coast_psd``, added to both models' q where > 0); dt the step. The biases
+    decay (rows and columns scaled, + Qb), every mover block takes s <- s + dt s_dot on its rows
+    then its columns (mover after mover), each mover's IMM interaction and model-conditioned
+    prediction gives models.x, .P and c, and where the mover's block is started the joint
+    state's block becomes their moment-matched combination (its cross-covariances are the
+    shear's: both models share F)."""
     x, P = states
     xj, Pj, mu, c = models
-    Pi, q = motion
+    Pi, q, q_gap = motion
     N, n = x.shape
     Fb, Qb, S = ou
     nb = 5 * S
@@ -167,6 +169,12 @@ def joint_predict(states, models, ou, i_mover, started, motion, dt):  # pragma: 
                 Pj[p, m, j, 0, 1] = (p01 + dt * p11) + q[j] * dt2
                 Pj[p, m, j, 1, 0] = (p10 + dt * p11) + q[j] * dt2
                 Pj[p, m, j, 1, 1] = p11 + q[j] * dt
+                if q_gap.shape[0] > 0 and q_gap[p * Tm + m] > 0.0:  # coasting: on top of the model's own
+                    g = q_gap[p * Tm + m]
+                    Pj[p, m, j, 0, 0] += g * dt3
+                    Pj[p, m, j, 0, 1] += g * dt2
+                    Pj[p, m, j, 1, 0] += g * dt2
+                    Pj[p, m, j, 1, 1] += g * dt
             if not started[p, m]:
                 continue
             i = i_mover[m]

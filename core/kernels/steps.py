@@ -314,7 +314,10 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     tracks (``bundles.RoadTracks``): each model's state and covariance are replaced by its
     prediction from its mixed prior; motion (``MotionModel``); road (N,) each track's road;
     roads (``RoadArrays``); sensor (``SensorState``); bias (N, 5) the sensor's predicted bias;
-    inflate (N,) bool (bias_comp); noise (``NoiseModel``). Output pred (``RoadPrediction``):
+    inflate (N,) bool (bias_comp); noise (``NoiseModel``). A track whose motion.q_gap[i] > 0
+    (it missed its last update(s): ``target_filter.coast_psd``) adds q_gap[i] Q(dt) to every
+    model's prediction after the model's own q_j Q(dt); an empty q_gap, or 0, adds nothing (the
+    arithmetic unchanged). Output pred (``RoadPrediction``):
     predicted model probabilities, measurements, their gradients with respect to (s, s_dot)
     and the measurement covariance each model uses: R_meas, plus the bias share in bias_comp
     lanes (``_inflate_R``), plus, on a road with a map error (noise.map_var[road] > 0), its
@@ -325,7 +328,7 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
     measurement prediction (tests/kernels/test_kernels.py).
     """
     xr, Pr, mu = tracks
-    Pi, q = motion
+    Pi, q, q_gap = motion
     tab, off, cnt, length, ds = roads
     X_s, R_s, V_s = sensor
     R_meas, sig_b2, map_var = noise
@@ -369,6 +372,12 @@ def road_predict(tracks, motion, dt, road, roads, sensor, bias, inflate, noise, 
             Pr[i, j, 0, 1] = p01 + dt * p11 + q[j] * dt2
             Pr[i, j, 1, 0] = p10 + dt * p11 + q[j] * dt2
             Pr[i, j, 1, 1] = p11 + q[j] * dt
+            if q_gap.shape[0] > 0 and q_gap[i] > 0.0:  # coasting: the same white acceleration on top
+                g = q_gap[i]
+                Pr[i, j, 0, 0] += g * dt3
+                Pr[i, j, 0, 1] += g * dt2
+                Pr[i, j, 1, 0] += g * dt2
+                Pr[i, j, 1, 1] += g * dt
             # measurement prediction with the predicted bias (paper Fig. 3)
             _road_lerp(tab, off, cnt, length, ds, road[i], xr[i, j, 0], row)
             for a in range(3):

@@ -356,6 +356,18 @@ class TrackerSpec(_Spec):
     initial_speed_sigma_mps: float = _float(
         "initial_speed_sigma_mps", "m/s", "(0, 100]", "1-sigma speed of a new track"
     )
+    coast_ramp_rate_per_s: float = _float(
+        "coast_ramp_rate_per_s", "1/s", "[0, 1]",
+        "Coasting noise: speed ramps per second of constant-speed driving, a track without a report "
+        "takes (0: off)",
+        default=0.0,
+    )
+    coast_accel_mps2: float = _float(
+        "coast_accel_mps2", "m/s^2", "[0, 10]", "Coasting noise: the ramps' acceleration", default=0.0,
+    )
+    coast_ramp_s: float = _float(
+        "coast_ramp_s", "s", "[0, 1000]", "Coasting noise: a ramp's duration |dv| / a", default=0.0,
+    )
     coupled_reprocess_dwells: int = _int(
         "coupled_reprocess_dwells", "[0, 63]",
         "Coupled estimator (oracle): dwells kept to run a recognised speed ramp again from its onset (0: off)",

@@ -92,6 +92,7 @@ from core.estimation.interfaces import BiasPrediction, Dwell, Record
 from core.estimation.parameters import FilterSettings
 from core.estimation.results import nees2
 from core.filters.kalman import wrap_angle
+from core.filters.target_filter import coast_psd
 from core.kernels import coupled_steps as joint_kernels
 from core.kernels import steps as kernels
 from core.kernels.bundles import MotionModel, RoadPrediction, RoadTracks, StaticPrediction
@@ -228,7 +229,9 @@ class CoupledEstimator(Reprocessing):
             raise ValueError("CoupledEstimator runs @coupled modes only")
         self.world, self.meas, self.frame = world, meas, world.frame
         self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
-        self.Pi, self.q = self.motion
+        self.Pi, self.q = self.motion.Pi, self.motion.q
+        self.coast = settings.coast  # the coasting noise's (rate, a, ramp, after) (``target_filter.coast_psd``)
+        self.q_gap = np.zeros(0)  # the NumPy reference's coasting PSDs of the step (N, Tm)
         self.noise = settings.noise  # the map's share of R (never inflated: no problem is flagged bias_comp)
         self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
         if self.reprocess_window is None:
@@ -342,8 +345,10 @@ class CoupledEstimator(Reprocessing):
             held = self.forced.any()
             if held:  # held on the manoeuvre model (``_imm_predict``): both models start from it
                 self.mu[self.forced] = (0.0, 1.0)
+            q_gap = self._coast_psd(dwell)
+            motion = self.motion._replace(q_gap=q_gap.ravel()) if q_gap.any() else self.motion
             self._joint_predict(JointStates(self.x, self.P), self._models(), step, self.i_mover,
-                                np.ascontiguousarray(self.started[:, self.mi]), self.motion, float(dt))
+                                np.ascontiguousarray(self.started[:, self.mi]), motion, float(dt))
             # (C order: one type whatever the problems' count, a re-processing's few included)
             if held:  # ... and the joint block is its prediction
                 self.c[self.forced] = (0.0, 1.0)
@@ -354,7 +359,13 @@ class CoupledEstimator(Reprocessing):
                     for b in range(2):
                         self.P[p, i + a, i + b] = self.Pj[p, m, 1, a, b]
         else:
+            self.q_gap = self._coast_psd(dwell)
             self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
+
+    def _coast_psd(self, dwell: Dwell) -> np.ndarray:
+        """(N, Tm) each mover's coasting PSD for this step, from the time of its last report
+        (``target_filter.coast_psd``: 0 unless the step starts after that report)."""
+        return coast_psd(self.t_report, dwell.t_s - dwell.dt_s, dwell.t_s, *self.coast)
 
     def _time_update_numpy(self, dt, F_b, Q_b) -> None:
         """The NumPy reference of ``coupled_steps.joint_predict``."""
@@ -390,6 +401,9 @@ class CoupledEstimator(Reprocessing):
         F = np.array([[1.0, dt], [0.0, 1.0]])
         self.xj = np.einsum("ab,...b->...a", F, x0)
         self.Pj = F @ P0 @ F.T + np.stack([self._Q(0), self._Q(1)])
+        if self.q_gap.any():  # coasting movers: the same white acceleration on top of both models' own
+            Q_unit = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+            self.Pj = self.Pj + self.q_gap[..., None, None, None] * Q_unit
         xbar = np.einsum("...j,...ja->...a", c, self.xj)
         dd = self.xj - xbar[..., None, :]
         Pbar = np.einsum("...j,...jab->...ab", c, self.Pj + dd[..., :, None] * dd[..., None, :])

@@ -181,7 +181,8 @@ def _predict_gate_associate_problems(b0, b1, leaves, static_slots, road_slots, b
     """``predict_gate_associate`` of the problems b0 <= b < b1: ``_predict_active_problems``,
     ``_gate_reports_problems``, then ``_mht_branch_problems`` or ``_gnn_assign_problems``."""
     m = models
-    _predict_active_problems(b0, b1, leaves, static_slots, road_slots, biases, MotionModel(m.Pi, m.q), m.dt,
+    no_coast = np.empty(0)  # no coasting PSD (bundles.MotionModel.q_gap): the tracker's slots take none yet
+    _predict_active_problems(b0, b1, leaves, static_slots, road_slots, biases, MotionModel(m.Pi, m.q, no_coast), m.dt,
                              RoadArrays(m.table, m.offset, m.count, m.length_m, m.ds_m),
                              GroundArrays(m.origin_ecef, m.R_enu_ecef, m.grid, m.heights_m),
                              SensorState(m.X_s, m.R_s, m.V_s),

@@ -42,6 +42,7 @@ import numpy as np
 from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Record
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
+from core.filters.target_filter import coast_psd
 from core.kernels import steps as kernels
 from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.kernels.oracle_dwell import (
@@ -90,6 +91,7 @@ class OracleAssociation:
             raise ValueError("targets must be ordered static movers first, then movers (simulation.build_world)")
         self.world, self.meas, self.frame = world, meas, world.frame
         self.table, self.R_meas, self.motion = settings.road_table, settings.meas_cov, settings.motion
+        self.coast = settings.coast  # the coasting noise's (rate, a, ramp, after) (``target_filter.coast_psd``)
         # each road's map-error lateral variance: its predictions and its fiducial add that share
         self.map_var, self.noise = settings.map_var_m2, settings.noise
         self.initial_speed_sigma_mps = settings.initial_speed_sigma_mps
@@ -197,7 +199,10 @@ class OracleAssociation:
         self.b_m3[...] = bias.used.reshape(self.L * R, 1, N_BIAS)  # every mover track's lane and run
         sensor = dwell.sensor_state
         t_k = time.perf_counter()
-        kernels.road_predict(self.road_tracks, self.motion, dwell.dt_s, self.road_f, self.road_arrays, sensor,
+        # a track that missed its last update(s) coasts: the ramps' noise since its last report on top
+        q_gap = coast_psd(self.t_report_m, dwell.t_s - dwell.dt_s, dwell.t_s, *self.coast)
+        motion = self.motion._replace(q_gap=q_gap) if q_gap.any() else self.motion
+        kernels.road_predict(self.road_tracks, motion, dwell.dt_s, self.road_f, self.road_arrays, sensor,
                              self.b_m, self.infl_m, self.noise, self.road_pred)
         # Static-mover tracks predict without the bias estimate by default
         # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed

@@ -299,8 +299,8 @@ class MeasurementTracker:
             self._rows = branch_rows(pool, self.ll, self.srr)
         b_use = np.ascontiguousarray(self.b_use, float)
         b_s = b_use if cfg.feedback else np.zeros_like(b_use)
-        models = DwellModels(*cfg.motion, dwell.dt_s, *self.table.kernel_arrays, *self.frame.kernel_arrays,
-                             *dwell.sensor_state, *cfg.noise)
+        models = DwellModels(cfg.motion.Pi, cfg.motion.q, dwell.dt_s, *self.table.kernel_arrays,
+                             *self.frame.kernel_arrays, *dwell.sensor_state, *cfg.noise)
         gate_in = DwellGate(reports.z, reports.z_ok, np.ascontiguousarray(self.Pb_use), cfg.gate, cfg.ln_pd,
                             cfg.ln_miss, reports.ln_beta)
         self._predict_gate_associate_call(pool.leaves, pool.static_slots, pool.road_slots, SlotBiases(b_use, b_s),

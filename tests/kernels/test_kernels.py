@@ -50,7 +50,10 @@ def sensor(world, k=40):
     return world.sensor_ecef[k], world.sensor_vel_ecef[k], world.sensor_R_enu_ecef[k]
 
 
-def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
+@pytest.mark.parametrize("coasting", [False, True])
+def test_road_predict_and_update_equal_the_numpy_imm_cycle(world, coasting):
+    """coasting: half the tracks carry a coasting PSD (motion.q_gap, target_filter.coast_psd),
+    which the reference adds to each model's q (cv_predict takes q per track)."""
     rng = np.random.default_rng(1)
     table = road_table(world)
     N, M = 40, 2
@@ -68,10 +71,12 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     X0, dX0, *_ = table.evaluate(road, s[:, 0] + 3.0)
     z = measure(X0, dX0 * 10.0, Xs, Rs, Vs, bias) + rng.standard_normal((N, 3)) * [6.0, 2e-3, 2.0]
     dt = 1.5
+    q_gap = np.where(rng.random(N) < 0.5, rng.uniform(1e-4, 0.02, N), 0.0) if coasting else np.zeros(N)
+    motion = MotionModel(Pi, q, q_gap) if coasting else MotionModel(Pi, q)
 
     # reference: the NumPy functions, composed as the engine used to
     x0, P0, c = imm_mix(x, P, mu, Pi)
-    xp, Pp = cv_predict(x0, P0, dt, q)
+    xp, Pp = cv_predict(x0, P0, dt, q[None, :] + q_gap[:, None])
     X, dX, d2X, _, _ = table.evaluate(road[:, None], xp[..., 0])
     zp, dd, dv, db = measure(X, dX * xp[..., 1, None], Xs, Rs, Vs, bias[:, None, :], jacobian=True)
     RdX, Rd2X = dX @ Rs.T, d2X @ Rs.T
@@ -92,7 +97,7 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     ck, zk, Hk, Rkk = np.empty((N, M)), np.empty((N, M, 3)), np.empty((N, M, 3, 2)), np.empty((N, M, 3, 3))
     Hbk = np.empty((N, M, 3, 5))
     tracks, pred = RoadTracks(xr, Pr, mur), RoadPrediction(ck, zk, Hk, Rkk, Hbk)
-    kernels.road_predict(tracks, MotionModel(Pi, q), dt, road, table.kernel_arrays, SensorState(Xs, Rs, Vs), bias,
+    kernels.road_predict(tracks, motion, dt, road, table.kernel_arrays, SensorState(Xs, Rs, Vs), bias,
                          inflate, NoiseModel(R_MEAS, SIG_B**2), pred)
     # the predictions the tracker sees
     close(xr, xp)
@@ -109,6 +114,40 @@ def test_road_predict_and_update_equal_the_numpy_imm_cycle(world):
     close(xc, xc_ref)
     close(Pc, Pc_ref)
     close(row, row_ref, rtol=1e-12, atol=1e-9)
+
+
+def test_road_predict_with_zero_coasting_psds_is_bit_identical(world):
+    """motion.q_gap all 0 (no track missed its update, ``target_filter.coast_psd``) gives the
+    same bits as no q_gap at all (the default, as before the coasting noise): the kernel skips
+    the addition; a track with q_gap > 0 changes only its own covariance."""
+    rng = np.random.default_rng(4)
+    table = road_table(world)
+    N, M = 20, 2
+    road = rng.integers(0, table.offset.size, N)
+    x = np.stack([rng.uniform(200.0, 3000.0, (N, M)), rng.normal(10.0, 1.0, (N, M))], axis=-1)
+    P = spd(rng, (N, M), 2, 2.0)
+    mu = rng.dirichlet([1.0, 1.0], N)
+    Xs, Vs, Rs = sensor(world)
+    bias = rng.standard_normal((N, 5)) * SIG_B
+    inflate = rng.random(N) < 0.5
+    Pi, q = switching_matrix(0.01, 0.05), np.array([1e-4, 0.2])
+
+    def predict(motion):
+        tracks = RoadTracks(x.copy(), P.copy(), mu.copy())
+        pred = RoadPrediction(np.empty((N, M)), np.empty((N, M, 3)), np.empty((N, M, 3, 2)), np.empty((N, M, 3, 3)),
+                              np.empty((N, M, 3, 5)))
+        kernels.road_predict(tracks, motion, 1.5, road, table.kernel_arrays, SensorState(Xs, Rs, Vs), bias, inflate,
+                             NoiseModel(R_MEAS, SIG_B**2), pred)
+        return tracks, pred
+
+    before, zero = predict(MotionModel(Pi, q)), predict(MotionModel(Pi, q, np.zeros(N)))
+    for a, b in zip(before[0] + before[1], zero[0] + zero[1], strict=True):
+        assert np.array_equal(a, b)
+    one = np.zeros(N)
+    one[3] = 0.01
+    tracks, _ = predict(MotionModel(Pi, q, one))
+    assert np.array_equal(np.delete(tracks.P, 3, axis=0), np.delete(before[0].P, 3, axis=0))
+    assert (tracks.P[3, :, 1, 1] > before[0].P[3, :, 1, 1]).all()
 
 
 def test_static_predict_and_update_equal_ground_measure_update(world):

@@ -134,6 +134,26 @@ def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, 
         assert fast.mean_rms_htle(m) == pytest.approx(ref.mean_rms_htle(m), rel=1e-9)
 
 
+def test_coasting_movers_are_the_same_in_both(monkeypatch):
+    """Movers that miss updates take the coasting PSD (``target_filter.coast_psd``; the compiled
+    ``joint_predict`` through motion.q_gap, the NumPy ``_imm_predict`` on top of ``_Q``): the
+    same results to REL_TOL. The paper file's rate (1.2e-3 per s) raised a hundredfold so that
+    the coasting share is not lost in the rounding; the spy checks that some movers coasted."""
+    gaps = []
+    orig = coupled.CoupledEstimator._coast_psd
+
+    def spy(self, dwell):
+        q = orig(self, dwell)
+        gaps.append(int((q > 0).sum()))
+        return q
+
+    monkeypatch.setattr(coupled.CoupledEstimator, "_coast_psd", spy)
+    fast, ref = _both(monkeypatch, ("non_surveyed@coupled", "tracks@coupled"),
+                      **{"tracker.coast_ramp_rate_per_s": 0.12, "detection.probability": 0.7})
+    assert sum(gaps) > 0
+    _assert_same(fast, ref)
+
+
 def test_the_compiled_joint_covariances_stay_exactly_symmetric_and_positive(monkeypatch, coupled_estimators):
     """At the end of a run (all dwells, 3 runs): every joint covariance of the compiled oracle
     estimator exactly symmetric and positive definite."""

@@ -49,7 +49,7 @@ class FilterSettings:
     """The road tracks' coasting noise (``filters.target_filter.coast_psd``): the ramps' rate
     (1/s), acceleration (m/s^2) and duration (s) (``tracker.coast_*``; a 0: off), and the time
     after a track's last report from which a step takes it, the longest revisit of one sensor
-    (s; ``coast_after_s``)."""
+    plus the ramps' duration (s; ``coast_after_s``)."""
 
 
 def filter_settings(scn, world: World) -> FilterSettings:
@@ -70,9 +70,18 @@ def filter_settings(scn, world: World) -> FilterSettings:
 
 
 def coast_after_s(scn) -> float:
-    """The longest revisit of one sensor (s; 0 without sensors): a road track still reported once
-    per revisit of some sensor does not coast (``filters.target_filter.coast_psd``'s after_s)."""
-    return max((s.revisit_s for s in scn.sensors), default=0.0)
+    """How long after a road track's last report its steps start to take the coasting noise
+    (s; ``filters.target_filter.coast_psd``'s after_s): the longest revisit of one sensor plus
+    the ramps' mean duration (``tracker.coast_ramp_s``; 3 + 7.3 s on the paper file). Up to a
+    revisit a track may just be in the other sensor's turn or below its MDV; a ramp that starts
+    in a shorter gap is still running when the reports return, and the IMM's manoeuvre model
+    answers it as it answers any ramp with reports. The noise covers what the IMM cannot: a
+    whole speed change unseen. Measured (`gmti-bias reproduce --runs 30 --seed 1 --scenario
+    scenarios/paper_eds1_clutter.toml`, Pd 0.9, gaps up to 15 s): from the revisit alone (3 s)
+    the all-movers RMS HTLE rose no_bias 2.10 -> 2.33 m, surveyed 2.34 -> 2.59 m (the returning
+    reports follow the added speed variance), with it 2.11 and 2.35 m; on the dense grid
+    (`python -m core.commands.bench dense`) the ratio x1.58 and x1.59 alike."""
+    return max((s.revisit_s for s in scn.sensors), default=0.0) + scn.tracker.coast_ramp_s
 
 
 def fiducial_gate(probability: float) -> float:

@@ -164,10 +164,12 @@ def coast_psd(t_report_s, t0_s, t1_s, rate_per_s, accel_mps2, ramp_s, after_s=0.
     on top of the IMM models' own (``road_motion_design``'s coasting noise).
 
     Non-zero only for a step that starts later than after_s after the track's last report
-    t_report_s (array): with after_s the longest revisit of one sensor (``parameters.
-    filter_settings``: 3 s on the paper file), a track still reported once per revisit of some
-    sensor (the other one blind to it below its MDV, or in its turn) adds nothing, nor does a
-    predict right after an update (the normal revisit): the legs with reports are as without it.
+    t_report_s (array): with after_s the longest revisit of one sensor plus the ramps' duration
+    (``parameters.coast_after_s``: 10.3 s on the paper file), a track still reported once per
+    revisit of some sensor (the other one blind to it below its MDV, or in its turn) adds
+    nothing, nor does a predict right after an update (the normal revisit), nor a gap short
+    enough that a ramp in it is still running when the reports return (the IMM answers that):
+    the legs with reports are as without it.
     There it is the mean over the step of lambda a^2 min(T, T_r)^2, T the time since the last
     report, so that the speed variance it adds, q dt, is the closed form's increase over the step
     exactly (``coast_speed_variance_m2ps2`` at t1 - t_report less at t0 - t_report). Summed over

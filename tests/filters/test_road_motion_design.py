@@ -128,3 +128,13 @@ def test_a_track_reported_once_per_sensor_revisit_does_not_coast():
     assert not q[:3].any() and q[3] > 0.0
     want = RATE * A**2 * ((RAMP**3 / 3 + RAMP**2 * (30.0 - RAMP)) - 4.5**3 / 3)
     assert np.sum(q * np.diff(t)) == pytest.approx(want, rel=1e-12)
+
+
+def test_the_coasting_noise_starts_a_revisit_and_a_ramp_after_the_last_report(paper):
+    """parameters.coast_after_s: the longest sensor revisit plus the ramps' mean duration, both
+    from the file (paper: revisit 3 s, coast_ramp_s from road_motion_design)."""
+    from core.estimation.parameters import coast_after_s
+
+    revisit = max(s.revisit_s for s in paper.sensors)
+    assert coast_after_s(paper) == pytest.approx(revisit + paper.tracker.coast_ramp_s, rel=1e-12)
+    assert 10.0 < coast_after_s(paper) < 11.0  # 3 s + 7.3 s (docs/consistency.md)

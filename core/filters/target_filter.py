@@ -182,6 +182,8 @@ def coast_psd(t_report_s, t0_s, t1_s, rate_per_s, accel_mps2, ramp_s, after_s=0.
     if not (rate_per_s > 0.0 and accel_mps2 > 0.0 and ramp_s > 0.0 and dt > 0.0):
         return np.zeros(t_report_s.shape)
     gap = t0_s > t_report_s + after_s
+    if not gap.any():  # the common step: every track reported recently (two array operations)
+        return np.zeros(t_report_s.shape)
     dv2 = (coast_speed_variance_m2ps2(t1_s - t_report_s, rate_per_s, accel_mps2, ramp_s)
            - coast_speed_variance_m2ps2(t0_s - t_report_s, rate_per_s, accel_mps2, ramp_s))
     return np.where(gap, dv2 / dt, 0.0)

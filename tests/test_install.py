@@ -64,29 +64,48 @@ def installed(tmp_path_factory):
     _seed_numba_cache(venv_site)
     work = tmp / "elsewhere"
     work.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    # NUMBA_CACHE_DIR: set by this process's ``import core`` to the checkout's cache; the installed
+    # package chooses its own (``core.kernels.cache_folder``), seeded above
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "NUMBA_CACHE_DIR")}
     env["PATH"] = f"{bin_dir}{os.pathsep}{env.get('PATH', '')}"
     return wheel, bin_dir, work, env
 
 
 def _seed_numba_cache(venv_site: Path) -> int:
-    """Copy the checkout's numba cache files (``__pycache__/*.nbi``, ``*.nbc``) beside the installed
-    sources and give each installed source this checkout's mtime: numba's index is valid for a
-    source of the stamp (mtime, size) it was written for (``numba.core.caching``), and the files
-    are byte-equal (checked here; a differing file keeps its cold cache). Returns the files copied."""
+    """Copy the checkout's numba cache files (``*.nbi``, ``*.nbc``) into the installed package's
+    cache folder and give each installed source this checkout's mtime; returns the files copied.
+
+    ``import core`` points numba at a cache folder keyed by the kernel sources
+    (``core.kernels.cache_folder``: ``core/__pycache__/numba-<key>``, the same key for the same
+    sources), where numba keeps a source folder's kernels in a subfolder named by that folder's
+    name and the SHA-1 of its absolute path (``UserProvidedCacheLocator.get_suitable_cache_subpath``),
+    and finds an index valid for a source of the stamp (mtime, size) it was written for
+    (``numba.core.caching``). The files are copied for the byte-equal sources only (a differing
+    file keeps its cold cache). Before the cache moved to that folder, the files were beside each
+    source (``__pycache__/*.nbi``) and this copied those; the old pattern then found none, and the
+    installed commands compiled every kernel again (test_run_from_another_folder_writes_the_summary
+    46 s in the fresh-clone CI)."""
+    from numba.core.caching import UserProvidedCacheLocator
+
+    from core.kernels import cache_folder
+
+    subpath = UserProvidedCacheLocator.get_suitable_cache_subpath
+    mine_cache = Path(os.environ.get("NUMBA_CACHE_DIR") or cache_folder.kernel_cache_dir(ROOT / "core"))
+    theirs_cache = cache_folder.kernel_cache_dir(venv_site / "core")
     copied = 0
     for package in ("core", "app"):
-        for cache in (ROOT / package).rglob("__pycache__/*.nb[ic]"):
-            source_dir = cache.parent.parent.relative_to(ROOT)
-            stem = cache.name.split(".")[0]
-            mine, theirs = ROOT / source_dir / f"{stem}.py", venv_site / source_dir / f"{stem}.py"
-            if not (mine.is_file() and theirs.is_file()) or mine.read_bytes() != theirs.read_bytes():
+        for mine in (ROOT / package).rglob("*.py"):
+            cached = sorted((mine_cache / subpath(str(mine))).glob(f"{mine.stem}.*.nb[ic]"))
+            theirs = venv_site / mine.relative_to(ROOT)
+            if not cached or not theirs.is_file() or mine.read_bytes() != theirs.read_bytes():
                 continue
-            (theirs.parent / "__pycache__").mkdir(exist_ok=True)
-            shutil.copy2(cache, theirs.parent / "__pycache__" / cache.name)
+            folder = theirs_cache / subpath(str(theirs))
+            folder.mkdir(parents=True, exist_ok=True)
+            for cache in cached:
+                shutil.copy2(cache, folder / cache.name)
+                copied += 1
             st = mine.stat()
             os.utime(theirs, ns=(st.st_atime_ns, st.st_mtime_ns))
-            copied += 1
     return copied
 
 

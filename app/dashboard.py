@@ -15,8 +15,8 @@ Live behaviour: any estimator input submits a request to a LatestOnlyWorker (app
 the websocket thread and viser's callback pool never compute. Unchanged modes are reused
 (core.api.run(reuse=...)). With a measurement-driven tracker (gnn / mht), whose 20 runs take
 a few seconds, a preview of PREVIEW_RUNS run(s) is shown first, then the full result; with the
-oracle and a coupled mode to compute anew, a preview of ORACLE_PREVIEW_RUNS runs (its curves
-only). The worker's presenter thread shows each answer while the next computes.
+oracle and modes to compute anew, a preview of ORACLE_PREVIEW_RUNS runs (its curves only).
+The worker's presenter thread shows each answer while the next computes.
 Playback reads the arrays of the last result only.
 
 Recorded data: an uploaded STANAG 4607 file (Scenario folder, at most MAX_RECORDING_BYTES) is
@@ -88,16 +88,19 @@ of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --
 measures it)."""
 
 ORACLE_PREVIEW_RUNS = 2
-"""Runs of the quick first answer with the oracle when a coupled mode is among the modes to
-compute anew (``api.modes_to_compute``; its 20 runs with the decoupled modes: 1.2-1.6 s of CPU on
-this machine). Most of a preview is the per-dwell cost of the two dwell loops, nearly the same at
+"""Runs of the quick first answer with the oracle whenever modes are to be computed anew
+(``api.modes_to_compute``; 20 runs of a coupled mode with the decoupled ones: 1.2-1.6 s of CPU on
+this machine, of the five decoupled modes alone 1.1-1.3 s to the first curve). Most of a preview is the
+per-dwell cost of the two dwell loops, nearly the same at
 any runs: ``api.run`` of the five modes a bias slider recomputes (non_surveyed@coupled among them),
 CPU time of one thread, medians of 5 at load average 9-11: 0.40-0.42 s at 1 run, 0.47-0.56 s at 2,
 0.53-0.58 s at 4. Two runs, then: less than four, and still a spread over runs in the plot. The
 preview says so (*Preview* and its runs in the status line, its wider spread in the plot) and
-shows only those (``_on_result``); the full answer follows, then the refinement. A change that
-leaves the coupled mode as it was (a preset of decoupled curves) has no preview: its answer is
-quick already."""
+shows only those (``_on_result``); the full answer follows, then the refinement. Decoupled
+modes alone are previewed too: `gmti-bias bench-dashboard --trials 3 --fiducials surveyed` (five
+decoupled modes), in turn on one state of the machine, without -> with their preview: the first
+new curve after a slider 1.25 -> 0.62 s (medians of 6), a preset click 1.28 -> 0.53 s (of 3),
+the 100-run curves 6.54 -> 7.99 s (the preview's CPU comes before them)."""
 
 ANSWER_THREADS = 1
 """Python threads of an oracle answer's dwell loops when it computes coupled and decoupled modes
@@ -330,8 +333,8 @@ class Dashboard:
         threads = ANSWER_THREADS if coupled == {True, False} else 1
         if not oracle:
             preview_runs = PREVIEW_RUNS
-        elif True in coupled:
-            preview_runs = ORACLE_PREVIEW_RUNS  # a coupled mode to compute anew: a preview first
+        elif todo:
+            preview_runs = ORACLE_PREVIEW_RUNS  # modes to compute anew: a preview first
         else:
             preview_runs = req.runs
         full = check

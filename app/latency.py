@@ -9,7 +9,7 @@ waits until the browser's HTLE uPlot holds different data (polled every animatio
 Prints the time per trial and the median, for a bias slider (the no_bias curve is reused,
 the others recomputed), a noise slider (all of them) and the paper's preset buttons in turn.
 The first change of the curves may be a preview (app.dashboard: PREVIEW_RUNS runs with a gnn /
-mht tracker, ORACLE_PREVIEW_RUNS with the oracle and a coupled mode); the time to the full
+mht tracker, ORACLE_PREVIEW_RUNS with the oracle and modes to compute anew); the time to the full
 result is printed beside it. With the oracle the page then refines to REFINE_RUNS runs: the
 time from the release to the browser's plot holding the refined curves (the plot's first change
 after the page's result became the refined one; the page logs the plot's changes every animation

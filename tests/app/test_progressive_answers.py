@@ -92,12 +92,17 @@ def test_a_bias_slider_reuses_no_bias_and_each_answer_is_the_facades(dash, monke
     assert dash.teaching.sections[SECTION_TITLES[5]].content  # a settings section is there meanwhile
 
 
-def test_a_change_that_leaves_the_coupled_mode_as_it_was_has_no_preview(dash, monkeypatch):
+def test_a_change_that_leaves_the_coupled_mode_as_it_was_previews_only_what_it_computes(dash, monkeypatch):
+    """Every computation anew is previewed first (``dashboard.ORACLE_PREVIEW_RUNS``: the five
+    decoupled modes' 20 runs took 1.1-1.3 s of server CPU to the first curve, the preview about
+    0.5 s, `gmti-bias bench-dashboard --trials 3 --fiducials surveyed`), the unchanged modes reused
+    in both; a change that computes nothing (a curve turned off) answers at once, unpreviewed."""
     _views_until_idle(dash)
-    monkeypatch.setattr(dash, "refine_runs", 0)  # the answer alone: the preview would come before it
+    monkeypatch.setattr(dash, "refine_runs", 0)  # the answer alone, after its preview
     box = dash.controls.mode_boxes["tracks"]
     for on in (False, True):  # tracks off (every mode kept), then on again (tracks alone anew)
         new = [v for v in _change(dash, box, on) if ("tracks" in v.request.modes) == on]
-        assert [(v.results.runs, v.preview) for v in new] == [(RUNS, False)]
-        assert not any("@coupled" in m for m in new[0].recomputed)
-        assert new[0].recomputed == (("tracks",) if on else ())
+        want = [(ORACLE_PREVIEW_RUNS, True), (RUNS, False)] if on else [(RUNS, False)]
+        assert [(v.results.runs, v.preview) for v in new] == want
+        assert not any("@coupled" in m for m in new[-1].recomputed)
+        assert new[-1].recomputed == (("tracks",) if on else ())

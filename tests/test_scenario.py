@@ -740,3 +740,22 @@ def test_map_error_keys_are_optional_documented_and_round_trip(scn: Scenario) ->
             new.targets[1].map_error_seed) == (3.0, 800.0, 7)
     assert new.targets[0] == scn.targets[0]
     assert parse_scenario(tomllib.loads(scenario_to_toml(new))) == new
+
+
+def test_an_unknown_key_message_stays_one_short_line_however_many_keys_the_table_has():
+    """The [tracker] table's 25 keys listed in full made a 533-character message (the fuzz test's
+    limit is 500, tests/fuzz_scenarios.py MAX_MESSAGE): the list is cut at ALLOWED_KEYS_CHARS with
+    the count of the rest; a short list is shown whole."""
+    from core import api
+    from core.scenario.io import ALLOWED_KEYS_CHARS, _allowed_keys
+
+    assert _allowed_keys(["a", "b"]) == "a, b"
+    many = [f"key_number_{i:02d}" for i in range(40)]
+    text = _allowed_keys(many)
+    assert len(text) <= ALLOWED_KEYS_CHARS + 60 and text.startswith("key_number_00, key_number_01")
+    shown = text.split(", and ")[0].split(", ")
+    assert f"and {40 - len(shown)} more" in text
+    with pytest.raises(api.ScenarioError) as err:
+        api.with_overrides(api.load_scenario(api.DEFAULT_SCENARIO), **{"tracker.k0": 1})
+    msg = str(err.value)
+    assert "\n" not in msg and len(msg) <= 500 and "tracker.k0" in msg and "more" in msg

@@ -48,11 +48,11 @@ def _parse_table(cls: type, data: Any, where: str, src: str, base_dir: str, **ex
             if len(str(key)) > MAX_KEY_CHARS:
                 path = _join(where, _show(str(key)))
                 raise ScenarioError(f"{src}: {path}: unknown key of {len(str(key))} characters (allowed: "
-                                    + ", ".join(specs) + ")", source=src, key=path)
+                                    + _allowed_keys(specs) + ")", source=src, key=path)
             path = _join(where, str(key))
             close = difflib.get_close_matches(str(key), list(specs), n=1, cutoff=0.6)
             hint = (
-                f"did you mean {close[0]!r}?" if close else "allowed: " + ", ".join(specs)
+                f"did you mean {close[0]!r}?" if close else "allowed: " + _allowed_keys(specs)
             )
             raise ScenarioError(f"{src}: {path}: unknown key ({hint})", source=src, key=path)
     kwargs: dict[str, Any] = dict(extra)
@@ -66,6 +66,27 @@ def _parse_table(cls: type, data: Any, where: str, src: str, base_dir: str, **ex
             )
         kwargs[f.name] = _parse_value(spec, data[key], path, src, base_dir)
     return cls(**kwargs)
+
+
+ALLOWED_KEYS_CHARS = 300
+"""The longest list of a table's keys an unknown-key message shows: a one-line message stays
+within 500 characters however many keys the table has (the [tracker] table has 25)."""
+
+
+def _allowed_keys(specs) -> str:
+    """A table's keys, comma-separated, cut after ``ALLOWED_KEYS_CHARS`` characters with the count
+    of the rest and where they are all listed."""
+    keys = list(specs)
+    text = ", ".join(keys)
+    if len(text) <= ALLOWED_KEYS_CHARS:
+        return text
+    shown, n = [], 0
+    for k in keys:
+        if n + len(k) + 2 > ALLOWED_KEYS_CHARS:
+            break
+        shown.append(k)
+        n += len(k) + 2
+    return ", ".join(shown) + f", and {len(keys) - len(shown)} more (scenarios/paper_eds1.toml lists every key)"
 
 
 def _parse_value(spec: KeySpec, value: Any, path: str, src: str, base_dir: str) -> Any:
@@ -385,7 +406,7 @@ def with_overrides(scn: Scenario, /, **overrides: Any) -> Scenario:
                     elif isinstance(node, list):
                         hint = "an array: give an index like [0]"
                     else:
-                        hint = "allowed: " + ", ".join(allowed)
+                        hint = "allowed: " + _allowed_keys(allowed)
                     raise ScenarioError(
                         f"{src}: {here}: unknown key ({hint})", source=src, key=here
                     )

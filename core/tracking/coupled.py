@@ -231,7 +231,6 @@ class CoupledEstimator(Reprocessing):
         self.table, self.motion, self.R_meas = settings.road_table, settings.motion, settings.meas_cov
         self.Pi, self.q = self.motion.Pi, self.motion.q
         self.coast = settings.coast  # the coasting noise's (rate, a, ramp, after) (``target_filter.coast_psd``)
-        self.q_gap = np.zeros(0)  # the NumPy reference's coasting PSDs of the step (N, Tm)
         self.noise = settings.noise  # the map's share of R (never inflated: no problem is flagged bias_comp)
         self.sigma_b, self.tau_b = settings.bias_sigma, settings.bias_tau_s
         if self.reprocess_window is None:
@@ -359,16 +358,16 @@ class CoupledEstimator(Reprocessing):
                     for b in range(2):
                         self.P[p, i + a, i + b] = self.Pj[p, m, 1, a, b]
         else:
-            self.q_gap = self._coast_psd(dwell)
-            self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b))
+            self._time_update_numpy(dt, *ou_transition(dt, self.tau_b, self.sigma_b), self._coast_psd(dwell))
 
     def _coast_psd(self, dwell: Dwell) -> np.ndarray:
         """(N, Tm) each mover's coasting PSD for this step, from the time of its last report
         (``target_filter.coast_psd``: 0 unless the step starts after that report)."""
         return coast_psd(self.t_report, dwell.t_s - dwell.dt_s, dwell.t_s, *self.coast)
 
-    def _time_update_numpy(self, dt, F_b, Q_b) -> None:
-        """The NumPy reference of ``coupled_steps.joint_predict``."""
+    def _time_update_numpy(self, dt, F_b, Q_b, q_gap) -> None:
+        """The NumPy reference of ``coupled_steps.joint_predict`` (q_gap (N, Tm): the movers'
+        coasting PSDs of the step)."""
         F = np.ones(self.x.shape[1])
         F[:self.nb] = np.tile(F_b, self.S)
         self.x[:, :self.nb] *= F[:self.nb]
@@ -380,10 +379,9 @@ class CoupledEstimator(Reprocessing):
             P[:, i, :] += dt * P[:, i + 1, :]
             P[:, :, i] += dt * P[:, :, i + 1]
         self.P = P
-        self.dt = dt
-        self._imm_predict(dt)
+        self._imm_predict(dt, q_gap)
 
-    def _imm_predict(self, dt: float) -> None:
+    def _imm_predict(self, dt: float, q_gap: np.ndarray) -> None:
         """Each mover's IMM interaction and model-conditioned prediction (local (s, s_dot) blocks);
         the joint state's mover block becomes their moment-matched combination (module docstring).
         The cross-covariances were carried by the joint time update (F shared by both models)."""
@@ -400,10 +398,10 @@ class CoupledEstimator(Reprocessing):
         P0 = np.einsum("...ij,...iab->...jab", w, self.Pj) + np.einsum("...ij,...ija,...ijb->...jab", w, d, d)
         F = np.array([[1.0, dt], [0.0, 1.0]])
         self.xj = np.einsum("ab,...b->...a", F, x0)
-        self.Pj = F @ P0 @ F.T + np.stack([self._Q(0), self._Q(1)])
-        if self.q_gap.any():  # coasting movers: the same white acceleration on top of both models' own
-            Q_unit = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-            self.Pj = self.Pj + self.q_gap[..., None, None, None] * Q_unit
+        Q_unit = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])  # white acceleration of unit PSD
+        self.Pj = F @ P0 @ F.T + self.q[:, None, None] * Q_unit
+        if q_gap.any():  # coasting movers: the same white acceleration on top of both models' own
+            self.Pj = self.Pj + q_gap[..., None, None, None] * Q_unit
         xbar = np.einsum("...j,...ja->...a", c, self.xj)
         dd = self.xj - xbar[..., None, :]
         Pbar = np.einsum("...j,...jab->...ab", c, self.Pj + dd[..., :, None] * dd[..., None, :])
@@ -412,10 +410,6 @@ class CoupledEstimator(Reprocessing):
             r = np.flatnonzero(started[:, m])
             self.x[r, i:i + 2] = xbar[r, m]
             self.P[r, i:i + 2, i:i + 2] = Pbar[r, m]
-
-    def _Q(self, j: int) -> np.ndarray:
-        dt = self.dt
-        return self.q[j] * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
 
     # -- the Association protocol
     def predict(self, dwell: Dwell, bias: BiasPrediction) -> None:

@@ -136,7 +136,7 @@ def test_the_compiled_coupled_estimator_equals_the_numpy_reference(monkeypatch, 
 
 def test_coasting_movers_are_the_same_in_both(monkeypatch):
     """Movers that miss updates take the coasting PSD (``target_filter.coast_psd``; the compiled
-    ``joint_predict`` through motion.q_gap, the NumPy ``_imm_predict`` on top of ``_Q``): the
+    ``joint_predict`` through motion.q_gap, the NumPy ``_imm_predict`` on top of the models' own q): the
     same results to REL_TOL. The paper file's rate (1.2e-3 per s) raised a hundredfold so that
     the coasting share is not lost in the rounding; the spy checks that some movers coasted."""
     gaps = []

@@ -149,8 +149,11 @@ class RoadTable:
     def _blocks(self, w):
         """Road w's samples in blocks of ``COARSE_STRIDE`` and superblocks of ``COARSE_STRIDE``
         blocks: each one's middle sample and the farthest any of its samples lies from that one (m)
-        (built once; ``nearest_sample``). Returns (centre (nb,), reach (nb,), super_centre (ns,),
-        super_reach (ns,))."""
+        (built once; ``nearest_sample``). Returns (centre (nb, 2), reach (nb,), super_centre (ns, 2),
+        super_reach (ns,)): the middle samples' (e, n) (m), copied out of the table so that a search
+        reads them in order (a road's superblock middles lie 64 samples apart in the table: gathered
+        from it, every one is another cache line; on the 200-road dense grid that made the initiation's
+        road search memory-bound)."""
         blocks = self.__dict__.setdefault("_blocks_of", {})
         if w not in blocks:
             lo, count = int(self.offset[w]), int(self.count[w])
@@ -160,7 +163,8 @@ class RoadTable:
                 start = np.arange(0, count, size)
                 centre = np.minimum(start + size // 2, count - 1)
                 idx = np.minimum(start[:, None] + np.arange(size), count - 1)
-                out += [centre.astype(np.int64), np.linalg.norm(en[idx] - en[centre][:, None], axis=-1).max(axis=1)]
+                out += [np.ascontiguousarray(en[centre], dtype=float),
+                        np.linalg.norm(en[idx] - en[centre][:, None], axis=-1).max(axis=1)]
             blocks[w] = tuple(out)
         return blocks[w]
 
@@ -169,7 +173,7 @@ class RoadTable:
         """Every road's ``_blocks``, concatenated for the compiled searches of many roads at once
         (``tracking.initiation``): (block_offset (W + 1,), centre, reach, super_offset (W + 1,),
         super_centre, super_reach); road w's blocks are ``block_offset[w]:block_offset[w + 1]``,
-        their centres indices within the road (built once)."""
+        their centres (e, n) (m) (built once)."""
         out = self.__dict__.get("_block_arrays")
         if out is None:
             W = self.count.size
@@ -177,8 +181,8 @@ class RoadTable:
             out = []
             for k in (0, 2):  # blocks, superblocks
                 off = np.zeros(W + 1, np.int64)
-                off[1:] = np.cumsum([p[k].size for p in parts])
-                out += [off, np.concatenate([p[k] for p in parts] + [np.zeros(0, np.int64)]).astype(np.int64),
+                off[1:] = np.cumsum([p[k].shape[0] for p in parts])
+                out += [off, np.concatenate([p[k] for p in parts] + [np.zeros((0, 2))]).astype(float),
                         np.concatenate([p[k + 1] for p in parts] + [np.zeros(0)]).astype(float)]
             out = tuple(out)
             object.__setattr__(self, "_block_arrays", out)
@@ -241,20 +245,60 @@ class RoadSplits:
 
     def crossed(self, road, s0, s1):
         """Events of each road passed between arc lengths s0 < s <= s1: (item, event) index
-        arrays, item indexing road / s0 / s1 (M,)."""
+        arrays, item indexing road / s0 / s1 (M,). Each item's events are those of its road
+        from the first after s0 to the last at or before s1 (``_crossed_bounds``, one compiled
+        pass; ``crossed_reference`` is the NumPy one, per road)."""
+        a = np.empty(road.size, np.int64)
+        b = np.empty(road.size, np.int64)
+        _crossed_bounds(self.offset, self.s_m, np.ascontiguousarray(road, np.int64),
+                        np.ascontiguousarray(s0, float), np.ascontiguousarray(s1, float), a, b)
+        return _items_events(a, b)
+
+    def crossed_reference(self, road, s0, s1):
+        """``crossed`` in NumPy, one ``np.searchsorted`` per road with items (the reference of
+        the compiled pass, tests/geometry/test_roads.py)."""
         lo = self.offset[road]
         hi = self.offset[road + 1]
         a = np.empty(road.size, np.int64)
         b = np.empty(road.size, np.int64)
-        for w in np.unique(road):  # the few roads with tracks near an event
+        for w in np.unique(road):  # the roads with items
             sel = np.flatnonzero(road == w)
             seg = self.s_m[lo[sel[0]]:hi[sel[0]]]
             a[sel] = lo[sel] + np.searchsorted(seg, s0[sel], side="right")
             b[sel] = lo[sel] + np.searchsorted(seg, s1[sel], side="right")
-        n = np.maximum(b - a, 0)
-        item = np.repeat(np.arange(road.size), n)
-        event = a[item] + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
-        return item, event
+        return _items_events(a, b)
+
+
+def _items_events(a, b):
+    """(item, event) of the event ranges a[i] <= event < b[i] of each item i (empty where b <= a)."""
+    n = np.maximum(b - a, 0)
+    item = np.repeat(np.arange(a.size), n)
+    event = a[item] + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    return item, event
+
+
+@njit(cache=True)
+def _search_right(s_m, lo, hi, v):  # pragma: no cover - compiled
+    """``lo + np.searchsorted(s_m[lo:hi], v, side="right")`` of a sorted, NaN-free s_m: the first
+    index whose value is greater than v (hi if none; NaN v, as NumPy sorts NaN last, gives hi)."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if v < s_m[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True)
+def _crossed_bounds(offset, s_m, road, s0, s1, a, b):  # pragma: no cover - compiled
+    """Per item i on road road[i]: a[i], b[i] the indices into s_m (within the road's events
+    offset[w]:offset[w + 1], sorted) of its first event after s0[i] and after s1[i]."""
+    for i in range(road.size):
+        w = road[i]
+        lo, hi = offset[w], offset[w + 1]
+        a[i] = _search_right(s_m, lo, hi, s0[i])
+        b[i] = _search_right(s_m, lo, hi, s1[i])
 
 
 def road_splits(table: RoadTable, tol_m: float = 3.0, step: int = 5) -> RoadSplits:
@@ -349,12 +393,12 @@ def mahalanobis_nearest_blocks1(road_en, centre, reach, s_centre, s_reach, e0, e
     r2 = radius * radius
     best, best_q = -1, np.inf
     for sb in range(s_centre.shape[0]):
-        x, y = road_en[s_centre[sb], 0] - e0, road_en[s_centre[sb], 1] - e1
+        x, y = s_centre[sb, 0] - e0, s_centre[sb, 1] - e1
         lim = (radius + s_reach[sb]) * (1.0 + 1e-12) + 1e-9
         if x * x + y * y > lim * lim:
             continue
         for k in range(sb * stride, min((sb + 1) * stride, nb)):
-            x, y = road_en[centre[k], 0] - e0, road_en[centre[k], 1] - e1
+            x, y = centre[k, 0] - e0, centre[k, 1] - e1
             lim = (radius + reach[k]) * (1.0 + 1e-12) + 1e-9
             if x * x + y * y > lim * lim:
                 continue
@@ -390,7 +434,7 @@ def nearest_sample1(road_en, centre, reach, s_centre, s_reach, stride, e0, e1, d
     nb, ns = centre.shape[0], s_centre.shape[0]
     upper2 = np.inf
     for b in range(ns):
-        x, y = road_en[s_centre[b], 0] - e0, road_en[s_centre[b], 1] - e1
+        x, y = s_centre[b, 0] - e0, s_centre[b, 1] - e1
         dsc2[b] = x * x + y * y
         upper2 = min(upper2, dsc2[b])
     upper = np.sqrt(upper2)
@@ -400,7 +444,7 @@ def nearest_sample1(road_en, centre, reach, s_centre, s_reach, stride, e0, e1, d
         if dsc2[sb] > lim * lim:
             continue
         for b in range(sb * stride, min((sb + 1) * stride, nb)):
-            x, y = road_en[centre[b], 0] - e0, road_en[centre[b], 1] - e1
+            x, y = centre[b, 0] - e0, centre[b, 1] - e1
             dc2[b] = x * x + y * y
             upper2 = min(upper2, dc2[b])
             cand[nc] = b
@@ -424,7 +468,7 @@ def nearest_sample1(road_en, centre, reach, s_centre, s_reach, stride, e0, e1, d
 def nearest_sample(road_en, centre, reach, s_centre, s_reach, stride, en):  # pragma: no cover - compiled
     """The sample of road_en (count, 2) nearest in metres to each point en (n, 2), and its
     distance: ((n,) index, (n,) m). Exact, by pruning: the superblocks of stride x stride samples
-    (middle samples s_centre, reach s_reach) whose middle sample lies within the best middle
+    (middle samples' (e, n) s_centre, reach s_reach) whose middle sample lies within the best middle
     sample's distance plus their reach are searched by block (centre, reach), the blocks that
     pass the same test sample by sample (ties: the lowest index). The tests (with a margin over
     the square root's rounding) only skip what cannot hold the nearest. Tested against scipy's

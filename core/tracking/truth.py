@@ -66,6 +66,10 @@ class TrackerLog:
         self.mover_truth = np.ascontiguousarray(world.truth_en_m[:, world.mover_index], dtype=float)
         self.layout = ProblemLayout(self.lane_of, self.run_of, Rc)
         self._record_call = TypedOnce(_record_dwell)  # typed at its first call only (``typed_once``)
+        # the record's per-dwell scratch (``DisplayedLeaves``, the assignment's columns): written whole at each dwell
+        self._shown = DisplayedLeaves(np.empty((B, F), np.int64), np.empty((B, F, 2)), np.empty((B, F), bool),
+                                      np.empty((B, F), bool))
+        self._col = np.empty((B, T), np.int64)
 
     def log_fiducials(self, k, gb, ff, pool, best_rep, is_static_leaf, label_r):
         """Where the fiducials' reports came from (-1: a false report)."""
@@ -78,13 +82,11 @@ class TrackerLog:
         """Every confirmed track, assigned to the true targets, into the loop's record, and the
         dwell's GOSPA against the movers (of the confirmed road tracks): one compiled call
         (``_record_dwell``)."""
-        B, F = pool.f_active.shape
+        B = pool.f_active.shape[0]
         world = self.world
-        T = world.n_targets
-        shown = DisplayedLeaves(np.empty((B, F), np.int64), np.empty((B, F, 2)), np.empty((B, F), bool),
-                                np.empty((B, F), bool))
+        shown = self._shown
         truth = TargetTruth(world.truth_en_m[k], world.truth_road_state[k], world.is_static, world.static_index.size)
-        assignment = TruthAssignment(np.empty((B, T), np.int64), self.prev_col, self.prev_uid, self.tgt_track[k],
+        assignment = TruthAssignment(self._col, self.prev_col, self.prev_uid, self.tgt_track[k],
                                      self.n_confirmed[k], self.n_false_conf[k])
         record = TrackRecordDwell(out.track_en[k], out.track_ven[k], out.track_valid[k], out.track_nees[k],
                                   out.track_nees_position[k], out.track_P_en[k], out.manoeuvre_prob[k])
@@ -297,12 +299,17 @@ def _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_ui
     (``assignment.assign_one``), a target's track of the last dwell (prev_col, prev_uid (B, T),
     updated) at TRACK_CONTINUITY of its distance, then no pair at TRUTH_GATE_M or beyond. A
     target whose truth is unknown (NaN: a recorded mission) is at infinite distance from every
-    track, so never assigned. Returns True, at once, on a NaN distance (a track without a position)."""
+    track, so never assigned. Where no target has two confirmed tracks inside the cut-off and no
+    track two targets, the pairs inside are the assignment without the search (``_separate_pairs``).
+    Returns True, at once, on a NaN distance (a track without a position)."""
     F = f_uid.shape[1]
     T = truth_en.shape[0]
     d, cost = np.empty((T, F)), np.empty((T, F))
     rows_ok, u, rows, cols = np.ones(T, np.bool_), np.full(T, np.inf), np.empty(T, np.int64), np.empty(F, np.int64)
+    owner = np.empty(F, np.int64)
+    g2 = TRUTH_GATE_M * TRUTH_GATE_M
     for b in range(b0, b1):
+        tie = False  # a pair inside the cut-off whose squared cost rounds to the cut-off's
         for t in range(T):
             known = not (np.isnan(truth_en[t, 0]) or np.isnan(truth_en[t, 1]))
             for f in range(F):
@@ -317,13 +324,38 @@ def _assign_to_truth(b0, b1, truth_en, en_f, confirmed, f_uid, prev_col, prev_ui
                     return True
                 x = min(cost[t, f], TRUTH_GATE_M)
                 cost[t, f] = x * x
-        assign_one(cost, rows_ok, confirmed[b], u, col[b], rows, cols)
+                tie = tie or (x < TRUTH_GATE_M and cost[t, f] >= g2)
+        if tie or not _separate_pairs(cost, confirmed[b], g2, owner, col[b]):
+            assign_one(cost, rows_ok, confirmed[b], u, col[b], rows, cols)
         for t in range(T):
             if col[b, t] >= 0 and d[t, col[b, t]] >= TRUTH_GATE_M:
                 col[b, t] = -1
             prev_col[b, t] = col[b, t]
             prev_uid[b, t] = f_uid[b, col[b, t]] if col[b, t] >= 0 else -1
     return False
+
+
+@njit(cache=True, error_model="numpy")
+def _separate_pairs(cost, col_ok, g2, owner, out):  # pragma: no cover - compiled
+    """The track-to-truth assignment where it needs no search: when every target (row of cost
+    (T, F)) has at most one track (column, col_ok (F,)) costing less than the cut-off's g2, and
+    every track at most one such target, every optimal assignment takes each of those pairs (each
+    lowers the sum below a pair at g2, and they share no row or column), and a target without one
+    ends unassigned (a pair at g2 lies at the cut-off or beyond, which ``_assign_to_truth`` then
+    drops): out (T,) the pairs' columns, -1 elsewhere; returns True. Otherwise returns False and
+    out is to be overwritten (``assignment.assign_one``). owner (F,) int64 scratch."""
+    T, F = cost.shape
+    for f in range(F):
+        owner[f] = -1
+    for t in range(T):
+        out[t] = -1
+        for f in range(F):
+            if col_ok[f] and cost[t, f] < g2:
+                if out[t] >= 0 or owner[f] >= 0:
+                    return False
+                out[t] = f
+                owner[f] = t
+    return True
 
 
 @njit(cache=True, error_model="numpy")

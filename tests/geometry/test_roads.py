@@ -435,3 +435,31 @@ def test_road_splits_find_where_two_roads_part():
     assert item.tolist() == [2] and ev.tolist() == [1]
     # roads that never run together have no splits
     assert road_splits(road_table(api.prepare(api.load_scenario(api.DEFAULT_SCENARIO)))).s_m.size == 0
+
+
+def test_crossed_compiled_equals_the_numpy_reference():
+    """``RoadSplits.crossed`` (one compiled pass) against ``crossed_reference`` (NumPy's
+    searchsorted per road): the same (item, event) arrays on random items, including arc lengths
+    exactly at an event (side "right": an event at s0 is not passed, one at s1 is), NaN, roads
+    without events and the empty input."""
+    from core.geometry.roads import RoadSplits
+
+    rng = np.random.default_rng(5)
+    counts = np.array([3, 0, 5, 1, 0, 4])
+    offset = np.concatenate([[0], np.cumsum(counts)])
+    s_m = np.concatenate([np.sort(rng.uniform(0.0, 1000.0, c)) for c in counts])
+    sp = RoadSplits(offset, s_m, rng.integers(0, counts.size, s_m.size), s_m + 1.0)
+    road = rng.integers(0, counts.size, 400)
+    s0 = rng.uniform(-50.0, 1050.0, road.size)
+    s1 = s0 + rng.uniform(0.0, 300.0, road.size)
+    at = rng.random(road.size) < 0.2  # exactly at an event of the road where it has one
+    for i in np.flatnonzero(at & (counts[road] > 0)):
+        s0[i] = s_m[offset[road[i]] + rng.integers(counts[road[i]])]
+        s1[i] = s_m[offset[road[i]] + rng.integers(counts[road[i]])] if i % 2 else s1[i]
+    s0[:3], s1[3:6] = np.nan, np.nan
+    item, ev = sp.crossed(road, s0, s1)
+    item_r, ev_r = sp.crossed_reference(road, s0, s1)
+    assert item.size > 50  # the case has events to find
+    assert item.tolist() == item_r.tolist() and ev.tolist() == ev_r.tolist()
+    empty = np.zeros(0, np.int64)
+    assert [x.size for x in sp.crossed(empty, np.zeros(0), np.zeros(0))] == [0, 0]

@@ -397,6 +397,11 @@ def test_block_arrays_are_each_roads_blocks():
         assert np.array_equal(centre[b_off[w]:b_off[w + 1]], c) and np.array_equal(reach[b_off[w]:b_off[w + 1]], r)
         assert np.array_equal(s_centre[s_off[w]:s_off[w + 1]], sc)
         assert np.array_equal(s_reach[s_off[w]:s_off[w + 1]], sr)
+        # the centres are the road's middle samples' (e, n): block i's sample min(8 i + 4, count - 1),
+        # superblock i's min(64 i + 32, count - 1) (COARSE_STRIDE 8), copied out of the table
+        lo, n = table.offset[w], table.count[w]
+        assert np.array_equal(c, table.en[lo + np.minimum(np.arange(0, n, 8) + 4, n - 1)])
+        assert np.array_equal(sc, table.en[lo + np.minimum(np.arange(0, n, 64) + 32, n - 1)])
 
 
 def test_the_block_pruned_mahalanobis_search_equals_the_full_one():
@@ -439,6 +444,6 @@ def test_the_block_pruned_mahalanobis_search_equals_the_full_one():
             got = mahalanobis_nearest_blocks1(road, *blocks, en[i, 0], en[i, 1], Pinv[i], nearest[i], radius[i],
                                               COARSE_STRIDE)
             assert got == want, (w, i)
-        skipped += int(np.sum(np.hypot(*(table.en[lo + blocks[0]][None] - en[:, None]).transpose(2, 0, 1))
+        skipped += int(np.sum(np.hypot(*(blocks[0][None] - en[:, None]).transpose(2, 0, 1))
                               > radius[:, None] + blocks[1][None]))
     assert skipped > 0

@@ -269,3 +269,37 @@ def test_compiled_record_equals_the_numpy_reference_on_a_real_run(monkeypatch):
     for name in ("en", "status", "uid"):
         assert np.array_equal(getattr(gt.view, name), getattr(rt.view, name), equal_nan=True), name
     assert (rt.target_track >= 0).mean() > 0.5 and np.isfinite(ref.est.track_P_en).any()
+
+
+def test_separate_pairs_give_the_hungarian_assignment_within_the_cut_off():
+    """``truth._separate_pairs`` (the assignment without a search, where every target has at most
+    one track inside the cut-off and every track at most one target) against the Hungarian method
+    (``assignment.assign_one``, itself checked against scipy): wherever it answers, the Hungarian's
+    pairs inside the cut-off (cost < g2) are its pairs, and its other targets have none; where a
+    target or a track has two inside, it declines. Random cases of both kinds, more tracks than
+    targets and fewer, unconfirmed tracks among them."""
+    from core.tracking.assignment import assign_one
+    from core.tracking.truth import _separate_pairs
+
+    rng = np.random.default_rng(3)
+    g2 = TRUTH_GATE_M**2
+    answered = declined = 0
+    for _ in range(400):
+        T, F = rng.integers(1, 7), rng.integers(1, 9)
+        near = rng.random((T, F)) < rng.choice([0.1, 0.3, 0.6])
+        cost = np.where(near, rng.uniform(0.0, TRUTH_GATE_M, (T, F)) ** 2, g2)
+        col_ok = rng.random(F) < 0.8
+        out = np.empty(T, np.int64)
+        ok = _separate_pairs(cost, col_ok, g2, np.empty(F, np.int64), out)
+        inside = near & col_ok
+        assert ok == (inside.sum(axis=1).max() <= 1 and inside.sum(axis=0).max() <= 1)
+        if not ok:
+            declined += 1
+            continue
+        answered += 1
+        hung = np.empty(T, np.int64)
+        assign_one(cost, np.ones(T, bool), col_ok, np.full(T, np.inf), hung, np.empty(T, np.int64),
+                   np.empty(F, np.int64))
+        kept = np.array([c if c >= 0 and cost[t, c] < g2 else -1 for t, c in enumerate(hung)])
+        assert out.tolist() == kept.tolist()
+    assert answered > 50 and declined > 50

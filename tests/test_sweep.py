@@ -289,7 +289,9 @@ def test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit():
 def test_a_chunk_sends_its_runs_figures_and_not_the_positions():
     """The chunks compute the summary's per-run figures (HTLE, the oracle's GOSPA; the bound in
     the chunk of run 0) so that the merge does not compute them alone: each equals the whole
-    point's own figure over the chunk's runs, to the bit; the positions stay in the worker."""
+    point's own figure over the chunk's runs, to the bit; the positions stay in the worker, and
+    of the per-target arrays only the columns the summary reads are sent (the movers' NEES, the
+    reported targets' HTLE), put back at their place in the merge with NaN in the others."""
     from core.commands import sweep_tasks
     from core.evaluation.results import Results
 
@@ -297,16 +299,29 @@ def test_a_chunk_sends_its_runs_figures_and_not_the_positions():
     whole = api.run(scn, modes, runs=3, seed=5)
     chunks = [sweep_tasks.run_chunk(scn, modes, 3, 5, a, b) for a, b in sweep_tasks.run_chunks(3, 2)]
     assert [(c["start"], c["stop"]) for c in chunks] == [(0, 2), (2, 3)]
+    movers, reported = whole.world.mover_index, whole.reported_targets[0]
+    assert 0 < movers.size < len(whole.world.target_names)  # the paper file: 3 movers of 8 targets
     for c in chunks:
         runs = slice(c["start"], c["stop"])
         assert "track_en" not in c["arrays"]
-        assert np.array_equal(c["figures"]["htle"], whole.htle[:, :, runs], equal_nan=True)
+        assert np.array_equal(c["figures"]["htle"], whole.htle[:, :, runs][..., reported], equal_nan=True)
+        for name in ("track_nees", "track_nees_position"):  # the movers' columns only
+            assert np.array_equal(c["arrays"][name], getattr(whole.est, name)[:, :, runs][..., movers], equal_nan=True)
         for key, value in whole.gospa.items():
             assert np.array_equal(c["figures"]["gospa"][key], value[:, :, runs], equal_nan=True), key
     assert np.array_equal(chunks[0]["figures"]["pcrlb"].htle_m, whole.pcrlb.htle_m, equal_nan=True)
     assert "pcrlb" not in chunks[1]["figures"]
+    merged = sweep_tasks.merge_runs(api.parse_modes(modes), chunks, 3)
+    others = np.setdiff1d(np.arange(len(whole.world.target_names)), movers)
+    for name in ("track_nees", "track_nees_position"):  # every target's shape; the others' columns NaN
+        got, want = getattr(merged, name), getattr(whole.est, name)
+        assert got.shape == want.shape and np.isnan(got[..., others]).all()
+        assert np.array_equal(got[..., movers], want[..., movers], equal_nan=True)
+    htle = sweep_tasks.merge_figures(chunks)["htle"]
+    assert htle.shape == whole.htle.shape and np.isnan(htle[..., others]).all()
     cpu = sweep_tasks.merge_point(scn, modes, 3, 5, "all_movers", *chunks)["cpu_s"]  # what bench_split reads
     assert len(cpu["chunks"]) == 2 and cpu["merge"] > 0 and all(c["runs"] > 0 and c["draw"] >= 0 for c in cpu["chunks"])
+    assert cpu["merge_wall"] > 0
     with pytest.raises(ValueError, match="'summary_columns' is not a figure Results computes once"):
         sweep_tasks.preset_figures(Results(scn, whole.world, whole.meas, whole.est, 3, 5), {"summary_columns": 0})
 

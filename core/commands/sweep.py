@@ -100,10 +100,13 @@ AXIS_KEYS = ("key", "values", "linspace", "range")
 MAX_RUNS = 10000
 RUNS_PER_TASK = 100
 """Most runs of a point in one Dask task (the sweep file's ``runs_per_task``); a point of more is
-split into near-equal chunks (``sweep_tasks.run_chunks``: 400 runs in four tasks of 100). 100
-runs of the paper file's four modes take 3-4 s and send about 90 MB to the merge: larger chunks
-spread a point over fewer workers, smaller ones pay the merge's transfer and the per-task
-overhead more often."""
+split into near-equal chunks (``sweep_tasks.run_chunks``: 400 runs in four tasks of 100). A
+chunk of the paper file's four modes costs about 0.18 s of its own and 34 ms per run (its
+thread's CPU, 10 / 50 / 100 runs: 0.52 / 1.78 / 3.61 s, 2026-12-25), so at 100 runs the fixed
+part is 5 % and a 400-run point still spreads over four workers; a chunk of 100 runs sends
+48 MB to the merge (``sweep_tasks.TARGET_COLUMNS``; 88 MB with every target's columns).
+Smaller chunks pay the fixed part and the merge's transfers more often; the point's draw is
+once per worker whatever the chunks."""
 MAX_SEED = 2**63 - 1
 SCENARIO_AXIS = "scenario"
 """The key of an axis whose values are scenario files."""

@@ -32,7 +32,17 @@ The chunks send the estimation's arrays that the summary reads (``CHUNK_FIELDS``
 does not read (``UNSENT_FIELDS``: the positions, whose HTLE is sent instead, velocities, bias
 estimates and NIS, more than half of the bytes) stay in the worker and are NaN placeholders in
 the merged result, which makes only the summary (tests/test_sweep.py compares it bit for bit
-with one task's, so a summary that came to read one of them would fail there).
+with one task's, so a summary that came to read one of them would fail there). Of the
+per-target arrays the summary reads only some targets' columns (``TARGET_COLUMNS``: the track
+NEES of the movers, the HTLE of the reported targets; 3 of the paper file's 8 targets): the
+chunks send those columns, and the merge puts them back into arrays of every target, NaN in
+the others. A chunk of 100 runs of the paper file's 4 modes pickles to 48 MB (was 88 MB): on
+2 workers, 96 MB reach the merge from the other worker instead of 176 MB.
+
+The merge runs alone while the other workers wait, so it computes its independent parts on
+``MERGE_THREADS`` threads (``merge_point``): the bootstrap beside the RMS curves and the
+concatenations (NumPy and OpenBLAS release the GIL); each figure is computed by the same
+function as in one task, so the numbers do not depend on the threads.
 """
 from __future__ import annotations
 
@@ -42,12 +52,14 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from core import api
 from core.budget import check_coupled
 from core.estimation.results import EstimationResult, GospaSeries, TrackerResult, TrackView
+from core.evaluation.result_metrics import reported_targets
 from core.evaluation.results import Results
 from core.simulation import Draws, Measurements, draw, measured
 
@@ -60,6 +72,11 @@ UNSENT_FIELDS = {"track_en": 2, "track_ven": 2, "bias_est": 2, "bias_sigma": 2, 
 """Per-run arrays the summary does not read (the positions: through the HTLE, sent by
 ``chunk_figures``): not sent, NaN in the merged result (run axis)."""
 CHUNK_FIELDS = tuple(RUNS_AXIS) + FIRST_RUNS
+TARGET_COLUMNS = {"track_nees": "movers", "track_nees_position": "movers", "htle": "reported"}
+"""Per-target arrays (target axis last) of which a chunk sends only the columns the summary
+reads: the movers' track NEES (``consistency.consistency_shares``) and the reported targets'
+HTLE (``result_metrics.reported_targets``: the RMS, the bootstrap, the tracked share's
+curves); the merge fills the other targets' columns with NaN."""
 TRACKER_RUNS_AXIS = {"report_track": 2, "report_label": 1, "target_track": 2, "purity": 1,
                      "tracks_confirmed": 2, "false_tracks": 2, "identity_switches": 1}
 """The tracker's per-run arrays and their run axis; its GOSPA series are (K, L, R) each."""
@@ -70,6 +87,9 @@ DRAWS_KEPT = 3
 DRAWS_KEPT_BYTES = 2**30
 """... and the most bytes they may hold together: older draws go first, the newest is always kept
 (400 runs of the paper file are 93 MB of draws; their measurements were 157 MB)."""
+MERGE_THREADS = 2
+"""Threads of the merge task: it has two independent parts (the bootstrap; the RMS curves after
+the concatenations), and runs while the point's other workers wait for it."""
 ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
 """The targets a sweep's figure can plot (the sweep file's ``target``)."""
 
@@ -179,9 +199,39 @@ def run_chunk(scn, modes, runs: int, seed: int, start: int, stop: int) -> dict:
     est = api.estimate(world, meas, scn, modes)
     shapes = {name: getattr(est, name).shape for name in UNSENT_FIELDS}
     figures = chunk_figures(scn, world, draws, meas, est, runs, seed, start)
-    return {"start": start, "stop": stop, "arrays": {name: getattr(est, name) for name in CHUNK_FIELDS},
-            "unsent_shapes": shapes, "seconds": dict(est.seconds), "tracker": est.tracker, "figures": figures,
+    columns = target_columns(world)
+    arrays = {name: getattr(est, name) for name in CHUNK_FIELDS}
+    for group in (arrays, figures):
+        for name in TARGET_COLUMNS.keys() & group.keys():
+            group[name] = np.ascontiguousarray(group[name][..., columns[TARGET_COLUMNS[name]]])
+    return {"start": start, "stop": stop, "arrays": arrays, "unsent_shapes": shapes, "columns": columns,
+            "seconds": dict(est.seconds), "tracker": est.tracker, "figures": figures,
             "cpu_s": {"draw": cpu1 - cpu0, "runs": time.thread_time() - cpu1}}
+
+
+def target_columns(world) -> dict:
+    """The target columns a chunk sends of the arrays of ``TARGET_COLUMNS`` (``movers``,
+    ``reported``) and the number of targets (``targets``)."""
+    return {"movers": world.mover_index, "reported": reported_targets(world)[0], "targets": len(world.target_names)}
+
+
+def spread_columns(parts: list[np.ndarray], chunks: list[dict], name: str, axis: int) -> np.ndarray:
+    """An array of every run and target from the chunks' columns of ``name`` (``run_chunk``):
+    each chunk's runs at their place along ``axis``, the columns it sent at theirs, NaN in the
+    other targets' columns."""
+    first = parts[0]
+    shape = list(first.shape)
+    shape[axis] = sum(p.shape[axis] for p in parts)
+    shape[-1] = chunks[0]["columns"]["targets"]
+    out = np.full(tuple(shape), np.nan, dtype=first.dtype)
+    cols = chunks[0]["columns"][TARGET_COLUMNS[name]]
+    at = 0
+    for p in parts:
+        where = [slice(None)] * p.ndim
+        where[axis], where[-1] = slice(at, at + p.shape[axis]), cols
+        out[tuple(where)] = p
+        at += p.shape[axis]
+    return out
 
 
 RUN_FIGURES = {"htle": 2}
@@ -228,7 +278,8 @@ def merge_runs(modes, chunks: list[dict], runs: int) -> EstimationResult:
             a["stop"] != b["start"] for a, b in zip(chunks[:-1], chunks[1:], strict=True)):
         raise ValueError("merge_runs: the chunks do not cover runs 0.." + str(runs) + " once each: "
                          + ", ".join(f"[{c['start']}, {c['stop']})" for c in chunks))
-    arrays = {name: np.concatenate([c["arrays"][name] for c in chunks], axis=axis) for name, axis in RUNS_AXIS.items()}
+    arrays = {name: (spread_columns if name in TARGET_COLUMNS else _concatenate)(
+        [c["arrays"][name] for c in chunks], chunks, name, axis) for name, axis in RUNS_AXIS.items()}
     arrays.update({name: chunks[0]["arrays"][name] for name in FIRST_RUNS})
     for name, axis in UNSENT_FIELDS.items():
         shape = list(chunks[0]["unsent_shapes"][name])
@@ -238,6 +289,10 @@ def merge_runs(modes, chunks: list[dict], runs: int) -> EstimationResult:
     tracker = merge_trackers([c["tracker"] for c in chunks], [c["start"] for c in chunks], runs) \
         if chunks[0]["tracker"] is not None else None
     return EstimationResult(modes=tuple(modes), seconds=seconds, tracker=tracker, **arrays)
+
+
+def _concatenate(parts: list[np.ndarray], chunks: list[dict], name: str, axis: int) -> np.ndarray:
+    return np.concatenate(parts, axis=axis)
 
 
 def merge_trackers(parts: list[TrackerResult], starts: list[int], runs: int) -> TrackerResult:
@@ -274,24 +329,42 @@ def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) ->
     """A Dask task: the point's rows (``sweep.point_rows``) from its chunks, as ``run_point``
     gives them for the whole point in one task; and ``cpu_s``, the CPU seconds of the tasks'
     own threads (``time.thread_time``: the chunks' draw -- 0 where the worker had it already --
-    and runs (their measurements included), the merge's own), which ``bench_split`` reads."""
-    cpu0 = time.thread_time()
+    and runs (their measurements included), the merge's on all its threads), which
+    ``bench_split`` reads, and ``merge_wall``, the merge's wall seconds. On ``MERGE_THREADS``
+    threads: the chunks' figures concatenated beside their arrays, then the bootstrap beside
+    the RMS curves, each by the function one task computes it with."""
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     modes = api.parse_modes(modes)
     world = api.prepare(scn)
-    est = merge_runs(modes, list(chunks), runs)
-    res = Results(scn, world, unmeasured(point_draws(scn, runs, seed)), est, runs, seed,
-                  recomputed=tuple(m.name for m in modes))
-    rows = point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)
+    with ThreadPoolExecutor(MERGE_THREADS) as pool:
+        figures = pool.submit(_timed, merge_figures, list(chunks))
+        est = merge_runs(modes, list(chunks), runs)
+        res = Results(scn, world, unmeasured(point_draws(scn, runs, seed)), est, runs, seed,
+                      recomputed=tuple(m.name for m in modes))
+        figures, cpu_figures = figures.result()
+        preset_figures(res, figures)
+        boot = pool.submit(_timed, lambda: res.rms_htle_bootstrap)  # beside the RMS curves
+        res.htle_rms, res.htle_rms_movers  # noqa: B018 -- computed here, kept by the result
+        cpu_boot = boot.result()[1]
+    rows = point_rows(res, seed, target)
     return {"rows": rows, "cpu_s": {"chunks": [c["cpu_s"] for c in sorted(chunks, key=lambda c: c["start"])],
-                                    "merge": time.thread_time() - cpu0}}
+                                    "merge": time.thread_time() - cpu0 + cpu_figures + cpu_boot,
+                                    "merge_wall": time.perf_counter() - t0}}
+
+
+def _timed(fn, *args):
+    """fn(*args) and the CPU seconds of this thread it took."""
+    cpu0 = time.thread_time()
+    return fn(*args), time.thread_time() - cpu0
 
 
 def merge_figures(chunks: list[dict]) -> dict:
     """The point's figures from its chunks' (``chunk_figures``): the per-run ones side by side
-    in run order, the GOSPA's arrays likewise, the bound from the chunk of run 0."""
+    in run order (the HTLE's sent columns at their place, ``spread_columns``), the GOSPA's
+    arrays likewise, the bound from the chunk of run 0."""
     chunks = sorted(chunks, key=lambda c: c["start"])
-    figures = {name: np.concatenate([c["figures"][name] for c in chunks], axis=axis)
-               for name, axis in RUN_FIGURES.items()}
+    figures = {name: (spread_columns if name in TARGET_COLUMNS else _concatenate)(
+        [c["figures"][name] for c in chunks], chunks, name, axis) for name, axis in RUN_FIGURES.items()}
     if "gospa" in chunks[0]["figures"]:
         figures["gospa"] = {k: np.concatenate([c["figures"]["gospa"][k] for c in chunks], axis=2)
                             for k in chunks[0]["figures"]["gospa"]}

@@ -74,7 +74,7 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
     out(f"  the split's tasks on {workers[0]} worker, CPU of their own threads: the draw "
         f"{sum(c['draw'] for c in task_cpu['chunks']):.1f} s, the chunks' runs "
         + " / ".join(f"{c['runs']:.1f}" for c in task_cpu["chunks"]) + f" s, the merge {task_cpu['merge']:.1f} s "
-        f"(on its threads; {task_cpu.get('merge_wall', float('nan')):.1f} s wall): "
+        f"({task_cpu.get('merge_wall', float('nan')):.1f} s wall): "
         f"on two cores of their own they allow x{allows:.2f} (each worker draws once, the chunks shared out "
         "longest first, the merge after the last; without the transfer of the chunks' results)")
     return {"split_point_s": {n: walls[(n, RUNS_PER_TASK)] for n in workers},

@@ -38,11 +38,6 @@ NEES of the movers, the HTLE of the reported targets; 3 of the paper file's 8 ta
 chunks send those columns, and the merge puts them back into arrays of every target, NaN in
 the others. A chunk of 100 runs of the paper file's 4 modes pickles to 48 MB (was 88 MB): on
 2 workers, 96 MB reach the merge from the other worker instead of 176 MB.
-
-The merge runs alone while the other workers wait, so it computes its independent parts on
-``MERGE_THREADS`` threads (``merge_point``): the bootstrap beside the RMS curves and the
-concatenations (NumPy and OpenBLAS release the GIL); each figure is computed by the same
-function as in one task, so the numbers do not depend on the threads.
 """
 from __future__ import annotations
 
@@ -52,7 +47,6 @@ import math
 import threading
 import time
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -87,9 +81,6 @@ DRAWS_KEPT = 3
 DRAWS_KEPT_BYTES = 2**30
 """... and the most bytes they may hold together: older draws go first, the newest is always kept
 (400 runs of the paper file are 93 MB of draws; their measurements were 157 MB)."""
-MERGE_THREADS = 2
-"""Threads of the merge task: it has two independent parts (the bootstrap; the RMS curves after
-the concatenations), and runs while the point's other workers wait for it."""
 ALL_MOVERS, MEDIAN_TRACK = "all_movers", "median_track"
 """The targets a sweep's figure can plot (the sweep file's ``target``)."""
 
@@ -329,33 +320,18 @@ def merge_point(scn, modes, runs: int, seed: int, target: str, *chunks: dict) ->
     """A Dask task: the point's rows (``sweep.point_rows``) from its chunks, as ``run_point``
     gives them for the whole point in one task; and ``cpu_s``, the CPU seconds of the tasks'
     own threads (``time.thread_time``: the chunks' draw -- 0 where the worker had it already --
-    and runs (their measurements included), the merge's on all its threads), which
-    ``bench_split`` reads, and ``merge_wall``, the merge's wall seconds. On ``MERGE_THREADS``
-    threads: the chunks' figures concatenated beside their arrays, then the bootstrap beside
-    the RMS curves, each by the function one task computes it with."""
+    and runs (their measurements included), the merge's own), which ``bench_split`` reads,
+    and ``merge_wall``, the merge's wall seconds (its CPU over its wall: the share of a core it
+    got)."""
     t0, cpu0 = time.perf_counter(), time.thread_time()
     modes = api.parse_modes(modes)
     world = api.prepare(scn)
-    with ThreadPoolExecutor(MERGE_THREADS) as pool:
-        figures = pool.submit(_timed, merge_figures, list(chunks))
-        est = merge_runs(modes, list(chunks), runs)
-        res = Results(scn, world, unmeasured(point_draws(scn, runs, seed)), est, runs, seed,
-                      recomputed=tuple(m.name for m in modes))
-        figures, cpu_figures = figures.result()
-        preset_figures(res, figures)
-        boot = pool.submit(_timed, lambda: res.rms_htle_bootstrap)  # beside the RMS curves
-        res.htle_rms, res.htle_rms_movers  # noqa: B018 -- computed here, kept by the result
-        cpu_boot = boot.result()[1]
-    rows = point_rows(res, seed, target)
+    est = merge_runs(modes, list(chunks), runs)
+    res = Results(scn, world, unmeasured(point_draws(scn, runs, seed)), est, runs, seed,
+                  recomputed=tuple(m.name for m in modes))
+    rows = point_rows(preset_figures(res, merge_figures(list(chunks))), seed, target)
     return {"rows": rows, "cpu_s": {"chunks": [c["cpu_s"] for c in sorted(chunks, key=lambda c: c["start"])],
-                                    "merge": time.thread_time() - cpu0 + cpu_figures + cpu_boot,
-                                    "merge_wall": time.perf_counter() - t0}}
-
-
-def _timed(fn, *args):
-    """fn(*args) and the CPU seconds of this thread it took."""
-    cpu0 = time.thread_time()
-    return fn(*args), time.thread_time() - cpu0
+                                    "merge": time.thread_time() - cpu0, "merge_wall": time.perf_counter() - t0}}
 
 
 def merge_figures(chunks: list[dict]) -> dict:

@@ -69,6 +69,12 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
         f"in one task on {workers[0]} worker {walls[(workers[0], runs)]:.1f} s; the workers' CPU "
         + ", ".join(f"{cpus[k]:.1f} s" for k in walls) + f"; the same rows on both: {'yes' if same else 'NO'} "
         f"(load average {os.getloadavg()[0]:.2f})")
+    got = {n: cpus[(n, RUNS_PER_TASK)] / walls[(n, RUNS_PER_TASK)] for n in workers}
+    out("  the cores the workers got (their CPU over the wall): "
+        + ", ".join(f"{got[n]:.2f} on {n}" for n in workers)
+        + ("" if got[workers[-1]] >= 0.9 * workers[-1] else
+           f" -- the {workers[-1]} workers did not get {workers[-1]} cores (other work on the machine), so the "
+           "ratio above measures the machine's load, not the split; the line below is what the split allows"))
     allows = two_core_ratio(tasks[(workers[0], RUNS_PER_TASK)])
     task_cpu = tasks[(workers[0], RUNS_PER_TASK)]
     out(f"  the split's tasks on {workers[0]} worker, CPU of their own threads: the draw "
@@ -81,6 +87,7 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
             "split_point_two_core_ratio": allows,
             "split_point_one_task_s": walls[(workers[0], runs)], "split_point_ratio": two / one,
             "split_point_cpu_s": {f"{n} workers, {per} runs per task": c for (n, per), c in cpus.items()},
+            "split_point_cores_got": got,
             "split_point_same_rows": same}
 
 

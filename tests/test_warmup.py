@@ -16,7 +16,7 @@ REACHED = {
     "basics": [("core.kernels.steps", "bias_step"), ("core.kernels.steps", "road_update"),
                ("core.evaluation.pcrlb", "_advance")],
     "tracker": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
-                ("core.evaluation.metrics", "gospa_pairs"),
+                ("core.tracking.fiducial_phase", "fiducial_phase"), ("core.evaluation.metrics", "gospa_pairs"),
                 # the phase-by-phase path's own kernels (tracker.FUSED off: tests/tracking/test_dwell.py and others)
                 ("core.tracking.gating", "gate_reports"), ("core.tracking.track_management", "_manage"),
                 ("core.tracking.hypotheses", "mht_branch"), ("core.tracking.hypotheses", "gnn_assign")],

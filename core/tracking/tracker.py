@@ -11,7 +11,8 @@ pool of slots per (mode, run), each with its own road (``core.tracking.pool.Trac
 calls; its phases are functions in their own modules: gating (``gating``), hypotheses
 (``hypotheses``: GNN assignment, MHT branching and global hypotheses), filter updates
 (``pool``), track management (``track_management.manage``), initiation (``initiation``),
-fiducial selection (``fiducials``) and the track-to-truth record (``truth``).
+fiducial selection (``fiducials``, run as one compiled call per dwell by ``fiducial_phase``) and the
+track-to-truth record (``truth``).
 
 Per dwell k of sensor s, for every mode and run at once (B = L x R problems):
 
@@ -104,7 +105,7 @@ from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
 from core.estimation.results import TENTATIVE
 from core.geometry.roads import road_splits
-from core.kernels.bundles import MotionModel, NoiseModel, SensorState
+from core.kernels.bundles import ROW_WIDTH, MotionModel, NoiseModel, SensorState
 from core.tracking.bundles import LeafStart, SlotBiases
 from core.tracking.dwell import (
     Branching,
@@ -116,7 +117,21 @@ from core.tracking.dwell import (
     predict_gate_associate,
     select_update_manage,
 )
-from core.tracking.fiducials import recognise_static, select_fiducials, static_footprint
+from core.tracking.fiducial_phase import (
+    DwellFiducials,
+    FiducialOutputs,
+    FiducialRule,
+    FiducialTracks,
+    SurveyArrays,
+    fiducial_phase,
+)
+from core.tracking.fiducials import (
+    MAX_WINDOW,
+    STATIC_MAX_SPEED_MPS,
+    recognise_static,
+    select_fiducials,
+    static_footprint,
+)
 from core.tracking.gating import dwell_reports, gate
 from core.tracking.global_hypotheses import MAX_ENUMERATED
 from core.tracking.hypotheses import assign_gnn, branch_mht, branch_rows, select_global, take_parents
@@ -138,6 +153,13 @@ FUSED = True
 call per phase: ``predict_slots``, ``gate``, ``branch_mht`` / ``assign_gnn``, ``select_global``,
 ``take_parents``, ``update_slots``, ``manage``, the path the phases' reference tests hook into;
 tests/tracking/test_dwell.py checks that both give the same results bit for bit)."""
+
+FUSED_FIDUCIALS = True
+"""With ``FUSED``, run the fiducial phase as one compiled call per dwell (``fiducial_phase.fiducial_phase``,
+Python only to wrap its outputs into the ``FiducialBatch``); else (or ``FUSED`` off, the phase-by-phase
+path) as the reference: ``recognise_static``, ``select_fiducials``, the road-map variances and
+``TrackerLog.log_fiducials`` in turn (tests/tracking/test_fiducial_phase.py checks that both give the
+same results bit for bit)."""
 
 MIN_FALSE_ALARM_DENSITY_PER_KM2 = 1e-4
 """The clutter density a tracker assumes at least (its scores need a finite beta_FA)."""
@@ -262,6 +284,46 @@ class MeasurementTracker:
         self._predict_gate_associate_call = TypedOnce(predict_gate_associate)
         self._select_update_manage_call = TypedOnce(select_update_manage)
         self._initiate_call = TypedOnce(initiate_reports)
+        self._fiducial_setup()
+
+    def _fiducial_setup(self) -> None:
+        """What the compiled fiducial phase takes that is the same at every dwell (``fiducial_phase``):
+        its rule, the surveyed locations, its output buffers and the batch's fixed arrays (views of
+        the pool's when the estimating problems are consecutive, else the buffers the phase copies
+        the rows into)."""
+        cfg, pool, lanes, B = self.cfg, self.pool, self.lanes, self.B
+        W = cfg.static_window
+        if not W <= pool.f_rv.shape[-1] or W > MAX_WINDOW:
+            raise ValueError(f"window = {W}: needs at least that many entries (got {pool.f_rv.shape[-1]}), "
+                             f"at most {MAX_WINDOW}")
+        Ps, Pm, F = pool.Ps, pool.Pm, pool.n_families
+        eb = np.flatnonzero(lanes.estimates[self.lane_of])  # the batch's problems, in order
+        Ne = eb.size
+        e_of = np.full(B, -1, np.int64)
+        e_of[eb] = np.arange(Ne)
+        consecutive = Ne > 0 and eb[-1] - eb[0] == Ne - 1
+        map_var = np.ascontiguousarray(cfg.noise.map_var, float)
+        map_error = bool(map_var.any())
+        self._fid_rows = slice(eb[0], eb[0] + Ne) if consecutive else None
+        self._fid_rule = FiducialRule(W, 3.0, STATIC_MAX_SPEED_MPS, bool(cfg.n_used and lanes.surveyed.any()),
+                                      cfg.snap_gate, cfg.n_used, np.ascontiguousarray(self.lane_of, np.int64),
+                                      np.ascontiguousarray(self.run_of, np.int64), e_of, eb, lanes.surveyed.copy(),
+                                      lanes.non_surveyed.copy(), lanes.tracks.copy(), not consecutive, map_error,
+                                      map_var)
+        sv = self.survey
+        self._fid_survey = SurveyArrays(*(np.ascontiguousarray(a, float) for a in (sv.en, sv.footprint, sv.P, sv.X,
+                                                                                    sv.J)))
+        out = self._fid_out = FiducialOutputs.allocate(B, F, Ps, Pm, Ne, not consecutive, map_error)
+        rows = self._fid_rows
+        self._fid_batch = None if not Ne else FiducialBatch(
+            static_en=pool.xs.reshape(B, Ps, 2)[rows] if consecutive else out.static_en,
+            static_P=pool.Pcs.reshape(B, Ps, 2, 2)[rows] if consecutive else out.static_P,
+            surveyed=out.surveyed, survey_X=out.X_sv, survey_J=out.J_sv, survey_P=sv.P,
+            road_row=pool.row_c.reshape(B, Pm, ROW_WIDTH)[rows] if consecutive else out.road_row,
+            road_var=out.road_var, z=out.z, use=out.use,
+            **({"road_map_var": out.road_map_var} if map_error else {}))
+        self._fid_tracks = FiducialTracks.of(pool)  # the pool's arrays, allocated once
+        self._fiducial_call = TypedOnce(fiducial_phase)
 
     def _time(self, phase: str, t0: float) -> float:
         t1 = time.perf_counter()
@@ -377,6 +439,11 @@ class MeasurementTracker:
         return used_rep
 
     def fiducials(self, dwell: Dwell) -> FiducialBatch | None:
+        if FUSED and FUSED_FIDUCIALS:
+            t0 = time.perf_counter()
+            batch = self._fiducial_phase(dwell)
+            self._time("fiducials", t0)
+            return batch
         t0 = time.perf_counter()
         static_track = recognise_static(self.pool, self.cfg, self.survey, self.lanes, self.lane_of, self.run_of)
         batch = None
@@ -391,6 +458,21 @@ class MeasurementTracker:
             self.log.log_fiducials(dwell.k, gb, ff, self.pool, self.best_rep, is_static_leaf, self.reports.label)
         self._time("fiducials", t0)
         return batch
+
+    def _fiducial_phase(self, dwell: Dwell) -> FiducialBatch | None:
+        """Phase 8 in one compiled call (``fiducial_phase.fiducial_phase``): the recognised static
+        tracks, their surveyed locations, the estimating problems' fiducials and their provenance
+        rows; then the batch of the fixed arrays (``_fiducial_setup``) with this dwell's reports."""
+        rule, out = self._fid_rule, self._fid_out
+        if not (rule.snap or rule.eb.size):  # nothing estimates: no location to take, no batch
+            return None
+        n = self._fiducial_call(self._fid_tracks, DwellFiducials(dwell.k, self.best_rep, self.zs, self.reports.label),
+                                rule, self._fid_survey, out)
+        if n:
+            self.log.append_fiducials(out.log[:n].copy())
+        if self._fid_batch is None:
+            return None
+        return self._fid_batch if rule.copy_rows else self._fid_batch._replace(z=self.zs[self._fid_rows])
 
     def record(self, dwell: Dwell, out: Record) -> None:
         t0 = time.perf_counter()

@@ -78,6 +78,12 @@ class TrackerLog:
             self.fid_log.append(np.stack([np.full(gb.size, k), gb, pool.f_uid[gb, ff], lab,
                                           is_static_leaf[gb, ff].astype(np.int64)], axis=1))
 
+    def append_fiducials(self, rows: np.ndarray) -> None:
+        """The fiducials' provenance rows of a dwell as ``log_fiducials`` makes them, (n, 5) int64:
+        dwell, problem, track number, report label, static leaf (the compiled fiducial phase's,
+        ``fiducial_phase._log_rows``)."""
+        self.fid_log.append(rows)
+
     def record(self, k: int, pool, out) -> None:
         """Every confirmed track, assigned to the true targets, into the loop's record, and the
         dwell's GOSPA against the movers (of the confirmed road tracks): one compiled call

@@ -4,7 +4,8 @@ typed once.
 numba's dispatcher types every argument of every call to pick the compiled overload: about
 0.5 us per array inside a NamedTuple bundle, 20-45 us for each of the tracker's per-dwell calls,
 which pass the pool's arrays in bundles (``dwell.predict_gate_associate``,
-``dwell.select_update_manage``, ``initiation.initiate_reports``, ``truth._record_dwell``); at one
+``dwell.select_update_manage``, ``initiation.initiate_reports``, ``fiducial_phase.fiducial_phase``,
+``truth._record_dwell``); at one
 run, as the dashboard's preview computes, that is as much as the kernels' own work.
 ``TypedOnce`` makes the first call through the dispatcher (typing, loading or compiling the
 overload), then calls that overload's compiled wrapper directly (numba's ``entry_point``: it

@@ -1,6 +1,7 @@
-"""The tracker's fused dwell (``core.tracking.dwell``: two compiled calls per dwell, and initiation's
-steps in one, ``initiation.initiate_reports``) against its phases run one call each (``tracker.FUSED``
-off, the path whose phases are tested against their NumPy references: test_pool_kernels,
+"""The tracker's fused dwell (``core.tracking.dwell``: two compiled calls per dwell, initiation's
+steps in one, ``initiation.initiate_reports``, and the fiducial phase in one,
+``fiducial_phase.fiducial_phase``) against its phases run one call each (``tracker.FUSED`` off, the
+path whose phases are tested against their NumPy references: test_pool_kernels,
 test_hypotheses_reference, test_track_management, test_initiation).
 
 Expected values: the phase-by-phase run on the same scenario, seed and modes; every array of the
@@ -40,13 +41,14 @@ def test_the_fused_dwell_gives_the_phase_by_phase_result_bit_for_bit(monkeypatch
     phases = _run(association, **{"tracker.static_fiducial_tracks": feedback})
     monkeypatch.setattr(tracker, "FUSED", True)
     calls = {}
-    for name in ("predict_gate_associate", "select_update_manage", "initiate_reports"):
+    for name in ("predict_gate_associate", "select_update_manage", "initiate_reports", "fiducial_phase"):
         _calls(monkeypatch, tracker, name, calls)
-    per_phase = ("predict_slots", "gate", "update_slots", "manage", "select_global", "initiate")
+    per_phase = ("predict_slots", "gate", "update_slots", "manage", "select_global", "initiate", "recognise_static",
+                 "select_fiducials")
     for name in per_phase:
         _calls(monkeypatch, tracker, name, calls)
     fused = _run(association, **{"tracker.static_fiducial_tracks": feedback})
-    assert calls["predict_gate_associate"] == calls["select_update_manage"] > 100, calls
+    assert calls["predict_gate_associate"] == calls["select_update_manage"] == calls["fiducial_phase"] > 100, calls
     # initiation's one call, at the dwells with a report that no kept branch took (the clutter's: most)
     assert calls["select_update_manage"] >= calls["initiate_reports"] > 50, calls
     assert not set(per_phase) & calls.keys(), calls

@@ -9,7 +9,7 @@ passes:
   ``_snap_clear_row``: in the surveyed modes a track no longer static loses its surveyed location;
 * ``_snap_row``: a recognised static track within the 99.9 % gate of a surveyed location takes it
   (``fiducials.snap_surveyed`` of row b; the gate's inverse as LAPACK's ``dgesv`` computes it for
-  ``np.linalg.inv``, ``_inv2``, and its distance in ``np.einsum``'s order, ``_gate_d2``);
+  ``fiducials.inverse2``'s steps, ``_inv2``, and its distance in ``np.einsum``'s order, ``_gate_d2``);
   ``_select_row``: the fiducial rule of the estimating problems (``fiducials._select`` of row b);
   ``_batch_row``: the batch's rows that are not views of the pool (the road variances, the road-map
   variances, and, when the estimating problems are not consecutive, the track rows and reports);
@@ -218,10 +218,11 @@ def _static_row(b, tracks, Ps, window, k_sigma, max_speed_mps, g2, static_track)
 
 @njit(cache=True, error_model="numpy")
 def _inv2(a00, a01, a10, a11):  # pragma: no cover - compiled
-    """The inverse of [[a00, a01], [a10, a11]] as ``np.linalg.inv`` gives it on this machine: its
-    LAPACK ``dgesv`` (OpenBLAS: ``getf2``'s partial pivoting, the first row kept on a tie, the
-    multiplier by the pivot's reciprocal; ``getrs``'s triangular solves by the diagonal's
-    reciprocals), bit for bit (tests/tracking/test_fiducial_phase.py). Returns (i00, i01, i10, i11)."""
+    """The inverse of [[a00, a01], [a10, a11]] by LAPACK ``dgesv``'s steps (``getf2``'s partial
+    pivoting, the first row kept on a tie, the multiplier by the pivot's reciprocal; ``getrs``'s
+    triangular solves by the diagonal's reciprocals): ``fiducials.inverse2``'s arithmetic, the same
+    bits on every machine (tests/tracking/test_fiducial_phase.py; on the machine that wrote it also
+    ``np.linalg.inv``'s, which elsewhere may differ in the last bits). Returns (i00, i01, i10, i11)."""
     swap = abs(a10) > abs(a00)
     if swap:
         a00, a01, a10, a11 = a10, a11, a00, a01

@@ -124,7 +124,7 @@ def snap_surveyed(f_sv, static_track, xs, Pcs, Ps, best_p, survey_en, foot, P_su
     """A recognised static track within the gate of a surveyed location takes it (each location
     one track; in place on f_sv). The gate's covariance: track + survey + the prior bias
     footprint. The bookkeeping is compiled (``_snap_candidates``, ``_snap_take``); the gate's
-    inverse and distance are NumPy's (np.linalg.inv, np.einsum) on the candidates."""
+    distances are ``gate_distances`` on the candidates."""
     B, F = f_sv.shape
     U = survey_en.shape[1]
     cand_b = np.empty(B * F, np.int64)
@@ -136,8 +136,40 @@ def snap_surveyed(f_sv, static_track, xs, Pcs, Ps, best_p, survey_en, foot, P_su
                          SnapCandidates(cand_b, cand_f, dx, Sg))
     if n == 0:
         return
-    d2 = np.einsum("nui,nuij,nuj->nu", dx[:n], np.linalg.inv(Sg[:n]), dx[:n])
-    _snap_take(f_sv, cand_b[:n], cand_f[:n], d2, gate)
+    _snap_take(f_sv, cand_b[:n], cand_f[:n], gate_distances(dx[:n], Sg[:n]), gate)
+
+
+def inverse2(a00, a01, a10, a11):
+    """The inverses of 2 x 2 matrices [[a00, a01], [a10, a11]] (arrays of one shape) by Gaussian
+    elimination with partial pivoting (LAPACK's ``getf2`` / ``getrs`` steps for n = 2: rows swapped
+    where |a10| > |a00|, the multiplier and the solves by the pivots' reciprocals), elementwise, so
+    the same bits on every machine (NumPy's ``np.linalg.inv`` goes through the BLAS kernels the
+    processor selects). ``fiducial_phase._inv2`` is the same arithmetic compiled; on the machine
+    that wrote them both equal ``np.linalg.inv`` bit for bit. Returns (i00, i01, i10, i11)."""
+    swap = np.abs(a10) > np.abs(a00)
+    a00, a01, a10, a11 = (np.where(swap, a10, a00), np.where(swap, a11, a01), np.where(swap, a00, a10),
+                          np.where(swap, a01, a11))
+    r0 = 1.0 / a00
+    lo = a10 * r0
+    r1 = 1.0 / (a11 - lo * a01)
+    y0_c0, y0_c1 = np.where(swap, 0.0, 1.0), np.where(swap, 1.0, 0.0)
+    x1_c0 = ((1.0 - y0_c0) - lo * y0_c0) * r1
+    x1_c1 = ((1.0 - y0_c1) - lo * y0_c1) * r1
+    return (y0_c0 - a01 * x1_c0) * r0, (y0_c1 - a01 * x1_c1) * r0, x1_c0, x1_c1
+
+
+def gate_distances(dx, Sg):
+    """(n, U) the squared Mahalanobis distances dx' Sg^-1 dx of dx (n, U, 2) in Sg (n, U, 2, 2):
+    the inverse by ``inverse2``, the terms (dx_i inv_ij) dx_j added from 0, i then j, in that order
+    (``np.einsum("nui,nuij,nuj->nu")``'s order; where its output is one number, n = U = 1, it adds
+    each i's two terms first, and so does this). Elementwise: the same bits on every machine, and
+    ``fiducial_phase._gate_d2``'s."""
+    i00, i01, i10, i11 = inverse2(Sg[..., 0, 0], Sg[..., 0, 1], Sg[..., 1, 0], Sg[..., 1, 1])
+    d0, d1 = dx[..., 0], dx[..., 1]
+    t00, t01, t10, t11 = (d0 * i00) * d0, (d0 * i01) * d1, (d1 * i10) * d0, (d1 * i11) * d1
+    if t00.size == 1:
+        return 0.0 + ((0.0 + t00) + t01) + ((0.0 + t10) + t11)
+    return (((0.0 + t00) + t01) + t10) + t11
 
 
 MAX_WINDOW = 128

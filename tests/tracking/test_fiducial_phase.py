@@ -155,10 +155,15 @@ def _covariances(rng, shape):
     return M @ np.swapaxes(M, -1, -2) + np.eye(2) * 10.0 ** rng.integers(-3, 2, (*shape, 1, 1))
 
 
-def test_the_gate_inverse_is_numpys_bit_for_bit():
-    """``_inv2`` against ``np.linalg.inv`` (LAPACK's dgesv) on covariances over 10 decades, on
-    general matrices (both pivots, negative ones) and on ties of the pivot column (|a10| = |a00|:
-    LAPACK keeps the first row)."""
+def test_the_gate_inverse_is_the_closed_form_and_numpys_to_rounding():
+    """``_inv2`` against ``fiducials.inverse2`` (the same steps elementwise in NumPy: the same bits on
+    every machine) bit for bit, and against ``np.linalg.inv`` (LAPACK's dgesv, through the BLAS
+    kernels the processor selects) within 8 eps cond(A) of the inverse's largest entry, on
+    covariances over 10 decades, general matrices (both pivots, negative ones) and ties of the
+    pivot column (|a10| = |a00|: the first row kept, as LAPACK does). On the machine that wrote
+    them the three are equal bit for bit; another BLAS may differ in the last bits."""
+    from core.tracking.fiducials import inverse2
+
     rng = np.random.default_rng(11)
     general = rng.normal(size=(100_000, 2, 2))
     ties = rng.normal(size=(1000, 2, 2))
@@ -166,14 +171,21 @@ def test_the_gate_inverse_is_numpys_bit_for_bit():
     for A in (_covariances(rng, (100_000,)), general, ties):
         out = np.empty_like(A)
         _inv_all(A, out)
-        assert np.array_equal(out, np.linalg.inv(A))
+        closed = np.stack(inverse2(A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]), axis=-1).reshape(A.shape)
+        assert np.array_equal(out, closed)
+        lapack = np.linalg.inv(A)
+        scale = np.abs(lapack).max(axis=(1, 2)) * np.linalg.cond(A) * 8 * np.finfo(float).eps
+        assert np.all(np.abs(out - lapack).max(axis=(1, 2)) <= scale)
 
 
-def test_the_gate_distance_is_the_references_bit_for_bit():
-    """``_gate_d2`` against ``snap_surveyed``'s NumPy: Sg = Pcs + P + footprint, then
-    np.einsum("nui,nuij,nuj->nu", dx, np.linalg.inv(Sg), dx), for 1 to 7 surveyed points and 1 to
-    500 candidates; one candidate and one point (einsum's one-number output adds in another order)
-    100 times."""
+def test_the_gate_distance_is_the_references():
+    """``_gate_d2`` against ``fiducials.gate_distances`` (snap_surveyed's, elementwise NumPy) bit for
+    bit, and against np.einsum("nui,nuij,nuj->nu", dx, np.linalg.inv(Sg), dx) within 1e-9 of the
+    distance (Sg = Pcs + P + footprint; cond(Sg) up to about 1e6), for 1 to 7 surveyed points and 1
+    to 500 candidates; one candidate and one point (einsum's one-number output adds in another
+    order, and so do both) 100 times."""
+    from core.tracking.fiducials import gate_distances
+
     rng = np.random.default_rng(12)
     for n, U in ((40, 3), (500, 5), (7, 7), (1, 4), (3, 1)) + ((1, 1),) * 100:
         xs = rng.normal(0, 300, (n, 2))
@@ -183,7 +195,8 @@ def test_the_gate_distance_is_the_references_bit_for_bit():
         foot = _covariances(rng, (n, U))
         dx = xs[:, None] - en
         Sg = Pcs[:, None] + P + foot
-        expected = np.einsum("nui,nuij,nuj->nu", dx, np.linalg.inv(Sg), dx)
         out = np.empty((n, U))
         _d2_all(xs, Pcs, en, P, foot, out)
-        assert np.array_equal(out, expected)
+        assert np.array_equal(out, gate_distances(dx, Sg))
+        expected = np.einsum("nui,nuij,nuj->nu", dx, np.linalg.inv(Sg), dx)
+        assert np.all(np.abs(out - expected) <= 1e-9 * np.abs(expected))

@@ -8,8 +8,8 @@ passes:
   of row b: the range-rate residuals' mean within 3 standard errors of zero and under 1 m/s), and
   ``_snap_clear_row``: in the surveyed modes a track no longer static loses its surveyed location;
 * ``_snap_row``: a recognised static track within the 99.9 % gate of a surveyed location takes it
-  (``fiducials.snap_surveyed`` of row b; the gate's inverse as LAPACK's ``dgesv`` computes it for
-  ``fiducials.inverse2``'s steps, ``_inv2``, and its distance in ``np.einsum``'s order, ``_gate_d2``);
+  (``fiducials.snap_surveyed`` of row b; the gate's inverse in LAPACK ``dgesv``'s steps,
+  ``_inv2``, and its distance in ``np.einsum``'s order, ``_gate_d2``: ``fiducials.gate_distances``);
   ``_select_row``: the fiducial rule of the estimating problems (``fiducials._select`` of row b);
   ``_batch_row``: the batch's rows that are not views of the pool (the road variances, the road-map
   variances, and, when the estimating problems are not consecutive, the track rows and reports);

@@ -3,7 +3,8 @@
 ``DecoupledBiasEKF`` is the paper's: one EKF per sensor, lane and run, OU time update at each
 of its sensor's dwells and one compound update from the fiducial tracks, whose estimates are
 taken as known parameters with their covariance in the innovation covariance (paper Sec. 4,
-Eq. 11-12; reference ``core.filters.bias_filter``, compiled ``kernels.bias_step``).
+Eq. 11-12; reference ``core.filters.bias_filter``, compiled ``kernels.steps.bias_step``, on
+numba's threads over the (mode, run) problems where there are enough: ``kernels.threaded_steps``).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Rec
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
 from core.filters.bias_filter import bias_predict
-from core.kernels import steps as kernels
+from core.kernels import threaded_steps as kernels
 from core.kernels.bundles import BiasOutputs, kernel_array
 from core.models.bias_dynamics import N_BIAS
 
@@ -57,7 +58,7 @@ class DecoupledBiasEKF:
             xb_e = x[self.est_idx].reshape(self.Ne, N_BIAS).copy()
             Pb_e = P[self.est_idx].reshape(self.Ne, N_BIAS, N_BIAS).copy()
             kernels.bias_step(xb_e, Pb_e, fiducials, self.ground.kernel_arrays, dwell.sensor_state, self.R2,
-                              self.bias_true_e[k], self.outputs, self.gate)
+                              self.bias_true_e[k], self.outputs, self.gate, kernels.step_chunks(self.Ne, "bias_step"))
             x = x.copy()
             P = P.copy()
             x[self.est_idx] = xb_e.reshape(Le, R, N_BIAS)

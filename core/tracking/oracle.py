@@ -3,7 +3,8 @@
 With truth labels every target has one track from its first report on; a mover's track is an
 IMM of two road-constrained models on its own road, a static mover's a fixed ground point.
 The filter work runs in the compiled steps (``core.kernels``) on flat views of the state
-arrays, every lane, run and target at once.
+arrays, every lane, run and target at once, split over numba's threads where there are enough
+tracks (``core.kernels.threaded_steps``; the same bits for any split).
 
 Static-mover tracks depend on a mode only through its measurements (biased or not) and its R
 (inflated or not), not on the bias estimate (see ``predict``): modes that agree on both share
@@ -43,7 +44,7 @@ from core.estimation.interfaces import BiasPrediction, Dwell, FiducialBatch, Rec
 from core.estimation.modes import ModeLanes
 from core.estimation.parameters import FilterSettings
 from core.filters.target_filter import coast_psd
-from core.kernels import steps as kernels
+from core.kernels import threaded_steps as kernels
 from core.kernels.bundles import ROW_WIDTH, RoadCombined, RoadPrediction, RoadTracks, StaticPrediction
 from core.kernels.oracle_dwell import (
     DwellReports,
@@ -203,7 +204,8 @@ class OracleAssociation:
         q_gap = coast_psd(self.t_report_m, dwell.t_s - dwell.dt_s, dwell.t_s, *self.coast)
         motion = self.motion._replace(q_gap=q_gap) if q_gap.any() else self.motion
         kernels.road_predict(self.road_tracks, motion, dwell.dt_s, self.road_f, self.road_arrays, sensor,
-                             self.b_m, self.infl_m, self.noise, self.road_pred)
+                             self.b_m, self.infl_m, self.noise, self.road_pred,
+                             kernels.step_chunks(self.Nm, "road_predict"))
         # Static-mover tracks predict without the bias estimate by default
         # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
         # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
@@ -217,7 +219,7 @@ class OracleAssociation:
         else:
             b_s = self.b_s_zero
         kernels.static_predict(self.xs_flat, self.ground_arrays, sensor, b_s, self.infl_s, self.noise,
-                               self.static_pred)
+                               self.static_pred, kernels.step_chunks(Ns, "static_predict"))
         self.t_target += time.perf_counter() - t_k
 
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
@@ -265,8 +267,9 @@ class OracleAssociation:
                 restart[..., Ts:] = again.reshape(L, R, Tm)
                 self.restarts += int(again.sum())
         kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, self.road_arrays,
-                            self.road_combined)
-        kernels.static_update(self.xs_flat, self.Ps_flat, self.static_pred, z_s, u_s)
+                            self.road_combined, kernels.step_chunks(self.Nm, "road_update"))
+        kernels.static_update(self.xs_flat, self.Ps_flat, self.static_pred, z_s, u_s,
+                              kernels.step_chunks(self.Ns, "static_update"))
         self.t_target += time.perf_counter() - t_k
         if self.starts or restart is not None:
             new = self.has & ~self.valid

@@ -42,6 +42,7 @@ class DecoupledBiasEKF:
         # the true bias of the dwell's sensor for every estimating problem, for the NEES: (K, Ne, 5)
         dwell_bias = meas.bias_true[np.arange(K), :, world.dwell_sensor][:, None]
         self.bias_true_e = kernel_array(dwell_bias, (K, Le, R, N_BIAS)).reshape(K, self.Ne, N_BIAS)
+        self.chunks = kernels.step_chunks(self.Ne, "bias_step")  # on numba's threads (once: ~3 us a call)
         self.outputs = BiasOutputs(np.empty(self.Ne), np.empty(self.Ne, np.int64), np.empty(self.Ne))
 
     def predict(self, dwell: Dwell) -> BiasPrediction:
@@ -58,7 +59,7 @@ class DecoupledBiasEKF:
             xb_e = x[self.est_idx].reshape(self.Ne, N_BIAS).copy()
             Pb_e = P[self.est_idx].reshape(self.Ne, N_BIAS, N_BIAS).copy()
             kernels.bias_step(xb_e, Pb_e, fiducials, self.ground.kernel_arrays, dwell.sensor_state, self.R2,
-                              self.bias_true_e[k], self.outputs, self.gate, kernels.step_chunks(self.Ne, "bias_step"))
+                              self.bias_true_e[k], self.outputs, self.gate, self.chunks)
             x = x.copy()
             P = P.copy()
             x[self.est_idx] = xb_e.reshape(Le, R, N_BIAS)

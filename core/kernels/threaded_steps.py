@@ -35,16 +35,17 @@ from core.kernels.bundles import (
     StaticPrediction,
 )
 
-MIN_ITEMS_PER_CHUNK = {"road_predict": 192, "road_update": 96, "static_predict": 512, "static_update": 96,
-                       "bias_step": 10}
+MIN_ITEMS_PER_CHUNK = {"road_predict": 48, "road_update": 48, "static_predict": 64, "static_update": 96,
+                       "bias_step": 5}
 """The fewest items (tracks; (mode, run) problems for ``bias_step``) worth a chunk of their own, per
-step: below twice this count a step runs serial on one thread. Measured on the project's shared
-2-core VM (``step_chunks``'s threshold is where two chunks first beat the serial call, best of 300
-calls, at load ~7): road_predict serial / two chunks 104 / 113 us at 256 tracks, 194 / 154 at 512;
-road_update 65 / 67 at 128, 120 / 113 at 256; static_predict 170 / 176 at 512, 486 / 480 at 1500;
-static_update 21 / 23 at 128, 41 / 39 at 256; bias_step 83 / 85 at 16 problems, 120 / 116 at 24
-(a parallel launch costs ~8-35 us; the paper scenario's one-run steps have 15 tracks and 3
-problems: all serial, as before)."""
+step: below twice this count a step runs serial on one thread. Measured on the project's 2-core
+VM with its second core free (serial / two chunks, best of 300 calls, us): road_predict 36 / 33 at
+64 tracks, 102 / 67 at 256, 510 / 280 at 1500; road_update 37 / 33 at 64, 118 / 65 at 256;
+static_predict 28 / 28 at 64, 47 / 37 at 128; static_update 21 / 20 at 128, 40 / 28 at 256;
+bias_step 50 / 46 at 8 problems, 70 / 55 at 12, 1270 / 566 at 300 (a launch costs ~8 us more than
+a serial call). With the cores taken by other work (load 5-7) two chunks gain nothing below
+~256 tracks or 24 problems. The paper scenario's one-run steps (15 tracks, 3 problems) stay
+serial, as before; from 20 runs on (300 tracks, 60 problems) every step splits."""
 
 
 def step_chunks(n_items: int, step: str) -> int:

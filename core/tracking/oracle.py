@@ -102,6 +102,11 @@ class OracleAssociation:
         self.L, self.R, self.Rc, self.Ts, self.Tm = L, R, min(covariance_runs, R), si.size, mi.size
         self._static_groups(modes)
         self._allocate_tracks()
+        # each step's chunks on numba's threads (``kernels.threaded_steps``), for this thread's count: once,
+        # as step_chunks costs ~3 us a call
+        self.chunks = {step: kernels.step_chunks(n, step) for step, n in (
+            ("road_predict", self.Nm), ("road_update", self.Nm), ("static_predict", self.Ns),
+            ("static_update", self.Ns))}
         self._fiducial_inputs(modes, scn, settings)
         self.valid = np.zeros((L, R, T), bool)
         self.lost_m = np.zeros(self.Nm, bool)  # per dwell: the mover track's report is beyond LOST_GATE
@@ -205,7 +210,7 @@ class OracleAssociation:
         motion = self.motion._replace(q_gap=q_gap) if q_gap.any() else self.motion
         kernels.road_predict(self.road_tracks, motion, dwell.dt_s, self.road_f, self.road_arrays, sensor,
                              self.b_m, self.infl_m, self.noise, self.road_pred,
-                             kernels.step_chunks(self.Nm, "road_predict"))
+                             self.chunks["road_predict"])
         # Static-mover tracks predict without the bias estimate by default
         # (tracker.static_fiducial_tracks = "uncorrected"): they are the non-surveyed
         # fiducials, and a fiducial that is itself corrected by the bias it anchors drifts with
@@ -219,7 +224,7 @@ class OracleAssociation:
         else:
             b_s = self.b_s_zero
         kernels.static_predict(self.xs_flat, self.ground_arrays, sensor, b_s, self.infl_s, self.noise,
-                               self.static_pred, kernels.step_chunks(Ns, "static_predict"))
+                               self.static_pred, self.chunks["static_predict"])
         self.t_target += time.perf_counter() - t_k
 
     def associate(self, dwell: Dwell, bias: BiasPrediction) -> None:
@@ -267,9 +272,9 @@ class OracleAssociation:
                 restart[..., Ts:] = again.reshape(L, R, Tm)
                 self.restarts += int(again.sum())
         kernels.road_update(self.road_tracks, self.road_pred, z_m, u_m, self.road_f, self.road_arrays,
-                            self.road_combined, kernels.step_chunks(self.Nm, "road_update"))
+                            self.road_combined, self.chunks["road_update"])
         kernels.static_update(self.xs_flat, self.Ps_flat, self.static_pred, z_s, u_s,
-                              kernels.step_chunks(self.Ns, "static_update"))
+                              self.chunks["static_update"])
         self.t_target += time.perf_counter() - t_k
         if self.starts or restart is not None:
             new = self.has & ~self.valid

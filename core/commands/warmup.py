@@ -33,7 +33,8 @@ from pathlib import Path
 
 WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...], str], ...]] = {
     "basics": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
-                "fused"),),
+                "fused"),
+               ("paper_eds1.toml", "oracle", ("bias_comp", "surveyed"), "threads")),
     "tracker": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
                  "fused"),
                 ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
@@ -50,7 +51,10 @@ WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...], str], ...]] = {
 it runs. The tracker path is "fused" (the tracker's default, ``tracker.FUSED``: a dwell's phases in
 two compiled calls) or "phases" (``FUSED`` off: each phase its own kernel, the path the tracking
 tests check against their references and the fused dwell against; without these two runs each
-test process compiled its kernels cold). The coupled group's runs with a tracker come last: by
+test process compiled its kernels cold), or "threads": "fused" with the decoupled engine's steps
+split in two chunks whatever their size (``split_steps``), so that their parallel kernels
+(``core.kernels.threaded_steps``) are compiled too: a warm-up's two runs are below the sizes that
+split, and its workers have one numba thread. The coupled group's runs with a tracker come last: by
 then the tracker group has (mostly) cached the tracker's kernels, which they call too."""
 
 WARMUP_STAGES: tuple[tuple[str, ...], ...] = (("basics",), ("tracker", "coupled"))
@@ -91,7 +95,7 @@ def warm_group(group: str) -> float:
         for i, (scenario, association, modes, path) in enumerate(WARMUP_GROUPS[group]):
             scn = api.load_scenario(api.SCENARIO_DIR / scenario)
             scn = api.with_overrides(scn, **{"tracker.association": association, "time.end_s": WARMUP_END_S})
-            with tracker_path(path):
+            with tracker_path("fused" if path == "threads" else path), split_steps(path == "threads"):
                 res = api.run(scn, modes, runs=2, seed=1)
             res.write(Path(tmp) / str(i), [o for o in OUTPUTS if o != "png"])
     return time.perf_counter() - t0
@@ -111,6 +115,21 @@ def tracker_path(path: str):
         yield
     finally:
         tracker.FUSED = before
+
+
+@contextlib.contextmanager
+def split_steps(on: bool):
+    """Run the block with every step of the decoupled engine split in two chunks where on
+    (``threaded_steps.step_chunks`` replaced for the block; restored afterwards), else as it is."""
+    from core.kernels import threaded_steps
+
+    before = threaded_steps.step_chunks
+    if on:
+        threaded_steps.step_chunks = lambda n_items, step: max(1, min(int(n_items), 2))
+    try:
+        yield
+    finally:
+        threaded_steps.step_chunks = before
 
 
 def compile_kernels(workers: int | None = None, groups=None) -> dict[str, float]:

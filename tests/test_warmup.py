@@ -14,10 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 # the kernels a group is there for: (module, dispatcher); reached means compiled or loaded
 REACHED = {
     "basics": [("core.kernels.steps", "bias_step"), ("core.kernels.steps", "road_update"),
-               ("core.evaluation.pcrlb", "_advance"),
-               # the decoupled engine's parallel steps ("threads": split whatever the size)
-               *(("core.kernels.threaded_steps", f"_{step}_chunks")
-                 for step in ("road_predict", "road_update", "static_predict", "static_update", "bias_step"))],
+               ("core.evaluation.pcrlb", "_advance")],
+    # the decoupled engine's parallel steps (the "threads" path: split whatever the size)
+    "threads": [("core.kernels.threaded_steps", f"_{step}_chunks")
+                for step in ("road_predict", "road_update", "static_predict", "static_update", "bias_step")],
     "tracker": [("core.tracking.dwell", "select_update_manage"), ("core.tracking.dwell", "predict_gate_associate"),
                 ("core.tracking.fiducial_phase", "fiducial_phase"), ("core.evaluation.metrics", "gospa_pairs"),
                 # the phase-by-phase path's own kernels (tracker.FUSED off: tests/tracking/test_dwell.py and others)
@@ -63,7 +63,7 @@ def test_tracker_path_sets_fused_for_the_block_and_restores_it():
 
 
 def test_unknown_groups_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: basics, tracker, coupled"):
+    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: basics, threads, tracker, coupled"):
         warmup.warm_group("tracks")
     with pytest.raises(ValueError, match=r"warm-up group 'x': unknown"):
         warmup.compile_kernels(groups=["tracker", "x"])

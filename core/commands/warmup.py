@@ -5,9 +5,9 @@ beside the source). On a fresh install the first run with a tracker therefore wa
 minutes, most of it compiling (the MHT's global hypotheses alone take about 20 s). The work
 splits into groups that need different kernels (``WARMUP_GROUPS``), run in stages (``WARMUP_STAGES``):
 ``compile_kernels`` runs a stage's groups side by side, each in its own process of a local
-Dask cluster, and the next stage after it. The first stage compiles, on one core, what every
-later group calls (the oracle engine's steps, the bias EKF, the simulation, the bound, the
-tables); the second stage's two groups then need disjoint kernels (the measurement-driven
+Dask cluster, and the next stage after it. The first stage compiles what every later group calls
+(the oracle engine's steps, the bias EKF, the simulation, the bound, the tables), and beside it,
+on the second core, the oracle engine's parallel steps; the second stage's two groups then need disjoint kernels (the measurement-driven
 tracker; the coupled and consider estimators), so the two cores compile different code. A kernel
 two groups running at once both need is compiled by both (numba writes its cache files whole,
 so the second write replaces the first with the same code): with the two groups of an earlier
@@ -33,8 +33,8 @@ from pathlib import Path
 
 WARMUP_GROUPS: dict[str, tuple[tuple[str, str, tuple[str, ...], str], ...]] = {
     "basics": (("paper_eds1.toml", "oracle", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
-                "fused"),
-               ("paper_eds1.toml", "oracle", ("bias_comp", "surveyed"), "threads")),
+                "fused"),),
+    "threads": (("paper_eds1.toml", "oracle", ("bias_comp", "surveyed"), "threads"),),
     "tracker": (("paper_eds1_clutter.toml", "mht", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
                  "fused"),
                 ("paper_eds1_clutter.toml", "gnn", ("no_bias", "bias_comp", "surveyed", "non_surveyed", "tracks"),
@@ -57,8 +57,10 @@ split in two chunks whatever their size (``split_steps``), so that their paralle
 split, and its workers have one numba thread. The coupled group's runs with a tracker come last: by
 then the tracker group has (mostly) cached the tracker's kernels, which they call too."""
 
-WARMUP_STAGES: tuple[tuple[str, ...], ...] = (("basics",), ("tracker", "coupled"))
-"""The groups of each stage, in order; a stage's groups run side by side, after the stage before."""
+WARMUP_STAGES: tuple[tuple[str, ...], ...] = (("basics", "threads"), ("tracker", "coupled"))
+"""The groups of each stage, in order; a stage's groups run side by side, after the stage before. The
+first stage's "threads" (the decoupled engine's parallel steps) runs beside "basics" on the second
+core, which otherwise idles there; it compiles the serial steps its kernels call as basics does."""
 
 WARMUP_END_S = 500.0
 """The warm-up's computations stop here (s): enough dwells for every phase of the trackers."""

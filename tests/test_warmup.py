@@ -63,7 +63,8 @@ def test_tracker_path_sets_fused_for_the_block_and_restores_it():
 
 
 def test_unknown_groups_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"warm-up group 'tracks': unknown; allowed: basics, threads, tracker, coupled"):
+    allowed = "basics, threads, tracker, coupled"
+    with pytest.raises(ValueError, match=rf"warm-up group 'tracks': unknown; allowed: {allowed}"):
         warmup.warm_group("tracks")
     with pytest.raises(ValueError, match=r"warm-up group 'x': unknown"):
         warmup.compile_kernels(groups=["tracker", "x"])

@@ -7,8 +7,9 @@ splits into groups that need different kernels (``WARMUP_GROUPS``), run in stage
 ``compile_kernels`` runs a stage's groups side by side, each in its own process of a local
 Dask cluster, and the next stage after it. The first stage compiles what every later group calls
 (the oracle engine's steps, the bias EKF, the simulation, the bound, the tables), and beside it,
-on the second core, the oracle engine's parallel steps; the second stage's two groups then need disjoint kernels (the measurement-driven
-tracker; the coupled and consider estimators), so the two cores compile different code. A kernel
+on the second core, the oracle engine's parallel steps; the second stage's two groups then need
+disjoint kernels (the measurement-driven tracker; the coupled and consider estimators), so the two
+cores compile different code. A kernel
 two groups running at once both need is compiled by both (numba writes its cache files whole,
 so the second write replaces the first with the same code): with the two groups of an earlier
 layout side by side, each process compiled nearly everything (from an empty cache, at load 5-8:

@@ -10,10 +10,11 @@ from core import api
 from core.commands.sweep import RUNS_PER_TASK, _client, _close, parse_sweep, run_point, submit_point
 
 
-def _warm_cluster(n: int):
-    """A local cluster of n one-thread workers, as ``gmti-bias sweep`` starts, each worker's
-    compiled kernels loaded by a tiny point (``bench._warm_cluster`` without its timing)."""
-    client = _client(None, n)
+def _warm_cluster(n: int, numba_threads: int | None = None):
+    """A local cluster of n one-thread workers, as ``gmti-bias sweep`` starts (numba's threads: the
+    cores shared out, or ``numba_threads`` each), each worker's compiled kernels loaded by a tiny
+    point (``bench._warm_cluster`` without its timing)."""
+    client = _client(None, n, numba_threads)
     client.run(run_point, api.load_scenario(api.DEFAULT_SCENARIO), ["bias_comp"], 1, 1)  # on every worker
     return client
 
@@ -63,6 +64,14 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
         rows[(n, sw.runs_per_task)] = pd.DataFrame(result["rows"])
         tasks[(n, sw.runs_per_task)] = result.get("cpu_s")
     one, two = (walls[(n, RUNS_PER_TASK)] for n in (workers[0], workers[-1]))
+    # the split alone: one worker of one numba thread, as each of the two-worker cluster's workers
+    client = _warm_cluster(workers[0], numba_threads=1)
+    try:
+        t0 = time.perf_counter()
+        submit_point(client, split, scn, "bench-split-one-thread").result()
+        one_1t = time.perf_counter() - t0
+    finally:
+        _close(client)
     same = rows[(workers[0], RUNS_PER_TASK)].equals(rows[(workers[-1], RUNS_PER_TASK)])
     out(f"one point of {runs} runs ({len(SPLIT_POINT_MODES)} modes), split into tasks of {RUNS_PER_TASK} runs: "
         f"{one:.1f} s on {workers[0]} worker, {two:.1f} s on {workers[-1]} -> x{two / one:.2f} (goal <= 0.6); "
@@ -75,6 +84,9 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
         + ("" if got[workers[-1]] >= 0.9 * workers[-1] else
            f" -- the {workers[-1]} workers did not get {workers[-1]} cores (other work on the machine), so the "
            "ratio above measures the machine's load, not the split; the line below is what the split allows"))
+    out(f"  the split alone, against {workers[0]} worker of one numba thread as each of the {workers[-1]} has: "
+        f"{one_1t:.1f} s -> x{two / one_1t:.2f} (a one-worker cluster gives its worker every core for numba's "
+        "threads, sweep._client, and the decoupled engine's steps use them: core/kernels/threaded_steps.py)")
     allows = two_core_ratio(tasks[(workers[0], RUNS_PER_TASK)])
     task_cpu = tasks[(workers[0], RUNS_PER_TASK)]
     out(f"  the split's tasks on {workers[0]} worker, CPU of their own threads: the draw "
@@ -86,6 +98,7 @@ def split_point_figure(out=print, runs: int = SPLIT_POINT_RUNS, workers=(1, 2)) 
     return {"split_point_s": {n: walls[(n, RUNS_PER_TASK)] for n in workers},
             "split_point_two_core_ratio": allows,
             "split_point_one_task_s": walls[(workers[0], runs)], "split_point_ratio": two / one,
+            "split_point_one_thread_s": one_1t, "split_point_one_thread_ratio": two / one_1t,
             "split_point_cpu_s": {f"{n} workers, {per} runs per task": c for (n, per), c in cpus.items()},
             "split_point_cores_got": got,
             "split_point_same_rows": same}

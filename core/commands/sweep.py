@@ -388,11 +388,12 @@ def _fmt(settings: dict) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in settings.items())
 
 
-def _client(scheduler: str | None, workers: int | None):
+def _client(scheduler: str | None, workers: int | None, numba_threads: int | None = None):
     """A dask.distributed Client: to ``scheduler`` if given, else to a new LocalCluster of worker
     processes (``workers``, default the number of cores; one thread each, and the cores shared
     out among them for numba's parallel kernels, ``NUMBA_NUM_THREADS``, so that n workers do
-    not start n x cores threads; see ``core.tracking.parallel``)."""
+    not start n x cores threads; see ``core.tracking.parallel``; ``numba_threads`` sets that
+    count instead, as the split-sweep bench does to compare clusters of one-thread workers)."""
     import logging
 
     from dask.distributed import Client, LocalCluster
@@ -403,7 +404,7 @@ def _client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ValueError(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split())[:200]})") from None
     n = workers or os.cpu_count() or 1
-    numba_threads = max(1, (os.cpu_count() or 1) // n)
+    numba_threads = numba_threads or max(1, (os.cpu_count() or 1) // n)
     environ = dict(os.environ)
     # the workers inherit it at their start: Dask's own ``env`` reaches a worker only after its
     # main module's imports, and where those import numba (the gmti-bias console script imports

@@ -57,3 +57,20 @@ def run_fresh(code: str, timeout: float = 300.0):
                        text=True, timeout=timeout)
     assert r.returncode == 0, r.stderr[-2000:]
     return r
+
+
+def result_arrays(obj, prefix="est"):
+    """Every array of a result, by dotted name: the arrays of ``obj`` and, recursively, of its
+    dataclass fields and NamedTuple fields (for comparing two runs' whole results)."""
+    import dataclasses
+
+    out = {}
+    if isinstance(obj, np.ndarray):
+        out[prefix] = obj
+    elif dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            out.update(result_arrays(getattr(obj, f.name), f"{prefix}.{f.name}"))
+    elif isinstance(obj, tuple) and hasattr(obj, "_fields"):
+        for f in obj._fields:
+            out.update(result_arrays(getattr(obj, f), f"{prefix}.{f}"))
+    return out

@@ -7,8 +7,8 @@ arithmetic in another order.
 """
 import numpy as np
 import pytest
+from kernel_inputs import R_MEAS, SIG_B, spd
 
-from core import api
 from core.estimation.parameters import road_table
 from core.filters import kalman
 from core.filters.bias_filter import compound_update
@@ -26,19 +26,6 @@ from core.kernels.bundles import (
     StaticPrediction,
 )
 from core.models.measurement import measure, wrap_innovation
-
-R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
-SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
-
-
-@pytest.fixture(scope="module")
-def world():
-    return api.prepare(api.load_scenario(api.DEFAULT_SCENARIO))
-
-
-def spd(rng, shape, n, scale):
-    A = rng.standard_normal(shape + (n, n))
-    return (A @ np.swapaxes(A, -1, -2) + n * np.eye(n)) * scale
 
 
 def close(a, b, rtol=1e-9, atol=1e-12):

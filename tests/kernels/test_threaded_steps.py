@@ -8,12 +8,12 @@ same run on one numba thread. Chunk counts 1, 2 and 3 split the items unevenly (
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numba
 import numpy as np
 import pytest
+from kernel_inputs import R_MEAS, SIG_B, spd
 
+from checks import result_arrays
 from core import api
 from core.estimation.parameters import road_table
 from core.filters.target_filter import switching_matrix
@@ -31,19 +31,7 @@ from core.kernels.bundles import (
 )
 from core.models.measurement import measure
 
-R_MEAS = np.diag([6.0**2, 2e-3**2, 2.0**2])
-SIG_B = np.array([2.5, 2.5, 2.5, 6.0, 2e-3])
 CHUNKS = (1, 2, 3)
-
-
-@pytest.fixture(scope="module")
-def world():
-    return api.prepare(api.load_scenario(api.DEFAULT_SCENARIO))
-
-
-def spd(rng, shape, n, scale):
-    A = rng.standard_normal(shape + (n, n))
-    return (A @ np.swapaxes(A, -1, -2) + n * np.eye(n)) * scale
 
 
 def sensor(world, k):
@@ -220,19 +208,6 @@ def test_step_chunks_splits_only_what_is_worth_a_thread():
         assert threaded_steps.step_chunks(1000 * least, step) == threads
 
 
-def _arrays(obj, prefix="est"):
-    out = {}
-    if isinstance(obj, np.ndarray):
-        out[prefix] = obj
-    elif dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            out.update(_arrays(getattr(obj, f.name), f"{prefix}.{f.name}"))
-    elif isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        for f in obj._fields:
-            out.update(_arrays(getattr(obj, f), f"{prefix}.{f}"))
-    return out
-
-
 def test_oracle_run_on_threads_is_the_one_thread_run(monkeypatch):
     """The paper modes, 4 runs: on one numba thread (every step serial), on two with every step
     split (no chunk size floor) and in 3 chunks each; every result array the same bits."""
@@ -246,7 +221,7 @@ def test_oracle_run_on_threads_is_the_one_thread_run(monkeypatch):
                 m.setattr(threaded_steps, "step_chunks", lambda n, step: max(1, min(int(n), chunks)))
             numba.set_num_threads(n_threads)
             try:
-                return _arrays(api.run(scn, api.PAPER_MODES, runs=4, seed=1).est)
+                return result_arrays(api.run(scn, api.PAPER_MODES, runs=4, seed=1).est)
             finally:
                 numba.set_num_threads(threads)
 

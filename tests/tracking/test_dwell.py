@@ -12,15 +12,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from checks import result_arrays
 from core import api
 from core.tracking import tracker
-from tracking.test_parallel import _arrays
 
 
 def _run(association, **overrides):
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": association, "time.end_s": 600.0, **overrides})
-    return _arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
+    return result_arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
 
 
 def _calls(monkeypatch, module, name, counter):

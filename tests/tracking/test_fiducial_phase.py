@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from numba import njit
 
+from checks import result_arrays
 from core import api
 from core.tracking import fiducial_phase, tracker
-from tracking.test_parallel import _arrays
 
 MODE_SETS = {
     # every decoupled kind; the estimating lanes consecutive: the batch's track rows are views of the pool's
@@ -61,11 +61,11 @@ def test_the_compiled_fiducial_phase_gives_the_reference_result_bit_for_bit(monk
         calls["n"] += 1
         return original(*args)
 
-    ref = _arrays(_run(monkeypatch, False, scn, MODE_SETS[modes], runs).est)
+    ref = result_arrays(_run(monkeypatch, False, scn, MODE_SETS[modes], runs).est)
     assert calls["n"] == 0
     monkeypatch.setattr(tracker, "fiducial_phase", counted)
     new_res = _run(monkeypatch, True, scn, MODE_SETS[modes], runs)
-    new = _arrays(new_res.est)
+    new = result_arrays(new_res.est)
     assert calls["n"] > 100, calls
     assert ref.keys() == new.keys() and len(ref) > 30
     differ = [k for k in ref if not np.array_equal(ref[k], new[k], equal_nan=True)]

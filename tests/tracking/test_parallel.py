@@ -7,11 +7,10 @@ a phase that read or wrote another chunk's problem would differ.
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
+from checks import result_arrays
 from core import api
 from core.tracking import dwell, gating, hypotheses, initiation, pool, track_management, tracker, truth
 
@@ -26,25 +25,12 @@ PHASE_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_bran
 """The parallel kernels of the phase-by-phase path (``tracker.FUSED`` off)."""
 
 
-def _arrays(obj, prefix="est"):
-    out = {}
-    if isinstance(obj, np.ndarray):
-        out[prefix] = obj
-    elif dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            out.update(_arrays(getattr(obj, f.name), f"{prefix}.{f.name}"))
-    elif isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        for f in obj._fields:
-            out.update(_arrays(getattr(obj, f), f"{prefix}.{f}"))
-    return out
-
-
 def _run(monkeypatch, chunks, association):
     for module in MODULES:
         monkeypatch.setattr(module, "thread_chunks", chunks)
     scn = api.with_overrides(api.load_scenario(api.SCENARIO_DIR / "paper_eds1_clutter.toml"),
                              **{"tracker.association": association, "time.end_s": 600.0})
-    return _arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
+    return result_arrays(api.run(scn, ("bias_comp", "surveyed", "tracks"), runs=3, seed=2).est)
 
 
 @pytest.mark.parametrize("fused", [True, False])

@@ -23,7 +23,8 @@ REACHED = {
                 # the phase-by-phase path's own kernels (tracker.FUSED off: tests/tracking/test_dwell.py and others)
                 ("core.tracking.gating", "gate_reports"), ("core.tracking.track_management", "_manage"),
                 ("core.tracking.hypotheses", "mht_branch"), ("core.tracking.hypotheses", "gnn_assign")],
-    "coupled": [("core.kernels.coupled_steps", "joint_update"), ("core.kernels.coupled_steps", "tracker_updates")],
+    "coupled": [("core.kernels.coupled_steps", "joint_update"), ("core.kernels.coupled_steps", "tracker_updates"),
+                ("core.tracking.coupled_fiducials", "coupled_fiducials")],
 }
 
 

@@ -60,8 +60,10 @@ the stale-block check, the write-back and the bias record are kernels of
 ``core.kernels.coupled_steps`` (``joint_time_update``, ``blocks_predict``, ``tracker_updates``,
 ``stale_blocks``, ``blocks_write_back``, ``joint_bias_record``), one call each per dwell; the
 updates run over each problem's active states only (the biases, the surveyed locations, the
-blocks up to the last used one: a free block is uncorrelated with every state). Block starts,
-frees and the fiducial selection stay NumPy. ``compiled = False`` runs the NumPy reference
+blocks up to the last used one: a free block is uncorrelated with every state). The fiducial
+step before the updates (recognition, snapping, frees, the masks, the provenance rows) is one
+compiled call too (``core.tracking.coupled_fiducials``, ``fused_fiducials``; its NumPy form
+``fiducials_reference``); block starts stay NumPy. ``compiled = False`` runs the NumPy reference
 (the predictions in NumPy, one ``point_updates`` / ``road_pair_updates`` call per round), which
 tests/tracking/test_coupled_kernels.py compares the kernels with.
 """
@@ -91,10 +93,13 @@ from core.kernels.coupled_steps import (  # noqa: F401 (joint_time_update, point
 )
 from core.models.bias_dynamics import N_BIAS, ou_transition
 from core.tracking.coupled import _view, first_report_prior, onto_road, predict_road, predict_static
+from core.tracking.coupled_fiducials import CoupledMasks, coupled_fiducials
+from core.tracking.fiducial_phase import DwellFiducials
 from core.tracking.fiducials import oldest, recognise_static
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import allocate
 from core.tracking.tracker import MeasurementTracker
+from core.tracking.typed_once import TypedOnce
 
 
 def lowrank_update(x, P, idx, Hl, y, R, own_only=None):
@@ -142,6 +147,12 @@ class CoupledTracker(MeasurementTracker):
     """The dwell's joint updates in one compiled call (``coupled_steps.tracker_updates``); False:
     the NumPy reference (``_updates_reference``)."""
 
+    fused_fiducials = True
+    """With ``compiled``, the fiducial step in one compiled call before the joint updates and the
+    write-back (``coupled_fiducials.coupled_fiducials``: recognition, snapping, stale blocks, the
+    masks, the provenance rows); False (or not ``compiled``): the NumPy step
+    (``fiducials_reference``), tests/tracking/test_coupled_fiducials.py compares them."""
+
     def __init__(self, world, meas, scn, settings: FilterSettings, modes, association: str, covariance_runs: int = 1):
         self.consider = all(m.consider for m in modes)
         if not (self.consider or all(m.coupled for m in modes)):
@@ -179,6 +190,11 @@ class CoupledTracker(MeasurementTracker):
         self._ou_steps: dict = {}  # dt -> the biases' OU step, tiled over the sensors
         self.n_used = np.zeros(B, np.int64)
         self.t_joint = 0.0
+        # the fused fiducial step's outputs and its per-dwell compiled calls, typed once
+        self._masks = CoupledMasks.allocate(B, F, C)
+        self._fiducials_call = TypedOnce(coupled_fiducials)
+        self._updates_call = TypedOnce(joint_kernels.tracker_updates)
+        self._write_back_call = TypedOnce(joint_kernels.blocks_write_back)
 
     # -- the joint time update (called by CoupledBias.predict before the tracker's predict)
     def time_update(self, dwell: Dwell) -> BiasPrediction:
@@ -241,6 +257,38 @@ class CoupledTracker(MeasurementTracker):
         return np.argmax(self.pool.f_uid[bb] == self.blk_uid[bb, cc][:, None], axis=1)
 
     def fiducials(self, dwell: Dwell):
+        """The fiducial step: the recognised static tracks and their surveyed locations, the stale
+        blocks freed, the new blocks started, the joint updates, the write-back, the provenance
+        rows. ``fused_fiducials`` (and ``compiled``): ``coupled_fiducials`` then the new blocks'
+        starts (Python, rare), ``tracker_updates`` and ``blocks_write_back``, one compiled call
+        each; else ``fiducials_reference``."""
+        if not (self.compiled and self.fused_fiducials):
+            return self.fiducials_reference(dwell)
+        t0 = time.perf_counter()
+        pool, m = self.pool, self._masks
+        n_new, n_upd, n_log = self._fiducials_call(
+            self._fid_tracks, DwellFiducials(dwell.k, self.best_rep, self.zs, self.reports.label), self._fid_rule,
+            self._fid_survey, JointStates(self.x, self.P), self._links(), self.fam_blk, self.consider, m)
+        if n_new:
+            self._start(dwell, m.new)
+        if n_upd:
+            self._updates_call(JointStates(self.x, self.P), self._blocks(), self._links(),
+                               TrackerDwell(m.upd, m.on_survey, m.own, self.fam_blk, pool.f_sv, self.best_rep,
+                                            self.reports.z, self.i_survey, self.nb + 2 * self.U),
+                               dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays, self.cfg.noise,
+                               dwell.sensor, thread_chunks(self.B))
+        self._write_back_call(JointStates(self.x, self.P), self._blocks(), self._links(), self._pool_rows(),
+                              self.table.kernel_arrays, SurveyLinks(m.on_survey, pool.f_sv, self.i_survey))
+        self.n_used = m.n_used
+        if n_log:
+            self.log.append_fiducials(m.log[:n_log].copy())
+        self.t_joint += time.perf_counter() - t0
+        self._time("fiducials", t0)
+        return None  # the joint update used the fiducial-grade reports
+
+    def fiducials_reference(self, dwell: Dwell):
+        """The NumPy fiducial step (``fused_fiducials`` off): ``fiducials.recognise_static``, the
+        masks, ``_free_stale``, ``_start``, ``_updates``, ``_write_back``, ``log_fiducials``."""
         t0 = time.perf_counter()
         pool, cfg, lanes = self.pool, self.cfg, self.lanes
         static_track = recognise_static(pool, cfg, self.survey, lanes, self.lane_of, self.run_of)

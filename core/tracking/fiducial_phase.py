@@ -4,8 +4,9 @@ compiled call per dwell, each of its steps a per-problem function.
 ``MeasurementTracker.fiducials`` runs ``fiducial_phase``, over every problem (lane x run) b in two
 passes:
 
-* ``_static_row``: the confirmed static tracks recognised as static movers (``fiducials._static_tracks``
-  of row b: the range-rate residuals' mean within 3 standard errors of zero and under 1 m/s), and
+* ``fiducials.static_track_row``: the confirmed static tracks recognised as static movers (the row of
+  ``fiducials._static_tracks``: the range-rate residuals' mean within 3 standard errors of zero and
+  under 1 m/s), and
   ``_snap_clear_row``: in the surveyed modes a track no longer static loses its surveyed location;
 * ``_snap_row``: a recognised static track within the 99.9 % gate of a surveyed location takes it
   (``fiducials.snap_surveyed`` of row b; the gate's inverse in LAPACK ``dgesv``'s steps,
@@ -34,7 +35,6 @@ random inputs). The bundles are flat (arrays and numbers, as ``core.tracking.dwe
 """
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -42,7 +42,7 @@ from numba import njit
 
 from core.estimation.results import CONFIRMED
 from core.kernels.bundles import ROW_WIDTH
-from core.tracking.fiducials import _numpy_sum
+from core.tracking.fiducials import static_track_row
 
 LOG_COLUMNS = 5
 """A provenance row: dwell, problem, track number, the report's label (-1: false), static leaf."""
@@ -166,7 +166,7 @@ class FiducialOutputs(NamedTuple):
 @njit(cache=True, error_model="numpy")
 def fiducial_phase(tracks, dwell, rule, survey, out):  # pragma: no cover - compiled
     """The fiducial phase of every problem b, in two passes (the reference's gate distances depend
-    on every problem's candidates together, ``_gate_d2``'s single): ``_static_row`` and, when the
+    on every problem's candidates together, ``_gate_d2``'s single): ``static_track_row`` and, when the
     surveyed modes take locations, ``_snap_clear_row`` (into out.n_cand); then ``_snap_row`` where
     a track may take a location, and for an estimating problem ``_select_row`` and ``_batch_row``;
     then the provenance rows (``_log_rows``), whose count it returns. tracks the pool's arrays (a
@@ -177,7 +177,8 @@ def fiducial_phase(tracks, dwell, rule, survey, out):  # pragma: no cover - comp
     U = survey.en.shape[1]
     g2 = np.empty(rule.window)
     for b in range(B):
-        _static_row(b, tracks, Ps, rule.window, rule.k_sigma, rule.max_speed_mps, g2, out.static_track)
+        static_track_row(b, tracks.f_active, tracks.f_status, tracks.f_best, tracks.f_rv, tracks.f_rvar,
+                         tracks.f_rn, Ps, (rule.window, rule.k_sigma, rule.max_speed_mps), g2, out.static_track)
         out.n_cand[b] = _snap_clear_row(b, tracks.f_sv, out.static_track, rule) if rule.snap else 0
     single = U == 1 and out.n_cand.sum() == 1
     d2, taken, now = np.empty(U), np.empty(U, np.bool_), np.empty(U, np.bool_)
@@ -189,31 +190,6 @@ def fiducial_phase(tracks, dwell, rule, survey, out):  # pragma: no cover - comp
             _select_row(b, e, tracks, dwell.best_rep, out.static_track, rule, survey, out)
             _batch_row(b, e, tracks, dwell.zs, rule, out)
     return _log_rows(tracks, dwell, rule, Ps, out)
-
-
-@njit(cache=True, error_model="numpy")
-def _static_row(b, tracks, Ps, window, k_sigma, max_speed_mps, g2, static_track):  # pragma: no cover - compiled
-    """``fiducials._static_tracks`` of problem b (into static_track[b]): confirmed families whose
-    best leaf is static, with window residuals, whose mean residual is within k_sigma standard
-    errors (at most max_speed_mps) of zero; sums in NumPy's order (``_numpy_sum``); g2 (window,)
-    scratch."""
-    f_active, f_status, f_best = tracks.f_active, tracks.f_status, tracks.f_best
-    f_rv, f_rvar, f_rn = tracks.f_rv, tracks.f_rvar, tracks.f_rn
-    lo = f_rv.shape[2] - window
-    for f in range(f_active.shape[1]):
-        p = f_best[b, f]
-        ok = f_active[b, f] and f_status[b, f] == CONFIRMED and 0 <= p < Ps and f_rn[b, f] >= window
-        if ok:
-            for w in range(window):
-                g = math.sqrt(f_rvar[b, f, lo + w])
-                g2[w] = g * g  # the reference's sqrt(var)**2
-            mean = _numpy_sum(f_rv[b, f], lo, window) / window
-            sem = math.sqrt(_numpy_sum(g2, 0, window)) / window
-            lim = k_sigma * sem
-            if not lim <= max_speed_mps and lim == lim:  # np.minimum: NaN stays NaN
-                lim = max_speed_mps
-            ok = abs(mean) <= lim
-        static_track[b, f] = ok
 
 
 @njit(cache=True, error_model="numpy")

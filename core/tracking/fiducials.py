@@ -208,31 +208,44 @@ def _numpy_sum(a, lo, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def static_track_row(b, f_active, f_status, f_best, f_rv, f_rvar, f_rn, Ps, test, g2,
+                     out):  # pragma: no cover - compiled
+    """Problem b's recognised static movers, into out[b] (out (B, F) bool): a confirmed family
+    whose best leaf is static, with window residuals, whose mean residual is within k_sigma
+    standard errors (at most max_speed_mps) of zero: ``track_management.recognised_static`` on
+    the last ``window`` entries of the range-rate residuals f_rv (B, F, W) (m/s) and their
+    variances f_rvar (m^2/s^2), complete when f_rn (B, F) >= window; the mean and the sum of
+    variances in NumPy's summation order over the window (``_numpy_sum``). f_active, f_status,
+    f_best (B, F); Ps static slots per problem; test (window, k_sigma, max_speed_mps); g2
+    (window,) scratch. The row of ``_static_tracks`` and of the compiled fiducial phases
+    (``fiducial_phase``, ``coupled_fiducials``)."""
+    window, k_sigma, max_speed_mps = test
+    lo = f_rv.shape[2] - window
+    for f in range(f_active.shape[1]):
+        p = f_best[b, f]
+        ok = f_active[b, f] and f_status[b, f] == CONFIRMED and 0 <= p < Ps and f_rn[b, f] >= window
+        if ok:
+            for w in range(window):
+                g = math.sqrt(f_rvar[b, f, lo + w])
+                g2[w] = g * g  # the reference's sqrt(var)**2
+            mean = _numpy_sum(f_rv[b, f], lo, window) / window
+            sem = math.sqrt(_numpy_sum(g2, 0, window)) / window
+            lim = k_sigma * sem
+            if not lim <= max_speed_mps and lim == lim:  # np.minimum: NaN stays NaN
+                lim = max_speed_mps
+            ok = abs(mean) <= lim
+        out[b, f] = ok
+
+
+@njit(cache=True, error_model="numpy")
 def _static_tracks(f_active, f_status, f_best, f_rv, f_rvar, f_rn, Ps, window, k_sigma, max_speed_mps,
                    out):  # pragma: no cover - compiled
     """Confirmed families whose best leaf is static and recognised as a static mover, into out
-    (B, F) bool: ``track_management.recognised_static`` on the last ``window`` entries of the
-    range-rate residuals f_rv (B, F, W) (m/s) and their variances f_rvar (m^2/s^2), complete when
-    f_rn (B, F) >= window; the mean and the sum of variances in NumPy's summation order over the
-    window. f_active, f_status, f_best (B, F); Ps static slots per problem."""
-    B, F = f_active.shape
-    lo = f_rv.shape[2] - window
+    (B, F) bool: ``static_track_row`` of every problem."""
     g2 = np.empty(window)
-    for b in range(B):
-        for f in range(F):
-            p = f_best[b, f]
-            ok = f_active[b, f] and f_status[b, f] == CONFIRMED and 0 <= p < Ps and f_rn[b, f] >= window
-            if ok:
-                for w in range(window):
-                    g = math.sqrt(f_rvar[b, f, lo + w])
-                    g2[w] = g * g  # the reference's sqrt(var)**2
-                mean = _numpy_sum(f_rv[b, f], lo, window) / window
-                sem = math.sqrt(_numpy_sum(g2, 0, window)) / window
-                lim = k_sigma * sem
-                if not lim <= max_speed_mps and lim == lim:  # np.minimum: NaN stays NaN
-                    lim = max_speed_mps
-                ok = abs(mean) <= lim
-            out[b, f] = ok
+    for b in range(f_active.shape[0]):
+        static_track_row(b, f_active, f_status, f_best, f_rv, f_rvar, f_rn, Ps, (window, k_sigma, max_speed_mps), g2,
+                         out)
 
 
 def recognise_static(pool, cfg, survey, lanes, lane_of, run_of):

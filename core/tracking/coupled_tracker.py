@@ -190,8 +190,11 @@ class CoupledTracker(MeasurementTracker):
         self._ou_steps: dict = {}  # dt -> the biases' OU step, tiled over the sensors
         self.n_used = np.zeros(B, np.int64)
         self.t_joint = 0.0
-        # the fused fiducial step's outputs and its per-dwell compiled calls, typed once
+        # the fused fiducial step's outputs; the per-dwell compiled calls, typed once (``typed_once``)
         self._masks = CoupledMasks.allocate(B, F, C)
+        self._joint_time_call = TypedOnce(joint_time_update)
+        self._blocks_predict_call = TypedOnce(joint_kernels.blocks_predict)
+        self._bias_record_call = TypedOnce(joint_kernels.joint_bias_record)
         self._fiducials_call = TypedOnce(coupled_fiducials)
         self._updates_call = TypedOnce(joint_kernels.tracker_updates)
         self._write_back_call = TypedOnce(joint_kernels.blocks_write_back)
@@ -204,7 +207,7 @@ class CoupledTracker(MeasurementTracker):
         if step is None:  # a few distinct steps between dwells: each computed once
             F_b, Q_b = ou_transition(dt, self.tau_b, self.sigma_b)
             step = self._ou_steps[dt] = (np.tile(F_b, self.S), np.tile(Q_b, self.S))
-        joint_time_update(self.x, self.P, step[0], step[1], self.i_block, self.blk_road >= 0, dt)
+        self._joint_time_call(self.x, self.P, step[0], step[1], self.i_block, self.blk_road >= 0, dt)
         self.t_joint += time.perf_counter() - t0
         return self._bias_prediction(dwell.sensor)
 
@@ -231,7 +234,7 @@ class CoupledTracker(MeasurementTracker):
         super().predict(dwell, bias)
         t0 = time.perf_counter()
         if self.compiled:
-            joint_kernels.blocks_predict(JointStates(self.x, self.P), self._blocks(), self._links(), self._pool_rows())
+            self._blocks_predict_call(JointStates(self.x, self.P), self._blocks(), self._links(), self._pool_rows())
         else:
             self._predict_reference()
         self.t_joint += time.perf_counter() - t0
@@ -266,19 +269,21 @@ class CoupledTracker(MeasurementTracker):
             return self.fiducials_reference(dwell)
         t0 = time.perf_counter()
         pool, m = self.pool, self._masks
+        joint, links, roads = JointStates(self.x, self.P), self._links(), self.table.kernel_arrays
         n_new, n_upd, n_log = self._fiducials_call(
             self._fid_tracks, DwellFiducials(dwell.k, self.best_rep, self.zs, self.reports.label), self._fid_rule,
-            self._fid_survey, JointStates(self.x, self.P), self._links(), self.fam_blk, self.consider, m)
+            self._fid_survey, joint, links, self.fam_blk, self.consider, m)
         if n_new:
             self._start(dwell, m.new)
-        if n_upd:
-            self._updates_call(JointStates(self.x, self.P), self._blocks(), self._links(),
-                               TrackerDwell(m.upd, m.on_survey, m.own, self.fam_blk, pool.f_sv, self.best_rep,
-                                            self.reports.z, self.i_survey, self.nb + 2 * self.U),
-                               dwell.sensor_state, self.frame.kernel_arrays, self.table.kernel_arrays, self.cfg.noise,
-                               dwell.sensor, thread_chunks(self.B))
-        self._write_back_call(JointStates(self.x, self.P), self._blocks(), self._links(), self._pool_rows(),
-                              self.table.kernel_arrays, SurveyLinks(m.on_survey, pool.f_sv, self.i_survey))
+        blocks = self._blocks()
+        if n_upd:  # n_chunks: the dwell's (``MeasurementTracker.predict``)
+            self._updates_call(joint, blocks, links, TrackerDwell(m.upd, m.on_survey, m.own, self.fam_blk, pool.f_sv,
+                                                                  self.best_rep, self.reports.z, self.i_survey,
+                                                                  self.nb + 2 * self.U),
+                               dwell.sensor_state, self.frame.kernel_arrays, roads, self.cfg.noise, dwell.sensor,
+                               self.n_chunks)
+        self._write_back_call(joint, blocks, links, self._pool_rows(), roads,
+                              SurveyLinks(m.on_survey, pool.f_sv, self.i_survey))
         self.n_used = m.n_used
         if n_log:
             self.log.append_fiducials(m.log[:n_log].copy())
@@ -536,9 +541,9 @@ class CoupledTracker(MeasurementTracker):
             return
         k, N, S, s = dwell.k, self.B, self.S, dwell.sensor
         nees = np.empty(N) if self.consider else _view(out.bias_nees[k], (N,))  # consider: no NEES
-        joint_kernels.joint_bias_record(JointStates(self.x, self.P), self.meas.bias_true[k][self.run_of, s], s,
-                                        BiasRecord(_view(out.bias_est[k], (N, S, N_BIAS)),
-                                                   _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], nees))
+        self._bias_record_call(JointStates(self.x, self.P), self.meas.bias_true[k][self.run_of, s], s,
+                               BiasRecord(_view(out.bias_est[k], (N, S, N_BIAS)),
+                                          _view(out.bias_sigma[k], (N, S, N_BIAS)), out.bias_P[k], nees))
         if not self.consider:
             out.n_fiducials[k] = self.n_used.reshape(self.L, self.R)
 

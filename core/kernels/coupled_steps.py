@@ -35,7 +35,8 @@ of ``coupled_bundles`` (as ``core.kernels.bundles``), and use its structure:
 What the kernels leave to Python: a block's start from its first report (the inversion onto the
 terrain and the road projection, once per target and problem, and the rare restart of a lost
 mover): ``joint_update`` stops a problem at the target that needs it and resumes after it; the
-tracker's block starts and frees and its fiducial selection.
+tracker's block starts (its frees and fiducial selection before the updates are one compiled
+call of ``core.tracking.coupled_fiducials``).
 
 The kernels live by phase, and this module re-exports them for the estimators (``coupled``,
 ``coupled_tracker``) and the tests: their bundles in ``coupled_bundles``, the time updates and

@@ -18,8 +18,9 @@ running each phase over all problems in turn gives, bit for bit: tests/tracking/
 checks the two against each other on clutter runs (the phase-by-phase path is the tracker's with
 ``tracker.FUSED`` off, whose phases are tested against their NumPy references). Between the two
 calls and after them only Python at the ends of the dwell: the junction branches and the reports
-before; after, initiation (one compiled call, ``initiation.initiate_reports``), the fiducials and the
-record (one compiled call with its GOSPA, ``truth._record_dwell``). Per dwell that is two thread
+before; after, initiation (one compiled call, ``initiation.initiate_reports``), the fiducials (one
+compiled call, ``core.tracking.fiducial_phase.fiducial_phase``) and the record (one compiled call with
+its GOSPA, ``truth._record_dwell``). Per dwell that is two thread
 launches where the phase-by-phase path makes seven, and one unboxing of the pool's arrays per call;
 the tracker types each call's arguments at its first call only (``typed_once.TypedOnce``: numba's
 dispatcher would type the bundles' every array at every call).

@@ -159,6 +159,63 @@ def _slot_S(H, P, Rk, Hb, Pb, S, T):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _zero_5x5(Pb):  # pragma: no cover - compiled
+    """Pb (5, 5) is all zeros (+0 or -0): a lane that estimates nothing (``BiasPrediction.P_used``)."""
+    for a in range(5):
+        for c in range(5):
+            if Pb[a, c] != 0.0:
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _finite_3x5(Hb):  # pragma: no cover - compiled
+    """Every entry of Hb (3, 5) is finite."""
+    for r in range(3):
+        for a in range(5):
+            if not math.isfinite(Hb[r, a]):
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _slot_S_upper(H, P, Rk, Hb, Pb, pb_zero, S, T):  # pragma: no cover - compiled
+    """The upper triangle S[r, q], q >= r, of ``_slot_S``, bit for bit, the rest of S not written:
+    the gate reads no more (S[2, 2], and ``inv3_spd`` reads the upper triangle), so the three
+    entries below the diagonal, a third of the bias share's products, are not formed.
+
+    pb_zero: Pb is all zeros (``_zero_5x5``, a lane that estimates nothing); then, where Hb is
+    finite (``_finite_3x5``), each bias term T[r, a, c] Hb[q, c] = (Hb[r, a] Pb[a, c]) Hb[q, c] is
+    +0 or -0, and acc + (+-0) is acc for every acc but a zero (IEEE 754: x + (+-0) = x for x != 0,
+    NaN and +-inf included; -0 + +0 = +0), so an entry whose sum before the bias share is not zero
+    is that sum, with none of the share's 25 products (nor T's 75) formed; an entry whose sum is
+    zero, or any entry where Hb is not finite, takes the share's terms as ``_slot_S`` does
+    (tests/tracking/test_gating_reports.py: against ``_slot_S`` on adversarial zeros and
+    non-finite entries)."""
+    skip = pb_zero and _finite_3x5(Hb)
+    have_T = False
+    for r in range(3):
+        for q in range(r, 3):
+            acc = Rk[r, q]
+            for a in range(2):
+                for c in range(2):
+                    acc += H[r, a] * P[a, c] * H[q, c]
+            if skip and acc != 0.0:
+                S[r, q] = acc
+                continue
+            if not have_T:
+                for rr in range(3):
+                    for a in range(5):
+                        for c in range(5):
+                            T[rr, a, c] = Hb[rr, a] * Pb[a, c]
+                have_T = True
+            for a in range(5):
+                for c in range(5):
+                    acc += T[r, a, c] * Hb[q, c]
+            S[r, q] = acc
+
+
+@njit(cache=True, error_model="numpy")
 def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, gate, scores):
     # pragma: no cover - compiled
     """Gate and score every (slot, report) pair of every problem.
@@ -166,7 +223,8 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
     Static slots: static (``bundles.StaticPrediction``, (B*Ps, ...)), P_s (B*Ps, 2, 2); road slots
     per IMM model: road (``RoadPrediction``, (B*Pm, Mo, ...)), P_r (B*Pm, Mo, 2, 2); active
     (B, Ps + Pm); Pb (B, 5, 5) each problem's predicted bias covariance; z (B, J, 3), z_ok
-    (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model. Outputs
+    (B, J); gate: chi-square threshold. S = H P H' + R + Hb Pb Hb' per slot and model, its upper
+    triangle only, without the bias share's products where Pb is zero (``_slot_S_upper``). Outputs
     (scores, ``GateScores``): ll (B, Ps + Pm, J): log-likelihood ln sum_m c_m N(y; 0, S_m), -inf
     outside the gate; srr (B, Ps + Pm): the range-rate innovation variance (the first model's for
     road slots).
@@ -190,6 +248,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
     cm = np.empty(Mo)
     log2pi3 = 3.0 * math.log(2.0 * math.pi)
     for b in range(b0, b1):
+        pb_zero = _zero_5x5(Pb[b])
         for p in range(P):
             if not active[b, p]:
                 if not math.isnan(srr[b, p]):
@@ -201,7 +260,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
                 ll[b, p, j] = -np.inf
             if p < Ps:
                 i = b * Ps + p
-                _slot_S(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], S, T)
+                _slot_S_upper(H_s[i], P_s[i], R_s[i], Hb_s[i], Pb[b], pb_zero, S, T)
                 srr[b, p] = S[2, 2]
                 lds[0] = inv3_spd(S, Si[0])
                 for a in range(3):
@@ -211,7 +270,7 @@ def _gate_reports_problems(b0, b1, static, P_s, road, P_r, active, Pb, z, z_ok, 
             else:
                 i = b * Pm + (p - Ps)
                 for m in range(Mo):
-                    _slot_S(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], S, T)
+                    _slot_S_upper(H_r[i, m], P_r[i, m], R_r[i, m], Hb_r[i, m], Pb[b], pb_zero, S, T)
                     if m == 0:
                         srr[b, p] = S[2, 2]
                     lds[m] = inv3_spd(S, Si[m])

@@ -171,14 +171,36 @@ def sweep_points():
                            runs=2, seed=5).summary() for value in (3.0, 9.0)}
 
 
-def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, capsys, sweep_points):
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    """SWEEP through the command line (``gmti-bias sweep --workers 2``) on a local cluster, each
+    point's 2 runs split into two tasks of one run and merged: (the sweep file, its out folder,
+    the exit status, what it printed). Computed once for the two tests that read it (the local
+    cluster's start and the four runs were each test's own before); neither writes in it: the
+    resuming test resumes a copy."""
+    import contextlib
+    import io
+
+    tmp = tmp_path_factory.mktemp("local_sweep")
+    path = _write(tmp, SWEEP.replace("seed = 5", "seed = 5\nruns_per_task = 1"))
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        status = main(["sweep", str(path), "--out", str(tmp / "out"), "--workers", "2"])
+    return path, tmp / "out", status, printed.getvalue()
+
+
+def test_a_sweep_on_a_local_cluster_equals_api_run_and_resumes(tmp_path, local_sweep, sweep_points):
     # each point's 2 runs split into two tasks of one run and merged (the resumed call below, in
     # one task per point, finds the same point files: the split is not part of a point's name)
-    path = _write(tmp_path, SWEEP.replace("seed = 5", "seed = 5\nruns_per_task = 1"))
+    import shutil
+
+    path, computed, status, printed = local_sweep
     assert load_sweep(path).runs_per_task == 1
-    out = tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out), "--workers", "2"]) == 0
-    assert "2 points: 2 computed" in capsys.readouterr().out
+    assert status == 0
+    assert "2 points: 2 computed" in printed
+    out = tmp_path / "out"  # a copy (file times kept) to resume in; the fixture's folder stays as computed
+    shutil.copytree(computed, out)
+    path = _write(tmp_path, path.read_text())
     table = pd.read_csv(out / "sweep.csv")
     assert (out / "sweep.png").exists()
     if (out / "sweep.parquet").exists():
@@ -512,7 +534,8 @@ def _free_port() -> int:
 
 
 @pytest.mark.slow
-def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(tmp_path, sweep_points):
+def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(tmp_path, local_sweep,
+                                                                               sweep_points):
     """`dask scheduler` and two `dask worker` processes on 127.0.0.1 (as a cluster of other
     machines would run them): the same sweep gives the same table as a local cluster, and each
     point equals api.run at the same settings and seed."""
@@ -547,10 +570,13 @@ def test_a_sweep_on_a_separate_scheduler_and_two_workers_gives_the_local_table(t
         sweep = load_sweep(path)
         remote = run_sweep(sweep, tmp_path / "remote", scheduler=address, log=lambda line: None)
         assert (remote.computed, remote.failed, remote.workers) == (2, [], 2)
-        local = run_sweep(sweep, tmp_path / "local", workers=2, log=lambda line: None)
-        assert (local.computed, local.failed) == (2, [])
+        # the local cluster's table of the same sweep: local_sweep's (its runs split in tasks of one
+        # run, which gives one task's numbers bit for bit for these decoupled modes:
+        # test_a_split_point_gives_the_numbers_of_one_task_bit_for_bit)
+        _, local_out, status, _ = local_sweep
+        assert status == 0
         got = pd.read_parquet(tmp_path / "remote" / "sweep.parquet")
-        pd.testing.assert_frame_equal(got, pd.read_parquet(tmp_path / "local" / "sweep.parquet"))
+        pd.testing.assert_frame_equal(got, pd.read_parquet(local_out / "sweep.parquet"))
         for value in (3.0, 9.0):
             want = sweep_points[value]
             rows = got[got["bias.range_sigma_m"] == value].reset_index(drop=True)

@@ -83,9 +83,10 @@ after a release and the full 20 runs after 5.3 s (medians); two threads: 1.01-1.
 6.7-7.1 s. With the browser on another machine, more may pay (``--threads``)."""
 
 PREVIEW_RUNS = 1
-"""Runs of the quick first answer with a gnn / mht tracker (one run: about 0.5 s for five modes
-of the paper scenario with mht, 20 runs about 3 s; `gmti-bias bench-dashboard --association mht`
-measures it)."""
+"""Runs of the quick first answer with a gnn / mht tracker (one run: `api.run` of the six modes
+a bias slider recomputes but no_bias, surveyed@coupled among them, paper scenario, mht, one thread,
+0.73-0.76 s; the browser's first curve about 1.2 s after a release, the 20 runs 8-9 s: `gmti-bias
+bench-dashboard --association mht`, docs/dashboard.md)."""
 
 ORACLE_PREVIEW_RUNS = 2
 """Runs of the quick first answer with the oracle whenever modes are to be computed anew

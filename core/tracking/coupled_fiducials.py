@@ -4,7 +4,7 @@ dwell before the joint updates, each of its phases a per-problem function.
 ``coupled_fiducials`` runs, over every problem (lane x run) b:
 
 * the recognised static tracks and their surveyed locations: the decoupled fiducial phase's rows
-  (``fiducials.static_track_row``, ``fiducial_phase._snap_clear_row`` and ``_snap_row``, the
+  (``fiducial_phase.recognise_and_snap``: ``fiducials.static_track_row``, ``_snap_clear_row`` and ``_snap_row``, the
   surveyed gate by ``fiducial_phase._gate_d2``: ``fiducials.recognise_static``'s arithmetic);
 * the stale blocks freed (``coupled_predict.stale_blocks``, then ``_free_row`` and, when any was
   freed, ``_unlink_row``: ``CoupledTracker._free_stale`` and ``_unlink``);
@@ -36,8 +36,7 @@ from numba import njit
 
 from core.estimation.results import CONFIRMED
 from core.kernels.coupled_predict import stale_blocks
-from core.tracking.fiducial_phase import LOG_COLUMNS, _snap_clear_row, _snap_row
-from core.tracking.fiducials import static_track_row
+from core.tracking.fiducial_phase import LOG_COLUMNS, recognise_and_snap
 
 
 class CoupledMasks(NamedTuple):
@@ -79,17 +78,8 @@ def coupled_fiducials(tracks, dwell, rule, survey, states, links, fam_blk, consi
     filter's rule; out a ``CoupledMasks``. Returns (the tracks to start a block for, the tracks to
     update, the provenance rows)."""
     B = tracks.f_active.shape[0]
-    Ps, U = links.Ps, survey.en.shape[1]
-    g2 = np.empty(rule.window)
-    for b in range(B):  # as fiducial_phase: the recognition, then the locations taken
-        static_track_row(b, tracks.f_active, tracks.f_status, tracks.f_best, tracks.f_rv, tracks.f_rvar,
-                         tracks.f_rn, Ps, (rule.window, rule.k_sigma, rule.max_speed_mps), g2, out.static_track)
-        out.n_cand[b] = _snap_clear_row(b, tracks.f_sv, out.static_track, rule) if rule.snap else 0
-    single = U == 1 and out.n_cand.sum() == 1
-    d2, taken, now = np.empty(U), np.empty(U, np.bool_), np.empty(U, np.bool_)
-    for b in range(B):
-        if out.n_cand[b]:
-            _snap_row(b, tracks, out.static_track, rule, survey, single, d2, taken, now)
+    Ps = links.Ps
+    recognise_and_snap(tracks, rule, survey, Ps, out.static_track, out.n_cand)  # as fiducial_phase's
     if stale_blocks(links, tracks.f_active, tracks.road_key, out.stale):
         for b in range(B):
             _free_row(b, states.x, states.P, links, out.stale)

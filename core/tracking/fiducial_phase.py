@@ -1,8 +1,8 @@
 """The tracker's fiducial phase (module docstring of ``core.tracking.tracker``, phase 8) in one
 compiled call per dwell, each of its steps a per-problem function.
 
-``MeasurementTracker.fiducials`` runs ``fiducial_phase``, over every problem (lane x run) b in two
-passes:
+``MeasurementTracker.fiducials`` runs ``fiducial_phase``, over every problem (lane x run) b in three
+passes, the first two shared with the coupled tracker's step (``recognise_and_snap``):
 
 * ``fiducials.static_track_row``: the confirmed static tracks recognised as static movers (the row of
   ``fiducials._static_tracks``: the range-rate residuals' mean within 3 standard errors of zero and
@@ -11,7 +11,7 @@ passes:
 * ``_snap_row``: a recognised static track within the 99.9 % gate of a surveyed location takes it
   (``fiducials.snap_surveyed`` of row b; the gate's inverse in LAPACK ``dgesv``'s steps,
   ``_inv2``, and its distance in ``np.einsum``'s order, ``_gate_d2``: ``fiducials.gate_distances``);
-  ``_select_row``: the fiducial rule of the estimating problems (``fiducials._select`` of row b);
+* ``_select_row``: the fiducial rule of the estimating problems (``fiducials._select`` of row b);
   ``_batch_row``: the batch's rows that are not views of the pool (the road variances, the road-map
   variances, and, when the estimating problems are not consecutive, the track rows and reports);
 
@@ -165,31 +165,44 @@ class FiducialOutputs(NamedTuple):
 
 @njit(cache=True, error_model="numpy")
 def fiducial_phase(tracks, dwell, rule, survey, out):  # pragma: no cover - compiled
-    """The fiducial phase of every problem b, in two passes (the reference's gate distances depend
-    on every problem's candidates together, ``_gate_d2``'s single): ``static_track_row`` and, when the
-    surveyed modes take locations, ``_snap_clear_row`` (into out.n_cand); then ``_snap_row`` where
-    a track may take a location, and for an estimating problem ``_select_row`` and ``_batch_row``;
-    then the provenance rows (``_log_rows``), whose count it returns. tracks the pool's arrays (a
-    ``FiducialTracks``; f_sv in place), dwell a ``DwellFiducials``, rule a ``FiducialRule``, survey
-    a ``SurveyArrays``, out a ``FiducialOutputs``."""
+    """The fiducial phase of every problem b: the recognised static tracks and their surveyed
+    locations (``recognise_and_snap``, into out.static_track, out.n_cand), then for an estimating
+    problem ``_select_row`` and ``_batch_row``; then the provenance rows (``_log_rows``), whose
+    count it returns. tracks the pool's arrays (a ``FiducialTracks``; f_sv in place), dwell a
+    ``DwellFiducials``, rule a ``FiducialRule``, survey a ``SurveyArrays``, out a
+    ``FiducialOutputs``."""
     B = tracks.f_active.shape[0]
     Ps = tracks.xs.shape[0] // B
-    U = survey.en.shape[1]
-    g2 = np.empty(rule.window)
+    recognise_and_snap(tracks, rule, survey, Ps, out.static_track, out.n_cand)
     for b in range(B):
-        static_track_row(b, tracks.f_active, tracks.f_status, tracks.f_best, tracks.f_rv, tracks.f_rvar,
-                         tracks.f_rn, Ps, (rule.window, rule.k_sigma, rule.max_speed_mps), g2, out.static_track)
-        out.n_cand[b] = _snap_clear_row(b, tracks.f_sv, out.static_track, rule) if rule.snap else 0
-    single = U == 1 and out.n_cand.sum() == 1
-    d2, taken, now = np.empty(U), np.empty(U, np.bool_), np.empty(U, np.bool_)
-    for b in range(B):
-        if out.n_cand[b]:
-            _snap_row(b, tracks, out.static_track, rule, survey, single, d2, taken, now)
         e = rule.e_of[b]
         if e >= 0:
             _select_row(b, e, tracks, dwell.best_rep, out.static_track, rule, survey, out)
             _batch_row(b, e, tracks, dwell.zs, rule, out)
     return _log_rows(tracks, dwell, rule, Ps, out)
+
+
+@njit(cache=True, error_model="numpy")
+def recognise_and_snap(tracks, rule, survey, Ps, static_track, n_cand):  # pragma: no cover - compiled
+    """The first two passes of both compiled fiducial phases (``fiducial_phase``,
+    ``coupled_fiducials.coupled_fiducials``) over every problem b: ``fiducials.static_track_row``
+    (into static_track (B, F)) and, when the surveyed modes take locations, ``_snap_clear_row``
+    (into n_cand (B,)); then ``_snap_row`` where a track may take a location. Two passes because
+    the gate's distances depend on every problem's candidates together (``_gate_d2``'s single). A
+    row's snap reads and writes only its own rows of the pool, so the steps after it may run in
+    either order."""
+    B = tracks.f_active.shape[0]
+    U = survey.en.shape[1]
+    g2 = np.empty(rule.window)
+    for b in range(B):
+        static_track_row(b, tracks.f_active, tracks.f_status, tracks.f_best, tracks.f_rv, tracks.f_rvar,
+                         tracks.f_rn, Ps, (rule.window, rule.k_sigma, rule.max_speed_mps), g2, static_track)
+        n_cand[b] = _snap_clear_row(b, tracks.f_sv, static_track, rule) if rule.snap else 0
+    single = U == 1 and n_cand.sum() == 1
+    d2, taken, now = np.empty(U), np.empty(U, np.bool_), np.empty(U, np.bool_)
+    for b in range(B):
+        if n_cand[b]:
+            _snap_row(b, tracks, static_track, rule, survey, single, d2, taken, now)
 
 
 @njit(cache=True, error_model="numpy")

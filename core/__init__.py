@@ -7,6 +7,7 @@ import importlib
 import os
 
 from core.kernels import cache_folder as _kernel_cache
+from core.kernels import tbb_layer as _tbb_layer
 
 # numba runs its parallel kernels on GNU OpenMP here (its "omp" threading layer), whose waiting
 # threads spin. Two processes spinning on the same cores (the dashboard beside a command-line run,
@@ -15,6 +16,12 @@ from core.kernels import cache_folder as _kernel_cache
 # waiters (README, "Speed"). Waiting threads sleep unless the user chose otherwise; libgomp reads
 # this when it loads, at numba's first parallel kernel, so it is set before anything imports numba.
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+# Where the tbb package is installed (a dependency on Linux x86-64), numba takes Intel TBB as its
+# threading layer instead: its workers spin briefly, then sleep, so one process runs its parallel
+# kernels without waking sleeping threads each time and two processes do not starve each other
+# (core/kernels/tbb_layer.py). The waiting policy above is then for OpenMP where TBB is missing.
+_tbb_layer.load_tbb()
 
 # numba checks a cached kernel against its own file only, so a kernel keeps a changed callee's old
 # code; the cache folder is keyed by every kernel source instead (core/kernels/cache_folder.py).

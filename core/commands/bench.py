@@ -308,7 +308,7 @@ def tracker_per_target_update(associations=("gnn", "mht"), runs: int = 20, repea
     cases = [(a, api.PAPER_MODES) for a in associations]
     cases.append(("gnn", ("surveyed@coupled", "non_surveyed@coupled", "tracks@coupled")))
     threads = numba.get_num_threads()
-    print(f"numba threads: {threads}")
+    print(f"numba threads: {threads}, threading layer: {threading_layer_name()}")
     for assoc, modes in cases:  # a few cases
         scn = api.with_overrides(scn0, **{"tracker.association": assoc})
         api.run(scn, modes, runs=1, seed=1)  # compile, build the world
@@ -401,13 +401,25 @@ def _process_times(cmd, repeats: int) -> dict:
     return {"wall_s": float(np.median(walls[1:])), "cpu_s": float(np.median(cpus[1:]))}
 
 
-def side_by_side_seconds(association: str = "mht", wait_policy: str | None = None) -> dict:
+def threading_layer_name() -> str:
+    """numba's threading layer here (``tbb``, ``omp``, ``workqueue``; core/kernels/tbb_layer.py)."""
+    import numba
+    from numba.np.ufunc.parallel import _launch_threads
+
+    _launch_threads()
+    return numba.threading_layer()
+
+
+def side_by_side_seconds(association: str = "mht", wait_policy: str | None = None,
+                         threading_layer: str | None = None) -> dict:
     """Whole-process wall time (s) of ``gmti-bias run`` on the clutter file (five paper modes, one
     run, ``--outputs summary``): alone (median of 2, after one untimed call that fills the kernel
-    cache), and the slower of two started at once on the same cores. ``wait_policy``: the
-    processes' ``OMP_WAIT_POLICY`` (None: the project's default, ``passive``, set by ``core``;
-    ``"active"``: OpenMP's spinning waiters, what two numba processes did to each other before).
-    The package's bytecode is written first, as for ``cli_seconds``."""
+    cache), and the slower of two started at once on the same cores. ``threading_layer``: the
+    processes' ``NUMBA_THREADING_LAYER`` (None: numba's choice, TBB where ``core`` loads it,
+    ``core/kernels/tbb_layer.py``; ``"omp"``: GNU OpenMP). ``wait_policy``: their
+    ``OMP_WAIT_POLICY``, read by OpenMP only (None: ``passive``, set by ``core``; ``"active"``:
+    OpenMP's spinning waiters, what two numba processes did to each other before). The package's
+    bytecode is written first, as for ``cli_seconds``."""
     import os
     import subprocess
     import sys
@@ -419,9 +431,10 @@ def side_by_side_seconds(association: str = "mht", wait_policy: str | None = Non
     compile_bytecode()
 
     env = dict(os.environ)
-    env.pop("OMP_WAIT_POLICY", None)
-    if wait_policy is not None:
-        env["OMP_WAIT_POLICY"] = wait_policy
+    for name, value in (("OMP_WAIT_POLICY", wait_policy), ("NUMBA_THREADING_LAYER", threading_layer)):
+        env.pop(name, None)
+        if value is not None:
+            env[name] = value
     root = Path(__file__).resolve().parents[2]
 
     def cmd(out: Path) -> list[str]:
@@ -517,12 +530,15 @@ def run_bench(scenario_path=api.DEFAULT_SCENARIO) -> dict:
     from core.commands.bench_split import split_point_figure  # a sweep point's runs on 2 workers (issue 28)
 
     out.update(split_point_figure())
-    sleeping, spinning = side_by_side_seconds(), side_by_side_seconds(wait_policy="active")
-    out["side_by_side"] = {"passive": sleeping, "active": spinning}
+    layer = side_by_side_seconds()
+    sleeping = side_by_side_seconds(threading_layer="omp")
+    spinning = side_by_side_seconds(threading_layer="omp", wait_policy="active")
+    out["side_by_side"] = {"default": layer, "passive": sleeping, "active": spinning}
     print(f"two command-line runs at once (mht on {TRACKER_SCENARIO}, 5 modes, 1 run, --outputs summary): "
-          f"{sleeping['two_at_once_s']:.2f} s against {sleeping['alone_s']:.2f} s alone with sleeping OpenMP "
-          f"waiters (the default); {spinning['two_at_once_s']:.2f} s against {spinning['alone_s']:.2f} s with "
-          f"OMP_WAIT_POLICY=active")
+          f"{layer['two_at_once_s']:.2f} s against {layer['alone_s']:.2f} s alone on numba's {threading_layer_name()} "
+          f"layer (the default); on OpenMP (NUMBA_THREADING_LAYER=omp) {sleeping['two_at_once_s']:.2f} s against "
+          f"{sleeping['alone_s']:.2f} s with sleeping waiters (OMP_WAIT_POLICY=passive, core's setting), "
+          f"{spinning['two_at_once_s']:.2f} s against {spinning['alone_s']:.2f} s with OMP_WAIT_POLICY=active")
     out.update(plan_bench(scenario_path))  # prints the reflector map's figure (issue 27)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["peak_rss_mb"] = peak_mb

@@ -8,13 +8,15 @@ when a candidate, else the nearest road); mht starts a leaf for the static candi
 to ``init_road_candidates`` roads, nearest first. A road leaf's initial speed is the
 range-rate excess over the ground's divided by the line of sight's share of the road direction.
 
-A dwell is a few NumPy calls and five compiled steps over the new reports only:
+A dwell is a few NumPy calls and five compiled steps over the new reports only (the road
+search's two in ``core.tracking.initiation_roads``):
 ``report_covariances`` (each report's initial and gate covariances G R G', the gate's inverse
 and larger eigenvalue, in closed form), ``locate``
 (ground locations and the static test), ``nearest_roads`` (each road's bounding box, then its
 nearest sample, ``roads.nearest_sample1``), ``rank_roads`` (the Mahalanobis-nearest sample,
 ``roads.mahalanobis_nearest_blocks1``, the gate across the road and the nearest roads first)
-and ``start_tracks`` (the families and leaves, written into the pool). What several lanes ask
+and ``start_tracks`` (the families and leaves, written into the pool); the road search runs
+report by report on numba's threads (``_near_in_chunks``, ``_rank_in_chunks``). What several lanes ask
 for with the same inputs is computed once: a report's location without the bias (the lanes
 that estimate nothing, and the static location in those that do), and its road search where
 the gate covariance is the same too. The tracker's fused dwell runs all of it, the NumPy
@@ -36,10 +38,11 @@ import numpy as np
 from numba import njit, prange
 
 from core.estimation.results import TENTATIVE
-from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M, mahalanobis_nearest_blocks1, nearest_sample1
+from core.geometry.roads import CHI2_2DOF_999, COARSE_STRIDE, MAX_SEARCH_M
 from core.kernels import steps as kernels
 from core.kernels.bundles import ROW_DX, ROW_TANGENT, ROW_WIDTH, ROW_X, RoadArrays, SensorState
 from core.tracking.bundles import LeafStart, LocatedReports, NearRoads, RoadGates, RoadSearch
+from core.tracking.initiation_roads import _quad, _same, nearest_roads, rank_roads
 from core.tracking.parallel import thread_chunks
 from core.tracking.pool import first_free
 
@@ -187,12 +190,12 @@ def road_candidates(cfg, table, new: NewReports) -> RoadCandidates:
     loc = np.arange(n) if new.loc is None else new.loc
     roads = road_search(cfg, table)
     near_roads = NearRoads(near, nearest, dist, same)
-    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads)
+    nearest_roads(new.en_m, loc, new.Pgate, new.lam, cfg.gate1, roads, table.block_arrays, COARSE_STRIDE, near_roads,
+                  thread_chunks(n))
     C = min(cfg.n_roads_init, W)
     out = RoadCandidates(np.empty((n, C), np.int64), np.empty((n, C), bool), np.empty((n, C)), np.empty(n, bool))
-    rank_roads(new.en_m, new.Pgate, new.Pinv, new.lam, new.is_st, cfg.mht, RoadGates(cfg.gate1, CHI2_2DOF_999,
-                                                                                     MAX_SEARCH_M),
-               roads, table.block_arrays, COARSE_STRIDE, near_roads, out)
+    rank_roads(new, cfg.mht, RoadGates(cfg.gate1, CHI2_2DOF_999, MAX_SEARCH_M), roads, table.block_arrays,
+               COARSE_STRIDE, near_roads, out, thread_chunks(n))
     return out
 
 
@@ -244,13 +247,14 @@ def initiate_reports(reports, setup, sensor, ground, roads, rule, families, leav
     W = search.offset.shape[0]
     near_roads = NearRoads(np.empty((n, W), np.bool_), np.empty((n, W), np.int64), np.empty((n, W)),
                            np.empty(n, np.int64))
-    nearest_roads(en_m, loc, Pgate, lam, setup.gate1, search, blocks, setup.stride, near_roads)
+    n_chunks = max(1, min(n, n_threads))
+    nearest_roads(en_m, loc, Pgate, lam, setup.gate1, search, blocks, setup.stride, near_roads, n_chunks)
     C = min(setup.n_roads_init, W)
     cand = RoadCandidates(np.empty((n, C), np.int64), np.empty((n, C), np.bool_), np.empty((n, C)),
                           np.empty(n, np.bool_))
-    rank_roads(en_m, Pgate, Pinv, lam, is_st, setup.mht, setup.gates, search, blocks, setup.stride, near_roads, cand)
-    start_tracks(NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st, loc), cand, rule, sensor,
-                 roads.arrays, families, leaves, static_slots, road_slots, rep_track_k)
+    new = NewReports(nb_, nj_, zn, en_m, en_s, Pen0, Pgate, Pinv, lam, is_st, loc)
+    rank_roads(new, setup.mht, setup.gates, search, blocks, setup.stride, near_roads, cand, n_chunks)
+    start_tracks(new, cand, rule, sensor, roads.arrays, families, leaves, static_slots, road_slots, rep_track_k)
 
 
 @njit(cache=True, error_model="numpy")
@@ -303,12 +307,6 @@ def report_covariances(z, nb, R0, R_s, inflate, R_gate, R_meas, Pb_use, Pen0, Pg
         lam[q] = 0.5 * (a + d) + math.hypot(0.5 * (a - d), o)
         det = a * d - o * o
         Pinv[q, 0, 0], Pinv[q, 0, 1], Pinv[q, 1, 0], Pinv[q, 1, 1] = d / det, -o / det, -o / det, a / det
-
-
-@njit(cache=True, error_model="numpy")
-def _same(a, b):  # pragma: no cover - compiled
-    """a and b are the same float, sign of zero included."""
-    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -414,156 +412,6 @@ def locate(z, bias, corr, nj, n_cols, sensor, ground, iterations, static_rr_mps,
             en_s[i, c] = en[src_s[i], c]
         loc[i] = src_m[i]
         is_st[i] = abs(z[i, 2] - rr0[src_s[i]]) <= static_rr_mps
-
-
-@njit(cache=True, error_model="numpy")
-def nearest_roads(en, loc, Pgate, lam, gate1, roads, blocks, stride, out):  # pragma: no cover - compiled
-    """The roads near each new report and each one's nearest sample in metres.
-
-    en (n, 2) region-frame m, loc (n,) its location (``locate``), Pgate (n, 2, 2) m^2 the gate
-    covariance and lam (n,) its largest eigenvalue (m^2); gate1 the chi-square gate across a
-    road; the roads (``RoadSearch``: en (N, 2), offset, count (W,), bounding boxes box_lo,
-    box_hi (W, 2) m) and their blocks (``RoadTable.block_arrays``), searched with stride. A road
-    is near when the report lies within sqrt(gate1 lam) of its box. Outputs into out
-    (``NearRoads``), (n, W): near, nearest (sample index within the road,
-    ``roads.nearest_sample1``), dist (m). A report of the same location and gate covariance as
-    an earlier one (the lanes that estimate nothing share both) is that one's copy: same (n,)
-    its index (the rows are copied), else -1.
-    """
-    road_en, offset, count, box_lo, box_hi = roads.en, roads.offset, roads.count, roads.box_lo, roads.box_hi
-    block_off, centre, reach, super_off, super_centre, super_reach = blocks
-    near, nearest, dist, same = out
-    n, W = en.shape[0], offset.shape[0]
-    nbmax = 1
-    nsmax = 1
-    for w in range(W):
-        nbmax = max(nbmax, block_off[w + 1] - block_off[w])
-        nsmax = max(nsmax, super_off[w + 1] - super_off[w])
-    dsc2 = np.empty(nsmax)
-    dc2 = np.empty(nbmax)
-    cand = np.empty(nbmax, np.int64)
-    n_loc = 0
-    for i in range(n):
-        n_loc = max(n_loc, loc[i] + 1)
-    first = np.full(n_loc, -1, np.int64)  # per location, the first report searched
-    for i in range(n):
-        same[i] = -1
-        f = first[loc[i]]
-        if f >= 0 and _same(lam[i], lam[f]) and _same(Pgate[i, 0, 0], Pgate[f, 0, 0]) \
-                and _same(Pgate[i, 0, 1], Pgate[f, 0, 1]) and _same(Pgate[i, 1, 0], Pgate[f, 1, 0]) \
-                and _same(Pgate[i, 1, 1], Pgate[f, 1, 1]):
-            same[i] = f
-            for w in range(W):
-                near[i, w], nearest[i, w], dist[i, w] = near[f, w], nearest[f, w], dist[f, w]
-            continue
-        if f < 0:
-            first[loc[i]] = i
-        e0, e1 = en[i, 0], en[i, 1]
-        rch = math.sqrt(gate1 * lam[i])
-        for w in range(W):
-            near[i, w] = (e0 > box_lo[w, 0] - rch) and (e1 > box_lo[w, 1] - rch) \
-                and (e0 < box_hi[w, 0] + rch) and (e1 < box_hi[w, 1] + rch)
-            nearest[i, w] = -1
-            dist[i, w] = np.inf
-            if not near[i, w]:
-                continue
-            lo, hi = offset[w], offset[w] + count[w]
-            j, d = nearest_sample1(road_en[lo:hi], centre[block_off[w]:block_off[w + 1]],
-                                   reach[block_off[w]:block_off[w + 1]], super_centre[super_off[w]:super_off[w + 1]],
-                                   super_reach[super_off[w]:super_off[w + 1]], stride, e0, e1, dsc2, dc2, cand)
-            nearest[i, w] = j
-            dist[i, w] = d
-
-
-@njit(cache=True, error_model="numpy")
-def _quad(t0, t1, P, pairwise):  # pragma: no cover - compiled
-    """t' P t as NumPy's einsum("ni,nij,nj->n") sums it: the terms (t_i P_ij) t_j in the order
-    (0, 0), (0, 1), (1, 0), (1, 1), one after the other, or in pairs when the batch is a
-    single row (einsum's loop for a length-1 batch)."""
-    a = (t0 * P[0, 0]) * t0
-    b = (t0 * P[0, 1]) * t1
-    c = (t1 * P[1, 0]) * t0
-    d = (t1 * P[1, 1]) * t1
-    if pairwise:
-        return (a + b) + (c + d)
-    return ((a + b) + c) + d
-
-
-@njit(cache=True, error_model="numpy")
-def rank_roads(en, Pgate, Pinv, lam, is_st, mht, gates, roads, blocks, stride, near_roads,
-               out):  # pragma: no cover - compiled
-    """Each new report's road candidates, nearest first (after ``nearest_roads``).
-
-    en (n, 2) m, Pgate (n, 2, 2) m^2, Pinv (n, 2, 2) their inverses and lam (n,) as
-    ``nearest_roads``; is_st (n,) static candidates; mht: else gnn (one leaf: a static
-    candidate starts no road leaf); gates (``RoadGates``: gate1, chi2_999, max_search_m); roads,
-    blocks, stride as ``nearest_roads`` (of ``RoadSearch``: en, tangent_en, offset, count,
-    ds_m); near_roads (``NearRoads``: near, nearest, dist (n, W), same (n,)) from
-    ``nearest_roads`` (a copy takes its original's distances). On each near road the nearest
-    sample is the Mahalanobis-nearest (``roads.mahalanobis_nearest_blocks1``) where the metric
-    one lies within the 99.9 % radius (``RoadTable.nearest_samples``); the road is a candidate
-    when the report's offset across it, squared over its variance across, is within gate1.
-    Outputs into out (``RoadCandidates``), (n, C): order (the roads by that distance, ties to
-    the lower index, as a stable argsort), ok, s_m (arc length m of the nearest sample, 0 where
-    not ok); want (n,).
-    """
-    gate1, chi2_999, max_search_m = gates
-    road_en, tangent_en, offset, count, ds_m = roads.en, roads.tangent_en, roads.offset, roads.count, roads.ds_m
-    block_off, centre, reach, super_off, super_centre, super_reach = blocks
-    near, nearest, dist, same = near_roads
-    order, ok, s_m, want = out
-    n, W = en.shape[0], offset.shape[0]
-    C = order.shape[1]
-    n_near = np.zeros(W, np.int64)  # reports near each road: the NumPy code's batch per road
-    for i in range(n):
-        for w in range(W):
-            if near[i, w]:
-                n_near[w] += 1
-    d2_all = np.empty((n, W))
-    s_all = np.zeros((n, W))
-    idx = np.empty(W, np.int64)
-    for i in range(n):
-        d2w, sw = d2_all[i], s_all[i]
-        e0, e1 = en[i, 0], en[i, 1]
-        radius = math.sqrt(chi2_999 * lam[i])
-        if radius > max_search_m:
-            radius = max_search_m
-        for w in range(W):
-            d2w[w] = np.inf
-            sw[w] = 0.0
-            if same[i] >= 0:
-                d2w[w], sw[w] = d2_all[same[i], w], s_all[same[i], w]
-                continue
-            if not near[i, w]:
-                continue
-            lo, hi = offset[w], offset[w] + count[w]
-            j = nearest[i, w]
-            if dist[i, w] <= radius:
-                j = mahalanobis_nearest_blocks1(road_en[lo:hi], centre[block_off[w]:block_off[w + 1]],
-                                                reach[block_off[w]:block_off[w + 1]],
-                                                super_centre[super_off[w]:super_off[w + 1]],
-                                                super_reach[super_off[w]:super_off[w + 1]], e0, e1, Pinv[i],
-                                                j, radius, stride)
-            n0, n1 = -tangent_en[lo + j, 1], tangent_en[lo + j, 0]
-            off = (e0 - road_en[lo + j, 0]) * n0 + (e1 - road_en[lo + j, 1]) * n1
-            d2 = off * off / _quad(n0, n1, Pgate[i], n_near[w] == 1)
-            if d2 <= gate1:
-                d2w[w] = d2
-                sw[w] = j * ds_m
-        for w in range(W):  # stable insertion sort of the roads by d2
-            q = w
-            while q > 0 and d2w[idx[q - 1]] > d2w[w]:
-                idx[q] = idx[q - 1]
-                q -= 1
-            idx[q] = w
-        any_ok = False
-        for c in range(C):
-            w = idx[c]
-            order[i, c] = w
-            ok[i, c] = d2w[w] < np.inf and (mht or not is_st[i])
-            s_m[i, c] = sw[w] if ok[i, c] else 0.0
-            any_ok = any_ok or ok[i, c]
-        want[i] = is_st[i] or any_ok
 
 
 @njit(cache=True, error_model="numpy")

@@ -10,7 +10,8 @@ kernel is compiled once (a compiled ``parallel=True`` kernel costs several secon
 compile than its serial body, and an omitted argument would be a second signature). The number of threads is numba's
 (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the machine's cores by default); the Dask
 sweep's local workers run with one each. Initiation's ground location of the new reports
-(``initiation.ground_in_chunks``) is split the same way, by report.
+(``initiation.ground_in_chunks``) and their road search (``initiation_roads._near_in_chunks``,
+``_rank_in_chunks``) are split the same way, by report.
 
 numba picks its threading layer (TBB, OpenMP, else its own workqueue; ``numba -s`` shows which
 are available). The workqueue layer must not be entered by two threads at once; the project

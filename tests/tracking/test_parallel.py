@@ -12,7 +12,17 @@ import pytest
 
 from checks import result_arrays
 from core import api
-from core.tracking import dwell, gating, hypotheses, initiation, pool, track_management, tracker, truth
+from core.tracking import (
+    dwell,
+    gating,
+    hypotheses,
+    initiation,
+    initiation_roads,
+    pool,
+    track_management,
+    tracker,
+    truth,
+)
 
 MODULES = (gating, hypotheses, initiation, pool, track_management, tracker, truth)
 """The modules whose compiled phases take ``thread_chunks``'s split."""
@@ -21,6 +31,7 @@ PARALLEL_KERNELS = (dwell.predict_gate_associate, dwell.select_update_manage, in
 """The kernels with a parallel loop the tracker's runs call (``initiation.locate`` calls
 ``ground_in_chunks``; with ``tracker.FUSED`` the dwell's phases 1-6 are the two of ``dwell``)."""
 PHASE_KERNELS = (gating.gate_reports, hypotheses.gnn_assign, hypotheses.mht_branch, hypotheses.mht_select,
+                 initiation_roads.nearest_roads, initiation_roads.rank_roads,
                  pool._predict_active, pool._update_active, hypotheses.copy_branches, track_management._manage)
 """The parallel kernels of the phase-by-phase path (``tracker.FUSED`` off)."""
 
